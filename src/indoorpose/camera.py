@@ -1,0 +1,301 @@
+"""Pinhole camera with OpenCV's distortion model (seed 002, section 5), and its files.
+
+Pixel coordinates follow OpenCV: the centre of the top-left pixel is (0, 0), u right, v down.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+from numpy.typing import ArrayLike, NDArray
+
+from indoorpose._io import FileFormatError, atomic_write_text, load_yaml_file
+
+__all__ = ["Camera"]
+
+_VALID_DIST_LENGTHS = (0, 4, 5, 8)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A calibrated pinhole camera with OpenCV distortion.
+
+    Parameters
+    ----------
+    fx, fy : float
+        Focal lengths in pixels.
+    cx, cy : float
+        Principal point in pixels (OpenCV convention, top-left pixel centre at (0, 0)).
+    dist : sequence of float
+        Distortion in OpenCV's order ``k1, k2, p1, p2[, k3[, k4, k5, k6]]``: 0, 4, 5 or 8 values.
+        The model (seed 002 section 5) is
+        ``x'' = x' (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6)
+        + 2 p1 x'y' + p2 (r^2 + 2 x'^2)`` and the same for ``y''`` with p1, p2 swapped.
+    width, height : int, optional
+        Image size in pixels.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    dist: tuple[float, ...] = field(default=())
+    width: int | None = None
+    height: int | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("fx", "fy", "cx", "cy"):
+            value = getattr(self, name)
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"Camera.{name}: expected a number, got {value!r}") from None
+            if not math.isfinite(value):
+                raise ValueError(f"Camera.{name}: must be finite, got {value}")
+            object.__setattr__(self, name, value)
+        if self.fx <= 0 or self.fy <= 0:
+            raise ValueError(f"Camera.fx/fy: focal lengths must be positive, got {self.fx}, {self.fy}")
+        try:
+            dist = tuple(float(d) for d in np.asarray(self.dist, dtype=float).ravel())
+        except (TypeError, ValueError):
+            raise ValueError(f"Camera.dist: expected numbers, got {self.dist!r}") from None
+        if len(dist) not in _VALID_DIST_LENGTHS:
+            raise ValueError(
+                f"Camera.dist: expected 0, 4, 5 or 8 coefficients (k1 k2 p1 p2 [k3 [k4 k5 k6]]), got {len(dist)}"
+            )
+        if not all(math.isfinite(d) for d in dist):
+            raise ValueError(f"Camera.dist: coefficients must be finite, got {dist}")
+        object.__setattr__(self, "dist", dist)
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if value is not None:
+                if int(value) != value or int(value) <= 0:
+                    raise ValueError(f"Camera.{name}: must be a positive integer, got {value!r}")
+                object.__setattr__(self, name, int(value))
+
+    # ------------------------------------------------------------------ matrices
+    @property
+    def K(self) -> NDArray[np.float64]:
+        """Intrinsic matrix, shape (3, 3)."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def dist_coeffs(self) -> NDArray[np.float64]:
+        """Distortion coefficients as OpenCV expects them, shape (k,) (zeros(4) if none)."""
+        return np.array(self.dist if self.dist else (0.0, 0.0, 0.0, 0.0), dtype=float)
+
+    @property
+    def has_distortion(self) -> bool:
+        """True when any distortion coefficient is non-zero."""
+        return any(d != 0.0 for d in self.dist)
+
+    @property
+    def image_size(self) -> tuple[int, int] | None:
+        """``(width, height)`` in pixels, or None if unknown."""
+        if self.width is None or self.height is None:
+            return None
+        return (self.width, self.height)
+
+    def scaled(self, factor: float) -> "Camera":
+        """The same camera for an image resized by ``factor`` (pixel-centre convention kept).
+
+        Parameters
+        ----------
+        factor : float
+            Resize factor (2 = twice as many pixels per side).
+        """
+        return Camera(
+            self.fx * factor,
+            self.fy * factor,
+            (self.cx + 0.5) * factor - 0.5,
+            (self.cy + 0.5) * factor - 0.5,
+            self.dist,
+            None if self.width is None else int(round(self.width * factor)),
+            None if self.height is None else int(round(self.height * factor)),
+        )
+
+    # --------------------------------------------------------------- projection
+    def project(
+        self,
+        world_points: ArrayLike,
+        R_world_to_cam: ArrayLike,
+        camera_center: ArrayLike,
+    ) -> NDArray[np.float64]:
+        """Project world points to (distorted) pixels.
+
+        Parameters
+        ----------
+        world_points : array_like, shape (N, 3)
+            Metres, world frame.
+        R_world_to_cam : array_like, shape (3, 3)
+            Rotation world -> OpenCV camera frame (x right, y down, z forward).
+        camera_center : array_like, shape (3,)
+            Camera centre in world metres.
+
+        Returns
+        -------
+        pixels : ndarray, shape (N, 2)
+            ``(u, v)``; points at or behind the camera plane are NaN.
+        """
+        P = np.asarray(world_points, dtype=float).reshape(-1, 3)
+        R = np.asarray(R_world_to_cam, dtype=float).reshape(3, 3)
+        S = np.asarray(camera_center, dtype=float).reshape(3)
+        Xc = (P - S) @ R.T
+        return self.project_camera_points(Xc)
+
+    def project_camera_points(self, camera_points: ArrayLike) -> NDArray[np.float64]:
+        """Project points given in the OpenCV camera frame.
+
+        Parameters
+        ----------
+        camera_points : array_like, shape (N, 3)
+            Metres, camera frame.
+
+        Returns
+        -------
+        pixels : ndarray, shape (N, 2)
+            NaN where ``z <= 0``.
+        """
+        Xc = np.asarray(camera_points, dtype=float).reshape(-1, 3)
+        z = Xc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xn = Xc[:, 0] / z
+            yn = Xc[:, 1] / z
+        xd, yd = self._distort_normalized(xn, yn)
+        uv = np.column_stack([self.fx * xd + self.cx, self.fy * yd + self.cy])
+        uv[z <= 0] = np.nan
+        return uv
+
+    def _distort_normalized(self, x: NDArray[np.float64], y: NDArray[np.float64]):
+        if not self.has_distortion:
+            return x, y
+        d = list(self.dist) + [0.0] * (8 - len(self.dist))
+        k1, k2, p1, p2, k3, k4, k5, k6 = d
+        r2 = x * x + y * y
+        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        return xd, yd
+
+    def undistort_points(self, pixels: ArrayLike, *, normalized: bool = False) -> NDArray[np.float64]:
+        """Remove lens distortion from pixel coordinates.
+
+        Parameters
+        ----------
+        pixels : array_like, shape (N, 2)
+            Distorted pixels as detected.
+        normalized : bool
+            If True return normalized image coordinates ``(X/Z, Y/Z)``; otherwise ideal
+            (distortion-free) pixels of the same camera matrix.
+
+        Returns
+        -------
+        points : ndarray, shape (N, 2)
+        """
+        uv = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        if uv.shape[0] == 0:
+            return np.zeros((0, 2))
+        if self.has_distortion:
+            xn = cv2.undistortPoints(
+                uv.reshape(-1, 1, 2),
+                self.K,
+                self.dist_coeffs,
+                R=None,
+                P=None,
+                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14),
+            ).reshape(-1, 2)
+        else:
+            xn = np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
+        if normalized:
+            return xn
+        return np.column_stack([xn[:, 0] * self.fx + self.cx, xn[:, 1] * self.fy + self.cy])
+
+    # ----------------------------------------------------------------- file I/O
+    def to_dict(self) -> dict:
+        """Our YAML schema as a dict: ``fx, fy, cx, cy, dist, width, height``."""
+        out = {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "dist": list(self.dist)}
+        if self.width is not None:
+            out["width"] = self.width
+        if self.height is not None:
+            out["height"] = self.height
+        return out
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the camera in our YAML schema, atomically.
+
+        Parameters
+        ----------
+        path : path-like
+            Destination ``.yaml`` file.
+        """
+        atomic_write_text(path, yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "Camera":
+        """Read a camera file: our YAML schema or OpenCV FileStorage YAML.
+
+        Parameters
+        ----------
+        path : path-like
+            Our schema has keys ``fx, fy, cx, cy`` and optional ``dist, width, height``;
+            OpenCV calibration files have ``camera_matrix`` and ``distortion_coefficients``
+            (plus optional ``image_width``/``image_height``).
+
+        Raises
+        ------
+        FileFormatError
+            Naming the file and the missing or bad field.
+        """
+        path = Path(path)
+        data = load_yaml_file(path)
+        if not isinstance(data, dict):
+            raise FileFormatError(f"{path}: expected a mapping of camera fields")
+        try:
+            if "camera_matrix" in data:
+                return cls._from_opencv(data, path)
+            missing = [k for k in ("fx", "fy", "cx", "cy") if k not in data]
+            if missing:
+                raise FileFormatError(
+                    f"{path}: missing field(s) {', '.join(missing)} (expected fx, fy, cx, cy[, dist, width, height] "
+                    "or OpenCV's camera_matrix/distortion_coefficients)"
+                )
+            return cls(
+                data["fx"], data["fy"], data["cx"], data["cy"],
+                tuple(data.get("dist") or ()), data.get("width"), data.get("height"),
+            )
+        except FileFormatError:
+            raise
+        except (ValueError, TypeError) as exc:
+            raise FileFormatError(f"{path}: {exc}") from exc
+
+    @classmethod
+    def _from_opencv(cls, data: dict, path: Path) -> "Camera":
+        def matrix(key: str) -> NDArray[np.float64]:
+            node = data[key]
+            if isinstance(node, dict):
+                if "data" not in node:
+                    raise FileFormatError(f"{path}: field {key}: no 'data' entry")
+                return np.asarray(node["data"], dtype=float)
+            return np.asarray(node, dtype=float).ravel()
+
+        K = matrix("camera_matrix")
+        if K.size != 9:
+            raise FileFormatError(f"{path}: field camera_matrix: expected 9 values, got {K.size}")
+        K = K.reshape(3, 3)
+        dist: tuple[float, ...] = ()
+        if "distortion_coefficients" in data:
+            d = matrix("distortion_coefficients")
+            if d.size not in _VALID_DIST_LENGTHS:
+                raise FileFormatError(
+                    f"{path}: field distortion_coefficients: expected 4, 5 or 8 values, got {d.size}"
+                )
+            dist = tuple(d.tolist())
+        width = data.get("image_width")
+        height = data.get("image_height")
+        return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist, width, height)

@@ -1,0 +1,23 @@
+"""Rotations and pose conventions (photogrammetric phi-omega-kappa and OpenCV)."""
+
+from indoorpose.geometry._rotations import (
+    R_CV_FROM_PHOTO,
+    angles_from_matrix_pok,
+    matrix_derivatives_pok,
+    matrix_from_angles_pok,
+    opencv_from_photogrammetric,
+    photogrammetric_from_opencv,
+    rvec_tvec_from_pose,
+    pose_from_rvec_tvec,
+)
+
+__all__ = [
+    "R_CV_FROM_PHOTO",
+    "angles_from_matrix_pok",
+    "matrix_derivatives_pok",
+    "matrix_from_angles_pok",
+    "opencv_from_photogrammetric",
+    "photogrammetric_from_opencv",
+    "rvec_tvec_from_pose",
+    "pose_from_rvec_tvec",
+]

@@ -1,0 +1,217 @@
+"""Rotation conventions.
+
+Photogrammetric convention (seed 000, eqs. 5-8)
+-----------------------------------------------
+The rotation matrix ``M`` of the phi-omega-kappa system (primary axis Y) is
+``M = R_Y(phi) @ R_X(omega) @ R_Z(kappa)`` with rows ``[a1 a2 a3; b1 b2 b3; c1 c2 c3]``
+(seed 000 eq. 6; the seed prints ``c1`` with a typo: the correct entry is
+``sin(phi) cos(kappa) + cos(phi) sin(omega) sin(kappa)``). The photogrammetric camera
+coordinates of a world point ``P`` are ``[Xbar, Ybar, Zbar] = M.T @ (P - S)`` (eq. 7) and
+the image coordinates, relative to the principal point, x right and y *up*, are
+``x = -f Xbar / Zbar``, ``y = -f Ybar / Zbar`` (eq. 8). The camera looks along -Zbar.
+
+OpenCV convention
+-----------------
+Camera frame x right, y down, z forward: ``X_cam = R_world_to_cam @ P + tvec``. The two
+camera frames differ by a rotation of pi about x, ``R_CV_FROM_PHOTO = diag(1, -1, -1)``, so
+``R_world_to_cam = R_CV_FROM_PHOTO @ M.T`` and ``tvec = -R_world_to_cam @ S``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "R_CV_FROM_PHOTO",
+    "matrix_from_angles_pok",
+    "matrix_derivatives_pok",
+    "angles_from_matrix_pok",
+    "opencv_from_photogrammetric",
+    "photogrammetric_from_opencv",
+    "rvec_tvec_from_pose",
+    "pose_from_rvec_tvec",
+]
+
+R_CV_FROM_PHOTO: NDArray[np.float64] = np.diag([1.0, -1.0, -1.0])
+R_CV_FROM_PHOTO.setflags(write=False)
+
+
+def matrix_from_angles_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation matrix ``M`` of the phi-omega-kappa system (seed 000 eq. 6).
+
+    Parameters
+    ----------
+    angles : array_like, shape (3,)
+        ``(phi, omega, kappa)`` in radians.
+
+    Returns
+    -------
+    M : ndarray, shape (3, 3)
+        ``M = R_Y(phi) R_X(omega) R_Z(kappa)``; rows ``[a1 a2 a3], [b1 b2 b3], [c1 c2 c3]``.
+        Photogrammetric camera coordinates are ``M.T @ (P - S)``.
+    """
+    phi, omega, kappa = angles[0], angles[1], angles[2]
+    cp, sp = math.cos(phi), math.sin(phi)
+    co, so = math.cos(omega), math.sin(omega)
+    ck, sk = math.cos(kappa), math.sin(kappa)
+    # seed 000 eq. 6 (c1 corrected: sin(phi) cos(kappa) + cos(phi) sin(omega) sin(kappa))
+    return np.array([
+        [cp * ck - sp * so * sk, -cp * sk - sp * so * ck, -sp * co],
+        [co * sk, co * ck, -so],
+        [sp * ck + cp * so * sk, -sp * sk + cp * so * ck, cp * co],
+    ])
+
+
+def matrix_derivatives_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Partial derivatives of ``M`` with respect to phi, omega and kappa.
+
+    Parameters
+    ----------
+    angles : array_like, shape (3,)
+        ``(phi, omega, kappa)`` in radians.
+
+    Returns
+    -------
+    dM : ndarray, shape (3, 3, 3)
+        ``dM[k]`` is ``dM / d angles[k]``.
+    """
+    phi, omega, kappa = angles[0], angles[1], angles[2]
+    cp, sp = math.cos(phi), math.sin(phi)
+    co, so = math.cos(omega), math.sin(omega)
+    ck, sk = math.cos(kappa), math.sin(kappa)
+    return np.array([
+        [  # d/d phi
+            [-sp * ck - cp * so * sk, sp * sk - cp * so * ck, -cp * co],
+            [0.0, 0.0, 0.0],
+            [cp * ck - sp * so * sk, -cp * sk - sp * so * ck, -sp * co],
+        ],
+        [  # d/d omega
+            [-sp * co * sk, -sp * co * ck, sp * so],
+            [-so * sk, -so * ck, -co],
+            [cp * co * sk, cp * co * ck, -cp * so],
+        ],
+        [  # d/d kappa
+            [-cp * sk - sp * so * ck, -cp * ck + sp * so * sk, 0.0],
+            [co * ck, -co * sk, 0.0],
+            [-sp * sk + cp * so * ck, -sp * ck - cp * so * sk, 0.0],
+        ],
+    ])
+
+
+def angles_from_matrix_pok(M: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Inverse of :func:`matrix_from_angles_pok`.
+
+    Parameters
+    ----------
+    M : array_like, shape (3, 3)
+        Rotation matrix of the phi-omega-kappa system.
+
+    Returns
+    -------
+    angles : ndarray, shape (3,)
+        ``(phi, omega, kappa)`` in radians, ``omega`` in [-pi/2, pi/2]. At ``omega = +-pi/2``
+        (gimbal lock) ``kappa`` is set to 0.
+    """
+    M = np.asarray(M, dtype=float)
+    # b3 = -sin(omega); a3 = -sin(phi) cos(omega); c3 = cos(phi) cos(omega)
+    # b1 = cos(omega) sin(kappa); b2 = cos(omega) cos(kappa)
+    omega = float(np.arcsin(np.clip(-M[1, 2], -1.0, 1.0)))
+    if np.hypot(M[1, 0], M[1, 1]) < 1e-12:
+        kappa = 0.0
+        # with cos(omega) = 0, M[0,0] = cos(phi)cos(kappa) - sin(phi) sin(omega) sin(kappa)
+        phi = float(np.arctan2(-M[0, 1] * np.sign(-M[1, 2]), M[0, 0]))
+    else:
+        phi = float(np.arctan2(-M[0, 2], M[2, 2]))
+        kappa = float(np.arctan2(M[1, 0], M[1, 1]))
+    return np.array([phi, omega, kappa])
+
+
+def opencv_from_photogrammetric(
+    camera_center: NDArray[np.float64], angles_pok: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Convert a photogrammetric exterior orientation to OpenCV's ``(rvec, tvec)``.
+
+    Parameters
+    ----------
+    camera_center : array_like, shape (3,)
+        Projection centre ``S`` in world metres.
+    angles_pok : array_like, shape (3,)
+        ``(phi, omega, kappa)`` in radians.
+
+    Returns
+    -------
+    rvec : ndarray, shape (3,)
+        Rodrigues vector of ``R_world_to_cam`` (OpenCV camera frame).
+    tvec : ndarray, shape (3,)
+        Translation in metres, ``X_cam = R_world_to_cam @ P + tvec``.
+    """
+    R = R_CV_FROM_PHOTO @ matrix_from_angles_pok(angles_pok).T
+    S = np.asarray(camera_center, dtype=float).reshape(3)
+    return rvec_tvec_from_pose(R, S)
+
+
+def photogrammetric_from_opencv(
+    rvec: NDArray[np.float64], tvec: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Convert OpenCV's ``(rvec, tvec)`` to a photogrammetric exterior orientation.
+
+    Parameters
+    ----------
+    rvec, tvec : array_like, shape (3,)
+        OpenCV's pose of the world in the camera frame (radians, metres).
+
+    Returns
+    -------
+    camera_center : ndarray, shape (3,)
+        Projection centre in world metres.
+    angles_pok : ndarray, shape (3,)
+        ``(phi, omega, kappa)`` in radians.
+    """
+    R, S = pose_from_rvec_tvec(rvec, tvec)
+    M = (R_CV_FROM_PHOTO @ R).T
+    return S, angles_from_matrix_pok(M)
+
+
+def rvec_tvec_from_pose(
+    R_world_to_cam: NDArray[np.float64], camera_center: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """OpenCV's ``(rvec, tvec)`` from a rotation world->camera and a camera centre.
+
+    Parameters
+    ----------
+    R_world_to_cam : array_like, shape (3, 3)
+    camera_center : array_like, shape (3,)
+        Metres, world frame.
+
+    Returns
+    -------
+    rvec, tvec : ndarray, shape (3,)
+    """
+    R = np.asarray(R_world_to_cam, dtype=float)
+    S = np.asarray(camera_center, dtype=float).reshape(3)
+    rvec, _ = cv2.Rodrigues(R)
+    return rvec.reshape(3), -R @ S
+
+
+def pose_from_rvec_tvec(
+    rvec: NDArray[np.float64], tvec: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Rotation world->camera and camera centre from OpenCV's ``(rvec, tvec)``.
+
+    Parameters
+    ----------
+    rvec, tvec : array_like, shape (3,)
+
+    Returns
+    -------
+    R_world_to_cam : ndarray, shape (3, 3)
+    camera_center : ndarray, shape (3,)
+        Metres, world frame: ``-R.T @ tvec``.
+    """
+    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float).reshape(3, 1))
+    t = np.asarray(tvec, dtype=float).reshape(3)
+    return R, -R.T @ t

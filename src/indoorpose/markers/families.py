@@ -1,0 +1,59 @@
+"""Marker family names: OpenCV's predefined dictionaries, lower case, and the AprilTag 3 names."""
+
+from __future__ import annotations
+
+import cv2
+
+__all__ = ["known_families", "opencv_dictionary_id", "apriltag3_family", "bits_per_side"]
+
+
+def _family_table() -> dict[str, int]:
+    table: dict[str, int] = {}
+    for attr in dir(cv2.aruco):
+        if not attr.startswith("DICT_"):
+            continue
+        rest = attr[len("DICT_"):]
+        if rest.startswith("APRILTAG_") or rest.startswith("ARUCO_"):
+            name = rest.lower()
+        else:
+            name = "aruco_" + rest.lower()
+        table.setdefault(name, int(getattr(cv2.aruco, attr)))
+    return table
+
+
+def known_families() -> list[str]:
+    """All family names accepted in a site map, sorted (e.g. ``apriltag_36h11``, ``aruco_6x6_250``)."""
+    return sorted(_family_table())
+
+
+def opencv_dictionary_id(family: str) -> int:
+    """OpenCV predefined-dictionary constant for a family name.
+
+    Parameters
+    ----------
+    family : str
+        Lower-case family name such as ``apriltag_36h11`` or ``aruco_6x6_250``.
+
+    Raises
+    ------
+    ValueError
+        If the family is unknown; the message lists the known ones.
+    """
+    table = _family_table()
+    if family not in table:
+        raise ValueError(f"unknown marker family {family!r}; known: {', '.join(sorted(table))}")
+    return table[family]
+
+
+_APRILTAG3 = {"apriltag_16h5": "tag16h5", "apriltag_25h9": "tag25h9", "apriltag_36h11": "tag36h11"}
+
+
+def apriltag3_family(family: str) -> str | None:
+    """The AprilTag 3 library's name for a family (``tag36h11``), or None if it has none."""
+    return _APRILTAG3.get(family)
+
+
+def bits_per_side(family: str) -> int:
+    """Number of cells across the black square (data bits plus the one-cell black border)."""
+    dictionary = cv2.aruco.getPredefinedDictionary(opencv_dictionary_id(family))
+    return int(dictionary.markerSize) + 2

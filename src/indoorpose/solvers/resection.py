@@ -1,0 +1,428 @@
+"""Space resection from the collinearity equations (seed 000, section 2.2).
+
+Unknowns are the six exterior-orientation parameters ``(X_S, Y_S, Z_S, phi, omega, kappa)``
+(eq. 17). Observations are image coordinates in the photogrammetric frame (x right, y up,
+relative to the principal point, in pixels of the ideal undistorted camera), so that the
+model is eq. 8 with separate focal lengths: ``x = -fx Xbar/Zbar``, ``y = -fy Ybar/Zbar``.
+
+Gauss-Newton (eqs. 11-22) with unit weight (eq. 21) or Tukey-biweight IRLS (eqs. 23-27).
+The seed's printed partial derivatives (eq. 12) have typos; the Jacobian here is derived
+by the chain rule from ``q = M^T (P - S)``:
+
+    dq/dS = -M^T,   dq/d(angle_k) = (dM/d angle_k)^T (P - S)
+    dx/dq = -fx [1/Zbar, 0, -Xbar/Zbar^2],   dy/dq = -fy [0, 1/Zbar, -Ybar/Zbar^2]
+
+and tested against finite differences.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from indoorpose.camera import Camera
+from indoorpose.geometry import (
+    R_CV_FROM_PHOTO,
+    angles_from_matrix_pok,
+    matrix_derivatives_pok,
+    matrix_from_angles_pok,
+    rvec_tvec_from_pose,
+)
+from indoorpose.solvers.robust import tukey_weight
+
+__all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric"]
+
+Weighting = Literal["unit", "tukey"]
+Start = Literal["pnp", "centroid"]
+
+
+@dataclass(frozen=True)
+class ResectionConfig:
+    """Settings of :func:`resect`.
+
+    Attributes
+    ----------
+    weighting : {"tukey", "unit"}
+        Tukey biweight IRLS (seed 000 eqs. 23-27) or unit weight (eq. 21).
+    tukey_c : float
+        Regression factor c of eq. 26 (seed: 6-12, 8 used).
+    start : {"pnp", "centroid"}
+        Start values: closed-form ``cv2.solvePnP`` SQPNP on the undistorted points, or seed 000
+        eq. 9 (centroid of the points plus ``start_height`` along +Z, zero angles; only
+        converges for roughly nadir/fronto-parallel views).
+    start_height : float
+        H of eq. 9, metres above the points' mean Z.
+    max_iterations : int
+        Gauss-Newton iterations per (re)weighting.
+    max_reweightings : int
+        IRLS iterations (one re-weighting and one Gauss-Newton step each; Tukey only).
+    tol_position_m, tol_angle_rad : float
+        Convergence thresholds on the parameter update.
+    min_scale_px : float
+        Floor of ``c * MAD`` in pixels, so that noise-free data keep unit weights.
+    """
+
+    weighting: Weighting = "tukey"
+    tukey_c: float = 8.0
+    start: Start = "pnp"
+    start_height: float = 3.0
+    max_iterations: int = 30
+    max_reweightings: int = 100
+    tol_position_m: float = 1e-8
+    tol_angle_rad: float = 1e-10
+    min_scale_px: float = 1e-6
+
+
+@dataclass
+class Resection:
+    """Result of a space resection.
+
+    Attributes
+    ----------
+    status : {"ok", "failed"}
+    reason : str
+        Empty when ok; otherwise why it failed.
+    camera_center : ndarray, shape (3,)
+        Projection centre, world metres (NaN when failed).
+    R_world_to_cam : ndarray, shape (3, 3)
+        Rotation world -> OpenCV camera frame.
+    angles_phi_omega_kappa : ndarray, shape (3,)
+        Radians, seed 000 eq. 6.
+    sigma0 : float
+        A-posteriori standard deviation of unit weight, pixels.
+    residuals : ndarray, shape (N, 2)
+        Observed minus computed, ``(du, dv)`` in ideal pixels (image orientation, v down).
+    weights : ndarray, shape (N,)
+        Final weight of each point (1 for unit weight).
+    iterations : int
+        Gauss-Newton iterations in total.
+    converged : bool
+    covariance : ndarray, shape (6, 6)
+        ``sigma0^2 (A^T P A)^-1`` over ``(X_S, Y_S, Z_S, phi, omega, kappa)`` (m, rad).
+    weighting : str
+    """
+
+    status: str
+    reason: str = ""
+    camera_center: NDArray[np.float64] = field(default_factory=lambda: np.full(3, np.nan))
+    R_world_to_cam: NDArray[np.float64] = field(default_factory=lambda: np.full((3, 3), np.nan))
+    angles_phi_omega_kappa: NDArray[np.float64] = field(default_factory=lambda: np.full(3, np.nan))
+    sigma0: float = float("nan")
+    residuals: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    weights: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    iterations: int = 0
+    converged: bool = False
+    covariance: NDArray[np.float64] = field(default_factory=lambda: np.full((6, 6), np.nan))
+    weighting: str = "tukey"
+
+    @property
+    def ok(self) -> bool:
+        """True when the resection succeeded."""
+        return self.status == "ok"
+
+    @property
+    def n_points(self) -> int:
+        """Number of points given."""
+        return int(self.weights.shape[0])
+
+    @property
+    def position_std_m(self) -> NDArray[np.float64]:
+        """Standard deviations of the camera centre, shape (3,), metres."""
+        return np.sqrt(np.clip(np.diag(self.covariance)[:3], 0.0, None))
+
+    @property
+    def rvec_tvec(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """OpenCV ``(rvec, tvec)``, each shape (3,)."""
+        return rvec_tvec_from_pose(self.R_world_to_cam, self.camera_center)
+
+    @classmethod
+    def failed(cls, reason: str, n_points: int = 0, weighting: str = "tukey") -> "Resection":
+        """A failed result carrying ``reason``."""
+        return cls(
+            status="failed", reason=reason, residuals=np.full((n_points, 2), np.nan),
+            weights=np.zeros(n_points), weighting=weighting,
+        )
+
+
+def project_photogrammetric(
+    params: NDArray[np.float64], world_points: NDArray[np.float64], fx: float, fy: float
+) -> NDArray[np.float64]:
+    """Collinearity equations (seed 000 eqs. 7-8) with focal lengths in pixels.
+
+    Parameters
+    ----------
+    params : ndarray, shape (6,)
+        ``(X_S, Y_S, Z_S, phi, omega, kappa)``, metres and radians.
+    world_points : ndarray, shape (N, 3)
+    fx, fy : float
+        Pixels.
+
+    Returns
+    -------
+    xy : ndarray, shape (N, 2)
+        Photogrammetric image coordinates in pixels (x right, y up, from the principal point).
+    """
+    M = matrix_from_angles_pok(params[3:])
+    q = (world_points - params[:3]) @ M
+    return np.column_stack([-fx * q[:, 0] / q[:, 2], -fy * q[:, 1] / q[:, 2]])
+
+
+def collinearity_jacobian(
+    params: NDArray[np.float64], world_points: NDArray[np.float64], fx: float, fy: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Computed image coordinates and their Jacobian (seed 000 eqs. 10-12, derived anew).
+
+    Parameters
+    ----------
+    params : ndarray, shape (6,)
+    world_points : ndarray, shape (N, 3)
+    fx, fy : float
+
+    Returns
+    -------
+    xy : ndarray, shape (N, 2)
+        Computed image coordinates (pixels, photogrammetric frame).
+    J : ndarray, shape (N, 2, 6)
+        ``d xy / d params``.
+    Zbar : ndarray, shape (N,)
+        Depth coordinate; negative for points in front of the camera.
+    """
+    M = matrix_from_angles_pok(params[3:])
+    dM = matrix_derivatives_pok(params[3:])
+    d = world_points - params[:3]
+    n = len(d)
+    # G[:, c, :] = dq_c / d(params): dq/dS = -M^T, dq_c/d angle_k = sum_j d_j dM[k][j, c]
+    G = np.empty((n, 3, 6))
+    G[:, :, :3] = -M.T
+    G[:, :, 3:] = (d @ dM.transpose(1, 2, 0).reshape(3, 9)).reshape(n, 3, 3)
+    q = d @ M
+    Zb = q[:, 2]
+    inv_z = 1.0 / Zb
+    u = q[:, :2] * inv_z[:, None]  # (Xbar/Zbar, Ybar/Zbar)
+    f = np.array([-fx, -fy])
+    xy = u * f
+    # d(-f Xbar/Zbar)/dq = -f [1/Z, 0, -Xbar/Z^2]; likewise for y
+    D = np.zeros((n, 2, 3))
+    D[:, 0, 0] = inv_z
+    D[:, 1, 1] = inv_z
+    D[:, :, 2] = -u * inv_z[:, None]
+    D *= f[None, :, None]
+    J = D @ G
+    return xy, J, Zb
+
+
+def _validate(world_points: ArrayLike, image_points: ArrayLike):
+    P = np.asarray(world_points, dtype=float)
+    uv = np.asarray(image_points, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"world_points must have shape (N, 3), got {P.shape}")
+    if uv.ndim != 2 or uv.shape[1] != 2:
+        raise ValueError(f"image_points must have shape (N, 2), got {uv.shape}")
+    if P.shape[0] != uv.shape[0]:
+        raise ValueError(f"world_points has {P.shape[0]} points but image_points has {uv.shape[0]}")
+    return P, uv
+
+
+def _degenerate_reason(P: NDArray[np.float64], xn: NDArray[np.float64]) -> str:
+    n = P.shape[0]
+    if n < 4:
+        return f"too few points: {n} (need at least 4)"
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(xn))):
+        return "non-finite coordinates in the input"
+    s = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
+    if s[0] < 1e-9:
+        return "degenerate geometry: all world points coincide"
+    if s[1] < 1e-6 * s[0]:
+        return "degenerate geometry: world points are collinear"
+    si = np.linalg.svd(xn - xn.mean(axis=0), compute_uv=False)
+    if si[0] < 1e-12 or si[1] < 1e-6 * si[0]:
+        return "degenerate geometry: image points are collinear"
+    return ""
+
+
+def _start_pnp(P: NDArray[np.float64], xn: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    obj = np.ascontiguousarray(P.reshape(-1, 1, 3))
+    img = np.ascontiguousarray(xn.reshape(-1, 1, 2))
+    eye = np.eye(3)
+    for flag in (cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP, cv2.SOLVEPNP_ITERATIVE):
+        try:
+            ok, rvec, tvec = cv2.solvePnP(obj, img, eye, None, flags=flag)
+        except cv2.error:
+            continue
+        if ok and np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
+            R, _ = cv2.Rodrigues(rvec)
+            S = -R.T @ tvec.reshape(3)
+            M = (R_CV_FROM_PHOTO @ R).T
+            return np.concatenate([S, angles_from_matrix_pok(M)])
+    return None
+
+
+def _weighted_step(J, r, w):
+    """Solve the normal equations ``A^T P A X = A^T P L`` (seed 000 eq. 19) for one step."""
+    A = J.reshape(-1, 6)
+    Pw = np.repeat(w, 2)
+    AtP = A.T * Pw
+    N = AtP @ A
+    b = AtP @ r.reshape(-1)
+    ok, x = cv2.solve(N, b.reshape(6, 1), flags=cv2.DECOMP_CHOLESKY)
+    if ok:
+        return x.ravel()
+    return np.linalg.lstsq(A * np.sqrt(Pw)[:, None], r.reshape(-1) * np.sqrt(Pw), rcond=None)[0]
+
+
+def _small(step, cfg: ResectionConfig) -> bool:
+    return bool(np.max(np.abs(step[:3])) < cfg.tol_position_m and np.max(np.abs(step[3:])) < cfg.tol_angle_rad)
+
+
+def _median(x: NDArray[np.float64]) -> float:
+    srt = np.sort(x)
+    k = len(srt) // 2
+    return float(srt[k]) if len(srt) % 2 else 0.5 * float(srt[k - 1] + srt[k])
+
+
+def _sq_norms(r: NDArray[np.float64]) -> NDArray[np.float64]:
+    return r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]
+
+
+def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
+    """Gauss-Newton (unit weight) or Tukey IRLS with step halving.
+
+    Each iteration: weights from the current residuals (Tukey, eqs. 26-27: ``u = v / (c MAD)``,
+    ``MAD = med |v|`` over per-point residual lengths; unit weight: 1), solve the normal
+    equations (eq. 19), accept the step if the weighted cost does not grow, else halve it.
+
+    Returns ``(params, weights, iterations, converged, reason)``.
+    """
+    n = len(P)
+    w = np.ones(n)
+    w_prev = w
+    xy, J, _ = collinearity_jacobian(params, P, fx, fy)
+    limit = cfg.max_reweightings if tukey else cfg.max_iterations
+    for it in range(1, limit + 1):
+        r = obs - xy
+        rn2 = _sq_norms(r)
+        if tukey:
+            scale = max(cfg.tukey_c * math.sqrt(_median(rn2)), cfg.min_scale_px)
+            w = tukey_weight(np.sqrt(rn2) / scale)
+            if np.count_nonzero(w) < 4:
+                return params, w, it, False, (
+                    f"too few inliers: {np.count_nonzero(w)} points keep a non-zero Tukey weight"
+                )
+        step = _weighted_step(J, r, w)
+        settled = (not tukey) or float(np.max(np.abs(w - w_prev))) < 1e-5
+        if _small(step, cfg) and settled:
+            return params + step, w, it, True, ""
+        cost = float(w @ rn2)
+        t = 1.0
+        while True:
+            trial = params + t * step
+            xy_t, J_t, _ = collinearity_jacobian(trial, P, fx, fy)
+            cost_t = float(w @ _sq_norms(obs - xy_t))
+            if np.isfinite(cost_t) and cost_t <= cost * (1 + 1e-12) + 1e-300:
+                break
+            t *= 0.5
+            if t < 1e-6:
+                # the cost cannot decrease: at a minimum within precision if weights settled
+                ok = settled or float(np.max(np.abs(w - w_prev))) < 1e-3
+                return params, w, it, ok, "" if ok else "step halving failed"
+        params, xy, J = trial, xy_t, J_t
+        w_prev = w
+    return params, w, limit, False, f"no convergence after {limit} iterations"
+
+
+def resect(
+    world_points: ArrayLike,
+    image_points: ArrayLike,
+    camera: Camera,
+    *,
+    weighting: Weighting = "tukey",
+    tukey_c: float = 8.0,
+    config: ResectionConfig | None = None,
+) -> Resection:
+    """Space resection: the camera pose from points with known world coordinates.
+
+    Parameters
+    ----------
+    world_points : array_like, shape (N, 3)
+        Metres, world frame.
+    image_points : array_like, shape (N, 2)
+        Pixels as detected (distorted; OpenCV convention). They are undistorted with
+        ``camera`` before the adjustment.
+    camera : Camera
+    weighting : {"tukey", "unit"}
+        Overrides ``config.weighting``.
+    tukey_c : float
+        Overrides ``config.tukey_c``.
+    config : ResectionConfig, optional
+        Further settings.
+
+    Returns
+    -------
+    Resection
+        ``status == "failed"`` with a reason for fewer than 4 points, collinear points,
+        non-convergence, points behind the camera or too few inliers. Never raises for bad
+        geometry; raises ``ValueError`` only for arrays of the wrong shape or bad settings.
+    """
+    base = config or ResectionConfig()
+    cfg = ResectionConfig(**{**base.__dict__, "weighting": weighting, "tukey_c": float(tukey_c)})
+    if cfg.weighting not in ("unit", "tukey"):
+        raise ValueError(f"weighting must be 'unit' or 'tukey', got {cfg.weighting!r}")
+    if not cfg.tukey_c > 0:
+        raise ValueError(f"tukey_c must be positive, got {cfg.tukey_c}")
+    P, uv = _validate(world_points, image_points)
+    n = P.shape[0]
+    fail = lambda reason: Resection.failed(reason, n, cfg.weighting)  # noqa: E731
+    if n < 4:
+        return fail(f"too few points: {n} (need at least 4)")
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(uv))):
+        return fail("non-finite coordinates in the input")
+    xn = camera.undistort_points(uv, normalized=True)
+    reason = _degenerate_reason(P, xn)
+    if reason:
+        return fail(reason)
+    fx, fy = camera.fx, camera.fy
+    # photogrammetric observations: x = fx * X/Z, y = -fy * Y/Z (OpenCV camera frame)
+    obs = np.column_stack([fx * xn[:, 0], -fy * xn[:, 1]])
+
+    if cfg.start == "pnp":
+        params = _start_pnp(P, xn)
+        if params is None:
+            return fail("no closed-form start: solvePnP failed on these points")
+    elif cfg.start == "centroid":
+        c = P.mean(axis=0)
+        # seed 000 eq. 9: X_S0, Y_S0 = centroid, Z_S0 = H, angles 0
+        params = np.array([c[0], c[1], c[2] + cfg.start_height, 0.0, 0.0, 0.0])
+    else:
+        raise ValueError(f"start must be 'pnp' or 'centroid', got {cfg.start!r}")
+
+    params, w, iterations, converged, why = _adjust(params, P, obs, fx, fy, cfg, cfg.weighting == "tukey")
+    if not converged:
+        return fail(why or f"no convergence after {iterations} iterations")
+
+    xy, J, Zb = collinearity_jacobian(params, P, fx, fy)
+    if np.count_nonzero(Zb < 0) < max(4, (n + 1) // 2):
+        return fail("solution puts the points behind the camera")
+    v = obs - xy
+    A = J.reshape(-1, 6)
+    Pw = np.repeat(w, 2)
+    N = A.T @ (A * Pw[:, None])
+    cond = np.linalg.cond(N)
+    if not np.isfinite(cond) or cond > 1e15:
+        return fail("degenerate geometry: normal matrix is singular")
+    n_used = int(np.count_nonzero(w > 0))
+    dof = 2 * n_used - 6
+    sigma0 = float(np.sqrt(np.sum(Pw * v.reshape(-1) ** 2) / dof)) if dof > 0 else float("nan")
+    covariance = sigma0**2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
+    M = matrix_from_angles_pok(params[3:])
+    R = R_CV_FROM_PHOTO @ M.T
+    residuals = np.column_stack([v[:, 0], -v[:, 1]])
+    return Resection(
+        status="ok", camera_center=params[:3].copy(), R_world_to_cam=R,
+        angles_phi_omega_kappa=params[3:].copy(), sigma0=sigma0, residuals=residuals, weights=w,
+        iterations=iterations, converged=True, covariance=covariance, weighting=cfg.weighting,
+    )
