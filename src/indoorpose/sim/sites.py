@@ -1,0 +1,98 @@
+"""Built-in sites of seed 002: room BC129 (Table 5) and the small corner room (Table 2).
+
+The seed gives tag centres only; family and size are not stated. We use AprilTag 36h11
+(the family of the AprilTag library's examples) and sizes that fit the layouts: 0.10 m in
+BC129 (tags 74 and 78 are 0.125 m apart, so larger squares would overlap) and 0.15 m in the
+corner room. Normals follow from the walls (x=0, y=0, y=7.102, x=7.355 in BC129; x=0, y=0
+and the floor z=0 in the corner room).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+
+from indoorpose.camera import Camera
+from indoorpose.sitemap import Marker, SiteMap
+
+__all__ = [
+    "BC129_SIZE_M", "CORNER_ROOM_SIZE_M", "BC129_EXTENT_M",
+    "bc129_site", "corner_room_site", "seed_table", "seed002_camera", "SeedTable",
+]
+
+BC129_SIZE_M = 0.10
+CORNER_ROOM_SIZE_M = 0.15
+BC129_EXTENT_M = (7.355, 7.102)
+
+
+@dataclass(frozen=True)
+class SeedTable:
+    """A seed table shipped with the package: column names and rows of floats/strings."""
+
+    columns: list[str]
+    rows: list[dict]
+
+    def array(self, *names: str) -> np.ndarray:
+        """Columns as a float array, shape (n_rows, len(names))."""
+        return np.array([[float(r[n]) for n in names] for r in self.rows])
+
+
+def seed_table(name: str) -> SeedTable:
+    """Load a seed table shipped in ``indoorpose/data`` (``#`` comment lines skipped).
+
+    Parameters
+    ----------
+    name : str
+        File name without ``.csv``, e.g. ``bc129_positions``.
+    """
+    text = resources.files("indoorpose.data").joinpath(f"{name}.csv").read_text(encoding="utf-8")
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
+    reader = csv.DictReader(lines)
+    rows = list(reader)
+    return SeedTable(list(reader.fieldnames or []), rows)
+
+
+def bc129_site(size: float = BC129_SIZE_M, family: str = "apriltag_36h11") -> SiteMap:
+    """Room BC129 of seed 002 (Table 5): 44 tags on walls x=0, y=0, y=7.102, x=7.355."""
+    xmax, ymax = BC129_EXTENT_M
+    markers = []
+    for r in seed_table("bc129_apriltags").rows:
+        c = np.array([float(r["x"]), float(r["y"]), float(r["z"])])
+        if abs(c[0]) < 1e-9:
+            n = [1.0, 0.0, 0.0]
+        elif abs(c[1]) < 1e-9:
+            n = [0.0, 1.0, 0.0]
+        elif abs(c[1] - ymax) < 1e-9:
+            n = [0.0, -1.0, 0.0]
+        elif abs(c[0] - xmax) < 1e-9:
+            n = [-1.0, 0.0, 0.0]
+        else:  # pragma: no cover - the table has none
+            raise ValueError(f"BC129 tag {r['tag_id']} is on no wall")
+        markers.append(Marker.from_geometry(int(r["tag_id"]), family, c, size, n, [0.0, 0.0, 1.0]))
+    return SiteMap(markers, name="BC129 (seed 002)")
+
+
+def corner_room_site(size: float = CORNER_ROOM_SIZE_M, family: str = "apriltag_36h11") -> SiteMap:
+    """The small corner room of seed 002 (Table 2): 16 tags on x=0, y=0 and the floor z=0."""
+    markers = []
+    for r in seed_table("corner_room_apriltags").rows:
+        c = np.array([float(r["x"]), float(r["y"]), float(r["z"])])
+        if abs(c[2]) < 1e-9:
+            n, up = [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]
+        elif abs(c[0]) < 1e-9:
+            n, up = [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]
+        else:
+            n, up = [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]
+        markers.append(Marker.from_geometry(int(r["tag_id"]), family, c, size, n, up))
+    return SiteMap(markers, name="corner room (seed 002)")
+
+
+def seed002_camera() -> Camera:
+    """Seed 002's calibrated camera (section 7.1: fx=1256, fy=1252, cx=694, cy=373), no distortion.
+
+    The Raspberry Pi camera's 1296 x 730 video mode is assumed for the image size.
+    """
+    return Camera(1256.0, 1252.0, 694.0, 373.0, (), 1296, 730)
