@@ -1,0 +1,70 @@
+"""Helpers shared by the subcommands: image lists, progress bars, table formatting."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Iterable, Iterator, Sequence, TypeVar
+
+from indoorpose.localize import IMAGE_SUFFIXES
+
+__all__ = ["expand_images", "progress", "format_table", "add_detector_arguments", "detector_config"]
+
+T = TypeVar("T")
+
+
+def expand_images(paths: Sequence[str]) -> list[str]:
+    """Expand folders into their image files (sorted); other paths are kept as given.
+
+    A path that does not exist is kept, so that it is reported as a failed line.
+    """
+    out: list[str] = []
+    for p in paths:
+        path = Path(p)
+        if path.is_dir():
+            files = sorted(str(f) for f in path.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES)
+            out.extend(files)
+        else:
+            out.append(p)
+    return out
+
+
+def progress(items: Sequence[T], desc: str, min_items: int = 4) -> Iterator[T]:
+    """A tqdm progress bar on stderr for more than a few items (silent otherwise)."""
+    if len(items) < min_items:
+        return iter(items)
+    from tqdm import tqdm
+
+    return iter(tqdm(items, desc=desc, file=sys.stderr, unit="img", leave=False, dynamic_ncols=True))
+
+
+def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]]) -> str:
+    """Plain-text table with right-aligned columns."""
+    rows = [[str(c) for c in r] for r in rows]
+    widths = [len(h) for h in headers]
+    for r in rows:
+        widths = [max(w, len(c)) for w, c in zip(widths, r)]
+    line = "  ".join(h.rjust(w) for h, w in zip(headers, widths))
+    sep = "  ".join("-" * w for w in widths)
+    body = ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
+    return "\n".join([line, sep, *body])
+
+
+def add_detector_arguments(p) -> None:
+    """The detector options shared by ``detect`` and ``locate``."""
+    p.add_argument("--detector", choices=["auto", "opencv", "apriltag3"], default="auto",
+                   help="auto = AprilTag 3 for AprilTag families, OpenCV ArUco otherwise (default)")
+    p.add_argument("--quad-decimate", type=float, default=1.0,
+                   help="AprilTag 3 decimation: 1 = full resolution (default), 2 = faster, misses small tags")
+    p.add_argument("--no-refine-edges", action="store_true",
+                   help="turn off AprilTag 3 edge refinement (as the AprilTag reference outputs)")
+
+
+def detector_config(args):
+    """Build a DetectorConfig from parsed arguments."""
+    from indoorpose.markers.apriltag import DetectorConfig
+
+    if not args.quad_decimate >= 1.0:
+        raise ValueError(f"--quad-decimate must be >= 1, got {args.quad_decimate}")
+    return DetectorConfig(backend=args.detector, quad_decimate=args.quad_decimate,
+                          refine_edges=not args.no_refine_edges)

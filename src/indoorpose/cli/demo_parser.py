@@ -1,0 +1,101 @@
+"""``indoorpose demo``: the built-in end-to-end run on synthetic BC129 data."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from indoorpose.cli._common import format_table
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub) -> None:
+    """Register the subcommand."""
+    p = sub.add_parser("demo", help="render a camera path through room BC129 and localize every frame",
+                       description="Built-in demo on synthetic data (seed 002's room BC129).")
+    p.add_argument("--out", default="demo_out", metavar="DIR", help="output folder (default demo_out)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames-between", type=int, default=8, help="frames between two stations (default 8)")
+    p.add_argument("--no-moved-tags", action="store_true", help="keep the world exactly as surveyed")
+    p.add_argument("--quiet", action="store_true", help="summary only, no per-frame table")
+    p.set_defaults(run=run)
+
+
+def _fmt(v, nd=3):
+    return "-" if v is None else f"{v:.{nd}f}"
+
+
+def run(args) -> int:
+    """Run the demo, print the tables, write report.json and the plots."""
+    import numpy as np
+
+    from indoorpose._io import atomic_write_text
+    from indoorpose.demo import MOVED_TAGS, DemoConfig, room_extent, run_demo
+    from indoorpose.evaluation.plots import plot_error_cdf, plot_trajectory_top
+
+    if args.frames_between < 0:
+        raise ValueError("--frames-between must be >= 0")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = DemoConfig(frames_between=args.frames_between, seed=args.seed, moved_tags=not args.no_moved_tags)
+    t0 = time.perf_counter()
+
+    def bar(it):
+        from tqdm import tqdm
+
+        return tqdm(it, desc="demo frames", file=sys.stderr, leave=False)
+
+    res = run_demo(cfg, progress=bar)
+    elapsed = time.perf_counter() - t0
+    print(f"indoorpose demo: room BC129 (seed 002), {len(res.site)} AprilTag 36h11 tags of 0.10 m, "
+          f"camera fx=1256 fy=1252 1296x730, {len(res.frames)} frames")
+    if cfg.moved_tags:
+        moved = ", ".join(f"tag {k} by {np.linalg.norm(v):.2f} m" for k, v in MOVED_TAGS.items())
+        print(f"site map errors on purpose: {moved} moved after the survey")
+    truth = res.truths()
+    err = {m: res.errors(m) for m in ("unit", "tukey")}
+    if not args.quiet:
+        rows = []
+        for i, f in enumerate(res.frames):
+            u, t = f.results["unit"], f.results["tukey"]
+            rej = [str(mk.id) for mk in t.markers if mk.used and mk.weight == 0.0]
+            rows.append([f.index, f.station or "", f"{f.truth[0]:.2f}", f"{f.truth[1]:.2f}", f"{f.truth[2]:.2f}",
+                         sum(mk.used for mk in t.markers),
+                         _fmt(err["unit"][i] * 100 if u.ok else None, 1),
+                         _fmt(err["tukey"][i] * 100 if t.ok else None, 1),
+                         ",".join(rej) or "-"])
+        print(format_table(["frame", "station", "x_m", "y_m", "z_m", "tags", "unit_err_cm", "tukey_err_cm",
+                            "tukey_rejected"], rows))
+        print()
+    st_rows = []
+    for f in res.frames:
+        if f.station is None:
+            continue
+        d = float(np.linalg.norm(f.truth))
+        cells = [f.station, f"({f.truth[0]:.3f}, {f.truth[1]:.3f}, {f.truth[2]:.3f})"]
+        for m in ("unit", "tukey"):
+            r = f.results[m]
+            e = float(np.linalg.norm(r.camera_center - f.truth)) if r.ok else None
+            cells += [_fmt(e), "-" if e is None else f"{100 * e / d:.2f}%"]
+        st_rows.append(cells)
+    print("Seed 002 Table 7 stations (error ratio = error / distance to the room origin):")
+    print(format_table(["station", "ground truth [m]", "unit err_m", "unit ratio", "tukey err_m", "tukey ratio"],
+                       st_rows))
+    print()
+    sum_rows = []
+    for m, s in res.summaries.items():
+        sum_rows.append([m, _fmt(s.rmse_m, 4), _fmt(s.median_error_m, 4), _fmt(s.p90_error_m, 4),
+                         _fmt(s.max_error_m, 4), f"{100 * s.mean_error_ratio:.2f}%", s.n_frames, s.n_failed])
+    print(format_table(["weighting", "rmse_m", "median_m", "p90_m", "max_m", "error_ratio", "frames", "failed"],
+                       sum_rows))
+    atomic_write_text(out / "report.json", json.dumps(res.report(), indent=1) + "\n")
+    markers_xy = np.array([m.center[:2] for m in res.site])
+    plot_trajectory_top(out / "trajectory_top.png", truth, {m: res.estimates(m) for m in ("unit", "tukey")},
+                        markers_xy, room_extent(), res.stations, title="BC129 demo: true path and estimates")
+    plot_error_cdf(out / "error_cdf.png", {m: err[m] for m in ("unit", "tukey")}, title="BC129 demo: error CDF")
+    print(f"\nwrote {out / 'report.json'}, {out / 'trajectory_top.png'}, {out / 'error_cdf.png'} "
+          f"({elapsed:.1f} s)")
+    return 0

@@ -1,0 +1,34 @@
+"""``indoorpose experiment NAME``: reproductions of the seeds' tables."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub) -> None:
+    """Register the subcommand."""
+    from indoorpose.experiments import EXPERIMENTS
+
+    p = sub.add_parser("experiment", help="reproduce a seed's table (seed's numbers beside ours)",
+                       description="Experiments: " + "; ".join(f"{k}: {v.title}" for k, v in EXPERIMENTS.items()))
+    p.add_argument("name", choices=sorted(EXPERIMENTS), metavar="NAME", help=", ".join(sorted(EXPERIMENTS)))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quick", action="store_true", help="small run (under a minute)")
+    p.add_argument("--json", metavar="OUT", help='write {"rows": [...], "summary": {...}} to OUT')
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    """Run one experiment and print its table."""
+    from indoorpose._io import atomic_write_text
+    from indoorpose.experiments import EXPERIMENTS
+
+    exp = EXPERIMENTS[args.name]
+    result = exp.run(seed=args.seed, quick=args.quick)
+    print(result.text)
+    if args.json:
+        atomic_write_text(Path(args.json), json.dumps({"rows": result.rows, "summary": result.summary}, indent=1) + "\n")
+    return 0

@@ -1,0 +1,9 @@
+"""Reproductions of the seeds' tables: ``indoorpose experiment NAME``."""
+
+from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments.corner_room import CORNER_ROOM
+from indoorpose.experiments.resection_outliers import RESECTION_OUTLIERS
+
+EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (RESECTION_OUTLIERS, CORNER_ROOM)}
+
+__all__ = ["EXPERIMENTS", "Experiment", "ExperimentResult"]

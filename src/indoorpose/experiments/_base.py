@@ -1,0 +1,39 @@
+"""Experiment records."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+__all__ = ["Experiment", "ExperimentResult"]
+
+
+@dataclass
+class ExperimentResult:
+    """What an experiment prints and writes.
+
+    Attributes
+    ----------
+    text : str
+        The printed table(s), seed's numbers beside ours.
+    rows : list of dict
+        Machine-readable rows (``--json``).
+    summary : dict
+    """
+
+    text: str
+    rows: list[dict] = field(default_factory=list)
+    summary: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A named, seeded, deterministic experiment."""
+
+    name: str
+    title: str
+    function: Callable[..., ExperimentResult]
+
+    def run(self, seed: int = 0, quick: bool = False) -> ExperimentResult:
+        """Run with a seed; ``quick`` keeps it under a minute."""
+        return self.function(seed=seed, quick=quick)

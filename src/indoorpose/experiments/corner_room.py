@@ -1,0 +1,105 @@
+"""Seed 002 Table 3 in simulation: the small corner room seen from ten positions.
+
+The corner room (16 AprilTags on walls x=0, y=0 and the floor) is rendered as seen by the
+seed's camera (fx=1256, fy=1252, cx=694, cy=373) from the ten ground-truth positions of
+Table 3, looking at the tags' centroid, and localized from the detected tags. The seed's LS
+result, RMSE and error ratio (RMSE / distance to the room origin) are printed beside ours.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from indoorpose.cli._common import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.localize import LocateConfig, Localizer
+from indoorpose.sim.render import Renderer, RenderOptions, look_at
+from indoorpose.sim.sites import corner_room_site, seed002_camera, seed_table
+
+__all__ = ["CORNER_ROOM", "run_corner_room"]
+
+
+def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
+    """Run the experiment.
+
+    Parameters
+    ----------
+    seed : int
+    quick : bool
+        One rendering per position instead of five.
+    repeats : int, optional
+        Renderings per position (different noise, aim jitter); overrides ``quick``.
+
+    Returns
+    -------
+    ExperimentResult
+    """
+    rng = np.random.default_rng(seed)
+    n_rep = repeats or (1 if quick else 5)
+    site = corner_room_site()
+    cam = seed002_camera()
+    renderer = Renderer(site, cam, RenderOptions(noise_std=3.0, blur_sigma=0.7, gradient=0.2))
+    locs = {w: Localizer(site, cam, LocateConfig(weighting=w)) for w in ("unit", "tukey")}
+    locs["tukey-centre"] = Localizer(site, cam, LocateConfig(weighting="tukey", observations="center"))
+    table = seed_table("corner_room_positions")
+    gt = table.array("gt_x", "gt_y", "gt_z")
+    seed_ls = table.array("ls_x", "ls_y", "ls_z")
+    seed_rmse = table.array("rmse")[:, 0]
+    seed_ratio = table.array("error_ratio")[:, 0]
+    dist = table.array("distance")[:, 0]
+    target = np.mean([m.center for m in site], axis=0)
+    rows, cells = [], []
+    all_err = {m: [] for m in locs}
+    for i, S in enumerate(gt):
+        errs = {m: [] for m in locs}
+        n_tags = []
+        for _ in range(n_rep):
+            aim = target + rng.normal(0, 0.05, 3)
+            R = look_at(S, aim, roll=rng.normal(0, 0.02))
+            view = renderer.render(R, S, rng)
+            dets = locs["unit"].detector.detect(view.image)
+            n_tags.append(len(dets))
+            for m, loc in locs.items():
+                r = loc.locate_detections(dets)
+                errs[m].append(float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan"))
+        row = {"position": i + 1, "gt": gt[i].tolist(), "distance_m": float(dist[i]),
+               "seed_ls": seed_ls[i].tolist(), "seed_rmse_m": float(seed_rmse[i]),
+               "seed_error_ratio": float(seed_ratio[i]), "tags_detected": float(np.mean(n_tags))}
+        line = [i + 1, f"({gt[i][0]:.3f}, {gt[i][1]:.3f}, {gt[i][2]:.3f})", f"{dist[i]:.3f}",
+                f"{seed_rmse[i]:.4f}", f"{100 * seed_ratio[i]:.2f}%", f"{np.mean(n_tags):.1f}"]
+        for m in locs:
+            e = np.array(errs[m])
+            rms = float(np.sqrt(np.nanmean(e**2))) if np.any(np.isfinite(e)) else float("nan")
+            row[f"{m}_rmse_m"] = rms
+            row[f"{m}_error_ratio"] = rms / dist[i]
+            row[f"{m}_failed"] = int(np.count_nonzero(~np.isfinite(e)))
+            all_err[m] += list(e)
+            line += [f"{rms:.4f}", f"{100 * rms / dist[i]:.2f}%"]
+        rows.append(row)
+        cells.append(line)
+    headers = ["pos", "ground truth [m]", "dist_m", "seed RMSE", "seed ratio", "tags"]
+    for m in locs:
+        headers += [f"{m} RMSE", f"{m} ratio"]
+    summary = {
+        "seed_mean_error_ratio": float(np.mean(seed_ratio)),
+        "repeats": n_rep,
+    }
+    for m in locs:
+        ratios = np.array([r[f"{m}_error_ratio"] for r in rows])
+        summary[f"{m}_mean_error_ratio"] = float(np.nanmean(ratios))
+        summary[f"{m}_rmse_m"] = float(np.sqrt(np.nanmean(np.array(all_err[m]) ** 2)))
+        summary[f"{m}_failed"] = int(np.count_nonzero(~np.isfinite(all_err[m])))
+    text = "\n".join([
+        f"corner-room: seed 002 Table 3 in simulation ({n_rep} rendering(s) per position; "
+        "AprilTag 36h11, 0.15 m, camera fx=1256 fy=1252 cx=694 cy=373, 1296x730)",
+        "RMSE = camera-centre error [m] (RMS over renderings); ratio = RMSE / distance to the room origin",
+        format_table(headers, cells),
+        "",
+        f"mean error ratio: seed LS {100 * summary['seed_mean_error_ratio']:.2f}%, "
+        + ", ".join(f"{m} {100 * summary[f'{m}_mean_error_ratio']:.2f}%" for m in locs),
+    ])
+    return ExperimentResult(text, rows, summary)
+
+
+CORNER_ROOM = Experiment("corner-room", "seed 002 Table 3 (corner room, ten positions) in simulation",
+                         run_corner_room)

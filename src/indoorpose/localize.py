@@ -1,0 +1,263 @@
+"""Image in, pose out: detect the site's markers, match them to the map, resect the camera.
+
+A marker detected but absent from the map is reported and not used. Each used marker gives
+its four corners (default) or its centre (the seeds' choice) as observations.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from indoorpose.camera import Camera
+from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
+from indoorpose.sitemap import SiteMap
+from indoorpose.solvers.resection import Resection, ResectionConfig, resect
+
+__all__ = ["LocateConfig", "MarkerReport", "LocateResult", "Localizer", "read_image", "IMAGE_SUFFIXES"]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
+
+
+@dataclass(frozen=True)
+class LocateConfig:
+    """Settings of the localization pipeline.
+
+    Attributes
+    ----------
+    weighting : {"tukey", "unit"}
+    tukey_c : float
+    observations : {"corners", "center"}
+        Four corners per marker, or its centre only (intersection of the diagonals).
+    detector : DetectorConfig
+    resection : ResectionConfig
+    """
+
+    weighting: Literal["tukey", "unit"] = "tukey"
+    tukey_c: float = 8.0
+    observations: Literal["corners", "center"] = "corners"
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    resection: ResectionConfig = field(default_factory=ResectionConfig)
+
+
+@dataclass
+class MarkerReport:
+    """How one detected marker was used.
+
+    Attributes
+    ----------
+    family, id
+    used : bool
+        False if the marker is not in the map.
+    residual_px : float
+        RMS residual length over its observations (NaN if unused or failed).
+    weight : float
+        Mean weight of its observations (0 for rejected, 1 for unit weight).
+    note : str
+    """
+
+    family: str
+    id: int
+    used: bool
+    residual_px: float = float("nan")
+    weight: float = float("nan")
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict."""
+        return {
+            "family": self.family, "id": int(self.id), "used": self.used,
+            "residual_px": _num(self.residual_px, 3), "weight": _num(self.weight, 3), "note": self.note,
+        }
+
+
+@dataclass
+class LocateResult:
+    """Outcome of localizing one image.
+
+    Attributes
+    ----------
+    image : str
+        File name or label.
+    status : {"ok", "failed"}
+    reason : str
+    resection : Resection or None
+    detections : list of Detection
+    markers : list of MarkerReport
+    n_points : int
+        Observations given to the resection.
+    """
+
+    image: str
+    status: str
+    reason: str = ""
+    resection: Resection | None = None
+    detections: list[Detection] = field(default_factory=list)
+    markers: list[MarkerReport] = field(default_factory=list)
+    n_points: int = 0
+
+    @property
+    def ok(self) -> bool:
+        """True when a pose was found."""
+        return self.status == "ok"
+
+    @property
+    def camera_center(self) -> NDArray[np.float64]:
+        """Camera centre, world metres, shape (3,) (NaN when failed)."""
+        return self.resection.camera_center if self.ok and self.resection else np.full(3, np.nan)
+
+    def to_dict(self) -> dict:
+        """The JSON record of ``indoorpose locate --format json``."""
+        r = self.resection if self.ok else None
+        return {
+            "image": self.image,
+            "status": self.status,
+            "reason": self.reason,
+            "camera_center": None if r is None else [_num(v, 6) for v in r.camera_center],
+            "camera_center_std_m": None if r is None else [_num(v, 6) for v in r.position_std_m],
+            "R_world_to_cam": None if r is None else [[_num(v, 9) for v in row] for row in r.R_world_to_cam],
+            "angles_phi_omega_kappa": None if r is None else [_num(v, 9) for v in r.angles_phi_omega_kappa],
+            "sigma0_px": None if r is None else _num(r.sigma0, 4),
+            "n_points": self.n_points,
+            "iterations": None if r is None else r.iterations,
+            "weighting": None if r is None else r.weighting,
+            "markers": [m.to_dict() for m in self.markers],
+            "covariance": None if r is None else [[_num(v, 12) for v in row] for row in r.covariance],
+        }
+
+
+def _num(v: float, digits: int):
+    v = float(v)
+    return round(v, digits) if math.isfinite(v) else None
+
+
+def read_image(path: str | os.PathLike) -> tuple[NDArray[np.uint8] | None, str]:
+    """Read an image as 8-bit grayscale.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    image : ndarray (H, W) uint8, or None
+    error : str
+        Empty on success, otherwise why the file could not be read.
+    """
+    p = Path(path)
+    if not p.exists():
+        return None, f"{p}: no such file"
+    if p.is_dir():
+        return None, f"{p}: is a folder"
+    try:
+        data = np.fromfile(str(p), dtype=np.uint8)
+    except OSError as exc:
+        return None, f"{p}: cannot read ({exc.strerror or exc})"
+    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    if img is None:
+        return None, f"{p}: not a readable image (corrupt or unsupported format)"
+    return img, ""
+
+
+class Localizer:
+    """Localizes images of one site with one camera.
+
+    Parameters
+    ----------
+    site : SiteMap
+    camera : Camera
+    config : LocateConfig
+    """
+
+    def __init__(self, site: SiteMap, camera: Camera, config: LocateConfig | None = None) -> None:
+        self.site = site
+        self.camera = camera
+        self.config = config or LocateConfig()
+        if self.config.observations not in ("corners", "center"):
+            raise ValueError(f"observations must be 'corners' or 'center', got {self.config.observations!r}")
+        self.detector = MarkerDetector(site.families, self.config.detector)
+
+    def locate_file(self, path: str | os.PathLike) -> LocateResult:
+        """Localize one image file; unreadable files give a failed result naming the file."""
+        img, err = read_image(path)
+        if img is None:
+            return LocateResult(str(path), "failed", err)
+        return self.locate(img, str(path))
+
+    def locate(self, image: NDArray, name: str = "image") -> LocateResult:
+        """Localize one image.
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, 3)
+        name : str
+            Label carried into the result.
+
+        Returns
+        -------
+        LocateResult
+        """
+        size = self.camera.image_size
+        if size is not None and (image.shape[1], image.shape[0]) != size:
+            return LocateResult(
+                name, "failed",
+                f"image is {image.shape[1]}x{image.shape[0]} but the camera is calibrated for {size[0]}x{size[1]}",
+            )
+        detections = self.detector.detect(image)
+        return self.locate_detections(detections, name)
+
+    def locate_detections(self, detections: list[Detection], name: str = "image") -> LocateResult:
+        """Resect from detections already made (same rules as :meth:`locate`)."""
+        cfg = self.config
+        world, pixels, owner = [], [], []
+        reports: list[MarkerReport] = []
+        seen: set[tuple[str, int]] = set()
+        for det in detections:
+            marker = self.site.get(det.family, det.id)
+            key = (det.family, det.id)
+            if marker is None:
+                reports.append(MarkerReport(det.family, det.id, False, note="not in the site map"))
+                continue
+            if key in seen:
+                reports.append(MarkerReport(det.family, det.id, False, note="detected twice; second ignored"))
+                continue
+            seen.add(key)
+            idx = len(reports)
+            reports.append(MarkerReport(det.family, det.id, True))
+            if cfg.observations == "corners":
+                world.append(marker.corners)
+                pixels.append(det.corners)
+                owner += [idx] * 4
+            else:
+                world.append(marker.center[None])
+                pixels.append(det.center[None])
+                owner.append(idx)
+        n_used = len(seen)
+        if not detections:
+            return LocateResult(name, "failed", "no markers detected", None, detections, reports)
+        if n_used == 0:
+            return LocateResult(name, "failed", f"{len(detections)} marker(s) detected, none in the site map",
+                                None, detections, reports)
+        P = np.vstack(world)
+        uv = np.vstack(pixels)
+        res = resect(P, uv, self.camera, weighting=cfg.weighting, tukey_c=cfg.tukey_c, config=cfg.resection)
+        owner_arr = np.asarray(owner)
+        if res.ok:
+            rn = np.linalg.norm(res.residuals, axis=1)
+            for idx in set(owner):
+                sel = owner_arr == idx
+                reports[idx].residual_px = float(np.sqrt(np.mean(rn[sel] ** 2)))
+                reports[idx].weight = float(np.mean(res.weights[sel]))
+                if reports[idx].weight == 0.0:
+                    reports[idx].note = "rejected (Tukey weight 0)"
+        reason = res.reason
+        if not res.ok and cfg.observations == "center" and n_used < 4:
+            reason = f"{res.reason} ({n_used} mapped marker(s) seen; centre observations need 4)"
+        return LocateResult(name, res.status, reason, res, detections, reports, len(P))
