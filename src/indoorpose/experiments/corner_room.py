@@ -4,19 +4,42 @@ The corner room (16 AprilTags on walls x=0, y=0 and the floor) is rendered as se
 seed's camera (fx=1256, fy=1252, cx=694, cy=373) from the ten ground-truth positions of
 Table 3, looking at the tags' centroid, and localized from the detected tags. The seed's LS
 result, RMSE and error ratio (RMSE / distance to the room origin) are printed beside ours.
+
+Two scenarios: *ideal* (the map and the calibration are exact) and *survey+calib*, with the
+error sources the seed had and a perfect simulation lacks: tag centres surveyed with a laser
+meter (sigma 3 mm per coordinate; the three measurements of Table 2 spread by 1-4 mm), and a
+calibration off by sigma 0.5 % in focal length and 3 px in principal point (section 7.1 shows
+the focal length settling within about 0.3 % only after 25 images).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from indoorpose.camera import Camera
 from indoorpose.cli._common import format_table
+from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.experiments._base import Experiment, ExperimentResult
 from indoorpose.localize import LocateConfig, Localizer
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
 from indoorpose.sim.sites import corner_room_site, seed002_camera, seed_table
 
-__all__ = ["CORNER_ROOM", "run_corner_room"]
+__all__ = ["CORNER_ROOM", "run_corner_room", "SURVEY_SIGMA_M", "FOCAL_SIGMA_REL", "PRINCIPAL_SIGMA_PX"]
+
+SURVEY_SIGMA_M = 0.003
+FOCAL_SIGMA_REL = 0.005
+PRINCIPAL_SIGMA_PX = 3.0
+
+
+def _surveyed(site: SiteMap, rng: np.random.Generator) -> SiteMap:
+    return SiteMap([Marker.from_geometry(m.id, m.family, m.center + rng.normal(0, SURVEY_SIGMA_M, 3), m.size,
+                                         m.normal, m.up) for m in site], name=site.name + " (surveyed)")
+
+
+def _calibrated(cam: Camera, rng: np.random.Generator) -> Camera:
+    f = 1 + rng.normal(0, FOCAL_SIGMA_REL, 2)
+    c = rng.normal(0, PRINCIPAL_SIGMA_PX, 2)
+    return Camera(cam.fx * f[0], cam.fy * f[1], cam.cx + c[0], cam.cy + c[1], cam.dist, cam.width, cam.height)
 
 
 def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
@@ -41,6 +64,7 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
     renderer = Renderer(site, cam, RenderOptions(noise_std=3.0, blur_sigma=0.7, gradient=0.2))
     locs = {w: Localizer(site, cam, LocateConfig(weighting=w)) for w in ("unit", "tukey")}
     locs["tukey-centre"] = Localizer(site, cam, LocateConfig(weighting="tukey", observations="center"))
+    real_names = ("real-unit", "real-tukey")
     table = seed_table("corner_room_positions")
     gt = table.array("gt_x", "gt_y", "gt_z")
     seed_ls = table.array("ls_x", "ls_y", "ls_z")
@@ -49,9 +73,9 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
     dist = table.array("distance")[:, 0]
     target = np.mean([m.center for m in site], axis=0)
     rows, cells = [], []
-    all_err = {m: [] for m in locs}
+    all_err = {m: [] for m in (*locs, *real_names)}
     for i, S in enumerate(gt):
-        errs = {m: [] for m in locs}
+        errs = {m: [] for m in (*locs, *real_names)}
         n_tags = []
         for _ in range(n_rep):
             aim = target + rng.normal(0, 0.05, 3)
@@ -62,12 +86,17 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
             for m, loc in locs.items():
                 r = loc.locate_detections(dets)
                 errs[m].append(float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan"))
+            surveyed, calibrated = _surveyed(site, rng), _calibrated(cam, rng)
+            for m in real_names:
+                loc = Localizer(surveyed, calibrated, LocateConfig(weighting=m.split("-")[1]))
+                r = loc.locate_detections(dets)
+                errs[m].append(float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan"))
         row = {"position": i + 1, "gt": gt[i].tolist(), "distance_m": float(dist[i]),
                "seed_ls": seed_ls[i].tolist(), "seed_rmse_m": float(seed_rmse[i]),
                "seed_error_ratio": float(seed_ratio[i]), "tags_detected": float(np.mean(n_tags))}
         line = [i + 1, f"({gt[i][0]:.3f}, {gt[i][1]:.3f}, {gt[i][2]:.3f})", f"{dist[i]:.3f}",
                 f"{seed_rmse[i]:.4f}", f"{100 * seed_ratio[i]:.2f}%", f"{np.mean(n_tags):.1f}"]
-        for m in locs:
+        for m in (*locs, *real_names):
             e = np.array(errs[m])
             rms = float(np.sqrt(np.nanmean(e**2))) if np.any(np.isfinite(e)) else float("nan")
             row[f"{m}_rmse_m"] = rms
@@ -78,13 +107,13 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
         rows.append(row)
         cells.append(line)
     headers = ["pos", "ground truth [m]", "dist_m", "seed RMSE", "seed ratio", "tags"]
-    for m in locs:
+    for m in (*locs, *real_names):
         headers += [f"{m} RMSE", f"{m} ratio"]
     summary = {
         "seed_mean_error_ratio": float(np.mean(seed_ratio)),
         "repeats": n_rep,
     }
-    for m in locs:
+    for m in (*locs, *real_names):
         ratios = np.array([r[f"{m}_error_ratio"] for r in rows])
         summary[f"{m}_mean_error_ratio"] = float(np.nanmean(ratios))
         summary[f"{m}_rmse_m"] = float(np.sqrt(np.nanmean(np.array(all_err[m]) ** 2)))
@@ -96,7 +125,9 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
         format_table(headers, cells),
         "",
         f"mean error ratio: seed LS {100 * summary['seed_mean_error_ratio']:.2f}%, "
-        + ", ".join(f"{m} {100 * summary[f'{m}_mean_error_ratio']:.2f}%" for m in locs),
+        + ", ".join(f"{m} {100 * summary[f'{m}_mean_error_ratio']:.2f}%" for m in (*locs, *real_names)),
+        f"real-*: survey sigma {1000 * SURVEY_SIGMA_M:.0f} mm, focal sigma {100 * FOCAL_SIGMA_REL:.1f}%, "
+        f"principal point sigma {PRINCIPAL_SIGMA_PX:.0f} px; the seed's laser-meter ground truth error is not modelled",
     ])
     return ExperimentResult(text, rows, summary)
 

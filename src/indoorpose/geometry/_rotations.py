@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 __all__ = [
     "R_CV_FROM_PHOTO",
@@ -193,8 +193,9 @@ def rvec_tvec_from_pose(
     """
     R = np.asarray(R_world_to_cam, dtype=float)
     S = np.asarray(camera_center, dtype=float).reshape(3)
-    rvec, _ = cv2.Rodrigues(R)
-    return rvec.reshape(3), -R @ S
+    # SciPy rather than cv2.Rodrigues: OpenCV's conversion loses ~1e-5 near rotations of pi
+    rvec = Rotation.from_matrix(R).as_rotvec()
+    return rvec, -R @ S
 
 
 def pose_from_rvec_tvec(
@@ -212,6 +213,6 @@ def pose_from_rvec_tvec(
     camera_center : ndarray, shape (3,)
         Metres, world frame: ``-R.T @ tvec``.
     """
-    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float).reshape(3, 1))
+    R = Rotation.from_rotvec(np.asarray(rvec, dtype=float).reshape(3)).as_matrix()
     t = np.asarray(tvec, dtype=float).reshape(3)
     return R, -R.T @ t

@@ -238,11 +238,13 @@ def detect_markers(
 
 
 def _apriltag3_detector_class():
-    """``pupil_apriltags.Detector`` whose destructor is skipped at interpreter shutdown.
+    """``pupil_apriltags.Detector`` with a destructor that frees in the right order.
 
-    pupil-apriltags 1.0.4 frees its C detector in ``__del__``; during interpreter
-    finalization ctypes may already be torn down and that segfaults (seen here with several
-    detectors alive at exit). The OS reclaims the memory at exit anyway.
+    pupil-apriltags 1.0.4 destroys the tag families before the detector, and
+    ``apriltag_detector_destroy`` then reads the freed families: intermittent segfaults
+    (seen here; the same bug was fixed in duckietown/lib-dt-apriltags PR 26). This subclass
+    destroys the detector first, then the families, and does nothing during interpreter
+    shutdown, when ctypes may already be torn down (the OS frees the memory then).
     """
     import sys
 
@@ -250,9 +252,18 @@ def _apriltag3_detector_class():
 
     class _Detector(pupil_apriltags.Detector):
         def __del__(self) -> None:
-            if sys.is_finalizing():
+            if sys.is_finalizing() or getattr(self, "tag_detector_ptr", None) is None:
                 return
-            super().__del__()
+            libc = self.libc
+            libc.apriltag_detector_destroy.restype = None
+            libc.apriltag_detector_destroy(self.tag_detector_ptr)
+            self.tag_detector_ptr = None
+            for family, tf in self.tag_families.items():
+                destroy = getattr(libc, f"{family}_destroy", None)
+                if destroy is not None:
+                    destroy.restype = None
+                    destroy(tf)
+            self.tag_families = {}
 
     return _Detector
 

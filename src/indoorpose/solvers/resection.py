@@ -75,7 +75,7 @@ class ResectionConfig:
     max_reweightings: int = 100
     tol_position_m: float = 1e-8
     tol_angle_rad: float = 1e-10
-    min_scale_px: float = 1e-6
+    min_scale_px: float = 1e-3
 
 
 @dataclass
@@ -246,20 +246,35 @@ def _degenerate_reason(P: NDArray[np.float64], xn: NDArray[np.float64]) -> str:
 
 
 def _start_pnp(P: NDArray[np.float64], xn: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Closed-form start values: SQPNP, checked against EPnP (and AP3P for 4 points).
+
+    SQPNP alone occasionally returns a wrong minimum for 4-6 points; the candidate with the
+    smallest reprojection error that keeps the points in front of the camera is used.
+    """
     obj = np.ascontiguousarray(P.reshape(-1, 1, 3))
     img = np.ascontiguousarray(xn.reshape(-1, 1, 2))
     eye = np.eye(3)
-    for flag in (cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP, cv2.SOLVEPNP_ITERATIVE):
+    flags = [cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP]
+    if len(P) == 4:
+        flags.append(cv2.SOLVEPNP_AP3P)
+    best, best_err = None, np.inf
+    for flag in flags:
         try:
             ok, rvec, tvec = cv2.solvePnP(obj, img, eye, None, flags=flag)
         except cv2.error:
             continue
-        if ok and np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
-            R, _ = cv2.Rodrigues(rvec)
+        if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+            continue
+        R, _ = cv2.Rodrigues(rvec)
+        Xc = P @ R.T + tvec.reshape(3)
+        if np.count_nonzero(Xc[:, 2] > 0) < (len(P) + 1) // 2:
+            continue
+        err = float(np.sum((Xc[:, :2] / Xc[:, 2:3] - xn) ** 2))
+        if err < best_err:
             S = -R.T @ tvec.reshape(3)
             M = (R_CV_FROM_PHOTO @ R).T
-            return np.concatenate([S, angles_from_matrix_pok(M)])
-    return None
+            best, best_err = np.concatenate([S, angles_from_matrix_pok(M)]), err
+    return best
 
 
 def _weighted_step(J, r, w):

@@ -1,0 +1,120 @@
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from indoorpose.cli.main import main
+
+
+@pytest.fixture()
+def scene(tmp_path, bc129_view):
+    site, cam, view = bc129_view
+    site.save(tmp_path / "site.yaml")
+    cam.save(tmp_path / "camera.yaml")
+    img = tmp_path / "imgs"
+    img.mkdir()
+    cv2.imwrite(str(img / "a.png"), view.image)
+    cv2.imwrite(str(img / "c.png"), view.image)
+    (img / "b.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    return tmp_path, view
+
+
+def test_locate_json_batch_with_a_corrupt_image(scene, capsys):
+    tmp, view = scene
+    code = main(["locate", str(tmp / "imgs"), "--map", str(tmp / "site.yaml"), "--camera", str(tmp / "camera.yaml"),
+                 "--format", "json"])
+    out = capsys.readouterr().out.strip().splitlines()
+    records = [json.loads(line) for line in out]  # stdout carries JSON lines only
+    assert [r["image"].rsplit("/", 1)[-1] for r in records] == ["a.png", "b.png", "c.png"]
+    assert code == 1
+    bad = records[1]
+    assert bad["status"] == "failed" and "b.png" in bad["reason"] and bad["camera_center"] is None
+    for r in (records[0], records[2]):
+        assert r["status"] == "ok"
+        np.testing.assert_allclose(r["camera_center"], view.camera_center, atol=0.01)
+        assert set(r) >= {"image", "status", "reason", "camera_center", "R_world_to_cam", "angles_phi_omega_kappa",
+                          "sigma0_px", "n_points", "markers", "covariance"}
+        assert r["n_points"] == 4 * len([m for m in r["markers"] if m["used"]])
+        assert all({"id", "residual_px", "weight"} <= set(m) for m in r["markers"])
+        assert np.array(r["covariance"]).shape == (6, 6)
+
+
+def test_locate_table_and_csv(scene, capsys):
+    tmp, _ = scene
+    args = [str(tmp / "imgs" / "a.png"), "--map", str(tmp / "site.yaml"), "--camera", str(tmp / "camera.yaml")]
+    assert main(["locate", *args, "--weighting", "unit"]) == 0
+    out = capsys.readouterr().out
+    assert "ok" in out and "sigma0_px" in out
+    assert main(["locate", *args, "--format", "csv"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("image,status,reason,x_m") and len(lines) == 2
+
+
+def test_locate_bad_map_names_the_row(scene, capsys):
+    tmp, _ = scene
+    bad = tmp / "bad.yaml"
+    bad.write_text("markers:\n  - id: 1\n    family: apriltag_36h11\n    center: [0, 1, 1]\n    size: 0.1\n"
+                   "    normal: [1, 0, 0]\n    up: [1, 0, 0]\n")
+    code = main(["locate", str(tmp / "imgs" / "a.png"), "--map", str(bad), "--camera", str(tmp / "camera.yaml")])
+    err = capsys.readouterr().err
+    assert code == 2 and "bad.yaml" in err and "marker 1 (id 1)" in err and "not orthogonal" in err
+
+
+def test_detect_json_without_a_map(scene, capsys):
+    tmp, view = scene
+    code = main(["detect", str(tmp / "imgs" / "a.png"), str(tmp / "missing.png"), "--format", "json"])
+    recs = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
+    assert code == 1
+    assert recs[0]["status"] == "ok" and recs[1]["status"] == "failed" and "no such file" in recs[1]["reason"]
+    ids = {d["id"] for d in recs[0]["detections"]}
+    assert {k[1] for k in view.fully_visible(1296, 730)} <= ids
+    d0 = recs[0]["detections"][0]
+    assert set(d0) == {"family", "id", "center", "corners"} and len(d0["corners"]) == 4
+
+
+def test_detect_opencv_backend_table(scene, capsys):
+    tmp, _ = scene
+    assert main(["detect", str(tmp / "imgs" / "a.png"), "--detector", "opencv", "--family", "apriltag_36h11"]) == 0
+    assert "opencv" in capsys.readouterr().out
+
+
+def test_demo_writes_report_and_plots(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--frames-between", "0", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "Seed 002 Table 7 stations" in text and "rmse_m" in text
+    rep = json.loads((out / "report.json").read_text())
+    for method in ("unit", "tukey"):
+        assert {"rmse_m", "median_error_m", "max_error_m", "n_frames", "n_failed"} <= set(rep[method])
+        assert rep[method]["n_frames"] == 7
+    # two tags were moved after the survey: Tukey rejects them, unit weight is pulled off
+    assert rep["tukey"]["rmse_m"] < 0.01
+    assert rep["tukey"]["rmse_m"] < rep["unit"]["rmse_m"]
+    for png in ("trajectory_top.png", "error_cdf.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("name", ["resection-outliers", "corner-room"])
+def test_experiments_quick_json(tmp_path, capsys, name):
+    path = tmp_path / "out.json"
+    assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "seed" in text
+    data = json.loads(path.read_text())
+    assert data["rows"] and data["summary"]
+
+
+def test_resection_outliers_quick_meets_targets():
+    from indoorpose.experiments.resection_outliers import run_resection_outliers
+
+    s = run_resection_outliers(seed=0, quick=True).summary
+    assert s["tukey_over_unit_median_10_20pct"] <= 0.6
+    assert s["tukey_over_ransac_lm_median_10_20pct"] <= 1.1
+    assert s["tukey_over_unit_median_0pct"] <= 1.05
+
+
+def test_bad_arguments_exit_2(capsys, tmp_path):
+    assert main(["detect", str(tmp_path), "--quad-decimate", "0.5"]) == 2
+    with pytest.raises(SystemExit):
+        main(["experiment", "nope"])

@@ -1,0 +1,121 @@
+import re
+
+import cv2
+import numpy as np
+import pytest
+
+from indoorpose.markers.apriltag import (
+    DetectorConfig,
+    MarkerDetector,
+    apriltag3_to_opencv_corners,
+    detect_markers,
+    quad_center,
+)
+
+
+def _tag_image(angle_deg: float, family_dict=cv2.aruco.DICT_APRILTAG_36h11, mid=5):
+    d = cv2.aruco.getPredefinedDictionary(family_dict)
+    tag = cv2.aruco.generateImageMarker(d, mid, 200, borderBits=1)
+    img = np.full((400, 400), 255, np.uint8)
+    img[100:300, 100:300] = tag
+    # true corners (pixel-centre convention): the black square spans 99.5 .. 299.5
+    c = np.array([[99.5, 99.5], [299.5, 99.5], [299.5, 299.5], [99.5, 299.5]])
+    H = cv2.getRotationMatrix2D((199.5, 199.5), angle_deg, 1.0)
+    img = cv2.warpAffine(img, H, (400, 400), flags=cv2.INTER_LINEAR, borderValue=255)
+    return img, c @ H[:, :2].T + H[:, 2]
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, 90.0, 145.0, 200.0, 300.0])
+@pytest.mark.parametrize("backend", ["apriltag3", "opencv"])
+def test_both_backends_give_opencv_order_and_convention(angle, backend):
+    img, truth = _tag_image(angle)
+    dets = detect_markers(img, ["apriltag_36h11"], DetectorConfig(backend=backend))
+    assert [(d.family, d.id) for d in dets] == [("apriltag_36h11", 5)]
+    # within half a pixel of the true corners, in TL, TR, BR, BL order of the printed tag
+    np.testing.assert_allclose(dets[0].corners, truth, atol=0.6)
+
+
+def test_apriltag3_conversion_is_permutation_and_half_pixel():
+    at = np.array([[10.5, 0.5], [0.5, 0.5], [0.5, 10.5], [10.5, 10.5]])  # TR, TL, BL, BR, AprilTag pixels
+    np.testing.assert_allclose(apriltag3_to_opencv_corners(at), [[0, 0], [10, 0], [10, 10], [0, 10]])
+
+
+def test_quad_center_is_diagonal_intersection():
+    c = np.array([[0.0, 0.0], [4.0, 0.0], [3.0, 2.0], [1.0, 2.0]])
+    # diagonals (0,0)-(3,2) and (4,0)-(1,2) meet at (2, 4/3)
+    np.testing.assert_allclose(quad_center(c), [2.0, 4.0 / 3.0])
+
+
+def test_aruco_family_and_unknown_family():
+    img, _ = _tag_image(20.0, cv2.aruco.DICT_6X6_250, 42)
+    dets = detect_markers(img, ["aruco_6x6_250"])
+    assert [(d.id, d.backend) for d in dets] == [(42, "opencv")]
+    with pytest.raises(ValueError, match="unknown marker family"):
+        MarkerDetector(["tag36h11"])
+    with pytest.raises(ValueError, match="AprilTag 3 backend has no family"):
+        MarkerDetector(["aruco_6x6_250"], DetectorConfig(backend="apriltag3"))
+
+
+def test_rendered_view_detected_with_subpixel_corners(bc129_view):
+    site, cam, view = bc129_view
+    dets = MarkerDetector(site.families).detect(view.image)
+    visible = set(view.fully_visible(cam.width, cam.height))
+    found = {(d.family, d.id) for d in dets}
+    assert visible <= found and len(visible) >= 5
+    err = np.concatenate([np.linalg.norm(d.corners - view.corners[(d.family, d.id)], axis=1) for d in dets])
+    assert np.sqrt(np.mean(err**2)) < 0.35 and err.max() < 1.0
+
+
+def _reference(txt):
+    rows = []
+    for line in txt.read_text().splitlines():
+        nums = [float(v) for v in re.findall(r"[-\d.]+", line)]
+        if len(nums) == 9:
+            rows.append(np.array(nums[1:]).reshape(4, 2))
+    return rows
+
+
+def _match(dets, refs):
+    """Matched (det, ref) pairs by centre within 3 px, and the number of extras."""
+    centres = np.array([r.mean(axis=0) for r in refs])
+    used, pairs, extra = set(), [], 0
+    for d in dets:
+        # reference corners are in the AprilTag convention: +0.5 px
+        dist = np.linalg.norm(centres - (d.corners.mean(axis=0) + 0.5), axis=1)
+        j = int(np.argmin(dist))
+        if dist[j] < 3 and j not in used:
+            used.add(j)
+            pairs.append((d, refs[j]))
+        else:
+            extra += 1
+    return pairs, extra
+
+
+def test_real_apriltag_photos_recall_and_corners(shared_data):
+    folder = shared_data / "real" / "apriltag_test_data"
+    det = MarkerDetector(["apriltag_36h11"], DetectorConfig(refine_edges=False))
+    total = found = extras = 0
+    worst = 0.0
+    for jpg in sorted(folder.glob("*.jpg")):
+        img = cv2.imread(str(jpg), cv2.IMREAD_GRAYSCALE)
+        refs = _reference(jpg.with_suffix(".txt"))
+        dets = [d for d in det.detect(img) if d.id == 0]
+        pairs, extra = _match(dets, refs)
+        total += len(refs)
+        found += len(pairs)
+        extras += extra
+        for d, ref in pairs:
+            # converted corners + 0.5 are the reference corners, in some order: match by geometry
+            dd = np.linalg.norm((d.corners + 0.5)[:, None] - ref[None], axis=2)
+            worst = max(worst, float(dd.min(axis=1).max()))
+    assert total == 47
+    assert found >= 44 and extras <= 1
+    assert worst < 1.0
+
+
+def test_real_aruco_tutorial_photo(shared_data):
+    img = cv2.imread(str(shared_data / "real" / "opencv_contrib_aruco_tutorial" / "singlemarkersoriginal.jpg"))
+    dets = detect_markers(img, ["aruco_6x6_250"])
+    assert {d.id for d in dets} >= {23, 40, 62, 98, 124, 203}
+    for d in dets:
+        assert d.corners.shape == (4, 2) and np.all(np.isfinite(d.corners))

@@ -1,0 +1,83 @@
+import cv2
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from indoorpose.geometry import (
+    R_CV_FROM_PHOTO,
+    angles_from_matrix_pok,
+    matrix_derivatives_pok,
+    matrix_from_angles_pok,
+    opencv_from_photogrammetric,
+    photogrammetric_from_opencv,
+)
+
+angle = st.floats(-3.0, 3.0)
+half = st.floats(-1.5, 1.5)
+
+
+def test_matrix_matches_seed_eq6_entries():
+    phi, omega, kappa = 0.3, -0.2, 0.7
+    M = matrix_from_angles_pok(np.array([phi, omega, kappa]))
+    cp, sp, co, so, ck, sk = np.cos(phi), np.sin(phi), np.cos(omega), np.sin(omega), np.cos(kappa), np.sin(kappa)
+    a1 = cp * ck - sp * so * sk
+    a2 = -cp * sk - sp * so * ck
+    a3 = -sp * co
+    b1, b2, b3 = co * sk, co * ck, -so
+    c1 = sp * ck + cp * so * sk  # the seed prints -sin(phi) sin(kappa) + ...: a typo
+    c2 = -sp * sk + cp * so * ck
+    c3 = cp * co
+    np.testing.assert_allclose(M, [[a1, a2, a3], [b1, b2, b3], [c1, c2, c3]], atol=1e-15)
+    np.testing.assert_allclose(M @ M.T, np.eye(3), atol=1e-14)
+    assert np.isclose(np.linalg.det(M), 1.0)
+
+
+@given(angle, half, angle)
+def test_angles_round_trip(phi, omega, kappa):
+    M = matrix_from_angles_pok(np.array([phi, omega, kappa]))
+    back = angles_from_matrix_pok(M)
+    np.testing.assert_allclose(matrix_from_angles_pok(back), M, atol=1e-9)
+
+
+def test_gimbal_lock_gives_same_matrix():
+    for omega in (np.pi / 2, -np.pi / 2):
+        M = matrix_from_angles_pok(np.array([0.4, omega, 0.3]))
+        np.testing.assert_allclose(matrix_from_angles_pok(angles_from_matrix_pok(M)), M, atol=1e-9)
+
+
+@given(angle, half, angle)
+@settings(max_examples=50)
+def test_derivatives_match_finite_differences(phi, omega, kappa):
+    a = np.array([phi, omega, kappa])
+    dM = matrix_derivatives_pok(a)
+    h = 1e-6
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = h
+        fd = (matrix_from_angles_pok(a + e) - matrix_from_angles_pok(a - e)) / (2 * h)
+        np.testing.assert_allclose(dM[k], fd, atol=1e-8)
+
+
+@given(angle, half, angle, st.tuples(*[st.floats(-10, 10)] * 3))
+def test_opencv_photogrammetric_round_trip(phi, omega, kappa, center):
+    S = np.array(center)
+    rvec, tvec = opencv_from_photogrammetric(S, np.array([phi, omega, kappa]))
+    S2, ang2 = photogrammetric_from_opencv(rvec, tvec)
+    np.testing.assert_allclose(S2, S, atol=1e-9)
+    np.testing.assert_allclose(matrix_from_angles_pok(ang2), matrix_from_angles_pok([phi, omega, kappa]), atol=1e-9)
+
+
+def test_conventions_project_the_same_point():
+    # x = -f Xbar/Zbar (seed eq. 8) equals OpenCV's u - cx; y = -(v - cy)
+    rng = np.random.default_rng(0)
+    ang = np.array([0.2, -0.1, 0.3])
+    S = np.array([1.0, 2.0, 3.0])
+    M = matrix_from_angles_pok(ang)
+    P = S + (M @ np.array([0.3, -0.2, -4.0]))[None] + rng.normal(0, 0.5, (10, 3))
+    q = (P - S) @ M
+    f = 800.0
+    x, y = -f * q[:, 0] / q[:, 2], -f * q[:, 1] / q[:, 2]
+    rvec, tvec = opencv_from_photogrammetric(S, ang)
+    uv, _ = cv2.projectPoints(P, rvec, tvec, np.array([[f, 0, 0], [0, f, 0], [0, 0, 1.0]]), None)
+    np.testing.assert_allclose(uv.reshape(-1, 2), np.column_stack([x, -y]), atol=1e-9)
+    assert np.allclose(R_CV_FROM_PHOTO @ M.T @ M @ R_CV_FROM_PHOTO, np.eye(3))

@@ -1,0 +1,182 @@
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from indoorpose import Camera, ResectionConfig, resect
+from indoorpose.geometry import pose_from_rvec_tvec, rvec_tvec_from_pose
+from indoorpose.solvers.resection import collinearity_jacobian, project_photogrammetric
+
+CAM = Camera(1000.0, 990.0, 640.0, 360.0, (0.05, -0.02, 0.001, -0.001), 1280, 720)
+
+
+def _rotation(rng):
+    R, _ = cv2.Rodrigues(rng.normal(0, 1.0, 3))
+    return R
+
+
+def _scene(rng, n=20, depth=(2.0, 8.0), planar=False):
+    """Random points in front of a random camera; returns world, pixels, R, S."""
+    R = _rotation(rng)
+    S = rng.uniform(-5, 5, 3)
+    z = rng.uniform(*depth, n) if not planar else None
+    u = rng.uniform(50, 1230, n)
+    v = rng.uniform(50, 670, n)
+    if planar:
+        # points on a plane 4 m ahead, tilted
+        n_pl = np.array([0.3, -0.2, -1.0])
+        rays = np.column_stack([(u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy, np.ones(n)])
+        t = -4.0 / (rays @ n_pl)
+        Xc = rays * t[:, None]
+    else:
+        Xc = np.column_stack([(u - CAM.cx) / CAM.fx * z, (v - CAM.cy) / CAM.fy * z, z])
+    world = Xc @ R + S
+    return world, CAM.project(world, R, S), R, S
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(4, 40), st.booleans(), st.sampled_from(["unit", "tukey"]))
+@settings(max_examples=60, deadline=None)
+def test_noise_free_pose_is_recovered(seed, n, planar, weighting):
+    rng = np.random.default_rng(seed)
+    world, pixels, R, S = _scene(rng, n, planar=planar)
+    res = resect(world, pixels, CAM, weighting=weighting)
+    assert res.ok, res.reason
+    np.testing.assert_allclose(res.camera_center, S, atol=1e-6)
+    np.testing.assert_allclose(res.R_world_to_cam, R, atol=1e-8)
+    assert res.sigma0 < 1e-5
+    np.testing.assert_allclose(res.weights, 1.0, atol=1e-6)
+
+
+@given(st.integers(0, 2**32 - 1))
+@settings(max_examples=40, deadline=None)
+def test_jacobian_matches_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(-3, 3, (12, 3))
+    params = np.array([*rng.uniform(-1, 1, 3) + [0, 0, 10], *rng.uniform(-0.8, 0.8, 3)])
+    xy, J, _ = collinearity_jacobian(params, P, 900.0, 880.0)
+    np.testing.assert_allclose(xy, project_photogrammetric(params, P, 900.0, 880.0))
+    h = 1e-6
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = h
+        fd = (project_photogrammetric(params + e, P, 900.0, 880.0)
+              - project_photogrammetric(params - e, P, 900.0, 880.0)) / (2 * h)
+        np.testing.assert_allclose(J[:, :, k], fd, rtol=1e-5, atol=1e-5)
+
+
+def test_unit_weight_equals_opencv_least_squares_without_distortion():
+    cam = Camera(1000.0, 990.0, 640.0, 360.0, (), 1280, 720)
+    rng = np.random.default_rng(5)
+    world, pixels, R, S = _scene(rng, 30)
+    pixels = cam.project(world, R, S) + rng.normal(0, 0.5, (30, 2))
+    ours = resect(world, pixels, cam, weighting="unit")
+    ok, rvec, tvec = cv2.solvePnP(world, pixels, cam.K, None, flags=cv2.SOLVEPNP_SQPNP)
+    rvec, tvec = cv2.solvePnPRefineLM(world, pixels, cam.K, None, rvec, tvec,
+                                      (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 200, 1e-12))
+    _, S_cv = pose_from_rvec_tvec(rvec, tvec)
+    np.testing.assert_allclose(ours.camera_center, S_cv, atol=1e-6)
+    rv, tv = ours.rvec_tvec
+    np.testing.assert_allclose(rv, rvec.ravel(), atol=1e-7)
+
+
+def test_tukey_rejects_gross_errors_and_unit_does_not():
+    rng = np.random.default_rng(11)
+    world, pixels, R, S = _scene(rng, 30)
+    pixels = pixels + rng.normal(0, 0.3, pixels.shape)
+    bad = np.arange(5)
+    pixels[bad] += rng.choice([-1, 1], (5, 2)) * rng.uniform(10, 30, (5, 2))
+    unit = resect(world, pixels, CAM, weighting="unit")
+    tukey = resect(world, pixels, CAM, weighting="tukey")
+    e_unit = np.linalg.norm(unit.camera_center - S)
+    e_tukey = np.linalg.norm(tukey.camera_center - S)
+    assert e_tukey < 0.3 * e_unit
+    assert np.all(tukey.weights[bad] == 0.0)
+    assert np.all(tukey.weights[5:] > 0.5)
+    assert tukey.sigma0 < 0.6 < unit.sigma0
+
+
+def test_covariance_matches_monte_carlo_spread():
+    rng = np.random.default_rng(2)
+    world, clean, R, S = _scene(rng, 25)
+    centres, predicted = [], []
+    for _ in range(300):
+        res = resect(world, clean + rng.normal(0, 0.5, clean.shape), CAM, weighting="unit")
+        centres.append(res.camera_center)
+        predicted.append(np.diag(res.covariance)[:3])
+    empirical = np.var(np.array(centres), axis=0)
+    ratio = np.mean(predicted, axis=0) / empirical
+    assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
+
+
+def test_centroid_start_of_eq9_converges_for_a_nadir_view():
+    cam = Camera(1000.0, 1000.0, 640.0, 360.0, (), 1280, 720)
+    rng = np.random.default_rng(4)
+    world = np.column_stack([rng.uniform(-2, 2, 12), rng.uniform(-1.5, 1.5, 12), rng.uniform(0, 0.5, 12)])
+    S = np.array([0.3, -0.2, 6.0])
+    # photogrammetric camera looking down (-Z): M = I, i.e. OpenCV R = diag(1, -1, -1)
+    R = np.diag([1.0, -1.0, -1.0])
+    pixels = cam.project(world, R, S)
+    res = resect(world, pixels, cam, weighting="unit", config=ResectionConfig(start="centroid", start_height=5.0))
+    assert res.ok, res.reason
+    np.testing.assert_allclose(res.camera_center, S, atol=1e-6)
+
+
+@pytest.mark.parametrize("world, reason", [
+    (np.zeros((3, 3)), "too few points"),
+    (np.column_stack([np.linspace(0, 1, 6), np.zeros(6), np.zeros(6)]), "collinear"),
+    (np.ones((6, 3)), "coincide"),
+])
+def test_degenerate_inputs_fail_with_reason(world, reason):
+    pixels = np.column_stack([np.linspace(10, 200, len(world)), np.linspace(30, 90, len(world)) ** 1.1])
+    res = resect(world, pixels, CAM)
+    assert not res.ok and reason in res.reason
+    assert res.residuals.shape == (len(world), 2)
+
+
+def test_non_finite_input_fails():
+    rng = np.random.default_rng(0)
+    world, pixels, _, _ = _scene(rng, 8)
+    pixels[2, 0] = np.nan
+    res = resect(world, pixels, CAM)
+    assert not res.ok and "non-finite" in res.reason
+
+
+def test_wrong_shapes_raise_value_error():
+    with pytest.raises(ValueError, match="world_points"):
+        resect(np.zeros((5, 2)), np.zeros((5, 2)), CAM)
+    with pytest.raises(ValueError, match="image_points has 4"):
+        resect(np.zeros((5, 3)), np.zeros((4, 2)), CAM)
+    with pytest.raises(ValueError, match="weighting"):
+        resect(np.zeros((5, 3)), np.zeros((5, 2)), CAM, weighting="huber")
+
+
+def test_failed_result_for_garbage_observations():
+    rng = np.random.default_rng(9)
+    world, _, _, _ = _scene(rng, 10)
+    pixels = rng.uniform(0, 1280, (10, 2))
+    res = resect(world, pixels, CAM)
+    # random pixels: either a failure with a reason or a (wrong but) finite pose, never an exception
+    assert res.ok or res.reason
+
+
+def test_residual_sign_convention():
+    rng = np.random.default_rng(3)
+    world, pixels, R, S = _scene(rng, 12)
+    res_ok = resect(world, pixels, CAM, weighting="unit")
+    pert = pixels.copy()
+    pert[0] += [5.0, -3.0]
+    res = resect(world, pert, CAM, weighting="tukey")
+    # the Tukey solution ignores the perturbed point: its residual is observed - computed in (u, v)
+    np.testing.assert_allclose(res.residuals[0], [5.0, -3.0], atol=0.05)
+    assert res_ok.ok and res.weights[0] == 0.0
+
+
+def test_rvec_tvec_round_trip():
+    rng = np.random.default_rng(1)
+    R = _rotation(rng)
+    S = rng.normal(size=3)
+    rvec, tvec = rvec_tvec_from_pose(R, S)
+    R2, S2 = pose_from_rvec_tvec(rvec, tvec)
+    np.testing.assert_allclose(R2, R, atol=1e-12)
+    np.testing.assert_allclose(S2, S, atol=1e-12)
