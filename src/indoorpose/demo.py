@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from indoorpose.camera import Camera
 from indoorpose.evaluation.metrics import ErrorSummary, summarize_errors
 from indoorpose.localize import LocateConfig, Localizer, LocateResult
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
@@ -55,6 +56,7 @@ class DemoFrame:
     station: int | None
     truth: NDArray[np.float64]
     results: dict[str, LocateResult]
+    image: NDArray[np.uint8] | None = None
 
 
 @dataclass
@@ -65,6 +67,7 @@ class DemoResult:
     summaries: dict[str, ErrorSummary]
     site: SiteMap
     stations: NDArray[np.float64]
+    camera: Camera
 
     def estimates(self, method: str) -> NDArray[np.float64]:
         """Camera centres of one method, shape (N, 3), NaN where failed."""
@@ -176,13 +179,13 @@ def run_demo(config: DemoConfig | None = None, progress=None) -> DemoResult:
         view = renderer.render(R, S, rng)
         detections = localizers["unit"].detector.detect(view.image)
         results = {w: loc.locate_detections(detections, f"frame{i:03d}") for w, loc in localizers.items()}
-        frames.append(DemoFrame(i, labels[i], S, results))
+        frames.append(DemoFrame(i, labels[i], S, results, view.image if labels[i] is not None else None))
     truths = np.array([f.truth for f in frames])
     summaries = {
         w: summarize_errors(np.array([f.results[w].camera_center for f in frames]), truths)
         for w in localizers
     }
-    return DemoResult(frames, summaries, site, seed_table("bc129_positions").array("gt_x", "gt_y", "gt_z"))
+    return DemoResult(frames, summaries, site, seed_table("bc129_positions").array("gt_x", "gt_y", "gt_z"), cam)
 
 
 def room_extent() -> tuple[float, float]:

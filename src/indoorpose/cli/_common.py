@@ -56,8 +56,8 @@ def add_detector_arguments(p) -> None:
                    help="auto = AprilTag 3 for AprilTag families, OpenCV ArUco otherwise (default)")
     p.add_argument("--quad-decimate", type=float, default=1.0,
                    help="AprilTag 3 decimation: 1 = full resolution (default), 2 = faster, misses small tags")
-    p.add_argument("--no-refine-edges", action="store_true",
-                   help="turn off AprilTag 3 edge refinement (as the AprilTag reference outputs)")
+    p.add_argument("--refine-edges", action="store_true",
+                   help="AprilTag 3 edge refinement (off by default: fewer tags found on real photos)")
 
 
 def detector_config(args):
@@ -67,4 +67,4 @@ def detector_config(args):
     if not args.quad_decimate >= 1.0:
         raise ValueError(f"--quad-decimate must be >= 1, got {args.quad_decimate}")
     return DetectorConfig(backend=args.detector, quad_decimate=args.quad_decimate,
-                          refine_edges=not args.no_refine_edges)
+                          refine_edges=args.refine_edges)

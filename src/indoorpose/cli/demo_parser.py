@@ -96,6 +96,15 @@ def run(args) -> int:
     plot_trajectory_top(out / "trajectory_top.png", truth, {m: res.estimates(m) for m in ("unit", "tukey")},
                         markers_xy, room_extent(), res.stations, title="BC129 demo: true path and estimates")
     plot_error_cdf(out / "error_cdf.png", {m: err[m] for m in ("unit", "tukey")}, title="BC129 demo: error CDF")
+    import cv2
+
+    (out / "frames").mkdir(exist_ok=True)
+    for f in res.frames:
+        if f.image is not None:
+            cv2.imwrite(str(out / "frames" / f"station{f.station}.png"), f.image)
+    res.site.save(out / "bc129_site.yaml")
+    res.camera.save(out / "camera.yaml")
     print(f"\nwrote {out / 'report.json'}, {out / 'trajectory_top.png'}, {out / 'error_cdf.png'} "
           f"({elapsed:.1f} s)")
+    print(f"try: indoorpose locate {out / 'frames'} --map {out / 'bc129_site.yaml'} --camera {out / 'camera.yaml'}")
     return 0

@@ -124,9 +124,10 @@ class DetectorConfig:
     quad_decimate : float
         AprilTag 3 decimation (1 = full resolution; 2 is about 3x faster but loses small tags).
     refine_edges : bool
-        AprilTag 3 edge refinement. On by default: on rendered scenes it cuts the corner error
-        from 0.39 to 0.15 px RMS; on the shared real photos it finds 44 instead of 46 of the
-        47 reference tags (``benchmarks/detection_real.py`` measures both).
+        AprilTag 3 edge refinement. Off by default: on the shared real photos it finds 44
+        instead of 46 of the 47 reference tags and moves corners up to 2.3 px from the
+        reference; on our rendered scenes (ideal straight edges) it cuts the corner error from
+        0.39 to 0.15 px RMS (``benchmarks/detection_real.py``, ``benchmarks/corner_accuracy.py``).
     decode_sharpening : float
         AprilTag 3 sharpening of the decoded image.
     nthreads : int
@@ -137,7 +138,7 @@ class DetectorConfig:
 
     backend: Backend = "auto"
     quad_decimate: float = 1.0
-    refine_edges: bool = True
+    refine_edges: bool = False
     decode_sharpening: float = 0.25
     nthreads: int = 1
     opencv_subpixel: bool = True

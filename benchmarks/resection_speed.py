@@ -1,0 +1,69 @@
+"""Speed of ``resect`` against ``cv2.solvePnP`` on the same inputs, measured side by side.
+
+40 points, 0.5 px noise, 10 % gross errors; one core. Target (issue 2): Tukey resect per
+solve <= 5x ``cv2.solvePnP`` ITERATIVE.
+
+    python benchmarks/resection_speed.py [--scenes 50] [--repeat 20] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from _util import parser, single_core, table, write_json
+
+
+def main() -> int:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--scenes", type=int, default=50)
+    p.add_argument("--repeat", type=int, default=20)
+    args = p.parse_args()
+    single_core()
+    import cv2
+
+    from indoorpose.camera import Camera
+    from indoorpose.experiments.resection_outliers import random_scene
+    from indoorpose.solvers.resection import resect
+
+    cam = Camera(1000.0, 1000.0, 639.5, 359.5, (-0.05, 0.01, 0.0, 0.0), 1280, 720)
+    rng = np.random.default_rng(0)
+    scenes = []
+    while len(scenes) < args.scenes:
+        w, px, R, C, _ = random_scene(rng, cam, 0.1)
+        if len(w) >= 40:
+            scenes.append((w[:40].copy(), px[:40].copy()))
+        else:
+            # pad to 40 points with a fresh scene of enough points
+            continue
+    K, dist = cam.K, cam.dist_coeffs
+    methods = {
+        "resect tukey": lambda w, px: resect(w, px, cam, weighting="tukey"),
+        "resect unit": lambda w, px: resect(w, px, cam, weighting="unit"),
+        "cv2.solvePnP ITERATIVE": lambda w, px: cv2.solvePnP(w, px, K, dist, flags=cv2.SOLVEPNP_ITERATIVE),
+        "cv2.solvePnP SQPNP + RefineLM": lambda w, px: cv2.solvePnPRefineLM(
+            w, px, K, dist, *cv2.solvePnP(w, px, K, dist, flags=cv2.SOLVEPNP_SQPNP)[1:]),
+        "cv2.solvePnPRansac": lambda w, px: cv2.solvePnPRansac(w, px, K, dist),
+    }
+    times = {m: [] for m in methods}
+    for _ in range(args.repeat):
+        for name, fn in methods.items():  # interleaved: every method sees the same machine state
+            t0 = time.perf_counter()
+            for w, px in scenes:
+                fn(w, px)
+            times[name].append((time.perf_counter() - t0) / len(scenes))
+    med = {m: float(np.median(t)) * 1e6 for m, t in times.items()}
+    base = med["cv2.solvePnP ITERATIVE"]
+    rows = [[m, f"{v:.0f}", f"{v / base:.2f}x"] for m, v in med.items()]
+    print(f"Per solve, 40 points, median of {args.repeat} rounds over {args.scenes} scenes, one core")
+    print(table(["method", "us/solve", "vs ITERATIVE"], rows))
+    ratio = med["resect tukey"] / base
+    print(f"resect tukey / solvePnP ITERATIVE = {ratio:.2f}x (target <= 5x): {'met' if ratio <= 5 else 'NOT met'}")
+    write_json(args.json, {"us_per_solve": med, "tukey_ratio": ratio})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
