@@ -120,3 +120,24 @@ def test_real_aruco_tutorial_photo(shared_data):
     assert {d.id for d in dets} >= {23, 40, 62, 98, 124, 203}
     for d in dets:
         assert d.corners.shape == (4, 2) and np.all(np.isfinite(d.corners))
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@given(st.integers(0, 586), st.floats(0, 360), st.floats(0.4, 1.2),
+       st.sampled_from(["apriltag3", "opencv"]))
+@settings(max_examples=25, deadline=None)
+def test_decoder_property_any_id_rotation_scale(mid, angle, scale, backend):
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    tag = cv2.aruco.generateImageMarker(d, mid, 200, borderBits=1)
+    img = np.full((400, 400), 255, np.uint8)
+    img[100:300, 100:300] = tag
+    truth = np.array([[99.5, 99.5], [299.5, 99.5], [299.5, 299.5], [99.5, 299.5]])
+    H = cv2.getRotationMatrix2D((199.5, 199.5), angle, scale)
+    img = cv2.warpAffine(img, H, (400, 400), flags=cv2.INTER_LINEAR, borderValue=255)
+    truth = truth @ H[:, :2].T + H[:, 2]
+    dets = detect_markers(img, ["apriltag_36h11"], DetectorConfig(backend=backend))
+    assert [x.id for x in dets] == [mid]
+    np.testing.assert_allclose(dets[0].corners, truth, atol=0.8)

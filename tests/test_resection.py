@@ -180,3 +180,19 @@ def test_rvec_tvec_round_trip():
     R2, S2 = pose_from_rvec_tvec(rvec, tvec)
     np.testing.assert_allclose(R2, R, atol=1e-12)
     np.testing.assert_allclose(S2, S, atol=1e-12)
+
+
+def test_collinear_image_points_fail():
+    rng = np.random.default_rng(0)
+    world = rng.uniform(-1, 1, (6, 3)) + [0, 0, 5]
+    pixels = np.column_stack([np.linspace(100, 600, 6), np.linspace(100, 300, 6)])
+    res = resect(world, pixels, CAM)
+    assert not res.ok and "image points are (nearly) collinear" in res.reason
+
+
+def test_no_convergence_is_a_failed_result():
+    rng = np.random.default_rng(8)
+    world, pixels, _, _ = _scene(rng, 20)
+    pixels = pixels + rng.normal(0, 1.0, pixels.shape)
+    res = resect(world, pixels, CAM, weighting="unit", config=ResectionConfig(max_iterations=1))
+    assert not res.ok and "no convergence" in res.reason

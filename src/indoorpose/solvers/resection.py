@@ -240,15 +240,17 @@ def _degenerate_reason(P: NDArray[np.float64], xn: NDArray[np.float64]) -> str:
     if s[1] < 1e-6 * s[0]:
         return "degenerate geometry: world points are collinear"
     si = np.linalg.svd(xn - xn.mean(axis=0), compute_uv=False)
-    if si[0] < 1e-12 or si[1] < 1e-6 * si[0]:
-        return "degenerate geometry: image points are collinear"
+    # spread across the best-fit line below 1e-3 of the spread along it (1 px over 1000 px)
+    if si[0] < 1e-12 or si[1] < 1e-3 * si[0]:
+        return "degenerate geometry: image points are (nearly) collinear"
     return ""
 
 
 def _start_pnp(P: NDArray[np.float64], xn: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """Closed-form start values: SQPNP, checked against EPnP (and AP3P for 4 points).
 
-    SQPNP alone occasionally returns a wrong minimum for 4-6 points; the candidate with the
+    SQPNP alone occasionally returns a wrong minimum for 4-6 points (seen in the property
+    tests); there, and whenever SQPNP puts points behind the camera, the candidate with the
     smallest reprojection error that keeps the points in front of the camera is used.
     """
     obj = np.ascontiguousarray(P.reshape(-1, 1, 3))
@@ -270,6 +272,11 @@ def _start_pnp(P: NDArray[np.float64], xn: NDArray[np.float64]) -> NDArray[np.fl
         if np.count_nonzero(Xc[:, 2] > 0) < (len(P) + 1) // 2:
             continue
         err = float(np.sum((Xc[:, :2] / Xc[:, 2:3] - xn) ** 2))
+        if flag == cv2.SOLVEPNP_SQPNP and len(P) > 6:
+            best_err = err
+            S = -R.T @ tvec.reshape(3)
+            best = np.concatenate([S, angles_from_matrix_pok((R_CV_FROM_PHOTO @ R).T)])
+            break
         if err < best_err:
             S = -R.T @ tvec.reshape(3)
             M = (R_CV_FROM_PHOTO @ R).T
