@@ -196,3 +196,30 @@ def test_no_convergence_is_a_failed_result():
     pixels = pixels + rng.normal(0, 1.0, pixels.shape)
     res = resect(world, pixels, CAM, weighting="unit", config=ResectionConfig(max_iterations=1))
     assert not res.ok and "no convergence" in res.reason
+
+
+def test_single_far_marker_is_flagged():
+    from indoorpose.sim import look_at
+    from indoorpose.sitemap import Marker
+
+    cam = Camera(1000.0, 1000.0, 639.5, 359.5, (), 1280, 720)
+    m = Marker.from_geometry(1, "apriltag_36h11", [0, 0, 1.5], 0.16, [1, 0, 0], [0, 0, 1])
+    S = np.array([4.5, 0.8, 1.3])
+    uv = cam.project(m.corners, look_at(S, [0, 0, 1.5]), S) + np.random.default_rng(0).normal(0, 0.3, (4, 2))
+    res = resect(m.corners, uv, cam)
+    assert res.ok and res.warnings
+    assert any("ambiguity" in w or "weak geometry" in w for w in res.warnings)
+
+
+def test_planar_ambiguity_resolved_without_noise():
+    # noise-free: the true pose has zero cost, the IPPE mirror pose does not
+    from indoorpose.sim import look_at
+    from indoorpose.sitemap import Marker
+
+    cam = Camera(1000.0, 1000.0, 639.5, 359.5, (), 1280, 720)
+    m = Marker.from_geometry(1, "apriltag_36h11", [0, 0, 1.5], 0.16, [1, 0, 0], [0, 0, 1])
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        S = np.array([rng.uniform(1, 3), rng.uniform(-1, 1), rng.uniform(1, 2)])
+        res = resect(m.corners, cam.project(m.corners, look_at(S, [0, 0, 1.5]), S), cam, weighting="unit")
+        np.testing.assert_allclose(res.camera_center, S, atol=1e-6)

@@ -125,6 +125,7 @@ class LocateResult:
             "R_world_to_cam": None if r is None else [[_num(v, 9) for v in row] for row in r.R_world_to_cam],
             "angles_phi_omega_kappa": None if r is None else [_num(v, 9) for v in r.angles_phi_omega_kappa],
             "sigma0_px": None if r is None else _num(r.sigma0, 4),
+            "warnings": [] if r is None else list(r.warnings),
             "n_points": self.n_points,
             "iterations": None if r is None else r.iterations,
             "weighting": None if r is None else r.weighting,

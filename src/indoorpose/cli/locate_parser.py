@@ -47,7 +47,7 @@ def run(args) -> int:
     if args.format == "csv":
         writer = csv.writer(sys.stdout, lineterminator="\n")
         writer.writerow(["image", "status", "reason", "x_m", "y_m", "z_m", "std_x_m", "std_y_m", "std_z_m",
-                         "phi_rad", "omega_rad", "kappa_rad", "sigma0_px", "n_points", "n_markers_used"])
+                         "phi_rad", "omega_rad", "kappa_rad", "sigma0_px", "n_points", "n_markers_used", "warnings"])
     rows = []
     n_failed = 0
     for path in progress(paths, "locate"):
@@ -61,7 +61,8 @@ def run(args) -> int:
             s = d["camera_center_std_m"] or [""] * 3
             a = d["angles_phi_omega_kappa"] or [""] * 3
             used = sum(1 for m in res.markers if m.used)
-            writer.writerow([path, res.status, res.reason, *c, *s, *a, d["sigma0_px"] or "", res.n_points, used])
+            writer.writerow([path, res.status, res.reason, *c, *s, *a, d["sigma0_px"] or "", res.n_points, used,
+                             "; ".join(d["warnings"])])
         else:
             rows.append(_table_row(path, res))
     if args.format == "table":
@@ -78,4 +79,5 @@ def _table_row(path, res):
     used = [m for m in res.markers if m.used]
     rejected = [str(m.id) for m in used if m.weight == 0.0]
     return [path, "ok", f"{c[0]:.3f}", f"{c[1]:.3f}", f"{c[2]:.3f}", "/".join(f"{v:.1f}" for v in s),
-            f"{res.resection.sigma0:.2f}", len(used), ",".join(rejected) or "-", ""]
+            f"{res.resection.sigma0:.2f}", len(used), ",".join(rejected) or "-",
+            "; ".join(f"warning: {w}" for w in res.resection.warnings)]

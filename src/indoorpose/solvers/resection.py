@@ -65,6 +65,12 @@ class ResectionConfig:
         Convergence thresholds on the parameter update.
     min_scale_px : float
         Floor of ``c * MAD`` in pixels, so that noise-free data keep unit weights.
+    ambiguity_ratio : float
+        For coplanar points both IPPE poses are adjusted; if the worse one's cost per degree
+        of freedom is within this factor of the better one's, the result carries a warning.
+    weak_geometry_ratio : float
+        Warn when the camera centre's standard deviation (root of the covariance trace) exceeds
+        this fraction of the distance to the points.
     """
 
     weighting: Weighting = "tukey"
@@ -76,6 +82,8 @@ class ResectionConfig:
     tol_position_m: float = 1e-8
     tol_angle_rad: float = 1e-10
     min_scale_px: float = 1e-3
+    ambiguity_ratio: float = 4.0
+    weak_geometry_ratio: float = 0.02
 
 
 @dataclass
@@ -105,6 +113,8 @@ class Resection:
     covariance : ndarray, shape (6, 6)
         ``sigma0^2 (A^T P A)^-1`` over ``(X_S, Y_S, Z_S, phi, omega, kappa)`` (m, rad).
     weighting : str
+    warnings : list of str
+        Non-fatal doubts, e.g. the two-fold pose ambiguity of a single planar target.
     """
 
     status: str
@@ -119,6 +129,7 @@ class Resection:
     converged: bool = False
     covariance: NDArray[np.float64] = field(default_factory=lambda: np.full((6, 6), np.nan))
     weighting: str = "tukey"
+    warnings: list = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -284,8 +295,32 @@ def _start_pnp(P: NDArray[np.float64], xn: NDArray[np.float64]) -> NDArray[np.fl
     return best
 
 
+def _coplanar(P: NDArray[np.float64]) -> bool:
+    s = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
+    return bool(s[2] < 1e-6 * s[0])
+
+
+def _ippe_starts(P: NDArray[np.float64], xn: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+    """Both poses of IPPE (Collins and Bartoli) for coplanar points, as start parameters."""
+    try:
+        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+            np.ascontiguousarray(P.reshape(-1, 1, 3)), np.ascontiguousarray(xn.reshape(-1, 1, 2)),
+            np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
+    except cv2.error:
+        return []
+    out = []
+    for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
+        R, _ = cv2.Rodrigues(rvec)
+        S = -R.T @ np.asarray(tvec).reshape(3)
+        out.append(np.concatenate([S, angles_from_matrix_pok((R_CV_FROM_PHOTO @ R).T)]))
+    return out
+
+
 def _weighted_step(J, r, w):
-    """Solve the normal equations ``A^T P A X = A^T P L`` (seed 000 eq. 19) for one step."""
+    """Solve the normal equations ``A^T P A X = A^T P L`` (seed 000 eq. 19) for one step.
+
+    Returns ``(X, N)`` with ``N = A^T P A``.
+    """
     A = J.reshape(-1, 6)
     Pw = np.repeat(w, 2)
     AtP = A.T * Pw
@@ -293,8 +328,8 @@ def _weighted_step(J, r, w):
     b = AtP @ r.reshape(-1)
     ok, x = cv2.solve(N, b.reshape(6, 1), flags=cv2.DECOMP_CHOLESKY)
     if ok:
-        return x.ravel()
-    return np.linalg.lstsq(A * np.sqrt(Pw)[:, None], r.reshape(-1) * np.sqrt(Pw), rcond=None)[0]
+        return x.ravel(), N
+    return np.linalg.lstsq(A * np.sqrt(Pw)[:, None], r.reshape(-1) * np.sqrt(Pw), rcond=None)[0], N
 
 
 def _small(step, cfg: ResectionConfig) -> bool:
@@ -335,11 +370,16 @@ def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
                 return params, w, it, False, (
                     f"too few inliers: {np.count_nonzero(w)} points keep a non-zero Tukey weight"
                 )
-        step = _weighted_step(J, r, w)
+        step, N = _weighted_step(J, r, w)
         settled = (not tukey) or float(np.max(np.abs(w - w_prev))) < 1e-5
-        if _small(step, cfg) and settled:
-            return params + step, w, it, True, ""
         cost = float(w @ rn2)
+        dof = max(2 * int(np.count_nonzero(w)) - 6, 1)
+        # converged when the step is tiny, or statistically negligible: the predicted cost
+        # decrease X^T N X is below 1e-6 sigma0^2, i.e. the step is < 1e-3 standard deviations
+        # (Gauss-Newton creeps linearly on ill-conditioned, non-zero-residual problems)
+        negligible = float(step @ N @ step) <= 1e-6 * cost / dof
+        if (_small(step, cfg) or negligible) and settled:
+            return params + step, w, it, True, ""
         t = 1.0
         while True:
             trial = params + t * step
@@ -421,14 +461,43 @@ def resect(
         params = np.array([c[0], c[1], c[2] + cfg.start_height, 0.0, 0.0, 0.0])
     else:
         raise ValueError(f"start must be 'pnp' or 'centroid', got {cfg.start!r}")
+    starts = [params]
+    if cfg.start == "pnp" and _coplanar(P):
+        # a planar target has a two-fold pose ambiguity (IPPE gives both): adjust from each
+        starts += _ippe_starts(P, xn)
 
-    params, w, iterations, converged, why = _adjust(params, P, obs, fx, fy, cfg, cfg.weighting == "tukey")
-    if not converged:
+    solutions = []  # (cost per degree of freedom, params, weights, iterations)
+    iterations, why = 0, ""
+    for start in starts:
+        sol, w, its, converged, reason = _adjust(start, P, obs, fx, fy, cfg, cfg.weighting == "tukey")
+        iterations += its
+        if not converged:
+            why = why or reason
+            continue
+        xy_s, _, Zb_s = collinearity_jacobian(sol, P, fx, fy)
+        if np.count_nonzero(Zb_s < 0) < max(4, (n + 1) // 2):
+            why = why or "solution puts the points behind the camera"
+            continue
+        dof = 2 * int(np.count_nonzero(w > 0)) - 6
+        cost = float(w @ _sq_norms(obs - xy_s)) / max(dof, 1)
+        if not any(np.linalg.norm(sol[:3] - o[1][:3]) < 1e-6 * (1 + np.linalg.norm(sol[:3])) for o in solutions):
+            solutions.append((cost, sol, w))
+    if not solutions:
         return fail(why or f"no convergence after {iterations} iterations")
+    solutions.sort(key=lambda t: t[0])
+    _, params, w = solutions[0]
+    warnings = []
+    if len(solutions) > 1:
+        c0, c1 = solutions[0][0], solutions[1][0]
+        gap = float(np.linalg.norm(solutions[1][1][:3] - params[:3]))
+        ratio = c1 / c0 if c0 > 0 else np.inf
+        if ratio < cfg.ambiguity_ratio and gap > 1e-3:
+            warnings.append(
+                f"planar pose ambiguity: a second pose {gap:.3f} m away fits nearly as well "
+                f"(cost ratio {ratio:.2f} < {cfg.ambiguity_ratio:g}); add markers off this plane or nearer"
+            )
 
     xy, J, Zb = collinearity_jacobian(params, P, fx, fy)
-    if np.count_nonzero(Zb < 0) < max(4, (n + 1) // 2):
-        return fail("solution puts the points behind the camera")
     v = obs - xy
     A = J.reshape(-1, 6)
     Pw = np.repeat(w, 2)
@@ -440,6 +509,14 @@ def resect(
     dof = 2 * n_used - 6
     sigma0 = float(np.sqrt(np.sum(Pw * v.reshape(-1) ** 2) / dof)) if dof > 0 else float("nan")
     covariance = sigma0**2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
+    if dof > 0:
+        spread = float(np.sqrt(np.sum(np.diag(covariance)[:3])))
+        distance = float(np.linalg.norm(P.mean(axis=0) - params[:3]))
+        if spread > cfg.weak_geometry_ratio * distance:
+            warnings.append(
+                f"weak geometry: position standard deviation {spread:.3f} m is over "
+                f"{100 * cfg.weak_geometry_ratio:g}% of the {distance:.2f} m distance to the points"
+            )
     M = matrix_from_angles_pok(params[3:])
     R = R_CV_FROM_PHOTO @ M.T
     residuals = np.column_stack([v[:, 0], -v[:, 1]])
@@ -447,4 +524,5 @@ def resect(
         status="ok", camera_center=params[:3].copy(), R_world_to_cam=R,
         angles_phi_omega_kappa=params[3:].copy(), sigma0=sigma0, residuals=residuals, weights=w,
         iterations=iterations, converged=True, covariance=covariance, weighting=cfg.weighting,
+        warnings=warnings,
     )
