@@ -295,23 +295,47 @@ def _start_pnp(P: NDArray[np.float64], xn: NDArray[np.float64]) -> NDArray[np.fl
     return best
 
 
+def _weak(solution, P: NDArray[np.float64], cfg: ResectionConfig) -> bool:
+    """True when the solution's position spread exceeds ``cfg.weak_geometry_ratio`` of its distance."""
+    cost, params, w, J = solution
+    A = J.reshape(-1, 6)
+    N = A.T @ (A * np.repeat(w, 2)[:, None])
+    try:
+        cov = cost * np.linalg.inv(N)
+    except np.linalg.LinAlgError:
+        return True
+    spread = float(np.sqrt(max(np.trace(cov[:3, :3]), 0.0)))
+    return spread > cfg.weak_geometry_ratio * float(np.linalg.norm(P.mean(axis=0) - params[:3]))
+
+
 def _coplanar(P: NDArray[np.float64]) -> bool:
     s = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
     return bool(s[2] < 1e-6 * s[0])
 
 
-def _ippe_starts(P: NDArray[np.float64], xn: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-    """Both poses of IPPE (Collins and Bartoli) for coplanar points, as start parameters."""
+def _ippe_starts(P: NDArray[np.float64], xn: NDArray[np.float64], first: NDArray[np.float64]) -> list:
+    """The poses of IPPE (Collins and Bartoli) for coplanar points, as start parameters.
+
+    A pose whose reprojection error is over 10x the best one's is dropped (no real
+    ambiguity), and so is a pose within 1 % of the distance from ``first`` (the same minimum).
+    """
     try:
-        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+        n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
             np.ascontiguousarray(P.reshape(-1, 1, 3)), np.ascontiguousarray(xn.reshape(-1, 1, 2)),
             np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
     except cv2.error:
         return []
+    errs = np.asarray(errs, float).ravel()[:n] if errs is not None else np.zeros(n)
+    best = float(np.min(errs)) if n else 0.0
+    dist = float(np.linalg.norm(P.mean(axis=0) - first[:3]))
     out = []
-    for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
+    for rvec, tvec, err in zip(rvecs[:n], tvecs[:n], errs):
+        if err > 10.0 * best + 1e-12:
+            continue
         R, _ = cv2.Rodrigues(rvec)
         S = -R.T @ np.asarray(tvec).reshape(3)
+        if np.linalg.norm(S - first[:3]) < 0.01 * dist:
+            continue
         out.append(np.concatenate([S, angles_from_matrix_pok((R_CV_FROM_PHOTO @ R).T)]))
     return out
 
@@ -461,31 +485,35 @@ def resect(
         params = np.array([c[0], c[1], c[2] + cfg.start_height, 0.0, 0.0, 0.0])
     else:
         raise ValueError(f"start must be 'pnp' or 'centroid', got {cfg.start!r}")
-    starts = [params]
-    if cfg.start == "pnp" and _coplanar(P):
-        # a planar target has a two-fold pose ambiguity (IPPE gives both): adjust from each
-        starts += _ippe_starts(P, xn)
-
-    solutions = []  # (cost per degree of freedom, params, weights, iterations)
+    solutions = []  # (cost per degree of freedom, params, weights)
     iterations, why = 0, ""
-    for start in starts:
+
+    def attempt(start) -> None:
+        nonlocal iterations, why
         sol, w, its, converged, reason = _adjust(start, P, obs, fx, fy, cfg, cfg.weighting == "tukey")
         iterations += its
         if not converged:
             why = why or reason
-            continue
-        xy_s, _, Zb_s = collinearity_jacobian(sol, P, fx, fy)
+            return
+        xy_s, J_s, Zb_s = collinearity_jacobian(sol, P, fx, fy)
         if np.count_nonzero(Zb_s < 0) < max(4, (n + 1) // 2):
             why = why or "solution puts the points behind the camera"
-            continue
+            return
         dof = 2 * int(np.count_nonzero(w > 0)) - 6
         cost = float(w @ _sq_norms(obs - xy_s)) / max(dof, 1)
         if not any(np.linalg.norm(sol[:3] - o[1][:3]) < 1e-6 * (1 + np.linalg.norm(sol[:3])) for o in solutions):
-            solutions.append((cost, sol, w))
+            solutions.append((cost, sol, w, J_s))
+
+    attempt(params)
+    if cfg.start == "pnp" and _coplanar(P) and (n <= 8 or not solutions or _weak(solutions[0], P, cfg)):
+        # a planar target has a two-fold pose ambiguity (IPPE gives both poses); where the
+        # geometry is weak or the target small, adjust from each and keep the better
+        for start in _ippe_starts(P, xn, params):
+            attempt(start)
     if not solutions:
         return fail(why or f"no convergence after {iterations} iterations")
     solutions.sort(key=lambda t: t[0])
-    _, params, w = solutions[0]
+    _, params, w, _ = solutions[0]
     warnings = []
     if len(solutions) > 1:
         c0, c1 = solutions[0][0], solutions[1][0]
