@@ -91,6 +91,7 @@ def test_demo_writes_report_and_plots(tmp_path, capsys):
     # two tags were moved after the survey: Tukey rejects them, unit weight is pulled off
     assert rep["tukey"]["rmse_m"] < 0.01
     assert rep["tukey"]["rmse_m"] < rep["unit"]["rmse_m"]
+    assert (out / "trajectory_tukey.tum").read_text().count("\n") >= 7
     for png in ("trajectory_top.png", "error_cdf.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
 
@@ -118,3 +119,25 @@ def test_bad_arguments_exit_2(capsys, tmp_path):
     assert main(["detect", str(tmp_path), "--quad-decimate", "0.5"]) == 2
     with pytest.raises(SystemExit):
         main(["experiment", "nope"])
+
+
+def test_tum_round_trip(tmp_path):
+    from scipy.spatial.transform import Rotation
+
+    from indoorpose.evaluation.trajectory import read_tum, write_tum
+
+    rng = np.random.default_rng(0)
+    R = Rotation.random(5, random_state=1).as_matrix()
+    p = rng.normal(size=(5, 3))
+    p[2] = np.nan  # a failed frame is skipped
+    n = write_tum(tmp_path / "t.tum", np.arange(5) * 0.1, p, R)
+    tr = read_tum(tmp_path / "t.tum")
+    assert n == 4 and len(tr.timestamps) == 4
+    keep = [0, 1, 3, 4]
+    np.testing.assert_allclose(tr.positions, p[keep], atol=1e-9)
+    np.testing.assert_allclose(tr.R_world_to_cam, R[keep], atol=1e-8)
+    (tmp_path / "bad.tum").write_text("0 1 2 3\n")
+    from indoorpose._io import FileFormatError
+
+    with pytest.raises(FileFormatError, match="line 1: expected 8 values"):
+        read_tum(tmp_path / "bad.tum")

@@ -102,9 +102,19 @@ def run(args) -> int:
     for f in res.frames:
         if f.image is not None:
             cv2.imwrite(str(out / "frames" / f"station{f.station}.png"), f.image)
+    from indoorpose.evaluation.trajectory import write_tum
+
+    stamps = np.arange(len(res.frames)) / 10.0  # frames at 10 Hz
+    nan_R = np.full((3, 3), np.nan)
+    write_tum(out / "groundtruth.tum", stamps, truth, [f.truth_R for f in res.frames])
+    for m in ("unit", "tukey"):
+        rots = [f.results[m].resection.R_world_to_cam if f.results[m].ok else nan_R for f in res.frames]
+        write_tum(out / f"trajectory_{m}.tum", stamps, res.estimates(m), rots)
     res.site.save(out / "bc129_site.yaml")
     res.camera.save(out / "camera.yaml")
     print(f"\nwrote {out / 'report.json'}, {out / 'trajectory_top.png'}, {out / 'error_cdf.png'} "
           f"({elapsed:.1f} s)")
+    print(f"TUM trajectories (evo): {out / 'groundtruth.tum'}, {out / 'trajectory_unit.tum'}, "
+          f"{out / 'trajectory_tukey.tum'}")
     print(f"try: indoorpose locate {out / 'frames'} --map {out / 'bc129_site.yaml'} --camera {out / 'camera.yaml'}")
     return 0

@@ -1,0 +1,94 @@
+"""Trajectories as TUM text files (``timestamp tx ty tz qx qy qz qw``), readable by evo."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+from indoorpose._io import FileFormatError, atomic_write_text
+
+__all__ = ["Trajectory", "write_tum", "read_tum"]
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Camera poses over time.
+
+    Attributes
+    ----------
+    timestamps : ndarray, shape (N,)
+        Seconds.
+    positions : ndarray, shape (N, 3)
+        Camera centres, world metres.
+    R_world_to_cam : ndarray, shape (N, 3, 3)
+    """
+
+    timestamps: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    R_world_to_cam: NDArray[np.float64]
+
+
+def write_tum(path: str | os.PathLike, timestamps: ArrayLike, positions: ArrayLike, R_world_to_cam: ArrayLike) -> int:
+    """Write poses in TUM format (the camera's pose in the world, quaternion x y z w), atomically.
+
+    Rows with a non-finite position (failed frames) are skipped.
+
+    Parameters
+    ----------
+    path : path-like
+    timestamps : array_like, shape (N,)
+        Seconds.
+    positions : array_like, shape (N, 3)
+        Camera centres, world metres.
+    R_world_to_cam : array_like, shape (N, 3, 3)
+
+    Returns
+    -------
+    int
+        Number of poses written.
+    """
+    t = np.asarray(timestamps, float).ravel()
+    p = np.asarray(positions, float).reshape(-1, 3)
+    R = np.asarray(R_world_to_cam, float).reshape(-1, 3, 3)
+    if not (len(t) == len(p) == len(R)):
+        raise ValueError(f"write_tum: {len(t)} timestamps, {len(p)} positions, {len(R)} rotations")
+    ok = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(R.reshape(len(R), -1)), axis=1)
+    lines = ["# timestamp tx ty tz qx qy qz qw (camera to world)"]
+    if np.any(ok):
+        q = Rotation.from_matrix(np.transpose(R[ok], (0, 2, 1))).as_quat()
+        for ti, pi, qi in zip(t[ok], p[ok], q):
+            lines.append(" ".join(f"{v:.9f}" for v in (ti, *pi, *qi)))
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return int(np.count_nonzero(ok))
+
+
+def read_tum(path: str | os.PathLike) -> Trajectory:
+    """Read a TUM trajectory file.
+
+    Raises
+    ------
+    FileFormatError
+        Naming the file and line of a malformed row.
+    """
+    rows = []
+    try:
+        text = open(path, encoding="utf-8").read()
+    except OSError as exc:
+        raise FileFormatError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    for n, line in enumerate(text.splitlines(), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        try:
+            vals = [float(v) for v in line.split()]
+        except ValueError:
+            raise FileFormatError(f"{path}: line {n}: not numbers") from None
+        if len(vals) != 8:
+            raise FileFormatError(f"{path}: line {n}: expected 8 values, got {len(vals)}")
+        rows.append(vals)
+    a = np.array(rows, float).reshape(-1, 8)
+    R_cam_to_world = Rotation.from_quat(a[:, 4:8]).as_matrix() if len(a) else np.zeros((0, 3, 3))
+    return Trajectory(a[:, 0], a[:, 1:4], np.transpose(R_cam_to_world, (0, 2, 1)))
