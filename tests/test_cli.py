@@ -141,3 +141,12 @@ def test_tum_round_trip(tmp_path):
 
     with pytest.raises(FileFormatError, match="line 1: expected 8 values"):
         read_tum(tmp_path / "bad.tum")
+
+
+def test_experiments_are_deterministic():
+    from indoorpose.experiments.corner_room import run_corner_room
+    from indoorpose.experiments.resection_outliers import run_resection_outliers
+
+    assert run_resection_outliers(seed=3, trials=4).rows == run_resection_outliers(seed=3, trials=4).rows
+    a = run_corner_room(seed=2, repeats=1).summary
+    assert a == run_corner_room(seed=2, repeats=1).summary

@@ -97,3 +97,17 @@ def test_corner_room_positions_localize(pos):
     view = Renderer(site, cam).render(look_at(S, target), S)
     res = Localizer(site, cam).locate(view.image)
     assert res.ok and np.linalg.norm(res.camera_center - S) < 0.01
+
+
+def test_room_walls_rendered_and_markers_still_found():
+    from indoorpose.sim import bc129_room
+
+    site, cam = bc129_site(), seed002_camera()
+    S = np.array([4.0, 2.0, 1.67])
+    R = look_at(S, [0.5, 6.0, 1.4])
+    view = Renderer(site, cam, RenderOptions(noise_std=0), room=bc129_room()).render(R, S)
+    img = view.image.astype(float)
+    # floor (bottom rows) darker than the walls, ceiling (top centre) brighter
+    assert img[-5:, 600:700].mean() < img[360, :].mean() < img[:5, 640:700].mean()
+    res = Localizer(site, cam).locate(view.image)
+    assert res.ok and np.linalg.norm(res.camera_center - S) < 0.01

@@ -17,7 +17,7 @@ from indoorpose.camera import Camera
 from indoorpose.evaluation.metrics import ErrorSummary, summarize_errors
 from indoorpose.localize import LocateConfig, Localizer, LocateResult
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
-from indoorpose.sim.sites import BC129_EXTENT_M, bc129_site, seed002_camera, seed_table
+from indoorpose.sim.sites import BC129_EXTENT_M, bc129_room, bc129_site, seed002_camera, seed_table
 from indoorpose.sitemap import Marker, SiteMap
 
 __all__ = ["DemoConfig", "DemoFrame", "DemoResult", "run_demo", "demo_path", "MOVED_TAGS"]
@@ -164,7 +164,7 @@ def run_demo(config: DemoConfig | None = None, progress=None) -> DemoResult:
     site = bc129_site()
     world = _moved_world(site) if cfg.moved_tags else site
     cam = seed002_camera()
-    renderer = Renderer(world, cam, cfg.render)
+    renderer = Renderer(world, cam, cfg.render, room=bc129_room())
     localizers = {w: Localizer(site, cam, LocateConfig(weighting=w)) for w in ("unit", "tukey")}
     positions, labels = demo_path(cfg.frames_between)
     frames: list[DemoFrame] = []

@@ -22,7 +22,7 @@ from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.experiments._base import Experiment, ExperimentResult
 from indoorpose.localize import LocateConfig, Localizer
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
-from indoorpose.sim.sites import corner_room_site, seed002_camera, seed_table
+from indoorpose.sim.sites import corner_room, corner_room_site, seed002_camera, seed_table
 
 __all__ = ["CORNER_ROOM", "run_corner_room", "SURVEY_SIGMA_M", "FOCAL_SIGMA_REL", "PRINCIPAL_SIGMA_PX"]
 
@@ -61,7 +61,7 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
     n_rep = repeats or (1 if quick else 5)
     site = corner_room_site()
     cam = seed002_camera()
-    renderer = Renderer(site, cam, RenderOptions(noise_std=3.0, blur_sigma=0.7, gradient=0.2))
+    renderer = Renderer(site, cam, RenderOptions(noise_std=3.0, blur_sigma=0.7, gradient=0.2), room=corner_room())
     locs = {w: Localizer(site, cam, LocateConfig(weighting=w)) for w in ("unit", "tukey")}
     locs["tukey-centre"] = Localizer(site, cam, LocateConfig(weighting="tukey", observations="center"))
     real_names = ("real-unit", "real-tukey")

@@ -105,6 +105,10 @@ def _opencv_estimates(world, pixels, camera: Camera) -> dict[str, np.ndarray]:
     return out
 
 
+def _finite(v: float) -> float | None:
+    return v if np.isfinite(v) else None
+
+
 def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | None = None) -> ExperimentResult:
     """Run the experiment.
 
@@ -146,15 +150,16 @@ def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | Non
         row = {"outlier_fraction": lvl, "trials": n_trials}
         cells = [f"{100 * lvl:.0f}%"]
         for m in METHODS:
-            e = np.array(errors[lvl][m])
-            med, p90 = float(np.median(e)), float(np.percentile(e, 90))
-            row[m] = {"median_m": med, "p90_m": p90, "failed": failures[lvl][m]}
+            e = np.array(errors[lvl][m])  # failures count as infinite error
+            med = float(np.percentile(e, 50, method="nearest"))
+            p90 = float(np.percentile(e, 90, method="nearest"))
+            row[m] = {"median_m": _finite(med), "p90_m": _finite(p90), "failed": failures[lvl][m]}
             cells.append(f"{100 * med:.2f} / {100 * p90:.2f}")
         rows.append(row)
         table.append(cells)
     pooled = {m: np.concatenate([errors[lvl][m] for lvl in (0.1, 0.2)]) for m in METHODS}
-    med = {m: float(np.median(pooled[m])) for m in METHODS}
-    zero = {m: float(np.median(errors[0.0][m])) for m in METHODS}
+    med = {m: float(np.percentile(pooled[m], 50, method="nearest")) for m in METHODS}
+    zero = {m: float(np.percentile(errors[0.0][m], 50, method="nearest")) for m in METHODS}
     summary = {
         "tukey_over_unit_median_10_20pct": med["tukey"] / med["unit"],
         "tukey_over_ransac_lm_median_10_20pct": med["tukey"] / med["ransac+lm"],
@@ -162,6 +167,7 @@ def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | Non
         "targets": {"tukey_over_unit_10_20pct": "<= 0.6", "tukey_over_ransac_lm_10_20pct": "<= 1.1",
                     "tukey_over_unit_0pct": "<= 1.05"},
         "trials_per_level": n_trials,
+        "failed": {f"{lvl:.1f}": failures[lvl] for lvl in LEVELS},
     }
     summary["targets_met"] = bool(summary["tukey_over_unit_median_10_20pct"] <= 0.6
                                   and summary["tukey_over_ransac_lm_median_10_20pct"] <= 1.1
@@ -181,6 +187,8 @@ def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | Non
         "noise 0.3-1 px, gross errors 3-30 px)",
         "camera-centre error, median / 90th percentile, cm",
         format_table(["outliers", *METHODS], table),
+        "failed solves (counted as infinite error): "
+        + (", ".join(f"{m} {sum(failures[lvl][m] for lvl in LEVELS)}" for m in METHODS)),
         "",
         format_table(["figure", "ours", "target", "seed 000 (real data)"], [
             ["Tukey / unit median, 10-20% outliers", f"{summary['tukey_over_unit_median_10_20pct']:.3f}", "<= 0.6",

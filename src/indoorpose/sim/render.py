@@ -19,7 +19,55 @@ from indoorpose.camera import Camera
 from indoorpose.markers.families import bits_per_side, opencv_dictionary_id
 from indoorpose.sitemap import Marker, SiteMap
 
-__all__ = ["RenderOptions", "RenderedView", "Renderer", "look_at"]
+__all__ = ["RenderOptions", "RenderedView", "Renderer", "Room", "look_at"]
+
+
+@dataclass(frozen=True)
+class Room:
+    """An axis-aligned box room: walls, floor and ceiling drawn behind the markers.
+
+    Attributes
+    ----------
+    x_range, y_range, z_range : (float, float)
+        Extent in world metres (floor at ``z_range[0]``).
+    wall_grey, floor_grey, ceiling_grey : float
+        Base grey levels (0-255); each wall gets a slightly different shade.
+    """
+
+    x_range: tuple[float, float]
+    y_range: tuple[float, float]
+    z_range: tuple[float, float] = (0.0, 3.0)
+    wall_grey: float = 175.0
+    floor_grey: float = 110.0
+    ceiling_grey: float = 205.0
+
+    def faces(self) -> list[tuple[NDArray[np.float64], float]]:
+        """The six faces as (4 x 3 corner array, grey level)."""
+        (x0, x1), (y0, y1), (z0, z1) = self.x_range, self.y_range, self.z_range
+        g = self.wall_grey
+        return [
+            (np.array([[x0, y0, z0], [x0, y1, z0], [x0, y1, z1], [x0, y0, z1]], float), g),
+            (np.array([[x1, y0, z0], [x1, y1, z0], [x1, y1, z1], [x1, y0, z1]], float), g - 12),
+            (np.array([[x0, y0, z0], [x1, y0, z0], [x1, y0, z1], [x0, y0, z1]], float), g + 8),
+            (np.array([[x0, y1, z0], [x1, y1, z0], [x1, y1, z1], [x0, y1, z1]], float), g - 6),
+            (np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0]], float), self.floor_grey),
+            (np.array([[x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]], float), self.ceiling_grey),
+        ]
+
+
+def _clip_near(poly: NDArray[np.float64], near: float) -> NDArray[np.float64]:
+    """Sutherland-Hodgman clipping of a camera-frame polygon (K, 3) to ``z >= near``."""
+    out = []
+    k = len(poly)
+    for i in range(k):
+        a, b = poly[i], poly[(i + 1) % k]
+        ina, inb = a[2] >= near, b[2] >= near
+        if ina:
+            out.append(a)
+        if ina != inb:
+            t = (near - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    return np.array(out).reshape(-1, 3)
 
 
 @dataclass(frozen=True)
@@ -130,9 +178,13 @@ class Renderer:
     camera : Camera
         Must have ``width`` and ``height``.
     options : RenderOptions
+    room : Room, optional
+        Walls, floor and ceiling to draw behind the markers (otherwise a textured backdrop).
     """
 
-    def __init__(self, site: SiteMap, camera: Camera, options: RenderOptions | None = None) -> None:
+    def __init__(self, site: SiteMap, camera: Camera, options: RenderOptions | None = None,
+                 room: Room | None = None) -> None:
+        self.room = room
         if camera.image_size is None:
             raise ValueError("Renderer: the camera needs width and height")
         self.site = site
@@ -194,6 +246,8 @@ class Renderer:
         cam_ss = Camera(cam.fx, cam.fy, cam.cx, cam.cy, (), cam.width, cam.height).scaled(ss)
         W, H = cam_ss.width, cam_ss.height
         img = self._background(W, H, rng)
+        if self.room is not None:
+            self._draw_room(img, cam_ss, R, S)
         view = RenderedView(np.zeros((cam.height, cam.width), np.uint8), R, S)
         # draw far markers first so that near ones cover them
         order = sorted(self.site, key=lambda m: -float(np.linalg.norm(m.center - S)))
@@ -250,6 +304,19 @@ class Renderer:
             small = small + rng.normal(0.0, opt.noise_std, small.shape).astype(np.float32)
         view.image = np.clip(np.rint(small), 0, 255).astype(np.uint8)
         return view
+
+    def _draw_room(self, img: NDArray[np.float32], cam_ss: Camera, R, S) -> None:
+        texture = img - np.float32(self.options.background)  # keep the backdrop's texture as wall texture
+        img[:] = 0.0
+        for corners, grey in self.room.faces():
+            poly = _clip_near((corners - S) @ R.T, 0.02)
+            if len(poly) < 3:
+                continue
+            pts = cam_ss.project_camera_points(poly)
+            pts = np.clip(pts, -1e5, 1e5)
+            cv2.fillConvexPoly(img, np.round(pts * 16).astype(np.int32), float(grey), lineType=cv2.LINE_AA,
+                               shift=4)
+        img += texture
 
     def _background(self, W: int, H: int, rng: np.random.Generator) -> NDArray[np.float32]:
         low = rng.normal(0.0, 1.0, (max(H // 64, 2), max(W // 64, 2))).astype(np.float32)

@@ -20,7 +20,7 @@ from indoorpose.sitemap import Marker, SiteMap
 
 __all__ = [
     "BC129_SIZE_M", "CORNER_ROOM_SIZE_M", "BC129_EXTENT_M",
-    "bc129_site", "corner_room_site", "seed_table", "seed002_camera", "SeedTable",
+    "bc129_site", "corner_room_site", "seed_table", "seed002_camera", "SeedTable", "bc129_room", "corner_room",
 ]
 
 BC129_SIZE_M = 0.10
@@ -88,6 +88,20 @@ def corner_room_site(size: float = CORNER_ROOM_SIZE_M, family: str = "apriltag_3
             n, up = [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]
         markers.append(Marker.from_geometry(int(r["tag_id"]), family, c, size, n, up))
     return SiteMap(markers, name="corner room (seed 002)")
+
+
+def bc129_room() -> "Room":
+    """BC129's walls for rendering (x 0-7.355 m, y 0-7.102 m, height 3 m assumed)."""
+    from indoorpose.sim.render import Room
+
+    return Room((0.0, BC129_EXTENT_M[0]), (0.0, BC129_EXTENT_M[1]), (0.0, 3.0))
+
+
+def corner_room() -> "Room":
+    """The corner room for rendering: walls x=0, y=0 and the floor; the far walls 8 m away (assumed)."""
+    from indoorpose.sim.render import Room
+
+    return Room((0.0, 8.0), (0.0, 8.0), (0.0, 3.0), floor_grey=150.0)
 
 
 def seed002_camera() -> Camera:

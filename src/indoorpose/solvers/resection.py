@@ -377,6 +377,9 @@ def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
     ``MAD = med |v|`` over per-point residual lengths; unit weight: 1), solve the normal
     equations (eq. 19), accept the step if the weighted cost does not grow, else halve it.
 
+    Tukey weights still changing after ``cfg.max_reweightings // 2`` iterations (a point
+    oscillating about the rejection threshold) are frozen, and Gauss-Newton finishes with them.
+
     Returns ``(params, weights, iterations, converged, reason)``.
     """
     n = len(P)
@@ -387,7 +390,8 @@ def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
     for it in range(1, limit + 1):
         r = obs - xy
         rn2 = _sq_norms(r)
-        if tukey:
+        frozen = tukey and it > cfg.max_reweightings // 2
+        if tukey and not frozen:
             scale = max(cfg.tukey_c * math.sqrt(_median(rn2)), cfg.min_scale_px)
             w = tukey_weight(np.sqrt(rn2) / scale)
             if np.count_nonzero(w) < 4:
@@ -395,7 +399,8 @@ def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
                     f"too few inliers: {np.count_nonzero(w)} points keep a non-zero Tukey weight"
                 )
         step, N = _weighted_step(J, r, w)
-        settled = (not tukey) or float(np.max(np.abs(w - w_prev))) < 1e-5
+        # weights that still flip after half the allowed iterations are frozen (then plain GN)
+        settled = (not tukey) or frozen or float(np.max(np.abs(w - w_prev))) < 1e-5
         cost = float(w @ rn2)
         dof = max(2 * int(np.count_nonzero(w)) - 6, 1)
         # converged when the step is tiny, or statistically negligible: the predicted cost
