@@ -51,7 +51,7 @@ def main() -> int:
         out.append({"detector": name, "found": found, "visible": visible, "rms_px": float(np.sqrt(np.mean(e**2))),
                     "p95_px": float(np.percentile(e, 95)), "radial_bias_px": float(np.mean(radial))})
     print(f"Corner error against rendered ground truth ({args.views} BC129 views, noise 3, blur 0.7)")
-    print(table(["detector", "found/visible", "rms_px", "p95_px", "radial_bias_px"], rows))
+    print(table(["detector", "found/fully_visible", "rms_px", "p95_px", "radial_bias_px"], rows))
     write_json(args.json, {"rows": out})
     return 0
 

@@ -44,13 +44,14 @@ def main() -> int:
                       ("apriltag3 decimate 2", DetectorConfig(quad_decimate=2.0)),
                       ("opencv aruco", DetectorConfig(backend="opencv"))]:
         loc = Localizer(site, cam, LocateConfig(detector=det))
-        t_det, t_all, errs, n_ok = [], [], [], 0
+        t_det, t_all, errs, n_ok, n_false = [], [], [], 0, 0
         for v in frames:
             t0 = time.perf_counter()
             dets = loc.detector.detect(v.image)
             t1 = time.perf_counter()
             res = loc.locate_detections(dets)
             t2 = time.perf_counter()
+            n_false += sum(1 for d in dets if site.get(d.family, d.id) is None)
             t_det.append(t1 - t0)
             t_all.append(t2 - t0)
             if res.ok:
@@ -58,10 +59,12 @@ def main() -> int:
                 errs.append(np.linalg.norm(res.camera_center - v.camera_center))
         md, ma = np.median(t_det) * 1e3, np.median(t_all) * 1e3
         rows.append([name, f"{md:.1f}", f"{ma - md:.2f}", f"{ma:.1f}", f"{n_ok}/{len(frames)}",
-                     f"{1000 * np.median(errs):.1f}", "met" if ma <= 15 else "NOT met"])
-        out[name] = {"detect_ms": md, "total_ms": ma, "ok": n_ok, "median_error_mm": 1000 * float(np.median(errs))}
+                     f"{1000 * np.median(errs):.1f}", n_false, "met" if ma <= 15 else "NOT met"])
+        out[name] = {"detect_ms": md, "total_ms": ma, "ok": n_ok, "median_error_mm": 1000 * float(np.median(errs)),
+                      "false_detections": n_false}
     print(f"Per 1280x720 frame, 10 markers of 0.16 m at 2.5-4 m, median of {len(frames)} frames, one core")
-    print(table(["detector", "detect_ms", "resect_ms", "total_ms", "located", "median_err_mm", "<=15 ms"], rows))
+    print(table(["detector", "detect_ms", "resect_ms", "total_ms", "located", "median_err_mm", "false_dets",
+                 "<=15 ms"], rows))
     write_json(args.json, out)
     return 0
 

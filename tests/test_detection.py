@@ -141,3 +141,9 @@ def test_decoder_property_any_id_rotation_scale(mid, angle, scale, backend):
     dets = detect_markers(img, ["apriltag_36h11"], DetectorConfig(backend=backend))
     assert [x.id for x in dets] == [mid]
     np.testing.assert_allclose(dets[0].corners, truth, atol=0.8)
+
+
+def test_low_decision_margin_detections_are_dropped():
+    img, _ = _tag_image(10.0)
+    assert len(detect_markers(img, ["apriltag_36h11"], DetectorConfig(backend="apriltag3"))) == 1
+    assert detect_markers(img, ["apriltag_36h11"], DetectorConfig(backend="apriltag3", min_decision_margin=1e6)) == []

@@ -132,6 +132,9 @@ class DetectorConfig:
         AprilTag 3 sharpening of the decoded image.
     nthreads : int
         AprilTag 3 threads.
+    min_decision_margin : float
+        AprilTag 3 detections with a lower decision margin are dropped as false decodes (true
+        tags on the shared real photos have 25.8 or more; a junk decode on a rendered wall had 0.5).
     opencv_subpixel : bool
         OpenCV sub-pixel corner refinement (``CORNER_REFINE_SUBPIX``).
     """
@@ -141,6 +144,7 @@ class DetectorConfig:
     refine_edges: bool = False
     decode_sharpening: float = 0.25
     nthreads: int = 1
+    min_decision_margin: float = 10.0
     opencv_subpixel: bool = True
 
 
@@ -206,6 +210,8 @@ class MarkerDetector:
         out: list[Detection] = []
         for fam, det in self._at3:
             for d in det.detect(gray):
+                if d.decision_margin < self.config.min_decision_margin:
+                    continue
                 corners = apriltag3_to_opencv_corners(d.corners)
                 out.append(Detection(fam, int(d.tag_id), corners, quad_center(corners), "apriltag3",
                                      float(d.decision_margin)))
