@@ -11,7 +11,6 @@ within 1 px.
 
 from __future__ import annotations
 
-import re
 import sys
 import time
 from pathlib import Path
@@ -21,15 +20,6 @@ import numpy as np
 from _util import parser, single_core, table, write_json
 
 
-def load_reference(txt: Path) -> list[np.ndarray]:
-    rows = []
-    for line in txt.read_text().splitlines():
-        nums = [float(v) for v in re.findall(r"[-\d.]+", line)]
-        if len(nums) == 9:
-            rows.append(np.array(nums[1:]).reshape(4, 2))
-    return rows
-
-
 def main() -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--shared", default=str(Path(__file__).resolve().parents[2] / "shared" / "data"))
@@ -37,13 +27,14 @@ def main() -> int:
     single_core()
     import cv2
 
+    from indoorpose.evaluation.detection import match_to_reference, read_apriltag_reference
     from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
 
     folder = Path(args.shared) / "real" / "apriltag_test_data"
     if not folder.is_dir():
         print(f"shared data not found at {folder}", file=sys.stderr)
         return 2
-    images = [(cv2.imread(str(j), cv2.IMREAD_GRAYSCALE), load_reference(j.with_suffix(".txt")))
+    images = [(cv2.imread(str(j), cv2.IMREAD_GRAYSCALE), [c for _, c in read_apriltag_reference(j.with_suffix(".txt"))])
               for j in sorted(folder.glob("*.jpg"))]
     configs = [
         ("apriltag3 decimate 1, refine_edges off (default)", DetectorConfig(backend="apriltag3", refine_edges=False)),
@@ -59,20 +50,11 @@ def main() -> int:
         diffs = []
         t0 = time.perf_counter()
         for img, refs in images:
-            dets = [d for d in det.detect(img) if d.id == 0]
-            centres = np.array([r.mean(axis=0) for r in refs])
-            used = set()
-            for d in dets:
-                c = d.corners + 0.5  # to the AprilTag convention of the reference
-                dist = np.linalg.norm(centres - c.mean(axis=0), axis=1)
-                j = int(np.argmin(dist))
-                if dist[j] < 3 and j not in used:
-                    used.add(j)
-                    diffs.extend(np.linalg.norm(c[:, None] - refs[j][None], axis=2).min(axis=1))
-                else:
-                    extra += 1
+            m = match_to_reference([d.corners for d in det.detect(img) if d.id == 0], refs)
             total += len(refs)
-            found += len(used)
+            found += m.matched
+            extra += m.extras
+            diffs.extend(m.corner_diffs_px)
         ms = (time.perf_counter() - t0) / len(images) * 1e3
         diffs = np.array(diffs)
         ok = found >= 44 and extra <= 1 and diffs.max() < 1.0

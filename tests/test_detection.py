@@ -1,5 +1,3 @@
-import re
-
 import cv2
 import numpy as np
 import pytest
@@ -67,51 +65,35 @@ def test_rendered_view_detected_with_subpixel_corners(bc129_view):
     assert np.sqrt(np.mean(err**2)) < 0.5 and err.max() < 1.0
 
 
-def _reference(txt):
-    rows = []
-    for line in txt.read_text().splitlines():
-        nums = [float(v) for v in re.findall(r"[-\d.]+", line)]
-        if len(nums) == 9:
-            rows.append(np.array(nums[1:]).reshape(4, 2))
-    return rows
-
-
-def _match(dets, refs):
-    """Matched (det, ref) pairs by centre within 3 px, and the number of extras."""
-    centres = np.array([r.mean(axis=0) for r in refs])
-    used, pairs, extra = set(), [], 0
-    for d in dets:
-        # reference corners are in the AprilTag convention: +0.5 px
-        dist = np.linalg.norm(centres - (d.corners.mean(axis=0) + 0.5), axis=1)
-        j = int(np.argmin(dist))
-        if dist[j] < 3 and j not in used:
-            used.add(j)
-            pairs.append((d, refs[j]))
-        else:
-            extra += 1
-    return pairs, extra
-
-
 def test_real_apriltag_photos_recall_and_corners(shared_data):
+    from indoorpose.evaluation.detection import match_to_reference, read_apriltag_reference
+
     folder = shared_data / "real" / "apriltag_test_data"
-    det = MarkerDetector(["apriltag_36h11"], DetectorConfig(refine_edges=False))
+    det = MarkerDetector(["apriltag_36h11"], DetectorConfig())
     total = found = extras = 0
     worst = 0.0
     for jpg in sorted(folder.glob("*.jpg")):
         img = cv2.imread(str(jpg), cv2.IMREAD_GRAYSCALE)
-        refs = _reference(jpg.with_suffix(".txt"))
-        dets = [d for d in det.detect(img) if d.id == 0]
-        pairs, extra = _match(dets, refs)
+        refs = [c for _, c in read_apriltag_reference(jpg.with_suffix(".txt"))]
+        # converted corners + 0.5 px are in the reference's AprilTag convention, matched by geometry
+        m = match_to_reference([d.corners for d in det.detect(img) if d.id == 0], refs)
         total += len(refs)
-        found += len(pairs)
-        extras += extra
-        for d, ref in pairs:
-            # converted corners + 0.5 are the reference corners, in some order: match by geometry
-            dd = np.linalg.norm((d.corners + 0.5)[:, None] - ref[None], axis=2)
-            worst = max(worst, float(dd.min(axis=1).max()))
+        found += m.matched
+        extras += m.extras
+        worst = max(worst, float(m.corner_diffs_px.max()))
     assert total == 47
     assert found >= 44 and extras <= 1
     assert worst < 1.0
+
+
+def test_reference_reader_names_bad_line(tmp_path):
+    from indoorpose._io import FileFormatError
+    from indoorpose.evaluation.detection import read_apriltag_reference
+
+    path = tmp_path / "ref.txt"
+    path.write_text("0, (1 2), (3 4), (5 6), (7 8)\n0, (1 2), (3 4)\n")
+    with pytest.raises(FileFormatError, match="line 2"):
+        read_apriltag_reference(path)
 
 
 def test_real_aruco_tutorial_photo(shared_data):
