@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
 from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
+from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import Resection, ResectionConfig, resect
 
@@ -183,7 +184,8 @@ class Localizer:
         self.config = config or LocateConfig()
         if self.config.observations not in ("corners", "center"):
             raise ValueError(f"observations must be 'corners' or 'center', got {self.config.observations!r}")
-        self.detector = MarkerDetector(site.families, self.config.detector)
+        coded = [m.id for m in site if is_coded(m.family)]
+        self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=coded or None)
 
     def locate_file(self, path: str | os.PathLike) -> LocateResult:
         """Localize one image file; unreadable files give a failed result naming the file."""
@@ -224,7 +226,8 @@ class Localizer:
             marker = self.site.get(det.family, det.id)
             key = (det.family, det.id)
             if marker is None:
-                reports.append(MarkerReport(det.family, det.id, False, note="not in the site map"))
+                note = "unknown code: not in the site map" if is_coded(det.family) else "not in the site map"
+                reports.append(MarkerReport(det.family, det.id, False, note=note))
                 continue
             if key in seen:
                 reports.append(MarkerReport(det.family, det.id, False, note="detected twice; second ignored"))
@@ -232,7 +235,7 @@ class Localizer:
             seen.add(key)
             idx = len(reports)
             reports.append(MarkerReport(det.family, det.id, True))
-            if cfg.observations == "corners":
+            if cfg.observations == "corners" and not is_coded(det.family):
                 world.append(marker.corners)
                 pixels.append(det.corners)
                 owner += [idx] * 4
@@ -259,6 +262,6 @@ class Localizer:
                 if reports[idx].weight == 0.0:
                     reports[idx].note = "rejected (Tukey weight 0)"
         reason = res.reason
-        if not res.ok and cfg.observations == "center" and n_used < 4:
-            reason = f"{res.reason} ({n_used} mapped marker(s) seen; centre observations need 4)"
+        if not res.ok and len(P) < 4:
+            reason = f"{res.reason} ({n_used} mapped marker(s) seen; centre observations need 4 markers)"
         return LocateResult(name, res.status, reason, res, detections, reports, len(P))

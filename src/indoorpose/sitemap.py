@@ -4,15 +4,16 @@ YAML schema::
 
     markers:
       - id: 122
-        family: apriltag_36h11     # OpenCV predefined dictionary name, lower case
+        family: apriltag_36h11     # OpenCV predefined dictionary name, lower case, or coded24
         center: [0.0, 0.933, 1.75] # metres, world frame
-        size: 0.16                 # side of the black square, metres
+        size: 0.16                 # side of the black square (coded24: outer diameter), metres
         normal: [1, 0, 0]          # direction the marker faces (out of the wall)
         up: [0, 0, 1]              # direction of the marker's top edge
 
 Seen from the front, ``right = up x normal``; corners are in OpenCV's order TL, TR, BR, BL with
 ``TL = center + size/2 (up - right)``. ``corners: [[x, y, z] x 4]`` may replace
-``normal/up/size``. CSV form: ``id,family,x,y,z,size,nx,ny,nz,ux,uy,uz``.
+``normal/up/size``. CSV form: ``id,family,x,y,z,size,nx,ny,nz,ux,uy,uz``. A ``coded24``
+target (seed 000's ring code) may give ``code: "110000000111000111000001"`` instead of ``id``.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import yaml
 from numpy.typing import NDArray
 
 from indoorpose._io import FileFormatError, atomic_write_text, load_yaml_file
-from indoorpose.markers.families import known_families
+from indoorpose.markers.families import CODED_FAMILY, known_families
 
 __all__ = ["Marker", "SiteMap", "SiteMapError"]
 
@@ -237,6 +238,8 @@ class SiteMap:
                 raise SiteMapError(f"{where}: expected a mapping")
             if "id" in row:
                 where += f" (id {row['id']})"
+            elif "code" in row:
+                where += f" (code {row['code']})"
             try:
                 markers.append(_marker_from_row(row))
             except (ValueError, TypeError, KeyError) as exc:
@@ -271,6 +274,8 @@ class SiteMap:
                 raise SiteMapError(f"{source}: line {lineno} (id {row.get('id')}): {exc}") from exc
             if marker.family not in known_families():
                 raise SiteMapError(f"{source}: line {lineno} (id {marker.id}): unknown family {marker.family!r}")
+            if marker.family == CODED_FAMILY and marker.id >= 1 << 24:
+                raise SiteMapError(f"{source}: line {lineno}: coded24 id must be below 2^24, got {marker.id}")
             if marker.key in seen:
                 raise SiteMapError(
                     f"{source}: line {lineno}: duplicate (family, id) = ({marker.family}, {marker.id}), "
@@ -308,12 +313,21 @@ class SiteMap:
 
 
 def _marker_from_row(row: dict) -> Marker:
-    if "id" not in row:
-        raise ValueError("missing field 'id'")
     if "family" not in row:
         raise ValueError("missing field 'family'")
-    mid = _int(row["id"], "id")
     family = str(row["family"]).strip().lower()
+    if family == CODED_FAMILY and "code" in row:
+        from indoorpose.markers.coded_codes import id_from_code_string
+
+        mid = id_from_code_string(str(row["code"]))
+        if "id" in row and _int(row["id"], "id") != mid:
+            raise ValueError(f"id {row['id']} does not match code {row['code']} (= id {mid})")
+    elif "id" not in row:
+        raise ValueError("missing field 'id'" + (" (or 'code')" if family == CODED_FAMILY else ""))
+    else:
+        mid = _int(row["id"], "id")
+    if family == CODED_FAMILY and mid >= 1 << 24:
+        raise ValueError(f"coded24 id must be below 2^24 = 16777216, got {mid}")
     if family not in known_families():
         raise ValueError(f"unknown family {family!r} (use an OpenCV dictionary name such as apriltag_36h11)")
     if "corners" in row:

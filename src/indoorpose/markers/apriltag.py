@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose.markers.families import apriltag3_family, opencv_dictionary_id
+from indoorpose.markers.families import apriltag3_family, is_coded, opencv_dictionary_id
 
 __all__ = [
     "Detection",
@@ -90,9 +90,15 @@ class Detection:
     center : ndarray, shape (2,)
         Intersection of the diagonals, pixels.
     backend : str
-        ``"opencv"`` or ``"apriltag3"``.
+        ``"opencv"``, ``"apriltag3"`` or ``"coded"``.
     decision_margin : float
-        AprilTag 3 decision margin (NaN for OpenCV).
+        AprilTag 3 decision margin (NaN for OpenCV; sectors read cleanly for coded targets).
+    ellipse : tuple or None
+        Coded targets: outer edge of the black ring, ``(cx, cy, major, minor, angle_deg)`` px.
+    center_uncorrected : ndarray (2,) or None
+        Coded targets: the ellipse centre, before the eccentricity-bias correction.
+    n_corrected, n_erased : int
+        Coded targets: sectors corrected and erased by the decoder.
     """
 
     family: str
@@ -101,15 +107,26 @@ class Detection:
     center: NDArray[np.float64]
     backend: str
     decision_margin: float = float("nan")
+    ellipse: tuple | None = None
+    center_uncorrected: NDArray[np.float64] | None = None
+    n_corrected: int = 0
+    n_erased: int = 0
 
     def to_dict(self) -> dict:
-        """JSON-ready dict: ``family, id, center, corners``."""
-        return {
+        """JSON-ready dict: ``family, id, center, corners`` (and ``ellipse`` for coded targets)."""
+        out = {
             "family": self.family,
             "id": int(self.id),
             "center": [round(float(v), 3) for v in self.center],
             "corners": [[round(float(x), 3), round(float(y), 3)] for x, y in self.corners],
         }
+        if self.ellipse is not None:
+            cx, cy, major, minor, angle = self.ellipse
+            out["ellipse"] = {"center": [round(cx, 3), round(cy, 3)], "axes": [round(major, 3), round(minor, 3)],
+                              "angle_deg": round(angle, 2)}
+            out["corrected_sectors"] = int(self.n_corrected)
+            out["erased_sectors"] = int(self.n_erased)
+        return out
 
 
 @dataclass(frozen=True)
@@ -155,12 +172,15 @@ class MarkerDetector:
     Parameters
     ----------
     families : sequence of str
-        Family names such as ``apriltag_36h11``, ``aruco_6x6_250``.
+        Family names such as ``apriltag_36h11``, ``aruco_6x6_250``, ``coded24``.
     config : DetectorConfig
+    coded_codes : sequence of int, optional
+        Extra valid ``coded24`` codes (a site map's); decoding uses the code book plus these.
     """
 
     families: Sequence[str]
     config: DetectorConfig = field(default_factory=DetectorConfig)
+    coded_codes: Sequence[int] | None = None
 
     def __post_init__(self) -> None:
         if self.config.backend not in ("auto", "opencv", "apriltag3"):
@@ -171,7 +191,17 @@ class MarkerDetector:
         self.families = families
         self._opencv: list[tuple[str, object]] = []
         self._at3: list[tuple[str, object]] = []
+        self._coded = None
         for fam in families:
+            if is_coded(fam):
+                from indoorpose.markers.coded_codes import codebook
+                from indoorpose.markers.coded_detector import CodedTargetDetector
+
+                codes = None
+                if self.coded_codes:
+                    codes = np.union1d(codebook(), np.asarray(list(self.coded_codes), dtype=np.uint32))
+                self._coded = CodedTargetDetector(codes)
+                continue
             dict_id = opencv_dictionary_id(fam)  # raises for unknown families
             at3 = apriltag3_family(fam)
             use_at3 = self.config.backend == "apriltag3" or (self.config.backend == "auto" and at3)
@@ -222,6 +252,8 @@ class MarkerDetector:
             for corners, mid in zip(corners_list, np.asarray(ids).ravel()):  # ids: (N,) in 5.x, (N,1) in 4.x
                 c = np.asarray(corners, dtype=float).reshape(4, 2)
                 out.append(Detection(fam, int(mid), c, quad_center(c), "opencv"))
+        if self._coded is not None:
+            out.extend(self._coded.detect(gray))
         out.sort(key=lambda d: (d.family, d.id, float(d.center[0])))
         return out
 

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import cv2
 
-__all__ = ["known_families", "opencv_dictionary_id", "apriltag3_family", "bits_per_side"]
+__all__ = ["known_families", "opencv_dictionary_id", "apriltag3_family", "bits_per_side", "CODED_FAMILY",
+           "is_coded"]
+
+CODED_FAMILY = "coded24"
+
+
+def is_coded(family: str) -> bool:
+    """True for the circular coded targets of seed 000 (``coded24``)."""
+    return family == CODED_FAMILY
 
 
 def _family_table() -> dict[str, int]:
@@ -22,8 +30,8 @@ def _family_table() -> dict[str, int]:
 
 
 def known_families() -> list[str]:
-    """All family names accepted in a site map, sorted (e.g. ``apriltag_36h11``, ``aruco_6x6_250``)."""
-    return sorted(_family_table())
+    """All family names accepted in a site map, sorted (``apriltag_36h11``, ``aruco_6x6_250``, ``coded24``...)."""
+    return sorted([*_family_table(), CODED_FAMILY])
 
 
 def opencv_dictionary_id(family: str) -> int:
@@ -40,6 +48,8 @@ def opencv_dictionary_id(family: str) -> int:
         If the family is unknown; the message lists the known ones.
     """
     table = _family_table()
+    if family == CODED_FAMILY:
+        raise ValueError("coded24 (seed 000 ring codes) is not an OpenCV dictionary")
     if family not in table:
         raise ValueError(f"unknown marker family {family!r}; known: {', '.join(sorted(table))}")
     return table[family]

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
-from indoorpose.markers.families import bits_per_side, opencv_dictionary_id
+from indoorpose.markers.families import bits_per_side, is_coded, opencv_dictionary_id
 from indoorpose.sitemap import Marker, SiteMap
 
 __all__ = ["RenderOptions", "RenderedView", "Renderer", "Room", "look_at"]
@@ -86,6 +86,8 @@ class RenderOptions:
         Probability that a visible marker is partly covered by an occluder.
     background : float
         Wall grey level.
+    texture : float
+        Amplitude (grey levels) of the low-frequency wall texture (0 = plain wall).
     supersample : int
         Rendering resolution factor before area downsampling (anti-aliasing).
     quiet_zone_cells : int
@@ -97,6 +99,7 @@ class RenderOptions:
     gradient: float = 0.0
     occlusion_probability: float = 0.0
     background: float = 170.0
+    texture: float = 12.0
     supersample: int = 2
     quiet_zone_cells: int = 1
 
@@ -115,6 +118,8 @@ class RenderedView:
         every marker drawn, even if partly outside the image.
     occluded : list of (family, id)
         Markers that got an occluder.
+    centers : dict
+        ``(family, id) -> ndarray (2,)``: true (distorted) pixel position of each drawn marker's centre.
     """
 
     image: NDArray[np.uint8]
@@ -122,6 +127,7 @@ class RenderedView:
     camera_center: NDArray[np.float64]
     corners: dict = field(default_factory=dict)
     occluded: list = field(default_factory=list)
+    centers: dict = field(default_factory=dict)
 
     def fully_visible(self, width: int, height: int, margin: float = 2.0) -> list[tuple[str, int]]:
         """Markers whose four corners lie inside the image by ``margin`` px and are not occluded."""
@@ -194,6 +200,17 @@ class Renderer:
         self._dist_maps: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None
 
     # ------------------------------------------------------------------ helpers
+    def _coded_texture(self, marker: Marker, side: float) -> NDArray[np.float32]:
+        n = int(np.clip(2 ** np.ceil(np.log2(max(side, 16.0))), 16, 1024))
+        key = (marker.family, marker.id, n)
+        tex = self._textures.get(key)
+        if tex is None:
+            from indoorpose.markers.coded import PRINT_MARGIN, render_target
+
+            tex = render_target(marker.id, n, n / (1 + 2 * PRINT_MARGIN), supersample=2) * np.float32(255)
+            self._textures[key] = tex
+        return tex
+
     def _texture(self, marker: Marker, k: int) -> NDArray[np.float32]:
         key = (marker.family, marker.id, k)
         tex = self._textures.get(key)
@@ -255,9 +272,15 @@ class Renderer:
         for marker in order:
             if float(marker.normal @ (S - marker.center)) <= 0:
                 continue  # seen from behind
-            cells = bits_per_side(marker.family)
-            qz = opt.quiet_zone_cells
-            scale = (cells + 2 * qz) / cells
+            coded = is_coded(marker.family)
+            if coded:
+                from indoorpose.markers.coded import PRINT_MARGIN
+
+                scale = 1 + 2 * PRINT_MARGIN
+            else:
+                cells = bits_per_side(marker.family)
+                qz = opt.quiet_zone_cells
+                scale = (cells + 2 * qz) / cells
             paper = marker.center + (marker.corners - marker.center) * scale
             Xc = (paper - S) @ R.T
             if np.any(Xc[:, 2] < 0.05):
@@ -271,8 +294,11 @@ class Renderer:
             if x1 <= x0 or y1 <= y0:
                 continue
             side = float(np.max(np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1)))
-            k = int(np.clip(np.ceil(side / (cells + 2 * qz)), 1, 64))
-            tex = self._texture(marker, k)
+            if coded:
+                tex = self._coded_texture(marker, side)
+            else:
+                k = int(np.clip(np.ceil(side / (cells + 2 * qz)), 1, 64))
+                tex = self._texture(marker, k)
             n = tex.shape[0]
             src = np.array([[-0.5, -0.5], [n - 0.5, -0.5], [n - 0.5, n - 0.5], [-0.5, n - 0.5]], np.float32)
             Hm = cv2.getPerspectiveTransform(src, (pts - [x0, y0]).astype(np.float32))
@@ -283,6 +309,7 @@ class Renderer:
             roi *= 1.0 - mask
             roi += warped * mask
             view.corners[marker.key] = cam.project(marker.corners, R, S)
+            view.centers[marker.key] = cam.project(marker.center[None], R, S)[0]
             if opt.occlusion_probability > 0 and rng.random() < opt.occlusion_probability:
                 occluders.append((pts, marker.key))
         for pts, key in occluders:
@@ -321,7 +348,7 @@ class Renderer:
     def _background(self, W: int, H: int, rng: np.random.Generator) -> NDArray[np.float32]:
         low = rng.normal(0.0, 1.0, (max(H // 64, 2), max(W // 64, 2))).astype(np.float32)
         low = cv2.resize(low, (W, H), interpolation=cv2.INTER_CUBIC)
-        return np.float32(self.options.background) + 12.0 * low
+        return np.float32(self.options.background) + np.float32(self.options.texture) * low
 
     def _occlude(self, img: NDArray[np.float32], pts: NDArray[np.float64], rng: np.random.Generator) -> None:
         # a grey bar covering 30-60 % of the marker's extent along one side
