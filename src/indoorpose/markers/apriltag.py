@@ -198,8 +198,9 @@ class MarkerDetector:
                 from indoorpose.markers.coded_detector import CodedTargetDetector
 
                 codes = None
-                if self.coded_codes:
-                    codes = np.union1d(codebook(), np.asarray(list(self.coded_codes), dtype=np.uint32))
+                extra = np.setdiff1d(np.asarray(list(self.coded_codes or []), dtype=np.uint32), codebook())
+                if extra.size:  # the map uses codes outside the book: decode against both
+                    codes = np.union1d(codebook(), extra)
                 self._coded = CodedTargetDetector(codes)
                 continue
             dict_id = opencv_dictionary_id(fam)  # raises for unknown families

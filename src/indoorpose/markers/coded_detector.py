@@ -17,10 +17,11 @@ the seed's shape tests are applied in the rectified frame, so oblique views pass
 4. the 24 sectors are sampled through that homography (perspective-correct) with a local
    black/white reference at each angle; a sector whose reference is not clean (occluder,
    image border) or whose value is ambiguous is *erased*;
-5. bounded-distance decoding against a dictionary (the code book, or the site map's codes)
-   over turns of -1, 0, +1 sector: accepted only if ``2 errors + erasures <= d - 1`` for the
-   dictionary's minimum distance d, so a partly hidden or misread ring never yields a
-   wrong id unless more than (d - 1) / 2 sectors are misread *confidently*;
+5. bounded-distance decoding against a dictionary (the code book plus the site map's codes)
+   over turns of -1, 0, +1 sector, keeping a safety margin: accepted only if
+   ``2 errors + erasures <= d - 3`` for the dictionary's minimum distance d (d = 5 for the
+   code book: one misread or two erased sectors are corrected), so a partly hidden or
+   misread ring yields a wrong id only if four or more sectors are misread *confidently*;
 6. steps 1-2 are repeated once along rays of the homography (perspective-correct).
 """
 
@@ -113,11 +114,17 @@ class CodeDictionary:
     codes : array_like of int, optional
         Default: the recommended code book. A site map's codes may be given instead; its own
         minimum distance (over -1, 0, +1 turns) then sets how much can be corrected.
+    safety : int
+        Reading errors that must remain detectable after a correction: a read is accepted
+        only if ``2 errors + erasures <= d - 1 - safety``. With the code book (d = 5) and the
+        default 2, one misread sector (or two erased) is corrected, and a wrong id needs at
+        least four sectors misread confidently.
     """
 
     SHIFTS = (-1, 0, 1)
 
-    def __init__(self, codes: ArrayLike | None = None) -> None:
+    def __init__(self, codes: ArrayLike | None = None, safety: int = 2) -> None:
+        self.safety = int(safety)
         c = codebook() if codes is None else np.unique(np.asarray(codes, dtype=np.uint32))
         if c.size == 0:
             raise ValueError("CodeDictionary: no codes")
@@ -140,7 +147,8 @@ class CodeDictionary:
         DecodeResult
         """
         n_er = int(np.count_nonzero(~known))
-        if n_er > self.distance - 1:
+        budget = self.distance - 1 - self.safety
+        if n_er > max(budget, 0):
             return DecodeResult(None, 0, n_er, 0, f"{n_er} sectors unreadable")
         word = np.uint32(sum(int(b) << (N_SECTORS - 1 - k) for k, b in enumerate(bits) if known[k]))
         mask = np.uint32(sum(1 << (N_SECTORS - 1 - k) for k in range(N_SECTORS) if known[k]))
@@ -151,7 +159,7 @@ class CodeDictionary:
         e = int(best_per_code[i])
         second = int(best_per_code[order[1]]) if len(order) > 1 else N_SECTORS + 1
         shift = self.SHIFTS[int(np.argmin(dist[:, i]))]
-        if 2 * e + n_er > self.distance - 1:
+        if 2 * e + n_er > max(budget, 0):
             return DecodeResult(None, e, n_er, shift, f"no code within reach ({e} errors, {n_er} erasures)")
         if second <= e:
             return DecodeResult(None, e, n_er, shift, "ambiguous between two codes")

@@ -1,0 +1,219 @@
+import json
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from indoorpose.camera import Camera
+from indoorpose.markers.coded import CODE_R, render_target, target_image, target_value
+from indoorpose.markers.coded_codes import (
+    CODEBOOK_DISTANCE, bits_from_id, code_string, codebook, id_from_bits, id_from_code_string, max_run,
+    min_distance, rotate, transitions,
+)
+from indoorpose.markers.coded_detector import CodeDictionary, CodedTargetDetector, centre_from_concentric_conics
+from indoorpose.sim import Renderer, RenderOptions, look_at
+from indoorpose.sitemap import Marker, SiteMap
+
+BOOK = codebook()
+CAM = Camera(1000.0, 1000.0, 639.5, 359.5, (), 1280, 720)
+
+
+def test_codebook_properties():
+    assert len(BOOK) == 2894
+    assert min_distance(BOOK) >= CODEBOOK_DISTANCE >= 3
+    assert transitions(BOOK).min() >= 4 and max_run(BOOK).max() <= 8
+
+
+def test_every_code_round_trips_through_bits_and_decoder():
+    d = CodeDictionary()
+    known = np.ones(24, bool)
+    for c in BOOK:
+        bits = bits_from_id(int(c))
+        assert id_from_bits(bits) == c
+        assert id_from_code_string(code_string(int(c))) == c
+        assert d.decode(bits, known).code_id == c
+
+
+def test_decoder_corrects_one_error_and_never_miscorrects_three():
+    d = CodeDictionary()
+    rng = np.random.default_rng(0)
+    known = np.ones(24, bool)
+    for c in rng.choice(BOOK, 300, replace=False):
+        bits = bits_from_id(int(c))
+        flip = rng.choice(24, 3, replace=False)
+        one = bits.copy()
+        one[flip[0]] ^= 1
+        r = d.decode(one, known)
+        assert r.code_id == c and r.errors == 1
+        for k in (2, 3):
+            bad = bits.copy()
+            bad[flip[:k]] ^= 1
+            assert d.decode(bad, known).code_id is None  # detected, never another code
+        erased = known.copy()
+        erased[flip[:2]] = False
+        assert d.decode(bits, erased).code_id == c
+        # one sector of baseline error is absorbed
+        turned = np.roll(bits, -1)
+        assert d.decode(turned, known).code_id == c
+
+
+def test_id_is_msb_first():
+    assert id_from_code_string("100000000000000000000000") == 1 << 23
+    assert code_string(1) == "0" * 23 + "1"
+    assert rotate(np.uint32(1 << 23), 1) == 1
+    with pytest.raises(ValueError):
+        id_from_code_string("0101")
+
+
+def test_design_layers():
+    c = int(BOOK[7])
+    bits = bits_from_id(c)
+    # sector k at angle 15 k + 7.5 deg, radius 1.5 R
+    a = np.deg2rad(np.arange(24) * 15 + 7.5)
+    np.testing.assert_array_equal(target_value(1.5 * np.cos(a), 1.5 * np.sin(a), c), bits)
+    assert target_value(np.array(0.6), np.array(0.0), c) == 0  # black ring
+    assert target_value(np.array(0.4), np.array(0.0), c) == 1  # white ring
+    assert target_value(np.array(0.1), np.array(-0.1), c) == 1  # the missing quarter
+    assert target_value(np.array(-0.1), np.array(0.1), c) == 0  # the 3/4 disc
+    assert target_value(np.array(2.1), np.array(0.0), c) == 1  # outside
+
+
+def test_printed_png_centre_and_diameter():
+    img = target_image(int(BOOK[3]), 201.0, label=False)
+    h, w = img.shape
+    dark = (255 - img.astype(float))
+    # the black ring is centred on ((w-1)/2, (h-1)/2): moments of the ring annulus
+    yy, xx = np.mgrid[0:h, 0:w]
+    r = np.hypot(xx - (w - 1) / 2, yy - (h - 1) / 2)
+    ring = (r > 0.52 * 201 / 4) & (r < 0.73 * 201 / 4)
+    cx = (dark * ring * xx).sum() / (dark * ring).sum()
+    cy = (dark * ring * yy).sum() / (dark * ring).sum()
+    assert abs(cx - (w - 1) / 2) < 0.01 and abs(cy - (h - 1) / 2) < 0.01
+    # nothing dark beyond the outer diameter
+    assert dark[r > 201 / 2 + 1].max() == 0
+
+
+def _view(code, angle_deg, diameter_px, rng, blur=0.5, noise=5.0, occlude=0.0):
+    D = 0.2
+    dist = CAM.fx * D / diameter_px
+    m = Marker.from_geometry(int(code), "coded24", [0, 0, 0], D, [0, 0, 1], [0, 1, 0])
+    a, az = np.deg2rad(angle_deg), rng.uniform(0, 2 * np.pi)
+    S = dist * np.array([np.sin(a) * np.cos(az), np.sin(a) * np.sin(az), np.cos(a)])
+    R = look_at(S, [0, 0, 0], world_up=(0, 1, 0), roll=rng.uniform(-np.pi, np.pi))
+    opts = RenderOptions(noise_std=noise, blur_sigma=blur, gradient=0.2, texture=0, occlusion_probability=occlude)
+    return Renderer(SiteMap([m]), CAM, opts).render(R, S, rng), m
+
+
+@pytest.mark.parametrize("angle, diameter", [(0, 120), (30, 80), (45, 150), (60, 200), (20, 50)])
+def test_rendered_target_decodes_at_several_poses(angle, diameter):
+    rng = np.random.default_rng(angle + diameter)
+    det = CodedTargetDetector()
+    for code in rng.choice(BOOK, 3, replace=False):
+        view, m = _view(code, angle, diameter, rng)
+        found = det.detect(view.image)
+        assert [d.id for d in found] == [int(code)]
+        assert np.linalg.norm(found[0].center - view.centers[m.key]) < 0.3
+
+
+def test_bias_correction_reduces_centre_error_at_50_degrees():
+    rng = np.random.default_rng(5)
+    det = CodedTargetDetector()
+    err, err_unc = [], []
+    for code in rng.choice(BOOK, 6, replace=False):
+        view, m = _view(code, 50, 250, rng, noise=2.0)
+        d = det.detect(view.image)[0]
+        t = view.centers[m.key]
+        err.append(np.linalg.norm(d.center - t))
+        err_unc.append(np.linalg.norm(d.center_uncorrected - t))
+    assert np.mean(err) < 0.15 < np.mean(err_unc)
+    assert np.mean(err) < 0.25 * np.mean(err_unc)
+
+
+def test_concentric_conics_give_the_projected_centre():
+    # circles of radius 1 and 2 at the origin of a plane, seen through a homography
+    H = np.array([[300.0, 40.0, 500.0], [-20.0, 250.0, 300.0], [0.3, 0.2, 1.0]])
+    Hi = np.linalg.inv(H)
+    C1 = Hi.T @ np.diag([1.0, 1.0, -1.0]) @ Hi
+    C2 = Hi.T @ np.diag([1.0, 1.0, -4.0]) @ Hi
+    c = centre_from_concentric_conics(C1, C2)
+    np.testing.assert_allclose(c, [500.0, 300.0], atol=1e-8)
+
+
+def test_occluded_rings_give_no_wrong_id():
+    rng = np.random.default_rng(11)
+    det = CodedTargetDetector()
+    wrong = decoded = 0
+    for code in rng.choice(BOOK, 40, replace=False):
+        view, m = _view(code, rng.uniform(0, 50), rng.uniform(60, 200), rng, occlude=1.0)
+        for d in det.detect(view.image):
+            decoded += 1
+            wrong += d.id != int(code)
+    assert wrong == 0
+
+
+@given(st.integers(0, 2**31 - 1), st.sampled_from(["blank", "checker", "noise", "blobs"]))
+@settings(max_examples=30, deadline=None)
+def test_no_detections_in_images_without_targets(seed, kind):
+    rng = np.random.default_rng(seed)
+    h, w = 240, 320
+    if kind == "blank":
+        img = np.full((h, w), rng.integers(0, 256), np.uint8)
+    elif kind == "checker":
+        s = int(rng.integers(4, 40))
+        yy, xx = np.mgrid[0:h, 0:w]
+        img = (((xx // s) + (yy // s)) % 2 * 255).astype(np.uint8)
+    elif kind == "noise":
+        img = rng.integers(0, 256, (h, w)).astype(np.uint8)
+    else:
+        img = np.full((h, w), 200, np.uint8)
+        for _ in range(30):
+            cv2.circle(img, tuple(int(v) for v in rng.integers(0, [w, h])), int(rng.integers(2, 30)),
+                       int(rng.integers(0, 120)), -1 if rng.random() < 0.5 else int(rng.integers(1, 5)))
+    assert CodedTargetDetector().detect(img) == []
+
+
+def test_site_map_accepts_codes(tmp_path):
+    path = tmp_path / "site.yaml"
+    path.write_text(
+        "markers:\n"
+        '  - code: "110000000111000111000001"\n    family: coded24\n    center: [9.383, 9.407, 7.701]\n'
+        "    size: 0.2\n    normal: [0, 0, 1]\n    up: [0, 1, 0]\n"
+        f"  - id: {int(BOOK[0])}\n    family: coded24\n    center: [1, 1, 1]\n    size: 0.2\n"
+        "    normal: [0, 0, 1]\n    up: [0, 1, 0]\n"
+    )
+    site = SiteMap.load(path)
+    assert site.get("coded24", id_from_code_string("110000000111000111000001")) is not None
+    bad = tmp_path / "bad.yaml"
+    bad.write_text('markers:\n  - code: "1100"\n    family: coded24\n    center: [0, 0, 0]\n    size: 0.2\n'
+                   "    normal: [0, 0, 1]\n    up: [0, 1, 0]\n")
+    with pytest.raises(ValueError, match="marker 1 .*24 characters"):
+        SiteMap.load(bad)
+
+
+def test_markers_cli_list_and_write(tmp_path, capsys):
+    from indoorpose.cli.main import main
+
+    assert main(["markers", "coded", "--list", "--format", "json"]) == 0
+    ids = json.loads(capsys.readouterr().out)
+    assert ids == [int(c) for c in BOOK]
+    out = tmp_path / "t"
+    assert main(["markers", "coded", str(ids[5]), "--diameter", "0.1", "--px-per-m", "2000", "--out", str(out),
+                 "--sheet"]) == 0
+    png = cv2.imread(str(out / f"coded24_{ids[5]}.png"), cv2.IMREAD_GRAYSCALE)
+    assert png.shape == (280, 280)  # 200 px target + 2 x 20 % margin
+    assert (out / f"coded24_{ids[5]}.svg").read_text().startswith("<svg")
+    assert (out / "coded24_sheet.pdf").read_bytes()[:4] == b"%PDF"
+    found = CodedTargetDetector().detect(png)
+    assert [d.id for d in found] == [ids[5]]
+    np.testing.assert_allclose(found[0].center, [139.5, 139.5], atol=0.05)
+
+
+def test_render_target_matches_value_function():
+    img = render_target(int(BOOK[1]), 64, 50.0, supersample=1)
+    c, R = 31.5, 50.0 / 4
+    vv, uu = np.mgrid[0:64, 0:64]
+    expected = target_value((uu - c) / R, -(vv - c) / R, int(BOOK[1]))
+    np.testing.assert_array_equal(img, expected.astype(np.float32))
+    assert np.all(img[np.hypot(uu - c, vv - c) > CODE_R * R + 1] == 1.0)
