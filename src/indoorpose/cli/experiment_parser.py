@@ -18,6 +18,7 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="small run (under a minute)")
     p.add_argument("--json", metavar="OUT", help='write {"rows": [...], "summary": {...}} to OUT')
+    p.add_argument("--out", metavar="DIR", help="folder for the figures of experiments that draw them (coded-track)")
     p.set_defaults(run=run)
 
 
@@ -27,7 +28,7 @@ def run(args) -> int:
     from indoorpose.experiments import EXPERIMENTS
 
     exp = EXPERIMENTS[args.name]
-    result = exp.run(seed=args.seed, quick=args.quick)
+    result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out)
     print(result.text)
     if args.json:
         atomic_write_text(Path(args.json), json.dumps({"rows": result.rows, "summary": result.summary}, indent=1) + "\n")

@@ -34,6 +34,10 @@ class Experiment:
     title: str
     function: Callable[..., ExperimentResult]
 
-    def run(self, seed: int = 0, quick: bool = False) -> ExperimentResult:
-        """Run with a seed; ``quick`` keeps it under a minute."""
+    def run(self, seed: int = 0, quick: bool = False, out_dir: str | None = None) -> ExperimentResult:
+        """Run with a seed; ``quick`` keeps it under a minute; figures go to ``out_dir`` if given."""
+        import inspect
+
+        if out_dir is not None and "out_dir" in inspect.signature(self.function).parameters:
+            return self.function(seed=seed, quick=quick, out_dir=out_dir)
         return self.function(seed=seed, quick=quick)

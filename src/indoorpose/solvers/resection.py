@@ -68,6 +68,9 @@ class ResectionConfig:
     ambiguity_ratio : float
         For coplanar points both IPPE poses are adjusted; if the worse one's cost per degree
         of freedom is within this factor of the better one's, the result carries a warning.
+    lmeds_max_points : int
+        Tukey with at most this many points starts from the least-median-of-squares pose over
+        subsets (a blunder among few points can otherwise pull IRLS into a wrong minimum).
     weak_geometry_ratio : float
         Warn when the camera centre's standard deviation (root of the covariance trace) exceeds
         this fraction of the distance to the points.
@@ -83,6 +86,7 @@ class ResectionConfig:
     tol_angle_rad: float = 1e-10
     min_scale_px: float = 1e-3
     ambiguity_ratio: float = 4.0
+    lmeds_max_points: int = 15
     weak_geometry_ratio: float = 0.02
 
 
@@ -308,6 +312,38 @@ def _weak(solution, P: NDArray[np.float64], cfg: ResectionConfig) -> bool:
     return spread > cfg.weak_geometry_ratio * float(np.linalg.norm(P.mean(axis=0) - params[:3]))
 
 
+def _lmeds_start(P, xn, obs, fx, fy, params0, n_subsets: int = 24):
+    """Least-median-of-squares start: SQPNP on subsets, keep the pose with the smallest median residual.
+
+    Subsets are drawn with a fixed seed, so results stay reproducible.
+    """
+    n = len(P)
+    k = min(max(6, n // 2), n - 1)
+    if k < 4:
+        return params0
+
+    def med(params):
+        r = obs - project_photogrammetric(params, P, fx, fy)
+        return float(np.median(_sq_norms(r)))
+
+    best, best_med = params0, med(params0)
+    rng = np.random.default_rng(12345)
+    for _ in range(n_subsets):
+        sel = rng.choice(n, k, replace=False)
+        if _degenerate_reason(P[sel], xn[sel]):
+            continue
+        cand = _start_pnp(P[sel], xn[sel])
+        if cand is None:
+            continue
+        q = (P - cand[:3]) @ matrix_from_angles_pok(cand[3:])
+        if np.count_nonzero(q[:, 2] < 0) < (n + 1) // 2:
+            continue
+        m = med(cand)
+        if m < best_med:
+            best, best_med = cand, m
+    return best
+
+
 def _coplanar(P: NDArray[np.float64]) -> bool:
     s = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
     return bool(s[2] < 1e-6 * s[0])
@@ -509,6 +545,8 @@ def resect(
         if not any(np.linalg.norm(sol[:3] - o[1][:3]) < 1e-6 * (1 + np.linalg.norm(sol[:3])) for o in solutions):
             solutions.append((cost, sol, w, J_s))
 
+    if cfg.weighting == "tukey" and cfg.start == "pnp" and n <= cfg.lmeds_max_points:
+        params = _lmeds_start(P, xn, obs, fx, fy, params)
     attempt(params)
     if cfg.start == "pnp" and _coplanar(P) and (n <= 8 or not solutions or _weak(solutions[0], P, cfg)):
         # a planar target has a two-fold pose ambiguity (IPPE gives both poses); where the

@@ -1,0 +1,334 @@
+"""Seed 000's experiments in simulation: coded targets, unit vs Tukey weight.
+
+- ``coded-exp1`` (seed Table 2): 22 targets on a wall, 4 camera positions (the seed's true
+  values), a 24 mm lens on a Sony ILCE-QX1 (23.2 x 15.4 mm sensor, 5456 x 3632 px).
+- ``coded-exp2`` (seed Table 3): 39 targets on a U-shaped wall, 12 stations (the seed's true
+  values), 5-8 targets per image.
+- ``coded-track`` (seed section 3.3): a 51-image straight track, plane deviation from the
+  track and its CDF (seed: plane RMSE 0.14 m; 22 % / 67 % / 96 % of the points within
+  0.05 / 0.10 / 0.15 m).
+
+The seed's layouts are only partly given: target positions other than the three of Table 1,
+the target size, the U-shaped wall and the track are ours (stated in the printed header).
+The seed's errors come from a real camera: an ideal simulation has none of its error sources,
+so each image also carries what the seed describes - target coordinates surveyed with a total
+station (sigma 2 mm), a calibration off by sigma 0.3 % in focal length and 2 px in principal
+point, and observation blunders (seed 000: 2.61 % of the observations over 3 RMSE and 4.17 %
+over 2 RMSE; we displace each image centre by 3-15 px with probability 5 %). Both the seed's centre (the
+ellipse/contour centre, biased under perspective) and our bias-corrected centre are used.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from indoorpose.camera import Camera
+from indoorpose.cli._common import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.localize import LocateConfig, Localizer
+from indoorpose.markers.apriltag import Detection
+from indoorpose.markers.coded_codes import codebook, id_from_code_string
+from indoorpose.sim.render import Renderer, RenderOptions, look_at
+from indoorpose.sim.sites import seed_table
+from indoorpose.sitemap import Marker, SiteMap
+
+__all__ = ["CODED_EXP1", "CODED_EXP2", "CODED_TRACK", "sony_qx1_camera", "run_coded_exp1", "run_coded_exp2",
+           "run_coded_track"]
+
+SURVEY_SIGMA_M = 0.002
+FOCAL_SIGMA_REL = 0.003
+PRINCIPAL_SIGMA_PX = 2.0
+TARGET_D_M = 0.15
+BLUNDER_RATE = 0.05
+
+
+def sony_qx1_camera(scale: float = 1.0) -> Camera:
+    """Sony ILCE-QX1 with a 24 mm lens (seed 000 3.1): 23.2 x 15.4 mm, 5456 x 3632 px; ``scale`` resamples."""
+    fx = 24.0 / 23.2 * 5456
+    fy = 24.0 / 15.4 * 3632
+    w, h = int(round(5456 * scale)), int(round(3632 * scale))
+    return Camera(fx * scale, fy * scale, (w - 1) / 2, (h - 1) / 2, (), w, h)
+
+
+@dataclass
+class _Station:
+    truth: NDArray[np.float64]
+    estimates: dict  # method -> (3,) or NaN
+    n_targets: int
+
+
+def _perturbed_camera(cam: Camera, rng: np.random.Generator) -> Camera:
+    f = 1 + rng.normal(0, FOCAL_SIGMA_REL, 2)
+    c = rng.normal(0, PRINCIPAL_SIGMA_PX, 2)
+    return Camera(cam.fx * f[0], cam.fy * f[1], cam.cx + c[0], cam.cy + c[1], cam.dist, cam.width, cam.height)
+
+
+def _surveyed(site: SiteMap, rng: np.random.Generator) -> SiteMap:
+    return SiteMap([Marker.from_geometry(m.id, m.family, m.center + rng.normal(0, SURVEY_SIGMA_M, 3), m.size,
+                                         m.normal, m.up) for m in site])
+
+
+METHODS = ("unit/seed-centre", "tukey/seed-centre", "unit/corrected", "tukey/corrected")
+
+
+def _locate_station(world: SiteMap, cam: Camera, S, target, rng, up=(0.0, 0.0, 1.0),
+                    realistic=True) -> _Station:
+    renderer = Renderer(world, cam, RenderOptions(noise_std=3.0, blur_sigma=0.6, gradient=0.2, texture=4.0,
+                                                  supersample=1 if cam.width > 3000 else 2))
+    view = renderer.render(look_at(S, target, world_up=up), S, rng)
+    site = _surveyed(world, rng) if realistic else world
+    calib = _perturbed_camera(cam, rng) if realistic else cam
+    loc = Localizer(site, calib, LocateConfig())
+    dets = [d for d in loc.detector.detect(view.image) if site.get(d.family, d.id) is not None]
+    # observation blunders: each image centre displaced by 3-15 px with probability 5 %
+    bad = set(np.flatnonzero(rng.random(len(dets)) < BLUNDER_RATE).tolist()) if realistic else set()
+    est = {}
+    for method in METHODS:
+        weighting, centre = method.split("/")
+        moved = []
+        for i, d in enumerate(dets):
+            c = d.center if centre == "corrected" else d.center_uncorrected
+            if i in bad:
+                a = rng.uniform(0, 2 * np.pi)
+                c = c + rng.uniform(3, 15) * np.array([math.cos(a), math.sin(a)])
+            moved.append(Detection(d.family, d.id, d.corners, np.asarray(c), d.backend))
+        est[method] = _resect_centres(site, calib, moved, weighting)
+    return _Station(np.asarray(S, float), est, len(dets))
+
+
+def _resect_centres(site: SiteMap, cam: Camera, dets, weighting: str) -> NDArray[np.float64]:
+    from indoorpose.solvers.resection import resect
+
+    if len(dets) < 4:
+        return np.full(3, np.nan)
+    P = np.array([site.get(d.family, d.id).center for d in dets])
+    uv = np.array([d.center for d in dets])
+    r = resect(P, uv, cam, weighting=weighting)
+    return r.camera_center if r.ok else np.full(3, np.nan)
+
+
+def _wall_targets(codes, centres, normal, up) -> SiteMap:
+    return SiteMap([Marker.from_geometry(int(c), "coded24", p, TARGET_D_M, normal, up) for c, p in zip(codes, centres)])
+
+
+def _improvement(err_u: float, err_t: float) -> float:
+    return float("nan") if err_u <= 0 else 100.0 * (1.0 - err_t / err_u)
+
+
+def _station_rows(stations, seed_rows, label):
+    """Table rows in the seed's layout (mm) with the seed's numbers beside ours."""
+    rows, out = [], []
+    for i, st in enumerate(stations):
+        t = st.truth * 1000
+        sr = seed_rows[i]
+        cells = []
+        rec = {"station": i + 1, "truth_mm": t.tolist(), "targets": st.n_targets}
+        for method in METHODS:
+            e = (st.estimates[method] * 1000 - t) if np.all(np.isfinite(st.estimates[method])) else np.full(3, np.nan)
+            rec[method] = {"xyz_mm": (st.estimates[method] * 1000).tolist(), "err_mm": e.tolist()}
+        for centre in ("seed-centre", "corrected"):
+            eu = np.array(rec[f"unit/{centre}"]["err_mm"])
+            et = np.array(rec[f"tukey/{centre}"]["err_mm"])
+            rec[f"plane_improvement_{centre}"] = _improvement(np.hypot(*eu[:2]), np.hypot(*et[:2]))
+            rec[f"elev_improvement_{centre}"] = _improvement(abs(eu[2]), abs(et[2]))
+        su = np.array([float(sr["unit_X"]), float(sr["unit_Y"]), float(sr["unit_Z"])]) - \
+            np.array([float(sr["true_X"]), float(sr["true_Y"]), float(sr["true_Z"])])
+        stt = np.array([float(sr["tukey_X"]), float(sr["tukey_Y"]), float(sr["tukey_Z"])]) - \
+            np.array([float(sr["true_X"]), float(sr["true_Y"]), float(sr["true_Z"])])
+        rec["seed_plane_improvement"] = _improvement(np.hypot(*su[:2]), np.hypot(*stt[:2]))
+        rec["seed_elev_improvement"] = _improvement(abs(su[2]), abs(stt[2]))
+        out.append(rec)
+        eu = np.array(rec["unit/seed-centre"]["err_mm"])
+        et = np.array(rec["tukey/seed-centre"]["err_mm"])
+        ec = np.array(rec["tukey/corrected"]["err_mm"])
+        fmt = lambda v: "-" if not np.all(np.isfinite(v)) else "/".join(f"{x:.1f}" for x in v)  # noqa: E731
+        pct = lambda v: "-" if not np.isfinite(v) else f"{v:.1f}%"  # noqa: E731
+        cells = [i + 1, st.n_targets, "/".join(f"{x:.0f}" for x in t),
+                 "/".join(f"{x:.1f}" for x in su), "/".join(f"{x:.1f}" for x in stt),
+                 pct(rec["seed_plane_improvement"]), pct(rec["seed_elev_improvement"]),
+                 fmt(eu), fmt(et), pct(rec["plane_improvement_seed-centre"]), pct(rec["elev_improvement_seed-centre"]),
+                 fmt(ec)]
+        rows.append(cells)
+    headers = [label, "targets", "true X/Y/Z mm", "seed M1 e_xyz", "seed M2 e_xyz", "seed plane", "seed elev",
+               "ours M1 e_xyz", "ours M2 e_xyz", "ours plane", "ours elev", "ours M2+corr e_xyz"]
+    return headers, rows, out
+
+
+def _summary(out) -> dict:
+    def mean(key):
+        v = np.array([r[key] for r in out], float)
+        return float(np.nanmean(v)) if np.any(np.isfinite(v)) else float("nan")
+
+    def rms(method, dims):
+        e = np.array([r[method]["err_mm"] for r in out], float)[:, dims]
+        return float(np.sqrt(np.nanmean(np.sum(e**2, axis=1))))
+
+    s = {
+        "seed_mean_plane_improvement_pct": mean("seed_plane_improvement"),
+        "seed_mean_elev_improvement_pct": mean("seed_elev_improvement"),
+        "ours_mean_plane_improvement_pct": mean("plane_improvement_seed-centre"),
+        "ours_mean_elev_improvement_pct": mean("elev_improvement_seed-centre"),
+        "ours_mean_plane_improvement_corrected_pct": mean("plane_improvement_corrected"),
+        "ours_mean_elev_improvement_corrected_pct": mean("elev_improvement_corrected"),
+    }
+    for m in METHODS:
+        s[f"{m}_plane_rms_mm"] = rms(m, [0, 1])
+        s[f"{m}_elev_rms_mm"] = rms(m, [2])
+    return s
+
+
+def _text(title, headers, rows, s) -> str:
+    lines = [title, "M1 = unit weight, M2 = Tukey weight; e = estimate - truth, mm; 'plane'/'elev' = accuracy "
+             "improvement of M2 over M1 (seed: e_xy / e_z increase)", format_table(headers, rows), ""]
+    lines.append(
+        f"mean improvement, plane / elevation: seed {s['seed_mean_plane_improvement_pct']:.1f}% / "
+        f"{s['seed_mean_elev_improvement_pct']:.1f}%; ours (seed's centres) {s['ours_mean_plane_improvement_pct']:.1f}% / "
+        f"{s['ours_mean_elev_improvement_pct']:.1f}%; ours (bias-corrected centres) "
+        f"{s['ours_mean_plane_improvement_corrected_pct']:.1f}% / {s['ours_mean_elev_improvement_corrected_pct']:.1f}%")
+    lines.append("RMS error plane / elevation [mm]: " + ", ".join(
+        f"{m} {s[f'{m}_plane_rms_mm']:.1f} / {s[f'{m}_elev_rms_mm']:.1f}" for m in METHODS))
+    return "\n".join(lines)
+
+
+def run_coded_exp1(seed: int = 0, quick: bool = False) -> ExperimentResult:
+    """Seed 000 experiment 1 (Table 2) in simulation."""
+    rng = np.random.default_rng(seed)
+    cam = sony_qx1_camera(0.25 if quick else 1.0)
+    table = seed_table("coded_resection_results")
+    rows = [r for r in table.rows if r["experiment"] == "1"]
+    # the wall: the plane through the three targets of seed Table 1 (metres)
+    t1 = seed_table("coded_targets_sample")
+    known = t1.array("X_mm", "Y_mm", "Z_mm") / 1000.0
+    normal = np.cross(known[1] - known[0], known[2] - known[0])
+    normal /= np.linalg.norm(normal)
+    if normal[2] < 0:
+        normal = -normal  # facing the cameras (larger Z)
+    up = np.array([0.0, 1.0, 0.0])
+    up -= (up @ normal) * normal
+    up /= np.linalg.norm(up)
+    right = np.cross(up, normal)
+    centre = known.mean(axis=0)
+    grid = [centre + (x - 1.75) * right * 0.95 + (y - 1.0) * up * 0.85 for y in range(3) for x in range(8)][:22]
+    book = codebook()
+    codes = [int(c) for c in rng.choice(book, 22, replace=False)]
+    codes[0] = id_from_code_string("110000000111000111000001")  # seed Table 1, row 2
+    world = _wall_targets(codes, grid, normal, up)
+    stations = []
+    for r in rows:
+        S = np.array([float(r["true_X"]), float(r["true_Y"]), float(r["true_Z"])]) / 1000.0
+        stations.append(_locate_station(world, cam, S, centre + rng.normal(0, 0.1, 3), rng, up=tuple(up)))
+    headers, cells, out = _station_rows(stations, rows, "group")
+    s = _summary(out)
+    title = (f"coded-exp1: seed 000 Table 2 in simulation ({'quick: 1/4 resolution' if quick else 'full resolution'}; "
+             f"22 coded targets of {TARGET_D_M:.2f} m on the wall through Table 1's targets; Sony ILCE-QX1 24 mm, "
+             f"{cam.width}x{cam.height})")
+    return ExperimentResult(_text(title, headers, cells, s), out, s)
+
+
+def run_coded_exp2(seed: int = 0, quick: bool = False) -> ExperimentResult:
+    """Seed 000 experiment 2 (Table 3) in simulation: a U-shaped wall, 12 stations."""
+    rng = np.random.default_rng(seed)
+    cam = sony_qx1_camera(0.25 if quick else 1.0)
+    table = seed_table("coded_resection_results")
+    rows = [r for r in table.rows if r["experiment"] == "2"]
+    truths = np.array([[float(r["true_X"]), float(r["true_Y"]), float(r["true_Z"])] for r in rows]) / 1000.0
+    # U-shaped wall around the track (y = -1.336 m): back wall y = +1.6 m, ends x = +4.6 and -5.6 m
+    book = codebook()
+    codes = [int(c) for c in rng.choice(book, 39, replace=False)]
+    centres, normals = [], []
+    for i in range(31):
+        centres.append([-5.2 + 9.4 * i / 30, 1.6, -1.0 + 0.45 * math.sin(1.7 * i) + rng.uniform(-0.15, 0.15)])
+        normals.append([0.0, -1.0, 0.0])
+    for i in range(4):
+        centres.append([4.6, 0.9 - 0.55 * i, -0.9 + 0.3 * (i % 2)])
+        normals.append([-1.0, 0.0, 0.0])
+        centres.append([-5.6, 0.9 - 0.55 * i, -0.9 + 0.3 * ((i + 1) % 2)])
+        normals.append([1.0, 0.0, 0.0])
+    world = SiteMap([Marker.from_geometry(c, "coded24", p, TARGET_D_M, n, [0, 0, 1]) for c, p, n in
+                     zip(codes, centres, normals)])
+    stations = []
+    for S in truths:
+        # face the back wall, turning toward an end wall near the ends of the track
+        look = np.array([S[0] + 0.35 * np.sign(S[0]) * (abs(S[0]) > 3.0), 1.6, -0.9])
+        stations.append(_locate_station(world, cam, S, look + rng.normal(0, 0.05, 3), rng))
+    headers, cells, out = _station_rows(stations, rows, "station")
+    s = _summary(out)
+    n = [st.n_targets for st in stations]
+    title = (f"coded-exp2: seed 000 Table 3 in simulation ({'quick: 1/4 resolution' if quick else 'full resolution'}; "
+             f"39 coded targets on a U-shaped wall, {min(n)}-{max(n)} targets per image (seed: 5-8); "
+             f"Sony ILCE-QX1 24 mm, {cam.width}x{cam.height})")
+    return ExperimentResult(_text(title, headers, cells, s), out, s)
+
+
+def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = None) -> ExperimentResult:
+    """Seed 000 experiment 3 style: 51 images along a straight track; plane deviation and its CDF."""
+    rng = np.random.default_rng(seed)
+    cam = Camera(1400.0, 1400.0, 959.5, 539.5, (), 1920, 1080) if not quick else \
+        Camera(700.0, 700.0, 479.5, 269.5, (), 960, 540)
+    book = codebook()
+    n_targets = 40
+    codes = [int(c) for c in rng.choice(book, n_targets, replace=False)]
+    # targets on a wall 3 m beside a 10 m track (x from 0 to 10 m, y = 0, camera height 1.2 m)
+    centres = [[-1.0 + 12.0 * i / (n_targets - 1), 3.0, 0.6 + 1.4 * ((i * 7) % 5) / 4 + rng.uniform(-0.1, 0.1)]
+               for i in range(n_targets)]
+    world = SiteMap([Marker.from_geometry(c, "coded24", p, 0.2, [0, -1, 0], [0, 0, 1]) for c, p in zip(codes, centres)])
+    n_img = 51
+    xs = np.linspace(0.0, 10.0, n_img)
+    est = {m: [] for m in ("unit", "tukey")}
+    for x in xs:
+        S = np.array([x, 0.0, 1.2]) + rng.normal(0, [0.0, 0.0, 0.0])
+        st = _locate_station(world, cam, S, [x + 0.3, 3.0, 1.2] + rng.normal(0, 0.05, 3), rng)
+        est["unit"].append(st.estimates["unit/seed-centre"])
+        est["tukey"].append(st.estimates["tukey/seed-centre"])
+    truth = np.column_stack([xs, np.zeros(n_img), np.full(n_img, 1.2)])
+    res = {}
+    for m, e in est.items():
+        e = np.array(e)
+        ok = np.all(np.isfinite(e), axis=1)
+        # deviation from the nearest point of the track (the line y = 0): the plane error across it
+        dev_xy = np.abs(e[ok, :2] - truth[ok, :2])
+        plane = np.hypot(dev_xy[:, 0], dev_xy[:, 1])
+        res[m] = {"plane_rmse_m": float(np.sqrt(np.mean(plane**2))), "max_dx_m": float(dev_xy[:, 0].max()),
+                  "max_dy_m": float(dev_xy[:, 1].max()), "n_ok": int(ok.sum()),
+                  "within_5cm": float(np.mean(plane < 0.05)), "within_10cm": float(np.mean(plane < 0.10)),
+                  "within_15cm": float(np.mean(plane < 0.15)), "errors": plane.tolist()}
+    seed_ref = {"plane_rmse_m": 0.14, "max_dx_m": 0.17, "max_dy_m": 0.22, "within_5cm": 0.22, "within_10cm": 0.67,
+                "within_15cm": 0.96}
+    rows = [["plane RMSE [m]", f"{seed_ref['plane_rmse_m']:.3f}", f"{res['unit']['plane_rmse_m']:.4f}",
+             f"{res['tukey']['plane_rmse_m']:.4f}"],
+            ["max deviation X [m]", f"{seed_ref['max_dx_m']:.2f}", f"{res['unit']['max_dx_m']:.4f}",
+             f"{res['tukey']['max_dx_m']:.4f}"],
+            ["max deviation Y [m]", f"{seed_ref['max_dy_m']:.2f}", f"{res['unit']['max_dy_m']:.4f}",
+             f"{res['tukey']['max_dy_m']:.4f}"]]
+    for k, lab in (("within_5cm", "< 0.05 m"), ("within_10cm", "< 0.10 m"), ("within_15cm", "< 0.15 m")):
+        rows.append([f"share of points {lab}", f"{100 * seed_ref[k]:.0f}%", f"{100 * res['unit'][k]:.0f}%",
+                     f"{100 * res['tukey'][k]:.0f}%"])
+    text = "\n".join([
+        f"coded-track: seed 000 experiment 3 style, {n_img} images along a 10 m straight track, 40 coded targets "
+        f"of 0.20 m on a wall 3 m away, camera {cam.width}x{cam.height} fx={cam.fx:.0f}; seed's centres, with "
+        "survey, calibration and blunder errors as in coded-exp1",
+        format_table(["figure", "seed 000", "ours unit", "ours Tukey"], rows),
+    ])
+    if out_dir:
+        from pathlib import Path
+
+        from indoorpose.evaluation.plots import plot_error_cdf
+
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        path = Path(out_dir) / "coded_track_cdf.png"
+        plot_error_cdf(path, {m: np.array(res[m]["errors"]) for m in res}, title="coded-track: plane deviation CDF")
+        text += f"\nwrote {path}"
+    summary = {m: {k: v for k, v in r.items() if k != "errors"} for m, r in res.items()}
+    summary["seed"] = seed_ref
+    return ExperimentResult(text, [{"x_m": float(x), **{m: est[m][i].tolist() for m in est}} for i, x in enumerate(xs)],
+                            summary)
+
+
+CODED_EXP1 = Experiment("coded-exp1", "seed 000 Table 2 (22 coded targets, 4 positions) in simulation", run_coded_exp1)
+CODED_EXP2 = Experiment("coded-exp2", "seed 000 Table 3 (U-shaped wall, 12 stations) in simulation", run_coded_exp2)
+CODED_TRACK = Experiment("coded-track", "seed 000 experiment 3 (51-image straight track, CDF) in simulation",
+                         run_coded_track)
