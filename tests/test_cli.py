@@ -96,12 +96,14 @@ def test_demo_writes_report_and_plots(tmp_path, capsys):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.mark.parametrize("name", ["resection-outliers", "corner-room"])
+@pytest.mark.parametrize("name", ["resection-outliers", "corner-room", "coded-exp1", "coded-exp2", "coded-track"])
 def test_experiments_quick_json(tmp_path, capsys, name):
     path = tmp_path / "out.json"
-    assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path)]) == 0
+    assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path), "--out", str(tmp_path)]) == 0
     text = capsys.readouterr().out
     assert "seed" in text
+    if name == "coded-track":
+        assert (tmp_path / "coded_track_cdf.png").exists()
     data = json.loads(path.read_text())
     assert data["rows"] and data["summary"]
 

@@ -217,3 +217,37 @@ def test_render_target_matches_value_function():
     expected = target_value((uu - c) / R, -(vv - c) / R, int(BOOK[1]))
     np.testing.assert_array_equal(img, expected.astype(np.float32))
     assert np.all(img[np.hypot(uu - c, vv - c) > CODE_R * R + 1] == 1.0)
+
+
+def test_locate_with_a_mixed_map_and_coded_detect_cli(tmp_path, capsys):
+    from indoorpose.cli.main import main
+    from indoorpose.localize import Localizer
+    from indoorpose.sim import bc129_room, seed002_camera
+    from indoorpose.sim.sites import bc129_mixed_site
+
+    site, cam = bc129_mixed_site(), seed002_camera()
+    S = np.array([2.6, 3.3, 1.67])
+    view = Renderer(site, cam, RenderOptions(noise_std=2.0), room=bc129_room()).render(look_at(S, [0, 3.3, 1.6]), S)
+    res = Localizer(site, cam).locate(view.image)
+    coded = [m for m in res.markers if m.family == "coded24" and m.used]
+    assert res.ok and coded
+    assert res.n_points == 4 * sum(m.used and m.family != "coded24" for m in res.markers) + len(coded)
+    assert np.linalg.norm(res.camera_center - S) < 0.01
+    # an unknown code is reported, not used
+    keep = [m for m in site if m.id != coded[0].id]
+    res2 = Localizer(SiteMap(keep), cam).locate(view.image)
+    note = {m.id: m for m in res2.markers}[coded[0].id]
+    assert not note.used and "unknown code" in note.note
+    img = tmp_path / "v.png"
+    cv2.imwrite(str(img), view.image)
+    assert main(["detect", str(img), "--family", "coded24", "--format", "json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    ids = {d["id"] for d in rec["detections"]}
+    assert {m.id for m in coded} <= ids and all("ellipse" in d for d in rec["detections"])
+
+
+def test_coded_ids_beyond_24_bits_are_refused(tmp_path):
+    path = tmp_path / "s.csv"
+    path.write_text("id,family,x,y,z,size,nx,ny,nz,ux,uy,uz\n16777216,coded24,0,0,0,0.2,0,0,1,0,1,0\n")
+    with pytest.raises(ValueError, match="line 2: coded24 id must be below 2\\^24"):
+        SiteMap.load(path)

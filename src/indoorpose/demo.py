@@ -1,7 +1,8 @@
 """The built-in demo: a camera path through room BC129 (seed 002), localized frame by frame.
 
 The path visits the seven stations of seed 002 Table 7 (the rig centres), with frames in
-between. At each frame the camera turns to the heading that sees the most markers. Two tags
+between. Every third AprilTag is replaced by a coded target of seed 000 (a mixed site map: tag
+corners and coded-target centres are resected together). At each frame the camera turns to the heading that sees the most markers. Two tags
 were moved after the survey (the rendered world differs from the site map), the kind of gross
 error seed 000's Tukey weighting is for. Every frame is localized with unit and Tukey weight.
 """
@@ -17,13 +18,15 @@ from indoorpose.camera import Camera
 from indoorpose.evaluation.metrics import ErrorSummary, summarize_errors
 from indoorpose.localize import LocateConfig, Localizer, LocateResult
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
-from indoorpose.sim.sites import BC129_EXTENT_M, bc129_room, bc129_site, seed002_camera, seed_table
+from indoorpose.sim.sites import BC129_EXTENT_M, bc129_mixed_site, bc129_room, bc129_site, seed002_camera, seed_table
 from indoorpose.sitemap import Marker, SiteMap
 
 __all__ = ["DemoConfig", "DemoFrame", "DemoResult", "run_demo", "demo_path", "MOVED_TAGS"]
 
 # tag id -> displacement (m) between the survey and the day of the demo
 MOVED_TAGS: dict[int, tuple[float, float, float]] = {120: (0.0, 0.12, 0.0), 134: (0.0, 0.0, -0.10)}
+# the coded targets: at every third tag position (bc129_mixed_site)
+
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,8 @@ class DemoConfig:
     render : RenderOptions
     moved_tags : bool
         Move the tags of :data:`MOVED_TAGS` in the rendered world (not in the map).
+    coded : bool
+        Replace every third tag by a coded24 target (seed 000): the map mixes both families.
     """
 
     frames_between: int = 8
@@ -46,6 +51,7 @@ class DemoConfig:
     render: RenderOptions = field(default_factory=lambda: RenderOptions(
         noise_std=3.0, blur_sigma=0.6, gradient=0.25, occlusion_probability=0.08))
     moved_tags: bool = True
+    coded: bool = True
 
 
 @dataclass
@@ -102,7 +108,7 @@ class DemoResult:
 def _moved_world(site: SiteMap) -> SiteMap:
     markers = []
     for m in site:
-        shift = np.asarray(MOVED_TAGS.get(m.id, (0.0, 0.0, 0.0)))
+        shift = np.asarray(MOVED_TAGS.get(m.id, (0.0, 0.0, 0.0)) if m.family == "apriltag_36h11" else (0.0, 0.0, 0.0))
         markers.append(Marker.from_geometry(m.id, m.family, m.center + shift, m.size, m.normal, m.up))
     return SiteMap(markers, name=site.name + " (as found)")
 
@@ -161,7 +167,7 @@ def run_demo(config: DemoConfig | None = None, progress=None) -> DemoResult:
     """
     cfg = config or DemoConfig()
     rng = np.random.default_rng(cfg.seed)
-    site = bc129_site()
+    site = bc129_mixed_site() if cfg.coded else bc129_site()
     world = _moved_world(site) if cfg.moved_tags else site
     cam = seed002_camera()
     renderer = Renderer(world, cam, cfg.render, room=bc129_room())

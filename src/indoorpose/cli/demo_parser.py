@@ -20,6 +20,7 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames-between", type=int, default=8, help="frames between two stations (default 8)")
     p.add_argument("--no-moved-tags", action="store_true", help="keep the world exactly as surveyed")
+    p.add_argument("--no-coded", action="store_true", help="AprilTags only (no coded targets of seed 000)")
     p.add_argument("--quiet", action="store_true", help="summary only, no per-frame table")
     p.set_defaults(run=run)
 
@@ -40,7 +41,8 @@ def run(args) -> int:
         raise ValueError("--frames-between must be >= 0")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = DemoConfig(frames_between=args.frames_between, seed=args.seed, moved_tags=not args.no_moved_tags)
+    cfg = DemoConfig(frames_between=args.frames_between, seed=args.seed, moved_tags=not args.no_moved_tags,
+                     coded=not args.no_coded)
     t0 = time.perf_counter()
 
     def bar(it):
@@ -50,8 +52,10 @@ def run(args) -> int:
 
     res = run_demo(cfg, progress=bar)
     elapsed = time.perf_counter() - t0
-    print(f"indoorpose demo: room BC129 (seed 002), {len(res.site)} AprilTag 36h11 tags of 0.10 m, "
-          f"camera fx=1256 fy=1252 1296x730, {len(res.frames)} frames")
+    n_coded = sum(1 for m in res.site if m.family == "coded24")
+    print(f"indoorpose demo: room BC129 (seed 002), {len(res.site) - n_coded} AprilTag 36h11 tags of 0.10 m"
+          + (f" and {n_coded} coded24 targets of 0.18 m (seed 000)" if n_coded else "")
+          + f", camera fx=1256 fy=1252 1296x730, {len(res.frames)} frames")
     if cfg.moved_tags:
         moved = ", ".join(f"tag {k} by {np.linalg.norm(v):.2f} m" for k, v in MOVED_TAGS.items())
         print(f"site map errors on purpose: {moved} moved after the survey")
@@ -63,12 +67,13 @@ def run(args) -> int:
             u, t = f.results["unit"], f.results["tukey"]
             rej = [str(mk.id) for mk in t.markers if mk.used and mk.weight == 0.0]
             rows.append([f.index, f.station or "", f"{f.truth[0]:.2f}", f"{f.truth[1]:.2f}", f"{f.truth[2]:.2f}",
-                         sum(mk.used for mk in t.markers),
+                         sum(mk.used and mk.family != "coded24" for mk in t.markers),
+                         sum(mk.used and mk.family == "coded24" for mk in t.markers),
                          _fmt(err["unit"][i] * 100 if u.ok else None, 1),
                          _fmt(err["tukey"][i] * 100 if t.ok else None, 1),
                          ",".join(rej) or "-"])
-        print(format_table(["frame", "station", "x_m", "y_m", "z_m", "tags", "unit_err_cm", "tukey_err_cm",
-                            "tukey_rejected"], rows))
+        print(format_table(["frame", "station", "x_m", "y_m", "z_m", "tags", "coded", "unit_err_cm",
+                            "tukey_err_cm", "tukey_rejected"], rows))
         print()
     st_rows = []
     for f in res.frames:

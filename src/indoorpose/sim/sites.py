@@ -19,7 +19,7 @@ from indoorpose.camera import Camera
 from indoorpose.sitemap import Marker, SiteMap
 
 __all__ = [
-    "BC129_SIZE_M", "CORNER_ROOM_SIZE_M", "BC129_EXTENT_M",
+    "BC129_SIZE_M", "CORNER_ROOM_SIZE_M", "BC129_EXTENT_M", "BC129_CODED_D_M", "bc129_mixed_site",
     "bc129_site", "corner_room_site", "seed_table", "seed002_camera", "SeedTable", "bc129_room", "corner_room",
 ]
 
@@ -73,6 +73,39 @@ def bc129_site(size: float = BC129_SIZE_M, family: str = "apriltag_36h11") -> Si
             raise ValueError(f"BC129 tag {r['tag_id']} is on no wall")
         markers.append(Marker.from_geometry(int(r["tag_id"]), family, c, size, n, [0.0, 0.0, 1.0]))
     return SiteMap(markers, name="BC129 (seed 002)")
+
+
+BC129_CODED_D_M = 0.18
+
+
+def bc129_mixed_site(coded_diameter: float = BC129_CODED_D_M) -> SiteMap:
+    """BC129 with every third tag replaced by a coded24 target (seed 000) of ``coded_diameter``.
+
+    A tag is replaced only where the coded target's printed square (1.4 D) keeps clear of its
+    neighbours on the wall; codes are taken from the recommended code book in order.
+    """
+    from indoorpose.markers.coded import PRINT_MARGIN
+    from indoorpose.markers.coded_codes import codebook
+
+    tags = bc129_site()
+    half_coded = coded_diameter * (1 + 2 * PRINT_MARGIN) / 2
+    half_tag = BC129_SIZE_M * 1.2 / 2
+    book = codebook()
+    markers, k = [], 0
+    order = list(tags)
+    for i, m in enumerate(order):
+        if i % 3 == 0:
+            clear = all(
+                not np.allclose(o.normal, m.normal) or np.max(np.abs(o.center - m.center)) >= half_coded + half_tag
+                for o in order if o is not m
+            )
+            if clear:
+                markers.append(Marker.from_geometry(int(book[17 * k]), "coded24", m.center, coded_diameter,
+                                                    m.normal, m.up))
+                k += 1
+                continue
+        markers.append(m)
+    return SiteMap(markers, name="BC129 (seed 002) with coded targets (seed 000)")
 
 
 def corner_room_site(size: float = CORNER_ROOM_SIZE_M, family: str = "apriltag_36h11") -> SiteMap:

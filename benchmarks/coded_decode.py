@@ -1,0 +1,126 @@
+"""Coded targets on rendered images: decode rate, wrong ids, centre accuracy, occlusion.
+
+Targets of the recommended code book seen at 0-60 degrees, image diameter 30-300 px
+(log-uniform; the diameter is the ellipse's major axis), Gaussian noise sigma 5 grey levels,
+blur sigma 0-1 px, an illumination gradient. Four targets per 1280x720 frame.
+Targets (issue 3): decode rate >= 99 % of fully visible targets, 0 wrong ids in >= 2000
+targets, centre RMS <= 0.15 px after bias correction.
+
+    python benchmarks/coded_decode.py [--targets 2000] [--occlusion 0,0.3,1] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from _util import parser, single_core, table, write_json
+
+
+def main() -> int:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--targets", type=int, default=2000)
+    p.add_argument("--occlusion", default="0,0.5", help="occluder probabilities to run, comma-separated")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    single_core()
+    from indoorpose.camera import Camera
+    from indoorpose.markers.coded_codes import codebook
+    from indoorpose.markers.coded_detector import CodedTargetDetector
+    from indoorpose.sim.render import Renderer, RenderOptions
+    from indoorpose.sitemap import Marker, SiteMap
+
+    cam = Camera(1000.0, 1000.0, 639.5, 359.5, (), 1280, 720)
+    book = codebook()
+    det = CodedTargetDetector()
+    results = {}
+    for occ in [float(x) for x in args.occlusion.split(",")]:
+        rng = np.random.default_rng(args.seed)
+        recs = []
+        while len(recs) < args.targets:
+            # four targets in a 2 x 2 layout across the frame, each with its own tilt and size
+            markers, info = [], []
+            codes = rng.choice(book, 4, replace=False)
+            for k, code in enumerate(codes):
+                diam = float(np.exp(rng.uniform(np.log(30), np.log(300))))
+                angle = float(rng.uniform(0, 60))
+                dist = 3.0
+                D = diam * dist / cam.fx
+                u = 320 + 640 * (k % 2) + rng.uniform(-60, 60)
+                v = 180 + 360 * (k // 2) + rng.uniform(-40, 40)
+                ray = np.array([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0])
+                c = ray / np.linalg.norm(ray) * dist
+                # tilt the target's normal by `angle` away from the line of sight, in a random direction
+                los = -c / np.linalg.norm(c)
+                t = np.cross(los, rng.normal(size=3))
+                t /= np.linalg.norm(t)
+                n = np.cos(np.deg2rad(angle)) * los + np.sin(np.deg2rad(angle)) * t
+                up = np.cross(n, rng.normal(size=3))
+                up /= np.linalg.norm(up)
+                markers.append(Marker.from_geometry(int(code), "coded24", c, D, n, up))
+                info.append((diam, angle))
+            opts = RenderOptions(noise_std=5.0, blur_sigma=float(rng.uniform(0, 1)), gradient=0.3, texture=0.0,
+                                 occlusion_probability=occ)
+            view = Renderer(SiteMap(markers), cam, opts).render(np.eye(3), np.zeros(3), rng)
+            found = det.detect(view.image)
+            visible = set(view.fully_visible(cam.width, cam.height, margin=1.0))
+            for m, (diam, angle) in zip(markers, info):
+                t = view.centers.get(m.key)
+                if t is None:
+                    continue
+                # the rendered major axis is our "image diameter"
+                hits = [d for d in found if np.linalg.norm(d.center - t) < max(3.0, 0.1 * diam)]
+                rec = {"diameter_px": diam, "angle_deg": angle, "occluded": m.key in view.occluded,
+                       "visible": m.key in visible, "decoded": False, "wrong": False}
+                for d in hits:
+                    if d.id == m.id:
+                        rec["decoded"] = True
+                        rec["err_px"] = float(np.linalg.norm(d.center - t))
+                        rec["err_unc_px"] = float(np.linalg.norm(d.center_uncorrected - t))
+                    else:
+                        rec["wrong"] = True
+                recs.append(rec)
+            # ids decoded where no target is: wrong too
+            for d in found:
+                if not any(np.linalg.norm(d.center - view.centers[m.key]) < 6 for m in markers if m.key in view.centers):
+                    recs.append({"diameter_px": 0, "angle_deg": 0, "occluded": False, "visible": False,
+                                 "decoded": False, "wrong": True})
+        results[occ] = recs
+    rows, out = [], {}
+    for occ, recs in results.items():
+        clean = [r for r in recs if r["visible"] and not r["occluded"]]
+        occl = [r for r in recs if r["occluded"]]
+        wrong = sum(r["wrong"] for r in recs)
+        err = np.array([r["err_px"] for r in clean if r["decoded"]])
+        err_u = np.array([r["err_unc_px"] for r in clean if r["decoded"]])
+        rate = np.mean([r["decoded"] for r in clean]) if clean else float("nan")
+        rate_occ = np.mean([r["decoded"] for r in occl]) if occl else float("nan")
+        rows.append([f"{occ:.2f}", len(recs), len(clean), f"{100 * rate:.2f}%", len(occl),
+                     "-" if not occl else f"{100 * rate_occ:.1f}%", wrong, f"{np.sqrt(np.mean(err**2)):.3f}",
+                     f"{np.sqrt(np.mean(err_u**2)):.3f}"])
+        out[f"{occ:.2f}"] = {"targets": len(recs), "fully_visible_unoccluded": len(clean), "decode_rate": rate,
+                             "occluded": len(occl), "decode_rate_occluded": rate_occ, "wrong_ids": wrong,
+                             "centre_rms_px": float(np.sqrt(np.mean(err**2))),
+                             "centre_rms_uncorrected_px": float(np.sqrt(np.mean(err_u**2)))}
+        # by bin, unoccluded
+        bins = []
+        for lo, hi in ((30, 45), (45, 70), (70, 120), (120, 300.1)):
+            for alo, ahi in ((0, 30), (30, 45), (45, 60.1)):
+                sel = [r for r in clean if lo <= r["diameter_px"] < hi and alo <= r["angle_deg"] < ahi]
+                if sel:
+                    bins.append([f"{lo}-{int(hi)}", f"{alo}-{int(ahi)}", len(sel),
+                                 f"{100 * np.mean([r['decoded'] for r in sel]):.1f}%"])
+        out[f"{occ:.2f}"]["bins"] = bins
+    print(f"Coded targets on rendered 1280x720 frames: 0-60 deg, 30-300 px, noise 5, blur 0-1 px, gradient 0.3")
+    print(table(["occluder p", "targets", "visible", "decode rate", "occluded", "decoded (occl.)", "wrong ids",
+                 "centre_rms_px", "uncorrected_px"], rows))
+    first = next(iter(out.values()))
+    print("\ndecode rate by image diameter and viewing angle (no occluder, fully visible):")
+    print(table(["diameter_px", "angle_deg", "targets", "decoded"], first["bins"]))
+    write_json(args.json, out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
