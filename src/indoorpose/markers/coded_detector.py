@@ -6,7 +6,7 @@ moments, baseline search at 1 degree steps, code from the coding ring) assumes n
 views. Here each candidate is first rectified by the ellipse of the black ring's inner edge and
 the seed's shape tests are applied in the rectified frame, so oblique views pass. Then:
 
-1. sub-pixel edges of the black ring (inner, 0.5 R, and outer, 0.75 R) along 48 rays;
+1. sub-pixel edges of the black ring (inner, 0.5 R, and outer, 0.75 R) along 32 rays;
 2. a conic is fitted to each edge; for two concentric circles with image conics C1, C2 the
    image of the centre is the eigenvector of ``inv(C1) C2`` with the distinct eigenvalue
    (``inv(C1) C2 = H diag(1, 1, r2^2/r1^2) H^-1``): the projected centre, free of the
@@ -62,6 +62,10 @@ class CodedDetectorConfig:
         ``cv2.matchShapes`` threshold against a circle, in the rectified frame (seed: 0.05).
     circularity : (float, float)
         Range of 4 pi S / C^2 in the rectified frame (seed: [0.9, 1.1]).
+    relative_darkness : float
+        A black pixel must also be this fraction darker than its local mean.
+    small_hole_radius_px : float
+        Holes with a smaller minor radius get circularity [0.75, 1.25] and 3x the Hu threshold.
     n_rays : int
         Rays for the sub-pixel edges.
     erasure_margin : float
@@ -77,7 +81,9 @@ class CodedDetectorConfig:
     min_hole_radius_px: float = 1.8
     max_hu_distance: float = 0.05
     circularity: tuple[float, float] = (0.9, 1.1)
-    n_rays: int = 48
+    relative_darkness: float = 0.25
+    small_hole_radius_px: float = 8.0
+    n_rays: int = 32
     erasure_margin: float = 0.15
     correct_bias: bool = True
 
@@ -131,6 +137,7 @@ class CodeDictionary:
         self.codes = c
         self.distance = codebook_distance_cached(c) if codes is not None else 5
         self._rotated = np.stack([rotate(c, s) for s in self.SHIFTS])  # (3, n)
+        self._place = np.array([1 << (N_SECTORS - 1 - k) for k in range(N_SECTORS)], np.int64)
 
     def decode(self, bits: NDArray[np.uint8], known: NDArray[np.bool_]) -> DecodeResult:
         """Decode read sector values.
@@ -148,18 +155,25 @@ class CodeDictionary:
         """
         n_er = int(np.count_nonzero(~known))
         budget = self.distance - 1 - self.safety
-        if n_er > max(budget, 0):
+        if n_er > max(budget, self.distance - 2, 0):
             return DecodeResult(None, 0, n_er, 0, f"{n_er} sectors unreadable")
-        word = np.uint32(sum(int(b) << (N_SECTORS - 1 - k) for k, b in enumerate(bits) if known[k]))
-        mask = np.uint32(sum(1 << (N_SECTORS - 1 - k) for k in range(N_SECTORS) if known[k]))
+        weights = self._place
+        word = np.uint32(int(weights[(bits.astype(bool)) & known].sum()))
+        mask = np.uint32(int(weights[known].sum()))
         dist = popcount((self._rotated ^ word) & mask)  # (3, n)
         best_per_code = dist.min(axis=0)
-        order = np.argsort(best_per_code, kind="stable")
-        i = int(order[0])
+        i = int(np.argmin(best_per_code))
         e = int(best_per_code[i])
-        second = int(best_per_code[order[1]]) if len(order) > 1 else N_SECTORS + 1
+        if len(best_per_code) > 1:
+            best_per_code[i] = N_SECTORS + 1
+            second = int(best_per_code.min())
+        else:
+            second = N_SECTORS + 1
         shift = self.SHIFTS[int(np.argmin(dist[:, i]))]
-        if 2 * e + n_er > max(budget, 0):
+        # erasures alone may use one more of the distance than a correction: with no sector in
+        # disagreement, a wrong id would need two confident misreads among the known sectors
+        pure_erasures = e == 0 and n_er <= self.distance - 2
+        if 2 * e + n_er > max(budget, 0) and not pure_erasures:
             return DecodeResult(None, e, n_er, shift, f"no code within reach ({e} errors, {n_er} erasures)")
         if second <= e:
             return DecodeResult(None, e, n_er, shift, "ambiguous between two codes")
@@ -308,7 +322,7 @@ class CodedTargetDetector:
         """Sub-pixel inner (0.5 R) and outer (0.75 R) edges of the black ring along rays."""
         n = self.config.n_rays
         phi = np.arange(n) * (2 * np.pi / n)
-        rho = np.linspace(0.3, 0.95, 40)
+        rho = np.linspace(0.3, 0.95, 30)
         x = rho[None, :] * np.cos(phi)[:, None]
         y = rho[None, :] * np.sin(phi)[:, None]
         u, v = _apply(H, x, y)
@@ -317,11 +331,11 @@ class CodedTargetDetector:
         i_w1 = (rho > 0.32) & (rho < 0.44)
         i_b = (rho > 0.56) & (rho < 0.69)
         i_w2 = (rho > 0.81) & (rho < 0.93)
-        w1 = np.median(prof[:, i_w1], axis=1)
-        b = np.median(prof[:, i_b], axis=1)
-        w2 = np.median(prof[:, i_w2], axis=1)
+        w1 = prof[:, i_w1].mean(axis=1)
+        b = prof[:, i_b].mean(axis=1)
+        w2 = prof[:, i_w2].mean(axis=1)
         contrast = np.minimum(w1, w2) - b
-        good = ok & (contrast > 0.35 * np.median(contrast[ok])) if np.any(ok) else ok
+        good = ok & (contrast > 0.35 * _fast_median(contrast[ok])) if np.any(ok) else ok
         ks = np.flatnonzero(good)
         r_in = _crossings(rho, prof[ks], 0.5 * (w1[ks] + b[ks]), 0.40, 0.62, falling=True)
         r_out = _crossings(rho, prof[ks], 0.5 * (w2[ks] + b[ks]), 0.63, 0.87, falling=False)
@@ -360,10 +374,15 @@ class CodedTargetDetector:
         offset = cfg.threshold_offset
         if offset <= 0:
             # 3.5 x the sensor noise, estimated robustly from horizontal pixel differences
-            d = np.abs(np.diff(smooth[::4, ::2].astype(np.int16), axis=1))
-            offset = max(8.0, 3.5 * float(np.median(d)) / (0.6745 * math.sqrt(2)))
-        binary = cv2.adaptiveThreshold(smooth, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, block,
-                                       offset)
+            d = np.abs(np.diff(smooth[::8, ::2].astype(np.int16), axis=1)).ravel()
+            offset = max(8.0, 3.5 * _fast_median(d.astype(np.float32)) / (0.6745 * math.sqrt(2)))
+        # black: darker than the local mean by the offset AND by a fraction of it. The second
+        # rule removes the halo of a mid-grey wall next to white paper, which falls below the
+        # local mean and would shatter into thousands of noise contours; ink stays far below.
+        mean = cv2.boxFilter(smooth, cv2.CV_16U, (block, block), normalize=True)
+        g16 = smooth.astype(np.uint16)
+        black = (g16 + np.uint16(round(offset)) < mean) & (g16 * 10 < mean * np.uint16(round(10 * (1 - cfg.relative_darkness))))
+        binary = black.astype(np.uint8) * 255
         contours, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
         self.rejected = []
         if hier is None:
@@ -377,7 +396,13 @@ class CodedTargetDetector:
         # template is verified on the grey values instead)
         cand = np.flatnonzero((hier[:, 3] >= 0) & (lengths >= min_len))
         found: list[Detection] = []
+        taken: list[tuple[float, float, float]] = []  # (u, v, radius) of targets found so far
+        # largest holes first: once a target is decoded, the specks inside its coding ring are skipped
+        cand = cand[np.argsort(-lengths[cand], kind="stable")]
         for i in cand:
+            u0, v0 = contours[i][0, 0]
+            if any((u0 - tu) ** 2 + (v0 - tv) ** 2 < tr * tr for tu, tv, tr in taken):
+                continue
             # cheap pre-filters: enough area, roughly compact (staircase-tolerant)
             area = cv2.contourArea(contours[i])
             if area < math.pi * cfg.min_hole_radius_px**2 or 4 * math.pi * area < 0.5 * lengths[i] ** 2 * 0.8:
@@ -388,6 +413,8 @@ class CodedTargetDetector:
             if any(np.linalg.norm(det.center - f.center) < 2.0 for f in found):
                 continue
             found.append(det)
+            # the black ring's outer edge is at 0.75 R: the target reaches 2 R (+ quiet zone)
+            taken.append((float(det.center[0]), float(det.center[1]), 2.2 / BLACK_R * det.ellipse[2] / 2))
         found.sort(key=lambda d: (d.id, float(d.center[0])))
         return found
 
@@ -408,10 +435,16 @@ class CodedTargetDetector:
         area = abs(cv2.contourArea(qs))
         perim = cv2.arcLength(qs, True)
         e = 4 * math.pi * area / perim**2 if perim > 0 else 0.0
-        if not (cfg.circularity[0] <= e <= cfg.circularity[1]):
+        # the seed's thresholds hold for contours of many pixels; a hole a few pixels across is a
+        # coarse staircase even after rectification, so small ones get a wider tolerance (the
+        # grey-level template check above and the decoder guard against false positives)
+        small = min(a, b) / 2 < cfg.small_hole_radius_px
+        lo, hi = (0.75, 1.25) if small else cfg.circularity
+        if not (lo <= e <= hi):
             return None
         qc = np.round(q * 800 + 1000).astype(np.int32).reshape(-1, 1, 2)
-        if cv2.matchShapes(qc, self._circle, cv2.CONTOURS_MATCH_I1, 0.0) > cfg.max_hu_distance:
+        hu_max = 3 * cfg.max_hu_distance if small else cfg.max_hu_distance
+        if cv2.matchShapes(qc, self._circle, cv2.CONTOURS_MATCH_I1, 0.0) > hu_max:
             return None
         # the disc, when it is its own contour, must sit near the centre
         if disc is not None:
@@ -477,16 +510,16 @@ class CodedTargetDetector:
         inside = prof[:3]
         if np.any(inside < 0):
             return False
-        w1, b, w2 = np.median(inside, axis=1)
+        w1, b, w2 = inside.mean(axis=1)
         q = prof[3][prof[3] >= 0]
-        wq = float(np.median(q)) if q.size else w2
+        wq = float(q.mean()) if q.size else w2
         tau = max(12.0, 0.25 * (max(wq, w1, w2) - b))
         return bool(w1 - b > tau and w2 - b > tau and wq - b > tau)
 
     def _baseline(self, img, H) -> float | None:
         """Angle (rad) of the baseline in the current plane frame: correlation at 1 degree steps."""
         ang = np.deg2rad(np.arange(360))
-        rad = np.linspace(0.3, 0.8, 5) * DISC_R
+        rad = np.linspace(0.35, 0.75, 3) * DISC_R
         x = rad[:, None] * np.cos(ang)[None, :]
         y = rad[:, None] * np.sin(ang)[None, :]
         u, v = _apply(H, x, y)
@@ -535,8 +568,8 @@ class CodedTargetDetector:
         outside = (code < 0).any(axis=1) | (black < 0).any(axis=1) | (quiet < 0).any(axis=1)
         if np.all(outside):
             return np.zeros(N_SECTORS, np.uint8), np.zeros(N_SECTORS, bool)
-        B = float(np.median(black[~outside]))
-        W = float(np.median(quiet[~outside]))
+        B = _fast_median(black[~outside].ravel())
+        W = _fast_median(quiet[~outside].ravel())
         contrast = W - B
         if contrast <= 0:
             return np.zeros(N_SECTORS, np.uint8), np.zeros(N_SECTORS, bool)
@@ -547,6 +580,12 @@ class CodedTargetDetector:
         mixed = code.std(axis=1) > 0.45 * contrast
         known = ~(outside | occluded | ambiguous | mixed)
         return (val > thr).astype(np.uint8), known
+
+
+def _fast_median(x: NDArray[np.float64]) -> float:
+    """Median of a 1-D array (lower middle for even sizes): np.partition without np.median's overhead."""
+    k = (x.size - 1) // 2
+    return float(np.partition(x, k)[k])
 
 
 def _crossings(rho, prof, level, lo, hi, falling: bool) -> NDArray[np.float64]:
