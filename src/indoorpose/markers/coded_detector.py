@@ -84,7 +84,7 @@ class CodedDetectorConfig:
     relative_darkness: float = 0.25
     small_hole_radius_px: float = 8.0
     n_rays: int = 32
-    erasure_margin: float = 0.15
+    erasure_margin: float = 0.1
     correct_bias: bool = True
 
 
@@ -543,6 +543,12 @@ class CodedTargetDetector:
         off = 0.5 * (l - r) / den if den < 0 else 0.0
         return math.radians(k + off)
 
+    @staticmethod
+    def _radius_px(H) -> float:
+        """Approximate image size of the template radius R (pixels), from the homography."""
+        u, v = _apply(H, np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+        return float(min(math.hypot(u[1] - u[0], v[1] - v[0]), math.hypot(u[2] - u[0], v[2] - v[0])))
+
     def _read_code(self, img, H):
         """Sector values (reading order) and which are known.
 
@@ -575,9 +581,12 @@ class CodedTargetDetector:
             return np.zeros(N_SECTORS, np.uint8), np.zeros(N_SECTORS, bool)
         thr = 0.5 * (B + W)
         val = code.mean(axis=1)
-        occluded = (quiet.min(axis=1) < thr) | (black.max(axis=1) > thr)
+        # an occluder shows as a quiet zone far below white or a black ring far above black
+        occluded = (quiet.min(axis=1) < W - 0.6 * contrast) | (black.max(axis=1) > B + 0.6 * contrast)
         ambiguous = np.abs(val - thr) < cfg.erasure_margin * contrast
-        mixed = code.std(axis=1) > 0.45 * contrast
+        # a sector straddling an occluder's edge reads mixed; in small blurred targets every
+        # sector mixes with its neighbours, so the test only applies to larger ones
+        mixed = code.std(axis=1) > 0.45 * contrast if self._radius_px(H) > 10 else np.zeros(N_SECTORS, bool)
         known = ~(outside | occluded | ambiguous | mixed)
         return (val > thr).astype(np.uint8), known
 
