@@ -581,6 +581,16 @@ class CodedTargetDetector:
             return np.zeros(N_SECTORS, np.uint8), np.zeros(N_SECTORS, bool)
         thr = 0.5 * (B + W)
         val = code.mean(axis=1)
+        if self._radius_px(H) < 12:
+            # small targets: blur greys the thin black ring, so split the sector values themselves
+            # into two classes (every code has both colours), starting from the ring's threshold
+            for _ in range(5):
+                lo, hi = val[(val <= thr) & ~outside], val[(val > thr) & ~outside]
+                if lo.size == 0 or hi.size == 0:
+                    break
+                thr = 0.5 * (lo.mean() + hi.mean())
+            if lo.size and hi.size:
+                contrast = min(contrast, float(hi.mean() - lo.mean()))
         # an occluder shows as a quiet zone far below white or a black ring far above black
         occluded = (quiet.min(axis=1) < W - 0.6 * contrast) | (black.max(axis=1) > B + 0.6 * contrast)
         ambiguous = np.abs(val - thr) < cfg.erasure_margin * contrast
