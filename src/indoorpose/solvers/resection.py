@@ -546,7 +546,10 @@ def resect(
             solutions.append((cost, sol, w, J_s))
 
     if cfg.weighting == "tukey" and cfg.start == "pnp" and n <= cfg.lmeds_max_points:
-        params = _lmeds_start(P, xn, obs, fx, fy, params)
+        # only when the closed-form start shows a suspect point (a residual over 5x the median)
+        r0 = np.sqrt(_sq_norms(obs - project_photogrammetric(params, P, fx, fy)))
+        if r0.max() > 5.0 * max(_median(r0), 1e-9):
+            params = _lmeds_start(P, xn, obs, fx, fy, params)
     attempt(params)
     if cfg.start == "pnp" and _coplanar(P) and (n <= 8 or not solutions or _weak(solutions[0], P, cfg)):
         # a planar target has a two-fold pose ambiguity (IPPE gives both poses); where the
