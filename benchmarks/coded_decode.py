@@ -2,7 +2,8 @@
 
 Targets of the recommended code book seen at 0-60 degrees, image diameter 30-300 px
 (log-uniform; the diameter is the ellipse's major axis), Gaussian noise sigma 5 grey levels,
-blur sigma 0-1 px, an illumination gradient. Four targets per 1280x720 frame.
+blur sigma 0-1 px, an illumination gradient. Two targets per 1280x720 frame, side by side (so
+that even 300 px targets with their white paper never overlap).
 Targets (issue 3): decode rate >= 99 % of fully visible targets, 0 wrong ids in >= 2000
 targets, centre RMS <= 0.15 px after bias correction.
 
@@ -39,16 +40,16 @@ def main() -> int:
         rng = np.random.default_rng(args.seed)
         recs = []
         while len(recs) < args.targets:
-            # four targets in a 2 x 2 layout across the frame, each with its own tilt and size
+            # two targets side by side, each with its own tilt and size
             markers, info = [], []
-            codes = rng.choice(book, 4, replace=False)
+            codes = rng.choice(book, 2, replace=False)
             for k, code in enumerate(codes):
                 diam = float(np.exp(rng.uniform(np.log(30), np.log(300))))
                 angle = float(rng.uniform(0, 60))
                 dist = 3.0
                 D = diam * dist / cam.fx
-                u = 320 + 640 * (k % 2) + rng.uniform(-60, 60)
-                v = 180 + 360 * (k // 2) + rng.uniform(-40, 40)
+                u = 320 + 640 * k + rng.uniform(-60, 60)
+                v = 360 + rng.uniform(-80, 80)
                 ray = np.array([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0])
                 c = ray / np.linalg.norm(ray) * dist
                 # tilt the target's normal by `angle` away from the line of sight, in a random direction

@@ -64,6 +64,8 @@ class CodedDetectorConfig:
         Range of 4 pi S / C^2 in the rectified frame (seed: [0.9, 1.1]).
     relative_darkness : float
         A black pixel must also be this fraction darker than its local mean.
+    rescue_small : bool
+        Look again, on a 3x upsampled crop, at small dark blobs where nothing was decoded.
     small_hole_radius_px : float
         Holes with a smaller minor radius get circularity [0.75, 1.25] and 3x the Hu threshold.
     n_rays : int
@@ -82,6 +84,7 @@ class CodedDetectorConfig:
     max_hu_distance: float = 0.05
     circularity: tuple[float, float] = (0.9, 1.1)
     relative_darkness: float = 0.25
+    rescue_small: bool = True
     small_hole_radius_px: float = 8.0
     n_rays: int = 32
     erasure_margin: float = 0.1
@@ -364,14 +367,67 @@ class CodedTargetDetector:
         from indoorpose.markers.apriltag import _to_gray
 
         gray = _to_gray(image)
-        cfg = self.config
+        self.rejected = []
+        block = self._block(gray)
+        offset = self.config.threshold_offset
+        if offset <= 0:
+            d = np.abs(np.diff(gray[::8, ::2].astype(np.int16), axis=1)).ravel()
+            offset = max(8.0, 3.5 * _fast_median(d.astype(np.float32)) / (0.6745 * math.sqrt(2)))
+        found, blobs = self._detect_core(gray, block=block, offset=offset)
+        if self.config.rescue_small:
+            found += self._rescue(gray, found, blobs, block, offset)
+        found.sort(key=lambda d: (d.id, float(d.center[0])))
+        return found
+
+    def _rescue(self, gray, found, blobs, block: int, offset: float) -> list[Detection]:
+        """Second look at small dark blobs where no target was decoded, on a 3x upsampled crop.
+
+        A target 30-45 px across seen obliquely has template bands of about one pixel: the
+        binary image breaks its rings, but the grey image still holds them. Cubic upsampling
+        of a crop lets the same pipeline find the rings' contours.
+        """
+        f = 3
+        out: list[Detection] = []
         h, w = gray.shape
-        block = cfg.block_size or (2 * (min(h, w) // 16) + 1)
-        block = max(block | 1, 11)
+        for x, y, bw, bh in blobs:
+            cx, cy = x + bw / 2, y + bh / 2
+            if any(np.hypot(cx - d.center[0], cy - d.center[1]) < 0.6 * d.ellipse[2] / BLACK_R * 2 for d in found + out):
+                continue
+            half = int(max(bw, bh) * 0.9) + 4
+            x0, y0 = max(int(cx) - half, 0), max(int(cy) - half, 0)
+            x1, y1 = min(int(cx) + half, w), min(int(cy) + half, h)
+            crop = gray[y0:y1, x0:x1]
+            if crop.shape[0] < 8 or crop.shape[1] < 8:
+                continue
+            up = cv2.resize(crop, None, fx=f, fy=f, interpolation=cv2.INTER_CUBIC)
+            # the same threshold block in original pixels; upsampling lowers the noise by ~f
+            dets, _ = self._detect_core(up, scale=f, block=(block * f) | 1, offset=max(8.0, offset / 1.5))
+            for d in dets:
+                # upsampled pixel u maps back to (u + 0.5) / f - 0.5 (pixel-centre convention)
+                back = lambda p: (np.asarray(p, float) + 0.5) / f - 0.5 + np.array([x0, y0])  # noqa: E731
+                e = d.ellipse
+                ec = back([e[0], e[1]])
+                det = Detection(d.family, d.id, back(d.corners), back(d.center), d.backend, d.decision_margin,
+                                ellipse=(float(ec[0]), float(ec[1]), e[2] / f, e[3] / f, e[4]),
+                                center_uncorrected=back(d.center_uncorrected), n_corrected=d.n_corrected,
+                                n_erased=d.n_erased)
+                if not any(np.linalg.norm(det.center - o.center) < 2.0 for o in found + out):
+                    out.append(det)
+        return out
+
+    def _block(self, gray) -> int:
+        h, w = gray.shape
+        block = self.config.block_size or (2 * (min(h, w) // 16) + 1)
+        return max(block | 1, 11)
+
+    def _detect_core(self, gray, scale: int = 1, block: int | None = None, offset: float | None = None):
+        """One pass: threshold, contours, candidates. Returns (detections, small dark blobs)."""
+        cfg = self.config
+        block = block or self._block(gray)
         # a light blur before thresholding keeps sensor noise from shattering the binary image
         # into thousands of specks (the sub-pixel edges below use the unblurred image)
         smooth = cv2.GaussianBlur(gray, (0, 0), cfg.pre_blur) if cfg.pre_blur > 0 else gray
-        offset = cfg.threshold_offset
+        offset = cfg.threshold_offset if offset is None else offset
         if offset <= 0:
             # 3.5 x the sensor noise, estimated robustly from horizontal pixel differences
             d = np.abs(np.diff(smooth[::8, ::2].astype(np.int16), axis=1)).ravel()
@@ -384,13 +440,12 @@ class CodedTargetDetector:
         black = (g16 + np.uint16(round(offset)) < mean) & (g16 * 10 < mean * np.uint16(round(10 * (1 - cfg.relative_darkness))))
         binary = black.astype(np.uint8) * 255
         contours, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
-        self.rejected = []
         if hier is None:
-            return []
+            return [], []
         hier = hier[0]
         img = gray.astype(np.float32)
         lengths = np.array([len(c) for c in contours])
-        min_len = 2 * math.pi * cfg.min_hole_radius_px * 0.8
+        min_len = 2 * math.pi * cfg.min_hole_radius_px * 0.8 * scale
         # a hole (the ring's inner edge) inside a black component (two-level hierarchy: the
         # 3/4 disc is not tied to it, and is often lost in small blurred targets anyway, so the
         # template is verified on the grey values instead)
@@ -415,8 +470,16 @@ class CodedTargetDetector:
             found.append(det)
             # the black ring's outer edge is at 0.75 R: the target reaches 2 R (+ quiet zone)
             taken.append((float(det.center[0]), float(det.center[1]), 2.2 / BLACK_R * det.ellipse[2] / 2))
-        found.sort(key=lambda d: (d.id, float(d.center[0])))
-        return found
+        blobs = []
+        if scale == 1 and cfg.rescue_small:
+            # dark blobs the size of a small target (its black ring, disc and black sectors)
+            outer = np.flatnonzero((hier[:, 3] < 0) & (lengths >= 24))
+            for i in outer:
+                x, y, bw, bh = cv2.boundingRect(contours[i])
+                if 10 <= max(bw, bh) <= 60 and max(bw, bh) <= 4 * min(bw, bh) and \
+                        not any((x + bw / 2 - tu) ** 2 + (y + bh / 2 - tv) ** 2 < tr * tr for tu, tv, tr in taken):
+                    blobs.append((x, y, bw, bh))
+        return found, blobs
 
     def _candidate(self, img, hole, disc) -> Detection | None:
         cfg = self.config
