@@ -393,7 +393,7 @@ class CodedTargetDetector:
             cx, cy = x + bw / 2, y + bh / 2
             if any(np.hypot(cx - d.center[0], cy - d.center[1]) < 0.6 * d.ellipse[2] / BLACK_R * 2 for d in found + out):
                 continue
-            half = int(max(bw, bh) * 0.9) + 4
+            half = int(max(bw, bh) * 1.6) + 6
             x0, y0 = max(int(cx) - half, 0), max(int(cy) - half, 0)
             x1, y1 = min(int(cx) + half, w), min(int(cy) + half, h)
             crop = gray[y0:y1, x0:x1]
