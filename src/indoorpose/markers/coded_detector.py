@@ -83,7 +83,7 @@ class CodedDetectorConfig:
     min_hole_radius_px: float = 1.8
     max_hu_distance: float = 0.05
     circularity: tuple[float, float] = (0.9, 1.1)
-    relative_darkness: float = 0.25
+    relative_darkness: float = 0.2
     rescue_small: bool = True
     small_hole_radius_px: float = 8.0
     n_rays: int = 32
@@ -420,7 +420,8 @@ class CodedTargetDetector:
         block = self.config.block_size or (2 * (min(h, w) // 16) + 1)
         return max(block | 1, 11)
 
-    def _detect_core(self, gray, scale: int = 1, block: int | None = None, offset: float | None = None):
+    def _detect_core(self, gray, scale: int = 1, block: int | None = None, offset: float | None = None,
+                     relative_darkness: float | None = None):
         """One pass: threshold, contours, candidates. Returns (detections, small dark blobs)."""
         cfg = self.config
         block = block or self._block(gray)
@@ -437,7 +438,8 @@ class CodedTargetDetector:
         # local mean and would shatter into thousands of noise contours; ink stays far below.
         mean = cv2.boxFilter(smooth, cv2.CV_16U, (block, block), normalize=True)
         g16 = smooth.astype(np.uint16)
-        black = (g16 + np.uint16(round(offset)) < mean) & (g16 * 10 < mean * np.uint16(round(10 * (1 - cfg.relative_darkness))))
+        rel = cfg.relative_darkness if relative_darkness is None else relative_darkness
+        black = (g16 + np.uint16(round(offset)) < mean) & (g16 * 100 < mean * np.uint16(round(100 * (1 - rel))))
         binary = black.astype(np.uint8) * 255
         contours, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
         if hier is None:
