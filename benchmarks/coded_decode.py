@@ -96,11 +96,16 @@ def main() -> int:
         err = np.array([r["err_px"] for r in clean if r["decoded"]])
         err_u = np.array([r["err_unc_px"] for r in clean if r["decoded"]])
         rate = np.mean([r["decoded"] for r in clean]) if clean else float("nan")
+        # the same run re-weighted as if diameters were uniform (not log-uniform) in 30-300 px:
+        # weight proportional to the diameter (ratio of the two densities)
+        wts = np.array([r["diameter_px"] for r in clean])
+        rate_uniform = float(np.sum(wts * np.array([r["decoded"] for r in clean])) / np.sum(wts)) if clean else float("nan")
         rate_occ = np.mean([r["decoded"] for r in occl]) if occl else float("nan")
-        rows.append([f"{occ:.2f}", len(recs), len(clean), f"{100 * rate:.2f}%", len(occl),
+        rows.append([f"{occ:.2f}", len(recs), len(clean), f"{100 * rate:.2f}%", f"{100 * rate_uniform:.2f}%", len(occl),
                      "-" if not occl else f"{100 * rate_occ:.1f}%", wrong, f"{np.sqrt(np.mean(err**2)):.3f}",
                      f"{np.sqrt(np.mean(err_u**2)):.3f}"])
         out[f"{occ:.2f}"] = {"targets": len(recs), "fully_visible_unoccluded": len(clean), "decode_rate": rate,
+                             "decode_rate_uniform_diameter": rate_uniform,
                              "occluded": len(occl), "decode_rate_occluded": rate_occ, "wrong_ids": wrong,
                              "centre_rms_px": float(np.sqrt(np.mean(err**2))),
                              "centre_rms_uncorrected_px": float(np.sqrt(np.mean(err_u**2)))}
@@ -114,7 +119,9 @@ def main() -> int:
                                  f"{100 * np.mean([r['decoded'] for r in sel]):.1f}%"])
         out[f"{occ:.2f}"]["bins"] = bins
     print(f"Coded targets on rendered 1280x720 frames: 0-60 deg, 30-300 px, noise 5, blur 0-1 px, gradient 0.3")
-    print(table(["occluder p", "targets", "visible", "decode rate", "occluded", "decoded (occl.)", "wrong ids",
+    print("decode rate: diameters log-uniform in 30-300 px as drawn; 'if uniform': the same run re-weighted")
+    print(table(["occluder p", "targets", "visible", "decode rate", "if uniform", "occluded", "decoded (occl.)",
+                 "wrong ids",
                  "centre_rms_px", "uncorrected_px"], rows))
     first = next(iter(out.values()))
     print("\ndecode rate by image diameter and viewing angle (no occluder, fully visible):")
