@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -183,17 +184,14 @@ class CodeDictionary:
         return DecodeResult(int(self.codes[i]), e, n_er, shift)
 
 
-_DIST_CACHE: dict[bytes, int] = {}
-
-
 def codebook_distance_cached(codes: NDArray[np.uint32]) -> int:
-    """Minimum distance of a code set over -1, 0, +1 turns (memoized per set)."""
-    key = np.sort(codes).tobytes()
-    if key not in _DIST_CACHE:
-        if len(_DIST_CACHE) > 64:
-            _DIST_CACHE.clear()
-        _DIST_CACHE[key] = min(min_distance(codes), N_SECTORS)
-    return _DIST_CACHE[key]
+    """Minimum distance of a code set over turns of up to two sectors (memoized per set)."""
+    return _distance_of(np.sort(np.asarray(codes, dtype=np.uint32)).tobytes())
+
+
+@lru_cache(maxsize=32)
+def _distance_of(key: bytes) -> int:
+    return min(min_distance(np.frombuffer(key, dtype=np.uint32)), N_SECTORS)
 
 
 # ----------------------------------------------------------------------------- geometry helpers
