@@ -470,6 +470,24 @@ class CodedTargetDetector:
             found.append(det)
             # the black ring's outer edge is at 0.75 R: the target reaches 2 R (+ quiet zone)
             taken.append((float(det.center[0]), float(det.center[1]), 2.2 / BLACK_R * det.ellipse[2] / 2))
+        if scale > 1 and not found:
+            # rescue crop: the ring's hole may be broken into fragments (the disc merged with the
+            # ring in places); the convex hull of the hole fragments near the crop centre follows
+            # the hole's outer edge (0.5 R), so it stands in for the hole contour
+            h_, w_ = gray.shape
+            near = [i for i in np.flatnonzero(hier[:, 3] >= 0)
+                    if lengths[i] >= 4 and np.hypot(*(contours[i][:, 0, :].mean(axis=0) - [w_ / 2, h_ / 2]))
+                    < 0.25 * min(h_, w_)]
+            if len(near) >= 2:
+                parents = [hier[i, 3] for i in near]
+                main = max(set(parents), key=parents.count)
+                pts = np.vstack([contours[i].reshape(-1, 2) for i in near if hier[i, 3] == main])
+                hull = cv2.convexHull(pts.astype(np.int32))
+                if len(hull) >= 5:
+                    dense = _densify(hull.reshape(-1, 2).astype(np.float64))
+                    det = self._candidate(img, dense.reshape(-1, 1, 2).astype(np.int32), None)
+                    if det is not None:
+                        found.append(det)
         blobs = []
         if scale == 1 and cfg.rescue_small:
             # dark blobs the size of a small target (its black ring, disc and black sectors)
@@ -662,6 +680,16 @@ class CodedTargetDetector:
         mixed = code.std(axis=1) > 0.45 * contrast if self._radius_px(H) > 10 else np.zeros(N_SECTORS, bool)
         known = ~(outside | occluded | ambiguous | mixed)
         return (val > thr).astype(np.uint8), known
+
+
+def _densify(poly: NDArray[np.float64], step: float = 1.0) -> NDArray[np.float64]:
+    """Points every ``step`` pixels along a closed polygon (so a hull behaves like a traced contour)."""
+    out = []
+    for a, b in zip(poly, np.roll(poly, -1, axis=0)):
+        n = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
+        t = np.arange(n)[:, None] / n
+        out.append(a + t * (b - a))
+    return np.vstack(out)
 
 
 def _fast_median(x: NDArray[np.float64]) -> float:
