@@ -491,7 +491,8 @@ class CodedTargetDetector:
         blobs = []
         if scale == 1 and cfg.rescue_small:
             # dark blobs the size of a small target (its black ring, disc and black sectors)
-            outer = np.flatnonzero((hier[:, 3] < 0) & (lengths >= 24))
+            # with a hole inside (fragments of the ring's hole): texture blotches rarely have one
+            outer = np.flatnonzero((hier[:, 3] < 0) & (hier[:, 2] >= 0) & (lengths >= 24))
             for i in outer:
                 x, y, bw, bh = cv2.boundingRect(contours[i])
                 if 10 <= max(bw, bh) <= 60 and max(bw, bh) <= 4 * min(bw, bh) and \
