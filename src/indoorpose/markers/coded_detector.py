@@ -384,7 +384,7 @@ class CodedTargetDetector:
         binary image breaks its rings, but the grey image still holds them. Cubic upsampling
         of a crop lets the same pipeline find the rings' contours.
         """
-        f = 3
+        factors = (3, 4)
         out: list[Detection] = []
         h, w = gray.shape
         for x, y, bw, bh in blobs:
@@ -397,9 +397,12 @@ class CodedTargetDetector:
             crop = gray[y0:y1, x0:x1]
             if crop.shape[0] < 8 or crop.shape[1] < 8:
                 continue
-            up = cv2.resize(crop, None, fx=f, fy=f, interpolation=cv2.INTER_CUBIC)
-            # the same threshold block in original pixels; upsampling lowers the noise by ~f
-            dets, _ = self._detect_core(up, scale=f, block=(block * f) | 1, offset=max(8.0, offset / 1.5))
+            for f in factors:
+                up = cv2.resize(crop, None, fx=f, fy=f, interpolation=cv2.INTER_CUBIC)
+                # the same threshold block in original pixels; upsampling lowers the noise by ~f
+                dets, _ = self._detect_core(up, scale=f, block=(block * f) | 1, offset=max(8.0, offset / 1.5))
+                if dets:
+                    break
             for d in dets:
                 # upsampled pixel u maps back to (u + 0.5) / f - 0.5 (pixel-centre convention)
                 back = lambda p: (np.asarray(p, float) + 0.5) / f - 0.5 + np.array([x0, y0])  # noqa: E731
