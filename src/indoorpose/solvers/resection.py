@@ -65,6 +65,10 @@ class ResectionConfig:
         Convergence thresholds on the parameter update.
     min_scale_px : float
         Floor of ``c * MAD`` in pixels, so that noise-free data keep unit weights.
+    sigma_prior_px : float
+        A-priori precision of one image coordinate (px); the covariance uses
+        ``max(sigma0, sigma_prior_px)^2 (A^T P A)^-1`` so that a tiny sigma0 from few redundant
+        observations does not claim millimetres (0.3 px: our corner error on rendered views).
     ambiguity_ratio : float
         For coplanar points both IPPE poses are adjusted; if the worse one's cost per degree
         of freedom is within this factor of the better one's, the result carries a warning.
@@ -85,6 +89,7 @@ class ResectionConfig:
     tol_position_m: float = 1e-8
     tol_angle_rad: float = 1e-10
     min_scale_px: float = 1e-3
+    sigma_prior_px: float = 0.3
     ambiguity_ratio: float = 4.0
     lmeds_max_points: int = 15
     weak_geometry_ratio: float = 0.02
@@ -115,7 +120,8 @@ class Resection:
         Gauss-Newton iterations in total.
     converged : bool
     covariance : ndarray, shape (6, 6)
-        ``sigma0^2 (A^T P A)^-1`` over ``(X_S, Y_S, Z_S, phi, omega, kappa)`` (m, rad).
+        ``max(sigma0, sigma_prior_px)^2 (A^T P A)^-1`` over ``(X_S, Y_S, Z_S, phi, omega, kappa)``
+        (m, rad).
     weighting : str
     warnings : list of str
         Non-fatal doubts, e.g. the two-fold pose ambiguity of a single planar target.
@@ -305,7 +311,7 @@ def _weak(solution, P: NDArray[np.float64], cfg: ResectionConfig) -> bool:
     A = J.reshape(-1, 6)
     N = A.T @ (A * np.repeat(w, 2)[:, None])
     try:
-        cov = cost * np.linalg.inv(N)
+        cov = max(cost, cfg.sigma_prior_px**2) * np.linalg.inv(N)
     except np.linalg.LinAlgError:
         return True
     spread = float(np.sqrt(max(np.trace(cov[:3, :3]), 0.0)))
@@ -582,7 +588,10 @@ def resect(
     n_used = int(np.count_nonzero(w > 0))
     dof = 2 * n_used - 6
     sigma0 = float(np.sqrt(np.sum(Pw * v.reshape(-1) ** 2) / dof)) if dof > 0 else float("nan")
-    covariance = sigma0**2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
+    # the larger of the a-posteriori and a-priori sigma0: with few redundant observations (a
+    # single marker leaves 2 degrees of freedom) the residuals say little about the errors
+    s_cov = max(sigma0, cfg.sigma_prior_px) if dof > 0 else float("nan")
+    covariance = s_cov**2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
     if dof > 0:
         spread = float(np.sqrt(np.sum(np.diag(covariance)[:3])))
         distance = float(np.linalg.norm(P.mean(axis=0) - params[:3]))
