@@ -251,3 +251,12 @@ def test_coded_ids_beyond_24_bits_are_refused(tmp_path):
     path.write_text("id,family,x,y,z,size,nx,ny,nz,ux,uy,uz\n16777216,coded24,0,0,0,0.2,0,0,1,0,1,0\n")
     with pytest.raises(ValueError, match="line 2: coded24 id must be below 2\\^24"):
         SiteMap.load(path)
+
+
+def test_markers_cli_refuses_short_codes(tmp_path, capsys):
+    from indoorpose.cli.main import main
+
+    assert main(["markers", "coded", "0101", "--diameter", "0.1", "--px-per-m", "1000", "--out", str(tmp_path)]) == 2
+    assert "24 characters" in capsys.readouterr().err
+    assert main(["detect", str(tmp_path), "--family", "coded25"]) == 2
+    assert "coded24" in capsys.readouterr().err

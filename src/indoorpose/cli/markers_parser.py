@@ -31,8 +31,8 @@ def _parse_id(text: str) -> int:
     from indoorpose.markers.coded_codes import N_SECTORS, id_from_code_string
 
     t = text.strip()
-    if len(t) == N_SECTORS and set(t) <= {"0", "1"}:
-        return id_from_code_string(t)
+    if set(t) <= {"0", "1"} and (len(t) == N_SECTORS or (len(t) > 1 and t.startswith("0")) or len(t) > 8):
+        return id_from_code_string(t)  # a 0/1 code; refused with its length unless 24 long
     try:
         v = int(t)
     except ValueError:

@@ -51,7 +51,7 @@ def opencv_dictionary_id(family: str) -> int:
     if family == CODED_FAMILY:
         raise ValueError("coded24 (seed 000 ring codes) is not an OpenCV dictionary")
     if family not in table:
-        raise ValueError(f"unknown marker family {family!r}; known: {', '.join(sorted(table))}")
+        raise ValueError(f"unknown marker family {family!r}; known: {', '.join(known_families())}")
     return table[family]
 
 
