@@ -118,7 +118,7 @@ def main() -> int:
                     bins.append([f"{lo}-{int(hi)}", f"{alo}-{int(ahi)}", len(sel),
                                  f"{100 * np.mean([r['decoded'] for r in sel]):.1f}%"])
         out[f"{occ:.2f}"]["bins"] = bins
-    print(f"Coded targets on rendered 1280x720 frames: 0-60 deg, 30-300 px, noise 5, blur 0-1 px, gradient 0.3")
+    print("Coded targets on rendered 1280x720 frames: 0-60 deg, 30-300 px, noise 5, blur 0-1 px, gradient 0.3")
     print("decode rate: diameters log-uniform in 30-300 px as drawn; 'if uniform': the same run re-weighted")
     print(table(["occluder p", "targets", "visible", "decode rate", "if uniform", "occluded", "decoded (occl.)",
                  "wrong ids",

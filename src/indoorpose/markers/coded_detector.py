@@ -369,8 +369,7 @@ class CodedTargetDetector:
         block = self._block(gray)
         offset = self.config.threshold_offset
         if offset <= 0:
-            d = np.abs(np.diff(gray[::8, ::2].astype(np.int16), axis=1)).ravel()
-            offset = max(8.0, 3.5 * _fast_median(d.astype(np.float32)) / (0.6745 * math.sqrt(2)))
+            offset = _noise_offset(gray)
         found, blobs = self._detect_core(gray, block=block, offset=offset)
         if self.config.rescue_small:
             found += self._rescue(gray, found, blobs, block, offset)
@@ -431,9 +430,7 @@ class CodedTargetDetector:
         smooth = cv2.GaussianBlur(gray, (0, 0), cfg.pre_blur) if cfg.pre_blur > 0 else gray
         offset = cfg.threshold_offset if offset is None else offset
         if offset <= 0:
-            # 3.5 x the sensor noise, estimated robustly from horizontal pixel differences
-            d = np.abs(np.diff(smooth[::8, ::2].astype(np.int16), axis=1)).ravel()
-            offset = max(8.0, 3.5 * _fast_median(d.astype(np.float32)) / (0.6745 * math.sqrt(2)))
+            offset = _noise_offset(smooth)
         # black: darker than the local mean by the offset AND by a fraction of it. The second
         # rule removes the halo of a mid-grey wall next to white paper, which falls below the
         # local mean and would shatter into thousands of noise contours; ink stays far below.
@@ -465,7 +462,7 @@ class CodedTargetDetector:
             area = cv2.contourArea(contours[i])
             if area < math.pi * cfg.min_hole_radius_px**2 or 4 * math.pi * area < 0.5 * lengths[i] ** 2 * 0.8:
                 continue
-            det = self._candidate(img, contours[i], None)
+            det = self._candidate(img, contours[i])
             if det is None:
                 continue
             if any(np.linalg.norm(det.center - f.center) < 2.0 for f in found):
@@ -488,7 +485,7 @@ class CodedTargetDetector:
                 hull = cv2.convexHull(pts.astype(np.int32))
                 if len(hull) >= 5:
                     dense = _densify(hull.reshape(-1, 2).astype(np.float64))
-                    det = self._candidate(img, dense.reshape(-1, 1, 2).astype(np.int32), None)
+                    det = self._candidate(img, dense.reshape(-1, 1, 2).astype(np.int32))
                     if det is not None:
                         found.append(det)
         blobs = []
@@ -503,7 +500,7 @@ class CodedTargetDetector:
                     blobs.append((x, y, bw, bh))
         return found, blobs
 
-    def _candidate(self, img, hole, disc) -> Detection | None:
+    def _candidate(self, img, hole) -> Detection | None:
         cfg = self.config
         if len(hole) < 8:
             return None
@@ -531,13 +528,6 @@ class CodedTargetDetector:
         hu_max = 3 * cfg.max_hu_distance if small else cfg.max_hu_distance
         if cv2.matchShapes(qc, self._circle, cv2.CONTOURS_MATCH_I1, 0.0) > hu_max:
             return None
-        # the disc, when it is its own contour, must sit near the centre
-        if disc is not None:
-            dm = cv2.moments(disc)
-            if dm["m00"] > 0:
-                dc = np.array([dm["m10"] / dm["m00"], dm["m01"] / dm["m00"]])
-                if np.hypot(*(Ainv @ (dc - A0[:2, 2]))) > 0.2:
-                    return None
         # iteration 1: edges along rays of the affine frame; iteration 2 (oblique or large
         # targets only): along rays of the homography, perspective-correct
         H = A0
@@ -694,6 +684,12 @@ def _densify(poly: NDArray[np.float64], step: float = 1.0) -> NDArray[np.float64
         t = np.arange(n)[:, None] / n
         out.append(a + t * (b - a))
     return np.vstack(out)
+
+
+def _noise_offset(gray: NDArray[np.uint8]) -> float:
+    """Threshold offset: 3.5 x the sensor noise, estimated from horizontal pixel differences (>= 8)."""
+    d = np.abs(np.diff(gray[::8, ::2].astype(np.int16), axis=1)).ravel()
+    return max(8.0, 3.5 * _fast_median(d.astype(np.float32)) / (0.6745 * math.sqrt(2)))
 
 
 def _fast_median(x: NDArray[np.float64]) -> float:

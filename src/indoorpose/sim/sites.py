@@ -12,11 +12,15 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 from importlib import resources
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from indoorpose.camera import Camera
 from indoorpose.sitemap import Marker, SiteMap
+
+if TYPE_CHECKING:  # the renderer imports this module's neighbours; import it only for the types
+    from indoorpose.sim.render import Room
 
 __all__ = [
     "BC129_SIZE_M", "CORNER_ROOM_SIZE_M", "BC129_EXTENT_M", "BC129_CODED_D_M", "bc129_mixed_site",
