@@ -223,3 +223,15 @@ def test_planar_ambiguity_resolved_without_noise():
         S = np.array([rng.uniform(1, 3), rng.uniform(-1, 1), rng.uniform(1, 2)])
         res = resect(m.corners, cam.project(m.corners, look_at(S, [0, 0, 1.5]), S), cam, weighting="unit")
         np.testing.assert_allclose(res.camera_center, S, atol=1e-6)
+
+
+def test_covariance_floor_uses_prior_sigma():
+    # noise-free: sigma0 ~ 0, yet the covariance keeps the a-priori 0.3 px
+    rng = np.random.default_rng(6)
+    world, pixels, R, S = _scene(rng, 10)
+    res = resect(world, pixels, CAM, weighting="unit")
+    assert res.sigma0 < 1e-6
+    A = res.covariance / 0.3**2  # (A^T A)^-1
+    half = resect(world, pixels, CAM, weighting="unit", config=ResectionConfig(sigma_prior_px=0.15))
+    np.testing.assert_allclose(half.covariance, 0.15**2 * A, rtol=1e-6)
+    assert np.all(res.position_std_m > 0)
