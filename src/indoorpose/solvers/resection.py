@@ -311,7 +311,7 @@ def _weak(solution, P: NDArray[np.float64], cfg: ResectionConfig) -> bool:
     A = J.reshape(-1, 6)
     N = A.T @ (A * np.repeat(w, 2)[:, None])
     try:
-        cov = max(cost, cfg.sigma_prior_px**2) * np.linalg.inv(N)
+        cov = cost * np.linalg.inv(N)  # a-posteriori only: this decides extra work, not what is reported
     except np.linalg.LinAlgError:
         return True
     spread = float(np.sqrt(max(np.trace(cov[:3, :3]), 0.0)))
