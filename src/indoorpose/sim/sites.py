@@ -20,11 +20,13 @@ from indoorpose.camera import Camera
 from indoorpose.sitemap import Marker, SiteMap
 
 if TYPE_CHECKING:  # the renderer imports this module's neighbours; import it only for the types
+    from indoorpose.rig import CameraRig
     from indoorpose.sim.render import Room
 
 __all__ = [
     "BC129_SIZE_M", "CORNER_ROOM_SIZE_M", "BC129_EXTENT_M", "BC129_CODED_D_M", "bc129_mixed_site",
     "bc129_site", "corner_room_site", "seed_table", "seed002_camera", "SeedTable", "bc129_room", "corner_room",
+    "seed002_rig", "bc129_rig_poses", "SEED002_RIG_RADIUS_M", "SEED002_RIG_YAWS_DEG",
 ]
 
 BC129_SIZE_M = 0.10
@@ -147,3 +149,58 @@ def seed002_camera() -> Camera:
     The Raspberry Pi camera's 1296 x 730 video mode is assumed for the image size.
     """
     return Camera(1256.0, 1252.0, 694.0, 373.0, (), 1296, 730)
+
+
+SEED002_RIG_RADIUS_M = 0.04
+SEED002_RIG_YAWS_DEG = {"cam139": 0.0, "cam145": 120.0, "cam141": 240.0}
+
+
+def seed002_rig() -> "CameraRig":
+    """Seed 002's three-camera rig (section 7.4, Figures 22-23, Table 7).
+
+    Table 7 puts the three cameras 0.03-0.05 m from the rig centre (the seed's 0.04 m
+    lens-to-centre), about 120 degrees apart in the order 139, 145, 141 counter-clockwise; we take
+    them at exactly 0.04 m and 120 degrees, looking outward and level, each with the seed's
+    calibration (:func:`seed002_camera`). The rig frame: x towards cam139, z up, origin the centre.
+    """
+    from indoorpose.rig import CameraRig, RigCamera, R_rig_to_cam_from_angles
+
+    cams = []
+    for name, yaw in SEED002_RIG_YAWS_DEG.items():
+        a = np.radians(yaw)
+        cams.append(RigCamera(name, seed002_camera(), R_rig_to_cam_from_angles(yaw),
+                              SEED002_RIG_RADIUS_M * np.array([np.cos(a), np.sin(a), 0.0])))
+    return CameraRig(tuple(cams), "seed 002 three-camera rig")
+
+
+def bc129_rig_poses() -> list[dict]:
+    """The rig's seven BC129 poses from seed 002 Table 7.
+
+    The centre is the table's "new ground truth"; the yaw is fitted to the cameras' offsets from it
+    (least squares over the cameras; camera 141 at position 3 is left out: its row repeats the MDS
+    result of Table 8, z = 1.857, a copying slip in the seed).
+
+    Returns
+    -------
+    list of dict
+        ``position`` (1-7), ``center`` (3,), ``yaw_rad``, ``n_tags`` (seed Table 8), and the seed's
+        ``ls``, ``mds``, ``srls`` results and ``ls_gt`` (Table 6's ground truth, camera 141).
+    """
+    t = seed_table("bc129_positions")
+    out = []
+    for row in t.rows:
+        gt = np.array([float(row[f"gt_{a}"]) for a in "xyz"])
+        num = den = 0.0
+        for name, yaw in SEED002_RIG_YAWS_DEG.items():
+            if row["position"] == "3" and name == "cam141":
+                continue
+            off = np.array([float(row[f"{name}_{a}"]) for a in "xy"]) - gt[:2]
+            ideal = np.array([np.cos(np.radians(yaw)), np.sin(np.radians(yaw))])
+            num += ideal[0] * off[1] - ideal[1] * off[0]
+            den += ideal @ off
+        out.append({
+            "position": int(row["position"]), "center": gt, "yaw_rad": float(np.arctan2(num, den)),
+            "n_tags": int(row["n_tags"]),
+            **{k: np.array([float(row[f"{k}_{a}"]) for a in "xyz"]) for k in ("ls", "mds", "srls", "ls_gt")},
+        })
+    return out

@@ -157,6 +157,7 @@ def rigid_ls(
     *,
     model: Model = "rigid",
     weights: ArrayLike | None = None,
+    max_affine_distortion: float = 1.5,
 ) -> RigidFit:
     """The camera position from marker positions in the camera frame and their surveyed positions.
 
@@ -172,6 +173,9 @@ def rigid_ls(
         give a failed result saying so.
     weights : array_like, shape (N,), optional
         Relative weights (e.g. inverse range variances).
+    max_affine_distortion : float
+        ``affine12`` fails when the ratio of the fitted 3 x 3 block's largest to smallest singular
+        value exceeds this (a rotation has 1): the points are too flat for their noise.
 
     Returns
     -------
@@ -203,15 +207,16 @@ def rigid_ls(
                 "is not determined (rank 3 of 4); use model='rigid'"
             )
         R, t, _ = affine_extrinsic_ls(A, B, w)
-    res = B - (A @ R.T + t)
-    warnings = []
     if model == "affine12":
         sv = np.linalg.svd(R, compute_uv=False)
-        if sv[0] / max(sv[-1], 1e-300) > 1.05 or abs(np.linalg.det(R) - 1.0) > 0.05:
-            warnings.append(
-                f"12-parameter fit is far from a rotation (singular values {sv[0]:.3f}..{sv[-1]:.3f}); "
-                "the camera position is unreliable"
+        if sv[0] / max(sv[-1], 1e-300) > max_affine_distortion or np.linalg.det(R) <= 0:
+            thick = np.linalg.svd(A - A.mean(axis=0), compute_uv=False)[-1] / np.sqrt(n)
+            return fail(
+                f"12-parameter fit is not a rotation (singular values {sv[0]:.3f}..{sv[-1]:.3f}): the "
+                f"points are nearly coplanar (RMS {thick:.3f} m off their plane) for their noise; use model='rigid'"
             )
+    res = B - (A @ R.T + t)
+    warnings: list[str] = []
     return RigidFit(
         "ok", "", model, R, t, res, float(np.sqrt(np.mean(np.sum(res**2, axis=1)))), rank, warnings,
     )

@@ -1,0 +1,332 @@
+"""Seed 002's ranging experiments in simulation: corner room (Table 4) and BC129 with the rig (Tables 6-9).
+
+- ``corner-room-ranging`` (Table 4): the corner room's first position (Table 3, row 1) seen by the
+  seed's camera; 6 of the detected tags (the seed saw 6), drawn at random per rendering. LS (the
+  seed's 12-parameter fit and the rigid fit), c-MDS and SRLS from the tags' camera-frame
+  positions and distances. A second scenario has the tag size off by 5 %: every camera-frame
+  position, hence every distance, is then 5 % too long. The 12-parameter LS absorbs a scale
+  exactly (an affine fit), the distance methods cannot - the pattern of the seed's Table 4 (LS
+  0.96 %, MDS/SRLS about 6 %).
+- ``bc129`` (Tables 6-9): the three-camera rig (:func:`indoorpose.sim.sites.seed002_rig`) at the seven
+  poses of Table 7 in BC129 (44 tags of Table 5); the views are rendered and detected, and where
+  more tags are detected than the seed's ``n_tags`` a random subset of that size is kept. The
+  SRLS weights come from a range-noise model fitted to simulated tag-distance errors (renders at
+  random rig poses, not the test poses). Methods: LS (12-parameter, rig frame), c-MDS, SRLS
+  (weighted, rig-frame distances), SRLS as the seed ran it (unweighted, each camera's distance +
+  0.04 m), the seed's average of the cameras, and the joint rig resection.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from indoorpose.cli._common import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.markers.apriltag import Detection, MarkerDetector
+from indoorpose.ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
+from indoorpose.rig import CameraRig, RigLocalizer, RigLocateConfig
+from indoorpose.sim.render import Renderer, RenderOptions, look_at
+from indoorpose.sim.sites import (
+    BC129_EXTENT_M,
+    BC129_SIZE_M,
+    CORNER_ROOM_SIZE_M,
+    bc129_rig_poses,
+    bc129_room,
+    bc129_site,
+    corner_room,
+    corner_room_site,
+    seed002_camera,
+    seed002_rig,
+    seed_table,
+)
+from indoorpose.sitemap import Marker, SiteMap
+
+__all__ = ["CORNER_ROOM_RANGING", "BC129_RIG", "run_corner_room_ranging", "run_bc129", "fit_range_noise",
+           "render_rig", "yaw_rotation"]
+
+SEED_TABLE4 = {  # seed 002 Table 4: computed location, RMSE, error ratio
+    "mds": ((1.607, 1.100, 1.013), 0.139, 0.0617),
+    "srls": ((1.603, 1.093, 1.019), 0.132, 0.0589),
+    "ls": ((1.589, 1.121, 1.161), 0.022, 0.0096),
+}
+RENDER = RenderOptions(noise_std=2.0, blur_sigma=0.5, gradient=0.2)
+TAG_SCALE_ERROR = 1.05
+
+
+def _scaled_site(site: SiteMap, k: float) -> SiteMap:
+    """The same tags with the size the user believes (k x the true size)."""
+    return SiteMap([Marker.from_geometry(m.id, m.family, m.center, m.size * k, m.normal, m.up) for m in site],
+                   name=site.name)
+
+
+def _err(p: NDArray[np.float64], truth: NDArray[np.float64]) -> float:
+    return float(np.linalg.norm(p - truth)) if np.all(np.isfinite(p)) else float("nan")
+
+
+def _rms(errors: list[float]) -> float:
+    e = np.asarray(errors, float)
+    return float(np.sqrt(np.nanmean(e**2))) if np.any(np.isfinite(e)) else float("nan")
+
+
+def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
+    """Seed 002 Table 4 in simulation.
+
+    Parameters
+    ----------
+    seed : int
+    quick : bool
+        5 renderings instead of 40.
+    repeats : int, optional
+
+    Returns
+    -------
+    ExperimentResult
+    """
+    rng = np.random.default_rng(seed)
+    n_rep = repeats or (5 if quick else 40)
+    site = corner_room_site()
+    cam = seed002_camera()
+    renderer = Renderer(site, cam, RENDER, room=corner_room())
+    detector = MarkerDetector(site.families)
+    S = seed_table("corner_room_positions").array("gt_x", "gt_y", "gt_z")[0]
+    dist0 = float(np.linalg.norm(S))
+    target = np.mean([m.center for m in site], axis=0)
+    methods = ("mds", "srls", "ls", "ls_rigid")
+    scen = {"ideal": 1.0, f"tag size +{100 * (TAG_SCALE_ERROR - 1):.0f}%": TAG_SCALE_ERROR}
+    errs = {(sc, m): [] for sc in scen for m in methods}
+    ests = {(sc, m): [] for sc in scen for m in methods}
+    n_det = []
+    for _ in range(n_rep):
+        R = look_at(S, target + rng.normal(0, 0.05, 3), roll=rng.normal(0, 0.02))
+        view = renderer.render(R, S, rng)
+        dets = detector.detect(view.image)
+        n_det.append(len(dets))
+        keep = [dets[i] for i in np.sort(rng.choice(len(dets), size=min(6, len(dets)), replace=False))]
+        for sc, k in scen.items():
+            tags, _ = tag_poses_in_camera(keep, _scaled_site(site, k), cam)
+            for m in methods:
+                method, model = ("ls", "affine12") if m == "ls" else ("ls", "rigid") if m == "ls_rigid" else (m, "rigid")
+                r = locate_from_tags(tags, method, ls_model=model)
+                errs[(sc, m)].append(_err(r.camera_center, S))
+                ests[(sc, m)].append(r.camera_center)
+    label = {"mds": "MDS", "srls": "SRLS", "ls": "LS (12-param)", "ls_rigid": "LS (rigid)"}
+    rows, cells = [], []
+    for sc in scen:
+        for m in methods:
+            e = errs[(sc, m)]
+            est = np.nanmean(np.array(ests[(sc, m)]), axis=0)
+            rms = _rms(e)
+            seed_row = SEED_TABLE4.get(m)
+            row = {"scenario": sc, "method": m, "rmse_m": rms, "error_ratio": rms / dist0,
+                   "mean_location": est.tolist(), "failed": int(np.count_nonzero(~np.isfinite(e)))}
+            if seed_row:
+                row.update({"seed_location": list(seed_row[0]), "seed_rmse_m": seed_row[1],
+                            "seed_error_ratio": seed_row[2]})
+            rows.append(row)
+            cells.append([sc, label[m], f"({S[0]:.3f}, {S[1]:.3f}, {S[2]:.3f})",
+                          "(%.3f, %.3f, %.3f)" % tuple(seed_row[0]) if seed_row else "-",
+                          f"{seed_row[1]:.3f}" if seed_row else "-", f"{100 * seed_row[2]:.2f}%" if seed_row else "-",
+                          "(%.3f, %.3f, %.3f)" % tuple(est), f"{rms:.3f}", f"{100 * rms / dist0:.2f}%",
+                          row["failed"]])
+    text = "\n".join([
+        f"corner-room-ranging: seed 002 Table 4 in simulation ({n_rep} renderings of position 1; "
+        f"6 of {np.mean(n_det):.1f} detected tags drawn per rendering; AprilTag 36h11, {CORNER_ROOM_SIZE_M} m)",
+        "RMSE = camera-centre error over renderings [m]; ratio = RMSE / distance to the room origin "
+        f"({dist0:.3f} m); 'computed' = mean estimate",
+        format_table(["scenario", "method", "ground truth", "seed computed", "seed RMSE", "seed ratio",
+                      "our computed", "our RMSE", "our ratio", "failed"], cells),
+        "",
+        "Reading: with exact tag sizes the distance methods come within about 1 % here. A tag-size error "
+        "scales every camera-frame position: the 12-parameter LS is affine and absorbs it exactly, the "
+        "rigid LS, MDS and SRLS cannot. That gives the size of the seed's gap (LS ~1 %, MDS/SRLS ~6 %); its "
+        "direction depends on the sign of the size error and on the seed's other, unknown errors.",
+    ])
+    summary = {f"{sc}/{m}_error_ratio": _rms(errs[(sc, m)]) / dist0 for sc in scen for m in methods}
+    summary["repeats"] = n_rep
+    return ExperimentResult(text, rows, summary)
+
+
+CORNER_ROOM_RANGING = Experiment(
+    "corner-room-ranging", "seed 002 Table 4 (corner room, 6 tags: MDS, SRLS, LS) in simulation",
+    run_corner_room_ranging)
+
+
+# ------------------------------------------------------------------------------------------ BC129 rig
+
+def yaw_rotation(yaw_rad: float) -> NDArray[np.float64]:
+    """``R_world_to_rig`` of a level rig turned by ``yaw_rad`` about the world z axis."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+
+
+def render_rig(renderer: Renderer, rig: CameraRig, R_world_to_rig, center, rng, detector: MarkerDetector):
+    """Render and detect each camera's view; returns a list of detection lists (rig order)."""
+    out = []
+    for cam in rig:
+        Rc, Cc = cam.pose_world(R_world_to_rig, center)
+        out.append(detector.detect(renderer.render(Rc, Cc, rng).image))
+    return out
+
+
+def fit_range_noise(renderer: Renderer, rig: CameraRig, site: SiteMap, detector: MarkerDetector, rng,
+                    n_poses: int) -> tuple[RangeNoiseModel, dict]:
+    """Fit :class:`RangeNoiseModel` to tag-distance errors at random rig poses in BC129."""
+    d_true, err = [], []
+    for _ in range(n_poses):
+        C = np.array([rng.uniform(1.0, BC129_EXTENT_M[0] - 1.0), rng.uniform(1.0, BC129_EXTENT_M[1] - 1.0), 1.67])
+        Rw2r = yaw_rotation(rng.uniform(-np.pi, np.pi))
+        for cam, dets in zip(rig, render_rig(renderer, rig, Rw2r, C, rng, detector)):
+            _, Cc = cam.pose_world(Rw2r, C)
+            tags, _ = tag_poses_in_camera(dets, site, cam.camera)
+            for t in tags:
+                true = float(np.linalg.norm(t.marker.center - Cc))
+                d_true.append(true)
+                err.append(t.distance_m - true)
+    d_true, err = np.array(d_true), np.array(err)
+    model = RangeNoiseModel.fit(d_true, err, rig.cameras[0].camera.fx, BC129_SIZE_M)
+    return model, {"n_tags": int(len(err)), "bias_m": float(np.mean(err)), "rel_bias": float(np.mean(err / d_true)),
+                   "a_m": model.a_m, "c_px": model.c_px}
+
+
+def _subset(dets: list[list[Detection]], n_keep: int, rng) -> list[list[Detection]]:
+    flat = [(k, d) for k, ds in enumerate(dets) for d in ds]
+    if len(flat) <= n_keep:
+        return dets
+    keep = set(rng.choice(len(flat), size=n_keep, replace=False).tolist())
+    out: list[list[Detection]] = [[] for _ in dets]
+    for i, (k, d) in enumerate(flat):
+        if i in keep:
+            out[k].append(d)
+    return out
+
+
+BC129_METHODS = {
+    # key: (label, RigLocateConfig overrides)
+    "ls": ("LS", {"method": "ls", "ls_model": "affine12"}),
+    "mds": ("MDS", {"method": "mds"}),
+    "srls": ("SRLS", {"method": "srls", "srls_weights": "model"}),
+    "srls_seed": ("SRLS seed", {"method": "srls", "range_model": "seed"}),
+    "srls_unweighted": ("SRLS unw.", {"method": "srls"}),
+    "srls_2d": ("SRLS 2D+h", {"method": "srls", "srls_weights": "model", "known_height_m": 1.67}),
+    "average": ("average", {"method": "average"}),
+    "rig_joint": ("rig joint", {"method": "resection"}),
+}
+
+
+def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
+    """Seed 002 Tables 6-9 in simulation (the three-camera rig in BC129).
+
+    Parameters
+    ----------
+    seed : int
+    quick : bool
+        One rendering per position (10 in the full run) and a smaller noise-model fit.
+    repeats : int, optional
+
+    Returns
+    -------
+    ExperimentResult
+    """
+    rng = np.random.default_rng(seed)
+    n_rep = repeats or (1 if quick else 10)
+    site = bc129_site()
+    rig = seed002_rig()
+    renderer = Renderer(site, rig.cameras[0].camera, RENDER, room=bc129_room())
+    detector = MarkerDetector(site.families)
+    noise, fit_info = fit_range_noise(renderer, rig, site, detector, rng, 4 if quick else 20)
+    localizers = {key: RigLocalizer(site, rig, RigLocateConfig(**over, range_noise=noise))
+                  for key, (_, over) in BC129_METHODS.items()}
+    poses = bc129_rig_poses()
+    rows, cells6, cells9 = [], [], []
+    all_ratio = {k: [] for k in BC129_METHODS}
+    for pose in poses:
+        C = pose["center"]
+        dist0 = float(np.linalg.norm(C))
+        errs = {k: [] for k in BC129_METHODS}
+        cam141_errs, n_seen, n_used = [], [], []
+        for _ in range(n_rep):
+            yaw = pose["yaw_rad"] + rng.normal(0, 0.01)
+            Rw2r = yaw_rotation(yaw)
+            dets = render_rig(renderer, rig, Rw2r, C, rng, detector)
+            n_seen.append(sum(len(d) for d in dets))
+            dets = _subset(dets, pose["n_tags"], rng)
+            n_used.append(sum(len(d) for d in dets))
+            for key, loc in localizers.items():
+                r = loc.locate_detections(dets)
+                errs[key].append(_err(r.rig_center, C) if r.ok else float("nan"))
+            # Table 6: camera 141 alone with the 12-parameter LS, against camera 141's position
+            k141 = rig.names.index("cam141")
+            _, C141 = rig.cameras[k141].pose_world(Rw2r, C)
+            tags, _ = tag_poses_in_camera(dets[k141], site, rig.cameras[k141].camera)
+            r141 = locate_from_tags(tags, "ls", ls_model="affine12")
+            cam141_errs.append(_err(r141.camera_center, C141) if r141.ok else float("nan"))
+        row = {"position": pose["position"], "seed_n_tags": pose["n_tags"], "n_tags_detected": float(np.mean(n_seen)),
+               "n_tags_used": float(np.mean(n_used)), "distance_m": dist0}
+        seed_vals = {
+            "ls": _err(pose["ls"], pose["ls_gt"]), "mds": _err(pose["mds"], C), "srls": _err(pose["srls"], C),
+        }
+        line9 = [pose["position"], pose["n_tags"], f"{np.mean(n_used):.1f}"]
+        for key in BC129_METHODS:
+            rms = _rms(errs[key])
+            row[key] = {"rmse_m": rms, "error_ratio": rms / dist0,
+                        "failed": int(np.count_nonzero(~np.isfinite(errs[key])))}
+            all_ratio[key].append(rms / dist0)
+        for key in ("ls", "mds", "srls"):
+            s_rmse = seed_vals[key]
+            s_dist = float(np.linalg.norm(pose["ls_gt"] if key == "ls" else C))
+            row[key]["seed_rmse_m"] = s_rmse
+            row[key]["seed_error_ratio"] = s_rmse / s_dist
+        for key in BC129_METHODS:
+            rms = row[key]["rmse_m"]
+            seed_part = []
+            if key in ("ls", "mds", "srls"):
+                seed_part = [f"{row[key]['seed_rmse_m']:.3f}", f"{100 * row[key]['seed_error_ratio']:.2f}%"]
+            line9 += seed_part + [f"{rms:.3f}", f"{100 * rms / dist0:.2f}%"]
+        cam141 = _rms(cam141_errs)
+        d141 = float(np.linalg.norm(pose["ls_gt"]))
+        row["ls_cam141"] = {"rmse_m": cam141, "error_ratio": cam141 / d141, "seed_rmse_m": seed_vals["ls"],
+                            "seed_error_ratio": seed_vals["ls"] / d141}
+        cells6.append([pose["position"], "(%.3f, %.3f, %.3f)" % tuple(pose["ls_gt"]), f"{seed_vals['ls']:.3f}",
+                       f"{100 * seed_vals['ls'] / d141:.2f}%", f"{cam141:.3f}", f"{100 * cam141 / d141:.2f}%"])
+        rows.append(row)
+        cells9.append(line9)
+    headers9 = ["pos", "seed tags", "our tags"]
+    for key, (label, _) in BC129_METHODS.items():
+        if key in ("ls", "mds", "srls"):
+            headers9 += [f"seed {label}", "ratio"]
+        headers9 += [f"{label}", "ratio"]
+    summary = {f"{k}_max_error_ratio": float(np.nanmax(v)) for k, v in all_ratio.items()}
+    summary.update({f"{k}_mean_error_ratio": float(np.nanmean(v)) for k, v in all_ratio.items()})
+    summary["srls_below_1pct_everywhere"] = bool(np.nanmax(all_ratio["srls"]) < 0.01)
+    summary["rig_joint_beats_average_everywhere"] = bool(all(
+        r["rig_joint"]["rmse_m"] < r["average"]["rmse_m"] for r in rows))
+    summary["range_noise_model"] = fit_info
+    summary["repeats"] = n_rep
+    text = "\n".join([
+        f"bc129: seed 002 Tables 6-9 in simulation ({n_rep} rendering(s) per position; rig of 3 cameras "
+        f"fx=1256 fy=1252, 0.04 m from the centre, 120 deg apart; AprilTag 36h11 {BC129_SIZE_M} m; "
+        "tags kept as the seed's n_tags where more are detected)",
+        f"range noise fitted to {fit_info['n_tags']} simulated tag distances: sigma(d) = sqrt({noise.a_m:.4f}^2 + "
+        f"({noise.c_px:.3f} d^2 / (f s))^2) m, bias {1000 * fit_info['bias_m']:+.1f} mm",
+        "",
+        "Table 6 format: LS (12-parameter) of camera 141 alone, against camera 141's position",
+        format_table(["pos", "camera 141 truth", "seed RMSE", "seed ratio", "our RMSE", "our ratio"], cells6),
+        "",
+        "Tables 8-9 format: rig centre error [m] (RMS over renderings) and error ratio (/ distance to the origin)",
+        "SRLS = weighted by the fitted noise model, rig-frame distances; SRLS seed = unweighted, camera distance "
+        "+ 0.04 m (the seed's way); SRLS unw. = unweighted, rig-frame distances; SRLS 2D+h = weighted, in 2D with "
+        "the rig height known (1.67 m); average = the cameras resected "
+        "one by one, averaged; rig joint = one resection of all cameras with the rig constraint",
+        format_table(headers9, cells9),
+        "",
+        f"max error ratio: " + ", ".join(f"{BC129_METHODS[k][0]} {100 * summary[f'{k}_max_error_ratio']:.2f}%"
+                                         for k in BC129_METHODS),
+        f"SRLS below 1 % at every position: {summary['srls_below_1pct_everywhere']}; "
+        f"rig joint better than the average at every position: {summary['rig_joint_beats_average_everywhere']}",
+    ])
+    return ExperimentResult(text, rows, summary)
+
+
+BC129_RIG = Experiment("bc129", "seed 002 Tables 6-9 (three-camera rig in BC129: LS, MDS, SRLS, joint) in simulation",
+                       run_bc129)

@@ -1,0 +1,452 @@
+"""Multi-camera rigs (seed 002 section 7.4: three cameras on the robot) and their localization.
+
+A rig is a set of calibrated cameras with fixed extrinsics in a rig frame (x forward, y left, z
+up, metres; the origin is the point to be localized, e.g. the rig centre). Rig file (YAML)::
+
+    name: seed 002 three-camera rig
+    cameras:
+      - name: cam139
+        camera: cam139.yaml          # a camera file (relative to the rig file) or an inline mapping
+        position: [0.04, 0.0, 0.0]   # camera centre in the rig frame, metres
+        yaw_deg: 0.0                 # viewing direction: yaw about z from x, pitch up, roll about the axis
+        pitch_deg: 0.0
+        roll_deg: 0.0
+        # or instead of yaw/pitch/roll: R_rig_to_cam: [[...], [...], [...]] (OpenCV camera axes)
+
+Localization methods (:class:`RigLocalizer`):
+
+* ``resection``: one joint resection of all cameras' marker corners with the rig constraint
+  (:func:`indoorpose.solvers.rig_resection.resect_rig_normalized`);
+* ``average``: each camera resected on its own, its rig-centre estimate formed with its own
+  orientation, and the estimates averaged (the seed averages the cameras' positions);
+* ``ls`` / ``srls`` / ``mds``: all cameras' marker positions carried into the rig frame by the
+  extrinsics; LS fits them, SRLS and MDS use their distances from the rig origin. With
+  ``range_model="seed"`` the distances are instead each camera's distance plus the lens-to-centre
+  offset (0.04 m in the seed).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from indoorpose._io import FileFormatError, atomic_write_text, load_yaml_file
+from indoorpose.camera import Camera
+from indoorpose.markers.apriltag import Detection
+from indoorpose.markers.families import is_coded
+from indoorpose.ranging import DEFAULT_RANGE_NOISE, RangeNoiseModel, RangingLocate, locate_from_tags, tag_poses_in_camera
+from indoorpose.sitemap import SiteMap
+from indoorpose.solvers.resection import ResectionConfig, resect
+from indoorpose.solvers.rig_resection import RigResection, RigView, resect_rig_normalized
+
+__all__ = [
+    "RigCamera", "CameraRig", "RigLocateConfig", "RigLocateResult", "RigLocalizer", "R_rig_to_cam_from_angles",
+]
+
+RigMethod = Literal["resection", "average", "ls", "srls", "mds"]
+
+# OpenCV camera axes (x right, y down, z forward) of a camera looking along rig +x with rig z up
+_R_CAM_FROM_RIG_FORWARD = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+def R_rig_to_cam_from_angles(yaw_deg: float, pitch_deg: float = 0.0, roll_deg: float = 0.0) -> NDArray[np.float64]:
+    """Rotation rig -> OpenCV camera frame for a camera looking at ``yaw`` (about z from x), ``pitch`` up.
+
+    Parameters
+    ----------
+    yaw_deg, pitch_deg, roll_deg : float
+        Degrees; roll turns the image about the optical axis (clockwise as seen by the camera).
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+    """
+    y, p, r = (math.radians(v) for v in (yaw_deg, pitch_deg, roll_deg))
+    Rz = np.array([[math.cos(y), -math.sin(y), 0.0], [math.sin(y), math.cos(y), 0.0], [0.0, 0.0, 1.0]])
+    Ry = np.array([[math.cos(p), 0.0, -math.sin(p)], [0.0, 1.0, 0.0], [math.sin(p), 0.0, math.cos(p)]])
+    Rroll = np.array([[math.cos(r), -math.sin(r), 0.0], [math.sin(r), math.cos(r), 0.0], [0.0, 0.0, 1.0]])
+    # camera axes in the rig frame: forward-looking camera, then pitched up, then yawed
+    R_cam_to_rig = Rz @ Ry @ _R_CAM_FROM_RIG_FORWARD.T
+    return Rroll @ R_cam_to_rig.T
+
+
+@dataclass(frozen=True)
+class RigCamera:
+    """One camera of a rig.
+
+    Attributes
+    ----------
+    name : str
+    camera : Camera
+    R_rig_to_cam : ndarray, shape (3, 3)
+    center_rig : ndarray, shape (3,)
+        Camera centre in the rig frame, metres.
+    """
+
+    name: str
+    camera: Camera
+    R_rig_to_cam: NDArray[np.float64]
+    center_rig: NDArray[np.float64]
+
+    def pose_world(self, R_world_to_rig: NDArray[np.float64], rig_center: NDArray[np.float64]):
+        """This camera's ``(R_world_to_cam (3, 3), camera_center_world (3,))`` for a rig pose."""
+        return self.R_rig_to_cam @ R_world_to_rig, rig_center + R_world_to_rig.T @ self.center_rig
+
+    def to_rig(self, points_cam: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Camera-frame points (N, 3) to the rig frame (N, 3)."""
+        return points_cam @ self.R_rig_to_cam + self.center_rig
+
+
+@dataclass(frozen=True)
+class CameraRig:
+    """Cameras with fixed extrinsics in a common rig frame.
+
+    Attributes
+    ----------
+    cameras : tuple of RigCamera
+    name : str
+    """
+
+    cameras: tuple
+    name: str = "rig"
+
+    def __post_init__(self) -> None:
+        if not self.cameras:
+            raise ValueError("a rig needs at least one camera")
+        names = [c.name for c in self.cameras]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"camera names must be unique; repeated: {', '.join(sorted(dup))}")
+
+    def __len__(self) -> int:
+        return len(self.cameras)
+
+    def __iter__(self):
+        return iter(self.cameras)
+
+    @property
+    def names(self) -> list[str]:
+        """Camera names in rig order."""
+        return [c.name for c in self.cameras]
+
+    def to_dict(self) -> dict:
+        """The rig file's content, cameras inline."""
+        return {
+            "name": self.name,
+            "cameras": [
+                {"name": c.name, "camera": c.camera.to_dict(), "position": [float(v) for v in c.center_rig],
+                 "R_rig_to_cam": [[float(v) for v in row] for row in c.R_rig_to_cam]}
+                for c in self.cameras
+            ],
+        }
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the rig file (cameras inline), atomically."""
+        atomic_write_text(path, yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "CameraRig":
+        """Read a rig file (see the module docstring).
+
+        Raises
+        ------
+        FileFormatError
+            Naming the file, the camera entry and the bad field.
+        """
+        path = Path(path)
+        return cls.from_dict(load_yaml_file(path), str(path), base=path.parent)
+
+    @classmethod
+    def from_dict(cls, data: object, source: str = "rig", base: Path | None = None) -> "CameraRig":
+        """Build a rig from parsed YAML; ``base`` resolves relative camera-file paths."""
+        if not isinstance(data, dict) or not isinstance(data.get("cameras"), list) or not data["cameras"]:
+            raise FileFormatError(f"{source}: expected a mapping with a non-empty 'cameras' list")
+        cams = []
+        for i, entry in enumerate(data["cameras"]):
+            where = f"{source}: cameras[{i}]"
+            if not isinstance(entry, dict):
+                raise FileFormatError(f"{where}: expected a mapping")
+            name = str(entry.get("name", f"cam{i}"))
+            where = f"{where} ({name})"
+            cam_node = entry.get("camera")
+            try:
+                if isinstance(cam_node, str):
+                    cpath = Path(cam_node)
+                    if not cpath.is_absolute() and base is not None:
+                        cpath = base / cpath
+                    camera = Camera.load(cpath)
+                elif isinstance(cam_node, dict):
+                    camera = Camera(cam_node["fx"], cam_node["fy"], cam_node["cx"], cam_node["cy"],
+                                    tuple(cam_node.get("dist") or ()), cam_node.get("width"), cam_node.get("height"))
+                else:
+                    raise FileFormatError(f"{where}: field camera: expected a camera file path or a mapping")
+            except KeyError as exc:
+                raise FileFormatError(f"{where}: field camera: missing {exc.args[0]}") from exc
+            except FileFormatError as exc:
+                raise FileFormatError(f"{where}: field camera: {exc}") from exc
+            except (ValueError, TypeError) as exc:
+                raise FileFormatError(f"{where}: field camera: {exc}") from exc
+            try:
+                pos = np.asarray(entry.get("position", [0.0, 0.0, 0.0]), dtype=float)
+            except (ValueError, TypeError) as exc:
+                raise FileFormatError(f"{where}: field position: {exc}") from exc
+            if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+                raise FileFormatError(f"{where}: field position: expected 3 finite numbers")
+            if "R_rig_to_cam" in entry:
+                try:
+                    R = np.asarray(entry["R_rig_to_cam"], dtype=float)
+                except (ValueError, TypeError) as exc:
+                    raise FileFormatError(f"{where}: field R_rig_to_cam: {exc}") from exc
+                if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+                    raise FileFormatError(f"{where}: field R_rig_to_cam: expected a 3 x 3 matrix")
+                if np.max(np.abs(R @ R.T - np.eye(3))) > 1e-6 or np.linalg.det(R) < 0:
+                    raise FileFormatError(f"{where}: field R_rig_to_cam: not a rotation matrix")
+            else:
+                try:
+                    R = R_rig_to_cam_from_angles(float(entry.get("yaw_deg", 0.0)), float(entry.get("pitch_deg", 0.0)),
+                                                 float(entry.get("roll_deg", 0.0)))
+                except (ValueError, TypeError) as exc:
+                    raise FileFormatError(f"{where}: yaw_deg/pitch_deg/roll_deg must be numbers ({exc})") from exc
+            cams.append(RigCamera(name, camera, R, pos))
+        try:
+            return cls(tuple(cams), str(data.get("name", "rig")))
+        except ValueError as exc:
+            raise FileFormatError(f"{source}: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class RigLocateConfig:
+    """Settings of :class:`RigLocalizer`.
+
+    Attributes
+    ----------
+    method : {"resection", "average", "ls", "srls", "mds"}
+    weighting : {"tukey", "unit"}
+        For the resections.
+    range_model : {"rig", "seed"}
+        Ranging: distances from the rig origin through the extrinsics (``rig``), or each camera's
+        distance plus ``range_offset_m`` (``seed``, section 7.4).
+    range_offset_m : float
+    ls_model : {"rigid", "affine12"}
+    srls_weights : {"none", "model"}
+    range_noise : RangeNoiseModel
+        The range noise model behind ``srls_weights="model"``.
+    known_height_m : float or None
+        Rig-centre height when known (a rig on a ground robot): SRLS/MDS solve in 2D.
+    resection : ResectionConfig
+    """
+
+    method: RigMethod = "resection"
+    weighting: Literal["tukey", "unit"] = "tukey"
+    range_model: Literal["rig", "seed"] = "rig"
+    range_offset_m: float = 0.04
+    ls_model: Literal["rigid", "affine12"] = "rigid"
+    srls_weights: Literal["none", "model"] = "none"
+    range_noise: RangeNoiseModel = DEFAULT_RANGE_NOISE
+    known_height_m: float | None = None
+    resection: ResectionConfig = field(default_factory=ResectionConfig)
+
+
+@dataclass
+class RigLocateResult:
+    """Where the rig is.
+
+    Attributes
+    ----------
+    status : {"ok", "failed"}
+    reason : str
+    method : str
+    rig_center : ndarray, shape (3,)
+    R_world_to_rig : ndarray, shape (3, 3)
+        NaN for the ranging methods (a position only).
+    covariance : ndarray, shape (3, 3)
+        Position covariance, m^2 (NaN where not available).
+    n_markers : list of int
+        Mapped markers seen per camera.
+    joint : RigResection or None
+    ranging : RangingLocate or None
+    warnings : list of str
+    """
+
+    status: str
+    reason: str = ""
+    method: str = "resection"
+    rig_center: NDArray[np.float64] = field(default_factory=lambda: np.full(3, np.nan))
+    R_world_to_rig: NDArray[np.float64] = field(default_factory=lambda: np.full((3, 3), np.nan))
+    covariance: NDArray[np.float64] = field(default_factory=lambda: np.full((3, 3), np.nan))
+    n_markers: list = field(default_factory=list)
+    joint: RigResection | None = None
+    ranging: RangingLocate | None = None
+    warnings: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """True when a position was found."""
+        return self.status == "ok"
+
+    @property
+    def position_std_m(self) -> NDArray[np.float64]:
+        """Standard deviations, shape (3,), metres."""
+        return np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
+
+    def to_dict(self) -> dict:
+        """JSON-ready record."""
+        def num(v, k=6):
+            v = float(v)
+            return round(v, k) if math.isfinite(v) else None
+
+        return {
+            "status": self.status, "reason": self.reason, "method": self.method,
+            "rig_center": [num(v) for v in self.rig_center] if self.ok else None,
+            "rig_center_std_m": [num(v) for v in self.position_std_m] if self.ok else None,
+            "R_world_to_rig": [[num(v, 9) for v in row] for row in self.R_world_to_rig] if self.ok else None,
+            "n_markers": list(self.n_markers), "warnings": list(self.warnings),
+        }
+
+
+class RigLocalizer:
+    """Localizes a camera rig from one synchronized set of detections (one list per camera).
+
+    Parameters
+    ----------
+    site : SiteMap
+    rig : CameraRig
+    config : RigLocateConfig
+    """
+
+    def __init__(self, site: SiteMap, rig: CameraRig, config: RigLocateConfig | None = None) -> None:
+        self.site = site
+        self.rig = rig
+        self.config = config or RigLocateConfig()
+        if self.config.method not in ("resection", "average", "ls", "srls", "mds"):
+            raise ValueError(f"method must be resection, average, ls, srls or mds, got {self.config.method!r}")
+
+    def _points(self, dets: list[Detection]):
+        world, pix, seen = [], [], set()
+        for d in dets:
+            m = self.site.get(d.family, d.id)
+            if m is None or m.key in seen:
+                continue
+            seen.add(m.key)
+            if is_coded(d.family):
+                world.append(m.center[None])
+                pix.append(d.center[None])
+            else:
+                world.append(m.corners)
+                pix.append(d.corners)
+        if not world:
+            return np.zeros((0, 3)), np.zeros((0, 2)), 0
+        return np.vstack(world), np.vstack(pix), len(seen)
+
+    def locate_detections(self, detections: list[list[Detection]]) -> RigLocateResult:
+        """Localize from per-camera detections (``detections[k]`` for ``rig.cameras[k]``).
+
+        Returns
+        -------
+        RigLocateResult
+            Failed with a reason (too few markers, degenerate geometry); never raises for bad geometry.
+        """
+        cfg = self.config
+        if len(detections) != len(self.rig):
+            raise ValueError(f"detections: {len(detections)} lists given for a rig of {len(self.rig)} cameras")
+        pts = [self._points(d) for d in detections]
+        counts = [p[2] for p in pts]
+        if sum(counts) == 0:
+            return RigLocateResult("failed", "no mapped markers seen by any camera", cfg.method, n_markers=counts)
+        if cfg.method in ("resection", "average"):
+            return self._resect(pts, counts, detections)
+        return self._range(detections, counts)
+
+    def _single(self, k: int, P, uv):
+        cam = self.rig.cameras[k]
+        res = resect(P, uv, cam.camera, weighting=self.config.weighting, config=self.config.resection)
+        if not res.ok:
+            return None, res
+        R_w2r = cam.R_rig_to_cam.T @ res.R_world_to_cam
+        C = res.camera_center - R_w2r.T @ cam.center_rig
+        return (R_w2r, C), res
+
+    def _resect(self, pts, counts, detections) -> RigLocateResult:
+        cfg = self.config
+        singles = []
+        for k, (P, uv, _) in enumerate(pts):
+            if len(P) >= 4:
+                pose, res = self._single(k, P, uv)
+                if pose is not None:
+                    singles.append((k, pose, res))
+        if cfg.method == "average":
+            if not singles:
+                return RigLocateResult("failed", "no camera could be resected on its own", "average", n_markers=counts)
+            C = np.mean([p[1] for _, p, _ in singles], axis=0)
+            warn = [] if len(singles) == sum(c > 0 for c in counts) else [
+                f"averaged {len(singles)} of {sum(c > 0 for c in counts)} cameras that saw markers"]
+            cov = np.mean([r.covariance[:3, :3] for _, _, r in singles], axis=0) / len(singles)
+            return RigLocateResult("ok", "", "average", C, np.full((3, 3), np.nan), cov, counts, warnings=warn)
+        views = []
+        for k, (P, uv, _) in enumerate(pts):
+            if len(P) == 0:
+                continue
+            cam = self.rig.cameras[k]
+            views.append(RigView(cam.R_rig_to_cam, cam.center_rig, cam.camera.fx, cam.camera.fy, P,
+                                 cam.camera.undistort_points(uv, normalized=True)))
+        starts = [p for _, p, _ in singles]
+        if not starts:
+            # no camera alone: start from the rigid fit of the markers' rig-frame positions
+            rng = self._range_locate(detections, "ls")
+            if rng is not None and rng.ok and np.all(np.isfinite(rng.R_world_to_cam)):
+                starts.append((rng.R_world_to_cam, rng.camera_center))
+        if not starts:
+            return RigLocateResult("failed", "no start pose: no camera sees enough markers on its own", "resection",
+                                   n_markers=counts)
+        best = None
+        for R0, C0 in starts:
+            sol = resect_rig_normalized(views, R0, C0, weighting=cfg.weighting, tukey_c=cfg.resection.tukey_c,
+                                        min_scale_px=cfg.resection.min_scale_px,
+                                        sigma_prior_px=cfg.resection.sigma_prior_px)
+            if sol.ok and (best is None or sol.sigma0 < best.sigma0):
+                best = sol
+        if best is None:
+            return RigLocateResult("failed", sol.reason, "resection", n_markers=counts)
+        return RigLocateResult("ok", "", "resection", best.rig_center, best.R_world_to_rig, best.covariance[3:, 3:],
+                               counts, joint=best)
+
+    def _range_locate(self, detections, method) -> RangingLocate | None:
+        cfg = self.config
+        tags, positions = [], []
+        for cam, dets in zip(self.rig, detections):
+            poses, _ = tag_poses_in_camera(dets, self.site, cam.camera)
+            for t in poses:
+                tags.append(t)
+                if cfg.range_model == "seed":
+                    d = t.distance_m + cfg.range_offset_m
+                    positions.append(t.position_cam / max(t.distance_m, 1e-12) * d)
+                else:
+                    positions.append(cam.to_rig(t.position_cam[None])[0])
+        if not tags:
+            return None
+        P = np.array(positions)
+        focal = float(np.mean([c.camera.fx for c in self.rig]))
+        return locate_from_tags(tags, method, ls_model=cfg.ls_model, weights=cfg.srls_weights, focal_px=focal,
+                                noise=cfg.range_noise, positions=P,
+                                known_height_m=cfg.known_height_m if method in ("srls", "mds") else None)
+
+    def _range(self, detections, counts) -> RigLocateResult:
+        cfg = self.config
+        if cfg.method == "ls" and cfg.range_model == "seed":
+            raise ValueError("range_model='seed' applies to srls/mds only (LS uses the rig-frame positions)")
+        r = self._range_locate(detections, cfg.method)
+        if r is None:
+            return RigLocateResult("failed", "no marker pose from any camera", cfg.method, n_markers=counts)
+        if not r.ok:
+            return RigLocateResult("failed", r.reason, cfg.method, n_markers=counts, ranging=r, warnings=r.warnings)
+        R = r.R_world_to_cam if cfg.method == "ls" else np.full((3, 3), np.nan)
+        return RigLocateResult("ok", "", cfg.method, r.camera_center, R, r.covariance, counts, ranging=r,
+                               warnings=r.warnings)
+
