@@ -48,7 +48,7 @@ def test_locate_table_and_csv(scene, capsys):
     assert "ok" in out and "sigma0_px" in out
     assert main(["locate", *args, "--format", "csv"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[0].startswith("image,status,reason,x_m") and len(lines) == 2
+    assert lines[0].startswith("image,status,reason,method,x_m") and len(lines) == 2
 
 
 def test_locate_bad_map_names_the_row(scene, capsys):
@@ -96,7 +96,8 @@ def test_demo_writes_report_and_plots(tmp_path, capsys):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.mark.parametrize("name", ["resection-outliers", "corner-room", "coded-exp1", "coded-exp2", "coded-track"])
+@pytest.mark.parametrize("name", ["resection-outliers", "corner-room", "coded-exp1", "coded-exp2", "coded-track",
+                                  "corner-room-ranging", "bc129"])
 def test_experiments_quick_json(tmp_path, capsys, name):
     path = tmp_path / "out.json"
     assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path), "--out", str(tmp_path)]) == 0
@@ -152,3 +153,64 @@ def test_experiments_are_deterministic():
     assert run_resection_outliers(seed=3, trials=4).rows == run_resection_outliers(seed=3, trials=4).rows
     a = run_corner_room(seed=2, repeats=1).summary
     assert a == run_corner_room(seed=2, repeats=1).summary
+
+
+@pytest.mark.parametrize("method", ["srls", "mds", "ls"])
+def test_locate_ranging_methods_json(scene, capsys, method):
+    tmp, view = scene
+    code = main(["locate", str(tmp / "imgs" / "a.png"), "--map", str(tmp / "site.yaml"), "--camera",
+                 str(tmp / "camera.yaml"), "--method", method, "--format", "json"])
+    rec = json.loads(capsys.readouterr().out)
+    assert code == 0 and rec["method"] == method and rec["status"] == "ok"
+    np.testing.assert_allclose(rec["camera_center"], view.camera_center, atol=0.15)
+
+
+@pytest.fixture()
+def rig_scene(tmp_path):
+    from indoorpose.experiments.ranging_experiments import yaw_rotation
+    from indoorpose.sim import Renderer, RenderOptions, bc129_rig_poses, bc129_room, bc129_site, seed002_rig
+
+    site, rig = bc129_site(), seed002_rig()
+    site.save(tmp_path / "site.yaml")
+    rig.save(tmp_path / "rig.yaml")
+    ren = Renderer(site, rig.cameras[0].camera, RenderOptions(noise_std=2.0, blur_sigma=0.5), room=bc129_room())
+    rng = np.random.default_rng(5)
+    poses = bc129_rig_poses()[:2]
+    for cam in rig:
+        (tmp_path / cam.name).mkdir()
+    for pose in poses:
+        for cam in rig:
+            Rc, Cc = cam.pose_world(yaw_rotation(pose["yaw_rad"]), pose["center"])
+            cv2.imwrite(str(tmp_path / cam.name / f"p{pose['position']}.png"), ren.render(Rc, Cc, rng).image)
+    return tmp_path, rig, [p["center"] for p in poses]
+
+
+def test_locate_rig_folders_json(rig_scene, capsys):
+    tmp, rig, centers = rig_scene
+    folders = [str(tmp / c.name) for c in rig]
+    code = main(["locate", *folders, "--rig", str(tmp / "rig.yaml"), "--map", str(tmp / "site.yaml"), "--format", "json"])
+    recs = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    assert code == 0 and len(recs) == 2
+    for rec, c in zip(recs, centers):
+        assert rec["method"] == "resection"
+        np.testing.assert_allclose(rec["rig_center"], c, atol=0.002)
+    # a flat list must come in groups of one image per camera
+    files = sorted(str(p) for p in (tmp / rig.cameras[0].name).iterdir())
+    assert main(["locate", *files[:1], str(tmp / rig.cameras[1].name / "p1.png"), "--rig", str(tmp / "rig.yaml"),
+                 "--map", str(tmp / "site.yaml")]) == 2
+    assert "do not form frames of 3" in capsys.readouterr().err
+
+
+def test_locate_rig_bad_file_and_corrupt_image(rig_scene, capsys):
+    tmp, rig, _ = rig_scene
+    (tmp / "bad_rig.yaml").write_text("cameras:\n  - {name: a}\n")
+    assert main(["locate", str(tmp / "a"), "--rig", str(tmp / "bad_rig.yaml"), "--map", str(tmp / "site.yaml")]) == 2
+    assert "cameras[0] (a): field camera" in capsys.readouterr().err
+    bad = tmp / rig.cameras[2].name / "p2.png"
+    bad.write_bytes(b"not an image")
+    code = main(["locate", *[str(tmp / c.name) for c in rig], "--rig", str(tmp / "rig.yaml"), "--map",
+                 str(tmp / "site.yaml"), "--format", "json"])
+    recs = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    assert len(recs) == 2 and recs[1]["unreadable"] and "p2.png" in recs[1]["unreadable"][0]
+    assert recs[1]["status"] == "ok"  # the other two cameras still locate the rig
+    assert code == 0

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from indoorpose.camera import Camera
 from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
 from indoorpose.markers.families import is_coded
+from indoorpose.ranging import RangingLocate, locate_from_tags, tag_poses_in_camera
 from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import Resection, ResectionConfig, resect
 
@@ -39,6 +40,15 @@ class LocateConfig:
         Four corners per marker, or its centre only (intersection of the diagonals).
     detector : DetectorConfig
     resection : ResectionConfig
+    method : {"resection", "ls", "srls", "mds"}
+        ``resection`` (collinearity equations, seed 000) or, from each marker's pose in the camera
+        frame (seed 002): ``ls`` (3D-3D fit), ``srls`` or ``mds`` (distances only).
+    ls_model : {"rigid", "affine12"}
+        For ``ls``: the rigid fit or the seed's 12-parameter LS.
+    srls_weights : {"none", "model"}
+        For ``srls``: unweighted (the seed) or inverse range variances from the default noise model.
+    known_height_m : float or None
+        For ``srls``/``mds``: the camera height when known (solve in 2D).
     """
 
     weighting: Literal["tukey", "unit"] = "tukey"
@@ -46,6 +56,10 @@ class LocateConfig:
     observations: Literal["corners", "center"] = "corners"
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     resection: ResectionConfig = field(default_factory=ResectionConfig)
+    method: Literal["resection", "ls", "srls", "mds"] = "resection"
+    ls_model: Literal["rigid", "affine12"] = "rigid"
+    srls_weights: Literal["none", "model"] = "none"
+    known_height_m: float | None = None
 
 
 @dataclass
@@ -93,7 +107,10 @@ class LocateResult:
     detections : list of Detection
     markers : list of MarkerReport
     n_points : int
-        Observations given to the resection.
+        Observations given to the resection (markers for the ranging methods).
+    ranging : RangingLocate or None
+        The result of ``method`` ``ls``/``srls``/``mds``.
+    method : str
     """
 
     image: str
@@ -103,6 +120,8 @@ class LocateResult:
     detections: list[Detection] = field(default_factory=list)
     markers: list[MarkerReport] = field(default_factory=list)
     n_points: int = 0
+    ranging: RangingLocate | None = None
+    method: str = "resection"
 
     @property
     def ok(self) -> bool:
@@ -112,15 +131,47 @@ class LocateResult:
     @property
     def camera_center(self) -> NDArray[np.float64]:
         """Camera centre, world metres, shape (3,) (NaN when failed)."""
+        if self.ok and self.ranging is not None:
+            return self.ranging.camera_center
         return self.resection.camera_center if self.ok and self.resection else np.full(3, np.nan)
+
+    @property
+    def position_std_m(self) -> NDArray[np.float64]:
+        """Standard deviations of the camera centre, shape (3,) (NaN when unknown)."""
+        if self.ok and self.ranging is not None:
+            return self.ranging.position_std_m if np.all(np.isfinite(self.ranging.covariance)) else np.full(3, np.nan)
+        return self.resection.position_std_m if self.ok and self.resection else np.full(3, np.nan)
+
+    @property
+    def warnings(self) -> list[str]:
+        """Non-fatal doubts of the estimate."""
+        if self.ranging is not None:
+            return list(self.ranging.warnings)
+        return list(self.resection.warnings) if self.resection else []
 
     def to_dict(self) -> dict:
         """The JSON record of ``indoorpose locate --format json``."""
+        if self.ranging is not None:
+            g = self.ranging if self.ok else None
+            cov = None if g is None or not np.all(np.isfinite(g.covariance)) else g.covariance
+            return {
+                "image": self.image, "status": self.status, "reason": self.reason, "method": self.method,
+                "camera_center": None if g is None else [_num(v, 6) for v in g.camera_center],
+                "camera_center_std_m": None if cov is None else [_num(v, 6) for v in np.sqrt(np.diag(cov))],
+                "R_world_to_cam": None if g is None or not np.all(np.isfinite(g.R_world_to_cam)) else
+                [[_num(v, 9) for v in row] for row in g.R_world_to_cam],
+                "candidates": None if g is None else [[_num(v, 6) for v in c] for c in g.candidates],
+                "warnings": self.warnings,
+                "n_points": self.n_points,
+                "markers": [m.to_dict() for m in self.markers],
+                "position_covariance": None if cov is None else [[_num(v, 12) for v in row] for row in cov],
+            }
         r = self.resection if self.ok else None
         return {
             "image": self.image,
             "status": self.status,
             "reason": self.reason,
+            "method": self.method,
             "camera_center": None if r is None else [_num(v, 6) for v in r.camera_center],
             "camera_center_std_m": None if r is None else [_num(v, 6) for v in r.position_std_m],
             "R_world_to_cam": None if r is None else [[_num(v, 9) for v in row] for row in r.R_world_to_cam],
@@ -184,6 +235,8 @@ class Localizer:
         self.config = config or LocateConfig()
         if self.config.observations not in ("corners", "center"):
             raise ValueError(f"observations must be 'corners' or 'center', got {self.config.observations!r}")
+        if self.config.method not in ("resection", "ls", "srls", "mds"):
+            raise ValueError(f"method must be resection, ls, srls or mds, got {self.config.method!r}")
         coded = [m.id for m in site if is_coded(m.family)]
         self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=coded or None)
 
@@ -219,6 +272,8 @@ class Localizer:
     def locate_detections(self, detections: list[Detection], name: str = "image") -> LocateResult:
         """Resect from detections already made (same rules as :meth:`locate`)."""
         cfg = self.config
+        if cfg.method != "resection":
+            return self._locate_ranging(detections, name)
         world, pixels, owner = [], [], []
         reports: list[MarkerReport] = []
         seen: set[tuple[str, int]] = set()
@@ -265,3 +320,28 @@ class Localizer:
         if not res.ok and len(P) < 4:
             reason = f"{res.reason} ({n_used} mapped marker(s) seen; centre observations need 4 markers)"
         return LocateResult(name, res.status, reason, res, detections, reports, len(P))
+
+    def _locate_ranging(self, detections: list[Detection], name: str) -> LocateResult:
+        cfg = self.config
+        if not detections:
+            return LocateResult(name, "failed", "no markers detected", None, detections, method=cfg.method)
+        tags, _ = tag_poses_in_camera(detections, self.site, self.camera)
+        used = {t.marker.key for t in tags}
+        reports = []
+        for det in detections:
+            m = self.site.get(det.family, det.id)
+            if m is None:
+                reports.append(MarkerReport(det.family, det.id, False, note="not in the site map"))
+            elif is_coded(det.family):
+                reports.append(MarkerReport(det.family, det.id, False, note="coded target: no pose for ranging"))
+            else:
+                t = next((t for t in tags if t.marker.key == m.key), None)
+                note = "" if t is None else ("two-fold pose ambiguity unresolved" if t.ambiguous else "")
+                reports.append(MarkerReport(det.family, det.id, m.key in used,
+                                            residual_px=t.reprojection_px if t else float("nan"), note=note))
+        if not tags:
+            return LocateResult(name, "failed", f"{len(detections)} marker(s) detected, none usable for ranging",
+                                None, detections, reports, method=cfg.method)
+        r = locate_from_tags(tags, cfg.method, ls_model=cfg.ls_model, weights=cfg.srls_weights,
+                             focal_px=self.camera.fx, known_height_m=cfg.known_height_m)
+        return LocateResult(name, r.status, r.reason, None, detections, reports, len(tags), r, cfg.method)

@@ -260,7 +260,8 @@ def _resolve_by_consensus(poses: list[TagPose], agree_deg: float) -> None:
         if a1 < a0:
             p.swap()
             a0, a1 = a1, a0
-        if a0 < agree_deg and a1 > 2 * agree_deg:
+        # the consensus rotation is good to a degree or two: a 3-degree margin decides
+        if a0 < agree_deg and a1 - a0 > 3.0:
             p.ambiguous, p.resolved_by = False, "other markers"
 
 

@@ -6,6 +6,8 @@ import csv
 import json
 import sys
 
+import numpy as np
+
 from indoorpose.cli._common import add_detector_arguments, detector_config, expand_images, format_table, progress
 
 __all__ = ["add_parser", "run"]
@@ -14,10 +16,27 @@ __all__ = ["add_parser", "run"]
 def add_parser(sub) -> None:
     """Register the subcommand."""
     p = sub.add_parser("locate", help="camera position per image from a site map and a calibrated camera",
-                       description="Detect the map's markers and resect the camera; one result per image.")
+                       description="Detect the map's markers and locate the camera; one result per image "
+                                   "(with --rig: per set of synchronized images, one per rig camera).")
     p.add_argument("images", nargs="+", metavar="IMAGE_OR_DIR")
     p.add_argument("--map", required=True, metavar="SITE.yaml", help="site map (YAML or CSV)")
-    p.add_argument("--camera", required=True, metavar="CAMERA.yaml", help="camera file (ours or OpenCV's)")
+    cam = p.add_mutually_exclusive_group(required=True)
+    cam.add_argument("--camera", metavar="CAMERA.yaml", help="camera file (ours or OpenCV's)")
+    cam.add_argument("--rig", metavar="RIG.yaml",
+                     help="camera rig file; IMAGES are then one folder per rig camera (in rig order, the i-th "
+                          "images form frame i) or image files in groups of one per camera")
+    p.add_argument("--method", choices=["resection", "ls", "srls", "mds"], default="resection",
+                   help="resection (collinearity, default); or from each marker's pose in the camera frame: "
+                        "ls (3D-3D fit), srls or mds (distances only; seed 002). With --rig, resection is the "
+                        "joint rig resection")
+    p.add_argument("--rig-average", action="store_true", help="with --rig and --method resection: the seed's "
+                   "average of the cameras resected one by one instead of the joint resection")
+    p.add_argument("--ls-model", choices=["rigid", "affine12"], default="rigid",
+                   help="ls: rigid fit (default) or the seed's 12-parameter LS (fails for coplanar markers)")
+    p.add_argument("--srls-weights", choices=["none", "model"], default="none",
+                   help="srls: unweighted (the seed) or inverse range variances from the range-noise model")
+    p.add_argument("--known-height", type=float, metavar="Z_M",
+                   help="srls/mds: the camera (rig) height in metres when known; solves in 2D")
     p.add_argument("--weighting", choices=["tukey", "unit"], default="tukey")
     p.add_argument("--tukey-c", type=float, default=8.0, help="Tukey regression factor c (seed 000: 8)")
     p.add_argument("--observations", choices=["corners", "center"], default="corners",
@@ -28,17 +47,22 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    """Localize every image; exit 1 if any image failed."""
+    """Localize every image (or rig frame); exit 1 if any failed."""
     from indoorpose.camera import Camera
     from indoorpose.localize import LocateConfig, Localizer
     from indoorpose.sitemap import SiteMap
 
     site = SiteMap.load(args.map)
-    camera = Camera.load(args.camera)
     if not args.tukey_c > 0:
         raise ValueError(f"--tukey-c must be positive, got {args.tukey_c}")
+    if args.rig:
+        return _run_rig(args, site)
+    if args.rig_average:
+        raise ValueError("--rig-average needs --rig")
+    camera = Camera.load(args.camera)
     config = LocateConfig(weighting=args.weighting, tukey_c=args.tukey_c, observations=args.observations,
-                          detector=detector_config(args))
+                          detector=detector_config(args), method=args.method, ls_model=args.ls_model,
+                          srls_weights=args.srls_weights, known_height_m=args.known_height)
     localizer = Localizer(site, camera, config)
     paths = expand_images(args.images)
     if not paths:
@@ -46,7 +70,7 @@ def run(args) -> int:
     writer = None
     if args.format == "csv":
         writer = csv.writer(sys.stdout, lineterminator="\n")
-        writer.writerow(["image", "status", "reason", "x_m", "y_m", "z_m", "std_x_m", "std_y_m", "std_z_m",
+        writer.writerow(["image", "status", "reason", "method", "x_m", "y_m", "z_m", "std_x_m", "std_y_m", "std_z_m",
                          "phi_rad", "omega_rad", "kappa_rad", "sigma0_px", "n_points", "n_markers_used", "warnings"])
     rows = []
     n_failed = 0
@@ -59,10 +83,10 @@ def run(args) -> int:
             d = res.to_dict()
             c = d["camera_center"] or [""] * 3
             s = d["camera_center_std_m"] or [""] * 3
-            a = d["angles_phi_omega_kappa"] or [""] * 3
+            a = d.get("angles_phi_omega_kappa") or [""] * 3
             used = sum(1 for m in res.markers if m.used)
-            writer.writerow([path, res.status, res.reason, *c, *s, *a, d["sigma0_px"] or "", res.n_points, used,
-                             "; ".join(d["warnings"])])
+            writer.writerow([path, res.status, res.reason, res.method, *c, *[("" if v is None else v) for v in s], *a,
+                             d.get("sigma0_px") or "", res.n_points, used, "; ".join(d["warnings"])])
         else:
             rows.append(_table_row(path, res))
     if args.format == "table":
@@ -71,13 +95,82 @@ def run(args) -> int:
     return 1 if n_failed else 0
 
 
+def _frames(images: list[str], n_cams: int) -> list[list[str]]:
+    """Group rig images into frames: n folders (one per camera) or a flat list in groups of n."""
+    from pathlib import Path
+
+    if len(images) == n_cams and all(Path(p).is_dir() for p in images):
+        lists = [expand_images([p]) for p in images]
+        counts = [len(x) for x in lists]
+        if len(set(counts)) != 1:
+            raise ValueError("rig folders hold different numbers of images: "
+                             + ", ".join(f"{p}: {c}" for p, c in zip(images, counts)))
+        return [list(f) for f in zip(*lists)]
+    paths = expand_images(images)
+    if len(paths) % n_cams:
+        raise ValueError(f"{len(paths)} images do not form frames of {n_cams} (one image per rig camera, in rig order)")
+    return [paths[i:i + n_cams] for i in range(0, len(paths), n_cams)]
+
+
+def _run_rig(args, site) -> int:
+    from indoorpose.localize import read_image
+    from indoorpose.markers.apriltag import MarkerDetector
+    from indoorpose.markers.families import is_coded
+    from indoorpose.rig import CameraRig, RigLocalizer, RigLocateConfig
+
+    rig = CameraRig.load(args.rig)
+    method = "average" if args.rig_average else args.method
+    if args.rig_average and args.method != "resection":
+        raise ValueError("--rig-average goes with --method resection")
+    config = RigLocateConfig(method=method, weighting=args.weighting, ls_model=args.ls_model,
+                             srls_weights=args.srls_weights, known_height_m=args.known_height)
+    localizer = RigLocalizer(site, rig, config)
+    coded = [m.id for m in site if is_coded(m.family)]
+    detector = MarkerDetector(site.families, detector_config(args), coded_codes=coded or None)
+    frames = _frames(args.images, len(rig))
+    if not frames:
+        raise ValueError("no images found in the given folders")
+    rows, n_failed = [], 0
+    for i, frame in enumerate(progress(frames, "locate")):
+        dets, errors = [], []
+        for path, cam in zip(frame, rig):
+            img, err = read_image(path)
+            if img is None:
+                errors.append(err)
+                dets.append([])
+                continue
+            size = cam.camera.image_size
+            if size is not None and (img.shape[1], img.shape[0]) != size:
+                errors.append(f"{path}: image is {img.shape[1]}x{img.shape[0]} but {cam.name} is calibrated for "
+                              f"{size[0]}x{size[1]}")
+                dets.append([])
+                continue
+            dets.append(detector.detect(img))
+        res = localizer.locate_detections(dets)
+        n_failed += not res.ok
+        record = {"frame": i, "images": frame, **res.to_dict(), "unreadable": errors}
+        if args.format == "json":
+            print(json.dumps(record), flush=True)
+        else:
+            c = res.rig_center
+            s = res.position_std_m * 100
+            xyz = [f"{v:.3f}" for v in c] if res.ok else ["-"] * 3
+            rows.append([i, res.status, *xyz,
+                         "/".join(f"{v:.2f}" for v in s) if res.ok and np.all(np.isfinite(s)) else "-",
+                         "/".join(str(n) for n in res.n_markers), "; ".join([res.reason, *errors, *res.warnings]).strip("; ")])
+    if args.format != "json":
+        print(format_table(["frame", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "markers/cam", "notes"], rows))
+    return 1 if n_failed else 0
+
+
 def _table_row(path, res):
     if not res.ok:
         return [path, "failed", "-", "-", "-", "-", "-", sum(m.used for m in res.markers), "-", res.reason]
-    c = res.resection.camera_center
-    s = res.resection.position_std_m * 100
+    c = res.camera_center
+    s = res.position_std_m * 100
     used = [m for m in res.markers if m.used]
     rejected = [str(m.id) for m in used if m.weight == 0.0]
-    return [path, "ok", f"{c[0]:.3f}", f"{c[1]:.3f}", f"{c[2]:.3f}", "/".join(f"{v:.1f}" for v in s),
-            f"{res.resection.sigma0:.2f}", len(used), ",".join(rejected) or "-",
-            "; ".join(f"warning: {w}" for w in res.resection.warnings)]
+    sigma0 = f"{res.resection.sigma0:.2f}" if res.resection is not None else "-"
+    std = "/".join(f"{v:.1f}" for v in s) if np.all(np.isfinite(s)) else "-"
+    return [path, "ok", f"{c[0]:.3f}", f"{c[1]:.3f}", f"{c[2]:.3f}", std, sigma0, len(used), ",".join(rejected) or "-",
+            "; ".join(f"warning: {w}" for w in res.warnings)]

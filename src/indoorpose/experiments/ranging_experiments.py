@@ -287,8 +287,11 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) ->
         d141 = float(np.linalg.norm(pose["ls_gt"]))
         row["ls_cam141"] = {"rmse_m": cam141, "error_ratio": cam141 / d141, "seed_rmse_m": seed_vals["ls"],
                             "seed_error_ratio": seed_vals["ls"] / d141}
+        n141_failed = int(np.count_nonzero(~np.isfinite(cam141_errs)))
+        row["ls_cam141"]["failed"] = n141_failed
+        ours141 = [f"{cam141:.3f}", f"{100 * cam141 / d141:.2f}%"] if np.isfinite(cam141) else ["failed", "-"]
         cells6.append([pose["position"], "(%.3f, %.3f, %.3f)" % tuple(pose["ls_gt"]), f"{seed_vals['ls']:.3f}",
-                       f"{100 * seed_vals['ls'] / d141:.2f}%", f"{cam141:.3f}", f"{100 * cam141 / d141:.2f}%"])
+                       f"{100 * seed_vals['ls'] / d141:.2f}%", *ours141, f"{n141_failed}/{n_rep}"])
         rows.append(row)
         cells9.append(line9)
     headers9 = ["pos", "seed tags", "our tags"]
@@ -311,7 +314,8 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) ->
         f"({noise.c_px:.3f} d^2 / (f s))^2) m, bias {1000 * fit_info['bias_m']:+.1f} mm",
         "",
         "Table 6 format: LS (12-parameter) of camera 141 alone, against camera 141's position",
-        format_table(["pos", "camera 141 truth", "seed RMSE", "seed ratio", "our RMSE", "our ratio"], cells6),
+        format_table(["pos", "camera 141 truth", "seed RMSE", "seed ratio", "our RMSE", "our ratio", "failed"], cells6),
+        "(failed: camera 141 saw fewer than 4 tags or tags in one plane - the seed's 'nearly impossible' case)",
         "",
         "Tables 8-9 format: rig centre error [m] (RMS over renderings) and error ratio (/ distance to the origin)",
         "SRLS = weighted by the fitted noise model, rig-frame distances; SRLS seed = unweighted, camera distance "
