@@ -31,5 +31,5 @@ def run(args) -> int:
     result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out)
     print(result.text)
     if args.json:
-        atomic_write_text(Path(args.json), json.dumps({"rows": result.rows, "summary": result.summary}, indent=1) + "\n")
+        atomic_write_text(Path(args.json), json.dumps({"rows": result.rows, "summary": result.summary, **result.extra}, indent=1) + "\n")
     return 0

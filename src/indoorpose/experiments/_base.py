@@ -19,11 +19,14 @@ class ExperimentResult:
     rows : list of dict
         Machine-readable rows (``--json``).
     summary : dict
+    extra : dict
+        More top-level keys of the ``--json`` file (e.g. bc129's ``positions``).
     """
 
     text: str
     rows: list[dict] = field(default_factory=list)
     summary: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

@@ -329,7 +329,7 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) ->
         f"SRLS below 1 % at every position: {summary['srls_below_1pct_everywhere']}; "
         f"rig joint better than the average at every position: {summary['rig_joint_beats_average_everywhere']}",
     ])
-    return ExperimentResult(text, rows, summary)
+    return ExperimentResult(text, rows, summary, {"positions": rows})
 
 
 BC129_RIG = Experiment("bc129", "seed 002 Tables 6-9 (three-camera rig in BC129: LS, MDS, SRLS, joint) in simulation",

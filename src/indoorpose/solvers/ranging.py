@@ -20,6 +20,7 @@ positions ``+-h`` are both returned.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,8 +59,8 @@ class RangingFix:
     range_residuals_m : ndarray, shape (n,)
         ``|s - x_i| - r_i``.
     covariance : ndarray, shape (d, d)
-        From the range residuals at the solution, ``sigma0^2 (J^T W J)^-1`` with ``J_i = (s - x_i)^T /
-        |s - x_i|`` (NaN without redundancy).
+        From the range residuals at the solution (see :func:`_position_covariance`; NaN without
+        redundancy). Computed when first read.
     multiplier : float
         The Lagrange multiplier lambda (SRLS), NaN otherwise.
     warnings : list of str
@@ -73,14 +74,25 @@ class RangingFix:
     ambiguous: bool = False
     cost: float = float("nan")
     range_residuals_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-    covariance: NDArray[np.float64] = field(default_factory=lambda: np.full((3, 3), np.nan))
+    _covariance: NDArray[np.float64] | None = field(default=None, repr=False)
     multiplier: float = float("nan")
     warnings: list = field(default_factory=list)
+    _covariance_inputs: tuple | None = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
         """True when a position was found."""
         return self.status == "ok"
+
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        """Position covariance, shape (d, d), m^2 (NaN when not available)."""
+        if self._covariance is None:
+            if self._covariance_inputs is not None:
+                self._covariance = _position_covariance(*self._covariance_inputs)
+            else:
+                self._covariance = np.full((len(self.position),) * 2, np.nan)
+        return self._covariance
 
     @property
     def position_std_m(self) -> NDArray[np.float64]:
@@ -96,15 +108,15 @@ def _validate(anchors: ArrayLike, ranges: ArrayLike, weights: ArrayLike | None, 
     if X.ndim != 2 or X.shape[1] not in (2, 3):
         raise ValueError(f"anchors must have shape (n, 2) or (n, 3), got {X.shape}")
     n, d = X.shape
-    if not np.all(np.isfinite(X)):
+    if not np.isfinite(X).all():
         raise ValueError("anchors must be finite")
     r = np.asarray(ranges, dtype=float)
     if r.shape != (n,):
         raise ValueError(f"ranges must have shape ({n},) to match anchors, got {r.shape}")
-    if not np.all(np.isfinite(r)):
+    if not np.isfinite(r).all():
         bad = np.flatnonzero(~np.isfinite(r))
         raise ValueError(f"ranges must be finite (index {bad[0]} is {r[bad[0]]})")
-    if np.any(r < 0):
+    if r.min() < 0:
         bad = np.flatnonzero(r < 0)
         raise ValueError(f"ranges must be non-negative (index {bad[0]} is {r[bad[0]]})")
     if n < d + min_anchors_extra:
@@ -205,8 +217,16 @@ def _polish(s: NDArray[np.float64], X, r, w, iters: int = 8) -> NDArray[np.float
     return s
 
 
-def _covariance(s, X, r, w, weighted: bool) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
-    """Range residuals, the position covariance and the SRLS cost at ``s``.
+def _residuals_cost(s, X, r, w) -> tuple[NDArray[np.float64], float]:
+    """Range residuals ``|s - x_i| - r_i`` and the SRLS cost at ``s``."""
+    u = s - X
+    dist2 = np.einsum("ij,ij->i", u, u)
+    e = dist2 - r * r
+    return np.sqrt(dist2) - r, float((w * e) @ e)
+
+
+def _position_covariance(s, X, r, w, weighted: bool) -> NDArray[np.float64]:
+    """The position covariance of an SRLS/MDS fix at ``s``.
 
     Linearized, ``|s - x_i|^2 - r_i^2 ~ 2 d_i (J_i ds - eps_i)``, so SRLS weights the range errors
     by ``v_i = w_i d_i^2``. The range variances are modelled as ``sigma0^2 m_i`` with ``m_i = 1``
@@ -216,26 +236,21 @@ def _covariance(s, X, r, w, weighted: bool) -> tuple[NDArray[np.float64], NDArra
     """
     u = s - X
     dist2 = np.einsum("ij,ij->i", u, u)
-    e = dist2 - r * r
-    cost = float((w * e) @ e)
-    dist = np.sqrt(dist2)
-    res = dist - r
+    res = np.sqrt(dist2) - r
     n, d = X.shape
-    if n <= d or not dist.min() > 1e-12:
-        return res, np.full((d, d), np.nan), cost
+    if n <= d or not dist2.min() > 1e-24:
+        return np.full((d, d), np.nan)
     v = w * dist2
     v *= n / float(v.sum())
     N = (u * (v / dist2)[:, None]).T @ u  # sum v_i J_i J_i^T with J_i = u_i / d_i
     # singular when the anchors and the sensor are (nearly) in one line/plane seen from s
     if not abs(np.linalg.det(N)) > 1e-12 * float(np.trace(N)) ** d:
-        return res, np.full((d, d), np.nan), cost
+        return np.full((d, d), np.nan)
     Ninv = np.linalg.inv(N)
     if weighted:
-        s0sq = float(v @ (res * res)) / (n - d)
-        return res, s0sq * Ninv, cost
-    s0sq = float(res @ res) / (n - d)
+        return float(v @ (res * res)) / (n - d) * Ninv
     B = (u * (v * v / dist2)[:, None]).T @ u  # sum v_i^2 J_i J_i^T
-    return res, s0sq * (Ninv @ B @ Ninv), cost
+    return float(res @ res) / (n - d) * (Ninv @ B @ Ninv)
 
 
 def _secular_solve(P: NDArray[np.float64], r: NDArray[np.float64], w: NDArray[np.float64], scatter=None):
@@ -286,7 +301,15 @@ def _secular_solve(P: NDArray[np.float64], r: NDArray[np.float64], w: NDArray[np
     x, (p, dp) = 0.0, phi(0.0)
     lo = 0.0 if p > 0 else None
     hi = 0.0 if p < 0 else None
-    if p < 0:
+    if p < 0 and dp < 0:
+        # one Newton step from the right overshoots to the left of the root (convexity): a
+        # good left start if it stays inside the interval
+        xn = -p / dp
+        if xn > lo_edge:
+            pn, dn = phi(xn)
+            if pn > 0:
+                lo, x, p, dp = xn, xn, pn, dn
+    if lo is None and p < 0:
         for j in range(1, 17):
             lam = lo_edge * (1.0 - 10.0**-j)
             pj, dj = phi(lam)
@@ -384,13 +407,17 @@ def srls(
     Xs, rs = Xc * (1.0 / scale), r * (1.0 / scale)
     # the anchors' weighted scatter: its rank is their affine dimension
     ev, evec = np.linalg.eigh((Xs * w[:, None]).T @ Xs)
-    sv = np.sqrt(np.clip(ev[::-1], 0.0, None))
-    Vt = evec[:, ::-1].T
-    k = int(np.count_nonzero(sv > _RANK_TOL * max(float(sv[0]), 1e-300)))
+    sv = [math.sqrt(max(v, 0.0)) for v in reversed(ev.tolist())]  # descending "singular values"
+    k = sum(v > _RANK_TOL * max(sv[0], 1e-300) for v in sv)
     multiplier = float("nan")
+    if k < d or sv[-1] < _NEAR_FLAT * sv[0]:
+        Vt = evec[:, ::-1].T
     if k == d:
         ys, multiplier = _secular_solve(Xs, rs, w, (ev, evec))
-        cands = [_polish(y, Xs, rs, w, iters=50 if sv[-1] < _NEAR_FLAT * sv[0] else 8) for y in ys]
+        # the secular solution is exact; Newton polishing only where the pencil is ill-conditioned
+        # (nearly flat anchors) or a near hard case offers two candidates
+        cands = ys if len(ys) == 1 and sv[-1] >= _NEAR_FLAT * sv[0] else [
+            _polish(y, Xs, rs, w, iters=50) for y in ys]
         if sv[-1] < _NEAR_FLAT * sv[0]:
             # nearly coplanar/collinear: the pencil is ill-conditioned, so also start from the two
             # mirror solutions of the flattened problem and keep whichever the true cost prefers
@@ -421,7 +448,7 @@ def srls(
             if cst <= costs[0] * (1 + 1e-9) + 1e-15 and np.linalg.norm(s - keep[0]) > 1e-9:
                 keep.append(s)
     pos = keep[0] * scale + c0
-    allc = np.array([s * scale + c0 for s in keep])
+    allc = pos[None] if len(keep) == 1 else np.array([s * scale + c0 for s in keep])
     ambiguous = len(keep) > 1
     if ambiguous:
         shape = ("coplanar" if d == 3 else "collinear") if k < d else "placed symmetrically about a " + (
@@ -430,10 +457,11 @@ def srls(
             f"mirror ambiguity: the anchors are {shape}; two positions "
             f"{np.linalg.norm(allc[0] - allc[1]):.3f} m apart fit equally"
         )
-    res, cov, cost = _covariance(pos, X, r, w, weights is not None)
+    res, cost = _residuals_cost(pos, X, r, w)
     return RangingFix(
-        "ok", "", "srls", pos, allc, ambiguous, cost, res, cov,
+        "ok", "", "srls", pos, allc, ambiguous, cost, res, None,
         multiplier / scale**2 if np.isfinite(multiplier) else multiplier, warnings,
+        (pos, X, r, w, weights is not None),
     )
 
 
@@ -580,6 +608,6 @@ def mds_locate(anchors: ArrayLike, ranges: ArrayLike) -> RangingFix:
             )
     allc = np.array(cands) + c
     pos = allc[0]
-    res, cov, cost = _covariance(pos, X, r, w, False)
-    return RangingFix("ok", "", "mds", pos, allc, len(cands) > 1, cost, res, cov,
-                      warnings=warnings)
+    res, cost = _residuals_cost(pos, X, r, w)
+    return RangingFix("ok", "", "mds", pos, allc, len(cands) > 1, cost, res, None, warnings=warnings,
+                      _covariance_inputs=(pos, X, r, w, False))
