@@ -107,6 +107,12 @@ def test_experiments_quick_json(tmp_path, capsys, name):
         assert (tmp_path / "coded_track_cdf.png").exists()
     data = json.loads(path.read_text())
     assert data["rows"] and data["summary"]
+    if name == "bc129":
+        assert [p["position"] for p in data["positions"]] == list(range(1, 8))
+        for p in data["positions"]:
+            assert {"ls", "mds", "srls", "rig_joint"} <= set(p)
+            assert set(p["srls"]) >= {"rmse_m", "error_ratio", "seed_rmse_m", "seed_error_ratio"}
+            assert p["rig_joint"]["rmse_m"] < p["average"]["rmse_m"]  # the joint resection beats the average
 
 
 def test_resection_outliers_quick_meets_targets():
