@@ -13,7 +13,9 @@
   SRLS weights come from a range-noise model fitted to simulated tag-distance errors (renders at
   random rig poses, not the test poses). Methods: LS (12-parameter, rig frame), c-MDS, SRLS
   (weighted, rig-frame distances), SRLS as the seed ran it (unweighted, each camera's distance +
-  0.04 m), the seed's average of the cameras, and the joint rig resection.
+  0.04 m), the seed's average of the cameras, and the joint rig resection. The tables use AprilTag 3
+  with edge refinement; the package's default detector (no refinement) is evaluated on the same
+  renderings too.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from numpy.typing import NDArray
 
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
-from indoorpose.markers.apriltag import Detection, MarkerDetector
+from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
 from indoorpose.ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
 from indoorpose.rig import CameraRig, RigLocalizer, RigLocateConfig
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
@@ -214,8 +216,75 @@ BC129_METHODS = {
 }
 
 
+def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool):
+    """One evaluation of every method at the seven positions with one detector setting."""
+    rng = np.random.default_rng([seed, 1])  # renderings: the same in every pass
+    rng_sub = np.random.default_rng([seed, 2])  # tag subsets
+    site = bc129_site()
+    rig = seed002_rig()
+    renderer = Renderer(site, rig.cameras[0].camera, RENDER, room=bc129_room())
+    detector = MarkerDetector(site.families, DetectorConfig(refine_edges=refine_edges))
+    noise, fit_info = fit_range_noise(renderer, rig, site, detector, np.random.default_rng([seed, 3]),
+                                      4 if quick else 20)
+    localizers = {key: RigLocalizer(site, rig, RigLocateConfig(**over, range_noise=noise))
+                  for key, (_, over) in BC129_METHODS.items()}
+    rows, cells6, cells9 = [], [], []
+    all_ratio = {k: [] for k in BC129_METHODS}
+    k141 = rig.names.index("cam141")
+    for pose in bc129_rig_poses():
+        C = pose["center"]
+        dist0 = float(np.linalg.norm(C))
+        errs = {k: [] for k in BC129_METHODS}
+        cam141_errs, n_seen, n_used = [], [], []
+        for _ in range(n_rep):
+            Rw2r = yaw_rotation(pose["yaw_rad"] + rng.normal(0, 0.01))
+            dets = render_rig(renderer, rig, Rw2r, C, rng, detector)
+            n_seen.append(sum(len(d) for d in dets))
+            dets = _subset(dets, pose["n_tags"], rng_sub)
+            n_used.append(sum(len(d) for d in dets))
+            for key, loc in localizers.items():
+                r = loc.locate_detections(dets)
+                errs[key].append(_err(r.rig_center, C) if r.ok else float("nan"))
+            # Table 6: camera 141 alone with the 12-parameter LS, against camera 141's position
+            _, C141 = rig.cameras[k141].pose_world(Rw2r, C)
+            tags, _ = tag_poses_in_camera(dets[k141], site, rig.cameras[k141].camera)
+            r141 = locate_from_tags(tags, "ls", ls_model="affine12")
+            cam141_errs.append(_err(r141.camera_center, C141) if r141.ok else float("nan"))
+        row = {"position": pose["position"], "seed_n_tags": pose["n_tags"], "n_tags_detected": float(np.mean(n_seen)),
+               "n_tags_used": float(np.mean(n_used)), "distance_m": dist0}
+        seed_vals = {"ls": _err(pose["ls"], pose["ls_gt"]), "mds": _err(pose["mds"], C), "srls": _err(pose["srls"], C)}
+        line9 = [pose["position"], pose["n_tags"], f"{np.mean(n_used):.1f}"]
+        for key in BC129_METHODS:
+            rms = _rms(errs[key])
+            row[key] = {"rmse_m": rms, "error_ratio": rms / dist0,
+                        "failed": int(np.count_nonzero(~np.isfinite(errs[key])))}
+            all_ratio[key].append(rms / dist0)
+            if key in ("ls", "mds", "srls"):
+                s_dist = float(np.linalg.norm(pose["ls_gt"] if key == "ls" else C))
+                row[key]["seed_rmse_m"] = seed_vals[key]
+                row[key]["seed_error_ratio"] = seed_vals[key] / s_dist
+                line9 += [f"{seed_vals[key]:.3f}", f"{100 * seed_vals[key] / s_dist:.2f}%"]
+            line9 += [f"{rms:.3f}", f"{100 * rms / dist0:.2f}%"]
+        cam141 = _rms(cam141_errs)
+        d141 = float(np.linalg.norm(pose["ls_gt"]))
+        n141_failed = int(np.count_nonzero(~np.isfinite(cam141_errs)))
+        row["ls_cam141"] = {"rmse_m": cam141, "error_ratio": cam141 / d141, "seed_rmse_m": seed_vals["ls"],
+                            "seed_error_ratio": seed_vals["ls"] / d141, "failed": n141_failed}
+        ours141 = [f"{cam141:.3f}", f"{100 * cam141 / d141:.2f}%"] if np.isfinite(cam141) else ["failed", "-"]
+        cells6.append([pose["position"], "(%.3f, %.3f, %.3f)" % tuple(pose["ls_gt"]), f"{seed_vals['ls']:.3f}",
+                       f"{100 * seed_vals['ls'] / d141:.2f}%", *ours141, f"{n141_failed}/{n_rep}"])
+        rows.append(row)
+        cells9.append(line9)
+    return rows, cells6, cells9, all_ratio, noise, fit_info
+
+
 def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
     """Seed 002 Tables 6-9 in simulation (the three-camera rig in BC129).
+
+    The main tables use AprilTag 3 with edge refinement (the AprilTag library's default), which
+    halves the corner error on these small rendered tags and so the range noise; the same
+    renderings are also evaluated with the package's default detector (no edge refinement,
+    chosen for recall on the shared real photos).
 
     Parameters
     ----------
@@ -228,72 +297,14 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) ->
     -------
     ExperimentResult
     """
-    rng = np.random.default_rng(seed)
     n_rep = repeats or (1 if quick else 10)
-    site = bc129_site()
-    rig = seed002_rig()
-    renderer = Renderer(site, rig.cameras[0].camera, RENDER, room=bc129_room())
-    detector = MarkerDetector(site.families)
-    noise, fit_info = fit_range_noise(renderer, rig, site, detector, rng, 4 if quick else 20)
-    localizers = {key: RigLocalizer(site, rig, RigLocateConfig(**over, range_noise=noise))
-                  for key, (_, over) in BC129_METHODS.items()}
-    poses = bc129_rig_poses()
-    rows, cells6, cells9 = [], [], []
-    all_ratio = {k: [] for k in BC129_METHODS}
-    for pose in poses:
-        C = pose["center"]
-        dist0 = float(np.linalg.norm(C))
-        errs = {k: [] for k in BC129_METHODS}
-        cam141_errs, n_seen, n_used = [], [], []
-        for _ in range(n_rep):
-            yaw = pose["yaw_rad"] + rng.normal(0, 0.01)
-            Rw2r = yaw_rotation(yaw)
-            dets = render_rig(renderer, rig, Rw2r, C, rng, detector)
-            n_seen.append(sum(len(d) for d in dets))
-            dets = _subset(dets, pose["n_tags"], rng)
-            n_used.append(sum(len(d) for d in dets))
-            for key, loc in localizers.items():
-                r = loc.locate_detections(dets)
-                errs[key].append(_err(r.rig_center, C) if r.ok else float("nan"))
-            # Table 6: camera 141 alone with the 12-parameter LS, against camera 141's position
-            k141 = rig.names.index("cam141")
-            _, C141 = rig.cameras[k141].pose_world(Rw2r, C)
-            tags, _ = tag_poses_in_camera(dets[k141], site, rig.cameras[k141].camera)
-            r141 = locate_from_tags(tags, "ls", ls_model="affine12")
-            cam141_errs.append(_err(r141.camera_center, C141) if r141.ok else float("nan"))
-        row = {"position": pose["position"], "seed_n_tags": pose["n_tags"], "n_tags_detected": float(np.mean(n_seen)),
-               "n_tags_used": float(np.mean(n_used)), "distance_m": dist0}
-        seed_vals = {
-            "ls": _err(pose["ls"], pose["ls_gt"]), "mds": _err(pose["mds"], C), "srls": _err(pose["srls"], C),
-        }
-        line9 = [pose["position"], pose["n_tags"], f"{np.mean(n_used):.1f}"]
-        for key in BC129_METHODS:
-            rms = _rms(errs[key])
-            row[key] = {"rmse_m": rms, "error_ratio": rms / dist0,
-                        "failed": int(np.count_nonzero(~np.isfinite(errs[key])))}
-            all_ratio[key].append(rms / dist0)
-        for key in ("ls", "mds", "srls"):
-            s_rmse = seed_vals[key]
-            s_dist = float(np.linalg.norm(pose["ls_gt"] if key == "ls" else C))
-            row[key]["seed_rmse_m"] = s_rmse
-            row[key]["seed_error_ratio"] = s_rmse / s_dist
-        for key in BC129_METHODS:
-            rms = row[key]["rmse_m"]
-            seed_part = []
-            if key in ("ls", "mds", "srls"):
-                seed_part = [f"{row[key]['seed_rmse_m']:.3f}", f"{100 * row[key]['seed_error_ratio']:.2f}%"]
-            line9 += seed_part + [f"{rms:.3f}", f"{100 * rms / dist0:.2f}%"]
-        cam141 = _rms(cam141_errs)
-        d141 = float(np.linalg.norm(pose["ls_gt"]))
-        row["ls_cam141"] = {"rmse_m": cam141, "error_ratio": cam141 / d141, "seed_rmse_m": seed_vals["ls"],
-                            "seed_error_ratio": seed_vals["ls"] / d141}
-        n141_failed = int(np.count_nonzero(~np.isfinite(cam141_errs)))
-        row["ls_cam141"]["failed"] = n141_failed
-        ours141 = [f"{cam141:.3f}", f"{100 * cam141 / d141:.2f}%"] if np.isfinite(cam141) else ["failed", "-"]
-        cells6.append([pose["position"], "(%.3f, %.3f, %.3f)" % tuple(pose["ls_gt"]), f"{seed_vals['ls']:.3f}",
-                       f"{100 * seed_vals['ls'] / d141:.2f}%", *ours141, f"{n141_failed}/{n_rep}"])
-        rows.append(row)
-        cells9.append(line9)
+    rows, cells6, cells9, all_ratio, noise, fit_info = _bc129_pass(seed, quick, n_rep, refine_edges=True)
+    rows_p, _, _, ratio_p, noise_p, _ = _bc129_pass(seed, quick, n_rep, refine_edges=False)
+    plain_keys = ("srls", "srls_2d", "average", "rig_joint")
+    cells_p = []
+    for row, rp in zip(rows, rows_p):
+        row["default_detector"] = {k: rp[k] for k in BC129_METHODS}
+        cells_p.append([row["position"], *(f"{100 * rp[k]['error_ratio']:.2f}%" for k in plain_keys)])
     headers9 = ["pos", "seed tags", "our tags"]
     for key, (label, _) in BC129_METHODS.items():
         if key in ("ls", "mds", "srls"):
@@ -301,17 +312,20 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) ->
         headers9 += [f"{label}", "ratio"]
     summary = {f"{k}_max_error_ratio": float(np.nanmax(v)) for k, v in all_ratio.items()}
     summary.update({f"{k}_mean_error_ratio": float(np.nanmean(v)) for k, v in all_ratio.items()})
+    summary.update({f"default_detector/{k}_max_error_ratio": float(np.nanmax(ratio_p[k])) for k in plain_keys})
     summary["srls_below_1pct_everywhere"] = bool(np.nanmax(all_ratio["srls"]) < 0.01)
     summary["rig_joint_beats_average_everywhere"] = bool(all(
         r["rig_joint"]["rmse_m"] < r["average"]["rmse_m"] for r in rows))
     summary["range_noise_model"] = fit_info
+    summary["range_noise_model_default_detector"] = {"a_m": noise_p.a_m, "c_px": noise_p.c_px}
     summary["repeats"] = n_rep
     text = "\n".join([
         f"bc129: seed 002 Tables 6-9 in simulation ({n_rep} rendering(s) per position; rig of 3 cameras "
         f"fx=1256 fy=1252, 0.04 m from the centre, 120 deg apart; AprilTag 36h11 {BC129_SIZE_M} m; "
-        "tags kept as the seed's n_tags where more are detected)",
+        "tags kept as the seed's n_tags where more are detected; AprilTag 3 with edge refinement)",
         f"range noise fitted to {fit_info['n_tags']} simulated tag distances: sigma(d) = sqrt({noise.a_m:.4f}^2 + "
-        f"({noise.c_px:.3f} d^2 / (f s))^2) m, bias {1000 * fit_info['bias_m']:+.1f} mm",
+        f"({noise.c_px:.3f} d^2 / (f s))^2) m, bias {1000 * fit_info['bias_m']:+.1f} mm "
+        f"(default detector: c = {noise_p.c_px:.3f} px)",
         "",
         "Table 6 format: LS (12-parameter) of camera 141 alone, against camera 141's position",
         format_table(["pos", "camera 141 truth", "seed RMSE", "seed ratio", "our RMSE", "our ratio", "failed"], cells6),
@@ -324,7 +338,10 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) ->
         "one by one, averaged; rig joint = one resection of all cameras with the rig constraint",
         format_table(headers9, cells9),
         "",
-        f"max error ratio: " + ", ".join(f"{BC129_METHODS[k][0]} {100 * summary[f'{k}_max_error_ratio']:.2f}%"
+        "The same renderings with the package's default detector (no edge refinement): error ratio",
+        format_table(["pos", "SRLS", "SRLS 2D+h", "average", "rig joint"], cells_p),
+        "",
+        "max error ratio: " + ", ".join(f"{BC129_METHODS[k][0]} {100 * summary[f'{k}_max_error_ratio']:.2f}%"
                                          for k in BC129_METHODS),
         f"SRLS below 1 % at every position: {summary['srls_below_1pct_everywhere']}; "
         f"rig joint better than the average at every position: {summary['rig_joint_beats_average_everywhere']}",

@@ -471,7 +471,6 @@ def _srls_degenerate(Xs, rs, w, B, N) -> list[NDArray[np.float64]]:
     With s = B p + N h: |s - x_i|^2 = |p - p_i|^2 + h^2, so in (p, q = |p|^2 + h^2) the cost is a
     convex quadratic on the convex set q >= |p|^2.
     """
-    d = Xs.shape[1]
     k = B.shape[1]
     P = Xs @ B
     sw = np.sqrt(w)
