@@ -1,0 +1,425 @@
+"""Omniview Monte Carlo localization (seed 003): SIR particle filter, COC/SOC, grounded samples.
+
+One step (seed 003 section II-2): move every sample by the odometry increment with noise
+(``sample_motion_model_odometry`` with AMCL's alpha1-4), compute each sample's expected
+observation from the reference graph, its error ``E`` against the current observation, its
+weight ``p = f(E)``; estimate the pose from the weighted cloud's largest cluster; resample
+(systematic, vectorized) from the regular and the grounded samples together, and roughen the
+copies (low-weight samples are thus re-placed next to high-weight ones).
+
+Observation errors, all in the units of the features ([0, 1] per channel):
+
+* COC (complete observation comparison): the L1 norm of the whole difference vector divided by
+  its length (mean absolute difference), or the L2 norm divided by its root length (RMS).
+* SOC (selective observation comparison, section III-B): per-sector errors ``e_j`` (mean absolute
+  difference over the channels), sorted ascending, and ``E = min_k (c + (1/k) sum_{j<=k} e_j)
+  sqrt(n/k) - c``. The printed formula lost its layout; read with a plain sum, ``(c + sum_{j<=k}
+  e_j) sqrt(n/k)`` grows like ``sqrt(k)`` and is minimal at ``k = 1`` for nearly every view, which
+  contradicts the seed ("to compensate a preferring of a small number of segments, a penalty
+  function is introduced"). With the mean of the k smallest errors the penalty ``sqrt(n/k)``
+  balances the growing mean: clean views keep all sectors, occluded views drop the occluded ones
+  (``tests/test_mcl.py`` shows both readings). With the normalization above, SOC's and COC's errors
+  are on one scale (both equal the mean absolute error for a clean view), so the seed's sigma = 0.1
+  operating point applies to both.
+
+Observation models: Gaussian ``p = exp(-E^2 / (2 sigma^2))`` (seed Table I) or an empirical
+model learned from repeated snapshots at reference nodes (seed Fig. 4).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from indoorpose.filters.appearance import ReferenceGraph
+
+__all__ = [
+    "MCLConfig", "MCLStep", "OmniviewMCL", "soc_error", "coc_error", "observation_errors",
+    "GaussianModel", "EmpiricalModel", "systematic_resample", "sample_motion_odometry", "largest_cluster",
+]
+
+
+def coc_error(diff: NDArray[np.float64], norm: Literal["l1", "l2"] = "l1") -> NDArray[np.float64]:
+    """COC: the norm of the whole difference vector, per element (shape (..., n, 3) -> (...))."""
+    a = np.abs(diff)
+    if norm == "l1":
+        return a.mean(axis=(-1, -2))
+    return np.sqrt(np.mean(a * a, axis=(-1, -2)))
+
+
+def soc_error(
+    sector_errors: NDArray[np.float64], c: float = 0.01, reading: Literal["mean", "sum"] = "mean",
+    return_k: bool = False,
+):
+    """SOC total error from per-sector errors (seed 003 section III-B).
+
+    Parameters
+    ----------
+    sector_errors : ndarray, shape (..., n)
+        ``e_j >= 0``.
+    c : float
+        Small offset constant.
+    reading : {"mean", "sum"}
+        ``mean``: ``E = min_k (c + mean of the k smallest) sqrt(n/k) - c`` (used); ``sum``: the
+        literal layout-lost reading with the sum of the k smallest (kept to show why not).
+    return_k : bool
+        Also return the minimizing k (shape (...)).
+
+    Returns
+    -------
+    E : ndarray, shape (...)
+    k : ndarray of int, shape (...), if ``return_k``
+    """
+    e = np.sort(np.asarray(sector_errors, float), axis=-1)
+    n = e.shape[-1]
+    k = np.arange(1, n + 1)
+    cs = np.cumsum(e, axis=-1)
+    part = cs / k if reading == "mean" else cs
+    total = (c + part) * np.sqrt(n / k) - c
+    j = np.argmin(total, axis=-1)
+    E = np.take_along_axis(total, j[..., None], axis=-1)[..., 0]
+    return (E, j + 1) if return_k else E
+
+
+def observation_errors(expected: NDArray, observed: NDArray, method: str = "soc", c: float = 0.01) -> NDArray:
+    """Errors between expected (P, n, 3) and one observed (n, 3) view: SOC, COC-L1 or COC-L2 (shape (P,))."""
+    diff = expected - observed.astype(expected.dtype)[None]
+    if method == "soc":
+        # per-sector error: mean absolute difference over the channels
+        return soc_error(np.abs(diff).sum(axis=-1) * (1.0 / 3.0), c)
+    if method in ("coc", "coc-l1"):
+        return coc_error(diff, "l1")
+    if method == "coc-l2":
+        return coc_error(diff, "l2")
+    raise ValueError(f"method must be soc, coc (= coc-l1) or coc-l2, got {method!r}")
+
+
+@dataclass(frozen=True)
+class GaussianModel:
+    """``p = exp(-E^2 / (2 sigma^2))`` (seed 003 III-D.1, sigma = 0.1)."""
+
+    sigma: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not self.sigma > 0:
+            raise ValueError(f"sigma must be positive, got {self.sigma}")
+
+    def likelihood(self, E: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Likelihood of errors (any shape)."""
+        return np.exp(-0.5 * (np.asarray(E) / self.sigma) ** 2)
+
+
+@dataclass(frozen=True)
+class EmpiricalModel:
+    """An observation model learned from errors of snapshots at their true poses (seed 003 Fig. 4).
+
+    The error density is estimated by a histogram, smoothed, made non-increasing beyond its mode
+    (a larger error is never more likely), scaled to a maximum of 1 and floored.
+
+    Attributes
+    ----------
+    edges : ndarray, shape (B + 1,)
+    values : ndarray, shape (B,)
+    floor : float
+    """
+
+    edges: NDArray[np.float64]
+    values: NDArray[np.float64]
+    floor: float = 1e-4
+
+    @classmethod
+    def fit(cls, errors: NDArray[np.float64], bins: int = 40, floor: float = 1e-4) -> "EmpiricalModel":
+        """Learn the model from errors (shape (N,), N >= 20)."""
+        e = np.asarray(errors, float).ravel()
+        e = e[np.isfinite(e)]
+        if len(e) < 20:
+            raise ValueError(f"need at least 20 finite errors to learn an observation model, got {len(e)}")
+        hi = float(np.quantile(e, 0.995)) * 1.5 + 1e-6
+        hist, edges = np.histogram(e, bins=bins, range=(0.0, hi), density=True)
+        k = np.array([1.0, 2.0, 3.0, 2.0, 1.0])
+        h = np.convolve(np.pad(hist, 2, mode="edge"), k / k.sum(), mode="valid")
+        m = int(np.argmax(h))
+        h[m:] = np.minimum.accumulate(h[m:])
+        h[:m] = h[m]  # errors below the typical one are as likely as it
+        return cls(edges, h / h.max(), floor)
+
+    def likelihood(self, E: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Likelihood of errors (any shape)."""
+        idx = np.clip(np.searchsorted(self.edges, np.asarray(E), side="right") - 1, 0, len(self.values))
+        vals = np.r_[self.values, self.floor]
+        return np.maximum(vals[idx], self.floor)
+
+
+@dataclass(frozen=True)
+class MCLConfig:
+    """Settings of :class:`OmniviewMCL`.
+
+    Attributes
+    ----------
+    n_samples : int
+        Regular samples (seed: 6000).
+    n_grounded : int
+        Grounded samples with fixed poses spread over the free space (seed: 200).
+    method : {"soc", "coc", "coc-l2"}
+    soc_c : float
+    alphas : tuple of 4 floats
+        AMCL's odometry noise: rotation from rotation, rotation from translation, translation from
+        translation, translation from rotation.
+    roughen_m, roughen_rad : float
+        Jitter of resampled copies (re-placement in the neighbourhood of high-weight samples).
+    free_radius_m : float
+        The free space is where the graph is: within this distance of a node.
+    cluster_cell_m : float
+        Cell size of the histogram that finds the largest cluster.
+    """
+
+    n_samples: int = 6000
+    n_grounded: int = 200
+    method: Literal["soc", "coc", "coc-l2"] = "soc"
+    soc_c: float = 0.01
+    alphas: tuple = (0.05, 0.01, 0.05, 0.01)
+    roughen_m: float = 0.05
+    roughen_rad: float = 0.02
+    free_radius_m: float = 0.8
+    cluster_cell_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.n_samples < 1 or self.n_grounded < 0:
+            raise ValueError(f"n_samples must be >= 1 and n_grounded >= 0, got {self.n_samples}, {self.n_grounded}")
+        if self.method not in ("soc", "coc", "coc-l1", "coc-l2"):
+            raise ValueError(f"method must be soc, coc or coc-l2, got {self.method!r}")
+
+
+@dataclass
+class MCLStep:
+    """One filter step's output.
+
+    Attributes
+    ----------
+    pose : ndarray, shape (3,)
+        Estimate (x, y, phi) from the largest cluster.
+    spread_m : float
+        Weighted RMS distance of the cluster's samples from the estimate.
+    cluster_weight : float
+        Share of the total weight in the cluster.
+    n_eff : float
+        Effective sample size of the regular weights.
+    degenerate : bool
+        All likelihoods were zero or non-finite; uniform weights were used.
+    """
+
+    pose: NDArray[np.float64]
+    spread_m: float
+    cluster_weight: float
+    n_eff: float
+    degenerate: bool = False
+
+
+def systematic_resample(weights: NDArray[np.float64], n: int, rng: np.random.Generator) -> NDArray[np.int64]:
+    """Indices of ``n`` draws by systematic resampling (weights need not be normalized)."""
+    w = np.asarray(weights, float)
+    c = np.cumsum(w)
+    u = (rng.random() + np.arange(n)) * (c[-1] / n)
+    return np.minimum(np.searchsorted(c, u, side="right"), len(w) - 1)
+
+
+def sample_motion_odometry(
+    particles: NDArray[np.float64], odo_prev: NDArray[np.float64], odo_now: NDArray[np.float64],
+    alphas: tuple, rng: np.random.Generator,
+) -> NDArray[np.float64]:
+    """Move particles (P, 3) by an odometry increment with noise (Thrun et al., AMCL's odometry model)."""
+    dx, dy = odo_now[0] - odo_prev[0], odo_now[1] - odo_prev[1]
+    trans = math.hypot(dx, dy)
+    rot1 = math.atan2(dy, dx) - odo_prev[2] if trans > 1e-6 else 0.0
+    rot2 = (odo_now[2] - odo_prev[2]) - rot1
+    rot1 = math.atan2(math.sin(rot1), math.cos(rot1))
+    rot2 = math.atan2(math.sin(rot2), math.cos(rot2))
+    a1, a2, a3, a4 = alphas
+    P = len(particles)
+    r1 = rot1 - rng.normal(0, 1, P) * math.sqrt(a1 * rot1 * rot1 + a2 * trans * trans)
+    tr = trans - rng.normal(0, 1, P) * math.sqrt(a3 * trans * trans + a4 * (rot1 * rot1 + rot2 * rot2))
+    r2 = rot2 - rng.normal(0, 1, P) * math.sqrt(a1 * rot2 * rot2 + a2 * trans * trans)
+    out = particles.copy()
+    h = particles[:, 2] + r1
+    out[:, 0] += tr * np.cos(h)
+    out[:, 1] += tr * np.sin(h)
+    out[:, 2] = particles[:, 2] + r1 + r2
+    return out
+
+
+def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64], cell_m: float):
+    """Pose and spread of the heaviest cluster of a weighted cloud (not the mean of a multi-modal one).
+
+    Weights are summed on a grid of ``cell_m`` cells; the heaviest 3 x 3 block of cells holds the
+    cluster; its weighted mean (circular for phi), refined once over the samples within 1.5 cells.
+
+    Returns
+    -------
+    pose : ndarray (3,), spread_m : float, cluster_weight : float
+    """
+    w = weights / weights.sum()
+    xy = particles[:, :2]
+    lo = xy.min(axis=0)
+    ij = np.floor((xy - lo) / cell_m).astype(int)
+    shape = ij.max(axis=0) + 3
+    grid = np.bincount((ij[:, 0] + 1) * shape[1] + ij[:, 1] + 1, weights=w,
+                       minlength=int(shape[0] * shape[1])).reshape(shape[0], shape[1])
+    # 3 x 3 box sums
+    g = np.pad(grid, 1)
+    box = sum(g[1 + a:1 + a + grid.shape[0], 1 + b:1 + b + grid.shape[1]] for a in (-1, 0, 1) for b in (-1, 0, 1))
+    bi, bj = np.unravel_index(int(np.argmax(box)), box.shape)
+    center = lo + (np.array([bi, bj]) - 1 + 0.5) * cell_m
+    sel = np.hypot(*(xy - center).T) <= 1.5 * cell_m
+    for _ in range(2):
+        ws = w[sel]
+        m = (xy[sel] * ws[:, None]).sum(axis=0) / ws.sum()
+        sel = np.hypot(*(xy - m).T) <= 1.5 * cell_m
+        if not sel.any():
+            sel = np.hypot(*(xy - center).T) <= 1.5 * cell_m
+    ws = w[sel]
+    m = (xy[sel] * ws[:, None]).sum(axis=0) / ws.sum()
+    ph = math.atan2(float(ws @ np.sin(particles[sel, 2])), float(ws @ np.cos(particles[sel, 2])))
+    spread = math.sqrt(float(ws @ np.sum((xy[sel] - m) ** 2, axis=1)) / float(ws.sum()))
+    return np.array([m[0], m[1], ph]), spread, float(ws.sum())
+
+
+class OmniviewMCL:
+    """The particle filter over (x, y, phi) on a reference graph.
+
+    Parameters
+    ----------
+    graph : ReferenceGraph
+    config : MCLConfig
+    rng : numpy.random.Generator
+    model : GaussianModel or EmpiricalModel, optional
+        Default ``GaussianModel(0.1)``.
+    """
+
+    def __init__(self, graph: ReferenceGraph, config: MCLConfig | None = None,
+                 rng: np.random.Generator | None = None, model=None) -> None:
+        self.graph = graph
+        self.config = config or MCLConfig()
+        self.rng = rng or np.random.default_rng()
+        self.model = model or GaussianModel()
+        self.grounded = self.sample_free(self.config.n_grounded)
+        self.particles = self.sample_free(self.config.n_samples)
+        self.n_degenerate = 0
+
+    def sample_free(self, n: int) -> NDArray[np.float64]:
+        """``n`` poses uniform over the free space (within ``free_radius_m`` of a node), headings uniform."""
+        if n == 0:
+            return np.zeros((0, 3))
+        nodes = self.graph.poses[:, :2]
+        out = np.empty((0, 2))
+        r = self.config.free_radius_m
+        lo, hi = nodes.min(axis=0) - r, nodes.max(axis=0) + r
+        while len(out) < n:
+            cand = self.rng.uniform(lo, hi, (2 * n, 2))
+            d, _ = self.graph.tree.query(cand, k=1)
+            out = np.vstack([out, cand[d <= r]])
+        return np.column_stack([out[:n], self.rng.uniform(-math.pi, math.pi, n)])
+
+    def reset_global(self) -> None:
+        """Forget the pose: samples uniform over the free space (global localization)."""
+        self.particles = self.sample_free(self.config.n_samples)
+
+    def likelihood(self, poses: NDArray[np.float64], observation: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``p(o | x)`` for poses (P, 3) and one observation (n, 3) (shape (P,))."""
+        E = observation_errors(self.graph.expected(poses), observation, self.config.method, self.config.soc_c)
+        return self.model.likelihood(E)
+
+    def step(self, odo_prev: NDArray, odo_now: NDArray, observation: NDArray) -> MCLStep:
+        """Predict with the odometry increment, weight with the observation, estimate, resample.
+
+        Parameters
+        ----------
+        odo_prev, odo_now : ndarray, shape (3,)
+            Odometry poses before and after the motion.
+        observation : ndarray, shape (n_sectors, 3)
+
+        Returns
+        -------
+        MCLStep
+        """
+        obs = np.asarray(observation, float)
+        if obs.shape != (self.graph.n_sectors, 3):
+            raise ValueError(f"observation must have shape ({self.graph.n_sectors}, 3), got {obs.shape}")
+        if not (np.all(np.isfinite(odo_prev)) and np.all(np.isfinite(odo_now))):
+            raise ValueError("odometry: non-finite pose")
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("observation: non-finite features")
+        cfg = self.config
+        self.particles = sample_motion_odometry(self.particles, np.asarray(odo_prev, float),
+                                                np.asarray(odo_now, float), cfg.alphas, self.rng)
+        allp = np.vstack([self.particles, self.grounded]) if len(self.grounded) else self.particles
+        w = self.likelihood(allp, obs)
+        total = float(w.sum())
+        degenerate = not (np.isfinite(total) and total > 0)
+        if degenerate:
+            self.n_degenerate += 1
+            w = np.ones(len(allp))
+        wr = w[:len(self.particles)]
+        n_eff = float(wr.sum() ** 2 / max(float(wr @ wr), 1e-300))
+        pose, spread, cw = largest_cluster(self.particles, wr if wr.sum() > 0 else np.ones(len(wr)),
+                                           cfg.cluster_cell_m)
+        idx = systematic_resample(w, cfg.n_samples, self.rng)
+        new = allp[idx].copy()
+        new[:, :2] += self.rng.normal(0, cfg.roughen_m, (cfg.n_samples, 2))
+        new[:, 2] += self.rng.normal(0, cfg.roughen_rad, cfg.n_samples)
+        self.particles = new
+        return MCLStep(pose, spread, cw, n_eff, degenerate)
+
+
+@dataclass
+class RunResult:
+    """A filter run over a tour: estimates, and errors when the truth is known."""
+
+    poses: NDArray[np.float64]
+    spread_m: NDArray[np.float64]
+    errors_m: NDArray[np.float64] | None = None
+    n_degenerate: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def summary(self, loss_m: float = 2.5) -> dict:
+        """Mean error, its sigma, % losses (error > ``loss_m``), as the seed's tables."""
+        if self.errors_m is None:
+            return {"steps": int(len(self.poses))}
+        e = self.errors_m
+        return {"steps": int(len(e)), "mean_error_m": float(e.mean()), "sd_error_m": float(e.std()),
+                "loss_pct": float(100.0 * np.mean(e > loss_m)), "median_error_m": float(np.median(e))}
+
+
+def run_tour(mcl: OmniviewMCL, odometry: NDArray, features: NDArray, truth: NDArray | None = None) -> RunResult:
+    """Run the filter over a tour (the first step only weights: no motion before it).
+
+    Parameters
+    ----------
+    mcl : OmniviewMCL
+    odometry : ndarray, shape (T, 3)
+    features : ndarray, shape (T, n, 3)
+    truth : ndarray, shape (T, 3), optional
+
+    Returns
+    -------
+    RunResult
+    """
+    odo = np.asarray(odometry, float)
+    F = np.asarray(features, float)
+    if len(odo) != len(F):
+        raise ValueError(f"odometry has {len(odo)} steps but features {len(F)}")
+    bad = np.flatnonzero(~np.all(np.isfinite(odo), axis=1))
+    if len(bad):
+        raise ValueError(f"odometry: non-finite pose at step {int(bad[0])}")
+    poses, spread = np.empty((len(odo), 3)), np.empty(len(odo))
+    for t in range(len(odo)):
+        s = mcl.step(odo[max(t - 1, 0)], odo[t], F[t])
+        poses[t], spread[t] = s.pose, s.spread_m
+    err = None if truth is None else np.hypot(*(poses[:, :2] - np.asarray(truth, float)[:, :2]).T)
+    return RunResult(poses, spread, err, mcl.n_degenerate)
+
+
+__all__ += ["RunResult", "run_tour"]
