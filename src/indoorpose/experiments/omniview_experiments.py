@@ -1,0 +1,270 @@
+"""Seed 003's experiments in the simulated home store: observation-model sigma, occlusion, kidnapping.
+
+Protocol (as the seed's, section III-D): a store is generated from ``--seed``; a teaching tour
+drives every aisle (odometry after the seed's tile-based correction, re-calibrated at the
+reference point every 150 m) and builds the reference graph; unknown test tours (UT) are driven
+later through random aisles, with the illumination residual left by the luminance/colour
+control (+-3 % luminance, +-0.02 colour temperature), pixel noise, people walking near the robot
+and the wheel odometry's drift. Every UT starts with no prior pose (global localization). A loss
+is an estimation step with an error over 2.5 m (the seed's definition); errors are the distance
+of the largest-cluster estimate from the true position, averaged over all steps of all repetitions.
+
+- ``omniview-sigma`` (Table I): sigma of the Gaussian observation model 0.01-0.25, SOC and COC.
+- ``omniview-occlusion`` (Fig. 6): artificial occlusions (segments of Gaussian colour noise) over
+  0-80 % of each unknown view, SOC and COC.
+- ``omniview-kidnap``: the robot is carried to another aisle mid-tour; steps and metres until
+  the error stays under 1 m again, with and without grounded samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from indoorpose.cli._common import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.filters.appearance import ReferenceGraph, sector_features
+from indoorpose.filters.mcl import GaussianModel, MCLConfig, OmniviewMCL, run_tour
+from indoorpose.sim.sites import seed_table
+from indoorpose.sim.store import People, StorePlan, Tour, Viewing, make_store, make_tour, render_panoramas
+
+__all__ = ["OMNIVIEW_SIGMA", "OMNIVIEW_OCCLUSION", "OMNIVIEW_KIDNAP", "StoreWorld", "build_world",
+           "unknown_tour_features", "run_omniview_sigma", "run_omniview_occlusion", "run_omniview_kidnap"]
+
+N_SECTORS = 16
+TEACH_ODOMETRY_NOISE = (0.002, 0.0003)  # after the seed's tile-based correction
+TEST_ODOMETRY_NOISE = (0.02, 0.005)  # raw wheel odometry
+LOSS_M = 2.5
+
+
+@dataclass
+class StoreWorld:
+    """A store, its teaching tour and the graph taught from it."""
+
+    plan: StorePlan
+    teach: Tour
+    graph: ReferenceGraph
+
+
+def build_world(seed: int, teach_length_m: float = 1500.0) -> StoreWorld:
+    """Generate the store of ``seed``, drive the teaching tour, teach the graph."""
+    rng = np.random.default_rng([seed, 10])
+    plan = make_store(rng)
+    teach = make_tour(plan, rng, teach_length_m, cover=True, recalibrate_every_m=150.0,
+                      odometry_noise=TEACH_ODOMETRY_NOISE)
+    F = np.concatenate([sector_features(render_panoramas(plan, teach.truth[i:i + 500], Viewing(), rng), N_SECTORS)
+                        for i in range(0, len(teach.truth), 500)])
+    graph = ReferenceGraph.teach(teach.odometry, F, metadata={"store_seed": seed})
+    return StoreWorld(plan, teach, graph)
+
+
+def _people(plan: StorePlan, tour: Tour, rng: np.random.Generator, k: int = 3) -> People:
+    """People walking along the robot's path, a few metres ahead or behind, drifting sideways."""
+    T = len(tour.truth)
+    centers = np.empty((T, k, 2))
+    for j in range(k):
+        lag = int(rng.integers(-12, 12))
+        idx = np.clip(np.arange(T) + lag, 0, T - 1)
+        side = rng.normal(0, 0.6, 2) + 0.3 * np.sin(np.arange(T)[:, None] / rng.uniform(5, 15) + rng.uniform(0, 6))
+        centers[:, j] = tour.truth[idx, :2] + side
+    return People(centers, 0.25, np.clip(rng.normal(0.45, 0.2, (k, 3)), 0.05, 0.95))
+
+
+def unknown_tour_features(world: StoreWorld, rng: np.random.Generator, length_m: float,
+                          occlusion_pct: float = 0.0, people: int = 3) -> tuple[Tour, NDArray[np.float64]]:
+    """Drive an unknown tour and render its views (illumination residual, noise, people, occlusion)."""
+    tour = make_tour(world.plan, rng, length_m, odometry_noise=TEST_ODOMETRY_NOISE)
+    view = Viewing(luminance=1.0 + rng.uniform(-0.03, 0.03), color_temperature=rng.uniform(-0.02, 0.02),
+                   pixel_noise=0.03, occlusion_pct=occlusion_pct)
+    ppl = _people(world.plan, tour, rng, people) if people else None
+    F = sector_features(render_panoramas(world.plan, tour.truth, view, rng, ppl), N_SECTORS)
+    return tour, F
+
+
+def first_fix(errors: NDArray[np.float64], hold: int = 10) -> int | None:
+    """First step from which the error stays under 1 m for ``hold`` steps (end of global localization)."""
+    ok = errors < 1.0
+    run = np.convolve(ok.astype(int), np.ones(hold, int), mode="valid")
+    hit = np.flatnonzero(run == hold)
+    return int(hit[0]) if len(hit) else None
+
+
+def _metrics(errors: list[NDArray[np.float64]]) -> dict:
+    """The seed's figures over all steps, and the same after each tour's first fix."""
+    e = np.concatenate(errors)
+    fixes = [first_fix(x) for x in errors]
+    after = [x[f:] for x, f in zip(errors, fixes) if f is not None]
+    ea = np.concatenate(after) if after else np.array([np.nan])
+    found = [f for f in fixes if f is not None]
+    return {"mean_error_m": float(e.mean()), "sd_error_m": float(e.std()),
+            "loss_pct": float(100 * np.mean(e > LOSS_M)), "median_error_m": float(np.median(e)),
+            "after_fix_mean_error_m": float(np.mean(ea)), "after_fix_loss_pct": float(100 * np.mean(ea > LOSS_M)),
+            "fixed_tours": len(found), "tours": len(errors),
+            "median_steps_to_fix": float(np.median(found)) if found else None}
+
+
+def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000):
+    """Errors per config over the same n_rep unknown tours (each config sees the same tours)."""
+    out = {k: [] for k in configs}
+    for r in range(n_rep):
+        tour, F = unknown_tour_features(world, rng, length_m, occlusion_pct)
+        for k, (method, sigma) in configs.items():
+            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, method=method),
+                              np.random.default_rng([r, 7]), GaussianModel(sigma))
+            out[k].append(run_tour(mcl, tour.odometry, F, tour.truth).errors_m)
+    return out
+
+
+def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                       length_m: float | None = None) -> ExperimentResult:
+    """Seed 003 Table I: observation-model sigma vs mean error, its sigma and % losses (SOC and COC)."""
+    n_rep = repeats or (2 if quick else 50)
+    length = length_m or (30.0 if quick else 100.0)
+    samples = 2000 if quick else 6000
+    world = build_world(seed, 400.0 if quick else 1500.0)
+    rng = np.random.default_rng([seed, 20])
+    seed_rows = seed_table("mcl_observation_model").rows
+    sigmas = [float(r["sigma"]) for r in seed_rows]
+    configs = {(m, s): (m, s) for s in sigmas for m in ("soc", "coc")}
+    errs = _repeat(world, rng, n_rep, length, configs, samples=samples)
+    rows, cells = [], []
+    for sr, s in zip(seed_rows, sigmas):
+        soc, coc = _metrics(errs[("soc", s)]), _metrics(errs[("coc", s)])
+        rows.append({"sigma": s, "soc": soc, "coc": coc,
+                     "seed_soc": {"mean_error_m": float(sr["soc_error"]), "sd_error_m": float(sr["soc_sd"]),
+                                  "loss_pct": float(sr["soc_loss_pct"])},
+                     "seed_coc": {"mean_error_m": float(sr["coc_error"]), "sd_error_m": float(sr["coc_sd"]),
+                                  "loss_pct": float(sr["coc_loss_pct"])}})
+        cells.append([f"{s:.2f}", sr["soc_error"], sr["soc_sd"], sr["soc_loss_pct"],
+                      f"{soc['mean_error_m']:.2f}", f"{soc['sd_error_m']:.2f}", f"{soc['loss_pct']:.2f}",
+                      sr["coc_error"], sr["coc_sd"], sr["coc_loss_pct"],
+                      f"{coc['mean_error_m']:.2f}", f"{coc['sd_error_m']:.2f}", f"{coc['loss_pct']:.2f}"])
+    best = {m: min(rows, key=lambda r: r[m]["mean_error_m"])["sigma"] for m in ("soc", "coc")}
+    text = "\n".join([
+        f"omniview-sigma: seed 003 Table I in the simulated store (store seed {seed}, {len(world.graph)} nodes "
+        f"from a {world.teach.length_m:.0f} m teaching tour; {n_rep} unknown tours of {length:.0f} m per cell, "
+        f"global localization, {samples} + 200 grounded samples, 16 sectors)",
+        "errors in m (mean over all steps), losses = % of steps with an error over 2.5 m",
+        format_table(["sigma", "seed SOC", "sd", "loss%", "SOC", "sd", "loss%",
+                      "seed COC", "sd", "loss%", "COC", "sd", "loss%"], cells),
+        "",
+        f"lowest mean error at sigma = {best['soc']:g} (SOC), {best['coc']:g} (COC); seed: 0.10 (SOC), 0.20 (COC)",
+    ])
+    summary = {"best_sigma_soc": best["soc"], "best_sigma_coc": best["coc"], "repeats": n_rep, "tour_m": length,
+               "nodes": len(world.graph)}
+    return ExperimentResult(text, rows, summary)
+
+
+OCCLUSIONS = (0, 10, 20, 30, 40, 50, 60, 70, 80)
+
+
+def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                           length_m: float | None = None) -> ExperimentResult:
+    """Seed 003 Fig. 6: artificial occlusion 0-80 % vs mean error, SOC and COC."""
+    n_rep = repeats or (2 if quick else 20)
+    length = length_m or (30.0 if quick else 100.0)
+    samples = 2000 if quick else 6000
+    occs = (0, 40, 80) if quick else OCCLUSIONS
+    world = build_world(seed, 400.0 if quick else 1500.0)
+    rng = np.random.default_rng([seed, 30])
+    rows, cells = [], []
+    for occ in occs:
+        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1)}, occ, samples)
+        soc, coc = _metrics(errs["soc"]), _metrics(errs["coc"])
+        rows.append({"occlusion_pct": occ, "soc": soc, "coc": coc})
+        cells.append([occ, f"{soc['mean_error_m']:.2f}", f"{soc['sd_error_m']:.2f}", f"{soc['loss_pct']:.2f}",
+                      f"{soc['after_fix_mean_error_m']:.2f}", f"{soc['after_fix_loss_pct']:.2f}",
+                      f"{coc['mean_error_m']:.2f}", f"{coc['sd_error_m']:.2f}", f"{coc['loss_pct']:.2f}",
+                      f"{coc['after_fix_mean_error_m']:.2f}", f"{coc['after_fix_loss_pct']:.2f}"])
+    extra = {"occlusion_pct": [r["occlusion_pct"] for r in rows],
+             "soc_mean_error_m": [r["soc"]["mean_error_m"] for r in rows],
+             "coc_mean_error_m": [r["coc"]["mean_error_m"] for r in rows],
+             "soc_loss_pct": [r["soc"]["loss_pct"] for r in rows],
+             "coc_loss_pct": [r["coc"]["loss_pct"] for r in rows]}
+    soc_ok = [r["occlusion_pct"] for r in rows if r["soc"]["mean_error_m"] < 1.0]
+    coc_ok = [r["occlusion_pct"] for r in rows if r["coc"]["mean_error_m"] < 1.0]
+    text = "\n".join([
+        f"omniview-occlusion: seed 003 Fig. 6 in the simulated store (store seed {seed}, {len(world.graph)} nodes; "
+        f"{n_rep} unknown tours of {length:.0f} m per level, global localization, sigma 0.1, {samples} samples)",
+        "seed (UT1): SOC and COC alike up to 30 % (about 0.7 m), COC rising steeply after; SOC low up to 60 %",
+        "'fixed' columns: from each tour's first fix on (error under 1 m for 10 steps), i.e. without the "
+        "global-localization phase",
+        format_table(["occlusion %", "SOC error m", "sd", "loss%", "fixed err", "fixed loss%",
+                      "COC error m", "sd", "loss%", "fixed err", "fixed loss%"], cells),
+        "",
+        f"mean error under 1 m up to: SOC {max(soc_ok) if soc_ok else 'none'} %, COC {max(coc_ok) if coc_ok else 'none'} %",
+    ])
+    summary = {**extra, "repeats": n_rep, "tour_m": length}
+    return ExperimentResult(text, rows, summary, extra)
+
+
+def _recovery(errors: NDArray[np.float64], t0: int, dist: NDArray[np.float64], hold: int = 10):
+    """Steps and metres after ``t0`` until the error stays under 1 m for ``hold`` steps."""
+    for t in range(t0, len(errors) - hold):
+        if np.all(errors[t:t + hold] < 1.0):
+            return t - t0, float(dist[t] - dist[t0])
+    return None, None
+
+
+def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
+    """Kidnapping: time to recover with and without grounded samples."""
+    n_rep = repeats or (2 if quick else 20)
+    samples = 2000 if quick else 6000
+    world = build_world(seed, 400.0 if quick else 1500.0)
+    rng = np.random.default_rng([seed, 40])
+    res = {g: [] for g in (200, 0)}
+    for r in range(n_rep):
+        tour, F = unknown_tour_features(world, rng, 80.0 if quick else 120.0)
+        T = len(tour.truth)
+        t_kid = T // 3
+        # carry the robot: the second part of the tour is replaced by one elsewhere in the store
+        tour2, F2 = unknown_tour_features(world, rng, 60.0 if quick else 100.0)
+        truth = np.vstack([tour.truth[:t_kid], tour2.truth])
+        odo2 = tour2.odometry - tour2.odometry[0] + tour.odometry[t_kid - 1]  # odometry sees no motion
+        odo2[:, 2] = tour2.odometry[:, 2] - tour2.odometry[0, 2] + tour.odometry[t_kid - 1, 2]
+        c, s = np.cos(odo2[0, 2] - tour2.odometry[0, 2]), np.sin(odo2[0, 2] - tour2.odometry[0, 2])
+        rel = tour2.odometry[:, :2] - tour2.odometry[0, :2]
+        odo2[:, :2] = tour.odometry[t_kid - 1, :2] + rel @ np.array([[c, s], [-s, c]])
+        odo = np.vstack([tour.odometry[:t_kid], odo2])
+        feats = np.vstack([F[:t_kid], F2])
+        step_len = np.r_[0.0, np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1)]
+        step_len[t_kid] = 0.0
+        dist = np.cumsum(step_len)
+        for g in res:
+            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, n_grounded=g), np.random.default_rng([r, 9]))
+            e = run_tour(mcl, odo, feats, truth).errors_m
+            pre_ok = bool(np.all(e[t_kid - 10:t_kid] < 1.0))
+            steps, metres = _recovery(e, t_kid, dist)
+            res[g].append((pre_ok, steps, metres))
+    rows, cells = [], []
+    for g, lst in res.items():
+        ok = [x for x in lst if x[0]]
+        rec = [x for x in ok if x[1] is not None]
+        steps = [x[1] for x in rec]
+        metres = [x[2] for x in rec]
+        row = {"grounded": g, "runs": len(lst), "localized_before": len(ok), "recovered": len(rec),
+               "median_steps": float(np.median(steps)) if steps else None,
+               "median_m": float(np.median(metres)) if metres else None,
+               "max_steps": int(max(steps)) if steps else None}
+        rows.append(row)
+        cells.append([g, len(lst), len(ok), len(rec), row["median_steps"] if steps else "-",
+                      f"{row['median_m']:.1f}" if metres else "-", row["max_steps"] if steps else "-"])
+    text = "\n".join([
+        f"omniview-kidnap: the robot carried to another aisle a third into the tour ({n_rep} runs, {samples} "
+        "regular samples); recovery = error under 1 m for 10 steps in a row",
+        format_table(["grounded", "runs", "localized before", "recovered", "median steps", "median m", "max steps"],
+                     cells),
+        "",
+        "seed 003 III-C: grounded samples act as 'nuclei of crystallization' when a new localization is needed",
+    ])
+    return ExperimentResult(text, rows, {"grounded": rows, "repeats": n_rep})
+
+
+OMNIVIEW_SIGMA = Experiment("omniview-sigma", "seed 003 Table I (observation-model sigma, SOC vs COC) in a simulated store",
+                            run_omniview_sigma)
+OMNIVIEW_OCCLUSION = Experiment("omniview-occlusion", "seed 003 Fig. 6 (occlusion 0-80 %, SOC vs COC) in a simulated store",
+                                run_omniview_occlusion)
+OMNIVIEW_KIDNAP = Experiment("omniview-kidnap", "kidnapping recovery with and without grounded samples (seed 003 III-C)",
+                             run_omniview_kidnap)

@@ -1,0 +1,200 @@
+"""Seed 003: panorama features, the reference graph, SOC/COC, the particle filter, the store simulator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from indoorpose._io import FileFormatError
+from indoorpose.filters.appearance import OmniCamera, ReferenceGraph, Unwrapper, rotate_features, sector_features
+from indoorpose.filters.mcl import (
+    EmpiricalModel,
+    GaussianModel,
+    MCLConfig,
+    OmniviewMCL,
+    coc_error,
+    run_tour,
+    soc_error,
+    systematic_resample,
+)
+from indoorpose.sim.store import StoreConfig, Viewing, make_store, make_tour, omni_image_from_panorama, render_panoramas
+
+
+@pytest.fixture(scope="module")
+def small_world():
+    rng = np.random.default_rng(3)
+    plan = make_store(rng, StoreConfig(width_m=24.0, height_m=18.0, cross_aisles=3, open_blocks=1))
+    teach = make_tour(plan, rng, 150.0, cover=True, recalibrate_every_m=150.0, odometry_noise=(0.002, 0.0003))
+    F = sector_features(render_panoramas(plan, teach.truth, Viewing(), rng), 16)
+    graph = ReferenceGraph.teach(teach.odometry, F)
+    return plan, teach, graph, rng
+
+
+def test_unwrap_recovers_the_panorama_features():
+    rng = np.random.default_rng(0)
+    plan = make_store(rng)
+    pano = render_panoramas(plan, np.array([[5.0, 1.2, 0.3]]), Viewing(pixel_noise=0.0), rng)[0]
+    omni = omni_image_from_panorama(pano)
+    un = Unwrapper(OmniCamera(), cols=pano.shape[1], rows=pano.shape[0])
+    back = un(omni)
+    # sector means agree to 2 % of full scale (bilinear resampling, 8-bit quantization)
+    np.testing.assert_allclose(sector_features(back, 16), sector_features(pano, 16), atol=0.02)
+    np.testing.assert_allclose(un.ring_mean_rgb(omni), [1, 1, 1], atol=0.01)
+
+
+def test_unwrap_bad_images_are_named():
+    un = Unwrapper(OmniCamera())
+    with pytest.raises(ValueError, match="frame.png: image is 320x240 but the omni camera is 640x480"):
+        un(np.zeros((240, 320, 3), np.uint8), name="frame.png")
+    with pytest.raises(ValueError, match="no white reference ring"):
+        un(np.zeros((480, 640, 3), np.uint8), name="black.png")
+    with pytest.raises(ValueError, match="colour image"):
+        un(np.zeros((480, 640), np.uint8))
+
+
+def test_omni_camera_file_round_trip_and_errors(tmp_path):
+    cam = OmniCamera(cx=321.0, cy=239.5, r_inner=50.0, r_outer=190.0)
+    cam.save(tmp_path / "omni.yaml")
+    assert OmniCamera.load(tmp_path / "omni.yaml") == cam
+    (tmp_path / "bad.yaml").write_text("omni: {cx: 1, cy: 2, r_inner: 10}\n")
+    with pytest.raises(FileFormatError, match="omni.r_outer is missing"):
+        OmniCamera.load(tmp_path / "bad.yaml")
+    (tmp_path / "bad2.yaml").write_text("omni: {cx: 1, cy: 2, r_inner: 10, r_outer: 5}\n")
+    with pytest.raises(FileFormatError, match="r_inner < r_outer"):
+        OmniCamera.load(tmp_path / "bad2.yaml")
+
+
+def test_rotate_features_integer_and_fractional_shifts():
+    rng = np.random.default_rng(1)
+    F = rng.uniform(0, 1, (16, 3))
+    np.testing.assert_allclose(rotate_features(F, np.array(3.0)), np.roll(F, -3, axis=0), atol=1e-12)
+    np.testing.assert_allclose(rotate_features(F, np.array(16.0)), F, atol=1e-12)
+    np.testing.assert_allclose(rotate_features(F, np.array(-1.0)), np.roll(F, 1, axis=0), atol=1e-12)
+    half = rotate_features(F, np.array(0.5))
+    np.testing.assert_allclose(half, 0.5 * (F + np.roll(F, -1, axis=0)), atol=1e-12)
+
+
+def _expected_loop(graph: ReferenceGraph, pose) -> np.ndarray:
+    """Straightforward per-particle reference of the expected observation (seed 003 II-2)."""
+    n = graph.n_sectors
+    d = np.hypot(graph.poses[:, 0] - pose[0], graph.poses[:, 1] - pose[1])
+    i0, i1 = np.argsort(d)[:2]
+    out = []
+    for i in (i0, i1):
+        s = (pose[2] - graph.poses[i, 2]) * n / (2 * math.pi)
+        v = np.empty((n, 3))
+        for j in range(n):
+            f = j + s
+            lo = math.floor(f)
+            t = f - lo
+            v[j] = (1 - t) * graph.features[i, lo % n] + t * graph.features[i, (lo + 1) % n]
+        out.append(v)
+    w0 = d[i1] / (d[i0] + d[i1])
+    return w0 * out[0] + (1 - w0) * out[1]
+
+
+def test_expected_observation_vectorized_equals_loop(small_world):
+    _, _, graph, _ = small_world
+    rng = np.random.default_rng(2)
+    P = np.column_stack([rng.uniform(1, 23, 200), rng.uniform(1, 17, 200), rng.uniform(-7, 7, 200)])
+    exact = graph.expected(P, exact=True)
+    ref = np.array([_expected_loop(graph, p) for p in P])
+    np.testing.assert_allclose(exact, ref, atol=1e-6)
+    # the rotation table quantizes the heading to 1/64 turn: within a 1/8-sector interpolation step
+    table = graph.expected(P)
+    step = np.abs(np.diff(np.concatenate([graph.features, graph.features[:, :1]], axis=1), axis=1)).max()
+    assert np.abs(table - exact).max() <= step / 8 + 1e-6
+    # at a node's own pose the expected observation is the node's view
+    np.testing.assert_allclose(graph.expected(graph.poses[:5], exact=True), graph.features[:5], atol=1e-6)
+
+
+def test_graph_teaching_spacing_and_round_trip(small_world, tmp_path):
+    _, teach, graph, _ = small_world
+    assert 50 < len(graph) < len(teach.truth)
+    d, _ = graph.tree.query(teach.odometry[:, :2])
+    assert d.max() <= 0.5 + 1e-9  # every tour pose has a node within the position threshold
+    graph.save(tmp_path / "g.npz")
+    back = ReferenceGraph.load(tmp_path / "g.npz")
+    np.testing.assert_array_equal(back.poses, graph.poses)
+    np.testing.assert_array_equal(back.features, graph.features)
+    assert back.metadata["nodes"] == len(graph)
+    with pytest.raises(FileFormatError, match="no such file"):
+        ReferenceGraph.load(tmp_path / "missing.npz")
+    np.savez(tmp_path / "one.npz", poses=np.zeros((1, 3)), features=np.zeros((1, 16, 3)))
+    with pytest.raises(FileFormatError, match="at least 2 nodes"):
+        ReferenceGraph.load(tmp_path / "one.npz")
+
+
+def test_soc_readings_on_clean_and_occluded_views():
+    """The layout-lost formula: with a plain sum k = 1 always wins; with the mean SOC keeps the clean sectors."""
+    rng = np.random.default_rng(4)
+    clean = rng.uniform(0.01, 0.03, 16)
+    occluded = clean.copy()
+    occluded[:5] = rng.uniform(0.3, 0.5, 5)  # 5 of 16 sectors covered by a person
+    for e in (clean, occluded):
+        _, k_sum = soc_error(e, reading="sum", return_k=True)
+        assert k_sum == 1
+    E_clean, k_clean = soc_error(clean, return_k=True)
+    E_occ, k_occ = soc_error(occluded, return_k=True)
+    assert k_clean == 16 and k_occ == 11
+    # SOC ignores the occluded sectors: its error stays near the clean one, COC's does not
+    assert E_occ < 1.5 * E_clean
+    assert coc_error(np.repeat(occluded[:, None], 3, axis=1)) > 5 * E_clean
+    # on a clean view with equal sector errors SOC equals COC (the same scale for sigma)
+    flat = np.full(16, 0.02)
+    assert soc_error(flat) == pytest.approx(coc_error(np.repeat(flat[:, None], 3, axis=1)))
+
+
+@given(st.lists(st.floats(0.0, 10.0), min_size=1, max_size=50), st.integers(1, 500), st.integers(0, 2**31))
+def test_systematic_resample_counts(weights, n, seed):
+    w = np.asarray(weights)
+    if w.sum() <= 0:
+        w = np.ones_like(w)
+    idx = systematic_resample(w, n, np.random.default_rng(seed))
+    counts = np.bincount(idx, minlength=len(w))
+    assert counts.sum() == n
+    # each sample is drawn floor or ceil of its expected count (the property of systematic resampling)
+    assert np.all(np.abs(counts - n * w / w.sum()) < 1.0 + 1e-9)
+
+
+def test_filter_localizes_on_an_unknown_tour(small_world):
+    plan, _, graph, rng = small_world
+    tour = make_tour(plan, rng, 60.0)
+    F = sector_features(render_panoramas(plan, tour.truth, Viewing(luminance=1.02, pixel_noise=0.03), rng), 16)
+    mcl = OmniviewMCL(graph, MCLConfig(n_samples=2000), np.random.default_rng(0))
+    r = run_tour(mcl, tour.odometry, F, tour.truth)
+    # global localization from no prior (a store-sized error at the start), then tracking
+    assert r.errors_m[0] > 3.0
+    tail = r.errors_m[int(0.4 * len(r.errors_m)):]
+    assert np.median(tail) < 0.6 and np.quantile(tail, 0.9) < 2.0
+
+
+def test_filter_never_returns_nan_weights(small_world):
+    _, _, graph, _ = small_world
+    mcl = OmniviewMCL(graph, MCLConfig(n_samples=500, n_grounded=50), np.random.default_rng(1),
+                      GaussianModel(1e-6))  # every likelihood underflows to 0
+    s = mcl.step(np.zeros(3), np.array([0.1, 0, 0]), np.full((16, 3), 0.5))
+    assert s.degenerate and np.all(np.isfinite(s.pose)) and mcl.n_degenerate == 1
+    assert np.all(np.isfinite(mcl.particles))
+    with pytest.raises(ValueError, match="observation must have shape"):
+        mcl.step(np.zeros(3), np.zeros(3), np.zeros((8, 3)))
+    with pytest.raises(ValueError, match="odometry: non-finite"):
+        mcl.step(np.zeros(3), np.array([np.nan, 0, 0]), np.zeros((16, 3)))
+    with pytest.raises(ValueError, match="non-finite pose at step 2"):
+        run_tour(mcl, np.array([[0, 0, 0], [1, 0, 0], [np.nan, 0, 0]]), np.zeros((3, 16, 3)))
+
+
+def test_empirical_model_is_monotone_and_validated():
+    rng = np.random.default_rng(5)
+    m = EmpiricalModel.fit(np.abs(rng.normal(0.03, 0.01, 2000)))
+    E = np.linspace(0, 0.2, 50)
+    p = m.likelihood(E)
+    assert p.max() == pytest.approx(1.0) and np.all(np.diff(p) <= 1e-12) and p[-1] >= m.floor
+    with pytest.raises(ValueError, match="at least 20"):
+        EmpiricalModel.fit([0.1, 0.2])
+    with pytest.raises(ValueError, match="sigma"):
+        GaussianModel(0.0)
