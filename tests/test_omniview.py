@@ -198,3 +198,54 @@ def test_empirical_model_is_monotone_and_validated():
         EmpiricalModel.fit([0.1, 0.2])
     with pytest.raises(ValueError, match="sigma"):
         GaussianModel(0.0)
+
+
+def test_cli_features_teach_localize(tmp_path, small_world, capsys):
+    import cv2
+
+    from indoorpose.cli.main import main
+    from indoorpose.tours import TourData, load_tour, save_tour
+
+    plan, teach, graph, rng = small_world
+    OmniCamera().save(tmp_path / "omni.yaml")
+    # 12 omni images along the teaching tour, one corrupt
+    idx = np.arange(0, 120, 10)
+    pan = render_panoramas(plan, teach.truth[idx], Viewing(rows=32), rng)
+    (tmp_path / "imgs").mkdir()
+    for k, i in enumerate(idx):
+        cv2.imwrite(str(tmp_path / "imgs" / f"{k:03d}.png"), omni_image_from_panorama(pan[k]))
+    (tmp_path / "imgs" / "005.png").write_bytes(b"garbage")
+    odo = tmp_path / "odo.csv"
+    odo.write_text("x,y,phi\n" + "".join(f"{p[0]},{p[1]},{p[2]}\n" for p in teach.odometry[idx]))
+    code = main(["omniview", "features", str(tmp_path / "imgs"), "--camera", str(tmp_path / "omni.yaml"),
+                 "--odometry", str(odo), "--out", str(tmp_path / "t.npz")])
+    err = capsys.readouterr().err
+    assert code == 1 and "005.png: not a readable image" in err
+    tour = load_tour(tmp_path / "t.npz")
+    assert tour.features.shape == (11, 16, 3) and np.all((tour.features >= 0) & (tour.features <= 1))
+    # a full teaching tour (direct features) -> graph -> localize an unknown tour with truth
+    save_tour(tmp_path / "teach.npz", TourData(teach.odometry, sector_features(
+        render_panoramas(plan, teach.truth, Viewing(), rng), 16), teach.truth))
+    assert main(["omniview", "teach", str(tmp_path / "teach.npz"), "--out", str(tmp_path / "g.npz")]) == 0
+    ut = make_tour(plan, rng, 30.0)
+    save_tour(tmp_path / "ut.npz", TourData(ut.odometry, sector_features(
+        render_panoramas(plan, ut.truth, Viewing(), rng), 16), ut.truth))
+    assert main(["omniview", "localize", str(tmp_path / "ut.npz"), "--graph", str(tmp_path / "g.npz"),
+                 "--samples", "1500", "--out", str(tmp_path / "est.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "mean error m" in out and "losses" in out
+    rows = (tmp_path / "est.csv").read_text().strip().splitlines()
+    assert rows[0] == "step,x,y,phi,spread_m" and len(rows) == len(ut.truth) + 1
+
+
+def test_cli_bad_tour_and_odometry(tmp_path, capsys):
+    from indoorpose.cli.main import main
+
+    np.savez(tmp_path / "bad.npz", odometry=np.array([[0, 0, 0], [np.nan, 0, 0]]), features=np.zeros((2, 16, 3)))
+    assert main(["omniview", "teach", str(tmp_path / "bad.npz"), "--out", str(tmp_path / "g.npz")]) == 2
+    assert "odometry has non-finite values at step 1" in capsys.readouterr().err
+    (tmp_path / "odo.csv").write_text("x,y,phi\n0,0,0\n1,zero,0\n")
+    OmniCamera().save(tmp_path / "omni.yaml")
+    assert main(["omniview", "features", str(tmp_path), "--camera", str(tmp_path / "omni.yaml"),
+                 "--odometry", str(tmp_path / "odo.csv"), "--out", str(tmp_path / "t.npz")]) == 2
+    assert "line 3: field y: not a number" in capsys.readouterr().err

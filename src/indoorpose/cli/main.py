@@ -7,7 +7,14 @@ import sys
 from typing import Sequence
 
 from indoorpose import __version__
-from indoorpose.cli import demo_parser, detect_parser, experiment_parser, locate_parser, markers_parser
+from indoorpose.cli import (
+    demo_parser,
+    detect_parser,
+    experiment_parser,
+    locate_parser,
+    markers_parser,
+    omniview_parser,
+)
 
 __all__ = ["build_parser", "main"]
 
@@ -21,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"indoorpose {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser):
+    for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser):
         module.add_parser(sub)
     return parser
 

@@ -1,0 +1,129 @@
+"""``indoorpose omniview features | teach | localize``: seed 003's omniview MCL on recorded tours."""
+
+from __future__ import annotations
+
+import csv
+import sys
+
+import numpy as np
+
+from indoorpose.cli._common import expand_images, format_table, progress
+
+__all__ = ["add_parser", "run_features", "run_teach", "run_localize"]
+
+
+def add_parser(sub) -> None:
+    """Register the subcommand and its three actions."""
+    p = sub.add_parser("omniview", help="omnidirectional-camera MCL without markers (seed 003)",
+                       description="Make tours from omni images, teach a reference graph, localize a tour.")
+    act = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    f = act.add_parser("features", help="omni images + odometry CSV -> tour .npz")
+    f.add_argument("images", nargs="+", metavar="IMAGE_OR_DIR")
+    f.add_argument("--camera", required=True, metavar="OMNI.yaml", help="omni camera file (mirror centre, radii)")
+    f.add_argument("--odometry", required=True, metavar="ODO.csv", help="x,y,phi[,stamp] per image, in order")
+    f.add_argument("--sectors", type=int, default=16)
+    f.add_argument("--out", required=True, metavar="TOUR.npz")
+    f.set_defaults(run=run_features)
+    t = act.add_parser("teach", help="tour .npz -> reference graph .npz (+ .json)")
+    t.add_argument("tour", metavar="TOUR.npz")
+    t.add_argument("--position-threshold", type=float, default=0.5, metavar="M")
+    t.add_argument("--feature-threshold", type=float, default=0.04)
+    t.add_argument("--out", required=True, metavar="GRAPH.npz")
+    t.set_defaults(run=run_teach)
+    lo = act.add_parser("localize", help="particle filter over a tour; one estimate per step")
+    lo.add_argument("tour", metavar="TOUR.npz")
+    lo.add_argument("--graph", required=True, metavar="GRAPH.npz")
+    lo.add_argument("--method", choices=["soc", "coc", "coc-l2"], default="soc")
+    lo.add_argument("--sigma", type=float, default=0.1, help="Gaussian observation model (seed: 0.1)")
+    lo.add_argument("--samples", type=int, default=6000)
+    lo.add_argument("--grounded", type=int, default=200)
+    lo.add_argument("--seed", type=int, default=0)
+    lo.add_argument("--out", required=True, metavar="EST.csv", help="step, x, y, phi, spread_m per step")
+    lo.set_defaults(run=run_localize)
+
+
+def run_features(args) -> int:
+    """Unwrap each omni image, take sector features, pair with the odometry rows."""
+    from indoorpose.filters.appearance import OmniCamera, Unwrapper, sector_features
+    import cv2
+
+    from indoorpose.tours import TourData, read_odometry_csv, save_tour
+
+    omni = OmniCamera.load(args.camera)
+    if args.sectors < 1 or 128 % args.sectors:
+        raise ValueError(f"--sectors must divide 128 (the panorama width), got {args.sectors}")
+    odo, stamps = read_odometry_csv(args.odometry)
+    paths = expand_images(args.images)
+    if len(paths) != len(odo):
+        raise ValueError(f"{len(paths)} images but {len(odo)} odometry rows in {args.odometry}")
+    un = Unwrapper(omni, cols=128, rows=32)
+    feats, keep, problems = [], [], []
+    for i, p in enumerate(progress(paths, "features")):
+        img = cv2.imread(p, cv2.IMREAD_COLOR)
+        if img is None:
+            problems.append(f"{p}: not a readable image (corrupt or unsupported format); skipped")
+            continue
+        try:
+            feats.append(sector_features(un(img, name=p), args.sectors))
+        except ValueError as exc:
+            problems.append(f"{exc}; skipped")
+            continue
+        keep.append(i)
+    for msg in problems:
+        print(f"indoorpose omniview features: {msg}", file=sys.stderr)
+    if len(keep) < 2:
+        raise ValueError(f"only {len(keep)} usable image(s): a tour needs at least 2")
+    keep_a = np.array(keep)
+    save_tour(args.out, TourData(odo[keep_a], np.array(feats), None, None if stamps is None else stamps[keep_a]))
+    print(f"{args.out}: {len(keep)} steps, {args.sectors} sectors" + (f" ({len(problems)} image(s) skipped)"
+                                                                       if problems else ""))
+    return 1 if problems else 0
+
+
+def run_teach(args) -> int:
+    """Build and save a reference graph from a teaching tour."""
+    from indoorpose.filters.appearance import ReferenceGraph, TeachConfig
+    from indoorpose.tours import load_tour
+
+    tour = load_tour(args.tour)
+    cfg = TeachConfig(position_threshold_m=args.position_threshold, feature_threshold=args.feature_threshold)
+    graph = ReferenceGraph.teach(tour.odometry, tour.features, cfg, metadata={"tour": str(args.tour)})
+    graph.save(args.out)
+    length = float(np.sum(np.linalg.norm(np.diff(tour.odometry[:, :2], axis=0), axis=1)))
+    print(f"{args.out}: {len(graph)} nodes from {len(tour.odometry)} steps ({length:.0f} m)")
+    return 0
+
+
+def run_localize(args) -> int:
+    """Run the filter over a tour, write one row per step, print errors when the tour has truth."""
+    from indoorpose._io import atomic_write_text
+    from indoorpose.filters.appearance import ReferenceGraph
+    from indoorpose.filters.mcl import GaussianModel, MCLConfig, OmniviewMCL
+    from indoorpose.tours import load_tour
+
+    tour = load_tour(args.tour)
+    graph = ReferenceGraph.load(args.graph)
+    if tour.features.shape[1] != graph.n_sectors:
+        raise ValueError(f"{args.tour} has {tour.features.shape[1]} sectors but {args.graph} has {graph.n_sectors}")
+    if args.samples < 1 or args.grounded < 0:
+        raise ValueError("--samples must be >= 1 and --grounded >= 0")
+    mcl = OmniviewMCL(graph, MCLConfig(n_samples=args.samples, n_grounded=args.grounded, method=args.method),
+                      np.random.default_rng(args.seed), GaussianModel(args.sigma))
+    T = len(tour.odometry)
+    poses, spread = np.empty((T, 3)), np.empty(T)
+    for t in progress(range(T), "localize"):
+        s = mcl.step(tour.odometry[max(t - 1, 0)], tour.odometry[t], tour.features[t])
+        poses[t], spread[t] = s.pose, s.spread_m
+    lines = ["step,x,y,phi,spread_m"] + [f"{t},{p[0]:.4f},{p[1]:.4f},{p[2]:.5f},{s:.4f}"
+                                          for t, (p, s) in enumerate(zip(poses, spread))]
+    atomic_write_text(args.out, "\n".join(lines) + "\n")
+    msg = [f"{args.out}: {T} steps ({args.method}, sigma {args.sigma:g}, {args.samples} + {args.grounded} grounded samples)"]
+    if mcl.n_degenerate:
+        msg.append(f"warning: {mcl.n_degenerate} step(s) had all-zero likelihoods; uniform weights used")
+    if tour.truth is not None:
+        e = np.hypot(*(poses[:, :2] - tour.truth[:, :2]).T)
+        msg.append(format_table(["steps", "mean error m", "sigma m", "median m", "losses % (> 2.5 m)"],
+                                [[T, f"{e.mean():.2f}", f"{e.std():.2f}", f"{np.median(e):.2f}",
+                                  f"{100 * np.mean(e > 2.5):.2f}"]]))
+    print("\n".join(msg))
+    return 0
