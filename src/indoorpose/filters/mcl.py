@@ -175,6 +175,8 @@ class MCLConfig:
         The free space is where the graph is: within this distance of a node.
     cluster_cell_m : float
         Cell size of the histogram that finds the largest cluster.
+    exact_rotation : bool
+        Rotate expected observations at the exact heading instead of the graph's 1/64-turn table.
     """
 
     n_samples: int = 6000
@@ -186,6 +188,7 @@ class MCLConfig:
     roughen_rad: float = 0.02
     free_radius_m: float = 0.8
     cluster_cell_m: float = 1.0
+    exact_rotation: bool = False
 
     def __post_init__(self) -> None:
         if self.n_samples < 1 or self.n_grounded < 0:
@@ -329,7 +332,8 @@ class OmniviewMCL:
 
     def likelihood(self, poses: NDArray[np.float64], observation: NDArray[np.float64]) -> NDArray[np.float64]:
         """``p(o | x)`` for poses (P, 3) and one observation (n, 3) (shape (P,))."""
-        E = observation_errors(self.graph.expected(poses), observation, self.config.method, self.config.soc_c)
+        expected = self.graph.expected(poses, exact=self.config.exact_rotation)
+        E = observation_errors(expected, observation, self.config.method, self.config.soc_c)
         return self.model.likelihood(E)
 
     def step(self, odo_prev: NDArray, odo_now: NDArray, observation: NDArray) -> MCLStep:

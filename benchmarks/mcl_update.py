@@ -1,0 +1,73 @@
+"""One omniview MCL update (predict + expected observations + SOC + resample) against a per-particle loop.
+
+6,000 regular + 200 grounded samples on a 3,500-node graph (the seed's figures: 100 ms on a
+1.5 GHz Athlon), 16 sectors, one core. The straightforward baseline computes each particle's
+expected observation and SOC error in a Python loop (the reference the tests check the vectorized
+code against); it is timed on a subset and scaled. Target (issue 5): <= 10 ms median per update.
+
+    python benchmarks/mcl_update.py [--steps 50] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from _util import parser, single_core, table, write_json
+
+
+def main() -> int:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=50)
+    p.add_argument("--nodes", type=int, default=3500)
+    args = p.parse_args()
+    single_core()
+    from indoorpose.filters.appearance import ReferenceGraph, rotate_features
+    from indoorpose.filters.mcl import MCLConfig, OmniviewMCL, soc_error
+
+    rng = np.random.default_rng(0)
+    N = args.nodes
+    poses = np.column_stack([rng.uniform(0, 50, N), rng.uniform(0, 45, N), rng.uniform(-math.pi, math.pi, N)])
+    graph = ReferenceGraph(poses, rng.uniform(0, 1, (N, 16, 3)))
+    results = {}
+    for label, exact in (("vectorized (rotation table)", False), ("vectorized (exact rotation)", True)):
+        mcl = OmniviewMCL(graph, MCLConfig(exact_rotation=exact), np.random.default_rng(1))
+        obs = rng.uniform(0, 1, (16, 3))
+        o0, o1 = np.zeros(3), np.array([0.25, 0.0, 0.01])
+        for _ in range(3):
+            mcl.step(o0, o1, obs)
+        ts = []
+        for _ in range(args.steps):
+            t0 = time.perf_counter()
+            mcl.step(o0, o1, obs)
+            ts.append(time.perf_counter() - t0)
+        results[label] = float(np.median(ts)) * 1000
+    # straightforward loop over particles for the observation part (expected + SOC), on 300 particles
+    sub = np.column_stack([rng.uniform(0, 50, 300), rng.uniform(0, 45, 300), rng.uniform(-3, 3, 300)])
+    obs = rng.uniform(0, 1, (16, 3))
+    t0 = time.perf_counter()
+    for pose in sub:
+        d = np.hypot(graph.poses[:, 0] - pose[0], graph.poses[:, 1] - pose[1])
+        i0, i1 = np.argpartition(d, 2)[:2]
+        v = []
+        for i in (i0, i1):
+            v.append(rotate_features(graph.features[i], np.array((pose[2] - graph.poses[i, 2]) * 16 / (2 * math.pi))))
+        w0 = d[i1] / (d[i0] + d[i1])
+        e = np.abs(w0 * v[0] + (1 - w0) * v[1] - obs).mean(axis=1)
+        soc_error(e)
+    loop_ms = (time.perf_counter() - t0) / 300 * 6200 * 1000
+    results["per-particle loop (observation part only, scaled from 300)"] = loop_ms
+    base = results["vectorized (rotation table)"]
+    rows = [[k, f"{v:.1f}", f"{6200 / v:.0f}", f"{v / base:.1f}x"] for k, v in results.items()]
+    print(f"One update, 6000 + 200 grounded samples, {N}-node graph, 16 sectors, median of {args.steps}, one core")
+    print(table(["method", "ms/update", "samples/ms", "vs table"], rows))
+    print(f"target <= 10 ms: {'met' if base <= 10 else 'NOT met'} ({base:.1f} ms)")
+    write_json(args.json, {"ms_per_update": results})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
