@@ -249,3 +249,18 @@ def test_cli_bad_tour_and_odometry(tmp_path, capsys):
     assert main(["omniview", "features", str(tmp_path), "--camera", str(tmp_path / "omni.yaml"),
                  "--odometry", str(tmp_path / "odo.csv"), "--out", str(tmp_path / "t.npz")]) == 2
     assert "line 3: field y: not a number" in capsys.readouterr().err
+
+
+def test_illumination_control_keeps_features_stable():
+    from indoorpose.experiments.illumination_experiment import run_illumination
+    from indoorpose.imaging.illumination import rgb_to_yuv
+
+    np.testing.assert_allclose(rgb_to_yuv(np.array([0.9, 0.9, 0.9])), [0.9, 0.0, 0.0], atol=1e-12)
+    rows = {r["window"]: r for r in run_illumination(seed=0).rows}
+    # PID on the reference ring: settled within 10 frames of a 55 % luminance step, tracks a colour ramp
+    assert rows["after step (40-59)"]["pid"] < 0.01 and rows["colour ramp (60-110)"]["pid"] < 0.01
+    assert rows["settled (150-)"]["pid"] < 0.005
+    # without control the features move by a third of full scale
+    assert rows["after step (40-59)"]["none"] > 0.2
+    # the image-based fallback is fine until the ring saturates, then it cannot recover
+    assert rows["after step (40-59)"]["image"] < 0.01 and rows["settled (150-)"]["image"] > 0.05

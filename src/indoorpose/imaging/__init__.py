@@ -1,0 +1,1 @@
+"""Pre-processing: luminance and colour stabilization (seed 003)."""
