@@ -97,7 +97,8 @@ def test_demo_writes_report_and_plots(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("name", ["resection-outliers", "corner-room", "coded-exp1", "coded-exp2", "coded-track",
-                                  "corner-room-ranging", "bc129"])
+                                  "corner-room-ranging", "bc129", "omniview-sigma", "omniview-occlusion",
+                                  "omniview-kidnap", "omniview-illumination"])
 def test_experiments_quick_json(tmp_path, capsys, name):
     path = tmp_path / "out.json"
     assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path), "--out", str(tmp_path)]) == 0
@@ -113,6 +114,9 @@ def test_experiments_quick_json(tmp_path, capsys, name):
             assert {"ls", "mds", "srls", "rig_joint"} <= set(p)
             assert set(p["srls"]) >= {"rmse_m", "error_ratio", "seed_rmse_m", "seed_error_ratio"}
             assert p["rig_joint"]["rmse_m"] < p["average"]["rmse_m"]  # the joint resection beats the average
+    if name == "omniview-occlusion":
+        assert data["occlusion_pct"] == [0, 40, 80]
+        assert len(data["soc_mean_error_m"]) == len(data["coc_loss_pct"]) == 3
 
 
 def test_resection_outliers_quick_meets_targets():

@@ -28,7 +28,16 @@ from indoorpose.experiments._base import Experiment, ExperimentResult
 from indoorpose.filters.appearance import ReferenceGraph, sector_features
 from indoorpose.filters.mcl import GaussianModel, MCLConfig, OmniviewMCL, run_tour
 from indoorpose.sim.sites import seed_table
-from indoorpose.sim.store import People, StorePlan, Tour, Viewing, make_store, make_tour, render_panoramas
+from indoorpose.sim.store import (
+    People,
+    StoreConfig,
+    StorePlan,
+    Tour,
+    Viewing,
+    make_store,
+    make_tour,
+    render_panoramas,
+)
 
 __all__ = ["OMNIVIEW_SIGMA", "OMNIVIEW_OCCLUSION", "OMNIVIEW_KIDNAP", "StoreWorld", "build_world",
            "unknown_tour_features", "run_omniview_sigma", "run_omniview_occlusion", "run_omniview_kidnap"]
@@ -48,10 +57,13 @@ class StoreWorld:
     graph: ReferenceGraph
 
 
-def build_world(seed: int, teach_length_m: float = 1500.0) -> StoreWorld:
-    """Generate the store of ``seed``, drive the teaching tour, teach the graph."""
+QUICK_STORE = StoreConfig(width_m=30.0, height_m=24.0, cross_aisles=3, open_blocks=2)
+
+
+def build_world(seed: int, teach_length_m: float = 1500.0, config: StoreConfig | None = None) -> StoreWorld:
+    """Generate the store of ``seed``, drive the teaching tour (every aisle), teach the graph."""
     rng = np.random.default_rng([seed, 10])
-    plan = make_store(rng)
+    plan = make_store(rng, config)
     teach = make_tour(plan, rng, teach_length_m, cover=True, recalibrate_every_m=150.0,
                       odometry_noise=TEACH_ODOMETRY_NOISE)
     F = np.concatenate([sector_features(render_panoramas(plan, teach.truth[i:i + 500], Viewing(), rng), N_SECTORS)
@@ -123,7 +135,7 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     n_rep = repeats or (2 if quick else 50)
     length = length_m or (30.0 if quick else 100.0)
     samples = 2000 if quick else 6000
-    world = build_world(seed, 400.0 if quick else 1500.0)
+    world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 20])
     seed_rows = seed_table("mcl_observation_model").rows
     sigmas = [float(r["sigma"]) for r in seed_rows]
@@ -167,7 +179,7 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     length = length_m or (30.0 if quick else 100.0)
     samples = 2000 if quick else 6000
     occs = (0, 40, 80) if quick else OCCLUSIONS
-    world = build_world(seed, 400.0 if quick else 1500.0)
+    world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 30])
     rows, cells = [], []
     for occ in occs:
@@ -212,7 +224,7 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
     """Kidnapping: time to recover with and without grounded samples."""
     n_rep = repeats or (2 if quick else 20)
     samples = 2000 if quick else 6000
-    world = build_world(seed, 400.0 if quick else 1500.0)
+    world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 40])
     res = {g: [] for g in (200, 0)}
     for r in range(n_rep):

@@ -367,7 +367,8 @@ class OmniviewMCL:
             self.n_degenerate += 1
             w = np.ones(len(allp))
         wr = w[:len(self.particles)]
-        n_eff = float(wr.sum() ** 2 / max(float(wr @ wr), 1e-300))
+        s_w, q_w = float(wr.sum()), float(wr @ wr)
+        n_eff = s_w * s_w / q_w if q_w > 0 else 0.0
         pose, spread, cw = largest_cluster(self.particles, wr if wr.sum() > 0 else np.ones(len(wr)),
                                            cfg.cluster_cell_m)
         idx = systematic_resample(w, cfg.n_samples, self.rng)
