@@ -264,7 +264,8 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
     -------
     pose : ndarray (3,), spread_m : float, cluster_weight : float
     """
-    w = weights / weights.sum()
+    total = float(weights.sum())
+    w = weights / total if total > 0 and math.isfinite(total) else np.full(len(weights), 1.0 / len(weights))
     xy = particles[:, :2]
     lo = xy.min(axis=0)
     ij = np.floor((xy - lo) / cell_m).astype(int)
@@ -280,9 +281,9 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
     for _ in range(2):
         ws = w[sel]
         m = (xy[sel] * ws[:, None]).sum(axis=0) / ws.sum()
-        sel = np.hypot(*(xy - m).T) <= 1.5 * cell_m
-        if not sel.any():
-            sel = np.hypot(*(xy - center).T) <= 1.5 * cell_m
+        new = np.hypot(*(xy - m).T) <= 1.5 * cell_m
+        if float(w[new].sum()) > 0:  # keep the previous selection if the refined one carries no weight
+            sel = new
     ws = w[sel]
     m = (xy[sel] * ws[:, None]).sum(axis=0) / ws.sum()
     ph = math.atan2(float(ws @ np.sin(particles[sel, 2])), float(ws @ np.cos(particles[sel, 2])))
