@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
 from indoorpose.filters.appearance import ReferenceGraph, sector_features
-from indoorpose.filters.mcl import GaussianModel, MCLConfig, OmniviewMCL, run_tour
+from indoorpose.filters.mcl import EmpiricalModel, GaussianModel, MCLConfig, OmniviewMCL, run_tour
 from indoorpose.sim.sites import seed_table
 from indoorpose.sim.store import (
     People,
@@ -117,14 +117,43 @@ def _metrics(errors: list[NDArray[np.float64]]) -> dict:
             "median_steps_to_fix": float(np.median(found)) if found else None}
 
 
+def snapshot_errors(world: StoreWorld, rng: np.random.Generator, n_nodes: int = 150, n_shots: int = 8,
+                    method: str = "soc") -> NDArray[np.float64]:
+    """Errors between snapshots taken at reference nodes and the nodes' expected observations (seed Fig. 4).
+
+    Each snapshot sees the illumination residual, pixel noise and a person nearby, as the unknown
+    tours do; the pose is the node's labelled pose.
+    """
+    from indoorpose.filters.mcl import observation_errors
+
+    nodes = rng.choice(len(world.graph), size=min(n_nodes, len(world.graph)), replace=False)
+    poses = world.graph.poses[nodes]
+    out = []
+    for _ in range(n_shots):
+        view = Viewing(luminance=1.0 + rng.uniform(-0.03, 0.03), color_temperature=rng.uniform(-0.02, 0.02),
+                       pixel_noise=0.03)
+        person = People(poses[None, :, :2] + rng.normal(0, 1.5, (1, len(poses), 2)), 0.25,
+                        np.clip(rng.normal(0.45, 0.2, (1, 3)), 0.05, 0.95))
+        F = np.concatenate([sector_features(render_panoramas(world.plan, poses[i:i + 1], view, rng,
+                                                             People(person.centers[:, i:i + 1], 0.25, person.colors)),
+                                            N_SECTORS) for i in range(len(poses))])
+        exp = world.graph.expected(poses, exact=True)
+        out.append([float(observation_errors(exp[i:i + 1], F[i], method)[0]) for i in range(len(poses))])
+    return np.array(out).ravel()
+
+
 def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000):
-    """Errors per config over the same n_rep unknown tours (each config sees the same tours)."""
+    """Errors per config over the same n_rep unknown tours (each config sees the same tours).
+
+    A config is ``(method, sigma)`` (Gaussian model) or ``(method, model)`` with a model object.
+    """
     out = {k: [] for k in configs}
     for r in range(n_rep):
         tour, F = unknown_tour_features(world, rng, length_m, occlusion_pct)
         for k, (method, sigma) in configs.items():
+            model = GaussianModel(sigma) if isinstance(sigma, float) else sigma
             mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, method=method),
-                              np.random.default_rng([r, 7]), GaussianModel(sigma))
+                              np.random.default_rng([r, 7]), model)
             out[k].append(run_tour(mcl, tour.odometry, F, tour.truth).errors_m)
     return out
 
@@ -140,6 +169,11 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     seed_rows = seed_table("mcl_observation_model").rows
     sigmas = [float(r["sigma"]) for r in seed_rows]
     configs = {(m, s): (m, s) for s in sigmas for m in ("soc", "coc")}
+    # the empirical model of seed Fig. 4, learned from snapshots at reference nodes
+    emp = {m: EmpiricalModel.fit(snapshot_errors(world, np.random.default_rng([seed, 21]),
+                                                 40 if quick else 150, 4 if quick else 8, m)) for m in ("soc", "coc")}
+    for m in ("soc", "coc"):
+        configs[(m, "empirical")] = (m, emp[m])
     errs = _repeat(world, rng, n_rep, length, configs, samples=samples)
     rows, cells = [], []
     for sr, s in zip(seed_rows, sigmas):
@@ -153,7 +187,15 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
                       f"{soc['mean_error_m']:.2f}", f"{soc['sd_error_m']:.2f}", f"{soc['loss_pct']:.2f}",
                       sr["coc_error"], sr["coc_sd"], sr["coc_loss_pct"],
                       f"{coc['mean_error_m']:.2f}", f"{coc['sd_error_m']:.2f}", f"{coc['loss_pct']:.2f}"])
+    soc_e, coc_e = _metrics(errs[("soc", "empirical")]), _metrics(errs[("coc", "empirical")])
+    rows_emp = {"sigma": "empirical", "soc": soc_e, "coc": coc_e}
+    cells.append(["empirical", "-", "-", "-", f"{soc_e['mean_error_m']:.2f}", f"{soc_e['sd_error_m']:.2f}",
+                  f"{soc_e['loss_pct']:.2f}", "-", "-", "-", f"{coc_e['mean_error_m']:.2f}",
+                  f"{coc_e['sd_error_m']:.2f}", f"{coc_e['loss_pct']:.2f}"])
     best = {m: min(rows, key=lambda r: r[m]["mean_error_m"])["sigma"] for m in ("soc", "coc")}
+    rows.append(rows_emp)
+    snap_med = {m: float(np.median(emp[m].edges[:-1][emp[m].values >= 0.5])) if np.any(emp[m].values >= 0.5)
+                else None for m in ("soc", "coc")}
     text = "\n".join([
         f"omniview-sigma: seed 003 Table I in the simulated store (store seed {seed}, {len(world.graph)} nodes "
         f"from a {world.teach.length_m:.0f} m teaching tour; {n_rep} unknown tours of {length:.0f} m per cell, "
@@ -163,9 +205,10 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
                       "seed COC", "sd", "loss%", "COC", "sd", "loss%"], cells),
         "",
         f"lowest mean error at sigma = {best['soc']:g} (SOC), {best['coc']:g} (COC); seed: 0.10 (SOC), 0.20 (COC)",
+        "'empirical': the observation model learned from snapshots at reference nodes (seed Fig. 4)",
     ])
     summary = {"best_sigma_soc": best["soc"], "best_sigma_coc": best["coc"], "repeats": n_rep, "tour_m": length,
-               "nodes": len(world.graph)}
+               "nodes": len(world.graph), "empirical_model_half_likelihood_error": snap_med}
     return ExperimentResult(text, rows, summary)
 
 
