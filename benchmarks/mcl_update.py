@@ -60,12 +60,28 @@ def main() -> int:
         soc_error(e)
     loop_ms = (time.perf_counter() - t0) / 300 * 6200 * 1000
     results["per-particle loop (observation part only, scaled from 300)"] = loop_ms
+    # feature extraction: unwrap a 640 x 480 omni image (with the ring check) + 16 sector means
+    from indoorpose.filters.appearance import OmniCamera, Unwrapper, sector_features
+    from indoorpose.sim.store import Viewing, make_store, omni_image_from_panorama, render_panoramas
+
+    plan = make_store(np.random.default_rng(1))
+    img = omni_image_from_panorama(render_panoramas(plan, np.array([[5.0, 1.2, 0.3]]), Viewing(rows=32),
+                                                    np.random.default_rng(2))[0])
+    un = Unwrapper(OmniCamera(), 128, 32)
+    tf = []
+    for _ in range(200):
+        t0 = time.perf_counter()
+        sector_features(un(img), 16)
+        tf.append(time.perf_counter() - t0)
+    feat_ms = float(np.median(tf)) * 1000
     base = results["vectorized (rotation table)"]
     rows = [[k, f"{v:.1f}", f"{6200 / v:.0f}", f"{v / base:.1f}x"] for k, v in results.items()]
     print(f"One update, 6000 + 200 grounded samples, {N}-node graph, 16 sectors, median of {args.steps}, one core")
     print(table(["method", "ms/update", "samples/ms", "vs table"], rows))
     print(f"target <= 10 ms: {'met' if base <= 10 else 'NOT met'} ({base:.1f} ms)")
-    write_json(args.json, {"ms_per_update": results})
+    print(f"omni image 640x480 -> 16 sector features (unwrap + ring check): {feat_ms:.2f} ms "
+          f"(target < 5 ms: {'met' if feat_ms < 5 else 'NOT met'}; the seed: 25 ms)")
+    write_json(args.json, {"ms_per_update": results, "feature_ms": feat_ms})
     return 0
 
 

@@ -120,6 +120,9 @@ class Unwrapper:
         rr = np.hypot(xx - omni.cx, yy - omni.cy)
         self.ring_mask = (rr >= omni.ring_inner) & (rr <= omni.ring_outer) if omni.ring_outer > 0 else None
         self.outside_mask = rr > max(omni.r_outer, omni.ring_outer) + 4
+        # every 7th pixel of the ring and of the outside: enough for a mean, cheap per image
+        self._ring_idx = np.flatnonzero(self.ring_mask)[::7] if self.ring_mask is not None else None
+        self._out_idx = np.flatnonzero(self.outside_mask)[::7]
 
     def check(self, image: NDArray, name: str = "image") -> None:
         """Raise ``ValueError`` naming ``name`` for a wrong size or a missing mirror circle / reference ring."""
@@ -129,10 +132,10 @@ class Unwrapper:
         if image.shape[:2] != (o.height, o.width):
             raise ValueError(f"{name}: image is {image.shape[1]}x{image.shape[0]} but the omni camera is "
                              f"{o.width}x{o.height}")
-        grey = image.mean(axis=2)
-        if self.ring_mask is not None:
-            ring = float(grey[self.ring_mask].mean())
-            outside = float(grey[self.outside_mask].mean()) if self.outside_mask.any() else 0.0
+        if self._ring_idx is not None and len(self._ring_idx):
+            flat = image.reshape(-1, 3)
+            ring = float(flat[self._ring_idx].mean())
+            outside = float(flat[self._out_idx].mean()) if len(self._out_idx) else 0.0
             if ring < 0.25 * 255 or ring < outside + 0.15 * 255:
                 raise ValueError(f"{name}: no white reference ring at r = {o.ring_inner:g}-{o.ring_outer:g} px "
                                  f"around ({o.cx:g}, {o.cy:g}) (ring mean {ring:.0f}, outside {outside:.0f}): "
