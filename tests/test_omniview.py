@@ -191,9 +191,11 @@ def test_filter_never_returns_nan_weights(small_world):
 def test_empirical_model_is_monotone_and_validated():
     rng = np.random.default_rng(5)
     m = EmpiricalModel.fit(np.abs(rng.normal(0.03, 0.01, 2000)))
-    E = np.linspace(0, 0.2, 50)
+    E = np.linspace(0, 0.5, 200)
     p = m.likelihood(E)
-    assert p.max() == pytest.approx(1.0) and np.all(np.diff(p) <= 1e-12) and p[-1] >= m.floor
+    assert p.max() == pytest.approx(1.0) and np.all(np.diff(p) <= 1e-12) and np.all(p > 0)
+    # large errors still rank: twice as far beyond the histogram is less likely
+    assert m.likelihood(np.array(0.4)) < m.likelihood(np.array(0.3))
     with pytest.raises(ValueError, match="at least 20"):
         EmpiricalModel.fit([0.1, 0.2])
     with pytest.raises(ValueError, match="sigma"):

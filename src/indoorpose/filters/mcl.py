@@ -118,21 +118,25 @@ class EmpiricalModel:
     """An observation model learned from errors of snapshots at their true poses (seed 003 Fig. 4).
 
     The error density is estimated by a histogram, smoothed, made non-increasing beyond its mode
-    (a larger error is never more likely), scaled to a maximum of 1 and floored.
+    (a larger error is never more likely) and scaled to a maximum of 1. Beyond the histogram it
+    decays exponentially (e-folding over a quarter of the histogram's range), so that large
+    errors - occluded or wrong views - still rank: a flat floor would make every bad sample
+    equally likely and blind the filter.
 
     Attributes
     ----------
     edges : ndarray, shape (B + 1,)
     values : ndarray, shape (B,)
-    floor : float
+    tail : float
+        E-folding length of the decay beyond ``edges[-1]``.
     """
 
     edges: NDArray[np.float64]
     values: NDArray[np.float64]
-    floor: float = 1e-4
+    tail: float = 0.01
 
     @classmethod
-    def fit(cls, errors: NDArray[np.float64], bins: int = 40, floor: float = 1e-4) -> "EmpiricalModel":
+    def fit(cls, errors: NDArray[np.float64], bins: int = 40) -> "EmpiricalModel":
         """Learn the model from errors (shape (N,), N >= 20)."""
         e = np.asarray(errors, float).ravel()
         e = e[np.isfinite(e)]
@@ -143,15 +147,19 @@ class EmpiricalModel:
         k = np.array([1.0, 2.0, 3.0, 2.0, 1.0])
         h = np.convolve(np.pad(hist, 2, mode="edge"), k / k.sum(), mode="valid")
         m = int(np.argmax(h))
-        h[m:] = np.minimum.accumulate(h[m:])
-        h[:m] = h[m]  # errors below the typical one are as likely as it
-        return cls(edges, h / h.max(), floor)
+        h = h / h[m]
+        h[m:] = np.minimum.accumulate(np.maximum(h[m:], 1e-3))
+        h[:m] = 1.0  # errors below the typical one are as likely as it
+        # continue the last bins' decay smoothly below the histogram's floor
+        return cls(edges, h, tail=hi / 4.0)
 
     def likelihood(self, E: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Likelihood of errors (any shape)."""
-        idx = np.clip(np.searchsorted(self.edges, np.asarray(E), side="right") - 1, 0, len(self.values))
-        vals = np.r_[self.values, self.floor]
-        return np.maximum(vals[idx], self.floor)
+        """Likelihood of errors (any shape), in (0, 1]."""
+        E = np.asarray(E, float)
+        idx = np.clip(np.searchsorted(self.edges, E, side="right") - 1, 0, len(self.values) - 1)
+        inside = self.values[idx]
+        beyond = self.values[-1] * np.exp(-(E - self.edges[-1]) / self.tail)
+        return np.where(E > self.edges[-1], beyond, inside)
 
 
 @dataclass(frozen=True)
