@@ -285,7 +285,12 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
     box = sum(g[1 + a:1 + a + grid.shape[0], 1 + b:1 + b + grid.shape[1]] for a in (-1, 0, 1) for b in (-1, 0, 1))
     bi, bj = np.unravel_index(int(np.argmax(box)), box.shape)
     center = lo + (np.array([bi, bj]) - 1 + 0.5) * cell_m
-    sel = np.hypot(*(xy - center).T) <= 1.5 * cell_m
+    # the heaviest 3 x 3 block itself (it carries the box's weight, which is the largest, so > 0)
+    sel = np.all(np.abs(xy - center) <= 1.5 * cell_m, axis=1)
+    if not float(w[sel].sum()) > 0:  # pragma: no cover - only if every weight underflowed to 0
+        sel = np.zeros(len(w), bool)
+        sel[int(np.argmax(w))] = True
+        w = np.where(sel, 1.0, w)
     for _ in range(2):
         ws = w[sel]
         m = (xy[sel] * ws[:, None]).sum(axis=0) / ws.sum()
