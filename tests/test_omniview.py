@@ -266,3 +266,29 @@ def test_illumination_control_keeps_features_stable():
     assert rows["after step (40-59)"]["none"] > 0.2
     # the image-based fallback is fine until the ring saturates, then it cannot recover
     assert rows["after step (40-59)"]["image"] < 0.01 and rows["settled (150-)"]["image"] > 0.05
+
+
+@given(st.integers(0, 2**31), st.integers(1, 5))
+def test_largest_cluster_finite_for_sparse_weights(seed, k):
+    from indoorpose.filters.mcl import largest_cluster
+
+    rng = np.random.default_rng(seed)
+    P = np.column_stack([rng.uniform(0, 50, 300), rng.uniform(0, 45, 300), rng.uniform(-3, 3, 300)])
+    w = np.zeros(300)
+    hot = rng.integers(300, size=k)
+    w[hot] = rng.uniform(1e-300, 1.0, k)
+    pose, spread, share = largest_cluster(P, w, 1.0)
+    assert np.all(np.isfinite(pose)) and np.isfinite(spread) and 0 < share <= 1 + 1e-12
+    # the estimate sits on one of the weighted samples' cluster
+    assert np.min(np.hypot(*(P[hot, :2] - pose[:2]).T)) < 2.2
+
+
+def test_largest_cluster_ignores_a_lighter_second_mode():
+    from indoorpose.filters.mcl import largest_cluster
+
+    rng = np.random.default_rng(0)
+    a = np.column_stack([rng.normal(10, 0.2, (600, 2)), rng.normal(0.5, 0.05, 600)])
+    b = np.column_stack([rng.normal(30, 0.2, (400, 2)), rng.normal(-1.0, 0.05, 400)])
+    pose, spread, share = largest_cluster(np.vstack([a, b]), np.ones(1000), 1.0)
+    np.testing.assert_allclose(pose[:2], [10, 10], atol=0.1)
+    assert pose[2] == pytest.approx(0.5, abs=0.05) and share == pytest.approx(0.6, abs=0.01) and spread < 0.5
