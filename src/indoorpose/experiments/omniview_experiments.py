@@ -26,7 +26,14 @@ from numpy.typing import NDArray
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
 from indoorpose.filters.appearance import ReferenceGraph, sector_features
-from indoorpose.filters.mcl import EmpiricalModel, GaussianModel, MCLConfig, OmniviewMCL, run_tour
+from indoorpose.filters.mcl import (
+    EmpiricalModel,
+    GaussianModel,
+    MCLConfig,
+    OmniviewMCL,
+    run_tour,
+    seed_error_scale,
+)
 from indoorpose.sim.sites import seed_table
 from indoorpose.sim.store import (
     People,
@@ -142,17 +149,20 @@ def snapshot_errors(world: StoreWorld, rng: np.random.Generator, n_nodes: int = 
     return np.array(out).ravel()
 
 
-def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000):
+def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000, scales=None):
     """Errors per config over the same n_rep unknown tours (each config sees the same tours).
 
-    A config is ``(method, sigma)`` (Gaussian model) or ``(method, model)`` with a model object.
+    A config is ``(method, sigma)`` (Gaussian model) or ``(method, model)`` with a model object;
+    ``scales[method]`` divides the errors of the Gaussian configs (seed units).
     """
     out = {k: [] for k in configs}
     for r in range(n_rep):
         tour, F = unknown_tour_features(world, rng, length_m, occlusion_pct)
         for k, (method, sigma) in configs.items():
-            model = GaussianModel(sigma) if isinstance(sigma, float) else sigma
-            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, method=method),
+            gaussian = isinstance(sigma, float)
+            model = GaussianModel(sigma) if gaussian else sigma
+            scale = scales[method] if (gaussian and scales) else 1.0
+            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, method=method, error_scale=scale),
                               np.random.default_rng([r, 7]), model)
             out[k].append(run_tour(mcl, tour.odometry, F, tour.truth).errors_m)
     return out
@@ -169,12 +179,15 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     seed_rows = seed_table("mcl_observation_model").rows
     sigmas = [float(r["sigma"]) for r in seed_rows]
     configs = {(m, s): (m, s) for s in sigmas for m in ("soc", "coc")}
-    # the empirical model of seed Fig. 4, learned from snapshots at reference nodes
-    emp = {m: EmpiricalModel.fit(snapshot_errors(world, np.random.default_rng([seed, 21]),
-                                                 40 if quick else 150, 4 if quick else 8, m)) for m in ("soc", "coc")}
+    # the empirical model of seed Fig. 4, learned from snapshots at reference nodes; its Gaussian
+    # fit defines the error unit in which sigma is swept (seed units: the fit is sigma = 0.1)
+    snaps = {m: snapshot_errors(world, np.random.default_rng([seed, 21]), 40 if quick else 150,
+                                4 if quick else 8, m) for m in ("soc", "coc")}
+    emp = {m: EmpiricalModel.fit(snaps[m]) for m in ("soc", "coc")}
+    scales = {m: seed_error_scale(snaps[m]) for m in ("soc", "coc")}
     for m in ("soc", "coc"):
         configs[(m, "empirical")] = (m, emp[m])
-    errs = _repeat(world, rng, n_rep, length, configs, samples=samples)
+    errs = _repeat(world, rng, n_rep, length, configs, samples=samples, scales=scales)
     rows, cells = [], []
     for sr, s in zip(seed_rows, sigmas):
         soc, coc = _metrics(errs[("soc", s)]), _metrics(errs[("coc", s)])
@@ -200,7 +213,9 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
         f"omniview-sigma: seed 003 Table I in the simulated store (store seed {seed}, {len(world.graph)} nodes "
         f"from a {world.teach.length_m:.0f} m teaching tour; {n_rep} unknown tours of {length:.0f} m per cell, "
         f"global localization, {samples} + 200 grounded samples, 16 sectors)",
-        "errors in m (mean over all steps), losses = % of steps with an error over 2.5 m",
+        "errors in m (mean over all steps), losses = % of steps with an error over 2.5 m; sigma in seed units: "
+        f"observation errors divided by {scales['soc']:.4f} (SOC) and {scales['coc']:.4f} (COC), so that sigma = 0.1 "
+        "is the Gaussian fitted to the error distribution of snapshots at reference nodes, as in seed Fig. 4",
         format_table(["sigma", "seed SOC", "sd", "loss%", "SOC", "sd", "loss%",
                       "seed COC", "sd", "loss%", "COC", "sd", "loss%"], cells),
         "",
@@ -208,7 +223,8 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
         "'empirical': the observation model learned from snapshots at reference nodes (seed Fig. 4)",
     ])
     summary = {"best_sigma_soc": best["soc"], "best_sigma_coc": best["coc"], "repeats": n_rep, "tour_m": length,
-               "nodes": len(world.graph), "empirical_model_half_likelihood_error": snap_med}
+               "nodes": len(world.graph), "empirical_model_half_likelihood_error": snap_med,
+               "error_scale": scales}
     return ExperimentResult(text, rows, summary)
 
 

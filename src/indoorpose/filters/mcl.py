@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from indoorpose.filters.appearance import ReferenceGraph
 
 __all__ = [
-    "MCLConfig", "MCLStep", "OmniviewMCL", "soc_error", "coc_error", "observation_errors",
+    "seed_error_scale", "MCLConfig", "MCLStep", "OmniviewMCL", "soc_error", "coc_error", "observation_errors",
     "GaussianModel", "EmpiricalModel", "systematic_resample", "sample_motion_odometry", "largest_cluster",
 ]
 
@@ -162,6 +162,29 @@ class EmpiricalModel:
         return np.where(E > self.edges[-1], beyond, inside)
 
 
+def seed_error_scale(snapshot_errors: NDArray[np.float64], sigma_seed: float = 0.1) -> float:
+    """The error scale that makes ``sigma_seed`` the Gaussian fitted to a camera's snapshot errors.
+
+    Seed 003 (Fig. 4) approximated the empirical observation model, learned from snapshots at
+    reference nodes, by a Gaussian of sigma 0.1 in its own error units. A Gaussian likelihood halves
+    at ``1.177 sigma``; with ``E_half`` the error at which the learned model halves, errors divided by
+    ``E_half / 1.177 / sigma_seed`` put that Gaussian at ``sigma_seed``.
+
+    Parameters
+    ----------
+    snapshot_errors : ndarray, shape (N,)
+    sigma_seed : float
+
+    Returns
+    -------
+    float
+    """
+    m = EmpiricalModel.fit(snapshot_errors)
+    centers = 0.5 * (m.edges[:-1] + m.edges[1:])
+    half = float(centers[np.flatnonzero(m.values <= 0.5)[0]]) if np.any(m.values <= 0.5) else float(m.edges[-1])
+    return half / math.sqrt(2 * math.log(2)) / sigma_seed
+
+
 @dataclass(frozen=True)
 class MCLConfig:
     """Settings of :class:`OmniviewMCL`.
@@ -185,6 +208,11 @@ class MCLConfig:
         Cell size of the histogram that finds the largest cluster.
     exact_rotation : bool
         Rotate expected observations at the exact heading instead of the graph's 1/64-turn table.
+    error_scale : float
+        Observation errors are divided by this before the observation model. 1 keeps them as mean
+        absolute differences in [0, 1]; :func:`seed_error_scale` gives the scale that puts a
+        camera's snapshot noise on the seed's footing (sigma = 0.1 = the Gaussian fitted to the
+        empirical model, as in seed Fig. 4).
     """
 
     n_samples: int = 6000
@@ -197,8 +225,11 @@ class MCLConfig:
     free_radius_m: float = 0.8
     cluster_cell_m: float = 1.0
     exact_rotation: bool = False
+    error_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        if not self.error_scale > 0:
+            raise ValueError(f"error_scale must be positive, got {self.error_scale}")
         if self.n_samples < 1 or self.n_grounded < 0:
             raise ValueError(f"n_samples must be >= 1 and n_grounded >= 0, got {self.n_samples}, {self.n_grounded}")
         if self.method not in ("soc", "coc", "coc-l1", "coc-l2"):
@@ -348,6 +379,8 @@ class OmniviewMCL:
         """``p(o | x)`` for poses (P, 3) and one observation (n, 3) (shape (P,))."""
         expected = self.graph.expected(poses, exact=self.config.exact_rotation)
         E = observation_errors(expected, observation, self.config.method, self.config.soc_c)
+        if self.config.error_scale != 1.0:
+            E = E / self.config.error_scale
         return self.model.likelihood(E)
 
     def step(self, odo_prev: NDArray, odo_now: NDArray, observation: NDArray) -> MCLStep:
