@@ -240,12 +240,11 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     occs = (0, 40, 80) if quick else OCCLUSIONS
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 30])
-    emp = {m: EmpiricalModel.fit(snapshot_errors(world, np.random.default_rng([seed, 21]),
-                                                 40 if quick else 150, 4 if quick else 8, m)) for m in ("soc", "coc")}
+    scales = {m: seed_error_scale(snapshot_errors(world, np.random.default_rng([seed, 21]), 40 if quick else 150,
+                                                  4 if quick else 8, m)) for m in ("soc", "coc")}
     rows, cells = [], []
     for occ in occs:
-        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", emp["soc"]), "coc": ("coc", emp["coc"])}, occ,
-                       samples)
+        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1)}, occ, samples, scales)
         soc, coc = _metrics(errs["soc"]), _metrics(errs["coc"])
         rows.append({"occlusion_pct": occ, "soc": soc, "coc": coc})
         cells.append([occ, f"{soc['mean_error_m']:.2f}", f"{soc['sd_error_m']:.2f}", f"{soc['loss_pct']:.2f}",
@@ -261,9 +260,8 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     coc_ok = [r["occlusion_pct"] for r in rows if r["coc"]["mean_error_m"] < 1.0]
     text = "\n".join([
         f"omniview-occlusion: seed 003 Fig. 6 in the simulated store (store seed {seed}, {len(world.graph)} nodes; "
-        f"{n_rep} unknown tours of {length:.0f} m per level, global localization, {samples} samples; observation "
-        "model learned from snapshots at reference nodes (seed Fig. 4) - the seed's sigma 0.1 is its Gaussian "
-        "approximation on the seed's own error scale)",
+        f"{n_rep} unknown tours of {length:.0f} m per level, global localization, {samples} samples; Gaussian "
+        "observation model sigma = 0.1 in seed units, as the seed)",
         "seed (UT1): SOC and COC alike up to 30 % (about 0.7 m), COC rising steeply after; SOC low up to 60 %",
         "'fixed' columns: from each tour's first fix on (error under 1 m for 10 steps), i.e. without the "
         "global-localization phase",
@@ -290,8 +288,8 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
     samples = 2000 if quick else 6000
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 40])
-    model = EmpiricalModel.fit(snapshot_errors(world, np.random.default_rng([seed, 21]), 40 if quick else 150,
-                                               4 if quick else 8, "soc"))
+    scale = seed_error_scale(snapshot_errors(world, np.random.default_rng([seed, 21]), 40 if quick else 150,
+                                             4 if quick else 8, "soc"))
     res = {g: [] for g in (200, 0)}
     for r in range(n_rep):
         tour, F = unknown_tour_features(world, rng, 80.0 if quick else 120.0)
@@ -311,8 +309,8 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
         step_len[t_kid] = 0.0
         dist = np.cumsum(step_len)
         for g in res:
-            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, n_grounded=g), np.random.default_rng([r, 9]),
-                              model)
+            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, n_grounded=g, error_scale=scale),
+                              np.random.default_rng([r, 9]), GaussianModel(0.1))
             e = run_tour(mcl, odo, feats, truth).errors_m
             pre_ok = bool(np.all(e[t_kid - 10:t_kid] < 1.0))
             steps, metres = _recovery(e, t_kid, dist)
@@ -332,7 +330,7 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
                       f"{row['median_m']:.1f}" if metres else "-", row["max_steps"] if steps else "-"])
     text = "\n".join([
         f"omniview-kidnap: the robot carried to another aisle a third into the tour ({n_rep} runs, {samples} "
-        "regular samples, SOC, learned observation model); recovery = error under 1 m for 10 steps in a row",
+        "regular samples, SOC, sigma 0.1 in seed units); recovery = error under 1 m for 10 steps in a row",
         format_table(["grounded", "runs", "localized before", "recovered", "median steps", "median m", "max steps"],
                      cells),
         "",
