@@ -8,7 +8,7 @@ import numpy as np
 
 from indoorpose.cli._common import expand_images, format_table, progress
 
-__all__ = ["add_parser", "run_features", "run_teach", "run_localize"]
+__all__ = ["add_parser", "run_features", "run_teach", "run_localize", "teaching_error_scales"]
 
 
 def add_parser(sub) -> None:
@@ -33,7 +33,10 @@ def add_parser(sub) -> None:
     lo.add_argument("tour", metavar="TOUR.npz")
     lo.add_argument("--graph", required=True, metavar="GRAPH.npz")
     lo.add_argument("--method", choices=["soc", "coc", "coc-l2"], default="soc")
-    lo.add_argument("--sigma", type=float, default=0.1, help="Gaussian observation model (seed: 0.1)")
+    lo.add_argument("--sigma", type=float, default=0.1, help="Gaussian observation model, seed units (seed: 0.1)")
+    lo.add_argument("--error-scale", type=float, metavar="S",
+                    help="divide observation errors by S (default: the graph's, measured while teaching, which "
+                         "puts sigma in seed units; 1 = raw mean absolute differences)")
     lo.add_argument("--samples", type=int, default=6000)
     lo.add_argument("--grounded", type=int, default=200)
     lo.add_argument("--seed", type=int, default=0)
@@ -87,6 +90,7 @@ def run_teach(args) -> int:
     tour = load_tour(args.tour)
     cfg = TeachConfig(position_threshold_m=args.position_threshold, feature_threshold=args.feature_threshold)
     graph = ReferenceGraph.teach(tour.odometry, tour.features, cfg, metadata={"tour": str(args.tour)})
+    graph.metadata["error_scale"] = teaching_error_scales(graph, tour.odometry, tour.features)
     graph.save(args.out)
     length = float(np.sum(np.linalg.norm(np.diff(tour.odometry[:, :2], axis=0), axis=1)))
     print(f"{args.out}: {len(graph)} nodes from {len(tour.odometry)} steps ({length:.0f} m)")
@@ -106,7 +110,14 @@ def run_localize(args) -> int:
         raise ValueError(f"{args.tour} has {tour.features.shape[1]} sectors but {args.graph} has {graph.n_sectors}")
     if args.samples < 1 or args.grounded < 0:
         raise ValueError("--samples must be >= 1 and --grounded >= 0")
-    mcl = OmniviewMCL(graph, MCLConfig(n_samples=args.samples, n_grounded=args.grounded, method=args.method),
+    scale = args.error_scale
+    if scale is None:
+        scale = float((graph.metadata.get("error_scale") or {}).get("coc" if args.method.startswith("coc") else "soc",
+                                                                     1.0))
+    if not scale > 0:
+        raise ValueError(f"--error-scale must be positive, got {scale}")
+    mcl = OmniviewMCL(graph, MCLConfig(n_samples=args.samples, n_grounded=args.grounded, method=args.method,
+                                       error_scale=scale),
                       np.random.default_rng(args.seed), GaussianModel(args.sigma))
     T = len(tour.odometry)
     poses, spread = np.empty((T, 3)), np.empty(T)
@@ -116,7 +127,8 @@ def run_localize(args) -> int:
     lines = ["step,x,y,phi,spread_m"] + [f"{t},{p[0]:.4f},{p[1]:.4f},{p[2]:.5f},{s:.4f}"
                                           for t, (p, s) in enumerate(zip(poses, spread))]
     atomic_write_text(args.out, "\n".join(lines) + "\n")
-    msg = [f"{args.out}: {T} steps ({args.method}, sigma {args.sigma:g}, {args.samples} + {args.grounded} grounded samples)"]
+    msg = [f"{args.out}: {T} steps ({args.method}, sigma {args.sigma:g}, error scale {scale:.4g}, {args.samples} + "
+           f"{args.grounded} grounded samples)"]
     if mcl.n_degenerate:
         msg.append(f"warning: {mcl.n_degenerate} step(s) had all-zero likelihoods; uniform weights used")
     if tour.truth is not None:
@@ -126,3 +138,24 @@ def run_localize(args) -> int:
                                   f"{100 * np.mean(e > 2.5):.2f}"]]))
     print("\n".join(msg))
     return 0
+
+
+def teaching_error_scales(graph, odometry: np.ndarray, features: np.ndarray, n_max: int = 2000) -> dict:
+    """Seed-unit error scales (SOC, COC) from the teaching tour's views that did not become nodes.
+
+    Their errors against the graph's expected observation at their own (odometry) pose measure the
+    camera's snapshot noise, as the seed's repeated snapshots at reference nodes do (Fig. 4); taken
+    on the same tour they underestimate later changes, so the scale is a lower bound.
+    """
+    from indoorpose.filters.mcl import observation_errors, seed_error_scale
+
+    steps = np.arange(len(odometry))
+    rng = np.random.default_rng(0)
+    pick = rng.choice(steps, size=min(n_max, len(steps)), replace=False)
+    exp = graph.expected(odometry[pick], exact=True)
+    out = {}
+    for m in ("soc", "coc"):
+        E = np.array([float(observation_errors(exp[i:i + 1], features[pick[i]], m)[0]) for i in range(len(pick))])
+        E = E[E > 1e-9]  # the nodes themselves match exactly
+        out[m] = seed_error_scale(E) if len(E) >= 20 else 1.0
+    return out
