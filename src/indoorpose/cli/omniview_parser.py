@@ -33,10 +33,11 @@ def add_parser(sub) -> None:
     lo.add_argument("tour", metavar="TOUR.npz")
     lo.add_argument("--graph", required=True, metavar="GRAPH.npz")
     lo.add_argument("--method", choices=["soc", "coc", "coc-l2"], default="soc")
-    lo.add_argument("--sigma", type=float, default=0.1, help="Gaussian observation model, seed units (seed: 0.1)")
-    lo.add_argument("--error-scale", type=float, metavar="S",
-                    help="divide observation errors by S (default: the graph's, measured while teaching, which "
-                         "puts sigma in seed units; 1 = raw mean absolute differences)")
+    lo.add_argument("--sigma", type=float, default=0.1,
+                    help="Gaussian observation model on mean absolute feature differences (seed: 0.1)")
+    lo.add_argument("--error-scale", type=float, default=1.0, metavar="S",
+                    help="divide observation errors by S first (default 1; 'graph' scales measured while teaching "
+                         "are in GRAPH.npz.json for reference)")
     lo.add_argument("--samples", type=int, default=6000)
     lo.add_argument("--grounded", type=int, default=200)
     lo.add_argument("--seed", type=int, default=0)
@@ -111,9 +112,6 @@ def run_localize(args) -> int:
     if args.samples < 1 or args.grounded < 0:
         raise ValueError("--samples must be >= 1 and --grounded >= 0")
     scale = args.error_scale
-    if scale is None:
-        scale = float((graph.metadata.get("error_scale") or {}).get("coc" if args.method.startswith("coc") else "soc",
-                                                                     1.0))
     if not scale > 0:
         raise ValueError(f"--error-scale must be positive, got {scale}")
     mcl = OmniviewMCL(graph, MCLConfig(n_samples=args.samples, n_grounded=args.grounded, method=args.method,

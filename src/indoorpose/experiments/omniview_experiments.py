@@ -187,7 +187,7 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     scales = {m: seed_error_scale(snaps[m]) for m in ("soc", "coc")}
     for m in ("soc", "coc"):
         configs[(m, "empirical")] = (m, emp[m])
-    errs = _repeat(world, rng, n_rep, length, configs, samples=samples, scales=scales)
+    errs = _repeat(world, rng, n_rep, length, configs, samples=samples)
     rows, cells = [], []
     for sr, s in zip(seed_rows, sigmas):
         soc, coc = _metrics(errs[("soc", s)]), _metrics(errs[("coc", s)])
@@ -213,9 +213,10 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
         f"omniview-sigma: seed 003 Table I in the simulated store (store seed {seed}, {len(world.graph)} nodes "
         f"from a {world.teach.length_m:.0f} m teaching tour; {n_rep} unknown tours of {length:.0f} m per cell, "
         f"global localization, {samples} + 200 grounded samples, 16 sectors)",
-        "errors in m (mean over all steps), losses = % of steps with an error over 2.5 m; sigma in seed units: "
-        f"observation errors divided by {scales['soc']:.4f} (SOC) and {scales['coc']:.4f} (COC), so that sigma = 0.1 "
-        "is the Gaussian fitted to the error distribution of snapshots at reference nodes, as in seed Fig. 4",
+        "errors in m (mean over all steps), losses = % of steps with an error over 2.5 m; observation errors as mean "
+        "absolute differences per channel in [0, 1] (SOC and COC alike). For reference, the Gaussian fitted to the "
+        f"errors of snapshots at reference nodes (seed Fig. 4) has sigma {scales['soc'] * 0.1:.4f} (SOC), "
+        f"{scales['coc'] * 0.1:.4f} (COC): the unknown tours' errors are wider than the snapshots'",
         format_table(["sigma", "seed SOC", "sd", "loss%", "SOC", "sd", "loss%",
                       "seed COC", "sd", "loss%", "COC", "sd", "loss%"], cells),
         "",
@@ -240,11 +241,9 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     occs = (0, 40, 80) if quick else OCCLUSIONS
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 30])
-    scales = {m: seed_error_scale(snapshot_errors(world, np.random.default_rng([seed, 21]), 40 if quick else 150,
-                                                  4 if quick else 8, m)) for m in ("soc", "coc")}
     rows, cells = [], []
     for occ in occs:
-        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1)}, occ, samples, scales)
+        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1)}, occ, samples)
         soc, coc = _metrics(errs["soc"]), _metrics(errs["coc"])
         rows.append({"occlusion_pct": occ, "soc": soc, "coc": coc})
         cells.append([occ, f"{soc['mean_error_m']:.2f}", f"{soc['sd_error_m']:.2f}", f"{soc['loss_pct']:.2f}",
@@ -261,7 +260,7 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     text = "\n".join([
         f"omniview-occlusion: seed 003 Fig. 6 in the simulated store (store seed {seed}, {len(world.graph)} nodes; "
         f"{n_rep} unknown tours of {length:.0f} m per level, global localization, {samples} samples; Gaussian "
-        "observation model sigma = 0.1 in seed units, as the seed)",
+        "observation model sigma = 0.1, as the seed)",
         "seed (UT1): SOC and COC alike up to 30 % (about 0.7 m), COC rising steeply after; SOC low up to 60 %",
         "'fixed' columns: from each tour's first fix on (error under 1 m for 10 steps), i.e. without the "
         "global-localization phase",
@@ -288,8 +287,6 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
     samples = 2000 if quick else 6000
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 40])
-    scale = seed_error_scale(snapshot_errors(world, np.random.default_rng([seed, 21]), 40 if quick else 150,
-                                             4 if quick else 8, "soc"))
     res = {g: [] for g in (200, 0)}
     for r in range(n_rep):
         tour, F = unknown_tour_features(world, rng, 80.0 if quick else 120.0)
@@ -309,7 +306,7 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
         step_len[t_kid] = 0.0
         dist = np.cumsum(step_len)
         for g in res:
-            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, n_grounded=g, error_scale=scale),
+            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, n_grounded=g),
                               np.random.default_rng([r, 9]), GaussianModel(0.1))
             e = run_tour(mcl, odo, feats, truth).errors_m
             pre_ok = bool(np.all(e[t_kid - 10:t_kid] < 1.0))
@@ -330,7 +327,7 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
                       f"{row['median_m']:.1f}" if metres else "-", row["max_steps"] if steps else "-"])
     text = "\n".join([
         f"omniview-kidnap: the robot carried to another aisle a third into the tour ({n_rep} runs, {samples} "
-        "regular samples, SOC, sigma 0.1 in seed units); recovery = error under 1 m for 10 steps in a row",
+        "regular samples, SOC, sigma 0.1); recovery = error under 1 m for 10 steps in a row",
         format_table(["grounded", "runs", "localized before", "recovered", "median steps", "median m", "max steps"],
                      cells),
         "",
