@@ -28,11 +28,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose.filters.appearance import sector_features
+from indoorpose.filters.appearance import OmniCamera, sector_features
 
 __all__ = [
     "StoreConfig", "StorePlan", "make_store", "Viewing", "render_panoramas", "sector_features",
-    "People", "Tour", "make_tour", "omni_image_from_panorama", "OMNI_DEFAULT",
+    "People", "Tour", "make_tour", "omni_image_from_panorama",
 ]
 
 PALETTE = np.array([  # goods colours (reflectance, RGB in [0, 1])
@@ -495,46 +495,20 @@ def make_tour(
     return Tour(truth, odo, np.arange(len(truth)) * 0.5, length)
 
 
-@dataclass(frozen=True)
-class OmniGeometry:
-    """Where the panorama lies in an omnidirectional image.
-
-    Attributes
-    ----------
-    width, height : int
-    cx, cy : float
-        Mirror centre, pixels.
-    r_inner, r_outer : float
-        Panorama annulus (inner = bottom row of the panorama, outer = top row), pixels.
-    ring_inner, ring_outer : float
-        The white reference ring (seed Fig. 2), outside the panorama annulus.
-    """
-
-    width: int = 640
-    height: int = 480
-    cx: float = 320.0
-    cy: float = 240.0
-    r_inner: float = 60.0
-    r_outer: float = 200.0
-    ring_inner: float = 205.0
-    ring_outer: float = 225.0
-
-
-OMNI_DEFAULT = OmniGeometry()
-
-
 def omni_image_from_panorama(
-    panorama: NDArray, geometry: OmniGeometry = OMNI_DEFAULT, ring_rgb=(1.0, 1.0, 1.0), gain=(1.0, 1.0, 1.0),
+    panorama: NDArray, geometry: OmniCamera | None = None, ring_rgb=(1.0, 1.0, 1.0), gain=(1.0, 1.0, 1.0),
 ) -> NDArray[np.uint8]:
     """Warp a panorama into an omnidirectional image (BGR uint8) with a white reference ring.
 
-    Bearing ``theta`` (counter-clockwise from the robot's heading, the image's +x axis) maps to the
-    image angle ``-theta`` (image y points down); the panorama's top row is the outer radius.
+    Bearing ``theta`` (counter-clockwise from the robot's heading, the image's +x axis) appears
+    counter-clockwise on screen (clockwise if ``geometry.clockwise``), the inverse of
+    :class:`indoorpose.filters.appearance.Unwrapper`; the panorama's top row is the outer radius.
 
     Parameters
     ----------
     panorama : ndarray, shape (rows, cols, 3), float in [0, 1] (RGB)
-    geometry : OmniGeometry
+    geometry : OmniCamera, optional
+        Default ``OmniCamera()`` (640 x 480).
     ring_rgb : 3 floats
         The reference ring's colour before ``gain`` (white).
     gain : 3 floats
@@ -544,12 +518,13 @@ def omni_image_from_panorama(
     -------
     ndarray, shape (height, width, 3), uint8, BGR
     """
-    g = geometry
+    g = geometry or OmniCamera()
     Hp, Wp, _ = panorama.shape
     yy, xx = np.mgrid[0:g.height, 0:g.width].astype(np.float32)
     dx, dy = xx - g.cx, yy - g.cy
     r = np.sqrt(dx * dx + dy * dy)
-    theta = np.mod(np.arctan2(-dy, dx), 2 * np.pi)
+    screen = np.arctan2(-dy, dx)  # counter-clockwise on screen (image y points down)
+    theta = np.mod(-screen if g.clockwise else screen, 2 * np.pi)
     mapx = np.mod(theta / (2 * np.pi) * Wp - 0.5, Wp).astype(np.float32)
     mapy = ((g.r_outer - r) / (g.r_outer - g.r_inner) * Hp - 0.5).astype(np.float32)
     pano_bgr = (np.clip(panorama[:, :, ::-1], 0, 1) * 255.0).astype(np.float32)
