@@ -82,6 +82,11 @@ class TagPose:
         """The camera rotation this marker implies, shape (3, 3)."""
         return self.R_tag_to_cam @ _R_world_to_tag(self.marker)
 
+    @property
+    def alternative_R_world_to_cam(self) -> NDArray[np.float64]:
+        """The camera rotation the alternative solution implies, shape (3, 3)."""
+        return self.alternative_R_tag_to_cam @ _R_world_to_tag(self.marker)
+
     def swap(self) -> None:
         """Take the alternative solution."""
         self.position_cam, self.alternative_position_cam = self.alternative_position_cam, self.position_cam
@@ -239,14 +244,10 @@ def _resolve_by_consensus(poses: list[TagPose], agree_deg: float) -> None:
         return  # a single marker: nothing to compare with, left flagged
     if not trusted:
         # vote: the candidate rotation that most markers can agree with
-        cands = [p.R_world_to_cam for p in poses] + [p.alternative_R_tag_to_cam @ _R_world_to_tag(p.marker)
-                                                       for p in poses]
-        support = []
-        for Rc in cands:
-            support.append(sum(
-                min(rotation_angle_deg(Rc, p.R_world_to_cam),
-                    rotation_angle_deg(Rc, p.alternative_R_tag_to_cam @ _R_world_to_tag(p.marker))) < agree_deg
-                for p in poses))
+        cands = [p.R_world_to_cam for p in poses] + [p.alternative_R_world_to_cam for p in poses]
+        support = [sum(min(rotation_angle_deg(Rc, p.R_world_to_cam),
+                           rotation_angle_deg(Rc, p.alternative_R_world_to_cam)) < agree_deg for p in poses)
+                   for Rc in cands]
         best = int(np.argmax(support))
         if support[best] < 2:
             return  # no two markers agree: leave flagged
@@ -256,7 +257,7 @@ def _resolve_by_consensus(poses: list[TagPose], agree_deg: float) -> None:
         if not p.ambiguous:
             continue
         a0 = rotation_angle_deg(p.R_world_to_cam, ref)
-        a1 = rotation_angle_deg(p.alternative_R_tag_to_cam @ _R_world_to_tag(p.marker), ref)
+        a1 = rotation_angle_deg(p.alternative_R_world_to_cam, ref)
         if a1 < a0:
             p.swap()
             a0, a1 = a1, a0
