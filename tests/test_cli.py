@@ -224,3 +224,10 @@ def test_locate_rig_bad_file_and_corrupt_image(rig_scene, capsys):
     assert len(recs) == 2 and recs[1]["unreadable"] and "p2.png" in recs[1]["unreadable"][0]
     assert recs[1]["status"] == "ok"  # the other two cameras still locate the rig
     assert code == 0
+
+
+def test_locate_known_height_must_be_finite(scene, capsys):
+    tmp, _ = scene
+    assert main(["locate", str(tmp / "imgs" / "a.png"), "--map", str(tmp / "site.yaml"), "--camera",
+                 str(tmp / "camera.yaml"), "--method", "srls", "--known-height", "nan"]) == 2
+    assert "--known-height must be a finite height" in capsys.readouterr().err

@@ -266,3 +266,13 @@ def test_rigid_ls_bad_input():
     assert not two.ok and "too few" in two.reason
     line = rigid_ls(np.c_[np.arange(4.0), np.zeros(4), np.zeros(4)], np.c_[np.arange(4.0), np.zeros(4), np.zeros(4)])
     assert not line.ok and "collinear" in line.reason
+
+
+def test_exactly_determined_fits_warn():
+    rng = np.random.default_rng(3)
+    cam = rng.uniform(-2, 2, (4, 3)) + [0, 0, 4]
+    fit = rigid_ls(cam, cam + 1.0, model="affine12")
+    assert fit.ok and any("exactly determined" in w for w in fit.warnings)
+    assert not rigid_ls(np.vstack([cam, cam[:1] + 0.5]), np.vstack([cam, cam[:1] + 0.5]) + 1.0,
+                        model="affine12").warnings
+    assert any("exactly determined" in w for w in rigid_ls(cam[:3], cam[:3]).warnings)

@@ -55,6 +55,8 @@ def run(args) -> int:
     site = SiteMap.load(args.map)
     if not args.tukey_c > 0:
         raise ValueError(f"--tukey-c must be positive, got {args.tukey_c}")
+    if args.known_height is not None and not np.isfinite(args.known_height):
+        raise ValueError(f"--known-height must be a finite height in metres, got {args.known_height}")
     if args.rig:
         return _run_rig(args, site)
     if args.rig_average:

@@ -217,6 +217,10 @@ def rigid_ls(
             )
     res = B - (A @ R.T + t)
     warnings: list[str] = []
+    exact = 4 if model == "affine12" else 3
+    if n == exact:
+        warnings.append(f"only {n} points for the {'12-parameter' if model == 'affine12' else 'rigid'} fit: it is "
+                        "exactly determined, an error in any point goes undetected into the pose")
     return RigidFit(
         "ok", "", model, R, t, res, float(np.sqrt(np.mean(np.sum(res**2, axis=1)))), rank, warnings,
     )
