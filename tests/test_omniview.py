@@ -165,12 +165,54 @@ def test_filter_localizes_on_an_unknown_tour(small_world):
     plan, _, graph, rng = small_world
     tour = make_tour(plan, rng, 60.0)
     F = sector_features(render_panoramas(plan, tour.truth, Viewing(luminance=1.02, pixel_noise=0.03), rng), 16)
-    mcl = OmniviewMCL(graph, MCLConfig(n_samples=2000), np.random.default_rng(0))
-    r = run_tour(mcl, tour.odometry, F, tour.truth)
-    # global localization from no prior (a store-sized error at the start), then tracking
-    assert r.errors_m[0] > 3.0
-    tail = r.errors_m[int(0.4 * len(r.errors_m)):]
-    assert np.median(tail) < 0.6 and np.quantile(tail, 0.9) < 2.0
+    for start in ("observation", "uniform"):
+        mcl = OmniviewMCL(graph, MCLConfig(n_samples=2000, start=start), np.random.default_rng(0))
+        r = run_tour(mcl, tour.odometry, F, tour.truth)
+        # global localization from no prior, then tracking
+        tail = r.errors_m[int(0.4 * len(r.errors_m)):]
+        assert np.median(tail) < 0.6 and np.quantile(tail, 0.9) < 2.0, start
+        assert mcl.error_rms is not None and 0.005 < mcl.error_rms < 0.1
+
+
+def test_observation_start_puts_samples_at_the_true_pose(small_world):
+    """The data-driven start draws far more samples near the true pose than a uniform start does."""
+    plan, teach, graph, _ = small_world
+    rng = np.random.default_rng(5)
+    truth = teach.truth[rng.choice(len(teach.truth), 6, replace=False)]
+    F = sector_features(render_panoramas(plan, truth, Viewing(pixel_noise=0.03), rng), 16)
+    free_area = len(graph) * 0.5  # a crude bound: under 1 m^2 of free space per node
+    for pose, obs in zip(truth, F):
+        mcl = OmniviewMCL(graph, MCLConfig(n_samples=3000), np.random.default_rng(1))
+        drawn = mcl.sample_observation(obs, 3000)
+        dpos = np.hypot(*(drawn[:, :2] - pose[:2]).T)
+        dphi = np.abs(np.angle(np.exp(1j * (drawn[:, 2] - pose[2]))))
+        near = np.mean((dpos < 1.0) & (dphi < 0.3))
+        uniform = math.pi * 1.0 / free_area * (0.6 / (2 * math.pi))  # expected share of a uniform start
+        assert near > 20 * uniform, (pose, near, uniform)
+        # the scale starts from this view's best node errors (raw mean absolute units)
+        assert mcl.error_rms is not None and 0.0 < mcl.error_rms < 0.05
+
+
+def test_adaptive_error_scale_widens_under_occlusion(small_world):
+    plan, _, graph, _ = small_world
+    rng = np.random.default_rng(11)
+    tour = make_tour(plan, rng, 40.0)
+    rms = {}
+    for occ in (0.0, 50.0):
+        F = sector_features(render_panoramas(plan, tour.truth, Viewing(pixel_noise=0.03, occlusion_pct=occ),
+                                             np.random.default_rng(2)), 16)
+        mcl = OmniviewMCL(graph, MCLConfig(n_samples=1500), np.random.default_rng(0))
+        run_tour(mcl, tour.odometry, F, tour.truth)
+        rms[occ] = mcl.error_rms
+        assert mcl.error_scale == pytest.approx(mcl.error_rms / OmniviewMCL.RMS_SEED_UNITS)
+    assert rms[50.0] > 1.5 * rms[0.0]
+    fixed = OmniviewMCL(graph, MCLConfig(n_samples=100, error_scale=0.3), np.random.default_rng(0))
+    fixed.step(np.zeros(3), np.zeros(3), F[0])
+    assert fixed.error_scale == 0.3 and fixed.error_rms is None
+    with pytest.raises(ValueError, match="error_scale"):
+        MCLConfig(error_scale=0.0)
+    with pytest.raises(ValueError, match="start"):
+        MCLConfig(start="prior")
 
 
 def test_filter_never_returns_nan_weights(small_world):

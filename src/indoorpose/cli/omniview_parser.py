@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import math
 import sys
 
 import numpy as np
@@ -35,9 +37,12 @@ def add_parser(sub) -> None:
     lo.add_argument("--method", choices=["soc", "coc", "coc-l2"], default="soc")
     lo.add_argument("--sigma", type=float, default=0.1,
                     help="Gaussian observation model on mean absolute feature differences (seed: 0.1)")
-    lo.add_argument("--error-scale", type=float, default=1.0, metavar="S",
-                    help="divide observation errors by S first (default 1; 'graph' scales measured while teaching "
-                         "are in GRAPH.npz.json for reference)")
+    lo.add_argument("--error-scale", type=_scale, default=None, metavar="S",
+                    help="divide observation errors by S (a number) instead of the adaptive scale "
+                         "(default 'auto': relative to the running RMS error at the estimate)")
+    lo.add_argument("--start", choices=("observation", "uniform"), default="observation",
+                    help="global localization: samples drawn where the first view fits (default) or "
+                         "uniform over the free space (the seed's)")
     lo.add_argument("--samples", type=int, default=6000)
     lo.add_argument("--grounded", type=int, default=200)
     lo.add_argument("--seed", type=int, default=0)
@@ -83,6 +88,19 @@ def run_features(args) -> int:
     return 1 if problems else 0
 
 
+def _scale(text: str) -> float | None:
+    """``--error-scale``: 'auto' or a positive number."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or a positive number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected 'auto' or a positive number, got {text!r}")
+    return v
+
+
 def run_teach(args) -> int:
     """Build and save a reference graph from a teaching tour."""
     from indoorpose.filters.appearance import ReferenceGraph, TeachConfig
@@ -112,10 +130,8 @@ def run_localize(args) -> int:
     if args.samples < 1 or args.grounded < 0:
         raise ValueError("--samples must be >= 1 and --grounded >= 0")
     scale = args.error_scale
-    if not scale > 0:
-        raise ValueError(f"--error-scale must be positive, got {scale}")
     mcl = OmniviewMCL(graph, MCLConfig(n_samples=args.samples, n_grounded=args.grounded, method=args.method,
-                                       error_scale=scale),
+                                       error_scale=scale, start=args.start),
                       np.random.default_rng(args.seed), GaussianModel(args.sigma))
     T = len(tour.odometry)
     poses, spread = np.empty((T, 3)), np.empty(T)
@@ -125,7 +141,8 @@ def run_localize(args) -> int:
     lines = ["step,x,y,phi,spread_m"] + [f"{t},{p[0]:.4f},{p[1]:.4f},{p[2]:.5f},{s:.4f}"
                                           for t, (p, s) in enumerate(zip(poses, spread))]
     atomic_write_text(args.out, "\n".join(lines) + "\n")
-    msg = [f"{args.out}: {T} steps ({args.method}, sigma {args.sigma:g}, error scale {scale:.4g}, {args.samples} + "
+    msg = [f"{args.out}: {T} steps ({args.method}, sigma {args.sigma:g}, error scale "
+           f"{'auto, final %.3g' % mcl.error_scale if scale is None else '%.4g' % scale}, {args.samples} + "
            f"{args.grounded} grounded samples)"]
     if mcl.n_degenerate:
         msg.append(f"warning: {mcl.n_degenerate} step(s) had all-zero likelihoods; uniform weights used")

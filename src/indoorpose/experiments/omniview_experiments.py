@@ -32,7 +32,6 @@ from indoorpose.filters.mcl import (
     MCLConfig,
     OmniviewMCL,
     run_tour,
-    seed_error_scale,
 )
 from indoorpose.sim.sites import seed_table
 from indoorpose.sim.store import (
@@ -149,11 +148,11 @@ def snapshot_errors(world: StoreWorld, rng: np.random.Generator, n_nodes: int = 
     return np.array(out).ravel()
 
 
-def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000, scales=None):
+def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000):
     """Errors per config over the same n_rep unknown tours (each config sees the same tours).
 
-    A config is ``(method, sigma)`` (Gaussian model) or ``(method, model)`` with a model object;
-    ``scales[method]`` divides the errors of the Gaussian configs (seed units).
+    A config is ``(method, sigma)`` (Gaussian model, adaptive error scale) or ``(method, model)``
+    with a model object (its own error units, scale 1).
     """
     out = {k: [] for k in configs}
     for r in range(n_rep):
@@ -161,9 +160,8 @@ def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, sampl
         for k, (method, sigma) in configs.items():
             gaussian = isinstance(sigma, float)
             model = GaussianModel(sigma) if gaussian else sigma
-            scale = scales[method] if (gaussian and scales) else 1.0
-            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, method=method, error_scale=scale),
-                              np.random.default_rng([r, 7]), model)
+            cfg = MCLConfig(n_samples=samples, method=method, error_scale=None if gaussian else 1.0)
+            mcl = OmniviewMCL(world.graph, cfg, np.random.default_rng([r, 7]), model)
             out[k].append(run_tour(mcl, tour.odometry, F, tour.truth).errors_m)
     return out
 
@@ -184,7 +182,6 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     snaps = {m: snapshot_errors(world, np.random.default_rng([seed, 21]), 40 if quick else 150,
                                 4 if quick else 8, m) for m in ("soc", "coc")}
     emp = {m: EmpiricalModel.fit(snaps[m]) for m in ("soc", "coc")}
-    scales = {m: seed_error_scale(snaps[m]) for m in ("soc", "coc")}
     for m in ("soc", "coc"):
         configs[(m, "empirical")] = (m, emp[m])
     errs = _repeat(world, rng, n_rep, length, configs, samples=samples)
@@ -213,10 +210,9 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
         f"omniview-sigma: seed 003 Table I in the simulated store (store seed {seed}, {len(world.graph)} nodes "
         f"from a {world.teach.length_m:.0f} m teaching tour; {n_rep} unknown tours of {length:.0f} m per cell, "
         f"global localization, {samples} + 200 grounded samples, 16 sectors)",
-        "errors in m (mean over all steps), losses = % of steps with an error over 2.5 m; observation errors as mean "
-        "absolute differences per channel in [0, 1] (SOC and COC alike). For reference, the Gaussian fitted to the "
-        f"errors of snapshots at reference nodes (seed Fig. 4) has sigma {scales['soc'] * 0.1:.4f} (SOC), "
-        f"{scales['coc'] * 0.1:.4f} (COC): the unknown tours' errors are wider than the snapshots'",
+        "errors in m (mean over all steps, global localization included), losses = % of steps with an error over "
+        "2.5 m; sigma in seed units: observation errors (mean absolute differences per channel in [0, 1]) divided "
+        f"by the running RMS error at the estimate / {OmniviewMCL.RMS_SEED_UNITS} (SOC and COC alike)",
         format_table(["sigma", "seed SOC", "sd", "loss%", "SOC", "sd", "loss%",
                       "seed COC", "sd", "loss%", "COC", "sd", "loss%"], cells),
         "",
@@ -225,7 +221,7 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     ])
     summary = {"best_sigma_soc": best["soc"], "best_sigma_coc": best["coc"], "repeats": n_rep, "tour_m": length,
                "nodes": len(world.graph), "empirical_model_half_likelihood_error": snap_med,
-               "error_scale": scales}
+               "rms_seed_units": OmniviewMCL.RMS_SEED_UNITS}
     return ExperimentResult(text, rows, summary)
 
 

@@ -208,11 +208,28 @@ class MCLConfig:
         Cell size of the histogram that finds the largest cluster.
     exact_rotation : bool
         Rotate expected observations at the exact heading instead of the graph's 1/64-turn table.
-    error_scale : float
-        Observation errors are divided by this before the observation model. 1 keeps them as mean
-        absolute differences in [0, 1]; :func:`seed_error_scale` gives the scale that puts a
-        camera's snapshot noise on the seed's footing (sigma = 0.1 = the Gaussian fitted to the
-        empirical model, as in seed Fig. 4).
+    error_scale : float or None
+        Observation errors are divided by this before the observation model. None (default):
+        adaptive, ``rms / 0.1`` where ``rms`` is a running root-mean-square of the error at the
+        filter's estimate (the posterior mean of E^2, averaged over the steps so far, then
+        exponentially with ``adapt_rate``); with the seed's sigma = 0.1 the Gaussian's width is
+        then the error the current views actually show at the robot's pose, which is the seed's
+        definition (Fig. 4: the Gaussian fitted to the errors at true poses), and it widens by
+        itself under occlusion and narrows in clean views. A number fixes the scale: 1 keeps the
+        errors as mean absolute differences in [0, 1]. Applies to :class:`GaussianModel`; an
+        :class:`EmpiricalModel` is in raw error units and is used with scale 1 unless one is given.
+    adapt_rate : float
+        Weight of the newest step in the adaptive scale once ``1 / adapt_rate`` steps are seen.
+    start : {"observation", "uniform"}
+        How global localization begins (no prior pose either way). ``uniform``: the seed's
+        samples spread uniformly over the free space and headings. ``observation``: the first
+        view is compared with every node's reference view at every tabled heading and the
+        samples are drawn in proportion to that likelihood (a data-driven proposal, as in
+        sensor-resetting / mixture MCL), so that the few poses that can explain the view start
+        with samples instead of waiting for random ones to land there.
+    proposal_jitter_m : float
+        Position spread (standard deviation, m) of samples drawn around a node by the
+        observation proposal.
     """
 
     n_samples: int = 6000
@@ -225,15 +242,22 @@ class MCLConfig:
     free_radius_m: float = 0.8
     cluster_cell_m: float = 1.0
     exact_rotation: bool = False
-    error_scale: float = 1.0
+    error_scale: float | None = None
+    adapt_rate: float = 0.05
+    start: Literal["observation", "uniform"] = "observation"
+    proposal_jitter_m: float = 0.3
 
     def __post_init__(self) -> None:
-        if not self.error_scale > 0:
-            raise ValueError(f"error_scale must be positive, got {self.error_scale}")
+        if self.error_scale is not None and not self.error_scale > 0:
+            raise ValueError(f"error_scale must be positive or None (adaptive), got {self.error_scale}")
+        if not 0 < self.adapt_rate <= 1:
+            raise ValueError(f"adapt_rate must be in (0, 1], got {self.adapt_rate}")
         if self.n_samples < 1 or self.n_grounded < 0:
             raise ValueError(f"n_samples must be >= 1 and n_grounded >= 0, got {self.n_samples}, {self.n_grounded}")
         if self.method not in ("soc", "coc", "coc-l1", "coc-l2"):
             raise ValueError(f"method must be soc, coc or coc-l2, got {self.method!r}")
+        if self.start not in ("observation", "uniform"):
+            raise ValueError(f"start must be 'observation' or 'uniform', got {self.start!r}")
 
 
 @dataclass
@@ -345,7 +369,23 @@ class OmniviewMCL:
     rng : numpy.random.Generator
     model : GaussianModel or EmpiricalModel, optional
         Default ``GaussianModel(0.1)``.
+
+    Attributes
+    ----------
+    particles : ndarray, shape (n_samples, 3)
+    grounded : ndarray, shape (n_grounded, 3)
+        Fixed poses, weighted every step, able to seed the resampled set.
+    n_degenerate : int
+        Steps whose likelihoods were all zero (uniform weights were used).
+    error_rms : float or None
+        The adaptive scale's running RMS error at the estimate (None before the first step).
     """
+
+    #: the running RMS error at the estimate in seed units: errors are divided by rms / RMS_SEED_UNITS.
+    #: Chosen (one constant for SOC and COC) so that the seed's operating point sigma = 0.1 is
+    #: where this simulation's SOC optimum lies (``indoorpose experiment omniview-sigma``); the
+    #: Gaussian then has a width of 0.7 x the RMS error at the estimate.
+    RMS_SEED_UNITS = 0.14
 
     def __init__(self, graph: ReferenceGraph, config: MCLConfig | None = None,
                  rng: np.random.Generator | None = None, model=None) -> None:
@@ -356,6 +396,18 @@ class OmniviewMCL:
         self.grounded = self.sample_free(self.config.n_grounded)
         self.particles = self.sample_free(self.config.n_samples)
         self.n_degenerate = 0
+        self.error_rms: float | None = None
+        self._n_adapt = 0
+        self._fresh = self.config.start == "observation"
+
+    @property
+    def error_scale(self) -> float:
+        """The divisor applied to observation errors this step (see ``MCLConfig.error_scale``)."""
+        if self.config.error_scale is not None:
+            return float(self.config.error_scale)
+        if not isinstance(self.model, GaussianModel) or self.error_rms is None:
+            return 1.0
+        return self.error_rms / self.RMS_SEED_UNITS
 
     def sample_free(self, n: int) -> NDArray[np.float64]:
         """``n`` poses uniform over the free space (within ``free_radius_m`` of a node), headings uniform."""
@@ -372,16 +424,83 @@ class OmniviewMCL:
         return np.column_stack([out[:n], self.rng.uniform(-math.pi, math.pi, n)])
 
     def reset_global(self) -> None:
-        """Forget the pose: samples uniform over the free space (global localization)."""
+        """Forget the pose (global localization): the next step starts as configured by ``start``."""
         self.particles = self.sample_free(self.config.n_samples)
+        self._fresh = self.config.start == "observation"
+
+    def errors(self, poses: NDArray[np.float64], observation: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Raw observation errors E (mean absolute units) of poses (P, 3) for one view (n, 3) (shape (P,))."""
+        expected = self.graph.expected(poses, exact=self.config.exact_rotation)
+        return observation_errors(expected, observation, self.config.method, self.config.soc_c)
 
     def likelihood(self, poses: NDArray[np.float64], observation: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``p(o | x)`` for poses (P, 3) and one observation (n, 3) (shape (P,))."""
-        expected = self.graph.expected(poses, exact=self.config.exact_rotation)
-        E = observation_errors(expected, observation, self.config.method, self.config.soc_c)
-        if self.config.error_scale != 1.0:
-            E = E / self.config.error_scale
-        return self.model.likelihood(E)
+        """``p(o | x)`` for poses (P, 3) and one observation (n, 3) at the current error scale (shape (P,))."""
+        return self.model.likelihood(self.errors(poses, observation) / self.error_scale)
+
+    def node_errors(self, observation: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Raw errors of a view at every node and tabled heading.
+
+        Parameters
+        ----------
+        observation : ndarray, shape (n_sectors, 3)
+
+        Returns
+        -------
+        ndarray, shape (N, ROTATION_STEPS)
+            Entry (i, k): the error at node i's position with heading ``phi_i + k 2 pi / ROTATION_STEPS``.
+        """
+        g = self.graph
+        steps = g.ROTATION_STEPS
+        table = g._rotation_table().reshape(len(g) * steps, g.n_sectors, 3)
+        E = np.empty(len(table))
+        for a in range(0, len(table), 32768):  # bounded temporaries
+            E[a:a + 32768] = observation_errors(table[a:a + 32768], observation, self.config.method,
+                                                self.config.soc_c)
+        return E.reshape(len(g), steps)
+
+    def node_likelihood(self, observation: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``p(o | x)`` at every node and tabled heading (shape (N, ROTATION_STEPS)), current scale."""
+        return self.model.likelihood(self.node_errors(observation) / self.error_scale)
+
+    def sample_observation(self, observation: NDArray[np.float64], n: int) -> NDArray[np.float64] | None:
+        """``n`` poses drawn in proportion to the view's likelihood over nodes and headings.
+
+        Each draw is a node and a tabled heading, moved by ``proposal_jitter_m`` in position and
+        up to half a heading step in angle. Before the adaptive scale has seen a step, it starts
+        from this view: the RMS of its best 0.5 % node errors. Returns None when every
+        likelihood is zero.
+        """
+        E = self.node_errors(observation).ravel()
+        if self.config.error_scale is None and self.error_rms is None:
+            self._start_scale(E)
+        L = self.model.likelihood(E / self.error_scale)
+        total = float(L.sum())
+        if not (math.isfinite(total) and total > 0):
+            return None
+        g = self.graph
+        steps = g.ROTATION_STEPS
+        pick = systematic_resample(L, n, self.rng)
+        node, k = np.divmod(pick, steps)
+        out = np.empty((n, 3))
+        out[:, :2] = g.poses[node, :2] + self.rng.normal(0, self.config.proposal_jitter_m, (n, 2))
+        out[:, 2] = g.poses[node, 2] + (k + self.rng.uniform(-0.5, 0.5, n)) * (2 * math.pi / steps)
+        out[:, 2] = np.angle(np.exp(1j * out[:, 2]))
+        return out
+
+    def _start_scale(self, E: NDArray[np.float64]) -> None:
+        m = max(10, len(E) // 200)
+        best = np.partition(E, min(m, len(E) - 1))[:m]
+        self.error_rms = max(float(np.sqrt(np.mean(best ** 2))), 1e-4)
+
+    def _adapt_scale(self, e: float) -> None:
+        """Running RMS of the error at the estimate (the seed's error at the true pose, Fig. 4)."""
+        if not math.isfinite(e):
+            return
+        self._n_adapt += 1
+        # r_t^2 = (1 - a_t) r_{t-1}^2 + a_t e_t^2,  a_t = max(adapt_rate, 1 / t)
+        a = max(self.config.adapt_rate, 1.0 / self._n_adapt)
+        prev = self.error_rms if self.error_rms is not None else e
+        self.error_rms = max(math.sqrt((1 - a) * prev * prev + a * e * e), 1e-4)
 
     def step(self, odo_prev: NDArray, odo_now: NDArray, observation: NDArray) -> MCLStep:
         """Predict with the odometry increment, weight with the observation, estimate, resample.
@@ -404,20 +523,38 @@ class OmniviewMCL:
         if not np.all(np.isfinite(obs)):
             raise ValueError("observation: non-finite features")
         cfg = self.config
-        self.particles = sample_motion_odometry(self.particles, np.asarray(odo_prev, float),
-                                                np.asarray(odo_now, float), cfg.alphas, self.rng)
-        allp = np.vstack([self.particles, self.grounded]) if len(self.grounded) else self.particles
-        w = self.likelihood(allp, obs)
-        total = float(w.sum())
-        degenerate = not (np.isfinite(total) and total > 0)
-        if degenerate:
-            self.n_degenerate += 1
-            w = np.ones(len(allp))
+        adaptive = cfg.error_scale is None and isinstance(self.model, GaussianModel)
+        drawn = None
+        if self._fresh:
+            # global localization, data-driven: the samples start where the first view fits
+            self._fresh = False
+            drawn = self.sample_observation(obs, cfg.n_samples)
+        if drawn is not None:
+            # drawn in proportion to p(o | x): the importance weights p(o | x) / q(x) are uniform
+            # (weighting them by p(o | x) again would count this view twice)
+            self.particles = allp = drawn
+            w = np.ones(len(drawn))
+            degenerate = False
+        else:
+            self.particles = sample_motion_odometry(self.particles, np.asarray(odo_prev, float),
+                                                    np.asarray(odo_now, float), cfg.alphas, self.rng)
+            allp = np.vstack([self.particles, self.grounded]) if len(self.grounded) else self.particles
+            E = self.errors(allp, obs)
+            if adaptive and self.error_rms is None:
+                self._start_scale(E)
+            w = self.model.likelihood(E / self.error_scale)
+            total = float(w.sum())
+            degenerate = not (np.isfinite(total) and total > 0)
+            if degenerate:
+                self.n_degenerate += 1
+                w = np.ones(len(allp))
         wr = w[:len(self.particles)]
         s_w, q_w = float(wr.sum()), float(wr @ wr)
         n_eff = s_w * s_w / q_w if q_w > 0 else 0.0
         pose, spread, cw = largest_cluster(self.particles, wr if wr.sum() > 0 else np.ones(len(wr)),
                                            cfg.cluster_cell_m)
+        if adaptive:
+            self._adapt_scale(float(self.errors(pose[None], obs)[0]))
         idx = systematic_resample(w, cfg.n_samples, self.rng)
         new = allp[idx].copy()
         new[:, :2] += self.rng.normal(0, cfg.roughen_m, (cfg.n_samples, 2))
