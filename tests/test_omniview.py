@@ -215,6 +215,44 @@ def test_adaptive_error_scale_widens_under_occlusion(small_world):
         MCLConfig(start="prior")
 
 
+def test_sensor_resetting_recovers_a_kidnapped_robot_faster(small_world):
+    """Carried to another aisle mid-tour: augmented MCL's resetting recovers sooner than grounded samples alone."""
+    plan, _, graph, _ = small_world
+    rng = np.random.default_rng(21)
+    a = make_tour(plan, rng, 45.0)
+    b = make_tour(plan, rng, 40.0)
+    while np.hypot(*(b.truth[0, :2] - a.truth[-1, :2])) < 8.0:  # carried at least 8 m away
+        b = make_tour(plan, rng, 40.0)
+    view = Viewing(pixel_noise=0.03)
+    Fa = sector_features(render_panoramas(plan, a.truth, view, rng), 16)
+    Fb = sector_features(render_panoramas(plan, b.truth, view, rng), 16)
+    # odometry sees no jump: tour b's increments continue from tour a's last odometry pose
+    inc = np.diff(b.odometry, axis=0)
+    c, s_ = math.cos(a.odometry[-1, 2] - b.odometry[0, 2]), math.sin(a.odometry[-1, 2] - b.odometry[0, 2])
+    odo_b = a.odometry[-1] + np.vstack([np.zeros(3), np.cumsum(np.column_stack(
+        [inc[:, 0] * c - inc[:, 1] * s_, inc[:, 0] * s_ + inc[:, 1] * c, inc[:, 2]]), axis=0)])
+    odo = np.vstack([a.odometry, odo_b])
+    truth = np.vstack([a.truth, b.truth])
+    F = np.vstack([Fa, Fb])
+    t0 = len(a.truth)
+    recovered = {}
+    for name, alpha in (("grounded", 0.0), ("resetting", 0.01)):
+        steps = []
+        for seed in range(3):
+            mcl = OmniviewMCL(graph, MCLConfig(n_samples=1500, n_grounded=30, recovery_alpha_slow=alpha,
+                                               recovery_alpha_fast=0.2),
+                              np.random.default_rng(seed))
+            e = run_tour(mcl, odo, F, truth).errors_m
+            assert np.median(e[t0 - 20:t0]) < 1.0, e[t0 - 20:t0]  # localized before the kidnapping
+            ok = np.flatnonzero(np.convolve(e[t0:] < 1.5, np.ones(10), "valid") == 10)
+            steps.append(int(ok[0]) if len(ok) else len(e) - t0)
+            if alpha:
+                assert mcl.n_injected > 0
+        recovered[name] = np.median(steps)
+    # measured: 1 step with resetting, 16 with 30 grounded samples alone (seeds 0-2)
+    assert recovered["resetting"] <= 3 and recovered["resetting"] < recovered["grounded"], recovered
+
+
 def test_filter_never_returns_nan_weights(small_world):
     _, _, graph, _ = small_world
     mcl = OmniviewMCL(graph, MCLConfig(n_samples=500, n_grounded=50), np.random.default_rng(1),
@@ -280,6 +318,16 @@ def test_cli_features_teach_localize(tmp_path, small_world, capsys):
     assert "mean error m" in out and "losses" in out
     rows = (tmp_path / "est.csv").read_text().strip().splitlines()
     assert rows[0] == "step,x,y,phi,spread_m" and len(rows) == len(ut.truth) + 1
+    assert "error scale auto, final" in out
+    # a fixed scale, the seed's uniform start and sensor resetting are options
+    assert main(["omniview", "localize", str(tmp_path / "ut.npz"), "--graph", str(tmp_path / "g.npz"),
+                 "--samples", "500", "--error-scale", "0.5", "--start", "uniform", "--resetting",
+                 "--out", str(tmp_path / "est2.csv")]) == 0
+    assert "error scale 0.5," in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["omniview", "localize", str(tmp_path / "ut.npz"), "--graph", str(tmp_path / "g.npz"),
+              "--error-scale", "-1", "--out", str(tmp_path / "est3.csv")])
+    assert "expected 'auto' or a positive number, got '-1'" in capsys.readouterr().err
 
 
 def test_cli_bad_tour_and_odometry(tmp_path, capsys):

@@ -40,6 +40,9 @@ def add_parser(sub) -> None:
     lo.add_argument("--error-scale", type=_scale, default=None, metavar="S",
                     help="divide observation errors by S (a number) instead of the adaptive scale "
                          "(default 'auto': relative to the running RMS error at the estimate)")
+    lo.add_argument("--resetting", action="store_true",
+                    help="sensor resetting (AMCL's augmented MCL, alphas 0.01/0.2): faster recovery after a "
+                         "kidnapping, worse under heavy occlusion")
     lo.add_argument("--start", choices=("observation", "uniform"), default="observation",
                     help="global localization: samples drawn where the first view fits (default) or "
                          "uniform over the free space (the seed's)")
@@ -131,7 +134,9 @@ def run_localize(args) -> int:
         raise ValueError("--samples must be >= 1 and --grounded >= 0")
     scale = args.error_scale
     mcl = OmniviewMCL(graph, MCLConfig(n_samples=args.samples, n_grounded=args.grounded, method=args.method,
-                                       error_scale=scale, start=args.start),
+                                       error_scale=scale, start=args.start,
+                                       recovery_alpha_slow=0.01 if args.resetting else 0.0,
+                                       recovery_alpha_fast=0.2),
                       np.random.default_rng(args.seed), GaussianModel(args.sigma))
     T = len(tour.odometry)
     poses, spread = np.empty((T, 3)), np.empty(T)

@@ -283,7 +283,11 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
     samples = 2000 if quick else 6000
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 40])
-    res = {g: [] for g in (200, 0)}
+    variants = {"200": MCLConfig(n_samples=samples, n_grounded=200),
+                "0": MCLConfig(n_samples=samples, n_grounded=0),
+                "200 + resetting": MCLConfig(n_samples=samples, n_grounded=200, recovery_alpha_slow=0.01,
+                                             recovery_alpha_fast=0.2)}
+    res = {g: [] for g in variants}
     for r in range(n_rep):
         tour, F = unknown_tour_features(world, rng, 80.0 if quick else 120.0)
         T = len(tour.truth)
@@ -301,9 +305,8 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
         step_len = np.r_[0.0, np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1)]
         step_len[t_kid] = 0.0
         dist = np.cumsum(step_len)
-        for g in res:
-            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, n_grounded=g),
-                              np.random.default_rng([r, 9]), GaussianModel(0.1))
+        for g, cfg in variants.items():
+            mcl = OmniviewMCL(world.graph, cfg, np.random.default_rng([r, 9]), GaussianModel(0.1))
             e = run_tour(mcl, odo, feats, truth).errors_m
             pre_ok = bool(np.all(e[t_kid - 10:t_kid] < 1.0))
             steps, metres = _recovery(e, t_kid, dist)

@@ -230,6 +230,15 @@ class MCLConfig:
     proposal_jitter_m : float
         Position spread (standard deviation, m) of samples drawn around a node by the
         observation proposal.
+    recovery_alpha_slow, recovery_alpha_fast : float
+        Sensor resetting as AMCL's augmented MCL (Thrun et al., Probabilistic Robotics 8.3.5):
+        slow and fast running averages of the mean sample likelihood; when the fast one falls
+        below the slow one, a share ``1 - w_fast / w_slow`` of the resampled set is drawn from the
+        observation proposal (where the current view fits). ``recovery_alpha_slow = 0`` (the
+        default, as AMCL's) turns it off and leaves recovery to the grounded samples (the seed's
+        mechanism); AMCL suggests 0.001 and 0.1 at its rates.
+    recovery_min_fraction : float
+        Shares below this are not injected (the node comparison costs more than a filter step).
     """
 
     n_samples: int = 6000
@@ -246,6 +255,9 @@ class MCLConfig:
     adapt_rate: float = 0.05
     start: Literal["observation", "uniform"] = "observation"
     proposal_jitter_m: float = 0.3
+    recovery_alpha_slow: float = 0.0
+    recovery_alpha_fast: float = 0.1
+    recovery_min_fraction: float = 0.05
 
     def __post_init__(self) -> None:
         if self.error_scale is not None and not self.error_scale > 0:
@@ -256,6 +268,9 @@ class MCLConfig:
             raise ValueError(f"n_samples must be >= 1 and n_grounded >= 0, got {self.n_samples}, {self.n_grounded}")
         if self.method not in ("soc", "coc", "coc-l1", "coc-l2"):
             raise ValueError(f"method must be soc, coc or coc-l2, got {self.method!r}")
+        if not (0 <= self.recovery_alpha_slow < self.recovery_alpha_fast <= 1):
+            raise ValueError("need 0 <= recovery_alpha_slow < recovery_alpha_fast <= 1, got "
+                             f"{self.recovery_alpha_slow}, {self.recovery_alpha_fast}")
         if self.start not in ("observation", "uniform"):
             raise ValueError(f"start must be 'observation' or 'uniform', got {self.start!r}")
 
@@ -399,6 +414,8 @@ class OmniviewMCL:
         self.error_rms: float | None = None
         self._n_adapt = 0
         self._fresh = self.config.start == "observation"
+        self._w_slow = self._w_fast = None
+        self.n_injected = 0
 
     @property
     def error_scale(self) -> float:
@@ -437,40 +454,45 @@ class OmniviewMCL:
         """``p(o | x)`` for poses (P, 3) and one observation (n, 3) at the current error scale (shape (P,))."""
         return self.model.likelihood(self.errors(poses, observation) / self.error_scale)
 
-    def node_errors(self, observation: NDArray[np.float64]) -> NDArray[np.float64]:
+    def node_errors(self, observation: NDArray[np.float64], every: int = 1) -> NDArray[np.float64]:
         """Raw errors of a view at every node and tabled heading.
 
         Parameters
         ----------
         observation : ndarray, shape (n_sectors, 3)
+        every : int
+            Use every ``every``-th tabled heading (1: all ``ROTATION_STEPS``).
 
         Returns
         -------
-        ndarray, shape (N, ROTATION_STEPS)
-            Entry (i, k): the error at node i's position with heading ``phi_i + k 2 pi / ROTATION_STEPS``.
+        ndarray, shape (N, ROTATION_STEPS // every)
+            Entry (i, k): the error at node i's position with heading
+            ``phi_i + k every 2 pi / ROTATION_STEPS``.
         """
         g = self.graph
         steps = g.ROTATION_STEPS
-        table = g._rotation_table().reshape(len(g) * steps, g.n_sectors, 3)
+        table = g._rotation_table().reshape(len(g), steps, g.n_sectors, 3)[:, ::every]
+        table = table.reshape(-1, g.n_sectors, 3)
         E = np.empty(len(table))
         for a in range(0, len(table), 32768):  # bounded temporaries
             E[a:a + 32768] = observation_errors(table[a:a + 32768], observation, self.config.method,
                                                 self.config.soc_c)
-        return E.reshape(len(g), steps)
+        return E.reshape(len(g), -1)
 
     def node_likelihood(self, observation: NDArray[np.float64]) -> NDArray[np.float64]:
         """``p(o | x)`` at every node and tabled heading (shape (N, ROTATION_STEPS)), current scale."""
         return self.model.likelihood(self.node_errors(observation) / self.error_scale)
 
-    def sample_observation(self, observation: NDArray[np.float64], n: int) -> NDArray[np.float64] | None:
+    def sample_observation(self, observation: NDArray[np.float64], n: int,
+                           every: int = 1) -> NDArray[np.float64] | None:
         """``n`` poses drawn in proportion to the view's likelihood over nodes and headings.
 
-        Each draw is a node and a tabled heading, moved by ``proposal_jitter_m`` in position and
-        up to half a heading step in angle. Before the adaptive scale has seen a step, it starts
-        from this view: the RMS of its best 0.5 % node errors. Returns None when every
-        likelihood is zero.
+        Each draw is a node and a tabled heading (every ``every``-th), moved by
+        ``proposal_jitter_m`` in position and up to half a heading step in angle. Before the
+        adaptive scale has seen a step, it starts from this view: the RMS of its best 0.5 % node
+        errors. Returns None when every likelihood is zero.
         """
-        E = self.node_errors(observation).ravel()
+        E = self.node_errors(observation, every).ravel()
         if self.config.error_scale is None and self.error_rms is None:
             self._start_scale(E)
         L = self.model.likelihood(E / self.error_scale)
@@ -478,7 +500,7 @@ class OmniviewMCL:
         if not (math.isfinite(total) and total > 0):
             return None
         g = self.graph
-        steps = g.ROTATION_STEPS
+        steps = g.ROTATION_STEPS // every
         pick = systematic_resample(L, n, self.rng)
         node, k = np.divmod(pick, steps)
         out = np.empty((n, 3))
@@ -486,6 +508,24 @@ class OmniviewMCL:
         out[:, 2] = g.poses[node, 2] + (k + self.rng.uniform(-0.5, 0.5, n)) * (2 * math.pi / steps)
         out[:, 2] = np.angle(np.exp(1j * out[:, 2]))
         return out
+
+    def _recover(self, new: NDArray[np.float64], w_avg: float, obs: NDArray[np.float64]) -> None:
+        """Augmented MCL: replace a share of the resampled set by draws where the view fits."""
+        cfg = self.config
+        if self._w_slow is None:
+            self._w_slow = self._w_fast = w_avg
+            return
+        # w_slow += a_slow (w_avg - w_slow);  w_fast += a_fast (w_avg - w_fast)
+        self._w_slow += cfg.recovery_alpha_slow * (w_avg - self._w_slow)
+        self._w_fast += cfg.recovery_alpha_fast * (w_avg - self._w_fast)
+        share = 1.0 - self._w_fast / self._w_slow if self._w_slow > 0 else 0.0
+        if share < cfg.recovery_min_fraction:
+            return
+        m = int(round(min(share, 1.0) * len(new)))
+        drawn = self.sample_observation(obs, m, every=4)
+        if drawn is not None:
+            new[self.rng.choice(len(new), m, replace=False)] = drawn
+            self.n_injected += m
 
     def _start_scale(self, E: NDArray[np.float64]) -> None:
         m = max(10, len(E) // 200)
@@ -559,6 +599,8 @@ class OmniviewMCL:
         new = allp[idx].copy()
         new[:, :2] += self.rng.normal(0, cfg.roughen_m, (cfg.n_samples, 2))
         new[:, 2] += self.rng.normal(0, cfg.roughen_rad, cfg.n_samples)
+        if cfg.recovery_alpha_slow > 0 and drawn is None and not degenerate:
+            self._recover(new, float(wr.mean()), obs)
         self.particles = new
         return MCLStep(pose, spread, cw, n_eff, degenerate)
 
