@@ -1,0 +1,337 @@
+"""GIRC: graphical image retrieval with compatible rough sets (seed 004, Pseudocode 1 and eq. 13).
+
+Each image is reduced to its *object* at a global threshold (rough entropy by default, section
+2.2): on a grid of g x g granules, the object's lower approximation (granules whose every pixel is
+object, i.e. whose maximum grey is <= T*) and its upper approximation (granules with at least one
+object pixel). These two bit masks are the whole stored feature - no high-dimensional vector.
+
+Similarity, OSR = N / T (eq. 13): T is the size of the query object's lower approximation and N the
+number of those granules that the target's object also holds, i.e. that lie in the target's upper
+approximation: the share of what is certainly object in the query that is possibly object in the
+target, 1 for identical images. (The seed's sentence defining N lost its structure; this reading
+keeps OSR in [0, 1] and equal to 1 for identical images, as the seed requires.) One-sided, a dark
+target whose upper approximation covers everything would match every query, so ``symmetric=True``
+(the default) averages OSR(q, t) and OSR(t, q). An empty lower approximation gives 0 in that
+direction (nothing is certainly object, so nothing is matched).
+
+For panoramas (``circular=True``) the query's masks are also compared at every circular column
+shift of the granule grid, as the robot's heading rotates an omnidirectional view; the best shift
+counts.
+
+The masks are packed into 64-bit words; a query is a few AND + popcount passes over the database
+(``numpy.bitwise_count``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from indoorpose.imaging.threshold import (
+    gaussian_smooth,
+    median_filter,
+    minimum_error_threshold,
+    otsu_threshold,
+    to_grey,
+)
+from indoorpose.retrieval.rough_sets import granule_extrema, rough_entropy_threshold
+
+__all__ = ["GircConfig", "ObjectMasks", "describe", "osr", "GircIndex", "Retrieval"]
+
+
+@dataclass(frozen=True)
+class GircConfig:
+    """How images become rough-set objects.
+
+    Attributes
+    ----------
+    threshold : {"rough-entropy", "min-error", "otsu"}
+    granule : int
+        k of the rough-entropy threshold (k x k granules).
+    mask_granule : int
+        Granule size of the stored lower/upper masks (pixels).
+    smoothing : {"gaussian", "median", "none"}
+        Pre-processing (seed 004 section 3: Gaussian).
+    smoothing_sigma : float
+        Gaussian sigma, pixels.
+    median_size : int
+    """
+
+    threshold: Literal["rough-entropy", "min-error", "otsu"] = "rough-entropy"
+    granule: int = 4
+    mask_granule: int = 8
+    smoothing: Literal["gaussian", "median", "none"] = "gaussian"
+    smoothing_sigma: float = 1.0
+    median_size: int = 3
+
+    def __post_init__(self) -> None:
+        if self.threshold not in ("rough-entropy", "min-error", "otsu"):
+            raise ValueError(f"threshold must be rough-entropy, min-error or otsu, got {self.threshold!r}")
+        if self.smoothing not in ("gaussian", "median", "none"):
+            raise ValueError(f"smoothing must be gaussian, median or none, got {self.smoothing!r}")
+        if self.granule < 1 or self.mask_granule < 1:
+            raise ValueError("granule sizes must be >= 1")
+
+
+@dataclass
+class ObjectMasks:
+    """One image's object: threshold and packed lower/upper approximation masks.
+
+    Attributes
+    ----------
+    threshold : int or None
+        None when the image has no object/background split (constant image); the masks are
+        then empty and the image is similar to nothing.
+    lower, upper : ndarray of uint64, shape (rows, words)
+        Bit masks on the mask grid, one row of granules per row, each row packed in 64-bit words.
+    grid : tuple of int
+        (rows, cols) of the mask grid.
+    image_shape : tuple of int
+    reason : str
+    """
+
+    threshold: int | None
+    lower: NDArray[np.uint64]
+    upper: NDArray[np.uint64]
+    grid: tuple[int, int]
+    image_shape: tuple[int, int]
+    reason: str = ""
+
+    @property
+    def n_lower(self) -> int:
+        """|lower approximation| in granules."""
+        return int(np.bitwise_count(self.lower).sum())
+
+
+def _pack_rows(mask: NDArray[np.bool_]) -> NDArray[np.uint64]:
+    rows, cols = mask.shape
+    words = (cols + 63) // 64
+    padded = np.zeros((rows, words * 64), dtype=bool)
+    padded[:, :cols] = mask
+    return np.packbits(padded.reshape(rows, words, 64), axis=-1, bitorder="little").view(np.uint64)[..., 0]
+
+
+def _threshold(grey: NDArray[np.uint8], cfg: GircConfig) -> tuple[int | None, str]:
+    if cfg.threshold == "rough-entropy":
+        r = rough_entropy_threshold(grey, cfg.granule)
+        return r.threshold, r.reason
+    t = minimum_error_threshold(grey) if cfg.threshold == "min-error" else otsu_threshold(grey)
+    if t is None:
+        return None, f"no {cfg.threshold} threshold (constant or degenerate image)"
+    return t, ""
+
+
+def describe(image: NDArray, config: GircConfig | None = None) -> ObjectMasks:
+    """The rough-set object of an image (grey or BGR, uint8 or float in [0, 1]).
+
+    Returns
+    -------
+    ObjectMasks
+    """
+    cfg = config or GircConfig()
+    grey = to_grey(image)
+    if cfg.smoothing == "gaussian":
+        grey = gaussian_smooth(grey, cfg.smoothing_sigma)
+    elif cfg.smoothing == "median":
+        grey = median_filter(grey, cfg.median_size)
+    t, reason = _threshold(grey, cfg)
+    gmin, gmax = granule_extrema(grey, cfg.mask_granule)
+    if t is None:
+        empty = np.zeros(gmin.shape, bool)
+        return ObjectMasks(None, _pack_rows(empty), _pack_rows(empty), gmin.shape, grey.shape, reason)
+    return ObjectMasks(t, _pack_rows(gmax <= t), _pack_rows(gmin <= t), gmin.shape, grey.shape)
+
+
+def _shifted(mask_bits: NDArray[np.uint64], grid: tuple[int, int], shift: int) -> NDArray[np.uint64]:
+    rows, cols = grid
+    bits = np.unpackbits(mask_bits.view(np.uint8).reshape(rows, -1), axis=1, bitorder="little")[:, :cols]
+    return _pack_rows(np.roll(bits, shift, axis=1).astype(bool))
+
+
+def osr(query: ObjectMasks, target: ObjectMasks, symmetric: bool = True) -> float:
+    """OSR = N / T of two objects (eq. 13); see the module notes for the reading used."""
+    if query.grid != target.grid:
+        raise ValueError(f"objects on different grids {query.grid} and {target.grid} (images of different sizes)")
+
+    def one(a: ObjectMasks, b: ObjectMasks) -> float:
+        T = int(np.bitwise_count(a.lower).sum())
+        return 0.0 if T == 0 else int(np.bitwise_count(a.lower & b.upper).sum()) / T
+
+    return 0.5 * (one(query, target) + one(target, query)) if symmetric else one(query, target)
+
+
+@dataclass
+class Retrieval:
+    """A ranked answer: database rows best first.
+
+    Attributes
+    ----------
+    index : ndarray of int, shape (k,)
+    similarity : ndarray, shape (k,)
+    shift : ndarray of int, shape (k,)
+        Best circular shift in mask columns (0 unless ``circular``).
+    names : list of str
+    poses : ndarray, shape (k, P) or None
+    """
+
+    index: NDArray[np.int64]
+    similarity: NDArray[np.float64]
+    shift: NDArray[np.int64]
+    names: list[str] = field(default_factory=list)
+    poses: NDArray[np.float64] | None = None
+
+
+class GircIndex:
+    """A database of precomputed rough-set objects, queried by OSR (Pseudocode 1).
+
+    Parameters
+    ----------
+    objects : sequence of ObjectMasks
+        All on the same grid (images of one size).
+    names : sequence of str, optional
+    poses : ndarray, shape (N, P), optional
+        Where each image was taken (e.g. x, y, phi), returned with the answers.
+    config : GircConfig
+    """
+
+    def __init__(self, objects: Sequence[ObjectMasks], names: Sequence[str] | None = None,
+                 poses: NDArray | None = None, config: GircConfig | None = None) -> None:
+        if len(objects) == 0:
+            raise ValueError("an image database needs at least one image")
+        grid = objects[0].grid
+        names = [str(n) for n in names] if names is not None else [str(i) for i in range(len(objects))]
+        if len(names) != len(objects):
+            raise ValueError(f"{len(objects)} images but {len(names)} names")
+        for o, n in zip(objects, names):
+            if o.grid != grid:
+                raise ValueError(f"{n}: image {o.image_shape} differs from the database's first image "
+                                 f"{objects[0].image_shape}; all images of one database must have one size")
+        self.config = config or GircConfig()
+        self.grid = grid
+        self.image_shape = objects[0].image_shape
+        self.names = names
+        self.lower = np.stack([o.lower for o in objects])  # (N, rows, words)
+        self.upper = np.stack([o.upper for o in objects])
+        self.n_lower = np.bitwise_count(self.lower).sum(axis=(1, 2)).astype(np.float64)
+        self.thresholds = np.array([-1 if o.threshold is None else o.threshold for o in objects])
+        if poses is not None:
+            poses = np.asarray(poses, float)
+            if poses.ndim != 2 or len(poses) != len(objects):
+                raise ValueError(f"poses must have shape ({len(objects)}, P), got {poses.shape}")
+        self.poses = poses
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def from_images(cls, images: Sequence[NDArray], names: Sequence[str] | None = None,
+                    poses: NDArray | None = None, config: GircConfig | None = None) -> "GircIndex":
+        """Describe every image (see :func:`describe`) and index them."""
+        cfg = config or GircConfig()
+        return cls([describe(im, cfg) for im in images], names, poses, cfg)
+
+    def similarities(self, query: ObjectMasks, *, symmetric: bool = True,
+                     circular: bool = False) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """OSR of the query with every database image, and the best circular shift (shape (N,) each)."""
+        if query.grid != self.grid:
+            raise ValueError(f"query image {query.image_shape} differs from the database's images "
+                             f"{self.image_shape}")
+        shifts = range(self.grid[1]) if circular else (0,)
+        best = np.full(len(self), -1.0)
+        arg = np.zeros(len(self), dtype=np.int64)
+        for s in shifts:
+            ql = query.lower if s == 0 else _shifted(query.lower, self.grid, s)
+            qu = query.upper if s == 0 else _shifted(query.upper, self.grid, s)
+            tq = float(np.bitwise_count(ql).sum())
+            # OSR(q, t) = |L_q & U_t| / |L_q|
+            a = np.bitwise_count(self.upper & ql).sum(axis=(1, 2)) / tq if tq > 0 else np.zeros(len(self))
+            if symmetric:
+                # OSR(t, q) = |L_t & U_q| / |L_t|
+                n = np.bitwise_count(self.lower & qu).sum(axis=(1, 2))
+                b = np.divide(n, self.n_lower, out=np.zeros(len(self)), where=self.n_lower > 0)
+                sim = 0.5 * (a + b)
+            else:
+                sim = a
+            better = sim > best
+            best[better] = sim[better]
+            arg[better] = s
+        return best, arg
+
+    def query(self, image_or_object, k: int = 5, *, symmetric: bool = True, circular: bool = False) -> Retrieval:
+        """The ``k`` most similar database images (GIRC ranking, best first).
+
+        Parameters
+        ----------
+        image_or_object : ndarray or ObjectMasks
+        k : int
+        symmetric, circular : bool
+
+        Returns
+        -------
+        Retrieval
+
+        Raises
+        ------
+        ValueError
+            A query image with no object/background split (constant image), or of another size.
+        """
+        q = image_or_object if isinstance(image_or_object, ObjectMasks) else describe(image_or_object, self.config)
+        if q.threshold is None:
+            raise ValueError(f"query image has no object to compare: {q.reason}")
+        if k < 1:
+            raise ValueError(f"k must be >= 1, got {k}")
+        sim, shift = self.similarities(q, symmetric=symmetric, circular=circular)
+        k = min(k, len(self))
+        top = np.argpartition(-sim, k - 1)[:k]
+        top = top[np.lexsort((top, -sim[top]))]  # best first, ties by database order
+        return Retrieval(top, sim[top], shift[top], [self.names[i] for i in top],
+                         None if self.poses is None else self.poses[top])
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write ``PATH`` (.npz: masks, thresholds, poses) and ``PATH.json`` (config, names), atomically."""
+        from indoorpose._io import atomic_write_text
+
+        path = os.fspath(path)
+        tmp = path + ".tmp.npz"
+        arrays = {"lower": self.lower, "upper": self.upper, "thresholds": self.thresholds,
+                  "grid": np.array(self.grid), "image_shape": np.array(self.image_shape)}
+        if self.poses is not None:
+            arrays["poses"] = self.poses
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+        atomic_write_text(path + ".json", json.dumps({"format": "indoorpose-girc-1", "config": asdict(self.config),
+                                                      "names": self.names}, indent=1))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "GircIndex":
+        """Read a database written by :meth:`save`."""
+        from indoorpose._io import FileFormatError
+
+        path = os.fspath(path)
+        try:
+            meta = json.loads(open(path + ".json", encoding="utf-8").read())
+            z = np.load(path)
+        except FileNotFoundError as e:
+            raise FileFormatError(f"{e.filename}: no such file (a GIRC database is PATH and PATH.json)") from None
+        except (OSError, ValueError) as e:
+            raise FileFormatError(f"{path}: not a GIRC database ({e})") from None
+        if meta.get("format") != "indoorpose-girc-1":
+            raise FileFormatError(f"{path}.json: field format: expected 'indoorpose-girc-1', got {meta.get('format')!r}")
+        self = cls.__new__(cls)
+        self.config = GircConfig(**meta["config"])
+        self.names = list(meta["names"])
+        self.lower, self.upper = z["lower"], z["upper"]
+        if len(self.names) != len(self.lower):
+            raise FileFormatError(f"{path}: {len(self.lower)} images but {len(self.names)} names in {path}.json")
+        self.grid = tuple(int(v) for v in z["grid"])
+        self.image_shape = tuple(int(v) for v in z["image_shape"])
+        self.thresholds = z["thresholds"]
+        self.n_lower = np.bitwise_count(self.lower).sum(axis=(1, 2)).astype(np.float64)
+        self.poses = z["poses"] if "poses" in z.files else None
+        return self
