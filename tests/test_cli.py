@@ -98,7 +98,7 @@ def test_demo_writes_report_and_plots(tmp_path, capsys):
 
 @pytest.mark.parametrize("name", ["resection-outliers", "corner-room", "coded-exp1", "coded-exp2", "coded-track",
                                   "corner-room-ranging", "bc129", "omniview-sigma", "omniview-occlusion",
-                                  "omniview-kidnap", "omniview-illumination"])
+                                  "omniview-kidnap", "omniview-illumination", "retrieval", "retrieval-global"])
 def test_experiments_quick_json(tmp_path, capsys, name):
     path = tmp_path / "out.json"
     assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path), "--out", str(tmp_path)]) == 0
@@ -114,6 +114,12 @@ def test_experiments_quick_json(tmp_path, capsys, name):
             assert {"ls", "mds", "srls", "rig_joint"} <= set(p)
             assert set(p["srls"]) >= {"rmse_m", "error_ratio", "seed_rmse_m", "seed_error_ratio"}
             assert p["rig_joint"]["rmse_m"] < p["average"]["rmse_m"]  # the joint resection beats the average
+    if name == "retrieval":
+        methods = {r["method"]: r for r in data["rows"]}
+        assert "grey histogram intersection" in methods and "GIRC rough entropy + Gaussian (seed)" in methods
+        assert all(0 <= r["recall_at_1_pct"] <= r["recall_at_5_pct"] <= 100 for r in data["rows"])
+    if name == "retrieval-global":
+        assert len(data["rows"]) == 4 and all(r["starts"] == 3 for r in data["rows"])
     if name == "omniview-occlusion":
         assert data["occlusion_pct"] == [0, 40, 80]
         assert len(data["soc_mean_error_m"]) == len(data["coc_loss_pct"]) == 3

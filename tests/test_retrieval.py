@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -215,3 +216,86 @@ def test_girc_bad_input():
     assert db.query(_scene(rng)).similarity[-1] == 0.0  # similar to nothing, no division by zero
     with pytest.raises(ValueError, match="differs from the database"):
         db.query(_scene(rng, (64, 64)))
+
+
+def test_retrieval_cli_index_query_and_bad_input(tmp_path, capsys):
+    import cv2
+
+    from indoorpose.cli.main import main
+
+    rng = np.random.default_rng(9)
+    d = tmp_path / "imgs"
+    d.mkdir()
+    scenes = [_scene(rng) for _ in range(5)]
+    for i, sc in enumerate(scenes):
+        cv2.imwrite(str(d / f"{i:02d}.png"), sc)
+    cv2.imwrite(str(d / "05.png"), np.full((96, 128), 90, np.uint8))  # constant
+    cv2.imwrite(str(d / "06.png"), np.zeros((40, 40), np.uint8))  # another size
+    (d / "07.png").write_bytes(b"not an image")
+    poses = tmp_path / "poses.csv"
+    poses.write_text("x,y,phi\n" + "".join(f"{i},{-i},0.5\n" for i in range(8)))
+    db = tmp_path / "db.npz"
+    assert main(["retrieval", "index", str(d), "--poses", str(poses), "--out", str(db)]) == 1
+    err = capsys.readouterr().err
+    assert "05.png: constant image" in err and "06.png: image 40 x 40 differs" in err
+    assert "07.png: not a readable image" in err
+    assert main(["retrieval", "query", str(d / "03.png"), "--db", str(db), "-k", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["answers"][0]["image"].endswith("03.png") and out["answers"][0]["similarity"] == 1.0
+    assert out["answers"][0]["pose"] == [3.0, -3.0, 0.5]
+    assert main(["retrieval", "query", str(d / "05.png"), "--db", str(db)]) == 2
+    assert "no object to compare" in capsys.readouterr().err
+    assert main(["retrieval", "query", str(d / "06.png"), "--db", str(db)]) == 2
+    assert "differs from the database" in capsys.readouterr().err
+    (tmp_path / "short.csv").write_text("x,y,phi\n0,0,0\n")
+    assert main(["retrieval", "index", str(d), "--poses", str(tmp_path / "short.csv"), "--out", str(db)]) == 2
+    assert "8 images but 1 pose rows" in capsys.readouterr().err
+
+
+def test_girc_hints_give_the_heading_of_a_rotated_view():
+    """A store view taken at a node's position but turned by 90 degrees: the hint's heading follows."""
+    from indoorpose.experiments.retrieval_experiments import girc_hints, grey_panoramas
+    from indoorpose.filters.appearance import ReferenceGraph, sector_features
+    from indoorpose.sim.store import StoreConfig, Viewing, make_store, make_tour, render_panoramas
+
+    rng = np.random.default_rng(3)
+    plan = make_store(rng, StoreConfig(width_m=24.0, height_m=18.0, cross_aisles=3, open_blocks=1))
+    teach = make_tour(plan, rng, 150.0, cover=True)
+    graph = ReferenceGraph.teach(teach.truth, sector_features(render_panoramas(plan, teach.truth, Viewing(), rng), 16))
+    cfg = GircConfig(granule=2, mask_granule=2)
+    index = GircIndex.from_images(list(grey_panoramas(render_panoramas(plan, graph.poses, Viewing(), rng))),
+                                  poses=graph.poses, config=cfg)
+    found = 0
+    for i in (5, 40, 90):
+        pose = graph.poses[i].copy()
+        pose[2] += math.pi / 2
+        grey = grey_panoramas(render_panoramas(plan, pose[None], Viewing(pixel_noise=0.0), rng))[0]
+        # the node's own best shift is the quarter turn (64 mask columns a turn)
+        sim, shift = index.similarities(describe(grey, cfg), circular=True)
+        assert shift[i] == 16
+        h = girc_hints(index, grey, k=5)
+        near = np.hypot(*(h[:, :2] - pose[:2]).T) < 2.0
+        if near.any():
+            found += 1
+            j = int(np.argmax(near))
+            assert abs(np.angle(np.exp(1j * (h[j, 2] - pose[2])))) < 0.3  # the hint carries the turned heading
+    assert found >= 2  # measured: 2 of 3 (GIRC is a weak place recognizer here; see the retrieval experiment)
+
+
+def test_mcl_pose_hints_inject_samples_around_them():
+    from indoorpose.filters.appearance import ReferenceGraph
+    from indoorpose.filters.mcl import MCLConfig, OmniviewMCL
+
+    rng = np.random.default_rng(0)
+    poses = np.column_stack([np.linspace(0, 20, 60), np.zeros(60), np.zeros(60)])
+    graph = ReferenceGraph(poses, rng.uniform(0, 1, (60, 16, 3)))
+    mcl = OmniviewMCL(graph, MCLConfig(n_samples=1000, hint_share=0.2, start="uniform"), np.random.default_rng(1))
+    hint = np.array([[12.0, 0.0, np.nan]])
+    drawn = mcl.draw_around(np.array([[12.0, 0.0, 1.0], [3.0, 0.0, np.nan]]), 400)
+    assert np.allclose(drawn[::2, 2].mean(), 1.0, atol=0.05) and np.std(drawn[1::2, 2]) > 1.0
+    mcl.step(np.zeros(3), np.zeros(3), graph.features[36], hints=hint)
+    # 200 samples were drawn around (12, 0) before the weighting; the view is node 36's, at x = 12.2
+    near = np.hypot(*(mcl.particles[:, :2] - [12.0, 0.0]).T) < 1.0
+    assert near.mean() > 0.2
+    with pytest.raises(ValueError, match="hints must be finite poses"):
+        mcl.draw_around(np.array([[np.nan, 0, 0]]), 3)

@@ -14,6 +14,7 @@ from indoorpose.cli import (
     locate_parser,
     markers_parser,
     omniview_parser,
+    retrieval_parser,
 )
 
 __all__ = ["build_parser", "main"]
@@ -28,7 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"indoorpose {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser):
+    for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
+                   retrieval_parser):
         module.add_parser(sub)
     return parser
 

@@ -239,6 +239,11 @@ class MCLConfig:
         mechanism); AMCL suggests 0.001 and 0.1 at its rates.
     recovery_min_fraction : float
         Shares below this are not injected (the node comparison costs more than a filter step).
+    hint_share : float
+        Share of the samples re-drawn around external pose hints passed to :meth:`OmniviewMCL.step`
+        (a mixture proposal: image pre-retrieval, UWB), before weighting.
+    hint_jitter_rad : float
+        Heading spread of samples around a hint (positions use ``proposal_jitter_m``).
     """
 
     n_samples: int = 6000
@@ -258,6 +263,8 @@ class MCLConfig:
     recovery_alpha_slow: float = 0.0
     recovery_alpha_fast: float = 0.1
     recovery_min_fraction: float = 0.05
+    hint_share: float = 0.1
+    hint_jitter_rad: float = 0.2
 
     def __post_init__(self) -> None:
         if self.error_scale is not None and not self.error_scale > 0:
@@ -271,6 +278,8 @@ class MCLConfig:
         if not (0 <= self.recovery_alpha_slow < self.recovery_alpha_fast <= 1):
             raise ValueError("need 0 <= recovery_alpha_slow < recovery_alpha_fast <= 1, got "
                              f"{self.recovery_alpha_slow}, {self.recovery_alpha_fast}")
+        if not 0 <= self.hint_share <= 1:
+            raise ValueError(f"hint_share must be in [0, 1], got {self.hint_share}")
         if self.start not in ("observation", "uniform"):
             raise ValueError(f"start must be 'observation' or 'uniform', got {self.start!r}")
 
@@ -542,7 +551,25 @@ class OmniviewMCL:
         prev = self.error_rms if self.error_rms is not None else e
         self.error_rms = max(math.sqrt((1 - a) * prev * prev + a * e * e), 1e-4)
 
-    def step(self, odo_prev: NDArray, odo_now: NDArray, observation: NDArray) -> MCLStep:
+    def draw_around(self, hints: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+        """``n`` samples spread around pose hints (k, 3), equally many per hint.
+
+        A NaN heading means unknown: uniform. Positions get ``proposal_jitter_m``, headings
+        ``hint_jitter_rad`` of Gaussian spread.
+        """
+        H = np.atleast_2d(np.asarray(hints, float))
+        if H.ndim != 2 or H.shape[1] != 3 or not np.all(np.isfinite(H[:, :2])):
+            raise ValueError(f"hints must be finite poses of shape (k, 3), got shape {H.shape}")
+        pick = H[np.arange(n) % len(H)]
+        out = pick.copy()
+        out[:, :2] += self.rng.normal(0, self.config.proposal_jitter_m, (n, 2))
+        unknown = ~np.isfinite(pick[:, 2])
+        out[unknown, 2] = self.rng.uniform(-math.pi, math.pi, int(unknown.sum()))
+        out[~unknown, 2] += self.rng.normal(0, self.config.hint_jitter_rad, int((~unknown).sum()))
+        return out
+
+    def step(self, odo_prev: NDArray, odo_now: NDArray, observation: NDArray,
+             hints: NDArray | None = None) -> MCLStep:
         """Predict with the odometry increment, weight with the observation, estimate, resample.
 
         Parameters
@@ -550,6 +577,10 @@ class OmniviewMCL:
         odo_prev, odo_now : ndarray, shape (3,)
             Odometry poses before and after the motion.
         observation : ndarray, shape (n_sectors, 3)
+        hints : ndarray, shape (k, 3), optional
+            Poses suggested for this view by another source (image pre-retrieval, UWB): a share
+            ``hint_share`` of the samples is re-drawn around them after the motion update and
+            weighted with the others.
 
         Returns
         -------
@@ -578,6 +609,10 @@ class OmniviewMCL:
         else:
             self.particles = sample_motion_odometry(self.particles, np.asarray(odo_prev, float),
                                                     np.asarray(odo_now, float), cfg.alphas, self.rng)
+            if hints is not None and len(hints) and cfg.hint_share > 0:
+                m = int(round(cfg.hint_share * len(self.particles)))
+                if m:
+                    self.particles[self.rng.choice(len(self.particles), m, replace=False)] = self.draw_around(hints, m)
             allp = np.vstack([self.particles, self.grounded]) if len(self.grounded) else self.particles
             E = self.errors(allp, obs)
             if adaptive and self.error_rms is None:
@@ -624,7 +659,8 @@ class RunResult:
                 "loss_pct": float(100.0 * np.mean(e > loss_m)), "median_error_m": float(np.median(e))}
 
 
-def run_tour(mcl: OmniviewMCL, odometry: NDArray, features: NDArray, truth: NDArray | None = None) -> RunResult:
+def run_tour(mcl: OmniviewMCL, odometry: NDArray, features: NDArray, truth: NDArray | None = None,
+             hints=None) -> RunResult:
     """Run the filter over a tour (the first step only weights: no motion before it).
 
     Parameters
@@ -633,6 +669,8 @@ def run_tour(mcl: OmniviewMCL, odometry: NDArray, features: NDArray, truth: NDAr
     odometry : ndarray, shape (T, 3)
     features : ndarray, shape (T, n, 3)
     truth : ndarray, shape (T, 3), optional
+    hints : sequence of (ndarray (k, 3) or None), length T, optional
+        Pose hints per step (see :meth:`OmniviewMCL.step`).
 
     Returns
     -------
@@ -645,9 +683,11 @@ def run_tour(mcl: OmniviewMCL, odometry: NDArray, features: NDArray, truth: NDAr
     bad = np.flatnonzero(~np.all(np.isfinite(odo), axis=1))
     if len(bad):
         raise ValueError(f"odometry: non-finite pose at step {int(bad[0])}")
+    if hints is not None and len(hints) != len(odo):
+        raise ValueError(f"hints has {len(hints)} entries but the tour {len(odo)} steps")
     poses, spread = np.empty((len(odo), 3)), np.empty(len(odo))
     for t in range(len(odo)):
-        s = mcl.step(odo[max(t - 1, 0)], odo[t], F[t])
+        s = mcl.step(odo[max(t - 1, 0)], odo[t], F[t], None if hints is None else hints[t])
         poses[t], spread[t] = s.pose, s.spread_m
     err = None if truth is None else np.hypot(*(poses[:, :2] - np.asarray(truth, float)[:, :2]).T)
     return RunResult(poses, spread, err, mcl.n_degenerate)
