@@ -200,6 +200,14 @@ def test_girc_circular_shift_finds_a_rotated_panorama():
     rotated = np.roll(pans[5], 64, axis=1)  # a quarter turn = 8 mask columns
     r = db.query(rotated, k=1, circular=True)
     assert r.index[0] == 5 and r.similarity[0] == pytest.approx(1.0) and r.shift[0] in (-8 % 32, 8)
+    # over a large database the coarse-to-fine search gives the exhaustive search's answers
+    big = GircIndex.from_images([_scene(rng, (32, 256)) for _ in range(60)] * 20 + pans, config=GircConfig())
+    q = describe(np.roll(pans[11], 24, axis=1))  # 3 mask columns: not on the coarse grid of every 4th shift
+    fast = big.query(q, k=3, circular=True)
+    sim, shift = big.similarities(q, circular=True)
+    assert len(big) > GircIndex.COARSE_ABOVE
+    assert fast.index[0] == len(big) - 20 + 11 and fast.similarity[0] == pytest.approx(sim.max())
+    assert fast.shift[0] == shift[fast.index[0]]
 
 
 def test_girc_bad_input():

@@ -16,7 +16,8 @@ direction (nothing is certainly object, so nothing is matched).
 
 For panoramas (``circular=True``) the query's masks are also compared at every circular column
 shift of the granule grid, as the robot's heading rotates an omnidirectional view; the best shift
-counts.
+counts. Over large databases a query scans every 4th shift first and all shifts only for the best
+200 entries (coarse to fine; the top answers are exact unless the coarse pass missed them).
 
 The masks are packed into 64-bit words; a query is a few AND + popcount passes over the database
 (``numpy.bitwise_count``).
@@ -236,32 +237,60 @@ class GircIndex:
         cfg = config or GircConfig()
         return cls([describe(im, cfg) for im in images], names, poses, cfg)
 
-    def similarities(self, query: ObjectMasks, *, symmetric: bool = True,
-                     circular: bool = False) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-        """OSR of the query with every database image, and the best circular shift (shape (N,) each)."""
+    def similarities(self, query: ObjectMasks, *, symmetric: bool = True, circular: bool = False,
+                     rows: NDArray[np.int64] | None = None,
+                     shifts: NDArray[np.int64] | None = None) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """OSR of the query with database entries, and the best circular shift.
+
+        Parameters
+        ----------
+        query : ObjectMasks
+        symmetric : bool
+        circular : bool
+            Best over every circular column shift of the mask grid (``shifts`` overrides).
+        rows : ndarray of int, optional
+            Only these database entries (default all).
+        shifts : ndarray of int, optional
+
+        Returns
+        -------
+        similarity : ndarray, shape (len(rows),)
+        shift : ndarray of int, shape (len(rows),)
+        """
         if query.grid != self.grid:
             raise ValueError(f"query image {query.image_shape} differs from the database's images "
                              f"{self.image_shape}")
-        shifts = range(self.grid[1]) if circular else (0,)
-        best = np.full(len(self), -1.0)
-        arg = np.zeros(len(self), dtype=np.int64)
-        for s in shifts:
-            ql = query.lower if s == 0 else _shifted(query.lower, self.grid, s)
-            qu = query.upper if s == 0 else _shifted(query.upper, self.grid, s)
-            tq = float(np.bitwise_count(ql).sum())
+        if shifts is None:
+            shifts = np.arange(self.grid[1]) if circular else np.zeros(1, np.int64)
+        idx = np.arange(len(self)) if rows is None else np.asarray(rows, np.int64)
+        # the query's masks at every shift, (S, rows, words); the database is scanned in chunks
+        ql = np.stack([query.lower if k == 0 else _shifted(query.lower, self.grid, int(k)) for k in shifts])
+        qu = np.stack([query.upper if k == 0 else _shifted(query.upper, self.grid, int(k)) for k in shifts])
+        tq = float(np.bitwise_count(query.lower).sum())  # |L_q| does not change with the shift
+        best = np.empty(len(idx))
+        arg = np.empty(len(idx), dtype=np.int64)
+        chunk = max(1, 2 ** 22 // max(1, len(shifts) * ql[0].size))
+        for a in range(0, len(idx), chunk):
+            sel = idx[a:a + chunk]
+            up, lo = self.upper[sel, None], self.lower[sel, None]  # (c, 1, rows, words)
             # OSR(q, t) = |L_q & U_t| / |L_q|
-            a = np.bitwise_count(self.upper & ql).sum(axis=(1, 2)) / tq if tq > 0 else np.zeros(len(self))
+            sim = (np.bitwise_count(up & ql[None]).sum(axis=(2, 3)) / tq if tq > 0
+                   else np.zeros((len(sel), len(shifts))))
             if symmetric:
                 # OSR(t, q) = |L_t & U_q| / |L_t|
-                n = np.bitwise_count(self.lower & qu).sum(axis=(1, 2))
-                b = np.divide(n, self.n_lower, out=np.zeros(len(self)), where=self.n_lower > 0)
-                sim = 0.5 * (a + b)
-            else:
-                sim = a
-            better = sim > best
-            best[better] = sim[better]
-            arg[better] = s
+                n = np.bitwise_count(lo & qu[None]).sum(axis=(2, 3))
+                nl = self.n_lower[sel, None]
+                sim = 0.5 * (sim + np.divide(n, nl, out=np.zeros(n.shape), where=nl > 0))
+            j = np.argmax(sim, axis=1)
+            best[a:a + chunk] = sim[np.arange(len(sim)), j]
+            arg[a:a + chunk] = shifts[j]
         return best, arg
+
+    #: circular queries over more entries than this scan every ``COARSE_STEP``-th shift first and
+    #: search every shift only for the best ``max(COARSE_KEEP, 20 k)`` entries
+    COARSE_ABOVE = 1000
+    COARSE_STEP = 4
+    COARSE_KEEP = 200
 
     def query(self, image_or_object, k: int = 5, *, symmetric: bool = True, circular: bool = False) -> Retrieval:
         """The ``k`` most similar database images (GIRC ranking, best first).
@@ -286,7 +315,15 @@ class GircIndex:
             raise ValueError(f"query image has no object to compare: {q.reason}")
         if k < 1:
             raise ValueError(f"k must be >= 1, got {k}")
-        sim, shift = self.similarities(q, symmetric=symmetric, circular=circular)
+        if circular and len(self) > self.COARSE_ABOVE and self.grid[1] > self.COARSE_STEP:
+            # coarse to fine: every COARSE_STEP-th shift over the database, every shift for the best
+            sim, shift = self.similarities(q, symmetric=symmetric,
+                                           shifts=np.arange(0, self.grid[1], self.COARSE_STEP))
+            keep = np.argpartition(-sim, min(len(sim), max(self.COARSE_KEEP, 20 * k)) - 1)[
+                :max(self.COARSE_KEEP, 20 * k)]
+            sim[keep], shift[keep] = self.similarities(q, symmetric=symmetric, circular=True, rows=keep)
+        else:
+            sim, shift = self.similarities(q, symmetric=symmetric, circular=circular)
         k = min(k, len(self))
         top = np.argpartition(-sim, k - 1)[:k]
         top = top[np.lexsort((top, -sim[top]))]  # best first, ties by database order
