@@ -244,6 +244,14 @@ class MCLConfig:
         (a mixture proposal: image pre-retrieval, UWB), before weighting.
     hint_jitter_rad : float
         Heading spread of samples around a hint (positions use ``proposal_jitter_m``).
+    check_every, check_ratio, check_share : int, float, float
+        The lock check: every ``check_every`` steps (0: never) the view is compared with every
+        node at 16 headings; when the error at the estimate exceeds ``check_ratio`` times the
+        best error anywhere, averaged (geometric mean) over the last 3 checks, the filter is
+        taken to be locked onto a look-alike place and ``check_share`` of the samples are drawn
+        where the view fits. The grounded samples recover from such a lock too, but slowly
+        (tens of steps; ``indoorpose experiment omniview-kidnap``); the adaptive error scale
+        would otherwise widen to fit the wrong place.
     """
 
     n_samples: int = 6000
@@ -265,6 +273,9 @@ class MCLConfig:
     recovery_min_fraction: float = 0.05
     hint_share: float = 0.1
     hint_jitter_rad: float = 0.2
+    check_every: int = 4
+    check_ratio: float = 2.0
+    check_share: float = 0.3
 
     def __post_init__(self) -> None:
         if self.error_scale is not None and not self.error_scale > 0:
@@ -278,6 +289,9 @@ class MCLConfig:
         if not (0 <= self.recovery_alpha_slow < self.recovery_alpha_fast <= 1):
             raise ValueError("need 0 <= recovery_alpha_slow < recovery_alpha_fast <= 1, got "
                              f"{self.recovery_alpha_slow}, {self.recovery_alpha_fast}")
+        if self.check_every < 0 or not self.check_ratio > 1 or not 0 <= self.check_share <= 1:
+            raise ValueError("need check_every >= 0, check_ratio > 1 and 0 <= check_share <= 1, got "
+                             f"{self.check_every}, {self.check_ratio}, {self.check_share}")
         if not 0 <= self.hint_share <= 1:
             raise ValueError(f"hint_share must be in [0, 1], got {self.hint_share}")
         if self.start not in ("observation", "uniform"):
@@ -406,9 +420,10 @@ class OmniviewMCL:
     """
 
     #: the running RMS error at the estimate in seed units: errors are divided by rms / RMS_SEED_UNITS.
-    #: Chosen (one constant for SOC and COC) so that the seed's operating point sigma = 0.1 is
-    #: where this simulation's SOC optimum lies (``indoorpose experiment omniview-sigma``); the
-    #: Gaussian then has a width of 0.7 x the RMS error at the estimate.
+    #: One constant for SOC and COC, chosen on a 10-tour pilot so that the seed's operating point
+    #: sigma = 0.1 is near this simulation's SOC optimum (the full ``indoorpose experiment
+    #: omniview-sigma`` finds SOC flat between 0.10 and 0.15); at sigma = 0.1 the Gaussian's width
+    #: is 0.7 x the RMS error at the estimate.
     RMS_SEED_UNITS = 0.14
 
     def __init__(self, graph: ReferenceGraph, config: MCLConfig | None = None,
@@ -425,6 +440,9 @@ class OmniviewMCL:
         self._fresh = self.config.start == "observation"
         self._w_slow = self._w_fast = None
         self.n_injected = 0
+        self._n_steps = 0
+        self._ratios: list[float] = []
+        self.n_lock_resets = 0
 
     @property
     def error_scale(self) -> float:
@@ -504,6 +522,10 @@ class OmniviewMCL:
         E = self.node_errors(observation, every).ravel()
         if self.config.error_scale is None and self.error_rms is None:
             self._start_scale(E)
+        return self._draw_nodes(E, n, every)
+
+    def _draw_nodes(self, E: NDArray[np.float64], n: int, every: int) -> NDArray[np.float64] | None:
+        """``n`` poses drawn in proportion to the likelihood of node errors E (N * steps / every,)."""
         L = self.model.likelihood(E / self.error_scale)
         total = float(L.sum())
         if not (math.isfinite(total) and total > 0):
@@ -517,6 +539,21 @@ class OmniviewMCL:
         out[:, 2] = g.poses[node, 2] + (k + self.rng.uniform(-0.5, 0.5, n)) * (2 * math.pi / steps)
         out[:, 2] = np.angle(np.exp(1j * out[:, 2]))
         return out
+
+    def _lock_check(self, new: NDArray[np.float64], e_est: float, obs: NDArray[np.float64]) -> None:
+        """Re-draw a share of the samples when the estimate fits the view much worse than elsewhere."""
+        cfg = self.config
+        E = self.node_errors(obs, every=4).ravel()
+        e_ref = max(float(E.min()), 1e-6)
+        self._ratios = (self._ratios + [math.log(max(e_est, 1e-6) / e_ref)])[-3:]
+        if len(self._ratios) == 3 and math.exp(sum(self._ratios) / 3) > cfg.check_ratio:
+            m = int(round(cfg.check_share * len(new)))
+            drawn = self._draw_nodes(E, m, 4)
+            if drawn is not None and m:
+                new[self.rng.choice(len(new), m, replace=False)] = drawn
+                self.n_injected += m
+                self.n_lock_resets += 1
+                self._ratios = []
 
     def _recover(self, new: NDArray[np.float64], w_avg: float, obs: NDArray[np.float64]) -> None:
         """Augmented MCL: replace a share of the resampled set by draws where the view fits."""
@@ -628,14 +665,19 @@ class OmniviewMCL:
         n_eff = s_w * s_w / q_w if q_w > 0 else 0.0
         pose, spread, cw = largest_cluster(self.particles, wr if wr.sum() > 0 else np.ones(len(wr)),
                                            cfg.cluster_cell_m)
+        self._n_steps += 1
+        check = cfg.check_every > 0 and drawn is None and self._n_steps % cfg.check_every == 0
+        e_est = float(self.errors(pose[None], obs)[0]) if (adaptive or check) else math.nan
         if adaptive:
-            self._adapt_scale(float(self.errors(pose[None], obs)[0]))
+            self._adapt_scale(e_est)
         idx = systematic_resample(w, cfg.n_samples, self.rng)
         new = allp[idx].copy()
         new[:, :2] += self.rng.normal(0, cfg.roughen_m, (cfg.n_samples, 2))
         new[:, 2] += self.rng.normal(0, cfg.roughen_rad, cfg.n_samples)
         if cfg.recovery_alpha_slow > 0 and drawn is None and not degenerate:
             self._recover(new, float(wr.mean()), obs)
+        if check and not degenerate:
+            self._lock_check(new, e_est, obs)
         self.particles = new
         return MCLStep(pose, spread, cw, n_eff, degenerate)
 
