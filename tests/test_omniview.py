@@ -253,6 +253,25 @@ def test_sensor_resetting_recovers_a_kidnapped_robot_faster(small_world):
     assert recovered["resetting"] <= 3 and recovered["resetting"] < recovered["grounded"], recovered
 
 
+def test_lock_check_leaves_a_wrong_place(small_world):
+    """Samples started at the wrong place (no grounded samples): the lock check re-draws them where the view fits."""
+    plan, _, graph, _ = small_world
+    rng = np.random.default_rng(31)
+    tour = make_tour(plan, rng, 30.0)
+    F = sector_features(render_panoramas(plan, tour.truth, Viewing(pixel_noise=0.03), rng), 16)
+    far = graph.poses[np.argmax(np.hypot(*(graph.poses[:, :2] - tour.truth[0, :2]).T))]
+    tails = {}
+    for every in (0, 4):
+        mcl = OmniviewMCL(graph, MCLConfig(n_samples=1500, n_grounded=0, start="uniform", check_every=every),
+                          np.random.default_rng(2))
+        mcl.particles = mcl.draw_around(far[None], 1500)  # a confident, wrong start
+        e = run_tour(mcl, tour.odometry, F, tour.truth).errors_m
+        tails[every] = float(np.median(e[-30:]))
+        if every:
+            assert mcl.n_lock_resets >= 1
+    assert tails[4] < 1.0 < tails[0], tails
+
+
 def test_filter_never_returns_nan_weights(small_world):
     _, _, graph, _ = small_world
     mcl = OmniviewMCL(graph, MCLConfig(n_samples=500, n_grounded=50), np.random.default_rng(1),
