@@ -15,6 +15,7 @@ from indoorpose.cli import (
     markers_parser,
     omniview_parser,
     retrieval_parser,
+    robot_parser,
 )
 
 __all__ = ["build_parser", "main"]
@@ -30,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
-                   retrieval_parser):
+                   retrieval_parser, robot_parser):
         module.add_parser(sub)
     return parser
 
