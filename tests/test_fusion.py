@@ -136,3 +136,39 @@ def test_pose_fix_wraps_the_heading_and_bad_input_is_named():
         PlanarFusion(x0, np.eye(5), anchors=ANCHORS).add(UwbRange(0.1, "A", -1.0))
     with pytest.raises(ValueError, match="non-finite time stamp"):
         f.add(ImuYawRate(float("nan"), 0.0))
+
+
+def test_cli_fuse_streams_and_bad_rows(tmp_path, capsys):
+    from indoorpose.cli.main import main
+    from indoorpose.evaluation.trajectory import read_tum
+
+    rng = np.random.default_rng(5)
+    meas, truth, _ = _circle_run(rng, T=20.0, outliers=0.05)
+    (tmp_path / "anchors.csv").write_text("id,x,y,z\n" + "".join(f"{k},{x},{y},{z}\n" for k, (x, y, z) in ANCHORS.items()))
+    (tmp_path / "odo.csv").write_text("t,v,omega\n" + "".join(f"{m.t},{m.v},{m.omega}\n" for m in meas
+                                                             if isinstance(m, WheelOdometry)))
+    (tmp_path / "imu.csv").write_text("t,omega,sigma\n" + "".join(f"{m.t},{m.omega},0.005\n" for m in meas
+                                                                 if isinstance(m, ImuYawRate)))
+    (tmp_path / "uwb.csv").write_text("t,anchor,range\n" + "".join(f"{m.t},{m.anchor},{m.range_m}\n" for m in meas
+                                                                  if isinstance(m, UwbRange)))
+    args = ["fuse", "--odometry", str(tmp_path / "odo.csv"), "--imu", str(tmp_path / "imu.csv"),
+            "--uwb", str(tmp_path / "uwb.csv"), "--anchors", str(tmp_path / "anchors.csv"),
+            "--start", "5,1,0", "--out", str(tmp_path / "fused.tum"), "--csv", str(tmp_path / "fused.csv"),
+            "--plot", str(tmp_path / "fused.png")]
+    assert main(args) == 0
+    out = capsys.readouterr()
+    assert "rejected" in out.out and "Mahalanobis" in out.err
+    traj = read_tum(tmp_path / "fused.tum")
+    assert len(traj.timestamps) == len(truth)
+    err = np.hypot(traj.positions[:, 0] - truth[:, 1], traj.positions[:, 1] - truth[:, 2])
+    assert np.median(err[100:]) < 0.1
+    assert (tmp_path / "fused.png").read_bytes()[:4] == b"\x89PNG"
+    # bad rows are named
+    (tmp_path / "uwb_bad.csv").write_text("t,anchor,range\n0.1,A,3.0\n0.2,Q,4.0\n")
+    assert main(args[:5] + ["--uwb", str(tmp_path / "uwb_bad.csv"), "--anchors", str(tmp_path / "anchors.csv"),
+                            "--start", "5,1,0", "--out", str(tmp_path / "x.tum")]) == 2
+    assert "uwb_bad.csv: line 3: field anchor: unknown anchor 'Q'" in capsys.readouterr().err
+    (tmp_path / "odo_bad.csv").write_text("t,v,omega\n0.2,0.5,0\n0.1,0.5,0\n")
+    assert main(["fuse", "--odometry", str(tmp_path / "odo_bad.csv"), "--start", "0,0,0",
+                 "--out", str(tmp_path / "x.tum")]) == 2
+    assert "odo_bad.csv: line 3: time 0.1 s goes backwards" in capsys.readouterr().err

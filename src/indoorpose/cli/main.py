@@ -11,6 +11,7 @@ from indoorpose.cli import (
     demo_parser,
     detect_parser,
     experiment_parser,
+    fuse_parser,
     locate_parser,
     markers_parser,
     omniview_parser,
@@ -31,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
-                   retrieval_parser, robot_parser):
+                   retrieval_parser, robot_parser, fuse_parser):
         module.add_parser(sub)
     return parser
 

@@ -1,0 +1,111 @@
+"""``indoorpose fuse``: EKF fusion of recorded odometry, IMU, UWB and visual-fix streams."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+__all__ = ["add_parser", "run_fuse"]
+
+
+def add_parser(sub) -> None:
+    """Register ``fuse``."""
+    p = sub.add_parser("fuse", help="EKF fusion of recorded sensor streams (CSV) into a trajectory",
+                       description="Fuse wheel odometry, IMU yaw rate, UWB ranges or positions and visual "
+                                   "fixes (CSV streams, see indoorpose.streams) into one trajectory.")
+    p.add_argument("--odometry", metavar="ODO.csv", help="t,v,omega[,sigma_v,sigma_omega]")
+    p.add_argument("--imu", metavar="IMU.csv", help="t,omega[,sigma]")
+    p.add_argument("--uwb", metavar="UWB.csv", help="t,anchor,range[,sigma] (needs --anchors)")
+    p.add_argument("--anchors", metavar="ANCHORS.csv", help="id,x,y,z")
+    p.add_argument("--uwb-position", metavar="UWBPOS.csv", help="t,x,y[,sigma]")
+    p.add_argument("--fixes", metavar="FIXES.csv", help="t,x,y,phi[,sigma_xy,sigma_phi] (e.g. from locate)")
+    p.add_argument("--start", metavar="X,Y,PHI", help="initial pose (default: the first position or fix)")
+    p.add_argument("--tag-height", type=float, default=0.0, metavar="M", help="height of the robot's UWB tag")
+    p.add_argument("--gate", type=float, default=0.997, help="chi-square probability of the outlier gate "
+                                                             "(1 turns it off)")
+    p.add_argument("--out", required=True, metavar="TRAJ.tum", help="fused trajectory (TUM)")
+    p.add_argument("--csv", metavar="TRAJ.csv", help="also t,x,y,phi,v,omega,sx,sy,sphi")
+    p.add_argument("--plot", metavar="PNG", help="top view of the fused trajectory and the fixes")
+    p.set_defaults(run=run_fuse)
+
+
+def run_fuse(args) -> int:
+    """Read the streams, merge by time, fuse, write the trajectory and the rejection report."""
+    from indoorpose import streams
+    from indoorpose._io import atomic_write_text
+    from indoorpose.cli.robot_parser import _write_tum
+    from indoorpose.filters.fusion import FusionConfig, PlanarFusion, PoseFix, PositionFix
+    from indoorpose.robot.odometry import theta_from_phi
+
+    anchors = streams.read_anchors(args.anchors) if args.anchors else {}
+    if args.uwb and not anchors:
+        raise ValueError("--uwb needs --anchors (id,x,y,z)")
+    meas = []
+    if args.odometry:
+        meas += streams.read_odometry_stream(args.odometry)
+    if args.imu:
+        meas += streams.read_imu_stream(args.imu)
+    if args.uwb:
+        meas += streams.read_uwb_stream(args.uwb, anchors)
+    if args.uwb_position:
+        meas += streams.read_uwb_positions(args.uwb_position)
+    if args.fixes:
+        meas += streams.read_visual_fixes(args.fixes)
+    if not meas:
+        raise ValueError("no measurements: give at least one of --odometry, --imu, --uwb, --uwb-position, --fixes")
+    meas.sort(key=lambda m: float(m.t))
+    if args.start:
+        try:
+            x, y, phi = (float(v) for v in args.start.split(","))
+        except ValueError:
+            raise ValueError(f"--start: expected X,Y,PHI, got {args.start!r}") from None
+        P0 = np.diag([0.1, 0.1, 0.1, 0.5, 0.5]) ** 2
+    else:
+        first = next((m for m in meas if isinstance(m, (PositionFix, PoseFix))), None)
+        if first is None:
+            raise ValueError("no --start and no position or pose fix to start from")
+        x, y = (first.xy if isinstance(first, PositionFix) else first.pose[:2])
+        phi = first.pose[2] if isinstance(first, PoseFix) else 0.0
+        P0 = np.diag([0.5, 0.5, np.pi if isinstance(first, PositionFix) else 0.2, 0.5, 0.5]) ** 2
+    f = PlanarFusion(np.array([x, y, phi, 0.0, 0.0]), P0, float(meas[0].t), anchors,
+                     FusionConfig(gate_probability=args.gate, tag_height_m=args.tag_height))
+    t, X, P = f.run(meas)
+    keep = np.r_[np.diff(t) > 0, True]  # one row per time stamp (after all its measurements)
+    t, X, P = t[keep], X[keep], P[keep]
+    _write_tum(args.out, t, np.column_stack([X[:, 0], X[:, 1], theta_from_phi(X[:, 2])]))
+    if args.csv:
+        sd = np.sqrt(np.stack([P[:, 0, 0], P[:, 1, 1], P[:, 2, 2]], axis=1))
+        lines = ["t,x,y,phi,v,omega,sx,sy,sphi"] + [",".join(f"{v:.6f}" for v in (ti, *xi, *si))
+                                                   for ti, xi, si in zip(t, X, sd)]
+        atomic_write_text(args.csv, "\n".join(lines) + "\n")
+    rejected = [e for e in f.events if not e.accepted]
+    for e in rejected[:20]:
+        print(f"indoorpose fuse: t = {e.t:.3f} s, {e.kind}: {e.reason}", file=sys.stderr)
+    if len(rejected) > 20:
+        print(f"indoorpose fuse: ... and {len(rejected) - 20} more rejected", file=sys.stderr)
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 6))
+        ax.plot(X[:, 0], X[:, 1], "-", lw=1.5, label="fused")
+        fx = np.array([m.pose[:2] if isinstance(m, PoseFix) else m.xy for m in meas
+                       if isinstance(m, (PoseFix, PositionFix))]).reshape(-1, 2)
+        if len(fx):
+            ax.plot(fx[:, 0], fx[:, 1], ".", ms=3, alpha=0.5, label="fixes")
+        if anchors:
+            a = np.array(list(anchors.values()))
+            ax.plot(a[:, 0], a[:, 1], "k^", label="UWB anchors")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=120)
+        plt.close(fig)
+    print(f"{args.out}: {len(t)} poses from {len(meas)} measurements; {len(rejected)} rejected "
+          f"(Mahalanobis gate or too late); final sd x {np.sqrt(P[-1, 0, 0]):.3f} m, y {np.sqrt(P[-1, 1, 1]):.3f} m")
+    return 0

@@ -1,0 +1,131 @@
+"""Recorded sensor streams for ``indoorpose fuse``: CSV files with a header, one measurement per row.
+
+=================  =====================================================  ==========================
+file               columns (optional in brackets)                          units
+=================  =====================================================  ==========================
+odometry           ``t, v, omega [, sigma_v, sigma_omega]``                s, m/s, rad/s
+imu                ``t, omega [, sigma]``                                   s, rad/s
+uwb                ``t, anchor, range [, sigma]``                           s, id, m
+uwb position       ``t, x, y [, sigma]``                                    s, m
+visual fixes       ``t, x, y, phi [, sigma_xy, sigma_phi]``                 s, m, rad (ccw from x)
+anchors            ``id, x, y, z``                                          m
+=================  =====================================================  ==========================
+
+Each stream's time stamps must not go backwards; errors name the file, the line and the field.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+
+from indoorpose._io import FileFormatError
+from indoorpose.filters.fusion import ImuYawRate, PoseFix, PositionFix, UwbRange, WheelOdometry
+
+__all__ = ["read_anchors", "read_odometry_stream", "read_imu_stream", "read_uwb_stream", "read_uwb_positions",
+           "read_visual_fixes"]
+
+
+def _rows(path, required: list[str], optional: list[str]):
+    src = os.fspath(path)
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip().lower() for h in next(reader)]
+        except StopIteration:
+            raise FileFormatError(f"{src}: empty file (expected a header: {', '.join(required)})") from None
+        missing = [c for c in required if c not in header]
+        if missing:
+            raise FileFormatError(f"{src}: line 1: missing column(s) {', '.join(missing)} (header {header})")
+        for n, row in enumerate(reader, 2):
+            if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
+                continue
+            if len(row) < len(header):
+                raise FileFormatError(f"{src}: line {n}: {len(row)} fields, the header has {len(header)}")
+            rec = {h: row[i].strip() for i, h in enumerate(header)}
+            yield n, {k: rec[k] for k in required + [o for o in optional if o in rec and rec[o] != ""]}
+
+
+def _num(src: str, n: int, field: str, text: str, nonneg: bool = False) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise FileFormatError(f"{src}: line {n}: field {field}: not a number: {text!r}") from None
+    if not math.isfinite(v) or (nonneg and v < 0):
+        raise FileFormatError(f"{src}: line {n}: field {field}: must be finite{' and >= 0' if nonneg else ''}, "
+                              f"got {text}")
+    return v
+
+
+def _timed(path, required, optional):
+    src, last = os.fspath(path), -math.inf
+    for n, rec in _rows(path, ["t"] + required, optional):
+        t = _num(src, n, "t", rec["t"])
+        if t < last:
+            raise FileFormatError(f"{src}: line {n}: time {t:g} s goes backwards (previous row {last:g} s)")
+        last = t
+        yield src, n, t, rec
+
+
+def read_anchors(path) -> dict:
+    """``id, x, y, z`` rows -> {id: (x, y, z)}; duplicate ids are refused."""
+    src, out = os.fspath(path), {}
+    for n, rec in _rows(path, ["id", "x", "y", "z"], []):
+        if rec["id"] in out:
+            raise FileFormatError(f"{src}: line {n}: anchor {rec['id']!r} listed twice")
+        out[rec["id"]] = tuple(_num(src, n, k, rec[k]) for k in ("x", "y", "z"))
+    if not out:
+        raise FileFormatError(f"{src}: no anchors")
+    return out
+
+
+def read_odometry_stream(path) -> list[WheelOdometry]:
+    """Wheel odometry rows (see the module table)."""
+    out = []
+    for src, n, t, r in _timed(path, ["v", "omega"], ["sigma_v", "sigma_omega"]):
+        kw = {k: _num(src, n, k, r[k], True) for k in ("sigma_v", "sigma_omega") if k in r}
+        out.append(WheelOdometry(t, _num(src, n, "v", r["v"]), _num(src, n, "omega", r["omega"]), **kw))
+    return out
+
+
+def read_imu_stream(path) -> list[ImuYawRate]:
+    """IMU yaw-rate rows."""
+    out = []
+    for src, n, t, r in _timed(path, ["omega"], ["sigma"]):
+        kw = {"sigma": _num(src, n, "sigma", r["sigma"], True)} if "sigma" in r else {}
+        out.append(ImuYawRate(t, _num(src, n, "omega", r["omega"]), **kw))
+    return out
+
+
+def read_uwb_stream(path, anchors: dict | None = None) -> list[UwbRange]:
+    """UWB range rows; with ``anchors``, a range from an anchor not in it is refused with its line."""
+    out = []
+    for src, n, t, r in _timed(path, ["anchor", "range"], ["sigma"]):
+        if anchors is not None and r["anchor"] not in anchors:
+            raise FileFormatError(f"{src}: line {n}: field anchor: unknown anchor {r['anchor']!r} "
+                                  f"(known: {', '.join(sorted(anchors))})")
+        kw = {"sigma": _num(src, n, "sigma", r["sigma"], True)} if "sigma" in r else {}
+        out.append(UwbRange(t, r["anchor"], _num(src, n, "range", r["range"], True), **kw))
+    return out
+
+
+def read_uwb_positions(path) -> list[PositionFix]:
+    """UWB position rows (the module's own solution)."""
+    out = []
+    for src, n, t, r in _timed(path, ["x", "y"], ["sigma"]):
+        s = _num(src, n, "sigma", r["sigma"], True) if "sigma" in r else 0.1
+        out.append(PositionFix(t, (_num(src, n, "x", r["x"]), _num(src, n, "y", r["y"])),
+                               ((s * s, 0.0), (0.0, s * s)), "uwb position"))
+    return out
+
+
+def read_visual_fixes(path) -> list[PoseFix]:
+    """Visual pose-fix rows (e.g. from ``indoorpose locate``)."""
+    out = []
+    for src, n, t, r in _timed(path, ["x", "y", "phi"], ["sigma_xy", "sigma_phi"]):
+        sxy = _num(src, n, "sigma_xy", r["sigma_xy"], True) if "sigma_xy" in r else 0.02
+        sph = _num(src, n, "sigma_phi", r["sigma_phi"], True) if "sigma_phi" in r else 0.03
+        pose = tuple(_num(src, n, k, r[k]) for k in ("x", "y", "phi"))
+        out.append(PoseFix(t, pose, ((sxy ** 2, 0, 0), (0, sxy ** 2, 0), (0, 0, sph ** 2)), "visual"))
+    return out
