@@ -1,0 +1,138 @@
+"""``indoorpose experiment lidar-mcl``: LIDAR AMCL on a simulated office (seed 004, sections 4.1-4.3).
+
+The office follows ``--seed``; the robot drives the corridor (0.5 m/s, a scan every 0.1 m, odometry
+with 2 % scale and heading-rate noise); the LIDAR is RPLIDAR A1-like (360 beams, 12 m, 1 cm).
+
+- tracking: AMCL started from the seed's initial-pose covariance (0.5^2, 0.5^2, (pi/12)^2) around
+  the true start; position error along the run;
+- global localization: uniform start; metres driven until the error stays under 0.5 m for 10 scans;
+- standing still (seed 4.3): the filter started 0.8 m off with the seed's covariance while the robot
+  stands; error after 20 scans with and without the update-when-still rule.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from indoorpose.cli._common import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig
+from indoorpose.filters.occupancy import FREE, Lidar2D, office_map
+
+__all__ = ["LIDAR_MCL", "run_lidar_mcl", "corridor_run"]
+
+SEED_COV = np.diag([0.5 ** 2, 0.5 ** 2, (math.pi / 12) ** 2])
+
+
+def corridor_run(grid, rng, length_m: float, step_m: float = 0.1):
+    """A drive along the corridor from a random start and direction: truth and noisy odometry (T, 3)."""
+    fr = grid.cells == FREE
+    rows = [r for r in range(grid.shape[0]) if fr[r].mean() > 0.97]
+    y = (float(np.mean(rows)) + 0.5) * grid.resolution
+    x_lo, x_hi = 1.0, grid.shape[1] * grid.resolution - 1.0
+    n = int(length_m / step_m)
+    x, d = rng.uniform(x_lo, x_hi), rng.choice([-1.0, 1.0])
+    truth = []
+    for _ in range(n):
+        truth.append((x, y, 0.0 if d > 0 else math.pi))
+        if not x_lo <= x + d * step_m <= x_hi:
+            d = -d  # turn round at the end
+            truth.append((x, y, 0.0 if d > 0 else math.pi))
+        x += d * step_m
+    truth = np.array(truth)
+    inc = np.diff(truth, axis=0)
+    inc[:, 2] = np.angle(np.exp(1j * inc[:, 2]))
+    scale = 1.0 + rng.normal(0, 0.02)
+    odo = np.zeros_like(truth)
+    odo[0] = truth[0]
+    for k, (dx, dy, dth) in enumerate(inc):
+        c, s = math.cos(odo[k, 2] - truth[k, 2]), math.sin(odo[k, 2] - truth[k, 2])
+        odo[k + 1, 0] = odo[k, 0] + scale * (c * dx - s * dy)
+        odo[k + 1, 1] = odo[k, 1] + scale * (s * dx + c * dy)
+        odo[k + 1, 2] = odo[k, 2] + dth + rng.normal(0, 0.003)
+    return truth, odo
+
+
+def _run(mcl: LidarMCL, grid, lidar, truth, odo, rng):
+    errs = []
+    for k in range(len(truth)):
+        if k:
+            mcl.predict(odo[k - 1], odo[k])
+        mcl.update(lidar.scan(grid, truth[k], rng))
+        est, _ = mcl.estimate()
+        errs.append(float(np.hypot(*(est[:2] - truth[k, :2]))))
+    return np.array(errs)
+
+
+def run_lidar_mcl(seed: int = 0, quick: bool = False) -> ExperimentResult:
+    """Tracking, global localization and the standing-still update on a simulated office."""
+    rng = np.random.default_rng([seed, 70])
+    grid = office_map(rng)
+    lidar = Lidar2D()
+    n_rep = 2 if quick else 10
+    length = 15.0 if quick else 40.0
+    cfg = LidarMCLConfig(max_particles=2000, global_particles=8000) if quick else LidarMCLConfig()
+    track, glob = [], []
+    for r in range(n_rep):
+        truth, odo = corridor_run(grid, rng, length)
+        mcl = LidarMCL(grid, cfg, np.random.default_rng([seed, r, 1]))
+        mcl.init_pose(truth[0], SEED_COV)
+        track.append(_run(mcl, grid, lidar, truth, odo, rng))
+        mcl = LidarMCL(grid, cfg, np.random.default_rng([seed, r, 2]))
+        e = _run(mcl, grid, lidar, truth, odo, rng)
+        ok = np.flatnonzero(np.convolve(e < 0.5, np.ones(10), "valid") == 10)
+        glob.append((int(ok[0]) * 0.1 if len(ok) else None, e))
+    still = {}
+    for rule in (True, False):
+        errs = []
+        for r in range(n_rep):
+            truth, _ = corridor_run(grid, rng, 1.0)
+            pose = truth[0]
+            mcl = LidarMCL(grid, LidarMCLConfig(max_particles=cfg.max_particles, update_when_still=rule),
+                           np.random.default_rng([seed, r, 3]))
+            off = pose + np.array([0.8 * math.cos(r), 0.8 * math.sin(r), 0.1])
+            mcl.init_pose(off, SEED_COV)
+            mcl._moved = False  # at rest: ROS AMCL waits for motion before its first update
+            for _ in range(20):
+                mcl.predict(pose, pose)
+                mcl.update(lidar.scan(grid, pose, rng))
+            est, _ = mcl.estimate()
+            errs.append(float(np.hypot(*(est[:2] - pose[:2]))))
+        still[rule] = np.array(errs)
+    t_all = np.concatenate([x[20:] for x in track])
+    found = [g for g, _ in glob if g is not None]
+    after = np.concatenate([e[int(g / 0.1):] for g, e in glob if g is not None]) if found else np.array([np.nan])
+    rows = [
+        {"case": "tracking (seed's initial covariance)", "runs": n_rep, "mean_m": float(t_all.mean()),
+         "p95_m": float(np.quantile(t_all, 0.95)), "max_m": float(t_all.max())},
+        {"case": "global localization (uniform start)", "runs": n_rep, "localized": len(found),
+         "median_m_driven": float(np.median(found)) if found else None,
+         "max_m_driven": float(max(found)) if found else None, "mean_m_after": float(np.nanmean(after))},
+        {"case": "standing still, update-when-still (seed 4.3)", "runs": n_rep,
+         "median_m": float(np.median(still[True])), "max_m": float(still[True].max())},
+        {"case": "standing still, AMCL waits for motion", "runs": n_rep,
+         "median_m": float(np.median(still[False])), "max_m": float(still[False].max())},
+    ]
+    cells = [
+        [rows[0]["case"], n_rep, f"{rows[0]['mean_m']:.3f}", f"{rows[0]['p95_m']:.3f}", f"{rows[0]['max_m']:.3f}", "-"],
+        [rows[1]["case"], n_rep, f"{rows[1]['mean_m_after']:.3f}" if found else "-", "-", "-",
+         f"{len(found)}/{n_rep} localized, median {rows[1]['median_m_driven']:.1f} m, max "
+         f"{rows[1]['max_m_driven']:.1f} m driven" if found else f"0/{n_rep} localized"],
+        [rows[2]["case"], n_rep, "-", "-", f"{rows[2]['max_m']:.3f}", f"median {rows[2]['median_m']:.3f} m after 20 scans"],
+        [rows[3]["case"], n_rep, "-", "-", f"{rows[3]['max_m']:.3f}", f"median {rows[3]['median_m']:.3f} m after 20 scans"],
+    ]
+    text = "\n".join([
+        f"lidar-mcl: AMCL with a simulated RPLIDAR A1 (360 beams, 12 m, 1 cm) on a {grid.shape[1] * grid.resolution:.0f} x "
+        f"{grid.shape[0] * grid.resolution:.0f} m office (seed {seed}), {cfg.max_particles} particles max "
+        f"({cfg.global_particles} for a global start), KLD sampling, {length:.0f} m corridor drives",
+        format_table(["case", "runs", "mean err m", "p95 m", "max m", "notes"], cells),
+        "",
+        "seed 004 reports no accuracy figures for its AMCL; it describes the standing-still update (4.3), measured here",
+    ])
+    return ExperimentResult(text, rows, {"rows": rows})
+
+
+LIDAR_MCL = Experiment("lidar-mcl", "LIDAR AMCL on a simulated office: tracking, global start, update when still",
+                       run_lidar_mcl)

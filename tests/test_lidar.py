@@ -1,0 +1,117 @@
+"""Occupancy grids (ROS map_server), the simulated LIDAR, and LIDAR AMCL (seed 004 sections 4.1-4.3)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from indoorpose._io import FileFormatError
+from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig, _p3_field, beam_log_likelihood, kld_sample_count
+from indoorpose.filters.occupancy import FREE, OCCUPIED, Lidar2D, OccupancyGrid, office_map
+
+
+def _room(res=0.05):
+    """A 10 x 6 m room with 0.1 m walls and a 1 x 1 m box at (7, 2)."""
+    H, W = int(6 / res), int(10 / res)
+    c = np.full((H, W), FREE, np.uint8)
+    c[:2], c[-2:], c[:, :2], c[:, -2:] = OCCUPIED, OCCUPIED, OCCUPIED, OCCUPIED
+    c[int(2 / res):int(3 / res), int(7 / res):int(8 / res)] = OCCUPIED
+    return OccupancyGrid(c, res, (0.0, 0.0))
+
+
+def test_map_round_trip_and_validation(tmp_path):
+    g = _room()
+    g.save(tmp_path / "room.yaml")
+    h = OccupancyGrid.load(tmp_path / "room.yaml")
+    assert np.array_equal(h.cells, g.cells) and h.resolution == g.resolution
+    assert h.is_free(np.array([[5.0, 3.0]]))[0] and not h.is_free(np.array([[7.5, 2.5]]))[0]
+    text = (tmp_path / "room.yaml").read_text()
+    for bad, msg in [(text.replace("resolution: 0.05", "resolution: -1"), "field resolution: must be positive"),
+                     (text.replace("free_thresh: 0.196", "free_thresh: 0.9"), "need 0 <= free < occupied"),
+                     (text.replace("image: room.pgm", "image: missing.pgm"), "field image: cannot read"),
+                     (text.replace("origin: [0.0, 0.0, 0.0]", "origin: [0.0, 0.0, 0.5]"), "rotated map"),
+                     ("\n".join(ln for ln in text.splitlines() if not ln.startswith("origin")), "missing field origin")]:
+        (tmp_path / "bad.yaml").write_text(bad)
+        with pytest.raises(FileFormatError, match=msg):
+            OccupancyGrid.load(tmp_path / "bad.yaml")
+
+
+def test_raycast_known_distances():
+    g = _room()
+    # from (5, 2.5) looking +x: the box face at x = 7; looking -x: the wall face at 0.1
+    d = g.raycast(np.array([[5.0, 2.5]]), np.array([[0.0, math.pi, math.pi / 2]]), 12.0)[0]
+    assert d[0] == pytest.approx(2.0, abs=0.03) and d[1] == pytest.approx(4.9, abs=0.03)
+    assert d[2] == pytest.approx(3.4, abs=0.03)  # the top wall's face at y = 5.9
+    scan = Lidar2D(noise_m=0.0, dropout=0.0).scan(g, np.array([5.0, 2.5, 0.0]), np.random.default_rng(0))
+    assert scan.shape == (360,) and scan[0] == pytest.approx(2.0, abs=0.03)
+
+
+def test_vectorized_likelihood_equals_a_per_particle_loop():
+    g = _room()
+    rng = np.random.default_rng(1)
+    cfg = LidarMCLConfig()
+    lidar = Lidar2D()
+    scan = lidar.scan(g, np.array([4.0, 3.0, 0.3]), rng)
+    P = np.column_stack([rng.uniform(0.5, 9.5, 50), rng.uniform(0.5, 5.5, 50), rng.uniform(-3, 3, 50)])
+    fast = beam_log_likelihood(g, P, scan, lidar.bearings, cfg)
+    field = _p3_field(g, cfg)
+    for i, (x, y, ph) in enumerate(P):
+        tot = 1.0
+        for r, b in zip(scan, lidar.bearings):
+            if r >= cfg.max_range_m - 1e-3:
+                continue
+            ex, ey = x + r * math.cos(ph + b), y + r * math.sin(ph + b)
+            col, row = math.floor(ex / g.resolution), math.floor(ey / g.resolution)
+            if 0 <= row < g.shape[0] and 0 <= col < g.shape[1]:
+                d = float(g.distance[row, col])
+                p = cfg.z_hit * math.exp(-d * d / (2 * cfg.sigma_hit ** 2)) + cfg.z_rand / cfg.max_range_m
+            else:
+                p = cfg.z_rand / cfg.max_range_m
+            tot += p ** 3
+        # float32 end points can land in the neighbouring cell right at a cell edge: a few beams of 360
+        assert fast[i] == pytest.approx(math.log(tot), abs=0.02)
+    assert field.shape == (g.shape[0] + 2, g.shape[1] + 2)
+    # the true pose scores best
+    assert beam_log_likelihood(g, np.array([[4.0, 3.0, 0.3]]), scan, lidar.bearings, cfg)[0] > fast.max()
+
+
+def test_kld_sample_count():
+    # Fox 2003: n = chi2_{k-1, 1-delta} / (2 err), by the Wilson-Hilferty approximation
+    from scipy.stats import chi2
+
+    for k in (2, 10, 100, 1000):
+        assert kld_sample_count(k, 0.05, 0.99) == pytest.approx(chi2.ppf(0.99, k - 1) / 0.1, rel=0.01)
+    n = kld_sample_count(np.array([1, 10, 100, 1000]))
+    assert n[0] == 1 and np.all(np.diff(n) > 0)
+
+
+def test_tracking_global_start_and_standing_still():
+    rng = np.random.default_rng(2)
+    g = office_map(rng)
+    from indoorpose.experiments.lidar_experiment import SEED_COV, corridor_run
+
+    lidar = Lidar2D()
+    truth, odo = corridor_run(g, rng, 12.0)
+    cfg = LidarMCLConfig(max_particles=2000, global_particles=8000)
+    mcl = LidarMCL(g, cfg, np.random.default_rng(3))
+    mcl.init_pose(truth[0], SEED_COV)
+    errs = []
+    for k in range(len(truth)):
+        if k:
+            mcl.predict(odo[k - 1], odo[k])
+        mcl.update(lidar.scan(g, truth[k], rng))
+        errs.append(np.hypot(*(mcl.estimate()[0][:2] - truth[k, :2])))
+    assert np.median(errs[20:]) < 0.08 and len(mcl.particles) < 2000  # KLD shrank the set
+    # standing still, started 0.8 m off: only the update-when-still rule converges
+    pose = truth[0]
+    final = {}
+    for rule in (True, False):
+        mcl = LidarMCL(g, LidarMCLConfig(max_particles=2000, update_when_still=rule), np.random.default_rng(4))
+        mcl.init_pose(pose + np.array([0.8, 0.0, 0.1]), SEED_COV)
+        mcl._moved = False
+        updates = sum(bool(mcl.update(lidar.scan(g, pose, rng))) for _ in range(20))
+        final[rule] = (np.hypot(*(mcl.estimate()[0][:2] - pose[:2])), updates)
+    assert final[True][0] < 0.4 and final[True][1] > 0
+    assert final[False][1] == 0 and final[False][0] > 0.6
