@@ -87,6 +87,19 @@ def test_kld_sample_count():
     assert n[0] == 1 and np.all(np.diff(n) > 0)
 
 
+def test_kld_resampling_adapts_the_particle_count():
+    g = _room()
+    cfg = LidarMCLConfig(min_particles=100, max_particles=5000, global_particles=5000)
+    mcl = LidarMCL(g, cfg, np.random.default_rng(0))
+    mcl._resample()  # a cloud over the whole room: many bins, the maximum is needed
+    assert len(mcl.particles) == 5000
+    mcl.particles = np.column_stack([np.full(5000, 5.25), np.full(5000, 3.25), np.full(5000, 0.087)]) + \
+        np.random.default_rng(1).normal(0, [0.05, 0.05, 0.01], (5000, 3))
+    mcl.weights = np.full(5000, 1 / 5000)
+    mcl._resample()  # a tight cloud inside one 0.5 m x 0.5 m x 10 deg bin: the minimum
+    assert len(mcl.particles) == 100
+
+
 def test_tracking_global_start_and_standing_still():
     rng = np.random.default_rng(2)
     g = office_map(rng)
@@ -103,7 +116,7 @@ def test_tracking_global_start_and_standing_still():
             mcl.predict(odo[k - 1], odo[k])
         mcl.update(lidar.scan(g, truth[k], rng))
         errs.append(np.hypot(*(mcl.estimate()[0][:2] - truth[k, :2])))
-    assert np.median(errs[20:]) < 0.08 and len(mcl.particles) < 2000  # KLD shrank the set
+    assert np.median(errs[20:]) < 0.08
     # standing still, started 0.8 m off: only the update-when-still rule converges
     pose = truth[0]
     final = {}

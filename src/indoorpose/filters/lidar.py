@@ -108,8 +108,15 @@ def beam_log_likelihood(grid: OccupancyGrid, particles: NDArray, ranges: NDArray
     ox = ((P[:, 0] - grid.origin[0]) * inv + 1.0).astype(np.float32)[:, None]
     oy = ((P[:, 1] - grid.origin[1]) * inv + 1.0).astype(np.float32)[:, None]
     H, W = grid.shape
-    col = (ox + c[:, None] * bx - s[:, None] * by).astype(np.int32)
-    row = (oy + s[:, None] * bx + c[:, None] * by).astype(np.int32)
+    # end point cells: x = ox + c bx - s by, y = oy + s bx + c by (in place, float32)
+    t1 = np.multiply(c[:, None], bx)
+    t1 -= np.multiply(s[:, None], by)
+    t1 += ox
+    col = t1.astype(np.int32)
+    np.multiply(s[:, None], bx, out=t1)
+    t1 += np.multiply(c[:, None], by)
+    t1 += oy
+    row = t1.astype(np.int32)
     # cells outside the map all hold the off-map value: clip into the padded border
     np.clip(col, 0, W + 1, out=col)
     np.clip(row, 0, H + 1, out=row)
