@@ -169,6 +169,23 @@ class LidarMCL:
         self.weights = np.full(n, 1.0 / n)
         self._moved = True
 
+    def init_position(self, xy: NDArray, cov_xy: NDArray) -> None:
+        """Particles around a position (2,) with covariance (2, 2), headings uniform (e.g. a UWB fix)."""
+        n = self.config.max_particles
+        p = self.rng.multivariate_normal(np.asarray(xy, float), np.asarray(cov_xy, float), n)
+        self.particles = np.column_stack([p, self.rng.uniform(-math.pi, math.pi, n)])
+        self.weights = np.full(n, 1.0 / n)
+        self._moved = True
+
+    def start(self, decision) -> None:
+        """Initialize from a :class:`indoorpose.filters.startup.StartupDecision`."""
+        if decision.pose is None:
+            self.global_init()
+        elif not np.isfinite(decision.pose[2]):
+            self.init_position(decision.pose[:2], decision.cov[:2, :2])
+        else:
+            self.init_pose(decision.pose, decision.cov)
+
     def position_cov(self) -> NDArray[np.float64]:
         """Weighted covariance of the particle positions (2, 2)."""
         w = self.weights / self.weights.sum()

@@ -1,0 +1,108 @@
+"""``indoorpose experiment startup``: the robot pushed to another place while powered off (seed 004, 4.1-4.3).
+
+At shutdown the pose document holds the robot's pose in the corridor; while it is off, someone
+pushes it at least 5 m along the corridor, facing either way (so the documented heading is wrong
+half the time). At power-up the UWB module gives its position (5 cm noise). The robot stands for 20 LIDAR scans, then drives.
+
+- seed: the document and UWB disagree by more than 10 cm, so the particles start around the UWB
+  position with the seed's covariance and the documented heading; LIDAR updates while standing
+  (section 4.3);
+- AMCL's plain start: the map's starting point (0, 0, 0) with AMCL's default covariance;
+- global localization: particles uniform over the map;
+- not moved: the same robot left where it was (the document is trusted).
+
+Time to a correct pose: scans standing and metres driven until the error stays under 0.3 m for 10
+scans.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from indoorpose.cli._common import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments.lidar_experiment import SEED_COV, corridor_run
+from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig
+from indoorpose.filters.occupancy import Lidar2D, office_map
+from indoorpose.filters.startup import PoseRecordDoc, StartupDecision, startup_pose
+
+__all__ = ["STARTUP", "run_startup"]
+
+STAND = 20
+
+
+def _fix_time(errors: np.ndarray, hold: int = 10, thr: float = 0.3):
+    ok = np.flatnonzero(np.convolve(errors < thr, np.ones(hold), "valid") == hold)
+    return int(ok[0]) if len(ok) else None
+
+
+def run_startup(seed: int = 0, quick: bool = False) -> ExperimentResult:
+    """Seed 004's start-up scheme vs AMCL's plain start vs global localization."""
+    rng = np.random.default_rng([seed, 80])
+    grid = office_map(rng)
+    lidar = Lidar2D()
+    n_rep = 2 if quick else 12
+    cfg = LidarMCLConfig(max_particles=2000, global_particles=8000) if quick else LidarMCLConfig()
+    schemes = ("seed (document + UWB + update when still)", "AMCL plain start (0, 0, 0)", "global localization",
+               "not moved (document trusted)")
+    res = {s: [] for s in schemes}
+    for r in range(n_rep):
+        length = 8.0 if quick else 20.0
+        before, before_odo = corridor_run(grid, rng, length)  # the drive had it not been moved
+        doc_pose = before[0]
+        truth, odo = corridor_run(grid, rng, length)
+        while np.hypot(*(truth[0, :2] - doc_pose[:2])) < 5.0:
+            truth, odo = corridor_run(grid, rng, length)
+        doc = PoseRecordDoc(0.0, tuple(doc_pose), tuple(map(tuple, np.diag([0.01, 0.01, 0.003]))))
+        for s in schemes:
+            path, opath = (truth, odo) if s != schemes[3] else (before, before_odo)
+            uwb = path[0, :2] + rng.normal(0, 0.05, 2)
+            mcl = LidarMCL(grid, cfg, np.random.default_rng([seed, r, 5]))
+            if s == schemes[0] or s == schemes[3]:
+                decision = startup_pose(doc, uwb, now=60.0)
+            elif s == schemes[1]:
+                decision = StartupDecision("plain", np.zeros(3), SEED_COV, "AMCL default")
+            else:
+                decision = StartupDecision("global", None, None, "global")
+            mcl.start(decision)
+            mcl._moved = False
+            errs = []
+            for _ in range(STAND):  # standing at power-up
+                mcl.predict(path[0], path[0])
+                mcl.update(lidar.scan(grid, path[0], rng))
+                errs.append(np.hypot(*(mcl.estimate()[0][:2] - path[0, :2])))
+            for k in range(1, len(path)):
+                mcl.predict(opath[k - 1], opath[k])
+                mcl.update(lidar.scan(grid, path[k], rng))
+                errs.append(np.hypot(*(mcl.estimate()[0][:2] - path[k, :2])))
+            e = np.array(errs)
+            f = _fix_time(e)
+            res[s].append({"source": decision.source, "fix_scan": f, "error_after_standing_m": float(e[STAND - 1]),
+                           "metres_driven": None if f is None else max(0.0, (f - STAND) * 0.1)})
+    rows, cells = [], []
+    for s in schemes:
+        lst = res[s]
+        ok = [x for x in lst if x["fix_scan"] is not None]
+        standing = [x for x in ok if x["fix_scan"] < STAND]
+        m = [x["metres_driven"] for x in ok]
+        row = {"scheme": s, "runs": len(lst), "correct": len(ok), "correct_while_standing": len(standing),
+               "median_error_after_standing_m": float(np.median([x["error_after_standing_m"] for x in lst])),
+               "median_m_driven": float(np.median(m)) if m else None, "max_m_driven": float(max(m)) if m else None}
+        rows.append(row)
+        cells.append([s, len(lst), len(ok), len(standing), f"{row['median_error_after_standing_m']:.2f}",
+                      "-" if not m else f"{row['median_m_driven']:.1f}", "-" if not m else f"{row['max_m_driven']:.1f}"])
+    text = "\n".join([
+        f"startup: robot pushed 5+ m while powered off, UWB fix (5 cm) at power-up, {STAND} scans standing, then a "
+        f"corridor drive ({n_rep} runs, {cfg.max_particles} particles, office seed {seed}); correct = error under "
+        "0.3 m for 10 scans",
+        format_table(["scheme", "runs", "correct", "while standing", "err after standing m", "median m driven",
+                      "max m driven"], cells),
+        "",
+        "seed 004 4.1: 'the robot is able to autonomously and quickly obtain an accurate position ... regardless of "
+        "how far away the cart is from the starting point of the map' (no figures given)",
+    ])
+    return ExperimentResult(text, rows, {"rows": rows})
+
+
+STARTUP = Experiment("startup", "start-up after the robot was moved while off: seed scheme vs AMCL vs global",
+                     run_startup)
