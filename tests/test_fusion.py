@@ -172,3 +172,17 @@ def test_cli_fuse_streams_and_bad_rows(tmp_path, capsys):
     assert main(["fuse", "--odometry", str(tmp_path / "odo_bad.csv"), "--start", "0,0,0",
                  "--out", str(tmp_path / "x.tum")]) == 2
     assert "odo_bad.csv: line 3: time 0.1 s goes backwards" in capsys.readouterr().err
+
+
+def test_locate_csv_with_time_stamps_feeds_position_fixes(tmp_path):
+    from indoorpose.filters.fusion import PositionFix
+    from indoorpose.streams import read_visual_fixes
+
+    (tmp_path / "fixes.csv").write_text(
+        "t,image,status,reason,method,x_m,y_m,z_m,std_x_m,std_y_m,std_z_m\n"
+        "0.5,a.png,ok,,resection,1.0,2.0,1.5,0.01,0.02,0.01\n"
+        "1.0,b.png,failed,too few markers,resection,,,,,,\n"
+        "1.5,c.png,ok,,resection,1.1,2.1,1.5,0.01,0.01,0.01\n")
+    fixes = read_visual_fixes(tmp_path / "fixes.csv")
+    assert [f.t for f in fixes] == [0.5, 1.5] and all(isinstance(f, PositionFix) for f in fixes)
+    assert fixes[0].xy == (1.0, 2.0) and fixes[0].cov[1][1] == pytest.approx(0.0004)

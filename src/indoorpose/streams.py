@@ -8,6 +8,7 @@ imu                ``t, omega [, sigma]``                                   s, r
 uwb                ``t, anchor, range [, sigma]``                           s, id, m
 uwb position       ``t, x, y [, sigma]``                                    s, m
 visual fixes       ``t, x, y, phi [, sigma_xy, sigma_phi]``                 s, m, rad (ccw from x)
+                   or ``indoorpose locate`` CSV + ``t`` (``x_m, y_m``)     s, m
 anchors            ``id, x, y, z``                                          m
 =================  =====================================================  ==========================
 
@@ -120,8 +121,26 @@ def read_uwb_positions(path) -> list[PositionFix]:
     return out
 
 
-def read_visual_fixes(path) -> list[PoseFix]:
-    """Visual pose-fix rows (e.g. from ``indoorpose locate``)."""
+def read_visual_fixes(path) -> list:
+    """Visual fix rows: ``t,x,y,phi[,sigma_xy,sigma_phi]`` pose fixes, or position fixes.
+
+    ``indoorpose locate --format csv`` output is accepted too once a ``t`` column is added: its
+    ``x_m, y_m`` (and ``std_x_m, std_y_m``) become position fixes (a camera's photogrammetric
+    angles are not the robot's heading), and rows whose ``status`` is not ``ok`` are skipped.
+    """
+    src = os.fspath(path)
+    with open(path, newline="", encoding="utf-8") as fh:
+        header = [h.strip().lower() for h in next(csv.reader(fh), [])]
+    if "x_m" in header:
+        out = []
+        for src, n, t, r in _timed(path, ["x_m", "y_m"], ["std_x_m", "std_y_m", "status"]):
+            if r.get("status", "ok") != "ok" or r["x_m"] == "":
+                continue
+            sx = _num(src, n, "std_x_m", r["std_x_m"], True) if r.get("std_x_m") else 0.02
+            sy = _num(src, n, "std_y_m", r["std_y_m"], True) if r.get("std_y_m") else 0.02
+            out.append(PositionFix(t, (_num(src, n, "x_m", r["x_m"]), _num(src, n, "y_m", r["y_m"])),
+                                   ((sx * sx, 0.0), (0.0, sy * sy)), "visual"))
+        return out
     out = []
     for src, n, t, r in _timed(path, ["x", "y", "phi"], ["sigma_xy", "sigma_phi"]):
         sxy = _num(src, n, "sigma_xy", r["sigma_xy"], True) if "sigma_xy" in r else 0.02
