@@ -56,7 +56,7 @@ def test_vectorized_likelihood_equals_a_per_particle_loop():
     scan = lidar.scan(g, np.array([4.0, 3.0, 0.3]), rng)
     P = np.column_stack([rng.uniform(0.5, 9.5, 50), rng.uniform(0.5, 5.5, 50), rng.uniform(-3, 3, 50)])
     fast = beam_log_likelihood(g, P, scan, lidar.bearings, cfg)
-    field = _p3_field(g, cfg)
+    field, pad = _p3_field(g, cfg)
     for i, (x, y, ph) in enumerate(P):
         tot = 1.0
         for r, b in zip(scan, lidar.bearings):
@@ -72,7 +72,7 @@ def test_vectorized_likelihood_equals_a_per_particle_loop():
             tot += p ** 3
         # float32 end points can land in the neighbouring cell right at a cell edge: a few beams of 360
         assert fast[i] == pytest.approx(math.log(tot), abs=0.02)
-    assert field.shape == (g.shape[0] + 2, g.shape[1] + 2)
+    assert field.shape == (g.shape[0] + 2 * pad, g.shape[1] + 2 * pad) and pad * g.resolution >= cfg.max_range_m
     # the true pose scores best
     assert beam_log_likelihood(g, np.array([[4.0, 3.0, 0.3]]), scan, lidar.bearings, cfg)[0] > fast.max()
 

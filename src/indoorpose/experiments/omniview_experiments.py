@@ -283,10 +283,12 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
     samples = 2000 if quick else 6000
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 40])
-    variants = {"200": MCLConfig(n_samples=samples, n_grounded=200),
-                "0": MCLConfig(n_samples=samples, n_grounded=0),
-                "200 + resetting": MCLConfig(n_samples=samples, n_grounded=200, recovery_alpha_slow=0.01,
-                                             recovery_alpha_fast=0.2)}
+    variants = {"200 (seed), no lock check": MCLConfig(n_samples=samples, n_grounded=200, check_every=0),
+                "0, no lock check": MCLConfig(n_samples=samples, n_grounded=0, check_every=0),
+                "200 + lock check (default)": MCLConfig(n_samples=samples, n_grounded=200),
+                "0 + lock check": MCLConfig(n_samples=samples, n_grounded=0),
+                "200 + lock check + resetting": MCLConfig(n_samples=samples, n_grounded=200,
+                                                          recovery_alpha_slow=0.01, recovery_alpha_fast=0.2)}
     res = {g: [] for g in variants}
     for r in range(n_rep):
         tour, F = unknown_tour_features(world, rng, 80.0 if quick else 120.0)

@@ -73,13 +73,20 @@ def kld_sample_count(k: NDArray | int, err: float = 0.01, z: float = 0.99) -> ND
     return np.where(k <= 1, 1.0, n)
 
 
-def _p3_field(grid: OccupancyGrid, cfg: LidarMCLConfig) -> NDArray[np.float32]:
-    """Per-cell ``p^3`` of a beam ending there, padded by one cell of off-map value (flattened)."""
+def _p3_field(grid: OccupancyGrid, cfg: LidarMCLConfig) -> tuple[NDArray[np.float32], int]:
+    """Per-cell ``p^3`` of a beam ending there, padded all round by the off-map value.
+
+    The pad is one beam's maximum range wide (plus 2 cells), so that every end point of a beam from
+    a particle inside the map falls inside the table: no per-beam bounds checks. Returns the table
+    and the pad width in cells.
+    """
     d = grid.distance.astype(np.float64)
     p = cfg.z_hit * np.exp(-d * d / (2 * cfg.sigma_hit ** 2)) + cfg.z_rand / cfg.max_range_m
-    out = np.full((grid.shape[0] + 2, grid.shape[1] + 2), (cfg.z_rand / cfg.max_range_m) ** 3, np.float32)
-    out[1:-1, 1:-1] = (p ** 3).astype(np.float32)
-    return out
+    pad = int(math.ceil(cfg.max_range_m / grid.resolution)) + 2
+    out = np.full((grid.shape[0] + 2 * pad, grid.shape[1] + 2 * pad), (cfg.z_rand / cfg.max_range_m) ** 3,
+                  np.float32)
+    out[pad:pad + grid.shape[0], pad:pad + grid.shape[1]] = (p ** 3).astype(np.float32)
+    return out, pad
 
 
 def beam_log_likelihood(grid: OccupancyGrid, particles: NDArray, ranges: NDArray, bearings: NDArray,
@@ -96,18 +103,18 @@ def beam_log_likelihood(grid: OccupancyGrid, particles: NDArray, ranges: NDArray
     r, b = r[use], b[use]
     if len(r) == 0:
         return np.zeros(len(particles))
-    f = _p3_field(grid, cfg) if field is None else field
+    f, pad = _p3_field(grid, cfg) if field is None else field
     P = np.asarray(particles, np.float64)
     inv = 1.0 / grid.resolution
+    H, W = grid.shape
     # beam end points in the robot frame, in cells
     bx = (r * np.cos(b) * inv).astype(np.float32)
     by = (r * np.sin(b) * inv).astype(np.float32)
     c, s = np.cos(P[:, 2]).astype(np.float32), np.sin(P[:, 2]).astype(np.float32)
-    # +1: the padded table's first cell; truncation then floors every end point at or past the
-    # map's lower edge into the pad (or below it, clipped)
-    ox = ((P[:, 0] - grid.origin[0]) * inv + 1.0).astype(np.float32)[:, None]
-    oy = ((P[:, 1] - grid.origin[1]) * inv + 1.0).astype(np.float32)[:, None]
-    H, W = grid.shape
+    # particles are kept on the map (a stray one is scored from the nearest edge); the pad then holds
+    # every end point, and truncation equals floor because all cell coordinates are positive
+    ox = (np.clip((P[:, 0] - grid.origin[0]) * inv, 0, W) + pad).astype(np.float32)[:, None]
+    oy = (np.clip((P[:, 1] - grid.origin[1]) * inv, 0, H) + pad).astype(np.float32)[:, None]
     # end point cells: x = ox + c bx - s by, y = oy + s bx + c by (in place, float32)
     t1 = np.multiply(c[:, None], bx)
     t1 -= np.multiply(s[:, None], by)
@@ -117,11 +124,9 @@ def beam_log_likelihood(grid: OccupancyGrid, particles: NDArray, ranges: NDArray
     t1 += np.multiply(c[:, None], by)
     t1 += oy
     row = t1.astype(np.int32)
-    # cells outside the map all hold the off-map value: clip into the padded border
-    np.clip(col, 0, W + 1, out=col)
-    np.clip(row, 0, H + 1, out=row)
-    flat = row * np.int32(W + 2) + col
-    vals = np.take(f.ravel(), flat)
+    row *= np.int32(f.shape[1])
+    row += col
+    vals = np.take(f.ravel(), row)
     return np.log1p(vals.sum(axis=1, dtype=np.float64))
 
 
@@ -263,9 +268,13 @@ class LidarMCL:
             cand[:n_rand] = self.uniform(n_rand)
             self.n_random += n_rand
         # KLD: the smallest prefix m with m >= n_kld(bins occupied by the first m samples)
-        key = np.stack([np.floor(cand[:, 0] / cfg.bin_m), np.floor(cand[:, 1] / cfg.bin_m),
-                        np.floor(np.angle(np.exp(1j * cand[:, 2])) / cfg.bin_rad)], axis=1).astype(np.int64)
-        _, first = np.unique(key, axis=0, return_index=True)
+        ix = np.floor(cand[:, 0] / cfg.bin_m).astype(np.int64)
+        iy = np.floor(cand[:, 1] / cfg.bin_m).astype(np.int64)
+        ia = np.floor((np.angle(np.exp(1j * cand[:, 2])) + math.pi) / cfg.bin_rad).astype(np.int64)
+        ix -= ix.min()
+        iy -= iy.min()
+        key = (ix * (iy.max() + 1) + iy) * (int(2 * math.pi / cfg.bin_rad) + 2) + ia  # one integer per bin
+        _, first = np.unique(key, return_index=True)
         k_of_m = np.searchsorted(np.sort(first), np.arange(1, n_max + 1), side="left")  # bins among first m
         need = kld_sample_count(k_of_m, cfg.kld_err, cfg.kld_z)
         ok = np.flatnonzero(np.arange(1, n_max + 1) >= np.maximum(need, cfg.min_particles))
