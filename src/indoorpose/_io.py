@@ -16,7 +16,7 @@ class FileFormatError(ValueError):
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then rename).
+    """Write ``text`` to ``path`` atomically (temporary file in the same folder, fsync, rename, fsync of the folder).
 
     Parameters
     ----------
@@ -42,6 +42,14 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         except FileNotFoundError:
             pass
         raise
+    try:  # make the rename itself durable (a crash right after it keeps the new file)
+        dfd = os.open(path.parent or ".", os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:  # pragma: no cover - folders cannot be opened on some platforms
+        pass
 
 
 def load_yaml_file(path: str | os.PathLike) -> object:

@@ -19,13 +19,12 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose._io import FileFormatError
+from indoorpose._io import FileFormatError, atomic_write_text
 
 __all__ = ["SEED_STARTUP_COV", "PoseRecordDoc", "write_pose_document", "read_pose_document", "PoseWriter",
            "StartupConfig", "StartupDecision", "startup_pose"]
@@ -51,27 +50,7 @@ def write_pose_document(path: str | os.PathLike, stamp: float, pose, cov) -> Non
         raise ValueError("pose document: stamp, pose (x, y, phi) and covariance must be finite")
     text = json.dumps({"format": "indoorpose-pose-1", "stamp": float(stamp), "x": pose[0], "y": pose[1],
                        "phi": pose[2], "cov": cov.tolist()})
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".pose-", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    try:  # make the rename itself durable
-        dfd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:  # pragma: no cover - folders cannot be opened on some platforms
-        pass
+    atomic_write_text(path, text)
 
 
 def read_pose_document(path: str | os.PathLike) -> PoseRecordDoc:
