@@ -436,6 +436,7 @@ class OmniviewMCL:
         self.particles = self.sample_free(self.config.n_samples)
         self.n_degenerate = 0
         self.error_rms: float | None = None
+        self._tables: dict[int, NDArray[np.float32]] = {}
         self._n_adapt = 0
         self._fresh = self.config.start == "observation"
         self._w_slow = self._w_fast = None
@@ -497,9 +498,10 @@ class OmniviewMCL:
             ``phi_i + k every 2 pi / ROTATION_STEPS``.
         """
         g = self.graph
-        steps = g.ROTATION_STEPS
-        table = g._rotation_table().reshape(len(g), steps, g.n_sectors, 3)[:, ::every]
-        table = table.reshape(-1, g.n_sectors, 3)
+        table = self._tables.get(every)
+        if table is None:  # the strided copy is made once, not at every lock check
+            table = g._rotation_table().reshape(len(g), g.ROTATION_STEPS, g.n_sectors, 3)[:, ::every]
+            table = self._tables[every] = np.ascontiguousarray(table.reshape(-1, g.n_sectors, 3))
         E = np.empty(len(table))
         for a in range(0, len(table), 32768):  # bounded temporaries
             E[a:a + 32768] = observation_errors(table[a:a + 32768], observation, self.config.method,

@@ -18,18 +18,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.imaging.threshold import to_grey
-from indoorpose.retrieval.girc import Retrieval
+from indoorpose.retrieval.girc import Retrieval, ranked
 
 __all__ = ["HistogramIndex", "TinyImageIndex"]
-
-
-def _top(sim: NDArray[np.float64], shift: NDArray[np.int64], k: int, names, poses) -> Retrieval:
-    if k < 1:
-        raise ValueError(f"k must be >= 1, got {k}")
-    k = min(k, len(sim))
-    top = np.argpartition(-sim, k - 1)[:k]
-    top = top[np.lexsort((top, -sim[top]))]
-    return Retrieval(top, sim[top], shift[top], [names[i] for i in top], None if poses is None else poses[top])
 
 
 class _Base:
@@ -79,7 +70,7 @@ class HistogramIndex(_Base):
         """The ``k`` database images of the largest histogram intersection."""
         h = self._hist(self._grey(image))
         sim = np.minimum(self.hist, h[None]).sum(axis=1).astype(np.float64)
-        return _top(sim, np.zeros(len(sim), np.int64), k, self.names, self.poses)
+        return ranked(sim, np.zeros(len(sim), np.int64), k, self.names, self.poses)
 
 
 class TinyImageIndex(_Base):
@@ -119,4 +110,4 @@ class TinyImageIndex(_Base):
             sim = flat @ np.roll(q, s, axis=1).ravel()
             better = sim > best
             best[better], arg[better] = sim[better], s
-        return _top(best.astype(np.float64), arg, k, self.names, self.poses)
+        return ranked(best.astype(np.float64), arg, k, self.names, self.poses)

@@ -43,7 +43,7 @@ from indoorpose.imaging.threshold import (
 )
 from indoorpose.retrieval.rough_sets import granule_extrema, rough_entropy_threshold
 
-__all__ = ["GircConfig", "ObjectMasks", "describe", "osr", "GircIndex", "Retrieval"]
+__all__ = ["GircConfig", "ObjectMasks", "describe", "osr", "GircIndex", "Retrieval", "ranked"]
 
 
 @dataclass(frozen=True)
@@ -188,6 +188,17 @@ class Retrieval:
     poses: NDArray[np.float64] | None = None
 
 
+def ranked(sim: NDArray[np.float64], shift: NDArray[np.int64], k: int, names: Sequence[str],
+           poses: NDArray | None) -> Retrieval:
+    """The ``k`` best of per-entry similarities as a :class:`Retrieval` (best first, ties by entry order)."""
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    k = min(k, len(sim))
+    top = np.argpartition(-sim, k - 1)[:k]
+    top = top[np.lexsort((top, -sim[top]))]
+    return Retrieval(top, sim[top], shift[top], [names[i] for i in top], None if poses is None else poses[top])
+
+
 class GircIndex:
     """A database of precomputed rough-set objects, queried by OSR (Pseudocode 1).
 
@@ -324,11 +335,7 @@ class GircIndex:
             sim[keep], shift[keep] = self.similarities(q, symmetric=symmetric, circular=True, rows=keep)
         else:
             sim, shift = self.similarities(q, symmetric=symmetric, circular=circular)
-        k = min(k, len(self))
-        top = np.argpartition(-sim, k - 1)[:k]
-        top = top[np.lexsort((top, -sim[top]))]  # best first, ties by database order
-        return Retrieval(top, sim[top], shift[top], [self.names[i] for i in top],
-                         None if self.poses is None else self.poses[top])
+        return ranked(sim, shift, k, self.names, self.poses)
 
     def save(self, path: str | os.PathLike) -> None:
         """Write ``PATH`` (.npz: masks, thresholds, poses) and ``PATH.json`` (config, names), atomically."""
