@@ -226,26 +226,69 @@ class Camera:
             out["height"] = self.height
         return out
 
-    def save(self, path: str | os.PathLike) -> None:
-        """Write the camera in our YAML schema, atomically.
+    def save(self, path: str | os.PathLike, format: str = "indoorpose", name: str = "camera") -> None:
+        """Write the camera file, atomically.
 
         Parameters
         ----------
         path : path-like
             Destination ``.yaml`` file.
+        format : {"indoorpose", "opencv", "ros"}
+            ``indoorpose``: our schema (``fx, fy, cx, cy, dist, width, height``); ``opencv``: OpenCV
+            FileStorage YAML (``camera_matrix``, ``distortion_coefficients``, ``image_width``,
+            ``image_height``), as ``cv2.FileStorage`` reads it; ``ros``: the ``camera_info`` YAML of ROS's
+            camera_calibration (``distortion_model`` plumb_bob for up to 5 coefficients,
+            rational_polynomial for 8; ``projection_matrix`` is ``[K | 0]``, i.e. for the distorted image).
+        name : str
+            ``camera_name`` in the ROS file.
         """
-        atomic_write_text(path, yaml.safe_dump(self.to_dict(), sort_keys=False))
+        if format == "indoorpose":
+            text = yaml.safe_dump(self.to_dict(), sort_keys=False)
+        elif format == "opencv":
+            text = self._opencv_text()
+        elif format == "ros":
+            text = yaml.safe_dump(self.to_ros_dict(name), sort_keys=False, default_flow_style=None)
+        else:
+            raise ValueError(f"camera file format must be indoorpose, opencv or ros, got {format!r}")
+        atomic_write_text(path, text)
+
+    def _opencv_text(self) -> str:
+        fs = cv2.FileStorage(".yaml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
+        if self.width is not None and self.height is not None:
+            fs.write("image_width", int(self.width))
+            fs.write("image_height", int(self.height))
+        fs.write("camera_matrix", self.K)
+        fs.write("distortion_coefficients", self.dist_coeffs.reshape(1, -1))
+        return fs.releaseAndGetString()
+
+    def to_ros_dict(self, name: str = "camera") -> dict:
+        """The ROS ``camera_info`` calibration file as a dict (see :meth:`save`)."""
+        d = list(self.dist) + [0.0] * (5 - len(self.dist)) if len(self.dist) <= 5 else list(self.dist)
+        model = "plumb_bob" if len(d) == 5 else "rational_polynomial"
+        P = np.hstack([self.K, np.zeros((3, 1))])
+        out: dict = {}
+        if self.width is not None and self.height is not None:
+            out.update(image_width=self.width, image_height=self.height)
+        out.update(camera_name=name,
+                   camera_matrix={"rows": 3, "cols": 3, "data": [float(v) for v in self.K.ravel()]},
+                   distortion_model=model,
+                   distortion_coefficients={"rows": 1, "cols": len(d), "data": [float(v) for v in d]},
+                   rectification_matrix={"rows": 3, "cols": 3, "data": [float(v) for v in np.eye(3).ravel()]},
+                   projection_matrix={"rows": 3, "cols": 4, "data": [float(v) for v in P.ravel()]})
+        return out
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Camera":
-        """Read a camera file: our YAML schema or OpenCV FileStorage YAML.
+        """Read a camera file: our YAML schema, OpenCV FileStorage YAML or a ROS ``camera_info`` YAML.
 
         Parameters
         ----------
         path : path-like
             Our schema has keys ``fx, fy, cx, cy`` and optional ``dist, width, height``;
             OpenCV calibration files have ``camera_matrix`` and ``distortion_coefficients``
-            (plus optional ``image_width``/``image_height``).
+            (plus optional ``image_width``/``image_height``); ROS files (camera_calibration's
+            ``ost.yaml``) also have ``distortion_model``: ``plumb_bob`` (5 coefficients) or
+            ``rational_polynomial`` (8); other models (``equidistant`` fisheye) are refused.
 
         Raises
         ------
@@ -284,6 +327,11 @@ class Camera:
                 return np.asarray(node["data"], dtype=float)
             return np.asarray(node, dtype=float).ravel()
 
+        model = data.get("distortion_model")
+        expected = {"plumb_bob": (5, 4), "rational_polynomial": (8,)}
+        if model is not None and model not in expected:
+            raise FileFormatError(f"{path}: field distortion_model: {model!r} is not supported (plumb_bob or "
+                                  "rational_polynomial; fisheye/equidistant models are not)")
         K = matrix("camera_matrix")
         if K.size != 9:
             raise FileFormatError(f"{path}: field camera_matrix: expected 9 values, got {K.size}")
@@ -295,6 +343,9 @@ class Camera:
                 raise FileFormatError(
                     f"{path}: field distortion_coefficients: expected 4, 5 or 8 values, got {d.size}"
                 )
+            if model is not None and d.size not in expected[model]:
+                raise FileFormatError(f"{path}: field distortion_coefficients: distortion_model {model} has "
+                                      f"{expected[model][0]} coefficients, got {d.size}")
             dist = tuple(d.tolist())
         width = data.get("image_width")
         height = data.get("image_height")
