@@ -8,6 +8,7 @@ from typing import Sequence
 
 from indoorpose import __version__
 from indoorpose.cli import (
+    calibrate_parser,
     demo_parser,
     detect_parser,
     experiment_parser,
@@ -17,6 +18,7 @@ from indoorpose.cli import (
     omniview_parser,
     retrieval_parser,
     robot_parser,
+    simulate_parser,
 )
 
 __all__ = ["build_parser", "main"]
@@ -32,7 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
-                   retrieval_parser, robot_parser, fuse_parser):
+                   retrieval_parser, robot_parser, fuse_parser, calibrate_parser,
+                   simulate_parser):
         module.add_parser(sub)
     return parser
 
