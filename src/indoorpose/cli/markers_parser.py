@@ -11,7 +11,7 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub) -> None:
     """Register the subcommand."""
-    p = sub.add_parser("markers", help="printable markers: coded targets (seed 000) and their code book",
+    p = sub.add_parser("markers", help="printable markers: AprilTag/ArUco sheets, coded targets (seed 000) and their code book",
                        description="Marker design and printing.")
     msub = p.add_subparsers(dest="marker_kind", metavar="KIND")
     msub.required = True
@@ -25,6 +25,17 @@ def add_parser(sub) -> None:
     c.add_argument("--out", metavar="DIR", help="output folder")
     c.add_argument("--sheet", action="store_true", help="also write SVG files and a print-ready PDF sheet")
     c.set_defaults(run=run)
+    for kind, default in (("apriltag", "apriltag_36h11"), ("aruco", "aruco_6x6_250")):
+        t = msub.add_parser(kind, help=f"print-ready {kind} sheet (PDF at true scale)",
+                            description="A vector PDF at true scale: cut marks, id labels, a 100 mm scale bar to "
+                                        "check the printer; optionally the site-map template for the printed ids.")
+        t.add_argument("--family", default=default, help=f"marker family as in site maps (default {default})")
+        t.add_argument("--ids", required=True, help="ids: 0-29 or 1,4,7-9")
+        t.add_argument("--size", type=float, required=True, metavar="M", help="side of the black square, metres")
+        t.add_argument("--paper", choices=["a4", "a3", "letter"], default="a4")
+        t.add_argument("--out", required=True, metavar="SHEET.pdf")
+        t.add_argument("--map-template", metavar="SITE.yaml", help="also write a site-map template for these ids")
+        t.set_defaults(run=run_tags, kind=kind)
 
 
 def _parse_id(text: str) -> int:
@@ -40,6 +51,26 @@ def _parse_id(text: str) -> int:
     if not 0 <= v < 1 << N_SECTORS:
         raise ValueError(f"coded24 id must be in [0, 16777215], got {v}")
     return v
+
+
+def run_tags(args) -> int:
+    """Write an AprilTag / ArUco sheet (and the site-map template)."""
+    from indoorpose.markers.sheets import parse_ids, write_map_template, write_tag_sheet
+
+    fam = args.family.lower()
+    if args.kind == "apriltag" and not fam.startswith("apriltag_"):
+        raise ValueError(f"--family {args.family}: not an AprilTag family (apriltag_16h5, apriltag_25h9, "
+                         "apriltag_36h10, apriltag_36h11); ArUco families go with 'markers aruco'")
+    if args.kind == "aruco" and fam.startswith("apriltag_"):
+        raise ValueError(f"--family {args.family}: an AprilTag family; use 'markers apriltag'")
+    ids = parse_ids(args.ids)
+    pages = write_tag_sheet(args.out, fam, ids, args.size, args.paper)
+    print(f"{args.out}: {len(ids)} {fam} markers, {args.size * 1000:g} mm, {pages} page{'s' if pages > 1 else ''} "
+          f"{args.paper.upper()} - print at 100 % and check the 100 mm scale bar")
+    if args.map_template:
+        write_map_template(args.map_template, fam, ids, args.size)
+        print(f"{args.map_template}: site-map template for ids {args.ids} (fill in the surveyed poses)")
+    return 0
 
 
 def run(args) -> int:

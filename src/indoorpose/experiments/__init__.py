@@ -1,6 +1,7 @@
 """Reproductions of the seeds' tables: ``indoorpose experiment NAME``."""
 
 from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments.calibration_experiment import CALIBRATION_CONVERGENCE
 from indoorpose.experiments.coded_experiments import CODED_EXP1, CODED_EXP2, CODED_TRACK
 from indoorpose.experiments.corner_room import CORNER_ROOM
 from indoorpose.experiments.illumination_experiment import OMNIVIEW_ILLUMINATION
@@ -15,7 +16,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     e.name: e for e in (
         RESECTION_OUTLIERS, CORNER_ROOM, CODED_EXP1, CODED_EXP2, CODED_TRACK, CORNER_ROOM_RANGING, BC129_RIG,
         OMNIVIEW_SIGMA, OMNIVIEW_OCCLUSION, OMNIVIEW_KIDNAP, OMNIVIEW_ILLUMINATION, RETRIEVAL, RETRIEVAL_GLOBAL,
-        LIDAR_MCL, STARTUP,
+        LIDAR_MCL, STARTUP, CALIBRATION_CONVERGENCE,
     )
 }
 
