@@ -10,7 +10,7 @@ import numpy as np
 
 from indoorpose.cli._common import add_detector_arguments, detector_config, expand_images, format_table, progress
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "run", "add_solver_arguments", "locate_config"]
 
 
 def add_parser(sub) -> None:
@@ -25,12 +25,19 @@ def add_parser(sub) -> None:
     cam.add_argument("--rig", metavar="RIG.yaml",
                      help="camera rig file; IMAGES are then one folder per rig camera (in rig order, the i-th "
                           "images form frame i) or image files in groups of one per camera")
+    p.add_argument("--rig-average", action="store_true", help="with --rig and --method resection: the seed's "
+                   "average of the cameras resected one by one instead of the joint resection")
+    add_solver_arguments(p)
+    p.add_argument("--format", choices=["table", "json", "csv"], default="table")
+    p.set_defaults(run=run)
+
+
+def add_solver_arguments(p) -> None:
+    """The pose-solver options shared by ``locate`` and ``track``."""
     p.add_argument("--method", choices=["resection", "ls", "srls", "mds"], default="resection",
                    help="resection (collinearity, default); or from each marker's pose in the camera frame: "
                         "ls (3D-3D fit), srls or mds (distances only; seed 002). With --rig, resection is the "
                         "joint rig resection")
-    p.add_argument("--rig-average", action="store_true", help="with --rig and --method resection: the seed's "
-                   "average of the cameras resected one by one instead of the joint resection")
     p.add_argument("--ls-model", choices=["rigid", "affine12"], default="rigid",
                    help="ls: rigid fit (default) or the seed's 12-parameter LS (fails for coplanar markers)")
     p.add_argument("--srls-weights", choices=["none", "model"], default="none",
@@ -41,30 +48,35 @@ def add_parser(sub) -> None:
     p.add_argument("--tukey-c", type=float, default=8.0, help="Tukey regression factor c (seed 000: 8)")
     p.add_argument("--observations", choices=["corners", "center"], default="corners",
                    help="marker corners (default) or centres only")
-    p.add_argument("--format", choices=["table", "json", "csv"], default="table")
     add_detector_arguments(p)
-    p.set_defaults(run=run)
+
+
+def locate_config(args):
+    """A :class:`LocateConfig` from the parsed solver options (validated)."""
+    from indoorpose.localize import LocateConfig
+
+    if not args.tukey_c > 0:
+        raise ValueError(f"--tukey-c must be positive, got {args.tukey_c}")
+    if args.known_height is not None and not np.isfinite(args.known_height):
+        raise ValueError(f"--known-height must be a finite height in metres, got {args.known_height}")
+    return LocateConfig(weighting=args.weighting, tukey_c=args.tukey_c, observations=args.observations,
+                        detector=detector_config(args), method=args.method, ls_model=args.ls_model,
+                        srls_weights=args.srls_weights, known_height_m=args.known_height)
 
 
 def run(args) -> int:
     """Localize every image (or rig frame); exit 1 if any failed."""
     from indoorpose.camera import Camera
-    from indoorpose.localize import LocateConfig, Localizer
+    from indoorpose.localize import Localizer
     from indoorpose.sitemap import SiteMap
 
     site = SiteMap.load(args.map)
-    if not args.tukey_c > 0:
-        raise ValueError(f"--tukey-c must be positive, got {args.tukey_c}")
-    if args.known_height is not None and not np.isfinite(args.known_height):
-        raise ValueError(f"--known-height must be a finite height in metres, got {args.known_height}")
+    config = locate_config(args)
     if args.rig:
         return _run_rig(args, site)
     if args.rig_average:
         raise ValueError("--rig-average needs --rig")
     camera = Camera.load(args.camera)
-    config = LocateConfig(weighting=args.weighting, tukey_c=args.tukey_c, observations=args.observations,
-                          detector=detector_config(args), method=args.method, ls_model=args.ls_model,
-                          srls_weights=args.srls_weights, known_height_m=args.known_height)
     localizer = Localizer(site, camera, config)
     paths = expand_images(args.images)
     if not paths:

@@ -19,6 +19,7 @@ from indoorpose.cli import (
     retrieval_parser,
     robot_parser,
     simulate_parser,
+    track_parser,
 )
 
 __all__ = ["build_parser", "main"]
@@ -35,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
                    retrieval_parser, robot_parser, fuse_parser, calibrate_parser,
-                   simulate_parser):
+                   simulate_parser, track_parser):
         module.add_parser(sub)
     return parser
 

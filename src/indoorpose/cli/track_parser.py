@@ -1,0 +1,92 @@
+"""``indoorpose track SOURCE``: per-frame poses from a folder, video, camera, stream or ROS bag."""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub) -> None:
+    """Register the subcommand."""
+    from indoorpose.cli.locate_parser import add_solver_arguments
+
+    p = sub.add_parser("track", help="camera pose per frame of a folder, video, camera, stream or ROS bag",
+                       description="Locate the camera in every selected frame of SOURCE and write the trajectory "
+                                   "with time stamps (TUM for evo, CSV or JSON lines).")
+    p.add_argument("source", metavar="SOURCE",
+                   help="image folder, video file, camera index (0), stream URL, or ROS bag (.bag, ROS 2 folder, "
+                        ".db3, .mcap)")
+    p.add_argument("--map", required=True, metavar="SITE.yaml")
+    p.add_argument("--camera", required=True, metavar="CAMERA.yaml", help="our YAML, OpenCV or ROS camera_info")
+    p.add_argument("--topic", help="bag image topic (sensor_msgs/Image or CompressedImage)")
+    p.add_argument("--every", type=int, default=1, metavar="N", help="use every N-th frame")
+    p.add_argument("--start", type=float, metavar="S", help="skip frames before S seconds from the first frame")
+    p.add_argument("--end", type=float, metavar="S", help="stop after S seconds from the first frame")
+    p.add_argument("--fps", type=float, help="frame rate to stamp an image folder (default 30) or override a video's")
+    p.add_argument("--out", metavar="TRAJ", help="trajectory file (.tum/.txt, .csv, .jsonl); default: JSON lines "
+                                                  "on stdout")
+    p.add_argument("--format", choices=["tum", "csv", "jsonl"], help="override the format given by the suffix")
+    p.add_argument("--viz", action="store_true", help="live 3D view with rerun (pip install indoorpose[viz])")
+    p.add_argument("--viz-save", metavar="FILE.rrd", help="write the rerun recording to a file instead of a viewer")
+    add_solver_arguments(p)
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    """Track; exit 0 if every selected frame was located, 1 if some failed, 2 on bad input."""
+    import json
+
+    from tqdm import tqdm
+
+    from indoorpose.camera import Camera
+    from indoorpose.cli.locate_parser import locate_config
+    from indoorpose.localize import Localizer
+    from indoorpose.sitemap import SiteMap
+    from indoorpose.sources import open_source
+    from indoorpose.track import TrackConfig, TrajectoryWriter, format_for, track_frames
+
+    site = SiteMap.load(args.map)
+    camera = Camera.load(args.camera)
+    config = TrackConfig(args.every, args.start, args.end)
+    if args.fps is not None and not args.fps > 0:
+        raise ValueError(f"--fps must be positive, got {args.fps}")
+    if args.out:
+        format_for(args.out, args.format)  # refuse a bad suffix before the work
+    localizer = Localizer(site, camera, locate_config(args))
+    source = open_source(args.source, args.topic, args.fps)
+    view = None
+    if args.viz or args.viz_save:
+        from indoorpose.viz import RerunView
+
+        view = RerunView(site, camera, save=args.viz_save)
+    print(f"track: {source.description}", file=sys.stderr)
+    writer = TrajectoryWriter(args.out, args.format) if args.out else None
+    bar = tqdm(total=len(source) or None, desc="track", unit="frame", file=sys.stderr, leave=False,
+               dynamic_ncols=True, disable=None)
+    n = n_failed = 0
+    try:
+        for tf in track_frames(source, localizer, config, on_skip=lambda f: bar.update(1)):
+            bar.update(1)
+            n += 1
+            n_failed += not tf.result.ok
+            if not tf.result.ok:
+                bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
+            if writer:
+                writer.write(tf)
+            else:
+                rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, **tf.result.to_dict()}
+                print(json.dumps(rec), flush=True)
+            if view:
+                view.log(tf)
+    finally:
+        bar.close()
+        if writer:
+            writer.close()
+        if view:
+            view.close()
+    where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if writer else ""
+    print(f"track: {n} frames, {n - n_failed} located, {n_failed} failed{where}", file=sys.stderr)
+    if n == 0:
+        raise ValueError("no frames selected (check --start/--end/--every against the source's length)")
+    return 1 if n_failed else 0

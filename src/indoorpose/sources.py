@@ -1,0 +1,279 @@
+"""Frame sources for ``indoorpose track``: image folders, video files, cameras and streams
+(``cv2.VideoCapture``), and ROS 1 / ROS 2 bags (``.bag``, ``.db3``, ``.mcap``, read with rosbags).
+
+Every source yields :class:`Frame` records in order, with a time stamp in seconds; a frame that
+cannot be decoded is yielded with ``image=None`` and the reason, so a batch never stops on one bad
+frame.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from indoorpose.localize import IMAGE_SUFFIXES, read_image
+
+__all__ = ["Frame", "FrameSource", "FolderSource", "VideoSource", "BagSource", "open_source", "decode_ros_image",
+           "VIDEO_SUFFIXES", "BAG_SUFFIXES", "IMAGE_MSGTYPES"]
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
+BAG_SUFFIXES = (".bag", ".db3", ".mcap")
+IMAGE_MSGTYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One frame of a source.
+
+    Attributes
+    ----------
+    index : int
+        Position in the source (0-based, before ``every``/``start``/``end`` selection).
+    stamp_s : float
+        Time stamp, seconds (bag header stamps, video positions, file-name stamps, or index / fps).
+    image : ndarray (H, W) uint8 or None
+        Grey image; None when it could not be decoded.
+    name : str
+        File name, or ``source#index`` / ``topic#index``.
+    error : str
+        Why the image is None.
+    """
+
+    index: int
+    stamp_s: float
+    image: NDArray[np.uint8] | None
+    name: str
+    error: str = ""
+
+
+class FrameSource:
+    """Base class: iterate frames; ``len()`` is the frame count when known (else 0)."""
+
+    description = "frames"
+
+    def __iter__(self) -> Iterator[Frame]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __len__(self) -> int:
+        return 0
+
+
+class FolderSource(FrameSource):
+    """Image files in name order. Stamps come from the file names when all of them are numbers
+    (``1700000000.033.png``, as TUM RGB-D datasets), else from the index and ``fps``."""
+
+    def __init__(self, paths: Sequence[str], fps: float = 30.0) -> None:
+        self.paths = list(paths)
+        self.fps = fps
+        stems = [Path(p).stem for p in self.paths]
+        try:
+            self.stamps = [float(s) for s in stems]
+            self.stamp_origin = "file names"
+        except ValueError:
+            self.stamps = [i / fps for i in range(len(self.paths))]
+            self.stamp_origin = f"frame index / {fps:g} fps"
+        self.description = f"{len(self.paths)} images (stamps from {self.stamp_origin})"
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i, (p, t) in enumerate(zip(self.paths, self.stamps)):
+            img, err = read_image(p)
+            yield Frame(i, t, img, p, err)
+
+
+class VideoSource(FrameSource):
+    """A video file, camera index or stream URL through ``cv2.VideoCapture``.
+
+    Video files are stamped by their position (``CAP_PROP_POS_MSEC``); live cameras and streams by
+    the wall clock at capture.
+    """
+
+    def __init__(self, target: str | int, fps: float | None = None) -> None:
+        self.target = target
+        self.live = isinstance(target, int) or "://" in str(target)
+        cap = cv2.VideoCapture(target)
+        if not cap.isOpened():
+            kind = "camera" if isinstance(target, int) else ("stream" if self.live else "video file")
+            raise ValueError(f"{target}: cannot open the {kind} (cv2.VideoCapture)")
+        self.cap = cap
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        self.count = 0 if self.live else max(n, 0)
+        self.fps = fps or float(cap.get(cv2.CAP_PROP_FPS) or 0.0) or 30.0
+        self.description = (f"{'camera' if isinstance(target, int) else 'stream'} {target}" if self.live
+                            else f"video {target} ({self.count} frames, {self.fps:g} fps)")
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __iter__(self) -> Iterator[Frame]:
+        i = 0
+        try:
+            while True:
+                ok, img = self.cap.read()
+                if not ok:
+                    break
+                if self.live:
+                    t = time.time()
+                else:
+                    ms = float(self.cap.get(cv2.CAP_PROP_POS_MSEC) or 0.0)
+                    t = ms / 1000.0 if ms > 0 or i == 0 else i / self.fps
+                gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+                yield Frame(i, t, gray, f"{self.target}#{i}")
+                i += 1
+        finally:
+            self.cap.release()
+
+
+def decode_ros_image(msg, msgtype: str) -> tuple[NDArray[np.uint8] | None, str]:
+    """A grey uint8 image from a sensor_msgs Image or CompressedImage message.
+
+    Image encodings: mono8, mono16 (scaled by 1/256), rgb8, bgr8, rgba8, bgra8, and the 8-bit Bayer
+    patterns (bayer_rggb8, bayer_bggr8, bayer_gbrg8, bayer_grbg8; demosaiced). Returns
+    ``(None, reason)`` for anything else, or for a message whose data does not match its size.
+    """
+    if msgtype.endswith("CompressedImage"):
+        data = np.frombuffer(bytes(msg.data), np.uint8)
+        img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+        if img is None:
+            return None, f"CompressedImage ({msg.format}) could not be decoded"
+        return img, ""
+    enc = str(msg.encoding).lower()
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    data = np.frombuffer(bytes(msg.data), np.uint8)
+    chans = {"mono8": 1, "8uc1": 1, "rgb8": 3, "bgr8": 3, "8uc3": 3, "rgba8": 4, "bgra8": 4, "mono16": 2,
+             "16uc1": 2, "bayer_rggb8": 1, "bayer_bggr8": 1, "bayer_gbrg8": 1, "bayer_grbg8": 1}
+    if enc not in chans:
+        return None, f"image encoding {msg.encoding!r} is not supported (mono8, mono16, rgb8, bgr8, rgba8, bgra8, bayer_*8)"
+    bpp = chans[enc]
+    if h <= 0 or w <= 0 or step < w * bpp or data.size < h * step:
+        return None, f"image data ({data.size} bytes) does not match {w}x{h}, step {step}, {enc}"
+    rows = data[:h * step].reshape(h, step)[:, :w * bpp]
+    if bpp == 2:
+        order = ">" if int(getattr(msg, "is_bigendian", 0)) else "<"
+        v = rows.copy().view(np.dtype(np.uint16).newbyteorder(order)).reshape(h, w)
+        return (v >> 8).astype(np.uint8), ""
+    img = rows.reshape(h, w, bpp) if bpp > 1 else rows.reshape(h, w)
+    if enc.startswith("bayer_"):
+        code = {"bayer_rggb8": cv2.COLOR_BayerRG2GRAY, "bayer_bggr8": cv2.COLOR_BayerBG2GRAY,
+                "bayer_gbrg8": cv2.COLOR_BayerGB2GRAY, "bayer_grbg8": cv2.COLOR_BayerGR2GRAY}[enc]
+        return cv2.cvtColor(np.ascontiguousarray(img), code), ""
+    conv = {"rgb8": cv2.COLOR_RGB2GRAY, "bgr8": cv2.COLOR_BGR2GRAY, "8uc3": cv2.COLOR_BGR2GRAY,
+            "rgba8": cv2.COLOR_RGBA2GRAY, "bgra8": cv2.COLOR_BGRA2GRAY}
+    if enc in conv:
+        return cv2.cvtColor(np.ascontiguousarray(img), conv[enc]), ""
+    return np.ascontiguousarray(img), ""
+
+
+class BagSource(FrameSource):
+    """Image messages of one topic of a ROS 1 (``.bag``) or ROS 2 (folder, ``.db3``, ``.mcap``) bag.
+
+    Stamps are the messages' ``header.stamp`` (the bag's receive time when the header is zero).
+    """
+
+    def __init__(self, path: str | Path, topic: str | None = None) -> None:
+        try:
+            from rosbags.highlevel import AnyReader
+            from rosbags.typesys import Stores, get_typestore
+        except ImportError:  # pragma: no cover - rosbags is a dependency
+            raise ValueError("reading bags needs the rosbags package (pip install rosbags)") from None
+        p = Path(path)
+        if not p.exists():
+            raise ValueError(f"{p}: no such bag")
+        if p.is_file() and p.suffix.lower() in (".db3", ".mcap") and (p.parent / "metadata.yaml").exists():
+            p = p.parent  # a ROS 2 bag is the folder with metadata.yaml
+        self.path = p
+        # the typestore is used only for bags without message definitions (older ROS 2 bags)
+        self._typestore = get_typestore(Stores.ROS2_HUMBLE)
+        try:
+            with AnyReader([p], default_typestore=self._typestore) as reader:
+                topics = {c.topic: c.msgtype for c in reader.connections}
+                images = sorted(t for t, m in topics.items() if m in IMAGE_MSGTYPES)
+                if topic is None:
+                    if len(images) != 1:
+                        raise ValueError(f"{path}: " + (f"{len(images)} image topics ({', '.join(images)}); choose one "
+                                                        "with --topic" if images else "no image topics; it has "
+                                                        + _topic_list(topics)))
+                    topic = images[0]
+                if topic not in topics:
+                    raise ValueError(f"{path}: no topic {topic}; the bag has " + _topic_list(topics))
+                if topics[topic] not in IMAGE_MSGTYPES:
+                    raise ValueError(f"{path}: topic {topic} is {topics[topic]}, not sensor_msgs/Image or "
+                                     f"CompressedImage; image topics: {', '.join(images) or 'none'}")
+                self.count = sum(c.msgcount for c in reader.connections if c.topic == topic)
+        except ValueError:
+            raise
+        except Exception as exc:  # rosbags raises its own reader errors for corrupt or foreign files
+            raise ValueError(f"{path}: cannot read the bag ({type(exc).__name__}: {exc})") from exc
+        self.topic = topic
+        self.description = f"bag {path}, topic {topic} ({self.count} messages, {topics[topic]})"
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __iter__(self) -> Iterator[Frame]:
+        from rosbags.highlevel import AnyReader
+
+        with AnyReader([self.path], default_typestore=self._typestore) as reader:
+            conns = [c for c in reader.connections if c.topic == self.topic]
+            for i, (conn, bag_ns, raw) in enumerate(reader.messages(connections=conns)):
+                name = f"{self.topic}#{i}"
+                try:
+                    msg = reader.deserialize(raw, conn.msgtype)
+                except Exception as exc:  # a damaged message: report it, go on
+                    yield Frame(i, bag_ns * 1e-9, None, name, f"message could not be deserialized ({exc})")
+                    continue
+                st = msg.header.stamp
+                t = st.sec + st.nanosec * 1e-9 if (st.sec or st.nanosec) else bag_ns * 1e-9
+                img, err = decode_ros_image(msg, conn.msgtype)
+                yield Frame(i, t, img, name, err)
+
+
+def _topic_list(topics: dict[str, str]) -> str:
+    return ", ".join(f"{t} ({m})" for t, m in sorted(topics.items())) or "no topics"
+
+
+def open_source(source: str, topic: str | None = None, fps: float | None = None) -> FrameSource:
+    """Open a frame source from what the user typed.
+
+    Parameters
+    ----------
+    source : str
+        A folder of images, an image file, a video file, a camera index (``0``), a stream URL
+        (``rtsp://...``), or a bag (``.bag``; ROS 2 folder with ``metadata.yaml``, ``.db3``, ``.mcap``).
+    topic : str, optional
+        Bag image topic (needed when the bag has several).
+    fps : float, optional
+        Frame rate for stamping image folders (default 30) or overriding a video's.
+    """
+    s = str(source)
+    if s.isdigit():
+        return VideoSource(int(s), fps)
+    if "://" in s:
+        return VideoSource(s, fps)
+    p = Path(s)
+    if p.is_dir():
+        if (p / "metadata.yaml").exists():
+            return BagSource(p, topic)
+        files = sorted(str(f) for f in p.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise ValueError(f"{p}: no images in the folder (and no metadata.yaml of a ROS 2 bag)")
+        return FolderSource(files, fps or 30.0)
+    if not p.exists():
+        raise ValueError(f"{p}: no such file or folder")
+    suf = p.suffix.lower()
+    if suf in BAG_SUFFIXES:
+        return BagSource(p, topic)
+    if suf in VIDEO_SUFFIXES:
+        return VideoSource(s, fps)
+    if suf in IMAGE_SUFFIXES:
+        return FolderSource([s], fps or 30.0)
+    raise ValueError(f"{p}: not a folder, image, video ({', '.join(VIDEO_SUFFIXES)}) or bag "
+                     f"({', '.join(BAG_SUFFIXES)})")

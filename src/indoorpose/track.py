@@ -1,0 +1,181 @@
+"""Per-frame poses from a frame source (``indoorpose track``): selection by stride and time, and
+trajectory writers (TUM, CSV, JSON lines) that write as frames come and publish the file atomically
+at the end, so an interrupted run keeps every frame done so far."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from indoorpose.localize import LocateResult, Localizer
+from indoorpose.sources import Frame, FrameSource
+
+__all__ = ["TrackConfig", "TrackedFrame", "track_frames", "TrajectoryWriter", "TRACK_FORMATS", "format_for"]
+
+TRACK_FORMATS = ("tum", "csv", "jsonl")
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """Which frames to use.
+
+    Parameters
+    ----------
+    every : int
+        Use every n-th frame of the source (1 = all).
+    start_s, end_s : float, optional
+        Seconds from the first frame's stamp: frames before ``start_s`` or after ``end_s`` are skipped.
+    """
+
+    every: int = 1
+    start_s: float | None = None
+    end_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if int(self.every) != self.every or self.every < 1:
+            raise ValueError(f"--every must be a positive integer, got {self.every}")
+        for name in ("start_s", "end_s"):
+            v = getattr(self, name)
+            if v is not None and not np.isfinite(v):
+                raise ValueError(f"--{name[:-2]} must be a finite number of seconds, got {v}")
+        if self.start_s is not None and self.end_s is not None and self.end_s < self.start_s:
+            raise ValueError(f"--end ({self.end_s} s) is before --start ({self.start_s} s)")
+
+
+@dataclass(frozen=True)
+class TrackedFrame:
+    """One frame's outcome: the frame's stamp, index and name, and the localization result."""
+
+    index: int
+    stamp_s: float
+    name: str
+    result: LocateResult
+
+
+def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig | None = None,
+                 on_skip: Callable[[Frame], None] | None = None) -> Iterator[TrackedFrame]:
+    """Localize the selected frames of a source, in order.
+
+    Frames that could not be decoded give a failed result naming the frame and the reason (they are
+    not dropped silently).
+
+    Parameters
+    ----------
+    source : FrameSource
+    localizer : Localizer
+    config : TrackConfig, optional
+    on_skip : callable, optional
+        Called with each frame left out by the selection (for progress bars).
+    """
+    config = config or TrackConfig()
+    t0 = None
+    for frame in source:
+        if t0 is None:
+            t0 = frame.stamp_s
+        rel = frame.stamp_s - t0
+        if (frame.index % config.every or (config.start_s is not None and rel < config.start_s)):
+            if on_skip:
+                on_skip(frame)
+            continue
+        if config.end_s is not None and rel > config.end_s:
+            break
+        if frame.image is None:
+            res = LocateResult(frame.name, "failed", frame.error or "no image")
+        else:
+            res = localizer.locate(frame.image, frame.name)
+        yield TrackedFrame(frame.index, frame.stamp_s, frame.name, res)
+
+
+def format_for(path: str | os.PathLike, fmt: str | None = None) -> str:
+    """The trajectory format of ``path``: ``fmt`` if given, else from the suffix (.tum/.txt, .csv, .jsonl)."""
+    if fmt:
+        if fmt not in TRACK_FORMATS:
+            raise ValueError(f"--format must be one of {', '.join(TRACK_FORMATS)}, got {fmt!r}")
+        return fmt
+    suf = Path(path).suffix.lower()
+    table = {".tum": "tum", ".txt": "tum", ".csv": "csv", ".jsonl": "jsonl", ".json": "jsonl"}
+    if suf not in table:
+        raise ValueError(f"{path}: cannot tell the format from the suffix; use .tum/.txt, .csv or .jsonl, "
+                         "or --format")
+    return table[suf]
+
+
+_CSV_HEADER = ["t", "frame", "name", "status", "reason", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw",
+               "std_x_m", "std_y_m", "std_z_m", "n_markers"]
+
+
+class TrajectoryWriter:
+    """Stream poses to ``path`` (via a hidden temporary file, renamed into place on :meth:`close`).
+
+    TUM rows (``t x y z qx qy qz qw``, camera to world, readable by evo) are written for located
+    frames only; CSV and JSON lines have one row per frame, failed ones with their reason.
+    """
+
+    def __init__(self, path: str | os.PathLike, fmt: str | None = None) -> None:
+        self.path = Path(path)
+        self.format = format_for(path, fmt)
+        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
+        self._f = open(self.tmp, "w", encoding="utf-8", newline="")
+        self._csv = None
+        self.n_written = 0
+        self.n_frames = 0
+        if self.format == "tum":
+            self._f.write("# timestamp tx ty tz qx qy qz qw (camera to world)\n")
+        elif self.format == "csv":
+            self._csv = csv.writer(self._f, lineterminator="\n")
+            self._csv.writerow(_CSV_HEADER)
+
+    def write(self, tf: TrackedFrame) -> None:
+        """Append one frame."""
+        res = tf.result
+        self.n_frames += 1
+        pos = quat = std = None
+        if res.ok:
+            pos = res.camera_center
+            R = res.resection.R_world_to_cam if res.ranging is None else res.ranging.R_world_to_cam
+            if np.all(np.isfinite(R)):
+                quat = Rotation.from_matrix(np.asarray(R).T).as_quat()
+            std = res.position_std_m
+        if self.format == "tum":
+            if pos is not None and quat is not None:
+                self._f.write(" ".join(f"{v:.9f}" for v in (tf.stamp_s, *pos, *quat)) + "\n")
+                self.n_written += 1
+        elif self.format == "csv":
+            def cells(values, n, digits):
+                if values is None:
+                    return [""] * n
+                return ["" if not np.isfinite(v) else f"{v:.{digits}f}" for v in values]
+
+            self._csv.writerow([f"{tf.stamp_s:.9f}", tf.index, tf.name, res.status, res.reason,
+                                *cells(pos, 3, 6), *cells(quat, 4, 9), *cells(std, 3, 6),
+                                sum(m.used for m in res.markers)])
+            self.n_written += res.ok
+        else:
+            rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, **res.to_dict()}
+            if quat is not None:
+                rec["quaternion_xyzw"] = [round(float(v), 9) for v in quat]
+            self._f.write(json.dumps(rec) + "\n")
+            self.n_written += res.ok
+        self._f.flush()
+
+    def close(self) -> None:
+        """Sync and move the file into place."""
+        if self._f.closed:
+            return
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._f.close()
+        os.replace(self.tmp, self.path)
+
+    def __enter__(self) -> "TrajectoryWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
