@@ -10,6 +10,7 @@ from indoorpose import __version__
 from indoorpose.cli import (
     calibrate_parser,
     demo_parser,
+    evaluate_parser,
     detect_parser,
     experiment_parser,
     fuse_parser,
@@ -36,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
                    retrieval_parser, robot_parser, fuse_parser, calibrate_parser,
-                   simulate_parser, track_parser):
+                   simulate_parser, track_parser, evaluate_parser):
         module.add_parser(sub)
     return parser
 

@@ -102,3 +102,68 @@ def plot_error_cdf(path: str | os.PathLike, errors: dict[str, ArrayLike], title:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def plot_evaluation(out_dir: str | os.PathLike, evaluations, truth_positions: ArrayLike,
+                    title: str = "") -> list[str]:
+    """The figures of ``indoorpose evaluate``: top-view trajectories, error over time, error CDF.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Folder for ``trajectories.png``, ``errors.png`` and ``cdf.png``.
+    evaluations : sequence of Evaluation
+    truth_positions : array_like, shape (M, 3)
+        The whole true path (drawn as a line).
+    title : str
+        Prefix of the figure titles.
+
+    Returns
+    -------
+    list of str
+        The files written.
+    """
+    from pathlib import Path
+
+    plt = _figure()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    gt = np.asarray(truth_positions, float)
+    files = []
+    fig, ax = plt.subplots(figsize=(7, 6.5), dpi=110)
+    ok = np.all(np.isfinite(gt), axis=1)
+    ax.plot(gt[ok, 0], gt[ok, 1], "-", color="0.25", lw=1.5, label="truth")
+    for ev in evaluations:
+        ax.plot(ev.estimate[:, 0], ev.estimate[:, 1], ".-", ms=3, lw=0.6,
+                label=f"{ev.name} (RMSE {ev.stats.get('rmse_m', float('nan')):.3f} m)")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{title}trajectories, top view".strip())
+    fig.tight_layout()
+    files.append(str(out / "trajectories.png"))
+    fig.savefig(files[-1])
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7.5, 3.8), dpi=110)
+    t0 = min(ev.stamps[0] for ev in evaluations if len(ev.stamps)) if any(len(ev.stamps) for ev in evaluations) else 0
+    for ev in evaluations:
+        ax.plot(ev.stamps - t0, ev.errors_m, lw=0.9, label=ev.name)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("position error [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{title}error over time".strip())
+    fig.tight_layout()
+    files.append(str(out / "errors.png"))
+    fig.savefig(files[-1])
+    plt.close(fig)
+
+    files.append(str(out / "cdf.png"))
+    plot_error_cdf(files[-1], {ev.name: ev.errors_m for ev in evaluations}, title=f"{title}position error CDF".strip())
+    return files
+
+
+__all__ += ["plot_evaluation"]
