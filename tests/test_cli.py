@@ -94,6 +94,31 @@ def test_demo_writes_report_and_plots(tmp_path, capsys):
     assert (out / "trajectory_tukey.tum").read_text().count("\n") >= 7
     for png in ("trajectory_top.png", "error_cdf.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
+    # the commands the demo suggests: track its frames (stamped by name), evaluate against its truth,
+    # and draw the residuals of one frame, unit vs Tukey
+    site, cam = str(out / "bc129_site.yaml"), str(out / "camera.yaml")
+    assert sorted(p.name for p in (out / "stations").iterdir()) == [f"station{k}.png" for k in range(1, 8)]
+    assert main(["track", str(out / "frames"), "--map", site, "--camera", cam, "--out", str(out / "t.tum")]) == 0
+    assert main(["evaluate", str(out / "t.tum"), "--truth", str(out / "groundtruth.tum"),
+                 "--json", str(out / "ev.json")]) == 0
+    ev = json.loads((out / "ev.json").read_text())["estimates"][0]
+    assert ev["n_matched"] == 7 and ev["stats"]["rmse_m"] == pytest.approx(rep["tukey"]["rmse_m"], rel=1e-3)
+    capsys.readouterr()
+    for w in ("unit", "tukey"):
+        assert main(["locate", str(out / "stations" / "station4.png"), "--map", site, "--camera", cam,
+                     "--weighting", w, "--format", "json"]) == 0
+        (out / f"{w}.json").write_text(capsys.readouterr().out)
+    rec = json.loads((out / "tukey.json").read_text())
+    obs = rec["observations"]
+    assert len(obs) == rec["n_points"] and {o["point"] for o in obs} <= {"TL", "TR", "BR", "BL", "center"}
+    # station 4 sees tag 120, moved after the survey: Tukey gives its corners weight 0
+    assert any(o["id"] == 120 for o in obs) and all(o["weight"] == 0 for o in obs if o["id"] == 120)
+    assert main(["plot", "residuals", str(out / "unit.json"), str(out / "tukey.json"),
+                 "--out", str(out / "res.png")]) == 0
+    assert (out / "res.png").read_bytes()[:4] == b"\x89PNG"
+    (out / "bad.json").write_text('{"status": "failed", "reason": "no markers detected", "image": "x.png"}\n')
+    assert main(["plot", "residuals", str(out / "bad.json"), "--out", str(out / "r2.png")]) == 2
+    assert "x.png is not located (no markers detected)" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", ["resection-outliers", "corner-room", "coded-exp1", "coded-exp2", "coded-track",

@@ -186,7 +186,7 @@ def run_demo(config: DemoConfig | None = None, progress=None) -> DemoResult:
         view = renderer.render(R, S, rng)
         detections = localizers["unit"].detector.detect(view.image)
         results = {w: loc.locate_detections(detections, f"frame{i:03d}") for w, loc in localizers.items()}
-        frames.append(DemoFrame(i, labels[i], S, results, view.image if labels[i] is not None else None, R))
+        frames.append(DemoFrame(i, labels[i], S, results, view.image, R))
     truths = np.array([f.truth for f in frames])
     summaries = {
         w: summarize_errors(np.array([f.results[w].camera_center for f in frames]), truths)

@@ -111,6 +111,9 @@ class LocateResult:
     ranging : RangingLocate or None
         The result of ``method`` ``ls``/``srls``/``mds``.
     method : str
+    observation_labels : list of (family, id, point)
+        Which marker and point (``TL``, ``TR``, ``BR``, ``BL`` or ``center``) each resection
+        observation is, in the order of ``resection.residuals``.
     """
 
     image: str
@@ -122,6 +125,7 @@ class LocateResult:
     n_points: int = 0
     ranging: RangingLocate | None = None
     method: str = "resection"
+    observation_labels: list[tuple[str, int, str]] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -183,6 +187,10 @@ class LocateResult:
             "weighting": None if r is None else r.weighting,
             "markers": [m.to_dict() for m in self.markers],
             "covariance": None if r is None else [[_num(v, 12) for v in row] for row in r.covariance],
+            "observations": None if r is None else [
+                {"family": f, "id": int(i), "point": pt, "residual_px": [_num(v, 4) for v in res_uv],
+                 "weight": _num(w, 4)}
+                for (f, i, pt), res_uv, w in zip(self.observation_labels, r.residuals, r.weights)],
         }
 
 
@@ -274,7 +282,7 @@ class Localizer:
         cfg = self.config
         if cfg.method != "resection":
             return self._locate_ranging(detections, name)
-        world, pixels, owner = [], [], []
+        world, pixels, owner, labels = [], [], [], []
         reports: list[MarkerReport] = []
         seen: set[tuple[str, int]] = set()
         for det in detections:
@@ -294,10 +302,12 @@ class Localizer:
                 world.append(marker.corners)
                 pixels.append(det.corners)
                 owner += [idx] * 4
+                labels += [(det.family, det.id, c) for c in ("TL", "TR", "BR", "BL")]
             else:
                 world.append(marker.center[None])
                 pixels.append(det.center[None])
                 owner.append(idx)
+                labels.append((det.family, det.id, "center"))
         n_used = len(seen)
         if not detections:
             return LocateResult(name, "failed", "no markers detected", None, detections, reports)
@@ -319,7 +329,8 @@ class Localizer:
         reason = res.reason
         if not res.ok and len(P) < 4:
             reason = f"{res.reason} ({n_used} mapped marker(s) seen; centre observations need 4 markers)"
-        return LocateResult(name, res.status, reason, res, detections, reports, len(P))
+        return LocateResult(name, res.status, reason, res, detections, reports, len(P),
+                            observation_labels=labels)
 
     def _locate_ranging(self, detections: list[Detection], name: str) -> LocateResult:
         cfg = self.config

@@ -103,13 +103,17 @@ def run(args) -> int:
     plot_error_cdf(out / "error_cdf.png", {m: err[m] for m in ("unit", "tukey")}, title="BC129 demo: error CDF")
     import cv2
 
-    (out / "frames").mkdir(exist_ok=True)
-    for f in res.frames:
-        if f.image is not None:
-            cv2.imwrite(str(out / "frames" / f"station{f.station}.png"), f.image)
     from indoorpose.evaluation.trajectory import write_tum
 
     stamps = np.arange(len(res.frames)) / 10.0  # frames at 10 Hz
+    # every frame, named by its time stamp (track reads the stamps from the names); stations also by number
+    (out / "frames").mkdir(exist_ok=True)
+    (out / "stations").mkdir(exist_ok=True)
+    for f, t in zip(res.frames, stamps):
+        if f.image is not None:
+            cv2.imwrite(str(out / "frames" / f"{t:08.3f}.png"), f.image)
+            if f.station is not None:
+                cv2.imwrite(str(out / "stations" / f"station{f.station}.png"), f.image)
     nan_R = np.full((3, 3), np.nan)
     write_tum(out / "groundtruth.tum", stamps, truth, [f.truth_R for f in res.frames])
     for m in ("unit", "tukey"):
@@ -121,5 +125,9 @@ def run(args) -> int:
           f"({elapsed:.1f} s)")
     print(f"TUM trajectories (evo): {out / 'groundtruth.tum'}, {out / 'trajectory_unit.tum'}, "
           f"{out / 'trajectory_tukey.tum'}")
-    print(f"try: indoorpose locate {out / 'frames'} --map {out / 'bc129_site.yaml'} --camera {out / 'camera.yaml'}")
+    args_site = f"--map {out / 'bc129_site.yaml'} --camera {out / 'camera.yaml'}"
+    print(f"try: indoorpose locate {out / 'stations'} {args_site}")
+    print(f"     indoorpose track {out / 'frames'} {args_site} --out {out / 'track.tum'}")
+    print(f"     indoorpose evaluate {out / 'track.tum'} --compare {out / 'trajectory_unit.tum'} --truth "
+          f"{out / 'groundtruth.tum'} --plot {out / 'evaluation'}")
     return 0

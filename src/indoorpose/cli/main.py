@@ -17,6 +17,7 @@ from indoorpose.cli import (
     locate_parser,
     markers_parser,
     omniview_parser,
+    plot_parser,
     retrieval_parser,
     robot_parser,
     simulate_parser,
@@ -37,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
                    retrieval_parser, robot_parser, fuse_parser, calibrate_parser,
-                   simulate_parser, track_parser, evaluate_parser):
+                   simulate_parser, track_parser, evaluate_parser, plot_parser):
         module.add_parser(sub)
     return parser
 

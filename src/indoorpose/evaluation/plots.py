@@ -167,3 +167,44 @@ def plot_evaluation(out_dir: str | os.PathLike, evaluations, truth_positions: Ar
 
 
 __all__ += ["plot_evaluation"]
+
+
+def plot_residuals(path: str | os.PathLike, results: dict[str, dict], title: str = "") -> None:
+    """Seed 000 Fig. 10/11: each image coordinate's residual over m0 and its weight, one panel per result.
+
+    Parameters
+    ----------
+    path : path-like
+        PNG file to write.
+    results : dict of str -> dict
+        Per label (e.g. ``unit``, ``tukey``): ``residuals_px`` (N, 2), ``weights`` (N,), ``sigma0_px``
+        (m0, the a-posteriori sigma of one image coordinate) and ``labels`` (N,) point names.
+    title : str
+    """
+    plt = _figure()
+    n = len(results)
+    fig, axes = plt.subplots(n, 1, figsize=(9, 3.0 * n), dpi=110, squeeze=False)
+    for ax, (name, r) in zip(axes[:, 0], results.items()):
+        v = np.abs(np.asarray(r["residuals_px"], float)).reshape(-1)  # x, y of each point in turn
+        w = np.repeat(np.asarray(r["weights"], float), 2)
+        m0 = float(r["sigma0_px"])
+        k = np.arange(1, len(v) + 1)
+        ax.bar(k, v / m0, color="tab:blue", alpha=0.75, label="|v| / m0")
+        for level in (1, 2, 3):
+            ax.axhline(level, color="0.5", lw=0.6, ls=":")
+        ax.set_ylabel("|v| / m0")
+        ax.set_xlabel("observation (image x, y of each point)")
+        ax2 = ax.twinx()
+        ax2.plot(k, w, "o-", color="tab:red", ms=3, lw=1, label="weight")
+        ax2.set_ylim(-0.05, 1.1)
+        ax2.set_ylabel("weight", color="tab:red")
+        share = [np.mean(v < m0), np.mean((v >= m0) & (v < 2 * m0)), np.mean(v >= 2 * m0)]
+        ax.set_title(f"{title}{name}: m0 = {m0:.3f} px; |v| < m0 {100 * share[0]:.0f} %, 1-2 m0 "
+                     f"{100 * share[1]:.0f} %, > 2 m0 {100 * share[2]:.0f} %; weight 0: {int(np.sum(w == 0) // 2)} "
+                     "points", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+__all__ += ["plot_residuals"]
