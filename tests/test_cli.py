@@ -130,8 +130,10 @@ def test_experiments_quick_json(tmp_path, capsys, name):
     assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path), "--out", str(tmp_path)]) == 0
     text = capsys.readouterr().out
     assert "seed" in text
-    if name == "coded-track":
-        assert (tmp_path / "coded_track_cdf.png").exists()
+    # every experiment draws its figures, named after it
+    pngs = sorted(tmp_path.glob(name.replace("-", "_") + "*.png"))
+    assert pngs and all(p.read_bytes()[:4] == b"\x89PNG" for p in pngs)
+    assert "figures: " + str(pngs[0]) in text or "figures: " in text and str(pngs[0]) in text
     data = json.loads(path.read_text())
     assert data["rows"] and data["summary"]
     if name == "bc129":

@@ -18,7 +18,8 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="small run (under a minute)")
     p.add_argument("--json", metavar="OUT", help='write {"rows": [...], "summary": {...}} to OUT')
-    p.add_argument("--out", metavar="DIR", help="folder for the figures of experiments that draw them (coded-track)")
+    p.add_argument("--out", metavar="DIR", default="experiment_out",
+                   help="folder for the figures (PNG, named after the experiment; default experiment_out)")
     p.set_defaults(run=run)
 
 
@@ -30,6 +31,8 @@ def run(args) -> int:
     exp = EXPERIMENTS[args.name]
     result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out)
     print(result.text)
+    if result.figures:
+        print("figures: " + ", ".join(result.figures))
     if args.json:
         atomic_write_text(Path(args.json), json.dumps({"rows": result.rows, "summary": result.summary, **result.extra}, indent=1) + "\n")
     return 0

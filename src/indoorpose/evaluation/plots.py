@@ -189,7 +189,13 @@ def plot_residuals(path: str | os.PathLike, results: dict[str, dict], title: str
         w = np.repeat(np.asarray(r["weights"], float), 2)
         m0 = float(r["sigma0_px"])
         k = np.arange(1, len(v) + 1)
-        ax.bar(k, v / m0, color="tab:blue", alpha=0.75, label="|v| / m0")
+        ratio = v / m0
+        cap = 6.0  # gross errors would flatten the rest: clip the bars and print their values
+        ax.bar(k, np.minimum(ratio, cap), color="tab:blue", alpha=0.75, label="|v| / m0")
+        for kk, rr in zip(k, ratio):
+            if rr > cap:
+                ax.text(kk, cap, f"{rr:.0f}", ha="center", va="bottom", fontsize=6, rotation=90)
+        ax.set_ylim(0, cap * 1.25 if ratio.max() > cap else max(ratio.max() * 1.1, 3.2))
         for level in (1, 2, 3):
             ax.axhline(level, color="0.5", lw=0.6, ls=":")
         ax.set_ylabel("|v| / m0")

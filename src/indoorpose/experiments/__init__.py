@@ -6,7 +6,11 @@ from indoorpose.experiments.coded_experiments import CODED_EXP1, CODED_EXP2, COD
 from indoorpose.experiments.corner_room import CORNER_ROOM
 from indoorpose.experiments.illumination_experiment import OMNIVIEW_ILLUMINATION
 from indoorpose.experiments.lidar_experiment import LIDAR_MCL
-from indoorpose.experiments.omniview_experiments import OMNIVIEW_KIDNAP, OMNIVIEW_OCCLUSION, OMNIVIEW_SIGMA
+from indoorpose.experiments.omniview_experiments import (
+    OMNIVIEW_KIDNAP,
+    OMNIVIEW_OCCLUSION,
+    OMNIVIEW_SIGMA,
+)
 from indoorpose.experiments.ranging_experiments import BC129_RIG, CORNER_ROOM_RANGING
 from indoorpose.experiments.resection_outliers import RESECTION_OUTLIERS
 from indoorpose.experiments.retrieval_experiments import RETRIEVAL, RETRIEVAL_GLOBAL

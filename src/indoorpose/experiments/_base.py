@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 __all__ = ["Experiment", "ExperimentResult"]
@@ -21,12 +22,15 @@ class ExperimentResult:
     summary : dict
     extra : dict
         More top-level keys of the ``--json`` file (e.g. bc129's ``positions``).
+    figures : list of str
+        PNG files written (with an output folder).
     """
 
     text: str
     rows: list[dict] = field(default_factory=list)
     summary: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
+    figures: list[str] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -36,11 +40,24 @@ class Experiment:
     name: str
     title: str
     function: Callable[..., ExperimentResult]
+    plot: Callable[[ExperimentResult, Path], list[str]] | None = None
 
     def run(self, seed: int = 0, quick: bool = False, out_dir: str | None = None) -> ExperimentResult:
-        """Run with a seed; ``quick`` keeps it under a minute; figures go to ``out_dir`` if given."""
+        """Run with a seed; ``quick`` keeps it under a minute; figures go to ``out_dir`` if given.
+
+        The figures are named after the experiment (``omniview-sigma`` -> ``omniview_sigma*.png``).
+        """
         import inspect
 
         if out_dir is not None and "out_dir" in inspect.signature(self.function).parameters:
-            return self.function(seed=seed, quick=quick, out_dir=out_dir)
-        return self.function(seed=seed, quick=quick)
+            result = self.function(seed=seed, quick=quick, out_dir=out_dir)
+        else:
+            result = self.function(seed=seed, quick=quick)
+        if out_dir is not None:
+            folder = Path(out_dir)
+            folder.mkdir(parents=True, exist_ok=True)
+            if self.plot is not None:
+                result.figures += self.plot(result, folder)
+            result.figures += [str(p) for p in sorted(folder.glob(self.name.replace("-", "_") + "*.png"))
+                               if str(p) not in result.figures]
+        return result

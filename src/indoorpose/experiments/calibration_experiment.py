@@ -15,7 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from indoorpose.calibration import CalibrationConfig, Pattern, PatternView, calibrate_views, calibration_convergence
+from indoorpose.calibration import (
+    CalibrationConfig,
+    Pattern,
+    PatternView,
+    calibrate_views,
+    calibration_convergence,
+)
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
 from indoorpose.sim.boards import board_views, render_board, seed002_webcam

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,7 +30,8 @@ from numpy.typing import NDArray
 from indoorpose.camera import Camera
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
-from indoorpose.localize import LocateConfig, Localizer
+from indoorpose.experiments._figures import bar_figure
+from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.markers.apriltag import Detection
 from indoorpose.markers.coded_codes import codebook, id_from_code_string
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
@@ -328,7 +330,29 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
                             summary)
 
 
-CODED_EXP1 = Experiment("coded-exp1", "seed 000 Table 2 (22 coded targets, 4 positions) in simulation", run_coded_exp1)
-CODED_EXP2 = Experiment("coded-exp2", "seed 000 Table 3 (U-shaped wall, 12 stations) in simulation", run_coded_exp2)
+def _plot_coded_table(result: ExperimentResult, out: Path, name: str) -> list[str]:
+    rows = result.rows
+    groups = [str(r["station"]) for r in rows]
+    keys = [k for k in ("unit/seed-centre", "tukey/seed-centre", "tukey/corrected") if k in rows[0]]
+    plane = {k: [float(np.hypot(*r[k]["err_mm"][:2])) for r in rows] for k in keys}
+    elev = {k: [abs(float(r[k]["err_mm"][2])) for r in rows] for k in keys}
+    stem = name.replace("-", "_")
+    return [bar_figure(out / f"{stem}_plane.png", groups, plane, "plane error |e_xy| [mm]",
+                       f"{name}: plane error per station (M1 unit, M2 Tukey)"),
+            bar_figure(out / f"{stem}_elevation.png", groups, elev, "elevation error |e_z| [mm]",
+                       f"{name}: elevation error per station")]
+
+
+def plot_coded_exp1(result: ExperimentResult, out: Path) -> list[str]:
+    """Plane and elevation errors per station, unit vs Tukey (seed 000 Table 2)."""
+    return _plot_coded_table(result, out, "coded-exp1")
+
+
+def plot_coded_exp2(result: ExperimentResult, out: Path) -> list[str]:
+    """Plane and elevation errors per station, unit vs Tukey (seed 000 Table 3)."""
+    return _plot_coded_table(result, out, "coded-exp2")
+
+CODED_EXP1 = Experiment("coded-exp1", "seed 000 Table 2 (22 coded targets, 4 positions) in simulation", run_coded_exp1, plot=plot_coded_exp1)
+CODED_EXP2 = Experiment("coded-exp2", "seed 000 Table 3 (U-shaped wall, 12 stations) in simulation", run_coded_exp2, plot=plot_coded_exp2)
 CODED_TRACK = Experiment("coded-track", "seed 000 experiment 3 (51-image straight track, CDF) in simulation",
                          run_coded_track)

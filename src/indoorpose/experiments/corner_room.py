@@ -14,15 +14,23 @@ the focal length settling within about 0.3 % only after 25 images).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from indoorpose.camera import Camera
 from indoorpose.cli._common import format_table
-from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.experiments._base import Experiment, ExperimentResult
-from indoorpose.localize import LocateConfig, Localizer
+from indoorpose.experiments._figures import bar_figure
+from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
-from indoorpose.sim.sites import corner_room, corner_room_site, seed002_camera, seed_table
+from indoorpose.sim.sites import (
+    corner_room,
+    corner_room_site,
+    seed002_camera,
+    seed_table,
+)
+from indoorpose.sitemap import Marker, SiteMap
 
 __all__ = ["CORNER_ROOM", "run_corner_room", "SURVEY_SIGMA_M", "FOCAL_SIGMA_REL", "PRINCIPAL_SIGMA_PX"]
 
@@ -132,5 +140,15 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
     return ExperimentResult(text, rows, summary)
 
 
+def plot_corner_room(result: ExperimentResult, out: Path) -> list[str]:
+    """Error ratio per position: the seed's LS beside ours (ideal and with survey/calibration errors)."""
+    rows = result.rows
+    groups = [str(r["position"]) for r in rows]
+    ours = {m: [100 * r[f"{m}_error_ratio"] for r in rows] for m in ("tukey", "real-unit", "real-tukey")
+            if f"{m}_error_ratio" in rows[0]}
+    return [bar_figure(out / "corner_room.png", groups, ours, "error ratio [%]",
+                       "corner-room: error ratio per position (hatched: seed 002 Table 3)",
+                       seed={"seed LS": [100 * r["seed_error_ratio"] for r in rows]})]
+
 CORNER_ROOM = Experiment("corner-room", "seed 002 Table 3 (corner room, ten positions) in simulation",
-                         run_corner_room)
+                         run_corner_room, plot=plot_corner_room)

@@ -10,13 +10,25 @@ difference of the 16 sector features from those at frame 0.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments._figures import line_figure
 from indoorpose.filters.appearance import OmniCamera, Unwrapper, sector_features
-from indoorpose.imaging.illumination import IlluminationController, SimulatedOmniCamera, normalize_to_reference
-from indoorpose.sim.store import Viewing, make_store, omni_image_from_panorama, render_panoramas
+from indoorpose.imaging.illumination import (
+    IlluminationController,
+    SimulatedOmniCamera,
+    normalize_to_reference,
+)
+from indoorpose.sim.store import (
+    Viewing,
+    make_store,
+    omni_image_from_panorama,
+    render_panoramas,
+)
 
 __all__ = ["OMNIVIEW_ILLUMINATION", "illumination_schedule", "run_illumination"]
 
@@ -79,6 +91,15 @@ def run_illumination(seed: int = 0, quick: bool = False, frames: int | None = No
     return ExperimentResult(text, rows, summary, {"deviation": dev})
 
 
+def plot_omniview_illumination(result: ExperimentResult, out: Path) -> list[str]:
+    """Feature deviation over the frames for no control, the PID on the ring and the image-based fallback."""
+    dev = result.extra["deviation"]
+    n = len(next(iter(dev.values())))
+    names = {"none": "no control", "pid": "PID on ring", "image": "image-based"}
+    return [line_figure(out / "omniview_illumination.png", list(range(n)), {names.get(k, k): v for k, v in dev.items()},
+                        "frame", "feature deviation from frame 0",
+                        "omniview-illumination: step and ramps of illumination and colour temperature", logy=True)]
+
 OMNIVIEW_ILLUMINATION = Experiment("omniview-illumination",
                                    "seed 003 III-A: features under illumination steps and ramps, PID on the reference ring",
-                                   run_illumination)
+                                   run_illumination, plot=plot_omniview_illumination)

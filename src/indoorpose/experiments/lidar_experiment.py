@@ -13,11 +13,13 @@ with 2 % scale and heading-rate noise); the LIDAR is RPLIDAR A1-like (360 beams,
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments._figures import bar_figure
 from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig
 from indoorpose.filters.occupancy import FREE, Lidar2D, office_map
 
@@ -134,5 +136,13 @@ def run_lidar_mcl(seed: int = 0, quick: bool = False) -> ExperimentResult:
     return ExperimentResult(text, rows, {"rows": rows})
 
 
+def plot_lidar_mcl(result: ExperimentResult, out: Path) -> list[str]:
+    """Position error per case (mean or median, and the largest)."""
+    rows = result.rows
+    mid = [r.get("mean_m", r.get("median_m", r.get("mean_m_after"))) for r in rows]
+    top = [r.get("max_m", r.get("p95_m")) for r in rows]
+    return [bar_figure(out / "lidar_mcl.png", [r["case"] for r in rows], {"mean / median": mid, "max / p95": top},
+                       "position error [m]", "lidar-mcl: AMCL on the simulated office", horizontal=True)]
+
 LIDAR_MCL = Experiment("lidar-mcl", "LIDAR AMCL on a simulated office: tracking, global start, update when still",
-                       run_lidar_mcl)
+                       run_lidar_mcl, plot=plot_lidar_mcl)

@@ -19,12 +19,14 @@ of the largest-cluster estimate from the true position, averaged over all steps 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments._figures import bar_figure, line_figure
 from indoorpose.filters.appearance import ReferenceGraph, sector_features
 from indoorpose.filters.mcl import (
     EmpiricalModel,
@@ -337,9 +339,40 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
     return ExperimentResult(text, rows, {"grounded": rows, "repeats": n_rep})
 
 
+def plot_omniview_sigma(result: ExperimentResult, out: Path) -> list[str]:
+    """Mean error and losses against sigma, SOC and COC, ours and the seed's (Table I)."""
+    rows = [r for r in result.rows if r["sigma"] != "empirical"]
+    x = [r["sigma"] for r in rows]
+    files = []
+    for key, label, stem in (("mean_error_m", "mean error [m]", "error"), ("loss_pct", "losses [% of steps]", "losses")):
+        files.append(line_figure(out / f"omniview_sigma_{stem}.png", x,
+                                 {"SOC": [r["soc"][key] for r in rows], "COC": [r["coc"][key] for r in rows]},
+                                 "sigma of the observation model", label,
+                                 f"omniview-sigma: {label.split(' [')[0]} vs sigma (dashed: seed 003 Table I)",
+                                 seed={"seed SOC": [r["seed_soc"][key] for r in rows],
+                                       "seed COC": [r["seed_coc"][key] for r in rows]}, logy=True))
+    return files
+
+
+def plot_omniview_occlusion(result: ExperimentResult, out: Path) -> list[str]:
+    """Mean error against occlusion, SOC and COC (seed Fig. 6)."""
+    e = result.extra
+    return [line_figure(out / "omniview_occlusion.png", e["occlusion_pct"],
+                        {"SOC": e["soc_mean_error_m"], "COC": e["coc_mean_error_m"]}, "occlusion [% of the view]",
+                        "mean error [m]", "omniview-occlusion: mean error vs occlusion (seed 003 Fig. 6)", hline=1.0)]
+
+
+def plot_omniview_kidnap(result: ExperimentResult, out: Path) -> list[str]:
+    """Median and largest recovery time per variant."""
+    rows = result.rows
+    return [bar_figure(out / "omniview_kidnap.png", [r["grounded"] for r in rows],
+                       {"median steps": [r["median_steps"] for r in rows], "max steps": [r["max_steps"] for r in rows]},
+                       "steps until the error stays under 1 m", "omniview-kidnap: recovery after kidnapping",
+                       horizontal=True)]
+
 OMNIVIEW_SIGMA = Experiment("omniview-sigma", "seed 003 Table I (observation-model sigma, SOC vs COC) in a simulated store",
-                            run_omniview_sigma)
+                            run_omniview_sigma, plot=plot_omniview_sigma)
 OMNIVIEW_OCCLUSION = Experiment("omniview-occlusion", "seed 003 Fig. 6 (occlusion 0-80 %, SOC vs COC) in a simulated store",
-                                run_omniview_occlusion)
+                                run_omniview_occlusion, plot=plot_omniview_occlusion)
 OMNIVIEW_KIDNAP = Experiment("omniview-kidnap", "kidnapping recovery with and without grounded samples (seed 003 III-C)",
-                             run_omniview_kidnap)
+                             run_omniview_kidnap, plot=plot_omniview_kidnap)

@@ -20,11 +20,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments._figures import bar_figure
 from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
 from indoorpose.ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
 from indoorpose.rig import CameraRig, RigLocalizer, RigLocateConfig
@@ -149,9 +152,22 @@ def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | N
     return ExperimentResult(text, rows, summary)
 
 
+def plot_corner_room_ranging(result: ExperimentResult, out: Path) -> list[str]:
+    """Error ratio per method and scenario, with the seed's (Table 4)."""
+    rows = result.rows
+    scen = list(dict.fromkeys(r["scenario"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    val = {(r["scenario"], r["method"]): 100 * r["error_ratio"] for r in rows}
+    seed = {m: next((100 * r["seed_error_ratio"] for r in rows if r["method"] == m and r.get("seed_error_ratio")),
+                    None) for m in methods}
+    series = {s: [val.get((s, m)) for m in methods] for s in scen}
+    return [bar_figure(out / "corner_room_ranging.png", methods, series, "error ratio [%]",
+                       "corner-room-ranging: error ratio per method (hatched: seed 002 Table 4)",
+                       seed={"seed": [seed[m] for m in methods]})]
+
 CORNER_ROOM_RANGING = Experiment(
     "corner-room-ranging", "seed 002 Table 4 (corner room, 6 tags: MDS, SRLS, LS) in simulation",
-    run_corner_room_ranging)
+    run_corner_room_ranging, plot=plot_corner_room_ranging)
 
 
 # ------------------------------------------------------------------------------------------ BC129 rig
@@ -349,5 +365,16 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) ->
     return ExperimentResult(text, rows, summary, {"positions": rows})
 
 
+def plot_bc129(result: ExperimentResult, out: Path) -> list[str]:
+    """RMSE per station for each method, with the seed's (Tables 6-9)."""
+    rows = result.rows
+    groups = [str(r["position"]) for r in rows]
+    methods = [m for m in ("ls", "mds", "srls", "average", "rig_joint") if m in rows[0]]
+    ours = {m: [100 * r[m]["rmse_m"] if r[m].get("rmse_m") is not None else None for r in rows] for m in methods}
+    seed = {f"seed {m}": [100 * r[m]["seed_rmse_m"] if r[m].get("seed_rmse_m") is not None else None for r in rows]
+            for m in ("ls", "mds", "srls") if m in rows[0]}
+    return [bar_figure(out / "bc129.png", groups, ours, "camera error RMSE [cm]",
+                       "bc129: error per station (hatched: seed 002 Tables 6-9)", seed=seed, logy=True)]
+
 BC129_RIG = Experiment("bc129", "seed 002 Tables 6-9 (three-camera rig in BC129: LS, MDS, SRLS, joint) in simulation",
-                       run_bc129)
+                       run_bc129, plot=plot_bc129)

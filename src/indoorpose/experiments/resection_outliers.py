@@ -8,12 +8,15 @@ solve the same inputs; we report the median and 90th percentile camera-centre er
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 
 from indoorpose.camera import Camera
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments._figures import line_figure
 from indoorpose.geometry import pose_from_rvec_tvec
 from indoorpose.sim.sites import seed_table
 from indoorpose.solvers.resection import resect
@@ -201,6 +204,16 @@ def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | Non
     return ExperimentResult(text, rows, summary)
 
 
+def plot_resection_outliers(result: ExperimentResult, out: Path) -> list[str]:
+    """Median camera error against the outlier fraction, one line per estimator."""
+    rows = result.rows
+    x = [100 * r["outlier_fraction"] for r in rows]
+    methods = [k for k in rows[0] if isinstance(rows[0][k], dict)]
+    return [line_figure(out / "resection_outliers.png", x,
+                        {m: [100 * r[m]["median_m"] for r in rows] for m in methods}, "outliers [% of observations]",
+                        "median camera error [cm]", "resection-outliers: median error vs outlier fraction",
+                        logy=True)]
+
 RESECTION_OUTLIERS = Experiment(
     "resection-outliers", "unit vs Tukey vs OpenCV under gross errors (seed 000 2.2)", run_resection_outliers
-)
+, plot=plot_resection_outliers)

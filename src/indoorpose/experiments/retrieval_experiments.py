@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments._figures import bar_figure
 from indoorpose.experiments.omniview_experiments import (
     N_SECTORS,
     QUICK_STORE,
@@ -36,7 +38,12 @@ from indoorpose.filters.appearance import sector_features
 from indoorpose.filters.mcl import GaussianModel, MCLConfig, OmniviewMCL, run_tour
 from indoorpose.retrieval.baselines import HistogramIndex, TinyImageIndex
 from indoorpose.retrieval.girc import GircConfig, GircIndex, describe
-from indoorpose.sim.store import Viewing, make_tour, omni_image_from_panorama, render_panoramas
+from indoorpose.sim.store import (
+    Viewing,
+    make_tour,
+    omni_image_from_panorama,
+    render_panoramas,
+)
 
 __all__ = ["RETRIEVAL", "RETRIEVAL_GLOBAL", "grey_panoramas", "girc_hints", "run_retrieval", "run_retrieval_global"]
 
@@ -246,7 +253,24 @@ def run_retrieval_global(seed: int = 0, quick: bool = False, repeats: int | None
     return ExperimentResult(text, rows, {"variants": rows, "repeats": n_rep})
 
 
+def plot_retrieval(result: ExperimentResult, out: Path) -> list[str]:
+    """Recall at 1 and 5 per method."""
+    rows = result.rows
+    return [bar_figure(out / "retrieval.png", [r["method"] for r in rows],
+                       {"recall@1": [r["recall_at_1_pct"] for r in rows], "recall@5": [r["recall_at_5_pct"] for r in rows]},
+                       "recall [% of queries within 2 m]", "retrieval: GIRC vs baselines", horizontal=True)]
+
+
+def plot_retrieval_global(result: ExperimentResult, out: Path) -> list[str]:
+    """Steps to the first fix and mean error per start variant."""
+    rows = result.rows
+    return [bar_figure(out / "retrieval_global.png", [r["variant"] for r in rows],
+                       {"median steps to fix": [r["median_steps"] for r in rows],
+                        "max steps to fix": [r["max_steps"] for r in rows]},
+                       "steps", "retrieval-global: global localization with and without pre-retrieval",
+                       horizontal=True)]
+
 RETRIEVAL = Experiment("retrieval", "seed 004 GIRC vs plain baselines: recall and query time on store views",
-                       run_retrieval)
+                       run_retrieval, plot=plot_retrieval)
 RETRIEVAL_GLOBAL = Experiment("retrieval-global", "global localization with and without GIRC pre-retrieval",
-                              run_retrieval_global)
+                              run_retrieval_global, plot=plot_retrieval_global)

@@ -17,10 +17,13 @@ scans.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from indoorpose.cli._common import format_table
 from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments._figures import bar_figure
 from indoorpose.experiments.lidar_experiment import SEED_COV, corridor_run
 from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig
 from indoorpose.filters.occupancy import Lidar2D, office_map
@@ -104,5 +107,18 @@ def run_startup(seed: int = 0, quick: bool = False) -> ExperimentResult:
     return ExperimentResult(text, rows, {"rows": rows})
 
 
+def plot_startup(result: ExperimentResult, out: Path) -> list[str]:
+    """Share of runs correct, and the median error after standing, per start-up scheme."""
+    rows = result.rows
+    files = [bar_figure(out / "startup.png", [r["scheme"] for r in rows],
+                        {"correct %": [100 * r["correct"] / max(r["runs"], 1) for r in rows],
+                         "correct while standing %": [100 * r["correct_while_standing"] / max(r["runs"], 1)
+                                                      for r in rows]},
+                        "% of runs", "startup: after the robot was moved while off", horizontal=True)]
+    files.append(bar_figure(out / "startup_error.png", [r["scheme"] for r in rows],
+                            {"median error after standing": [r["median_error_after_standing_m"] for r in rows]},
+                            "position error [m]", "startup: error before driving", horizontal=True, logy=True))
+    return files
+
 STARTUP = Experiment("startup", "start-up after the robot was moved while off: seed scheme vs AMCL vs global",
-                     run_startup)
+                     run_startup, plot=plot_startup)
