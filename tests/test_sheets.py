@@ -73,3 +73,16 @@ def test_cli_sheet_and_template(tmp_path, capsys):
     assert main(["markers", "aruco", "--family", "aruco_4x4_50", "--ids", "0-60", "--size", "0.03",
                  "--out", str(tmp_path / "a.pdf")]) == 2
     assert "aruco_4x4_50 has ids 0-49, got 50" in capsys.readouterr().err
+
+
+def test_coded_sheet_and_template(tmp_path, capsys):
+    from indoorpose.markers.coded_codes import codebook
+
+    ids = [str(int(c)) for c in codebook()[:3]]
+    out = tmp_path / "coded"
+    assert main(["markers", "coded", *ids, "--diameter", "0.08", "--px-per-m", "500", "--out", str(out), "--sheet",
+                 "--map-template", str(out / "site.yaml")]) == 0
+    site = SiteMap.load(out / "site.yaml")
+    assert [m.id for m in site] == [int(i) for i in ids] and {m.family for m in site} == {"coded24"}
+    assert {m.size for m in site} == {0.08}
+    assert (out / "coded24_sheet.pdf").read_bytes()[:5] == b"%PDF-"

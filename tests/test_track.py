@@ -222,3 +222,8 @@ def test_open_source_kinds(scene, tmp_path):
     cv2.imwrite(str(tmp_path / "a.png"), frames[0])
     src = open_source(str(tmp_path))
     assert len(src) == 1 and "frame index / 30 fps" in src.description
+
+
+def test_missing_camera_index_is_a_clear_error():
+    with pytest.raises(ValueError, match="97: cannot open the camera"):
+        open_source("97")

@@ -24,6 +24,7 @@ def add_parser(sub) -> None:
     c.add_argument("--px-per-m", type=float, metavar="N", help="PNG resolution, pixels per metre")
     c.add_argument("--out", metavar="DIR", help="output folder")
     c.add_argument("--sheet", action="store_true", help="also write SVG files and a print-ready PDF sheet")
+    c.add_argument("--map-template", metavar="SITE.yaml", help="also write a site-map template for these targets")
     c.set_defaults(run=run)
     for kind, default in (("apriltag", "apriltag_36h11"), ("aruco", "aruco_6x6_250")):
         t = msub.add_parser(kind, help=f"print-ready {kind} sheet (PDF at true scale)",
@@ -109,4 +110,9 @@ def run(args) -> int:
         pdf = out / "coded24_sheet.pdf"
         pages = write_sheet_pdf(ids, args.diameter, pdf)
         print(f"{pdf} ({pages} page{'s' if pages > 1 else ''}, A4, print at 100 %)")
+    if args.map_template:
+        from indoorpose.markers.sheets import write_map_template
+
+        write_map_template(args.map_template, "coded24", ids, args.diameter)
+        print(f"{args.map_template}: site-map template for {len(ids)} coded targets (fill in the surveyed poses)")
     return 0

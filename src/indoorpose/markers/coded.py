@@ -250,6 +250,8 @@ def write_sheet_pdf(code_ids: list[int], diameter_m: float, path: str | os.PathL
     from matplotlib.backends.backend_pdf import PdfPages
     from matplotlib.patches import Circle, Wedge
 
+    from indoorpose.markers.sheets import draw_cut_marks, draw_scale_bar
+
     D = diameter_m * 1000.0
     R = D / 4.0
     cell = D * (1 + 2 * PRINT_MARGIN)
@@ -286,6 +288,8 @@ def write_sheet_pdf(code_ids: list[int], diameter_m: float, path: str | os.PathL
                 ax.add_patch(Wedge((cx, cy), DISC_R * R, 0.0, 270.0, facecolor="black", edgecolor="none"))
                 ax.text(cx - cell / 2 + D * PRINT_MARGIN * 0.2, cy - cell / 2 + D * PRINT_MARGIN * 0.25,
                         str(int(cid)), fontsize=max(min(D * 0.12, 9), 4))
+                draw_cut_marks(ax, cx - cell / 2, cy - cell / 2, cx + cell / 2, cy + cell / 2, min(3.0, D * 0.05))
+            draw_scale_bar(ax, border, 4.0, f"page {pages.index(page) + 1}")
             pdf.savefig(fig)
             plt.close(fig)
     os.replace(tmp, path)

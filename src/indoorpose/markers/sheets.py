@@ -14,7 +14,8 @@ from numpy.typing import NDArray
 from indoorpose._io import atomic_write_text
 from indoorpose.markers.families import is_coded, opencv_dictionary_id
 
-__all__ = ["PAPER_MM", "parse_ids", "tag_cells", "sheet_figures", "write_tag_sheet", "map_template_text"]
+__all__ = ["PAPER_MM", "parse_ids", "tag_cells", "sheet_figures", "write_tag_sheet", "map_template_text",
+           "draw_cut_marks", "draw_scale_bar"]
 
 #: paper sizes (width, height), millimetres, portrait
 PAPER_MM = {"a4": (210.0, 297.0), "a3": (297.0, 420.0), "letter": (215.9, 279.4)}
@@ -81,6 +82,25 @@ def _layout(size_mm: float, paper: str) -> tuple[float, int, int]:
     return quiet, cols, rows
 
 
+def draw_cut_marks(ax, x0: float, y0: float, x1: float, y1: float, length_mm: float = 3.0) -> None:
+    """Cut marks: short grey lines pointing outwards from the corners of the box (page millimetres)."""
+    for cx, sx in ((x0, -1), (x1, 1)):
+        for cy, sy in ((y0, -1), (y1, 1)):
+            ax.plot([cx, cx + sx * length_mm], [cy, cy], color="0.4", lw=0.3)
+            ax.plot([cx, cx], [cy, cy + sy * length_mm], color="0.4", lw=0.3)
+
+
+def draw_scale_bar(ax, x: float, y: float, note: str = "") -> None:
+    """A 100 mm bar (1 mm thick, 10 mm ticks) with its label, lower left at (x, y) page millimetres."""
+    from matplotlib.patches import Rectangle
+
+    ax.add_patch(Rectangle((x, y), 100.0, 1.0, facecolor="black", edgecolor="none"))
+    for t in range(0, 101, 10):
+        ax.plot([x + t, x + t], [y, y + 3.0], color="black", lw=0.4)
+    ax.text(x + 102, y, "100 mm - print at 100 % (no fit-to-page)" + (f"; {note}" if note else ""),
+            va="bottom", fontsize=6)
+
+
 def sheet_figures(family: str, ids: Sequence[int], size_m: float, paper: str = "a4") -> Iterator:
     """Matplotlib figures, one per page, 1 data unit = 1 mm on paper.
 
@@ -124,21 +144,10 @@ def sheet_figures(family: str, ids: Sequence[int], size_m: float, paper: str = "
                     if b[i, j]:
                         ax.add_patch(Rectangle((x0 + j * u, y0 + (n - 1 - i) * u), u, u, facecolor="black",
                                                edgecolor="none", antialiased=False))
-            # cut marks: short lines outside the quiet zone's corners
-            L = 3.0
-            for cx, sx in ((x0 - quiet, -1), (x0 + size + quiet, 1)):
-                for cy, sy in ((y0 - quiet, -1), (y0 + size + quiet, 1)):
-                    ax.plot([cx, cx + sx * L], [cy, cy], color="0.4", lw=0.3)
-                    ax.plot([cx, cx], [cy, cy + sy * L], color="0.4", lw=0.3)
+            draw_cut_marks(ax, x0 - quiet, y0 - quiet, x0 + size + quiet, y0 + size + quiet)
             ax.text(x0 + size / 2, y0 - quiet - 1.0, f"{family}  id {mid}  ({size:g} mm)", ha="center", va="top",
                     fontsize=6)
-        # scale bar with 10 mm ticks
-        bx, by = MARGIN_MM, MARGIN_MM
-        ax.add_patch(Rectangle((bx, by), 100.0, 1.0, facecolor="black", edgecolor="none"))
-        for t in range(0, 101, 10):
-            ax.plot([bx + t, bx + t], [by, by + 3.0], color="black", lw=0.4)
-        ax.text(bx + 102, by, f"100 mm - print at 100 % (no fit-to-page); page {p // per_page + 1}, {paper.upper()}",
-                va="bottom", fontsize=6)
+        draw_scale_bar(ax, MARGIN_MM, MARGIN_MM, f"page {p // per_page + 1}, {paper.upper()}")
         yield fig
         plt.close(fig)
 
@@ -186,7 +195,9 @@ def map_template_text(family: str, ids: Sequence[int], size_m: float) -> str:
     Every marker has its id, family and size; centre, normal and up are placeholders (centre at the
     origin, facing +x, top edge up) to be replaced by the survey (or by four ``corners``).
     """
-    lines = ["# indoorpose site map template: replace each marker's center (metres, world frame), normal (the",
+    size_note = "outer diameter" if is_coded(family) else "side of the black square"
+    lines = [f"# size: {size_note}, metres.",
+             "# indoorpose site map template: replace each marker's center (metres, world frame), normal (the",
              "# direction it faces, out of the wall) and up (its top edge) with the surveyed values, or give",
              "# corners: [[x, y, z] x 4] (TL, TR, BR, BL seen from the front) instead of center/normal/up.",
              "markers:"]
