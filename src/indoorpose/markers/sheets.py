@@ -96,7 +96,7 @@ def draw_scale_bar(ax, x: float, y: float, note: str = "") -> None:
 
     ax.add_patch(Rectangle((x, y), 100.0, 1.0, facecolor="black", edgecolor="none"))
     for t in range(0, 101, 10):
-        ax.plot([x + t, x + t], [y, y + 3.0], color="black", lw=0.4)
+        ax.plot([x + t, x + t], [y + 1.0, y + 3.0], color="black", lw=0.4)  # above the bar: the bar is 100.0 mm
     ax.text(x + 102, y, "100 mm - print at 100 % (no fit-to-page)" + (f"; {note}" if note else ""),
             va="bottom", fontsize=6)
 
