@@ -1,0 +1,282 @@
+"""Bundle adjustment of camera stations and marker poses on corner reprojection errors.
+
+Unknowns: each camera's pose (rotation vector and translation, world -> camera), each free marker's pose
+(rotation vector and centre, marker -> world), and optionally the intrinsics (fx, fy, cx, cy and the
+distortion coefficients). Residuals, in units of their sigma: every corner's reprojection error over
+``sigma_px``, and for weighted control markers their centre offset over ``control_sigma_m`` and their
+rotation (as the displacement of a corner, half the size times the rotation angle) over the same sigma.
+``scipy.optimize.least_squares`` (trf) with the Jacobian's sparsity pattern (``jac_sparsity``: each corner
+depends on its camera's 6, its marker's 6 and the intrinsics), and a robust loss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+from scipy.spatial.transform import Rotation
+
+from indoorpose.camera import Camera
+from indoorpose.survey.graph import MarkerKey, Observation, square_corners
+
+__all__ = ["BundleConfig", "BundleResult", "bundle_adjust", "tukey_loss"]
+
+
+@dataclass(frozen=True)
+class BundleConfig:
+    """Settings of :func:`bundle_adjust`.
+
+    Parameters
+    ----------
+    loss : {"huber", "tukey", "soft_l1", "cauchy", "linear"}
+        Robust loss on each corner's residual length in sigma units, by iteratively reweighted least
+        squares (Tukey's biweight as seed 000's estimator); the control priors are never down-weighted.
+    loss_scale : float
+        The loss's scale in sigmas (Huber's corner, Tukey's c).
+    sigma_px : float
+        A-priori sigma of a corner coordinate, pixels.
+    control_sigma_m : float
+        Sigma of a control marker's surveyed centre (and corner displacement by its rotation); 0 fixes the
+        controls exactly.
+    refine_intrinsics : bool
+        Adjust fx, fy, cx, cy and the distortion coefficients too.
+    max_nfev : int
+        Function evaluations per least-squares solve at most.
+    irls_rounds : int
+        Reweighting rounds of the robust loss at most.
+    """
+
+    loss: str = "huber"
+    loss_scale: float = 3.0
+    sigma_px: float = 1.0
+    control_sigma_m: float = 0.001
+    refine_intrinsics: bool = False
+    max_nfev: int = 200
+    irls_rounds: int = 6
+
+    def __post_init__(self) -> None:
+        if self.loss not in ("huber", "tukey", "soft_l1", "cauchy", "linear"):
+            raise ValueError(f"loss must be huber, tukey, soft_l1, cauchy or linear, got {self.loss!r}")
+        if not self.loss_scale > 0 or not self.sigma_px > 0:
+            raise ValueError("loss_scale and sigma_px must be positive")
+        if not self.control_sigma_m >= 0:
+            raise ValueError(f"control_sigma_m must be >= 0, got {self.control_sigma_m}")
+
+
+def tukey_loss(z: NDArray[np.float64], c: float = 3.0) -> NDArray[np.float64]:
+    """Tukey's biweight as a scipy loss on ``z = f^2`` (residuals already divided by the scale).
+
+    ``rho(z) = c^2/3 (1 - (1 - z/c^2)^3)`` for ``z < c^2``, else ``c^2/3``; returns rho, rho', rho''
+    (shape (3, m)) as ``least_squares`` expects (with ``f_scale = 1``).
+    """
+    c2 = c * c
+    u = np.clip(1.0 - z / c2, 0.0, None)
+    inside = z < c2
+    rho = np.where(inside, c2 / 3.0 * (1.0 - u ** 3), c2 / 3.0)
+    d1 = np.where(inside, u ** 2, 0.0)
+    d2 = np.where(inside, -2.0 * u / c2, 0.0)
+    return np.vstack([rho, d1, d2])
+
+
+@dataclass
+class BundleResult:
+    """Adjusted poses and their uncertainty.
+
+    Attributes
+    ----------
+    cameras : dict image -> (R, t)
+        World -> camera.
+    markers : dict key -> (R, c)
+        Marker -> world (controls included).
+    marker_covariance : dict key -> ndarray (6, 6)
+        Covariance of (rotation vector, centre) of each free marker; rotation in rad, centre in m
+        (controls fixed exactly have none).
+    camera : Camera
+        The intrinsics (adjusted with ``refine_intrinsics``).
+    residuals_px : ndarray, shape (M, 4, 2)
+        Reprojection residuals of every observation, pixels.
+    sigma0 : float
+        A-posteriori sigma of unit weight (1 = the corners are as good as ``sigma_px``).
+    cost, nfev, status
+        From ``least_squares``.
+    """
+
+    cameras: dict[int, tuple[NDArray, NDArray]]
+    markers: dict[MarkerKey, tuple[NDArray, NDArray]]
+    marker_covariance: dict[MarkerKey, NDArray[np.float64]]
+    camera: Camera
+    residuals_px: NDArray[np.float64]
+    sigma0: float
+    cost: float
+    nfev: int
+    status: int
+    message: str
+
+
+def _project(Xc: NDArray, intr: NDArray, n_dist: int) -> NDArray:
+    """Pinhole + OpenCV distortion, vectorized: Xc (..., 3) -> pixels (..., 2)."""
+    fx, fy, cx, cy = intr[:4]
+    d = np.zeros(8)
+    d[:n_dist] = intr[4:4 + n_dist]
+    k1, k2, p1, p2, k3, k4, k5, k6 = d
+    z = Xc[..., 2]
+    x, y = Xc[..., 0] / z, Xc[..., 1] / z
+    r2 = x * x + y * y
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.stack([fx * xd + cx, fy * yd + cy], axis=-1)
+
+
+def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
+                  cameras0: dict[int, tuple[NDArray, NDArray]], markers0: dict[MarkerKey, tuple[NDArray, NDArray]],
+                  controls: dict[MarkerKey, tuple[NDArray, NDArray]], config: BundleConfig | None = None) -> BundleResult:
+    """Adjust every camera and marker seen in ``observations`` (all must be initialized).
+
+    Parameters
+    ----------
+    observations : list of Observation
+    sizes : dict
+        Black-square side of each marker, metres.
+    camera : Camera
+        Intrinsics (the start, with ``refine_intrinsics``).
+    cameras0, markers0 : dict
+        Initial poses (see :func:`indoorpose.survey.initial.initialize`).
+    controls : dict
+        Surveyed poses of the control markers ``(R, centre)``.
+    config : BundleConfig, optional
+
+    Returns
+    -------
+    BundleResult
+    """
+    cfg = config or BundleConfig()
+    img_ids = sorted({o.image for o in observations})
+    mk_ids = sorted({o.marker for o in observations})
+    ci = {k: i for i, k in enumerate(img_ids)}
+    mi = {k: i for i, k in enumerate(mk_ids)}
+    fixed = np.array([cfg.control_sigma_m == 0 and k in controls for k in mk_ids])
+    free_mk = np.flatnonzero(~fixed)
+    n_c, n_m = len(img_ids), len(mk_ids)
+    n_dist = len(camera.dist) if camera.dist else 5
+    intr0 = np.r_[camera.fx, camera.fy, camera.cx, camera.cy, list(camera.dist) + [0.0] * (n_dist - len(camera.dist))]
+    n_int = len(intr0) if cfg.refine_intrinsics else 0
+
+    # cameras as (rotation vector, centre S): X_c = R (X_w - S) decouples rotation and position
+    cam_p = np.array([np.r_[Rotation.from_matrix(cameras0[k][0]).as_rotvec(), -cameras0[k][0].T @ cameras0[k][1]]
+                      for k in img_ids])
+    mk_p = np.array([np.r_[Rotation.from_matrix(markers0[k][0]).as_rotvec(), markers0[k][1]] for k in mk_ids])
+    x0 = np.r_[cam_p.ravel(), mk_p[free_mk].ravel(), intr0 if n_int else []]
+    obs_c = np.array([ci[o.image] for o in observations])
+    obs_m = np.array([mi[o.marker] for o in observations])
+    uv = np.array([o.corners for o in observations], float)  # (M, 4, 2)
+    local = np.array([square_corners(sizes[o.marker]) for o in observations])  # (M, 4, 3)
+    M = len(observations)
+    weighted_ctrl = [k for k in mk_ids if k in controls and cfg.control_sigma_m > 0]
+    ctrl_idx = np.array([mi[k] for k in weighted_ctrl], int)
+    ctrl_rot = (Rotation.from_matrix(np.array([controls[k][0] for k in weighted_ctrl])) if weighted_ctrl else None)
+    ctrl_c = np.array([controls[k][1] for k in weighted_ctrl]).reshape(-1, 3)
+    ctrl_half = np.array([sizes[k] / 2 for k in weighted_ctrl])
+
+    def unpack(x):
+        cams = x[:6 * n_c].reshape(n_c, 6)
+        mks = mk_p.copy()
+        mks[free_mk] = x[6 * n_c:6 * n_c + 6 * len(free_mk)].reshape(-1, 6)
+        intr = x[6 * n_c + 6 * len(free_mk):] if n_int else intr0
+        return cams, mks, intr
+
+    def residuals(x, sqrt_w=None):
+        cams, mks, intr = unpack(x)
+        Rm = Rotation.from_rotvec(mks[:, :3]).as_matrix()
+        Rc = Rotation.from_rotvec(cams[:, :3]).as_matrix()
+        Xw = np.einsum("mij,mkj->mki", Rm[obs_m], local) + mks[obs_m, None, 3:]
+        Xc = np.einsum("mij,mkj->mki", Rc[obs_c], Xw - cams[obs_c, None, 3:])
+        # a corner at or behind the camera gets a large, bounded residual instead of a mirrored projection
+        behind = Xc[..., 2] < 0.05
+        Xc = np.where(behind[..., None], np.array([0.0, 0.0, 1.0]), Xc)
+        r = (_project(Xc, intr, n_dist) - uv) / cfg.sigma_px
+        r = np.where(behind[..., None], 1e3, r)
+        if sqrt_w is not None:
+            r = r * sqrt_w[:, :, None]
+        r = r.ravel()
+        if len(ctrl_idx):
+            dc = (mks[ctrl_idx, 3:] - ctrl_c) / cfg.control_sigma_m
+            drot = (ctrl_rot.inv() * Rotation.from_rotvec(mks[ctrl_idx, :3])).as_rotvec()
+            dr = drot * ctrl_half[:, None] / cfg.control_sigma_m
+            r = np.r_[r, dc.ravel(), dr.ravel()]
+        return r
+
+    n_res = 8 * M + 6 * len(ctrl_idx)
+    n_par = len(x0)
+    A = lil_matrix((n_res, n_par), dtype=int)
+    free_pos = -np.ones(n_m, int)
+    free_pos[free_mk] = np.arange(len(free_mk))
+    rows = np.arange(8 * M).reshape(M, 8)
+    for k in range(M):
+        r = rows[k]
+        c0 = 6 * obs_c[k]
+        A[r[:, None], np.arange(c0, c0 + 6)[None, :]] = 1
+        fp = free_pos[obs_m[k]]
+        if fp >= 0:
+            m0 = 6 * n_c + 6 * fp
+            A[r[:, None], np.arange(m0, m0 + 6)[None, :]] = 1
+        if n_int:
+            A[r[:, None], np.arange(n_par - n_int, n_par)[None, :]] = 1
+    for j, m in enumerate(ctrl_idx):
+        fp = free_pos[m]
+        r = 8 * M + np.r_[3 * j:3 * j + 3, 3 * len(ctrl_idx) + 3 * j:3 * len(ctrl_idx) + 3 * j + 3]
+        m0 = 6 * n_c + 6 * fp
+        A[r[:, None], np.arange(m0, m0 + 6)[None, :]] = 1
+    # robust weights by iteratively reweighted least squares on the corner residuals only (the control
+    # priors are not down-weighted): w = psi(u)/u of the corner's residual length u in sigmas
+    sqrt_w = np.ones((M, 4))
+    x = x0
+    verbose = 0
+    for _ in range(cfg.irls_rounds if cfg.loss != "linear" else 1):
+        sol = least_squares(residuals, x, jac_sparsity=A.tocsr(), method="trf", x_scale="jac", args=(sqrt_w,),
+                            max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6, verbose=verbose)
+        x = sol.x
+        u = np.linalg.norm(residuals(x)[:8 * M].reshape(M, 4, 2), axis=2) / cfg.loss_scale
+        if cfg.loss == "huber":
+            w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
+        elif cfg.loss == "tukey":
+            w = np.where(u < 1.0, (1.0 - u ** 2) ** 2, 0.0)
+        elif cfg.loss == "cauchy":
+            w = 1.0 / (1.0 + u ** 2)
+        else:  # soft_l1
+            w = 1.0 / np.sqrt(1.0 + u ** 2)
+        new_sqrt_w = np.sqrt(w)
+        if cfg.loss == "linear" or np.max(np.abs(new_sqrt_w - sqrt_w)) < 1e-3:
+            break
+        sqrt_w = new_sqrt_w
+    cams, mks, intr = unpack(sol.x)
+    r_all = residuals(sol.x, sqrt_w)
+    r_px = r_all[:8 * M].reshape(M, 4, 2) * cfg.sigma_px
+    redundancy = max(n_res - n_par, 1)
+    sigma0 = float(np.sqrt(np.sum(r_all ** 2) / redundancy))
+    # covariance of the parameters: sigma0^2 (J^T J)^-1 (J of the residuals in sigma units at the solution)
+    J = sol.jac
+    JTJ = (J.T @ J).toarray() if hasattr(J, "toarray") else J.T @ J
+    try:
+        Q = np.linalg.inv(JTJ)
+    except np.linalg.LinAlgError:
+        Q = np.linalg.pinv(JTJ)
+    s2 = sigma0 ** 2  # a-posteriori variance factor (the redundancy of a survey is large)
+    cov = {}
+    for m in free_mk:
+        o = 6 * n_c + 6 * free_pos[m]
+        cov[mk_ids[m]] = s2 * Q[o:o + 6, o:o + 6]
+    cam_out = {}
+    for k, i in ci.items():
+        R = Rotation.from_rotvec(cams[i, :3]).as_matrix()
+        cam_out[k] = (R, -R @ cams[i, 3:])
+    mk_out = {k: (Rotation.from_rotvec(mks[i, :3]).as_matrix(), mks[i, 3:].copy()) for k, i in mi.items()}
+    if n_int:
+        cam_adj = Camera(intr[0], intr[1], intr[2], intr[3], tuple(intr[4:4 + n_dist]), camera.width, camera.height)
+    else:
+        cam_adj = camera
+    return BundleResult(cam_out, mk_out, cov, cam_adj, r_px, sigma0, float(sol.cost), int(sol.nfev),
+                        int(sol.status), str(sol.message))

@@ -1,0 +1,262 @@
+"""``survey``: a site map from overlapping photos and a few control markers (detections in, map out)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from indoorpose.camera import Camera
+from indoorpose.markers.apriltag import Detection
+from indoorpose.markers.families import is_coded
+from indoorpose.sitemap import Marker, SiteMap
+from indoorpose.survey.bundle import BundleConfig, BundleResult, bundle_adjust
+from indoorpose.survey.graph import MarkerKey, Observation, components
+from indoorpose.survey.initial import initialize
+
+__all__ = ["SurveyConfig", "MarkerSurvey", "ImageReport", "SurveyResult", "survey_detections", "marker_pose"]
+
+
+def marker_pose(m: Marker) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A site-map marker as ``(R marker -> world, centre)``: columns right, up, normal."""
+    return np.column_stack([m.right, m.up, m.normal]), np.asarray(m.center, float)
+
+
+@dataclass(frozen=True)
+class SurveyConfig:
+    """Settings of :func:`survey_detections`.
+
+    Parameters
+    ----------
+    default_size_m : float, optional
+        Black-square side of markers that are neither controls nor in ``sizes``.
+    min_images : int
+        Markers seen in fewer images are reported as unreliable (they are still written).
+    bundle : BundleConfig
+    """
+
+    default_size_m: float | None = None
+    min_images: int = 2
+    bundle: BundleConfig = field(default_factory=BundleConfig)
+
+    def __post_init__(self) -> None:
+        if self.default_size_m is not None and not (np.isfinite(self.default_size_m) and self.default_size_m > 0):
+            raise ValueError(f"marker size must be a positive length in metres, got {self.default_size_m}")
+
+
+@dataclass(frozen=True)
+class MarkerSurvey:
+    """One marker of the surveyed map.
+
+    Attributes
+    ----------
+    key : (family, id)
+    R : ndarray (3, 3)
+        Marker -> world (columns right, up, normal).
+    center : ndarray (3,)
+        Metres.
+    size : float
+    covariance : ndarray (3, 3) or None
+        Of the centre, m^2 (None for controls held fixed).
+    n_images : int
+    rms_px : float
+        RMS corner residual over its observations.
+    control : bool
+    reliable : bool
+        Seen in at least ``min_images`` images.
+    initial_center : ndarray (3,)
+        The centre from pairwise chaining alone (before the adjustment).
+    """
+
+    key: MarkerKey
+    R: NDArray[np.float64]
+    center: NDArray[np.float64]
+    size: float
+    covariance: NDArray[np.float64] | None
+    n_images: int
+    rms_px: float
+    control: bool
+    reliable: bool
+    initial_center: NDArray[np.float64]
+
+    @property
+    def std_m(self) -> NDArray[np.float64]:
+        """Standard deviations of the centre, metres (zeros for fixed controls)."""
+        return np.zeros(3) if self.covariance is None else np.sqrt(np.diag(self.covariance))
+
+
+@dataclass(frozen=True)
+class ImageReport:
+    """One image: markers used and RMS residual (px), or why it was left out."""
+
+    name: str
+    n_markers: int
+    rms_px: float
+    status: str
+    reason: str = ""
+
+
+@dataclass
+class SurveyResult:
+    """The survey.
+
+    Attributes
+    ----------
+    markers : list of MarkerSurvey
+    images : list of ImageReport
+    left_out : list of str
+        Components of the view graph not linked to any control (their markers and images named).
+    notes : list of str
+        Detections not used (unknown size, coded targets, duplicates).
+    bundle : BundleResult
+    camera_poses : dict name -> (R world->camera, t)
+    """
+
+    markers: list[MarkerSurvey]
+    images: list[ImageReport]
+    left_out: list[str]
+    notes: list[str]
+    bundle: BundleResult
+    camera_poses: dict[str, tuple[NDArray, NDArray]]
+
+    @property
+    def site(self) -> SiteMap:
+        """The surveyed site map (controls included)."""
+        out = []
+        for m in self.markers:
+            out.append(Marker.from_geometry(m.key[1], m.key[0], m.center, m.size, m.R[:, 2], m.R[:, 1]))
+        return SiteMap(out, name="survey")
+
+    def site_dict(self) -> dict:
+        """The site-map YAML structure with the survey's extra fields per marker (ignored by the loader):
+        ``std_m``, ``covariance`` (centre, m^2), ``images``, ``rms_px``, ``control``, ``reliable``."""
+        rows = []
+        for m, base in zip(self.markers, self.site.to_dict()["markers"]):
+            row = dict(base)
+            row.update(control=m.control, reliable=m.reliable, images=m.n_images, rms_px=round(float(m.rms_px), 4),
+                       std_m=[round(float(v), 6) for v in m.std_m])
+            if m.covariance is not None:
+                row["covariance"] = [[float(f"{v:.6e}") for v in r] for r in m.covariance]
+            rows.append(row)
+        return {"markers": rows}
+
+
+def survey_detections(detections: list[list[Detection]], names: list[str], camera: Camera, control: SiteMap,
+                      sizes: dict[MarkerKey, float] | None = None, config: SurveyConfig | None = None) -> SurveyResult:
+    """Survey marker poses from detections in overlapping images.
+
+    Parameters
+    ----------
+    detections : list of list of Detection
+        Per image (corners as detected, distorted pixels).
+    names : list of str
+        The images, for reports.
+    camera : Camera
+    control : SiteMap
+        The control markers with their surveyed poses.
+    sizes : dict, optional
+        Black-square side per marker (e.g. from a printed site-map template).
+    config : SurveyConfig, optional
+
+    Returns
+    -------
+    SurveyResult
+
+    Raises
+    ------
+    ValueError
+        A control marker never seen in any image, no control linked to any other marker, or markers
+        without a size and no default.
+    """
+    cfg = config or SurveyConfig()
+    sizes = dict(sizes or {})
+    ctrl = {m.key: m for m in control}
+    for k, m in ctrl.items():
+        sizes[k] = m.size
+    obs: list[Observation] = []
+    notes: list[str] = []
+    images: dict[int, ImageReport] = {}
+    no_size: set[MarkerKey] = set()
+    for i, dets in enumerate(detections):
+        if not dets:
+            images[i] = ImageReport(names[i], 0, float("nan"), "skipped", "no markers detected")
+            continue
+        seen: set[MarkerKey] = set()
+        for d in dets:
+            key = (d.family, int(d.id))
+            if is_coded(d.family):
+                notes.append(f"{names[i]}: {d.family}:{d.id}: coded targets give a centre only; not surveyed")
+                continue
+            if key in seen:
+                notes.append(f"{names[i]}: {d.family}:{d.id} detected twice; second ignored")
+                continue
+            seen.add(key)
+            if key not in sizes:
+                if cfg.default_size_m is None:
+                    no_size.add(key)
+                    continue
+                sizes[key] = cfg.default_size_m
+            obs.append(Observation(i, key, np.asarray(d.corners, float)))
+    if no_size:
+        notes.append("no size for " + ", ".join(f"{f}:{i}" for f, i in sorted(no_size))
+                     + " (give a default size or list them in the markers file); left out")
+    seen_keys = {o.marker for o in obs}
+    unseen = sorted(k for k in ctrl if k not in seen_keys)
+    if unseen:
+        raise ValueError("control marker(s) never seen in any image: " + ", ".join(f"{f}:{i}" for f, i in unseen))
+    comps = components(obs)
+    keep_imgs: set[int] = set()
+    keep_mks: set[MarkerKey] = set()
+    left_out = []
+    for imgs, mks in comps:
+        if mks & set(ctrl):
+            keep_imgs |= imgs
+            keep_mks |= mks
+        else:
+            left_out.append(f"{len(mks)} marker(s) " + ", ".join(f"{f}:{i}" for f, i in sorted(mks))
+                            + f" in {len(imgs)} image(s) " + ", ".join(names[j] for j in sorted(imgs))
+                            + ": not linked to any control marker")
+            for j in imgs:
+                images[j] = ImageReport(names[j], 0, float("nan"), "left out", "sees no marker linked to a control")
+    obs = [o for o in obs if o.image in keep_imgs]
+    if not obs:
+        raise ValueError("no image links a control marker to any other marker")
+    known = {k: marker_pose(m) for k, m in ctrl.items()}
+    chain_c, chain_m = initialize(obs, sizes, camera, known)  # pairwise chaining alone (reported)
+
+    def adjust(cams, mks):
+        sub = [o for o in obs if o.image in cams and o.marker in mks]
+        r = bundle_adjust(sub, sizes, camera, cams, mks, known, replace(cfg.bundle, max_nfev=30))
+        import os
+        if os.environ.get("SURVEY_DEBUG"):
+            print("adjust", len(cams), len(mks), len(sub), round(r.sigma0, 3), r.nfev)
+        return {**cams, **r.cameras}, {**mks, **r.markers}
+
+    cams0, mks0 = initialize(obs, sizes, camera, known, adjust)
+    missing = {o.image for o in obs} - set(cams0)
+    del chain_c
+    if missing:  # cannot happen for a connected component; kept as a guard with a clear message
+        raise ValueError("could not place image(s) " + ", ".join(names[j] for j in sorted(missing)))
+    ba = bundle_adjust(obs, sizes, camera, cams0, mks0, known, cfg.bundle)
+    err = np.linalg.norm(ba.residuals_px, axis=2)  # (M, 4)
+    per_img: dict[int, list] = {}
+    per_mk: dict[MarkerKey, list] = {}
+    for k, o in enumerate(obs):
+        per_img.setdefault(o.image, []).append(err[k])
+        per_mk.setdefault(o.marker, []).append(err[k])
+    for j, e in per_img.items():
+        a = np.concatenate(e)
+        images[j] = ImageReport(names[j], len(e), float(np.sqrt(np.mean(a ** 2))), "used")
+    markers = []
+    for key in sorted(per_mk, key=lambda k: (k[0], k[1])):
+        R, c = ba.markers[key]
+        cov6 = ba.marker_covariance.get(key)
+        e = np.concatenate(per_mk[key])
+        n = len(per_mk[key])
+        markers.append(MarkerSurvey(key, R, c, sizes[key], None if cov6 is None else cov6[3:, 3:], n,
+                                    float(np.sqrt(np.mean(e ** 2))), key in ctrl, n >= cfg.min_images,
+                                    chain_m[key][1].copy()))
+    order = sorted(images)
+    cam_poses = {names[j]: ba.cameras[j] for j in sorted(ba.cameras)}
+    return SurveyResult(markers, [images[j] for j in order], left_out, notes, ba, cam_poses)
