@@ -234,10 +234,9 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
     # priors are not down-weighted): w = psi(u)/u of the corner's residual length u in sigmas
     sqrt_w = np.ones((M, 4))
     x = x0
-    verbose = 0
     for _ in range(cfg.irls_rounds if cfg.loss != "linear" else 1):
         sol = least_squares(residuals, x, jac_sparsity=A.tocsr(), method="trf", x_scale="jac", args=(sqrt_w,),
-                            max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6, verbose=verbose)
+                            max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6)
         x = sol.x
         u = np.linalg.norm(residuals(x)[:8 * M].reshape(M, 4, 2), axis=2) / cfg.loss_scale
         if cfg.loss == "huber":

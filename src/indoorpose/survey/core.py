@@ -33,11 +33,15 @@ class SurveyConfig:
         Black-square side of markers that are neither controls nor in ``sizes``.
     min_images : int
         Markers seen in fewer images are reported as unreliable (they are still written).
+    max_branch_trials : int
+        Cameras placed on an ambiguous view whose other branch is tried when the adjusted survey leaves
+        images that do not fit (each trial is one more initialization and adjustment).
     bundle : BundleConfig
     """
 
     default_size_m: float | None = None
     min_images: int = 2
+    max_branch_trials: int = 8
     bundle: BundleConfig = field(default_factory=BundleConfig)
 
     def __post_init__(self) -> None:
@@ -224,21 +228,39 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         raise ValueError("no image links a control marker to any other marker")
     known = {k: marker_pose(m) for k, m in ctrl.items()}
     chain_c, chain_m = initialize(obs, sizes, camera, known)  # pairwise chaining alone (reported)
+    del chain_c
 
     def adjust(cams, mks):
         sub = [o for o in obs if o.image in cams and o.marker in mks]
         r = bundle_adjust(sub, sizes, camera, cams, mks, known, replace(cfg.bundle, max_nfev=30))
-        import os
-        if os.environ.get("SURVEY_DEBUG"):
-            print("adjust", len(cams), len(mks), len(sub), round(r.sigma0, 3), r.nfev)
         return {**cams, **r.cameras}, {**mks, **r.markers}
 
-    cams0, mks0 = initialize(obs, sizes, camera, known, adjust)
-    missing = {o.image for o in obs} - set(cams0)
-    del chain_c
-    if missing:  # cannot happen for a connected component; kept as a guard with a clear message
-        raise ValueError("could not place image(s) " + ", ".join(names[j] for j in sorted(missing)))
-    ba = bundle_adjust(obs, sizes, camera, cams0, mks0, known, cfg.bundle)
+    def attempt(flips: frozenset[int]):
+        forced: list[int] = []
+        cams0, mks0 = initialize(obs, sizes, camera, known, adjust, flips=flips, forced_out=forced)
+        missing = {o.image for o in obs} - set(cams0)
+        if missing:  # cannot happen for a connected component; kept as a guard with a clear message
+            raise ValueError("could not place image(s) " + ", ".join(names[j] for j in sorted(missing)))
+        return bundle_adjust(obs, sizes, camera, cams0, mks0, known, cfg.bundle), forced
+
+    def inconsistent(r: BundleResult) -> bool:
+        e = np.sqrt(np.mean(np.sum(r.residuals_px ** 2, axis=2), axis=1))
+        per_img = {}
+        for k, o in enumerate(obs):
+            per_img.setdefault(o.image, []).append(e[k])
+        rms = np.array([np.sqrt(np.mean(np.square(v))) for v in per_img.values()])
+        return bool(np.any(rms > max(3.0 * np.median(rms), 2.0 * cfg.bundle.sigma_px)))
+
+    # cameras placed on an ambiguous view are best guesses; when the adjusted survey leaves images that
+    # do not fit, try the other branch of each such decision in turn and keep what lowers the cost
+    ba, forced = attempt(frozenset())
+    flips: frozenset[int] = frozenset()
+    for k in range(min(len(forced), cfg.max_branch_trials)):
+        if not inconsistent(ba):
+            break
+        trial, _ = attempt(flips | {k})
+        if trial.cost < ba.cost:
+            ba, flips = trial, flips | {k}
     err = np.linalg.norm(ba.residuals_px, axis=2)  # (M, 4)
     per_img: dict[int, list] = {}
     per_mk: dict[MarkerKey, list] = {}

@@ -22,16 +22,22 @@ __all__ = ["ippe_candidates", "initialize"]
 Pose = tuple[NDArray[np.float64], NDArray[np.float64]]  # (R, t)
 
 
-def ippe_candidates(corners: NDArray[np.float64], size_m: float, camera: Camera) -> list[Pose]:
-    """Both IPPE poses of a square marker in the camera frame (``X_c = R X_m + t``), best first."""
+def ippe_candidates(corners: NDArray[np.float64], size_m: float, camera: Camera,
+                    with_errors: bool = False):
+    """Both IPPE poses of a square marker in the camera frame (``X_c = R X_m + t``), best first.
+
+    With ``with_errors`` also their RMS reprojection errors (px): the ratio of the second to the first
+    says how decisive the view is (oblique views are; frontal views of small markers are not).
+    """
     obj = square_corners(size_m)
     n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, np.asarray(corners, float).reshape(4, 1, 2), camera.K,
                                                 camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)
-    out = []
+    out, e = [], []
     for k in np.argsort(np.ravel(errs))[:n]:
         R, _ = cv2.Rodrigues(rvecs[k])
         out.append((R, tvecs[k].ravel()))
-    return out
+        e.append(float(np.ravel(errs)[k]))
+    return (out, e) if with_errors else out
 
 
 def _reproj_sq(camera: Camera, Rc, tc, Rm, cm, local, uv, cap_px: float = 20.0) -> float:
@@ -65,7 +71,9 @@ def _refine_marker(camera: Camera, cameras: dict[int, Pose], seen: list[Observat
 
 
 def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
-               known: dict[MarkerKey, Pose], adjust=None) -> tuple[dict[int, Pose], dict[MarkerKey, Pose]]:
+               known: dict[MarkerKey, Pose], adjust=None, decisive_ratio: float = 2.0,
+               flips: frozenset[int] = frozenset(), forced_out: list[int] | None = None
+               ) -> tuple[dict[int, Pose], dict[MarkerKey, Pose]]:
     """Place cameras (world -> camera) and markers (marker -> world) reachable from ``known``.
 
     Parameters
@@ -80,6 +88,14 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         ``adjust(cameras, markers) -> (cameras, markers)``: a bundle adjustment of what is placed so far,
         run whenever the number of placed cameras has grown by 30 % (as incremental structure from
         motion does), so that chaining errors do not pile up. None: chaining alone.
+    decisive_ratio : float
+        A view settles a marker's two-fold IPPE ambiguity when the other solution's reprojection error
+        is this many times larger.
+    flips : set of int
+        Numbers (in placement order) of the cameras placed on an ambiguous view for which the other
+        branch is taken instead of the best guess (for a search over those decisions).
+    forced_out : list, optional
+        Receives the images placed on an ambiguous view, in order.
 
     Returns
     -------
@@ -93,23 +109,42 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
     for o in observations:
         by_image.setdefault(o.image, []).append(o)
         by_marker.setdefault(o.marker, []).append(o)
-    cand = {(o.image, o.marker): ippe_candidates(o.corners, sizes[o.marker], camera) for o in observations}
+    cand, decisive = {}, {}
+    for o in observations:
+        poses, errs = ippe_candidates(o.corners, sizes[o.marker], camera, with_errors=True)
+        cand[(o.image, o.marker)] = poses
+        # how much worse the other solution fits: large = the two-fold ambiguity is settled by this view alone
+        decisive[(o.image, o.marker)] = (errs[1] + 1e-3) / (errs[0] + 1e-3) if len(errs) > 1 else np.inf
     local = {k: square_corners(s) for k, s in sizes.items()}
     markers: dict[MarkerKey, Pose] = dict(known)
     cameras: dict[int, Pose] = {}
     K, dist = camera.K, camera.dist_coeffs
     next_adjust = 4
-    # greedy, most constrained first (as incremental structure from motion): the camera that sees the most
-    # placed markers, then every marker seen by placed cameras, most cameras first
-    while True:
-        open_imgs = [(sum(o.marker in markers for o in obs), img) for img, obs in by_image.items()
-                     if img not in cameras]
-        open_imgs = [x for x in open_imgs if x[0] > 0]
-        if not open_imgs:
-            break
-        _, img = max(open_imgs)
+
+    def apparent(o: Observation) -> float:
+        """Side of the marker in the image, pixels: the larger, the better its single-view pose."""
+        return float(np.mean(np.linalg.norm(np.roll(o.corners, -1, axis=0) - o.corners, axis=1)))
+
+    def marker_candidates(key: MarkerKey) -> list[Pose]:
+        """The marker's pose from every IPPE candidate of every placed camera that sees it."""
+        out = []
+        for p in by_marker[key]:
+            if p.image in cameras:
+                Rcp, tcp = cameras[p.image]
+                for Rmc, tmc in cand[(p.image, key)]:
+                    # X_w = R_c^T (R_mc X_m + t_mc - t_c)
+                    out.append((Rcp.T @ Rmc, Rcp.T @ (tmc - tcp)))
+        return out
+
+    forced: list[int] = []  # cameras placed on an ambiguous view (the best guess), in order
+
+    def place_camera(img: int, sure: bool = True) -> None:
         placed = [o for o in by_image[img] if o.marker in markers]
-        best, best_e = None, np.inf
+        # markers this camera shares with placed cameras that are not placed yet: they judge the candidates
+        # too (each by its best candidate from those cameras), which settles a camera seen to one marker only
+        tentative = [(o, marker_candidates(o.marker)) for o in by_image[img]
+                     if o.marker not in markers and any(p.image in cameras for p in by_marker[o.marker])]
+        scored = []
         for o in placed:
             Rm, cm = markers[o.marker]
             for Rmc, tmc in cand[(img, o.marker)]:
@@ -117,39 +152,81 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
                 Rc = Rmc @ Rm.T
                 tc = tmc - Rc @ cm
                 e = sum(_reproj_sq(camera, Rc, tc, *markers[p.marker], local[p.marker], p.corners) for p in placed)
-                if e < best_e:
-                    best, best_e = (Rc, tc), e
-        Rc, tc = best
-        if len(placed) > 1:  # refine on every placed marker's corners
+                e += sum(min(_reproj_sq(camera, Rc, tc, Rm2, cm2, local[q.marker], q.corners) for Rm2, cm2 in cs)
+                         for q, cs in tentative)
+                scored.append((e, len(scored), (Rc, tc)))
+        scored.sort(key=lambda x: x[:2])
+        pick = 0
+        if not sure:
+            forced.append(img)
+            if len(forced) - 1 in flips and len(scored) > 1:
+                # the other branch: the candidate whose rotation differs most from the best guess
+                R0 = scored[0][2][0]
+                pick = max(range(1, len(scored)), key=lambda k: np.linalg.norm(scored[k][2][0] - R0))
+        Rc, tc = scored[pick][2]
+        if len(placed) > 1:  # refine on the placed markers' corners, a badly placed marker rejected
             W = np.vstack([local[p.marker] @ markers[p.marker][0].T + markers[p.marker][1] for p in placed])
             U = np.vstack([p.corners for p in placed])
-            ok, rv, tv = cv2.solvePnP(W, U, K, dist, cv2.Rodrigues(Rc)[0], tc.reshape(3, 1).copy(),
-                                      useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
-            if ok:
-                Rc, tc = cv2.Rodrigues(rv)[0], tv.ravel()
+            ok, rv, tv, inl = cv2.solvePnPRansac(W, U, K, dist, cv2.Rodrigues(Rc)[0], tc.reshape(3, 1).copy(),
+                                                 useExtrinsicGuess=True, reprojectionError=max(4.0, 0.05 * np.median(
+                                                     [apparent(p) for p in placed])), iterationsCount=200,
+                                                 flags=cv2.SOLVEPNP_ITERATIVE)
+            if ok and inl is not None and len(inl) >= 4:
+                ok, rv, tv = cv2.solvePnP(W[inl.ravel()], U[inl.ravel()], K, dist, rv, tv, useExtrinsicGuess=True,
+                                          flags=cv2.SOLVEPNP_ITERATIVE)
+                if ok:
+                    Rc, tc = cv2.Rodrigues(rv)[0], tv.ravel()
         cameras[img] = (Rc, tc)
-        # the markers this camera sees (new ones, and placed ones now seen once more): from every candidate of
-        # every placed camera that sees them, the most consistent, refined on all of those cameras
-        for o in by_image[img]:
-            key = o.marker
-            if key in known:
+
+    def place_marker(key: MarkerKey) -> None:
+        # from every IPPE candidate of every placed camera that sees it, the most consistent over all of them,
+        # refined on all of them
+        seen = [p for p in by_marker[key] if p.image in cameras]
+        best, best_e = markers.get(key), np.inf
+        if best is not None:
+            best_e = sum(_reproj_sq(camera, *cameras[q.image], *best, local[key], q.corners) for q in seen)
+        for Rm, cm in marker_candidates(key):
+            e = sum(_reproj_sq(camera, *cameras[q.image], Rm, cm, local[key], q.corners) for q in seen)
+            if e < best_e:
+                best, best_e = (Rm, cm), e
+        markers[key] = _refine_marker(camera, cameras, seen, local[key], best) if len(seen) > 1 else best
+
+    # Greedy, most constrained first (as incremental structure from motion). A camera is placed with
+    # confidence when it sees two placed markers, or one in a decisive view (its IPPE ambiguity settled by
+    # the view itself), or shares a not yet placed marker with placed cameras; a marker once two placed
+    # cameras see it. Otherwise a marker from one camera's decisive view; only when nothing else can move on,
+    # an ambiguous camera or view (the best guess).
+    def shared(img: int) -> bool:
+        return any(o.marker not in markers and any(p.image in cameras for p in by_marker[o.marker])
+                   for o in by_image[img])
+
+    while True:
+        ready = []
+        for img, obs in by_image.items():
+            if img in cameras:
                 continue
-            seen = [p for p in by_marker[key] if p.image in cameras]
-            best, best_e = markers.get(key), np.inf
-            if best is not None:
-                best_e = sum(_reproj_sq(camera, *cameras[q.image], *best, local[key], q.corners) for q in seen)
-            for p in seen:
-                Rcp, tcp = cameras[p.image]
-                for Rmc, tmc in cand[(p.image, key)]:
-                    # X_w = R_c^T (R_mc X_m + t_mc - t_c)
-                    Rm = Rcp.T @ Rmc
-                    cm = Rcp.T @ (tmc - tcp)
-                    e = sum(_reproj_sq(camera, *cameras[q.image], Rm, cm, local[key], q.corners) for q in seen)
-                    if e < best_e:
-                        best, best_e = (Rm, cm), e
-            markers[key] = _refine_marker(camera, cameras, seen, local[key], best) if len(seen) > 1 else best
-        if adjust is not None and len(cameras) >= next_adjust:
-            cameras, markers = adjust(cameras, markers)
-            next_adjust = int(np.ceil(len(cameras) * 1.3)) + 1
+            placed = [o for o in obs if o.marker in markers]
+            if placed:
+                d = max(decisive[(img, o.marker)] for o in placed)
+                sure = len(placed) >= 2 or d >= decisive_ratio or shared(img)
+                ready.append((sure, len(placed), d, img))
+        single = [o for o in observations if o.image in cameras and o.marker not in markers]
+        best_single = max(single, key=lambda o: (decisive[(o.image, o.marker)], apparent(o))) if single else None
+        if ready and (max(ready)[0] or best_single is None
+                      or decisive[(best_single.image, best_single.marker)] < decisive_ratio):
+            sure, _, _, img = max(ready)
+            place_camera(img, sure)
+            for o in by_image[img]:
+                if o.marker not in known and sum(p.image in cameras for p in by_marker[o.marker]) >= 2:
+                    place_marker(o.marker)
+            if adjust is not None and len(cameras) >= next_adjust:
+                cameras, markers = adjust(cameras, markers)
+                next_adjust = int(np.ceil(len(cameras) * 1.3)) + 1
+            continue
+        if best_single is None:
+            break
+        place_marker(best_single.marker)
+    if forced_out is not None:
+        forced_out.extend(forced)
     return cameras, markers
 
