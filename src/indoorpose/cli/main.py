@@ -21,6 +21,7 @@ from indoorpose.cli import (
     retrieval_parser,
     robot_parser,
     simulate_parser,
+    survey_parser,
     track_parser,
 )
 
@@ -38,7 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
                    retrieval_parser, robot_parser, fuse_parser, calibrate_parser,
-                   simulate_parser, track_parser, evaluate_parser, plot_parser):
+                   simulate_parser, track_parser, evaluate_parser, plot_parser,
+                   survey_parser):
         module.add_parser(sub)
     return parser
 

@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 from indoorpose.camera import Camera
 from indoorpose.survey.graph import MarkerKey, Observation, square_corners
 
-__all__ = ["BundleConfig", "BundleResult", "bundle_adjust", "tukey_loss"]
+__all__ = ["BundleConfig", "BundleResult", "bundle_adjust"]
 
 
 @dataclass(frozen=True)
@@ -64,21 +64,6 @@ class BundleConfig:
             raise ValueError("loss_scale and sigma_px must be positive")
         if not self.control_sigma_m >= 0:
             raise ValueError(f"control_sigma_m must be >= 0, got {self.control_sigma_m}")
-
-
-def tukey_loss(z: NDArray[np.float64], c: float = 3.0) -> NDArray[np.float64]:
-    """Tukey's biweight as a scipy loss on ``z = f^2`` (residuals already divided by the scale).
-
-    ``rho(z) = c^2/3 (1 - (1 - z/c^2)^3)`` for ``z < c^2``, else ``c^2/3``; returns rho, rho', rho''
-    (shape (3, m)) as ``least_squares`` expects (with ``f_scale = 1``).
-    """
-    c2 = c * c
-    u = np.clip(1.0 - z / c2, 0.0, None)
-    inside = z < c2
-    rho = np.where(inside, c2 / 3.0 * (1.0 - u ** 3), c2 / 3.0)
-    d1 = np.where(inside, u ** 2, 0.0)
-    d2 = np.where(inside, -2.0 * u / c2, 0.0)
-    return np.vstack([rho, d1, d2])
 
 
 @dataclass

@@ -41,7 +41,7 @@ class SurveyConfig:
 
     default_size_m: float | None = None
     min_images: int = 2
-    max_branch_trials: int = 8
+    max_branch_trials: int = 3
     bundle: BundleConfig = field(default_factory=BundleConfig)
 
     def __post_init__(self) -> None:
@@ -227,7 +227,7 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     if not obs:
         raise ValueError("no image links a control marker to any other marker")
     known = {k: marker_pose(m) for k, m in ctrl.items()}
-    chain_c, chain_m = initialize(obs, sizes, camera, known)  # pairwise chaining alone (reported)
+    chain_c, chain_m = initialize(obs, sizes, camera, known, sigma_px=cfg.bundle.sigma_px)  # chaining alone
     del chain_c
 
     def adjust(cams, mks):
@@ -237,7 +237,8 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
 
     def attempt(flips: frozenset[int]):
         forced: list[int] = []
-        cams0, mks0 = initialize(obs, sizes, camera, known, adjust, flips=flips, forced_out=forced)
+        cams0, mks0 = initialize(obs, sizes, camera, known, adjust, sigma_px=cfg.bundle.sigma_px, flips=flips,
+                                 forced_out=forced)
         missing = {o.image for o in obs} - set(cams0)
         if missing:  # cannot happen for a connected component; kept as a guard with a clear message
             raise ValueError("could not place image(s) " + ", ".join(names[j] for j in sorted(missing)))

@@ -71,7 +71,7 @@ def _refine_marker(camera: Camera, cameras: dict[int, Pose], seen: list[Observat
 
 
 def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
-               known: dict[MarkerKey, Pose], adjust=None, decisive_ratio: float = 2.0,
+               known: dict[MarkerKey, Pose], adjust=None, decisive_ratio: float = 2.0, sigma_px: float = 1.0,
                flips: frozenset[int] = frozenset(), forced_out: list[int] | None = None
                ) -> tuple[dict[int, Pose], dict[MarkerKey, Pose]]:
     """Place cameras (world -> camera) and markers (marker -> world) reachable from ``known``.
@@ -89,8 +89,10 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         run whenever the number of placed cameras has grown by 30 % (as incremental structure from
         motion does), so that chaining errors do not pile up. None: chaining alone.
     decisive_ratio : float
-        A view settles a marker's two-fold IPPE ambiguity when the other solution's reprojection error
-        is this many times larger.
+        A view settles a marker's two-fold IPPE ambiguity when the other solution's RMS reprojection
+        error is this many times the larger of the best solution's and ``sigma_px``.
+    sigma_px : float
+        Corner noise, pixels.
     flips : set of int
         Numbers (in placement order) of the cameras placed on an ambiguous view for which the other
         branch is taken instead of the best guess (for a search over those decisions).
@@ -113,8 +115,9 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
     for o in observations:
         poses, errs = ippe_candidates(o.corners, sizes[o.marker], camera, with_errors=True)
         cand[(o.image, o.marker)] = poses
-        # how much worse the other solution fits: large = the two-fold ambiguity is settled by this view alone
-        decisive[(o.image, o.marker)] = (errs[1] + 1e-3) / (errs[0] + 1e-3) if len(errs) > 1 else np.inf
+        # how much worse the other solution fits, against the noise: large = the two-fold ambiguity is settled
+        # by this view alone (two sub-noise fits settle nothing, whatever their ratio)
+        decisive[(o.image, o.marker)] = errs[1] / max(errs[0], sigma_px) if len(errs) > 1 else np.inf
     local = {k: square_corners(s) for k, s in sizes.items()}
     markers: dict[MarkerKey, Pose] = dict(known)
     cameras: dict[int, Pose] = {}

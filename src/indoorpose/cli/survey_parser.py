@@ -1,0 +1,130 @@
+"""``indoorpose survey``: a site map from overlapping photos and a few control markers."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub) -> None:
+    """Register the subcommand."""
+    from indoorpose.cli._common import add_detector_arguments
+
+    p = sub.add_parser("survey", help="survey the markers from photos (bundle adjustment) and write the site map",
+                       description="Detect the markers in overlapping photos, chain their poses out from the "
+                                   "control markers, adjust everything in one bundle adjustment and write a site "
+                                   "map with each marker's covariance.")
+    p.add_argument("images", nargs="+", metavar="IMAGE_OR_DIR")
+    p.add_argument("--camera", required=True, metavar="CAMERA.yaml", help="the photos' camera (ours, OpenCV or ROS)")
+    p.add_argument("--control", required=True, metavar="CONTROL.yaml",
+                   help="site map of the control markers (their surveyed poses)")
+    p.add_argument("--out", required=True, metavar="SITE.yaml", help="the surveyed site map (controls included)")
+    p.add_argument("--size", type=float, metavar="M", help="black-square side of the other markers, metres")
+    p.add_argument("--markers", metavar="TEMPLATE.yaml",
+                   help="site map or template naming the other markers and their sizes (e.g. from "
+                        "'markers apriltag --map-template'); only these are surveyed when given")
+    p.add_argument("--family", action="append", default=[], help="marker family to detect (repeatable; default: "
+                                                                  "the control file's and the template's)")
+    p.add_argument("--loss", choices=["huber", "tukey", "cauchy", "soft_l1", "linear"], default="huber")
+    p.add_argument("--sigma-px", type=float, default=1.0, help="a-priori corner sigma, px (default 1)")
+    p.add_argument("--control-sigma", type=float, default=0.001, metavar="M",
+                   help="sigma of the control poses, m (default 0.001; 0 holds them fixed)")
+    p.add_argument("--refine-intrinsics", action="store_true", help="adjust fx, fy, cx, cy and distortion too")
+    p.add_argument("--camera-out", metavar="CAMERA.yaml", help="with --refine-intrinsics: write the adjusted camera")
+    p.add_argument("--report", metavar="REPORT.json", help="per-image and per-marker report")
+    p.add_argument("--plot", metavar="PLOT.png", help="3D plot of markers and camera stations")
+    add_detector_arguments(p)
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    """Survey; exit 0, or 1 when images were skipped or markers left out (the map is still written)."""
+    import yaml
+
+    from indoorpose._io import atomic_write_text
+    from indoorpose.camera import Camera
+    from indoorpose.cli._common import detector_config, expand_images, format_table, progress
+    from indoorpose.localize import read_image
+    from indoorpose.markers.apriltag import MarkerDetector
+    from indoorpose.sitemap import SiteMap
+    from indoorpose.survey import BundleConfig, SurveyConfig, survey_detections
+
+    camera = Camera.load(args.camera)
+    control = SiteMap.load(args.control)
+    template = SiteMap.load(args.markers) if args.markers else None
+    sizes = {m.key: m.size for m in template} if template else None
+    if args.size is None and template is None:
+        raise ValueError("give --size (the other markers' black-square side) or --markers TEMPLATE.yaml")
+    families = list(dict.fromkeys([f.lower() for f in args.family] + control.families
+                                  + (template.families if template else [])))
+    config = SurveyConfig(default_size_m=None if template else args.size,
+                          bundle=BundleConfig(loss=args.loss, sigma_px=args.sigma_px,
+                                              control_sigma_m=args.control_sigma,
+                                              refine_intrinsics=args.refine_intrinsics))
+    paths = expand_images(args.images)
+    if not paths:
+        raise ValueError("no images found in the given folders")
+    detector = MarkerDetector(families, detector_config(args))
+    dets, names, skipped = [], [], []
+    for path in progress(paths, "survey"):
+        img, err = read_image(path)
+        if img is None:
+            skipped.append((path, err.removeprefix(f"{path}: ")))
+            continue
+        size = camera.image_size
+        if size is not None and (img.shape[1], img.shape[0]) != size:
+            skipped.append((path, f"image is {img.shape[1]}x{img.shape[0]}, the camera {size[0]}x{size[1]}"))
+            continue
+        d = detector.detect(img)
+        if template is not None:
+            d = [x for x in d if (x.family, x.id) in sizes or (x.family, x.id) in {m.key for m in control}]
+        dets.append(d)
+        names.append(path)
+    res = survey_detections(dets, names, camera, control, sizes, config)
+    atomic_write_text(args.out, yaml.safe_dump(res.site_dict(), sort_keys=False, default_flow_style=None))
+    rows = []
+    for m in res.markers:
+        sd = m.std_m * 1000
+        rows.append([f"{m.key[0]}:{m.key[1]}", *(f"{v:.4f}" for v in m.center), "/".join(f"{v:.1f}" for v in sd),
+                     m.n_images, f"{m.rms_px:.2f}", "control" if m.control else ("" if m.reliable else "unreliable")])
+    print(format_table(["marker", "x_m", "y_m", "z_m", "std_xyz_mm", "images", "rms_px", "note"], rows))
+    used = [r for r in res.images if r.status == "used"]
+    worst = sorted(used, key=lambda r: -r.rms_px)[:3]
+    print(f"\n{len(res.markers)} markers ({sum(m.control for m in res.markers)} control) from {len(used)} of "
+          f"{len(paths)} images; sigma0 {res.bundle.sigma0:.2f} (corner sigma {args.sigma_px:g} px); worst images: "
+          + ", ".join(f"{r.name} {r.rms_px:.2f} px" for r in worst))
+    unreliable = [m for m in res.markers if not m.reliable]
+    if unreliable:
+        print("unreliable (seen in fewer than 2 images): " + ", ".join(f"{m.key[0]}:{m.key[1]}" for m in unreliable))
+    for r in res.images:
+        if r.status != "used":
+            print(f"{r.status}: {r.name}: {r.reason}", file=sys.stderr)
+    for path, why in skipped:
+        print(f"skipped: {path}: {why}", file=sys.stderr)
+    for line in res.left_out:
+        print(f"left out: {line}", file=sys.stderr)
+    for line in res.notes:
+        print(f"note: {line}", file=sys.stderr)
+    written = [args.out]
+    if args.refine_intrinsics and args.camera_out:
+        res.bundle.camera.save(args.camera_out)
+        written.append(args.camera_out)
+    if args.plot:
+        from indoorpose.survey.plots import plot_survey
+
+        plot_survey(args.plot, res)
+        written.append(args.plot)
+    if args.report:
+        rep = {"sigma0": res.bundle.sigma0, "images": [vars(r) for r in res.images],
+               "skipped": [{"name": p, "reason": w} for p, w in skipped], "left_out": res.left_out, "notes": res.notes,
+               "markers": [{"family": m.key[0], "id": m.key[1], "center": m.center.tolist(), "std_m": m.std_m.tolist(),
+                            "images": m.n_images, "rms_px": m.rms_px, "control": m.control, "reliable": m.reliable,
+                            "chained_center": m.initial_center.tolist()} for m in res.markers]}
+        if args.refine_intrinsics:
+            rep["camera"] = res.bundle.camera.to_dict()
+        atomic_write_text(args.report, json.dumps(rep, indent=1, default=float))
+        written.append(args.report)
+    print("wrote " + ", ".join(written))
+    return 1 if (skipped or res.left_out or any(r.status != "used" for r in res.images)) else 0

@@ -1,0 +1,160 @@
+"""Issue 9: survey room BC129 from photos (seed 002's 44 tags, Table 5) with three control tags.
+
+A 12 MP survey camera takes 20 overview photos from near the middle of the room, 40 closer ones walking
+along the walls and 2 of each corner (``indoorpose.sim.survey_photos``); the tags are detected (full run: rendered
+photos and AprilTag 3; ``--quick``: the projected corners) and every corner gets 1 px of Gaussian noise on
+top (the issue's operating point). Three control tags (122, 44, 80 on three walls) with 1 mm sigma fix the
+frame. Reported: marker-centre RMS error against the truth after the bundle adjustment and from pairwise
+chaining alone, the predicted (covariance) sigma, and the localization of seed 002's seven stations
+(Table 7, its webcam) with the surveyed map against the true map.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from indoorpose.cli._common import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.experiments._figures import bar_figure
+from indoorpose.sim.sites import BC129_EXTENT_M, bc129_room, bc129_site, seed002_camera, seed_table
+from indoorpose.sim.survey_photos import project_detections, survey_camera, survey_photo_poses
+from indoorpose.sitemap import SiteMap
+
+__all__ = ["SURVEY_BC129", "run_survey_bc129", "CONTROL_IDS"]
+
+CONTROL_IDS = (122, 44, 80)
+FAMILY = "apriltag_36h11"
+
+
+def _rendered_detections(site, camera, poses, rng):
+    from indoorpose.markers.apriltag import MarkerDetector
+    from indoorpose.sim.render import Renderer, RenderOptions
+
+    ren = Renderer(site, camera, RenderOptions(noise_std=2.0, blur_sigma=0.6), room=bc129_room())
+    det = MarkerDetector([FAMILY])
+    return [det.detect(ren.render(R, S, rng).image) for R, S in poses]
+
+
+def _with_noise(dets, rng, noise_px):
+    from dataclasses import replace
+
+    out = []
+    for ds in dets:
+        nd = []
+        for d in ds:
+            c = d.corners + rng.normal(0.0, noise_px, d.corners.shape)
+            nd.append(replace(d, corners=c, center=c.mean(axis=0)))
+        out.append(nd)
+    return out
+
+
+def _stations(site_true, site_surveyed, rng):
+    """Locate the seven stations (seed 002 Table 7, its webcam) with both maps."""
+    from indoorpose.demo import _best_heading
+    from indoorpose.localize import Localizer
+    from indoorpose.sim.render import Renderer, RenderOptions, look_at
+
+    cam = seed002_camera()
+    st = seed_table("bc129_positions").array("gt_x", "gt_y", "gt_z")
+    ren = Renderer(site_true, cam, RenderOptions(noise_std=2.0, blur_sigma=0.5), room=bc129_room())
+    loc_t, loc_s = Localizer(site_true, cam), Localizer(site_surveyed, cam)
+    rows = []
+    for k, S in enumerate(st):
+        yaw = _best_heading(site_true, cam, S, None)
+        img = ren.render(look_at(S, S + [np.cos(yaw), np.sin(yaw), 0.0]), S, rng).image
+        rt, rs = loc_t.locate(img), loc_s.locate(img)
+        et = float(np.linalg.norm(rt.camera_center - S)) if rt.ok else float("nan")
+        es = float(np.linalg.norm(rs.camera_center - S)) if rs.ok else float("nan")
+        rows.append({"station": k + 1, "truth": S.tolist(), "error_true_map_m": et, "error_surveyed_map_m": es,
+                     "distance_m": float(np.linalg.norm(S))})
+    return rows
+
+
+def run_survey_bc129(seed: int = 0, quick: bool = False) -> ExperimentResult:
+    """Survey BC129 from 60 photos with 3 control tags; 3 noise draws (1 with ``quick``)."""
+    from indoorpose.survey import SurveyConfig, survey_detections
+
+    site = bc129_site()
+    cam = survey_camera()
+    poses = survey_photo_poses(BC129_EXTENT_M, 20, 40, pan_rad=0.9, per_corner=2)
+    rng = np.random.default_rng([seed, 90])
+    t0 = time.perf_counter()
+    if quick:
+        base = project_detections(site, cam, poses, rng, noise_px=0.0)
+        source = "projected corners"
+    else:
+        base = _rendered_detections(site, cam, poses, rng)
+        source = "rendered 12 MP photos, AprilTag 3"
+    t_detect = time.perf_counter() - t0
+    control = SiteMap([site.get(FAMILY, i) for i in CONTROL_IDS])
+    truth = {m.id: m.center for m in site}
+    runs, first = [], None
+    for r in range(1 if quick else 3):
+        dets = _with_noise(base, np.random.default_rng([seed, 91, r]), 1.0)
+        t1 = time.perf_counter()
+        res = survey_detections(dets, [f"photo {k + 1}" for k in range(len(poses))], cam, control,
+                                config=SurveyConfig(default_size_m=site.markers[0].size))
+        dt = time.perf_counter() - t1
+        free = [m for m in res.markers if not m.control]
+        e = np.array([np.linalg.norm(m.center - truth[m.key[1]]) for m in free])
+        ec = np.array([np.linalg.norm(m.initial_center - truth[m.key[1]]) for m in free])
+        sd = np.array([np.sqrt(np.trace(m.covariance)) for m in free])
+        runs.append({"draw": r, "markers": len(free), "rms_mm": 1000 * float(np.sqrt(np.mean(e ** 2))),
+                     "max_mm": 1000 * float(e.max()), "chain_rms_mm": 1000 * float(np.sqrt(np.mean(ec ** 2))),
+                     "chain_max_mm": 1000 * float(ec.max()), "predicted_rms_mm": 1000 * float(np.sqrt(np.mean(sd ** 2))),
+                     "within_3_sigma_pct": 100 * float(np.mean(e <= 3 * sd)), "sigma0": res.bundle.sigma0,
+                     "seconds": dt, "left_out": len(res.left_out)})
+        if first is None:
+            first = res
+    stations = _stations(site, first.site, np.random.default_rng([seed, 92]))
+    cells = [[r["draw"] + 1, r["markers"], f"{r['rms_mm']:.1f}", f"{r['max_mm']:.1f}", f"{r['chain_rms_mm']:.0f}",
+              f"{r['predicted_rms_mm']:.1f}", f"{r['within_3_sigma_pct']:.0f}", f"{r['sigma0']:.2f}",
+              f"{r['seconds']:.1f}"] for r in runs]
+    st_cells = [[s["station"], "(%.3f, %.3f, %.3f)" % tuple(s["truth"]), f"{100 * s['error_true_map_m']:.2f}",
+                 f"{100 * s['error_surveyed_map_m']:.2f}"] for s in stations]
+    mean_rms = float(np.mean([r["rms_mm"] for r in runs]))
+    n_views = [m.n_images for m in first.markers]
+    text = "\n".join([
+        f"survey-bc129: room BC129 (seed 002 Table 5, 44 AprilTags of {site.markers[0].size * 1000:.0f} mm), "
+        f"{len(poses)} photos ({source}; {t_detect:.0f} s) + 1 px corner noise, controls "
+        f"{', '.join(map(str, CONTROL_IDS))} (1 mm); each tag in {min(n_views)}-{max(n_views)} photos "
+        f"(mean {np.mean(n_views):.1f})",
+        "seed: none (seeds 000 and 002 measured every marker by total station / laser meter); target: centre RMS "
+        "<= 5 mm at 1 px",
+        format_table(["draw", "markers", "BA rms mm", "BA max mm", "chaining rms mm", "predicted mm",
+                      "within 3 sd %", "sigma0", "s"], cells),
+        "",
+        f"marker-centre RMS after the adjustment: {mean_rms:.1f} mm (mean of {len(runs)} draw(s)); pairwise chaining "
+        f"alone: {np.mean([r['chain_rms_mm'] for r in runs]):.0f} mm",
+        *[f"left out: {x}" for x in first.left_out],
+        "",
+        "seed 002 Table 7 stations, its webcam, camera-centre error [cm] with the true and the surveyed map:",
+        format_table(["station", "ground truth [m]", "true map", "surveyed map"], st_cells),
+    ])
+    summary = {"mean_rms_mm": mean_rms, "target_mm": 5.0, "photos": len(poses), "controls": list(CONTROL_IDS),
+               "source": source,
+               "station_mean_error_true_map_m": float(np.nanmean([s["error_true_map_m"] for s in stations])),
+               "station_mean_error_surveyed_map_m": float(np.nanmean([s["error_surveyed_map_m"] for s in stations]))}
+    return ExperimentResult(text, runs, summary, {"stations": stations})
+
+
+def plot_survey_bc129(result: ExperimentResult, out: Path) -> list[str]:
+    """Marker-centre error with and without the adjustment, and the stations with both maps."""
+    runs = result.rows
+    st = result.extra["stations"]
+    return [bar_figure(out / "survey_bc129.png", [f"draw {r['draw'] + 1}" for r in runs],
+                       {"bundle adjustment": [r["rms_mm"] for r in runs],
+                        "pairwise chaining": [r["chain_rms_mm"] for r in runs],
+                        "predicted": [r["predicted_rms_mm"] for r in runs]}, "marker-centre RMS error [mm]",
+                       "survey-bc129: marker centres against the truth", logy=True),
+            bar_figure(out / "survey_bc129_stations.png", [str(s["station"]) for s in st],
+                       {"true map": [100 * s["error_true_map_m"] for s in st],
+                        "surveyed map": [100 * s["error_surveyed_map_m"] for s in st]},
+                       "camera-centre error [cm]", "survey-bc129: seed 002 Table 7 stations")]
+
+
+SURVEY_BC129 = Experiment("survey-bc129", "issue 9: survey BC129 from photos by bundle adjustment (3 control tags)",
+                          run_survey_bc129, plot=plot_survey_bc129)
