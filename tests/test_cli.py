@@ -124,7 +124,7 @@ def test_demo_writes_report_and_plots(tmp_path, capsys):
 @pytest.mark.parametrize("name", ["resection-outliers", "corner-room", "coded-exp1", "coded-exp2", "coded-track",
                                   "corner-room-ranging", "bc129", "omniview-sigma", "omniview-occlusion",
                                   "omniview-kidnap", "omniview-illumination", "retrieval", "retrieval-global", "lidar-mcl",
-                                  "startup", "calibration-convergence"])
+                                  "startup", "calibration-convergence", "survey-bc129"])
 def test_experiments_quick_json(tmp_path, capsys, name):
     path = tmp_path / "out.json"
     assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path), "--out", str(tmp_path)]) == 0

@@ -1,0 +1,222 @@
+"""Survey by bundle adjustment: known marker maps recovered from projected and rendered photos, chaining vs
+adjustment, fixed and weighted controls, intrinsics refinement, the IPPE candidates, and bad input."""
+
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from indoorpose.camera import Camera
+from indoorpose.cli.main import main
+from indoorpose.sim.render import look_at
+from indoorpose.sim.survey_photos import project_detections
+from indoorpose.sitemap import SiteMap
+from indoorpose.survey import (BundleConfig, SurveyConfig, ippe_candidates, marker_pose, square_corners,
+                               survey_detections)
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from survey_speed import scene  # noqa: E402  (the benchmark's room: 20 tags of 0.15 m)
+
+CAM = Camera(1500.0, 1500.0, 959.5, 719.5, (0.02, -0.05, 0.0, 0.0, 0.0), 1920, 1440)
+
+
+def _poses(n=40):
+    out = []
+    for k in range(n):
+        a = 2 * np.pi * k / n
+        S = np.array([3.0 + 1.4 * np.cos(a), 2.6 + 1.1 * np.sin(a), 1.5 + 0.1 * np.sin(3 * a)])
+        tgt = np.array([3.0 + 3.5 * np.cos(a + 2.6 + 0.4 * np.sin(5 * a)), 2.6 + 3.0 * np.sin(a + 2.6), 1.0])
+        out.append((look_at(S, tgt), S))
+    return out
+
+
+@pytest.fixture(scope="module")
+def room():
+    site = scene(np.random.default_rng(0))
+    return site, SiteMap([site.markers[i] for i in (0, 9, 15)])
+
+
+def _errors(res, site):
+    truth = {m.id: m.center for m in site}
+    free = [m for m in res.markers if not m.control]
+    return free, np.array([np.linalg.norm(m.center - truth[m.key[1]]) for m in free])
+
+
+def test_noise_free_photos_give_the_map_exactly(room):
+    site, control = room
+    dets = project_detections(site, CAM, _poses(), np.random.default_rng(1), noise_px=0.0)
+    res = survey_detections(dets, [str(k) for k in range(40)], CAM, control, config=SurveyConfig(default_size_m=0.15))
+    free, e = _errors(res, site)
+    seen = {(d.family, d.id) for ds in dets for d in ds}
+    assert {m.key for m in res.markers} == seen and not res.left_out and len(seen) >= 16
+    assert e.max() < 1e-5  # metres
+    assert res.bundle.sigma0 < 1e-3
+
+
+def test_noisy_photos_within_the_predicted_sigma(room):
+    site, control = room
+    dets = project_detections(site, CAM, _poses(), np.random.default_rng(2), noise_px=0.5)
+    res = survey_detections(dets, [str(k) for k in range(40)], CAM, control,
+                            config=SurveyConfig(default_size_m=0.15, bundle=BundleConfig(sigma_px=0.5)))
+    free, e = _errors(res, site)
+    sd = np.array([np.sqrt(np.trace(m.covariance)) for m in free])
+    # this walk views the room from its middle only (a weak geometry: about 2 cm at 0.5 px); the covariance
+    # is honest about it: every error within 3.5 predicted sigmas, and the RMS near the predicted RMS
+    rms, pred = np.sqrt(np.mean(e ** 2)), np.sqrt(np.mean(sd ** 2))
+    assert rms < 0.03 and 0.4 < rms / pred < 2.0, (rms, pred)
+    assert np.all(e < 3.5 * sd), np.c_[e, sd]
+    # the chaining + incremental adjustment reaches the optimum of the adjustment started from the truth
+    from indoorpose.survey import Observation, bundle_adjust
+
+    P = _poses()
+    obs = [Observation(i, (d.family, d.id), d.corners) for i, ds in enumerate(dets) for d in ds]
+    cams0 = {i: (P[i][0], -P[i][0] @ P[i][1]) for i in {o.image for o in obs}}
+    mks0 = {m.key: marker_pose(m) for m in site if m.key in {o.marker for o in obs}}
+    ref = bundle_adjust(obs, {k: 0.15 for k in mks0}, CAM, cams0, mks0, {m.key: marker_pose(m) for m in control},
+                        BundleConfig(sigma_px=0.5))
+    assert res.bundle.cost <= ref.cost * 1.01
+    for m in free:
+        assert np.linalg.norm(m.center - ref.markers[m.key][1]) < 0.2 * sd.mean()
+    assert 0.8 < res.bundle.sigma0 < 1.25
+    # the adjustment beats pairwise chaining alone
+    chain = np.array([np.linalg.norm(m.initial_center - site.get(*m.key).center) for m in free])
+    assert np.sqrt(np.mean(e ** 2)) < 0.5 * np.sqrt(np.mean(chain ** 2))
+    site_out = res.site
+    seen = {(d.family, d.id) for ds in dets for d in ds}
+    assert {m.key for m in site_out} == seen
+
+
+def test_fixed_controls_stay_exact_and_weighted_ones_move_little(room):
+    site, control = room
+    dets = project_detections(site, CAM, _poses(), np.random.default_rng(3), noise_px=0.5)
+    names = [str(k) for k in range(40)]
+    fixed = survey_detections(dets, names, CAM, control, config=SurveyConfig(
+        default_size_m=0.15, bundle=BundleConfig(control_sigma_m=0.0, sigma_px=0.5)))
+    for m in fixed.markers:
+        if m.control:
+            np.testing.assert_allclose(m.center, control.get(*m.key).center, atol=1e-12)
+            assert m.covariance is None and np.all(m.std_m == 0)
+    weighted = survey_detections(dets, names, CAM, control, config=SurveyConfig(
+        default_size_m=0.15, bundle=BundleConfig(control_sigma_m=0.001, sigma_px=0.5)))
+    for m in weighted.markers:
+        if m.control:
+            assert np.linalg.norm(m.center - control.get(*m.key).center) < 0.003
+
+
+def test_refine_intrinsics(room):
+    site, control = room
+    dets = project_detections(site, CAM, _poses(), np.random.default_rng(4), noise_px=0.3)
+    wrong = Camera(CAM.fx * 1.02, CAM.fy * 1.02, CAM.cx + 4, CAM.cy - 3, CAM.dist, CAM.width, CAM.height)
+    names = [str(k) for k in range(40)]
+    plain = survey_detections(dets, names, wrong, control, config=SurveyConfig(default_size_m=0.15))
+    refined = survey_detections(dets, names, wrong, control, config=SurveyConfig(
+        default_size_m=0.15, bundle=BundleConfig(refine_intrinsics=True, sigma_px=0.3)))
+    cam = refined.bundle.camera
+    assert abs(cam.fx / CAM.fx - 1) < 0.004 and abs(cam.fy / CAM.fy - 1) < 0.004
+    _, e_plain = _errors(plain, site)
+    _, e_ref = _errors(refined, site)
+    assert np.sqrt(np.mean(e_ref ** 2)) < 0.5 * np.sqrt(np.mean(e_plain ** 2))
+
+
+def test_disconnected_markers_are_left_out_and_named(room):
+    from indoorpose.markers.apriltag import Detection
+
+    site, control = room
+    dets = project_detections(site, CAM, _poses(), np.random.default_rng(5), noise_px=0.3)
+    # two images that see only two markers nobody else sees, and an image with nothing
+    lone = np.array([[900.0, 700], [1000, 700], [1000, 800], [900, 800]])
+    dets += [[Detection("apriltag_36h11", 300, lone, lone.mean(0), "x"),
+              Detection("apriltag_36h11", 301, lone + 300, lone.mean(0) + 300, "x")],
+             [Detection("apriltag_36h11", 300, lone + 5, lone.mean(0) + 5, "x")], []]
+    names = [str(k) for k in range(len(dets))]
+    res = survey_detections(dets, names, CAM, control, config=SurveyConfig(default_size_m=0.15))
+    assert len(res.left_out) == 1 and "apriltag_36h11:300, apriltag_36h11:301 in 2 image(s) 40, 41" in res.left_out[0]
+    assert all(m.key[1] not in (300, 301) for m in res.markers)
+    status = {r.name: r for r in res.images}
+    assert status["42"].status == "skipped" and "no markers" in status["42"].reason
+    assert status["40"].status == "left out"
+
+
+def test_bad_input(room):
+    from indoorpose.sitemap import Marker
+
+    site, control = room
+    dets = project_detections(site, CAM, _poses(12), np.random.default_rng(6), noise_px=0.3)
+    ghost = SiteMap([*control, Marker.from_geometry(999, "apriltag_36h11", [1, 1, 1], 0.15, [0, 1, 0], [0, 0, 1])])
+    with pytest.raises(ValueError, match="control marker\\(s\\) never seen in any image: apriltag_36h11:999"):
+        survey_detections(dets, [str(k) for k in range(12)], CAM, ghost, config=SurveyConfig(default_size_m=0.15))
+    res = survey_detections(dets, [str(k) for k in range(12)], CAM, control)  # no size for the others
+    assert any("no size for" in n for n in res.notes)
+    with pytest.raises(ValueError, match="positive length"):
+        SurveyConfig(default_size_m=-1.0)
+    with pytest.raises(ValueError, match="loss must be"):
+        BundleConfig(loss="l0")
+
+
+@settings(max_examples=40)
+@given(st.floats(-0.9, 0.9), st.floats(-0.9, 0.9), st.floats(-3.1, 3.1), st.floats(0.6, 5.0),
+       st.floats(-0.5, 0.5), st.floats(-0.4, 0.4))
+def test_ippe_candidates_contain_the_true_pose(rx, ry, rz, depth, x, y):
+    R = Rotation.from_euler("xyz", [rx, ry, rz]).as_matrix() @ np.diag([1.0, -1.0, -1.0])  # facing the camera
+    t = np.array([x * depth, y * depth, depth])
+    Xc = square_corners(0.15) @ R.T + t
+    if np.any(Xc[:, 2] <= 0.1):
+        return
+    uv = CAM.project_camera_points(Xc)
+    if not np.all(np.isfinite(uv)) or np.ptp(uv[:, 0]) < 8:
+        return
+    cands = ippe_candidates(uv, 0.15, CAM)
+    # noise-free: one of the two solutions is the truth (to 1e-6 rad / 1e-6 m relative)
+    best = min(np.linalg.norm(Rc - R) + np.linalg.norm(tc - t) / depth for Rc, tc in cands)
+    assert best < 1e-5
+
+
+def test_marker_pose_round_trip(room):
+    site, _ = room
+    for m in site:
+        R, c = marker_pose(m)
+        np.testing.assert_allclose(square_corners(m.size) @ R.T + c, m.corners, atol=1e-12)
+
+
+def test_cli_survey_rendered_photos(room, tmp_path, capsys):
+    from indoorpose.sim.render import Renderer, RenderOptions
+
+    site, control = room
+    cam = Camera(1100.0, 1100.0, 639.5, 479.5, (0.0, 0.0, 0.0, 0.0), 1280, 960)
+    ren = Renderer(site, cam, RenderOptions(noise_std=1.5, blur_sigma=0.5))
+    rng = np.random.default_rng(7)
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for k, (R, S) in enumerate(_poses(24)):
+        cv2.imwrite(str(photos / f"p{k:02d}.png"), ren.render(R, S, rng).image)
+    cv2.imwrite(str(photos / "zz_blank.png"), np.full((960, 1280), 120, np.uint8))
+    cam.save(tmp_path / "cam.yaml")
+    control.save(tmp_path / "control.yaml")
+    out = tmp_path / "site.yaml"
+    rc = main(["survey", str(photos), "--camera", str(tmp_path / "cam.yaml"), "--control",
+               str(tmp_path / "control.yaml"), "--size", "0.15", "--out", str(out), "--report",
+               str(tmp_path / "rep.json"), "--plot", str(tmp_path / "survey.png")])
+    text = capsys.readouterr()
+    assert rc == 1 and "zz_blank.png: no markers detected" in text.err  # the blank photo is listed
+    surveyed = SiteMap.load(out)
+    errs = [np.linalg.norm(surveyed.get(*m.key).center - m.center) for m in site if surveyed.get(*m.key)]
+    assert len(errs) >= 18 and np.sqrt(np.mean(np.square(errs))) < 0.01  # 1 cm with a 1.3 MP camera
+    rep = json.loads((tmp_path / "rep.json").read_text())
+    assert {"sigma0", "images", "markers", "left_out"} <= set(rep)
+    assert (tmp_path / "survey.png").read_bytes()[:4] == b"\x89PNG"
+    raw = (out).read_text()
+    assert "std_m" in raw and "covariance" in raw and "control: true" in raw
+    # a control file naming a marker never seen: exit 2 with the marker named
+    from indoorpose.sitemap import Marker
+
+    SiteMap([*control, Marker.from_geometry(999, "apriltag_36h11", [1, 1, 1], 0.15, [0, 1, 0], [0, 0, 1])]).save(
+        tmp_path / "ghost.yaml")
+    assert main(["survey", str(photos), "--camera", str(tmp_path / "cam.yaml"), "--control",
+                 str(tmp_path / "ghost.yaml"), "--size", "0.15", "--out", str(tmp_path / "s2.yaml")]) == 2
+    assert "apriltag_36h11:999" in capsys.readouterr().err
