@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["add_parser", "run_boards"]
+__all__ = ["add_parser", "run_boards", "run_survey_photos"]
 
 
 def add_parser(sub) -> None:
@@ -27,6 +27,17 @@ def add_parser(sub) -> None:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--out", required=True, metavar="DIR")
     b.set_defaults(run=run_boards)
+    v = ssub.add_parser("survey", help="rendered survey photos of room BC129 with a control file",
+                        description="Photos of seed 002's room BC129 (44 AprilTags) from a survey walk (overview, "
+                                    "along the walls, corners), with the camera file, a control file of three tags "
+                                    "and the true site map, for trying 'indoorpose survey'.")
+    v.add_argument("--out", required=True, metavar="DIR")
+    v.add_argument("--overview", type=int, default=20, help="photos from near the middle (default 20)")
+    v.add_argument("--close", type=int, default=40, help="photos along the walls (default 40)")
+    v.add_argument("--scale", type=float, default=1.0,
+                   help="image scale of the 12 MP survey camera (0.5: 3 MP, four times faster)")
+    v.add_argument("--seed", type=int, default=0)
+    v.set_defaults(run=run_survey_photos)
 
 
 def run_boards(args) -> int:
@@ -55,4 +66,35 @@ def run_boards(args) -> int:
     camera.save(out / "truth_camera.yaml")
     print(f"wrote {len(views)} photos of a {args.pattern} {cols}x{rows} ({args.square * 1000:g} mm) and "
           f"truth_camera.yaml to {out}")
+    return 0
+
+
+def run_survey_photos(args) -> int:
+    """Render the survey walk through BC129."""
+    import cv2
+    import numpy as np
+
+    from indoorpose.cli._common import progress
+    from indoorpose.experiments.survey_experiment import CONTROL_IDS, FAMILY
+    from indoorpose.sim.render import Renderer, RenderOptions
+    from indoorpose.sim.sites import BC129_EXTENT_M, bc129_room, bc129_site
+    from indoorpose.sim.survey_photos import survey_camera, survey_photo_poses
+    from indoorpose.sitemap import SiteMap
+
+    if not 0.1 <= args.scale <= 1.0:
+        raise ValueError(f"--scale must be in [0.1, 1], got {args.scale}")
+    site = bc129_site()
+    cam = survey_camera().scaled(args.scale)
+    poses = survey_photo_poses(BC129_EXTENT_M, args.overview, args.close, pan_rad=0.9, per_corner=2)
+    out = Path(args.out)
+    (out / "photos").mkdir(parents=True, exist_ok=True)
+    ren = Renderer(site, cam, RenderOptions(noise_std=2.0, blur_sigma=0.6), room=bc129_room())
+    rng = np.random.default_rng(args.seed)
+    for k, (R, S) in enumerate(progress(poses, "render")):
+        cv2.imwrite(str(out / "photos" / f"photo_{k + 1:03d}.png"), ren.render(R, S, rng).image)
+    cam.save(out / "camera.yaml")
+    SiteMap([site.get(FAMILY, i) for i in CONTROL_IDS]).save(out / "control.yaml")
+    site.save(out / "truth_site.yaml")
+    print(f"wrote {len(poses)} photos ({cam.width}x{cam.height}), camera.yaml, control.yaml (tags "
+          f"{', '.join(map(str, CONTROL_IDS))}) and truth_site.yaml to {out}")
     return 0
