@@ -82,6 +82,10 @@ def run(args) -> int:
             d = [x for x in d if (x.family, x.id) in sizes or (x.family, x.id) in {m.key for m in control}]
         dets.append(d)
         names.append(path)
+    for path, why in skipped:
+        print(f"skipped: {path}: {why}", file=sys.stderr)
+    if not dets:
+        raise ValueError(f"none of the {len(paths)} image(s) could be used (see the skipped lines above)")
     res = survey_detections(dets, names, camera, control, sizes, config)
     atomic_write_text(args.out, yaml.safe_dump(res.site_dict(), sort_keys=False, default_flow_style=None))
     rows = []
@@ -101,8 +105,6 @@ def run(args) -> int:
     for r in res.images:
         if r.status != "used":
             print(f"{r.status}: {r.name}: {r.reason}", file=sys.stderr)
-    for path, why in skipped:
-        print(f"skipped: {path}: {why}", file=sys.stderr)
     for line in res.left_out:
         print(f"left out: {line}", file=sys.stderr)
     for line in res.notes:
