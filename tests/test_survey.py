@@ -84,6 +84,9 @@ def test_noisy_photos_within_the_predicted_sigma(room):
     for m in free:
         assert np.linalg.norm(m.center - ref.markers[m.key][1]) < 0.2 * sd.mean()
     assert 0.8 < res.bundle.sigma0 < 1.25
+    # reliable = seen twice or more and a predicted centre sigma under 2 cm
+    assert all(m.reliable == (m.n_images >= 2 and np.sqrt(np.trace(m.covariance)) <= 0.02) for m in free)
+    assert sum(m.reliable for m in free) >= len(free) // 2
     # the adjustment beats pairwise chaining alone
     chain = np.array([np.linalg.norm(m.initial_center - site.get(*m.key).center) for m in free])
     assert np.sqrt(np.mean(e ** 2)) < 0.5 * np.sqrt(np.mean(chain ** 2))
@@ -163,6 +166,7 @@ def test_bad_input(room):
 @given(st.floats(-0.9, 0.9), st.floats(-0.9, 0.9), st.floats(-3.1, 3.1), st.floats(0.6, 5.0),
        st.floats(-0.5, 0.5), st.floats(-0.4, 0.4))
 def test_ippe_candidates_contain_the_true_pose(rx, ry, rz, depth, x, y):
+    # (includes the face-on square at the principal point, where IPPE itself is undefined: SQPnP stands in)
     R = Rotation.from_euler("xyz", [rx, ry, rz]).as_matrix() @ np.diag([1.0, -1.0, -1.0])  # facing the camera
     t = np.array([x * depth, y * depth, depth])
     Xc = square_corners(0.15) @ R.T + t
@@ -220,3 +224,13 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys):
     assert main(["survey", str(photos), "--camera", str(tmp_path / "cam.yaml"), "--control",
                  str(tmp_path / "ghost.yaml"), "--size", "0.15", "--out", str(tmp_path / "s2.yaml")]) == 2
     assert "apriltag_36h11:999" in capsys.readouterr().err
+
+
+def test_face_on_square_at_the_principal_point():
+    """IPPE returns NaN for this exact view (found by the property test); the candidates must not."""
+    R = Rotation.from_euler("z", 1.0).as_matrix() @ np.diag([1.0, -1.0, -1.0])
+    t = np.array([0.0, 0.0, 1.0])
+    uv = CAM.project_camera_points(square_corners(0.15) @ R.T + t)
+    cands = ippe_candidates(uv, 0.15, CAM)
+    assert cands and all(np.all(np.isfinite(Rc)) for Rc, _ in cands)
+    assert min(np.linalg.norm(Rc - R) + np.linalg.norm(tc - t) for Rc, tc in cands) < 1e-5

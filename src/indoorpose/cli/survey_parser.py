@@ -101,7 +101,8 @@ def run(args) -> int:
           + ", ".join(f"{r.name} {r.rms_px:.2f} px" for r in worst))
     unreliable = [m for m in res.markers if not m.reliable]
     if unreliable:
-        print("unreliable (seen in fewer than 2 images): " + ", ".join(f"{m.key[0]}:{m.key[1]}" for m in unreliable))
+        print("unreliable (seen in fewer than 2 images, or predicted sigma over 2 cm: a weak link in the view "
+              "graph; take more photos linking them): " + ", ".join(f"{m.key[0]}:{m.key[1]}" for m in unreliable))
     for r in res.images:
         if r.status != "used":
             print(f"{r.status}: {r.name}: {r.reason}", file=sys.stderr)

@@ -106,12 +106,13 @@ def run_survey_bc129(seed: int = 0, quick: bool = False) -> ExperimentResult:
                      "max_mm": 1000 * float(e.max()), "chain_rms_mm": 1000 * float(np.sqrt(np.mean(ec ** 2))),
                      "chain_max_mm": 1000 * float(ec.max()), "predicted_rms_mm": 1000 * float(np.sqrt(np.mean(sd ** 2))),
                      "within_3_sigma_pct": 100 * float(np.mean(e <= 3 * sd)), "sigma0": res.bundle.sigma0,
-                     "seconds": dt, "left_out": len(res.left_out)})
+                     "seconds": dt, "left_out": len(res.left_out),
+                     "unreliable": sum(not m.reliable for m in free)})
         if first is None:
             first = res
     stations = _stations(site, first.site, np.random.default_rng([seed, 92]))
     cells = [[r["draw"] + 1, r["markers"], f"{r['rms_mm']:.1f}", f"{r['max_mm']:.1f}", f"{r['chain_rms_mm']:.0f}",
-              f"{r['predicted_rms_mm']:.1f}", f"{r['within_3_sigma_pct']:.0f}", f"{r['sigma0']:.2f}",
+              f"{r['predicted_rms_mm']:.1f}", f"{r['within_3_sigma_pct']:.0f}", r["unreliable"], f"{r['sigma0']:.2f}",
               f"{r['seconds']:.1f}"] for r in runs]
     st_cells = [[s["station"], "(%.3f, %.3f, %.3f)" % tuple(s["truth"]), f"{100 * s['error_true_map_m']:.2f}",
                  f"{100 * s['error_surveyed_map_m']:.2f}"] for s in stations]
@@ -125,7 +126,7 @@ def run_survey_bc129(seed: int = 0, quick: bool = False) -> ExperimentResult:
         "seed: none (seeds 000 and 002 measured every marker by total station / laser meter); target: centre RMS "
         "<= 5 mm at 1 px",
         format_table(["draw", "markers", "BA rms mm", "BA max mm", "chaining rms mm", "predicted mm",
-                      "within 3 sd %", "sigma0", "s"], cells),
+                      "within 3 sd %", "unreliable", "sigma0", "s"], cells),
         "",
         f"marker-centre RMS after the adjustment: {mean_rms:.1f} mm (mean of {len(runs)} draw(s)); pairwise chaining "
         f"alone: {np.mean([r['chain_rms_mm'] for r in runs]):.0f} mm",

@@ -33,6 +33,9 @@ class SurveyConfig:
         Black-square side of markers that are neither controls nor in ``sizes``.
     min_images : int
         Markers seen in fewer images are reported as unreliable (they are still written).
+    max_std_m : float
+        Markers whose predicted centre sigma (root of the covariance's trace) exceeds this are reported as
+        unreliable too: a weakly linked part of the view graph.
     max_branch_trials : int
         Cameras placed on an ambiguous view whose other branch is tried when the adjusted survey leaves
         images that do not fit (each trial is one more initialization and adjustment).
@@ -41,6 +44,7 @@ class SurveyConfig:
 
     default_size_m: float | None = None
     min_images: int = 2
+    max_std_m: float = 0.02
     max_branch_trials: int = 3
     bundle: BundleConfig = field(default_factory=BundleConfig)
 
@@ -68,7 +72,7 @@ class MarkerSurvey:
         RMS corner residual over its observations.
     control : bool
     reliable : bool
-        Seen in at least ``min_images`` images.
+        Seen in at least ``min_images`` images, and its predicted centre sigma under ``max_std_m``.
     initial_center : ndarray (3,)
         The centre from pairwise chaining alone (before the adjustment).
     """
@@ -277,8 +281,10 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         cov6 = ba.marker_covariance.get(key)
         e = np.concatenate(per_mk[key])
         n = len(per_mk[key])
-        markers.append(MarkerSurvey(key, R, c, sizes[key], None if cov6 is None else cov6[3:, 3:], n,
-                                    float(np.sqrt(np.mean(e ** 2))), key in ctrl, n >= cfg.min_images,
+        cov = None if cov6 is None else cov6[3:, 3:]
+        weak = cov is not None and np.sqrt(max(np.trace(cov), 0.0)) > cfg.max_std_m
+        markers.append(MarkerSurvey(key, R, c, sizes[key], cov, n,
+                                    float(np.sqrt(np.mean(e ** 2))), key in ctrl, n >= cfg.min_images and not weak,
                                     chain_m[key][1].copy()))
     order = sorted(images)
     cam_poses = {names[j]: ba.cameras[j] for j in sorted(ba.cameras)}

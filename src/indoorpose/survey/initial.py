@@ -33,10 +33,18 @@ def ippe_candidates(corners: NDArray[np.float64], size_m: float, camera: Camera,
     n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, np.asarray(corners, float).reshape(4, 1, 2), camera.K,
                                                 camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)
     out, e = [], []
-    for k in np.argsort(np.ravel(errs))[:n]:
+    for k in np.argsort(np.nan_to_num(np.ravel(errs), nan=np.inf))[:n]:
+        if not (np.all(np.isfinite(rvecs[k])) and np.all(np.isfinite(tvecs[k]))):
+            continue  # IPPE is undefined for a square seen exactly face-on at the principal point
         R, _ = cv2.Rodrigues(rvecs[k])
         out.append((R, tvecs[k].ravel()))
         e.append(float(np.ravel(errs)[k]))
+    if not out:  # that degenerate view has a single, well-defined pose: take it from SQPnP
+        ok, rv, tv = cv2.solvePnP(obj, np.asarray(corners, float).reshape(4, 1, 2), camera.K, camera.dist_coeffs,
+                                  flags=cv2.SOLVEPNP_SQPNP)
+        if ok and np.all(np.isfinite(rv)) and np.all(np.isfinite(tv)):
+            out.append((cv2.Rodrigues(rv)[0], tv.ravel()))
+            e.append(0.0)
     return (out, e) if with_errors else out
 
 

@@ -50,7 +50,7 @@ def plot_survey(path: str | os.PathLike, result, title: str = "survey: markers a
     ax.set_xlim(mid[0] - span, mid[0] + span)
     ax.set_ylim(mid[1] - span, mid[1] + span)
     ax.set_zlim(mid[2] - span, mid[2] + span)
-    ax.set_title(f"{title}\nred: controls, blue: surveyed, orange: seen in fewer than 2 images", fontsize=9)
+    ax.set_title(f"{title}\nred: controls, blue: surveyed, orange: unreliable (under 2 images or sigma over 2 cm)", fontsize=9)
     ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
     fig.savefig(path)
