@@ -99,6 +99,10 @@ def run(args) -> int:
     print(f"\n{len(res.markers)} markers ({sum(m.control for m in res.markers)} control) from {len(used)} of "
           f"{len(paths)} images; sigma0 {res.bundle.sigma0:.2f} (corner sigma {args.sigma_px:g} px); worst images: "
           + ", ".join(f"{r.name} {r.rms_px:.2f} px" for r in worst))
+    if res.bundle.sigma0 > 1.5:
+        print(f"warning: sigma0 {res.bundle.sigma0:.2f} is well over 1: the corners are worse than --sigma-px "
+              f"{args.sigma_px:g}, or part of the map converged to a wrong solution (look at the worst images "
+              "and the unreliable markers; more photos linking the weak part help)", file=sys.stderr)
     unreliable = [m for m in res.markers if not m.reliable]
     if unreliable:
         print("unreliable (seen in fewer than 2 images, or predicted sigma over 2 cm: a weak link in the view "
