@@ -9,6 +9,7 @@ frame.
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -52,13 +53,14 @@ class Frame:
     error: str = ""
 
 
-class FrameSource:
+class FrameSource(ABC):
     """Base class: iterate frames; ``len()`` is the frame count when known (else 0)."""
 
     description = "frames"
 
-    def __iter__(self) -> Iterator[Frame]:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def __iter__(self) -> Iterator[Frame]:
+        """The frames in order."""
 
     def __len__(self) -> int:
         return 0
