@@ -101,19 +101,9 @@ class BundleResult:
     message: str
 
 
-def _project(Xc: NDArray, intr: NDArray, n_dist: int) -> NDArray:
-    """Pinhole + OpenCV distortion, vectorized: Xc (..., 3) -> pixels (..., 2)."""
-    fx, fy, cx, cy = intr[:4]
-    d = np.zeros(8)
-    d[:n_dist] = intr[4:4 + n_dist]
-    k1, k2, p1, p2, k3, k4, k5, k6 = d
-    z = Xc[..., 2]
-    x, y = Xc[..., 0] / z, Xc[..., 1] / z
-    r2 = x * x + y * y
-    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return np.stack([fx * xd + cx, fy * yd + cy], axis=-1)
+def _camera(intr: NDArray, n_dist: int, like: Camera) -> Camera:
+    """The camera of an intrinsics vector ``fx, fy, cx, cy, d1..d_n``."""
+    return Camera(intr[0], intr[1], intr[2], intr[3], tuple(intr[4:4 + n_dist]), like.width, like.height)
 
 
 def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
@@ -182,7 +172,8 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
         # a corner at or behind the camera gets a large, bounded residual instead of a mirrored projection
         behind = Xc[..., 2] < 0.05
         Xc = np.where(behind[..., None], np.array([0.0, 0.0, 1.0]), Xc)
-        r = (_project(Xc, intr, n_dist) - uv) / cfg.sigma_px
+        cam = _camera(intr, n_dist, camera) if n_int else camera
+        r = (cam.project_camera_points(Xc.reshape(-1, 3)).reshape(M, 4, 2) - uv) / cfg.sigma_px
         r = np.where(behind[..., None], 1e3, r)
         if sqrt_w is not None:
             r = r * sqrt_w[:, :, None]
@@ -259,7 +250,7 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
         cam_out[k] = (R, -R @ cams[i, 3:])
     mk_out = {k: (Rotation.from_rotvec(mks[i, :3]).as_matrix(), mks[i, 3:].copy()) for k, i in mi.items()}
     if n_int:
-        cam_adj = Camera(intr[0], intr[1], intr[2], intr[3], tuple(intr[4:4 + n_dist]), camera.width, camera.height)
+        cam_adj = _camera(intr, n_dist, camera)
     else:
         cam_adj = camera
     return BundleResult(cam_out, mk_out, cov, cam_adj, r_px, sigma0, float(sol.cost), int(sol.nfev),
