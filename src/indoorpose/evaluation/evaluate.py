@@ -183,18 +183,17 @@ def umeyama(src: ArrayLike, dst: ArrayLike, with_scale: bool = False) -> tuple[N
     -------
     R : ndarray (3, 3), t : ndarray (3,), s : float
     """
+    from indoorpose.solvers.rigid import kabsch
+
     X, Y = np.asarray(src, float), np.asarray(dst, float)
     if len(X) < 3:
         raise ValueError(f"alignment needs at least 3 matched poses, got {len(X)}")
+    # Umeyama's rotation is Kabsch's (SVD of the cross-covariance, det +1); the scale that goes with it is
+    # s = sum (y_i - my) . R (x_i - mx) / sum |x_i - mx|^2, and t = my - s R mx
+    R, _ = kabsch(X, Y)
     mx, my = X.mean(0), Y.mean(0)
     Xc, Yc = X - mx, Y - my
-    # Sigma = (1/n) sum (y - my)(x - mx)^T; R = U S V^T with S fixing the determinant
-    U, D, Vt = np.linalg.svd(Yc.T @ Xc / len(X))
-    S = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        S[2, 2] = -1
-    R = U @ S @ Vt
-    s = float(np.trace(np.diag(D) @ S) / np.mean(np.sum(Xc ** 2, axis=1))) if with_scale else 1.0
+    s = float(np.sum(Yc * (Xc @ R.T)) / np.sum(Xc ** 2)) if with_scale else 1.0
     t = my - s * R @ mx
     return R, t, s
 
