@@ -14,6 +14,7 @@ from typing import Callable, Iterator
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from indoorpose.evaluation.trajectory import TUM_HEADER, tum_line
 from indoorpose.localize import LocateResult, Localizer
 from indoorpose.sources import Frame, FrameSource
 
@@ -127,7 +128,7 @@ class TrajectoryWriter:
         self.n_written = 0
         self.n_frames = 0
         if self.format == "tum":
-            self._f.write("# timestamp tx ty tz qx qy qz qw (camera to world)\n")
+            self._f.write(TUM_HEADER + "\n")
         elif self.format == "csv":
             self._csv = csv.writer(self._f, lineterminator="\n")
             self._csv.writerow(_CSV_HEADER)
@@ -145,7 +146,7 @@ class TrajectoryWriter:
             std = res.position_std_m
         if self.format == "tum":
             if pos is not None and quat is not None:
-                self._f.write(" ".join(f"{v:.9f}" for v in (tf.stamp_s, *pos, *quat)) + "\n")
+                self._f.write(tum_line(tf.stamp_s, pos, quat) + "\n")
                 self.n_written += 1
         elif self.format == "csv":
             def cells(values, n, digits):

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from indoorpose._io import FileFormatError, atomic_write_text
 
-__all__ = ["Trajectory", "write_tum", "read_tum"]
+__all__ = ["Trajectory", "write_tum", "read_tum", "tum_line", "TUM_HEADER"]
 
 
 @dataclass(frozen=True)
@@ -30,6 +30,14 @@ class Trajectory:
     timestamps: NDArray[np.float64]
     positions: NDArray[np.float64]
     R_world_to_cam: NDArray[np.float64]
+
+
+TUM_HEADER = "# timestamp tx ty tz qx qy qz qw (camera to world)"
+
+
+def tum_line(timestamp: float, position: ArrayLike, quaternion_xyzw: ArrayLike) -> str:
+    """One TUM row: seconds, camera centre (m) and the camera-to-world quaternion (x y z w)."""
+    return " ".join(f"{v:.9f}" for v in (timestamp, *np.ravel(position), *np.ravel(quaternion_xyzw)))
 
 
 def write_tum(path: str | os.PathLike, timestamps: ArrayLike, positions: ArrayLike, R_world_to_cam: ArrayLike) -> int:
@@ -57,11 +65,10 @@ def write_tum(path: str | os.PathLike, timestamps: ArrayLike, positions: ArrayLi
     if not (len(t) == len(p) == len(R)):
         raise ValueError(f"write_tum: {len(t)} timestamps, {len(p)} positions, {len(R)} rotations")
     ok = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(R.reshape(len(R), -1)), axis=1)
-    lines = ["# timestamp tx ty tz qx qy qz qw (camera to world)"]
+    lines = [TUM_HEADER]
     if np.any(ok):
         q = Rotation.from_matrix(np.transpose(R[ok], (0, 2, 1))).as_quat()
-        for ti, pi, qi in zip(t[ok], p[ok], q):
-            lines.append(" ".join(f"{v:.9f}" for v in (ti, *pi, *qi)))
+        lines += [tum_line(ti, pi, qi) for ti, pi, qi in zip(t[ok], p[ok], q)]
     atomic_write_text(path, "\n".join(lines) + "\n")
     return int(np.count_nonzero(ok))
 
