@@ -8,7 +8,7 @@ from typing import Iterable, Iterator, Sequence, TypeVar
 
 from indoorpose.localize import IMAGE_SUFFIXES
 
-__all__ = ["expand_images", "progress", "format_table", "add_detector_arguments", "detector_config"]
+__all__ = ["expand_images", "read_images", "progress", "format_table", "add_detector_arguments", "detector_config"]
 
 T = TypeVar("T")
 
@@ -27,6 +27,30 @@ def expand_images(paths: Sequence[str]) -> list[str]:
         else:
             out.append(p)
     return out
+
+
+def read_images(paths: Sequence[str], desc: str, skipped: list[tuple[str, str]],
+                size: tuple[int, int] | None = None) -> Iterator[tuple[str, "object"]]:
+    """Yield ``(path, grey image)`` for the readable images of one size, with a progress bar.
+
+    Unreadable images, and images of another size than ``size`` (or, without it, than the first readable
+    image), are appended to ``skipped`` as ``(path, reason)`` and not yielded.
+    """
+    from indoorpose.localize import read_image
+
+    whose = "the first was" if size is None else "the camera is calibrated for"
+    for path in progress(paths, desc):
+        img, err = read_image(path)
+        if img is None:
+            skipped.append((path, err.removeprefix(f"{path}: ")))
+            continue
+        this = (img.shape[1], img.shape[0])
+        if size is None:
+            size = this
+        elif this != size:
+            skipped.append((path, f"image is {this[0]}x{this[1]}, {whose} {size[0]}x{size[1]}"))
+            continue
+        yield path, img
 
 
 def progress(items: Sequence[T], desc: str, min_items: int = 4) -> Iterator[T]:

@@ -48,8 +48,7 @@ def run(args) -> int:
     from indoorpose._io import atomic_write_text
     from indoorpose.calibration import (CalibrationConfig, Pattern, PatternView, calibrate_views,
                                         calibration_convergence, parse_size)
-    from indoorpose.cli._common import expand_images, format_table, progress
-    from indoorpose.localize import read_image
+    from indoorpose.cli._common import expand_images, format_table, read_images
 
     cols, rows = parse_size(args.size)
     pattern = Pattern(args.pattern, cols, rows, args.square, args.marker, args.dictionary)
@@ -60,17 +59,8 @@ def run(args) -> int:
     if not paths:
         raise ValueError("no images found in the given folders")
     views, skipped, size = [], [], None
-    for path in progress(paths, "calibrate"):
-        img, err = read_image(path)
-        if img is None:
-            skipped.append((path, err.removeprefix(f"{path}: ")))
-            continue
-        this = (img.shape[1], img.shape[0])
-        if size is None:
-            size = this
-        elif this != size:
-            skipped.append((path, f"image is {this[0]}x{this[1]}, the first was {size[0]}x{size[1]}"))
-            continue
+    for path, img in read_images(paths, "calibrate", skipped):
+        size = size or (img.shape[1], img.shape[0])
         det = pattern.detect(img)
         if det is None:
             skipped.append((path, f"{args.pattern} {cols}x{rows} not found"))

@@ -45,8 +45,7 @@ def run(args) -> int:
 
     from indoorpose._io import atomic_write_text
     from indoorpose.camera import Camera
-    from indoorpose.cli._common import detector_config, expand_images, format_table, progress
-    from indoorpose.localize import read_image
+    from indoorpose.cli._common import detector_config, expand_images, format_table, read_images
     from indoorpose.markers.apriltag import MarkerDetector
     from indoorpose.sitemap import SiteMap
     from indoorpose.survey import BundleConfig, SurveyConfig, survey_detections
@@ -68,18 +67,11 @@ def run(args) -> int:
         raise ValueError("no images found in the given folders")
     detector = MarkerDetector(families, detector_config(args))
     dets, names, skipped = [], [], []
-    for path in progress(paths, "survey"):
-        img, err = read_image(path)
-        if img is None:
-            skipped.append((path, err.removeprefix(f"{path}: ")))
-            continue
-        size = camera.image_size
-        if size is not None and (img.shape[1], img.shape[0]) != size:
-            skipped.append((path, f"image is {img.shape[1]}x{img.shape[0]}, the camera {size[0]}x{size[1]}"))
-            continue
+    wanted = None if template is None else set(sizes) | {m.key for m in control}
+    for path, img in read_images(paths, "survey", skipped, camera.image_size):
         d = detector.detect(img)
-        if template is not None:
-            d = [x for x in d if (x.family, x.id) in sizes or (x.family, x.id) in {m.key for m in control}]
+        if wanted is not None:
+            d = [x for x in d if (x.family, x.id) in wanted]
         dets.append(d)
         names.append(path)
     for path, why in skipped:
