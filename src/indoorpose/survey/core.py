@@ -150,6 +150,18 @@ class SurveyResult:
         return {"markers": rows}
 
 
+def _rms_by(keys: list, residuals_px: NDArray[np.float64]) -> dict:
+    """Per key (image or marker): the number of observations and the RMS corner residual length, px.
+
+    ``keys[k]`` labels observation k; ``residuals_px`` has shape (M, 4, 2).
+    """
+    groups: dict = {}
+    for k, key in enumerate(keys):
+        groups.setdefault(key, []).append(k)
+    sq = np.sum(residuals_px ** 2, axis=2)  # (M, 4) squared corner residual lengths
+    return {key: (len(idx), float(np.sqrt(np.mean(sq[idx])))) for key, idx in groups.items()}
+
+
 def survey_detections(detections: list[list[Detection]], names: list[str], camera: Camera, control: SiteMap,
                       sizes: dict[MarkerKey, float] | None = None, config: SurveyConfig | None = None) -> SurveyResult:
     """Survey marker poses from detections in overlapping images.
@@ -249,11 +261,7 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         return bundle_adjust(obs, sizes, camera, cams0, mks0, known, cfg.bundle), forced
 
     def inconsistent(r: BundleResult) -> bool:
-        e = np.sqrt(np.mean(np.sum(r.residuals_px ** 2, axis=2), axis=1))
-        per_img = {}
-        for k, o in enumerate(obs):
-            per_img.setdefault(o.image, []).append(e[k])
-        rms = np.array([np.sqrt(np.mean(np.square(v))) for v in per_img.values()])
+        rms = np.array([v[1] for v in _rms_by([o.image for o in obs], r.residuals_px).values()])
         return bool(np.any(rms > max(3.0 * np.median(rms), 2.0 * cfg.bundle.sigma_px)))
 
     # cameras placed on an ambiguous view are best guesses; when the adjusted survey leaves images that
@@ -266,25 +274,18 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         trial, _ = attempt(flips | {k})
         if trial.cost < ba.cost:
             ba, flips = trial, flips | {k}
-    err = np.linalg.norm(ba.residuals_px, axis=2)  # (M, 4)
-    per_img: dict[int, list] = {}
-    per_mk: dict[MarkerKey, list] = {}
-    for k, o in enumerate(obs):
-        per_img.setdefault(o.image, []).append(err[k])
-        per_mk.setdefault(o.marker, []).append(err[k])
-    for j, e in per_img.items():
-        a = np.concatenate(e)
-        images[j] = ImageReport(names[j], len(e), float(np.sqrt(np.mean(a ** 2))), "used")
+    for j, (n, rms) in _rms_by([o.image for o in obs], ba.residuals_px).items():
+        images[j] = ImageReport(names[j], n, rms, "used")
     markers = []
+    per_mk = _rms_by([o.marker for o in obs], ba.residuals_px)
     for key in sorted(per_mk, key=lambda k: (k[0], k[1])):
         R, c = ba.markers[key]
         cov6 = ba.marker_covariance.get(key)
-        e = np.concatenate(per_mk[key])
-        n = len(per_mk[key])
+        n, rms = per_mk[key]
         cov = None if cov6 is None else cov6[3:, 3:]
         weak = cov is not None and np.sqrt(max(np.trace(cov), 0.0)) > cfg.max_std_m
         markers.append(MarkerSurvey(key, R, c, sizes[key], cov, n,
-                                    float(np.sqrt(np.mean(e ** 2))), key in ctrl, n >= cfg.min_images and not weak,
+                                    rms, key in ctrl, n >= cfg.min_images and not weak,
                                     chain_m[key][1].copy()))
     order = sorted(images)
     cam_poses = {names[j]: ba.cameras[j] for j in sorted(ba.cameras)}
