@@ -234,3 +234,34 @@ def test_face_on_square_at_the_principal_point():
     cands = ippe_candidates(uv, 0.15, CAM)
     assert cands and all(np.all(np.isfinite(Rc)) for Rc, _ in cands)
     assert min(np.linalg.norm(Rc - R) + np.linalg.norm(tc - t) for Rc, tc in cands) < 1e-5
+
+
+def test_corner_photos_tie_the_weakly_linked_wall_of_bc129():
+    """Planned around the markers, every corner photo sees the nearest markers of both its walls, and the
+    wall x = 7.355 (5 tags, 2.5 m from any other) is linked to the rest (nothing left out), within 5 mm."""
+    from indoorpose.experiments.survey_experiment import CONTROL_IDS, FAMILY, _with_noise
+    from indoorpose.sim.sites import BC129_EXTENT_M, bc129_site
+    from indoorpose.sim.survey_photos import survey_camera, survey_photo_poses
+
+    site, cam = bc129_site(), survey_camera()
+    W, H = BC129_EXTENT_M
+    poses = survey_photo_poses(BC129_EXTENT_M, 20, 40, pan_rad=0.9, per_corner=4, site=site, camera=cam)
+    assert len(poses) == 76
+    base = project_detections(site, cam, poses, np.random.default_rng(5), noise_px=0.0)
+    by_id = {m.id: m for m in site}
+    for k, ds in enumerate(base[60:]):
+        cx, cy = ((0.0, 0.0), (W, 0.0), (W, H), (0.0, H))[k // 4]
+        walls = {tuple(np.round(by_id[d.id].normal[:2], 1)) for d in ds}
+        assert (1.0 if cx == 0 else -1.0, 0.0) in walls and (0.0, 1.0 if cy == 0 else -1.0) in walls, k
+    control = SiteMap([site.get(FAMILY, i) for i in CONTROL_IDS])
+    res = survey_detections(_with_noise(base, np.random.default_rng(6), 1.0), [f"p{k}" for k in range(len(poses))],
+                            cam, control, config=SurveyConfig(default_size_m=0.1))
+    assert not res.left_out and len(res.markers) == 44
+    e = np.array([np.linalg.norm(m.center - by_id[m.key[1]].center) for m in res.markers if not m.control])
+    assert np.sqrt(np.mean(e ** 2)) < 0.005 and e.max() < 0.015
+    assert res.bundle.sigma0 < 1.2
+
+
+def test_adjust_growth_must_exceed_one():
+    with pytest.raises(ValueError, match="adjust_growth"):
+        SurveyConfig(adjust_growth=1.0)

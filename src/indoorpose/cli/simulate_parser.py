@@ -85,7 +85,8 @@ def run_survey_photos(args) -> int:
         raise ValueError(f"--scale must be in [0.1, 1], got {args.scale}")
     site = bc129_site()
     cam = survey_camera().scaled(args.scale)
-    poses = survey_photo_poses(BC129_EXTENT_M, args.overview, args.close, pan_rad=0.9, per_corner=2)
+    poses = survey_photo_poses(BC129_EXTENT_M, args.overview, args.close, pan_rad=0.9, per_corner=4, site=site,
+                               camera=cam)
     out = Path(args.out)
     (out / "photos").mkdir(parents=True, exist_ok=True)
     ren = Renderer(site, cam, RenderOptions(noise_std=2.0, blur_sigma=0.6), room=bc129_room())

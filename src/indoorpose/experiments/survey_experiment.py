@@ -1,7 +1,9 @@
 """Issue 9: survey room BC129 from photos (seed 002's 44 tags, Table 5) with three control tags.
 
 A 12 MP survey camera takes 20 overview photos from near the middle of the room, 40 closer ones walking
-along the walls and 2 of each corner (``indoorpose.sim.survey_photos``); the tags are detected (full run: rendered
+along the walls and 4 of each corner, each taking in the three tags nearest the corner on both walls
+(``indoorpose.sim.survey_photos``; wall x = 7.355 has only 5 tags, 2.5 m from the nearest on the other
+walls, and is tied in by these); the tags are detected (full run: rendered
 photos and AprilTag 3; ``--quick``: the projected corners) and every corner gets 1 px of Gaussian noise on
 top (the issue's operating point). Three control tags (122, 44, 80 on three walls) with 1 mm sigma fix the
 frame. Reported: marker-centre RMS error against the truth after the bundle adjustment and from pairwise
@@ -74,12 +76,12 @@ def _stations(site_true, site_surveyed, rng):
 
 
 def run_survey_bc129(seed: int = 0, quick: bool = False) -> ExperimentResult:
-    """Survey BC129 from 60 photos with 3 control tags; 3 noise draws (1 with ``quick``)."""
+    """Survey BC129 from 76 photos with 3 control tags; 3 noise draws (1 with ``quick``)."""
     from indoorpose.survey import SurveyConfig, survey_detections
 
     site = bc129_site()
     cam = survey_camera()
-    poses = survey_photo_poses(BC129_EXTENT_M, 20, 40, pan_rad=0.9, per_corner=2)
+    poses = survey_photo_poses(BC129_EXTENT_M, 20, 40, pan_rad=0.9, per_corner=4, site=site, camera=cam)
     rng = np.random.default_rng([seed, 90])
     t0 = time.perf_counter()
     if quick:

@@ -1,5 +1,6 @@
 """Survey photo stations in a rectangular room: overview photos from near the middle (each sees a wall or
-a corner with many markers) and closer photos along the walls, panned left and right."""
+a corner with many markers), closer photos along the walls, panned left and right, and corner photos
+that tie adjacent walls together (planned around the markers when the site is given)."""
 
 from __future__ import annotations
 
@@ -19,8 +20,9 @@ def survey_camera() -> Camera:
 
 
 def survey_photo_poses(extent: tuple[float, float], n_overview: int = 20, n_close: int = 40,
-                       inset_m: float = 1.5, pan_rad: float = 1.1, height_m: float = 1.55, per_corner: int = 2
-                       ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+                       inset_m: float = 1.5, pan_rad: float = 1.1, height_m: float = 1.55, per_corner: int = 2,
+                       site: SiteMap | None = None, camera: Camera | None = None, link_markers: int = 3,
+                       corner_spread_deg: float = 25.0) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
     """Camera poses ``(R world -> camera, centre)`` of a walk through the room.
 
     Parameters
@@ -32,9 +34,24 @@ def survey_photo_poses(extent: tuple[float, float], n_overview: int = 20, n_clos
     n_close : int
         Photos from a loop ``inset_m`` from the walls, facing the nearest wall, panned by up to ``pan_rad``.
     per_corner : int
-        Photos of each corner from about 4 m along the diagonal, aimed between its two walls (they tie
-        adjacent walls together, which a wall with few markers needs).
+        Photos of each corner, aimed between its two walls (they tie adjacent walls together, which a
+        wall with few markers needs). Without ``site``: from about 4 m along the diagonal, aimed 1.2 m
+        from the corner on each wall. With ``site`` and ``camera``: aimed to take in the
+        ``link_markers`` markers nearest to the corner on each wall, from as close as keeps them within
+        70 % of the field of view (often from across the room: many markers on two walls in one photo
+        fix the link), the photos spread over +-``corner_spread_deg`` about the diagonal (converging
+        rays fix the link's depth).
+    site : SiteMap, optional
+        The markers (a surveyor plans the photos around them).
+    camera : Camera, optional
+        For the field of view; needed with ``site``.
+    link_markers : int
+        Markers per wall that a corner photo takes in (with ``site``).
+    corner_spread_deg : float
+        Half-range of the corner photos' directions about the corner's diagonal (with ``site``).
     """
+    if site is not None and camera is None:
+        raise ValueError("survey_photo_poses: a site needs the camera (field of view) too")
     W, H = extent
     out = []
     for k in range(n_overview):
@@ -57,6 +74,8 @@ def survey_photo_poses(extent: tuple[float, float], n_overview: int = 20, n_clos
         yaw = np.arctan2(nrm[1], nrm[0]) + pan_rad * np.sin(2.4 * k)
         S = np.array([p[0], p[1], height_m - 0.05 + 0.2 * np.sin(1.7 * k)])
         out.append((look_at(S, S + [np.cos(yaw), np.sin(yaw), 0.05 * np.sin(1.3 * k)]), S))
+    if site is not None:
+        return out + _link_photos(extent, site, camera, per_corner, link_markers, corner_spread_deg, height_m)
     for cx, cy in ((0.0, 0.0), (W, 0.0), (W, H), (0.0, H)):
         c = np.array([cx, cy])
         d = np.array([W / 2, H / 2]) - c
@@ -69,6 +88,53 @@ def survey_photo_poses(extent: tuple[float, float], n_overview: int = 20, n_clos
             yaw = np.arctan2(u[1], u[0]) + 0.08 * (j - (per_corner - 1) / 2)
             S = np.array([S2[0], S2[1], height_m + 0.1 * j])
             out.append((look_at(S, S + [np.cos(yaw), np.sin(yaw), 0.0]), S))
+    return out
+
+
+def _nearest_on_wall(site: SiteMap, corner, along, inward, k: int = 1, default_m: float = 1.2) -> NDArray[np.float64]:
+    """The point (x, y) on the wall through ``corner`` along ``along`` (markers facing ``inward``) that the
+    ``k`` markers nearest to the corner reach (fewer if the wall has fewer); ``default_m`` along the wall
+    when it has none."""
+    d = sorted(float((m.center[:2] - corner) @ along) for m in site
+               if m.normal[:2] @ inward >= 0.9 and abs((m.center[:2] - corner) @ inward) <= 0.1)
+    d = [x for x in d if x > 0]
+    return corner + (d[min(k, len(d)) - 1] if d else default_m) * along
+
+
+def _aimed(S: NDArray[np.float64], targets, z: float):
+    """Pose at ``S`` looking at the bisector of the bearings to ``targets`` (x, y), at height ``z``."""
+    b = sum(np.exp(1j * np.arctan2(t[1] - S[1], t[0] - S[0])) for t in targets)
+    yaw = float(np.angle(b))
+    return look_at(S, S + [np.cos(yaw), np.sin(yaw), z - S[2]]), S
+
+
+def _link_photos(extent, site: SiteMap, camera: Camera, per_corner: int, k: int, spread_deg: float,
+                 height_m: float):
+    """Corner photos aimed to take in the ``k`` markers nearest the corner on both walls."""
+    W, H = extent
+    hfov = 2 * np.arctan(camera.width / 2 / camera.fx)
+    out = []
+    for cx, cy in ((0.0, 0.0), (W, 0.0), (W, H), (0.0, H)):
+        c = np.array([cx, cy])
+        a1 = np.array([1.0 if cx == 0 else -1.0, 0.0])  # along the wall y = cy, into the room
+        a2 = np.array([0.0, 1.0 if cy == 0 else -1.0])  # along the wall x = cx
+        P1, P2 = _nearest_on_wall(site, c, a1, a2, k), _nearest_on_wall(site, c, a2, a1, k)
+        base = np.arctan2(*(a1 + a2)[::-1])
+        for j in range(per_corner):
+            off = np.deg2rad(spread_deg) * (2 * j / (per_corner - 1) - 1) if per_corner > 1 else 0.0
+            d = np.array([np.cos(base + off), np.sin(base + off)])
+            S2 = c + 2.5 * d
+            # back off along the direction until both targets fit in 70 % of the view (or the room ends)
+            for D in np.arange(2.5, np.hypot(W, H), 0.25):
+                trial = c + D * d
+                if not (0.8 < trial[0] < W - 0.8 and 0.8 < trial[1] < H - 0.8):
+                    break
+                S2 = trial
+                u1, u2 = P1 - S2, P2 - S2
+                if np.arccos(np.clip(u1 @ u2 / np.linalg.norm(u1) / np.linalg.norm(u2), -1, 1)) <= 0.7 * hfov:
+                    break
+            S = np.array([S2[0], S2[1], height_m + 0.1 * (j % 2)])
+            out.append(_aimed(S, (P1, P2), height_m - 0.1))
     return out
 
 

@@ -39,6 +39,9 @@ class SurveyConfig:
     max_branch_trials : int
         Cameras placed on an ambiguous view whose other branch is tried when the adjusted survey leaves
         images that do not fit (each trial is one more initialization and adjustment).
+    adjust_growth : float
+        The initialization adjusts what it has placed whenever the placed cameras have grown by this
+        factor (> 1; smaller is slower and safer for weakly linked walls).
     bundle : BundleConfig
     """
 
@@ -46,11 +49,14 @@ class SurveyConfig:
     min_images: int = 2
     max_std_m: float = 0.02
     max_branch_trials: int = 3
+    adjust_growth: float = 1.1
     bundle: BundleConfig = field(default_factory=BundleConfig)
 
     def __post_init__(self) -> None:
         if self.default_size_m is not None and not (np.isfinite(self.default_size_m) and self.default_size_m > 0):
             raise ValueError(f"marker size must be a positive length in metres, got {self.default_size_m}")
+        if not self.adjust_growth > 1.0:
+            raise ValueError(f"adjust_growth must be greater than 1, got {self.adjust_growth}")
 
 
 @dataclass(frozen=True)
@@ -248,13 +254,15 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
 
     def adjust(cams, mks):
         sub = [o for o in obs if o.image in cams and o.marker in mks]
-        r = bundle_adjust(sub, sizes, camera, cams, mks, known, replace(cfg.bundle, max_nfev=30))
+        seen = {o.marker for o in sub} | set(known)  # a marker only guessed cameras see waits as it is
+        r = bundle_adjust(sub, sizes, camera, cams, {k: v for k, v in mks.items() if k in seen}, known,
+                          replace(cfg.bundle, max_nfev=30))
         return {**cams, **r.cameras}, {**mks, **r.markers}
 
     def attempt(flips: frozenset[int]):
         forced: list[int] = []
         cams0, mks0 = initialize(obs, sizes, camera, known, adjust, sigma_px=cfg.bundle.sigma_px, flips=flips,
-                                 forced_out=forced)
+                                 forced_out=forced, adjust_growth=cfg.adjust_growth)
         missing = {o.image for o in obs} - set(cams0)
         if missing:  # cannot happen for a connected component; kept as a guard with a clear message
             raise ValueError("could not place image(s) " + ", ".join(names[j] for j in sorted(missing)))

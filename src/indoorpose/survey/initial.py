@@ -80,8 +80,8 @@ def _refine_marker(camera: Camera, cameras: dict[int, Pose], seen: list[Observat
 
 def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
                known: dict[MarkerKey, Pose], adjust=None, decisive_ratio: float = 2.0, sigma_px: float = 1.0,
-               flips: frozenset[int] = frozenset(), forced_out: list[int] | None = None
-               ) -> tuple[dict[int, Pose], dict[MarkerKey, Pose]]:
+               flips: frozenset[int] = frozenset(), forced_out: list[int] | None = None,
+               adjust_growth: float = 1.1) -> tuple[dict[int, Pose], dict[MarkerKey, Pose]]:
     """Place cameras (world -> camera) and markers (marker -> world) reachable from ``known``.
 
     Parameters
@@ -94,8 +94,8 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         The control markers' poses ``(R marker -> world, centre)``.
     adjust : callable, optional
         ``adjust(cameras, markers) -> (cameras, markers)``: a bundle adjustment of what is placed so far,
-        run whenever the number of placed cameras has grown by 30 % (as incremental structure from
-        motion does), so that chaining errors do not pile up. None: chaining alone.
+        run whenever the number of placed cameras has grown by ``adjust_growth`` (as incremental
+        structure from motion does), so that chaining errors do not pile up. None: chaining alone.
     decisive_ratio : float
         A view settles a marker's two-fold IPPE ambiguity when the other solution's RMS reprojection
         error is this many times the larger of the best solution's and ``sigma_px``.
@@ -106,6 +106,10 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         branch is taken instead of the best guess (for a search over those decisions).
     forced_out : list, optional
         Receives the images placed on an ambiguous view, in order.
+    adjust_growth : float
+        Factor by which the placed cameras grow between two runs of ``adjust``. 1.1 rather than
+        structure from motion's usual 1.3: a weakly linked wall joins through a few cameras, and the
+        ones placed from its first, poorly fixed marker must be adjusted before more are chained on.
 
     Returns
     -------
@@ -136,11 +140,11 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         """Side of the marker in the image, pixels: the larger, the better its single-view pose."""
         return float(np.mean(np.linalg.norm(np.roll(o.corners, -1, axis=0) - o.corners, axis=1)))
 
-    def marker_candidates(key: MarkerKey) -> list[Pose]:
-        """The marker's pose from every IPPE candidate of every placed camera that sees it."""
+    def marker_candidates(key: MarkerKey, among: set[int] | None = None) -> list[Pose]:
+        """The marker's pose from every IPPE candidate of every placed camera (in ``among``) that sees it."""
         out = []
         for p in by_marker[key]:
-            if p.image in cameras:
+            if p.image in cameras and (among is None or p.image in among):
                 Rcp, tcp = cameras[p.image]
                 for Rmc, tmc in cand[(p.image, key)]:
                     # X_w = R_c^T (R_mc X_m + t_mc - t_c)
@@ -148,6 +152,7 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         return out
 
     forced: list[int] = []  # cameras placed on an ambiguous view (the best guess), in order
+    guessed: set[int] = set()
 
     def place_camera(img: int, sure: bool = True) -> None:
         placed = [o for o in by_image[img] if o.marker in markers]
@@ -170,6 +175,7 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         pick = 0
         if not sure:
             forced.append(img)
+            guessed.add(img)
             if len(forced) - 1 in flips and len(scored) > 1:
                 # the other branch: the candidate whose rotation differs most from the best guess
                 R0 = scored[0][2][0]
@@ -193,10 +199,13 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         # from every IPPE candidate of every placed camera that sees it, the most consistent over all of them,
         # refined on all of them
         seen = [p for p in by_marker[key] if p.image in cameras]
+        sure_seen = [p for p in seen if p.image not in guessed]
+        if len(sure_seen) >= 2:  # a camera placed on a guess does not move a marker that sure ones fix
+            seen = sure_seen
         best, best_e = markers.get(key), np.inf
         if best is not None:
             best_e = sum(_reproj_sq(camera, *cameras[q.image], *best, local[key], q.corners) for q in seen)
-        for Rm, cm in marker_candidates(key):
+        for Rm, cm in marker_candidates(key, {p.image for p in seen}):
             e = sum(_reproj_sq(camera, *cameras[q.image], Rm, cm, local[key], q.corners) for q in seen)
             if e < best_e:
                 best, best_e = (Rm, cm), e
@@ -220,19 +229,25 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
             if placed:
                 d = max(decisive[(img, o.marker)] for o in placed)
                 sure = len(placed) >= 2 or d >= decisive_ratio or shared(img)
-                ready.append((sure, len(placed), d, img))
+                # a guess is only worth making where it leads on: a camera that sees no unplaced marker
+                # (a leaf) waits until everything else is placed
+                leads = any(o.marker not in markers for o in obs)
+                ready.append((sure, sure or leads, len(placed), d, img))
         single = [o for o in observations if o.image in cameras and o.marker not in markers]
         best_single = max(single, key=lambda o: (decisive[(o.image, o.marker)], apparent(o))) if single else None
         if ready and (max(ready)[0] or best_single is None
                       or decisive[(best_single.image, best_single.marker)] < decisive_ratio):
-            sure, _, _, img = max(ready)
+            sure, _, _, _, img = max(ready)
             place_camera(img, sure)
             for o in by_image[img]:
                 if o.marker not in known and sum(p.image in cameras for p in by_marker[o.marker]) >= 2:
                     place_marker(o.marker)
             if adjust is not None and len(cameras) >= next_adjust:
-                cameras, markers = adjust(cameras, markers)
-                next_adjust = int(np.ceil(len(cameras) * 1.3)) + 1
+                # the cameras placed on a guess stay out (leaves: the final adjustment settles them)
+                sure_cams = {j: v for j, v in cameras.items() if j not in guessed}
+                adj_c, markers = adjust(sure_cams, markers)
+                cameras = {**cameras, **adj_c}
+                next_adjust = int(np.ceil(len(cameras) * adjust_growth)) + 1
             continue
         if best_single is None:
             break
