@@ -401,3 +401,18 @@ def test_largest_cluster_ignores_a_lighter_second_mode():
     pose, spread, share = largest_cluster(np.vstack([a, b]), np.ones(1000), 1.0)
     np.testing.assert_allclose(pose[:2], [10, 10], atol=0.1)
     assert pose[2] == pytest.approx(0.5, abs=0.05) and share == pytest.approx(0.6, abs=0.01) and spread < 0.5
+
+
+def test_observation_proposal_is_uniform_over_space_not_over_nodes():
+    """Nodes packed four times denser on the left half of a corridor must not draw four times the samples
+    there when every view fits equally: the proposal weights each node by the free space it stands for."""
+    x = np.r_[np.arange(0.0, 10.0, 0.25), np.arange(10.0, 20.01, 1.0)]
+    poses = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    feats = np.full((len(x), 16, 3), 0.5)
+    mcl = OmniviewMCL(ReferenceGraph(poses, feats), MCLConfig(n_samples=10, n_grounded=0),
+                      np.random.default_rng(3))
+    area = mcl.node_area()
+    assert area.shape == (len(x),) and abs(area.sum() - 1.0) < 1e-12
+    drawn = mcl.sample_observation(np.full((16, 3), 0.5), 20000)
+    left = float(np.mean(drawn[:, 0] < 10.0))
+    assert abs(left - 0.5) < 0.05, left  # per node it would be 40 / 51 = 0.78

@@ -444,6 +444,7 @@ class OmniviewMCL:
         self._n_steps = 0
         self._ratios: list[float] = []
         self.n_lock_resets = 0
+        self._area: NDArray[np.float64] | None = None
 
     @property
     def error_scale(self) -> float:
@@ -454,8 +455,12 @@ class OmniviewMCL:
             return 1.0
         return self.error_rms / self.RMS_SEED_UNITS
 
-    def sample_free(self, n: int) -> NDArray[np.float64]:
-        """``n`` poses uniform over the free space (within ``free_radius_m`` of a node), headings uniform."""
+    def sample_free(self, n: int, rng: np.random.Generator | None = None) -> NDArray[np.float64]:
+        """``n`` poses uniform over the free space (within ``free_radius_m`` of a node), headings uniform.
+
+        Draws from ``rng`` (default: the filter's generator).
+        """
+        rng = rng or self.rng
         if n == 0:
             return np.zeros((0, 3))
         nodes = self.graph.poses[:, :2]
@@ -463,10 +468,10 @@ class OmniviewMCL:
         r = self.config.free_radius_m
         lo, hi = nodes.min(axis=0) - r, nodes.max(axis=0) + r
         while len(out) < n:
-            cand = self.rng.uniform(lo, hi, (2 * n, 2))
+            cand = rng.uniform(lo, hi, (2 * n, 2))
             d, _ = self.graph.tree.query(cand, k=1)
             out = np.vstack([out, cand[d <= r]])
-        return np.column_stack([out[:n], self.rng.uniform(-math.pi, math.pi, n)])
+        return np.column_stack([out[:n], rng.uniform(-math.pi, math.pi, n)])
 
     def reset_global(self) -> None:
         """Forget the pose (global localization): the next step starts as configured by ``start``."""
@@ -526,14 +531,33 @@ class OmniviewMCL:
             self._start_scale(E)
         return self._draw_nodes(E, n, every)
 
+    def node_area(self) -> NDArray[np.float64]:
+        """Share of the free space nearest to each node (shape (N,), sums to 1).
+
+        The teaching tour puts nodes densely where the view changes fast or where it passed
+        twice, sparsely along plain aisles; a proposal drawn per node in proportion to the
+        likelihood alone would favour the dense places. ``q(x) ~ p(o | x)`` over the free space
+        weights each node by the area it stands for: its Voronoi cell within the free space,
+        estimated from 40 uniform free-space points per node (computed once).
+        """
+        if self._area is None:
+            g = self.graph
+            # its own fixed generator: the same graph always gets the same areas
+            pts = self.sample_free(max(40 * len(g), 20000), np.random.default_rng(0))[:, :2]
+            _, near = g.tree.query(pts, k=1)
+            counts = np.bincount(near, minlength=len(g)).astype(float) + 0.5  # no node gets nothing
+            self._area = counts / counts.sum()
+        return self._area
+
     def _draw_nodes(self, E: NDArray[np.float64], n: int, every: int) -> NDArray[np.float64] | None:
-        """``n`` poses drawn in proportion to the likelihood of node errors E (N * steps / every,)."""
-        L = self.model.likelihood(E / self.error_scale)
+        """``n`` poses drawn from ``p(o | x)`` over the free space, given node errors E (N * steps / every,)."""
+        g = self.graph
+        steps = g.ROTATION_STEPS // every
+        # q(node, heading) ~ p(o | node, heading) * area(node)
+        L = self.model.likelihood(E / self.error_scale) * np.repeat(self.node_area(), steps)
         total = float(L.sum())
         if not (math.isfinite(total) and total > 0):
             return None
-        g = self.graph
-        steps = g.ROTATION_STEPS // every
         pick = systematic_resample(L, n, self.rng)
         node, k = np.divmod(pick, steps)
         out = np.empty((n, 3))
