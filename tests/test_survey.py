@@ -176,9 +176,11 @@ def test_ippe_candidates_contain_the_true_pose(rx, ry, rz, depth, x, y):
     if not np.all(np.isfinite(uv)) or np.ptp(uv[:, 0]) < 8:
         return
     cands = ippe_candidates(uv, 0.15, CAM)
-    # noise-free: one of the two solutions is the truth (to 1e-6 rad / 1e-6 m relative)
+    # noise-free: one of the two solutions is the truth, to 1e-4 (rotation-matrix norm plus position relative
+    # to the depth); near face-on at the principal point (rx = 1e-5, found by hypothesis) IPPE's two
+    # solutions merge and its accuracy falls to 3e-5, about what 0.01 px of corner noise would cause
     best = min(np.linalg.norm(Rc - R) + np.linalg.norm(tc - t) / depth for Rc, tc in cands)
-    assert best < 1e-5
+    assert best < 1e-4
 
 
 def test_marker_pose_round_trip(room):
@@ -265,3 +267,91 @@ def test_corner_photos_tie_the_weakly_linked_wall_of_bc129():
 def test_adjust_growth_must_exceed_one():
     with pytest.raises(ValueError, match="adjust_growth"):
         SurveyConfig(adjust_growth=1.0)
+
+
+def _coded_detections(targets, poses, rng, noise_px):
+    """Projected coded-target centres (facing the camera, in the image) with Gaussian noise."""
+    from indoorpose.markers.apriltag import Detection
+
+    out = []
+    for R, S in poses:
+        ds = []
+        for m in targets:
+            Xc = R @ (m.center - S)
+            lim = np.array([(CAM.width - CAM.cx) / CAM.fx, (CAM.height - CAM.cy) / CAM.fy])
+            # in front and inside the undistorted field of view (distortion folds far points back in)
+            if m.normal @ (S - m.center) <= 0 or Xc[2] < 0.3 or np.any(np.abs(Xc[:2] / Xc[2]) > lim):
+                continue
+            uv = CAM.project(m.center[None], R, S)[0]
+            if not (20 < uv[0] < CAM.width - 20 and 20 < uv[1] < CAM.height - 20):
+                continue
+            uv = uv + rng.normal(0.0, noise_px, 2)
+            ds.append(Detection(m.family, m.id, np.tile(uv, (4, 1)), uv, "projected"))
+        out.append(ds)
+    return out
+
+
+def test_coded_target_centres_are_surveyed_with_the_markers(room):
+    """Coded targets (centres only) join the adjustment as points: within 3 predicted sigma of the truth,
+    written to the site map as coded24; one seen in a single photo is left out with the reason."""
+    from indoorpose.markers.coded_codes import codebook
+    from indoorpose.sitemap import Marker
+
+    site, control = room
+    ids = [int(c) for c in codebook()[:7]]
+    walls = [([1.0, 0.0, 1.6], [0, 1, 0]), ([3.4, 0.0, 0.9], [0, 1, 0]), ([5.0, 0.0, 1.9], [0, 1, 0]),
+             ([6.0, 1.6, 0.9], [-1, 0, 0]), ([6.0, 3.8, 1.9], [-1, 0, 0]), ([0.0, 2.0, 1.8], [1, 0, 0])]
+    targets = [Marker.from_geometry(i, "coded24", c, 0.08, n, [0, 0, 1]) for i, (c, n) in zip(ids, walls)]
+    lonely = Marker.from_geometry(ids[6], "coded24", [3.0, 0.0, 0.3], 0.08, [0, 1, 0], [0, 0, 1])
+    poses = _poses()
+    rng = np.random.default_rng(11)
+    dets = project_detections(site, CAM, poses, rng, noise_px=0.5)
+    coded = _coded_detections(targets, poses, rng, 0.5)
+    seen_lonely = [k for k, (R, S) in enumerate(poses) if _coded_detections([lonely], [(R, S)], rng, 0.0)[0]]
+    assert seen_lonely, "the test's lonely target must be seen at least once"
+    for k, ds in enumerate(dets):
+        ds.extend(coded[k])
+    dets[seen_lonely[0]].extend(_coded_detections([lonely], [poses[seen_lonely[0]]], rng, 0.5)[0])
+    res = survey_detections(dets, [str(k) for k in range(len(poses))], CAM, control,
+                            config=SurveyConfig(default_size_m=0.15, bundle=BundleConfig(sigma_px=0.5)),
+                            sizes={("coded24", i): 0.08 for i in ids})
+    got = {m.key[1]: m for m in res.markers if m.key[0] == "coded24"}
+    assert set(got) == set(ids[:6])
+    for t in targets:
+        m = got[t.id]
+        e = m.center - t.center
+        sd = m.std_m
+        assert np.all(np.abs(e) <= 3 * sd + 1e-4), (t.id, e, sd)
+        assert np.linalg.norm(e) < 0.02 and m.reliable and m.n_images >= 2
+        assert m.R[:, 2] @ t.normal > 0.99  # the orientation of the surveyed square markers on its wall
+    assert any(f"coded24:{ids[6]}" in n and "left out" in n for n in res.notes), res.notes
+    written = res.site
+    assert written.get("coded24", ids[0]).size == 0.08
+    # the square markers are as good as without the targets
+    # the square markers: as without the targets (the points add constraints, they do not distort)
+    alone = survey_detections(project_detections(site, CAM, poses, np.random.default_rng(11), noise_px=0.5),
+                              [str(k) for k in range(len(poses))], CAM, control,
+                              config=SurveyConfig(default_size_m=0.15, bundle=BundleConfig(sigma_px=0.5)))
+    before = {m.key: m for m in alone.markers}
+    for m in res.markers:
+        if m.key[0] != "coded24" and not m.control:
+            assert np.linalg.norm(m.center - before[m.key].center) < np.sqrt(np.trace(before[m.key].covariance))
+    assert 0.8 < res.bundle.sigma0 < 1.25
+
+
+def test_coded_controls_are_refused(room):
+    from indoorpose.sitemap import Marker
+
+    site, control = room
+    bad = SiteMap(list(control) + [Marker.from_geometry(5, "coded24", [1.0, 0.0, 1.0], 0.08, [0, 1, 0], [0, 0, 1])])
+    with pytest.raises(ValueError, match="coded targets"):
+        survey_detections(project_detections(site, CAM, _poses(), np.random.default_rng(1)),
+                          [str(k) for k in range(40)], CAM, bad, config=SurveyConfig(default_size_m=0.15))
+
+
+def test_coded_target_off_any_marker_wall_faces_its_cameras():
+    from indoorpose.survey.core import _facing
+
+    R = _facing(np.array([0.0, 0.0, 1.0]), [[0.5, -3.0, 1.0], [-0.5, -3.0, 1.0]], [])
+    assert np.allclose(R[:, 2], [0, -1, 0]) and np.allclose(R[:, 1], [0, 0, 1])
+    assert np.allclose(R.T @ R, np.eye(3)) and np.linalg.det(R) > 0

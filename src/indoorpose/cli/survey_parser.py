@@ -22,6 +22,9 @@ def add_parser(sub) -> None:
                    help="site map of the control markers (their surveyed poses)")
     p.add_argument("--out", required=True, metavar="SITE.yaml", help="the surveyed site map (controls included)")
     p.add_argument("--size", type=float, metavar="M", help="black-square side of the other markers, metres")
+    p.add_argument("--coded-diameter", type=float, metavar="M",
+                   help="outer diameter of coded targets not in --markers, metres (with --family coded24: their "
+                        "centres are surveyed as points)")
     p.add_argument("--markers", metavar="TEMPLATE.yaml",
                    help="site map or template naming the other markers and their sizes (e.g. from "
                         "'markers apriltag --map-template'); only these are surveyed when given")
@@ -47,6 +50,7 @@ def run(args) -> int:
     from indoorpose.camera import Camera
     from indoorpose.cli._common import detector_config, expand_images, format_table, read_images
     from indoorpose.markers.apriltag import MarkerDetector
+    from indoorpose.markers.families import is_coded
     from indoorpose.sitemap import SiteMap
     from indoorpose.survey import BundleConfig, SurveyConfig, survey_detections
 
@@ -59,13 +63,15 @@ def run(args) -> int:
     families = list(dict.fromkeys([f.lower() for f in args.family] + control.families
                                   + (template.families if template else [])))
     config = SurveyConfig(default_size_m=None if template else args.size,
+                          default_coded_diameter_m=args.coded_diameter,
                           bundle=BundleConfig(loss=args.loss, sigma_px=args.sigma_px,
                                               control_sigma_m=args.control_sigma,
                                               refine_intrinsics=args.refine_intrinsics))
     paths = expand_images(args.images)
     if not paths:
         raise ValueError("no images found in the given folders")
-    detector = MarkerDetector(families, detector_config(args))
+    coded = [m.id for m in template if is_coded(m.family)] if template else []
+    detector = MarkerDetector(families, detector_config(args), coded_codes=coded or None)
     dets, names, skipped = [], [], []
     wanted = None if template is None else set(sizes) | {m.key for m in control}
     for path, img in read_images(paths, "survey", skipped, camera.image_size):

@@ -11,7 +11,7 @@ depends on its camera's 6, its marker's 6 and the intrinsics), and a robust loss
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,7 +20,7 @@ from scipy.sparse import lil_matrix
 from scipy.spatial.transform import Rotation
 
 from indoorpose.camera import Camera
-from indoorpose.survey.graph import MarkerKey, Observation, square_corners
+from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, square_corners
 
 __all__ = ["BundleConfig", "BundleResult", "bundle_adjust"]
 
@@ -83,6 +83,12 @@ class BundleResult:
         The intrinsics (adjusted with ``refine_intrinsics``).
     residuals_px : ndarray, shape (M, 4, 2)
         Reprojection residuals of every observation, pixels.
+    points : dict key -> ndarray (3,)
+        Adjusted coded-target centres, world, metres (empty without point observations).
+    point_covariance : dict key -> ndarray (3, 3)
+        Their covariance, m^2.
+    point_residuals_px : ndarray, shape (P, 2)
+        Reprojection residuals of every point observation, pixels.
     sigma0 : float
         A-posteriori sigma of unit weight (1 = the corners are as good as ``sigma_px``).
     cost, nfev, status
@@ -99,6 +105,9 @@ class BundleResult:
     nfev: int
     status: int
     message: str
+    points: dict = field(default_factory=dict)
+    point_covariance: dict = field(default_factory=dict)
+    point_residuals_px: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 def _camera(intr: NDArray, n_dist: int, like: Camera) -> Camera:
@@ -108,7 +117,9 @@ def _camera(intr: NDArray, n_dist: int, like: Camera) -> Camera:
 
 def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
                   cameras0: dict[int, tuple[NDArray, NDArray]], markers0: dict[MarkerKey, tuple[NDArray, NDArray]],
-                  controls: dict[MarkerKey, tuple[NDArray, NDArray]], config: BundleConfig | None = None) -> BundleResult:
+                  controls: dict[MarkerKey, tuple[NDArray, NDArray]], config: BundleConfig | None = None,
+                  points: list[PointObservation] | None = None, points0: dict[MarkerKey, NDArray] | None = None,
+                  ) -> BundleResult:
     """Adjust every camera and marker seen in ``observations`` (all must be initialized).
 
     Parameters
@@ -123,12 +134,25 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
     controls : dict
         Surveyed poses of the control markers ``(R, centre)``.
     config : BundleConfig, optional
+    points : list of PointObservation, optional
+        Coded-target centres seen in images of ``observations``: 3 parameters per target, 2 residuals
+        per observation (its projected centre), weighted and down-weighted as the corners.
+    points0 : dict, optional
+        Initial centres of the targets in ``points``, world, metres.
 
     Returns
     -------
     BundleResult
     """
     cfg = config or BundleConfig()
+    points = [p for p in (points or []) if p.image in cameras0]
+    pt_ids = sorted({p.marker for p in points})
+    pi = {k: i for i, k in enumerate(pt_ids)}
+    n_p, P = len(pt_ids), len(points)
+    pt0 = np.array([points0[k] for k in pt_ids], float).reshape(-1, 3)
+    pobs_c_key = [p.image for p in points]
+    pobs_p = np.array([pi[p.marker] for p in points], int)
+    puv = np.array([p.uv for p in points], float).reshape(-1, 2)
     img_ids = sorted({o.image for o in observations})
     mk_ids = sorted({o.marker for o in observations})
     ci = {k: i for i, k in enumerate(img_ids)}
@@ -144,7 +168,9 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
     cam_p = np.array([np.r_[Rotation.from_matrix(cameras0[k][0]).as_rotvec(), -cameras0[k][0].T @ cameras0[k][1]]
                       for k in img_ids])
     mk_p = np.array([np.r_[Rotation.from_matrix(markers0[k][0]).as_rotvec(), markers0[k][1]] for k in mk_ids])
-    x0 = np.r_[cam_p.ravel(), mk_p[free_mk].ravel(), intr0 if n_int else []]
+    x0 = np.r_[cam_p.ravel(), mk_p[free_mk].ravel(), pt0.ravel(), intr0 if n_int else []]
+    p_off = 6 * n_c + 6 * len(free_mk)  # first point parameter
+    pobs_c = np.array([ci[j] for j in pobs_c_key], int)
     obs_c = np.array([ci[o.image] for o in observations])
     obs_m = np.array([mi[o.marker] for o in observations])
     uv = np.array([o.corners for o in observations], float)  # (M, 4, 2)
@@ -160,11 +186,12 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
         cams = x[:6 * n_c].reshape(n_c, 6)
         mks = mk_p.copy()
         mks[free_mk] = x[6 * n_c:6 * n_c + 6 * len(free_mk)].reshape(-1, 6)
-        intr = x[6 * n_c + 6 * len(free_mk):] if n_int else intr0
-        return cams, mks, intr
+        pts = x[p_off:p_off + 3 * n_p].reshape(n_p, 3)
+        intr = x[p_off + 3 * n_p:] if n_int else intr0
+        return cams, mks, pts, intr
 
-    def residuals(x, sqrt_w=None):
-        cams, mks, intr = unpack(x)
+    def residuals(x, sqrt_w=None, sqrt_wp=None):
+        cams, mks, pts, intr = unpack(x)
         Rm = Rotation.from_rotvec(mks[:, :3]).as_matrix()
         Rc = Rotation.from_rotvec(cams[:, :3]).as_matrix()
         Xw = np.einsum("mij,mkj->mki", Rm[obs_m], local) + mks[obs_m, None, 3:]
@@ -183,9 +210,19 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
             drot = (ctrl_rot.inv() * Rotation.from_rotvec(mks[ctrl_idx, :3])).as_rotvec()
             dr = drot * ctrl_half[:, None] / cfg.control_sigma_m
             r = np.r_[r, dc.ravel(), dr.ravel()]
+        if P:
+            Xp = np.einsum("pij,pj->pi", Rc[pobs_c], pts[pobs_p] - cams[pobs_c, 3:])
+            bp = Xp[:, 2] < 0.05
+            Xp = np.where(bp[:, None], np.array([0.0, 0.0, 1.0]), Xp)
+            rp = (cam.project_camera_points(Xp) - puv) / cfg.sigma_px
+            rp = np.where(bp[:, None], 1e3, rp)
+            if sqrt_wp is not None:
+                rp = rp * sqrt_wp[:, None]
+            r = np.r_[r, rp.ravel()]
         return r
 
-    n_res = 8 * M + 6 * len(ctrl_idx)
+    n_ctrl_res = 6 * len(ctrl_idx)
+    n_res = 8 * M + n_ctrl_res + 2 * P
     n_par = len(x0)
     A = lil_matrix((n_res, n_par), dtype=int)
     free_pos = -np.ones(n_m, int)
@@ -206,30 +243,35 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
         r = 8 * M + np.r_[3 * j:3 * j + 3, 3 * len(ctrl_idx) + 3 * j:3 * len(ctrl_idx) + 3 * j + 3]
         m0 = 6 * n_c + 6 * fp
         A[r[:, None], np.arange(m0, m0 + 6)[None, :]] = 1
+    for k in range(P):
+        r = 8 * M + n_ctrl_res + np.array([2 * k, 2 * k + 1])
+        c0 = 6 * pobs_c[k]
+        A[r[:, None], np.arange(c0, c0 + 6)[None, :]] = 1
+        q0 = p_off + 3 * pobs_p[k]
+        A[r[:, None], np.arange(q0, q0 + 3)[None, :]] = 1
+        if n_int:
+            A[r[:, None], np.arange(n_par - n_int, n_par)[None, :]] = 1
     # robust weights by iteratively reweighted least squares on the corner residuals only (the control
     # priors are not down-weighted): w = psi(u)/u of the corner's residual length u in sigmas
-    sqrt_w = np.ones((M, 4))
+    sqrt_w, sqrt_wp = np.ones((M, 4)), np.ones(P)
     x = x0
     for _ in range(cfg.irls_rounds if cfg.loss != "linear" else 1):
-        sol = least_squares(residuals, x, jac_sparsity=A.tocsr(), method="trf", x_scale="jac", args=(sqrt_w,),
-                            max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6)
+        sol = least_squares(residuals, x, jac_sparsity=A.tocsr(), method="trf", x_scale="jac",
+                            args=(sqrt_w, sqrt_wp), max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6)
         x = sol.x
-        u = np.linalg.norm(residuals(x)[:8 * M].reshape(M, 4, 2), axis=2) / cfg.loss_scale
-        if cfg.loss == "huber":
-            w = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12))
-        elif cfg.loss == "tukey":
-            w = np.where(u < 1.0, (1.0 - u ** 2) ** 2, 0.0)
-        elif cfg.loss == "cauchy":
-            w = 1.0 / (1.0 + u ** 2)
-        else:  # soft_l1
-            w = 1.0 / np.sqrt(1.0 + u ** 2)
-        new_sqrt_w = np.sqrt(w)
-        if cfg.loss == "linear" or np.max(np.abs(new_sqrt_w - sqrt_w)) < 1e-3:
+        r0 = residuals(x)
+        u = np.linalg.norm(r0[:8 * M].reshape(M, 4, 2), axis=2) / cfg.loss_scale
+        up = np.linalg.norm(r0[8 * M + n_ctrl_res:].reshape(P, 2), axis=1) / cfg.loss_scale
+        new_sqrt_w, new_sqrt_wp = np.sqrt(_robust_weight(cfg.loss, u)), np.sqrt(_robust_weight(cfg.loss, up))
+        change = max(np.max(np.abs(new_sqrt_w - sqrt_w), initial=0.0),
+                     np.max(np.abs(new_sqrt_wp - sqrt_wp), initial=0.0))
+        if cfg.loss == "linear" or change < 1e-3:
             break
-        sqrt_w = new_sqrt_w
-    cams, mks, intr = unpack(sol.x)
-    r_all = residuals(sol.x, sqrt_w)
+        sqrt_w, sqrt_wp = new_sqrt_w, new_sqrt_wp
+    cams, mks, pts, intr = unpack(sol.x)
+    r_all = residuals(sol.x, sqrt_w, sqrt_wp)
     r_px = r_all[:8 * M].reshape(M, 4, 2) * cfg.sigma_px
+    rp_px = (residuals(sol.x)[8 * M + n_ctrl_res:].reshape(P, 2) * cfg.sigma_px) if P else np.zeros((0, 2))
     redundancy = max(n_res - n_par, 1)
     sigma0 = float(np.sqrt(np.sum(r_all ** 2) / redundancy))
     # covariance of the parameters: sigma0^2 (J^T J)^-1 (J of the residuals in sigma units at the solution)
@@ -244,6 +286,7 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
     for m in free_mk:
         o = 6 * n_c + 6 * free_pos[m]
         cov[mk_ids[m]] = s2 * Q[o:o + 6, o:o + 6]
+    pt_cov = {k: s2 * Q[p_off + 3 * i:p_off + 3 * i + 3, p_off + 3 * i:p_off + 3 * i + 3] for k, i in pi.items()}
     cam_out = {}
     for k, i in ci.items():
         R = Rotation.from_rotvec(cams[i, :3]).as_matrix()
@@ -254,4 +297,15 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
     else:
         cam_adj = camera
     return BundleResult(cam_out, mk_out, cov, cam_adj, r_px, sigma0, float(sol.cost), int(sol.nfev),
-                        int(sol.status), str(sol.message))
+                        int(sol.status), str(sol.message), {k: pts[i].copy() for k, i in pi.items()}, pt_cov, rp_px)
+
+
+def _robust_weight(loss: str, u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """IRLS weight ``psi(u) / u`` of residual lengths ``u`` in units of the loss scale."""
+    if loss in ("huber", "linear"):
+        return np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1e-12)) if loss == "huber" else np.ones_like(u)
+    if loss == "tukey":
+        return np.where(u < 1.0, (1.0 - u ** 2) ** 2, 0.0)
+    if loss == "cauchy":
+        return 1.0 / (1.0 + u ** 2)
+    return 1.0 / np.sqrt(1.0 + u ** 2)  # soft_l1

@@ -12,8 +12,8 @@ from indoorpose.markers.apriltag import Detection
 from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.survey.bundle import BundleConfig, BundleResult, bundle_adjust
-from indoorpose.survey.graph import MarkerKey, Observation, components
-from indoorpose.survey.initial import initialize
+from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, components
+from indoorpose.survey.initial import initialize, triangulate_points
 
 __all__ = ["SurveyConfig", "MarkerSurvey", "ImageReport", "SurveyResult", "survey_detections", "marker_pose"]
 
@@ -30,7 +30,10 @@ class SurveyConfig:
     Parameters
     ----------
     default_size_m : float, optional
-        Black-square side of markers that are neither controls nor in ``sizes``.
+        Black-square side of square markers that are neither controls nor in ``sizes``.
+    default_coded_diameter_m : float, optional
+        Outer diameter of coded targets not in ``sizes`` (written to the map; their centres, which
+        the survey measures, do not depend on it).
     min_images : int
         Markers seen in fewer images are reported as unreliable (they are still written).
     max_std_m : float
@@ -46,6 +49,7 @@ class SurveyConfig:
     """
 
     default_size_m: float | None = None
+    default_coded_diameter_m: float | None = None
     min_images: int = 2
     max_std_m: float = 0.02
     max_branch_trials: int = 3
@@ -53,8 +57,9 @@ class SurveyConfig:
     bundle: BundleConfig = field(default_factory=BundleConfig)
 
     def __post_init__(self) -> None:
-        if self.default_size_m is not None and not (np.isfinite(self.default_size_m) and self.default_size_m > 0):
-            raise ValueError(f"marker size must be a positive length in metres, got {self.default_size_m}")
+        for v in (self.default_size_m, self.default_coded_diameter_m):
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ValueError(f"marker size must be a positive length in metres, got {v}")
         if not self.adjust_growth > 1.0:
             raise ValueError(f"adjust_growth must be greater than 1, got {self.adjust_growth}")
 
@@ -122,7 +127,7 @@ class SurveyResult:
     left_out : list of str
         Components of the view graph not linked to any control (their markers and images named).
     notes : list of str
-        Detections not used (unknown size, coded targets, duplicates).
+        Detections not used (unknown size, duplicates, coded targets that could not be triangulated).
     bundle : BundleResult
     camera_poses : dict name -> (R world->camera, t)
     """
@@ -156,16 +161,46 @@ class SurveyResult:
         return {"markers": rows}
 
 
-def _rms_by(keys: list, residuals_px: NDArray[np.float64]) -> dict:
-    """Per key (image or marker): the number of observations and the RMS corner residual length, px.
+def _rms_by(keys: list, residuals_px: NDArray[np.float64], point_keys: list = (),
+            point_residuals_px: NDArray[np.float64] | None = None) -> dict:
+    """Per key (image or marker): the number of observations and the RMS residual length, px.
 
-    ``keys[k]`` labels observation k; ``residuals_px`` has shape (M, 4, 2).
+    ``keys[k]`` labels corner observation k (``residuals_px`` shape (M, 4, 2)); ``point_keys[k]``
+    labels point observation k (``point_residuals_px`` shape (P, 2)). Every corner and every point
+    counts once in the RMS.
     """
-    groups: dict = {}
+    sq: dict = {}
+    count: dict = {}
+    c_sq = np.sum(np.asarray(residuals_px) ** 2, axis=2)  # (M, 4) squared corner residual lengths
     for k, key in enumerate(keys):
-        groups.setdefault(key, []).append(k)
-    sq = np.sum(residuals_px ** 2, axis=2)  # (M, 4) squared corner residual lengths
-    return {key: (len(idx), float(np.sqrt(np.mean(sq[idx])))) for key, idx in groups.items()}
+        sq.setdefault(key, []).extend(c_sq[k])
+        count[key] = count.get(key, 0) + 1
+    if len(point_keys):
+        p_sq = np.sum(np.asarray(point_residuals_px) ** 2, axis=1)
+        for k, key in enumerate(point_keys):
+            sq.setdefault(key, []).append(p_sq[k])
+            count[key] = count.get(key, 0) + 1
+    return {key: (count[key], float(np.sqrt(np.mean(v)))) for key, v in sq.items()}
+
+
+def _facing(center: NDArray[np.float64], camera_centres: list, squares: list | None = None,
+            plane_tol_m: float = 0.03, reach_m: float = 2.0) -> NDArray[np.float64]:
+    """Orientation (columns right, up, normal) of a coded target, whose centre is all the survey measures.
+
+    On the wall of a surveyed square marker (within ``reach_m`` of it and ``plane_tol_m`` of its plane):
+    that marker's orientation, the nearest such. Otherwise facing the cameras that saw it: normal towards
+    their mean, up the world z made perpendicular to it (x when the normal is vertical).
+    """
+    near = [m for m in squares or [] if abs(m.R[:, 2] @ (center - m.center)) <= plane_tol_m
+            and np.linalg.norm(center - m.center) <= reach_m]
+    if near:
+        return min(near, key=lambda m: float(np.linalg.norm(center - m.center))).R.copy()
+    n = np.mean(np.asarray(camera_centres, float), axis=0) - center
+    n /= np.linalg.norm(n)
+    ref = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    up = ref - (ref @ n) * n
+    up /= np.linalg.norm(up)
+    return np.column_stack([np.cross(up, n), up, n])
 
 
 def survey_detections(detections: list[list[Detection]], names: list[str], camera: Camera, control: SiteMap,
@@ -204,6 +239,11 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     notes: list[str] = []
     images: dict[int, ImageReport] = {}
     no_size: set[MarkerKey] = set()
+    pts: list[PointObservation] = []
+    coded_ctrl = sorted(k for k in ctrl if is_coded(k[0]))
+    if coded_ctrl:
+        raise ValueError("control marker(s) " + ", ".join(f"{f}:{i}" for f, i in coded_ctrl) + ": coded targets "
+                         "give a centre, no pose, and cannot place a camera; use square markers as controls")
     for i, dets in enumerate(detections):
         if not dets:
             images[i] = ImageReport(names[i], 0, float("nan"), "skipped", "no markers detected")
@@ -211,19 +251,20 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         seen: set[MarkerKey] = set()
         for d in dets:
             key = (d.family, int(d.id))
-            if is_coded(d.family):
-                notes.append(f"{names[i]}: {d.family}:{d.id}: coded targets give a centre only; not surveyed")
-                continue
             if key in seen:
                 notes.append(f"{names[i]}: {d.family}:{d.id} detected twice; second ignored")
                 continue
             seen.add(key)
             if key not in sizes:
-                if cfg.default_size_m is None:
+                default = cfg.default_coded_diameter_m if is_coded(d.family) else cfg.default_size_m
+                if default is None:
                     no_size.add(key)
                     continue
-                sizes[key] = cfg.default_size_m
-            obs.append(Observation(i, key, np.asarray(d.corners, float)))
+                sizes[key] = default
+            if is_coded(d.family):  # a centre only: a point of the adjustment
+                pts.append(PointObservation(i, key, np.asarray(d.center, float)))
+            else:
+                obs.append(Observation(i, key, np.asarray(d.corners, float)))
     if no_size:
         notes.append("no size for " + ", ".join(f"{f}:{i}" for f, i in sorted(no_size))
                      + " (give a default size or list them in the markers file); left out")
@@ -250,7 +291,6 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         raise ValueError("no image links a control marker to any other marker")
     known = {k: marker_pose(m) for k, m in ctrl.items()}
     chain_c, chain_m = initialize(obs, sizes, camera, known, sigma_px=cfg.bundle.sigma_px)  # chaining alone
-    del chain_c
 
     def adjust(cams, mks):
         sub = [o for o in obs if o.image in cams and o.marker in mks]
@@ -282,7 +322,19 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         trial, _ = attempt(flips | {k})
         if trial.cost < ba.cost:
             ba, flips = trial, flips | {k}
-    for j, (n, rms) in _rms_by([o.image for o in obs], ba.residuals_px).items():
+    unlinked = sorted({p.marker for p in pts} - {p.marker for p in pts if p.image in keep_imgs})
+    for k in unlinked:
+        notes.append(f"{k[0]}:{k[1]}: seen only in images not linked to a control; left out")
+    pts = [p for p in pts if p.image in keep_imgs]
+    if pts:  # coded-target centres: triangulated from the adjusted cameras, then one adjustment with them
+        p0, failed = triangulate_points(pts, ba.cameras, camera)
+        for k, why in sorted(failed.items()):
+            notes.append(f"{k[0]}:{k[1]}: {why}; left out")
+        pts = [p for p in pts if p.marker in p0]
+        if pts:
+            ba = bundle_adjust(obs, sizes, camera, ba.cameras, ba.markers, known, cfg.bundle, pts, p0)
+    for j, (n, rms) in _rms_by([o.image for o in obs], ba.residuals_px,
+                               [p.image for p in pts], ba.point_residuals_px).items():
         images[j] = ImageReport(names[j], n, rms, "used")
     markers = []
     per_mk = _rms_by([o.marker for o in obs], ba.residuals_px)
@@ -295,6 +347,17 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         markers.append(MarkerSurvey(key, R, c, sizes[key], cov, n,
                                     rms, key in ctrl, n >= cfg.min_images and not weak,
                                     chain_m[key][1].copy()))
+    squares = list(markers)
+    chain_p, _ = triangulate_points(pts, chain_c, camera) if pts else ({}, {})
+    for key, (n, rms) in sorted(_rms_by([], np.zeros((0, 4, 2)), [p.marker for p in pts],
+                                        ba.point_residuals_px).items()):
+        cov = ba.point_covariance[key]
+        weak = np.sqrt(max(np.trace(cov), 0.0)) > cfg.max_std_m
+        R = _facing(ba.points[key], [-ba.cameras[p.image][0].T @ ba.cameras[p.image][1] for p in pts
+                                     if p.marker == key], squares)
+        markers.append(MarkerSurvey(key, R, ba.points[key].copy(), sizes[key], cov, n, rms, False,
+                                    n >= cfg.min_images and not weak,
+                                    chain_p.get(key, np.full(3, np.nan)).copy()))
     order = sorted(images)
     cam_poses = {names[j]: ba.cameras[j] for j in sorted(ba.cameras)}
     return SurveyResult(markers, [images[j] for j in order], left_out, notes, ba, cam_poses)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MarkerKey", "Observation", "square_corners", "components"]
+__all__ = ["MarkerKey", "Observation", "PointObservation", "square_corners", "components"]
 
 MarkerKey = tuple[str, int]
 
@@ -42,6 +42,23 @@ class Observation:
     image: int
     marker: MarkerKey
     corners: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PointObservation:
+    """A coded target's centre seen in one image (a point: no pose, no corners).
+
+    Attributes
+    ----------
+    image : int
+    marker : MarkerKey
+    uv : ndarray, shape (2,)
+        Detected centre, distorted pixels.
+    """
+
+    image: int
+    marker: MarkerKey
+    uv: NDArray[np.float64]
 
 
 def components(observations: list[Observation]) -> list[tuple[set[int], set[MarkerKey]]]:

@@ -15,9 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
-from indoorpose.survey.graph import MarkerKey, Observation, square_corners
+from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, square_corners
 
-__all__ = ["ippe_candidates", "initialize"]
+__all__ = ["ippe_candidates", "initialize", "triangulate_points"]
 
 Pose = tuple[NDArray[np.float64], NDArray[np.float64]]  # (R, t)
 
@@ -256,3 +256,56 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         forced_out.extend(forced)
     return cameras, markers
 
+
+
+def triangulate_points(points: list[PointObservation], cameras: dict[int, Pose], camera: Camera,
+                       min_angle_deg: float = 2.0) -> tuple[dict[MarkerKey, NDArray[np.float64]], dict[MarkerKey, str]]:
+    """Coded-target centres from the placed cameras that see them (linear multi-view triangulation).
+
+    Each observation's ray ``X = C + s d`` (``d`` from the undistorted pixel); the point minimizing
+    the summed squared distances to the rays solves ``sum(I - d d^T) X = sum(I - d d^T) C``.
+
+    Parameters
+    ----------
+    points : list of PointObservation
+    cameras : dict image -> (R, t)
+        World -> camera, ``X_c = R X_w + t``.
+    camera : Camera
+    min_angle_deg : float
+        The widest angle between two rays to a target must reach this, or the depth is not fixed.
+
+    Returns
+    -------
+    centres : dict key -> ndarray (3,)
+        World, metres.
+    failed : dict key -> str
+        Targets not triangulated, with the reason.
+    """
+    by_key: dict[MarkerKey, list[PointObservation]] = {}
+    for p in points:
+        if p.image in cameras:
+            by_key.setdefault(p.marker, []).append(p)
+    for p in points:
+        by_key.setdefault(p.marker, [])
+    out, failed = {}, {}
+    for key, seen in by_key.items():
+        if len(seen) < 2:
+            failed[key] = f"seen in {len(seen)} placed image(s); a centre needs two"
+            continue
+        uv = np.array([p.uv for p in seen], float).reshape(-1, 1, 2)
+        xn = cv2.undistortPoints(uv, camera.K, camera.dist_coeffs).reshape(-1, 2)
+        Rs = np.array([cameras[p.image][0] for p in seen])
+        C = np.array([-cameras[p.image][0].T @ cameras[p.image][1] for p in seen])
+        d = np.einsum("nji,nj->ni", Rs, np.column_stack([xn, np.ones(len(xn))]))  # R^T [x, y, 1]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        cosines = np.clip(d @ d.T, -1.0, 1.0)
+        if np.degrees(np.arccos(cosines.min())) < min_angle_deg:
+            failed[key] = f"rays from {len(seen)} images within {min_angle_deg:g} deg: depth not fixed"
+            continue
+        P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+        X = np.linalg.solve(P.sum(axis=0), np.einsum("nij,nj->i", P, C))
+        if np.any(np.einsum("ni,ni->n", X - C, d) <= 0):
+            failed[key] = "triangulated behind a camera that sees it"
+            continue
+        out[key] = X
+    return out, failed
