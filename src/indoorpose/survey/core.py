@@ -267,7 +267,8 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
                 obs.append(Observation(i, key, np.asarray(d.corners, float)))
     if no_size:
         notes.append("no size for " + ", ".join(f"{f}:{i}" for f, i in sorted(no_size))
-                     + " (give a default size or list them in the markers file); left out")
+                     + " (give a default size - for coded targets the coded diameter - or list them in the markers "
+                       "file); left out")
     seen_keys = {o.marker for o in obs}
     unseen = sorted(k for k in ctrl if k not in seen_keys)
     if unseen:
