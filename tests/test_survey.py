@@ -355,3 +355,27 @@ def test_coded_target_off_any_marker_wall_faces_its_cameras():
     R = _facing(np.array([0.0, 0.0, 1.0]), [[0.5, -3.0, 1.0], [-0.5, -3.0, 1.0]], [])
     assert np.allclose(R[:, 2], [0, -1, 0]) and np.allclose(R[:, 1], [0, 0, 1])
     assert np.allclose(R.T @ R, np.eye(3)) and np.linalg.det(R) > 0
+
+
+def test_camera_refinement_needs_no_good_start():
+    """A camera seeing several small far markers: from a start 1 m and 70 degrees off (single-marker IPPE
+    poses can be that bad), the global PnP start still finds the true pose."""
+    from indoorpose.sim.sites import bc129_site
+    from indoorpose.survey.graph import Observation
+    from indoorpose.survey.initial import _refine_camera
+
+    site = bc129_site()
+    cam = Camera(3000.0, 3000.0, 2015.5, 1511.5, (0.05, -0.1, 0.0, 0.0, 0.0), 4032, 3024)
+    S = np.array([1.0, 2.3, 1.6])
+    R = look_at(S, np.array([7.3, 5.5, 1.5]))
+    dets = project_detections(site, cam, [(R, S)], np.random.default_rng(2), noise_px=0.5)[0]
+    assert len(dets) >= 6
+    placed = [Observation(0, (d.family, d.id), d.corners) for d in dets]
+    markers = {m.key: marker_pose(m) for m in site}
+    local = {m.key: square_corners(m.size) for m in site}
+    bad_R = Rotation.from_rotvec([0.0, 1.2, 0.4]).as_matrix() @ R
+    start = (bad_R, -bad_R @ (S + [1.0, -0.5, 0.3]))
+    Rc, tc = _refine_camera(cam, placed, markers, local, start, 4.0)
+    # PnP precision on 0.5 px corners of 30-60 px markers 4-6 m away: a few centimetres
+    assert np.linalg.norm(-Rc.T @ tc - S) < 0.05
+    assert np.degrees(np.linalg.norm(Rotation.from_matrix(Rc @ R.T).as_rotvec())) < 0.5

@@ -78,6 +78,45 @@ def _refine_marker(camera: Camera, cameras: dict[int, Pose], seen: list[Observat
     return Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:]
 
 
+def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[MarkerKey, Pose], local,
+                   start: Pose, ransac_px: float) -> Pose:
+    """A camera's pose from all its placed markers' corners, robust to a badly placed marker.
+
+    Two starts: ``start`` (the best single-marker IPPE candidate) refined by RANSAC-PnP, and a
+    global one, SQPnP on all corners with RANSAC (needs no start: single-marker poses of small, far
+    markers can all be degrees off, and a refinement from them then settles on one marker's corners).
+    Each is polished on its inliers; the pose that fits all placed markers best (capped reprojection
+    error) is kept, ``start`` included.
+    """
+    W = np.vstack([local[p.marker] @ markers[p.marker][0].T + markers[p.marker][1] for p in placed])
+    U = np.vstack([p.corners for p in placed])
+    K, dist = camera.K, camera.dist_coeffs
+
+    def fit(pose: Pose) -> float:
+        return sum(_reproj_sq(camera, *pose, *markers[p.marker], local[p.marker], p.corners) for p in placed)
+
+    best, best_e = start, fit(start)
+    tries = [dict(rvec=cv2.Rodrigues(start[0])[0], tvec=start[1].reshape(3, 1).copy(), useExtrinsicGuess=True,
+                  flags=cv2.SOLVEPNP_ITERATIVE),
+             dict(flags=cv2.SOLVEPNP_SQPNP)]
+    for kw in tries:
+        try:
+            ok, rv, tv, inl = cv2.solvePnPRansac(W, U, K, dist, reprojectionError=ransac_px, iterationsCount=200,
+                                                 **kw)
+        except cv2.error:
+            continue
+        if not (ok and inl is not None and len(inl) >= 4):
+            continue
+        ok, rv, tv = cv2.solvePnP(W[inl.ravel()], U[inl.ravel()], K, dist, rv, tv, useExtrinsicGuess=True,
+                                  flags=cv2.SOLVEPNP_ITERATIVE)
+        if ok and np.all(np.isfinite(rv)) and np.all(np.isfinite(tv)):
+            pose = (cv2.Rodrigues(rv)[0], tv.ravel())
+            e = fit(pose)
+            if e < best_e:
+                best, best_e = pose, e
+    return best
+
+
 def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
                known: dict[MarkerKey, Pose], adjust=None, decisive_ratio: float = 2.0, sigma_px: float = 1.0,
                flips: frozenset[int] = frozenset(), forced_out: list[int] | None = None,
@@ -133,7 +172,6 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
     local = {k: square_corners(s) for k, s in sizes.items()}
     markers: dict[MarkerKey, Pose] = dict(known)
     cameras: dict[int, Pose] = {}
-    K, dist = camera.K, camera.dist_coeffs
     next_adjust = 4
 
     def apparent(o: Observation) -> float:
@@ -181,18 +219,9 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
                 R0 = scored[0][2][0]
                 pick = max(range(1, len(scored)), key=lambda k: np.linalg.norm(scored[k][2][0] - R0))
         Rc, tc = scored[pick][2]
-        if len(placed) > 1:  # refine on the placed markers' corners, a badly placed marker rejected
-            W = np.vstack([local[p.marker] @ markers[p.marker][0].T + markers[p.marker][1] for p in placed])
-            U = np.vstack([p.corners for p in placed])
-            ok, rv, tv, inl = cv2.solvePnPRansac(W, U, K, dist, cv2.Rodrigues(Rc)[0], tc.reshape(3, 1).copy(),
-                                                 useExtrinsicGuess=True, reprojectionError=max(4.0, 0.05 * np.median(
-                                                     [apparent(p) for p in placed])), iterationsCount=200,
-                                                 flags=cv2.SOLVEPNP_ITERATIVE)
-            if ok and inl is not None and len(inl) >= 4:
-                ok, rv, tv = cv2.solvePnP(W[inl.ravel()], U[inl.ravel()], K, dist, rv, tv, useExtrinsicGuess=True,
-                                          flags=cv2.SOLVEPNP_ITERATIVE)
-                if ok:
-                    Rc, tc = cv2.Rodrigues(rv)[0], tv.ravel()
+        if len(placed) > 1:
+            Rc, tc = _refine_camera(camera, placed, markers, local, (Rc, tc),
+                                    max(4.0, 0.05 * np.median([apparent(p) for p in placed])))
         cameras[img] = (Rc, tc)
 
     def place_marker(key: MarkerKey) -> None:
