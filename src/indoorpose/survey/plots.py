@@ -10,8 +10,8 @@ __all__ = ["plot_survey"]
 
 
 def plot_survey(path: str | os.PathLike, result, title: str = "survey: markers and camera stations") -> None:
-    """Markers as their outlines (controls red, unreliable orange, others blue, with ids) and camera stations
-    with their viewing directions.
+    """Markers as their outlines (squares; coded targets as circles of their diameter; controls red,
+    unreliable orange, others blue, with ids) and camera stations with their viewing directions.
 
     Parameters
     ----------
@@ -25,13 +25,20 @@ def plot_survey(path: str | os.PathLike, result, title: str = "survey: markers a
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    from indoorpose.markers.families import is_coded
     from indoorpose.survey.graph import square_corners
+
+    a = np.linspace(0.0, 2 * np.pi, 25)
+    unit_circle = np.column_stack([np.cos(a), np.sin(a), np.zeros_like(a)]) / 2
 
     fig = plt.figure(figsize=(8, 7), dpi=110)
     ax = fig.add_subplot(projection="3d")
     for m in result.markers:
-        C = square_corners(m.size) @ m.R.T + m.center
-        C = np.vstack([C, C[:1]])
+        if is_coded(m.key[0]):
+            C = (m.size * unit_circle) @ m.R.T + m.center
+        else:
+            C = square_corners(m.size) @ m.R.T + m.center
+            C = np.vstack([C, C[:1]])
         col = "tab:red" if m.control else ("tab:blue" if m.reliable else "tab:orange")
         ax.plot(C[:, 0], C[:, 1], C[:, 2], color=col, lw=1.2)
         ax.text(*m.center, str(m.key[1]), fontsize=6, color=col)
