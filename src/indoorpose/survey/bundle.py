@@ -196,12 +196,8 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
         Rc = Rotation.from_rotvec(cams[:, :3]).as_matrix()
         Xw = np.einsum("mij,mkj->mki", Rm[obs_m], local) + mks[obs_m, None, 3:]
         Xc = np.einsum("mij,mkj->mki", Rc[obs_c], Xw - cams[obs_c, None, 3:])
-        # a corner at or behind the camera gets a large, bounded residual instead of a mirrored projection
-        behind = Xc[..., 2] < 0.05
-        Xc = np.where(behind[..., None], np.array([0.0, 0.0, 1.0]), Xc)
         cam = _camera(intr, n_dist, camera) if n_int else camera
-        r = (cam.project_camera_points(Xc.reshape(-1, 3)).reshape(M, 4, 2) - uv) / cfg.sigma_px
-        r = np.where(behind[..., None], 1e3, r)
+        r = _reprojection(cam, Xc, uv, cfg.sigma_px)
         if sqrt_w is not None:
             r = r * sqrt_w[:, :, None]
         r = r.ravel()
@@ -212,10 +208,7 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
             r = np.r_[r, dc.ravel(), dr.ravel()]
         if P:
             Xp = np.einsum("pij,pj->pi", Rc[pobs_c], pts[pobs_p] - cams[pobs_c, 3:])
-            bp = Xp[:, 2] < 0.05
-            Xp = np.where(bp[:, None], np.array([0.0, 0.0, 1.0]), Xp)
-            rp = (cam.project_camera_points(Xp) - puv) / cfg.sigma_px
-            rp = np.where(bp[:, None], 1e3, rp)
+            rp = _reprojection(cam, Xp, puv, cfg.sigma_px)
             if sqrt_wp is not None:
                 rp = rp * sqrt_wp[:, None]
             r = np.r_[r, rp.ravel()]
@@ -298,6 +291,17 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
         cam_adj = camera
     return BundleResult(cam_out, mk_out, cov, cam_adj, r_px, sigma0, float(sol.cost), int(sol.nfev),
                         int(sol.status), str(sol.message), {k: pts[i].copy() for k, i in pi.items()}, pt_cov, rp_px)
+
+
+def _reprojection(cam: Camera, Xc: NDArray[np.float64], uv: NDArray[np.float64], sigma_px: float) -> NDArray:
+    """Projected minus observed pixels of camera-frame points ``Xc`` (..., 3) against ``uv`` (..., 2), in sigmas.
+
+    A point at or behind the camera gets a large, bounded residual (1e3 sigmas) instead of a mirrored projection.
+    """
+    behind = Xc[..., 2] < 0.05
+    Xc = np.where(behind[..., None], np.array([0.0, 0.0, 1.0]), Xc)
+    r = (cam.project_camera_points(Xc.reshape(-1, 3)).reshape(uv.shape) - uv) / sigma_px
+    return np.where(behind[..., None], 1e3, r)
 
 
 def _robust_weight(loss: str, u: NDArray[np.float64]) -> NDArray[np.float64]:
