@@ -190,7 +190,6 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         return out
 
     forced: list[int] = []  # cameras placed on an ambiguous view (the best guess), in order
-    guessed: set[int] = set()
 
     def place_camera(img: int, sure: bool = True) -> None:
         placed = [o for o in by_image[img] if o.marker in markers]
@@ -213,7 +212,6 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         pick = 0
         if not sure:
             forced.append(img)
-            guessed.add(img)
             if len(forced) - 1 in flips and len(scored) > 1:
                 # the other branch: the candidate whose rotation differs most from the best guess
                 R0 = scored[0][2][0]
@@ -228,7 +226,7 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         # from every IPPE candidate of every placed camera that sees it, the most consistent over all of them,
         # refined on all of them
         seen = [p for p in by_marker[key] if p.image in cameras]
-        sure_seen = [p for p in seen if p.image not in guessed]
+        sure_seen = [p for p in seen if p.image not in forced]
         if len(sure_seen) >= 2:  # a camera placed on a guess does not move a marker that sure ones fix
             seen = sure_seen
         best, best_e = markers.get(key), np.inf
@@ -273,7 +271,7 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
                     place_marker(o.marker)
             if adjust is not None and len(cameras) >= next_adjust:
                 # the cameras placed on a guess stay out (leaves: the final adjustment settles them)
-                sure_cams = {j: v for j, v in cameras.items() if j not in guessed}
+                sure_cams = {j: v for j, v in cameras.items() if j not in forced}
                 adj_c, markers = adjust(sure_cams, markers)
                 cameras = {**cameras, **adj_c}
                 next_adjust = int(np.ceil(len(cameras) * adjust_growth)) + 1
