@@ -35,23 +35,20 @@ def survey_photo_poses(extent: tuple[float, float], n_overview: int = 20, n_clos
         Photos from a loop ``inset_m`` from the walls, facing the nearest wall, panned by up to ``pan_rad``.
     per_corner : int
         Photos of each corner, aimed between its two walls (they tie adjacent walls together, which a
-        wall with few markers needs). Without ``site``: from about 4 m along the diagonal, aimed 1.2 m
-        from the corner on each wall. With ``site`` and ``camera``: aimed to take in the
-        ``link_markers`` markers nearest to the corner on each wall, from as close as keeps them within
-        70 % of the field of view (often from across the room: many markers on two walls in one photo
-        fix the link), the photos spread over +-``corner_spread_deg`` about the diagonal (converging
-        rays fix the link's depth).
+        wall with few markers needs): aimed to take in the ``link_markers`` markers nearest to the
+        corner on each wall (without ``site``: the points 1.2 m from the corner), from as close as
+        keeps them within 70 % of the field of view (often from across the room: many markers on two
+        walls in one photo fix the link), the photos spread over +-``corner_spread_deg`` about the
+        diagonal (converging rays fix the link's depth).
     site : SiteMap, optional
         The markers (a surveyor plans the photos around them).
     camera : Camera, optional
-        For the field of view; needed with ``site``.
+        For the field of view (default :func:`survey_camera`).
     link_markers : int
         Markers per wall that a corner photo takes in (with ``site``).
     corner_spread_deg : float
-        Half-range of the corner photos' directions about the corner's diagonal (with ``site``).
+        Half-range of the corner photos' directions about the corner's diagonal.
     """
-    if site is not None and camera is None:
-        raise ValueError("survey_photo_poses: a site needs the camera (field of view) too")
     W, H = extent
     out = []
     for k in range(n_overview):
@@ -74,28 +71,16 @@ def survey_photo_poses(extent: tuple[float, float], n_overview: int = 20, n_clos
         yaw = np.arctan2(nrm[1], nrm[0]) + pan_rad * np.sin(2.4 * k)
         S = np.array([p[0], p[1], height_m - 0.05 + 0.2 * np.sin(1.7 * k)])
         out.append((look_at(S, S + [np.cos(yaw), np.sin(yaw), 0.05 * np.sin(1.3 * k)]), S))
-    if site is not None:
-        return out + _link_photos(extent, site, camera, per_corner, link_markers, corner_spread_deg, height_m)
-    for cx, cy in ((0.0, 0.0), (W, 0.0), (W, H), (0.0, H)):
-        c = np.array([cx, cy])
-        d = np.array([W / 2, H / 2]) - c
-        d /= np.linalg.norm(d)
-        along = [np.array([np.sign(d[0]), 0.0]), np.array([0.0, np.sign(d[1])])]  # the two walls from the corner
-        for j in range(per_corner):
-            S2 = c + (3.8 + 0.4 * j) * d
-            # look between the two walls, 1.2 m from the corner on each: both walls' markers in one photo
-            u = sum((c + 1.2 * a - S2) / np.linalg.norm(c + 1.2 * a - S2) for a in along)
-            yaw = np.arctan2(u[1], u[0]) + 0.08 * (j - (per_corner - 1) / 2)
-            S = np.array([S2[0], S2[1], height_m + 0.1 * j])
-            out.append((look_at(S, S + [np.cos(yaw), np.sin(yaw), 0.0]), S))
-    return out
+    return out + _link_photos(extent, site, camera or survey_camera(), per_corner, link_markers, corner_spread_deg,
+                              height_m)
 
 
-def _nearest_on_wall(site: SiteMap, corner, along, inward, k: int = 1, default_m: float = 1.2) -> NDArray[np.float64]:
+def _nearest_on_wall(site: SiteMap | None, corner, along, inward, k: int = 1,
+                     default_m: float = 1.2) -> NDArray[np.float64]:
     """The point (x, y) on the wall through ``corner`` along ``along`` (markers facing ``inward``) that the
     ``k`` markers nearest to the corner reach (fewer if the wall has fewer); ``default_m`` along the wall
     when it has none."""
-    d = sorted(float((m.center[:2] - corner) @ along) for m in site
+    d = sorted(float((m.center[:2] - corner) @ along) for m in (site or [])
                if m.normal[:2] @ inward >= 0.9 and abs((m.center[:2] - corner) @ inward) <= 0.1)
     d = [x for x in d if x > 0]
     return corner + (d[min(k, len(d)) - 1] if d else default_m) * along
@@ -108,9 +93,9 @@ def _aimed(S: NDArray[np.float64], targets, z: float):
     return look_at(S, S + [np.cos(yaw), np.sin(yaw), z - S[2]]), S
 
 
-def _link_photos(extent, site: SiteMap, camera: Camera, per_corner: int, k: int, spread_deg: float,
+def _link_photos(extent, site: SiteMap | None, camera: Camera, per_corner: int, k: int, spread_deg: float,
                  height_m: float):
-    """Corner photos aimed to take in the ``k`` markers nearest the corner on both walls."""
+    """Corner photos aimed to take in the ``k`` markers nearest the corner on both walls (1.2 m without a site)."""
     W, H = extent
     hfov = 2 * np.arctan(camera.width / 2 / camera.fx)
     out = []
