@@ -21,7 +21,15 @@ from indoorpose.filters.mcl import (
     soc_error,
     systematic_resample,
 )
-from indoorpose.sim.store import StoreConfig, Viewing, make_store, make_tour, omni_image_from_panorama, render_panoramas
+from indoorpose.sim.store import (
+    People,
+    StoreConfig,
+    Viewing,
+    make_store,
+    make_tour,
+    omni_image_from_panorama,
+    render_panoramas,
+)
 
 
 @pytest.fixture(scope="module")
@@ -416,3 +424,56 @@ def test_observation_proposal_is_uniform_over_space_not_over_nodes():
     drawn = mcl.sample_observation(np.full((16, 3), 0.5), 20000)
     left = float(np.mean(drawn[:, 0] < 10.0))
     assert abs(left - 0.5) < 0.05, left  # per node it would be 40 / 51 = 0.78
+
+
+def test_people_never_stand_inside_the_robot():
+    """A person placed on or next to the camera is rendered at the clearance distance on the same bearing."""
+    plan = make_store(np.random.default_rng(4), StoreConfig(width_m=24.0, height_m=18.0, cross_aisles=3))
+    pose = np.array([[plan.junctions[0, 0] + 3.0, plan.junctions[0, 1], 0.0]])
+    view = Viewing(pixel_noise=0.0)
+    color = np.array([[0.9, 0.1, 0.9]])
+
+    def covered(offset):
+        ppl = People(pose[None, :, :2] + np.asarray(offset, float)[None, None], 0.25, color)
+        pano = render_panoramas(plan, pose, view, np.random.default_rng(0), ppl)[0]
+        return np.all(np.abs(pano - color[0]) < 0.02, axis=(0, 2))  # columns covered top to bottom (shaded)
+
+    at_clearance = covered([0.0, 0.55])
+    assert 10 <= at_clearance.sum() <= 30  # a person 0.55 m away spans ~54 deg of the 128 columns
+    np.testing.assert_array_equal(covered([0.0, 0.2]), at_clearance)  # pushed out along its bearing
+    np.testing.assert_array_equal(covered([0.0, 0.0]), covered([0.55, 0.0]))  # on the camera: in front
+    assert covered([0.0, 1.5]).sum() < at_clearance.sum()  # further people are left where they are
+
+
+def test_filter_tracks_the_illumination_residual(small_world):
+    """Views 4 % brighter and warmer than the teaching tour's: the gain estimate finds the residual."""
+    plan, _, graph, _ = small_world
+    rng = np.random.default_rng(41)
+    tour = make_tour(plan, rng, 60.0)
+    L, tau = 1.04, 0.02
+    F = sector_features(render_panoramas(plan, tour.truth, Viewing(luminance=L, color_temperature=tau,
+                                                                   pixel_noise=0.03), rng), 16)
+    truth_gain = L * np.array([1 + tau, 1.0, 1 - tau])
+    mcl = OmniviewMCL(graph, MCLConfig(n_samples=1500), np.random.default_rng(0))
+    r = run_tour(mcl, tour.odometry, F, tour.truth)
+    assert np.median(r.errors_m[len(F) // 2:]) < 0.6
+    # 20 steps of memory: within 1.5 % per channel by the end (measured: 0.1-0.35 %, filter seeds 0-3)
+    np.testing.assert_allclose(mcl.gain, truth_gain, rtol=0.015)
+    off = OmniviewMCL(graph, MCLConfig(n_samples=1500, gain_rate=0.0), np.random.default_rng(0))
+    run_tour(off, tour.odometry[:20], F[:20], tour.truth[:20])
+    np.testing.assert_array_equal(off.gain, np.ones(3))
+    with pytest.raises(ValueError, match="gain_rate"):
+        MCLConfig(gain_rate=-0.1)
+
+
+def test_error_scale_starts_at_the_best_fit_and_moves_slowly(small_world):
+    """The first view's smallest node error starts the running RMS, worth 1 / adapt_rate steps."""
+    plan, teach, graph, _ = small_world
+    obs = sector_features(render_panoramas(plan, teach.truth[40:41], Viewing(pixel_noise=0.03),
+                                           np.random.default_rng(3)), 16)[0]
+    mcl = OmniviewMCL(graph, MCLConfig(n_samples=1000, gain_rate=0.0), np.random.default_rng(0))
+    r0 = float(mcl.node_errors(obs).min())
+    s = mcl.step(np.zeros(3), np.zeros(3), obs)
+    e0 = float(mcl.errors(s.pose[None], obs)[0])
+    # r_1^2 = (1 - a) r_0^2 + a e_0^2 with a = adapt_rate = 0.05, not e_0 alone
+    assert mcl.error_rms == pytest.approx(math.sqrt(0.95 * r0 ** 2 + 0.05 * e0 ** 2), rel=1e-9)

@@ -210,12 +210,16 @@ class MCLConfig:
         Rotate expected observations at the exact heading instead of the graph's 1/64-turn table.
     error_scale : float or None
         Observation errors are divided by this before the observation model. None (default):
-        adaptive, ``rms / 0.1`` where ``rms`` is a running root-mean-square of the error at the
-        filter's estimate (the posterior mean of E^2, averaged over the steps so far, then
-        exponentially with ``adapt_rate``); with the seed's sigma = 0.1 the Gaussian's width is
-        then the error the current views actually show at the robot's pose, which is the seed's
+        adaptive, ``rms / OmniviewMCL.RMS_SEED_UNITS`` (0.14) where ``rms`` is a running
+        root-mean-square of the error at the filter's estimate (exponential, weight
+        ``adapt_rate`` per step); with the seed's sigma = 0.1 the Gaussian's width is then the
+        error the current views actually show at the robot's pose, which is the seed's
         definition (Fig. 4: the Gaussian fitted to the errors at true poses), and it widens by
-        itself under occlusion and narrows in clean views. A number fixes the scale: 1 keeps the
+        itself under occlusion and narrows in clean views. It starts from the first view's
+        smallest error anywhere (the best any place explains it, over every node and tabled
+        heading, or over the samples for a uniform start), which counts as ``1 / adapt_rate``
+        steps: sharp while the cloud condenses onto the few places that fit, and an early
+        estimate at a wrong place cannot widen it at once. A number fixes the scale: 1 keeps the
         errors as mean absolute differences in [0, 1]. Applies to :class:`GaussianModel`; an
         :class:`EmpiricalModel` is in raw error units and is used with scale 1 unless one is given.
     adapt_rate : float
@@ -252,6 +256,16 @@ class MCLConfig:
         where the view fits. The grounded samples recover from such a lock too, but slowly
         (tens of steps; ``indoorpose experiment omniview-kidnap``); the adaptive error scale
         would otherwise widen to fit the wrong place.
+    gain_rate, gain_limit : float
+        Illumination residual tracking. The luminance and colour control (seed III-A) leaves a
+        per-channel gain between today's views and the teaching tour's (a few per cent; a camera
+        without controls leaves more). The filter keeps a running estimate ``g`` (R, G, B) and
+        compares ``o / g`` with the expected views: each step, at the estimate, the mean log
+        ratio of observed to expected features over the sectors SOC keeps (all sectors for
+        COC; occluded sectors do not bias it) moves ``log g`` by ``gain_rate`` of itself, and
+        ``g`` stays within ``[1 / (1 + gain_limit), 1 + gain_limit]``. One gain for all samples:
+        fitting a gain per sample instead lets wrong places fit as well and was measured to
+        lose the robot more often. ``gain_rate = 0`` keeps ``g = 1`` (the seed's comparison).
     """
 
     n_samples: int = 6000
@@ -276,6 +290,8 @@ class MCLConfig:
     check_every: int = 4
     check_ratio: float = 2.0
     check_share: float = 0.3
+    gain_rate: float = 0.05
+    gain_limit: float = 0.1
 
     def __post_init__(self) -> None:
         if self.error_scale is not None and not self.error_scale > 0:
@@ -292,6 +308,8 @@ class MCLConfig:
         if self.check_every < 0 or not self.check_ratio > 1 or not 0 <= self.check_share <= 1:
             raise ValueError("need check_every >= 0, check_ratio > 1 and 0 <= check_share <= 1, got "
                              f"{self.check_every}, {self.check_ratio}, {self.check_share}")
+        if not (0 <= self.gain_rate <= 1 and self.gain_limit >= 0):
+            raise ValueError(f"need 0 <= gain_rate <= 1 and gain_limit >= 0, got {self.gain_rate}, {self.gain_limit}")
         if not 0 <= self.hint_share <= 1:
             raise ValueError(f"hint_share must be in [0, 1], got {self.hint_share}")
         if self.start not in ("observation", "uniform"):
@@ -314,6 +332,9 @@ class MCLStep:
         Effective sample size of the regular weights.
     degenerate : bool
         All likelihoods were zero or non-finite; uniform weights were used.
+    gain : ndarray, shape (3,) or None
+        The illumination residual's per-channel (R, G, B) gain estimate after this step
+        (``MCLConfig.gain_rate``).
     """
 
     pose: NDArray[np.float64]
@@ -321,6 +342,7 @@ class MCLStep:
     cluster_weight: float
     n_eff: float
     degenerate: bool = False
+    gain: NDArray[np.float64] | None = None
 
 
 def systematic_resample(weights: NDArray[np.float64], n: int, rng: np.random.Generator) -> NDArray[np.int64]:
@@ -439,6 +461,7 @@ class OmniviewMCL:
         self._tables: dict[int, NDArray[np.float32]] = {}
         self._n_adapt = 0
         self._fresh = self.config.start == "observation"
+        self.gain = np.ones(3)
         self._w_slow = self._w_fast = None
         self.n_injected = 0
         self._n_steps = 0
@@ -523,8 +546,8 @@ class OmniviewMCL:
 
         Each draw is a node and a tabled heading (every ``every``-th), moved by
         ``proposal_jitter_m`` in position and up to half a heading step in angle. Before the
-        adaptive scale has seen a step, it starts from this view: the RMS of its best 0.5 % node
-        errors. Returns None when every likelihood is zero.
+        adaptive scale has seen a step, it starts from this view: its smallest node error
+        (``MCLConfig.error_scale``). Returns None when every likelihood is zero.
         """
         E = self.node_errors(observation, every).ravel()
         if self.config.error_scale is None and self.error_rms is None:
@@ -600,9 +623,10 @@ class OmniviewMCL:
             self.n_injected += m
 
     def _start_scale(self, E: NDArray[np.float64]) -> None:
-        m = max(10, len(E) // 200)
-        best = np.partition(E, min(m, len(E) - 1))[:m]
-        self.error_rms = max(float(np.sqrt(np.mean(best ** 2))), 1e-4)
+        """Start the running RMS at the smallest error, worth ``1 / adapt_rate`` steps (``MCLConfig.error_scale``)."""
+        finite = E[np.isfinite(E)]
+        self.error_rms = max(float(finite.min()) if len(finite) else 1.0, 1e-4)
+        self._n_adapt = int(round(1.0 / self.config.adapt_rate))
 
     def _adapt_scale(self, e: float) -> None:
         """Running RMS of the error at the estimate (the seed's error at the true pose, Fig. 4)."""
@@ -657,6 +681,7 @@ class OmniviewMCL:
         if not np.all(np.isfinite(obs)):
             raise ValueError("observation: non-finite features")
         cfg = self.config
+        obs = obs / self.gain  # today's illumination residual taken out (MCLConfig.gain_rate)
         adaptive = cfg.error_scale is None and isinstance(self.model, GaussianModel)
         drawn = None
         if self._fresh:
@@ -696,6 +721,8 @@ class OmniviewMCL:
         e_est = float(self.errors(pose[None], obs)[0]) if (adaptive or check) else math.nan
         if adaptive:
             self._adapt_scale(e_est)
+        if cfg.gain_rate > 0 and not degenerate:
+            self._track_gain(pose, obs)
         idx = systematic_resample(w, cfg.n_samples, self.rng)
         new = allp[idx].copy()
         new[:, :2] += self.rng.normal(0, cfg.roughen_m, (cfg.n_samples, 2))
@@ -705,7 +732,19 @@ class OmniviewMCL:
         if check and not degenerate:
             self._lock_check(new, e_est, obs)
         self.particles = new
-        return MCLStep(pose, spread, cw, n_eff, degenerate)
+        return MCLStep(pose, spread, cw, n_eff, degenerate, self.gain.copy())
+
+    def _track_gain(self, pose: NDArray[np.float64], obs: NDArray[np.float64]) -> None:
+        """Move the gain estimate towards the observed / expected ratio at the estimate (``MCLConfig.gain_rate``)."""
+        cfg = self.config
+        expected = self.graph.expected(pose[None], exact=self.config.exact_rotation)[0].astype(float)
+        e = np.abs(expected - obs).mean(axis=-1)
+        k = int(soc_error(e, cfg.soc_c, return_k=True)[1]) if cfg.method == "soc" else len(e)
+        kept = np.argsort(e)[:k]  # SOC's sectors: an occluded sector does not bias the gain
+        ratio = np.log(np.maximum(obs[kept], 1e-3) / np.maximum(expected[kept], 1e-3)).mean(axis=0)
+        # log g_t = clip(log g_{t-1} + rate * mean_j log(o_j / (g_{t-1} o^_j)), +-log(1 + limit))
+        lim = math.log1p(cfg.gain_limit)
+        self.gain = np.exp(np.clip(np.log(self.gain) + cfg.gain_rate * ratio, -lim, lim))
 
 
 @dataclass

@@ -224,11 +224,16 @@ class People:
         Per time step, K people.
     radius_m : float
     colors : ndarray, shape (K, 3)
+    clearance_m : float
+        Nearest a person's centre comes to the camera (the robot's radius, 0.3 m for seed 003's
+        B21, plus the person's): :func:`render_panoramas` moves a person placed closer out to
+        this distance along the same bearing, since nobody stands inside the robot.
     """
 
     centers: NDArray[np.float64]
     radius_m: float = 0.25
     colors: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    clearance_m: float = 0.55
 
 
 @dataclass(frozen=True)
@@ -324,6 +329,9 @@ def render_panoramas(
     if people is not None and people.centers.size:
         for k in range(people.centers.shape[1]):
             c = people.centers[:T, k] - poses[:, :2]  # (T, 2)
+            r = np.linalg.norm(c, axis=1, keepdims=True)
+            ahead = np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])  # a centre on the camera: in front
+            c = np.where(r > 1e-9, c / np.maximum(r, 1e-9), ahead) * np.maximum(r, people.clearance_m)
             dx, dy = np.cos(bearings), np.sin(bearings)
             proj = c[:, None, 0] * dx + c[:, None, 1] * dy
             perp2 = np.sum(c**2, axis=1)[:, None] - proj**2
