@@ -368,6 +368,8 @@ def test_cli_bad_tour_and_odometry(tmp_path, capsys):
     assert main(["omniview", "features", str(tmp_path), "--camera", str(tmp_path / "omni.yaml"),
                  "--odometry", str(tmp_path / "odo.csv"), "--out", str(tmp_path / "t.npz")]) == 2
     assert "line 3: field y: not a number" in capsys.readouterr().err
+    assert main(["experiment", "omniview-kidnap", "--quick", "--jobs", "0"]) == 2
+    assert "--jobs must be at least 1, got 0" in capsys.readouterr().err
 
 
 def test_illumination_control_keeps_features_stable():
@@ -477,3 +479,18 @@ def test_error_scale_starts_at_the_best_fit_and_moves_slowly(small_world):
     e0 = float(mcl.errors(s.pose[None], obs)[0])
     # r_1^2 = (1 - a) r_0^2 + a e_0^2 with a = adapt_rate = 0.05, not e_0 alone
     assert mcl.error_rms == pytest.approx(math.sqrt(0.95 * r0 ** 2 + 0.05 * e0 ** 2), rel=1e-9)
+
+
+def test_experiment_runs_are_the_same_over_processes(small_world):
+    """``--jobs``: the omniview experiments' filter runs give identical errors in one process or two."""
+    from indoorpose.experiments.omniview_experiments import StoreWorld, _repeat
+
+    plan, teach, graph, _ = small_world
+    world = StoreWorld(plan, teach, graph)
+    configs = {"soc": ("soc", 0.1), "coc": ("coc", 0.2)}
+    one = _repeat(world, np.random.default_rng(8), 2, 12.0, configs, samples=400, jobs=1)
+    two = _repeat(world, np.random.default_rng(8), 2, 12.0, configs, samples=400, jobs=2)
+    for k in configs:
+        assert len(one[k]) == 2
+        for a, b in zip(one[k], two[k]):
+            np.testing.assert_array_equal(a, b)

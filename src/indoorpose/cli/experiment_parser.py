@@ -20,6 +20,8 @@ def add_parser(sub) -> None:
     p.add_argument("--json", metavar="OUT", help='write {"rows": [...], "summary": {...}} to OUT')
     p.add_argument("--out", metavar="DIR", default="experiment_out",
                    help="folder for the figures (PNG, named after the experiment; default experiment_out)")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="worker processes for the experiments that can use them (omniview-*); same figures")
     p.set_defaults(run=run)
 
 
@@ -29,7 +31,11 @@ def run(args) -> int:
     from indoorpose.experiments import EXPERIMENTS
 
     exp = EXPERIMENTS[args.name]
-    result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out)
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.jobs > 1 and not exp.parallel:
+        print(f"note: {args.name} runs in one process; --jobs {args.jobs} ignored")
+    result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out, jobs=args.jobs)
     print(result.text)
     if result.figures:
         print("figures: " + ", ".join(result.figures))

@@ -42,17 +42,29 @@ class Experiment:
     function: Callable[..., ExperimentResult]
     plot: Callable[[ExperimentResult, Path], list[str]] | None = None
 
-    def run(self, seed: int = 0, quick: bool = False, out_dir: str | None = None) -> ExperimentResult:
+    @property
+    def parallel(self) -> bool:
+        """Whether the experiment can spread its runs over processes (``jobs``)."""
+        import inspect
+
+        return "jobs" in inspect.signature(self.function).parameters
+
+    def run(self, seed: int = 0, quick: bool = False, out_dir: str | None = None, jobs: int = 1) -> ExperimentResult:
         """Run with a seed; ``quick`` keeps it under a minute; figures go to ``out_dir`` if given.
 
         The figures are named after the experiment (``omniview-sigma`` -> ``omniview_sigma*.png``).
+        ``jobs``: worker processes, for the experiments that take them (:attr:`parallel`); the
+        figures do not depend on it.
         """
         import inspect
 
-        if out_dir is not None and "out_dir" in inspect.signature(self.function).parameters:
-            result = self.function(seed=seed, quick=quick, out_dir=out_dir)
-        else:
-            result = self.function(seed=seed, quick=quick)
+        params = inspect.signature(self.function).parameters
+        kwargs = {"seed": seed, "quick": quick}
+        if out_dir is not None and "out_dir" in params:
+            kwargs["out_dir"] = out_dir
+        if jobs > 1 and "jobs" in params:
+            kwargs["jobs"] = jobs
+        result = self.function(**kwargs)
         if out_dir is not None:
             folder = Path(out_dir)
             folder.mkdir(parents=True, exist_ok=True)

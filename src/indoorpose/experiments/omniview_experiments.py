@@ -150,27 +150,48 @@ def snapshot_errors(world: StoreWorld, rng: np.random.Generator, n_nodes: int = 
     return np.array(out).ravel()
 
 
-def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000):
-    """Errors per config over the same n_rep unknown tours (each config sees the same tours).
-
-    A config is ``(method, sigma)`` (Gaussian model, adaptive error scale) or ``(method, model)``
-    with a model object (its own error units, scale 1).
-    """
-    out = {k: [] for k in configs}
-    for r in range(n_rep):
-        tour, F = unknown_tour_features(world, rng, length_m, occlusion_pct)
-        for k, (method, sigma) in configs.items():
-            gaussian = isinstance(sigma, float)
-            model = GaussianModel(sigma) if gaussian else sigma
-            cfg = MCLConfig(n_samples=samples, method=method, error_scale=None if gaussian else 1.0)
-            mcl = OmniviewMCL(world.graph, cfg, np.random.default_rng([r, 7]), model)
-            out[k].append(run_tour(mcl, tour.odometry, F, tour.truth).errors_m)
+def _tour_errors(graph: ReferenceGraph, configs: dict, r: int, odometry: NDArray, features: NDArray,
+                 truth: NDArray, samples: int) -> dict:
+    """Errors of every config on one tour (filter seed ``[r, 7]``: the same whichever process runs it)."""
+    out = {}
+    for k, (method, sigma) in configs.items():
+        gaussian = isinstance(sigma, float)
+        model = GaussianModel(sigma) if gaussian else sigma
+        cfg = MCLConfig(n_samples=samples, method=method, error_scale=None if gaussian else 1.0)
+        mcl = OmniviewMCL(graph, cfg, np.random.default_rng([r, 7]), model)
+        out[k] = run_tour(mcl, odometry, features, truth).errors_m
     return out
 
 
+def _parallel_map(fn, tasks: list[tuple], jobs: int) -> list:
+    """``[fn(*t) for t in tasks]``, over ``jobs`` processes when ``jobs > 1`` (results in task order)."""
+    if jobs <= 1 or len(tasks) <= 1:
+        return [fn(*t) for t in tasks]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
+        return list(pool.map(fn, *zip(*tasks)))
+
+
+def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000, jobs: int = 1):
+    """Errors per config over the same n_rep unknown tours (each config sees the same tours).
+
+    A config is ``(method, sigma)`` (Gaussian model, adaptive error scale) or ``(method, model)``
+    with a model object (its own error units, scale 1). The tours are drawn in order from ``rng``
+    first; the filter runs (one task per tour) may then go to ``jobs`` processes with identical results.
+    """
+    tours = [unknown_tour_features(world, rng, length_m, occlusion_pct) for _ in range(n_rep)]
+    tasks = [(world.graph, configs, r, t.odometry, F, t.truth, samples) for r, (t, F) in enumerate(tours)]
+    runs = _parallel_map(_tour_errors, tasks, jobs)
+    return {k: [run[k] for run in runs] for k in configs}
+
+
 def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None = None,
-                       length_m: float | None = None) -> ExperimentResult:
-    """Seed 003 Table I: observation-model sigma vs mean error, its sigma and % losses (SOC and COC)."""
+                       length_m: float | None = None, jobs: int = 1) -> ExperimentResult:
+    """Seed 003 Table I: observation-model sigma vs mean error, its sigma and % losses (SOC and COC).
+
+    ``jobs``: processes for the filter runs (the figures do not depend on it).
+    """
     n_rep = repeats or (2 if quick else 50)
     length = length_m or (30.0 if quick else 100.0)
     samples = 2000 if quick else 6000
@@ -186,7 +207,7 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     emp = {m: EmpiricalModel.fit(snaps[m]) for m in ("soc", "coc")}
     for m in ("soc", "coc"):
         configs[(m, "empirical")] = (m, emp[m])
-    errs = _repeat(world, rng, n_rep, length, configs, samples=samples)
+    errs = _repeat(world, rng, n_rep, length, configs, samples=samples, jobs=jobs)
     rows, cells = [], []
     for sr, s in zip(seed_rows, sigmas):
         soc, coc = _metrics(errs[("soc", s)]), _metrics(errs[("coc", s)])
@@ -231,8 +252,8 @@ OCCLUSIONS = (0, 10, 20, 30, 40, 50, 60, 70, 80)
 
 
 def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | None = None,
-                           length_m: float | None = None) -> ExperimentResult:
-    """Seed 003 Fig. 6: artificial occlusion 0-80 % vs mean error, SOC and COC."""
+                           length_m: float | None = None, jobs: int = 1) -> ExperimentResult:
+    """Seed 003 Fig. 6: artificial occlusion 0-80 % vs mean error, SOC and COC (``jobs`` processes)."""
     n_rep = repeats or (2 if quick else 20)
     length = length_m or (30.0 if quick else 100.0)
     samples = 2000 if quick else 6000
@@ -241,7 +262,7 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     rng = np.random.default_rng([seed, 30])
     rows, cells = [], []
     for occ in occs:
-        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1)}, occ, samples)
+        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1)}, occ, samples, jobs)
         soc, coc = _metrics(errs["soc"]), _metrics(errs["coc"])
         rows.append({"occlusion_pct": occ, "soc": soc, "coc": coc})
         cells.append([occ, f"{soc['mean_error_m']:.2f}", f"{soc['sd_error_m']:.2f}", f"{soc['loss_pct']:.2f}",
@@ -279,8 +300,22 @@ def _recovery(errors: NDArray[np.float64], t0: int, dist: NDArray[np.float64], h
     return None, None
 
 
-def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
-    """Kidnapping: time to recover with and without grounded samples."""
+def _kidnap_runs(graph: ReferenceGraph, variants: dict, r: int, odo: NDArray, feats: NDArray, truth: NDArray,
+                 t_kid: int, dist: NDArray) -> dict:
+    """(localized before, steps, metres to recover) of every variant on one kidnapping tour (filter seed [r, 9])."""
+    out = {}
+    for g, cfg in variants.items():
+        mcl = OmniviewMCL(graph, cfg, np.random.default_rng([r, 9]), GaussianModel(0.1))
+        e = run_tour(mcl, odo, feats, truth).errors_m
+        pre_ok = bool(np.all(e[t_kid - 10:t_kid] < 1.0))
+        steps, metres = _recovery(e, t_kid, dist)
+        out[g] = (pre_ok, steps, metres)
+    return out
+
+
+def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                        jobs: int = 1) -> ExperimentResult:
+    """Kidnapping: time to recover with and without grounded samples (``jobs`` processes)."""
     n_rep = repeats or (2 if quick else 20)
     samples = 2000 if quick else 6000
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
@@ -291,7 +326,7 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
                 "0 + lock check": MCLConfig(n_samples=samples, n_grounded=0),
                 "200 + lock check + resetting": MCLConfig(n_samples=samples, n_grounded=200,
                                                           recovery_alpha_slow=0.01, recovery_alpha_fast=0.2)}
-    res = {g: [] for g in variants}
+    tasks = []
     for r in range(n_rep):
         tour, F = unknown_tour_features(world, rng, 80.0 if quick else 120.0)
         T = len(tour.truth)
@@ -308,13 +343,9 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
         feats = np.vstack([F[:t_kid], F2])
         step_len = np.r_[0.0, np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1)]
         step_len[t_kid] = 0.0
-        dist = np.cumsum(step_len)
-        for g, cfg in variants.items():
-            mcl = OmniviewMCL(world.graph, cfg, np.random.default_rng([r, 9]), GaussianModel(0.1))
-            e = run_tour(mcl, odo, feats, truth).errors_m
-            pre_ok = bool(np.all(e[t_kid - 10:t_kid] < 1.0))
-            steps, metres = _recovery(e, t_kid, dist)
-            res[g].append((pre_ok, steps, metres))
+        tasks.append((world.graph, variants, r, odo, feats, truth, t_kid, np.cumsum(step_len)))
+    runs = _parallel_map(_kidnap_runs, tasks, jobs)
+    res = {g: [run[g] for run in runs] for g in variants}
     rows, cells = [], []
     for g, lst in res.items():
         ok = [x for x in lst if x[0]]
