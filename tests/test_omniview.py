@@ -346,11 +346,14 @@ def test_cli_features_teach_localize(tmp_path, small_world, capsys):
     rows = (tmp_path / "est.csv").read_text().strip().splitlines()
     assert rows[0] == "step,x,y,phi,spread_m" and len(rows) == len(ut.truth) + 1
     assert "error scale auto, final" in out
+    gains = [float(g) for g in out.split("teaching tour): ")[1].splitlines()[0].split(" / ")]
+    assert len(gains) == 3 and all(abs(g - 1) < 0.03 for g in gains)  # same illumination as the teaching tour
     # a fixed scale, the seed's uniform start and sensor resetting are options
     assert main(["omniview", "localize", str(tmp_path / "ut.npz"), "--graph", str(tmp_path / "g.npz"),
                  "--samples", "500", "--error-scale", "0.5", "--start", "uniform", "--resetting",
-                 "--out", str(tmp_path / "est2.csv")]) == 0
-    assert "error scale 0.5," in capsys.readouterr().out
+                 "--gain-rate", "0", "--out", str(tmp_path / "est2.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "error scale 0.5," in out and "illumination residual" not in out
     with pytest.raises(SystemExit):
         main(["omniview", "localize", str(tmp_path / "ut.npz"), "--graph", str(tmp_path / "g.npz"),
               "--error-scale", "-1", "--out", str(tmp_path / "est3.csv")])

@@ -46,6 +46,9 @@ def add_parser(sub) -> None:
     lo.add_argument("--start", choices=("observation", "uniform"), default="observation",
                     help="global localization: samples drawn where the first view fits (default) or "
                          "uniform over the free space (the seed's)")
+    lo.add_argument("--gain-rate", type=float, default=0.05, metavar="R",
+                    help="track the illumination residual (one R/G/B gain vs the teaching tour) at this rate "
+                         "per step; 0: off (the seed's comparison)")
     lo.add_argument("--samples", type=int, default=6000)
     lo.add_argument("--grounded", type=int, default=200)
     lo.add_argument("--seed", type=int, default=0)
@@ -136,7 +139,7 @@ def run_localize(args) -> int:
     mcl = OmniviewMCL(graph, MCLConfig(n_samples=args.samples, n_grounded=args.grounded, method=args.method,
                                        error_scale=scale, start=args.start,
                                        recovery_alpha_slow=0.01 if args.resetting else 0.0,
-                                       recovery_alpha_fast=0.2),
+                                       recovery_alpha_fast=0.2, gain_rate=args.gain_rate),
                       np.random.default_rng(args.seed), GaussianModel(args.sigma))
     T = len(tour.odometry)
     poses, spread = np.empty((T, 3)), np.empty(T)
@@ -149,6 +152,8 @@ def run_localize(args) -> int:
     msg = [f"{args.out}: {T} steps ({args.method}, sigma {args.sigma:g}, error scale "
            f"{'auto, final %.3g' % mcl.error_scale if scale is None else '%.4g' % scale}, {args.samples} + "
            f"{args.grounded} grounded samples)"]
+    if args.gain_rate > 0:
+        msg.append("illumination residual (R, G, B gain vs the teaching tour): " + " / ".join(f"{g:.3f}" for g in mcl.gain))
     if mcl.n_degenerate:
         msg.append(f"warning: {mcl.n_degenerate} step(s) had all-zero likelihoods; uniform weights used")
     if tour.truth is not None:
