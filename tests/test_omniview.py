@@ -472,12 +472,12 @@ def test_filter_tracks_the_illumination_residual(small_world):
 
 
 def test_error_scale_starts_at_the_best_fit_and_moves_slowly(small_world):
-    """The first view's smallest node error starts the running RMS, worth 1 / adapt_rate steps."""
+    """Half the first view's smallest node error starts the running RMS, worth 1 / adapt_rate steps."""
     plan, teach, graph, _ = small_world
     obs = sector_features(render_panoramas(plan, teach.truth[40:41], Viewing(pixel_noise=0.03),
                                            np.random.default_rng(3)), 16)[0]
     mcl = OmniviewMCL(graph, MCLConfig(n_samples=1000, gain_rate=0.0), np.random.default_rng(0))
-    r0 = float(mcl.node_errors(obs).min())
+    r0 = 0.5 * float(mcl.node_errors(obs).min())  # start_scale_factor 0.5
     s = mcl.step(np.zeros(3), np.zeros(3), obs)
     e0 = float(mcl.errors(s.pose[None], obs)[0])
     # r_1^2 = (1 - a) r_0^2 + a e_0^2 with a = adapt_rate = 0.05, not e_0 alone

@@ -215,15 +215,20 @@ class MCLConfig:
         ``adapt_rate`` per step); with the seed's sigma = 0.1 the Gaussian's width is then the
         error the current views actually show at the robot's pose, which is the seed's
         definition (Fig. 4: the Gaussian fitted to the errors at true poses), and it widens by
-        itself under occlusion and narrows in clean views. It starts from the first view's
-        smallest error anywhere (the best any place explains it, over every node and tabled
-        heading, or over the samples for a uniform start), which counts as ``1 / adapt_rate``
-        steps: sharp while the cloud condenses onto the few places that fit, and an early
-        estimate at a wrong place cannot widen it at once. A number fixes the scale: 1 keeps the
+        itself under occlusion and narrows in clean views. It starts from ``start_scale_factor``
+        times the first view's smallest error anywhere (the best any place explains it, over
+        every node and tabled heading, or over the samples for a uniform start), which counts as
+        ``1 / adapt_rate`` steps: sharp while the cloud condenses onto the few places that fit,
+        and an early estimate at a wrong place cannot widen it at once. A number fixes the scale: 1 keeps the
         errors as mean absolute differences in [0, 1]. Applies to :class:`GaussianModel`; an
         :class:`EmpiricalModel` is in raw error units and is used with scale 1 unless one is given.
     adapt_rate : float
         Weight of the newest step in the adaptive scale once ``1 / adapt_rate`` steps are seen.
+    start_scale_factor : float
+        The adaptive scale's start as a multiple of the first view's smallest error. Chosen on a
+        validation store (``build_world(5)``, 30 unknown tours of the ``omniview-sigma``
+        protocol, SOC, sigma 0.1; not the experiments' store): losses 0.34 % of the steps at 1.0,
+        0.27 % at 0.8, 0.20 % at 0.6 and at 0.4.
     start : {"observation", "uniform"}
         How global localization begins (no prior pose either way). ``uniform``: the seed's
         samples spread uniformly over the free space and headings. ``observation``: the first
@@ -280,6 +285,7 @@ class MCLConfig:
     exact_rotation: bool = False
     error_scale: float | None = None
     adapt_rate: float = 0.05
+    start_scale_factor: float = 0.5
     start: Literal["observation", "uniform"] = "observation"
     proposal_jitter_m: float = 0.3
     recovery_alpha_slow: float = 0.0
@@ -296,6 +302,8 @@ class MCLConfig:
     def __post_init__(self) -> None:
         if self.error_scale is not None and not self.error_scale > 0:
             raise ValueError(f"error_scale must be positive or None (adaptive), got {self.error_scale}")
+        if not self.start_scale_factor > 0:
+            raise ValueError(f"start_scale_factor must be positive, got {self.start_scale_factor}")
         if not 0 < self.adapt_rate <= 1:
             raise ValueError(f"adapt_rate must be in (0, 1], got {self.adapt_rate}")
         if self.n_samples < 1 or self.n_grounded < 0:
@@ -546,8 +554,8 @@ class OmniviewMCL:
 
         Each draw is a node and a tabled heading (every ``every``-th), moved by
         ``proposal_jitter_m`` in position and up to half a heading step in angle. Before the
-        adaptive scale has seen a step, it starts from this view: its smallest node error
-        (``MCLConfig.error_scale``). Returns None when every likelihood is zero.
+        adaptive scale has seen a step, it starts from this view's smallest node error
+        (``MCLConfig.error_scale``, ``start_scale_factor``). Returns None when every likelihood is zero.
         """
         E = self.node_errors(observation, every).ravel()
         if self.config.error_scale is None and self.error_rms is None:
@@ -623,9 +631,10 @@ class OmniviewMCL:
             self.n_injected += m
 
     def _start_scale(self, E: NDArray[np.float64]) -> None:
-        """Start the running RMS at the smallest error, worth ``1 / adapt_rate`` steps (``MCLConfig.error_scale``)."""
+        """Start the running RMS from the smallest error, worth ``1 / adapt_rate`` steps (``MCLConfig.error_scale``)."""
         finite = E[np.isfinite(E)]
-        self.error_rms = max(float(finite.min()) if len(finite) else 1.0, 1e-4)
+        best = float(finite.min()) if len(finite) else 1.0
+        self.error_rms = max(self.config.start_scale_factor * best, 1e-4)
         self._n_adapt = int(round(1.0 / self.config.adapt_rate))
 
     def _adapt_scale(self, e: float) -> None:
