@@ -497,3 +497,25 @@ def test_experiment_runs_are_the_same_over_processes(small_world):
         assert len(one[k]) == 2
         for a, b in zip(one[k], two[k]):
             np.testing.assert_array_equal(a, b)
+
+
+def test_cli_simulate_store_tours_round_trip(tmp_path, capsys):
+    """``simulate store`` writes tours that ``omniview teach / localize / features`` read back."""
+    from indoorpose.cli.main import main
+    from indoorpose.tours import load_tour
+
+    out = tmp_path / "store"
+    assert main(["simulate", "store", "--out", str(out), "--store", "small", "--length", "20", "--images", "6",
+                 "--seed", "2"]) == 0
+    assert "teach.npz" in capsys.readouterr().out
+    teach, ut = load_tour(out / "teach.npz"), load_tour(out / "ut1.npz")
+    assert teach.truth is not None and ut.truth is not None and ut.features.shape[1:] == (16, 3)
+    assert np.all((ut.features >= 0) & (ut.features <= 1)) and len(ut.odometry) >= 80  # >= 20 m of 0.25 m steps
+    assert main(["omniview", "features", str(out / "omni_frames"), "--camera", str(out / "omni.yaml"),
+                 "--odometry", str(out / "odo.csv"), "--out", str(tmp_path / "f.npz")]) == 0
+    f = load_tour(tmp_path / "f.npz")
+    np.testing.assert_allclose(f.odometry, ut.odometry[:6], atol=1e-4)
+    # the images are the tour's own views: unwrapped, 8-bit, within a level or two of its features
+    assert np.mean(np.abs(f.features - ut.features[:6])) < 0.01
+    assert main(["simulate", "store", "--out", str(out), "--tours", "0"]) == 2
+    assert "--tours must be at least 1" in capsys.readouterr().err

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["add_parser", "run_boards", "run_survey_photos"]
+__all__ = ["add_parser", "run_boards", "run_survey_photos", "run_store"]
 
 
 def add_parser(sub) -> None:
@@ -38,6 +38,23 @@ def add_parser(sub) -> None:
                    help="image scale of the 12 MP survey camera (0.5: 3 MP, four times faster)")
     v.add_argument("--seed", type=int, default=0)
     v.set_defaults(run=run_survey_photos)
+    s = ssub.add_parser("store", help="a simulated home store's teaching tour and unknown tours (omniview)",
+                        description="Seed 003's home store: the teaching tour (teach.npz) and unknown tours "
+                                    "(ut1.npz, ...) driven later under changed illumination, with people near the "
+                                    "robot, sector features and true poses, for trying 'indoorpose omniview "
+                                    "teach / localize'; optionally the first frames of ut1 as omni images with "
+                                    "odo.csv and omni.yaml, for 'indoorpose omniview features'.")
+    s.add_argument("--out", required=True, metavar="DIR")
+    s.add_argument("--store", choices=("full", "small"), default="full",
+                   help="full: 50 x 45 m, every aisle taught (~3.3 km); small: 30 x 24 m, 200 m teaching tour")
+    s.add_argument("--tours", type=int, default=1, help="unknown tours (default 1)")
+    s.add_argument("--length", type=float, default=100.0, metavar="M", help="length of each unknown tour")
+    s.add_argument("--occlusion", type=float, default=0.0, metavar="PCT",
+                   help="artificial occlusion of the unknown views (seed III-D.4), 0-100 %%")
+    s.add_argument("--images", type=int, default=0, metavar="N",
+                   help="also write ut1's first N views as 640x480 omni images (omni_frames/, odo.csv, omni.yaml)")
+    s.add_argument("--seed", type=int, default=0, help="store layout and tours")
+    s.set_defaults(run=run_store)
 
 
 def run_boards(args) -> int:
@@ -98,4 +115,48 @@ def run_survey_photos(args) -> int:
     site.save(out / "truth_site.yaml")
     print(f"wrote {len(poses)} photos ({cam.width}x{cam.height}), camera.yaml, control.yaml (tags "
           f"{', '.join(map(str, CONTROL_IDS))}) and truth_site.yaml to {out}")
+    return 0
+
+
+def run_store(args) -> int:
+    """Drive the teaching tour and the unknown tours through a simulated store; write the tour files."""
+    import cv2
+    import numpy as np
+
+    from indoorpose._io import atomic_write_text
+    from indoorpose.experiments.omniview_experiments import QUICK_STORE, build_world, unknown_tour_features
+    from indoorpose.filters.appearance import OmniCamera
+    from indoorpose.sim.store import omni_image_from_panorama
+    from indoorpose.tours import TourData, save_tour
+
+    if args.tours < 1 or not args.length > 0:
+        raise ValueError(f"--tours must be at least 1 and --length positive, got {args.tours}, {args.length}")
+    if not 0 <= args.occlusion <= 100:
+        raise ValueError(f"--occlusion must be in [0, 100], got {args.occlusion}")
+    if args.images < 0:
+        raise ValueError(f"--images must be >= 0, got {args.images}")
+    small = args.store == "small"
+    world = build_world(args.seed, 200.0, QUICK_STORE) if small else build_world(args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t = world.teach
+    save_tour(out / "teach.npz", TourData(t.odometry, world.teach_features, t.truth, t.stamps))
+    rng = np.random.default_rng([args.seed, 60])
+    written = []
+    for k in range(args.tours):
+        tour, F, pano = unknown_tour_features(world, rng, args.length, args.occlusion, panoramas=True)
+        save_tour(out / f"ut{k + 1}.npz", TourData(tour.odometry, F, tour.truth, tour.stamps))
+        written.append(f"ut{k + 1}.npz ({len(F)} steps, {tour.length_m:.0f} m)")
+        if k == 0 and args.images:
+            n = min(args.images, len(F))
+            omni = OmniCamera()
+            (out / "omni_frames").mkdir(exist_ok=True)
+            for i in range(n):  # the tour's own views (people, illumination, occlusion) as the mirror sees them
+                cv2.imwrite(str(out / "omni_frames" / f"frame_{i:04d}.png"), omni_image_from_panorama(pano[i], omni))
+            omni.save(out / "omni.yaml")
+            rows = ["x,y,phi,stamp"] + [f"{x:.4f},{y:.4f},{p:.5f},{s:.2f}" for (x, y, p), s in
+                                        zip(tour.odometry[:n], tour.stamps[:n])]
+            atomic_write_text(out / "odo.csv", "\n".join(rows) + "\n")
+            written.append(f"omni_frames/ ({n} images), odo.csv, omni.yaml")
+    print(f"{out}: teach.npz ({len(t.truth)} steps, {t.length_m:.0f} m), " + ", ".join(written))
     return 0

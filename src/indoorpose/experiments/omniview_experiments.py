@@ -58,11 +58,12 @@ LOSS_M = 2.5
 
 @dataclass
 class StoreWorld:
-    """A store, its teaching tour and the graph taught from it."""
+    """A store, its teaching tour (and the tour's sector features) and the graph taught from it."""
 
     plan: StorePlan
     teach: Tour
     graph: ReferenceGraph
+    teach_features: NDArray[np.float64] | None = None
 
 
 QUICK_STORE = StoreConfig(width_m=30.0, height_m=24.0, cross_aisles=3, open_blocks=2)
@@ -77,7 +78,7 @@ def build_world(seed: int, teach_length_m: float = 1500.0, config: StoreConfig |
     F = np.concatenate([sector_features(render_panoramas(plan, teach.truth[i:i + 500], Viewing(), rng), N_SECTORS)
                         for i in range(0, len(teach.truth), 500)])
     graph = ReferenceGraph.teach(teach.odometry, F, metadata={"store_seed": seed})
-    return StoreWorld(plan, teach, graph)
+    return StoreWorld(plan, teach, graph, F)
 
 
 def _people(plan: StorePlan, tour: Tour, rng: np.random.Generator, k: int = 3) -> People:
@@ -93,14 +94,19 @@ def _people(plan: StorePlan, tour: Tour, rng: np.random.Generator, k: int = 3) -
 
 
 def unknown_tour_features(world: StoreWorld, rng: np.random.Generator, length_m: float,
-                          occlusion_pct: float = 0.0, people: int = 3) -> tuple[Tour, NDArray[np.float64]]:
-    """Drive an unknown tour and render its views (illumination residual, noise, people, occlusion)."""
+                          occlusion_pct: float = 0.0, people: int = 3, panoramas: bool = False):
+    """Drive an unknown tour and render its views (illumination residual, noise, people, occlusion).
+
+    Returns ``(tour, features)`` with features (T, 16, 3), and the panoramas (T, rows, cols, 3)
+    as a third item if ``panoramas``.
+    """
     tour = make_tour(world.plan, rng, length_m, odometry_noise=TEST_ODOMETRY_NOISE)
     view = Viewing(luminance=1.0 + rng.uniform(-0.03, 0.03), color_temperature=rng.uniform(-0.02, 0.02),
                    pixel_noise=0.03, occlusion_pct=occlusion_pct)
     ppl = _people(world.plan, tour, rng, people) if people else None
-    F = sector_features(render_panoramas(world.plan, tour.truth, view, rng, ppl), N_SECTORS)
-    return tour, F
+    pano = render_panoramas(world.plan, tour.truth, view, rng, ppl)
+    F = sector_features(pano, N_SECTORS)
+    return (tour, F, pano) if panoramas else (tour, F)
 
 
 def first_fix(errors: NDArray[np.float64], hold: int = 10) -> int | None:
