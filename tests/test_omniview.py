@@ -472,7 +472,7 @@ def test_filter_tracks_the_illumination_residual(small_world):
 
 
 def test_error_scale_starts_at_the_best_fit_and_moves_slowly(small_world):
-    """Half the first view's smallest node error starts the running RMS, worth 1 / adapt_rate steps."""
+    """Half the first view's smallest node error starts the running RMS, worth start_weight_steps (5) steps."""
     plan, teach, graph, _ = small_world
     obs = sector_features(render_panoramas(plan, teach.truth[40:41], Viewing(pixel_noise=0.03),
                                            np.random.default_rng(3)), 16)[0]
@@ -480,8 +480,8 @@ def test_error_scale_starts_at_the_best_fit_and_moves_slowly(small_world):
     r0 = 0.5 * float(mcl.node_errors(obs).min())  # start_scale_factor 0.5
     s = mcl.step(np.zeros(3), np.zeros(3), obs)
     e0 = float(mcl.errors(s.pose[None], obs)[0])
-    # r_1^2 = (1 - a) r_0^2 + a e_0^2 with a = adapt_rate = 0.05, not e_0 alone
-    assert mcl.error_rms == pytest.approx(math.sqrt(0.95 * r0 ** 2 + 0.05 * e0 ** 2), rel=1e-9)
+    # r_1^2 = (1 - a) r_0^2 + a e_0^2 with a = max(adapt_rate, 1 / (5 + 1)), not e_0 alone
+    assert mcl.error_rms == pytest.approx(math.sqrt(5 / 6 * r0 ** 2 + 1 / 6 * e0 ** 2), rel=1e-9)
 
 
 def test_experiment_runs_are_the_same_over_processes(small_world):
