@@ -733,11 +733,15 @@ class OmniviewMCL:
                                            cfg.cluster_cell_m)
         self._n_steps += 1
         check = cfg.check_every > 0 and drawn is None and self._n_steps % cfg.check_every == 0
-        e_est = float(self.errors(pose[None], obs)[0]) if (adaptive or check) else math.nan
+        track = cfg.gain_rate > 0 and not degenerate
+        # the expected view at the estimate, computed once for the scale, the lock check and the gain
+        exp_est = self.graph.expected(pose[None], exact=cfg.exact_rotation) if (adaptive or check or track) else None
+        e_est = (float(observation_errors(exp_est, obs, cfg.method, cfg.soc_c)[0]) if (adaptive or check)
+                 else math.nan)
         if adaptive:
             self._adapt_scale(e_est)
-        if cfg.gain_rate > 0 and not degenerate:
-            self._track_gain(pose, obs)
+        if track:
+            self._track_gain(exp_est[0].astype(float), obs)
         idx = systematic_resample(w, cfg.n_samples, self.rng)
         new = allp[idx].copy()
         new[:, :2] += self.rng.normal(0, cfg.roughen_m, (cfg.n_samples, 2))
@@ -749,10 +753,9 @@ class OmniviewMCL:
         self.particles = new
         return MCLStep(pose, spread, cw, n_eff, degenerate, self.gain.copy())
 
-    def _track_gain(self, pose: NDArray[np.float64], obs: NDArray[np.float64]) -> None:
-        """Move the gain estimate towards the observed / expected ratio at the estimate (``MCLConfig.gain_rate``)."""
+    def _track_gain(self, expected: NDArray[np.float64], obs: NDArray[np.float64]) -> None:
+        """Move the gain towards the ratio of the view (n, 3) to the expected view at the estimate (n, 3)."""
         cfg = self.config
-        expected = self.graph.expected(pose[None], exact=self.config.exact_rotation)[0].astype(float)
         e = np.abs(expected - obs).mean(axis=-1)
         k = int(soc_error(e, cfg.soc_c, return_k=True)[1]) if cfg.method == "soc" else len(e)
         kept = np.argsort(e)[:k]  # SOC's sectors: an occluded sector does not bias the gain
