@@ -17,7 +17,9 @@ from indoorpose.filters.mcl import (
     MCLConfig,
     OmniviewMCL,
     coc_error,
+    odometry_move,
     run_tour,
+    sample_motion_odometry,
     soc_error,
     systematic_resample,
 )
@@ -278,6 +280,73 @@ def test_lock_check_leaves_a_wrong_place(small_world):
         if every:
             assert mcl.n_lock_resets >= 1
     assert tails[4] < 1.0 < tails[0], tails
+
+
+@given(st.lists(st.floats(-5, 5), min_size=6, max_size=6), st.integers(0, 2**32 - 1))
+def test_odometry_move_is_the_noise_free_motion_model_and_inverts(ab, seed):
+    a = np.array([ab[0], ab[1], ab[2] % (2 * math.pi) - math.pi])
+    b = np.array([ab[3], ab[4], ab[5] % (2 * math.pi) - math.pi])
+    poses = np.random.default_rng(seed).uniform([-10, -10, -math.pi], [10, 10, math.pi], (20, 3))
+    moved = odometry_move(poses, a, b)
+    # the odometry model with zero noise is the same rigid motion (rot1, trans, rot2)
+    ref = sample_motion_odometry(poses, a, b, (0.0, 0.0, 0.0, 0.0), np.random.default_rng(0))
+    assert np.allclose(moved[:, :2], ref[:, :2], atol=1e-9)
+    assert np.allclose(np.angle(np.exp(1j * (moved[:, 2] - ref[:, 2]))), 0, atol=1e-9)
+    back = odometry_move(moved, b, a)
+    assert np.allclose(back[:, :2], poses[:, :2], atol=1e-9)
+    assert np.allclose(np.angle(np.exp(1j * (back[:, 2] - poses[:, 2]))), 0, atol=1e-9)
+    # the distance travelled is the odometry's, whatever the pose
+    assert np.allclose(np.hypot(*(moved[:, :2] - poses[:, :2]).T), math.hypot(*(b[:2] - a[:2])), atol=1e-9)
+
+
+def test_lock_check_wants_one_place_over_several_views(small_world):
+    """The lock statistic: a place that explains 3 views along the odometry is a lock; a different
+    look-alike at every check is not, though each view alone says "elsewhere" just as loudly."""
+    plan, _, graph, _ = small_world
+    checks = [20, 24, 28]
+    locked, stray, near = [], [], []
+    for seed in range(41, 47):
+        rng = np.random.default_rng(seed)
+        tour = make_tour(plan, rng, 30.0)
+        view = Viewing(pixel_noise=0.03)
+        true_views = sector_features(render_panoramas(plan, tour.truth[checks], view, rng), 16)
+        # views taken at unrelated far nodes, one per check: each fits somewhere, never along the odometry
+        far = graph.poses[np.argsort(np.hypot(*(graph.poses[:, :2] - tour.truth[24, :2]).T))[-30:]]
+        stray_views = sector_features(render_panoramas(plan, far[rng.choice(30, 3, replace=False)], view, rng), 16)
+        wrong = tour.truth[checks].copy()
+        wrong[:, 0] += 6.0  # the filter believes it is elsewhere
+
+        def run(views, obs, est, ratio=1e9, tracked=100):
+            mcl = OmniviewMCL(graph, MCLConfig(n_samples=3000, n_grounded=0, check_views=views, check_ratio=ratio),
+                              np.random.default_rng(4))
+            mcl.error_rms = 0.03  # a running filter's scale (clean views)
+            mcl._n_track = tracked  # steps since the global start
+            new = mcl.particles.copy()
+            for t, o, x in zip(checks, obs, est):
+                mcl._lock_check(new, float(mcl.errors(x[None], o)[0]), o, tour.odometry[t])
+            return mcl, new
+
+        locked.append([run(v, true_views, wrong)[0].lock_ratio for v in (1, 3)])
+        stray.append([run(v, stray_views, tour.truth[checks])[0].lock_ratio for v in (1, 3)])
+        # the default threshold re-draws 30 % of the samples in the locked case, where the 3 views fit
+        mcl, new = run(3, true_views, wrong, MCLConfig().check_ratio)
+        assert mcl.n_lock_resets == 1 and mcl.n_injected == 900
+        redrawn = np.any(new != run(3, true_views, wrong)[1], axis=1)
+        one_view = mcl._draw_nodes(mcl.node_errors(true_views[-1], 4).ravel(), 900, 4)
+        # stray views re-draw only early after a global start (check_start_steps), from today's view
+        default = MCLConfig().check_ratio
+        late = run(3, stray_views, tour.truth[checks], default)[0]
+        assert late.n_lock_resets == int(late.lock_ratio > default)
+        assert run(3, stray_views, tour.truth[checks], default, tracked=10)[0].n_lock_resets == 1
+        near.append([np.mean(np.hypot(*(p[:, :2] - tour.truth[28, :2]).T) < 1.5) for p in (new[redrawn], one_view)])
+    locked, stray, near = np.array(locked), np.array(stray), np.array(near)
+    # measured (seeds 41-46): locked 3.5-7.8 with one view, 3.6-6.8 with three; stray 10-37 and 1.3-4.2
+    assert np.all(locked[:, 1] > 3.0) and np.all(locked[:, 1] > 0.6 * locked[:, 0]), locked
+    assert np.all(stray[:, 1] < 0.3 * stray[:, 0]) and np.median(stray[:, 1]) < 2.5, stray
+    # re-drawn within 1.5 m of the truth: 10-50 % from three views, 6-33 % from today's alone
+    assert np.all(near[:, 0] >= near[:, 1]) and near[:, 0].sum() > 1.2 * near[:, 1].sum(), near
+    with pytest.raises(ValueError, match="check_views"):
+        MCLConfig(check_views=0)
 
 
 def test_filter_never_returns_nan_weights(small_world):

@@ -40,6 +40,7 @@ from indoorpose.filters.appearance import ReferenceGraph
 __all__ = [
     "seed_error_scale", "MCLConfig", "MCLStep", "OmniviewMCL", "soc_error", "coc_error", "observation_errors",
     "GaussianModel", "EmpiricalModel", "systematic_resample", "sample_motion_odometry", "largest_cluster",
+    "odometry_move",
 ]
 
 
@@ -259,12 +260,29 @@ class MCLConfig:
         Heading spread of samples around a hint (positions use ``proposal_jitter_m``).
     check_every, check_ratio, check_share : int, float, float
         The lock check: every ``check_every`` steps (0: never) the view is compared with every
-        node at 16 headings; when the error at the estimate exceeds ``check_ratio`` times the
-        best error anywhere, averaged (geometric mean) over the last 3 checks, the filter is
-        taken to be locked onto a look-alike place and ``check_share`` of the samples are drawn
-        where the view fits. The grounded samples recover from such a lock too, but slowly
-        (tens of steps; ``indoorpose experiment omniview-kidnap``); the adaptive error scale
-        would otherwise widen to fit the wrong place.
+        node at 16 headings. The ``check_candidates`` best (node, heading) poses are moved back
+        along the odometry to the last ``check_views - 1`` checks and scored by their RMS error
+        over those views; when the RMS error of the filter's estimates at the same checks
+        exceeds ``check_ratio`` times the best candidate's, the filter is taken to be locked onto
+        a look-alike place and ``check_share`` of the samples are drawn from the candidates in
+        proportion to that likelihood. The grounded samples recover from such a lock too, but
+        slowly (tens of steps; ``indoorpose experiment omniview-kidnap``); the adaptive error
+        scale would otherwise widen to fit the wrong place.
+    check_views, check_candidates : int
+        Views a lock-check candidate must explain along the odometry (1: today's view only) and
+        how many of today's best node poses are candidates. Scored on today's view alone, a view
+        the true place explains badly for a while (people around, a lane 0.6 m beside the
+        teaching tour's) found a different look-alike at each check and the re-drawn samples
+        took the robot there (``omniview-occlusion``'s 0 % tours, 20 tours of 100 m: 0.92 % of
+        the steps lost with one view, 0.32 % with three; the kidnapped robot recovered in 15
+        steps (median) with one, 19 with three).
+    check_start_steps : int
+        For this many steps after a global start, a check also re-draws when today's view alone
+        fits the estimate ``check_ratio`` times worse than the best node anywhere (geometric mean
+        over the last 3 checks), from that view's likelihood over every node: before a track has
+        gathered evidence, re-drawing costs little, and under heavy occlusion the first fix
+        needs it (``omniview-occlusion`` at 60 %: 0.86 m mean error with 50 steps, 1.03 m with 0;
+        the 0 % tours are unchanged).
     gain_rate, gain_limit : float
         Illumination residual tracking. The luminance and colour control (seed III-A) leaves a
         per-channel gain between today's views and the teaching tour's (a few per cent; a camera
@@ -301,6 +319,9 @@ class MCLConfig:
     check_every: int = 4
     check_ratio: float = 2.0
     check_share: float = 0.3
+    check_views: int = 3
+    check_candidates: int = 512
+    check_start_steps: int = 50
     gain_rate: float = 0.05
     gain_limit: float = 0.1
 
@@ -322,6 +343,9 @@ class MCLConfig:
         if self.check_every < 0 or not self.check_ratio > 1 or not 0 <= self.check_share <= 1:
             raise ValueError("need check_every >= 0, check_ratio > 1 and 0 <= check_share <= 1, got "
                              f"{self.check_every}, {self.check_ratio}, {self.check_share}")
+        if self.check_views < 1 or self.check_candidates < 1 or self.check_start_steps < 0:
+            raise ValueError("need check_views >= 1, check_candidates >= 1 and check_start_steps >= 0, got "
+                             f"{self.check_views}, {self.check_candidates}, {self.check_start_steps}")
         if not (0 <= self.gain_rate <= 1 and self.gain_limit >= 0):
             raise ValueError(f"need 0 <= gain_rate <= 1 and gain_limit >= 0, got {self.gain_rate}, {self.gain_limit}")
         if not 0 <= self.hint_share <= 1:
@@ -388,6 +412,24 @@ def sample_motion_odometry(
     out[:, 0] += tr * np.cos(h)
     out[:, 1] += tr * np.sin(h)
     out[:, 2] = particles[:, 2] + r1 + r2
+    return out
+
+
+def odometry_move(poses: NDArray[np.float64], odo_from: NDArray[np.float64],
+                  odo_to: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Poses (P, 3) moved by the exact odometry increment from ``odo_from`` to ``odo_to`` (no noise).
+
+    The increment is taken in ``odo_from``'s frame and applied in each pose's frame:
+    ``x' = x (+) (odo_from^-1 (+) odo_to)``. Moving by ``odo_now -> odo_then`` takes poses back in time.
+    """
+    c, s = math.cos(odo_from[2]), math.sin(odo_from[2])
+    dx, dy = odo_to[0] - odo_from[0], odo_to[1] - odo_from[1]
+    lx, ly = c * dx + s * dy, -s * dx + c * dy
+    out = np.array(poses, float, copy=True)
+    cp, sp = np.cos(out[:, 2]), np.sin(out[:, 2])
+    out[:, 0] += cp * lx - sp * ly
+    out[:, 1] += sp * lx + cp * ly
+    out[:, 2] = np.angle(np.exp(1j * (out[:, 2] + odo_to[2] - odo_from[2])))
     return out
 
 
@@ -479,8 +521,12 @@ class OmniviewMCL:
         self._w_slow = self._w_fast = None
         self.n_injected = 0
         self._n_steps = 0
-        self._ratios: list[float] = []
+        self._checks: list[tuple] = []  # (odometry, view, error at the estimate) at the last lock checks
+        self._ratios: list[float] = []  # log(error at the estimate / best error anywhere), today's view
+        self._n_track = 0  # steps since the last global start
         self.n_lock_resets = 0
+        #: the last lock check's ratio of the estimate's RMS error to the best candidate's (None before one)
+        self.lock_ratio: float | None = None
         self._area: NDArray[np.float64] | None = None
 
     @property
@@ -514,6 +560,7 @@ class OmniviewMCL:
         """Forget the pose (global localization): the next step starts as configured by ``start``."""
         self.particles = self.sample_free(self.config.n_samples)
         self._fresh = self.config.start == "observation"
+        self._checks, self._ratios, self._n_track = [], [], 0
 
     def errors(self, poses: NDArray[np.float64], observation: NDArray[np.float64]) -> NDArray[np.float64]:
         """Raw observation errors E (mean absolute units) of poses (P, 3) for one view (n, 3) (shape (P,))."""
@@ -595,28 +642,66 @@ class OmniviewMCL:
         total = float(L.sum())
         if not (math.isfinite(total) and total > 0):
             return None
-        pick = systematic_resample(L, n, self.rng)
-        node, k = np.divmod(pick, steps)
-        out = np.empty((n, 3))
-        out[:, :2] = g.poses[node, :2] + self.rng.normal(0, self.config.proposal_jitter_m, (n, 2))
-        out[:, 2] = g.poses[node, 2] + (k + self.rng.uniform(-0.5, 0.5, n)) * (2 * math.pi / steps)
-        out[:, 2] = np.angle(np.exp(1j * out[:, 2]))
-        return out
+        return self._jitter(self._node_poses(systematic_resample(L, n, self.rng), every), every)
 
-    def _lock_check(self, new: NDArray[np.float64], e_est: float, obs: NDArray[np.float64]) -> None:
-        """Re-draw a share of the samples when the estimate fits the view much worse than elsewhere."""
+    def _node_poses(self, index: NDArray[np.int64], every: int) -> NDArray[np.float64]:
+        """Poses (k, 3) of flat (node, tabled heading) indices into :meth:`node_errors` ``.ravel()``."""
+        g = self.graph
+        steps = g.ROTATION_STEPS // every
+        node, k = np.divmod(np.asarray(index), steps)
+        return np.column_stack([g.poses[node, :2], g.poses[node, 2] + k * (2 * math.pi / steps)])
+
+    def _jitter(self, poses: NDArray[np.float64], every: int) -> NDArray[np.float64]:
+        """Node poses spread by ``proposal_jitter_m`` and up to half a heading step (in place)."""
+        n = len(poses)
+        steps = self.graph.ROTATION_STEPS // every
+        poses[:, :2] += self.rng.normal(0, self.config.proposal_jitter_m, (n, 2))
+        poses[:, 2] = np.angle(np.exp(1j * (poses[:, 2] + self.rng.uniform(-0.5, 0.5, n) * (2 * math.pi / steps))))
+        return poses
+
+    def _lock_check(self, new: NDArray[np.float64], e_est: float, obs: NDArray[np.float64],
+                    odo: NDArray[np.float64]) -> None:
+        """Re-draw a share of the samples when another place explains the last views much better.
+
+        A place must fit the last ``check_views`` checks' views along the odometry's track, not
+        only today's view: a view the estimate explains badly for a while (people around, a
+        lane far from the teaching tour's) finds some look-alike somewhere at every check, but
+        not the same one moved as the robot moved. Early after a global start, today's view
+        alone also triggers (``MCLConfig.check_start_steps``).
+        """
         cfg = self.config
+        hist = self._checks
+        self._checks = (hist + [(np.array(odo, float), obs, e_est)])[-(cfg.check_views - 1):] if cfg.check_views > 1 else []
         E = self.node_errors(obs, every=4).ravel()
-        e_ref = max(float(E.min()), 1e-6)
-        self._ratios = (self._ratios + [math.log(max(e_est, 1e-6) / e_ref)])[-3:]
-        if len(self._ratios) == 3 and math.exp(sum(self._ratios) / 3) > cfg.check_ratio:
-            m = int(round(cfg.check_share * len(new)))
-            drawn = self._draw_nodes(E, m, 4)
-            if drawn is not None and m:
-                new[self.rng.choice(len(new), m, replace=False)] = drawn
-                self.n_injected += m
-                self.n_lock_resets += 1
-                self._ratios = []
+        self._ratios = (self._ratios + [math.log(max(e_est, 1e-6) / max(float(E.min()), 1e-6))])[-3:]
+        if len(hist) < cfg.check_views - 1:
+            return
+        k = min(cfg.check_candidates, len(E))
+        top = np.argpartition(E, k - 1)[:k]
+        cand = self._node_poses(top, 4)
+        # each candidate's RMS error over the views, moved back along the odometry to each view's time
+        sq, sq_est = E[top] ** 2, e_est * e_est
+        for odo_then, obs_then, e_then in hist:
+            sq = sq + self.errors(odometry_move(cand, odo, odo_then), obs_then) ** 2
+            sq_est += e_then * e_then
+        rms, rms_est = np.sqrt(sq / (len(hist) + 1)), math.sqrt(sq_est / (len(hist) + 1))
+        self.lock_ratio = rms_est / max(float(rms.min()), 1e-6)
+        m = int(round(cfg.check_share * len(new)))
+        if self.lock_ratio > cfg.check_ratio:
+            # q(candidate) ~ p(views | candidate) * area(node), as the observation proposal
+            L = self.model.likelihood(rms / self.error_scale) * self.node_area()[top // (self.graph.ROTATION_STEPS // 4)]
+            drawn = (self._jitter(cand[systematic_resample(L, m, self.rng)], 4)
+                     if m and math.isfinite(float(L.sum())) and L.sum() > 0 else None)
+        elif (self._n_track <= cfg.check_start_steps and len(self._ratios) == 3
+              and math.exp(sum(self._ratios) / 3) > cfg.check_ratio):
+            drawn = self._draw_nodes(E, m, 4) if m else None  # today's view, over every node
+        else:
+            return
+        if drawn is not None:
+            new[self.rng.choice(len(new), m, replace=False)] = drawn
+            self.n_injected += m
+            self.n_lock_resets += 1
+            self._checks, self._ratios = [], []
 
     def _recover(self, new: NDArray[np.float64], w_avg: float, obs: NDArray[np.float64]) -> None:
         """Augmented MCL: replace a share of the resampled set by draws where the view fits."""
@@ -732,6 +817,7 @@ class OmniviewMCL:
         pose, spread, cw = largest_cluster(self.particles, wr if wr.sum() > 0 else np.ones(len(wr)),
                                            cfg.cluster_cell_m)
         self._n_steps += 1
+        self._n_track += 1
         check = cfg.check_every > 0 and drawn is None and self._n_steps % cfg.check_every == 0
         track = cfg.gain_rate > 0 and not degenerate
         # the expected view at the estimate, computed once for the scale, the lock check and the gain
@@ -749,7 +835,7 @@ class OmniviewMCL:
         if cfg.recovery_alpha_slow > 0 and drawn is None and not degenerate:
             self._recover(new, float(wr.mean()), obs)
         if check and not degenerate:
-            self._lock_check(new, e_est, obs)
+            self._lock_check(new, e_est, obs, np.asarray(odo_now, float))
         self.particles = new
         return MCLStep(pose, spread, cw, n_eff, degenerate, self.gain.copy())
 
