@@ -421,6 +421,18 @@ def odometry_move(poses: NDArray[np.float64], odo_from: NDArray[np.float64],
 
     The increment is taken in ``odo_from``'s frame and applied in each pose's frame:
     ``x' = x (+) (odo_from^-1 (+) odo_to)``. Moving by ``odo_now -> odo_then`` takes poses back in time.
+
+    Parameters
+    ----------
+    poses : ndarray, shape (P, 3)
+        x, y (m), phi (rad).
+    odo_from, odo_to : ndarray, shape (3,)
+        Odometry poses at the two times.
+
+    Returns
+    -------
+    ndarray, shape (P, 3)
+        The moved poses, headings wrapped to (-pi, pi].
     """
     c, s = math.cos(odo_from[2]), math.sin(odo_from[2])
     dx, dy = odo_to[0] - odo_from[0], odo_to[1] - odo_from[1]
