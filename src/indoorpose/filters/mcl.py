@@ -847,7 +847,7 @@ class OmniviewMCL:
         if cfg.recovery_alpha_slow > 0 and drawn is None and not degenerate:
             self._recover(new, float(wr.mean()), obs)
         if check and not degenerate:
-            self._lock_check(new, e_est, obs, np.asarray(odo_now, float))
+            self._lock_check(new, e_est, obs, odo_now)  # copied there
         self.particles = new
         return MCLStep(pose, spread, cw, n_eff, degenerate, self.gain.copy())
 
