@@ -435,6 +435,9 @@ def test_cli_bad_tour_and_odometry(tmp_path, capsys):
     np.savez(tmp_path / "bad.npz", odometry=np.array([[0, 0, 0], [np.nan, 0, 0]]), features=np.zeros((2, 16, 3)))
     assert main(["omniview", "teach", str(tmp_path / "bad.npz"), "--out", str(tmp_path / "g.npz")]) == 2
     assert "odometry has non-finite values at step 1" in capsys.readouterr().err
+    np.savez(tmp_path / "one.npz", odometry=np.zeros((1, 3)), features=np.zeros((1, 16, 3)))
+    assert main(["omniview", "teach", str(tmp_path / "one.npz"), "--out", str(tmp_path / "g.npz")]) == 2
+    assert "one.npz: a reference graph needs at least 2 nodes, got 1" in capsys.readouterr().err
     (tmp_path / "odo.csv").write_text("x,y,phi\n0,0,0\n1,zero,0\n")
     OmniCamera().save(tmp_path / "omni.yaml")
     assert main(["omniview", "features", str(tmp_path), "--camera", str(tmp_path / "omni.yaml"),

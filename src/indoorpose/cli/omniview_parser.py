@@ -114,7 +114,10 @@ def run_teach(args) -> int:
 
     tour = load_tour(args.tour)
     cfg = TeachConfig(position_threshold_m=args.position_threshold, feature_threshold=args.feature_threshold)
-    graph = ReferenceGraph.teach(tour.odometry, tour.features, cfg, metadata={"tour": str(args.tour)})
+    try:
+        graph = ReferenceGraph.teach(tour.odometry, tour.features, cfg, metadata={"tour": str(args.tour)})
+    except ValueError as exc:
+        raise ValueError(f"{args.tour}: {exc}") from None
     graph.metadata["error_scale"] = teaching_error_scales(graph, tour.odometry, tour.features)
     graph.save(args.out)
     length = float(np.sum(np.linalg.norm(np.diff(tour.odometry[:, :2], axis=0), axis=1)))
