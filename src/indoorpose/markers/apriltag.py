@@ -3,21 +3,27 @@
 Every detection is returned in OpenCV's pixel convention (centre of the top-left pixel at
 (0, 0)) and OpenCV's corner order TL, TR, BR, BL as seen on the printed marker.
 
-The AprilTag 3 library (``pupil-apriltags``, the detector seed 002 used) reports corners with
-the top-left pixel covering [0, 1] x [0, 1], i.e. +0.5 px off OpenCV, and in the order
-TR, TL, BL, BR of the upright marker; :func:`apriltag3_to_opencv_corners` converts.
+The default for the AprilTag families is AprilTag 3 (``pupil-apriltags``, the detector seed 002
+used) at full resolution, with its quad-thresholding contrast set per image
+(:func:`~indoorpose.markers.apriltag3.auto_min_white_black_diff`) and its corners refined by
+fitting lines to the markers' edges (:mod:`indoorpose.markers.corners`): AprilTag 3's recall on
+real photos, OpenCV's speed on noisy frames and better corners than either. The candidates
+measured before choosing are in ``benchmarks/detection_real.py`` and ``benchmarks/corner_accuracy.py``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Iterable, Literal, Sequence
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose.markers.families import apriltag3_family, is_coded, opencv_dictionary_id
+from indoorpose.markers.apriltag3 import Apriltag3Detector, apriltag3_to_opencv_corners
+from indoorpose.markers.corners import refine_corners_edges, refine_corners_subpix
+from indoorpose.markers.detection import Detection, quad_center, to_gray
+from indoorpose.markers.families import apriltag3_family, bits_per_side, is_coded, opencv_dictionary_id
 
 __all__ = [
     "Detection",
@@ -26,107 +32,13 @@ __all__ = [
     "detect_markers",
     "apriltag3_to_opencv_corners",
     "quad_center",
+    "Region",
 ]
 
 Backend = Literal["auto", "opencv", "apriltag3"]
-
-# AprilTag 3 corner k -> OpenCV corner index: AT order (TR, TL, BL, BR) -> (TL, TR, BR, BL)
-_AT3_TO_CV = np.array([1, 0, 3, 2])
-
-
-def apriltag3_to_opencv_corners(corners: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Convert AprilTag 3 corners to OpenCV's convention and order.
-
-    Parameters
-    ----------
-    corners : array_like, shape (4, 2)
-        As returned by ``pupil_apriltags.Detection.corners``.
-
-    Returns
-    -------
-    ndarray, shape (4, 2)
-        TL, TR, BR, BL, shifted by -0.5 px to OpenCV's pixel-centre convention.
-    """
-    c = np.asarray(corners, dtype=float).reshape(4, 2)
-    return c[_AT3_TO_CV] - 0.5
-
-
-def quad_center(corners: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Image of the marker centre: intersection of the quadrilateral's diagonals.
-
-    Under perspective the centre of a square maps to the intersection of the images of its
-    diagonals (not to the mean of the corners).
-
-    Parameters
-    ----------
-    corners : array_like, shape (4, 2)
-        TL, TR, BR, BL.
-
-    Returns
-    -------
-    ndarray, shape (2,)
-        Falls back to the corner mean for a degenerate quadrilateral.
-    """
-    c = np.asarray(corners, dtype=float).reshape(4, 2)
-    p0, p2, p1, p3 = c[0], c[2], c[1], c[3]
-    d1, d2 = p2 - p0, p3 - p1
-    den = d1[0] * d2[1] - d1[1] * d2[0]
-    if abs(den) < 1e-12:
-        return c.mean(axis=0)
-    t = ((p1[0] - p0[0]) * d2[1] - (p1[1] - p0[1]) * d2[0]) / den
-    return p0 + t * d1
-
-
-@dataclass(frozen=True)
-class Detection:
-    """One detected marker.
-
-    Attributes
-    ----------
-    family : str
-    id : int
-    corners : ndarray, shape (4, 2)
-        Pixels, OpenCV convention, TL, TR, BR, BL.
-    center : ndarray, shape (2,)
-        Intersection of the diagonals, pixels.
-    backend : str
-        ``"opencv"``, ``"apriltag3"`` or ``"coded"``.
-    decision_margin : float
-        AprilTag 3 decision margin (NaN for OpenCV; sectors read cleanly for coded targets).
-    ellipse : tuple or None
-        Coded targets: outer edge of the black ring, ``(cx, cy, major, minor, angle_deg)`` px.
-    center_uncorrected : ndarray (2,) or None
-        Coded targets: the ellipse centre, before the eccentricity-bias correction.
-    n_corrected, n_erased : int
-        Coded targets: sectors corrected and erased by the decoder.
-    """
-
-    family: str
-    id: int
-    corners: NDArray[np.float64]
-    center: NDArray[np.float64]
-    backend: str
-    decision_margin: float = float("nan")
-    ellipse: tuple | None = None
-    center_uncorrected: NDArray[np.float64] | None = None
-    n_corrected: int = 0
-    n_erased: int = 0
-
-    def to_dict(self) -> dict:
-        """JSON-ready dict: ``family, id, center, corners`` (and ``ellipse`` for coded targets)."""
-        out = {
-            "family": self.family,
-            "id": int(self.id),
-            "center": [round(float(v), 3) for v in self.center],
-            "corners": [[round(float(x), 3), round(float(y), 3)] for x, y in self.corners],
-        }
-        if self.ellipse is not None:
-            cx, cy, major, minor, angle = self.ellipse
-            out["ellipse"] = {"center": [round(cx, 3), round(cy, 3)], "axes": [round(major, 3), round(minor, 3)],
-                              "angle_deg": round(angle, 2)}
-            out["corrected_sectors"] = int(self.n_corrected)
-            out["erased_sectors"] = int(self.n_erased)
-        return out
+CornerRefinement = Literal["edge", "subpix", "none"]
+Region = tuple[int, int, int, int]
+"""An image rectangle ``(x0, y0, x1, y1)`` in pixels, ``x1``/``y1`` exclusive."""
 
 
 @dataclass(frozen=True)
@@ -138,13 +50,25 @@ class DetectorConfig:
     backend : {"auto", "opencv", "apriltag3"}
         ``auto`` uses AprilTag 3 for the AprilTag families it knows (16h5, 25h9, 36h11) and
         OpenCV for the rest.
+    corner_refinement : {"edge", "subpix", "none"}
+        Corners of square markers, after detection: ``edge`` fits lines to the four outer edges
+        at full resolution (:func:`~indoorpose.markers.corners.refine_corners_edges`; unbiased
+        under blur); ``subpix`` is ``cv2.cornerSubPix`` (OpenCV's own ``CORNER_REFINE_SUBPIX``
+        for the OpenCV backend; a cell-scaled window for AprilTag 3); ``none`` keeps the
+        detector's corners.
     quad_decimate : float
-        AprilTag 3 decimation (1 = full resolution; 2 is about 3x faster but loses small tags).
+        AprilTag 3 decimation of the quad search (1 = full resolution; 2 is faster but loses
+        small tags: 29 of 47 on the shared real photos).
+    quad_sigma : float
+        AprilTag 3 Gaussian blur before the quad search, pixels (0 = none; 0.8 loses half the
+        small real tags).
+    min_white_black_diff : int or None
+        AprilTag 3 quad-thresholding contrast, grey levels: neighbourhoods spanning less are not
+        segmented. None (default) sets it per image from the image's range and noise
+        (:func:`~indoorpose.markers.apriltag3.auto_min_white_black_diff`); 5 is the library's own.
     refine_edges : bool
-        AprilTag 3 edge refinement. Off by default: on the shared real photos it finds 44
-        instead of 46 of the 47 reference tags and moves corners up to 2.3 px from the
-        reference; on our rendered scenes (ideal straight edges) it cuts the corner error from
-        0.39 to 0.15 px RMS (``benchmarks/detection_real.py``, ``benchmarks/corner_accuracy.py``).
+        AprilTag 3's own edge refinement, before decoding. Off by default: on the shared real
+        photos it finds 44 instead of 47 of the 47 reference tags.
     decode_sharpening : float
         AprilTag 3 sharpening of the decoded image.
     nthreads : int
@@ -152,17 +76,31 @@ class DetectorConfig:
     min_decision_margin : float
         AprilTag 3 detections with a lower decision margin are dropped as false decodes (true
         tags on the shared real photos have 25.8 or more; a junk decode on a rendered wall had 0.5).
-    opencv_subpixel : bool
-        OpenCV sub-pixel corner refinement (``CORNER_REFINE_SUBPIX``).
     """
 
     backend: Backend = "auto"
+    corner_refinement: CornerRefinement = "edge"
     quad_decimate: float = 1.0
+    quad_sigma: float = 0.0
+    min_white_black_diff: int | None = None
     refine_edges: bool = False
     decode_sharpening: float = 0.25
     nthreads: int = 1
     min_decision_margin: float = 10.0
-    opencv_subpixel: bool = True
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("auto", "opencv", "apriltag3"):
+            raise ValueError(f"backend must be auto, opencv or apriltag3, got {self.backend!r}")
+        if self.corner_refinement not in ("edge", "subpix", "none"):
+            raise ValueError(f"corner_refinement must be edge, subpix or none, got {self.corner_refinement!r}")
+        if not self.quad_decimate >= 1.0:
+            raise ValueError(f"quad_decimate must be >= 1, got {self.quad_decimate}")
+        if not self.quad_sigma >= 0.0:
+            raise ValueError(f"quad_sigma must be >= 0, got {self.quad_sigma}")
+        if self.min_white_black_diff is not None and not 0 <= self.min_white_black_diff <= 255:
+            raise ValueError(f"min_white_black_diff must be 0-255 grey levels or None, got {self.min_white_black_diff}")
+        if int(self.nthreads) != self.nthreads or self.nthreads < 1:
+            raise ValueError(f"nthreads must be a positive integer, got {self.nthreads}")
 
 
 @dataclass
@@ -183,15 +121,15 @@ class MarkerDetector:
     coded_codes: Sequence[int] | None = None
 
     def __post_init__(self) -> None:
-        if self.config.backend not in ("auto", "opencv", "apriltag3"):
-            raise ValueError(f"backend must be auto, opencv or apriltag3, got {self.config.backend!r}")
         families = list(dict.fromkeys(self.families))
         if not families:
             raise ValueError("MarkerDetector: no marker family given")
         self.families = families
+        cfg = self.config
         self._opencv: list[tuple[str, object]] = []
-        self._at3: list[tuple[str, object]] = []
+        self._at3: list[tuple[str, Apriltag3Detector]] = []
         self._coded = None
+        self._cells = {f: bits_per_side(f) for f in families if not is_coded(f)}
         for fam in families:
             if is_coded(fam):
                 from indoorpose.markers.coded_codes import codebook
@@ -205,27 +143,64 @@ class MarkerDetector:
                 continue
             dict_id = opencv_dictionary_id(fam)  # raises for unknown families
             at3 = apriltag3_family(fam)
-            use_at3 = self.config.backend == "apriltag3" or (self.config.backend == "auto" and at3)
-            if use_at3:
+            if cfg.backend == "apriltag3" or (cfg.backend == "auto" and at3):
                 if at3 is None:
                     raise ValueError(f"the AprilTag 3 backend has no family {fam!r}; use --detector opencv")
-                det = _apriltag3_detector_class()(
-                    families=at3,
-                    nthreads=self.config.nthreads,
-                    quad_decimate=self.config.quad_decimate,
-                    refine_edges=int(self.config.refine_edges),
-                    decode_sharpening=self.config.decode_sharpening,
-                )
-                self._at3.append((fam, det))
+                self._at3.append((fam, Apriltag3Detector(
+                    at3, nthreads=cfg.nthreads, quad_decimate=cfg.quad_decimate, quad_sigma=cfg.quad_sigma,
+                    refine_edges=cfg.refine_edges, decode_sharpening=cfg.decode_sharpening)))
             else:
                 params = cv2.aruco.DetectorParameters()
-                if self.config.opencv_subpixel:
+                if cfg.corner_refinement == "subpix":
                     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
                 dictionary = cv2.aruco.getPredefinedDictionary(dict_id)
                 self._opencv.append((fam, cv2.aruco.ArucoDetector(dictionary, params)))
 
+    def _detect_raw(self, gray: NDArray[np.uint8], dx: int = 0, dy: int = 0) -> list[Detection]:
+        """Detections in ``gray`` (a crop whose top-left pixel is at ``(dx, dy)``), corners unrefined."""
+        out: list[Detection] = []
+        shift = np.array([dx, dy], float)
+        for fam, det in self._at3:
+            for hit in det.detect(gray, self.config.min_white_black_diff):
+                if hit.decision_margin < self.config.min_decision_margin:
+                    continue
+                c = hit.corners + shift
+                out.append(Detection(fam, hit.id, c, quad_center(c), "apriltag3", hit.decision_margin))
+        for fam, det in self._opencv:
+            corners_list, ids, _ = det.detectMarkers(gray)
+            if ids is None:
+                continue
+            for corners, mid in zip(corners_list, np.asarray(ids).ravel()):  # ids: (N,) in 5.x, (N,1) in 4.x
+                c = np.asarray(corners, dtype=float).reshape(4, 2) + shift
+                out.append(Detection(fam, int(mid), c, quad_center(c), "opencv"))
+        if self._coded is not None:
+            for d in self._coded.detect(gray):
+                if dx or dy:
+                    ell = None if d.ellipse is None else (d.ellipse[0] + dx, d.ellipse[1] + dy, *d.ellipse[2:])
+                    unc = None if d.center_uncorrected is None else d.center_uncorrected + shift
+                    d = replace(d, corners=d.corners + shift, center=d.center + shift, ellipse=ell,
+                                center_uncorrected=unc)
+                out.append(d)
+        return out
+
+    def _refine(self, gray: NDArray[np.uint8], dets: list[Detection]) -> list[Detection]:
+        mode = self.config.corner_refinement
+        idx = [i for i, d in enumerate(dets) if not is_coded(d.family)
+               and (mode == "edge" or (mode == "subpix" and d.backend == "apriltag3"))]
+        if mode == "none" or not idx:
+            return dets
+        quads = np.array([dets[i].corners for i in idx])
+        cells = np.array([self._cells[dets[i].family] for i in idx], float)
+        refine = refine_corners_edges if mode == "edge" else refine_corners_subpix
+        new, ok = refine(gray, quads, cells)
+        out = list(dets)
+        for j, i in enumerate(idx):
+            if ok[j]:
+                out[i] = replace(dets[i], corners=new[j], center=quad_center(new[j]))
+        return out
+
     def detect(self, image: NDArray) -> list[Detection]:
-        """Detect markers in an image.
+        """Detect markers in a whole image.
 
         Parameters
         ----------
@@ -237,24 +212,42 @@ class MarkerDetector:
         list of Detection
             Sorted by family then id.
         """
-        gray = _to_gray(image)
-        out: list[Detection] = []
-        for fam, det in self._at3:
-            for d in det.detect(gray):
-                if d.decision_margin < self.config.min_decision_margin:
-                    continue
-                corners = apriltag3_to_opencv_corners(d.corners)
-                out.append(Detection(fam, int(d.tag_id), corners, quad_center(corners), "apriltag3",
-                                     float(d.decision_margin)))
-        for fam, det in self._opencv:
-            corners_list, ids, _ = det.detectMarkers(gray)
-            if ids is None:
+        gray = to_gray(image)
+        out = self._refine(gray, self._detect_raw(gray))
+        out.sort(key=lambda d: (d.family, d.id, float(d.center[0])))
+        return out
+
+    def detect_regions(self, image: NDArray, regions: Iterable[Region]) -> list[Detection]:
+        """Detect markers inside image rectangles only (what tracking looks at).
+
+        Each region is searched at full resolution as an image of its own (a marker must lie
+        wholly inside one), and corners are refined on the whole image. A marker found in two
+        overlapping regions is reported once.
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, 3)
+        regions : iterable of (x0, y0, x1, y1)
+            Pixels, clipped to the image; empty ones are skipped.
+
+        Returns
+        -------
+        list of Detection
+            Sorted by family then id.
+        """
+        gray = to_gray(image)
+        h, w = gray.shape
+        found: list[Detection] = []
+        for x0, y0, x1, y1 in regions:
+            x0, y0, x1, y1 = max(int(x0), 0), max(int(y0), 0), min(int(x1), w), min(int(y1), h)
+            if x1 - x0 < 8 or y1 - y0 < 8:
                 continue
-            for corners, mid in zip(corners_list, np.asarray(ids).ravel()):  # ids: (N,) in 5.x, (N,1) in 4.x
-                c = np.asarray(corners, dtype=float).reshape(4, 2)
-                out.append(Detection(fam, int(mid), c, quad_center(c), "opencv"))
-        if self._coded is not None:
-            out.extend(self._coded.detect(gray))
+            crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
+            for d in self._detect_raw(crop, x0, y0):
+                if not any(o.family == d.family and o.id == d.id
+                           and np.linalg.norm(o.center - d.center) < 2.0 for o in found):
+                    found.append(d)
+        out = self._refine(gray, found)
         out.sort(key=lambda d: (d.family, d.id, float(d.center[0])))
         return out
 
@@ -275,49 +268,3 @@ def detect_markers(
     list of Detection
     """
     return MarkerDetector(list(families), config or DetectorConfig()).detect(image)
-
-
-def _apriltag3_detector_class():
-    """``pupil_apriltags.Detector`` with a destructor that frees in the right order.
-
-    pupil-apriltags 1.0.4 destroys the tag families before the detector, and
-    ``apriltag_detector_destroy`` then reads the freed families: intermittent segfaults
-    (seen here; the same bug was fixed in duckietown/lib-dt-apriltags PR 26). This subclass
-    destroys the detector first, then the families, and does nothing during interpreter
-    shutdown, when ctypes may already be torn down (the OS frees the memory then).
-    """
-    import sys
-
-    import pupil_apriltags
-
-    class _Detector(pupil_apriltags.Detector):
-        def __del__(self) -> None:
-            if sys.is_finalizing() or getattr(self, "tag_detector_ptr", None) is None:
-                return
-            libc = self.libc
-            libc.apriltag_detector_destroy.restype = None
-            libc.apriltag_detector_destroy(self.tag_detector_ptr)
-            self.tag_detector_ptr = None
-            for family, tf in self.tag_families.items():
-                destroy = getattr(libc, f"{family}_destroy", None)
-                if destroy is not None:
-                    destroy.restype = None
-                    destroy(tf)
-            self.tag_families = {}
-
-    return _Detector
-
-
-def _to_gray(image: NDArray) -> NDArray[np.uint8]:
-    img = np.asarray(image)
-    if img.ndim == 3 and img.shape[2] == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-    elif img.ndim == 3 and img.shape[2] == 4:
-        img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)
-    elif img.ndim != 2:
-        raise ValueError(f"image must be (H, W) or (H, W, 3), got shape {img.shape}")
-    if img.dtype != np.uint8:
-        if np.issubdtype(img.dtype, np.floating) and img.max(initial=0) <= 1.0:
-            img = img * 255.0
-        img = np.clip(img, 0, 255).astype(np.uint8)
-    return np.ascontiguousarray(img)

@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from indoorpose.markers.apriltag import Detection
+from indoorpose.markers.detection import Detection, to_gray
 from indoorpose.markers.coded import BLACK_R, CODE_R, CODED_FAMILY, DISC_R, TEMPLATE_R, WHITE1_R
 from indoorpose.markers.coded_codes import N_SECTORS, codebook, min_distance, popcount, rotate
 
@@ -362,9 +362,7 @@ class CodedTargetDetector:
             outer edge of the black ring as ``(cx, cy, major, minor, angle_deg)``.
             Rejected candidates are kept in ``self.rejected`` with their reason.
         """
-        from indoorpose.markers.apriltag import _to_gray
-
-        gray = _to_gray(image)
+        gray = to_gray(image)
         self.rejected = []
         block = self._block(gray)
         offset = self.config.threshold_offset
