@@ -1,7 +1,8 @@
 """Speed of ``resect`` against ``cv2.solvePnP`` on the same inputs, measured side by side.
 
-40 points, 0.5 px noise, 10 % gross errors; one core. Target (issue 2): Tukey resect per
-solve <= 5x ``cv2.solvePnP`` ITERATIVE.
+40 points, 0.5 px noise, 10 % gross errors; one core. Target (issue 18): Tukey resect per
+solve <= 2x ``cv2.solvePnP`` ITERATIVE. The warm-started rows start from the true pose moved by
+2 cm and 1 degree (what the previous frame gives in tracking) instead of the closed-form start.
 
     python benchmarks/resection_speed.py [--scenes 50] [--repeat 20] [--json OUT]
 """
@@ -30,23 +31,28 @@ def main() -> int:
 
     cam = Camera(1000.0, 1000.0, 639.5, 359.5, (-0.05, 0.01, 0.0, 0.0), 1280, 720)
     rng = np.random.default_rng(0)
-    scenes = []
+    from scipy.spatial.transform import Rotation
+
+    scenes, starts = [], {}
     while len(scenes) < args.scenes:
         w, px, R, C, _ = random_scene(rng, cam, 0.1)
-        if len(w) >= 40:
-            scenes.append((w[:40].copy(), px[:40].copy()))
-        else:
-            # pad to 40 points with a fresh scene of enough points
-            continue
+        if len(w) < 40:
+            continue  # a scene of fewer points: draw another
+        scenes.append((w[:40].copy(), px[:40].copy()))
+        dR = Rotation.from_rotvec(rng.normal(size=3) * (np.radians(1.0) / np.sqrt(3))).as_matrix()
+        starts[id(scenes[-1][0])] = (dR @ R, C + rng.normal(size=3) * (0.02 / np.sqrt(3)))
     K, dist = cam.K, cam.dist_coeffs
     methods = {
         "resect tukey": lambda w, px: resect(w, px, cam, weighting="tukey"),
+        "resect tukey, warm start": lambda w, px: resect(w, px, cam, weighting="tukey", initial_pose=starts[id(w)]),
         "resect unit": lambda w, px: resect(w, px, cam, weighting="unit"),
         "cv2.solvePnP ITERATIVE": lambda w, px: cv2.solvePnP(w, px, K, dist, flags=cv2.SOLVEPNP_ITERATIVE),
         "cv2.solvePnP SQPNP + RefineLM": lambda w, px: cv2.solvePnPRefineLM(
             w, px, K, dist, *cv2.solvePnP(w, px, K, dist, flags=cv2.SOLVEPNP_SQPNP)[1:]),
         "cv2.solvePnPRansac": lambda w, px: cv2.solvePnPRansac(w, px, K, dist),
     }
+    for w, px in scenes[:2]:
+        resect(w, px, cam)  # compile the IRLS loop before timing
     times = {m: [] for m in methods}
     for _ in range(args.repeat):
         for name, fn in methods.items():  # interleaved: every method sees the same machine state
@@ -60,8 +66,15 @@ def main() -> int:
     print(f"Per solve, 40 points, median of {args.repeat} rounds over {args.scenes} scenes, one core")
     print(table(["method", "us/solve", "vs ITERATIVE"], rows))
     ratio = med["resect tukey"] / base
-    print(f"resect tukey / solvePnP ITERATIVE = {ratio:.2f}x (target <= 5x): {'met' if ratio <= 5 else 'NOT met'}")
-    write_json(args.json, {"us_per_solve": med, "tukey_ratio": ratio})
+    warm = med["resect tukey, warm start"] / base
+    # the warm start must reach the same solution as the closed-form start
+    gap = max(float(np.linalg.norm(resect(w, px, cam).camera_center
+                                   - resect(w, px, cam, initial_pose=starts[id(w)]).camera_center)) for w, px in scenes)
+    print(f"resect tukey / solvePnP ITERATIVE = {ratio:.2f}x (target <= 2x): {'met' if ratio <= 2 else 'NOT met'}")
+    print(f"resect tukey, warm start / solvePnP ITERATIVE = {warm:.2f}x; largest distance from the cold-start "
+          f"solution: {gap:.2e} m")
+    write_json(args.json, {"us_per_solve": med, "tukey_ratio": ratio, "tukey_warm_ratio": warm,
+                           "warm_vs_cold_max_m": gap})
     return 0
 
 

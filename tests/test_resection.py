@@ -235,3 +235,59 @@ def test_covariance_floor_uses_prior_sigma():
     half = resect(world, pixels, CAM, weighting="unit", config=ResectionConfig(sigma_prior_px=0.15))
     np.testing.assert_allclose(half.covariance, 0.15**2 * A, rtol=1e-6)
     assert np.all(res.position_std_m > 0)
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(6, 40), st.booleans(), st.sampled_from(["unit", "tukey"]))
+@settings(max_examples=60, deadline=None)
+def test_compiled_irls_matches_the_numpy_reference(seed, n, planar, weighting):
+    from indoorpose.solvers.resection import (
+        ResectionConfig, _adjust, _adjust_compiled, _start_pnp, collinearity_jacobian)
+
+    rng = np.random.default_rng(seed)
+    world, pixels, _, _ = _scene(rng, n, planar=planar)
+    pixels = pixels + rng.normal(0, 0.5, pixels.shape)
+    bad = rng.random(n) < 0.15
+    pixels[bad] += rng.normal(0, 25, (int(bad.sum()), 2))
+    xn = CAM.undistort_points(pixels, normalized=True)
+    obs = np.column_stack([CAM.fx * xn[:, 0], -CAM.fy * xn[:, 1]])
+    start = _start_pnp(world, xn)
+    cfg = ResectionConfig(weighting=weighting)
+    ref = _adjust(start, world, obs, CAM.fx, CAM.fy, cfg, weighting == "tukey")
+    got = _adjust_compiled(start, world, obs, CAM.fx, CAM.fy, cfg, weighting == "tukey")
+    assert got[2:5] == ref[2:5]  # iterations, converged, reason
+    np.testing.assert_allclose(got[0], ref[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got[1], ref[1], rtol=0, atol=1e-9)
+    xy, J, Zb = collinearity_jacobian(got[0], world, CAM.fx, CAM.fy)
+    np.testing.assert_allclose(got[5][0], xy, atol=1e-9)
+    np.testing.assert_allclose(got[5][1], J, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(got[5][2], Zb, rtol=1e-12)
+
+
+@given(st.integers(0, 2**32 - 1), st.booleans())
+@settings(max_examples=40, deadline=None)
+def test_warm_start_reaches_the_closed_form_solution(seed, planar):
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    world, pixels, R, S = _scene(rng, 30, planar=planar)
+    pixels = pixels + rng.normal(0, 0.4, pixels.shape)
+    pixels[:3] += 40.0  # gross errors
+    cold = resect(world, pixels, CAM)
+    near = (Rotation.from_rotvec(rng.normal(0, 0.02, 3)).as_matrix() @ R, S + rng.normal(0, 0.03, 3))
+    warm = resect(world, pixels, CAM, initial_pose=near)
+    assert cold.ok and warm.ok
+    np.testing.assert_allclose(warm.camera_center, cold.camera_center, atol=1e-6)
+    # IRLS stops once no weight changes by 1e-5 in an iteration: weights agree to about that
+    np.testing.assert_allclose(warm.weights, cold.weights, atol=1e-4)
+    # a start from the wrong side of the scene (a stale pose after a jump) falls back to the closed form
+    far = (R @ Rotation.from_euler("y", 170, degrees=True).as_matrix(), S + [4.0, -3.0, 2.0])
+    lost = resect(world, pixels, CAM, initial_pose=far)
+    assert lost.ok
+    np.testing.assert_allclose(lost.camera_center, cold.camera_center, atol=1e-6)
+
+
+def test_initial_pose_must_be_finite():
+    rng = np.random.default_rng(3)
+    world, pixels, R, S = _scene(rng, 10)
+    with pytest.raises(ValueError, match="initial_pose"):
+        resect(world, pixels, CAM, initial_pose=(R, [np.nan, 0, 0]))

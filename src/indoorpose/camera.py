@@ -208,7 +208,8 @@ class Camera:
                 self.dist_coeffs,
                 R=None,
                 P=None,
-                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14),
+                # stop once the points reproject within 1e-10 px (at 1e-14 it ran all 100 iterations)
+                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10),
             ).reshape(-1, 2)
         else:
             xn = np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])

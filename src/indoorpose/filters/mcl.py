@@ -386,6 +386,9 @@ class MCLStep:
 def systematic_resample(weights: NDArray[np.float64], n: int, rng: np.random.Generator) -> NDArray[np.int64]:
     """Indices of ``n`` draws by systematic resampling (weights need not be normalized)."""
     w = np.asarray(weights, float)
+    top = float(w.max(initial=0.0))
+    if top > 0.0:
+        w = w / top  # subnormal weights would put the draws on a coarse grid (c[-1] / n underflows)
     c = np.cumsum(w)
     u = (rng.random() + np.arange(n)) * (c[-1] / n)
     return np.minimum(np.searchsorted(c, u, side="right"), len(w) - 1)

@@ -3,6 +3,7 @@
 from indoorpose.geometry._rotations import (
     R_CV_FROM_PHOTO,
     angles_from_matrix_pok,
+    matrix_and_derivatives_pok,
     matrix_derivatives_pok,
     matrix_from_angles_pok,
     opencv_from_photogrammetric,
@@ -14,6 +15,7 @@ from indoorpose.geometry._rotations import (
 __all__ = [
     "R_CV_FROM_PHOTO",
     "angles_from_matrix_pok",
+    "matrix_and_derivatives_pok",
     "matrix_derivatives_pok",
     "matrix_from_angles_pok",
     "opencv_from_photogrammetric",

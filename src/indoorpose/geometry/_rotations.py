@@ -29,6 +29,7 @@ __all__ = [
     "R_CV_FROM_PHOTO",
     "matrix_from_angles_pok",
     "matrix_derivatives_pok",
+    "matrix_and_derivatives_pok",
     "angles_from_matrix_pok",
     "opencv_from_photogrammetric",
     "photogrammetric_from_opencv",
@@ -95,6 +96,48 @@ def matrix_derivatives_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
             [cp * co * sk, cp * co * ck, -cp * so],
         ],
         [  # d/d kappa
+            [-cp * sk - sp * so * ck, -cp * ck + sp * so * sk, 0.0],
+            [co * ck, -co * sk, 0.0],
+            [-sp * sk + cp * so * ck, -sp * ck - cp * so * sk, 0.0],
+        ],
+    ])
+
+
+def matrix_and_derivatives_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``M`` and its three partial derivatives from one evaluation of the sines and cosines.
+
+    Parameters
+    ----------
+    angles : array_like, shape (3,)
+        ``(phi, omega, kappa)`` in radians.
+
+    Returns
+    -------
+    ndarray, shape (4, 3, 3)
+        ``[M, dM/dphi, dM/domega, dM/dkappa]`` (as :func:`matrix_from_angles_pok` and
+        :func:`matrix_derivatives_pok`).
+    """
+    phi, omega, kappa = angles[0], angles[1], angles[2]
+    cp, sp = math.cos(phi), math.sin(phi)
+    co, so = math.cos(omega), math.sin(omega)
+    ck, sk = math.cos(kappa), math.sin(kappa)
+    return np.array([
+        [
+            [cp * ck - sp * so * sk, -cp * sk - sp * so * ck, -sp * co],
+            [co * sk, co * ck, -so],
+            [sp * ck + cp * so * sk, -sp * sk + cp * so * ck, cp * co],
+        ],
+        [
+            [-sp * ck - cp * so * sk, sp * sk - cp * so * ck, -cp * co],
+            [0.0, 0.0, 0.0],
+            [cp * ck - sp * so * sk, -cp * sk - sp * so * ck, -sp * co],
+        ],
+        [
+            [-sp * co * sk, -sp * co * ck, sp * so],
+            [-so * sk, -so * ck, -co],
+            [cp * co * sk, cp * co * ck, -cp * so],
+        ],
+        [
             [-cp * sk - sp * so * ck, -cp * ck + sp * so * sk, 0.0],
             [co * ck, -co * sk, 0.0],
             [-sp * sk + cp * so * ck, -sp * ck - cp * so * sk, 0.0],

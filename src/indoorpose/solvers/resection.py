@@ -18,7 +18,7 @@ and tested against finite differences.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import cv2
@@ -29,11 +29,10 @@ from indoorpose.camera import Camera
 from indoorpose.geometry import (
     R_CV_FROM_PHOTO,
     angles_from_matrix_pok,
-    matrix_derivatives_pok,
+    matrix_and_derivatives_pok,
     matrix_from_angles_pok,
     rvec_tvec_from_pose,
 )
-from indoorpose.solvers.robust import tukey_weight
 
 __all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric"]
 
@@ -78,6 +77,9 @@ class ResectionConfig:
     weak_geometry_ratio : float
         Warn when the camera centre's standard deviation (root of the covariance trace) exceeds
         this fraction of the distance to the points.
+    warm_start_accept_px : float
+        With ``initial_pose``: a result from it whose median residual is at most this (pixels)
+        is taken without trying the closed-form start.
     """
 
     weighting: Weighting = "tukey"
@@ -93,6 +95,10 @@ class ResectionConfig:
     ambiguity_ratio: float = 4.0
     lmeds_max_points: int = 15
     weak_geometry_ratio: float = 0.02
+    warm_start_accept_px: float = 1.0
+
+
+_DEFAULT_CONFIG = ResectionConfig()
 
 
 @dataclass
@@ -213,27 +219,28 @@ def collinearity_jacobian(
     Zbar : ndarray, shape (N,)
         Depth coordinate; negative for points in front of the camera.
     """
-    M = matrix_from_angles_pok(params[3:])
-    dM = matrix_derivatives_pok(params[3:])
+    MdM = matrix_and_derivatives_pok(params[3:])  # [M, dM/dphi, dM/domega, dM/dkappa]
     d = world_points - params[:3]
     n = len(d)
-    # G[:, c, :] = dq_c / d(params): dq/dS = -M^T, dq_c/d angle_k = sum_j d_j dM[k][j, c]
-    G = np.empty((n, 3, 6))
-    G[:, :, :3] = -M.T
-    G[:, :, 3:] = (d @ dM.transpose(1, 2, 0).reshape(3, 9)).reshape(n, 3, 3)
-    q = d @ M
-    Zb = q[:, 2]
+    # Q[:, 3 m + c] = sum_j d_j MdM[m][j, c]: q = M^T (P - S) (m = 0) and dq/d angle_k (m = k + 1)
+    Q = d @ MdM.transpose(1, 0, 2).reshape(3, 12)
+    M = MdM[0]
+    Zb = Q[:, 2]
     inv_z = 1.0 / Zb
-    u = q[:, :2] * inv_z[:, None]  # (Xbar/Zbar, Ybar/Zbar)
-    f = np.array([-fx, -fy])
-    xy = u * f
-    # d(-f Xbar/Zbar)/dq = -f [1/Z, 0, -Xbar/Z^2]; likewise for y
-    D = np.zeros((n, 2, 3))
-    D[:, 0, 0] = inv_z
-    D[:, 1, 1] = inv_z
-    D[:, :, 2] = -u * inv_z[:, None]
-    D *= f[None, :, None]
-    J = D @ G
+    u0 = Q[:, 0] * inv_z  # Xbar / Zbar
+    u1 = Q[:, 1] * inv_z  # Ybar / Zbar
+    xy = np.empty((n, 2))
+    xy[:, 0] = -fx * u0
+    xy[:, 1] = -fy * u1
+    # x = -fx Xbar/Zbar: dx = -fx / Zbar (dXbar - (Xbar/Zbar) dZbar); dq/dS = -M^T, dq/d angle_k = Q_k
+    gx = (-fx * inv_z)[:, None]
+    gy = (-fy * inv_z)[:, None]
+    J = np.empty((n, 2, 6))
+    J[:, 0, :3] = gx * (u0[:, None] * M[:, 2] - M[:, 0])
+    J[:, 1, :3] = gy * (u1[:, None] * M[:, 2] - M[:, 1])
+    dZ = Q[:, 5::3]
+    J[:, 0, 3:] = gx * (Q[:, 3::3] - u0[:, None] * dZ)
+    J[:, 1, 3:] = gy * (Q[:, 4::3] - u1[:, None] * dZ)
     return xy, J, Zb
 
 
@@ -249,18 +256,26 @@ def _validate(world_points: ArrayLike, image_points: ArrayLike):
     return P, uv
 
 
-def _degenerate_reason(P: NDArray[np.float64], xn: NDArray[np.float64]) -> str:
+def _spread(points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Singular values of the centred points (N, 2) or (N, 3), descending."""
+    from indoorpose.solvers._resection_core import spread
+
+    return spread(np.ascontiguousarray(points, dtype=float))
+
+
+def _degenerate_reason(P: NDArray[np.float64], xn: NDArray[np.float64], s: NDArray[np.float64] | None = None) -> str:
+    """Why these points cannot fix a pose ("" when they can); ``s``: :func:`_spread` of ``P`` if known."""
     n = P.shape[0]
     if n < 4:
         return f"too few points: {n} (need at least 4)"
     if not (np.all(np.isfinite(P)) and np.all(np.isfinite(xn))):
         return "non-finite coordinates in the input"
-    s = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
+    s = _spread(P) if s is None else s
     if s[0] < 1e-9:
         return "degenerate geometry: all world points coincide"
     if s[1] < 1e-6 * s[0]:
         return "degenerate geometry: world points are collinear"
-    si = np.linalg.svd(xn - xn.mean(axis=0), compute_uv=False)
+    si = _spread(xn)
     # spread across the best-fit line below 1e-3 of the spread along it (1 px over 1000 px)
     if si[0] < 1e-12 or si[1] < 1e-3 * si[0]:
         return "degenerate geometry: image points are (nearly) collinear"
@@ -307,7 +322,7 @@ def _start_pnp(P: NDArray[np.float64], xn: NDArray[np.float64]) -> NDArray[np.fl
 
 def _weak(solution, P: NDArray[np.float64], cfg: ResectionConfig) -> bool:
     """True when the solution's position spread exceeds ``cfg.weak_geometry_ratio`` of its distance."""
-    cost, params, w, J = solution
+    cost, params, w, _, J, _ = solution
     A = J.reshape(-1, 6)
     N = A.T @ (A * np.repeat(w, 2)[:, None])
     try:
@@ -350,8 +365,8 @@ def _lmeds_start(P, xn, obs, fx, fy, params0, n_subsets: int = 24):
     return best
 
 
-def _coplanar(P: NDArray[np.float64]) -> bool:
-    s = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
+def _coplanar(P: NDArray[np.float64], s: NDArray[np.float64] | None = None) -> bool:
+    s = _spread(P) if s is None else s
     return bool(s[2] < 1e-6 * s[0])
 
 
@@ -388,14 +403,14 @@ def _weighted_step(J, r, w):
     Returns ``(X, N)`` with ``N = A^T P A``.
     """
     A = J.reshape(-1, 6)
-    Pw = np.repeat(w, 2)
-    AtP = A.T * Pw
+    AtP = A.T * np.repeat(w, 2)
     N = AtP @ A
     b = AtP @ r.reshape(-1)
     ok, x = cv2.solve(N, b.reshape(6, 1), flags=cv2.DECOMP_CHOLESKY)
     if ok:
         return x.ravel(), N
-    return np.linalg.lstsq(A * np.sqrt(Pw)[:, None], r.reshape(-1) * np.sqrt(Pw), rcond=None)[0], N
+    sw = np.sqrt(np.repeat(w, 2))
+    return np.linalg.lstsq(A * sw[:, None], r.reshape(-1) * sw, rcond=None)[0], N
 
 
 def _small(step, cfg: ResectionConfig) -> bool:
@@ -415,9 +430,10 @@ def _sq_norms(r: NDArray[np.float64]) -> NDArray[np.float64]:
 def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
     """Gauss-Newton (unit weight) or Tukey IRLS with step halving.
 
-    Each iteration: weights from the current residuals (Tukey, eqs. 26-27: ``u = v / (c MAD)``,
+    Each iteration: weights from the current residuals (Tukey, eqs. 25-27: ``u = v / (c MAD)``,
     ``MAD = med |v|`` over per-point residual lengths; unit weight: 1), solve the normal
-    equations (eq. 19), accept the step if the weighted cost does not grow, else halve it.
+    equations (eq. 19), accept the step if the weighted cost does not grow, else halve it. The
+    model and its Jacobian are evaluated once per iteration, at the accepted point.
 
     Tukey weights still changing after ``cfg.max_reweightings // 2`` iterations (a point
     oscillating about the rejection threshold) are frozen, and Gauss-Newton finishes with them.
@@ -435,11 +451,12 @@ def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
         frozen = tukey and it > cfg.max_reweightings // 2
         if tukey and not frozen:
             scale = max(cfg.tukey_c * math.sqrt(_median(rn2)), cfg.min_scale_px)
-            w = tukey_weight(np.sqrt(rn2) / scale)
-            if np.count_nonzero(w) < 4:
-                return params, w, it, False, (
-                    f"too few inliers: {np.count_nonzero(w)} points keep a non-zero Tukey weight"
-                )
+            # eq. 25 with u^2 = |v|^2 / (c MAD)^2: w = (1 - u^2)^2 inside, 0 outside
+            t = 1.0 - np.minimum(rn2 * (1.0 / (scale * scale)), 1.0)
+            w = t * t
+            n_in = int(np.count_nonzero(w))
+            if n_in < 4:
+                return params, w, it, False, f"too few inliers: {n_in} points keep a non-zero Tukey weight"
         step, N = _weighted_step(J, r, w)
         # weights that still flip after half the allowed iterations are frozen (then plain GN)
         settled = (not tukey) or frozen or float(np.max(np.abs(w - w_prev))) < 1e-5
@@ -451,21 +468,52 @@ def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
         negligible = float(step @ N @ step) <= 1e-6 * cost / dof
         if (_small(step, cfg) or negligible) and settled:
             return params + step, w, it, True, ""
-        t = 1.0
+        t_step = 1.0
         while True:
-            trial = params + t * step
+            trial = params + t_step * step
             xy_t, J_t, _ = collinearity_jacobian(trial, P, fx, fy)
             cost_t = float(w @ _sq_norms(obs - xy_t))
             if np.isfinite(cost_t) and cost_t <= cost * (1 + 1e-12) + 1e-300:
                 break
-            t *= 0.5
-            if t < 1e-6:
+            t_step *= 0.5
+            if t_step < 1e-6:
                 # the cost cannot decrease: at a minimum within precision if weights settled
                 ok = settled or float(np.max(np.abs(w - w_prev))) < 1e-3
                 return params, w, it, ok, "" if ok else "step halving failed"
         params, xy, J = trial, xy_t, J_t
         w_prev = w
     return params, w, limit, False, f"no convergence after {limit} iterations"
+
+
+def _adjust_compiled(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
+    """:func:`_adjust`, run by the compiled loop of :mod:`indoorpose.solvers._resection_core`.
+
+    Returns what :func:`_adjust` returns and ``(xy, J, Zbar)`` of :func:`collinearity_jacobian`
+    at the returned parameters.
+    """
+    from indoorpose.solvers import _resection_core as core
+
+    sol, w, its, status, xy, J, Zb = core.irls(
+        np.asarray(params, float), P, obs, float(fx), float(fy), bool(tukey), float(cfg.tukey_c),
+        float(cfg.min_scale_px), float(cfg.tol_position_m), float(cfg.tol_angle_rad), int(cfg.max_iterations),
+        int(cfg.max_reweightings))
+    model = (xy, J, Zb)
+    if status == core.CONVERGED:
+        return sol, w, its, True, "", model
+    if status == core.TOO_FEW_INLIERS:
+        reason = f"too few inliers: {int(np.count_nonzero(w))} points keep a non-zero Tukey weight"
+    elif status == core.HALVING_FAILED:
+        reason = "step halving failed"
+    else:
+        reason = f"no convergence after {its} iterations"
+    return sol, w, its, False, reason, model
+
+
+def _params_from_pose(R_world_to_cam: ArrayLike, camera_center: ArrayLike) -> NDArray[np.float64]:
+    """``(X_S, Y_S, Z_S, phi, omega, kappa)`` of an OpenCV pose."""
+    R = np.asarray(R_world_to_cam, dtype=float).reshape(3, 3)
+    S = np.asarray(camera_center, dtype=float).reshape(3)
+    return np.concatenate([S, angles_from_matrix_pok((R_CV_FROM_PHOTO @ R).T)])
 
 
 def resect(
@@ -476,6 +524,7 @@ def resect(
     weighting: Weighting = "tukey",
     tukey_c: float = 8.0,
     config: ResectionConfig | None = None,
+    initial_pose: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> Resection:
     """Space resection: the camera pose from points with known world coordinates.
 
@@ -493,6 +542,11 @@ def resect(
         Overrides ``config.tukey_c``.
     config : ResectionConfig, optional
         Further settings.
+    initial_pose : (R_world_to_cam, camera_center), optional
+        Start values, shapes (3, 3) and (3,) (e.g. the pose predicted from the last frames).
+        The adjustment starts there; the closed-form start (``config.start``) is used as well
+        only when the result from it does not converge in front of the camera with a median
+        residual under ``config.warm_start_accept_px``. The better of the two is kept.
 
     Returns
     -------
@@ -501,12 +555,15 @@ def resect(
         non-convergence, points behind the camera or too few inliers. Never raises for bad
         geometry; raises ``ValueError`` only for arrays of the wrong shape or bad settings.
     """
-    base = config or ResectionConfig()
-    cfg = ResectionConfig(**{**base.__dict__, "weighting": weighting, "tukey_c": float(tukey_c)})
+    cfg = config or _DEFAULT_CONFIG
+    if cfg.weighting != weighting or cfg.tukey_c != tukey_c:
+        cfg = replace(cfg, weighting=weighting, tukey_c=float(tukey_c))
     if cfg.weighting not in ("unit", "tukey"):
         raise ValueError(f"weighting must be 'unit' or 'tukey', got {cfg.weighting!r}")
     if not cfg.tukey_c > 0:
         raise ValueError(f"tukey_c must be positive, got {cfg.tukey_c}")
+    if cfg.start not in ("pnp", "centroid"):
+        raise ValueError(f"start must be 'pnp' or 'centroid', got {cfg.start!r}")
     P, uv = _validate(world_points, image_points)
     n = P.shape[0]
     fail = lambda reason: Resection.failed(reason, n, cfg.weighting)  # noqa: E731
@@ -514,50 +571,62 @@ def resect(
         return fail(f"too few points: {n} (need at least 4)")
     if not (np.all(np.isfinite(P)) and np.all(np.isfinite(uv))):
         return fail("non-finite coordinates in the input")
+    warm = None
+    if initial_pose is not None:
+        warm = _params_from_pose(*initial_pose)
+        if not np.all(np.isfinite(warm)):
+            raise ValueError("initial_pose must be finite")
     xn = camera.undistort_points(uv, normalized=True)
-    reason = _degenerate_reason(P, xn)
+    spread = _spread(P)
+    reason = _degenerate_reason(P, xn, spread)
     if reason:
         return fail(reason)
     fx, fy = camera.fx, camera.fy
     # photogrammetric observations: x = fx * X/Z, y = -fy * Y/Z (OpenCV camera frame)
     obs = np.column_stack([fx * xn[:, 0], -fy * xn[:, 1]])
-
-    if cfg.start == "pnp":
-        params = _start_pnp(P, xn)
-        if params is None:
-            return fail("no closed-form start: solvePnP failed on these points")
-    elif cfg.start == "centroid":
-        c = P.mean(axis=0)
-        # seed 000 eq. 9: X_S0, Y_S0 = centroid, Z_S0 = H, angles 0
-        params = np.array([c[0], c[1], c[2] + cfg.start_height, 0.0, 0.0, 0.0])
-    else:
-        raise ValueError(f"start must be 'pnp' or 'centroid', got {cfg.start!r}")
-    solutions = []  # (cost per degree of freedom, params, weights)
+    tukey = cfg.weighting == "tukey"
+    solutions = []  # (cost per degree of freedom, params, weights, median residual px, Jacobian, model xy)
     iterations, why = 0, ""
 
     def attempt(start) -> None:
         nonlocal iterations, why
-        sol, w, its, converged, reason = _adjust(start, P, obs, fx, fy, cfg, cfg.weighting == "tukey")
+        sol, w, its, converged, reason, (xy_s, J_s, Zb_s) = _adjust_compiled(start, P, obs, fx, fy, cfg, tukey)
         iterations += its
         if not converged:
             why = why or reason
             return
-        xy_s, J_s, Zb_s = collinearity_jacobian(sol, P, fx, fy)
         if np.count_nonzero(Zb_s < 0) < max(4, (n + 1) // 2):
             why = why or "solution puts the points behind the camera"
             return
         dof = 2 * int(np.count_nonzero(w > 0)) - 6
-        cost = float(w @ _sq_norms(obs - xy_s)) / max(dof, 1)
+        rn2 = _sq_norms(obs - xy_s)
+        cost = float(w @ rn2) / max(dof, 1)
         if not any(np.linalg.norm(sol[:3] - o[1][:3]) < 1e-6 * (1 + np.linalg.norm(sol[:3])) for o in solutions):
-            solutions.append((cost, sol, w, J_s))
+            solutions.append((cost, sol, w, math.sqrt(_median(rn2)), J_s, xy_s))
 
-    if cfg.weighting == "tukey" and cfg.start == "pnp" and n <= cfg.lmeds_max_points:
-        # only when the closed-form start shows a suspect point (a residual over 5x the median)
-        r0 = np.sqrt(_sq_norms(obs - project_photogrammetric(params, P, fx, fy)))
-        if r0.max() > 5.0 * max(_median(r0), 1e-9):
-            params = _lmeds_start(P, xn, obs, fx, fy, params)
-    attempt(params)
-    if cfg.start == "pnp" and _coplanar(P) and (n <= 8 or not solutions or _weak(solutions[0], P, cfg)):
+    params = warm
+    if warm is not None:
+        attempt(warm)
+    if not solutions or solutions[0][3] > cfg.warm_start_accept_px:
+        if cfg.start == "pnp":
+            params = _start_pnp(P, xn)
+            if params is None:
+                if not solutions:
+                    return fail("no closed-form start: solvePnP failed on these points")
+                params = warm
+            elif tukey and n <= cfg.lmeds_max_points:
+                # only when the closed-form start shows a suspect point (a residual over 5x the median)
+                r0 = np.sqrt(_sq_norms(obs - project_photogrammetric(params, P, fx, fy)))
+                if r0.max() > 5.0 * max(_median(r0), 1e-9):
+                    params = _lmeds_start(P, xn, obs, fx, fy, params)
+        else:
+            c = P.mean(axis=0)
+            # seed 000 eq. 9: X_S0, Y_S0 = centroid, Z_S0 = H, angles 0
+            params = np.array([c[0], c[1], c[2] + cfg.start_height, 0.0, 0.0, 0.0])
+        if params is not warm:
+            attempt(params)
+    if (cfg.start == "pnp" or warm is not None) and _coplanar(P, spread) and (
+            n <= 8 or not solutions or _weak(min(solutions, key=lambda t: t[0]), P, cfg)):
         # a planar target has a two-fold pose ambiguity (IPPE gives both poses); where the
         # geometry is weak or the target small, adjust from each and keep the better
         for start in _ippe_starts(P, xn, params):
@@ -565,7 +634,7 @@ def resect(
     if not solutions:
         return fail(why or f"no convergence after {iterations} iterations")
     solutions.sort(key=lambda t: t[0])
-    _, params, w, _ = solutions[0]
+    params, w, J, xy = solutions[0][1], solutions[0][2], solutions[0][4], solutions[0][5]
     warnings = []
     if len(solutions) > 1:
         c0, c1 = solutions[0][0], solutions[1][0]
@@ -577,13 +646,13 @@ def resect(
                 f"(cost ratio {ratio:.2f} < {cfg.ambiguity_ratio:g}); add markers off this plane or nearer"
             )
 
-    xy, J, Zb = collinearity_jacobian(params, P, fx, fy)
+    from indoorpose.solvers._resection_core import normal_matrix
+
     v = obs - xy
-    A = J.reshape(-1, 6)
     Pw = np.repeat(w, 2)
-    N = A.T @ (A * Pw[:, None])
-    cond = np.linalg.cond(N)
-    if not np.isfinite(cond) or cond > 1e15:
+    N = normal_matrix(J, w)
+    ev = np.linalg.eigvalsh(N)
+    if not (np.all(np.isfinite(ev)) and ev[0] > 1e-15 * ev[-1]):
         return fail("degenerate geometry: normal matrix is singular")
     n_used = int(np.count_nonzero(w > 0))
     dof = 2 * n_used - 6
@@ -593,11 +662,11 @@ def resect(
     s_cov = max(sigma0, cfg.sigma_prior_px) if dof > 0 else float("nan")
     covariance = s_cov**2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
     if dof > 0:
-        spread = float(np.sqrt(np.sum(np.diag(covariance)[:3])))
+        pos_spread = float(np.sqrt(np.sum(np.diag(covariance)[:3])))
         distance = float(np.linalg.norm(P.mean(axis=0) - params[:3]))
-        if spread > cfg.weak_geometry_ratio * distance:
+        if pos_spread > cfg.weak_geometry_ratio * distance:
             warnings.append(
-                f"weak geometry: position standard deviation {spread:.3f} m is over "
+                f"weak geometry: position standard deviation {pos_spread:.3f} m is over "
                 f"{100 * cfg.weak_geometry_ratio:g}% of the {distance:.2f} m distance to the points"
             )
     M = matrix_from_angles_pok(params[3:])
