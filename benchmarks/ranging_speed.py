@@ -5,7 +5,7 @@
 local solver minimizes the same SRLS cost ``sum (|s - x|^2 - r^2)^2`` from the anchors' centroid
 (the straightforward thing to do); SRLS is the exact global solution, so its cost must never
 be higher. A second set has nearly flat anchors (tags at 1.6-1.9 m, the sensor below them) and the
-local solver starts anywhere in the room: it can end in the mirror minimum. Targets (issue 4): ``srls`` and ``classical_mds`` <= 100 us per call.
+local solver starts anywhere in the room: it can end in the mirror minimum. Targets: ``srls`` <= 100 us per call (issue 18), ``classical_mds`` <= 100 us (issue 4).
 
     python benchmarks/ranging_speed.py [--scenes 200] [--repeat 15] [--json OUT]
 """
@@ -55,6 +55,7 @@ def main() -> int:
         "mds_locate (EDM + Procrustes)": lambda X, r, D: mds_locate(X, r).position,
         "least_squares (local, LM)": local,
     }
+    srls(scenes[0][0], scenes[0][1])  # compile before timing
     times = {m: [] for m in methods}
     for _ in range(args.repeat):
         for name, fn in methods.items():

@@ -276,3 +276,38 @@ def test_exactly_determined_fits_warn():
     assert not rigid_ls(np.vstack([cam, cam[:1] + 0.5]), np.vstack([cam, cam[:1] + 0.5]) + 1.0,
                         model="affine12").warnings
     assert any("exactly determined" in w for w in rigid_ls(cam[:3], cam[:3]).warnings)
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(4, 40), st.sampled_from([2, 3]), st.booleans())
+@settings(max_examples=80, deadline=None)
+def test_compiled_regular_srls_matches_the_general_code(seed, n, d, weighted):
+    from indoorpose.solvers._ranging_core import srls_regular
+    from indoorpose.solvers.ranging import _NEAR_FLAT, _RANK_TOL, _srls_general
+
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(0, 7, (n, d))
+    s = rng.uniform(1, 6, d)
+    r = np.abs(np.linalg.norm(X - s, axis=1) + rng.normal(0, 0.05, n))
+    r[0] += rng.choice([0.0, 1.0])
+    w = rng.uniform(0.2, 2.0, n) if weighted else np.ones(n)
+    ok, pos, lam, cost, res = srls_regular(X, r, w, _RANK_TOL, _NEAR_FLAT)
+    ref = _srls_general(X, r, w, [], weighted)
+    if not ok:  # a case the compiled code leaves to the general code
+        return
+    np.testing.assert_allclose(pos, ref.position, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(lam, ref.multiplier, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(cost, ref.cost, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(res, ref.range_residuals_m, atol=1e-9)
+    assert not ref.ambiguous
+
+
+def test_compiled_srls_hands_flat_anchors_to_the_general_code():
+    from indoorpose.solvers._ranging_core import srls_regular
+    from indoorpose.solvers.ranging import _NEAR_FLAT, _RANK_TOL
+
+    rng = np.random.default_rng(5)
+    X = np.column_stack([rng.uniform(0, 7, 12), rng.uniform(0, 7, 12), np.full(12, 1.7)])
+    r = np.linalg.norm(X - [3.0, 2.0, 0.5], axis=1)
+    assert not srls_regular(X, r, np.ones(12), _RANK_TOL, _NEAR_FLAT)[0]
+    fix = srls(X, r)
+    assert fix.ambiguous and min(np.linalg.norm(c - [3.0, 2.0, 0.5]) for c in fix.candidates) < 1e-6

@@ -399,6 +399,18 @@ def srls(
     warnings: list[str] = []
     if n == d + 1:
         warnings.append(f"only {n} anchors in {d}D: no redundancy, a range error cannot be detected")
+    from indoorpose.solvers._ranging_core import srls_regular
+
+    ok, pos, multiplier, cost, res = srls_regular(X, r, w, _RANK_TOL, _NEAR_FLAT)
+    if ok:  # the compiled regular case; everything else below
+        return RangingFix("ok", "", "srls", pos, pos[None], False, cost, res, None, multiplier, warnings,
+                          (pos, X, r, w, weights is not None))
+    return _srls_general(X, r, w, warnings, weights is not None)
+
+
+def _srls_general(X, r, w, warnings: list[str], weighted: bool) -> RangingFix:
+    """:func:`srls` in every case (the reference of :mod:`indoorpose.solvers._ranging_core`)."""
+    n, d = X.shape
     # normalize: centre on the weighted centroid, unit spread (the cost is translation invariant)
     wsum = float(w.sum())
     c0 = (w @ X) / wsum
@@ -461,7 +473,7 @@ def srls(
     return RangingFix(
         "ok", "", "srls", pos, allc, ambiguous, cost, res, None,
         multiplier / scale**2 if np.isfinite(multiplier) else multiplier, warnings,
-        (pos, X, r, w, weights is not None),
+        (pos, X, r, w, weighted),
     )
 
 
