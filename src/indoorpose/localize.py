@@ -268,17 +268,31 @@ class Localizer:
         -------
         LocateResult
         """
-        size = self.camera.image_size
-        if size is not None and (image.shape[1], image.shape[0]) != size:
-            return LocateResult(
-                name, "failed",
-                f"image is {image.shape[1]}x{image.shape[0]} but the camera is calibrated for {size[0]}x{size[1]}",
-            )
+        bad = self.size_mismatch(image)
+        if bad:
+            return LocateResult(name, "failed", bad)
         detections = self.detector.detect(image)
         return self.locate_detections(detections, name)
 
-    def locate_detections(self, detections: list[Detection], name: str = "image") -> LocateResult:
-        """Resect from detections already made (same rules as :meth:`locate`)."""
+    def size_mismatch(self, image: NDArray) -> str:
+        """Why ``image`` does not fit the camera's calibrated size ("" when it does or the size is unknown)."""
+        size = self.camera.image_size
+        if size is not None and (image.shape[1], image.shape[0]) != size:
+            return f"image is {image.shape[1]}x{image.shape[0]} but the camera is calibrated for {size[0]}x{size[1]}"
+        return ""
+
+    def locate_detections(self, detections: list[Detection], name: str = "image",
+                          initial_pose: tuple[NDArray, NDArray] | None = None) -> LocateResult:
+        """Resect from detections already made (same rules as :meth:`locate`).
+
+        Parameters
+        ----------
+        detections : list of Detection
+        name : str
+        initial_pose : (R_world_to_cam (3, 3), camera_center (3,)), optional
+            Start values of the resection (``method="resection"``; see :func:`resect`), e.g. the
+            pose predicted by tracking. The ranging methods solve in closed form and need none.
+        """
         cfg = self.config
         if cfg.method != "resection":
             return self._locate_ranging(detections, name)
@@ -316,7 +330,8 @@ class Localizer:
                                 None, detections, reports)
         P = np.vstack(world)
         uv = np.vstack(pixels)
-        res = resect(P, uv, self.camera, weighting=cfg.weighting, tukey_c=cfg.tukey_c, config=cfg.resection)
+        res = resect(P, uv, self.camera, weighting=cfg.weighting, tukey_c=cfg.tukey_c, config=cfg.resection,
+                     initial_pose=initial_pose)
         owner_arr = np.asarray(owner)
         if res.ok:
             rn = np.linalg.norm(res.residuals, axis=1)

@@ -1,6 +1,7 @@
-"""Per-frame poses from a frame source (``indoorpose track``): selection by stride and time, and
-trajectory writers (TUM, CSV, JSON lines) that write as frames come and publish the file atomically
-at the end, so an interrupted run keeps every frame done so far."""
+"""Per-frame poses from a frame source (``indoorpose track``): selection by stride and time, marker
+tracking (:mod:`indoorpose.tracking`), and trajectory writers (TUM, CSV, JSON lines) that write as
+frames come and publish the file atomically at the end, so an interrupted run keeps every frame
+done so far."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from scipy.spatial.transform import Rotation
 from indoorpose.evaluation.trajectory import TUM_HEADER, tum_line
 from indoorpose.localize import LocateResult, Localizer
 from indoorpose.sources import Frame, FrameSource
+from indoorpose.tracking import MarkerTracker, TrackerConfig
 
 __all__ = ["TrackConfig", "TrackedFrame", "track_frames", "TrajectoryWriter", "TRACK_FORMATS", "format_for"]
 
@@ -25,7 +27,7 @@ TRACK_FORMATS = ("tum", "csv", "jsonl")
 
 @dataclass(frozen=True)
 class TrackConfig:
-    """Which frames to use.
+    """Which frames to use, and how to find the markers in them.
 
     Parameters
     ----------
@@ -33,11 +35,14 @@ class TrackConfig:
         Use every n-th frame of the source (1 = all).
     start_s, end_s : float, optional
         Seconds from the first frame's stamp: frames before ``start_s`` or after ``end_s`` are skipped.
+    tracker : TrackerConfig
+        Marker tracking; ``tracker.full_every = 1`` detects every frame in full (as ``locate``).
     """
 
     every: int = 1
     start_s: float | None = None
     end_s: float | None = None
+    tracker: TrackerConfig = TrackerConfig()
 
     def __post_init__(self) -> None:
         if int(self.every) != self.every or self.every < 1:
@@ -52,12 +57,16 @@ class TrackConfig:
 
 @dataclass(frozen=True)
 class TrackedFrame:
-    """One frame's outcome: the frame's stamp, index and name, and the localization result."""
+    """One frame's outcome: the frame's stamp, index and name, the localization result, and how the
+    markers were found (``detection``: ``tracked`` or ``full``, ``none`` for a frame without an image;
+    ``why_full``: why the whole frame was searched)."""
 
     index: int
     stamp_s: float
     name: str
     result: LocateResult
+    detection: str = "full"
+    why_full: str = ""
 
 
 def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig | None = None,
@@ -65,7 +74,7 @@ def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig 
     """Localize the selected frames of a source, in order.
 
     Frames that could not be decoded give a failed result naming the frame and the reason (they are
-    not dropped silently).
+    not dropped silently). Markers are tracked (:class:`~indoorpose.tracking.MarkerTracker`).
 
     Parameters
     ----------
@@ -76,6 +85,7 @@ def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig 
         Called with each frame left out by the selection (for progress bars).
     """
     config = config or TrackConfig()
+    tracker = MarkerTracker(localizer, config.tracker)
     t0 = None
     for frame in source:
         if t0 is None:
@@ -87,11 +97,8 @@ def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig 
             continue
         if config.end_s is not None and rel > config.end_s:
             break
-        if frame.image is None:
-            res = LocateResult(frame.name, "failed", frame.error or "no image")
-        else:
-            res = localizer.locate(frame.image, frame.name)
-        yield TrackedFrame(frame.index, frame.stamp_s, frame.name, res)
+        st = tracker.step(frame.image, frame.stamp_s, frame.name, frame.error)
+        yield TrackedFrame(frame.index, frame.stamp_s, frame.name, st.result, st.detection, st.why_full)
 
 
 def format_for(path: str | os.PathLike, fmt: str | None = None) -> str:
@@ -159,7 +166,7 @@ class TrajectoryWriter:
                                 sum(m.used for m in res.markers)])
             self.n_written += res.ok
         else:
-            rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, **res.to_dict()}
+            rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection, **res.to_dict()}
             if quat is not None:
                 rec["quaternion_xyzw"] = [round(float(v), 9) for v in quat]
             self._f.write(json.dumps(rec) + "\n")

@@ -24,6 +24,12 @@ def add_parser(sub) -> None:
     p.add_argument("--start", type=float, metavar="S", help="skip frames before S seconds from the first frame")
     p.add_argument("--end", type=float, metavar="S", help="stop after S seconds from the first frame")
     p.add_argument("--fps", type=float, help="frame rate to stamp an image folder (default 30) or override a video's")
+    p.add_argument("--full-every", type=int, default=15, metavar="K",
+                   help="search the whole frame at least every K frames (default 15); in between, only where the "
+                        "map predicts markers from the last poses. 1 = every frame in full")
+    p.add_argument("--realtime", action="store_true",
+                   help="never lag behind the source: always take the newest frame and count the ones dropped "
+                        "(cameras and streams); a recorded source is replayed at the rate of its stamps")
     p.add_argument("--out", metavar="TRAJ", help="trajectory file (.tum/.txt, .csv, .jsonl); default: JSON lines "
                                                   "on stdout")
     p.add_argument("--format", choices=["tum", "csv", "jsonl"], help="override the format given by the suffix")
@@ -36,25 +42,32 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     """Track; exit 0 if every selected frame was located, 1 if some failed, 2 on bad input."""
     import json
+    import time
 
     from tqdm import tqdm
 
     from indoorpose.camera import Camera
     from indoorpose.cli.locate_parser import locate_config
+    from indoorpose.frame_readers import LatestFrame, ReadAhead
     from indoorpose.localize import Localizer
     from indoorpose.sitemap import SiteMap
     from indoorpose.sources import open_source
     from indoorpose.track import TrackConfig, TrajectoryWriter, format_for, track_frames
+    from indoorpose.tracking import TrackerConfig
 
     site = SiteMap.load(args.map)
     camera = Camera.load(args.camera)
-    config = TrackConfig(args.every, args.start, args.end)
+    if args.full_every < 1:
+        raise ValueError(f"--full-every must be at least 1, got {args.full_every}")
+    config = TrackConfig(args.every, args.start, args.end, TrackerConfig(full_every=args.full_every))
     if args.fps is not None and not args.fps > 0:
         raise ValueError(f"--fps must be positive, got {args.fps}")
     if args.out:
         format_for(args.out, args.format)  # refuse a bad suffix before the work
     localizer = Localizer(site, camera, locate_config(args))
-    source = open_source(args.source, args.topic, args.fps)
+    opened = open_source(args.source, args.topic, args.fps)
+    live = getattr(opened, "live", False)
+    source = LatestFrame(opened, pace=not live) if args.realtime else ReadAhead(opened)
     view = None
     if args.viz or args.viz_save:
         from indoorpose.viz import RerunView
@@ -62,31 +75,40 @@ def run(args) -> int:
         view = RerunView(site, camera, save=args.viz_save)
     print(f"track: {source.description}", file=sys.stderr)
     writer = TrajectoryWriter(args.out, args.format) if args.out else None
-    bar = tqdm(total=len(source) or None, desc="track", unit="frame", file=sys.stderr, leave=False,
-               dynamic_ncols=True, disable=None)
-    n = n_failed = 0
+    bar = tqdm(total=None if args.realtime else (len(opened) or None), desc="track", unit="frame", file=sys.stderr,
+               leave=False, dynamic_ncols=True, disable=None)
+    n = n_failed = n_tracked = 0
+    t_start = time.perf_counter()
     try:
         for tf in track_frames(source, localizer, config, on_skip=lambda f: bar.update(1)):
             bar.update(1)
             n += 1
             n_failed += not tf.result.ok
+            n_tracked += tf.detection == "tracked"
             if not tf.result.ok:
                 bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
             if writer:
                 writer.write(tf)
             else:
-                rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, **tf.result.to_dict()}
+                rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection, **tf.result.to_dict()}
                 print(json.dumps(rec), flush=True)
             if view:
                 view.log(tf)
     finally:
+        elapsed = time.perf_counter() - t_start
         bar.close()
         if writer:
             writer.close()
         if view:
             view.close()
     where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if writer else ""
+    rate = f"{n / elapsed:.1f} frames/s" if elapsed > 0 and n else "no frames"
     print(f"track: {n} frames, {n - n_failed} located, {n_failed} failed{where}", file=sys.stderr)
+    print(f"track: {rate} over {elapsed:.2f} s; markers tracked in {n_tracked} frames, searched in full in "
+          f"{n - n_tracked}", file=sys.stderr)
+    if args.realtime:
+        print(f"track: realtime: {source.dropped} of {source.delivered} frames dropped (the newest frame was "
+              "always taken)", file=sys.stderr)
     if n == 0:
         raise ValueError("no frames selected (check --start/--end/--every against the source's length)")
     return 1 if n_failed else 0

@@ -4,11 +4,13 @@ The noise estimate is the robust form of Immerkaer's (1996) method along rows: t
 difference ``a[x-1] - 2 a[x] + a[x+1]`` of white noise of standard deviation sigma has standard
 deviation ``sqrt(6) sigma``, while smooth shading contributes almost nothing; the median of its
 magnitude (not the mean, so that edges do not count) gives sigma. Both statistics are read from
-every ``row_step``-th row, from histograms (no sort), in well under a millisecond at 1280x720.
+every ``row_step``-th row, from histograms (no sort), in one pass compiled by Numba (as NumPy
+calls it cost 0.13 ms even on a 100 x 100 px crop, and tracking reads several crops a frame).
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -18,15 +20,37 @@ __all__ = ["range_and_noise"]
 _MAD_TO_SIGMA = 1.0 / (0.6744897501960817 * np.sqrt(6.0))
 
 
-def _histogram_quantile(hist: NDArray[np.int64], q: float) -> float:
+@numba.njit(cache=True)
+def _histogram_quantile(hist, q):
     """Quantile ``q`` of integer samples given by their histogram, interpolated inside the bin."""
-    c = np.cumsum(hist)
-    target = q * float(c[-1])
-    k = int(np.searchsorted(c, target))
-    below = float(c[k - 1]) if k > 0 else 0.0
-    inside = float(hist[k]) or 1.0
-    # samples of value k spread uniformly over [k - 0.5, k + 0.5)
-    return k - 0.5 + (target - below) / inside
+    total = 0.0
+    for v in hist:
+        total += v
+    target = q * total
+    below = 0.0
+    for k in range(hist.shape[0]):
+        if below + hist[k] >= target and hist[k] > 0:
+            # samples of value k spread uniformly over [k - 0.5, k + 0.5)
+            return k - 0.5 + (target - below) / hist[k]
+        below += hist[k]
+    return hist.shape[0] - 0.5
+
+
+@numba.njit(cache=True)
+def _stats(g, row_step):
+    levels = np.zeros(256)
+    second = np.zeros(1021)
+    h, w = g.shape
+    for y in range(0, h, row_step):
+        for x in range(w):
+            levels[g[y, x]] += 1.0
+        for x in range(1, w - 1):
+            d = abs(int(g[y, x - 1]) + int(g[y, x + 1]) - 2 * int(g[y, x]))
+            second[min(d, 1020)] += 1.0
+    rng = max(_histogram_quantile(levels, 0.99) - _histogram_quantile(levels, 0.01), 0.0)
+    if w < 3:
+        return rng, 0.0
+    return rng, max(_histogram_quantile(second, 0.5), 0.0)
 
 
 def range_and_noise(gray: NDArray[np.uint8], row_step: int = 4) -> tuple[float, float]:
@@ -46,14 +70,7 @@ def range_and_noise(gray: NDArray[np.uint8], row_step: int = 4) -> tuple[float, 
         Robust estimate of the standard deviation of white pixel noise, grey levels.
     """
     g = np.asarray(gray)
-    rows = g[:: max(int(row_step), 1)]
-    if rows.size == 0:
+    if g.size == 0:
         return 0.0, 0.0
-    hist = np.bincount(rows.ravel(), minlength=256)
-    p1, p99 = _histogram_quantile(hist, 0.01), _histogram_quantile(hist, 0.99)
-    if rows.shape[1] < 3:
-        return max(p99 - p1, 0.0), 0.0
-    a = rows.astype(np.int16)
-    second = np.abs(a[:, :-2] + a[:, 2:] - 2 * a[:, 1:-1])
-    dh = np.bincount(np.minimum(second, 1020).ravel(), minlength=1021)
-    return max(p99 - p1, 0.0), max(_histogram_quantile(dh, 0.5), 0.0) * _MAD_TO_SIGMA
+    rng, mad = _stats(np.ascontiguousarray(g, dtype=np.uint8), max(int(row_step), 1))
+    return float(rng), float(mad) * _MAD_TO_SIGMA

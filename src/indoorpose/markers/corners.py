@@ -2,44 +2,167 @@
 
 A symmetric blur does not move a straight edge, but it rounds a corner: corner detectors that
 work in a window around the corner (``cv2.cornerSubPix``, OpenCV's ``CORNER_REFINE_SUBPIX``) are
-pulled inwards, by 0.15 px at a blur of 0.5 px and by 0.7 px at 2 px on our renders, and the
+pulled inwards, by 0.2 px at a blur of 0.5 px and by 0.9 px at 2 px on our renders, and the
 threshold-boundary corners of AprilTag 3 scatter by 0.4 px. Fitting a line to each side's edge,
-away from the corners, and intersecting neighbouring lines is unbiased at any blur (0.05-0.07 px
+away from the corners, and intersecting neighbouring lines is unbiased at any blur (0.08-0.12 px
 RMS on renders at blur up to 1 px; ``benchmarks/corner_accuracy.py``). Neither OpenCV nor the
-AprilTag library refines corners it did not find itself this way, so it is written here.
+AprilTag library refines corners it did not find itself this way, so it is written here, as a
+loop compiled by Numba (as NumPy array code it spent 3 ms per frame in call overhead).
 
-Along each side, ``samples`` points between the corners each read a grey profile along the outward
-normal, spanning at most 0.8 of a marker cell either way (within the black border and the white
-quiet zone, so no other edge of the marker is seen). The edge is the centroid of the profile's
-dark-to-light derivative; two passes re-centre the profile on it. A side's line is the weighted
-total-least-squares fit of its edge points. A marker keeps its input corners when it is too small
-(cells under ``min_cell_px``), near the image border, or when the fit is not convincing (too few
-edge points, scatter over 0.5 px, a corner moving more than half a cell, a non-convex result).
+Along each side, ``samples`` points between the corners each read a grey profile of
+``profile_points`` values along the outward normal, spanning at most 0.8 of a marker cell either
+way (within the black border and the white quiet zone, so no other edge of the marker is seen).
+The edge is the centroid of the profile's dark-to-light derivative above its median (the median
+is the slope that shading adds to the whole profile); two passes re-centre the profile on it. A
+side's line is the weighted total-least-squares fit of its edge points. A marker keeps its input
+corners when it is too small (cells under ``min_cell_px``), its profiles leave the image, or the
+fit is not convincing (too few edge points, scatter over 0.5 px, a corner moving more than half a
+cell, a non-convex result).
 """
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["refine_corners_edges", "refine_corners_subpix"]
 
 
-def _bilinear(gray: NDArray[np.uint8], x: NDArray[np.float64], y: NDArray[np.float64]):
-    """Grey levels at sub-pixel positions (pixel centres at integers); ``inside`` marks valid samples."""
+@numba.njit(cache=True)
+def _sample(gray, x, y):
+    """Bilinear grey level at ``(x, y)`` (pixel centres at integers); NaN outside the image."""
     h, w = gray.shape
-    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
-    x0 = np.clip(np.floor(x).astype(np.intp), 0, w - 2)
-    y0 = np.clip(np.floor(y).astype(np.intp), 0, h - 2)
-    fx = np.clip(x - x0, 0.0, 1.0)
-    fy = np.clip(y - y0, 0.0, 1.0)
-    flat = gray.reshape(-1)
-    i00 = y0 * w + x0
-    a, b = flat[i00].astype(np.float64), flat[i00 + 1].astype(np.float64)
-    c, d = flat[i00 + w].astype(np.float64), flat[i00 + w + 1].astype(np.float64)
+    if not (0.0 <= x <= w - 1 and 0.0 <= y <= h - 1):
+        return np.nan
+    x0 = min(int(x), w - 2)
+    y0 = min(int(y), h - 2)
+    fx, fy = x - x0, y - y0
+    a, b = float(gray[y0, x0]), float(gray[y0, x0 + 1])
+    c, d = float(gray[y0 + 1, x0]), float(gray[y0 + 1, x0 + 1])
     top = a + fx * (b - a)
-    bottom = c + fx * (d - c)
-    return top + fy * (bottom - top), inside
+    return top + fy * (c + fx * (d - c) - top)
+
+
+@numba.njit(cache=True)
+def _refine(gray, Q, cells, samples, profile_points, passes, min_cell_px):
+    K = Q.shape[0]
+    out = Q.copy()
+    ok = np.zeros(K, np.bool_)
+    m, p = samples, profile_points
+    prof = np.empty(p)
+    g = np.empty(p - 1)
+    pts = np.empty((m, 2))
+    wts = np.empty(m)
+    lines = np.empty((4, 3))  # (nx, ny, c): nx x + ny y = c
+    new = np.empty((4, 2))
+    for k in range(K):
+        L = np.empty(4)
+        for s in range(4):
+            L[s] = math.hypot(Q[k, (s + 1) % 4, 0] - Q[k, s, 0], Q[k, (s + 1) % 4, 1] - Q[k, s, 1])
+        cell = L.min() / cells[k]
+        if not cell >= min_cell_px:
+            continue
+        half = min(max(0.8 * cell, 1.5), 6.0)
+        cx = 0.25 * (Q[k, 0, 0] + Q[k, 1, 0] + Q[k, 2, 0] + Q[k, 3, 0])
+        cy = 0.25 * (Q[k, 0, 1] + Q[k, 1, 1] + Q[k, 2, 1] + Q[k, 3, 1])
+        good = True
+        for s in range(4):
+            ax, ay = Q[k, s, 0], Q[k, s, 1]
+            bx, by = Q[k, (s + 1) % 4, 0], Q[k, (s + 1) % 4, 1]
+            dx, dy = (bx - ax) / L[s], (by - ay) / L[s]
+            nx, ny = dy, -dx
+            if nx * (ax - cx) + ny * (ay - cy) < 0:  # outward
+                nx, ny = -nx, -ny
+            t0 = min(0.45, (half + 1.5) / L[s])  # keep away from the rounded corners
+            n_valid = 0
+            for j in range(m):
+                t = t0 + (1.0 - 2.0 * t0) * j / (m - 1)
+                px, py = ax + t * (bx - ax), ay + t * (by - ay)
+                off = 0.0
+                wsum = 0.0
+                valid = True
+                for _ in range(passes):
+                    inside = True
+                    for i in range(p):
+                        r = off - half + 2.0 * half * i / (p - 1)
+                        v = _sample(gray, px + r * nx, py + r * ny)
+                        if v != v:
+                            inside = False
+                            break
+                        prof[i] = v
+                    if not inside:
+                        valid = False
+                        break
+                    # dark border inside, white quiet zone outside: the grey level rises outward
+                    for i in range(p - 1):
+                        g[i] = prof[i + 1] - prof[i]
+                    base = np.median(g)
+                    wsum = 0.0
+                    acc = 0.0
+                    for i in range(p - 1):
+                        gi = g[i] - base
+                        if gi > 0.0:
+                            rm = off - half + 2.0 * half * (i + 0.5) / (p - 1)
+                            wsum += gi
+                            acc += gi * rm
+                    if not wsum > 1e-6:
+                        valid = False
+                        break
+                    off = acc / wsum
+                pts[j, 0], pts[j, 1] = px + off * nx, py + off * ny
+                wts[j] = wsum if valid else 0.0
+                n_valid += valid
+            if n_valid < m // 2:
+                good = False
+                break
+            # weighted total least squares: the normal is the direction of least spread
+            W = wts.sum()
+            mx, my = (wts * pts[:, 0]).sum() / W, (wts * pts[:, 1]).sum() / W
+            sxx = sxy = syy = 0.0
+            for j in range(m):
+                ex, ey = pts[j, 0] - mx, pts[j, 1] - my
+                sxx += wts[j] * ex * ex
+                sxy += wts[j] * ex * ey
+                syy += wts[j] * ey * ey
+            ang = 0.5 * math.atan2(2.0 * sxy, sxx - syy)  # direction of largest spread
+            lx, ly = -math.sin(ang), math.cos(ang)
+            scatter = math.sqrt(max(sxx * lx * lx + 2.0 * sxy * lx * ly + syy * ly * ly, 0.0) / W)
+            if not scatter < 0.5:
+                good = False
+                break
+            lines[s, 0], lines[s, 1], lines[s, 2] = lx, ly, lx * mx + ly * my
+        if not good:
+            continue
+        moved = 0.0
+        for i in range(4):
+            # corner i lies on side i - 1 (from corner i - 1) and on side i
+            a1, b1, c1 = lines[(i + 3) % 4, 0], lines[(i + 3) % 4, 1], lines[(i + 3) % 4, 2]
+            a2, b2, c2 = lines[i, 0], lines[i, 1], lines[i, 2]
+            det = a1 * b2 - b1 * a2
+            if abs(det) < 1e-6:
+                good = False
+                break
+            new[i, 0] = (c1 * b2 - c2 * b1) / det
+            new[i, 1] = (a1 * c2 - a2 * c1) / det
+            moved = max(moved, math.hypot(new[i, 0] - Q[k, i, 0], new[i, 1] - Q[k, i, 1]))
+        if not good or not moved < max(1.0, 0.5 * cell):
+            continue
+        sign = 0.0
+        for i in range(4):
+            e1x, e1y = new[(i + 1) % 4, 0] - new[i, 0], new[(i + 1) % 4, 1] - new[i, 1]
+            e2x, e2y = new[(i + 2) % 4, 0] - new[(i + 1) % 4, 0], new[(i + 2) % 4, 1] - new[(i + 1) % 4, 1]
+            cr = e1x * e2y - e1y * e2x
+            if cr == 0.0 or (sign != 0.0 and cr * sign < 0):
+                good = False
+                break
+            sign = cr
+        if good:
+            out[k] = new
+            ok[k] = True
+    return out, ok
 
 
 def refine_corners_edges(
@@ -62,9 +185,9 @@ def refine_corners_edges(
     cells_across : array_like, shape (K,) or scalar
         Cells across each marker's black square, border included (8 for tag36h11, 6 for 4x4 ArUco).
     samples : int
-        Edge points per side.
+        Edge points per side (at least 4).
     profile_points : int
-        Grey levels read along each profile.
+        Grey levels read along each profile (at least 5).
     passes : int
         Profile re-centring passes.
     min_cell_px : float
@@ -76,71 +199,14 @@ def refine_corners_edges(
         Refined corners (the input corners where ``refined`` is False).
     refined : ndarray, shape (K,), bool
     """
-    img = np.asarray(gray)
-    Q = np.asarray(quads, dtype=float).reshape(-1, 4, 2)
-    K = len(Q)
-    out = Q.copy()
-    if K == 0:
-        return out, np.zeros(0, bool)
-    cells = np.broadcast_to(np.asarray(cells_across, dtype=float), (K,))
-    A, B = Q, np.roll(Q, -1, axis=1)  # side s runs from corner s to corner s + 1
-    AB = B - A
-    L = np.linalg.norm(AB, axis=2)  # (K, 4)
-    Ls = np.maximum(L, 1e-9)
-    D = AB / Ls[..., None]
-    Nrm = np.stack([D[..., 1], -D[..., 0]], axis=-1)
-    centre = Q.mean(axis=1, keepdims=True)
-    Nrm *= np.where(np.sum(Nrm * (A - centre), axis=2, keepdims=True) < 0, -1.0, 1.0)  # outward
-    cell = L.min(axis=1) / cells
-    half = np.clip(0.8 * cell, 1.5, 6.0)  # (K,) profile half-length, px
-    t0 = np.minimum(0.45, (half[:, None] + 1.5) / Ls)  # keep away from the rounded corners
-    u = np.linspace(0.0, 1.0, samples)
-    t = t0[..., None] + (1.0 - 2.0 * t0[..., None]) * u  # (K, 4, m)
-    base = A[:, :, None, :] + t[..., None] * AB[:, :, None, :]  # (K, 4, m, 2)
-    r = half[:, None] * np.linspace(-1.0, 1.0, profile_points)  # (K, p)
-    rm = 0.5 * (r[:, 1:] + r[:, :-1])  # derivative positions
-    off = np.zeros(t.shape)
-    wsum = np.zeros(t.shape)
-    valid = np.zeros(t.shape, bool)
-    for _ in range(max(int(passes), 1)):
-        along = off[..., None] + r[:, None, None, :]  # (K, 4, m, p)
-        P = base[..., None, :] + along[..., None] * Nrm[:, :, None, None, :]
-        prof, inside = _bilinear(img, P[..., 0], P[..., 1])
-        # dark border inside, white quiet zone outside: the edge is where the grey level rises outward
-        g = np.diff(prof, axis=-1)
-        # only the edge's own rise counts: shading adds a gentle, roughly constant slope to the
-        # whole profile, which its median (the edge covers a minority of the points) measures
-        g = np.clip(g - np.median(g, axis=-1, keepdims=True), 0.0, None)
-        wsum = g.sum(axis=-1)
-        valid = inside.all(axis=-1) & (wsum > 1e-6)
-        shift = (g * rm[:, None, None, :]).sum(axis=-1) / np.maximum(wsum, 1e-12)
-        off = np.where(valid, off + shift, off)
-    pts = base + off[..., None] * Nrm[:, :, None, :]  # (K, 4, m, 2)
-    w = np.where(valid, wsum, 0.0)
-    wtot = w.sum(axis=2)  # (K, 4)
-    mu = np.einsum("ksm,ksmd->ksd", w, pts) / np.maximum(wtot, 1e-12)[..., None]
-    dev = pts - mu[:, :, None, :]
-    C = np.einsum("ksm,ksmi,ksmj->ksij", w, dev, dev)
-    _, evec = np.linalg.eigh(C)
-    n_line = evec[..., :, 0]  # (K, 4, 2): the direction of least spread is the line's normal
-    c_line = np.sum(n_line * mu, axis=2)
-    scatter = np.sqrt(np.einsum("ksm,ksm->ks", w, np.einsum("ksmd,ksd->ksm", dev, n_line) ** 2)
-                      / np.maximum(wtot, 1e-12))
-    # corner i lies on side i - 1 (from corner i - 1) and side i: n_a . x = c_a, n_b . x = c_b
-    na, nb = np.roll(n_line, 1, axis=1), n_line
-    ca, cb = np.roll(c_line, 1, axis=1), c_line
-    det = na[..., 0] * nb[..., 1] - na[..., 1] * nb[..., 0]
-    dsafe = np.where(np.abs(det) > 1e-6, det, 1.0)
-    new = np.stack([(ca * nb[..., 1] - cb * na[..., 1]) / dsafe, (na[..., 0] * cb - nb[..., 0] * ca) / dsafe], axis=-1)
-    e1 = np.roll(new, -1, axis=1) - new
-    e2 = np.roll(new, -2, axis=1) - np.roll(new, -1, axis=1)
-    cross = e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0]
-    convex = np.all(cross > 0, axis=1) | np.all(cross < 0, axis=1)
-    moved = np.linalg.norm(new - Q, axis=2).max(axis=1)
-    ok = ((cell >= min_cell_px) & np.all(valid.sum(axis=2) >= samples // 2, axis=1) & np.all(np.abs(det) > 1e-6, axis=1)
-          & np.all(scatter < 0.5, axis=1) & convex & (moved < np.maximum(1.0, 0.5 * cell)))
-    out[ok] = new[ok]
-    return out, ok
+    Q = np.ascontiguousarray(np.asarray(quads, dtype=float).reshape(-1, 4, 2))
+    if len(Q) == 0:
+        return Q.copy(), np.zeros(0, bool)
+    if samples < 4 or profile_points < 5 or passes < 1:
+        raise ValueError("samples >= 4, profile_points >= 5 and passes >= 1 are needed")
+    cells = np.ascontiguousarray(np.broadcast_to(np.asarray(cells_across, dtype=float), (len(Q),)))
+    img = np.ascontiguousarray(gray, dtype=np.uint8)
+    return _refine(img, Q, cells, int(samples), int(profile_points), int(passes), float(min_cell_px))
 
 
 def refine_corners_subpix(gray: NDArray[np.uint8], quads: ArrayLike, cells_across: ArrayLike,

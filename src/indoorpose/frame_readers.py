@@ -1,0 +1,161 @@
+"""Background frame readers: reading ahead while the last frame is processed, and live cameras
+processed at their own rate.
+
+Decoding a frame (``cv2.imread``, a video codec, a bag message) releases the interpreter lock for
+most of its time, as do the detector and solver, so a reader thread runs on the second core.
+
+- :class:`ReadAhead` keeps every frame, in order, a few frames ahead of the consumer.
+- :class:`LatestFrame` serves a consumer slower than its source without lag: the reader keeps only
+  the newest frame, and each one replaced before the consumer took it is counted as dropped. A
+  recorded source (files, a bag) is replayed at the rate of its stamps, as a camera would deliver it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Iterator
+
+from indoorpose.sources import Frame, FrameSource
+
+__all__ = ["ReadAhead", "LatestFrame"]
+
+
+class _Reader(threading.Thread):
+    """Runs ``source`` in a thread and hands its frames to ``put``; keeps the exception it ended with."""
+
+    def __init__(self, source: FrameSource, put, stop: threading.Event, pace: bool) -> None:
+        super().__init__(name="indoorpose-frame-reader", daemon=True)
+        self.source, self.put, self.stop, self.pace = source, put, stop, pace
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            t_wall = t_stamp = None
+            for frame in self.source:
+                if self.stop.is_set():
+                    break
+                if self.pace:
+                    if t_wall is None:
+                        t_wall, t_stamp = time.monotonic(), frame.stamp_s
+                    wait = (frame.stamp_s - t_stamp) - (time.monotonic() - t_wall)
+                    if wait > 0 and self.stop.wait(wait):
+                        break
+                if not self.put(frame):
+                    break
+        except BaseException as exc:  # handed to the consumer, raised there
+            self.error = exc
+        finally:
+            self.put(None)
+
+
+class ReadAhead(FrameSource):
+    """Every frame of ``source``, read up to ``depth`` frames ahead in a background thread.
+
+    Parameters
+    ----------
+    source : FrameSource
+    depth : int
+        Frames held ready.
+    """
+
+    def __init__(self, source: FrameSource, depth: int = 4) -> None:
+        if depth < 1:
+            raise ValueError(f"depth must be at least 1, got {depth}")
+        self.source, self.depth = source, int(depth)
+        self.description = source.description
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def __iter__(self) -> Iterator[Frame]:
+        import queue
+
+        q: queue.Queue = queue.Queue(maxsize=self.depth)
+        stop = threading.Event()
+
+        def put(item) -> bool:
+            while not stop.is_set():
+                try:
+                    q.put(item, timeout=0.05)
+                    return True
+                except queue.Full:
+                    continue
+            return False
+
+        reader = _Reader(self.source, put, stop, pace=False)
+        reader.start()
+        try:
+            while True:
+                item = q.get()
+                if item is None:
+                    break
+                yield item
+            if reader.error is not None:
+                raise reader.error
+        finally:
+            stop.set()
+            reader.join(timeout=5.0)
+
+
+class LatestFrame(FrameSource):
+    """The newest frame of ``source`` whenever the consumer asks; older ones are dropped and counted.
+
+    Parameters
+    ----------
+    source : FrameSource
+        A live camera or stream (read as fast as it delivers), or a recorded source.
+    pace : bool
+        Deliver a recorded source at the rate of its stamps (as a camera would), not as fast as
+        it can be read.
+
+    Attributes
+    ----------
+    delivered : int
+        Frames the source produced.
+    dropped : int
+        Frames replaced by a newer one before the consumer took them.
+    """
+
+    def __init__(self, source: FrameSource, pace: bool) -> None:
+        self.source, self.pace = source, bool(pace)
+        self.description = source.description + (" (replayed at its stamps' rate)" if pace else "")
+        self.delivered = 0
+        self.dropped = 0
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def __iter__(self) -> Iterator[Frame]:
+        cond = threading.Condition()
+        slot: list = []  # the newest frame not yet taken; [None] marks the end
+        stop = threading.Event()
+        self.delivered = self.dropped = 0
+
+        def put(item) -> bool:
+            with cond:
+                if item is not None:
+                    self.delivered += 1
+                    if slot and slot[-1] is not None:
+                        self.dropped += 1
+                        slot.clear()
+                slot.append(item)
+                cond.notify()
+            return not stop.is_set()
+
+        reader = _Reader(self.source, put, stop, pace=self.pace)
+        reader.start()
+        try:
+            while True:
+                with cond:
+                    while not slot:
+                        cond.wait()
+                    item = slot.pop(0)
+                if item is None:
+                    break
+                yield item
+            if reader.error is not None:
+                raise reader.error
+        finally:
+            stop.set()
+            reader.join(timeout=5.0)
