@@ -197,10 +197,13 @@ def test_range_and_noise_reads_rendered_noise():
     shading = 60 + 120 * x / 640 + 20 * np.sin(y / 50.0)
     for sigma in (1.0, 2.0, 4.0):
         img = np.clip(np.rint(shading + rng.normal(0, sigma, shading.shape)), 0, 255).astype(np.uint8)
-        r, s = range_and_noise(img)
+        r, s = range_and_noise(img, tail=0.01)
         assert abs(s - sigma) < 0.1 * sigma + 0.1
         # the 1st-99th percentile span of the noise-free shading
         assert abs(r - (np.percentile(shading[::4], 99) - np.percentile(shading[::4], 1))) < 3.0
+        # the default leaves out only 0.05 % at each end: nearer the extremes
+        r_default, _ = range_and_noise(img)
+        assert r < r_default <= np.ptp(img)
 
 
 @pytest.mark.parametrize("blur", [0.5, 1.0, 1.5])

@@ -6,8 +6,9 @@ resolution, only small regions around the markers predicted in view (those enter
 included). A full-frame detection runs instead:
 
 - at the start and every ``full_every`` frames (markers that are not in the map, or a map error);
-- when there is no trustworthy prediction: after a failed, dropped or corrupt frame, a frame
-  without markers, or a gap in the stamps longer than ``max_gap_s``;
+- when there is no trustworthy prediction: after a failed or corrupt frame, a frame without
+  markers, or a gap in the stamps over ``max_gap_frames`` typical frame intervals (the median of
+  the last ones: a dropped frame, a pause), whatever unit the stamps are in;
 - on the same frame, when the regions give fewer than ``min_found_fraction`` of the markers
   predicted in view or fewer than ``min_markers`` (a jump of the camera, a bad prediction).
 
@@ -45,8 +46,9 @@ class TrackerConfig:
         ...and by at least this many pixels.
     min_side_px : float
         Markers predicted smaller than this (shortest side, pixels) are not searched.
-    max_gap_s : float
-        A prediction across a longer gap in the stamps is not trusted.
+    max_gap_frames : float
+        A prediction across a gap of more than this many typical frame intervals (the median of
+        the last 15) is not trusted.
     min_found_fraction : float
         The regions must give at least this fraction of the markers predicted in view...
     min_markers : int
@@ -58,14 +60,14 @@ class TrackerConfig:
     margin_fraction: float = 0.5
     margin_px: float = 12.0
     min_side_px: float = 8.0
-    max_gap_s: float = 0.5
+    max_gap_frames: float = 1.5
     min_found_fraction: float = 0.5
     min_markers: int = 2
 
     def __post_init__(self) -> None:
         if int(self.full_every) != self.full_every or self.full_every < 1:
             raise ValueError(f"full_every must be a positive integer, got {self.full_every}")
-        for name in ("margin_fraction", "margin_px", "min_side_px", "max_gap_s"):
+        for name in ("margin_fraction", "margin_px", "min_side_px", "max_gap_frames"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a non-negative number, got {v}")
@@ -140,6 +142,8 @@ class MarkerTracker:
         if localizer.camera.image_size is not None:
             self._set_size(localizer.camera.image_size)
         self._history: list[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = []
+        self._intervals: list[float] = []
+        self._last_stamp: float | None = None
         self._since_full = 0
         self.n_full = 0
         self.n_tracked = 0
@@ -163,13 +167,13 @@ class MarkerTracker:
         """The pose ``(R_world_to_cam, camera_center)`` expected at ``stamp_s``, or None.
 
         Constant velocity from the last two poses (the last pose alone after a full-frame
-        detection); None without a pose within ``max_gap_s``.
+        detection); None without a pose within ``max_gap_frames`` typical frame intervals.
         """
-        if not self._history:
+        if not self._history or not self._intervals:
             return None
         t1, R1, C1 = self._history[-1]
         dt = stamp_s - t1
-        if not (0.0 <= dt <= self.config.max_gap_s):
+        if not (0.0 <= dt <= self.config.max_gap_frames * float(np.median(self._intervals))):
             return None
         if len(self._history) < 2:
             return R1, C1
@@ -242,6 +246,9 @@ class MarkerTracker:
         TrackStep
         """
         loc = self.localizer
+        if self._last_stamp is not None and stamp_s > self._last_stamp:
+            self._intervals = [*self._intervals[-14:], float(stamp_s - self._last_stamp)]
+        self._last_stamp = float(stamp_s)
         if image is None:
             self.reset()
             return TrackStep(LocateResult(name, "failed", error or "no image"), "none", "no image")

@@ -37,7 +37,7 @@ def _histogram_quantile(hist, q):
 
 
 @numba.njit(cache=True)
-def _stats(g, row_step):
+def _stats(g, row_step, tail):
     levels = np.zeros(256)
     second = np.zeros(1021)
     h, w = g.shape
@@ -47,13 +47,13 @@ def _stats(g, row_step):
         for x in range(1, w - 1):
             d = abs(int(g[y, x - 1]) + int(g[y, x + 1]) - 2 * int(g[y, x]))
             second[min(d, 1020)] += 1.0
-    rng = max(_histogram_quantile(levels, 0.99) - _histogram_quantile(levels, 0.01), 0.0)
+    rng = max(_histogram_quantile(levels, 1.0 - tail) - _histogram_quantile(levels, tail), 0.0)
     if w < 3:
         return rng, 0.0
     return rng, max(_histogram_quantile(second, 0.5), 0.0)
 
 
-def range_and_noise(gray: NDArray[np.uint8], row_step: int = 4) -> tuple[float, float]:
+def range_and_noise(gray: NDArray[np.uint8], row_step: int = 4, tail: float = 0.0005) -> tuple[float, float]:
     """Dynamic range and noise of an 8-bit grey image.
 
     Parameters
@@ -61,16 +61,19 @@ def range_and_noise(gray: NDArray[np.uint8], row_step: int = 4) -> tuple[float, 
     gray : ndarray, shape (H, W), uint8
     row_step : int
         Use every ``row_step``-th row.
+    tail : float
+        Fraction of the pixels left out at each end of the range (0.05 %: markers can be under 1 % of
+        a frame, and their ink and paper must count).
 
     Returns
     -------
     range_grey : float
-        Distance between the 1st and 99th percentiles of the grey levels.
+        Distance between the ``tail`` and ``1 - tail`` quantiles of the grey levels.
     noise_sigma : float
         Robust estimate of the standard deviation of white pixel noise, grey levels.
     """
     g = np.asarray(gray)
     if g.size == 0:
         return 0.0, 0.0
-    rng, mad = _stats(np.ascontiguousarray(g, dtype=np.uint8), max(int(row_step), 1))
+    rng, mad = _stats(np.ascontiguousarray(g, dtype=np.uint8), max(int(row_step), 1), float(tail))
     return float(rng), float(mad) * _MAD_TO_SIGMA

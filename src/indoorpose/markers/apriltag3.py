@@ -17,7 +17,9 @@ library's default of 5 grey levels, sensor noise and wall texture pass, and thei
 tiny components are clustered and fitted as quads (150-230 ms per 1280x720 frame at noise 2-4;
 ``benchmarks/detection_real.py``). :func:`auto_min_white_black_diff` sets it from the image's
 dynamic range and noise (:func:`indoorpose.imaging.contrast.range_and_noise`), capped so that
-a marker spanning 40 % of the image's range is never left out.
+a marker spanning 40 % of the image's range is never left out. Tracking searches small regions
+around mapped markers, where a marker sets the region's range itself: a marker dimmer than the
+frame-wide threshold is still found there.
 
 The AprilTag library reports corners with the top-left pixel covering [0, 1] x [0, 1], i.e.
 +0.5 px off OpenCV, and in the order TR, TL, BL, BR of the upright marker;
@@ -42,10 +44,11 @@ __all__ = ["Apriltag3Detector", "Apriltag3Hit", "apriltag3_to_opencv_corners", "
 # AprilTag 3 corner k -> OpenCV corner index: AT order (TR, TL, BL, BR) -> (TL, TR, BR, BL)
 _AT3_TO_CV = np.array([1, 0, 3, 2])
 
-# auto_min_white_black_diff: a neighbourhood spanning less than max(12 % of the image's range,
-# 8 noise sigmas) is flat; never above 40 grey levels nor 40 % of the range; the library's 5 below
-_CONTRAST_FRACTION = 0.12
-_NOISE_FACTOR = 8.0
+# auto_min_white_black_diff: a neighbourhood spanning less than 15 % of the image's range plus 6
+# noise sigmas (texture and noise add up) is flat; never above 40 grey levels nor 40 % of the
+# range; the library's 5 below
+_CONTRAST_FRACTION = 0.15
+_NOISE_FACTOR = 6.0
 _MAX_DIFF = 40
 _MAX_RANGE_FRACTION = 0.4
 _LIBRARY_DIFF = 5
@@ -69,12 +72,12 @@ def apriltag3_to_opencv_corners(corners: NDArray[np.float64]) -> NDArray[np.floa
 
 
 def auto_min_white_black_diff(gray: NDArray[np.uint8]) -> int:
-    """The quad-thresholding contrast for one image: ``clip(max(0.12 R, 8 sigma), 5, min(40, 0.4 R))``.
+    """The quad-thresholding contrast for one image: ``clip(0.15 R + 6 sigma, 5, min(40, 0.4 R))``.
 
-    ``R`` is the distance between the 1st and 99th grey-level percentiles and ``sigma`` the pixel
-    noise (:func:`~indoorpose.imaging.contrast.range_and_noise`). Printed markers are black ink on
-    white paper and span a large part of the image's range, so they pass; flat wall, texture and
-    noise do not.
+    ``R`` is the distance between the 0.05 % and 99.95 % grey-level quantiles and ``sigma`` the
+    pixel noise (:func:`~indoorpose.imaging.contrast.range_and_noise`). Printed markers are black
+    ink on white paper and span a large part of the image's range, so they pass; flat wall,
+    texture and noise do not. A well-exposed frame gets 40; a dim or low-contrast one less.
 
     Parameters
     ----------
@@ -86,7 +89,7 @@ def auto_min_white_black_diff(gray: NDArray[np.uint8]) -> int:
         Grey levels.
     """
     rng, sigma = range_and_noise(gray)
-    want = max(_CONTRAST_FRACTION * rng, _NOISE_FACTOR * sigma)
+    want = _CONTRAST_FRACTION * rng + _NOISE_FACTOR * sigma
     cap = max(float(_LIBRARY_DIFF), min(float(_MAX_DIFF), _MAX_RANGE_FRACTION * rng))
     return int(round(min(max(want, _LIBRARY_DIFF), cap)))
 
