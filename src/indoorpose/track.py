@@ -166,7 +166,8 @@ class TrajectoryWriter:
                                 sum(m.used for m in res.markers)])
             self.n_written += res.ok
         else:
-            rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection, **res.to_dict()}
+            rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection,
+                   "detection_note": tf.why_full, **res.to_dict()}
             if quat is not None:
                 rec["quaternion_xyzw"] = [round(float(v), 9) for v in quat]
             self._f.write(json.dumps(rec) + "\n")

@@ -12,8 +12,9 @@ included). A full-frame detection runs instead:
 - on the same frame, when the regions give fewer than ``min_found_fraction`` of the markers
   predicted in view or fewer than ``min_markers`` (a jump of the camera, a bad prediction).
 
-After a full-frame detection the velocity is forgotten (the next prediction is the last pose),
-so a jump is not extrapolated. The resection is warm-started from the prediction.
+After a full-frame search forced by failed predictions the velocity is forgotten (the next
+prediction is the last pose, searched with ``margin_without_velocity`` times wider margins), so a
+jump is not extrapolated. The resection is warm-started from the prediction.
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ class TrackerConfig:
     min_markers : int
         ...and at least this many markers (when that many are predicted); otherwise the same
         frame is detected in full.
+    margin_without_velocity : float
+        Margins are this many times wider when the prediction is the last pose alone (after a
+        start or a recovery: the motion is not known yet).
     """
 
     full_every: int = 15
@@ -63,11 +67,12 @@ class TrackerConfig:
     max_gap_frames: float = 1.5
     min_found_fraction: float = 0.5
     min_markers: int = 2
+    margin_without_velocity: float = 3.0
 
     def __post_init__(self) -> None:
         if int(self.full_every) != self.full_every or self.full_every < 1:
             raise ValueError(f"full_every must be a positive integer, got {self.full_every}")
-        for name in ("margin_fraction", "margin_px", "min_side_px", "max_gap_frames"):
+        for name in ("margin_fraction", "margin_px", "min_side_px", "max_gap_frames", "margin_without_velocity"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a non-negative number, got {v}")
@@ -144,6 +149,7 @@ class MarkerTracker:
         self._history: list[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = []
         self._intervals: list[float] = []
         self._last_stamp: float | None = None
+        self._lost = "start"  # why there is no pose to predict from
         self._since_full = 0
         self.n_full = 0
         self.n_tracked = 0
@@ -158,9 +164,10 @@ class MarkerTracker:
         self._fov = 1.15 * np.abs(xn).max(axis=0)  # (x, y) bounds, 15 % beyond the image for entering markers
         self._size = (int(w), int(h))
 
-    def reset(self) -> None:
-        """Forget the poses: the next frame is searched in full."""
+    def reset(self, why: str = "reset") -> None:
+        """Forget the poses: the next frame is searched in full (``why`` is reported then)."""
         self._history.clear()
+        self._lost = why
 
     # ------------------------------------------------------------ prediction
     def predict(self, stamp_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
@@ -187,8 +194,14 @@ class MarkerTracker:
         R = Rotation.from_rotvec(a * step).as_matrix() @ R1
         return R, C1 + a * (C1 - C0)
 
-    def regions(self, pose) -> tuple[list[Region], list[tuple[str, int]]]:
+    def regions(self, pose, widen: float = 1.0) -> tuple[list[Region], list[tuple[str, int]]]:
         """Search regions around the mapped markers predicted in view from ``pose``.
+
+        Parameters
+        ----------
+        pose : (R_world_to_cam, camera_center)
+        widen : float
+            Factor on the margins.
 
         Returns
         -------
@@ -218,7 +231,7 @@ class MarkerTracker:
         side = np.linalg.norm(np.roll(px, -1, axis=1) - px, axis=2).min(axis=1)
         seen = (np.all(np.isfinite(px), axis=(1, 2)) & (hi[:, 0] >= 0) & (hi[:, 1] >= 0) & (lo[:, 0] <= w - 1)
                 & (lo[:, 1] <= h - 1) & (side >= cfg.min_side_px))
-        pad = np.maximum(cfg.margin_px, cfg.margin_fraction * (hi - lo).max(axis=1))[:, None]
+        pad = widen * np.maximum(cfg.margin_px, cfg.margin_fraction * (hi - lo).max(axis=1))[:, None]
         boxes = np.hstack([lo - pad, hi + pad + 1])[seen]
         whole = seen & np.all(lo >= 0, axis=1) & (hi[:, 0] <= w - 1) & (hi[:, 1] <= h - 1)
         predicted = [self._markers[k].key for k in keep[whole]]
@@ -250,14 +263,14 @@ class MarkerTracker:
             self._intervals = [*self._intervals[-14:], float(stamp_s - self._last_stamp)]
         self._last_stamp = float(stamp_s)
         if image is None:
-            self.reset()
+            self.reset("after a frame without an image")
             return TrackStep(LocateResult(name, "failed", error or "no image"), "none", "no image")
         bad_size = loc.size_mismatch(image)
         if not bad_size and self._size is not None and (image.shape[1], image.shape[0]) != self._size:
             bad_size = (f"image is {image.shape[1]}x{image.shape[0]} but the sequence's first frame was "
                         f"{self._size[0]}x{self._size[1]}")
         if bad_size:
-            self.reset()
+            self.reset("after a frame of another size")
             return TrackStep(LocateResult(name, "failed", bad_size), "none", "image size")
         if self._size is None:
             self._set_size((image.shape[1], image.shape[0]))
@@ -266,25 +279,31 @@ class MarkerTracker:
         why = ""
         n_pred = n_regions = 0
         dets: list[Detection] | None = None
+        forced = False
         if pose is None:
-            why = "no recent pose" if self._history else "start"
+            if self._history and stamp_s < self._history[-1][0]:
+                why = "stamps went back"
+            elif self._history:
+                why = f"a gap of {(stamp_s - self._history[-1][0]) / float(np.median(self._intervals)):.1f} frame intervals"
+            else:
+                why = self._lost
         elif self._since_full + 1 >= cfg.full_every:
             why = f"every {cfg.full_every} frames"
         else:
-            regions, predicted = self.regions(pose)
+            regions, predicted = self.regions(pose, 1.0 if len(self._history) > 1 else cfg.margin_without_velocity)
             n_pred, n_regions = len(predicted), len(regions)
             dets = loc.detector.detect_regions(image, regions) if regions else []
             found = {(d.family, d.id) for d in dets} & set(predicted)
             need = min(max(math.ceil(cfg.min_found_fraction * len(predicted)), cfg.min_markers), len(predicted))
             if not predicted or len(found) < max(need, 1):
                 why = f"{len(found)} of {len(predicted)} predicted markers found"
-                dets = None
+                dets, forced = None, True
         if dets is None:
             dets = loc.detector.detect(image)
             self._since_full = 0
             self.n_full += 1
-            if self._history:
-                self._history = self._history[-1:]  # no velocity across a full-frame search
+            if forced:
+                self._history = self._history[-1:]  # the motion model failed: no velocity across it
         else:
             self._since_full += 1
             self.n_tracked += 1
@@ -294,5 +313,5 @@ class MarkerTracker:
         elif res.ok and res.ranging is not None and np.all(np.isfinite(res.ranging.R_world_to_cam)):
             self._history = [*self._history[-1:], (float(stamp_s), res.ranging.R_world_to_cam, res.camera_center)]
         else:
-            self.reset()
+            self.reset("after a failed frame")
         return TrackStep(res, "full" if why else "tracked", why, n_pred, n_regions)

@@ -90,7 +90,8 @@ def run(args) -> int:
             if writer:
                 writer.write(tf)
             else:
-                rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection, **tf.result.to_dict()}
+                rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection,
+                       "detection_note": tf.why_full, **tf.result.to_dict()}
                 print(json.dumps(rec), flush=True)
             if view:
                 view.log(tf)

@@ -1,0 +1,251 @@
+"""Marker tracking on rendered walks with a known trajectory: it finds what full-frame detection finds,
+and recovers by itself from a jump, frames without markers, a corrupt frame and an occluded marker;
+the frame readers (read-ahead, newest frame for live cameras)."""
+
+import json
+import threading
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from indoorpose.cli.main import main
+from indoorpose.frame_readers import LatestFrame, ReadAhead
+from indoorpose.localize import LocateConfig, Localizer
+from indoorpose.markers.apriltag import DetectorConfig
+from indoorpose.sim import bc129_room
+from indoorpose.sim.sequences import bc129_walk, render_sequence, walk_poses
+from indoorpose.sources import Frame, FrameSource
+from indoorpose.tracking import MarkerTracker, TrackerConfig
+
+FPS = 30.0
+
+
+@pytest.fixture(scope="module")
+def walk():
+    """50 frames of a walk around BC129 (lens distortion, noise 2-4) with their truth."""
+    return bc129_walk(50, np.random.default_rng(21))
+
+
+def _mapped(result, site):
+    return {(d.family, d.id) for d in result.detections if site.get(d.family, d.id) is not None}
+
+
+def _run(tracker, images, stamps):
+    return [tracker.step(img, t, str(k)) for k, (img, t) in enumerate(zip(images, stamps))]
+
+
+def test_tracking_finds_what_full_frame_detection_finds(walk):
+    site, cam, frames = walk
+    loc = Localizer(site, cam)
+    library = Localizer(site, cam, LocateConfig(detector=DetectorConfig(
+        min_white_black_diff=5, decode_sharpening=0.0, corner_refinement="none")))
+    steps = _run(MarkerTracker(loc), [f.image for f in frames], [f.stamp_s for f in frames])
+    assert sum(s.detection == "tracked" for s in steps) >= 0.8 * len(frames)
+    found = reference = 0
+    for s, f in zip(steps, frames):
+        full = loc.locate(f.image)
+        at3 = library.locate(f.image)
+        found += len(_mapped(s.result, site) & _mapped(at3, site))
+        reference += len(_mapped(at3, site))
+        # the same markers as the full-frame default, the same corners, so the same pose
+        assert _mapped(s.result, site) >= _mapped(full, site)
+        assert s.result.ok == full.ok
+        if full.ok:
+            np.testing.assert_allclose(s.result.camera_center, full.camera_center, atol=1e-3)
+            assert np.linalg.norm(s.result.camera_center - f.camera_center) < 0.05
+    assert found >= 0.99 * reference and reference > 150
+
+
+def _jump_frames(walk):
+    """20 frames of the walk, then 20 from the other side of the room (a jump of 3 m) at the next stamps."""
+    site, cam, frames = walk
+    t, Rs, Cs = walk_poses(20, FPS, start_angle=0.0)  # east side, facing the east and north walls
+    other = render_sequence(site, cam, t + frames[19].stamp_s + 1 / FPS, Rs, Cs, np.random.default_rng(5),
+                            room=bc129_room())
+    return frames[:20] + other
+
+
+def test_a_jump_is_recovered_on_the_same_frame(walk):
+    site, cam, _ = walk
+    frames = _jump_frames(walk)
+    assert np.linalg.norm(frames[20].camera_center - frames[19].camera_center) > 2.0
+    steps = _run(MarkerTracker(Localizer(site, cam)), [f.image for f in frames], [f.stamp_s for f in frames])
+    jump = steps[20]
+    assert jump.detection == "full" and "predicted markers found" in jump.why_full
+    for s, f in zip(steps, frames):
+        if len(f.visible) >= 3:
+            assert s.result.ok, (s.result.image, s.result.reason)
+            assert np.linalg.norm(s.result.camera_center - f.camera_center) < 0.05
+    # after the jump, tracking resumes from the new place (the velocity across the jump is not used)
+    assert all(s.detection == "tracked" for s in steps[22:30])
+
+
+def test_frames_without_markers_then_markers_again(walk):
+    site, cam, frames = walk
+    rng = np.random.default_rng(3)
+    blank = [np.clip(170 + rng.normal(0, 3, frames[0].image.shape), 0, 255).astype(np.uint8) for _ in range(6)]
+    images = [f.image for f in frames[:15]] + blank + [f.image for f in frames[21:35]]
+    stamps = [k / FPS for k in range(len(images))]
+    steps = _run(MarkerTracker(Localizer(site, cam)), images, stamps)
+    for s in steps[15:21]:
+        assert not s.result.ok and s.result.reason == "no markers detected"
+    back = steps[21]
+    assert back.detection == "full" and back.why_full == "after a failed frame" and back.result.ok
+    np.testing.assert_allclose(back.result.camera_center, frames[21].camera_center, atol=0.05)
+    assert steps[22].detection == "tracked"
+    assert all(s.result.ok for s in steps[:15] + steps[21:])
+
+
+def test_a_corrupt_frame_in_the_middle_through_the_cli(walk, tmp_path, capsys):
+    site, cam, frames = walk
+    site.save(tmp_path / "site.yaml")
+    cam.save(tmp_path / "cam.yaml")
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for f in frames[:24]:
+        cv2.imwrite(str(folder / f"{1700000000 + f.stamp_s:.6f}.png"), f.image)
+    bad = sorted(folder.iterdir())[12]
+    bad.write_bytes(b"\x89PNG broken")
+    out = tmp_path / "t.jsonl"
+    assert main(["track", str(folder), "--map", str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "cam.yaml"),
+                 "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert f"{bad.name}): failed:" in err and "not a readable image" in err and "23 located, 1 failed" in err
+    assert "frames/s over" in err and "markers tracked in" in err
+    recs = [json.loads(x) for x in out.read_text().splitlines()]
+    assert [r["status"] for r in recs].count("failed") == 1 and recs[12]["status"] == "failed"
+    assert recs[12]["detection"] == "none" and recs[13]["detection"] == "full" and recs[14]["detection"] == "tracked"
+    assert recs[13]["detection_note"] == "after a frame without an image"
+    for r, f in zip(recs, frames):
+        if r["status"] == "ok":
+            assert np.linalg.norm(np.array(r["camera_center"]) - f.camera_center) < 0.05
+
+
+def test_an_occluded_marker_comes_back(walk):
+    site, cam, frames = walk
+    # the marker seen longest in the first 40 frames is covered from frame 10 to 24
+    counts = {}
+    for f in frames[:40]:
+        for k in f.visible:
+            counts[k] = counts.get(k, 0) + 1
+    key = max(counts, key=counts.get)
+    assert all(key in f.visible for f in frames[8:28])
+    images = []
+    for k, f in enumerate(frames[:40]):
+        img = f.image.copy()
+        if 10 <= k < 25:
+            lo = np.floor(f.corners[key].min(axis=0)).astype(int) - 3
+            hi = np.ceil(f.corners[key].max(axis=0)).astype(int) + 3
+            img[lo[1]:hi[1], lo[0]:hi[0]] = 120
+        images.append(img)
+    loc = Localizer(site, cam)
+    steps = _run(MarkerTracker(loc), images, [f.stamp_s for f in frames[:40]])
+    for k, s in enumerate(steps):
+        assert s.result.ok
+        # found wherever full-frame detection finds it in the uncovered frames, and not while covered
+        expected = key in _mapped(loc.locate(frames[k].image), site) and not 10 <= k < 25
+        assert (key in _mapped(s.result, site)) == expected, k
+        assert np.linalg.norm(s.result.camera_center - frames[k].camera_center) < 0.05
+    # it came back while tracking (searched where the map predicts it), not by a full-frame search
+    assert steps[25].detection == "tracked"
+
+
+def test_stamps_in_any_unit_still_track(walk):
+    site, cam, frames = walk
+    # frame numbers as stamps (a folder of 00001.png, 00002.png ...): one "second" per frame
+    steps = _run(MarkerTracker(Localizer(site, cam)), [f.image for f in frames[:20]], list(range(20)))
+    assert sum(s.detection == "tracked" for s in steps) >= 17
+    # a gap of several frame intervals (frames dropped) is searched in full
+    gap = MarkerTracker(Localizer(site, cam))
+    _run(gap, [f.image for f in frames[:10]], [k / FPS for k in range(10)])
+    step = gap.step(frames[14].image, 14 / FPS)
+    assert step.detection == "full" and step.why_full == "a gap of 5.0 frame intervals" and step.result.ok
+
+
+def test_a_camera_without_image_size_takes_the_first_frames(walk):
+    from indoorpose.camera import Camera
+
+    site, cam, frames = walk
+    bare = Camera(cam.fx, cam.fy, cam.cx, cam.cy, cam.dist)
+    tr = MarkerTracker(Localizer(site, bare))
+    steps = _run(tr, [f.image for f in frames[:5]], [f.stamp_s for f in frames[:5]])
+    assert all(s.result.ok for s in steps) and steps[-1].detection == "tracked"
+    wrong = tr.step(cv2.resize(frames[5].image, (640, 360)), frames[5].stamp_s)
+    assert not wrong.result.ok and "sequence's first frame was 1296x730" in wrong.result.reason
+
+
+@pytest.mark.parametrize("bad", [dict(full_every=0), dict(margin_px=-1.0), dict(min_found_fraction=1.5),
+                                 dict(min_markers=0), dict(max_gap_frames=float("nan"))])
+def test_tracker_config_is_validated(bad):
+    with pytest.raises(ValueError):
+        TrackerConfig(**bad)
+
+
+class _Numbers(FrameSource):
+    """Frames 0..n-1 with stamps k / fps (tiny images); optionally fails at frame ``fail_at``."""
+
+    def __init__(self, n, fps=100.0, fail_at=None):
+        self.n, self.fps, self.fail_at = n, fps, fail_at
+
+    def __len__(self):
+        return self.n
+
+    def __iter__(self):
+        for k in range(self.n):
+            if k == self.fail_at:
+                raise OSError("the camera went away")
+            yield Frame(k, k / self.fps, np.full((4, 4), k % 256, np.uint8), f"f{k}")
+
+
+def test_read_ahead_keeps_every_frame_in_order_and_passes_errors_on():
+    assert [f.index for f in ReadAhead(_Numbers(50), depth=3)] == list(range(50))
+    seen = []
+    with pytest.raises(OSError, match="went away"):
+        for f in ReadAhead(_Numbers(50, fail_at=20)):
+            seen.append(f.index)
+    assert seen == list(range(20))
+    # a consumer that stops early leaves no reader behind
+    it = iter(ReadAhead(_Numbers(1000)))
+    next(it)
+    it.close()
+    time.sleep(0.2)
+    assert not any(t.name == "indoorpose-frame-reader" for t in threading.enumerate())
+
+
+def test_latest_frame_drops_old_frames_and_never_lags():
+    src = LatestFrame(_Numbers(60, fps=100.0), pace=True)  # a 100 fps camera, 0.6 s
+    taken = []
+    t0 = time.monotonic()
+    for f in src:
+        taken.append((f.index, time.monotonic() - t0))
+        time.sleep(0.03)  # a consumer at about 30 fps
+    idx = [k for k, _ in taken]
+    assert idx == sorted(set(idx)) and idx[-1] == 59
+    assert src.delivered == 60 and src.dropped == 60 - len(idx) and src.dropped >= 25
+    # each frame taken is the newest at that moment: never more than ~2 camera frames behind the clock
+    assert all(k >= 100.0 * t - 3 for k, t in taken)
+    # without pacing nothing is dropped by a fast consumer reading a recorded source at its pace
+    fast = LatestFrame(_Numbers(20, fps=100.0), pace=True)
+    assert [f.index for f in fast] == list(range(20)) and fast.dropped == 0
+
+
+def test_track_realtime_reports_drops(walk, tmp_path, capsys):
+    site, cam, frames = walk
+    site.save(tmp_path / "site.yaml")
+    cam.save(tmp_path / "cam.yaml")
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for f in frames[:30]:
+        cv2.imwrite(str(folder / f"frame{f.index:03d}.png"), f.image)  # stamped by --fps
+    # replayed at 300 fps: whether frames are dropped depends on how fast they are read and located
+    # (the dropping itself is tested above with a timed consumer); every frame is accounted for
+    assert main(["track", str(folder), "--map", str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "cam.yaml"),
+                 "--out", str(tmp_path / "t.tum"), "--realtime", "--fps", "300"]) in (0, 1)
+    err = capsys.readouterr().err
+    line = next(x for x in err.splitlines() if "realtime:" in x)
+    dropped, delivered = (int(v) for v in line.split("realtime: ")[1].split(" frames dropped")[0].split(" of "))
+    assert delivered == 30
+    n = int(next(x for x in err.splitlines() if " frames, " in x and "located" in x).split("track: ")[1].split()[0])
+    assert n + dropped == 30 and n > 0
