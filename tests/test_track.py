@@ -103,7 +103,8 @@ def test_bag_frames_give_the_rendered_poses(scene, tmp_path, kind, compressed):
     src = bag
     if kind == "ros2":
         src = next(bag.glob("*.db3"))  # the .db3 file itself is accepted
-    assert _track(d, src, tmp_path / "t.tum", "--topic", topic) == 0
+    # every frame detected in full, as the direct results were: the bag must give them exactly
+    assert _track(d, src, tmp_path / "t.tum", "--topic", topic, "--full-every", "1") == 0
     _check_tum(tmp_path / "t.tum", truth, direct, STAMPS)
 
 
@@ -113,8 +114,12 @@ def test_folder_with_stamp_names_and_selection(scene, tmp_path, capsys):
     folder.mkdir()
     for t, img in zip(STAMPS, frames):
         cv2.imwrite(str(folder / f"{t:.6f}.png"), img)
-    assert _track(d, folder, tmp_path / "t.tum") == 0
+    assert _track(d, folder, tmp_path / "t.tum", "--full-every", "1") == 0
     _check_tum(tmp_path / "t.tum", truth, direct, STAMPS)
+    # with marker tracking (the default), the markers are found in regions around the predictions:
+    # corners refined from other starting corners move the poses by well under a millimetre
+    assert _track(d, folder, tmp_path / "tracked.tum") == 0
+    np.testing.assert_allclose(read_tum(tmp_path / "tracked.tum").positions, direct, atol=1e-3)
     # every 2nd frame from 0.4 s to 1.6 s after the first: frames 2 (1.0 s) only of 0, 2, 4
     assert _track(d, folder, tmp_path / "s.csv", "--every", "2", "--start", "0.4", "--end", "1.6") == 0
     rows = (tmp_path / "s.csv").read_text().splitlines()
