@@ -28,6 +28,18 @@ def walk():
     return bc129_walk(50, np.random.default_rng(21))
 
 
+def _scene_files(walk, tmp_path, frames, name):
+    """The walk's site and camera files and a folder of ``frames`` named by ``name(frame)``."""
+    site, cam, _ = walk
+    site.save(tmp_path / "site.yaml")
+    cam.save(tmp_path / "cam.yaml")
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for f in frames:
+        cv2.imwrite(str(folder / name(f)), f.image)
+    return folder, ["--map", str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "cam.yaml")]
+
+
 def _mapped(result, site):
     return {(d.family, d.id) for d in result.detections if site.get(d.family, d.id) is not None}
 
@@ -99,18 +111,12 @@ def test_frames_without_markers_then_markers_again(walk):
 
 
 def test_a_corrupt_frame_in_the_middle_through_the_cli(walk, tmp_path, capsys):
-    site, cam, frames = walk
-    site.save(tmp_path / "site.yaml")
-    cam.save(tmp_path / "cam.yaml")
-    folder = tmp_path / "frames"
-    folder.mkdir()
-    for f in frames[:24]:
-        cv2.imwrite(str(folder / f"{1700000000 + f.stamp_s:.6f}.png"), f.image)
+    _, _, frames = walk
+    folder, files = _scene_files(walk, tmp_path, frames[:24], lambda f: f"{1700000000 + f.stamp_s:.6f}.png")
     bad = sorted(folder.iterdir())[12]
     bad.write_bytes(b"\x89PNG broken")
     out = tmp_path / "t.jsonl"
-    assert main(["track", str(folder), "--map", str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "cam.yaml"),
-                 "--out", str(out)]) == 1
+    assert main(["track", str(folder), *files, "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert f"{bad.name}): failed:" in err and "not a readable image" in err and "23 located, 1 failed" in err
     assert "frames/s over" in err and "markers tracked in" in err
@@ -232,17 +238,11 @@ def test_latest_frame_drops_old_frames_and_never_lags():
 
 
 def test_track_realtime_reports_drops(walk, tmp_path, capsys):
-    site, cam, frames = walk
-    site.save(tmp_path / "site.yaml")
-    cam.save(tmp_path / "cam.yaml")
-    folder = tmp_path / "frames"
-    folder.mkdir()
-    for f in frames[:30]:
-        cv2.imwrite(str(folder / f"frame{f.index:03d}.png"), f.image)  # stamped by --fps
+    _, _, frames = walk
+    folder, files = _scene_files(walk, tmp_path, frames[:30], lambda f: f"frame{f.index:03d}.png")  # stamped by --fps
     # replayed at 300 fps: whether frames are dropped depends on how fast they are read and located
     # (the dropping itself is tested above with a timed consumer); every frame is accounted for
-    assert main(["track", str(folder), "--map", str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "cam.yaml"),
-                 "--out", str(tmp_path / "t.tum"), "--realtime", "--fps", "300"]) in (0, 1)
+    assert main(["track", str(folder), *files, "--out", str(tmp_path / "t.tum"), "--realtime", "--fps", "300"]) in (0, 1)
     err = capsys.readouterr().err
     line = next(x for x in err.splitlines() if "realtime:" in x)
     dropped, delivered = (int(v) for v in line.split("realtime: ")[1].split(" frames dropped")[0].split(" of "))

@@ -49,6 +49,23 @@ class _Reader(threading.Thread):
             self.put(None)
 
 
+def _serve(source: FrameSource, put, take, stop: threading.Event, pace: bool) -> Iterator[Frame]:
+    """Read ``source`` on a thread into ``put``; yield what ``take`` returns until the end (None).
+
+    The reader's exception is raised here at the end; a consumer that stops early stops the reader.
+    """
+    reader = _Reader(source, put, stop, pace)
+    reader.start()
+    try:
+        while (item := take()) is not None:
+            yield item
+        if reader.error is not None:
+            raise reader.error
+    finally:
+        stop.set()
+        reader.join(timeout=5.0)
+
+
 class ReadAhead(FrameSource):
     """Every frame of ``source``, read up to ``depth`` frames ahead in a background thread.
 
@@ -83,19 +100,7 @@ class ReadAhead(FrameSource):
                     continue
             return False
 
-        reader = _Reader(self.source, put, stop, pace=False)
-        reader.start()
-        try:
-            while True:
-                item = q.get()
-                if item is None:
-                    break
-                yield item
-            if reader.error is not None:
-                raise reader.error
-        finally:
-            stop.set()
-            reader.join(timeout=5.0)
+        yield from _serve(self.source, put, q.get, stop, pace=False)
 
 
 class LatestFrame(FrameSource):
@@ -143,19 +148,10 @@ class LatestFrame(FrameSource):
                 cond.notify()
             return not stop.is_set()
 
-        reader = _Reader(self.source, put, stop, pace=self.pace)
-        reader.start()
-        try:
-            while True:
-                with cond:
-                    while not slot:
-                        cond.wait()
-                    item = slot.pop(0)
-                if item is None:
-                    break
-                yield item
-            if reader.error is not None:
-                raise reader.error
-        finally:
-            stop.set()
-            reader.join(timeout=5.0)
+        def take():
+            with cond:
+                while not slot:
+                    cond.wait()
+                return slot.pop(0)
+
+        yield from _serve(self.source, put, take, stop, pace=self.pace)

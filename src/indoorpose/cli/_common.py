@@ -75,20 +75,26 @@ def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]]) -> st
 
 
 def add_detector_arguments(p) -> None:
-    """The detector options shared by ``detect`` and ``locate``."""
+    """The detector options shared by ``detect``, ``locate`` and ``track``."""
     p.add_argument("--detector", choices=["auto", "opencv", "apriltag3"], default="auto",
                    help="auto = AprilTag 3 for AprilTag families, OpenCV ArUco otherwise (default)")
+    p.add_argument("--corner-refinement", choices=["edge", "subpix", "none"], default="edge",
+                   help="corners of square markers: lines fitted to the edges (default), cv2.cornerSubPix, or "
+                        "the detector's own")
     p.add_argument("--quad-decimate", type=float, default=1.0,
                    help="AprilTag 3 decimation: 1 = full resolution (default), 2 = faster, misses small tags")
+    p.add_argument("--min-white-black-diff", type=int, metavar="GREY",
+                   help="AprilTag 3: neighbourhoods spanning fewer grey levels are not searched (default: set per "
+                        "image from its contrast and noise; 5 = the library's own, slow on noisy images)")
     p.add_argument("--refine-edges", action="store_true",
-                   help="AprilTag 3 edge refinement (off by default: fewer tags found on real photos)")
+                   help="AprilTag 3's own edge refinement before decoding (off by default: fewer tags found on "
+                        "real photos)")
 
 
 def detector_config(args):
-    """Build a DetectorConfig from parsed arguments."""
+    """Build a DetectorConfig from parsed arguments (validated there)."""
     from indoorpose.markers.apriltag import DetectorConfig
 
-    if not args.quad_decimate >= 1.0:
-        raise ValueError(f"--quad-decimate must be >= 1, got {args.quad_decimate}")
-    return DetectorConfig(backend=args.detector, quad_decimate=args.quad_decimate,
+    return DetectorConfig(backend=args.detector, corner_refinement=args.corner_refinement,
+                          quad_decimate=args.quad_decimate, min_white_black_diff=args.min_white_black_diff,
                           refine_edges=args.refine_edges)

@@ -86,10 +86,16 @@ def run(args) -> int:
         writer = csv.writer(sys.stdout, lineterminator="\n")
         writer.writerow(["image", "status", "reason", "method", "x_m", "y_m", "z_m", "std_x_m", "std_y_m", "std_z_m",
                          "phi_rad", "omega_rad", "kappa_rad", "sigma0_px", "n_points", "n_markers_used", "warnings"])
+    from indoorpose.frame_readers import ReadAhead
+    from indoorpose.localize import LocateResult
+    from indoorpose.sources import FolderSource
+
     rows = []
     n_failed = 0
-    for path in progress(paths, "locate"):
-        res = localizer.locate_file(path)
+    # the next images are read on a second thread while one is located
+    for frame in progress(ReadAhead(FolderSource(paths)), "locate"):
+        path = frame.name
+        res = localizer.locate(frame.image, path) if frame.image is not None else LocateResult(path, "failed", frame.error)
         n_failed += not res.ok
         if args.format == "json":
             print(json.dumps(res.to_dict()), flush=True)

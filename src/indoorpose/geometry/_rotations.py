@@ -41,50 +41,22 @@ R_CV_FROM_PHOTO: NDArray[np.float64] = np.diag([1.0, -1.0, -1.0])
 R_CV_FROM_PHOTO.setflags(write=False)
 
 
-def matrix_from_angles_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rotation matrix ``M`` of the phi-omega-kappa system (seed 000 eq. 6).
-
-    Parameters
-    ----------
-    angles : array_like, shape (3,)
-        ``(phi, omega, kappa)`` in radians.
-
-    Returns
-    -------
-    M : ndarray, shape (3, 3)
-        ``M = R_Y(phi) R_X(omega) R_Z(kappa)``; rows ``[a1 a2 a3], [b1 b2 b3], [c1 c2 c3]``.
-        Photogrammetric camera coordinates are ``M.T @ (P - S)``.
-    """
+def _sines_cosines(angles) -> tuple[float, float, float, float, float, float]:
     phi, omega, kappa = angles[0], angles[1], angles[2]
-    cp, sp = math.cos(phi), math.sin(phi)
-    co, so = math.cos(omega), math.sin(omega)
-    ck, sk = math.cos(kappa), math.sin(kappa)
+    return math.cos(phi), math.sin(phi), math.cos(omega), math.sin(omega), math.cos(kappa), math.sin(kappa)
+
+
+def _matrix_rows(cp, sp, co, so, ck, sk) -> list:
     # seed 000 eq. 6 (c1 corrected: sin(phi) cos(kappa) + cos(phi) sin(omega) sin(kappa))
-    return np.array([
+    return [
         [cp * ck - sp * so * sk, -cp * sk - sp * so * ck, -sp * co],
         [co * sk, co * ck, -so],
         [sp * ck + cp * so * sk, -sp * sk + cp * so * ck, cp * co],
-    ])
+    ]
 
 
-def matrix_derivatives_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Partial derivatives of ``M`` with respect to phi, omega and kappa.
-
-    Parameters
-    ----------
-    angles : array_like, shape (3,)
-        ``(phi, omega, kappa)`` in radians.
-
-    Returns
-    -------
-    dM : ndarray, shape (3, 3, 3)
-        ``dM[k]`` is ``dM / d angles[k]``.
-    """
-    phi, omega, kappa = angles[0], angles[1], angles[2]
-    cp, sp = math.cos(phi), math.sin(phi)
-    co, so = math.cos(omega), math.sin(omega)
-    ck, sk = math.cos(kappa), math.sin(kappa)
-    return np.array([
+def _derivative_rows(cp, sp, co, so, ck, sk) -> list:
+    return [
         [  # d/d phi
             [-sp * ck - cp * so * sk, sp * sk - cp * so * ck, -cp * co],
             [0.0, 0.0, 0.0],
@@ -100,7 +72,40 @@ def matrix_derivatives_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
             [co * ck, -co * sk, 0.0],
             [-sp * sk + cp * so * ck, -sp * ck - cp * so * sk, 0.0],
         ],
-    ])
+    ]
+
+
+def matrix_from_angles_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation matrix ``M`` of the phi-omega-kappa system (seed 000 eq. 6).
+
+    Parameters
+    ----------
+    angles : array_like, shape (3,)
+        ``(phi, omega, kappa)`` in radians.
+
+    Returns
+    -------
+    M : ndarray, shape (3, 3)
+        ``M = R_Y(phi) R_X(omega) R_Z(kappa)``; rows ``[a1 a2 a3], [b1 b2 b3], [c1 c2 c3]``.
+        Photogrammetric camera coordinates are ``M.T @ (P - S)``.
+    """
+    return np.array(_matrix_rows(*_sines_cosines(angles)))
+
+
+def matrix_derivatives_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Partial derivatives of ``M`` with respect to phi, omega and kappa.
+
+    Parameters
+    ----------
+    angles : array_like, shape (3,)
+        ``(phi, omega, kappa)`` in radians.
+
+    Returns
+    -------
+    dM : ndarray, shape (3, 3, 3)
+        ``dM[k]`` is ``dM / d angles[k]``.
+    """
+    return np.array(_derivative_rows(*_sines_cosines(angles)))
 
 
 def matrix_and_derivatives_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -117,32 +122,8 @@ def matrix_and_derivatives_pok(angles: NDArray[np.float64]) -> NDArray[np.float6
         ``[M, dM/dphi, dM/domega, dM/dkappa]`` (as :func:`matrix_from_angles_pok` and
         :func:`matrix_derivatives_pok`).
     """
-    phi, omega, kappa = angles[0], angles[1], angles[2]
-    cp, sp = math.cos(phi), math.sin(phi)
-    co, so = math.cos(omega), math.sin(omega)
-    ck, sk = math.cos(kappa), math.sin(kappa)
-    return np.array([
-        [
-            [cp * ck - sp * so * sk, -cp * sk - sp * so * ck, -sp * co],
-            [co * sk, co * ck, -so],
-            [sp * ck + cp * so * sk, -sp * sk + cp * so * ck, cp * co],
-        ],
-        [
-            [-sp * ck - cp * so * sk, sp * sk - cp * so * ck, -cp * co],
-            [0.0, 0.0, 0.0],
-            [cp * ck - sp * so * sk, -cp * sk - sp * so * ck, -sp * co],
-        ],
-        [
-            [-sp * co * sk, -sp * co * ck, sp * so],
-            [-so * sk, -so * ck, -co],
-            [cp * co * sk, cp * co * ck, -cp * so],
-        ],
-        [
-            [-cp * sk - sp * so * ck, -cp * ck + sp * so * sk, 0.0],
-            [co * ck, -co * sk, 0.0],
-            [-sp * sk + cp * so * ck, -sp * ck - cp * so * sk, 0.0],
-        ],
-    ])
+    t = _sines_cosines(angles)
+    return np.array([_matrix_rows(*t), *_derivative_rows(*t)])
 
 
 def angles_from_matrix_pok(M: NDArray[np.float64]) -> NDArray[np.float64]:

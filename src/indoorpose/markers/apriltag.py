@@ -94,11 +94,11 @@ class DetectorConfig:
         if self.corner_refinement not in ("edge", "subpix", "none"):
             raise ValueError(f"corner_refinement must be edge, subpix or none, got {self.corner_refinement!r}")
         if not self.quad_decimate >= 1.0:
-            raise ValueError(f"quad_decimate must be >= 1, got {self.quad_decimate}")
+            raise ValueError(f"--quad-decimate must be >= 1, got {self.quad_decimate}")
         if not self.quad_sigma >= 0.0:
             raise ValueError(f"quad_sigma must be >= 0, got {self.quad_sigma}")
         if self.min_white_black_diff is not None and not 0 <= self.min_white_black_diff <= 255:
-            raise ValueError(f"min_white_black_diff must be 0-255 grey levels or None, got {self.min_white_black_diff}")
+            raise ValueError(f"--min-white-black-diff must be 0-255 grey levels, got {self.min_white_black_diff}")
         if int(self.nthreads) != self.nthreads or self.nthreads < 1:
             raise ValueError(f"nthreads must be a positive integer, got {self.nthreads}")
 
