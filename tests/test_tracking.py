@@ -182,8 +182,21 @@ def test_a_camera_without_image_size_takes_the_first_frames(walk):
     assert not wrong.result.ok and "sequence's first frame was 1296x730" in wrong.result.reason
 
 
+def test_unpredictable_motion_pauses_the_region_search(walk):
+    site, cam, frames = walk
+    # the walk's frames in a random order: the constant-velocity model cannot follow
+    order = np.random.default_rng(2).permutation(len(frames))
+    steps = _run(MarkerTracker(Localizer(site, cam)), [frames[k].image for k in order],
+                 [k / FPS for k in range(len(frames))])
+    assert all(s.result.ok for s in steps)
+    failed = sum("predicted markers found" in s.why_full for s in steps)
+    paused = sum(s.why_full.startswith("tracking paused") for s in steps)
+    # pauses of 1, 3, 7, 15 frames after failures in a row: a handful of region searches, not one per frame
+    assert failed <= 6 and paused >= len(frames) - failed - 10
+
+
 @pytest.mark.parametrize("bad", [dict(full_every=0), dict(margin_px=-1.0), dict(min_found_fraction=1.5),
-                                 dict(min_markers=0), dict(max_gap_frames=float("nan"))])
+                                 dict(min_markers=0), dict(max_gap_frames=float("nan")), dict(max_pause=-1)])
 def test_tracker_config_is_validated(bad):
     with pytest.raises(ValueError):
         TrackerConfig(**bad)

@@ -14,7 +14,10 @@ included). A full-frame detection runs instead:
 
 After a full-frame search forced by failed predictions the velocity is forgotten (the next
 prediction is the last pose, searched with ``margin_without_velocity`` times wider margins), so a
-jump is not extrapolated. The resection is warm-started from the prediction.
+jump is not extrapolated. Predictions that keep failing (motion the constant-velocity model cannot
+follow) pause the region search for 1, 3, 7, then up to ``max_pause`` frames, so that tracking never
+costs more than searching every frame in full; a tracked frame ends the pause. The resection is
+warm-started from the prediction.
 """
 
 from __future__ import annotations
@@ -58,6 +61,8 @@ class TrackerConfig:
     margin_without_velocity : float
         Margins are this many times wider when the prediction is the last pose alone (after a
         start or a recovery: the motion is not known yet).
+    max_pause : int
+        The longest pause of the region search after repeated failed predictions, frames.
     """
 
     full_every: int = 15
@@ -68,6 +73,7 @@ class TrackerConfig:
     min_found_fraction: float = 0.5
     min_markers: int = 2
     margin_without_velocity: float = 3.0
+    max_pause: int = 15
 
     def __post_init__(self) -> None:
         if int(self.full_every) != self.full_every or self.full_every < 1:
@@ -80,6 +86,8 @@ class TrackerConfig:
             raise ValueError(f"min_found_fraction must be within [0, 1], got {self.min_found_fraction}")
         if int(self.min_markers) != self.min_markers or self.min_markers < 1:
             raise ValueError(f"min_markers must be a positive integer, got {self.min_markers}")
+        if int(self.max_pause) != self.max_pause or self.max_pause < 0:
+            raise ValueError(f"max_pause must be a non-negative integer, got {self.max_pause}")
 
 
 @dataclass
@@ -150,6 +158,8 @@ class MarkerTracker:
         self._intervals: list[float] = []
         self._last_stamp: float | None = None
         self._lost = "start"  # why there is no pose to predict from
+        self._failures = 0  # failed predictions in a row
+        self._pause = 0  # frames left before the region search is tried again
         self._since_full = 0
         self.n_full = 0
         self.n_tracked = 0
@@ -289,6 +299,9 @@ class MarkerTracker:
                 why = self._lost
         elif self._since_full + 1 >= cfg.full_every:
             why = f"every {cfg.full_every} frames"
+        elif self._pause > 0:
+            self._pause -= 1
+            why = f"tracking paused after {self._failures} failed prediction{'s' * (self._failures > 1)}"
         else:
             regions, predicted = self.regions(pose, 1.0 if len(self._history) > 1 else cfg.margin_without_velocity)
             n_pred, n_regions = len(predicted), len(regions)
@@ -298,6 +311,10 @@ class MarkerTracker:
             if not predicted or len(found) < max(need, 1):
                 why = f"{len(found)} of {len(predicted)} predicted markers found"
                 dets, forced = None, True
+                self._failures += 1
+                self._pause = min(2 ** self._failures - 1, cfg.max_pause)
+            else:
+                self._failures = 0
         if dets is None:
             dets = loc.detector.detect(image)
             self._since_full = 0

@@ -156,8 +156,9 @@ class MarkerDetector:
                 dictionary = cv2.aruco.getPredefinedDictionary(dict_id)
                 self._opencv.append((fam, cv2.aruco.ArucoDetector(dictionary, params)))
 
-    def _detect_raw(self, gray: NDArray[np.uint8], dx: int = 0, dy: int = 0) -> list[Detection]:
-        """Detections in ``gray`` (a crop whose top-left pixel is at ``(dx, dy)``), corners unrefined."""
+    def _detect_raw(self, gray: NDArray[np.uint8], dx: int = 0, dy: int = 0, coded: bool = True) -> list[Detection]:
+        """Detections in ``gray`` (a crop whose top-left pixel is at ``(dx, dy)``), corners unrefined;
+        coded targets only with ``coded``."""
         out: list[Detection] = []
         shift = np.array([dx, dy], float)
         for fam, det in self._at3:
@@ -173,14 +174,8 @@ class MarkerDetector:
             for corners, mid in zip(corners_list, np.asarray(ids).ravel()):  # ids: (N,) in 5.x, (N,1) in 4.x
                 c = np.asarray(corners, dtype=float).reshape(4, 2) + shift
                 out.append(Detection(fam, int(mid), c, quad_center(c), "opencv"))
-        if self._coded is not None:
-            for d in self._coded.detect(gray):
-                if dx or dy:
-                    ell = None if d.ellipse is None else (d.ellipse[0] + dx, d.ellipse[1] + dy, *d.ellipse[2:])
-                    unc = None if d.center_uncorrected is None else d.center_uncorrected + shift
-                    d = replace(d, corners=d.corners + shift, center=d.center + shift, ellipse=ell,
-                                center_uncorrected=unc)
-                out.append(d)
+        if coded and self._coded is not None:
+            out.extend(_shifted(d, dx, dy) for d in self._coded.detect(gray))
         return out
 
     def _refine(self, gray: NDArray[np.uint8], dets: list[Detection]) -> list[Detection]:
@@ -222,7 +217,9 @@ class MarkerDetector:
 
         Each region is searched at full resolution as an image of its own (a marker must lie
         wholly inside one), and corners are refined on the whole image. A marker found in two
-        overlapping regions is reported once.
+        overlapping regions is reported once. Coded targets are searched once, in the rectangle
+        that holds all regions (their detector's fixed cost per image is near that of a whole
+        frame, so a search per region would cost more than the whole image).
 
         Parameters
         ----------
@@ -238,18 +235,34 @@ class MarkerDetector:
         gray = to_gray(image)
         h, w = gray.shape
         found: list[Detection] = []
+        boxes = []
         for x0, y0, x1, y1 in regions:
             x0, y0, x1, y1 = max(int(x0), 0), max(int(y0), 0), min(int(x1), w), min(int(y1), h)
             if x1 - x0 < 8 or y1 - y0 < 8:
                 continue
+            boxes.append((x0, y0, x1, y1))
             crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
-            for d in self._detect_raw(crop, x0, y0):
+            for d in self._detect_raw(crop, x0, y0, coded=False):
                 if not any(o.family == d.family and o.id == d.id
                            and np.linalg.norm(o.center - d.center) < 2.0 for o in found):
                     found.append(d)
+        if self._coded is not None and boxes:
+            x0, y0 = min(b[0] for b in boxes), min(b[1] for b in boxes)
+            x1, y1 = max(b[2] for b in boxes), max(b[3] for b in boxes)
+            found.extend(_shifted(d, x0, y0) for d in self._coded.detect(np.ascontiguousarray(gray[y0:y1, x0:x1])))
         out = self._refine(gray, found)
         out.sort(key=lambda d: (d.family, d.id, float(d.center[0])))
         return out
+
+
+def _shifted(d: Detection, dx: int, dy: int) -> Detection:
+    """A detection made in a crop whose top-left pixel is at ``(dx, dy)``, in whole-image pixels."""
+    if not (dx or dy):
+        return d
+    shift = np.array([dx, dy], float)
+    ell = None if d.ellipse is None else (d.ellipse[0] + dx, d.ellipse[1] + dy, *d.ellipse[2:])
+    unc = None if d.center_uncorrected is None else d.center_uncorrected + shift
+    return replace(d, corners=d.corners + shift, center=d.center + shift, ellipse=ell, center_uncorrected=unc)
 
 
 def detect_markers(
