@@ -1,10 +1,11 @@
-"""``indoorpose simulate``: synthetic inputs for trying the other commands (calibration photos)."""
+"""``indoorpose simulate``: synthetic inputs for trying the other commands (calibration photos, survey
+photos, a walk with a camera for ``track``, a store for ``omniview``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["add_parser", "run_boards", "run_survey_photos", "run_store"]
+__all__ = ["add_parser", "run_boards", "run_survey_photos", "run_walk", "run_store"]
 
 
 def add_parser(sub) -> None:
@@ -38,6 +39,18 @@ def add_parser(sub) -> None:
                    help="image scale of the 12 MP survey camera (0.5: 3 MP, four times faster)")
     v.add_argument("--seed", type=int, default=0)
     v.set_defaults(run=run_survey_photos)
+    w = ssub.add_parser("walk", help="a camera walking around room BC129: frames, map, camera and truth (track)",
+                        description="Frames of a hand-held camera walking a loop in seed 002's room BC129 (44 "
+                                    "AprilTags), through a wide-angle lens, each with its own pixel noise: frames/ "
+                                    "(named by their time stamps), site.yaml, camera.yaml and groundtruth.tum, for "
+                                    "trying 'indoorpose track' and 'indoorpose evaluate'.")
+    w.add_argument("--out", required=True, metavar="DIR")
+    w.add_argument("--frames", type=int, default=180, help="number of frames (default 180: 6 s at 30 fps)")
+    w.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    w.add_argument("--noise", type=float, nargs=2, default=[2.0, 4.0], metavar=("LOW", "HIGH"),
+                   help="pixel noise of each frame, drawn from LOW-HIGH grey levels (default 2 4)")
+    w.add_argument("--seed", type=int, default=0)
+    w.set_defaults(run=run_walk)
     s = ssub.add_parser("store", help="a simulated home store's teaching tour and unknown tours (omniview)",
                         description="Seed 003's home store: the teaching tour (teach.npz) and unknown tours "
                                     "(ut1.npz, ...) driven later under changed illumination, with people near the "
@@ -115,6 +128,40 @@ def run_survey_photos(args) -> int:
     site.save(out / "truth_site.yaml")
     print(f"wrote {len(poses)} photos ({cam.width}x{cam.height}), camera.yaml, control.yaml (tags "
           f"{', '.join(map(str, CONTROL_IDS))}) and truth_site.yaml to {out}")
+    return 0
+
+
+def run_walk(args) -> int:
+    """Render the walk; write the frames, the map, the camera and the true trajectory."""
+    import sys
+
+    import cv2
+    import numpy as np
+    from tqdm import tqdm
+
+    from indoorpose.evaluation.trajectory import write_tum
+    from indoorpose.sim.sequences import bc129_walk
+
+    if args.frames < 2 or not args.fps > 0:
+        raise ValueError(f"--frames must be at least 2 and --fps positive, got {args.frames}, {args.fps}")
+    low, high = args.noise
+    if not 0 <= low <= high:
+        raise ValueError(f"--noise LOW HIGH must satisfy 0 <= LOW <= HIGH, got {low} {high}")
+    out = Path(args.out)
+    (out / "frames").mkdir(parents=True, exist_ok=True)
+    bar = tqdm(total=args.frames, desc="render", unit="frame", file=sys.stderr, leave=False, disable=None)
+    site, cam, frames = bc129_walk(args.frames, np.random.default_rng(args.seed), fps=args.fps,
+                                   noise_range=(low, high), progress=lambda: bar.update(1))
+    bar.close()
+    t0 = 1700000000.0  # stamps in the file names, as TUM RGB-D datasets name their frames
+    for f in frames:
+        cv2.imwrite(str(out / "frames" / f"{t0 + f.stamp_s:.6f}.png"), f.image)
+    site.save(out / "site.yaml")
+    cam.save(out / "camera.yaml")
+    write_tum(out / "groundtruth.tum", [t0 + f.stamp_s for f in frames], [f.camera_center for f in frames],
+              [f.R_world_to_cam for f in frames])
+    print(f"wrote {len(frames)} frames ({cam.width}x{cam.height}, {args.fps:g} fps, noise {low:g}-{high:g}), "
+          f"site.yaml, camera.yaml and groundtruth.tum to {out}")
     return 0
 
 

@@ -14,7 +14,8 @@
   random rig poses, not the test poses). Methods: LS (12-parameter, rig frame), c-MDS, SRLS
   (weighted, rig-frame distances), SRLS as the seed ran it (unweighted, each camera's distance +
   0.04 m), the seed's average of the cameras, and the joint rig resection. The tables use AprilTag 3
-  with edge refinement; the package's default detector (no refinement) is evaluated on the same
+  with the library's own edge refinement (``refine_edges``, before decoding) on top of the package's
+  corner fit; the package's default detector (the corner fit alone) is evaluated on the same
   renderings too.
 """
 
@@ -297,10 +298,10 @@ def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool):
 def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
     """Seed 002 Tables 6-9 in simulation (the three-camera rig in BC129).
 
-    The main tables use AprilTag 3 with edge refinement (the AprilTag library's default), which
-    halves the corner error on these small rendered tags and so the range noise; the same
-    renderings are also evaluated with the package's default detector (no edge refinement,
-    chosen for recall on the shared real photos).
+    The main tables use AprilTag 3 with the library's own edge refinement (``refine_edges``, the
+    AprilTag library's default) before the package's corner fit; the same renderings are also
+    evaluated with the package's default detector (the corner fit alone: ``refine_edges`` is off by
+    default for recall on the shared real photos).
 
     Parameters
     ----------
@@ -338,7 +339,7 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) ->
     text = "\n".join([
         f"bc129: seed 002 Tables 6-9 in simulation ({n_rep} rendering(s) per position; rig of 3 cameras "
         f"fx=1256 fy=1252, 0.04 m from the centre, 120 deg apart; AprilTag 36h11 {BC129_SIZE_M} m; "
-        "tags kept as the seed's n_tags where more are detected; AprilTag 3 with edge refinement)",
+        "tags kept as the seed's n_tags where more are detected; AprilTag 3 with refine_edges, corners fitted to the edges)",
         f"range noise fitted to {fit_info['n_tags']} simulated tag distances: sigma(d) = sqrt({noise.a_m:.4f}^2 + "
         f"({noise.c_px:.3f} d^2 / (f s))^2) m, bias {1000 * fit_info['bias_m']:+.1f} mm "
         f"(default detector: c = {noise_p.c_px:.3f} px)",
@@ -354,7 +355,7 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) ->
         "one by one, averaged; rig joint = one resection of all cameras with the rig constraint",
         format_table(headers9, cells9),
         "",
-        "The same renderings with the package's default detector (no edge refinement): error ratio",
+        "The same renderings with the package's default detector (corners fitted to the edges, no refine_edges): error ratio",
         format_table(["pos", "SRLS", "SRLS 2D+h", "average", "rig joint"], cells_p),
         "",
         "max error ratio: " + ", ".join(f"{BC129_METHODS[k][0]} {100 * summary[f'{k}_max_error_ratio']:.2f}%"
