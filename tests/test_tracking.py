@@ -262,3 +262,24 @@ def test_track_realtime_reports_drops(walk, tmp_path, capsys):
     assert delivered == 30
     n = int(next(x for x in err.splitlines() if " frames, " in x and "located" in x).split("track: ")[1].split()[0])
     assert n + dropped == 30 and n > 0
+
+
+def test_the_readme_walk_commands_run_as_written(tmp_path, monkeypatch, capsys):
+    from indoorpose.evaluation.trajectory import read_tum
+
+    monkeypatch.chdir(tmp_path)
+    assert main("simulate walk --out walk".split()) == 0
+    assert "wrote 180 frames (1296x730, 30 fps, noise 2-4)" in capsys.readouterr().out
+    # frame 123 looks into a corner with no tag wholly in view: reported, and the exit status says so
+    assert main("track walk/frames --map walk/site.yaml --camera walk/camera.yaml --out walk/track.tum".split()) == 1
+    err = capsys.readouterr().err
+    assert "track: 180 frames, 179 located, 1 failed -> walk/track.tum (tum, 179 poses)" in err
+    tracked = int(err.split("markers tracked in ")[1].split()[0])
+    assert tracked >= 150
+    est, truth = read_tum("walk/track.tum"), read_tum("walk/groundtruth.tum")
+    idx = np.abs(est.timestamps[:, None] - truth.timestamps[None]).argmin(axis=1)  # nearest stamps
+    assert np.median(np.linalg.norm(est.positions - truth.positions[idx], axis=1)) < 0.005
+    assert main("track walk/frames --map walk/site.yaml --camera walk/camera.yaml --realtime "
+                "--out walk/live.tum".split()) in (0, 1)
+    err = capsys.readouterr().err
+    assert "(replayed at its stamps' rate)" in err and "frames dropped (the newest frame was always taken)" in err
