@@ -54,9 +54,14 @@ class Frame:
 
 
 class FrameSource(ABC):
-    """Base class: iterate frames; ``len()`` is the frame count when known (else 0)."""
+    """Base class: iterate frames; ``len()`` is the frame count when known (else 0).
+
+    ``live`` is True for cameras and streams, which deliver frames at their own rate (a recorded
+    source is read as fast as it is asked for).
+    """
 
     description = "frames"
+    live = False
 
     @abstractmethod
     def __iter__(self) -> Iterator[Frame]:

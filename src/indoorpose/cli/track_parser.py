@@ -66,8 +66,7 @@ def run(args) -> int:
         format_for(args.out, args.format)  # refuse a bad suffix before the work
     localizer = Localizer(site, camera, locate_config(args))
     opened = open_source(args.source, args.topic, args.fps)
-    live = getattr(opened, "live", False)
-    source = LatestFrame(opened, pace=not live) if args.realtime else ReadAhead(opened)
+    source = LatestFrame(opened, pace=not opened.live) if args.realtime else ReadAhead(opened)
     view = None
     if args.viz or args.viz_save:
         from indoorpose.viz import RerunView
