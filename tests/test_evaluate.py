@@ -86,9 +86,10 @@ def test_horizontal_errors_ignore_height():
 @settings(max_examples=60)
 @given(st.lists(st.integers(0, 300), min_size=1, max_size=40, unique=True),
        st.lists(st.integers(0, 300), min_size=1, max_size=40, unique=True),
-       st.integers(0, 20), st.floats(0.001, 0.1))
+       st.integers(0, 20), st.integers(1, 12).map(lambda e: 2.0 ** -e))
 def test_associate_matches_a_loop(a, b, k, dt):
-    # stamps on a grid of dt seconds (exact distances, so ties are ties on both sides)
+    # stamps on a grid of dt seconds; dt is a power of two so that scaling is exact and ties stay
+    # ties (another scale rounds equal distances apart: 262 dt - 261 dt != 263 dt - 262 dt)
     te, tr = np.sort(a) * 1.0, np.sort(b) * 1.0
     max_diff = k + 0.5
     ie, ir = associate(te, tr, max_diff)
