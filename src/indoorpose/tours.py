@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose._io import FileFormatError
+from indoorpose._io import FileFormatError, OutputFile
 
 __all__ = ["TourData", "load_tour", "save_tour", "read_odometry_csv"]
 
@@ -44,9 +44,8 @@ def save_tour(path: str | os.PathLike, tour: TourData) -> None:
         arrays["truth"] = tour.truth
     if tour.stamps is not None:
         arrays["stamps"] = tour.stamps
-    tmp = path.with_name(f".{path.name}.tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    with OutputFile(path, binary=True) as fh:
+        np.savez_compressed(fh, **arrays)
 
 
 def load_tour(path: str | os.PathLike) -> TourData:

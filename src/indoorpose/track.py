@@ -15,6 +15,7 @@ from typing import Callable, Iterator
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from indoorpose._io import OutputFile
 from indoorpose.evaluation.trajectory import TUM_HEADER, tum_line
 from indoorpose.localize import LocateResult, Localizer
 from indoorpose.sources import Frame, FrameSource
@@ -120,17 +121,27 @@ _CSV_HEADER = ["t", "frame", "name", "status", "reason", "x_m", "y_m", "z_m", "q
 
 
 class TrajectoryWriter:
-    """Stream poses to ``path`` (via a hidden temporary file, renamed into place on :meth:`close`).
+    """Stream poses to ``path`` through an :class:`~indoorpose._io.OutputFile`.
 
+    The file replaces ``path`` only on :meth:`close` (a finished run); :meth:`abort` (an interrupted
+    or failed run) leaves ``path`` as it was and keeps what was written as ``NAME.partial``.
     TUM rows (``t x y z qx qy qz qw``, camera to world, readable by evo) are written for located
     frames only; CSV and JSON lines have one row per frame, failed ones with their reason.
+
+    Parameters
+    ----------
+    path : path-like
+    fmt : {"tum", "csv", "jsonl"}, optional
+        Default: from the suffix.
+    inputs : iterable of path-like, optional
+        The run's input files, which ``path`` must not be.
     """
 
-    def __init__(self, path: str | os.PathLike, fmt: str | None = None) -> None:
+    def __init__(self, path: str | os.PathLike, fmt: str | None = None, inputs=()) -> None:
         self.path = Path(path)
         self.format = format_for(path, fmt)
-        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
-        self._f = open(self.tmp, "w", encoding="utf-8", newline="")
+        self._out = OutputFile(path, inputs=inputs, keep_partial=True)
+        self._f = self._out.file
         self._csv = None
         self.n_written = 0
         self.n_frames = 0
@@ -175,16 +186,18 @@ class TrajectoryWriter:
         self._f.flush()
 
     def close(self) -> None:
-        """Sync and move the file into place."""
-        if self._f.closed:
-            return
-        self._f.flush()
-        os.fsync(self._f.fileno())
-        self._f.close()
-        os.replace(self.tmp, self.path)
+        """Sync the file and move it into place (the run finished)."""
+        self._out.commit()
+
+    def abort(self) -> Path | None:
+        """Leave ``path`` as it was; returns where the partial result was kept (None if nothing was written)."""
+        return self._out.abort()
 
     def __enter__(self) -> "TrajectoryWriter":
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()

@@ -33,7 +33,7 @@ def run(args) -> int:
     """Run the demo, print the tables, write report.json and the plots."""
     import numpy as np
 
-    from indoorpose._io import atomic_write_text
+    from indoorpose._io import atomic_write_text, write_image
     from indoorpose.demo import MOVED_TAGS, DemoConfig, room_extent, run_demo
     from indoorpose.evaluation.plots import plot_error_cdf, plot_trajectory_top
 
@@ -101,7 +101,6 @@ def run(args) -> int:
     plot_trajectory_top(out / "trajectory_top.png", truth, {m: res.estimates(m) for m in ("unit", "tukey")},
                         markers_xy, room_extent(), res.stations, title="BC129 demo: true path and estimates")
     plot_error_cdf(out / "error_cdf.png", {m: err[m] for m in ("unit", "tukey")}, title="BC129 demo: error CDF")
-    import cv2
 
     from indoorpose.evaluation.trajectory import write_tum
 
@@ -111,9 +110,9 @@ def run(args) -> int:
     (out / "stations").mkdir(exist_ok=True)
     for f, t in zip(res.frames, stamps):
         if f.image is not None:
-            cv2.imwrite(str(out / "frames" / f"{t:08.3f}.png"), f.image)
+            write_image(out / "frames" / f"{t:08.3f}.png", f.image)
             if f.station is not None:
-                cv2.imwrite(str(out / "stations" / f"station{f.station}.png"), f.image)
+                write_image(out / "stations" / f"station{f.station}.png", f.image)
     nan_R = np.full((3, 3), np.nan)
     write_tum(out / "groundtruth.tum", stamps, truth, [f.truth_R for f in res.frames])
     for m in ("unit", "tukey"):

@@ -33,7 +33,7 @@ def add_parser(sub) -> None:
 def run_fuse(args) -> int:
     """Read the streams, merge by time, fuse, write the trajectory and the rejection report."""
     from indoorpose import streams
-    from indoorpose._io import atomic_write_text
+    from indoorpose._io import atomic_write_text, save_figure
     from indoorpose.cli.robot_parser import _write_tum
     from indoorpose.filters.fusion import FusionConfig, PlanarFusion, PoseFix, PositionFix
     from indoorpose.robot.odometry import theta_from_phi
@@ -104,7 +104,7 @@ def run_fuse(args) -> int:
         ax.set_ylabel("y (m)")
         ax.legend()
         fig.tight_layout()
-        fig.savefig(args.plot, dpi=120)
+        save_figure(fig, args.plot, dpi=120)
         plt.close(fig)
     print(f"{args.out}: {len(t)} poses from {len(meas)} measurements; {len(rejected)} rejected "
           f"(Mahalanobis gate or too late); final sd x {np.sqrt(P[-1, 0, 0]):.3f} m, y {np.sqrt(P[-1, 1, 1]):.3f} m")

@@ -72,7 +72,7 @@ def add_parser(sub) -> None:
 
 def run_boards(args) -> int:
     """Render the photos."""
-    import cv2
+    from indoorpose._io import write_image
     import numpy as np
 
     from indoorpose.calibration import Pattern, parse_size
@@ -92,7 +92,7 @@ def run_boards(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     views = board_views(pattern, camera, rng, args.n, max_tilt_deg=args.max_tilt)
     for i, v in enumerate(progress(views, "render")):
-        cv2.imwrite(str(out / f"board_{i:03d}.png"), render_board(pattern, camera, v, rng, noise=args.noise))
+        write_image(out / f"board_{i:03d}.png", render_board(pattern, camera, v, rng, noise=args.noise))
     camera.save(out / "truth_camera.yaml")
     print(f"wrote {len(views)} photos of a {args.pattern} {cols}x{rows} ({args.square * 1000:g} mm) and "
           f"truth_camera.yaml to {out}")
@@ -101,7 +101,7 @@ def run_boards(args) -> int:
 
 def run_survey_photos(args) -> int:
     """Render the survey walk through BC129."""
-    import cv2
+    from indoorpose._io import write_image
     import numpy as np
 
     from indoorpose.cli._common import progress
@@ -122,7 +122,7 @@ def run_survey_photos(args) -> int:
     ren = Renderer(site, cam, RenderOptions(noise_std=2.0, blur_sigma=0.6), room=bc129_room())
     rng = np.random.default_rng(args.seed)
     for k, (R, S) in enumerate(progress(poses, "render")):
-        cv2.imwrite(str(out / "photos" / f"photo_{k + 1:03d}.png"), ren.render(R, S, rng).image)
+        write_image(out / "photos" / f"photo_{k + 1:03d}.png", ren.render(R, S, rng).image)
     cam.save(out / "camera.yaml")
     SiteMap([site.get(FAMILY, i) for i in CONTROL_IDS]).save(out / "control.yaml")
     site.save(out / "truth_site.yaml")
@@ -133,9 +133,9 @@ def run_survey_photos(args) -> int:
 
 def run_walk(args) -> int:
     """Render the walk; write the frames, the map, the camera and the true trajectory."""
+    from indoorpose._io import write_image
     import sys
 
-    import cv2
     import numpy as np
     from tqdm import tqdm
 
@@ -155,7 +155,7 @@ def run_walk(args) -> int:
     bar.close()
     t0 = 1700000000.0  # stamps in the file names, as TUM RGB-D datasets name their frames
     for f in frames:
-        cv2.imwrite(str(out / "frames" / f"{t0 + f.stamp_s:.6f}.png"), f.image)
+        write_image(out / "frames" / f"{t0 + f.stamp_s:.6f}.png", f.image)
     site.save(out / "site.yaml")
     cam.save(out / "camera.yaml")
     write_tum(out / "groundtruth.tum", [t0 + f.stamp_s for f in frames], [f.camera_center for f in frames],
@@ -167,7 +167,7 @@ def run_walk(args) -> int:
 
 def run_store(args) -> int:
     """Drive the teaching tour and the unknown tours through a simulated store; write the tour files."""
-    import cv2
+    from indoorpose._io import write_image
     import numpy as np
 
     from indoorpose._io import atomic_write_text
@@ -199,7 +199,7 @@ def run_store(args) -> int:
             omni = OmniCamera()
             (out / "omni_frames").mkdir(exist_ok=True)
             for i in range(n):  # the tour's own views (people, illumination, occlusion) as the mirror sees them
-                cv2.imwrite(str(out / "omni_frames" / f"frame_{i:04d}.png"), omni_image_from_panorama(pano[i], omni))
+                write_image(out / "omni_frames" / f"frame_{i:04d}.png", omni_image_from_panorama(pano[i], omni))
             omni.save(out / "omni.yaml")
             rows = ["x,y,phi,stamp"] + [f"{x:.4f},{y:.4f},{p:.5f},{s:.2f}" for (x, y, p), s in
                                         zip(tour.odometry[:n], tour.stamps[:n])]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 __all__ = ["add_parser", "run"]
 
@@ -73,11 +74,13 @@ def run(args) -> int:
 
         view = RerunView(site, camera, save=args.viz_save)
     print(f"track: {source.description}", file=sys.stderr)
-    writer = TrajectoryWriter(args.out, args.format) if args.out else None
+    source_file = args.source if Path(args.source).is_file() else None
+    writer = TrajectoryWriter(args.out, args.format, inputs=(args.map, args.camera, source_file)) if args.out else None
     bar = tqdm(total=None if args.realtime else (len(opened) or None), desc="track", unit="frame", file=sys.stderr,
                leave=False, dynamic_ncols=True, disable=None)
     n = n_failed = n_tracked = 0
     t_start = time.perf_counter()
+    finished = False
     try:
         for tf in track_frames(source, localizer, config, on_skip=lambda f: bar.update(1)):
             bar.update(1)
@@ -94,11 +97,16 @@ def run(args) -> int:
                 print(json.dumps(rec), flush=True)
             if view:
                 view.log(tf)
+        finished = True
     finally:
         elapsed = time.perf_counter() - t_start
         bar.close()
-        if writer:
+        if writer and finished:
             writer.close()
+        elif writer:  # interrupted or failed: the previous output stays, the partial one is named
+            partial = writer.abort()
+            kept = f"{writer.n_written} poses kept in {partial}" if partial else "nothing written"
+            print(f"track: stopped after {n} frames; {args.out} left as it was; {kept}", file=sys.stderr)
         if view:
             view.close()
     where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if writer else ""

@@ -7,6 +7,7 @@ import os
 import numpy as np
 from numpy.typing import ArrayLike
 
+from indoorpose._io import save_figure
 from indoorpose.evaluation.metrics import error_cdf
 
 __all__ = ["plot_trajectory_top", "plot_error_cdf"]
@@ -72,7 +73,7 @@ def plot_trajectory_top(
     ax.set_title(title)
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -100,7 +101,7 @@ def plot_error_cdf(path: str | os.PathLike, errors: dict[str, ArrayLike], title:
     ax.set_title(title)
     ax.legend(loc="lower right")
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -144,7 +145,7 @@ def plot_evaluation(out_dir: str | os.PathLike, evaluations, truth_positions: Ar
     ax.set_title(f"{title}trajectories, top view".strip())
     fig.tight_layout()
     files.append(str(out / "trajectories.png"))
-    fig.savefig(files[-1])
+    save_figure(fig, files[-1])
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7.5, 3.8), dpi=110)
@@ -158,7 +159,7 @@ def plot_evaluation(out_dir: str | os.PathLike, evaluations, truth_positions: Ar
     ax.set_title(f"{title}error over time".strip())
     fig.tight_layout()
     files.append(str(out / "errors.png"))
-    fig.savefig(files[-1])
+    save_figure(fig, files[-1])
     plt.close(fig)
 
     files.append(str(out / "cdf.png"))
@@ -209,7 +210,7 @@ def plot_residuals(path: str | os.PathLike, results: dict[str, dict], title: str
                      f"{100 * share[1]:.0f} %, > 2 m0 {100 * share[2]:.0f} %; weight 0: {int(np.sum(w == 0) // 2)} "
                      "points", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
 
 

@@ -24,7 +24,7 @@ import yaml
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from indoorpose._io import FileFormatError, atomic_write_text, load_yaml_file
+from indoorpose._io import FileFormatError, OutputFile, atomic_write_text, load_yaml_file
 
 __all__ = [
     "OmniCamera", "Unwrapper", "sector_features", "feature_distance", "TeachConfig", "ReferenceGraph",
@@ -397,9 +397,8 @@ class ReferenceGraph:
     def save(self, path: str | os.PathLike) -> None:
         """Write ``path`` (``.npz``: poses, features) and ``path + .json`` (metadata), atomically."""
         path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp.npz")
-        np.savez_compressed(tmp, poses=self.poses, features=self.features)
-        os.replace(tmp, path)
+        with OutputFile(path, binary=True) as fh:
+            np.savez_compressed(fh, poses=self.poses, features=self.features)
         atomic_write_text(str(path) + ".json", json.dumps(
             {"nodes": len(self), "n_sectors": self.n_sectors, **self.metadata}, indent=1) + "\n")
 

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import distance_transform_edt
 
-from indoorpose._io import FileFormatError, atomic_write_text, load_yaml_file
+from indoorpose._io import FileFormatError, atomic_write_text, load_yaml_file, write_image
 
 __all__ = ["OccupancyGrid", "Lidar2D", "office_map"]
 
@@ -124,18 +124,13 @@ class OccupancyGrid:
 
     def save(self, yaml_path: str | os.PathLike, image_name: str | None = None) -> None:
         """Write the YAML and a PGM (free 254, occupied 0, unknown 205, as map_saver)."""
-        import cv2
-
         src = os.fspath(yaml_path)
         name = image_name or os.path.splitext(os.path.basename(src))[0] + ".pgm"
         img = np.full(self.shape, 205, np.uint8)
         img[self.cells == FREE] = 254
         img[self.cells == OCCUPIED] = 0
         path = os.path.join(os.path.dirname(src), name)
-        tmp = path + ".tmp.pgm"
-        if not cv2.imwrite(tmp, img[::-1]):
-            raise OSError(f"could not write {path}")
-        os.replace(tmp, path)
+        write_image(path, np.ascontiguousarray(img[::-1]))
         atomic_write_text(src, f"image: {name}\nresolution: {self.resolution}\norigin: [{self.origin[0]}, "
                                f"{self.origin[1]}, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
 

@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose._io import atomic_write_text
+from indoorpose._io import OutputFile, atomic_write_bytes, atomic_write_text
 from indoorpose.markers.coded_codes import N_SECTORS, bits_from_id
 
 __all__ = [
@@ -163,10 +163,7 @@ def write_png(code_id: int, diameter_m: float, px_per_m: float, out_dir: str | o
     ok, buf = cv2.imencode(".png", img)
     if not ok:  # pragma: no cover
         raise OSError(f"cannot encode {path}")
-    data = _with_phys_chunk(buf.tobytes(), px_per_m)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    atomic_write_bytes(path, _with_phys_chunk(buf.tobytes(), px_per_m))
     return path
 
 
@@ -263,8 +260,7 @@ def write_sheet_pdf(code_ids: list[int], diameter_m: float, path: str | os.PathL
         raise ValueError(f"a {D:.0f} mm target does not fit on a {W:.0f} x {H:.0f} mm page")
     per_page = cols * rows
     pages = [code_ids[i:i + per_page] for i in range(0, len(code_ids), per_page)]
-    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
-    with PdfPages(tmp) as pdf:
+    with OutputFile(path, binary=True) as fh, PdfPages(fh) as pdf:
         for page in pages:
             fig = plt.figure(figsize=(W / 25.4, H / 25.4))
             ax = fig.add_axes([0, 0, 1, 1])
@@ -292,5 +288,4 @@ def write_sheet_pdf(code_ids: list[int], diameter_m: float, path: str | os.PathL
             draw_scale_bar(ax, border, 4.0, f"page {pages.index(page) + 1}")
             pdf.savefig(fig)
             plt.close(fig)
-    os.replace(tmp, path)
     return len(pages)

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose._io import atomic_write_text
+from indoorpose._io import OutputFile, atomic_write_text
 from indoorpose.markers.families import is_coded, opencv_dictionary_id
 
 __all__ = ["PAPER_MM", "parse_ids", "tag_cells", "sheet_figures", "write_tag_sheet", "map_template_text",
@@ -172,20 +172,16 @@ def write_tag_sheet(path: str | os.PathLike, family: str, ids: Sequence[int], si
     path = Path(path)
     pages_iter = sheet_figures(family, list(ids), size_m, paper)
     first = next(pages_iter)  # the layout and every id are checked before anything is written
-    tmp = path.with_name(f".{path.name}.tmp")
     pages = 0
     try:
-        with PdfPages(tmp) as pdf:
+        with OutputFile(path, binary=True) as fh, PdfPages(fh) as pdf:
             pdf.savefig(first)
             pages = 1
             for fig in pages_iter:
                 pdf.savefig(fig)
                 pages += 1
-        os.replace(tmp, path)
     finally:
         pages_iter.close()
-        if tmp.exists():
-            tmp.unlink()
     return pages
 
 

@@ -339,16 +339,15 @@ class GircIndex:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write ``PATH`` (.npz: masks, thresholds, poses) and ``PATH.json`` (config, names), atomically."""
-        from indoorpose._io import atomic_write_text
+        from indoorpose._io import OutputFile, atomic_write_text
 
         path = os.fspath(path)
-        tmp = path + ".tmp.npz"
         arrays = {"lower": self.lower, "upper": self.upper, "thresholds": self.thresholds,
                   "grid": np.array(self.grid), "image_shape": np.array(self.image_shape)}
         if self.poses is not None:
             arrays["poses"] = self.poses
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, path)
+        with OutputFile(path, binary=True) as fh:
+            np.savez_compressed(fh, **arrays)
         atomic_write_text(path + ".json", json.dumps({"format": "indoorpose-girc-1", "config": asdict(self.config),
                                                       "names": self.names}, indent=1))
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+from indoorpose._io import save_figure
 
 __all__ = ["plot_survey"]
 
@@ -60,5 +61,5 @@ def plot_survey(path: str | os.PathLike, result, title: str = "survey: markers a
     ax.set_title(f"{title}\nred: controls, blue: surveyed, orange: unreliable (under 2 images or sigma over 2 cm)", fontsize=9)
     ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
