@@ -15,7 +15,7 @@ import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
-from indoorpose._io import FileFormatError, atomic_write_text, load_yaml_file
+from indoorpose._io import FileFormatError, atomic_write_text, excerpt, load_yaml_file
 
 __all__ = ["Camera"]
 
@@ -55,7 +55,7 @@ class Camera:
             try:
                 value = float(value)
             except (TypeError, ValueError):
-                raise ValueError(f"Camera.{name}: expected a number, got {value!r}") from None
+                raise ValueError(f"Camera.{name}: expected a number, got {excerpt(value)}") from None
             if not math.isfinite(value):
                 raise ValueError(f"Camera.{name}: must be finite, got {value}")
             object.__setattr__(self, name, value)
@@ -64,7 +64,7 @@ class Camera:
         try:
             dist = tuple(float(d) for d in np.asarray(self.dist, dtype=float).ravel())
         except (TypeError, ValueError):
-            raise ValueError(f"Camera.dist: expected numbers, got {self.dist!r}") from None
+            raise ValueError(f"Camera.dist: expected numbers, got {excerpt(self.dist)}") from None
         if len(dist) not in _VALID_DIST_LENGTHS:
             raise ValueError(
                 f"Camera.dist: expected 0, 4, 5 or 8 coefficients (k1 k2 p1 p2 [k3 [k4 k5 k6]]), got {len(dist)}"
@@ -76,7 +76,7 @@ class Camera:
             value = getattr(self, name)
             if value is not None:
                 if int(value) != value or int(value) <= 0:
-                    raise ValueError(f"Camera.{name}: must be a positive integer, got {value!r}")
+                    raise ValueError(f"Camera.{name}: must be a positive integer, got {excerpt(value)}")
                 object.__setattr__(self, name, int(value))
 
     # ------------------------------------------------------------------ matrices
@@ -250,7 +250,7 @@ class Camera:
         elif format == "ros":
             text = yaml.safe_dump(self.to_ros_dict(name), sort_keys=False, default_flow_style=None)
         else:
-            raise ValueError(f"camera file format must be indoorpose, opencv or ros, got {format!r}")
+            raise ValueError(f"camera file format must be indoorpose, opencv or ros, got {excerpt(format)}")
         atomic_write_text(path, text)
 
     def _opencv_text(self) -> str:
@@ -331,7 +331,7 @@ class Camera:
         model = data.get("distortion_model")
         expected = {"plumb_bob": (5, 4), "rational_polynomial": (8,)}
         if model is not None and model not in expected:
-            raise FileFormatError(f"{path}: field distortion_model: {model!r} is not supported (plumb_bob or "
+            raise FileFormatError(f"{path}: field distortion_model: {excerpt(model)} is not supported (plumb_bob or "
                                   "rational_polynomial; fisheye/equidistant models are not)")
         K = matrix("camera_matrix")
         if K.size != 9:

@@ -30,7 +30,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from indoorpose._io import FileFormatError, atomic_write_text, load_yaml_file
+from indoorpose._io import FileFormatError, atomic_write_text, csv_header, csv_rows, excerpt, load_yaml_file
 from indoorpose.markers.families import CODED_FAMILY, known_families
 
 __all__ = ["Marker", "SiteMap", "SiteMapError"]
@@ -141,11 +141,11 @@ def _vec3(value, name: str) -> NDArray[np.float64]:
     try:
         v = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be 3 numbers, got {value!r}") from None
+        raise ValueError(f"{name} must be 3 numbers, got {excerpt(value)}") from None
     if v.shape != (3,):
-        raise ValueError(f"{name} must be 3 numbers, got {value!r}")
+        raise ValueError(f"{name} must be 3 numbers, got {excerpt(value)}")
     if not np.all(np.isfinite(v)):
-        raise ValueError(f"{name} contains non-finite values: {value!r}")
+        raise ValueError(f"{name} contains non-finite values: {excerpt(value)}")
     return v
 
 
@@ -170,7 +170,7 @@ class SiteMap:
         families = set(known_families())
         for i, m in enumerate(markers):
             if m.family not in families:
-                raise SiteMapError(f"{name}: marker {i + 1} (id {m.id}): unknown family {m.family!r}")
+                raise SiteMapError(f"{name}: marker {i + 1} (id {m.id}): unknown family {excerpt(m.family)}")
             if m.key in self._markers:
                 raise SiteMapError(
                     f"{name}: marker {i + 1}: duplicate (family, id) = ({m.family}, {m.id})"
@@ -237,9 +237,9 @@ class SiteMap:
             if not isinstance(row, dict):
                 raise SiteMapError(f"{where}: expected a mapping")
             if "id" in row:
-                where += f" (id {row['id']})"
+                where += f" (id {excerpt(row['id'], 20, quote=False)})"
             elif "code" in row:
-                where += f" (code {row['code']})"
+                where += f" (code {excerpt(row['code'], 20, quote=False)})"
             try:
                 markers.append(_marker_from_row(row))
             except (ValueError, TypeError, KeyError) as exc:
@@ -252,14 +252,14 @@ class SiteMap:
         lines = [(n + 1, ln) for n, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
         if not lines:
             raise SiteMapError(f"{source}: empty CSV")
-        header = [h.strip() for h in next(csv.reader([lines[0][1]]))]
+        header = csv_header(next(csv_rows([lines[0][1]], source, lines[0][0]))[1], source, lines[0][0])
         missing = [f for f in _CSV_FIELDS if f not in header]
         if missing:
             raise SiteMapError(f"{source}: line {lines[0][0]}: CSV header lacks {', '.join(missing)}")
         markers = []
         seen: dict[tuple[str, int], int] = {}
         for lineno, line in lines[1:]:
-            values = [v.strip() for v in next(csv.reader([line]))]
+            values = [v.strip() for v in next(csv_rows([line], source, lineno))[1]]
             if len(values) != len(header):
                 raise SiteMapError(f"{source}: line {lineno}: expected {len(header)} fields, got {len(values)}")
             row = dict(zip(header, values))
@@ -271,9 +271,9 @@ class SiteMap:
                     [_float(row[k], k) for k in ("ux", "uy", "uz")],
                 )
             except ValueError as exc:
-                raise SiteMapError(f"{source}: line {lineno} (id {row.get('id')}): {exc}") from exc
+                raise SiteMapError(f"{source}: line {lineno} (id {excerpt(row.get('id'), 20, quote=False)}): {exc}") from exc
             if marker.family not in known_families():
-                raise SiteMapError(f"{source}: line {lineno} (id {marker.id}): unknown family {marker.family!r}")
+                raise SiteMapError(f"{source}: line {lineno} (id {marker.id}): unknown family {excerpt(marker.family)}")
             if marker.family == CODED_FAMILY and marker.id >= 1 << 24:
                 raise SiteMapError(f"{source}: line {lineno}: coded24 id must be below 2^24, got {marker.id}")
             if marker.key in seen:
@@ -329,7 +329,7 @@ def _marker_from_row(row: dict) -> Marker:
     if family == CODED_FAMILY and mid >= 1 << 24:
         raise ValueError(f"coded24 id must be below 2^24 = 16777216, got {mid}")
     if family not in known_families():
-        raise ValueError(f"unknown family {family!r} (use an OpenCV dictionary name such as apriltag_36h11)")
+        raise ValueError(f"unknown family {excerpt(family)} (use an OpenCV dictionary name such as apriltag_36h11)")
     if "corners" in row:
         return Marker.from_corners(mid, family, row["corners"])
     missing = [k for k in ("center", "size", "normal", "up") if k not in row]
@@ -342,9 +342,9 @@ def _float(value, name: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}: not a number: {value!r}") from None
+        raise ValueError(f"{name}: not a number: {excerpt(value)}") from None
     if not math.isfinite(v):
-        raise ValueError(f"{name}: not finite: {value!r}")
+        raise ValueError(f"{name}: not finite: {excerpt(value)}")
     return v
 
 
@@ -352,7 +352,7 @@ def _int(value, name: str) -> int:
     try:
         f = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}: not an integer: {value!r}") from None
+        raise ValueError(f"{name}: not an integer: {excerpt(value)}") from None
     if not math.isfinite(f) or f != int(f) or f < 0:
-        raise ValueError(f"{name}: not a non-negative integer: {value!r}")
+        raise ValueError(f"{name}: not a non-negative integer: {excerpt(value)}")
     return int(f)

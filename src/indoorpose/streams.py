@@ -17,11 +17,10 @@ Each stream's time stamps must not go backwards; errors name the file, the line 
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 
-from indoorpose._io import FileFormatError
+from indoorpose._io import FileFormatError, csv_header, csv_rows, excerpt
 from indoorpose.filters.fusion import ImuYawRate, PoseFix, PositionFix, UwbRange, WheelOdometry
 
 __all__ = ["read_anchors", "read_odometry_stream", "read_imu_stream", "read_uwb_stream", "read_uwb_positions",
@@ -31,15 +30,15 @@ __all__ = ["read_anchors", "read_odometry_stream", "read_imu_stream", "read_uwb_
 def _rows(path, required: list[str], optional: list[str]):
     src = os.fspath(path)
     with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.reader(fh)
+        reader = csv_rows(fh, src)
         try:
-            header = [h.strip().lower() for h in next(reader)]
+            header = csv_header(next(reader)[1], src)
         except StopIteration:
             raise FileFormatError(f"{src}: empty file (expected a header: {', '.join(required)})") from None
         missing = [c for c in required if c not in header]
         if missing:
             raise FileFormatError(f"{src}: line 1: missing column(s) {', '.join(missing)} (header {header})")
-        for n, row in enumerate(reader, 2):
+        for n, row in reader:
             if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
                 continue
             if len(row) < len(header):
@@ -52,7 +51,7 @@ def _num(src: str, n: int, field: str, text: str, nonneg: bool = False) -> float
     try:
         v = float(text)
     except ValueError:
-        raise FileFormatError(f"{src}: line {n}: field {field}: not a number: {text!r}") from None
+        raise FileFormatError(f"{src}: line {n}: field {field}: not a number: {excerpt(text)}") from None
     if not math.isfinite(v) or (nonneg and v < 0):
         raise FileFormatError(f"{src}: line {n}: field {field}: must be finite{' and >= 0' if nonneg else ''}, "
                               f"got {text}")
@@ -74,7 +73,7 @@ def read_anchors(path) -> dict:
     src, out = os.fspath(path), {}
     for n, rec in _rows(path, ["id", "x", "y", "z"], []):
         if rec["id"] in out:
-            raise FileFormatError(f"{src}: line {n}: anchor {rec['id']!r} listed twice")
+            raise FileFormatError(f"{src}: line {n}: anchor {excerpt(rec['id'])} listed twice")
         out[rec["id"]] = tuple(_num(src, n, k, rec[k]) for k in ("x", "y", "z"))
     if not out:
         raise FileFormatError(f"{src}: no anchors")
@@ -104,7 +103,7 @@ def read_uwb_stream(path, anchors: dict | None = None) -> list[UwbRange]:
     out = []
     for src, n, t, r in _timed(path, ["anchor", "range"], ["sigma"]):
         if anchors is not None and r["anchor"] not in anchors:
-            raise FileFormatError(f"{src}: line {n}: field anchor: unknown anchor {r['anchor']!r} "
+            raise FileFormatError(f"{src}: line {n}: field anchor: unknown anchor {excerpt(r['anchor'])} "
                                   f"(known: {', '.join(sorted(anchors))})")
         kw = {"sigma": _num(src, n, "sigma", r["sigma"], True)} if "sigma" in r else {}
         out.append(UwbRange(t, r["anchor"], _num(src, n, "range", r["range"], True), **kw))
@@ -130,7 +129,7 @@ def read_visual_fixes(path) -> list:
     """
     src = os.fspath(path)
     with open(path, newline="", encoding="utf-8") as fh:
-        header = [h.strip().lower() for h in next(csv.reader(fh), [])]
+        header = csv_header(next(csv_rows(fh, src), (1, []))[1], src)
     if "x_m" in header:
         out = []
         for src, n, t, r in _timed(path, ["x_m", "y_m"], ["std_x_m", "std_y_m", "status"]):

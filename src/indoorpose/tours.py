@@ -12,7 +12,6 @@ An odometry CSV has a header with ``x,y,phi`` (and optionally ``stamp``), one ro
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from dataclasses import dataclass
@@ -21,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose._io import FileFormatError, OutputFile
+from indoorpose._io import FileFormatError, OutputFile, csv_header, csv_rows, excerpt
 
 __all__ = ["TourData", "load_tour", "save_tour", "read_odometry_csv"]
 
@@ -100,21 +99,22 @@ def read_odometry_csv(path: str | os.PathLike) -> tuple[NDArray[np.float64], NDA
         raise FileFormatError(f"{path}: no such file")
     with open(path, newline="", encoding="utf-8") as fh:
         lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
-    reader = csv.DictReader(lines)
-    fields = reader.fieldnames or []
+    rows = csv_rows(lines, str(path))
+    fields = csv_header(next(rows, (1, []))[1], str(path))
     missing = [f for f in ("x", "y", "phi") if f not in fields]
     if missing:
         raise FileFormatError(f"{path}: header must name x, y, phi (missing {', '.join(missing)})")
     poses, stamps = [], []
-    for lineno, row in enumerate(reader, start=2):
+    for lineno, values in rows:
+        row = dict(zip(fields, values))
         vals = []
         for f in ("x", "y", "phi", *(["stamp"] if "stamp" in fields else [])):
             try:
                 v = float(row[f])
             except (TypeError, ValueError):
-                raise FileFormatError(f"{path}: line {lineno}: field {f}: not a number ({row[f]!r})") from None
+                raise FileFormatError(f"{path}: line {lineno}: field {f}: not a number ({excerpt(row[f])})") from None
             if not math.isfinite(v):
-                raise FileFormatError(f"{path}: line {lineno}: field {f}: not finite ({row[f]!r})")
+                raise FileFormatError(f"{path}: line {lineno}: field {f}: not finite ({excerpt(row[f])})")
             vals.append(v)
         poses.append(vals[:3])
         if len(vals) == 4:

@@ -7,20 +7,76 @@ from pathlib import Path
 
 import yaml
 
-from indoorpose._io.errors import FileFormatError
+from indoorpose._io.errors import FileFormatError, excerpt
 
-__all__ = ["load_yaml_file"]
+__all__ = ["load_yaml_file", "MAX_EXPANDED_VALUES", "MAX_YAML_BYTES"]
+
+
+MAX_YAML_BYTES = 64 * 1024 * 1024
+MAX_EXPANDED_VALUES = 100_000
+
+
+def _expanded_size(node, memo: dict, limit: int) -> int:
+    """Values in ``node`` counted as if every alias were expanded (linear time: shared nodes memoized)."""
+    key = id(node)
+    if key in memo:
+        return memo[key]
+    n = 1
+    if isinstance(node, yaml.SequenceNode):
+        n += sum(_expanded_size(c, memo, limit) for c in node.value)
+    elif isinstance(node, yaml.MappingNode):
+        n += sum(_expanded_size(k, memo, limit) + _expanded_size(v, memo, limit) for k, v in node.value)
+    memo[key] = n
+    if n > limit:
+        raise yaml.constructor.ConstructorError(
+            None, None, f"expands to more than {limit} values through aliases (&anchor / *alias)", node.start_mark)
+    return n
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing duplicate keys and accepting OpenCV's ``!!opencv-matrix``."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            first: dict = {}
+            for key_node, _ in node.value:
+                if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                if key in first:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"key {excerpt(key, 40)} appears twice (first on line {first[key] + 1})",
+                        key_node.start_mark)
+                first[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep)
+
+
+def _matrix(loader, node):
+    return loader.construct_mapping(node, deep=True)
+
+
+_Loader.add_constructor("tag:yaml.org,2002:opencv-matrix", _matrix)
 
 
 def load_yaml_file(path: str | os.PathLike) -> object:
-    """Parse a YAML file, turning parser errors into :class:`FileFormatError` naming the line.
+    """Parse a YAML file safely; every problem is a :class:`FileFormatError` naming the file and line.
 
-    OpenCV FileStorage files start with ``%YAML:1.0`` and tag matrices ``!!opencv-matrix``;
-    both are accepted.
+    Only plain data is built (PyYAML's safe loader: no tags that construct objects). A key that
+    appears twice in one mapping is refused (the last one would silently win), and so is a document
+    that expands to more than ``MAX_EXPANDED_VALUES`` values through aliases (an alias bomb of a
+    few hundred bytes), a file over ``MAX_YAML_BYTES`` and nesting too deep to parse. OpenCV
+    FileStorage files start with ``%YAML:1.0`` and tag matrices ``!!opencv-matrix``; both are
+    accepted.
     """
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise FileFormatError(f"{path}: {size} bytes is too large for a YAML file of this kind "
+                                  f"(at most {MAX_YAML_BYTES})")
         text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise FileFormatError(f"{path}: not UTF-8 text (byte {exc.start})") from exc
     except OSError as exc:
         raise FileFormatError(f"{path}: cannot read ({exc.strerror or exc})") from exc
     if text.startswith("%YAML:1.0"):
@@ -28,21 +84,18 @@ def load_yaml_file(path: str | os.PathLike) -> object:
         if not text.splitlines()[1:2] or text.splitlines()[1].strip() != "---":
             first, _, rest = text.partition("\n")
             text = first + "\n---\n" + rest
-    loader = yaml.SafeLoader
+    loader = _Loader(text)
     try:
-        return yaml.load(text, Loader=_opencv_loader(loader))
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _expanded_size(node, {}, MAX_EXPANDED_VALUES)
+        return loader.construct_document(node)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
         raise FileFormatError(f"{path}:{where} invalid YAML: {getattr(exc, 'problem', exc)}") from exc
-
-
-def _opencv_loader(base):
-    class _Loader(base):  # type: ignore[misc, valid-type]
-        pass
-
-    def _matrix(loader, node):
-        return loader.construct_mapping(node, deep=True)
-
-    _Loader.add_constructor("tag:yaml.org,2002:opencv-matrix", _matrix)
-    return _Loader
+    except RecursionError:
+        raise FileFormatError(f"{path}: invalid YAML: nested too deeply") from None
+    finally:
+        loader.dispose()

@@ -10,7 +10,6 @@ error ratio, seed 000's CDF fractions (5, 10, 15 cm), and seed 003's loss rate (
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 from dataclasses import dataclass, field
@@ -20,7 +19,7 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from indoorpose._io import FileFormatError
+from indoorpose._io import FileFormatError, csv_header, csv_rows, excerpt
 from indoorpose.evaluation.trajectory import read_tum
 
 __all__ = ["PositionTrack", "read_positions", "associate", "umeyama", "EvaluationConfig", "Evaluation",
@@ -66,21 +65,23 @@ def _check_stamps(path, t: NDArray[np.float64]) -> None:
 
 def _read_csv(path: Path) -> tuple[NDArray, NDArray]:
     with open(path, newline="", encoding="utf-8") as f:
-        reader = csv.DictReader(line for line in f if not line.lstrip().startswith("#"))
-        cols = {c.strip().lower(): c for c in (reader.fieldnames or [])}
+        rows = csv_rows((line for line in f if not line.lstrip().startswith("#")), str(path))
+        names = csv_header(next(rows, (1, []))[1], str(path))
+        cols = {c: c for c in names}
         tcol = next((cols[c] for c in ("t", "timestamp", "time", "stamp", "t_s") if c in cols), None)
         xyz = next(([cols[a], cols[b], cols[c]] for a, b, c in
                      (("x", "y", "z"), ("x_m", "y_m", "z_m"), ("tx", "ty", "tz")) if a in cols and b in cols
                      and c in cols), None)
         if tcol is None or xyz is None:
             raise FileFormatError(f"{path}: CSV needs a time column (t or timestamp) and x, y, z (or x_m, y_m, "
-                                  f"z_m or tx, ty, tz); it has {', '.join(reader.fieldnames or []) or 'no header'}")
+                                  f"z_m or tx, ty, tz); it has {', '.join(names) or 'no header'}")
         t, p = [], []
-        for n, row in enumerate(reader, 2):
+        for n, values in rows:
+            row = dict(zip(names, values))
             try:
                 t.append(float(row[tcol]))
             except (TypeError, ValueError):
-                raise FileFormatError(f"{path}: line {n}: field {tcol}: not a number: {row[tcol]!r}") from None
+                raise FileFormatError(f"{path}: line {n}: field {tcol}: not a number: {excerpt(row[tcol])}") from None
             vals = [row[c] for c in xyz]
             if all(v in ("", None) for v in vals):
                 p.append([np.nan] * 3)  # a failed frame
@@ -227,7 +228,7 @@ class EvaluationConfig:
 
     def __post_init__(self) -> None:
         if self.align not in ("none", "se3", "sim3"):
-            raise ValueError(f"align must be none, se3 or sim3, got {self.align!r}")
+            raise ValueError(f"align must be none, se3 or sim3, got {excerpt(self.align)}")
         if not self.max_diff_s >= 0:
             raise ValueError(f"max_diff must be >= 0 s, got {self.max_diff_s}")
         if not self.loss_m > 0:

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import distance_transform_edt
 
-from indoorpose._io import FileFormatError, atomic_write_text, load_yaml_file, write_image
+from indoorpose._io import FileFormatError, atomic_write_text, excerpt, load_yaml_file, write_image
 
 __all__ = ["OccupancyGrid", "Lidar2D", "office_map"]
 
@@ -111,7 +111,7 @@ class OccupancyGrid:
             raise FileFormatError(f"{src}: fields free_thresh/occupied_thresh: need 0 <= free < occupied <= 1, "
                                   f"got {free_t}, {occ_t}")
         if meta.get("mode", "trinary") != "trinary":
-            raise FileFormatError(f"{src}: field mode: only 'trinary' is supported, got {meta['mode']!r}")
+            raise FileFormatError(f"{src}: field mode: only 'trinary' is supported, got {excerpt(meta['mode'])}")
         img_path = os.path.join(os.path.dirname(src), str(meta["image"]))
         img = cv2.imread(img_path, cv2.IMREAD_GRAYSCALE)
         if img is None:

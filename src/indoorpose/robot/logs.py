@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from indoorpose._io import FileFormatError, atomic_write_text
+from indoorpose._io import FileFormatError, atomic_write_text, excerpt
 
 __all__ = ["COMMANDS", "Command", "PulseRecord", "parse_commands", "read_command_file", "read_pulse_log",
            "write_pulse_log"]
@@ -53,16 +53,16 @@ def parse_commands(text: str, source: str = "<commands>") -> list[Command]:
             continue
         parts = line.split()
         if len(parts) != 2:
-            raise FileFormatError(f"{source}: line {n}: expected 'TIME COMMAND', got {raw.strip()!r}")
+            raise FileFormatError(f"{source}: line {n}: expected 'TIME COMMAND', got {excerpt(raw.strip())}")
         try:
             t = float(parts[0])
         except ValueError:
-            raise FileFormatError(f"{source}: line {n}: time {parts[0]!r} is not a number") from None
+            raise FileFormatError(f"{source}: line {n}: time {excerpt(parts[0])} is not a number") from None
         if not t >= 0 or t != t or t == float("inf"):
             raise FileFormatError(f"{source}: line {n}: time must be finite and >= 0, got {parts[0]}")
         cmd = parts[1].lower()
         if cmd not in COMMANDS:
-            raise FileFormatError(f"{source}: line {n}: unknown command {parts[1]!r} (expected one of "
+            raise FileFormatError(f"{source}: line {n}: unknown command {excerpt(parts[1])} (expected one of "
                                   f"{', '.join(COMMANDS)})")
         if out and t < out[-1].time_s:
             raise FileFormatError(f"{source}: line {n}: time {t:g} s goes backwards (previous command at "
@@ -92,23 +92,23 @@ def read_pulse_log(path: str | os.PathLike) -> list[PulseRecord]:
     while i < len(lines):
         n, cmd = lines[i]
         if cmd.lower() not in COMMANDS:
-            raise FileFormatError(f"{src}: line {n}: expected a command ({', '.join(COMMANDS)}), got {cmd!r}")
+            raise FileFormatError(f"{src}: line {n}: expected a command ({', '.join(COMMANDS)}), got {excerpt(cmd)}")
         if i + 1 >= len(lines):
-            raise FileFormatError(f"{src}: line {n}: command {cmd!r} has no encoder readings after it")
+            raise FileFormatError(f"{src}: line {n}: command {excerpt(cmd)} has no encoder readings after it")
         m, nums = lines[i + 1]
         parts = nums.split()
         if len(parts) not in (2, 3):
-            raise FileFormatError(f"{src}: line {m}: expected 'LEFT RIGHT [TIME]' encoder readings, got {nums!r}")
+            raise FileFormatError(f"{src}: line {m}: expected 'LEFT RIGHT [TIME]' encoder readings, got {excerpt(nums)}")
         try:
             left, right = int(parts[0]), int(parts[1])
         except ValueError:
-            raise FileFormatError(f"{src}: line {m}: encoder readings must be integers, got {nums!r}") from None
+            raise FileFormatError(f"{src}: line {m}: encoder readings must be integers, got {excerpt(nums)}") from None
         t = None
         if len(parts) == 3:
             try:
                 t = float(parts[2])
             except ValueError:
-                raise FileFormatError(f"{src}: line {m}: time {parts[2]!r} is not a number") from None
+                raise FileFormatError(f"{src}: line {m}: time {excerpt(parts[2])} is not a number") from None
             if out and out[-1].time_s is not None and t < out[-1].time_s:
                 raise FileFormatError(f"{src}: line {m}: time {t:g} s goes backwards")
         out.append(PulseRecord(cmd.lower(), left, right, t))

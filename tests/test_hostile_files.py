@@ -1,0 +1,113 @@
+"""Hostile and unlucky input files: alias bombs, duplicate keys, huge fields, fuzzed YAML and CSV. Every one
+is a clear error naming the file (exit 2), in bounded memory, and never a traceback."""
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from indoorpose._io import FileFormatError, load_yaml_file
+from indoorpose.camera import Camera
+from indoorpose.sitemap import SiteMap
+
+BOMB = 'a: &a ["x","x","x","x","x","x","x","x","x"]\n' + "".join(
+    f"{chr(98 + i)}: &{chr(98 + i)} [" + ",".join([f"*{chr(97 + i)}"] * 9) + "]\n" for i in range(8))
+
+
+def _run_measured(args, cwd):
+    """Run ``indoorpose ARGS`` in a subprocess; returns (exit code, stderr, peak memory of the child in MB)."""
+    code = textwrap.dedent(f"""
+        import resource, subprocess, sys
+        p = subprocess.run([sys.executable, "-m", "indoorpose.cli.main", *{list(args)!r}], capture_output=True, text=True)
+        sys.stdout.write(str(p.returncode) + "\\n" + str(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) + "\\n")
+        sys.stdout.write(p.stderr)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=cwd, timeout=600).stdout
+    rc, rss, err = out.split("\n", 2)
+    return int(rc), err, int(rss) / 1024.0
+
+
+def test_an_alias_bomb_map_is_refused_in_bounded_memory(tmp_path):
+    assert len(BOMB) < 400
+    (tmp_path / "bomb.yaml").write_text(BOMB)
+    Camera(1000, 1000, 320, 240, (), 640, 480).save(tmp_path / "cam.yaml")
+    import cv2
+    import numpy as np
+
+    cv2.imwrite(str(tmp_path / "img.png"), np.full((480, 640), 200, np.uint8))
+    rc, err, mb = _run_measured(["locate", "img.png", "--map", "bomb.yaml", "--camera", "cam.yaml"], tmp_path)
+    assert rc == 2
+    assert "bomb.yaml" in err and "expands to more than 100000 values through aliases" in err
+    assert len(err) < 2000 and mb < 400  # (the whole interpreter with OpenCV and NumPy is about 150-250 MB)
+    with pytest.raises(FileFormatError, match="aliases"):
+        load_yaml_file(tmp_path / "bomb.yaml")
+
+
+def test_a_camera_file_with_a_key_twice_is_refused(tmp_path):
+    path = tmp_path / "cam.yaml"
+    path.write_text("fx: 1000\nfy: 1000\ncx: 320\ncy: 240\nfx: 900\n")
+    with pytest.raises(FileFormatError, match=r"cam.yaml: line 5 invalid YAML: key 'fx' appears twice \(first on line 1\)"):
+        Camera.load(path)
+
+
+def test_huge_fields_are_named_errors_and_quoted_short(tmp_path):
+    path = tmp_path / "site.csv"
+    path.write_text("id,family,x,y,z,size,nx,ny,nz,ux,uy,uz\n1,apriltag_36h11," + "9" * 200000 + "x,0,0,0.1,1,0,0,0,0,1\n")
+    with pytest.raises(ValueError) as info:
+        SiteMap.load(path)
+    assert "site.csv: line 2" in str(info.value) and "field larger than field limit" in str(info.value)
+    yml = tmp_path / "site.yaml"
+    yml.write_text("markers:\n  - {id: 1, family: apriltag_36h11, size: 0.1, center: '" + "z" * 200000 + "'}\n")
+    with pytest.raises(ValueError) as info:
+        SiteMap.load(yml)
+    assert len(str(info.value)) < 400
+
+
+_yaml_text = st.text(alphabet=st.sampled_from(list("ab:-[]{},&*!|>'\"#%@ \n\t0123.9eE+x")), max_size=200)
+
+
+@given(_yaml_text)
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_fuzzed_yaml_gives_data_or_a_named_error(tmp_path, text):
+    path = tmp_path / "f.yaml"
+    path.write_text(text)
+    for read in (load_yaml_file, SiteMap.load, Camera.load):
+        try:
+            read(path)
+        except FileFormatError as exc:
+            assert "f.yaml" in str(exc)
+        except ValueError as exc:  # a well-formed file with bad fields (SiteMapError and Camera's field errors)
+            assert str(exc)
+
+
+_csv_cell = st.text(alphabet=st.sampled_from(list("0123456789.-eE+naif _,\"x")), max_size=12)
+
+
+@given(st.lists(st.lists(_csv_cell, min_size=0, max_size=14), min_size=0, max_size=6))
+@settings(max_examples=300, deadline=None)
+def test_fuzzed_site_map_csv_gives_markers_or_a_named_error(rows):
+    header = "id,family,x,y,z,size,nx,ny,nz,ux,uy,uz"
+    text = "\n".join([header] + [",".join(r) for r in rows]) + "\n"
+    try:
+        SiteMap.from_csv_text(text, "fuzz.csv")
+    except ValueError as exc:
+        assert "fuzz.csv" in str(exc)
+
+
+@pytest.mark.parametrize("name, text, read", [
+    ("site.csv", "id,family,x,y,z,size,nx,ny,nz,ux,uy,uz,x\n", "site"),
+    ("odo.csv", "x,y,phi,phi\n0,0,0,1\n", "odometry"),
+    ("traj.csv", "t,x,y,z,t\n0,0,0,0,1\n", "trajectory"),
+])
+def test_a_csv_column_named_twice_is_refused(tmp_path, name, text, read):
+    from indoorpose.evaluation.evaluate import read_positions
+    from indoorpose.tours import read_odometry_csv
+
+    path = tmp_path / name
+    path.write_text(text)
+    fn = {"site": SiteMap.load, "odometry": read_odometry_csv, "trajectory": read_positions}[read]
+    with pytest.raises(FileFormatError, match=rf"{name}: line 1: column '\w+' appears twice in the header"):
+        fn(path)
