@@ -137,7 +137,7 @@ def test_an_interrupted_run_leaves_the_previous_output_and_names_the_partial_one
     assert proc.returncode == code, err
     assert out.read_text() == before
     partial = tmp_path / "t.tum.partial"
-    assert f"t.tum left as it was; " in err and str(partial) in err
+    assert "t.tum left as it was; " in err and str(partial) in err
     rows = _poses(partial)
     assert 0 < len(rows) < 120 and all(len(r.split()) == 8 for r in rows)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.tum", "t.tum.partial"]  # no temporary file
