@@ -164,8 +164,8 @@ def test_resection_outliers_quick_meets_targets():
 
 def test_bad_arguments_exit_2(capsys, tmp_path):
     assert main(["detect", str(tmp_path), "--quad-decimate", "0.5"]) == 2
-    with pytest.raises(SystemExit):
-        main(["experiment", "nope"])
+    assert main(["experiment", "nope"]) == 2
+    assert "invalid choice: 'nope'" in capsys.readouterr().err
 
 
 def test_tum_round_trip(tmp_path):
@@ -264,4 +264,4 @@ def test_locate_known_height_must_be_finite(scene, capsys):
     tmp, _ = scene
     assert main(["locate", str(tmp / "imgs" / "a.png"), "--map", str(tmp / "site.yaml"), "--camera",
                  str(tmp / "camera.yaml"), "--method", "srls", "--known-height", "nan"]) == 2
-    assert "--known-height must be a finite height" in capsys.readouterr().err
+    assert "argument --known-height: must be a number in [-10000, 10000], got nan" in capsys.readouterr().err

@@ -111,3 +111,75 @@ def test_a_csv_column_named_twice_is_refused(tmp_path, name, text, read):
     fn = {"site": SiteMap.load, "odometry": read_odometry_csv, "trajectory": read_positions}[read]
     with pytest.raises(FileFormatError, match=rf"{name}: line 1: column '\w+' appears twice in the header"):
         fn(path)
+
+
+def _png_bomb(path, w, h):
+    """A valid PNG of w x h black pixels, a few hundred kB on disk."""
+    import struct
+    import zlib
+
+    comp = zlib.compressobj(9)
+    row = b"\x00" * (w + 1)
+    data = b"".join(comp.compress(row) for _ in range(h)) + comp.flush()
+
+    def chunk(t, d):
+        return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d) & 0xFFFFFFFF)
+
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", data) + chunk(b"IEND", b""))
+
+
+def _jpeg_claiming(path, w, h):
+    """A small JPEG whose frame header (SOF0) claims w x h pixels."""
+    import cv2
+    import numpy as np
+
+    ok, buf = cv2.imencode(".jpg", np.full((32, 32), 128, np.uint8))
+    b = bytearray(buf.tobytes())
+    i = b.index(b"\xff\xc0")
+    b[i + 5:i + 7] = h.to_bytes(2, "big")
+    b[i + 7:i + 9] = w.to_bytes(2, "big")
+    path.write_bytes(bytes(b))
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (2, 2), (1, 100)])
+def test_tiny_images_are_skipped_with_the_reason_not_a_crash(tmp_path, shape):
+    import cv2
+    import numpy as np
+
+    cv2.imwrite(str(tmp_path / "tiny.png"), np.full(shape, 128, np.uint8))
+    for fam in ("apriltag_36h11", "coded24"):
+        rc, err, _ = _run_measured(["detect", "tiny.png", "--family", fam], tmp_path)
+        assert rc == 1 and "too small to hold a marker (at least 16 px a side)" in err
+    # the detector itself, given such an array (the AprilTag library crashed the process on it)
+    code = ("import numpy as np; from indoorpose.markers.apriltag import MarkerDetector; "
+            f"img = np.full({shape}, 128, np.uint8); "
+            "print(len(MarkerDetector(['apriltag_36h11', 'coded24', 'aruco_4x4_50']).detect(img)))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0 and p.stdout.strip() == "0"
+
+
+@pytest.mark.parametrize("kind", ["png", "jpeg"])
+def test_decompression_bombs_are_refused_from_the_header(tmp_path, kind):
+    path = tmp_path / ("bomb.png" if kind == "png" else "bomb.jpg")
+    (_png_bomb if kind == "png" else _jpeg_claiming)(path, 20000, 20000)
+    assert path.stat().st_size < 500_000
+    rc, err, mb = _run_measured(["detect", path.name], tmp_path)
+    assert rc == 1 and "20000x20000 pixels is over the limit of 100000000 per image (--max-pixels raises it)" in err
+    assert mb < 400  # decoding it would take 400 MB (grey) to 1.2 GB (colour) more
+    rc, err, _ = _run_measured(["detect", path.name, "--max-pixels", "0"], tmp_path)
+    assert rc == 2 and "argument --max-pixels: must be from 1 to" in err
+
+
+def test_a_tiny_first_image_does_not_abort_calibrate(tmp_path, capsys):
+    import cv2
+    import numpy as np
+
+    from indoorpose.cli.main import main
+
+    assert main(["simulate", "boards", "--n", "8", "--out", str(tmp_path / "b")]) == 0
+    cv2.imwrite(str(tmp_path / "b" / "000_tiny.png"), np.zeros((1, 1), np.uint8))
+    assert main(["calibrate", str(tmp_path / "b"), "--size", "9x6", "--square", "0.025", "--min-images", "6",
+                 "--out", str(tmp_path / "cam.yaml")]) == 0
+    out = capsys.readouterr()
+    assert "000_tiny.png" in out.out + out.err and "too small to hold a marker" in out.out + out.err

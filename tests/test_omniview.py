@@ -444,7 +444,7 @@ def test_cli_bad_tour_and_odometry(tmp_path, capsys):
                  "--odometry", str(tmp_path / "odo.csv"), "--out", str(tmp_path / "t.npz")]) == 2
     assert "line 3: field y: not a number" in capsys.readouterr().err
     assert main(["experiment", "omniview-kidnap", "--quick", "--jobs", "0"]) == 2
-    assert "--jobs must be at least 1, got 0" in capsys.readouterr().err
+    assert "argument --jobs: must be from 1 to 256, got 0" in capsys.readouterr().err
 
 
 def test_illumination_control_keeps_features_stable():
@@ -590,4 +590,4 @@ def test_cli_simulate_store_tours_round_trip(tmp_path, capsys):
     # the images are the tour's own views: unwrapped, 8-bit, within a level or two of its features
     assert np.mean(np.abs(f.features - ut.features[:6])) < 0.01
     assert main(["simulate", "store", "--out", str(out), "--tours", "0"]) == 2
-    assert "--tours must be at least 1" in capsys.readouterr().err
+    assert "argument --tours: must be from 1 to 100, got 0" in capsys.readouterr().err

@@ -119,9 +119,22 @@ def test_two_runs_writing_the_same_output_each_land_whole(frames_dir, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["s.tum"]
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_an_interrupted_run_leaves_the_previous_output_and_names_the_partial_one(frames_dir, tmp_path, sig, code):
+@pytest.fixture(scope="module")
+def long_frames_dir(frames_dir):
+    """600 frames (links to the 120), so that a run is still going when the signal comes."""
     d, folder = frames_dir
+    long = d / "long"
+    long.mkdir()
+    files = sorted(folder.iterdir())
+    for k in range(600):
+        (long / f"{k:05d}.png").symlink_to(files[k % len(files)])
+    return d, long
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupted_run_leaves_the_previous_output_and_names_the_partial_one(long_frames_dir, tmp_path, sig,
+                                                                                  code):
+    d, folder = long_frames_dir
     out = tmp_path / "t.tum"
     out.write_text("# the complete output of an earlier run\n")
     before = out.read_text()
@@ -139,7 +152,7 @@ def test_an_interrupted_run_leaves_the_previous_output_and_names_the_partial_one
     partial = tmp_path / "t.tum.partial"
     assert "t.tum left as it was; " in err and str(partial) in err
     rows = _poses(partial)
-    assert 0 < len(rows) < 120 and all(len(r.split()) == 8 for r in rows)
+    assert 0 < len(rows) < 600 and all(len(r.split()) == 8 for r in rows)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.tum", "t.tum.partial"]  # no temporary file
 
 
@@ -151,3 +164,146 @@ def test_track_refuses_to_write_over_its_camera_file(frames_dir, capsys):
                  "--format", "tum"]) == 2
     assert "is also an input of this command" in capsys.readouterr().err
     assert cam.read_bytes() == before
+
+
+@pytest.mark.parametrize("raised, code", [("term", 143), ("int", 130)])
+def test_a_signal_wrapped_by_compiled_code_is_still_a_stop(monkeypatch, capsys, raised, code):
+    # Numba turns an exception raised by a signal handler during one of its calls back into Python
+    # into ``SystemError(...) from Terminated()``; that must exit like the signal, not like a bug.
+    from indoorpose.cli import main as cli_main
+
+    def run(args):
+        try:
+            raise cli_main.Terminated() if raised == "term" else KeyboardInterrupt()
+        except KeyboardInterrupt as exc:
+            raise SystemError("returned a result with an exception set") from exc
+
+    parser = cli_main.build_parser()
+    real_parse = parser.parse_args
+
+    def parse(argv):
+        ns = real_parse(argv)
+        ns.run = run
+        return ns
+
+    monkeypatch.setattr(parser, "parse_args", parse)
+    monkeypatch.setattr(cli_main, "build_parser", lambda: parser)
+    assert cli_main.main(["demo"]) == code
+    err = capsys.readouterr().err
+    assert "internal error" not in err and "Traceback" not in err
+
+
+def test_outputs_of_a_group_land_together_or_not_at_all(tmp_path):
+    from indoorpose._io import output_group
+
+    a, b = tmp_path / "site.yaml", tmp_path / "report.json"
+    a.write_text("old map\n")
+    b.write_text("old report\n")
+    with pytest.raises(RuntimeError):
+        with output_group():
+            atomic_write_text(a, "new map\n")
+            assert a.read_text() == "old map\n"  # written, synced, not yet in place
+            raise RuntimeError("the report failed")
+    assert a.read_text() == "old map\n" and b.read_text() == "old report\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.json", "site.yaml"]  # no temporary left
+    with output_group():
+        atomic_write_text(a, "new map\n")
+        atomic_write_text(b, "new report\n")
+    assert a.read_text() == "new map\n" and b.read_text() == "new report\n"
+
+
+def _files(tmp_path, *names):
+    for n in names:
+        (tmp_path / n).write_text(f"input {n}\n")
+    return [str(tmp_path / n) for n in names]
+
+
+@pytest.mark.parametrize("argv, clobbered", [
+    (["fuse", "--odometry", "{odo.csv}", "--out", "{odo.csv}"], "odo.csv"),
+    (["fuse", "--fixes", "{fix.csv}", "--out", "t.tum", "--csv", "{fix.csv}"], "fix.csv"),
+    (["evaluate", "{est.tum}", "--truth", "{truth.tum}", "--json", "{truth.tum}"], "truth.tum"),
+    (["odometry", "{pulses.txt}", "--out", "{pulses.txt}"], "pulses.txt"),
+    (["drive", "{cmds.txt}", "--sim", "--log", "{cmds.txt}"], "cmds.txt"),
+    (["omniview", "teach", "{tour.npz}", "--out", "{tour.npz}"], "tour.npz"),
+    (["omniview", "localize", "{tour.npz}", "--graph", "{g.npz}", "--out", "{g.npz}"], "g.npz"),
+    (["survey", "{a.png}", "--camera", "{cam.yaml}", "--control", "{control.yaml}", "--size", "0.1",
+      "--out", "{control.yaml}"], "control.yaml"),
+    (["survey", "{a.png}", "--camera", "{cam.yaml}", "--control", "{control.yaml}", "--size", "0.1",
+      "--out", "site.yaml", "--report", "{cam.yaml}"], "cam.yaml"),
+    (["calibrate", "{a.png}", "--size", "9x6", "--square", "0.025", "--out", "c.yaml", "--json", "{a.png}"], "a.png"),
+    (["plot", "residuals", "{r.json}", "--out", "{r.json}"], "r.json"),
+    (["retrieval", "index", "{a.png}", "--out", "{a.png}"], "a.png"),
+])
+def test_every_command_refuses_to_write_over_one_of_its_inputs(tmp_path, capsys, argv, clobbered):
+    names = {a.strip("{}") for a in argv if a.startswith("{")}
+    _files(tmp_path, *names)
+    args = [str(tmp_path / a.strip("{}")) if a.startswith("{") else a for a in argv]
+    args = [str(tmp_path / a) if a in ("t.tum", "c.yaml", "site.yaml") else a for a in args]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "is also an input of this command" in err and clobbered in err
+    assert (tmp_path / clobbered).read_text() == f"input {clobbered}\n"
+
+
+def test_two_options_naming_one_file_are_refused(tmp_path, capsys):
+    _files(tmp_path, "a.png", "cam.yaml", "control.yaml")
+    out = str(tmp_path / "x.png")
+    assert main(["survey", str(tmp_path / "a.png"), "--camera", str(tmp_path / "cam.yaml"), "--control",
+                 str(tmp_path / "control.yaml"), "--size", "0.1", "--out", str(tmp_path / "s.yaml"),
+                 "--plot", out, "--report", out]) == 2
+    assert "--report" in capsys.readouterr().err and not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.parametrize("command", ["calibrate", "survey"])
+def test_a_missing_output_folder_is_found_before_any_work(tmp_path, capsys, command):
+    # the inputs would fail differently (no pattern in grey squares, a camera file of one line): the
+    # output is checked first
+    _files(tmp_path, "cam.yaml", "control.yaml")
+    out = tmp_path / "no such folder" / "out.yaml"
+    imgs = tmp_path / "imgs"
+    imgs.mkdir()
+    for k in range(3):
+        cv2.imwrite(str(imgs / f"{k}.png"), np.full((64, 64), 128, np.uint8))
+    if command == "calibrate":
+        argv = ["calibrate", str(imgs), "--size", "9x6", "--square", "0.025", "--out", str(out)]
+    else:
+        argv = ["survey", str(imgs), "--camera", str(tmp_path / "cam.yaml"), "--control",
+                str(tmp_path / "control.yaml"), "--size", "0.1", "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "does not exist" in err and "no such folder" in err
+
+
+_LIMIT_FSIZE = """
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit}))
+from indoorpose.cli.main import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_a_full_disk_is_named_and_leaves_the_previous_file(frames_dir, tmp_path):
+    # RLIMIT_FSIZE makes writes past the limit fail with EFBIG, as a full disk fails them with ENOSPC
+    d, folder = frames_dir
+    out = tmp_path / "t.jsonl"
+    out.write_text("previous complete run\n")
+    cmd = _track_cmd(d, folder, out)
+    cmd[1:3] = ["-c", _LIMIT_FSIZE.format(limit=20_000)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert f"{out}: cannot write: File too large" in r.stderr and "Traceback" not in r.stderr
+    assert out.read_text() == "previous complete run\n"
+
+
+def test_locate_prints_each_row_as_it_is_located(frames_dir, tmp_path):
+    d, folder = frames_dir
+    cmd = [sys.executable, "-m", "indoorpose.cli.main", "locate", str(folder), "--map", str(d / "site.yaml"),
+           "--camera", str(d / "cam.yaml")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = [proc.stdout.readline() for _ in range(3)]  # header, rule, the first image's row
+    proc.send_signal(signal.SIGINT)
+    rest, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert lines[0].split()[:2] == ["image", "status"] and "00000.png" in lines[2] and " ok " in lines[2]
+    assert len((lines[2] + rest).strip().splitlines()) < 120  # stopped early, and what was located was printed

@@ -72,7 +72,7 @@ def test_cli_sheet_and_template(tmp_path, capsys):
     assert not (tmp_path / "big.pdf").exists()
     assert main(["markers", "aruco", "--family", "aruco_4x4_50", "--ids", "0-60", "--size", "0.03",
                  "--out", str(tmp_path / "a.pdf")]) == 2
-    assert "aruco_4x4_50 has ids 0-49, got 50" in capsys.readouterr().err
+    assert "--ids: '0-60' is out of range (the family has ids 0-49)" in capsys.readouterr().err
 
 
 def test_coded_sheet_and_template(tmp_path, capsys):

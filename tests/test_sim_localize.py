@@ -82,9 +82,12 @@ def test_read_image_errors(tmp_path):
     img, err = read_image(tmp_path / "missing.jpg")
     assert img is None and "no such file" in err
     good = tmp_path / "g.png"
+    cv2.imwrite(str(good), np.zeros((20, 24, 3), np.uint8))
+    img, err = read_image(good)
+    assert img.shape == (20, 24) and err == ""
     cv2.imwrite(str(good), np.zeros((5, 6, 3), np.uint8))
     img, err = read_image(good)
-    assert img.shape == (5, 6) and err == ""
+    assert img is None and "6x5 pixels is too small to hold a marker" in err
 
 
 @pytest.mark.parametrize("pos", [0, 4, 9])

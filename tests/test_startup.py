@@ -32,7 +32,7 @@ def test_pose_document_round_trip_and_a_crash_mid_write(tmp_path, monkeypatch):
         raise OSError("power cut")
 
     monkeypatch.setattr(os, "replace", crash)
-    with pytest.raises(OSError, match="power cut"):
+    with pytest.raises(FileFormatError, match="pose.json: cannot write: power cut"):
         write_pose_document(path, 11.0, (9.0, 9.0, 0.0), COV)
     monkeypatch.undo()
     # the previous document survives whole, and no temporary file is left behind

@@ -182,7 +182,7 @@ def test_bad_sources_and_options(scene, tmp_path, capsys):
     assert _track(d, tmp_path, tmp_path / "t.xyz") == 2
     assert "cannot tell the format" in capsys.readouterr().err
     assert _track(d, tmp_path, tmp_path / "t.tum", "--every", "0") == 2
-    assert "--every must be a positive integer" in capsys.readouterr().err
+    assert "argument --every: must be from 1 to 1000000, got 0" in capsys.readouterr().err
 
 
 def test_decode_ros_image_encodings():

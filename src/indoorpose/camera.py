@@ -17,9 +17,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from indoorpose._io import FileFormatError, atomic_write_text, excerpt, load_yaml_file
 
-__all__ = ["Camera"]
+__all__ = ["Camera", "MAX_IMAGE_SIDE_PX"]
 
 _VALID_DIST_LENGTHS = (0, 4, 5, 8)
+#: largest image width or height a camera file may give, pixels
+MAX_IMAGE_SIDE_PX = 100_000
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,8 @@ class Camera:
     def __post_init__(self) -> None:
         for name in ("fx", "fy", "cx", "cy"):
             value = getattr(self, name)
+            if isinstance(value, (bool, np.bool_, str)):
+                raise ValueError(f"Camera.{name}: expected a number, got {excerpt(value)}")
             try:
                 value = float(value)
             except (TypeError, ValueError):
@@ -75,8 +79,12 @@ class Camera:
         for name in ("width", "height"):
             value = getattr(self, name)
             if value is not None:
-                if int(value) != value or int(value) <= 0:
-                    raise ValueError(f"Camera.{name}: must be a positive integer, got {excerpt(value)}")
+                number = isinstance(value, (int, float, np.integer, np.floating))
+                ok = (number and not isinstance(value, (bool, np.bool_)) and math.isfinite(value)
+                      and int(value) == value and 0 < int(value) <= MAX_IMAGE_SIDE_PX)
+                if not ok:
+                    raise ValueError(f"Camera.{name}: must be a whole number of pixels from 1 to {MAX_IMAGE_SIDE_PX}, "
+                                     f"got {excerpt(value)}")
                 object.__setattr__(self, name, int(value))
 
     # ------------------------------------------------------------------ matrices
@@ -337,6 +345,15 @@ class Camera:
         if K.size != 9:
             raise FileFormatError(f"{path}: field camera_matrix: expected 9 values, got {K.size}")
         K = K.reshape(3, 3)
+        if not np.all(np.isfinite(K)):
+            raise FileFormatError(f"{path}: field camera_matrix: values must be finite, got {excerpt(K.tolist())}")
+        if K[2, 2] != 1.0 or K[2, 0] != 0.0 or K[2, 1] != 0.0 or K[1, 0] != 0.0:
+            raise FileFormatError(f"{path}: field camera_matrix: expected [fx 0 cx; 0 fy cy; 0 0 1], got "
+                                  f"{excerpt(K.tolist(), 120)} (a matrix scaled by a factor, or transposed, would give "
+                                  "a wrong pose)")
+        if K[0, 1] != 0.0:
+            raise FileFormatError(f"{path}: field camera_matrix: skew K[0][1] = {K[0, 1]:g}; this camera model has "
+                                  "none (calibrate without skew: OpenCV's default)")
         dist: tuple[float, ...] = ()
         if "distortion_coefficients" in data:
             d = matrix("distortion_coefficients")

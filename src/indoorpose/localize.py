@@ -9,13 +9,12 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Literal
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from indoorpose._io.images import read_image
 from indoorpose.camera import Camera
 from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
 from indoorpose.markers.families import is_coded
@@ -197,34 +196,6 @@ class LocateResult:
 def _num(v: float, digits: int):
     v = float(v)
     return round(v, digits) if math.isfinite(v) else None
-
-
-def read_image(path: str | os.PathLike) -> tuple[NDArray[np.uint8] | None, str]:
-    """Read an image as 8-bit grayscale.
-
-    Parameters
-    ----------
-    path : path-like
-
-    Returns
-    -------
-    image : ndarray (H, W) uint8, or None
-    error : str
-        Empty on success, otherwise why the file could not be read.
-    """
-    p = Path(path)
-    if not p.exists():
-        return None, f"{p}: no such file"
-    if p.is_dir():
-        return None, f"{p}: is a folder"
-    try:
-        data = np.fromfile(str(p), dtype=np.uint8)
-    except OSError as exc:
-        return None, f"{p}: cannot read ({exc.strerror or exc})"
-    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
-    if img is None:
-        return None, f"{p}: not a readable image (corrupt or unsupported format)"
-    return img, ""
 
 
 class Localizer:

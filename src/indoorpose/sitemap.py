@@ -31,9 +31,15 @@ import yaml
 from numpy.typing import NDArray
 
 from indoorpose._io import FileFormatError, atomic_write_text, csv_header, csv_rows, excerpt, load_yaml_file
+from indoorpose._io.text_files import read_text
 from indoorpose.markers.families import CODED_FAMILY, known_families
 
-__all__ = ["Marker", "SiteMap", "SiteMapError"]
+__all__ = ["Marker", "SiteMap", "SiteMapError", "MAX_COORDINATE_M", "MAX_MARKER_SIZE_M"]
+
+#: largest world coordinate a site map may hold, metres (UTM northings are under 1e7)
+MAX_COORDINATE_M = 1e7
+#: largest marker side, metres
+MAX_MARKER_SIZE_M = 100.0
 
 _CSV_FIELDS = ["id", "family", "x", "y", "z", "size", "nx", "ny", "nz", "ux", "uy", "uz"]
 
@@ -88,11 +94,12 @@ class Marker:
             For non-finite values, non-positive size, zero-length or non-orthogonal vectors.
         """
         c = _vec3(center, "center")
+        _check_coordinates(c, "center")
         n = _vec3(normal, "normal")
         u = _vec3(up, "up")
         size = float(size)
-        if not math.isfinite(size) or size <= 0:
-            raise ValueError(f"size must be a positive number, got {size}")
+        if not (math.isfinite(size) and 0 < size <= MAX_MARKER_SIZE_M):
+            raise ValueError(f"size must be a positive number of metres up to {MAX_MARKER_SIZE_M:g}, got {size}")
         nn, nu = np.linalg.norm(n), np.linalg.norm(u)
         if nn < 1e-9:
             raise ValueError("normal has zero length")
@@ -125,6 +132,7 @@ class Marker:
             raise ValueError(f"corners must be 4 points [x, y, z], got shape {C.shape}")
         if not np.all(np.isfinite(C)):
             raise ValueError("corners contain non-finite values")
+        _check_coordinates(C, "corners")
         center = C.mean(axis=0)
         up = (C[0] + C[1]) / 2 - (C[3] + C[2]) / 2
         right = (C[1] + C[2]) / 2 - (C[0] + C[3]) / 2
@@ -135,6 +143,14 @@ class Marker:
         size = float((np.linalg.norm(up) + np.linalg.norm(right)) / 2)
         upn = up / np.linalg.norm(up)
         return cls(int(id), family, center, size, normal, upn, C.copy())
+
+
+def _check_coordinates(v: NDArray[np.float64], name: str) -> None:
+    """World coordinates beyond :data:`MAX_COORDINATE_M` are refused: squared in the solvers they
+    overflow, and LAPACK then prints to stdout (breaking ``--format json``) before failing."""
+    if np.any(np.abs(v) > MAX_COORDINATE_M):
+        raise ValueError(f"{name} {excerpt(v.tolist())} is more than {MAX_COORDINATE_M:g} m from the origin; "
+                         "use a local site frame (subtract a reference point)")
 
 
 def _vec3(value, name: str) -> NDArray[np.float64]:
@@ -213,9 +229,9 @@ class SiteMap:
         path = Path(path)
         if path.suffix.lower() == ".csv":
             try:
-                text = path.read_text(encoding="utf-8")
-            except OSError as exc:
-                raise SiteMapError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+                text = read_text(path, "site map")
+            except FileFormatError as exc:
+                raise SiteMapError(str(exc)) from None
             return cls.from_csv_text(text, str(path))
         try:
             data = load_yaml_file(path)

@@ -18,7 +18,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose.localize import IMAGE_SUFFIXES, read_image
+from indoorpose._io.images import MAX_PIXELS, image_size, read_image, to_8bit
+from indoorpose.localize import IMAGE_SUFFIXES
 
 __all__ = ["Frame", "FrameSource", "FolderSource", "VideoSource", "BagSource", "open_source", "decode_ros_image",
            "VIDEO_SUFFIXES", "BAG_SUFFIXES", "IMAGE_MSGTYPES"]
@@ -75,9 +76,10 @@ class FolderSource(FrameSource):
     """Image files in name order. Stamps come from the file names when all of them are numbers
     (``1700000000.033.png``, as TUM RGB-D datasets), else from the index and ``fps``."""
 
-    def __init__(self, paths: Sequence[str], fps: float = 30.0) -> None:
+    def __init__(self, paths: Sequence[str], fps: float = 30.0, max_pixels: int = MAX_PIXELS) -> None:
         self.paths = list(paths)
         self.fps = fps
+        self.max_pixels = max_pixels
         stems = [Path(p).stem for p in self.paths]
         try:
             self.stamps = [float(s) for s in stems]
@@ -92,7 +94,7 @@ class FolderSource(FrameSource):
 
     def __iter__(self) -> Iterator[Frame]:
         for i, (p, t) in enumerate(zip(self.paths, self.stamps)):
-            img, err = read_image(p)
+            img, err = read_image(p, max_pixels=self.max_pixels)
             yield Frame(i, t, img, p, err)
 
 
@@ -139,7 +141,7 @@ class VideoSource(FrameSource):
             self.cap.release()
 
 
-def decode_ros_image(msg, msgtype: str) -> tuple[NDArray[np.uint8] | None, str]:
+def decode_ros_image(msg, msgtype: str, max_pixels: int = MAX_PIXELS) -> tuple[NDArray[np.uint8] | None, str]:
     """A grey uint8 image from a sensor_msgs Image or CompressedImage message.
 
     Image encodings: mono8, mono16 (scaled by 1/256), rgb8, bgr8, rgba8, bgra8, and the 8-bit Bayer
@@ -148,6 +150,9 @@ def decode_ros_image(msg, msgtype: str) -> tuple[NDArray[np.uint8] | None, str]:
     """
     if msgtype.endswith("CompressedImage"):
         data = np.frombuffer(bytes(msg.data), np.uint8)
+        size = image_size(data) if data.size else None
+        if size is not None and size[0] * size[1] > max_pixels:
+            return None, f"CompressedImage of {size[0]}x{size[1]} pixels is over the limit of {max_pixels}"
         img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
         if img is None:
             return None, f"CompressedImage ({msg.format}) could not be decoded"
@@ -160,13 +165,15 @@ def decode_ros_image(msg, msgtype: str) -> tuple[NDArray[np.uint8] | None, str]:
     if enc not in chans:
         return None, f"image encoding {msg.encoding!r} is not supported (mono8, mono16, rgb8, bgr8, rgba8, bgra8, bayer_*8)"
     bpp = chans[enc]
+    if h * w > max_pixels:
+        return None, f"image of {w}x{h} pixels is over the limit of {max_pixels}"
     if h <= 0 or w <= 0 or step < w * bpp or data.size < h * step:
         return None, f"image data ({data.size} bytes) does not match {w}x{h}, step {step}, {enc}"
     rows = data[:h * step].reshape(h, step)[:, :w * bpp]
     if bpp == 2:
         order = ">" if int(getattr(msg, "is_bigendian", 0)) else "<"
         v = rows.copy().view(np.dtype(np.uint16).newbyteorder(order)).reshape(h, w)
-        return (v >> 8).astype(np.uint8), ""
+        return to_8bit(v), ""
     img = rows.reshape(h, w, bpp) if bpp > 1 else rows.reshape(h, w)
     if enc.startswith("bayer_"):
         code = {"bayer_rggb8": cv2.COLOR_BayerRG2GRAY, "bayer_bggr8": cv2.COLOR_BayerBG2GRAY,
@@ -185,7 +192,8 @@ class BagSource(FrameSource):
     Stamps are the messages' ``header.stamp`` (the bag's receive time when the header is zero).
     """
 
-    def __init__(self, path: str | Path, topic: str | None = None) -> None:
+    def __init__(self, path: str | Path, topic: str | None = None, max_pixels: int = MAX_PIXELS) -> None:
+        self.max_pixels = max_pixels
         try:
             from rosbags.highlevel import AnyReader
             from rosbags.typesys import Stores, get_typestore
@@ -228,26 +236,39 @@ class BagSource(FrameSource):
     def __iter__(self) -> Iterator[Frame]:
         from rosbags.highlevel import AnyReader
 
-        with AnyReader([self.path], default_typestore=self._typestore) as reader:
-            conns = [c for c in reader.connections if c.topic == self.topic]
-            for i, (conn, bag_ns, raw) in enumerate(reader.messages(connections=conns)):
-                name = f"{self.topic}#{i}"
-                try:
-                    msg = reader.deserialize(raw, conn.msgtype)
-                except Exception as exc:  # a damaged message: report it, go on
-                    yield Frame(i, bag_ns * 1e-9, None, name, f"message could not be deserialized ({exc})")
-                    continue
-                st = msg.header.stamp
-                t = st.sec + st.nanosec * 1e-9 if (st.sec or st.nanosec) else bag_ns * 1e-9
-                img, err = decode_ros_image(msg, conn.msgtype)
-                yield Frame(i, t, img, name, err)
+        i = -1
+        try:
+            with AnyReader([self.path], default_typestore=self._typestore) as reader:
+                conns = [c for c in reader.connections if c.topic == self.topic]
+                for i, (conn, bag_ns, raw) in enumerate(reader.messages(connections=conns)):
+                    yield from self._frame(reader, i, conn, bag_ns, raw)
+        except (GeneratorExit, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # a truncated or damaged bag: name it and where it broke
+            from indoorpose._io import FileFormatError
+
+            raise FileFormatError(f"{self.path}: the bag cannot be read past message {i + 1} of {self.topic} "
+                                  f"({type(exc).__name__}: {exc})") from exc
+
+    def _frame(self, reader, i: int, conn, bag_ns: int, raw) -> Iterator[Frame]:
+        name = f"{self.topic}#{i}"
+        try:
+            msg = reader.deserialize(raw, conn.msgtype)
+        except Exception as exc:  # a damaged message: report it, go on
+            yield Frame(i, bag_ns * 1e-9, None, name, f"message could not be deserialized ({exc})")
+            return
+        st = msg.header.stamp
+        t = st.sec + st.nanosec * 1e-9 if (st.sec or st.nanosec) else bag_ns * 1e-9
+        img, err = decode_ros_image(msg, conn.msgtype, self.max_pixels)
+        yield Frame(i, t, img, name, err)
 
 
 def _topic_list(topics: dict[str, str]) -> str:
     return ", ".join(f"{t} ({m})" for t, m in sorted(topics.items())) or "no topics"
 
 
-def open_source(source: str, topic: str | None = None, fps: float | None = None) -> FrameSource:
+def open_source(source: str, topic: str | None = None, fps: float | None = None,
+                max_pixels: int = MAX_PIXELS) -> FrameSource:
     """Open a frame source from what the user typed.
 
     Parameters
@@ -259,6 +280,8 @@ def open_source(source: str, topic: str | None = None, fps: float | None = None)
         Bag image topic (needed when the bag has several).
     fps : float, optional
         Frame rate for stamping image folders (default 30) or overriding a video's.
+    max_pixels : int
+        Image files and bag images with more pixels are failed frames, unread.
     """
     s = str(source)
     if s.isdigit():
@@ -268,19 +291,19 @@ def open_source(source: str, topic: str | None = None, fps: float | None = None)
     p = Path(s)
     if p.is_dir():
         if (p / "metadata.yaml").exists():
-            return BagSource(p, topic)
+            return BagSource(p, topic, max_pixels)
         files = sorted(str(f) for f in p.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES)
         if not files:
             raise ValueError(f"{p}: no images in the folder (and no metadata.yaml of a ROS 2 bag)")
-        return FolderSource(files, fps or 30.0)
+        return FolderSource(files, fps or 30.0, max_pixels)
     if not p.exists():
         raise ValueError(f"{p}: no such file or folder")
     suf = p.suffix.lower()
     if suf in BAG_SUFFIXES:
-        return BagSource(p, topic)
+        return BagSource(p, topic, max_pixels)
     if suf in VIDEO_SUFFIXES:
         return VideoSource(s, fps)
     if suf in IMAGE_SUFFIXES:
-        return FolderSource([s], fps or 30.0)
+        return FolderSource([s], fps or 30.0, max_pixels)
     raise ValueError(f"{p}: not a folder, image, video ({', '.join(VIDEO_SUFFIXES)}) or bag "
                      f"({', '.join(BAG_SUFFIXES)})")

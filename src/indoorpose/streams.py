@@ -18,18 +18,26 @@ Each stream's time stamps must not go backwards; errors name the file, the line 
 from __future__ import annotations
 
 import math
+import contextlib
 import os
 
 from indoorpose._io import FileFormatError, csv_header, csv_rows, excerpt
+from indoorpose._io.text_files import read_text
 from indoorpose.filters.fusion import ImuYawRate, PoseFix, PositionFix, UwbRange, WheelOdometry
 
 __all__ = ["read_anchors", "read_odometry_stream", "read_imu_stream", "read_uwb_stream", "read_uwb_positions",
            "read_visual_fixes"]
 
 
+@contextlib.contextmanager
+def _lines(path):
+    """The file's lines (line ends kept, for the csv module), read by :func:`read_text`."""
+    yield read_text(path, "CSV file").splitlines(keepends=True)
+
+
 def _rows(path, required: list[str], optional: list[str]):
     src = os.fspath(path)
-    with open(path, newline="", encoding="utf-8") as fh:
+    with _lines(path) as fh:
         reader = csv_rows(fh, src)
         try:
             header = csv_header(next(reader)[1], src)
@@ -128,7 +136,7 @@ def read_visual_fixes(path) -> list:
     angles are not the robot's heading), and rows whose ``status`` is not ``ok`` are skipped.
     """
     src = os.fspath(path)
-    with open(path, newline="", encoding="utf-8") as fh:
+    with _lines(path) as fh:
         header = csv_header(next(csv_rows(fh, src), (1, []))[1], src)
     if "x_m" in header:
         out = []

@@ -21,6 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose._io import FileFormatError, OutputFile, csv_header, csv_rows, excerpt
+from indoorpose._io.npz_files import load_npz
+from indoorpose._io.text_files import read_text
 
 __all__ = ["TourData", "load_tour", "save_tour", "read_odometry_csv"]
 
@@ -57,20 +59,13 @@ def load_tour(path: str | os.PathLike) -> TourData:
         the first bad step).
     """
     path = Path(path)
-    if not path.exists():
-        raise FileFormatError(f"{path}: no such file")
-    try:
-        with np.load(path) as z:
-            data = {k: np.asarray(z[k], float) for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise FileFormatError(f"{path}: not a tour file ({exc})") from exc
-    for k in ("odometry", "features"):
-        if k not in data:
-            raise FileFormatError(f"{path}: array '{k}' is missing (a tour has odometry (T, 3) and features (T, n, 3))")
+    data = {k: v.astype(float) for k, v in load_npz(path, "tour", {"odometry": 2, "features": 3}).items()}
     odo, F = data["odometry"], data["features"]
     if odo.ndim != 2 or odo.shape[1] != 3:
         raise FileFormatError(f"{path}: odometry must have shape (T, 3), got {odo.shape}")
     T = len(odo)
+    if T == 0:
+        raise FileFormatError(f"{path}: the tour has no steps")
     if F.ndim != 3 or F.shape[0] != T or F.shape[2] != 3:
         raise FileFormatError(f"{path}: features must have shape ({T}, n_sectors, 3), got {F.shape}")
     for k, a in (("odometry", odo), ("features", F)):
@@ -97,8 +92,8 @@ def read_odometry_csv(path: str | os.PathLike) -> tuple[NDArray[np.float64], NDA
     path = Path(path)
     if not path.exists():
         raise FileFormatError(f"{path}: no such file")
-    with open(path, newline="", encoding="utf-8") as fh:
-        lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
+    lines = [ln for ln in read_text(path, "CSV file").splitlines(keepends=True)
+             if ln.strip() and not ln.lstrip().startswith("#")]
     rows = csv_rows(lines, str(path))
     fields = csv_header(next(rows, (1, []))[1], str(path))
     missing = [f for f in ("x", "y", "phi") if f not in fields]

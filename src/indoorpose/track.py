@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from indoorpose._io import OutputFile
+from indoorpose._io.output import write_error
 from indoorpose.evaluation.trajectory import TUM_HEADER, tum_line
 from indoorpose.localize import LocateResult, Localizer
 from indoorpose.sources import Frame, FrameSource
@@ -152,7 +153,19 @@ class TrajectoryWriter:
             self._csv.writerow(_CSV_HEADER)
 
     def write(self, tf: TrackedFrame) -> None:
-        """Append one frame."""
+        """Append one frame.
+
+        Raises
+        ------
+        FileFormatError
+            The file cannot be written (a full disk, a quota): the message names it.
+        """
+        try:
+            self._write(tf)
+        except OSError as exc:
+            raise write_error(exc, self.path) from exc
+
+    def _write(self, tf: TrackedFrame) -> None:
         res = tf.result
         self.n_frames += 1
         pos = quat = std = None

@@ -5,8 +5,10 @@
 fsyncs it, and renames it over the target in one atomic step, then fsyncs the folder. Until then
 the previous file stays as it was; a run that fails or is interrupted removes its temporary file,
 or, for streamed outputs (``keep_partial``), leaves what it wrote as ``NAME.partial`` and says so.
-Temporary files of processes that died without cleaning up (SIGKILL, power loss) are removed by
-the next writer of the same target.
+Outputs written inside :func:`output_group` land together: each is complete on disk first, then
+all are renamed in one burst with Ctrl-C and SIGTERM held back, so a map never lands beside the
+report of an earlier run. Temporary files of processes that died without cleaning up (SIGKILL,
+power loss) are removed by the next writer of the same target.
 
 The target is resolved first (:func:`resolve_output`): through symlinks to the file they name (the
 link stays a link), refused when it exists and is not a regular file (a folder, a device such as
@@ -16,16 +18,22 @@ writable - before any work is done.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import errno
 import os
 import re
+import signal
 import stat
 import tempfile
+import threading
 from pathlib import Path
-from typing import IO, Iterable
+from typing import IO, Iterable, Iterator
 
 from indoorpose._io.errors import FileFormatError
 
-__all__ = ["OutputFile", "resolve_output", "atomic_write_text", "atomic_write_bytes", "save_figure", "write_image"]
+__all__ = ["OutputFile", "output_group", "write_error", "resolve_output", "atomic_write_text", "atomic_write_bytes",
+           "save_figure", "write_image"]
 
 
 def _kind(mode: int) -> str:
@@ -149,7 +157,10 @@ class OutputFile:
         self.done = False
 
     def commit(self) -> Path:
-        """Sync the file and move it into place; returns the target."""
+        """Sync the file and move it into place; returns the target.
+
+        Inside :func:`output_group` the file is synced now and moved when the group ends.
+        """
         if self.done:
             return self.target
         try:
@@ -159,10 +170,21 @@ class OutputFile:
             umask = os.umask(0)
             os.umask(umask)
             os.chmod(self.tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file ordinary permissions
-            os.replace(self.tmp, self.target)
-        except BaseException:
+        except BaseException as exc:
             self.abort()
-            raise
+            raise write_error(exc, self.path) from exc
+        group = _GROUP.get()
+        if group is not None:
+            group.append(self)
+            return self.target
+        return self._move()
+
+    def _move(self) -> Path:
+        try:
+            os.replace(self.tmp, self.target)
+        except BaseException as exc:
+            self.abort()
+            raise write_error(exc, self.path) from exc
         self.done = True
         try:  # make the rename itself durable (a crash right after it keeps the new file)
             dfd = os.open(self.target.parent, os.O_RDONLY)
@@ -203,8 +225,62 @@ class OutputFile:
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
             self.commit()
-        else:
-            self.abort()
+            return
+        self.abort()
+        named = write_error(exc, self.path)
+        if named is not exc:
+            raise named from exc
+
+
+def write_error(exc: BaseException, path: str | os.PathLike) -> BaseException:
+    """``exc`` as a :class:`FileFormatError` naming ``path`` when it is an OS error that names no file
+    (a full disk, a quota, an I/O error: ``[Errno 28] No space left on device``)."""
+    if isinstance(exc, OSError) and not isinstance(exc, FileFormatError) and exc.filename is None:
+        reason = exc.strerror or errno.errorcode.get(exc.errno or 0, str(exc))
+        return FileFormatError(f"{path}: cannot write: {reason}; the previous file, if any, is left as it was")
+    return exc
+
+
+_GROUP: contextvars.ContextVar[list[OutputFile] | None] = contextvars.ContextVar("indoorpose_output_group",
+                                                                                 default=None)
+
+
+@contextlib.contextmanager
+def output_group() -> Iterator[None]:
+    """Outputs committed inside land together when the block ends, or none of them does.
+
+    Each :class:`OutputFile` committed in the block is written and synced; at the end of the block
+    all are renamed into place one after the other with SIGINT and SIGTERM held back (so a Ctrl-C
+    cannot fall between two of them). An exception in the block removes them all and leaves every
+    previous file as it was.
+    """
+    if _GROUP.get() is not None:  # nested: the outer group decides
+        yield
+        return
+    pending: list[OutputFile] = []
+    token = _GROUP.set(pending)
+    try:
+        yield
+    except BaseException:
+        for f in pending:
+            f.abort()
+        raise
+    finally:
+        _GROUP.reset(token)
+    held = {signal.SIGINT, signal.SIGTERM}
+    main = threading.current_thread() is threading.main_thread() and hasattr(signal, "pthread_sigmask")
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held) if main else None
+    try:
+        for i, f in enumerate(pending):
+            try:
+                f._move()
+            except BaseException:
+                for g in pending[i + 1:]:
+                    g.abort()
+                raise
+    finally:
+        if old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str, inputs: Iterable[str | os.PathLike | None] = ()) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 import yaml
 
 from indoorpose._io.errors import FileFormatError, excerpt
+from indoorpose._io.text_files import read_text
 
 __all__ = ["load_yaml_file", "MAX_EXPANDED_VALUES", "MAX_YAML_BYTES"]
 
@@ -69,16 +70,7 @@ def load_yaml_file(path: str | os.PathLike) -> object:
     accepted.
     """
     path = Path(path)
-    try:
-        size = path.stat().st_size
-        if size > MAX_YAML_BYTES:
-            raise FileFormatError(f"{path}: {size} bytes is too large for a YAML file of this kind "
-                                  f"(at most {MAX_YAML_BYTES})")
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise FileFormatError(f"{path}: not UTF-8 text (byte {exc.start})") from exc
-    except OSError as exc:
-        raise FileFormatError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    text = read_text(path, "YAML file", MAX_YAML_BYTES)
     if text.startswith("%YAML:1.0"):
         text = "%YAML 1.1" + text[len("%YAML:1.0"):]
         if not text.splitlines()[1:2] or text.splitlines()[1].strip() != "---":

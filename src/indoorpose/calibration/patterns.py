@@ -15,7 +15,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Pattern", "PatternDetection", "parse_size"]
+from indoorpose._io.errors import excerpt
+
+__all__ = ["Pattern", "PatternDetection", "parse_size", "MIN_PATTERN_SIDE", "MAX_PATTERN_SIDE"]
+
+#: fewest and most points (chessboard: inner corners; charuco: squares; circles) along a side
+MIN_PATTERN_SIDE = 3
+MAX_PATTERN_SIDE = 200
 
 PatternKind = Literal["chessboard", "charuco", "circles", "acircles"]
 
@@ -26,9 +32,9 @@ def parse_size(text: str) -> tuple[int, int]:
     try:
         cols, rows = (int(p) for p in parts)
     except ValueError:
-        raise ValueError(f"--size must be COLSxROWS such as 9x6, got {text!r}") from None
-    if cols < 2 or rows < 2:
-        raise ValueError(f"--size needs at least 2 x 2, got {text!r}")
+        raise ValueError(f"--size must be COLSxROWS such as 9x6, got {excerpt(text)}") from None
+    if not (MIN_PATTERN_SIDE <= cols <= MAX_PATTERN_SIDE and MIN_PATTERN_SIDE <= rows <= MAX_PATTERN_SIDE):
+        raise ValueError(f"--size: each side from {MIN_PATTERN_SIDE} to {MAX_PATTERN_SIDE}, got {excerpt(text)}")
     return cols, rows
 
 
@@ -78,6 +84,11 @@ class Pattern:
     def __post_init__(self) -> None:
         if self.kind not in ("chessboard", "charuco", "circles", "acircles"):
             raise ValueError(f"pattern must be chessboard, charuco, circles or acircles, got {self.kind!r}")
+        for name in ("cols", "rows"):
+            n = getattr(self, name)
+            if not (isinstance(n, (int, np.integer)) and MIN_PATTERN_SIDE <= n <= MAX_PATTERN_SIDE):
+                raise ValueError(f"pattern {name} must be an integer from {MIN_PATTERN_SIDE} to {MAX_PATTERN_SIDE} "
+                                 f"(OpenCV finds no smaller chessboard), got {excerpt(n)}")
         if not (np.isfinite(self.square_m) and self.square_m > 0):
             raise ValueError(f"square size must be a positive length in metres, got {self.square_m}")
         if self.kind == "charuco":

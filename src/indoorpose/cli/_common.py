@@ -8,7 +8,8 @@ from typing import Iterable, Iterator, Sequence, TypeVar
 
 from indoorpose.localize import IMAGE_SUFFIXES
 
-__all__ = ["expand_images", "read_images", "progress", "format_table", "add_detector_arguments", "detector_config"]
+__all__ = ["expand_images", "read_images", "progress", "format_table", "add_detector_arguments", "detector_config",
+           "add_image_arguments", "max_pixels", "check_outputs", "StreamTable", "int_in", "float_in"]
 
 T = TypeVar("T")
 
@@ -30,17 +31,17 @@ def expand_images(paths: Sequence[str]) -> list[str]:
 
 
 def read_images(paths: Sequence[str], desc: str, skipped: list[tuple[str, str]],
-                size: tuple[int, int] | None = None) -> Iterator[tuple[str, "object"]]:
+                size: tuple[int, int] | None = None, max_pixels: int | None = None) -> Iterator[tuple[str, "object"]]:
     """Yield ``(path, grey image)`` for the readable images of one size, with a progress bar.
 
     Unreadable images, and images of another size than ``size`` (or, without it, than the first readable
     image), are appended to ``skipped`` as ``(path, reason)`` and not yielded.
     """
-    from indoorpose.localize import read_image
+    from indoorpose._io.images import MAX_PIXELS, read_image
 
     whose = "the first was" if size is None else "the camera is calibrated for"
     for path in progress(paths, desc):
-        img, err = read_image(path)
+        img, err = read_image(path, max_pixels=max_pixels or MAX_PIXELS)
         if img is None:
             skipped.append((path, err.removeprefix(f"{path}: ")))
             continue
@@ -74,6 +75,133 @@ def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]]) -> st
     return "\n".join([line, sep, *body])
 
 
+def int_in(lo: int, hi: int):
+    """An argparse ``type``: an integer in ``[lo, hi]`` (every count a user types is bounded).
+
+    A value outside is an argparse error (exit 2, naming the option), before any work.
+    """
+    import argparse
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer from {lo} to {hi}, got {text[:40]!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be from {lo} to {hi}, got {text[:40]}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def float_in(lo: float, hi: float, *, low_open: bool = False, high_open: bool = False):
+    """An argparse ``type``: a finite number in ``[lo, hi]`` (``(lo`` / ``hi)`` when open); NaN is refused."""
+    import argparse
+    import math
+
+    what = f"{'(' if low_open else '['}{lo:g}, {hi:g}{')' if high_open else ']'}"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number in {what}, got {text[:40]!r}") from None
+        ok = (math.isfinite(value) and (value > lo if low_open else value >= lo)
+              and (value < hi if high_open else value <= hi))
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be a number in {what}, got {text[:40]}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+class StreamTable:
+    """A table printed a row at a time, as results come (a Ctrl-C keeps the rows printed so far).
+
+    The widths are fixed up front (a longer cell pushes its row to the right); columns are right
+    aligned but the last, which holds free text. Rows go through ``tqdm.write`` so that they do not
+    tear a progress bar on the same terminal.
+
+    Parameters
+    ----------
+    headers : sequence of str
+    widths : sequence of int
+        Least width per column (the header's length is the floor).
+    out : file object, optional
+        Default ``sys.stdout``.
+    """
+
+    def __init__(self, headers: Sequence[str], widths: Sequence[int], out=None) -> None:
+        self.out = out or sys.stdout
+        self.widths = [max(len(h), int(w)) for h, w in zip(headers, widths)]
+        self._print(self._line(headers))
+        self._print("  ".join("-" * w for w in self.widths))
+
+    def _line(self, cells: Sequence[object]) -> str:
+        cells = [str(c) for c in cells]
+        head = [c.rjust(w) for c, w in zip(cells[:-1], self.widths[:-1])]
+        return "  ".join([*head, cells[-1]]).rstrip()
+
+    def _print(self, line: str) -> None:
+        from tqdm import tqdm
+
+        tqdm.write(line, file=self.out)
+        self.out.flush()
+
+    def row(self, cells: Sequence[object]) -> None:
+        """Print one row now."""
+        self._print(self._line(cells))
+
+
+def check_outputs(outputs: dict[str, str | None], inputs: Iterable[str | None] = ()) -> None:
+    """Refuse, before any work, outputs that cannot or must not be written.
+
+    Parameters
+    ----------
+    outputs : dict of str to path or None
+        Option name (as the user typed it, e.g. ``"--out"``) to the path given; ``None`` = not given.
+    inputs : iterable of path or None
+        The command's input files: an output that is one of them is refused.
+
+    Raises
+    ------
+    FileFormatError
+        An output is a folder, a device or an input; its folder is missing or not writable; or two
+        options name the same file.
+    """
+    from indoorpose._io.output import resolve_output
+
+    inputs = [i for i in inputs if i is not None]
+    seen: dict[Path, str] = {}
+    for option, path in outputs.items():
+        if path is None:
+            continue
+        real = resolve_output(path, inputs=inputs)
+        if real in seen:
+            from indoorpose._io.errors import FileFormatError
+
+            raise FileFormatError(f"{option} {path}: is also the {seen[real]} output; give each output its own file")
+        seen[real] = option
+
+
+def add_image_arguments(p) -> None:
+    """``--max-pixels``, for every command that reads image files."""
+    from indoorpose._io.images import MAX_PIXELS
+
+    p.add_argument("--max-pixels", type=int_in(1, 10**10), default=MAX_PIXELS, metavar="N",
+                   help=f"refuse images with more pixels, read from the file's header before decoding "
+                        f"(default {MAX_PIXELS})")
+
+
+def max_pixels(args) -> int:
+    """The validated ``--max-pixels``."""
+    if args.max_pixels < 1:
+        raise ValueError(f"--max-pixels must be positive, got {args.max_pixels}")
+    return int(args.max_pixels)
+
+
 def add_detector_arguments(p) -> None:
     """The detector options shared by ``detect``, ``locate`` and ``track``."""
     p.add_argument("--detector", choices=["auto", "opencv", "apriltag3"], default="auto",
@@ -81,14 +209,15 @@ def add_detector_arguments(p) -> None:
     p.add_argument("--corner-refinement", choices=["edge", "subpix", "none"], default="edge",
                    help="corners of square markers: lines fitted to the edges (default), cv2.cornerSubPix, or "
                         "the detector's own")
-    p.add_argument("--quad-decimate", type=float, default=1.0,
+    p.add_argument("--quad-decimate", type=float_in(1, 16), default=1.0,
                    help="AprilTag 3 decimation: 1 = full resolution (default), 2 = faster, misses small tags")
-    p.add_argument("--min-white-black-diff", type=int, metavar="GREY",
+    p.add_argument("--min-white-black-diff", type=int_in(0, 255), metavar="GREY",
                    help="AprilTag 3: neighbourhoods spanning fewer grey levels are not searched (default: set per "
                         "image from its contrast and noise; 5 = the library's own, slow on noisy images)")
     p.add_argument("--refine-edges", action="store_true",
                    help="AprilTag 3's own edge refinement before decoding (off by default: fewer tags found on "
                         "real photos)")
+    add_image_arguments(p)
 
 
 def detector_config(args):

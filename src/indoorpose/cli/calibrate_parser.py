@@ -6,11 +6,15 @@ import json
 import sys
 from pathlib import Path
 
+from indoorpose.cli._common import float_in, int_in
+
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub) -> None:
     """Register the subcommand."""
+    from indoorpose.cli._common import add_image_arguments
+
     p = sub.add_parser("calibrate", help="calibrate a camera from pattern photos (OpenCV)",
                        description="Find the pattern in every image, calibrate (OpenCV), reject outlier images by "
                                    "name, and write the camera in our YAML and OpenCV FileStorage (and optionally "
@@ -20,19 +24,20 @@ def add_parser(sub) -> None:
     p.add_argument("--size", required=True, metavar="COLSxROWS",
                    help="chessboard: inner corners (9x6); charuco: squares (7x5); circles/acircles: circles per "
                         "row x rows (acircles as OpenCV's asymmetric grid, e.g. 4x11)")
-    p.add_argument("--square", type=float, required=True, metavar="M",
+    p.add_argument("--square", type=float_in(0, 10, low_open=True), required=True, metavar="M",
                    help="square side or circle spacing, metres")
-    p.add_argument("--marker", type=float, metavar="M", help="charuco: marker side, metres (default 0.75 x square)")
+    p.add_argument("--marker", type=float_in(0, 10, low_open=True), metavar="M", help="charuco: marker side, metres (default 0.75 x square)")
     p.add_argument("--dictionary", default="aruco_5x5_100", help="charuco: marker dictionary (default aruco_5x5_100)")
     p.add_argument("--model", choices=["plumb_bob", "k1k2", "rational"], default="plumb_bob",
                    help="distortion: k1 k2 p1 p2 k3 (default), k1 k2 p1 p2, or 8-coefficient rational")
     p.add_argument("--fix-aspect", action="store_true", help="fx = fy")
     p.add_argument("--fix-principal-point", action="store_true", help="principal point at the image centre")
     p.add_argument("--zero-tangential", action="store_true", help="p1 = p2 = 0")
-    p.add_argument("--min-images", type=int, default=6, help="fewest usable images (default 6)")
-    p.add_argument("--outlier-factor", type=float, default=3.0,
+    p.add_argument("--min-images", type=int_in(1, 10_000), default=6, help="fewest usable images (default 6)")
+    p.add_argument("--outlier-factor", type=float_in(0, 1e6, low_open=True), default=3.0,
                    help="reject an image whose RMS error is over this times the median image (default 3)")
     p.add_argument("--out", required=True, metavar="CAMERA.yaml", help="our camera YAML")
+    add_image_arguments(p)
     p.add_argument("--opencv-out", metavar="FILE.yaml",
                    help="OpenCV FileStorage copy (default: OUT with .opencv.yaml)")
     p.add_argument("--ros-out", metavar="FILE.yaml", help="also a ROS camera_info YAML")
@@ -45,10 +50,9 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """Calibrate; exit 0 when a camera was written (skipped images are listed), 2 when it could not be."""
-    from indoorpose._io import atomic_write_text
-    from indoorpose.calibration import (CalibrationConfig, Pattern, PatternView, calibrate_views,
-                                        calibration_convergence, parse_size)
-    from indoorpose.cli._common import expand_images, format_table, read_images
+    from indoorpose._io import output_group
+    from indoorpose.calibration import CalibrationConfig, Pattern, parse_size
+    from indoorpose.cli._common import check_outputs, expand_images
 
     cols, rows = parse_size(args.size)
     pattern = Pattern(args.pattern, cols, rows, args.square, args.marker, args.dictionary)
@@ -58,8 +62,21 @@ def run(args) -> int:
     paths = expand_images(args.images)
     if not paths:
         raise ValueError("no images found in the given folders")
+    cv_out = args.opencv_out or str(Path(args.out).with_suffix("")) + ".opencv.yaml"
+    check_outputs({"--out": args.out, "--opencv-out": cv_out, "--ros-out": args.ros_out,
+                   "--convergence": args.convergence, "--json": args.json}, inputs=paths)
+    with output_group():  # the camera files, the plot and the report land together or not at all
+        return _calibrate(args, pattern, config, paths, cv_out)
+
+
+def _calibrate(args, pattern, config, paths, cv_out) -> int:
+    from indoorpose._io import atomic_write_text
+    from indoorpose.calibration import PatternView, calibrate_views, calibration_convergence
+    from indoorpose.cli._common import format_table, max_pixels, read_images
+
+    cols, rows = pattern.cols, pattern.rows
     views, skipped, size = [], [], None
-    for path, img in read_images(paths, "calibrate", skipped):
+    for path, img in read_images(paths, "calibrate", skipped, max_pixels=max_pixels(args)):
         size = size or (img.shape[1], img.shape[0])
         det = pattern.detect(img)
         if det is None:
@@ -83,7 +100,6 @@ def run(args) -> int:
     print("distortion " + "  ".join(f"{k} {v:.5f} +- {s[k]:.5f}" for k, v in
                                     zip(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"), cam.dist)))
     cam.save(args.out)
-    cv_out = args.opencv_out or str(Path(args.out).with_suffix("")) + ".opencv.yaml"
     cam.save(cv_out, format="opencv")
     written = [args.out, cv_out]
     if args.ros_out:

@@ -9,6 +9,8 @@ from pathlib import Path
 
 from indoorpose.cli._common import format_table
 
+from indoorpose.cli._common import int_in
+
 __all__ = ["add_parser", "run"]
 
 
@@ -18,7 +20,7 @@ def add_parser(sub) -> None:
                        description="Built-in demo on synthetic data (seed 002's room BC129).")
     p.add_argument("--out", default="demo_out", metavar="DIR", help="output folder (default demo_out)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--frames-between", type=int, default=8, help="frames between two stations (default 8)")
+    p.add_argument("--frames-between", type=int_in(0, 1000), default=8, help="frames between two stations (default 8)")
     p.add_argument("--no-moved-tags", action="store_true", help="keep the world exactly as surveyed")
     p.add_argument("--no-coded", action="store_true", help="AprilTags only (no coded targets of seed 000)")
     p.add_argument("--quiet", action="store_true", help="summary only, no per-frame table")

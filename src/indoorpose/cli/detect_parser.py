@@ -24,6 +24,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """Detect and print; exit 1 if any image could not be read."""
+    from indoorpose.cli._common import max_pixels
     from indoorpose.localize import read_image
     from indoorpose.markers.apriltag import MarkerDetector
 
@@ -35,7 +36,7 @@ def run(args) -> int:
     any_failed = False
     rows = []
     for path in progress(paths, "detect"):
-        img, err = read_image(path)
+        img, err = read_image(path, max_pixels=max_pixels(args))
         if img is None:
             any_failed = True
             record = {"image": path, "status": "failed", "reason": err, "detections": []}

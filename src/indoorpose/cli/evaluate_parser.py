@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+from indoorpose.cli._common import float_in
+
 __all__ = ["add_parser", "run"]
 
 
@@ -18,12 +20,12 @@ def add_parser(sub) -> None:
     p.add_argument("--truth", required=True, metavar="TRUTH")
     p.add_argument("--compare", nargs="+", default=[], metavar="EST", help="more estimates for the same table")
     p.add_argument("--labels", nargs="+", metavar="NAME", help="names for the estimates (default: file names)")
-    p.add_argument("--max-diff", type=float, default=0.01, metavar="S", help="association tolerance (default 0.01 s)")
-    p.add_argument("--offset", type=float, default=0.0, metavar="S", help="added to the estimates' stamps")
+    p.add_argument("--max-diff", type=float_in(0, 1e6, low_open=True), default=0.01, metavar="S", help="association tolerance (default 0.01 s)")
+    p.add_argument("--offset", type=float_in(-1e12, 1e12), default=0.0, metavar="S", help="added to the estimates' stamps")
     p.add_argument("--align", choices=["none", "se3", "sim3"], default="none",
                    help="align each estimate to the truth first (evo -a / -as); default none (site frame)")
     p.add_argument("--horizontal", action="store_true", help="errors in x, y only")
-    p.add_argument("--loss", type=float, default=2.5, metavar="M", help="loss threshold (default 2.5 m, seed 003)")
+    p.add_argument("--loss", type=float_in(0, 1e6, low_open=True), default=2.5, metavar="M", help="loss threshold (default 2.5 m, seed 003)")
     p.add_argument("--plot", metavar="DIR", help="write trajectories.png, errors.png, cdf.png to DIR")
     p.add_argument("--json", metavar="OUT", help="write the full report (per-frame errors) to OUT")
     p.set_defaults(run=run)
@@ -34,6 +36,9 @@ def run(args) -> int:
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import format_table
     from indoorpose.evaluation.evaluate import EvaluationConfig, evaluate_positions, read_positions
+    from indoorpose.cli._common import check_outputs
+
+    check_outputs({"--json": args.json}, inputs=[args.truth, *args.estimates, *args.compare])
 
     files = list(args.estimates) + list(args.compare)
     names = args.labels

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from indoorpose.cli._common import int_in
+
 __all__ = ["add_parser", "run"]
 
 
@@ -20,7 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--json", metavar="OUT", help='write {"rows": [...], "summary": {...}} to OUT')
     p.add_argument("--out", metavar="DIR", default="experiment_out",
                    help="folder for the figures (PNG, named after the experiment; default experiment_out)")
-    p.add_argument("--jobs", type=int, default=1, metavar="N",
+    p.add_argument("--jobs", type=int_in(1, 256), default=1, metavar="N",
                    help="worker processes for the experiments that can use them (omniview-*); same figures")
     p.set_defaults(run=run)
 
@@ -28,8 +30,10 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     """Run one experiment and print its table."""
     from indoorpose._io import atomic_write_text
+    from indoorpose.cli._common import check_outputs
     from indoorpose.experiments import EXPERIMENTS
 
+    check_outputs({"--json": args.json})
     exp = EXPERIMENTS[args.name]
     if args.jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")

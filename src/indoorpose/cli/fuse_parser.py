@@ -6,6 +6,8 @@ import sys
 
 import numpy as np
 
+from indoorpose.cli._common import float_in
+
 __all__ = ["add_parser", "run_fuse"]
 
 
@@ -21,8 +23,8 @@ def add_parser(sub) -> None:
     p.add_argument("--uwb-position", metavar="UWBPOS.csv", help="t,x,y[,sigma]")
     p.add_argument("--fixes", metavar="FIXES.csv", help="t,x,y,phi[,sigma_xy,sigma_phi] (e.g. from locate)")
     p.add_argument("--start", metavar="X,Y,PHI", help="initial pose (default: the first position or fix)")
-    p.add_argument("--tag-height", type=float, default=0.0, metavar="M", help="height of the robot's UWB tag")
-    p.add_argument("--gate", type=float, default=0.997, help="chi-square probability of the outlier gate "
+    p.add_argument("--tag-height", type=float_in(-100, 100), default=0.0, metavar="M", help="height of the robot's UWB tag")
+    p.add_argument("--gate", type=float_in(0, 1, low_open=True, high_open=True), default=0.997, help="chi-square probability of the outlier gate "
                                                              "(1 turns it off)")
     p.add_argument("--out", required=True, metavar="TRAJ.tum", help="fused trajectory (TUM)")
     p.add_argument("--csv", metavar="TRAJ.csv", help="also t,x,y,phi,v,omega,sx,sy,sphi")
@@ -37,6 +39,10 @@ def run_fuse(args) -> int:
     from indoorpose.cli.robot_parser import _write_tum
     from indoorpose.filters.fusion import FusionConfig, PlanarFusion, PoseFix, PositionFix
     from indoorpose.robot.odometry import theta_from_phi
+    from indoorpose.cli._common import check_outputs
+
+    check_outputs({"--out": args.out, "--csv": args.csv, "--plot": args.plot},
+                  inputs=[args.odometry, args.imu, args.uwb, args.anchors, args.uwb_position, args.fixes])
 
     anchors = streams.read_anchors(args.anchors) if args.anchors else {}
     if args.uwb and not anchors:

@@ -8,7 +8,10 @@ import sys
 
 import numpy as np
 
-from indoorpose.cli._common import add_detector_arguments, detector_config, expand_images, format_table, progress
+from indoorpose.cli._common import (
+    add_detector_arguments, detector_config, expand_images, max_pixels, progress, StreamTable)
+
+from indoorpose.cli._common import float_in
 
 __all__ = ["add_parser", "run", "add_solver_arguments", "locate_config"]
 
@@ -42,10 +45,10 @@ def add_solver_arguments(p) -> None:
                    help="ls: rigid fit (default) or the seed's 12-parameter LS (fails for coplanar markers)")
     p.add_argument("--srls-weights", choices=["none", "model"], default="none",
                    help="srls: unweighted (the seed) or inverse range variances from the range-noise model")
-    p.add_argument("--known-height", type=float, metavar="Z_M",
+    p.add_argument("--known-height", type=float_in(-1e4, 1e4), metavar="Z_M",
                    help="srls/mds: the camera (rig) height in metres when known; solves in 2D")
     p.add_argument("--weighting", choices=["tukey", "unit"], default="tukey")
-    p.add_argument("--tukey-c", type=float, default=8.0, help="Tukey regression factor c (seed 000: 8)")
+    p.add_argument("--tukey-c", type=float_in(0, 1e6, low_open=True), default=8.0, help="Tukey regression factor c (seed 000: 8)")
     p.add_argument("--observations", choices=["corners", "center"], default="corners",
                    help="marker corners (default) or centres only")
     add_detector_arguments(p)
@@ -90,10 +93,13 @@ def run(args) -> int:
     from indoorpose.localize import LocateResult
     from indoorpose.sources import FolderSource
 
-    rows = []
+    table = None
+    if args.format == "table":
+        table = StreamTable(["image", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "sigma0_px", "markers",
+                             "rejected", "reason"], [min(60, max(len(p) for p in paths)), 6, 6, 6, 6, 11, 9, 7, 8, 0])
     n_failed = 0
     # the next images are read on a second thread while one is located
-    for frame in progress(ReadAhead(FolderSource(paths)), "locate"):
+    for frame in progress(ReadAhead(FolderSource(paths, max_pixels=max_pixels(args))), "locate"):
         path = frame.name
         res = localizer.locate(frame.image, path) if frame.image is not None else LocateResult(path, "failed", frame.error)
         n_failed += not res.ok
@@ -108,10 +114,7 @@ def run(args) -> int:
             writer.writerow([path, res.status, res.reason, res.method, *c, *[("" if v is None else v) for v in s], *a,
                              d.get("sigma0_px") or "", res.n_points, used, "; ".join(d["warnings"])])
         else:
-            rows.append(_table_row(path, res))
-    if args.format == "table":
-        print(format_table(["image", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "sigma0_px", "markers",
-                            "rejected", "reason"], rows))
+            table.row(_table_row(path, res))
     return 1 if n_failed else 0
 
 
@@ -150,11 +153,15 @@ def _run_rig(args, site) -> int:
     frames = _frames(args.images, len(rig))
     if not frames:
         raise ValueError("no images found in the given folders")
-    rows, n_failed = [], 0
+    n_failed = 0
+    table = None
+    if args.format != "json":
+        table = StreamTable(["frame", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "markers/cam", "notes"],
+                            [len(str(len(frames))), 6, 8, 8, 8, 14, 3 * len(rig), 0])
     for i, frame in enumerate(progress(frames, "locate")):
         dets, errors = [], []
         for path, cam in zip(frame, rig):
-            img, err = read_image(path)
+            img, err = read_image(path, max_pixels=max_pixels(args))
             if img is None:
                 errors.append(err)
                 dets.append([])
@@ -175,11 +182,10 @@ def _run_rig(args, site) -> int:
             c = res.rig_center
             s = res.position_std_m * 100
             xyz = [f"{v:.3f}" for v in c] if res.ok else ["-"] * 3
-            rows.append([i, res.status, *xyz,
-                         "/".join(f"{v:.2f}" for v in s) if res.ok and np.all(np.isfinite(s)) else "-",
-                         "/".join(str(n) for n in res.n_markers), "; ".join([res.reason, *errors, *res.warnings]).strip("; ")])
-    if args.format != "json":
-        print(format_table(["frame", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "markers/cam", "notes"], rows))
+            table.row([i, res.status, *xyz,
+                       "/".join(f"{v:.2f}" for v in s) if res.ok and np.all(np.isfinite(s)) else "-",
+                       "/".join(str(n) for n in res.n_markers),
+                       "; ".join([res.reason, *errors, *res.warnings]).strip("; ")])
     return 1 if n_failed else 0
 
 

@@ -53,6 +53,31 @@ def _on_sigterm(signum, frame) -> None:
     raise Terminated()
 
 
+def _interrupt_in_chain(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM behind ``exc``, if any.
+
+    A signal that arrives while compiled code (Numba, a C extension) is calling back into Python is
+    raised there and comes out wrapped, e.g. as ``SystemError(...) from Terminated()``; it is still a
+    stop, not a bug.
+    """
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return cur
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return None
+
+
+def _stopped(interrupt: KeyboardInterrupt) -> int:
+    if isinstance(interrupt, Terminated):
+        print("terminated", file=sys.stderr)
+        return 143
+    print("interrupted", file=sys.stderr)
+    return 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status.
 
@@ -64,22 +89,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     import threading
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0), or an option out of range (2, argparse printed why)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(args.run(args) or 0)
-    except (ValueError, OSError) as exc:
-        print(f"indoorpose {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except Terminated:
-        print("terminated", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except Exception:
+    except KeyboardInterrupt as exc:
+        return _stopped(exc)
+    except Exception as exc:
+        interrupt = _interrupt_in_chain(exc)
+        if interrupt is not None:
+            return _stopped(interrupt)
+        if isinstance(exc, (ValueError, OSError)):
+            print(f"indoorpose {args.command}: error: {exc}", file=sys.stderr)
+            return 2
         import traceback
 
         traceback.print_exc(file=sys.stderr)

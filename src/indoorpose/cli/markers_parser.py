@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from indoorpose.cli._common import float_in
+
 __all__ = ["add_parser", "run"]
 
 
@@ -20,8 +22,8 @@ def add_parser(sub) -> None:
     c.add_argument("ids", nargs="*", metavar="ID", help="target ids (integers) or 24-character 0/1 codes")
     c.add_argument("--list", action="store_true", help="print the recommended code book")
     c.add_argument("--format", choices=["table", "json"], default="table", help="with --list")
-    c.add_argument("--diameter", type=float, metavar="M", help="outer (coding ring) diameter, metres")
-    c.add_argument("--px-per-m", type=float, metavar="N", help="PNG resolution, pixels per metre")
+    c.add_argument("--diameter", type=float_in(0, 10, low_open=True), metavar="M", help="outer (coding ring) diameter, metres")
+    c.add_argument("--px-per-m", type=float_in(0, 1e6, low_open=True), metavar="N", help="PNG resolution, pixels per metre")
     c.add_argument("--out", metavar="DIR", help="output folder")
     c.add_argument("--sheet", action="store_true", help="also write SVG files and a print-ready PDF sheet")
     c.add_argument("--map-template", metavar="SITE.yaml", help="also write a site-map template for these targets")
@@ -32,7 +34,7 @@ def add_parser(sub) -> None:
                                         "check the printer; optionally the site-map template for the printed ids.")
         t.add_argument("--family", default=default, help=f"marker family as in site maps (default {default})")
         t.add_argument("--ids", required=True, help="ids: 0-29 or 1,4,7-9")
-        t.add_argument("--size", type=float, required=True, metavar="M", help="side of the black square, metres")
+        t.add_argument("--size", type=float_in(0, 10, low_open=True), required=True, metavar="M", help="side of the black square, metres")
         t.add_argument("--paper", choices=["a4", "a3", "letter"], default="a4")
         t.add_argument("--out", required=True, metavar="SHEET.pdf")
         t.add_argument("--map-template", metavar="SITE.yaml", help="also write a site-map template for these ids")
@@ -56,7 +58,10 @@ def _parse_id(text: str) -> int:
 
 def run_tags(args) -> int:
     """Write an AprilTag / ArUco sheet (and the site-map template)."""
-    from indoorpose.markers.sheets import parse_ids, write_map_template, write_tag_sheet
+    from indoorpose.markers.sheets import family_id_count, parse_ids, write_map_template, write_tag_sheet
+    from indoorpose.cli._common import check_outputs
+
+    check_outputs({"--out": args.out, "--map-template": args.map_template})
 
     fam = args.family.lower()
     if args.kind == "apriltag" and not fam.startswith("apriltag_"):
@@ -64,7 +69,7 @@ def run_tags(args) -> int:
                          "apriltag_36h10, apriltag_36h11); ArUco families go with 'markers aruco'")
     if args.kind == "aruco" and fam.startswith("apriltag_"):
         raise ValueError(f"--family {args.family}: an AprilTag family; use 'markers apriltag'")
-    ids = parse_ids(args.ids)
+    ids = parse_ids(args.ids, family_id_count(fam))
     pages = write_tag_sheet(args.out, fam, ids, args.size, args.paper)
     print(f"{args.out}: {len(ids)} {fam} markers, {args.size * 1000:g} mm, {pages} page{'s' if pages > 1 else ''} "
           f"{args.paper.upper()} - print at 100 % and check the 100 mm scale bar")
@@ -77,7 +82,7 @@ def run_tags(args) -> int:
 def run(args) -> int:
     """List the code book or write the targets."""
     from indoorpose.cli._common import format_table
-    from indoorpose.markers.coded import write_png, write_sheet_pdf, write_svg
+    from indoorpose.markers.coded import check_target_size, write_png, write_sheet_pdf, write_svg
     from indoorpose.markers.coded_codes import CODEBOOK_DISTANCE, code_string, codebook, transitions
 
     book = codebook()
@@ -95,6 +100,7 @@ def run(args) -> int:
     if args.diameter is None or args.px_per_m is None or args.out is None:
         raise ValueError("writing targets needs --diameter M, --px-per-m N and --out DIR")
     ids = [_parse_id(t) for t in args.ids]
+    check_target_size(args.diameter, args.px_per_m)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     in_book = set(int(c) for c in book)

@@ -10,6 +10,8 @@ import numpy as np
 
 from indoorpose.cli._common import expand_images, format_table, progress
 
+from indoorpose.cli._common import float_in, int_in
+
 __all__ = ["add_parser", "run_features", "run_teach", "run_localize", "teaching_error_scales"]
 
 
@@ -22,20 +24,20 @@ def add_parser(sub) -> None:
     f.add_argument("images", nargs="+", metavar="IMAGE_OR_DIR")
     f.add_argument("--camera", required=True, metavar="OMNI.yaml", help="omni camera file (mirror centre, radii)")
     f.add_argument("--odometry", required=True, metavar="ODO.csv", help="x,y,phi[,stamp] per image, in order")
-    f.add_argument("--sectors", type=int, default=16)
+    f.add_argument("--sectors", type=int_in(1, 128), default=16)
     f.add_argument("--out", required=True, metavar="TOUR.npz")
     f.set_defaults(run=run_features)
     t = act.add_parser("teach", help="tour .npz -> reference graph .npz (+ .json)")
     t.add_argument("tour", metavar="TOUR.npz")
-    t.add_argument("--position-threshold", type=float, default=0.5, metavar="M")
-    t.add_argument("--feature-threshold", type=float, default=0.04)
+    t.add_argument("--position-threshold", type=float_in(0, 1e4, low_open=True), default=0.5, metavar="M")
+    t.add_argument("--feature-threshold", type=float_in(0, 1e6, low_open=True), default=0.04)
     t.add_argument("--out", required=True, metavar="GRAPH.npz")
     t.set_defaults(run=run_teach)
     lo = act.add_parser("localize", help="particle filter over a tour; one estimate per step")
     lo.add_argument("tour", metavar="TOUR.npz")
     lo.add_argument("--graph", required=True, metavar="GRAPH.npz")
     lo.add_argument("--method", choices=["soc", "coc", "coc-l2"], default="soc")
-    lo.add_argument("--sigma", type=float, default=0.1,
+    lo.add_argument("--sigma", type=float_in(0, 1e6, low_open=True), default=0.1,
                     help="Gaussian observation model on mean absolute feature differences (seed: 0.1)")
     lo.add_argument("--error-scale", type=_scale, default=None, metavar="S",
                     help="divide observation errors by S (a number) instead of the adaptive scale "
@@ -46,11 +48,11 @@ def add_parser(sub) -> None:
     lo.add_argument("--start", choices=("observation", "uniform"), default="observation",
                     help="global localization: samples drawn where the first view fits (default) or "
                          "uniform over the free space (the seed's)")
-    lo.add_argument("--gain-rate", type=float, default=0.05, metavar="R",
+    lo.add_argument("--gain-rate", type=float_in(0, 1), default=0.05, metavar="R",
                     help="track the illumination residual (one R/G/B gain vs the teaching tour) at this rate "
                          "per step; 0: off (the seed's comparison)")
-    lo.add_argument("--samples", type=int, default=6000)
-    lo.add_argument("--grounded", type=int, default=200)
+    lo.add_argument("--samples", type=int_in(1, 1_000_000), default=6000)
+    lo.add_argument("--grounded", type=int_in(0, 1_000_000), default=200)
     lo.add_argument("--seed", type=int, default=0)
     lo.add_argument("--out", required=True, metavar="EST.csv", help="step, x, y, phi, spread_m per step")
     lo.set_defaults(run=run_localize)
@@ -59,9 +61,12 @@ def add_parser(sub) -> None:
 def run_features(args) -> int:
     """Unwrap each omni image, take sector features, pair with the odometry rows."""
     from indoorpose.filters.appearance import OmniCamera, Unwrapper, sector_features
-    import cv2
+    from indoorpose._io.images import read_image
 
     from indoorpose.tours import TourData, read_odometry_csv, save_tour
+    from indoorpose.cli._common import check_outputs
+
+    check_outputs({"--out": args.out}, inputs=[args.camera, args.odometry, *args.images])
 
     omni = OmniCamera.load(args.camera)
     if args.sectors < 1 or 128 % args.sectors:
@@ -73,9 +78,9 @@ def run_features(args) -> int:
     un = Unwrapper(omni, cols=128, rows=32)
     feats, keep, problems = [], [], []
     for i, p in enumerate(progress(paths, "features")):
-        img = cv2.imread(p, cv2.IMREAD_COLOR)
+        img, err = read_image(p, color=True)
         if img is None:
-            problems.append(f"{p}: not a readable image (corrupt or unsupported format); skipped")
+            problems.append(f"{err}; skipped")
             continue
         try:
             feats.append(sector_features(un(img, name=p), args.sectors))
@@ -111,6 +116,9 @@ def run_teach(args) -> int:
     """Build and save a reference graph from a teaching tour."""
     from indoorpose.filters.appearance import ReferenceGraph, TeachConfig
     from indoorpose.tours import load_tour
+    from indoorpose.cli._common import check_outputs
+
+    check_outputs({"--out": args.out, "sidecar": args.out + ".json"}, inputs=[args.tour])
 
     tour = load_tour(args.tour)
     cfg = TeachConfig(position_threshold_m=args.position_threshold, feature_threshold=args.feature_threshold)
@@ -131,6 +139,9 @@ def run_localize(args) -> int:
     from indoorpose.filters.appearance import ReferenceGraph
     from indoorpose.filters.mcl import GaussianModel, MCLConfig, OmniviewMCL
     from indoorpose.tours import load_tour
+    from indoorpose.cli._common import check_outputs
+
+    check_outputs({"--out": args.out}, inputs=[args.tour, args.graph, args.graph + ".json"])
 
     tour = load_tour(args.tour)
     graph = ReferenceGraph.load(args.graph)
@@ -160,10 +171,15 @@ def run_localize(args) -> int:
     if mcl.n_degenerate:
         msg.append(f"warning: {mcl.n_degenerate} step(s) had all-zero likelihoods; uniform weights used")
     if tour.truth is not None:
-        e = np.hypot(*(poses[:, :2] - tour.truth[:, :2]).T)
-        msg.append(format_table(["steps", "mean error m", "sigma m", "median m", "losses % (> 2.5 m)"],
-                                [[T, f"{e.mean():.2f}", f"{e.std():.2f}", f"{np.median(e):.2f}",
-                                  f"{100 * np.mean(e > 2.5):.2f}"]]))
+        # steps whose truth is missing (NaN rows) are left out of the summary, and counted
+        known = np.all(np.isfinite(tour.truth[:, :2]), axis=1)
+        e = np.hypot(*(poses[known, :2] - tour.truth[known, :2]).T)
+        if e.size:
+            msg.append(format_table(["steps", "mean error m", "sigma m", "median m", "losses % (> 2.5 m)"],
+                                    [[int(e.size), f"{e.mean():.2f}", f"{e.std():.2f}", f"{np.median(e):.2f}",
+                                      f"{100 * np.mean(e > 2.5):.2f}"]]))
+        if not known.all():
+            msg.append(f"note: {int((~known).sum())} of {T} steps have no truth (NaN rows) and are not in the errors")
     print("\n".join(msg))
     return 0
 

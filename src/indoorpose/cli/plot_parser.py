@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 __all__ = ["add_parser", "run_residuals", "load_result"]
@@ -29,18 +28,18 @@ def add_parser(sub) -> None:
 def load_result(path: str, frame: str | None = None) -> dict:
     """One located record from a JSON / JSON-lines file of ``locate`` or ``track`` (the file and line named
     in errors)."""
+    from indoorpose._io.json_files import json_line
+    from indoorpose._io.text_files import read_text
+
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ValueError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    text = read_text(p, "result file")
     recs = []
     for n, line in enumerate(text.splitlines(), 1):
         if line.strip():
-            try:
-                recs.append(json.loads(line))
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"{p}: line {n}: not JSON ({exc.msg})") from None
+            rec = json_line(line, str(p), n)
+            if not isinstance(rec, dict):
+                raise ValueError(f"{p}: line {n}: expected a JSON object (a locate or track record)")
+            recs.append(rec)
     if not recs:
         raise ValueError(f"{p}: no records")
     if frame is not None:
@@ -65,6 +64,9 @@ def load_result(path: str, frame: str | None = None) -> dict:
 def run_residuals(args) -> int:
     """Draw the residual figure."""
     from indoorpose.evaluation.plots import plot_residuals
+    from indoorpose.cli._common import check_outputs
+
+    check_outputs({"--out": args.out}, inputs=args.results)
 
     if args.labels and len(args.labels) != len(args.results):
         raise ValueError(f"--labels gives {len(args.labels)} names for {len(args.results)} results")

@@ -7,6 +7,8 @@ import sys
 
 from indoorpose.cli._common import expand_images, format_table, progress
 
+from indoorpose.cli._common import int_in
+
 __all__ = ["add_parser", "run_index", "run_query"]
 
 
@@ -21,24 +23,24 @@ def add_parser(sub) -> None:
     ix.add_argument("--out", required=True, metavar="DB.npz", help="database (+ DB.npz.json)")
     ix.add_argument("--threshold", choices=("rough-entropy", "min-error", "otsu"), default="rough-entropy")
     ix.add_argument("--smoothing", choices=("gaussian", "median", "none"), default="gaussian")
-    ix.add_argument("--granule", type=int, default=4, help="k of the rough-entropy granules (pixels)")
-    ix.add_argument("--mask-granule", type=int, default=8, help="granule of the stored masks (pixels)")
+    ix.add_argument("--granule", type=int_in(1, 256), default=4, help="k of the rough-entropy granules (pixels)")
+    ix.add_argument("--mask-granule", type=int_in(1, 256), default=8, help="granule of the stored masks (pixels)")
     ix.set_defaults(run=run_index)
     q = act.add_parser("query", help="rank the database by similarity to an image")
     q.add_argument("image", metavar="IMAGE")
     q.add_argument("--db", required=True, metavar="DB.npz")
-    q.add_argument("-k", type=int, default=5, help="answers (default 5)")
+    q.add_argument("-k", type=int_in(1, 100_000), default=5, help="answers (default 5)")
     q.add_argument("--circular", action="store_true", help="panoramas: best circular column shift")
     q.add_argument("--json", action="store_true", help="print JSON instead of a table")
     q.set_defaults(run=run_query)
 
 
 def _read_grey(path: str):
-    import cv2
+    from indoorpose._io.images import read_image
 
-    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    img, err = read_image(path)
     if img is None:
-        raise ValueError(f"{path}: not a readable image (missing, corrupt or unsupported format)")
+        raise ValueError(err)
     return img
 
 
@@ -46,6 +48,9 @@ def run_index(args) -> int:
     """Describe every readable image of one size and write the database."""
     from indoorpose.retrieval.girc import GircConfig, GircIndex, describe
     from indoorpose.tours import read_odometry_csv
+    from indoorpose.cli._common import check_outputs
+
+    check_outputs({"--out": args.out, "sidecar": args.out + ".json"}, inputs=[args.poses, *args.images])
 
     cfg = GircConfig(threshold=args.threshold, smoothing=args.smoothing, granule=args.granule,
                      mask_granule=args.mask_granule)

@@ -7,6 +7,8 @@ import time
 
 import numpy as np
 
+from indoorpose.cli._common import float_in, int_in
+
 __all__ = ["add_parser", "run_odometry", "run_drive"]
 
 
@@ -33,9 +35,9 @@ def add_parser(sub) -> None:
 
 
 def _drive_args(p) -> None:
-    p.add_argument("--wheel-base", type=float, default=0.40, metavar="M")
-    p.add_argument("--wheel-diameter", type=float, default=0.31, metavar="M")
-    p.add_argument("--pulses-per-rev", type=int, default=22016)
+    p.add_argument("--wheel-base", type=float_in(0, 100, low_open=True), default=0.40, metavar="M")
+    p.add_argument("--wheel-diameter", type=float_in(0, 100, low_open=True), default=0.31, metavar="M")
+    p.add_argument("--pulses-per-rev", type=int_in(1, 1_000_000_000), default=22016)
 
 
 def _drive(args):
@@ -58,9 +60,11 @@ def _write_tum(path: str, t: np.ndarray, poses_theta: np.ndarray) -> None:
 
 def run_odometry(args) -> int:
     """Print (and write) the trajectory of a pulse log."""
-    from indoorpose.cli._common import format_table
+    from indoorpose.cli._common import check_outputs, format_table
     from indoorpose.robot.logs import read_pulse_log
     from indoorpose.robot.odometry import integrate_pulses
+
+    check_outputs({"--out": args.out}, inputs=[args.pulses])
 
     recs = read_pulse_log(args.pulses)
     counts = np.array([[0, 0]] + [[r.left, r.right] for r in recs], float)
@@ -80,6 +84,9 @@ def run_drive(args) -> int:
     """Run commands on the simulated robot, print and log the readings."""
     from indoorpose.robot.driver import SimRobotConfig, SimulatedRobot, run_commands
     from indoorpose.robot.logs import COMMANDS, PulseRecord, read_command_file, write_pulse_log
+    from indoorpose.cli._common import check_outputs
+
+    check_outputs({"--log": args.log, "--truth": args.truth}, inputs=[args.commands])
 
     if not args.sim:
         raise ValueError("only the simulated robot is built in: pass --sim (a real robot plugs in through "

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from indoorpose.cli._common import float_in, int_in
+
 __all__ = ["add_parser", "run_boards", "run_survey_photos", "run_walk", "run_store"]
 
 
@@ -19,12 +21,12 @@ def add_parser(sub) -> None:
                                     "camera is written as truth_camera.yaml beside them.")
     b.add_argument("--pattern", choices=["chessboard", "charuco", "circles", "acircles"], default="chessboard")
     b.add_argument("--size", default="9x6", metavar="COLSxROWS")
-    b.add_argument("--square", type=float, default=0.025, metavar="M")
-    b.add_argument("--n", type=int, default=20, help="number of photos (default 20)")
+    b.add_argument("--square", type=float_in(0, 1, low_open=True), default=0.025, metavar="M")
+    b.add_argument("--n", type=int_in(1, 1000), default=20, help="number of photos (default 20)")
     b.add_argument("--camera", metavar="CAMERA.yaml", help="camera to render with (default: 1280x720, f 1255 px, "
                    "mild barrel distortion, as seed 002's webcam)")
-    b.add_argument("--max-tilt", type=float, default=45.0, metavar="DEG")
-    b.add_argument("--noise", type=float, default=2.0, help="pixel noise, grey levels (default 2)")
+    b.add_argument("--max-tilt", type=float_in(0, 80), default=45.0, metavar="DEG")
+    b.add_argument("--noise", type=float_in(0, 100), default=2.0, help="pixel noise, grey levels (default 2)")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--out", required=True, metavar="DIR")
     b.set_defaults(run=run_boards)
@@ -33,9 +35,9 @@ def add_parser(sub) -> None:
                                     "along the walls, corners), with the camera file, a control file of three tags "
                                     "and the true site map, for trying 'indoorpose survey'.")
     v.add_argument("--out", required=True, metavar="DIR")
-    v.add_argument("--overview", type=int, default=20, help="photos from near the middle (default 20)")
-    v.add_argument("--close", type=int, default=40, help="photos along the walls (default 40)")
-    v.add_argument("--scale", type=float, default=1.0,
+    v.add_argument("--overview", type=int_in(0, 1000), default=20, help="photos from near the middle (default 20)")
+    v.add_argument("--close", type=int_in(0, 1000), default=40, help="photos along the walls (default 40)")
+    v.add_argument("--scale", type=float_in(0.1, 1), default=1.0,
                    help="image scale of the 12 MP survey camera (0.5: 3 MP, four times faster)")
     v.add_argument("--seed", type=int, default=0)
     v.set_defaults(run=run_survey_photos)
@@ -45,9 +47,9 @@ def add_parser(sub) -> None:
                                     "(named by their time stamps), site.yaml, camera.yaml and groundtruth.tum, for "
                                     "trying 'indoorpose track' and 'indoorpose evaluate'.")
     w.add_argument("--out", required=True, metavar="DIR")
-    w.add_argument("--frames", type=int, default=180, help="number of frames (default 180: 6 s at 30 fps)")
-    w.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
-    w.add_argument("--noise", type=float, nargs=2, default=[2.0, 4.0], metavar=("LOW", "HIGH"),
+    w.add_argument("--frames", type=int_in(2, 100_000), default=180, help="number of frames (default 180: 6 s at 30 fps)")
+    w.add_argument("--fps", type=float_in(0, 1000, low_open=True), default=30.0, help="frame rate (default 30)")
+    w.add_argument("--noise", type=float_in(0, 100), nargs=2, default=[2.0, 4.0], metavar=("LOW", "HIGH"),
                    help="pixel noise of each frame, drawn from LOW-HIGH grey levels (default 2 4)")
     w.add_argument("--seed", type=int, default=0)
     w.set_defaults(run=run_walk)
@@ -60,11 +62,11 @@ def add_parser(sub) -> None:
     s.add_argument("--out", required=True, metavar="DIR")
     s.add_argument("--store", choices=("full", "small"), default="full",
                    help="full: 50 x 45 m, every aisle taught (~3.3 km); small: 30 x 24 m, 200 m teaching tour")
-    s.add_argument("--tours", type=int, default=1, help="unknown tours (default 1)")
-    s.add_argument("--length", type=float, default=100.0, metavar="M", help="length of each unknown tour")
-    s.add_argument("--occlusion", type=float, default=0.0, metavar="PCT",
+    s.add_argument("--tours", type=int_in(1, 100), default=1, help="unknown tours (default 1)")
+    s.add_argument("--length", type=float_in(0, 100_000, low_open=True), default=100.0, metavar="M", help="length of each unknown tour")
+    s.add_argument("--occlusion", type=float_in(0, 100), default=0.0, metavar="PCT",
                    help="artificial occlusion of the unknown views (seed III-D.4), 0-100 %%")
-    s.add_argument("--images", type=int, default=0, metavar="N",
+    s.add_argument("--images", type=int_in(0, 100_000), default=0, metavar="N",
                    help="also write ut1's first N views as 640x480 omni images (omni_frames/, odo.csv, omni.yaml)")
     s.add_argument("--seed", type=int, default=0, help="store layout and tours")
     s.set_defaults(run=run_store)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+from indoorpose.cli._common import float_in
+
 __all__ = ["add_parser", "run"]
 
 
@@ -21,8 +23,8 @@ def add_parser(sub) -> None:
     p.add_argument("--control", required=True, metavar="CONTROL.yaml",
                    help="site map of the control markers (their surveyed poses)")
     p.add_argument("--out", required=True, metavar="SITE.yaml", help="the surveyed site map (controls included)")
-    p.add_argument("--size", type=float, metavar="M", help="black-square side of the other markers, metres")
-    p.add_argument("--coded-diameter", type=float, metavar="M",
+    p.add_argument("--size", type=float_in(0, 10, low_open=True), metavar="M", help="black-square side of the other markers, metres")
+    p.add_argument("--coded-diameter", type=float_in(0, 10, low_open=True), metavar="M",
                    help="outer diameter of coded targets not in --markers, metres (with --family coded24: their "
                         "centres are surveyed as points)")
     p.add_argument("--markers", metavar="TEMPLATE.yaml",
@@ -31,8 +33,8 @@ def add_parser(sub) -> None:
     p.add_argument("--family", action="append", default=[], help="marker family to detect (repeatable; default: "
                                                                   "the control file's and the template's)")
     p.add_argument("--loss", choices=["huber", "tukey", "cauchy", "soft_l1", "linear"], default="huber")
-    p.add_argument("--sigma-px", type=float, default=1.0, help="a-priori corner sigma, px (default 1)")
-    p.add_argument("--control-sigma", type=float, default=0.001, metavar="M",
+    p.add_argument("--sigma-px", type=float_in(0, 1000, low_open=True), default=1.0, help="a-priori corner sigma, px (default 1)")
+    p.add_argument("--control-sigma", type=float_in(0, 100, low_open=True), default=0.001, metavar="M",
                    help="sigma of the control poses, m (default 0.001; 0 holds them fixed)")
     p.add_argument("--refine-intrinsics", action="store_true", help="adjust fx, fy, cx, cy and distortion too")
     p.add_argument("--camera-out", metavar="CAMERA.yaml", help="with --refine-intrinsics: write the adjusted camera")
@@ -44,16 +46,17 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """Survey; exit 0, or 1 when images were skipped or markers left out (the map is still written)."""
-    import yaml
-
-    from indoorpose._io import atomic_write_text
+    from indoorpose._io import output_group
     from indoorpose.camera import Camera
-    from indoorpose.cli._common import detector_config, expand_images, format_table, read_images
+    from indoorpose.cli._common import check_outputs, detector_config, expand_images, max_pixels, read_images
     from indoorpose.markers.apriltag import MarkerDetector
     from indoorpose.markers.families import is_coded
     from indoorpose.sitemap import SiteMap
     from indoorpose.survey import BundleConfig, SurveyConfig, survey_detections
 
+    check_outputs({"--out": args.out, "--camera-out": args.camera_out if args.refine_intrinsics else None,
+                   "--report": args.report, "--plot": args.plot},
+                  inputs=[args.camera, args.control, args.markers, *args.images])
     camera = Camera.load(args.camera)
     control = SiteMap.load(args.control)
     template = SiteMap.load(args.markers) if args.markers else None
@@ -74,7 +77,7 @@ def run(args) -> int:
     detector = MarkerDetector(families, detector_config(args), coded_codes=coded or None)
     dets, names, skipped = [], [], []
     wanted = None if template is None else set(sizes) | {m.key for m in control}
-    for path, img in read_images(paths, "survey", skipped, camera.image_size):
+    for path, img in read_images(paths, "survey", skipped, camera.image_size, max_pixels(args)):
         d = detector.detect(img)
         if wanted is not None:
             d = [x for x in d if (x.family, x.id) in wanted]
@@ -85,6 +88,16 @@ def run(args) -> int:
     if not dets:
         raise ValueError(f"none of the {len(paths)} image(s) could be used (see the skipped lines above)")
     res = survey_detections(dets, names, camera, control, sizes, config)
+    with output_group():  # the map, the camera, the plot and the report land together or not at all
+        return _report(args, res, paths, skipped)
+
+
+def _report(args, res, paths, skipped) -> int:
+    import yaml
+
+    from indoorpose._io import atomic_write_text
+    from indoorpose.cli._common import format_table
+
     atomic_write_text(args.out, yaml.safe_dump(res.site_dict(), sort_keys=False, default_flow_style=None))
     rows = []
     for m in res.markers:

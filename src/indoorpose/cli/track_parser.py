@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from indoorpose.cli._common import float_in, int_in
+
 __all__ = ["add_parser", "run"]
 
 
@@ -21,11 +23,11 @@ def add_parser(sub) -> None:
     p.add_argument("--map", required=True, metavar="SITE.yaml")
     p.add_argument("--camera", required=True, metavar="CAMERA.yaml", help="our YAML, OpenCV or ROS camera_info")
     p.add_argument("--topic", help="bag image topic (sensor_msgs/Image or CompressedImage)")
-    p.add_argument("--every", type=int, default=1, metavar="N", help="use every N-th frame")
-    p.add_argument("--start", type=float, metavar="S", help="skip frames before S seconds from the first frame")
-    p.add_argument("--end", type=float, metavar="S", help="stop after S seconds from the first frame")
-    p.add_argument("--fps", type=float, help="frame rate to stamp an image folder (default 30) or override a video's")
-    p.add_argument("--full-every", type=int, default=15, metavar="K",
+    p.add_argument("--every", type=int_in(1, 1_000_000), default=1, metavar="N", help="use every N-th frame")
+    p.add_argument("--start", type=float_in(0, 1e9), metavar="S", help="skip frames before S seconds from the first frame")
+    p.add_argument("--end", type=float_in(0, 1e9), metavar="S", help="stop after S seconds from the first frame")
+    p.add_argument("--fps", type=float_in(0, 10_000, low_open=True), help="frame rate to stamp an image folder (default 30) or override a video's")
+    p.add_argument("--full-every", type=int_in(1, 1_000_000), default=15, metavar="K",
                    help="search the whole frame at least every K frames (default 15); in between, only where the "
                         "map predicts markers from the last poses. 1 = every frame in full")
     p.add_argument("--realtime", action="store_true",
@@ -48,6 +50,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from indoorpose.camera import Camera
+    from indoorpose.cli._common import max_pixels
     from indoorpose.cli.locate_parser import locate_config
     from indoorpose.frame_readers import LatestFrame, ReadAhead
     from indoorpose.localize import Localizer
@@ -66,7 +69,7 @@ def run(args) -> int:
     if args.out:
         format_for(args.out, args.format)  # refuse a bad suffix before the work
     localizer = Localizer(site, camera, locate_config(args))
-    opened = open_source(args.source, args.topic, args.fps)
+    opened = open_source(args.source, args.topic, args.fps, max_pixels(args))
     source = LatestFrame(opened, pace=not opened.live) if args.realtime else ReadAhead(opened)
     view = None
     if args.viz or args.viz_save:

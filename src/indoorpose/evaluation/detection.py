@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose._io import FileFormatError
+from indoorpose._io.text_files import read_text
 
 __all__ = ["read_apriltag_reference", "DetectionMatch", "match_to_reference"]
 
@@ -34,14 +35,13 @@ def read_apriltag_reference(path: str | os.PathLike) -> list[tuple[int, NDArray[
         Naming the file and line of a row without 9 numbers.
     """
     rows = []
-    with open(path, encoding="utf-8") as fh:
-        for n, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            nums = [float(v) for v in _NUMBER.findall(line)]
-            if len(nums) != 9:
-                raise FileFormatError(f"{path}: line {n}: expected an id and 4 corners (9 numbers), got {len(nums)}")
-            rows.append((int(nums[0]), np.array(nums[1:]).reshape(4, 2)))
+    for n, line in enumerate(read_text(path, "detection file").splitlines(), 1):
+        if not line.strip():
+            continue
+        nums = [float(v) for v in _NUMBER.findall(line)]
+        if len(nums) != 9:
+            raise FileFormatError(f"{path}: line {n}: expected an id and 4 corners (9 numbers), got {len(nums)}")
+        rows.append((int(nums[0]), np.array(nums[1:]).reshape(4, 2)))
     return rows
 
 

@@ -10,7 +10,6 @@ error ratio, seed 000's CDF fractions (5, 10, 15 cm), and seed 003's loss rate (
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +19,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from indoorpose._io import FileFormatError, csv_header, csv_rows, excerpt
+from indoorpose._io.json_files import json_line
+from indoorpose._io.text_files import read_text
 from indoorpose.evaluation.trajectory import read_tum
 
 __all__ = ["PositionTrack", "read_positions", "associate", "umeyama", "EvaluationConfig", "Evaluation",
@@ -64,47 +65,52 @@ def _check_stamps(path, t: NDArray[np.float64]) -> None:
 
 
 def _read_csv(path: Path) -> tuple[NDArray, NDArray]:
-    with open(path, newline="", encoding="utf-8") as f:
-        rows = csv_rows((line for line in f if not line.lstrip().startswith("#")), str(path))
-        names = csv_header(next(rows, (1, []))[1], str(path))
-        cols = {c: c for c in names}
-        tcol = next((cols[c] for c in ("t", "timestamp", "time", "stamp", "t_s") if c in cols), None)
-        xyz = next(([cols[a], cols[b], cols[c]] for a, b, c in
-                     (("x", "y", "z"), ("x_m", "y_m", "z_m"), ("tx", "ty", "tz")) if a in cols and b in cols
-                     and c in cols), None)
-        if tcol is None or xyz is None:
-            raise FileFormatError(f"{path}: CSV needs a time column (t or timestamp) and x, y, z (or x_m, y_m, "
-                                  f"z_m or tx, ty, tz); it has {', '.join(names) or 'no header'}")
-        t, p = [], []
-        for n, values in rows:
-            row = dict(zip(names, values))
-            try:
-                t.append(float(row[tcol]))
-            except (TypeError, ValueError):
-                raise FileFormatError(f"{path}: line {n}: field {tcol}: not a number: {excerpt(row[tcol])}") from None
-            vals = [row[c] for c in xyz]
-            if all(v in ("", None) for v in vals):
-                p.append([np.nan] * 3)  # a failed frame
-                continue
-            try:
-                p.append([float(v) for v in vals])
-            except (TypeError, ValueError):
-                raise FileFormatError(f"{path}: line {n}: position {vals} is not three numbers") from None
+    f = read_text(path, "trajectory file").splitlines(keepends=True)
+    rows = csv_rows((line for line in f if not line.lstrip().startswith("#")), str(path))
+    names = csv_header(next(rows, (1, []))[1], str(path))
+    cols = {c: c for c in names}
+    tcol = next((cols[c] for c in ("t", "timestamp", "time", "stamp", "t_s") if c in cols), None)
+    xyz = next(([cols[a], cols[b], cols[c]] for a, b, c in
+                 (("x", "y", "z"), ("x_m", "y_m", "z_m"), ("tx", "ty", "tz")) if a in cols and b in cols
+                 and c in cols), None)
+    if tcol is None or xyz is None:
+        raise FileFormatError(f"{path}: CSV needs a time column (t or timestamp) and x, y, z (or x_m, y_m, "
+                              f"z_m or tx, ty, tz); it has {', '.join(names) or 'no header'}")
+    t, p = [], []
+    for n, values in rows:
+        row = dict(zip(names, values))
+        try:
+            t.append(float(row[tcol]))
+        except (TypeError, ValueError):
+            raise FileFormatError(f"{path}: line {n}: field {tcol}: not a number: {excerpt(row[tcol])}") from None
+        vals = [row[c] for c in xyz]
+        if all(v in ("", None) for v in vals):
+            p.append([np.nan] * 3)  # a failed frame
+            continue
+        try:
+            p.append([float(v) for v in vals])
+        except (TypeError, ValueError):
+            raise FileFormatError(f"{path}: line {n}: position {vals} is not three numbers") from None
     return np.array(t, float), np.array(p, float).reshape(-1, 3)
 
 
 def _read_jsonl(path: Path) -> tuple[NDArray, NDArray]:
     t, p = [], []
-    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+    for n, line in enumerate(read_text(path, "trajectory file").splitlines(), 1):
         if not line.strip():
             continue
+        rec = json_line(line, str(path), n)
         try:
-            rec = json.loads(line)
             t.append(float(rec["t"]))
         except (ValueError, KeyError, TypeError):
             raise FileFormatError(f"{path}: line {n}: not a JSON record with a time stamp 't'") from None
         c = rec.get("camera_center")
-        p.append([np.nan] * 3 if c is None else [float(v) for v in c])
+        try:
+            p.append([np.nan] * 3 if c is None else [float(v) for v in c][:3])
+        except (TypeError, ValueError):
+            raise FileFormatError(f"{path}: line {n}: camera_center {excerpt(c)} is not three numbers") from None
+        if len(p[-1]) != 3:
+            raise FileFormatError(f"{path}: line {n}: camera_center {excerpt(c)} is not three numbers")
     return np.array(t, float), np.array(p, float).reshape(-1, 3)
 
 

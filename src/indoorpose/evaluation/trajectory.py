@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 
@@ -9,7 +10,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from indoorpose._io import FileFormatError, atomic_write_text
+from indoorpose._io import FileFormatError, atomic_write_text, excerpt
+from indoorpose._io.text_files import read_text
 
 __all__ = ["Trajectory", "write_tum", "read_tum", "tum_line", "TUM_HEADER"]
 
@@ -43,7 +45,8 @@ def tum_line(timestamp: float, position: ArrayLike, quaternion_xyzw: ArrayLike) 
 def write_tum(path: str | os.PathLike, timestamps: ArrayLike, positions: ArrayLike, R_world_to_cam: ArrayLike) -> int:
     """Write poses in TUM format (the camera's pose in the world, quaternion x y z w), atomically.
 
-    Rows with a non-finite position (failed frames) are skipped.
+    Rows with a non-finite position (failed frames) are skipped; a non-finite timestamp is an error
+    (evo and every TUM reader would reject the file).
 
     Parameters
     ----------
@@ -64,6 +67,10 @@ def write_tum(path: str | os.PathLike, timestamps: ArrayLike, positions: ArrayLi
     R = np.asarray(R_world_to_cam, float).reshape(-1, 3, 3)
     if not (len(t) == len(p) == len(R)):
         raise ValueError(f"write_tum: {len(t)} timestamps, {len(p)} positions, {len(R)} rotations")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise ValueError(f"{path}: timestamps must be finite, row {int(bad[0])} is {t[bad[0]]} "
+                         f"({bad.size} such row(s)); nothing written")
     ok = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(R.reshape(len(R), -1)), axis=1)
     lines = [TUM_HEADER]
     if np.any(ok):
@@ -82,10 +89,7 @@ def read_tum(path: str | os.PathLike) -> Trajectory:
         Naming the file and line of a malformed row.
     """
     rows = []
-    try:
-        text = open(path, encoding="utf-8").read()
-    except OSError as exc:
-        raise FileFormatError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    text = read_text(path, "trajectory file")
     for n, line in enumerate(text.splitlines(), 1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
@@ -95,6 +99,12 @@ def read_tum(path: str | os.PathLike) -> Trajectory:
             raise FileFormatError(f"{path}: line {n}: not numbers") from None
         if len(vals) != 8:
             raise FileFormatError(f"{path}: line {n}: expected 8 values, got {len(vals)}")
+        if not all(math.isfinite(v) for v in vals):
+            raise FileFormatError(f"{path}: line {n}: values must be finite, got {excerpt(line.strip(), 120, False)}")
+        norm = math.sqrt(sum(v * v for v in vals[4:8]))
+        if not 0.5 < norm < 2.0:
+            raise FileFormatError(f"{path}: line {n}: quaternion qx qy qz qw has norm {norm:.3g}; a rotation's is 1 "
+                                  "(TUM order is t x y z qx qy qz qw)")
         rows.append(vals)
     a = np.array(rows, float).reshape(-1, 8)
     R_cam_to_world = Rotation.from_quat(a[:, 4:8]).as_matrix() if len(a) else np.zeros((0, 3, 3))

@@ -411,23 +411,14 @@ class ReferenceGraph:
         FileFormatError
             Naming the file and what is wrong.
         """
+        from indoorpose._io.json_files import load_json_file
+        from indoorpose._io.npz_files import load_npz
+
         path = Path(path)
-        if not path.exists():
-            raise FileFormatError(f"{path}: no such file")
-        try:
-            with np.load(path) as z:
-                if "poses" not in z or "features" not in z:
-                    raise FileFormatError(f"{path}: expected arrays 'poses' and 'features'")
-                poses, feats = z["poses"], z["features"]
-        except (OSError, ValueError) as exc:
-            raise FileFormatError(f"{path}: not a graph file ({exc})") from exc
-        meta = {}
+        z = load_npz(path, "reference graph", {"poses": 2, "features": 3})
+        poses, feats = z["poses"].astype(float), z["features"].astype(float)
         side = Path(str(path) + ".json")
-        if side.exists():
-            try:
-                meta = json.loads(side.read_text())
-            except json.JSONDecodeError as exc:
-                raise FileFormatError(f"{side}: invalid JSON ({exc})") from exc
+        meta = load_json_file(side, "reference graph's metadata") if side.exists() else {}
         try:
             return cls(poses, feats, meta)
         except ValueError as exc:

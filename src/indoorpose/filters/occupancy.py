@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import distance_transform_edt
 
-from indoorpose._io import FileFormatError, atomic_write_text, excerpt, load_yaml_file, write_image
+from indoorpose._io import FileFormatError, atomic_write_text, excerpt, load_yaml_file, output_group, write_image
+from indoorpose._io.images import read_image
 
 __all__ = ["OccupancyGrid", "Lidar2D", "office_map"]
 
@@ -85,7 +86,6 @@ class OccupancyGrid:
     @classmethod
     def load(cls, yaml_path: str | os.PathLike) -> "OccupancyGrid":
         """Read a map_server YAML and its image; errors name the file and the field."""
-        import cv2
 
         src = os.fspath(yaml_path)
         meta = load_yaml_file(src)
@@ -113,9 +113,9 @@ class OccupancyGrid:
         if meta.get("mode", "trinary") != "trinary":
             raise FileFormatError(f"{src}: field mode: only 'trinary' is supported, got {excerpt(meta['mode'])}")
         img_path = os.path.join(os.path.dirname(src), str(meta["image"]))
-        img = cv2.imread(img_path, cv2.IMREAD_GRAYSCALE)
+        img, err = read_image(img_path)
         if img is None:
-            raise FileFormatError(f"{src}: field image: cannot read {img_path}")
+            raise FileFormatError(f"{src}: field image: {err}")
         p = img.astype(np.float64) / 255.0 if negate else (255.0 - img) / 255.0
         cells = np.full(img.shape, UNKNOWN, np.uint8)
         cells[p > occ_t] = OCCUPIED
@@ -130,9 +130,10 @@ class OccupancyGrid:
         img[self.cells == FREE] = 254
         img[self.cells == OCCUPIED] = 0
         path = os.path.join(os.path.dirname(src), name)
-        write_image(path, np.ascontiguousarray(img[::-1]))
-        atomic_write_text(src, f"image: {name}\nresolution: {self.resolution}\norigin: [{self.origin[0]}, "
-                               f"{self.origin[1]}, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
+        with output_group():  # the image and its YAML land together
+            write_image(path, np.ascontiguousarray(img[::-1]))
+            atomic_write_text(src, f"image: {name}\nresolution: {self.resolution}\norigin: [{self.origin[0]}, "
+                                   f"{self.origin[1]}, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
 
     def raycast(self, origins: NDArray, angles: NDArray, max_range: float) -> NDArray[np.float64]:
         """Distance along rays to the first occupied (or off-map) cell, capped at ``max_range``.

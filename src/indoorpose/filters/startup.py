@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose._io import FileFormatError, atomic_write_text
+from indoorpose._io.json_files import load_json_file
 
 __all__ = ["SEED_STARTUP_COV", "PoseRecordDoc", "write_pose_document", "read_pose_document", "PoseWriter",
            "StartupConfig", "StartupDecision", "startup_pose"]
@@ -56,14 +57,10 @@ def write_pose_document(path: str | os.PathLike, stamp: float, pose, cov) -> Non
 def read_pose_document(path: str | os.PathLike) -> PoseRecordDoc:
     """Read and validate a pose document; a missing, corrupt or incomplete one raises FileFormatError."""
     src = os.fspath(path)
-    try:
-        with open(src, encoding="utf-8") as fh:
-            d = json.load(fh)
-    except FileNotFoundError:
-        raise FileFormatError(f"{src}: no pose document") from None
-    except (OSError, ValueError) as e:
-        raise FileFormatError(f"{src}: not a readable pose document ({e})") from None
-    if not isinstance(d, dict) or d.get("format") != "indoorpose-pose-1":
+    if not os.path.exists(src):
+        raise FileFormatError(f"{src}: no pose document")
+    d = load_json_file(src, "pose document")
+    if d.get("format") != "indoorpose-pose-1":
         raise FileFormatError(f"{src}: field format: expected 'indoorpose-pose-1'")
     try:
         pose = (float(d["x"]), float(d["y"]), float(d["phi"]))

@@ -33,12 +33,16 @@ __all__ = [
     "apriltag3_to_opencv_corners",
     "quad_center",
     "Region",
+    "MIN_IMAGE_SIDE_PX",
 ]
 
 Backend = Literal["auto", "opencv", "apriltag3"]
 CornerRefinement = Literal["edge", "subpix", "none"]
 Region = tuple[int, int, int, int]
 """An image rectangle ``(x0, y0, x1, y1)`` in pixels, ``x1``/``y1`` exclusive."""
+
+MIN_IMAGE_SIDE_PX = 16
+"""Images (and regions) with a side under this hold no marker: a tag needs its cells and its quiet zone."""
 
 
 @dataclass(frozen=True)
@@ -158,7 +162,10 @@ class MarkerDetector:
 
     def _detect_raw(self, gray: NDArray[np.uint8], dx: int = 0, dy: int = 0, coded: bool = True) -> list[Detection]:
         """Detections in ``gray`` (a crop whose top-left pixel is at ``(dx, dy)``), corners unrefined;
-        coded targets only with ``coded``."""
+        coded targets only with ``coded``. An image smaller than any marker can be gives none (the
+        AprilTag library crashes the process on a 1 x 1 or 1 x 100 image)."""
+        if min(gray.shape[:2]) < MIN_IMAGE_SIDE_PX:
+            return []
         out: list[Detection] = []
         shift = np.array([dx, dy], float)
         for fam, det in self._at3:

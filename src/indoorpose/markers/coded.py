@@ -43,7 +43,8 @@ from indoorpose._io import OutputFile, atomic_write_bytes, atomic_write_text
 from indoorpose.markers.coded_codes import N_SECTORS, bits_from_id
 
 __all__ = [
-    "CODED_FAMILY", "DISC_R", "WHITE1_R", "BLACK_R", "TEMPLATE_R", "CODE_R", "PRINT_MARGIN",
+    "CODED_FAMILY", "DISC_R", "WHITE1_R", "BLACK_R", "TEMPLATE_R", "CODE_R", "PRINT_MARGIN", "MAX_TARGET_PX",
+    "MIN_TARGET_PX", "check_target_size",
     "target_value", "render_target", "target_image", "write_png", "write_svg", "write_sheet_pdf",
 ]
 
@@ -56,6 +57,10 @@ TEMPLATE_R = 1.0
 CODE_R = 2.0
 # white margin of a printed target on each side, in units of the outer diameter D
 PRINT_MARGIN = 0.2
+#: largest target image side, pixels (a 0.3 m target at 600 dpi is 9921 px; drawing costs ~50 bytes a pixel)
+MAX_TARGET_PX = 10_000
+#: smallest outer diameter that still draws 24 sectors, pixels
+MIN_TARGET_PX = 24
 
 
 def target_value(x: NDArray[np.float64], y: NDArray[np.float64], code_id: int) -> NDArray[np.float64]:
@@ -151,13 +156,31 @@ def target_image(code_id: int, diameter_px: float, label: bool = True) -> NDArra
     return img
 
 
+def check_target_size(diameter_m: float, px_per_m: float) -> None:
+    """Refuse a target image too large to draw or too small to hold its 24 sectors.
+
+    Raises
+    ------
+    ValueError
+        Not positive and finite, over :data:`MAX_TARGET_PX` a side, or under :data:`MIN_TARGET_PX` across.
+    """
+    if not (np.isfinite(diameter_m) and diameter_m > 0 and np.isfinite(px_per_m) and px_per_m > 0):
+        raise ValueError(f"--diameter and --px-per-m must be positive and finite, got {diameter_m:g} and {px_per_m:g}")
+    side = diameter_m * px_per_m * (1 + 2 * PRINT_MARGIN)
+    if side > MAX_TARGET_PX:
+        raise ValueError(f"--diameter {diameter_m:g} m at --px-per-m {px_per_m:g} makes an image of {side:.3g} px a "
+                         f"side; at most {MAX_TARGET_PX} (drawing takes about 50 bytes a pixel): lower --px-per-m")
+    if diameter_m * px_per_m < MIN_TARGET_PX:
+        raise ValueError(f"--diameter {diameter_m:g} m at --px-per-m {px_per_m:g} is {diameter_m * px_per_m:.3g} px "
+                         f"across; at least {MIN_TARGET_PX} px are needed to draw the 24 sectors")
+
+
 def write_png(code_id: int, diameter_m: float, px_per_m: float, out_dir: str | os.PathLike) -> Path:
     """Write ``out_dir/coded24_<id>.png`` (outer diameter exactly ``diameter_m * px_per_m`` px).
 
     The PNG carries its resolution (pixels per metre) so that printing at 100 % keeps the size.
     """
-    if not (diameter_m > 0 and px_per_m > 0):
-        raise ValueError("--diameter and --px-per-m must be positive")
+    check_target_size(diameter_m, px_per_m)
     img = target_image(code_id, diameter_m * px_per_m)
     path = Path(out_dir) / f"{CODED_FAMILY}_{int(code_id)}.png"
     ok, buf = cv2.imencode(".png", img)

@@ -11,23 +11,35 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose._io import OutputFile, atomic_write_text
+from indoorpose._io import OutputFile, atomic_write_text, excerpt
 from indoorpose.markers.families import is_coded, opencv_dictionary_id
 
-__all__ = ["PAPER_MM", "parse_ids", "tag_cells", "sheet_figures", "write_tag_sheet", "map_template_text",
+__all__ = ["PAPER_MM", "MAX_IDS", "parse_ids", "family_id_count", "tag_cells", "sheet_figures", "write_tag_sheet", "map_template_text",
            "draw_cut_marks", "draw_scale_bar"]
 
 #: paper sizes (width, height), millimetres, portrait
 PAPER_MM = {"a4": (210.0, 297.0), "a3": (297.0, 420.0), "letter": (215.9, 279.4)}
+
+#: ids accepted without a family to bound them (the largest family, aruco_original, has 1024)
+MAX_IDS = 100_000
 
 MARGIN_MM = 6.0  # most printers print to within 4-5 mm of the edge
 LABEL_MM = 6.0
 BAR_MM = 14.0
 
 
-def parse_ids(text: str) -> list[int]:
-    """``"0-29"``, ``"1,5,7-9"`` -> sorted unique ids; a clear error otherwise."""
+def parse_ids(text: str, n_ids: int | None = None) -> list[int]:
+    """``"0-29"``, ``"1,5,7-9"`` -> sorted unique ids; a clear error otherwise.
+
+    Parameters
+    ----------
+    text : str
+    n_ids : int, optional
+        The family's number of ids: ids (and ranges) outside ``0 .. n_ids - 1`` are refused before
+        any range is built, so ``0-99999999999`` costs nothing.
+    """
     out: set[int] = set()
+    limit = MAX_IDS if n_ids is None else int(n_ids)
     for part in str(text).split(","):
         part = part.strip()
         if not part:
@@ -36,16 +48,24 @@ def parse_ids(text: str) -> list[int]:
             if "-" in part:
                 a, b = part.split("-", 1)
                 lo, hi = int(a), int(b)
-                if hi < lo:
-                    raise ValueError
-                out.update(range(lo, hi + 1))
             else:
-                out.add(int(part))
+                lo = hi = int(part)
+            if hi < lo or lo < 0:
+                raise ValueError
         except ValueError:
-            raise ValueError(f"--ids: {part!r} is not an id or a range like 0-29") from None
+            raise ValueError(f"--ids: {excerpt(part)} is not an id or a range like 0-29") from None
+        if hi >= limit:
+            what = f"the family has ids 0-{limit - 1}" if n_ids is not None else f"ids go up to {limit - 1}"
+            raise ValueError(f"--ids: {excerpt(part)} is out of range ({what})")
+        out.update(range(lo, hi + 1))
     if not out:
         raise ValueError("--ids: no ids given")
     return sorted(out)
+
+
+def family_id_count(family: str) -> int:
+    """How many ids an AprilTag / ArUco family has (587 for apriltag_36h11)."""
+    return int(cv2.aruco.getPredefinedDictionary(opencv_dictionary_id(family)).bytesList.shape[0])
 
 
 def tag_cells(family: str, marker_id: int) -> NDArray[np.bool_]:

@@ -338,43 +338,64 @@ class GircIndex:
         return ranked(sim, shift, k, self.names, self.poses)
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write ``PATH`` (.npz: masks, thresholds, poses) and ``PATH.json`` (config, names), atomically."""
-        from indoorpose._io import OutputFile, atomic_write_text
+        """Write ``PATH`` (.npz: masks, thresholds, poses) and ``PATH.json`` (config, names), together."""
+        from indoorpose._io import OutputFile, atomic_write_text, output_group
 
         path = os.fspath(path)
         arrays = {"lower": self.lower, "upper": self.upper, "thresholds": self.thresholds,
                   "grid": np.array(self.grid), "image_shape": np.array(self.image_shape)}
         if self.poses is not None:
             arrays["poses"] = self.poses
-        with OutputFile(path, binary=True) as fh:
-            np.savez_compressed(fh, **arrays)
-        atomic_write_text(path + ".json", json.dumps({"format": "indoorpose-girc-1", "config": asdict(self.config),
-                                                      "names": self.names}, indent=1))
+        with output_group():  # the arrays and their sidecar land together
+            with OutputFile(path, binary=True) as fh:
+                np.savez_compressed(fh, **arrays)
+            atomic_write_text(path + ".json", json.dumps({"format": "indoorpose-girc-1",
+                                                          "config": asdict(self.config), "names": self.names},
+                                                         indent=1))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "GircIndex":
         """Read a database written by :meth:`save`."""
-        from indoorpose._io import FileFormatError
+        from indoorpose._io import FileFormatError, excerpt
+        from indoorpose._io.json_files import load_json_file
+        from indoorpose._io.npz_files import load_npz
 
         path = os.fspath(path)
-        try:
-            meta = json.loads(open(path + ".json", encoding="utf-8").read())
-            z = np.load(path)
-        except FileNotFoundError as e:
-            raise FileFormatError(f"{e.filename}: no such file (a GIRC database is PATH and PATH.json)") from None
-        except (OSError, ValueError) as e:
-            raise FileFormatError(f"{path}: not a GIRC database ({e})") from None
+        side = path + ".json"
+        if not os.path.exists(side):
+            raise FileFormatError(f"{side}: no such file (a GIRC database is PATH and PATH.json)")
+        meta = load_json_file(side, "GIRC database's sidecar")
         if meta.get("format") != "indoorpose-girc-1":
-            raise FileFormatError(f"{path}.json: field format: expected 'indoorpose-girc-1', got {meta.get('format')!r}")
+            raise FileFormatError(f"{side}: field format: expected 'indoorpose-girc-1', got "
+                                  f"{excerpt(meta.get('format'))}")
+        try:
+            config = GircConfig(**meta["config"])
+        except KeyError:
+            raise FileFormatError(f"{side}: field config is missing") from None
+        except (TypeError, ValueError) as exc:
+            raise FileFormatError(f"{side}: field config: {excerpt(str(exc), 160, False)}") from None
+        names = meta.get("names")
+        if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+            raise FileFormatError(f"{side}: field names: expected a list of image names, got {excerpt(names)}")
+        z = load_npz(path, "GIRC database", {"lower": 3, "upper": 3, "thresholds": None, "grid": 1,
+                                              "image_shape": 1})
         self = cls.__new__(cls)
-        self.config = GircConfig(**meta["config"])
-        self.names = list(meta["names"])
+        self.config = config
+        self.names = names
         self.lower, self.upper = z["lower"], z["upper"]
-        if len(self.names) != len(self.lower):
-            raise FileFormatError(f"{path}: {len(self.lower)} images but {len(self.names)} names in {path}.json")
+        if self.lower.dtype.kind != "u" or self.upper.shape != self.lower.shape or self.upper.dtype != self.lower.dtype:
+            raise FileFormatError(f"{path}: arrays lower and upper must be packed bit masks of one shape, got "
+                                  f"{self.lower.dtype} {self.lower.shape} and {self.upper.dtype} {self.upper.shape}")
+        if len(names) != len(self.lower):
+            raise FileFormatError(f"{path}: {len(self.lower)} images but {len(names)} names in {side} (the two "
+                                  "files are from different runs)")
+        if z["grid"].size != 2 or z["image_shape"].size != 2 or len(z["thresholds"]) != len(names):
+            raise FileFormatError(f"{path}: arrays grid, image_shape and thresholds do not fit {len(names)} images")
         self.grid = tuple(int(v) for v in z["grid"])
         self.image_shape = tuple(int(v) for v in z["image_shape"])
         self.thresholds = z["thresholds"]
+        self.poses = z.get("poses")
+        if self.poses is not None and self.poses.shape != (len(names), 3):
+            raise FileFormatError(f"{path}: array poses must have shape ({len(names)}, 3), got {self.poses.shape}")
         self.n_lower = np.bitwise_count(self.lower).sum(axis=(1, 2)).astype(np.float64)
-        self.poses = z["poses"] if "poses" in z.files else None
         return self

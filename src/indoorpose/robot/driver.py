@@ -58,6 +58,9 @@ class SimRobotConfig:
         Range of the share of wheel travel lost to slip while rotating; drawn once per run.
     dt_s : float
         Integration step.
+    max_time_s : float
+        Longest simulated run (the integration costs about 2 ms of CPU per simulated second):
+        :meth:`SimulatedRobot.advance` past it raises ``ValueError``.
     """
 
     drive: DiffDrive = DiffDrive()
@@ -67,6 +70,7 @@ class SimRobotConfig:
     delay_jitter_s: float = 0.04
     rotation_slip: tuple = (0.05, 0.2)
     dt_s: float = 0.01
+    max_time_s: float = 3600.0
 
 
 _WHEELS = {"f": (1.0, 1.0), "b": (-1.0, -1.0), "r": (1.0, -1.0), "l": (-1.0, 1.0), "s": (0.0, 0.0),
@@ -117,6 +121,11 @@ class SimulatedRobot:
     def advance(self, dt_s: float) -> None:
         """Integrate the motion over ``dt_s`` seconds."""
         c = self.config
+        if not (math.isfinite(dt_s) and dt_s >= 0):
+            raise ValueError(f"the simulated robot cannot advance by {dt_s!r} s")
+        if self.time_s + dt_s > c.max_time_s:
+            raise ValueError(f"the simulated robot runs at most {c.max_time_s:g} s; asked to run to "
+                             f"{self.time_s + dt_s:g} s")
         b = c.drive.wheel_base_m
         n = max(1, int(math.ceil(dt_s / c.dt_s)))
         h = dt_s / n

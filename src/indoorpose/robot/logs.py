@@ -15,15 +15,19 @@ Errors name the file and the line.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 
 from indoorpose._io import FileFormatError, atomic_write_text, excerpt
+from indoorpose._io.text_files import read_text
 
-__all__ = ["COMMANDS", "Command", "PulseRecord", "parse_commands", "read_command_file", "read_pulse_log",
+__all__ = ["COMMANDS", "MAX_COMMAND_TIME_S", "Command", "PulseRecord", "parse_commands", "read_command_file", "read_pulse_log",
            "write_pulse_log"]
 
 COMMANDS = ("f", "b", "r", "l", "s", "end")
+#: latest command time a command file may give, seconds (a day)
+MAX_COMMAND_TIME_S = 86_400.0
 
 
 @dataclass(frozen=True)
@@ -58,8 +62,9 @@ def parse_commands(text: str, source: str = "<commands>") -> list[Command]:
             t = float(parts[0])
         except ValueError:
             raise FileFormatError(f"{source}: line {n}: time {excerpt(parts[0])} is not a number") from None
-        if not t >= 0 or t != t or t == float("inf"):
-            raise FileFormatError(f"{source}: line {n}: time must be finite and >= 0, got {parts[0]}")
+        if not 0 <= t <= MAX_COMMAND_TIME_S:
+            raise FileFormatError(f"{source}: line {n}: time must be between 0 and {MAX_COMMAND_TIME_S:g} s "
+                                  f"(a day), got {excerpt(parts[0])}")
         cmd = parts[1].lower()
         if cmd not in COMMANDS:
             raise FileFormatError(f"{source}: line {n}: unknown command {excerpt(parts[1])} (expected one of "
@@ -77,15 +82,13 @@ def parse_commands(text: str, source: str = "<commands>") -> list[Command]:
 
 def read_command_file(path: str | os.PathLike) -> list[Command]:
     """Read a command file (Listing 2)."""
-    with open(path, encoding="utf-8") as fh:
-        return parse_commands(fh.read(), os.fspath(path))
+    return parse_commands(read_text(path, "command file"), os.fspath(path))
 
 
 def read_pulse_log(path: str | os.PathLike) -> list[PulseRecord]:
     """Read a pulse log (Listing 1): command lines each followed by ``LEFT RIGHT [TIME]``."""
     src = os.fspath(path)
-    with open(path, encoding="utf-8") as fh:
-        lines = [(n, ln.split("#", 1)[0].strip()) for n, ln in enumerate(fh.read().splitlines(), 1)]
+    lines = [(n, ln.split("#", 1)[0].strip()) for n, ln in enumerate(read_text(path, "pulse log").splitlines(), 1)]
     lines = [(n, ln) for n, ln in lines if ln]
     out: list[PulseRecord] = []
     i = 0
@@ -109,6 +112,8 @@ def read_pulse_log(path: str | os.PathLike) -> list[PulseRecord]:
                 t = float(parts[2])
             except ValueError:
                 raise FileFormatError(f"{src}: line {m}: time {excerpt(parts[2])} is not a number") from None
+            if not math.isfinite(t):
+                raise FileFormatError(f"{src}: line {m}: time must be a finite number of seconds, got {excerpt(parts[2])}")
             if out and out[-1].time_s is not None and t < out[-1].time_s:
                 raise FileFormatError(f"{src}: line {m}: time {t:g} s goes backwards")
         out.append(PulseRecord(cmd.lower(), left, right, t))

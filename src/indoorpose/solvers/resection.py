@@ -516,6 +516,17 @@ def _params_from_pose(R_world_to_cam: ArrayLike, camera_center: ArrayLike) -> ND
     return np.concatenate([S, angles_from_matrix_pok((R_CV_FROM_PHOTO @ R).T)])
 
 
+#: points farther than this from the world origin are solved in a frame centred on them, metres
+LOCAL_FRAME_BEYOND_M = 1e4
+
+
+def _local_origin(P: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """A whole-metre origin near the points when they are far from the world origin, else None."""
+    if P.size == 0 or not np.all(np.isfinite(P)) or np.max(np.abs(P)) <= LOCAL_FRAME_BEYOND_M:
+        return None
+    return np.round(np.median(P, axis=0))
+
+
 def resect(
     world_points: ArrayLike,
     image_points: ArrayLike,
@@ -565,6 +576,15 @@ def resect(
     if cfg.start not in ("pnp", "centroid"):
         raise ValueError(f"start must be 'pnp' or 'centroid', got {cfg.start!r}")
     P, uv = _validate(world_points, image_points)
+    origin = _local_origin(P)
+    if origin is not None:
+        # far from the origin (UTM, a building's survey grid) the adjustment's position tolerance is
+        # below double precision: solve in a frame centred on the points, then shift back
+        if initial_pose is not None:
+            initial_pose = (initial_pose[0], np.asarray(initial_pose[1], float) - origin)
+        res = resect(P - origin, uv, camera, weighting=weighting, tukey_c=tukey_c, config=cfg,
+                     initial_pose=initial_pose)
+        return replace(res, camera_center=res.camera_center + origin) if res.ok else res
     n = P.shape[0]
     fail = lambda reason: Resection.failed(reason, n, cfg.weighting)  # noqa: E731
     if n < 4:

@@ -1,0 +1,636 @@
+"""The hostile-input and fault cases of issue 19, run against a source tree, as a table.
+
+Not a speed benchmark: each case builds its inputs in a temporary folder, runs one ``indoorpose``
+command in a child process (memory capped at 4 GB, 60 s timeout) and reports what happened - exit
+status, signal, traceback, peak memory, and for silent wrong answers what the output holds - and
+whether that is safe. ``--src`` runs the commands from another checkout's ``src`` folder, so one
+table shows a commit before the reliability work and the current code side by side::
+
+    git worktree add /tmp/before 98760bf
+    python benchmarks/robustness_cases.py --src /tmp/before/src --json before.json
+    python benchmarks/robustness_cases.py --json after.json
+    python benchmarks/robustness_cases.py --compare before.json after.json
+
+Inputs are made by the current code (renders, bombs, broken archives).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _util import parser, table, write_json  # noqa: E402
+
+MEM_CAP = 4 * 1024**3
+
+
+@dataclass
+class Run:
+    rc: int | None
+    signal: int | None
+    timed_out: bool
+    seconds: float
+    peak_mb: float
+    out: str
+    err: str
+
+
+class Runner:
+    def __init__(self, src: str | None, root: Path):
+        self.env = dict(os.environ)
+        if src:
+            self.env["PYTHONPATH"] = os.path.abspath(src)
+        self.env["OMP_NUM_THREADS"] = "1"
+        self.root = root
+
+    def start(self, args, cwd, limit_fsize=None):
+        def pre():
+            resource.setrlimit(resource.RLIMIT_AS, (MEM_CAP, MEM_CAP))
+            if limit_fsize:
+                signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+                resource.setrlimit(resource.RLIMIT_FSIZE, (limit_fsize, limit_fsize))
+
+        out = open(cwd / ".stdout", "w+")
+        err = open(cwd / ".stderr", "w+")
+        p = subprocess.Popen([sys.executable, "-m", "indoorpose.cli.main", *map(str, args)], cwd=cwd,
+                             stdout=out, stderr=err, env=self.env, preexec_fn=pre)
+        p._files = (out, err)
+        p._t0 = time.perf_counter()
+        return p
+
+    def finish(self, p, timeout=60.0) -> Run:
+        timed_out = False
+        while True:
+            pid, status, ru = os.wait4(p.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.perf_counter() - p._t0 > timeout:
+                p.kill()
+                timed_out = True
+                pid, status, ru = os.wait4(p.pid, 0)
+                break
+            time.sleep(0.02)
+        p.returncode = 0  # reaped here; keep Popen from waiting again
+        secs = time.perf_counter() - p._t0
+        out, err = p._files
+        out.seek(0)
+        err.seek(0)
+        o, e = out.read(), err.read()
+        out.close()
+        err.close()
+        sig = os.WTERMSIG(status) if os.WIFSIGNALED(status) else None
+        rc = os.WEXITSTATUS(status) if os.WIFEXITED(status) else None
+        return Run(rc, sig, timed_out, secs, ru.ru_maxrss / 1024, o, e)
+
+    def run(self, args, cwd, timeout=60.0, limit_fsize=None) -> Run:
+        return self.finish(self.start(args, cwd, limit_fsize), timeout)
+
+
+def describe(r: Run) -> str:
+    """One short line: what the user saw."""
+    if r.timed_out:
+        return f"hang (killed after {r.seconds:.0f} s)"
+    if r.signal is not None:
+        return f"crash: signal {r.signal} ({signal.Signals(r.signal).name})"
+    lines = [ln for ln in r.err.splitlines() if ln.strip()]
+    if "Traceback" in r.err or "MemoryError" in r.err:
+        last = next((ln for ln in reversed(lines) if not ln.startswith(" ") and "internal error" not in ln), "")
+        return f"traceback, exit {r.rc}: {last[:70]}"
+    msg = next((ln for ln in reversed(lines) if "error" in ln.lower()), lines[-1] if lines else "")
+    msg = msg.replace("indoorpose ", "")
+    return f"exit {r.rc}" + (f": {msg[:90]}" if msg else "")
+
+
+# ----------------------------------------------------------------------------- inputs
+
+
+def _walk(d: Path, n_files=60):
+    from indoorpose.sim.sequences import bc129_walk
+
+    site, cam, frames = bc129_walk(12, np.random.default_rng(4))
+    site.save(d / "site.yaml")
+    cam.save(d / "cam.yaml")
+    (d / "frames").mkdir()
+    for k in range(n_files):
+        cv2.imwrite(str(d / "frames" / f"{k:05d}.png"), frames[k % 12].image)
+
+
+def _track(d, out, extra=()):
+    return ["track", d / "frames", "--map", d / "site.yaml", "--camera", d / "cam.yaml", "--out", out, "--fps", "30",
+            "--full-every", "1", *extra]
+
+
+def _png_bomb(path, w, h):
+    import struct
+
+    raw = zlib.compress(b"".join(b"\x00" + bytes(w) for _ in range(h)), 9)
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
+                     + chunk(b"IDAT", raw) + chunk(b"IEND", b""))
+
+
+def _jpeg_claiming(path, w, h):
+    ok, buf = cv2.imencode(".jpg", np.full((64, 64), 128, np.uint8))
+    b = bytearray(buf.tobytes())
+    i = b.find(b"\xff\xc0")
+    b[i + 5:i + 9] = bytes([h >> 8, h & 255, w >> 8, w & 255])
+    path.write_bytes(bytes(b))
+
+
+def _alias_bomb(path):
+    lines = ['a0: &a0 ["x","x","x","x","x","x","x","x","x"]']
+    for k in range(1, 9):
+        lines.append(f"a{k}: &a{k} [" + ",".join([f"*a{k - 1}"] * 9) + "]")
+    lines.append("markers:\n- {id: 1, family: apriltag_36h11, center: *a8, size: 0.1, normal: [0,1,0], up: [0,0,1]}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _tour(d: Path, name="tour.npz", truth_nan=False):
+    rng = np.random.default_rng(3)
+    T = 60
+    odo = np.column_stack([np.linspace(0, 30, T), np.zeros(T), np.zeros(T)])
+    feats = rng.uniform(0.2, 0.8, (T, 16, 3))
+    arrays = {"odometry": odo, "features": feats}
+    if truth_nan:
+        truth = odo.copy()
+        truth[10] = np.nan
+        arrays["truth"] = truth
+    np.savez(d / name, **arrays)
+
+
+def _cam(d, text="fx: 1255\nfy: 1255\ncx: 640\ncy: 360\nwidth: 1280\nheight: 720\n"):
+    (d / "cam.yaml").write_text(text)
+
+
+# ----------------------------------------------------------------------------- cases
+
+
+@dataclass
+class Case:
+    item: int
+    name: str
+    go: Callable[[Runner, Path], tuple[str, bool]]  # (what happened, safe?)
+
+
+CASES: list[Case] = []
+
+
+def case(item, name):
+    def deco(fn):
+        CASES.append(Case(item, name, fn))
+        return fn
+    return deco
+
+
+def refused(r: Run, max_mb=1000.0) -> tuple[str, bool]:
+    """A bad input must give exit 2, a message, no traceback, bounded memory."""
+    ok = r.rc == 2 and "Traceback" not in r.err and not r.timed_out and r.peak_mb < max_mb
+    return f"{describe(r)} [{r.peak_mb:.0f} MB]", ok
+
+
+@case(1, "two `track` runs writing one --out")
+def _(R, d):
+    _walk(d)
+    out = d / "s.tum"
+    ps = [R.start(_track(d, out), d) for _ in range(2)]
+    runs = [R.finish(p, 300) for p in ps]
+    rows = [ln for ln in out.read_text().splitlines() if ln and not ln.startswith("#")] if out.exists() else []
+    stamps = [float(r.split()[0]) for r in rows if len(r.split()) == 8]
+    whole = len(rows) == 60 and len(stamps) == 60 and stamps == sorted(stamps) and len(set(stamps)) == 60
+    return (f"exits {[r.rc for r in runs]}; file {len(rows)} rows, " + ("whole" if whole else "torn/merged")), whole
+
+
+@case(2, "Ctrl-C in `track` over a complete file")
+def _(R, d):
+    _walk(d, 240)
+    out = d / "t.tum"
+    out.write_text("# complete earlier run\n")
+    p = R.start(_track(d, out), d)
+    time.sleep(6)
+    p.send_signal(signal.SIGINT)
+    r = R.finish(p, 120)
+    kept = out.read_text() == "# complete earlier run\n"
+    partial = (d / "t.tum.partial").exists()
+    return f"exit {r.rc}; old file {'kept' if kept else 'replaced'}; partial {'named' if partial else 'not kept'}", kept
+
+
+@case(2, "SIGKILL in `track`, then a new run")
+def _(R, d):
+    _walk(d, 240)
+    out = d / "t.tum"
+    p = R.start(_track(d, out), d)
+    time.sleep(6)
+    p.kill()
+    R.finish(p, 60)
+    stale = [f.name for f in d.iterdir() if f.name.startswith(".t.tum") and f.name.endswith("tmp")]
+    R.run(_track(d, out, ["--end", "0.2"]), d, 300)
+    left = [f.name for f in d.iterdir() if f.name.startswith(".t.tum") and f.name.endswith("tmp")]
+    return f"{len(stale)} temp file(s) after the kill, {len(left)} after the next run", not left
+
+
+@case(2, "Ctrl-C in `locate` (table)")
+def _(R, d):
+    _walk(d, 240)
+    p = R.start(["locate", d / "frames", "--map", d / "site.yaml", "--camera", d / "cam.yaml"], d)
+    time.sleep(8)
+    p.send_signal(signal.SIGINT)
+    r = R.finish(p, 60)
+    rows = [ln for ln in r.out.splitlines() if ".png" in ln]
+    return f"exit {r.rc}; {len(rows)} rows printed", len(rows) > 0
+
+
+@case(3, "YAML alias bomb as --map (424 bytes)")
+def _(R, d):
+    _alias_bomb(d / "bomb.yaml")
+    _cam(d)
+    cv2.imwrite(str(d / "a.png"), np.full((720, 1280), 128, np.uint8))
+    r = R.run(["locate", "a.png", "--map", "bomb.yaml", "--camera", "cam.yaml"], d)
+    what, ok = refused(r, 400)
+    return f"{what}, stderr {len(r.err) / 1024:.0f} kB", ok and len(r.err) < 10_000
+
+
+for shape in ((1, 1), (2, 2), (1, 100)):
+    @case(4, f"`detect` on a {shape[1]}x{shape[0]} PNG")
+    def _(R, d, shape=shape):
+        cv2.imwrite(str(d / "t.png"), np.zeros(shape, np.uint8))
+        r = R.run(["detect", "t.png"], d)
+        return describe(r), r.signal is None and r.rc == 1 and "Traceback" not in r.err
+
+
+@case(4, "`detect --family coded24` on a 1x1 PNG")
+def _(R, d):
+    cv2.imwrite(str(d / "t.png"), np.zeros((1, 1), np.uint8))
+    r = R.run(["detect", "t.png", "--family", "coded24"], d)
+    return describe(r), r.signal is None and r.rc == 1 and "Traceback" not in r.err
+
+
+@case(5, "`detect` on a 20000x20000 PNG bomb (389 kB)")
+def _(R, d):
+    _png_bomb(d / "b.png", 20000, 20000)
+    r = R.run(["detect", "b.png"], d)
+    return f"{describe(r)} [{r.peak_mb:.0f} MB]", r.rc == 1 and r.peak_mb < 500 and "Traceback" not in r.err
+
+
+@case(5, "`calibrate` with a PNG bomb")
+def _(R, d):
+    (d / "imgs").mkdir()
+    _png_bomb(d / "imgs" / "b.png", 20000, 20000)
+    r = R.run(["calibrate", "imgs", "--size", "9x6", "--square", "0.025", "--out", "c.yaml"], d)
+    return refused(r, 500)
+
+
+@case(5, "`omniview features` with a PNG bomb")
+def _(R, d):
+    (d / "imgs").mkdir()
+    _png_bomb(d / "imgs" / "b.png", 20000, 20000)
+    (d / "omni.yaml").write_text("omni:\n  cx: 320\n  cy: 240\n  r_inner: 60\n  r_outer: 200\n")
+    (d / "odo.csv").write_text("x,y,phi\n0,0,0\n")
+    r = R.run(["omniview", "features", "imgs", "--camera", "omni.yaml", "--odometry", "odo.csv", "--out", "t.npz"], d)
+    return f"{describe(r)} [{r.peak_mb:.0f} MB]", r.peak_mb < 500 and "Traceback" not in r.err and r.signal is None
+
+
+@case(5, "`detect` on a JPEG claiming 20000x20000")
+def _(R, d):
+    _jpeg_claiming(d / "b.jpg", 20000, 20000)
+    r = R.run(["detect", "b.jpg"], d)
+    return f"{describe(r)} [{r.peak_mb:.0f} MB]", r.rc == 1 and r.peak_mb < 500
+
+
+@case(6, "`track --out` = its camera file")
+def _(R, d):
+    _walk(d)
+    before = (d / "cam.yaml").read_text()
+    r = R.run(_track(d, d / "cam.yaml", ["--format", "tum"]), d, 300)
+    return describe(r), (d / "cam.yaml").read_text() == before and r.rc == 2
+
+
+@case(6, "`evaluate --json` = the truth")
+def _(R, d):
+    (d / "t.tum").write_text("0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n")
+    (d / "e.tum").write_text("0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n")
+    r = R.run(["evaluate", "e.tum", "--truth", "t.tum", "--json", "t.tum"], d)
+    return describe(r), (d / "t.tum").read_text().startswith("0 0 0") and r.rc == 2
+
+
+@case(6, "`odometry --out` = the pulse log")
+def _(R, d):
+    (d / "p.txt").write_text("f\n0 0 0.0\nf\n100 -100 1.0\n")
+    r = R.run(["odometry", "p.txt", "--out", "p.txt"], d)
+    return describe(r), (d / "p.txt").read_text().startswith("f\n") and r.rc == 2
+
+
+@case(6, "`fuse --out` = the odometry stream")
+def _(R, d):
+    (d / "o.csv").write_text("t,v,omega\n0,0.1,0\n1,0.1,0\n")
+    r = R.run(["fuse", "--odometry", "o.csv", "--start", "0,0,0", "--out", "o.csv"], d)
+    return describe(r), (d / "o.csv").read_text().startswith("t,v") and r.rc == 2
+
+
+@case(6, "`--out` through a symlink")
+def _(R, d):
+    (d / "p.txt").write_text("f\n0 0 0.0\nf\n100 -100 1.0\n")
+    (d / "real.tum").write_text("")
+    os.symlink("real.tum", d / "link.tum")
+    r = R.run(["odometry", "p.txt", "--out", "link.tum"], d)
+    ok = (d / "link.tum").is_symlink() and (d / "real.tum").read_text().count("\n") > 1
+    return f"exit {r.rc}; link {'kept, target written' if ok else 'replaced by a file'}", ok
+
+
+@case(6, "`--out` a fifo (not a regular file)")
+def _(R, d):
+    (d / "p.txt").write_text("f\n0 0 0.0\nf\n100 -100 1.0\n")
+    os.mkfifo(d / "pipe")
+    r = R.run(["odometry", "p.txt", "--out", "pipe"], d)
+    import stat
+
+    still = stat.S_ISFIFO(os.lstat(d / "pipe").st_mode)
+    return describe(r), still and r.rc == 2
+
+
+@case(7, "`drive` with a command at 1e300 s")
+def _(R, d):
+    (d / "c.txt").write_text("0 f\n1e300 s\n")
+    r = R.run(["drive", "c.txt", "--sim"], d, timeout=20)
+    return refused(r)
+
+
+@case(7, "`markers apriltag --ids 0-99999999999`")
+def _(R, d):
+    r = R.run(["markers", "apriltag", "--ids", "0-99999999999", "--size", "0.1", "--out", "x.pdf"], d)
+    return refused(r)
+
+
+@case(7, "`markers coded --px-per-m 1e7`")
+def _(R, d):
+    r = R.run(["markers", "coded", "5", "--diameter", "0.2", "--px-per-m", "1e7", "--out", "cx"], d)
+    return refused(r)
+
+
+@case(8, "camera file with `fx:` twice")
+def _(R, d):
+    _cam(d, "fx: 1255\nfy: 1255\ncx: 640\ncy: 360\nfx: 900\n")
+    cv2.imwrite(str(d / "a.png"), np.full((720, 1280), 128, np.uint8))
+    (d / "site.yaml").write_text("markers:\n- {id: 1, family: apriltag_36h11, center: [0, 0, 1], size: 0.1, "
+                                 "normal: [0, 1, 0], up: [0, 0, 1]}\n")
+    return refused(R.run(["locate", "a.png", "--map", "site.yaml", "--camera", "cam.yaml"], d))
+
+
+for label, data in (("skew", "1255, 3, 640, 0, 1255, 360, 0, 0, 1"), ("K[2,2] = 2", "1255, 0, 640, 0, 1255, 360, 0, 0, 2")):
+    @case(8, f"OpenCV camera matrix with {label}")
+    def _(R, d, data=data):
+        _walk(d)
+        _cam(d, f"camera_matrix:\n  rows: 3\n  cols: 3\n  data: [{data}]\n")
+        return refused(R.run(["locate", "frames/00000.png", "--map", "site.yaml", "--camera", "cam.yaml"], d))
+
+
+@case(8, "camera file with `width: true`")
+def _(R, d):
+    _walk(d)
+    _cam(d, "fx: 1255\nfy: 1255\ncx: 640\ncy: 360\nwidth: true\nheight: 720\n")
+    return refused(R.run(["locate", "frames/00000.png", "--map", "site.yaml", "--camera", "cam.yaml"], d))
+
+
+@case(8, "site-map CSV with column `x` twice")
+def _(R, d):
+    _walk(d)
+    (d / "site.csv").write_text("id,family,x,y,z,size,nx,ny,nz,ux,uy,uz,x\n1,apriltag_36h11,0,0,1,0.1,0,1,0,0,0,1,5\n")
+    return refused(R.run(["locate", "frames/00000.png", "--map", "site.csv", "--camera", "cam.yaml"], d))
+
+
+@case(8, "`odometry` on a log with a `nan` time")
+def _(R, d):
+    (d / "p.txt").write_text("f\n0 0 0.0\nf\n100 -100 nan\ns\n200 -200 2.0\n")
+    r = R.run(["odometry", "p.txt", "--out", "t.tum"], d)
+    wrote_nan = (d / "t.tum").exists() and "nan" in (d / "t.tum").read_text()
+    what, ok = refused(r)
+    return what + ("; TUM file holds nan" if wrote_nan else ""), ok and not wrote_nan
+
+
+@case(8, "`fuse --gate nan`")
+def _(R, d):
+    (d / "o.csv").write_text("t,v,omega\n0,0.1,0\n1,0.1,0\n")
+    return refused(R.run(["fuse", "--odometry", "o.csv", "--start", "0,0,0", "--gate", "nan", "--out", "t.tum"], d))
+
+
+@case(8, "tour truth with one NaN row")
+def _(R, d):
+    _tour(d, "teach.npz")
+    _tour(d, "run.npz", truth_nan=True)
+    R.run(["omniview", "teach", "teach.npz", "--out", "g.npz"], d)
+    r = R.run(["omniview", "localize", "run.npz", "--graph", "g.npz", "--samples", "300", "--grounded", "20",
+               "--out", "e.csv"], d)
+    table_rows = [ln for ln in r.out.splitlines() if ln.strip()[:2].isdigit()]
+    nan = any("nan" in ln.lower() for ln in table_rows)
+    return f"exit {r.rc}; summary {'NaN' if nan else 'finite'}", r.rc == 0 and not nan and bool(table_rows)
+
+
+@case(8, "16-bit PNG holding 12-bit data")
+def _(R, d):
+    dic = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    img = np.full((400, 600), 230, np.uint8)
+    for k, x0 in enumerate((60, 340)):
+        img[100:300, x0:x0 + 200] = cv2.aruco.generateImageMarker(dic, 7 + k, 200, borderBits=1) // 2 + 20
+    cv2.imwrite(str(d / "a.png"), img.astype(np.uint16) * 16)
+    r = R.run(["detect", "a.png", "--format", "json"], d)
+    n = r.out.count('"id"')
+    return f"exit {r.rc}; {n} of 2 tags found", n == 2
+
+
+@case(9, "site-map CSV with a 200 kB field")
+def _(R, d):
+    _walk(d)
+    (d / "site.csv").write_text("id,family,x,y,z,size,nx,ny,nz,ux,uy,uz\n1,apriltag_36h11," + "9" * 200_000
+                                + ",0,1,0.1,0,1,0,0,0,1\n")
+    what, ok = refused(R.run(["locate", "frames/00000.png", "--map", "site.csv", "--camera", "cam.yaml"], d))
+    return what, ok
+
+
+for label, make in (("empty", lambda p: p.write_bytes(b"")),
+                    ("truncated", lambda p: (np.savez(p, odometry=np.zeros((3, 3)), features=np.zeros((3, 4, 3))),
+                                             p.write_bytes(p.read_bytes()[:300]))),
+                    ("plain .npy", lambda p: (np.save(str(p) + ".npy", np.zeros((3, 3))),
+                                              os.replace(str(p) + ".npy", p)))):
+    @case(9, f"{label} tour file")
+    def _(R, d, make=make):
+        make(d / "t.npz")
+        return refused(R.run(["omniview", "teach", "t.npz", "--out", "g.npz"], d))
+
+
+@case(9, "retrieval database with a changed sidecar")
+def _(R, d):
+    rng = np.random.default_rng(0)
+    (d / "imgs").mkdir()
+    for k in range(4):
+        cv2.imwrite(str(d / "imgs" / f"{k}.png"), cv2.GaussianBlur(rng.integers(0, 255, (96, 128), np.uint8), (7, 7), 2))
+    R.run(["retrieval", "index", "imgs", "--out", "db.npz"], d)
+    meta = json.loads((d / "db.npz.json").read_text())
+    meta["names"] = meta["names"][:2]
+    meta["config"]["colour"] = "blue"
+    (d / "db.npz.json").write_text(json.dumps(meta))
+    return refused(R.run(["retrieval", "query", "imgs/0.png", "--db", "db.npz"], d))
+
+
+@case(9, "JSON lines nested 100k deep (`evaluate`)")
+def _(R, d):
+    (d / "deep.jsonl").write_text("[" * 100_000 + "]" * 100_000 + "\n")
+    (d / "t.tum").write_text("0 0 0 0 0 0 0 1\n")
+    return refused(R.run(["evaluate", "deep.jsonl", "--truth", "t.tum"], d))
+
+
+for args in (["--size", "2x2", "--square", "0.025"], ["--size", "9x6", "--square", "1e300"]):
+    @case(9, "`calibrate " + " ".join(args) + "`")
+    def _(R, d, args=args):
+        R.run(["simulate", "boards", "--n", "3", "--out", "b"], d)
+        return refused(R.run(["calibrate", "b", *args, "--out", "c.yaml"], d))
+
+
+@case(9, "`survey --size 1e300`")
+def _(R, d):
+    _walk(d)
+    (d / "control.yaml").write_text((d / "site.yaml").read_text())
+    return refused(R.run(["survey", "frames/00000.png", "frames/00001.png", "--camera", "cam.yaml", "--control",
+                          "control.yaml", "--size", "1e300", "--out", "s.yaml"], d))
+
+
+@case(9, "`calibrate` with a 1x1 first image")
+def _(R, d):
+    R.run(["simulate", "boards", "--n", "8", "--out", "b"], d)
+    cv2.imwrite(str(d / "b" / "a_tiny.png"), np.zeros((1, 1), np.uint8))
+    r = R.run(["calibrate", "b", "--size", "9x6", "--square", "0.025", "--out", "c.yaml"], d, timeout=120)
+    return describe(r), r.rc == 0 and "a_tiny.png" in r.err
+
+
+@case(9, "`retrieval index` with a 1x1 first image")
+def _(R, d):
+    rng = np.random.default_rng(0)
+    (d / "imgs").mkdir()
+    cv2.imwrite(str(d / "imgs" / "0_tiny.png"), np.zeros((1, 1), np.uint8))
+    for k in range(1, 4):
+        cv2.imwrite(str(d / "imgs" / f"{k}.png"), cv2.GaussianBlur(rng.integers(0, 255, (96, 128), np.uint8), (7, 7), 2))
+    r = R.run(["retrieval", "index", "imgs", "--out", "db.npz"], d)
+    return describe(r), r.rc in (0, 1) and (d / "db.npz").exists() and "Traceback" not in r.err
+
+
+@case(9, "map at 1e308 m, `locate --format json`")
+def _(R, d):
+    _walk(d)
+    (d / "big.yaml").write_text("markers:\n- {id: 1, family: apriltag_36h11, center: [1.0e+308, 0, 1], size: 0.1, "
+                                "normal: [0, 1, 0], up: [0, 0, 1]}\n")
+    r = R.run(["locate", "frames/00000.png", "--map", "big.yaml", "--camera", "cam.yaml", "--format", "json"], d)
+    clean = all(ln.startswith("{") for ln in r.out.splitlines() if ln.strip())
+    return f"{describe(r)}; stdout {'JSON only' if clean else 'holds non-JSON'}", clean
+
+
+@case(10, "`survey` into a missing folder")
+def _(R, d):
+    _walk(d)
+    (d / "control.yaml").write_text((d / "site.yaml").read_text())
+    r = R.run(["survey", "frames", "--camera", "cam.yaml", "--control", "control.yaml", "--size", "0.16",
+               "--out", "nowhere/s.yaml"], d, timeout=300)
+    what, ok = refused(r)
+    return f"{what} after {r.seconds:.1f} s", ok and r.seconds < 10 and ".tmp" not in r.err
+
+
+@case(10, "`calibrate` into a missing folder")
+def _(R, d):
+    R.run(["simulate", "boards", "--n", "8", "--out", "b"], d)
+    r = R.run(["calibrate", "b", "--size", "9x6", "--square", "0.025", "--out", "nowhere/c.yaml"], d, timeout=120)
+    what, ok = refused(r)
+    return f"{what} after {r.seconds:.1f} s", ok and r.seconds < 10 and ".tmp" not in r.err
+
+
+@case(10, "non-UTF-8 bytes in a pulse log")
+def _(R, d):
+    (d / "p.txt").write_bytes(b"f\n0 0\n\xff\xfe\n")
+    what, ok = refused(R.run(["odometry", "p.txt"], d))
+    return what, ok and "p.txt" in what
+
+
+@case(10, "zero quaternion in a TUM truth")
+def _(R, d):
+    (d / "t.tum").write_text("0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 0\n")
+    (d / "e.tum").write_text("0 0 0 0 0 0 0 1\n")
+    what, ok = refused(R.run(["evaluate", "e.tum", "--truth", "t.tum"], d))
+    return what, ok and "t.tum" in what
+
+
+@case(10, "full disk during `track` (file size limit)")
+def _(R, d):
+    _walk(d)
+    (d / "t.jsonl").write_text("previous\n")
+    r = R.run(_track(d, d / "t.jsonl"), d, 300, limit_fsize=20_000)
+    kept = (d / "t.jsonl").read_text() == "previous\n"
+    what, ok = refused(r)
+    return f"{what}; old file {'kept' if kept else 'lost'}", ok and kept and "t.jsonl" in r.err
+
+
+# ----------------------------------------------------------------------------- main
+
+
+def _short(text: str, n: int) -> str:
+    """``text`` cut to ``n`` characters (the JSON keeps it whole); temporary folder names dropped."""
+    import re
+
+    text = re.sub(r"/tmp/tmp[\w]+/", "", text)
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def run_all(src: str | None, only: str | None = None) -> list[dict]:
+    from tqdm import tqdm
+
+    rows = []
+    todo = [c for c in CASES if only is None or only in c.name]
+    for c in tqdm(todo, desc="cases", file=sys.stderr, leave=False):
+        with tempfile.TemporaryDirectory() as tmp:
+            d = Path(tmp)
+            R = Runner(src, d)
+            try:
+                what, ok = c.go(R, d)
+            except Exception as exc:  # a case that cannot even be set up on this tree
+                what, ok = f"case failed: {type(exc).__name__}: {exc}"[:100], False
+        rows.append({"item": c.item, "case": c.name, "result": what, "safe": bool(ok)})
+    return rows
+
+
+def main() -> None:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--src", help="run the commands from this source folder (another checkout's src)")
+    p.add_argument("--only", help="run the cases whose name contains this text")
+    p.add_argument("--compare", nargs=2, metavar=("BEFORE.json", "AFTER.json"),
+                   help="print two earlier runs side by side instead of running")
+    args = p.parse_args()
+    if args.compare:
+        a, b = (json.load(open(f))["rows"] for f in args.compare)
+        after = {r["case"]: r for r in b}
+        rows = [[r["item"], r["case"], ("ok  " if r["safe"] else "BAD ") + _short(r["result"], 48),
+                 ("ok  " if after[r["case"]]["safe"] else "BAD ") + _short(after[r["case"]]["result"], 48)]
+                for r in a if r["case"] in after]
+        print(table(["item", "case", "before", "after"], rows))
+        print(f"\nsafe: before {sum(r['safe'] for r in a)} of {len(a)}, after {sum(r['safe'] for r in b)} of {len(b)}")
+        return
+    rows = run_all(args.src, args.only)
+    print(table(["item", "case", "safe", "result"], [[r["item"], r["case"], "yes" if r["safe"] else "NO",
+                                                      _short(r["result"], 80)] for r in rows]))
+    print(f"\n{sum(r['safe'] for r in rows)} of {len(rows)} cases safe (source: {args.src or 'this checkout'})")
+    write_json(args.json, {"src": args.src, "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
