@@ -59,6 +59,7 @@ class Runner:
 
     def start(self, args, cwd, limit_fsize=None):
         def pre():
+            signal.signal(signal.SIGINT, signal.SIG_DFL)  # as from a terminal, also when run in the background
             resource.setrlimit(resource.RLIMIT_AS, (MEM_CAP, MEM_CAP))
             if limit_fsize:
                 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
@@ -119,6 +120,7 @@ def describe(r: Run) -> str:
 
 
 def _walk(d: Path, n_files=60):
+    """12 rendered walk frames as ``n_files`` files (links after the first 12), the site and the camera."""
     from indoorpose.sim.sequences import bc129_walk
 
     site, cam, frames = bc129_walk(12, np.random.default_rng(4))
@@ -126,7 +128,27 @@ def _walk(d: Path, n_files=60):
     cam.save(d / "cam.yaml")
     (d / "frames").mkdir()
     for k in range(n_files):
-        cv2.imwrite(str(d / "frames" / f"{k:05d}.png"), frames[k % 12].image)
+        if k < 12:
+            cv2.imwrite(str(d / "frames" / f"{k:05d}.png"), frames[k].image)
+        else:
+            os.symlink(f"{k % 12:05d}.png", d / "frames" / f"{k:05d}.png")
+    return site, cam
+
+
+def _survey_inputs(R, d):
+    r = R.run(["simulate", "survey", "--out", "sv", "--scale", "0.3", "--overview", "8", "--close", "16"], d, 120)
+    if r.rc != 0:
+        raise RuntimeError("simulate survey failed: " + describe(r))
+
+
+def _wait_for_output(d: Path, prefix: str, min_bytes: int, timeout: float = 120.0) -> None:
+    """Until a temporary file of the output (any naming) holds ``min_bytes``."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        for f in d.iterdir():
+            if f.name.startswith(prefix) and f.name.endswith(".tmp") and f.stat().st_size >= min_bytes:
+                return
+        time.sleep(0.05)
 
 
 def _track(d, out, extra=()):
@@ -214,17 +236,19 @@ def _(R, d):
     rows = [ln for ln in out.read_text().splitlines() if ln and not ln.startswith("#")] if out.exists() else []
     stamps = [float(r.split()[0]) for r in rows if len(r.split()) == 8]
     whole = len(rows) == 60 and len(stamps) == 60 and stamps == sorted(stamps) and len(set(stamps)) == 60
-    return (f"exits {[r.rc for r in runs]}; file {len(rows)} rows, " + ("whole" if whole else "torn/merged")), whole
+    both = [r.rc for r in runs] == [0, 0]
+    return (f"exits {[r.rc for r in runs]}; file {len(rows)} rows, " + ("whole" if whole else "torn/merged")), \
+        whole and both
 
 
 @case(2, "Ctrl-C in `track` over a complete file")
 def _(R, d):
-    _walk(d, 240)
+    _walk(d, 600)
     out = d / "t.tum"
     out.write_text("# complete earlier run\n")
     p = R.start(_track(d, out), d)
-    time.sleep(6)
-    p.send_signal(signal.SIGINT)
+    _wait_for_output(d, ".t.tum", 500)
+    os.kill(p.pid, signal.SIGINT)
     r = R.finish(p, 120)
     kept = out.read_text() == "# complete earlier run\n"
     partial = (d / "t.tum.partial").exists()
@@ -233,11 +257,11 @@ def _(R, d):
 
 @case(2, "SIGKILL in `track`, then a new run")
 def _(R, d):
-    _walk(d, 240)
+    _walk(d, 600)
     out = d / "t.tum"
     p = R.start(_track(d, out), d)
-    time.sleep(6)
-    p.kill()
+    _wait_for_output(d, ".t.tum", 500)
+    os.kill(p.pid, signal.SIGKILL)
     R.finish(p, 60)
     stale = [f.name for f in d.iterdir() if f.name.startswith(".t.tum") and f.name.endswith("tmp")]
     R.run(_track(d, out, ["--end", "0.2"]), d, 300)
@@ -247,13 +271,13 @@ def _(R, d):
 
 @case(2, "Ctrl-C in `locate` (table)")
 def _(R, d):
-    _walk(d, 240)
+    _walk(d, 1800)  # a minute or more of work; the signal comes after 10 s
     p = R.start(["locate", d / "frames", "--map", d / "site.yaml", "--camera", d / "cam.yaml"], d)
-    time.sleep(8)
-    p.send_signal(signal.SIGINT)
+    time.sleep(10)
+    os.kill(p.pid, signal.SIGINT)
     r = R.finish(p, 60)
     rows = [ln for ln in r.out.splitlines() if ".png" in ln]
-    return f"exit {r.rc}; {len(rows)} rows printed", len(rows) > 0
+    return f"exit {r.rc}; {len(rows)} rows printed", r.rc == 130 and 0 < len(rows) < 1800
 
 
 @case(3, "YAML alias bomb as --map (424 bytes)")
@@ -281,7 +305,7 @@ def _(R, d):
     return describe(r), r.signal is None and r.rc == 1 and "Traceback" not in r.err
 
 
-@case(5, "`detect` on a 20000x20000 PNG bomb (389 kB)")
+@case(5, "`detect` on a 20000x20000 PNG bomb")
 def _(R, d):
     _png_bomb(d / "b.png", 20000, 20000)
     r = R.run(["detect", "b.png"], d)
@@ -383,34 +407,47 @@ def _(R, d):
     return refused(r)
 
 
+def _camera_text(cam, **change) -> str:
+    fields = {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "dist": list(cam.dist), "width": cam.width,
+              "height": cam.height}
+    fields.update(change)
+    return "".join(f"{k}: {v}\n" for k, v in fields.items())
+
+
 @case(8, "camera file with `fx:` twice")
 def _(R, d):
-    _cam(d, "fx: 1255\nfy: 1255\ncx: 640\ncy: 360\nfx: 900\n")
-    cv2.imwrite(str(d / "a.png"), np.full((720, 1280), 128, np.uint8))
-    (d / "site.yaml").write_text("markers:\n- {id: 1, family: apriltag_36h11, center: [0, 0, 1], size: 0.1, "
-                                 "normal: [0, 1, 0], up: [0, 0, 1]}\n")
-    return refused(R.run(["locate", "a.png", "--map", "site.yaml", "--camera", "cam.yaml"], d))
+    site, cam = _walk(d, 1)
+    (d / "cam.yaml").write_text(_camera_text(cam) + f"fx: {cam.fx * 0.7}\n")  # the second, wrong, fx wins
+    return refused(R.run(["locate", "frames/00000.png", "--map", "site.yaml", "--camera", "cam.yaml"], d))
 
 
 for label, data in (("skew", "1255, 3, 640, 0, 1255, 360, 0, 0, 1"), ("K[2,2] = 2", "1255, 0, 640, 0, 1255, 360, 0, 0, 2")):
     @case(8, f"OpenCV camera matrix with {label}")
     def _(R, d, data=data):
-        _walk(d)
-        _cam(d, f"camera_matrix:\n  rows: 3\n  cols: 3\n  data: [{data}]\n")
+        site, cam = _walk(d, 1)
+        data = data.replace("1255", str(cam.fx)).replace("640", str(cam.cx)).replace("360", str(cam.cy))
+        (d / "cam.yaml").write_text(f"camera_matrix:\n  rows: 3\n  cols: 3\n  data: [{data}]\n"
+                                    f"distortion_coefficients:\n  rows: 1\n  cols: {len(cam.dist)}\n"
+                                    f"  data: {list(cam.dist)}\nimage_width: {cam.width}\nimage_height: {cam.height}\n")
         return refused(R.run(["locate", "frames/00000.png", "--map", "site.yaml", "--camera", "cam.yaml"], d))
 
 
 @case(8, "camera file with `width: true`")
 def _(R, d):
-    _walk(d)
-    _cam(d, "fx: 1255\nfy: 1255\ncx: 640\ncy: 360\nwidth: true\nheight: 720\n")
+    site, cam = _walk(d, 1)
+    (d / "cam.yaml").write_text(_camera_text(cam, width="true"))
     return refused(R.run(["locate", "frames/00000.png", "--map", "site.yaml", "--camera", "cam.yaml"], d))
 
 
 @case(8, "site-map CSV with column `x` twice")
 def _(R, d):
-    _walk(d)
-    (d / "site.csv").write_text("id,family,x,y,z,size,nx,ny,nz,ux,uy,uz,x\n1,apriltag_36h11,0,0,1,0.1,0,1,0,0,0,1,5\n")
+    site, cam = _walk(d, 1)
+    site.save(d / "site.csv")
+    lines = (d / "site.csv").read_text().splitlines()
+    head = next(i for i, ln in enumerate(lines) if ln.startswith("id,"))
+    lines[head] += ",x"
+    lines[head + 1:] = [ln + (",9.5" if ln and not ln.startswith("#") else "") for ln in lines[head + 1:]]
+    (d / "site.csv").write_text("\n".join(lines) + "\n")
     return refused(R.run(["locate", "frames/00000.png", "--map", "site.csv", "--camera", "cam.yaml"], d))
 
 
@@ -497,16 +534,15 @@ def _(R, d):
 for args in (["--size", "2x2", "--square", "0.025"], ["--size", "9x6", "--square", "1e300"]):
     @case(9, "`calibrate " + " ".join(args) + "`")
     def _(R, d, args=args):
-        R.run(["simulate", "boards", "--n", "3", "--out", "b"], d)
+        R.run(["simulate", "boards", "--n", "8", "--out", "b"], d)
         return refused(R.run(["calibrate", "b", *args, "--out", "c.yaml"], d))
 
 
 @case(9, "`survey --size 1e300`")
 def _(R, d):
-    _walk(d)
-    (d / "control.yaml").write_text((d / "site.yaml").read_text())
-    return refused(R.run(["survey", "frames/00000.png", "frames/00001.png", "--camera", "cam.yaml", "--control",
-                          "control.yaml", "--size", "1e300", "--out", "s.yaml"], d))
+    _survey_inputs(R, d)
+    return refused(R.run(["survey", "sv/photos", "--camera", "sv/camera.yaml", "--control", "sv/control.yaml",
+                          "--size", "1e300", "--out", "s.yaml"], d, 300))
 
 
 @case(9, "`calibrate` with a 1x1 first image")
@@ -528,21 +564,28 @@ def _(R, d):
     return describe(r), r.rc in (0, 1) and (d / "db.npz").exists() and "Traceback" not in r.err
 
 
-@case(9, "map at 1e308 m, `locate --format json`")
-def _(R, d):
-    _walk(d)
-    (d / "big.yaml").write_text("markers:\n- {id: 1, family: apriltag_36h11, center: [1.0e+308, 0, 1], size: 0.1, "
-                                "normal: [0, 1, 0], up: [0, 0, 1]}\n")
-    r = R.run(["locate", "frames/00000.png", "--map", "big.yaml", "--camera", "cam.yaml", "--format", "json"], d)
-    clean = all(ln.startswith("{") for ln in r.out.splitlines() if ln.strip())
-    return f"{describe(r)}; stdout {'JSON only' if clean else 'holds non-JSON'}", clean
+for method in ("resection", "ls"):
+    @case(9, "seen marker at 1e308 m, " + ("`locate` json" if method == "resection" else "`--method ls`"))
+    def _(R, d, method=method):
+        import yaml
+
+        _walk(d, 1)
+        site = yaml.safe_load((d / "site.yaml").read_text())
+        site["markers"][0]["center"][0] = 1e308
+        (d / "big.yaml").write_text(yaml.safe_dump(site))
+        r = R.run(["locate", "frames/00000.png", "--map", "big.yaml", "--camera", "cam.yaml", "--format", "json",
+                   "--method", method], d)
+        clean = all(ln.startswith("{") for ln in r.out.splitlines() if ln.strip())
+        located = '"status": "ok"' in r.out
+        what, ok = refused(r)
+        return (f"{what}; stdout {'JSON only' if clean else 'holds non-JSON'}" + ("; pose reported ok" if located else ""),
+                ok and clean and "big.yaml" in r.err)
 
 
 @case(10, "`survey` into a missing folder")
 def _(R, d):
-    _walk(d)
-    (d / "control.yaml").write_text((d / "site.yaml").read_text())
-    r = R.run(["survey", "frames", "--camera", "cam.yaml", "--control", "control.yaml", "--size", "0.16",
+    _survey_inputs(R, d)
+    r = R.run(["survey", "sv/photos", "--camera", "sv/camera.yaml", "--control", "sv/control.yaml", "--size", "0.10",
                "--out", "nowhere/s.yaml"], d, timeout=300)
     what, ok = refused(r)
     return f"{what} after {r.seconds:.1f} s", ok and r.seconds < 10 and ".tmp" not in r.err
@@ -571,7 +614,7 @@ def _(R, d):
     return what, ok and "t.tum" in what
 
 
-@case(10, "full disk during `track` (file size limit)")
+@case(10, "full disk during `track` (RLIMIT_FSIZE)")
 def _(R, d):
     _walk(d)
     (d / "t.jsonl").write_text("previous\n")
@@ -619,15 +662,15 @@ def main() -> None:
     if args.compare:
         a, b = (json.load(open(f))["rows"] for f in args.compare)
         after = {r["case"]: r for r in b}
-        rows = [[r["item"], r["case"], ("ok  " if r["safe"] else "BAD ") + _short(r["result"], 48),
-                 ("ok  " if after[r["case"]]["safe"] else "BAD ") + _short(after[r["case"]]["result"], 48)]
+        rows = [[r["item"], r["case"], ("ok  " if r["safe"] else "BAD ") + _short(r["result"], 32),
+                 ("ok  " if after[r["case"]]["safe"] else "BAD ") + _short(after[r["case"]]["result"], 32)]
                 for r in a if r["case"] in after]
         print(table(["item", "case", "before", "after"], rows))
         print(f"\nsafe: before {sum(r['safe'] for r in a)} of {len(a)}, after {sum(r['safe'] for r in b)} of {len(b)}")
         return
     rows = run_all(args.src, args.only)
     print(table(["item", "case", "safe", "result"], [[r["item"], r["case"], "yes" if r["safe"] else "NO",
-                                                      _short(r["result"], 80)] for r in rows]))
+                                                      _short(r["result"], 64)] for r in rows]))
     print(f"\n{sum(r['safe'] for r in rows)} of {len(rows)} cases safe (source: {args.src or 'this checkout'})")
     write_json(args.json, {"src": args.src, "rows": rows})
 

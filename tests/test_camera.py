@@ -99,5 +99,5 @@ def test_bad_camera_files_name_the_field(tmp_path, text, field):
 
 
 def test_missing_camera_file(tmp_path):
-    with pytest.raises(FileFormatError, match="cannot read"):
+    with pytest.raises(FileFormatError, match="nope.yaml: no such file"):
         Camera.load(tmp_path / "nope.yaml")

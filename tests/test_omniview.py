@@ -423,9 +423,8 @@ def test_cli_features_teach_localize(tmp_path, small_world, capsys):
                  "--gain-rate", "0", "--out", str(tmp_path / "est2.csv")]) == 0
     out = capsys.readouterr().out
     assert "error scale 0.5," in out and "illumination residual" not in out
-    with pytest.raises(SystemExit):
-        main(["omniview", "localize", str(tmp_path / "ut.npz"), "--graph", str(tmp_path / "g.npz"),
-              "--error-scale", "-1", "--out", str(tmp_path / "est3.csv")])
+    assert main(["omniview", "localize", str(tmp_path / "ut.npz"), "--graph", str(tmp_path / "g.npz"),
+                 "--error-scale", "-1", "--out", str(tmp_path / "est3.csv")]) == 2
     assert "expected 'auto' or a positive number, got '-1'" in capsys.readouterr().err
 
 

@@ -93,6 +93,12 @@ def _track_cmd(tmp_path, folder, out):
             "--camera", str(tmp_path / "cam.yaml"), "--out", str(out), "--full-every", "1", "--fps", "30"]
 
 
+def _default_sigint():
+    # a background shell starts its jobs with SIGINT ignored, and Python then installs no Ctrl-C
+    # handler in the child; give the child the default, as a terminal would
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _poses(path):
     rows = [r for r in path.read_text().splitlines() if r and not r.startswith("#")]
     return rows
@@ -138,7 +144,8 @@ def test_an_interrupted_run_leaves_the_previous_output_and_names_the_partial_one
     out = tmp_path / "t.tum"
     out.write_text("# the complete output of an earlier run\n")
     before = out.read_text()
-    proc = subprocess.Popen(_track_cmd(d, folder, out), stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(_track_cmd(d, folder, out), stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:  # wait until it has written some poses
         tmps = [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
@@ -296,14 +303,15 @@ def test_a_full_disk_is_named_and_leaves_the_previous_file(frames_dir, tmp_path)
     assert out.read_text() == "previous complete run\n"
 
 
-def test_locate_prints_each_row_as_it_is_located(frames_dir, tmp_path):
-    d, folder = frames_dir
+def test_locate_prints_each_row_as_it_is_located(long_frames_dir, tmp_path):
+    d, folder = long_frames_dir
     cmd = [sys.executable, "-m", "indoorpose.cli.main", "locate", str(folder), "--map", str(d / "site.yaml"),
            "--camera", str(d / "cam.yaml")]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
     lines = [proc.stdout.readline() for _ in range(3)]  # header, rule, the first image's row
     proc.send_signal(signal.SIGINT)
     rest, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err[-2000:]
     assert lines[0].split()[:2] == ["image", "status"] and "00000.png" in lines[2] and " ok " in lines[2]
-    assert len((lines[2] + rest).strip().splitlines()) < 120  # stopped early, and what was located was printed
+    assert len((lines[2] + rest).strip().splitlines()) < 600  # stopped early, and what was located was printed

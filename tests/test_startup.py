@@ -44,7 +44,7 @@ def test_pose_document_bad_files_are_named(tmp_path):
     with pytest.raises(FileFormatError, match="no pose document"):
         read_pose_document(tmp_path / "none.json")
     (tmp_path / "half.json").write_text('{"format": "indoorpose-pose-1", "stamp": 1, "x": 2')
-    with pytest.raises(FileFormatError, match="half.json: not a readable pose document"):
+    with pytest.raises(FileFormatError, match="half.json: line 1: invalid JSON"):
         read_pose_document(tmp_path / "half.json")
     (tmp_path / "nof.json").write_text(json.dumps({"format": "indoorpose-pose-1", "stamp": 1, "x": 1, "y": 2}))
     with pytest.raises(FileFormatError, match="missing or bad field"):

@@ -255,12 +255,13 @@ class BagSource(FrameSource):
         try:
             msg = reader.deserialize(raw, conn.msgtype)
         except Exception as exc:  # a damaged message: report it, go on
-            yield Frame(i, bag_ns * 1e-9, None, name, f"message could not be deserialized ({exc})")
+            yield Frame(i, bag_ns * 1e-9, None, name, f"{self.path}: message {i} of {self.topic} could not be "
+                                                       f"deserialized ({exc})")
             return
         st = msg.header.stamp
         t = st.sec + st.nanosec * 1e-9 if (st.sec or st.nanosec) else bag_ns * 1e-9
         img, err = decode_ros_image(msg, conn.msgtype, self.max_pixels)
-        yield Frame(i, t, img, name, err)
+        yield Frame(i, t, img, name, f"{self.path}: message {i} of {self.topic}: {err}" if err else "")
 
 
 def _topic_list(topics: dict[str, str]) -> str:
