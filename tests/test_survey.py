@@ -209,7 +209,7 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys):
                str(tmp_path / "control.yaml"), "--size", "0.15", "--out", str(out), "--report",
                str(tmp_path / "rep.json"), "--plot", str(tmp_path / "survey.png")])
     text = capsys.readouterr()
-    assert rc == 1 and "zz_blank.png: no markers detected" in text.err  # the blank photo is listed
+    assert rc == 0 and "zz_blank.png: no markers detected" in text.err  # the blank photo is listed, not a failure
     surveyed = SiteMap.load(out)
     errs = [np.linalg.norm(surveyed.get(*m.key).center - m.center) for m in site if surveyed.get(*m.key)]
     assert len(errs) >= 18 and np.sqrt(np.mean(np.square(errs))) < 0.01  # 1 cm with a 1.3 MP camera
@@ -218,6 +218,11 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys):
     assert (tmp_path / "survey.png").read_bytes()[:4] == b"\x89PNG"
     raw = (out).read_text()
     assert "std_m" in raw and "covariance" in raw and "control: true" in raw
+    # --strict: the skipped photo makes the run exit 1 (the map is written all the same)
+    assert main(["survey", str(photos), "--camera", str(tmp_path / "cam.yaml"), "--control",
+                 str(tmp_path / "control.yaml"), "--size", "0.15", "--out", str(tmp_path / "s1.yaml"),
+                 "--strict"]) == 1
+    assert (tmp_path / "s1.yaml").exists() and "zz_blank.png" in capsys.readouterr().err
     # a control file naming a marker never seen: exit 2 with the marker named
     from indoorpose.sitemap import Marker
 

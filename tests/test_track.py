@@ -150,7 +150,7 @@ def test_corrupt_frame_in_a_folder_is_reported_and_the_rest_kept(scene, tmp_path
     for k, img in enumerate(frames):
         cv2.imwrite(str(folder / f"f{k}.png"), img)
     (folder / "f2.png").write_bytes(b"broken")
-    assert _track(d, folder, tmp_path / "t.csv") == 1
+    assert _track(d, folder, tmp_path / "t.csv") == 0  # reported, not a failure of the run
     err = capsys.readouterr().err
     assert "f2.png): failed:" in err and "not a readable image" in err and "4 located, 1 failed" in err
     rows = (tmp_path / "t.csv").read_text().splitlines()[1:]

@@ -116,7 +116,7 @@ def test_a_corrupt_frame_in_the_middle_through_the_cli(walk, tmp_path, capsys):
     bad = sorted(folder.iterdir())[12]
     bad.write_bytes(b"\x89PNG broken")
     out = tmp_path / "t.jsonl"
-    assert main(["track", str(folder), *files, "--out", str(out)]) == 1
+    assert main(["track", str(folder), *files, "--out", str(out), "--strict"]) == 1  # --strict: a failed frame fails
     err = capsys.readouterr().err
     assert f"{bad.name}): failed:" in err and "not a readable image" in err and "23 located, 1 failed" in err
     assert "frames/s over" in err and "markers tracked in" in err
@@ -270,8 +270,8 @@ def test_the_readme_walk_commands_run_as_written(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main("simulate walk --out walk".split()) == 0
     assert "wrote 180 frames (1296x730, 30 fps, noise 2-4)" in capsys.readouterr().out
-    # frame 123 looks into a corner with no tag wholly in view: reported, and the exit status says so
-    assert main("track walk/frames --map walk/site.yaml --camera walk/camera.yaml --out walk/track.tum".split()) == 1
+    # frame 123 looks into a corner with no tag wholly in view: reported; the run did its job (exit 0)
+    assert main("track walk/frames --map walk/site.yaml --camera walk/camera.yaml --out walk/track.tum".split()) == 0
     err = capsys.readouterr().err
     assert "track: 180 frames, 179 located, 1 failed -> walk/track.tum (tum, 179 poses)" in err
     tracked = int(err.split("markers tracked in ")[1].split()[0])

@@ -20,7 +20,8 @@ def add_parser(sub) -> None:
     c = msub.add_parser("coded", help="circular coded targets (coded24)",
                         description="List the recommended code book, or write targets as PNG (and SVG, PDF sheet).")
     c.add_argument("ids", nargs="*", metavar="ID", help="target ids (integers) or 24-character 0/1 codes")
-    c.add_argument("--list", action="store_true", help="print the recommended code book")
+    c.add_argument("--list", action="store_true", help="print the recommended code book (its size and first codes)")
+    c.add_argument("--all", action="store_true", help="with --list: every code, not the first 20")
     c.add_argument("--format", choices=["table", "json"], default="table", help="with --list")
     c.add_argument("--diameter", type=float_in(0, 10, low_open=True), metavar="M", help="outer (coding ring) diameter, metres")
     c.add_argument("--px-per-m", type=float_in(0, 1e6, low_open=True), metavar="N", help="PNG resolution, pixels per metre")
@@ -92,8 +93,11 @@ def run(args) -> int:
         else:
             print(f"coded24 recommended code book: {len(book)} codes, minimum Hamming distance {CODEBOOK_DISTANCE} "
                   "(also against codes turned by one sector), >= 4 transitions, runs <= 8 sectors")
-            rows = [[int(c), code_string(int(c)), int(transitions(int(c)))] for c in book]
+            shown = book if args.all else book[:20]
+            rows = [[int(c), code_string(int(c)), int(transitions(int(c)))] for c in shown]
             print(format_table(["id", "code (sector 0 first)", "transitions"], rows))
+            if len(shown) < len(book):
+                print(f"... and {len(book) - len(shown)} more (--all prints every code, --format json gives the ids)")
         return 0
     if not args.ids:
         raise ValueError("give target ids (or --list)")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from indoorpose.cli._common import float_in, int_in
 
-__all__ = ["add_parser", "run_boards", "run_survey_photos", "run_walk", "run_store"]
+__all__ = ["add_parser", "run_boards", "run_survey_photos", "run_walk", "run_store", "run_streams", "run_commands"]
 
 
 def add_parser(sub) -> None:
@@ -52,6 +52,9 @@ def add_parser(sub) -> None:
     w.add_argument("--noise", type=float_in(0, 100), nargs=2, default=[2.0, 4.0], metavar=("LOW", "HIGH"),
                    help="pixel noise of each frame, drawn from LOW-HIGH grey levels (default 2 4)")
     w.add_argument("--seed", type=int, default=0)
+    w.add_argument("--video", action="store_true", help="also walk.mp4 (MPEG-4, the frames at --fps)")
+    w.add_argument("--bag", action="store_true",
+                   help="also bag/, a ROS 2 bag: /camera/image_raw (mono8) and /camera/image_raw/compressed")
     w.set_defaults(run=run_walk)
     s = ssub.add_parser("store", help="a simulated home store's teaching tour and unknown tours (omniview)",
                         description="Seed 003's home store: the teaching tour (teach.npz) and unknown tours "
@@ -70,6 +73,24 @@ def add_parser(sub) -> None:
                    help="also write ut1's first N views as 640x480 omni images (omni_frames/, odo.csv, omni.yaml)")
     s.add_argument("--seed", type=int, default=0, help="store layout and tours")
     s.set_defaults(run=run_store)
+    f = ssub.add_parser("streams", help="odometry, IMU and UWB streams of a robot on a circle (fuse)",
+                        description="A robot driving a 3 m circle around (5, 4) from (5, 1) in a 10 x 8 m room with "
+                                    "four UWB anchors: odo.csv (t,v,omega), imu.csv (t,omega), uwb.csv "
+                                    "(t,anchor,range, some non-line-of-sight), anchors.csv (id,x,y,z) and "
+                                    "truth.tum, for trying 'indoorpose fuse'.")
+    f.add_argument("--out", required=True, metavar="DIR")
+    f.add_argument("--duration", type=float_in(0, 3600, low_open=True), default=30.0, metavar="S",
+                   help="seconds driven (default 30)")
+    f.add_argument("--rate", type=float_in(0, 1000, low_open=True), default=20.0, metavar="HZ",
+                   help="odometry and IMU rate; UWB at half of it (default 20)")
+    f.add_argument("--outliers", type=float_in(0, 100), default=5.0, metavar="PCT",
+                   help="share of UWB ranges 3 m too long (default 5 %%)")
+    f.add_argument("--seed", type=int, default=0)
+    f.set_defaults(run=run_streams)
+    c = ssub.add_parser("commands", help="seed 002's command file (Listing 2) for 'indoorpose drive'",
+                        description="Write seed 002's Listing 2: turn right 1-3 s, forward 4-4.8 s, back 5-7.5 s.")
+    c.add_argument("--out", required=True, metavar="COMMANDS.txt")
+    c.set_defaults(run=run_commands)
 
 
 def run_boards(args) -> int:
@@ -162,8 +183,19 @@ def run_walk(args) -> int:
     cam.save(out / "camera.yaml")
     write_tum(out / "groundtruth.tum", [t0 + f.stamp_s for f in frames], [f.camera_center for f in frames],
               [f.R_world_to_cam for f in frames])
+    extra = []
+    if args.video:
+        from indoorpose.sim.recordings import write_video
+
+        write_video(out / "walk.mp4", [f.image for f in frames], args.fps)
+        extra.append("walk.mp4")
+    if args.bag:
+        from indoorpose.sim.recordings import BAG_TOPIC, write_ros2_bag
+
+        write_ros2_bag(out / "bag", [f.image for f in frames], [t0 + f.stamp_s for f in frames])
+        extra.append(f"bag/ ({BAG_TOPIC})")
     print(f"wrote {len(frames)} frames ({cam.width}x{cam.height}, {args.fps:g} fps, noise {low:g}-{high:g}), "
-          f"site.yaml, camera.yaml and groundtruth.tum to {out}")
+          f"site.yaml, camera.yaml, groundtruth.tum{''.join(', ' + e for e in extra)} to {out}")
     return 0
 
 
@@ -208,4 +240,45 @@ def run_store(args) -> int:
             atomic_write_text(out / "odo.csv", "\n".join(rows) + "\n")
             written.append(f"omni_frames/ ({n} images), odo.csv, omni.yaml")
     print(f"{out}: teach.npz ({len(t.truth)} steps, {t.length_m:.0f} m), " + ", ".join(written))
+    return 0
+
+
+def run_streams(args) -> int:
+    """Write the circle drive's streams, anchors and truth."""
+    import numpy as np
+
+    from indoorpose._io import atomic_write_text, output_group
+    from indoorpose.evaluation.trajectory import write_tum
+    from indoorpose.sim.streams import ANCHORS, circle_run
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    run = circle_run(np.random.default_rng(args.seed), args.duration, 1.0 / args.rate, args.outliers / 100.0)
+    t, x, y, phi = run.truth.T
+    R_body_to_world = np.zeros((len(t), 3, 3))
+    c, s = np.cos(phi), np.sin(phi)
+    R_body_to_world[:, 0, 0], R_body_to_world[:, 0, 1], R_body_to_world[:, 1, 0] = c, -s, s
+    R_body_to_world[:, 1, 1], R_body_to_world[:, 2, 2] = c, 1.0
+    with output_group():
+        atomic_write_text(out / "odo.csv", "t,v,omega\n" + "".join(f"{a:.3f},{b:.6f},{w:.6f}\n"
+                                                                   for a, b, w in run.odometry))
+        atomic_write_text(out / "imu.csv", "t,omega,sigma\n" + "".join(f"{a:.3f},{w:.6f},0.005\n" for a, w in run.imu))
+        atomic_write_text(out / "uwb.csv", "t,anchor,range\n" + "".join(f"{a:.3f},{k},{r:.4f}\n"
+                                                                        for a, k, r in run.uwb))
+        atomic_write_text(out / "anchors.csv", "id,x,y,z\n" + "".join(f"{k},{ax},{ay},{az}\n"
+                                                                      for k, (ax, ay, az) in ANCHORS.items()))
+        write_tum(out / "truth.tum", t, np.column_stack([x, y, np.zeros_like(x)]),
+                  np.transpose(R_body_to_world, (0, 2, 1)))
+    print(f"wrote {len(run.odometry)} odometry and IMU rows, {len(run.uwb)} UWB ranges ({run.outliers} "
+          f"non-line-of-sight), anchors.csv and truth.tum to {out} (start: --start 5,1,0)")
+    return 0
+
+
+def run_commands(args) -> int:
+    """Write seed 002's command file."""
+    from indoorpose._io import atomic_write_text
+    from indoorpose.sim.streams import SEED_COMMAND_FILE
+
+    atomic_write_text(args.out, SEED_COMMAND_FILE)
+    print(f"{args.out}: seed 002's Listing 2 ({SEED_COMMAND_FILE.count(chr(10))} commands)")
     return 0

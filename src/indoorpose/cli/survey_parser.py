@@ -40,12 +40,15 @@ def add_parser(sub) -> None:
     p.add_argument("--camera-out", metavar="CAMERA.yaml", help="with --refine-intrinsics: write the adjusted camera")
     p.add_argument("--report", metavar="REPORT.json", help="per-image and per-marker report")
     p.add_argument("--plot", metavar="PLOT.png", help="3D plot of markers and camera stations")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 when any photo was skipped or not used (default: only when markers are left out)")
     add_detector_arguments(p)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    """Survey; exit 0, or 1 when images were skipped or markers left out (the map is still written)."""
+    """Survey; exit 0 when the map is written (skipped photos listed), 1 when markers were left out (or, with
+    ``--strict``, photos skipped), 2 for bad input."""
     from indoorpose._io import output_group
     from indoorpose.camera import Camera
     from indoorpose.cli._common import check_outputs, detector_config, expand_images, max_pixels, read_images
@@ -145,4 +148,7 @@ def _report(args, res, paths, skipped) -> int:
         atomic_write_text(args.report, json.dumps(rep, indent=1, default=float))
         written.append(args.report)
     print("wrote " + ", ".join(written))
-    return 1 if (skipped or res.left_out or any(r.status != "used" for r in res.images)) else 0
+    # 1 when asked-for markers could not be placed; skipped or unused photos are reported, and count
+    # as a failure only with --strict
+    unused = bool(skipped) or any(r.status != "used" for r in res.images)
+    return 1 if (res.left_out or (args.strict and unused)) else 0

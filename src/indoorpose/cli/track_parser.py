@@ -36,6 +36,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="TRAJ", help="trajectory file (.tum/.txt, .csv, .jsonl); default: JSON lines "
                                                   "on stdout")
     p.add_argument("--format", choices=["tum", "csv", "jsonl"], help="override the format given by the suffix")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 when any frame was not located (default: only when none was)")
     p.add_argument("--viz", action="store_true", help="live 3D view with rerun (pip install indoorpose[viz])")
     p.add_argument("--viz-save", metavar="FILE.rrd", help="write the rerun recording to a file instead of a viewer")
     add_solver_arguments(p)
@@ -43,7 +45,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    """Track; exit 0 if every selected frame was located, 1 if some failed, 2 on bad input."""
+    """Track; exit 0 when the trajectory was written (frames without a pose are listed), 1 when no frame was
+    located (or, with ``--strict``, any frame failed), 2 on bad input."""
     import json
     import time
 
@@ -122,4 +125,4 @@ def run(args) -> int:
               "always taken)", file=sys.stderr)
     if n == 0:
         raise ValueError("no frames selected (check --start/--end/--every against the source's length)")
-    return 1 if n_failed else 0
+    return 1 if (n_failed == n or (args.strict and n_failed)) else 0

@@ -274,13 +274,18 @@ def write_sheet_pdf(code_ids: list[int], diameter_m: float, path: str | os.PathL
 
     D = diameter_m * 1000.0
     R = D / 4.0
-    cell = D * (1 + 2 * PRINT_MARGIN)
     W, H = page_mm
     border = 10.0
+    cell = D * (1 + 2 * PRINT_MARGIN)
+    if cell > W - 2 * border or cell > H - 2 * border - 8:
+        # a large target: the white quiet zone shrinks from 20 % of D to 6 % (at least 6 mm), which
+        # still keeps the coding ring clear of its neighbours and of the cut marks
+        cell = D + 2 * max(0.06 * D, 6.0)
     cols = max(int((W - 2 * border) // cell), 1)
     rows = max(int((H - 2 * border - 8) // cell), 1)
     if cell > W - 2 * border or cell > H - 2 * border - 8:
-        raise ValueError(f"a {D:.0f} mm target does not fit on a {W:.0f} x {H:.0f} mm page")
+        raise ValueError(f"a {D:.0f} mm target with its quiet zone ({cell:.0f} mm) does not fit on a {W:.0f} x "
+                         f"{H:.0f} mm page within its {border:.0f} mm borders")
     per_page = cols * rows
     pages = [code_ids[i:i + per_page] for i in range(0, len(code_ids), per_page)]
     with OutputFile(path, binary=True) as fh, PdfPages(fh) as pdf:
