@@ -7,7 +7,8 @@ from pathlib import Path
 
 from indoorpose.cli._common import float_in, int_in
 
-__all__ = ["add_parser", "run_boards", "run_survey_photos", "run_walk", "run_store", "run_streams", "run_commands"]
+__all__ = ["add_parser", "run_boards", "run_survey_photos", "run_walk", "run_store", "run_streams", "run_commands",
+           "run_rig", "run_refs"]
 
 
 def add_parser(sub) -> None:
@@ -87,6 +88,25 @@ def add_parser(sub) -> None:
                    help="share of UWB ranges 3 m too long (default 5 %%)")
     f.add_argument("--seed", type=int, default=0)
     f.set_defaults(run=run_streams)
+    g = ssub.add_parser("rig", help="seed 002's three-camera rig in BC129: one image folder per camera, rig.yaml",
+                        description="Views of seed 002's three-camera rig (cameras 139, 145, 141, 120 degrees apart) "
+                                    "at the seed's BC129 positions (Table 7): a folder of images per camera (the "
+                                    "i-th image of each is frame i), rig.yaml with cam139.yaml, site.yaml (44 "
+                                    "tags) and truth.csv, for trying 'indoorpose locate --rig'.")
+    g.add_argument("--out", required=True, metavar="DIR")
+    g.add_argument("--positions", type=int_in(1, 7), default=3, help="the seed's positions 1..N (default 3)")
+    g.add_argument("--seed", type=int, default=0, help="rendering noise")
+    g.set_defaults(run=run_rig)
+    r = ssub.add_parser("refs", help="reference panoramas with their poses and a query view (retrieval)",
+                        description="Grey panoramas of a small simulated store (seed 003's plan) at the places of a "
+                                    "taught reference graph: refs/NNN.png, refs_poses.csv (x,y,phi per image, in "
+                                    "order), and view.png, a view from a later tour under changed illumination "
+                                    "with people about, with its true pose in view_pose.csv, for trying "
+                                    "'indoorpose retrieval index / query'.")
+    r.add_argument("--out", required=True, metavar="DIR")
+    r.add_argument("--images", type=int_in(2, 10_000), default=200, help="reference images (default 200)")
+    r.add_argument("--seed", type=int, default=0, help="store layout, tours and noise")
+    r.set_defaults(run=run_refs)
     c = ssub.add_parser("commands", help="seed 002's command file (Listing 2) for 'indoorpose drive'",
                         description="Write seed 002's Listing 2: turn right 1-3 s, forward 4-4.8 s, back 5-7.5 s.")
     c.add_argument("--out", required=True, metavar="COMMANDS.txt")
@@ -281,4 +301,72 @@ def run_commands(args) -> int:
 
     atomic_write_text(args.out, SEED_COMMAND_FILE)
     print(f"{args.out}: seed 002's Listing 2 ({SEED_COMMAND_FILE.count(chr(10))} commands)")
+    return 0
+
+
+def run_rig(args) -> int:
+    """Render the rig's views at the seed's positions; write the folders, the rig, the map and the truth."""
+    import numpy as np
+
+    from indoorpose._io import atomic_write_text, write_image
+    from indoorpose.sim.render import Renderer, RenderOptions
+    from indoorpose.sim.sites import bc129_rig_poses, bc129_room, bc129_site, seed002_rig
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    site, rig = bc129_site(), seed002_rig()
+    renderer = Renderer(site, rig.cameras[0].camera, RenderOptions(noise_std=2.0, blur_sigma=0.5, gradient=0.2), room=bc129_room())
+    rng = np.random.default_rng(args.seed)
+    poses = bc129_rig_poses()[:args.positions]
+    for cam in rig:
+        (out / cam.name).mkdir(exist_ok=True)
+    rows = ["frame,position,x,y,z,yaw_deg"]
+    for i, pose in enumerate(poses):
+        c, s = np.cos(pose["yaw_rad"]), np.sin(pose["yaw_rad"])
+        R_world_to_rig = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+        for cam in rig:
+            Rc, Cc = cam.pose_world(R_world_to_rig, pose["center"])
+            write_image(out / cam.name / f"frame_{i:03d}.png", renderer.render(Rc, Cc, rng).image)
+        x, y, z = pose["center"]
+        rows.append(f"{i},{pose['position']},{x:.4f},{y:.4f},{z:.4f},{np.degrees(pose['yaw_rad']):.2f}")
+    rig.cameras[0].camera.save(out / "cam139.yaml")
+    rig.save(out / "rig.yaml")
+    site.save(out / "site.yaml")
+    atomic_write_text(out / "truth.csv", "\n".join(rows) + "\n")
+    print(f"wrote {len(poses)} frames of {len(rig)} cameras ({', '.join(rig.names)}/), rig.yaml, cam139.yaml, "
+          f"site.yaml and truth.csv to {out}")
+    return 0
+
+
+def run_refs(args) -> int:
+    """Render reference panoramas at graph nodes, their poses, and one query view with its truth."""
+    import numpy as np
+
+    from indoorpose._io import atomic_write_text, output_group, write_image
+    from indoorpose.experiments.omniview_experiments import QUICK_STORE, TEST_ODOMETRY_NOISE, build_world
+    from indoorpose.experiments.retrieval_experiments import grey_panoramas
+    from indoorpose.sim.store import Viewing, make_tour, render_panoramas
+
+    out = Path(args.out)
+    (out / "refs").mkdir(parents=True, exist_ok=True)
+    world = build_world(args.seed, 200.0, QUICK_STORE)
+    rng = np.random.default_rng([args.seed, 60])
+    nodes = world.graph.poses
+    pick = np.unique(np.linspace(0, len(nodes) - 1, min(args.images, len(nodes))).round().astype(int))
+    refs = grey_panoramas(render_panoramas(world.plan, nodes[pick], Viewing(), rng))
+    tour = make_tour(world.plan, rng, 20.0, odometry_noise=TEST_ODOMETRY_NOISE)
+    view = Viewing(luminance=0.97, color_temperature=0.01, pixel_noise=0.03)
+    query = grey_panoramas(render_panoramas(world.plan, tour.truth[-1:], view, rng))[0]
+    with output_group():
+        for k, img in enumerate(refs):
+            write_image(out / "refs" / f"{k:03d}.png", img)
+        wrap = lambda a: float(np.angle(np.exp(1j * a)))  # noqa: E731 - headings in (-pi, pi]
+        atomic_write_text(out / "refs_poses.csv", "x,y,phi\n" + "".join(f"{x:.3f},{y:.3f},{wrap(p):.4f}\n"
+                                                                        for x, y, p in nodes[pick]))
+        write_image(out / "view.png", query)
+        x, y, p = tour.truth[-1]
+        p = wrap(p)
+        atomic_write_text(out / "view_pose.csv", f"x,y,phi\n{x:.3f},{y:.3f},{p:.4f}\n")
+    print(f"wrote {len(refs)} reference panoramas ({refs.shape[2]} x {refs.shape[1]}) to {out / 'refs'}, "
+          f"refs_poses.csv, view.png (true pose {x:.2f}, {y:.2f}, {p:.2f} in view_pose.csv)")
     return 0
