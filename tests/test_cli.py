@@ -82,8 +82,12 @@ def test_detect_opencv_backend_table(scene, capsys):
 def test_demo_writes_report_and_plots(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--frames-between", "0", "--quiet"]) == 0
-    text = capsys.readouterr().out
+    got = capsys.readouterr()
+    text = got.out
     assert "Seed 002 Table 7 stations" in text and "rmse_m" in text
+    assert "tukey_err_cm" not in text and "demo frames" not in got.err  # the per-frame table needs --verbose
+    assert main(["demo", "--out", str(tmp_path / "d2"), "--frames-between", "0", "--verbose"]) == 0
+    assert "tukey_err_cm" in capsys.readouterr().out
     rep = json.loads((out / "report.json").read_text())
     for method in ("unit", "tukey"):
         assert {"rmse_m", "median_error_m", "max_error_m", "n_frames", "n_failed"} <= set(rep[method])

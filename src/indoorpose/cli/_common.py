@@ -54,13 +54,14 @@ def read_images(paths: Sequence[str], desc: str, skipped: list[tuple[str, str]],
         yield path, img
 
 
-def progress(items: Sequence[T], desc: str, min_items: int = 4) -> Iterator[T]:
-    """A tqdm progress bar on stderr for more than a few items (silent otherwise)."""
-    if len(items) < min_items:
+def progress(items: Sequence[T], desc: str, min_items: int = 4, quiet: bool = False) -> Iterator[T]:
+    """Progress on stderr for more than a few items: a bar on a terminal, a line per 10 % in a log
+    (:mod:`indoorpose.cli._progress`); silent for fewer items or with ``quiet``."""
+    if len(items) < min_items or quiet:
         return iter(items)
-    from tqdm import tqdm
+    from indoorpose.cli._progress import iterate
 
-    return iter(tqdm(items, desc=desc, file=sys.stderr, unit="img", leave=False, dynamic_ncols=True))
+    return iterate(items, len(items), desc, "img")
 
 
 def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]]) -> str:
@@ -121,7 +122,8 @@ class StreamTable:
     """A table printed a row at a time, as results come (a Ctrl-C keeps the rows printed so far).
 
     The widths are fixed up front (a longer cell pushes its row to the right); columns are right
-    aligned but the last, which holds free text. Rows go through ``tqdm.write`` so that they do not
+    aligned but the last, which holds free text; a row that would pass ``max_width`` columns has its
+    last cell cut, and :meth:`close` prints it whole below the table. Rows go through ``tqdm.write`` so that they do not
     tear a progress bar on the same terminal.
 
     Parameters
@@ -133,9 +135,11 @@ class StreamTable:
         Default ``sys.stdout``.
     """
 
-    def __init__(self, headers: Sequence[str], widths: Sequence[int], out=None) -> None:
+    def __init__(self, headers: Sequence[str], widths: Sequence[int], out=None, max_width: int = 120) -> None:
         self.out = out or sys.stdout
         self.widths = [max(len(h), int(w)) for h, w in zip(headers, widths)]
+        self.max_width = max_width
+        self.notes: list[str] = []
         self._print(self._line(headers))
         self._print("  ".join("-" * w for w in self.widths))
 
@@ -151,8 +155,23 @@ class StreamTable:
         self.out.flush()
 
     def row(self, cells: Sequence[object]) -> None:
-        """Print one row now."""
-        self._print(self._line(cells))
+        """Print one row now; a last cell that would pass ``max_width`` is cut and given whole by :meth:`close`."""
+        cells = [str(c) for c in cells]
+        line = self._line(cells)
+        if len(line) > self.max_width:
+            self.notes.append(cells[-1])
+            mark = f" [{len(self.notes)}]"
+            room = max(self.max_width - (len(self._line([*cells[:-1], "x"])) - 1) - len(mark) - 3, 10)
+            cells[-1] = cells[-1][:room].rstrip() + "..." + mark
+            line = self._line(cells)
+        self._print(line)
+
+    def close(self) -> None:
+        """Print the notes cut from rows (in full, numbered) below the table."""
+        if self.notes:
+            self._print("")
+            for k, note in enumerate(self.notes, 1):
+                self._print(f"[{k}] {note}")
 
 
 def check_outputs(outputs: dict[str, str | None], inputs: Iterable[str | None] = ()) -> None:

@@ -23,7 +23,8 @@ def add_parser(sub) -> None:
     p.add_argument("--frames-between", type=int_in(0, 1000), default=8, help="frames between two stations (default 8)")
     p.add_argument("--no-moved-tags", action="store_true", help="keep the world exactly as surveyed")
     p.add_argument("--no-coded", action="store_true", help="AprilTags only (no coded targets of seed 000)")
-    p.add_argument("--quiet", action="store_true", help="summary only, no per-frame table")
+    p.add_argument("--verbose", action="store_true", help="also the per-frame table (every frame's errors)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
 
@@ -50,7 +51,7 @@ def run(args) -> int:
     def bar(it):
         from tqdm import tqdm
 
-        return tqdm(it, desc="demo frames", file=sys.stderr, leave=False)
+        return tqdm(it, desc="demo frames", file=sys.stderr, leave=False, disable=args.quiet)
 
     res = run_demo(cfg, progress=bar)
     elapsed = time.perf_counter() - t0
@@ -63,7 +64,7 @@ def run(args) -> int:
         print(f"site map errors on purpose: {moved} moved after the survey")
     truth = res.truths()
     err = {m: res.errors(m) for m in ("unit", "tukey")}
-    if not args.quiet:
+    if args.verbose:
         rows = []
         for i, f in enumerate(res.frames):
             u, t = f.results["unit"], f.results["tukey"]

@@ -115,6 +115,8 @@ def run(args) -> int:
                              d.get("sigma0_px") or "", res.n_points, used, "; ".join(d["warnings"])])
         else:
             table.row(_table_row(path, res))
+    if table is not None:
+        table.close()
     return 1 if n_failed else 0
 
 
@@ -186,6 +188,8 @@ def _run_rig(args, site) -> int:
                        "/".join(f"{v:.2f}" for v in s) if res.ok and np.all(np.isfinite(s)) else "-",
                        "/".join(str(n) for n in res.n_markers),
                        "; ".join([res.reason, *errors, *res.warnings]).strip("; ")])
+    if table is not None:
+        table.close()
     return 1 if n_failed else 0
 
 

@@ -36,6 +36,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="TRAJ", help="trajectory file (.tum/.txt, .csv, .jsonl); default: JSON lines "
                                                   "on stdout")
     p.add_argument("--format", choices=["tum", "csv", "jsonl"], help="override the format given by the suffix")
+    p.add_argument("--quiet", action="store_true", help="no progress (a bar on a terminal, a line per 10 %% in a log)")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when any frame was not located (default: only when none was)")
     p.add_argument("--viz", action="store_true", help="live 3D view with rerun (pip install indoorpose[viz])")
@@ -50,9 +51,8 @@ def run(args) -> int:
     import json
     import time
 
-    from tqdm import tqdm
-
     from indoorpose.camera import Camera
+    from indoorpose.cli._progress import progress_bar
     from indoorpose.cli._common import max_pixels
     from indoorpose.cli.locate_parser import locate_config
     from indoorpose.frame_readers import LatestFrame, ReadAhead
@@ -82,8 +82,7 @@ def run(args) -> int:
     print(f"track: {source.description}", file=sys.stderr)
     source_file = args.source if Path(args.source).is_file() else None
     writer = TrajectoryWriter(args.out, args.format, inputs=(args.map, args.camera, source_file)) if args.out else None
-    bar = tqdm(total=None if args.realtime else (len(opened) or None), desc="track", unit="frame", file=sys.stderr,
-               leave=False, dynamic_ncols=True, disable=None)
+    bar = progress_bar(None if args.realtime else (len(opened) or None), "track", "frame", quiet=args.quiet)
     n = n_failed = n_tracked = 0
     t_start = time.perf_counter()
     finished = False

@@ -159,5 +159,5 @@ def plot_survey_bc129(result: ExperimentResult, out: Path) -> list[str]:
                        "camera-centre error [cm]", "survey-bc129: seed 002 Table 7 stations")]
 
 
-SURVEY_BC129 = Experiment("survey-bc129", "issue 9: survey BC129 from photos by bundle adjustment (3 control tags)",
+SURVEY_BC129 = Experiment("survey-bc129", "survey BC129 from photos by bundle adjustment (3 control tags)",
                           run_survey_bc129, plot=plot_survey_bc129)

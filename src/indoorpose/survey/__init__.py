@@ -1,4 +1,4 @@
-"""Survey the site from photos: marker poses by pairwise chaining and bundle adjustment (issue 9)."""
+"""Survey the site from photos: marker poses by pairwise chaining and bundle adjustment."""
 
 from indoorpose.survey.bundle import BundleConfig, BundleResult, bundle_adjust
 from indoorpose.survey.core import (ImageReport, MarkerSurvey, SurveyConfig, SurveyResult, marker_pose,

@@ -1,0 +1,52 @@
+"""Progress lines in logs: a line per 10 % with the time left, nothing for short runs, none with quiet."""
+
+import io
+
+from indoorpose.cli import _progress
+
+
+def test_a_long_run_prints_a_line_per_ten_percent(monkeypatch):
+    clock = iter(float(t) for t in range(0, 1000))
+    monkeypatch.setattr(_progress.time, "monotonic", lambda: next(clock))
+    out = io.StringIO()
+    bar = _progress.LineProgress(50, "survey", "img", file=out)  # one second per image
+    for _ in range(50):
+        bar.update(1)
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 10 and lines[0].startswith("survey:  10 % (5/50 img)")
+    assert lines[-1].startswith("survey: 100 % (50/50 img)") and "about 0 s left" in lines[-1]
+    assert "about 40 s left" in lines[1]  # 10 of 50 done in 10 s
+
+
+def test_a_short_run_and_a_quiet_one_print_nothing(monkeypatch):
+    out = io.StringIO()
+    bar = _progress.LineProgress(50, "x", file=out)
+    for _ in range(50):
+        bar.update(1)  # all within 2 s
+    quiet = _progress.progress_bar(50, "x", quiet=True, file=out)
+    for _ in range(50):
+        quiet.update(1)
+    assert out.getvalue() == "" and quiet.n == 50
+
+
+def test_a_file_gets_lines_and_a_terminal_gets_a_bar():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    assert isinstance(_progress.progress_bar(10, "x", file=io.StringIO()), _progress.LineProgress)
+    assert not isinstance(_progress.progress_bar(10, "x", file=Tty()), _progress.LineProgress)
+
+
+def test_a_stream_table_cuts_long_reasons_to_120_columns_and_gives_them_below():
+    from indoorpose.cli._common import StreamTable
+
+    out = io.StringIO()
+    t = StreamTable(["image", "status", "reason"], [20, 6, 0], out=out)
+    t.row(["a.png", "ok", ""])
+    long = "warning: weak geometry: " + "position standard deviation is large " * 8
+    t.row(["b.png", "ok", long])
+    t.close()
+    lines = out.getvalue().splitlines()
+    assert max(len(ln) for ln in lines[:4]) <= 120 and lines[3].endswith("... [1]")
+    assert lines[-1] == f"[1] {long}"
