@@ -1,7 +1,8 @@
 """The README is run: every shell block, in order, in one fresh folder, as a new user would.
 
 The Quick start's ``pip install X &&`` is dropped (the package is installed already) and the test
-command itself is not run again. A command the tests cannot run says so in the README itself, at the end of its line:
+command itself is not run again. Python blocks (the Library snippet) run too, with ``python -c`` in the same folder. A command the tests
+cannot run says so in the README itself, at the end of its line:
 ``# (not run by the tests: REASON)``; a whole block, with ``<!-- not run by the tests: REASON -->``
 on the line before it. ``<!-- exit N -->`` before a block states the exit status its commands end
 with (default 0). When a block is followed by a plain block of output, the tables in it (a header
@@ -35,6 +36,7 @@ class Block:
     skip: str | None = None
     exit: int = 0
     output: str | None = None
+    python: str | None = None
 
 
 def readme_blocks(text: str) -> list[Block]:
@@ -43,6 +45,17 @@ def readme_blocks(text: str) -> list[Block]:
     blocks: list[Block] = []
     i = 0
     while i < len(lines):
+        if lines[i].strip() == "```python":
+            j = i + 1
+            while lines[j].strip() != "```":
+                j += 1
+            before = "\n".join(lines[max(0, i - 2):i])
+            b = Block(i + 1, [], python="\n".join(lines[i + 1:j]))
+            m = SKIP_BLOCK.search(before)
+            b.skip = m.group(1) if m else None
+            blocks.append(b)
+            i = j + 1
+            continue
         if lines[i].strip() == "```bash":
             before = "\n".join(lines[max(0, i - 2):i])
             j = i + 1
@@ -139,6 +152,13 @@ def test_readme_block_runs_as_written(block, workdir):
     env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
     env.setdefault("MPLBACKEND", "Agg")
     printed = ""
+    if block.python is not None:
+        r = subprocess.run([sys.executable, "-c", block.python], cwd=workdir, env=env, capture_output=True,
+                           text=True, timeout=600)
+        if r.returncode != 0:
+            _STATE["failed"] = f"README line {block.line}"
+            pytest.fail(f"README line {block.line}: the Python snippet failed:\n{r.stdout[-2000:]}\n{r.stderr[-3000:]}")
+        return
     for cmd in block.commands:
         if "pytest" in cmd.split("#")[0]:
             print(f"   skip  {cmd}  (the test command itself)")
