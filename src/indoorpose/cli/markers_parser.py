@@ -92,7 +92,7 @@ def run(args) -> int:
             print(json.dumps([int(c) for c in book]))
         else:
             print(f"coded24 recommended code book: {len(book)} codes, minimum Hamming distance {CODEBOOK_DISTANCE} "
-                  "(also against codes turned by one sector), >= 4 transitions, runs <= 8 sectors")
+                  "(also against codes turned by up to two sectors), >= 4 transitions, runs <= 8 sectors")
             shown = book if args.all else book[:20]
             rows = [[int(c), code_string(int(c)), int(transitions(int(c)))] for c in shown]
             print(format_table(["id", "code (sector 0 first)", "transitions"], rows))
