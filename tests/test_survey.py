@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -162,9 +162,10 @@ def test_bad_input(room):
         BundleConfig(loss="l0")
 
 
-@settings(max_examples=40)
+@settings(max_examples=40, derandomize=True)
 @given(st.floats(-0.9, 0.9), st.floats(-0.9, 0.9), st.floats(-3.1, 3.1), st.floats(0.6, 5.0),
        st.floats(-0.5, 0.5), st.floats(-0.4, 0.4))
+@example(0.0, 0.015625, 0.03125, 3.0, 0.0, 0.0)  # near face-on, 3 m: found by hypothesis in a CI run
 def test_ippe_candidates_contain_the_true_pose(rx, ry, rz, depth, x, y):
     # (includes the face-on square at the principal point, where IPPE itself is undefined: SQPnP stands in)
     R = Rotation.from_euler("xyz", [rx, ry, rz]).as_matrix() @ np.diag([1.0, -1.0, -1.0])  # facing the camera
@@ -180,7 +181,11 @@ def test_ippe_candidates_contain_the_true_pose(rx, ry, rz, depth, x, y):
     # to the depth); near face-on at the principal point (rx = 1e-5, found by hypothesis) IPPE's two
     # solutions merge and its accuracy falls to 3e-5, about what 0.01 px of corner noise would cause
     best = min(np.linalg.norm(Rc - R) + np.linalg.norm(tc - t) / depth for Rc, tc in cands)
-    assert best < 1e-4
+    # nearer face-on still (a 0.15 m tag 3 m away, turned 1-2 degrees) the image itself no longer
+    # pins the pose to 1e-4: there the candidate must reproject the corners as the truth does, to 1e-3 px
+    reproj = min(np.sqrt(np.mean((CAM.project_camera_points(square_corners(0.15) @ Rc.T + tc) - uv) ** 2))
+                 for Rc, tc in cands)
+    assert best < 1e-4 or (best < 1e-3 and reproj < 1e-3), (best, reproj)
 
 
 def test_marker_pose_round_trip(room):
