@@ -198,6 +198,13 @@ def test_markers_cli_list_and_write(tmp_path, capsys):
     assert main(["markers", "coded", "--list", "--format", "json"]) == 0
     ids = json.loads(capsys.readouterr().out)
     assert ids == [int(c) for c in BOOK]
+    # the table: the first 20 codes and how many more; --all: every code
+    assert main(["markers", "coded", "--list"]) == 0
+    short = capsys.readouterr().out
+    assert f"... and {len(BOOK) - 20} more" in short and str(int(BOOK[19])) in short
+    assert main(["markers", "coded", "--list", "--all"]) == 0
+    full = capsys.readouterr().out.splitlines()
+    assert len(full) == len(BOOK) + 3 and full[-1].split()[0] == str(int(BOOK[-1]))
     out = tmp_path / "t"
     assert main(["markers", "coded", str(ids[5]), "--diameter", "0.1", "--px-per-m", "2000", "--out", str(out),
                  "--sheet"]) == 0

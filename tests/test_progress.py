@@ -50,3 +50,19 @@ def test_a_stream_table_cuts_long_reasons_to_120_columns_and_gives_them_below():
     lines = out.getvalue().splitlines()
     assert max(len(ln) for ln in lines[:4]) <= 120 and lines[3].endswith("... [1]")
     assert lines[-1] == f"[1] {long}"
+
+
+def test_track_quiet_prints_no_progress_lines(tmp_path, capsys, monkeypatch):
+    # stderr is not a terminal here: without --quiet a run over 2 s prints lines per 10 %
+    from indoorpose.cli.main import main
+
+    assert main(["simulate", "walk", "--out", str(tmp_path), "--frames", "10"]) == 0
+    clock = iter(float(t) for t in range(10_000))
+    monkeypatch.setattr(_progress.time, "monotonic", lambda: next(clock))  # each step "takes" a second
+    args = ["track", str(tmp_path / "frames"), "--map", str(tmp_path / "site.yaml"), "--camera",
+            str(tmp_path / "camera.yaml"), "--out", str(tmp_path / "t.tum")]
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "track: 100 % (10/10 frame)" in capsys.readouterr().err
+    assert main([*args, "--quiet"]) == 0
+    assert " % (" not in capsys.readouterr().err

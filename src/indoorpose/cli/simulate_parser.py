@@ -267,6 +267,8 @@ def run_streams(args) -> int:
     """Write the circle drive's streams, anchors and truth."""
     import numpy as np
 
+    from scipy.spatial.transform import Rotation
+
     from indoorpose._io import atomic_write_text, output_group
     from indoorpose.evaluation.trajectory import write_tum
     from indoorpose.sim.streams import ANCHORS, circle_run
@@ -275,10 +277,7 @@ def run_streams(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     run = circle_run(np.random.default_rng(args.seed), args.duration, 1.0 / args.rate, args.outliers / 100.0)
     t, x, y, phi = run.truth.T
-    R_body_to_world = np.zeros((len(t), 3, 3))
-    c, s = np.cos(phi), np.sin(phi)
-    R_body_to_world[:, 0, 0], R_body_to_world[:, 0, 1], R_body_to_world[:, 1, 0] = c, -s, s
-    R_body_to_world[:, 1, 1], R_body_to_world[:, 2, 2] = c, 1.0
+    R_body_to_world = Rotation.from_euler("z", phi.reshape(-1, 1)).as_matrix()
     with output_group():
         atomic_write_text(out / "odo.csv", "t,v,omega\n" + "".join(f"{a:.3f},{b:.6f},{w:.6f}\n"
                                                                    for a, b, w in run.odometry))
@@ -309,6 +308,7 @@ def run_rig(args) -> int:
     import numpy as np
 
     from indoorpose._io import atomic_write_text, write_image
+    from indoorpose.experiments.ranging_experiments import yaw_rotation
     from indoorpose.sim.render import Renderer, RenderOptions
     from indoorpose.sim.sites import bc129_rig_poses, bc129_room, bc129_site, seed002_rig
 
@@ -322,8 +322,7 @@ def run_rig(args) -> int:
         (out / cam.name).mkdir(exist_ok=True)
     rows = ["frame,position,x,y,z,yaw_deg"]
     for i, pose in enumerate(poses):
-        c, s = np.cos(pose["yaw_rad"]), np.sin(pose["yaw_rad"])
-        R_world_to_rig = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+        R_world_to_rig = yaw_rotation(pose["yaw_rad"])
         for cam in rig:
             Rc, Cc = cam.pose_world(R_world_to_rig, pose["center"])
             write_image(out / cam.name / f"frame_{i:03d}.png", renderer.render(Rc, Cc, rng).image)
