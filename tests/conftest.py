@@ -46,3 +46,90 @@ from hypothesis import settings as _hypothesis_settings  # noqa: E402
 _hypothesis_settings.register_profile("ci", derandomize=True, deadline=None)
 _hypothesis_settings.register_profile("explore", deadline=None)
 _hypothesis_settings.load_profile(__import__("os").environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+class FigureLog:
+    """The figures written while a test runs (every ``Figure.savefig``), and what a reader would miss in them."""
+
+    def __init__(self):
+        self.figures = []
+
+    def named(self, suffix: str):
+        """The figure whose label (the path :func:`indoorpose.figures.finish` gave it) ends with ``suffix``."""
+        hits = [f for f in self.figures if str(f.get_label()).endswith(suffix)]
+        assert hits, f"no figure {suffix!r} among {[f.get_label() for f in self.figures]}"
+        return hits[-1]
+
+    @staticmethod
+    def problems(fig) -> list[str]:
+        """Readability faults of one figure: unlabelled axes, numeric axes without a unit in brackets,
+        labelled artists missing from every legend, a legend over an axes' data area or cut by the edge."""
+        import re
+
+        from matplotlib.ticker import LogFormatter, ScalarFormatter
+
+        def numeric(axis) -> bool:  # categories (tick labels set by name) need no unit
+            return isinstance(axis.get_major_formatter(), (ScalarFormatter, LogFormatter))
+
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        name = fig.get_label() or "figure"
+        canvas = FigureCanvasAgg(fig)  # a closed figure has lost its canvas: lay it out again, as when saved
+        canvas.draw()
+        renderer = canvas.get_renderer()
+        out = []
+        axes = [ax for ax in fig.axes if ax.get_visible() and (ax.has_data() or ax.get_ylabel())]
+        titles = [fig._suptitle.get_text() if fig._suptitle else ""] + [ax.get_title() for ax in axes]
+        if not any(titles):
+            out.append(f"{name}: no title")
+        labelled = []
+        for i, ax in enumerate(axes):
+            names = ("x", "y", "z") if hasattr(ax, "get_zlabel") else ("x", "y")
+            for a in names:
+                label = getattr(ax, f"get_{a}label")()
+                if not label and a in "xy":
+                    shared = getattr(ax, f"get_shared_{a}_axes")().get_siblings(ax)
+                    label = next((getattr(s, f"get_{a}label")() for s in shared if getattr(s, f"get_{a}label")()), "")
+                if not label:
+                    out.append(f"{name}: axes {i} has no {a} label")
+                elif a != "z" and not re.search(r"\[.+\]", label) and numeric(getattr(ax, f"{a}axis")):
+                    out.append(f"{name}: axes {i} {a} label {label!r} has no unit in brackets")
+            labelled += ax.get_legend_handles_labels()[1]
+        legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None] + list(fig.legends)
+        entries = {t.get_text() for leg in legends for t in leg.get_texts()}
+        missing = [lab for lab in labelled if lab not in entries]
+        if missing:
+            out.append(f"{name}: not in any legend: {missing}")
+        if len(labelled) >= 2 and not legends:
+            out.append(f"{name}: {len(labelled)} labelled series and no legend")
+        for leg in legends:
+            box = leg.get_window_extent(renderer)
+            if box.x0 < -1 or box.y0 < -1 or box.x1 > fig.bbox.x1 + 1 or box.y1 > fig.bbox.y1 + 1:
+                out.append(f"{name}: legend cut by the figure's edge")
+            for i, ax in enumerate(axes):
+                if box.overlaps(ax.get_window_extent(renderer)):
+                    out.append(f"{name}: legend over the data of axes {i}")
+        return out
+
+    def check(self) -> None:
+        """Fail with every fault of every figure written."""
+        assert self.figures, "no figure was written"
+        faults = [p for f in self.figures for p in self.problems(f)]
+        assert not faults, "\n".join(faults)
+
+
+@pytest.fixture
+def figures(monkeypatch):
+    """A :class:`FigureLog` of the figures the test writes (the files are still written)."""
+    from matplotlib.figure import Figure
+
+    log = FigureLog()
+    save = Figure.savefig
+
+    def recording_savefig(self, *args, **kwargs):
+        if self not in log.figures:
+            log.figures.append(self)
+        return save(self, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", recording_savefig)
+    return log

@@ -114,7 +114,7 @@ def test_pattern_refusals():
         Pattern("charuco", 5, 4, 0.04, dictionary="aruco_9x9_1")
 
 
-def test_cli_calibrate_writes_three_formats(tmp_path, capsys):
+def test_cli_calibrate_writes_three_formats(tmp_path, capsys, figures):
     CAM.save(tmp_path / "cam_truth.yaml")
     photos = tmp_path / "photos"
     assert main(["simulate", "boards", "--n", "9", "--camera", str(tmp_path / "cam_truth.yaml"), "--seed", "3",
@@ -136,6 +136,11 @@ def test_cli_calibrate_writes_three_formats(tmp_path, capsys):
     rep = json.loads((tmp_path / "rep.json").read_text())
     assert len([v for v in rep["views"] if v["used"]]) == 9 and len(rep["skipped"]) == 3
     assert (tmp_path / "conv.png").stat().st_size > 10_000
+    figures.check()
+    conv = figures.named("conv.png")  # fx, fy, cx, cy each on its own axis, the band named in the legend
+    assert [ax.get_ylabel() for ax in conv.axes] == ["focal length fx [px]", "focal length fy [px]",
+                                                     "principal point cx [px]", "principal point cy [px]"]
+    assert "± 1 sigma (calibration covariance)" in [t.get_text() for t in conv.legends[0].get_texts()]
 
 
 def test_cli_calibrate_without_usable_images(tmp_path, capsys):

@@ -79,7 +79,7 @@ def test_detect_opencv_backend_table(scene, capsys):
     assert "opencv" in capsys.readouterr().out
 
 
-def test_demo_writes_report_and_plots(tmp_path, capsys):
+def test_demo_writes_report_and_plots(tmp_path, capsys, figures):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--frames-between", "0", "--quiet"]) == 0
     got = capsys.readouterr()
@@ -98,6 +98,12 @@ def test_demo_writes_report_and_plots(tmp_path, capsys):
     assert (out / "trajectory_tukey.tum").read_text().count("\n") >= 7
     for png in ("trajectory_top.png", "error_cdf.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
+    # the top view names the two moved tags, to scale
+    top = figures.named("demo/trajectory_top.png").axes[0]
+    assert top.get_aspect() == 1.0
+    texts = " ".join(t.get_text() for t in top.texts)
+    assert "tag 120" in texts and "tag 134" in texts and "moved 0.12 m" in texts
+    assert any(t.get_text().startswith("moved: tag 120, tag 134") for t in top.get_legend().get_texts())
     # the commands the demo suggests: track its frames (stamped by name), evaluate against its truth,
     # and draw the residuals of one frame, unit vs Tukey
     site, cam = str(out / "bc129_site.yaml"), str(out / "camera.yaml")
@@ -120,6 +126,11 @@ def test_demo_writes_report_and_plots(tmp_path, capsys):
     assert main(["plot", "residuals", str(out / "unit.json"), str(out / "tukey.json"),
                  "--out", str(out / "res.png")]) == 0
     assert (out / "res.png").read_bytes()[:4] == b"\x89PNG"
+    # one panel per result, the image points named by marker and corner
+    res = figures.named("res.png")
+    ticks = [t.get_text() for t in res.axes[0].get_xticklabels()]
+    assert len(ticks) == rec["n_points"] and f"120:{obs[[o['id'] for o in obs].index(120)]['point']}" in ticks
+    figures.check()
     (out / "bad.json").write_text('{"status": "failed", "reason": "no markers detected", "image": "x.png"}\n')
     assert main(["plot", "residuals", str(out / "bad.json"), "--out", str(out / "r2.png")]) == 2
     assert "x.png is not located (no markers detected)" in capsys.readouterr().err
@@ -129,7 +140,7 @@ def test_demo_writes_report_and_plots(tmp_path, capsys):
                                   "corner-room-ranging", "bc129", "omniview-sigma", "omniview-occlusion",
                                   "omniview-kidnap", "omniview-illumination", "retrieval", "retrieval-global", "lidar-mcl",
                                   "startup", "calibration-convergence", "survey-bc129"])
-def test_experiments_quick_json(tmp_path, capsys, name):
+def test_experiments_quick_json(tmp_path, capsys, name, figures):
     path = tmp_path / "out.json"
     assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path), "--out", str(tmp_path)]) == 0
     text = capsys.readouterr().out
@@ -137,6 +148,8 @@ def test_experiments_quick_json(tmp_path, capsys, name):
     # every experiment draws its figures, named after it
     pngs = sorted(tmp_path.glob(name.replace("-", "_") + "*.png"))
     assert pngs and all(p.read_bytes()[:4] == b"\x89PNG" for p in pngs)
+    figures.check()  # labelled axes with units, every series in a legend outside the data
+    assert sorted(str(f.get_label()) for f in figures.figures) == [str(p) for p in pngs]
     assert "figures: " + str(pngs[0]) in text or "figures: " in text and str(pngs[0]) in text
     data = json.loads(path.read_text())
     assert data["rows"] and data["summary"]

@@ -137,7 +137,7 @@ def test_readers_csv_jsonl_and_errors(tmp_path):
         read_positions(tmp_path / "d.tum")
 
 
-def test_cli_compare_plots_and_mismatched_times(tmp_path, capsys):
+def test_cli_compare_plots_and_mismatched_times(tmp_path, capsys, figures):
     rng = np.random.default_rng(8)
     t_ref, P, t_est, E = _files(tmp_path, rng)
     write_tum(tmp_path / "better.tum", t_est, _path(t_est) + rng.normal(0, 0.01, E.shape),
@@ -153,6 +153,8 @@ def test_cli_compare_plots_and_mismatched_times(tmp_path, capsys):
     assert 0.04 < a["stats"]["rmse_m"] / np.sqrt(3) < 0.05  # 4 cm per axis
     for png in ("trajectories.png", "errors.png", "cdf.png"):
         assert (tmp_path / "plots" / png).read_bytes()[:4] == b"\x89PNG"
+    figures.check()
+    assert figures.named("trajectories.png").axes[0].get_aspect() == 1.0
     # an estimate stamped with another clock: no match, both ranges named
     write_tum(tmp_path / "late.tum", t_est + 5000.0, E, np.tile(np.eye(3), (len(t_est), 1, 1)))
     assert main(["evaluate", str(tmp_path / "late.tum"), "--truth", str(tmp_path / "truth.tum")]) == 2

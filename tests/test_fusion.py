@@ -138,7 +138,7 @@ def test_pose_fix_wraps_the_heading_and_bad_input_is_named():
         f.add(ImuYawRate(float("nan"), 0.0))
 
 
-def test_cli_fuse_streams_and_bad_rows(tmp_path, capsys):
+def test_cli_fuse_streams_and_bad_rows(tmp_path, capsys, figures):
     from indoorpose.cli.main import main
     from indoorpose.evaluation.trajectory import read_tum
 
@@ -163,6 +163,11 @@ def test_cli_fuse_streams_and_bad_rows(tmp_path, capsys):
     err = np.hypot(traj.positions[:, 0] - truth[:, 1], traj.positions[:, 1] - truth[:, 2])
     assert np.median(err[100:]) < 0.1
     assert (tmp_path / "fused.png").read_bytes()[:4] == b"\x89PNG"
+    figures.check()
+    ax = figures.named("fused.png").axes[0]
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert ax.get_title() and ax.get_aspect() == 1.0 and "start" in legend and "end" in legend
+    assert "UWB anchors (4)" in legend and {t.get_text() for t in ax.texts} == set(ANCHORS)
     # bad rows are named
     (tmp_path / "uwb_bad.csv").write_text("t,anchor,range\n0.1,A,3.0\n0.2,Q,4.0\n")
     assert main(args[:5] + ["--uwb", str(tmp_path / "uwb_bad.csv"), "--anchors", str(tmp_path / "anchors.csv"),

@@ -195,7 +195,7 @@ def test_marker_pose_round_trip(room):
         np.testing.assert_allclose(square_corners(m.size) @ R.T + c, m.corners, atol=1e-12)
 
 
-def test_cli_survey_rendered_photos(room, tmp_path, capsys):
+def test_cli_survey_rendered_photos(room, tmp_path, capsys, figures):
     from indoorpose.sim.render import Renderer, RenderOptions
 
     site, control = room
@@ -221,6 +221,12 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys):
     rep = json.loads((tmp_path / "rep.json").read_text())
     assert {"sigma0", "images", "markers", "left_out"} <= set(rep)
     assert (tmp_path / "survey.png").read_bytes()[:4] == b"\x89PNG"
+    fig = figures.named("survey.png")
+    figures.check()
+    view3d, top = fig.axes
+    box = view3d.get_box_aspect()  # the 3D box is as long on each axis as the data's extent: to scale
+    extent = np.array([np.ptp(view3d.get_xlim()), np.ptp(view3d.get_ylim()), np.ptp(view3d.get_zlim())])
+    assert np.allclose(box / box[0], extent / extent[0], rtol=1e-6) and top.get_aspect() == 1.0
     raw = (out).read_text()
     assert "std_m" in raw and "covariance" in raw and "control: true" in raw
     # --strict: the skipped photo makes the run exit 1 (the map is written all the same)

@@ -32,6 +32,33 @@ def _fmt(v, nd=3):
     return "-" if v is None else f"{v:.{nd}f}"
 
 
+def _marker_notes(res, moved: dict) -> list:
+    """The top view's named markers: the tags moved after the survey, and every marker the Tukey weighting
+    rejected (weight 0) in some frame, with the number of frames."""
+    from collections import Counter
+
+    import numpy as np
+
+    from indoorpose.evaluation.plots import MarkerNote
+
+    rejected = Counter((mk.family, mk.id) for f in res.frames for mk in f.results["tukey"].markers
+                       if mk.used and mk.weight == 0.0)
+    notes = []
+    for m in res.site:
+        key = (m.family, m.id)
+        name = f"{'coded' if m.family == 'coded24' else 'tag'} {m.id}"
+        times = f"rejected in {rejected[key]} frames" if rejected[key] else "never rejected"
+        if m.family == "apriltag_36h11" and m.id in moved:
+            shift = np.asarray(moved[m.id], float)
+            how = f"moved {np.linalg.norm(shift):.2f} m" + (" (down)" if shift[2] < 0 and not shift[:2].any() else
+                                                            " (up)" if shift[2] > 0 and not shift[:2].any() else "")
+            notes.append(MarkerNote(name, tuple(m.center[:2]), f"{how}; {times}", "moved",
+                                    tuple(m.center[:2] + shift[:2])))
+        elif rejected[key]:
+            notes.append(MarkerNote(name, tuple(m.center[:2]), times, "rejected"))
+    return notes
+
+
 def run(args) -> int:
     """Run the demo, print the tables, write report.json and the plots."""
     import numpy as np
@@ -102,7 +129,8 @@ def run(args) -> int:
     atomic_write_text(out / "report.json", json.dumps(res.report(), indent=1) + "\n")
     markers_xy = np.array([m.center[:2] for m in res.site])
     plot_trajectory_top(out / "trajectory_top.png", truth, {m: res.estimates(m) for m in ("unit", "tukey")},
-                        markers_xy, room_extent(), res.stations, title="BC129 demo: true path and estimates")
+                        markers_xy, room_extent(), res.stations, title="BC129 demo: true path and estimates",
+                        notes=_marker_notes(res, MOVED_TAGS if cfg.moved_tags else {}))
     plot_error_cdf(out / "error_cdf.png", {m: err[m] for m in ("unit", "tukey")}, title="BC129 demo: error CDF")
 
     from indoorpose.evaluation.trajectory import write_tum

@@ -35,7 +35,7 @@ def add_parser(sub) -> None:
 def run_fuse(args) -> int:
     """Read the streams, merge by time, fuse, write the trajectory and the rejection report."""
     from indoorpose import streams
-    from indoorpose._io import atomic_write_text, save_figure
+    from indoorpose._io import atomic_write_text
     from indoorpose.cli.robot_parser import _write_tum
     from indoorpose.filters.fusion import FusionConfig, PlanarFusion, PoseFix, PositionFix
     from indoorpose.robot.odometry import theta_from_phi
@@ -91,27 +91,12 @@ def run_fuse(args) -> int:
     if len(rejected) > 20:
         print(f"indoorpose fuse: ... and {len(rejected) - 20} more rejected", file=sys.stderr)
     if args.plot:
-        import matplotlib
+        from indoorpose.evaluation.plots import plot_fused_top
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(6, 6))
-        ax.plot(X[:, 0], X[:, 1], "-", lw=1.5, label="fused")
-        fx = np.array([m.pose[:2] if isinstance(m, PoseFix) else m.xy for m in meas
-                       if isinstance(m, (PoseFix, PositionFix))]).reshape(-1, 2)
-        if len(fx):
-            ax.plot(fx[:, 0], fx[:, 1], ".", ms=3, alpha=0.5, label="fixes")
-        if anchors:
-            a = np.array(list(anchors.values()))
-            ax.plot(a[:, 0], a[:, 1], "k^", label="UWB anchors")
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.legend()
-        fig.tight_layout()
-        save_figure(fig, args.plot, dpi=120)
-        plt.close(fig)
+        fixes = np.array([m.pose[:2] if isinstance(m, PoseFix) else m.xy for m in meas
+                          if isinstance(m, (PoseFix, PositionFix))]).reshape(-1, 2)
+        plot_fused_top(args.plot, X[:, :2], P[:, :2, :2], fixes, anchors,
+                       title=f"fused trajectory, top view ({len(rejected)} measurements rejected)")
     print(f"{args.out}: {len(t)} poses from {len(meas)} measurements; {len(rejected)} rejected "
           f"(Mahalanobis gate or too late); final sd x {np.sqrt(P[-1, 0, 0]):.3f} m, y {np.sqrt(P[-1, 1, 1]):.3f} m")
     return 0

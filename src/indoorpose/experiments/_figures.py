@@ -1,5 +1,9 @@
-"""Small figure helpers for the experiments (matplotlib, Agg backend, PNG): ours solid, the seed's dashed
-or hatched in the same colour."""
+"""Figure helpers for the experiments: ours solid, the seed's dashed or hatched in the same colour.
+
+Built on :mod:`indoorpose.figures` (labelled axes, legend outside the data). Series that coincide stay
+visible: each line has its own marker and dash pattern, and the markers of later series are drawn
+smaller, so a line under another still shows.
+"""
 
 from __future__ import annotations
 
@@ -8,16 +12,9 @@ from typing import Sequence
 
 import numpy as np
 
+from indoorpose.figures import SERIES_STYLES, finish, legend_outside, pyplot, subplots
+
 __all__ = ["line_figure", "bar_figure"]
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _num(v) -> float:
@@ -26,54 +23,92 @@ def _num(v) -> float:
 
 def line_figure(path: str | os.PathLike, x: Sequence[float], series: dict[str, Sequence[float]], xlabel: str,
                 ylabel: str, title: str, seed: dict[str, Sequence[float]] | None = None,
-                seed_x: Sequence[float] | None = None, logy: bool = False, hline: float | None = None) -> str:
+                seed_x: Sequence[float] | None = None, logy: bool = False, hline: float | None = None,
+                hline_label: str | None = None) -> str:
     """Lines of y against x for each series; the seed's series dashed (same label order, same colours).
+
+    Parameters
+    ----------
+    path : path-like
+        PNG file to write.
+    x : sequence of float, length N
+    series : dict of str -> sequence of float (N,)
+        Ours; None or NaN leaves a gap.
+    xlabel, ylabel : str
+        Axis labels, with units in brackets.
+    title : str
+    seed : dict of str -> sequence of float, optional
+        The seed's values, drawn dashed with hollow squares.
+    seed_x : sequence of float, optional
+        Their x (default ``x``).
+    logy : bool
+    hline : float, optional
+        A reference level (dotted), named ``hline_label`` in the legend.
+    hline_label : str, optional
 
     Returns
     -------
     str
         The file written.
     """
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = subplots(figsize=(8.5, 4.2))
+    colours = pyplot().rcParams["axes.prop_cycle"].by_key()["color"]
     for k, (name, y) in enumerate(series.items()):
-        ax.plot(x, [_num(v) for v in y], "-o", ms=4, color=colours[k % len(colours)], label=name)
+        mk, ls = SERIES_STYLES[k % len(SERIES_STYLES)]
+        ax.plot(x, [_num(v) for v in y], marker=mk, ls=ls, ms=max(3.0, 7.0 - k), mfc="none" if k % 2 else None,
+                color=colours[k % len(colours)], label=name, zorder=3 + k)
     for k, (name, y) in enumerate((seed or {}).items()):
         ax.plot(seed_x if seed_x is not None else x, [_num(v) for v in y], "--s", ms=3, mfc="none",
                 color=colours[k % len(colours)], label=name)
     if hline is not None:
-        ax.axhline(hline, color="0.5", lw=0.8, ls=":")
+        ax.axhline(hline, color="0.5", lw=0.8, ls=":", label=hline_label)
     if logy:
         ax.set_yscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    legend_outside(ax)
+    finish(fig, path)
     return str(path)
 
 
 def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: dict[str, Sequence[float]], ylabel: str,
                title: str, seed: dict[str, Sequence[float]] | None = None, logy: bool = False,
-               horizontal: bool = False) -> str:
+               horizontal: bool = False, xlabel: str = "") -> str:
     """Grouped bars: one group per entry of ``groups``, one bar per series; the seed's hatched.
+
+    Parameters
+    ----------
+    path : path-like
+        PNG file to write.
+    groups : sequence of str, length N
+        The category of each group (tick labels).
+    series : dict of str -> sequence of float (N,)
+        Ours; None or NaN draws no bar.
+    ylabel : str
+        The value axis' label, with its unit in brackets.
+    title : str
+    seed : dict of str -> sequence of float (N,), optional
+        The seed's values, hatched, coloured as the series in the same position.
+    logy : bool
+        Logarithmic value axis.
+    horizontal : bool
+        Bars along x (long group names).
+    xlabel : str
+        What the groups are (e.g. ``"station"``); the category axis' label.
 
     Returns
     -------
     str
         The file written.
     """
-    plt = _plt()
     allser = list(series.items()) + [(k, v) for k, v in (seed or {}).items()]
     n, m = len(groups), max(len(allser), 1)
     width = 0.8 / m
-    fig, ax = plt.subplots(figsize=(min(11.0, max(6.5, 0.3 * n * m + 2)) if not horizontal else 8,
-                                    4.2 if not horizontal else max(3.5, 0.32 * n * m + 1)), dpi=110)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    size = ((min(12.0, max(7.5, 0.3 * n * m + 4)), 4.2) if not horizontal else (9.5, max(3.5, 0.32 * n * m + 1)))
+    fig, ax = subplots(figsize=size)
+    colours = pyplot().rcParams["axes.prop_cycle"].by_key()["color"]
     pos = np.arange(n)
     for k, (name, vals) in enumerate(allser):
         is_seed = seed is not None and name in seed and k >= len(series)
@@ -89,17 +124,17 @@ def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: dict[str,
         ax.set_yticks(pos, groups, fontsize=8)
         ax.invert_yaxis()
         ax.set_xlabel(ylabel)
+        ax.set_ylabel(xlabel)
         if logy:
             ax.set_xscale("log")
     else:
         ax.set_xticks(pos, groups, rotation=20 if max(len(g) for g in groups) > 6 else 0, fontsize=8)
         ax.set_ylabel(ylabel)
+        ax.set_xlabel(xlabel)
         if logy:
             ax.set_yscale("log")
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3, axis="x" if horizontal else "y")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    legend_outside(ax)
+    finish(fig, path)
     return str(path)

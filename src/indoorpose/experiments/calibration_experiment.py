@@ -82,7 +82,8 @@ def run_calibration_convergence(seed: int = 0, quick: bool = False, out_dir: str
 
         Path(out_dir).mkdir(parents=True, exist_ok=True)
         plot_convergence(Path(out_dir) / "calibration_convergence.png", conv,
-                         title="calibration-convergence (dashed: truth)", reference=truth)
+                         title="calibration-convergence: seed 002 7.1 in simulation", reference=truth,
+                         reference_label="truth")
     summary = {"stable_from": conv.stable_from, "mean_of_last": mean_last, "truth": truth,
                "seed_final": SEED_FINAL, "views": len(views), "frontal": n_frontal}
     return ExperimentResult(text, rows, summary)

@@ -338,9 +338,9 @@ def _plot_coded_table(result: ExperimentResult, out: Path, name: str) -> list[st
     elev = {k: [abs(float(r[k]["err_mm"][2])) for r in rows] for k in keys}
     stem = name.replace("-", "_")
     return [bar_figure(out / f"{stem}_plane.png", groups, plane, "plane error |e_xy| [mm]",
-                       f"{name}: plane error per station (M1 unit, M2 Tukey)"),
+                       f"{name}: plane error per station (M1 unit, M2 Tukey)", xlabel="station"),
             bar_figure(out / f"{stem}_elevation.png", groups, elev, "elevation error |e_z| [mm]",
-                       f"{name}: elevation error per station")]
+                       f"{name}: elevation error per station", xlabel="station")]
 
 
 def plot_coded_exp1(result: ExperimentResult, out: Path) -> list[str]:

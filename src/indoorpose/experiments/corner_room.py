@@ -147,7 +147,7 @@ def plot_corner_room(result: ExperimentResult, out: Path) -> list[str]:
     ours = {m: [100 * r[f"{m}_error_ratio"] for r in rows] for m in ("tukey", "real-unit", "real-tukey")
             if f"{m}_error_ratio" in rows[0]}
     return [bar_figure(out / "corner_room.png", groups, ours, "error ratio [%]",
-                       "corner-room: error ratio per position (hatched: seed 002 Table 3)",
+                       "corner-room: error ratio per position (hatched: seed 002 Table 3)", xlabel="position (seed 002 Table 3)",
                        seed={"seed LS": [100 * r["seed_error_ratio"] for r in rows]})]
 
 CORNER_ROOM = Experiment("corner-room", "seed 002 Table 3 (corner room, ten positions) in simulation",

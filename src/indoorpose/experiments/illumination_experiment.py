@@ -97,7 +97,7 @@ def plot_omniview_illumination(result: ExperimentResult, out: Path) -> list[str]
     n = len(next(iter(dev.values())))
     names = {"none": "no control", "pid": "PID on ring", "image": "image-based"}
     return [line_figure(out / "omniview_illumination.png", list(range(n)), {names.get(k, k): v for k, v in dev.items()},
-                        "frame", "feature deviation from frame 0",
+                        "frame number [-]", "feature deviation from frame 0 [0-1, mean absolute]",
                         "omniview-illumination: step and ramps of illumination and colour temperature", logy=True)]
 
 OMNIVIEW_ILLUMINATION = Experiment("omniview-illumination",

@@ -142,7 +142,8 @@ def plot_lidar_mcl(result: ExperimentResult, out: Path) -> list[str]:
     mid = [r.get("mean_m", r.get("median_m", r.get("mean_m_after"))) for r in rows]
     top = [r.get("max_m", r.get("p95_m")) for r in rows]
     return [bar_figure(out / "lidar_mcl.png", [r["case"] for r in rows], {"mean / median": mid, "max / p95": top},
-                       "position error [m]", "lidar-mcl: AMCL on the simulated office", horizontal=True)]
+                       "position error [m]", "lidar-mcl: AMCL on the simulated office", horizontal=True,
+                       xlabel="case")]
 
 LIDAR_MCL = Experiment("lidar-mcl", "LIDAR AMCL on a simulated office: tracking, global start, update when still",
                        run_lidar_mcl, plot=plot_lidar_mcl)

@@ -384,7 +384,7 @@ def plot_omniview_sigma(result: ExperimentResult, out: Path) -> list[str]:
     for key, label, stem in (("mean_error_m", "mean error [m]", "error"), ("loss_pct", "losses [% of steps]", "losses")):
         files.append(line_figure(out / f"omniview_sigma_{stem}.png", x,
                                  {"SOC": [r["soc"][key] for r in rows], "COC": [r["coc"][key] for r in rows]},
-                                 "sigma of the observation model", label,
+                                 "sigma of the observation model [feature distance]", label,
                                  f"omniview-sigma: {label.split(' [')[0]} vs sigma (dashed: seed 003 Table I)",
                                  seed={"seed SOC": [r["seed_soc"][key] for r in rows],
                                        "seed COC": [r["seed_coc"][key] for r in rows]}, logy=True))
@@ -396,7 +396,8 @@ def plot_omniview_occlusion(result: ExperimentResult, out: Path) -> list[str]:
     e = result.extra
     return [line_figure(out / "omniview_occlusion.png", e["occlusion_pct"],
                         {"SOC": e["soc_mean_error_m"], "COC": e["coc_mean_error_m"]}, "occlusion [% of the view]",
-                        "mean error [m]", "omniview-occlusion: mean error vs occlusion (seed 003 Fig. 6)", hline=1.0)]
+                        "mean error [m]", "omniview-occlusion: mean error vs occlusion (seed 003 Fig. 6)", hline=1.0,
+                        hline_label="1 m (lost)")]
 
 
 def plot_omniview_kidnap(result: ExperimentResult, out: Path) -> list[str]:
@@ -404,8 +405,8 @@ def plot_omniview_kidnap(result: ExperimentResult, out: Path) -> list[str]:
     rows = result.rows
     return [bar_figure(out / "omniview_kidnap.png", [r["grounded"] for r in rows],
                        {"median steps": [r["median_steps"] for r in rows], "max steps": [r["max_steps"] for r in rows]},
-                       "steps until the error stays under 1 m", "omniview-kidnap: recovery after kidnapping",
-                       horizontal=True)]
+                       "steps until the error stays under 1 m [filter steps]", "omniview-kidnap: recovery after kidnapping",
+                       horizontal=True, xlabel="grounded samples")]
 
 OMNIVIEW_SIGMA = Experiment("omniview-sigma", "seed 003 Table I (observation-model sigma, SOC vs COC) in a simulated store",
                             run_omniview_sigma, plot=plot_omniview_sigma)

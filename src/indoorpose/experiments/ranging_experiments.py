@@ -163,7 +163,7 @@ def plot_corner_room_ranging(result: ExperimentResult, out: Path) -> list[str]:
                     None) for m in methods}
     series = {s: [val.get((s, m)) for m in methods] for s in scen}
     return [bar_figure(out / "corner_room_ranging.png", methods, series, "error ratio [%]",
-                       "corner-room-ranging: error ratio per method (hatched: seed 002 Table 4)",
+                       "corner-room-ranging: error ratio per method (hatched: seed 002 Table 4)", xlabel="method",
                        seed={"seed": [seed[m] for m in methods]})]
 
 CORNER_ROOM_RANGING = Experiment(
@@ -375,7 +375,8 @@ def plot_bc129(result: ExperimentResult, out: Path) -> list[str]:
     seed = {f"seed {m}": [100 * r[m]["seed_rmse_m"] if r[m].get("seed_rmse_m") is not None else None for r in rows]
             for m in ("ls", "mds", "srls") if m in rows[0]}
     return [bar_figure(out / "bc129.png", groups, ours, "camera error RMSE [cm]",
-                       "bc129: error per station (hatched: seed 002 Tables 6-9)", seed=seed, logy=True)]
+                       "bc129: error per station (hatched: seed 002 Tables 6-9)", seed=seed, logy=True,
+                       xlabel="station (seed 002 Table 7)")]
 
 BC129_RIG = Experiment("bc129", "seed 002 Tables 6-9 (three-camera rig in BC129: LS, MDS, SRLS, joint) in simulation",
                        run_bc129, plot=plot_bc129)

@@ -258,7 +258,8 @@ def plot_retrieval(result: ExperimentResult, out: Path) -> list[str]:
     rows = result.rows
     return [bar_figure(out / "retrieval.png", [r["method"] for r in rows],
                        {"recall@1": [r["recall_at_1_pct"] for r in rows], "recall@5": [r["recall_at_5_pct"] for r in rows]},
-                       "recall [% of queries within 2 m]", "retrieval: GIRC vs baselines", horizontal=True)]
+                       "recall [% of queries within 2 m]", "retrieval: GIRC vs baselines", horizontal=True,
+                       xlabel="method")]
 
 
 def plot_retrieval_global(result: ExperimentResult, out: Path) -> list[str]:
@@ -267,8 +268,8 @@ def plot_retrieval_global(result: ExperimentResult, out: Path) -> list[str]:
     return [bar_figure(out / "retrieval_global.png", [r["variant"] for r in rows],
                        {"median steps to fix": [r["median_steps"] for r in rows],
                         "max steps to fix": [r["max_steps"] for r in rows]},
-                       "steps", "retrieval-global: global localization with and without pre-retrieval",
-                       horizontal=True)]
+                       "steps to a fix [filter steps]", "retrieval-global: global localization with and without pre-retrieval",
+                       horizontal=True, xlabel="variant")]
 
 RETRIEVAL = Experiment("retrieval", "seed 004 GIRC vs plain baselines: recall and query time on store views",
                        run_retrieval, plot=plot_retrieval)

@@ -114,10 +114,12 @@ def plot_startup(result: ExperimentResult, out: Path) -> list[str]:
                         {"correct %": [100 * r["correct"] / max(r["runs"], 1) for r in rows],
                          "correct while standing %": [100 * r["correct_while_standing"] / max(r["runs"], 1)
                                                       for r in rows]},
-                        "% of runs", "startup: after the robot was moved while off", horizontal=True)]
+                        "share of runs [%]", "startup: after the robot was moved while off", horizontal=True,
+                        xlabel="start-up scheme")]
     files.append(bar_figure(out / "startup_error.png", [r["scheme"] for r in rows],
                             {"median error after standing": [r["median_error_after_standing_m"] for r in rows]},
-                            "position error [m]", "startup: error before driving", horizontal=True, logy=True))
+                            "position error [m]", "startup: error before driving", horizontal=True, logy=True,
+                            xlabel="start-up scheme"))
     return files
 
 STARTUP = Experiment("startup", "start-up after the robot was moved while off: seed scheme vs AMCL vs global",

@@ -152,11 +152,12 @@ def plot_survey_bc129(result: ExperimentResult, out: Path) -> list[str]:
                        {"bundle adjustment": [r["rms_mm"] for r in runs],
                         "pairwise chaining": [r["chain_rms_mm"] for r in runs],
                         "predicted": [r["predicted_rms_mm"] for r in runs]}, "marker-centre RMS error [mm]",
-                       "survey-bc129: marker centres against the truth", logy=True),
+                       "survey-bc129: marker centres against the truth", logy=True, xlabel="random draw of the photos"),
             bar_figure(out / "survey_bc129_stations.png", [str(s["station"]) for s in st],
                        {"true map": [100 * s["error_true_map_m"] for s in st],
                         "surveyed map": [100 * s["error_surveyed_map_m"] for s in st]},
-                       "camera-centre error [cm]", "survey-bc129: seed 002 Table 7 stations")]
+                       "camera-centre error [cm]", "survey-bc129: seed 002 Table 7 stations",
+                       xlabel="station (seed 002 Table 7)")]
 
 
 SURVEY_BC129 = Experiment("survey-bc129", "survey BC129 from photos by bundle adjustment (3 control tags)",
