@@ -1,4 +1,5 @@
 import json
+import re
 
 import cv2
 import numpy as np
@@ -140,10 +141,19 @@ def test_demo_writes_report_and_plots(tmp_path, capsys, figures):
                                   "corner-room-ranging", "bc129", "omniview-sigma", "omniview-occlusion",
                                   "omniview-kidnap", "omniview-illumination", "retrieval", "retrieval-global", "lidar-mcl",
                                   "startup", "calibration-convergence", "survey-bc129"])
-def test_experiments_quick_json(tmp_path, capsys, name, figures):
+def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
+    from indoorpose.cli._progress import LineProgress
+
+    monkeypatch.setattr(LineProgress, "silent_for_s", 0.0)  # every 10 % step printed, however fast the run
     path = tmp_path / "out.json"
     assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path), "--out", str(tmp_path)]) == 0
-    text = capsys.readouterr().out
+    got = capsys.readouterr()
+    text = got.out
+    # progress in a log: a line per 10 % of the repetitions, rising to all of them
+    steps = re.findall(rf"experiment {name}: +(\d+) % \((\d+)/(\d+) runs\)", got.err)
+    assert steps and steps[-1][0] == "100" and steps[-1][1] == steps[-1][2]
+    assert [int(s[1]) for s in steps] == sorted(int(s[1]) for s in steps)
+    assert max(len(line) for line in text.splitlines()) <= 120, "a line of the report is wider than 120 columns"
     assert "seed" in text
     # every experiment draws its figures, named after it
     pngs = sorted(tmp_path.glob(name.replace("-", "_") + "*.png"))

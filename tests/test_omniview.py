@@ -395,10 +395,13 @@ def test_cli_features_teach_localize(tmp_path, small_world, capsys):
     (tmp_path / "imgs" / "005.png").write_bytes(b"garbage")
     odo = tmp_path / "odo.csv"
     odo.write_text("x,y,phi\n" + "".join(f"{p[0]},{p[1]},{p[2]}\n" for p in teach.odometry[idx]))
-    code = main(["omniview", "features", str(tmp_path / "imgs"), "--camera", str(tmp_path / "omni.yaml"),
-                 "--odometry", str(odo), "--out", str(tmp_path / "t.npz")])
+    args = ["omniview", "features", str(tmp_path / "imgs"), "--camera", str(tmp_path / "omni.yaml"),
+            "--odometry", str(odo), "--out", str(tmp_path / "t.npz")]
+    assert main(args + ["--strict"]) == 1  # --strict: a skipped image fails the run
+    capsys.readouterr()
+    code = main(args)  # by default the tour is written from the other 11 and the skipped one is listed
     err = capsys.readouterr().err
-    assert code == 1 and "005.png: not a readable image" in err
+    assert code == 0 and "005.png: not a readable image" in err
     tour = load_tour(tmp_path / "t.npz")
     assert tour.features.shape == (11, 16, 3) and np.all((tour.features >= 0) & (tour.features <= 1))
     # a full teaching tour (direct features) -> graph -> localize an unknown tour with truth

@@ -243,10 +243,15 @@ def test_retrieval_cli_index_query_and_bad_input(tmp_path, capsys):
     poses = tmp_path / "poses.csv"
     poses.write_text("x,y,phi\n" + "".join(f"{i},{-i},0.5\n" for i in range(8)))
     db = tmp_path / "db.npz"
-    assert main(["retrieval", "index", str(d), "--poses", str(poses), "--out", str(db)]) == 1
-    err = capsys.readouterr().err
+    # skipped images are listed and the database written: exit 0; --strict makes a skip a failure
+    assert main(["retrieval", "index", str(d), "--poses", str(poses), "--out", str(db), "--strict"]) == 1
+    capsys.readouterr()
+    assert main(["retrieval", "index", str(d), "--poses", str(poses), "--out", str(db)]) == 0
+    got = capsys.readouterr()
+    err = got.err
     assert "05.png: constant image" in err and "06.png: image 40 x 40 differs" in err
     assert "07.png: not a readable image" in err
+    assert f"wrote {db} and {db}.json" in got.out and (tmp_path / "db.npz.json").is_file()
     assert main(["retrieval", "query", str(d / "03.png"), "--db", str(db), "-k", "2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["answers"][0]["image"].endswith("03.png") and out["answers"][0]["similarity"] == 1.0

@@ -6,7 +6,7 @@ outlier views rejected by name, and the convergence of the intrinsics with the n
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Sequence
+from typing import Callable, Literal, Sequence
 
 import cv2
 import numpy as np
@@ -272,7 +272,7 @@ class ConvergenceResult:
 
 def calibration_convergence(views: Sequence[PatternView], image_size: tuple[int, int],
                             config: CalibrationConfig | None = None, counts: Sequence[int] | None = None,
-                            tolerance: float = 0.005) -> ConvergenceResult:
+                            tolerance: float = 0.005, progress: Callable[[], None] | None = None) -> ConvergenceResult:
     """Calibrate with the first n views for each n (seed 002 Fig. 10-12), without outlier rejection.
 
     Parameters
@@ -285,6 +285,8 @@ def calibration_convergence(views: Sequence[PatternView], image_size: tuple[int,
         The n to try (default: every n from ``config.min_views`` to all views).
     tolerance : float
         Relative band around the all-views focal lengths that defines ``stable_from``.
+    progress : callable, optional
+        Called with no argument after each calibration (one per count).
     """
     config = config or CalibrationConfig()
     data = [_check_view(v) for v in views]
@@ -298,6 +300,8 @@ def calibration_convergence(views: Sequence[PatternView], image_size: tuple[int,
         _, K, _, _, _, s, _ = _run([o for o, _ in data[:n]], [i for _, i in data[:n]], image_size, config)
         vals.append([K[0, 0], K[1, 1], K[0, 2], K[1, 2]])
         stds.append(s[:4])
+        if progress is not None:
+            progress()
     v = np.array(vals)
     _, Kall, *_ = _run([o for o, _ in data], [i for _, i in data], image_size, config)
     ok = (np.abs(v[:, 0] / Kall[0, 0] - 1) <= tolerance) & (np.abs(v[:, 1] / Kall[1, 1] - 1) <= tolerance)

@@ -7,8 +7,9 @@ from pathlib import Path
 from typing import Iterable, Iterator, Sequence, TypeVar
 
 from indoorpose.localize import IMAGE_SUFFIXES
+from indoorpose.tables import format_table
 
-__all__ = ["expand_images", "read_images", "progress", "format_table", "add_detector_arguments", "detector_config",
+__all__ = ["QUIET_HELP", "add_quiet", "add_strict", "expand_images", "read_images", "progress", "format_table", "add_detector_arguments", "detector_config",
            "add_image_arguments", "max_pixels", "check_outputs", "StreamTable", "int_in", "float_in"]
 
 T = TypeVar("T")
@@ -31,8 +32,10 @@ def expand_images(paths: Sequence[str]) -> list[str]:
 
 
 def read_images(paths: Sequence[str], desc: str, skipped: list[tuple[str, str]],
-                size: tuple[int, int] | None = None, max_pixels: int | None = None) -> Iterator[tuple[str, "object"]]:
-    """Yield ``(path, grey image)`` for the readable images of one size, with a progress bar.
+                size: tuple[int, int] | None = None, max_pixels: int | None = None,
+                quiet: bool = False) -> Iterator[tuple[str, "object"]]:
+    """Yield ``(path, grey image)`` for the readable images of one size, with a progress bar (none with
+    ``quiet``).
 
     Unreadable images, and images of another size than ``size`` (or, without it, than the first readable
     image), are appended to ``skipped`` as ``(path, reason)`` and not yielded.
@@ -40,7 +43,7 @@ def read_images(paths: Sequence[str], desc: str, skipped: list[tuple[str, str]],
     from indoorpose._io.images import MAX_PIXELS, read_image
 
     whose = "the first was" if size is None else "the camera is calibrated for"
-    for path in progress(paths, desc):
+    for path in progress(paths, desc, quiet=quiet):
         img, err = read_image(path, max_pixels=max_pixels or MAX_PIXELS)
         if img is None:
             skipped.append((path, err.removeprefix(f"{path}: ")))
@@ -54,6 +57,19 @@ def read_images(paths: Sequence[str], desc: str, skipped: list[tuple[str, str]],
         yield path, img
 
 
+QUIET_HELP = "no progress (a bar on a terminal, a line per 10 %% with the time left in a log)"
+
+
+def add_quiet(parser) -> None:
+    """``--quiet``: the same option, with the same meaning, on every command that shows progress."""
+    parser.add_argument("--quiet", action="store_true", help=QUIET_HELP)
+
+
+def add_strict(parser, what: str) -> None:
+    """``--strict``: exit 1 when inputs were skipped (``what`` names them), not only when results are missing."""
+    parser.add_argument("--strict", action="store_true", help=f"exit 1 when {what} (default: listed, exit 0)")
+
+
 def progress(items: Sequence[T], desc: str, min_items: int = 4, quiet: bool = False) -> Iterator[T]:
     """Progress on stderr for more than a few items: a bar on a terminal, a line per 10 % in a log
     (:mod:`indoorpose.cli._progress`); silent for fewer items or with ``quiet``."""
@@ -62,18 +78,6 @@ def progress(items: Sequence[T], desc: str, min_items: int = 4, quiet: bool = Fa
     from indoorpose.cli._progress import iterate
 
     return iterate(items, len(items), desc, "img")
-
-
-def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]]) -> str:
-    """Plain-text table with right-aligned columns."""
-    rows = [[str(c) for c in r] for r in rows]
-    widths = [len(h) for h in headers]
-    for r in rows:
-        widths = [max(w, len(c)) for w, c in zip(widths, r)]
-    line = "  ".join(h.rjust(w) for h, w in zip(headers, widths))
-    sep = "  ".join("-" * w for w in widths)
-    body = ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
-    return "\n".join([line, sep, *body])
 
 
 def int_in(lo: int, hi: int):

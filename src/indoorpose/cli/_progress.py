@@ -39,6 +39,9 @@ class LineProgress:
         Default ``sys.stderr``.
     """
 
+    #: a run shorter than this (seconds) prints nothing
+    silent_for_s: float = 2.0
+
     def __init__(self, total: int | None, desc: str, unit: str = "it", file=None, step_pct: float = 10.0) -> None:
         self.total, self.desc, self.unit = total, desc, unit
         self.file = file or sys.stderr
@@ -58,9 +61,9 @@ class LineProgress:
                 return
             while self._next <= frac + 1e-12:
                 self._next += self._step
-            if now - self.t0 < 2.0:  # a short run says nothing
+            if now - self.t0 < self.silent_for_s:  # a short run says nothing
                 return
-        elif self.n % 10 or now - self._last_t < 2.0:
+        elif self.n % 10 or now - self._last_t < self.silent_for_s:
             return
         self._last_t = now
         self._print(now)

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from indoorpose.cli._common import float_in, int_in
+from indoorpose.cli._common import add_quiet, float_in, int_in
 
 __all__ = ["add_parser", "run"]
 
@@ -45,6 +45,7 @@ def add_parser(sub) -> None:
     p.add_argument("--convergence", metavar="PLOT.png",
                    help="plot fx, fy, cx, cy against the number of images used (seed 002 Fig. 10-12)")
     p.add_argument("--json", metavar="REPORT.json", help="write the full report (per image, uncertainties)")
+    add_quiet(p)
     p.set_defaults(run=run)
 
 
@@ -76,7 +77,7 @@ def _calibrate(args, pattern, config, paths, cv_out) -> int:
 
     cols, rows = pattern.cols, pattern.rows
     views, skipped, size = [], [], None
-    for path, img in read_images(paths, "calibrate", skipped, max_pixels=max_pixels(args)):
+    for path, img in read_images(paths, "calibrate", skipped, max_pixels=max_pixels(args), quiet=args.quiet):
         size = size or (img.shape[1], img.shape[0])
         det = pattern.detect(img)
         if det is None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from indoorpose.cli._common import add_detector_arguments, detector_config, expand_images, format_table, progress
+from indoorpose.cli._common import add_detector_arguments, add_quiet, detector_config, expand_images, format_table, progress
 
 __all__ = ["add_parser", "run"]
 
@@ -19,6 +19,7 @@ def add_parser(sub) -> None:
                    help="marker family, repeatable (default apriltag_36h11); e.g. aruco_6x6_250")
     p.add_argument("--format", choices=["table", "json"], default="table")
     add_detector_arguments(p)
+    add_quiet(p)
     p.set_defaults(run=run)
 
 
@@ -35,7 +36,7 @@ def run(args) -> int:
         raise ValueError("no images found in the given folders")
     any_failed = False
     rows = []
-    for path in progress(paths, "detect"):
+    for path in progress(paths, "detect", quiet=args.quiet):
         img, err = read_image(path, max_pixels=max_pixels(args))
         if img is None:
             any_failed = True

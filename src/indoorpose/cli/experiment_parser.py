@@ -24,6 +24,8 @@ def add_parser(sub) -> None:
                    help="folder for the figures (PNG, named after the experiment; default experiment_out)")
     p.add_argument("--jobs", type=int_in(1, 256), default=1, metavar="N",
                    help="worker processes for the experiments that can use them (omniview-*); same figures")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress (a bar on a terminal, a line per 10 %% with the time left in a log)")
     p.set_defaults(run=run)
 
 
@@ -31,6 +33,8 @@ def run(args) -> int:
     """Run one experiment and print its table."""
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import check_outputs
+    from indoorpose.cli._progress import progress_bar
+    from indoorpose.tables import wrap_text
     from indoorpose.experiments import EXPERIMENTS
 
     check_outputs({"--json": args.json})
@@ -39,8 +43,20 @@ def run(args) -> int:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
     if args.jobs > 1 and not exp.parallel:
         print(f"note: {args.name} runs in one process; --jobs {args.jobs} ignored")
-    result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out, jobs=args.jobs)
-    print(result.text)
+    bar = None
+
+    def progress(done: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:  # created at the first report, when the experiment knows its total
+            bar = progress_bar(total, f"experiment {args.name}", "runs", quiet=args.quiet)
+        bar.update(done - bar.n)
+
+    try:
+        result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out, jobs=args.jobs, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    print(wrap_text(result.text))  # tables fit already; long prose lines are wrapped at 120 columns
     if result.figures:
         print("figures: " + ", ".join(result.figures))
     if args.json:

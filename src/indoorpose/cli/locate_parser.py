@@ -11,7 +11,7 @@ import numpy as np
 from indoorpose.cli._common import (
     add_detector_arguments, detector_config, expand_images, max_pixels, progress, StreamTable)
 
-from indoorpose.cli._common import float_in
+from indoorpose.cli._common import add_quiet, float_in
 
 __all__ = ["add_parser", "run", "add_solver_arguments", "locate_config"]
 
@@ -32,6 +32,7 @@ def add_parser(sub) -> None:
                    "average of the cameras resected one by one instead of the joint resection")
     add_solver_arguments(p)
     p.add_argument("--format", choices=["table", "json", "csv"], default="table")
+    add_quiet(p)
     p.set_defaults(run=run)
 
 
@@ -99,7 +100,7 @@ def run(args) -> int:
                              "rejected", "reason"], [min(60, max(len(p) for p in paths)), 6, 6, 6, 6, 11, 9, 7, 8, 0])
     n_failed = 0
     # the next images are read on a second thread while one is located
-    for frame in progress(ReadAhead(FolderSource(paths, max_pixels=max_pixels(args))), "locate"):
+    for frame in progress(ReadAhead(FolderSource(paths, max_pixels=max_pixels(args))), "locate", quiet=args.quiet):
         path = frame.name
         res = localizer.locate(frame.image, path) if frame.image is not None else LocateResult(path, "failed", frame.error)
         n_failed += not res.ok
@@ -160,7 +161,7 @@ def _run_rig(args, site) -> int:
     if args.format != "json":
         table = StreamTable(["frame", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "markers/cam", "notes"],
                             [len(str(len(frames))), 6, 8, 8, 8, 14, 3 * len(rig), 0])
-    for i, frame in enumerate(progress(frames, "locate")):
+    for i, frame in enumerate(progress(frames, "locate", quiet=args.quiet)):
         dets, errors = [], []
         for path, cam in zip(frame, rig):
             img, err = read_image(path, max_pixels=max_pixels(args))

@@ -8,9 +8,7 @@ import sys
 
 import numpy as np
 
-from indoorpose.cli._common import expand_images, format_table, progress
-
-from indoorpose.cli._common import float_in, int_in
+from indoorpose.cli._common import add_quiet, add_strict, expand_images, float_in, format_table, int_in, progress
 
 __all__ = ["add_parser", "run_features", "run_teach", "run_localize", "teaching_error_scales"]
 
@@ -26,6 +24,8 @@ def add_parser(sub) -> None:
     f.add_argument("--odometry", required=True, metavar="ODO.csv", help="x,y,phi[,stamp] per image, in order")
     f.add_argument("--sectors", type=int_in(1, 128), default=16)
     f.add_argument("--out", required=True, metavar="TOUR.npz")
+    add_strict(f, "an image was skipped (unreadable, or not an omni image of the camera)")
+    add_quiet(f)
     f.set_defaults(run=run_features)
     t = act.add_parser("teach", help="tour .npz -> reference graph .npz (+ .json)")
     t.add_argument("tour", metavar="TOUR.npz")
@@ -55,6 +55,7 @@ def add_parser(sub) -> None:
     lo.add_argument("--grounded", type=int_in(0, 1_000_000), default=200)
     lo.add_argument("--seed", type=int, default=0)
     lo.add_argument("--out", required=True, metavar="EST.csv", help="step, x, y, phi, spread_m per step")
+    add_quiet(lo)
     lo.set_defaults(run=run_localize)
 
 
@@ -77,7 +78,7 @@ def run_features(args) -> int:
         raise ValueError(f"{len(paths)} images but {len(odo)} odometry rows in {args.odometry}")
     un = Unwrapper(omni, cols=128, rows=32)
     feats, keep, problems = [], [], []
-    for i, p in enumerate(progress(paths, "features")):
+    for i, p in enumerate(progress(paths, "features", quiet=args.quiet)):
         img, err = read_image(p, color=True)
         if img is None:
             problems.append(f"{err}; skipped")
@@ -96,7 +97,7 @@ def run_features(args) -> int:
     save_tour(args.out, TourData(odo[keep_a], np.array(feats), None, None if stamps is None else stamps[keep_a]))
     print(f"{args.out}: {len(keep)} steps, {args.sectors} sectors" + (f" ({len(problems)} image(s) skipped)"
                                                                        if problems else ""))
-    return 1 if problems else 0
+    return 1 if (problems and args.strict) else 0  # skipped images are listed; --strict makes them a failure
 
 
 def _scale(text: str) -> float | None:
@@ -157,7 +158,7 @@ def run_localize(args) -> int:
                       np.random.default_rng(args.seed), GaussianModel(args.sigma))
     T = len(tour.odometry)
     poses, spread = np.empty((T, 3)), np.empty(T)
-    for t in progress(range(T), "localize"):
+    for t in progress(range(T), "localize", quiet=args.quiet):
         s = mcl.step(tour.odometry[max(t - 1, 0)], tour.odometry[t], tour.features[t])
         poses[t], spread[t] = s.pose, s.spread_m
     lines = ["step,x,y,phi,spread_m"] + [f"{t},{p[0]:.4f},{p[1]:.4f},{p[2]:.5f},{s:.4f}"

@@ -5,9 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from indoorpose.cli._common import expand_images, format_table, progress
-
-from indoorpose.cli._common import int_in
+from indoorpose.cli._common import add_quiet, add_strict, expand_images, format_table, int_in, progress
 
 __all__ = ["add_parser", "run_index", "run_query"]
 
@@ -20,11 +18,15 @@ def add_parser(sub) -> None:
     ix = act.add_parser("index", help="images (+ poses) -> GIRC database")
     ix.add_argument("images", nargs="+", metavar="IMAGE_OR_DIR")
     ix.add_argument("--poses", metavar="POSES.csv", help="x,y,phi[,stamp] per image, in the images' order")
-    ix.add_argument("--out", required=True, metavar="DB.npz", help="database (+ DB.npz.json)")
+    ix.add_argument("--out", required=True, metavar="DB.npz",
+                    help="database: DB.npz (masks, thresholds, poses) and DB.npz.json beside it (settings, image "
+                         "names); query reads both")
     ix.add_argument("--threshold", choices=("rough-entropy", "min-error", "otsu"), default="rough-entropy")
     ix.add_argument("--smoothing", choices=("gaussian", "median", "none"), default="gaussian")
     ix.add_argument("--granule", type=int_in(1, 256), default=4, help="k of the rough-entropy granules (pixels)")
     ix.add_argument("--mask-granule", type=int_in(1, 256), default=8, help="granule of the stored masks (pixels)")
+    add_strict(ix, "an image was skipped (unreadable, or of another size than the first)")
+    add_quiet(ix)
     ix.set_defaults(run=run_index)
     q = act.add_parser("query", help="rank the database by similarity to an image")
     q.add_argument("image", metavar="IMAGE")
@@ -62,7 +64,7 @@ def run_index(args) -> int:
             raise ValueError(f"{len(paths)} images but {len(poses)} pose rows in {args.poses}")
     objects, names, keep, problems = [], [], [], []
     shape = None
-    for i, p in enumerate(progress(paths, "index")):
+    for i, p in enumerate(progress(paths, "index", quiet=args.quiet)):
         try:
             img = _read_grey(p)
         except ValueError as exc:
@@ -88,7 +90,9 @@ def run_index(args) -> int:
     db.save(args.out)
     print(f"{args.out}: {len(db)} images of {shape[1]} x {shape[0]} ({cfg.threshold}, {cfg.smoothing}, "
           f"{db.grid[0]} x {db.grid[1]} mask granules)" + (f"; {len(problems)} problem(s) above" if problems else ""))
-    return 1 if any("skipped" in m for m in problems) else 0
+    print(f"wrote {args.out} and {args.out}.json (settings and image names)")
+    skipped = any("skipped" in m for m in problems)
+    return 1 if (skipped and args.strict) else 0  # skipped images are listed; --strict makes them a failure
 
 
 def run_query(args) -> int:

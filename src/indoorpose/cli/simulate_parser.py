@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from indoorpose.cli._common import float_in, int_in
+from indoorpose.cli._common import add_quiet, float_in, int_in
 
 __all__ = ["add_parser", "run_boards", "run_survey_photos", "run_walk", "run_store", "run_streams", "run_commands",
            "run_rig", "run_refs"]
@@ -30,6 +30,7 @@ def add_parser(sub) -> None:
     b.add_argument("--noise", type=float_in(0, 100), default=2.0, help="pixel noise, grey levels (default 2)")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--out", required=True, metavar="DIR")
+    add_quiet(b)
     b.set_defaults(run=run_boards)
     v = ssub.add_parser("survey", help="rendered survey photos of room BC129 with a control file",
                         description="Photos of seed 002's room BC129 (44 AprilTags) from a survey walk (overview, "
@@ -41,6 +42,7 @@ def add_parser(sub) -> None:
     v.add_argument("--scale", type=float_in(0.1, 1), default=1.0,
                    help="image scale of the 12 MP survey camera (0.5: 3 MP, four times faster)")
     v.add_argument("--seed", type=int, default=0)
+    add_quiet(v)
     v.set_defaults(run=run_survey_photos)
     w = ssub.add_parser("walk", help="a camera walking around room BC129: frames, map, camera and truth (track)",
                         description="Frames of a hand-held camera walking a loop in seed 002's room BC129 (44 "
@@ -134,7 +136,7 @@ def run_boards(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     views = board_views(pattern, camera, rng, args.n, max_tilt_deg=args.max_tilt)
-    for i, v in enumerate(progress(views, "render")):
+    for i, v in enumerate(progress(views, "render", quiet=args.quiet)):
         write_image(out / f"board_{i:03d}.png", render_board(pattern, camera, v, rng, noise=args.noise))
     camera.save(out / "truth_camera.yaml")
     print(f"wrote {len(views)} photos of a {args.pattern} {cols}x{rows} ({args.square * 1000:g} mm) and "
@@ -164,7 +166,7 @@ def run_survey_photos(args) -> int:
     (out / "photos").mkdir(parents=True, exist_ok=True)
     ren = Renderer(site, cam, RenderOptions(noise_std=2.0, blur_sigma=0.6), room=bc129_room())
     rng = np.random.default_rng(args.seed)
-    for k, (R, S) in enumerate(progress(poses, "render")):
+    for k, (R, S) in enumerate(progress(poses, "render", quiet=args.quiet)):
         write_image(out / "photos" / f"photo_{k + 1:03d}.png", ren.render(R, S, rng).image)
     cam.save(out / "camera.yaml")
     SiteMap([site.get(FAMILY, i) for i in CONTROL_IDS]).save(out / "control.yaml")

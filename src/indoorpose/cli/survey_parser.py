@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 from indoorpose.cli._common import float_in
 
@@ -12,7 +13,7 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub) -> None:
     """Register the subcommand."""
-    from indoorpose.cli._common import add_detector_arguments
+    from indoorpose.cli._common import add_detector_arguments, add_quiet
 
     p = sub.add_parser("survey", help="survey the markers from photos (bundle adjustment) and write the site map",
                        description="Detect the markers in overlapping photos, chain their poses out from the "
@@ -42,6 +43,7 @@ def add_parser(sub) -> None:
     p.add_argument("--plot", metavar="PLOT.png", help="3D plot of markers and camera stations")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when any photo was skipped or not used (default: only when markers are left out)")
+    add_quiet(p)
     add_detector_arguments(p)
     p.set_defaults(run=run)
 
@@ -80,7 +82,8 @@ def run(args) -> int:
     detector = MarkerDetector(families, detector_config(args), coded_codes=coded or None)
     dets, names, skipped = [], [], []
     wanted = None if template is None else set(sizes) | {m.key for m in control}
-    for path, img in read_images(paths, "survey", skipped, camera.image_size, max_pixels(args)):
+    for path, img in read_images(paths, "survey: detecting", skipped, camera.image_size, max_pixels(args),
+                                 quiet=args.quiet):
         d = detector.detect(img)
         if wanted is not None:
             d = [x for x in d if (x.family, x.id) in wanted]
@@ -90,7 +93,13 @@ def run(args) -> int:
         print(f"skipped: {path}: {why}", file=sys.stderr)
     if not dets:
         raise ValueError(f"none of the {len(paths)} image(s) could be used (see the skipped lines above)")
-    res = survey_detections(dets, names, camera, control, sizes, config)
+    t0 = time.monotonic()
+
+    def stage(line: str) -> None:  # one line per stage, on a terminal as in a log
+        if not args.quiet:
+            print(f"survey: {line} ({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
+
+    res = survey_detections(dets, names, camera, control, sizes, config, progress=stage)
     with output_group():  # the map, the camera, the plot and the report land together or not at all
         return _report(args, res, paths, skipped)
 
@@ -99,7 +108,7 @@ def _report(args, res, paths, skipped) -> int:
     import yaml
 
     from indoorpose._io import atomic_write_text
-    from indoorpose.cli._common import format_table
+    from indoorpose.tables import format_table, wrap_text
 
     atomic_write_text(args.out, yaml.safe_dump(res.site_dict(), sort_keys=False, default_flow_style=None))
     rows = []
@@ -111,16 +120,17 @@ def _report(args, res, paths, skipped) -> int:
     used = [r for r in res.images if r.status == "used"]
     worst = sorted(used, key=lambda r: -r.rms_px)[:3]
     print(f"\n{len(res.markers)} markers ({sum(m.control for m in res.markers)} control) from {len(used)} of "
-          f"{len(paths)} images; sigma0 {res.bundle.sigma0:.2f} (corner sigma {args.sigma_px:g} px); worst images: "
-          + ", ".join(f"{r.name} {r.rms_px:.2f} px" for r in worst))
+          f"{len(paths)} images; sigma0 {res.bundle.sigma0:.2f} (corner sigma {args.sigma_px:g} px)")
+    print(wrap_text("worst images: " + ", ".join(f"{r.name} {r.rms_px:.2f} px" for r in worst)))
     if res.bundle.sigma0 > 1.5:
         print(f"warning: sigma0 {res.bundle.sigma0:.2f} is well over 1: the corners are worse than --sigma-px "
               f"{args.sigma_px:g}, or part of the map converged to a wrong solution (look at the worst images "
               "and the unreliable markers; more photos linking the weak part help)", file=sys.stderr)
     unreliable = [m for m in res.markers if not m.reliable]
     if unreliable:
-        print("unreliable (seen in fewer than 2 images, or predicted sigma over 2 cm: a weak link in the view "
-              "graph; take more photos linking them): " + ", ".join(f"{m.key[0]}:{m.key[1]}" for m in unreliable))
+        print(wrap_text("unreliable (seen in fewer than 2 images, or predicted sigma over 2 cm: a weak link in the "
+                        "view graph; take more photos linking them): "
+                        + ", ".join(f"{m.key[0]}:{m.key[1]}" for m in unreliable)))
     for r in res.images:
         if r.status != "used":
             print(f"{r.status}: {r.name}: {r.reason}", file=sys.stderr)

@@ -4,9 +4,41 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable, Iterator, TypeVar
 
-__all__ = ["Experiment", "ExperimentResult"]
+T = TypeVar("T")
+
+__all__ = ["Experiment", "ExperimentResult", "Ticks", "ProgressFn"]
+
+#: ``progress(done, total)``: called by an experiment after each unit of its work (a repetition, a tour)
+ProgressFn = Callable[[int, int], None]
+
+
+class Ticks:
+    """Counts an experiment's units of work and reports ``(done, total)`` to a progress callback.
+
+    Parameters
+    ----------
+    progress : callable or None
+        ``progress(done, total)``; None reports nothing.
+    total : int
+        Units the whole run does (repetitions times configurations, as the experiment counts them).
+    """
+
+    def __init__(self, progress: ProgressFn | None, total: int) -> None:
+        self.progress, self.total, self.done = progress, int(total), 0
+
+    def __call__(self, n: float = 1) -> None:
+        """``n`` more units done."""
+        self.done += n
+        if self.progress is not None:
+            self.progress(int(min(self.done, self.total)), self.total)
+
+    def over(self, items: Iterable[T], weight: float = 1) -> Iterator[T]:
+        """Yield ``items``; each counts as ``weight`` units done when the loop body using it has finished."""
+        for x in items:
+            yield x
+            self(weight)
 
 
 @dataclass
@@ -49,12 +81,13 @@ class Experiment:
 
         return "jobs" in inspect.signature(self.function).parameters
 
-    def run(self, seed: int = 0, quick: bool = False, out_dir: str | None = None, jobs: int = 1) -> ExperimentResult:
+    def run(self, seed: int = 0, quick: bool = False, out_dir: str | None = None, jobs: int = 1,
+            progress: ProgressFn | None = None) -> ExperimentResult:
         """Run with a seed; ``quick`` keeps it under a minute; figures go to ``out_dir`` if given.
 
         The figures are named after the experiment (``omniview-sigma`` -> ``omniview_sigma*.png``).
         ``jobs``: worker processes, for the experiments that take them (:attr:`parallel`); the
-        figures do not depend on it.
+        figures do not depend on it. ``progress(done, total)`` is called after each repetition.
         """
         import inspect
 
@@ -64,6 +97,8 @@ class Experiment:
             kwargs["out_dir"] = out_dir
         if jobs > 1 and "jobs" in params:
             kwargs["jobs"] = jobs
+        if progress is not None and "progress" in params:
+            kwargs["progress"] = progress
         result = self.function(**kwargs)
         if out_dir is not None:
             folder = Path(out_dir)

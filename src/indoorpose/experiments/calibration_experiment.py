@@ -22,8 +22,8 @@ from indoorpose.calibration import (
     calibrate_views,
     calibration_convergence,
 )
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.sim.boards import board_views, render_board, seed002_webcam
 
 __all__ = ["CALIBRATION_CONVERGENCE", "run_calibration_convergence"]
@@ -33,7 +33,8 @@ SEED_FX = {10: 1290.0, 20: 1290.0, 21: 1257.0, 25: 1255.0}
 SEED_FINAL = {"fx": 1256.0, "fy": 1252.0, "cx": 694.0, "cy": 373.0}
 
 
-def run_calibration_convergence(seed: int = 0, quick: bool = False, out_dir: str | None = None) -> ExperimentResult:
+def run_calibration_convergence(seed: int = 0, quick: bool = False, out_dir: str | None = None,
+                                progress: ProgressFn | None = None) -> ExperimentResult:
     """Calibrate with the first n of 64 rendered photos (32 with ``quick``), n = 10..all."""
     n_total, n_frontal = (32, 10) if quick else (64, 20)
     camera = seed002_webcam()
@@ -44,7 +45,9 @@ def run_calibration_convergence(seed: int = 0, quick: bool = False, out_dir: str
     poses = (board_views(pattern, camera, rng, n_frontal, max_tilt_deg=4.0, fill=(0.45, 0.6))
              + board_views(pattern, camera, rng, n_total - n_frontal))
     views = []
-    for k, v in enumerate(poses):
+    # units: a photo rendered and detected; each calibration of the convergence counts 4 (about its time)
+    tick = Ticks(progress, 5 * len(poses))
+    for k, v in tick.over(enumerate(poses)):
         det = pattern.detect(render_board(pattern, camera, v, rng))
         if det is not None:
             views.append(PatternView(f"photo {k + 1}", det.image_points, det.object_points))
@@ -52,7 +55,8 @@ def run_calibration_convergence(seed: int = 0, quick: bool = False, out_dir: str
     full = calibrate_views(views, camera.image_size, config)
     kept = [v for v, r in zip(views, full.views) if r.used]
     counts = list(range(5 if quick else 10, len(kept) + 1))
-    conv = calibration_convergence(kept, camera.image_size, config, counts)
+    tick.total = len(poses) + 4 * len(counts)  # now that the views kept are known
+    conv = calibration_convergence(kept, camera.image_size, config, counts, progress=lambda: tick(4))
     truth = {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy}
     rows, cells = [], []
     show = [n for n in counts if n in (5, 8, 10, 15, 20, 21, 22, 25, 30, 32, 40, 50, 64) or n == counts[-1]]

@@ -28,8 +28,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.markers.apriltag import Detection
@@ -196,7 +196,7 @@ def _text(title, headers, rows, s) -> str:
     return "\n".join(lines)
 
 
-def run_coded_exp1(seed: int = 0, quick: bool = False) -> ExperimentResult:
+def run_coded_exp1(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 000 experiment 1 (Table 2) in simulation."""
     rng = np.random.default_rng(seed)
     cam = sony_qx1_camera(0.25 if quick else 1.0)
@@ -220,7 +220,8 @@ def run_coded_exp1(seed: int = 0, quick: bool = False) -> ExperimentResult:
     codes[0] = id_from_code_string("110000000111000111000001")  # seed Table 1, row 2
     world = _wall_targets(codes, grid, normal, up)
     stations = []
-    for r in rows:
+    tick = Ticks(progress, len(rows))
+    for r in tick.over(rows):
         S = np.array([float(r["true_X"]), float(r["true_Y"]), float(r["true_Z"])]) / 1000.0
         stations.append(_locate_station(world, cam, S, centre + rng.normal(0, 0.1, 3), rng, up=tuple(up)))
     headers, cells, out = _station_rows(stations, rows, "group")
@@ -231,7 +232,7 @@ def run_coded_exp1(seed: int = 0, quick: bool = False) -> ExperimentResult:
     return ExperimentResult(_text(title, headers, cells, s), out, s)
 
 
-def run_coded_exp2(seed: int = 0, quick: bool = False) -> ExperimentResult:
+def run_coded_exp2(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 000 experiment 2 (Table 3) in simulation: a U-shaped wall, 12 stations."""
     rng = np.random.default_rng(seed)
     cam = sony_qx1_camera(0.25 if quick else 1.0)
@@ -253,7 +254,8 @@ def run_coded_exp2(seed: int = 0, quick: bool = False) -> ExperimentResult:
     world = SiteMap([Marker.from_geometry(c, "coded24", p, TARGET_D_M, n, [0, 0, 1]) for c, p, n in
                      zip(codes, centres, normals)])
     stations = []
-    for S in truths:
+    tick = Ticks(progress, len(truths))
+    for S in tick.over(truths):
         # face the back wall, turning toward an end wall near the ends of the track
         look = np.array([S[0] + 0.35 * np.sign(S[0]) * (abs(S[0]) > 3.0), 1.6, -0.9])
         stations.append(_locate_station(world, cam, S, look + rng.normal(0, 0.05, 3), rng))
@@ -266,7 +268,8 @@ def run_coded_exp2(seed: int = 0, quick: bool = False) -> ExperimentResult:
     return ExperimentResult(_text(title, headers, cells, s), out, s)
 
 
-def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = None) -> ExperimentResult:
+def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = None,
+                    progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 000 experiment 3 style: 51 images along a straight track; plane deviation and its CDF."""
     rng = np.random.default_rng(seed)
     cam = Camera(1400.0, 1400.0, 959.5, 539.5, (), 1920, 1080) if not quick else \
@@ -281,7 +284,8 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
     n_img = 51
     xs = np.linspace(0.0, 10.0, n_img)
     est = {m: [] for m in ("unit", "tukey")}
-    for x in xs:
+    tick = Ticks(progress, n_img)
+    for x in tick.over(xs):
         S = np.array([x, 0.0, 1.2]) + rng.normal(0, [0.0, 0.0, 0.0])
         st = _locate_station(world, cam, S, [x + 0.3, 3.0, 1.2] + rng.normal(0, 0.05, 3), rng)
         est["unit"].append(st.estimates["unit/seed-centre"])

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from indoorpose.camera import Camera
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
@@ -50,7 +50,8 @@ def _calibrated(cam: Camera, rng: np.random.Generator) -> Camera:
     return Camera(cam.fx * f[0], cam.fy * f[1], cam.cx + c[0], cam.cy + c[1], cam.dist, cam.width, cam.height)
 
 
-def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
+def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                    progress: ProgressFn | None = None) -> ExperimentResult:
     """Run the experiment.
 
     Parameters
@@ -60,6 +61,8 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
         One rendering per position instead of five.
     repeats : int, optional
         Renderings per position (different noise, aim jitter); overrides ``quick``.
+    progress : callable, optional
+        ``progress(done, total)`` after each rendering.
 
     Returns
     -------
@@ -82,6 +85,7 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
     target = np.mean([m.center for m in site], axis=0)
     rows, cells = [], []
     all_err = {m: [] for m in (*locs, *real_names)}
+    tick = Ticks(progress, len(gt) * n_rep)
     for i, S in enumerate(gt):
         errs = {m: [] for m in (*locs, *real_names)}
         n_tags = []
@@ -90,6 +94,7 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
             R = look_at(S, aim, roll=rng.normal(0, 0.02))
             view = renderer.render(R, S, rng)
             dets = locs["unit"].detector.detect(view.image)
+            tick()
             n_tags.append(len(dets))
             for m, loc in locs.items():
                 r = loc.locate_detections(dets)

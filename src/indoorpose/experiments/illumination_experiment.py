@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import line_figure
 from indoorpose.filters.appearance import OmniCamera, Unwrapper, sector_features
 from indoorpose.imaging.illumination import (
@@ -42,7 +42,8 @@ def illumination_schedule(t: int) -> tuple[float, float]:
     return L, tau
 
 
-def run_illumination(seed: int = 0, quick: bool = False, frames: int | None = None) -> ExperimentResult:
+def run_illumination(seed: int = 0, quick: bool = False, frames: int | None = None,
+                     progress: ProgressFn | None = None) -> ExperimentResult:
     """Feature deviation per frame with no control, the PID on the reference ring, the image-based fallback."""
     n = frames or (120 if quick else 180)
     rng = np.random.default_rng([seed, 50])
@@ -60,7 +61,8 @@ def run_illumination(seed: int = 0, quick: bool = False, frames: int | None = No
             for m in ("none", "pid", "image")}
     ctrl = IlluminationController(un.ring_mask)
     dev = {m: [] for m in cams}
-    for _ in range(n):
+    tick = Ticks(progress, n)
+    for _ in tick.over(range(n)):
         for m, cam in cams.items():
             img = cam.grab()
             if m == "pid":

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig
 from indoorpose.filters.occupancy import FREE, Lidar2D, office_map
@@ -68,7 +68,7 @@ def _run(mcl: LidarMCL, grid, lidar, truth, odo, rng):
     return np.array(errs)
 
 
-def run_lidar_mcl(seed: int = 0, quick: bool = False) -> ExperimentResult:
+def run_lidar_mcl(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
     """Tracking, global localization and the standing-still update on a simulated office."""
     rng = np.random.default_rng([seed, 70])
     grid = office_map(rng)
@@ -77,7 +77,8 @@ def run_lidar_mcl(seed: int = 0, quick: bool = False) -> ExperimentResult:
     length = 15.0 if quick else 40.0
     cfg = LidarMCLConfig(max_particles=2000, global_particles=8000) if quick else LidarMCLConfig()
     track, glob = [], []
-    for r in range(n_rep):
+    tick = Ticks(progress, 3 * n_rep)  # a tracking and a global run per drive, then the standing-still pairs
+    for r in tick.over(range(n_rep), 2):
         truth, odo = corridor_run(grid, rng, length)
         mcl = LidarMCL(grid, cfg, np.random.default_rng([seed, r, 1]))
         mcl.init_pose(truth[0], SEED_COV)
@@ -89,7 +90,7 @@ def run_lidar_mcl(seed: int = 0, quick: bool = False) -> ExperimentResult:
     still = {}
     for rule in (True, False):
         errs = []
-        for r in range(n_rep):
+        for r in tick.over(range(n_rep), 0.5):
             truth, _ = corridor_run(grid, rng, 1.0)
             pose = truth[0]
             mcl = LidarMCL(grid, LidarMCLConfig(max_particles=cfg.max_particles, update_when_still=rule),

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import bar_figure, line_figure
 from indoorpose.filters.appearance import ReferenceGraph, sector_features
 from indoorpose.filters.mcl import (
@@ -169,17 +169,20 @@ def _tour_errors(graph: ReferenceGraph, configs: dict, r: int, odometry: NDArray
     return out
 
 
-def _parallel_map(fn, tasks: list[tuple], jobs: int) -> list:
-    """``[fn(*t) for t in tasks]``, over ``jobs`` processes when ``jobs > 1`` (results in task order)."""
+def _parallel_map(fn, tasks: list[tuple], jobs: int, tick: Ticks | None = None) -> list:
+    """``[fn(*t) for t in tasks]``, over ``jobs`` processes when ``jobs > 1`` (results in task order);
+    ``tick()`` after each result."""
+    tick = tick or Ticks(None, len(tasks))
     if jobs <= 1 or len(tasks) <= 1:
-        return [fn(*t) for t in tasks]
+        return [fn(*t) for t in tick.over(tasks)]
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
-        return list(pool.map(fn, *zip(*tasks)))
+        return list(tick.over(pool.map(fn, *zip(*tasks))))
 
 
-def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000, jobs: int = 1):
+def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000, jobs: int = 1,
+            tick: Ticks | None = None):
     """Errors per config over the same n_rep unknown tours (each config sees the same tours).
 
     A config is ``(method, sigma)`` (Gaussian model, adaptive error scale) or ``(method, model)``
@@ -188,15 +191,17 @@ def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, sampl
     """
     tours = [unknown_tour_features(world, rng, length_m, occlusion_pct) for _ in range(n_rep)]
     tasks = [(world.graph, configs, r, t.odometry, F, t.truth, samples) for r, (t, F) in enumerate(tours)]
-    runs = _parallel_map(_tour_errors, tasks, jobs)
+    runs = _parallel_map(_tour_errors, tasks, jobs, tick)
     return {k: [run[k] for run in runs] for k in configs}
 
 
 def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None = None,
-                       length_m: float | None = None, jobs: int = 1) -> ExperimentResult:
+                       length_m: float | None = None, jobs: int = 1,
+                       progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 003 Table I: observation-model sigma vs mean error, its sigma and % losses (SOC and COC).
 
-    ``jobs``: processes for the filter runs (the figures do not depend on it).
+    ``jobs``: processes for the filter runs (the figures do not depend on it); ``progress(done, total)``
+    after each tour.
     """
     n_rep = repeats or (2 if quick else 50)
     length = length_m or (30.0 if quick else 100.0)
@@ -213,7 +218,7 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     emp = {m: EmpiricalModel.fit(snaps[m]) for m in ("soc", "coc")}
     for m in ("soc", "coc"):
         configs[(m, "empirical")] = (m, emp[m])
-    errs = _repeat(world, rng, n_rep, length, configs, samples=samples, jobs=jobs)
+    errs = _repeat(world, rng, n_rep, length, configs, samples=samples, jobs=jobs, tick=Ticks(progress, n_rep))
     rows, cells = [], []
     for sr, s in zip(seed_rows, sigmas):
         soc, coc = _metrics(errs[("soc", s)]), _metrics(errs[("coc", s)])
@@ -258,8 +263,10 @@ OCCLUSIONS = (0, 10, 20, 30, 40, 50, 60, 70, 80)
 
 
 def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | None = None,
-                           length_m: float | None = None, jobs: int = 1) -> ExperimentResult:
-    """Seed 003 Fig. 6: artificial occlusion 0-80 % vs mean error, SOC and COC (``jobs`` processes)."""
+                           length_m: float | None = None, jobs: int = 1,
+                           progress: ProgressFn | None = None) -> ExperimentResult:
+    """Seed 003 Fig. 6: artificial occlusion 0-80 % vs mean error, SOC and COC (``jobs`` processes;
+    ``progress(done, total)`` after each tour)."""
     n_rep = repeats or (2 if quick else 20)
     length = length_m or (30.0 if quick else 100.0)
     samples = 2000 if quick else 6000
@@ -267,8 +274,10 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 30])
     rows, cells = [], []
+    tick = Ticks(progress, len(occs) * n_rep)
     for occ in occs:
-        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1)}, occ, samples, jobs)
+        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1)}, occ, samples, jobs,
+                       tick)
         soc, coc = _metrics(errs["soc"]), _metrics(errs["coc"])
         rows.append({"occlusion_pct": occ, "soc": soc, "coc": coc})
         cells.append([occ, f"{soc['mean_error_m']:.2f}", f"{soc['sd_error_m']:.2f}", f"{soc['loss_pct']:.2f}",
@@ -320,8 +329,9 @@ def _kidnap_runs(graph: ReferenceGraph, variants: dict, r: int, odo: NDArray, fe
 
 
 def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None = None,
-                        jobs: int = 1) -> ExperimentResult:
-    """Kidnapping: time to recover with and without grounded samples (``jobs`` processes)."""
+                        jobs: int = 1, progress: ProgressFn | None = None) -> ExperimentResult:
+    """Kidnapping: time to recover with and without grounded samples (``jobs`` processes; ``progress(done,
+    total)`` after each tour)."""
     n_rep = repeats or (2 if quick else 20)
     samples = 2000 if quick else 6000
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
@@ -350,7 +360,7 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
         step_len = np.r_[0.0, np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1)]
         step_len[t_kid] = 0.0
         tasks.append((world.graph, variants, r, odo, feats, truth, t_kid, np.cumsum(step_len)))
-    runs = _parallel_map(_kidnap_runs, tasks, jobs)
+    runs = _parallel_map(_kidnap_runs, tasks, jobs, Ticks(progress, n_rep))
     res = {g: [run[g] for run in runs] for g in variants}
     rows, cells = [], []
     for g, lst in res.items():

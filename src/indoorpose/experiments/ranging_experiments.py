@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
 from indoorpose.ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
@@ -75,7 +75,8 @@ def _rms(errors: list[float]) -> float:
     return float(np.sqrt(np.nanmean(e**2))) if np.any(np.isfinite(e)) else float("nan")
 
 
-def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
+def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                            progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 002 Table 4 in simulation.
 
     Parameters
@@ -84,6 +85,8 @@ def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | N
     quick : bool
         5 renderings instead of 40.
     repeats : int, optional
+    progress : callable, optional
+        ``progress(done, total)`` after each rendering.
 
     Returns
     -------
@@ -103,7 +106,8 @@ def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | N
     errs = {(sc, m): [] for sc in scen for m in methods}
     ests = {(sc, m): [] for sc in scen for m in methods}
     n_det = []
-    for _ in range(n_rep):
+    tick = Ticks(progress, n_rep)
+    for _ in tick.over(range(n_rep)):
         R = look_at(S, target + rng.normal(0, 0.05, 3), roll=rng.normal(0, 0.02))
         view = renderer.render(R, S, rng)
         dets = detector.detect(view.image)
@@ -233,7 +237,7 @@ BC129_METHODS = {
 }
 
 
-def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool):
+def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool, tick: Ticks):
     """One evaluation of every method at the seven positions with one detector setting."""
     rng = np.random.default_rng([seed, 1])  # renderings: the same in every pass
     rng_sub = np.random.default_rng([seed, 2])  # tag subsets
@@ -253,7 +257,7 @@ def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool):
         dist0 = float(np.linalg.norm(C))
         errs = {k: [] for k in BC129_METHODS}
         cam141_errs, n_seen, n_used = [], [], []
-        for _ in range(n_rep):
+        for _ in tick.over(range(n_rep)):
             Rw2r = yaw_rotation(pose["yaw_rad"] + rng.normal(0, 0.01))
             dets = render_rig(renderer, rig, Rw2r, C, rng, detector)
             n_seen.append(sum(len(d) for d in dets))
@@ -295,7 +299,8 @@ def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool):
     return rows, cells6, cells9, all_ratio, noise, fit_info
 
 
-def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
+def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None,
+              progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 002 Tables 6-9 in simulation (the three-camera rig in BC129).
 
     The main tables use AprilTag 3 with the library's own edge refinement (``refine_edges``, the
@@ -309,14 +314,17 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None) ->
     quick : bool
         One rendering per position (10 in the full run) and a smaller noise-model fit.
     repeats : int, optional
+    progress : callable, optional
+        ``progress(done, total)`` after each rendering of the rig (two passes of 7 positions).
 
     Returns
     -------
     ExperimentResult
     """
     n_rep = repeats or (1 if quick else 10)
-    rows, cells6, cells9, all_ratio, noise, fit_info = _bc129_pass(seed, quick, n_rep, refine_edges=True)
-    rows_p, _, _, ratio_p, noise_p, _ = _bc129_pass(seed, quick, n_rep, refine_edges=False)
+    tick = Ticks(progress, 2 * len(bc129_rig_poses()) * n_rep)
+    rows, cells6, cells9, all_ratio, noise, fit_info = _bc129_pass(seed, quick, n_rep, True, tick)
+    rows_p, _, _, ratio_p, noise_p, _ = _bc129_pass(seed, quick, n_rep, False, tick)
     plain_keys = ("srls", "srls_2d", "average", "rig_joint")
     cells_p = []
     for row, rp in zip(rows, rows_p):

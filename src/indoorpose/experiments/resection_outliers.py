@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 
 from indoorpose.camera import Camera
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import line_figure
 from indoorpose.geometry import pose_from_rvec_tvec
 from indoorpose.sim.sites import seed_table
@@ -112,7 +112,8 @@ def _finite(v: float) -> float | None:
     return v if np.isfinite(v) else None
 
 
-def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | None = None) -> ExperimentResult:
+def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | None = None,
+                           progress: ProgressFn | None = None) -> ExperimentResult:
     """Run the experiment.
 
     Parameters
@@ -132,8 +133,9 @@ def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | Non
     n_trials = trials or (40 if quick else 300)
     errors = {lvl: {m: [] for m in METHODS} for lvl in LEVELS}
     failures = {lvl: {m: 0 for m in METHODS} for lvl in LEVELS}
+    tick = Ticks(progress, len(LEVELS) * n_trials)
     for lvl in LEVELS:
-        for _ in range(n_trials):
+        for _ in tick.over(range(n_trials)):
             world, pixels, R, C, _ = random_scene(rng, camera, lvl)
             est = {}
             for w in ("unit", "tukey"):

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.experiments.omniview_experiments import (
     N_SECTORS,
@@ -128,7 +128,7 @@ GIRC_VARIANTS = {  # panoramas of 24 x 128: 2 x 2 granules for the threshold and
 }
 
 
-def run_retrieval(seed: int = 0, quick: bool = False) -> ExperimentResult:
+def run_retrieval(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
     """GIRC vs plain baselines on the store's place database: recall@1/5 within 2 m, query times."""
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 50])
@@ -137,7 +137,8 @@ def run_retrieval(seed: int = 0, quick: bool = False) -> ExperimentResult:
     poses = world.graph.poses
     n_tours, step = (2, 6) if quick else (10, 4)
     q_pan, q_truth = [], []
-    for _ in range(n_tours):
+    tick = Ticks(progress, n_tours + len(GIRC_VARIANTS) + 3)  # query tours, then each method's queries
+    for _ in tick.over(range(n_tours)):
         tour, pan = _unknown_views(world, rng, 30.0 if quick else 100.0)
         q_pan.append(pan[::step])
         q_truth.append(tour.truth[::step])
@@ -154,7 +155,7 @@ def run_retrieval(seed: int = 0, quick: bool = False) -> ExperimentResult:
         cells.append([name, f"{r1:.1f}", f"{r5:.1f}", f"{ms_db:.2f}",
                       "-" if ms_1k is None else f"{ms_1k:.2f}", "-" if ms_10k is None else f"{ms_10k:.2f}"])
 
-    for name, cfg in GIRC_VARIANTS.items():
+    for name, cfg in tick.over(GIRC_VARIANTS.items()):
         index = GircIndex.from_images(list(db_grey), poses=poses, config=cfg)
         qs = [describe(g, cfg) for g in q_grey]
         ranked = [index.query(q, 5, circular=True).poses for q in qs]
@@ -163,9 +164,11 @@ def run_retrieval(seed: int = 0, quick: bool = False) -> ExperimentResult:
         add(name, ranked, ms_db, *[_time_ms(lambda b=big[n]: b.query(qs[0], 5, circular=True)) for n in (1000, 10000)])
     hist = HistogramIndex(list(db_grey), poses=poses)
     add("grey histogram intersection", [hist.query(g, 5).poses for g in q_grey], _time_ms(lambda: hist.query(q_grey[0])))
+    tick()
     tiny = TinyImageIndex(list(db_grey), poses=poses, size=(32, 6), circular=True)
     add("tiny image correlation (32 x 6, circular)", [tiny.query(g, 5).poses for g in q_grey],
         _time_ms(lambda: tiny.query(q_grey[0])))
+    tick()
     # the omniview filter's own view comparison, for reference
     mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=10, n_grounded=0), np.random.default_rng(0))
     feats = sector_features(q_pan, N_SECTORS)
@@ -175,6 +178,7 @@ def run_retrieval(seed: int = 0, quick: bool = False) -> ExperimentResult:
         return poses[np.argsort(E)[:5]]
 
     add("omniview SOC, 16 sector colours", [soc_rank(f) for f in feats], _time_ms(lambda: soc_rank(feats[0]), 2))
+    tick()
 
     # 640 x 480 images: GIRC query time over 1,000 and 10,000 precomputed entries
     omni = [omni_image_from_panorama(p) for p in db_pan[:50]]
@@ -201,7 +205,8 @@ def run_retrieval(seed: int = 0, quick: bool = False) -> ExperimentResult:
     return ExperimentResult(text, rows, summary)
 
 
-def run_retrieval_global(seed: int = 0, quick: bool = False, repeats: int | None = None) -> ExperimentResult:
+def run_retrieval_global(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                         progress: ProgressFn | None = None) -> ExperimentResult:
     """Global localization with and without GIRC pre-retrieval (mixture proposal), >= 20 starts."""
     n_rep = repeats or (3 if quick else 20)
     samples = 2000 if quick else 6000
@@ -213,7 +218,8 @@ def run_retrieval_global(seed: int = 0, quick: bool = False, repeats: int | None
     variants = {("uniform", False): "uniform start (seed)", ("uniform", True): "uniform start + GIRC",
                 ("observation", False): "observation start", ("observation", True): "observation start + GIRC"}
     res = {k: [] for k in variants}
-    for r in range(n_rep):
+    tick = Ticks(progress, n_rep)
+    for r in tick.over(range(n_rep)):
         tour, pan = _unknown_views(world, rng, 40.0 if quick else 60.0)
         F = sector_features(pan, N_SECTORS)
         grey = grey_panoramas(pan)

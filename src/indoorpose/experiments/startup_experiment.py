@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.experiments.lidar_experiment import SEED_COV, corridor_run
 from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig
@@ -39,7 +39,7 @@ def _fix_time(errors: np.ndarray, hold: int = 10, thr: float = 0.3):
     return int(ok[0]) if len(ok) else None
 
 
-def run_startup(seed: int = 0, quick: bool = False) -> ExperimentResult:
+def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 004's start-up scheme vs AMCL's plain start vs global localization."""
     rng = np.random.default_rng([seed, 80])
     grid = office_map(rng)
@@ -49,7 +49,8 @@ def run_startup(seed: int = 0, quick: bool = False) -> ExperimentResult:
     schemes = ("seed (document + UWB + update when still)", "AMCL plain start (0, 0, 0)", "global localization",
                "not moved (document trusted)")
     res = {s: [] for s in schemes}
-    for r in range(n_rep):
+    tick = Ticks(progress, n_rep)
+    for r in tick.over(range(n_rep)):
         length = 8.0 if quick else 20.0
         before, before_odo = corridor_run(grid, rng, length)  # the drive had it not been moved
         doc_pose = before[0]

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from indoorpose.cli._common import format_table
-from indoorpose.experiments._base import Experiment, ExperimentResult
+from indoorpose.tables import format_table
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.sim.sites import BC129_EXTENT_M, bc129_room, bc129_site, seed002_camera, seed_table
 from indoorpose.sim.survey_photos import project_detections, survey_camera, survey_photo_poses
@@ -31,13 +31,17 @@ CONTROL_IDS = (122, 44, 80)
 FAMILY = "apriltag_36h11"
 
 
-def _rendered_detections(site, camera, poses, rng):
+def _rendered_detections(site, camera, poses, rng, tick):
     from indoorpose.markers.apriltag import MarkerDetector
     from indoorpose.sim.render import Renderer, RenderOptions
 
     ren = Renderer(site, camera, RenderOptions(noise_std=2.0, blur_sigma=0.6), room=bc129_room())
     det = MarkerDetector([FAMILY])
-    return [det.detect(ren.render(R, S, rng).image) for R, S in poses]
+    out = []
+    for R, S in poses:
+        out.append(det.detect(ren.render(R, S, rng).image))
+        tick()
+    return out
 
 
 def _with_noise(dets, rng, noise_px):
@@ -75,7 +79,7 @@ def _stations(site_true, site_surveyed, rng):
     return rows
 
 
-def run_survey_bc129(seed: int = 0, quick: bool = False) -> ExperimentResult:
+def run_survey_bc129(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
     """Survey BC129 from 76 photos with 3 control tags; 3 noise draws (1 with ``quick``)."""
     from indoorpose.survey import SurveyConfig, survey_detections
 
@@ -84,17 +88,20 @@ def run_survey_bc129(seed: int = 0, quick: bool = False) -> ExperimentResult:
     poses = survey_photo_poses(BC129_EXTENT_M, 20, 40, pan_rad=0.9, per_corner=4, site=site, camera=cam)
     rng = np.random.default_rng([seed, 90])
     t0 = time.perf_counter()
+    n_runs = 1 if quick else 3
+    # a unit: one photo rendered and detected; a survey counts as 10 photos (its share of the time)
+    tick = Ticks(progress, (0 if quick else len(poses)) + 10 * n_runs)
     if quick:
         base = project_detections(site, cam, poses, rng, noise_px=0.0)
         source = "projected corners"
     else:
-        base = _rendered_detections(site, cam, poses, rng)
+        base = _rendered_detections(site, cam, poses, rng, tick)
         source = "rendered 12 MP photos, AprilTag 3"
     t_detect = time.perf_counter() - t0
     control = SiteMap([site.get(FAMILY, i) for i in CONTROL_IDS])
     truth = {m.id: m.center for m in site}
     runs, first = [], None
-    for r in range(1 if quick else 3):
+    for r in tick.over(range(n_runs), 10):
         dets = _with_noise(base, np.random.default_rng([seed, 91, r]), 1.0)
         t1 = time.perf_counter()
         res = survey_detections(dets, [f"photo {k + 1}" for k in range(len(poses))], cam, control,

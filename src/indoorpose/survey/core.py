@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -204,7 +205,8 @@ def _facing(center: NDArray[np.float64], camera_centres: list, squares: list | N
 
 
 def survey_detections(detections: list[list[Detection]], names: list[str], camera: Camera, control: SiteMap,
-                      sizes: dict[MarkerKey, float] | None = None, config: SurveyConfig | None = None) -> SurveyResult:
+                      sizes: dict[MarkerKey, float] | None = None, config: SurveyConfig | None = None,
+                      progress: Callable[[str], None] | None = None) -> SurveyResult:
     """Survey marker poses from detections in overlapping images.
 
     Parameters
@@ -219,6 +221,9 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     sizes : dict, optional
         Black-square side per marker (e.g. from a printed site-map template).
     config : SurveyConfig, optional
+    progress : callable, optional
+        Called with a line naming each stage as it starts (linking, chaining, placing the cameras, the
+        branch trials, the final adjustment, the coded targets).
 
     Returns
     -------
@@ -231,6 +236,7 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         without a size and no default.
     """
     cfg = config or SurveyConfig()
+    say = progress or (lambda line: None)
     sizes = dict(sizes or {})
     ctrl = {m.key: m for m in control}
     for k, m in ctrl.items():
@@ -291,9 +297,14 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     if not obs:
         raise ValueError("no image links a control marker to any other marker")
     known = {k: marker_pose(m) for k, m in ctrl.items()}
+    n_img, n_mk = len({o.image for o in obs}), len({o.marker for o in obs})
+    say(f"{n_mk} markers linked to the controls in {n_img} images" + (f", {len(left_out)} group(s) left out"
+                                                                     if left_out else "")
+        + f"; chaining marker and camera poses from the {len(ctrl)} controls")
     chain_c, chain_m = initialize(obs, sizes, camera, known, sigma_px=cfg.bundle.sigma_px)  # chaining alone
 
     def adjust(cams, mks):
+        say(f"placed {len(cams)} of {n_img} cameras; adjusting them")
         sub = [o for o in obs if o.image in cams and o.marker in mks]
         seen = {o.marker for o in sub} | set(known)  # a marker only guessed cameras see waits as it is
         r = bundle_adjust(sub, sizes, camera, cams, {k: v for k, v in mks.items() if k in seen}, known,
@@ -307,6 +318,7 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         missing = {o.image for o in obs} - set(cams0)
         if missing:  # cannot happen for a connected component; kept as a guard with a clear message
             raise ValueError("could not place image(s) " + ", ".join(names[j] for j in sorted(missing)))
+        say(f"bundle adjustment of all {len(cams0)} cameras and {len(mks0)} markers")
         return bundle_adjust(obs, sizes, camera, cams0, mks0, known, cfg.bundle), forced
 
     def inconsistent(r: BundleResult) -> bool:
@@ -315,11 +327,14 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
 
     # cameras placed on an ambiguous view are best guesses; when the adjusted survey leaves images that
     # do not fit, try the other branch of each such decision in turn and keep what lowers the cost
+    say(f"placing {n_img} cameras and {n_mk} markers, adjusting every {100 * (cfg.adjust_growth - 1):.0f} % of "
+        "new cameras")
     ba, forced = attempt(frozenset())
     flips: frozenset[int] = frozenset()
     for k in range(min(len(forced), cfg.max_branch_trials)):
         if not inconsistent(ba):
             break
+        say(f"some images do not fit: trying the other pose of ambiguous view {k + 1} of {len(forced)}")
         trial, _ = attempt(flips | {k})
         if trial.cost < ba.cost:
             ba, flips = trial, flips | {k}
@@ -328,6 +343,7 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         notes.append(f"{k[0]}:{k[1]}: seen only in images not linked to a control; left out")
     pts = [p for p in pts if p.image in keep_imgs]
     if pts:  # coded-target centres: triangulated from the adjusted cameras, then one adjustment with them
+        say(f"triangulating {len({p.marker for p in pts})} coded-target centres; adjusting again with them")
         p0, failed = triangulate_points(pts, ba.cameras, camera)
         for k, why in sorted(failed.items()):
             notes.append(f"{k[0]}:{k[1]}: {why}; left out")
