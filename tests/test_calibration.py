@@ -136,6 +136,9 @@ def test_cli_calibrate_writes_three_formats(tmp_path, capsys, figures):
     rep = json.loads((tmp_path / "rep.json").read_text())
     assert len([v for v in rep["views"] if v["used"]]) == 9 and len(rep["skipped"]) == 3
     assert (tmp_path / "conv.png").stat().st_size > 10_000
+    # --strict: the three skipped images make the run a failure (the camera is still written)
+    assert main(["calibrate", str(photos), "--size", "9x6", "--square", "0.025", "--out", str(out), "--strict",
+                 "--quiet"]) == 1
     figures.check()
     conv = figures.named("conv.png")  # fx, fy, cx, cy each on its own axis, the band named in the legend
     assert [ax.get_ylabel() for ax in conv.axes] == ["focal length fx [px]", "focal length fy [px]",

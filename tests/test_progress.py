@@ -66,3 +66,15 @@ def test_track_quiet_prints_no_progress_lines(tmp_path, capsys, monkeypatch):
     assert "track: 100 % (10/10 frame)" in capsys.readouterr().err
     assert main([*args, "--quiet"]) == 0
     assert " % (" not in capsys.readouterr().err
+
+
+def test_experiment_progress_and_quiet(tmp_path, capsys, monkeypatch):
+    """Experiments report each repetition (done/total, time left); --quiet: nothing."""
+    from indoorpose.cli.main import main
+
+    monkeypatch.setattr(_progress.LineProgress, "silent_for_s", 0.0)
+    assert main(["experiment", "corner-room-ranging", "--quick", "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1].startswith("experiment corner-room-ranging: 100 % (5/5 runs)") and "left" in err[-1]
+    assert main(["experiment", "corner-room-ranging", "--quick", "--out", str(tmp_path), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""

@@ -2,6 +2,7 @@
 adjustment, fixed and weighted controls, intrinsics refinement, the IPPE candidates, and bad input."""
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -215,6 +216,14 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys, figures):
                str(tmp_path / "rep.json"), "--plot", str(tmp_path / "survey.png")])
     text = capsys.readouterr()
     assert rc == 0 and "zz_blank.png: no markers detected" in text.err  # the blank photo is listed, not a failure
+    # a line per stage, with the time since the detection ended
+    stages = [x for x in text.err.splitlines() if x.startswith("survey: ") and not x.startswith("survey: detecting")]
+    assert stages[0].startswith("survey: 18 markers linked to the controls in 22 images; chaining")
+    assert stages[1].startswith("survey: placing 22 cameras and 18 markers")
+    placed = [int(m.group(1)) for m in map(re.compile(r"survey: placed (\d+) of 22 cameras").match, stages) if m]
+    assert placed and placed == sorted(placed)
+    assert stages[-1].startswith("survey: bundle adjustment of all 22 cameras and 18 markers")
+    assert all(re.search(r"\(\d+ s\)$", x) for x in stages)
     surveyed = SiteMap.load(out)
     errs = [np.linalg.norm(surveyed.get(*m.key).center - m.center) for m in site if surveyed.get(*m.key)]
     assert len(errs) >= 18 and np.sqrt(np.mean(np.square(errs))) < 0.01  # 1 cm with a 1.3 MP camera

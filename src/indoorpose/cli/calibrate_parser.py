@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from indoorpose.cli._common import add_quiet, float_in, int_in
+from indoorpose.cli._common import add_quiet, add_strict, float_in, int_in
 
 __all__ = ["add_parser", "run"]
 
@@ -45,12 +45,14 @@ def add_parser(sub) -> None:
     p.add_argument("--convergence", metavar="PLOT.png",
                    help="plot fx, fy, cx, cy against the number of images used (seed 002 Fig. 10-12)")
     p.add_argument("--json", metavar="REPORT.json", help="write the full report (per image, uncertainties)")
+    add_strict(p, "an image was skipped (unreadable, no pattern found) or rejected as an outlier view")
     add_quiet(p)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    """Calibrate; exit 0 when a camera was written (skipped images are listed), 2 when it could not be."""
+    """Calibrate; exit 0 when a camera was written (skipped and rejected images are listed; with ``--strict``
+    they make it 1), 2 when it could not be."""
     from indoorpose._io import output_group
     from indoorpose.calibration import CalibrationConfig, Pattern, parse_size
     from indoorpose.cli._common import check_outputs, expand_images
@@ -131,4 +133,4 @@ def _calibrate(args, pattern, config, paths, cv_out) -> int:
         atomic_write_text(args.json, json.dumps(report, indent=1))
         written.append(args.json)
     print("wrote " + ", ".join(written))
-    return 0
+    return 1 if (args.strict and (skipped or result.rejected)) else 0

@@ -84,8 +84,8 @@ def run(args) -> int:
     elapsed = time.perf_counter() - t0
     n_coded = sum(1 for m in res.site if m.family == "coded24")
     print(f"indoorpose demo: room BC129 (seed 002), {len(res.site) - n_coded} AprilTag 36h11 tags of 0.10 m"
-          + (f" and {n_coded} coded24 targets of 0.18 m (seed 000)" if n_coded else "")
-          + f", camera fx=1256 fy=1252 1296x730, {len(res.frames)} frames")
+          + (f" and {n_coded} coded24 targets of 0.18 m (seed 000)" if n_coded else ""))
+    print(f"camera fx=1256 fy=1252 1296x730, {len(res.frames)} frames in {elapsed:.1f} s")
     if cfg.moved_tags:
         moved = ", ".join(f"tag {k} by {np.linalg.norm(v):.2f} m" for k, v in MOVED_TAGS.items())
         print(f"site map errors on purpose: {moved} moved after the survey")
