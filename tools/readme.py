@@ -205,12 +205,25 @@ def match_output(shown: str, printed: str) -> tuple[list[str], list[str]]:
     out_lines = printed.splitlines()
     shapes = [template(x) for x in out_lines]
     pos, updated, missing = 0, [], []
-    for line in shown.splitlines():
+    shown_lines = shown.splitlines()
+    for i, line in enumerate(shown_lines):
         if line.strip() in ("", "..."):
             updated.append(line)
             continue
         prefix = line.rstrip().endswith("...")
         want = template(line.rstrip()[:-3]) if prefix else template(line)
+        if i and shown_lines[i - 1].strip() == "..." and not prefix:
+            # after a gap, the lines shown are the last ones of their kind (the tail of a table): skip
+            # to the end of the printed run of this shape, less the shown lines of it that follow
+            k = 1
+            while i + k < len(shown_lines) and template(shown_lines[i + k]) == want:
+                k += 1
+            start = next((j for j in range(pos, len(out_lines)) if shapes[j] == want), None)
+            if start is not None:
+                end = start
+                while end < len(out_lines) and shapes[end] == want:
+                    end += 1
+                pos = max(pos, end - k)
 
         def fits(k: int) -> bool:
             return shapes[k].startswith(want) if prefix else shapes[k] == want

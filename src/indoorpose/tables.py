@@ -3,8 +3,8 @@
 Written here rather than taken from a library because the layout is small and fixed: right-aligned
 columns under a header and a line of dashes (what the README shows and its test parses). A table wider
 than the width is cut into blocks of columns that each fit, the first ``key_columns`` repeated in every
-block, as pandas wraps a wide frame; a cell longer than ``max_cell`` characters (a reason, a warning)
-goes below the table as a numbered note and leaves its number in the cell.
+block, as pandas wraps a wide frame; in a free-text column (a reason, a note, a warning) a cell longer
+than ``max_cell`` characters goes below the table as a numbered note and leaves its number in the cell.
 """
 
 from __future__ import annotations
@@ -12,14 +12,18 @@ from __future__ import annotations
 import textwrap
 from typing import Iterable, Sequence
 
-__all__ = ["WIDTH", "format_table", "wrap_text"]
+__all__ = ["WIDTH", "NOTE_COLUMNS", "format_table", "wrap_text"]
 
 #: the terminal width every table and report line fits
 WIDTH = 120
 
 
+#: headers of free-text columns, whose long cells become notes below the table
+NOTE_COLUMNS = ("reason", "note", "notes", "warning", "warnings", "tukey_rejected")
+
+
 def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]], width: int = WIDTH,
-                 key_columns: int = 1, max_cell: int = 48) -> str:
+                 key_columns: int = 1, max_cell: int = 48, note_columns: Sequence[str] = NOTE_COLUMNS) -> str:
     """A plain-text table with right-aligned columns, no wider than ``width``.
 
     Parameters
@@ -32,7 +36,9 @@ def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]], width
     key_columns : int
         Columns repeated at the left of each block when the table is cut.
     max_cell : int
-        Longer cells become notes ``[k] text`` below the table.
+        Longer cells of the ``note_columns`` become notes ``[k] text`` below the table.
+    note_columns : sequence of str
+        Headers of the free-text columns (other cells, such as file names, are never cut).
 
     Returns
     -------
@@ -42,9 +48,10 @@ def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]], width
     headers = [str(h) for h in headers]
     rows = [[str(c) for c in r] for r in rows]
     notes: list[str] = []
+    free = {j for j, h in enumerate(headers) if h.lower() in note_columns}
     for r in rows:
         for j, c in enumerate(r):
-            if len(c) > max_cell:
+            if j in free and len(c) > max_cell:
                 notes.append(c)
                 r[j] = f"[{len(notes)}]"
     widths = [len(h) for h in headers]
