@@ -44,9 +44,10 @@ def test_output_excerpts_match_by_shape_and_take_the_new_numbers():
     updated, missing = match_output("failed: no markers\n", printed)
     assert missing == ["failed: no markers"]
     # after a gap the rows shown are the table's last ones
-    rows = "".join(f"row {k} {k * 1.5}\n" for k in range(1, 8)) + "done\n"
-    updated, missing = match_output("row 1 0.1\nrow 2 0.2\n...\nrow 8 0.8\nrow 9 0.9\ndone\n", rows)
-    assert missing == [] and updated == ["row 1 1.5", "row 2 3.0", "...", "row 6 9.0", "row 7 10.5", "done"]
+    rows = "".join(f"row {k} {k * 1.5}\n" for k in range(1, 4)) + "row 4 6.0 control\n" + \
+        "".join(f"row {k} {k * 1.5}\n" for k in range(5, 8)) + "\ndone\n"  # a row of another shape within
+    updated, missing = match_output("row 1 0.1\nrow 2 0.2\n...\nrow 8 0.8\nrow 9 0.9\n\ndone\n", rows)
+    assert missing == [] and updated == ["row 1 1.5", "row 2 3.0", "...", "row 6 9.0", "row 7 10.5", "", "done"]
 
 
 @pytest.fixture(scope="module")

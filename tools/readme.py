@@ -213,17 +213,18 @@ def match_output(shown: str, printed: str) -> tuple[list[str], list[str]]:
         prefix = line.rstrip().endswith("...")
         want = template(line.rstrip()[:-3]) if prefix else template(line)
         if i and shown_lines[i - 1].strip() == "..." and not prefix:
-            # after a gap, the lines shown are the last ones of their kind (the tail of a table): skip
-            # to the end of the printed run of this shape, less the shown lines of it that follow
+            # after a gap, the k lines shown of this shape are the last ones before the next line shown
+            # (the tail of a table before its blank line or summary)
             k = 1
             while i + k < len(shown_lines) and template(shown_lines[i + k]) == want:
                 k += 1
-            start = next((j for j in range(pos, len(out_lines)) if shapes[j] == want), None)
-            if start is not None:
-                end = start
-                while end < len(out_lines) and shapes[end] == want:
-                    end += 1
-                pos = max(pos, end - k)
+            anchor = len(out_lines)
+            if i + k < len(shown_lines) and shown_lines[i + k].strip() != "...":
+                nxt = template(shown_lines[i + k])
+                anchor = next((j for j in range(pos, len(out_lines)) if shapes[j] == nxt), anchor)
+            same = [j for j in range(pos, anchor) if shapes[j] == want]
+            if len(same) >= k:
+                pos = same[-k]
 
         def fits(k: int) -> bool:
             return shapes[k].startswith(want) if prefix else shapes[k] == want
