@@ -153,7 +153,8 @@ def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
     steps = re.findall(rf"experiment {name}: +(\d+) % \((\d+)/(\d+) runs\)", got.err)
     assert steps and steps[-1][0] == "100" and steps[-1][1] == steps[-1][2]
     assert [int(s[1]) for s in steps] == sorted(int(s[1]) for s in steps)
-    assert max(len(line) for line in text.splitlines()) <= 120, "a line of the report is wider than 120 columns"
+    wide = [x for x in text.splitlines() if len(x) > 120 and " " in x.strip()]  # (a lone long path may not fit)
+    assert not wide, f"lines of the report wider than 120 columns: {wide}"
     assert "seed" in text
     # every experiment draws its figures, named after it
     pngs = sorted(tmp_path.glob(name.replace("-", "_") + "*.png"))

@@ -54,4 +54,4 @@ def test_long_cells_of_free_text_become_numbered_notes_and_names_stay():
 def test_wrapped_text_fits_and_keeps_the_words(text):
     out = wrap_text(text, 120)
     assert all(len(line) <= 120 for line in out.splitlines() if " " in line.strip())
-    assert out.split() == text.split()
+    assert out.split() == text.split()  # no word cut, none lost

@@ -78,8 +78,9 @@ def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]], width
 
 
 def wrap_text(text: str, width: int = WIDTH) -> str:
-    """``text`` with every line longer than ``width`` wrapped, continuation lines indented by two spaces
-    more than the line's own indent; shorter lines (tables among them) are left as they are."""
+    """``text`` with every line longer than ``width`` wrapped at spaces, continuation lines indented by two
+    spaces more than the line's own indent; shorter lines (tables among them) are left as they are, and a
+    word longer than ``width`` (a path) is not cut."""
     out = []
     for line in text.splitlines():
         if len(line) <= width:
@@ -87,5 +88,5 @@ def wrap_text(text: str, width: int = WIDTH) -> str:
             continue
         indent = line[:len(line) - len(line.lstrip())]
         out.append(textwrap.fill(line.strip(), width, initial_indent=indent, subsequent_indent=indent + "  ",
-                                 break_on_hyphens=False))
+                                 break_on_hyphens=False, break_long_words=False))  # a path stays whole
     return "\n".join(out)

@@ -58,7 +58,7 @@ def run(args) -> int:
             bar.close()
     print(wrap_text(result.text))  # tables fit already; long prose lines are wrapped at 120 columns
     if result.figures:
-        print("figures: " + ", ".join(result.figures))
+        print(wrap_text("figures: " + ", ".join(result.figures)))
     if args.json:
         atomic_write_text(Path(args.json), json.dumps({"rows": result.rows, "summary": result.summary, **result.extra}, indent=1) + "\n")
     return 0
