@@ -293,3 +293,27 @@ def test_locate_known_height_must_be_finite(scene, capsys):
     assert main(["locate", str(tmp / "imgs" / "a.png"), "--map", str(tmp / "site.yaml"), "--camera",
                  str(tmp / "camera.yaml"), "--method", "srls", "--known-height", "nan"]) == 2
     assert "argument --known-height: must be a number in [-10000, 10000], got nan" in capsys.readouterr().err
+
+
+def test_help_texts_name_no_internal_issue_and_explain_seed_numbers():
+    """Every command's help reads without the project's tracker: no "issue N"; and the README says what the
+    seeds are before it uses the word."""
+    import argparse
+
+    from indoorpose.cli.main import build_parser
+
+    def helps(p):
+        yield p.format_help()
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                for sub in a.choices.values():
+                    yield from helps(sub)
+
+    texts = list(helps(build_parser()))
+    assert len(texts) > 30
+    assert not [t.splitlines()[0] for t in texts if re.search(r"\bissue \d+", t, re.I)]
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert readme.index("**What the seeds are.**") < readme.index("\n## ")  # before the first section
+    assert "issue " not in readme.lower().replace("tissue", "")

@@ -1,5 +1,5 @@
 """Bounds on what users type, silent wrong answers turned into errors, and files that used to end in
-a traceback: every case is exit 2 with the file, line or option named (issue 19, items 7-10)."""
+a traceback: every case is exit 2 with the file, line or option named."""
 
 import json
 import subprocess
