@@ -49,6 +49,8 @@ def run(args) -> int:
         nonlocal bar
         if bar is None:  # created at the first report, when the experiment knows its total
             bar = progress_bar(total, f"experiment {args.name}", "runs", quiet=args.quiet)
+        if bar.total != total:  # an experiment may learn its total as it goes
+            bar.total = total
         bar.update(done - bar.n)
 
     try:
