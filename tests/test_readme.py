@@ -33,6 +33,16 @@ def test_a_table_is_found_with_its_columns_and_rows():
     assert tables("  a  b\n----  ----\n  1  2\n...\n") == [(["a", "b"], None)]
 
 
+def test_progress_lines_are_recognised():
+    from readme import PROGRESS
+
+    for line in ("locate:  86 % (6/7 img), 2 s, 2.7 img/s, about 0 s left", "track: 40 frame, 3 s, 12.0 frame/s",
+                 "survey: detecting: 100 % (76/76 img), 5 s, 15.9 img/s, about 0 s left"):
+        assert PROGRESS.match(line)
+    for line in ("survey: placing 73 cameras (8 s)", "demo_out/x.png: ok", "44 markers (3 control) from 73 images"):
+        assert not PROGRESS.match(line)
+
+
 def test_output_excerpts_match_by_shape_and_take_the_new_numbers():
     printed = "progress: 50 %\n  a      b\n---  -----\n  1  0.250\n  2  10.125\nwrote x.csv (3.2 s)\n" \
               "worst: p1 0.5 px, p2 0.4 px, p3 0.1 px\n"

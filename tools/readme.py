@@ -43,6 +43,8 @@ SKIP_BLOCK = re.compile(r"<!--\s*not run by the tests:\s*(.*?)\s*-->")
 EXIT = re.compile(r"<!--\s*exit (\d+)\s*-->")
 OUTPUT_OF = re.compile(r"<!--\s*output of:\s*(.*?)\s*-->")
 NUMBER = re.compile(r"[-+]?\d+(?:[.,]\d+)*(?:e[-+]?\d+)?")
+# the plain progress lines a command prints when stderr is not a terminal (on a terminal: a bar that clears)
+PROGRESS = re.compile(r"^.+?: +\d+ % \(\d+/\d+ [^)]*\), .* left$|^[^:\n]+: \d+ \S+, [\d.]+ \S+, [\d.]+ \S+/s$")
 
 
 @dataclass
@@ -266,7 +268,8 @@ def run_block(block: Block, workdir: Path, env: dict[str, str] | None = None,
     runs : list of CommandRun
         Every command of the block, run or skipped.
     printed : str
-        What the commands printed (stdout and stderr together).
+        What the commands printed (stdout and stderr together, as a terminal shows them: without the
+        progress lines, which a terminal shows as a bar that clears).
     failure : str or None
         What went wrong, or None when every command ended as the README says.
     """
@@ -290,8 +293,9 @@ def run_block(block: Block, workdir: Path, env: dict[str, str] | None = None,
         r = subprocess.run(["bash", "-c", run], cwd=workdir, env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True, timeout=timeout_s)
         took = time.perf_counter() - t0
-        printed += r.stdout
-        runs.append(CommandRun(cmd, took, r.returncode, output=r.stdout))
+        out = "".join(x for x in r.stdout.splitlines(keepends=True) if not PROGRESS.match(x.rstrip("\n")))
+        printed += out
+        runs.append(CommandRun(cmd, took, r.returncode, output=out))
         expected = block.exit if cmd == block.commands[-1] else 0
         if r.returncode != expected:
             return runs, printed, (f"`{cmd}` exited {r.returncode} (expected {expected}) after {took:.0f} s\n"
