@@ -26,6 +26,11 @@ def _duration(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
+def _rate(r: float) -> str:
+    """A rate with the digits that matter: 16, 2.8, 0.014 (a slow experiment's runs per second)."""
+    return f"{r:.0f}" if r >= 10 else f"{r:.1f}" if r >= 0.1 else f"{r:.2g}"
+
+
 class LineProgress:
     """A tqdm-like progress report that prints a plain line per 10 % once the run has lasted 2 s (with no
     total: per 10 items, at most every 2 s).
@@ -74,9 +79,9 @@ class LineProgress:
         if self.total:
             left = (self.total - self.n) / rate if rate > 0 else 0.0
             msg = (f"{self.desc}: {100 * self.n / self.total:3.0f} % ({self.n}/{self.total} {self.unit}), "
-                   f"{_duration(dt)}, {rate:.1f} {self.unit}/s, about {_duration(left)} left")
+                   f"{_duration(dt)}, {_rate(rate)} {self.unit}/s, about {_duration(left)} left")
         else:
-            msg = f"{self.desc}: {self.n} {self.unit}, {_duration(dt)}, {rate:.1f} {self.unit}/s"
+            msg = f"{self.desc}: {self.n} {self.unit}, {_duration(dt)}, {_rate(rate)} {self.unit}/s"
         print(msg, file=self.file, flush=True)
 
     def write(self, line: str, file=None) -> None:
