@@ -39,6 +39,7 @@ def plot_survey(path: str | os.PathLike, result, title: str = "survey: markers a
     unit_circle = np.column_stack([np.cos(a), np.sin(a), np.zeros_like(a)]) / 2
 
     fig = pyplot().figure(figsize=(13, 6.5), dpi=110, layout="constrained")
+    fig.get_layout_engine().set(wspace=0.12)  # room between the 3D view's z label and the plan's y label
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     top = fig.add_subplot(1, 2, 2)
     counts = dict.fromkeys(_COLOURS, 0)
