@@ -80,15 +80,19 @@ def test_detect_opencv_backend_table(scene, capsys):
     assert "opencv" in capsys.readouterr().out
 
 
-def test_demo_writes_report_and_plots(tmp_path, capsys, figures):
+def test_demo_writes_report_and_plots(tmp_path, capsys, figures, monkeypatch):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--frames-between", "0", "--quiet"]) == 0
     got = capsys.readouterr()
     text = got.out
     assert "Seed 002 Table 7 stations" in text and "rmse_m" in text
     assert "tukey_err_cm" not in text and "demo frames" not in got.err  # the per-frame table needs --verbose
+    from indoorpose.cli._progress import LineProgress
+
+    monkeypatch.setattr(LineProgress, "silent_for_s", 0.0)  # in a log: a plain line per 10 %, not a tqdm bar
     assert main(["demo", "--out", str(tmp_path / "d2"), "--frames-between", "0", "--verbose"]) == 0
-    assert "tukey_err_cm" in capsys.readouterr().out
+    got = capsys.readouterr()
+    assert "tukey_err_cm" in got.out and "demo frames: 100 % (7/7 frame)" in got.err and "\r" not in got.err
     rep = json.loads((out / "report.json").read_text())
     for method in ("unit", "tukey"):
         assert {"rmse_m", "median_error_m", "max_error_m", "n_frames", "n_failed"} <= set(rep[method])

@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
-from indoorpose.cli._common import format_table
-
-from indoorpose.cli._common import int_in
+from indoorpose.cli._common import add_quiet, format_table, int_in
 
 __all__ = ["add_parser", "run"]
 
@@ -24,7 +21,7 @@ def add_parser(sub) -> None:
     p.add_argument("--no-moved-tags", action="store_true", help="keep the world exactly as surveyed")
     p.add_argument("--no-coded", action="store_true", help="AprilTags only (no coded targets of seed 000)")
     p.add_argument("--verbose", action="store_true", help="also the per-frame table (every frame's errors)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.set_defaults(run=run)
 
 
@@ -75,10 +72,10 @@ def run(args) -> int:
                      coded=not args.no_coded)
     t0 = time.perf_counter()
 
-    def bar(it):
-        from tqdm import tqdm
+    def bar(it):  # a bar on a terminal, a line per 10 % in a log, nothing with --quiet
+        from indoorpose.cli._progress import iterate
 
-        return tqdm(it, desc="demo frames", file=sys.stderr, leave=False, disable=args.quiet)
+        return iterate(it, len(it), "demo frames", "frame", quiet=args.quiet)
 
     res = run_demo(cfg, progress=bar)
     elapsed = time.perf_counter() - t0
