@@ -58,6 +58,7 @@ def add_parser(sub) -> None:
     w.add_argument("--video", action="store_true", help="also walk.mp4 (MPEG-4, the frames at --fps)")
     w.add_argument("--bag", action="store_true",
                    help="also bag/, a ROS 2 bag: /camera/image_raw (mono8) and /camera/image_raw/compressed")
+    add_quiet(w)
     w.set_defaults(run=run_walk)
     s = ssub.add_parser("store", help="a simulated home store's teaching tour and unknown tours (omniview)",
                         description="Seed 003's home store: the teaching tour (teach.npz) and unknown tours "
@@ -179,11 +180,10 @@ def run_survey_photos(args) -> int:
 def run_walk(args) -> int:
     """Render the walk; write the frames, the map, the camera and the true trajectory."""
     from indoorpose._io import write_image
-    import sys
 
     import numpy as np
-    from tqdm import tqdm
 
+    from indoorpose.cli._progress import progress_bar
     from indoorpose.evaluation.trajectory import write_tum
     from indoorpose.sim.sequences import bc129_walk
 
@@ -194,7 +194,7 @@ def run_walk(args) -> int:
         raise ValueError(f"--noise LOW HIGH must satisfy 0 <= LOW <= HIGH, got {low} {high}")
     out = Path(args.out)
     (out / "frames").mkdir(parents=True, exist_ok=True)
-    bar = tqdm(total=args.frames, desc="render", unit="frame", file=sys.stderr, leave=False, disable=None)
+    bar = progress_bar(args.frames, "render", "frame", quiet=args.quiet)  # a bar on a terminal, lines in a log
     site, cam, frames = bc129_walk(args.frames, np.random.default_rng(args.seed), fps=args.fps,
                                    noise_range=(low, high), progress=lambda: bar.update(1))
     bar.close()
