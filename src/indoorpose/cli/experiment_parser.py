@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from indoorpose.cli._common import int_in
+from indoorpose.cli._common import add_quiet, int_in
 
 __all__ = ["add_parser", "run"]
 
@@ -24,8 +24,7 @@ def add_parser(sub) -> None:
                    help="folder for the figures (PNG, named after the experiment; default experiment_out)")
     p.add_argument("--jobs", type=int_in(1, 256), default=1, metavar="N",
                    help="worker processes for the experiments that can use them (omniview-*); same figures")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress (a bar on a terminal, a line per 10 %% with the time left in a log)")
+    add_quiet(p)
     p.set_defaults(run=run)
 
 

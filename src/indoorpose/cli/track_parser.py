@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from indoorpose.cli._common import float_in, int_in
+from indoorpose.cli._common import add_quiet, float_in, int_in
 
 __all__ = ["add_parser", "run"]
 
@@ -36,7 +36,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="TRAJ", help="trajectory file (.tum/.txt, .csv, .jsonl); default: JSON lines "
                                                   "on stdout")
     p.add_argument("--format", choices=["tum", "csv", "jsonl"], help="override the format given by the suffix")
-    p.add_argument("--quiet", action="store_true", help="no progress (a bar on a terminal, a line per 10 %% in a log)")
+    add_quiet(p)
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when any frame was not located (default: only when none was)")
     p.add_argument("--viz", action="store_true", help="live 3D view with rerun (pip install indoorpose[viz])")
