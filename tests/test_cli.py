@@ -142,6 +142,7 @@ def test_demo_writes_report_and_plots(tmp_path, capsys, figures, monkeypatch):
 
 
 @pytest.mark.parametrize("name", ["resection-outliers", "corner-room", "coded-exp1", "coded-exp2", "coded-track",
+                                  "coded-weights", "coded-blunders",
                                   "corner-room-ranging", "bc129", "omniview-sigma", "omniview-occlusion",
                                   "omniview-kidnap", "omniview-ablation", "omniview-illumination", "retrieval", "retrieval-global", "lidar-mcl",
                                   "startup", "calibration-convergence", "survey-bc129"])
@@ -196,6 +197,36 @@ def test_resection_outliers_quick_meets_targets():
     assert s["tukey_over_unit_median_10_20pct"] <= 0.6
     assert s["tukey_over_ransac_lm_median_10_20pct"] <= 1.1
     assert s["tukey_over_unit_median_0pct"] <= 1.05
+
+
+def test_tukey_beats_unit_weight_only_against_gross_errors_of_a_few_targets():
+    from indoorpose.experiments.coded_studies import run_coded_blunders
+
+    rows = {(r["layout"], r["kind"]): r for r in run_coded_blunders(seed=0, quick=True).rows}
+    for layout in ("exp1", "exp2"):
+        for m in ("Tukey (ours)", "Tukey (seed, per coordinate)"):
+            # noise and systematic (calibration, survey) errors: no gain either way
+            for kind in ("noise only", "calibration + survey"):
+                assert abs(rows[layout, kind][m]["plane_gain_pct"]) < 10, (layout, kind, m)
+            # one gross error: Tukey removes most of it
+            for kind in ("mis-decoded target", "target surveyed 5 cm off", "occluded target"):
+                assert rows[layout, kind][m]["plane_gain_pct"] > 50, (layout, kind, m)
+            assert all(rows[layout, k][m]["failed"] == 0 for k in ("noise only", "occluded target"))
+
+
+def test_the_seeds_fig11_needs_a_smaller_c_than_8():
+    from indoorpose.experiments.coded_studies import run_coded_weights, zero_weight_ratio
+
+    rng = np.random.default_rng(0)
+    r = rng.normal(0, 1.0, (20000, 2))
+    # Gaussian residuals: zero weight at c 0.6745 sigma per coordinate, c 1.1774 sigma per point
+    assert zero_weight_ratio(r, "coordinate", 8.0, 1.0) == pytest.approx(8 * 0.6745, rel=0.02)
+    assert zero_weight_ratio(r, "point", 8.0, 1.0) == pytest.approx(8 * 1.1774, rel=0.02)
+    s = run_coded_weights(seed=0, quick=True).summary
+    seed, ours = s["seed (per coordinate)"], s["ours (per point)"]
+    assert seed["zero_weight_at_m0"] > 3 and ours["zero_weight_at_m0"] > 6  # not the figure's 2 m0
+    assert seed["c_for_zero_at_2_m0"] < 5
+    assert seed["observations"] == 2 * ours["observations"]
 
 
 def test_bad_arguments_exit_2(capsys, tmp_path):
@@ -345,13 +376,17 @@ def test_coded_experiments_give_every_method_the_same_blunders(monkeypatch):
 
     seen = {}
 
-    def record(site, cam, dets, weighting):
-        seen.setdefault(weighting, []).append([tuple(np.round(d.center, 9)) for d in dets])
+    def record(site, cam, dets, config):
+        key = (config.weighting, config.weight_per, config.start)
+        seen.setdefault(key, []).append([tuple(np.round(d.center, 9)) for d in dets])
         return np.zeros(3)
 
     monkeypatch.setattr(ce, "_resect_centres", record)
     monkeypatch.setattr(ce, "BLUNDER_RATE", 0.5)  # many blunders, so that unpaired draws could not agree
     ce.CODED_EXP1.run(seed=3, quick=True)
-    methods = sorted(seen)
-    assert len(methods) == 2 and len(seen[methods[0]]) == len(seen[methods[1]]) > 0
-    assert seen[methods[0]] == seen[methods[1]]
+    # unit and our Tukey on both centre estimates (seed's, corrected, per station); the seed's weights from the
+    # closed form and from eq. 9 on the seed's centres: all with the same blunders
+    unit, tukey = seen[("unit", "point", "pnp")], seen[("tukey", "point", "pnp")]
+    coord, seed = seen[("tukey", "coordinate", "pnp")], seen[("tukey", "coordinate", "centroid")]
+    assert len(seen) == 4 and unit and unit == tukey
+    assert coord == seed == unit[::2]

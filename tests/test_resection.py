@@ -141,6 +141,62 @@ def test_centroid_start_of_eq9_converges_for_a_nadir_view():
     np.testing.assert_allclose(res.camera_center, S, atol=1e-6)
 
 
+def test_the_seeds_resection_starts_from_eq9_and_weights_each_coordinate():
+    cam = Camera(1000.0, 1000.0, 640.0, 360.0, (), 1280, 720)
+    rng = np.random.default_rng(5)
+    world = np.column_stack([rng.uniform(-2, 2, 16), rng.uniform(-1.5, 1.5, 16), rng.uniform(0, 0.5, 16)])
+    S = np.array([0.3, -0.2, 6.0])
+    R = np.diag([1.0, -1.0, -1.0])
+    pixels = cam.project(world, R, S) + rng.normal(0, 0.3, (16, 2))
+    pixels[3, 0] += 25.0  # a blunder in x only
+    seed = resect(world, pixels, cam, config=ResectionConfig.seed(start_height=5.0))
+    ours = resect(world, pixels, cam)
+    assert seed.ok and ours.ok, (seed.reason, ours.reason)
+    # the seed's coordinate weights reject x of point 3 and keep its y; ours rejects the point
+    assert seed.coordinate_weights[3, 0] == 0.0 and seed.coordinate_weights[3, 1] > 0.8
+    assert seed.weights[3] == pytest.approx(seed.coordinate_weights[3, 1] / 2)
+    assert ours.weights[3] == 0.0 and np.all(ours.coordinate_weights[3] == 0.0)
+    np.testing.assert_array_equal(ours.coordinate_weights[:, 0], ours.weights)
+    for r in (seed, ours):
+        np.testing.assert_allclose(r.camera_center, S, atol=0.02)
+    # the seed's (the same adjustment from the closed-form start) agrees with the eq. 9 start
+    from dataclasses import replace
+
+    pnp = resect(world, pixels, cam, config=replace(ResectionConfig.seed(), start="pnp"))
+    np.testing.assert_allclose(pnp.camera_center, seed.camera_center, atol=1e-7)
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(4, 30), st.floats(2.0, 12.0))
+@settings(max_examples=60, deadline=None)
+def test_tukey_weights_follow_eqs_25_to_27(seed, n, c):
+    from indoorpose.solvers.resection import _tukey_weights
+
+    rng = np.random.default_rng(seed)
+    r = rng.standard_t(3, (n, 2))
+    cfg = ResectionConfig(tukey_c=c, min_scale_px=0.0)
+    coord = _tukey_weights(r, ResectionConfig(tukey_c=c, min_scale_px=0.0, weight_per="coordinate"))
+    point = _tukey_weights(r, cfg)
+    mad_c = np.median(np.abs(r))  # eq. 27 over all 2n coordinates
+    mad_p = np.sqrt(np.median(r[:, 0] ** 2 + r[:, 1] ** 2))  # med |v_i| (for even n, of the squares)
+    for i in range(n):
+        u = np.hypot(*r[i]) / (c * mad_p)
+        assert point[i] == pytest.approx((1 - u * u) ** 2 if u <= 1 else 0.0, abs=1e-12)
+        for k in range(2):
+            u = r[i, k] / (c * mad_c)  # eq. 26
+            assert coord[i, k] == pytest.approx((1 - u * u) ** 2 if abs(u) <= 1 else 0.0, abs=1e-12)  # eq. 25
+
+
+def test_unit_weight_ignores_weight_per():
+    rng = np.random.default_rng(6)
+    world, pixels, _, _ = _scene(rng, 12)
+    pixels = pixels + rng.normal(0, 0.5, pixels.shape)
+    a = resect(world, pixels, CAM, config=ResectionConfig(weighting="unit"))
+    b = resect(world, pixels, CAM, config=ResectionConfig(weighting="unit", weight_per="coordinate"))
+    np.testing.assert_array_equal(a.camera_center, b.camera_center)
+    with pytest.raises(ValueError, match="weight_per"):
+        resect(world, pixels, CAM, config=ResectionConfig(weight_per="pixel"))  # type: ignore[arg-type]
+
+
 @pytest.mark.parametrize("world, reason", [
     (np.zeros((3, 3)), "too few points"),
     (np.column_stack([np.linspace(0, 1, 6), np.zeros(6), np.zeros(6)]), "collinear"),

@@ -21,7 +21,7 @@ ellipse/contour centre, biased under perspective) and our bias-corrected centre 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,9 +36,11 @@ from indoorpose.markers.coded_codes import codebook, id_from_code_string
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
 from indoorpose.sim.sites import seed_table
 from indoorpose.sitemap import Marker, SiteMap
+from indoorpose.solvers.resection import ResectionConfig, resect
 from indoorpose.tables import format_table
 
-__all__ = ["CODED_EXP1", "CODED_EXP2", "CODED_TRACK", "sony_qx1_camera", "run_coded_exp1", "run_coded_exp2",
+__all__ = ["CODED_EXP1", "CODED_EXP2", "CODED_TRACK", "METHODS", "Exp1Scene", "StationView", "exp1_scene",
+           "exp2_scene", "station_view", "sony_qx1_camera", "run_coded_exp1", "run_coded_exp2",
            "run_coded_track"]
 
 SURVEY_SIGMA_M = 0.002
@@ -74,11 +76,44 @@ def _surveyed(site: SiteMap, rng: np.random.Generator) -> SiteMap:
                                          m.normal, m.up) for m in site])
 
 
-METHODS = ("unit/seed-centre", "tukey/seed-centre", "unit/corrected", "tukey/corrected")
+METHODS = ("unit/seed-centre", "tukey/seed-centre", "tukey-coord/seed-centre", "tukey-seed/seed-centre",
+           "unit/corrected", "tukey/corrected")
+"""unit: unit weight; tukey: our Tukey (per point, least-median-of-squares start for few points); tukey-coord: the
+seed's per-coordinate weights from the closed-form start; tukey-seed: the seed's resection as printed (per-coordinate
+weights, eq. 9 start). seed-centre: the ellipse/contour centre; corrected: our bias-corrected centre."""
 
 
-def _locate_station(world: SiteMap, cam: Camera, S, target, rng, up=(0.0, 0.0, 1.0),
-                    realistic=True) -> _Station:
+def _resection_config(weighting: str, start_height: float) -> ResectionConfig:
+    if weighting == "tukey-seed":
+        return ResectionConfig.seed(start_height=start_height)
+    if weighting == "tukey-coord":
+        return replace(ResectionConfig.seed(), start="pnp")
+    return ResectionConfig(weighting=weighting)  # type: ignore[arg-type]
+
+
+@dataclass
+class StationView:
+    """One rendered station's observations: the surveyed site, the calibration used, the detections (their
+    centres as detected) and the blunder added to some detections' centres (index -> pixels (2,))."""
+
+    site: SiteMap
+    camera: Camera
+    detections: list
+    blunders: dict
+
+    def centres(self, centre: str) -> list:
+        """The detections with the seed's (``"seed-centre"``) or our bias-corrected (``"corrected"``) centres,
+        blunders added."""
+        moved = []
+        for i, d in enumerate(self.detections):
+            c = d.center if centre == "corrected" else d.center_uncorrected
+            moved.append(Detection(d.family, d.id, d.corners, np.asarray(c + self.blunders.get(i, 0.0)), d.backend))
+        return moved
+
+
+def station_view(world: SiteMap, cam: Camera, S, target, rng, up=(0.0, 0.0, 1.0), realistic=True) -> StationView:
+    """Render the targets from ``S`` (metres) looking at ``target`` and detect them, with the seed's error sources
+    when ``realistic``: surveyed target coordinates, a perturbed calibration, observation blunders."""
     renderer = Renderer(world, cam, RenderOptions(noise_std=3.0, blur_sigma=0.6, gradient=0.2, texture=4.0,
                                                   supersample=1 if cam.width > 3000 else 2))
     view = renderer.render(look_at(S, target, world_up=up), S, rng)
@@ -93,25 +128,25 @@ def _locate_station(world: SiteMap, cam: Camera, S, target, rng, up=(0.0, 0.0, 1
     for i in bad:
         a = rng.uniform(0, 2 * np.pi)
         blunder[i] = rng.uniform(3, 15) * np.array([math.cos(a), math.sin(a)])
+    return StationView(site, calib, dets, blunder)
+
+
+def _locate_station(world: SiteMap, cam: Camera, S, target, rng, up=(0.0, 0.0, 1.0),
+                    realistic=True, start_height: float = 3.0) -> _Station:
+    v = station_view(world, cam, S, target, rng, up, realistic)
     est = {}
     for method in METHODS:
         weighting, centre = method.split("/")
-        moved = []
-        for i, d in enumerate(dets):
-            c = d.center if centre == "corrected" else d.center_uncorrected
-            moved.append(Detection(d.family, d.id, d.corners, np.asarray(c + blunder.get(i, 0.0)), d.backend))
-        est[method] = _resect_centres(site, calib, moved, weighting)
-    return _Station(np.asarray(S, float), est, len(dets))
+        est[method] = _resect_centres(v.site, v.camera, v.centres(centre), _resection_config(weighting, start_height))
+    return _Station(np.asarray(S, float), est, len(v.detections))
 
 
-def _resect_centres(site: SiteMap, cam: Camera, dets, weighting: str) -> NDArray[np.float64]:
-    from indoorpose.solvers.resection import resect
-
+def _resect_centres(site: SiteMap, cam: Camera, dets, config: ResectionConfig) -> NDArray[np.float64]:
     if len(dets) < 4:
         return np.full(3, np.nan)
     P = np.array([site.get(d.family, d.id).center for d in dets])
     uv = np.array([d.center for d in dets])
-    r = resect(P, uv, cam, weighting=weighting)
+    r = resect(P, uv, cam, config=config)
     return r.camera_center if r.ok else np.full(3, np.nan)
 
 
@@ -125,7 +160,7 @@ def _improvement(err_u: float, err_t: float) -> float:
 
 def _station_rows(stations, seed_rows, label):
     """Table rows in the seed's layout (mm) with the seed's numbers beside ours."""
-    rows, out = [], []
+    rows, variants, out = [], [], []
     for i, st in enumerate(stations):
         t = st.truth * 1000
         sr = seed_rows[i]
@@ -139,6 +174,11 @@ def _station_rows(stations, seed_rows, label):
             et = np.array(rec[f"tukey/{centre}"]["err_mm"])
             rec[f"plane_improvement_{centre}"] = _improvement(np.hypot(*eu[:2]), np.hypot(*et[:2]))
             rec[f"elev_improvement_{centre}"] = _improvement(abs(eu[2]), abs(et[2]))
+        for variant in ("tukey-coord", "tukey-seed"):
+            eu = np.array(rec["unit/seed-centre"]["err_mm"])
+            ev = np.array(rec[f"{variant}/seed-centre"]["err_mm"])
+            rec[f"plane_improvement_{variant}"] = _improvement(np.hypot(*eu[:2]), np.hypot(*ev[:2]))
+            rec[f"elev_improvement_{variant}"] = _improvement(abs(eu[2]), abs(ev[2]))
         su = np.array([float(sr["unit_X"]), float(sr["unit_Y"]), float(sr["unit_Z"])]) - \
             np.array([float(sr["true_X"]), float(sr["true_Y"]), float(sr["true_Z"])])
         stt = np.array([float(sr["tukey_X"]), float(sr["tukey_Y"]), float(sr["tukey_Z"])]) - \
@@ -157,9 +197,13 @@ def _station_rows(stations, seed_rows, label):
                  fmt(eu), fmt(et), pct(rec["plane_improvement_seed-centre"]), pct(rec["elev_improvement_seed-centre"]),
                  fmt(ec)]
         rows.append(cells)
+        variants.append([i + 1] + [c for v in ("tukey-seed", "tukey-coord") for c in (
+            fmt(np.array(rec[f"{v}/seed-centre"]["err_mm"])), pct(rec[f"plane_improvement_{v}"]),
+            pct(rec[f"elev_improvement_{v}"]))])
     headers = [label, "targets", "true X/Y/Z mm", "seed M1 e_xyz", "seed M2 e_xyz", "seed plane", "seed elev",
                "ours M1 e_xyz", "ours M2 e_xyz", "ours plane", "ours elev", "ours M2+corr e_xyz"]
-    return headers, rows, out
+    variant_headers = [label, "seed's M2 e_xyz", "plane", "elev", "M2 coord+closed form e_xyz", "plane", "elev"]
+    return (headers, rows), (variant_headers, variants), out
 
 
 def _summary(out) -> dict:
@@ -172,6 +216,11 @@ def _summary(out) -> dict:
         return float(np.sqrt(np.nanmean(np.sum(e**2, axis=1))))
 
     s = {
+        "seed_resection_mean_plane_improvement_pct": mean("plane_improvement_tukey-seed"),
+        "seed_resection_mean_elev_improvement_pct": mean("elev_improvement_tukey-seed"),
+        "coordinate_weights_mean_plane_improvement_pct": mean("plane_improvement_tukey-coord"),
+        "coordinate_weights_mean_elev_improvement_pct": mean("elev_improvement_tukey-coord"),
+        "seed_resection_solved": int(sum(np.all(np.isfinite(r["tukey-seed/seed-centre"]["err_mm"])) for r in out)),
         "seed_mean_plane_improvement_pct": mean("seed_plane_improvement"),
         "seed_mean_elev_improvement_pct": mean("seed_elev_improvement"),
         "ours_mean_plane_improvement_pct": mean("plane_improvement_seed-centre"),
@@ -185,23 +234,42 @@ def _summary(out) -> dict:
     return s
 
 
-def _text(title, headers, rows, s) -> str:
-    lines = [title, "M1 = unit weight, M2 = Tukey weight; e = estimate - truth, mm; 'plane'/'elev' = accuracy "
-             "improvement of M2 over M1 (seed: e_xy / e_z increase)", format_table(headers, rows), ""]
+def _text(title, table, variants, s, n_stations: int) -> str:
+    lines = [title, "M1 = unit weight, M2 = Tukey weight (ours: per point); e = estimate - truth, mm; 'plane'/'elev' "
+             "= accuracy improvement of M2 over M1 (seed: e_xy / e_z increase)", format_table(*table), "",
+             "the seed's resection beside unit weight (seed's centres, the same images and blunders): M2 as printed "
+             "(Tukey per image coordinate, eq. 9 start) and the same weights from the closed-form start; '-' = no "
+             "convergence", format_table(*variants), ""]
     lines.append(
         f"mean improvement, plane / elevation: seed {s['seed_mean_plane_improvement_pct']:.1f}% / "
         f"{s['seed_mean_elev_improvement_pct']:.1f}%; ours (seed's centres) {s['ours_mean_plane_improvement_pct']:.1f}% / "
         f"{s['ours_mean_elev_improvement_pct']:.1f}%; ours (bias-corrected centres) "
         f"{s['ours_mean_plane_improvement_corrected_pct']:.1f}% / {s['ours_mean_elev_improvement_corrected_pct']:.1f}%")
+    lines.append(
+        f"the seed's resection as printed: solved {s['seed_resection_solved']} of {n_stations}; mean improvement "
+        f"{s['seed_resection_mean_plane_improvement_pct']:.1f}% / {s['seed_resection_mean_elev_improvement_pct']:.1f}%; "
+        f"coordinate weights from the closed-form start {s['coordinate_weights_mean_plane_improvement_pct']:.1f}% / "
+        f"{s['coordinate_weights_mean_elev_improvement_pct']:.1f}%")
     lines.append("RMS error plane / elevation [mm]: " + ", ".join(
         f"{m} {s[f'{m}_plane_rms_mm']:.1f} / {s[f'{m}_elev_rms_mm']:.1f}" for m in METHODS))
     return "\n".join(lines)
 
 
-def run_coded_exp1(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
-    """Seed 000 experiment 1 (Table 2) in simulation."""
-    rng = np.random.default_rng(seed)
-    cam = sony_qx1_camera(0.25 if quick else 1.0)
+@dataclass
+class Exp1Scene:
+    """Seed 000 experiment 1's layout: 22 targets on the wall through Table 1's targets, the 4 true stations (metres),
+    the point the cameras look at, the wall's up direction, eq. 9's H and the seed's rows of Table 2."""
+
+    world: SiteMap
+    truths: list
+    look_at: NDArray[np.float64]
+    up: NDArray[np.float64]
+    start_height: float
+    rows: list
+
+
+def exp1_scene(rng: np.random.Generator) -> Exp1Scene:
+    """Build :class:`Exp1Scene`; draws the 22 codes from ``rng``."""
     table = seed_table("coded_resection_results")
     rows = [r for r in table.rows if r["experiment"] == "1"]
     # the wall: the plane through the three targets of seed Table 1 (metres)
@@ -221,23 +289,34 @@ def run_coded_exp1(seed: int = 0, quick: bool = False, progress: ProgressFn | No
     codes = [int(c) for c in rng.choice(book, 22, replace=False)]
     codes[0] = id_from_code_string("110000000111000111000001")  # seed Table 1, row 2
     world = _wall_targets(codes, grid, normal, up)
+    truths = [np.array([float(r["true_X"]), float(r["true_Y"]), float(r["true_Z"])]) / 1000.0 for r in rows]
+    # eq. 9's H, the rough range from the cameras to the wall along Z (the wall is near the seed's XY plane)
+    height = float(round(np.mean([S[2] for S in truths]) - centre[2]))
+    return Exp1Scene(world, truths, centre, up, height, rows)
+
+
+def run_coded_exp1(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
+    """Seed 000 experiment 1 (Table 2) in simulation."""
+    rng = np.random.default_rng(seed)
+    cam = sony_qx1_camera(0.25 if quick else 1.0)
+    scene = exp1_scene(rng)
+    world, centre, up, rows = scene.world, scene.look_at, scene.up, scene.rows
     stations = []
     tick = Ticks(progress, len(rows))
-    for r in tick.over(rows):
-        S = np.array([float(r["true_X"]), float(r["true_Y"]), float(r["true_Z"])]) / 1000.0
-        stations.append(_locate_station(world, cam, S, centre + rng.normal(0, 0.1, 3), rng, up=tuple(up)))
-    headers, cells, out = _station_rows(stations, rows, "group")
+    for S in tick.over(scene.truths):
+        stations.append(_locate_station(world, cam, S, centre + rng.normal(0, 0.1, 3), rng, up=tuple(up),
+                                        start_height=scene.start_height))
+    table, variants, out = _station_rows(stations, rows, "group")
     s = _summary(out)
     title = (f"coded-exp1: seed 000 Table 2 in simulation ({'quick: 1/4 resolution' if quick else 'full resolution'}; "
              f"22 coded targets of {TARGET_D_M:.2f} m on the wall through Table 1's targets; Sony ILCE-QX1 24 mm, "
              f"{cam.width}x{cam.height})")
-    return ExperimentResult(_text(title, headers, cells, s), out, s)
+    return ExperimentResult(_text(title, table, variants, s, len(stations)), out, s)
 
 
-def run_coded_exp2(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
-    """Seed 000 experiment 2 (Table 3) in simulation: a U-shaped wall, 12 stations."""
-    rng = np.random.default_rng(seed)
-    cam = sony_qx1_camera(0.25 if quick else 1.0)
+def exp2_scene(rng: np.random.Generator) -> tuple[list, NDArray[np.float64], SiteMap]:
+    """Seed 000 experiment 2's layout: the seed's rows of Table 3, the 12 true stations (12, 3) in metres and the 39
+    targets on a U-shaped wall (ours); draws the codes and the targets' heights from ``rng``."""
     table = seed_table("coded_resection_results")
     rows = [r for r in table.rows if r["experiment"] == "2"]
     truths = np.array([[float(r["true_X"]), float(r["true_Y"]), float(r["true_Z"])] for r in rows]) / 1000.0
@@ -255,19 +334,27 @@ def run_coded_exp2(seed: int = 0, quick: bool = False, progress: ProgressFn | No
         normals.append([1.0, 0.0, 0.0])
     world = SiteMap([Marker.from_geometry(c, "coded24", p, TARGET_D_M, n, [0, 0, 1]) for c, p, n in
                      zip(codes, centres, normals)])
+    return rows, truths, world
+
+
+def run_coded_exp2(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
+    """Seed 000 experiment 2 (Table 3) in simulation: a U-shaped wall, 12 stations."""
+    rng = np.random.default_rng(seed)
+    cam = sony_qx1_camera(0.25 if quick else 1.0)
+    rows, truths, world = exp2_scene(rng)
     stations = []
     tick = Ticks(progress, len(truths))
     for S in tick.over(truths):
         # face the back wall, turning toward an end wall near the ends of the track
         look = np.array([S[0] + 0.35 * np.sign(S[0]) * (abs(S[0]) > 3.0), 1.6, -0.9])
         stations.append(_locate_station(world, cam, S, look + rng.normal(0, 0.05, 3), rng))
-    headers, cells, out = _station_rows(stations, rows, "station")
+    table, variants, out = _station_rows(stations, rows, "station")
     s = _summary(out)
     n = [st.n_targets for st in stations]
     title = (f"coded-exp2: seed 000 Table 3 in simulation ({'quick: 1/4 resolution' if quick else 'full resolution'}; "
              f"39 coded targets on a U-shaped wall, {min(n)}-{max(n)} targets per image (seed: 5-8); "
              f"Sony ILCE-QX1 24 mm, {cam.width}x{cam.height})")
-    return ExperimentResult(_text(title, headers, cells, s), out, s)
+    return ExperimentResult(_text(title, table, variants, s, len(stations)), out, s)
 
 
 def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = None,
@@ -285,13 +372,14 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
     world = SiteMap([Marker.from_geometry(c, "coded24", p, 0.2, [0, -1, 0], [0, 0, 1]) for c, p in zip(codes, centres)])
     n_img = 51
     xs = np.linspace(0.0, 10.0, n_img)
-    est = {m: [] for m in ("unit", "tukey")}
+    est = {m: [] for m in ("unit", "tukey", "tukey-seed")}
     tick = Ticks(progress, n_img)
     for x in tick.over(xs):
         S = np.array([x, 0.0, 1.2]) + rng.normal(0, [0.0, 0.0, 0.0])
         st = _locate_station(world, cam, S, [x + 0.3, 3.0, 1.2] + rng.normal(0, 0.05, 3), rng)
         est["unit"].append(st.estimates["unit/seed-centre"])
         est["tukey"].append(st.estimates["tukey/seed-centre"])
+        est["tukey-seed"].append(st.estimates["tukey-seed/seed-centre"])
     truth = np.column_stack([xs, np.zeros(n_img), np.full(n_img, 1.2)])
     res = {}
     for m, e in est.items():
@@ -310,22 +398,21 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
                   "within_15cm": float(np.mean(plane < 0.15)), "errors": plane.tolist()}
     seed_ref = {"plane_rmse_m": 0.14, "max_dx_m": 0.17, "max_dy_m": 0.22, "within_5cm": 0.22, "within_10cm": 0.67,
                 "within_15cm": 0.96}
-    rows = [["plane RMSE to the track [m]", f"{seed_ref['plane_rmse_m']:.3f}", f"{res['unit']['plane_rmse_m']:.4f}",
-             f"{res['tukey']['plane_rmse_m']:.4f}"],
-            ["max deviation X [m]", f"{seed_ref['max_dx_m']:.2f}", f"{res['unit']['max_dx_m']:.4f}",
-             f"{res['tukey']['max_dx_m']:.4f}"],
-            ["max deviation Y [m]", f"{seed_ref['max_dy_m']:.2f}", f"{res['unit']['max_dy_m']:.4f}",
-             f"{res['tukey']['max_dy_m']:.4f}"]]
-    rows.append(["plane RMSE to the true station [m]", "-", f"{res['unit']['station_rmse_m']:.4f}",
-                 f"{res['tukey']['station_rmse_m']:.4f}"])
+    rows = []
+    for key, label, fmt in (("plane_rmse_m", "plane RMSE to the track [m]", ".4f"), ("max_dx_m", "max deviation X [m]", ".4f"),
+                            ("max_dy_m", "max deviation Y [m]", ".4f"), ("station_rmse_m", "plane RMSE to the true station [m]",
+                                                                      ".4f")):
+        seed_cell = f"{seed_ref[key]:.3f}" if key in seed_ref else "-"
+        rows.append([label, seed_cell] + [f"{res[m][key]:{fmt}}" for m in est])
     for k, lab in (("within_5cm", "< 0.05 m"), ("within_10cm", "< 0.10 m"), ("within_15cm", "< 0.15 m")):
-        rows.append([f"share of points {lab}", f"{100 * seed_ref[k]:.0f}%", f"{100 * res['unit'][k]:.0f}%",
-                     f"{100 * res['tukey'][k]:.0f}%"])
+        rows.append([f"share of points {lab}", f"{100 * seed_ref[k]:.0f}%"] + [f"{100 * res[m][k]:.0f}%" for m in est])
+    rows.append(["images solved", "51"] + [str(res[m]["n_ok"]) for m in est])
     text = "\n".join([
         f"coded-track: seed 000 experiment 3 style, {n_img} images along a 10 m straight track, 40 coded targets "
         f"of 0.20 m on a wall 3 m away, camera {cam.width}x{cam.height} fx={cam.fx:.0f}; seed's centres, with "
-        "survey, calibration and blunder errors as in coded-exp1",
-        format_table(["figure", "seed 000", "ours unit", "ours Tukey"], rows),
+        "survey, calibration and blunder errors as in coded-exp1; seed's Tukey = weights per image coordinate, eq. 9 "
+        "start",
+        format_table(["figure", "seed 000", "ours unit", "ours Tukey", "seed's Tukey"], rows),
     ])
     if out_dir:
         from pathlib import Path

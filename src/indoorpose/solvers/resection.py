@@ -6,6 +6,21 @@ relative to the principal point, in pixels of the ideal undistorted camera), so 
 model is eq. 8 with separate focal lengths: ``x = -fx Xbar/Zbar``, ``y = -fy Ybar/Zbar``.
 
 Gauss-Newton (eqs. 11-22) with unit weight (eq. 21) or Tukey-biweight IRLS (eqs. 23-27).
+
+Two Tukey weightings:
+
+- ``weight_per="coordinate"`` is the seed's as printed: every image coordinate (x and y of each
+  point) is one observation with its own weight, ``u = v / (c MAD)`` with ``MAD`` the median of
+  ``|v|`` over all 2N coordinates (eqs. 25-27).
+- ``weight_per="point"`` (the default) is ours: one weight per point from the length of its
+  residual vector, ``MAD`` the median length. A target's two coordinates come from one centre
+  and fail together (a mis-read or occluded target moves both), so they are kept or rejected
+  together; with 5-8 points the coordinate-wise median is also more easily pulled.
+
+With the default ``start="pnp"`` and Tukey on at most ``lmeds_max_points`` points whose closed-form
+start shows a suspect point, the adjustment starts from a least-median-of-squares pose over
+subsets (ours, not the seed's: with few points one blunder can pull IRLS into a wrong minimum).
+``ResectionConfig.seed()`` is the seed's method: coordinate weights, the eq. 9 start, no subsets.
 The seed's printed partial derivatives (eq. 12) have typos; the Jacobian here is derived
 by the chain rule from ``q = M^T (P - S)``:
 
@@ -39,6 +54,7 @@ __all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "p
 
 Weighting = Literal["unit", "tukey"]
 Start = Literal["pnp", "centroid"]
+WeightPer = Literal["point", "coordinate"]
 
 
 @dataclass(frozen=True)
@@ -51,6 +67,9 @@ class ResectionConfig:
         Tukey biweight IRLS (seed 000 eqs. 23-27) or unit weight (eq. 21).
     tukey_c : float
         Regression factor c of eq. 26 (seed: 6-12, 8 used).
+    weight_per : {"point", "coordinate"}
+        Tukey weights per point from its residual length (ours) or per image coordinate
+        (seed 000 eqs. 25-27 as printed); see the module docstring.
     start : {"pnp", "centroid"}
         Start values: closed-form ``cv2.solvePnP`` SQPNP on the undistorted points, or seed 000
         eq. 9 (centroid of the points plus ``start_height`` along +Z, zero angles; only
@@ -74,7 +93,8 @@ class ResectionConfig:
         of freedom is within this factor of the better one's, the result carries a warning.
     lmeds_max_points : int
         Tukey with at most this many points starts from the least-median-of-squares pose over
-        subsets (a blunder among few points can otherwise pull IRLS into a wrong minimum).
+        subsets (ours; a blunder among few points can otherwise pull IRLS into a wrong minimum).
+        0 turns it off.
     weak_geometry_ratio : float
         Warn when the camera centre's standard deviation (root of the covariance trace) exceeds
         this fraction of the distance to the points.
@@ -85,6 +105,7 @@ class ResectionConfig:
 
     weighting: Weighting = "tukey"
     tukey_c: float = 8.0
+    weight_per: WeightPer = "point"
     start: Start = "pnp"
     start_height: float = 3.0
     max_iterations: int = 30
@@ -97,6 +118,13 @@ class ResectionConfig:
     lmeds_max_points: int = 15
     weak_geometry_ratio: float = 0.02
     warm_start_accept_px: float = 1.0
+
+    @classmethod
+    def seed(cls, start_height: float = 3.0) -> "ResectionConfig":
+        """Seed 000's resection as printed: Tukey weights per image coordinate (c = 8), the eq. 9
+        start (``start_height`` is its H, metres), no least-median-of-squares subsets."""
+        return cls(weighting="tukey", tukey_c=8.0, weight_per="coordinate", start="centroid",
+                   start_height=start_height, lmeds_max_points=0)
 
 
 _DEFAULT_CONFIG = ResectionConfig()
@@ -119,7 +147,10 @@ class Resection(Result):
     residuals : ndarray, shape (N, 2)
         Observed minus computed, ``(du, dv)`` in ideal pixels (image orientation, v down).
     weights : ndarray, shape (N,)
-        Final weight of each point (1 for unit weight).
+        Final weight of each point (1 for unit weight; with ``weight_per="coordinate"`` the mean
+        of its two coordinates' weights).
+    coordinate_weights : ndarray, shape (N, 2)
+        Final weight of each observation (x, y); with ``weight_per="point"`` each point's weight twice.
     iterations : int
         Gauss-Newton iterations in total.
     converged : bool
@@ -137,6 +168,7 @@ class Resection(Result):
     sigma0: float = float("nan")
     residuals: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
     weights: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    coordinate_weights: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
     iterations: int = 0
     converged: bool = False
     covariance: NDArray[np.float64] = field(default_factory=lambda: np.full((6, 6), np.nan))
@@ -157,7 +189,7 @@ class Resection(Result):
         """A failed result carrying ``reason``."""
         return cls(
             status="failed", reason=reason, residuals=np.full((n_points, 2), np.nan),
-            weights=np.zeros(n_points), weighting=weighting,
+            weights=np.zeros(n_points), coordinate_weights=np.zeros((n_points, 2)), weighting=weighting,
         )
 
 
@@ -309,7 +341,7 @@ def _weak(solution: "_Solution", P: NDArray[np.float64], cfg: ResectionConfig) -
     """True when the solution's position spread exceeds ``cfg.weak_geometry_ratio`` of its distance."""
     cost, params, w, J = solution.cost, solution.params, solution.weights, solution.jacobian
     A = J.reshape(-1, 6)
-    N = A.T @ (A * np.repeat(w, 2)[:, None])
+    N = A.T @ (A * w.reshape(-1)[:, None])
     try:
         cov = cost * np.linalg.inv(N)  # a-posteriori only: this decides extra work, not what is reported
     except np.linalg.LinAlgError:
@@ -385,16 +417,16 @@ def _ippe_starts(P: NDArray[np.float64], xn: NDArray[np.float64], first: NDArray
 def _weighted_step(J, r, w):
     """Solve the normal equations ``A^T P A X = A^T P L`` (seed 000 eq. 19) for one step.
 
-    Returns ``(X, N)`` with ``N = A^T P A``.
+    ``w`` (n, 2) holds the weight of each coordinate. Returns ``(X, N)`` with ``N = A^T P A``.
     """
     A = J.reshape(-1, 6)
-    AtP = A.T * np.repeat(w, 2)
+    AtP = A.T * w.reshape(-1)
     N = AtP @ A
     b = AtP @ r.reshape(-1)
     ok, x = cv2.solve(N, b.reshape(6, 1), flags=cv2.DECOMP_CHOLESKY)
     if ok:
         return x.ravel(), N
-    sw = np.sqrt(np.repeat(w, 2))
+    sw = np.sqrt(w.reshape(-1))
     return np.linalg.lstsq(A * sw[:, None], r.reshape(-1) * sw, rcond=None)[0], N
 
 
@@ -412,41 +444,63 @@ def _sq_norms(r: NDArray[np.float64]) -> NDArray[np.float64]:
     return r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]
 
 
+def _tukey_weights(r: NDArray[np.float64], cfg: ResectionConfig) -> NDArray[np.float64]:
+    """Tukey biweights (seed 000 eqs. 25-27) of the residuals ``r`` (n, 2): shape (n,) per point, (n, 2) per coordinate.
+
+    Per point: ``u^2 = |v_i|^2 / (c MAD)^2`` with ``MAD = sqrt(med_i |v_i|^2)``, the median residual
+    length (for an even count, the root of the mean of the two middle squares).
+    Per coordinate: ``u = v / (c MAD)`` with ``MAD = med |v|`` over all 2n coordinates.
+    ``c MAD`` is floored at ``cfg.min_scale_px``.
+    """
+    if cfg.weight_per == "coordinate":
+        a2 = r * r
+        scale = max(cfg.tukey_c * _median(np.abs(r).reshape(-1)), cfg.min_scale_px)
+    else:
+        a2 = _sq_norms(r)
+        scale = max(cfg.tukey_c * math.sqrt(_median(a2)), cfg.min_scale_px)
+    # eq. 25: w = (1 - u^2)^2 for |u| <= 1, else 0
+    t = 1.0 - np.minimum(a2 * (1.0 / (scale * scale)), 1.0)
+    return t * t
+
+
 def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
     """Gauss-Newton (unit weight) or Tukey IRLS with step halving.
 
-    Each iteration: weights from the current residuals (Tukey, eqs. 25-27: ``u = v / (c MAD)``,
-    ``MAD = med |v|`` over per-point residual lengths; unit weight: 1), solve the normal
-    equations (eq. 19), accept the step if the weighted cost does not grow, else halve it. The
-    model and its Jacobian are evaluated once per iteration, at the accepted point.
+    Each iteration: weights from the current residuals (Tukey, :func:`_tukey_weights`; unit
+    weight: 1), solve the normal equations (eq. 19), accept the step if the weighted cost does
+    not grow, else halve it. The model and its Jacobian are evaluated once per iteration, at the
+    accepted point.
 
     Tukey weights still changing after ``cfg.max_reweightings // 2`` iterations (a point
     oscillating about the rejection threshold) are frozen, and Gauss-Newton finishes with them.
 
-    Returns ``(params, weights, iterations, converged, reason)``.
+    Returns ``(params, weights, iterations, converged, reason)``; weights (n,) per point, or
+    (n, 2) with ``cfg.weight_per == "coordinate"``.
     """
     n = len(P)
-    w = np.ones(n)
+    per_coordinate = tukey and cfg.weight_per == "coordinate"
+    w = np.ones((n, 2)) if per_coordinate else np.ones(n)
     w_prev = w
     xy, J, _ = collinearity_jacobian(params, P, fx, fy)
     limit = cfg.max_reweightings if tukey else cfg.max_iterations
+
+    def weighted_cost(res, weights):
+        return float(np.sum(weights * res * res)) if per_coordinate else float(weights @ _sq_norms(res))
+
     for it in range(1, limit + 1):
         r = obs - xy
-        rn2 = _sq_norms(r)
         frozen = tukey and it > cfg.max_reweightings // 2
         if tukey and not frozen:
-            scale = max(cfg.tukey_c * math.sqrt(_median(rn2)), cfg.min_scale_px)
-            # eq. 25 with u^2 = |v|^2 / (c MAD)^2: w = (1 - u^2)^2 inside, 0 outside
-            t = 1.0 - np.minimum(rn2 * (1.0 / (scale * scale)), 1.0)
-            w = t * t
-            n_in = int(np.count_nonzero(w))
-            if n_in < 4:
+            w = _tukey_weights(r, cfg)
+            n_in = int(np.count_nonzero(w.reshape(n, -1).max(axis=1)))
+            if n_in < 4 or (per_coordinate and np.count_nonzero(w) < 6):
                 return params, w, it, False, f"too few inliers: {n_in} points keep a non-zero Tukey weight"
-        step, N = _weighted_step(J, r, w)
+        w2 = w if per_coordinate else np.repeat(w[:, None], 2, axis=1)
+        step, N = _weighted_step(J, r, w2)
         # weights that still flip after half the allowed iterations are frozen (then plain GN)
         settled = (not tukey) or frozen or float(np.max(np.abs(w - w_prev))) < 1e-5
-        cost = float(w @ rn2)
-        dof = max(2 * int(np.count_nonzero(w)) - 6, 1)
+        cost = weighted_cost(r, w)
+        dof = max(int(np.count_nonzero(w2)) - 6, 1)
         # converged when the step is tiny, or statistically negligible: the predicted cost
         # decrease X^T N X is below 1e-6 sigma0^2, i.e. the step is < 1e-3 standard deviations
         # (Gauss-Newton creeps linearly on ill-conditioned, non-zero-residual problems)
@@ -457,7 +511,7 @@ def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
         while True:
             trial = params + t_step * step
             xy_t, J_t, _ = collinearity_jacobian(trial, P, fx, fy)
-            cost_t = float(w @ _sq_norms(obs - xy_t))
+            cost_t = weighted_cost(obs - xy_t, w)
             if np.isfinite(cost_t) and cost_t <= cost * (1 + 1e-12) + 1e-300:
                 break
             t_step *= 0.5
@@ -468,6 +522,18 @@ def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
         params, xy, J = trial, xy_t, J_t
         w_prev = w
     return params, w, limit, False, f"no convergence after {limit} iterations"
+
+
+def _run_adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
+    """The adjustment the settings call for: compiled with per-point weights, :func:`_adjust` per coordinate.
+
+    Returns ``(params, weights (n, 2), iterations, converged, reason, (xy, J, Zbar))``.
+    """
+    if tukey and cfg.weight_per == "coordinate":
+        sol, w, its, converged, reason = _adjust(params, P, obs, fx, fy, cfg, tukey)
+        return sol, w, its, converged, reason, collinearity_jacobian(sol, P, fx, fy)
+    sol, w, its, converged, reason, model = _adjust_compiled(params, P, obs, fx, fy, cfg, tukey)
+    return sol, np.repeat(w[:, None], 2, axis=1), its, converged, reason, model
 
 
 def _adjust_compiled(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
@@ -595,7 +661,8 @@ def resect(
     return Resection(
         status="ok", camera_center=best.params[:3].copy(), R_world_to_cam=R,
         angles_phi_omega_kappa=best.params[3:].copy(), sigma0=sigma0,
-        residuals=np.column_stack([v[:, 0], -v[:, 1]]), weights=best.weights, iterations=iterations,
+        residuals=np.column_stack([v[:, 0], -v[:, 1]]), weights=best.weights.mean(axis=1),
+        coordinate_weights=best.weights, iterations=iterations,
         converged=True, covariance=covariance, weighting=cfg.weighting, warnings=warnings + weak,
     )
 
@@ -611,6 +678,8 @@ def _settings(config: ResectionConfig | None, weighting: Weighting | None, tukey
         raise ValueError(f"weighting must be 'unit' or 'tukey', got {cfg.weighting!r}")
     if not cfg.tukey_c > 0:
         raise ValueError(f"tukey_c must be positive, got {cfg.tukey_c}")
+    if cfg.weight_per not in ("point", "coordinate"):
+        raise ValueError(f"weight_per must be 'point' or 'coordinate', got {cfg.weight_per!r}")
     if cfg.start not in ("pnp", "centroid"):
         raise ValueError(f"start must be 'pnp' or 'centroid', got {cfg.start!r}")
     return cfg
@@ -618,7 +687,7 @@ def _settings(config: ResectionConfig | None, weighting: Weighting | None, tukey
 
 @dataclass
 class _Solution:
-    """One converged adjustment: cost per degree of freedom, parameters (X, Y, Z, phi, omega, kappa), weights (N,),
+    """One converged adjustment: cost per degree of freedom, parameters (X, Y, Z, phi, omega, kappa), weights (N, 2),
     median residual (px), Jacobian and model observations at the solution."""
 
     cost: float
@@ -647,7 +716,7 @@ def _solutions(P, xn, obs, fx: float, fy: float, cfg: ResectionConfig, warm, spr
 
     def attempt(start) -> None:
         nonlocal iterations, why
-        sol, w, its, converged, reason, (xy_s, J_s, Zb_s) = _adjust_compiled(start, P, obs, fx, fy, cfg, tukey)
+        sol, w, its, converged, reason, (xy_s, J_s, Zb_s) = _run_adjust(start, P, obs, fx, fy, cfg, tukey)
         iterations += its
         if not converged:
             why = why or reason
@@ -655,9 +724,10 @@ def _solutions(P, xn, obs, fx: float, fy: float, cfg: ResectionConfig, warm, spr
         if np.count_nonzero(Zb_s < 0) < max(4, (n + 1) // 2):
             why = why or "solution puts the points behind the camera"
             return
-        dof = 2 * int(np.count_nonzero(w > 0)) - 6
-        rn2 = _sq_norms(obs - xy_s)
-        cost = float(w @ rn2) / max(dof, 1)
+        dof = int(np.count_nonzero(w > 0)) - 6
+        r_s = obs - xy_s
+        rn2 = _sq_norms(r_s)
+        cost = float(np.sum(w * r_s * r_s)) / max(dof, 1)
         if not any(np.linalg.norm(sol[:3] - o.params[:3]) < 1e-6 * (1 + np.linalg.norm(sol[:3])) for o in solutions):
             solutions.append(_Solution(cost, sol, w, math.sqrt(_median(rn2)), J_s, xy_s))
 
@@ -713,13 +783,13 @@ def _precision(P, obs, best: _Solution, cfg: ResectionConfig):
 
     params, w = best.params, best.weights
     v = obs - best.model_xy
-    Pw = np.repeat(w, 2)
-    N = normal_matrix(best.jacobian, w)
+    Pw = w.reshape(-1)
+    J = best.jacobian
+    N = normal_matrix(J, w[:, 0]) if np.array_equal(w[:, 0], w[:, 1]) else (J.reshape(-1, 6).T * Pw) @ J.reshape(-1, 6)
     ev = np.linalg.eigvalsh(N)
     if not (np.all(np.isfinite(ev)) and ev[0] > 1e-15 * ev[-1]):
         return "degenerate geometry: normal matrix is singular"
-    n_used = int(np.count_nonzero(w > 0))
-    dof = 2 * n_used - 6
+    dof = int(np.count_nonzero(w > 0)) - 6
     sigma0 = float(np.sqrt(np.sum(Pw * v.reshape(-1) ** 2) / dof)) if dof > 0 else float("nan")
     # the larger of the a-posteriori and a-priori sigma0: with few redundant observations (a
     # single marker leaves 2 degrees of freedom) the residuals say little about the errors
