@@ -145,6 +145,7 @@ def test_demo_writes_report_and_plots(tmp_path, capsys, figures, monkeypatch):
                                   "coded-weights", "coded-blunders",
                                   "corner-room-ranging", "bc129", "omniview-sigma", "omniview-occlusion",
                                   "omniview-kidnap", "omniview-ablation", "omniview-illumination", "retrieval", "retrieval-global", "lidar-mcl",
+                                  "lidar-fusion",
                                   "startup", "calibration-convergence", "survey-bc129"])
 def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
     from indoorpose.cli._progress import LineProgress
@@ -185,6 +186,17 @@ def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
         variants = [r["variant"] for r in data["rows"]]
         assert variants[0].startswith("ours") and variants[-1] == "seed 003's plain filter" and len(variants) == 7
         assert all(r[c]["tours"] == data["summary"]["repeats"] for r in data["rows"] for c in data["summary"]["conditions"])
+    if name == "lidar-fusion":  # the EKF's fused odometry (wheel + IMU) keeps AMCL closer than the slipping wheels
+        m = {r["method"]: r for r in data["rows"]}
+        assert m["AMCL on EKF (wheel + IMU)"]["p95_m"] < 0.7 * m["AMCL on wheel odometry"]["p95_m"]
+        assert m["AMCL on EKF (wheel + IMU)"]["mean_m"] < 0.9 * m["AMCL on wheel odometry"]["mean_m"]
+        assert m["AMCL on wheel odometry"]["mean_m"] < 0.3 < m["wheel odometry alone"]["mean_m"]
+        assert m["EKF alone (wheel + IMU + UWB)"]["p95_m"] < 0.5
+    if name == "lidar-mcl":  # standing still from a wrong start: only our rule updates
+        m = {r["case"]: r for r in data["rows"]}
+        ours = m["standing still, update while cov > 0.001 (ours)"]
+        printed = m["standing still, update while cov < 0.001 (seed 4.3 as printed)"]
+        assert printed["updates_median"] == 0 < ours["updates_median"] and ours["median_m"] < printed["median_m"]
     if name == "omniview-occlusion":
         assert data["occlusion_pct"] == [0, 40, 80]
         assert len(data["soc_mean_error_m"]) == len(data["coc_loss_pct"]) == 3

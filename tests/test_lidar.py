@@ -117,14 +117,82 @@ def test_tracking_global_start_and_standing_still():
         mcl.update(lidar.scan(g, truth[k], rng))
         errs.append(np.hypot(*(mcl.estimate()[0][:2] - truth[k, :2])))
     assert np.median(errs[20:]) < 0.08
-    # standing still, started 0.8 m off: only the update-when-still rule converges
+    # standing still, started 0.8 m off: only our update-when-still rule converges; the seed's condition as
+    # printed (covariance below 0.001) never updates from a start this uncertain, as AMCL without the rule
     pose = truth[0]
     final = {}
-    for rule in (True, False):
-        mcl = LidarMCL(g, LidarMCLConfig(max_particles=2000, update_when_still=rule), np.random.default_rng(4))
+    scans = [lidar.scan(g, pose, rng) for _ in range(20)]
+    for rule, kw in (("above", {}), ("below", {"still_rule": "below"}), ("off", {"update_when_still": False})):
+        mcl = LidarMCL(g, LidarMCLConfig(max_particles=2000, **kw), np.random.default_rng(4))
         mcl.init_pose(pose + np.array([0.8, 0.0, 0.1]), SEED_COV)
-        mcl._moved = False
-        updates = sum(bool(mcl.update(lidar.scan(g, pose, rng))) for _ in range(20))
+        mcl.at_rest()
+        updates = sum(bool(mcl.update(ranges)) for ranges in scans)
         final[rule] = (np.hypot(*(mcl.estimate()[0][:2] - pose[:2])), updates)
-    assert final[True][0] < 0.4 and final[True][1] > 0
-    assert final[False][1] == 0 and final[False][0] > 0.6
+    assert final["above"][0] < 0.4 and final["above"][1] > 0
+    for rule in ("below", "off"):
+        assert final[rule][1] == 0 and final[rule][0] > 0.6
+    # settled (covariance below the threshold), the printed rule updates and ours stops
+    for rule, expect in (("above", False), ("below", True)):
+        mcl = LidarMCL(g, LidarMCLConfig(max_particles=2000, still_rule=rule), np.random.default_rng(5))
+        mcl.init_pose(pose, np.diag([1e-5, 1e-5, 1e-5]))
+        mcl.at_rest()
+        assert mcl.update(scans[0]) is expect
+    with pytest.raises(ValueError, match="still_rule"):
+        LidarMCLConfig(still_rule="never")  # type: ignore[arg-type]
+
+
+def test_wheel_dead_reckoning_integrates_an_arc():
+    from indoorpose.filters.fused_amcl import WheelDeadReckoning
+    from indoorpose.measurements import ImuYawRate, WheelOdometry
+
+    dr = WheelDeadReckoning([1.0, 2.0, 0.3])
+    v, w = 0.5, 0.2
+    for k in range(200):  # 10 s at 20 Hz; an IMU reading is ignored
+        dr.add(WheelOdometry(k * 0.05, v, w))
+        dr.add(ImuYawRate(k * 0.05, 9.0))
+    p = dr.pose_at(10.0)
+    # a circle of radius v / w from (1, 2) heading 0.3: the closed form after 10 s (the first reading is at t = 0)
+    th = 0.3 + w * 10.0
+    expect = np.array([1.0 + v / w * (math.sin(th) - math.sin(0.3)), 2.0 - v / w * (math.cos(th) - math.cos(0.3))])
+    np.testing.assert_allclose(p[:2], expect, atol=1e-3)
+    assert p[2] == pytest.approx(th, abs=1e-9)
+
+
+def test_the_ekf_pose_at_a_time_leaves_the_filter_unchanged():
+    from indoorpose.filters.fusion import PlanarFusion, unicycle_step
+    from indoorpose.measurements import WheelOdometry
+
+    f = PlanarFusion(np.array([0.0, 0.0, 0.1, 0.0, 0.0]), np.eye(5) * 0.01)
+    f.add(WheelOdometry(0.5, 1.0, 0.3))
+    x, P, t = f.x.copy(), f.P.copy(), f.t
+    got = f.pose_at(1.5)
+    np.testing.assert_allclose(got, unicycle_step(x, 1.0)[0][:3])
+    np.testing.assert_array_equal(f.x, x)
+    np.testing.assert_array_equal(f.P, P)
+    assert f.t == t
+    np.testing.assert_array_equal(f.pose_at(0.0), x[:3])  # before the filter's time: the current pose
+
+
+def test_amcl_moves_by_the_odometry_sources_increments():
+    from indoorpose.filters.fused_amcl import AmclOnOdometry, WheelDeadReckoning
+    from indoorpose.measurements import WheelOdometry
+
+    rng = np.random.default_rng(2)
+    g = office_map(rng)
+    lidar = Lidar2D()
+    from indoorpose.experiments.lidar_experiment import corridor_run
+
+    truth, _ = corridor_run(g, rng, 3.0)
+    start = truth[0]
+    mcl = LidarMCL(g, LidarMCLConfig(max_particles=1000, min_particles=1000, alphas=(0.0, 0.0, 0.0, 0.0)),
+                   np.random.default_rng(3))
+    mcl.init_pose(start, np.diag([1e-4, 1e-4, 1e-5]))
+    amcl = AmclOnOdometry(mcl, WheelDeadReckoning(start))
+    amcl.scan(0.0, lidar.scan(g, start, rng))
+    before = amcl.estimate()[0]
+    # 1 s at 1 m/s straight ahead: noise-free motion moves every particle by 1 m along its heading
+    amcl.add(WheelOdometry(0.0, 1.0, 0.0))
+    moved = start + np.array([math.cos(start[2]), math.sin(start[2]), 0.0])
+    amcl.scan(1.0, lidar.scan(g, moved, rng))
+    after = amcl.estimate()[0]
+    np.testing.assert_allclose(after[:2] - before[:2], moved[:2] - start[:2], atol=0.05)

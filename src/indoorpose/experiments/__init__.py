@@ -49,6 +49,8 @@ CATALOGUE: dict[str, tuple[str, str, str]] = {
         "global localization with and without GIRC pre-retrieval"),
     "lidar-mcl": ("lidar_experiment", "LIDAR_MCL",
         "LIDAR AMCL on a simulated office: tracking, global start, update when still"),
+    "lidar-fusion": ("lidar_fusion_experiment", "LIDAR_FUSION",
+        "seed 004: LIDAR AMCL on raw wheel odometry vs on the EKF's fused odometry vs the EKF alone, wheel slip"),
     "startup": ("startup_experiment", "STARTUP",
         "start-up after the robot was moved while off: seed scheme vs AMCL vs global"),
     "calibration-convergence": ("calibration_experiment", "CALIBRATION_CONVERGENCE",

@@ -7,7 +7,8 @@ with 2 % scale and heading-rate noise); the LIDAR is RPLIDAR A1-like (360 beams,
   the true start; position error along the run;
 - global localization: uniform start; metres driven until the error stays under 0.5 m for 10 scans;
 - standing still (seed 4.3): the filter started 0.8 m off with the seed's covariance while the robot
-  stands; error after 20 scans with and without the update-when-still rule.
+  stands; error after 20 scans (the same scans for every rule) with ours (update while the position
+  covariance is above 0.001 m^2), the rule as the seed prints it (below) and none (AMCL waits for motion).
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ def run_lidar_mcl(seed: int = 0, quick: bool = False, progress: ProgressFn | Non
     length = 15.0 if quick else 40.0
     cfg = LidarMCLConfig(max_particles=2000, global_particles=8000) if quick else LidarMCLConfig()
     track, glob = [], []
-    tick = Ticks(progress, 3 * n_rep)  # a tracking and a global run per drive, then the standing-still pairs
+    tick = Ticks(progress, 3 * n_rep)  # a tracking and a global run per drive, then the standing-still rules
     for r in tick.over(range(n_rep), 2):
         truth, odo = corridor_run(grid, rng, length)
         mcl = LidarMCL(grid, cfg, np.random.default_rng([seed, r, 1]))
@@ -87,23 +88,26 @@ def run_lidar_mcl(seed: int = 0, quick: bool = False, progress: ProgressFn | Non
         e = _run(mcl, grid, lidar, truth, odo, rng)
         ok = np.flatnonzero(np.convolve(e < 0.5, np.ones(10), "valid") == 10)
         glob.append((int(ok[0]) * 0.1 if len(ok) else None, e))
-    still = {}
-    for rule in (True, False):
-        errs = []
-        for r in tick.over(range(n_rep), 0.5):
-            truth, _ = corridor_run(grid, rng, 1.0)
-            pose = truth[0]
-            mcl = LidarMCL(grid, LidarMCLConfig(max_particles=cfg.max_particles, update_when_still=rule),
+    # standing still: each rule on the same start offsets and the same scans (a paired comparison)
+    rules = {"above": dict(update_when_still=True, still_rule="above"),
+             "below": dict(update_when_still=True, still_rule="below"), "off": dict(update_when_still=False)}
+    still: dict[str, list] = {k: [] for k in rules}
+    for r in tick.over(range(n_rep)):
+        truth, _ = corridor_run(grid, rng, 1.0)
+        pose = truth[0]
+        scans = [lidar.scan(grid, pose, rng) for _ in range(20)]
+        off = pose + np.array([0.8 * math.cos(r), 0.8 * math.sin(r), 0.1])
+        for key, kw in rules.items():
+            mcl = LidarMCL(grid, LidarMCLConfig(max_particles=cfg.max_particles, **kw),
                            np.random.default_rng([seed, r, 3]))
-            off = pose + np.array([0.8 * math.cos(r), 0.8 * math.sin(r), 0.1])
             mcl.init_pose(off, SEED_COV)
-            mcl._moved = False  # at rest: ROS AMCL waits for motion before its first update
-            for _ in range(20):
+            mcl.at_rest()  # ROS AMCL waits for motion before its first update
+            updates = 0
+            for ranges in scans:
                 mcl.predict(pose, pose)
-                mcl.update(lidar.scan(grid, pose, rng))
+                updates += mcl.update(ranges)
             est, _ = mcl.estimate()
-            errs.append(float(np.hypot(*(est[:2] - pose[:2]))))
-        still[rule] = np.array(errs)
+            still[key].append((float(np.hypot(*(est[:2] - pose[:2]))), updates))
     t_all = np.concatenate([x[20:] for x in track])
     found = [g for g, _ in glob if g is not None]
     after = np.concatenate([e[int(g / 0.1):] for g, e in glob if g is not None]) if found else np.array([np.nan])
@@ -113,26 +117,29 @@ def run_lidar_mcl(seed: int = 0, quick: bool = False, progress: ProgressFn | Non
         {"case": "global localization (uniform start)", "runs": n_rep, "localized": len(found),
          "median_m_driven": float(np.median(found)) if found else None,
          "max_m_driven": float(max(found)) if found else None, "mean_m_after": float(np.nanmean(after))},
-        {"case": "standing still, update-when-still (seed 4.3)", "runs": n_rep,
-         "median_m": float(np.median(still[True])), "max_m": float(still[True].max())},
-        {"case": "standing still, AMCL waits for motion", "runs": n_rep,
-         "median_m": float(np.median(still[False])), "max_m": float(still[False].max())},
     ]
+    for key, case in (("above", "standing still, update while cov > 0.001 (ours)"),
+                      ("below", "standing still, update while cov < 0.001 (seed 4.3 as printed)"),
+                      ("off", "standing still, AMCL waits for motion")):
+        e = np.array([x[0] for x in still[key]])
+        rows.append({"case": case, "runs": n_rep, "median_m": float(np.median(e)), "max_m": float(e.max()),
+                     "updates_median": float(np.median([x[1] for x in still[key]]))})
     cells = [
         [rows[0]["case"], n_rep, f"{rows[0]['mean_m']:.3f}", f"{rows[0]['p95_m']:.3f}", f"{rows[0]['max_m']:.3f}", "-"],
         [rows[1]["case"], n_rep, f"{rows[1]['mean_m_after']:.3f}" if found else "-", "-", "-",
          f"{len(found)}/{n_rep} localized, median {rows[1]['median_m_driven']:.1f} m, max "
          f"{rows[1]['max_m_driven']:.1f} m driven" if found else f"0/{n_rep} localized"],
-        [rows[2]["case"], n_rep, "-", "-", f"{rows[2]['max_m']:.3f}", f"median {rows[2]['median_m']:.3f} m after 20 scans"],
-        [rows[3]["case"], n_rep, "-", "-", f"{rows[3]['max_m']:.3f}", f"median {rows[3]['median_m']:.3f} m after 20 scans"],
-    ]
+    ] + [[r["case"], n_rep, "-", "-", f"{r['max_m']:.3f}",
+           f"median {r['median_m']:.3f} m after 20 scans ({r['updates_median']:.0f} updates)"] for r in rows[2:]]
     text = "\n".join([
         f"lidar-mcl: AMCL with a simulated RPLIDAR A1 (360 beams, 12 m, 1 cm) on a {grid.shape[1] * grid.resolution:.0f} x "
         f"{grid.shape[0] * grid.resolution:.0f} m office (seed {seed}), {cfg.max_particles} particles max "
         f"({cfg.global_particles} for a global start), KLD sampling, {length:.0f} m corridor drives",
         format_table(["case", "runs", "mean err m", "p95 m", "max m", "notes"], cells),
         "",
-        "seed 004 reports no accuracy figures for its AMCL; it describes the standing-still update (4.3), measured here",
+        "seed 004 reports no accuracy figures for its AMCL; it describes the standing-still update (4.3), measured here: "
+        "as printed (update while the covariance is below 0.001) the filter never updates from a wrong start, whose "
+        "covariance is far above it; ours updates until it has settled",
     ])
     return ExperimentResult(text, rows, {"rows": rows})
 

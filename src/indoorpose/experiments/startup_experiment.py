@@ -69,7 +69,7 @@ def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None 
             else:
                 decision = StartupDecision("global", None, None, "global")
             mcl.start(decision)
-            mcl._moved = False
+            mcl.at_rest()
             errs = []
             for _ in range(STAND):  # standing at power-up
                 mcl.predict(path[0], path[0])

@@ -160,6 +160,15 @@ class PlanarFusion:
         """Current covariance."""
         return self.ekf.P
 
+    def pose_at(self, t: float) -> NDArray[np.float64]:
+        """``(x, y, phi)`` predicted to time ``t`` (s) from the current state, the filter unchanged.
+
+        For ``t`` before the filter's time, the current pose.
+        """
+        dt = float(t) - self.t
+        x = unicycle_step(self.ekf.x, dt)[0] if dt > 0 else self.ekf.x
+        return np.array(x[:3], dtype=float)
+
     def _predict_to(self, t: float) -> None:
         dt = t - self.t
         if dt > 0:

@@ -11,14 +11,19 @@ the per-beam likelihoods are combined as ``1 + sum p^3`` (a tempered product: be
 independent) over ``beam_skip``-subsampled beams.
 
 Seed 004 section 4.3: ROS AMCL updates only after the robot has moved; with ``update_when_still``
-the filter also updates from LIDAR while the robot stands, as long as the position covariance is
-above ``still_cov_threshold`` (m^2), so that a wrong start converges without driving.
+the filter also updates from LIDAR while the robot stands. The seed prints the condition as "the
+covariance of the robot's position is less than 0.001"; an update allowed only once the filter has
+converged cannot correct a wrong start, which is what the rule is for, so ours updates while the
+trace of the position covariance is *above* ``still_cov_threshold`` (m^2) and stops once it is
+settled (``still_rule="above"``). ``still_rule="below"`` is the condition as printed;
+``indoorpose experiment lidar-mcl`` measures both.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,7 +37,12 @@ __all__ = ["LidarMCLConfig", "LidarMCL", "kld_sample_count", "beam_log_likelihoo
 
 @dataclass(frozen=True)
 class LidarMCLConfig:
-    """Settings (defaults as ROS AMCL's where it has them)."""
+    """Settings (defaults as ROS AMCL's where it has them).
+
+    ``update_when_still``, ``still_rule`` and ``still_cov_threshold`` are seed 004's update while
+    standing (module docstring): with the robot still, update while the trace of the position
+    covariance (m^2) is above (ours) or below (as printed) the threshold.
+    """
 
     min_particles: int = 500
     max_particles: int = 5000
@@ -51,6 +61,7 @@ class LidarMCLConfig:
     recovery_alpha_fast: float = 0.1
     update_when_still: bool = True
     still_cov_threshold: float = 0.001
+    still_rule: Literal["above", "below"] = "above"
     still_jitter_m: float = 0.02
     still_jitter_rad: float = 0.01
     update_min_d: float = 0.05
@@ -61,6 +72,8 @@ class LidarMCLConfig:
             raise ValueError("need 1 <= min_particles <= max_particles")
         if not (0 <= self.recovery_alpha_slow <= self.recovery_alpha_fast <= 1):
             raise ValueError("need 0 <= recovery_alpha_slow <= recovery_alpha_fast <= 1")
+        if self.still_rule not in ("above", "below"):
+            raise ValueError(f"still_rule must be 'above' or 'below', got {self.still_rule!r}")
 
 
 def kld_sample_count(k: NDArray | int, err: float = 0.01, z: float = 0.99) -> NDArray:
@@ -209,6 +222,10 @@ class LidarMCL:
         d = np.column_stack([self.particles[:, :2] - m, np.angle(np.exp(1j * (self.particles[:, 2] - ph)))])
         return np.array([m[0], m[1], ph]), (d * w[:, None]).T @ d
 
+    def at_rest(self) -> None:
+        """Forget any motion since the last update: the next update waits for motion (or the standing rule)."""
+        self._moved = False
+
     def predict(self, odo_prev: NDArray, odo_now: NDArray) -> None:
         """Move the particles by an odometry increment (x, y, phi poses)."""
         odo_prev, odo_now = np.asarray(odo_prev, float), np.asarray(odo_now, float)
@@ -222,11 +239,14 @@ class LidarMCL:
         """Weight by a scan and resample (KLD); returns whether an update was made.
 
         Updates when the robot has moved enough since the last update (AMCL), or - with
-        ``update_when_still`` - while it stands, if the position covariance is above
-        ``still_cov_threshold`` (seed 004 section 4.3).
+        ``update_when_still`` - while it stands, if the trace of the position covariance is above
+        (``still_rule="above"``) or below (``"below"``, as seed 004 section 4.3 prints it)
+        ``still_cov_threshold``.
         """
         cfg = self.config
-        still_ok = cfg.update_when_still and np.trace(self.position_cov()) > cfg.still_cov_threshold
+        spread = float(np.trace(self.position_cov()))
+        unsure = spread > cfg.still_cov_threshold
+        still_ok = cfg.update_when_still and (unsure if cfg.still_rule == "above" else not unsure)
         if not (self._moved or still_ok):
             return False
         moving = self._moved
