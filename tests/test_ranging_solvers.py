@@ -10,7 +10,7 @@ from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 import indoorpose
-from indoorpose.solvers import classical_mds, mds_locate, procrustes, range_weights, rigid_ls, srls, srls_cost
+from indoorpose.solvers import classical_mds, mds_locate, procrustes, range_weights, rigid_ls, smacof, srls, srls_cost
 
 
 def _brute_srls(X, r, w, rng, starts=40):
@@ -153,6 +153,50 @@ def test_mds_locate_noise_free(d):
     fix = mds_locate(X, np.linalg.norm(X - s, axis=1))
     assert fix.ok and fix.method == "mds"
     np.testing.assert_allclose(fix.position, s, atol=1e-9)
+
+
+@given(st.integers(0, 2**32 - 1), st.sampled_from([2, 3]), st.floats(0.0, 0.3))
+@settings(max_examples=40, deadline=None)
+def test_smacof_lowers_the_stress_of_the_classical_start(seed, d, noise):
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(-4, 4, (9, d))
+    delta = np.sqrt(np.sum((P[:, None] - P[None]) ** 2, axis=-1))
+    E = rng.normal(0, noise, delta.shape)
+    delta = np.abs(delta + np.triu(E, 1) + np.triu(E, 1).T)
+    start = classical_mds(delta**2, d)
+
+    def raw_stress(Y, W=None):
+        dd = np.sqrt(np.sum((Y[:, None] - Y[None]) ** 2, axis=-1))
+        return 0.5 * float(np.sum((1.0 if W is None else W) * (dd - delta) ** 2))
+
+    Y, s = smacof(delta, start)
+    assert s == pytest.approx(raw_stress(Y), rel=1e-9, abs=1e-12)
+    assert s <= raw_stress(start) * (1 + 1e-12) + 1e-12
+    if noise == 0:
+        assert s < 1e-12  # exact distances: the configuration itself
+    # weights: pairs with weight 0 do not count
+    W = np.ones_like(delta)
+    W[0, 1:] = W[1:, 0] = 0.0
+    Yw, sw = smacof(delta, start, W)
+    assert sw == pytest.approx(raw_stress(Yw, W * (1 - np.eye(9))), rel=1e-9, abs=1e-12)
+
+
+def test_mds_with_stress_minimisation_places_the_sensor():
+    rng = np.random.default_rng(9)
+    e_c, e_s = [], []
+    for _ in range(100):
+        X = rng.uniform(0, 7, (10, 3))
+        s = rng.uniform(1, 6, 3)
+        r = np.linalg.norm(X - s, axis=1) + rng.normal(0, 0.03, 10)
+        a, b = mds_locate(X, r), mds_locate(X, r, stress=True)
+        assert b.ok and b.method == "mds-smacof"
+        e_c.append(np.linalg.norm(a.position - s))
+        e_s.append(np.linalg.norm(b.position - s))
+    # both noise-free exact; with noise the stress refinement is no worse than classical MDS here
+    X = rng.uniform(0, 7, (8, 3))
+    s = rng.uniform(1, 6, 3)
+    np.testing.assert_allclose(mds_locate(X, np.linalg.norm(X - s, axis=1), stress=True).position, s, atol=1e-6)
+    assert np.median(e_s) <= 1.05 * np.median(e_c)
 
 
 def test_srls_beats_mds_with_noise_on_average():

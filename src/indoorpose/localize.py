@@ -38,21 +38,22 @@ class LocateConfig:
     resection : ResectionConfig
         The resection's settings, among them ``weighting`` (Tukey or unit) and ``tukey_c``; e.g.
         ``LocateConfig(resection=ResectionConfig(weighting="unit"))``.
-    method : {"resection", "ls", "srls", "mds"}
+    method : {"resection", "ls", "srls", "mds", "mds-smacof"}
         ``resection`` (collinearity equations, seed 000) or, from each marker's pose in the camera
-        frame (seed 002): ``ls`` (3D-3D fit), ``srls`` or ``mds`` (distances only).
+        frame (seed 002): ``ls`` (3D-3D fit), ``srls``, ``mds`` (classical) or ``mds-smacof`` (classical
+        refined by stress minimisation) (distances only).
     ls_model : {"rigid", "affine12"}
         For ``ls``: the rigid fit or the seed's 12-parameter LS.
     srls_weights : {"none", "model"}
         For ``srls``: unweighted (the seed) or inverse range variances from the default noise model.
     known_height_m : float or None
-        For ``srls``/``mds``: the camera height when known (solve in 2D).
+        For ``srls``/``mds``/``mds-smacof``: the camera height when known (solve in 2D).
     """
 
     observations: Literal["corners", "center"] = "corners"
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     resection: ResectionConfig = field(default_factory=ResectionConfig)
-    method: Literal["resection", "ls", "srls", "mds"] = "resection"
+    method: Literal["resection", "ls", "srls", "mds", "mds-smacof"] = "resection"
     ls_model: Literal["rigid", "affine12"] = "rigid"
     srls_weights: Literal["none", "model"] = "none"
     known_height_m: float | None = None
@@ -206,8 +207,8 @@ class Localizer:
         self.config = config or LocateConfig()
         if self.config.observations not in ("corners", "center"):
             raise ValueError(f"observations must be 'corners' or 'center', got {self.config.observations!r}")
-        if self.config.method not in ("resection", "ls", "srls", "mds"):
-            raise ValueError(f"method must be resection, ls, srls or mds, got {self.config.method!r}")
+        if self.config.method not in ("resection", "ls", "srls", "mds", "mds-smacof"):
+            raise ValueError(f"method must be resection, ls, srls, mds or mds-smacof, got {self.config.method!r}")
         coded = [m.id for m in site if is_coded(m.family)]
         self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=coded or None)
 

@@ -36,7 +36,7 @@ __all__ = [
     "rotation_angle_deg", "DEFAULT_RANGE_NOISE", "choose_candidate",
 ]
 
-RangingMethod = Literal["ls", "srls", "mds"]
+RangingMethod = Literal["ls", "srls", "mds", "mds-smacof"]
 
 
 @dataclass
@@ -273,7 +273,7 @@ class RangingLocate(Result):
 
     Attributes
     ----------
-    method : {"ls", "srls", "mds"}
+    method : {"ls", "srls", "mds", "mds-smacof"}
     camera_center : ndarray, shape (3,)
         World metres (NaN when failed).
     covariance : ndarray, shape (3, 3)
@@ -337,9 +337,10 @@ def locate_from_tags(
     Parameters
     ----------
     tags : list of TagPose
-    method : {"ls", "srls", "mds"}
+    method : {"ls", "srls", "mds", "mds-smacof"}
         ``ls``: 3D-3D fit of the markers' camera-frame positions to their world positions;
-        ``srls``/``mds``: from the distances only.
+        ``srls``/``mds``/``mds-smacof``: from the distances only (``mds-smacof``: classical MDS refined by
+        stress minimisation).
     ls_model : {"rigid", "affine12"}
         See :func:`indoorpose.solvers.rigid_ls` (``affine12`` is the seed's 12-parameter LS).
     range_offset_m : float
@@ -362,8 +363,8 @@ def locate_from_tags(
     -------
     RangingLocate
     """
-    if method not in ("ls", "srls", "mds"):
-        raise ValueError(f"method must be 'ls', 'srls' or 'mds', got {method!r}")
+    if method not in ("ls", "srls", "mds", "mds-smacof"):
+        raise ValueError(f"method must be 'ls', 'srls', 'mds' or 'mds-smacof', got {method!r}")
     if weights not in ("none", "model"):
         raise ValueError(f"weights must be 'none' or 'model', got {weights!r}")
     n = len(tags)
@@ -403,7 +404,7 @@ def locate_from_tags(
                                                                    [m.size for m in markers]))
             fix = srls(anchors, r, w)
         else:
-            fix = mds_locate(anchors, r)
+            fix = mds_locate(anchors, r, stress=method == "mds-smacof")
     except ValueError as exc:
         return RangingLocate(status="failed", reason=str(exc), method=method, tags=tags, warnings=warnings)
     if not fix.ok:

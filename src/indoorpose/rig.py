@@ -53,7 +53,7 @@ __all__ = [
     "RigCamera", "CameraRig", "RigLocateConfig", "RigLocateResult", "RigLocalizer", "R_rig_to_cam_from_angles",
 ]
 
-RigMethod = Literal["resection", "average", "ls", "srls", "mds"]
+RigMethod = Literal["resection", "average", "ls", "srls", "mds", "mds-smacof"]
 
 @dataclass(frozen=True)
 class RigLocateConfig:
@@ -61,7 +61,7 @@ class RigLocateConfig:
 
     Attributes
     ----------
-    method : {"resection", "average", "ls", "srls", "mds"}
+    method : {"resection", "average", "ls", "srls", "mds", "mds-smacof"}
     observations : {"corners", "center"}
         For the resections: each marker's four corners, or its centre only (coded targets always give their
         centre).
@@ -142,8 +142,8 @@ class RigLocalizer:
         self.site = site
         self.rig = rig
         self.config = config or RigLocateConfig()
-        if self.config.method not in ("resection", "average", "ls", "srls", "mds"):
-            raise ValueError(f"method must be resection, average, ls, srls or mds, got {self.config.method!r}")
+        if self.config.method not in ("resection", "average", "ls", "srls", "mds", "mds-smacof"):
+            raise ValueError(f"method must be resection, average, ls, srls, mds or mds-smacof, got {self.config.method!r}")
         if self.config.observations not in ("corners", "center"):
             raise ValueError(f"observations must be 'corners' or 'center', got {self.config.observations!r}")
 
@@ -258,7 +258,7 @@ class RigLocalizer:
         focal = float(np.mean([c.camera.fx for c in self.rig]))
         return locate_from_tags(tags, method, ls_model=cfg.ls_model, weights=cfg.srls_weights, focal_px=focal,
                                 noise=cfg.range_noise, positions=P,
-                                known_height_m=cfg.known_height_m if method in ("srls", "mds") else None)
+                                known_height_m=cfg.known_height_m if method in ("srls", "mds", "mds-smacof") else None)
 
     def _range(self, detections, counts) -> RigLocateResult:
         cfg = self.config

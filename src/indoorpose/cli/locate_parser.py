@@ -44,10 +44,10 @@ def add_parser(sub) -> None:
 
 def add_solver_arguments(p) -> None:
     """The pose-solver options shared by ``locate`` and ``track``."""
-    p.add_argument("--method", choices=["resection", "ls", "srls", "mds"], default="resection",
+    p.add_argument("--method", choices=["resection", "ls", "srls", "mds", "mds-smacof"], default="resection",
                    help="resection (collinearity, default); or from each marker's pose in the camera frame: "
-                        "ls (3D-3D fit), srls or mds (distances only; seed 002). With --rig, resection is the "
-                        "joint rig resection")
+                        "ls (3D-3D fit), srls, mds or mds-smacof (distances only, seed 002; mds-smacof: classical "
+                        "MDS refined by stress minimisation). With --rig, resection is the joint rig resection")
     p.add_argument("--ls-model", choices=["rigid", "affine12"], default="rigid",
                    help="ls: rigid fit (default) or the seed's 12-parameter LS (fails for coplanar markers)")
     p.add_argument("--srls-weights", choices=["none", "model"], default="none",

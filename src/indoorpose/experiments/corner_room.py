@@ -5,7 +5,8 @@ seed's camera (fx=1256, fy=1252, cx=694, cy=373) from the ten ground-truth posit
 Table 3, looking at the tags' centroid, and localized from the detected tags. The seed's LS
 result, RMSE and error ratio (RMSE / distance to the room origin) are printed beside ours.
 
-Two scenarios: *ideal* (the map and the calibration are exact) and *survey+calib*, with the
+Every method localizes the same detections: our resection (unit or Tukey weight; corners or centres) and the
+seed's 12-parameter LS of the tags' poses in the camera frame (``ls12``). Two scenarios: *ideal* (the map and the calibration are exact) and *survey+calib*, with the
 error sources the seed had and a perfect simulation lacks: tag centres surveyed with a laser
 meter (sigma 3 mm per coordinate; the three measurements of Table 2 spread by 1-4 mm), and a
 calibration off by sigma 0.5 % in focal length and 3 px in principal point (section 7.1 shows
@@ -76,7 +77,12 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
     renderer = Renderer(site, cam, RenderOptions(noise_std=3.0, blur_sigma=0.7, gradient=0.2), room=corner_room())
     locs = {w: Localizer(site, cam, LocateConfig(resection=ResectionConfig(weighting=w))) for w in ("unit", "tukey")}
     locs["tukey-centre"] = Localizer(site, cam, LocateConfig(observations="center"))
-    real_names = ("real-unit", "real-tukey")
+    # the seed's method: the 12-parameter LS of the tags' poses in the camera frame (section 6.3)
+    locs["ls12"] = Localizer(site, cam, LocateConfig(method="ls", ls_model="affine12"))
+    real_configs = {"real-unit": LocateConfig(resection=ResectionConfig(weighting="unit")),
+                    "real-tukey": LocateConfig(resection=ResectionConfig(weighting="tukey")),
+                    "real-ls12": LocateConfig(method="ls", ls_model="affine12")}
+    real_names = tuple(real_configs)
     table = seed_table("corner_room_positions")
     gt = table.array("gt_x", "gt_y", "gt_z")
     seed_ls = table.array("ls_x", "ls_y", "ls_z")
@@ -102,7 +108,7 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
                 errs[m].append(float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan"))
             surveyed, calibrated = _surveyed(site, rng), _calibrated(cam, rng)
             for m in real_names:
-                loc = Localizer(surveyed, calibrated, LocateConfig(resection=ResectionConfig(weighting=m.split("-")[1])))
+                loc = Localizer(surveyed, calibrated, real_configs[m])
                 r = loc.locate_detections(dets)
                 errs[m].append(float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan"))
         row = {"position": i + 1, "gt": gt[i].tolist(), "distance_m": float(dist[i]),
@@ -141,7 +147,8 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
         f"mean error ratio: seed LS {100 * summary['seed_mean_error_ratio']:.2f}%, "
         + ", ".join(f"{m} {100 * summary[f'{m}_mean_error_ratio']:.2f}%" for m in (*locs, *real_names)),
         f"real-*: survey sigma {1000 * SURVEY_SIGMA_M:.0f} mm, focal sigma {100 * FOCAL_SIGMA_REL:.1f}%, "
-        f"principal point sigma {PRINCIPAL_SIGMA_PX:.0f} px; the seed's laser-meter ground truth error is not modelled",
+        f"principal point sigma {PRINCIPAL_SIGMA_PX:.0f} px; the seed's laser-meter ground truth error is not modelled; "
+        "ls12 = the seed's 12-parameter LS of the tags' camera-frame poses, on the same detections",
     ])
     return ExperimentResult(text, rows, summary)
 
@@ -150,7 +157,8 @@ def plot_corner_room(result: ExperimentResult, out: Path) -> list[str]:
     """Error ratio per position: the seed's LS beside ours (ideal and with survey/calibration errors)."""
     rows = result.rows
     groups = [str(r["position"]) for r in rows]
-    ours = {m: [100 * r[f"{m}_error_ratio"] for r in rows] for m in ("tukey", "real-unit", "real-tukey")
+    ours = {m: [100 * r[f"{m}_error_ratio"] for r in rows] for m in ("tukey", "ls12", "real-unit", "real-tukey",
+                                                                        "real-ls12")
             if f"{m}_error_ratio" in rows[0]}
     return [bar_figure(out / "corner_room.png", groups, ours, "error ratio [%]",
                        "corner-room: error ratio per position (hatched: seed 002 Table 3)", xlabel="position (seed 002 Table 3)",

@@ -101,7 +101,7 @@ def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | N
     S = seed_table("corner_room_positions").array("gt_x", "gt_y", "gt_z")[0]
     dist0 = float(np.linalg.norm(S))
     target = np.mean([m.center for m in site], axis=0)
-    methods = ("mds", "srls", "ls", "ls_rigid")
+    methods = ("mds", "mds-smacof", "srls", "ls", "ls_rigid")
     scen = {"ideal": 1.0, f"tag size +{100 * (TAG_SCALE_ERROR - 1):.0f}%": TAG_SCALE_ERROR}
     errs = {(sc, m): [] for sc in scen for m in methods}
     ests = {(sc, m): [] for sc in scen for m in methods}
@@ -120,7 +120,7 @@ def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | N
                 r = locate_from_tags(tags, method, ls_model=model)
                 errs[(sc, m)].append(_err(r.camera_center, S))
                 ests[(sc, m)].append(r.camera_center)
-    label = {"mds": "MDS", "srls": "SRLS", "ls": "LS (12-param)", "ls_rigid": "LS (rigid)"}
+    label = {"mds": "MDS", "mds-smacof": "MDS + SMACOF", "srls": "SRLS", "ls": "LS (12-param)", "ls_rigid": "LS (rigid)"}
     rows, cells = [], []
     for sc in scen:
         for m in methods:
@@ -226,6 +226,7 @@ BC129_METHODS = {
     # key: (label, RigLocateConfig overrides)
     "ls": ("LS", {"method": "ls", "ls_model": "affine12"}),
     "mds": ("MDS", {"method": "mds"}),
+    "mds_smacof": ("MDS+SMACOF", {"method": "mds-smacof"}),
     "srls": ("SRLS", {"method": "srls", "srls_weights": "model"}),
     "srls_seed": ("SRLS seed", {"method": "srls", "range_model": "seed"}),
     "srls_unweighted": ("SRLS unw.", {"method": "srls"}),
@@ -249,12 +250,14 @@ def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool, tick: Ti
                   for key, (_, over) in BC129_METHODS.items()}
     rows, cells6, cells9 = [], [], []
     all_ratio = {k: [] for k in BC129_METHODS}
-    k141 = rig.names.index("cam141")
     for pose in bc129_rig_poses():
         C = pose["center"]
         dist0 = float(np.linalg.norm(C))
         errs = {k: [] for k in BC129_METHODS}
-        cam141_errs, n_seen, n_used = [], [], []
+        ls_errs: dict[str, list] = {name: [] for name in rig.names}
+        ls_why: dict[str, list] = {name: [] for name in rig.names}
+        ls_tags: dict[str, list] = {name: [] for name in rig.names}
+        n_seen, n_used = [], []
         for _ in tick.over(range(n_rep)):
             Rw2r = yaw_rotation(pose["yaw_rad"] + rng.normal(0, 0.01))
             dets = render_rig(renderer, rig, Rw2r, C, rng, detector)
@@ -264,11 +267,16 @@ def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool, tick: Ti
             for key, loc in localizers.items():
                 r = loc.locate_detections(dets)
                 errs[key].append(_err(r.rig_center, C) if r.ok else float("nan"))
-            # Table 6: camera 141 alone with the 12-parameter LS, against camera 141's position
-            _, C141 = rig.cameras[k141].pose_world(Rw2r, C)
-            tags, _ = tag_poses_in_camera(dets[k141], site, rig.cameras[k141].camera)
-            r141 = locate_from_tags(tags, "ls", ls_model="affine12")
-            cam141_errs.append(_err(r141.camera_center, C141) if r141.ok else float("nan"))
+            # Table 6: one camera alone with the 12-parameter LS, against that camera's position; every camera,
+            # so that the table shows which of them can apply it
+            for k, name in enumerate(rig.names):
+                _, Ck = rig.cameras[k].pose_world(Rw2r, C)
+                tags, _ = tag_poses_in_camera(dets[k], site, rig.cameras[k].camera)
+                rk = locate_from_tags(tags, "ls", ls_model="affine12")
+                ls_tags[name].append(len(dets[k]))
+                ls_errs[name].append(_err(rk.camera_center, Ck) if rk.ok else float("nan"))
+                ls_why[name].append("ok" if rk.ok else "coplanar" if "plane" in rk.reason else
+                                    "< 4 tags" if "few" in rk.reason else rk.reason)
         row = {"position": pose["position"], "seed_n_tags": pose["n_tags"], "n_tags_detected": float(np.mean(n_seen)),
                "n_tags_used": float(np.mean(n_used)), "distance_m": dist0}
         seed_vals = {"ls": _err(pose["ls"], pose["ls_gt"]), "mds": _err(pose["mds"], C), "srls": _err(pose["srls"], C)}
@@ -284,14 +292,24 @@ def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool, tick: Ti
                 row[key]["seed_error_ratio"] = seed_vals[key] / s_dist
                 line9 += [f"{seed_vals[key]:.3f}", f"{100 * seed_vals[key] / s_dist:.2f}%"]
             line9 += [f"{rms:.3f}", f"{100 * rms / dist0:.2f}%"]
-        cam141 = _rms(cam141_errs)
-        d141 = float(np.linalg.norm(pose["ls_gt"]))
-        n141_failed = int(np.count_nonzero(~np.isfinite(cam141_errs)))
-        row["ls_cam141"] = {"rmse_m": cam141, "error_ratio": cam141 / d141, "seed_rmse_m": seed_vals["ls"],
-                            "seed_error_ratio": seed_vals["ls"] / d141, "failed": n141_failed}
-        ours141 = [f"{cam141:.3f}", f"{100 * cam141 / d141:.2f}%"] if np.isfinite(cam141) else ["failed", "-"]
-        cells6.append([pose["position"], "(%.3f, %.3f, %.3f)" % tuple(pose["ls_gt"]), f"{seed_vals['ls']:.3f}",
-                       f"{100 * seed_vals['ls'] / d141:.2f}%", *ours141, f"{n141_failed}/{n_rep}"])
+        cam = pose["ls_camera"]
+        d_cam = float(np.linalg.norm(pose["ls_gt"]))
+        per_camera = {}
+        for name in rig.names:
+            e = _rms(ls_errs[name])
+            failed = int(np.count_nonzero(~np.isfinite(ls_errs[name])))
+            per_camera[name] = {"rmse_m": e, "failed": failed, "tags": float(np.mean(ls_tags[name])),
+                                "why": max(set(ls_why[name]), key=ls_why[name].count)}
+        ours = per_camera[cam]["rmse_m"]
+        row["ls_table6"] = {"camera": cam, "rmse_m": ours, "error_ratio": ours / d_cam, "seed_rmse_m": seed_vals["ls"],
+                            "seed_error_ratio": seed_vals["ls"] / d_cam, "failed": per_camera[cam]["failed"],
+                            "per_camera": per_camera}
+        ours6 = [f"{ours:.3f}", f"{100 * ours / d_cam:.2f}%"] if np.isfinite(ours) else ["failed", "-"]
+        cells6.append([pose["position"], cam.replace("cam", ""), "(%.3f, %.3f)" % tuple(pose["ls_gt"][:2]),
+                       f"{seed_vals['ls']:.3f}", f"{100 * seed_vals['ls'] / d_cam:.2f}%", *ours6,
+                       " ".join(f"{n.replace('cam', '')}:" + (f"{per_camera[n]['rmse_m']:.3f}" if
+                                                              np.isfinite(per_camera[n]["rmse_m"]) else
+                                                              per_camera[n]["why"]) for n in rig.names)])
         rows.append(row)
         cells9.append(line9)
     return rows, cells6, cells9, all_ratio, noise, fit_info
@@ -350,9 +368,12 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None,
         f"({noise.c_px:.3f} d^2 / (f s))^2) m, bias {1000 * fit_info['bias_m']:+.1f} mm "
         f"(default detector: c = {noise_p.c_px:.3f} px)",
         "",
-        "Table 6 format: LS (12-parameter) of camera 141 alone, against camera 141's position",
-        format_table(["pos", "camera 141 truth", "seed RMSE", "seed ratio", "our RMSE", "our ratio", "failed"], cells6),
-        "(failed: camera 141 saw fewer than 4 tags or tags in one plane - the seed's 'nearly impossible' case)",
+        "Table 6 format: LS (12-parameter) of one camera alone, against that camera's position; cam = the camera "
+        "whose Table 7 position is Table 6's truth (x agrees; y differs by 0.24, 0.03, 0.03 m at positions 2, 3, 6)",
+        format_table(["pos", "cam", "seed truth x, y", "seed RMSE", "seed ratio", "our RMSE", "our ratio",
+                      "LS RMSE of each camera [m]"], cells6),
+        "(coplanar: the camera's tags lie in one plane, where the 12-parameter model is not determined - the seed's "
+        "'nearly impossible' case; < 4 tags: too few seen)",
         "",
         "Tables 8-9 format: rig centre error [m] (RMS over renderings) and error ratio (/ distance to the origin)",
         "SRLS = weighted by the fitted noise model, rig-frame distances; SRLS seed = unweighted, camera distance "

@@ -183,8 +183,12 @@ def bc129_rig_poses() -> list[dict]:
     Returns
     -------
     list of dict
-        ``position`` (1-7), ``center`` (3,), ``yaw_rad``, ``n_tags`` (seed Table 8), and the seed's
-        ``ls``, ``mds``, ``srls`` results and ``ls_gt`` (Table 6's ground truth, camera 141).
+        ``position`` (1-7), ``center`` (3,), ``yaw_rad``, ``n_tags`` (seed Table 8), the seed's
+        ``ls``, ``mds``, ``srls`` results, ``ls_gt`` (Table 6's ground truth), ``cameras`` (name ->
+        Table 7's position (3,)) and ``ls_camera``: the camera whose Table 7 position Table 6's truth is
+        ("the ground truth positions are those cameras which are able to apply LS"), the one nearest
+        in x, where every row agrees (y differs by 0.24, 0.03 and 0.03 m at positions 2, 3 and 6:
+        slips in one of the two tables).
     """
     t = seed_table("bc129_positions")
     out = []
@@ -198,9 +202,12 @@ def bc129_rig_poses() -> list[dict]:
             ideal = np.array([np.cos(np.radians(yaw)), np.sin(np.radians(yaw))])
             num += ideal[0] * off[1] - ideal[1] * off[0]
             den += ideal @ off
+        cams = {name: np.array([float(row[f"{name}_{a}"]) for a in "xyz"]) for name in SEED002_RIG_YAWS_DEG}
+        ls_gt = np.array([float(row[f"ls_gt_{a}"]) for a in "xyz"])
         out.append({
             "position": int(row["position"]), "center": gt, "yaw_rad": float(np.arctan2(num, den)),
-            "n_tags": int(row["n_tags"]),
+            "n_tags": int(row["n_tags"]), "cameras": cams,
+            "ls_camera": min(cams, key=lambda k: abs(cams[k][0] - ls_gt[0])),
             **{k: np.array([float(row[f"{k}_{a}"]) for a in "xyz"]) for k in ("ls", "mds", "srls", "ls_gt")},
         })
     return out

@@ -6,6 +6,7 @@ from indoorpose.solvers.ranging import (
     mds_locate,
     procrustes,
     range_weights,
+    smacof,
     srls,
     srls_cost,
 )
@@ -15,6 +16,6 @@ from indoorpose.solvers.robust import mad, tukey_psi, tukey_rho, tukey_weight
 
 __all__ = [
     "Resection", "ResectionConfig", "resect", "mad", "tukey_psi", "tukey_rho", "tukey_weight",
-    "RangingFix", "srls", "srls_cost", "classical_mds", "mds_locate", "procrustes", "range_weights",
+    "RangingFix", "srls", "srls_cost", "classical_mds", "smacof", "mds_locate", "procrustes", "range_weights",
     "RigidFit", "rigid_ls", "kabsch", "affine_extrinsic_ls",
 ]

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from indoorpose.solvers.result import Result
 
 __all__ = [
-    "RangingFix", "srls", "srls_cost", "classical_mds", "mds_locate", "range_weights", "procrustes",
+    "RangingFix", "srls", "srls_cost", "classical_mds", "smacof", "mds_locate", "range_weights", "procrustes",
 ]
 
 _RANK_TOL = 1e-7
@@ -531,6 +531,63 @@ def classical_mds(D_squared: ArrayLike, dim: int) -> NDArray[np.float64]:
     return evecs[:, idx] * np.sqrt(np.clip(evals[idx], 0.0, None))
 
 
+def smacof(distances: ArrayLike, init: ArrayLike, weights: ArrayLike | None = None, *, max_iter: int = 500,
+           tol: float = 1e-10) -> tuple[NDArray[np.float64], float]:
+    """Metric MDS by stress majorization (SMACOF, de Leeuw 1977), from a start configuration.
+
+    Minimises the raw stress ``sigma(X) = sum_{i<j} w_ij (d_ij(X) - delta_ij)^2`` by the Guttman
+    transform ``X <- V^+ B(X) X``, with ``V = sum_{i<j} w_ij (e_i - e_j)(e_i - e_j)^T`` and
+    ``B_ij = -w_ij delta_ij / d_ij(X)`` (0 where ``d_ij(X) = 0``), ``B_ii = -sum_{j != i} B_ij``; the
+    stress never increases. Written here (25 lines) rather than taken from scikit-learn, which
+    is not a dependency and whose ``smacof`` takes no weights.
+
+    Parameters
+    ----------
+    distances : array_like, shape (n, n)
+        Target distances ``delta_ij`` (not squared), symmetric, zero diagonal.
+    init : array_like, shape (n, dim)
+        Start (e.g. :func:`classical_mds`).
+    weights : array_like, shape (n, n), optional
+        ``w_ij >= 0``, symmetric; 1 everywhere by default.
+    max_iter : int
+    tol : float
+        Stop when the stress decreases by less than ``tol`` times itself.
+
+    Returns
+    -------
+    X : ndarray, shape (n, dim)
+    stress : float
+        ``sigma(X)`` at the returned configuration.
+    """
+    delta = np.asarray(distances, float)
+    X = np.array(init, dtype=float)
+    n = delta.shape[0]
+    if delta.shape != (n, n) or X.ndim != 2 or X.shape[0] != n:
+        raise ValueError(f"distances (n, n) and init (n, dim) must agree, got {delta.shape} and {X.shape}")
+    W = np.ones((n, n)) if weights is None else np.asarray(weights, float)
+    W = W * (1.0 - np.eye(n))
+    V = -W + np.diag(W.sum(axis=1))
+    V_pinv = np.linalg.pinv(V)
+
+    def stress(Y):
+        d = np.sqrt(np.sum((Y[:, None, :] - Y[None, :, :]) ** 2, axis=-1))
+        return 0.5 * float(np.sum(W * (d - delta) ** 2)), d
+
+    s_old, d = stress(X)
+    for _ in range(max_iter):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            B = np.where(d > 0, -W * delta / d, 0.0)
+        np.fill_diagonal(B, 0.0)
+        np.fill_diagonal(B, -B.sum(axis=1))
+        X = V_pinv @ B @ X
+        s_new, d = stress(X)
+        if s_old - s_new <= tol * max(s_old, 1e-300):
+            s_old = s_new
+            break
+        s_old = s_new
+    return X, s_old
+
+
 def procrustes(
     source: ArrayLike, target: ArrayLike, *, allow_reflection: bool = True
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -560,25 +617,31 @@ def procrustes(
     return Q, cb - Q @ ca
 
 
-def mds_locate(anchors: ArrayLike, ranges: ArrayLike) -> RangingFix:
-    """The sensor position by classical MDS of the anchors' and the sensor's distance matrix.
+def mds_locate(anchors: ArrayLike, ranges: ArrayLike, *, stress: bool = False) -> RangingFix:
+    """The sensor position by MDS of the anchors' and the sensor's distance matrix.
 
     The (n + 1) x (n + 1) squared-distance matrix holds the anchors' mutual distances (from their
-    known positions) and the measured ranges; its c-MDS configuration is aligned to the anchors
-    by Procrustes (rotation, reflection, translation), which places the sensor (seed 002
-    sections 6.3 and 7.3). Coplanar (3D) or collinear (2D) anchors admit two alignments that fit
-    them equally: both sensor positions are returned.
+    known positions) and the measured ranges; its c-MDS configuration (optionally refined by
+    SMACOF, which minimises the stress of the distances themselves: the seed's "stress function
+    to minimize result errors") is aligned to the anchors by Procrustes (rotation, reflection,
+    translation), which places the sensor (seed 002 sections 6.3 and 7.3). Coplanar (3D) or
+    collinear (2D) anchors admit two alignments that fit them equally: both sensor positions are
+    returned.
 
     Parameters
     ----------
     anchors : array_like, shape (n, d)
     ranges : array_like, shape (n,)
+    stress : bool
+        Refine the classical configuration by :func:`smacof` (``method == "mds-smacof"``).
 
     Returns
     -------
     RangingFix
-        ``method == "mds"``; ``cost`` is the SRLS cost at the MDS position (for comparison).
+        ``method == "mds"`` (``"mds-smacof"`` with ``stress``); ``cost`` is the SRLS cost at the MDS
+        position (for comparison).
     """
+    method = "mds-smacof" if stress else "mds"
     X, r, w = _validate(anchors, ranges, None)
     n, d = X.shape
     warnings: list[str] = []
@@ -588,12 +651,14 @@ def mds_locate(anchors: ArrayLike, ranges: ArrayLike) -> RangingFix:
     k = int(np.count_nonzero(sv > _RANK_TOL * max(float(sv[0]), 1e-300)))
     if k < d - 1 or k == 0:
         return RangingFix(status="failed", reason="degenerate geometry: the anchors " + (
-            "coincide" if k == 0 else "are collinear in 3D"), method="mds", position=np.full(d, np.nan),
+            "coincide" if k == 0 else "are collinear in 3D"), method=method, position=np.full(d, np.nan),
             candidates=np.zeros((0, d)))
     D = np.zeros((n + 1, n + 1))
     D[:n, :n] = np.sum((Xc[:, None, :] - Xc[None, :, :]) ** 2, axis=-1)
     D[:n, n] = D[n, :n] = r**2
     Y = classical_mds(D, d)
+    if stress:
+        Y, _ = smacof(np.sqrt(D), Y)
     Q, t = procrustes(Y[:n], Xc)
     s = Q @ Y[n] + t
     cands = [s]
@@ -611,5 +676,5 @@ def mds_locate(anchors: ArrayLike, ranges: ArrayLike) -> RangingFix:
     allc = np.array(cands) + c
     pos = allc[0]
     res, cost = _residuals_cost(pos, X, r, w)
-    return RangingFix(status="ok", method="mds", position=pos, candidates=allc, ambiguous=len(cands) > 1, cost=cost,
+    return RangingFix(status="ok", method=method, position=pos, candidates=allc, ambiguous=len(cands) > 1, cost=cost,
                       range_residuals_m=res, warnings=warnings, _covariance_inputs=(pos, X, r, w, False))
