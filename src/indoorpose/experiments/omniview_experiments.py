@@ -9,9 +9,10 @@ and the wheel odometry's drift. Every UT starts with no prior pose (global local
 is an estimation step with an error over 2.5 m (the seed's definition); errors are the distance
 of the largest-cluster estimate from the true position, averaged over all steps of all repetitions.
 
-- ``omniview-sigma`` (Table I): sigma of the Gaussian observation model 0.01-0.25, SOC and COC.
+- ``omniview-sigma`` (Table I): sigma of the Gaussian observation model 0.01-0.25, SOC and COC, our
+  filter and seed 003's plain filter (:meth:`MCLConfig.seed_filter`) on the same tours.
 - ``omniview-occlusion`` (Fig. 6): artificial occlusions (segments of Gaussian colour noise) over
-  0-80 % of each unknown view, SOC and COC.
+  0-80 % of each unknown view, SOC and COC, ours and the seed's filter on the same tours.
 - ``omniview-kidnap``: the robot is carried to another aisle mid-tour; steps and metres until
   the error stays under 1 m again, with and without grounded samples.
 """
@@ -151,13 +152,20 @@ def snapshot_errors(world: StoreWorld, rng: np.random.Generator, n_nodes: int = 
 
 def _tour_errors(graph: ReferenceGraph, configs: dict, r: int, odometry: NDArray, features: NDArray,
                  truth: NDArray, samples: int) -> dict:
-    """Errors of every config on one tour (filter seed ``[r, 7]``: the same whichever process runs it)."""
+    """Errors of every config on one tour (filter seed ``[r, 7]``: the same whichever process runs it).
+
+    A config is ``(method, sigma)`` for ours or ``(method, sigma, "seed")`` for seed 003's plain filter
+    (:meth:`MCLConfig.seed_filter`: sigma on the raw errors), or ``(method, model)`` (see :func:`_repeat`).
+    """
     out = {}
-    for k, (method, sigma) in configs.items():
+    for k, (method, sigma, *variant) in configs.items():
         gaussian = isinstance(sigma, float)
         model = GaussianModel(sigma) if gaussian else sigma
-        cfg = MCLConfig(n_samples=samples, method=method,
-                        scale=ErrorScaleConfig() if gaussian else ErrorScaleConfig.off())
+        if variant == ["seed"]:
+            cfg = MCLConfig.seed_filter(n_samples=samples, method=method)
+        else:
+            cfg = MCLConfig(n_samples=samples, method=method,
+                            scale=ErrorScaleConfig() if gaussian else ErrorScaleConfig.off())
         mcl = OmniviewMCL(graph, cfg, np.random.default_rng([r, 7]), model)
         out[k] = run_tour(mcl, odometry, features, truth).errors_m
     return out
@@ -193,6 +201,8 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     seed_rows = seed_table("mcl_observation_model").rows
     sigmas = [float(r["sigma"]) for r in seed_rows]
     configs = {(m, s): (m, s) for s in sigmas for m in ("soc", "coc")}
+    # seed 003's plain filter at every sigma, on the same tours
+    configs.update({(m, s, "seed"): (m, s, "seed") for s in sigmas for m in ("soc", "coc")})
     # the empirical model of seed Fig. 4, learned from snapshots at reference nodes; its Gaussian
     # fit defines the error unit in which sigma is swept (seed units: the fit is sigma = 0.1)
     snaps = {m: snapshot_errors(world, np.random.default_rng([seed, 21]), 40 if quick else 150,
@@ -201,10 +211,14 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     for m in ("soc", "coc"):
         configs[(m, "empirical")] = (m, emp[m])
     errs = _repeat(world, rng, n_rep, length, configs, samples=samples, jobs=jobs, tick=Ticks(progress, n_rep))
-    rows, cells = [], []
+    rows, cells, seed_cells = [], [], []
     for sr, s in zip(seed_rows, sigmas):
         soc, coc = tour_metrics(errs[("soc", s)]), tour_metrics(errs[("coc", s)])
-        rows.append({"sigma": s, "soc": soc, "coc": coc,
+        soc_p, coc_p = tour_metrics(errs[("soc", s, "seed")]), tour_metrics(errs[("coc", s, "seed")])
+        seed_cells.append([f"{s:.2f}", sr["soc_error"], sr["soc_loss_pct"], f"{soc_p['mean_error_m']:.2f}",
+                           f"{soc_p['sd_error_m']:.2f}", f"{soc_p['loss_pct']:.2f}", sr["coc_error"], sr["coc_loss_pct"],
+                           f"{coc_p['mean_error_m']:.2f}", f"{coc_p['sd_error_m']:.2f}", f"{coc_p['loss_pct']:.2f}"])
+        rows.append({"sigma": s, "soc": soc, "coc": coc, "seed_filter_soc": soc_p, "seed_filter_coc": coc_p,
                      "seed_soc": {"mean_error_m": float(sr["soc_error"]), "sd_error_m": float(sr["soc_sd"]),
                                   "loss_pct": float(sr["soc_loss_pct"])},
                      "seed_coc": {"mean_error_m": float(sr["coc_error"]), "sd_error_m": float(sr["coc_sd"]),
@@ -219,6 +233,7 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
                   f"{soc_e['loss_pct']:.2f}", "-", "-", "-", f"{coc_e['mean_error_m']:.2f}",
                   f"{coc_e['sd_error_m']:.2f}", f"{coc_e['loss_pct']:.2f}"])
     best = {m: min(rows, key=lambda r: r[m]["mean_error_m"])["sigma"] for m in ("soc", "coc")}
+    best_p = {m: min(rows, key=lambda r: r[f"seed_filter_{m}"]["mean_error_m"])["sigma"] for m in ("soc", "coc")}
     rows.append(rows_emp)
     snap_med = {m: float(np.median(emp[m].edges[:-1][emp[m].values >= 0.5])) if np.any(emp[m].values >= 0.5)
                 else None for m in ("soc", "coc")}
@@ -234,8 +249,15 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
         "",
         f"lowest mean error at sigma = {best['soc']:g} (SOC), {best['coc']:g} (COC); seed: 0.10 (SOC), 0.20 (COC)",
         "'empirical': the observation model learned from snapshots at reference nodes (seed Fig. 4)",
+        "",
+        "seed 003's plain filter on the same tours (MCLConfig.seed_filter: uniform start, sigma on the raw errors, no "
+        "adaptive scale, gain tracking or lock check; 6000 + 200 samples in the full run)",
+        format_table(["sigma", "seed SOC", "loss%", "filter SOC", "sd", "loss%", "seed COC", "loss%",
+                      "filter COC", "sd", "loss%"], seed_cells),
+        f"lowest mean error of the seed's filter at sigma = {best_p['soc']:g} (SOC), {best_p['coc']:g} (COC)",
     ])
     summary = {"best_sigma_soc": best["soc"], "best_sigma_coc": best["coc"], "repeats": n_rep, "tour_m": length,
+               "seed_filter_best_sigma_soc": best_p["soc"], "seed_filter_best_sigma_coc": best_p["coc"],
                "nodes": len(world.graph), "empirical_model_half_likelihood_error": snap_med,
                "rms_seed_units": ErrorScaleConfig().rms_seed_units}
     return ExperimentResult(text, rows, summary)
@@ -255,13 +277,17 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     occs = (0, 40, 80) if quick else OCCLUSIONS
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 30])
-    rows, cells = [], []
+    rows, cells, seed_cells = [], [], []
     tick = Ticks(progress, len(occs) * n_rep)
     for occ in occs:
-        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1)}, occ, samples, jobs,
-                       tick)
+        errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1),
+                                                   "seed_soc": ("soc", 0.1, "seed"), "seed_coc": ("coc", 0.1, "seed")},
+                       occ, samples, jobs, tick)
         soc, coc = tour_metrics(errs["soc"]), tour_metrics(errs["coc"])
-        rows.append({"occlusion_pct": occ, "soc": soc, "coc": coc})
+        soc_p, coc_p = tour_metrics(errs["seed_soc"]), tour_metrics(errs["seed_coc"])
+        rows.append({"occlusion_pct": occ, "soc": soc, "coc": coc, "seed_filter_soc": soc_p, "seed_filter_coc": coc_p})
+        seed_cells.append([occ, f"{soc_p['mean_error_m']:.2f}", f"{soc_p['loss_pct']:.2f}",
+                           f"{coc_p['mean_error_m']:.2f}", f"{coc_p['loss_pct']:.2f}"])
         cells.append([occ, f"{soc['mean_error_m']:.2f}", f"{soc['sd_error_m']:.2f}", f"{soc['loss_pct']:.2f}",
                       f"{soc['after_fix_mean_error_m']:.2f}", f"{soc['after_fix_loss_pct']:.2f}",
                       f"{coc['mean_error_m']:.2f}", f"{coc['sd_error_m']:.2f}", f"{coc['loss_pct']:.2f}",
@@ -270,7 +296,9 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
              "soc_mean_error_m": [r["soc"]["mean_error_m"] for r in rows],
              "coc_mean_error_m": [r["coc"]["mean_error_m"] for r in rows],
              "soc_loss_pct": [r["soc"]["loss_pct"] for r in rows],
-             "coc_loss_pct": [r["coc"]["loss_pct"] for r in rows]}
+             "coc_loss_pct": [r["coc"]["loss_pct"] for r in rows],
+             "seed_filter_soc_mean_error_m": [r["seed_filter_soc"]["mean_error_m"] for r in rows],
+             "seed_filter_coc_mean_error_m": [r["seed_filter_coc"]["mean_error_m"] for r in rows]}
     soc_ok = [r["occlusion_pct"] for r in rows if r["soc"]["mean_error_m"] < 1.0]
     coc_ok = [r["occlusion_pct"] for r in rows if r["coc"]["mean_error_m"] < 1.0]
     text = "\n".join([
@@ -284,6 +312,10 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
                       "COC error m", "sd", "loss%", "fixed err", "fixed loss%"], cells),
         "",
         f"mean error under 1 m up to: SOC {max(soc_ok) if soc_ok else 'none'} %, COC {max(coc_ok) if coc_ok else 'none'} %",
+        "",
+        "seed 003's plain filter on the same tours (uniform start, sigma 0.1 on the raw errors, no adaptive scale, "
+        "gain tracking or lock check)",
+        format_table(["occlusion %", "filter SOC m", "loss%", "filter COC m", "loss%"], seed_cells),
     ])
     summary = {**extra, "repeats": n_rep, "tour_m": length}
     return ExperimentResult(text, rows, summary, extra)
@@ -370,13 +402,15 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
 
 
 def plot_omniview_sigma(result: ExperimentResult, out: Path) -> list[str]:
-    """Mean error and losses against sigma, SOC and COC, ours and the seed's (Table I)."""
+    """Mean error and losses against sigma, SOC and COC: ours, seed 003's plain filter and the seed's Table I."""
     rows = [r for r in result.rows if r["sigma"] != "empirical"]
     x = [r["sigma"] for r in rows]
     files = []
     for key, label, stem in (("mean_error_m", "mean error [m]", "error"), ("loss_pct", "losses [% of steps]", "losses")):
         files.append(line_figure(out / f"omniview_sigma_{stem}.png", x,
-                                 {"SOC": [r["soc"][key] for r in rows], "COC": [r["coc"][key] for r in rows]},
+                                 {"SOC": [r["soc"][key] for r in rows], "COC": [r["coc"][key] for r in rows],
+                                  "seed's filter, SOC": [r["seed_filter_soc"][key] for r in rows],
+                                  "seed's filter, COC": [r["seed_filter_coc"][key] for r in rows]},
                                  "sigma of the observation model [feature distance]", label,
                                  f"omniview-sigma: {label.split(' [')[0]} vs sigma (dashed: seed 003 Table I)",
                                  seed={"seed SOC": [r["seed_soc"][key] for r in rows],
@@ -385,10 +419,12 @@ def plot_omniview_sigma(result: ExperimentResult, out: Path) -> list[str]:
 
 
 def plot_omniview_occlusion(result: ExperimentResult, out: Path) -> list[str]:
-    """Mean error against occlusion, SOC and COC (seed Fig. 6)."""
+    """Mean error against occlusion, SOC and COC, ours and seed 003's plain filter (seed Fig. 6)."""
     e = result.extra
     return [line_figure(out / "omniview_occlusion.png", e["occlusion_pct"],
-                        {"SOC": e["soc_mean_error_m"], "COC": e["coc_mean_error_m"]}, "occlusion [% of the view]",
+                        {"SOC": e["soc_mean_error_m"], "COC": e["coc_mean_error_m"],
+                         "seed's filter, SOC": e["seed_filter_soc_mean_error_m"],
+                         "seed's filter, COC": e["seed_filter_coc_mean_error_m"]}, "occlusion [% of the view]",
                         "mean error [m]", "omniview-occlusion: mean error vs occlusion (seed 003 Fig. 6)", hline=1.0,
                         hline_label="1 m (lost)")]
 
