@@ -144,7 +144,7 @@ def test_demo_writes_report_and_plots(tmp_path, capsys, figures, monkeypatch):
 @pytest.mark.parametrize("name", ["resection-outliers", "corner-room", "coded-exp1", "coded-exp2", "coded-track",
                                   "coded-weights", "coded-blunders",
                                   "corner-room-ranging", "bc129", "omniview-sigma", "omniview-occlusion",
-                                  "omniview-kidnap", "omniview-ablation", "omniview-illumination", "retrieval", "retrieval-global", "lidar-mcl",
+                                  "omniview-kidnap", "omniview-ablation", "omniview-tours", "omniview-samples", "omniview-illumination", "retrieval", "retrieval-global", "lidar-mcl",
                                   "lidar-fusion",
                                   "startup", "calibration-convergence", "survey-bc129"])
 def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
@@ -186,6 +186,17 @@ def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
         variants = [r["variant"] for r in data["rows"]]
         assert variants[0].startswith("ours") and variants[-1] == "seed 003's plain filter" and len(variants) == 7
         assert all(r[c]["tours"] == data["summary"]["repeats"] for r in data["rows"] for c in data["summary"]["conditions"])
+    if name == "omniview-tours":  # UT2's disturbances: COC far worse than SOC, as the seed's Table II
+        m = {r["tour"]: r for r in data["rows"]}
+        assert set(m) == {"UT1", "UT2", "UT4", "reference point"}
+        assert m["UT2"]["COC"]["mean_error_m"] > 2 * m["UT2"]["SOC"]["mean_error_m"]
+        assert all(np.isfinite(m["reference point"][k]["final_error_m"]) for k in ("SOC", "COC"))
+        assert set(data["courses"]) == {"UT1", "UT2", "UT4"}
+    if name == "omniview-samples":  # every cell on the same tours; more samples cost more time per step
+        cells = {(r["samples"], r["grounded"]): r for r in data["rows"]}
+        assert len(cells) == 4 and all(r["tours"] == data["summary"]["repeats"] for r in cells.values())
+        small, large = min(cells), max(cells)
+        assert cells[large]["ms_per_step"] > cells[small]["ms_per_step"]
     if name == "lidar-fusion":  # the EKF's fused odometry (wheel + IMU) keeps AMCL closer than the slipping wheels
         m = {r["method"]: r for r in data["rows"]}
         assert m["AMCL on EKF (wheel + IMU)"]["p95_m"] < 0.7 * m["AMCL on wheel odometry"]["p95_m"]

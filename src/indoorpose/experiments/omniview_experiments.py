@@ -53,7 +53,7 @@ from indoorpose.sim.store import (
 )
 from indoorpose.tables import format_table
 
-__all__ = ["OMNIVIEW_SIGMA", "OMNIVIEW_OCCLUSION", "OMNIVIEW_KIDNAP", "StoreWorld", "build_world",
+__all__ = ["OMNIVIEW_SIGMA", "OMNIVIEW_OCCLUSION", "OMNIVIEW_KIDNAP", "StoreWorld", "build_world", "tour_errors",
            "unknown_tour_features", "run_omniview_sigma", "run_omniview_occlusion", "run_omniview_kidnap"]
 
 N_SECTORS = 16
@@ -150,7 +150,7 @@ def snapshot_errors(world: StoreWorld, rng: np.random.Generator, n_nodes: int = 
     return np.array(out).ravel()
 
 
-def _tour_errors(graph: ReferenceGraph, configs: dict, r: int, odometry: NDArray, features: NDArray,
+def tour_errors(graph: ReferenceGraph, configs: dict, r: int, odometry: NDArray, features: NDArray,
                  truth: NDArray, samples: int) -> dict:
     """Errors of every config on one tour (filter seed ``[r, 7]``: the same whichever process runs it).
 
@@ -181,7 +181,7 @@ def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, sampl
     """
     tours = [unknown_tour_features(world, rng, length_m, occlusion_pct) for _ in range(n_rep)]
     tasks = [(world.graph, configs, r, t.odometry, F, t.truth, samples) for r, (t, F) in enumerate(tours)]
-    runs = parallel_map(_tour_errors, tasks, jobs, tick)
+    runs = parallel_map(tour_errors, tasks, jobs, tick)
     return {k: [run[k] for run in runs] for k in configs}
 
 

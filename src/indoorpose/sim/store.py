@@ -422,6 +422,24 @@ def _route(plan: StorePlan, rng: np.random.Generator, length_m: float, cover: bo
     return seq
 
 
+def _way_to(plan: StorePlan, start: int, point: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Junctions after ``start`` on the shortest corridor path to the junction nearest ``point``, then ``point``."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    J = len(plan.junctions)
+    a, b = plan.edges[:, 0], plan.edges[:, 1]
+    w = np.linalg.norm(plan.junctions[a] - plan.junctions[b], axis=1)
+    G = csr_matrix((np.r_[w, w], (np.r_[a, b], np.r_[b, a])), shape=(J, J))
+    goal = int(np.argmin(np.linalg.norm(plan.junctions - point, axis=1)))
+    _, pred = shortest_path(G, indices=start, return_predecessors=True)
+    path = [goal]
+    while path[-1] != start and pred[path[-1]] >= 0:
+        path.append(int(pred[path[-1]]))
+    way = plan.junctions[path[::-1][1:]] if len(path) > 1 else np.zeros((0, 2))
+    return np.vstack([way, point[None]])
+
+
 def make_tour(
     plan: StorePlan,
     rng: np.random.Generator,
@@ -432,6 +450,7 @@ def make_tour(
     odometry_noise: tuple = (0.02, 0.01),
     recalibrate_every_m: float | None = None,
     lateral_m: float = 0.4,
+    end_at: NDArray[np.float64] | None = None,
 ) -> Tour:
     """Drive a tour through the aisles.
 
@@ -452,6 +471,9 @@ def make_tour(
         last reset (the seed's sub-courses of at most 150 m between re-calibrations).
     lateral_m : float
         The path wanders across the aisle by up to this much.
+    end_at : ndarray, shape (2,), optional
+        After ``length_m``, drive the shortest way through the aisles to the junction nearest this
+        point, then to the point itself (e.g. ``plan.reference_point``); the tour's last pose is there.
 
     Returns
     -------
@@ -459,6 +481,8 @@ def make_tour(
     """
     seq = _route(plan, rng, length_m, cover, None)
     pts = plan.junctions[seq]
+    if end_at is not None:
+        pts = np.vstack([pts, _way_to(plan, seq[-1], np.asarray(end_at, float))])
     # densify along the corridor polyline with a slow lateral wander
     out = [pts[0]]
     for a, b in zip(pts[:-1], pts[1:]):
@@ -472,6 +496,8 @@ def make_tour(
     wander = lateral_m * np.sin(s / 7.0 + rng.uniform(0, 2 * np.pi)) * np.sin(s / 3.1)
     d = np.gradient(P, axis=0)
     nrm = np.column_stack([-d[:, 1], d[:, 0]]) / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
+    if end_at is not None:
+        wander = wander * np.clip((s[-1] - s) / 3.0, 0.0, 1.0)  # straight onto the end point
     P = P + nrm * wander[:, None]
     # round the corners (a robot turns over a metre or so): moving average of the positions
     k = 4
