@@ -71,6 +71,7 @@ DETECTOR = {
     "--quad-decimate": (["--quad-decimate", "2"], {"detector.quad_decimate"}),
     "--min-white-black-diff": (["--min-white-black-diff", "20"], {"detector.min_white_black_diff"}),
     "--refine-edges": (["--refine-edges"], {"detector.refine_edges"}),
+    "--coded-detector": (["--coded-detector", "seed"], {"detector.coded_detector"}),
 }
 SOLVER = {
     "--method": (["--method", "srls"], {"locate.method", "rig.method"}),

@@ -301,3 +301,36 @@ def test_markers_cli_refuses_short_codes(tmp_path, capsys):
     assert "24 characters" in capsys.readouterr().err
     assert main(["detect", str(tmp_path), "--family", "coded25"]) == 2
     assert "coded24" in capsys.readouterr().err
+
+
+def _frontal_targets(n, diameter_m=0.45, seed=0):
+    cam = Camera(1000.0, 1000.0, 639.5, 359.5, (), 1280, 720)
+    rng = np.random.default_rng(seed)
+    codes = rng.choice(codebook(), n, replace=False)
+    ms = [Marker.from_geometry(int(c), "coded24", np.array([-1.2 + 0.8 * (k % 4), -0.4 + 0.8 * (k // 4), 3.0]),
+                               diameter_m, [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]) for k, c in enumerate(codes)]
+    view = Renderer(SiteMap(ms), cam, RenderOptions(noise_std=2.0, blur_sigma=0.5)).render(np.eye(3), np.zeros(3), rng)
+    return ms, view
+
+
+def test_the_seeds_detector_reads_frontal_targets_and_needs_four():
+    from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
+    from indoorpose.markers.coded_seed_detector import SeedCodedDetector, circularity
+
+    assert circularity(np.pi * 4.0, 2 * np.pi * 2.0) == pytest.approx(1.0)
+    ms, view = _frontal_targets(8)
+    found = SeedCodedDetector().detect(view.image)
+    truth = {m.id: view.centers[m.key] for m in ms}
+    # frontal 150 px targets: most are read, none with a wrong id; the moment centre is the true centre
+    assert len(found) >= 4 and all(d.id in truth for d in found)
+    for d in found:
+        assert np.linalg.norm(d.center - truth[d.id]) < 0.5
+    # selectable through the detector settings, on the same image
+    via = MarkerDetector(["coded24"], DetectorConfig(coded_detector="seed")).detect(view.image)
+    assert {d.id for d in via} == {d.id for d in found} and all(d.backend == "coded-seed" for d in via)
+    # "no less than four" contours: with three targets in the image the seed's calculation stops
+    ms3, view3 = _frontal_targets(3, seed=1)
+    assert SeedCodedDetector().detect(view3.image) == []
+    assert CodedTargetDetector().detect(view3.image)  # ours finds them
+    with pytest.raises(ValueError, match="coded_detector"):
+        DetectorConfig(coded_detector="theirs")  # type: ignore[arg-type]

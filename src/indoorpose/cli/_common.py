@@ -262,6 +262,9 @@ def add_detector_arguments(p) -> None:
     p.add_argument("--refine-edges", action="store_true",
                    help="AprilTag 3's own edge refinement before decoding (off by default: fewer tags found on "
                         "real photos)")
+    p.add_argument("--coded-detector", choices=["ours", "seed"], default="ours",
+                   help="coded targets: our perspective-aware detector (default) or seed 000's contour pipeline as "
+                        "printed (Otsu, Hu moments 0.05, circularity 0.9-1.1, moment centre; near-frontal views)")
     add_image_arguments(p)
 
 
@@ -271,4 +274,4 @@ def detector_config(args):
 
     return DetectorConfig(backend=args.detector, corner_refinement=args.corner_refinement,
                           quad_decimate=args.quad_decimate, min_white_black_diff=args.min_white_black_diff,
-                          refine_edges=args.refine_edges)
+                          refine_edges=args.refine_edges, coded_detector=args.coded_detector)

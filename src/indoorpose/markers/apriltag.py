@@ -80,6 +80,10 @@ class DetectorConfig:
     min_decision_margin : float
         AprilTag 3 detections with a lower decision margin are dropped as false decodes (true
         tags on the shared real photos have 25.8 or more; a junk decode on a rendered wall had 0.5).
+    coded_detector : {"ours", "seed"}
+        Coded targets: our perspective-aware detector
+        (:class:`~indoorpose.markers.coded_detector.CodedTargetDetector`) or seed 000's contour pipeline as
+        printed (:class:`~indoorpose.markers.coded_seed_detector.SeedCodedDetector`).
     """
 
     backend: Backend = "auto"
@@ -91,6 +95,7 @@ class DetectorConfig:
     decode_sharpening: float = 0.25
     nthreads: int = 1
     min_decision_margin: float = 10.0
+    coded_detector: Literal["ours", "seed"] = "ours"
 
     def __post_init__(self) -> None:
         if self.backend not in ("auto", "opencv", "apriltag3"):
@@ -103,6 +108,8 @@ class DetectorConfig:
             raise ValueError(f"quad_sigma must be >= 0, got {self.quad_sigma}")
         if self.min_white_black_diff is not None and not 0 <= self.min_white_black_diff <= 255:
             raise ValueError(f"--min-white-black-diff must be 0-255 grey levels, got {self.min_white_black_diff}")
+        if self.coded_detector not in ("ours", "seed"):
+            raise ValueError(f"coded_detector must be 'ours' or 'seed', got {self.coded_detector!r}")
         if int(self.nthreads) != self.nthreads or self.nthreads < 1:
             raise ValueError(f"nthreads must be a positive integer, got {self.nthreads}")
 
@@ -143,7 +150,12 @@ class MarkerDetector:
                 extra = np.setdiff1d(np.asarray(list(self.coded_codes or []), dtype=np.uint32), codebook())
                 if extra.size:  # the map uses codes outside the book: decode against both
                     codes = np.union1d(codebook(), extra)
-                self._coded = CodedTargetDetector(codes)
+                if cfg.coded_detector == "seed":
+                    from indoorpose.markers.coded_seed_detector import SeedCodedDetector
+
+                    self._coded = SeedCodedDetector(codes)
+                else:
+                    self._coded = CodedTargetDetector(codes)
                 continue
             dict_id = opencv_dictionary_id(fam)  # raises for unknown families
             at3 = apriltag3_family(fam)
