@@ -58,9 +58,15 @@ def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None 
         while np.hypot(*(truth[0, :2] - doc_pose[:2])) < 5.0:
             truth, odo = corridor_run(grid, rng, length)
         doc = PoseRecordDoc(0.0, tuple(doc_pose), tuple(map(tuple, np.diag([0.01, 0.01, 0.003]))))
+        # the UWB fix and the scans are drawn once per path: every scheme on that path sees the same (paired)
+        seen = {}
+        for key, path in (("moved", truth), ("not moved", before)):
+            seen[key] = (path[0, :2] + rng.normal(0, 0.05, 2),
+                         [lidar.scan(grid, path[0], rng) for _ in range(STAND)],
+                         [lidar.scan(grid, path[k], rng) for k in range(1, len(path))])
         for s in schemes:
             path, opath = (truth, odo) if s != schemes[3] else (before, before_odo)
-            uwb = path[0, :2] + rng.normal(0, 0.05, 2)
+            uwb, standing_scans, driving_scans = seen["moved" if s != schemes[3] else "not moved"]
             mcl = LidarMCL(grid, cfg, np.random.default_rng([seed, r, 5]))
             if s == schemes[0] or s == schemes[3]:
                 decision = startup_pose(doc, uwb, now=60.0)
@@ -71,13 +77,13 @@ def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None 
             mcl.start(decision)
             mcl.at_rest()
             errs = []
-            for _ in range(STAND):  # standing at power-up
+            for ranges in standing_scans:  # standing at power-up
                 mcl.predict(path[0], path[0])
-                mcl.update(lidar.scan(grid, path[0], rng))
+                mcl.update(ranges)
                 errs.append(np.hypot(*(mcl.estimate()[0][:2] - path[0, :2])))
             for k in range(1, len(path)):
                 mcl.predict(opath[k - 1], opath[k])
-                mcl.update(lidar.scan(grid, path[k], rng))
+                mcl.update(driving_scans[k - 1])
                 errs.append(np.hypot(*(mcl.estimate()[0][:2] - path[k, :2])))
             e = np.array(errs)
             f = _fix_time(e)
