@@ -76,3 +76,26 @@ def test_startup_rules():
     assert startup_pose(vague, None, 200.0).source == "global"
     assert startup_pose(doc, None, 200.0).source == "document"
     assert startup_pose(None, np.array([np.nan, 1.0]), 0.0).source == "global"
+
+
+def test_startup_schemes_see_the_same_scans(monkeypatch):
+    """Paired comparison: the three schemes on the moved robot's path get the same scans, in the same order."""
+    from indoorpose.experiments import startup_experiment as se
+    from indoorpose.filters.lidar import LidarMCL
+
+    runs: list[list] = []
+    real_update = LidarMCL.update
+
+    def record(self, ranges):
+        if "scans_seen" not in vars(self):
+            self.scans_seen = []
+            runs.append(self.scans_seen)
+        self.scans_seen.append(np.asarray(ranges).tobytes())
+        return real_update(self, ranges)
+
+    monkeypatch.setattr(LidarMCL, "update", record)
+    monkeypatch.setattr(se, "STAND", 3)
+    se.run_startup(seed=2, quick=True)
+    assert len(runs) == 8  # 2 repetitions x 4 schemes, the fourth on the path had the robot not been moved
+    for r in (0, 4):
+        assert runs[r] == runs[r + 1] == runs[r + 2] != runs[r + 3]
