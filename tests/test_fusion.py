@@ -191,3 +191,32 @@ def test_locate_csv_with_time_stamps_feeds_position_fixes(tmp_path):
     fixes = read_visual_fixes(tmp_path / "fixes.csv")
     assert [f.t for f in fixes] == [0.5, 1.5] and all(isinstance(f, PositionFix) for f in fixes)
     assert fixes[0].xy == (1.0, 2.0) and fixes[0].cov[1][1] == pytest.approx(0.0004)
+
+
+def test_a_filter_locked_out_by_its_gate_comes_back():
+    """A filter 3 m off with a small covariance rejects every UWB range: after relock_s of rejections one is
+    applied with the covariance inflated, and the filter converges; with relock_s=None it stays locked out."""
+    from indoorpose.filters.fusion import FusionConfig, PlanarFusion
+    from indoorpose.measurements import UwbRange, WheelOdometry
+
+    anchors = {"A": (0.0, 0.0, 2.5), "B": (10.0, 0.0, 2.5), "C": (10.0, 8.0, 2.5), "D": (0.0, 8.0, 2.5)}
+    truth = np.array([5.0, 4.0, 0.0])
+    final = {}
+    for relock in (1.0, None):
+        rng = np.random.default_rng(3)
+        f = PlanarFusion(np.array([2.0, 4.0, 0.0, 0.0, 0.0]), np.diag([0.01, 0.01, 0.01, 1e-4, 1e-4]),
+                         anchors=anchors, config=FusionConfig(relock_s=relock))
+        events = []
+        for k in range(1, 101):
+            t = 0.05 * k
+            f.add(WheelOdometry(t, 0.0, 0.0))
+            a = "ABCD"[k % 4]
+            r = float(np.linalg.norm(np.r_[truth[:2], 0.0] - anchors[a]) + rng.normal(0, 0.05))
+            events.append(f.add(UwbRange(t, a, r)))
+        final[relock] = (float(np.hypot(*(f.x[:2] - truth[:2]))), events)
+    err, events = final[1.0]
+    relocked = [e for e in events if "gate lock-out" in e.reason]
+    assert relocked and all(e.accepted for e in relocked) and relocked[0].t >= 1.0
+    assert err < 0.2
+    err_off, events_off = final[None]
+    assert err_off > 2.5 and not any(e.accepted for e in events_off)

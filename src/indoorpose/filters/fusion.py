@@ -14,7 +14,13 @@ Measurements (each with its time stamp ``t`` in seconds and its noise):
 - :class:`PoseFix` - (x, y, phi) with covariance, e.g. ``indoorpose locate``.
 
 Every update is gated by its Mahalanobis distance (chi-square at ``gate_probability``); rejected
-measurements are reported, never applied. Measurements may arrive out of order: the filter keeps
+measurements are reported, not applied. A gate can lock a filter out: once the state is off (a turn
+missed while the wheels slipped), every reading disagrees with it and is rejected, and the filter
+never comes back. So a kind of measurement (odometry, IMU, UWB, a position or pose source) rejected
+at every arrival for ``relock_s`` seconds is applied: the covariance is inflated until that reading
+sits on the gate (``P <- P d^2 / threshold``), the reading is applied, and the event says so.
+
+Measurements may arrive out of order: the filter keeps
 the last ``lag_s`` seconds of states and replays from the one before a late measurement; older
 ones are rejected as too late. A measurement with no newer information (a missing sensor) simply
 leaves the filter predicting.
@@ -51,6 +57,9 @@ class FusionConfig:
         How late a measurement may arrive and still be used.
     tag_height_m : float
         Height of the robot's UWB tag (for 3-D ranges to anchors).
+    relock_s : float or None
+        A kind of measurement rejected at every arrival for this long (seconds) is applied with the
+        covariance inflated (the gate lock-out; module docstring). None: never.
     """
 
     q_v: float = 0.05
@@ -58,6 +67,7 @@ class FusionConfig:
     gate_probability: float = 0.997
     lag_s: float = 2.0
     tag_height_m: float = 0.0
+    relock_s: float | None = 1.0
 
 
 @dataclass
@@ -145,6 +155,8 @@ class PlanarFusion:
         self.t = float(self.t0)
         self.events: list[FusionEvent] = []
         self._history: list[_Entry] = [_Entry(self.t, self.ekf.x.copy(), self.ekf.P.copy())]
+        self._rejected_since: dict[str, float] = {}
+        self._relock = False
         self.anchors = {str(k): np.asarray(v, float) for k, v in self.anchors.items()}
         for k, v in self.anchors.items():
             if v.shape != (3,) or not np.all(np.isfinite(v)):
@@ -178,10 +190,42 @@ class PlanarFusion:
 
     def _gate(self, dof: int) -> float | None:
         p = self.config.gate_probability
-        return None if p >= 1.0 else gate_threshold(dof, p)
+        if p >= 1.0 or self._relock:
+            return None
+        return gate_threshold(dof, p)
+
+    @staticmethod
+    def _kind(m) -> str:
+        """The lock-out bookkeeping's kind: all UWB anchors together, a position or pose fix by its source."""
+        if isinstance(m, (PositionFix, PoseFix)):
+            return m.source
+        return {WheelOdometry: "odometry", ImuYawRate: "imu", UwbRange: "uwb"}.get(type(m), type(m).__name__)
 
     def _apply(self, m) -> FusionEvent:
         self._predict_to(float(m.t))
+        kind_key = self._kind(m)
+        since = self._rejected_since.get(kind_key)
+        ev, dof = self._update(m)
+        if (not ev.accepted and self.config.relock_s is not None and since is not None
+                and float(m.t) - since >= self.config.relock_s):
+            # locked out: the covariance is too small for what the sensors say. Inflate it until this
+            # reading sits on the gate (P <- P d^2 / threshold) and apply it ungated
+            nis = ev.nis
+            factor = nis / gate_threshold(dof, self.config.gate_probability)
+            self.ekf.P = self.ekf.P * factor
+            self._relock = True
+            ev, _ = self._update(m)
+            self._relock = False
+            ev.reason = (f"applied after {float(m.t) - since:.2f} s of rejections (gate lock-out): covariance "
+                         f"inflated x{factor:.1f}, d^2 was {nis:.1f}")
+        if ev.accepted:
+            self._rejected_since.pop(kind_key, None)
+        else:
+            self._rejected_since.setdefault(kind_key, float(m.t))
+        return ev
+
+    def _update(self, m) -> tuple[FusionEvent, int]:
+        """Apply ``m`` at the current time (gated unless relocking); the event and the measurement's dimension."""
         x, ekf = self.ekf.x, self.ekf
         if isinstance(m, WheelOdometry):
             H = np.zeros((2, 5))
@@ -224,7 +268,7 @@ class PlanarFusion:
             raise TypeError(f"unknown measurement type {type(m).__name__}")
         ekf.x[2] = float(_wrap(ekf.x[2]))
         return FusionEvent(float(m.t), kind, r.accepted, r.nis, "" if r.accepted else
-                           f"rejected by the Mahalanobis gate (d^2 = {r.nis:.1f} > {r.threshold:.1f})")
+                           f"rejected by the Mahalanobis gate (d^2 = {r.nis:.1f} > {r.threshold:.1f})"), H.shape[0]
 
     def _validate(self, m) -> None:
         t = float(m.t)
