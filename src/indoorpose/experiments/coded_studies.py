@@ -86,7 +86,9 @@ def run_coded_weights(seed: int = 0, quick: bool = False, progress: ProgressFn |
     uv = np.array([d.center for d in dets])
     variants = {"seed (per coordinate)": ("coordinate", ResectionConfig.seed(start_height=scene.start_height)),
                 "ours (per point)": ("point", ResectionConfig())}
-    rows, summary, fit = [], {}, {}
+    rows: list[dict] = []
+    summary: dict[str, dict] = {}
+    fit: dict[str, tuple] = {}
     for label, (per, cfg) in variants.items():
         res = resect(P, uv, view.camera, config=cfg)
         if not res.ok:
@@ -259,7 +261,7 @@ def run_coded_blunders(seed: int = 0, quick: bool = False, progress: ProgressFn 
     rows, table = [], []
     for name, cam, poses, P, normals, diameter in layouts:
         for kind in KINDS:
-            errs = {m: [] for m in METHODS}
+            errs: dict[str, list] = {m: [] for m in METHODS}
             for Rwc, S in poses:
                 vis = _visible(cam, Rwc, S, P, normals)
                 radius = 0.5 * diameter * cam.fx / np.linalg.norm(P[vis] - S, axis=1)

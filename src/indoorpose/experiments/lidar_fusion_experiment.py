@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.experiments.lidar_experiment import SEED_COV
-from indoorpose.filters.fused_amcl import AmclOnOdometry, WheelDeadReckoning
+from indoorpose.filters.fused_amcl import AmclOnOdometry, OdometrySource, WheelDeadReckoning
 from indoorpose.filters.fusion import PlanarFusion
 from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig
 from indoorpose.filters.occupancy import FREE, Lidar2D, office_map
@@ -159,10 +159,8 @@ def _feed(source, measurements, upto: float, start: int) -> int:
 def _track(drive: SlipDrive, method: str, grid, cfg: LidarMCLConfig, rng_seed) -> NDArray[np.float64]:
     """Position error (m) at each scan of ``method``."""
     use_uwb = "UWB" in method
-    if "EKF" in method:
-        source = _fusion(drive, use_uwb)
-    else:
-        source = WheelDeadReckoning(drive.truth[0], float(drive.t[0]))
+    source: OdometrySource = (_fusion(drive, use_uwb) if "EKF" in method
+                              else WheelDeadReckoning(drive.truth[0], float(drive.t[0])))
     amcl = None
     if method.startswith("AMCL"):
         mcl = LidarMCL(grid, cfg, np.random.default_rng(rng_seed))
