@@ -432,12 +432,13 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
 def _plot_coded_table(result: ExperimentResult, out: Path, name: str) -> list[str]:
     rows = result.rows
     groups = [str(r["station"]) for r in rows]
-    keys = [k for k in ("unit/seed-centre", "tukey/seed-centre", "tukey/corrected") if k in rows[0]]
+    keys = [k for k in ("unit/seed-centre", "tukey/seed-centre", "tukey-seed/seed-centre", "tukey/corrected")
+            if k in rows[0]]
     plane = {k: [float(np.hypot(*r[k]["err_mm"][:2])) for r in rows] for k in keys}
     elev = {k: [abs(float(r[k]["err_mm"][2])) for r in rows] for k in keys}
     stem = name.replace("-", "_")
     return [bar_figure(out / f"{stem}_plane.png", groups, plane, "plane error |e_xy| [mm]",
-                       f"{name}: plane error per station (M1 unit, M2 Tukey)", xlabel="station"),
+                       f"{name}: plane error per station (M1 unit, M2 Tukey; tukey-seed: the seed's)", xlabel="station"),
             bar_figure(out / f"{stem}_elevation.png", groups, elev, "elevation error |e_z| [mm]",
                        f"{name}: elevation error per station", xlabel="station")]
 
