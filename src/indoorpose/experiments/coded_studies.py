@@ -88,7 +88,6 @@ def run_coded_weights(seed: int = 0, quick: bool = False, progress: ProgressFn |
                 "ours (per point)": ("point", ResectionConfig())}
     rows: list[dict] = []
     summary: dict[str, dict] = {}
-    fit: dict[str, tuple] = {}
     for label, (per, cfg) in variants.items():
         res = resect(P, uv, view.camera, config=cfg)
         if not res.ok:
@@ -99,7 +98,6 @@ def run_coded_weights(seed: int = 0, quick: bool = False, progress: ProgressFn |
         gauss = cfg.tukey_c * (GAUSS_MAD_COORDINATE if per == "coordinate" else GAUSS_MAD_POINT)
         # the c that would put the zero at 2 m0, as the seed's Fig. 11 shows
         c_fig = 2.0 * cfg.tukey_c / zero
-        fit[label] = (ratio, weight, zero)
         summary[label] = {"m0_px": float(res.sigma0), "observations": int(ratio.size), "bins": _bins(ratio, weight),
                           "zero_weight_at_m0": zero, "gaussian_zero_weight_at_m0": gauss,
                           "c_for_zero_at_2_m0": c_fig,
