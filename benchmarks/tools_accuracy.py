@@ -72,7 +72,8 @@ def evaluate_rows() -> list[list]:
     from evo.tools import file_interface
     from scipy.spatial.transform import Rotation
 
-    from indoorpose.evaluation.evaluate import EvaluationConfig, evaluate_positions, read_positions
+    from indoorpose.evaluation.evaluate import EvaluationConfig, evaluate_poses
+    from indoorpose.evaluation.pose_files import read_poses
     from indoorpose.evaluation.trajectory import write_tum
 
     rng = np.random.default_rng(3)
@@ -88,7 +89,7 @@ def evaluate_rows() -> list[list]:
         write_tum(Path(d) / "est.tum", te, 1.1 * E @ Rotation.from_euler("z", 0.2).as_matrix().T + 0.5, R[::3])
         write_tum(Path(d) / "est0.tum", te, E, R[::3])
         for name, fname, align in (("site frame", "est0.tum", "none"), ("Sim(3) aligned", "est.tum", "sim3")):
-            ours = evaluate_positions(read_positions(Path(d) / fname), read_positions(Path(d) / "truth.tum"),
+            ours = evaluate_poses(read_poses(Path(d) / fname), read_poses(Path(d) / "truth.tum"),
                                       EvaluationConfig(align=align)).stats
             ref = file_interface.read_tum_trajectory_file(str(Path(d) / "truth.tum"))
             est = file_interface.read_tum_trajectory_file(str(Path(d) / fname))

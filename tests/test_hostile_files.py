@@ -103,12 +103,12 @@ def test_fuzzed_site_map_csv_gives_markers_or_a_named_error(rows):
     ("traj.csv", "t,x,y,z,t\n0,0,0,0,1\n", "trajectory"),
 ])
 def test_a_csv_column_named_twice_is_refused(tmp_path, name, text, read):
-    from indoorpose.evaluation.evaluate import read_positions
+    from indoorpose.evaluation.pose_files import read_poses
     from indoorpose.tours import read_odometry_csv
 
     path = tmp_path / name
     path.write_text(text)
-    fn = {"site": SiteMap.load, "odometry": read_odometry_csv, "trajectory": read_positions}[read]
+    fn = {"site": SiteMap.load, "odometry": read_odometry_csv, "trajectory": read_poses}[read]
     with pytest.raises(FileFormatError, match=rf"{name}: line 1: column '\w+' appears twice in the header"):
         fn(path)
 

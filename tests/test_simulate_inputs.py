@@ -14,7 +14,7 @@ def _csv(path):
 
 
 def test_streams_fuse_to_the_truth_and_the_nlos_ranges_are_rejected(tmp_path, capsys):
-    from indoorpose.evaluation.evaluate import read_positions
+    from indoorpose.evaluation.pose_files import read_poses
 
     assert main(["simulate", "streams", "--out", str(tmp_path), "--duration", "20", "--seed", "3"]) == 0
     msg = capsys.readouterr().out
@@ -26,7 +26,7 @@ def test_streams_fuse_to_the_truth_and_the_nlos_ranges_are_rejected(tmp_path, ca
     rejected = int(capsys.readouterr().out.split(" rejected")[0].split()[-1])
     # the 3 m outliers are all rejected, and the 0.997 gate takes about 0.3 % of the good ranges too
     assert n_nlos <= rejected <= n_nlos + 0.01 * n_ranges
-    est, truth = read_positions(tmp_path / "fused.tum"), read_positions(tmp_path / "truth.tum")
+    est, truth = read_poses(tmp_path / "fused.tum"), read_poses(tmp_path / "truth.tum")
     np.testing.assert_allclose(est.stamps, truth.stamps)
     err = np.linalg.norm(est.positions[:, :2] - truth.positions[:, :2], axis=1)
     assert np.sqrt(np.mean(err**2)) < 0.05 and err.max() < 0.2
@@ -72,7 +72,7 @@ def test_the_reference_set_has_one_pose_per_image_and_wrapped_headings(tmp_path)
 
 @pytest.mark.parametrize("kind", ["video", "bag"])
 def test_the_walk_as_a_video_and_a_bag_tracks_to_the_truth(tmp_path, capsys, kind):
-    from indoorpose.evaluation.evaluate import read_positions
+    from indoorpose.evaluation.pose_files import read_poses
 
     assert main(["simulate", "walk", "--out", str(tmp_path), "--frames", "12", f"--{kind}"]) == 0
     source = tmp_path / ("walk.mp4" if kind == "video" else "bag")
@@ -80,7 +80,7 @@ def test_the_walk_as_a_video_and_a_bag_tracks_to_the_truth(tmp_path, capsys, kin
     extra = ["--topic", "/camera/image_raw"] if kind == "bag" else []
     assert main(["track", str(source), "--map", str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "camera.yaml"),
                  "--out", str(out), *extra]) == 0
-    est, truth = read_positions(out), read_positions(tmp_path / "groundtruth.tum")
+    est, truth = read_poses(out), read_poses(tmp_path / "groundtruth.tum")
     assert len(est.stamps) >= 11
     if kind == "bag":  # the header stamps are the truth's
         idx = np.searchsorted(truth.stamps, est.stamps)

@@ -12,34 +12,68 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub) -> None:
     """Register the subcommand."""
-    p = sub.add_parser("evaluate", help="position errors of trajectories against ground truth (TUM, CSV, JSONL)",
-                       description="Associate by time stamp (as evo), optionally align, and report RMSE, mean, "
-                                   "median, max, the error ratio, the fractions under 5/10/15 cm and the loss "
-                                   "rate; plots of the paths, the error over time and its CDF.")
-    p.add_argument("estimates", nargs="+", metavar="ESTIMATE", help="trajectory file(s): .tum/.txt, .csv, .jsonl")
-    p.add_argument("--truth", required=True, metavar="TRUTH")
+    p = sub.add_parser("evaluate", help="pose errors of trajectories against ground truth (TUM, EuRoC, KITTI, CSV, "
+                                        "JSONL, ROS bags), as evo computes them",
+                       description="Associate by time stamp (as evo), optionally align, and report the absolute "
+                                   "position error (RMSE, mean, median, max, the error ratio, the fractions under "
+                                   "5/10/15 cm, the loss rate), the absolute rotation error and, with --rpe, the "
+                                   "relative pose error; plots of the paths, the errors over time and their CDF.")
+    p.add_argument("estimates", nargs="+", metavar="ESTIMATE",
+                   help="trajectory file(s): TUM, EuRoC .csv, KITTI poses, our .csv / .jsonl, or a ROS bag (.bag, "
+                        ".db3, .mcap, ROS 2 folder) with --topic")
+    p.add_argument("--truth", required=True, metavar="TRUTH", help="the ground truth, in any of those formats")
     p.add_argument("--compare", nargs="+", default=[], metavar="EST", help="more estimates for the same table")
     p.add_argument("--labels", nargs="+", metavar="NAME", help="names for the estimates (default: file names)")
+    p.add_argument("--topic", metavar="TOPIC",
+                   help="the estimates' bag topic (PoseStamped, PoseWithCovarianceStamped, Odometry, "
+                        "TransformStamped) or TF transform /tf:PARENT.CHILD")
+    p.add_argument("--truth-topic", metavar="TOPIC", help="the truth's bag topic or TF transform, as --topic")
+    p.add_argument("--stamps", metavar="FILE", help="stamps of KITTI estimate poses (one number a row, seconds)")
+    p.add_argument("--truth-stamps", metavar="FILE", help="stamps of KITTI truth poses")
     p.add_argument("--max-diff", type=float_in(0, 1e6, low_open=True), default=0.01, metavar="S", help="association tolerance (default 0.01 s)")
     p.add_argument("--offset", type=float_in(-1e12, 1e12), default=0.0, metavar="S", help="added to the estimates' stamps")
-    p.add_argument("--align", choices=["none", "se3", "sim3"], default="none",
-                   help="align each estimate to the truth first (evo -a / -as); default none (site frame)")
-    p.add_argument("--horizontal", action="store_true", help="errors in x, y only")
+    p.add_argument("--align", choices=["none", "se3", "sim3", "origin"], default="none",
+                   help="align each estimate to the truth first: se3 / sim3 (evo -a / -as), origin (the first "
+                        "poses, evo --align_origin); default none (site frame)")
+    p.add_argument("--horizontal", action="store_true", help="position errors in x, y only")
     p.add_argument("--loss-threshold", type=float_in(0, 1e6, low_open=True), default=2.5, metavar="M",
                    help="an error above M metres counts as a loss (default 2.5 m, seed 003)")
     add_deprecated_alias(p, "--loss", "--loss-threshold", "loss_threshold", type=float_in(0, 1e6, low_open=True),
                          why="--loss is the robust loss function in survey")
+    p.add_argument("--rpe", type=float_in(0, 1e9, low_open=True), metavar="DELTA",
+                   help="also the relative pose error over DELTA frames or metres (--rpe-unit), as evo_rpe")
+    p.add_argument("--rpe-unit", choices=["frames", "m"], default="frames",
+                   help="the unit of --rpe (default frames; m: path length travelled)")
+    p.add_argument("--rpe-all-pairs", action="store_true",
+                   help="an RPE pair from every pose (evo --all_pairs), not consecutive pairs")
     p.add_argument("--plot-dir", metavar="DIR", help="write trajectories.png, errors.png, cdf.png to DIR")
     add_deprecated_alias(p, "--plot", "--plot-dir", "plot_dir", type=str, why="--plot names one PNG file in other commands")
     p.add_argument("--json", metavar="OUT", help="write the full report (per-frame errors) to OUT")
     p.set_defaults(run=run)
 
 
+def evaluation_config(args):
+    """The :class:`EvaluationConfig` of the options."""
+    from indoorpose.evaluation.evaluate import EvaluationConfig
+
+    if (args.rpe_unit != "frames" or args.rpe_all_pairs) and args.rpe is None:
+        raise ValueError("--rpe-unit and --rpe-all-pairs need --rpe DELTA")
+    return EvaluationConfig(max_diff_s=args.max_diff, offset_s=args.offset, align=args.align,
+                            horizontal=args.horizontal, loss_m=args.loss_threshold, rpe_delta=args.rpe,
+                            rpe_unit=args.rpe_unit, rpe_all_pairs=args.rpe_all_pairs)
+
+
+def _cell(stats: dict | None, key: str, scale: float = 1.0, fmt: str = "{:.3f}") -> str:
+    v = (stats or {}).get(key)
+    return "-" if v is None else fmt.format(v * scale)
+
+
 def run(args) -> int:
     """Evaluate; exit 0."""
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import check_outputs, format_table
-    from indoorpose.evaluation.evaluate import EvaluationConfig, evaluate_positions, read_positions
+    from indoorpose.evaluation.evaluate import evaluate_poses
+    from indoorpose.evaluation.pose_files import read_poses
 
     check_outputs({"--json": args.json}, inputs=[args.truth, *args.estimates, *args.compare])
 
@@ -47,32 +81,45 @@ def run(args) -> int:
     names = args.labels
     if names is not None and len(names) != len(files):
         raise ValueError(f"--labels gives {len(names)} names for {len(files)} estimates")
-    config = EvaluationConfig(args.max_diff, args.offset, args.align, args.horizontal, args.loss_threshold)
-    truth = read_positions(args.truth, "truth")
+    config = evaluation_config(args)
+    truth = read_poses(args.truth, "truth", topic=args.truth_topic, stamps_file=args.truth_stamps)
+    for note in truth.notes:
+        print(f"warning: {note}", file=sys.stderr)
     evs = []
     for k, f in enumerate(files):
-        est = read_positions(f, names[k] if names else None)
-        ev = evaluate_positions(est, truth, config)
+        est = read_poses(f, names[k] if names else None, topic=args.topic, stamps_file=args.stamps)
+        ev = evaluate_poses(est, truth, config)
+        for note in (*est.notes, *ev.notes):
+            print(f"warning: {note}", file=sys.stderr)
         if ev.n_matched < len(est.stamps):
+            te = est.stamps + args.offset
             print(f"warning: {f}: only {ev.n_matched} of {len(est.stamps)} frames matched the truth within "
-                  f"{args.max_diff:g} s (estimate {est.stamps[0]:.3f}-{est.stamps[-1]:.3f} s, truth "
-                  f"{truth.stamps[0]:.3f}-{truth.stamps[-1]:.3f} s)", file=sys.stderr)
+                  f"{args.max_diff:g} s (estimate {te.min():.3f}-{te.max():.3f} s, truth "
+                  f"{truth.stamps.min():.3f}-{truth.stamps.max():.3f} s)", file=sys.stderr)
         evs.append(ev)
     th = config.cdf_thresholds_m
-    rows = []
-    for ev in evs:
-        s = ev.stats
-        def m(k, scale=1.0, fmt="{:.3f}"):
-            v = s.get(k)
-            return "-" if v is None else fmt.format(v * scale)
-        rows.append([ev.name, f"{ev.n_matched}/{ev.n_estimate}", ev.n_failed, m("rmse_m"), m("mean_m"),
-                     m("median_m"), m("std_m"), m("max_m"), *[m(f"under_{t * 100:g}cm", 100, "{:.1f}") for t in th],
-                     m("loss_pct", 1, "{:.2f}"), m("error_ratio", 100, "{:.2f}")])
+    rows = [[ev.name, f"{ev.n_matched}/{ev.n_estimate}", ev.n_failed, _cell(ev.stats, "rmse_m"),
+             _cell(ev.stats, "mean_m"), _cell(ev.stats, "median_m"), _cell(ev.stats, "std_m"), _cell(ev.stats, "max_m"),
+             *[_cell(ev.stats, f"under_{t * 100:g}cm", 100, "{:.1f}") for t in th],
+             _cell(ev.stats, "loss_pct", 1, "{:.2f}"), _cell(ev.stats, "error_ratio", 100, "{:.2f}")] for ev in evs]
     what = ("horizontal " if args.horizontal else "") + "position error, m" + (
         f"; aligned ({args.align})" if args.align != "none" else "")
     print(f"evaluate: {what}; truth {args.truth} ({len(truth.stamps)} poses); matched within {args.max_diff:g} s")
     print(format_table(["estimate", "matched", "failed", "rmse", "mean", "median", "std", "max",
                         *[f"<{t * 100:g}cm %" for t in th], f"loss>{args.loss_threshold:g}m %", "ratio %"], rows))
+    stats = ("rmse", "mean", "median", "std", "max")
+    if any(ev.rot_errors_deg is not None for ev in evs):
+        print("rotation error, deg (the angle of R_estimate^T R_truth)")
+        print(format_table(["estimate", *stats], [[ev.name, *[_cell(ev.stats, f"rot_{k}_deg", 1, "{:.2f}")
+                                                               for k in stats]] for ev in evs]))
+    if args.rpe is not None:
+        pairs = "all pairs" if args.rpe_all_pairs else "consecutive pairs"
+        print(f"relative pose error over {args.rpe:g} {args.rpe_unit} ({pairs} of the estimate's poses): "
+              "translation m, rotation deg")
+        print(format_table(["estimate", "pairs", *[f"t {k}" for k in stats], *[f"r {k}" for k in stats]],
+                           [[ev.name, (ev.rpe or {}).get("n_pairs", "-"),
+                             *[_cell(ev.rpe, f"trans_{k}_m", 1, "{:.4f}") for k in stats],
+                             *[_cell(ev.rpe, f"rot_{k}_deg", 1, "{:.3f}") for k in stats]] for ev in evs]))
     if args.plot_dir:
         from indoorpose.evaluation.plots import plot_evaluation
 

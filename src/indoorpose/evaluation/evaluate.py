@@ -1,11 +1,18 @@
-"""Evaluate estimated trajectories against ground truth (``indoorpose evaluate``).
+"""Evaluate estimated trajectories against ground truth (``indoorpose evaluate``), with evo's definitions.
 
-Files: TUM text (``t x y z qx qy qz qw``, as evo reads them), CSV with a header (``t`` or ``timestamp``, and ``x y
-z`` / ``x_m y_m z_m`` / ``tx ty tz``; empty positions mark failed frames), and our JSON lines (``t``,
-``camera_center``). Association by time stamp as evo's (nearest stamp within ``max_diff``, each truth stamp used
-once), optional Umeyama alignment (SE(3), or Sim(3) with scale), absolute position error per frame and its
-statistics, seed 002 [LCAV2017]'s error ratio, seed 000 [CodingImages2020]'s CDF fractions (5, 10, 15 cm), and seed
-003 [Gross2003]'s loss rate (error over 2.5 m)."""
+Files: :mod:`indoorpose.evaluation.pose_files` (TUM, EuRoC, KITTI, our CSV and JSON lines) and
+:mod:`indoorpose.evaluation.bag_poses` (ROS 1 and 2 bags). Association by time stamp as evo's
+(:mod:`indoorpose.evaluation.association`), optional alignment (Umeyama SE(3) or Sim(3) as ``evo_ape -a`` / ``-as``,
+or the first poses as ``--align_origin``), then:
+
+- the absolute position error per frame and its statistics, seed 002 [LCAV2017]'s error ratio, seed 000
+  [CodingImages2020]'s CDF fractions (5, 10, 15 cm) and seed 003 [Gross2003]'s loss rate (error over 2.5 m);
+- the absolute rotation error (degrees, evo's ``rotation_angle_deg``) when both files have orientations;
+- the relative pose error over ``delta`` frames or metres (evo_rpe's translation and rotation angle).
+
+Frames without a pose (failed) are left out of the association and counted apart: a failed frame within
+``max_diff`` of a truth stamp counts as matched and as a loss.
+"""
 
 from __future__ import annotations
 
@@ -17,163 +24,23 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from indoorpose._io import FileFormatError, csv_header, csv_rows, excerpt
-from indoorpose._io.json_files import json_line
-from indoorpose._io.text_files import read_text
-from indoorpose.evaluation.trajectory import read_tum
+from indoorpose._io import excerpt
+from indoorpose.evaluation.association import associate, matching_time_indices
+from indoorpose.evaluation.pose_errors import (
+    RPE_UNITS,
+    error_statistics,
+    relative_pose_errors,
+    rotation_angles_deg,
+    rpe_pairs,
+)
+from indoorpose.evaluation.pose_files import PoseTrack, read_poses
 
-__all__ = ["PositionTrack", "read_positions", "associate", "umeyama", "EvaluationConfig", "Evaluation",
-           "evaluate_positions", "CDF_THRESHOLDS_M"]
+__all__ = ["umeyama", "EvaluationConfig", "Evaluation", "evaluate_poses", "evaluate_files", "CDF_THRESHOLDS_M",
+           "ALIGN_MODES"]
 
 #: seed 000 Fig. 17 reports the fractions of errors under these
 CDF_THRESHOLDS_M = (0.05, 0.10, 0.15)
-
-
-@dataclass(frozen=True)
-class PositionTrack:
-    """Time-stamped positions of one file.
-
-    Attributes
-    ----------
-    name : str
-    stamps : ndarray, shape (N,)
-        Seconds, increasing.
-    positions : ndarray, shape (N, 3)
-        Metres; NaN rows are frames without a pose (failed).
-    """
-
-    name: str
-    stamps: NDArray[np.float64]
-    positions: NDArray[np.float64]
-
-    @property
-    def n_failed(self) -> int:
-        """Frames without a pose."""
-        return int(np.count_nonzero(~np.all(np.isfinite(self.positions), axis=1)))
-
-
-def _check_stamps(path, t: NDArray[np.float64]) -> None:
-    if len(t) == 0:
-        raise FileFormatError(f"{path}: no poses")
-    if not np.all(np.isfinite(t)):
-        raise FileFormatError(f"{path}: non-finite time stamp at row {int(np.flatnonzero(~np.isfinite(t))[0]) + 1}")
-    back = np.flatnonzero(np.diff(t) <= 0)
-    if len(back):
-        raise FileFormatError(f"{path}: time stamps do not increase at row {int(back[0]) + 2} "
-                              f"({t[back[0]]:.6f} then {t[back[0] + 1]:.6f})")
-
-
-def _read_csv(path: Path) -> tuple[NDArray, NDArray]:
-    f = read_text(path, "trajectory file").splitlines(keepends=True)
-    rows = csv_rows((line for line in f if not line.lstrip().startswith("#")), str(path))
-    names = csv_header(next(rows, (1, []))[1], str(path))
-    cols = {c: c for c in names}
-    tcol = next((cols[c] for c in ("t", "timestamp", "time", "stamp", "t_s") if c in cols), None)
-    xyz = next(([cols[a], cols[b], cols[c]] for a, b, c in
-                 (("x", "y", "z"), ("x_m", "y_m", "z_m"), ("tx", "ty", "tz")) if a in cols and b in cols
-                 and c in cols), None)
-    if tcol is None or xyz is None:
-        raise FileFormatError(f"{path}: CSV needs a time column (t or timestamp) and x, y, z (or x_m, y_m, "
-                              f"z_m or tx, ty, tz); it has {', '.join(names) or 'no header'}")
-    t, p = [], []
-    for n, values in rows:
-        row = dict(zip(names, values))
-        try:
-            t.append(float(row[tcol]))
-        except (TypeError, ValueError):
-            raise FileFormatError(f"{path}: line {n}: field {tcol}: not a number: {excerpt(row[tcol])}") from None
-        vals = [row[c] for c in xyz]
-        if all(v in ("", None) for v in vals):
-            p.append([np.nan] * 3)  # a failed frame
-            continue
-        try:
-            p.append([float(v) for v in vals])
-        except (TypeError, ValueError):
-            raise FileFormatError(f"{path}: line {n}: position {vals} is not three numbers") from None
-    return np.array(t, float), np.array(p, float).reshape(-1, 3)
-
-
-def _read_jsonl(path: Path) -> tuple[NDArray, NDArray]:
-    t, p = [], []
-    for n, line in enumerate(read_text(path, "trajectory file").splitlines(), 1):
-        if not line.strip():
-            continue
-        rec = json_line(line, str(path), n)
-        try:
-            t.append(float(rec["t"]))
-        except (ValueError, KeyError, TypeError):
-            raise FileFormatError(f"{path}: line {n}: not a JSON record with a time stamp 't'") from None
-        c = rec.get("camera_center")
-        try:
-            p.append([np.nan] * 3 if c is None else [float(v) for v in c][:3])
-        except (TypeError, ValueError):
-            raise FileFormatError(f"{path}: line {n}: camera_center {excerpt(c)} is not three numbers") from None
-        if len(p[-1]) != 3:
-            raise FileFormatError(f"{path}: line {n}: camera_center {excerpt(c)} is not three numbers")
-    return np.array(t, float), np.array(p, float).reshape(-1, 3)
-
-
-def read_positions(path: str | os.PathLike, name: str | None = None) -> PositionTrack:
-    """Read a trajectory file (TUM, CSV or JSON lines, told apart by suffix and content).
-
-    Raises
-    ------
-    FileFormatError
-        Naming the file and the line of a malformed row, or stamps that do not increase.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileFormatError(f"{path}: no such file")
-    suf = path.suffix.lower()
-    if suf == ".csv":
-        t, p = _read_csv(path)
-    elif suf in (".jsonl", ".json"):
-        t, p = _read_jsonl(path)
-    else:
-        tr = read_tum(path)
-        t, p = tr.timestamps, tr.positions
-    _check_stamps(path, t)
-    return PositionTrack(name or path.stem, t, p)
-
-
-def associate(stamps_est: ArrayLike, stamps_ref: ArrayLike, max_diff: float = 0.01,
-              offset: float = 0.0) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Pair each estimate stamp with the nearest reference stamp within ``max_diff`` seconds.
-
-    Each reference stamp is used at most once (by the closest estimate), as evo's association.
-
-    Parameters
-    ----------
-    stamps_est, stamps_ref : array_like, shape (N,), (M,)
-        Increasing seconds.
-    max_diff : float
-        Largest time difference of a pair, seconds.
-    offset : float
-        Added to the estimate stamps first (a known clock offset).
-
-    Returns
-    -------
-    i_est, i_ref : ndarray of int
-        Matched indices, in estimate order.
-    """
-    te = np.asarray(stamps_est, float) + offset
-    tr = np.asarray(stamps_ref, float)
-    if len(tr) == 0 or len(te) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    j = np.clip(np.searchsorted(tr, te), 1, len(tr) - 1) if len(tr) > 1 else np.zeros(len(te), np.int64)
-    if len(tr) > 1:
-        left_closer = np.abs(te - tr[j - 1]) <= np.abs(tr[j] - te)
-        j = np.where(left_closer, j - 1, j)
-    d = np.abs(tr[j] - te)
-    ok = d <= max_diff
-    i, j, d = np.flatnonzero(ok), j[ok], d[ok]
-    if len(i) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    # one estimate per reference stamp: keep the closest
-    order = np.lexsort((d, j))
-    first = np.r_[True, np.diff(j[order]) != 0]
-    keep = np.sort(order[first])
-    return i[keep].astype(np.int64), j[keep].astype(np.int64)
+ALIGN_MODES = ("none", "se3", "sim3", "origin")
 
 
 def umeyama(src: ArrayLike, dst: ArrayLike, with_scale: bool = False) -> tuple[NDArray, NDArray, float]:
@@ -214,14 +81,20 @@ class EvaluationConfig:
         Association tolerance, seconds (evo's default 0.01).
     offset_s : float
         Clock offset added to the estimate's stamps.
-    align : {"none", "se3", "sim3"}
-        Align the estimate to the truth first (evo's ``-a`` and ``-as``); "none" for estimates already
-        in the site frame (the usual case for marker localization).
+    align : {"none", "se3", "sim3", "origin"}
+        Align the estimate to the truth first: Umeyama SE(3) (evo's ``-a``), Sim(3) (``-as``), or the first
+        matched pose onto the truth's (``--align_origin``); "none" for estimates already in the site frame (the
+        usual case for marker localization).
     horizontal : bool
-        Errors in x and y only (ground robots).
+        Position errors in x and y only (ground robots); the rotation and relative errors stay 3D.
     loss_m : float
-        An error over this is a loss (seed 003: 2.5 m).
+        A position error over this is a loss (seed 003: 2.5 m).
     cdf_thresholds_m : tuple of float
+    rpe_delta : float, optional
+        Compute the relative pose error over this many frames or metres (``rpe_unit``); None: no RPE.
+    rpe_unit : {"frames", "m"}
+    rpe_all_pairs : bool
+        A pair from every pose (evo's ``--all_pairs``), not consecutive pairs.
     """
 
     max_diff_s: float = 0.01
@@ -230,14 +103,24 @@ class EvaluationConfig:
     horizontal: bool = False
     loss_m: float = 2.5
     cdf_thresholds_m: tuple[float, ...] = CDF_THRESHOLDS_M
+    rpe_delta: float | None = None
+    rpe_unit: str = "frames"
+    rpe_all_pairs: bool = False
 
     def __post_init__(self) -> None:
-        if self.align not in ("none", "se3", "sim3"):
-            raise ValueError(f"align must be none, se3 or sim3, got {excerpt(self.align)}")
+        if self.align not in ALIGN_MODES:
+            raise ValueError(f"align must be one of {', '.join(ALIGN_MODES)}, got {excerpt(self.align)}")
         if not self.max_diff_s >= 0:
             raise ValueError(f"max_diff must be >= 0 s, got {self.max_diff_s}")
         if not self.loss_m > 0:
             raise ValueError(f"loss threshold must be positive, got {self.loss_m}")
+        if self.rpe_unit not in RPE_UNITS:
+            raise ValueError(f"rpe_unit must be frames or m, got {excerpt(self.rpe_unit)}")
+        if self.rpe_delta is not None:
+            if not self.rpe_delta > 0:
+                raise ValueError(f"--rpe must be positive, got {self.rpe_delta}")
+            if self.rpe_unit == "frames" and int(self.rpe_delta) != self.rpe_delta:
+                raise ValueError(f"--rpe in frames must be a whole number, got {self.rpe_delta}")
 
 
 @dataclass
@@ -248,18 +131,27 @@ class Evaluation:
     ----------
     name : str
     n_estimate, n_truth, n_matched, n_failed : int
-        Frames in the estimate, in the truth, matched by stamp, and matched but without a pose.
+        Frames in the estimate, in the truth, matched by stamp (failed ones included), and matched but
+        without a pose.
     stamps : ndarray (K,)
-        Matched estimate stamps (frames with a pose).
+        Matched estimate stamps (frames with a pose), in evo's pair order.
     errors_m : ndarray (K,)
         Absolute position error per matched frame with a pose.
+    rot_errors_deg : ndarray (K,) or None
+        Absolute rotation error per matched frame; None when a file has no orientations.
     estimate, truth : ndarray (K, 3)
         The matched positions (estimate after alignment).
     stats : dict
-        rmse, mean, median, std, min, max (m), error_ratio (mean of error / distance of the truth to the
-        origin), under_<x>cm fractions, loss_pct (of matched frames, failed ones counted as losses).
+        ``rmse_m``, ``mean_m``, ``median_m``, ``std_m``, ``min_m``, ``max_m``; ``rot_rmse_deg`` ... ``rot_max_deg``;
+        ``error_ratio`` (mean of error / distance of the truth to the origin), ``under_<x>cm`` fractions,
+        ``loss_pct`` (of matched frames, failed ones counted as losses).
+    rpe : dict or None
+        ``delta``, ``unit``, ``all_pairs``, ``n_pairs``, ``trans_rmse_m`` ... ``trans_max_m``, ``rot_rmse_deg``
+        ... ``rot_max_deg``.
     alignment : dict or None
         R, t, s when aligned.
+    notes : list of str
+        What a user should know (no orientations, so no rotation error).
     """
 
     name: str
@@ -273,71 +165,108 @@ class Evaluation:
     truth: NDArray[np.float64]
     stats: dict = field(default_factory=dict)
     alignment: dict | None = None
+    rot_errors_deg: NDArray[np.float64] | None = None
+    rpe: dict | None = None
+    notes: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """JSON-ready summary (per-frame errors included)."""
+        frames = [{"t": float(t), "error_m": float(e)} for t, e in zip(self.stamps, self.errors_m)]
+        if self.rot_errors_deg is not None:
+            for f, r in zip(frames, self.rot_errors_deg):
+                f["rot_error_deg"] = float(r)
         return {"name": self.name, "n_estimate": self.n_estimate, "n_truth": self.n_truth,
-                "n_matched": self.n_matched, "n_failed": self.n_failed, "stats": self.stats,
-                "alignment": self.alignment, "frames": [{"t": float(t), "error_m": float(e)}
-                                                         for t, e in zip(self.stamps, self.errors_m)]}
+                "n_matched": self.n_matched, "n_failed": self.n_failed, "stats": self.stats, "rpe": self.rpe,
+                "alignment": self.alignment, "notes": self.notes, "frames": frames}
 
 
-def evaluate_positions(estimate: PositionTrack, truth: PositionTrack,
-                       config: EvaluationConfig | None = None) -> Evaluation:
-    """Associate by stamp, optionally align, and compute the error statistics.
+def _align(config: EvaluationConfig, P, RP, Q, RQ):
+    """The estimate's positions and rotations moved onto the truth, and the transform as a dict."""
+    if config.align == "origin":
+        if RP is None:
+            raise ValueError("--align origin needs orientations in both files")
+        # T = Q_0 P_0^-1: the first estimate pose lands on the first true pose (evo's --align_origin)
+        R = RQ[0] @ RP[0].T
+        t, s = Q[0] - R @ P[0], 1.0
+    else:
+        R, t, s = umeyama(P, Q, with_scale=config.align == "sim3")
+    P = s * P @ R.T + t
+    RP = None if RP is None else np.einsum("ij,njk->nik", R, RP)
+    return P, RP, {"R": R.tolist(), "t": t.tolist(), "s": s}
+
+
+def evaluate_poses(estimate: PoseTrack, truth: PoseTrack, config: EvaluationConfig | None = None) -> Evaluation:
+    """Associate by stamp (as evo), optionally align, and compute the absolute and relative errors.
 
     Raises
     ------
     ValueError
-        When no frame matches: the message gives both time ranges (a clock offset or another unit
-        is the usual cause).
+        When no frame matches (the message gives both time ranges: a clock offset or another unit is the
+        usual cause), an alignment with fewer than 3 poses, or an RPE delta that gives no pair.
     """
     config = config or EvaluationConfig()
-    ie, ir = associate(estimate.stamps, truth.stamps, config.max_diff_s, config.offset_s)
-    if len(ie) == 0:
+    est = estimate.select(np.flatnonzero(estimate.has_pose))
+    gt = truth.select(np.flatnonzero(truth.has_pose))
+    i_ref, i_est = associate(gt.stamps, est.stamps, config.max_diff_s, config.offset_s)
+    failed_t = estimate.stamps[~estimate.has_pose] + config.offset_s
+    n_failed = len(matching_time_indices(failed_t, gt.stamps, config.max_diff_s)[0])
+    if len(i_est) == 0 and n_failed == 0:
+        te = estimate.stamps + config.offset_s
         raise ValueError(
             f"{estimate.name}: no frame matches the truth within {config.max_diff_s:g} s (estimate "
-            f"{estimate.stamps[0] + config.offset_s:.3f}-{estimate.stamps[-1] + config.offset_s:.3f} s, truth "
-            f"{truth.stamps[0]:.3f}-{truth.stamps[-1]:.3f} s); check the clocks, --offset or --max-diff")
-    est, ref = estimate.positions[ie], truth.positions[ir]
-    has = np.all(np.isfinite(est), axis=1) & np.all(np.isfinite(ref), axis=1)
-    n_failed = int(np.count_nonzero(~np.all(np.isfinite(est), axis=1)))
-    est, ref, stamps = est[has], ref[has], estimate.stamps[ie][has]
+            f"{te.min():.3f}-{te.max():.3f} s, truth {truth.stamps.min():.3f}-{truth.stamps.max():.3f} s); check the "
+            "clocks, --offset or --max-diff")
+    notes: list[str] = []
+    P, Q = est.positions[i_est], gt.positions[i_ref]
+    rotations = est.has_orientation and gt.has_orientation and len(i_est) > 0
+    RP = est.rotations()[i_est] if rotations else None
+    RQ = gt.rotations()[i_ref] if rotations else None
+    if not rotations:
+        which = [t.name for t in (estimate, truth) if not t.has_orientation]
+        notes.append(f"{estimate.name}: no rotation error or RPE: {' and '.join(which)} without orientations")
     alignment = None
-    if config.align != "none" and len(est):
-        R, t, s = umeyama(est, ref, with_scale=config.align == "sim3")
-        est = s * est @ R.T + t
-        alignment = {"R": R.tolist(), "t": t.tolist(), "s": s}
-    d = est - ref
+    if config.align != "none" and len(P):
+        P, RP, alignment = _align(config, P, RP, Q, RQ)
+    d = P - Q
     if config.horizontal:
         d = d[:, :2]
     e = np.linalg.norm(d, axis=1)
-    stats: dict = {}
+    stats: dict = error_statistics(e, "m")
     if len(e):
-        dist = np.linalg.norm(ref, axis=1)
+        dist = np.linalg.norm(Q, axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = e / dist
-        stats = {"rmse_m": float(np.sqrt(np.mean(e ** 2))), "mean_m": float(e.mean()),
-                 "median_m": float(np.median(e)), "std_m": float(e.std()), "min_m": float(e.min()),
-                 "max_m": float(e.max()),
-                 "error_ratio": float(np.mean(ratio[np.isfinite(ratio)])) if np.any(np.isfinite(ratio)) else None}
+        stats["error_ratio"] = float(np.mean(ratio[np.isfinite(ratio)])) if np.any(np.isfinite(ratio)) else None
         for th in config.cdf_thresholds_m:
             stats[f"under_{th * 100:g}cm"] = float(np.mean(e < th))
-    n_matched = len(ie)
+    rot = None
+    if RP is not None:
+        # APE rotation: the angle of E = P^-1 Q, i.e. of R_P^T R_Q (evo's rotation_angle_deg)
+        rot = rotation_angles_deg(RP, RQ)
+        stats.update(error_statistics(rot, "deg", "rot_"))
+    n_matched = len(i_est) + n_failed
     stats["loss_pct"] = float(100.0 * (np.count_nonzero(e > config.loss_m) + n_failed) / n_matched)
     stats["loss_threshold_m"] = config.loss_m
-    return Evaluation(estimate.name, len(estimate.stamps), len(truth.stamps), n_matched, n_failed, stamps, e,
-                      est, ref, stats, alignment)
+    rpe = None
+    if config.rpe_delta is not None and RP is not None:
+        pairs = rpe_pairs(P, config.rpe_delta, config.rpe_unit, config.rpe_all_pairs)
+        if len(pairs) == 0:
+            path_m = float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)))
+            raise ValueError(f"{estimate.name}: --rpe {config.rpe_delta:g} {config.rpe_unit} gives no pose pair "
+                             f"({len(P)} matched poses, {path_m:.2f} m of path); use a smaller delta")
+        tr, rr = relative_pose_errors(RQ, Q, RP, P, pairs)
+        rpe = {"delta": config.rpe_delta, "unit": config.rpe_unit, "all_pairs": config.rpe_all_pairs,
+               "n_pairs": len(pairs), **error_statistics(tr, "m", "trans_"), **error_statistics(rr, "deg", "rot_")}
+    return Evaluation(estimate.name, len(estimate.stamps), len(truth.stamps), n_matched, n_failed,
+                      est.stamps[i_est], e, P, Q, stats, alignment, rot, rpe, notes)
 
 
 def evaluate_files(estimates: Sequence[str | os.PathLike], truth: str | os.PathLike,
-                   config: EvaluationConfig | None = None, names: Sequence[str] | None = None) -> list[Evaluation]:
-    """Read the files and evaluate each estimate against the truth."""
-    gt = read_positions(truth, "truth")
+                   config: EvaluationConfig | None = None, names: Sequence[str] | None = None,
+                   topic: str | None = None, truth_topic: str | None = None) -> list[Evaluation]:
+    """Read the files (or bag topics) and evaluate each estimate against the truth."""
+    gt = read_poses(truth, "truth", topic=truth_topic)
     names = list(names) if names else [Path(p).stem for p in estimates]
     if len(names) != len(estimates):
         raise ValueError(f"{len(names)} labels for {len(estimates)} estimates")
-    return [evaluate_positions(read_positions(p, n), gt, config) for p, n in zip(estimates, names)]
-
-
-__all__ += ["evaluate_files"]
+    return [evaluate_poses(read_poses(p, n, topic=topic), gt, config) for p, n in zip(estimates, names)]

@@ -201,16 +201,24 @@ def plot_evaluation(out_dir: str | os.PathLike, evaluations, truth_positions: Ar
     files.append(str(out / "trajectories.png"))
     finish(fig, files[-1])
 
-    fig, ax = subplots(figsize=(9, 3.8))
-    stamps = [ev.stamps[0] for ev in evaluations if len(ev.stamps)]
+    rot = any(getattr(ev, "rot_errors_deg", None) is not None for ev in evaluations)
+    fig, axes = subplots(2 if rot else 1, 1, figsize=(9, 6.4 if rot else 3.8), sharex=True, squeeze=False)
+    stamps = [np.min(ev.stamps) for ev in evaluations if len(ev.stamps)]
     t0 = min(stamps) if stamps else 0.0
     for k, ev in enumerate(evaluations):
-        ax.plot(ev.stamps - t0, ev.errors_m, ls=SERIES_STYLES[k % len(SERIES_STYLES)][1], lw=0.9, label=ev.name)
-    ax.set_xlabel("time since the first pose [s]")
-    ax.set_ylabel("position error [m]")
-    ax.grid(alpha=0.3)
-    legend_outside(ax)
-    ax.set_title(f"{title}error over time".strip())
+        order = np.argsort(ev.stamps, kind="stable")  # pairs come in evo's order; plot them in time
+        ls = SERIES_STYLES[k % len(SERIES_STYLES)][1]
+        axes[0, 0].plot(ev.stamps[order] - t0, ev.errors_m[order], ls=ls, lw=0.9, label=ev.name)
+        if rot and ev.rot_errors_deg is not None:
+            axes[1, 0].plot(ev.stamps[order] - t0, ev.rot_errors_deg[order], ls=ls, lw=0.9, label=ev.name)
+    axes[-1, 0].set_xlabel("time since the first pose [s]")
+    axes[0, 0].set_ylabel("position error [m]")
+    if rot:
+        axes[1, 0].set_ylabel("rotation error [deg]")
+    for ax in axes[:, 0]:
+        ax.grid(alpha=0.3)
+        legend_outside(ax)
+    axes[0, 0].set_title(f"{title}error over time".strip())
     files.append(str(out / "errors.png"))
     finish(fig, files[-1])
 
