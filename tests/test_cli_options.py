@@ -130,6 +130,7 @@ COMMANDS = {
             "--realtime": "test_tracking.py::test_track_realtime_reports_drops",
             "--out": "test_progress.py::test_track_quiet_prints_no_progress_lines",
             "--out-format": "test_outputs.py::test_track_refuses_to_write_over_its_camera_file",
+            "--bag-images": "test_pose_bag.py::test_track_writes_a_bag_that_rosbags_and_evo_read",
             "--quiet": "test_progress.py::test_track_quiet_prints_no_progress_lines",
             "--strict": "test_tracking.py::test_a_corrupt_frame_in_the_middle_through_the_cli",
             "--viz": "test_cli_options.py::test_track_viz_opens_the_live_view",

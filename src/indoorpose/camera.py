@@ -327,7 +327,40 @@ class Camera:
             raise FileFormatError(f"{path}: {exc}") from exc
 
     @classmethod
-    def _from_opencv(cls, data: dict, path: Path) -> "Camera":
+    def from_camera_info(cls, K, D, distortion_model: str, width: int | None, height: int | None,
+                         source: str = "camera_info") -> "Camera":
+        """A camera from the fields of a ROS ``sensor_msgs/CameraInfo`` message (``k`` / ``K``, ``d`` / ``D``).
+
+        Parameters
+        ----------
+        K : array_like, shape (9,)
+            The camera matrix, row by row.
+        D : array_like
+            Distortion coefficients (plumb_bob: 5, rational_polynomial: 8).
+        distortion_model : str
+        width, height : int, optional
+            0 or None when unknown.
+        source : str
+            Named in the errors (the bag and topic).
+
+        Raises
+        ------
+        FileFormatError
+            An unsupported distortion model or a matrix this camera model cannot hold, naming ``source``.
+        """
+        data = {"camera_matrix": [float(v) for v in np.ravel(K)],
+                "distortion_coefficients": [float(v) for v in np.ravel(D)],
+                "distortion_model": distortion_model, "image_width": int(width) or None if width else None,
+                "image_height": int(height) or None if height else None}
+        if not data["distortion_coefficients"]:
+            del data["distortion_coefficients"]
+        try:
+            return cls._from_opencv(data, source)
+        except (ValueError, TypeError) as exc:
+            raise FileFormatError(f"{source}: {exc}") from exc
+
+    @classmethod
+    def _from_opencv(cls, data: dict, path: Path | str) -> "Camera":
         def matrix(key: str) -> NDArray[np.float64]:
             node = data[key]
             if isinstance(node, dict):

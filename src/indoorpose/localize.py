@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from indoorpose._io.images import IMAGE_SUFFIXES, read_image
 from indoorpose.camera import Camera
+from indoorpose.geometry import world_rotation_jacobian_pok
 from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
 from indoorpose.markers.families import is_coded
 from indoorpose.ranging import RangingLocate, locate_from_tags, tag_poses_in_camera
@@ -142,6 +143,34 @@ class LocateResult:
         if self.ok and self.ranging is not None:
             return self.ranging.position_std_m if np.all(np.isfinite(self.ranging.covariance)) else np.full(3, np.nan)
         return self.resection.position_std_m if self.ok and self.resection else np.full(3, np.nan)
+
+    @property
+    def R_world_to_cam(self) -> NDArray[np.float64]:
+        """(3, 3) world-to-camera rotation, OpenCV camera frame (NaN when failed or unknown)."""
+        if not self.ok:
+            return np.full((3, 3), np.nan)
+        return (self.ranging.R_world_to_cam if self.ranging is not None else self.resection.R_world_to_cam)
+
+    def pose_covariance(self) -> NDArray[np.float64]:
+        """(6, 6) covariance of the camera's pose in the world, in ROS ``PoseWithCovariance`` order.
+
+        Position x, y, z (m) then the rotation about the world's fixed x, y, z axes (rad), i.e. a small
+        rotation vector applied on the left of the camera-to-world rotation. The resection's (phi, omega, kappa)
+        block is carried over by :func:`~indoorpose.geometry.world_rotation_jacobian_pok`; the ranging methods
+        estimate no orientation covariance, so that block is NaN (as everything is when the frame failed).
+        """
+        out = np.full((6, 6), np.nan)
+        if not self.ok:
+            return out
+        if self.ranging is not None:
+            c = np.asarray(self.ranging.covariance, float)
+            out[:3, :3] = c[:3, :3]
+            return out
+        r = self.resection
+        T = np.eye(6)
+        T[3:, 3:] = world_rotation_jacobian_pok(r.angles_phi_omega_kappa)
+        # C_ros = T C T^T, T = blockdiag(I, J): the position rows stay, the angles become world rotations
+        return T @ np.asarray(r.covariance, float) @ T.T
 
     @property
     def warnings(self) -> list[str]:

@@ -12,7 +12,7 @@ import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import TYPE_CHECKING, Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -20,12 +20,16 @@ from numpy.typing import NDArray
 
 from indoorpose._io.images import IMAGE_SUFFIXES, MAX_PIXELS, image_size, read_image, to_8bit
 
+if TYPE_CHECKING:
+    from indoorpose.camera import Camera
+
 __all__ = ["Frame", "FrameSource", "FolderSource", "VideoSource", "BagSource", "open_source", "decode_ros_image",
-           "VIDEO_SUFFIXES", "BAG_SUFFIXES", "IMAGE_MSGTYPES"]
+           "VIDEO_SUFFIXES", "BAG_SUFFIXES", "IMAGE_MSGTYPES", "CAMERA_INFO_MSGTYPE"]
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 IMAGE_MSGTYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+CAMERA_INFO_MSGTYPE = "sensor_msgs/msg/CameraInfo"
 
 
 @dataclass(frozen=True)
@@ -231,6 +235,40 @@ class BagSource(FrameSource):
 
     def __len__(self) -> int:
         return self.count
+
+    def camera_info(self) -> Camera:
+        """The camera of the image topic, from the bag's ``sensor_msgs/CameraInfo`` (its first message).
+
+        The topic is the image topic's sibling ``camera_info`` (``/cam/image_raw`` -> ``/cam/camera_info``), else
+        the bag's only CameraInfo topic.
+
+        Raises
+        ------
+        ValueError
+            No CameraInfo topic, or several and none beside the image topic (they are listed).
+        FileFormatError
+            A calibration this camera model cannot hold (the bag and topic named).
+        """
+        from rosbags.highlevel import AnyReader
+
+        from indoorpose.camera import Camera
+
+        with AnyReader([self.path], default_typestore=self._typestore) as reader:
+            infos = sorted({c.topic for c in reader.connections if c.msgtype == CAMERA_INFO_MSGTYPE})
+            ns = self.topic.rsplit("/", 1)[0] if "/" in self.topic.strip("/") else ""
+            sibling = [t for t in infos if t == f"{ns}/camera_info"]
+            if not infos:
+                raise ValueError(f"{self.path}: no sensor_msgs/CameraInfo topic; give the camera with --camera")
+            if not sibling and len(infos) > 1:
+                raise ValueError(f"{self.path}: several CameraInfo topics ({', '.join(infos)}) and none beside "
+                                 f"{self.topic}; give the camera with --camera")
+            topic = (sibling or infos)[0]
+            conns = [c for c in reader.connections if c.topic == topic]
+            for conn, _, raw in reader.messages(connections=conns):
+                m = reader.deserialize(raw, conn.msgtype)
+                K, D = (m.k, m.d) if hasattr(m, "k") else (m.K, m.D)  # ROS 2 / ROS 1 field names
+                return Camera.from_camera_info(K, D, m.distortion_model, m.width, m.height, f"{self.path} {topic}")
+        raise ValueError(f"{self.path}: {topic} has no messages; give the camera with --camera")
 
     def __iter__(self) -> Iterator[Frame]:
         from rosbags.highlevel import AnyReader

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from indoorpose._io import OutputFile
@@ -24,7 +25,7 @@ from indoorpose.tracking import MarkerTracker, TrackerConfig
 
 __all__ = ["TrackConfig", "TrackedFrame", "track_frames", "TrajectoryWriter", "TRACK_FORMATS", "format_for"]
 
-TRACK_FORMATS = ("tum", "csv", "jsonl")
+TRACK_FORMATS = ("tum", "csv", "jsonl", "bag")
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,8 @@ class TrackConfig:
 class TrackedFrame:
     """One frame's outcome: the frame's stamp, index and name, the localization result, and how the
     markers were found (``detection``: ``tracked`` or ``full``, ``none`` for a frame without an image;
-    ``why_full``: why the whole frame was searched)."""
+    ``why_full``: why the whole frame was searched; ``image``: the frame's pixels when
+    :func:`track_frames` was asked for them, else None)."""
 
     index: int
     stamp_s: float
@@ -69,10 +71,12 @@ class TrackedFrame:
     result: LocateResult
     detection: str = "full"
     why_full: str = ""
+    image: NDArray | None = None
 
 
 def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig | None = None,
-                 on_skip: Callable[[Frame], None] | None = None) -> Iterator[TrackedFrame]:
+                 on_skip: Callable[[Frame], None] | None = None,
+                 with_images: bool = False) -> Iterator[TrackedFrame]:
     """Localize the selected frames of a source, in order.
 
     Frames that could not be decoded give a failed result naming the frame and the reason (they are
@@ -85,6 +89,8 @@ def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig 
     config : TrackConfig, optional
     on_skip : callable, optional
         Called with each frame left out by the selection (for progress bars).
+    with_images : bool
+        Keep each frame's image in :attr:`TrackedFrame.image` (for writers that draw on it).
     """
     config = config or TrackConfig()
     tracker = MarkerTracker(localizer, config.tracker)
@@ -100,20 +106,23 @@ def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig 
         if config.end_s is not None and rel > config.end_s:
             break
         st = tracker.step(frame.image, frame.stamp_s, frame.name, frame.error)
-        yield TrackedFrame(frame.index, frame.stamp_s, frame.name, st.result, st.detection, st.why_full)
+        yield TrackedFrame(frame.index, frame.stamp_s, frame.name, st.result, st.detection, st.why_full,
+                           frame.image if with_images else None)
 
 
 def format_for(path: str | os.PathLike, fmt: str | None = None) -> str:
-    """The trajectory format of ``path``: ``fmt`` if given, else from the suffix (.tum/.txt, .csv, .jsonl)."""
+    """The trajectory format of ``path``: ``fmt`` if given, else from the suffix (.tum/.txt, .csv, .jsonl; .mcap,
+    .db3, .bag for a bag, written by :class:`~indoorpose.pose_bag.PoseBagWriter`)."""
     if fmt:
         if fmt not in TRACK_FORMATS:
             raise ValueError(f"--out-format must be one of {', '.join(TRACK_FORMATS)}, got {fmt!r}")
         return fmt
     suf = Path(path).suffix.lower()
-    table = {".tum": "tum", ".txt": "tum", ".csv": "csv", ".jsonl": "jsonl", ".json": "jsonl"}
+    table = {".tum": "tum", ".txt": "tum", ".csv": "csv", ".jsonl": "jsonl", ".json": "jsonl", ".mcap": "bag",
+             ".db3": "bag", ".bag": "bag"}
     if suf not in table:
-        raise ValueError(f"{path}: cannot tell the format from the suffix; use .tum/.txt, .csv or .jsonl, "
-                         "or --out-format")
+        raise ValueError(f"{path}: cannot tell the format from the suffix; use .tum/.txt, .csv, .jsonl, or "
+                         ".mcap/.db3/.bag for a ROS bag, or --out-format (bag: a ROS 2 bag folder)")
     return table[suf]
 
 
@@ -141,6 +150,8 @@ class TrajectoryWriter:
     def __init__(self, path: str | os.PathLike, fmt: str | None = None, inputs=()) -> None:
         self.path = Path(path)
         self.format = format_for(path, fmt)
+        if self.format == "bag":
+            raise ValueError(f"{path}: a bag is written by indoorpose.pose_bag.PoseBagWriter, not TrajectoryWriter")
         self._out = OutputFile(path, inputs=inputs, keep_partial=True)
         self._f = self._out.file
         self._csv = None
@@ -171,7 +182,7 @@ class TrajectoryWriter:
         pos = quat = std = None
         if res.ok:
             pos = res.camera_center
-            R = res.resection.R_world_to_cam if res.ranging is None else res.ranging.R_world_to_cam
+            R = res.R_world_to_cam
             if np.all(np.isfinite(R)):
                 quat = Rotation.from_matrix(np.asarray(R).T).as_quat()
             std = res.position_std_m

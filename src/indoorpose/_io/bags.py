@@ -2,9 +2,9 @@
 
 The bag is written into a temporary folder beside the target and moved into place by :meth:`BagWriter.commit`;
 :meth:`BagWriter.abort` (an interrupted or failed run) leaves the target as it was and keeps what was written
-as ``NAME.partial`` (a bag a user can still open). A ``.mcap`` or ``.db3`` target is the single storage file of a
-ROS 2 bag (rosbags, ``ros2 bag`` and Foxglove read it without its ``metadata.yaml``); a target without a suffix is
-a ROS 2 bag folder (MCAP storage, with ``metadata.yaml``).
+as ``STEM.partial.SUFFIX`` (``run.partial.mcap``: a bag a user can still open). A ``.mcap`` or ``.db3`` target is
+the single storage file of a ROS 2 bag (rosbags, ``ros2 bag`` and Foxglove read it without its
+``metadata.yaml``); a target without a suffix is a ROS 2 bag folder (MCAP storage, with ``metadata.yaml``).
 
 Messages are rosbags message objects of :attr:`BagWriter.typestore` (ROS 1 Noetic's types for ``.bag``, ROS 2
 Humble's otherwise): ``writer.types["geometry_msgs/msg/PoseStamped"](...)``.
@@ -106,6 +106,41 @@ class BagWriter:
         self._conns[topic] = (conn, msgtype)
         self.counts[topic] = 0
 
+    def message(self, msgtype: str, **fields):
+        """A message of ``msgtype`` with ``fields`` set and every other field zero, empty or its type's default.
+
+        Raises
+        ------
+        TypeError
+            A field the type does not have.
+        """
+        import numpy as np
+
+        _, defs = self.typestore.fielddefs[msgtype]
+        names = {name for name, _ in defs}
+        unknown = set(fields) - names
+        if unknown:
+            raise TypeError(f"{msgtype} has no field {', '.join(sorted(unknown))}")
+        dtypes = {"bool": bool, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
+                  "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32,
+                  "int64": np.int64, "uint64": np.uint64, "float32": np.float32, "float64": np.float64}
+
+        def default(node):
+            kind, arg = node
+            if kind.name == "NAME":
+                return self.message(arg)
+            if kind.name == "BASE":
+                base = arg[0]
+                return "" if base == "string" else (False if base == "bool" else
+                                                    (0.0 if base.startswith("float") else 0))
+            inner, n = arg  # ARRAY (fixed n) or SEQUENCE (n = 0 or its bound)
+            if inner[0].name == "BASE" and inner[1][0] != "string":
+                return np.zeros(n if kind.name == "ARRAY" else 0, dtypes[inner[1][0]])
+            return [default(inner) for _ in range(n)] if kind.name == "ARRAY" else []
+
+        values = {name: fields[name] if name in fields else default(node) for name, node in defs}
+        return self.types[msgtype](**values)
+
     def stamp(self, stamp_s: float):
         """A message time of ``stamp_s`` seconds (``sec`` and ``nanosec``, rounded to the nanosecond)."""
         ns = int(round(float(stamp_s) * 1e9))
@@ -161,12 +196,13 @@ class BagWriter:
             shutil.rmtree(self._work, ignore_errors=True)
 
     def abort(self) -> Path | None:
-        """Leave ``path`` as it was; keep what was written as ``NAME.partial`` (None if nothing was)."""
+        """Leave ``path`` as it was; keep what was written as ``STEM.partial.SUFFIX`` (None if nothing was)."""
         try:
             done = self._close()
             if not sum(self.counts.values()):
                 return None
-            partial = self.path.with_name(self.path.name + ".partial")
+            # the suffix stays last, so that bag readers still know the storage format
+            partial = self.path.with_name(f"{self.path.stem}.partial{self.path.suffix}")
             if partial.is_dir():
                 shutil.rmtree(partial)
             os.replace(done, partial)

@@ -252,10 +252,11 @@ def run_walk(args) -> int:
         write_video(out / "walk.mp4", [f.image for f in frames], args.fps)
         extra.append("walk.mp4")
     if args.bag:
-        from indoorpose.sim.recordings import BAG_TOPIC, write_ros2_bag
+        from indoorpose.sim.recordings import BAG_TOPIC, TRUTH_TOPIC, write_ros2_bag
 
-        write_ros2_bag(out / "bag", [f.image for f in frames], [t0 + f.stamp_s for f in frames])
-        extra.append(f"bag/ ({BAG_TOPIC})")
+        write_ros2_bag(out / "bag", [f.image for f in frames], [t0 + f.stamp_s for f in frames], camera=cam,
+                       truth=([f.camera_center for f in frames], [f.R_world_to_cam for f in frames]))
+        extra.append(f"bag/ ({BAG_TOPIC}, its camera_info, the truth on {TRUTH_TOPIC})")
     print(f"wrote {len(frames)} frames ({cam.width}x{cam.height}, {args.fps:g} fps, noise {low:g}-{high:g}), "
           f"site.yaml, camera.yaml, groundtruth.tum{''.join(', ' + e for e in extra)} to {out}")
     return 0

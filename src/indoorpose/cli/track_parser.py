@@ -21,7 +21,8 @@ def add_parser(sub) -> None:
                    help="image folder, video file, camera index (0), stream URL, or ROS bag (.bag, ROS 2 folder, "
                         ".db3, .mcap)")
     p.add_argument("--map", required=True, metavar="SITE.yaml")
-    p.add_argument("--camera", required=True, metavar="CAMERA.yaml", help="our YAML, OpenCV or ROS camera_info")
+    p.add_argument("--camera", metavar="CAMERA.yaml",
+                   help="our YAML, OpenCV or ROS camera_info; for a bag, default: its sensor_msgs/CameraInfo")
     p.add_argument("--topic", help="bag image topic (sensor_msgs/Image or CompressedImage)")
     p.add_argument("--every", type=int_in(1, 1_000_000), default=1, metavar="N", help="use every N-th frame")
     p.add_argument("--start", type=float_in(0, 1e9), metavar="S", help="skip frames before S seconds from the first frame")
@@ -33,12 +34,14 @@ def add_parser(sub) -> None:
     p.add_argument("--realtime", action="store_true",
                    help="never lag behind the source: always take the newest frame and count the ones dropped "
                         "(cameras and streams); a recorded source is replayed at the rate of its stamps")
-    p.add_argument("--out", metavar="TRAJ", help="trajectory file (.tum/.txt, .csv, .jsonl); default: JSON lines "
-                                                  "on stdout")
-    p.add_argument("--out-format", choices=["tum", "csv", "jsonl"],
-                   help="the --out file's format when its suffix does not say it")
-    add_deprecated_alias(p, "--format", "--out-format", "out_format", choices=["tum", "csv", "jsonl"],
+    p.add_argument("--out", metavar="TRAJ", help="trajectory file (.tum/.txt, .csv, .jsonl) or ROS bag (.mcap, .db3: "
+                                                  "ROS 2; .bag: ROS 1); default: JSON lines on stdout")
+    p.add_argument("--out-format", choices=["tum", "csv", "jsonl", "bag"],
+                   help="the --out file's format when its suffix does not say it (bag: a ROS 2 bag folder)")
+    add_deprecated_alias(p, "--format", "--out-format", "out_format", choices=["tum", "csv", "jsonl", "bag"],
                          why="--format is what a command prints in other commands")
+    p.add_argument("--bag-images", action="store_true",
+                   help="with a bag --out: also each frame with its detections drawn (JPEG) and the CameraInfo")
     add_quiet(p)
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when any frame was not located (default: only when none was)")
@@ -65,24 +68,32 @@ def run(args) -> int:
     import time
 
     from indoorpose.camera import Camera
-    from indoorpose.cli._common import max_pixels
+    from indoorpose.cli._common import check_outputs, max_pixels
     from indoorpose.cli._progress import progress_bar
     from indoorpose.cli.locate_parser import locate_config
     from indoorpose.frame_readers import LatestFrame, ReadAhead
     from indoorpose.localize import Localizer
     from indoorpose.sitemap import SiteMap
-    from indoorpose.sources import open_source
+    from indoorpose.sources import BagSource, open_source
     from indoorpose.track import TrajectoryWriter, format_for, track_frames
 
     site = SiteMap.load(args.map)
-    camera = Camera.load(args.camera)
     config = track_config(args)
     if args.fps is not None and not args.fps > 0:
         raise ValueError(f"--fps must be positive, got {args.fps}")
-    if args.out:
-        format_for(args.out, args.out_format)  # refuse a bad suffix before the work
-    localizer = Localizer(site, camera, locate_config(args))
+    out_format = format_for(args.out, args.out_format) if args.out else None  # a bad suffix before the work
+    if args.bag_images and out_format != "bag":
+        raise ValueError("--bag-images needs a bag --out (.mcap, .db3, .bag, or --out-format bag)")
     opened = open_source(args.source, args.topic, args.fps, max_pixels(args))
+    if args.camera:
+        camera = Camera.load(args.camera)
+    elif isinstance(opened, BagSource):
+        camera = opened.camera_info()
+        print(f"track: camera from the bag's CameraInfo: fx {camera.fx:.1f}, fy {camera.fy:.1f}, cx {camera.cx:.1f}, "
+              f"cy {camera.cy:.1f} px, {len(camera.dist)} distortion coefficients", file=sys.stderr)
+    else:
+        raise ValueError("--camera CAMERA.yaml is needed (only a bag with a sensor_msgs/CameraInfo topic gives it)")
+    localizer = Localizer(site, camera, locate_config(args))
     source = LatestFrame(opened, pace=not opened.live) if args.realtime else ReadAhead(opened)
     view = None
     if args.viz or args.viz_save:
@@ -91,13 +102,22 @@ def run(args) -> int:
         view = RerunView(site, camera, save=args.viz_save)
     print(f"track: {source.description}", file=sys.stderr)
     source_file = args.source if Path(args.source).is_file() else None
-    writer = TrajectoryWriter(args.out, args.out_format, inputs=(args.map, args.camera, source_file)) if args.out else None
+    inputs = [f for f in (args.map, args.camera, source_file) if f]
+    if out_format == "bag":
+        from indoorpose.pose_bag import PoseBagWriter
+
+        if Path(args.out).suffix:  # a bag file (a ROS 2 bag folder is checked by the writer)
+            check_outputs({"--out": args.out}, inputs=inputs)
+        writer = PoseBagWriter(args.out, site, camera, images=args.bag_images)
+    else:
+        writer = TrajectoryWriter(args.out, args.out_format, inputs=inputs) if args.out else None
     bar = progress_bar(None if args.realtime else (len(opened) or None), "track", "frame", quiet=args.quiet)
     n = n_failed = n_tracked = 0
     t_start = time.perf_counter()
     finished = False
     try:
-        for tf in track_frames(source, localizer, config, on_skip=lambda f: bar.update(1)):
+        for tf in track_frames(source, localizer, config, on_skip=lambda f: bar.update(1),
+                               with_images=args.bag_images):
             bar.update(1)
             n += 1
             n_failed += not tf.result.ok
@@ -105,7 +125,7 @@ def run(args) -> int:
             if not tf.result.ok:
                 bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
             if writer:
-                writer.write(tf)
+                writer.write(tf) if out_format != "bag" else writer.write(tf, tf.image)
             else:
                 rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection,
                        "detection_note": tf.why_full, **tf.result.to_dict()}
@@ -125,6 +145,8 @@ def run(args) -> int:
         if view:
             view.close()
     where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if writer else ""
+    if out_format == "bag":
+        where += "; topics: " + ", ".join(f"{t} {n}" for t, n in writer.counts.items())
     rate = f"{n / elapsed:.1f} frames/s" if elapsed > 0 and n else "no frames"
     print(f"track: {n} frames, {n - n_failed} located, {n_failed} failed{where}", file=sys.stderr)
     print(f"track: {rate} over {elapsed:.2f} s; markers tracked in {n_tracked} frames, searched in full in "

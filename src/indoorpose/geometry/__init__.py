@@ -10,6 +10,7 @@ from indoorpose.geometry._rotations import (
     photogrammetric_from_opencv,
     pose_from_rvec_tvec,
     rvec_tvec_from_pose,
+    world_rotation_jacobian_pok,
 )
 
 __all__ = [
@@ -22,4 +23,5 @@ __all__ = [
     "photogrammetric_from_opencv",
     "rvec_tvec_from_pose",
     "pose_from_rvec_tvec",
+    "world_rotation_jacobian_pok",
 ]

@@ -31,6 +31,7 @@ __all__ = [
     "matrix_derivatives_pok",
     "matrix_and_derivatives_pok",
     "angles_from_matrix_pok",
+    "world_rotation_jacobian_pok",
     "opencv_from_photogrammetric",
     "photogrammetric_from_opencv",
     "rvec_tvec_from_pose",
@@ -152,6 +153,34 @@ def angles_from_matrix_pok(M: NDArray[np.float64]) -> NDArray[np.float64]:
         phi = float(np.arctan2(-M[0, 2], M[2, 2]))
         kappa = float(np.arctan2(M[1, 0], M[1, 1]))
     return np.array([phi, omega, kappa])
+
+
+def world_rotation_jacobian_pok(angles: NDArray[np.float64]) -> NDArray[np.float64]:
+    """How a change of (phi, omega, kappa) turns the camera in the world frame.
+
+    The camera-to-world rotation (either camera frame) is ``R = M D`` with ``D`` fixed, so a small change
+    ``d angles`` turns it by the world-frame rotation vector ``dtheta`` with
+    ``[dtheta]_x = dR R^T = sum_k dM_k M^T d angles_k``: ``dtheta = J d angles``. A covariance of the angles
+    becomes ``J C J^T``, the rotation block of ROS's ``PoseWithCovariance`` (rotations about the fixed x, y, z
+    axes of the header frame).
+
+    Parameters
+    ----------
+    angles : array_like, shape (3,)
+        ``(phi, omega, kappa)`` in radians.
+
+    Returns
+    -------
+    J : ndarray, shape (3, 3)
+        Column k is ``dtheta / d angles[k]`` (rad / rad).
+    """
+    Md = matrix_and_derivatives_pok(angles)
+    M = Md[0]
+    J = np.empty((3, 3))
+    for k in range(3):
+        S = Md[k + 1] @ M.T  # skew-symmetric: the vee map takes (S21, S02, S10)
+        J[:, k] = (S[2, 1], S[0, 2], S[1, 0])
+    return J
 
 
 def opencv_from_photogrammetric(

@@ -1,26 +1,30 @@
 """Rendered frames as the recordings a robot leaves: a video file and a ROS 2 bag of camera images.
 
-So that ``indoorpose track`` can be tried on a video and on a bag without hardware. The bag holds
-``sensor_msgs/msg/Image`` (mono8) messages stamped in their headers, and a ``CompressedImage``
-topic (PNG) beside them, written with rosbags (SQLite3 storage, the ROS 2 default).
+So that ``indoorpose track`` and ``evaluate`` can be tried on a video and on a bag without hardware. The bag
+holds ``sensor_msgs/msg/Image`` (mono8) messages stamped in their headers, a ``CompressedImage`` topic (PNG)
+beside them, the camera's ``sensor_msgs/CameraInfo`` and the true poses (``geometry_msgs/PoseStamped``),
+written with rosbags (MCAP storage, the ROS 2 default since Iron).
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 import tempfile
 from pathlib import Path
 from typing import Sequence
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["write_video", "write_ros2_bag", "BAG_TOPIC"]
+from indoorpose.camera import Camera
+
+__all__ = ["write_video", "write_ros2_bag", "BAG_TOPIC", "TRUTH_TOPIC"]
 
 #: the image topic of the bags written here
 BAG_TOPIC = "/camera/image_raw"
+#: the true camera poses in those bags
+TRUTH_TOPIC = "/groundtruth/pose"
 
 
 def write_video(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]], fps: float) -> Path:
@@ -63,8 +67,9 @@ def write_video(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]], fp
 
 
 def write_ros2_bag(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]], stamps_s: Sequence[float],
-                   topic: str = BAG_TOPIC) -> Path:
-    """Write frames as a ROS 2 bag folder (``metadata.yaml`` + SQLite3), replacing ``path`` whole.
+                   topic: str = BAG_TOPIC, camera: Camera | None = None,
+                   truth: tuple[ArrayLike, ArrayLike] | None = None) -> Path:
+    """Write frames as a ROS 2 bag folder (``metadata.yaml`` + MCAP), replacing ``path`` whole.
 
     Parameters
     ----------
@@ -75,41 +80,46 @@ def write_ros2_bag(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]],
         Header stamps, seconds (the bag's receive times are the same plus 1 ms).
     topic : str
         ``sensor_msgs/msg/Image`` topic; ``TOPIC/compressed`` holds the same frames as PNG.
+    camera : Camera, optional
+        Written as ``sensor_msgs/CameraInfo`` on the topic's sibling ``camera_info`` with each frame.
+    truth : (positions (N, 3), R_world_to_cam (N, 3, 3)), optional
+        The true camera poses, as ``geometry_msgs/PoseStamped`` in ``map`` on :data:`TRUTH_TOPIC`.
 
     Returns
     -------
     Path
     """
-    try:
-        from rosbags.rosbag2 import Writer
-        from rosbags.typesys import Stores, get_typestore
-    except ImportError:
-        raise ValueError(f"{path}: writing ROS bags needs the bags extra: pip install 'indoorpose[bags]'") from None
+    from scipy.spatial.transform import Rotation
+
+    from indoorpose._io.bags import BagWriter
 
     path = Path(path)
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
-    Image, Compressed = ts.types["sensor_msgs/msg/Image"], ts.types["sensor_msgs/msg/CompressedImage"]
-    work = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    tmp = work / "bag"
-    try:
-        with Writer(tmp, version=9) as w:
-            raw = w.add_connection(topic, "sensor_msgs/msg/Image", typestore=ts)
-            png = w.add_connection(topic + "/compressed", "sensor_msgs/msg/CompressedImage", typestore=ts)
-            for img, t in zip(images, stamps_s):
-                sec = int(np.floor(t))
-                header = Header(stamp=Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000),
-                                frame_id="camera")
-                ns = int(round(t * 1e9)) + 1_000_000
-                msg = Image(header=header, height=img.shape[0], width=img.shape[1], encoding="mono8",
-                            is_bigendian=0, step=img.shape[1], data=np.ascontiguousarray(img).ravel())
-                w.write(raw, ns, ts.serialize_cdr(msg, "sensor_msgs/msg/Image"))
-                ok, buf = cv2.imencode(".png", img)
-                w.write(png, ns, ts.serialize_cdr(Compressed(header=header, format="png", data=buf.ravel()),
-                                                  "sensor_msgs/msg/CompressedImage"))
-        if path.exists():
-            shutil.rmtree(path)
-        os.replace(tmp, path)
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
+    info_topic = topic.rsplit("/", 1)[0] + "/camera_info"
+    with BagWriter(path) as w:
+        w.add_topic(topic, "sensor_msgs/msg/Image")
+        w.add_topic(topic + "/compressed", "sensor_msgs/msg/CompressedImage")
+        if camera is not None:
+            w.add_topic(info_topic, "sensor_msgs/msg/CameraInfo")
+        if truth is not None:
+            w.add_topic(TRUTH_TOPIC, "geometry_msgs/msg/PoseStamped")
+            pos = np.asarray(truth[0], float).reshape(-1, 3)
+            quat = Rotation.from_matrix(np.transpose(np.asarray(truth[1], float).reshape(-1, 3, 3), (0, 2, 1))).as_quat()
+        for k, (img, t) in enumerate(zip(images, stamps_s)):
+            header = w.header(t, "camera")
+            ns = int(round(t * 1e9)) + 1_000_000
+            w.write(topic, ns, w.message("sensor_msgs/msg/Image", header=header, height=img.shape[0],
+                                         width=img.shape[1], encoding="mono8", is_bigendian=0, step=img.shape[1],
+                                         data=np.ascontiguousarray(img).ravel()))
+            ok, buf = cv2.imencode(".png", img)
+            w.write(topic + "/compressed", ns, w.message("sensor_msgs/msg/CompressedImage", header=header,
+                                                         format="png", data=buf.ravel()))
+            if camera is not None:
+                d = list(camera.dist) + [0.0] * (5 - len(camera.dist)) if len(camera.dist) <= 5 else list(camera.dist)
+                w.write(info_topic, ns, w.message(
+                    "sensor_msgs/msg/CameraInfo", header=header, width=img.shape[1], height=img.shape[0],
+                    distortion_model="plumb_bob" if len(d) == 5 else "rational_polynomial", k=camera.K.ravel(),
+                    d=np.array(d, float), r=np.eye(3).ravel(), p=np.hstack([camera.K, np.zeros((3, 1))]).ravel()))
+            if truth is not None:
+                w.write(TRUTH_TOPIC, ns, w.message("geometry_msgs/msg/PoseStamped", header=w.header(t, "map"),
+                                                   pose=w.pose(pos[k], quat[k])))
     return path

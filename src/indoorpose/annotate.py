@@ -1,0 +1,89 @@
+"""A tracked frame's image with what localization made of it: the detections, coloured by their use, and the
+mapped markers reprojected with the pose found (for the bag's image topic and the Foxglove view).
+
+Colours: used (weight at least 0.5) green, down-weighted orange, rejected (weight 0) red, detected but not in
+the map grey, in the map but in a frame that failed white; the map's markers reprojected with the estimated
+pose in cyan; the status in the top-left corner.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from indoorpose.camera import Camera
+from indoorpose.localize import LocateResult
+from indoorpose.sitemap import SiteMap
+
+__all__ = ["annotate_frame", "marker_use", "USE_COLORS_BGR"]
+
+#: BGR colour of each use of a detected marker
+USE_COLORS_BGR = {"used": (60, 200, 60), "down-weighted": (0, 160, 255), "rejected": (40, 40, 230),
+                  "not in map": (160, 160, 160), "in map": (255, 255, 255)}
+_REPROJECTED_BGR = (230, 210, 40)
+
+
+def marker_use(result: LocateResult) -> dict[tuple[str, int], str]:
+    """``{(family, id): use}`` for each detected marker: used, down-weighted, rejected, not in map, or in map
+    (a frame that failed)."""
+    out = {}
+    for m in result.markers:
+        if not m.used:
+            use = "not in map"
+        elif not result.ok:
+            use = "in map"  # the frame failed: in the map, but no pose weighed it
+        elif not np.isfinite(m.weight) or m.weight >= 0.5:
+            use = "used"  # (the ranging methods give no weights)
+        else:
+            use = "down-weighted" if m.weight > 0 else "rejected"
+        out[(m.family, int(m.id))] = use
+    return out
+
+
+def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None = None,
+                   site: SiteMap | None = None) -> NDArray[np.uint8]:
+    """A colour copy of ``image`` with the detections, the reprojected map markers and the status drawn.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, 3), uint8
+    result : LocateResult
+    camera, site : optional
+        Both given and the frame located: the map's markers are reprojected with the pose found.
+
+    Returns
+    -------
+    ndarray, shape (H, W, 3), uint8 (BGR)
+    """
+    img = np.asarray(image)
+    out = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img[..., :3].copy()
+    h = out.shape[0]
+    thick = max(1, int(round(h / 360)))
+    font = 0.4 * thick + 0.1
+    if result.ok and camera is not None and site is not None:
+        R, C = result.R_world_to_cam, result.camera_center
+        if np.all(np.isfinite(R)) and np.all(np.isfinite(C)):
+            for m in site:
+                uv = camera.project(m.corners, R, C)
+                if np.all(np.isfinite(uv)) and np.all(np.abs(uv) < 1e5):  # (not behind or far off the image)
+                    cv2.polylines(out, [np.round(uv).astype(np.int32)], True, _REPROJECTED_BGR, 1, cv2.LINE_AA)
+    use = marker_use(result)
+    for d in result.detections:
+        colour = USE_COLORS_BGR[use.get((d.family, int(d.id)), "not in map")]
+        cv2.polylines(out, [np.round(d.corners).astype(np.int32)], True, colour, thick + 1, cv2.LINE_AA)
+        x, y = np.round(d.corners.min(axis=0)).astype(int)
+        cv2.putText(out, str(int(d.id)), (int(x), max(int(y) - 4, 10)), cv2.FONT_HERSHEY_SIMPLEX, font, colour,
+                    thick, cv2.LINE_AA)
+    if result.ok:
+        n_used = sum(u == "used" for u in use.values())
+        n_bad = sum(u in ("rejected", "down-weighted") for u in use.values())
+        s0 = result.resection.sigma0 if result.resection is not None and result.ranging is None else float("nan")
+        text = f"ok: {n_used} markers used, {n_bad} rejected" + (f", sigma0 {s0:.2f} px" if np.isfinite(s0) else "")
+    else:
+        text = f"failed: {result.reason}"
+    cv2.putText(out, text[:90], (8, int(22 * thick)), cv2.FONT_HERSHEY_SIMPLEX, font * 1.2, (0, 0, 0), thick + 2,
+                cv2.LINE_AA)
+    cv2.putText(out, text[:90], (8, int(22 * thick)), cv2.FONT_HERSHEY_SIMPLEX, font * 1.2,
+                (255, 255, 255) if result.ok else (40, 40, 230), thick, cv2.LINE_AA)
+    return out

@@ -1,0 +1,196 @@
+"""A tracking run as a ROS bag (``indoorpose track ... --out run.mcap``): the topics a ROS 2 system and Foxglove read.
+
+Topics (frames and conventions: the README's "Conventions" section):
+
+=============================  ===================================  ==============================================
+topic                          type                                 what
+=============================  ===================================  ==============================================
+``/indoorpose/pose``           geometry_msgs/PoseWithCovarianceStamped  the camera's pose in ``map``, one per located
+                                                                    frame, stamped with the frame's stamp
+``/tf``                        tf2_msgs/TFMessage                   the same pose as the transform map -> camera
+``/indoorpose/markers``        visualization_msgs/MarkerArray       the site map: a plate and a label per marker,
+                                                                    once, at the first frame (latched in ROS 1)
+``/indoorpose/image/compressed``  sensor_msgs/CompressedImage       with ``images``: each frame (JPEG) with the
+                                                                    detections drawn (:mod:`indoorpose.annotate`)
+``/indoorpose/camera_info``    sensor_msgs/CameraInfo               with ``images``: the camera, beside each image
+=============================  ===================================  ==============================================
+
+``camera`` is the camera's optical frame (x right, y down, z forward, REP 103's ``_optical`` convention); the pose
+is the camera in the map (camera to map), its covariance in ROS order (x, y, z, then rotations about the map's
+fixed x, y, z axes, :meth:`~indoorpose.localize.LocateResult.pose_covariance`). A variance the solver does not
+give (the orientation of the ranging methods) is written as 1e6 (a value ROS filters read as "unknown").
+Frames that failed have no pose message (as in a TUM file); their images are written.
+"""
+
+from __future__ import annotations
+
+import os
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from indoorpose._io.bags import BagWriter
+from indoorpose._io.output import write_error
+from indoorpose.annotate import annotate_frame
+from indoorpose.camera import Camera
+from indoorpose.sitemap import SiteMap
+
+__all__ = ["PoseBagWriter", "BAG_TOPICS", "UNKNOWN_VARIANCE", "ros_covariance"]
+
+BAG_TOPICS = {"pose": "/indoorpose/pose", "tf": "/tf", "markers": "/indoorpose/markers",
+              "image": "/indoorpose/image/compressed", "camera_info": "/indoorpose/camera_info"}
+#: written for a variance the solver does not give
+UNKNOWN_VARIANCE = 1e6
+
+
+def ros_covariance(cov: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A (6, 6) covariance as the 36 numbers of ``PoseWithCovariance`` (row-major), unknown blocks filled.
+
+    An unknown variance (NaN on the diagonal) becomes ``UNKNOWN_VARIANCE`` with its row and column 0; an unknown
+    cross term between known variances becomes 0.
+    """
+    c = np.array(cov, float).reshape(6, 6)
+    unknown = ~np.isfinite(np.diag(c))
+    c[unknown, :] = 0.0
+    c[:, unknown] = 0.0
+    c[~np.isfinite(c)] = 0.0
+    c[unknown, unknown] = UNKNOWN_VARIANCE
+    return c.ravel()
+
+
+class PoseBagWriter:
+    """Stream a tracking run's frames into a bag that lands atomically (:class:`~indoorpose._io.bags.BagWriter`).
+
+    Parameters
+    ----------
+    path : path-like
+        ``.mcap`` / ``.db3`` (ROS 2), ``.bag`` (ROS 1), or a folder name (a ROS 2 bag folder).
+    site : SiteMap
+        Written once as a MarkerArray.
+    camera : Camera
+        For the reprojection on the images and the CameraInfo.
+    images : bool
+        Also write each frame with its detections drawn, and the CameraInfo.
+    map_frame, camera_frame : str
+        The frame ids (default ``map`` and ``camera``).
+    jpeg_quality : int
+        Of the images, 1-100.
+
+    Attributes
+    ----------
+    format : str
+        ``"bag"``.
+    n_written, n_frames : int
+        Poses written, frames seen.
+    """
+
+    def __init__(self, path: str | os.PathLike, site: SiteMap, camera: Camera, images: bool = False,
+                 map_frame: str = "map", camera_frame: str = "camera", jpeg_quality: int = 85) -> None:
+        self.path = path
+        self.format = "bag"
+        self.site, self.camera, self.images = site, camera, images
+        self.map_frame, self.camera_frame = map_frame, camera_frame
+        self.jpeg_quality = int(jpeg_quality)
+        self._bag = BagWriter(path)
+        self._bag.add_topic(BAG_TOPICS["pose"], "geometry_msgs/msg/PoseWithCovarianceStamped")
+        self._bag.add_topic(BAG_TOPICS["tf"], "tf2_msgs/msg/TFMessage")
+        self._bag.add_topic(BAG_TOPICS["markers"], "visualization_msgs/msg/MarkerArray", latched=True)
+        if images:
+            self._bag.add_topic(BAG_TOPICS["image"], "sensor_msgs/msg/CompressedImage")
+            self._bag.add_topic(BAG_TOPICS["camera_info"], "sensor_msgs/msg/CameraInfo")
+        self._seq = 0
+        self._map_written = False
+        self.n_written = 0
+        self.n_frames = 0
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic."""
+        return dict(self._bag.counts)
+
+    def write(self, tracked, image: NDArray | None = None) -> None:
+        """Append one :class:`~indoorpose.track.TrackedFrame` (and its image, drawn on, when ``images``).
+
+        Raises
+        ------
+        FileFormatError
+            The bag cannot be written (a full disk): the message names it.
+        """
+        try:
+            self._write(tracked, image)
+        except OSError as exc:
+            raise write_error(exc, self.path) from exc
+
+    def _write(self, tracked, image) -> None:
+        w = self._bag
+        ns = int(round(tracked.stamp_s * 1e9))
+        self.n_frames += 1
+        if not self._map_written:
+            w.write(BAG_TOPICS["markers"], ns, self.marker_array(tracked.stamp_s))
+            self._map_written = True
+        res = tracked.result
+        R = res.R_world_to_cam
+        if res.ok and np.all(np.isfinite(R)) and np.all(np.isfinite(res.camera_center)):
+            q = Rotation.from_matrix(np.asarray(R).T).as_quat()
+            header = w.header(tracked.stamp_s, self.map_frame, seq=self._seq)
+            pose = w.pose(res.camera_center, q)
+            msg = w.message("geometry_msgs/msg/PoseWithCovarianceStamped", header=header,
+                            pose=w.message("geometry_msgs/msg/PoseWithCovariance", pose=pose,
+                                           covariance=ros_covariance(res.pose_covariance())))
+            w.write(BAG_TOPICS["pose"], ns, msg)
+            tf = w.message("geometry_msgs/msg/TransformStamped", header=header, child_frame_id=self.camera_frame,
+                           transform=w.transform(res.camera_center, q))
+            w.write(BAG_TOPICS["tf"], ns, w.message("tf2_msgs/msg/TFMessage", transforms=[tf]))
+            self.n_written += 1
+        if self.images and image is not None:
+            drawn = annotate_frame(image, res, self.camera, self.site)
+            ok, buf = cv2.imencode(".jpg", drawn, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            header = w.header(tracked.stamp_s, self.camera_frame, seq=self._seq)
+            w.write(BAG_TOPICS["image"], ns, w.message("sensor_msgs/msg/CompressedImage", header=header,
+                                                        format="jpeg", data=buf.ravel()))
+            w.write(BAG_TOPICS["camera_info"], ns, self.camera_info(header, drawn.shape[1], drawn.shape[0]))
+        self._seq += 1
+
+    def camera_info(self, header, width: int, height: int):
+        """``sensor_msgs/CameraInfo`` of the camera (plumb_bob or rational_polynomial, ``P = [K | 0]``)."""
+        w, cam = self._bag, self.camera
+        d = list(cam.dist) + [0.0] * (5 - len(cam.dist)) if len(cam.dist) <= 5 else list(cam.dist)
+        fields = {"k": cam.K.ravel(), "d": np.array(d, float), "r": np.eye(3).ravel(),
+                  "p": np.hstack([cam.K, np.zeros((3, 1))]).ravel()}
+        if w.ros1:
+            fields = {k.upper(): v for k, v in fields.items()}
+        return w.message("sensor_msgs/msg/CameraInfo", header=header, width=int(width), height=int(height),
+                         distortion_model="plumb_bob" if len(d) == 5 else "rational_polynomial", **fields)
+
+    def marker_array(self, stamp_s: float):
+        """The site map: per marker a thin plate (CUBE, its side, facing its normal) and its label."""
+        w = self._bag
+        header = w.header(stamp_s, self.map_frame)
+        colour = w.message("std_msgs/msg/ColorRGBA", r=0.92, g=0.92, b=0.92, a=0.9)
+        label_colour = w.message("std_msgs/msg/ColorRGBA", r=1.0, g=0.75, b=0.1, a=1.0)
+        out = []
+        for k, m in enumerate(self.site):
+            z = np.asarray(m.normal, float) / np.linalg.norm(m.normal)
+            y = np.asarray(m.up, float) - np.dot(m.up, z) * z
+            y /= np.linalg.norm(y)
+            q = Rotation.from_matrix(np.column_stack([np.cross(y, z), y, z])).as_quat()
+            size = float(m.size)
+            plate = w.message("visualization_msgs/msg/Marker", header=header, ns="indoorpose/markers", id=2 * k,
+                              type=1, action=0, pose=w.pose(m.center, q), color=colour,
+                              scale=w.message("geometry_msgs/msg/Vector3", x=size, y=size, z=0.004))
+            label = w.message("visualization_msgs/msg/Marker", header=header, ns="indoorpose/labels",
+                              id=2 * k + 1, type=9, action=0, text=f"{m.family} {m.id}", color=label_colour,
+                              pose=w.pose(np.asarray(m.center) + 0.05 * z + 0.6 * size * y, [0, 0, 0, 1]),
+                              scale=w.message("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.08))
+            out += [plate, label]
+        return w.message("visualization_msgs/msg/MarkerArray", markers=out)
+
+    def close(self) -> None:
+        """Finish the bag and move it into place (the run finished)."""
+        self._bag.commit()
+
+    def abort(self):
+        """Leave the target as it was; returns where the partial bag was kept (None if nothing was written)."""
+        return self._bag.abort()
