@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from indoorpose._io.bags import BagWriter
+from indoorpose._io.bags import BagWriter, stamp_ns
 from indoorpose._io.output import write_error
 from indoorpose.annotate import annotate_frame
 from indoorpose.camera import Camera
@@ -125,7 +125,7 @@ class PoseBagWriter:
 
     def _write(self, tracked, image) -> None:
         w = self._bag
-        ns = int(round(tracked.stamp_s * 1e9))
+        ns = stamp_ns(tracked.stamp_s)
         self.n_frames += 1
         if not self._map_written:
             w.write(BAG_TOPICS["markers"], ns, self.marker_array(tracked.stamp_s))

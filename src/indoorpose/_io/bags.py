@@ -12,14 +12,22 @@ Humble's otherwise): ``writer.types["geometry_msgs/msg/PoseStamped"](...)``.
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["BagWriter", "bag_kind", "BAG_OUT_SUFFIXES"]
+__all__ = ["BagWriter", "bag_kind", "stamp_ns", "BAG_OUT_SUFFIXES"]
 
 BAG_OUT_SUFFIXES = (".bag", ".mcap", ".db3")
+
+
+def stamp_ns(stamp_s: float) -> int:
+    """Seconds as integer nanoseconds, exact for stamps with at most 9 decimals (``1700000000.25`` ->
+    ``1700000000250000000``; ``round(t * 1e9)`` would give ``...249999872``)."""
+    sec = math.floor(stamp_s)
+    return int(sec) * 1_000_000_000 + int(round((stamp_s - sec) * 1e9))
 
 
 def bag_kind(path: str | os.PathLike) -> str:
@@ -143,7 +151,7 @@ class BagWriter:
 
     def stamp(self, stamp_s: float):
         """A message time of ``stamp_s`` seconds (``sec`` and ``nanosec``, rounded to the nanosecond)."""
-        ns = int(round(float(stamp_s) * 1e9))
+        ns = stamp_ns(float(stamp_s))
         return self.types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     def header(self, stamp_s: float, frame_id: str, seq: int = 0):

@@ -45,6 +45,14 @@ def add_parser(sub) -> None:
     add_quiet(p)
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when any frame was not located (default: only when none was)")
+    p.add_argument("--foxglove", action="store_true",
+                   help="serve a live view to Foxglove (WebSocket, ws://HOST:PORT): the map, the camera and its path, "
+                        "the image with the detections, per-frame health (pip install 'indoorpose[foxglove]')")
+    p.add_argument("--port", type=int_in(0, 65535), metavar="N", help="the --foxglove port (default 8765; 0: any free)")
+    p.add_argument("--foxglove-host", metavar="HOST",
+                   help="the address --foxglove binds (default 127.0.0.1, this machine; 0.0.0.0: the network)")
+    p.add_argument("--foxglove-mcap", metavar="FILE.mcap", help="record the --foxglove channels to an MCAP file "
+                                                                "(with or without --foxglove)")
     p.add_argument("--viz", action="store_true", help="live 3D view with rerun (pip install indoorpose[viz])")
     p.add_argument("--viz-save", metavar="FILE.rrd", help="write the rerun recording to a file instead of a viewer")
     add_solver_arguments(p)
@@ -95,6 +103,22 @@ def run(args) -> int:
         raise ValueError("--camera CAMERA.yaml is needed (only a bag with a sensor_msgs/CameraInfo topic gives it)")
     localizer = Localizer(site, camera, locate_config(args))
     source = LatestFrame(opened, pace=not opened.live) if args.realtime else ReadAhead(opened)
+    if (args.port is not None or args.foxglove_host) and not args.foxglove:
+        raise ValueError("--port and --foxglove-host set the --foxglove server; add --foxglove")
+    fox = None
+    if args.foxglove or args.foxglove_mcap:
+        from indoorpose.foxglove_view import FoxgloveView
+
+        if args.foxglove_mcap:
+            check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out if out_format != "bag" else None},
+                          inputs=[f for f in (args.map, args.camera, args.source) if f])
+        host = args.foxglove_host or "127.0.0.1"
+        fox = FoxgloveView(site, camera, port=(8765 if args.port is None else args.port) if args.foxglove else None,
+                           host=host, mcap=args.foxglove_mcap)
+        if fox.port is not None:
+            print(f"track: Foxglove: open ws://{host}:{fox.port} in Foxglove (Open connection > Foxglove WebSocket)"
+                  + ("" if args.realtime or opened.live else "; --realtime replays at the source's rate"),
+                  file=sys.stderr)
     view = None
     if args.viz or args.viz_save:
         from indoorpose.viz import RerunView
@@ -116,8 +140,9 @@ def run(args) -> int:
     t_start = time.perf_counter()
     finished = False
     try:
+        t_frame = time.perf_counter()
         for tf in track_frames(source, localizer, config, on_skip=lambda f: bar.update(1),
-                               with_images=args.bag_images):
+                               with_images=args.bag_images or fox is not None):
             bar.update(1)
             n += 1
             n_failed += not tf.result.ok
@@ -132,6 +157,10 @@ def run(args) -> int:
                 print(json.dumps(rec), flush=True)
             if view:
                 view.log(tf)
+            if fox:
+                now = time.perf_counter()
+                fox.log(tf, tf.image, now - t_frame)
+                t_frame = now
         finished = True
     finally:
         elapsed = time.perf_counter() - t_start
@@ -144,6 +173,12 @@ def run(args) -> int:
             print(f"track: stopped after {n} frames; {args.out} left as it was; {kept}", file=sys.stderr)
         if view:
             view.close()
+        if fox and finished:
+            fox.close()
+        elif fox:
+            kept = fox.abort()
+            if kept:
+                print(f"track: the Foxglove recording so far is kept in {kept}", file=sys.stderr)
     where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if writer else ""
     if out_format == "bag":
         where += "; topics: " + ", ".join(f"{t} {n}" for t, n in writer.counts.items())

@@ -91,7 +91,7 @@ def write_ros2_bag(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]],
     """
     from scipy.spatial.transform import Rotation
 
-    from indoorpose._io.bags import BagWriter
+    from indoorpose._io.bags import BagWriter, stamp_ns
 
     path = Path(path)
     info_topic = topic.rsplit("/", 1)[0] + "/camera_info"
@@ -106,7 +106,7 @@ def write_ros2_bag(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]],
             quat = Rotation.from_matrix(np.transpose(np.asarray(truth[1], float).reshape(-1, 3, 3), (0, 2, 1))).as_quat()
         for k, (img, t) in enumerate(zip(images, stamps_s)):
             header = w.header(t, "camera")
-            ns = int(round(t * 1e9)) + 1_000_000
+            ns = stamp_ns(t) + 1_000_000
             w.write(topic, ns, w.message("sensor_msgs/msg/Image", header=header, height=img.shape[0],
                                          width=img.shape[1], encoding="mono8", is_bigendian=0, step=img.shape[1],
                                          data=np.ascontiguousarray(img).ravel()))

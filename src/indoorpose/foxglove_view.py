@@ -1,0 +1,280 @@
+"""Live view of a tracking run in Foxglove (``track SOURCE --foxglove``), served by foxglove-sdk's WebSocket server
+and optionally recorded to an MCAP file (``--foxglove-mcap``) with the same channels.
+
+Channels (Foxglove's own schemas unless noted; frames as in the README's "Conventions"):
+
+================================  =================================  ===========================================
+topic                             schema                             what
+================================  =================================  ===========================================
+``/indoorpose/map``               foxglove.SceneUpdate               the site map: a plate and a label per marker
+                                                                     (sent again to each client that subscribes)
+``/tf``                           foxglove.FrameTransform            map -> camera (the camera's optical frame)
+``/indoorpose/pose``              foxglove.PoseInFrame               the camera's pose in map
+``/indoorpose/camera``            foxglove.SceneUpdate               the frustum (in camera) and the path (in map)
+``/indoorpose/image``             foxglove.CompressedImage           the frame (JPEG)
+``/indoorpose/detections``        foxglove.ImageAnnotations          each detection's outline and id, coloured by
+                                                                     its use (:mod:`indoorpose.annotate`)
+``/indoorpose/calibration``       foxglove.CameraCalibration         the camera, for the image and 3D panels
+``/indoorpose/health``            JSON                               per frame: located, markers used / rejected /
+                                                                     not in the map, sigma0 (px), position std
+                                                                     (m), time per frame (ms): Plot panel fields
+================================  =================================  ===========================================
+
+Messages are only built for channels that have a sink (a connected client that subscribed, or the MCAP file),
+so a view nobody watches costs nearly nothing. Written here because no library turns a localization result
+into these messages; the server and the encoding are foxglove-sdk's.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from indoorpose._io.bags import stamp_ns
+from indoorpose.annotate import USE_COLORS_BGR, marker_use
+from indoorpose.camera import Camera
+from indoorpose.sitemap import SiteMap
+
+__all__ = ["FoxgloveView", "FOXGLOVE_TOPICS"]
+
+FOXGLOVE_TOPICS = ("/indoorpose/map", "/tf", "/indoorpose/pose", "/indoorpose/camera", "/indoorpose/image",
+                   "/indoorpose/detections", "/indoorpose/calibration", "/indoorpose/health")
+_HEALTH_SCHEMA = {"type": "object", "properties": {
+    k: {"type": t} for k, t in (("t", "number"), ("frame", "integer"), ("located", "boolean"),
+                                ("detection", "string"), ("markers_used", "integer"), ("markers_rejected", "integer"),
+                                ("markers_not_in_map", "integer"), ("sigma0_px", "number"), ("std_x_m", "number"),
+                                ("std_y_m", "number"), ("std_z_m", "number"), ("frame_ms", "number"),
+                                ("reason", "string"))}}
+_PATH_POINTS = 5000
+
+
+class FoxgloveView:
+    """Publish a tracking run to Foxglove as frames come in.
+
+    Parameters
+    ----------
+    site : SiteMap
+    camera : Camera
+    port : int, optional
+        Serve the WebSocket protocol on this port (0: any free port); None: no server.
+    host : str
+        The address to bind (127.0.0.1: this machine only; 0.0.0.0: the network).
+    mcap : path-like, optional
+        Also record the channels to this MCAP file, moved into place by :meth:`close` (an interrupted run keeps
+        it as ``STEM.partial.mcap``).
+    jpeg_quality : int
+
+    Raises
+    ------
+    ValueError
+        foxglove-sdk is not installed, or the port is in use (named).
+    """
+
+    def __init__(self, site: SiteMap, camera: Camera, port: int | None = 8765, host: str = "127.0.0.1",
+                 mcap: str | os.PathLike | None = None, jpeg_quality: int = 80) -> None:
+        try:
+            import foxglove
+            from foxglove import channels as ch
+            from foxglove import messages as fm
+            from foxglove.websocket import ServerListener
+        except ImportError:
+            raise ValueError("--foxglove needs foxglove-sdk: pip install 'indoorpose[foxglove]'") from None
+        self.fm, self.site, self.camera = fm, site, camera
+        self.jpeg_quality = int(jpeg_quality)
+        self.ctx = foxglove.Context()
+        self.server = None
+        self.mcap_path = Path(mcap) if mcap else None
+        self._mcap = None
+        self._path: list[NDArray] = []
+        self._map_due = True
+        self.n_logged = 0
+        c = self.ctx
+        self.ch_map = ch.SceneUpdateChannel("/indoorpose/map", context=c)
+        self.ch_tf = ch.FrameTransformChannel("/tf", context=c)
+        self.ch_pose = ch.PoseInFrameChannel("/indoorpose/pose", context=c)
+        self.ch_camera = ch.SceneUpdateChannel("/indoorpose/camera", context=c)
+        self.ch_image = ch.CompressedImageChannel("/indoorpose/image", context=c)
+        self.ch_det = ch.ImageAnnotationsChannel("/indoorpose/detections", context=c)
+        self.ch_cal = ch.CameraCalibrationChannel("/indoorpose/calibration", context=c)
+        self.ch_health = foxglove.Channel("/indoorpose/health", schema=_HEALTH_SCHEMA, context=c)
+        if self.mcap_path is not None:
+            parent = self.mcap_path.resolve().parent
+            if not parent.is_dir():
+                raise ValueError(f"--foxglove-mcap {self.mcap_path}: the folder {parent} does not exist")
+            self._tmp = parent / f".{self.mcap_path.name}.{os.getpid()}.tmp"
+            self._mcap = foxglove.open_mcap(self._tmp, allow_overwrite=True, context=c)
+        if port is not None:
+            view = self
+
+            class _Listener(ServerListener):
+                def on_subscribe(self, client, channel) -> None:  # a new viewer gets the map again
+                    if channel.topic == "/indoorpose/map":
+                        view._map_due = True
+
+            try:
+                self.server = foxglove.start_server(name="indoorpose", host=host, port=int(port), context=c,
+                                                    server_listener=_Listener())
+            except RuntimeError as exc:
+                self._abort_mcap()
+                if "in use" in str(exc).lower():
+                    raise ValueError(f"--port {port}: the address {host}:{port} is in use (another Foxglove server "
+                                     "or program); choose another port with --port") from None
+                raise ValueError(f"--foxglove: cannot serve on {host}:{port}: {exc}") from None
+
+    @property
+    def port(self) -> int | None:
+        """The port served (None without a server)."""
+        return None if self.server is None else int(self.server.port)
+
+    def _ts(self, stamp_s: float):
+        ns = stamp_ns(stamp_s)
+        return self.fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    def _pose(self, position, quat_xyzw):
+        fm = self.fm
+        x, y, z = (float(v) for v in position)
+        qx, qy, qz, qw = (float(v) for v in quat_xyzw)
+        return fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=fm.Quaternion(x=qx, y=qy, z=qz, w=qw))
+
+    def map_update(self, stamp_s: float):
+        """The site map as a SceneUpdate: per marker a plate (facing its normal) and a label."""
+        fm = self.fm
+        ents = []
+        for m in self.site:
+            z = np.asarray(m.normal, float) / np.linalg.norm(m.normal)
+            y = np.asarray(m.up, float) - np.dot(m.up, z) * z
+            y /= np.linalg.norm(y)
+            q = Rotation.from_matrix(np.column_stack([np.cross(y, z), y, z])).as_quat()
+            s = float(m.size)
+            ents.append(fm.SceneEntity(
+                timestamp=self._ts(stamp_s), frame_id="map", id=f"{m.family}:{m.id}",
+                cubes=[fm.CubePrimitive(pose=self._pose(m.center, q), size=fm.Vector3(x=s, y=s, z=0.004),
+                                        color=fm.Color(r=0.92, g=0.92, b=0.92, a=0.9))],
+                texts=[fm.TextPrimitive(pose=self._pose(np.asarray(m.center) + 0.05 * z + 0.6 * s * y, [0, 0, 0, 1]),
+                                        billboard=True, font_size=14, scale_invariant=True, text=f"{m.family} {m.id}",
+                                        color=fm.Color(r=1.0, g=0.75, b=0.1, a=1.0))]))
+        return fm.SceneUpdate(entities=ents)
+
+    def log(self, tracked, image: NDArray | None = None, frame_s: float = float("nan")) -> None:
+        """Publish one :class:`~indoorpose.track.TrackedFrame`, its image and the time it took (``frame_s``)."""
+        fm = self.fm
+        ns = stamp_ns(tracked.stamp_s)
+        ts = self._ts(tracked.stamp_s)
+        res = tracked.result
+        if self._map_due and self.ch_map.has_sinks():
+            self.ch_map.log(self.map_update(tracked.stamp_s), log_time=ns)
+            self._map_due = False
+        R, C = res.R_world_to_cam, res.camera_center
+        located = res.ok and np.all(np.isfinite(R)) and np.all(np.isfinite(C))
+        if located:
+            q = Rotation.from_matrix(np.asarray(R).T).as_quat()
+            self._path.append(np.asarray(C, float))
+            del self._path[:-_PATH_POINTS]
+            if self.ch_tf.has_sinks():
+                self.ch_tf.log(fm.FrameTransform(timestamp=ts, parent_frame_id="map", child_frame_id="camera",
+                                                 translation=fm.Vector3(x=float(C[0]), y=float(C[1]), z=float(C[2])),
+                                                 rotation=fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])), log_time=ns)
+            if self.ch_pose.has_sinks():
+                self.ch_pose.log(fm.PoseInFrame(timestamp=ts, frame_id="map", pose=self._pose(C, q)), log_time=ns)
+            if self.ch_camera.has_sinks():
+                self.ch_camera.log(self._camera_update(ts), log_time=ns)
+        if image is not None and self.ch_image.has_sinks():
+            ok, buf = cv2.imencode(".jpg", np.asarray(image), [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            self.ch_image.log(fm.CompressedImage(timestamp=ts, frame_id="camera", data=buf.tobytes(), format="jpeg"),
+                              log_time=ns)
+            if self.ch_cal.has_sinks():
+                h, w = np.asarray(image).shape[:2]
+                self.ch_cal.log(self._calibration(ts, w, h), log_time=ns)
+        use = marker_use(res)
+        if self.ch_det.has_sinks():
+            self.ch_det.log(self._annotations(ts, res, use), log_time=ns)
+        if self.ch_health.has_sinks():
+            std = res.position_std_m
+            s0 = res.resection.sigma0 if res.ok and res.resection is not None and res.ranging is None else None
+            rec = {"t": float(tracked.stamp_s), "frame": int(tracked.index), "located": bool(located),
+                   "detection": tracked.detection, "markers_used": sum(u == "used" for u in use.values()),
+                   "markers_rejected": sum(u in ("rejected", "down-weighted") for u in use.values()),
+                   "markers_not_in_map": sum(u == "not in map" for u in use.values()), "reason": res.reason}
+            for k, v in (("sigma0_px", s0), ("std_x_m", std[0]), ("std_y_m", std[1]), ("std_z_m", std[2]),
+                         ("frame_ms", 1000.0 * frame_s)):
+                if v is not None and np.isfinite(v):
+                    rec[k] = float(v)
+            self.ch_health.log(rec, log_time=ns)
+        self.n_logged += 1
+
+    def _camera_update(self, ts):
+        fm, cam = self.fm, self.camera
+        w, h = cam.image_size or (int(2 * cam.cx + 1), int(2 * cam.cy + 1))
+        d = 0.3  # metres: the frustum's depth
+        corners = [((u - cam.cx) / cam.fx * d, (v - cam.cy) / cam.fy * d, d) for u, v in ((0, 0), (w, 0), (w, h), (0, h))]
+        pts = [fm.Point3(x=0.0, y=0.0, z=0.0)]
+        pts += [fm.Point3(x=x, y=y, z=z) for x, y, z in corners]
+        # LINE_LIST pairs: the apex to each corner, then the rim
+        idx = [0, 1, 0, 2, 0, 3, 0, 4, 1, 2, 2, 3, 3, 4, 4, 1]
+        frustum = fm.SceneEntity(timestamp=ts, frame_id="camera", id="frustum", lines=[fm.LinePrimitive(
+            type=fm.LinePrimitiveLineType.LineList, thickness=2, scale_invariant=True, points=pts, indices=idx,
+            color=fm.Color(r=0.16, g=0.63, b=1.0, a=1.0))])
+        path = fm.SceneEntity(timestamp=ts, frame_id="map", id="path", lines=[fm.LinePrimitive(
+            type=fm.LinePrimitiveLineType.LineStrip, thickness=2, scale_invariant=True,
+            points=[fm.Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in self._path],
+            color=fm.Color(r=0.16, g=0.63, b=1.0, a=0.8))])
+        return fm.SceneUpdate(entities=[frustum, path])
+
+    def _calibration(self, ts, width: int, height: int):
+        cam = self.camera
+        d = list(cam.dist) + [0.0] * (5 - len(cam.dist)) if len(cam.dist) <= 5 else list(cam.dist)
+        return self.fm.CameraCalibration(
+            timestamp=ts, frame_id="camera", width=int(width), height=int(height),
+            distortion_model="plumb_bob" if len(d) == 5 else "rational_polynomial", D=[float(v) for v in d],
+            K=[float(v) for v in cam.K.ravel()], R=[float(v) for v in np.eye(3).ravel()],
+            P=[float(v) for v in np.hstack([cam.K, np.zeros((3, 1))]).ravel()])
+
+    def _annotations(self, ts, res, use):
+        fm = self.fm
+        points, texts = [], []
+        for det in res.detections:
+            b, g, r = USE_COLORS_BGR[use.get((det.family, int(det.id)), "not in map")]
+            colour = fm.Color(r=r / 255, g=g / 255, b=b / 255, a=1.0)
+            points.append(fm.PointsAnnotation(timestamp=ts, type=fm.PointsAnnotationType.LineLoop, thickness=3,
+                                              outline_color=colour,
+                                              points=[fm.Point2(x=float(u), y=float(v)) for u, v in det.corners]))
+            x, y = det.corners.min(axis=0)
+            texts.append(fm.TextAnnotation(timestamp=ts, position=fm.Point2(x=float(x), y=float(y) - 4),
+                                           text=f"{det.id} {use.get((det.family, int(det.id)), 'not in map')}",
+                                           font_size=16, text_color=colour,
+                                           background_color=fm.Color(r=0, g=0, b=0, a=0.5)))
+        return fm.ImageAnnotations(points=points, texts=texts)
+
+    def _abort_mcap(self) -> Path | None:
+        if self._mcap is None:
+            return None
+        self._mcap.close()
+        self._mcap = None
+        if self.n_logged == 0:
+            self._tmp.unlink(missing_ok=True)
+            return None
+        partial = self.mcap_path.with_name(f"{self.mcap_path.stem}.partial{self.mcap_path.suffix}")
+        os.replace(self._tmp, partial)
+        return partial
+
+    def close(self) -> None:
+        """Stop serving and move the MCAP recording into place."""
+        if self.server is not None:
+            self.server.stop()
+            self.server = None
+        if self._mcap is not None:
+            self._mcap.close()
+            self._mcap = None
+            os.replace(self._tmp, self.mcap_path)
+
+    def abort(self) -> Path | None:
+        """Stop serving; keep what was recorded as ``STEM.partial.mcap`` (None if nothing was)."""
+        if self.server is not None:
+            self.server.stop()
+            self.server = None
+        return self._abort_mcap()
