@@ -224,7 +224,7 @@ def run_walk(args) -> int:
 
     from indoorpose._io import write_image
     from indoorpose.cli._progress import progress_bar
-    from indoorpose.evaluation.trajectory import write_tum
+    from indoorpose.evaluation.trajectory import write_euroc, write_tum
     from indoorpose.sim.sequences import bc129_walk
 
     if args.frames < 2 or not args.fps > 0:
@@ -243,8 +243,9 @@ def run_walk(args) -> int:
         write_image(out / "frames" / f"{t0 + f.stamp_s:.6f}.png", f.image)
     site.save(out / "site.yaml")
     cam.save(out / "camera.yaml")
-    write_tum(out / "groundtruth.tum", [t0 + f.stamp_s for f in frames], [f.camera_center for f in frames],
-              [f.R_world_to_cam for f in frames])
+    truth = ([t0 + f.stamp_s for f in frames], [f.camera_center for f in frames], [f.R_world_to_cam for f in frames])
+    write_tum(out / "groundtruth.tum", *truth)
+    write_euroc(out / "groundtruth_euroc.csv", *truth)  # the same truth in EuRoC's layout
     extra = []
     if args.video:
         from indoorpose.sim.recordings import write_video
@@ -258,7 +259,7 @@ def run_walk(args) -> int:
                        truth=([f.camera_center for f in frames], [f.R_world_to_cam for f in frames]))
         extra.append(f"bag/ ({BAG_TOPIC}, its camera_info, the truth on {TRUTH_TOPIC})")
     print(f"wrote {len(frames)} frames ({cam.width}x{cam.height}, {args.fps:g} fps, noise {low:g}-{high:g}), "
-          f"site.yaml, camera.yaml, groundtruth.tum{''.join(', ' + e for e in extra)} to {out}")
+          f"site.yaml, camera.yaml, groundtruth.tum (and _euroc.csv){''.join(', ' + e for e in extra)} to {out}")
     return 0
 
 

@@ -1,4 +1,4 @@
-"""Trajectories as TUM text files (``timestamp tx ty tz qx qy qz qw``), readable by evo."""
+"""Trajectories as TUM text files (``timestamp tx ty tz qx qy qz qw``) and EuRoC CSV files, readable by evo."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 from indoorpose._io import FileFormatError, atomic_write_text, excerpt
 from indoorpose._io.text_files import read_text
 
-__all__ = ["Trajectory", "write_tum", "write_planar_tum", "read_tum", "tum_line", "TUM_HEADER"]
+__all__ = ["Trajectory", "write_tum", "write_planar_tum", "write_euroc", "read_tum", "tum_line", "TUM_HEADER",
+           "EUROC_HEADER"]
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,43 @@ def write_planar_tum(path: str | os.PathLike, timestamps: ArrayLike, xy: ArrayLi
     R_body_to_world = Rotation.from_euler("z", np.asarray(phi, float).reshape(-1, 1)).as_matrix()
     pos = np.column_stack([p, np.zeros(len(p))])
     return write_tum(path, timestamps, pos, np.transpose(R_body_to_world, (0, 2, 1)))
+
+
+#: the first columns of EuRoC's ``state_groundtruth_estimate0/data.csv`` (the velocity and bias columns left out)
+EUROC_HEADER = "#timestamp [ns], p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z []"
+
+
+def write_euroc(path: str | os.PathLike, timestamps: ArrayLike, positions: ArrayLike, R_world_to_cam: ArrayLike) -> int:
+    """Write poses in EuRoC's ground-truth CSV layout (nanosecond stamps, quaternion w first), atomically.
+
+    Parameters
+    ----------
+    path : path-like
+    timestamps : array_like, shape (N,)
+        Seconds (written as integer nanoseconds).
+    positions : array_like, shape (N, 3)
+        Metres.
+    R_world_to_cam : array_like, shape (N, 3, 3)
+        Written as the body-to-world quaternion ``q_RS`` (w x y z).
+
+    Returns
+    -------
+    int
+        Number of poses written.
+    """
+    from indoorpose._io.bags import stamp_ns
+
+    t = np.asarray(timestamps, float).ravel()
+    p = np.asarray(positions, float).reshape(-1, 3)
+    R = np.asarray(R_world_to_cam, float).reshape(-1, 3, 3)
+    if not (len(t) == len(p) == len(R)) or not np.all(np.isfinite(t)):
+        raise ValueError(f"{path}: {len(t)} stamps, {len(p)} positions, {len(R)} rotations; stamps must be finite")
+    q = Rotation.from_matrix(np.transpose(R, (0, 2, 1))).as_quat() if len(R) else np.zeros((0, 4))
+    rows = [EUROC_HEADER] + [",".join([str(stamp_ns(ti)), *(f"{v:.9f}" for v in pi),
+                                       *(f"{v:.9f}" for v in (qi[3], qi[0], qi[1], qi[2]))])
+                             for ti, pi, qi in zip(t, p, q)]
+    atomic_write_text(path, "\n".join(rows) + "\n")
+    return len(rows) - 1
 
 
 def read_tum(path: str | os.PathLike) -> Trajectory:
