@@ -139,6 +139,10 @@ def test_bag_output_errors_and_partial_bags(walk_bag, tmp_path, capsys, monkeypa
     assert main(["track", str(walk_bag / "frames"), "--map", str(walk_bag / "site.yaml"), "--out",
                  str(tmp_path / "t.mcap")]) == 2
     assert "--camera CAMERA.yaml is needed" in capsys.readouterr().err
+    # a ROS 2 bag folder: --out-format bag and a name without a suffix
+    assert main(["track", *common, "--out", str(tmp_path / "runbag"), "--out-format", "bag", "--every", "4"]) == 0
+    types, msgs = _messages(tmp_path / "runbag")
+    assert (tmp_path / "runbag" / "metadata.yaml").exists() and len(msgs["/indoorpose/pose"]) == 2
     # an interrupted bag: the old file stays, what was written is kept as STEM.partial.SUFFIX
     (tmp_path / "old.mcap").write_bytes(b"previous run")
     w = BagWriter(tmp_path / "old.mcap")

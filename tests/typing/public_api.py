@@ -30,6 +30,8 @@ from indoorpose import (
     rigid_ls,
     srls,
 )
+from indoorpose.evaluation.evaluate import Evaluation, EvaluationConfig, evaluate_poses
+from indoorpose.evaluation.pose_files import PoseTrack, read_poses
 from indoorpose.filters.omniview import LockCheckConfig, MCLConfig, OmniviewMCL, ProposalConfig, run_tour
 from indoorpose.rig import RigLocateConfig, RigLocateResult
 from indoorpose.solvers.result import Result
@@ -42,6 +44,11 @@ def uses(site: SiteMap, image: NDArray[np.uint8]) -> None:
     located: LocateResult = Localizer(site, camera, config).locate(image, "frame")
     centre: NDArray[np.float64] = located.camera_center
     std: NDArray[np.float64] = located.position_std_m
+    ros_cov: NDArray[np.float64] = located.pose_covariance()
+    truth: PoseTrack = read_poses("truth.tum")
+    estimate: PoseTrack = read_poses("run.mcap", "run", topic="/indoorpose/pose")
+    ev: Evaluation = evaluate_poses(estimate, truth, EvaluationConfig(align="se3", rpe_delta=1.0, rpe_unit="m"))
+    rot_rmse: float = ev.stats["rot_rmse_deg"]
     detections: list[Detection] = MarkerDetector(["apriltag_36h11"], DetectorConfig()).detect(image)
     also: list[Detection] = detect_markers(image, ["apriltag_36h11"])
     world = np.zeros((6, 3))
