@@ -328,6 +328,13 @@ def test_locate_rig_folders_json(rig_scene, capsys):
     for rec, c in zip(recs, centers):
         assert rec["method"] == "resection"
         np.testing.assert_allclose(rec["rig_center"], c, atol=0.002)
+    # the distances-only methods through the command line: classical MDS refined by stress minimisation
+    assert main(["locate", *folders, "--rig", str(tmp / "rig.yaml"), "--map", str(tmp / "site.yaml"), "--method",
+                 "mds-smacof", "--format", "json"]) == 0
+    recs = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    for rec, c in zip(recs, centers):
+        assert rec["method"] == "mds-smacof"
+        np.testing.assert_allclose(rec["rig_center"][:2], c[:2], atol=0.05)
     # a flat list must come in groups of one image per camera
     files = sorted(str(p) for p in (tmp / rig.cameras[0].name).iterdir())
     assert main(["locate", *files[:1], str(tmp / rig.cameras[1].name / "p1.png"), "--rig", str(tmp / "rig.yaml"),
