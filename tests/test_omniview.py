@@ -565,15 +565,19 @@ def test_error_scale_starts_at_the_best_fit_and_moves_slowly(small_world):
     assert mcl.scale.rms == pytest.approx(math.sqrt(5 / 6 * r0 ** 2 + 1 / 6 * e0 ** 2), rel=1e-9)
 
 
-def test_experiment_runs_are_the_same_over_processes(small_world):
-    """``--jobs``: the omniview experiments' filter runs give identical errors in one process or two."""
+def test_experiment_runs_are_the_same_over_workers(small_world):
+    """``--workers``: the omniview experiments' filter runs give identical errors in this process and on a
+    LocalCluster of two workers (each tour carries its seed)."""
+    from indoorpose.execution import ExecutionConfig
     from indoorpose.experiments.omniview_experiments import StoreWorld, _repeat
 
     plan, teach, graph, _ = small_world
     world = StoreWorld(plan, teach, graph)
     configs = {"soc": ("soc", 0.1), "coc": ("coc", 0.2)}
-    one = _repeat(world, np.random.default_rng(8), 2, 12.0, configs, samples=400, jobs=1)
-    two = _repeat(world, np.random.default_rng(8), 2, 12.0, configs, samples=400, jobs=2)
+    one = _repeat(world, np.random.default_rng(8), 2, 12.0, configs, samples=400,
+                  execution=ExecutionConfig("serial"))
+    two = _repeat(world, np.random.default_rng(8), 2, 12.0, configs, samples=400,
+                  execution=ExecutionConfig("local", 2))
     for k in configs:
         assert len(one[k]) == 2
         for a, b in zip(one[k], two[k]):

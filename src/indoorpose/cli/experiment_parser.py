@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from indoorpose.cli._common import add_quiet, int_in
+from indoorpose.cli._common import add_deprecated_alias, add_execution_arguments, add_quiet, int_in
 
 __all__ = ["add_parser", "run"]
 
@@ -22,8 +22,9 @@ def add_parser(sub) -> None:
     p.add_argument("--json", metavar="OUT", help='write {"rows": [...], "summary": {...}} to OUT')
     p.add_argument("--out", metavar="DIR", default="experiment_out",
                    help="folder for the figures (PNG, named after the experiment; default experiment_out)")
-    p.add_argument("--jobs", type=int_in(1, 256), default=1, metavar="N",
-                   help="worker processes for the experiments that can use them (omniview-*); same figures")
+    add_execution_arguments(p)
+    add_deprecated_alias(p, "--jobs", "--workers", "workers", type=int_in(1, 4096),
+                         why="every command that runs many tasks takes --scheduler and --workers")
     add_quiet(p)
     p.set_defaults(run=run)
 
@@ -31,17 +32,17 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     """Run one experiment and print its table."""
     from indoorpose._io import atomic_write_text
-    from indoorpose.cli._common import check_outputs
+    from indoorpose.cli._common import check_outputs, execution_config
     from indoorpose.cli._progress import progress_bar
-    from indoorpose.experiments import get_experiment
+    from indoorpose.experiments import CATALOGUE, get_experiment
     from indoorpose.tables import wrap_text
 
     check_outputs({"--json": args.json})
     exp = get_experiment(args.name)
-    if args.jobs < 1:
-        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
-    if args.jobs > 1 and not exp.parallel:
-        print(f"note: {args.name} runs in one process; --jobs {args.jobs} ignored")
+    execution = execution_config(args)
+    if not exp.parallel and (args.scheduler or args.workers):
+        raise ValueError(f"{args.name} runs in this process (its repetitions are not tasks); --scheduler and "
+                         f"--workers apply to {', '.join(n for n in sorted(CATALOGUE) if get_experiment(n).parallel)}")
     bar = None
 
     def progress(done: int, total: int) -> None:
@@ -53,7 +54,7 @@ def run(args) -> int:
         bar.update(done - bar.n)
 
     try:
-        result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out, jobs=args.jobs, progress=progress)
+        result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out, execution=execution, progress=progress)
     finally:
         if bar is not None:
             bar.close()

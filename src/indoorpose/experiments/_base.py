@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, TypeVar
 
+from indoorpose.execution import ExecutionConfig
+
 T = TypeVar("T")
 
 __all__ = ["Experiment", "ExperimentResult", "Ticks", "ProgressFn", "parallel_map"]
@@ -82,10 +84,10 @@ class Experiment:
 
     @property
     def parallel(self) -> bool:
-        """Whether the experiment can spread its runs over processes (``jobs``)."""
+        """Whether the experiment's runs are tasks that can go to workers (``execution``)."""
         import inspect
 
-        return "jobs" in inspect.signature(self.function).parameters
+        return "execution" in inspect.signature(self.function).parameters
 
     def own_figures(self, folder: Path) -> list[Path]:
         """The PNGs in ``folder`` named after this experiment (``NAME*.png``, dashes as underscores), without those
@@ -96,13 +98,13 @@ class Experiment:
         longer = [n.replace("-", "_") for n in CATALOGUE if n != self.name and n.startswith(self.name + "-")]
         return [p for p in sorted(folder.glob(stem + "*.png")) if not any(p.name.startswith(o) for o in longer)]
 
-    def run(self, seed: int = 0, quick: bool = False, out_dir: str | None = None, jobs: int = 1,
-            progress: ProgressFn | None = None) -> ExperimentResult:
+    def run(self, seed: int = 0, quick: bool = False, out_dir: str | None = None,
+            execution: ExecutionConfig | None = None, progress: ProgressFn | None = None) -> ExperimentResult:
         """Run with a seed; ``quick`` keeps it under a minute; figures go to ``out_dir`` if given.
 
         The figures are named after the experiment (``omniview-sigma`` -> ``omniview_sigma*.png``).
-        ``jobs``: worker processes, for the experiments that take them (:attr:`parallel`); the
-        figures do not depend on it. ``progress(done, total)`` is called after each repetition.
+        ``execution``: where the runs go, for the experiments whose runs are tasks (:attr:`parallel`; None: this
+        process); the results do not depend on it. ``progress(done, total)`` is called after each repetition.
         """
         import inspect
 
@@ -110,8 +112,8 @@ class Experiment:
         kwargs = {"seed": seed, "quick": quick}
         if out_dir is not None and "out_dir" in params:
             kwargs["out_dir"] = out_dir
-        if jobs > 1 and "jobs" in params:
-            kwargs["jobs"] = jobs
+        if execution is not None and "execution" in params:
+            kwargs["execution"] = execution
         if progress is not None and "progress" in params:
             kwargs["progress"] = progress
         result = self.function(**kwargs)
@@ -124,13 +126,22 @@ class Experiment:
         return result
 
 
-def parallel_map(fn, tasks: list[tuple], jobs: int, tick: Ticks | None = None) -> list:
-    """``[fn(*t) for t in tasks]``, over ``jobs`` processes when ``jobs > 1`` (results in task order);
-    ``tick()`` after each result."""
-    tick = tick or Ticks(None, len(tasks))
-    if jobs <= 1 or len(tasks) <= 1:
-        return [fn(*t) for t in tick.over(tasks)]
-    from concurrent.futures import ProcessPoolExecutor
+def parallel_map(fn, tasks: list[tuple], execution: ExecutionConfig | None = None, tick: Ticks | None = None) -> list:
+    """``[fn(*t) for t in tasks]`` where ``execution`` says (None: this process), results in task order;
+    ``tick()`` after each result. Each task carries its own seed, so the results do not depend on the workers.
 
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
-        return list(tick.over(pool.map(fn, *zip(*tasks))))
+    Raises
+    ------
+    RuntimeError
+        A task raised (an experiment's task failing is a bug): the first failure, named.
+    """
+    from indoorpose.execution import Executor
+
+    tick = tick or Ticks(None, len(tasks))
+    config = execution or ExecutionConfig("serial")
+    with Executor(config, progress=lambda done, total: tick(1)) as ex:
+        out = ex.map(fn, tasks, [f"{getattr(fn, '__name__', 'task')} #{k}" for k in range(len(tasks))])
+    if ex.summary.failed:
+        f = ex.summary.failed[0]
+        raise RuntimeError(f"{f.name} failed ({ex.summary.failures} of {len(tasks)} tasks): {f.error}\n{f.detail}")
+    return out

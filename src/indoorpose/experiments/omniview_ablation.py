@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.experiments.omniview_experiments import (
@@ -62,9 +63,11 @@ def _runs(graph: ReferenceGraph, configs: dict, r: int, odometry: NDArray, featu
             for k, cfg in configs.items()}
 
 
-def run_omniview_ablation(seed: int = 0, quick: bool = False, repeats: int | None = None, jobs: int = 1,
+def run_omniview_ablation(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                          execution: ExecutionConfig | None = None,
                           progress: ProgressFn | None = None) -> ExperimentResult:
-    """Each variant on the same tours, clean and occluded (``jobs`` processes; ``progress`` after each tour)."""
+    """Each variant on the same tours, clean and occluded (``execution``: where the tours run; ``progress`` after
+    each tour)."""
     n_rep = repeats or (2 if quick else 10)
     samples = 2000 if quick else 6000
     length = 60.0 if quick else 100.0
@@ -77,7 +80,7 @@ def run_omniview_ablation(seed: int = 0, quick: bool = False, repeats: int | Non
     for cond, occ in conditions.items():
         tours = [unknown_tour_features(world, rng, length, occ) for _ in range(n_rep)]
         tasks = [(world.graph, configs, r, t.odometry, F, t.truth) for r, (t, F) in enumerate(tours)]
-        runs = parallel_map(_runs, tasks, jobs, tick)
+        runs = parallel_map(_runs, tasks, execution, tick)
         results[cond] = {k: tour_metrics([run[k] for run in runs]) for k in configs}
     rows, cells = [], []
     for k in configs:

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure, line_figure
 from indoorpose.filters.appearance import ReferenceGraph
@@ -171,26 +172,27 @@ def tour_errors(graph: ReferenceGraph, configs: dict, r: int, odometry: NDArray,
     return out
 
 
-def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000, jobs: int = 1,
+def _repeat(world, rng, n_rep, length_m, configs: dict, occlusion_pct=0.0, samples=6000,
+            execution: ExecutionConfig | None = None,
             tick: Ticks | None = None):
     """Errors per config over the same n_rep unknown tours (each config sees the same tours).
 
     A config is ``(method, sigma)`` (Gaussian model, adaptive error scale) or ``(method, model)``
     with a model object (its own error units, scale 1). The tours are drawn in order from ``rng``
-    first; the filter runs (one task per tour) may then go to ``jobs`` processes with identical results.
+    first; the filter runs (one task per tour) may then go to workers (``execution``) with identical results.
     """
     tours = [unknown_tour_features(world, rng, length_m, occlusion_pct) for _ in range(n_rep)]
     tasks = [(world.graph, configs, r, t.odometry, F, t.truth, samples) for r, (t, F) in enumerate(tours)]
-    runs = parallel_map(tour_errors, tasks, jobs, tick)
+    runs = parallel_map(tour_errors, tasks, execution, tick)
     return {k: [run[k] for run in runs] for k in configs}
 
 
 def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None = None,
-                       length_m: float | None = None, jobs: int = 1,
+                       length_m: float | None = None, execution: ExecutionConfig | None = None,
                        progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 003 Table I: observation-model sigma vs mean error, its sigma and % losses (SOC and COC).
 
-    ``jobs``: processes for the filter runs (the figures do not depend on it); ``progress(done, total)``
+    ``execution``: where the filter runs go (the figures do not depend on it); ``progress(done, total)``
     after each tour.
     """
     n_rep = repeats or (2 if quick else 50)
@@ -210,7 +212,8 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     emp = {m: EmpiricalModel.fit(snaps[m]) for m in ("soc", "coc")}
     for m in ("soc", "coc"):
         configs[(m, "empirical")] = (m, emp[m])
-    errs = _repeat(world, rng, n_rep, length, configs, samples=samples, jobs=jobs, tick=Ticks(progress, n_rep))
+    errs = _repeat(world, rng, n_rep, length, configs, samples=samples, execution=execution,
+                   tick=Ticks(progress, n_rep))
     rows, cells, seed_cells = [], [], []
     for sr, s in zip(seed_rows, sigmas):
         soc, coc = tour_metrics(errs[("soc", s)]), tour_metrics(errs[("coc", s)])
@@ -267,9 +270,9 @@ OCCLUSIONS = (0, 10, 20, 30, 40, 50, 60, 70, 80)
 
 
 def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | None = None,
-                           length_m: float | None = None, jobs: int = 1,
+                           length_m: float | None = None, execution: ExecutionConfig | None = None,
                            progress: ProgressFn | None = None) -> ExperimentResult:
-    """Seed 003 Fig. 6: artificial occlusion 0-80 % vs mean error, SOC and COC (``jobs`` processes;
+    """Seed 003 Fig. 6: artificial occlusion 0-80 % vs mean error, SOC and COC (``execution``: where the tours run;
     ``progress(done, total)`` after each tour)."""
     n_rep = repeats or (2 if quick else 20)
     length = length_m or (30.0 if quick else 100.0)
@@ -282,7 +285,7 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     for occ in occs:
         errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1),
                                                    "seed_soc": ("soc", 0.1, "seed"), "seed_coc": ("coc", 0.1, "seed")},
-                       occ, samples, jobs, tick)
+                       occ, samples, execution, tick)
         soc, coc = tour_metrics(errs["soc"]), tour_metrics(errs["coc"])
         soc_p, coc_p = tour_metrics(errs["seed_soc"]), tour_metrics(errs["seed_coc"])
         rows.append({"occlusion_pct": occ, "soc": soc, "coc": coc, "seed_filter_soc": soc_p, "seed_filter_coc": coc_p})
@@ -343,9 +346,10 @@ def _kidnap_runs(graph: ReferenceGraph, variants: dict, r: int, odo: NDArray, fe
 
 
 def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None = None,
-                        jobs: int = 1, progress: ProgressFn | None = None) -> ExperimentResult:
-    """Kidnapping: time to recover with and without grounded samples (``jobs`` processes; ``progress(done,
-    total)`` after each tour)."""
+                        execution: ExecutionConfig | None = None,
+                        progress: ProgressFn | None = None) -> ExperimentResult:
+    """Kidnapping: time to recover with and without grounded samples (``execution``: where the tours run;
+    ``progress(done, total)`` after each tour)."""
     n_rep = repeats or (2 if quick else 20)
     samples = 2000 if quick else 6000
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
@@ -375,7 +379,7 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
         step_len = np.r_[0.0, np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1)]
         step_len[t_kid] = 0.0
         tasks.append((world.graph, variants, r, odo, feats, truth, t_kid, np.cumsum(step_len)))
-    runs = parallel_map(_kidnap_runs, tasks, jobs, Ticks(progress, n_rep))
+    runs = parallel_map(_kidnap_runs, tasks, execution, Ticks(progress, n_rep))
     res = {g: [run[g] for run in runs] for g in variants}
     rows, cells = [], []
     for g, lst in res.items():

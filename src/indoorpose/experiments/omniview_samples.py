@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import line_figure
 from indoorpose.experiments.omniview_experiments import QUICK_STORE, build_world, tour_metrics, unknown_tour_features
@@ -35,7 +36,8 @@ def _cells_on_tour(graph, cells, r: int, odometry, features, truth) -> dict:
     return out
 
 
-def run_omniview_samples(seed: int = 0, quick: bool = False, repeats: int | None = None, jobs: int = 1,
+def run_omniview_samples(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                         execution: ExecutionConfig | None = None,
                          progress: ProgressFn | None = None) -> ExperimentResult:
     """Error, losses and time per step against the numbers of regular and grounded samples (the same tours)."""
     n_rep = repeats or (2 if quick else 20)
@@ -47,7 +49,7 @@ def run_omniview_samples(seed: int = 0, quick: bool = False, repeats: int | None
     rng = np.random.default_rng([seed, 50])
     tours = [unknown_tour_features(world, rng, length) for _ in range(n_rep)]
     tasks = [(world.graph, cells, r, t.odometry, F, t.truth) for r, (t, F) in enumerate(tours)]
-    runs = parallel_map(_cells_on_tour, tasks, jobs, Ticks(progress, n_rep))
+    runs = parallel_map(_cells_on_tour, tasks, execution, Ticks(progress, n_rep))
     rows, table = [], []
     for c in cells:
         met = tour_metrics([run[c][0] for run in runs])

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments.omniview_experiments import (
     N_SECTORS,
@@ -52,7 +53,8 @@ def _views(world, rng, length_m: float, people: int, occlusion: float, end_at=No
     return tour, sector_features(render_panoramas(world.plan, tour.truth, view, rng, ppl), N_SECTORS)
 
 
-def run_omniview_tours(seed: int = 0, quick: bool = False, repeats: int | None = None, jobs: int = 1,
+def run_omniview_tours(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                       execution: ExecutionConfig | None = None,
                        progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 003 Table II (UT1, UT2, UT4 and the reference point) and Fig. 5, ours and the seed's filter."""
     n_rep = repeats or (2 if quick else 20)
@@ -71,7 +73,7 @@ def run_omniview_tours(seed: int = 0, quick: bool = False, repeats: int | None =
         tours.append(_views(world, rng, ref_len, 3, 0.0, end_at=world.plan.reference_point))
         labels.append("reference point")
     tasks = [(world.graph, CONFIGS, r, t.odometry, F, t.truth, samples) for r, (t, F) in enumerate(tours)]
-    runs = parallel_map(tour_errors, tasks, jobs, Ticks(progress, len(tasks)))
+    runs = parallel_map(tour_errors, tasks, execution, Ticks(progress, len(tasks)))
     rows, cells = [], []
     for name in (*TOURS, "reference point"):
         idx = [i for i, lab in enumerate(labels) if lab == name]

@@ -1,0 +1,342 @@
+"""One way to run many independent tasks: in this process, on an in-process Dask ``LocalCluster``, or on a running
+Dask scheduler (``dask scheduler`` / ``dask worker``, Kubernetes, SLURM through dask-jobqueue).
+
+:class:`Executor` takes a top-level function and a list of argument tuples, and gives the results in the tasks'
+order, whatever the order they finish in and however many workers ran them; each task carries its own seed, so
+the results do not depend on the workers. A task that raises (its own input is bad) becomes a
+:class:`TaskFailure` naming it, and the others finish; a worker that dies costs only its tasks, which Dask runs
+again elsewhere. :meth:`Executor.imap` streams: a bounded number of tasks is in flight, the results come in input
+order, memory stays flat over any number of inputs.
+
+Where the work goes (:class:`ExecutionConfig`): ``local`` (the default) starts a ``distributed.LocalCluster`` of
+``workers`` processes (default: the cores this process may use), one thread each; with one worker or a single
+task it runs in this process and imports nothing of Dask, so single runs start as fast as before.
+``serial`` always runs in this process. Any other value is a scheduler address (``tcp://host:8786``). Workers of a
+remote scheduler read inputs from the paths they are given, so those must be on a filesystem they share; commands
+with ``--ship-inputs`` read the files here and send their bytes instead. ``INDOORPOSE_SCHEDULER`` and
+``INDOORPOSE_WORKERS`` set the defaults.
+
+Written here over Dask's futures API because what the commands need on top of it (results in input order with a
+bounded window, failures by name, one progress callback, the summary) is a few dozen lines of glue.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+import uuid
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Iterator, Sequence
+
+__all__ = ["ExecutionConfig", "Executor", "TaskFailure", "RunSummary", "available_cores", "SCHEDULER_ENV",
+           "WORKERS_ENV"]
+
+SCHEDULER_ENV = "INDOORPOSE_SCHEDULER"
+WORKERS_ENV = "INDOORPOSE_WORKERS"
+
+
+def available_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
+
+
+@dataclass(frozen=True)
+class ExecutionConfig:
+    """Where tasks run.
+
+    Parameters
+    ----------
+    scheduler : str
+        ``local`` (an in-process LocalCluster; this process alone for one worker or one task), ``serial``
+        (this process), or a Dask scheduler address (``tcp://host:8786``).
+    workers : int, optional
+        ``local``: worker processes (default: the available cores). An error with ``serial`` (other than 1) and
+        with an address (the cluster's workers are the scheduler's).
+    ship_inputs : bool
+        Send input files' bytes to the workers instead of their paths (workers without a shared filesystem).
+    """
+
+    scheduler: str = "local"
+    workers: int | None = None
+    ship_inputs: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.scheduler, str) or not self.scheduler.strip():
+            raise ValueError(f"--scheduler must be local, serial or an address, got {self.scheduler!r}")
+        if self.workers is not None and (int(self.workers) != self.workers or self.workers < 1):
+            raise ValueError(f"--workers must be a positive whole number, got {self.workers}")
+        if self.workers is not None and self.remote:
+            raise ValueError(f"--workers sets the local cluster's size; {self.scheduler} has its own workers")
+        if self.workers is not None and self.scheduler == "serial" and self.workers != 1:
+            raise ValueError("--workers sets the local cluster's size; serial runs in this process")
+
+    @property
+    def remote(self) -> bool:
+        """Whether the scheduler is an address."""
+        return self.scheduler not in ("local", "serial")
+
+    @property
+    def n_workers(self) -> int:
+        """Workers of a local run (1 for serial)."""
+        if self.scheduler == "serial":
+            return 1
+        return int(self.workers) if self.workers is not None else available_cores()
+
+    @classmethod
+    def from_env(cls, scheduler: str | None = None, workers: int | None = None,
+                 ship_inputs: bool = False) -> "ExecutionConfig":
+        """The options given, else ``INDOORPOSE_SCHEDULER`` / ``INDOORPOSE_WORKERS``, else the defaults.
+
+        Raises
+        ------
+        ValueError
+            A variable that is not a valid value (named).
+        """
+        sched = scheduler or os.environ.get(SCHEDULER_ENV, "").strip() or "local"
+        if workers is None and os.environ.get(WORKERS_ENV, "").strip():
+            raw = os.environ[WORKERS_ENV].strip()
+            try:
+                workers = int(raw)
+            except ValueError:
+                raise ValueError(f"{WORKERS_ENV}={raw!r} is not a whole number of workers") from None
+            if workers < 1:
+                raise ValueError(f"{WORKERS_ENV}={raw!r}: at least 1 worker")
+            if sched != "local":
+                workers = None  # the variable sizes local clusters only
+        return cls(sched, workers, ship_inputs)
+
+
+@dataclass(frozen=True)
+class TaskFailure:
+    """A task that raised: its name and the error (type and message), and the traceback's last lines."""
+
+    name: str
+    error: str
+    detail: str = ""
+
+    def __str__(self) -> str:
+        return f"{self.name}: {self.error}"
+
+
+@dataclass
+class RunSummary:
+    """What a run did.
+
+    Attributes
+    ----------
+    tasks, failures : int
+    wall_s : float
+        From the first submission to the last result (a cluster's start-up not included).
+    busy_s : float
+        The tasks' own times added up: one worker would have needed about this long.
+    workers : int
+    where : str
+        ``this process``, ``LocalCluster (N workers)`` or the scheduler's address.
+    dashboard : str or None
+        The Dask dashboard's address, when there is one.
+    """
+
+    tasks: int = 0
+    failures: int = 0
+    wall_s: float = 0.0
+    busy_s: float = 0.0
+    workers: int = 1
+    where: str = "this process"
+    dashboard: str | None = None
+    failed: list[TaskFailure] = field(default_factory=list)
+
+    @property
+    def speedup(self) -> float:
+        """``busy_s / wall_s``: how much faster than one worker doing the same tasks one after another."""
+        return self.busy_s / self.wall_s if self.wall_s > 0 else float("nan")
+
+    def line(self) -> str:
+        """One line for the end of a command."""
+        return (f"{self.tasks} tasks, {self.failures} failed, {self.wall_s:.1f} s on {self.where}; "
+                f"speed-up over one worker {self.speedup:.2f}x")
+
+
+def _run_one(fn: Callable, args: tuple, name: str) -> tuple[bool, Any, float]:
+    """``(ok, result or (error, detail), seconds)``: a task that raises is reported, not propagated."""
+    t0 = time.perf_counter()
+    try:
+        return True, fn(*args), time.perf_counter() - t0
+    except Exception as exc:  # the task's own input is bad: report it by name and let the others finish
+        tb = traceback.format_exception(exc)
+        return False, (f"{type(exc).__name__}: {exc}", "".join(tb[-3:])), time.perf_counter() - t0
+
+
+class Executor:
+    """Run tasks where :class:`ExecutionConfig` says; a context manager that owns the cluster it starts.
+
+    Parameters
+    ----------
+    config : ExecutionConfig, optional
+    progress : callable, optional
+        ``progress(done, total)`` after each task.
+    on_start : callable, optional
+        Called once with a line saying where the tasks run (and the dashboard), when a cluster is used.
+    """
+
+    def __init__(self, config: ExecutionConfig | None = None, progress: Callable[[int, int], None] | None = None,
+                 on_start: Callable[[str], None] | None = None) -> None:
+        self.config = config or ExecutionConfig()
+        self.progress = progress
+        self.on_start = on_start
+        self.summary = RunSummary()
+        self._client = None
+        self._cluster = None
+
+    # -- the cluster -------------------------------------------------------------------------------------------
+    def _in_process(self, n_tasks: int) -> bool:
+        c = self.config
+        return c.scheduler == "serial" or (c.scheduler == "local" and (c.n_workers <= 1 or n_tasks <= 1))
+
+    def client(self):
+        """The Dask client (a LocalCluster is started on first use)."""
+        if self._client is not None:
+            return self._client
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise ValueError("running on Dask needs distributed: pip install 'indoorpose[dask]'") from None
+        c = self.config
+        if c.remote:
+            try:
+                self._client = Client(c.scheduler, timeout="10s")
+            except OSError as exc:
+                raise ValueError(f"--scheduler {c.scheduler}: cannot reach the Dask scheduler ({exc})") from None
+            n = len(self._client.scheduler_info().get("workers", {}))
+            self.summary.where, self.summary.workers = f"{c.scheduler} ({n} workers)", n
+        else:
+            import logging
+
+            env = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+            self._cluster = LocalCluster(n_workers=c.n_workers, threads_per_worker=1, processes=True,
+                                         dashboard_address=":0", silence_logs=logging.ERROR, env=env)
+            self._client = Client(self._cluster)
+            self.summary.where, self.summary.workers = f"a LocalCluster of {c.n_workers} workers", c.n_workers
+        self.summary.dashboard = self._dashboard()
+        if self.on_start is not None:
+            self.on_start(f"running on {self.summary.where}" + (f"; dashboard {self.summary.dashboard}"
+                                                                 if self.summary.dashboard else ""))
+        return self._client
+
+    def _dashboard(self) -> str | None:
+        try:
+            import bokeh  # noqa: F401  (the dashboard needs it)
+        except ImportError:
+            return None
+        return getattr(self._client, "dashboard_link", None)
+
+    def close(self) -> None:
+        """Close the client and any cluster this executor started."""
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    def __enter__(self) -> "Executor":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- running -----------------------------------------------------------------------------------------------
+    def map(self, fn: Callable, tasks: Sequence[tuple], names: Sequence[str] | None = None) -> list:
+        """``[fn(*t) for t in tasks]`` where the config says; a task that raised is a :class:`TaskFailure` in its place.
+
+        Parameters
+        ----------
+        fn : callable
+            A module-level function (workers import it by name).
+        tasks : sequence of tuple
+            The arguments of each task.
+        names : sequence of str, optional
+            For failures and the dashboard (default ``task 0``, ``task 1``, ...).
+        """
+        return list(self.imap(fn, tasks, names, window=None))
+
+    def imap(self, fn: Callable, tasks: Iterable[tuple], names: Iterable[str] | None = None,
+             window: int | None = 4, total: int | None = None) -> Iterator:
+        """Like :meth:`map`, yielding each result in input order as soon as it and all before it are done.
+
+        Parameters
+        ----------
+        window : int, optional
+            Tasks in flight per worker (None: all at once); memory stays flat over any number of tasks.
+        total : int, optional
+            The number of tasks, for progress, when ``tasks`` has no length.
+        """
+        tasks_it = iter(tasks)
+        names_it = iter(names) if names is not None else None
+        if total is None and hasattr(tasks, "__len__"):
+            total = len(tasks)  # type: ignore[arg-type]
+        total = total or 0
+        s = self.summary
+        t0 = time.perf_counter()
+
+        def record(k, name, out) -> Any:
+            ok, value, secs = out
+            s.tasks += 1
+            s.busy_s += secs
+            s.wall_s = time.perf_counter() - t0
+            if self.progress is not None:
+                self.progress(s.tasks, max(total, s.tasks))
+            if ok:
+                return value
+            failure = TaskFailure(name, *value)
+            s.failures += 1
+            s.failed.append(failure)
+            return failure
+
+        def next_task(k):
+            args = next(tasks_it)
+            name = next(names_it) if names_it is not None else f"task {k}"
+            return args, name
+
+        if self._client is None and self._in_process(total if total else 2):
+            k = 0
+            while True:
+                try:
+                    args, name = next_task(k)
+                except StopIteration:
+                    return
+                yield record(k, name, _run_one(fn, args, name))
+                k += 1
+        client = self.client()
+        t0 = time.perf_counter()  # (the cluster's start is not the tasks' time)
+        run_id = uuid.uuid4().hex[:12]
+        limit = None if window is None else max(1, window * max(self.summary.workers, 1))
+        pending: deque = deque()
+        k = 0
+        exhausted = False
+        try:
+            while True:
+                while not exhausted and (limit is None or len(pending) < limit):
+                    try:
+                        args, name = next_task(k)
+                    except StopIteration:
+                        exhausted = True
+                        break
+                    key = f"{getattr(fn, '__name__', 'task')}-{k}-{run_id}"
+                    pending.append((name, client.submit(_run_one, fn, args, name, key=key, pure=False)))
+                    k += 1
+                if not pending:
+                    return
+                name, fut = pending.popleft()
+                try:
+                    out = fut.result()
+                except Exception as exc:  # the task killed every worker it ran on (Dask's KilledWorker), or was lost
+                    out = (False, (f"{type(exc).__name__}: {exc}", ""), 0.0)
+                yield record(k, name, out)
+        finally:
+            for _, fut in pending:  # interrupted (Ctrl-C) or abandoned: nothing left running
+                fut.cancel()

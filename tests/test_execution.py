@@ -1,0 +1,114 @@
+"""indoorpose.execution: the same results in this process, on a LocalCluster of 1 or 2 workers, streamed or not, and
+through a scheduler address; failures by name; a worker killed mid-run costs only its tasks."""
+
+import os
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("distributed")
+import cloudpickle  # noqa: E402
+
+from indoorpose.execution import ExecutionConfig, Executor, TaskFailure  # noqa: E402
+
+# the workers are other processes: send this module's task functions by value
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+
+def draw(seed: int, n: int) -> float:
+    """A seeded task; seed 3 is a bad input."""
+    if seed == 3:
+        raise ValueError("bad input 3")
+    return float(np.random.default_rng(seed).normal(size=n).sum())
+
+
+def slow(seed: int) -> tuple[int, float, int]:
+    time.sleep(0.4)
+    return seed, float(np.random.default_rng(seed).random()), os.getpid()
+
+
+TASKS = [(s, 1000) for s in range(10)]
+
+
+def _values(results):
+    return [None if isinstance(r, TaskFailure) else r for r in results]
+
+
+def test_results_are_the_same_everywhere_and_a_failure_is_named():
+    serial = Executor(ExecutionConfig("serial")).map(draw, TASKS)
+    with Executor(ExecutionConfig("local", 2)) as ex:
+        two = ex.map(draw, TASKS, [f"seed {s}" for s, _ in TASKS])
+        streamed = list(ex.imap(draw, iter(TASKS), window=1, total=len(TASKS)))
+        summary = ex.summary
+    with Executor(ExecutionConfig("local", 1)) as ex:
+        one = ex.map(draw, TASKS)
+        assert ex._cluster is None  # one worker: this process, no cluster
+    assert _values(serial) == _values(two) == _values(streamed) == _values(one)
+    assert all(isinstance(r[3], TaskFailure) for r in (serial, two, streamed, one))
+    assert str(two[3]) == "seed 3: ValueError: bad input 3" and "bad input 3" in two[3].detail
+    assert summary.tasks == 20 and summary.failures == 2 and summary.workers == 2
+    assert "LocalCluster of 2 workers" in summary.line()
+
+
+def test_a_scheduler_address_runs_the_tasks_there():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        config = ExecutionConfig(cluster.scheduler_address)
+        assert config.remote
+        lines = []
+        with Executor(config, on_start=lines.append) as ex:
+            out = ex.map(draw, TASKS)
+        assert _values(out) == _values(Executor(ExecutionConfig("serial")).map(draw, TASKS))
+        assert lines and cluster.scheduler_address in lines[0] and "2 workers" in lines[0]
+    with pytest.raises(ValueError, match="--workers sets the local cluster's size"):
+        ExecutionConfig("tcp://127.0.0.1:1", workers=2)
+
+
+def test_a_worker_killed_mid_run_costs_only_its_tasks():
+    """A LocalCluster worker process is terminated while tasks run: Dask runs its tasks again elsewhere, and the
+    results are complete and identical to the serial run."""
+    import psutil
+
+    tasks = [(s,) for s in range(16)]
+    expect = [r[:2] for r in Executor(ExecutionConfig("serial")).map(slow, tasks)]
+    with Executor(ExecutionConfig("local", 2)) as ex:
+        out, killed = [], None
+        for r in ex.imap(slow, tasks, window=None):
+            out.append(r)
+            if killed is None:  # after the first result: kill the other worker's process
+                pids = [p for p in ex._client.run(os.getpid).values() if p != r[2]]
+                killed = pids[0]
+                psutil.Process(killed).terminate()
+        assert ex.summary.failures == 0
+    assert [r[:2] for r in out] == expect  # complete, in order, identical
+    assert not psutil.pid_exists(killed) or psutil.Process(killed).status() == psutil.STATUS_ZOMBIE
+
+
+def test_the_environment_sets_the_defaults(monkeypatch):
+    monkeypatch.setenv("INDOORPOSE_SCHEDULER", "serial")
+    monkeypatch.setenv("INDOORPOSE_WORKERS", "3")
+    c = ExecutionConfig.from_env()
+    assert c.scheduler == "serial" and c.workers is None  # the variable sizes local clusters only
+    assert ExecutionConfig.from_env("local").workers == 3
+    assert ExecutionConfig.from_env("local", 2).workers == 2  # the options win
+    monkeypatch.setenv("INDOORPOSE_WORKERS", "many")
+    with pytest.raises(ValueError, match="INDOORPOSE_WORKERS='many' is not a whole number"):
+        ExecutionConfig.from_env()
+    monkeypatch.delenv("INDOORPOSE_WORKERS")
+    monkeypatch.setenv("INDOORPOSE_SCHEDULER", "tcp://10.0.0.1:8786")
+    assert ExecutionConfig.from_env().remote
+
+
+def test_the_command_line_takes_scheduler_and_workers(capsys):
+    from indoorpose.cli.main import main
+
+    assert main(["experiment", "corner-room", "--quick", "--workers", "2"]) == 2
+    assert "corner-room runs in this process" in capsys.readouterr().err
+    assert main(["experiment", "corner-room", "--quick", "--scheduler", "serial", "--workers", "2"]) == 2
+    assert "serial runs in this process" in capsys.readouterr().err
+    assert main(["experiment", "omniview-kidnap", "--quick", "--jobs", "2"]) == 0
+    captured = capsys.readouterr()
+    assert "--jobs is deprecated here; use --workers" in captured.err
