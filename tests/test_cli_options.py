@@ -108,6 +108,8 @@ COMMANDS = {
             "--rig": "test_cli.py::test_locate_rig_folders_json",
             "--format": "test_cli.py::test_locate_table_and_csv",
             "--quiet": "test_cli_options.py::test_locate_quiet_prints_no_progress_lines",
+            "--scheduler": "test_execution.py::test_locate_and_detect_over_a_folder_are_the_same_on_two_workers",
+            "--workers": "test_execution.py::test_locate_and_detect_over_a_folder_are_the_same_on_two_workers",
         },
     },
     "track": {

@@ -112,3 +112,31 @@ def test_the_command_line_takes_scheduler_and_workers(capsys):
     assert main(["experiment", "omniview-kidnap", "--quick", "--jobs", "2"]) == 0
     captured = capsys.readouterr()
     assert "--jobs is deprecated here; use --workers" in captured.err
+
+
+def test_locate_and_detect_over_a_folder_are_the_same_on_two_workers(tmp_path, capsys):
+    """Chunks of 16 images as tasks: the same records, in input order, as in this process; a corrupt image in the
+    middle is a failed record naming it, the others are located."""
+    import json
+
+    from indoorpose.cli.main import main
+
+    assert main(["simulate", "walk", "--out", str(tmp_path), "--frames", "40", "--quiet"]) == 0
+    frames = sorted((tmp_path / "frames").iterdir())
+    frames[20].write_bytes(b"not a png")
+    capsys.readouterr()
+    base = ["--map", str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "camera.yaml")]
+    runs = {}
+    for cmd, extra in (("locate", base), ("detect", [])):
+        for how in (["--scheduler", "serial"], ["--workers", "2"]):
+            code = main([cmd, str(tmp_path / "frames"), *extra, "--format", "json", "--quiet", *how])
+            captured = capsys.readouterr()
+            assert code == 1  # the corrupt image
+            runs[cmd, how[0]] = [json.loads(line) for line in captured.out.splitlines()]
+            if how[0] == "--workers":
+                assert f"{cmd}: running on a LocalCluster of 2 workers" in captured.err
+                assert f"{cmd}: 3 tasks, 0 failed" in captured.err
+        serial, two = runs[cmd, "--scheduler"], runs[cmd, "--workers"]
+        assert serial == two and len(two) == 40
+        assert [r["image"] for r in two] == [str(f) for f in frames]
+        assert two[20]["status"] == "failed" and sum(r["status"] == "ok" for r in two) == 39

@@ -197,6 +197,10 @@ class Executor:
         c = self.config
         return c.scheduler == "serial" or (c.scheduler == "local" and (c.n_workers <= 1 or n_tasks <= 1))
 
+    def runs_here(self, n_tasks: int) -> bool:
+        """Whether ``n_tasks`` tasks would run in this process (serial, one worker, one task, no cluster yet)."""
+        return self._client is None and self._in_process(n_tasks)
+
     def client(self):
         """The Dask client (a LocalCluster is started on first use)."""
         if self._client is not None:
@@ -302,7 +306,7 @@ class Executor:
             name = next(names_it) if names_it is not None else f"task {k}"
             return args, name
 
-        if self._client is None and self._in_process(total if total else 2):
+        if self.runs_here(total if total else 2):
             k = 0
             while True:
                 try:

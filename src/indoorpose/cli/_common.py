@@ -112,6 +112,19 @@ def execution_config(args):
     return ExecutionConfig.from_env(args.scheduler, args.workers, getattr(args, "ship_inputs", False))
 
 
+class Sized:
+    """An iterable given a length (for a progress bar over a stream of results)."""
+
+    def __init__(self, items: Iterable[T], n: int) -> None:
+        self.items, self.n = items, n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self) -> Iterator[T]:
+        return iter(self.items)
+
+
 def progress(items: Sequence[T], desc: str, min_items: int = 4, quiet: bool = False) -> Iterator[T]:
     """Progress on stderr for more than a few items: a bar on a terminal, a line per 10 % in a log
     (:mod:`indoorpose.cli._progress`); silent for fewer items or with ``quiet``."""

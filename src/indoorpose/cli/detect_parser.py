@@ -6,9 +6,12 @@ import json
 import sys
 
 from indoorpose.cli._common import (
+    Sized,
     add_detector_arguments,
+    add_execution_arguments,
     add_quiet,
     detector_config,
+    execution_config,
     expand_images,
     format_table,
     progress,
@@ -26,39 +29,46 @@ def add_parser(sub) -> None:
                    help="marker family, repeatable (default apriltag_36h11); e.g. aruco_6x6_250")
     p.add_argument("--format", choices=["table", "json"], default="table")
     add_detector_arguments(p)
+    add_execution_arguments(p)
     add_quiet(p)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
     """Detect and print; exit 1 if any image could not be read."""
+    from indoorpose.batch import detect_images
     from indoorpose.cli._common import max_pixels
-    from indoorpose.localize import read_image
+    from indoorpose.execution import Executor
     from indoorpose.markers.apriltag import MarkerDetector
 
-    families = args.family or ["apriltag_36h11"]
-    detector = MarkerDetector([f.lower() for f in families], detector_config(args))
+    families = [f.lower() for f in (args.family or ["apriltag_36h11"])]
+    MarkerDetector(families, detector_config(args))  # refuses an unknown family or setting before any work
     paths = expand_images(args.images)
     if not paths:
         raise ValueError("no images found in the given folders")
     any_failed = False
     rows = []
-    for path in progress(paths, "detect", quiet=args.quiet):
-        img, err = read_image(path, max_pixels=max_pixels(args))
-        if img is None:
-            any_failed = True
-            record = {"image": path, "status": "failed", "reason": err, "detections": []}
-            if args.format == "table":
-                print(f"{path}: failed: {err}", file=sys.stderr)
-        else:
-            dets = detector.detect(img)
-            record = {"image": path, "status": "ok", "reason": "", "detections": [d.to_dict() for d in dets]}
-            for d in dets:
-                rows.append([path, d.family, d.id, f"{d.center[0]:.2f}", f"{d.center[1]:.2f}", d.backend])
-            if not dets and args.format == "table":
-                rows.append([path, "-", "-", "-", "-", "none found"])
-        if args.format == "json":
-            print(json.dumps(record), flush=True)
+    executor = Executor(execution_config(args), on_start=lambda line: print(f"detect: {line}", file=sys.stderr))
+    with executor:
+        records = detect_images(families, detector_config(args), paths, executor, max_pixels(args))
+        for path, record in zip(paths, progress(Sized(records, len(paths)), "detect", quiet=args.quiet)):
+            if hasattr(record, "error"):  # a chunk that broke (a task failure): each of its images failed
+                record = {"image": path, "status": "failed", "reason": record.error, "detections": []}
+            if record["status"] != "ok":
+                any_failed = True
+                if args.format == "table":
+                    print(f"{path}: failed: {record['reason']}", file=sys.stderr)
+            else:
+                for d in record["detections"]:
+                    rows.append([path, d["family"], d["id"], f"{d['center'][0]:.2f}", f"{d['center'][1]:.2f}",
+                                 d.get("backend", "")])
+                if not record["detections"] and args.format == "table":
+                    rows.append([path, "-", "-", "-", "-", "none found"])
+            if args.format == "json":
+                print(json.dumps(record), flush=True)
+        if executor.summary.tasks and not executor.runs_here(2):
+            print(f"detect: {executor.summary.line()}", file=sys.stderr)
     if args.format == "table":
         print(format_table(["image", "family", "id", "u_px", "v_px", "detector"], rows))
     return 1 if any_failed else 0
+

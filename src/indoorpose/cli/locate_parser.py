@@ -9,10 +9,13 @@ import sys
 import numpy as np
 
 from indoorpose.cli._common import (
+    Sized,
     StreamTable,
     add_detector_arguments,
+    add_execution_arguments,
     add_quiet,
     detector_config,
+    execution_config,
     expand_images,
     float_in,
     max_pixels,
@@ -38,6 +41,7 @@ def add_parser(sub) -> None:
                    "average of the cameras resected one by one instead of the joint resection")
     add_solver_arguments(p)
     p.add_argument("--format", choices=["table", "json", "csv"], default="table")
+    add_execution_arguments(p)
     add_quiet(p)
     p.set_defaults(run=run)
 
@@ -101,7 +105,7 @@ def run(args) -> int:
     if args.rig_average:
         raise ValueError("--rig-average needs --rig")
     camera = Camera.load(args.camera)
-    localizer = Localizer(site, camera, config)
+    Localizer(site, camera, config)  # refuses a bad setting before any work
     paths = expand_images(args.images)
     if not paths:
         raise ValueError("no images found in the given folders")
@@ -110,35 +114,47 @@ def run(args) -> int:
         writer = csv.writer(sys.stdout, lineterminator="\n")
         writer.writerow(["image", "status", "reason", "method", "x_m", "y_m", "z_m", "std_x_m", "std_y_m", "std_z_m",
                          "phi_rad", "omega_rad", "kappa_rad", "sigma0_px", "n_points", "n_markers_used", "warnings"])
-    from indoorpose.frame_readers import ReadAhead
-    from indoorpose.localize import LocateResult
-    from indoorpose.sources import FolderSource
+    from indoorpose.batch import locate_images
+    from indoorpose.execution import Executor
 
     table = None
     if args.format == "table":
         table = StreamTable(["image", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "sigma0_px", "markers",
                              "rejected", "reason"], [min(60, max(len(p) for p in paths)), 6, 6, 6, 6, 11, 9, 7, 8, 0])
     n_failed = 0
-    # the next images are read on a second thread while one is located
-    for frame in progress(ReadAhead(FolderSource(paths, max_pixels=max_pixels(args))), "locate", quiet=args.quiet):
-        path = frame.name
-        res = localizer.locate(frame.image, path) if frame.image is not None else LocateResult(path, "failed", frame.error)
-        n_failed += not res.ok
-        if args.format == "json":
-            print(json.dumps(res.to_dict()), flush=True)
-        elif args.format == "csv":
-            d = res.to_dict()
-            c = d["camera_center"] or [""] * 3
-            s = d["camera_center_std_m"] or [""] * 3
-            a = d.get("angles_phi_omega_kappa") or [""] * 3
-            used = sum(1 for m in res.markers if m.used)
-            writer.writerow([path, res.status, res.reason, res.method, *c, *[("" if v is None else v) for v in s], *a,
-                             d.get("sigma0_px") or "", res.n_points, used, "; ".join(d["warnings"])])
-        else:
-            table.row(_table_row(path, res))
+    executor = Executor(execution_config(args), on_start=lambda line: print(f"locate: {line}", file=sys.stderr))
+    # in chunks on the workers (in this process: the next images read on a second thread), in input order
+    results = locate_images(site, camera, config, paths, executor, max_pixels(args))
+    with executor:
+        for path, res in zip(paths, progress(Sized(results, len(paths)), "locate", quiet=args.quiet)):
+            if hasattr(res, "error"):  # a chunk that broke (a task failure): each of its images failed
+                from indoorpose.localize import LocateResult
+
+                res = LocateResult(path, "failed", res.error)
+            n_failed += not res.ok
+            _emit(args, res, path, writer, table)
+        if executor.summary.tasks and not executor.runs_here(2):
+            print(f"locate: {executor.summary.line()}", file=sys.stderr)
     if table is not None:
         table.close()
     return 1 if n_failed else 0
+
+
+
+def _emit(args, res, path: str, writer, table) -> None:
+    """Print one result in the chosen format."""
+    if args.format == "json":
+        print(json.dumps(res.to_dict()), flush=True)
+    elif args.format == "csv":
+        d = res.to_dict()
+        c = d["camera_center"] or [""] * 3
+        s = d["camera_center_std_m"] or [""] * 3
+        a = d.get("angles_phi_omega_kappa") or [""] * 3
+        used = sum(1 for m in res.markers if m.used)
+        writer.writerow([path, res.status, res.reason, res.method, *c, *[("" if v is None else v) for v in s], *a,
+                         d.get("sigma0_px") or "", res.n_points, used, "; ".join(d["warnings"])])
+    else:
+        table.row(_table_row(path, res))
 
 
 def _frames(images: list[str], n_cams: int) -> list[list[str]]:

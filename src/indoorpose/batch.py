@@ -1,0 +1,101 @@
+"""Many images at once (``locate`` and ``detect`` over large folders): chunks of images as tasks on the execution
+layer (:mod:`indoorpose.execution`), results in input order, a bounded number of chunks in flight so that memory
+stays flat whatever the folder's size.
+
+A chunk is read where it runs: the workers open the image files by their paths, so on a remote scheduler the
+paths must be on a filesystem the workers share. In this process (one worker, ``--scheduler serial``, or a folder
+of one chunk) the images are read ahead on a second thread, as before.
+"""
+
+from __future__ import annotations
+
+from typing import Iterator, Sequence
+
+from indoorpose._io.images import MAX_PIXELS, read_image
+from indoorpose.camera import Camera
+from indoorpose.execution import ExecutionConfig, Executor
+from indoorpose.localize import Localizer, LocateConfig, LocateResult
+from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
+from indoorpose.sitemap import SiteMap
+
+__all__ = ["locate_chunk", "detect_chunk", "locate_images", "detect_images", "CHUNK"]
+
+#: images per task
+CHUNK = 16
+
+
+def locate_chunk(site: SiteMap, camera: Camera, config: LocateConfig | None, paths: Sequence[str],
+                 max_pixels: int = MAX_PIXELS) -> list[LocateResult]:
+    """Locate each image of ``paths`` (a task: one localizer for the chunk); unreadable ones are failed results."""
+    loc = Localizer(site, camera, config)
+    out = []
+    for p in paths:
+        img, err = read_image(p, max_pixels=max_pixels)
+        out.append(loc.locate(img, p) if img is not None else LocateResult(p, "failed", err))
+    return out
+
+
+def detect_chunk(families: Sequence[str], config: DetectorConfig | None, paths: Sequence[str],
+                 max_pixels: int = MAX_PIXELS) -> list[dict]:
+    """``detect``'s record of each image of ``paths``: ``image``, ``status``, ``reason``, ``detections`` (each
+    detection's JSON with the ``backend`` that found it)."""
+    det = MarkerDetector(list(families), config or DetectorConfig())
+    out = []
+    for p in paths:
+        img, err = read_image(p, max_pixels=max_pixels)
+        if img is None:
+            out.append({"image": p, "status": "failed", "reason": err, "detections": []})
+        else:
+            out.append({"image": p, "status": "ok", "reason": "",
+                        "detections": [{**d.to_dict(), "backend": d.backend} for d in det.detect(img)]})
+    return out
+
+
+def _chunks(paths: Sequence[str], size: int) -> list[list[str]]:
+    return [list(paths[i:i + size]) for i in range(0, len(paths), size)]
+
+
+def _flatten(executor: Executor, fn, chunks: list[list[str]], args: tuple) -> Iterator:
+    names = [f"{c[0]} .. {c[-1]}" if len(c) > 1 else c[0] for c in chunks]
+    for chunk, res in zip(chunks, executor.imap(fn, [(*args[:-1], c, args[-1]) for c in chunks], names)):
+        if hasattr(res, "error"):  # a chunk that raised (a bug, or a file that broke the reader): each image failed
+            yield from (res for _ in chunk)
+        else:
+            yield from res
+
+
+def locate_images(site: SiteMap, camera: Camera, config: LocateConfig | None, paths: Sequence[str],
+                  executor: Executor | None = None, max_pixels: int = MAX_PIXELS,
+                  chunk: int = CHUNK) -> Iterator[LocateResult]:
+    """Locate every image, in input order, in chunks where ``executor`` runs them (None: this process).
+
+    Yields
+    ------
+    LocateResult
+        One per path; a chunk that raised gives its :class:`~indoorpose.execution.TaskFailure` for each of its
+        images (with ``name`` and ``error``), which callers report.
+    """
+    chunks = _chunks(paths, chunk)
+    executor = executor or Executor(ExecutionConfig("serial"))
+    if executor.runs_here(len(chunks)):
+        from indoorpose.frame_readers import ReadAhead
+        from indoorpose.sources import FolderSource
+
+        loc = Localizer(site, camera, config)
+        for frame in ReadAhead(FolderSource(list(paths), max_pixels=max_pixels)):
+            yield (loc.locate(frame.image, frame.name) if frame.image is not None
+                   else LocateResult(frame.name, "failed", frame.error))
+        return
+    yield from _flatten(executor, locate_chunk, chunks, (site, camera, config, max_pixels))
+
+
+def detect_images(families: Sequence[str], config: DetectorConfig | None, paths: Sequence[str],
+                  executor: Executor | None = None, max_pixels: int = MAX_PIXELS, chunk: int = CHUNK) -> Iterator[dict]:
+    """``detect``'s record of every image, in input order, in chunks where ``executor`` runs them."""
+    chunks = _chunks(paths, chunk)
+    executor = executor or Executor(ExecutionConfig("serial"))
+    if executor.runs_here(len(chunks)):
+        for c in chunks:
+            yield from detect_chunk(families, config, c, max_pixels)
+        return
+    yield from _flatten(executor, detect_chunk, chunks, (families, config, max_pixels))
