@@ -169,6 +169,8 @@ COMMANDS = {
             "--family": "test_survey.py::test_cli_survey_template_and_intrinsics",
             "--camera-out": "test_survey.py::test_cli_survey_template_and_intrinsics",
             "--quiet": "test_survey.py::test_cli_survey_template_and_intrinsics",
+            "--scheduler": "test_survey.py::test_cli_survey_rendered_photos",
+            "--workers": "test_survey.py::test_cli_survey_rendered_photos",
         },
     },
     "omniview localize": {

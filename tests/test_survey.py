@@ -224,7 +224,7 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys, figures):
     out = tmp_path / "site.yaml"
     rc = main(["survey", str(photos), "--camera", str(tmp_path / "cam.yaml"), "--control",
                str(tmp_path / "control.yaml"), "--size", "0.15", "--out", str(out), "--report",
-               str(tmp_path / "rep.json"), "--plot", str(tmp_path / "survey.png")])
+               str(tmp_path / "rep.json"), "--plot", str(tmp_path / "survey.png"), "--scheduler", "serial"])
     text = capsys.readouterr()
     assert rc == 0 and "zz_blank.png: no markers detected" in text.err  # the blank photo is listed, not a failure
     # a line per stage, with the time since the detection ended
@@ -249,11 +249,15 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys, figures):
     assert np.allclose(box / box[0], extent / extent[0], rtol=1e-6) and top.get_aspect() == 1.0
     raw = (out).read_text()
     assert "std_m" in raw and "covariance" in raw and "control: true" in raw
-    # --strict: the skipped photo makes the run exit 1 (the map is written all the same)
+    # --strict: the skipped photo makes the run exit 1 (the map is written all the same); the detection stage on
+    # two workers gives the same map
     assert main(["survey", str(photos), "--camera", str(tmp_path / "cam.yaml"), "--control",
                  str(tmp_path / "control.yaml"), "--size", "0.15", "--out", str(tmp_path / "s1.yaml"),
-                 "--strict"]) == 1
-    assert (tmp_path / "s1.yaml").exists() and "zz_blank.png" in capsys.readouterr().err
+                 "--strict", "--workers", "2"]) == 1
+    err = capsys.readouterr().err
+    assert (tmp_path / "s1.yaml").exists() and "zz_blank.png" in err
+    assert "survey: running on a LocalCluster of 2 workers" in err
+    assert (tmp_path / "s1.yaml").read_text() == raw
     # a control file naming a marker never seen: exit 2 with the marker named
     from indoorpose.sitemap import Marker
 

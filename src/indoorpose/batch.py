@@ -18,7 +18,8 @@ from indoorpose.localize import Localizer, LocateConfig, LocateResult
 from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
 from indoorpose.sitemap import SiteMap
 
-__all__ = ["locate_chunk", "detect_chunk", "locate_images", "detect_images", "CHUNK"]
+__all__ = ["locate_chunk", "detect_chunk", "detections_chunk", "locate_images", "detect_images",
+           "marker_detections", "CHUNK"]
 
 #: images per task
 CHUNK = 16
@@ -99,3 +100,46 @@ def detect_images(families: Sequence[str], config: DetectorConfig | None, paths:
             yield from detect_chunk(families, config, c, max_pixels)
         return
     yield from _flatten(executor, detect_chunk, chunks, (families, config, max_pixels))
+
+
+def detections_chunk(families: Sequence[str], config: DetectorConfig | None, coded_codes: Sequence[int] | None,
+                     paths: Sequence[str], max_pixels: int = MAX_PIXELS) -> list[tuple[str, tuple[int, int] | None,
+                                                                                       list, str]]:
+    """``(path, (width, height) or None, detections, reason)`` of each image: the detection stage of ``survey``."""
+    det = MarkerDetector(list(families), config or DetectorConfig(), coded_codes=list(coded_codes or []) or None)
+    out = []
+    for p in paths:
+        img, err = read_image(p, max_pixels=max_pixels)
+        out.append((p, None, [], err) if img is None else (p, (img.shape[1], img.shape[0]), det.detect(img), ""))
+    return out
+
+
+def marker_detections(families: Sequence[str], config: DetectorConfig | None, coded_codes: Sequence[int] | None,
+                      paths: Sequence[str], executor: Executor | None = None, size: tuple[int, int] | None = None,
+                      max_pixels: int = MAX_PIXELS, chunk: int = CHUNK,
+                      skipped: list[tuple[str, str]] | None = None) -> Iterator[tuple[str, list]]:
+    """``(path, detections)`` of the readable images of one size, in input order, detected in chunks where
+    ``executor`` runs them.
+
+    Unreadable images and images of another size than ``size`` (or, without it, than the first readable image:
+    decided here, in input order, so the same whatever ran the chunks) go to ``skipped`` as ``(path, reason)``.
+    """
+    executor = executor or Executor(ExecutionConfig("serial"))
+    skipped = skipped if skipped is not None else []
+    whose = "the first was" if size is None else "the camera is calibrated for"
+    records = _flatten(executor, detections_chunk, _chunks(paths, chunk), (families, config, coded_codes,
+                                                                          max_pixels))
+    for path, rec in zip(paths, records):
+        if hasattr(rec, "error"):  # the chunk broke
+            skipped.append((path, rec.error))
+            continue
+        _, this, dets, err = rec
+        if this is None:
+            skipped.append((path, err.removeprefix(f"{path}: ")))
+            continue
+        if size is None:
+            size = this
+        elif this != size:
+            skipped.append((path, f"image is {this[0]}x{this[1]}, {whose} {size[0]}x{size[1]}"))
+            continue
+        yield path, dets

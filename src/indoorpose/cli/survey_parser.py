@@ -13,7 +13,7 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub) -> None:
     """Register the subcommand."""
-    from indoorpose.cli._common import add_detector_arguments, add_quiet
+    from indoorpose.cli._common import add_detector_arguments, add_execution_arguments, add_quiet
 
     p = sub.add_parser("survey", help="survey the markers from photos (bundle adjustment) and write the site map",
                        description="Detect the markers in overlapping photos, chain their poses out from the "
@@ -45,6 +45,7 @@ def add_parser(sub) -> None:
                    help="exit 1 when any photo was skipped or not used (default: only when markers are left out)")
     add_quiet(p)
     add_detector_arguments(p)
+    add_execution_arguments(p)
     p.set_defaults(run=run)
 
 
@@ -62,8 +63,18 @@ def run(args) -> int:
     """Survey; exit 0 when the map is written (skipped photos listed), 1 when markers were left out (or, with
     ``--strict``, photos skipped), 2 for bad input."""
     from indoorpose._io import output_group
+    from indoorpose.batch import marker_detections
     from indoorpose.camera import Camera
-    from indoorpose.cli._common import check_outputs, detector_config, expand_images, max_pixels, read_images
+    from indoorpose.cli._common import (
+        Sized,
+        check_outputs,
+        detector_config,
+        execution_config,
+        expand_images,
+        max_pixels,
+        progress,
+    )
+    from indoorpose.execution import Executor
     from indoorpose.markers.apriltag import MarkerDetector
     from indoorpose.markers.families import is_coded
     from indoorpose.sitemap import SiteMap
@@ -85,16 +96,20 @@ def run(args) -> int:
     if not paths:
         raise ValueError("no images found in the given folders")
     coded = [m.id for m in template if is_coded(m.family)] if template else []
-    detector = MarkerDetector(families, detector_config(args), coded_codes=coded or None)
+    MarkerDetector(families, detector_config(args), coded_codes=coded or None)  # a bad setting before any work
     dets, names, skipped = [], [], []
     wanted = None if template is None else set(sizes) | {m.key for m in control}
-    for path, img in read_images(paths, "survey: detecting", skipped, camera.image_size, max_pixels(args),
-                                 quiet=args.quiet):
-        d = detector.detect(img)
-        if wanted is not None:
-            d = [x for x in d if (x.family, x.id) in wanted]
-        dets.append(d)
-        names.append(path)
+    executor = Executor(execution_config(args), on_start=lambda line: print(f"survey: {line}", file=sys.stderr))
+    with executor:  # the detection stage: chunks of photos on the workers, in input order
+        found = marker_detections(families, detector_config(args), coded, paths, executor, camera.image_size,
+                                  max_pixels(args), skipped=skipped)
+        for path, d in progress(Sized(found, len(paths)), "survey: detecting", quiet=args.quiet):
+            if wanted is not None:
+                d = [x for x in d if (x.family, x.id) in wanted]
+            dets.append(d)
+            names.append(path)
+        if executor.summary.tasks and not executor.runs_here(2):
+            print(f"survey: detection: {executor.summary.line()}", file=sys.stderr)
     for path, why in skipped:
         print(f"skipped: {path}: {why}", file=sys.stderr)
     if not dets:
