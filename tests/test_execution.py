@@ -140,3 +140,24 @@ def test_locate_and_detect_over_a_folder_are_the_same_on_two_workers(tmp_path, c
         assert serial == two and len(two) == 40
         assert [r["image"] for r in two] == [str(f) for f in frames]
         assert two[20]["status"] == "failed" and sum(r["status"] == "ok" for r in two) == 39
+
+
+def test_retrieval_index_is_the_same_on_two_workers(tmp_path, capsys):
+    """The rough-set objects of 40 images, computed in chunks on two workers: the same database."""
+    import cv2
+
+    from indoorpose.cli.main import main
+
+    rng = np.random.default_rng(5)
+    d = tmp_path / "imgs"
+    d.mkdir()
+    for k in range(40):
+        img = cv2.GaussianBlur(rng.integers(0, 256, (96, 128)).astype(np.uint8), (9, 9), 3)
+        cv2.imwrite(str(d / f"{k:02d}.png"), img)
+    for how, db in ((["--scheduler", "serial"], "a.npz"), (["--workers", "2"], "b.npz")):
+        assert main(["retrieval", "index", str(d), "--out", str(tmp_path / db), "--quiet", *how]) == 0
+    assert "running on a LocalCluster of 2 workers" in capsys.readouterr().err
+    a, b = (np.load(tmp_path / n, allow_pickle=False) for n in ("a.npz", "b.npz"))
+    assert sorted(a.files) == sorted(b.files)
+    for k in a.files:
+        np.testing.assert_array_equal(a[k], b[k])

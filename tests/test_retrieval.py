@@ -249,7 +249,8 @@ def test_retrieval_cli_index_query_and_bad_input(tmp_path, capsys):
     assert main(["retrieval", "index", str(d), "--poses", str(poses), "--out", str(db)]) == 0
     got = capsys.readouterr()
     err = got.err
-    assert "05.png: constant image" in err and "06.png: image 40 x 40 differs" in err
+    assert "05.png: constant image" in err
+    assert "06.png: image is 40x40, the first was 128x96; skipped (one database holds images of one size)" in err
     assert "07.png: not a readable image" in err
     assert f"wrote {db} and {db}.json" in got.out and (tmp_path / "db.npz.json").is_file()
     assert main(["retrieval", "query", str(d / "03.png"), "--db", str(db), "-k", "2", "--format", "json"]) == 0

@@ -9,7 +9,9 @@ of one chunk) the images are read ahead on a second thread, as before.
 
 from __future__ import annotations
 
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
+
+from numpy.typing import NDArray
 
 from indoorpose._io.images import MAX_PIXELS, read_image
 from indoorpose.camera import Camera
@@ -18,8 +20,8 @@ from indoorpose.localize import Localizer, LocateConfig, LocateResult
 from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
 from indoorpose.sitemap import SiteMap
 
-__all__ = ["locate_chunk", "detect_chunk", "detections_chunk", "locate_images", "detect_images",
-           "marker_detections", "CHUNK"]
+__all__ = ["locate_chunk", "detect_chunk", "image_chunk", "locate_images", "detect_images", "map_images",
+           "marker_detector", "pattern_detector", "image_describer", "CHUNK"]
 
 #: images per task
 CHUNK = 16
@@ -102,38 +104,64 @@ def detect_images(families: Sequence[str], config: DetectorConfig | None, paths:
     yield from _flatten(executor, detect_chunk, chunks, (families, config, max_pixels))
 
 
-def detections_chunk(families: Sequence[str], config: DetectorConfig | None, coded_codes: Sequence[int] | None,
-                     paths: Sequence[str], max_pixels: int = MAX_PIXELS) -> list[tuple[str, tuple[int, int] | None,
-                                                                                       list, str]]:
-    """``(path, (width, height) or None, detections, reason)`` of each image: the detection stage of ``survey``."""
+def marker_detector(families: Sequence[str], config: DetectorConfig | None,
+                    coded_codes: Sequence[int] | None) -> Callable[[NDArray], list]:
+    """The per-image work of ``survey``'s detection stage: ``MarkerDetector(...).detect``."""
     det = MarkerDetector(list(families), config or DetectorConfig(), coded_codes=list(coded_codes or []) or None)
+    return det.detect
+
+
+def pattern_detector(pattern) -> Callable[[NDArray], object]:
+    """The per-image work of ``calibrate``: ``pattern.detect`` (None where the pattern is not found)."""
+    return pattern.detect
+
+
+def image_describer(config) -> Callable[[NDArray], object]:
+    """The per-image work of ``retrieval index``: the image's rough-set object (:func:`~indoorpose.retrieval.girc.describe`)."""
+    from indoorpose.retrieval.girc import describe
+
+    return lambda img: describe(img, config)
+
+
+def image_chunk(make_work: Callable[..., Callable[[NDArray], object]], work_args: tuple, paths: Sequence[str],
+                max_pixels: int = MAX_PIXELS) -> list[tuple[str, tuple[int, int] | None, object, str]]:
+    """``(path, (width, height) or None, work(image), reason)`` of each image (a task): ``work =
+    make_work(*work_args)`` is built once per chunk where the chunk runs (detectors hold OpenCV objects that do not
+    travel between processes)."""
+    work = make_work(*work_args)
     out = []
     for p in paths:
         img, err = read_image(p, max_pixels=max_pixels)
-        out.append((p, None, [], err) if img is None else (p, (img.shape[1], img.shape[0]), det.detect(img), ""))
+        out.append((p, None, None, err) if img is None else (p, (img.shape[1], img.shape[0]), work(img), ""))
     return out
 
 
-def marker_detections(families: Sequence[str], config: DetectorConfig | None, coded_codes: Sequence[int] | None,
-                      paths: Sequence[str], executor: Executor | None = None, size: tuple[int, int] | None = None,
-                      max_pixels: int = MAX_PIXELS, chunk: int = CHUNK,
-                      skipped: list[tuple[str, str]] | None = None) -> Iterator[tuple[str, list]]:
-    """``(path, detections)`` of the readable images of one size, in input order, detected in chunks where
-    ``executor`` runs them.
+def map_images(make_work: Callable[..., Callable[[NDArray], object]], work_args: tuple, paths: Sequence[str],
+               executor: Executor | None = None, size: tuple[int, int] | None = None, max_pixels: int = MAX_PIXELS,
+               skipped: list[tuple[str, str]] | None = None,
+               chunk: int = CHUNK) -> Iterator[tuple[str, tuple[int, int], object]]:
+    """``(path, (width, height), work(image))`` of the readable images of one size, in input order, in chunks where ``executor``
+    runs them (None: this process).
 
-    Unreadable images and images of another size than ``size`` (or, without it, than the first readable image:
-    decided here, in input order, so the same whatever ran the chunks) go to ``skipped`` as ``(path, reason)``.
+    Parameters
+    ----------
+    make_work : callable
+        A module-level function; ``make_work(*work_args)`` gives the function applied to each grey image.
+    size : (int, int), optional
+        The size the images must have (a calibrated camera's); None: the first readable image's, decided here
+        in input order, so the same whatever ran the chunks.
+    skipped : list, optional
+        Receives ``(path, reason)`` of each image left out (unreadable, another size, its chunk broke).
     """
     executor = executor or Executor(ExecutionConfig("serial"))
     skipped = skipped if skipped is not None else []
     whose = "the first was" if size is None else "the camera is calibrated for"
-    records = _flatten(executor, detections_chunk, _chunks(paths, chunk), (families, config, coded_codes,
-                                                                          max_pixels))
+    records = _flatten(executor, image_chunk, _chunks(paths, chunk), (make_work, work_args, max_pixels))
     for path, rec in zip(paths, records):
         if hasattr(rec, "error"):  # the chunk broke
             skipped.append((path, rec.error))
             continue
-        _, this, dets, err = rec
+        _, this, value, err = rec
         if this is None:
             skipped.append((path, err.removeprefix(f"{path}: ")))
             continue
@@ -142,4 +170,4 @@ def marker_detections(families: Sequence[str], config: DetectorConfig | None, co
         elif this != size:
             skipped.append((path, f"image is {this[0]}x{this[1]}, {whose} {size[0]}x{size[1]}"))
             continue
-        yield path, dets
+        yield path, this, value

@@ -151,6 +151,11 @@ class RunSummary:
     failed: list[TaskFailure] = field(default_factory=list)
 
     @property
+    def distributed(self) -> bool:
+        """Whether the tasks ran on workers (not in this process)."""
+        return self.where != "this process"
+
+    @property
     def speedup(self) -> float:
         """``busy_s / wall_s``: how much faster than one worker doing the same tasks one after another."""
         return self.busy_s / self.wall_s if self.wall_s > 0 else float("nan")

@@ -6,7 +6,14 @@ import json
 import sys
 from pathlib import Path
 
-from indoorpose.cli._common import add_deprecated_alias, add_quiet, add_strict, float_in, int_in
+from indoorpose.cli._common import (
+    add_deprecated_alias,
+    add_execution_arguments,
+    add_quiet,
+    add_strict,
+    float_in,
+    int_in,
+)
 
 __all__ = ["add_parser", "run"]
 
@@ -47,6 +54,7 @@ def add_parser(sub) -> None:
                    help="plot fx, fy, cx, cy against the number of images used (seed 002 Fig. 10-12)")
     p.add_argument("--json", metavar="REPORT.json", help="write the full report (per image, uncertainties)")
     add_strict(p, "an image was skipped (unreadable, no pattern found) or rejected as an outlier view")
+    add_execution_arguments(p)
     add_quiet(p)
     p.set_defaults(run=run)
 
@@ -77,18 +85,24 @@ def run(args) -> int:
 
 def _calibrate(args, pattern, config, paths, cv_out) -> int:
     from indoorpose._io import atomic_write_text
+    from indoorpose.batch import map_images, pattern_detector
     from indoorpose.calibration import PatternView, calibrate_views, calibration_convergence
-    from indoorpose.cli._common import format_table, max_pixels, read_images
+    from indoorpose.cli._common import Sized, execution_config, format_table, max_pixels, progress
+    from indoorpose.execution import Executor
 
     cols, rows = pattern.cols, pattern.rows
     views, skipped, size = [], [], None
-    for path, img in read_images(paths, "calibrate", skipped, max_pixels=max_pixels(args), quiet=args.quiet):
-        size = size or (img.shape[1], img.shape[0])
-        det = pattern.detect(img)
-        if det is None:
-            skipped.append((path, f"{args.pattern} {cols}x{rows} not found"))
-            continue
-        views.append(PatternView(path, det.image_points, det.object_points))
+    executor = Executor(execution_config(args), on_start=lambda line: print(f"calibrate: {line}", file=sys.stderr))
+    with executor:  # the detection stage: chunks of photos on the workers, in input order
+        found = map_images(pattern_detector, (pattern,), paths, executor, None, max_pixels(args), skipped)
+        for path, this, det in progress(Sized(found, len(paths)), "calibrate", quiet=args.quiet):
+            size = size or this
+            if det is None:
+                skipped.append((path, f"{args.pattern} {cols}x{rows} not found"))
+                continue
+            views.append(PatternView(path, det.image_points, det.object_points))
+        if executor.summary.distributed:
+            print(f"calibrate: detection: {executor.summary.line()}", file=sys.stderr)
     for path, why in skipped:
         print(f"skipped {path}: {why}", file=sys.stderr)
     if size is None:

@@ -66,7 +66,7 @@ def run(args) -> int:
                     rows.append([path, "-", "-", "-", "-", "none found"])
             if args.format == "json":
                 print(json.dumps(record), flush=True)
-        if executor.summary.tasks and not executor.runs_here(2):
+        if executor.summary.distributed:
             print(f"detect: {executor.summary.line()}", file=sys.stderr)
     if args.format == "table":
         print(format_table(["image", "family", "id", "u_px", "v_px", "detector"], rows))

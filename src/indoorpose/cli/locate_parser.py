@@ -133,7 +133,7 @@ def run(args) -> int:
                 res = LocateResult(path, "failed", res.error)
             n_failed += not res.ok
             _emit(args, res, path, writer, table)
-        if executor.summary.tasks and not executor.runs_here(2):
+        if executor.summary.distributed:
             print(f"locate: {executor.summary.line()}", file=sys.stderr)
     if table is not None:
         table.close()

@@ -7,6 +7,7 @@ import sys
 
 from indoorpose.cli._common import (
     add_deprecated_alias,
+    add_execution_arguments,
     add_quiet,
     add_strict,
     expand_images,
@@ -34,6 +35,7 @@ def add_parser(sub) -> None:
     ix.add_argument("--granule", type=int_in(1, 256), default=4, help="k of the rough-entropy granules (pixels)")
     ix.add_argument("--mask-granule", type=int_in(1, 256), default=8, help="granule of the stored masks (pixels)")
     add_strict(ix, "an image was skipped (unreadable, or of another size than the first)")
+    add_execution_arguments(ix)
     add_quiet(ix)
     ix.set_defaults(run=run_index)
     q = act.add_parser("query", help="rank the database by similarity to an image")
@@ -58,8 +60,11 @@ def _read_grey(path: str):
 
 def run_index(args) -> int:
     """Describe every readable image of one size and write the database."""
-    from indoorpose.cli._common import check_outputs
-    from indoorpose.retrieval.girc import GircConfig, GircIndex, describe
+    from indoorpose._io.images import MAX_PIXELS
+    from indoorpose.batch import image_describer, map_images
+    from indoorpose.cli._common import Sized, check_outputs, execution_config
+    from indoorpose.execution import Executor
+    from indoorpose.retrieval.girc import GircConfig, GircIndex
     from indoorpose.tours import read_odometry_csv
 
     check_outputs({"--out": args.out, "sidecar": args.out + ".json"}, inputs=[args.poses, *args.images])
@@ -74,24 +79,23 @@ def run_index(args) -> int:
             raise ValueError(f"{len(paths)} images but {len(poses)} pose rows in {args.poses}")
     objects, names, keep, problems = [], [], [], []
     shape = None
-    for i, p in enumerate(progress(paths, "index", quiet=args.quiet)):
-        try:
-            img = _read_grey(p)
-        except ValueError as exc:
-            problems.append(f"{exc}; skipped")
-            continue
-        if shape is None:
-            shape = img.shape
-        elif img.shape != shape:
-            problems.append(f"{p}: image {img.shape[1]} x {img.shape[0]} differs from the first image's "
-                            f"{shape[1]} x {shape[0]}; skipped (one database holds images of one size)")
-            continue
-        o = describe(img, cfg)
-        if o.threshold is None:
-            problems.append(f"{p}: {o.reason}; indexed with an empty object (similar to nothing)")
-        objects.append(o)
-        names.append(p)
-        keep.append(i)
+    index = {p: i for i, p in enumerate(paths)}
+    skipped: list[tuple[str, str]] = []
+    executor = Executor(execution_config(args),
+                        on_start=lambda line: print(f"indoorpose retrieval index: {line}", file=sys.stderr))
+    with executor:  # each image's rough-set object: chunks of images on the workers, in input order
+        found = map_images(image_describer, (cfg,), paths, executor, None, MAX_PIXELS, skipped)
+        for p, size, o in progress(Sized(found, len(paths)), "index", quiet=args.quiet):
+            shape = shape or (size[1], size[0])
+            if o.threshold is None:
+                problems.append(f"{p}: {o.reason}; indexed with an empty object (similar to nothing)")
+            objects.append(o)
+            names.append(p)
+            keep.append(index[p])
+        if executor.summary.distributed:
+            print(f"indoorpose retrieval index: {executor.summary.line()}", file=sys.stderr)
+    problems = [f"{p}: {why}; skipped" + (" (one database holds images of one size)" if why.startswith("image is")
+                                          else "") for p, why in skipped] + problems
     for msg in problems:
         print(f"indoorpose retrieval index: {msg}", file=sys.stderr)
     if not objects:

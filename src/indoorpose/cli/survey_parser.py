@@ -63,7 +63,7 @@ def run(args) -> int:
     """Survey; exit 0 when the map is written (skipped photos listed), 1 when markers were left out (or, with
     ``--strict``, photos skipped), 2 for bad input."""
     from indoorpose._io import output_group
-    from indoorpose.batch import marker_detections
+    from indoorpose.batch import map_images, marker_detector
     from indoorpose.camera import Camera
     from indoorpose.cli._common import (
         Sized,
@@ -101,14 +101,14 @@ def run(args) -> int:
     wanted = None if template is None else set(sizes) | {m.key for m in control}
     executor = Executor(execution_config(args), on_start=lambda line: print(f"survey: {line}", file=sys.stderr))
     with executor:  # the detection stage: chunks of photos on the workers, in input order
-        found = marker_detections(families, detector_config(args), coded, paths, executor, camera.image_size,
-                                  max_pixels(args), skipped=skipped)
-        for path, d in progress(Sized(found, len(paths)), "survey: detecting", quiet=args.quiet):
+        found = map_images(marker_detector, (families, detector_config(args), coded), paths, executor,
+                           camera.image_size, max_pixels(args), skipped)
+        for path, _, d in progress(Sized(found, len(paths)), "survey: detecting", quiet=args.quiet):
             if wanted is not None:
                 d = [x for x in d if (x.family, x.id) in wanted]
             dets.append(d)
             names.append(path)
-        if executor.summary.tasks and not executor.runs_here(2):
+        if executor.summary.distributed:
             print(f"survey: detection: {executor.summary.line()}", file=sys.stderr)
     for path, why in skipped:
         print(f"skipped: {path}: {why}", file=sys.stderr)
