@@ -175,8 +175,8 @@ def main() -> int:
           "10 Hz (TUM, repeats: the truth with 3 repeated and 2 swapped stamps; KITTI: both at the estimate's "
           "instants, row by row); RMSE of APE and RPE, translation t (m) and rotation r "
           "(deg), and the largest relative difference over all six statistics of all four metrics")
-    print(table(["format", "RPE", "APE t ours", "evo", "APE r ours", "evo", "RPE t ours", "evo", "RPE r ours", "evo",
-                 "max rel diff"], rows))
+    print("(ours, then evo's, for each metric)")
+    print(table(["format", "RPE", "APE t", "evo", "APE r", "evo", "RPE t", "evo", "RPE r", "evo", "rel diff"], rows))
     ms = {k: 1e3 * float(np.median(v)) for k, v in times.items()}
     print(f"\ntime to read, associate and compute APE (t, r) and RPE (1 frame) on TUM files of {args.long} and "
           f"{len(te)} poses, median of 3")
