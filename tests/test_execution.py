@@ -161,3 +161,29 @@ def test_retrieval_index_is_the_same_on_two_workers(tmp_path, capsys):
     assert sorted(a.files) == sorted(b.files)
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_track_many_sources_one_trajectory_each_as_one_source_runs(tmp_path, capsys):
+    """``track A B C --out-dir``: each trajectory is the file ``track A --out`` writes; a corrupt bag fails alone,
+    named, and the others finish."""
+    from indoorpose.cli.main import main
+
+    assert main(["simulate", "walk", "--out", str(tmp_path / "w"), "--frames", "12", "--bag", "--video",
+                 "--quiet"]) == 0
+    w = tmp_path / "w"
+    (tmp_path / "broken.mcap").write_bytes(b"not a bag at all")
+    common = ["--map", str(w / "site.yaml"), "--camera", str(w / "camera.yaml"), "--topic", "/camera/image_raw",
+              "--quiet"]
+    sources = [str(w / "frames"), str(w / "bag"), str(tmp_path / "broken.mcap"), str(w / "walk.mp4")]
+    code = main(["track", *sources, *common, "--out-dir", str(tmp_path / "out"), "--workers", "2"])
+    err = capsys.readouterr().err
+    assert code == 1  # the broken bag
+    assert f"track: {tmp_path / 'broken.mcap'}: failed:" in err and "4 tasks, 1 failed" in err
+    for src, name in ((w / "frames", "frames.tum"), (w / "bag", "bag.tum"), (w / "walk.mp4", "walk.tum")):
+        assert main(["track", str(src), *common, "--out", str(tmp_path / f"one_{name}")]) == 0
+        assert (tmp_path / "out" / name).read_text() == (tmp_path / f"one_{name}").read_text()
+    assert not (tmp_path / "out" / "broken.tum").exists()
+    assert main(["track", *sources[:2], *common]) == 2
+    assert "give --out-dir DIR" in capsys.readouterr().err
+    assert main(["track", sources[0], *common, "--workers", "2"]) == 2
+    assert "give them with --out-dir" in capsys.readouterr().err

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from indoorpose.cli._common import add_deprecated_alias, add_quiet, float_in, int_in
+from indoorpose.cli._common import add_deprecated_alias, add_execution_arguments, add_quiet, float_in, int_in
 
 __all__ = ["add_parser", "run"]
 
@@ -17,9 +17,9 @@ def add_parser(sub) -> None:
     p = sub.add_parser("track", help="camera pose per frame of a folder, video, camera, stream or ROS bag",
                        description="Locate the camera in every selected frame of SOURCE and write the trajectory "
                                    "with time stamps (TUM for evo, CSV or JSON lines).")
-    p.add_argument("source", metavar="SOURCE",
+    p.add_argument("source", metavar="SOURCE", nargs="+",
                    help="image folder, video file, camera index (0), stream URL, or ROS bag (.bag, ROS 2 folder, "
-                        ".db3, .mcap)")
+                        ".db3, .mcap); several with --out-dir: one trajectory each, tracked in parallel")
     p.add_argument("--map", required=True, metavar="SITE.yaml")
     p.add_argument("--camera", metavar="CAMERA.yaml",
                    help="our YAML, OpenCV or ROS camera_info; for a bag, default: its sensor_msgs/CameraInfo")
@@ -40,6 +40,10 @@ def add_parser(sub) -> None:
                    help="the --out file's format when its suffix does not say it (bag: a ROS 2 bag folder)")
     add_deprecated_alias(p, "--format", "--out-format", "out_format", choices=["tum", "csv", "jsonl", "bag"],
                          why="--format is what a command prints in other commands")
+    p.add_argument("--out-dir", metavar="DIR",
+                   help="one trajectory per SOURCE in DIR, named after it (--out-format, default tum); the sources "
+                        "are tasks on --scheduler / --workers")
+    add_execution_arguments(p)
     p.add_argument("--bag-images", action="store_true",
                    help="with a bag --out: also each frame with its detections drawn (JPEG) and the CameraInfo")
     add_quiet(p)
@@ -85,6 +89,11 @@ def run(args) -> int:
     from indoorpose.sources import BagSource, open_source
     from indoorpose.track import TrajectoryWriter, format_for, track_frames
 
+    if len(args.source) > 1 or args.out_dir:
+        return _run_many(args)
+    if args.scheduler or args.workers:
+        raise ValueError("--scheduler and --workers spread several sources over workers; give them with --out-dir")
+    args.source = args.source[0]
     site = SiteMap.load(args.map)
     config = track_config(args)
     if args.fps is not None and not args.fps > 0:
@@ -192,3 +201,55 @@ def run(args) -> int:
     if n == 0:
         raise ValueError("no frames selected (check --start/--end/--every against the source's length)")
     return 1 if (n_failed == n or (args.strict and n_failed)) else 0
+
+
+def _run_many(args) -> int:
+    """Track several sources, one task each, into ``--out-dir``; exit 1 when a source failed or located nothing."""
+    import sys
+    from pathlib import Path
+
+    from indoorpose.camera import Camera
+    from indoorpose.cli._common import check_outputs, execution_config, max_pixels
+    from indoorpose.cli._progress import progress_bar
+    from indoorpose.cli.locate_parser import locate_config
+    from indoorpose.execution import Executor, TaskFailure
+    from indoorpose.fleet import output_names, track_source
+    from indoorpose.sitemap import SiteMap
+
+    if not args.out_dir:
+        raise ValueError(f"{len(args.source)} sources: give --out-dir DIR (one trajectory per source)")
+    single = [o for o, v in (("--out", args.out), ("--foxglove", args.foxglove), ("--foxglove-mcap", args.foxglove_mcap),
+                             ("--viz", args.viz), ("--viz-save", args.viz_save), ("--realtime", args.realtime),
+                             ("--bag-images", args.bag_images)) if v]
+    if single:
+        raise ValueError(f"{', '.join(single)} follow one source; with --out-dir each source gets its own trajectory")
+    fmt = args.out_format or "tum"
+    site = SiteMap.load(args.map)
+    camera = Camera.load(args.camera) if args.camera else None
+    outs = output_names(args.source, args.out_dir, fmt)
+    Path(args.out_dir).mkdir(parents=True, exist_ok=True)
+    if fmt != "bag":
+        check_outputs({f"--out-dir ({o.name})": str(o) for o in outs},
+                      inputs=[f for f in (args.map, args.camera, *args.source) if f and Path(f).is_file()])
+    locate, track = locate_config(args), track_config(args)
+    bar = progress_bar(len(outs), "track", "source", quiet=args.quiet)
+    executor = Executor(execution_config(args), progress=lambda done, total: bar.update(done - bar.n),
+                        on_start=lambda line: bar.write(f"track: {line}", file=sys.stderr))
+    tasks = [(s, site, camera, locate, track, args.topic, args.fps, max_pixels(args), str(o), fmt)
+             for s, o in zip(args.source, outs)]
+    try:
+        with executor:
+            runs = executor.map(track_source, tasks, names=list(args.source))
+    finally:
+        bar.close()
+    bad = 0
+    for run in runs:
+        if isinstance(run, TaskFailure):
+            bad += 1
+            print(f"track: {run.name}: failed: {run.error}", file=sys.stderr)
+        else:
+            bad += run.located == 0 or (args.strict and run.located < run.frames)
+            print(f"track: {run.source}: {run.frames} frames, {run.located} located -> {run.out} ({run.poses} poses, "
+                  f"{run.seconds:.1f} s)", file=sys.stderr)
+    print(f"track: {executor.summary.line()}", file=sys.stderr)
+    return 1 if bad else 0
