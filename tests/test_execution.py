@@ -175,7 +175,8 @@ def test_track_many_sources_one_trajectory_each_as_one_source_runs(tmp_path, cap
     common = ["--map", str(w / "site.yaml"), "--camera", str(w / "camera.yaml"), "--topic", "/camera/image_raw",
               "--quiet"]
     sources = [str(w / "frames"), str(w / "bag"), str(tmp_path / "broken.mcap"), str(w / "walk.mp4")]
-    code = main(["track", *sources, *common, "--out-dir", str(tmp_path / "out"), "--workers", "2"])
+    code = main(["track", *sources, *common, "--out-dir", str(tmp_path / "out"), "--scheduler", "local",
+                 "--workers", "2"])
     err = capsys.readouterr().err
     assert code == 1  # the broken bag
     assert f"track: {tmp_path / 'broken.mcap'}: failed:" in err and "4 tasks, 1 failed" in err
