@@ -51,7 +51,8 @@ def run(args) -> int:
     executor = Executor(execution_config(args), on_start=lambda line: print(f"detect: {line}", file=sys.stderr))
     with executor:
         records = detect_images(families, detector_config(args), paths, executor, max_pixels(args))
-        for path, record in zip(paths, progress(Sized(records, len(paths)), "detect", quiet=args.quiet)):
+        for k, record in enumerate(progress(Sized(records, len(paths)), "detect", quiet=args.quiet)):
+            path = paths[k]
             if hasattr(record, "error"):  # a chunk that broke (a task failure): each of its images failed
                 record = {"image": path, "status": "failed", "reason": record.error, "detections": []}
             if record["status"] != "ok":

@@ -126,7 +126,8 @@ def run(args) -> int:
     # in chunks on the workers (in this process: the next images read on a second thread), in input order
     results = locate_images(site, camera, config, paths, executor, max_pixels(args))
     with executor:
-        for path, res in zip(paths, progress(Sized(results, len(paths)), "locate", quiet=args.quiet)):
+        for k, res in enumerate(progress(Sized(results, len(paths)), "locate", quiet=args.quiet)):
+            path = paths[k]
             if hasattr(res, "error"):  # a chunk that broke (a task failure): each of its images failed
                 from indoorpose.localize import LocateResult
 
