@@ -65,8 +65,9 @@ def run(args) -> int:
                                  d.get("backend", "")])
                 if not record["detections"] and args.format == "table":
                     rows.append([path, "-", "-", "-", "-", "none found"])
-            if args.format == "json":
-                print(json.dumps(record), flush=True)
+            if args.format == "json":  # the detections as Detection.to_dict() gives them (the backend is the table's)
+                print(json.dumps({**record, "detections": [{k: v for k, v in d.items() if k != "backend"}
+                                                           for d in record["detections"]]}), flush=True)
         if executor.summary.distributed:
             print(f"detect: {executor.summary.line()}", file=sys.stderr)
     if args.format == "table":
