@@ -464,7 +464,7 @@ def test_readers_csv_jsonl_and_errors(tmp_path):
     with pytest.raises(FileFormatError, match="d.tum: line 2: 7 numbers; a TUM row has 8|d.tum: line 2: expected 8"):
         read_poses(tmp_path / "d.tum")
     (tmp_path / "e.tum").write_text("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 3\n")
-    with pytest.raises(FileFormatError, match="e.tum: line 2: the quaternion has norm 3"):
+    with pytest.raises(FileFormatError, match="e.tum: line 2: quaternion qx qy qz qw has norm 3"):
         read_poses(tmp_path / "e.tum")
     (tmp_path / "f.txt").write_text("1 2 3 4 5\n")
     with pytest.raises(FileFormatError, match="f.txt: line 1: 5 numbers; a TUM row has 8 .* a KITTI row 12"):

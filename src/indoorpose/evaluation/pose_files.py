@@ -198,12 +198,12 @@ def _numbers(path, n: int, line: str, sep: str | None, count: int, what: str) ->
     return vals[:count]
 
 
-def _check_quaternions(path, q: NDArray[np.float64], lines: NDArray[np.int64], order: str) -> None:
+def _check_quaternions(path, q: NDArray[np.float64], lines: NDArray[np.int64], names: str, layout: str) -> None:
     norm = np.linalg.norm(q, axis=1)
     bad = np.flatnonzero(~((norm > 0.5) & (norm < 2.0)))
     if len(bad):
-        raise FileFormatError(f"{path}: line {int(lines[bad[0]])}: the quaternion has norm {norm[bad[0]]:.3g}; a "
-                              f"rotation's is 1 (the order here is {order})")
+        raise FileFormatError(f"{path}: line {int(lines[bad[0]])}: quaternion {names} has norm {norm[bad[0]]:.3g}; "
+                              f"a rotation's is 1 ({layout})")
 
 
 def _data_lines(path, text: str):
@@ -220,7 +220,7 @@ def _read_tum(path) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         lines.append(n)
     a = np.array(rows, float).reshape(-1, 8)
     ln = np.array(lines, np.int64)
-    _check_quaternions(path, a[:, 4:8], ln, "qx qy qz qw, TUM's")
+    _check_quaternions(path, a[:, 4:8], ln, "qx qy qz qw", "TUM order is t x y z qx qy qz qw")
     return a[:, 0], a[:, 1:4], a[:, 4:8], ln
 
 
@@ -231,7 +231,8 @@ def _read_euroc(path) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         lines.append(n)
     a = np.array(rows, float).reshape(-1, 8)
     ln = np.array(lines, np.int64)
-    _check_quaternions(path, a[:, 4:8], ln, "qw qx qy qz, EuRoC's")
+    _check_quaternions(path, a[:, 4:8], ln, "q_RS_w q_RS_x q_RS_y q_RS_z",
+                       "EuRoC order is t[ns], x, y, z, qw, qx, qy, qz")
     # EuRoC: nanoseconds and w first (evo divides by 1e9 and rolls the quaternion the same way)
     return a[:, 0] / 1e9, a[:, 1:4], np.roll(a[:, 4:8], -1, axis=1), ln
 
