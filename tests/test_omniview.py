@@ -452,8 +452,10 @@ def test_cli_bad_tour_and_odometry(tmp_path, capsys):
     assert main(["omniview", "features", str(tmp_path), "--camera", str(tmp_path / "omni.yaml"),
                  "--odometry", str(tmp_path / "odo.csv"), "--out", str(tmp_path / "t.npz")]) == 2
     assert "line 3: field y: not a number" in capsys.readouterr().err
-    assert main(["experiment", "omniview-kidnap", "--quick", "--jobs", "0"]) == 2
-    assert "argument --jobs: must be from 1 to 256, got 0" in capsys.readouterr().err
+    assert main(["experiment", "omniview-kidnap", "--quick", "--workers", "0"]) == 2
+    assert "argument --workers: must be from 1 to 4096, got 0" in capsys.readouterr().err
+    assert main(["experiment", "omniview-kidnap", "--quick", "--jobs", "0"]) == 2  # the old spelling keeps the check
+    assert "argument --jobs: must be from 1 to 4096, got 0" in capsys.readouterr().err
 
 
 def test_illumination_control_keeps_features_stable():
