@@ -12,9 +12,8 @@ Where the work goes (:class:`ExecutionConfig`): ``local`` (the default) starts a
 ``workers`` processes (default: the cores this process may use), one thread each; with one worker or a single
 task it runs in this process and imports nothing of Dask, so single runs start as fast as before.
 ``serial`` always runs in this process. Any other value is a scheduler address (``tcp://host:8786``). Workers of a
-remote scheduler read inputs from the paths they are given, so those must be on a filesystem they share; commands
-with ``--ship-inputs`` read the files here and send their bytes instead. ``INDOORPOSE_SCHEDULER`` and
-``INDOORPOSE_WORKERS`` set the defaults.
+remote scheduler read inputs from the paths they are given, so those must be on a filesystem they share.
+``INDOORPOSE_SCHEDULER`` and ``INDOORPOSE_WORKERS`` set the defaults.
 
 Written here over Dask's futures API because what the commands need on top of it (results in input order with a
 bounded window, failures by name, one progress callback, the summary) is a few dozen lines of glue.
@@ -57,13 +56,10 @@ class ExecutionConfig:
     workers : int, optional
         ``local``: worker processes (default: the available cores). An error with ``serial`` (other than 1) and
         with an address (the cluster's workers are the scheduler's).
-    ship_inputs : bool
-        Send input files' bytes to the workers instead of their paths (workers without a shared filesystem).
     """
 
     scheduler: str = "local"
     workers: int | None = None
-    ship_inputs: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.scheduler, str) or not self.scheduler.strip():
@@ -88,8 +84,7 @@ class ExecutionConfig:
         return int(self.workers) if self.workers is not None else available_cores()
 
     @classmethod
-    def from_env(cls, scheduler: str | None = None, workers: int | None = None,
-                 ship_inputs: bool = False) -> "ExecutionConfig":
+    def from_env(cls, scheduler: str | None = None, workers: int | None = None) -> "ExecutionConfig":
         """The options given, else ``INDOORPOSE_SCHEDULER`` / ``INDOORPOSE_WORKERS``, else the defaults.
 
         Raises
@@ -108,7 +103,7 @@ class ExecutionConfig:
                 raise ValueError(f"{WORKERS_ENV}={raw!r}: at least 1 worker")
             if sched != "local":
                 workers = None  # the variable sizes local clusters only
-        return cls(sched, workers, ship_inputs)
+        return cls(sched, workers)
 
 
 @dataclass(frozen=True)

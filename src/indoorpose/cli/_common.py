@@ -92,24 +92,21 @@ def add_deprecated_alias(parser, old: str, new: str, dest: str, *, type=None, co
                         help=argparse.SUPPRESS)
 
 
-def add_execution_arguments(parser, ship_inputs: bool = False) -> None:
-    """``--scheduler local|serial|ADDRESS`` and ``--workers N`` (and ``--ship-inputs``): where many tasks run
-    (:mod:`indoorpose.execution`; ``INDOORPOSE_SCHEDULER`` / ``INDOORPOSE_WORKERS`` set the defaults)."""
+def add_execution_arguments(parser) -> None:
+    """``--scheduler local|serial|ADDRESS`` and ``--workers N``: where many tasks run (:mod:`indoorpose.execution`;
+    ``INDOORPOSE_SCHEDULER`` / ``INDOORPOSE_WORKERS`` set the defaults)."""
     parser.add_argument("--scheduler", metavar="local|serial|ADDRESS",
                         help="where the tasks run: local (default: a Dask LocalCluster in this process, sized to "
                              "the cores), serial (this process), or a Dask scheduler's address (tcp://host:8786)")
     parser.add_argument("--workers", type=int_in(1, 4096), metavar="N",
                         help="worker processes of the local cluster (default: the cores)")
-    if ship_inputs:
-        parser.add_argument("--ship-inputs", action="store_true",
-                            help="send the input files' bytes to the workers (workers without this filesystem)")
 
 
 def execution_config(args):
-    """The :class:`~indoorpose.execution.ExecutionConfig` of ``--scheduler``, ``--workers``, ``--ship-inputs``."""
+    """The :class:`~indoorpose.execution.ExecutionConfig` of ``--scheduler`` and ``--workers``."""
     from indoorpose.execution import ExecutionConfig
 
-    return ExecutionConfig.from_env(args.scheduler, args.workers, getattr(args, "ship_inputs", False))
+    return ExecutionConfig.from_env(args.scheduler, args.workers)
 
 
 class Sized:
