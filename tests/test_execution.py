@@ -129,7 +129,7 @@ def test_locate_and_detect_over_a_folder_are_the_same_on_two_workers(tmp_path, c
     runs = {}
     for cmd, extra in (("locate", base), ("detect", [])):
         for how in (["--scheduler", "serial"], ["--workers", "2"]):
-            code = main([cmd, str(tmp_path / "frames"), *extra, "--format", "json", "--quiet", *how])
+            code = main([cmd, str(tmp_path / "frames"), *extra, "--format", "json", *how])
             captured = capsys.readouterr()
             assert code == 1  # the corrupt image
             runs[cmd, how[0]] = [json.loads(line) for line in captured.out.splitlines()]
@@ -155,7 +155,7 @@ def test_retrieval_index_is_the_same_on_two_workers(tmp_path, capsys):
         img = cv2.GaussianBlur(rng.integers(0, 256, (96, 128)).astype(np.uint8), (9, 9), 3)
         cv2.imwrite(str(d / f"{k:02d}.png"), img)
     for how, db in ((["--scheduler", "serial"], "a.npz"), (["--workers", "2"], "b.npz")):
-        assert main(["retrieval", "index", str(d), "--out", str(tmp_path / db), "--quiet", *how]) == 0
+        assert main(["retrieval", "index", str(d), "--out", str(tmp_path / db), *how]) == 0
     assert "running on a LocalCluster of 2 workers" in capsys.readouterr().err
     a, b = (np.load(tmp_path / n, allow_pickle=False) for n in ("a.npz", "b.npz"))
     assert sorted(a.files) == sorted(b.files)

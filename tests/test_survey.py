@@ -281,7 +281,9 @@ def test_cli_survey_template_and_intrinsics(room, tmp_path, capsys, monkeypatch)
     SiteMap([*control, *keep]).save(tmp_path / "template.yaml")
     clock = iter(float(t) for t in range(100_000))
     monkeypatch.setattr(_progress.time, "monotonic", lambda: next(clock))
-    base = ["survey", str(photos), "--camera", str(tmp_path / "cam.yaml"), "--control", str(tmp_path / "control.yaml")]
+    # (the clock above is the time module's, which Dask's timeouts read too: this process only)
+    base = ["survey", str(photos), "--camera", str(tmp_path / "cam.yaml"), "--control", str(tmp_path / "control.yaml"),
+            "--scheduler", "serial"]
     assert main([*base, "--markers", str(tmp_path / "template.yaml"), "--family", "aruco_4x4_50",
                  "--refine-intrinsics", "--camera-out", str(tmp_path / "cam2.yaml"), "--out", str(tmp_path / "a.yaml"),
                  "--quiet"]) == 0

@@ -221,9 +221,14 @@ class Executor:
             import logging
 
             env = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
-            self._cluster = LocalCluster(n_workers=c.n_workers, threads_per_worker=1, processes=True,
-                                         dashboard_address=":0", silence_logs=logging.ERROR, env=env)
-            self._client = Client(self._cluster)
+            try:
+                self._cluster = LocalCluster(n_workers=c.n_workers, threads_per_worker=1, processes=True,
+                                             dashboard_address=":0", silence_logs=logging.ERROR, env=env)
+                self._client = Client(self._cluster)
+            except Exception as exc:  # Dask's own errors (a timeout, no free port): say what failed and the way out
+                raise ValueError(f"cannot start a Dask LocalCluster of {c.n_workers} workers "
+                                 f"({type(exc).__name__}: {exc or 'no message'}); --scheduler serial runs the tasks "
+                                 "in this process") from exc
             self.summary.where, self.summary.workers = f"a LocalCluster of {c.n_workers} workers", c.n_workers
         self.summary.dashboard = self._dashboard()
         if self.on_start is not None:

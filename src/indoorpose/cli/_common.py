@@ -102,6 +102,15 @@ def add_execution_arguments(parser) -> None:
                         help="worker processes of the local cluster (default: the cores)")
 
 
+def executor_for(args, label: str):
+    """An :class:`~indoorpose.execution.Executor` of the options that says, unless ``--quiet``, where it runs."""
+    from indoorpose.execution import Executor
+
+    quiet = getattr(args, "quiet", False)
+    return Executor(execution_config(args), on_start=None if quiet else
+                    (lambda line: print(f"{label}: {line}", file=sys.stderr)))
+
+
 def execution_config(args):
     """The :class:`~indoorpose.execution.ExecutionConfig` of ``--scheduler`` and ``--workers``."""
     from indoorpose.execution import ExecutionConfig

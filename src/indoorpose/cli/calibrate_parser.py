@@ -87,12 +87,11 @@ def _calibrate(args, pattern, config, paths, cv_out) -> int:
     from indoorpose._io import atomic_write_text
     from indoorpose.batch import map_images, pattern_detector
     from indoorpose.calibration import PatternView, calibrate_views, calibration_convergence
-    from indoorpose.cli._common import Sized, execution_config, format_table, max_pixels, progress
-    from indoorpose.execution import Executor
+    from indoorpose.cli._common import Sized, executor_for, format_table, max_pixels, progress
 
     cols, rows = pattern.cols, pattern.rows
     views, skipped, size = [], [], None
-    executor = Executor(execution_config(args), on_start=lambda line: print(f"calibrate: {line}", file=sys.stderr))
+    executor = executor_for(args, "calibrate")
     with executor:  # the detection stage: chunks of photos on the workers, in input order
         found = map_images(pattern_detector, (pattern,), paths, executor, None, max_pixels(args), skipped)
         for path, this, det in progress(Sized(found, len(paths)), "calibrate", quiet=args.quiet):
@@ -101,7 +100,7 @@ def _calibrate(args, pattern, config, paths, cv_out) -> int:
                 skipped.append((path, f"{args.pattern} {cols}x{rows} not found"))
                 continue
             views.append(PatternView(path, det.image_points, det.object_points))
-        if executor.summary.distributed:
+        if executor.summary.distributed and not args.quiet:
             print(f"calibrate: detection: {executor.summary.line()}", file=sys.stderr)
     for path, why in skipped:
         print(f"skipped {path}: {why}", file=sys.stderr)

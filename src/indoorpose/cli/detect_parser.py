@@ -11,7 +11,7 @@ from indoorpose.cli._common import (
     add_execution_arguments,
     add_quiet,
     detector_config,
-    execution_config,
+    executor_for,
     expand_images,
     format_table,
     progress,
@@ -38,7 +38,6 @@ def run(args) -> int:
     """Detect and print; exit 1 if any image could not be read."""
     from indoorpose.batch import detect_images
     from indoorpose.cli._common import max_pixels
-    from indoorpose.execution import Executor
     from indoorpose.markers.apriltag import MarkerDetector
 
     families = [f.lower() for f in (args.family or ["apriltag_36h11"])]
@@ -48,7 +47,7 @@ def run(args) -> int:
         raise ValueError("no images found in the given folders")
     any_failed = False
     rows = []
-    executor = Executor(execution_config(args), on_start=lambda line: print(f"detect: {line}", file=sys.stderr))
+    executor = executor_for(args, "detect")
     with executor:
         records = detect_images(families, detector_config(args), paths, executor, max_pixels(args))
         for k, record in enumerate(progress(Sized(records, len(paths)), "detect", quiet=args.quiet)):
@@ -68,7 +67,7 @@ def run(args) -> int:
             if args.format == "json":  # the detections as Detection.to_dict() gives them (the backend is the table's)
                 print(json.dumps({**record, "detections": [{k: v for k, v in d.items() if k != "backend"}
                                                            for d in record["detections"]]}), flush=True)
-        if executor.summary.distributed:
+        if executor.summary.distributed and not args.quiet:
             print(f"detect: {executor.summary.line()}", file=sys.stderr)
     if args.format == "table":
         print(format_table(["image", "family", "id", "u_px", "v_px", "detector"], rows))

@@ -15,7 +15,7 @@ from indoorpose.cli._common import (
     add_execution_arguments,
     add_quiet,
     detector_config,
-    execution_config,
+    executor_for,
     expand_images,
     float_in,
     max_pixels,
@@ -115,14 +115,13 @@ def run(args) -> int:
         writer.writerow(["image", "status", "reason", "method", "x_m", "y_m", "z_m", "std_x_m", "std_y_m", "std_z_m",
                          "phi_rad", "omega_rad", "kappa_rad", "sigma0_px", "n_points", "n_markers_used", "warnings"])
     from indoorpose.batch import locate_images
-    from indoorpose.execution import Executor
 
     table = None
     if args.format == "table":
         table = StreamTable(["image", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "sigma0_px", "markers",
                              "rejected", "reason"], [min(60, max(len(p) for p in paths)), 6, 6, 6, 6, 11, 9, 7, 8, 0])
     n_failed = 0
-    executor = Executor(execution_config(args), on_start=lambda line: print(f"locate: {line}", file=sys.stderr))
+    executor = executor_for(args, "locate")
     # in chunks on the workers (in this process: the next images read on a second thread), in input order
     results = locate_images(site, camera, config, paths, executor, max_pixels(args))
     with executor:
@@ -134,7 +133,7 @@ def run(args) -> int:
                 res = LocateResult(path, "failed", res.error)
             n_failed += not res.ok
             _emit(args, res, path, writer, table)
-        if executor.summary.distributed:
+        if executor.summary.distributed and not args.quiet:
             print(f"locate: {executor.summary.line()}", file=sys.stderr)
     if table is not None:
         table.close()

@@ -62,8 +62,7 @@ def run_index(args) -> int:
     """Describe every readable image of one size and write the database."""
     from indoorpose._io.images import MAX_PIXELS
     from indoorpose.batch import image_describer, map_images
-    from indoorpose.cli._common import Sized, check_outputs, execution_config
-    from indoorpose.execution import Executor
+    from indoorpose.cli._common import Sized, check_outputs, executor_for
     from indoorpose.retrieval.girc import GircConfig, GircIndex
     from indoorpose.tours import read_odometry_csv
 
@@ -81,8 +80,7 @@ def run_index(args) -> int:
     shape = None
     index = {p: i for i, p in enumerate(paths)}
     skipped: list[tuple[str, str]] = []
-    executor = Executor(execution_config(args),
-                        on_start=lambda line: print(f"indoorpose retrieval index: {line}", file=sys.stderr))
+    executor = executor_for(args, "indoorpose retrieval index")
     with executor:  # each image's rough-set object: chunks of images on the workers, in input order
         found = map_images(image_describer, (cfg,), paths, executor, None, MAX_PIXELS, skipped)
         for p, size, o in progress(Sized(found, len(paths)), "index", quiet=args.quiet):
@@ -92,7 +90,7 @@ def run_index(args) -> int:
             objects.append(o)
             names.append(p)
             keep.append(index[p])
-        if executor.summary.distributed:
+        if executor.summary.distributed and not args.quiet:
             print(f"indoorpose retrieval index: {executor.summary.line()}", file=sys.stderr)
     problems = [f"{p}: {why}; skipped" + (" (one database holds images of one size)" if why.startswith("image is")
                                           else "") for p, why in skipped] + problems

@@ -69,12 +69,11 @@ def run(args) -> int:
         Sized,
         check_outputs,
         detector_config,
-        execution_config,
+        executor_for,
         expand_images,
         max_pixels,
         progress,
     )
-    from indoorpose.execution import Executor
     from indoorpose.markers.apriltag import MarkerDetector
     from indoorpose.markers.families import is_coded
     from indoorpose.sitemap import SiteMap
@@ -99,7 +98,7 @@ def run(args) -> int:
     MarkerDetector(families, detector_config(args), coded_codes=coded or None)  # a bad setting before any work
     dets, names, skipped = [], [], []
     wanted = None if template is None else set(sizes) | {m.key for m in control}
-    executor = Executor(execution_config(args), on_start=lambda line: print(f"survey: {line}", file=sys.stderr))
+    executor = executor_for(args, "survey")
     with executor:  # the detection stage: chunks of photos on the workers, in input order
         found = map_images(marker_detector, (families, detector_config(args), coded), paths, executor,
                            camera.image_size, max_pixels(args), skipped)
@@ -108,7 +107,7 @@ def run(args) -> int:
                 d = [x for x in d if (x.family, x.id) in wanted]
             dets.append(d)
             names.append(path)
-        if executor.summary.distributed:
+        if executor.summary.distributed and not args.quiet:
             print(f"survey: detection: {executor.summary.line()}", file=sys.stderr)
     for path, why in skipped:
         print(f"skipped: {path}: {why}", file=sys.stderr)
