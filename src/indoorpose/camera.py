@@ -270,10 +270,14 @@ class Camera:
         fs.write("distortion_coefficients", self.dist_coeffs.reshape(1, -1))
         return fs.releaseAndGetString()
 
+    def ros_distortion(self) -> tuple[str, list[float]]:
+        """ROS's ``distortion_model`` and ``D`` of this camera: plumb_bob (5, zero-padded) or rational_polynomial (8)."""
+        d = list(self.dist) + [0.0] * (5 - len(self.dist)) if len(self.dist) <= 5 else list(self.dist)
+        return ("plumb_bob" if len(d) == 5 else "rational_polynomial"), [float(v) for v in d]
+
     def to_ros_dict(self, name: str = "camera") -> dict:
         """The ROS ``camera_info`` calibration file as a dict (see :meth:`save`)."""
-        d = list(self.dist) + [0.0] * (5 - len(self.dist)) if len(self.dist) <= 5 else list(self.dist)
-        model = "plumb_bob" if len(d) == 5 else "rational_polynomial"
+        model, d = self.ros_distortion()
         P = np.hstack([self.K, np.zeros((3, 1))])
         out: dict = {}
         if self.width is not None and self.height is not None:

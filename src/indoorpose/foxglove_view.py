@@ -227,10 +227,9 @@ class FoxgloveView:
 
     def _calibration(self, ts, width: int, height: int):
         cam = self.camera
-        d = list(cam.dist) + [0.0] * (5 - len(cam.dist)) if len(cam.dist) <= 5 else list(cam.dist)
+        model, d = cam.ros_distortion()
         return self.fm.CameraCalibration(
-            timestamp=ts, frame_id="camera", width=int(width), height=int(height),
-            distortion_model="plumb_bob" if len(d) == 5 else "rational_polynomial", D=[float(v) for v in d],
+            timestamp=ts, frame_id="camera", width=int(width), height=int(height), distortion_model=model, D=d,
             K=[float(v) for v in cam.K.ravel()], R=[float(v) for v in np.eye(3).ravel()],
             P=[float(v) for v in np.hstack([cam.K, np.zeros((3, 1))]).ravel()])
 

@@ -156,13 +156,13 @@ class PoseBagWriter:
     def camera_info(self, header, width: int, height: int):
         """``sensor_msgs/CameraInfo`` of the camera (plumb_bob or rational_polynomial, ``P = [K | 0]``)."""
         w, cam = self._bag, self.camera
-        d = list(cam.dist) + [0.0] * (5 - len(cam.dist)) if len(cam.dist) <= 5 else list(cam.dist)
+        model, d = cam.ros_distortion()
         fields = {"k": cam.K.ravel(), "d": np.array(d, float), "r": np.eye(3).ravel(),
                   "p": np.hstack([cam.K, np.zeros((3, 1))]).ravel()}
         if w.ros1:
             fields = {k.upper(): v for k, v in fields.items()}
         return w.message("sensor_msgs/msg/CameraInfo", header=header, width=int(width), height=int(height),
-                         distortion_model="plumb_bob" if len(d) == 5 else "rational_polynomial", **fields)
+                         distortion_model=model, **fields)
 
     def marker_array(self, stamp_s: float):
         """The site map: per marker a thin plate (CUBE, its side, facing its normal) and its label."""

@@ -114,10 +114,10 @@ def write_ros2_bag(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]],
             w.write(topic + "/compressed", ns, w.message("sensor_msgs/msg/CompressedImage", header=header,
                                                          format="png", data=buf.ravel()))
             if camera is not None:
-                d = list(camera.dist) + [0.0] * (5 - len(camera.dist)) if len(camera.dist) <= 5 else list(camera.dist)
+                model, d = camera.ros_distortion()
                 w.write(info_topic, ns, w.message(
                     "sensor_msgs/msg/CameraInfo", header=header, width=img.shape[1], height=img.shape[0],
-                    distortion_model="plumb_bob" if len(d) == 5 else "rational_polynomial", k=camera.K.ravel(),
+                    distortion_model=model, k=camera.K.ravel(),
                     d=np.array(d, float), r=np.eye(3).ravel(), p=np.hstack([camera.K, np.zeros((3, 1))]).ravel()))
             if truth is not None:
                 w.write(TRUTH_TOPIC, ns, w.message("geometry_msgs/msg/PoseStamped", header=w.header(t, "map"),
