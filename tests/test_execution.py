@@ -114,22 +114,20 @@ def test_the_command_line_takes_scheduler_and_workers(capsys):
     assert "--jobs is deprecated here; use --workers" in captured.err
 
 
-def test_locate_and_detect_over_a_folder_are_the_same_on_two_workers(tmp_path, capsys):
+def test_locate_and_detect_over_a_folder_are_the_same_on_two_workers(walk40, capsys):
     """Chunks of 16 images as tasks: the same records, in input order, as in this process; a corrupt image in the
     middle is a failed record naming it, the others are located."""
     import json
 
     from indoorpose.cli.main import main
 
-    assert main(["simulate", "walk", "--out", str(tmp_path), "--frames", "40", "--quiet"]) == 0
-    frames = sorted((tmp_path / "frames").iterdir())
-    frames[20].write_bytes(b"not a png")
+    frames = sorted((walk40 / "broken_frames").iterdir())
     capsys.readouterr()
-    base = ["--map", str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "camera.yaml")]
+    base = ["--map", str(walk40 / "site.yaml"), "--camera", str(walk40 / "camera.yaml")]
     runs = {}
     for cmd, extra in (("locate", base), ("detect", [])):
         for how in (["--scheduler", "serial"], ["--workers", "2"]):
-            code = main([cmd, str(tmp_path / "frames"), *extra, "--format", "json", *how])
+            code = main([cmd, str(walk40 / "broken_frames"), *extra, "--format", "json", *how])
             captured = capsys.readouterr()
             assert code == 1  # the corrupt image
             runs[cmd, how[0]] = [json.loads(line) for line in captured.out.splitlines()]
@@ -139,7 +137,7 @@ def test_locate_and_detect_over_a_folder_are_the_same_on_two_workers(tmp_path, c
         serial, two = runs[cmd, "--scheduler"], runs[cmd, "--workers"]
         assert serial == two and len(two) == 40
         assert [r["image"] for r in two] == [str(f) for f in frames]
-        assert two[20]["status"] == "failed" and sum(r["status"] == "ok" for r in two) == 39
+        assert two[13]["status"] == "failed" and sum(r["status"] == "ok" for r in two) == 39
 
 
 def test_retrieval_index_is_the_same_on_two_workers(tmp_path, capsys):
@@ -163,17 +161,34 @@ def test_retrieval_index_is_the_same_on_two_workers(tmp_path, capsys):
         np.testing.assert_array_equal(a[k], b[k])
 
 
-def test_track_many_sources_one_trajectory_each_as_one_source_runs(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def walk40(tmp_path_factory):
+    """40 rendered frames at 30 fps (a folder, a bag, a video) and a copy of the folder with frame 13 corrupt."""
+    import shutil
+
+    from indoorpose.cli.main import main
+
+    w = tmp_path_factory.mktemp("walk40") / "w"
+    assert main(["simulate", "walk", "--out", str(w), "--frames", "40", "--bag", "--video", "--quiet"]) == 0
+    shutil.copytree(w / "frames", w / "broken_frames")
+    bad = sorted((w / "broken_frames").iterdir())[13]
+    bad.write_bytes(b"not an image")
+    return w
+
+
+def _common(w):
+    return ["--map", str(w / "site.yaml"), "--camera", str(w / "camera.yaml"), "--topic", "/camera/image_raw",
+            "--quiet"]
+
+
+def test_track_many_sources_one_trajectory_each_as_one_source_runs(walk40, tmp_path, capsys):
     """``track A B C --out-dir``: each trajectory is the file ``track A --out`` writes; a corrupt bag fails alone,
     named, and the others finish."""
     from indoorpose.cli.main import main
 
-    assert main(["simulate", "walk", "--out", str(tmp_path / "w"), "--frames", "12", "--bag", "--video",
-                 "--quiet"]) == 0
-    w = tmp_path / "w"
+    w = walk40
     (tmp_path / "broken.mcap").write_bytes(b"not a bag at all")
-    common = ["--map", str(w / "site.yaml"), "--camera", str(w / "camera.yaml"), "--topic", "/camera/image_raw",
-              "--quiet"]
+    common = _common(w)
     sources = [str(w / "frames"), str(w / "bag"), str(tmp_path / "broken.mcap"), str(w / "walk.mp4")]
     code = main(["track", *sources, *common, "--out-dir", str(tmp_path / "out"), "--scheduler", "local",
                  "--workers", "2"])
@@ -183,8 +198,69 @@ def test_track_many_sources_one_trajectory_each_as_one_source_runs(tmp_path, cap
     for src, name in ((w / "frames", "frames.tum"), (w / "bag", "bag.tum"), (w / "walk.mp4", "walk.tum")):
         assert main(["track", str(src), *common, "--out", str(tmp_path / f"one_{name}")]) == 0
         assert (tmp_path / "out" / name).read_text() == (tmp_path / f"one_{name}").read_text()
-    assert not (tmp_path / "out" / "broken.tum").exists()
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["bag.tum", "frames.tum", "walk.tum"]
     assert main(["track", *sources[:2], *common]) == 2
     assert "give --out-dir DIR" in capsys.readouterr().err
     assert main(["track", sources[0], *common, "--workers", "2"]) == 2
-    assert "give them with --out-dir" in capsys.readouterr().err
+    assert "give --window S, or several sources with --out-dir" in capsys.readouterr().err
+    assert main(["track", sources[0], *common, "--window", "1", "--realtime", "--out", str(tmp_path / "r.tum")]) == 2
+    assert "--realtime follows one source frame by frame" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("source, fmt, select", [
+    ("broken_frames", "jsonl", []),  # a corrupt frame inside a window
+    ("bag", "csv", ["--every", "2", "--start", "0.1"]),  # a selection: keyframes are every 2 x 4 frames
+    ("walk.mp4", "tum", ["--end", "1.0"]),
+])
+def test_a_recording_in_windows_is_the_serial_trajectory_byte_for_byte(walk40, tmp_path, capsys, source, fmt,
+                                                                        select):
+    """``--window``: windows tracked on 2 workers and stitched give the file of the serial run exactly (the same
+    poses to the last digit, the same detection decisions, the same failed frame)."""
+    from indoorpose.cli.main import main
+
+    w = walk40
+    args = ["track", str(w / source), *_common(w), "--full-every", "4", *select]
+    assert main([*args, "--out", str(tmp_path / f"serial.{fmt}")]) == 0
+    assert main([*args, "--out", str(tmp_path / f"windows.{fmt}"), "--window", "0.25", "--workers", "2"]) == 0
+    err = capsys.readouterr().err
+    n_windows = int(err.split(" windows;")[0].rsplit(" in ", 1)[1])
+    assert n_windows >= 3
+    serial, windows = ((tmp_path / f"{n}.{fmt}").read_text() for n in ("serial", "windows"))
+    assert windows == serial and len(serial.splitlines()) > 10
+    if source == "broken_frames":
+        assert '"status": "failed"' in serial and '"detection": "tracked"' in serial
+
+
+def test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work(walk40, tmp_path, capsys, monkeypatch):
+    """Workers whose working folder is elsewhere cannot open the relative paths they are given; with
+    ``--ship-inputs`` the bytes travel with the tasks and the results are the same as here, naming our paths."""
+    import json
+
+    from distributed import Client, LocalCluster
+
+    from indoorpose.cli.main import main
+
+    monkeypatch.chdir(walk40)
+    common = ["--map", "site.yaml", "--camera", "camera.yaml", "--topic", "/camera/image_raw", "--quiet"]
+    assert main(["track", "broken_frames", *common, "--full-every", "4", "--out", str(tmp_path / "serial.jsonl")]) == 0
+    assert main(["locate", "frames", "--map", "site.yaml", "--camera", "camera.yaml", "--format", "json"]) == 0
+    ours = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        with Client(cluster) as client:
+            client.run(os.chdir, str(tmp_path))  # the workers' files are not ours
+        at = ["--scheduler", cluster.scheduler_address]
+        assert main(["track", "broken_frames", "bag", *common, "--full-every", "4", "--out-dir",
+                     str(tmp_path / "unshipped"), "--out-format", "jsonl", *at]) == 1
+        err = capsys.readouterr().err
+        assert "track: broken_frames: failed:" in err and "no such file or folder" in err
+        assert main(["track", "broken_frames", "bag", *common, "--full-every", "4", "--out-dir",
+                     str(tmp_path / "shipped"), "--out-format", "jsonl", "--window", "0.25", "--ship-inputs", *at]) == 0
+        capsys.readouterr()
+        assert main(["locate", "frames", "--map", "site.yaml", "--camera", "camera.yaml", "--format", "json",
+                     "--ship-inputs", *at]) == 0
+        theirs = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert (tmp_path / "shipped" / "broken_frames.jsonl").read_text() == (tmp_path / "serial.jsonl").read_text()
+    assert '"image": "broken_frames/' in (tmp_path / "serial.jsonl").read_text()  # our paths, not the workers' copies
+    assert theirs == ours and len(ours) == 40 and ours[0]["image"].startswith("frames/")
+    assert main(["track", "bag", *common, "--window", "1", "--ship-inputs", "--out", str(tmp_path / "x.tum")]) == 2
+    assert "--ship-inputs sends the inputs to the workers of a scheduler at an address" in capsys.readouterr().err

@@ -191,8 +191,11 @@ def test_unpredictable_motion_pauses_the_region_search(walk):
     assert all(s.result.ok for s in steps)
     failed = sum("predicted markers found" in s.why_full for s in steps)
     paused = sum(s.why_full.startswith("tracking paused") for s in steps)
-    # pauses of 1, 3, 7, 15 frames after failures in a row: a handful of region searches, not one per frame
-    assert failed <= 6 and paused >= len(frames) - failed - 10
+    keyframes = sum(s.why_full in ("start", "every 15 frames") for s in steps)
+    assert keyframes == -(-len(frames) // 15)
+    # pauses of 1, 3, 7 frames after failures in a row, started again at each keyframe: at most 3 region
+    # searches per 15 frames (frames 1, 3 and 7 after the keyframe), not one per frame
+    assert failed <= 3 * keyframes and paused >= len(frames) - failed - keyframes - 2
 
 
 @pytest.mark.parametrize("bad", [dict(full_every=0), dict(margin_px=-1.0), dict(min_found_fraction=1.5),

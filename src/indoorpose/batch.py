@@ -3,7 +3,9 @@ layer (:mod:`indoorpose.execution`), results in input order, a bounded number of
 stays flat whatever the folder's size.
 
 A chunk is read where it runs: the workers open the image files by their paths, so on a remote scheduler the
-paths must be on a filesystem the workers share. In this process (one worker, ``--scheduler serial``, or a folder
+paths must be on a filesystem the workers share, unless the execution config ships the inputs
+(``--ship-inputs``): then each chunk's files are read here as it is submitted (only the chunks in flight are in
+memory) and travel with the task as :class:`~indoorpose._io.shipped.ShippedFile` bytes. In this process (one worker, ``--scheduler serial``, or a folder
 of one chunk) the images are read ahead on a second thread, as before.
 """
 
@@ -14,6 +16,7 @@ from typing import Callable, Iterator, Sequence
 from numpy.typing import NDArray
 
 from indoorpose._io.images import MAX_PIXELS, read_image
+from indoorpose._io.shipped import ship_file
 from indoorpose.camera import Camera
 from indoorpose.execution import ExecutionConfig, Executor
 from indoorpose.localize import Localizer, LocateConfig, LocateResult
@@ -34,7 +37,7 @@ def locate_chunk(site: SiteMap, camera: Camera, config: LocateConfig | None, pat
     out = []
     for p in paths:
         img, err = read_image(p, max_pixels=max_pixels)
-        out.append(loc.locate(img, p) if img is not None else LocateResult(p, "failed", err))
+        out.append(loc.locate(img, str(p)) if img is not None else LocateResult(str(p), "failed", err))
     return out
 
 
@@ -47,9 +50,9 @@ def detect_chunk(families: Sequence[str], config: DetectorConfig | None, paths: 
     for p in paths:
         img, err = read_image(p, max_pixels=max_pixels)
         if img is None:
-            out.append({"image": p, "status": "failed", "reason": err, "detections": []})
+            out.append({"image": str(p), "status": "failed", "reason": err, "detections": []})
         else:
-            out.append({"image": p, "status": "ok", "reason": "",
+            out.append({"image": str(p), "status": "ok", "reason": "",
                         "detections": [{**d.to_dict(), "backend": d.backend} for d in det.detect(img)]})
     return out
 
@@ -60,7 +63,9 @@ def _chunks(paths: Sequence[str], size: int) -> list[list[str]]:
 
 def _flatten(executor: Executor, fn, chunks: list[list[str]], args: tuple) -> Iterator:
     names = [f"{c[0]} .. {c[-1]}" if len(c) > 1 else c[0] for c in chunks]
-    for chunk, res in zip(chunks, executor.imap(fn, [(*args[:-1], c, args[-1]) for c in chunks], names)):
+    ship = executor.config.ship_inputs
+    tasks = ((*args[:-1], [ship_file(p) for p in c] if ship else c, args[-1]) for c in chunks)  # read as submitted
+    for chunk, res in zip(chunks, executor.imap(fn, tasks, names, total=len(chunks))):
         if hasattr(res, "error"):  # a chunk that raised (a bug, or a file that broke the reader): each image failed
             yield from (res for _ in chunk)
         else:
@@ -132,7 +137,7 @@ def image_chunk(make_work: Callable[..., Callable[[NDArray], object]], work_args
     out = []
     for p in paths:
         img, err = read_image(p, max_pixels=max_pixels)
-        out.append((p, None, None, err) if img is None else (p, (img.shape[1], img.shape[0]), work(img), ""))
+        out.append((str(p), None, None, err) if img is None else (str(p), (img.shape[1], img.shape[0]), work(img), ""))
     return out
 
 

@@ -56,10 +56,14 @@ class ExecutionConfig:
     workers : int, optional
         ``local``: worker processes (default: the available cores). An error with ``serial`` (other than 1) and
         with an address (the cluster's workers are the scheduler's).
+    ship_inputs : bool
+        With an address only: the commands read their input files here and send the bytes with the tasks, for
+        workers that do not share this machine's filesystem (default: the workers open the paths they are given).
     """
 
     scheduler: str = "local"
     workers: int | None = None
+    ship_inputs: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.scheduler, str) or not self.scheduler.strip():
@@ -70,6 +74,9 @@ class ExecutionConfig:
             raise ValueError(f"--workers sets the local cluster's size; {self.scheduler} has its own workers")
         if self.workers is not None and self.scheduler == "serial" and self.workers != 1:
             raise ValueError("--workers sets the local cluster's size; serial runs in this process")
+        if self.ship_inputs and not self.remote:
+            raise ValueError(f"--ship-inputs sends the inputs to the workers of a scheduler at an address; "
+                             f"{self.scheduler} runs on this machine, whose files it reads directly")
 
     @property
     def remote(self) -> bool:
@@ -84,7 +91,8 @@ class ExecutionConfig:
         return int(self.workers) if self.workers is not None else available_cores()
 
     @classmethod
-    def from_env(cls, scheduler: str | None = None, workers: int | None = None) -> "ExecutionConfig":
+    def from_env(cls, scheduler: str | None = None, workers: int | None = None,
+                 ship_inputs: bool = False) -> "ExecutionConfig":
         """The options given, else ``INDOORPOSE_SCHEDULER`` / ``INDOORPOSE_WORKERS``, else the defaults.
 
         Raises
@@ -103,7 +111,7 @@ class ExecutionConfig:
                 raise ValueError(f"{WORKERS_ENV}={raw!r}: at least 1 worker")
             if sched != "local":
                 workers = None  # the variable sizes local clusters only
-        return cls(sched, workers)
+        return cls(sched, workers, ship_inputs)
 
 
 @dataclass(frozen=True)
@@ -242,6 +250,13 @@ class Executor:
         except ImportError:
             return None
         return getattr(self._client, "dashboard_link", None)
+
+    def share(self, value: Any) -> Any:
+        """``value`` for several tasks' arguments: sent to the cluster once (a Dask future the tasks receive as the
+        value), or ``value`` itself when the tasks run here."""
+        if self._client is None:
+            return value
+        return self._client.scatter(value, broadcast=False, hash=False)
 
     def close(self) -> None:
         """Close the client and any cluster this executor started."""

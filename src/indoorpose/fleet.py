@@ -1,27 +1,40 @@
-"""Many recordings at once (``indoorpose track RUN1.bag RUN2.mp4 DIR3 ... --out-dir DIR``): one task per source on
-the execution layer (:mod:`indoorpose.execution`), one trajectory per source in ``DIR``.
+"""Recordings as tasks on the execution layer (:mod:`indoorpose.execution`): many at once
+(``indoorpose track RUN1.bag RUN2.mp4 DIR3 ... --out-dir DIR``, one trajectory per source) and long ones cut into
+time windows (``--window S``) that are tracked in parallel and stitched in order.
 
-Each task opens its source where it runs (the workers read it by its path: on a remote scheduler the sources must
-be on a filesystem the workers share), tracks it exactly as ``track SOURCE --out FILE`` does, and writes its
-trajectory atomically. A source that cannot be read (a corrupt bag, a missing topic) fails alone, named; the
-others finish.
+A window starts on a keyframe of the tracker (:mod:`indoorpose.tracking`: every ``full_every``-th selected frame
+is searched in full and solved from no prior, and nothing from before it is carried past it), and its task reads
+the frames before its start for their stamps alone (the warm-up: the tracker's typical frame interval). So each
+window gives exactly the frames the serial run gives over the same indices, and the stitched trajectory is the
+serial one, byte for byte.
+
+Each task opens its source where it runs: the workers read it by its path (on a remote scheduler the sources
+must be on a filesystem the workers share), or, with ``ship_inputs``, from the bytes sent with it (the source is
+read here once and sent to the cluster once, whatever its number of windows). The trajectories are written here,
+in order, atomically: a source that cannot be read (a corrupt bag, a missing topic) fails alone, named, its file
+not written; the others finish. Interrupted (Ctrl-C), the run leaves the file it was writing as it was and no
+partial file (the files of the sources already finished stay).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Iterator, Sequence
 
+from indoorpose._io.shipped import ShippedTree, ship_tree
 from indoorpose.camera import Camera
+from indoorpose.execution import Executor, TaskFailure
 from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.sitemap import SiteMap
 from indoorpose.sources import BagSource, open_source
-from indoorpose.track import TrackConfig, TrajectoryWriter, track_frames
+from indoorpose.track import TrackConfig, TrackedFrame, TrajectoryWriter, track_frames
 
-__all__ = ["SourceRun", "track_source", "output_names", "SUFFIXES"]
+__all__ = ["SourceRun", "WindowResult", "plan_windows", "track_window", "stitched_windows", "track_sources",
+           "output_names", "SUFFIXES"]
 
 SUFFIXES = {"tum": ".tum", "csv": ".csv", "jsonl": ".jsonl", "bag": ".mcap"}
 
@@ -36,7 +49,10 @@ class SourceRun:
     frames, located : int
     poses : int
         Poses written.
+    windows : int
+        Tasks the source was cut into.
     seconds : float
+        The tasks' own time, added up.
     """
 
     source: str
@@ -44,6 +60,16 @@ class SourceRun:
     frames: int
     located: int
     poses: int
+    windows: int
+    seconds: float
+
+
+@dataclass(frozen=True)
+class WindowResult:
+    """One window's frames (no images) and the camera they were located with."""
+
+    frames: list[TrackedFrame]
+    camera: Camera
     seconds: float
 
 
@@ -61,35 +87,154 @@ def output_names(sources: Sequence[str], out_dir: str | os.PathLike, fmt: str) -
     return out
 
 
-def track_source(source: str, site: SiteMap, camera: Camera | None, locate: LocateConfig | None,
-                 track: TrackConfig | None, topic: str | None, fps: float | None, max_pixels: int,
-                 out: str, fmt: str) -> SourceRun:
-    """Track one source into ``out`` (a task; as ``track SOURCE --out OUT``).
+def plan_windows(n_frames: int, rate_hz: float | None, track: TrackConfig,
+                 window_s: float | None) -> list[tuple[int, int | None]]:
+    """``(first, stop)`` source indices of each window (the last one open-ended: ``stop`` None).
 
-    ``camera`` None: the bag's CameraInfo. Raises for a source that cannot be read, which the execution layer
-    reports by the source's name.
+    Windows hold about ``window_s`` seconds at ``rate_hz`` and start on keyframes (multiples of ``every *
+    full_every`` frames). One window when ``window_s`` is None or the source's length or rate is unknown.
+    """
+    if window_s is None or n_frames <= 0 or not rate_hz or rate_hz <= 0:
+        return [(0, None)]
+    if not window_s > 0:
+        raise ValueError(f"--window must be a positive number of seconds, got {window_s}")
+    step = track.every * track.tracker.full_every
+    size = max(step, round(window_s * rate_hz / step) * step)
+    starts = list(range(0, n_frames, size))
+    if len(starts) > 1 and n_frames - starts[-1] < size // 2:  # no short last window: the one before it takes it
+        starts.pop()
+    return [(a, b) for a, b in zip(starts, starts[1:])] + [(starts[-1], None)]
+
+
+def _renamed(frames: list[TrackedFrame], here: str, there: str) -> list[TrackedFrame]:
+    """Frames of a shipped source under the sender's path (their names and reasons carry the unpacked copy's)."""
+    if here == there:
+        return frames
+    out = []
+    for tf in frames:
+        res = dataclasses.replace(tf.result, image=tf.result.image.replace(here, there),
+                                  reason=tf.result.reason.replace(here, there))
+        out.append(dataclasses.replace(tf, name=tf.name.replace(here, there), result=res))
+    return out
+
+
+def track_window(source: str | ShippedTree, site: SiteMap, camera: Camera | None, locate: LocateConfig | None,
+                 track: TrackConfig | None, topic: str | None, fps: float | None, max_pixels: int,
+                 first: int = 0, stop: int | None = None) -> WindowResult:
+    """Track the frames ``first <= index < stop`` of one source (a task).
+
+    ``source`` is a path the task can open, or a :class:`~indoorpose._io.shipped.ShippedTree` (unpacked for the
+    task; results name the sender's path). ``camera`` None: the bag's CameraInfo. Raises for a source that
+    cannot be read, which the execution layer reports by the source's name.
     """
     t0 = time.perf_counter()
+    if isinstance(source, ShippedTree):
+        with source.unpacked() as here:
+            res = track_window(here, site, camera, locate, track, topic, fps, max_pixels, first, stop)
+        return WindowResult(_renamed(res.frames, here, source.name.rstrip("/")), res.camera, res.seconds)
     opened = open_source(source, topic, fps, max_pixels)
     if camera is None:
         if not isinstance(opened, BagSource):
             raise ValueError(f"{source}: --camera is needed (only a bag with a CameraInfo topic gives it)")
         camera = opened.camera_info()
-    localizer = Localizer(site, camera, locate)
-    if fmt == "bag":
-        from indoorpose.pose_bag import PoseBagWriter
+    frames = list(track_frames(opened, Localizer(site, camera, locate), track, first=first, stop=stop))
+    return WindowResult(frames, camera, time.perf_counter() - t0)
 
-        writer = PoseBagWriter(out, site, camera)
-    else:
-        writer = TrajectoryWriter(out, fmt, inputs=[source])
-    n = located = 0
+
+def stitched_windows(sources: Sequence[str], site: SiteMap, camera: Camera | None, locate: LocateConfig | None,
+                     track: TrackConfig | None, topic: str | None, fps: float | None, max_pixels: int,
+                     executor: Executor, window_s: float | None = None,
+                     on_plan: Callable[[int], None] | None = None
+                     ) -> Iterator[tuple[int, int, int, WindowResult | TaskFailure]]:
+    """Every window of every source, as ``(source index, window index, windows of the source, result)``, in order.
+
+    Parameters
+    ----------
+    window_s : float, optional
+        Cut each source into windows of about this many seconds (the source is opened here for its length and
+        frame rate). None: one task per source.
+    on_plan : callable, optional
+        Called once with the number of tasks.
+    """
+    track = track or TrackConfig()
+    if window_s is not None and camera is not None and camera.image_size is None:
+        raise ValueError("--window needs the camera's image size (image_size in the camera file): each window "
+                         "must check its frames against the size the whole recording has")
+    plans = []
+    for s in sources:
+        if window_s is None:
+            plans.append([(0, None)])
+            continue
+        opened = open_source(s, topic, fps, max_pixels)
+        plans.append(plan_windows(len(opened), opened.rate_hz, track, window_s))
+    if on_plan is not None:
+        on_plan(sum(len(p) for p in plans))
+    ship = executor.config.ship_inputs
+
+    def tasks():
+        for s, plan in zip(sources, plans):
+            src = ship_tree(s) if ship else s
+            if ship and len(plan) > 1 and not executor.runs_here(2):
+                executor.client()
+                src = executor.share(src)  # sent once, read by each of the source's windows
+            for first, stop in plan:
+                yield (src, site, camera, locate, track, topic, fps, max_pixels, first, stop)
+
+    names = [f"{s}" if len(p) == 1 else f"{s} [frames {a}-{'end' if b is None else b - 1}]"
+             for s, p in zip(sources, plans) for a, b in p]
+    where = [(i, k, len(p)) for i, p in enumerate(plans) for k in range(len(p))]
+    for (i, k, n), res in zip(where, executor.imap(track_window, tasks(), names, total=len(names))):
+        yield i, k, n, res
+
+
+def track_sources(sources: Sequence[str], outs: Sequence[str | os.PathLike], fmt: str, site: SiteMap,
+                  camera: Camera | None, locate: LocateConfig | None, track: TrackConfig | None,
+                  topic: str | None, fps: float | None, max_pixels: int, executor: Executor,
+                  window_s: float | None = None, on_plan: Callable[[int], None] | None = None
+                  ) -> list[SourceRun | TaskFailure]:
+    """Track each source into its output file (``fmt``: tum, csv, jsonl or bag), the windows stitched in order.
+
+    Returns
+    -------
+    list
+        Per source, its :class:`SourceRun`, or the :class:`~indoorpose.execution.TaskFailure` of its first
+        failed window (its file is then left as it was).
+    """
+    runs: list[SourceRun | TaskFailure | None] = [None] * len(sources)
+    writer = None
+    counts = [0, 0, 0.0]
+
+    def open_writer(i: int, cam: Camera):
+        if fmt == "bag":
+            from indoorpose.pose_bag import PoseBagWriter
+
+            return PoseBagWriter(outs[i], site, cam)
+        return TrajectoryWriter(outs[i], fmt, inputs=[s for s in sources if Path(s).is_file()])
+
     try:
-        for tf in track_frames(opened, localizer, track):
-            writer.write(tf)
-            n += 1
-            located += tf.result.ok
+        for i, k, n, res in stitched_windows(sources, site, camera, locate, track, topic, fps, max_pixels,
+                                             executor, window_s, on_plan):
+            if runs[i] is not None:  # an earlier window of this source failed
+                continue
+            if isinstance(res, TaskFailure):
+                if writer is not None:
+                    writer.discard()
+                    writer = None
+                runs[i] = res
+                continue
+            if k == 0:
+                writer, counts = open_writer(i, res.camera), [0, 0, 0.0]
+            for tf in res.frames:
+                writer.write(tf)
+            counts = [counts[0] + len(res.frames), counts[1] + sum(tf.result.ok for tf in res.frames),
+                      counts[2] + res.seconds]
+            if k == n - 1:
+                writer.close()
+                runs[i] = SourceRun(str(sources[i]), str(outs[i]), counts[0], counts[1], writer.n_written, n,
+                                    counts[2])
+                writer = None
     except BaseException:
-        writer.abort()
+        if writer is not None:  # interrupted (Ctrl-C): the file being written stays as it was, nothing partial
+            writer.discard()
         raise
-    writer.close()
-    return SourceRun(str(source), str(out), n, located, writer.n_written, time.perf_counter() - t0)
+    return runs  # type: ignore[return-value]

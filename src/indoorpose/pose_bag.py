@@ -194,3 +194,7 @@ class PoseBagWriter:
     def abort(self):
         """Leave the target as it was; returns where the partial bag was kept (None if nothing was written)."""
         return self._bag.abort()
+
+    def discard(self) -> None:
+        """Leave the target as it was and keep nothing."""
+        self._bag.discard()

@@ -74,6 +74,19 @@ class FrameSource(ABC):
     def __len__(self) -> int:
         return 0
 
+    def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
+        """The frames of index ``< stop`` in order; those before ``decode_from`` may come without their image
+        (``image`` None), for their stamps: sources that can skip decoding do so."""
+        for f in self:
+            if stop is not None and f.index >= stop:
+                return
+            yield f if f.index >= decode_from else Frame(f.index, f.stamp_s, None, f.name, "not decoded")
+
+    @property
+    def rate_hz(self) -> float | None:
+        """Frames per second of the source as recorded (None when unknown)."""
+        return None
+
 
 class FolderSource(FrameSource):
     """Image files in name order. Stamps come from the file names when all of them are numbers
@@ -96,9 +109,20 @@ class FolderSource(FrameSource):
         return len(self.paths)
 
     def __iter__(self) -> Iterator[Frame]:
-        for i, (p, t) in enumerate(zip(self.paths, self.stamps)):
+        return self.frames()
+
+    def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
+        for i, (p, t) in enumerate(zip(self.paths[:stop], self.stamps[:stop])):
+            if i < decode_from:
+                yield Frame(i, t, None, p, "not decoded")
+                continue
             img, err = read_image(p, max_pixels=self.max_pixels)
             yield Frame(i, t, img, p, err)
+
+    @property
+    def rate_hz(self) -> float | None:
+        span = self.stamps[-1] - self.stamps[0] if self.stamps else 0.0
+        return (len(self.stamps) - 1) / span if span > 0 else self.fps
 
 
 class VideoSource(FrameSource):
@@ -126,9 +150,24 @@ class VideoSource(FrameSource):
         return self.count
 
     def __iter__(self) -> Iterator[Frame]:
+        return self.frames()
+
+    @property
+    def rate_hz(self) -> float | None:
+        return None if self.live else self.fps
+
+    def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
         i = 0
         try:
-            while True:
+            while stop is None or i < stop:
+                if i < decode_from:  # only its position: grab without converting the image
+                    if not self.cap.grab():
+                        break
+                    ms = float(self.cap.get(cv2.CAP_PROP_POS_MSEC) or 0.0)
+                    yield Frame(i, ms / 1000.0 if ms > 0 or i == 0 else i / self.fps, None, f"{self.target}#{i}",
+                                "not decoded")
+                    i += 1
+                    continue
                 ok, img = self.cap.read()
                 if not ok:
                     break
@@ -226,6 +265,8 @@ class BagSource(FrameSource):
                     raise ValueError(f"{path}: topic {topic} is {topics[topic]}, not sensor_msgs/Image or "
                                      f"CompressedImage; image topics: {', '.join(images) or 'none'}")
                 self.count = sum(c.msgcount for c in reader.connections if c.topic == topic)
+                span_s = (reader.end_time - reader.start_time) * 1e-9
+                self._rate = (self.count - 1) / span_s if self.count > 1 and span_s > 0 else None
         except ValueError:
             raise
         except Exception as exc:  # rosbags raises its own reader errors for corrupt or foreign files
@@ -271,6 +312,13 @@ class BagSource(FrameSource):
         raise ValueError(f"{self.path}: {topic} has no messages; give the camera with --camera")
 
     def __iter__(self) -> Iterator[Frame]:
+        return self.frames()
+
+    @property
+    def rate_hz(self) -> float | None:
+        return self._rate
+
+    def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
         from rosbags.highlevel import AnyReader
 
         i = -1
@@ -278,7 +326,9 @@ class BagSource(FrameSource):
             with AnyReader([self.path], default_typestore=self._typestore) as reader:
                 conns = [c for c in reader.connections if c.topic == self.topic]
                 for i, (conn, bag_ns, raw) in enumerate(reader.messages(connections=conns)):
-                    yield from self._frame(reader, i, conn, bag_ns, raw)
+                    if stop is not None and i >= stop:
+                        return
+                    yield from self._frame(reader, i, conn, bag_ns, raw, decode=i >= decode_from)
         except (GeneratorExit, KeyboardInterrupt):
             raise
         except Exception as exc:  # a truncated or damaged bag: name it and where it broke
@@ -287,7 +337,7 @@ class BagSource(FrameSource):
             raise FileFormatError(f"{self.path}: the bag cannot be read past message {i + 1} of {self.topic} "
                                   f"({type(exc).__name__}: {exc})") from exc
 
-    def _frame(self, reader, i: int, conn, bag_ns: int, raw) -> Iterator[Frame]:
+    def _frame(self, reader, i: int, conn, bag_ns: int, raw, decode: bool = True) -> Iterator[Frame]:
         name = f"{self.topic}#{i}"
         try:
             msg = reader.deserialize(raw, conn.msgtype)
@@ -297,6 +347,9 @@ class BagSource(FrameSource):
             return
         st = msg.header.stamp
         t = st.sec + st.nanosec * 1e-9 if (st.sec or st.nanosec) else bag_ns * 1e-9
+        if not decode:
+            yield Frame(i, t, None, name, "not decoded")
+            return
         img, err = decode_ros_image(msg, conn.msgtype, self.max_pixels)
         yield Frame(i, t, img, name, f"{self.path}: message {i} of {self.topic}: {err}" if err else "")
 

@@ -76,7 +76,7 @@ class TrackedFrame:
 
 def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig | None = None,
                  on_skip: Callable[[Frame], None] | None = None,
-                 with_images: bool = False) -> Iterator[TrackedFrame]:
+                 with_images: bool = False, first: int = 0, stop: int | None = None) -> Iterator[TrackedFrame]:
     """Localize the selected frames of a source, in order.
 
     Frames that could not be decoded give a failed result naming the frame and the reason (they are
@@ -91,11 +91,18 @@ def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig 
         Called with each frame left out by the selection (for progress bars).
     with_images : bool
         Keep each frame's image in :attr:`TrackedFrame.image` (for writers that draw on it).
+    first, stop : int
+        Track the frames of source index ``first <= index < stop`` only (a time window). The frames before
+        ``first`` are read for their stamps alone (not decoded where the source can avoid it). With ``first``
+        a keyframe of the selection (a multiple of ``config.every * config.tracker.full_every``), the frames
+        yielded are exactly those of the whole run over the same indices: windows stitch into the serial
+        trajectory.
     """
     config = config or TrackConfig()
     tracker = MarkerTracker(localizer, config.tracker)
     t0 = None
-    for frame in source:
+    frames = source.frames(first, stop) if (first or stop is not None) else source
+    for frame in frames:
         if t0 is None:
             t0 = frame.stamp_s
         rel = frame.stamp_s - t0
@@ -105,7 +112,10 @@ def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig 
             continue
         if config.end_s is not None and rel > config.end_s:
             break
-        st = tracker.step(frame.image, frame.stamp_s, frame.name, frame.error)
+        if frame.index < first:
+            tracker.skip(frame.stamp_s)
+            continue
+        st = tracker.step(frame.image, frame.stamp_s, frame.name, frame.error, index=frame.index // config.every)
         yield TrackedFrame(frame.index, frame.stamp_s, frame.name, st.result, st.detection, st.why_full,
                            frame.image if with_images else None)
 
@@ -216,6 +226,11 @@ class TrajectoryWriter:
     def abort(self) -> Path | None:
         """Leave ``path`` as it was; returns where the partial result was kept (None if nothing was written)."""
         return self._out.abort()
+
+    def discard(self) -> None:
+        """Leave ``path`` as it was and keep nothing of what was written."""
+        self._out.keep_partial = False
+        self._out.abort()
 
     def __enter__(self) -> "TrajectoryWriter":
         return self

@@ -5,7 +5,13 @@ on SE(3)); every mapped marker is projected with it, and the detector searches, 
 resolution, only small regions around the markers predicted in view (those entering the image
 included). A full-frame detection runs instead:
 
-- at the start and every ``full_every`` frames (markers that are not in the map, or a map error);
+- on keyframes: every ``full_every``-th frame of the source (by the frame's position, not since the
+  last full search), and the first frame. A keyframe is searched in full and solved from no prior
+  pose, and the velocity, the failure count and any pause are forgotten there, so everything the
+  tracker carries past a keyframe comes from that frame alone (and the frame stamps before it). This
+  finds markers that are not in the map and recovers from a map error, and it is what lets a long
+  recording be cut at keyframes into windows that are tracked in parallel and stitched into exactly
+  the serial trajectory (:func:`indoorpose.track.track_frames` with ``first``);
 - when there is no trustworthy prediction: after a failed or corrupt frame, a frame without
   markers, or a gap in the stamps over ``max_gap_frames`` typical frame intervals (the median of
   the last ones: a dropped frame, a pause), whatever unit the stamps are in;
@@ -42,7 +48,7 @@ class TrackerConfig:
     Attributes
     ----------
     full_every : int
-        A full-frame detection at least every this many frames.
+        Every this many frames of the source is a keyframe (searched in full, solved from no prior).
     margin_fraction : float
         Each search region is the predicted marker's bounding box grown by this fraction of the
         box's larger side on every side...
@@ -160,7 +166,7 @@ class MarkerTracker:
         self._lost = "start"  # why there is no pose to predict from
         self._failures = 0  # failed predictions in a row
         self._pause = 0  # frames left before the region search is tried again
-        self._since_full = 0
+        self._steps = 0
         self.n_full = 0
         self.n_tracked = 0
 
@@ -173,6 +179,17 @@ class MarkerTracker:
         xn = self.localizer.camera.undistort_points(edge, normalized=True)
         self._fov = 1.15 * np.abs(xn).max(axis=0)  # (x, y) bounds, 15 % beyond the image for entering markers
         self._size = (int(w), int(h))
+
+    def skip(self, stamp_s: float) -> None:
+        """A frame before the frames to track (a window's warm-up): only its stamp is taken, for the typical
+        frame interval, exactly as :meth:`step` would take it."""
+        self._note_stamp(stamp_s)
+        self._steps += 1
+
+    def _note_stamp(self, stamp_s: float) -> None:
+        if self._last_stamp is not None and stamp_s > self._last_stamp:
+            self._intervals = [*self._intervals[-14:], float(stamp_s - self._last_stamp)]
+        self._last_stamp = float(stamp_s)
 
     def reset(self, why: str = "reset") -> None:
         """Forget the poses: the next frame is searched in full (``why`` is reported then)."""
@@ -250,7 +267,8 @@ class MarkerTracker:
         return [r for r in regions if r[2] > r[0] and r[3] > r[1]], predicted
 
     # ------------------------------------------------------------------ step
-    def step(self, image: NDArray | None, stamp_s: float, name: str = "frame", error: str = "") -> TrackStep:
+    def step(self, image: NDArray | None, stamp_s: float, name: str = "frame", error: str = "",
+             index: int | None = None) -> TrackStep:
         """Locate one frame.
 
         Parameters
@@ -263,15 +281,23 @@ class MarkerTracker:
             in full).
         name : str
         error : str
+        index : int, optional
+            The frame's position in the sequence, which decides the keyframes (default: the frames given to
+            :meth:`step` and :meth:`skip` so far).
 
         Returns
         -------
         TrackStep
         """
         loc = self.localizer
-        if self._last_stamp is not None and stamp_s > self._last_stamp:
-            self._intervals = [*self._intervals[-14:], float(stamp_s - self._last_stamp)]
-        self._last_stamp = float(stamp_s)
+        k = self._steps if index is None else int(index)
+        self._steps += 1
+        self._note_stamp(stamp_s)
+        cfg = self.config
+        keyframe = k % cfg.full_every == 0
+        if keyframe:  # nothing from before a keyframe is carried past it (see the module docstring)
+            self._history.clear()
+            self._failures = self._pause = 0
         if image is None:
             self.reset("after a frame without an image")
             return TrackStep(LocateResult(name, "failed", error or "no image"), "none", "no image")
@@ -284,21 +310,20 @@ class MarkerTracker:
             return TrackStep(LocateResult(name, "failed", bad_size), "none", "image size")
         if self._size is None:
             self._set_size((image.shape[1], image.shape[0]))
-        cfg = self.config
-        pose = self.predict(stamp_s)
+        pose = None if keyframe else self.predict(stamp_s)
         why = ""
         n_pred = n_regions = 0
         dets: list[Detection] | None = None
         forced = False
-        if pose is None:
+        if keyframe:
+            why = "start" if k == 0 else f"every {cfg.full_every} frames"
+        elif pose is None:
             if self._history and stamp_s < self._history[-1][0]:
                 why = "stamps went back"
             elif self._history:
                 why = f"a gap of {(stamp_s - self._history[-1][0]) / float(np.median(self._intervals)):.1f} frame intervals"
             else:
                 why = self._lost
-        elif self._since_full + 1 >= cfg.full_every:
-            why = f"every {cfg.full_every} frames"
         elif self._pause > 0:
             self._pause -= 1
             why = f"tracking paused after {self._failures} failed prediction{'s' * (self._failures > 1)}"
@@ -317,12 +342,10 @@ class MarkerTracker:
                 self._failures = 0
         if dets is None:
             dets = loc.detector.detect(image)
-            self._since_full = 0
             self.n_full += 1
             if forced:
                 self._history = self._history[-1:]  # the motion model failed: no velocity across it
         else:
-            self._since_full += 1
             self.n_tracked += 1
         res = loc.locate_detections(dets, name, initial_pose=pose)
         if res.ok and res.method == "resection" and res.resection is not None:

@@ -220,6 +220,17 @@ class BagWriter:
         finally:
             shutil.rmtree(self._work, ignore_errors=True)
 
+    def discard(self) -> None:
+        """Leave ``path`` as it was and keep nothing of what was written."""
+        try:
+            if self._open:
+                self._writer.close()
+                self._open = False
+        except Exception:  # nothing of it is kept anyway
+            pass
+        finally:
+            shutil.rmtree(self._work, ignore_errors=True)
+
     def __enter__(self) -> "BagWriter":
         return self
 

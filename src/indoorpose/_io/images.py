@@ -9,7 +9,6 @@ raises: the caller gets ``(None, reason)`` and can report and skip the file.
 
 from __future__ import annotations
 
-import os
 import threading
 from pathlib import Path
 
@@ -76,7 +75,7 @@ def to_8bit(image: NDArray) -> NDArray[np.uint8]:
     return (image >> shift).astype(np.uint8)
 
 
-def read_image(path: str | os.PathLike, *, color: bool = False,
+def read_image(path, *, color: bool = False,
                max_pixels: int = MAX_PIXELS) -> tuple[NDArray[np.uint8] | None, str]:
     """Read an image, 8-bit grey (or BGR with ``color``), checking its size before decoding.
 
@@ -84,7 +83,8 @@ def read_image(path: str | os.PathLike, *, color: bool = False,
 
     Parameters
     ----------
-    path : path-like
+    path : path-like or ShippedFile
+        A :class:`~indoorpose._io.shipped.ShippedFile` is decoded from its bytes (errors name its path).
     color : bool
         BGR instead of grey.
     max_pixels : int
@@ -98,15 +98,23 @@ def read_image(path: str | os.PathLike, *, color: bool = False,
     """
     import cv2
 
-    p = Path(path)
-    if not p.exists():
-        return None, f"{p}: no such file"
-    if p.is_dir():
-        return None, f"{p}: is a folder"
-    try:
-        data = np.fromfile(str(p), dtype=np.uint8)
-    except OSError as exc:
-        return None, f"{p}: cannot read ({exc.strerror or exc})"
+    from indoorpose._io.shipped import ShippedFile
+
+    if isinstance(path, ShippedFile):  # sent by --ship-inputs: the bytes, under the sender's path
+        p = path.name
+        if path.data is None:
+            return None, path.error
+        data = np.frombuffer(path.data, dtype=np.uint8)
+    else:
+        p = Path(path)
+        if not p.exists():
+            return None, f"{p}: no such file"
+        if p.is_dir():
+            return None, f"{p}: is a folder"
+        try:
+            data = np.fromfile(str(p), dtype=np.uint8)
+        except OSError as exc:
+            return None, f"{p}: cannot read ({exc.strerror or exc})"
     if not data.size:
         return None, f"{p}: empty file"
     size = image_size(data)

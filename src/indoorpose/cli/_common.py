@@ -92,7 +92,7 @@ def add_deprecated_alias(parser, old: str, new: str, dest: str, *, type=None, co
                         help=argparse.SUPPRESS)
 
 
-def add_execution_arguments(parser) -> None:
+def add_execution_arguments(parser, inputs: bool = True) -> None:
     """``--scheduler local|serial|ADDRESS`` and ``--workers N``: where many tasks run (:mod:`indoorpose.execution`;
     ``INDOORPOSE_SCHEDULER`` / ``INDOORPOSE_WORKERS`` set the defaults)."""
     parser.add_argument("--scheduler", metavar="local|serial|ADDRESS",
@@ -100,6 +100,11 @@ def add_execution_arguments(parser) -> None:
                              "the cores), serial (this process), or a Dask scheduler's address (tcp://host:8786)")
     parser.add_argument("--workers", type=int_in(1, 4096), metavar="N",
                         help="worker processes of the local cluster (default: the cores)")
+    if not inputs:  # the tasks make their own data (experiments): nothing to ship
+        return
+    parser.add_argument("--ship-inputs", action="store_true",
+                        help="with a scheduler address: send the input files' bytes with the tasks, for workers "
+                             "that do not see this machine's files (default: workers open the paths given)")
 
 
 def executor_for(args, label: str):
@@ -115,7 +120,7 @@ def execution_config(args):
     """The :class:`~indoorpose.execution.ExecutionConfig` of ``--scheduler`` and ``--workers``."""
     from indoorpose.execution import ExecutionConfig
 
-    return ExecutionConfig.from_env(args.scheduler, args.workers)
+    return ExecutionConfig.from_env(args.scheduler, args.workers, getattr(args, "ship_inputs", False))
 
 
 class Sized:

@@ -84,6 +84,10 @@ class LineProgress:
             msg = f"{self.desc}: {self.n} {self.unit}, {_duration(dt)}, {_rate(rate)} {self.unit}/s"
         print(msg, file=self.file, flush=True)
 
+    def reset(self, total: int | None = None) -> None:
+        """Start again from 0 of ``total`` (as ``tqdm.reset``)."""
+        self.total, self.n, self._next, self.t0 = total, 0, self._step, time.monotonic()
+
     def write(self, line: str, file=None) -> None:
         """Print a message line (as ``tqdm.write``)."""
         print(line, file=file or self.file, flush=True)
@@ -106,7 +110,7 @@ class _Silent(LineProgress):
 def progress_bar(total: int | None, desc: str, unit: str = "it", quiet: bool = False, file=None):
     """A tqdm bar on a terminal, :class:`LineProgress` otherwise, a silent counter with ``quiet``.
 
-    All three have ``update(n)``, ``write(line, file=)`` and ``close()``.
+    All three have ``update(n)``, ``reset(total)``, ``write(line, file=)`` and ``close()``.
     """
     file = file or sys.stderr
     if quiet:

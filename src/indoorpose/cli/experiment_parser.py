@@ -22,7 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--json", metavar="OUT", help='write {"rows": [...], "summary": {...}} to OUT')
     p.add_argument("--out", metavar="DIR", default="experiment_out",
                    help="folder for the figures (PNG, named after the experiment; default experiment_out)")
-    add_execution_arguments(p)
+    add_execution_arguments(p, inputs=False)
     add_deprecated_alias(p, "--jobs", "--workers", "workers", type=int_in(1, 4096),
                          why="every command that runs many tasks takes --scheduler and --workers")
     add_quiet(p)

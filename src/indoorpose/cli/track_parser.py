@@ -43,6 +43,9 @@ def add_parser(sub) -> None:
     p.add_argument("--out-dir", metavar="DIR",
                    help="one trajectory per SOURCE in DIR, named after it (--out-format, default tum); the sources "
                         "are tasks on --scheduler / --workers")
+    p.add_argument("--window", type=float_in(0, 1e9, low_open=True), metavar="S",
+                   help="cut each recording into windows of about S seconds, tracked in parallel on --scheduler / "
+                        "--workers and stitched: the same trajectory as without --window")
     add_execution_arguments(p)
     p.add_argument("--bag-images", action="store_true",
                    help="with a bag --out: also each frame with its detections drawn (JPEG) and the CameraInfo")
@@ -89,10 +92,13 @@ def run(args) -> int:
     from indoorpose.sources import BagSource, open_source
     from indoorpose.track import TrajectoryWriter, format_for, track_frames
 
-    if len(args.source) > 1 or args.out_dir:
+    if len(args.source) > 1 or args.out_dir or args.window:
         return _run_many(args)
-    if args.scheduler or args.workers:
-        raise ValueError("--scheduler and --workers spread several sources over workers; give them with --out-dir")
+    used = [o for o, v in (("--scheduler", args.scheduler), ("--workers", args.workers),
+                           ("--ship-inputs", args.ship_inputs)) if v]
+    if used:
+        raise ValueError(f"{', '.join(used)} spread windows or sources over workers: give --window S, or several "
+                         "sources with --out-dir")
     args.source = args.source[0]
     site = SiteMap.load(args.map)
     config = track_config(args)
@@ -204,44 +210,71 @@ def run(args) -> int:
 
 
 def _run_many(args) -> int:
-    """Track several sources, one task each, into ``--out-dir``; exit 1 when a source failed or located nothing."""
-    import sys
-    from pathlib import Path
+    """Track several sources into ``--out-dir``, or one into ``--out`` (or stdout), as tasks (a source each, or
+    ``--window`` pieces); exit 1 when a source failed or located nothing (any frame failed, with ``--strict``)."""
+    import time
 
     from indoorpose.camera import Camera
     from indoorpose.cli._common import check_outputs, execution_config, max_pixels
     from indoorpose.cli._progress import progress_bar
     from indoorpose.cli.locate_parser import locate_config
     from indoorpose.execution import Executor, TaskFailure
-    from indoorpose.fleet import output_names, track_source
+    from indoorpose.fleet import output_names, track_sources
     from indoorpose.sitemap import SiteMap
+    from indoorpose.track import format_for
 
-    if not args.out_dir:
+    many = len(args.source) > 1 or args.out_dir
+    if len(args.source) > 1 and not args.out_dir:
         raise ValueError(f"{len(args.source)} sources: give --out-dir DIR (one trajectory per source)")
-    single = [o for o, v in (("--out", args.out), ("--foxglove", args.foxglove), ("--foxglove-mcap", args.foxglove_mcap),
+    single = [o for o, v in (("--foxglove", args.foxglove), ("--foxglove-mcap", args.foxglove_mcap),
                              ("--viz", args.viz), ("--viz-save", args.viz_save), ("--realtime", args.realtime),
-                             ("--bag-images", args.bag_images)) if v]
+                             ("--bag-images", args.bag_images), ("--out", many and args.out)) if v]
     if single:
-        raise ValueError(f"{', '.join(single)} follow one source; with --out-dir each source gets its own trajectory")
-    fmt = args.out_format or "tum"
+        raise ValueError(f"{', '.join(single)} follow{'s' * (len(single) == 1)} one source frame by frame; with "
+                         + ("--out-dir each source gets its own trajectory" if many else
+                            "--window the frames are tracked in pieces"))
     site = SiteMap.load(args.map)
     camera = Camera.load(args.camera) if args.camera else None
-    outs = output_names(args.source, args.out_dir, fmt)
-    Path(args.out_dir).mkdir(parents=True, exist_ok=True)
-    if fmt != "bag":
-        check_outputs({f"--out-dir ({o.name})": str(o) for o in outs},
-                      inputs=[f for f in (args.map, args.camera, *args.source) if f and Path(f).is_file()])
     locate, track = locate_config(args), track_config(args)
-    bar = progress_bar(len(outs), "track", "source", quiet=args.quiet)
+    inputs = [f for f in (args.map, args.camera, *args.source) if f and Path(f).is_file()]
+    if many:
+        fmt = args.out_format or "tum"
+        outs = output_names(args.source, args.out_dir, fmt)
+        Path(args.out_dir).mkdir(parents=True, exist_ok=True)
+        if fmt != "bag":
+            check_outputs({f"--out-dir ({o.name})": str(o) for o in outs}, inputs=inputs)
+    else:
+        fmt = format_for(args.out, args.out_format) if args.out else None
+        if args.out and fmt != "bag":
+            check_outputs({"--out": args.out}, inputs=inputs)
+    bar = progress_bar(None, "track", "task", quiet=args.quiet)
+
+    def on_plan(n: int) -> None:
+        bar.reset(total=n)
+
     executor = Executor(execution_config(args), progress=lambda done, total: bar.update(done - bar.n),
-                        on_start=lambda line: bar.write(f"track: {line}", file=sys.stderr))
-    tasks = [(s, site, camera, locate, track, args.topic, args.fps, max_pixels(args), str(o), fmt)
-             for s, o in zip(args.source, outs)]
+                        on_start=None if args.quiet else lambda line: bar.write(f"track: {line}", file=sys.stderr))
+    t_start = time.perf_counter()
     try:
         with executor:
-            runs = executor.map(track_source, tasks, names=list(args.source))
+            if many:
+                runs = track_sources(args.source, outs, fmt, site, camera, locate, track, args.topic, args.fps,
+                                     max_pixels(args), executor, args.window, on_plan)
+            else:
+                counts = _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, bar)
     finally:
         bar.close()
+    elapsed = time.perf_counter() - t_start
+    if not many:
+        n, n_failed, n_tracked, n_windows, out_line = counts
+        rate = f"{n / elapsed:.1f} frames/s" if elapsed > 0 and n else "no frames"
+        print(f"track: {n} frames, {n - n_failed} located, {n_failed} failed{out_line}", file=sys.stderr)
+        print(f"track: {rate} over {elapsed:.2f} s in {n_windows} windows; markers tracked in {n_tracked} frames, "
+              f"searched in full in {n - n_tracked}", file=sys.stderr)
+        print(f"track: {executor.summary.line()}", file=sys.stderr)
+        if n == 0:
+            raise ValueError("no frames selected (check --start/--end/--every against the source's length)")
+        return 1 if (n_failed == n or (args.strict and n_failed)) else 0
     bad = 0
     for run in runs:
         if isinstance(run, TaskFailure):
@@ -249,7 +282,57 @@ def _run_many(args) -> int:
             print(f"track: {run.name}: failed: {run.error}", file=sys.stderr)
         else:
             bad += run.located == 0 or (args.strict and run.located < run.frames)
-            print(f"track: {run.source}: {run.frames} frames, {run.located} located -> {run.out} ({run.poses} poses, "
-                  f"{run.seconds:.1f} s)", file=sys.stderr)
+            windows = f", {run.windows} windows" if run.windows > 1 else ""
+            print(f"track: {run.source}: {run.frames} frames, {run.located} located -> {run.out} ({run.poses} poses"
+                  f"{windows}, {run.seconds:.1f} s)", file=sys.stderr)
     print(f"track: {executor.summary.line()}", file=sys.stderr)
     return 1 if bad else 0
+
+
+def _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, bar):
+    """One source in ``--window`` pieces into ``--out`` (or JSON lines on stdout), stitched in order; returns
+    ``(frames, failed, tracked, windows, where)``. A window that fails stops the run (the source cannot be read
+    past it) and leaves ``--out`` as it was."""
+    import json
+
+    from indoorpose.cli._common import max_pixels
+    from indoorpose.execution import TaskFailure
+    from indoorpose.fleet import stitched_windows
+    from indoorpose.track import TrajectoryWriter
+
+    writer = None
+    n = n_failed = n_tracked = n_windows = 0
+    try:
+        for _, k, n_of, res in stitched_windows(args.source, site, camera, locate, track, args.topic, args.fps,
+                                                     max_pixels(args), executor, args.window, on_plan):
+            if isinstance(res, TaskFailure):
+                raise ValueError(f"{res.name}: failed: {res.error}")
+            n_windows = n_of
+            if k == 0 and args.out:
+                if fmt == "bag":
+                    from indoorpose.pose_bag import PoseBagWriter
+
+                    writer = PoseBagWriter(args.out, site, res.camera)
+                else:
+                    writer = TrajectoryWriter(args.out, fmt, inputs=[])
+            for tf in res.frames:
+                n += 1
+                n_failed += not tf.result.ok
+                n_tracked += tf.detection == "tracked"
+                if not tf.result.ok:
+                    bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
+                if writer is not None:
+                    writer.write(tf)
+                else:
+                    rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection,
+                           "detection_note": tf.why_full, **tf.result.to_dict()}
+                    print(json.dumps(rec), flush=True)
+    except BaseException:
+        if writer is not None:  # failed or interrupted: --out stays as it was, nothing partial
+            writer.discard()
+            print(f"track: stopped; {args.out} left as it was", file=sys.stderr)
+        raise
+    if writer is not None:
+        writer.close()
+    where = f" -> {args.out} ({fmt}, {writer.n_written} poses)" if writer is not None else ""
+    return n, n_failed, n_tracked, n_windows, where
