@@ -1,7 +1,10 @@
 """indoorpose.execution: the same results in this process, on a LocalCluster of 1 or 2 workers, streamed or not, and
 through a scheduler address; failures by name; a worker killed mid-run costs only its tasks."""
 
+import importlib.util
 import os
+import signal
+import subprocess
 import sys
 import time
 
@@ -50,6 +53,8 @@ def test_results_are_the_same_everywhere_and_a_failure_is_named():
     assert str(two[3]) == "seed 3: ValueError: bad input 3" and "bad input 3" in two[3].detail
     assert summary.tasks == 20 and summary.failures == 2 and summary.workers == 2
     assert "LocalCluster of 2 workers" in summary.line()
+    if importlib.util.find_spec("bokeh"):  # the dashboard extra
+        assert summary.dashboard.startswith("http://") and summary.dashboard.endswith("/status")
 
 
 def test_a_scheduler_address_runs_the_tasks_there():
@@ -264,3 +269,27 @@ def test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work(walk40, 
     assert theirs == ours and len(ours) == 40 and ours[0]["image"].startswith("frames/")
     assert main(["track", "bag", *common, "--window", "1", "--ship-inputs", "--out", str(tmp_path / "x.tum")]) == 2
     assert "--ship-inputs sends the inputs to the workers of a scheduler at an address" in capsys.readouterr().err
+
+
+def test_ctrl_c_stops_the_run_and_leaves_no_partial_file(walk40, tmp_path):
+    """Ctrl-C while sources are tracked on a LocalCluster: exit 130, the cluster closed; the trajectories finished
+    before it are whole and right, the one being written and those not started are not there, nothing partial."""
+    out = tmp_path / "out"
+    common = [*_common(walk40), "--full-every", "4"]
+    cmd = [sys.executable, "-m", "indoorpose", "track", *[str(walk40 / "frames")] * 8, *common, "--out-dir",
+           str(out), "--workers", "2", "--window", "0.25"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out.is_dir() and any(out.glob("*.tum"))):
+        assert proc.poll() is None and time.monotonic() < deadline, "the run ended before a trajectory was written"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 130 and "interrupted" in err, err
+    written = sorted(p.name for p in out.iterdir())
+    assert 1 <= len(written) < 8 and all(n.startswith("frames") and n.endswith(".tum") for n in written), written
+    from indoorpose.cli.main import main
+
+    assert main(["track", str(walk40 / "frames"), *common, "--out", str(tmp_path / "serial.tum")]) == 0
+    for n in written:
+        assert (out / n).read_text() == (tmp_path / "serial.tum").read_text()

@@ -216,7 +216,7 @@ class Executor:
         try:
             from distributed import Client, LocalCluster
         except ImportError:
-            raise ValueError("running on Dask needs distributed: pip install 'indoorpose[dask]'") from None
+            raise ValueError("running on Dask needs distributed (an indoorpose dependency): pip install distributed") from None
         c = self.config
         if c.remote:
             try:
@@ -246,7 +246,7 @@ class Executor:
 
     def _dashboard(self) -> str | None:
         try:
-            import bokeh  # noqa: F401  (the dashboard needs it)
+            import bokeh  # noqa: F401  (distributed serves the dashboard with it: pip install 'indoorpose[dashboard]')
         except ImportError:
             return None
         return getattr(self._client, "dashboard_link", None)
