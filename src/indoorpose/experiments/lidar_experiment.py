@@ -17,8 +17,10 @@ import math
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig
 from indoorpose.filters.occupancy import FREE, Lidar2D, office_map
@@ -58,34 +60,42 @@ def corridor_run(grid, rng, length_m: float, step_m: float = 0.1):
     return truth, odo
 
 
-def _run(mcl: LidarMCL, grid, lidar, truth, odo, rng):
+def _run(grid, cfg: LidarMCLConfig, rng_seed, start, truth, odo, scans) -> NDArray[np.float64]:
+    """One drive's position error per scan, m (a task): AMCL from ``start`` (the seed's covariance around it) or,
+    with ``start`` None, from a uniform (global) start."""
+    mcl = LidarMCL(grid, cfg, np.random.default_rng(rng_seed))
+    if start is not None:
+        mcl.init_pose(start, SEED_COV)
     errs = []
     for k in range(len(truth)):
         if k:
             mcl.predict(odo[k - 1], odo[k])
-        mcl.update(lidar.scan(grid, truth[k], rng))
+        mcl.update(scans[k])
         est, _ = mcl.estimate()
         errs.append(float(np.hypot(*(est[:2] - truth[k, :2]))))
     return np.array(errs)
 
 
-def run_lidar_mcl(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
-    """Tracking, global localization and the standing-still update on a simulated office."""
+def run_lidar_mcl(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None,
+                  execution: ExecutionConfig | None = None) -> ExperimentResult:
+    """Tracking, global localization and the standing-still update on a simulated office.
+
+    The drives and their scans are drawn here, in order; each tracking and global run is a task on ``execution``."""
     rng = np.random.default_rng([seed, 70])
     grid = office_map(rng)
     lidar = Lidar2D()
     n_rep = 2 if quick else 10
     length = 15.0 if quick else 40.0
     cfg = LidarMCLConfig(max_particles=2000, global_particles=8000) if quick else LidarMCLConfig()
-    track, glob = [], []
     tick = Ticks(progress, 3 * n_rep)  # a tracking and a global run per drive, then the standing-still rules
-    for r in tick.over(range(n_rep), 2):
+    tasks = []
+    for r in range(n_rep):
         truth, odo = corridor_run(grid, rng, length)
-        mcl = LidarMCL(grid, cfg, np.random.default_rng([seed, r, 1]))
-        mcl.init_pose(truth[0], SEED_COV)
-        track.append(_run(mcl, grid, lidar, truth, odo, rng))
-        mcl = LidarMCL(grid, cfg, np.random.default_rng([seed, r, 2]))
-        e = _run(mcl, grid, lidar, truth, odo, rng)
+        for k, start in ((1, truth[0]), (2, None)):  # each run sees its own scans, drawn in the order they were
+            tasks.append((grid, cfg, [seed, r, k], start, truth, odo, [lidar.scan(grid, p, rng) for p in truth]))
+    runs = parallel_map(_run, tasks, execution, tick)
+    track, glob = runs[0::2], []
+    for e in runs[1::2]:
         ok = np.flatnonzero(np.convolve(e < 0.5, np.ones(10), "valid") == 10)
         glob.append((int(ok[0]) * 0.1 if len(ok) else None, e))
     # standing still: each rule on the same start offsets and the same scans (a paired comparison)

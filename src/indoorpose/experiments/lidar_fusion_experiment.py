@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.experiments.lidar_experiment import SEED_COV
 from indoorpose.filters.fused_amcl import AmclOnOdometry, OdometrySource, WheelDeadReckoning
@@ -180,8 +181,11 @@ def _track(drive: SlipDrive, method: str, grid, cfg: LidarMCLConfig, rng_seed) -
     return np.array(errs)
 
 
-def run_lidar_fusion(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
-    """AMCL on raw vs fused odometry vs the EKF alone, with wheel slip, the same drives for every method."""
+def run_lidar_fusion(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None,
+                     execution: ExecutionConfig | None = None) -> ExperimentResult:
+    """AMCL on raw vs fused odometry vs the EKF alone, with wheel slip, the same drives for every method.
+
+    The drives are drawn here, in order; each (drive, method) run is a task on ``execution``."""
     rng = np.random.default_rng([seed, 71])
     grid = office_map(np.random.default_rng([seed, 70]))  # lidar-mcl's office
     lidar = Lidar2D()
@@ -191,11 +195,13 @@ def run_lidar_fusion(seed: int = 0, quick: bool = False, progress: ProgressFn | 
     tick = Ticks(progress, n_rep * len(METHODS))
     errs: dict[str, list] = {m: [] for m in METHODS}
     slip_share = []
+    tasks = []
     for r in range(n_rep):
         drive = slip_drive(grid, lidar, rng, duration)
         slip_share.append(float(drive.slipping.mean()))
-        for m in tick.over(METHODS):
-            errs[m].append(_track(drive, m, grid, cfg, [seed, r, 5]))
+        tasks += [(drive, m, grid, cfg, [seed, r, 5]) for m in METHODS]
+    for (_, m, *_), e in zip(tasks, parallel_map(_track, tasks, execution, tick)):
+        errs[m].append(e)
     rows, cells = [], []
     for m in METHODS:
         e = np.concatenate(errs[m])

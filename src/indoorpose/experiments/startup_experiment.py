@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.experiments.lidar_experiment import SEED_COV, corridor_run
 from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig
@@ -39,8 +40,32 @@ def _fix_time(errors: np.ndarray, hold: int = 10, thr: float = 0.3):
     return int(ok[0]) if len(ok) else None
 
 
-def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
-    """Seed 004's start-up scheme vs AMCL's plain start vs global localization."""
+def _start_run(grid, cfg: LidarMCLConfig, rng_seed, decision: StartupDecision, path, opath, standing_scans,
+               driving_scans) -> dict:
+    """One scheme on one path (a task): standing still, then the drive; when its error settled."""
+    mcl = LidarMCL(grid, cfg, np.random.default_rng(rng_seed))
+    mcl.start(decision)
+    mcl.at_rest()
+    errs = []
+    for ranges in standing_scans:  # standing at power-up
+        mcl.predict(path[0], path[0])
+        mcl.update(ranges)
+        errs.append(np.hypot(*(mcl.estimate()[0][:2] - path[0, :2])))
+    for k in range(1, len(path)):
+        mcl.predict(opath[k - 1], opath[k])
+        mcl.update(driving_scans[k - 1])
+        errs.append(np.hypot(*(mcl.estimate()[0][:2] - path[k, :2])))
+    e = np.array(errs)
+    f = _fix_time(e)
+    return {"source": decision.source, "fix_scan": f, "error_after_standing_m": float(e[STAND - 1]),
+            "metres_driven": None if f is None else max(0.0, (f - STAND) * 0.1)}
+
+
+def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None,
+                execution: ExecutionConfig | None = None) -> ExperimentResult:
+    """Seed 004's start-up scheme vs AMCL's plain start vs global localization.
+
+    The paths, fixes and scans are drawn here, in order; each scheme on each path is a task on ``execution``."""
     rng = np.random.default_rng([seed, 80])
     grid = office_map(rng)
     lidar = Lidar2D()
@@ -49,8 +74,9 @@ def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None 
     schemes = ("seed (document + UWB + update when still)", "AMCL plain start (0, 0, 0)", "global localization",
                "not moved (document trusted)")
     res = {s: [] for s in schemes}
-    tick = Ticks(progress, n_rep)
-    for r in tick.over(range(n_rep)):
+    tick = Ticks(progress, n_rep * len(schemes))
+    tasks = []
+    for r in range(n_rep):
         length = 8.0 if quick else 20.0
         before, before_odo = corridor_run(grid, rng, length)  # the drive had it not been moved
         doc_pose = before[0]
@@ -67,28 +93,15 @@ def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None 
         for s in schemes:
             path, opath = (truth, odo) if s != schemes[3] else (before, before_odo)
             uwb, standing_scans, driving_scans = seen["moved" if s != schemes[3] else "not moved"]
-            mcl = LidarMCL(grid, cfg, np.random.default_rng([seed, r, 5]))
             if s == schemes[0] or s == schemes[3]:
                 decision = startup_pose(doc, uwb, now=60.0)
             elif s == schemes[1]:
                 decision = StartupDecision("plain", np.zeros(3), SEED_COV, "AMCL default")
             else:
                 decision = StartupDecision("global", None, None, "global")
-            mcl.start(decision)
-            mcl.at_rest()
-            errs = []
-            for ranges in standing_scans:  # standing at power-up
-                mcl.predict(path[0], path[0])
-                mcl.update(ranges)
-                errs.append(np.hypot(*(mcl.estimate()[0][:2] - path[0, :2])))
-            for k in range(1, len(path)):
-                mcl.predict(opath[k - 1], opath[k])
-                mcl.update(driving_scans[k - 1])
-                errs.append(np.hypot(*(mcl.estimate()[0][:2] - path[k, :2])))
-            e = np.array(errs)
-            f = _fix_time(e)
-            res[s].append({"source": decision.source, "fix_scan": f, "error_after_standing_m": float(e[STAND - 1]),
-                           "metres_driven": None if f is None else max(0.0, (f - STAND) * 0.1)})
+            tasks.append((grid, cfg, [seed, r, 5], decision, path, opath, standing_scans, driving_scans))
+    for k, run in enumerate(parallel_map(_start_run, tasks, execution, tick)):
+        res[schemes[k % len(schemes)]].append(run)
     rows, cells = [], []
     for s in schemes:
         lst = res[s]
