@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.experiments.omniview_experiments import (
     N_SECTORS,
@@ -205,9 +206,19 @@ def run_retrieval(seed: int = 0, quick: bool = False, progress: ProgressFn | Non
     return ExperimentResult(text, rows, summary)
 
 
+def _global_run(graph, samples: int, start: str, r: int, odometry, features, truth, hints) -> NDArray[np.float64]:
+    """One global localization on one tour (a task): the position error per step, m."""
+    mcl = OmniviewMCL(graph, MCLConfig(n_samples=samples, proposal=ProposalConfig(start=start)),
+                      np.random.default_rng([r, 11]), GaussianModel(0.1))
+    return run_tour(mcl, odometry, features, truth, hints).errors_m
+
+
 def run_retrieval_global(seed: int = 0, quick: bool = False, repeats: int | None = None,
-                         progress: ProgressFn | None = None) -> ExperimentResult:
-    """Global localization with and without GIRC pre-retrieval (mixture proposal), >= 20 starts."""
+                         progress: ProgressFn | None = None,
+                         execution: ExecutionConfig | None = None) -> ExperimentResult:
+    """Global localization with and without GIRC pre-retrieval (mixture proposal), >= 20 starts.
+
+    The tours and their GIRC hints are made here, in order; each (tour, variant) run is a task on ``execution``."""
     n_rep = repeats or (3 if quick else 20)
     samples = 2000 if quick else 6000
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
@@ -218,20 +229,21 @@ def run_retrieval_global(seed: int = 0, quick: bool = False, repeats: int | None
     variants = {("uniform", False): "uniform start (seed)", ("uniform", True): "uniform start + GIRC",
                 ("observation", False): "observation start", ("observation", True): "observation start + GIRC"}
     res = {k: [] for k in variants}
-    tick = Ticks(progress, n_rep)
-    for r in tick.over(range(n_rep)):
+    tick = Ticks(progress, n_rep * len(variants))
+    tasks, dists = [], []
+    for r in range(n_rep):
         tour, pan = _unknown_views(world, rng, 40.0 if quick else 60.0)
         F = sector_features(pan, N_SECTORS)
         grey = grey_panoramas(pan)
         hints = [girc_hints(index, g) for g in grey]
         step_len = np.r_[0.0, np.linalg.norm(np.diff(tour.truth[:, :2], axis=0), axis=1)]
-        dist = np.cumsum(step_len)
-        for (start, use), _ in variants.items():
-            mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=samples, proposal=ProposalConfig(start=start)), np.random.default_rng([r, 11]),
-                              GaussianModel(0.1))
-            e = run_tour(mcl, tour.odometry, F, tour.truth, hints if use else None).errors_m
-            f = first_fix(e)
-            res[(start, use)].append((f, None if f is None else float(dist[f]), e))
+        dists.append(np.cumsum(step_len))
+        tasks += [(world.graph, samples, start, r, tour.odometry, F, tour.truth, hints if use else None)
+                  for start, use in variants]
+    for k, e in enumerate(parallel_map(_global_run, tasks, execution, tick)):
+        f = first_fix(e)
+        dist = dists[k // len(variants)]
+        res[list(variants)[k % len(variants)]].append((f, None if f is None else float(dist[f]), e))
     rows, cells = [], []
     for k, name in variants.items():
         lst = res[k]
