@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from indoorpose.camera import Camera
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments.coded_experiments import exp1_scene, exp2_scene, sony_qx1_camera, station_view
 from indoorpose.sim.render import look_at
 from indoorpose.solvers.resection import Resection, ResectionConfig, resect
@@ -250,40 +251,54 @@ def _layouts(rng: np.random.Generator):
     return [("exp1", cam, poses1, P1, N1, d), ("exp2", cam, poses2, P2, N2, d)]
 
 
-def run_coded_blunders(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
-    """When Tukey weight beats unit weight: each kind of error of the seed's setting, paired draws."""
+def _blunder_errors(draws: list) -> dict[str, list]:
+    """Each method's camera-centre error (3,) on each ``(known, uv, calib, S)`` draw, NaN where it failed (a
+    task)."""
+    errs: dict[str, list] = {m: [] for m in METHODS}
+    for known, uv, calib, S in draws:
+        for m, cfg in METHODS.items():
+            r = resect(known, uv, calib, config=cfg)
+            errs[m].append(r.camera_center - S if r.ok else np.full(3, np.nan))
+    return errs
+
+
+def run_coded_blunders(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None,
+                       execution: ExecutionConfig | None = None) -> ExperimentResult:
+    """When Tukey weight beats unit weight: each kind of error of the seed's setting, paired draws.
+
+    The draws are made here, in order; each (layout, kind)'s resections are a task on ``execution``."""
     rng = np.random.default_rng(seed)
     layouts = _layouts(rng)
     n_trials = 10 if quick else 100
     tick = Ticks(progress, len(layouts) * len(KINDS))
     rows, table = [], []
+    cases, tasks = [], []
     for name, cam, poses, P, normals, diameter in layouts:
         for kind in KINDS:
-            errs: dict[str, list] = {m: [] for m in METHODS}
+            draws = []
             for Rwc, S in poses:
                 vis = _visible(cam, Rwc, S, P, normals)
                 radius = 0.5 * diameter * cam.fx / np.linalg.norm(P[vis] - S, axis=1)
                 for _ in range(n_trials):
-                    known, uv, calib = _trial(kind, cam, Rwc, S, P[vis], radius, rng)
-                    for m, cfg in METHODS.items():
-                        r = resect(known, uv, calib, config=cfg)
-                        errs[m].append(r.camera_center - S if r.ok else np.full(3, np.nan))
-            tick()
-            rec = {"layout": name, "kind": kind, "trials": n_trials * len(poses)}
-            e_u = np.array(errs["unit"])
-            for m in METHODS:
-                e = np.array(errs[m])
-                rec[m] = {"plane_rms_mm": 1000 * float(np.sqrt(np.nanmean(np.sum(e[:, :2] ** 2, axis=1)))),
-                          "elev_rms_mm": 1000 * float(np.sqrt(np.nanmean(e[:, 2] ** 2))),
-                          "failed": int(np.count_nonzero(~np.isfinite(e[:, 0])))}
-                if m != "unit":
-                    rec[m]["plane_gain_pct"] = 100 * (1 - rec[m]["plane_rms_mm"] / rec["unit"]["plane_rms_mm"])
-                    rec[m]["elev_gain_pct"] = 100 * (1 - rec[m]["elev_rms_mm"] / rec["unit"]["elev_rms_mm"])
-                    # the share of draws where this method's plane error is below unit weight's
-                    rec[m]["plane_wins"] = float(np.nanmean(np.hypot(*e[:, :2].T) < np.hypot(*e_u[:, :2].T)))
-            rows.append(rec)
-            table.append([name, kind, f"{rec['unit']['plane_rms_mm']:.1f} / {rec['unit']['elev_rms_mm']:.1f}"] + [
-                f"{rec[m]['plane_gain_pct']:+.0f}% / {rec[m]['elev_gain_pct']:+.0f}%" for m in METHODS if m != "unit"])
+                    draws.append((*_trial(kind, cam, Rwc, S, P[vis], radius, rng), S))
+            cases.append((name, kind, poses))
+            tasks.append((draws,))
+    for (name, kind, poses), errs in zip(cases, parallel_map(_blunder_errors, tasks, execution, tick)):
+        rec = {"layout": name, "kind": kind, "trials": n_trials * len(poses)}
+        e_u = np.array(errs["unit"])
+        for m in METHODS:
+            e = np.array(errs[m])
+            rec[m] = {"plane_rms_mm": 1000 * float(np.sqrt(np.nanmean(np.sum(e[:, :2] ** 2, axis=1)))),
+                      "elev_rms_mm": 1000 * float(np.sqrt(np.nanmean(e[:, 2] ** 2))),
+                      "failed": int(np.count_nonzero(~np.isfinite(e[:, 0])))}
+            if m != "unit":
+                rec[m]["plane_gain_pct"] = 100 * (1 - rec[m]["plane_rms_mm"] / rec["unit"]["plane_rms_mm"])
+                rec[m]["elev_gain_pct"] = 100 * (1 - rec[m]["elev_rms_mm"] / rec["unit"]["elev_rms_mm"])
+                # the share of draws where this method's plane error is below unit weight's
+                rec[m]["plane_wins"] = float(np.nanmean(np.hypot(*e[:, :2].T) < np.hypot(*e_u[:, :2].T)))
+        rows.append(rec)
+        table.append([name, kind, f"{rec['unit']['plane_rms_mm']:.1f} / {rec['unit']['elev_rms_mm']:.1f}"] + [
+            f"{rec[m]['plane_gain_pct']:+.0f}% / {rec[m]['elev_gain_pct']:+.0f}%" for m in METHODS if m != "unit"])
     text = "\n".join([
         f"coded-blunders: when Tukey beats unit weight (seed 000: +35.6 / +56.0 % in Table 2, +42.2 / +43.7 % in "
         f"Table 3). Targets projected (no rendering) at the seed's stations, Sony ILCE-QX1 full resolution, "
