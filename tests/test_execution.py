@@ -293,3 +293,21 @@ def test_ctrl_c_stops_the_run_and_leaves_no_partial_file(walk40, tmp_path):
     assert main(["track", str(walk40 / "frames"), *common, "--out", str(tmp_path / "serial.tum")]) == 0
     for n in written:
         assert (out / n).read_text() == (tmp_path / "serial.tum").read_text()
+
+
+def test_experiments_whose_runs_are_tasks_give_the_same_figures_on_two_workers():
+    """The experiments that draw their data here and send the runs to workers: which they are, and that one of them
+    (coded-blunders, the cheapest) gives the identical result on a LocalCluster of two workers as in this process."""
+    import json
+
+    from indoorpose.experiments import EXPERIMENTS, get_experiment
+
+    parallel = {name for name in EXPERIMENTS if get_experiment(name).parallel}
+    assert parallel == {"omniview-sigma", "omniview-occlusion", "omniview-kidnap", "omniview-ablation",
+                        "omniview-tours", "omniview-samples", "retrieval-global", "lidar-mcl", "lidar-fusion",
+                        "startup", "coded-blunders"}
+    exp = get_experiment("coded-blunders")
+    one = exp.run(seed=1, quick=True, execution=ExecutionConfig("serial"))
+    two = exp.run(seed=1, quick=True, execution=ExecutionConfig("local", 2))
+    assert json.dumps(two.summary, sort_keys=True) == json.dumps(one.summary, sort_keys=True)
+    assert two.text == one.text
