@@ -110,6 +110,7 @@ COMMANDS = {
             "--quiet": "test_cli_options.py::test_locate_quiet_prints_no_progress_lines",
             "--scheduler": "test_execution.py::test_locate_and_detect_over_a_folder_are_the_same_on_two_workers",
             "--workers": "test_execution.py::test_locate_and_detect_over_a_folder_are_the_same_on_two_workers",
+            "--ship-inputs": "test_execution.py::test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work",
         },
     },
     "track": {
@@ -136,6 +137,8 @@ COMMANDS = {
             "--out-dir": "test_execution.py::test_track_many_sources_one_trajectory_each_as_one_source_runs",
             "--scheduler": "test_execution.py::test_track_many_sources_one_trajectory_each_as_one_source_runs",
             "--workers": "test_execution.py::test_track_many_sources_one_trajectory_each_as_one_source_runs",
+            "--ship-inputs": "test_execution.py::test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work",
+            "--window": "test_execution.py::test_a_recording_in_windows_is_the_serial_trajectory_byte_for_byte",
             "--foxglove": "test_foxglove.py::test_track_records_the_foxglove_channels",
             "--port": "test_foxglove.py::test_track_records_the_foxglove_channels",
             "--foxglove-host": "test_foxglove.py::test_track_records_the_foxglove_channels",
@@ -174,6 +177,7 @@ COMMANDS = {
             "--quiet": "test_survey.py::test_cli_survey_template_and_intrinsics",
             "--scheduler": "test_survey.py::test_cli_survey_rendered_photos",
             "--workers": "test_survey.py::test_cli_survey_rendered_photos",
+            "--ship-inputs": "test_survey.py::test_cli_survey_rendered_photos",
         },
     },
     "omniview localize": {

@@ -264,9 +264,14 @@ def test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work(walk40, 
         assert main(["locate", "frames", "--map", "site.yaml", "--camera", "camera.yaml", "--format", "json",
                      "--ship-inputs", *at]) == 0
         theirs = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+        assert main(["detect", "broken_frames", "--format", "json", "--ship-inputs", *at]) == 1  # the corrupt frame
+        detected = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert (tmp_path / "shipped" / "broken_frames.jsonl").read_text() == (tmp_path / "serial.jsonl").read_text()
     assert '"image": "broken_frames/' in (tmp_path / "serial.jsonl").read_text()  # our paths, not the workers' copies
     assert theirs == ours and len(ours) == 40 and ours[0]["image"].startswith("frames/")
+    assert main(["detect", "broken_frames", "--format", "json", "--scheduler", "serial"]) == 1
+    assert [json.loads(line) for line in capsys.readouterr().out.splitlines()] == detected
+    assert detected[13]["status"] == "failed" and detected[13]["image"].startswith("broken_frames/")
     assert main(["track", "bag", *common, "--window", "1", "--ship-inputs", "--out", str(tmp_path / "x.tum")]) == 2
     assert "--ship-inputs sends the inputs to the workers of a scheduler at an address" in capsys.readouterr().err
 

@@ -258,6 +258,14 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys, figures):
     assert (tmp_path / "s1.yaml").exists() and "zz_blank.png" in err
     assert "survey: running on a LocalCluster of 2 workers" in err
     assert (tmp_path / "s1.yaml").read_text() == raw
+    # --ship-inputs to a scheduler at an address: the photos travel as bytes, the map is the same
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        assert main(["survey", str(photos), "--camera", str(tmp_path / "cam.yaml"), "--control",
+                     str(tmp_path / "control.yaml"), "--size", "0.15", "--out", str(tmp_path / "s3.yaml"),
+                     "--scheduler", cluster.scheduler_address, "--ship-inputs"]) == 0
+    assert (tmp_path / "s3.yaml").read_text() == raw and "zz_blank.png" in capsys.readouterr().err
     # a control file naming a marker never seen: exit 2 with the marker named
     from indoorpose.sitemap import Marker
 
