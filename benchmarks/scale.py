@@ -1,24 +1,32 @@
 """The execution layer on this machine: serial against a Dask LocalCluster of 2 workers, side by side.
 
-1. ``track`` over 8 rendered sequences (walks around BC129, 60 frames each, PNG folders): ``track S1 ... S8
-   --out-dir`` with ``--scheduler serial`` and with ``--workers 2`` (the wall time of the whole command, the
-   cluster's start included); the trajectories must be identical.
-2. One experiment's repeats: ``omniview-kidnap --quick`` (its tours are tasks), serial and on 2 workers; the
-   printed tables must be identical.
-3. Overhead per task: 400 empty tasks on a running LocalCluster, and the cluster's start-up.
-4. The fault case: 16 tasks of 0.4 s on 2 workers, one worker process terminated after the first result: the
+1. ``track`` over 8 rendered sequences (walks around BC129, ``--frames`` each, PNG folders): ``track S1 ... S8
+   --out-dir`` with ``--scheduler serial`` and with ``--workers 2``; the trajectories must be identical.
+2. One long recording in windows: the 8 sequences back to back in one folder (``8 x --frames`` frames),
+   ``track --window 2 --workers 2`` against the serial ``track``; identical byte for byte.
+3. One experiment's repeats: omniview-sigma ``--quick`` with 8 tours (``run_omniview_sigma(repeats=8)``: the
+   tours are tasks), serial and on 2 workers; identical results.
+4. Overhead per task: 400 empty tasks on a running LocalCluster, and the cluster's start-up.
+5. The fault case: 16 tasks of 0.4 s on 2 workers, one worker process terminated after the first result: the
    results must be complete and identical to the serial run.
-5. Start-up of ``indoorpose locate`` on one image (the whole command, no scheduler asked for), this tree and, with
+6. Start-up of ``indoorpose locate`` on one image (the whole command, no scheduler asked for), this tree and, with
    ``--before-src DIR``, another checkout's ``src`` (the code before the execution layer).
 
-Targets (issue 24): speed-up at least 1.7x on the 8 sequences; ``locate`` on one image as fast as before.
+Rows 1-3 give the whole command's (or call's) wall time, the cluster's start included, and the tasks' own
+speed-up (their times added up over the wall time of the tasks). The serial ``track`` is not one core's work:
+it decodes the next frames on a second thread and OpenCV runs its own threads, so it keeps about 1.5 of this
+machine's 2 cores busy, which bounds what 2 workers can add to tracking.
 
-    python benchmarks/scale.py [--frames 60] [--before-src OTHER/src] [--json OUT]
+Targets (issue 24): speed-up at least 1.7x on 2 workers; ``locate`` on one image as fast as before.
+
+    python benchmarks/scale.py [--frames 240] [--before-src OTHER/src] [--json OUT]
 """
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -49,7 +57,7 @@ def _cli(args: list[str], env_src: str | None = None) -> tuple[float, subprocess
 
 def main() -> int:
     p = parser(__doc__.splitlines()[0])
-    p.add_argument("--frames", type=int, default=60, help="frames per sequence")
+    p.add_argument("--frames", type=int, default=240, help="frames per sequence")
     p.add_argument("--before-src", metavar="DIR", help="another checkout's src, for the start-up comparison")
     args = p.parse_args()
     import cloudpickle
@@ -60,44 +68,65 @@ def main() -> int:
     rows, out = [], {}
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
-        seqs = []
-        for k in range(8):
-            w = d / f"walk{k}"
-            t, done = _cli(["simulate", "walk", "--out", str(w), "--frames", str(args.frames), "--seed", str(k),
-                            "--quiet"])
-            if done.returncode:
-                raise RuntimeError(done.stderr)
-            seqs.append(str(w / "frames"))
-        common = ["--map", str(d / "walk0" / "site.yaml"), "--camera", str(d / "walk0" / "camera.yaml"), "--quiet"]
-        _cli(["track", seqs[0], *common, "--out", str(d / "warm.tum")])  # the Numba cache, before timing
-        times = {}
-        for how, extra in (("serial", ["--scheduler", "serial"]), ("2 workers", ["--workers", "2"])):
-            t, done = _cli(["track", *seqs, *common, "--out-dir", str(d / how.replace(" ", "_")), *extra])
-            if done.returncode:
-                raise RuntimeError(done.stderr)
-            times[how] = t
-        same = all(a.read_text() == b.read_text() for a, b in zip(sorted((d / "serial").iterdir()),
-                                                                   sorted((d / "2_workers").iterdir())))
-        sp = times["serial"] / times["2 workers"]
-        rows.append([f"track 8 sequences x {args.frames} frames", f"{times['serial']:.1f}", f"{times['2 workers']:.1f}",
-                     f"{sp:.2f}x", "yes" if same else "NO"])
-        out["track"] = {"serial_s": times["serial"], "workers2_s": times["2 workers"], "speedup": sp,
-                        "identical": same}
-        exp = {}
-        for how, extra in (("serial", ["--scheduler", "serial"]), ("2 workers", ["--workers", "2"])):
-            t, done = _cli(["experiment", "omniview-kidnap", "--quick", "--seed", "0", "--out", str(d / "exp"),
-                            "--quiet", *extra])
-            if done.returncode:
-                raise RuntimeError(done.stderr)
-            exp[how] = (t, done.stdout)
-        sp = exp["serial"][0] / exp["2 workers"][0]
-        same = exp["serial"][1] == exp["2 workers"][1]
-        rows.append(["experiment omniview-kidnap --quick", f"{exp['serial'][0]:.1f}", f"{exp['2 workers'][0]:.1f}",
-                     f"{sp:.2f}x", "yes" if same else "NO"])
-        out["experiment"] = {"serial_s": exp["serial"][0], "workers2_s": exp["2 workers"][0], "speedup": sp,
-                             "identical": same}
-    print("serial against a LocalCluster of 2 workers (whole commands, the cluster's start included)")
-    print(table(["work", "serial s", "2 workers s", "speed-up", "identical"], rows))
+        seqs = [str(d / f"walk{k}" / "frames") for k in range(8)]
+        for pair in range(0, 8, 2):  # rendered two at a time
+            procs = [subprocess.Popen([sys.executable, "-m", "indoorpose", "simulate", "walk", "--out",
+                                       str(d / f"walk{k}"), "--frames", str(args.frames), "--seed", str(k), "--quiet"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                     for k in (pair, pair + 1)]
+            for pr in procs:
+                if pr.wait():
+                    raise RuntimeError(pr.stderr.read())
+        long = d / "long"
+        long.mkdir()
+        for k, sq in enumerate(seqs):  # back to back: walk k's stamps shifted by k x 10 s
+            for f in sorted(Path(sq).iterdir()):
+                os.link(f, long / f"{float(f.stem) + 10.0 * k:.6f}.png")
+        common = ["--map", str(d / "walk0" / "site.yaml"), "--camera", str(d / "walk0" / "camera.yaml")]
+        _cli(["track", seqs[0], *common, "--quiet", "--out", str(d / "warm.tum")])  # the Numba cache, before timing
+
+        def compare(label, serial_args, parallel_args, outs):
+            t = {}
+            for how, extra in (("serial", serial_args), ("2 workers", parallel_args)):
+                took, done = _cli(extra)
+                if done.returncode not in (0,):
+                    raise RuntimeError(done.stderr)
+                task_sp = re.search(r"speed-up over one worker ([0-9.]+)x", done.stderr)
+                t[how] = (took, float(task_sp.group(1)) if task_sp else float("nan"))
+            same = all(Path(a).read_bytes() == Path(b).read_bytes() for a, b in outs())
+            sp = t["serial"][0] / t["2 workers"][0]
+            rows.append([label, f"{t['serial'][0]:.1f}", f"{t['2 workers'][0]:.1f}", f"{sp:.2f}x",
+                         f"{t['2 workers'][1]:.2f}x", "yes" if same else "NO"])
+            return {"serial_s": t["serial"][0], "workers2_s": t["2 workers"][0], "speedup": sp,
+                    "task_speedup": t["2 workers"][1], "identical": same}
+
+        out["track"] = compare(
+            f"track 8 sequences x {args.frames} frames",
+            ["track", *seqs, *common, "--out-dir", str(d / "serial"), "--scheduler", "serial"],
+            ["track", *seqs, *common, "--out-dir", str(d / "two"), "--workers", "2"],
+            lambda: zip(sorted((d / "serial").iterdir()), sorted((d / "two").iterdir())))
+        out["track_windows"] = compare(
+            f"track 1 recording x {8 * args.frames} frames, --window 2",
+            ["track", str(long), *common, "--out", str(d / "long_s.tum")],
+            ["track", str(long), *common, "--out", str(d / "long_2.tum"), "--window", "2", "--workers", "2"],
+            lambda: [(d / "long_s.tum", d / "long_2.tum")])
+    from indoorpose.experiments.omniview_experiments import run_omniview_sigma
+
+    exp = {}
+    for how, cfg in (("serial", ExecutionConfig("serial")), ("2 workers", ExecutionConfig("local", 2))):
+        t0 = time.perf_counter()
+        with Executor(cfg) as ex:
+            res = run_omniview_sigma(0, quick=True, repeats=8, execution=ex)
+        exp[how] = (time.perf_counter() - t0, ex.summary.speedup, json.dumps(res.summary, sort_keys=True))
+    sp = exp["serial"][0] / exp["2 workers"][0]
+    same = exp["serial"][2] == exp["2 workers"][2]
+    rows.append(["omniview-sigma --quick, 8 tours", f"{exp['serial'][0]:.1f}", f"{exp['2 workers'][0]:.1f}",
+                 f"{sp:.2f}x", f"{exp['2 workers'][1]:.2f}x", "yes" if same else "NO"])
+    out["experiment"] = {"serial_s": exp["serial"][0], "workers2_s": exp["2 workers"][0], "speedup": sp,
+                         "task_speedup": exp["2 workers"][1], "identical": same}
+    print("serial against a LocalCluster of 2 workers (whole commands, the cluster's start included; tasks: "
+          "their own times over their wall time)")
+    print(table(["work", "serial s", "2 workers s", "speed-up", "tasks' speed-up", "identical"], rows))
 
     t0 = time.perf_counter()
     ex = Executor(ExecutionConfig("local", 2))

@@ -134,7 +134,8 @@ class RunSummary:
     ----------
     tasks, failures : int
     wall_s : float
-        From the first submission to the last result (a cluster's start-up not included).
+        From the first submission to the last result, summed over the executor's batches (a cluster's start-up
+        not included).
     busy_s : float
         The tasks' own times added up: one worker would have needed about this long.
     workers : int
@@ -228,10 +229,20 @@ class Executor:
         else:
             import logging
 
+            import dask
+
             env = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+            # Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536, which turns off glibc's adaptive
+            # mmap threshold: every large NumPy temporary is then mapped and unmapped again, and the filters'
+            # tasks ran 1.4x slower than in a plain process (benchmarks/scale.py). The statistical profiler
+            # (a stack sample every 10 ms) is off too: the dashboard's task stream and progress stay.
+            spawn = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+                     if k != "MALLOC_TRIM_THRESHOLD_"}
             try:
-                self._cluster = LocalCluster(n_workers=c.n_workers, threads_per_worker=1, processes=True,
-                                             dashboard_address=":0", silence_logs=logging.ERROR, env=env)
+                with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn,
+                                      "distributed.worker.profile.enabled": False}):
+                    self._cluster = LocalCluster(n_workers=c.n_workers, threads_per_worker=1, processes=True,
+                                                 dashboard_address=":0", silence_logs=logging.ERROR, env=env)
                 self._client = Client(self._cluster)
             except Exception as exc:  # Dask's own errors (a timeout, no free port): say what failed and the way out
                 raise ValueError(f"cannot start a Dask LocalCluster of {c.n_workers} workers "
@@ -306,12 +317,13 @@ class Executor:
         total = total or 0
         s = self.summary
         t0 = time.perf_counter()
+        wall0 = s.wall_s  # an executor that runs several batches sums their wall times
 
         def record(k, name, out) -> Any:
             ok, value, secs = out
             s.tasks += 1
             s.busy_s += secs
-            s.wall_s = time.perf_counter() - t0
+            s.wall_s = wall0 + time.perf_counter() - t0
             if self.progress is not None:
                 self.progress(s.tasks, max(total, s.tasks))
             if ok:

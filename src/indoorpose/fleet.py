@@ -28,6 +28,7 @@ from typing import Callable, Iterator, Sequence
 from indoorpose._io.shipped import ShippedTree, ship_tree
 from indoorpose.camera import Camera
 from indoorpose.execution import Executor, TaskFailure
+from indoorpose.frame_readers import ReadAhead
 from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.sitemap import SiteMap
 from indoorpose.sources import BagSource, open_source
@@ -137,7 +138,8 @@ def track_window(source: str | ShippedTree, site: SiteMap, camera: Camera | None
         if not isinstance(opened, BagSource):
             raise ValueError(f"{source}: --camera is needed (only a bag with a CameraInfo topic gives it)")
         camera = opened.camera_info()
-    frames = list(track_frames(opened, Localizer(site, camera, locate), track, first=first, stop=stop))
+    ahead = ReadAhead(opened)  # decoding on a second thread, as a single track does
+    frames = list(track_frames(ahead, Localizer(site, camera, locate), track, first=first, stop=stop))
     return WindowResult(frames, camera, time.perf_counter() - t0)
 
 

@@ -86,6 +86,14 @@ class ReadAhead(FrameSource):
         return len(self.source)
 
     def __iter__(self) -> Iterator[Frame]:
+        return self._ahead(self.source)
+
+    def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
+        """The source's own :meth:`~indoorpose.sources.FrameSource.frames` (undecoded before ``decode_from``),
+        read ahead."""
+        return self._ahead(self.source.frames(decode_from, stop))
+
+    def _ahead(self, frames) -> Iterator[Frame]:
         import queue
 
         q: queue.Queue = queue.Queue(maxsize=self.depth)
@@ -100,7 +108,7 @@ class ReadAhead(FrameSource):
                     continue
             return False
 
-        yield from _serve(self.source, put, q.get, stop, pace=False)
+        yield from _serve(frames, put, q.get, stop, pace=False)
 
 
 class LatestFrame(FrameSource):

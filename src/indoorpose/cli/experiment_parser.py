@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 from indoorpose.cli._common import add_deprecated_alias, add_execution_arguments, add_quiet, int_in
@@ -32,14 +33,13 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     """Run one experiment and print its table."""
     from indoorpose._io import atomic_write_text
-    from indoorpose.cli._common import check_outputs, execution_config
+    from indoorpose.cli._common import check_outputs, executor_for
     from indoorpose.cli._progress import progress_bar
     from indoorpose.experiments import CATALOGUE, get_experiment
     from indoorpose.tables import wrap_text
 
     check_outputs({"--json": args.json})
     exp = get_experiment(args.name)
-    execution = execution_config(args)
     if not exp.parallel and (args.scheduler or args.workers):
         raise ValueError(f"{args.name} runs in this process (its repetitions are not tasks); --scheduler and "
                          f"--workers apply to {', '.join(n for n in sorted(CATALOGUE) if get_experiment(n).parallel)}")
@@ -53,11 +53,16 @@ def run(args) -> int:
             bar.total = total
         bar.update(done - bar.n)
 
+    executor = executor_for(args, f"experiment {args.name}")  # one cluster for all the experiment's runs
     try:
-        result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out, execution=execution, progress=progress)
+        with executor:
+            result = exp.run(seed=args.seed, quick=args.quick, out_dir=args.out,
+                             execution=executor if exp.parallel else None, progress=progress)
     finally:
         if bar is not None:
             bar.close()
+    if exp.parallel and not args.quiet:
+        print(f"experiment {args.name}: {executor.summary.line()}", file=sys.stderr)
     print(wrap_text(result.text))  # tables fit already; long prose lines are wrapped at 120 columns
     if result.figures:
         print(wrap_text("figures: " + ", ".join(result.figures)))

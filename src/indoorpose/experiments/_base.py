@@ -103,8 +103,9 @@ class Experiment:
         """Run with a seed; ``quick`` keeps it under a minute; figures go to ``out_dir`` if given.
 
         The figures are named after the experiment (``omniview-sigma`` -> ``omniview_sigma*.png``).
-        ``execution``: where the runs go, for the experiments whose runs are tasks (:attr:`parallel`; None: this
-        process); the results do not depend on it. ``progress(done, total)`` is called after each repetition.
+        ``execution``: where the runs go, for the experiments whose runs are tasks (:attr:`parallel`; an
+        ``ExecutionConfig``, or an ``Executor`` that serves every batch of runs; None: this process); the results
+        do not depend on it. ``progress(done, total)`` is called after each repetition.
         """
         import inspect
 
@@ -126,9 +127,16 @@ class Experiment:
         return result
 
 
-def parallel_map(fn, tasks: list[tuple], execution: ExecutionConfig | None = None, tick: Ticks | None = None) -> list:
-    """``[fn(*t) for t in tasks]`` where ``execution`` says (None: this process), results in task order;
-    ``tick()`` after each result. Each task carries its own seed, so the results do not depend on the workers.
+def parallel_map(fn, tasks: list[tuple], execution=None, tick: Ticks | None = None) -> list:
+    """``[fn(*t) for t in tasks]`` where ``execution`` says, results in task order; ``tick()`` after each result.
+    Each task carries its own seed, so the results do not depend on the workers.
+
+    Parameters
+    ----------
+    execution : ExecutionConfig or Executor, optional
+        A config starts (and closes) its own cluster for these tasks; an :class:`~indoorpose.execution.Executor`
+        is used as it is, so that one cluster and one summary serve every batch of an experiment. None: this
+        process.
 
     Raises
     ------
@@ -138,10 +146,22 @@ def parallel_map(fn, tasks: list[tuple], execution: ExecutionConfig | None = Non
     from indoorpose.execution import Executor
 
     tick = tick or Ticks(None, len(tasks))
-    config = execution or ExecutionConfig("serial")
-    with Executor(config, progress=lambda done, total: tick(1)) as ex:
-        out = ex.map(fn, tasks, [f"{getattr(fn, '__name__', 'task')} #{k}" for k in range(len(tasks))])
-    if ex.summary.failed:
-        f = ex.summary.failed[0]
-        raise RuntimeError(f"{f.name} failed ({ex.summary.failures} of {len(tasks)} tasks): {f.error}\n{f.detail}")
+    names = [f"{getattr(fn, '__name__', 'task')} #{k}" for k in range(len(tasks))]
+    if isinstance(execution, Executor):
+        ex, owned = execution, False
+    else:
+        ex, owned = Executor(execution or ExecutionConfig("serial")), True
+    before = len(ex.summary.failed)
+    saved = ex.progress
+    ex.progress = lambda done, total: tick(1)
+    try:
+        out = ex.map(fn, tasks, names)
+    finally:
+        ex.progress = saved
+        if owned:
+            ex.close()
+    failed = ex.summary.failed[before:]
+    if failed:
+        f = failed[0]
+        raise RuntimeError(f"{f.name} failed ({len(failed)} of {len(tasks)} tasks): {f.error}\n{f.detail}")
     return out
