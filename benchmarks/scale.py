@@ -165,12 +165,13 @@ def main() -> int:
         trees = [("this tree", None)] + ([("before", args.before_src)] if args.before_src else [])
         for _, src in trees:
             _cli(cmd, src)  # caches
+        time.sleep(3.0)  # the clusters above are gone
         start = {name: [] for name, _ in trees}
-        for _ in range(5):
-            for name, src in trees:
+        for k in range(7):  # alternating which goes first
+            for name, src in (trees if k % 2 == 0 else trees[::-1]):
                 start[name].append(_cli(cmd, src)[0])
     srow = [[name, f"{np.median(v):.2f}"] for name, v in start.items()]
-    print("\nindoorpose locate on one image (the whole command, median of 5)")
+    print("\nindoorpose locate on one image (the whole command, median of 7)")
     print(table(["code", "s"], srow))
     out["locate_startup_s"] = {k: float(np.median(v)) for k, v in start.items()}
     write_json(args.json, out)

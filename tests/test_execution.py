@@ -204,6 +204,13 @@ def test_track_many_sources_one_trajectory_each_as_one_source_runs(walk40, tmp_p
         assert main(["track", str(src), *common, "--out", str(tmp_path / f"one_{name}")]) == 0
         assert (tmp_path / "out" / name).read_text() == (tmp_path / f"one_{name}").read_text()
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["bag.tum", "frames.tum", "walk.tum"]
+    # the sources in windows: the same files, the broken bag still alone and named
+    assert main(["track", *sources, *common, "--out-dir", str(tmp_path / "win"), "--window", "0.5",
+                 "--full-every", "15", "--workers", "2"]) == 1
+    err = capsys.readouterr().err
+    assert f"track: {tmp_path / 'broken.mcap'}: failed:" in err and "failed" in err.splitlines()[-1]
+    for name in ("frames.tum", "bag.tum", "walk.tum"):
+        assert (tmp_path / "win" / name).read_text() == (tmp_path / f"one_{name}").read_text()
     assert main(["track", *sources[:2], *common]) == 2
     assert "give --out-dir DIR" in capsys.readouterr().err
     assert main(["track", sources[0], *common, "--workers", "2"]) == 2

@@ -231,7 +231,10 @@ class Executor:
 
             import dask
 
-            env = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+            # one thread per worker, OpenCV's included: the workers fill the cores (2 workers with OpenCV's pool of
+            # 2 threads each tracked 5 % slower on this machine's 2 cores)
+            env = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                    "OPENCV_FOR_THREADS_NUM")}
             # Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536, which turns off glibc's adaptive
             # mmap threshold: every large NumPy temporary is then mapped and unmapped again, and the filters'
             # tasks ran 1.4x slower than in a plain process (benchmarks/scale.py). The statistical profiler

@@ -167,7 +167,11 @@ def stitched_windows(sources: Sequence[str], site: SiteMap, camera: Camera | Non
         if window_s is None:
             plans.append([(0, None)])
             continue
-        opened = open_source(s, topic, fps, max_pixels)
+        try:
+            opened = open_source(s, topic, fps, max_pixels)
+        except ValueError:  # a source that cannot be opened: its one task fails with the reason, named
+            plans.append([(0, None)])
+            continue
         plans.append(plan_windows(len(opened), opened.rate_hz, track, window_s))
     if on_plan is not None:
         on_plan(sum(len(p) for p in plans))

@@ -33,13 +33,14 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     """Run one experiment and print its table."""
     from indoorpose._io import atomic_write_text
-    from indoorpose.cli._common import check_outputs, executor_for
+    from indoorpose.cli._common import check_outputs, execution_config, executor_for
     from indoorpose.cli._progress import progress_bar
     from indoorpose.experiments import CATALOGUE, get_experiment
     from indoorpose.tables import wrap_text
 
     check_outputs({"--json": args.json})
     exp = get_experiment(args.name)
+    execution_config(args)  # a bad --scheduler / --workers / variable: said first
     if not exp.parallel and (args.scheduler or args.workers):
         raise ValueError(f"{args.name} runs in this process (its repetitions are not tasks); --scheduler and "
                          f"--workers apply to {', '.join(n for n in sorted(CATALOGUE) if get_experiment(n).parallel)}")
