@@ -12,6 +12,7 @@ most of its time, as do the detector and solver, so a reader thread runs on the 
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 from typing import Iterator
@@ -90,8 +91,14 @@ class ReadAhead(FrameSource):
 
     def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
         """The source's own :meth:`~indoorpose.sources.FrameSource.frames` (undecoded before ``decode_from``),
-        read ahead."""
-        return self._ahead(self.source.frames(decode_from, stop))
+        read ahead from ``decode_from`` on (the stamps before it are cheap: handing each to this thread through the
+        queue cost about a millisecond on busy cores, more than reading it)."""
+        frames = self.source.frames(decode_from, stop)
+        for f in frames:
+            if f.index >= decode_from:
+                yield from self._ahead(itertools.chain([f], frames))
+                return
+            yield f
 
     def _ahead(self, frames) -> Iterator[Frame]:
         import queue
