@@ -12,7 +12,9 @@ Where the work goes (:class:`ExecutionConfig`): ``local`` (the default) starts a
 ``workers`` processes (default: the cores this process may use), one thread each; with one worker or a single
 task it runs in this process and imports nothing of Dask, so single runs start as fast as before.
 ``serial`` always runs in this process. Any other value is a scheduler address (``tcp://host:8786``). Workers of a
-remote scheduler read inputs from the paths they are given, so those must be on a filesystem they share.
+remote scheduler read inputs from the paths they are given, so those must be on a filesystem they share, unless
+``ship_inputs`` (``--ship-inputs``): then the commands send the files' bytes with the tasks
+(:mod:`indoorpose._io.shipped`).
 ``INDOORPOSE_SCHEDULER`` and ``INDOORPOSE_WORKERS`` set the defaults.
 
 Written here over Dask's futures API because what the commands need on top of it (results in input order with a
