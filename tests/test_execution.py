@@ -290,7 +290,10 @@ def test_ctrl_c_stops_the_run_and_leaves_no_partial_file(walk40, tmp_path):
     common = [*_common(walk40), "--full-every", "4"]
     cmd = [sys.executable, "-m", "indoorpose", "track", *[str(walk40 / "frames")] * 8, *common, "--out-dir",
            str(out), "--workers", "2", "--window", "0.25"]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    # a shell that starts jobs in the background (nohup ... &) makes them ignore SIGINT, and Python then installs no
+    # KeyboardInterrupt handler: the run gets Ctrl-C's default, as at a terminal
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while not (out.is_dir() and any(out.glob("*.tum"))):
         assert proc.poll() is None and time.monotonic() < deadline, "the run ended before a trajectory was written"

@@ -39,7 +39,9 @@ def _layers() -> list[list[str]]:
 
 def _part(module: str) -> str | None:
     bits = module.split(".")
-    return bits[1] if len(bits) > 1 and bits[0] == PACKAGE else None
+    if len(bits) < 2 or bits[0] != PACKAGE:
+        return None
+    return "cli" if bits[1] == "__main__" else bits[1]  # ``python -m indoorpose`` is the command line's entry
 
 
 def part_graph() -> dict[str, set[str]]:
