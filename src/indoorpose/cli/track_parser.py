@@ -29,8 +29,9 @@ def add_parser(sub) -> None:
     p.add_argument("--end", type=float_in(0, 1e9), metavar="S", help="stop after S seconds from the first frame")
     p.add_argument("--fps", type=float_in(0, 10_000, low_open=True), help="frame rate to stamp an image folder (default 30) or override a video's")
     p.add_argument("--full-every", type=int_in(1, 1_000_000), default=15, metavar="K",
-                   help="search the whole frame at least every K frames (default 15); in between, only where the "
-                        "map predicts markers from the last poses. 1 = every frame in full")
+                   help="every K-th frame of the source is a keyframe, searched in full and solved from no prior "
+                        "(default 15); in between, only where the map predicts markers from the last poses. "
+                        "1 = every frame in full")
     p.add_argument("--realtime", action="store_true",
                    help="never lag behind the source: always take the newest frame and count the ones dropped "
                         "(cameras and streams); a recorded source is replayed at the rate of its stamps")
