@@ -270,9 +270,9 @@ class Executor:
     def share(self, value: Any) -> Any:
         """``value`` for several tasks' arguments: sent to the cluster once (a Dask future the tasks receive as the
         value), or ``value`` itself when the tasks run here."""
-        if self._client is None:
+        if self.runs_here(2):
             return value
-        return self._client.scatter(value, broadcast=False, hash=False)
+        return self.client().scatter(value, broadcast=False, hash=False)
 
     def close(self) -> None:
         """Close the client and any cluster this executor started."""

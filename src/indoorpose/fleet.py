@@ -180,8 +180,7 @@ def stitched_windows(sources: Sequence[str], site: SiteMap, camera: Camera | Non
     def tasks():
         for s, plan in zip(sources, plans):
             src = ship_tree(s) if ship else s
-            if ship and len(plan) > 1 and not executor.runs_here(2):
-                executor.client()
+            if ship and len(plan) > 1:
                 src = executor.share(src)  # sent once, read by each of the source's windows
             for first, stop in plan:
                 yield (src, site, camera, locate, track, topic, fps, max_pixels, first, stop)

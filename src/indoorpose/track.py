@@ -73,6 +73,12 @@ class TrackedFrame:
     why_full: str = ""
     image: NDArray | None = None
 
+    def record(self) -> dict:
+        """The frame's JSON-lines record: ``t``, ``frame``, ``detection``, ``detection_note`` and the ``locate``
+        record."""
+        return {"t": round(self.stamp_s, 9), "frame": self.index, "detection": self.detection,
+                "detection_note": self.why_full, **self.result.to_dict()}
+
 
 def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig | None = None,
                  on_skip: Callable[[Frame], None] | None = None,
@@ -211,8 +217,7 @@ class TrajectoryWriter:
                                 sum(m.used for m in res.markers)])
             self.n_written += res.ok
         else:
-            rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection,
-                   "detection_note": tf.why_full, **res.to_dict()}
+            rec = tf.record()
             if quat is not None:
                 rec["quaternion_xyzw"] = [round(float(v), 9) for v in quat]
             self._f.write(json.dumps(rec) + "\n")

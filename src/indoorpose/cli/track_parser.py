@@ -168,9 +168,7 @@ def run(args) -> int:
             if writer:
                 writer.write(tf) if out_format != "bag" else writer.write(tf, tf.image)
             else:
-                rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection,
-                       "detection_note": tf.why_full, **tf.result.to_dict()}
-                print(json.dumps(rec), flush=True)
+                print(json.dumps(tf.record()), flush=True)
             if view:
                 view.log(tf)
             if fox:
@@ -325,9 +323,7 @@ def _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, ba
                 if writer is not None:
                     writer.write(tf)
                 else:
-                    rec = {"t": round(tf.stamp_s, 9), "frame": tf.index, "detection": tf.detection,
-                           "detection_note": tf.why_full, **tf.result.to_dict()}
-                    print(json.dumps(rec), flush=True)
+                    print(json.dumps(tf.record()), flush=True)
     except BaseException:
         if writer is not None:  # failed or interrupted: --out stays as it was, nothing partial
             writer.discard()
