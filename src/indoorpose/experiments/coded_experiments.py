@@ -16,6 +16,10 @@ station (sigma 2 mm), a calibration off by sigma 0.3 % in focal length and 2 px 
 point, and observation blunders (seed 000 [CodingImages2020]: 2.61 % of the observations over 3 RMSE and 4.17 %
 over 2 RMSE; we displace each image centre by 3-15 px with probability 5 %). Both the seed's centre (the
 ellipse/contour centre, biased under perspective) and our bias-corrected centre are used.
+
+The layout (codes, target heights) is drawn from ``default_rng(seed)``; station ``k`` draws its aim, noise, survey,
+calibration and blunders from ``default_rng([seed, k])``, so the stations can be tasks on workers (``execution``)
+with the same result as in this process.
 """
 
 from __future__ import annotations
@@ -28,7 +32,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.markers.apriltag import Detection
@@ -139,6 +144,15 @@ def _locate_station(world: SiteMap, cam: Camera, S, target, rng, up=(0.0, 0.0, 1
         weighting, centre = method.split("/")
         est[method] = _resect_centres(v.site, v.camera, v.centres(centre), _resection_config(weighting, start_height))
     return _Station(np.asarray(S, float), est, len(v.detections))
+
+
+def _station_task(world: SiteMap, cam: Camera, seed: int, k: int, S, look, aim_sigma_m: float,
+                  up=(0.0, 0.0, 1.0), start_height: float = 3.0) -> _Station:
+    """Station ``k`` from ``S`` [m], aimed at ``look`` [m] plus a normal jitter of ``aim_sigma_m`` per axis; every
+    draw from ``default_rng([seed, k])``."""
+    rng = np.random.default_rng([seed, k])
+    target = np.asarray(look, float) + rng.normal(0, aim_sigma_m, 3)
+    return _locate_station(world, cam, S, target, rng, up=up, start_height=start_height)
 
 
 def _resect_centres(site: SiteMap, cam: Camera, dets, config: ResectionConfig) -> NDArray[np.float64]:
@@ -295,17 +309,15 @@ def exp1_scene(rng: np.random.Generator) -> Exp1Scene:
     return Exp1Scene(world, truths, centre, up, height, rows)
 
 
-def run_coded_exp1(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
-    """Seed 000 experiment 1 (Table 2) in simulation."""
-    rng = np.random.default_rng(seed)
+def run_coded_exp1(seed: int = 0, quick: bool = False, execution: ExecutionConfig | None = None,
+                   progress: ProgressFn | None = None) -> ExperimentResult:
+    """Seed 000 experiment 1 (Table 2) in simulation; the 4 stations are tasks where ``execution`` says (None: this
+    process), with the same result anywhere."""
     cam = sony_qx1_camera(0.25 if quick else 1.0)
-    scene = exp1_scene(rng)
+    scene = exp1_scene(np.random.default_rng(seed))
     world, centre, up, rows = scene.world, scene.look_at, scene.up, scene.rows
-    stations = []
-    tick = Ticks(progress, len(rows))
-    for S in tick.over(scene.truths):
-        stations.append(_locate_station(world, cam, S, centre + rng.normal(0, 0.1, 3), rng, up=tuple(up),
-                                        start_height=scene.start_height))
+    tasks = [(world, cam, seed, k, S, centre, 0.1, tuple(up), scene.start_height) for k, S in enumerate(scene.truths)]
+    stations = parallel_map(_station_task, tasks, execution, Ticks(progress, len(tasks)))
     table, variants, out = _station_rows(stations, rows, "group")
     s = _summary(out)
     title = (f"coded-exp1: seed 000 Table 2 in simulation ({'quick: 1/4 resolution' if quick else 'full resolution'}; "
@@ -337,17 +349,16 @@ def exp2_scene(rng: np.random.Generator) -> tuple[list, NDArray[np.float64], Sit
     return rows, truths, world
 
 
-def run_coded_exp2(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
-    """Seed 000 experiment 2 (Table 3) in simulation: a U-shaped wall, 12 stations."""
-    rng = np.random.default_rng(seed)
+def run_coded_exp2(seed: int = 0, quick: bool = False, execution: ExecutionConfig | None = None,
+                   progress: ProgressFn | None = None) -> ExperimentResult:
+    """Seed 000 experiment 2 (Table 3) in simulation: a U-shaped wall, 12 stations, which are tasks where
+    ``execution`` says (None: this process), with the same result anywhere."""
     cam = sony_qx1_camera(0.25 if quick else 1.0)
-    rows, truths, world = exp2_scene(rng)
-    stations = []
-    tick = Ticks(progress, len(truths))
-    for S in tick.over(truths):
-        # face the back wall, turning toward an end wall near the ends of the track
-        look = np.array([S[0] + 0.35 * np.sign(S[0]) * (abs(S[0]) > 3.0), 1.6, -0.9])
-        stations.append(_locate_station(world, cam, S, look + rng.normal(0, 0.05, 3), rng))
+    rows, truths, world = exp2_scene(np.random.default_rng(seed))
+    # face the back wall, turning toward an end wall near the ends of the track
+    tasks = [(world, cam, seed, k, S, [S[0] + 0.35 * np.sign(S[0]) * (abs(S[0]) > 3.0), 1.6, -0.9], 0.05)
+             for k, S in enumerate(truths)]
+    stations = parallel_map(_station_task, tasks, execution, Ticks(progress, len(tasks)))
     table, variants, out = _station_rows(stations, rows, "station")
     s = _summary(out)
     n = [st.n_targets for st in stations]
@@ -358,8 +369,10 @@ def run_coded_exp2(seed: int = 0, quick: bool = False, progress: ProgressFn | No
 
 
 def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = None,
+                    execution: ExecutionConfig | None = None,
                     progress: ProgressFn | None = None) -> ExperimentResult:
-    """Seed 000 experiment 3 style: 51 images along a straight track; plane deviation and its CDF."""
+    """Seed 000 experiment 3 style: 51 images along a straight track; plane deviation and its CDF. The images are
+    tasks where ``execution`` says (None: this process), with the same result anywhere."""
     rng = np.random.default_rng(seed)
     cam = Camera(1400.0, 1400.0, 959.5, 539.5, (), 1920, 1080) if not quick else \
         Camera(700.0, 700.0, 479.5, 269.5, (), 960, 540)
@@ -373,10 +386,8 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
     n_img = 51
     xs = np.linspace(0.0, 10.0, n_img)
     est = {m: [] for m in ("unit", "tukey", "tukey-seed")}
-    tick = Ticks(progress, n_img)
-    for x in tick.over(xs):
-        S = np.array([x, 0.0, 1.2]) + rng.normal(0, [0.0, 0.0, 0.0])
-        st = _locate_station(world, cam, S, [x + 0.3, 3.0, 1.2] + rng.normal(0, 0.05, 3), rng)
+    tasks = [(world, cam, seed, k, np.array([x, 0.0, 1.2]), [x + 0.3, 3.0, 1.2], 0.05) for k, x in enumerate(xs)]
+    for st in parallel_map(_station_task, tasks, execution, Ticks(progress, n_img)):
         est["unit"].append(st.estimates["unit/seed-centre"])
         est["tukey"].append(st.estimates["tukey/seed-centre"])
         est["tukey-seed"].append(st.estimates["tukey-seed/seed-centre"])

@@ -11,16 +11,21 @@ error sources the seed had and a perfect simulation lacks: tag centres surveyed 
 meter (sigma 3 mm per coordinate; the three measurements of Table 2 spread by 1-4 mm), and a
 calibration off by sigma 0.5 % in focal length and 3 px in principal point (section 7.1 shows
 the focal length settling within about 0.3 % only after 25 images).
+
+Rendering ``j`` at position ``i`` draws its aim, noise, survey and calibration from ``default_rng([seed, i, j])``,
+so the renderings can be tasks on workers (``execution``) with the same result as in this process.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from indoorpose.camera import Camera
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
@@ -52,7 +57,49 @@ def _calibrated(cam: Camera, rng: np.random.Generator) -> Camera:
     return Camera(cam.fx * f[0], cam.fy * f[1], cam.cx + c[0], cam.cy + c[1], cam.dist, cam.width, cam.height)
 
 
+#: the methods on the exact map and calibration, then those on a surveyed map and a perturbed calibration
+_IDEAL = ("unit", "tukey", "tukey-centre", "ls12")
+_REAL = {"real-unit": LocateConfig(resection=ResectionConfig(weighting="unit")),
+         "real-tukey": LocateConfig(resection=ResectionConfig(weighting="tukey")),
+         "real-ls12": LocateConfig(method="ls", ls_model="affine12")}
+
+
+@lru_cache(maxsize=1)
+def _scene() -> tuple[SiteMap, Camera, Renderer, dict[str, Localizer]]:
+    """The room, the seed's camera, the renderer and the localizers on the exact map (built once per process)."""
+    site = corner_room_site()
+    cam = seed002_camera()
+    renderer = Renderer(site, cam, RenderOptions(noise_std=3.0, blur_sigma=0.7, gradient=0.2), room=corner_room())
+    locs = {w: Localizer(site, cam, LocateConfig(resection=ResectionConfig(weighting=w))) for w in ("unit", "tukey")}
+    locs["tukey-centre"] = Localizer(site, cam, LocateConfig(observations="center"))
+    # the seed's method: the 12-parameter LS of the tags' poses in the camera frame (section 6.3)
+    locs["ls12"] = Localizer(site, cam, LocateConfig(method="ls", ls_model="affine12"))
+    return site, cam, renderer, locs
+
+
+def _rendering(seed: int, i: int, j: int, S: np.ndarray) -> tuple[int, dict[str, float]]:
+    """Rendering ``j`` from position ``i`` (centre ``S`` [m], shape (3,)): the tags detected and each method's
+    camera-centre error [m] (NaN where it failed)."""
+    rng = np.random.default_rng([seed, i, j])
+    site, cam, renderer, locs = _scene()
+    target = np.mean([m.center for m in site], axis=0)
+    aim = target + rng.normal(0, 0.05, 3)
+    R = look_at(S, aim, roll=rng.normal(0, 0.02))
+    view = renderer.render(R, S, rng)
+    dets = locs["unit"].detector.detect(view.image)
+    errs = {}
+    for m, loc in locs.items():
+        r = loc.locate_detections(dets)
+        errs[m] = float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan")
+    surveyed, calibrated = _surveyed(site, rng), _calibrated(cam, rng)
+    for m, config in _REAL.items():
+        r = Localizer(surveyed, calibrated, config).locate_detections(dets)
+        errs[m] = float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan")
+    return len(dets), errs
+
+
 def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                    execution: ExecutionConfig | None = None,
                     progress: ProgressFn | None = None) -> ExperimentResult:
     """Run the experiment.
 
@@ -63,6 +110,8 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
         One rendering per position instead of five.
     repeats : int, optional
         Renderings per position (different noise, aim jitter); overrides ``quick``.
+    execution : ExecutionConfig or Executor, optional
+        Where the renderings are made and localized (None: this process); the result does not depend on it.
     progress : callable, optional
         ``progress(done, total)`` after each rendering.
 
@@ -70,47 +119,22 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
     -------
     ExperimentResult
     """
-    rng = np.random.default_rng(seed)
     n_rep = repeats or (1 if quick else 5)
-    site = corner_room_site()
-    cam = seed002_camera()
-    renderer = Renderer(site, cam, RenderOptions(noise_std=3.0, blur_sigma=0.7, gradient=0.2), room=corner_room())
-    locs = {w: Localizer(site, cam, LocateConfig(resection=ResectionConfig(weighting=w))) for w in ("unit", "tukey")}
-    locs["tukey-centre"] = Localizer(site, cam, LocateConfig(observations="center"))
-    # the seed's method: the 12-parameter LS of the tags' poses in the camera frame (section 6.3)
-    locs["ls12"] = Localizer(site, cam, LocateConfig(method="ls", ls_model="affine12"))
-    real_configs = {"real-unit": LocateConfig(resection=ResectionConfig(weighting="unit")),
-                    "real-tukey": LocateConfig(resection=ResectionConfig(weighting="tukey")),
-                    "real-ls12": LocateConfig(method="ls", ls_model="affine12")}
-    real_names = tuple(real_configs)
+    locs, real_names = _IDEAL, tuple(_REAL)
     table = seed_table("corner_room_positions")
     gt = table.array("gt_x", "gt_y", "gt_z")
     seed_ls = table.array("ls_x", "ls_y", "ls_z")
     seed_rmse = table.array("rmse")[:, 0]
     seed_ratio = table.array("error_ratio")[:, 0]
     dist = table.array("distance")[:, 0]
-    target = np.mean([m.center for m in site], axis=0)
+    tasks = [(seed, i, j, S) for i, S in enumerate(gt) for j in range(n_rep)]
+    done = parallel_map(_rendering, tasks, execution, Ticks(progress, len(tasks)))
     rows, cells = [], []
     all_err = {m: [] for m in (*locs, *real_names)}
-    tick = Ticks(progress, len(gt) * n_rep)
-    for i, S in enumerate(gt):
-        errs = {m: [] for m in (*locs, *real_names)}
-        n_tags = []
-        for _ in range(n_rep):
-            aim = target + rng.normal(0, 0.05, 3)
-            R = look_at(S, aim, roll=rng.normal(0, 0.02))
-            view = renderer.render(R, S, rng)
-            dets = locs["unit"].detector.detect(view.image)
-            tick()
-            n_tags.append(len(dets))
-            for m, loc in locs.items():
-                r = loc.locate_detections(dets)
-                errs[m].append(float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan"))
-            surveyed, calibrated = _surveyed(site, rng), _calibrated(cam, rng)
-            for m in real_names:
-                loc = Localizer(surveyed, calibrated, real_configs[m])
-                r = loc.locate_detections(dets)
-                errs[m].append(float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan"))
+    for i in range(len(gt)):
+        mine = done[i * n_rep:(i + 1) * n_rep]
+        n_tags = [n for n, _ in mine]
+        errs = {m: [e[m] for _, e in mine] for m in (*locs, *real_names)}
         row = {"position": i + 1, "gt": gt[i].tolist(), "distance_m": float(dist[i]),
                "seed_ls": seed_ls[i].tolist(), "seed_rmse_m": float(seed_rmse[i]),
                "seed_error_ratio": float(seed_ratio[i]), "tags_detected": float(np.mean(n_tags))}

@@ -21,12 +21,15 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.camera import Camera
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
 from indoorpose.ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
@@ -49,7 +52,7 @@ from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.tables import format_table
 
 __all__ = ["CORNER_ROOM_RANGING", "BC129_RIG", "run_corner_room_ranging", "run_bc129", "fit_range_noise",
-           "render_rig", "yaw_rotation"]
+           "range_noise_samples", "render_rig", "yaw_rotation"]
 
 SEED_TABLE4 = {  # seed 002 Table 4: computed location, RMSE, error ratio
     "mds": ((1.607, 1.100, 1.013), 0.139, 0.0617),
@@ -75,7 +78,42 @@ def _rms(errors: list[float]) -> float:
     return float(np.sqrt(np.nanmean(e**2))) if np.any(np.isfinite(e)) else float("nan")
 
 
+_RANGING_METHODS = ("mds", "mds-smacof", "srls", "ls", "ls_rigid")
+
+
+def _ranging_scenarios() -> dict[str, float]:
+    """Scenario name -> the factor on the tags' sizes the solvers are given (1: exact)."""
+    return {"ideal": 1.0, f"tag size +{100 * (TAG_SCALE_ERROR - 1):.0f}%": TAG_SCALE_ERROR}
+
+
+@lru_cache(maxsize=1)
+def _corner_room_renderer() -> tuple[SiteMap, Camera, Renderer, MarkerDetector]:
+    """The corner room, the seed's camera, its renderer and detector (built once per process)."""
+    site = corner_room_site()
+    cam = seed002_camera()
+    return site, cam, Renderer(site, cam, RENDER, room=corner_room()), MarkerDetector(site.families)
+
+
+def _ranging_rendering(seed: int, j: int, S: np.ndarray) -> tuple[int, dict[tuple[str, str], np.ndarray]]:
+    """Rendering ``j`` from ``S`` [m] (aim, noise and the 6 tags drawn from ``default_rng([seed, j])``): the tags
+    detected and each (scenario, method)'s camera centre [m], shape (3,), NaN where it failed."""
+    rng = np.random.default_rng([seed, j])
+    site, cam, renderer, detector = _corner_room_renderer()
+    target = np.mean([m.center for m in site], axis=0)
+    R = look_at(S, target + rng.normal(0, 0.05, 3), roll=rng.normal(0, 0.02))
+    dets = detector.detect(renderer.render(R, S, rng).image)
+    keep = [dets[i] for i in np.sort(rng.choice(len(dets), size=min(6, len(dets)), replace=False))]
+    out = {}
+    for sc, k in _ranging_scenarios().items():
+        tags, _ = tag_poses_in_camera(keep, _scaled_site(site, k), cam)
+        for m in _RANGING_METHODS:
+            method, model = ("ls", "affine12") if m == "ls" else ("ls", "rigid") if m == "ls_rigid" else (m, "rigid")
+            out[(sc, m)] = np.asarray(locate_from_tags(tags, method, ls_model=model).camera_center, float)
+    return len(dets), out
+
+
 def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | None = None,
+                            execution: ExecutionConfig | None = None,
                             progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 002 Table 4 in simulation.
 
@@ -85,6 +123,8 @@ def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | N
     quick : bool
         5 renderings instead of 40.
     repeats : int, optional
+    execution : ExecutionConfig or Executor, optional
+        Where the renderings are made and solved (None: this process); the result does not depend on it.
     progress : callable, optional
         ``progress(done, total)`` after each rendering.
 
@@ -92,34 +132,14 @@ def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | N
     -------
     ExperimentResult
     """
-    rng = np.random.default_rng(seed)
     n_rep = repeats or (5 if quick else 40)
-    site = corner_room_site()
-    cam = seed002_camera()
-    renderer = Renderer(site, cam, RENDER, room=corner_room())
-    detector = MarkerDetector(site.families)
     S = seed_table("corner_room_positions").array("gt_x", "gt_y", "gt_z")[0]
     dist0 = float(np.linalg.norm(S))
-    target = np.mean([m.center for m in site], axis=0)
-    methods = ("mds", "mds-smacof", "srls", "ls", "ls_rigid")
-    scen = {"ideal": 1.0, f"tag size +{100 * (TAG_SCALE_ERROR - 1):.0f}%": TAG_SCALE_ERROR}
-    errs = {(sc, m): [] for sc in scen for m in methods}
-    ests = {(sc, m): [] for sc in scen for m in methods}
-    n_det = []
-    tick = Ticks(progress, n_rep)
-    for _ in tick.over(range(n_rep)):
-        R = look_at(S, target + rng.normal(0, 0.05, 3), roll=rng.normal(0, 0.02))
-        view = renderer.render(R, S, rng)
-        dets = detector.detect(view.image)
-        n_det.append(len(dets))
-        keep = [dets[i] for i in np.sort(rng.choice(len(dets), size=min(6, len(dets)), replace=False))]
-        for sc, k in scen.items():
-            tags, _ = tag_poses_in_camera(keep, _scaled_site(site, k), cam)
-            for m in methods:
-                method, model = ("ls", "affine12") if m == "ls" else ("ls", "rigid") if m == "ls_rigid" else (m, "rigid")
-                r = locate_from_tags(tags, method, ls_model=model)
-                errs[(sc, m)].append(_err(r.camera_center, S))
-                ests[(sc, m)].append(r.camera_center)
+    methods, scen = _RANGING_METHODS, _ranging_scenarios()
+    done = parallel_map(_ranging_rendering, [(seed, j, S) for j in range(n_rep)], execution, Ticks(progress, n_rep))
+    n_det = [n for n, _ in done]
+    ests = {key: [c[key] for _, c in done] for key in done[0][1]}
+    errs = {key: [_err(c, S) for c in v] for key, v in ests.items()}
     label = {"mds": "MDS", "mds-smacof": "MDS + SMACOF", "srls": "SRLS", "ls": "LS (12-param)", "ls_rigid": "LS (rigid)"}
     rows, cells = [], []
     for sc in scen:
@@ -190,21 +210,28 @@ def render_rig(renderer: Renderer, rig: CameraRig, R_world_to_rig, center, rng, 
     return out
 
 
-def fit_range_noise(renderer: Renderer, rig: CameraRig, site: SiteMap, detector: MarkerDetector, rng,
-                    n_poses: int) -> tuple[RangeNoiseModel, dict]:
-    """Fit :class:`RangeNoiseModel` to tag-distance errors at random rig poses in BC129."""
+def range_noise_samples(renderer: Renderer, rig: CameraRig, site: SiteMap, detector: MarkerDetector,
+                        rng: np.random.Generator) -> tuple[list[float], list[float]]:
+    """Tag distances at one random rig pose in BC129 (drawn from ``rng``): the true distances [m] and the errors of
+    the measured ones [m], one pair per detected tag."""
     d_true, err = [], []
-    for _ in range(n_poses):
-        C = np.array([rng.uniform(1.0, BC129_EXTENT_M[0] - 1.0), rng.uniform(1.0, BC129_EXTENT_M[1] - 1.0), 1.67])
-        Rw2r = yaw_rotation(rng.uniform(-np.pi, np.pi))
-        for cam, dets in zip(rig, render_rig(renderer, rig, Rw2r, C, rng, detector)):
-            _, Cc = cam.pose_world(Rw2r, C)
-            tags, _ = tag_poses_in_camera(dets, site, cam.camera)
-            for t in tags:
-                true = float(np.linalg.norm(t.marker.center - Cc))
-                d_true.append(true)
-                err.append(t.distance_m - true)
-    d_true, err = np.array(d_true), np.array(err)
+    C = np.array([rng.uniform(1.0, BC129_EXTENT_M[0] - 1.0), rng.uniform(1.0, BC129_EXTENT_M[1] - 1.0), 1.67])
+    Rw2r = yaw_rotation(rng.uniform(-np.pi, np.pi))
+    for cam, dets in zip(rig, render_rig(renderer, rig, Rw2r, C, rng, detector)):
+        _, Cc = cam.pose_world(Rw2r, C)
+        tags, _ = tag_poses_in_camera(dets, site, cam.camera)
+        for t in tags:
+            true = float(np.linalg.norm(t.marker.center - Cc))
+            d_true.append(true)
+            err.append(t.distance_m - true)
+    return d_true, err
+
+
+def fit_range_noise(samples: list[tuple[list[float], list[float]]], rig: CameraRig) -> tuple[RangeNoiseModel, dict]:
+    """Fit :class:`RangeNoiseModel` to the tag-distance errors of :func:`range_noise_samples` (one pair of lists per
+    rig pose); also returns the fit's numbers (tags used, bias, the model's ``a_m`` and ``c_px``)."""
+    d_true = np.array([d for ds, _ in samples for d in ds])
+    err = np.array([e for _, es in samples for e in es])
     model = RangeNoiseModel.fit(d_true, err, rig.cameras[0].camera.fx, BC129_SIZE_M)
     return model, {"n_tags": int(len(err)), "bias_m": float(np.mean(err)), "rel_bias": float(np.mean(err / d_true)),
                    "a_m": model.a_m, "c_px": model.c_px}
@@ -236,47 +263,79 @@ BC129_METHODS = {
 }
 
 
-def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool, tick: Ticks):
-    """One evaluation of every method at the seven positions with one detector setting."""
-    rng = np.random.default_rng([seed, 1])  # renderings: the same in every pass
-    rng_sub = np.random.default_rng([seed, 2])  # tag subsets
+@lru_cache(maxsize=1)
+def _bc129_scene() -> tuple[SiteMap, CameraRig, Renderer]:
+    """BC129's tags, the seed's rig and the renderer (built once per process)."""
     site = bc129_site()
     rig = seed002_rig()
-    renderer = Renderer(site, rig.cameras[0].camera, RENDER, room=bc129_room())
-    detector = MarkerDetector(site.families, DetectorConfig(refine_edges=refine_edges))
-    noise, fit_info = fit_range_noise(renderer, rig, site, detector, np.random.default_rng([seed, 3]),
-                                      4 if quick else 20)
-    localizers = {key: RigLocalizer(site, rig, RigLocateConfig(**over, range_noise=noise))
-                  for key, (_, over) in BC129_METHODS.items()}
+    return site, rig, Renderer(site, rig.cameras[0].camera, RENDER, room=bc129_room())
+
+
+@lru_cache(maxsize=2)
+def _bc129_detector(refine_edges: bool) -> MarkerDetector:
+    return MarkerDetector(_bc129_scene()[0].families, DetectorConfig(refine_edges=refine_edges))
+
+
+def _noise_sample_task(seed: int, k: int, refine_edges: bool) -> tuple[list[float], list[float]]:
+    """Noise-model pose ``k`` (drawn from ``default_rng([seed, 3, k])``, the same for both detector settings)."""
+    site, rig, renderer = _bc129_scene()
+    return range_noise_samples(renderer, rig, site, _bc129_detector(refine_edges), np.random.default_rng([seed, 3, k]))
+
+
+def _bc129_rendering(seed: int, p: int, j: int, refine_edges: bool, noise: RangeNoiseModel) -> dict:
+    """Rendering ``j`` of the rig at Table 7 position ``p`` (0-based) with one detector setting.
+
+    The yaw jitter and the image noise come from ``default_rng([seed, 1, p, j])`` and the tag subset from
+    ``default_rng([seed, 2, p, j])``, so both detector settings see the same renderings. Returns the tags seen
+    and used, each method's rig-centre error [m] (NaN where it failed), and per camera the 12-parameter LS of that
+    camera alone: ``(tags, error [m], why)``.
+    """
+    site, rig, renderer = _bc129_scene()
+    pose = bc129_rig_poses()[p]
+    C = pose["center"]
+    rng = np.random.default_rng([seed, 1, p, j])
+    Rw2r = yaw_rotation(pose["yaw_rad"] + rng.normal(0, 0.01))
+    dets = render_rig(renderer, rig, Rw2r, C, rng, _bc129_detector(refine_edges))
+    n_seen = sum(len(d) for d in dets)
+    dets = _subset(dets, pose["n_tags"], np.random.default_rng([seed, 2, p, j]))
+    errs = {}
+    for key, (_, over) in BC129_METHODS.items():
+        r = RigLocalizer(site, rig, RigLocateConfig(**over, range_noise=noise)).locate_detections(dets)
+        errs[key] = _err(r.rig_center, C) if r.ok else float("nan")
+    # Table 6: one camera alone with the 12-parameter LS, against that camera's position; every camera, so that the
+    # table shows which of them can apply it
+    ls = {}
+    for k, name in enumerate(rig.names):
+        _, Ck = rig.cameras[k].pose_world(Rw2r, C)
+        tags, _ = tag_poses_in_camera(dets[k], site, rig.cameras[k].camera)
+        rk = locate_from_tags(tags, "ls", ls_model="affine12")
+        ls[name] = (len(dets[k]), _err(rk.camera_center, Ck) if rk.ok else float("nan"),
+                    "ok" if rk.ok else "coplanar" if "plane" in rk.reason else
+                    "< 4 tags" if "few" in rk.reason else rk.reason)
+    return {"n_seen": n_seen, "n_used": sum(len(d) for d in dets), "errs": errs, "ls": ls}
+
+
+def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool, execution, tick: Ticks):
+    """One evaluation of every method at the seven positions with one detector setting: the noise-model fit, then
+    the renderings, each a task."""
+    _, rig, _ = _bc129_scene()
+    n_fit = 4 if quick else 20
+    samples = parallel_map(_noise_sample_task, [(seed, k, refine_edges) for k in range(n_fit)], execution, tick)
+    noise, fit_info = fit_range_noise(samples, rig)
+    poses = bc129_rig_poses()
+    tasks = [(seed, p, j, refine_edges, noise) for p in range(len(poses)) for j in range(n_rep)]
+    done = parallel_map(_bc129_rendering, tasks, execution, tick)
     rows, cells6, cells9 = [], [], []
     all_ratio = {k: [] for k in BC129_METHODS}
-    for pose in bc129_rig_poses():
+    for p, pose in enumerate(poses):
         C = pose["center"]
         dist0 = float(np.linalg.norm(C))
-        errs = {k: [] for k in BC129_METHODS}
-        ls_errs: dict[str, list] = {name: [] for name in rig.names}
-        ls_why: dict[str, list] = {name: [] for name in rig.names}
-        ls_tags: dict[str, list] = {name: [] for name in rig.names}
-        n_seen, n_used = [], []
-        for _ in tick.over(range(n_rep)):
-            Rw2r = yaw_rotation(pose["yaw_rad"] + rng.normal(0, 0.01))
-            dets = render_rig(renderer, rig, Rw2r, C, rng, detector)
-            n_seen.append(sum(len(d) for d in dets))
-            dets = _subset(dets, pose["n_tags"], rng_sub)
-            n_used.append(sum(len(d) for d in dets))
-            for key, loc in localizers.items():
-                r = loc.locate_detections(dets)
-                errs[key].append(_err(r.rig_center, C) if r.ok else float("nan"))
-            # Table 6: one camera alone with the 12-parameter LS, against that camera's position; every camera,
-            # so that the table shows which of them can apply it
-            for k, name in enumerate(rig.names):
-                _, Ck = rig.cameras[k].pose_world(Rw2r, C)
-                tags, _ = tag_poses_in_camera(dets[k], site, rig.cameras[k].camera)
-                rk = locate_from_tags(tags, "ls", ls_model="affine12")
-                ls_tags[name].append(len(dets[k]))
-                ls_errs[name].append(_err(rk.camera_center, Ck) if rk.ok else float("nan"))
-                ls_why[name].append("ok" if rk.ok else "coplanar" if "plane" in rk.reason else
-                                    "< 4 tags" if "few" in rk.reason else rk.reason)
+        mine = done[p * n_rep:(p + 1) * n_rep]
+        errs = {k: [d["errs"][k] for d in mine] for k in BC129_METHODS}
+        ls_tags = {name: [d["ls"][name][0] for d in mine] for name in rig.names}
+        ls_errs = {name: [d["ls"][name][1] for d in mine] for name in rig.names}
+        ls_why = {name: [d["ls"][name][2] for d in mine] for name in rig.names}
+        n_seen, n_used = [d["n_seen"] for d in mine], [d["n_used"] for d in mine]
         row = {"position": pose["position"], "seed_n_tags": pose["n_tags"], "n_tags_detected": float(np.mean(n_seen)),
                "n_tags_used": float(np.mean(n_used)), "distance_m": dist0}
         seed_vals = {"ls": _err(pose["ls"], pose["ls_gt"]), "mds": _err(pose["mds"], C), "srls": _err(pose["srls"], C)}
@@ -316,7 +375,7 @@ def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool, tick: Ti
 
 
 def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None,
-              progress: ProgressFn | None = None) -> ExperimentResult:
+              execution: ExecutionConfig | None = None, progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 002 Tables 6-9 in simulation (the three-camera rig in BC129).
 
     The main tables use AprilTag 3 with the library's own edge refinement (``refine_edges``, the
@@ -330,17 +389,21 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None,
     quick : bool
         One rendering per position (10 in the full run) and a smaller noise-model fit.
     repeats : int, optional
+    execution : ExecutionConfig or Executor, optional
+        Where the noise-model poses and the renderings are made and solved (None: this process); the result does
+        not depend on it.
     progress : callable, optional
-        ``progress(done, total)`` after each rendering of the rig (two passes of 7 positions).
+        ``progress(done, total)`` after each rendering of the rig (two passes of the noise-model poses and of the
+        7 positions).
 
     Returns
     -------
     ExperimentResult
     """
     n_rep = repeats or (1 if quick else 10)
-    tick = Ticks(progress, 2 * len(bc129_rig_poses()) * n_rep)
-    rows, cells6, cells9, all_ratio, noise, fit_info = _bc129_pass(seed, quick, n_rep, True, tick)
-    rows_p, _, _, ratio_p, noise_p, _ = _bc129_pass(seed, quick, n_rep, False, tick)
+    tick = Ticks(progress, 2 * ((4 if quick else 20) + len(bc129_rig_poses()) * n_rep))
+    rows, cells6, cells9, all_ratio, noise, fit_info = _bc129_pass(seed, quick, n_rep, True, execution, tick)
+    rows_p, _, _, ratio_p, noise_p, _ = _bc129_pass(seed, quick, n_rep, False, execution, tick)
     plain_keys = ("srls", "srls_2d", "average", "rig_joint")
     cells_p = []
     for row, rp in zip(rows, rows_p):

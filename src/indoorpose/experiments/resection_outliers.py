@@ -4,6 +4,9 @@ Random scenes: 8-40 points on 2-3 walls, 1-8 m from the camera, image noise 0.3-
 fraction of the observations carrying gross errors of 3-30 px. Unit weight, Tukey weight and
 OpenCV (SQPNP + ``solvePnPRefineLM``; ``solvePnPRansac``; RANSAC followed by LM on its inliers)
 solve the same inputs; we report the median and 90th percentile camera-centre error.
+
+Scene ``k`` of outlier level ``i`` is drawn from its own stream, ``default_rng([seed, i, k])``, so the scenes
+can be solved in batches on workers (``execution``) with the same result as in this process.
 """
 
 from __future__ import annotations
@@ -14,7 +17,8 @@ import cv2
 import numpy as np
 
 from indoorpose.camera import Camera
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import line_figure
 from indoorpose.geometry import pose_from_rvec_tvec
 from indoorpose.sim.sites import seed_table
@@ -112,7 +116,28 @@ def _finite(v: float) -> float | None:
     return v if np.isfinite(v) else None
 
 
+#: scenes per task: one scene takes about 15 ms, a task's round trip about 5 ms
+_BATCH = 25
+
+
+def _scene_errors(seed: int, level: int, first: int, stop: int, camera: Camera) -> list[dict[str, float]]:
+    """Camera-centre errors [m] of every method on scenes ``first..stop-1`` of outlier level ``LEVELS[level]``;
+    ``inf`` where a method failed. Scene ``k`` is drawn from ``default_rng([seed, level, k])``."""
+    out = []
+    for k in range(first, stop):
+        world, pixels, R, C, _ = random_scene(np.random.default_rng([seed, level, k]), camera, LEVELS[level])
+        est = {}
+        for w in ("unit", "tukey"):
+            r = resect(world, pixels, camera, weighting=w)
+            if r.ok:
+                est[w] = r.camera_center
+        est.update(_opencv_estimates(world, pixels, camera))
+        out.append({m: float(np.linalg.norm(est[m] - C)) if m in est else float("inf") for m in METHODS})
+    return out
+
+
 def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | None = None,
+                           execution: ExecutionConfig | None = None,
                            progress: ProgressFn | None = None) -> ExperimentResult:
     """Run the experiment.
 
@@ -123,32 +148,26 @@ def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | Non
         40 scenes per level instead of 300.
     trials : int, optional
         Scenes per outlier level (overrides ``quick``).
+    execution : ExecutionConfig or Executor, optional
+        Where the batches of scenes are solved (None: this process); the result does not depend on it.
+    progress : callable, optional
+        ``progress(done, total)`` after each batch of scenes.
 
     Returns
     -------
     ExperimentResult
     """
-    rng = np.random.default_rng(seed)
     camera = Camera(1000.0, 1000.0, 639.5, 359.5, (-0.05, 0.01, 0.0, 0.0), 1280, 720)
     n_trials = trials or (40 if quick else 300)
+    tasks = [(seed, i, a, min(a + _BATCH, n_trials), camera) for i in range(len(LEVELS))
+             for a in range(0, n_trials, _BATCH)]
+    batches = parallel_map(_scene_errors, tasks, execution, Ticks(progress, len(tasks)))
     errors = {lvl: {m: [] for m in METHODS} for lvl in LEVELS}
-    failures = {lvl: {m: 0 for m in METHODS} for lvl in LEVELS}
-    tick = Ticks(progress, len(LEVELS) * n_trials)
-    for lvl in LEVELS:
-        for _ in tick.over(range(n_trials)):
-            world, pixels, R, C, _ = random_scene(rng, camera, lvl)
-            est = {}
-            for w in ("unit", "tukey"):
-                r = resect(world, pixels, camera, weighting=w)
-                if r.ok:
-                    est[w] = r.camera_center
-            est.update(_opencv_estimates(world, pixels, camera))
+    for (_, i, *_), batch in zip(tasks, batches):
+        for scene in batch:
             for m in METHODS:
-                if m in est:
-                    errors[lvl][m].append(float(np.linalg.norm(est[m] - C)))
-                else:
-                    failures[lvl][m] += 1
-                    errors[lvl][m].append(float("inf"))
+                errors[LEVELS[i]][m].append(scene[m])
+    failures = {lvl: {m: int(np.count_nonzero(np.isinf(errors[lvl][m]))) for m in METHODS} for lvl in LEVELS}
     rows = []
     table = []
     for lvl in LEVELS:
