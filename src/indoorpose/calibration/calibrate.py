@@ -11,6 +11,7 @@ from typing import Callable, Literal, Sequence
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from indoorpose.camera import Camera
 
@@ -169,7 +170,10 @@ def _run(obj, img, image_size, config: CalibrationConfig):
         K0 = np.array([[max(W, H), 0, (W - 1) / 2], [0, max(W, H), (H - 1) / 2], [0, 0, 1]], float)
         flags |= cv2.CALIB_USE_INTRINSIC_GUESS
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
-    out = cv2.calibrateCameraExtended(obj, img, image_size, K0, None, flags=flags, criteria=crit)
+    # OpenCV's LAPACK (its own OpenBLAS) on one thread: with more, the standard deviations' sums run in another
+    # order, and their last digits would depend on the machine's cores and on where the calibration runs
+    with threadpool_limits(1, user_api="blas"):
+        out = cv2.calibrateCameraExtended(obj, img, image_size, K0, None, flags=flags, criteria=crit)
     rms, K, d, rvecs, tvecs, std_in, _, per_view = out
     return rms, K, d.ravel(), rvecs, tvecs, std_in.ravel(), per_view.ravel()
 
@@ -270,9 +274,16 @@ class ConvergenceResult:
                 "stable_from": self.stable_from, "tolerance": self.tolerance}
 
 
+def _intrinsics_of(obj, img, image_size, config: CalibrationConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(fx, fy, cx, cy)`` [px] and their standard deviations from one calibration of these views."""
+    _, K, _, _, _, s, _ = _run(obj, img, image_size, config)
+    return np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]]), s[:4]
+
+
 def calibration_convergence(views: Sequence[PatternView], image_size: tuple[int, int],
                             config: CalibrationConfig | None = None, counts: Sequence[int] | None = None,
-                            tolerance: float = 0.005, progress: Callable[[], None] | None = None) -> ConvergenceResult:
+                            tolerance: float = 0.005, progress: Callable[[], None] | None = None,
+                            map_tasks: Callable[[Callable, list[tuple]], list] | None = None) -> ConvergenceResult:
     """Calibrate with the first n views for each n (seed 002 Fig. 10-12), without outlier rejection.
 
     Parameters
@@ -286,7 +297,11 @@ def calibration_convergence(views: Sequence[PatternView], image_size: tuple[int,
     tolerance : float
         Relative band around the all-views focal lengths that defines ``stable_from``.
     progress : callable, optional
-        Called with no argument after each calibration (one per count).
+        Called with no argument after each calibration (one per count, and one with all views), when
+        ``map_tasks`` is not given.
+    map_tasks : callable, optional
+        ``map_tasks(fn, tasks) -> [fn(*t) for t in tasks]`` in order, anywhere (an experiment passes one that sends
+        the calibrations to workers); they are independent, so the result does not depend on where they run.
     """
     config = config or CalibrationConfig()
     data = [_check_view(v) for v in views]
@@ -295,16 +310,19 @@ def calibration_convergence(views: Sequence[PatternView], image_size: tuple[int,
     counts = np.array(sorted(set(int(n) for n in (counts or range(config.min_views, len(data) + 1)))))
     if counts.min() < 3 or counts.max() > len(data):
         raise ValueError(f"counts must lie in [3, {len(data)}]")
-    vals, stds = [], []
-    for n in counts:
-        _, K, _, _, _, s, _ = _run([o for o, _ in data[:n]], [i for _, i in data[:n]], image_size, config)
-        vals.append([K[0, 0], K[1, 1], K[0, 2], K[1, 2]])
-        stds.append(s[:4])
-        if progress is not None:
-            progress()
-    v = np.array(vals)
-    _, Kall, *_ = _run([o for o, _ in data], [i for _, i in data], image_size, config)
-    ok = (np.abs(v[:, 0] / Kall[0, 0] - 1) <= tolerance) & (np.abs(v[:, 1] / Kall[1, 1] - 1) <= tolerance)
+    tasks = [([o for o, _ in data[:n]], [i for _, i in data[:n]], image_size, config) for n in (*counts, len(data))]
+    if map_tasks is None:
+        done = []
+        for t in tasks:
+            done.append(_intrinsics_of(*t))
+            if progress is not None:
+                progress()
+    else:
+        done = map_tasks(_intrinsics_of, tasks)
+    v = np.array([d[0] for d in done[:-1]])
+    stds = [d[1] for d in done[:-1]]
+    fx_all, fy_all = done[-1][0][:2]
+    ok = (np.abs(v[:, 0] / fx_all - 1) <= tolerance) & (np.abs(v[:, 1] / fy_all - 1) <= tolerance)
     stable = None
     for k in range(len(counts)):
         if ok[k:].all():

@@ -7,6 +7,9 @@ not different enough for a good calibration". We render 64 photos of a 9 x 6 che
 through a camera with the seed's final intrinsics (fx 1256, fy 1252, cx 694, cy 373 px, 1280 x 720),
 the first 20 from nearly frontal poses (tilt <= 4 degrees) and the rest from varied ones (tilt <= 45
 degrees), and calibrate with the first n images.
+
+The poses are drawn from ``default_rng([seed, 71])``; photo ``k``'s image noise from ``default_rng([seed, 71, k])``.
+The photos and the calibrations are tasks where ``execution`` says, with the same result anywhere.
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ from indoorpose.calibration import (
     calibrate_views,
     calibration_convergence,
 )
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.sim.boards import board_views, render_board, seed002_webcam
 from indoorpose.tables import format_table
 
@@ -33,9 +37,17 @@ SEED_FX = {10: 1290.0, 20: 1290.0, 21: 1257.0, 25: 1255.0}
 SEED_FINAL = {"fx": 1256.0, "fy": 1252.0, "cx": 694.0, "cy": 373.0}
 
 
+def _photo(pattern: Pattern, camera, view, seed: int, k: int) -> PatternView | None:
+    """Photo ``k`` rendered (noise from ``default_rng([seed, 71, k])``) and the pattern detected in it; None if not."""
+    det = pattern.detect(render_board(pattern, camera, view, np.random.default_rng([seed, 71, k])))
+    return None if det is None else PatternView(f"photo {k + 1}", det.image_points, det.object_points)
+
+
 def run_calibration_convergence(seed: int = 0, quick: bool = False, out_dir: str | None = None,
+                                execution: ExecutionConfig | None = None,
                                 progress: ProgressFn | None = None) -> ExperimentResult:
-    """Calibrate with the first n of 64 rendered photos (32 with ``quick``), n = 10..all."""
+    """Calibrate with the first n of 64 rendered photos (32 with ``quick``), n = 10..all; the photos and the
+    calibrations are tasks where ``execution`` says (None: this process)."""
     n_total, n_frontal = (32, 10) if quick else (64, 20)
     camera = seed002_webcam()
     if quick:
@@ -44,19 +56,17 @@ def run_calibration_convergence(seed: int = 0, quick: bool = False, out_dir: str
     rng = np.random.default_rng([seed, 71])
     poses = (board_views(pattern, camera, rng, n_frontal, max_tilt_deg=4.0, fill=(0.45, 0.6))
              + board_views(pattern, camera, rng, n_total - n_frontal))
-    views = []
-    # units: a photo rendered and detected; each calibration of the convergence counts 4 (about its time)
-    tick = Ticks(progress, 5 * len(poses))
-    for k, v in tick.over(enumerate(poses)):
-        det = pattern.detect(render_board(pattern, camera, v, rng))
-        if det is not None:
-            views.append(PatternView(f"photo {k + 1}", det.image_points, det.object_points))
+    # units: a photo rendered and detected, a calibration of the convergence
+    tick = Ticks(progress, 2 * len(poses))
+    photos = parallel_map(_photo, [(pattern, camera, v, seed, k) for k, v in enumerate(poses)], execution, tick)
+    views = [v for v in photos if v is not None]
     config = CalibrationConfig(min_views=6)
     full = calibrate_views(views, camera.image_size, config)
     kept = [v for v, r in zip(views, full.views) if r.used]
     counts = list(range(5 if quick else 10, len(kept) + 1))
-    tick.total = len(poses) + 4 * len(counts)  # now that the views kept are known
-    conv = calibration_convergence(kept, camera.image_size, config, counts, progress=lambda: tick(4))
+    tick.total = len(poses) + len(counts) + 1  # now that the views kept are known
+    conv = calibration_convergence(kept, camera.image_size, config, counts,
+                                   map_tasks=lambda fn, tasks: parallel_map(fn, tasks, execution, tick))
     truth = {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy}
     rows, cells = [], []
     show = [n for n in counts if n in (5, 8, 10, 15, 20, 21, 22, 25, 30, 32, 40, 50, 64) or n == counts[-1]]
