@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, TypeVar
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator, TypeVar
 
 from indoorpose.execution import ExecutionConfig
 
+if TYPE_CHECKING:
+    from indoorpose.execution import Executor
+
 T = TypeVar("T")
 
-__all__ = ["Experiment", "ExperimentResult", "Ticks", "ProgressFn", "parallel_map"]
+__all__ = ["Experiment", "ExperimentResult", "Ticks", "ProgressFn", "executor_for", "parallel_map"]
 
 #: ``progress(done, total)``: called by an experiment after each unit of its work (a repetition, a tour)
 ProgressFn = Callable[[int, int], None]
@@ -127,6 +131,23 @@ class Experiment:
         return result
 
 
+@contextmanager
+def executor_for(execution=None) -> Iterator["Executor"]:
+    """An :class:`~indoorpose.execution.Executor` for ``execution``: the executor itself, or one started for a
+    config (None: this process) and closed at the end of the ``with`` block; for an experiment that shares a value
+    among its tasks (:meth:`~indoorpose.execution.Executor.share`)."""
+    from indoorpose.execution import Executor
+
+    if isinstance(execution, Executor):
+        yield execution
+        return
+    ex = Executor(execution or ExecutionConfig("serial"))
+    try:
+        yield ex
+    finally:
+        ex.close()
+
+
 def parallel_map(fn, tasks: list[tuple], execution=None, tick: Ticks | None = None) -> list:
     """``[fn(*t) for t in tasks]`` where ``execution`` says, results in task order; ``tick()`` after each result.
     Each task carries its own seed, so the results do not depend on the workers.
@@ -143,24 +164,17 @@ def parallel_map(fn, tasks: list[tuple], execution=None, tick: Ticks | None = No
     RuntimeError
         A task raised (an experiment's task failing is a bug): the first failure, named.
     """
-    from indoorpose.execution import Executor
-
     tick = tick or Ticks(None, len(tasks))
     names = [f"{getattr(fn, '__name__', 'task')} #{k}" for k in range(len(tasks))]
-    if isinstance(execution, Executor):
-        ex, owned = execution, False
-    else:
-        ex, owned = Executor(execution or ExecutionConfig("serial")), True
-    before = len(ex.summary.failed)
-    saved = ex.progress
-    ex.progress = lambda done, total: tick(1)
-    try:
-        out = ex.map(fn, tasks, names)
-    finally:
-        ex.progress = saved
-        if owned:
-            ex.close()
-    failed = ex.summary.failed[before:]
+    with executor_for(execution) as ex:
+        before = len(ex.summary.failed)
+        saved = ex.progress
+        ex.progress = lambda done, total: tick(1)
+        try:
+            out = ex.map(fn, tasks, names)
+        finally:
+            ex.progress = saved
+        failed = ex.summary.failed[before:]
     if failed:
         f = failed[0]
         raise RuntimeError(f"{f.name} failed ({len(failed)} of {len(tasks)} tasks): {f.error}\n{f.detail}")

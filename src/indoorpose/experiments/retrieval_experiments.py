@@ -24,7 +24,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.execution import ExecutionConfig
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
+from indoorpose.experiments._base import (
+    Experiment,
+    ExperimentResult,
+    ProgressFn,
+    Ticks,
+    executor_for,
+    parallel_map,
+)
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.experiments.omniview_experiments import (
     N_SECTORS,
@@ -129,8 +136,31 @@ GIRC_VARIANTS = {  # panoramas of 24 x 128: 2 x 2 granules for the threshold and
 }
 
 
-def run_retrieval(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
-    """GIRC vs plain baselines on the store's place database: recall@1/5 within 2 m, query times."""
+#: queries per task: a GIRC query over the full store's 2,223 places takes 8-60 ms
+_QUERIES_PER_TASK = 100
+
+
+def _rank(index, config: GircConfig | None, queries: NDArray[np.uint8]) -> list[NDArray[np.float64]]:
+    """The poses (5, 3) of the 5 best places for each grey query (N, H, W) in ``index``: GIRC descriptors of
+    ``config`` compared with every circular shift, or (``config`` None) the baseline index's own comparison."""
+    if config is None:
+        return [index.query(g, 5).poses for g in queries]
+    return [index.query(describe(g, config), 5, circular=True).poses for g in queries]
+
+
+def run_retrieval(seed: int = 0, quick: bool = False, execution: ExecutionConfig | None = None,
+                  progress: ProgressFn | None = None) -> ExperimentResult:
+    """GIRC vs plain baselines on the store's place database: recall@1/5 within 2 m, query times.
+
+    The store, its database and the query tours are drawn here; the queries are ranked in batches of
+    ``_QUERIES_PER_TASK``, tasks where ``execution`` says (None: this process), with the same recall anywhere. The
+    query times are measured here, one query at a time, after the batches.
+    """
+    with executor_for(execution) as ex:
+        return _retrieval(seed, quick, ex, progress)
+
+
+def _retrieval(seed: int, quick: bool, ex, progress: ProgressFn | None) -> ExperimentResult:
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 50])
     db_pan = _node_db_images(world, rng)
@@ -138,7 +168,7 @@ def run_retrieval(seed: int = 0, quick: bool = False, progress: ProgressFn | Non
     poses = world.graph.poses
     n_tours, step = (2, 6) if quick else (10, 4)
     q_pan, q_truth = [], []
-    tick = Ticks(progress, n_tours + len(GIRC_VARIANTS) + 3)  # query tours, then each method's queries
+    tick = Ticks(progress, n_tours)  # query tours; the batches are added once their number is known
     for _ in tick.over(range(n_tours)):
         tour, pan = _unknown_views(world, rng, 30.0 if quick else 100.0)
         q_pan.append(pan[::step])
@@ -146,6 +176,14 @@ def run_retrieval(seed: int = 0, quick: bool = False, progress: ProgressFn | Non
     q_pan = np.concatenate(q_pan)
     q_truth = np.concatenate(q_truth)
     q_grey = grey_panoramas(q_pan)
+    batches = [q_grey[a:a + _QUERIES_PER_TASK] for a in range(0, len(q_grey), _QUERIES_PER_TASK)]
+    tick.total = n_tours + (len(GIRC_VARIANTS) + 2) * len(batches) + 1
+
+    def ranked_by(index, config):
+        shared = ex.share(index)
+        parts = parallel_map(_rank, [(shared, config, q) for q in batches], ex, tick)
+        return [p for part in parts for p in part]
+
     rows, cells = [], []
 
     def add(name, ranked, ms_db, ms_1k=None, ms_10k=None):
@@ -156,20 +194,17 @@ def run_retrieval(seed: int = 0, quick: bool = False, progress: ProgressFn | Non
         cells.append([name, f"{r1:.1f}", f"{r5:.1f}", f"{ms_db:.2f}",
                       "-" if ms_1k is None else f"{ms_1k:.2f}", "-" if ms_10k is None else f"{ms_10k:.2f}"])
 
-    for name, cfg in tick.over(GIRC_VARIANTS.items()):
+    for name, cfg in GIRC_VARIANTS.items():
         index = GircIndex.from_images(list(db_grey), poses=poses, config=cfg)
-        qs = [describe(g, cfg) for g in q_grey]
-        ranked = [index.query(q, 5, circular=True).poses for q in qs]
-        ms_db = _time_ms(lambda: index.query(qs[0], 5, circular=True))
+        ranked = ranked_by(index, cfg)
+        q0 = describe(q_grey[0], cfg)
+        ms_db = _time_ms(lambda: index.query(q0, 5, circular=True))
         big = {n: _tiled(index, n) for n in (1000, 10000)}
-        add(name, ranked, ms_db, *[_time_ms(lambda b=big[n]: b.query(qs[0], 5, circular=True)) for n in (1000, 10000)])
+        add(name, ranked, ms_db, *[_time_ms(lambda b=big[n]: b.query(q0, 5, circular=True)) for n in (1000, 10000)])
     hist = HistogramIndex(list(db_grey), poses=poses)
-    add("grey histogram intersection", [hist.query(g, 5).poses for g in q_grey], _time_ms(lambda: hist.query(q_grey[0])))
-    tick()
+    add("grey histogram intersection", ranked_by(hist, None), _time_ms(lambda: hist.query(q_grey[0])))
     tiny = TinyImageIndex(list(db_grey), poses=poses, size=(32, 6), circular=True)
-    add("tiny image correlation (32 x 6, circular)", [tiny.query(g, 5).poses for g in q_grey],
-        _time_ms(lambda: tiny.query(q_grey[0])))
-    tick()
+    add("tiny image correlation (32 x 6, circular)", ranked_by(tiny, None), _time_ms(lambda: tiny.query(q_grey[0])))
     # the omniview filter's own view comparison, for reference
     mcl = OmniviewMCL(world.graph, MCLConfig(n_samples=10, n_grounded=0), np.random.default_rng(0))
     feats = sector_features(q_pan, N_SECTORS)
