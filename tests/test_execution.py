@@ -311,18 +311,30 @@ def test_ctrl_c_stops_the_run_and_leaves_no_partial_file(walk40, tmp_path):
 
 
 def test_experiments_whose_runs_are_tasks_give_the_same_figures_on_two_workers():
-    """The experiments that draw their data here and send the runs to workers: which they are, and that one of them
-    (coded-blunders, the cheapest) gives the identical result on a LocalCluster of two workers as in this process."""
+    """Every experiment with repeated runs sends them to workers (coded-weights has one image and nothing to
+    repeat); a sample of them, on one LocalCluster of two workers, gives the same result as in this process, each
+    of its runs drawing from its own seeded stream. calibration-convergence is among them: its standard
+    deviations came out of OpenBLAS's threads differently in the last digits until the calibration ran on one."""
     import json
 
+    from indoorpose.execution import Executor
     from indoorpose.experiments import EXPERIMENTS, get_experiment
+    from indoorpose.experiments.calibration_experiment import run_calibration_convergence
+    from indoorpose.experiments.illumination_experiment import run_illumination
+    from indoorpose.experiments.ranging_experiments import run_corner_room_ranging
+    from indoorpose.experiments.resection_outliers import run_resection_outliers
 
-    parallel = {name for name in EXPERIMENTS if get_experiment(name).parallel}
-    assert parallel == {"omniview-sigma", "omniview-occlusion", "omniview-kidnap", "omniview-ablation",
-                        "omniview-tours", "omniview-samples", "retrieval-global", "lidar-mcl", "lidar-fusion",
-                        "startup", "coded-blunders"}
-    exp = get_experiment("coded-blunders")
-    one = exp.run(seed=1, quick=True, execution=ExecutionConfig("serial"))
-    two = exp.run(seed=1, quick=True, execution=ExecutionConfig("local", 2))
-    assert json.dumps(two.summary, sort_keys=True) == json.dumps(one.summary, sort_keys=True)
-    assert two.text == one.text
+    assert {name for name in EXPERIMENTS if not get_experiment(name).parallel} == {"coded-weights"}
+    runs = {"coded-blunders": lambda ex: get_experiment("coded-blunders").run(seed=1, quick=True, execution=ex),
+            "resection-outliers": lambda ex: run_resection_outliers(seed=2, trials=30, execution=ex),
+            "corner-room-ranging": lambda ex: run_corner_room_ranging(seed=2, repeats=3, execution=ex),
+            "omniview-illumination": lambda ex: run_illumination(seed=2, frames=45, execution=ex),
+            "calibration-convergence": lambda ex: run_calibration_convergence(seed=2, quick=True, execution=ex)}
+    one = {name: run(ExecutionConfig("serial")) for name, run in runs.items()}
+    with Executor(ExecutionConfig("local", 2)) as ex:
+        two = {name: run(ex) for name, run in runs.items()}
+        assert ex.summary.tasks >= 8 + 3 + 3 + 60 and not ex.summary.failed
+    for name in runs:
+        assert json.dumps(two[name].rows, sort_keys=True) == json.dumps(one[name].rows, sort_keys=True), name
+        assert json.dumps(two[name].summary, sort_keys=True) == json.dumps(one[name].summary, sort_keys=True), name
+        assert two[name].text == one[name].text, name

@@ -74,11 +74,11 @@ def _bins(ratio: np.ndarray, weight: np.ndarray) -> dict:
 
 def run_coded_weights(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None) -> ExperimentResult:
     """Seed 000 Figs. 10/11: residuals and Tukey weights of experiment 1's group 1, the seed's and ours."""
-    rng = np.random.default_rng(seed)
     cam = sony_qx1_camera(0.25 if quick else 1.0)
-    scene = exp1_scene(rng)
+    scene = exp1_scene(np.random.default_rng(seed))
     tick = Ticks(progress, 1)
-    # the same draws as coded-exp1's group 1: the look-at jitter, then the station's view
+    # the same draws as coded-exp1's group 1 (its station 0's stream): the look-at jitter, then the station's view
+    rng = np.random.default_rng([seed, 0])
     target = scene.look_at + rng.normal(0, 0.1, 3)
     view = station_view(scene.world, cam, scene.truths[0], target, rng, up=tuple(scene.up))
     tick()

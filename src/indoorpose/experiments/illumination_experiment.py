@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks
+from indoorpose.execution import ExecutionConfig
+from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import line_figure
 from indoorpose.imaging.illumination import (
     IlluminationController,
@@ -42,10 +43,14 @@ def illumination_schedule(t: int) -> tuple[float, float]:
     return L, tau
 
 
-def run_illumination(seed: int = 0, quick: bool = False, frames: int | None = None,
-                     progress: ProgressFn | None = None) -> ExperimentResult:
-    """Feature deviation per frame with no control, the PID on the reference ring, the image-based fallback."""
-    n = frames or (120 if quick else 180)
+#: the three cameras: fixed iris and gains, the PID on the reference ring, the image-based fallback
+_MODES = ("none", "pid", "image")
+
+
+def _deviations(seed: int, n: int, mode: str) -> list[float]:
+    """One camera (``mode`` of :data:`_MODES`) over frames 0..n-1 of the schedule: the sector features' mean
+    absolute deviation from those at frame 0, per frame. The store and its view are drawn from
+    ``default_rng([seed, 50])``, the same for every camera."""
     rng = np.random.default_rng([seed, 50])
     plan = make_store(rng)
     pano = render_panoramas(plan, np.array([[6.0, 1.2, 0.4]]), Viewing(pixel_noise=0.0, rows=32), rng)[0]
@@ -57,19 +62,28 @@ def run_illumination(seed: int = 0, quick: bool = False, frames: int | None = No
 
     base = 0.9 / 3.0  # iris that puts the ring at 0.9 under unit luminance
     ref = sector_features(un(render(np.full(3, 0.9))), 16)
-    cams = {m: SimulatedOmniCamera(render, illumination_schedule, iris=base, sensitivity=3.0)
-            for m in ("none", "pid", "image")}
+    cam = SimulatedOmniCamera(render, illumination_schedule, iris=base, sensitivity=3.0)
     ctrl = IlluminationController(un.ring_mask)
-    dev = {m: [] for m in cams}
-    tick = Ticks(progress, n)
-    for _ in tick.over(range(n)):
-        for m, cam in cams.items():
-            img = cam.grab()
-            if m == "pid":
-                ctrl.step(cam, img)
-            if m == "image":
-                img = normalize_to_reference(img, un.ring_mask)
-            dev[m].append(float(np.mean(np.abs(sector_features(un(img, check=False), 16) - ref))))
+    dev = []
+    for _ in range(n):
+        img = cam.grab()
+        if mode == "pid":
+            ctrl.step(cam, img)
+        if mode == "image":
+            img = normalize_to_reference(img, un.ring_mask)
+        dev.append(float(np.mean(np.abs(sector_features(un(img, check=False), 16) - ref))))
+    return dev
+
+
+def run_illumination(seed: int = 0, quick: bool = False, frames: int | None = None,
+                     execution: ExecutionConfig | None = None,
+                     progress: ProgressFn | None = None) -> ExperimentResult:
+    """Feature deviation per frame with no control, the PID on the reference ring, the image-based fallback; the
+    three cameras are tasks where ``execution`` says (None: this process), with the same result anywhere."""
+    n = frames or (120 if quick else 180)
+    dev = dict(zip(_MODES, parallel_map(_deviations, [(seed, n, m) for m in _MODES], execution,
+                                        Ticks(progress, len(_MODES)))))
+    cams = dev
     marks = [f for f in (0, 29, 31, 35, 40, 59, 85, 110, 125, 140, 160, 179) if f < n]
     cells = [[f, "%.2f / %.2f" % illumination_schedule(f), *(f"{dev[m][f]:.4f}" for m in cams)] for f in marks]
     windows = {"after step (40-59)": (40, 60), "colour ramp (60-110)": (60, 110), "bright ramp (110-140)": (110, 140),
