@@ -12,10 +12,11 @@
 6. Start-up of ``indoorpose locate`` on one image (the whole command, no scheduler asked for), this tree and, with
    ``--before-src DIR``, another checkout's ``src`` (the code before the execution layer).
 
-Rows 1-3 give the whole command's (or call's) wall time, the cluster's start included, and the tasks' own
-speed-up (their times added up over the wall time of the tasks). The serial ``track`` is not one core's work:
-it decodes the next frames on a second thread and OpenCV runs its own threads, so it keeps about 1.5 of this
-machine's 2 cores busy, which bounds what 2 workers can add to tracking.
+Rows 1-3 give the whole command's (or call's) wall time, the cluster's start included, the tasks' own speed-up
+(their times added up over the wall time of the tasks), and how many cores the serial run kept busy (its CPU
+time over its wall time). The serial ``track`` is not one core's work: it decodes the next frames on a second
+thread and OpenCV runs its own threads. A run that keeps ``b`` cores busy can gain at most ``2 / b`` from 2
+workers on 2 cores (the "bound" column), before the cluster's start and any contention.
 
 Targets (issue 24): speed-up at least 1.7x on 2 workers; ``locate`` on one image as fast as before.
 
@@ -27,6 +28,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -46,13 +48,19 @@ def _slow(seed: int) -> tuple[int, float, int]:
     return seed, float(np.random.default_rng(seed).random()), os.getpid()
 
 
-def _cli(args: list[str], env_src: str | None = None) -> tuple[float, subprocess.CompletedProcess]:
+def _children_cpu_s() -> float:
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return use.ru_utime + use.ru_stime
+
+
+def _cli(args: list[str], env_src: str | None = None) -> tuple[float, subprocess.CompletedProcess, float]:
+    """Run ``indoorpose ARGS``: its wall time [s], the finished process, and its CPU time [s] (all its threads)."""
     env = dict(os.environ)
     if env_src:
         env["PYTHONPATH"] = env_src
-    t0 = time.perf_counter()
+    c0, t0 = _children_cpu_s(), time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "indoorpose.cli.main", *args], capture_output=True, text=True, env=env)
-    return time.perf_counter() - t0, done
+    return time.perf_counter() - t0, done, _children_cpu_s() - c0
 
 
 def main() -> int:
@@ -88,17 +96,22 @@ def main() -> int:
         def compare(label, serial_args, parallel_args, outs):
             t = {}
             for how, extra in (("serial", serial_args), ("2 workers", parallel_args)):
-                took, done = _cli(extra)
+                took, done, cpu = _cli(extra)
                 if done.returncode not in (0,):
                     raise RuntimeError(done.stderr)
                 task_sp = re.search(r"speed-up over one worker ([0-9.]+)x", done.stderr)
-                t[how] = (took, float(task_sp.group(1)) if task_sp else float("nan"))
+                t[how] = (took, float(task_sp.group(1)) if task_sp else float("nan"), cpu / took)
             same = all(Path(a).read_bytes() == Path(b).read_bytes() for a, b in outs())
+            return row(label, t, same)
+
+        def row(label, t, same):
             sp = t["serial"][0] / t["2 workers"][0]
+            busy = t["serial"][2]
             rows.append([label, f"{t['serial'][0]:.1f}", f"{t['2 workers'][0]:.1f}", f"{sp:.2f}x",
-                         f"{t['2 workers'][1]:.2f}x", "yes" if same else "NO"])
+                         f"{t['2 workers'][1]:.2f}x", f"{busy:.2f}", f"{2 / busy:.2f}x", "yes" if same else "NO"])
             return {"serial_s": t["serial"][0], "workers2_s": t["2 workers"][0], "speedup": sp,
-                    "task_speedup": t["2 workers"][1], "identical": same}
+                    "task_speedup": t["2 workers"][1], "serial_cores_busy": busy, "bound_2_cores": 2 / busy,
+                    "identical": same}
 
         out["track"] = compare(
             f"track 8 sequences x {args.frames} frames",
@@ -110,23 +123,21 @@ def main() -> int:
             ["track", str(long), *common, "--out", str(d / "long_s.tum")],
             ["track", str(long), *common, "--out", str(d / "long_2.tum"), "--window", "2", "--workers", "2"],
             lambda: [(d / "long_s.tum", d / "long_2.tum")])
-    from indoorpose.experiments.omniview_experiments import run_omniview_sigma
+        from indoorpose.experiments.omniview_experiments import run_omniview_sigma
 
-    exp = {}
-    for how, cfg in (("serial", ExecutionConfig("serial")), ("2 workers", ExecutionConfig("local", 2))):
-        t0 = time.perf_counter()
-        with Executor(cfg) as ex:
-            res = run_omniview_sigma(0, quick=True, repeats=8, execution=ex)
-        exp[how] = (time.perf_counter() - t0, ex.summary.speedup, json.dumps(res.summary, sort_keys=True))
-    sp = exp["serial"][0] / exp["2 workers"][0]
-    same = exp["serial"][2] == exp["2 workers"][2]
-    rows.append(["omniview-sigma --quick, 8 tours", f"{exp['serial'][0]:.1f}", f"{exp['2 workers'][0]:.1f}",
-                 f"{sp:.2f}x", f"{exp['2 workers'][1]:.2f}x", "yes" if same else "NO"])
-    out["experiment"] = {"serial_s": exp["serial"][0], "workers2_s": exp["2 workers"][0], "speedup": sp,
-                         "task_speedup": exp["2 workers"][1], "identical": same}
+        exp, summaries = {}, {}
+        for how, cfg in (("serial", ExecutionConfig("serial")), ("2 workers", ExecutionConfig("local", 2))):
+            c0, t0 = time.process_time(), time.perf_counter()
+            with Executor(cfg) as ex:
+                res = run_omniview_sigma(0, quick=True, repeats=8, execution=ex)
+            took = time.perf_counter() - t0
+            exp[how] = (took, ex.summary.speedup, (time.process_time() - c0) / took)
+            summaries[how] = json.dumps(res.summary, sort_keys=True)
+        out["experiment"] = row("omniview-sigma --quick, 8 tours", exp, summaries["serial"] == summaries["2 workers"])
     print("serial against a LocalCluster of 2 workers (whole commands, the cluster's start included; tasks: "
-          "their own times over their wall time)")
-    print(table(["work", "serial s", "2 workers s", "speed-up", "tasks' speed-up", "identical"], rows))
+          "their own times over their wall time; busy: the serial run's CPU time over its wall time; bound: 2 / busy)")
+    print(table(["work", "serial s", "2 workers s", "speed-up", "tasks' speed-up", "serial busy", "bound",
+                 "identical"], rows))
 
     t0 = time.perf_counter()
     ex = Executor(ExecutionConfig("local", 2))

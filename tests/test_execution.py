@@ -110,8 +110,8 @@ def test_the_environment_sets_the_defaults(monkeypatch):
 def test_the_command_line_takes_scheduler_and_workers(capsys):
     from indoorpose.cli.main import main
 
-    assert main(["experiment", "corner-room", "--quick", "--workers", "2"]) == 2
-    assert "corner-room runs in this process" in capsys.readouterr().err
+    assert main(["experiment", "coded-weights", "--quick", "--workers", "2"]) == 2
+    assert "coded-weights runs in this process (it has no repeated runs" in capsys.readouterr().err
     assert main(["experiment", "corner-room", "--quick", "--scheduler", "serial", "--workers", "2"]) == 2
     assert "serial runs in this process" in capsys.readouterr().err
     assert main(["experiment", "omniview-kidnap", "--quick", "--jobs", "2"]) == 0

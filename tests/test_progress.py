@@ -69,12 +69,14 @@ def test_track_quiet_prints_no_progress_lines(tmp_path, capsys, monkeypatch):
 
 
 def test_experiment_progress_and_quiet(tmp_path, capsys, monkeypatch):
-    """Experiments report each repetition (done/total, time left); --quiet: nothing."""
+    """Experiments report each repetition (done/total, time left), then their tasks; --quiet: nothing."""
     from indoorpose.cli.main import main
 
     monkeypatch.setattr(_progress.LineProgress, "silent_for_s", 0.0)
     assert main(["experiment", "corner-room-ranging", "--quick", "--out", str(tmp_path)]) == 0
     err = capsys.readouterr().err.splitlines()
-    assert err[-1].startswith("experiment corner-room-ranging: 100 % (5/5 runs)") and "left" in err[-1]
+    done = [x for x in err if x.startswith("experiment corner-room-ranging: 100 % (5/5 runs)")]
+    assert done and "left" in done[0]
+    assert err[-1].startswith("experiment corner-room-ranging: 5 tasks, 0 failed, ")  # the renderings are tasks
     assert main(["experiment", "corner-room-ranging", "--quick", "--out", str(tmp_path), "--quiet"]) == 0
     assert capsys.readouterr().err == ""
