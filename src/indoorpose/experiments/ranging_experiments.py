@@ -159,6 +159,9 @@ def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | N
                           f"{seed_row[1]:.3f}" if seed_row else "-", f"{100 * seed_row[2]:.2f}%" if seed_row else "-",
                           "(%.3f, %.3f, %.3f)" % tuple(est), f"{rms:.3f}", f"{100 * rms / dist0:.2f}%",
                           row["failed"]])
+    ideal = next(iter(scen))
+    median = {m: float(np.nanmedian(errs[(ideal, m)])) / dist0 for m in methods}
+    over2 = int(np.count_nonzero(np.asarray(errs[(ideal, "mds")]) > 0.02 * dist0))
     text = "\n".join([
         f"corner-room-ranging: seed 002 Table 4 in simulation ({n_rep} renderings of position 1; "
         f"6 of {np.mean(n_det):.1f} detected tags drawn per rendering; AprilTag 36h11, {CORNER_ROOM_SIZE_M} m)",
@@ -167,12 +170,18 @@ def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | N
         format_table(["scenario", "method", "ground truth", "seed computed", "seed RMSE", "seed ratio",
                       "our computed", "our RMSE", "our ratio", "failed"], cells),
         "",
-        "Reading: with exact tag sizes the distance methods come within about 1 % here. A tag-size error "
+        "median error ratio, exact tag sizes: " + ", ".join(
+            f"{label[m]} {100 * median[m]:.2f}%" for m in methods)
+        + f"; renderings over 2 % (MDS): {over2} of {n_rep}",
+        "",
+        "Reading: with exact tag sizes the distance methods' median error is the figure to compare; their RMS is "
+        "pulled up by the few renderings with an error of several percent. A tag-size error "
         "scales every camera-frame position: the 12-parameter LS is affine and absorbs it exactly, the "
         "rigid LS, MDS and SRLS cannot. That gives the size of the seed's gap (LS ~1 %, MDS/SRLS ~6 %); its "
         "direction depends on the sign of the size error and on the seed's other, unknown errors.",
     ])
     summary = {f"{sc}/{m}_error_ratio": _rms(errs[(sc, m)]) / dist0 for sc in scen for m in methods}
+    summary.update({f"ideal/{m}_median_error_ratio": median[m] for m in methods})
     summary["repeats"] = n_rep
     return ExperimentResult(text, rows, summary)
 
