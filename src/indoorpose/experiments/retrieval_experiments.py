@@ -168,8 +168,7 @@ def _retrieval(seed: int, quick: bool, ex, progress: ProgressFn | None) -> Exper
     poses = world.graph.poses
     n_tours, step = (2, 6) if quick else (10, 4)
     q_pan, q_truth = [], []
-    tick = Ticks(progress, n_tours)  # query tours; the batches are added once their number is known
-    for _ in tick.over(range(n_tours)):
+    for _ in range(n_tours):  # under half a second each
         tour, pan = _unknown_views(world, rng, 30.0 if quick else 100.0)
         q_pan.append(pan[::step])
         q_truth.append(tour.truth[::step])
@@ -177,7 +176,7 @@ def _retrieval(seed: int, quick: bool, ex, progress: ProgressFn | None) -> Exper
     q_truth = np.concatenate(q_truth)
     q_grey = grey_panoramas(q_pan)
     batches = [q_grey[a:a + _QUERIES_PER_TASK] for a in range(0, len(q_grey), _QUERIES_PER_TASK)]
-    tick.total = n_tours + (len(GIRC_VARIANTS) + 2) * len(batches) + 1
+    tick = Ticks(progress, (len(GIRC_VARIANTS) + 2) * len(batches) + 1)  # each method's batches, then SOC
 
     def ranked_by(index, config):
         shared = ex.share(index)
