@@ -151,6 +151,9 @@ def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
     from indoorpose.cli._progress import LineProgress
 
     monkeypatch.setattr(LineProgress, "silent_for_s", 0.0)  # every 10 % step printed, however fast the run
+    # in this process: a cluster's start costs more than these short runs gain; the runs on workers are checked
+    # against these by tests/test_execution.py, and test_progress runs an experiment on the default cluster
+    monkeypatch.setenv("INDOORPOSE_SCHEDULER", "serial")
     path = tmp_path / "out.json"
     assert main(["experiment", name, "--quick", "--seed", "1", "--json", str(path), "--out", str(tmp_path)]) == 0
     got = capsys.readouterr()
