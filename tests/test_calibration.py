@@ -102,6 +102,10 @@ def test_frontal_views_leave_the_focal_length_unsettled():
     assert err[-1] < 0.005
     assert conv.stable_from is not None and conv.stable_from > 8
     assert conv.to_dict()["counts"] == [6, 8, 12, 18]
+    # the calibrations are independent: mapped elsewhere (here in reverse order, answered in order) they agree
+    backwards = calibration_convergence(views, (640, 480), counts=[6, 8, 12, 18],
+                                        map_tasks=lambda fn, tasks: [fn(*t) for t in tasks[::-1]][::-1])
+    assert backwards.to_dict() == conv.to_dict()
 
 
 def test_parse_size():

@@ -179,6 +179,10 @@ def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
             assert {"ls", "mds", "srls", "rig_joint"} <= set(p)
             assert set(p["srls"]) >= {"rmse_m", "error_ratio", "seed_rmse_m", "seed_error_ratio"}
             assert p["rig_joint"]["rmse_m"] < p["average"]["rmse_m"]  # the joint resection beats the average
+    if name == "corner-room-ranging":  # half the errors are at least the median, so RMS >= median / sqrt(2)
+        for m in ("mds", "mds-smacof", "srls", "ls", "ls_rigid"):
+            median = data["summary"][f"ideal/{m}_median_error_ratio"]
+            assert 0 < median <= np.sqrt(2) * data["summary"][f"ideal/{m}_error_ratio"] + 1e-12
     if name == "retrieval":
         methods = {r["method"]: r for r in data["rows"]}
         assert "grey histogram intersection" in methods and "GIRC rough entropy + Gaussian (seed)" in methods

@@ -117,11 +117,13 @@ class Experiment:
         kwargs = {"seed": seed, "quick": quick}
         if out_dir is not None and "out_dir" in params:
             kwargs["out_dir"] = out_dir
-        if execution is not None and "execution" in params:
-            kwargs["execution"] = execution
         if progress is not None and "progress" in params:
             kwargs["progress"] = progress
-        result = self.function(**kwargs)
+        if execution is not None and "execution" in params:
+            with executor_for(execution) as ex:  # one cluster for every batch of runs, however many there are
+                result = self.function(**kwargs, execution=ex)
+        else:
+            result = self.function(**kwargs)
         if out_dir is not None:
             folder = Path(out_dir)
             folder.mkdir(parents=True, exist_ok=True)

@@ -58,10 +58,12 @@ def _calibrated(cam: Camera, rng: np.random.Generator) -> Camera:
 
 
 #: the methods on the exact map and calibration, then those on a surveyed map and a perturbed calibration
-_IDEAL = ("unit", "tukey", "tukey-centre", "ls12")
-_REAL = {"real-unit": LocateConfig(resection=ResectionConfig(weighting="unit")),
-         "real-tukey": LocateConfig(resection=ResectionConfig(weighting="tukey")),
-         "real-ls12": LocateConfig(method="ls", ls_model="affine12")}
+_IDEAL = {"unit": LocateConfig(resection=ResectionConfig(weighting="unit")),
+          "tukey": LocateConfig(resection=ResectionConfig(weighting="tukey")),
+          "tukey-centre": LocateConfig(observations="center"),
+          # the seed's method: the 12-parameter LS of the tags' poses in the camera frame (section 6.3)
+          "ls12": LocateConfig(method="ls", ls_model="affine12")}
+_REAL = {f"real-{m}": _IDEAL[m] for m in ("unit", "tukey", "ls12")}
 
 
 @lru_cache(maxsize=1)
@@ -70,11 +72,7 @@ def _scene() -> tuple[SiteMap, Camera, Renderer, dict[str, Localizer]]:
     site = corner_room_site()
     cam = seed002_camera()
     renderer = Renderer(site, cam, RenderOptions(noise_std=3.0, blur_sigma=0.7, gradient=0.2), room=corner_room())
-    locs = {w: Localizer(site, cam, LocateConfig(resection=ResectionConfig(weighting=w))) for w in ("unit", "tukey")}
-    locs["tukey-centre"] = Localizer(site, cam, LocateConfig(observations="center"))
-    # the seed's method: the 12-parameter LS of the tags' poses in the camera frame (section 6.3)
-    locs["ls12"] = Localizer(site, cam, LocateConfig(method="ls", ls_model="affine12"))
-    return site, cam, renderer, locs
+    return site, cam, renderer, {m: Localizer(site, cam, config) for m, config in _IDEAL.items()}
 
 
 def _rendering(seed: int, i: int, j: int, S: np.ndarray) -> tuple[int, dict[str, float]]:
@@ -87,15 +85,11 @@ def _rendering(seed: int, i: int, j: int, S: np.ndarray) -> tuple[int, dict[str,
     R = look_at(S, aim, roll=rng.normal(0, 0.02))
     view = renderer.render(R, S, rng)
     dets = locs["unit"].detector.detect(view.image)
-    errs = {}
-    for m, loc in locs.items():
-        r = loc.locate_detections(dets)
-        errs[m] = float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan")
     surveyed, calibrated = _surveyed(site, rng), _calibrated(cam, rng)
-    for m, config in _REAL.items():
-        r = Localizer(surveyed, calibrated, config).locate_detections(dets)
-        errs[m] = float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan")
-    return len(dets), errs
+    locs = {**locs, **{m: Localizer(surveyed, calibrated, config) for m, config in _REAL.items()}}
+    results = {m: loc.locate_detections(dets) for m, loc in locs.items()}
+    return len(dets), {m: float(np.linalg.norm(r.camera_center - S)) if r.ok else float("nan")
+                       for m, r in results.items()}
 
 
 def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = None,
@@ -120,7 +114,7 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
     ExperimentResult
     """
     n_rep = repeats or (1 if quick else 5)
-    locs, real_names = _IDEAL, tuple(_REAL)
+    locs, real_names = tuple(_IDEAL), tuple(_REAL)
     table = seed_table("corner_room_positions")
     gt = table.array("gt_x", "gt_y", "gt_z")
     seed_ls = table.array("ls_x", "ls_y", "ls_z")

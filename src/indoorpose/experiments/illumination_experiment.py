@@ -83,18 +83,17 @@ def run_illumination(seed: int = 0, quick: bool = False, frames: int | None = No
     n = frames or (120 if quick else 180)
     dev = dict(zip(_MODES, parallel_map(_deviations, [(seed, n, m) for m in _MODES], execution,
                                         Ticks(progress, len(_MODES)))))
-    cams = dev
     marks = [f for f in (0, 29, 31, 35, 40, 59, 85, 110, 125, 140, 160, 179) if f < n]
-    cells = [[f, "%.2f / %.2f" % illumination_schedule(f), *(f"{dev[m][f]:.4f}" for m in cams)] for f in marks]
+    cells = [[f, "%.2f / %.2f" % illumination_schedule(f), *(f"{dev[m][f]:.4f}" for m in _MODES)] for f in marks]
     windows = {"after step (40-59)": (40, 60), "colour ramp (60-110)": (60, 110), "bright ramp (110-140)": (110, 140),
                "settled (150-)": (150, n)}
     rows, cells2 = [], []
     for name, (a, b) in windows.items():
         if a >= n:
             continue
-        r = {"window": name, **{m: float(np.max(dev[m][a:b])) for m in cams}}
+        r = {"window": name, **{m: float(np.max(dev[m][a:b])) for m in _MODES}}
         rows.append(r)
-        cells2.append([name, *(f"{r[m]:.4f}" for m in cams)])
+        cells2.append([name, *(f"{r[m]:.4f}" for m in _MODES)])
     text = "\n".join([
         "omniview-illumination: seed 003 III-A - sector-feature deviation from frame 0 (mean absolute, [0, 1])",
         "luminance 1 -> 0.45 at frame 30; colour temperature 0 -> 0.25 over frames 60-110; luminance -> 1.6 over 110-140",
@@ -103,7 +102,7 @@ def run_illumination(seed: int = 0, quick: bool = False, frames: int | None = No
         "largest deviation per window",
         format_table(["window", "no control", "PID on ring", "image-based"], cells2),
     ])
-    summary = {f"max_{m}_after_settling": float(np.max(dev[m][40:])) for m in cams}
+    summary = {f"max_{m}_after_settling": float(np.max(dev[m][40:])) for m in _MODES}
     return ExperimentResult(text, rows, summary, {"deviation": dev})
 
 

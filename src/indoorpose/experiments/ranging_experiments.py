@@ -324,11 +324,16 @@ def _bc129_rendering(seed: int, p: int, j: int, refine_edges: bool, noise: Range
     return {"n_seen": n_seen, "n_used": sum(len(d) for d in dets), "errs": errs, "ls": ls}
 
 
+def _n_noise_poses(quick: bool) -> int:
+    """Random rig poses the range-noise model is fitted to, per detector setting."""
+    return 4 if quick else 20
+
+
 def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool, execution, tick: Ticks):
     """One evaluation of every method at the seven positions with one detector setting: the noise-model fit, then
     the renderings, each a task."""
     _, rig, _ = _bc129_scene()
-    n_fit = 4 if quick else 20
+    n_fit = _n_noise_poses(quick)
     samples = parallel_map(_noise_sample_task, [(seed, k, refine_edges) for k in range(n_fit)], execution, tick)
     noise, fit_info = fit_range_noise(samples, rig)
     poses = bc129_rig_poses()
@@ -410,7 +415,7 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None,
     ExperimentResult
     """
     n_rep = repeats or (1 if quick else 10)
-    tick = Ticks(progress, 2 * ((4 if quick else 20) + len(bc129_rig_poses()) * n_rep))
+    tick = Ticks(progress, 2 * (_n_noise_poses(quick) + len(bc129_rig_poses()) * n_rep))
     rows, cells6, cells9, all_ratio, noise, fit_info = _bc129_pass(seed, quick, n_rep, True, execution, tick)
     rows_p, _, _, ratio_p, noise_p, _ = _bc129_pass(seed, quick, n_rep, False, execution, tick)
     plain_keys = ("srls", "srls_2d", "average", "rig_joint")
