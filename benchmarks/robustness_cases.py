@@ -1,4 +1,5 @@
-"""The hostile-input and fault cases of issue 19, run against a source tree, as a table.
+"""The hostile-input and fault cases of issues 19 (items 1-10) and 33 (items 33.1-33.13), run against a source
+tree, as a table.
 
 Not a speed benchmark: each case builds its inputs in a temporary folder, runs one ``indoorpose``
 command in a child process (memory capped at 4 GB, 60 s timeout) and reports what happened - exit
@@ -206,7 +207,7 @@ def _cam(d, text="fx: 1255\nfy: 1255\ncx: 640\ncy: 360\nwidth: 1280\nheight: 720
 
 @dataclass
 class Case:
-    item: int
+    item: int | str
     name: str
     go: Callable[[Runner, Path], tuple[str, bool]]  # (what happened, safe?)
 
@@ -624,6 +625,611 @@ def _(R, d):
     return f"{what}; old file {'kept' if kept else 'lost'}", ok and kept and "t.jsonl" in r.err
 
 
+# ----------------------------------------------------------------------------- issue 33: data loss
+
+
+def _tree(d: Path) -> dict[str, bytes]:
+    """Every file below ``d`` (names relative to it) with its bytes, the benchmark's own files left out."""
+    return {str(f.relative_to(d)): f.read_bytes() for f in sorted(d.rglob("*"))
+            if f.is_file() and not f.name.startswith(".std")}
+
+
+def _keeps(before: dict[str, bytes], after: dict[str, bytes]) -> tuple[int, int]:
+    """(files of ``before`` gone or changed, files of ``before``)."""
+    return sum(after.get(k) != v for k, v in before.items()), len(before)
+
+
+def _bag_out(R, d, out, extra=(), cwd=None):
+    return R.run(_track(d, out, ["--out-format", "bag", *extra]), cwd or d, 300)
+
+
+@case("33.1", "bag --out DIR over a user's folder")
+def _(R, d):
+    _walk(d, 12)
+    (d / "keep").mkdir()
+    (d / "keep" / "notes.txt").write_text("mine\n")
+    r = _bag_out(R, d, d / "keep")
+    gone = not (d / "keep" / "notes.txt").exists()
+    return f"{describe(r)}; notes.txt {'DELETED' if gone else 'kept'}", r.rc == 2 and not gone
+
+
+@case("33.1", "bag --out . (the working folder)")
+def _(R, d):
+    _walk(d, 12)
+    before = _tree(d)
+    r = _bag_out(R, d, ".")
+    lost, n = _keeps(before, _tree(d))
+    return f"{describe(r)}; {lost} of {n} files lost", r.rc == 2 and lost == 0
+
+
+@case("33.1", "bag --out = the input image folder")
+def _(R, d):
+    _walk(d, 12)
+    before = _tree(d)
+    r = _bag_out(R, d, d / "frames")
+    lost, n = _keeps(before, _tree(d))
+    return f"{describe(r)}; {lost} of {n} files lost", r.rc == 2 and lost == 0
+
+
+@case("33.1", "bag --out DIR over a user's folder, --window")
+def _(R, d):
+    _walk(d, 12)
+    (d / "keep").mkdir()
+    (d / "keep" / "notes.txt").write_text("mine\n")
+    r = _bag_out(R, d, d / "keep", ["--window", "0.2", "--workers", "1"])
+    gone = not (d / "keep" / "notes.txt").exists()
+    return f"{describe(r)}; notes.txt {'DELETED' if gone else 'kept'}", r.rc == 2 and not gone
+
+
+@case("33.1", "bag --out over an earlier bag: replaced whole")
+def _(R, d):
+    _walk(d, 12)
+    r1 = _bag_out(R, d, d / "run", ["--end", "0.1"])
+    r2 = _bag_out(R, d, d / "run")
+    names = sorted(f.name for f in (d / "run").iterdir()) if (d / "run").is_dir() else []
+    meta = (d / "run" / "metadata.yaml").read_text() if "metadata.yaml" in names else ""
+    import re
+
+    counts = [int(m) for m in re.findall(r"message_count: (\d+)", meta)]
+    whole = r1.rc == 0 and r2.rc == 0 and len(names) == 2 and counts and max(counts) >= 12
+    return f"exits {r1.rc}, {r2.rc}; bag holds {names}, max topic count {max(counts) if counts else 0}", bool(whole)
+
+
+@case("33.1", "Ctrl-C in a bag run beside a user's NAME.partial/")
+def _(R, d):
+    _walk(d, 600)
+    (d / "run.partial").mkdir()
+    (d / "run.partial" / "notes.txt").write_text("mine\n")
+    p = R.start(_track(d, d / "run", ["--out-format", "bag"]), d)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120 and "frame" not in (d / ".stderr").read_text():
+        time.sleep(0.2)
+    time.sleep(3)
+    os.kill(p.pid, signal.SIGINT)
+    r = R.finish(p, 120)
+    kept = (d / "run.partial" / "notes.txt").exists()
+    other = sorted(f.name for f in d.iterdir() if f.name.startswith("run.partial") and f.name != "run.partial")
+    return f"exit {r.rc}; user's run.partial/ {'kept' if kept else 'DELETED'}; partial bag in {other}", \
+        r.rc == 130 and kept
+
+
+# ----------------------------------------------------------------------------- issue 33: outputs over inputs
+
+
+def _photos_case(R, d, option):
+    _survey_inputs(R, d)
+    first = sorted((d / "sv" / "photos").iterdir())[0]
+    before = first.read_bytes()
+    args = ["survey", "sv/photos", "--camera", "sv/camera.yaml", "--control", "sv/control.yaml", "--size", "0.10",
+            "--out", "s.yaml"]
+    if option == "--out":
+        args[-1] = str(first)
+    else:
+        args += [option, str(first)]
+    r = R.run(args, d, 300)
+    same = first.read_bytes() == before
+    return f"{describe(r)}; {first.name} {'kept' if same else 'OVERWRITTEN'}", r.rc == 2 and same
+
+
+@case("33.2", "survey --out = one of its photos")
+def _(R, d):
+    return _photos_case(R, d, "--out")
+
+
+@case("33.2", "survey --plot = one of its photos")
+def _(R, d):
+    return _photos_case(R, d, "--plot")
+
+
+@case("33.2", "track F --out F/first.png")
+def _(R, d):
+    _walk(d, 12)
+    before = (d / "frames" / "00000.png").read_bytes()
+    r = R.run(_track(d, d / "frames" / "00000.png", ["--out-format", "tum"]), d, 300)
+    same = (d / "frames" / "00000.png").read_bytes() == before
+    return f"{describe(r)}; 00000.png {'kept' if same else 'OVERWRITTEN'}", r.rc == 2 and same
+
+
+@case("33.2", "retrieval index R --out R/000.png")
+def _(R, d):
+    rng = np.random.default_rng(0)
+    (d / "imgs").mkdir()
+    for k in range(4):
+        cv2.imwrite(str(d / "imgs" / f"00{k}.png"), cv2.GaussianBlur(rng.integers(0, 255, (96, 128), np.uint8), (7, 7), 2))
+    before = _tree(d)
+    r = R.run(["retrieval", "index", "imgs", "--out", "imgs/000.png"], d)
+    lost, n = _keeps(before, _tree(d))
+    return f"{describe(r)}; {lost} of {n} images changed", r.rc == 2 and lost == 0
+
+
+# ----------------------------------------------------------------------------- issue 33: nothing incomplete
+
+
+@case("33.3", "track --start past the end over a good --out")
+def _(R, d):
+    _walk(d, 12)
+    (d / "t.tum").write_text("# good\n0 0 0 0 0 0 0 1\n")
+    r = R.run(_track(d, d / "t.tum", ["--start", "1000"]), d, 300)
+    same = (d / "t.tum").read_text() == "# good\n0 0 0 0 0 0 0 1\n"
+    return f"{describe(r)}; t.tum {'kept' if same else 'REPLACED'}", r.rc == 2 and same
+
+
+@case("33.3", "--foxglove-mcap X --out X")
+def _(R, d):
+    _walk(d, 12)
+    r = R.run(_track(d, d / "x.mcap", ["--foxglove-mcap", d / "x.mcap"]), d, 300)
+    return describe(r), r.rc == 2 and not (d / "x.mcap").exists()
+
+
+@case("33.3", "--out-dir with sources x/run, y/run, z/run_2")
+def _(R, d):
+    _walk(d, 12)
+    for sub in ("x/run", "y/run", "z/run_2"):
+        (d / sub).parent.mkdir(exist_ok=True)
+        os.symlink(d / "frames", d / sub)
+    r = R.run(["track", "x/run", "y/run", "z/run_2", "--map", "site.yaml", "--camera", "cam.yaml", "--out-dir", "o",
+               "--full-every", "1", "--workers", "1"], d, 300)
+    files = sorted(f.name for f in (d / "o").iterdir()) if (d / "o").is_dir() else []
+    return f"exit {r.rc}; {len(files)} files for 3 sources: {files}", r.rc == 0 and len(files) == 3
+
+
+@case("33.3", "evaluate: the JSON cannot be written (full disk)")
+def _(R, d):
+    rng = np.random.default_rng(1)
+    t = np.arange(3000) * 0.1
+    xyz = np.cumsum(rng.normal(0, 0.05, (3000, 3)), axis=0)
+    rows = "\n".join(f"{a:.3f} {x:.4f} {y:.4f} {z:.4f} 0 0 0 1" for a, (x, y, z) in zip(t, xyz))
+    (d / "t.tum").write_text(rows + "\n")
+    (d / "e.tum").write_text(rows + "\n")
+    (d / "r.json").write_text("{}")
+    (d / "plots").mkdir()
+    r = R.run(["evaluate", "e.tum", "--truth", "t.tum", "--json", "r.json", "--plot-dir", "plots"], d,
+              limit_fsize=150_000)
+    plots = sorted(f.name for f in (d / "plots").iterdir() if not f.name.startswith("."))
+    same = (d / "r.json").read_text() == "{}"
+    return f"exit {r.rc}; r.json {'kept' if same else 'changed'}; new plots {plots}", same and not plots
+
+
+# ----------------------------------------------------------------------------- issue 33: wrong answers
+
+
+def _moved_map(d, how):
+    import yaml
+
+    _walk(d, 1)
+    site = yaml.safe_load((d / "site.yaml").read_text())
+    ms = site["markers"]
+    seen = [m for m in ms if m["id"] in (118, 116)]  # both in view of frame 0
+    a = next(m for m in ms if m["id"] == 118)
+    if how == "3m":
+        a["center"][0] += 3.0
+    else:
+        b = next(m for m in ms if m["id"] == 116)
+        a["center"] = list(b["center"])
+    (d / "bad.yaml").write_text(yaml.safe_dump(site))
+    return bool(seen)
+
+
+for how in ("3m", "onto"):
+    @case("33.4", "map marker 118 " + ("moved 3 m" if how == "3m" else "moved onto marker 116"))
+    def _(R, d, how=how):
+        _moved_map(d, how)
+        r = R.run(["locate", "frames/00000.png", "--map", "bad.yaml", "--camera", "cam.yaml", "--format", "json"], d)
+        try:
+            rec = json.loads(r.out.splitlines()[0])
+        except (IndexError, json.JSONDecodeError):
+            rec = {}
+        from indoorpose.sim.sequences import bc129_walk
+
+        _, _, frames = bc129_walk(1, np.random.default_rng(4))
+        truth = frames[0].camera_center if hasattr(frames[0], "camera_center") else None
+        err = (np.linalg.norm(np.asarray(rec.get("camera_center", [np.nan] * 3)) - truth)
+               if truth is not None and rec.get("camera_center") else float("nan"))
+        st = rec.get("status", "?")
+        return f"exit {r.rc}; status {st}, {err:.2f} m off; {rec.get('reason', '')[:50]}", st != "ok" or err < 0.05
+
+
+def _cam_yaml(d, **change):
+    site, cam = _walk(d, 1)
+    (d / "cam.yaml").write_text(_camera_text(cam, **change))
+
+
+def _locate_first(R, d, cam="cam.yaml"):
+    return R.run(["locate", "frames/00000.png", "--map", "site.yaml", "--camera", cam, "--format", "json"], d)
+
+
+@case("33.5", "camera file with k1 = 1e6")
+def _(R, d):
+    site, cam = _walk(d, 1)
+    dist = list(cam.dist) + [0.0] * (5 - len(cam.dist))
+    dist[0] = 1e6
+    (d / "cam.yaml").write_text(_camera_text(cam, dist=dist))
+    r = _locate_first(R, d)
+    return refused(r)
+
+
+@case("33.5", "camera file with `distortion:` for `dist:`")
+def _(R, d):
+    site, cam = _walk(d, 1)
+    text = _camera_text(cam).replace("dist:", "distortion:")
+    (d / "cam.yaml").write_text(text)
+    what, ok = refused(_locate_first(R, d))
+    return what, ok and "distortion" in what
+
+
+@case("33.5", "our camera YAML with distortion_model: equidistant")
+def _(R, d):
+    site, cam = _walk(d, 1)
+    (d / "cam.yaml").write_text(_camera_text(cam) + "distortion_model: equidistant\n")
+    r = _locate_first(R, d)
+    return describe(r), r.rc == 2 and "equidistant" in r.err or (r.rc == 0 and "fisheye" in r.err)
+
+
+@case("33.6", "calibrate on 10 copies of one photo")
+def _(R, d):
+    R.run(["simulate", "boards", "--images", "8", "--out", "b"], d)
+    first = sorted((d / "b").glob("*.png"))[0]
+    (d / "same").mkdir()
+    for k in range(10):
+        (d / "same" / f"{k:02d}.png").write_bytes(first.read_bytes())
+    r = R.run(["calibrate", "same", "--grid", "9x6", "--square", "0.025", "--out", "c.yaml"], d, 120)
+    return describe(r), r.rc == 2 and not (d / "c.yaml").exists()
+
+
+def _exif_jpeg(src_png: Path, out: Path, orientation: int):
+    """The sensor's pixels as stored (the calibrated frame) with an EXIF orientation tag for viewers."""
+    from PIL import Image
+
+    exif = Image.Exif()
+    exif[0x0112] = orientation
+    Image.open(src_png).save(out, quality=95, exif=exif.tobytes())
+
+
+for orient in (3, 6):
+    @case("33.7", f"JPEG with EXIF orientation {orient}")
+    def _(R, d, orient=orient):
+        _walk(d, 1)
+        _exif_jpeg(d / "frames" / "00000.png", d / "x.jpg", orient)
+        r = R.run(["locate", "x.jpg", "--map", "site.yaml", "--camera", "cam.yaml", "--format", "json"], d)
+        said = "EXIF" in r.err or "EXIF" in r.out or "orientation" in (r.err + r.out).lower()
+        try:
+            rec = json.loads(r.out.splitlines()[0])
+        except (IndexError, json.JSONDecodeError):
+            rec = {}
+        from indoorpose.sim.sequences import bc129_walk
+
+        _, _, frames = bc129_walk(1, np.random.default_rng(4))
+        truth = frames[0].camera_center
+        err = (np.linalg.norm(np.asarray(rec["camera_center"]) - truth) if rec.get("camera_center") else float("nan"))
+        good = rec.get("status") == "ok" and err < 0.02
+        return (f"exit {r.rc}; status {rec.get('status')}, {err:.3f} m off; EXIF {'said' if said else 'not said'}",
+                said and (good or r.rc != 0))
+
+
+@case("33.8", "evaluate --align sim3 on constant positions")
+def _(R, d):
+    (d / "t.tum").write_text("".join(f"{k} 1 2 3 0 0 0 1\n" for k in range(10)))
+    (d / "e.tum").write_text("".join(f"{k} 1 2 3 0 0 0 1\n" for k in range(10)))
+    r = R.run(["evaluate", "e.tum", "--truth", "t.tum", "--align", "sim3", "--json", "r.json"], d)
+    nan = "nan" in r.out.lower() or ((d / "r.json").exists() and "NaN" in (d / "r.json").read_text())
+    what, ok = refused(r)
+    return what + ("; NaN printed/written" if nan else ""), ok and not nan
+
+
+@case("33.8", "fuse with a UWB sigma of 0")
+def _(R, d):
+    (d / "o.csv").write_text("t,v,omega\n" + "".join(f"{k * 0.1:.1f},0.5,0\n" for k in range(100)))
+    (d / "a.csv").write_text("id,x,y,z\nA,0,5,2\nB,10,5,2\n")
+    (d / "u.csv").write_text("t,anchor,range,sigma\n" + "".join(f"{k * 0.1:.1f},A,{5 + k * 0.01:.3f},0\n"
+                                                                 for k in range(100)))
+    return refused(R.run(["fuse", "--odometry", "o.csv", "--uwb", "u.csv", "--anchors", "a.csv", "--initial-pose",
+                          "0,0,0", "--out", "f.tum"], d))
+
+
+for cx in (".nan", "-10000"):
+    @case("33.8", f"omni camera with cx: {cx}")
+    def _(R, d, cx=cx):
+        (d / "imgs").mkdir()
+        cv2.imwrite(str(d / "imgs" / "0.png"), np.full((480, 640), 128, np.uint8))
+        (d / "omni.yaml").write_text(f"omni:\n  cx: {cx}\n  cy: 240\n  r_inner: 60\n  r_outer: 200\n")
+        (d / "odo.csv").write_text("x,y,phi\n0,0,0\n")
+        return refused(R.run(["omniview", "features", "imgs", "--camera", "omni.yaml", "--odometry", "odo.csv",
+                              "--out", "t.npz"], d))
+
+
+# ----------------------------------------------------------------------------- issue 33: crashes and hangs
+
+
+def _renamed_frames(d, names):
+    _walk(d, 12)
+    files = sorted((d / "frames").iterdir())
+    for f, n in zip(files, names):
+        os.replace(f, d / "frames" / f"{n}.png")
+
+
+@case("33.9", "EuRoC nanosecond names, bag output")
+def _(R, d):
+    _renamed_frames(d, [str(1403636579763555584 + k * 33_333_333) for k in range(12)])
+    r = R.run(_track(d, d / "o.mcap"), d, 300)
+    return describe(r), r.rc == 0 and "Traceback" not in r.err
+
+
+@case("33.9", "EuRoC nanosecond names, TUM output")
+def _(R, d):
+    _renamed_frames(d, [str(1403636579763555584 + k * 33_333_333) for k in range(12)])
+    r = R.run(_track(d, d / "o.tum"), d, 300)
+    rows = [ln.split() for ln in (d / "o.tum").read_text().splitlines() if ln and not ln.startswith("#")] \
+        if (d / "o.tum").exists() else []
+    t0 = float(rows[0][0]) if rows else float("nan")
+    return f"exit {r.rc}; first stamp {t0:.6g} s", r.rc == 0 and abs(t0 - 1403636579.7635555) < 1e-3
+
+
+@case("33.9", "a frame named nan.png")
+def _(R, d):
+    _renamed_frames(d, [*(f"{k}.5" for k in range(11)), "nan"])
+    r = R.run(_track(d, d / "o.tum"), d, 300)
+    rows = [ln for ln in (d / "o.tum").read_text().splitlines() if ln and not ln.startswith("#")] \
+        if (d / "o.tum").exists() else []
+    return f"{describe(r)}; {len(rows)} poses", r.rc == 0 and len(rows) >= 10 and "nan.png" in r.err
+
+
+@case("33.9", "frames 1.png ... 12.png")
+def _(R, d):
+    _renamed_frames(d, [f"f{k}" for k in range(1, 13)])
+    r = R.run(_track(d, d / "o.jsonl"), d, 300)
+    names = [json.loads(ln)["image"].rsplit("/", 1)[-1] for ln in (d / "o.jsonl").read_text().splitlines()] \
+        if (d / "o.jsonl").exists() else []
+    want = [f"f{k}.png" for k in range(1, 13)]
+    return f"exit {r.rc}; order {' '.join(n[1:-4] for n in names)}", names == want
+
+
+def _serve(kind: str):
+    """A loopback TCP server: ``garbage`` answers bytes that are not Dask's, ``silent`` accepts and says nothing."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+
+    def loop():
+        conns = []
+        srv.settimeout(90)
+        try:
+            while True:
+                c, _ = srv.accept()
+                conns.append(c)
+                if kind == "garbage":
+                    c.sendall(b"\xff" * 64 + b"HTTP/1.1 200 OK\r\n\r\nhello" * 10)
+        except OSError:
+            pass
+
+    threading.Thread(target=loop, daemon=True).start()
+    return srv, srv.getsockname()[1]
+
+
+for kind in ("garbage", "silent"):
+    @case("33.10", f"--scheduler at a {'non-Dask' if kind == 'garbage' else 'silent'} server")
+    def _(R, d, kind=kind):
+        _walk(d, 12)
+        srv, port = _serve(kind)
+        try:
+            r = R.run(["detect", "frames", "--scheduler", f"tcp://127.0.0.1:{port}"], d, timeout=90)
+        finally:
+            srv.close()
+        what, ok = refused(r, 1000)
+        return f"{what} after {r.seconds:.0f} s", ok and r.seconds < 60
+
+
+for scheme in ("ucx://127.0.0.1:1", "inproc://x"):
+    @case("33.10", f"--scheduler {scheme}")
+    def _(R, d, scheme=scheme):
+        _walk(d, 12)
+        return refused(R.run(["detect", "frames", "--scheduler", scheme], d, timeout=90))
+
+
+@case("33.10", "--scheduler with 0 workers")
+def _(R, d):
+    _walk(d, 12)
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                              "--port", "0", "--no-dashboard", "--scheduler-file", str(d / "s.json")],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        t0 = time.monotonic()
+        while not (d / "s.json").exists() and time.monotonic() - t0 < 60:
+            time.sleep(0.2)
+        addr = json.loads((d / "s.json").read_text())["address"]
+        r = R.run(["detect", "frames", "--scheduler", addr], d, timeout=150)
+    finally:
+        sched.kill()
+        sched.wait()
+    what, ok = refused(r)
+    return f"{what} after {r.seconds:.0f} s", ok and r.seconds < 120
+
+
+@case("33.10", "--workers 4096 under a process limit")
+def _(R, d):
+    _walk(d, 12)
+    r = R.run(["detect", "frames", "--workers", "4096"], d, timeout=120)
+    ok = r.rc in (0, 2) and "Traceback" not in r.err and not r.timed_out and len(r.err) < 20_000
+    return f"{describe(r)}; stderr {len(r.err) / 1024:.0f} kB", ok
+
+
+@case("33.11", "--map /dev/zero")
+def _(R, d):
+    _walk(d, 1)
+    return refused(R.run(["locate", "frames/00000.png", "--map", "/dev/zero", "--camera", "cam.yaml"], d), 500)
+
+
+@case("33.11", "--camera /dev/urandom")
+def _(R, d):
+    _walk(d, 1)
+    return refused(R.run(["locate", "frames/00000.png", "--map", "site.yaml", "--camera", "/dev/urandom"], d), 500)
+
+
+@case("33.11", "a fifo as the map")
+def _(R, d):
+    _walk(d, 1)
+    os.mkfifo(d / "m.yaml")
+    return refused(R.run(["locate", "frames/00000.png", "--map", "m.yaml", "--camera", "cam.yaml"], d, timeout=30))
+
+
+@case("33.11", "a fifo as an image")
+def _(R, d):
+    _walk(d, 1)
+    os.mkfifo(d / "p.png")
+    r = R.run(["locate", "p.png", "--map", "site.yaml", "--camera", "cam.yaml"], d, timeout=30)
+    said = "fifo" in r.err + r.out
+    return describe(r) + ("; the fifo named" if said else ""), r.rc in (1, 2) and not r.timed_out and said
+
+
+@case("33.12", "track --realtime with a 1e6 s stamp gap")
+def _(R, d):
+    _renamed_frames(d, [*(f"{k * 0.033:.3f}" for k in range(6)), *(f"{1e6 + k * 0.033:.3f}" for k in range(6))])
+    r = R.run(_track(d, d / "o.tum", ["--realtime"]), d, timeout=60)
+    return f"{describe(r)} after {r.seconds:.0f} s", r.rc == 0 and r.seconds < 40
+
+
+@case("33.12", "plot residuals on 90,000 observations")
+def _(R, d):
+    _walk(d, 1)
+    one = R.run(["locate", "frames/00000.png", "--map", "site.yaml", "--camera", "cam.yaml", "--format", "json"], d)
+    rec = json.loads(one.out.splitlines()[0])
+    obs = rec["observations"]
+    rec["observations"] = [dict(obs[k % len(obs)], id=k // 4) for k in range(90_000)]
+    (d / "r.json").write_text(json.dumps(rec))
+    r = R.run(["plot", "residuals", "r.json", "--out", "p.png"], d, timeout=60)
+    return f"{describe(r)} after {r.seconds:.0f} s", not r.timed_out and r.rc in (0, 2) and "Traceback" not in r.err
+
+
+# ----------------------------------------------------------------------------- issue 33: documented values, messages
+
+
+@case("33.13", "survey --control-sigma 0 (documented: holds them fixed)")
+def _(R, d):
+    _survey_inputs(R, d)
+    r = R.run(["survey", "sv/photos", "--camera", "sv/camera.yaml", "--control", "sv/control.yaml", "--size", "0.10",
+               "--control-sigma", "0", "--out", "s.yaml", "--quiet"], d, 300)
+    return describe(r), r.rc == 0 and (d / "s.yaml").exists()
+
+
+@case("33.13", "fuse --gate 1 (documented: turns the gate off)")
+def _(R, d):
+    (d / "o.csv").write_text("t,v,omega\n0,0.1,0\n1,0.1,0\n")
+    r = R.run(["fuse", "--odometry", "o.csv", "--initial-pose", "0,0,0", "--gate", "1", "--out", "t.tum"], d)
+    return describe(r), r.rc == 0
+
+
+@case("33.13", "camera YAML `fx: 1e3`")
+def _(R, d):
+    site, cam = _walk(d, 1)
+    (d / "cam.yaml").write_text(_camera_text(cam, fx="1e3", fy="1e3"))
+    r = _locate_first(R, d)
+    return describe(r), "expected a number" not in r.err and r.rc in (0, 1)
+
+
+@case("33.13", "zero quaternion in a bag (evaluate)")
+def _(R, d):
+    from indoorpose._io.bags import BagWriter
+
+    with BagWriter(d / "p.mcap") as w:
+        w.add_topic("/pose", "geometry_msgs/msg/PoseStamped")
+        for k in range(3):
+            q = [0, 0, 0, 0] if k == 1 else [0, 0, 0, 1]
+            msg = w.types["geometry_msgs/msg/PoseStamped"](header=w.header(k, "map"), pose=w.pose([k, 0, 0], q))
+            w.write("/pose", k * 10**9, msg)
+    (d / "t.tum").write_text("0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n2 2 0 0 0 0 0 1\n")
+    what, ok = refused(R.run(["evaluate", "p.mcap", "--truth", "t.tum"], d))
+    return what, ok and "p.mcap" in what
+
+
+@case("33.13", "omni camera r_outer: 1e9")
+def _(R, d):
+    (d / "imgs").mkdir()
+    cv2.imwrite(str(d / "imgs" / "0.png"), np.full((480, 640), 128, np.uint8))
+    (d / "omni.yaml").write_text("omni:\n  cx: 320\n  cy: 240\n  r_inner: 60\n  r_outer: 1e9\n")
+    (d / "odo.csv").write_text("x,y,phi\n0,0,0\n")
+    what, ok = refused(R.run(["omniview", "features", "imgs", "--camera", "omni.yaml", "--odometry", "odo.csv",
+                              "--out", "t.npz"], d))
+    return what, ok and "omni.yaml" in what
+
+
+@case("33.13", "calibrate --min-images 1: named as typed")
+def _(R, d):
+    R.run(["simulate", "boards", "--images", "8", "--out", "b"], d)
+    r = R.run(["calibrate", "b", "--grid", "9x6", "--square", "0.025", "--min-images", "1", "--out", "c.yaml"], d)
+    return describe(r), "min_views" not in r.err and (r.rc == 0 or "--min-images" in r.err)
+
+
+for label, change in (("apriltag_36h11 id 99999", ("id", 99999)), ("marker size 1e-12", ("size", 1e-12))):
+    @case("33.13", f"site map with {label}")
+    def _(R, d, change=change):
+        import yaml
+
+        _walk(d, 1)
+        site = yaml.safe_load((d / "site.yaml").read_text())
+        site["markers"][0][change[0]] = change[1]
+        (d / "bad.yaml").write_text(yaml.safe_dump(site))
+        what, ok = refused(R.run(["locate", "frames/00000.png", "--map", "bad.yaml", "--camera", "cam.yaml"], d))
+        return what, ok and "bad.yaml" in what
+
+
+@case("33.13", "TF cycle in an evaluated bag")
+def _(R, d):
+    from indoorpose._io.bags import BagWriter
+
+    with BagWriter(d / "tf.mcap") as w:
+        w.add_topic("/tf", "tf2_msgs/msg/TFMessage")
+        for k in range(3):
+            ts = []
+            for parent, child in (("map", "a"), ("a", "b"), ("b", "map")):
+                ts.append(w.types["geometry_msgs/msg/TransformStamped"](
+                    header=w.header(k, parent), child_frame_id=child, transform=w.transform([k, 0, 0], [0, 0, 0, 1])))
+            w.write("/tf", k * 10**9, w.types["tf2_msgs/msg/TFMessage"](transforms=ts))
+    (d / "t.tum").write_text("0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n2 2 0 0 0 0 0 1\n")
+    what, ok = refused(R.run(["evaluate", "tf.mcap", "--topic", "/tf:map.b", "--truth", "t.tum"], d))
+    return what, ok and "cycle" in what.lower()
+
+
+@case("33.13", "stdout to a closed pipe (| head -c 1)")
+def _(R, d):
+    _walk(d, 12)
+    env = dict(R.env)
+    p = subprocess.run(f"'{sys.executable}' -m indoorpose.cli.main detect frames frames frames frames | head -c 1",
+                       shell=True, cwd=d, env=env, capture_output=True, text=True, timeout=120,
+                       executable="/bin/bash")
+    bad = "Broken pipe" in p.stderr or "Traceback" in p.stderr
+    return f"stderr {'says ' + repr(p.stderr.strip()[-60:]) if p.stderr.strip() else 'quiet'}", not bad
+
+
+@case("33.13", "stdout closed (>&-)")
+def _(R, d):
+    _walk(d, 1)
+    p = subprocess.run(f"'{sys.executable}' -m indoorpose.cli.main detect frames >&-", shell=True, cwd=d,
+                       env=dict(R.env), capture_output=True, text=True, timeout=120, executable="/bin/bash")
+    return f"exit {p.returncode}: {p.stderr.strip()[-60:]}", p.returncode != 0 and "Traceback" not in p.stderr
+
+
 # ----------------------------------------------------------------------------- main
 
 
@@ -635,11 +1241,11 @@ def _short(text: str, n: int) -> str:
     return text if len(text) <= n else text[: n - 3] + "..."
 
 
-def run_all(src: str | None, only: str | None = None) -> list[dict]:
+def run_all(src: str | None, only: str | None = None, items: str | None = None) -> list[dict]:
     from tqdm import tqdm
 
     rows = []
-    todo = [c for c in CASES if only is None or only in c.name]
+    todo = [c for c in CASES if (only is None or only in c.name) and (items is None or str(c.item).startswith(items))]
     for c in tqdm(todo, desc="cases", file=sys.stderr, leave=False):
         with tempfile.TemporaryDirectory() as tmp:
             d = Path(tmp)
@@ -656,6 +1262,7 @@ def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--src", help="run the commands from this source folder (another checkout's src)")
     p.add_argument("--only", help="run the cases whose name contains this text")
+    p.add_argument("--items", help="run the cases whose item starts with this text (33: the cases of issue 33)")
     p.add_argument("--compare", nargs=2, metavar=("BEFORE.json", "AFTER.json"),
                    help="print two earlier runs side by side instead of running")
     args = p.parse_args()
@@ -668,7 +1275,7 @@ def main() -> None:
         print(table(["item", "case", "before", "after"], rows))
         print(f"\nsafe: before {sum(r['safe'] for r in a)} of {len(a)}, after {sum(r['safe'] for r in b)} of {len(b)}")
         return
-    rows = run_all(args.src, args.only)
+    rows = run_all(args.src, args.only, args.items)
     print(table(["item", "case", "safe", "result"], [[r["item"], r["case"], "yes" if r["safe"] else "NO",
                                                       _short(r["result"], 64)] for r in rows]))
     print(f"\n{sum(r['safe'] for r in rows)} of {len(rows)} cases safe (source: {args.src or 'this checkout'})")

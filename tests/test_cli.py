@@ -121,7 +121,7 @@ def test_demo_writes_report_and_plots(tmp_path, capsys, figures, monkeypatch):
     capsys.readouterr()
     for w in ("unit", "tukey"):
         assert main(["locate", str(out / "stations" / "station4.png"), "--map", site, "--camera", cam,
-                     "--weighting", w, "--format", "json"]) == 0
+                     "--weighting", w, "--format", "json", *(["--max-sigma0", "inf"] if w == "unit" else [])]) == 0
         (out / f"{w}.json").write_text(capsys.readouterr().out)
     rec = json.loads((out / "tukey.json").read_text())
     obs = rec["observations"]

@@ -158,8 +158,8 @@ def test_bad_input(room):
 
     site, control = room
     dets = project_detections(site, CAM, _poses(12), np.random.default_rng(6), noise_px=0.3)
-    ghost = SiteMap([*control, Marker.from_geometry(999, "apriltag_36h11", [1, 1, 1], 0.15, [0, 1, 0], [0, 0, 1])])
-    with pytest.raises(ValueError, match="control marker\\(s\\) never seen in any image: apriltag_36h11:999"):
+    ghost = SiteMap([*control, Marker.from_geometry(586, "apriltag_36h11", [1, 1, 1], 0.15, [0, 1, 0], [0, 0, 1])])
+    with pytest.raises(ValueError, match="control marker\\(s\\) never seen in any image: apriltag_36h11:586"):
         survey_detections(dets, [str(k) for k in range(12)], CAM, ghost, config=SurveyConfig(default_size_m=0.15))
     res = survey_detections(dets, [str(k) for k in range(12)], CAM, control)  # no size for the others
     assert any("no size for" in n for n in res.notes)
@@ -269,11 +269,11 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys, figures):
     # a control file naming a marker never seen: exit 2 with the marker named
     from indoorpose.sitemap import Marker
 
-    SiteMap([*control, Marker.from_geometry(999, "apriltag_36h11", [1, 1, 1], 0.15, [0, 1, 0], [0, 0, 1])]).save(
+    SiteMap([*control, Marker.from_geometry(586, "apriltag_36h11", [1, 1, 1], 0.15, [0, 1, 0], [0, 0, 1])]).save(
         tmp_path / "ghost.yaml")
     assert main(["survey", str(photos), "--camera", str(tmp_path / "cam.yaml"), "--control",
                  str(tmp_path / "ghost.yaml"), "--size", "0.15", "--out", str(tmp_path / "s2.yaml")]) == 2
-    assert "apriltag_36h11:999" in capsys.readouterr().err
+    assert "apriltag_36h11:586" in capsys.readouterr().err
 
 
 def test_cli_survey_template_and_intrinsics(room, tmp_path, capsys, monkeypatch):

@@ -24,6 +24,10 @@ _VALID_DIST_LENGTHS = (0, 4, 5, 8)
 MAX_IMAGE_SIDE_PX = 100_000
 
 
+#: the fields of our camera YAML
+_OUR_KEYS = ("fx", "fy", "cx", "cy", "dist", "width", "height", "distortion_model")
+
+
 @dataclass(frozen=True)
 class Camera:
     """A calibrated pinhole camera with OpenCV distortion.
@@ -76,6 +80,8 @@ class Camera:
         if not all(math.isfinite(d) for d in dist):
             raise ValueError(f"Camera.dist: coefficients must be finite, got {dist}")
         object.__setattr__(self, "dist", dist)
+        if any(dist):
+            self._check_distortion()
         for name in ("width", "height"):
             value = getattr(self, name)
             if value is not None:
@@ -86,6 +92,48 @@ class Camera:
                     raise ValueError(f"Camera.{name}: must be a whole number of pixels from 1 to {MAX_IMAGE_SIDE_PX}, "
                                      f"got {excerpt(value)}")
                 object.__setattr__(self, name, int(value))
+
+    def _check_distortion(self) -> None:
+        """Refuse a distortion model that is not monotonic and invertible over the image, or that bends the image's
+        corners by more than 4x (a lens model, not a typo such as ``k1: 1e6``).
+
+        Along the radius of the farthest image corner (from the principal point, in normalized coordinates ``R``),
+        ``r_d(r) = r (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6)`` must rise monotonically
+        from 0 until it reaches ``R``, at an undistorted radius ``r*`` with ``1/4 <= R / r* <= 4``. Tangential
+        terms are bounded by ``|p1|, |p2| <= 0.1``.
+        """
+        d = list(self.dist) + [0.0] * (8 - len(self.dist))
+        k1, k2, p1, p2, k3, k4, k5, k6 = d
+        w = self.width if self.width is not None else 2.0 * self.cx
+        h = self.height if self.height is not None else 2.0 * self.cy
+        du = max(abs(self.cx), abs(w - self.cx)) / self.fx
+        dv = max(abs(self.cy), abs(h - self.cy)) / self.fy
+        R = math.hypot(du, dv)
+        if not R > 0:
+            return
+        if max(abs(p1), abs(p2)) > 0.1:
+            raise ValueError(f"Camera.dist: tangential coefficients p1 = {p1:g}, p2 = {p2:g} are over 0.1; no lens "
+                             "bends this much (a misplaced coefficient?)")
+        r = np.linspace(0.0, 4.0 * R, 4001)[1:]
+        r2 = r * r
+        num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+        rd = np.where(den > 0, r * num / np.where(den > 0, den, 1.0), -np.inf)
+        reach = np.flatnonzero(rd >= R)
+        rising = np.all(np.diff(rd[: reach[0] + 1]) > 0) if reach.size else False
+        why = None
+        if not reach.size or not rising:
+            why = (f"not monotonic over the image: the distorted radius turns back before it reaches the image corner "
+                   f"(normalized radius {R:.3f})" if reach.size or np.any(np.diff(rd) <= 0) else
+                   f"compresses the image corner (normalized radius {R:.3f}) to beyond 4x the pinhole field of view")
+        else:
+            ratio = R / r[reach[0]]
+            if not 0.25 <= ratio <= 4.0:
+                why = (f"bends the image corner by {ratio:.3g}x (from an undistorted radius of {r[reach[0]]:.3g} to "
+                       f"{R:.3f}); lens models of this camera type stay within 4x")
+        if why:
+            raise ValueError(f"Camera.dist {tuple(round(v, 6) for v in self.dist)}: {why} - a wrong coefficient "
+                             "(k1, k2, ... in the wrong order or scale?)")
 
     # ------------------------------------------------------------------ matrices
     @property
@@ -315,6 +363,18 @@ class Camera:
         try:
             if "camera_matrix" in data:
                 return cls._from_opencv(data, path)
+            unknown = [str(k) for k in data if k not in _OUR_KEYS]
+            if unknown:
+                raise FileFormatError(
+                    f"{path}: unknown field(s) {', '.join(excerpt(k, 30, quote=False) for k in unknown[:5])}; "
+                    f"a camera file of this kind has {', '.join(_OUR_KEYS)} (or OpenCV's camera_matrix / "
+                    "distortion_coefficients)")
+            model = data.get("distortion_model")
+            if model is not None and model not in ("plumb_bob", "rational_polynomial"):
+                raise FileFormatError(
+                    f"{path}: field distortion_model: {excerpt(model)} is not supported: dist is read as OpenCV's "
+                    "plumb_bob / rational_polynomial model; fisheye (equidistant) cameras are refused rather than "
+                    "read as plumb_bob")
             missing = [k for k in ("fx", "fy", "cx", "cy") if k not in data]
             if missing:
                 raise FileFormatError(

@@ -8,6 +8,7 @@ Tukey weighting is for. Every frame is localized with unit and Tukey weight."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -153,7 +154,10 @@ def run_demo(config: DemoConfig | None = None, progress=None) -> DemoResult:
     world = _moved_world(site) if cfg.moved_tags else site
     cam = seed002_camera()
     renderer = Renderer(world, cam, cfg.render, room=bc129_room())
-    localizers = {w: Localizer(site, cam, LocateConfig(resection=ResectionConfig(weighting=w))) for w in ("unit", "tukey")}
+    # the unit-weight baseline as printed: no consistency check (it would fail the frames the moved tags pull off)
+    localizers = {w: Localizer(site, cam, LocateConfig(resection=ResectionConfig(weighting=w),
+                                                       **({"max_sigma0_px": math.inf} if w == "unit" else {})))
+                  for w in ("unit", "tukey")}
     positions, labels = demo_path(cfg.frames_between)
     frames: list[DemoFrame] = []
     prev = None

@@ -31,11 +31,78 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
-__all__ = ["ExecutionConfig", "Executor", "TaskFailure", "RunSummary", "available_cores", "SCHEDULER_ENV",
+__all__ = ["ExecutionConfig", "Executor", "TaskFailure", "RunSummary", "available_cores", "max_local_workers",
+           "probe_scheduler", "SCHEDULER_ENV",
            "WORKERS_ENV"]
 
 SCHEDULER_ENV = "INDOORPOSE_SCHEDULER"
 WORKERS_ENV = "INDOORPOSE_WORKERS"
+
+
+#: local workers per core at most (each is a process with its own interpreter and memory)
+MAX_WORKERS_PER_CORE = 4
+
+#: seconds to wait for a scheduler's handshake, and for a scheduler without workers to get one
+CONNECT_TIMEOUT_S = 10.0
+WORKER_WAIT_S = 30.0
+
+
+def _nproc_limit() -> int | None:
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_NPROC)
+    except (ImportError, OSError, ValueError, AttributeError):
+        return None
+    return None if soft == resource.RLIM_INFINITY else int(soft)
+
+
+def max_local_workers() -> int:
+    """The most local workers this machine allows: :data:`MAX_WORKERS_PER_CORE` a core, and under half the
+    process limit (``ulimit -u``; each worker is a process and its nanny another)."""
+    n = MAX_WORKERS_PER_CORE * available_cores()
+    lim = _nproc_limit()
+    return max(1, min(n, lim // 4)) if lim is not None else n
+
+
+def probe_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Check that a ``tcp://`` address answers as a Dask server before Dask's client reads from it.
+
+    A Dask server sends its handshake as soon as a connection opens, framed by an 8-byte little-endian length; a
+    server of another kind sends other bytes (which Dask would read as a length of exabytes and try to allocate)
+    or nothing (Dask's client would wait for ever).
+
+    Raises
+    ------
+    ValueError
+        Nothing listens there, nothing is said within ``timeout_s``, or what is said is not a Dask handshake.
+    """
+    import socket
+    import struct
+
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme != "tcp":
+        return
+    host, _, port = rest.rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s) as sock:
+            sock.settimeout(timeout_s)
+            head = b""
+            while len(head) < 8:
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except socket.timeout:
+        raise ValueError(f"--scheduler {address}: the server said nothing within {timeout_s:g} s; a Dask scheduler "
+                         "greets every connection (is this the scheduler's address?)") from None
+    except OSError as exc:
+        raise ValueError(f"--scheduler {address}: cannot reach the Dask scheduler ({exc.strerror or exc})") from None
+    if len(head) < 8 or not 0 < struct.unpack("<Q", head)[0] < 1 << 20:
+        raise ValueError(f"--scheduler {address}: the server there is not a Dask scheduler (its first bytes are not "
+                         "a Dask handshake)")
 
 
 def available_cores() -> int:
@@ -72,6 +139,24 @@ class ExecutionConfig:
             raise ValueError(f"--scheduler must be local, serial or an address, got {self.scheduler!r}")
         if self.workers is not None and (int(self.workers) != self.workers or self.workers < 1):
             raise ValueError(f"--workers must be a positive whole number, got {self.workers}")
+        if self.workers is not None and self.workers > max_local_workers():
+            raise ValueError(f"--workers {self.workers}: this machine allows at most {max_local_workers()} local "
+                             f"workers ({available_cores()} cores, {MAX_WORKERS_PER_CORE} per core"
+                             + (", and its process limit" if _nproc_limit() is not None else "") + ")")
+        if self.remote:
+            scheme, sep, rest = self.scheduler.partition("://")
+            if not sep:
+                scheme, rest = "tcp", self.scheduler
+            if scheme not in ("tcp", "tls"):
+                why = {"ucx": "UCX needs ucx-py and a UCX build, which indoorpose does not install",
+                       "inproc": "inproc:// is a scheduler inside this process; use --scheduler local"}.get(
+                    scheme, "Dask schedulers listen on tcp:// (or tls://)")
+                raise ValueError(f"--scheduler {self.scheduler}: the {scheme}:// scheme is not supported ({why}); "
+                                 "give tcp://HOST:PORT")
+            host, _, port = rest.rpartition(":")
+            if not host or not port.isdigit() or not 0 < int(port) < 65536:
+                raise ValueError(f"--scheduler {self.scheduler}: expected {scheme}://HOST:PORT (a Dask scheduler's "
+                                 "address, as it prints it)")
         if self.workers is not None and self.remote:
             raise ValueError(f"--workers sets the local cluster's size; {self.scheduler} has its own workers")
         if self.workers is not None and self.scheduler == "serial" and self.workers != 1:
@@ -222,11 +307,23 @@ class Executor:
             raise ValueError("running on Dask needs distributed (an indoorpose dependency): pip install distributed") from None
         c = self.config
         if c.remote:
+            probe_scheduler(c.scheduler)
             try:
-                self._client = Client(c.scheduler, timeout="10s")
+                self._client = Client(c.scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
             except OSError as exc:
                 raise ValueError(f"--scheduler {c.scheduler}: cannot reach the Dask scheduler ({exc})") from None
             n = len(self._client.scheduler_info().get("workers", {}))
+            if n == 0:  # tasks sent now would wait for ever
+                if self.on_start is not None:
+                    self.on_start(f"{c.scheduler} has no workers; waiting up to {WORKER_WAIT_S:g} s for one")
+                try:
+                    self._client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+                except Exception:  # Dask's TimeoutError (its type moved between versions)
+                    self._client.close()
+                    self._client = None
+                    raise ValueError(f"--scheduler {c.scheduler}: the scheduler has no workers (none joined within "
+                                     f"{WORKER_WAIT_S:g} s); start some with `dask worker {c.scheduler}`") from None
+                n = len(self._client.scheduler_info().get("workers", {}))
             self.summary.where, self.summary.workers = f"{c.scheduler} ({n} workers)", n
         else:
             import logging

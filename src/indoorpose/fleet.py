@@ -76,15 +76,20 @@ class WindowResult:
 
 def output_names(sources: Sequence[str], out_dir: str | os.PathLike, fmt: str) -> list[Path]:
     """One output file per source in ``out_dir``, named after the source (``run1.bag`` -> ``run1.tum``); sources
-    of one name get ``_2``, ``_3``..."""
-    out, seen = [], {}
+    of one name get ``_2``, ``_3``... (the next number whose name no other source has: names never collide, also
+    when they differ only in case)"""
+    stems = []
     for s in sources:
         p = Path(str(s).rstrip("/"))
-        stem = p.stem if p.suffix else p.name
-        stem = stem or "source"
-        n = seen.get(stem, 0) + 1
-        seen[stem] = n
-        out.append(Path(out_dir) / f"{stem}{'' if n == 1 else f'_{n}'}{SUFFIXES[fmt]}")
+        stems.append((p.stem if p.suffix else p.name) or "source")
+    out, taken = [], set()
+    for stem in stems:
+        name, n = stem, 1
+        while name.lower() in taken:  # never two sources in one file (x/run, y/run and z/run_2 included)
+            n += 1
+            name = f"{stem}_{n}"
+        taken.add(name.lower())
+        out.append(Path(out_dir) / f"{name}{SUFFIXES[fmt]}")
     return out
 
 

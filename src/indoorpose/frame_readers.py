@@ -13,13 +13,18 @@ most of its time, as do the detector and solver, so a reader thread runs on the 
 from __future__ import annotations
 
 import itertools
+import math
 import threading
 import time
 from typing import Iterator
 
 from indoorpose.sources import Frame, FrameSource
 
-__all__ = ["ReadAhead", "LatestFrame"]
+__all__ = ["ReadAhead", "LatestFrame", "MAX_PACE_GAP_S"]
+
+MAX_PACE_GAP_S = 2.0
+"""A paced replay waits at most this long between two frames; a larger step of the stamps (or one backwards) is
+replayed at once."""
 
 
 class _Reader(threading.Thread):
@@ -29,16 +34,23 @@ class _Reader(threading.Thread):
         super().__init__(name="indoorpose-frame-reader", daemon=True)
         self.source, self.put, self.stop, self.pace = source, put, stop, pace
         self.error: BaseException | None = None
+        self.jumps = 0
 
     def run(self) -> None:
         try:
-            t_wall = t_stamp = None
+            t_wall = t_stamp = t_prev = None
             for frame in self.source:
                 if self.stop.is_set():
                     break
-                if self.pace:
-                    if t_wall is None:
+                if self.pace and math.isfinite(frame.stamp_s):
+                    gap = None if t_prev is None else frame.stamp_s - t_prev
+                    if t_wall is None or gap is None or not 0 <= gap <= MAX_PACE_GAP_S:
+                        # first frame, or a jump in the stamps (a pause in the recording, a clock reset): the replay
+                        # goes on from here instead of sleeping through the gap
+                        if gap is not None:
+                            self.jumps += 1
                         t_wall, t_stamp = time.monotonic(), frame.stamp_s
+                    t_prev = frame.stamp_s
                     wait = (frame.stamp_s - t_stamp) - (time.monotonic() - t_wall)
                     if wait > 0 and self.stop.wait(wait):
                         break

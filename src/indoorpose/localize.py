@@ -49,6 +49,13 @@ class LocateConfig:
         For ``srls``: unweighted (the seed) or inverse range variances from the default noise model.
     known_height_m : float or None
         For ``srls``/``mds``/``mds-smacof``: the camera height when known (solve in 2D).
+    max_sigma0_px : float
+        ``resection``: the largest a-posteriori sigma0 (pixels, one image coordinate) of a pose reported ok.
+        Marker corners are found to a fraction of a pixel, so a larger sigma0 means the markers disagree (one
+        moved, swapped or mis-measured in the map, a wrong size or camera). Such a pose is
+        ``failed: markers disagree (ids ...)``; with Tukey weighting it is first retried without each marker in
+        turn, and when leaving out one marker makes the rest agree, that marker is rejected (a warning names
+        it) and the pose is ok. ``inf`` turns the check off (a method run as printed, for comparisons).
     """
 
     observations: Literal["corners", "center"] = "corners"
@@ -58,6 +65,12 @@ class LocateConfig:
     ls_model: Literal["rigid", "affine12"] = "rigid"
     srls_weights: Literal["none", "model"] = "none"
     known_height_m: float | None = None
+    max_sigma0_px: float = 3.0
+
+    def __post_init__(self) -> None:
+        if not self.max_sigma0_px > 0:
+            raise ValueError(f"LocateConfig.max_sigma0_px must be a positive number of pixels (inf: no check), got "
+                             f"{self.max_sigma0_px!r}")
 
 
 @dataclass
@@ -325,6 +338,8 @@ class Localizer:
         uv = np.vstack(pixels)
         res = resect(P, uv, self.camera, config=cfg.resection, initial_pose=initial_pose)
         owner_arr = np.asarray(owner)
+        if res.ok and not res.sigma0 <= cfg.max_sigma0_px:
+            res = self._consensus(P, uv, owner_arr, res, reports)
         if res.ok:
             rn = np.linalg.norm(res.residuals, axis=1)
             for idx in set(owner):
@@ -338,6 +353,51 @@ class Localizer:
             reason = f"{res.reason} ({n_used} mapped marker(s) seen; centre observations need 4 markers)"
         return LocateResult(name, res.status, reason, res, detections, reports, len(P),
                             observation_labels=labels)
+
+    def _consensus(self, P: NDArray, uv: NDArray, owner: NDArray, res, reports: list[MarkerReport]):
+        """The markers disagree (sigma0 over ``max_sigma0_px``): the pose without the one marker whose removal makes
+        the others agree, or a failed result naming the markers that disagree most."""
+        from dataclasses import replace
+
+        cfg = self.config
+        limit = cfg.max_sigma0_px
+        idxs = sorted(set(owner.tolist()))
+        best = None
+        if len(idxs) >= 3 and cfg.resection.weighting == "tukey":  # two markers left still give a checked pose
+            for idx in idxs:
+                keep = owner != idx
+                r = resect(P[keep], uv[keep], self.camera, config=cfg.resection)
+                if r.ok and r.sigma0 <= limit and (best is None or r.sigma0 < best[1].sigma0):
+                    best = (idx, r, keep)
+        if best is not None:
+            idx, r, keep = best
+            # all markers again, started from the agreeing pose: the robust weights now reject what disagrees
+            full = resect(P, uv, self.camera, config=cfg.resection, initial_pose=(r.R_world_to_cam, r.camera_center))
+            if full.ok and full.sigma0 <= limit:
+                r, keep = full, np.ones(len(P), bool)
+            residuals = np.asarray(uv - self.camera.project(P, r.R_world_to_cam, r.camera_center), float)
+            residuals[keep] = r.residuals
+            weights = np.zeros(len(P))
+            weights[keep] = r.weights
+            cw = np.zeros((len(P), 2))
+            cw[keep] = r.coordinate_weights
+            rn = np.linalg.norm(residuals, axis=1)
+            off = {i: float(np.sqrt(np.mean(rn[owner == i] ** 2))) for i in idxs}
+            bad = [i for i in idxs if off[i] > limit and not np.any(weights[owner == i] > 0.5)]
+            bad = bad or [idx]
+            names = ", ".join(f"{reports[i].family} {reports[i].id} ({off[i]:.1f} px)" for i in bad)
+            warning = (f"markers disagree: {names} off where the other {len(idxs) - len(bad)} markers put "
+                       f"{'them' if len(bad) > 1 else 'it'} (RMS); rejected - moved or mis-measured in the map?")
+            return replace(r, residuals=residuals, weights=weights, coordinate_weights=cw,
+                           warnings=[*r.warnings, warning])
+        rn = np.linalg.norm(res.residuals, axis=1)
+        rms = {idx: float(np.sqrt(np.mean(rn[owner == idx] ** 2))) for idx in idxs}
+        worst = sorted(idxs, key=lambda i: -rms[i])[:max(2, len(idxs) // 2)]
+        names = ", ".join(f"{reports[i].id} ({rms[i]:.0f} px)" for i in worst)
+        single = "no single marker explains it" if cfg.resection.weighting == "tukey" else "unit weights reject none"
+        why = (f"markers disagree (ids {names}): sigma0 {res.sigma0:.1f} px is over {limit:g} px and {single}; check "
+               "the site map (a moved marker, a wrong size or family) and the camera file")
+        return replace(res, status="failed", reason=why)
 
     def _locate_ranging(self, detections: list[Detection], name: str) -> LocateResult:
         cfg = self.config

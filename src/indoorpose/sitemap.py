@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from indoorpose._io import FileFormatError, atomic_write_text, csv_header, csv_rows, excerpt, load_yaml_file
 from indoorpose._io.text_files import read_text
-from indoorpose.markers.families import CODED_FAMILY, known_families
+from indoorpose.markers.families import CODED_FAMILY, family_size, known_families
 
 __all__ = ["Marker", "SiteMap", "SiteMapError", "MAX_COORDINATE_M", "MAX_MARKER_SIZE_M"]
 
@@ -40,6 +40,8 @@ __all__ = ["Marker", "SiteMap", "SiteMapError", "MAX_COORDINATE_M", "MAX_MARKER_
 MAX_COORDINATE_M = 1e7
 #: largest marker side, metres
 MAX_MARKER_SIZE_M = 100.0
+#: smallest marker side, metres (a 1 mm tag is below what a camera resolves; 1e-12 is a unit mistake)
+MIN_MARKER_SIZE_M = 0.001
 
 _CSV_FIELDS = ["id", "family", "x", "y", "z", "size", "nx", "ny", "nz", "ux", "uy", "uz"]
 
@@ -98,8 +100,9 @@ class Marker:
         n = _vec3(normal, "normal")
         u = _vec3(up, "up")
         size = float(size)
-        if not (math.isfinite(size) and 0 < size <= MAX_MARKER_SIZE_M):
-            raise ValueError(f"size must be a positive number of metres up to {MAX_MARKER_SIZE_M:g}, got {size}")
+        if not (math.isfinite(size) and MIN_MARKER_SIZE_M <= size <= MAX_MARKER_SIZE_M):
+            raise ValueError(f"size must be a number of metres from {MIN_MARKER_SIZE_M:g} to {MAX_MARKER_SIZE_M:g}, "
+                             f"got {size}")
         nn, nu = np.linalg.norm(n), np.linalg.norm(u)
         if nn < 1e-9:
             raise ValueError("normal has zero length")
@@ -141,6 +144,9 @@ class Marker:
             raise ValueError("corners are degenerate (collinear or coincident)")
         normal /= np.linalg.norm(normal)
         size = float((np.linalg.norm(up) + np.linalg.norm(right)) / 2)
+        if not MIN_MARKER_SIZE_M <= size <= MAX_MARKER_SIZE_M:
+            raise ValueError(f"corners give a side of {size:g} m; a marker is {MIN_MARKER_SIZE_M:g} to "
+                             f"{MAX_MARKER_SIZE_M:g} m")
         upn = up / np.linalg.norm(up)
         return cls(int(id), family, center, size, normal, upn, C.copy())
 
@@ -187,6 +193,9 @@ class SiteMap:
         for i, m in enumerate(markers):
             if m.family not in families:
                 raise SiteMapError(f"{name}: marker {i + 1} (id {m.id}): unknown family {excerpt(m.family)}")
+            if not 0 <= m.id < family_size(m.family):
+                raise SiteMapError(f"{name}: marker {i + 1}: id {m.id} is not in {m.family} (its ids are 0 to "
+                                   f"{family_size(m.family) - 1})")
             if m.key in self._markers:
                 raise SiteMapError(
                     f"{name}: marker {i + 1}: duplicate (family, id) = ({m.family}, {m.id})"

@@ -18,7 +18,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from indoorpose._io.images import IMAGE_SUFFIXES, MAX_PIXELS, image_size, read_image, to_8bit
+from indoorpose._io.images import IMAGE_SUFFIXES, MAX_PIXELS, image_size, list_images, read_image, to_8bit
+from indoorpose._io.inputs import note_input
 
 if TYPE_CHECKING:
     from indoorpose.camera import Camera
@@ -89,18 +90,49 @@ class FrameSource(ABC):
 
 
 class FolderSource(FrameSource):
-    """Image files in name order. Stamps come from the file names when all of them are numbers
-    (``1700000000.033.png``, as TUM RGB-D datasets), else from the index and ``fps``."""
+    """Image files, stamped from their names when every name is a number, else by position at ``fps``.
+
+    Number names are seconds (``1700000000.033.png``, as TUM RGB-D datasets) or, as integers of 16 digits or
+    more, nanoseconds (``1403636579763555584.png``, as EuRoC); the frames are then taken in stamp order (a warning
+    says so when that is not the name order). Other names are taken in natural order (``2.png`` before
+    ``10.png``). A name that is a number but not a finite one (``nan.png``) is a failed frame with the reason.
+
+    Attributes
+    ----------
+    paths : list of str
+        In the order the frames are taken.
+    stamps : list of float
+        Seconds, one per path (``nan`` for a name that is not a finite number).
+    warnings : list of str
+        What the user should know about the stamps.
+    """
 
     def __init__(self, paths: Sequence[str], fps: float = 30.0, max_pixels: int = MAX_PIXELS) -> None:
         self.paths = list(paths)
         self.fps = fps
         self.max_pixels = max_pixels
+        self.warnings: list[str] = []
         stems = [Path(p).stem for p in self.paths]
         try:
-            self.stamps = [float(s) for s in stems]
-            self.stamp_origin = "file names"
+            values = [float(s) for s in stems]
         except ValueError:
+            values = None
+        if values is not None:
+            nanoseconds = all(s.isdigit() and len(s) >= 16 for s in stems)
+            if nanoseconds:  # integer nanoseconds: divided exactly, not through a float of 1e18
+                values = [int(s) // 1_000_000_000 + (int(s) % 1_000_000_000) / 1e9 for s in stems]
+            order = sorted(range(len(values)), key=lambda i: (not np.isfinite(values[i]),
+                                                              values[i] if np.isfinite(values[i]) else 0.0))
+            if order != list(range(len(values))):
+                self.warnings.append("the file names are not in stamp order; the frames are taken in stamp order")
+            self.paths = [self.paths[i] for i in order]
+            self.stamps = [values[i] for i in order]
+            self.stamp_origin = "file names, nanoseconds" if nanoseconds else "file names"
+            bad = sum(not np.isfinite(v) for v in values)
+            if bad:
+                self.warnings.append(f"{bad} file name(s) are not finite numbers (nan, inf); those frames are "
+                                     "skipped")
+        else:
             self.stamps = [i / fps for i in range(len(self.paths))]
             self.stamp_origin = f"frame index / {fps:g} fps"
         self.description = f"{len(self.paths)} images (stamps from {self.stamp_origin})"
@@ -113,6 +145,9 @@ class FolderSource(FrameSource):
 
     def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
         for i, (p, t) in enumerate(zip(self.paths[:stop], self.stamps[:stop])):
+            if not np.isfinite(t):
+                yield Frame(i, t, None, p, f"{p}: the file name is not a finite time stamp; frame skipped")
+                continue
             if i < decode_from:
                 yield Frame(i, t, None, p, "not decoded")
                 continue
@@ -121,8 +156,9 @@ class FolderSource(FrameSource):
 
     @property
     def rate_hz(self) -> float | None:
-        span = self.stamps[-1] - self.stamps[0] if self.stamps else 0.0
-        return (len(self.stamps) - 1) / span if span > 0 else self.fps
+        finite = [t for t in self.stamps if np.isfinite(t)]
+        span = finite[-1] - finite[0] if finite else 0.0
+        return (len(finite) - 1) / span if span > 0 else self.fps
 
 
 class VideoSource(FrameSource):
@@ -135,6 +171,8 @@ class VideoSource(FrameSource):
     def __init__(self, target: str | int, fps: float | None = None) -> None:
         self.target = target
         self.live = isinstance(target, int) or "://" in str(target)
+        if isinstance(target, str) and "://" not in target:
+            note_input(target)
         cap = cv2.VideoCapture(target)
         if not cap.isOpened():
             kind = "camera" if isinstance(target, int) else ("stream" if self.live else "video file")
@@ -247,6 +285,7 @@ class BagSource(FrameSource):
         if p.is_file() and p.suffix.lower() in (".db3", ".mcap") and (p.parent / "metadata.yaml").exists():
             p = p.parent  # a ROS 2 bag is the folder with metadata.yaml
         self.path = p
+        note_input(p)  # a bag folder too: no output of this command may land in it
         # the typestore is used only for bags without message definitions (older ROS 2 bags)
         self._typestore = get_typestore(Stores.ROS2_HUMBLE)
         try:
@@ -383,7 +422,7 @@ def open_source(source: str, topic: str | None = None, fps: float | None = None,
     if p.is_dir():
         if (p / "metadata.yaml").exists():
             return BagSource(p, topic, max_pixels)
-        files = sorted(str(f) for f in p.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES)
+        files = list_images(p)
         if not files:
             raise ValueError(f"{p}: no images in the folder (and no metadata.yaml of a ROS 2 bag)")
         return FolderSource(files, fps or 30.0, max_pixels)

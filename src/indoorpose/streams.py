@@ -66,6 +66,16 @@ def _num(src: str, n: int, field: str, text: str, nonneg: bool = False) -> float
     return v
 
 
+def _sigma(src: str, n: int, field: str, text: str) -> float:
+    """A standard deviation: finite and positive (0 would claim a perfect measurement: an infinite weight that
+    makes the filter reject everything that disagrees with it)."""
+    v = _num(src, n, field, text)
+    if not v > 0:
+        raise FileFormatError(f"{src}: line {n}: field {field}: a standard deviation must be positive, got {text} "
+                              "(leave the column out for the default)")
+    return v
+
+
 def _timed(path, required, optional):
     src, last = os.fspath(path), -math.inf
     for n, rec in _rows(path, ["t"] + required, optional):
@@ -92,7 +102,7 @@ def read_odometry_stream(path) -> list[WheelOdometry]:
     """Wheel odometry rows (see the module table)."""
     out = []
     for src, n, t, r in _timed(path, ["v", "omega"], ["sigma_v", "sigma_omega"]):
-        kw = {k: _num(src, n, k, r[k], True) for k in ("sigma_v", "sigma_omega") if k in r}
+        kw = {k: _sigma(src, n, k, r[k]) for k in ("sigma_v", "sigma_omega") if k in r}
         out.append(WheelOdometry(t, _num(src, n, "v", r["v"]), _num(src, n, "omega", r["omega"]), **kw))
     return out
 
@@ -101,7 +111,7 @@ def read_imu_stream(path) -> list[ImuYawRate]:
     """IMU yaw-rate rows."""
     out = []
     for src, n, t, r in _timed(path, ["omega"], ["sigma"]):
-        kw = {"sigma": _num(src, n, "sigma", r["sigma"], True)} if "sigma" in r else {}
+        kw = {"sigma": _sigma(src, n, "sigma", r["sigma"])} if "sigma" in r else {}
         out.append(ImuYawRate(t, _num(src, n, "omega", r["omega"]), **kw))
     return out
 
@@ -113,7 +123,7 @@ def read_uwb_stream(path, anchors: dict | None = None) -> list[UwbRange]:
         if anchors is not None and r["anchor"] not in anchors:
             raise FileFormatError(f"{src}: line {n}: field anchor: unknown anchor {excerpt(r['anchor'])} "
                                   f"(known: {', '.join(sorted(anchors))})")
-        kw = {"sigma": _num(src, n, "sigma", r["sigma"], True)} if "sigma" in r else {}
+        kw = {"sigma": _sigma(src, n, "sigma", r["sigma"])} if "sigma" in r else {}
         out.append(UwbRange(t, r["anchor"], _num(src, n, "range", r["range"], True), **kw))
     return out
 
@@ -122,7 +132,7 @@ def read_uwb_positions(path) -> list[PositionFix]:
     """UWB position rows (the module's own solution)."""
     out = []
     for src, n, t, r in _timed(path, ["x", "y"], ["sigma"]):
-        s = _num(src, n, "sigma", r["sigma"], True) if "sigma" in r else 0.1
+        s = _sigma(src, n, "sigma", r["sigma"]) if "sigma" in r else 0.1
         out.append(PositionFix(t, (_num(src, n, "x", r["x"]), _num(src, n, "y", r["y"])),
                                ((s * s, 0.0), (0.0, s * s)), "uwb position"))
     return out
@@ -143,15 +153,15 @@ def read_visual_fixes(path) -> list:
         for src, n, t, r in _timed(path, ["x_m", "y_m"], ["std_x_m", "std_y_m", "status"]):
             if r.get("status", "ok") != "ok" or r["x_m"] == "":
                 continue
-            sx = _num(src, n, "std_x_m", r["std_x_m"], True) if r.get("std_x_m") else 0.02
-            sy = _num(src, n, "std_y_m", r["std_y_m"], True) if r.get("std_y_m") else 0.02
+            sx = _sigma(src, n, "std_x_m", r["std_x_m"]) if r.get("std_x_m") else 0.02
+            sy = _sigma(src, n, "std_y_m", r["std_y_m"]) if r.get("std_y_m") else 0.02
             out.append(PositionFix(t, (_num(src, n, "x_m", r["x_m"]), _num(src, n, "y_m", r["y_m"])),
                                    ((sx * sx, 0.0), (0.0, sy * sy)), "visual"))
         return out
     out = []
     for src, n, t, r in _timed(path, ["x", "y", "phi"], ["sigma_xy", "sigma_phi"]):
-        sxy = _num(src, n, "sigma_xy", r["sigma_xy"], True) if "sigma_xy" in r else 0.02
-        sph = _num(src, n, "sigma_phi", r["sigma_phi"], True) if "sigma_phi" in r else 0.03
+        sxy = _sigma(src, n, "sigma_xy", r["sigma_xy"]) if "sigma_xy" in r else 0.02
+        sph = _sigma(src, n, "sigma_phi", r["sigma_phi"]) if "sigma_phi" in r else 0.03
         pose = tuple(_num(src, n, k, r[k]) for k in ("x", "y", "phi"))
         out.append(PoseFix(t, pose, ((sxy ** 2, 0, 0), (0, sxy ** 2, 0), (0, 0, sph ** 2)), "visual"))
     return out

@@ -2,7 +2,14 @@
 
 The bag is written into a temporary folder beside the target and moved into place by :meth:`BagWriter.commit`;
 :meth:`BagWriter.abort` (an interrupted or failed run) leaves the target as it was and keeps what was written
-as ``STEM.partial.SUFFIX`` (``run.partial.mcap``: a bag a user can still open). A ``.mcap`` or ``.db3`` target is
+as ``STEM.partial.SUFFIX`` (``run.partial.mcap``: a bag a user can still open; ``run.partial-2.mcap`` and so on
+when that name is taken, so nothing already there is replaced by a folder or deleted).
+
+Nothing the program did not make is deleted: an existing target folder is replaced only when it is a ROS 2 bag
+folder (``metadata.yaml`` and storage files, nothing else), and then by exchanging it with the complete new bag in
+one ``renameat2(RENAME_EXCHANGE)`` step (two renames with Ctrl-C held back where the call is missing) before the
+old bag is removed. Any other existing folder (the working directory, an image folder, a user's folder) is
+refused before any work, naming it. A ``.mcap`` or ``.db3`` target is
 the single storage file of a ROS 2 bag (rosbags, ``ros2 bag`` and Foxglove read it without its
 ``metadata.yaml``); a target without a suffix is a ROS 2 bag folder (MCAP storage, with ``metadata.yaml``).
 
@@ -12,13 +19,20 @@ Humble's otherwise): ``writer.types["geometry_msgs/msg/PoseStamped"](...)``.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
-__all__ = ["BagWriter", "bag_kind", "stamp_ns", "BAG_OUT_SUFFIXES"]
+from indoorpose._io.errors import FileFormatError
+from indoorpose._io.inputs import output_clash
+
+__all__ = ["BagWriter", "bag_kind", "stamp_ns", "is_bag_folder", "BAG_OUT_SUFFIXES"]
 
 BAG_OUT_SUFFIXES = (".bag", ".mcap", ".db3")
 
@@ -28,6 +42,43 @@ def stamp_ns(stamp_s: float) -> int:
     ``1700000000250000000``; ``round(t * 1e9)`` would give ``...249999872``)."""
     sec = math.floor(stamp_s)
     return int(sec) * 1_000_000_000 + int(round((stamp_s - sec) * 1e9))
+
+
+def is_bag_folder(path: str | os.PathLike) -> bool:
+    """True for a ROS 2 bag folder: ``metadata.yaml`` and storage files (``.mcap``, ``.db3``, their ``-wal`` /
+    ``-shm`` journals) and nothing else - a folder this program may replace."""
+    p = Path(path)
+    try:
+        names = [e.name for e in os.scandir(p)]
+    except OSError:
+        return False
+    if "metadata.yaml" not in names or p.is_symlink():
+        return False
+    return all(n == "metadata.yaml" or n.endswith((".mcap", ".db3", ".db3-wal", ".db3-shm", ".db3-journal"))
+               for n in names)
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two existing paths in one step (Linux ``renameat2(RENAME_EXCHANGE)``); False where unsupported."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    rc = fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE)
+    return rc == 0
+
+
+def _free_partial(path: Path) -> Path:
+    """``STEM.partial.SUFFIX``, or ``STEM.partial-2.SUFFIX``... when it is taken by a folder or not ours."""
+    for k in range(1, 10_000):
+        tag = "partial" if k == 1 else f"partial-{k}"
+        cand = path.with_name(f"{path.stem}.{tag}{path.suffix}")
+        if not os.path.lexists(cand) or (cand.is_file() and not cand.is_symlink() and path.suffix):
+            return cand
+    raise FileFormatError(f"{path}: no free name for the partial bag")
 
 
 def bag_kind(path: str | os.PathLike) -> str:
@@ -76,7 +127,16 @@ class BagWriter:
         if not parent.is_dir():
             raise ValueError(f"{self.path}: the folder {parent} does not exist")
         if self.path.is_dir() and self.kind != "folder":
-            raise ValueError(f"{self.path} is a folder; a {self.path.suffix} bag is a file")
+            raise FileFormatError(f"{self.path}: is a folder; a {self.path.suffix} bag is a file")
+        if os.path.lexists(self.path) and self.kind == "folder" and not is_bag_folder(self.path):
+            what = "a folder that is not a ROS 2 bag" if self.path.is_dir() else "a file, not a bag folder"
+            raise FileFormatError(f"{self.path}: is {what}; refusing to replace it (a bag folder holds only "
+                                  "metadata.yaml and storage files): give a new name")
+        clash = output_clash(self.path)
+        if clash:
+            raise FileFormatError(f"{self.path}: {clash}; refusing to write over it")
+        if self.kind != "folder" and os.path.lexists(self.path) and not self.path.is_file():
+            raise FileFormatError(f"{self.path}: exists and is not a regular file; refusing to replace it")
         self.ros1 = self.kind == "ros1"
         self.typestore = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
         if self.ros1 and "tf2_msgs/msg/TFMessage" not in self.typestore.types:
@@ -151,6 +211,9 @@ class BagWriter:
 
     def stamp(self, stamp_s: float):
         """A message time of ``stamp_s`` seconds (``sec`` and ``nanosec``, rounded to the nanosecond)."""
+        if not (math.isfinite(stamp_s) and 0 <= stamp_s < 2**31):
+            raise FileFormatError(f"{self.path}: a stamp of {stamp_s!r} s does not fit a ROS time (seconds from 0 to "
+                                  f"{2**31 - 1}); are the input's stamps nanoseconds or another clock?")
         ns = stamp_ns(float(stamp_s))
         return self.types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
@@ -194,14 +257,32 @@ class BagWriter:
         return self._tmp
 
     def commit(self) -> None:
-        """Finish the bag and move it into place."""
+        """Finish the bag and move it into place: a file by an atomic rename, a folder over an earlier bag folder by
+        exchanging the two (the old one is removed only after the new one is in place)."""
         try:
             done = self._close()
-            if self.path.is_dir() and self.kind == "folder":
-                shutil.rmtree(self.path)
-            os.replace(done, self.path)
+            if self.kind == "folder" and os.path.lexists(self.path):
+                if not is_bag_folder(self.path):  # it changed since the check at the start: keep it
+                    raise FileFormatError(f"{self.path}: is no longer a ROS 2 bag folder; the new bag is not moved "
+                                          "over it")
+                self._replace_folder(done)
+            else:
+                os.replace(done, self.path)
         finally:
             shutil.rmtree(self._work, ignore_errors=True)
+
+    def _replace_folder(self, done: Path) -> None:
+        if not _exchange(done, self.path):
+            held = {signal.SIGINT, signal.SIGTERM}
+            main = threading.current_thread() is threading.main_thread()
+            old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, held) if main else None
+            try:
+                aside = self._work / "previous"
+                os.rename(self.path, aside)
+                os.rename(done, self.path)
+            finally:
+                if old_mask is not None:
+                    signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
 
     def abort(self) -> Path | None:
         """Leave ``path`` as it was; keep what was written as ``STEM.partial.SUFFIX`` (None if nothing was)."""
@@ -210,9 +291,7 @@ class BagWriter:
             if not sum(self.counts.values()):
                 return None
             # the suffix stays last, so that bag readers still know the storage format
-            partial = self.path.with_name(f"{self.path.stem}.partial{self.path.suffix}")
-            if partial.is_dir():
-                shutil.rmtree(partial)
+            partial = _free_partial(self.path)
             os.replace(done, partial)
             return partial
         except Exception:  # a bag that cannot even be closed: nothing to keep

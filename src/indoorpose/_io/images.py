@@ -9,19 +9,34 @@ raises: the caller gets ``(None, reason)`` and can report and skip the file.
 
 from __future__ import annotations
 
+import os
 import threading
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["read_image", "image_size", "to_8bit", "MAX_PIXELS", "MIN_SIDE_PX", "IMAGE_SUFFIXES"]
+from indoorpose._io.errors import FileFormatError
+from indoorpose._io.inputs import list_folder, read_input_bytes
+
+__all__ = ["read_image", "image_size", "ImageOrientationWarning", "to_8bit", "list_images", "MAX_PIXELS", "MIN_SIDE_PX", "IMAGE_SUFFIXES",
+           "MAX_IMAGE_BYTES"]
 
 # the file suffixes taken as images when a folder is listed (lower case)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
 
 MAX_PIXELS = 100_000_000
 """Default limit, pixels per image (100 MP: a 12 MP survey photo is well within it)."""
+
+MAX_IMAGE_BYTES = 2 * 1024**3
+"""Largest image file read, bytes (a 100 MP 16-bit TIFF is 200 MB)."""
+
+
+def list_images(folder: str | os.PathLike) -> list[str]:
+    """The image files of ``folder`` (by :data:`IMAGE_SUFFIXES`) in natural order (``2.png`` before ``10.png``);
+    the folder is noted as an input, so no output of the command lands on its images."""
+    return list_folder(folder, IMAGE_SUFFIXES)
+
 
 MIN_SIDE_PX = 16
 """Images with a shorter side hold no marker (a tag needs its cells and its quiet zone)."""
@@ -36,6 +51,12 @@ def image_size(data: bytes | NDArray[np.uint8]) -> tuple[int, int] | None:
     Pillow's own decompression-bomb check (which refuses to even open an image over twice its
     limit) is off while the header is read: the caller applies its own limit to the size.
     """
+    head = _header(data)
+    return None if head is None else head[0]
+
+
+def _header(data: bytes | NDArray[np.uint8]) -> tuple[tuple[int, int], int] | None:
+    """``((width, height), EXIF orientation)`` of the stored pixels (orientation 1 when there is none)."""
     import io
 
     from PIL import Image
@@ -45,11 +66,26 @@ def image_size(data: bytes | NDArray[np.uint8]) -> tuple[int, int] | None:
         Image.MAX_IMAGE_PIXELS = None
         try:
             with Image.open(io.BytesIO(bytes(data))) as im:
-                return int(im.size[0]), int(im.size[1])
+                orientation = 1
+                if im.format in ("JPEG", "MPO", "TIFF", "WEBP"):  # a PNG's EXIF may follow its pixels: never decode
+                    try:
+                        orientation = int(im.getexif().get(0x0112, 1) or 1)
+                    except Exception:  # a broken EXIF block: the pixels are still the pixels
+                        orientation = 1
+                return (int(im.size[0]), int(im.size[1])), orientation
         except Exception:  # not a format Pillow knows: OpenCV may still read it
             return None
         finally:
             Image.MAX_IMAGE_PIXELS = limit
+
+
+class ImageOrientationWarning(UserWarning):
+    """An image carries an EXIF orientation other than 1, which is not applied (see :func:`read_image`)."""
+
+
+_EXIF_TURNS = {2: "mirrored", 3: "rotated 180 deg", 4: "mirrored vertically", 5: "transposed",
+               6: "rotated 90 deg clockwise", 7: "transversed", 8: "rotated 90 deg counter-clockwise"}
+_ORIENTATIONS_SAID: set[int] = set()
 
 
 def to_8bit(image: NDArray) -> NDArray[np.uint8]:
@@ -79,7 +115,9 @@ def read_image(path, *, color: bool = False,
                max_pixels: int = MAX_PIXELS) -> tuple[NDArray[np.uint8] | None, str]:
     """Read an image, 8-bit grey (or BGR with ``color``), checking its size before decoding.
 
-    16-bit images are brought to 8 bits by :func:`to_8bit` (12-bit data in a 16-bit PNG stay visible).
+    16-bit images are brought to 8 bits by :func:`to_8bit` (12-bit data in a 16-bit PNG stay visible). An EXIF
+    orientation is not applied (the camera is calibrated in the sensor's pixel grid, as stored); the first image
+    of each orientation other than 1 gives an :class:`ImageOrientationWarning` saying so.
 
     Parameters
     ----------
@@ -107,17 +145,26 @@ def read_image(path, *, color: bool = False,
         data = np.frombuffer(path.data, dtype=np.uint8)
     else:
         p = Path(path)
-        if not p.exists():
+        if not os.path.lexists(p):
             return None, f"{p}: no such file"
         if p.is_dir():
             return None, f"{p}: is a folder"
         try:
-            data = np.fromfile(str(p), dtype=np.uint8)
-        except OSError as exc:
-            return None, f"{p}: cannot read ({exc.strerror or exc})"
+            data = np.frombuffer(read_input_bytes(p, MAX_IMAGE_BYTES, "image"), dtype=np.uint8)
+        except FileFormatError as exc:
+            return None, str(exc)
     if not data.size:
         return None, f"{p}: empty file"
-    size = image_size(data)
+    head = _header(data)
+    size = None if head is None else head[0]
+    if head is not None and head[1] != 1 and head[1] not in _ORIENTATIONS_SAID:
+        import warnings
+
+        _ORIENTATIONS_SAID.add(head[1])
+        warnings.warn(f"{p}: EXIF orientation {head[1]} ({_EXIF_TURNS.get(head[1], 'unknown')} for display) is not "
+                      "applied: the pixels are used as the sensor stored them, the frame the camera is calibrated "
+                      f"in (the same for every other image with orientation {head[1]})",
+                      ImageOrientationWarning, stacklevel=2)
     if size is not None:
         w, h = size
         if w * h > max_pixels:
@@ -125,7 +172,10 @@ def read_image(path, *, color: bool = False,
                           "(--max-pixels raises it)")
         if min(w, h) < MIN_SIDE_PX:
             return None, f"{p}: {w}x{h} pixels is too small to hold a marker (at least {MIN_SIDE_PX} px a side)"
-    img = cv2.imdecode(data, cv2.IMREAD_ANYDEPTH | (cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE))
+    # the stored pixels, not turned by their EXIF orientation: intrinsics (cx, cy, distortion) are of the sensor's
+    # pixel grid, and a turned image would be located with a mirrored principal point (a wrong pose)
+    img = cv2.imdecode(data, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_IGNORE_ORIENTATION
+                       | (cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE))
     if img is None:
         return None, f"{p}: not a readable image (corrupt or unsupported format)"
     if img.dtype != np.uint8:

@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 
 from indoorpose._io.errors import FileFormatError
+from indoorpose._io.inputs import check_regular, read_input_bytes
 
 __all__ = ["MAX_JSON_BYTES", "load_json_file", "json_line"]
 
@@ -43,12 +44,12 @@ def load_json_file(path: str | os.PathLike, kind: str) -> dict:
         Missing, over 64 MB, not UTF-8, invalid or nested too deep, or not an object.
     """
     p = Path(path)
-    if not p.exists():
+    if not os.path.lexists(p):
         raise FileFormatError(f"{p}: no such file (the {kind})")
-    if p.stat().st_size > MAX_JSON_BYTES:
+    if check_regular(p, kind).st_size > MAX_JSON_BYTES:
         raise FileFormatError(f"{p}: over {MAX_JSON_BYTES // 1024**2} MB; not a {kind}")
     try:
-        text = p.read_bytes().decode("utf-8")
+        text = read_input_bytes(p, MAX_JSON_BYTES, kind).decode("utf-8")
     except UnicodeDecodeError as exc:
         raise FileFormatError(f"{p}: not UTF-8 text (byte {exc.start})") from None
     try:

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose._io.errors import FileFormatError, excerpt
+from indoorpose._io.inputs import check_regular, note_input
 
 __all__ = ["MAX_NPZ_BYTES", "load_npz"]
 
@@ -53,10 +54,9 @@ def load_npz(path: str | os.PathLike, kind: str, required: dict[str, int | None]
     p = Path(path)
     if not p.exists():
         raise FileFormatError(f"{p}: no such file")
-    if p.is_dir():
-        raise FileFormatError(f"{p}: is a folder, not a {kind} file")
-    if p.stat().st_size == 0:
+    if check_regular(p, f"{kind} file").st_size == 0:
         raise FileFormatError(f"{p}: empty file (a {kind} is an .npz archive)")
+    note_input(p)
     with open(p, "rb") as fh:
         magic = fh.read(6)
     if magic == b"\x93NUMPY":

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import IO, Iterable, Iterator
 
 from indoorpose._io.errors import FileFormatError
+from indoorpose._io.inputs import output_clash
 
 __all__ = ["OutputFile", "output_group", "write_error", "resolve_output", "atomic_write_text", "atomic_write_bytes",
            "save_figure", "write_image"]
@@ -46,6 +47,9 @@ def _kind(mode: int) -> str:
 
 def resolve_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike | None] = ()) -> Path:
     """The file to write for the output ``path``, checked before any work is done.
+
+    Besides ``inputs``, the inputs noted by :func:`indoorpose._io.inputs.reading` are refused: a file the command
+    read, and a file inside a folder it lists that the listing would read (:func:`~indoorpose._io.inputs.output_clash`).
 
     Parameters
     ----------
@@ -78,6 +82,12 @@ def resolve_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike |
         raise FileFormatError(f"{given}: the folder {folder} does not exist")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise FileFormatError(f"{given}: the folder {folder} is not writable")
+    clash = output_clash(target)
+    if clash is None and st is None:
+        clash = output_clash(folder)  # a new file in a folder that is itself a read input (a bag folder)
+        clash = clash if clash and "inside" not in clash and "folder" not in clash else None
+    if clash:
+        raise FileFormatError(f"{given}: {clash}; refusing to write over it")
     if st is not None:
         for inp in inputs:
             if inp is None:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["ShippedFile", "ShippedTree", "ship_file", "ship_tree"]
+__all__ = ["ShippedFile", "ShippedTree", "ship_file", "ship_tree", "MAX_SHIP_BYTES"]
 
 
 @dataclass(frozen=True)
@@ -46,10 +46,13 @@ def ship_file(path: str | os.PathLike) -> ShippedFile:
         return ShippedFile(str(path), None, f"{p}: no such file")
     if p.is_dir():
         return ShippedFile(str(path), None, f"{p}: is a folder")
+    from indoorpose._io.errors import FileFormatError
+    from indoorpose._io.inputs import read_input_bytes
+
     try:
-        return ShippedFile(str(path), p.read_bytes())
-    except OSError as exc:
-        return ShippedFile(str(path), None, f"{p}: cannot read ({exc.strerror or exc})")
+        return ShippedFile(str(path), read_input_bytes(p, MAX_SHIP_BYTES, "shipped input"))
+    except FileFormatError as exc:
+        return ShippedFile(str(path), None, str(exc))
 
 
 @dataclass(frozen=True)
@@ -89,20 +92,47 @@ class ShippedTree:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+#: the most bytes one shipped source may hold (they travel in one task's message)
+MAX_SHIP_BYTES = 2 * 1024**3
+
+
+def _ships(name: str, in_bag: bool) -> bool:
+    """Whether a folder's file is part of the source: a bag's metadata and storage, or a folder's images."""
+    from indoorpose._io.images import IMAGE_SUFFIXES
+
+    low = name.lower()
+    if in_bag:
+        return low == "metadata.yaml" or low.endswith((".mcap", ".db3"))
+    return low.endswith(IMAGE_SUFFIXES)
+
+
 def ship_tree(path: str | os.PathLike) -> ShippedTree:
-    """Read a source (a file, or a folder's files) for sending.
+    """Read a source (a file, or the files of a folder that the source reads: a bag folder's metadata and storage
+    files, an image folder's images) for sending; other files of the folder stay here.
 
     Raises
     ------
     ValueError
-        The source does not exist or cannot be read (named).
+        The source does not exist, cannot be read, or holds more than :data:`MAX_SHIP_BYTES` (named).
     """
+    from indoorpose._io.inputs import read_input_bytes
+
     p = Path(path)
     try:
         if p.is_dir():
-            return ShippedTree(str(path), {f.name: f.read_bytes() for f in sorted(p.iterdir()) if f.is_file()}, True)
-        if p.is_file():
-            return ShippedTree(str(path), {p.name: p.read_bytes()}, False)
+            in_bag = (p / "metadata.yaml").is_file()
+            files = [f for f in sorted(p.iterdir()) if f.is_file() and _ships(f.name, in_bag)]
+        elif p.is_file():
+            files = [p]
+        else:
+            files = None
+        if files is not None:
+            total = sum(f.stat().st_size for f in files)
+            if total > MAX_SHIP_BYTES:
+                raise ValueError(f"{path}: {total / 1024**2:.0f} MB to ship is over the {MAX_SHIP_BYTES // 1024**2} MB "
+                                 "a task may carry; give the workers the files (without --ship-inputs) instead")
+            data = {f.name: read_input_bytes(f, MAX_SHIP_BYTES, "shipped input") for f in files}
+            return ShippedTree(str(path), data, p.is_dir())
     except OSError as exc:
         raise ValueError(f"{path}: cannot read it to ship it to the workers ({exc.strerror or exc})") from exc
     raise ValueError(f"{path}: no such file or folder (--ship-inputs sends files; a camera or stream is read where "

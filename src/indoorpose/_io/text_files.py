@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 
 from indoorpose._io.errors import FileFormatError
+from indoorpose._io.inputs import check_regular, read_input_bytes
 
 __all__ = ["MAX_TEXT_BYTES", "read_text"]
 
@@ -32,24 +33,15 @@ def read_text(path: str | os.PathLike, kind: str = "text file", max_bytes: int =
     Raises
     ------
     FileFormatError
-        Missing, a folder, unreadable, over ``max_bytes``, or not UTF-8 (the line and byte named).
+        Missing, a folder, not a regular file (a fifo, a device), unreadable, over ``max_bytes`` (as read), or not
+        UTF-8 (the line and byte named).
     """
     p = Path(path)
-    try:
-        size = p.stat().st_size
-    except FileNotFoundError:
-        raise FileFormatError(f"{p}: no such file") from None
-    except OSError as exc:
-        raise FileFormatError(f"{p}: cannot read ({exc.strerror or exc})") from None
-    if p.is_dir():
-        raise FileFormatError(f"{p}: is a folder, not a {kind}")
+    size = check_regular(p, kind).st_size
     if size > max_bytes:
         raise FileFormatError(f"{p}: {size / 1024**2:.0f} MB is more than a {kind} may be "
                               f"({max_bytes / 1024**2:.0f} MB)")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise FileFormatError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    data = read_input_bytes(p, max_bytes, kind)
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import yaml
@@ -57,6 +58,13 @@ def _matrix(loader, node):
 
 
 _Loader.add_constructor("tag:yaml.org,2002:opencv-matrix", _matrix)
+
+# YAML 1.2's floats: ``1e3`` and ``1E-6`` are numbers (PyYAML follows YAML 1.1, where an exponent needs a dot and
+# ``1e3`` is the string "1e3")
+_FLOAT_12 = re.compile(r"^[-+]?(?:[0-9][0-9_]*)?(?:\.[0-9_]*)?[eE][-+]?[0-9]+$")
+_Loader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+for _first in "-+0123456789.":
+    _Loader.yaml_implicit_resolvers.setdefault(_first, []).insert(0, ("tag:yaml.org,2002:float", _FLOAT_12))
 
 
 def load_yaml_file(path: str | os.PathLike) -> object:

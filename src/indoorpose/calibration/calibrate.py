@@ -43,6 +43,11 @@ class CalibrationConfig:
         Views under this RMS (pixels) are never rejected.
     max_rounds : int
         Rejection rounds at most.
+    duplicate_px : float
+        A view whose points are all within this RMS (pixels) of an earlier view's is a near-duplicate and not used.
+    min_tilt_deg : float
+        The largest angle between two views' pattern normals must reach this (degrees), else the focal length
+        is not determined and the calibration is refused.
     """
 
     model: Literal["plumb_bob", "k1k2", "rational"] = "plumb_bob"
@@ -53,6 +58,8 @@ class CalibrationConfig:
     outlier_factor: float = 3.0
     outlier_floor_px: float = 0.5
     max_rounds: int = 3
+    duplicate_px: float = 0.5
+    min_tilt_deg: float = 5.0
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_PARAMETERS:
@@ -208,7 +215,23 @@ def calibrate_views(views: Sequence[PatternView], image_size: tuple[int, int],
     data = [_check_view(v) for v in views]
     used = np.ones(len(views), bool)
     reasons = [""] * len(views)
+    # a view whose points lie where another view's are (the same photo twice, a camera that did not move) adds no
+    # information but would shrink the reported uncertainties as if it did: it is not used
+    for i in range(len(views)):
+        for j in range(i):
+            if used[j] and len(data[i][1]) == len(data[j][1]) and np.array_equal(data[i][0], data[j][0]):
+                rms_diff = float(np.sqrt(np.mean(np.sum((data[i][1] - data[j][1]) ** 2, axis=1))))
+                if rms_diff < config.duplicate_px:
+                    used[i] = False
+                    reasons[i] = (f"near-duplicate of {views[j].name} (points {rms_diff:.2f} px apart, under "
+                                  f"{config.duplicate_px:g} px): the same view adds no information")
+                    break
+    if used.sum() < config.min_views:
+        raise ValueError(f"{int(used.sum())} distinct view(s) among {len(views)} images with the pattern found "
+                         f"({len(views) - int(used.sum())} near-duplicates); calibration needs at least "
+                         f"{config.min_views} from varied angles - move the pattern between the photos")
     rms_view = np.full(len(views), np.nan)
+    distinct = used.copy()
     for _ in range(config.max_rounds + 1):
         idx = np.flatnonzero(used)
         rms, K, d, rvecs, tvecs, std_in, per_view = _run([data[i][0] for i in idx], [data[i][1] for i in idx],
@@ -222,8 +245,16 @@ def calibrate_views(views: Sequence[PatternView], image_size: tuple[int, int],
             used[i] = False
             reasons[i] = (f"outlier: RMS {rms_view[i]:.2f} px > {limit:.2f} px "
                           f"({config.outlier_factor:g} x the median view)")
+    # pose diversity: the focal length is determined by views of the pattern at different tilts
+    normals = [cv2.Rodrigues(np.asarray(r, float))[0][:, 2] for r in rvecs]
+    spread = max((float(np.degrees(np.arccos(np.clip(abs(a @ b), -1, 1)))) for a in normals for b in normals),
+                 default=0.0)
+    if spread < config.min_tilt_deg:
+        raise ValueError(f"the {len(normals)} views differ in tilt by {spread:.1f} deg at most (under "
+                         f"{config.min_tilt_deg:g} deg): the focal length cannot be told from the distance - tilt "
+                         "the pattern by 20-45 deg in different directions between the photos")
     # the rejected views' errors under the final calibration
-    for i in np.flatnonzero(~used):
+    for i in np.flatnonzero(~used & distinct):
         obj, img = data[i]
         ok, rv, tv = cv2.solvePnP(obj, img, K, d)
         if ok:

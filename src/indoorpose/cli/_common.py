@@ -16,16 +16,18 @@ T = TypeVar("T")
 
 
 def expand_images(paths: Sequence[str]) -> list[str]:
-    """Expand folders into their image files (sorted); other paths are kept as given.
+    """Expand folders into their image files (natural order: ``2.png`` before ``10.png``); other paths are kept as
+    given. The folders are noted as inputs (no output of the command may land on their images).
 
     A path that does not exist is kept, so that it is reported as a failed line.
     """
+    from indoorpose._io.images import list_images
+
     out: list[str] = []
     for p in paths:
         path = Path(p)
         if path.is_dir():
-            files = sorted(str(f) for f in path.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES)
-            out.extend(files)
+            out.extend(list_images(path))
         else:
             out.append(p)
     return out
@@ -167,7 +169,8 @@ def int_in(lo: int, hi: int):
 
 
 def float_in(lo: float, hi: float, *, low_open: bool = False, high_open: bool = False):
-    """An argparse ``type``: a finite number in ``[lo, hi]`` (``(lo`` / ``hi)`` when open); NaN is refused."""
+    """An argparse ``type``: a finite number in ``[lo, hi]`` (``(lo`` / ``hi)`` when open; ``inf`` too when ``hi``
+    is a closed ``inf``); NaN is refused."""
     import argparse
     import math
 
@@ -178,7 +181,8 @@ def float_in(lo: float, hi: float, *, low_open: bool = False, high_open: bool = 
             value = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected a number in {what}, got {text[:40]!r}") from None
-        ok = (math.isfinite(value) and (value > lo if low_open else value >= lo)
+        ok = ((math.isfinite(value) or value == hi == math.inf and not high_open)
+              and (value > lo if low_open else value >= lo)
               and (value < hi if high_open else value <= hi))
         if not ok:
             raise argparse.ArgumentTypeError(f"must be a number in {what}, got {text[:40]}")
@@ -252,7 +256,8 @@ def check_outputs(outputs: dict[str, str | None], inputs: Iterable[str | None] =
     outputs : dict of str to path or None
         Option name (as the user typed it, e.g. ``"--out"``) to the path given; ``None`` = not given.
     inputs : iterable of path or None
-        The command's input files: an output that is one of them is refused.
+        The command's input files and folders: an output that is one of them, inside an input bag folder, or an
+        image inside an input image folder is refused.
 
     Raises
     ------
@@ -260,9 +265,16 @@ def check_outputs(outputs: dict[str, str | None], inputs: Iterable[str | None] =
         An output is a folder, a device or an input; its folder is missing or not writable; or two
         options name the same file.
     """
+    from indoorpose._io.inputs import note_folder, note_input
     from indoorpose._io.output import resolve_output
 
     inputs = [i for i in inputs if i is not None]
+    for i in inputs:  # an input folder is a bag folder or an image folder: nothing may land on what it holds
+        if Path(i).is_dir():
+            if (Path(i) / "metadata.yaml").is_file():
+                note_input(i)
+            else:
+                note_folder(i, IMAGE_SUFFIXES)
     seen: dict[Path, str] = {}
     for option, path in outputs.items():
         if path is None:

@@ -41,7 +41,8 @@ def add_parser(sub) -> None:
     p.add_argument("--fix-aspect", action="store_true", help="fx = fy")
     p.add_argument("--fix-principal-point", action="store_true", help="principal point at the image centre")
     p.add_argument("--zero-tangential", action="store_true", help="p1 = p2 = 0")
-    p.add_argument("--min-images", type=int_in(1, 10_000), default=6, help="fewest usable images (default 6)")
+    p.add_argument("--min-images", type=int_in(3, 10_000), default=6,
+                   help="fewest usable images, 3 or more (default 6)")
     p.add_argument("--outlier-factor", type=float_in(0, 1e6, low_open=True), default=3.0,
                    help="reject an image whose RMS error is over this times the median image (default 3)")
     p.add_argument("--out", required=True, metavar="CAMERA.yaml", help="our camera YAML")

@@ -120,12 +120,17 @@ def run(args) -> int:
                            [[ev.name, (ev.rpe or {}).get("n_pairs", "-"),
                              *[_cell(ev.rpe, f"trans_{k}_m", 1, "{:.4f}") for k in stats],
                              *[_cell(ev.rpe, f"rot_{k}_deg", 1, "{:.3f}") for k in stats]] for ev in evs]))
-    if args.plot_dir:
-        from indoorpose.evaluation.plots import plot_evaluation
+    from indoorpose._io import output_group
 
-        written = plot_evaluation(args.plot_dir, evs, truth.positions)
+    written = []
+    with output_group():  # the plots and the report land together, or none of them (Ctrl-C, a full disk)
+        if args.plot_dir:
+            from indoorpose.evaluation.plots import plot_evaluation
+
+            written = plot_evaluation(args.plot_dir, evs, truth.positions)
+        if args.json:
+            atomic_write_text(args.json, json.dumps({"truth": str(args.truth), "config": vars(config),
+                                                     "estimates": [ev.to_dict() for ev in evs]}, indent=1))
+    if written:
         print("wrote " + ", ".join(written))
-    if args.json:
-        atomic_write_text(args.json, json.dumps({"truth": str(args.truth), "config": vars(config),
-                                                 "estimates": [ev.to_dict() for ev in evs]}, indent=1))
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import sys
 
 import numpy as np
@@ -62,6 +63,10 @@ def add_solver_arguments(p) -> None:
     p.add_argument("--tukey-c", type=float_in(0, 1e6, low_open=True), default=8.0, help="Tukey regression factor c (seed 000: 8)")
     p.add_argument("--observations", choices=["corners", "center"], default="corners",
                    help="marker corners (default) or centres only")
+    p.add_argument("--max-sigma0", type=float_in(0, math.inf, low_open=True), metavar="PX",
+                   help="resection: a pose whose sigma0 (px) is larger fails as 'markers disagree' (default 3; with "
+                        "Tukey weighting one disagreeing marker is rejected first); inf: no check (a method as "
+                        "printed, e.g. --weighting unit to compare with Tukey)")
     add_detector_arguments(p)
 
 
@@ -69,9 +74,12 @@ def locate_config(args):
     """A :class:`LocateConfig` from the parsed solver options (validated)."""
     from indoorpose.localize import LocateConfig
 
+    extra = {} if args.max_sigma0 is None else {"max_sigma0_px": args.max_sigma0}
+    if extra and args.method != "resection":
+        raise ValueError(f"--max-sigma0 checks a resection's sigma0; --method {args.method} has none")
     return LocateConfig(observations=args.observations, detector=detector_config(args),
                         resection=resection_config(args), method=args.method, ls_model=args.ls_model,
-                        srls_weights=args.srls_weights, known_height_m=args.known_height)
+                        srls_weights=args.srls_weights, known_height_m=args.known_height, **extra)
 
 
 def rig_locate_config(args):
@@ -80,6 +88,8 @@ def rig_locate_config(args):
 
     if args.rig_average and args.method != "resection":
         raise ValueError("--rig-average goes with --method resection")
+    if args.max_sigma0 is not None:
+        raise ValueError("--max-sigma0 is not applied to a rig's joint resection")
     return RigLocateConfig(method="average" if args.rig_average else args.method, observations=args.observations,
                            resection=resection_config(args), ls_model=args.ls_model,
                            srls_weights=args.srls_weights, known_height_m=args.known_height)

@@ -34,6 +34,7 @@ EXIT_STATUSES = """exit statuses (every command):
   2    bad input or usage: the message names the file, line, field or option
   3    internal error: a bug; the traceback is printed (please report it)
   130  interrupted (Ctrl-C); 143 terminated (SIGTERM): outputs are left as they were
+  141  the reader of standard output went away (a closed pipe, as `| head`): nothing more is printed
 """
 
 
@@ -81,6 +82,40 @@ def _interrupt_in_chain(exc: BaseException) -> KeyboardInterrupt | None:
     return None
 
 
+class _ClosedStdout:
+    """Standard output when the process was started with it closed (``>&-``): writing to it is an error, so a
+    command whose results go there does not exit 0 having shown nothing."""
+
+    def write(self, text: str) -> int:
+        import errno
+
+        raise OSError(errno.EBADF, "standard output is closed; what this command prints would be lost "
+                                   "(redirect it to a file, or to /dev/null)")
+
+    def flush(self) -> None:
+        pass
+
+    def isatty(self) -> bool:
+        return False
+
+    def fileno(self) -> int:
+        import io
+
+        raise io.UnsupportedOperation("standard output is closed")
+
+
+def _broken_pipe() -> int:
+    """The reader of stdout went away (``indoorpose ... | head``): stop quietly, as ``yes | head`` does."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # Python's flush at exit would fail again on the pipe
+    except (OSError, ValueError, AttributeError):
+        pass
+    return 141
+
+
 def _stopped(interrupt: KeyboardInterrupt) -> int:
     if isinstance(interrupt, Terminated):
         print("terminated", file=sys.stderr)
@@ -99,17 +134,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0), or an option out of range (2, argparse printed why)
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    from indoorpose._io.inputs import reading
+
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):  # a user's warning, not a developer's
+        print(f"indoorpose {args.command}: warning: {message}", file=sys.stderr)
+
+    old_show = warnings.showwarning
+    warnings.showwarning = show
+    closed_stdout = sys.stdout is None
+    if closed_stdout:
+        sys.stdout = _ClosedStdout()  # type: ignore[assignment]
     try:
-        return int(args.run(args) or 0)
+        with reading():  # every file and folder the command reads is noted: no output may land on one
+            return int(args.run(args) or 0)
     except KeyboardInterrupt as exc:
         return _stopped(exc)
+    except BrokenPipeError:
+        return _broken_pipe()
     except Exception as exc:
         interrupt = _interrupt_in_chain(exc)
         if interrupt is not None:
             return _stopped(interrupt)
+        if isinstance(exc.__cause__ or exc.__context__, BrokenPipeError):
+            return _broken_pipe()
         if isinstance(exc, (ValueError, OSError)):
             print(f"indoorpose {args.command}: error: {exc}", file=sys.stderr)
             return 2
@@ -122,6 +174,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        warnings.showwarning = old_show
+        if closed_stdout:
+            sys.stdout = None  # type: ignore[assignment]
 
 
 if __name__ == "__main__":  # pragma: no cover

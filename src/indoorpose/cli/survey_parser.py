@@ -35,7 +35,7 @@ def add_parser(sub) -> None:
                                                                   "the control file's and the template's)")
     p.add_argument("--loss", choices=["huber", "tukey", "cauchy", "soft_l1", "linear"], default="huber")
     p.add_argument("--sigma-px", type=float_in(0, 1000, low_open=True), default=1.0, help="a-priori corner sigma, px (default 1)")
-    p.add_argument("--control-sigma", type=float_in(0, 100, low_open=True), default=0.001, metavar="M",
+    p.add_argument("--control-sigma", type=float_in(0, 100), default=0.001, metavar="M",
                    help="sigma of the control poses, m (default 0.001; 0 holds them fixed)")
     p.add_argument("--refine-intrinsics", action="store_true", help="adjust fx, fy, cx, cy and distortion too")
     p.add_argument("--camera-out", metavar="CAMERA.yaml", help="with --refine-intrinsics: write the adjusted camera")

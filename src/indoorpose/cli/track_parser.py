@@ -126,7 +126,7 @@ def run(args) -> int:
         from indoorpose.foxglove_view import FoxgloveView
 
         if args.foxglove_mcap:
-            check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out if out_format != "bag" else None},
+            check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out},
                           inputs=[f for f in (args.map, args.camera, args.source) if f])
         host = args.foxglove_host or "127.0.0.1"
         fox = FoxgloveView(site, camera, port=(8765 if args.port is None else args.port) if args.foxglove else None,
@@ -141,6 +141,8 @@ def run(args) -> int:
 
         view = RerunView(site, camera, save=args.viz_save)
     print(f"track: {source.description}", file=sys.stderr)
+    for warning in getattr(opened, "warnings", []):
+        print(f"track: warning: {warning}", file=sys.stderr)
     source_file = args.source if Path(args.source).is_file() else None
     inputs = [f for f in (args.map, args.camera, source_file) if f]
     if out_format == "bag":
@@ -179,8 +181,13 @@ def run(args) -> int:
     finally:
         elapsed = time.perf_counter() - t_start
         bar.close()
-        if writer and finished:
+        located = writer.n_written if writer else n - n_failed
+        if writer and finished and n and located:
             writer.close()
+        elif writer and finished:  # nothing selected or nothing located: the previous output is not replaced
+            writer.discard()
+            print(f"track: {'no frame selected' if not n else 'no frame located'}; {args.out} not written "
+                  "(left as it was)", file=sys.stderr)
         elif writer:  # interrupted or failed: the previous output stays, the partial one is named
             partial = writer.abort()
             kept = f"{writer.n_written} poses kept in {partial}" if partial else "nothing written"
@@ -193,8 +200,8 @@ def run(args) -> int:
             kept = fox.abort()
             if kept:
                 print(f"track: the Foxglove recording so far is kept in {kept}", file=sys.stderr)
-    where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if writer else ""
-    if out_format == "bag":
+    where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if writer and n and located else ""
+    if out_format == "bag" and where:
         where += "; topics: " + ", ".join(f"{t} {n}" for t, n in writer.counts.items())
     rate = f"{n / elapsed:.1f} frames/s" if elapsed > 0 and n else "no frames"
     print(f"track: {n} frames, {n - n_failed} located, {n_failed} failed{where}", file=sys.stderr)
@@ -329,6 +336,11 @@ def _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, ba
             writer.discard()
             print(f"track: stopped; {args.out} left as it was", file=sys.stderr)
         raise
+    if writer is not None and (n == 0 or n_failed == n):  # nothing to show: the previous output is not replaced
+        writer.discard()
+        print(f"track: no frame {'selected' if not n else 'located'}; {args.out} not written (left as it was)",
+              file=sys.stderr)
+        writer = None
     if writer is not None:
         writer.close()
     where = f" -> {args.out} ({fmt}, {writer.n_written} poses)" if writer is not None else ""

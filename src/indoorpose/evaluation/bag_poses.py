@@ -158,7 +158,19 @@ def read_bag_poses(path: str | os.PathLike, topic: str | None, name: str | None 
                               f"{exc})") from exc
     src = f"{path} {topic}"
     t_a, p_a, q_a = np.array(t, float), np.array(p, float).reshape(-1, 3), np.array(q, float).reshape(-1, 4)
+    _check_messages(src, p_a, q_a)
     return PoseTrack(label, t_a, p_a, q_a, src, stamp_notes(src, t_a))
+
+
+def _check_messages(src: str, p: NDArray, q: NDArray) -> None:
+    """Refuse non-finite positions and quaternions that are not rotations, naming the bag, topic and message."""
+    norm = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero(~(np.all(np.isfinite(p), axis=1) & np.isfinite(norm) & (norm > 0.5) & (norm < 2.0)))
+    if len(bad):
+        k = int(bad[0])
+        what = (f"quaternion {q[k].tolist()} has norm {norm[k]:.3g}; a rotation's is 1" if np.isfinite(p[k]).all()
+                else f"position {p[k].tolist()} is not finite")
+        raise FileFormatError(f"{src}: message {k + 1}: {what} ({len(bad)} such message(s))")
 
 
 def _tf_messages(path: Path, topics: list[str]) -> dict[tuple[str, str], list[tuple[float, list, list, bool]]]:
@@ -177,6 +189,9 @@ def _tf_messages(path: Path, topics: list[str]) -> dict[tuple[str, str], list[tu
     except Exception as exc:  # a damaged bag
         raise FileFormatError(f"{path}: the TF topics {', '.join(topics)} cannot be read ({type(exc).__name__}: "
                               f"{exc})") from exc
+    for (a, b), rows in edges.items():
+        _check_messages(f"{path} {topics[0]} ({a} -> {b})", np.array([r[1] for r in rows], float).reshape(-1, 3),
+                        np.array([r[2] for r in rows], float).reshape(-1, 4))
     return edges
 
 
@@ -196,8 +211,13 @@ def _tf_chain(path: Path, topic: str, static: str | None, parent: str, child: st
 
     def to_root(f: str) -> list[str]:
         chain = [f]
-        while chain[-1] in up and len(chain) <= len(frames):
-            chain.append(up[chain[-1]])
+        while chain[-1] in up:
+            nxt = up[chain[-1]]
+            if nxt in chain:  # TF is a tree: a loop has no root and no single transform between its frames
+                loop = chain[chain.index(nxt):] + [nxt]
+                raise FileFormatError(f"{path}: the TF frames form a cycle ({' -> '.join(reversed(loop))}); TF must be "
+                                      "a tree (each frame one parent, one root)")
+            chain.append(nxt)
         return chain
 
     a, b = to_root(parent), to_root(child)

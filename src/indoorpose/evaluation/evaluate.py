@@ -63,9 +63,17 @@ def umeyama(src: ArrayLike, dst: ArrayLike, with_scale: bool = False) -> tuple[N
         raise ValueError(f"alignment needs at least 3 matched poses, got {len(X)}")
     # Umeyama's rotation is Kabsch's (SVD of the cross-covariance, det +1); the scale that goes with it is
     # s = sum (y_i - my) . R (x_i - mx) / sum |x_i - mx|^2, and t = my - s R mx
-    R, _ = kabsch(X, Y)
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
+        raise ValueError("alignment needs finite positions")
     mx, my = X.mean(0), Y.mean(0)
     Xc, Yc = X - mx, Y - my
+    for name, C in (("estimate", Xc), ("truth", Yc)):
+        spread = float(np.sqrt(np.mean(np.sum(C ** 2, axis=1))))
+        if not spread > 1e-9 * max(1.0, float(np.abs(X if name == "estimate" else Y).max())):
+            raise ValueError(f"cannot align: the {name}'s {len(X)} matched positions do not move (RMS spread "
+                             f"{spread:.3g} m), so no rotation{' or scale' if with_scale else ''} fits them; "
+                             "evaluate with --align none or origin")
+    R, _ = kabsch(X, Y)
     s = float(np.sum(Yc * (Xc @ R.T)) / np.sum(Xc ** 2)) if with_scale else 1.0
     t = my - s * R @ mx
     return R, t, s

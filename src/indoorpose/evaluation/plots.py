@@ -227,6 +227,10 @@ def plot_evaluation(out_dir: str | os.PathLike, evaluations, truth_positions: Ar
     return files
 
 
+#: above this many image points the residual figure draws dots without point names instead of named bars
+MAX_BAR_POINTS = 400
+
+
 def plot_residuals(path: str | os.PathLike, results: dict[str, dict], title: str = ""):
     """Seed 000 Fig. 10/11: each image point's residual over m0 (x and y side by side) and its weight, one
     panel per result, the points named by marker and corner on the x axis.
@@ -249,7 +253,9 @@ def plot_residuals(path: str | os.PathLike, results: dict[str, dict], title: str
     """
     n = len(results)
     n_pts = max(len(np.asarray(r["weights"]).reshape(-1)) for r in results.values())
-    fig, axes = subplots(n, 1, figsize=(min(24.0, max(9.0, 0.13 * n_pts + 3)), 3.4 * n), squeeze=False)
+    many = n_pts > MAX_BAR_POINTS
+    fig, axes = subplots(n, 1, figsize=(min(24.0, max(9.0, 0.13 * min(n_pts, MAX_BAR_POINTS) + 3)), 3.4 * n),
+                         squeeze=False)
     cap = 6.0  # gross errors would flatten the rest: clip the bars and print their values
     for ax, (name, r) in zip(axes[:, 0], results.items()):
         v = np.abs(np.asarray(r["residuals_px"], float)).reshape(-1, 2)
@@ -257,22 +263,30 @@ def plot_residuals(path: str | os.PathLike, results: dict[str, dict], title: str
         m0 = float(r["sigma0_px"])
         k = np.arange(len(w))
         ratio = v / m0
-        ax.bar(k - 0.2, np.minimum(ratio[:, 0], cap), width=0.4, color="tab:blue", alpha=0.8, label="|v_x| / m0")
-        ax.bar(k + 0.2, np.minimum(ratio[:, 1], cap), width=0.4, color="tab:cyan", alpha=0.8, label="|v_y| / m0")
-        for (kk, rr) in zip(np.repeat(k, 2) + np.tile([-0.2, 0.2], len(k)), ratio.reshape(-1)):
-            if rr > cap:
-                ax.text(kk, cap, f"{rr:.0f}", ha="center", va="bottom", fontsize=6, rotation=90)
+        if many:  # thousands of bars and labels take minutes to draw and cannot be read: dots, no names
+            ax.plot(k, np.minimum(ratio[:, 0], cap), ".", ms=2, color="tab:blue", label="|v_x| / m0")
+            ax.plot(k, np.minimum(ratio[:, 1], cap), ".", ms=2, color="tab:cyan", label="|v_y| / m0")
+        else:
+            ax.bar(k - 0.2, np.minimum(ratio[:, 0], cap), width=0.4, color="tab:blue", alpha=0.8, label="|v_x| / m0")
+            ax.bar(k + 0.2, np.minimum(ratio[:, 1], cap), width=0.4, color="tab:cyan", alpha=0.8, label="|v_y| / m0")
+            for (kk, rr) in zip(np.repeat(k, 2) + np.tile([-0.2, 0.2], len(k)), ratio.reshape(-1)):
+                if rr > cap:
+                    ax.text(kk, cap, f"{rr:.0f}", ha="center", va="bottom", fontsize=6, rotation=90)
         ax.set_ylim(0, cap * 1.25 if ratio.max() > cap else max(ratio.max() * 1.1, 3.2))
         ax.axhline(1, color="0.5", lw=0.6, ls=":", label="1, 2, 3 m0")
         for level in (2, 3):
             ax.axhline(level, color="0.5", lw=0.6, ls=":")
         ax.set_ylabel("|v| / m0 [-]")
-        labels = [str(s) for s in r.get("labels", k)]
-        ax.set_xticks(k, labels, rotation=90, fontsize=6 if len(k) > 40 else 7)
-        ax.set_xlim(-0.7, len(k) - 0.3)
-        ax.set_xlabel("image point (marker id : corner, or centre of a coded target)")
+        if many:
+            ax.set_xlim(-0.7, len(k) - 0.3)
+            ax.set_xlabel(f"image point, in the record's order ({len(k)} points: too many to name each)")
+        else:
+            labels = [str(s) for s in r.get("labels", k)]
+            ax.set_xticks(k, labels, rotation=90, fontsize=6 if len(k) > 40 else 7)
+            ax.set_xlim(-0.7, len(k) - 0.3)
+            ax.set_xlabel("image point (marker id : corner, or centre of a coded target)")
         ax2 = ax.twinx()
-        ax2.plot(k, w, "o", color="tab:red", ms=3, label="weight")
+        ax2.plot(k, w, ".", color="tab:red", ms=1 if many else 3, label="weight")
         ax2.set_ylim(-0.05, 1.1)
         ax2.set_ylabel("weight [0-1]", color="tab:red")
         share = [np.mean(v < m0), np.mean((v >= m0) & (v < 2 * m0)), np.mean(v >= 2 * m0)]

@@ -55,10 +55,25 @@ class OmniCamera:
     clockwise: bool = False
 
     def __post_init__(self) -> None:
-        if not (self.width > 0 and self.height > 0):
-            raise ValueError(f"width and height must be positive, got {self.width} x {self.height}")
+        for name in ("width", "height", "cx", "cy", "r_inner", "r_outer", "ring_inner", "ring_outer"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+                raise ValueError(f"field omni.{name}: expected a finite number, got {v!r}")
+        if not (self.width > 0 and self.height > 0 and self.width <= 100_000 and self.height <= 100_000
+                and int(self.width) == self.width and int(self.height) == self.height):
+            raise ValueError(f"width and height must be whole numbers of pixels from 1 to 100000, got {self.width} x "
+                             f"{self.height}")
+        if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
+            raise ValueError(f"the mirror centre ({self.cx:g}, {self.cy:g}) must lie in the {self.width} x "
+                             f"{self.height} image")
         if not 0 <= self.r_inner < self.r_outer:
             raise ValueError(f"need 0 <= r_inner < r_outer, got {self.r_inner}, {self.r_outer}")
+        reach = float(np.hypot(self.width, self.height))
+        if self.r_outer > reach or self.ring_outer > reach:
+            raise ValueError(f"r_outer {self.r_outer:g} / ring_outer {self.ring_outer:g} px is beyond the image's "
+                             f"diagonal ({reach:.0f} px): the annulus would be outside the image")
+        if not 0 <= self.ring_inner <= self.ring_outer:
+            raise ValueError(f"need 0 <= ring_inner <= ring_outer, got {self.ring_inner}, {self.ring_outer}")
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the omni camera file (YAML, key ``omni``), atomically."""

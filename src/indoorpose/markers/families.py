@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 
-__all__ = ["known_families", "opencv_dictionary_id", "apriltag3_family", "bits_per_side", "CODED_FAMILY",
-           "is_coded"]
+__all__ = ["known_families", "opencv_dictionary_id", "apriltag3_family", "bits_per_side", "family_size",
+           "CODED_FAMILY", "is_coded"]
 
 CODED_FAMILY = "coded24"
 
@@ -61,6 +63,22 @@ _APRILTAG3 = {"apriltag_16h5": "tag16h5", "apriltag_25h9": "tag25h9", "apriltag_
 def apriltag3_family(family: str) -> str | None:
     """The AprilTag 3 library's name for a family (``tag36h11``), or None if it has none."""
     return _APRILTAG3.get(family)
+
+
+@functools.lru_cache(maxsize=None)
+def family_size(family: str) -> int:
+    """How many ids the family has (ids run from 0 to ``family_size - 1``): the dictionary's codes, or 2^24 ring
+    codes for ``coded24``.
+
+    Raises
+    ------
+    ValueError
+        If the family is unknown.
+    """
+    if family == CODED_FAMILY:
+        return 1 << 24
+    dictionary = cv2.aruco.getPredefinedDictionary(opencv_dictionary_id(family))
+    return int(dictionary.bytesList.shape[0])
 
 
 def bits_per_side(family: str) -> int:
