@@ -1075,6 +1075,33 @@ def _(R, d):
     return f"{describe(r)}; stderr {len(r.err) / 1024:.0f} kB", ok
 
 
+@case("33.10", "--ship-inputs beside a 600 MB non-image file")
+def _(R, d):
+    _walk(d, 12)
+    with open(d / "frames" / "capture.bin", "wb") as fh:  # sparse: 600 MB on paper, nothing on disk
+        fh.truncate(600 * 1024**2)
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                              "--port", "0", "--no-dashboard", "--scheduler-file", str(d / "s.json")],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = None
+    try:
+        t0 = time.monotonic()
+        while not (d / "s.json").exists() and time.monotonic() - t0 < 60:
+            time.sleep(0.2)
+        addr = json.loads((d / "s.json").read_text())["address"]
+        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nthreads", "1",
+                                   "--no-dashboard", "--memory-limit", "2GB"],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        r = R.run(["detect", "frames", "--scheduler", addr, "--ship-inputs"], d, timeout=150)
+    finally:
+        for p in (worker, sched):
+            if p is not None:
+                p.kill()
+                p.wait()
+    ok = r.rc == 0 and not r.timed_out and r.peak_mb < 1000
+    return f"{describe(r)} after {r.seconds:.0f} s [{r.peak_mb:.0f} MB]", ok
+
+
 @case("33.11", "--map /dev/zero")
 def _(R, d):
     _walk(d, 1)

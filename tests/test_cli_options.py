@@ -111,6 +111,7 @@ COMMANDS = {
             "--scheduler": "test_execution.py::test_locate_and_detect_over_a_folder_are_the_same_on_two_workers",
             "--workers": "test_execution.py::test_locate_and_detect_over_a_folder_are_the_same_on_two_workers",
             "--ship-inputs": "test_execution.py::test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work",
+            "--max-sigma0": "test_user_data_safety.py::test_max_sigma0_sets_the_check_and_inf_turns_it_off",
         },
     },
     "track": {
@@ -139,6 +140,7 @@ COMMANDS = {
             "--workers": "test_execution.py::test_track_many_sources_one_trajectory_each_as_one_source_runs",
             "--ship-inputs": "test_execution.py::test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work",
             "--window": "test_execution.py::test_a_recording_in_windows_is_the_serial_trajectory_byte_for_byte",
+            "--max-sigma0": "test_user_data_safety.py::test_max_sigma0_sets_the_check_and_inf_turns_it_off",
             "--foxglove": "test_foxglove.py::test_track_records_the_foxglove_channels",
             "--port": "test_foxglove.py::test_track_records_the_foxglove_channels",
             "--foxglove-host": "test_foxglove.py::test_track_records_the_foxglove_channels",

@@ -251,6 +251,22 @@ def test_markers_that_disagree_with_no_single_culprit_fail_by_name(walk):
     assert as_printed.locate(frames[0].image).ok  # the check off: the baseline as printed, for comparisons
 
 
+def test_max_sigma0_sets_the_check_and_inf_turns_it_off(walk, tmp_path, capsys):
+    d, site, cam, frames = walk
+    _moved(site, {118: [3.0, 0, 0]}).save(tmp_path / "moved.yaml")
+    base = ["--map", str(tmp_path / "moved.yaml"), "--camera", str(d / "cam.yaml"), "--weighting", "unit"]
+    assert main(["locate", str(d / "frames" / "00000.png"), *base, "--format", "json"]) == 1
+    assert json.loads(capsys.readouterr().out)["reason"].startswith("markers disagree")
+    assert main(["locate", str(d / "frames" / "00000.png"), *base, "--format", "json", "--max-sigma0", "inf"]) == 0
+    assert json.loads(capsys.readouterr().out)["status"] == "ok"
+    out = tmp_path / "t.tum"
+    assert main(["track", str(d / "frames"), *base, "--max-sigma0", "inf", "--out", str(out), "--quiet"]) == 0
+    assert len([r for r in out.read_text().splitlines() if not r.startswith("#")]) == 12
+    assert main(["track", str(d / "frames"), *base, "--max-sigma0", "1e6", "--method", "srls", "--out", str(out),
+                 "--quiet"]) == 2
+    assert "--max-sigma0 checks a resection's sigma0" in capsys.readouterr().err
+
+
 # ----------------------------------------------------------------------------- 33.5: camera files
 
 
