@@ -1092,7 +1092,8 @@ def _(R, d):
         worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nthreads", "1",
                                    "--no-dashboard", "--memory-limit", "2GB"],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        r = R.run(["detect", "frames", "--scheduler", addr, "--ship-inputs"], d, timeout=150)
+        r = R.run(["track", "frames", "--map", "site.yaml", "--camera", "cam.yaml", "--out-dir", "o",
+                   "--scheduler", addr, "--ship-inputs"], d, timeout=150)
     finally:
         for p in (worker, sched):
             if p is not None:

@@ -91,8 +91,6 @@ def output_clash(target: str | os.PathLike) -> str | None:
             if len(inside.parts) == 1 and Path(real).suffix.lower() in suffixes:
                 return (f"is inside the input folder {folder}, where it would be read as an input "
                         f"({'/'.join(suffixes)} files are); write it elsewhere")
-            if len(inside.parts) == 1 and os.path.lexists(real) and not os.path.isfile(real):
-                return f"is inside the input folder {folder}"
     return None
 
 

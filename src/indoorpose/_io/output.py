@@ -83,9 +83,6 @@ def resolve_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike |
     if not os.access(folder, os.W_OK | os.X_OK):
         raise FileFormatError(f"{given}: the folder {folder} is not writable")
     clash = output_clash(target)
-    if clash is None and st is None:
-        clash = output_clash(folder)  # a new file in a folder that is itself a read input (a bag folder)
-        clash = clash if clash and "inside" not in clash and "folder" not in clash else None
     if clash:
         raise FileFormatError(f"{given}: {clash}; refusing to write over it")
     if st is not None:
