@@ -795,16 +795,16 @@ def _(R, d):
 
 @case("33.3", "evaluate: the JSON cannot be written (full disk)")
 def _(R, d):
-    rng = np.random.default_rng(1)
-    t = np.arange(3000) * 0.1
-    xyz = np.cumsum(rng.normal(0, 0.05, (3000, 3)), axis=0)
+    rng = np.random.default_rng(1)  # 10,000 poses: plots of 20-70 kB, a report of 770 kB
+    t = np.arange(10_000) * 0.1
+    xyz = np.cumsum(rng.normal(0, 0.05, (10_000, 3)), axis=0)
     rows = "\n".join(f"{a:.3f} {x:.4f} {y:.4f} {z:.4f} 0 0 0 1" for a, (x, y, z) in zip(t, xyz))
     (d / "t.tum").write_text(rows + "\n")
     (d / "e.tum").write_text(rows + "\n")
     (d / "r.json").write_text("{}")
     (d / "plots").mkdir()
     r = R.run(["evaluate", "e.tum", "--truth", "t.tum", "--json", "r.json", "--plot-dir", "plots"], d,
-              limit_fsize=150_000)
+              limit_fsize=300_000)
     plots = sorted(f.name for f in (d / "plots").iterdir() if not f.name.startswith("."))
     same = (d / "r.json").read_text() == "{}"
     return f"exit {r.rc}; r.json {'kept' if same else 'changed'}; new plots {plots}", same and not plots
