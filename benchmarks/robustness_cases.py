@@ -950,9 +950,12 @@ for cx in (".nan", "-10000"):
     @case("33.8", f"omni camera with cx: {cx}")
     def _(R, d, cx=cx):
         (d / "imgs").mkdir()
-        cv2.imwrite(str(d / "imgs" / "0.png"), np.full((480, 640), 128, np.uint8))
-        (d / "omni.yaml").write_text(f"omni:\n  cx: {cx}\n  cy: 240\n  r_inner: 60\n  r_outer: 200\n")
-        (d / "odo.csv").write_text("x,y,phi\n0,0,0\n")
+        rng = np.random.default_rng(0)
+        for k in range(3):
+            cv2.imwrite(str(d / "imgs" / f"{k}.png"), rng.integers(0, 255, (480, 640, 3), np.uint8))
+        (d / "omni.yaml").write_text(f"omni:\n  cx: {cx}\n  cy: 240\n  r_inner: 60\n  r_outer: 200\n"
+                                     "  ring_inner: 0\n  ring_outer: 0\n")
+        (d / "odo.csv").write_text("x,y,phi\n0,0,0\n1,0,0\n2,0,0\n")
         return refused(R.run(["omniview", "features", "imgs", "--camera", "omni.yaml", "--odometry", "odo.csv",
                               "--out", "t.npz"], d))
 
