@@ -617,3 +617,20 @@ def test_a_broken_pipe_in_any_command_is_exit_141(monkeypatch, capsys):
     monkeypatch.setattr(cli, "_broken_pipe", lambda: 141)  # the real one points stdout at /dev/null
     assert cli.main(["detect", "x.png"]) == 141
     assert capsys.readouterr().err == ""
+
+
+def test_outputs_of_other_writers_land_with_the_group(tmp_path):
+    from indoorpose._io.output import atomic_write_text, land, output_group
+
+    moved, undone = [], []
+    with output_group():
+        atomic_write_text(tmp_path / "a.txt", "a")
+        land(lambda: moved.append(1), lambda: undone.append(1))
+        assert not moved and not (tmp_path / "a.txt").exists()  # nothing lands before the group ends
+    assert moved == [1] and (tmp_path / "a.txt").read_text() == "a"
+    with pytest.raises(RuntimeError):
+        with output_group():
+            atomic_write_text(tmp_path / "b.txt", "b")
+            land(lambda: moved.append(2), lambda: undone.append(2))
+            raise RuntimeError("the run failed")
+    assert moved == [1] and undone == [2] and not (tmp_path / "b.txt").exists()

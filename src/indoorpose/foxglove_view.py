@@ -258,6 +258,8 @@ class FoxgloveView:
             self._tmp.unlink(missing_ok=True)
             return None
         partial = self.mcap_path.with_name(f"{self.mcap_path.stem}.partial{self.mcap_path.suffix}")
+        if os.path.isdir(partial):  # never over a folder
+            partial = self.mcap_path.with_name(f"{self.mcap_path.stem}.partial-{os.getpid()}{self.mcap_path.suffix}")
         os.replace(self._tmp, partial)
         return partial
 
@@ -267,9 +269,12 @@ class FoxgloveView:
             self.server.stop()
             self.server = None
         if self._mcap is not None:
+            from indoorpose._io.output import land
+
             self._mcap.close()
             self._mcap = None
-            os.replace(self._tmp, self.mcap_path)
+            tmp = self._tmp
+            land(lambda: os.replace(tmp, self.mcap_path), lambda: tmp.unlink(missing_ok=True))
 
     def abort(self) -> Path | None:
         """Stop serving; keep what was recorded as ``STEM.partial.mcap`` (None if nothing was)."""

@@ -258,18 +258,29 @@ class BagWriter:
 
     def commit(self) -> None:
         """Finish the bag and move it into place: a file by an atomic rename, a folder over an earlier bag folder by
-        exchanging the two (the old one is removed only after the new one is in place)."""
+        exchanging the two (the old one is removed only after the new one is in place). Inside
+        :func:`~indoorpose._io.output.output_group` the move waits for the group's other outputs."""
+        from indoorpose._io.output import land
+
         try:
             done = self._close()
-            if self.kind == "folder" and os.path.lexists(self.path):
-                if not is_bag_folder(self.path):  # it changed since the check at the start: keep it
-                    raise FileFormatError(f"{self.path}: is no longer a ROS 2 bag folder; the new bag is not moved "
-                                          "over it")
-                self._replace_folder(done)
-            else:
-                os.replace(done, self.path)
-        finally:
+        except BaseException:
             shutil.rmtree(self._work, ignore_errors=True)
+            raise
+
+        def move() -> None:
+            try:
+                if self.kind == "folder" and os.path.lexists(self.path):
+                    if not is_bag_folder(self.path):  # it changed since the check at the start: keep it
+                        raise FileFormatError(f"{self.path}: is no longer a ROS 2 bag folder; the new bag is not "
+                                              "moved over it")
+                    self._replace_folder(done)
+                else:
+                    os.replace(done, self.path)
+            finally:
+                shutil.rmtree(self._work, ignore_errors=True)
+
+        land(move, lambda: shutil.rmtree(self._work, ignore_errors=True))
 
     def _replace_folder(self, done: Path) -> None:
         if not _exchange(done, self.path):

@@ -28,12 +28,12 @@ import stat
 import tempfile
 import threading
 from pathlib import Path
-from typing import IO, Iterable, Iterator
+from typing import IO, Callable, Iterable, Iterator
 
 from indoorpose._io.errors import FileFormatError
 from indoorpose._io.inputs import output_clash
 
-__all__ = ["OutputFile", "output_group", "write_error", "resolve_output", "atomic_write_text", "atomic_write_bytes",
+__all__ = ["OutputFile", "output_group", "land", "write_error", "resolve_output", "atomic_write_text", "atomic_write_bytes",
            "save_figure", "write_image"]
 
 
@@ -246,6 +246,30 @@ def write_error(exc: BaseException, path: str | os.PathLike) -> BaseException:
         reason = exc.strerror or errno.errorcode.get(exc.errno or 0, str(exc))
         return FileFormatError(f"{path}: cannot write: {reason}; the previous file, if any, is left as it was")
     return exc
+
+
+class _Deferred:
+    """A finished output of another writer (a bag folder, an MCAP recording) whose last step waits for its group."""
+
+    def __init__(self, move: Callable[[], object], undo: Callable[[], object]) -> None:
+        self.move, self.undo = move, undo
+
+    def _move(self) -> None:
+        self.move()
+
+    def abort(self) -> None:
+        self.undo()
+
+
+def land(move: Callable[[], object], undo: Callable[[], object]) -> None:
+    """Put a finished output in place now with ``move()``, or, inside :func:`output_group`, when the group ends
+    (``undo()`` when it fails instead): for writers that cannot use :class:`OutputFile` (a bag folder, an MCAP
+    file written by another library), so that they land with the run's other outputs."""
+    group = _GROUP.get()
+    if group is None:
+        move()
+    else:
+        group.append(_Deferred(move, undo))  # type: ignore[arg-type]
 
 
 _GROUP: contextvars.ContextVar[list[OutputFile] | None] = contextvars.ContextVar("indoorpose_output_group",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 
@@ -179,24 +180,30 @@ def run(args) -> int:
                 t_frame = now
         finished = True
     finally:
+        from indoorpose._io import output_group
+
         elapsed = time.perf_counter() - t_start
         bar.close()
         located = writer.n_written if writer else n - n_failed
-        if writer and finished and n and located:
-            writer.close()
-        elif writer and finished:  # nothing selected or nothing located: the previous output is not replaced
+        complete = bool(writer and finished and n and located)
+        with output_group() if finished else contextlib.nullcontext():  # the trajectory (or bag) and the
+            if complete:                                                # Foxglove recording land together
+                writer.close()
+            if fox and finished:
+                fox.close()
+        if complete or not writer:
+            pass
+        elif finished:  # nothing selected or nothing located: the previous output is not replaced
             writer.discard()
             print(f"track: {'no frame selected' if not n else 'no frame located'}; {args.out} not written "
                   "(left as it was)", file=sys.stderr)
-        elif writer:  # interrupted or failed: the previous output stays, the partial one is named
+        else:  # interrupted or failed: the previous output stays, the partial one is named
             partial = writer.abort()
             kept = f"{writer.n_written} poses kept in {partial}" if partial else "nothing written"
             print(f"track: stopped after {n} frames; {args.out} left as it was; {kept}", file=sys.stderr)
         if view:
             view.close()
-        if fox and finished:
-            fox.close()
-        elif fox:
+        if fox and not finished:
             kept = fox.abort()
             if kept:
                 print(f"track: the Foxglove recording so far is kept in {kept}", file=sys.stderr)
