@@ -671,6 +671,16 @@ def _(R, d):
     return f"{describe(r)}; {lost} of {n} files lost", r.rc == 2 and lost == 0
 
 
+@case("33.1", "bag --out = the input bag folder")
+def _(R, d):
+    R.run(["simulate", "walk", "--out", "w", "--frames", "6", "--bag", "--quiet"], d, 120)
+    before = _tree(d / "w" / "bag")
+    r = R.run(["track", "w/bag", "--topic", "/camera/image_raw", "--map", "w/site.yaml", "--out", "w/bag",
+               "--out-format", "bag", "--quiet"], d, 120)
+    lost, n = _keeps(before, _tree(d / "w" / "bag"))
+    return f"{describe(r)}; {lost} of {n} bag files changed", r.rc == 2 and lost == 0 and n > 0
+
+
 @case("33.1", "bag --out DIR over a user's folder, --window")
 def _(R, d):
     _walk(d, 12)

@@ -634,3 +634,14 @@ def test_outputs_of_other_writers_land_with_the_group(tmp_path):
             land(lambda: moved.append(2), lambda: undone.append(2))
             raise RuntimeError("the run failed")
     assert moved == [1] and undone == [2] and not (tmp_path / "b.txt").exists()
+
+
+@pytest.mark.parametrize("window", [[], ["--window", "0.1", "--workers", "1"]])
+def test_a_bag_output_over_the_input_bag_is_refused(tmp_path, capsys, window):
+    assert main(["simulate", "walk", "--out", str(tmp_path / "w"), "--frames", "6", "--bag", "--quiet"]) == 0
+    bag = tmp_path / "w" / "bag"
+    before = _tree(bag)
+    assert main(["track", str(bag), "--topic", "/camera/image_raw", "--map", str(tmp_path / "w" / "site.yaml"),
+                 "--out", str(bag), "--out-format", "bag", "--quiet", *window]) == 2
+    assert "is also an input of this command" in capsys.readouterr().err
+    assert _tree(bag) == before

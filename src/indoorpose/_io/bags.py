@@ -32,7 +32,7 @@ from pathlib import Path
 from indoorpose._io.errors import FileFormatError
 from indoorpose._io.inputs import output_clash
 
-__all__ = ["BagWriter", "bag_kind", "stamp_ns", "is_bag_folder", "BAG_OUT_SUFFIXES"]
+__all__ = ["BagWriter", "bag_kind", "check_bag_target", "stamp_ns", "is_bag_folder", "BAG_OUT_SUFFIXES"]
 
 BAG_OUT_SUFFIXES = (".bag", ".mcap", ".db3")
 
@@ -99,6 +99,34 @@ def bag_kind(path: str | os.PathLike) -> str:
     raise ValueError(f"{path}: a bag is .bag (ROS 1), .mcap or .db3 (ROS 2), or a folder name without a suffix")
 
 
+def check_bag_target(path: str | os.PathLike) -> Path:
+    """Refuse, before any work, a bag output that would replace what is not an earlier bag; returns its folder.
+
+    Raises
+    ------
+    FileFormatError
+        The folder is missing; the target is a folder that is not a ROS 2 bag folder (the working directory, an
+        image folder, a user's folder), a folder for a bag file, not a regular file, or an input of the command.
+    """
+    path = Path(path)
+    kind = bag_kind(path)
+    parent = path.resolve().parent
+    if not parent.is_dir():
+        raise FileFormatError(f"{path}: the folder {parent} does not exist")
+    if path.is_dir() and kind != "folder":
+        raise FileFormatError(f"{path}: is a folder; a {path.suffix} bag is a file")
+    if os.path.lexists(path) and kind == "folder" and not is_bag_folder(path):
+        what = "a folder that is not a ROS 2 bag" if path.is_dir() else "a file, not a bag folder"
+        raise FileFormatError(f"{path}: is {what}; refusing to replace it (a bag folder holds only "
+                              "metadata.yaml and storage files): give a new name")
+    clash = output_clash(path)
+    if clash:
+        raise FileFormatError(f"{path}: {clash}; refusing to write over it")
+    if kind != "folder" and os.path.lexists(path) and not path.is_file():
+        raise FileFormatError(f"{path}: exists and is not a regular file; refusing to replace it")
+    return parent
+
+
 class BagWriter:
     """Write messages to a bag that lands complete or not at all.
 
@@ -123,20 +151,7 @@ class BagWriter:
             raise ValueError(f"{path}: writing ROS bags needs the bags extra: pip install 'indoorpose[bags]'") from None
         self.path = Path(path)
         self.kind = bag_kind(self.path)
-        parent = self.path.resolve().parent
-        if not parent.is_dir():
-            raise ValueError(f"{self.path}: the folder {parent} does not exist")
-        if self.path.is_dir() and self.kind != "folder":
-            raise FileFormatError(f"{self.path}: is a folder; a {self.path.suffix} bag is a file")
-        if os.path.lexists(self.path) and self.kind == "folder" and not is_bag_folder(self.path):
-            what = "a folder that is not a ROS 2 bag" if self.path.is_dir() else "a file, not a bag folder"
-            raise FileFormatError(f"{self.path}: is {what}; refusing to replace it (a bag folder holds only "
-                                  "metadata.yaml and storage files): give a new name")
-        clash = output_clash(self.path)
-        if clash:
-            raise FileFormatError(f"{self.path}: {clash}; refusing to write over it")
-        if self.kind != "folder" and os.path.lexists(self.path) and not self.path.is_file():
-            raise FileFormatError(f"{self.path}: exists and is not a regular file; refusing to replace it")
+        parent = check_bag_target(self.path)
         self.ros1 = self.kind == "ros1"
         self.typestore = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
         if self.ros1 and "tf2_msgs/msg/TFMessage" not in self.typestore.types:

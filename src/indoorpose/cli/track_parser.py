@@ -260,6 +260,11 @@ def _run_many(args) -> int:
         fmt = format_for(args.out, args.out_format) if args.out else None
         if args.out and fmt != "bag":
             check_outputs({"--out": args.out}, inputs=inputs)
+        elif args.out:  # a bag target is checked before the windows are tracked, not when the first one is back
+            from indoorpose._io.bags import check_bag_target
+
+            check_outputs({}, inputs=[*inputs, *(s for s in args.source if Path(s).is_dir())])  # notes the folders
+            check_bag_target(args.out)
     bar = progress_bar(None, "track", "task", quiet=args.quiet)
 
     def on_plan(n: int) -> None:
