@@ -1256,11 +1256,13 @@ def _(R, d):
 def _(R, d):
     _walk(d, 12)
     env = dict(R.env)
-    p = subprocess.run(f"'{sys.executable}' -m indoorpose.cli.main detect frames frames frames frames | head -c 1",
-                       shell=True, cwd=d, env=env, capture_output=True, text=True, timeout=120,
-                       executable="/bin/bash")
+    many = " ".join(["frames"] * 8)  # about 100 kB of JSON: more than the pipe holds once `head` has gone
+    p = subprocess.run(f"set -o pipefail; '{sys.executable}' -m indoorpose.cli.main detect {many} --format json "
+                       "--scheduler serial | head -c 1", shell=True, cwd=d, env=env, capture_output=True, text=True,
+                       timeout=120, executable="/bin/bash")
     bad = "Broken pipe" in p.stderr or "Traceback" in p.stderr
-    return f"stderr {'says ' + repr(p.stderr.strip()[-60:]) if p.stderr.strip() else 'quiet'}", not bad
+    said = repr(p.stderr.strip()[-60:]) if p.stderr.strip() else "nothing"
+    return f"exit {p.returncode}; stderr says {said}", not bad and p.returncode != 0
 
 
 @case("33.13", "stdout closed (>&-)")
