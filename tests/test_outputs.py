@@ -67,9 +67,9 @@ def test_a_symlink_is_written_through_to_its_target(tmp_path):
 def test_temporary_files_of_dead_processes_are_removed(tmp_path):
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     pid = int(dead.stdout)
-    stale = tmp_path / f".t.tum.{pid}.abc123.tmp"
+    stale = tmp_path / f".t.tum.{pid}.abc12345.tmp"  # as mkstemp names them
     stale.write_text("left by a killed run")
-    mine = tmp_path / f".t.tum.{os.getpid()}.zzz.tmp"  # a live process's (this one) is kept
+    mine = tmp_path / f".t.tum.{os.getpid()}.zzzzzzzz.tmp"  # a live process's (this one) is kept
     mine.write_text("x")
     atomic_write_text(tmp_path / "t.tum", "ok\n")
     assert not stale.exists() and mine.exists()

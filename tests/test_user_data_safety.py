@@ -645,3 +645,21 @@ def test_a_bag_output_over_the_input_bag_is_refused(tmp_path, capsys, window):
                  "--out", str(bag), "--out-format", "bag", "--quiet", *window]) == 2
     assert "is also an input of this command" in capsys.readouterr().err
     assert _tree(bag) == before
+
+
+def test_a_ros2_bag_this_program_did_not_write_is_not_replaced(tmp_path):
+    import yaml
+
+    from indoorpose._io.bags import MARK_KEY, BagWriter, is_bag_folder
+
+    with BagWriter(tmp_path / "rec") as w:
+        w.add_topic("/x", "std_msgs/msg/String")
+    assert is_bag_folder(tmp_path / "rec")  # ours: an earlier run may be replaced
+    meta_path = tmp_path / "rec" / "metadata.yaml"
+    meta = yaml.safe_load(meta_path.read_text())
+    del meta["rosbag2_bagfile_information"]["custom_data"][MARK_KEY]  # as `ros2 bag record` writes it
+    meta_path.write_text(yaml.safe_dump(meta))
+    before = _tree(tmp_path / "rec")
+    with pytest.raises(FileFormatError, match="a ROS 2 bag that indoorpose did not write"):
+        BagWriter(tmp_path / "rec")
+    assert _tree(tmp_path / "rec") == before

@@ -3,10 +3,11 @@
 The bag is written into a temporary folder beside the target and moved into place by :meth:`BagWriter.commit`;
 :meth:`BagWriter.abort` (an interrupted or failed run) leaves the target as it was and keeps what was written
 as ``STEM.partial.SUFFIX`` (``run.partial.mcap``: a bag a user can still open; ``run.partial-2.mcap`` and so on
-when that name is taken, so nothing already there is replaced by a folder or deleted).
+when that name is taken, so nothing already there is replaced or deleted).
 
 Nothing the program did not make is deleted: an existing target folder is replaced only when it is a ROS 2 bag
-folder (``metadata.yaml`` and storage files, nothing else), and then by exchanging it with the complete new bag in
+folder an earlier run wrote (``metadata.yaml`` marked with :data:`MARK_KEY`, and storage files, nothing else), and
+then by exchanging it with the complete new bag in
 one ``renameat2(RENAME_EXCHANGE)`` step (two renames with Ctrl-C held back where the call is missing) before the
 old bag is removed. Any other existing folder (the working directory, an image folder, a user's folder) is
 refused before any work, naming it. A ``.mcap`` or ``.db3`` target is
@@ -32,7 +33,7 @@ from pathlib import Path
 from indoorpose._io.errors import FileFormatError
 from indoorpose._io.inputs import output_clash
 
-__all__ = ["BagWriter", "bag_kind", "check_bag_target", "stamp_ns", "is_bag_folder", "BAG_OUT_SUFFIXES"]
+__all__ = ["BagWriter", "bag_kind", "check_bag_target", "stamp_ns", "is_bag_folder", "BAG_OUT_SUFFIXES", "MARK_KEY"]
 
 BAG_OUT_SUFFIXES = (".bag", ".mcap", ".db3")
 
@@ -44,9 +45,16 @@ def stamp_ns(stamp_s: float) -> int:
     return int(sec) * 1_000_000_000 + int(round((stamp_s - sec) * 1e9))
 
 
+#: the ``custom_data`` key of ``metadata.yaml`` that marks a ROS 2 bag folder as written by this program
+MARK_KEY = "indoorpose.writer"
+
+
 def is_bag_folder(path: str | os.PathLike) -> bool:
-    """True for a ROS 2 bag folder: ``metadata.yaml`` and storage files (``.mcap``, ``.db3``, their ``-wal`` /
-    ``-shm`` journals) and nothing else - a folder this program may replace."""
+    """True for a ROS 2 bag folder that this program wrote and may replace: ``metadata.yaml`` (with
+    :data:`MARK_KEY` in its ``custom_data``) and storage files (``.mcap``, ``.db3`` and its journals), nothing
+    else. A recording made by ``ros2 bag record``, or a folder a user added files to, is not one."""
+    import yaml
+
     p = Path(path)
     try:
         names = [e.name for e in os.scandir(p)]
@@ -54,8 +62,16 @@ def is_bag_folder(path: str | os.PathLike) -> bool:
         return False
     if "metadata.yaml" not in names or p.is_symlink():
         return False
-    return all(n == "metadata.yaml" or n.endswith((".mcap", ".db3", ".db3-wal", ".db3-shm", ".db3-journal"))
-               for n in names)
+    if not all(n == "metadata.yaml" or n.endswith((".mcap", ".db3", ".db3-wal", ".db3-shm", ".db3-journal"))
+               for n in names):
+        return False
+    try:
+        with open(p / "metadata.yaml", "rb") as fh:
+            meta = yaml.safe_load(fh.read(1 << 20))
+        custom = meta["rosbag2_bagfile_information"].get("custom_data") or {}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return False
+    return isinstance(custom, dict) and MARK_KEY in custom
 
 
 def _exchange(a: Path, b: Path) -> bool:
@@ -72,11 +88,11 @@ def _exchange(a: Path, b: Path) -> bool:
 
 
 def _free_partial(path: Path) -> Path:
-    """``STEM.partial.SUFFIX``, or ``STEM.partial-2.SUFFIX``... when it is taken by a folder or not ours."""
+    """``STEM.partial.SUFFIX``, or ``STEM.partial-2.SUFFIX``... : the first name nothing has (nothing is replaced)."""
     for k in range(1, 10_000):
         tag = "partial" if k == 1 else f"partial-{k}"
         cand = path.with_name(f"{path.stem}.{tag}{path.suffix}")
-        if not os.path.lexists(cand) or (cand.is_file() and not cand.is_symlink() and path.suffix):
+        if not os.path.lexists(cand):
             return cand
     raise FileFormatError(f"{path}: no free name for the partial bag")
 
@@ -116,9 +132,11 @@ def check_bag_target(path: str | os.PathLike) -> Path:
     if path.is_dir() and kind != "folder":
         raise FileFormatError(f"{path}: is a folder; a {path.suffix} bag is a file")
     if os.path.lexists(path) and kind == "folder" and not is_bag_folder(path):
-        what = "a folder that is not a ROS 2 bag" if path.is_dir() else "a file, not a bag folder"
-        raise FileFormatError(f"{path}: is {what}; refusing to replace it (a bag folder holds only "
-                              "metadata.yaml and storage files): give a new name")
+        what = ("a file, not a bag folder" if not path.is_dir() else
+                "a ROS 2 bag that indoorpose did not write (a recording?)" if (path / "metadata.yaml").is_file()
+                else "a folder that is not a ROS 2 bag")
+        raise FileFormatError(f"{path}: is {what}; refusing to replace it (only a bag folder an earlier run wrote, "
+                              "holding nothing else, is replaced): give a new name")
     clash = output_clash(path)
     if clash:
         raise FileFormatError(f"{path}: {clash}; refusing to write over it")
@@ -174,6 +192,10 @@ class BagWriter:
             plugin = StoragePlugin.SQLITE3 if self.kind == "db3" else StoragePlugin.MCAP
             self._writer = Ros2Writer(self._tmp, version=9, storage_plugin=plugin)
         self._writer.open()
+        if not self.ros1:  # the mark that lets a later run replace this folder (is_bag_folder)
+            from indoorpose import __version__
+
+            self._writer.set_custom_data(MARK_KEY, f"indoorpose {__version__}")
         self._conns: dict[str, tuple[object, str]] = {}
         self.counts: dict[str, int] = {}
         self._open = True

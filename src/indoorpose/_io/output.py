@@ -110,7 +110,8 @@ def _pid_alive(pid: int) -> bool:
 
 def _remove_stale(target: Path) -> None:
     """Remove temporary files of ``target`` left by processes that no longer run."""
-    pattern = re.compile(re.escape(f".{target.name}.") + r"(\d+)\..+\.tmp$")
+    # exactly the names OutputFile makes (mkstemp's 8 random characters), nothing a user may have named alike
+    pattern = re.compile(re.escape(f".{target.name}.") + r"(\d+)\.[A-Za-z0-9_]{8}\.tmp$")
     try:
         names = os.listdir(target.parent)
     except OSError:
