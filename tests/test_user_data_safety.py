@@ -297,7 +297,9 @@ def test_real_lens_models_pass_the_distortion_check():
     from indoorpose.camera import Camera
 
     for dist in [(-0.4, 0.2, 0.001, -0.001, -0.05), (0.3, 0, 0, 0, 0), (-0.28, 0.07, 0, 0, 0, 0.1, 0.02, 0.01)]:
-        Camera(1256, 1256, 640, 360, dist, 1280, 720)
+        Camera(1256, 1256, 640, 360, dist, 1280, 720).check_distortion()
+    with pytest.raises(ValueError, match="bends the image corner"):
+        Camera(1256, 1256, 640, 360, (1e6, 0, 0, 0, 0), 1280, 720).check_distortion()
 
 
 # ----------------------------------------------------------------------------- 33.6: calibration diversity

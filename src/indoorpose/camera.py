@@ -80,8 +80,6 @@ class Camera:
         if not all(math.isfinite(d) for d in dist):
             raise ValueError(f"Camera.dist: coefficients must be finite, got {dist}")
         object.__setattr__(self, "dist", dist)
-        if any(dist):
-            self._check_distortion()
         for name in ("width", "height"):
             value = getattr(self, name)
             if value is not None:
@@ -93,15 +91,18 @@ class Camera:
                                      f"got {excerpt(value)}")
                 object.__setattr__(self, name, int(value))
 
-    def _check_distortion(self) -> None:
+    def check_distortion(self) -> None:
         """Refuse a distortion model that is not monotonic and invertible over the image, or that bends the image's
-        corners by more than 4x (a lens model, not a typo such as ``k1: 1e6``).
+        corners by more than 4x (a lens model, not a typo such as ``k1: 1e6``). Run on every camera file read and
+        every calibration; not on construction, which solvers do per iteration with trial values.
 
         Along the radius of the farthest image corner (from the principal point, in normalized coordinates ``R``),
         ``r_d(r) = r (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6)`` must rise monotonically
         from 0 until it reaches ``R``, at an undistorted radius ``r*`` with ``1/4 <= R / r* <= 4``. Tangential
         terms are bounded by ``|p1|, |p2| <= 0.1``.
         """
+        if not any(self.dist):
+            return
         d = list(self.dist) + [0.0] * (8 - len(self.dist))
         k1, k2, p1, p2, k3, k4, k5, k6 = d
         w = self.width if self.width is not None else 2.0 * self.cx
@@ -114,7 +115,7 @@ class Camera:
         if max(abs(p1), abs(p2)) > 0.1:
             raise ValueError(f"Camera.dist: tangential coefficients p1 = {p1:g}, p2 = {p2:g} are over 0.1; no lens "
                              "bends this much (a misplaced coefficient?)")
-        r = np.linspace(0.0, 4.0 * R, 4001)[1:]
+        r = np.linspace(0.0, 4.0 * R, 1001)[1:]
         r2 = r * r
         num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
         den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
@@ -231,6 +232,8 @@ class Camera:
     def _distort_normalized(self, x: NDArray[np.float64], y: NDArray[np.float64]):
         if not self.has_distortion:
             return x, y
+        if not any(self.dist):
+            return
         d = list(self.dist) + [0.0] * (8 - len(self.dist))
         k1, k2, p1, p2, k3, k4, k5, k6 = d
         r2 = x * x + y * y
@@ -381,10 +384,12 @@ class Camera:
                     f"{path}: missing field(s) {', '.join(missing)} (expected fx, fy, cx, cy[, dist, width, height] "
                     "or OpenCV's camera_matrix/distortion_coefficients)"
                 )
-            return cls(
+            cam = cls(
                 data["fx"], data["fy"], data["cx"], data["cy"],
                 tuple(data.get("dist") or ()), data.get("width"), data.get("height"),
             )
+            cam.check_distortion()
+            return cam
         except FileFormatError:
             raise
         except (ValueError, TypeError) as exc:
@@ -464,4 +469,6 @@ class Camera:
             dist = tuple(d.tolist())
         width = data.get("image_width")
         height = data.get("image_height")
-        return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist, width, height)
+        cam = cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist, width, height)
+        cam.check_distortion()
+        return cam

@@ -154,6 +154,7 @@ class CameraRig:
                 elif isinstance(cam_node, dict):
                     camera = Camera(cam_node["fx"], cam_node["fy"], cam_node["cx"], cam_node["cy"],
                                     tuple(cam_node.get("dist") or ()), cam_node.get("width"), cam_node.get("height"))
+                    camera.check_distortion()
                 else:
                     raise FileFormatError(f"{where}: field camera: expected a camera file path or a mapping")
             except KeyError as exc:

@@ -263,6 +263,11 @@ def calibrate_views(views: Sequence[PatternView], image_size: tuple[int, int],
     names = MODEL_PARAMETERS[config.model]
     dist = tuple(float(x) for x in d[:len(names)])
     camera = Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist, image_size[0], image_size[1])
+    try:  # a model fitted where the views were, folding over beyond them: it would be refused when read back
+        camera.check_distortion()
+    except ValueError as exc:
+        raise ValueError(f"the calibration's distortion cannot be used: {exc}; take views with the pattern near the "
+                         "image corners, or choose a simpler --model") from None
     labels = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"]
     std = {labels[i]: float(std_in[i]) for i in range(4)}
     std.update({n: float(std_in[4 + labels[4:].index(n)]) for n in names})
