@@ -65,6 +65,15 @@ def max_local_workers() -> int:
     return max(1, min(n, lim // 4)) if lim is not None else n
 
 
+def split_address(address: str) -> tuple[str, str, str]:
+    """``(scheme, host, port)`` of a scheduler address (``tcp://`` when none is given; parts as typed)."""
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    host, _, port = rest.rpartition(":")
+    return scheme, host, port
+
+
 def probe_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
     """Check that a ``tcp://`` address answers as a Dask server before Dask's client reads from it.
 
@@ -80,12 +89,9 @@ def probe_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
     import socket
     import struct
 
-    scheme, sep, rest = address.partition("://")
-    if not sep:
-        scheme, rest = "tcp", address
+    scheme, host, port = split_address(address)
     if scheme != "tcp":
         return
-    host, _, port = rest.rpartition(":")
     try:
         with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s) as sock:
             sock.settimeout(timeout_s)
@@ -144,16 +150,13 @@ class ExecutionConfig:
                              f"workers ({available_cores()} cores, {MAX_WORKERS_PER_CORE} per core"
                              + (", and its process limit" if _nproc_limit() is not None else "") + ")")
         if self.remote:
-            scheme, sep, rest = self.scheduler.partition("://")
-            if not sep:
-                scheme, rest = "tcp", self.scheduler
+            scheme, host, port = split_address(self.scheduler)
             if scheme not in ("tcp", "tls"):
                 why = {"ucx": "UCX needs ucx-py and a UCX build, which indoorpose does not install",
                        "inproc": "inproc:// is a scheduler inside this process; use --scheduler local"}.get(
                     scheme, "Dask schedulers listen on tcp:// (or tls://)")
                 raise ValueError(f"--scheduler {self.scheduler}: the {scheme}:// scheme is not supported ({why}); "
                                  "give tcp://HOST:PORT")
-            host, _, port = rest.rpartition(":")
             if not host or not port.isdigit() or not 0 < int(port) < 65536:
                 raise ValueError(f"--scheduler {self.scheduler}: expected {scheme}://HOST:PORT (a Dask scheduler's "
                                  "address, as it prints it)")

@@ -184,20 +184,17 @@ def run(args) -> int:
 
         elapsed = time.perf_counter() - t_start
         bar.close()
-        located = writer.n_written if writer else n - n_failed
-        complete = bool(writer and finished and n and located)
+        complete = bool(writer and finished and n and writer.n_written)
         with output_group() if finished else contextlib.nullcontext():  # the trajectory (or bag) and the
             if complete:                                                # Foxglove recording land together
                 writer.close()
             if fox and finished:
                 fox.close()
-        if complete or not writer:
-            pass
-        elif finished:  # nothing selected or nothing located: the previous output is not replaced
+        if writer and finished and not complete:  # nothing selected or located: the previous output stays
             writer.discard()
             print(f"track: {'no frame selected' if not n else 'no frame located'}; {args.out} not written "
                   "(left as it was)", file=sys.stderr)
-        else:  # interrupted or failed: the previous output stays, the partial one is named
+        elif writer and not finished:  # interrupted or failed: the previous output stays, the partial one is named
             partial = writer.abort()
             kept = f"{writer.n_written} poses kept in {partial}" if partial else "nothing written"
             print(f"track: stopped after {n} frames; {args.out} left as it was; {kept}", file=sys.stderr)
@@ -207,7 +204,7 @@ def run(args) -> int:
             kept = fox.abort()
             if kept:
                 print(f"track: the Foxglove recording so far is kept in {kept}", file=sys.stderr)
-    where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if writer and n and located else ""
+    where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if complete else ""
     if out_format == "bag" and where:
         where += "; topics: " + ", ".join(f"{t} {n}" for t, n in writer.counts.items())
     rate = f"{n / elapsed:.1f} frames/s" if elapsed > 0 and n else "no frames"
