@@ -193,9 +193,13 @@ class BagWriter:
             self._writer = Ros2Writer(self._tmp, version=9, storage_plugin=plugin)
         self._writer.open()
         if not self.ros1:  # the mark that lets a later run replace this folder (is_bag_folder)
-            from indoorpose import __version__
+            from importlib.metadata import PackageNotFoundError, version
 
-            self._writer.set_custom_data(MARK_KEY, f"indoorpose {__version__}")
+            try:  # the package's metadata, not `indoorpose.__version__`: this layer imports nothing above it
+                mark = f"indoorpose {version('indoorpose')}"
+            except PackageNotFoundError:
+                mark = "indoorpose"
+            self._writer.set_custom_data(MARK_KEY, mark)
         self._conns: dict[str, tuple[object, str]] = {}
         self.counts: dict[str, int] = {}
         self._open = True
