@@ -145,6 +145,17 @@ def check_bag_target(path: str | os.PathLike) -> Path:
     return parent
 
 
+def _ros2_qos(latched: bool):
+    """The QoS rosbag2 records as offered: reliable, keep last, transient local when ``latched``."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    forever = QosTime(sec=2147483647, nsec=4294967295)
+    return Qos(history=QosHistory.KEEP_LAST, depth=1 if latched else 10, reliability=QosReliability.RELIABLE,
+               durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+               deadline=forever, lifespan=forever, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=forever, avoid_ros_namespace_conventions=False)
+
+
 class BagWriter:
     """Write messages to a bag that lands complete or not at all.
 
@@ -190,7 +201,9 @@ class BagWriter:
             from rosbags.rosbag2 import Writer as Ros2Writer
 
             plugin = StoragePlugin.SQLITE3 if self.kind == "db3" else StoragePlugin.MCAP
-            self._writer = Ros2Writer(self._tmp, version=9, storage_plugin=plugin)
+            # version 8: offered_qos_profiles as the YAML string Humble's rosbag2 reads (9 writes a list Humble takes
+            # for a string); Iron and later read both
+            self._writer = Ros2Writer(self._tmp, version=8, storage_plugin=plugin)
         self._writer.open()
         if not self.ros1:  # the mark that lets a later run replace this folder (is_bag_folder)
             from importlib.metadata import PackageNotFoundError, version
@@ -205,13 +218,18 @@ class BagWriter:
         self._open = True
 
     def add_topic(self, topic: str, msgtype: str, latched: bool = False) -> None:
-        """Declare a topic of ``msgtype`` (``pkg/msg/Name``); ``latched``: for late subscribers (the site map)."""
+        """Declare a topic of ``msgtype`` (``pkg/msg/Name``); ``latched``: for late subscribers (the site map).
+
+        ROS 1: the connection's ``latching=1``; ROS 2: the offered QoS in ``metadata.yaml`` is reliable and
+        transient local for a latched topic (``ros2 bag play`` republishes it so), reliable and volatile otherwise.
+        """
         if topic in self._conns:
             raise ValueError(f"topic {topic} added twice")
         if self.ros1:
             conn = self._writer.add_connection(topic, msgtype, typestore=self.typestore, latching=1 if latched else None)
         else:
-            conn = self._writer.add_connection(topic, msgtype, typestore=self.typestore)
+            conn = self._writer.add_connection(topic, msgtype, typestore=self.typestore,
+                                               offered_qos_profiles=[_ros2_qos(latched)])
         self._conns[topic] = (conn, msgtype)
         self.counts[topic] = 0
 
