@@ -200,9 +200,11 @@ def stitched_windows(sources: Sequence[str], site: SiteMap, camera: Camera | Non
 def track_sources(sources: Sequence[str], outs: Sequence[str | os.PathLike], fmt: str, site: SiteMap,
                   camera: Camera | None, locate: LocateConfig | None, track: TrackConfig | None,
                   topic: str | None, fps: float | None, max_pixels: int, executor: Executor,
-                  window_s: float | None = None, on_plan: Callable[[int], None] | None = None
-                  ) -> list[SourceRun | TaskFailure]:
+                  window_s: float | None = None, on_plan: Callable[[int], None] | None = None,
+                  frames=None, tf_mode: str = "map-base") -> list[SourceRun | TaskFailure]:
     """Track each source into its output file (``fmt``: tum, csv, jsonl or bag), the windows stitched in order.
+
+    ``frames`` (:class:`~indoorpose.robot_frames.RobotFrames`) and ``tf_mode`` set a bag's frames and ``/tf``.
 
     Returns
     -------
@@ -218,7 +220,7 @@ def track_sources(sources: Sequence[str], outs: Sequence[str | os.PathLike], fmt
         if fmt == "bag":
             from indoorpose.pose_bag import PoseBagWriter
 
-            return PoseBagWriter(outs[i], site, cam)
+            return PoseBagWriter(outs[i], site, cam, frames=frames, tf_mode=tf_mode)
         return TrajectoryWriter(outs[i], fmt, inputs=[s for s in sources if Path(s).is_file()])
 
     try:

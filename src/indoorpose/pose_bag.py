@@ -5,9 +5,13 @@ Topics (frames and conventions: the README's "Conventions" section):
 =============================  ===================================  ==============================================
 topic                          type                                 what
 =============================  ===================================  ==============================================
-``/indoorpose/pose``           geometry_msgs/PoseWithCovarianceStamped  the camera's pose in ``map``, one per located
-                                                                    frame, stamped with the frame's stamp
-``/tf``                        tf2_msgs/TFMessage                   the same pose as the transform map -> camera
+``/indoorpose/pose``           geometry_msgs/PoseWithCovarianceStamped  base_link's pose in ``map`` (the optical frame's
+                                                                    without a robot file), one per located frame,
+                                                                    stamped with the frame's stamp
+``/tf``                        tf2_msgs/TFMessage                   the same pose as map -> base_link (``--tf
+                                                                    map-base``; none with ``--tf none``)
+``/tf_static``                 tf2_msgs/TFMessage                   base_link -> the camera's optical frame, once
+                                                                    (with a robot file; latched)
 ``/indoorpose/markers``        visualization_msgs/MarkerArray       the site map: a plate and a label per marker,
                                                                     once, at the first frame (latched in ROS 1)
 ``/indoorpose/image/compressed``  sensor_msgs/CompressedImage       with ``images``: each frame (JPEG) with the
@@ -15,8 +19,9 @@ topic                          type                                 what
 ``/indoorpose/camera_info``    sensor_msgs/CameraInfo               with ``images``: the camera, beside each image
 =============================  ===================================  ==============================================
 
-``camera`` is the camera's optical frame (x right, y down, z forward, REP 103's ``_optical`` convention); the pose
-is the camera in the map (camera to map), its covariance in ROS order (x, y, z, then rotations about the map's
+Frames (:mod:`indoorpose.robot_frames`, REP 105): ``map``, ``base_link`` and the camera's optical frame
+(``camera_optical_frame`` by default: x right, y down, z forward, REP 103's ``_optical`` convention); the pose
+is the body in the map (body to map), its covariance in ROS order (x, y, z, then rotations about the map's
 fixed x, y, z axes, :meth:`~indoorpose.localize.LocateResult.pose_covariance`). A variance the solver does not
 give (the orientation of the ranging methods) is written as 1e6 (a value ROS filters read as "unknown").
 Frames that failed have no pose message (as in a TUM file); their images are written.
@@ -35,11 +40,12 @@ from indoorpose._io.bags import BagWriter, stamp_ns
 from indoorpose._io.output import write_error
 from indoorpose.annotate import annotate_frame
 from indoorpose.camera import Camera
+from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
 from indoorpose.sitemap import SiteMap
 
 __all__ = ["PoseBagWriter", "BAG_TOPICS", "UNKNOWN_VARIANCE", "ros_covariance"]
 
-BAG_TOPICS = {"pose": "/indoorpose/pose", "tf": "/tf", "markers": "/indoorpose/markers",
+BAG_TOPICS = {"pose": "/indoorpose/pose", "tf": "/tf", "tf_static": "/tf_static", "markers": "/indoorpose/markers",
               "image": "/indoorpose/image/compressed", "camera_info": "/indoorpose/camera_info"}
 #: written for a variance the solver does not give
 UNKNOWN_VARIANCE = 1e6
@@ -73,10 +79,14 @@ class PoseBagWriter:
         For the reprojection on the images and the CameraInfo.
     images : bool
         Also write each frame with its detections drawn, and the CameraInfo.
-    map_frame, camera_frame : str
-        The frame ids (default ``map`` and ``camera``).
+    frames : RobotFrames, optional
+        The frame names and the camera's mounting (default: REP 105's names, no mounting: the optical frame's pose).
+    tf_mode : {"map-base", "none"}
+        What ``/tf`` carries (a bag has no odometry to publish ``map -> odom`` against).
     jpeg_quality : int
         Of the images, 1-100.
+    header_frame : str
+        The source images' ``header.frame_id`` (the camera frame when the robot file names none).
 
     Attributes
     ----------
@@ -87,15 +97,23 @@ class PoseBagWriter:
     """
 
     def __init__(self, path: str | os.PathLike, site: SiteMap, camera: Camera, images: bool = False,
-                 map_frame: str = "map", camera_frame: str = "camera", jpeg_quality: int = 85) -> None:
+                 frames: RobotFrames | None = None, tf_mode: str = "map-base", jpeg_quality: int = 85,
+                 header_frame: str = "") -> None:
+        if tf_mode not in ("map-base", "none"):
+            raise ValueError(f"a bag has no odometry: --tf map-base or none, got {tf_mode!r}")
         self.path = path
         self.format = "bag"
         self.site, self.camera, self.images = site, camera, images
-        self.map_frame, self.camera_frame = map_frame, camera_frame
+        self.frames = frames or RobotFrames()
+        self.tf_mode = tf_mode
+        self.map_frame, self.camera_frame = self.frames.map_frame, self.frames.camera(header_frame)
         self.jpeg_quality = int(jpeg_quality)
         self._bag = BagWriter(path)
         self._bag.add_topic(BAG_TOPICS["pose"], "geometry_msgs/msg/PoseWithCovarianceStamped")
         self._bag.add_topic(BAG_TOPICS["tf"], "tf2_msgs/msg/TFMessage")
+        self._static = static_transforms(self.frames, self.camera_frame)
+        if self._static:
+            self._bag.add_topic(BAG_TOPICS["tf_static"], "tf2_msgs/msg/TFMessage", latched=True)
         self._bag.add_topic(BAG_TOPICS["markers"], "visualization_msgs/msg/MarkerArray", latched=True)
         if images:
             self._bag.add_topic(BAG_TOPICS["image"], "sensor_msgs/msg/CompressedImage")
@@ -129,20 +147,22 @@ class PoseBagWriter:
         self.n_frames += 1
         if not self._map_written:
             w.write(BAG_TOPICS["markers"], ns, self.marker_array(tracked.stamp_s))
+            if self._static:
+                w.write(BAG_TOPICS["tf_static"], ns, self.tf_message(tracked.stamp_s, self._static))
             self._map_written = True
         res = tracked.result
         R = res.R_world_to_cam
         if res.ok and np.all(np.isfinite(R)) and np.all(np.isfinite(res.camera_center)):
-            q = Rotation.from_matrix(np.asarray(R).T).as_quat()
+            out = fix_output(Pose(np.asarray(res.camera_center, float), np.asarray(R, float).T),
+                             res.pose_covariance(), self.frames, self.camera_frame, self.tf_mode)
             header = w.header(tracked.stamp_s, self.map_frame, seq=self._seq)
-            pose = w.pose(res.camera_center, q)
+            pose = w.pose(out.pose.t, out.pose.quaternion)
             msg = w.message("geometry_msgs/msg/PoseWithCovarianceStamped", header=header,
                             pose=w.message("geometry_msgs/msg/PoseWithCovariance", pose=pose,
-                                           covariance=ros_covariance(res.pose_covariance())))
+                                           covariance=ros_covariance(out.covariance)))
             w.write(BAG_TOPICS["pose"], ns, msg)
-            tf = w.message("geometry_msgs/msg/TransformStamped", header=header, child_frame_id=self.camera_frame,
-                           transform=w.transform(res.camera_center, q))
-            w.write(BAG_TOPICS["tf"], ns, w.message("tf2_msgs/msg/TFMessage", transforms=[tf]))
+            if out.transforms:
+                w.write(BAG_TOPICS["tf"], ns, self.tf_message(tracked.stamp_s, out.transforms))
             self.n_written += 1
         if self.images and image is not None:
             drawn = annotate_frame(image, res, self.camera, self.site)
@@ -154,15 +174,29 @@ class PoseBagWriter:
         self._seq += 1
 
     def camera_info(self, header, width: int, height: int):
-        """``sensor_msgs/CameraInfo`` of the camera (plumb_bob or rational_polynomial, ``P = [K | 0]``)."""
+        """``sensor_msgs/CameraInfo`` of the camera (plumb_bob or rational_polynomial).
+
+        ``P`` is the projection of the rectified image, as ROS's camera_calibration writes it: ``[K | 0]`` without
+        distortion, else OpenCV's optimal new camera matrix with alpha 0 (only valid pixels) for this size.
+        """
         w, cam = self._bag, self.camera
         model, d = cam.ros_distortion()
+        Kp = cam.K
+        if np.any(np.asarray(d, float) != 0):
+            Kp, _ = cv2.getOptimalNewCameraMatrix(cam.K, np.asarray(d, float), (int(width), int(height)), 0.0)
         fields = {"k": cam.K.ravel(), "d": np.array(d, float), "r": np.eye(3).ravel(),
-                  "p": np.hstack([cam.K, np.zeros((3, 1))]).ravel()}
+                  "p": np.hstack([Kp, np.zeros((3, 1))]).ravel()}
         if w.ros1:
             fields = {k.upper(): v for k, v in fields.items()}
         return w.message("sensor_msgs/msg/CameraInfo", header=header, width=int(width), height=int(height),
                          distortion_model=model, **fields)
+
+    def tf_message(self, stamp_s: float, transforms):
+        """A ``tf2_msgs/TFMessage`` of ``(parent, child, Pose)`` transforms at ``stamp_s``."""
+        w = self._bag
+        return w.message("tf2_msgs/msg/TFMessage", transforms=[
+            w.message("geometry_msgs/msg/TransformStamped", header=w.header(stamp_s, parent, seq=self._seq),
+                      child_frame_id=child, transform=w.transform(p.t, p.quaternion)) for parent, child, p in transforms])
 
     def marker_array(self, stamp_s: float):
         """The site map: per marker a thin plate (CUBE, its side, facing its normal) and its label."""

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from indoorpose._io.errors import FileFormatError
 from indoorpose._io.images import IMAGE_SUFFIXES, MAX_PIXELS, image_size, list_images, read_image, to_8bit
 from indoorpose._io.inputs import note_input
 
@@ -25,7 +26,7 @@ if TYPE_CHECKING:
     from indoorpose.camera import Camera
 
 __all__ = ["Frame", "FrameSource", "FolderSource", "VideoSource", "BagSource", "open_source", "decode_ros_image",
-           "VIDEO_SUFFIXES", "BAG_SUFFIXES", "IMAGE_MSGTYPES", "CAMERA_INFO_MSGTYPE"]
+           "camera_from_info", "is_rectified_topic", "VIDEO_SUFFIXES", "BAG_SUFFIXES", "IMAGE_MSGTYPES", "CAMERA_INFO_MSGTYPE"]
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
@@ -266,6 +267,36 @@ def decode_ros_image(msg, msgtype: str, max_pixels: int = MAX_PIXELS) -> tuple[N
     return np.ascontiguousarray(img), ""
 
 
+def is_rectified_topic(topic: str) -> bool:
+    """Whether an image topic carries rectified images (image_proc's names: ``image_rect``, ``image_rect_color``,
+    their ``/compressed``)."""
+    parts = [p for p in str(topic).split("/") if p and p != "compressed"]
+    return bool(parts) and parts[-1].startswith("image_rect")
+
+
+def camera_from_info(msg, image_topic: str, source: str) -> tuple[Camera, str]:
+    """The camera of an image topic from its ``sensor_msgs/CameraInfo`` (ROS 2 ``k``/``d``/``p`` or ROS 1
+    ``K``/``D``/``P`` fields), and a warning ("" when none).
+
+    A rectified topic (:func:`is_rectified_topic`) is already undistorted: its camera is ``P``'s left 3x3 with no
+    distortion, as image_proc defines it (using the raw ``K`` and ``D`` on it would undistort twice).
+    """
+    from indoorpose.camera import Camera
+
+    K, D, P = ((msg.k, msg.d, msg.p) if hasattr(msg, "k") else (msg.K, msg.D, msg.P))
+    P = np.asarray(P, float).reshape(3, 4)
+    if is_rectified_topic(image_topic):
+        if not (P[0, 0] > 0 and P[1, 1] > 0):
+            raise FileFormatError(f"{source}: {image_topic} is rectified but the CameraInfo's P is not a projection "
+                                  f"matrix ({P.ravel().tolist()}); give the camera with --camera")
+        warn = ""
+        if np.any(np.asarray(D, float) != 0):
+            warn = (f"{image_topic} is rectified: its camera is the CameraInfo's P (fx {P[0, 0]:.1f}, fy "
+                    f"{P[1, 1]:.1f}) with no distortion; the raw image's distortion in D is not applied again")
+        return Camera.from_camera_info(P[:, :3].ravel(), [], "plumb_bob", msg.width, msg.height, source), warn
+    return Camera.from_camera_info(K, D, msg.distortion_model, msg.width, msg.height, source), ""
+
+
 class BagSource(FrameSource):
     """Image messages of one topic of a ROS 1 (``.bag``) or ROS 2 (folder, ``.db3``, ``.mcap``) bag.
 
@@ -285,6 +316,7 @@ class BagSource(FrameSource):
         if p.is_file() and p.suffix.lower() in (".db3", ".mcap") and (p.parent / "metadata.yaml").exists():
             p = p.parent  # a ROS 2 bag is the folder with metadata.yaml
         self.path = p
+        self.warnings: list[str] = []
         note_input(p)  # a bag folder too: no output of this command may land in it
         # the typestore is used only for bags without message definitions (older ROS 2 bags)
         self._typestore = get_typestore(Stores.ROS2_HUMBLE)
@@ -346,8 +378,10 @@ class BagSource(FrameSource):
             conns = [c for c in reader.connections if c.topic == topic]
             for conn, _, raw in reader.messages(connections=conns):
                 m = reader.deserialize(raw, conn.msgtype)
-                K, D = (m.k, m.d) if hasattr(m, "k") else (m.K, m.D)  # ROS 2 / ROS 1 field names
-                return Camera.from_camera_info(K, D, m.distortion_model, m.width, m.height, f"{self.path} {topic}")
+                camera, warning = camera_from_info(m, self.topic, f"{self.path} {topic}")
+                if warning:
+                    self.warnings.append(warning)
+                return camera
         raise ValueError(f"{self.path}: {topic} has no messages; give the camera with --camera")
 
     def __iter__(self) -> Iterator[Frame]:
@@ -356,6 +390,20 @@ class BagSource(FrameSource):
     @property
     def rate_hz(self) -> float | None:
         return self._rate
+
+    @property
+    def frame_id(self) -> str:
+        """The ``header.frame_id`` of the topic's first image ("" when the bag has none or it cannot be read)."""
+        from rosbags.highlevel import AnyReader
+
+        try:
+            with AnyReader([self.path], default_typestore=self._typestore) as reader:
+                conns = [c for c in reader.connections if c.topic == self.topic]
+                for conn, _, raw in reader.messages(connections=conns):
+                    return str(reader.deserialize(raw, conn.msgtype).header.frame_id)
+        except Exception:  # a damaged bag is reported by frames(); the frame name falls back to the default
+            return ""
+        return ""
 
     def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
         from rosbags.highlevel import AnyReader

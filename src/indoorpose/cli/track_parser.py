@@ -8,7 +8,28 @@ from pathlib import Path
 
 from indoorpose.cli._common import add_deprecated_alias, add_execution_arguments, add_quiet, float_in, int_in
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "run", "add_robot_arguments", "robot_frames"]
+
+
+def add_robot_arguments(p, live: bool) -> None:
+    """``--robot`` and ``--tf`` (track: bags and Foxglove; ros2 node: the live topics)."""
+    p.add_argument("--robot", metavar="ROBOT.yaml",
+                   help="frame names and the camera's mounting on base_link (base_to_camera); the pose published is "
+                        "then base_link's in the map (REP 105), else the camera optical frame's")
+    modes = ["map-odom", "map-base", "none"] if live else ["map-base", "none"]
+    p.add_argument("--tf", choices=modes,
+                   help=("what /tf carries: map -> odom so that map -> odom -> base_link is the fix (the default when "
+                         "odom -> base_link arrives on /tf, as AMCL), map -> base_link (no odometry; the default "
+                         "otherwise), or nothing" if live else
+                         "what a bag's /tf carries: map -> base_link (the optical frame without --robot; default) "
+                         "or nothing"))
+
+
+def robot_frames(args):
+    """The :class:`~indoorpose.robot_frames.RobotFrames` of ``--robot`` (REP 105 defaults without one)."""
+    from indoorpose.robot_frames import RobotFrames
+
+    return RobotFrames.load(args.robot) if args.robot else RobotFrames()
 
 
 def add_parser(sub) -> None:
@@ -51,6 +72,7 @@ def add_parser(sub) -> None:
     add_execution_arguments(p)
     p.add_argument("--bag-images", action="store_true",
                    help="with a bag --out: also each frame with its detections drawn (JPEG) and the CameraInfo")
+    add_robot_arguments(p, live=False)
     add_quiet(p)
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when any frame was not located (default: only when none was)")
@@ -103,6 +125,7 @@ def run(args) -> int:
                          "sources with --out-dir")
     args.source = args.source[0]
     site = SiteMap.load(args.map)
+    frames = robot_frames(args)
     config = track_config(args)
     if args.fps is not None and not args.fps > 0:
         raise ValueError(f"--fps must be positive, got {args.fps}")
@@ -151,7 +174,8 @@ def run(args) -> int:
 
         if Path(args.out).suffix:  # a bag file (a ROS 2 bag folder is checked by the writer)
             check_outputs({"--out": args.out}, inputs=inputs)
-        writer = PoseBagWriter(args.out, site, camera, images=args.bag_images)
+        writer = PoseBagWriter(args.out, site, camera, images=args.bag_images, frames=frames,
+                               tf_mode=args.tf or "map-base", header_frame=getattr(opened, "frame_id", ""))
     else:
         writer = TrajectoryWriter(args.out, args.out_format, inputs=inputs) if args.out else None
     bar = progress_bar(None if args.realtime else (len(opened) or None), "track", "frame", quiet=args.quiet)
@@ -274,7 +298,8 @@ def _run_many(args) -> int:
         with executor:
             if many:
                 runs = track_sources(args.source, outs, fmt, site, camera, locate, track, args.topic, args.fps,
-                                     max_pixels(args), executor, args.window, on_plan)
+                                     max_pixels(args), executor, args.window, on_plan, robot_frames(args),
+                                     args.tf or "map-base")
             else:
                 counts = _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, bar)
     finally:
@@ -327,7 +352,8 @@ def _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, ba
                 if fmt == "bag":
                     from indoorpose.pose_bag import PoseBagWriter
 
-                    writer = PoseBagWriter(args.out, site, res.camera)
+                    writer = PoseBagWriter(args.out, site, res.camera, frames=robot_frames(args),
+                                           tf_mode=args.tf or "map-base")
                 else:
                     writer = TrajectoryWriter(args.out, fmt, inputs=[])
             for tf in res.frames:

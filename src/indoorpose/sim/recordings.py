@@ -105,7 +105,7 @@ def write_ros2_bag(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]],
             pos = np.asarray(truth[0], float).reshape(-1, 3)
             quat = Rotation.from_matrix(np.transpose(np.asarray(truth[1], float).reshape(-1, 3, 3), (0, 2, 1))).as_quat()
         for k, (img, t) in enumerate(zip(images, stamps_s)):
-            header = w.header(t, "camera")
+            header = w.header(t, "camera_optical_frame")
             ns = stamp_ns(t) + 1_000_000
             w.write(topic, ns, w.message("sensor_msgs/msg/Image", header=header, height=img.shape[0],
                                          width=img.shape[1], encoding="mono8", is_bigendian=0, step=img.shape[1],
