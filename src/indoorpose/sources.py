@@ -363,7 +363,6 @@ class BagSource(FrameSource):
         """
         from rosbags.highlevel import AnyReader
 
-        from indoorpose.camera import Camera
 
         with AnyReader([self.path], default_typestore=self._typestore) as reader:
             infos = sorted({c.topic for c in reader.connections if c.msgtype == CAMERA_INFO_MSGTYPE})

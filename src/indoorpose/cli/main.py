@@ -20,6 +20,7 @@ from indoorpose.cli import (
     plot_parser,
     retrieval_parser,
     robot_parser,
+    ros2_parser,
     simulate_parser,
     survey_parser,
     track_parser,
@@ -52,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
                    retrieval_parser, robot_parser, fuse_parser, calibrate_parser,
                    simulate_parser, track_parser, evaluate_parser, plot_parser,
-                   survey_parser):
+                   survey_parser, ros2_parser):
         module.add_parser(sub)
     return parser
 

@@ -1,0 +1,380 @@
+"""``indoorpose ros2 node``: a ROS 2 participant that localizes the camera of a running robot.
+
+It subscribes to the camera's ``sensor_msgs/Image`` or ``CompressedImage`` (sensor-data QoS) and ``CameraInfo``,
+optionally ``/tf`` for odometry and ``/tf_static`` for the camera's mounting, and runs the frames through the same
+tracking code as ``indoorpose track`` (:func:`~indoorpose.track.track_frames` over a :class:`DdsImageSource`, the
+newest frame taken and the others counted as dropped, as ``track --realtime``). It publishes:
+
+=============================  ===========================================  ======================================
+topic                          type                                         QoS
+=============================  ===========================================  ======================================
+``/indoorpose/pose``           geometry_msgs/msg/PoseWithCovarianceStamped  reliable, volatile, depth 10; stamp =
+                                                                            the image's
+``/tf``                        tf2_msgs/msg/TFMessage                       reliable, volatile, depth 100
+``/tf_static``                 tf2_msgs/msg/TFMessage                       reliable, transient local (base ->
+                                                                            camera from the robot file)
+``/indoorpose/markers``        visualization_msgs/msg/MarkerArray           reliable, transient local
+``/diagnostics``               diagnostic_msgs/msg/DiagnosticArray          reliable, volatile, 1 Hz
+``/initialpose``               geometry_msgs/msg/PoseWithCovarianceStamped  reliable, transient local; once, with
+                                                                            ``initialpose``
+=============================  ===========================================  ======================================
+
+The start-up rule for ``/initialpose`` is seed 004's: the pose is settled when ``settle_frames`` consecutive
+located frames agree within ``settle_m`` (the filter's lock check, applied to the fixes).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
+
+import numpy as np
+
+from indoorpose.camera import Camera
+from indoorpose.dds.bus import Bus
+from indoorpose.dds.qos import DEFAULT, LATCHED, SENSOR_DATA, TF, TF_STATIC
+from indoorpose.localize import Localizer, LocateConfig
+from indoorpose.pose_bag import PoseBagWriter, ros_covariance
+from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
+from indoorpose.sitemap import SiteMap
+from indoorpose.sources import Frame, FrameSource, camera_from_info, decode_ros_image
+from indoorpose.track import TrackConfig, track_frames
+
+__all__ = ["NodeConfig", "NodeStats", "DdsImageSource", "run_node", "NODE_TOPICS"]
+
+NODE_TOPICS = {"pose": "/indoorpose/pose", "tf": "/tf", "tf_static": "/tf_static", "markers": "/indoorpose/markers",
+               "diagnostics": "/diagnostics", "initialpose": "/initialpose"}
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """What the node listens to and publishes.
+
+    Parameters
+    ----------
+    image_topic, camera_info_topic : str
+        ``/compressed`` at the end of the image topic: ``sensor_msgs/CompressedImage``.
+    frames : RobotFrames
+    tf_mode : {"map-odom", "map-base", "none"}, optional
+        None: ``map-odom`` once ``odom -> base`` arrives on ``/tf`` (with a mounting), else ``map-base``.
+    initialpose : bool
+        Publish ``/initialpose`` once when the pose is settled.
+    max_frames : int, optional
+        Stop after this many frames tracked.
+    duration_s : float, optional
+        Stop after this many seconds.
+    camera_info_timeout_s : float
+        Say (diagnostics and log) that no CameraInfo has arrived after this long.
+    settle_frames, settle_m : int, float
+        The ``/initialpose`` rule.
+    """
+
+    image_topic: str = "/camera/image_raw"
+    camera_info_topic: str = "/camera/camera_info"
+    frames: RobotFrames = field(default_factory=RobotFrames)
+    tf_mode: str | None = None
+    initialpose: bool = False
+    max_frames: int | None = None
+    duration_s: float | None = None
+    camera_info_timeout_s: float = 2.0
+    settle_frames: int = 5
+    settle_m: float = 0.05
+
+
+@dataclass
+class NodeStats:
+    """Counters of a run (also published on ``/diagnostics``)."""
+
+    received: int = 0
+    tracked: int = 0
+    located: int = 0
+    dropped: int = 0
+    rejected: int = 0
+    markers_seen: int = 0
+    markers_rejected: int = 0
+    poses: int = 0
+    initialpose_sent: bool = False
+    latency_ms: deque = field(default_factory=lambda: deque(maxlen=300))
+    last_reason: str = ""
+
+
+class DdsImageSource(FrameSource):
+    """A live source: the images of a DDS topic, newest first (the ones that arrive while a frame is tracked are
+    dropped and counted).
+
+    Parameters
+    ----------
+    bus : Bus
+    topic : str
+    stop : callable
+        Returns True when the run should end (checked between takes).
+    stats : NodeStats
+    on_idle : callable, optional
+        Called about every 0.1 s while waiting (diagnostics, CameraInfo, /tf).
+    """
+
+    live = True
+
+    def __init__(self, bus: Bus, topic: str, stop: Callable[[], bool], stats: NodeStats,
+                 on_idle: Callable[[], None] | None = None, max_pixels: int = 50_000_000) -> None:
+        self.msgtype = "sensor_msgs/msg/CompressedImage" if topic.endswith("/compressed") else "sensor_msgs/msg/Image"
+        self.topic = topic
+        self.description = f"ROS 2 topic {topic} ({self.msgtype})"
+        self._sub = bus.subscription(topic, self.msgtype, SENSOR_DATA)
+        self._stop, self.stats, self._idle = stop, stats, on_idle or (lambda: None)
+        self.max_pixels = max_pixels
+        self.frame_id = ""
+        self.receive_ns: dict[int, int] = {}
+
+    def __iter__(self) -> Iterator[Frame]:
+        i = 0
+        while not self._stop():
+            got = self._sub.take(timeout_s=0.1, n=256)
+            self._idle()
+            if not got:
+                continue
+            self.stats.received += len(got)
+            self.stats.dropped += len(got) - 1
+            r = got[-1]
+            msg = r.msg
+            self.frame_id = self.frame_id or str(msg.header.frame_id)
+            st = msg.header.stamp
+            stamp = st.sec + st.nanosec * 1e-9 if (st.sec or st.nanosec) else r.source_ns * 1e-9
+            img, err = decode_ros_image(msg, self.msgtype, self.max_pixels)
+            if img is None:
+                self.stats.rejected += 1
+                self.stats.last_reason = err
+            self.receive_ns[i] = r.received_ns
+            yield Frame(i, stamp, img, f"{self.topic}#{i}", err)
+            self.receive_ns.pop(i - 50, None)
+            i += 1
+
+
+class _Odometry:
+    """``odom -> base`` transforms from ``/tf``, looked up at a stamp (nearest within 0.2 s)."""
+
+    def __init__(self, bus: Bus, frames: RobotFrames) -> None:
+        self.frames = frames
+        self._sub = bus.subscription("/tf", "tf2_msgs/msg/TFMessage", TF)
+        self._static = bus.subscription("/tf_static", "tf2_msgs/msg/TFMessage", TF_STATIC)
+        self.history: deque = deque(maxlen=2000)
+        self.mount: tuple[str, Pose] | None = None
+
+    def poll(self, camera_frame: str) -> None:
+        for r in self._sub.take(n=512):
+            for t in r.msg.transforms:
+                if t.header.frame_id == self.frames.odom_frame and t.child_frame_id == self.frames.base_frame:
+                    s = t.header.stamp
+                    self.history.append((s.sec + s.nanosec * 1e-9, _pose_of(t.transform)))
+        for r in self._static.take(n=64):
+            for t in r.msg.transforms:
+                if t.header.frame_id == self.frames.base_frame and t.child_frame_id == camera_frame:
+                    self.mount = (camera_frame, _pose_of(t.transform))
+
+    def at(self, stamp_s: float) -> Pose | None:
+        if not self.history:
+            return None
+        best = min(self.history, key=lambda h: abs(h[0] - stamp_s))
+        return best[1] if abs(best[0] - stamp_s) <= 0.2 else None
+
+
+def _pose_of(transform) -> Pose:
+    tr, q = transform.translation, transform.rotation
+    return Pose.from_quaternion([tr.x, tr.y, tr.z], [q.x, q.y, q.z, q.w])
+
+
+def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: LocateConfig | None = None,
+             track: TrackConfig | None = None, bus: Bus | None = None, stop: threading.Event | None = None,
+             log: Callable[[str], None] = print, on_pose: Callable | None = None) -> NodeStats:
+    """Run the node until ``stop`` is set, ``max_frames`` frames are tracked or ``duration_s`` has passed.
+
+    Parameters
+    ----------
+    site : SiteMap
+    camera : Camera, optional
+        None: from the first CameraInfo on ``config.camera_info_topic``.
+    config : NodeConfig
+    locate, track : LocateConfig, TrackConfig, optional
+        As for ``indoorpose track``.
+    bus : Bus, optional
+        Default: a new participant (ROS_DOMAIN_ID).
+    stop : threading.Event, optional
+        Set by a signal handler to end the run cleanly.
+    log : callable
+        One line per event (no CameraInfo yet, an unknown encoding, the initial pose sent).
+    on_pose : callable, optional
+        Called with each :class:`~indoorpose.track.TrackedFrame` (for tests and the benchmark).
+
+    Returns
+    -------
+    NodeStats
+    """
+    bus = bus or Bus()
+    stop = stop or threading.Event()
+    stats = NodeStats()
+    t_start = time.monotonic()
+    frames = config.frames
+    pubs = {
+        "pose": bus.publisher(NODE_TOPICS["pose"], "geometry_msgs/msg/PoseWithCovarianceStamped", DEFAULT),
+        "tf": bus.publisher(NODE_TOPICS["tf"], "tf2_msgs/msg/TFMessage", TF),
+        "tf_static": bus.publisher(NODE_TOPICS["tf_static"], "tf2_msgs/msg/TFMessage", TF_STATIC),
+        "markers": bus.publisher(NODE_TOPICS["markers"], "visualization_msgs/msg/MarkerArray", LATCHED),
+        "diagnostics": bus.publisher(NODE_TOPICS["diagnostics"], "diagnostic_msgs/msg/DiagnosticArray", DEFAULT),
+    }
+    if config.initialpose:
+        pubs["initialpose"] = bus.publisher(NODE_TOPICS["initialpose"],
+                                            "geometry_msgs/msg/PoseWithCovarianceStamped", LATCHED)
+    info_sub = bus.subscription(config.camera_info_topic, "sensor_msgs/msg/CameraInfo", SENSOR_DATA)
+    odom = _Odometry(bus, frames)
+    msgs = _Messages(bus, site, camera)
+    pubs["markers"].publish(msgs.bag.marker_array(time.time()))
+    state = {"camera": camera, "said_no_info": False, "last_diag": 0.0, "static_sent": False, "recent": deque(
+        maxlen=config.settle_frames), "t_frames": deque(maxlen=60)}
+
+    def done() -> bool:
+        if stop.is_set():
+            return True
+        if config.duration_s is not None and time.monotonic() - t_start >= config.duration_s:
+            return True
+        return config.max_frames is not None and stats.tracked >= config.max_frames
+
+    source: DdsImageSource
+
+    def idle() -> None:
+        now = time.monotonic()
+        odom.poll(frames.camera(source.frame_id))
+        if state["camera"] is None:
+            for r in info_sub.take(n=8):
+                try:
+                    cam, warn = camera_from_info(r.msg, config.image_topic, config.camera_info_topic)
+                except Exception as exc:  # a calibration we cannot use: said, and waited for another
+                    stats.last_reason = f"CameraInfo on {config.camera_info_topic}: {exc}"
+                    log(f"ros2 node: {stats.last_reason}")
+                    continue
+                if warn:
+                    log(f"ros2 node: warning: {warn}")
+                state["camera"] = cam
+                log(f"ros2 node: camera from {config.camera_info_topic}: fx {cam.fx:.1f}, fy {cam.fy:.1f}, "
+                    f"{len(cam.dist)} distortion coefficients")
+                break
+            if state["camera"] is None and not state["said_no_info"] and now - t_start > config.camera_info_timeout_s:
+                state["said_no_info"] = True
+                stats.last_reason = (f"no CameraInfo on {config.camera_info_topic} after "
+                                     f"{config.camera_info_timeout_s:g} s; frames are not tracked (give --camera)")
+                log(f"ros2 node: {stats.last_reason}")
+        if now - state["last_diag"] >= 1.0:
+            state["last_diag"] = now
+            pubs["diagnostics"].publish(msgs.diagnostics(stats, state, config, time.time()))
+
+    source = DdsImageSource(bus, config.image_topic, done, stats, idle)
+    log(f"ros2 node: listening to {source.description} on domain {bus.domain}")
+    while state["camera"] is None and not done():
+        idle()
+        got = source._sub.take(timeout_s=0.1, n=256)  # frames before the camera is known are dropped
+        stats.received += len(got)
+        stats.dropped += len(got)
+    if state["camera"] is None:
+        return stats
+    localizer = Localizer(site, state["camera"], locate)
+    msgs.bag.camera = state["camera"]
+    for tf in track_frames(source, localizer, track):
+        stats.tracked += 1
+        res = tf.result
+        if res.detections:
+            stats.markers_seen += len(res.detections)
+            stats.markers_rejected += sum(not m.used for m in res.markers)
+        cam_frame = frames.camera(source.frame_id)
+        if not state["static_sent"]:
+            mount = frames
+            if frames.base_to_camera is None and odom.mount is not None:
+                mount = RobotFrames(frames.map_frame, frames.odom_frame, frames.base_frame, cam_frame,
+                                    odom.mount[1], "/tf_static")
+                frames = mount
+            static = static_transforms(frames, cam_frame)
+            if static:
+                pubs["tf_static"].publish(msgs.bag.tf_message(tf.stamp_s, static))
+            state["static_sent"] = True
+        if res.ok:
+            stats.located += 1
+            base_in_odom = odom.at(tf.stamp_s)
+            mode = config.tf_mode or ("map-odom" if base_in_odom is not None and frames.base_to_camera is not None
+                                      else "map-base")
+            if mode == "map-odom" and base_in_odom is None:
+                mode = "none"  # no odometry at this stamp: nothing to publish against
+                stats.last_reason = f"no odom -> base on /tf near {tf.stamp_s:.3f}"
+            out = fix_output(Pose(np.asarray(res.camera_center, float), np.asarray(res.R_world_to_cam, float).T),
+                             res.pose_covariance(), frames, cam_frame, mode, base_in_odom)
+            pose_msg = msgs.pose(out, tf.stamp_s, frames.map_frame)
+            pubs["pose"].publish(pose_msg)
+            stats.poses += 1
+            if out.transforms:
+                pubs["tf"].publish(msgs.bag.tf_message(tf.stamp_s, out.transforms))
+            recent = state["recent"]
+            recent.append(out.pose.t)
+            if (config.initialpose and not stats.initialpose_sent and len(recent) == config.settle_frames
+                    and np.max(np.linalg.norm(np.asarray(recent) - np.mean(recent, axis=0), axis=1))
+                    <= config.settle_m):
+                pubs["initialpose"].publish(pose_msg)
+                stats.initialpose_sent = True
+                log(f"ros2 node: /initialpose sent: {out.body} at ({out.pose.t[0]:.3f}, {out.pose.t[1]:.3f}, "
+                    f"{out.pose.t[2]:.3f}) m in {frames.map_frame}")
+        else:
+            state["recent"].clear()
+        rec = source.receive_ns.get(tf.index)
+        if rec is not None:
+            stats.latency_ms.append((time.time_ns() - rec) / 1e6)
+        state["t_frames"].append(time.monotonic())
+        if on_pose is not None:
+            on_pose(tf)
+    return stats
+
+
+class _Messages:
+    """The messages the node publishes, built with the bag writer's helpers (one definition of each)."""
+
+    def __init__(self, bus: Bus, site: SiteMap, camera: Camera | None) -> None:
+        self.bag = PoseBagWriter.__new__(PoseBagWriter)  # its message builders only, no file
+        self.bag._bag = _Builder(bus.types.typestore)
+        self.bag.site, self.bag.camera = site, camera
+        self.bag.map_frame = "map"
+        self.bag._seq = 0
+        self.types = bus.types.typestore.types
+
+    def pose(self, out, stamp_s: float, map_frame: str):
+        b = self.bag._bag
+        return b.message("geometry_msgs/msg/PoseWithCovarianceStamped", header=b.header(stamp_s, map_frame),
+                         pose=b.message("geometry_msgs/msg/PoseWithCovariance", pose=b.pose(out.pose.t,
+                                        out.pose.quaternion), covariance=ros_covariance(out.covariance)))
+
+    def diagnostics(self, stats: NodeStats, state: dict, config: NodeConfig, now_s: float):
+        b = self.bag._bag
+        t = state["t_frames"]
+        rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else 0.0
+        lat = float(np.median(stats.latency_ms)) if stats.latency_ms else float("nan")
+        level = 0 if state["camera"] is not None and stats.rejected == 0 else (2 if state["camera"] is None else 1)
+        message = stats.last_reason or ("tracking" if state["camera"] is not None else "waiting for CameraInfo")
+        values = {"frame rate (Hz)": f"{rate:.2f}", "latency median (ms)": f"{lat:.1f}",
+                  "frames received": stats.received, "frames tracked": stats.tracked, "frames located": stats.located,
+                  "frames dropped": stats.dropped, "frames rejected": stats.rejected,
+                  "markers seen": stats.markers_seen, "markers rejected": stats.markers_rejected,
+                  "image topic": config.image_topic}
+        kv = [b.message("diagnostic_msgs/msg/KeyValue", key=k, value=str(v)) for k, v in values.items()]
+        status = b.message("diagnostic_msgs/msg/DiagnosticStatus", level=level,
+                           name="indoorpose: localization", message=message, hardware_id=config.image_topic,
+                           values=kv)
+        return b.message("diagnostic_msgs/msg/DiagnosticArray", header=b.header(now_s, ""), status=[status])
+
+
+class _Builder:
+    """The message helpers of :class:`~indoorpose._io.bags.BagWriter` over a typestore, without a bag."""
+
+    def __init__(self, typestore) -> None:
+        from indoorpose._io.bags import BagWriter
+
+        self.typestore, self.types, self.ros1 = typestore, typestore.types, False
+        self.path = "DDS"
+        for name in ("message", "stamp", "header", "pose", "transform"):
+            setattr(self, name, getattr(BagWriter, name).__get__(self))
