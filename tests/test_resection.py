@@ -300,16 +300,26 @@ def test_planar_ambiguity_resolved_without_noise():
         np.testing.assert_allclose(res.camera_center, S, atol=1e-6)
 
 
-def test_covariance_floor_uses_prior_sigma():
-    # noise-free: sigma0 ~ 0, yet the covariance keeps the a-priori 0.3 px
+def test_covariance_pools_prior_and_posterior_sigma():
+    # noise-free: sigma0 ~ 0, yet the covariance keeps the a-priori sigma in the pool
+    # C = (k s)^2 (A^T A)^-1, s^2 = (dof sigma0^2 + nu0 prior^2) / (dof + nu0)
     rng = np.random.default_rng(6)
     world, pixels, R, S = _scene(rng, 10)
-    res = resect(world, pixels, CAM, weighting="unit")
+    cfg = ResectionConfig(sigma_prior_px=0.3, prior_dof=4, covariance_scale=1.0)
+    res = resect(world, pixels, CAM, weighting="unit", config=cfg)
     assert res.sigma0 < 1e-6
-    A = res.covariance / 0.3**2  # (A^T A)^-1
-    half = resect(world, pixels, CAM, weighting="unit", config=ResectionConfig(sigma_prior_px=0.15))
-    np.testing.assert_allclose(half.covariance, 0.15**2 * A, rtol=1e-6)
+    dof = 2 * 10 - 6
+    A = res.covariance / (4 * 0.3**2 / (dof + 4))  # (A^T A)^-1
+    half = resect(world, pixels, CAM, weighting="unit",
+                  config=ResectionConfig(sigma_prior_px=0.15, prior_dof=4, covariance_scale=2.0))
+    np.testing.assert_allclose(half.covariance, 4 * (4 * 0.15**2 / (dof + 4)) * A, rtol=1e-6)
     assert np.all(res.position_std_m > 0)
+    # with noise, sigma0 dominates a pool of weight 0
+    noisy = pixels + rng.normal(0, 0.5, pixels.shape)
+    r0 = resect(world, noisy, CAM, weighting="unit", config=ResectionConfig(prior_dof=0, covariance_scale=1.0))
+    r1 = resect(world, noisy, CAM, weighting="unit", config=ResectionConfig(prior_dof=0, covariance_scale=1.0,
+                                                                             sigma_prior_px=5.0))
+    np.testing.assert_allclose(r0.covariance, r1.covariance, rtol=1e-9)
 
 
 @given(st.integers(0, 2**32 - 1), st.integers(6, 40), st.booleans(), st.sampled_from(["unit", "tukey"]))

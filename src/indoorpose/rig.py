@@ -230,8 +230,7 @@ class RigLocalizer:
         best = None
         for R0, C0 in starts:
             sol = resect_rig_normalized(views, R0, C0, weighting=cfg.resection.weighting, tukey_c=cfg.resection.tukey_c,
-                                        min_scale_px=cfg.resection.min_scale_px,
-                                        sigma_prior_px=cfg.resection.sigma_prior_px)
+                                        min_scale_px=cfg.resection.min_scale_px)
             if sol.ok and (best is None or sol.sigma0 < best.sigma0):
                 best = sol
         if best is None:

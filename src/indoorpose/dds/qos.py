@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 __all__ = ["QosProfile", "SENSOR_DATA", "DEFAULT", "TF", "TF_STATIC", "LATCHED", "compatible", "cyclone_qos",
-           "ROS_TOOL_REQUESTS", "ros2_bag_qos_yaml"]
+           "ROS_TOOL_REQUESTS"]
 
 
 @dataclass(frozen=True)

@@ -85,9 +85,16 @@ class ResectionConfig:
     min_scale_px : float
         Floor of ``c * MAD`` in pixels, so that noise-free data keep unit weights.
     sigma_prior_px : float
-        A-priori precision of one image coordinate (px); the covariance uses
-        ``max(sigma0, sigma_prior_px)^2 (A^T P A)^-1`` so that a tiny sigma0 from few redundant
-        observations does not claim millimetres (0.3 px: our corner error on rendered views).
+        A-priori precision of one image coordinate (px), pooled with the a-posteriori sigma0 as
+        ``s^2 = (dof sigma0^2 + prior_dof sigma_prior_px^2) / (dof + prior_dof)`` so that a tiny sigma0 from few
+        redundant observations does not claim millimetres (0.03 px: the median sigma0 of our tracked corners on
+        rendered walks).
+    prior_dof : float
+        The weight of ``sigma_prior_px`` in that pool, in degrees of freedom (0: sigma0 alone).
+    covariance_scale : float
+        ``covariance = (covariance_scale * s)^2 (A^T P A)^-1``: the corner errors are not independent (the corners
+        of one marker share part of their error, which the fit absorbs into the pose and sigma0 does not see);
+        1.2 is calibrated on rendered walks against their truth (``benchmarks/covariance_consistency.py``).
     ambiguity_ratio : float
         For coplanar points both IPPE poses are adjusted; if the worse one's cost per degree
         of freedom is within this factor of the better one's, the result carries a warning.
@@ -113,7 +120,9 @@ class ResectionConfig:
     tol_position_m: float = 1e-8
     tol_angle_rad: float = 1e-10
     min_scale_px: float = 1e-3
-    sigma_prior_px: float = 0.3
+    sigma_prior_px: float = 0.03
+    prior_dof: float = 4.0
+    covariance_scale: float = 1.2
     ambiguity_ratio: float = 4.0
     lmeds_max_points: int = 15
     weak_geometry_ratio: float = 0.02
@@ -777,7 +786,7 @@ def _ambiguity_warnings(solutions: list[_Solution], cfg: ResectionConfig) -> lis
 def _precision(P, obs, best: _Solution, cfg: ResectionConfig):
     """sigma0 (px), the covariance (6, 6) and a weak-geometry warning of a solution; a reason string when singular.
 
-    ``covariance = max(sigma0, sigma_prior_px)^2 (A^T P A)^-1``.
+    ``covariance = (k s)^2 (A^T P A)^-1``, ``s^2 = (dof sigma0^2 + nu0 sigma_prior^2) / (dof + nu0)``.
     """
     from indoorpose.solvers._resection_core import normal_matrix
 
@@ -791,10 +800,13 @@ def _precision(P, obs, best: _Solution, cfg: ResectionConfig):
         return "degenerate geometry: normal matrix is singular"
     dof = int(np.count_nonzero(w > 0)) - 6
     sigma0 = float(np.sqrt(np.sum(Pw * v.reshape(-1) ** 2) / dof)) if dof > 0 else float("nan")
-    # the larger of the a-posteriori and a-priori sigma0: with few redundant observations (a
-    # single marker leaves 2 degrees of freedom) the residuals say little about the errors
-    s_cov = max(sigma0, cfg.sigma_prior_px) if dof > 0 else float("nan")
-    covariance = s_cov**2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
+    # the a-posteriori sigma0 pooled with the a-priori one: with few redundant observations (a single marker
+    # leaves 2 degrees of freedom) the residuals say little about the errors
+    # s^2 = (dof sigma0^2 + nu0 sigma_prior^2) / (dof + nu0)
+    nu0 = cfg.prior_dof
+    s_cov = float(np.sqrt((dof * sigma0**2 + nu0 * cfg.sigma_prior_px**2) / (dof + nu0))) if dof > 0 else float("nan")
+    # C = (k s)^2 (A^T P A)^-1
+    covariance = (cfg.covariance_scale * s_cov) ** 2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
     warnings = []
     if dof > 0:
         pos_spread = float(np.sqrt(np.sum(np.diag(covariance)[:3])))

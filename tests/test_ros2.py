@@ -1,0 +1,306 @@
+"""ROS 2 over DDS: wire bytes against rosbags' encoder, rmw names, QoS against what ROS 2 tools request, the REP 105
+frames, and the node end to end on loopback (ros2 play -> ros2 node -> a subscriber)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+pytest.importorskip("cyclonedds")
+
+from indoorpose.dds.messages import MessageTypes  # noqa: E402
+from indoorpose.dds.names import check_topic, dds_topic, dds_type, ros_type  # noqa: E402
+from indoorpose.dds.qos import DEFAULT, LATCHED, ROS_TOOL_REQUESTS, SENSOR_DATA, TF, TF_STATIC, QosProfile, compatible  # noqa: E402
+from indoorpose.robot_frames import (  # noqa: E402
+    Pose,
+    RobotFrames,
+    base_pose,
+    compose,
+    fix_output,
+    invert,
+    map_to_odom,
+)
+
+MOUNT = Pose.from_quaternion([0.25, 0.0, 1.2], [0.5, -0.5, 0.5, -0.5])
+
+
+def _node_messages():
+    from indoorpose.dds.bus import Bus
+    from indoorpose.ros2_node import NodeConfig, NodeStats, _Messages
+    from indoorpose.sim.sites import bc129_site
+    from indoorpose.sitemap import SiteMap
+
+    site: SiteMap = bc129_site()
+    bus = Bus.__new__(Bus)  # the builders only: no participant
+    bus.types = MessageTypes()
+    msgs = _Messages(bus, site, None)
+    cam = Pose(np.array([1.0, 2.0, 1.5]), Rotation.from_euler("xyz", [0.1, -0.2, 0.3]).as_matrix())
+    out = fix_output(cam, np.diag([1e-4, 2e-4, 3e-4, 1e-5, 2e-5, 3e-5]), RobotFrames(base_to_camera=MOUNT),
+                     "camera_optical_frame", "map-base")
+    stats = NodeStats(received=10, tracked=9, located=8)
+    state = {"camera": None, "t_frames": [0.0, 1.0]}
+    return bus.types, {
+        "geometry_msgs/msg/PoseWithCovarianceStamped": msgs.pose(out, 1700000000.25, "map"),
+        "tf2_msgs/msg/TFMessage": msgs.bag.tf_message(1700000000.25, out.transforms + [("base_link", "cam", MOUNT)]),
+        "visualization_msgs/msg/MarkerArray": msgs.bag.marker_array(1700000000.0),
+        "diagnostic_msgs/msg/DiagnosticArray": msgs.diagnostics(stats, state, NodeConfig(), 1700000001.0),
+    }
+
+
+@pytest.mark.parametrize("msgtype", ["geometry_msgs/msg/PoseWithCovarianceStamped", "tf2_msgs/msg/TFMessage",
+                                     "visualization_msgs/msg/MarkerArray", "diagnostic_msgs/msg/DiagnosticArray"])
+def test_wire_bytes_equal_cyclone_codec_of_the_announced_type(msgtype):
+    types, msgs = _node_messages()
+    msg = msgs[msgtype]
+    wire = types.serialize(msg, msgtype)  # rosbags' CDR: what the node writes
+    assert wire[:4] == b"\x00\x01\x00\x00"  # CDR little endian, XCDR1
+    assert wire == types.cyclone_bytes(msg, msgtype)  # Cyclone DDS's own encoder of the announced IDL struct
+    back = types.cyclone_decode(wire, msgtype)
+    assert types.serialize(back, msgtype) == wire
+
+
+def test_image_bytes_and_round_trip():
+    types = MessageTypes()
+    ts = types.typestore.types
+    img = ts["sensor_msgs/msg/Image"](
+        header=ts["std_msgs/msg/Header"](stamp=ts["builtin_interfaces/msg/Time"](sec=5, nanosec=7), frame_id="cam"),
+        height=4, width=6, encoding="mono8", is_bigendian=0, step=6, data=np.arange(24, dtype=np.uint8))
+    wire = types.serialize(img, "sensor_msgs/msg/Image")
+    assert wire == types.cyclone_bytes(img, "sensor_msgs/msg/Image")
+    np.testing.assert_array_equal(types.cyclone_decode(wire, "sensor_msgs/msg/Image").data, np.arange(24))
+
+
+def test_rmw_names():
+    assert dds_topic("/camera/image_raw") == "rt/camera/image_raw"
+    assert dds_topic("tf") == "rt/tf"
+    assert dds_type("sensor_msgs/msg/Image") == "sensor_msgs::msg::dds_::Image_"
+    assert ros_type("geometry_msgs::msg::dds_::PoseWithCovarianceStamped_") == \
+        "geometry_msgs/msg/PoseWithCovarianceStamped"
+    assert ros_type("not_a_ros_type") is None
+    for bad in ("/a//b", "/1abc", "/a b", "/a/"):
+        with pytest.raises(ValueError, match="not a ROS 2 topic name"):
+            check_topic(bad)
+    with pytest.raises(ValueError, match="package/msg/Name"):
+        dds_type("Image")
+
+
+def test_offered_qos_matches_what_ros_tools_request():
+    from indoorpose.ros2_node import NODE_TOPICS
+
+    offered = {NODE_TOPICS["pose"]: DEFAULT, NODE_TOPICS["tf"]: TF, NODE_TOPICS["tf_static"]: TF_STATIC,
+               NODE_TOPICS["markers"]: LATCHED, NODE_TOPICS["diagnostics"]: DEFAULT,
+               NODE_TOPICS["initialpose"]: LATCHED}
+    for topic, requests in ROS_TOOL_REQUESTS.items():
+        for tool, req in requests:
+            assert compatible(offered[topic], req), (topic, tool)
+    # the rule itself: a best-effort offer never reaches a reliable request, volatile never a transient local one
+    assert not compatible(SENSOR_DATA, DEFAULT)
+    assert not compatible(DEFAULT, QosProfile("reliable", "transient_local", 1))
+    assert compatible(DEFAULT, SENSOR_DATA)  # the node's image subscription takes reliable cameras too
+
+
+def test_base_pose_covariance_by_monte_carlo():
+    rng = np.random.default_rng(3)
+    cam = Pose(rng.normal(size=3), Rotation.random(random_state=4).as_matrix())
+    C = np.diag([1e-4, 2e-4, 3e-4, 1e-5, 2e-5, 3e-5])
+    base, Cb = base_pose(cam, C, MOUNT)
+    np.testing.assert_allclose(compose(base, MOUNT).t, cam.t, atol=1e-12)
+    L = np.linalg.cholesky(C)
+    draws = []
+    for e in (L @ rng.normal(size=(6, 4000))).T:
+        moved = Pose(cam.t + e[:3], Rotation.from_rotvec(e[3:]).as_matrix() @ cam.R)
+        b2, _ = base_pose(moved, C, MOUNT)
+        draws.append(np.r_[b2.t - base.t, Rotation.from_matrix(b2.R @ base.R.T).as_rotvec()])
+    emp = np.cov(np.array(draws).T)
+    np.testing.assert_allclose(np.diag(emp), np.diag(Cb), rtol=0.08)
+
+
+def test_map_odom_composes_to_the_fix():
+    rng = np.random.default_rng(5)
+    fix = Pose(rng.normal(size=3), Rotation.random(random_state=6).as_matrix())
+    odom_base = Pose(rng.normal(size=3), Rotation.random(random_state=7).as_matrix())
+    m_o = map_to_odom(fix, odom_base)
+    got = compose(m_o, odom_base)
+    np.testing.assert_allclose(got.t, fix.t, atol=1e-12)
+    np.testing.assert_allclose(got.R, fix.R, atol=1e-12)
+    out = fix_output(compose(fix, MOUNT), np.eye(6) * 1e-4, RobotFrames(base_to_camera=MOUNT), "cam", "map-odom",
+                     odom_base)
+    assert [(p, c) for p, c, _ in out.transforms] == [("map", "odom")]
+    np.testing.assert_allclose(compose(out.transforms[0][2], odom_base).t, fix.t, atol=1e-9)
+    with pytest.raises(ValueError, match="map-odom needs"):
+        fix_output(fix, np.eye(6), RobotFrames(), "cam", "map-odom")
+    np.testing.assert_allclose(invert(invert(fix)).t, fix.t)
+
+
+def test_robot_file_errors_name_the_field(tmp_path):
+    p = tmp_path / "robot.yaml"
+    p.write_text("base_to_camera: {translation: [0.25, 0, 1.2], rotation: [0.5, -0.5, 0.5, -0.5]}\n")
+    frames = RobotFrames.load(p)
+    assert frames.base_frame == "base_link" and frames.camera("cam_hdr") == "cam_hdr"
+    np.testing.assert_allclose(frames.base_to_camera.t, [0.25, 0, 1.2])
+    for text, msg in (("base_to_camera: {translation: [1, 2]}\n", "base_to_camera.translation"),
+                      ("base_to_camera: {translation: [1, 2, 3], rotation: [0, 0, 0, 2]}\n", "norm 1"),
+                      ("camera: x\n", "unknown field"),
+                      ("map_frame: /map\n", "not a tf2 frame id"),
+                      ("base_frame: map\n", "must differ")):
+        p.write_text(text)
+        with pytest.raises(Exception, match=msg):
+            RobotFrames.load(p)
+
+
+def test_rectified_topic_uses_p_without_distortion():
+    from indoorpose.sources import camera_from_info, is_rectified_topic
+
+    types = MessageTypes()
+    ts = types.typestore.types
+    K = [800.0, 0, 640, 0, 800, 360, 0, 0, 1]
+    P = [700.0, 0, 630, 0, 0, 700, 350, 0, 0, 0, 1, 0]
+    info = ts["sensor_msgs/msg/CameraInfo"](
+        header=ts["std_msgs/msg/Header"](stamp=ts["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="c"),
+        height=720, width=1280, distortion_model="plumb_bob", d=np.array([-0.3, 0.1, 0, 0, 0.0]), k=np.array(K),
+        r=np.eye(3).ravel(), p=np.array(P), binning_x=0, binning_y=0,
+        roi=ts["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+    assert is_rectified_topic("/cam/image_rect") and is_rectified_topic("/cam/image_rect_color/compressed")
+    assert not is_rectified_topic("/cam/image_raw")
+    cam, warn = camera_from_info(info, "/cam/image_rect", "test")
+    assert cam.fx == 700 and cam.cy == 350 and not np.any(cam.dist) and "not applied again" in warn
+    raw, warn = camera_from_info(info, "/cam/image_raw", "test")
+    assert raw.fx == 800 and raw.dist[0] == -0.3 and warn == ""
+
+
+# --- end to end on loopback -------------------------------------------------------------------------------------
+
+def _cli(*args, **kw):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env.pop("CYCLONEDDS_URI", None)
+    return subprocess.Popen([sys.executable, "-m", "indoorpose", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, **kw)
+
+
+@pytest.fixture(scope="module")
+def walk(tmp_path_factory):
+    d = tmp_path_factory.mktemp("walk")
+    subprocess.run([sys.executable, "-m", "indoorpose", "simulate", "walk", "--out", str(d), "--frames", "40",
+                    "--bag", "--quiet"], check=True, capture_output=True)
+    (d / "robot.yaml").write_text("base_to_camera: {translation: [0.25, 0.0, 1.2], rotation: [0.5, -0.5, 0.5, -0.5]}\n")
+    return d
+
+
+def test_play_node_subscriber_end_to_end(walk, tmp_path):
+    from indoorpose.dds.bus import Bus
+    from indoorpose.evaluation.trajectory import read_tum
+
+    domain = "37"
+    bus = Bus(domain, loopback=True)
+    poses = bus.subscription("/indoorpose/pose", "geometry_msgs/msg/PoseWithCovarianceStamped", DEFAULT)
+    tfs = bus.subscription("/tf", "tf2_msgs/msg/TFMessage", TF)
+    static = bus.subscription("/tf_static", "tf2_msgs/msg/TFMessage", QosProfile("reliable", "transient_local", 10))
+    init = bus.subscription("/initialpose", "geometry_msgs/msg/PoseWithCovarianceStamped",
+                            QosProfile("reliable", "transient_local", 1))
+    diag = bus.subscription("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DEFAULT)
+    node = _cli("ros2", "node", "--map", str(walk / "site.yaml"), "--robot", str(walk / "robot.yaml"),
+                "--camera", str(walk / "camera.yaml"), "--initialpose", "--frames", "40", "--duration", "60", "--loopback", "--domain", domain)
+    time.sleep(2.5)
+    play = _cli("ros2", "play", str(walk / "bag"), "--topic", "/camera/image_raw", "--topic", "/camera/camera_info",
+                "--rate", "0.25", "--loopback", "--domain", domain)
+    got = {"pose": [], "tf": [], "static": [], "init": [], "diag": []}
+    end = time.monotonic() + 60
+    while node.poll() is None and time.monotonic() < end:
+        for key, sub in (("pose", poses), ("tf", tfs), ("static", static), ("init", init), ("diag", diag)):
+            got[key] += [r.msg for r in sub.take(timeout_s=0.02)]
+    play.wait(30)
+    out, err = node.communicate(timeout=30)
+    for key, sub in (("pose", poses), ("tf", tfs), ("static", static), ("init", init), ("diag", diag)):
+        got[key] += [r.msg for r in sub.take(timeout_s=0.3)]
+    assert node.returncode == 0, err
+    assert len(got["pose"]) >= 30, err  # the first frames may be dropped while the first one is tracked
+    # the same code path as track: the poses equal track's on the same bag (within 1 mm: a frame dropped at the start
+    # changes which frames are keyframes)
+    track_out = tmp_path / "t.mcap"
+    subprocess.run([sys.executable, "-m", "indoorpose", "track", str(walk / "bag"), "--topic", "/camera/image_raw",
+                    "--map", str(walk / "site.yaml"), "--robot", str(walk / "robot.yaml"), "--out", str(track_out),
+                    "--quiet"], check=True, capture_output=True)
+    from rosbags.highlevel import AnyReader
+
+    tracked = {}
+    with AnyReader([track_out]) as r:
+        for c, _, raw in r.messages([c for c in r.connections if c.topic == "/indoorpose/pose"]):
+            m = r.deserialize(raw, c.msgtype)
+            tracked[(m.header.stamp.sec, m.header.stamp.nanosec)] = m.pose.pose.position
+    truth = read_tum(walk / "groundtruth.tum")
+    for m in got["pose"]:
+        key = (m.header.stamp.sec, m.header.stamp.nanosec)
+        p = m.pose.pose.position
+        q = tracked[key]
+        assert abs(p.x - q.x) + abs(p.y - q.y) + abs(p.z - q.z) < 1e-3
+        # base_link from the truth's camera pose through the mounting: within 1 cm
+        k = int(np.argmin(abs(truth.timestamps - (key[0] + key[1] * 1e-9))))
+        cam = Pose(truth.positions[k], truth.R_world_to_cam[k].T)
+        base = compose(cam, invert(MOUNT))
+        assert np.linalg.norm(np.array([p.x, p.y, p.z]) - base.t) < 0.01
+    # REP 105: one parent per frame; map -> base_link equals the published pose
+    parents = {}
+    for msg in got["tf"] + got["static"]:
+        for t in msg.transforms:
+            parents.setdefault(t.child_frame_id, set()).add(t.header.frame_id)
+    assert parents == {"base_link": {"map"}, "camera_optical_frame": {"base_link"}}
+    last_tf = got["tf"][-1].transforms[0]
+    last_pose = [m for m in got["pose"] if m.header.stamp == last_tf.header.stamp][0]
+    assert abs(last_tf.transform.translation.x - last_pose.pose.pose.position.x) < 1e-12
+    assert len(got["init"]) == 1
+    assert got["diag"] and got["diag"][-1].status[0].name == "indoorpose: localization"
+
+
+def test_node_without_camera_info_says_so_and_stops(walk):
+    node = _cli("ros2", "node", "--map", str(walk / "site.yaml"), "--duration", "3.5", "--loopback", "--domain", "38")
+    out, err = node.communicate(timeout=60)
+    assert node.returncode == 1
+    assert "no CameraInfo on /camera/camera_info after 2 s" in err
+
+
+def test_node_sigint_exits_130_and_unknown_encoding_is_counted(walk):
+    from indoorpose.dds.bus import Bus
+
+    domain = "39"
+    node = _cli("ros2", "node", "--map", str(walk / "site.yaml"), "--camera", str(walk / "camera.yaml"),
+                "--duration", "60", "--loopback", "--domain", domain)
+    bus = Bus(domain, loopback=True)
+    ts = bus.types.typestore.types
+    pub = bus.publisher("/camera/image_raw", "sensor_msgs/msg/Image", SENSOR_DATA)
+    time.sleep(2.5)
+    for k in range(5):
+        pub.publish(ts["sensor_msgs/msg/Image"](
+            header=ts["std_msgs/msg/Header"](stamp=ts["builtin_interfaces/msg/Time"](sec=k + 1, nanosec=0),
+                                             frame_id="c"),
+            height=16, width=16, encoding="yuv422", is_bigendian=0, step=32, data=np.zeros(512, np.uint8)))
+        time.sleep(0.2)
+    time.sleep(1.0)
+    node.send_signal(signal.SIGINT)
+    out, err = node.communicate(timeout=30)
+    assert node.returncode == 130, err
+    assert "rejected" in err and " 0 rejected" not in err
+
+
+def test_latched_site_map_reaches_a_late_subscriber(walk):
+    from indoorpose.dds.bus import Bus
+
+    domain = "40"
+    node = _cli("ros2", "node", "--map", str(walk / "site.yaml"), "--camera", str(walk / "camera.yaml"),
+                "--duration", "8", "--loopback", "--domain", domain)
+    time.sleep(3.0)  # the map was published before this subscriber existed
+    bus = Bus(domain, loopback=True)
+    sub = bus.subscription("/indoorpose/markers", "visualization_msgs/msg/MarkerArray", LATCHED)
+    got = []
+    end = time.monotonic() + 4
+    while not got and time.monotonic() < end:
+        got = sub.take(timeout_s=0.2)
+    node.send_signal(signal.SIGTERM)
+    node.communicate(timeout=30)
+    assert got and len(got[0].msg.markers) == 2 * 44
