@@ -30,7 +30,7 @@ def main() -> int:
     single_core()
     from scipy.spatial.transform import Rotation
 
-    from indoorpose.localize import LocateConfig, Localizer
+    from indoorpose.localize import Localizer, LocateConfig
     from indoorpose.sim.sequences import bc129_walk
     from indoorpose.solvers.resection import ResectionConfig
     from indoorpose.sources import Frame, FrameSource

@@ -141,6 +141,8 @@ COMMANDS = {
             "--ship-inputs": "test_execution.py::test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work",
             "--window": "test_execution.py::test_a_recording_in_windows_is_the_serial_trajectory_byte_for_byte",
             "--max-sigma0": "test_user_data_safety.py::test_max_sigma0_sets_the_check_and_inf_turns_it_off",
+            "--robot": "test_ros2.py::test_track_bag_frames_follow_rep_105",
+            "--tf": "test_ros2.py::test_track_bag_frames_follow_rep_105",
             "--foxglove": "test_foxglove.py::test_track_records_the_foxglove_channels",
             "--port": "test_foxglove.py::test_track_records_the_foxglove_channels",
             "--foxglove-host": "test_foxglove.py::test_track_records_the_foxglove_channels",

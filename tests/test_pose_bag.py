@@ -73,22 +73,22 @@ def test_track_writes_a_bag_that_rosbags_and_evo_read(walk_bag, tmp_path, name, 
         R = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
         np.testing.assert_allclose(R.T, rec["R_world_to_cam"], atol=1e-6)
         C = np.asarray(m.pose.covariance).reshape(6, 6)
-        np.testing.assert_allclose(C[:3, :3], np.asarray(rec["covariance"])[:3, :3], rtol=1e-5, atol=1e-15)  # (JSON rounds)
+        np.testing.assert_allclose(C[:3, :3], np.asarray(rec["covariance"])[:3, :3], rtol=1e-5, atol=1e-12)  # (JSON: 12 decimals)
         np.testing.assert_allclose(C, C.T, atol=1e-15)
         assert np.all(np.diag(C) > 0) and np.all(np.diag(C) < UNKNOWN_VARIANCE)
     # TF map -> camera is the same pose
     (_, tfm) = msgs["/tf"][3]
     (tr,) = tfm.transforms
-    assert (tr.header.frame_id, tr.child_frame_id) == ("map", "camera")
+    assert (tr.header.frame_id, tr.child_frame_id) == ("map", "camera_optical_frame")  # the images' frame_id
     np.testing.assert_allclose([tr.transform.translation.x, tr.transform.translation.y, tr.transform.translation.z],
                                recs[3]["camera_center"], atol=1e-6)
-    tf_track = read_poses(out, topic="/tf:map.camera")
+    tf_track = read_poses(out, topic="/tf:map.camera_optical_frame")
     np.testing.assert_allclose(tf_track.positions, [r["camera_center"] for r in recs], atol=1e-6)
     # the images: JPEGs of the frame size, with the camera beside them
     (_, img), (_, info) = msgs["/indoorpose/image/compressed"][0], msgs["/indoorpose/camera_info"][0]
     im = cv2.imdecode(np.asarray(img.data, np.uint8), cv2.IMREAD_COLOR)
     cam = Camera.load(walk_bag / "camera.yaml")
-    assert img.format == "jpeg" and im.shape == (cam.height, cam.width, 3) and img.header.frame_id == "camera"
+    assert img.format == "jpeg" and im.shape == (cam.height, cam.width, 3) and img.header.frame_id == "camera_optical_frame"
     K = info.k if hasattr(info, "k") else info.K
     np.testing.assert_allclose(np.asarray(K).reshape(3, 3), cam.K)
     # evo reads the pose topic

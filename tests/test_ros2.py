@@ -193,6 +193,32 @@ def walk(tmp_path_factory):
     return d
 
 
+def test_track_bag_frames_follow_rep_105(walk, tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    def topics(out, *extra):
+        subprocess.run([sys.executable, "-m", "indoorpose", "track", str(walk / "bag"), "--topic", "/camera/image_raw",
+                        "--map", str(walk / "site.yaml"), "--out", str(out), "--end", "0.3", "--quiet", *extra],
+                       check=True, capture_output=True)
+        seen = {}
+        with AnyReader([out]) as r:
+            for c, _, raw in r.messages():
+                m = r.deserialize(raw, c.msgtype)
+                if c.msgtype == "tf2_msgs/msg/TFMessage":
+                    seen.setdefault(c.topic, set()).update((t.header.frame_id, t.child_frame_id) for t in m.transforms)
+                elif c.topic == "/indoorpose/pose":
+                    seen.setdefault(c.topic, set()).add(m.header.frame_id)
+        return seen
+
+    with_robot = topics(tmp_path / "a.mcap", "--robot", str(walk / "robot.yaml"))
+    assert with_robot == {"/indoorpose/pose": {"map"}, "/tf": {("map", "base_link")},
+                          "/tf_static": {("base_link", "camera_optical_frame")}}
+    bare = topics(tmp_path / "b.mcap")  # no robot file: the optical frame's pose, named as the images name it
+    assert bare == {"/indoorpose/pose": {"map"}, "/tf": {("map", "camera_optical_frame")}}
+    none = topics(tmp_path / "c.mcap", "--robot", str(walk / "robot.yaml"), "--tf", "none")
+    assert "/tf" not in none and none["/tf_static"] == {("base_link", "camera_optical_frame")}
+
+
 def test_play_node_subscriber_end_to_end(walk, tmp_path):
     from indoorpose.dds.bus import Bus
     from indoorpose.evaluation.trajectory import read_tum
