@@ -32,25 +32,23 @@ MOUNT = Pose.from_quaternion([0.25, 0.0, 1.2], [0.5, -0.5, 0.5, -0.5])
 
 
 def _node_messages():
-    from indoorpose.dds.bus import Bus
-    from indoorpose.ros2_node import NodeConfig, NodeStats, _Messages
+    from indoorpose._io.bags import MessageBuilder
+    from indoorpose.ros2_node import NodeConfig, NodeStats, diagnostics_message
+    from indoorpose.ros_messages import marker_array, pose_message, tf_message
     from indoorpose.sim.sites import bc129_site
-    from indoorpose.sitemap import SiteMap
 
-    site: SiteMap = bc129_site()
-    bus = Bus.__new__(Bus)  # the builders only: no participant
-    bus.types = MessageTypes()
-    msgs = _Messages(bus, site, None)
+    types = MessageTypes()
+    b = MessageBuilder(types.typestore)
     cam = Pose(np.array([1.0, 2.0, 1.5]), Rotation.from_euler("xyz", [0.1, -0.2, 0.3]).as_matrix())
     out = fix_output(cam, np.diag([1e-4, 2e-4, 3e-4, 1e-5, 2e-5, 3e-5]), RobotFrames(base_to_camera=MOUNT),
                      "camera_optical_frame", "map-base")
     stats = NodeStats(received=10, tracked=9, located=8)
-    state = {"camera": None, "t_frames": [0.0, 1.0]}
-    return bus.types, {
-        "geometry_msgs/msg/PoseWithCovarianceStamped": msgs.pose(out, 1700000000.25, "map"),
-        "tf2_msgs/msg/TFMessage": msgs.bag.tf_message(1700000000.25, out.transforms + [("base_link", "cam", MOUNT)]),
-        "visualization_msgs/msg/MarkerArray": msgs.bag.marker_array(1700000000.0),
-        "diagnostic_msgs/msg/DiagnosticArray": msgs.diagnostics(stats, state, NodeConfig(), 1700000001.0),
+    return types, {
+        "geometry_msgs/msg/PoseWithCovarianceStamped": pose_message(b, out, 1700000000.25, "map"),
+        "tf2_msgs/msg/TFMessage": tf_message(b, 1700000000.25, out.transforms + [("base_link", "cam", MOUNT)]),
+        "visualization_msgs/msg/MarkerArray": marker_array(b, bc129_site(), 1700000000.0, "map"),
+        "diagnostic_msgs/msg/DiagnosticArray": diagnostics_message(b, stats, True, [0.0, 1.0], NodeConfig(),
+                                                                   1700000001.0),
     }
 
 

@@ -34,38 +34,26 @@ import os
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from indoorpose._io.bags import BagWriter, stamp_ns
 from indoorpose._io.output import write_error
 from indoorpose.annotate import annotate_frame
 from indoorpose.camera import Camera
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
+from indoorpose.ros_messages import (
+    UNKNOWN_VARIANCE,
+    camera_info,
+    marker_array,
+    pose_message,
+    ros_covariance,
+    tf_message,
+)
 from indoorpose.sitemap import SiteMap
 
 __all__ = ["PoseBagWriter", "BAG_TOPICS", "UNKNOWN_VARIANCE", "ros_covariance"]
 
 BAG_TOPICS = {"pose": "/indoorpose/pose", "tf": "/tf", "tf_static": "/tf_static", "markers": "/indoorpose/markers",
               "image": "/indoorpose/image/compressed", "camera_info": "/indoorpose/camera_info"}
-#: written for a variance the solver does not give
-UNKNOWN_VARIANCE = 1e6
-
-
-def ros_covariance(cov: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A (6, 6) covariance as the 36 numbers of ``PoseWithCovariance`` (row-major), unknown blocks filled.
-
-    An unknown variance (NaN on the diagonal) becomes ``UNKNOWN_VARIANCE`` with its row and column 0; an unknown
-    cross term between known variances becomes 0.
-    """
-    c = np.array(cov, float).reshape(6, 6)
-    unknown = ~np.isfinite(np.diag(c))
-    c[unknown, :] = 0.0
-    c[:, unknown] = 0.0
-    c[~np.isfinite(c)] = 0.0
-    c[unknown, unknown] = UNKNOWN_VARIANCE
-    return c.ravel()
-
-
 class PoseBagWriter:
     """Stream a tracking run's frames into a bag that lands atomically (:class:`~indoorpose._io.bags.BagWriter`).
 
@@ -148,21 +136,16 @@ class PoseBagWriter:
         if not self._map_written:
             w.write(BAG_TOPICS["markers"], ns, self.marker_array(tracked.stamp_s))
             if self._static:
-                w.write(BAG_TOPICS["tf_static"], ns, self.tf_message(tracked.stamp_s, self._static))
+                w.write(BAG_TOPICS["tf_static"], ns, tf_message(w, tracked.stamp_s, self._static, self._seq))
             self._map_written = True
         res = tracked.result
         R = res.R_world_to_cam
         if res.ok and np.all(np.isfinite(R)) and np.all(np.isfinite(res.camera_center)):
             out = fix_output(Pose(np.asarray(res.camera_center, float), np.asarray(R, float).T),
                              res.pose_covariance(), self.frames, self.camera_frame, self.tf_mode)
-            header = w.header(tracked.stamp_s, self.map_frame, seq=self._seq)
-            pose = w.pose(out.pose.t, out.pose.quaternion)
-            msg = w.message("geometry_msgs/msg/PoseWithCovarianceStamped", header=header,
-                            pose=w.message("geometry_msgs/msg/PoseWithCovariance", pose=pose,
-                                           covariance=ros_covariance(out.covariance)))
-            w.write(BAG_TOPICS["pose"], ns, msg)
+            w.write(BAG_TOPICS["pose"], ns, pose_message(w, out, tracked.stamp_s, self.map_frame, self._seq))
             if out.transforms:
-                w.write(BAG_TOPICS["tf"], ns, self.tf_message(tracked.stamp_s, out.transforms))
+                w.write(BAG_TOPICS["tf"], ns, tf_message(w, tracked.stamp_s, out.transforms, self._seq))
             self.n_written += 1
         if self.images and image is not None:
             drawn = annotate_frame(image, res, self.camera, self.site)
@@ -174,52 +157,12 @@ class PoseBagWriter:
         self._seq += 1
 
     def camera_info(self, header, width: int, height: int):
-        """``sensor_msgs/CameraInfo`` of the camera (plumb_bob or rational_polynomial).
-
-        ``P`` is the projection of the rectified image, as ROS's camera_calibration writes it: ``[K | 0]`` without
-        distortion, else OpenCV's optimal new camera matrix with alpha 0 (only valid pixels) for this size.
-        """
-        w, cam = self._bag, self.camera
-        model, d = cam.ros_distortion()
-        Kp = cam.K
-        if np.any(np.asarray(d, float) != 0):
-            Kp, _ = cv2.getOptimalNewCameraMatrix(cam.K, np.asarray(d, float), (int(width), int(height)), 0.0)
-        fields = {"k": cam.K.ravel(), "d": np.array(d, float), "r": np.eye(3).ravel(),
-                  "p": np.hstack([Kp, np.zeros((3, 1))]).ravel()}
-        if w.ros1:
-            fields = {k.upper(): v for k, v in fields.items()}
-        return w.message("sensor_msgs/msg/CameraInfo", header=header, width=int(width), height=int(height),
-                         distortion_model=model, **fields)
-
-    def tf_message(self, stamp_s: float, transforms):
-        """A ``tf2_msgs/TFMessage`` of ``(parent, child, Pose)`` transforms at ``stamp_s``."""
-        w = self._bag
-        return w.message("tf2_msgs/msg/TFMessage", transforms=[
-            w.message("geometry_msgs/msg/TransformStamped", header=w.header(stamp_s, parent, seq=self._seq),
-                      child_frame_id=child, transform=w.transform(p.t, p.quaternion)) for parent, child, p in transforms])
+        """``sensor_msgs/CameraInfo`` of the camera (:func:`~indoorpose.ros_messages.camera_info`)."""
+        return camera_info(self._bag, self.camera, header, width, height)
 
     def marker_array(self, stamp_s: float):
-        """The site map: per marker a thin plate (CUBE, its side, facing its normal) and its label."""
-        w = self._bag
-        header = w.header(stamp_s, self.map_frame)
-        colour = w.message("std_msgs/msg/ColorRGBA", r=0.92, g=0.92, b=0.92, a=0.9)
-        label_colour = w.message("std_msgs/msg/ColorRGBA", r=1.0, g=0.75, b=0.1, a=1.0)
-        out = []
-        for k, m in enumerate(self.site):
-            z = np.asarray(m.normal, float) / np.linalg.norm(m.normal)
-            y = np.asarray(m.up, float) - np.dot(m.up, z) * z
-            y /= np.linalg.norm(y)
-            q = Rotation.from_matrix(np.column_stack([np.cross(y, z), y, z])).as_quat()
-            size = float(m.size)
-            plate = w.message("visualization_msgs/msg/Marker", header=header, ns="indoorpose/markers", id=2 * k,
-                              type=1, action=0, pose=w.pose(m.center, q), color=colour,
-                              scale=w.message("geometry_msgs/msg/Vector3", x=size, y=size, z=0.004))
-            label = w.message("visualization_msgs/msg/Marker", header=header, ns="indoorpose/labels",
-                              id=2 * k + 1, type=9, action=0, text=f"{m.family} {m.id}", color=label_colour,
-                              pose=w.pose(np.asarray(m.center) + 0.05 * z + 0.6 * size * y, [0, 0, 0, 1]),
-                              scale=w.message("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.08))
-            out += [plate, label]
-        return w.message("visualization_msgs/msg/MarkerArray", markers=out)
+        """The site map (:func:`~indoorpose.ros_messages.marker_array`)."""
+        return marker_array(self._bag, self.site, stamp_s, self.map_frame)
 
     def close(self) -> None:
         """Finish the bag and move it into place (the run finished)."""

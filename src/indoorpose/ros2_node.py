@@ -33,17 +33,18 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from indoorpose._io.bags import MessageBuilder
 from indoorpose.camera import Camera
 from indoorpose.dds.bus import Bus
 from indoorpose.dds.qos import DEFAULT, LATCHED, SENSOR_DATA, TF, TF_STATIC
 from indoorpose.localize import Localizer, LocateConfig
-from indoorpose.pose_bag import PoseBagWriter, ros_covariance
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
+from indoorpose.ros_messages import marker_array, pose_message, tf_message
 from indoorpose.sitemap import SiteMap
 from indoorpose.sources import Frame, FrameSource, camera_from_info, decode_ros_image
 from indoorpose.track import TrackConfig, track_frames
 
-__all__ = ["NodeConfig", "NodeStats", "DdsImageSource", "run_node", "NODE_TOPICS"]
+__all__ = ["NodeConfig", "NodeStats", "DdsImageSource", "run_node", "diagnostics_message", "NODE_TOPICS"]
 
 NODE_TOPICS = {"pose": "/indoorpose/pose", "tf": "/tf", "tf_static": "/tf_static", "markers": "/indoorpose/markers",
                "diagnostics": "/diagnostics", "initialpose": "/initialpose"}
@@ -229,8 +230,8 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
                                             "geometry_msgs/msg/PoseWithCovarianceStamped", LATCHED)
     info_sub = bus.subscription(config.camera_info_topic, "sensor_msgs/msg/CameraInfo", SENSOR_DATA)
     odom = _Odometry(bus, frames)
-    msgs = _Messages(bus, site, camera)
-    pubs["markers"].publish(msgs.bag.marker_array(time.time()))
+    b = MessageBuilder(bus.types.typestore, where="DDS")
+    pubs["markers"].publish(marker_array(b, site, time.time(), frames.map_frame))
     state = {"camera": camera, "said_no_info": False, "last_diag": 0.0, "static_sent": False, "recent": deque(
         maxlen=config.settle_frames), "t_frames": deque(maxlen=60)}
 
@@ -267,7 +268,8 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
                 log(f"ros2 node: {stats.last_reason}")
         if now - state["last_diag"] >= 1.0:
             state["last_diag"] = now
-            pubs["diagnostics"].publish(msgs.diagnostics(stats, state, config, time.time()))
+            pubs["diagnostics"].publish(diagnostics_message(b, stats, state["camera"] is not None, state["t_frames"],
+                                                            config, time.time()))
 
     source = DdsImageSource(bus, config.image_topic, done, stats, idle)
     log(f"ros2 node: listening to {source.description} on domain {bus.domain}")
@@ -279,7 +281,6 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
     if state["camera"] is None:
         return stats
     localizer = Localizer(site, state["camera"], locate)
-    msgs.bag.camera = state["camera"]
     for tf in track_frames(source, localizer, track):
         stats.tracked += 1
         res = tf.result
@@ -295,7 +296,7 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
                 frames = mount
             static = static_transforms(frames, cam_frame)
             if static:
-                pubs["tf_static"].publish(msgs.bag.tf_message(tf.stamp_s, static))
+                pubs["tf_static"].publish(tf_message(b, tf.stamp_s, static))
             state["static_sent"] = True
         if res.ok:
             stats.located += 1
@@ -307,11 +308,11 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
                 stats.last_reason = f"no odom -> base on /tf near {tf.stamp_s:.3f}"
             out = fix_output(Pose(np.asarray(res.camera_center, float), np.asarray(res.R_world_to_cam, float).T),
                              res.pose_covariance(), frames, cam_frame, mode, base_in_odom)
-            pose_msg = msgs.pose(out, tf.stamp_s, frames.map_frame)
+            pose_msg = pose_message(b, out, tf.stamp_s, frames.map_frame)
             pubs["pose"].publish(pose_msg)
             stats.poses += 1
             if out.transforms:
-                pubs["tf"].publish(msgs.bag.tf_message(tf.stamp_s, out.transforms))
+                pubs["tf"].publish(tf_message(b, tf.stamp_s, out.transforms))
             recent = state["recent"]
             recent.append(out.pose.t)
             if (config.initialpose and not stats.initialpose_sent and len(recent) == config.settle_frames
@@ -332,49 +333,20 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
     return stats
 
 
-class _Messages:
-    """The messages the node publishes, built with the bag writer's helpers (one definition of each)."""
-
-    def __init__(self, bus: Bus, site: SiteMap, camera: Camera | None) -> None:
-        self.bag = PoseBagWriter.__new__(PoseBagWriter)  # its message builders only, no file
-        self.bag._bag = _Builder(bus.types.typestore)
-        self.bag.site, self.bag.camera = site, camera
-        self.bag.map_frame = "map"
-        self.bag._seq = 0
-        self.types = bus.types.typestore.types
-
-    def pose(self, out, stamp_s: float, map_frame: str):
-        b = self.bag._bag
-        return b.message("geometry_msgs/msg/PoseWithCovarianceStamped", header=b.header(stamp_s, map_frame),
-                         pose=b.message("geometry_msgs/msg/PoseWithCovariance", pose=b.pose(out.pose.t,
-                                        out.pose.quaternion), covariance=ros_covariance(out.covariance)))
-
-    def diagnostics(self, stats: NodeStats, state: dict, config: NodeConfig, now_s: float):
-        b = self.bag._bag
-        t = state["t_frames"]
-        rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else 0.0
-        lat = float(np.median(stats.latency_ms)) if stats.latency_ms else float("nan")
-        level = 0 if state["camera"] is not None and stats.rejected == 0 else (2 if state["camera"] is None else 1)
-        message = stats.last_reason or ("tracking" if state["camera"] is not None else "waiting for CameraInfo")
-        values = {"frame rate (Hz)": f"{rate:.2f}", "latency median (ms)": f"{lat:.1f}",
-                  "frames received": stats.received, "frames tracked": stats.tracked, "frames located": stats.located,
-                  "frames dropped": stats.dropped, "frames rejected": stats.rejected,
-                  "markers seen": stats.markers_seen, "markers rejected": stats.markers_rejected,
-                  "image topic": config.image_topic}
-        kv = [b.message("diagnostic_msgs/msg/KeyValue", key=k, value=str(v)) for k, v in values.items()]
-        status = b.message("diagnostic_msgs/msg/DiagnosticStatus", level=level,
-                           name="indoorpose: localization", message=message, hardware_id=config.image_topic,
-                           values=kv)
-        return b.message("diagnostic_msgs/msg/DiagnosticArray", header=b.header(now_s, ""), status=[status])
-
-
-class _Builder:
-    """The message helpers of :class:`~indoorpose._io.bags.BagWriter` over a typestore, without a bag."""
-
-    def __init__(self, typestore) -> None:
-        from indoorpose._io.bags import BagWriter
-
-        self.typestore, self.types, self.ros1 = typestore, typestore.types, False
-        self.path = "DDS"
-        for name in ("message", "stamp", "header", "pose", "transform"):
-            setattr(self, name, getattr(BagWriter, name).__get__(self))
+def diagnostics_message(b, stats: NodeStats, camera_known: bool, frame_times, config: NodeConfig, now_s: float):
+    """``diagnostic_msgs/DiagnosticArray`` of the node: one status (OK tracking, WARN frames rejected, ERROR no
+    camera) with the frame rate, latency and counters as key-value pairs."""
+    t = frame_times
+    rate = (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else 0.0
+    lat = float(np.median(stats.latency_ms)) if stats.latency_ms else float("nan")
+    level = 2 if not camera_known else (1 if stats.rejected else 0)
+    message = stats.last_reason or ("tracking" if camera_known else "waiting for CameraInfo")
+    values = {"frame rate (Hz)": f"{rate:.2f}", "latency median (ms)": f"{lat:.1f}",
+              "frames received": stats.received, "frames tracked": stats.tracked, "frames located": stats.located,
+              "frames dropped": stats.dropped, "frames rejected": stats.rejected,
+              "markers seen": stats.markers_seen, "markers rejected": stats.markers_rejected,
+              "image topic": config.image_topic}
+    kv = [b.message("diagnostic_msgs/msg/KeyValue", key=k, value=str(v)) for k, v in values.items()]
+    status = b.message("diagnostic_msgs/msg/DiagnosticStatus", level=level, name="indoorpose: localization",
+                       message=message, hardware_id=config.image_topic, values=kv)
+    return b.message("diagnostic_msgs/msg/DiagnosticArray", header=b.header(now_s, ""), status=[status])

@@ -33,7 +33,8 @@ from pathlib import Path
 from indoorpose._io.errors import FileFormatError
 from indoorpose._io.inputs import output_clash
 
-__all__ = ["BagWriter", "bag_kind", "check_bag_target", "stamp_ns", "is_bag_folder", "BAG_OUT_SUFFIXES", "MARK_KEY"]
+__all__ = ["MessageBuilder", "BagWriter", "bag_kind", "check_bag_target", "stamp_ns", "is_bag_folder",
+           "BAG_OUT_SUFFIXES", "MARK_KEY"]
 
 BAG_OUT_SUFFIXES = (".bag", ".mcap", ".db3")
 
@@ -156,7 +157,93 @@ def _ros2_qos(latched: bool):
                liveliness_lease_duration=forever, avoid_ros_namespace_conventions=False)
 
 
-class BagWriter:
+class MessageBuilder:
+    """ROS messages of a rosbags typestore with every field defaulted (:meth:`message`), headers, poses and transforms:
+    what a bag writer and a DDS publisher both build.
+
+    Parameters
+    ----------
+    typestore : rosbags Typestore
+    ros1 : bool
+        ROS 1 headers (with ``seq``).
+    where : str
+        Named in errors (the bag's path, or the DDS topic).
+    """
+
+    def __init__(self, typestore, ros1: bool = False, where: str = "") -> None:
+        self.typestore = typestore
+        self.types = typestore.types
+        self.ros1 = ros1
+        self.where = where
+
+    def message(self, msgtype: str, **fields):
+        """A message of ``msgtype`` with ``fields`` set and every other field zero, empty or its type's default.
+
+        Raises
+        ------
+        TypeError
+            A field the type does not have.
+        """
+        import numpy as np
+
+        _, defs = self.typestore.fielddefs[msgtype]
+        names = {name for name, _ in defs}
+        unknown = set(fields) - names
+        if unknown:
+            raise TypeError(f"{msgtype} has no field {', '.join(sorted(unknown))}")
+        dtypes = {"bool": bool, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
+                  "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32,
+                  "int64": np.int64, "uint64": np.uint64, "float32": np.float32, "float64": np.float64}
+
+        def default(node):
+            kind, arg = node
+            if kind.name == "NAME":
+                return self.message(arg)
+            if kind.name == "BASE":
+                base = arg[0]
+                return "" if base == "string" else (False if base == "bool" else
+                                                    (0.0 if base.startswith("float") else 0))
+            inner, n = arg  # ARRAY (fixed n) or SEQUENCE (n = 0 or its bound)
+            if inner[0].name == "BASE" and inner[1][0] != "string":
+                return np.zeros(n if kind.name == "ARRAY" else 0, dtypes[inner[1][0]])
+            return [default(inner) for _ in range(n)] if kind.name == "ARRAY" else []
+
+        values = {name: fields[name] if name in fields else default(node) for name, node in defs}
+        return self.types[msgtype](**values)
+
+    def stamp(self, stamp_s: float):
+        """A message time of ``stamp_s`` seconds (``sec`` and ``nanosec``, rounded to the nanosecond)."""
+        if not (math.isfinite(stamp_s) and 0 <= stamp_s < 2**31):
+            raise FileFormatError(f"{self.where}: a stamp of {stamp_s!r} s does not fit a ROS time (seconds from 0 to "
+                                  f"{2**31 - 1}); are the input's stamps nanoseconds or another clock?")
+        ns = stamp_ns(float(stamp_s))
+        return self.types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def header(self, stamp_s: float, frame_id: str, seq: int = 0):
+        """A ``std_msgs/Header`` (ROS 1's has ``seq`` too)."""
+        H = self.types["std_msgs/msg/Header"]
+        if self.ros1:
+            return H(seq=seq, stamp=self.stamp(stamp_s), frame_id=frame_id)
+        return H(stamp=self.stamp(stamp_s), frame_id=frame_id)
+
+    def pose(self, position, quaternion_xyzw):
+        """A ``geometry_msgs/Pose`` from a position (3,) in metres and a quaternion x y z w."""
+        x, y, z = (float(v) for v in position)
+        qx, qy, qz, qw = (float(v) for v in quaternion_xyzw)
+        return self.types["geometry_msgs/msg/Pose"](
+            position=self.types["geometry_msgs/msg/Point"](x=x, y=y, z=z),
+            orientation=self.types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
+
+    def transform(self, position, quaternion_xyzw):
+        """A ``geometry_msgs/Transform`` (the child frame's pose in the parent frame)."""
+        x, y, z = (float(v) for v in position)
+        qx, qy, qz, qw = (float(v) for v in quaternion_xyzw)
+        return self.types["geometry_msgs/msg/Transform"](
+            translation=self.types["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
+            rotation=self.types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
+
+
+class BagWriter(MessageBuilder):
     """Write messages to a bag that lands complete or not at all.
 
     Parameters
@@ -181,15 +268,15 @@ class BagWriter:
         self.path = Path(path)
         self.kind = bag_kind(self.path)
         parent = check_bag_target(self.path)
-        self.ros1 = self.kind == "ros1"
-        self.typestore = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
-        if self.ros1 and "tf2_msgs/msg/TFMessage" not in self.typestore.types:
+        ros1 = self.kind == "ros1"
+        typestore = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+        if ros1 and "tf2_msgs/msg/TFMessage" not in typestore.types:
             from rosbags.typesys import get_types_from_msg
 
             # Noetic's store in rosbags lacks tf2_msgs; its definition is one line over geometry_msgs
-            self.typestore.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
-                                                       "tf2_msgs/msg/TFMessage"))
-        self.types = self.typestore.types
+            typestore.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                                  "tf2_msgs/msg/TFMessage"))
+        super().__init__(typestore, ros1, str(self.path))
         self._work = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=parent))
         self._tmp = self._work / ("bag.bag" if self.ros1 else "bag")
         if self.ros1:
@@ -232,72 +319,6 @@ class BagWriter:
                                                offered_qos_profiles=[_ros2_qos(latched)])
         self._conns[topic] = (conn, msgtype)
         self.counts[topic] = 0
-
-    def message(self, msgtype: str, **fields):
-        """A message of ``msgtype`` with ``fields`` set and every other field zero, empty or its type's default.
-
-        Raises
-        ------
-        TypeError
-            A field the type does not have.
-        """
-        import numpy as np
-
-        _, defs = self.typestore.fielddefs[msgtype]
-        names = {name for name, _ in defs}
-        unknown = set(fields) - names
-        if unknown:
-            raise TypeError(f"{msgtype} has no field {', '.join(sorted(unknown))}")
-        dtypes = {"bool": bool, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
-                  "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32,
-                  "int64": np.int64, "uint64": np.uint64, "float32": np.float32, "float64": np.float64}
-
-        def default(node):
-            kind, arg = node
-            if kind.name == "NAME":
-                return self.message(arg)
-            if kind.name == "BASE":
-                base = arg[0]
-                return "" if base == "string" else (False if base == "bool" else
-                                                    (0.0 if base.startswith("float") else 0))
-            inner, n = arg  # ARRAY (fixed n) or SEQUENCE (n = 0 or its bound)
-            if inner[0].name == "BASE" and inner[1][0] != "string":
-                return np.zeros(n if kind.name == "ARRAY" else 0, dtypes[inner[1][0]])
-            return [default(inner) for _ in range(n)] if kind.name == "ARRAY" else []
-
-        values = {name: fields[name] if name in fields else default(node) for name, node in defs}
-        return self.types[msgtype](**values)
-
-    def stamp(self, stamp_s: float):
-        """A message time of ``stamp_s`` seconds (``sec`` and ``nanosec``, rounded to the nanosecond)."""
-        if not (math.isfinite(stamp_s) and 0 <= stamp_s < 2**31):
-            raise FileFormatError(f"{self.path}: a stamp of {stamp_s!r} s does not fit a ROS time (seconds from 0 to "
-                                  f"{2**31 - 1}); are the input's stamps nanoseconds or another clock?")
-        ns = stamp_ns(float(stamp_s))
-        return self.types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-    def header(self, stamp_s: float, frame_id: str, seq: int = 0):
-        """A ``std_msgs/Header`` (ROS 1's has ``seq`` too)."""
-        H = self.types["std_msgs/msg/Header"]
-        if self.ros1:
-            return H(seq=seq, stamp=self.stamp(stamp_s), frame_id=frame_id)
-        return H(stamp=self.stamp(stamp_s), frame_id=frame_id)
-
-    def pose(self, position, quaternion_xyzw):
-        """A ``geometry_msgs/Pose`` from a position (3,) in metres and a quaternion x y z w."""
-        x, y, z = (float(v) for v in position)
-        qx, qy, qz, qw = (float(v) for v in quaternion_xyzw)
-        return self.types["geometry_msgs/msg/Pose"](
-            position=self.types["geometry_msgs/msg/Point"](x=x, y=y, z=z),
-            orientation=self.types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
-
-    def transform(self, position, quaternion_xyzw):
-        """A ``geometry_msgs/Transform`` (the child frame's pose in the parent frame)."""
-        x, y, z = (float(v) for v in position)
-        qx, qy, qz, qw = (float(v) for v in quaternion_xyzw)
-        return self.types["geometry_msgs/msg/Transform"](
-            translation=self.types["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
-            rotation=self.types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
 
     def write(self, topic: str, stamp_ns: int, msg) -> None:
         """Append one message, received at ``stamp_ns`` (nanoseconds, the bag's time)."""
