@@ -26,6 +26,12 @@ def _decoder(channel: dict):
     """A function bytes -> message for an advertised channel (protobuf from its FileDescriptorSet, or JSON)."""
     if channel["encoding"] == "json":
         return lambda b: json.loads(b)
+    if channel["encoding"] == "cdr":  # a ROS 2 message: decoded by rosbags, an independent decoder
+        from rosbags.typesys import Stores, get_typestore
+
+        store = get_typestore(Stores.ROS2_HUMBLE)
+        assert channel["schemaEncoding"] == "ros2msg"
+        return lambda b: store.deserialize_cdr(bytes(b), channel["schemaName"])
     from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
     fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
@@ -89,12 +95,17 @@ def test_a_client_receives_and_decodes_what_a_frame_produces(located, tmp_path):
     m0 = list(site)[0]
     np.testing.assert_allclose([scene.entities[0].cubes[0].pose.position.x, scene.entities[0].cubes[0].pose.position.y,
                                 scene.entities[0].cubes[0].pose.position.z], m0.center, atol=1e-9)
-    (_, tr), = got["/tf"]
-    assert (tr.parent_frame_id, tr.child_frame_id) == ("map", "camera")
+    (_, tfm), = got["/tf"]  # tf2_msgs/TFMessage, as in the bags: map -> the optical frame (no robot file)
+    (tr,) = tfm.transforms
+    assert (tr.header.frame_id, tr.child_frame_id) == ("map", "camera_optical_frame")
     C = tf.result.camera_center
-    np.testing.assert_allclose([tr.translation.x, tr.translation.y, tr.translation.z], C, atol=1e-9)
-    (_, pose), = got["/indoorpose/pose"]
-    assert pose.frame_id == "map" and pose.timestamp.seconds == 1700000000 and pose.timestamp.nanos == 250000000
+    tt = tr.transform.translation
+    np.testing.assert_allclose([tt.x, tt.y, tt.z], C, atol=1e-9)
+    (_, pose), = got["/indoorpose/pose"]  # geometry_msgs/PoseWithCovarianceStamped, as in the bags
+    st = pose.header.stamp
+    assert pose.header.frame_id == "map" and st.sec == 1700000000 and st.nanosec == 250000000
+    np.testing.assert_allclose(np.asarray(pose.pose.covariance).reshape(6, 6)[:3, :3],
+                               tf.result.pose_covariance()[:3, :3], rtol=1e-12)
     (_, img), = got["/indoorpose/image"]
     assert img.format == "jpeg"
     decoded = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_UNCHANGED)

@@ -328,3 +328,22 @@ def test_latched_site_map_reaches_a_late_subscriber(walk):
     node.send_signal(signal.SIGTERM)
     node.communicate(timeout=30)
     assert got and len(got[0].msg.markers) == 2 * 44
+
+
+def test_foxglove_recording_uses_the_bag_types_and_evaluate_reads_it(walk, tmp_path):
+    from indoorpose.evaluation.bag_poses import bag_topics, read_bag_poses
+    from indoorpose.evaluation.trajectory import read_tum
+
+    rec = tmp_path / "fox.mcap"
+    subprocess.run([sys.executable, "-m", "indoorpose", "track", str(walk / "frames"), "--map", str(walk / "site.yaml"),
+                    "--camera", str(walk / "camera.yaml"), "--foxglove-mcap", str(rec), "--quiet"],
+                   check=True, capture_output=True)
+    assert bag_topics(rec) == {"/tf": "tf2_msgs/msg/TFMessage",
+                               "/indoorpose/pose": "geometry_msgs/msg/PoseWithCovarianceStamped"}
+    est = read_bag_poses(rec, "/indoorpose/pose")
+    truth = read_tum(walk / "groundtruth.tum")
+    for t, p in zip(est.stamps, est.positions):
+        k = int(np.argmin(abs(truth.timestamps - t)))
+        assert abs(truth.timestamps[k] - t) < 1e-6 and np.linalg.norm(p - truth.positions[k]) < 0.01
+    tf_track = read_bag_poses(rec, "/tf:map.camera_optical_frame")
+    np.testing.assert_allclose(tf_track.positions, est.positions, atol=1e-9)

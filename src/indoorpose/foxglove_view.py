@@ -8,8 +8,12 @@ topic                             schema                             what
 ================================  =================================  ===========================================
 ``/indoorpose/map``               foxglove.SceneUpdate               the site map: a plate and a label per marker
                                                                      (sent again to each client that subscribes)
-``/tf``                           foxglove.FrameTransform            map -> camera (the camera's optical frame)
-``/indoorpose/pose``              foxglove.PoseInFrame               the camera's pose in map
+``/tf``                           tf2_msgs/msg/TFMessage (CDR)       map -> base_link (the camera's optical frame
+                                                                     without a robot file); none with ``--tf none``
+``/tf_static``                    tf2_msgs/msg/TFMessage (CDR)       base_link -> the optical frame (with a robot
+                                                                     file; sent again to each new subscriber)
+``/indoorpose/pose``              geometry_msgs/msg/                 base_link's (or the optical frame's) pose in
+                                  PoseWithCovarianceStamped (CDR)    map, with its covariance
 ``/indoorpose/camera``            foxglove.SceneUpdate               the frustum (in camera) and the path (in map)
 ``/indoorpose/image``             foxglove.CompressedImage           the frame (JPEG)
 ``/indoorpose/detections``        foxglove.ImageAnnotations          each detection's outline and id, coloured by
@@ -19,6 +23,11 @@ topic                             schema                             what
                                                                      not in the map, sigma0 (px), position std
                                                                      (m), time per frame (ms): Plot panel fields
 ================================  =================================  ===========================================
+
+``/tf``, ``/tf_static`` and ``/indoorpose/pose`` are ROS 2 messages (schema encoding ``ros2msg``, message encoding
+``cdr``), the same types as in the bags (:mod:`indoorpose.pose_bag`) and on DDS (:mod:`indoorpose.ros2_node`): a topic
+name carries one type everywhere, and ``evaluate`` reads the pose topic of a ``--foxglove-mcap`` recording. Frames:
+:mod:`indoorpose.robot_frames` (REP 105).
 
 Messages are only built for channels that have a sink (a connected client that subscribed, or the MCAP file),
 so a view nobody watches costs nearly nothing. Written here because no library turns a localization result
@@ -35,13 +44,16 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from indoorpose._io.bags import stamp_ns
+from indoorpose._io.bags import MessageBuilder, stamp_ns
 from indoorpose.annotate import USE_COLORS_BGR, marker_use
 from indoorpose.camera import Camera
+from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
+from indoorpose.ros_messages import pose_message, rectified_projection, tf_message
 from indoorpose.sitemap import SiteMap
 
 __all__ = ["FoxgloveView", "FOXGLOVE_TOPICS"]
 
+#: the channels (``/tf_static`` too with a camera mounting)
 FOXGLOVE_TOPICS = ("/indoorpose/map", "/tf", "/indoorpose/pose", "/indoorpose/camera", "/indoorpose/image",
                    "/indoorpose/detections", "/indoorpose/calibration", "/indoorpose/health")
 _HEALTH_SCHEMA = {"type": "object", "properties": {
@@ -68,6 +80,11 @@ class FoxgloveView:
         Also record the channels to this MCAP file, moved into place by :meth:`close` (an interrupted run keeps
         it as ``STEM.partial.mcap``).
     jpeg_quality : int
+    frames : RobotFrames, optional
+        Frame names and the camera's mounting (default: REP 105's names, no mounting).
+    tf_mode : {"map-base", "none"}
+    header_frame : str
+        The source images' ``header.frame_id`` (the camera frame when ``frames`` names none).
 
     Raises
     ------
@@ -76,7 +93,8 @@ class FoxgloveView:
     """
 
     def __init__(self, site: SiteMap, camera: Camera, port: int | None = 8765, host: str = "127.0.0.1",
-                 mcap: str | os.PathLike | None = None, jpeg_quality: int = 80) -> None:
+                 mcap: str | os.PathLike | None = None, jpeg_quality: int = 80, frames: RobotFrames | None = None,
+                 tf_mode: str = "map-base", header_frame: str = "") -> None:
         try:
             import foxglove
             from foxglove import channels as ch
@@ -84,7 +102,16 @@ class FoxgloveView:
             from foxglove.websocket import ServerListener
         except ImportError:
             raise ValueError("--foxglove needs foxglove-sdk: pip install 'indoorpose[foxglove]'") from None
+        if tf_mode not in ("map-base", "none"):
+            raise ValueError(f"--tf: map-base or none without odometry, got {tf_mode!r}")
+        from rosbags.typesys import Stores, get_typestore
+
         self.fm, self.site, self.camera = fm, site, camera
+        self.frames, self.tf_mode = frames or RobotFrames(), tf_mode
+        self.map_frame, self.camera_frame = self.frames.map_frame, self.frames.camera(header_frame)
+        self._static = static_transforms(self.frames, self.camera_frame)
+        self._store = get_typestore(Stores.ROS2_HUMBLE)
+        self._b = MessageBuilder(self._store, where="--foxglove")
         self.jpeg_quality = int(jpeg_quality)
         self.ctx = foxglove.Context()
         self.server = None
@@ -95,8 +122,9 @@ class FoxgloveView:
         self.n_logged = 0
         c = self.ctx
         self.ch_map = ch.SceneUpdateChannel("/indoorpose/map", context=c)
-        self.ch_tf = ch.FrameTransformChannel("/tf", context=c)
-        self.ch_pose = ch.PoseInFrameChannel("/indoorpose/pose", context=c)
+        self.ch_tf = self._ros_channel("/tf", "tf2_msgs/msg/TFMessage")
+        self.ch_static = self._ros_channel("/tf_static", "tf2_msgs/msg/TFMessage") if self._static else None
+        self.ch_pose = self._ros_channel("/indoorpose/pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
         self.ch_camera = ch.SceneUpdateChannel("/indoorpose/camera", context=c)
         self.ch_image = ch.CompressedImageChannel("/indoorpose/image", context=c)
         self.ch_det = ch.ImageAnnotationsChannel("/indoorpose/detections", context=c)
@@ -113,7 +141,7 @@ class FoxgloveView:
 
             class _Listener(ServerListener):
                 def on_subscribe(self, client, channel) -> None:  # a new viewer gets the map again
-                    if channel.topic == "/indoorpose/map":
+                    if channel.topic in ("/indoorpose/map", "/tf_static"):
                         view._map_due = True
 
             try:
@@ -125,6 +153,16 @@ class FoxgloveView:
                     raise ValueError(f"--port {port}: the address {host}:{port} is in use (another Foxglove server "
                                      "or program); choose another port with --port") from None
                 raise ValueError(f"--foxglove: cannot serve on {host}:{port}: {exc}") from None
+
+    def _ros_channel(self, topic: str, msgtype: str):
+        import foxglove
+
+        text, _ = self._store.generate_msgdef(msgtype, ros_version=2)
+        return foxglove.Channel(topic, message_encoding="cdr", context=self.ctx,
+                                schema=foxglove.Schema(name=msgtype, encoding="ros2msg", data=text.encode()))
+
+    def _cdr(self, msg, msgtype: str) -> bytes:
+        return bytes(self._store.serialize_cdr(msg, msgtype))
 
     @property
     def port(self) -> int | None:
@@ -152,7 +190,7 @@ class FoxgloveView:
             q = Rotation.from_matrix(np.column_stack([np.cross(y, z), y, z])).as_quat()
             s = float(m.size)
             ents.append(fm.SceneEntity(
-                timestamp=self._ts(stamp_s), frame_id="map", id=f"{m.family}:{m.id}",
+                timestamp=self._ts(stamp_s), frame_id=self.map_frame, id=f"{m.family}:{m.id}",
                 cubes=[fm.CubePrimitive(pose=self._pose(m.center, q), size=fm.Vector3(x=s, y=s, z=0.004),
                                         color=fm.Color(r=0.92, g=0.92, b=0.92, a=0.9))],
                 texts=[fm.TextPrimitive(pose=self._pose(np.asarray(m.center) + 0.05 * z + 0.6 * s * y, [0, 0, 0, 1]),
@@ -166,26 +204,31 @@ class FoxgloveView:
         ns = stamp_ns(tracked.stamp_s)
         ts = self._ts(tracked.stamp_s)
         res = tracked.result
-        if self._map_due and self.ch_map.has_sinks():
+        if self._map_due and (self.ch_map.has_sinks() or (self.ch_static and self.ch_static.has_sinks())):
             self.ch_map.log(self.map_update(tracked.stamp_s), log_time=ns)
+            if self.ch_static is not None:
+                self.ch_static.log(self._cdr(tf_message(self._b, tracked.stamp_s, self._static),
+                                             "tf2_msgs/msg/TFMessage"), log_time=ns)
             self._map_due = False
         R, C = res.R_world_to_cam, res.camera_center
         located = res.ok and np.all(np.isfinite(R)) and np.all(np.isfinite(C))
         if located:
-            q = Rotation.from_matrix(np.asarray(R).T).as_quat()
             self._path.append(np.asarray(C, float))
             del self._path[:-_PATH_POINTS]
-            if self.ch_tf.has_sinks():
-                self.ch_tf.log(fm.FrameTransform(timestamp=ts, parent_frame_id="map", child_frame_id="camera",
-                                                 translation=fm.Vector3(x=float(C[0]), y=float(C[1]), z=float(C[2])),
-                                                 rotation=fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])), log_time=ns)
-            if self.ch_pose.has_sinks():
-                self.ch_pose.log(fm.PoseInFrame(timestamp=ts, frame_id="map", pose=self._pose(C, q)), log_time=ns)
+            if self.ch_tf.has_sinks() or self.ch_pose.has_sinks():
+                out = fix_output(Pose(np.asarray(C, float), np.asarray(R, float).T), res.pose_covariance(),
+                                 self.frames, self.camera_frame, self.tf_mode)
+                if out.transforms and self.ch_tf.has_sinks():
+                    self.ch_tf.log(self._cdr(tf_message(self._b, tracked.stamp_s, out.transforms),
+                                             "tf2_msgs/msg/TFMessage"), log_time=ns)
+                if self.ch_pose.has_sinks():
+                    self.ch_pose.log(self._cdr(pose_message(self._b, out, tracked.stamp_s, self.map_frame),
+                                               "geometry_msgs/msg/PoseWithCovarianceStamped"), log_time=ns)
             if self.ch_camera.has_sinks():
                 self.ch_camera.log(self._camera_update(ts), log_time=ns)
         if image is not None and self.ch_image.has_sinks():
             ok, buf = cv2.imencode(".jpg", np.asarray(image), [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-            self.ch_image.log(fm.CompressedImage(timestamp=ts, frame_id="camera", data=buf.tobytes(), format="jpeg"),
+            self.ch_image.log(fm.CompressedImage(timestamp=ts, frame_id=self.camera_frame, data=buf.tobytes(), format="jpeg"),
                               log_time=ns)
             if self.ch_cal.has_sinks():
                 h, w = np.asarray(image).shape[:2]
@@ -216,10 +259,10 @@ class FoxgloveView:
         pts += [fm.Point3(x=x, y=y, z=z) for x, y, z in corners]
         # LINE_LIST pairs: the apex to each corner, then the rim
         idx = [0, 1, 0, 2, 0, 3, 0, 4, 1, 2, 2, 3, 3, 4, 4, 1]
-        frustum = fm.SceneEntity(timestamp=ts, frame_id="camera", id="frustum", lines=[fm.LinePrimitive(
+        frustum = fm.SceneEntity(timestamp=ts, frame_id=self.camera_frame, id="frustum", lines=[fm.LinePrimitive(
             type=fm.LinePrimitiveLineType.LineList, thickness=2, scale_invariant=True, points=pts, indices=idx,
             color=fm.Color(r=0.16, g=0.63, b=1.0, a=1.0))])
-        path = fm.SceneEntity(timestamp=ts, frame_id="map", id="path", lines=[fm.LinePrimitive(
+        path = fm.SceneEntity(timestamp=ts, frame_id=self.map_frame, id="path", lines=[fm.LinePrimitive(
             type=fm.LinePrimitiveLineType.LineStrip, thickness=2, scale_invariant=True,
             points=[fm.Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in self._path],
             color=fm.Color(r=0.16, g=0.63, b=1.0, a=0.8))])
@@ -229,9 +272,9 @@ class FoxgloveView:
         cam = self.camera
         model, d = cam.ros_distortion()
         return self.fm.CameraCalibration(
-            timestamp=ts, frame_id="camera", width=int(width), height=int(height), distortion_model=model, D=d,
-            K=[float(v) for v in cam.K.ravel()], R=[float(v) for v in np.eye(3).ravel()],
-            P=[float(v) for v in np.hstack([cam.K, np.zeros((3, 1))]).ravel()])
+            timestamp=ts, frame_id=self.camera_frame, width=int(width), height=int(height), distortion_model=model,
+            D=d, K=[float(v) for v in cam.K.ravel()], R=[float(v) for v in np.eye(3).ravel()],
+            P=[float(v) for v in rectified_projection(cam, width, height).ravel()])
 
     def _annotations(self, ts, res, use):
         fm = self.fm

@@ -154,7 +154,8 @@ def run(args) -> int:
                           inputs=[f for f in (args.map, args.camera, args.source) if f])
         host = args.foxglove_host or "127.0.0.1"
         fox = FoxgloveView(site, camera, port=(8765 if args.port is None else args.port) if args.foxglove else None,
-                           host=host, mcap=args.foxglove_mcap)
+                           host=host, mcap=args.foxglove_mcap, frames=frames, tf_mode=args.tf or "map-base",
+                           header_frame=getattr(opened, "frame_id", ""))
         if fox.port is not None:
             print(f"track: Foxglove: open ws://{host}:{fox.port} in Foxglove (Open connection > Foxglove WebSocket)"
                   + ("" if args.realtime or opened.live else "; --realtime replays at the source's rate"),

@@ -1,4 +1,5 @@
-"""Pose topics of ROS 1 and ROS 2 bags as :class:`~indoorpose.evaluation.pose_files.PoseTrack` (read with rosbags).
+"""Pose topics of ROS 1 and ROS 2 bags (and of the ROS 2 channels of other MCAP files, such as ``track
+--foxglove-mcap`` recordings) as :class:`~indoorpose.evaluation.pose_files.PoseTrack` (read with rosbags).
 
 Message types, as evo reads them (the stamp is the message's ``header.stamp``):
 
@@ -33,6 +34,61 @@ POSE_MSGTYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCov
 TF_MSGTYPE = "tf2_msgs/msg/TFMessage"
 
 
+class _Connection:
+    def __init__(self, topic: str, msgtype: str, channel_id: int) -> None:
+        self.topic, self.msgtype, self.channel_id = topic, msgtype, channel_id
+
+
+class _McapRos2Channels:
+    """The ROS 2 channels (schema ``ros2msg``, messages ``cdr``) of an MCAP file that is not a ROS 2 bag (a Foxglove
+    recording, whose other channels are protobuf or JSON), with rosbags' reader interface (``connections``,
+    ``messages``, ``deserialize``). rosbags refuses such files whole; the mcap library reads them."""
+
+    def __init__(self, path: Path, typestore) -> None:
+        from mcap.reader import make_reader
+
+        self.path, self.typestore = path, typestore
+        self._f = open(path, "rb")
+        self._reader = make_reader(self._f)
+        summary = self._reader.get_summary()
+        schemas = summary.schemas if summary else {}
+        self.connections = []
+        for cid, ch in (summary.channels.items() if summary else []):
+            sc = schemas.get(ch.schema_id)
+            if ch.message_encoding == "cdr" and sc is not None and sc.encoding == "ros2msg":
+                if sc.name not in typestore.fielddefs:
+                    from rosbags.typesys import get_types_from_msg
+
+                    typestore.register(get_types_from_msg(sc.data.decode(), sc.name))
+                self.connections.append(_Connection(ch.topic, sc.name, cid))
+
+    def messages(self, connections=None):
+        want = {c.channel_id: c for c in (connections if connections is not None else self.connections)}
+        for _, channel, message in self._reader.iter_messages(topics=sorted({c.topic for c in want.values()})):
+            if channel.id in want:
+                yield want[channel.id], message.log_time, message.data
+
+    def deserialize(self, raw, msgtype: str):
+        return self.typestore.deserialize_cdr(bytes(raw), msgtype)
+
+    def __enter__(self) -> "_McapRos2Channels":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._f.close()
+
+
+def _mcap_profile(path: Path) -> str | None:
+    """The profile in an MCAP file's header (None when it cannot be read)."""
+    try:
+        from mcap.reader import make_reader
+
+        with open(path, "rb") as f:
+            return make_reader(f).get_header().profile
+    except Exception:  # not an MCAP file: the bag reader names the problem
+        return None
+
+
 def _open(path: Path):
     try:
         from rosbags.highlevel import AnyReader
@@ -42,6 +98,8 @@ def _open(path: Path):
     p = path
     if p.is_file() and p.suffix.lower() in (".db3", ".mcap") and (p.parent / "metadata.yaml").exists():
         p = p.parent  # a ROS 2 bag is the folder with metadata.yaml
+    elif p.is_file() and p.suffix.lower() == ".mcap" and _mcap_profile(p) not in (None, "ros2"):
+        return _McapRos2Channels(p, get_typestore(Stores.ROS2_HUMBLE))  # a Foxglove recording
     return AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
 
 
