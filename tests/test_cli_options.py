@@ -292,11 +292,14 @@ def test_track_viz_opens_the_live_view(walk, monkeypatch, capsys):
         def __init__(self, site, camera, save=None):
             opened.append({"save": save, "frames": 0, "closed": False})
 
-        def log(self, frame):
+        def write(self, frame):  # the sink interface of TrackingRun
             opened[-1]["frames"] += 1
 
         def close(self):
             opened[-1]["closed"] = True
+
+        def abort(self):
+            return None
 
     monkeypatch.setattr(viz, "RerunView", Recorder)
     rc = main(["track", str(walk / "frames"), "--map", str(walk / "site.yaml"), "--camera", str(walk / "camera.yaml"),

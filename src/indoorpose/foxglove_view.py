@@ -120,6 +120,9 @@ class FoxgloveView:
         self._path: list[NDArray] = []
         self._map_due = True
         self.n_logged = 0
+        import time
+
+        self._last_write = time.perf_counter()  # the first frame's time counts from here
         c = self.ctx
         self.ch_map = ch.SceneUpdateChannel("/indoorpose/map", context=c)
         self.ch_tf = self._ros_channel("/tf", "tf2_msgs/msg/TFMessage")
@@ -197,6 +200,15 @@ class FoxgloveView:
                                         billboard=True, font_size=14, scale_invariant=True, text=f"{m.family} {m.id}",
                                         color=fm.Color(r=1.0, g=0.75, b=0.1, a=1.0))]))
         return fm.SceneUpdate(entities=ents)
+
+    def write(self, tracked) -> None:
+        """The sink interface of :class:`~indoorpose.track.TrackingRun`: :meth:`log` with the frame's image and the
+        time since the previous frame (the first: since the view was opened)."""
+        import time
+
+        now = time.perf_counter()
+        last, self._last_write = self._last_write, now
+        self.log(tracked, tracked.image, now - last)
 
     def log(self, tracked, image: NDArray | None = None, frame_s: float = float("nan")) -> None:
         """Publish one :class:`~indoorpose.track.TrackedFrame`, its image and the time it took (``frame_s``)."""

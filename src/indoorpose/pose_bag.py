@@ -117,7 +117,8 @@ class PoseBagWriter:
         return dict(self._bag.counts)
 
     def write(self, tracked, image: NDArray | None = None) -> None:
-        """Append one :class:`~indoorpose.track.TrackedFrame` (and its image, drawn on, when ``images``).
+        """Append one :class:`~indoorpose.track.TrackedFrame` (and its image, drawn on, when ``images``: ``image``,
+        else the frame's own).
 
         Raises
         ------
@@ -125,7 +126,7 @@ class PoseBagWriter:
             The bag cannot be written (a full disk): the message names it.
         """
         try:
-            self._write(tracked, image)
+            self._write(tracked, image if image is not None else getattr(tracked, "image", None))
         except OSError as exc:
             raise write_error(exc, self.path) from exc
 

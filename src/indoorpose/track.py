@@ -1,5 +1,6 @@
-"""Per-frame poses from a frame source (``indoorpose track``): selection by stride and time, marker
-tracking (:mod:`indoorpose.tracking`), and trajectory writers (TUM, CSV, JSON lines) that write as
+"""Per-frame poses from a frame source (``indoorpose track``, ``indoorpose ros2 node``): selection by stride and
+time, marker tracking (:mod:`indoorpose.tracking`), the run into its sinks (:class:`TrackingRun`), and trajectory
+writers (TUM, CSV, JSON lines) that write as
 frames come and publish the file atomically at the end, so an interrupted run keeps every frame
 done so far."""
 
@@ -10,7 +11,7 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterator, Protocol, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,7 +24,8 @@ from indoorpose.localize import Localizer, LocateResult
 from indoorpose.sources import Frame, FrameSource
 from indoorpose.tracking import MarkerTracker, TrackerConfig
 
-__all__ = ["TrackConfig", "TrackedFrame", "track_frames", "TrajectoryWriter", "TRACK_FORMATS", "format_for"]
+__all__ = ["TrackConfig", "TrackedFrame", "track_frames", "TrajectoryWriter", "TRACK_FORMATS", "format_for",
+           "PoseSink", "JsonLinesOut", "TrackingRun"]
 
 TRACK_FORMATS = ("tum", "csv", "jsonl", "bag")
 
@@ -245,3 +247,118 @@ class TrajectoryWriter:
             self.close()
         else:
             self.abort()
+
+
+class PoseSink(Protocol):
+    """Where a tracking run's frames go (a trajectory file, a bag, a live view, DDS topics).
+
+    ``write`` takes each :class:`TrackedFrame` (with its image when the run keeps them); ``close`` finishes the
+    output (the run ended); ``abort`` leaves the target as it was and returns where a partial result was kept
+    (None when nothing was). A sink that is the run's *primary* output also has ``n_written`` and ``discard()``:
+    when nothing was written it is discarded, not closed, so an earlier file stays.
+    """
+
+    def write(self, tracked: TrackedFrame) -> None: ...
+
+    def close(self) -> None: ...
+
+    def abort(self) -> Path | None: ...
+
+
+class JsonLinesOut:
+    """A sink printing each frame's JSON-lines record (``track`` without ``--out``)."""
+
+    def __init__(self, write: Callable[[str], None]) -> None:
+        self._write = write
+        self.n_written = 0
+
+    def write(self, tracked: TrackedFrame) -> None:
+        self._write(json.dumps(tracked.record()))
+        self.n_written += tracked.result.ok
+
+    def close(self) -> None:
+        pass
+
+    def abort(self) -> None:
+        return None
+
+    def discard(self) -> None:
+        pass
+
+
+class TrackingRun:
+    """One source tracked into its sinks: the pipeline of ``indoorpose track`` and ``indoorpose ros2 node``.
+
+    Parameters
+    ----------
+    source : FrameSource
+    localizer : Localizer
+    config : TrackConfig, optional
+    sinks : sequence of PoseSink
+        Each gets every frame, in order.
+    primary : PoseSink, optional
+        The output that must hold at least one pose to be kept (closed only then; else discarded).
+    with_images : bool
+        Keep each frame's image in :attr:`TrackedFrame.image` for the sinks.
+    on_frame, on_skip : callable, optional
+        Called with each tracked frame after the sinks, and with each frame the selection leaves out.
+
+    Attributes
+    ----------
+    frames, failed, tracked : int
+        Frames tracked, not located, found by tracking (not a full search).
+    elapsed_s : float
+    finished : bool
+        The source ended (no error, no interrupt).
+    complete : bool
+        Finished with a pose in the primary output (or without one).
+    kept : dict
+        After an interrupted run: the partial result each sink kept (None when nothing), by sink.
+    """
+
+    def __init__(self, source: FrameSource, localizer: Localizer, config: TrackConfig | None = None,
+                 sinks: Sequence[PoseSink] = (), primary: PoseSink | None = None, with_images: bool = False,
+                 on_frame: Callable[[TrackedFrame], None] | None = None,
+                 on_skip: Callable[[Frame], None] | None = None) -> None:
+        self.source, self.localizer, self.config = source, localizer, config
+        self.sinks, self.primary = list(sinks), primary
+        self.with_images, self.on_frame, self.on_skip = with_images, on_frame, on_skip
+        self.frames = self.failed = self.tracked = 0
+        self.elapsed_s = 0.0
+        self.finished = self.complete = False
+        self.kept: dict = {}
+
+    def run(self) -> "TrackingRun":
+        """Track every selected frame; finish the sinks together (:func:`~indoorpose._io.output_group`), or, when
+        interrupted or failed, abort them (the partial results are in :attr:`kept`) and re-raise."""
+        import time
+
+        from indoorpose._io import output_group
+
+        t0 = time.perf_counter()
+        try:
+            for tf in track_frames(self.source, self.localizer, self.config, on_skip=self.on_skip,
+                                   with_images=self.with_images):
+                self.frames += 1
+                self.failed += not tf.result.ok
+                self.tracked += tf.detection == "tracked"
+                for sink in self.sinks:
+                    sink.write(tf)
+                if self.on_frame is not None:
+                    self.on_frame(tf)
+            self.finished = True
+        finally:
+            self.elapsed_s = time.perf_counter() - t0
+            if self.finished:
+                p = self.primary
+                self.complete = p is None or bool(self.frames and getattr(p, "n_written", 1))
+                with output_group():  # the outputs land together
+                    for sink in self.sinks:
+                        if sink is not p or self.complete:
+                            sink.close()
+                if p is not None and not self.complete:  # nothing selected or located: the earlier output stays
+                    p.discard()
+            else:
+                for sink in self.sinks:
+                    self.kept[sink] = sink.abort()
+        return self

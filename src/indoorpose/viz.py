@@ -62,6 +62,14 @@ class RerunView:
                                                  camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3))
         rec.log("world/trajectory", rr.LineStrips3D([np.array(self.path)], colors=[[40, 160, 255]]))
 
+    def write(self, tracked) -> None:
+        """The sink interface of :class:`~indoorpose.track.TrackingRun`: :meth:`log`."""
+        self.log(tracked)
+
     def close(self) -> None:
         """Flush the recording."""
+        self.rec.flush()
+
+    def abort(self) -> None:
+        """An interrupted run: the recording so far is flushed (a live view keeps it)."""
         self.rec.flush()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import sys
 from pathlib import Path
 
@@ -103,8 +102,6 @@ def track_config(args):
 def run(args) -> int:
     """Track; exit 0 when the trajectory was written (frames without a pose are listed), 1 when no frame was
     located (or, with ``--strict``, any frame failed), 2 on bad input."""
-    import json
-    import time
 
     from indoorpose.camera import Camera
     from indoorpose.cli._common import check_outputs, max_pixels
@@ -114,7 +111,7 @@ def run(args) -> int:
     from indoorpose.localize import Localizer
     from indoorpose.sitemap import SiteMap
     from indoorpose.sources import BagSource, open_source
-    from indoorpose.track import TrajectoryWriter, format_for, track_frames
+    from indoorpose.track import JsonLinesOut, TrackingRun, TrajectoryWriter, format_for
 
     if len(args.source) > 1 or args.out_dir or args.window:
         return _run_many(args)
@@ -142,6 +139,7 @@ def run(args) -> int:
     else:
         raise ValueError("--camera CAMERA.yaml is needed (only a bag with a sensor_msgs/CameraInfo topic gives it)")
     localizer = Localizer(site, camera, locate_config(args))
+    header_frame = getattr(opened, "frame_id", "")  # the images' own frame (a bag's header.frame_id)
     source = LatestFrame(opened, pace=not opened.live) if args.realtime else ReadAhead(opened)
     if (args.port is not None or args.foxglove_host) and not args.foxglove:
         raise ValueError("--port and --foxglove-host set the --foxglove server; add --foxglove")
@@ -155,7 +153,7 @@ def run(args) -> int:
         host = args.foxglove_host or "127.0.0.1"
         fox = FoxgloveView(site, camera, port=(8765 if args.port is None else args.port) if args.foxglove else None,
                            host=host, mcap=args.foxglove_mcap, frames=frames, tf_mode=args.tf or "map-base",
-                           header_frame=getattr(opened, "frame_id", ""))
+                           header_frame=header_frame)
         if fox.port is not None:
             print(f"track: Foxglove: open ws://{host}:{fox.port} in Foxglove (Open connection > Foxglove WebSocket)"
                   + ("" if args.realtime or opened.live else "; --realtime replays at the source's rate"),
@@ -176,59 +174,38 @@ def run(args) -> int:
         if Path(args.out).suffix:  # a bag file (a ROS 2 bag folder is checked by the writer)
             check_outputs({"--out": args.out}, inputs=inputs)
         writer = PoseBagWriter(args.out, site, camera, images=args.bag_images, frames=frames,
-                               tf_mode=args.tf or "map-base", header_frame=getattr(opened, "frame_id", ""))
+                               tf_mode=args.tf or "map-base", header_frame=header_frame)
     else:
         writer = TrajectoryWriter(args.out, args.out_format, inputs=inputs) if args.out else None
+    if writer is None:
+        writer = JsonLinesOut(lambda line: print(line, flush=True))
     bar = progress_bar(None if args.realtime else (len(opened) or None), "track", "frame", quiet=args.quiet)
-    n = n_failed = n_tracked = 0
-    t_start = time.perf_counter()
-    finished = False
-    try:
-        t_frame = time.perf_counter()
-        for tf in track_frames(source, localizer, config, on_skip=lambda f: bar.update(1),
-                               with_images=args.bag_images or fox is not None):
-            bar.update(1)
-            n += 1
-            n_failed += not tf.result.ok
-            n_tracked += tf.detection == "tracked"
-            if not tf.result.ok:
-                bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
-            if writer:
-                writer.write(tf) if out_format != "bag" else writer.write(tf, tf.image)
-            else:
-                print(json.dumps(tf.record()), flush=True)
-            if view:
-                view.log(tf)
-            if fox:
-                now = time.perf_counter()
-                fox.log(tf, tf.image, now - t_frame)
-                t_frame = now
-        finished = True
-    finally:
-        from indoorpose._io import output_group
 
-        elapsed = time.perf_counter() - t_start
+    def on_frame(tf) -> None:
+        bar.update(1)
+        if not tf.result.ok:
+            bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
+
+    sinks = [s for s in (writer, view, fox) if s is not None]
+    job = TrackingRun(source, localizer, config, sinks, primary=writer if args.out else None,
+                      with_images=args.bag_images or fox is not None, on_frame=on_frame,
+                      on_skip=lambda f: bar.update(1))
+    try:
+        job.run()
+    finally:
         bar.close()
-        complete = bool(writer and finished and n and writer.n_written)
-        with output_group() if finished else contextlib.nullcontext():  # the trajectory (or bag) and the
-            if complete:                                                # Foxglove recording land together
-                writer.close()
-            if fox and finished:
-                fox.close()
-        if writer and finished and not complete:  # nothing selected or located: the previous output stays
-            writer.discard()
+        n = job.frames
+        if args.out and job.finished and not job.complete:  # nothing selected or located: the output stays
             print(f"track: {'no frame selected' if not n else 'no frame located'}; {args.out} not written "
                   "(left as it was)", file=sys.stderr)
-        elif writer and not finished:  # interrupted or failed: the previous output stays, the partial one is named
-            partial = writer.abort()
+        elif args.out and not job.finished:  # interrupted or failed: the previous output stays, the partial one named
+            partial = job.kept.get(writer)
             kept = f"{writer.n_written} poses kept in {partial}" if partial else "nothing written"
             print(f"track: stopped after {n} frames; {args.out} left as it was; {kept}", file=sys.stderr)
-        if view:
-            view.close()
-        if fox and not finished:
-            kept = fox.abort()
-            if kept:
-                print(f"track: the Foxglove recording so far is kept in {kept}", file=sys.stderr)
+        if fox and not job.finished and job.kept.get(fox):
+            print(f"track: the Foxglove recording so far is kept in {job.kept[fox]}", file=sys.stderr)
+    n, n_failed, n_tracked, elapsed = job.frames, job.failed, job.tracked, job.elapsed_s
+    complete = bool(args.out) and job.complete
     where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if complete else ""
     if out_format == "bag" and where:
         where += "; topics: " + ", ".join(f"{t} {n}" for t, n in writer.counts.items())
