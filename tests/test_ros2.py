@@ -347,3 +347,72 @@ def test_foxglove_recording_uses_the_bag_types_and_evaluate_reads_it(walk, tmp_p
         assert abs(truth.timestamps[k] - t) < 1e-6 and np.linalg.norm(p - truth.positions[k]) < 0.01
     tf_track = read_bag_poses(rec, "/tf:map.camera_optical_frame")
     np.testing.assert_allclose(tf_track.positions, est.positions, atol=1e-9)
+
+
+def _walk_images(walk):
+    from indoorpose._io.images import read_image
+
+    paths = sorted((walk / "frames").iterdir())
+    return [(float(p.stem), read_image(p)[0]) for p in paths]
+
+
+def _publish(pub, ts, images, fps):
+    for stamp, img in images:
+        ns = int(round(stamp * 1e9))
+        pub.publish(ts["sensor_msgs/msg/Image"](
+            header=ts["std_msgs/msg/Header"](stamp=ts["builtin_interfaces/msg/Time"](sec=ns // 10**9,
+                                                                                     nanosec=ns % 10**9),
+                                             frame_id="camera_optical_frame"),
+            height=img.shape[0], width=img.shape[1], encoding="mono8", is_bigendian=0, step=img.shape[1],
+            data=img.ravel()))
+        time.sleep(1 / fps)
+
+
+def _final_counts(err: str) -> dict:
+    import re
+
+    line = [x for x in err.splitlines() if "frames received" in x][-1]
+    return {k: int(v) for v, k in re.findall(r"(\d+) (?:frames )?(received|tracked|located|dropped|rejected)", line)}
+
+
+@pytest.mark.parametrize("case", ["burst at 60 fps", "camera stops and restarts"])
+def test_node_faults_newest_first_and_restart(walk, case):
+    from indoorpose.dds.bus import Bus
+
+    domain = "41" if case.startswith("burst") else "42"
+    node = _cli("ros2", "node", "--map", str(walk / "site.yaml"), "--camera", str(walk / "camera.yaml"),
+                "--duration", "12" if case.startswith("burst") else "14", "--loopback", "--domain", domain)
+    bus = Bus(domain, loopback=True)
+    ts = bus.types.typestore.types
+    pub = bus.publisher("/camera/image_raw", "sensor_msgs/msg/Image", SENSOR_DATA)
+    # a deep history: the poses pile up while this thread publishes
+    poses = bus.subscription("/indoorpose/pose", "geometry_msgs/msg/PoseWithCovarianceStamped",
+                             QosProfile("reliable", "volatile", 1000))
+    images = _walk_images(walk)
+    end = time.monotonic() + 8
+    while not pub.matched() and time.monotonic() < end:
+        time.sleep(0.1)
+    time.sleep(0.5)
+    if case.startswith("burst"):
+        _publish(pub, ts, images, fps=60)  # faster than frames are tracked: the newest is taken
+    else:
+        _publish(pub, ts, images[:20], fps=8)
+        time.sleep(3.0)  # the camera stops
+        _publish(pub, ts, images[20:], fps=8)  # and restarts
+    got = []
+    t_end = time.monotonic() + 20
+    while node.poll() is None and time.monotonic() < t_end:
+        got += [r.msg for r in poses.take(timeout_s=0.1)]
+    _, err = node.communicate(timeout=30)
+    got += [r.msg for r in poses.take(timeout_s=0.3)]
+    counts = _final_counts(err)
+    assert node.returncode == 0, err
+    assert counts["received"] == len(images) and counts["rejected"] == 0, err
+    assert counts["tracked"] + counts["dropped"] == counts["received"], err
+    assert counts["located"] == counts["tracked"] == len(got), err
+    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in got]
+    assert stamps == sorted(stamps) and abs(stamps[-1] - images[-1][0]) < 1e-6  # the last frame is never dropped
+    if case.startswith("burst"):
+        assert counts["dropped"] > 0, err
+    else:
+        assert counts["dropped"] == 0 and counts["tracked"] == len(images), err

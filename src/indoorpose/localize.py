@@ -254,6 +254,29 @@ class Localizer:
         coded = [m.id for m in site if is_coded(m.family)]
         self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=coded or None)
 
+    def warm_up(self) -> None:
+        """Run the detector on a blank frame and the solver on the map's first marker seen from 1.5 m, so that the
+        first real frame does not pay for first use (compiled kernels loaded, detector buffers made): a live
+        camera (``ros2 node``) would otherwise drop the frames that arrive meanwhile. The results are discarded."""
+        w, h = self.camera.image_size or (int(2 * self.camera.cx + 1), int(2 * self.camera.cy + 1))
+        self.detector.detect(np.zeros((h, w), np.uint8))
+        m = next(iter(self.site), None)
+        if m is None:
+            return
+        n = np.asarray(m.normal, float) / np.linalg.norm(m.normal)
+        up = np.asarray(m.up, float)
+        z = -n  # the camera looks at the marker
+        x = np.cross(-up, z)
+        if np.linalg.norm(x) < 1e-9:
+            return
+        x /= np.linalg.norm(x)
+        R = np.vstack([x, np.cross(z, x), z])  # world -> camera: rows are the camera axes in the world
+        S = np.asarray(m.center, float) + 1.5 * n
+        px = self.camera.project(m.corners, R, S)
+        if np.all(np.isfinite(px)):
+            det = Detection(m.family, m.id, px, px.mean(axis=0), "warm-up")
+            self.locate_detections([det], "warm-up")
+
     def locate_file(self, path: str | os.PathLike) -> LocateResult:
         """Localize one image file; unreadable files give a failed result naming the file."""
         img, err = read_image(path)

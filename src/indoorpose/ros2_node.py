@@ -36,15 +36,15 @@ import numpy as np
 from indoorpose._io.bags import MessageBuilder
 from indoorpose.camera import Camera
 from indoorpose.dds.bus import Bus
-from indoorpose.dds.qos import DEFAULT, LATCHED, SENSOR_DATA, TF, TF_STATIC
+from indoorpose.dds.qos import DEFAULT, LATCHED, SENSOR_DATA, TF, TF_STATIC, QosProfile
 from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
 from indoorpose.ros_messages import marker_array, pose_message, tf_message
 from indoorpose.sitemap import SiteMap
 from indoorpose.sources import Frame, FrameSource, camera_from_info, decode_ros_image
-from indoorpose.track import TrackConfig, track_frames
+from indoorpose.track import TrackConfig, TrackingRun
 
-__all__ = ["NodeConfig", "NodeStats", "DdsImageSource", "run_node", "diagnostics_message", "NODE_TOPICS"]
+__all__ = ["NodeConfig", "NodeStats", "DdsImageSource", "DdsPoseSink", "run_node", "diagnostics_message", "NODE_TOPICS"]
 
 NODE_TOPICS = {"pose": "/indoorpose/pose", "tf": "/tf", "tf_static": "/tf_static", "markers": "/indoorpose/markers",
                "diagnostics": "/diagnostics", "initialpose": "/initialpose"}
@@ -124,11 +124,17 @@ class DdsImageSource(FrameSource):
         self.msgtype = "sensor_msgs/msg/CompressedImage" if topic.endswith("/compressed") else "sensor_msgs/msg/Image"
         self.topic = topic
         self.description = f"ROS 2 topic {topic} ({self.msgtype})"
-        self._sub = bus.subscription(topic, self.msgtype, SENSOR_DATA)
+        # best effort (as sensor data) with a deep history, so that frames arriving while one is tracked are seen
+        # and counted as dropped rather than overwritten unseen in the reader
+        self._sub = bus.subscription(topic, self.msgtype, QosProfile("best_effort", "volatile", 256))
         self._stop, self.stats, self._idle = stop, stats, on_idle or (lambda: None)
         self.max_pixels = max_pixels
         self.frame_id = ""
         self.receive_ns: dict[int, int] = {}
+
+    def drain(self, timeout_s: float = 0.0) -> int:
+        """Take and drop what is waiting (before the camera is known); returns how many."""
+        return len(self._sub.take(timeout_s=timeout_s, n=256))
 
     def __iter__(self) -> Iterator[Frame]:
         i = 0
@@ -187,10 +193,141 @@ def _pose_of(transform) -> Pose:
     return Pose.from_quaternion([tr.x, tr.y, tr.z], [q.x, q.y, q.z, q.w])
 
 
+class DdsPoseSink:
+    """The node's outputs as a :class:`~indoorpose.track.PoseSink`: each located frame becomes the pose, ``/tf`` (by
+    the TF mode), once ``/tf_static`` and, with ``initialpose``, one ``/initialpose`` when settled.
+
+    Parameters
+    ----------
+    bus : Bus
+    site : SiteMap
+        Published once as the (latched) MarkerArray.
+    config : NodeConfig
+    stats : NodeStats
+    odometry : _Odometry
+        ``odom -> base`` at a stamp, and the mounting from ``/tf_static``.
+    camera_frame : callable
+        The camera's frame (the images' header.frame_id once known).
+    log : callable
+    """
+
+    def __init__(self, bus: Bus, site: SiteMap, config: NodeConfig, stats: NodeStats, odometry: "_Odometry",
+                 camera_frame: Callable[[], str], log: Callable[[str], None]) -> None:
+        self.config, self.stats, self.odom, self.log = config, stats, odometry, log
+        self.frames = config.frames
+        self.camera_frame = camera_frame
+        self.b = MessageBuilder(bus.types.typestore, where="DDS")
+        pose_type = "geometry_msgs/msg/PoseWithCovarianceStamped"
+        self.pubs = {
+            "pose": bus.publisher(NODE_TOPICS["pose"], pose_type, DEFAULT),
+            "tf": bus.publisher(NODE_TOPICS["tf"], "tf2_msgs/msg/TFMessage", TF),
+            "tf_static": bus.publisher(NODE_TOPICS["tf_static"], "tf2_msgs/msg/TFMessage", TF_STATIC),
+            "markers": bus.publisher(NODE_TOPICS["markers"], "visualization_msgs/msg/MarkerArray", LATCHED),
+        }
+        if config.initialpose:
+            self.pubs["initialpose"] = bus.publisher(NODE_TOPICS["initialpose"], pose_type, LATCHED)
+        self.pubs["markers"].publish(marker_array(self.b, site, time.time(), self.frames.map_frame))
+        self._static_sent = False
+        self._recent: deque = deque(maxlen=config.settle_frames)
+
+    def _send_static(self, stamp_s: float, cam_frame: str) -> None:
+        if self.frames.base_to_camera is None and self.odom.mount is not None:  # the mounting from /tf_static
+            f = self.frames
+            self.frames = RobotFrames(f.map_frame, f.odom_frame, f.base_frame, cam_frame, self.odom.mount[1],
+                                      "/tf_static")
+            return  # it is on /tf_static already
+        static = static_transforms(self.frames, cam_frame)
+        if static:
+            self.pubs["tf_static"].publish(tf_message(self.b, stamp_s, static))
+
+    def write(self, tf) -> None:
+        """Publish one :class:`~indoorpose.track.TrackedFrame`."""
+        res, stats = tf.result, self.stats
+        stats.markers_seen += len(res.detections)
+        stats.markers_rejected += sum(not m.used for m in res.markers)
+        cam_frame = self.frames.camera(self.camera_frame())
+        if not self._static_sent:
+            self._send_static(tf.stamp_s, cam_frame)
+            self._static_sent = True
+        if not res.ok:
+            self._recent.clear()
+            return
+        stats.located += 1
+        base_in_odom = self.odom.at(tf.stamp_s)
+        mounted = self.frames.base_to_camera is not None
+        mode = self.config.tf_mode or ("map-odom" if base_in_odom is not None and mounted else "map-base")
+        if mode == "map-odom" and (base_in_odom is None or not mounted):
+            mode = "none"  # nothing to publish map -> odom against at this stamp
+            stats.last_reason = (f"no odom -> {self.frames.base_frame} on /tf near {tf.stamp_s:.3f} s" if mounted
+                                 else "--tf map-odom: no camera mounting (--robot or /tf_static)")
+        out = fix_output(Pose(np.asarray(res.camera_center, float), np.asarray(res.R_world_to_cam, float).T),
+                         res.pose_covariance(), self.frames, cam_frame, mode, base_in_odom)
+        msg = pose_message(self.b, out, tf.stamp_s, self.frames.map_frame)
+        self.pubs["pose"].publish(msg)
+        stats.poses += 1
+        if out.transforms:
+            self.pubs["tf"].publish(tf_message(self.b, tf.stamp_s, out.transforms))
+        self._recent.append(out.pose.t)
+        # seed 004's start-up rule on the fixes: settle_frames consecutive fixes within settle_m of their mean
+        settled = (len(self._recent) == self.config.settle_frames and np.max(np.linalg.norm(
+            np.asarray(self._recent) - np.mean(self._recent, axis=0), axis=1)) <= self.config.settle_m)
+        if self.config.initialpose and not stats.initialpose_sent and settled:
+            self.pubs["initialpose"].publish(msg)
+            stats.initialpose_sent = True
+            p = out.pose.t
+            self.log(f"ros2 node: /initialpose sent: {out.body} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m in "
+                     f"{self.frames.map_frame}")
+
+    def close(self) -> None:
+        """Nothing to finish: every message is on the wire."""
+
+    def abort(self) -> None:
+        """Nothing to keep."""
+        return None
+
+
+class _CameraInfo:
+    """The camera from the first usable CameraInfo (or the one given), and the "none yet" notice."""
+
+    def __init__(self, bus: Bus, config: NodeConfig, camera: Camera | None, stats: NodeStats,
+                 log: Callable[[str], None]) -> None:
+        self.camera, self.config, self.stats, self.log = camera, config, stats, log
+        self._sub = None if camera is not None else bus.subscription(config.camera_info_topic,
+                                                                     "sensor_msgs/msg/CameraInfo", SENSOR_DATA)
+        self._said = False
+
+    def poll(self, elapsed_s: float) -> None:
+        if self.camera is not None or self._sub is None:
+            return
+        cfg = self.config
+        for r in self._sub.take(n=8):
+            try:
+                cam, warn = camera_from_info(r.msg, cfg.image_topic, cfg.camera_info_topic)
+            except Exception as exc:  # a calibration this camera model cannot hold: said, another awaited
+                self.stats.last_reason = f"CameraInfo on {cfg.camera_info_topic}: {exc}"
+                self.log(f"ros2 node: {self.stats.last_reason}")
+                continue
+            if warn:
+                self.log(f"ros2 node: warning: {warn}")
+            self.camera = cam
+            self.stats.last_reason = ""
+            self.log(f"ros2 node: camera from {cfg.camera_info_topic}: fx {cam.fx:.1f}, fy {cam.fy:.1f}, "
+                     f"{len(cam.dist)} distortion coefficients")
+            return
+        if not self._said and elapsed_s > cfg.camera_info_timeout_s:
+            self._said = True
+            self.stats.last_reason = (f"no CameraInfo on {cfg.camera_info_topic} after {cfg.camera_info_timeout_s:g} "
+                                      "s; frames are not tracked (give --camera)")
+            self.log(f"ros2 node: {self.stats.last_reason}")
+
+
 def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: LocateConfig | None = None,
              track: TrackConfig | None = None, bus: Bus | None = None, stop: threading.Event | None = None,
              log: Callable[[str], None] = print, on_pose: Callable | None = None) -> NodeStats:
     """Run the node until ``stop`` is set, ``max_frames`` frames are tracked or ``duration_s`` has passed.
+
+    The frames go through :class:`~indoorpose.track.TrackingRun`, as in ``indoorpose track``: only the source
+    (:class:`DdsImageSource`) and the sink (:class:`DdsPoseSink`) differ.
 
     Parameters
     ----------
@@ -205,7 +342,7 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
     stop : threading.Event, optional
         Set by a signal handler to end the run cleanly.
     log : callable
-        One line per event (no CameraInfo yet, an unknown encoding, the initial pose sent).
+        One line per event (no CameraInfo yet, an unusable one, the initial pose sent).
     on_pose : callable, optional
         Called with each :class:`~indoorpose.track.TrackedFrame` (for tests and the benchmark).
 
@@ -217,23 +354,12 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
     stop = stop or threading.Event()
     stats = NodeStats()
     t_start = time.monotonic()
-    frames = config.frames
-    pubs = {
-        "pose": bus.publisher(NODE_TOPICS["pose"], "geometry_msgs/msg/PoseWithCovarianceStamped", DEFAULT),
-        "tf": bus.publisher(NODE_TOPICS["tf"], "tf2_msgs/msg/TFMessage", TF),
-        "tf_static": bus.publisher(NODE_TOPICS["tf_static"], "tf2_msgs/msg/TFMessage", TF_STATIC),
-        "markers": bus.publisher(NODE_TOPICS["markers"], "visualization_msgs/msg/MarkerArray", LATCHED),
-        "diagnostics": bus.publisher(NODE_TOPICS["diagnostics"], "diagnostic_msgs/msg/DiagnosticArray", DEFAULT),
-    }
-    if config.initialpose:
-        pubs["initialpose"] = bus.publisher(NODE_TOPICS["initialpose"],
-                                            "geometry_msgs/msg/PoseWithCovarianceStamped", LATCHED)
-    info_sub = bus.subscription(config.camera_info_topic, "sensor_msgs/msg/CameraInfo", SENSOR_DATA)
-    odom = _Odometry(bus, frames)
+    diag = bus.publisher(NODE_TOPICS["diagnostics"], "diagnostic_msgs/msg/DiagnosticArray", DEFAULT)
     b = MessageBuilder(bus.types.typestore, where="DDS")
-    pubs["markers"].publish(marker_array(b, site, time.time(), frames.map_frame))
-    state = {"camera": camera, "said_no_info": False, "last_diag": 0.0, "static_sent": False, "recent": deque(
-        maxlen=config.settle_frames), "t_frames": deque(maxlen=60)}
+    info = _CameraInfo(bus, config, camera, stats, log)
+    odom = _Odometry(bus, config.frames)
+    frame_times: deque = deque(maxlen=60)
+    last_diag = [0.0]
 
     def done() -> bool:
         if stop.is_set():
@@ -244,92 +370,43 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
 
     source: DdsImageSource
 
-    def idle() -> None:
+    def idle() -> None:  # between takes: CameraInfo, /tf, the 1 Hz diagnostics
         now = time.monotonic()
-        odom.poll(frames.camera(source.frame_id))
-        if state["camera"] is None:
-            for r in info_sub.take(n=8):
-                try:
-                    cam, warn = camera_from_info(r.msg, config.image_topic, config.camera_info_topic)
-                except Exception as exc:  # a calibration we cannot use: said, and waited for another
-                    stats.last_reason = f"CameraInfo on {config.camera_info_topic}: {exc}"
-                    log(f"ros2 node: {stats.last_reason}")
-                    continue
-                if warn:
-                    log(f"ros2 node: warning: {warn}")
-                state["camera"] = cam
-                log(f"ros2 node: camera from {config.camera_info_topic}: fx {cam.fx:.1f}, fy {cam.fy:.1f}, "
-                    f"{len(cam.dist)} distortion coefficients")
-                break
-            if state["camera"] is None and not state["said_no_info"] and now - t_start > config.camera_info_timeout_s:
-                state["said_no_info"] = True
-                stats.last_reason = (f"no CameraInfo on {config.camera_info_topic} after "
-                                     f"{config.camera_info_timeout_s:g} s; frames are not tracked (give --camera)")
-                log(f"ros2 node: {stats.last_reason}")
-        if now - state["last_diag"] >= 1.0:
-            state["last_diag"] = now
-            pubs["diagnostics"].publish(diagnostics_message(b, stats, state["camera"] is not None, state["t_frames"],
-                                                            config, time.time()))
+        odom.poll(config.frames.camera(source.frame_id))
+        info.poll(now - t_start)
+        if now - last_diag[0] >= 1.0:
+            last_diag[0] = now
+            diag.publish(diagnostics_message(b, stats, info.camera is not None, frame_times, config, time.time()))
 
+    localizer = None
+    if camera is not None:  # ready before the first frame arrives: none is dropped for first use
+        localizer = Localizer(site, camera, locate)
+        localizer.warm_up()
     source = DdsImageSource(bus, config.image_topic, done, stats, idle)
+    sink = DdsPoseSink(bus, site, config, stats, odom, lambda: source.frame_id, log)
     log(f"ros2 node: listening to {source.description} on domain {bus.domain}")
-    while state["camera"] is None and not done():
+    while info.camera is None and not done():  # frames before the camera is known cannot be tracked
         idle()
-        got = source._sub.take(timeout_s=0.1, n=256)  # frames before the camera is known are dropped
-        stats.received += len(got)
-        stats.dropped += len(got)
-    if state["camera"] is None:
+        got = source.drain(timeout_s=0.1)
+        stats.received += got
+        stats.dropped += got
+    if info.camera is None:
         return stats
-    localizer = Localizer(site, state["camera"], locate)
-    for tf in track_frames(source, localizer, track):
+
+    def on_frame(tf) -> None:
         stats.tracked += 1
-        res = tf.result
-        if res.detections:
-            stats.markers_seen += len(res.detections)
-            stats.markers_rejected += sum(not m.used for m in res.markers)
-        cam_frame = frames.camera(source.frame_id)
-        if not state["static_sent"]:
-            mount = frames
-            if frames.base_to_camera is None and odom.mount is not None:
-                mount = RobotFrames(frames.map_frame, frames.odom_frame, frames.base_frame, cam_frame,
-                                    odom.mount[1], "/tf_static")
-                frames = mount
-            static = static_transforms(frames, cam_frame)
-            if static:
-                pubs["tf_static"].publish(tf_message(b, tf.stamp_s, static))
-            state["static_sent"] = True
-        if res.ok:
-            stats.located += 1
-            base_in_odom = odom.at(tf.stamp_s)
-            mode = config.tf_mode or ("map-odom" if base_in_odom is not None and frames.base_to_camera is not None
-                                      else "map-base")
-            if mode == "map-odom" and base_in_odom is None:
-                mode = "none"  # no odometry at this stamp: nothing to publish against
-                stats.last_reason = f"no odom -> base on /tf near {tf.stamp_s:.3f}"
-            out = fix_output(Pose(np.asarray(res.camera_center, float), np.asarray(res.R_world_to_cam, float).T),
-                             res.pose_covariance(), frames, cam_frame, mode, base_in_odom)
-            pose_msg = pose_message(b, out, tf.stamp_s, frames.map_frame)
-            pubs["pose"].publish(pose_msg)
-            stats.poses += 1
-            if out.transforms:
-                pubs["tf"].publish(tf_message(b, tf.stamp_s, out.transforms))
-            recent = state["recent"]
-            recent.append(out.pose.t)
-            if (config.initialpose and not stats.initialpose_sent and len(recent) == config.settle_frames
-                    and np.max(np.linalg.norm(np.asarray(recent) - np.mean(recent, axis=0), axis=1))
-                    <= config.settle_m):
-                pubs["initialpose"].publish(pose_msg)
-                stats.initialpose_sent = True
-                log(f"ros2 node: /initialpose sent: {out.body} at ({out.pose.t[0]:.3f}, {out.pose.t[1]:.3f}, "
-                    f"{out.pose.t[2]:.3f}) m in {frames.map_frame}")
-        else:
-            state["recent"].clear()
         rec = source.receive_ns.get(tf.index)
         if rec is not None:
             stats.latency_ms.append((time.time_ns() - rec) / 1e6)
-        state["t_frames"].append(time.monotonic())
+        frame_times.append(time.monotonic())
         if on_pose is not None:
             on_pose(tf)
+
+    if localizer is None:
+        localizer = Localizer(site, info.camera, locate)
+        localizer.warm_up()
+    TrackingRun(source, localizer, track, [sink], on_frame=on_frame).run()
+    idle()
     return stats
 
 

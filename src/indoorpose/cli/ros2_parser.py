@@ -111,8 +111,9 @@ def run_node_cmd(args) -> int:
     stop, code = _signals()
     bus = Bus(args.domain, loopback=args.loopback)
     log = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-    stats = run_node(site, camera, config, locate_config(args),
-                     TrackConfig(tracker=TrackerConfig(full_every=args.full_every)), bus=bus, stop=stop, log=log)
+    with bus:
+        stats = run_node(site, camera, config, locate_config(args),
+                         TrackConfig(tracker=TrackerConfig(full_every=args.full_every)), bus=bus, stop=stop, log=log)
     print(f"ros2 node: {stats.received} frames received, {stats.tracked} tracked, {stats.located} located, "
           f"{stats.dropped} dropped, {stats.rejected} rejected; {stats.poses} poses published"
           + ("; /initialpose sent" if stats.initialpose_sent else ""), file=sys.stderr)
@@ -127,8 +128,8 @@ def run_play(args) -> int:
     from indoorpose.dds.replay import play_bag
 
     stop, code = _signals()
-    bus = Bus(args.domain, loopback=args.loopback)
-    stats = play_bag(args.bag, bus, args.topic, args.rate, args.loop, stop)
+    with Bus(args.domain, loopback=args.loopback) as bus:
+        stats = play_bag(args.bag, bus, args.topic, args.rate, args.loop, stop)
     if not args.quiet:
         print("ros2 play: " + ", ".join(f"{t} {n}" for t, n in stats.counts.items())
               + f" ({stats.loops} pass{'es' * (stats.loops != 1)})", file=sys.stderr)

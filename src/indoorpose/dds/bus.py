@@ -75,6 +75,15 @@ class _Publisher:
         """Subscriptions matched so far."""
         return len(self._writer.get_matched_subscriptions())
 
+    def flush(self, timeout_s: float = 1.0) -> bool:
+        """Wait until every reliable subscriber has acknowledged what was written (at most ``timeout_s``)."""
+        from cyclonedds.util import duration
+
+        try:
+            return bool(self._writer.wait_for_acks(duration(seconds=timeout_s)))
+        except Exception:  # a best-effort writer, or no subscriber: nothing to wait for
+            return True
+
 
 class _Subscription:
     def __init__(self, bus: "Bus", topic: str, msgtype: str, qos: QosProfile) -> None:
@@ -142,6 +151,7 @@ class Bus:
 
         self.participant = DomainParticipant(self.domain)
         self._topics: dict[str, tuple[object, str]] = {}
+        self._publishers: list[_Publisher] = []
 
     def _topic(self, topic: str, msgtype: str, Topic):
         topic = check_topic(topic)
@@ -156,7 +166,9 @@ class Bus:
 
     def publisher(self, topic: str, msgtype: str, qos: QosProfile) -> _Publisher:
         """A writer of ``msgtype`` on the ROS topic ``topic``."""
-        return _Publisher(self, topic, msgtype, qos)
+        pub = _Publisher(self, topic, msgtype, qos)
+        self._publishers.append(pub)
+        return pub
 
     def subscription(self, topic: str, msgtype: str, qos: QosProfile) -> _Subscription:
         """A reader of ``msgtype`` on the ROS topic ``topic``."""
@@ -180,8 +192,14 @@ class Bus:
             time.sleep(0.05)
         return found
 
-    def close(self) -> None:
-        """Leave the domain (the participant's entities are deleted)."""
+    def close(self, flush_s: float = 1.0) -> None:
+        """Leave the domain: first wait (up to ``flush_s`` in all) until reliable subscribers have everything
+        written (the last pose of a run is not lost on exit), then delete the participant's entities."""
+        end = time.monotonic() + flush_s
+        for pub in self._publishers:
+            if pub.qos.reliability == "reliable":
+                pub.flush(max(end - time.monotonic(), 0.0))
+        self._publishers.clear()
         self.participant = None
         self._topics.clear()
 
