@@ -11,6 +11,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 pytest.importorskip("cyclonedds")
@@ -416,3 +418,20 @@ def test_node_faults_newest_first_and_restart(walk, case):
         assert counts["dropped"] > 0, err
     else:
         assert counts["dropped"] == 0 and counts["tracked"] == len(images), err
+
+
+@given(st.integers(0, 2**32 - 1))
+@settings(max_examples=200, deadline=None)
+def test_quaternion_from_matrix_matches_scipy(seed):
+    from indoorpose.geometry import matrix_from_quaternion, quaternion_from_matrix
+
+    R = Rotation.random(random_state=seed).as_matrix()
+    if seed % 4 == 0:  # near the half turns, where the trace is near -1
+        R = Rotation.from_rotvec(np.pi * np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
+                                 * (1 - 1e-9 * (seed % 7))).as_matrix()
+    q = quaternion_from_matrix(R)
+    ref = Rotation.from_matrix(R).as_quat()
+    ref = -ref if ref[3] < 0 else ref
+    assert q[3] >= 0 and abs(np.linalg.norm(q) - 1) < 1e-12
+    np.testing.assert_allclose(q if np.dot(q, ref) >= 0 else -q, ref, atol=1e-9)
+    np.testing.assert_allclose(matrix_from_quaternion(q), R, atol=1e-12)

@@ -213,7 +213,7 @@ class FoxgloveView:
     def log(self, tracked, image: NDArray | None = None, frame_s: float = float("nan")) -> None:
         """Publish one :class:`~indoorpose.track.TrackedFrame`, its image and the time it took (``frame_s``)."""
         fm = self.fm
-        ns = stamp_ns(tracked.stamp_s)
+        ns = tracked.stamp_ns if tracked.stamp_ns is not None else stamp_ns(tracked.stamp_s)
         ts = self._ts(tracked.stamp_s)
         res = tracked.result
         if self._map_due and (self.ch_map.has_sinks() or (self.ch_static and self.ch_static.has_sinks())):
@@ -231,11 +231,11 @@ class FoxgloveView:
                 out = fix_output(Pose(np.asarray(C, float), np.asarray(R, float).T), res.pose_covariance(),
                                  self.frames, self.camera_frame, self.tf_mode)
                 if out.transforms and self.ch_tf.has_sinks():
-                    self.ch_tf.log(self._cdr(tf_message(self._b, tracked.stamp_s, out.transforms),
-                                             "tf2_msgs/msg/TFMessage"), log_time=ns)
+                    msg = tf_message(self._b, tracked.stamp_s, out.transforms, exact_ns=tracked.stamp_ns)
+                    self.ch_tf.log(self._cdr(msg, "tf2_msgs/msg/TFMessage"), log_time=ns)
                 if self.ch_pose.has_sinks():
-                    self.ch_pose.log(self._cdr(pose_message(self._b, out, tracked.stamp_s, self.map_frame),
-                                               "geometry_msgs/msg/PoseWithCovarianceStamped"), log_time=ns)
+                    msg = pose_message(self._b, out, tracked.stamp_s, self.map_frame, exact_ns=tracked.stamp_ns)
+                    self.ch_pose.log(self._cdr(msg, "geometry_msgs/msg/PoseWithCovarianceStamped"), log_time=ns)
             if self.ch_camera.has_sinks():
                 self.ch_camera.log(self._camera_update(ts), log_time=ns)
         if image is not None and self.ch_image.has_sinks():

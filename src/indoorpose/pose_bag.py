@@ -132,7 +132,8 @@ class PoseBagWriter:
 
     def _write(self, tracked, image) -> None:
         w = self._bag
-        ns = stamp_ns(tracked.stamp_s)
+        exact = getattr(tracked, "stamp_ns", None)
+        ns = exact if exact is not None else stamp_ns(tracked.stamp_s)
         self.n_frames += 1
         if not self._map_written:
             w.write(BAG_TOPICS["markers"], ns, self.marker_array(tracked.stamp_s))
@@ -144,14 +145,14 @@ class PoseBagWriter:
         if res.ok and np.all(np.isfinite(R)) and np.all(np.isfinite(res.camera_center)):
             out = fix_output(Pose(np.asarray(res.camera_center, float), np.asarray(R, float).T),
                              res.pose_covariance(), self.frames, self.camera_frame, self.tf_mode)
-            w.write(BAG_TOPICS["pose"], ns, pose_message(w, out, tracked.stamp_s, self.map_frame, self._seq))
+            w.write(BAG_TOPICS["pose"], ns, pose_message(w, out, tracked.stamp_s, self.map_frame, self._seq, exact))
             if out.transforms:
-                w.write(BAG_TOPICS["tf"], ns, tf_message(w, tracked.stamp_s, out.transforms, self._seq))
+                w.write(BAG_TOPICS["tf"], ns, tf_message(w, tracked.stamp_s, out.transforms, self._seq, exact))
             self.n_written += 1
         if self.images and image is not None:
             drawn = annotate_frame(image, res, self.camera, self.site)
             ok, buf = cv2.imencode(".jpg", drawn, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-            header = w.header(tracked.stamp_s, self.camera_frame, seq=self._seq)
+            header = w.header(tracked.stamp_s, self.camera_frame, seq=self._seq, exact_ns=exact)
             w.write(BAG_TOPICS["image"], ns, w.message("sensor_msgs/msg/CompressedImage", header=header,
                                                         format="jpeg", data=buf.ravel()))
             w.write(BAG_TOPICS["camera_info"], ns, self.camera_info(header, drawn.shape[1], drawn.shape[0]))

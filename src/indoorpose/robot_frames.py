@@ -21,29 +21,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from indoorpose._io.errors import FileFormatError
 from indoorpose._io.yaml_files import load_yaml_file
+from indoorpose.geometry import matrix_from_quaternion, quaternion_from_matrix
 
-__all__ = ["RobotFrames", "Pose", "FixOutput", "fix_output", "static_transforms", "base_pose", "map_to_odom", "compose", "invert", "quat_to_matrix",
-           "matrix_to_quat", "TF_MODES"]
+__all__ = ["RobotFrames", "Pose", "FixOutput", "fix_output", "static_transforms", "base_pose", "map_to_odom",
+           "compose", "invert", "TF_MODES"]
 
 #: --tf: publish map -> odom (odometry on /tf), map -> base (no odometry), or no transform
 TF_MODES = ("map-odom", "map-base", "none")
 _KEYS = {"map_frame", "odom_frame", "base_frame", "camera_frame", "base_to_camera"}
-
-
-def quat_to_matrix(q: ArrayLike) -> NDArray[np.float64]:
-    """(3, 3) rotation of a unit quaternion x, y, z, w (normalized first)."""
-    x, y, z, w = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def matrix_to_quat(R: ArrayLike) -> NDArray[np.float64]:
-    """The unit quaternion x, y, z, w (w >= 0) of a (3, 3) rotation."""
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_matrix(np.asarray(R, float)).as_quat()
-    return -q if q[3] < 0 else q
 
 
 @dataclass(frozen=True)
@@ -63,12 +48,12 @@ class Pose:
     @property
     def quaternion(self) -> NDArray[np.float64]:
         """x, y, z, w."""
-        return matrix_to_quat(self.R)
+        return quaternion_from_matrix(self.R)
 
     @classmethod
     def from_quaternion(cls, t: ArrayLike, q: ArrayLike) -> "Pose":
         """From a translation (3,) and a quaternion x, y, z, w."""
-        return cls(np.asarray(t, float).reshape(3), quat_to_matrix(q))
+        return cls(np.asarray(t, float).reshape(3), matrix_from_quaternion(q))
 
 
 def compose(a: Pose, b: Pose) -> Pose:

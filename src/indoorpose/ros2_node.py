@@ -149,13 +149,13 @@ class DdsImageSource(FrameSource):
             msg = r.msg
             self.frame_id = self.frame_id or str(msg.header.frame_id)
             st = msg.header.stamp
-            stamp = st.sec + st.nanosec * 1e-9 if (st.sec or st.nanosec) else r.source_ns * 1e-9
+            ns = int(st.sec) * 1_000_000_000 + int(st.nanosec) if (st.sec or st.nanosec) else int(r.source_ns)
             img, err = decode_ros_image(msg, self.msgtype, self.max_pixels)
             if img is None:
                 self.stats.rejected += 1
                 self.stats.last_reason = err
             self.receive_ns[i] = r.received_ns
-            yield Frame(i, stamp, img, f"{self.topic}#{i}", err)
+            yield Frame(i, ns * 1e-9, img, f"{self.topic}#{i}", err, ns)
             self.receive_ns.pop(i - 50, None)
             i += 1
 
@@ -262,11 +262,11 @@ class DdsPoseSink:
                                  else "--tf map-odom: no camera mounting (--robot or /tf_static)")
         out = fix_output(Pose(np.asarray(res.camera_center, float), np.asarray(res.R_world_to_cam, float).T),
                          res.pose_covariance(), self.frames, cam_frame, mode, base_in_odom)
-        msg = pose_message(self.b, out, tf.stamp_s, self.frames.map_frame)
+        msg = pose_message(self.b, out, tf.stamp_s, self.frames.map_frame, exact_ns=tf.stamp_ns)
         self.pubs["pose"].publish(msg)
         stats.poses += 1
         if out.transforms:
-            self.pubs["tf"].publish(tf_message(self.b, tf.stamp_s, out.transforms))
+            self.pubs["tf"].publish(tf_message(self.b, tf.stamp_s, out.transforms, exact_ns=tf.stamp_ns))
         self._recent.append(out.pose.t)
         # seed 004's start-up rule on the fixes: settle_frames consecutive fixes within settle_m of their mean
         settled = (len(self._recent) == self.config.settle_frames and np.max(np.linalg.norm(

@@ -39,17 +39,20 @@ def ros_covariance(cov: NDArray[np.float64]) -> NDArray[np.float64]:
     return c.ravel()
 
 
-def pose_message(b, out: FixOutput, stamp_s: float, map_frame: str, seq: int = 0):
-    """``geometry_msgs/PoseWithCovarianceStamped`` of a fix (:func:`~indoorpose.robot_frames.fix_output`)."""
-    return b.message("geometry_msgs/msg/PoseWithCovarianceStamped", header=b.header(stamp_s, map_frame, seq=seq),
+def pose_message(b, out: FixOutput, stamp_s: float, map_frame: str, seq: int = 0, exact_ns: int | None = None):
+    """``geometry_msgs/PoseWithCovarianceStamped`` of a fix (:func:`~indoorpose.robot_frames.fix_output`);
+    ``exact_ns``: the image's stamp in nanoseconds, carried unchanged."""
+    return b.message("geometry_msgs/msg/PoseWithCovarianceStamped",
+                     header=b.header(stamp_s, map_frame, seq=seq, exact_ns=exact_ns),
                      pose=b.message("geometry_msgs/msg/PoseWithCovariance", pose=b.pose(out.pose.t, out.pose.quaternion),
                                     covariance=ros_covariance(out.covariance)))
 
 
-def tf_message(b, stamp_s: float, transforms, seq: int = 0):
-    """A ``tf2_msgs/TFMessage`` of ``(parent, child, Pose)`` transforms at ``stamp_s``."""
+def tf_message(b, stamp_s: float, transforms, seq: int = 0, exact_ns: int | None = None):
+    """A ``tf2_msgs/TFMessage`` of ``(parent, child, Pose)`` transforms at ``stamp_s`` (``exact_ns``: as
+    :func:`pose_message`)."""
     return b.message("tf2_msgs/msg/TFMessage", transforms=[
-        b.message("geometry_msgs/msg/TransformStamped", header=b.header(stamp_s, parent, seq=seq),
+        b.message("geometry_msgs/msg/TransformStamped", header=b.header(stamp_s, parent, seq=seq, exact_ns=exact_ns),
                   child_frame_id=child, transform=b.transform(p.t, p.quaternion)) for parent, child, p in transforms])
 
 

@@ -50,6 +50,9 @@ class Frame:
         File name, or ``source#index`` / ``topic#index``.
     error : str
         Why the image is None.
+    stamp_ns : int or None
+        The stamp exactly, in integer nanoseconds, when the source has one (a ROS message header): outputs carry it
+        unchanged (a float of seconds since 1970 resolves only about 0.24 microseconds).
     """
 
     index: int
@@ -57,6 +60,7 @@ class Frame:
     image: NDArray[np.uint8] | None
     name: str
     error: str = ""
+    stamp_ns: int | None = None
 
 
 class FrameSource(ABC):
@@ -82,7 +86,7 @@ class FrameSource(ABC):
         for f in self:
             if stop is not None and f.index >= stop:
                 return
-            yield f if f.index >= decode_from else Frame(f.index, f.stamp_s, None, f.name, "not decoded")
+            yield f if f.index >= decode_from else Frame(f.index, f.stamp_s, None, f.name, "not decoded", f.stamp_ns)
 
     @property
     def rate_hz(self) -> float | None:
@@ -432,12 +436,13 @@ class BagSource(FrameSource):
                                                        f"deserialized ({exc})")
             return
         st = msg.header.stamp
-        t = st.sec + st.nanosec * 1e-9 if (st.sec or st.nanosec) else bag_ns * 1e-9
+        ns = int(st.sec) * 1_000_000_000 + int(st.nanosec) if (st.sec or st.nanosec) else int(bag_ns)
+        t = ns * 1e-9
         if not decode:
-            yield Frame(i, t, None, name, "not decoded")
+            yield Frame(i, t, None, name, "not decoded", ns)
             return
         img, err = decode_ros_image(msg, conn.msgtype, self.max_pixels)
-        yield Frame(i, t, img, name, f"{self.path}: message {i} of {self.topic}: {err}" if err else "")
+        yield Frame(i, t, img, name, f"{self.path}: message {i} of {self.topic}: {err}" if err else "", ns)
 
 
 def _topic_list(topics: dict[str, str]) -> str:

@@ -65,7 +65,8 @@ class TrackedFrame:
     """One frame's outcome: the frame's stamp, index and name, the localization result, and how the
     markers were found (``detection``: ``tracked`` or ``full``, ``none`` for a frame without an image;
     ``why_full``: why the whole frame was searched; ``image``: the frame's pixels when
-    :func:`track_frames` was asked for them, else None)."""
+    :func:`track_frames` was asked for them, else None; ``stamp_ns``: the source's exact stamp in nanoseconds when
+    it has one, else None)."""
 
     index: int
     stamp_s: float
@@ -74,6 +75,7 @@ class TrackedFrame:
     detection: str = "full"
     why_full: str = ""
     image: NDArray | None = None
+    stamp_ns: int | None = None
 
     def record(self) -> dict:
         """The frame's JSON-lines record: ``t``, ``frame``, ``detection``, ``detection_note`` and the ``locate``
@@ -125,7 +127,7 @@ def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig 
             continue
         st = tracker.step(frame.image, frame.stamp_s, frame.name, frame.error, index=frame.index // config.every)
         yield TrackedFrame(frame.index, frame.stamp_s, frame.name, st.result, st.detection, st.why_full,
-                           frame.image if with_images else None)
+                           frame.image if with_images else None, frame.stamp_ns)
 
 
 def format_for(path: str | os.PathLike, fmt: str | None = None) -> str:

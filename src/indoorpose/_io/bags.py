@@ -157,6 +157,12 @@ def _ros2_qos(latched: bool):
                liveliness_lease_duration=forever, avoid_ros_namespace_conventions=False)
 
 
+#: NumPy dtypes of the ROS base types (array fields)
+_DTYPES = {"bool": bool, "byte": "uint8", "char": "uint8", "int8": "int8", "uint8": "uint8", "int16": "int16",
+           "uint16": "uint16", "int32": "int32", "uint32": "uint32", "int64": "int64", "uint64": "uint64",
+           "float32": "float32", "float64": "float64"}
+
+
 class MessageBuilder:
     """ROS messages of a rosbags typestore with every field defaulted (:meth:`message`), headers, poses and transforms:
     what a bag writer and a DDS publisher both build.
@@ -175,6 +181,7 @@ class MessageBuilder:
         self.types = typestore.types
         self.ros1 = ros1
         self.where = where
+        self._specs: dict[str, tuple] = {}
 
     def message(self, msgtype: str, **fields):
         """A message of ``msgtype`` with ``fields`` set and every other field zero, empty or its type's default.
@@ -184,47 +191,47 @@ class MessageBuilder:
         TypeError
             A field the type does not have.
         """
+        spec = self._specs.get(msgtype)
+        if spec is None:  # per type once: its field names and definitions (messages are built per frame)
+            _, defs = self.typestore.fielddefs[msgtype]
+            spec = self._specs[msgtype] = (frozenset(name for name, _ in defs), defs, self.types[msgtype])
+        names, defs, cls = spec
+        if not names.issuperset(fields):
+            raise TypeError(f"{msgtype} has no field {', '.join(sorted(set(fields) - names))}")
+        return cls(**{name: fields[name] if name in fields else self._default(node) for name, node in defs})
+
+    def _default(self, node):
         import numpy as np
 
-        _, defs = self.typestore.fielddefs[msgtype]
-        names = {name for name, _ in defs}
-        unknown = set(fields) - names
-        if unknown:
-            raise TypeError(f"{msgtype} has no field {', '.join(sorted(unknown))}")
-        dtypes = {"bool": bool, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
-                  "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32,
-                  "int64": np.int64, "uint64": np.uint64, "float32": np.float32, "float64": np.float64}
+        kind, arg = node
+        if kind.name == "NAME":
+            return self.message(arg)
+        if kind.name == "BASE":
+            base = arg[0]
+            return "" if base == "string" else (False if base == "bool" else (0.0 if base.startswith("float") else 0))
+        inner, n = arg  # ARRAY (fixed n) or SEQUENCE (n = 0 or its bound)
+        if inner[0].name == "BASE" and inner[1][0] != "string":
+            return np.zeros(n if kind.name == "ARRAY" else 0, _DTYPES[inner[1][0]])
+        return [self._default(inner) for _ in range(n)] if kind.name == "ARRAY" else []
 
-        def default(node):
-            kind, arg = node
-            if kind.name == "NAME":
-                return self.message(arg)
-            if kind.name == "BASE":
-                base = arg[0]
-                return "" if base == "string" else (False if base == "bool" else
-                                                    (0.0 if base.startswith("float") else 0))
-            inner, n = arg  # ARRAY (fixed n) or SEQUENCE (n = 0 or its bound)
-            if inner[0].name == "BASE" and inner[1][0] != "string":
-                return np.zeros(n if kind.name == "ARRAY" else 0, dtypes[inner[1][0]])
-            return [default(inner) for _ in range(n)] if kind.name == "ARRAY" else []
-
-        values = {name: fields[name] if name in fields else default(node) for name, node in defs}
-        return self.types[msgtype](**values)
-
-    def stamp(self, stamp_s: float):
-        """A message time of ``stamp_s`` seconds (``sec`` and ``nanosec``, rounded to the nanosecond)."""
+    def stamp(self, stamp_s: float, exact_ns: int | None = None):
+        """A message time of ``stamp_s`` seconds (``sec`` and ``nanosec``, rounded to the nanosecond), or exactly
+        ``exact_ns`` nanoseconds when given (a source's own stamp, carried unchanged)."""
+        if exact_ns is not None and 0 <= exact_ns < 2**31 * 1_000_000_000:
+            return self.types["builtin_interfaces/msg/Time"](sec=int(exact_ns) // 1_000_000_000,
+                                                              nanosec=int(exact_ns) % 1_000_000_000)
         if not (math.isfinite(stamp_s) and 0 <= stamp_s < 2**31):
             raise FileFormatError(f"{self.where}: a stamp of {stamp_s!r} s does not fit a ROS time (seconds from 0 to "
                                   f"{2**31 - 1}); are the input's stamps nanoseconds or another clock?")
         ns = stamp_ns(float(stamp_s))
         return self.types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
-    def header(self, stamp_s: float, frame_id: str, seq: int = 0):
-        """A ``std_msgs/Header`` (ROS 1's has ``seq`` too)."""
+    def header(self, stamp_s: float, frame_id: str, seq: int = 0, exact_ns: int | None = None):
+        """A ``std_msgs/Header`` (ROS 1's has ``seq`` too); ``exact_ns``: as :meth:`stamp`."""
         H = self.types["std_msgs/msg/Header"]
         if self.ros1:
-            return H(seq=seq, stamp=self.stamp(stamp_s), frame_id=frame_id)
-        return H(stamp=self.stamp(stamp_s), frame_id=frame_id)
+            return H(seq=seq, stamp=self.stamp(stamp_s, exact_ns), frame_id=frame_id)
+        return H(stamp=self.stamp(stamp_s, exact_ns), frame_id=frame_id)
 
     def pose(self, position, quaternion_xyzw):
         """A ``geometry_msgs/Pose`` from a position (3,) in metres and a quaternion x y z w."""

@@ -117,6 +117,12 @@ def run_node_cmd(args) -> int:
     print(f"ros2 node: {stats.received} frames received, {stats.tracked} tracked, {stats.located} located, "
           f"{stats.dropped} dropped, {stats.rejected} rejected; {stats.poses} poses published"
           + ("; /initialpose sent" if stats.initialpose_sent else ""), file=sys.stderr)
+    if stats.latency_ms:
+        import numpy as np
+
+        lat = np.asarray(stats.latency_ms)
+        print(f"ros2 node: image taken -> pose published: median {np.median(lat):.1f} ms, p99 "
+              f"{np.percentile(lat, 99):.1f} ms (the last {len(lat)} frames)", file=sys.stderr)
     if code["exit"]:
         return code["exit"]
     return 0 if stats.located else 1

@@ -6,9 +6,11 @@ from indoorpose.geometry._rotations import (
     matrix_and_derivatives_pok,
     matrix_derivatives_pok,
     matrix_from_angles_pok,
+    matrix_from_quaternion,
     opencv_from_photogrammetric,
     photogrammetric_from_opencv,
     pose_from_rvec_tvec,
+    quaternion_from_matrix,
     rvec_tvec_from_pose,
     world_rotation_jacobian_pok,
 )
@@ -24,4 +26,6 @@ __all__ = [
     "rvec_tvec_from_pose",
     "pose_from_rvec_tvec",
     "world_rotation_jacobian_pok",
+    "quaternion_from_matrix",
+    "matrix_from_quaternion",
 ]
