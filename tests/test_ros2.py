@@ -173,6 +173,9 @@ def test_rectified_topic_uses_p_without_distortion():
     assert cam.fx == 700 and cam.cy == 350 and not np.any(cam.dist) and "not applied again" in warn
     raw, warn = camera_from_info(info, "/cam/image_raw", "test")
     assert raw.fx == 800 and raw.dist[0] == -0.3 and warn == ""
+    info.distortion_model, info.d = "equidistant", np.array([0.05, -0.01, 0.002, -0.0005])
+    fish, _ = camera_from_info(info, "/cam/image_raw", "test")  # a fisheye camera driver's CameraInfo
+    assert fish.model == "equidistant" and fish.dist == (0.05, -0.01, 0.002, -0.0005)
 
 
 # --- end to end on loopback -------------------------------------------------------------------------------------

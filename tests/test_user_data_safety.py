@@ -274,7 +274,8 @@ def test_max_sigma0_sets_the_check_and_inf_turns_it_off(walk, tmp_path, capsys):
     ("fx: 1255\nfy: 1255\ncx: 640\ncy: 360\nwidth: 1280\nheight: 720\ndist: [1.0e6, 0, 0, 0, 0]\n", "bends the image"),
     ("fx: 1255\nfy: 1255\ncx: 640\ncy: 360\nwidth: 1280\nheight: 720\ndist: [-2.0, 0, 0, 0, 0]\n", "not monotonic"),
     ("fx: 1255\nfy: 1255\ncx: 640\ncy: 360\ndistortion: [0.1, 0, 0, 0, 0]\n", "unknown field(s) distortion"),
-    ("fx: 1255\nfy: 1255\ncx: 640\ncy: 360\ndist: [0.1, 0, 0, 0]\ndistortion_model: equidistant\n", "equidistant"),
+    ("fx: 1255\nfy: 1255\ncx: 640\ncy: 360\ndist: [0.1, 0, 0, 0, 0]\ndistortion_model: equidistant\n",
+     "equidistant (fisheye) model has 4 coefficients"),
 ])
 def test_camera_files_that_would_give_a_wrong_pose_are_refused_by_field(tmp_path, text, named):
     from indoorpose.camera import Camera

@@ -30,7 +30,7 @@ _OUR_KEYS = ("fx", "fy", "cx", "cy", "dist", "width", "height", "distortion_mode
 
 @dataclass(frozen=True)
 class Camera:
-    """A calibrated pinhole camera with OpenCV distortion.
+    """A calibrated camera: pinhole with OpenCV's radial-tangential distortion, or a fisheye (equidistant) lens.
 
     Parameters
     ----------
@@ -45,6 +45,11 @@ class Camera:
         + 2 p1 x'y' + p2 (r^2 + 2 x'^2)`` and the same for ``y''`` with p1, p2 swapped.
     width, height : int, optional
         Image size in pixels.
+    model : {"pinhole", "equidistant"}
+        ``pinhole``: ``dist`` as above (ROS plumb_bob / rational_polynomial). ``equidistant``: OpenCV's fisheye
+        model (ROS ``equidistant``), ``dist = k1, k2, k3, k4``: a ray at angle ``theta = atan(r)`` from the axis
+        lands at ``theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)``,
+        ``x'' = x' theta_d / r``.
     """
 
     fx: float
@@ -54,8 +59,11 @@ class Camera:
     dist: tuple[float, ...] = field(default=())
     width: int | None = None
     height: int | None = None
+    model: str = "pinhole"
 
     def __post_init__(self) -> None:
+        if self.model not in ("pinhole", "equidistant"):
+            raise ValueError(f"Camera.model: pinhole or equidistant, got {excerpt(self.model)}")
         for name in ("fx", "fy", "cx", "cy"):
             value = getattr(self, name)
             if isinstance(value, (bool, np.bool_, str)):
@@ -73,6 +81,9 @@ class Camera:
             dist = tuple(float(d) for d in np.asarray(self.dist, dtype=float).ravel())
         except (TypeError, ValueError):
             raise ValueError(f"Camera.dist: expected numbers, got {excerpt(self.dist)}") from None
+        if self.model == "equidistant" and len(dist) not in (0, 4):
+            raise ValueError(f"Camera.dist: the equidistant (fisheye) model has 4 coefficients (k1 k2 k3 k4), got "
+                             f"{len(dist)}")
         if len(dist) not in _VALID_DIST_LENGTHS:
             raise ValueError(
                 f"Camera.dist: expected 0, 4, 5 or 8 coefficients (k1 k2 p1 p2 [k3 [k4 k5 k6]]), got {len(dist)}"
@@ -111,6 +122,19 @@ class Camera:
         dv = max(abs(self.cy), abs(h - self.cy)) / self.fy
         R = math.hypot(du, dv)
         if not R > 0:
+            return
+        if self.model == "equidistant":  # theta_d(theta) must rise from 0 until it reaches the image corner
+            theta = np.linspace(0.0, np.pi / 2, 2001)[1:]
+            t2 = theta * theta
+            e1, e2, e3, e4 = self.dist
+            td = theta * (1 + t2 * (e1 + t2 * (e2 + t2 * (e3 + t2 * e4))))
+            reach = np.flatnonzero(td >= R)
+            end = reach[0] + 1 if reach.size else len(td)  # a lens wider than 180 degrees leaves the corners dark
+            if not np.all(np.diff(td[:end]) > 0) or not 0.5 <= td[end - 1] / theta[end - 1] <= 2.0:
+                raise ValueError(f"Camera.dist {tuple(round(v, 6) for v in self.dist)} (equidistant): the distorted "
+                                 "angle theta_d does not rise monotonically with the ray's angle, within 0.5-2x of "
+                                 f"it, out to the image corner (normalized radius {R:.3f}) or 90 degrees - a wrong "
+                                 "coefficient?")
             return
         if max(abs(p1), abs(p2)) > 0.1:
             raise ValueError(f"Camera.dist: tangential coefficients p1 = {p1:g}, p2 = {p2:g} are over 0.1; no lens "
@@ -175,6 +199,7 @@ class Camera:
             self.dist,
             None if self.width is None else int(round(self.width * factor)),
             None if self.height is None else int(round(self.height * factor)),
+            self.model,
         )
 
     # --------------------------------------------------------------- projection
@@ -232,6 +257,16 @@ class Camera:
     def _distort_normalized(self, x: NDArray[np.float64], y: NDArray[np.float64]):
         if not self.has_distortion:
             return x, y
+        if self.model == "equidistant":
+            k1, k2, k3, k4 = self.dist
+            r = np.hypot(x, y)
+            theta = np.arctan(r)
+            t2 = theta * theta
+            # theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8); x'' = x' theta_d / r
+            theta_d = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                scale = np.where(r > 1e-12, theta_d / r, 1.0)
+            return x * scale, y * scale
         if not any(self.dist):
             return
         d = list(self.dist) + [0.0] * (8 - len(self.dist))
@@ -260,7 +295,9 @@ class Camera:
         uv = np.asarray(pixels, dtype=float).reshape(-1, 2)
         if uv.shape[0] == 0:
             return np.zeros((0, 2))
-        if self.has_distortion:
+        if self.has_distortion and self.model == "equidistant":
+            xn = self._undistort_equidistant(uv)
+        elif self.has_distortion:
             xn = cv2.undistortPoints(
                 uv.reshape(-1, 1, 2),
                 self.K,
@@ -276,10 +313,43 @@ class Camera:
             return xn
         return np.column_stack([xn[:, 0] * self.fx + self.cx, xn[:, 1] * self.fy + self.cy])
 
+    def _undistort_equidistant(self, uv: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Normalized coordinates of fisheye pixels: ``theta`` from ``theta_d`` by Newton's method (``theta_d`` rises
+        monotonically, :meth:`check_distortion`). By hand because ``cv2.fisheye.undistortPoints`` clamps ``theta_d``
+        at 90 degrees, which moves the rays of a wide lens's image corners by degrees."""
+        k1, k2, k3, k4 = self.dist
+        xd = (uv[:, 0] - self.cx) / self.fx
+        yd = (uv[:, 1] - self.cy) / self.fy
+        theta_d = np.hypot(xd, yd)
+        theta = theta_d.copy()
+        for _ in range(30):
+            t2 = theta * theta
+            f = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - theta_d
+            df = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+            step = f / df
+            theta = np.clip(theta - step, 0.0, np.pi / 2 - 1e-9)
+            if np.all(np.abs(step) < 1e-14):
+                break
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(theta_d > 1e-12, np.tan(theta) / theta_d, 1.0)
+        return np.column_stack([xd * scale, yd * scale])
+
+    def opencv_inputs(self, pixels: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(points, K, dist)`` to give OpenCV's pinhole functions (``solvePnP``, ``undistortPoints``) for detected
+        ``pixels`` (N, 2): the pixels and this camera's K and coefficients; for a fisheye lens, which those functions
+        do not model, the undistorted pixels with the same K and no distortion."""
+        uv = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        if self.model == "equidistant" and self.has_distortion:
+            return self.undistort_points(uv), self.K, np.zeros(4)
+        return uv, self.K, self.dist_coeffs
+
     # ----------------------------------------------------------------- file I/O
     def to_dict(self) -> dict:
-        """Our YAML schema as a dict: ``fx, fy, cx, cy, dist, width, height``."""
+        """Our YAML schema as a dict: ``fx, fy, cx, cy, dist, width, height`` (and ``distortion_model:
+        equidistant`` for a fisheye lens)."""
         out = {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "dist": list(self.dist)}
+        if self.model == "equidistant":
+            out["distortion_model"] = "equidistant"
         if self.width is not None:
             out["width"] = self.width
         if self.height is not None:
@@ -304,6 +374,9 @@ class Camera:
         """
         if format == "indoorpose":
             text = yaml.safe_dump(self.to_dict(), sort_keys=False)
+        elif format == "opencv" and self.model == "equidistant":
+            raise ValueError("OpenCV's FileStorage calibration file has no field for a fisheye model; write it as "
+                             "indoorpose or ros (distortion_model: equidistant)")
         elif format == "opencv":
             text = self._opencv_text()
         elif format == "ros":
@@ -322,7 +395,10 @@ class Camera:
         return fs.releaseAndGetString()
 
     def ros_distortion(self) -> tuple[str, list[float]]:
-        """ROS's ``distortion_model`` and ``D`` of this camera: plumb_bob (5, zero-padded) or rational_polynomial (8)."""
+        """ROS's ``distortion_model`` and ``D`` of this camera: plumb_bob (5, zero-padded), rational_polynomial (8)
+        or equidistant (4)."""
+        if self.model == "equidistant":
+            return "equidistant", [float(v) for v in (list(self.dist) or [0.0] * 4)]
         d = list(self.dist) + [0.0] * (5 - len(self.dist)) if len(self.dist) <= 5 else list(self.dist)
         return ("plumb_bob" if len(d) == 5 else "rational_polynomial"), [float(v) for v in d]
 
@@ -351,8 +427,8 @@ class Camera:
             Our schema has keys ``fx, fy, cx, cy`` and optional ``dist, width, height``;
             OpenCV calibration files have ``camera_matrix`` and ``distortion_coefficients``
             (plus optional ``image_width``/``image_height``); ROS files (camera_calibration's
-            ``ost.yaml``) also have ``distortion_model``: ``plumb_bob`` (5 coefficients) or
-            ``rational_polynomial`` (8); other models (``equidistant`` fisheye) are refused.
+            ``ost.yaml``) also have ``distortion_model``: ``plumb_bob`` (5 coefficients),
+            ``rational_polynomial`` (8) or ``equidistant`` (a fisheye lens, 4); other models are refused.
 
         Raises
         ------
@@ -373,11 +449,10 @@ class Camera:
                     f"a camera file of this kind has {', '.join(_OUR_KEYS)} (or OpenCV's camera_matrix / "
                     "distortion_coefficients)")
             model = data.get("distortion_model")
-            if model is not None and model not in ("plumb_bob", "rational_polynomial"):
+            if model is not None and model not in ("plumb_bob", "rational_polynomial", "equidistant"):
                 raise FileFormatError(
-                    f"{path}: field distortion_model: {excerpt(model)} is not supported: dist is read as OpenCV's "
-                    "plumb_bob / rational_polynomial model; fisheye (equidistant) cameras are refused rather than "
-                    "read as plumb_bob")
+                    f"{path}: field distortion_model: {excerpt(model)} is not supported (plumb_bob, "
+                    "rational_polynomial or equidistant)")
             missing = [k for k in ("fx", "fy", "cx", "cy") if k not in data]
             if missing:
                 raise FileFormatError(
@@ -387,6 +462,7 @@ class Camera:
             cam = cls(
                 data["fx"], data["fy"], data["cx"], data["cy"],
                 tuple(data.get("dist") or ()), data.get("width"), data.get("height"),
+                "equidistant" if model == "equidistant" else "pinhole",
             )
             cam.check_distortion()
             return cam
@@ -439,10 +515,10 @@ class Camera:
             return np.asarray(node, dtype=float).ravel()
 
         model = data.get("distortion_model")
-        expected = {"plumb_bob": (5, 4), "rational_polynomial": (8,)}
+        expected = {"plumb_bob": (5, 4), "rational_polynomial": (8,), "equidistant": (4,)}
         if model is not None and model not in expected:
-            raise FileFormatError(f"{path}: field distortion_model: {excerpt(model)} is not supported (plumb_bob or "
-                                  "rational_polynomial; fisheye/equidistant models are not)")
+            raise FileFormatError(f"{path}: field distortion_model: {excerpt(model)} is not supported (plumb_bob, "
+                                  "rational_polynomial or equidistant)")
         K = matrix("camera_matrix")
         if K.size != 9:
             raise FileFormatError(f"{path}: field camera_matrix: expected 9 values, got {K.size}")
@@ -469,6 +545,7 @@ class Camera:
             dist = tuple(d.tolist())
         width = data.get("image_width")
         height = data.get("image_height")
-        cam = cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist, width, height)
+        cam = cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist, width, height,
+                  "equidistant" if model == "equidistant" else "pinhole")
         cam.check_distortion()
         return cam

@@ -190,7 +190,6 @@ def tag_poses_in_camera(
     notes : list of str
         Why detections were skipped (unmapped, duplicate, coded target without corners).
     """
-    K, dist = camera.K, camera.dist_coeffs
     poses: list[TagPose] = []
     notes: list[str] = []
     seen: set = set()
@@ -212,8 +211,9 @@ def tag_poses_in_camera(
         flag = cv2.SOLVEPNP_IPPE_SQUARE if np.allclose(local, square, atol=1e-9) else cv2.SOLVEPNP_IPPE
         obj = square if flag == cv2.SOLVEPNP_IPPE_SQUARE else local
         try:
+            pts, K, dist = camera.opencv_inputs(det.corners)  # a fisheye lens: undistorted first
             n_sol, rvecs, tvecs, errs = cv2.solvePnPGeneric(
-                obj.astype(np.float64), det.corners.astype(np.float64).reshape(-1, 1, 2), K, dist, flags=flag
+                obj.astype(np.float64), pts.reshape(-1, 1, 2), K, dist, flags=flag
             )
         except cv2.error as exc:  # degenerate corners
             notes.append(f"{det.family}:{det.id}: no pose from its corners ({exc.msg.strip()[:60]})")

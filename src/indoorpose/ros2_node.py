@@ -378,10 +378,10 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
             last_diag[0] = now
             diag.publish(diagnostics_message(b, stats, info.camera is not None, frame_times, config, time.time()))
 
-    localizer = None
-    if camera is not None:  # ready before the first frame arrives: none is dropped for first use
-        localizer = Localizer(site, camera, locate)
-        localizer.warm_up()
+    # ready before the first frame arrives, so that none is dropped for first use: with the camera, or before the
+    # CameraInfo with a nominal one (the compiled kernels and the detector's first use do not depend on it)
+    localizer = Localizer(site, camera, locate) if camera is not None else None
+    (localizer or Localizer(site, Camera(1000.0, 1000.0, 640.0, 360.0, width=1280, height=720), locate)).warm_up()
     source = DdsImageSource(bus, config.image_topic, done, stats, idle)
     sink = DdsPoseSink(bus, site, config, stats, odom, lambda: source.frame_id, log)
     log(f"ros2 node: listening to {source.description} on domain {bus.domain}")
@@ -404,7 +404,6 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
 
     if localizer is None:
         localizer = Localizer(site, info.camera, locate)
-        localizer.warm_up()
     TrackingRun(source, localizer, track, [sink], on_frame=on_frame).run()
     idle()
     return stats

@@ -85,7 +85,10 @@ def rectified_projection(camera: Camera, width: int, height: int) -> NDArray[np.
     ``[K | 0]`` without distortion, else OpenCV's optimal new camera matrix with alpha 0 (only valid pixels)."""
     _, d = camera.ros_distortion()
     Kp = camera.K
-    if np.any(np.asarray(d, float) != 0):
+    if np.any(np.asarray(d, float) != 0) and camera.model == "equidistant":
+        Kp = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(camera.K, np.asarray(d, float),
+                                                                    (int(width), int(height)), np.eye(3), balance=0.0)
+    elif np.any(np.asarray(d, float) != 0):
         Kp, _ = cv2.getOptimalNewCameraMatrix(camera.K, np.asarray(d, float), (int(width), int(height)), 0.0)
     return np.hstack([Kp, np.zeros((3, 1))])
 

@@ -112,7 +112,7 @@ class BundleResult:
 
 def _camera(intr: NDArray, n_dist: int, like: Camera) -> Camera:
     """The camera of an intrinsics vector ``fx, fy, cx, cy, d1..d_n``."""
-    return Camera(intr[0], intr[1], intr[2], intr[3], tuple(intr[4:4 + n_dist]), like.width, like.height)
+    return Camera(intr[0], intr[1], intr[2], intr[3], tuple(intr[4:4 + n_dist]), like.width, like.height, like.model)
 
 
 def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,

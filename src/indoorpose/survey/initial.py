@@ -30,8 +30,8 @@ def ippe_candidates(corners: NDArray[np.float64], size_m: float, camera: Camera,
     says how decisive the view is (oblique views are; frontal views of small markers are not).
     """
     obj = square_corners(size_m)
-    n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, np.asarray(corners, float).reshape(4, 1, 2), camera.K,
-                                                camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    pts, K, dist = camera.opencv_inputs(corners)  # a fisheye lens: undistorted first
+    n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, pts.reshape(4, 1, 2), K, dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
     out, e = [], []
     for k in np.argsort(np.nan_to_num(np.ravel(errs), nan=np.inf))[:n]:
         if not (np.all(np.isfinite(rvecs[k])) and np.all(np.isfinite(tvecs[k]))):
@@ -40,8 +40,7 @@ def ippe_candidates(corners: NDArray[np.float64], size_m: float, camera: Camera,
         out.append((R, tvecs[k].ravel()))
         e.append(float(np.ravel(errs)[k]))
     if not out:  # that degenerate view has a single, well-defined pose: take it from SQPnP
-        ok, rv, tv = cv2.solvePnP(obj, np.asarray(corners, float).reshape(4, 1, 2), camera.K, camera.dist_coeffs,
-                                  flags=cv2.SOLVEPNP_SQPNP)
+        ok, rv, tv = cv2.solvePnP(obj, pts.reshape(4, 1, 2), K, dist, flags=cv2.SOLVEPNP_SQPNP)
         if ok and np.all(np.isfinite(rv)) and np.all(np.isfinite(tv)):
             out.append((cv2.Rodrigues(rv)[0], tv.ravel()))
             e.append(0.0)
@@ -89,8 +88,7 @@ def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[Mark
     error) is kept, ``start`` included.
     """
     W = np.vstack([local[p.marker] @ markers[p.marker][0].T + markers[p.marker][1] for p in placed])
-    U = np.vstack([p.corners for p in placed])
-    K, dist = camera.K, camera.dist_coeffs
+    U, K, dist = camera.opencv_inputs(np.vstack([p.corners for p in placed]))  # a fisheye: undistorted first
 
     def fit(pose: Pose) -> float:
         return sum(_reproj_sq(camera, *pose, *markers[p.marker], local[p.marker], p.corners) for p in placed)
@@ -319,8 +317,7 @@ def triangulate_points(points: list[PointObservation], cameras: dict[int, Pose],
         if len(seen) < 2:
             failed[key] = f"seen in {len(seen)} placed image(s); a centre needs two"
             continue
-        uv = np.array([p.uv for p in seen], float).reshape(-1, 1, 2)
-        xn = cv2.undistortPoints(uv, camera.K, camera.dist_coeffs).reshape(-1, 2)
+        xn = camera.undistort_points(np.array([p.uv for p in seen], float), normalized=True)
         Rs = np.array([cameras[p.image][0] for p in seen])
         C = np.array([-cameras[p.image][0].T @ cameras[p.image][1] for p in seen])
         d = np.einsum("nji,nj->ni", Rs, np.column_stack([xn, np.ones(len(xn))]))  # R^T [x, y, 1]
