@@ -174,24 +174,6 @@ class Bus:
         """A reader of ``msgtype`` on the ROS topic ``topic``."""
         return _Subscription(self, topic, msgtype, qos)
 
-    def topics(self, wait_s: float = 1.0) -> dict[str, str]:
-        """The ROS topics and types other participants publish (DDS built-in discovery), after ``wait_s``."""
-        from cyclonedds.builtin import BuiltinTopicDcpsPublication
-        from cyclonedds.sub import DataReader
-
-        from indoorpose.dds.names import ros_topic, ros_type
-
-        reader = DataReader(self.participant, BuiltinTopicDcpsPublication)
-        found: dict[str, str] = {}
-        end = time.monotonic() + wait_s
-        while time.monotonic() < end:
-            for s in reader.take(N=256):
-                name, kind = ros_topic(s.topic_name), ros_type(s.type_name)
-                if name and kind:
-                    found[name] = kind
-            time.sleep(0.05)
-        return found
-
     def close(self, flush_s: float = 1.0) -> None:
         """Leave the domain: first wait (up to ``flush_s`` in all) until reliable subscribers have everything
         written (the last pose of a run is not lost on exit), then delete the participant's entities."""

@@ -18,8 +18,15 @@ from indoorpose._io.inputs import note_input
 from indoorpose.dds.bus import Bus
 from indoorpose.dds.qos import DEFAULT, LATCHED, SENSOR_DATA, TF, TF_STATIC, QosProfile
 
-__all__ = ["play_bag", "echo_topic", "PlayStats", "qos_for", "LATCHED_TOPICS"]
+__all__ = ["play_bag", "echo_topic", "PlayStats", "qos_for", "LATCHED_TOPICS", "KNOWN_TOPIC_TYPES"]
 
+#: the types of indoorpose's topics and the usual camera topics (``ros2 echo`` without ``--type``)
+KNOWN_TOPIC_TYPES = {"/indoorpose/pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
+                     "/initialpose": "geometry_msgs/msg/PoseWithCovarianceStamped", "/tf": "tf2_msgs/msg/TFMessage",
+                     "/tf_static": "tf2_msgs/msg/TFMessage", "/indoorpose/markers": "visualization_msgs/msg/MarkerArray",
+                     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/camera/image_raw": "sensor_msgs/msg/Image",
+                     "/camera/image_raw/compressed": "sensor_msgs/msg/CompressedImage",
+                     "/camera/camera_info": "sensor_msgs/msg/CameraInfo"}
 #: the topics published transient local (echo asks for their last message)
 LATCHED_TOPICS = ("/tf_static", "/indoorpose/markers", "/initialpose")
 _SENSOR_TYPES = {"sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/CameraInfo"}
@@ -133,17 +140,19 @@ def echo_topic(bus: Bus, topic: str, msgtype: str | None = None, count: int | No
                stop: threading.Event | None = None, best_effort: bool = False) -> int:
     """Print a topic's messages as JSON lines (``{"topic", "type", "received_ns", "msg"}``); returns how many.
 
-    ``msgtype`` None: found by discovery (waits up to 5 s for a publisher). Subscribes reliable and volatile,
+    ``msgtype`` None: the type of one of :data:`KNOWN_TOPIC_TYPES` (DDS's built-in discovery topics are not read:
+    Cyclone DDS's Python binding crashes taking them here). Subscribes reliable and volatile,
     transient local for the latched topics (``/tf_static``, ``/indoorpose/markers``, ``/initialpose``: their last
     message arrives), or best effort with ``best_effort`` (which also receives sensor-data publishers).
     """
     stop = stop or threading.Event()
     if msgtype is None:
-        end = time.monotonic() + 5.0
-        while msgtype is None and time.monotonic() < end and not stop.is_set():
-            msgtype = bus.topics(wait_s=0.5).get(topic)
+        msgtype = KNOWN_TOPIC_TYPES.get(topic)
         if msgtype is None:
-            raise ValueError(f"no publisher of {topic} found in 5 s; give its type with --type")
+            raise ValueError(f"the type of {topic} is not known here; give it with --type (e.g. --type "
+                             "sensor_msgs/msg/Image); known: " + ", ".join(sorted(KNOWN_TOPIC_TYPES)))
+    if not bus.types.known(msgtype):
+        raise ValueError(f"--type {msgtype}: no such ROS 2 message type (package/msg/Name, as in Humble)")
     latched = topic in LATCHED_TOPICS
     qos = (QosProfile("best_effort", "volatile", 10) if best_effort else
            QosProfile("reliable", "transient_local" if latched else "volatile", 10))
