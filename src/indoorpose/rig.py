@@ -230,7 +230,10 @@ class RigLocalizer:
         best = None
         for R0, C0 in starts:
             sol = resect_rig_normalized(views, R0, C0, weighting=cfg.resection.weighting, tukey_c=cfg.resection.tukey_c,
-                                        min_scale_px=cfg.resection.min_scale_px)
+                                        min_scale_px=cfg.resection.min_scale_px,
+                                        sigma_prior_px=cfg.resection.sigma_prior_px,
+                                        prior_dof=cfg.resection.prior_dof,
+                                        covariance_scale=cfg.resection.covariance_scale)
             if sol.ok and (best is None or sol.sigma0 < best.sigma0):
                 best = sol
         if best is None:

@@ -2,8 +2,9 @@
 
 It subscribes to the camera's ``sensor_msgs/Image`` or ``CompressedImage`` (sensor-data QoS) and ``CameraInfo``,
 optionally ``/tf`` for odometry and ``/tf_static`` for the camera's mounting, and runs the frames through the same
-tracking code as ``indoorpose track`` (:func:`~indoorpose.track.track_frames` over a :class:`DdsImageSource`, the
-newest frame taken and the others counted as dropped, as ``track --realtime``). It publishes:
+tracking code as ``indoorpose track`` (:class:`~indoorpose.track.TrackingRun` over a :class:`DdsImageSource`, the
+newest frame taken and the others counted as dropped, as ``track --realtime``, into a :class:`DdsPoseSink`). It
+publishes:
 
 =============================  ===========================================  ======================================
 topic                          type                                         QoS
@@ -19,8 +20,10 @@ topic                          type                                         QoS
                                                                             ``initialpose``
 =============================  ===========================================  ======================================
 
-The start-up rule for ``/initialpose`` is seed 004's: the pose is settled when ``settle_frames`` consecutive
-located frames agree within ``settle_m`` (the filter's lock check, applied to the fixes).
+``/initialpose`` follows seed 004's start-up rule (:mod:`indoorpose.filters.startup`), which trusts a position
+source when two agree within 10 cm (``StartupConfig.moved_threshold_m``): here the pose is settled when
+``settle_frames`` consecutive fixes lie within that distance of their mean; it is sent once, with the fix's own
+covariance.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from indoorpose._io.bags import MessageBuilder
 from indoorpose.camera import Camera
 from indoorpose.dds.bus import Bus
 from indoorpose.dds.qos import DEFAULT, LATCHED, SENSOR_DATA, TF, TF_STATIC, QosProfile
+from indoorpose.filters.startup import StartupConfig
 from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
 from indoorpose.ros_messages import marker_array, pose_message, tf_message
@@ -70,7 +74,7 @@ class NodeConfig:
     camera_info_timeout_s : float
         Say (diagnostics and log) that no CameraInfo has arrived after this long.
     settle_frames, settle_m : int, float
-        The ``/initialpose`` rule.
+        The ``/initialpose`` rule (``settle_m``: seed 004's 10 cm).
     """
 
     image_topic: str = "/camera/image_raw"
@@ -82,7 +86,7 @@ class NodeConfig:
     duration_s: float | None = None
     camera_info_timeout_s: float = 2.0
     settle_frames: int = 5
-    settle_m: float = 0.05
+    settle_m: float = StartupConfig().moved_threshold_m
 
 
 @dataclass
@@ -268,7 +272,7 @@ class DdsPoseSink:
         if out.transforms:
             self.pubs["tf"].publish(tf_message(self.b, tf.stamp_s, out.transforms, exact_ns=tf.stamp_ns))
         self._recent.append(out.pose.t)
-        # seed 004's start-up rule on the fixes: settle_frames consecutive fixes within settle_m of their mean
+        # seed 004's start-up threshold on the fixes: settle_frames consecutive fixes within settle_m of their mean
         settled = (len(self._recent) == self.config.settle_frames and np.max(np.linalg.norm(
             np.asarray(self._recent) - np.mean(self._recent, axis=0), axis=1)) <= self.config.settle_m)
         if self.config.initialpose and not stats.initialpose_sent and settled:

@@ -38,7 +38,8 @@ def add_parser(sub) -> None:
     n.add_argument("--camera-info-topic", default="/camera/camera_info", help="default /camera/camera_info")
     add_robot_arguments(n, live=True)
     n.add_argument("--initialpose", action="store_true",
-                   help="publish /initialpose once when the pose has settled (5 fixes within 5 cm), for nav2's amcl")
+                   help="publish /initialpose once when the pose has settled (5 fixes within seed 004's 10 cm), for "
+                        "nav2's amcl")
     n.add_argument("--frames", type=int_in(1, 10**9), metavar="N", help="stop after N frames tracked")
     n.add_argument("--duration", type=float_in(0, 1e9, low_open=True), metavar="S", help="stop after S seconds")
     n.add_argument("--full-every", type=int_in(1, 1_000_000), default=15, metavar="K",

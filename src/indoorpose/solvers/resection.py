@@ -50,7 +50,7 @@ from indoorpose.geometry import (
 )
 from indoorpose.solvers.result import Result
 
-__all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric"]
+__all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric", "covariance_sigma"]
 
 Weighting = Literal["unit", "tukey"]
 Start = Literal["pnp", "centroid"]
@@ -783,6 +783,21 @@ def _ambiguity_warnings(solutions: list[_Solution], cfg: ResectionConfig) -> lis
     return []
 
 
+def covariance_sigma(sigma0: float, dof: int, sigma_prior_px: float, prior_dof: float,
+                     covariance_scale: float) -> float:
+    """``k s`` (px), the factor of ``(A^T P A)^-1`` in a pose covariance (resection and rig resection alike).
+
+    The a-posteriori ``sigma0`` is pooled with the a-priori ``sigma_prior_px``: with few redundant observations (a
+    single marker leaves 2 degrees of freedom) the residuals say little about the errors; ``k`` =
+    ``covariance_scale`` (see :class:`ResectionConfig`). NaN without redundancy (``dof <= 0``).
+    """
+    if dof <= 0:
+        return float("nan")
+    # s^2 = (dof sigma0^2 + nu0 sigma_prior^2) / (dof + nu0)
+    s2 = (dof * sigma0**2 + prior_dof * sigma_prior_px**2) / (dof + prior_dof)
+    return float(covariance_scale * np.sqrt(s2))
+
+
 def _precision(P, obs, best: _Solution, cfg: ResectionConfig):
     """sigma0 (px), the covariance (6, 6) and a weak-geometry warning of a solution; a reason string when singular.
 
@@ -800,13 +815,9 @@ def _precision(P, obs, best: _Solution, cfg: ResectionConfig):
         return "degenerate geometry: normal matrix is singular"
     dof = int(np.count_nonzero(w > 0)) - 6
     sigma0 = float(np.sqrt(np.sum(Pw * v.reshape(-1) ** 2) / dof)) if dof > 0 else float("nan")
-    # the a-posteriori sigma0 pooled with the a-priori one: with few redundant observations (a single marker
-    # leaves 2 degrees of freedom) the residuals say little about the errors
-    # s^2 = (dof sigma0^2 + nu0 sigma_prior^2) / (dof + nu0)
-    nu0 = cfg.prior_dof
-    s_cov = float(np.sqrt((dof * sigma0**2 + nu0 * cfg.sigma_prior_px**2) / (dof + nu0))) if dof > 0 else float("nan")
+    k_s = covariance_sigma(sigma0, dof, cfg.sigma_prior_px, cfg.prior_dof, cfg.covariance_scale)
     # C = (k s)^2 (A^T P A)^-1
-    covariance = (cfg.covariance_scale * s_cov) ** 2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
+    covariance = k_s**2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
     warnings = []
     if dof > 0:
         pos_spread = float(np.sqrt(np.sum(np.diag(covariance)[:3])))

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from indoorpose.solvers.resection import covariance_sigma
 from indoorpose.solvers.result import Result
 from indoorpose.solvers.robust import tukey_weight
 
@@ -120,7 +121,9 @@ def resect_rig_normalized(
     weighting: Literal["unit", "tukey"] = "tukey",
     tukey_c: float = 8.0,
     min_scale_px: float = 0.5,
-    sigma_prior_px: float = 0.3,
+    sigma_prior_px: float = 0.03,
+    prior_dof: float = 4.0,
+    covariance_scale: float = 1.2,
     max_iterations: int = 60,
 ) -> RigResection:
     """Gauss-Newton / Tukey IRLS from a start pose.
@@ -138,8 +141,9 @@ def resect_rig_normalized(
         Seed 000's c (6-12).
     min_scale_px : float
         Floor of ``c x MAD``.
-    sigma_prior_px : float
-        Floor of sigma0 in the covariance (as :class:`indoorpose.solvers.ResectionConfig`).
+    sigma_prior_px, prior_dof, covariance_scale : float
+        The covariance model, as :class:`indoorpose.solvers.ResectionConfig`'s
+        (:func:`~indoorpose.solvers.resection.covariance_sigma`).
     max_iterations : int
 
     Returns
@@ -203,7 +207,8 @@ def resect_rig_normalized(
     n_used = int(np.count_nonzero(w > 0))
     dof = 2 * n_used - 6
     sigma0 = math.sqrt(float(Pw @ r.reshape(-1) ** 2) / dof) if dof > 0 else float("nan")
-    cov = max(sigma0, sigma_prior_px) ** 2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
+    k_s = covariance_sigma(sigma0, dof, sigma_prior_px, prior_dof, covariance_scale)
+    cov = k_s**2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
     # the parameters are (rotation, position); results give the position first
     order = [3, 4, 5, 0, 1, 2]
     cov = cov[np.ix_(order, order)]
