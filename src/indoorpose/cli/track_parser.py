@@ -102,16 +102,14 @@ def track_config(args):
 def run(args) -> int:
     """Track; exit 0 when the trajectory was written (frames without a pose are listed), 1 when no frame was
     located (or, with ``--strict``, any frame failed), 2 on bad input."""
-
-    from indoorpose.camera import Camera
-    from indoorpose.cli._common import check_outputs, max_pixels
+    from indoorpose.cli._common import max_pixels
     from indoorpose.cli._progress import progress_bar
     from indoorpose.cli.locate_parser import locate_config
     from indoorpose.frame_readers import LatestFrame, ReadAhead
     from indoorpose.localize import Localizer
     from indoorpose.sitemap import SiteMap
-    from indoorpose.sources import BagSource, open_source
-    from indoorpose.track import JsonLinesOut, TrackingRun, TrajectoryWriter, format_for
+    from indoorpose.sources import open_source
+    from indoorpose.track import TrackingRun, format_for
 
     if len(args.source) > 1 or args.out_dir or args.window:
         return _run_many(args)
@@ -130,55 +128,15 @@ def run(args) -> int:
     if args.bag_images and out_format != "bag":
         raise ValueError("--bag-images needs a bag --out (.mcap, .db3, .bag, or --out-format bag)")
     opened = open_source(args.source, args.topic, args.fps, max_pixels(args))
-    if args.camera:
-        camera = Camera.load(args.camera)
-    elif isinstance(opened, BagSource):
-        camera = opened.camera_info()
-        print(f"track: camera from the bag's CameraInfo: fx {camera.fx:.1f}, fy {camera.fy:.1f}, cx {camera.cx:.1f}, "
-              f"cy {camera.cy:.1f} px, {len(camera.dist)} distortion coefficients", file=sys.stderr)
-    else:
-        raise ValueError("--camera CAMERA.yaml is needed (only a bag with a sensor_msgs/CameraInfo topic gives it)")
+    camera = _camera(args, opened)
     localizer = Localizer(site, camera, locate_config(args))
     header_frame = getattr(opened, "frame_id", "")  # the images' own frame (a bag's header.frame_id)
     source = LatestFrame(opened, pace=not opened.live) if args.realtime else ReadAhead(opened)
-    if (args.port is not None or args.foxglove_host) and not args.foxglove:
-        raise ValueError("--port and --foxglove-host set the --foxglove server; add --foxglove")
-    fox = None
-    if args.foxglove or args.foxglove_mcap:
-        from indoorpose.foxglove_view import FoxgloveView
-
-        if args.foxglove_mcap:
-            check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out},
-                          inputs=[f for f in (args.map, args.camera, args.source) if f])
-        host = args.foxglove_host or "127.0.0.1"
-        fox = FoxgloveView(site, camera, port=(8765 if args.port is None else args.port) if args.foxglove else None,
-                           host=host, mcap=args.foxglove_mcap, frames=frames, tf_mode=args.tf or "map-base",
-                           header_frame=header_frame)
-        if fox.port is not None:
-            print(f"track: Foxglove: open ws://{host}:{fox.port} in Foxglove (Open connection > Foxglove WebSocket)"
-                  + ("" if args.realtime or opened.live else "; --realtime replays at the source's rate"),
-                  file=sys.stderr)
-    view = None
-    if args.viz or args.viz_save:
-        from indoorpose.viz import RerunView
-
-        view = RerunView(site, camera, save=args.viz_save)
+    fox, view = _views(args, site, camera, frames, opened, header_frame)
     print(f"track: {source.description}", file=sys.stderr)
     for warning in getattr(opened, "warnings", []):
         print(f"track: warning: {warning}", file=sys.stderr)
-    source_file = args.source if Path(args.source).is_file() else None
-    inputs = [f for f in (args.map, args.camera, source_file) if f]
-    if out_format == "bag":
-        from indoorpose.pose_bag import PoseBagWriter
-
-        if Path(args.out).suffix:  # a bag file (a ROS 2 bag folder is checked by the writer)
-            check_outputs({"--out": args.out}, inputs=inputs)
-        writer = PoseBagWriter(args.out, site, camera, images=args.bag_images, frames=frames,
-                               tf_mode=args.tf or "map-base", header_frame=header_frame)
-    else:
-        writer = TrajectoryWriter(args.out, args.out_format, inputs=inputs) if args.out else None
-    if writer is None:
-        writer = JsonLinesOut(lambda line: print(line, flush=True))
+    writer = _writer(args, out_format, site, camera, frames, header_frame)
     bar = progress_bar(None if args.realtime else (len(opened) or None), "track", "frame", quiet=args.quiet)
 
     def on_frame(tf) -> None:
@@ -194,21 +152,93 @@ def run(args) -> int:
         job.run()
     finally:
         bar.close()
-        n = job.frames
-        if args.out and job.finished and not job.complete:  # nothing selected or located: the output stays
-            print(f"track: {'no frame selected' if not n else 'no frame located'}; {args.out} not written "
-                  "(left as it was)", file=sys.stderr)
-        elif args.out and not job.finished:  # interrupted or failed: the previous output stays, the partial one named
-            partial = job.kept.get(writer)
-            kept = f"{writer.n_written} poses kept in {partial}" if partial else "nothing written"
-            print(f"track: stopped after {n} frames; {args.out} left as it was; {kept}", file=sys.stderr)
-        if fox and not job.finished and job.kept.get(fox):
-            print(f"track: the Foxglove recording so far is kept in {job.kept[fox]}", file=sys.stderr)
+        _say_what_was_kept(args, job, writer, fox)
+    return _report(args, job, writer, source, out_format)
+
+
+def _camera(args, opened):
+    """``--camera``, else the bag's CameraInfo (said), else an error."""
+    from indoorpose.camera import Camera
+    from indoorpose.sources import BagSource
+
+    if args.camera:
+        return Camera.load(args.camera)
+    if isinstance(opened, BagSource):
+        camera = opened.camera_info()
+        print(f"track: camera from the bag's CameraInfo: fx {camera.fx:.1f}, fy {camera.fy:.1f}, cx {camera.cx:.1f}, "
+              f"cy {camera.cy:.1f} px, {len(camera.dist)} distortion coefficients", file=sys.stderr)
+        return camera
+    raise ValueError("--camera CAMERA.yaml is needed (only a bag with a sensor_msgs/CameraInfo topic gives it)")
+
+
+def _views(args, site, camera, frames, opened, header_frame):
+    """The live views asked for: ``(FoxgloveView or None, RerunView or None)``."""
+    from indoorpose.cli._common import check_outputs
+
+    if (args.port is not None or args.foxglove_host) and not args.foxglove:
+        raise ValueError("--port and --foxglove-host set the --foxglove server; add --foxglove")
+    fox = view = None
+    if args.foxglove or args.foxglove_mcap:
+        from indoorpose.foxglove_view import FoxgloveView
+
+        if args.foxglove_mcap:
+            check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out},
+                          inputs=[f for f in (args.map, args.camera, args.source) if f])
+        host = args.foxglove_host or "127.0.0.1"
+        fox = FoxgloveView(site, camera, port=(8765 if args.port is None else args.port) if args.foxglove else None,
+                           host=host, mcap=args.foxglove_mcap, frames=frames, tf_mode=args.tf or "map-base",
+                           header_frame=header_frame)
+        if fox.port is not None:
+            print(f"track: Foxglove: open ws://{host}:{fox.port} in Foxglove (Open connection > Foxglove WebSocket)"
+                  + ("" if args.realtime or opened.live else "; --realtime replays at the source's rate"),
+                  file=sys.stderr)
+    if args.viz or args.viz_save:
+        from indoorpose.viz import RerunView
+
+        view = RerunView(site, camera, save=args.viz_save)
+    return fox, view
+
+
+def _writer(args, out_format, site, camera, frames, header_frame):
+    """The ``--out`` writer (trajectory or bag), or JSON lines on stdout."""
+    from indoorpose.cli._common import check_outputs
+    from indoorpose.track import JsonLinesOut, TrajectoryWriter
+
+    source_file = args.source if Path(args.source).is_file() else None
+    inputs = [f for f in (args.map, args.camera, source_file) if f]
+    if out_format == "bag":
+        from indoorpose.pose_bag import PoseBagWriter
+
+        if Path(args.out).suffix:  # a bag file (a ROS 2 bag folder is checked by the writer)
+            check_outputs({"--out": args.out}, inputs=inputs)
+        return PoseBagWriter(args.out, site, camera, images=args.bag_images, frames=frames,
+                             tf_mode=args.tf or "map-base", header_frame=header_frame)
+    if args.out:
+        return TrajectoryWriter(args.out, args.out_format, inputs=inputs)
+    return JsonLinesOut(lambda line: print(line, flush=True))
+
+
+def _say_what_was_kept(args, job, writer, fox) -> None:
+    """After a run that wrote nothing, or stopped: which outputs stayed as they were, which partial ones were kept."""
+    n = job.frames
+    if args.out and job.finished and not job.complete:  # nothing selected or located: the output stays
+        print(f"track: {'no frame selected' if not n else 'no frame located'}; {args.out} not written "
+              "(left as it was)", file=sys.stderr)
+    elif args.out and not job.finished:  # interrupted or failed: the previous output stays, the partial one named
+        partial = job.kept.get(writer)
+        kept = f"{writer.n_written} poses kept in {partial}" if partial else "nothing written"
+        print(f"track: stopped after {n} frames; {args.out} left as it was; {kept}", file=sys.stderr)
+    if fox and not job.finished and job.kept.get(fox):
+        print(f"track: the Foxglove recording so far is kept in {job.kept[fox]}", file=sys.stderr)
+
+
+def _report(args, job, writer, source, out_format) -> int:
+    """The summary lines of a finished run, and the exit status."""
     n, n_failed, n_tracked, elapsed = job.frames, job.failed, job.tracked, job.elapsed_s
     complete = bool(args.out) and job.complete
     where = f" -> {args.out} ({writer.format}, {writer.n_written} poses)" if complete else ""
     if out_format == "bag" and where:
-        where += "; topics: " + ", ".join(f"{t} {n}" for t, n in writer.counts.items())
+        where += "; topics: " + ", ".join(f"{t} {c}" for t, c in writer.counts.items())
     rate = f"{n / elapsed:.1f} frames/s" if elapsed > 0 and n else "no frames"
     print(f"track: {n} frames, {n - n_failed} located, {n_failed} failed{where}", file=sys.stderr)
     print(f"track: {rate} over {elapsed:.2f} s; markers tracked in {n_tracked} frames, searched in full in "
