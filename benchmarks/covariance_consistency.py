@@ -1,8 +1,8 @@
 """Is the reported pose covariance honest? RMS of error / reported std per axis, and the mean NEES, on rendered walks
 against their truth, for the covariance model before this change (a 0.3 px a-priori sigma) and now (sigma0 pooled
-with 0.03 px, times 1.2).
+with 0.03 px, times 0.9, plus a common image-scale error of 5e-5: ``ResectionConfig``'s defaults).
 
-    python benchmarks/covariance_consistency.py [--walks 3] [--frames 180] [--json OUT]
+    python benchmarks/covariance_consistency.py [--walks 3] [--frames 180] [--first-seed 0] [--json OUT]
 
 A consistent covariance gives RMS(error / std) = 1 on every axis and a mean NEES of 6 (the 6 pose dimensions);
 the target is 0.8-1.25 per axis. Axes: position x, y, z (m) and rotation about the map's x, y, z (rad), the order
@@ -26,6 +26,8 @@ def main() -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--walks", type=int, default=3)
     p.add_argument("--frames", type=int, default=180)
+    p.add_argument("--first-seed", type=int, default=0,
+                   help="the walks' seeds start here (0-2 calibrated the defaults; 3 on are walks it never saw)")
     args = p.parse_args()
     single_core()
     from scipy.spatial.transform import Rotation
@@ -38,7 +40,7 @@ def main() -> int:
     from indoorpose.tracking import TrackerConfig
 
     models = {"before: 0.3 px prior": ResectionConfig(sigma_prior_px=0.3, prior_dof=1e12, covariance_scale=1.0),
-              "now: pooled sigma0 x 1.2": ResectionConfig()}
+              "now: pooled x 0.9 + scale 5e-5": ResectionConfig()}
 
     class Walk(FrameSource):
         def __init__(self, frames):
@@ -49,7 +51,7 @@ def main() -> int:
                 yield Frame(i, f.stamp_s, f.image, f"#{i}")
 
     rows, payload = [], []
-    for w in range(args.walks):
+    for w in range(args.first_seed, args.first_seed + args.walks):
         noise = (2.0, 4.0) if w % 2 == 0 else (1.0, 6.0)
         site, cam, frames = bc129_walk(args.frames, np.random.default_rng(w), noise_range=noise)
         print(f"walk {w}: {len(frames)} frames rendered", file=sys.stderr)

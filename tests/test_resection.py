@@ -119,8 +119,11 @@ def test_covariance_matches_monte_carlo_spread():
     rng = np.random.default_rng(2)
     world, clean, R, S = _scene(rng, 25)
     centres, predicted = [], []
+    # independent pixel noise: the model's k = 1 and no common scale error (the defaults, k = 0.9 and 5e-5, are
+    # calibrated on rendered walks, whose corner errors are partly common to the image)
+    cfg = ResectionConfig(covariance_scale=1.0, scale_sigma_rel=0.0)
     for _ in range(300):
-        res = resect(world, clean + rng.normal(0, 0.5, clean.shape), CAM, weighting="unit")
+        res = resect(world, clean + rng.normal(0, 0.5, clean.shape), CAM, weighting="unit", config=cfg)
         centres.append(res.camera_center)
         predicted.append(np.diag(res.covariance)[:3])
     empirical = np.var(np.array(centres), axis=0)
@@ -381,3 +384,24 @@ def test_initial_pose_must_be_finite():
     world, pixels, R, S = _scene(rng, 10)
     with pytest.raises(ValueError, match="initial_pose"):
         resect(world, pixels, CAM, initial_pose=(R, [np.nan, 0, 0]))
+
+
+def test_a_common_image_scale_error_is_in_the_covariance():
+    # x -> (1 + e) x about the principal point, e ~ N(0, sigma^2): the Monte Carlo spread of the pose matches the
+    # covariance's scale term (no pixel noise, so that only that term is left)
+    rng = np.random.default_rng(12)
+    world, clean, R, S = _scene(rng, 25)
+    sigma = 2e-3
+    cfg = ResectionConfig(covariance_scale=1.0, scale_sigma_rel=sigma, sigma_prior_px=0.0, prior_dof=0.0)
+    pp = np.array([CAM.cx, CAM.cy])
+    centres = []
+    for _ in range(300):
+        e = rng.normal(0, sigma)
+        ideal = CAM.undistort_points(clean)
+        scaled = pp + (1 + e) * (ideal - pp)
+        res = resect(world, CAM.project_camera_points(np.column_stack([
+            (scaled - pp) / [CAM.fx, CAM.fy], np.ones(len(scaled))])), CAM, weighting="unit", config=cfg)
+        centres.append(res.camera_center)
+    predicted = np.diag(resect(world, clean, CAM, weighting="unit", config=cfg).covariance)[:3]
+    ratio = predicted / np.var(np.array(centres), axis=0)
+    assert np.all((ratio > 0.75) & (ratio < 1.33)), ratio

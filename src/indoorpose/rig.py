@@ -233,7 +233,8 @@ class RigLocalizer:
                                         min_scale_px=cfg.resection.min_scale_px,
                                         sigma_prior_px=cfg.resection.sigma_prior_px,
                                         prior_dof=cfg.resection.prior_dof,
-                                        covariance_scale=cfg.resection.covariance_scale)
+                                        covariance_scale=cfg.resection.covariance_scale,
+                                        scale_sigma_rel=cfg.resection.scale_sigma_rel)
             if sol.ok and (best is None or sol.sigma0 < best.sigma0):
                 best = sol
         if best is None:

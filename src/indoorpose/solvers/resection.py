@@ -50,7 +50,8 @@ from indoorpose.geometry import (
 )
 from indoorpose.solvers.result import Result
 
-__all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric", "covariance_sigma"]
+__all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric", "covariance_sigma",
+           "image_scale_covariance"]
 
 Weighting = Literal["unit", "tukey"]
 Start = Literal["pnp", "centroid"]
@@ -92,9 +93,16 @@ class ResectionConfig:
     prior_dof : float
         The weight of ``sigma_prior_px`` in that pool, in degrees of freedom (0: sigma0 alone).
     covariance_scale : float
-        ``covariance = (covariance_scale * s)^2 (A^T P A)^-1``: the corner errors are not independent (the corners
-        of one marker share part of their error, which the fit absorbs into the pose and sigma0 does not see);
-        1.2 is calibrated on rendered walks against their truth (``benchmarks/covariance_consistency.py``).
+        ``k`` in ``covariance = (k s)^2 (A^T P A)^-1 + sigma_scale^2 q q^T``.
+    scale_sigma_rel : float
+        ``sigma_scale``: the relative standard deviation of the image scale, an error common to every point of the
+        image (``x -> (1 + e) x`` about the principal point): the focal length's calibration uncertainty, and the
+        coherent part of the corner errors, which the residuals cannot show (the fit absorbs it into the camera's
+        distance, so that it does not shrink as markers are added). ``q = (A^T P A)^-1 A^T P x``, ``x`` the
+        observations. With ``k`` = 0.9 and 5e-5 (0.05 px at 1000 px from the principal point) the covariance
+        matches the error of rendered walks against their truth on every axis
+        (``benchmarks/covariance_consistency.py``); give your calibration's fx standard deviation / fx here when
+        it is larger.
     ambiguity_ratio : float
         For coplanar points both IPPE poses are adjusted; if the worse one's cost per degree
         of freedom is within this factor of the better one's, the result carries a warning.
@@ -122,7 +130,8 @@ class ResectionConfig:
     min_scale_px: float = 1e-3
     sigma_prior_px: float = 0.03
     prior_dof: float = 4.0
-    covariance_scale: float = 1.2
+    covariance_scale: float = 0.9
+    scale_sigma_rel: float = 5e-5
     ambiguity_ratio: float = 4.0
     lmeds_max_points: int = 15
     weak_geometry_ratio: float = 0.02
@@ -798,10 +807,34 @@ def covariance_sigma(sigma0: float, dof: int, sigma_prior_px: float, prior_dof: 
     return float(covariance_scale * np.sqrt(s2))
 
 
+def image_scale_covariance(N_inv: NDArray[np.float64], A: NDArray[np.float64], weights: NDArray[np.float64],
+                           obs: NDArray[np.float64], sigma_rel: float) -> NDArray[np.float64]:
+    """The pose covariance (6, 6) of an error common to the whole image scale, ``obs -> (1 + e) obs`` with
+    ``e ~ N(0, sigma_rel^2)`` (see :class:`ResectionConfig`): ``sigma_rel^2 q q^T``, ``q = N^-1 A^T P obs``.
+
+    Parameters
+    ----------
+    N_inv : ndarray, shape (6, 6)
+        ``(A^T P A)^-1``.
+    A : ndarray, shape (2 n, 6)
+    weights : ndarray, shape (2 n,)
+        ``P``'s diagonal.
+    obs : ndarray, shape (2 n,)
+        The observations, pixels from the principal point.
+    sigma_rel : float
+    """
+    if not sigma_rel:
+        return np.zeros((6, 6))
+    # q = N^-1 A^T P x: the parameters' response to a unit change of the image scale
+    q = N_inv @ (A.T @ (weights * obs))
+    return sigma_rel**2 * np.outer(q, q)
+
+
 def _precision(P, obs, best: _Solution, cfg: ResectionConfig):
     """sigma0 (px), the covariance (6, 6) and a weak-geometry warning of a solution; a reason string when singular.
 
-    ``covariance = (k s)^2 (A^T P A)^-1``, ``s^2 = (dof sigma0^2 + nu0 sigma_prior^2) / (dof + nu0)``.
+    ``covariance = (k s)^2 (A^T P A)^-1 + sigma_scale^2 q q^T``, ``s^2 = (dof sigma0^2 + nu0 sigma_prior^2) /
+    (dof + nu0)``.
     """
     from indoorpose.solvers._resection_core import normal_matrix
 
@@ -816,8 +849,13 @@ def _precision(P, obs, best: _Solution, cfg: ResectionConfig):
     dof = int(np.count_nonzero(w > 0)) - 6
     sigma0 = float(np.sqrt(np.sum(Pw * v.reshape(-1) ** 2) / dof)) if dof > 0 else float("nan")
     k_s = covariance_sigma(sigma0, dof, cfg.sigma_prior_px, cfg.prior_dof, cfg.covariance_scale)
-    # C = (k s)^2 (A^T P A)^-1
-    covariance = k_s**2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
+    if dof > 0:
+        Ni = np.linalg.inv(N)
+        # C = (k s)^2 (A^T P A)^-1 + sigma_scale^2 q q^T
+        covariance = k_s**2 * Ni + image_scale_covariance(Ni, J.reshape(-1, 6), Pw, obs.reshape(-1),
+                                                          cfg.scale_sigma_rel)
+    else:
+        covariance = np.full((6, 6), np.nan)
     warnings = []
     if dof > 0:
         pos_spread = float(np.sqrt(np.sum(np.diag(covariance)[:3])))

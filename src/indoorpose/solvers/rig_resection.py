@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from indoorpose.solvers.resection import covariance_sigma
+from indoorpose.solvers.resection import covariance_sigma, image_scale_covariance
 from indoorpose.solvers.result import Result
 from indoorpose.solvers.robust import tukey_weight
 
@@ -123,7 +123,8 @@ def resect_rig_normalized(
     min_scale_px: float = 0.5,
     sigma_prior_px: float = 0.03,
     prior_dof: float = 4.0,
-    covariance_scale: float = 1.2,
+    covariance_scale: float = 0.9,
+    scale_sigma_rel: float = 5e-5,
     max_iterations: int = 60,
 ) -> RigResection:
     """Gauss-Newton / Tukey IRLS from a start pose.
@@ -141,9 +142,10 @@ def resect_rig_normalized(
         Seed 000's c (6-12).
     min_scale_px : float
         Floor of ``c x MAD``.
-    sigma_prior_px, prior_dof, covariance_scale : float
+    sigma_prior_px, prior_dof, covariance_scale, scale_sigma_rel : float
         The covariance model, as :class:`indoorpose.solvers.ResectionConfig`'s
-        (:func:`~indoorpose.solvers.resection.covariance_sigma`).
+        (:func:`~indoorpose.solvers.resection.covariance_sigma`,
+        :func:`~indoorpose.solvers.resection.image_scale_covariance`, each camera's scale error taken as one).
     max_iterations : int
 
     Returns
@@ -208,7 +210,12 @@ def resect_rig_normalized(
     dof = 2 * n_used - 6
     sigma0 = math.sqrt(float(Pw @ r.reshape(-1) ** 2) / dof) if dof > 0 else float("nan")
     k_s = covariance_sigma(sigma0, dof, sigma_prior_px, prior_dof, covariance_scale)
-    cov = k_s**2 * np.linalg.inv(N) if dof > 0 else np.full((6, 6), np.nan)
+    if dof > 0:
+        Ni = np.linalg.inv(N)
+        obs = np.concatenate([(v.normalized_points * [v.fx, v.fy]).reshape(-1) for v in views])
+        cov = k_s**2 * Ni + image_scale_covariance(Ni, A, Pw, obs, scale_sigma_rel)
+    else:
+        cov = np.full((6, 6), np.nan)
     # the parameters are (rotation, position); results give the position first
     order = [3, 4, 5, 0, 1, 2]
     cov = cov[np.ix_(order, order)]
