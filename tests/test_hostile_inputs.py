@@ -232,7 +232,7 @@ def test_map_coordinates_of_1e308_are_refused_and_stdout_stays_json(tmp_path):
 @pytest.mark.parametrize("n, planar", [(30, False), (4, True), (8, True)])
 def test_resection_far_from_the_origin_matches_the_local_solution(n, planar):
     # without a local frame one tag 1000 km out was off by 4 mm and 8 coplanar points by 13 mm
-    from indoorpose.solvers.resection import resect
+    from indoorpose.solvers.resection import ResectionConfig, resect
 
     rng = np.random.default_rng(5)
     cam = Camera(900.0, 900.0, 640.0, 360.0, width=1280, height=720)
@@ -245,12 +245,14 @@ def test_resection_far_from_the_origin_matches_the_local_solution(n, planar):
     C = np.array([0.1, -0.2, 0.3])
     uv, _ = cv2.projectPoints(P, cv2.Rodrigues(R)[0], -R @ C, cam.K, None)
     uv = uv.reshape(-1, 2) + rng.normal(0, 0.3, (n, 2))
-    near = resect(P, uv, cam)
+    # the a-priori corner noise of these data (0.3 px) in the covariance: with 8 points a sigma0 drawn low would
+    # otherwise make the check below fail by chance (the defaults are calibrated on rendered walks, 0.03 px)
+    near = resect(P, uv, cam, config=ResectionConfig(sigma_prior_px=0.3, prior_dof=10))
     std = np.sqrt(np.diag(near.covariance)[:3])
     assert near.ok and np.all(np.abs(near.camera_center - C) < 4 * std + 1e-3)  # a small target: weak, as it says
     for off in (1e5, 1e6, 9.9e6):  # UTM-sized coordinates
         o = np.array([off, 0.7 * off, 12.0])
-        far = resect(P + o, uv, cam)
+        far = resect(P + o, uv, cam, config=ResectionConfig(sigma_prior_px=0.3, prior_dof=10))
         assert far.ok
         np.testing.assert_allclose(far.camera_center - o, near.camera_center, atol=1e-5)
         np.testing.assert_allclose(far.R_world_to_cam, near.R_world_to_cam, atol=1e-7)
