@@ -438,3 +438,27 @@ def test_quaternion_from_matrix_matches_scipy(seed):
     assert q[3] >= 0 and abs(np.linalg.norm(q) - 1) < 1e-12
     np.testing.assert_allclose(q if np.dot(q, ref) >= 0 else -q, ref, atol=1e-9)
     np.testing.assert_allclose(matrix_from_quaternion(q), R, atol=1e-12)
+
+
+def test_camera_info_p_is_the_rectified_projection():
+    import cv2
+
+    from indoorpose._io.bags import MessageBuilder
+    from indoorpose.camera import Camera
+    from indoorpose.ros_messages import camera_info
+
+    cam = Camera(1256.0, 1252.0, 694.0, 373.0, (-0.18, 0.09, 0.0008, -0.0006, -0.015), 1296, 730)
+    types = MessageTypes()
+    b = MessageBuilder(types.typestore)
+    info = camera_info(b, cam, b.header(1.0, "camera_optical_frame"), 1296, 730)
+    P = np.asarray(info.p).reshape(3, 4)
+    Kp, _ = cv2.getOptimalNewCameraMatrix(cam.K, cam.dist_coeffs, (1296, 730), 0.0)
+    np.testing.assert_allclose(P[:, :3], Kp)
+    assert not np.allclose(P[:, :3], cam.K)  # a distorted camera's P is not [K | 0]
+    pin = Camera(1256.0, 1252.0, 694.0, 373.0, (), 1296, 730)
+    np.testing.assert_allclose(pin.rectified_projection(), np.hstack([pin.K, np.zeros((3, 1))]))
+    # the rectified topic then reads that P back as its camera, without distortion
+    from indoorpose.sources import camera_from_info
+
+    rect, warn = camera_from_info(info, "/camera/image_rect", "test")
+    assert rect.fx == P[0, 0] and not rect.has_distortion and warn

@@ -334,6 +334,19 @@ class Camera:
             scale = np.where(theta_d > 1e-12, np.tan(theta) / theta_d, 1.0)
         return np.column_stack([xd * scale, yd * scale])
 
+    def rectified_projection(self, width: int | None = None, height: int | None = None) -> NDArray[np.float64]:
+        """CameraInfo's ``P`` (3, 4): the projection of the rectified image, as ROS's camera_calibration writes it:
+        ``[K | 0]`` without distortion, else OpenCV's optimal new camera matrix with alpha 0 (only valid pixels;
+        ``cv2.fisheye``'s with balance 0 for a fisheye) for the image size (default: the camera's)."""
+        size = (int(width or self.width or 2 * self.cx + 1), int(height or self.height or 2 * self.cy + 1))
+        Kp = self.K
+        if self.has_distortion and self.model == "equidistant":
+            Kp = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(self.K, np.asarray(self.dist, float), size,
+                                                                        np.eye(3), balance=0.0)
+        elif self.has_distortion:
+            Kp, _ = cv2.getOptimalNewCameraMatrix(self.K, self.dist_coeffs, size, 0.0)
+        return np.hstack([np.asarray(Kp, float), np.zeros((3, 1))])
+
     def opencv_inputs(self, pixels: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(points, K, dist)`` to give OpenCV's pinhole functions (``solvePnP``, ``undistortPoints``) for detected
         ``pixels`` (N, 2): the pixels and this camera's K and coefficients; for a fisheye lens, which those functions
@@ -368,7 +381,8 @@ class Camera:
             FileStorage YAML (``camera_matrix``, ``distortion_coefficients``, ``image_width``,
             ``image_height``), as ``cv2.FileStorage`` reads it; ``ros``: the ``camera_info`` YAML of ROS's
             camera_calibration (``distortion_model`` plumb_bob for up to 5 coefficients,
-            rational_polynomial for 8; ``projection_matrix`` is ``[K | 0]``, i.e. for the distorted image).
+            rational_polynomial for 8, equidistant for a fisheye; ``projection_matrix`` is the rectified image's,
+            :meth:`rectified_projection`).
         name : str
             ``camera_name`` in the ROS file.
         """
@@ -405,7 +419,7 @@ class Camera:
     def to_ros_dict(self, name: str = "camera") -> dict:
         """The ROS ``camera_info`` calibration file as a dict (see :meth:`save`)."""
         model, d = self.ros_distortion()
-        P = np.hstack([self.K, np.zeros((3, 1))])
+        P = self.rectified_projection()
         out: dict = {}
         if self.width is not None and self.height is not None:
             out.update(image_width=self.width, image_height=self.height)

@@ -48,7 +48,7 @@ from indoorpose._io.bags import MessageBuilder, stamp_ns
 from indoorpose.annotate import USE_COLORS_BGR, marker_use
 from indoorpose.camera import Camera
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
-from indoorpose.ros_messages import pose_message, rectified_projection, tf_message
+from indoorpose.ros_messages import pose_message, tf_message
 from indoorpose.sitemap import SiteMap
 
 __all__ = ["FoxgloveView", "FOXGLOVE_TOPICS"]
@@ -286,7 +286,7 @@ class FoxgloveView:
         return self.fm.CameraCalibration(
             timestamp=ts, frame_id=self.camera_frame, width=int(width), height=int(height), distortion_model=model,
             D=d, K=[float(v) for v in cam.K.ravel()], R=[float(v) for v in np.eye(3).ravel()],
-            P=[float(v) for v in rectified_projection(cam, width, height).ravel()])
+            P=[float(v) for v in cam.rectified_projection(width, height).ravel()])
 
     def _annotations(self, ts, res, use):
         fm = self.fm

@@ -8,7 +8,6 @@ filters read as "unknown").
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
@@ -17,8 +16,7 @@ from indoorpose.camera import Camera
 from indoorpose.robot_frames import FixOutput
 from indoorpose.sitemap import SiteMap
 
-__all__ = ["UNKNOWN_VARIANCE", "ros_covariance", "pose_message", "tf_message", "marker_array", "camera_info",
-           "rectified_projection"]
+__all__ = ["UNKNOWN_VARIANCE", "ros_covariance", "pose_message", "tf_message", "marker_array", "camera_info"]
 
 #: written for a variance the solver does not give
 UNKNOWN_VARIANCE = 1e6
@@ -80,27 +78,14 @@ def marker_array(b, site: SiteMap, stamp_s: float, map_frame: str):
     return b.message("visualization_msgs/msg/MarkerArray", markers=out)
 
 
-def rectified_projection(camera: Camera, width: int, height: int) -> NDArray[np.float64]:
-    """CameraInfo's ``P`` (3, 4): the projection of the rectified image, as ROS's camera_calibration writes it:
-    ``[K | 0]`` without distortion, else OpenCV's optimal new camera matrix with alpha 0 (only valid pixels)."""
-    _, d = camera.ros_distortion()
-    Kp = camera.K
-    if np.any(np.asarray(d, float) != 0) and camera.model == "equidistant":
-        Kp = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(camera.K, np.asarray(d, float),
-                                                                    (int(width), int(height)), np.eye(3), balance=0.0)
-    elif np.any(np.asarray(d, float) != 0):
-        Kp, _ = cv2.getOptimalNewCameraMatrix(camera.K, np.asarray(d, float), (int(width), int(height)), 0.0)
-    return np.hstack([Kp, np.zeros((3, 1))])
-
-
 def camera_info(b, camera: Camera, header, width: int, height: int):
     """``sensor_msgs/CameraInfo`` of a camera (plumb_bob or rational_polynomial).
 
-    ``P``: :func:`rectified_projection`.
+    ``P``: :meth:`~indoorpose.camera.Camera.rectified_projection`.
     """
     model, d = camera.ros_distortion()
     fields = {"k": camera.K.ravel(), "d": np.array(d, float), "r": np.eye(3).ravel(),
-              "p": rectified_projection(camera, width, height).ravel()}
+              "p": camera.rectified_projection(width, height).ravel()}
     if b.ros1:
         fields = {k.upper(): v for k, v in fields.items()}
     return b.message("sensor_msgs/msg/CameraInfo", header=header, width=int(width), height=int(height),

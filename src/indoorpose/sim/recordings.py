@@ -92,6 +92,7 @@ def write_ros2_bag(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]],
     from scipy.spatial.transform import Rotation
 
     from indoorpose._io.bags import BagWriter, stamp_ns
+    from indoorpose.ros_messages import camera_info
 
     path = Path(path)
     info_topic = topic.rsplit("/", 1)[0] + "/camera_info"
@@ -114,11 +115,7 @@ def write_ros2_bag(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]],
             w.write(topic + "/compressed", ns, w.message("sensor_msgs/msg/CompressedImage", header=header,
                                                          format="png", data=buf.ravel()))
             if camera is not None:
-                model, d = camera.ros_distortion()
-                w.write(info_topic, ns, w.message(
-                    "sensor_msgs/msg/CameraInfo", header=header, width=img.shape[1], height=img.shape[0],
-                    distortion_model=model, k=camera.K.ravel(),
-                    d=np.array(d, float), r=np.eye(3).ravel(), p=np.hstack([camera.K, np.zeros((3, 1))]).ravel()))
+                w.write(info_topic, ns, camera_info(w, camera, header, img.shape[1], img.shape[0]))
             if truth is not None:
                 w.write(TRUTH_TOPIC, ns, w.message("geometry_msgs/msg/PoseStamped", header=w.header(t, "map"),
                                                    pose=w.pose(pos[k], quat[k])))
