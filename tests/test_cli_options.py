@@ -151,6 +151,7 @@ COMMANDS = {
             "--strict": "test_tracking.py::test_a_corrupt_frame_in_the_middle_through_the_cli",
             "--viz": "test_cli_options.py::test_track_viz_opens_the_live_view",
             "--viz-save": "test_track.py::test_viz_recording",
+            "--map-health": "test_maphealth.py::test_track_map_health_and_map_check_of_its_records_agree",
         },
     },
     "survey": {

@@ -78,10 +78,15 @@ class TrackedFrame:
     stamp_ns: int | None = None
 
     def record(self) -> dict:
-        """The frame's JSON-lines record: ``t``, ``frame``, ``detection``, ``detection_note`` and the ``locate``
-        record."""
+        """The frame's JSON-lines record: ``t``, ``frame``, ``detection``, ``detection_note``, the ``locate``
+        record, and ``detections`` (every marker found: family, id, centre and corners in pixels, what
+        ``indoorpose map check`` reads back)."""
         return {"t": round(self.stamp_s, 9), "frame": self.index, "detection": self.detection,
-                "detection_note": self.why_full, **self.result.to_dict()}
+                "detection_note": self.why_full, **self.result.to_dict(),
+                "detections": [{"family": d.family, "id": int(d.id),
+                                "center": [round(float(v), 3) for v in d.center],
+                                "corners": [[round(float(x), 3), round(float(y), 3)] for x, y in d.corners]}
+                               for d in self.result.detections]}
 
 
 def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig | None = None,

@@ -15,6 +15,7 @@ from indoorpose.cli import (
     experiment_parser,
     fuse_parser,
     locate_parser,
+    map_parser,
     markers_parser,
     omniview_parser,
     plot_parser,
@@ -53,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
                    retrieval_parser, robot_parser, fuse_parser, calibrate_parser,
                    simulate_parser, track_parser, evaluate_parser, plot_parser,
-                   survey_parser, ros2_parser):
+                   survey_parser, ros2_parser, map_parser):
         module.add_parser(sub)
     return parser
 

@@ -81,6 +81,10 @@ def _add_walk(ssub) -> None:
     w.add_argument("--video", action="store_true", help="also walk.mp4 (MPEG-4, the frames at --fps)")
     w.add_argument("--bag", action="store_true",
                    help="also bag/, a ROS 2 bag: /camera/image_raw (mono8) and /camera/image_raw/compressed")
+    w.add_argument("--changed", action="store_true",
+                   help="the room as found after its survey: 4 tags moved (2, 4, 8, 15 cm, the last turned 10 deg), "
+                        "2 taken down, 3 new ones put up; site.yaml stays the survey, changes.json holds the truth "
+                        "(for 'indoorpose map check')")
     add_quiet(w)
     w.set_defaults(run=run_walk)
 
@@ -235,8 +239,10 @@ def run_walk(args) -> int:
     out = Path(args.out)
     (out / "frames").mkdir(parents=True, exist_ok=True)
     bar = progress_bar(args.frames, "render", "frame", quiet=args.quiet)  # a bar on a terminal, lines in a log
+    changes = _changes(args.seed) if args.changed else None
     site, cam, frames = bc129_walk(args.frames, np.random.default_rng(args.seed), fps=args.fps,
-                                   noise_range=(low, high), progress=lambda: bar.update(1))
+                                   noise_range=(low, high), progress=lambda: bar.update(1),
+                                   world=changes.world if changes else None)
     bar.close()
     t0 = 1700000000.0  # stamps in the file names, as TUM RGB-D datasets name their frames
     for f in frames:
@@ -247,6 +253,9 @@ def run_walk(args) -> int:
     write_tum(out / "groundtruth.tum", *truth)
     write_euroc(out / "groundtruth_euroc.csv", *truth)  # the same truth in EuRoC's layout
     extra = []
+    if changes is not None:
+        _write_changes(out / "changes.json", changes)
+        extra.append("changes.json")
     if args.video:
         from indoorpose.sim.recordings import write_video
 
@@ -261,6 +270,34 @@ def run_walk(args) -> int:
     print(f"wrote {len(frames)} frames ({cam.width}x{cam.height}, {args.fps:g} fps, noise {low:g}-{high:g}), "
           f"site.yaml, camera.yaml, groundtruth.tum (and _euroc.csv){''.join(', ' + e for e in extra)} to {out}")
     return 0
+
+
+def _changes(seed: int):
+    """The walk's changed room: moves, removals and additions chosen among the tags the walk sees well."""
+    import numpy as np
+
+    from indoorpose.sim.map_changes import change_site
+    from indoorpose.sim.sites import bc129_site
+
+    site = bc129_site()
+    # the west (x = 0) and south (y = 0) walls, which the walk faces longest
+    pool = [m.key for m in site if m.center[0] < 0.01 or m.center[1] < 0.01]
+    return change_site(site, np.random.default_rng([seed, 35]), candidates=pool)
+
+
+def _write_changes(path, changes) -> None:
+    import json
+
+    from indoorpose._io import atomic_write_text
+
+    def pose(m):
+        return {"center": [round(float(v), 5) for v in m.center], "normal": [round(float(v), 5) for v in m.normal],
+                "up": [round(float(v), 5) for v in m.up], "size": m.size}
+
+    doc = {"moved": [{"family": k[0], "id": k[1], **pose(m)} for k, m in changes.moved.items()],
+           "removed": [{"family": k[0], "id": k[1]} for k in changes.removed],
+           "added": [{"family": k[0], "id": k[1], **pose(m)} for k, m in changes.added.items()]}
+    atomic_write_text(path, json.dumps(doc, indent=1) + "\n")
 
 
 def run_store(args) -> int:

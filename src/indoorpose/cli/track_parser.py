@@ -83,6 +83,9 @@ def add_parser(sub) -> None:
                    help="the address --foxglove binds (default 127.0.0.1, this machine; 0.0.0.0: the network)")
     p.add_argument("--foxglove-mcap", metavar="FILE.mcap", help="record the --foxglove channels to an MCAP file "
                                                                 "(with or without --foxglove)")
+    p.add_argument("--map-health", metavar="health.json",
+                   help="check the map against this run when it ends (as `indoorpose map check`: markers moved, "
+                        "missing, new) and write the verdict of every marker here")
     p.add_argument("--viz", action="store_true", help="live 3D view with rerun (pip install indoorpose[viz])")
     p.add_argument("--viz-save", metavar="FILE.rrd", help="write the rerun recording to a file instead of a viewer")
     add_solver_arguments(p)
@@ -112,6 +115,9 @@ def run(args) -> int:
     from indoorpose.track import TrackingRun, format_for
 
     if len(args.source) > 1 or args.out_dir or args.window:
+        if args.map_health:
+            raise ValueError("--map-health checks one run: give one SOURCE without --out-dir or --window (or run "
+                             "`indoorpose map check` on the trajectories' JSON lines)")
         return _run_many(args)
     used = [o for o, v in (("--scheduler", args.scheduler), ("--workers", args.workers),
                            ("--ship-inputs", args.ship_inputs)) if v]
@@ -144,7 +150,7 @@ def run(args) -> int:
         if not tf.result.ok:
             bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
 
-    sinks = [s for s in (writer, view, fox) if s is not None]
+    sinks = [s for s in (writer, view, fox, _map_health(args, site, camera)) if s is not None]
     job = TrackingRun(source, localizer, config, sinks, primary=writer if args.out else None,
                       with_images=args.bag_images or fox is not None, on_frame=on_frame,
                       on_skip=lambda f: bar.update(1))
@@ -154,6 +160,19 @@ def run(args) -> int:
         bar.close()
         _say_what_was_kept(args, job, writer, fox)
     return _report(args, job, writer, source, out_format)
+
+
+def _map_health(args, site, camera):
+    """The ``--map-health`` sink (None without the option)."""
+    if not args.map_health:
+        return None
+    from indoorpose.cli._common import check_outputs
+    from indoorpose.maphealth.report import health_table
+    from indoorpose.maphealth.sink import MapHealthSink
+
+    check_outputs({"--map-health": args.map_health, "--out": args.out, "--foxglove-mcap": args.foxglove_mcap},
+                  inputs=[f for f in (args.map, args.camera, args.source) if f])
+    return MapHealthSink(site, camera, args.map_health, say=lambda h: print(health_table(h), file=sys.stderr))
 
 
 def _camera(args, opened):

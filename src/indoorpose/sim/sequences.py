@@ -166,7 +166,8 @@ def render_sequence(
 
 
 def bc129_walk(n_frames: int, rng: np.random.Generator, *, scale: float = 1.0, fps: float = 30.0,
-               noise_range: tuple[float, float] = (2.0, 4.0), progress=None) -> tuple[SiteMap, Camera, list[SequenceFrame]]:
+               noise_range: tuple[float, float] = (2.0, 4.0), progress=None, world: SiteMap | None = None
+               ) -> tuple[SiteMap, Camera, list[SequenceFrame]]:
     """A walk around seed 002's room BC129 (its 44 tags), rendered through :func:`walk_camera`.
 
     Parameters
@@ -178,6 +179,9 @@ def bc129_walk(n_frames: int, rng: np.random.Generator, *, scale: float = 1.0, f
     fps : float
     noise_range : (float, float)
     progress : callable, optional
+    world : SiteMap, optional
+        The markers as they are on the day (rendered), when they differ from the surveyed ``site`` returned
+        (:func:`indoorpose.sim.map_changes.change_site`).
 
     Returns
     -------
@@ -185,5 +189,5 @@ def bc129_walk(n_frames: int, rng: np.random.Generator, *, scale: float = 1.0, f
     """
     site, cam = bc129_site(), walk_camera(scale)
     stamps, Rs, Cs = walk_poses(n_frames, fps, start_angle=np.pi)  # from the west wall (most tags) on
-    return site, cam, render_sequence(site, cam, stamps, Rs, Cs, rng, noise_range=noise_range, room=bc129_room(),
-                                      progress=progress)
+    return site, cam, render_sequence(world or site, cam, stamps, Rs, Cs, rng, noise_range=noise_range,
+                                      room=bc129_room(), progress=progress)

@@ -1,0 +1,151 @@
+"""A site as found some time after its survey: markers moved, removed and added, and a map with survey noise, for
+the map check's tests, benchmark and demo; and a second room (a lab) unlike BC129.
+
+The truth of every change is kept (:class:`SiteChanges`), so that what ``indoorpose map check`` reports can be
+scored against it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from indoorpose.sitemap import Marker, SiteMap
+
+__all__ = ["SiteChanges", "change_site", "survey_noise", "lab_site", "lab_room", "LAB_EXTENT_M", "DEFAULT_MOVES",
+           "marker_error"]
+
+#: (centre move m, turn deg) of the moved markers: the issue's 2, 4, 8 and 15 cm, the last also turned 10 deg
+DEFAULT_MOVES: tuple[tuple[float, float], ...] = ((0.02, 0.0), (0.04, 0.0), (0.08, 0.0), (0.15, 10.0))
+LAB_EXTENT_M = (6.0, 8.5)
+
+
+@dataclass
+class SiteChanges:
+    """What changed between the survey and the day of the run.
+
+    Attributes
+    ----------
+    world : SiteMap
+        The markers as they are now (what a renderer draws).
+    moved : dict
+        ``(family, id) -> Marker`` now, for the markers moved (their map entry holds the surveyed pose).
+    removed : list of (family, id)
+    added : dict
+        ``(family, id) -> Marker`` of markers put up after the survey (not in the map).
+    """
+
+    world: SiteMap
+    moved: dict = field(default_factory=dict)
+    removed: list = field(default_factory=list)
+    added: dict = field(default_factory=dict)
+
+
+def change_site(site: SiteMap, rng: np.random.Generator, moves=DEFAULT_MOVES, n_removed: int = 2, n_added: int = 3,
+                candidates=None, first_new_id: int = 200) -> SiteChanges:
+    """Move, remove and add markers of ``site``, chosen with ``rng``.
+
+    A moved marker slides along its wall (a direction in its plane) by the move's length and turns about its normal
+    by the move's angle; an added marker (same family and size as its neighbour) hangs beside an existing one,
+    clear of every other.
+
+    Parameters
+    ----------
+    site : SiteMap
+        The surveyed markers.
+    rng : numpy.random.Generator
+    moves : sequence of (float, float)
+        Metres and degrees, one per moved marker.
+    n_removed, n_added : int
+    candidates : sequence of (family, id), optional
+        The markers that may be moved or removed (default: all).
+    first_new_id : int
+        The added markers' ids count up from here (skipping ids in use).
+    """
+    markers = list(site)
+    pool = [m for m in markers if candidates is None or m.key in set(candidates)]
+    pick = rng.choice(len(pool), size=len(moves) + n_removed, replace=False)
+    chosen = [pool[i] for i in pick]
+    moved, removed, now = {}, [], {m.key: m for m in markers}
+    for mk, (dist, turn) in zip(chosen, moves):
+        a = rng.uniform(0, 2 * np.pi)
+        shift = dist * (math.cos(a) * mk.right + math.sin(a) * mk.up)
+        t = math.radians(turn)
+        up = math.cos(t) * mk.up + math.sin(t) * mk.right
+        new = Marker.from_geometry(mk.id, mk.family, mk.center + shift, mk.size, mk.normal, up)
+        moved[mk.key] = now[mk.key] = new
+    for mk in chosen[len(moves):]:
+        removed.append(mk.key)
+        del now[mk.key]
+    added: dict = {}
+    used_ids = {m.id for m in markers}
+    next_id = first_new_id
+    for _ in range(n_added):
+        for _try in range(200):
+            base = markers[int(rng.integers(len(markers)))]
+            off = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 0.6) * base.right + rng.uniform(-0.3, 0.3) * base.up
+            c = base.center + off
+            clear = all(np.linalg.norm(c - o.center) > 1.6 * max(o.size, base.size) for o in now.values())
+            if clear and 0.3 < c[2] < 2.6:
+                break
+        while next_id in used_ids:
+            next_id += 1
+        new = Marker.from_geometry(next_id, base.family, c, base.size, base.normal, base.up)
+        used_ids.add(next_id)
+        added[new.key] = now[new.key] = new
+    return SiteChanges(SiteMap(list(now.values()), name=site.name + " (as found)"), moved, removed, added)
+
+
+def survey_noise(site: SiteMap, sigma_m: float, rng: np.random.Generator) -> SiteMap:
+    """The map as a survey with ``sigma_m`` per axis on each marker's centre gives it (its rotation: the same at its
+    half side, about each axis)."""
+    out = []
+    for mk in site:
+        w = rng.normal(0.0, sigma_m / (mk.size / 2), 3)
+        th = float(np.linalg.norm(w))
+        axis = w / th if th > 0 else np.array([0.0, 0.0, 1.0])
+        Kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        Rw = np.eye(3) + math.sin(th) * Kx + (1 - math.cos(th)) * Kx @ Kx
+        out.append(Marker.from_geometry(mk.id, mk.family, mk.center + rng.normal(0.0, sigma_m, 3), mk.size,
+                                        Rw @ mk.normal, Rw @ mk.up))
+    return SiteMap(out, name=site.name + f" (surveyed, {1000 * sigma_m:g} mm)")
+
+
+def lab_site(size: float = 0.15, family: str = "apriltag_36h11") -> SiteMap:
+    """A second room, a 6 x 8.5 m lab: 34 tags (ids 0-33) on its four walls, alternately at 1.25 and 1.85 m, about
+    1.1 m apart."""
+    xmax, ymax = LAB_EXTENT_M
+    markers, i = [], 0
+    walls = (
+        (np.array([0.0, 1.0, 0.0]), [1.0, 0.0, 0.0], lambda s: (0.0, s), ymax),
+        (np.array([1.0, 0.0, 0.0]), [0.0, -1.0, 0.0], lambda s: (s, ymax), xmax),
+        (np.array([0.0, -1.0, 0.0]), [-1.0, 0.0, 0.0], lambda s: (xmax, ymax - s), ymax),
+        (np.array([-1.0, 0.0, 0.0]), [0.0, 1.0, 0.0], lambda s: (xmax - s, 0.0), xmax),
+    )
+    for _, normal, at, length in walls:
+        n = int(length // 1.1)
+        for k in range(n):
+            s = (k + 0.5) * length / n
+            x, y = at(s)
+            z = 1.25 if (i % 2 == 0) else 1.85
+            markers.append(Marker.from_geometry(i, family, [x, y, z], size, normal, [0.0, 0.0, 1.0]))
+            i += 1
+    return SiteMap(markers, name="lab (second room)")
+
+
+def lab_room():
+    """The lab's walls for rendering (height 3 m)."""
+    from indoorpose.sim.render import Room
+
+    return Room((0.0, LAB_EXTENT_M[0]), (0.0, LAB_EXTENT_M[1]), (0.0, 3.0), floor_grey=140.0)
+
+
+def marker_error(a: Marker, b: Marker) -> tuple[float, float]:
+    """Centre distance (m) and angle (deg) between two poses of a marker."""
+    Qa = np.column_stack([a.right, a.up, a.normal])
+    Qb = np.column_stack([b.right, b.up, b.normal])
+    c = float(np.clip((np.trace(Qa.T @ Qb) - 1) / 2, -1, 1))
+    return float(np.linalg.norm(a.center - b.center)), math.degrees(math.acos(c))
+
