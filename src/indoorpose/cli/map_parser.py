@@ -12,8 +12,8 @@ __all__ = ["add_parser", "add_map_check_arguments", "map_check_config", "run_che
 def add_map_check_arguments(p) -> None:
     """The options of the check itself (``map check``; ``track --map-health`` takes the same)."""
     p.add_argument("--map-sigma", type=float_in(0, 1), default=0.002, metavar="M",
-                   help="standard deviation of a surveyed marker centre per axis, metres (default 0.002): moves "
-                        "within it are not reported")
+                   help="standard deviation of each surveyed marker corner per axis, metres (default 0.002): moves "
+                        "within what the corners say are not reported")
     p.add_argument("--alpha", type=float_in(0, 0.5, low_open=True), default=1e-3, metavar="P",
                    help="false-alarm rate of 'moved' and 'missing' per marker (default 0.001)")
     p.add_argument("--size", type=float_in(0, 10, low_open=True), metavar="M",

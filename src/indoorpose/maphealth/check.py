@@ -33,11 +33,12 @@ from indoorpose.maphealth.adjust import (
     camera_jacobian,
     displacement_test,
     leave_one_out,
-    marker_jacobian,
     project_ideal,
     rotation_exp,
+    skew,
 )
 from indoorpose.maphealth.evidence import POINT_NAMES, FrameEvidence
+from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import Marker, SiteMap
 
 __all__ = ["MapCheckConfig", "MarkerHealth", "MapHealth", "check_map", "STATUSES"]
@@ -57,8 +58,8 @@ class MapCheckConfig:
     suspect_alpha : float
         A marker whose displacement test gives a p-value below this (and not below ``alpha``) is ``suspect``.
     map_sigma_m : float
-        Standard deviation of a surveyed marker centre, per axis, metres (a marker's rotation: the same at its
-        half side). Displacements within it are not moves.
+        Standard deviation of each surveyed corner (a coded target: its centre), per axis, metres: the marker's
+        pose is known to what four such corners give. Displacements within it are not moves.
     min_frames : int
         Frames (with a pose without the marker) needed for a verdict on a marker, or to add a new one.
     min_other_markers : int
@@ -344,9 +345,9 @@ class _Run:
         self.sigma_px = float(cfg.sigma_px if cfg.sigma_px is not None else max(sig, 0.05))
         JtJ = self.w[:, None, None] * np.einsum("pai,paj->pij", J, J)
         Jtr = self.w[:, None] * np.einsum("pai,pa->pi", J, r)
-        # a survey error e_j of marker j moves a frame's pose by N^-1 T_j e_j, T_j = sum over its points w J^T G
-        G = marker_jacobian(R, X, self.points[self.mi, 4], D)
-        JtG = self.w[:, None, None] * np.einsum("pai,paj->pij", J, G)
+        # a survey error e_k of a marker point X_k moves the frame's pose by N^-1 T_k e_k, T_k = w_k J_k^T (duv/dX_k)
+        E = D @ R
+        JtE = self.w[:, None, None] * np.einsum("pai,paj->pij", J, E)
         N_f, g_f = np.zeros((F, 6, 6)), np.zeros((F, 6))
         np.add.at(N_f, self.fi, JtJ)
         np.add.at(g_f, self.fi, Jtr)
@@ -358,8 +359,8 @@ class _Run:
         np.add.at(N_p, inv, JtJ)
         np.add.at(g_p, inv, Jtr)
         np.maximum.at(w_p, inv, self.w)
-        T_p = np.zeros((P, 6, 6))
-        np.add.at(T_p, inv, JtG)
+        T_p = np.zeros((P, 5, 6, 3))
+        np.add.at(T_p, (inv, self.pi), JtE)
         pf, pm = uniq // M, uniq % M
         self.pair_T = T_p
         self.pair_index = np.full((F, M), -1)
@@ -386,26 +387,31 @@ class _Run:
         order = np.argsort(inv, kind="stable")
         starts = np.searchsorted(inv[order], np.arange(P))
         self.pair_points = np.split(order, starts[1:])
-        s = cfg.map_sigma_m
-        half = np.array([mk.size / 2 for mk in self.markers])
-        self.prior = np.zeros((M, 6, 6))
-        self.prior[:, [0, 1, 2], [0, 1, 2]] = s ** 2
-        self.prior[:, [3, 4, 5], [3, 4, 5]] = (s / half[:, None]) ** 2
+        # the survey measured each corner with map_sigma_m per axis: the pose (t, w) fitted to them has the covariance
+        # s^2 (sum_k D_k^T D_k)^-1, D_k = [I, -[X_k - c]x] (a coded target's centre: s^2 I, position only)
+        arm = self.points[:, :4] - self.points[:, 4:5]
+        D = np.concatenate([np.broadcast_to(np.eye(3), arm.shape[:2] + (3, 3)), -skew(arm)], -1)
+        info = np.einsum("mkai,mkaj->mij", D, D)
+        self.prior = cfg.map_sigma_m ** 2 * np.linalg.inv(info)
+        for i, mk in enumerate(self.markers):
+            if is_coded(mk.family):
+                self.prior[i] = np.diag([cfg.map_sigma_m ** 2] * 3 + [0.0] * 3)
 
     def shared(self, fit, frames: NDArray, Ninv: NDArray, own: int) -> NDArray[np.float64]:
         """The covariance the other markers' survey errors give a fit, through every frame's pose at once.
 
-        ``d_err = sum_f A_f e_f``, ``e_f = N_f^-1 sum_j T_fj e_j``: ``C = sum_j B_j C_map B_j^T``,
-        ``B_j = sum_f A_f N_f^-1 T_fj`` over the other markers ``j`` (not ``own``).
+        ``d_err = sum_f A_f e_f``, ``e_f = N_f^-1 sum_k T_fk e_k`` over the surveyed points ``k`` of the other
+        markers (not ``own``), each with ``map_sigma_m^2 I``: ``C = s^2 sum_k B_k B_k^T``,
+        ``B_k = sum_f A_f N_f^-1 T_fk``.
         """
         Z = fit.sensitivity @ Ninv
         idx = self.pair_index[frames]
         fu, j = np.nonzero(idx >= 0)
         keep = j != own
         fu, j, q = fu[keep], j[keep], idx[fu[keep], j[keep]]
-        B = np.zeros((len(self.markers), 6, 6))
-        np.add.at(B, j, Z[fu] @ self.pair_T[q])
-        return np.einsum("jab,jbc,jdc->ad", B, self.prior, B)
+        B = np.zeros((len(self.markers), 5, 6, 3))
+        np.add.at(B, j, np.einsum("kab,kpbc->kpac", Z[fu], self.pair_T[q]))
+        return self.cfg.map_sigma_m ** 2 * np.einsum("jpac,jpbc->ab", B, B)
 
     def verdict(self, m: int, mk: Marker) -> MarkerHealth:
         """The displacement test of map marker ``m`` (``insufficient`` with too few frames)."""

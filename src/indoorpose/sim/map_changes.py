@@ -8,6 +8,7 @@ scored against it.
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -98,18 +99,16 @@ def change_site(site: SiteMap, rng: np.random.Generator, moves=DEFAULT_MOVES, n_
     return SiteChanges(SiteMap(list(now.values()), name=site.name + " (as found)"), moved, removed, added)
 
 
-def survey_noise(site: SiteMap, sigma_m: float, rng: np.random.Generator) -> SiteMap:
-    """The map as a survey with ``sigma_m`` per axis on each marker's centre gives it (its rotation: the same at its
-    half side, about each axis)."""
+def survey_noise(site: SiteMap, sigma_m: float, seed: int) -> SiteMap:
+    """The map as a survey measuring each marker corner with ``sigma_m`` per axis gives it.
+
+    Each marker's noise is drawn from its own generator (``seed``, its family and id), so that a marker present in
+    two versions of a site (before and after changes) carries the same survey error in both.
+    """
     out = []
     for mk in site:
-        w = rng.normal(0.0, sigma_m / (mk.size / 2), 3)
-        th = float(np.linalg.norm(w))
-        axis = w / th if th > 0 else np.array([0.0, 0.0, 1.0])
-        Kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        Rw = np.eye(3) + math.sin(th) * Kx + (1 - math.cos(th)) * Kx @ Kx
-        out.append(Marker.from_geometry(mk.id, mk.family, mk.center + rng.normal(0.0, sigma_m, 3), mk.size,
-                                        Rw @ mk.normal, Rw @ mk.up))
+        rng = np.random.default_rng([seed, zlib.crc32(mk.family.encode()), mk.id])
+        out.append(Marker.from_corners(mk.id, mk.family, mk.corners + rng.normal(0.0, sigma_m, (4, 3))))
     return SiteMap(out, name=site.name + f" (surveyed, {1000 * sigma_m:g} mm)")
 
 
