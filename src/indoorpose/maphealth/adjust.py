@@ -208,31 +208,32 @@ def adjust_marker(K4: NDArray[np.float64], R: NDArray[np.float64], C: NDArray[np
     for attempt in range(2):
         delta = np.zeros(6)
         for _ in range(iterations):
-            r, G, S_inv, _ = _linearize(K4, R[used], C[used], cam_cov[used], obs[used], center, Q, model,
-                                        sigma_px, delta)
+            r, G, S_inv, _, _ = _linearize(K4, R[used], C[used], cam_cov[used], obs[used], center, Q, model,
+                                           sigma_px, delta)
             G = G[..., :n_params]
-            M = np.einsum("fai,fab,fbj->ij", G, S_inv, G)
-            b = np.einsum("fai,fab,fb->i", G, S_inv, r)
+            GtS = G.transpose(0, 2, 1) @ S_inv
+            M = (GtS @ G).sum(axis=0)
+            b = (GtS @ r[..., None]).sum(axis=0)[:, 0]
             step = np.linalg.solve(M, b)
             delta[:n_params] += step
             if np.linalg.norm(step[:3]) < 1e-7 and np.linalg.norm(step[3:]) < 1e-7:
                 break
-        r, G, S_inv, Jc = _linearize(K4, R, C, cam_cov, obs, center, Q, model, sigma_px, delta)
-        chi_f = np.einsum("fa,fab,fb->f", r, S_inv, r)
+        r, G, S_inv, Jc, _ = _linearize(K4, R, C, cam_cov, obs, center, Q, model, sigma_px, delta)
+        chi_f = (r[:, None, :] @ S_inv @ r[..., None])[:, 0, 0]
         keep = chi_f <= frame_gate * 2 * n
         if attempt or keep.all() or keep.sum() < max(3, F // 2):
             break
         used = keep
     Gu, Su, Ju = G[used][..., :n_params], S_inv[used], Jc[used]
-    M = np.einsum("fai,fab,fbj->ij", Gu, Su, Gu)
-    Minv = np.linalg.inv(M)
+    GtS = Gu.transpose(0, 2, 1) @ Su
+    Minv = np.linalg.inv((GtS @ Gu).sum(axis=0))
     # delta = M^-1 sum_f G_f^T S_f^-1 r_f: a bias b common to every frame moves it by (sum_f M^-1 G_f^T S_f^-1) b
-    Bb = np.einsum("ik,fak,fab->ib", Minv, Gu, Su)
+    Bb = Minv @ GtS.sum(axis=0)
     cov = np.zeros((6, 6))
     cov[:n_params, :n_params] = Minv + corner_bias_px ** 2 * Bb @ Bb.T
     # a camera pose error e_f changes r_f by -J_f e_f
     A = np.zeros((int(used.sum()), 6, 6))
-    A[:, :n_params] = np.einsum("ik,fak,fab,fbl->fil", Minv, Gu, Su, Ju)
+    A[:, :n_params] = Minv @ (GtS @ Ju)
     return MarkerFit(delta, cov, A, used, float(chi_f[used].sum()), int(2 * n * used.sum() - n_params))
 
 
@@ -244,7 +245,7 @@ def _points(center, Q, model, delta):
 
 def _linearize(K4, R, C, cam_cov, obs, center, Q, model, sigma_px, delta):
     """Residuals (F, 2n), marker Jacobians (F, 2n, 6), the inverse residual covariances (F, 2n, 2n), the camera
-    Jacobians (F, 2n, 6)."""
+    Jacobians (F, 2n, 6) and ``duv/dX`` of each point (F, n, 2, 3)."""
     X, c = _points(center, Q, model, delta)
     Rb = R[:, None]
     uv, _, D = project_ideal(K4, Rb, C[:, None], X[None])
@@ -254,7 +255,8 @@ def _linearize(K4, R, C, cam_cov, obs, center, Q, model, sigma_px, delta):
     Jc = camera_jacobian(Rb, C[:, None], X[None], D).reshape(F, 2 * n, 6)
     # S_f = sigma^2 I + J_f C_f J_f^T: the frame's camera pose marginalized out
     S = sigma_px ** 2 * np.eye(2 * n) + Jc @ cam_cov @ Jc.transpose(0, 2, 1)
-    return r, G, np.linalg.inv(S), Jc
+    E = D @ Rb  # duv / dX of each point, (F, n, 2, 3)
+    return r, G, np.linalg.inv(S), Jc, E
 
 
 def displacement_test(fit: MarkerFit, shared: NDArray[np.float64], prior: NDArray[np.float64],

@@ -85,8 +85,8 @@ class MapCheckConfig:
     suspect_alpha: float = 0.01
     map_sigma_m: float = 0.002
     min_frames: int = 3
-    min_other_markers: int = 3
-    max_pose_sigma_m: float = 0.05
+    min_other_markers: int = 2
+    max_pose_sigma_m: float = 0.1
     corner_bias_px: float = 0.1
     detect_rate: float = 0.5
     min_side_px: float = 20.0
@@ -285,6 +285,11 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
                          "(is it this site's map, and this camera?)")
     markers = list(site)
     run = _Run(located, markers, camera, cfg)
+    # a moved marker pulls the poses of the frames that see it, and so the verdicts on its neighbours: once found,
+    # it is left out of every frame's pose and the markers are judged again
+    moved = [m for m, mk in enumerate(markers) if run.verdict(m, mk).status == "moved"]
+    if moved:
+        run = _Run(located, markers, camera, cfg, exclude=moved)
     seen = {m.key: 0 for m in markers}
     for e in frames:
         for key in e.detected:
@@ -307,7 +312,8 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
 class _Run:
     """The located frames as arrays, and the leave-one-out poses of every (frame, marker) pair."""
 
-    def __init__(self, located: list[FrameEvidence], markers: list[Marker], camera: Camera, cfg: MapCheckConfig):
+    def __init__(self, located: list[FrameEvidence], markers: list[Marker], camera: Camera, cfg: MapCheckConfig,
+                 exclude: list[int] = ()):
         self.cfg, self.camera, self.markers = cfg, camera, markers
         self.located = located
         self.K4 = np.array([camera.fx, camera.fy, camera.cx, camera.cy], float)
@@ -330,7 +336,44 @@ class _Run:
                     w.append(wt)
         self.fi, self.mi, self.pi = np.array(fi, int), np.array(mi, int), np.array(pi, int)
         self.obs, self.w = np.array(obs, float).reshape(-1, 2), np.array(w, float)
+        if len(exclude):
+            self._without(np.isin(self.mi, exclude))
         self._leave_one_out()
+
+    def _without(self, drop: NDArray[np.bool_], iterations: int = 3) -> None:
+        """Every frame's pose (and covariance) without the observations ``drop`` (Gauss-Newton from the pose)."""
+        F = len(self.located)
+        X = self.points[self.mi, self.pi]
+
+        def normal(w):
+            R, C = self.R[self.fi], self.C[self.fi]
+            uv, _, D = project_ideal(self.K4, R, C, X)
+            J = camera_jacobian(R, C, X, D)
+            N, g = np.zeros((F, 6, 6)), np.zeros((F, 6))
+            np.add.at(N, self.fi, w[:, None, None] * np.einsum("pai,paj->pij", J, J))
+            np.add.at(g, self.fi, w[:, None] * np.einsum("pai,pa->pi", J, self.obs - uv))
+            return N, g
+
+        N_all, _ = normal(self.w)
+        w = np.where(drop, 0.0, self.w)
+        counts = np.bincount(self.fi[w > 0], minlength=F)
+        fine = counts >= 8  # two markers' corners at least
+        for _ in range(iterations):
+            N, g = normal(w)
+            st = np.zeros((F, 6))
+            st[fine] = np.linalg.solve(N[fine] + 1e-12 * np.eye(6), g[fine][..., None])[..., 0]
+            self.C = self.C + st[:, :3]
+            self.R = self.R @ rotation_exp(-st[:, 3:])
+        # C_f + a_f (N_without^-1 - N_f^-1), as for one marker left out (see _leave_one_out)
+        inv_all = np.linalg.inv(N_all + 1e-12 * np.eye(6))
+        a = np.trace(self.cov[:, :3, :3], axis1=1, axis2=2) / np.trace(inv_all[:, :3, :3], axis1=1, axis2=2)
+        cov = np.full_like(self.cov, np.nan)
+        cov[fine] = self.cov[fine] + a[fine, None, None] * (np.linalg.inv(N[fine]) - inv_all[fine])
+        self.cov = 0.5 * (cov + cov.transpose(0, 2, 1))
+        self.w = w
+        keep = np.isin(self.fi, np.flatnonzero(fine))
+        self.fi, self.mi, self.pi, self.obs, self.w = (self.fi[keep], self.mi[keep], self.pi[keep], self.obs[keep],
+                                                       self.w[keep])
 
     # -------------------------------------------------------------------------------------------------------------
     def _leave_one_out(self) -> None:
@@ -368,6 +411,9 @@ class _Run:
         step, N_wo, ok = leave_one_out(N_f[pf], g_f[pf], N_p, g_p)
         used_markers = np.bincount(pf, weights=(w_p > 0).astype(float), minlength=F)
         ok &= (used_markers[pf] - (w_p > 0)) >= cfg.min_other_markers
+        pair_R = self.R[pf] @ rotation_exp(-step[:, 3:])
+        pair_C = self.C[pf] + step[:, :3]
+        N_wo = self._iterate(pf, pm, pair_R, pair_C, N_wo, ok, X)
         # the frame's reported covariance plus what the marker's information took off it, on the scale the frame
         # reported: C_wo = C_f + a_f (N_wo^-1 - N_f^-1), a_f = tr(C_f,pos) / tr(N_f^-1,pos)
         Nf_inv = np.linalg.inv(N_f + 1e-300 * np.eye(6))
@@ -381,8 +427,7 @@ class _Run:
             cov_wo[ok] = 0.5 * (cov_wo[ok] + cov_wo[ok].transpose(0, 2, 1))
             ok[ok] = np.trace(cov_wo[ok][:, :3, :3], axis1=1, axis2=2) <= cfg.max_pose_sigma_m ** 2
         self.pair_frame, self.pair_marker, self.pair_ok = pf, pm, ok
-        self.pair_C = self.C[pf] + step[:, :3]
-        self.pair_R = self.R[pf] @ rotation_exp(-step[:, 3:])
+        self.pair_C, self.pair_R = pair_C, pair_R
         self.pair_cov = cov_wo
         order = np.argsort(inv, kind="stable")
         starts = np.searchsorted(inv[order], np.arange(P))
@@ -393,25 +438,56 @@ class _Run:
         D = np.concatenate([np.broadcast_to(np.eye(3), arm.shape[:2] + (3, 3)), -skew(arm)], -1)
         info = np.einsum("mkai,mkaj->mij", D, D)
         self.prior = cfg.map_sigma_m ** 2 * np.linalg.inv(info)
+        # how each point (corners, centre) moves with the marker's (t, w): (M, 5, 3, 6)
+        self.rigid = np.concatenate([D, np.broadcast_to(np.eye(3, 6), (M, 1, 3, 6))], axis=1)
         for i, mk in enumerate(self.markers):
             if is_coded(mk.family):
                 self.prior[i] = np.diag([cfg.map_sigma_m ** 2] * 3 + [0.0] * 3)
 
+    def _iterate(self, pf, pm, R, C, N_wo, ok, X, iterations: int = 2):
+        """More Gauss-Newton steps of the poses without each marker (in place), from the first one; returns the
+        information at the last linearization. A frame that other markers hardly fix moves far when one marker
+        leaves, and one step from the pose with it is then not yet the pose without it."""
+        order = np.argsort(self.fi, kind="stable")
+        bounds = np.searchsorted(self.fi[order], np.arange(len(self.located) + 1))
+        ep, ek = [], []
+        for p in np.flatnonzero(ok):
+            k = order[bounds[pf[p]]:bounds[pf[p] + 1]]
+            k = k[self.mi[k] != pm[p]]
+            ep.append(np.full(len(k), p))
+            ek.append(k)
+        if not ep:
+            return N_wo
+        ep, ek = np.concatenate(ep), np.concatenate(ek)
+        Xk, obs, w = X[ek], self.obs[ek], self.w[ek]
+        for _ in range(iterations):
+            uv, _, D = project_ideal(self.K4, R[ep], C[ep], Xk)
+            J = camera_jacobian(R[ep], C[ep], Xk, D)
+            N = np.zeros(N_wo.shape)
+            g = np.zeros((len(N_wo), 6))
+            np.add.at(N, ep, w[:, None, None] * np.einsum("pai,paj->pij", J, J))
+            np.add.at(g, ep, w[:, None] * np.einsum("pai,pa->pi", J, obs - uv))
+            N_wo[ok] = N[ok]
+            st = np.linalg.solve(N[ok], g[ok][..., None])[..., 0]
+            C[ok] += st[:, :3]
+            R[ok] = R[ok] @ rotation_exp(-st[:, 3:])
+        return N_wo
+
     def shared(self, fit, frames: NDArray, Ninv: NDArray, own: int) -> NDArray[np.float64]:
         """The covariance the other markers' survey errors give a fit, through every frame's pose at once.
 
-        ``d_err = sum_f A_f e_f``, ``e_f = N_f^-1 sum_k T_fk e_k`` over the surveyed points ``k`` of the other
-        markers (not ``own``), each with ``map_sigma_m^2 I``: ``C = s^2 sum_k B_k B_k^T``,
-        ``B_k = sum_f A_f N_f^-1 T_fk``.
+        ``d_err = sum_f A_f e_f``, ``e_f = N_f^-1 sum_j T_fj e_j`` over the other markers ``j`` (not ``own``),
+        each off by a rigid ``e_j`` with the survey's covariance ``C_j``: ``C = sum_j B_j C_j B_j^T``,
+        ``B_j = sum_f A_f N_f^-1 T_fj``, ``T_fj = sum_k w_k J_k^T (duv/dX_k) (dX_k/de_j)`` over its points.
         """
         Z = fit.sensitivity @ Ninv
         idx = self.pair_index[frames]
         fu, j = np.nonzero(idx >= 0)
         keep = j != own
         fu, j, q = fu[keep], j[keep], idx[fu[keep], j[keep]]
-        B = np.zeros((len(self.markers), 5, 6, 3))
-        np.add.at(B, j, np.einsum("kab,kpbc->kpac", Z[fu], self.pair_T[q]))
-        return self.cfg.map_sigma_m ** 2 * np.einsum("jpac,jpbc->ab", B, B)
+        B = np.zeros((len(self.markers), 6, 6))
+        np.add.at(B, j, Z[fu] @ (self.pair_T[q] @ self.rigid[j]).sum(axis=1))
+        return (B @ self.prior @ B.transpose(0, 2, 1)).sum(axis=0)
 
     def verdict(self, m: int, mk: Marker) -> MarkerHealth:
         """The displacement test of map marker ``m`` (``insufficient`` with too few frames)."""
@@ -489,9 +565,10 @@ class _Run:
         """The markers detected in located frames that the map does not hold, with their estimated poses."""
         cfg = self.cfg
         rows: dict = {}
+        posed = np.all(np.isfinite(self.cov), axis=(1, 2))
         for f, e in enumerate(self.located):
             for key, uv in e.others.items():
-                if site.get(*key) is None:
+                if posed[f] and site.get(*key) is None:
                     rows.setdefault(key, []).append((f, uv))
         seen: dict = {}
         for e in frames:

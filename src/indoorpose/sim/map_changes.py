@@ -100,7 +100,8 @@ def change_site(site: SiteMap, rng: np.random.Generator, moves=DEFAULT_MOVES, n_
 
 
 def survey_noise(site: SiteMap, sigma_m: float, seed: int) -> SiteMap:
-    """The map as a survey measuring each marker corner with ``sigma_m`` per axis gives it.
+    """The map as a survey gives it: each marker's four corners measured with ``sigma_m`` per axis, the marker stored
+    as the square of its printed size fitted to them (centre, facing and up from the measured corners).
 
     Each marker's noise is drawn from its own generator (``seed``, its family and id), so that a marker present in
     two versions of a site (before and after changes) carries the same survey error in both.
@@ -108,13 +109,14 @@ def survey_noise(site: SiteMap, sigma_m: float, seed: int) -> SiteMap:
     out = []
     for mk in site:
         rng = np.random.default_rng([seed, zlib.crc32(mk.family.encode()), mk.id])
-        out.append(Marker.from_corners(mk.id, mk.family, mk.corners + rng.normal(0.0, sigma_m, (4, 3))))
+        measured = Marker.from_corners(mk.id, mk.family, mk.corners + rng.normal(0.0, sigma_m, (4, 3)))
+        out.append(Marker.from_geometry(mk.id, mk.family, measured.center, mk.size, measured.normal, measured.up))
     return SiteMap(out, name=site.name + f" (surveyed, {1000 * sigma_m:g} mm)")
 
 
 def lab_site(size: float = 0.15, family: str = "apriltag_36h11") -> SiteMap:
-    """A second room, a 6 x 8.5 m lab: 34 tags (ids 0-33) on its four walls, alternately at 1.25 and 1.85 m, about
-    1.1 m apart."""
+    """A second room, a 6 x 8.5 m lab: 38 tags (ids 0-37) on its four walls, alternately at 1.25 and 1.85 m, about
+    0.75 m apart."""
     xmax, ymax = LAB_EXTENT_M
     markers, i = [], 0
     walls = (
@@ -124,7 +126,7 @@ def lab_site(size: float = 0.15, family: str = "apriltag_36h11") -> SiteMap:
         (np.array([-1.0, 0.0, 0.0]), [0.0, 1.0, 0.0], lambda s: (xmax - s, 0.0), xmax),
     )
     for _, normal, at, length in walls:
-        n = int(length // 1.1)
+        n = int(length // 0.75)
         for k in range(n):
             s = (k + 0.5) * length / n
             x, y = at(s)
