@@ -37,22 +37,6 @@ def _room(name):
     return lab_site(), lab_room(), dict(centre=(3.0, 4.25), radius_m=1.4, start_angle=0.5)
 
 
-def _seen_well(site, cam, Rs, Cs, min_frames=40):
-    """Markers in view (all corners inside the image, in front, facing) in at least ``min_frames`` poses."""
-    keys = []
-    for mk in site:
-        n = 0
-        for R, C in zip(Rs, Cs):
-            Y = (mk.corners - C) @ R.T
-            if np.any(Y[:, 2] < 0.2) or mk.normal @ (C - mk.center) <= 0.3 * np.linalg.norm(C - mk.center):
-                continue
-            uv = cam.project_camera_points(Y)
-            n += bool(np.all((uv > 10) & (uv < np.array([cam.width - 10, cam.height - 10]))))
-        if n >= min_frames:
-            keys.append(mk.key)
-    return keys
-
-
 def _track(frames, site, cam):
     from indoorpose.localize import Localizer, LocateConfig
     from indoorpose.sources import Frame, FrameSource
@@ -82,7 +66,7 @@ def run_one(task):
     """One room and seed: the check's verdicts scored against the truth."""
     single_core()
     from indoorpose.maphealth import check_map, evidence_from_result
-    from indoorpose.sim.map_changes import change_site, survey_noise
+    from indoorpose.sim.map_changes import change_site, survey_noise, well_seen
     from indoorpose.sim.sequences import render_sequence, walk_camera, walk_poses
 
     room, seed, n_frames, second = task
@@ -90,7 +74,7 @@ def run_one(task):
     truth, walls, walk = _room(room)
     cam = walk_camera()
     stamps, Rs, Cs = walk_poses(n_frames, **walk)
-    changes = change_site(truth, rng, moves=MOVES, candidates=_seen_well(truth, cam, Rs, Cs))
+    changes = change_site(truth, rng, moves=MOVES, candidates=well_seen(truth, cam, Rs, Cs))
     site = survey_noise(truth, 0.002, seed)
     frames = render_sequence(changes.world, cam, stamps, Rs, Cs, rng, room=walls)
     tracked, t_track = _track(frames, site, cam)
@@ -101,7 +85,7 @@ def run_one(task):
     out = {"room": room, "seed": seed, "t_track": t_track, "t_check": t_check, "moves": [], "stayed": 0,
            "false": [], "removed": [], "added": [], "errors": [], "second": None}
     moved_keys = list(changes.moved)
-    for (dist, turn), key in zip(MOVES, moved_keys):
+    for (dist, _turn), key in zip(MOVES, moved_keys):
         h = health.get(*key)
         err = None if h.center_now is None else float(np.linalg.norm(h.center_now - changes.moved[key].center))
         out["moves"].append({"cm": dist * 100, "status": h.status, "error_m": err, "sigma_m": h.center_sigma_m})
@@ -156,7 +140,7 @@ def main() -> int:
         if not rs:
             continue
         cells = [room, len(rs)]
-        for k, (dist, _) in enumerate(MOVES):
+        for k in range(len(MOVES)):
             st = [r["moves"][k]["status"] for r in rs]
             cells.append(f"{st.count('moved')}+{st.count('suspect')}s/{len(st)}")
         stayed = sum(r["stayed"] for r in rs)

@@ -107,8 +107,8 @@ def test_demo_writes_report_and_plots(tmp_path, capsys, figures, monkeypatch):
     top = figures.named("demo/trajectory_top.png").axes[0]
     assert top.get_aspect() == 1.0
     texts = " ".join(t.get_text() for t in top.texts)
-    assert "tag 120" in texts and "tag 134" in texts and "moved 0.12 m" in texts
-    assert any(t.get_text().startswith("moved: tag 120, tag 134") for t in top.get_legend().get_texts())
+    assert "tag 120" in texts and "tag 56" in texts and "moved 0.12 m" in texts
+    assert any(t.get_text().startswith("moved: tag 120, tag 56") for t in top.get_legend().get_texts())
     # the commands the demo suggests: track its frames (stamped by name), evaluate against its truth,
     # and draw the residuals of one frame, unit vs Tukey
     site, cam = str(out / "bc129_site.yaml"), str(out / "camera.yaml")

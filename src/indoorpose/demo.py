@@ -4,7 +4,8 @@ The path visits the seven stations of seed 002 Table 7 (the rig centres), with f
 AprilTag is replaced by a coded target of seed 000 (a mixed site map: tag corners and coded-target centres are
 resected together) [CodingImages2020]. At each frame the camera turns to the heading that sees the most markers. Two
 tags were moved after the survey (the rendered world differs from the site map), the kind of gross error seed 000's
-Tukey weighting is for. Every frame is localized with unit and Tukey weight."""
+Tukey weighting is for. Every frame is localized with unit and Tukey weight, and the map is checked against the
+Tukey frames (:func:`~indoorpose.maphealth.check_map`): which tags moved, by how much, and where they are now."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from numpy.typing import NDArray
 from indoorpose.camera import Camera
 from indoorpose.evaluation.metrics import ErrorSummary, summarize_errors
 from indoorpose.localize import Localizer, LocateConfig, LocateResult
+from indoorpose.maphealth import MapHealth, check_map, evidence_from_result
 from indoorpose.sim.render import Renderer, RenderOptions, best_heading, look_at
 from indoorpose.sim.sites import BC129_EXTENT_M, bc129_mixed_site, bc129_room, bc129_site, seed002_camera, seed_table
 from indoorpose.sitemap import Marker, SiteMap
@@ -25,7 +27,7 @@ from indoorpose.solvers.resection import ResectionConfig
 __all__ = ["DemoConfig", "DemoFrame", "DemoResult", "run_demo", "demo_path", "MOVED_TAGS"]
 
 # tag id -> displacement (m) between the survey and the day of the demo
-MOVED_TAGS: dict[int, tuple[float, float, float]] = {120: (0.0, 0.12, 0.0), 134: (0.0, 0.0, -0.10)}
+MOVED_TAGS: dict[int, tuple[float, float, float]] = {120: (0.0, 0.12, 0.0), 56: (0.0, 0.0, -0.10)}
 # the coded targets: at every third tag position (bc129_mixed_site)
 
 
@@ -69,13 +71,14 @@ class DemoFrame:
 
 @dataclass
 class DemoResult:
-    """All frames and the summaries per weighting."""
+    """All frames, the summaries per weighting, and the map check of the Tukey frames."""
 
     frames: list[DemoFrame]
     summaries: dict[str, ErrorSummary]
     site: SiteMap
     stations: NDArray[np.float64]
     camera: Camera
+    health: MapHealth | None = None
 
     def estimates(self, method: str) -> NDArray[np.float64]:
         """Camera centres of one method, shape (N, 3), NaN where failed."""
@@ -178,7 +181,9 @@ def run_demo(config: DemoConfig | None = None, progress=None) -> DemoResult:
         w: summarize_errors(np.array([f.results[w].camera_center for f in frames]), truths)
         for w in localizers
     }
-    return DemoResult(frames, summaries, site, seed_table("bc129_positions").array("gt_x", "gt_y", "gt_z"), cam)
+    health = check_map([evidence_from_result(f.results["tukey"], cam, f.index) for f in frames], site, cam)
+    return DemoResult(frames, summaries, site, seed_table("bc129_positions").array("gt_x", "gt_y", "gt_z"), cam,
+                      health)
 
 
 def room_extent() -> tuple[float, float]:

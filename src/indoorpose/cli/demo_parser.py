@@ -123,6 +123,14 @@ def run(args) -> int:
                          _fmt(s.max_error_m, 4), f"{100 * s.mean_error_ratio:.2f}%", s.n_frames, s.n_failed])
     print(format_table(["weighting", "rmse_m", "median_m", "p90_m", "max_m", "error_ratio", "frames", "failed"],
                        sum_rows))
+    if res.health is not None:
+        from indoorpose.maphealth.report import health_table, plot_health, write_report, write_updated_map
+
+        print()
+        print(health_table(res.health))
+        write_report(res.health, out / "health.json")
+        write_updated_map(res.health, res.site, out / "bc129_site_checked.yaml")
+        plot_health(res.health, res.site, out / "map_health.png")
     atomic_write_text(out / "report.json", json.dumps(res.report(), indent=1) + "\n")
     markers_xy = np.array([m.center[:2] for m in res.site])
     plot_trajectory_top(out / "trajectory_top.png", truth, {m: res.estimates(m) for m in ("unit", "tukey")},
@@ -148,8 +156,8 @@ def run(args) -> int:
         write_tum(out / f"trajectory_{m}.tum", stamps, res.estimates(m), rots)
     res.site.save(out / "bc129_site.yaml")
     res.camera.save(out / "camera.yaml")
-    print(f"\nwrote {out / 'report.json'}, {out / 'trajectory_top.png'}, {out / 'error_cdf.png'} "
-          f"({elapsed:.1f} s)")
+    print(f"\nwrote {out / 'report.json'}, {out / 'trajectory_top.png'}, {out / 'error_cdf.png'}, "
+          f"{out / 'health.json'}, {out / 'map_health.png'}, {out / 'bc129_site_checked.yaml'} ({elapsed:.1f} s)")
     print(f"TUM trajectories (evo): {out / 'groundtruth.tum'}, {out / 'trajectory_unit.tum'}, "
           f"{out / 'trajectory_tukey.tum'}")
     args_site = f"--map {out / 'bc129_site.yaml'} --camera {out / 'camera.yaml'}"

@@ -172,8 +172,8 @@ def adjust_marker(K4: NDArray[np.float64], R: NDArray[np.float64], C: NDArray[np
 
     Each camera pose is marginalized out of its frame: the frame's residuals have covariance
     ``S_f = sigma_px^2 I + J_f C_f J_f^T``. Gauss-Newton over the marker's ``(t, w)``; after the first solution,
-    frames whose residuals' chi-square is over ``frame_gate`` per observation pair are dropped once (a wrong
-    detection or corner), then the adjustment is repeated.
+    frames whose residuals' chi-square is over ``frame_gate`` per observation pair and over 25 times the frames'
+    median are dropped once (a wrong detection or corner), then the adjustment is repeated.
 
     Parameters
     ----------
@@ -220,7 +220,8 @@ def adjust_marker(K4: NDArray[np.float64], R: NDArray[np.float64], C: NDArray[np
                 break
         r, G, S_inv, Jc, _ = _linearize(K4, R, C, cam_cov, obs, center, Q, model, sigma_px, delta)
         chi_f = (r[:, None, :] @ S_inv @ r[..., None])[:, 0, 0]
-        keep = chi_f <= frame_gate * 2 * n
+        # a frame far beyond chance and beyond the other frames (whose misfit the outlier itself may have raised)
+        keep = chi_f <= max(frame_gate * 2 * n, 25.0 * float(np.median(chi_f)))
         if attempt or keep.all() or keep.sum() < max(3, F // 2):
             break
         used = keep

@@ -652,7 +652,8 @@ def _new_start(K4, R, C, obs, size):
     h = size / 2
     model = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
     Kmat = np.array([[K4[0], 0, K4[2]], [0, K4[1], K4[3]], [0, 0, 1.0]])
-    area = 0.5 * np.abs(np.cross(obs[:, 2] - obs[:, 0], obs[:, 3] - obs[:, 1]))
+    d1, d2 = obs[:, 2] - obs[:, 0], obs[:, 3] - obs[:, 1]
+    area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
     best = None
     for f in np.argsort(-area)[:5]:
         ok, rvec, tvec = cv2.solvePnP(model, obs[f], Kmat, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)

@@ -16,7 +16,7 @@ import numpy as np
 from indoorpose.sitemap import Marker, SiteMap
 
 __all__ = ["SiteChanges", "change_site", "survey_noise", "lab_site", "lab_room", "LAB_EXTENT_M", "DEFAULT_MOVES",
-           "marker_error"]
+           "marker_error", "well_seen"]
 
 #: (centre move m, turn deg) of the moved markers: the issue's 2, 4, 8 and 15 cm, the last also turned 10 deg
 DEFAULT_MOVES: tuple[tuple[float, float], ...] = ((0.02, 0.0), (0.04, 0.0), (0.08, 0.0), (0.15, 10.0))
@@ -141,6 +141,39 @@ def lab_room():
     from indoorpose.sim.render import Room
 
     return Room((0.0, LAB_EXTENT_M[0]), (0.0, LAB_EXTENT_M[1]), (0.0, 3.0), floor_grey=140.0)
+
+
+def well_seen(site: SiteMap, camera, R_world_to_cam, camera_centers, min_frames: int = 40) -> list:
+    """The markers a trajectory sees well: wholly in the image (10 px in), in front and facing the camera (within
+    about 73 deg) in at least ``min_frames`` of its poses.
+
+    Parameters
+    ----------
+    site : SiteMap
+    camera : Camera
+        With its image size.
+    R_world_to_cam : sequence of ndarray (3, 3)
+    camera_centers : ndarray, shape (n, 3)
+    min_frames : int
+
+    Returns
+    -------
+    list of (family, id)
+    """
+    R = np.asarray(R_world_to_cam, float)
+    C = np.asarray(camera_centers, float)
+    keys = []
+    size = np.array([camera.width - 10, camera.height - 10])
+    for mk in site:
+        Y = np.einsum("fij,kj->fki", R, mk.corners) - np.einsum("fij,fj->fi", R, C)[:, None]
+        to_cam = C - mk.center
+        facing = to_cam @ mk.normal > 0.3 * np.linalg.norm(to_cam, axis=1)
+        front = np.all(Y[..., 2] > 0.2, axis=1)
+        uv = camera.project_camera_points(np.where(Y[..., 2:] > 0.2, Y, 1.0).reshape(-1, 3)).reshape(len(C), 4, 2)
+        inside = np.all((uv > 10) & (uv < size), axis=(1, 2))
+        if int(np.sum(facing & front & inside)) >= min_frames:
+            keys.append(mk.key)
+    return keys
 
 
 def marker_error(a: Marker, b: Marker) -> tuple[float, float]:
