@@ -239,7 +239,7 @@ def run_walk(args) -> int:
     out = Path(args.out)
     (out / "frames").mkdir(parents=True, exist_ok=True)
     bar = progress_bar(args.frames, "render", "frame", quiet=args.quiet)  # a bar on a terminal, lines in a log
-    changes = _changes(args.seed) if args.changed else None
+    changes = _changes(args.seed, args.frames, args.fps) if args.changed else None
     site, cam, frames = bc129_walk(args.frames, np.random.default_rng(args.seed), fps=args.fps,
                                    noise_range=(low, high), progress=lambda: bar.update(1),
                                    world=changes.world if changes else None)
@@ -272,16 +272,19 @@ def run_walk(args) -> int:
     return 0
 
 
-def _changes(seed: int):
-    """The walk's changed room: moves, removals and additions chosen among the tags the walk sees well."""
+def _changes(seed: int, n_frames: int, fps: float):
+    """The walk's changed room: moves and removals among the tags the walk sees well, additions beside them."""
     import numpy as np
 
-    from indoorpose.sim.map_changes import change_site
+    from indoorpose.sim.map_changes import change_site, well_seen
+    from indoorpose.sim.sequences import walk_camera, walk_poses
     from indoorpose.sim.sites import bc129_site
 
     site = bc129_site()
-    # the west (x = 0) and south (y = 0) walls, which the walk faces longest
-    pool = [m.key for m in site if m.center[0] < 0.01 or m.center[1] < 0.01]
+    _, Rs, Cs = walk_poses(n_frames, fps, start_angle=np.pi)  # the poses bc129_walk renders
+    pool = well_seen(site, walk_camera(), Rs, Cs, min_frames=max(3, n_frames // 8))
+    if len(pool) < 6:
+        raise ValueError(f"--changed: a walk of {n_frames} frames sees {len(pool)} tags well; give more --frames")
     return change_site(site, np.random.default_rng([seed, 35]), candidates=pool)
 
 
