@@ -287,6 +287,7 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
     run = _Run(located, markers, camera, cfg)
     # a moved marker pulls the poses of the frames that see it, and so the verdicts on its neighbours: once found,
     # it is left out of every frame's pose and the markers are judged again
+    first = run
     moved = [m for m, mk in enumerate(markers) if run.verdict(m, mk).status == "moved"]
     if moved:
         run = _Run(located, markers, camera, cfg, exclude=moved)
@@ -305,7 +306,15 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
         elif h.status == "insufficient" and not h.frames_seen:
             h.status, h.note = "unseen", "never in view"
         out.append(h)
-    out += run.new_markers(frames, site)
+    news = run.new_markers(frames, site)
+    if run is not first:  # a new marker seen only beside moved ones: placed from the poses the run gave
+        earlier = {(h.family, h.id): h for h in first.new_markers(frames, site)}
+        for i, h in enumerate(news):
+            e = earlier.get((h.family, h.id))
+            if h.status == "insufficient" and e is not None and e.status == "new":
+                e.note = "placed from frames posed with markers found moved (no other frames see it)"
+                news[i] = e
+    out += news
     return MapHealth(out, len(frames), len(located), run.sigma_px, cfg, run.C.copy())
 
 
