@@ -312,3 +312,18 @@ def test_config_refuses_nonsense():
         MapCheckConfig(alpha=0.0)
     with pytest.raises(ValueError, match="min_frames"):
         MapCheckConfig(min_frames=1)
+
+
+@pytest.mark.parametrize("argv, field, value", [
+    (["--alpha", "0.01"], "alpha", 0.01), (["--map-sigma", "0.005"], "map_sigma_m", 0.005),
+    (["--size", "0.2"], "new_size_m", 0.2)])
+def test_map_check_options_set_their_fields(argv, field, value):
+    from indoorpose.cli.main import build_parser
+    from indoorpose.cli.map_parser import map_check_config
+
+    base = ["map", "check", "run.jsonl", "--map", "site.yaml"]
+    default, changed = (map_check_config(build_parser().parse_args(base + a)) for a in ([], argv))
+    assert getattr(changed, field) == value != getattr(default, field)
+    diff = {f for f in ("alpha", "map_sigma_m", "new_size_m", "suspect_alpha")
+            if getattr(changed, f) != getattr(default, f)}
+    assert diff == {field} | ({"suspect_alpha"} if field == "alpha" else set())

@@ -10,7 +10,7 @@ __all__ = ["add_parser", "add_map_check_arguments", "map_check_config", "run_che
 
 
 def add_map_check_arguments(p) -> None:
-    """The options of the check itself (``map check``; ``track --map-health`` takes the same)."""
+    """The options of the check itself (``track --map-health`` runs it with their defaults)."""
     p.add_argument("--map-sigma", type=float_in(0, 1), default=0.002, metavar="M",
                    help="standard deviation of each surveyed marker corner per axis, metres (default 0.002): moves "
                         "within what the corners say are not reported")
