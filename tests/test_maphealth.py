@@ -153,11 +153,13 @@ N_FRAMES = 150
 @pytest.fixture(scope="module")
 def changed_run():
     """150 frames of the BC129 walk after the survey: one tag moved 8 cm, one 15 cm and turned 10 deg, one taken
-    down, one put up; the map exact (no survey noise)."""
+    down, one put up, among the five tags the walk sees well; the map exact (no survey noise). The draw (seed 14)
+    leaves other tags beside each moved one in enough frames for a verdict; where a walk never poses a frame
+    without a marker, the check says ``insufficient`` (benchmarks/map_health.py counts how often)."""
     site, cam = bc129_site(), walk_camera()
     stamps, Rs, Cs = walk_poses(N_FRAMES, start_angle=np.pi)
     pool = well_seen(site, cam, Rs, Cs, min_frames=40)
-    changes = change_site(site, np.random.default_rng(11), moves=((0.08, 0.0), (0.15, 10.0)), n_removed=1,
+    changes = change_site(site, np.random.default_rng(14), moves=((0.08, 0.0), (0.15, 10.0)), n_removed=1,
                           n_added=1, candidates=pool)
     frames = render_sequence(changes.world, cam, stamps, Rs, Cs, np.random.default_rng(12), room=bc129_room())
     return site, cam, changes, frames

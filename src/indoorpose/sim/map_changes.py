@@ -48,8 +48,8 @@ def change_site(site: SiteMap, rng: np.random.Generator, moves=DEFAULT_MOVES, n_
                 candidates=None, first_new_id: int = 200) -> SiteChanges:
     """Move, remove and add markers of ``site``, chosen with ``rng``.
 
-    A moved marker slides along its wall (a direction in its plane) by the move's length and turns about its normal
-    by the move's angle; an added marker (same family and size as its neighbour) hangs beside an existing one,
+    A moved marker slides along its wall (a direction in its plane, clear of the other markers) by the move's length
+    and turns about its normal by the move's angle; an added marker (same family and size as its neighbour) hangs beside an existing one,
     clear of every other.
 
     Parameters
@@ -61,7 +61,7 @@ def change_site(site: SiteMap, rng: np.random.Generator, moves=DEFAULT_MOVES, n_
         Metres and degrees, one per moved marker.
     n_removed, n_added : int
     candidates : sequence of (family, id), optional
-        The markers that may be moved or removed (default: all).
+        The markers that may be moved or removed, and beside which new ones are put up (default: all).
     first_new_id : int
         The added markers' ids count up from here (skipping ids in use).
     """
@@ -71,8 +71,12 @@ def change_site(site: SiteMap, rng: np.random.Generator, moves=DEFAULT_MOVES, n_
     chosen = [pool[i] for i in pick]
     moved, removed, now = {}, [], {m.key: m for m in markers}
     for mk, (dist, turn) in zip(chosen, moves):
-        a = rng.uniform(0, 2 * np.pi)
-        shift = dist * (math.cos(a) * mk.right + math.sin(a) * mk.up)
+        others = [o.center for o in now.values() if o.key != mk.key]
+        for _try in range(100):  # a direction along the wall that keeps it clear of every other marker
+            a = rng.uniform(0, 2 * np.pi)
+            shift = dist * (math.cos(a) * mk.right + math.sin(a) * mk.up)
+            if all(np.linalg.norm(mk.center + shift - o) > 1.5 * mk.size for o in others):
+                break
         t = math.radians(turn)
         up = math.cos(t) * mk.up + math.sin(t) * mk.right
         new = Marker.from_geometry(mk.id, mk.family, mk.center + shift, mk.size, mk.normal, up)
@@ -85,7 +89,7 @@ def change_site(site: SiteMap, rng: np.random.Generator, moves=DEFAULT_MOVES, n_
     next_id = first_new_id
     for _ in range(n_added):
         for _try in range(200):
-            base = markers[int(rng.integers(len(markers)))]
+            base = pool[int(rng.integers(len(pool)))]
             off = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 0.6) * base.right + rng.uniform(-0.3, 0.3) * base.up
             c = base.center + off
             clear = all(np.linalg.norm(c - o.center) > 1.6 * max(o.size, base.size) for o in now.values())
