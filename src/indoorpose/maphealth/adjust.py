@@ -30,10 +30,10 @@ __all__ = ["skew", "rotation_exp", "project_ideal", "camera_jacobian", "marker_j
 def skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
     """Cross-product matrices ``[v]x``, shape (..., 3, 3), of vectors of shape (..., 3)."""
     v = np.asarray(v, float)
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return out
 
 
 def rotation_exp(w: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -72,11 +72,12 @@ def project_ideal(K4: NDArray[np.float64], R: NDArray[np.float64], C: NDArray[np
     """
     fx, fy, cx, cy = K4
     Y = np.einsum("...ij,...j->...i", R, X - C)
-    z = Y[..., 2]
-    uv = np.stack([fx * Y[..., 0] / z + cx, fy * Y[..., 1] / z + cy], -1)
-    zeros = np.zeros_like(z)
-    D = np.stack([np.stack([fx / z, zeros, -fx * Y[..., 0] / z ** 2], -1),
-                  np.stack([zeros, fy / z, -fy * Y[..., 1] / z ** 2], -1)], -2)
+    iz = 1.0 / Y[..., 2]
+    x, y = Y[..., 0] * iz, Y[..., 1] * iz
+    uv = np.stack([fx * x + cx, fy * y + cy], -1)
+    D = np.zeros(Y.shape[:-1] + (2, 3))
+    D[..., 0, 0], D[..., 0, 2] = fx * iz, -fx * x * iz
+    D[..., 1, 1], D[..., 1, 2] = fy * iz, -fy * y * iz
     return uv, Y, D
 
 
@@ -85,8 +86,8 @@ def camera_jacobian(R, C, X, D) -> NDArray[np.float64]:
 
     ``Y = R exp(-[dtheta]x) (X - C - dC)``: ``dY/dC = -R``, ``dY/dtheta = R [X - C]x``.
     """
-    dY = np.concatenate([-np.broadcast_to(R, D.shape[:-2] + (3, 3)), R @ skew(X - C)], -1)
-    return D @ dY
+    DR = D @ R
+    return np.concatenate([-DR, DR @ skew(X - C)], -1)
 
 
 def marker_jacobian(R, X, c, D) -> NDArray[np.float64]:
@@ -94,9 +95,8 @@ def marker_jacobian(R, X, c, D) -> NDArray[np.float64]:
 
     ``X' = X + t + w x (X - c)``: ``dY/dt = R``, ``dY/dw = -R [X - c]x``.
     """
-    Rb = np.broadcast_to(R, D.shape[:-2] + (3, 3))
-    dY = np.concatenate([Rb, -Rb @ skew(X - c)], -1)
-    return D @ dY
+    DR = D @ R
+    return np.concatenate([DR, -DR @ skew(X - c)], -1)
 
 
 def leave_one_out(N_frame: NDArray[np.float64], g_frame: NDArray[np.float64], N_own: NDArray[np.float64],
@@ -216,7 +216,7 @@ def adjust_marker(K4: NDArray[np.float64], R: NDArray[np.float64], C: NDArray[np
             b = (GtS @ r[..., None]).sum(axis=0)[:, 0]
             step = np.linalg.solve(M, b)
             delta[:n_params] += step
-            if np.linalg.norm(step[:3]) < 1e-7 and np.linalg.norm(step[3:]) < 1e-7:
+            if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:]) < 1e-6:  # a micrometre, a microradian
                 break
         r, G, S_inv, Jc, _ = _linearize(K4, R, C, cam_cov, obs, center, Q, model, sigma_px, delta)
         chi_f = (r[:, None, :] @ S_inv @ r[..., None])[:, 0, 0]

@@ -75,6 +75,9 @@ class MapCheckConfig:
     corner_bias_px : float
         Standard deviation of a corner bias common to a marker's every view (the detector's), pixels: it bounds
         what many frames can say, above all of a small marker's tilt.
+    max_fit_chi2 : float
+        A moved or new marker is placed only when its observations fit one pose: chi-square per degree of freedom at
+        most this (else a moved one is ``suspect``, a new one ``insufficient``).
     new_size_m : float or None
         Side of new markers (default: the map's median for the family).
     sigma_px : float or None
@@ -88,6 +91,7 @@ class MapCheckConfig:
     min_other_markers: int = 2
     max_pose_sigma_m: float = 0.1
     corner_bias_px: float = 0.1
+    max_fit_chi2: float = 8.0
     detect_rate: float = 0.5
     min_side_px: float = 20.0
     max_view_angle_deg: float = 70.0
@@ -288,9 +292,13 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
     # a moved marker pulls the poses of the frames that see it, and so the verdicts on its neighbours: once found,
     # it is left out of every frame's pose and the markers are judged again
     first = run
-    moved = [m for m, mk in enumerate(markers) if run.verdict(m, mk).status == "moved"]
+    verdicts = [run.verdict(m, mk) for m, mk in enumerate(markers)]
+    moved = [m for m, h in enumerate(verdicts) if h.status == "moved"]
     if moved:
         run = _Run(located, markers, camera, cfg, exclude=moved)
+        # judged again: the markers seen in a frame with a moved one (the others' evidence did not change)
+        beside = np.any(first.pair_index[np.any(first.pair_index[:, moved] >= 0, axis=1)] >= 0, axis=0)
+        verdicts = [run.verdict(m, mk) if beside[m] else verdicts[m] for m, mk in enumerate(markers)]
     seen = {m.key: 0 for m in markers}
     for e in frames:
         for key in e.detected:
@@ -299,7 +307,7 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
     in_view, seen_in_view = run.in_view()
     out = []
     for m, mk in enumerate(markers):
-        h = run.verdict(m, mk)
+        h = verdicts[m]
         h.frames_seen, h.frames_in_view = seen[mk.key], int(in_view[m])
         if h.status == "insufficient" and h.frames_in_view:
             h = run.missing_test(h, int(seen_in_view[m]))
@@ -316,6 +324,19 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
                 news[i] = e
     out += news
     return MapHealth(out, len(frames), len(located), run.sigma_px, cfg, run.C.copy())
+
+
+def _sum_by(index: NDArray, values: NDArray, n: int) -> NDArray[np.float64]:
+    """``out[k] = sum of values[index == k]``, shape (n, ...): ``np.add.at``, by sorted segments (several times
+    faster on stacks of small matrices)."""
+    order = np.argsort(index, kind="stable")
+    idx = index[order]
+    starts = np.searchsorted(idx, np.arange(n))
+    out = np.zeros((n,) + values.shape[1:])
+    present = np.flatnonzero(np.diff(np.append(starts, len(idx))) > 0)
+    if len(present):
+        out[present] = np.add.reduceat(values[order], starts[present], axis=0)
+    return out
 
 
 class _Run:
@@ -358,9 +379,8 @@ class _Run:
             R, C = self.R[self.fi], self.C[self.fi]
             uv, _, D = project_ideal(self.K4, R, C, X)
             J = camera_jacobian(R, C, X, D)
-            N, g = np.zeros((F, 6, 6)), np.zeros((F, 6))
-            np.add.at(N, self.fi, w[:, None, None] * np.einsum("pai,paj->pij", J, J))
-            np.add.at(g, self.fi, w[:, None] * np.einsum("pai,pa->pi", J, self.obs - uv))
+            N = _sum_by(self.fi, w[:, None, None] * np.einsum("pai,paj->pij", J, J), F)
+            g = _sum_by(self.fi, w[:, None] * np.einsum("pai,pa->pi", J, self.obs - uv), F)
             return N, g
 
         N_all, _ = normal(self.w)
@@ -400,19 +420,15 @@ class _Run:
         # a survey error e_k of a marker point X_k moves the frame's pose by N^-1 T_k e_k, T_k = w_k J_k^T (duv/dX_k)
         E = D @ R
         JtE = self.w[:, None, None] * np.einsum("pai,paj->pij", J, E)
-        N_f, g_f = np.zeros((F, 6, 6)), np.zeros((F, 6))
-        np.add.at(N_f, self.fi, JtJ)
-        np.add.at(g_f, self.fi, Jtr)
+        N_f, g_f = _sum_by(self.fi, JtJ, F), _sum_by(self.fi, Jtr, F)
         pair = self.fi * M + self.mi
         uniq, inv = np.unique(pair, return_inverse=True)
         inv = inv.reshape(-1)
         P = len(uniq)
         N_p, g_p, w_p = np.zeros((P, 6, 6)), np.zeros((P, 6)), np.zeros(P)
-        np.add.at(N_p, inv, JtJ)
-        np.add.at(g_p, inv, Jtr)
+        N_p, g_p = _sum_by(inv, JtJ, P), _sum_by(inv, Jtr, P)
         np.maximum.at(w_p, inv, self.w)
-        T_p = np.zeros((P, 5, 6, 3))
-        np.add.at(T_p, (inv, self.pi), JtE)
+        T_p = _sum_by(inv * 5 + self.pi, JtE, P * 5).reshape(P, 5, 6, 3)
         pf, pm = uniq // M, uniq % M
         self.pair_T = T_p
         self.pair_index = np.full((F, M), -1)
@@ -472,10 +488,8 @@ class _Run:
         for _ in range(iterations):
             uv, _, D = project_ideal(self.K4, R[ep], C[ep], Xk)
             J = camera_jacobian(R[ep], C[ep], Xk, D)
-            N = np.zeros(N_wo.shape)
-            g = np.zeros((len(N_wo), 6))
-            np.add.at(N, ep, w[:, None, None] * np.einsum("pai,paj->pij", J, J))
-            np.add.at(g, ep, w[:, None] * np.einsum("pai,pa->pi", J, obs - uv))
+            N = _sum_by(ep, w[:, None, None] * np.einsum("pai,paj->pij", J, J), len(N_wo))
+            g = _sum_by(ep, w[:, None] * np.einsum("pai,pa->pi", J, obs - uv), len(N_wo))
             N_wo[ok] = N[ok]
             st = np.linalg.solve(N[ok], g[ok][..., None])[..., 0]
             C[ok] += st[:, :3]
@@ -495,7 +509,7 @@ class _Run:
         keep = j != own
         fu, j, q = fu[keep], j[keep], idx[fu[keep], j[keep]]
         B = np.zeros((len(self.markers), 6, 6))
-        np.add.at(B, j, Z[fu] @ (self.pair_T[q] @ self.rigid[j]).sum(axis=1))
+        B = _sum_by(j, Z[fu] @ (self.pair_T[q] @ self.rigid[j]).sum(axis=1), len(self.markers))
         return (B @ self.prior @ B.transpose(0, 2, 1)).sum(axis=0)
 
     def verdict(self, m: int, mk: Marker) -> MarkerHealth:
@@ -526,6 +540,10 @@ class _Run:
         _fill_pose(h, mk, Q, fit, shared)
         if h.status != "ok":
             h.note = f"chi-square {n_params} dof, p = {p:.2g}"
+        misfit = fit.chi2 / max(fit.dof, 1)
+        if h.status == "moved" and misfit > cfg.max_fit_chi2:  # off, but where to is not known
+            h.status, h.marker_now = "suspect", None
+            h.note += f"; its observations fit no one pose (chi-square per degree of freedom {misfit:.1f})"
         return h
 
     def in_view(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -606,6 +624,11 @@ class _Run:
             fit = adjust_marker(self.K4, self.R[f_idx], self.C[f_idx], self.cov[f_idx], obs, center, Q, model,
                                 self.sigma_px, n_params=n_params, corner_bias_px=cfg.corner_bias_px)
             used = f_idx[fit.used]
+            if fit.chi2 > cfg.max_fit_chi2 * max(fit.dof, 1):
+                h.note = (f"not in the map; its detections in {len(used)} frames fit no one pose (chi-square per "
+                          f"degree of freedom {fit.chi2 / max(fit.dof, 1):.1f})")
+                out.append(h)
+                continue
             shared = self.shared(fit, used, self.Nf_inv[used], -1)
             h.status, h.frames_used = "new", int(fit.used.sum())
             _fill_pose(h, None, Q, fit, shared, center=center, family=key[0], id=key[1], size=size)
@@ -664,19 +687,17 @@ def _new_start(K4, R, C, obs, size):
     d1, d2 = obs[:, 2] - obs[:, 0], obs[:, 3] - obs[:, 1]
     area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
     best = None
-    for f in np.argsort(-area)[:5]:
-        ok, rvec, tvec = cv2.solvePnP(model, obs[f], Kmat, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
-        if not ok:
-            continue
-        Rm = cv2.Rodrigues(rvec)[0]
-        Q = R[f].T @ Rm
-        c = C[f] + R[f].T @ tvec.reshape(3)
-        uv, Y, _ = project_ideal(K4, R[:, None], C[:, None], (c + model @ Q.T)[None])
-        if np.any(Y[..., 2] <= 0):
-            continue
-        cost = float(np.median(np.sum((uv - obs) ** 2, axis=(1, 2))))
-        if best is None or cost < best[0]:
-            best = (cost, c, Q)
+    for f in np.argsort(-area)[:5]:  # both IPPE solutions of each of the five largest views
+        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(model, obs[f], Kmat, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
+            Q = R[f].T @ cv2.Rodrigues(rvec)[0]
+            c = C[f] + R[f].T @ np.asarray(tvec).reshape(3)
+            uv, Y, _ = project_ideal(K4, R[:, None], C[:, None], (c + model @ Q.T)[None])
+            if np.any(Y[..., 2] <= 0):
+                continue
+            cost = float(np.median(np.sum((uv - obs) ** 2, axis=(1, 2))))
+            if best is None or cost < best[0]:
+                best = (cost, c, Q)
     if best is None:
         return None
     return best[1], best[2], model
