@@ -3,19 +3,23 @@
 For every marker of the map, over all frames together:
 
 * **moved**: its observations disagree with the camera poses the *other* markers give. Each frame's pose without the
-  marker is one Gauss-Newton step from the frame's pose (:func:`~indoorpose.maphealth.adjust.leave_one_out`), with
-  the covariance the frame reported plus the information the marker gave. The marker's pose is adjusted to its
-  observations with those poses as uncertain priors (:func:`~indoorpose.maphealth.adjust.adjust_marker`), and the
-  displacement is tested against zero with a chi-square test: ``T = d^T (C_fit + C_sys + C_map)^-1 d``, 6 degrees
-  of freedom (3 for a coded target's centre). ``C_map`` is the survey's uncertainty (``map_sigma_m``), ``C_sys`` the
-  camera poses' error counted as common to every frame. A marker that stayed is reported moved with probability at
-  most ``alpha`` (the test is conservative where ``C_sys`` overstates); ``suspect`` below ``suspect_alpha``.
+  marker is a Gauss-Newton step from the frame's pose (:func:`~indoorpose.maphealth.adjust.leave_one_out`) and two
+  more on the other markers' points, with the covariance the frame reported plus the information the marker gave.
+  The marker's pose is adjusted to its observations with those poses as uncertain priors
+  (:func:`~indoorpose.maphealth.adjust.adjust_marker`), and the displacement is tested against zero with a
+  chi-square test: ``T = d^T (C_fit + C_shared + C_map)^-1 d``, 6 degrees of freedom (3 for a coded target's
+  centre). ``C_map`` is the survey's uncertainty of the marker (``map_sigma_m`` per corner), ``C_shared`` what the
+  other markers' survey errors do to the fit through every frame's pose at once (:meth:`_Run.shared`). A marker
+  that stayed should be reported moved with probability ``alpha`` (on rendered walks it is 3-5 times that:
+  ``benchmarks/map_health.py``); ``suspect`` below ``suspect_alpha``. Markers found moved are then left out of every
+  frame's pose and the markers seen with them judged again.
 * **missing**: in view (projected inside the image, facing the camera, large enough to be detected) in frames with
   a pose, and detected in too few of them: the binomial probability of so few detections for a marker detected in at
   least ``detect_rate`` of its in-view frames is below ``alpha``.
 * **new**: detected in ``min_frames`` frames with a pose, not in the map; its pose adjusted the same way (its size
   ``new_size_m``, else the map's median for its family).
-* **ok**; **insufficient** (seen, or in view, too rarely for a verdict); **unseen** (never in view).
+* **ok**; **insufficient** (seen, or in view, in too few frames that other markers pose, or a new marker whose
+  detections fit no one pose); **unseen** (never in view).
 """
 
 from __future__ import annotations
@@ -314,15 +318,9 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
         elif h.status == "insufficient" and not h.frames_seen:
             h.status, h.note = "unseen", "never in view"
         out.append(h)
-    news = run.new_markers(frames, site)
-    if run is not first:  # a new marker seen only beside moved ones: placed from the poses the run gave
-        earlier = {(h.family, h.id): h for h in first.new_markers(frames, site)}
-        for i, h in enumerate(news):
-            e = earlier.get((h.family, h.id))
-            if h.status == "insufficient" and e is not None and e.status == "new":
-                e.note = "placed from frames posed with markers found moved (no other frames see it)"
-                news[i] = e
-    out += news
+    # a new marker seen only beside moved ones stays insufficient: those frames' poses are what the moved markers
+    # pulled them to (tens of centimetres with two markers in view), not a place to put it from
+    out += run.new_markers(frames, site)
     return MapHealth(out, len(frames), len(located), run.sigma_px, cfg, run.C.copy())
 
 
@@ -592,7 +590,9 @@ class _Run:
         """The markers detected in located frames that the map does not hold, with their estimated poses."""
         cfg = self.cfg
         rows: dict = {}
+        # frames posed to max_pose_sigma_m, as for the map's markers
         posed = np.all(np.isfinite(self.cov), axis=(1, 2))
+        posed[posed] = np.trace(self.cov[posed][:, :3, :3], axis1=1, axis2=2) <= cfg.max_pose_sigma_m ** 2
         for f, e in enumerate(self.located):
             for key, uv in e.others.items():
                 if posed[f] and site.get(*key) is None:
