@@ -278,7 +278,8 @@ def test_track_map_health_and_map_check_of_its_records_agree(changed_run, run_fi
     updated = SiteMap.load(t / "updated.yaml")
     assert len(updated) == len(site) - len(changes.removed) + len(changes.added)
     ax = figures.named("plan.png").axes[0]
-    assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
+    assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
+    figures.check()
     # the map itself is never the output
     assert main(["map", "check", str(t / "run.jsonl"), *common, "--out", str(t / "site.yaml")]) == 2
 
