@@ -330,3 +330,10 @@ def test_map_check_options_set_their_fields(argv, field, value):
     diff = {f for f in ("alpha", "map_sigma_m", "new_size_m", "suspect_alpha")
             if getattr(changed, f) != getattr(default, f)}
     assert diff == {field} | ({"suspect_alpha"} if field == "alpha" else set())
+
+
+def test_map_check_refuses_a_method_without_pose_covariance(run_files, capsys):
+    t = run_files
+    assert main(["map", "check", str(t / "frames"), "--map", str(t / "site.yaml"), "--camera", str(t / "cam.yaml"),
+                 "--method", "srls"]) == 2
+    assert "--method srls: the map check needs the resection's poses" in capsys.readouterr().err

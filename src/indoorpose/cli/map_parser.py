@@ -71,6 +71,9 @@ def run_check(args) -> int:
     from indoorpose.maphealth.report import health_table, plot_health, write_report, write_updated_map
     from indoorpose.sitemap import SiteMap
 
+    if args.method != "resection":
+        raise ValueError(f"--method {args.method}: the map check needs the resection's poses and their covariances "
+                         "(--method resection, the default)")
     check_outputs({"--report": args.report, "--out": args.out, "--plot": args.plot},
                   inputs=[args.map, args.camera, *args.source])
     site = SiteMap.load(args.map)

@@ -170,6 +170,9 @@ def _map_health(args, site, camera):
     from indoorpose.maphealth.report import health_table
     from indoorpose.maphealth.sink import MapHealthSink
 
+    if args.method != "resection":
+        raise ValueError(f"--map-health with --method {args.method}: the map check needs the resection's poses and "
+                         "their covariances (--method resection, the default)")
     check_outputs({"--map-health": args.map_health, "--out": args.out, "--foxglove-mcap": args.foxglove_mcap},
                   inputs=[f for f in (args.map, args.camera, args.source) if f])
     return MapHealthSink(site, camera, args.map_health, say=lambda h: print(health_table(h), file=sys.stderr))
