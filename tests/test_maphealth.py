@@ -337,3 +337,14 @@ def test_map_check_refuses_a_method_without_pose_covariance(run_files, capsys):
     assert main(["map", "check", str(t / "frames"), "--map", str(t / "site.yaml"), "--camera", str(t / "cam.yaml"),
                  "--method", "srls"]) == 2
     assert "--method srls: the map check needs the resection's poses" in capsys.readouterr().err
+
+
+def test_records_posed_against_another_map_are_refused_not_called_missing(run_files, tmp_path, capsys):
+    """A track run's records checked against a map that does not hold the markers they were posed with: a clear
+    error naming them, not a table of false 'missing' markers."""
+    t = run_files
+    bc129_site(family="aruco_6x6_250").save(tmp_path / "other.yaml")
+    assert main(["map", "check", str(t / "run.jsonl"), "--map", str(tmp_path / "other.yaml"), "--camera",
+                 str(t / "cam.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert "poses were computed with" in err and "apriltag_36h11" in err and "missing" not in err

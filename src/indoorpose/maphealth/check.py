@@ -281,7 +281,8 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
     Raises
     ------
     ValueError
-        When no frame was given, or none has a pose against this map.
+        When no frame was given, none has a pose against this map, or the poses used markers it does not hold
+        (the run was localized against another map).
     """
     cfg = config or MapCheckConfig()
     frames = list(evidence)
@@ -291,6 +292,11 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
     if not located:
         raise ValueError(f"map check: none of the {len(frames)} frames has a pose against the map {site.name!r} "
                          "(is it this site's map, and this camera?)")
+    foreign = sorted({k for e in located for k in e.keys if site.get(*k) is None})
+    if foreign:  # poses computed against another map: judged against this one, every marker would look missing
+        names = ", ".join(f"{f} {i}" for f, i in foreign[:8]) + (" ..." if len(foreign) > 8 else "")
+        raise ValueError(f"map check: the frames' poses were computed with {len(foreign)} marker(s) that the map "
+                         f"{site.name!r} does not hold ({names}); check against the map the run was localized with")
     markers = list(site)
     run = _Run(located, markers, camera, cfg)
     # a moved marker pulls the poses of the frames that see it, and so the verdicts on its neighbours: once found,
