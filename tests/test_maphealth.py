@@ -285,17 +285,20 @@ def test_track_map_health_and_map_check_of_its_records_agree(changed_run, run_fi
 
 
 def test_map_check_on_a_photo_folder_locates_each_photo(changed_run, run_files, tmp_path, capsys):
-    """A folder of photos (``locate``'s input): each searched in full; the move is found from 30 of them."""
+    """A folder of photos (``locate``'s input): each searched in full; the move is found from 30 of them; a truncated
+    photo among them is named and skipped."""
     site, cam, changes, frames = changed_run
     photos = tmp_path / "photos"
     photos.mkdir()
     for f in frames[::5]:
         cv2.imwrite(str(photos / f"p{f.index:03d}.png"), f.image)
+    (photos / "p999.png").write_bytes((photos / "p000.png").read_bytes()[:400])  # a truncated photo
     t = run_files
     assert main(["map", "check", str(photos), "--map", str(t / "site.yaml"), "--camera", str(t / "cam.yaml"),
                  "--report", str(tmp_path / "h.json"), "--quiet"]) == 0
+    assert "p999.png): failed: " in capsys.readouterr().err  # named and skipped
     h = json.loads((tmp_path / "h.json").read_text())
-    assert h["frames"] == 30
+    assert h["frames"] == 31 and 20 <= h["frames_located"] <= 30  # the truncated one never located
     big = next(k for k, m in changes.moved.items() if np.linalg.norm(m.center - site.get(*k).center) > 0.1)
     assert next(m for m in h["markers"] if (m["family"], m["id"]) == big)["status"] == "moved"
 

@@ -129,6 +129,8 @@ def _evidence(args, source: str, site, camera):
         for tf in track_frames(opened, localizer, TrackConfig(tracker=TrackerConfig(full_every=full_every)),
                                on_skip=lambda f: bar.update(1)):
             bar.update(1)
+            if not tf.result.ok:  # as track says it: the frame is named and skipped
+                bar.write(f"map check: frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
             out.append(evidence_from_result(tf.result, camera, tf.index, tf.detection != "tracked"))
     finally:
         bar.close()
