@@ -35,20 +35,12 @@ def main() -> int:
     from indoorpose.localize import Localizer, LocateConfig
     from indoorpose.sim.sequences import bc129_walk
     from indoorpose.solvers.resection import ResectionConfig
-    from indoorpose.sources import Frame, FrameSource
+    from indoorpose.sources import MemorySource
     from indoorpose.track import TrackConfig, track_frames
     from indoorpose.tracking import TrackerConfig
 
     models = {"before: 0.3 px prior": ResectionConfig(sigma_prior_px=0.3, prior_dof=1e12, covariance_scale=1.0),
               "now: pooled x 0.9 + scale 5e-5": ResectionConfig()}
-
-    class Walk(FrameSource):
-        def __init__(self, frames):
-            self._f = frames
-
-        def __iter__(self):
-            for i, f in enumerate(self._f):
-                yield Frame(i, f.stamp_s, f.image, f"#{i}")
 
     rows, payload = [], []
     for w in range(args.first_seed, args.first_seed + args.walks):
@@ -59,7 +51,7 @@ def main() -> int:
             for name, rc in models.items():
                 loc = Localizer(site, cam, LocateConfig(resection=rc))
                 E, S, nees = [], [], []
-                for tf in track_frames(Walk(frames), loc, TrackConfig(tracker=TrackerConfig(full_every=full_every))):
+                for tf in track_frames(MemorySource([f.image for f in frames], [f.stamp_s for f in frames]), loc, TrackConfig(tracker=TrackerConfig(full_every=full_every))):
                     r = tf.result
                     if not r.ok:
                         continue

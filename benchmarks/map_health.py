@@ -39,21 +39,14 @@ def _room(name):
 
 def _track(frames, site, cam):
     from indoorpose.localize import Localizer, LocateConfig
-    from indoorpose.sources import Frame, FrameSource
+    from indoorpose.sources import MemorySource
     from indoorpose.track import TrackConfig, track_frames
-
-    class Walk(FrameSource):
-        def __init__(self, fr):
-            self._f = fr
-
-        def __iter__(self):
-            for i, f in enumerate(self._f):
-                yield Frame(i, f.stamp_s, f.image, f"#{i}")
 
     loc = Localizer(site, cam, LocateConfig())
     loc.warm_up()
+    walk = MemorySource([f.image for f in frames], [f.stamp_s for f in frames])
     t0 = time.perf_counter()
-    out = list(track_frames(Walk(frames), loc, TrackConfig()))
+    out = list(track_frames(walk, loc, TrackConfig()))
     return out, time.perf_counter() - t0
 
 

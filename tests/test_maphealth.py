@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from indoorpose.cli.main import main
+from indoorpose.geometry import rotation_exp
 from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.maphealth import MapCheckConfig, check_map, evidence_from_result
 from indoorpose.maphealth.adjust import (
@@ -19,7 +20,6 @@ from indoorpose.maphealth.adjust import (
     leave_one_out,
     marker_jacobian,
     project_ideal,
-    rotation_exp,
 )
 from indoorpose.sim.map_changes import change_site, survey_noise, well_seen
 from indoorpose.sim.sequences import render_sequence, walk_camera, walk_poses
@@ -166,16 +166,12 @@ def changed_run():
 
 
 def _evidence(frames, site, cam, full_every=15):
-    from indoorpose.sources import Frame, FrameSource
+    from indoorpose.sources import MemorySource
     from indoorpose.track import TrackConfig, track_frames
     from indoorpose.tracking import TrackerConfig
 
-    class Walk(FrameSource):
-        def __iter__(self):
-            for i, f in enumerate(frames):
-                yield Frame(i, f.stamp_s, f.image, f"#{i}")
-
-    tracked = track_frames(Walk(), Localizer(site, cam, LocateConfig()),
+    walk = MemorySource([f.image for f in frames], [f.stamp_s for f in frames])
+    tracked = track_frames(walk, Localizer(site, cam, LocateConfig()),
                            TrackConfig(tracker=TrackerConfig(full_every=full_every)))
     return [evidence_from_result(t.result, cam, t.index, t.detection != "tracked") for t in tracked]
 

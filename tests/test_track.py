@@ -233,3 +233,15 @@ def test_open_source_kinds(scene, tmp_path):
 def test_missing_camera_index_is_a_clear_error():
     with pytest.raises(ValueError, match="97: cannot open the camera"):
         open_source("97")
+
+
+def test_memory_source_yields_its_frames_in_order_and_refuses_mismatched_lengths():
+    from indoorpose.sources import MemorySource
+
+    images = [np.full((4, 4), k, np.uint8) for k in range(3)]
+    src = MemorySource(images, [0.0, 0.5, 1.0])
+    got = list(src)
+    assert len(src) == 3 and [f.index for f in got] == [0, 1, 2] and [f.stamp_s for f in got] == [0.0, 0.5, 1.0]
+    assert [f.name for f in got] == ["#0", "#1", "#2"] and all(f.image[0, 0] == k for k, f in enumerate(got))
+    with pytest.raises(ValueError, match="3 images, 2 stamps"):
+        MemorySource(images, [0.0, 1.0])

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from indoorpose._io.images import IMAGE_SUFFIXES, read_image
 from indoorpose.camera import Camera
-from indoorpose.geometry import world_rotation_jacobian_pok
+from indoorpose.geometry import pose_covariance_ros_from_pok
 from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
 from indoorpose.markers.families import is_coded
 from indoorpose.ranging import RangingLocate, locate_from_tags, tag_poses_in_camera
@@ -169,7 +169,7 @@ class LocateResult:
 
         Position x, y, z (m) then the rotation about the world's fixed x, y, z axes (rad), i.e. a small
         rotation vector applied on the left of the camera-to-world rotation. The resection's (phi, omega, kappa)
-        block is carried over by :func:`~indoorpose.geometry.world_rotation_jacobian_pok`; the ranging methods
+        block is carried over by :func:`~indoorpose.geometry.pose_covariance_ros_from_pok`; the ranging methods
         estimate no orientation covariance, so that block is NaN (as everything is when the frame failed).
         """
         out = np.full((6, 6), np.nan)
@@ -179,11 +179,7 @@ class LocateResult:
             c = np.asarray(self.ranging.covariance, float)
             out[:3, :3] = c[:3, :3]
             return out
-        r = self.resection
-        T = np.eye(6)
-        T[3:, 3:] = world_rotation_jacobian_pok(r.angles_phi_omega_kappa)
-        # C_ros = T C T^T, T = blockdiag(I, J): the position rows stay, the angles become world rotations
-        return T @ np.asarray(r.covariance, float) @ T.T
+        return pose_covariance_ros_from_pok(self.resection.covariance, self.resection.angles_phi_omega_kappa)
 
     @property
     def warnings(self) -> list[str]:

@@ -25,7 +25,7 @@ from indoorpose._io.inputs import note_input
 if TYPE_CHECKING:
     from indoorpose.camera import Camera
 
-__all__ = ["Frame", "FrameSource", "FolderSource", "VideoSource", "BagSource", "open_source", "decode_ros_image",
+__all__ = ["Frame", "FrameSource", "MemorySource", "FolderSource", "VideoSource", "BagSource", "open_source", "decode_ros_image",
            "camera_from_info", "is_rectified_topic", "VIDEO_SUFFIXES", "BAG_SUFFIXES", "IMAGE_MSGTYPES", "CAMERA_INFO_MSGTYPE"]
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
@@ -93,6 +93,35 @@ class FrameSource(ABC):
         """Frames per second of the source as recorded (None when unknown)."""
         return None
 
+
+
+class MemorySource(FrameSource):
+    """Frames already in memory (a rendered sequence, a test's images), in order.
+
+    Parameters
+    ----------
+    images : sequence of ndarray (H, W) uint8
+    stamps_s : sequence of float
+        Seconds, one per image.
+    names : sequence of str, optional
+        Default ``#index``.
+    """
+
+    description = "frames in memory"
+
+    def __init__(self, images, stamps_s, names=None) -> None:
+        if len(images) != len(stamps_s) or (names is not None and len(names) != len(images)):
+            raise ValueError(f"MemorySource: {len(images)} images, {len(stamps_s)} stamps"
+                             + ("" if names is None else f", {len(names)} names"))
+        self._images, self._stamps = list(images), [float(t) for t in stamps_s]
+        self._names = list(names) if names is not None else [f"#{i}" for i in range(len(self._images))]
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i, (img, t, name) in enumerate(zip(self._images, self._stamps, self._names)):
+            yield Frame(i, t, img, name)
+
+    def __len__(self) -> int:
+        return len(self._images)
 
 class FolderSource(FrameSource):
     """Image files, stamped from their names when every name is a number, else by position at ``fps``.

@@ -9,9 +9,12 @@ from indoorpose.geometry._rotations import (
     matrix_from_quaternion,
     opencv_from_photogrammetric,
     photogrammetric_from_opencv,
+    pose_covariance_ros_from_pok,
     pose_from_rvec_tvec,
     quaternion_from_matrix,
+    rotation_exp,
     rvec_tvec_from_pose,
+    skew,
     world_rotation_jacobian_pok,
 )
 
@@ -28,4 +31,7 @@ __all__ = [
     "world_rotation_jacobian_pok",
     "quaternion_from_matrix",
     "matrix_from_quaternion",
+    "pose_covariance_ros_from_pok",
+    "skew",
+    "rotation_exp",
 ]

@@ -32,6 +32,9 @@ __all__ = [
     "matrix_and_derivatives_pok",
     "angles_from_matrix_pok",
     "world_rotation_jacobian_pok",
+    "pose_covariance_ros_from_pok",
+    "skew",
+    "rotation_exp",
     "opencv_from_photogrammetric",
     "photogrammetric_from_opencv",
     "rvec_tvec_from_pose",
@@ -183,6 +186,41 @@ def world_rotation_jacobian_pok(angles: NDArray[np.float64]) -> NDArray[np.float
         S = Md[k + 1] @ M.T  # skew-symmetric: the vee map takes (S21, S02, S10)
         J[:, k] = (S[2, 1], S[0, 2], S[1, 0])
     return J
+
+
+def pose_covariance_ros_from_pok(covariance: NDArray[np.float64], angles: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A resection's (X, Y, Z, phi, omega, kappa) covariance in ROS ``PoseWithCovariance`` order.
+
+    Parameters
+    ----------
+    covariance : array_like, shape (6, 6)
+        Over the camera centre (m) and the angles (rad).
+    angles : array_like, shape (3,)
+        ``(phi, omega, kappa)`` of the pose, radians.
+
+    Returns
+    -------
+    ndarray, shape (6, 6)
+        Position x, y, z (m), then the rotation about the world's fixed x, y, z axes (rad).
+    """
+    T = np.eye(6)
+    T[3:, 3:] = world_rotation_jacobian_pok(angles)
+    # C_ros = T C T^T, T = blockdiag(I, J): the position rows stay, the angles become world rotations
+    return T @ np.asarray(covariance, float) @ T.T
+
+
+def skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cross-product matrices ``[v]x``, shape (..., 3, 3), of vectors of shape (..., 3)."""
+    v = np.asarray(v, float)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return out
+
+
+def rotation_exp(w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The rotation matrices ``exp([w]x)``, shape (3, 3) or (N, 3, 3), of rotation vectors (3,) or (N, 3) (rad)."""
+    return Rotation.from_rotvec(np.asarray(w, float)).as_matrix()
 
 
 def opencv_from_photogrammetric(

@@ -23,28 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["skew", "rotation_exp", "project_ideal", "camera_jacobian", "marker_jacobian", "leave_one_out",
+from indoorpose.geometry import rotation_exp, skew
+
+__all__ = ["project_ideal", "camera_jacobian", "marker_jacobian", "leave_one_out",
            "MarkerFit", "adjust_marker", "displacement_test"]
-
-
-def skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Cross-product matrices ``[v]x``, shape (..., 3, 3), of vectors of shape (..., 3)."""
-    v = np.asarray(v, float)
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
-    return out
-
-
-def rotation_exp(w: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rodrigues: the rotation matrices ``exp([w]x)``, shape (..., 3, 3), of rotation vectors (..., 3) (rad)."""
-    w = np.asarray(w, float)
-    th = np.linalg.norm(w, axis=-1)[..., None, None]
-    K = skew(w)
-    small = th < 1e-12
-    a = np.where(small, 1.0, np.sin(th) / np.where(small, 1.0, th))
-    b = np.where(small, 0.5, (1 - np.cos(th)) / np.where(small, 1.0, th) ** 2)
-    return np.eye(3) + a * K + b * (K @ K)
 
 
 def project_ideal(K4: NDArray[np.float64], R: NDArray[np.float64], C: NDArray[np.float64],

@@ -32,14 +32,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
+from indoorpose.geometry import rotation_exp, skew
 from indoorpose.maphealth.adjust import (
     adjust_marker,
     camera_jacobian,
     displacement_test,
     leave_one_out,
     project_ideal,
-    rotation_exp,
-    skew,
 )
 from indoorpose.maphealth.evidence import POINT_NAMES, FrameEvidence
 from indoorpose.markers.families import is_coded
@@ -343,6 +342,30 @@ def _sum_by(index: NDArray, values: NDArray, n: int) -> NDArray[np.float64]:
     return out
 
 
+
+def _normal_equations(K4, R, C, X, obs, w, index, n):
+    """``N_k = sum w J^T J`` and ``g_k = sum w J^T r`` of camera poses over the points of each group ``k``.
+
+    Parameters
+    ----------
+    R, C : ndarray, shapes (P, 3, 3), (P, 3)
+        The pose each point is seen from.
+    X, obs, w : ndarray, shapes (P, 3), (P, 2), (P,)
+        World points, their observed ideal pixels and weights.
+    index : ndarray of int, shape (P,)
+        The group (frame, or frame and left-out marker) of each point; ``n`` groups.
+
+    Returns
+    -------
+    N : ndarray, shape (n, 6, 6)
+    g : ndarray, shape (n, 6)
+    """
+    uv, _, D = project_ideal(K4, R, C, X)
+    J = camera_jacobian(R, C, X, D)
+    N = _sum_by(index, w[:, None, None] * np.einsum("pai,paj->pij", J, J), n)
+    g = _sum_by(index, w[:, None] * np.einsum("pai,pa->pi", J, obs - uv), n)
+    return N, g
+
 class _Run:
     """The located frames as arrays, and the leave-one-out poses of every (frame, marker) pair."""
 
@@ -380,12 +403,7 @@ class _Run:
         X = self.points[self.mi, self.pi]
 
         def normal(w):
-            R, C = self.R[self.fi], self.C[self.fi]
-            uv, _, D = project_ideal(self.K4, R, C, X)
-            J = camera_jacobian(R, C, X, D)
-            N = _sum_by(self.fi, w[:, None, None] * np.einsum("pai,paj->pij", J, J), F)
-            g = _sum_by(self.fi, w[:, None] * np.einsum("pai,pa->pi", J, self.obs - uv), F)
-            return N, g
+            return _normal_equations(self.K4, self.R[self.fi], self.C[self.fi], X, self.obs, w, self.fi, F)
 
         N_all, _ = normal(self.w)
         w = np.where(drop, 0.0, self.w)
@@ -490,10 +508,7 @@ class _Run:
         ep, ek = np.concatenate(ep), np.concatenate(ek)
         Xk, obs, w = X[ek], self.obs[ek], self.w[ek]
         for _ in range(iterations):
-            uv, _, D = project_ideal(self.K4, R[ep], C[ep], Xk)
-            J = camera_jacobian(R[ep], C[ep], Xk, D)
-            N = _sum_by(ep, w[:, None, None] * np.einsum("pai,paj->pij", J, J), len(N_wo))
-            g = _sum_by(ep, w[:, None] * np.einsum("pai,pa->pi", J, obs - uv), len(N_wo))
+            N, g = _normal_equations(self.K4, R[ep], C[ep], Xk, obs, w, ep, len(N_wo))
             N_wo[ok] = N[ok]
             st = np.linalg.solve(N[ok], g[ok][..., None])[..., 0]
             C[ok] += st[:, :3]

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
-from indoorpose.geometry import world_rotation_jacobian_pok
+from indoorpose.geometry import pose_covariance_ros_from_pok
 from indoorpose.localize import LocateResult
 from indoorpose.markers.detection import Detection
 from indoorpose.markers.families import is_coded
@@ -114,9 +114,8 @@ def evidence_from_record(record: dict, camera: Camera, where: str = "record") ->
         if ok:
             R = np.asarray(record["R_world_to_cam"], float).reshape(3, 3)
             C = np.asarray(record["camera_center"], float).reshape(3)
-            T = np.eye(6)
-            T[3:, 3:] = world_rotation_jacobian_pok(np.asarray(record["angles_phi_omega_kappa"], float))
-            cov = T @ np.asarray(record["covariance"], float).reshape(6, 6) @ T.T
+            cov = pose_covariance_ros_from_pok(np.asarray(record["covariance"], float).reshape(6, 6),
+                                               np.asarray(record["angles_phi_omega_kappa"], float))
             obs = record["observations"]
             labels = [(str(o["family"]), int(o["id"]), str(o["point"])) for o in obs]
             w = np.array([float(o["weight"]) for o in obs])

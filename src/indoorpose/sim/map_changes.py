@@ -16,7 +16,7 @@ import numpy as np
 from indoorpose.sitemap import Marker, SiteMap
 
 __all__ = ["SiteChanges", "change_site", "survey_noise", "lab_site", "lab_room", "LAB_EXTENT_M", "DEFAULT_MOVES",
-           "marker_error", "well_seen"]
+           "well_seen"]
 
 #: (centre move m, turn deg) of the moved markers: the issue's 2, 4, 8 and 15 cm, the last also turned 10 deg
 DEFAULT_MOVES: tuple[tuple[float, float], ...] = ((0.02, 0.0), (0.04, 0.0), (0.08, 0.0), (0.15, 10.0))
@@ -178,12 +178,3 @@ def well_seen(site: SiteMap, camera, R_world_to_cam, camera_centers, min_frames:
         if int(np.sum(facing & front & inside)) >= min_frames:
             keys.append(mk.key)
     return keys
-
-
-def marker_error(a: Marker, b: Marker) -> tuple[float, float]:
-    """Centre distance (m) and angle (deg) between two poses of a marker."""
-    Qa = np.column_stack([a.right, a.up, a.normal])
-    Qb = np.column_stack([b.right, b.up, b.normal])
-    c = float(np.clip((np.trace(Qa.T @ Qb) - 1) / 2, -1, 1))
-    return float(np.linalg.norm(a.center - b.center)), math.degrees(math.acos(c))
-

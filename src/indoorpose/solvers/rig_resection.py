@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from indoorpose.geometry import skew
 from indoorpose.solvers.resection import covariance_sigma, image_scale_covariance
 from indoorpose.solvers.result import Result
 from indoorpose.solvers.robust import tukey_weight
@@ -83,15 +84,6 @@ class RigResection(Result):
     iterations: int = 0
 
 
-def _skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Stacked cross-product matrices, shape (N, 3, 3)."""
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
-    return S
-
-
 def _residuals_jacobian(R: NDArray[np.float64], C: NDArray[np.float64], views: list[RigView]):
     """Stacked residuals (observed - computed, pixels) (M, 2), Jacobian (M, 2, 6), depths (M,)."""
     rs, Js, zs = [], [], []
@@ -103,7 +95,7 @@ def _residuals_jacobian(R: NDArray[np.float64], C: NDArray[np.float64], views: l
         f = np.array([v.fx, v.fy])
         rs.append((v.normalized_points - u) * f)
         # d q / d(d, C) = [-[q]x, -R]
-        G = np.concatenate([-_skew(q), np.broadcast_to(-R, (len(q), 3, 3))], axis=2)
+        G = np.concatenate([-skew(q), np.broadcast_to(-R, (len(q), 3, 3))], axis=2)
         Gc = v.R_rig_to_cam @ G  # (N, 3, 6)
         D = np.zeros((len(q), 2, 3))
         D[:, 0, 0] = D[:, 1, 1] = 1.0 / z
