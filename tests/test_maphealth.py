@@ -347,3 +347,34 @@ def test_records_posed_against_another_map_are_refused_not_called_missing(run_fi
                  str(t / "cam.yaml")]) == 2
     err = capsys.readouterr().err
     assert "poses were computed with" in err and "apriltag_36h11" in err and "missing" not in err
+
+
+def test_map_check_all_full_every_and_topic_change_what_they_should(changed_run, run_files, tmp_path, capsys):
+    """``--all`` lists the ok markers too; ``--full-every 15`` tracks between keyframes (a marker the map does not
+    hold is then found on keyframes only); ``--topic`` picks a bag's image topic (a bag's CameraInfo is the
+    camera)."""
+    from indoorpose.sim.recordings import write_ros2_bag
+
+    site, cam, changes, frames = changed_run
+    t = run_files
+    common = ["--map", str(t / "site.yaml"), "--camera", str(t / "cam.yaml"), "--quiet"]
+    assert main(["map", "check", str(t / "frames"), *common, "--report", str(tmp_path / "full.json")]) == 0
+    short = capsys.readouterr().out
+    assert main(["map", "check", str(t / "frames"), *common, "--all", "--full-every", "15",
+                 "--report", str(tmp_path / "tracked.json")]) == 0
+    listed = capsys.readouterr().out
+    assert " ok " not in short and " ok " in listed and " unseen " in listed
+    added = next(iter(changes.added))
+    seen = {n: next(m["frames_seen"] for m in json.loads((tmp_path / f"{n}.json").read_text())["markers"]
+                    if (m["family"], m["id"]) == added) for n in ("full", "tracked")}
+    assert seen["tracked"] < seen["full"] // 2 and seen["tracked"] >= 3
+    bag = write_ros2_bag(tmp_path / "bag", [f.image for f in frames], [1000 + f.stamp_s for f in frames],
+                         topic="/cam/image_raw", camera=cam)
+    assert main(["map", "check", str(bag), "--map", str(t / "site.yaml"), "--topic", "/cam/image_raw",
+                 "--report", str(tmp_path / "bag.json"), "--quiet"]) == 0
+    from_bag = json.loads((tmp_path / "bag.json").read_text())
+    assert from_bag["frames"] == len(frames)
+    for key in changes.moved:
+        assert next(m for m in from_bag["markers"] if (m["family"], m["id"]) == key)["status"] == "moved"
+    assert main(["map", "check", str(bag), "--map", str(t / "site.yaml"), "--topic", "/nope", "--quiet"]) == 2
+    assert "/nope" in capsys.readouterr().err

@@ -53,7 +53,6 @@ def add_parser(sub) -> None:
     p.add_argument("--plot", metavar="health.png", help="plan view: markers, moves, missing and new ones, the path")
     p.add_argument("--all", action="store_true", help="list every marker, ok and unseen ones too")
     p.add_argument("--topic", help="bag image topic")
-    p.add_argument("--fps", type=float_in(0, 10_000, low_open=True), help="frame rate to stamp an image folder")
     p.add_argument("--full-every", type=int_in(1, 1_000_000), metavar="K",
                    help="videos and bags: every K-th frame searched in full (default 15, as track); image folders "
                         "are photos, each searched in full (default 1)")
@@ -116,7 +115,7 @@ def _evidence(args, source: str, site, camera):
     from indoorpose.track import TrackConfig, track_frames
     from indoorpose.tracking import TrackerConfig
 
-    opened = open_source(source, args.topic, args.fps, max_pixels(args))
+    opened = open_source(source, args.topic, None, max_pixels(args))  # stamps play no part
     if camera is None:
         if not isinstance(opened, BagSource):
             raise ValueError("--camera CAMERA.yaml is needed (only a bag with a sensor_msgs/CameraInfo topic gives it)")
