@@ -221,6 +221,35 @@ def test_rig_resections_take_tukey_c_and_observations(rig_frames, method):
         assert r_centre.warnings and not base.warnings
     assert np.linalg.norm(r_centre.rig_center - C) < 0.05
 
+def test_rig_joint_resection_honours_the_whole_resection_config(rig_frames):
+    """The joint adjustment takes every setting of the resection config it can act on (it once dropped 11 of them:
+    an iteration limit of 1, per-coordinate weights and a 1 m tolerance gave identical results)."""
+    from indoorpose.solvers.resection import ResectionConfig
+
+    site, rig, frames = rig_frames
+    C, _, dets = frames[0]
+
+    def run(**kw):
+        return RigLocalizer(site, rig, RigLocateConfig(method="resection",
+                                                       resection=ResectionConfig(**kw))).locate_detections(dets)
+
+    base = run()
+    assert base.ok
+    # a limit of one iteration cannot converge (the single-camera starts fail the same way)
+    one = run(max_reweightings=1, max_iterations=1)
+    assert not one.ok and "no convergence" in one.reason
+    per_coordinate = run(weight_per="coordinate")
+    assert per_coordinate.ok and not np.array_equal(per_coordinate.rig_center, base.rig_center)
+    coarse = run(weighting="unit", tol_position_m=1.0, tol_angle_rad=1.0)
+    fine = run(weighting="unit")
+    assert coarse.ok and fine.ok and coarse.joint.iterations < fine.joint.iterations
+    # the weak-geometry warning follows its ratio
+    assert not base.warnings
+    weak = run(weak_geometry_ratio=1e-9)
+    assert any("weak geometry" in w for w in weak.warnings)
+    np.testing.assert_array_equal(weak.rig_center, base.rig_center)
+
+
 def test_rig_ranging_methods(rig_frames):
     site, rig, frames = rig_frames
     C, _, dets = frames[0]

@@ -6,12 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from indoorpose import Camera, resect
 from indoorpose.ranging import RangingLocate
 from indoorpose.rig import RigLocateResult
 from indoorpose.solvers.ranging import RangingFix
-from indoorpose.solvers.resection import Resection
+from indoorpose.solvers.resection import Resection, ResectionConfig
 from indoorpose.solvers.result import Result, json_array, json_number
 from indoorpose.solvers.rig_resection import RigResection, RigView, resect_rig_normalized
 from indoorpose.solvers.rigid import RigidFit
@@ -36,6 +37,47 @@ def test_json_helpers_round_and_turn_non_finite_into_null():
     assert json_array([[1.0, math.inf], [2.5, -0.0001]], 2) == [[1.0, None], [2.5, -0.0]]
 
 
+@pytest.mark.parametrize(("weighting", "weight_per"), [("unit", "point"), ("tukey", "point"), ("tukey", "coordinate")])
+def test_a_one_camera_rig_is_the_resection_with_the_same_settings(weighting, weight_per):
+    """One IRLS loop serves both: a rig of one camera at its origin, started 2 cm and 10 mrad off, reaches the
+    single-camera resection's pose, weights and sigma0 with gross errors among the points, for every weighting."""
+    rng = np.random.default_rng(11)
+    cam = Camera(900.0, 900.0, 640.0, 360.0, (), 1280, 720)
+    world = rng.uniform([-2, -1, 4], [2, 1, 8], (40, 3))
+    uv = cam.project(world, np.eye(3), np.array([0.1, -0.2, 0.3])) + rng.normal(0, 0.5, (40, 2))
+    uv[:5] += rng.normal(0, 30.0, (5, 2))
+    cfg = ResectionConfig(weighting=weighting, weight_per=weight_per)
+    single = resect(world, uv, cam, config=cfg)
+    view = RigView(np.eye(3), np.zeros(3), cam.fx, cam.fy, world, cam.undistort_points(uv, normalized=True))
+    R0 = Rotation.from_rotvec([0.01, -0.005, 0.004]).as_matrix() @ single.R_world_to_cam
+    joint = resect_rig_normalized([view], R0, single.camera_center + [0.02, -0.01, 0.015], cfg)
+    assert single.ok and joint.ok, (single.reason, joint.reason)
+    np.testing.assert_allclose(joint.rig_center, single.camera_center, atol=1e-7)
+    np.testing.assert_allclose(joint.R_world_to_rig, single.R_world_to_cam, atol=1e-8)
+    np.testing.assert_allclose(joint.weights[0], single.weights, atol=1e-6)
+    assert joint.sigma0 == pytest.approx(single.sigma0, rel=1e-6)
+    if weighting == "tukey":
+        assert np.all(joint.weights[0][:5] < 0.2)  # the gross errors are rejected
+
+
+def test_rig_resection_honours_iteration_limits_and_tolerances():
+    """The rig's adjustment takes its limits from the config: one iteration does not converge from a start 5 cm
+    off; a coarse tolerance stops it earlier than the default does."""
+    rng = np.random.default_rng(5)
+    cam = Camera(900.0, 900.0, 640.0, 360.0, (), 1280, 720)
+    world = rng.uniform([-2, -1, 4], [2, 1, 8], (30, 3))
+    uv = cam.project(world, np.eye(3), np.zeros(3)) + rng.normal(0, 0.5, (30, 2))
+    view = RigView(np.eye(3), np.zeros(3), cam.fx, cam.fy, world, cam.undistort_points(uv, normalized=True))
+    start = (Rotation.from_rotvec([0.03, 0.02, -0.01]).as_matrix(), np.array([0.05, -0.04, 0.03]))
+    base = resect_rig_normalized([view], *start, ResectionConfig())
+    one = resect_rig_normalized([view], *start, ResectionConfig(max_reweightings=1))
+    coarse = resect_rig_normalized([view], *start, ResectionConfig(weighting="unit", tol_position_m=1.0,
+                                                                    tol_angle_rad=1.0))
+    fine = resect_rig_normalized([view], *start, ResectionConfig(weighting="unit"))
+    assert base.ok and not one.ok and "no convergence after 1 iterations" in one.reason
+    assert coarse.ok and fine.ok and coarse.iterations < fine.iterations
+
+
 def test_a_one_camera_rig_and_a_resection_agree_on_the_covariance_order():
     """A rig of one camera at its origin is a plain resection: the same position block, in the same place."""
     rng = np.random.default_rng(4)
@@ -46,7 +88,7 @@ def test_a_one_camera_rig_and_a_resection_agree_on_the_covariance_order():
     uv = cam.project(world, R, C) + rng.normal(0, 0.5, (30, 2))
     single = resect(world, uv, cam, weighting="unit")
     view = RigView(np.eye(3), np.zeros(3), cam.fx, cam.fy, world, cam.undistort_points(uv, normalized=True))
-    joint = resect_rig_normalized([view], single.R_world_to_cam, single.camera_center, weighting="unit")
+    joint = resect_rig_normalized([view], single.R_world_to_cam, single.camera_center, ResectionConfig(weighting="unit"))
     assert single.ok and joint.ok
     np.testing.assert_allclose(joint.rig_center, single.camera_center, atol=1e-6)
     np.testing.assert_allclose(joint.position_covariance, single.position_covariance, rtol=1e-3, atol=1e-12)

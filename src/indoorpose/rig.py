@@ -76,8 +76,11 @@ class RigLocateConfig:
     known_height_m : float or None
         Rig-centre height when known (a rig on a ground robot): SRLS/MDS solve in 2D.
     resection : ResectionConfig
-        The resections' settings (``weighting``, ``tukey_c``, the robust scale floor and the prior precision),
-        used by the joint and the averaged resection alike.
+        Every field is used. The single-camera resections (``average``, and the start poses of ``resection``)
+        run :func:`~indoorpose.solvers.resect` with it; the joint adjustment
+        (:func:`~indoorpose.solvers.rig_resection.resect_rig_normalized`) takes its weighting, limits, tolerances,
+        covariance model and weak-geometry ratio, and ``ambiguity_ratio`` judges the poses it reaches from the
+        different cameras' starts.
     """
 
     method: RigMethod = "resection"
@@ -126,6 +129,19 @@ class RigLocateResult(Result):
             "R_world_to_rig": json_array(self.R_world_to_rig, 9) if self.ok else None,
             "n_markers": list(self.n_markers), "warnings": list(self.warnings),
         }
+
+
+def _ambiguity(solutions: list[RigResection], ratio: float) -> list[str]:
+    """A warning when the joint adjustment from another start reaches a pose elsewhere (over 1 mm away) that fits
+    nearly as well: its sigma0^2 within ``ratio`` of the best's (``ResectionConfig.ambiguity_ratio``)."""
+    best = solutions[0]
+    for other in solutions[1:]:
+        gap = float(np.linalg.norm(other.rig_center - best.rig_center))
+        q = (other.sigma0 / best.sigma0) ** 2 if best.sigma0 > 0 else np.inf
+        if gap > 1e-3 and q < ratio:
+            return [f"pose ambiguity: the rig adjusted from another camera's start lies {gap:.3f} m away and fits "
+                    f"nearly as well (sigma0^2 ratio {q:.2f} < {ratio:g}); add markers off the plane or nearer"]
+    return []
 
 
 class RigLocalizer:
@@ -227,21 +243,15 @@ class RigLocalizer:
         if not starts:
             return RigLocateResult(status="failed", reason="no start pose: no camera sees enough markers on its own",
                                    method="resection", n_markers=counts)
-        best = None
-        for R0, C0 in starts:
-            sol = resect_rig_normalized(views, R0, C0, weighting=cfg.resection.weighting, tukey_c=cfg.resection.tukey_c,
-                                        min_scale_px=cfg.resection.min_scale_px,
-                                        sigma_prior_px=cfg.resection.sigma_prior_px,
-                                        prior_dof=cfg.resection.prior_dof,
-                                        covariance_scale=cfg.resection.covariance_scale,
-                                        scale_sigma_rel=cfg.resection.scale_sigma_rel)
-            if sol.ok and (best is None or sol.sigma0 < best.sigma0):
-                best = sol
-        if best is None:
-            return RigLocateResult(status="failed", reason=sol.reason, method="resection", n_markers=counts)
+        sols = [resect_rig_normalized(views, R0, C0, cfg.resection) for R0, C0 in starts]
+        good = sorted((s for s in sols if s.ok), key=lambda s: s.sigma0)
+        if not good:
+            return RigLocateResult(status="failed", reason=sols[-1].reason, method="resection", n_markers=counts)
+        best = good[0]
+        warn = list(best.warnings) + _ambiguity(good, cfg.resection.ambiguity_ratio)
         return RigLocateResult(status="ok", method="resection", rig_center=best.rig_center,
                                R_world_to_rig=best.R_world_to_rig, covariance=best.position_covariance,
-                               n_markers=counts, joint=best)
+                               n_markers=counts, joint=best, warnings=warn)
 
     def _range_locate(self, detections, method) -> RangingLocate | None:
         cfg = self.config

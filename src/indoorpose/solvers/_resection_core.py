@@ -2,8 +2,8 @@
 
 A 40-point resection runs about eight IRLS iterations; written with NumPy each iteration is some
 sixty array calls on (40, 2, 6) arrays, and the call overhead (1-3 us each) is most of the time.
-This module runs the same iterations as ``resection._adjust`` (which stays as the readable
-reference, and the tests check that both agree) in scalar loops compiled by Numba: the
+This module runs the same iterations as :func:`indoorpose.solvers.irls.irls` on the collinearity model
+(``resection._adjust``, the readable reference the tests check it against) in scalar loops compiled by Numba: the
 collinearity model and Jacobian (seed 000 [CodingImages2020] eqs. 7-12, derived anew; see ``resection.py``), the
 weights (eqs. 25-27), the normal equations (eq. 19) solved by Cholesky, and step halving.
 
@@ -167,7 +167,7 @@ def _solve_normal(J, r, w, N, step):
 @numba.njit(cache=True)
 def irls(params0, P, obs, fx, fy, tukey, tukey_c, min_scale_px, tol_position_m, tol_angle_rad,
          max_iterations, max_reweightings):
-    """Run ``resection._adjust``; returns ``(params, weights, iterations, status, xy, J, Zb)``.
+    """Run ``resection._adjust`` (per-point weights); returns ``(params, weights, iterations, status, xy, J, Zb)``.
 
     ``status`` is ``CONVERGED``, ``TOO_FEW_INLIERS``, ``HALVING_FAILED`` or ``NO_CONVERGENCE``;
     ``xy`` (n, 2), ``J`` (n, 2, 6) and the depths ``Zb`` (n,) are the model at the returned ``params``.

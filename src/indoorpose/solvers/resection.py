@@ -48,6 +48,7 @@ from indoorpose.geometry import (
     matrix_from_angles_pok,
     rvec_tvec_from_pose,
 )
+from indoorpose.solvers.irls import IRLSOutcome, IRLSSettings, irls, median, sq_norms, tukey_weights
 from indoorpose.solvers.result import Result
 
 __all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric", "covariance_sigma",
@@ -380,7 +381,7 @@ def _lmeds_start(P, xn, obs, fx, fy, params0, n_subsets: int = 24):
 
     def med(params):
         r = obs - project_photogrammetric(params, P, fx, fy)
-        return float(np.median(_sq_norms(r)))
+        return float(np.median(sq_norms(r)))
 
     best, best_med = params0, med(params0)
     rng = np.random.default_rng(12345)
@@ -432,114 +433,35 @@ def _ippe_starts(P: NDArray[np.float64], xn: NDArray[np.float64], first: NDArray
     return out
 
 
-def _weighted_step(J, r, w):
-    """Solve the normal equations ``A^T P A X = A^T P L`` (seed 000 eq. 19) for one step.
-
-    ``w`` (n, 2) holds the weight of each coordinate. Returns ``(X, N)`` with ``N = A^T P A``.
-    """
-    A = J.reshape(-1, 6)
-    AtP = A.T * w.reshape(-1)
-    N = AtP @ A
-    b = AtP @ r.reshape(-1)
-    ok, x = cv2.solve(N, b.reshape(6, 1), flags=cv2.DECOMP_CHOLESKY)
-    if ok:
-        return x.ravel(), N
-    sw = np.sqrt(w.reshape(-1))
-    return np.linalg.lstsq(A * sw[:, None], r.reshape(-1) * sw, rcond=None)[0], N
-
-
-def _small(step, cfg: ResectionConfig) -> bool:
-    return bool(np.max(np.abs(step[:3])) < cfg.tol_position_m and np.max(np.abs(step[3:])) < cfg.tol_angle_rad)
-
-
-def _median(x: NDArray[np.float64]) -> float:
-    srt = np.sort(x)
-    k = len(srt) // 2
-    return float(srt[k]) if len(srt) % 2 else 0.5 * float(srt[k - 1] + srt[k])
-
-
-def _sq_norms(r: NDArray[np.float64]) -> NDArray[np.float64]:
-    return r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]
-
-
 def _tukey_weights(r: NDArray[np.float64], cfg: ResectionConfig) -> NDArray[np.float64]:
-    """Tukey biweights (seed 000 eqs. 25-27) of the residuals ``r`` (n, 2): shape (n,) per point, (n, 2) per coordinate.
+    """:func:`indoorpose.solvers.irls.tukey_weights` with the settings of ``cfg``."""
+    return tukey_weights(r, cfg.tukey_c, cfg.weight_per, cfg.min_scale_px)
 
-    Per point: ``u^2 = |v_i|^2 / (c MAD)^2`` with ``MAD = sqrt(med_i |v_i|^2)``, the median residual
-    length (for an even count, the root of the mean of the two middle squares).
-    Per coordinate: ``u = v / (c MAD)`` with ``MAD = med |v|`` over all 2n coordinates.
-    ``c MAD`` is floored at ``cfg.min_scale_px``.
-    """
-    if cfg.weight_per == "coordinate":
-        a2 = r * r
-        scale = max(cfg.tukey_c * _median(np.abs(r).reshape(-1)), cfg.min_scale_px)
-    else:
-        a2 = _sq_norms(r)
-        scale = max(cfg.tukey_c * math.sqrt(_median(a2)), cfg.min_scale_px)
-    # eq. 25: w = (1 - u^2)^2 for |u| <= 1, else 0
-    t = 1.0 - np.minimum(a2 * (1.0 / (scale * scale)), 1.0)
-    return t * t
+
+def _irls_settings(cfg: ResectionConfig, tukey: bool) -> IRLSSettings:
+    """The IRLS settings of ``cfg`` for the parameters ``(X_S, Y_S, Z_S, phi, omega, kappa)``."""
+    return IRLSSettings.from_config(cfg, tukey, (cfg.tol_position_m,) * 3 + (cfg.tol_angle_rad,) * 3)
 
 
 def _adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
-    """Gauss-Newton (unit weight) or Tukey IRLS with step halving.
-
-    Each iteration: weights from the current residuals (Tukey, :func:`_tukey_weights`; unit
-    weight: 1), solve the normal equations (eq. 19), accept the step if the weighted cost does
-    not grow, else halve it. The model and its Jacobian are evaluated once per iteration, at the
-    accepted point.
-
-    Tukey weights still changing after ``cfg.max_reweightings // 2`` iterations (a point
-    oscillating about the rejection threshold) are frozen, and Gauss-Newton finishes with them.
+    """Gauss-Newton (unit weight) or Tukey IRLS with step halving: :func:`indoorpose.solvers.irls.irls` on the
+    collinearity model (the reference the compiled loop is checked against).
 
     Returns ``(params, weights, iterations, converged, reason)``; weights (n,) per point, or
     (n, 2) with ``cfg.weight_per == "coordinate"``.
     """
-    n = len(P)
-    per_coordinate = tukey and cfg.weight_per == "coordinate"
-    w = np.ones((n, 2)) if per_coordinate else np.ones(n)
-    w_prev = w
-    xy, J, _ = collinearity_jacobian(params, P, fx, fy)
-    limit = cfg.max_reweightings if tukey else cfg.max_iterations
+    out = _irls_collinearity(params, P, obs, fx, fy, cfg, tukey)
+    return out.params, out.weights, out.iterations, out.converged, out.reason
 
-    def weighted_cost(res, weights):
-        return float(np.sum(weights * res * res)) if per_coordinate else float(weights @ _sq_norms(res))
 
-    for it in range(1, limit + 1):
-        r = obs - xy
-        frozen = tukey and it > cfg.max_reweightings // 2
-        if tukey and not frozen:
-            w = _tukey_weights(r, cfg)
-            n_in = int(np.count_nonzero(w.reshape(n, -1).max(axis=1)))
-            if n_in < 4 or (per_coordinate and np.count_nonzero(w) < 6):
-                return params, w, it, False, f"too few inliers: {n_in} points keep a non-zero Tukey weight"
-        w2 = w if per_coordinate else np.repeat(w[:, None], 2, axis=1)
-        step, N = _weighted_step(J, r, w2)
-        # weights that still flip after half the allowed iterations are frozen (then plain GN)
-        settled = (not tukey) or frozen or float(np.max(np.abs(w - w_prev))) < 1e-5
-        cost = weighted_cost(r, w)
-        dof = max(int(np.count_nonzero(w2)) - 6, 1)
-        # converged when the step is tiny, or statistically negligible: the predicted cost
-        # decrease X^T N X is below 1e-6 sigma0^2, i.e. the step is < 1e-3 standard deviations
-        # (Gauss-Newton creeps linearly on ill-conditioned, non-zero-residual problems)
-        negligible = float(step @ N @ step) <= 1e-6 * cost / dof
-        if (_small(step, cfg) or negligible) and settled:
-            return params + step, w, it, True, ""
-        t_step = 1.0
-        while True:
-            trial = params + t_step * step
-            xy_t, J_t, _ = collinearity_jacobian(trial, P, fx, fy)
-            cost_t = weighted_cost(obs - xy_t, w)
-            if np.isfinite(cost_t) and cost_t <= cost * (1 + 1e-12) + 1e-300:
-                break
-            t_step *= 0.5
-            if t_step < 1e-6:
-                # the cost cannot decrease: at a minimum within precision if weights settled
-                ok = settled or float(np.max(np.abs(w - w_prev))) < 1e-3
-                return params, w, it, ok, "" if ok else "step halving failed"
-        params, xy, J = trial, xy_t, J_t
-        w_prev = w
-    return params, w, limit, False, f"no convergence after {limit} iterations"
+def _irls_collinearity(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool) -> IRLSOutcome:
+    """:func:`indoorpose.solvers.irls.irls` on the collinearity model; its ``model`` is ``(xy, J, Zbar)``."""
+
+    def model(p):
+        xy, J, Zb = collinearity_jacobian(p, P, fx, fy)
+        return obs - xy, J, (xy, J, Zb)
+
+    return irls(model, lambda p, step: p + step, np.asarray(params, float), _irls_settings(cfg, tukey))
 
 
 def _run_adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
@@ -548,8 +470,8 @@ def _run_adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
     Returns ``(params, weights (n, 2), iterations, converged, reason, (xy, J, Zbar))``.
     """
     if tukey and cfg.weight_per == "coordinate":
-        sol, w, its, converged, reason = _adjust(params, P, obs, fx, fy, cfg, tukey)
-        return sol, w, its, converged, reason, collinearity_jacobian(sol, P, fx, fy)
+        out = _irls_collinearity(params, P, obs, fx, fy, cfg, tukey)
+        return out.params, out.weights, out.iterations, out.converged, out.reason, out.model
     sol, w, its, converged, reason, model = _adjust_compiled(params, P, obs, fx, fy, cfg, tukey)
     return sol, np.repeat(w[:, None], 2, axis=1), its, converged, reason, model
 
@@ -744,10 +666,10 @@ def _solutions(P, xn, obs, fx: float, fy: float, cfg: ResectionConfig, warm, spr
             return
         dof = int(np.count_nonzero(w > 0)) - 6
         r_s = obs - xy_s
-        rn2 = _sq_norms(r_s)
+        rn2 = sq_norms(r_s)
         cost = float(np.sum(w * r_s * r_s)) / max(dof, 1)
         if not any(np.linalg.norm(sol[:3] - o.params[:3]) < 1e-6 * (1 + np.linalg.norm(sol[:3])) for o in solutions):
-            solutions.append(_Solution(cost, sol, w, math.sqrt(_median(rn2)), J_s, xy_s))
+            solutions.append(_Solution(cost, sol, w, math.sqrt(median(rn2)), J_s, xy_s))
 
     params = warm
     if warm is not None:
@@ -761,8 +683,8 @@ def _solutions(P, xn, obs, fx: float, fy: float, cfg: ResectionConfig, warm, spr
                 params = warm
             elif tukey and n <= cfg.lmeds_max_points:
                 # only when the closed-form start shows a suspect point (a residual over 5x the median)
-                r0 = np.sqrt(_sq_norms(obs - project_photogrammetric(params, P, fx, fy)))
-                if r0.max() > 5.0 * max(_median(r0), 1e-9):
+                r0 = np.sqrt(sq_norms(obs - project_photogrammetric(params, P, fx, fy)))
+                if r0.max() > 5.0 * max(median(r0), 1e-9):
                     params = _lmeds_start(P, xn, obs, fx, fy, params)
         else:
             c = P.mean(axis=0)
@@ -856,13 +778,17 @@ def _precision(P, obs, best: _Solution, cfg: ResectionConfig):
                                                           cfg.scale_sigma_rel)
     else:
         covariance = np.full((6, 6), np.nan)
-    warnings = []
-    if dof > 0:
-        pos_spread = float(np.sqrt(np.sum(np.diag(covariance)[:3])))
-        distance = float(np.linalg.norm(P.mean(axis=0) - params[:3]))
-        if pos_spread > cfg.weak_geometry_ratio * distance:
-            warnings.append(
-                f"weak geometry: position standard deviation {pos_spread:.3f} m is over "
-                f"{100 * cfg.weak_geometry_ratio:g}% of the {distance:.2f} m distance to the points"
-            )
+    warnings = weak_geometry_warnings(covariance[:3, :3], params[:3], P, cfg.weak_geometry_ratio) if dof > 0 else []
     return sigma0, covariance, warnings
+
+
+def weak_geometry_warnings(position_covariance: NDArray[np.float64], center: NDArray[np.float64],
+                           points: NDArray[np.float64], ratio: float) -> list[str]:
+    """A warning when the position's standard deviation (root of the covariance's trace, metres) exceeds
+    ``ratio`` of the distance from ``center`` (3,) to the mean of ``points`` (n, 3); else none."""
+    spread = float(np.sqrt(max(float(np.trace(position_covariance)), 0.0)))
+    distance = float(np.linalg.norm(points.mean(axis=0) - center))
+    if spread > ratio * distance:
+        return [f"weak geometry: position standard deviation {spread:.3f} m is over "
+                f"{100 * ratio:g}% of the {distance:.2f} m distance to the points"]
+    return []

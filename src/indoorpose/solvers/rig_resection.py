@@ -9,24 +9,27 @@ perturbation ``R <- exp([d]x) R`` with the Jacobian
     dq/dd = -[q]x,  dq/dC = -R_world_to_rig     (q = R_world_to_rig (X - C))
     dx_k = R_rig_to_cam_k dq
 
-and unit weights or Tukey IRLS (seed 000 [CodingImages2020] eqs. 23-27: ``c x MAD`` over point residual lengths),
-as :func:`indoorpose.solvers.resect` does for one camera.
+and unit weights or Tukey IRLS (seed 000 [CodingImages2020] eqs. 23-27), run by the same loop as
+:func:`indoorpose.solvers.resect` for one camera (:func:`indoorpose.solvers.irls.irls`) with the same settings.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
-from indoorpose.geometry import skew
-from indoorpose.solvers.resection import covariance_sigma, image_scale_covariance
+from indoorpose.geometry import rotation_exp, skew
+from indoorpose.solvers.irls import IRLSSettings, irls
+from indoorpose.solvers.resection import (
+    ResectionConfig,
+    covariance_sigma,
+    image_scale_covariance,
+    weak_geometry_warnings,
+)
 from indoorpose.solvers.result import Result
-from indoorpose.solvers.robust import tukey_weight
 
 __all__ = ["RigView", "RigResection", "resect_rig_normalized"]
 
@@ -71,6 +74,8 @@ class RigResection(Result):
     residuals : list of ndarray, shape (N_k, 2)
         Per camera, ideal pixels.
     weights : list of ndarray, shape (N_k,)
+        Per point (with ``weight_per="coordinate"``, the mean of its two coordinates' weights, as
+        :class:`~indoorpose.solvers.Resection` gives them).
     iterations : int
     warnings : list of str
     """
@@ -109,17 +114,9 @@ def resect_rig_normalized(
     views: list[RigView],
     R0: NDArray[np.float64],
     C0: NDArray[np.float64],
-    *,
-    weighting: Literal["unit", "tukey"] = "tukey",
-    tukey_c: float = 8.0,
-    min_scale_px: float = 0.5,
-    sigma_prior_px: float = 0.03,
-    prior_dof: float = 4.0,
-    covariance_scale: float = 0.9,
-    scale_sigma_rel: float = 5e-5,
-    max_iterations: int = 60,
+    config: ResectionConfig | None = None,
 ) -> RigResection:
-    """Gauss-Newton / Tukey IRLS from a start pose.
+    """Gauss-Newton / Tukey IRLS from a start pose, by :func:`indoorpose.solvers.irls.irls` as for one camera.
 
     Parameters
     ----------
@@ -129,83 +126,57 @@ def resect_rig_normalized(
         Start ``R_world_to_rig``.
     C0 : ndarray, shape (3,)
         Start rig centre, world metres.
-    weighting : {"unit", "tukey"}
-    tukey_c : float
-        Seed 000's c (6-12).
-    min_scale_px : float
-        Floor of ``c x MAD``.
-    sigma_prior_px, prior_dof, covariance_scale, scale_sigma_rel : float
-        The covariance model, as :class:`indoorpose.solvers.ResectionConfig`'s
-        (:func:`~indoorpose.solvers.resection.covariance_sigma`,
+    config : ResectionConfig, optional
+        The adjustment's settings, as for one camera: ``weighting``, ``tukey_c``, ``weight_per``, ``min_scale_px``,
+        ``max_iterations``, ``max_reweightings``, ``tol_position_m`` (on the centre's step) and ``tol_angle_rad``
+        (on the rotation's), and the covariance model (``sigma_prior_px``, ``prior_dof``, ``covariance_scale``,
+        ``scale_sigma_rel``; :func:`~indoorpose.solvers.resection.covariance_sigma`,
         :func:`~indoorpose.solvers.resection.image_scale_covariance`, each camera's scale error taken as one).
-    max_iterations : int
+        Its start settings are the single-camera resections' that give the start (``indoorpose.rig``).
 
     Returns
     -------
     RigResection
     """
+    cfg = config or ResectionConfig()
     n = sum(len(v.world_points) for v in views)
     if n < 4:
         return RigResection(status="failed", reason=f"too few points: {n} over all cameras (need at least 4)")
-    R, C = R0.copy(), np.asarray(C0, float).copy()
-    w = np.ones(n)
-    r, J, z = _residuals_jacobian(R, C, views)
-    it = 0
-    converged = False
-    for it in range(1, max_iterations + 1):
-        rn = np.linalg.norm(r, axis=1)
-        if weighting == "tukey" and it > 1:
-            scale = max(tukey_c * float(np.median(rn)), min_scale_px)
-            w = tukey_weight(rn / scale) if it < max_iterations // 2 else w
-            if np.count_nonzero(w) < 4:
-                return RigResection(status="failed",
-                                    reason=f"too few inliers: {np.count_nonzero(w)} points keep a weight")
-        A = J.reshape(-1, 6)
-        Pw = np.repeat(w, 2)
-        N = A.T @ (A * Pw[:, None])
-        g = A.T @ (Pw * r.reshape(-1))
-        try:
-            step = np.linalg.solve(N, g)
-        except np.linalg.LinAlgError:
-            return RigResection(status="failed", reason="degenerate geometry: the normal matrix is singular")
-        cost = float(w @ (rn * rn))
-        t = 1.0
-        while True:
-            Rt = Rotation.from_rotvec(t * step[:3]).as_matrix() @ R
-            Ct = C + t * step[3:]
-            rt, Jt, zt = _residuals_jacobian(Rt, Ct, views)
-            ct = float(w @ np.sum(rt * rt, axis=1))
-            if np.isfinite(ct) and ct <= cost * (1 + 1e-12) + 1e-300:
-                break
-            t *= 0.5
-            if t < 1e-6:
-                break
-        if t < 1e-6:
-            converged = True
-            break
-        R, C, r, J, z = Rt, Ct, rt, Jt, zt
-        if np.linalg.norm(t * step[3:]) < 1e-9 and np.linalg.norm(t * step[:3]) < 1e-10 and (
-                weighting == "unit" or it > 3):
-            converged = True
-            break
-    if not converged:
-        return RigResection(status="failed", reason=f"no convergence after {it} iterations", iterations=it)
+
+    def model(pose):
+        r, J, z = _residuals_jacobian(pose[0], pose[1], views)
+        return r, J, (r, J, z)
+
+    def retract(pose, step):
+        # the rotation's left perturbation R <- exp([d]x) R, the centre C <- C + dC
+        return rotation_exp(step[:3]) @ pose[0], pose[1] + step[3:]
+
+    settings = IRLSSettings.from_config(cfg, cfg.weighting == "tukey",
+                                        (cfg.tol_angle_rad,) * 3 + (cfg.tol_position_m,) * 3)
+    out = irls(model, retract, (np.asarray(R0, float).copy(), np.asarray(C0, float).copy()), settings)
+    it = out.iterations
+    if not out.converged:
+        return RigResection(status="failed", reason=out.reason, iterations=it)
+    (R, C), (r, J, z) = out.params, out.model
+    # Pw (2n,) the weight of each coordinate; w (n,) each point's (the mean of its coordinates', as resect gives)
+    if out.weights.ndim == 1:
+        w, Pw = out.weights, np.repeat(out.weights, 2)
+    else:
+        w, Pw = out.weights.mean(axis=1), out.weights.reshape(-1)
     if np.count_nonzero(z[w > 0] > 0) < max(4, (np.count_nonzero(w > 0) + 1) // 2):
         return RigResection(status="failed", reason="solution puts the points behind the cameras", iterations=it)
     A = J.reshape(-1, 6)
-    Pw = np.repeat(w, 2)
     N = A.T @ (A * Pw[:, None])
     if not np.isfinite(np.linalg.cond(N)) or np.linalg.cond(N) > 1e15:
         return RigResection(status="failed", reason="degenerate geometry: the normal matrix is singular",
                             iterations=it)
-    n_used = int(np.count_nonzero(w > 0))
-    dof = 2 * n_used - 6
+    dof = int(np.count_nonzero(Pw)) - 6
     sigma0 = math.sqrt(float(Pw @ r.reshape(-1) ** 2) / dof) if dof > 0 else float("nan")
-    k_s = covariance_sigma(sigma0, dof, sigma_prior_px, prior_dof, covariance_scale)
+    k_s = covariance_sigma(sigma0, dof, cfg.sigma_prior_px, cfg.prior_dof, cfg.covariance_scale)
     if dof > 0:
         Ni = np.linalg.inv(N)
         obs = np.concatenate([(v.normalized_points * [v.fx, v.fy]).reshape(-1) for v in views])
-        cov = k_s**2 * Ni + image_scale_covariance(Ni, A, Pw, obs, scale_sigma_rel)
+        cov = k_s**2 * Ni + image_scale_covariance(Ni, A, Pw, obs, cfg.scale_sigma_rel)
     else:
         cov = np.full((6, 6), np.nan)
     # the parameters are (rotation, position); results give the position first
@@ -214,5 +185,7 @@ def resect_rig_normalized(
     splits = np.cumsum([len(v.world_points) for v in views])[:-1]
     res = [x.copy() for x in np.split(r, splits)]
     ws = [x.copy() for x in np.split(w, splits)]
+    points = np.concatenate([v.world_points for v in views])
+    warn = weak_geometry_warnings(cov[:3, :3], C, points, cfg.weak_geometry_ratio) if dof > 0 else []
     return RigResection(status="ok", rig_center=C, R_world_to_rig=R, covariance=cov, sigma0=sigma0, residuals=res,
-                        weights=ws, iterations=it)
+                        weights=ws, iterations=it, warnings=warn)
