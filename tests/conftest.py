@@ -133,3 +133,28 @@ def figures(monkeypatch):
 
     monkeypatch.setattr(Figure, "savefig", recording_savefig)
     return log
+
+
+@pytest.fixture(scope="session")
+def locate_record():
+    """Checks a locate record (``locate --format json``, a rig frame's, a ``track`` JSON line) against the shipped
+    JSON Schema, and that it carries every key of ``RECORD_KEYS`` in order (the track/rig keys after or around)."""
+    import json
+    from importlib.resources import files
+
+    import jsonschema
+
+    from indoorpose.solvers.result import RECORD_KEYS
+
+    schema = json.loads(files("indoorpose").joinpath("data/locate_record.schema.json").read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    validator = jsonschema.Draft202012Validator(schema)
+
+    def check(record: dict) -> dict:
+        errors = sorted(validator.iter_errors(record), key=lambda e: list(e.path))
+        assert not errors, "; ".join(f"{list(e.path)}: {e.message}" for e in errors[:5])
+        keys = [k for k in record if k in RECORD_KEYS]
+        assert keys == list(RECORD_KEYS)
+        return record
+
+    return check

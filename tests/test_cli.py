@@ -4,6 +4,7 @@ import re
 import cv2
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from indoorpose.cli.main import main
 
@@ -21,12 +22,12 @@ def scene(tmp_path, bc129_view):
     return tmp_path, view
 
 
-def test_locate_json_batch_with_a_corrupt_image(scene, capsys):
+def test_locate_json_batch_with_a_corrupt_image(scene, capsys, locate_record):
     tmp, view = scene
     code = main(["locate", str(tmp / "imgs"), "--map", str(tmp / "site.yaml"), "--camera", str(tmp / "camera.yaml"),
                  "--format", "json"])
     out = capsys.readouterr().out.strip().splitlines()
-    records = [json.loads(line) for line in out]  # stdout carries JSON lines only
+    records = [locate_record(json.loads(line)) for line in out]  # stdout carries JSON lines only, one schema
     assert [r["image"].rsplit("/", 1)[-1] for r in records] == ["a.png", "b.png", "c.png"]
     assert code == 1
     bad = records[1]
@@ -38,7 +39,9 @@ def test_locate_json_batch_with_a_corrupt_image(scene, capsys):
                           "sigma0_px", "n_points", "markers", "covariance"}
         assert r["n_points"] == 4 * len([m for m in r["markers"] if m["used"]])
         assert all({"id", "residual_px", "weight"} <= set(m) for m in r["markers"])
-        assert np.array(r["covariance"]).shape == (6, 6)
+        assert np.array(r["covariance"]).shape == (6, 6) and np.array(r["pose_covariance"]).shape == (6, 6)
+        R = np.array(r["R_world_to_cam"])
+        np.testing.assert_allclose(Rotation.from_quat(r["quaternion_xyzw"]).as_matrix(), R.T, atol=1e-8)
 
 
 def test_locate_table_and_csv(scene, capsys):
@@ -297,18 +300,20 @@ def test_experiments_are_deterministic():
 
 
 @pytest.mark.parametrize("method", ["srls", "mds", "ls"])
-def test_locate_ranging_methods_json(scene, capsys, method):
+def test_locate_ranging_methods_json(scene, capsys, method, locate_record):
     tmp, view = scene
     code = main(["locate", str(tmp / "imgs" / "a.png"), "--map", str(tmp / "site.yaml"), "--camera",
                  str(tmp / "camera.yaml"), "--method", method, "--format", "json"])
     rec = json.loads(capsys.readouterr().out)
+    locate_record(rec)
+    assert rec["covariance"] is None and rec["candidates"] and rec["position_covariance"] is not None
     assert code == 0 and rec["method"] == method and rec["status"] == "ok"
     np.testing.assert_allclose(rec["camera_center"], view.camera_center, atol=0.15)
 
 
 @pytest.fixture()
 def rig_scene(tmp_path):
-    from indoorpose.experiments.ranging_experiments import yaw_rotation
+    from indoorpose.geometry import world_to_body_from_yaw
     from indoorpose.sim import Renderer, RenderOptions, bc129_rig_poses, bc129_room, bc129_site, seed002_rig
 
     site, rig = bc129_site(), seed002_rig()
@@ -321,27 +326,30 @@ def rig_scene(tmp_path):
         (tmp_path / cam.name).mkdir()
     for pose in poses:
         for cam in rig:
-            Rc, Cc = cam.pose_world(yaw_rotation(pose["yaw_rad"]), pose["center"])
+            Rc, Cc = cam.pose_world(world_to_body_from_yaw(pose["yaw_rad"]), pose["center"])
             cv2.imwrite(str(tmp_path / cam.name / f"p{pose['position']}.png"), ren.render(Rc, Cc, rng).image)
     return tmp_path, rig, [p["center"] for p in poses]
 
 
-def test_locate_rig_folders_json(rig_scene, capsys):
+def test_locate_rig_folders_json(rig_scene, capsys, locate_record):
     tmp, rig, centers = rig_scene
     folders = [str(tmp / c.name) for c in rig]
     code = main(["locate", *folders, "--rig", str(tmp / "rig.yaml"), "--map", str(tmp / "site.yaml"), "--format", "json"])
     recs = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    for rec in recs:
+        locate_record(rec)
+        assert rec["image"] == "; ".join(rec["images"]) and rec["quaternion_xyzw"] is not None
     assert code == 0 and len(recs) == 2
     for rec, c in zip(recs, centers):
         assert rec["method"] == "resection"
-        np.testing.assert_allclose(rec["rig_center"], c, atol=0.002)
+        np.testing.assert_allclose(rec["camera_center"], c, atol=0.002)
     # the distances-only methods through the command line: classical MDS refined by stress minimisation
     assert main(["locate", *folders, "--rig", str(tmp / "rig.yaml"), "--map", str(tmp / "site.yaml"), "--method",
                  "mds-smacof", "--format", "json"]) == 0
     recs = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
     for rec, c in zip(recs, centers):
         assert rec["method"] == "mds-smacof"
-        np.testing.assert_allclose(rec["rig_center"][:2], c[:2], atol=0.05)
+        np.testing.assert_allclose(rec["camera_center"][:2], c[:2], atol=0.05)
     # a flat list must come in groups of one image per camera
     files = sorted(str(p) for p in (tmp / rig.cameras[0].name).iterdir())
     assert main(["locate", *files[:1], str(tmp / rig.cameras[1].name / "p1.png"), "--rig", str(tmp / "rig.yaml"),
@@ -349,7 +357,7 @@ def test_locate_rig_folders_json(rig_scene, capsys):
     assert "do not form frames of 3" in capsys.readouterr().err
 
 
-def test_locate_rig_bad_file_and_corrupt_image(rig_scene, capsys):
+def test_locate_rig_bad_file_and_corrupt_image(rig_scene, capsys, locate_record):
     tmp, rig, _ = rig_scene
     (tmp / "bad_rig.yaml").write_text("cameras:\n  - {name: a}\n")
     assert main(["locate", str(tmp / "a"), "--rig", str(tmp / "bad_rig.yaml"), "--map", str(tmp / "site.yaml")]) == 2
@@ -359,6 +367,8 @@ def test_locate_rig_bad_file_and_corrupt_image(rig_scene, capsys):
     code = main(["locate", *[str(tmp / c.name) for c in rig], "--rig", str(tmp / "rig.yaml"), "--map",
                  str(tmp / "site.yaml"), "--format", "json"])
     recs = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    for rec in recs:
+        locate_record(rec)
     assert len(recs) == 2 and recs[1]["unreadable"] and "p2.png" in recs[1]["unreadable"][0]
     assert recs[1]["status"] == "ok"  # the other two cameras still locate the rig
     assert code == 0

@@ -98,7 +98,9 @@ COMMANDS = {
         "settings": _locate_settings,
         "options": {
             **SOLVER,
-            **_prefixed(DETECTOR, "locate"),
+            # the detector options reach the single camera's localizer and the rig's alike
+            **{opt: (argv, fields | {f.replace("locate.", "rig.", 1) for f in fields})
+               for opt, (argv, fields) in _prefixed(DETECTOR, "locate").items()},
             "--rig-average": (["--rig-average"], {"rig.method"}),
             "--max-pixels": (["--max-pixels", "1000000"], {"max_pixels"}),
         },

@@ -338,3 +338,50 @@ def test_experiments_whose_runs_are_tasks_give_the_same_figures_on_two_workers()
         assert json.dumps(two[name].rows, sort_keys=True) == json.dumps(one[name].rows, sort_keys=True), name
         assert json.dumps(two[name].summary, sort_keys=True) == json.dumps(one[name].summary, sort_keys=True), name
         assert two[name].text == one[name].text, name
+
+
+def test_rig_frames_run_as_tasks_give_the_same_records_and_csv_is_csv(tmp_path, capsys):
+    """``locate --rig`` on the execution layer: frames in chunks on two workers (the bytes shipped) give the same
+    records as in this process, in order; a corrupt image is named in its frame's ``unreadable``. ``--format csv``
+    prints CSV (it once printed the table)."""
+    import json
+
+    from indoorpose.batch import locate_rig_frames
+    from indoorpose.cli.locate_parser import CSV_COLUMNS
+    from indoorpose.cli.main import main
+    from indoorpose.rig import CameraRig, RigLocateConfig
+    from indoorpose.sitemap import SiteMap
+
+    assert main(["simulate", "rig", "--out", str(tmp_path / "rig")]) == 0
+    rig = CameraRig.load(tmp_path / "rig" / "rig.yaml")
+    site = SiteMap.load(tmp_path / "rig" / "site.yaml")
+    folders = [tmp_path / "rig" / c.name for c in rig]
+    frames = [list(map(str, f)) for f in zip(*[sorted(d.iterdir()) for d in folders])]
+    (folders[1] / "frame_001.png").write_bytes(b"not a png")
+    here = [r.to_dict() for r in locate_rig_frames(site, rig, RigLocateConfig(), frames)]
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        with Client(cluster) as client:
+            client.run(os.chdir, "/")  # the paths are relative to us only: the workers must get the bytes
+        cwd = os.getcwd()
+        os.chdir(tmp_path)
+        try:
+            rel = [[os.path.relpath(p, tmp_path) for p in f] for f in frames]
+            with Executor(ExecutionConfig(cluster.scheduler_address, ship_inputs=True)) as ex:
+                there = [r.to_dict() for r in locate_rig_frames(site, rig, RigLocateConfig(), rel, ex, chunk=1)]
+                assert ex.summary.distributed
+        finally:
+            os.chdir(cwd)
+    for r in there:  # the same but for the paths' spelling
+        r["unreadable"] = [u.replace("rig/", str(tmp_path / "rig") + "/", 1) for u in r["unreadable"]]
+    assert there == here and len(here) == 3 and all(r["status"] == "ok" for r in here)
+    assert "frame_001.png" in here[1]["unreadable"][0] and here[1]["n_markers"][1] == 0
+    capsys.readouterr()
+    assert main(["locate", *map(str, folders), "--rig", str(tmp_path / "rig" / "rig.yaml"), "--map",
+                 str(tmp_path / "rig" / "site.yaml"), "--format", "csv", "--quiet"]) == 0
+    rows = capsys.readouterr().out.strip().splitlines()
+    assert rows[0].split(",") == CSV_COLUMNS and len(rows) == 4
+    cells = rows[1].split(",")
+    np.testing.assert_allclose([float(v) for v in cells[4:7]], here[0]["camera_center"], atol=1e-6)
+    assert json.dumps(here[0])  # the records are JSON

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from indoorpose._io import FileFormatError
-from indoorpose.experiments.ranging_experiments import render_rig, yaw_rotation
+from indoorpose.experiments.ranging_experiments import render_rig
+from indoorpose.geometry import world_to_body_from_yaw
 from indoorpose.localize import Localizer, LocateConfig
 from indoorpose.markers.apriltag import Detection, MarkerDetector
 from indoorpose.ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
@@ -173,7 +174,7 @@ def rig_frames():
     rng = np.random.default_rng(11)
     frames = []
     for pose in bc129_rig_poses()[:4]:
-        Rw2r = yaw_rotation(pose["yaw_rad"])
+        Rw2r = world_to_body_from_yaw(pose["yaw_rad"])
         frames.append((pose["center"], Rw2r, render_rig(ren, rig, Rw2r, pose["center"], rng, det)))
     return site, rig, frames
 

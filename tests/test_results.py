@@ -94,3 +94,85 @@ def test_a_one_camera_rig_and_a_resection_agree_on_the_covariance_order():
     np.testing.assert_allclose(joint.position_covariance, single.position_covariance, rtol=1e-3, atol=1e-12)
     np.testing.assert_allclose(joint.covariance[:3, :3], single.covariance[:3, :3], rtol=1e-3, atol=1e-12)
     np.testing.assert_allclose(joint.position_std_m, single.position_std_m, rtol=1e-3)
+
+
+def _projected_detections(site, cam, R, S, rng):
+    """Detections of every marker whose corners project inside the image in front of the camera (0.3 px noise)."""
+    from indoorpose.markers.apriltag import Detection
+
+    dets = []
+    for m in site:
+        zc = (m.corners - S) @ R.T
+        px = cam.project(m.corners, R, S)
+        if np.all(zc[:, 2] > 0.1) and np.all((px >= 0) & (px < [cam.image_size[0] - 1, cam.image_size[1] - 1])):
+            px = px + rng.normal(0, 0.3, px.shape)
+            dets.append(Detection(m.family, m.id, px, px.mean(axis=0), "test"))
+    return dets
+
+
+@pytest.mark.parametrize("method", ["resection", "ls", "srls", "mds", "mds-smacof"])
+def test_every_method_writes_the_one_locate_record(method, locate_record):
+    """Each method's record holds every schema key (null where it estimates nothing), the pose keys agree with
+    each other (quaternion = R_world_to_cam^T, position block of the ROS covariance), and a failure nulls them."""
+    from indoorpose.localize import Localizer, LocateConfig
+    from indoorpose.markers.apriltag import Detection
+    from indoorpose.sim import bc129_site, look_at, seed002_camera
+
+    site, cam = bc129_site(), seed002_camera()
+    S = np.array([2.6, 3.3, 1.67])
+    R = look_at(S, [0.0, 3.3, 1.6])
+    dets = _projected_detections(site, cam, R, S, np.random.default_rng(2))
+    loc = Localizer(site, cam, LocateConfig(method=method))
+    rec = locate_record(loc.locate_detections(dets, "a.png").to_dict())
+    assert rec["status"] == "ok" and rec["method"] == method
+    np.testing.assert_allclose(rec["camera_center"], S, atol=0.2)
+    P = np.array(rec["pose_covariance"], dtype=float)
+    np.testing.assert_allclose(np.array(rec["position_covariance"], dtype=float), P[:3, :3])
+    np.testing.assert_allclose(np.array(rec["camera_center_std_m"], dtype=float), np.sqrt(np.diag(P[:3, :3])), atol=1e-6)
+    if rec["R_world_to_cam"] is not None:
+        q = rec["quaternion_xyzw"]
+        assert q[3] >= 0
+        np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), np.array(rec["R_world_to_cam"]).T, atol=1e-8)
+    if method == "resection":
+        assert rec["sigma0_px"] > 0 and rec["observations"] and rec["candidates"] is None
+        assert np.all(np.isfinite(P))
+    else:
+        assert rec["covariance"] is None and rec["observations"] is None and rec["candidates"]
+        assert np.all(np.isnan(P[3:]))  # no orientation covariance from ranges
+    for failed in (loc.locate_detections([], "b.png"),
+                   loc.locate_detections([Detection("apriltag_36h11", 999, dets[0].corners, dets[0].center, "x")])):
+        rec = locate_record(failed.to_dict())
+        assert rec["status"] == "failed" and rec["reason"] and rec["pose_covariance"] is None
+
+
+@pytest.mark.parametrize("method", ["resection", "average", "srls"])
+def test_rig_records_follow_the_same_schema(method, locate_record):
+    """A rig frame's record is a locate record (the rig's origin and rotation in the pose keys), with the joint
+    resection's ROS covariance turned from its left perturbation of R_world_to_rig into map-axis rotations."""
+    from indoorpose.geometry import world_to_body_from_yaw
+    from indoorpose.rig import RigLocalizer, RigLocateConfig
+    from indoorpose.sim import bc129_site, seed002_rig
+
+    site, rig = bc129_site(), seed002_rig()
+    C = np.array([2.6, 3.3, 1.67])
+    Rw2r = world_to_body_from_yaw(0.4)
+    rng = np.random.default_rng(3)
+    dets = []
+    for cam in rig:
+        R = cam.R_rig_to_cam @ Rw2r
+        dets.append(_projected_detections(site, cam.camera, R, C + Rw2r.T @ cam.center_rig, rng))
+    res = RigLocalizer(site, rig, RigLocateConfig(method=method)).locate_detections(dets)
+    rec = locate_record(res.to_dict(image="f0"))
+    assert rec["status"] == "ok", rec["reason"]
+    np.testing.assert_allclose(rec["camera_center"], C, atol=0.2)
+    assert rec["n_markers"] == [len(d) for d in dets]
+    if method == "resection":
+        # the ROS block against a numerical check: perturb R_world_to_rig by d, read the map-axis rotation
+        d = np.array([1e-6, -2e-6, 3e-6])
+        R2 = Rotation.from_rotvec(d).as_matrix() @ res.R_world_to_rig
+        theta = Rotation.from_matrix(R2.T @ res.R_world_to_rig).as_rotvec()  # R_b2w' = exp([theta]) R_b2w
+        np.testing.assert_allclose(theta, -res.R_world_to_rig.T @ d, atol=1e-12)
+        P = np.array(rec["pose_covariance"], dtype=float)
+        T = -res.R_world_to_rig.T
+        np.testing.assert_allclose(P[3:, 3:], T @ res.joint.covariance[3:, 3:] @ T.T, rtol=0, atol=1e-12)  # 12 decimals
+        assert rec["sigma0_px"] is not None

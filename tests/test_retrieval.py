@@ -268,9 +268,10 @@ def test_retrieval_cli_index_query_and_bad_input(tmp_path, capsys):
 
 def test_girc_hints_give_the_heading_of_a_rotated_view():
     """A store view taken at a node's position but turned by 90 degrees: the hint's heading follows."""
-    from indoorpose.experiments.retrieval_experiments import girc_hints, grey_panoramas
+    from indoorpose.experiments.retrieval_experiments import girc_hints
     from indoorpose.filters.appearance import ReferenceGraph, sector_features
     from indoorpose.sim.store import StoreConfig, Viewing, make_store, make_tour, render_panoramas
+    from indoorpose.sim.store_world import grey_panoramas
 
     rng = np.random.default_rng(3)
     plan = make_store(rng, StoreConfig(width_m=24.0, height_m=18.0, cross_aisles=3, open_blocks=1))

@@ -52,7 +52,7 @@ def test_the_rig_views_locate_at_the_seeds_positions(tmp_path, capsys):
 
     recs = [json.loads(ln) for ln in capsys.readouterr().out.splitlines()]
     for rec, t in zip(recs, truth):
-        got = np.array(rec["rig_center"])
+        got = np.array(rec["camera_center"])
         assert np.linalg.norm(got - [float(t["x"]), float(t["y"]), float(t["z"])]) < 0.01
 
 

@@ -319,9 +319,9 @@ def test_face_on_square_at_the_principal_point():
 def test_corner_photos_tie_the_weakly_linked_wall_of_bc129():
     """Planned around the markers, every corner photo sees the nearest markers of both its walls, and the
     wall x = 7.355 (5 tags, 2.5 m from any other) is linked to the rest (nothing left out), within 5 mm."""
-    from indoorpose.experiments.survey_experiment import CONTROL_IDS, FAMILY, _with_noise
+    from indoorpose.experiments.survey_experiment import _with_noise
     from indoorpose.sim.sites import BC129_EXTENT_M, bc129_site
-    from indoorpose.sim.survey_photos import survey_camera, survey_photo_poses
+    from indoorpose.sim.survey_photos import CONTROL_IDS, FAMILY, survey_camera, survey_photo_poses
 
     site, cam = bc129_site(), survey_camera()
     W, H = BC129_EXTENT_M

@@ -127,7 +127,7 @@ def test_folder_with_stamp_names_and_selection(scene, tmp_path, capsys):
     assert rows[0].startswith("t,frame,name,status") and len(rows) == 2 and rows[1].split(",")[1] == "2"
 
 
-def test_video_file_and_jsonl(scene, tmp_path):
+def test_video_file_and_jsonl(scene, tmp_path, locate_record):
     d, frames, truth, direct = scene
     path = tmp_path / "run.avi"
     h, w = frames[0].shape
@@ -136,7 +136,7 @@ def test_video_file_and_jsonl(scene, tmp_path):
         vw.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
     vw.release()
     assert _track(d, path, tmp_path / "t.jsonl") == 0
-    recs = [json.loads(x) for x in (tmp_path / "t.jsonl").read_text().splitlines()]
+    recs = [locate_record(json.loads(x)) for x in (tmp_path / "t.jsonl").read_text().splitlines()]
     assert [r["frame"] for r in recs] == list(range(N))
     np.testing.assert_allclose([r["t"] for r in recs], np.arange(N) / 10.0, atol=1e-6)
     # MJPG compression costs a little: 3 cm

@@ -21,9 +21,10 @@ from indoorpose.camera import Camera
 from indoorpose.execution import ExecutionConfig, Executor
 from indoorpose.localize import Localizer, LocateConfig, LocateResult
 from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
+from indoorpose.rig import CameraRig, RigLocalizer, RigLocateConfig, RigLocateResult
 from indoorpose.sitemap import SiteMap
 
-__all__ = ["locate_chunk", "detect_chunk", "image_chunk", "locate_images", "detect_images", "map_images",
+__all__ = ["locate_chunk", "locate_rig_chunk", "locate_rig_frames", "detect_chunk", "image_chunk", "locate_images", "detect_images", "map_images",
            "marker_detector", "pattern_detector", "image_describer", "CHUNK"]
 
 #: images per task
@@ -37,7 +38,7 @@ def locate_chunk(site: SiteMap, camera: Camera, config: LocateConfig | None, pat
     out = []
     for p in paths:
         img, err = read_image(p, max_pixels=max_pixels)
-        out.append(loc.locate(img, str(p)) if img is not None else LocateResult(str(p), "failed", err))
+        out.append(loc.locate(img, str(p)) if img is not None else LocateResult(image=str(p), status="failed", reason=err))
     return out
 
 
@@ -57,14 +58,23 @@ def detect_chunk(families: Sequence[str], config: DetectorConfig | None, paths: 
     return out
 
 
-def _chunks(paths: Sequence[str], size: int) -> list[list[str]]:
+def _chunks(paths: Sequence, size: int) -> list[list]:
     return [list(paths[i:i + size]) for i in range(0, len(paths), size)]
 
 
-def _flatten(executor: Executor, fn, chunks: list[list[str]], args: tuple) -> Iterator:
-    names = [f"{c[0]} .. {c[-1]}" if len(c) > 1 else c[0] for c in chunks]
+def _shipped(item):
+    """A path as the bytes of its file, or each path of a rig frame (a list of paths)."""
+    return [ship_file(p) for p in item] if isinstance(item, (list, tuple)) else ship_file(item)
+
+
+def _label(item) -> str:
+    return "; ".join(map(str, item)) if isinstance(item, (list, tuple)) else str(item)
+
+
+def _flatten(executor: Executor, fn, chunks: list[list], args: tuple) -> Iterator:
+    names = [f"{_label(c[0])} .. {_label(c[-1])}" if len(c) > 1 else _label(c[0]) for c in chunks]
     ship = executor.config.ship_inputs
-    tasks = ((*args[:-1], [ship_file(p) for p in c] if ship else c, args[-1]) for c in chunks)  # read as submitted
+    tasks = ((*args[:-1], [_shipped(p) for p in c] if ship else c, args[-1]) for c in chunks)  # read as submitted
     for chunk, res in zip(chunks, executor.imap(fn, tasks, names, total=len(chunks))):
         if hasattr(res, "error"):  # a chunk that raised (a bug, or a file that broke the reader): each image failed
             yield from (res for _ in chunk)
@@ -92,9 +102,38 @@ def locate_images(site: SiteMap, camera: Camera, config: LocateConfig | None, pa
         loc = Localizer(site, camera, config)
         for frame in ReadAhead(FolderSource(list(paths), max_pixels=max_pixels)):
             yield (loc.locate(frame.image, frame.name) if frame.image is not None
-                   else LocateResult(frame.name, "failed", frame.error))
+                   else LocateResult(image=frame.name, status="failed", reason=frame.error))
         return
     yield from _flatten(executor, locate_chunk, chunks, (site, camera, config, max_pixels))
+
+
+def locate_rig_chunk(site: SiteMap, rig: CameraRig, config: RigLocateConfig | None, frames: Sequence[Sequence],
+                     max_pixels: int = MAX_PIXELS) -> list[RigLocateResult]:
+    """Locate the rig in each frame of ``frames`` (a task: one rig localizer for the chunk); each frame is one image
+    per rig camera, in rig order."""
+    loc = RigLocalizer(site, rig, config)
+    return [loc.locate_images(f, max_pixels) for f in frames]
+
+
+def locate_rig_frames(site: SiteMap, rig: CameraRig, config: RigLocateConfig | None, frames: Sequence[Sequence[str]],
+                      executor: Executor | None = None, max_pixels: int = MAX_PIXELS,
+                      chunk: int = CHUNK) -> Iterator[RigLocateResult]:
+    """Locate the rig in every frame (one image per camera), in input order, in chunks where ``executor`` runs them.
+
+    Yields
+    ------
+    RigLocateResult
+        One per frame; a chunk that raised gives its :class:`~indoorpose.execution.TaskFailure` for each of its
+        frames, as :func:`locate_images` does.
+    """
+    chunks = _chunks([list(f) for f in frames], chunk)
+    executor = executor or Executor(ExecutionConfig("serial"))
+    if executor.runs_here(len(chunks)):
+        loc = RigLocalizer(site, rig, config)
+        for f in frames:
+            yield loc.locate_images(f, max_pixels)
+        return
+    yield from _flatten(executor, locate_rig_chunk, chunks, (site, rig, config, max_pixels))
 
 
 def detect_images(families: Sequence[str], config: DetectorConfig | None, paths: Sequence[str],

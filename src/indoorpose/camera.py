@@ -183,6 +183,14 @@ class Camera:
             return None
         return (self.width, self.height)
 
+    def size_mismatch(self, image: NDArray, name: str = "the camera") -> str:
+        """Why ``image`` (H, W[, C]) does not fit this camera's calibrated size ("" when it does or the size is
+        unknown); ``name`` is how the message calls the camera."""
+        size = self.image_size
+        if size is not None and (image.shape[1], image.shape[0]) != size:
+            return f"image is {image.shape[1]}x{image.shape[0]} but {name} is calibrated for {size[0]}x{size[1]}"
+        return ""
+
     def scaled(self, factor: float) -> "Camera":
         """The same camera for an image resized by ``factor`` (pixel-centre convention kept).
 

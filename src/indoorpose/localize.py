@@ -6,7 +6,6 @@ its four corners (default) or its centre (the seeds' choice) as observations.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -21,7 +20,7 @@ from indoorpose.markers.families import is_coded
 from indoorpose.ranging import RangingLocate, locate_from_tags, tag_poses_in_camera
 from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import Resection, ResectionConfig, resect
-from indoorpose.solvers.result import json_number
+from indoorpose.solvers.result import Result, json_array, json_number, pose_record
 
 __all__ = ["LocateConfig", "MarkerReport", "LocateResult", "Localizer", "read_image", "IMAGE_SUFFIXES"]
 
@@ -104,16 +103,15 @@ class MarkerReport:
         }
 
 
-@dataclass
-class LocateResult:
-    """Outcome of localizing one image.
+@dataclass(kw_only=True)
+class LocateResult(Result):
+    """Outcome of localizing one image (status, reason and warnings as every :class:`Result`; the warnings are
+    the estimate's unless given).
 
     Attributes
     ----------
     image : str
         File name or label.
-    status : {"ok", "failed"}
-    reason : str
     resection : Resection or None
     detections : list of Detection
     markers : list of MarkerReport
@@ -128,8 +126,6 @@ class LocateResult:
     """
 
     image: str
-    status: str
-    reason: str = ""
     resection: Resection | None = None
     detections: list[Detection] = field(default_factory=list)
     markers: list[MarkerReport] = field(default_factory=list)
@@ -138,10 +134,11 @@ class LocateResult:
     method: str = "resection"
     observation_labels: list[tuple[str, int, str]] = field(default_factory=list)
 
-    @property
-    def ok(self) -> bool:
-        """True when a pose was found."""
-        return self.status == "ok"
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        estimate = self.ranging if self.ranging is not None else self.resection
+        if not self.warnings and estimate is not None:
+            self.warnings = list(estimate.warnings)
 
     @property
     def camera_center(self) -> NDArray[np.float64]:
@@ -151,11 +148,11 @@ class LocateResult:
         return self.resection.camera_center if self.ok and self.resection else np.full(3, np.nan)
 
     @property
-    def position_std_m(self) -> NDArray[np.float64]:
-        """Standard deviations of the camera centre, shape (3,) (NaN when unknown)."""
+    def position_covariance(self) -> NDArray[np.float64]:
+        """Covariance of the camera centre, m^2, shape (3, 3) (NaN when failed or unknown)."""
         if self.ok and self.ranging is not None:
-            return self.ranging.position_std_m if np.all(np.isfinite(self.ranging.covariance)) else np.full(3, np.nan)
-        return self.resection.position_std_m if self.ok and self.resection else np.full(3, np.nan)
+            return np.asarray(self.ranging.covariance, float)[:3, :3]
+        return self.resection.position_covariance if self.ok and self.resection else np.full((3, 3), np.nan)
 
     @property
     def R_world_to_cam(self) -> NDArray[np.float64]:
@@ -176,57 +173,30 @@ class LocateResult:
         if not self.ok:
             return out
         if self.ranging is not None:
-            c = np.asarray(self.ranging.covariance, float)
-            out[:3, :3] = c[:3, :3]
+            out[:3, :3] = self.position_covariance
             return out
         return pose_covariance_ros_from_pok(self.resection.covariance, self.resection.angles_phi_omega_kappa)
 
-    @property
-    def warnings(self) -> list[str]:
-        """Non-fatal doubts of the estimate."""
-        if self.ranging is not None:
-            return list(self.ranging.warnings)
-        return list(self.resection.warnings) if self.resection else []
-
     def to_dict(self) -> dict:
-        """The JSON record of ``indoorpose locate --format json``."""
+        """The locate record (``indoorpose locate --format json``): every key of
+        :data:`~indoorpose.solvers.result.RECORD_KEYS`, null where the method estimates nothing of the kind."""
+        common = {"image": self.image, "status": self.status, "reason": self.reason, "method": self.method,
+                  "warnings": list(self.warnings), "n_points": self.n_points,
+                  "markers": [m.to_dict() for m in self.markers]}
+        if not self.ok:
+            return pose_record(**common)
+        pose = {"center": self.camera_center, "R_world_to_cam": self.R_world_to_cam,
+                "pose_covariance": self.pose_covariance()}
         if self.ranging is not None:
-            g = self.ranging if self.ok else None
-            cov = None if g is None or not np.all(np.isfinite(g.covariance)) else g.covariance
-            return {
-                "image": self.image, "status": self.status, "reason": self.reason, "method": self.method,
-                "camera_center": None if g is None else [json_number(v, 6) for v in g.camera_center],
-                "camera_center_std_m": None if cov is None else [json_number(v, 6) for v in np.sqrt(np.diag(cov))],
-                "R_world_to_cam": None if g is None or not np.all(np.isfinite(g.R_world_to_cam)) else
-                [[json_number(v, 9) for v in row] for row in g.R_world_to_cam],
-                "candidates": None if g is None else [[json_number(v, 6) for v in c] for c in g.candidates],
-                "warnings": self.warnings,
-                "n_points": self.n_points,
-                "markers": [m.to_dict() for m in self.markers],
-                "position_covariance": None if cov is None else [[json_number(v, 12) for v in row] for row in cov],
-            }
-        r = self.resection if self.ok else None
-        return {
-            "image": self.image,
-            "status": self.status,
-            "reason": self.reason,
-            "method": self.method,
-            "camera_center": None if r is None else [json_number(v, 6) for v in r.camera_center],
-            "camera_center_std_m": None if r is None else [json_number(v, 6) for v in r.position_std_m],
-            "R_world_to_cam": None if r is None else [[json_number(v, 9) for v in row] for row in r.R_world_to_cam],
-            "angles_phi_omega_kappa": None if r is None else [json_number(v, 9) for v in r.angles_phi_omega_kappa],
-            "sigma0_px": None if r is None else json_number(r.sigma0, 4),
-            "warnings": [] if r is None else list(r.warnings),
-            "n_points": self.n_points,
-            "iterations": None if r is None else r.iterations,
-            "weighting": None if r is None else r.weighting,
-            "markers": [m.to_dict() for m in self.markers],
-            "covariance": None if r is None else [[json_number(v, 12) for v in row] for row in r.covariance],
-            "observations": None if r is None else [
-                {"family": f, "id": int(i), "point": pt, "residual_px": [json_number(v, 4) for v in res_uv],
-                 "weight": json_number(w, 4)}
-                for (f, i, pt), res_uv, w in zip(self.observation_labels, r.residuals, r.weights)],
-        }
+            return pose_record(**common, **pose, candidates=json_array(self.ranging.candidates, 6))
+        r = self.resection
+        observations = [{"family": f, "id": int(i), "point": pt, "residual_px": json_array(res_uv, 4),
+                         "weight": json_number(w, 4)}
+                        for (f, i, pt), res_uv, w in zip(self.observation_labels, r.residuals, r.weights)]
+        return pose_record(**common, **pose, covariance=json_array(r.covariance, 12),
+                           angles_phi_omega_kappa=json_array(r.angles_phi_omega_kappa, 9),
+                           sigma0_px=json_number(r.sigma0, 4), iterations=r.iterations, weighting=r.weighting,
+                           observations=observations)
 
 
 class Localizer:
@@ -273,13 +243,6 @@ class Localizer:
             det = Detection(m.family, m.id, px, px.mean(axis=0), "warm-up")
             self.locate_detections([det], "warm-up")
 
-    def locate_file(self, path: str | os.PathLike) -> LocateResult:
-        """Localize one image file; unreadable files give a failed result naming the file."""
-        img, err = read_image(path)
-        if img is None:
-            return LocateResult(str(path), "failed", err)
-        return self.locate(img, str(path))
-
     def locate(self, image: NDArray, name: str = "image") -> LocateResult:
         """Localize one image.
 
@@ -295,16 +258,13 @@ class Localizer:
         """
         bad = self.size_mismatch(image)
         if bad:
-            return LocateResult(name, "failed", bad)
+            return LocateResult(image=name, status="failed", reason=bad)
         detections = self.detector.detect(image)
         return self.locate_detections(detections, name)
 
     def size_mismatch(self, image: NDArray) -> str:
         """Why ``image`` does not fit the camera's calibrated size ("" when it does or the size is unknown)."""
-        size = self.camera.image_size
-        if size is not None and (image.shape[1], image.shape[0]) != size:
-            return f"image is {image.shape[1]}x{image.shape[0]} but the camera is calibrated for {size[0]}x{size[1]}"
-        return ""
+        return self.camera.size_mismatch(image)
 
     def locate_detections(self, detections: list[Detection], name: str = "image",
                           initial_pose: tuple[NDArray, NDArray] | None = None) -> LocateResult:
@@ -349,10 +309,12 @@ class Localizer:
                 labels.append((det.family, det.id, "center"))
         n_used = len(seen)
         if not detections:
-            return LocateResult(name, "failed", "no markers detected", None, detections, reports)
+            return LocateResult(image=name, status="failed", reason="no markers detected", detections=detections,
+                                markers=reports)
         if n_used == 0:
-            return LocateResult(name, "failed", f"{len(detections)} marker(s) detected, none in the site map",
-                                None, detections, reports)
+            return LocateResult(image=name, status="failed",
+                                reason=f"{len(detections)} marker(s) detected, none in the site map",
+                                detections=detections, markers=reports)
         P = np.vstack(world)
         uv = np.vstack(pixels)
         res = resect(P, uv, self.camera, config=cfg.resection, initial_pose=initial_pose)
@@ -370,8 +332,8 @@ class Localizer:
         reason = res.reason
         if not res.ok and len(P) < 4:
             reason = f"{res.reason} ({n_used} mapped marker(s) seen; centre observations need 4 markers)"
-        return LocateResult(name, res.status, reason, res, detections, reports, len(P),
-                            observation_labels=labels)
+        return LocateResult(image=name, status=res.status, reason=reason, resection=res, detections=detections,
+                            markers=reports, n_points=len(P), observation_labels=labels)
 
     def _consensus(self, P: NDArray, uv: NDArray, owner: NDArray, res, reports: list[MarkerReport]):
         """The markers disagree (sigma0 over ``max_sigma0_px``): the pose without the one marker whose removal makes
@@ -421,7 +383,8 @@ class Localizer:
     def _locate_ranging(self, detections: list[Detection], name: str) -> LocateResult:
         cfg = self.config
         if not detections:
-            return LocateResult(name, "failed", "no markers detected", None, detections, method=cfg.method)
+            return LocateResult(image=name, status="failed", reason="no markers detected", detections=detections,
+                                method=cfg.method)
         tags, _ = tag_poses_in_camera(detections, self.site, self.camera)
         used = {t.marker.key for t in tags}
         reports = []
@@ -437,8 +400,10 @@ class Localizer:
                 reports.append(MarkerReport(det.family, det.id, m.key in used,
                                             residual_px=t.reprojection_px if t else float("nan"), note=note))
         if not tags:
-            return LocateResult(name, "failed", f"{len(detections)} marker(s) detected, none usable for ranging",
-                                None, detections, reports, method=cfg.method)
+            return LocateResult(image=name, status="failed",
+                                reason=f"{len(detections)} marker(s) detected, none usable for ranging",
+                                detections=detections, markers=reports, method=cfg.method)
         r = locate_from_tags(tags, cfg.method, ls_model=cfg.ls_model, weights=cfg.srls_weights,
                              focal_px=self.camera.fx, known_height_m=cfg.known_height_m)
-        return LocateResult(name, r.status, r.reason, None, detections, reports, len(tags), r, cfg.method)
+        return LocateResult(image=name, status=r.status, reason=r.reason, detections=detections, markers=reports,
+                            n_points=len(tags), ranging=r, method=cfg.method)

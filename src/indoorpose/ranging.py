@@ -28,7 +28,7 @@ from indoorpose.markers.apriltag import Detection
 from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.solvers.ranging import RangingFix, mds_locate, range_weights, srls
-from indoorpose.solvers.result import Result
+from indoorpose.solvers.result import CovarianceResult
 from indoorpose.solvers.rigid import rigid_ls
 
 __all__ = [
@@ -268,7 +268,7 @@ def _resolve_by_consensus(poses: list[TagPose], agree_deg: float) -> None:
 
 
 @dataclass(kw_only=True)
-class RangingLocate(Result):
+class RangingLocate(CovarianceResult):
     """A camera position from marker positions or distances (status, reason and warnings as every :class:`Result`).
 
     Attributes

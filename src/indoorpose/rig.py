@@ -27,14 +27,16 @@ Localization methods (:class:`RigLocalizer`):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from indoorpose._io.images import MAX_PIXELS, read_image
 from indoorpose.camera_rig import CameraRig, R_rig_to_cam_from_angles, RigCamera
-from indoorpose.markers.apriltag import Detection
+from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
 from indoorpose.markers.families import is_coded
 from indoorpose.ranging import (
     DEFAULT_RANGE_NOISE,
@@ -45,7 +47,7 @@ from indoorpose.ranging import (
 )
 from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import ResectionConfig, resect
-from indoorpose.solvers.result import Result, json_array
+from indoorpose.solvers.result import CovarianceResult, json_number, pose_record
 from indoorpose.solvers.rig_resection import RigResection, RigView, resect_rig_normalized
 
 # the rig model lives in indoorpose.camera_rig; named here too for the library's users
@@ -81,6 +83,8 @@ class RigLocateConfig:
         (:func:`~indoorpose.solvers.rig_resection.resect_rig_normalized`) takes its weighting, limits, tolerances,
         covariance model and weak-geometry ratio, and ``ambiguity_ratio`` judges the poses it reaches from the
         different cameras' starts.
+    detector : DetectorConfig
+        The marker detector of :meth:`RigLocalizer.locate_images`.
     """
 
     method: RigMethod = "resection"
@@ -92,10 +96,11 @@ class RigLocateConfig:
     range_noise: RangeNoiseModel = DEFAULT_RANGE_NOISE
     known_height_m: float | None = None
     resection: ResectionConfig = field(default_factory=ResectionConfig)
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
 
 
 @dataclass(kw_only=True)
-class RigLocateResult(Result):
+class RigLocateResult(CovarianceResult):
     """Where the rig is (status, reason and warnings as every :class:`Result`).
 
     Attributes
@@ -110,6 +115,9 @@ class RigLocateResult(Result):
         Mapped markers seen per camera.
     joint : RigResection or None
     ranging : RangingLocate or None
+    unreadable : list of str
+        The frame's images that could not be used (unreadable, or not the size their camera is calibrated for),
+        each with why; the rig is located from the other cameras.
     """
 
     method: str = "resection"
@@ -119,16 +127,41 @@ class RigLocateResult(Result):
     n_markers: list = field(default_factory=list)
     joint: RigResection | None = None
     ranging: RangingLocate | None = None
+    unreadable: list = field(default_factory=list)
 
-    def to_dict(self) -> dict:
-        """JSON-ready record."""
-        return {
-            "status": self.status, "reason": self.reason, "method": self.method,
-            "rig_center": json_array(self.rig_center, 6) if self.ok else None,
-            "rig_center_std_m": json_array(self.position_std_m, 6) if self.ok else None,
-            "R_world_to_rig": json_array(self.R_world_to_rig, 9) if self.ok else None,
-            "n_markers": list(self.n_markers), "warnings": list(self.warnings),
-        }
+    def pose_covariance(self) -> NDArray[np.float64]:
+        """(6, 6) covariance of the rig's pose in ROS ``PoseWithCovariance`` order: position x, y, z (m), then the
+        rotation about the map's x, y, z axes (rad); the orientation block is NaN without a joint resection.
+
+        The joint resection perturbs ``R_world_to_rig <- exp([d]x) R_world_to_rig``, i.e. the rig-to-map rotation
+        by ``exp(-[R_rig_to_world d]x)`` on the left: ``theta = -R_rig_to_world d``.
+        """
+        out = np.full((6, 6), np.nan)
+        if not self.ok:
+            return out
+        if self.joint is None:
+            out[:3, :3] = self.position_covariance
+            return out
+        T = np.eye(6)
+        T[3:, 3:] = -self.joint.R_world_to_rig.T
+        # C_ros = T C T^T, T = blockdiag(I, -R_rig_to_world)
+        return T @ self.joint.covariance @ T.T
+
+    def to_dict(self, image: str = "") -> dict:
+        """The locate record of the rig (:data:`~indoorpose.solvers.result.RECORD_KEYS`): ``camera_center`` and
+        ``R_world_to_cam`` are the rig frame's origin and world-to-rig rotation, ``n_points`` the mapped markers
+        over all cameras, and ``n_markers`` (per camera) and ``unreadable`` are added; ``image`` names the
+        frame."""
+        common = {"image": image, "status": self.status, "reason": self.reason, "method": self.method,
+                  "warnings": list(self.warnings), "n_points": int(sum(self.n_markers)), "markers": []}
+        rec = pose_record(**common) if not self.ok else pose_record(
+            **common, center=self.rig_center, R_world_to_cam=self.R_world_to_rig,
+            pose_covariance=self.pose_covariance(),
+            sigma0_px=None if self.joint is None else json_number(self.joint.sigma0, 4),
+            iterations=None if self.joint is None else self.joint.iterations)
+        rec["n_markers"] = [int(n) for n in self.n_markers]
+        rec["unreadable"] = list(self.unreadable)
+        return rec
 
 
 def _ambiguity(solutions: list[RigResection], ratio: float) -> list[str]:
@@ -162,6 +195,38 @@ class RigLocalizer:
             raise ValueError(f"method must be resection, average, ls, srls, mds or mds-smacof, got {self.config.method!r}")
         if self.config.observations not in ("corners", "center"):
             raise ValueError(f"observations must be 'corners' or 'center', got {self.config.observations!r}")
+        coded = [m.id for m in site if is_coded(m.family)]
+        self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=coded or None)
+
+    def locate_images(self, images: Sequence, max_pixels: int = MAX_PIXELS) -> RigLocateResult:
+        """Localize from one synchronized set of images, one per rig camera (in rig order).
+
+        Parameters
+        ----------
+        images : sequence of path-like or ShippedFile
+        max_pixels : int
+            Larger images are refused unread.
+
+        Returns
+        -------
+        RigLocateResult
+            An image that cannot be read, or is not the size its camera is calibrated for, is listed in
+            ``unreadable`` and the rig is located from the other cameras.
+        """
+        if len(images) != len(self.rig):
+            raise ValueError(f"images: {len(images)} given for a rig of {len(self.rig)} cameras")
+        detections, unreadable = [], []
+        for path, cam in zip(images, self.rig):
+            img, err = read_image(path, max_pixels=max_pixels)
+            bad = err if img is None else cam.camera.size_mismatch(img, cam.name)
+            if bad:
+                unreadable.append(bad if img is None else f"{getattr(path, 'path', path)}: {bad}")
+                detections.append([])
+                continue
+            detections.append(self.detector.detect(img))
+        res = self.locate_detections(detections)
+        res.unreadable = unreadable
+        return res
 
     def _points(self, dets: list[Detection]):
         world, pix, seen = [], [], set()

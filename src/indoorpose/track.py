@@ -226,10 +226,7 @@ class TrajectoryWriter:
                                 sum(m.used for m in res.markers)])
             self.n_written += res.ok
         else:
-            rec = tf.record()
-            if quat is not None:
-                rec["quaternion_xyzw"] = [round(float(v), 9) for v in quat]
-            self._f.write(json.dumps(rec) + "\n")
+            self._f.write(json.dumps(tf.record()) + "\n")
             self.n_written += res.ok
         self._f.flush()
 

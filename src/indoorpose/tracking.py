@@ -300,14 +300,14 @@ class MarkerTracker:
             self._failures = self._pause = 0
         if image is None:
             self.reset("after a frame without an image")
-            return TrackStep(LocateResult(name, "failed", error or "no image"), "none", "no image")
+            return TrackStep(LocateResult(image=name, status="failed", reason=error or "no image"), "none", "no image")
         bad_size = loc.size_mismatch(image)
         if not bad_size and self._size is not None and (image.shape[1], image.shape[0]) != self._size:
             bad_size = (f"image is {image.shape[1]}x{image.shape[0]} but the sequence's first frame was "
                         f"{self._size[0]}x{self._size[1]}")
         if bad_size:
             self.reset("after a frame of another size")
-            return TrackStep(LocateResult(name, "failed", bad_size), "none", "image size")
+            return TrackStep(LocateResult(image=name, status="failed", reason=bad_size), "none", "image size")
         if self._size is None:
             self._set_size((image.shape[1], image.shape[0]))
         pose = None if keyframe else self.predict(stamp_s)

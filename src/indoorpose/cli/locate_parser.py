@@ -92,7 +92,8 @@ def rig_locate_config(args):
         raise ValueError("--max-sigma0 is not applied to a rig's joint resection")
     return RigLocateConfig(method="average" if args.rig_average else args.method, observations=args.observations,
                            resection=resection_config(args), ls_model=args.ls_model,
-                           srls_weights=args.srls_weights, known_height_m=args.known_height)
+                           srls_weights=args.srls_weights, known_height_m=args.known_height,
+                           detector=detector_config(args))
 
 
 def resection_config(args):
@@ -119,11 +120,7 @@ def run(args) -> int:
     paths = expand_images(args.images)
     if not paths:
         raise ValueError("no images found in the given folders")
-    writer = None
-    if args.format == "csv":
-        writer = csv.writer(sys.stdout, lineterminator="\n")
-        writer.writerow(["image", "status", "reason", "method", "x_m", "y_m", "z_m", "std_x_m", "std_y_m", "std_z_m",
-                         "phi_rad", "omega_rad", "kappa_rad", "sigma0_px", "n_points", "n_markers_used", "warnings"])
+    writer = _csv_writer() if args.format == "csv" else None
     from indoorpose.batch import locate_images
 
     table = None
@@ -140,7 +137,7 @@ def run(args) -> int:
             if hasattr(res, "error"):  # a chunk that broke (a task failure): each of its images failed
                 from indoorpose.localize import LocateResult
 
-                res = LocateResult(path, "failed", res.error)
+                res = LocateResult(image=path, status="failed", reason=res.error)
             n_failed += not res.ok
             _emit(args, res, path, writer, table)
         if executor.summary.distributed and not args.quiet:
@@ -151,18 +148,37 @@ def run(args) -> int:
 
 
 
+#: the columns of ``locate --format csv`` (one row per image or rig frame)
+CSV_COLUMNS = ["image", "status", "reason", "method", "x_m", "y_m", "z_m", "std_x_m", "std_y_m", "std_z_m",
+               "qx", "qy", "qz", "qw", "phi_rad", "omega_rad", "kappa_rad", "sigma0_px", "n_points",
+               "n_markers_used", "warnings"]
+
+
+def _csv_writer():
+    writer = csv.writer(sys.stdout, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    return writer
+
+
+def _csv_row(record: dict, n_markers_used: int) -> list:
+    """One CSV row of a locate record (empty cells where the record has null)."""
+    def cells(values, n):
+        return [("" if v is None else v) for v in values] if values is not None else [""] * n
+
+    return [record["image"], record["status"], record["reason"], record["method"],
+            *cells(record["camera_center"], 3), *cells(record["camera_center_std_m"], 3),
+            *cells(record["quaternion_xyzw"], 4), *cells(record["angles_phi_omega_kappa"], 3),
+            "" if record["sigma0_px"] is None else record["sigma0_px"], record["n_points"], n_markers_used,
+            "; ".join(record["warnings"])]
+
+
 def _emit(args, res, path: str, writer, table) -> None:
     """Print one result in the chosen format."""
     if args.format == "json":
         print(json.dumps(res.to_dict()), flush=True)
     elif args.format == "csv":
-        d = res.to_dict()
-        c = d["camera_center"] or [""] * 3
-        s = d["camera_center_std_m"] or [""] * 3
-        a = d.get("angles_phi_omega_kappa") or [""] * 3
-        used = sum(1 for m in res.markers if m.used)
-        writer.writerow([path, res.status, res.reason, res.method, *c, *[("" if v is None else v) for v in s], *a,
-                         d.get("sigma0_px") or "", res.n_points, used, "; ".join(d["warnings"])])
+        writer.writerow(_csv_row(res.to_dict(), sum(1 for m in res.markers if m.used)))
+        sys.stdout.flush()
     else:
         table.row(_table_row(path, res))
 
@@ -185,54 +201,51 @@ def _frames(images: list[str], n_cams: int) -> list[list[str]]:
 
 
 def _run_rig(args, site) -> int:
-    from indoorpose.localize import read_image
-    from indoorpose.markers.apriltag import MarkerDetector
-    from indoorpose.markers.families import is_coded
-    from indoorpose.rig import CameraRig, RigLocalizer
+    from indoorpose.batch import locate_rig_frames
+    from indoorpose.rig import CameraRig, RigLocalizer, RigLocateResult
 
     rig = CameraRig.load(args.rig)
-    localizer = RigLocalizer(site, rig, rig_locate_config(args))
-    coded = [m.id for m in site if is_coded(m.family)]
-    detector = MarkerDetector(site.families, detector_config(args), coded_codes=coded or None)
+    config = rig_locate_config(args)
+    RigLocalizer(site, rig, config)  # refuses a bad setting before any work
     frames = _frames(args.images, len(rig))
     if not frames:
         raise ValueError("no images found in the given folders")
-    n_failed = 0
+    writer = _csv_writer() if args.format == "csv" else None
     table = None
-    if args.format != "json":
+    if args.format == "table":
         table = StreamTable(["frame", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "markers/cam", "notes"],
                             [len(str(len(frames))), 6, 8, 8, 8, 14, 3 * len(rig), 0])
-    for i, frame in enumerate(progress(frames, "locate", quiet=args.quiet)):
-        dets, errors = [], []
-        for path, cam in zip(frame, rig):
-            img, err = read_image(path, max_pixels=max_pixels(args))
-            if img is None:
-                errors.append(err)
-                dets.append([])
+    n_failed = 0
+    executor = executor_for(args, "locate")
+    results = locate_rig_frames(site, rig, config, frames, executor, max_pixels(args))
+    with executor:
+        for i, res in enumerate(progress(Sized(results, len(frames)), "locate", quiet=args.quiet)):
+            frame = frames[i]
+            if hasattr(res, "error"):  # a chunk that broke (a task failure): each of its frames failed
+                res = RigLocateResult(status="failed", reason=res.error, method=config.method,
+                                      n_markers=[0] * len(rig))
+            n_failed += not res.ok
+            if table is not None:
+                table.row(_rig_table_row(i, res))
                 continue
-            size = cam.camera.image_size
-            if size is not None and (img.shape[1], img.shape[0]) != size:
-                errors.append(f"{path}: image is {img.shape[1]}x{img.shape[0]} but {cam.name} is calibrated for "
-                              f"{size[0]}x{size[1]}")
-                dets.append([])
-                continue
-            dets.append(detector.detect(img))
-        res = localizer.locate_detections(dets)
-        n_failed += not res.ok
-        record = {"frame": i, "images": frame, **res.to_dict(), "unreadable": errors}
-        if args.format == "json":
-            print(json.dumps(record), flush=True)
-        else:
-            c = res.rig_center
-            s = res.position_std_m * 100
-            xyz = [f"{v:.3f}" for v in c] if res.ok else ["-"] * 3
-            table.row([i, res.status, *xyz,
-                       "/".join(f"{v:.2f}" for v in s) if res.ok and np.all(np.isfinite(s)) else "-",
-                       "/".join(str(n) for n in res.n_markers),
-                       "; ".join([res.reason, *errors, *res.warnings]).strip("; ")])
+            record = {"frame": i, "images": frame, **res.to_dict(image="; ".join(frame))}
+            if args.format == "json":
+                print(json.dumps(record), flush=True)
+            else:
+                writer.writerow(_csv_row(record, record["n_points"]))
+                sys.stdout.flush()
+    if executor.summary.distributed and not args.quiet:
+        print(f"locate: {executor.summary.line()}", file=sys.stderr)
     if table is not None:
         table.close()
     return 1 if n_failed else 0
+
+
+def _rig_table_row(i: int, res) -> list:
+    s = res.position_std_m * 100
+    xyz = [f"{v:.3f}" for v in res.rig_center] if res.ok else ["-"] * 3
+    return [i, res.status, *xyz, "/".join(f"{v:.2f}" for v in s) if res.ok and np.all(np.isfinite(s)) else "-",
+            "/".join(str(n) for n in res.n_markers), "; ".join([res.reason, *res.unreadable, *res.warnings]).strip("; ")]
 
 
 def _table_row(path, res):

@@ -196,10 +196,9 @@ def run_survey_photos(args) -> int:
 
     from indoorpose._io import write_image
     from indoorpose.cli._common import progress
-    from indoorpose.experiments.survey_experiment import CONTROL_IDS, FAMILY
     from indoorpose.sim.render import Renderer, RenderOptions
     from indoorpose.sim.sites import BC129_EXTENT_M, bc129_room, bc129_site
-    from indoorpose.sim.survey_photos import survey_camera, survey_photo_poses
+    from indoorpose.sim.survey_photos import CONTROL_IDS, FAMILY, survey_camera, survey_photo_poses
     from indoorpose.sitemap import SiteMap
 
     if not 0.1 <= args.scale <= 1.0:
@@ -308,9 +307,9 @@ def run_store(args) -> int:
     import numpy as np
 
     from indoorpose._io import atomic_write_text, write_image
-    from indoorpose.experiments.omniview_experiments import QUICK_STORE, build_world, unknown_tour_features
     from indoorpose.imaging.omni import OmniCamera
     from indoorpose.sim.store import omni_image_from_panorama
+    from indoorpose.sim.store_world import QUICK_STORE, build_store_scene, unknown_tour_features
     from indoorpose.tours import TourData, save_tour
 
     if args.tours < 1 or not args.length > 0:
@@ -320,7 +319,7 @@ def run_store(args) -> int:
     if args.images < 0:
         raise ValueError(f"--images must be >= 0, got {args.images}")
     small = args.store == "small"
-    world = build_world(args.seed, 200.0, QUICK_STORE) if small else build_world(args.seed)
+    world = build_store_scene(args.seed, 200.0, QUICK_STORE) if small else build_store_scene(args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t = world.teach
@@ -390,7 +389,7 @@ def run_rig(args) -> int:
     import numpy as np
 
     from indoorpose._io import atomic_write_text, write_image
-    from indoorpose.experiments.ranging_experiments import yaw_rotation
+    from indoorpose.geometry import world_to_body_from_yaw
     from indoorpose.sim.render import Renderer, RenderOptions
     from indoorpose.sim.sites import bc129_rig_poses, bc129_room, bc129_site, seed002_rig
 
@@ -404,7 +403,7 @@ def run_rig(args) -> int:
         (out / cam.name).mkdir(exist_ok=True)
     rows = ["frame,position,x,y,z,yaw_deg"]
     for i, pose in enumerate(poses):
-        R_world_to_rig = yaw_rotation(pose["yaw_rad"])
+        R_world_to_rig = world_to_body_from_yaw(pose["yaw_rad"])
         for cam in rig:
             Rc, Cc = cam.pose_world(R_world_to_rig, pose["center"])
             write_image(out / cam.name / f"frame_{i:03d}.png", renderer.render(Rc, Cc, rng).image)
@@ -424,15 +423,16 @@ def run_refs(args) -> int:
     import numpy as np
 
     from indoorpose._io import atomic_write_text, output_group, write_image
-    from indoorpose.experiments.omniview_experiments import QUICK_STORE, TEST_ODOMETRY_NOISE, build_world
-    from indoorpose.experiments.retrieval_experiments import grey_panoramas
+    from indoorpose.filters.appearance import ReferenceGraph
     from indoorpose.sim.store import Viewing, make_tour, render_panoramas
+    from indoorpose.sim.store_world import QUICK_STORE, TEST_ODOMETRY_NOISE, build_store_scene, grey_panoramas
 
     out = Path(args.out)
     (out / "refs").mkdir(parents=True, exist_ok=True)
-    world = build_world(args.seed, 200.0, QUICK_STORE)
+    world = build_store_scene(args.seed, 200.0, QUICK_STORE)
     rng = np.random.default_rng([args.seed, 60])
-    nodes = world.graph.poses
+    # the references sit at the nodes of the graph the teaching tour teaches (as the experiments' worlds)
+    nodes = ReferenceGraph.teach(world.teach.odometry, world.teach_features).poses
     pick = np.unique(np.linspace(0, len(nodes) - 1, min(args.images, len(nodes))).round().astype(int))
     refs = grey_panoramas(render_panoramas(world.plan, nodes[pick], Viewing(), rng))
     tour = make_tour(world.plan, rng, 20.0, odometry_noise=TEST_ODOMETRY_NOISE)

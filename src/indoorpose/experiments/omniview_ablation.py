@@ -16,12 +16,7 @@ from numpy.typing import NDArray
 from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
-from indoorpose.experiments.omniview_experiments import (
-    QUICK_STORE,
-    build_world,
-    tour_metrics,
-    unknown_tour_features,
-)
+from indoorpose.experiments.omniview_experiments import build_world, tour_metrics
 from indoorpose.filters.appearance import ReferenceGraph
 from indoorpose.filters.omniview import (
     ErrorScaleConfig,
@@ -34,6 +29,7 @@ from indoorpose.filters.omniview import (
     run_tour,
 )
 from indoorpose.sim.sites import seed_table
+from indoorpose.sim.store_world import QUICK_STORE, unknown_tour_features
 from indoorpose.tables import format_table
 
 __all__ = ["OMNIVIEW_ABLATION", "run_omniview_ablation", "ablation_configs"]

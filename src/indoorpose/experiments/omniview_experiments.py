@@ -41,25 +41,12 @@ from indoorpose.filters.omniview import (
 )
 from indoorpose.imaging.omni import sector_features
 from indoorpose.sim.sites import seed_table
-from indoorpose.sim.store import (
-    People,
-    StoreConfig,
-    StorePlan,
-    Tour,
-    Viewing,
-    make_store,
-    make_tour,
-    people_along,
-    render_panoramas,
-)
+from indoorpose.sim.store import People, StoreConfig, StorePlan, Tour, Viewing, render_panoramas
+from indoorpose.sim.store_world import N_SECTORS, QUICK_STORE, build_store_scene, unknown_tour_features
 from indoorpose.tables import format_table
 
-__all__ = ["OMNIVIEW_SIGMA", "OMNIVIEW_OCCLUSION", "OMNIVIEW_KIDNAP", "StoreWorld", "build_world", "tour_errors",
-           "unknown_tour_features", "run_omniview_sigma", "run_omniview_occlusion", "run_omniview_kidnap"]
+__all__ = ["OMNIVIEW_SIGMA", "OMNIVIEW_OCCLUSION", "OMNIVIEW_KIDNAP", "StoreWorld", "build_world", "tour_errors", "run_omniview_sigma", "run_omniview_occlusion", "run_omniview_kidnap"]
 
-N_SECTORS = 16
-TEACH_ODOMETRY_NOISE = (0.002, 0.0003)  # after the seed's tile-based correction
-TEST_ODOMETRY_NOISE = (0.02, 0.005)  # raw wheel odometry
 LOSS_M = 2.5
 
 
@@ -73,35 +60,11 @@ class StoreWorld:
     teach_features: NDArray[np.float64] | None = None
 
 
-QUICK_STORE = StoreConfig(width_m=30.0, height_m=24.0, cross_aisles=3, open_blocks=2)
-
-
 def build_world(seed: int, teach_length_m: float = 1500.0, config: StoreConfig | None = None) -> StoreWorld:
     """Generate the store of ``seed``, drive the teaching tour (every aisle), teach the graph."""
-    rng = np.random.default_rng([seed, 10])
-    plan = make_store(rng, config)
-    teach = make_tour(plan, rng, teach_length_m, cover=True, recalibrate_every_m=150.0,
-                      odometry_noise=TEACH_ODOMETRY_NOISE)
-    F = np.concatenate([sector_features(render_panoramas(plan, teach.truth[i:i + 500], Viewing(), rng), N_SECTORS)
-                        for i in range(0, len(teach.truth), 500)])
-    graph = ReferenceGraph.teach(teach.odometry, F, metadata={"store_seed": seed})
-    return StoreWorld(plan, teach, graph, F)
-
-
-def unknown_tour_features(world: StoreWorld, rng: np.random.Generator, length_m: float,
-                          occlusion_pct: float = 0.0, people: int = 3, panoramas: bool = False):
-    """Drive an unknown tour and render its views (illumination residual, noise, people, occlusion).
-
-    Returns ``(tour, features)`` with features (T, 16, 3), and the panoramas (T, rows, cols, 3)
-    as a third item if ``panoramas``.
-    """
-    tour = make_tour(world.plan, rng, length_m, odometry_noise=TEST_ODOMETRY_NOISE)
-    view = Viewing(luminance=1.0 + rng.uniform(-0.03, 0.03), color_temperature=rng.uniform(-0.02, 0.02),
-                   pixel_noise=0.03, occlusion_pct=occlusion_pct)
-    ppl = people_along(tour, rng, people) if people else None
-    pano = render_panoramas(world.plan, tour.truth, view, rng, ppl)
-    F = sector_features(pano, N_SECTORS)
-    return (tour, F, pano) if panoramas else (tour, F)
+    scene = build_store_scene(seed, teach_length_m, config)
+    graph = ReferenceGraph.teach(scene.teach.odometry, scene.teach_features, metadata={"store_seed": seed})
+    return StoreWorld(scene.plan, scene.teach, graph, scene.teach_features)
 
 
 def first_fix(errors: NDArray[np.float64], hold: int = 10) -> int | None:

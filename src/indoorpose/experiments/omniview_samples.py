@@ -17,8 +17,9 @@ import numpy as np
 from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import line_figure
-from indoorpose.experiments.omniview_experiments import QUICK_STORE, build_world, tour_metrics, unknown_tour_features
+from indoorpose.experiments.omniview_experiments import build_world, tour_metrics
 from indoorpose.filters.omniview import GaussianModel, MCLConfig, OmniviewMCL, run_tour
+from indoorpose.sim.store_world import QUICK_STORE, unknown_tour_features
 from indoorpose.tables import format_table
 
 __all__ = ["OMNIVIEW_SAMPLES", "run_omniview_samples"]

@@ -23,16 +23,10 @@ import numpy as np
 
 from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
-from indoorpose.experiments.omniview_experiments import (
-    N_SECTORS,
-    QUICK_STORE,
-    TEST_ODOMETRY_NOISE,
-    build_world,
-    tour_errors,
-    tour_metrics,
-)
+from indoorpose.experiments.omniview_experiments import build_world, tour_errors, tour_metrics
 from indoorpose.imaging.omni import sector_features
 from indoorpose.sim.store import Viewing, make_tour, people_along, render_panoramas
+from indoorpose.sim.store_world import N_SECTORS, QUICK_STORE, TEST_ODOMETRY_NOISE
 from indoorpose.tables import format_table
 
 __all__ = ["OMNIVIEW_TOURS", "run_omniview_tours", "TOURS"]

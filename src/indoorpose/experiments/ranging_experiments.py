@@ -31,6 +31,7 @@ from indoorpose.camera import Camera
 from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
+from indoorpose.geometry import world_to_body_from_yaw
 from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
 from indoorpose.ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
 from indoorpose.rig import CameraRig, RigLocalizer, RigLocateConfig
@@ -52,7 +53,7 @@ from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.tables import format_table
 
 __all__ = ["CORNER_ROOM_RANGING", "BC129_RIG", "run_corner_room_ranging", "run_bc129", "fit_range_noise",
-           "range_noise_samples", "render_rig", "yaw_rotation"]
+           "range_noise_samples", "render_rig"]
 
 SEED_TABLE4 = {  # seed 002 Table 4: computed location, RMSE, error ratio
     "mds": ((1.607, 1.100, 1.013), 0.139, 0.0617),
@@ -204,12 +205,6 @@ CORNER_ROOM_RANGING = Experiment("corner-room-ranging", run_corner_room_ranging,
 
 # ------------------------------------------------------------------------------------------ BC129 rig
 
-def yaw_rotation(yaw_rad: float) -> NDArray[np.float64]:
-    """``R_world_to_rig`` of a level rig turned by ``yaw_rad`` about the world z axis."""
-    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
-
-
 def render_rig(renderer: Renderer, rig: CameraRig, R_world_to_rig, center, rng, detector: MarkerDetector):
     """Render and detect each camera's view; returns a list of detection lists (rig order)."""
     out = []
@@ -225,7 +220,7 @@ def range_noise_samples(renderer: Renderer, rig: CameraRig, site: SiteMap, detec
     the measured ones [m], one pair per detected tag."""
     d_true, err = [], []
     C = np.array([rng.uniform(1.0, BC129_EXTENT_M[0] - 1.0), rng.uniform(1.0, BC129_EXTENT_M[1] - 1.0), 1.67])
-    Rw2r = yaw_rotation(rng.uniform(-np.pi, np.pi))
+    Rw2r = world_to_body_from_yaw(rng.uniform(-np.pi, np.pi))
     for cam, dets in zip(rig, render_rig(renderer, rig, Rw2r, C, rng, detector)):
         _, Cc = cam.pose_world(Rw2r, C)
         tags, _ = tag_poses_in_camera(dets, site, cam.camera)
@@ -303,7 +298,7 @@ def _bc129_rendering(seed: int, p: int, j: int, refine_edges: bool, noise: Range
     pose = bc129_rig_poses()[p]
     C = pose["center"]
     rng = np.random.default_rng([seed, 1, p, j])
-    Rw2r = yaw_rotation(pose["yaw_rad"] + rng.normal(0, 0.01))
+    Rw2r = world_to_body_from_yaw(pose["yaw_rad"] + rng.normal(0, 0.01))
     dets = render_rig(renderer, rig, Rw2r, C, rng, _bc129_detector(refine_edges))
     n_seen = sum(len(d) for d in dets)
     dets = _subset(dets, pose["n_tags"], np.random.default_rng([seed, 2, p, j]))

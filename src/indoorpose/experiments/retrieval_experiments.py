@@ -33,13 +33,7 @@ from indoorpose.experiments._base import (
     parallel_map,
 )
 from indoorpose.experiments._figures import bar_figure
-from indoorpose.experiments.omniview_experiments import (
-    N_SECTORS,
-    QUICK_STORE,
-    TEST_ODOMETRY_NOISE,
-    build_world,
-    first_fix,
-)
+from indoorpose.experiments.omniview_experiments import build_world, first_fix
 from indoorpose.filters.omniview import GaussianModel, MCLConfig, OmniviewMCL, ProposalConfig, run_tour
 from indoorpose.imaging.omni import sector_features
 from indoorpose.retrieval.baselines import HistogramIndex, TinyImageIndex
@@ -51,17 +45,12 @@ from indoorpose.sim.store import (
     people_along,
     render_panoramas,
 )
+from indoorpose.sim.store_world import N_SECTORS, QUICK_STORE, TEST_ODOMETRY_NOISE, grey_panoramas
 from indoorpose.tables import format_table
 
-__all__ = ["RETRIEVAL", "RETRIEVAL_GLOBAL", "grey_panoramas", "girc_hints", "run_retrieval", "run_retrieval_global"]
+__all__ = ["RETRIEVAL", "RETRIEVAL_GLOBAL", "girc_hints", "run_retrieval", "run_retrieval_global"]
 
 RIGHT_M = 2.0
-
-
-def grey_panoramas(panoramas: NDArray) -> NDArray[np.uint8]:
-    """RGB panoramas (N, H, W, 3) in [0, 1] -> uint8 grey (N, H, W) (ITU-R 601 weights)."""
-    g = np.asarray(panoramas, np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
-    return np.clip(np.rint(g * 255.0), 0, 255).astype(np.uint8)
 
 
 def _unknown_views(world, rng, length_m: float):

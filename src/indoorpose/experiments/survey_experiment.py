@@ -27,14 +27,12 @@ from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.sim.sites import BC129_EXTENT_M, bc129_room, bc129_site, seed002_camera, seed_table
-from indoorpose.sim.survey_photos import project_detections, survey_camera, survey_photo_poses
+from indoorpose.sim.survey_photos import CONTROL_IDS, FAMILY, project_detections, survey_camera, survey_photo_poses
 from indoorpose.sitemap import SiteMap
 from indoorpose.tables import format_table
 
-__all__ = ["SURVEY_BC129", "run_survey_bc129", "CONTROL_IDS"]
+__all__ = ["SURVEY_BC129", "run_survey_bc129"]
 
-CONTROL_IDS = (122, 44, 80)
-FAMILY = "apriltag_36h11"
 
 
 @lru_cache(maxsize=1)

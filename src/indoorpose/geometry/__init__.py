@@ -16,6 +16,7 @@ from indoorpose.geometry._rotations import (
     rvec_tvec_from_pose,
     skew,
     world_rotation_jacobian_pok,
+    world_to_body_from_yaw,
 )
 
 __all__ = [
@@ -34,4 +35,5 @@ __all__ = [
     "pose_covariance_ros_from_pok",
     "skew",
     "rotation_exp",
+    "world_to_body_from_yaw",
 ]

@@ -218,6 +218,13 @@ def skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def world_to_body_from_yaw(yaw_rad: float) -> NDArray[np.float64]:
+    """``R_world_to_body`` (3, 3) of a level body (a rig, a robot) turned by ``yaw_rad`` about the world z axis."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    # R_body_to_world = Rz(yaw); its transpose maps world vectors into the body
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+
+
 def rotation_exp(w: NDArray[np.float64]) -> NDArray[np.float64]:
     """The rotation matrices ``exp([w]x)``, shape (3, 3) or (N, 3, 3), of rotation vectors (3,) or (N, 3) (rad)."""
     return Rotation.from_rotvec(np.asarray(w, float)).as_matrix()

@@ -11,7 +11,12 @@ from indoorpose.camera import Camera
 from indoorpose.sim.render import look_at
 from indoorpose.sitemap import SiteMap
 
-__all__ = ["survey_camera", "survey_photo_poses", "project_detections"]
+__all__ = ["survey_camera", "survey_photo_poses", "project_detections", "CONTROL_IDS", "FAMILY"]
+
+#: the BC129 tags whose poses a survey of the room takes as control (``simulate photos``, ``survey-bc129``)
+CONTROL_IDS = (122, 44, 80)
+#: the family of BC129's tags
+FAMILY = "apriltag_36h11"
 
 
 def survey_camera() -> Camera:

@@ -49,7 +49,7 @@ from indoorpose.geometry import (
     rvec_tvec_from_pose,
 )
 from indoorpose.solvers.irls import IRLSOutcome, IRLSSettings, irls, median, sq_norms, tukey_weights
-from indoorpose.solvers.result import Result
+from indoorpose.solvers.result import CovarianceResult
 
 __all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric", "covariance_sigma",
            "image_scale_covariance"]
@@ -150,7 +150,7 @@ _DEFAULT_CONFIG = ResectionConfig()
 
 
 @dataclass(kw_only=True)
-class Resection(Result):
+class Resection(CovarianceResult):
     """Result of a space resection (status, reason and warnings as every :class:`Result`).
 
     Attributes

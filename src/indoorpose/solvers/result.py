@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Result", "json_number", "json_array", "STATUSES"]
+__all__ = ["Result", "CovarianceResult", "json_number", "json_array", "STATUSES", "RECORD_KEYS", "pose_record"]
 
 STATUSES = ("ok", "failed")
 
@@ -53,14 +53,33 @@ class Result:
 
     @property
     def position_covariance(self) -> NDArray[np.float64]:
-        """The position block of the covariance, m^2 (the first 3 rows and columns)."""
-        cov = np.asarray(self.covariance, float)
-        return cov[:3, :3]
+        """The position covariance, m^2, shape (3, 3): NaN here, where no covariance is estimated; a
+        :class:`CovarianceResult` gives its covariance's position block."""
+        return np.full((3, 3), np.nan)
 
     @property
     def position_std_m(self) -> NDArray[np.float64]:
         """Standard deviations of the position, metres (NaN where unknown)."""
         return np.sqrt(np.clip(np.diag(self.position_covariance), 0.0, None))
+
+
+@dataclass(kw_only=True)
+class CovarianceResult(Result):
+    """A result with a covariance, the position first.
+
+    Attributes
+    ----------
+    covariance : ndarray, shape (d, d)
+        Position (metres) first, then the orientation when estimated (radians, the subclass says in which
+        parameters); NaN where unknown.
+    """
+
+    covariance: NDArray[np.float64] = field(default_factory=lambda: np.full((3, 3), np.nan))
+
+    @property
+    def position_covariance(self) -> NDArray[np.float64]:
+        """The position block of the covariance, m^2 (the first 3 rows and columns)."""
+        return np.asarray(self.covariance, float)[:3, :3]
 
 
 def json_number(value: Any, digits: int) -> float | None:
@@ -75,3 +94,60 @@ def json_array(values: ArrayLike, digits: int) -> list:
     if a.ndim == 0:
         return json_number(a, digits)  # type: ignore[return-value]
     return [json_array(v, digits) for v in a]
+
+
+#: the keys of every locate record (``locate --format json``, the rig's, and ``track``'s JSON lines, which add
+#: their own), in the order written; ``data/locate_record.schema.json`` is their JSON Schema
+RECORD_KEYS = (
+    "image", "status", "reason", "method", "camera_center", "camera_center_std_m", "R_world_to_cam",
+    "quaternion_xyzw", "position_covariance", "pose_covariance", "covariance", "angles_phi_omega_kappa",
+    "sigma0_px", "iterations", "weighting", "candidates", "warnings", "n_points", "markers", "observations",
+)
+
+
+def pose_record(*, image: str, status: str, reason: str, method: str, warnings: list[str], n_points: int,
+                markers: list[dict], center: ArrayLike | None = None, R_world_to_cam: ArrayLike | None = None,
+                pose_covariance: ArrayLike | None = None, **specific: Any) -> dict:
+    """A locate record: every key of :data:`RECORD_KEYS`, None where the method estimates nothing of the kind.
+
+    Parameters
+    ----------
+    image, status, reason, method, warnings, n_points, markers
+        As the record shows them.
+    center : array_like, shape (3,), optional
+        The located body's origin in the map, metres: the camera centre (a rig's origin for a rig). None when
+        failed.
+    R_world_to_cam : array_like, shape (3, 3), optional
+        World-to-body rotation (OpenCV's ``X_cam = R (X_map - C)``); NaN or None when the method gives no
+        orientation. The record's ``quaternion_xyzw`` is its inverse, body-to-map, ``w >= 0``.
+    pose_covariance : array_like, shape (6, 6), optional
+        ROS ``PoseWithCovariance`` order: x, y, z (m), then rotations about the map's x, y, z axes (rad); NaN
+        where unknown (the orientation block of the ranging methods). ``position_covariance`` is its (3, 3)
+        block and ``camera_center_std_m`` the root of that block's diagonal.
+    **specific
+        The method's own keys of :data:`RECORD_KEYS` (``angles_phi_omega_kappa``, ``sigma0_px``, ...).
+
+    Returns
+    -------
+    dict
+    """
+    from indoorpose.geometry import quaternion_from_matrix
+
+    unknown = set(specific) - set(RECORD_KEYS)
+    if unknown:
+        raise ValueError(f"pose_record: not record keys: {sorted(unknown)}")
+    rec: dict = dict.fromkeys(RECORD_KEYS)
+    rec.update(image=image, status=status, reason=reason, method=method, warnings=list(warnings),
+               n_points=int(n_points), markers=markers)
+    if center is not None:
+        rec["camera_center"] = json_array(center, 6)
+        R = None if R_world_to_cam is None else np.asarray(R_world_to_cam, float)
+        if R is not None and np.all(np.isfinite(R)):
+            rec["R_world_to_cam"] = json_array(R, 9)
+            rec["quaternion_xyzw"] = json_array(quaternion_from_matrix(R.T), 9)
+        cov = np.full((6, 6), np.nan) if pose_covariance is None else np.asarray(pose_covariance, float)
+        rec["pose_covariance"] = json_array(cov, 12)
+        rec["position_covariance"] = json_array(cov[:3, :3], 12)
+        rec["camera_center_std_m"] = json_array(np.sqrt(np.clip(np.diag(cov[:3, :3]), 0.0, None)), 6)
+    rec.update(specific)
+    return rec

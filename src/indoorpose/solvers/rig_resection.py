@@ -29,7 +29,7 @@ from indoorpose.solvers.resection import (
     image_scale_covariance,
     weak_geometry_warnings,
 )
-from indoorpose.solvers.result import Result
+from indoorpose.solvers.result import CovarianceResult
 
 __all__ = ["RigView", "RigResection", "resect_rig_normalized"]
 
@@ -59,7 +59,7 @@ class RigView:
 
 
 @dataclass(kw_only=True)
-class RigResection(Result):
+class RigResection(CovarianceResult):
     """Result of a joint rig resection (status, reason and warnings as every :class:`Result`).
 
     Attributes

@@ -202,12 +202,6 @@ class OmniviewMCL:
         """``n`` poses uniform over the free space, headings uniform (default: the filter's generator)."""
         return sample_free(self.graph, n, self.config.free_radius_m, rng or self.rng)
 
-    def reset_global(self) -> None:
-        """Forget the pose (global localization): the next step starts as ``config.proposal.start`` says."""
-        self.particles = self.sample_free(self.config.n_samples)
-        self._fresh = self.config.proposal.start == "observation"
-        self.lock.restart()
-
     def errors(self, poses: NDArray[np.float64], observation: NDArray[np.float64]) -> NDArray[np.float64]:
         """Raw observation errors E (mean absolute units) of poses (P, 3) for one view (n, 3) (shape (P,))."""
         expected = self.graph.expected(poses, exact=self.config.exact_rotation)
