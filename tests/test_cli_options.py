@@ -420,3 +420,29 @@ def test_an_unexpected_error_exits_3_not_1_or_2(monkeypatch, capsys):
     err = capsys.readouterr().err
     assert "internal error" in err and "Traceback" in err and "KeyError" in err
     assert "3    internal error" in main_module.EXIT_STATUSES
+
+
+#: where a command deliberately starts from other settings than the library's defaults (with why)
+CLI_OWN_DEFAULTS: dict[str, set[str]] = {
+    "survey": {"survey.default_size_m"},  # the base command gives --size: a marker size has no default
+}
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_the_command_line_defaults_are_the_library_defaults(command):
+    """A command given no options builds the configs their dataclasses' defaults give (the defaults are written
+    once, in the dataclass fields): each config equals its class built with no arguments."""
+    import dataclasses
+
+    spec = COMMANDS[command]
+    settings = spec["settings"](build_parser().parse_args(spec["base"]))
+    differ = set()
+    for name, cfg in settings.items():
+        if not dataclasses.is_dataclass(cfg):
+            continue
+        try:
+            library = type(cfg)()
+        except TypeError:  # a config with required fields
+            continue
+        differ |= {f"{name}.{f}" for f in changed_fields(library, cfg)}
+    assert differ == CLI_OWN_DEFAULTS.get(command, set())

@@ -17,6 +17,9 @@ from scipy.spatial.transform import Rotation
 
 pytest.importorskip("cyclonedds")
 
+# DDS participants find each other on the machine: these tests run one after another in one test process
+pytestmark = pytest.mark.xdist_group("dds")
+
 from indoorpose.dds.messages import MessageTypes  # noqa: E402
 from indoorpose.dds.names import check_topic, dds_topic, dds_type, ros_type  # noqa: E402
 from indoorpose.dds.qos import DEFAULT, LATCHED, ROS_TOOL_REQUESTS, SENSOR_DATA, TF, TF_STATIC, QosProfile, compatible  # noqa: E402

@@ -50,6 +50,7 @@ from indoorpose.camera import Camera
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
 from indoorpose.ros_messages import pose_message, tf_message
 from indoorpose.sitemap import SiteMap
+from indoorpose.vocabulary import FOXGLOVE_PORT
 
 __all__ = ["FoxgloveView", "FOXGLOVE_TOPICS"]
 
@@ -92,7 +93,7 @@ class FoxgloveView:
         foxglove-sdk is not installed, or the port is in use (named).
     """
 
-    def __init__(self, site: SiteMap, camera: Camera, port: int | None = 8765, host: str = "127.0.0.1",
+    def __init__(self, site: SiteMap, camera: Camera, port: int | None = FOXGLOVE_PORT, host: str = "127.0.0.1",
                  mcap: str | os.PathLike | None = None, jpeg_quality: int = 80, frames: RobotFrames | None = None,
                  tf_mode: str = "map-base", header_frame: str = "") -> None:
         try:

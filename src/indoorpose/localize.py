@@ -21,6 +21,7 @@ from indoorpose.ranging import RangingLocate, locate_from_tags, tag_poses_in_cam
 from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import Resection, ResectionConfig, resect
 from indoorpose.solvers.result import Result, json_array, json_number, pose_record
+from indoorpose.vocabulary import LOCATE_METHODS, LocateMethod, one_of
 
 __all__ = ["LocateConfig", "MarkerReport", "LocateResult", "Localizer", "read_image", "IMAGE_SUFFIXES"]
 
@@ -60,7 +61,7 @@ class LocateConfig:
     observations: Literal["corners", "center"] = "corners"
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     resection: ResectionConfig = field(default_factory=ResectionConfig)
-    method: Literal["resection", "ls", "srls", "mds", "mds-smacof"] = "resection"
+    method: LocateMethod = "resection"
     ls_model: Literal["rigid", "affine12"] = "rigid"
     srls_weights: Literal["none", "model"] = "none"
     known_height_m: float | None = None
@@ -215,8 +216,7 @@ class Localizer:
         self.config = config or LocateConfig()
         if self.config.observations not in ("corners", "center"):
             raise ValueError(f"observations must be 'corners' or 'center', got {self.config.observations!r}")
-        if self.config.method not in ("resection", "ls", "srls", "mds", "mds-smacof"):
-            raise ValueError(f"method must be resection, ls, srls, mds or mds-smacof, got {self.config.method!r}")
+        one_of(self.config.method, LOCATE_METHODS, "method")
         coded = [m.id for m in site if is_coded(m.family)]
         self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=coded or None)
 

@@ -30,13 +30,13 @@ from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.solvers.ranging import RangingFix, mds_locate, range_weights, srls
 from indoorpose.solvers.result import CovarianceResult
 from indoorpose.solvers.rigid import rigid_ls
+from indoorpose.vocabulary import RangingMethod
 
 __all__ = [
     "TagPose", "RangeNoiseModel", "RangingLocate", "tag_poses_in_camera", "locate_from_tags",
     "rotation_angle_deg", "DEFAULT_RANGE_NOISE", "choose_candidate",
 ]
 
-RangingMethod = Literal["ls", "srls", "mds", "mds-smacof"]
 
 
 @dataclass

@@ -49,13 +49,13 @@ from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import ResectionConfig, resect
 from indoorpose.solvers.result import CovarianceResult, json_number, pose_record
 from indoorpose.solvers.rig_resection import RigResection, RigView, resect_rig_normalized
+from indoorpose.vocabulary import DISTANCE_METHODS, RIG_METHODS, RigMethod, one_of
 
 # the rig model lives in indoorpose.camera_rig; named here too for the library's users
 __all__ = [
     "RigCamera", "CameraRig", "RigLocateConfig", "RigLocateResult", "RigLocalizer", "R_rig_to_cam_from_angles",
 ]
 
-RigMethod = Literal["resection", "average", "ls", "srls", "mds", "mds-smacof"]
 
 @dataclass(frozen=True)
 class RigLocateConfig:
@@ -191,8 +191,7 @@ class RigLocalizer:
         self.site = site
         self.rig = rig
         self.config = config or RigLocateConfig()
-        if self.config.method not in ("resection", "average", "ls", "srls", "mds", "mds-smacof"):
-            raise ValueError(f"method must be resection, average, ls, srls, mds or mds-smacof, got {self.config.method!r}")
+        one_of(self.config.method, RIG_METHODS, "method")
         if self.config.observations not in ("corners", "center"):
             raise ValueError(f"observations must be 'corners' or 'center', got {self.config.observations!r}")
         coded = [m.id for m in site if is_coded(m.family)]
@@ -336,7 +335,7 @@ class RigLocalizer:
         focal = float(np.mean([c.camera.fx for c in self.rig]))
         return locate_from_tags(tags, method, ls_model=cfg.ls_model, weights=cfg.srls_weights, focal_px=focal,
                                 noise=cfg.range_noise, positions=P,
-                                known_height_m=cfg.known_height_m if method in ("srls", "mds", "mds-smacof") else None)
+                                known_height_m=cfg.known_height_m if method in DISTANCE_METHODS else None)
 
     def _range(self, detections, counts) -> RigLocateResult:
         cfg = self.config

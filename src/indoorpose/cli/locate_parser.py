@@ -22,6 +22,7 @@ from indoorpose.cli._common import (
     max_pixels,
     progress,
 )
+from indoorpose.vocabulary import LOCATE_METHODS, TUKEY_C
 
 __all__ = ["add_parser", "run", "add_solver_arguments", "locate_config"]
 
@@ -49,7 +50,7 @@ def add_parser(sub) -> None:
 
 def add_solver_arguments(p) -> None:
     """The pose-solver options shared by ``locate`` and ``track``."""
-    p.add_argument("--method", choices=["resection", "ls", "srls", "mds", "mds-smacof"], default="resection",
+    p.add_argument("--method", choices=LOCATE_METHODS, default="resection",
                    help="resection (collinearity, default); or from each marker's pose in the camera frame: "
                         "ls (3D-3D fit), srls, mds or mds-smacof (distances only, seed 002; mds-smacof: classical "
                         "MDS refined by stress minimisation). With --rig, resection is the joint rig resection")
@@ -60,7 +61,8 @@ def add_solver_arguments(p) -> None:
     p.add_argument("--known-height", type=float_in(-1e4, 1e4), metavar="Z_M",
                    help="srls/mds: the camera (rig) height in metres when known; solves in 2D")
     p.add_argument("--weighting", choices=["tukey", "unit"], default="tukey")
-    p.add_argument("--tukey-c", type=float_in(0, 1e6, low_open=True), default=8.0, help="Tukey regression factor c (seed 000: 8)")
+    p.add_argument("--tukey-c", type=float_in(0, 1e6, low_open=True), default=TUKEY_C,
+                   help=f"Tukey regression factor c (seed 000: {TUKEY_C:g})")
     p.add_argument("--observations", choices=["corners", "center"], default="corners",
                    help="marker corners (default) or centres only")
     p.add_argument("--max-sigma0", type=float_in(0, math.inf, low_open=True), metavar="PX",

@@ -18,6 +18,7 @@ from indoorpose.cli._common import (
     int_in,
     progress,
 )
+from indoorpose.vocabulary import COMPARISON_METHODS
 
 __all__ = ["add_parser", "run_features", "run_teach", "run_localize", "teaching_error_scales"]
 
@@ -45,9 +46,9 @@ def add_parser(sub) -> None:
     lo = act.add_parser("localize", help="particle filter over a tour; one estimate per step")
     lo.add_argument("tour", metavar="TOUR.npz")
     lo.add_argument("--graph", required=True, metavar="GRAPH.npz")
-    lo.add_argument("--comparison", choices=["soc", "coc", "coc-l2"], default="soc",
+    lo.add_argument("--comparison", choices=COMPARISON_METHODS, default="soc",
                     help="observation comparison: selective (SOC, default) or complete (COC, L1 or L2)")
-    add_deprecated_alias(lo, "--method", "--comparison", "comparison", choices=["soc", "coc", "coc-l2"],
+    add_deprecated_alias(lo, "--method", "--comparison", "comparison", choices=COMPARISON_METHODS,
                          why="--method is the pose solver in locate and track")
     lo.add_argument("--sigma", type=float_in(0, 1e6, low_open=True), default=0.1,
                     help="Gaussian observation model on mean absolute feature differences (seed: 0.1)")

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from indoorpose.cli._common import add_deprecated_alias, add_execution_arguments, add_quiet, float_in, int_in
+from indoorpose.vocabulary import FOXGLOVE_PORT
 
 __all__ = ["add_parser", "run", "add_robot_arguments", "robot_frames"]
 
@@ -78,7 +79,7 @@ def add_parser(sub) -> None:
     p.add_argument("--foxglove", action="store_true",
                    help="serve a live view to Foxglove (WebSocket, ws://HOST:PORT): the map, the camera and its path, "
                         "the image with the detections, per-frame health (pip install 'indoorpose[foxglove]')")
-    p.add_argument("--port", type=int_in(0, 65535), metavar="N", help="the --foxglove port (default 8765; 0: any free)")
+    p.add_argument("--port", type=int_in(0, 65535), metavar="N", help=f"the --foxglove port (default {FOXGLOVE_PORT}; 0: any free)")
     p.add_argument("--foxglove-host", metavar="HOST",
                    help="the address --foxglove binds (default 127.0.0.1, this machine; 0.0.0.0: the network)")
     p.add_argument("--foxglove-mcap", metavar="FILE.mcap", help="record the --foxglove channels to an MCAP file "
@@ -207,7 +208,7 @@ def _views(args, site, camera, frames, opened, header_frame):
             check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out},
                           inputs=[f for f in (args.map, args.camera, args.source) if f])
         host = args.foxglove_host or "127.0.0.1"
-        fox = FoxgloveView(site, camera, port=(8765 if args.port is None else args.port) if args.foxglove else None,
+        fox = FoxgloveView(site, camera, port=(FOXGLOVE_PORT if args.port is None else args.port) if args.foxglove else None,
                            host=host, mcap=args.foxglove_mcap, frames=frames, tf_mode=args.tf or "map-base",
                            header_frame=header_frame)
         if fox.port is not None:

@@ -146,6 +146,15 @@ class CodedDetectorConfig:
     correct_bias : bool
         Report the projected centre from the concentric conics (True) or the centre of the
         outer-edge ellipse (False, the biased estimate).
+    min_block_size : int
+        Smallest adaptive-threshold block (odd, pixels) when ``block_size`` is 0.
+    duplicate_radius_px : float
+        Two detections (or a rejection and a detection) closer than this are one target.
+    hole_length_slack : float
+        A hole's contour must be at least this fraction of the perimeter of a ``min_hole_radius_px`` circle,
+        and its compactness ``4 pi S / C^2`` at least half this (the pixel chain's staircase lengthens C).
+    rescue_blob_px : (int, int)
+        Smallest and largest bounding-box side (pixels) of a dark blob looked at again with ``rescue_small``.
     """
 
     block_size: int = 0
@@ -160,6 +169,10 @@ class CodedDetectorConfig:
     n_rays: int = 32
     erasure_margin: float = 0.1
     correct_bias: bool = True
+    min_block_size: int = 11
+    duplicate_radius_px: float = 2.0
+    hole_length_slack: float = 0.8
+    rescue_blob_px: tuple[int, int] = (10, 60)
 
 
 class CodedTargetDetector:
@@ -255,7 +268,7 @@ class CodedTargetDetector:
         # not at all when another try decoded it
         named: list[RejectedTarget] = []
         for r in rejected:
-            if not any(np.linalg.norm(r.center - o.center) < 2.0 for o in [*found, *named]):
+            if not any(np.linalg.norm(r.center - o.center) < self.config.duplicate_radius_px for o in [*found, *named]):
                 named.append(r)
         return CodedDetections(found, named)
 
@@ -298,14 +311,14 @@ class CodedTargetDetector:
                                 ellipse=(float(ec[0]), float(ec[1]), e[2] / f, e[3] / f, e[4]),
                                 center_uncorrected=back(d.center_uncorrected), n_corrected=d.n_corrected,
                                 n_erased=d.n_erased)
-                if not any(np.linalg.norm(det.center - o.center) < 2.0 for o in found + out):
+                if not any(np.linalg.norm(det.center - o.center) < self.config.duplicate_radius_px for o in found + out):
                     out.append(det)
         return out
 
     def _block(self, gray) -> int:
         h, w = gray.shape
         block = self.config.block_size or (2 * (min(h, w) // 16) + 1)
-        return max(block | 1, 11)
+        return max(block | 1, self.config.min_block_size | 1)
 
     def _detect_core(self, gray, rejected: list[RejectedTarget], scale: int = 1, block: int | None = None,
                      offset: float | None = None, relative_darkness: float | None = None):
@@ -333,7 +346,7 @@ class CodedTargetDetector:
         hier = hier[0]
         img = gray.astype(np.float32)
         lengths = np.array([len(c) for c in contours])
-        min_len = 2 * math.pi * cfg.min_hole_radius_px * 0.8 * scale
+        min_len = 2 * math.pi * cfg.min_hole_radius_px * cfg.hole_length_slack * scale
         # a hole (the ring's inner edge) inside a black component (two-level hierarchy: the
         # 3/4 disc is not tied to it, and is often lost in small blurred targets anyway, so the
         # template is verified on the grey values instead)
@@ -348,12 +361,13 @@ class CodedTargetDetector:
                 continue
             # cheap pre-filters: enough area, roughly compact (staircase-tolerant)
             area = cv2.contourArea(contours[i])
-            if area < math.pi * cfg.min_hole_radius_px**2 or 4 * math.pi * area < 0.5 * lengths[i] ** 2 * 0.8:
+            if (area < math.pi * cfg.min_hole_radius_px**2
+                    or 4 * math.pi * area < 0.5 * lengths[i] ** 2 * cfg.hole_length_slack):
                 continue
             det = self._candidate(img, contours[i], rejected)
             if det is None:
                 continue
-            if any(np.linalg.norm(det.center - f.center) < 2.0 for f in found):
+            if any(np.linalg.norm(det.center - f.center) < cfg.duplicate_radius_px for f in found):
                 continue
             found.append(det)
             # the ellipse is the black ring's outer edge (BLACK_R): the target and its quiet zone reach further
@@ -380,10 +394,11 @@ class CodedTargetDetector:
         if scale == 1 and cfg.rescue_small:
             # dark blobs the size of a small target (its black ring, disc and black sectors)
             # with a hole inside (fragments of the ring's hole): texture blotches rarely have one
+            lo_px, hi_px = cfg.rescue_blob_px
             outer = np.flatnonzero((hier[:, 3] < 0) & (hier[:, 2] >= 0) & (lengths >= 24))
             for i in outer:
                 x, y, bw, bh = cv2.boundingRect(contours[i])
-                if 10 <= max(bw, bh) <= 60 and max(bw, bh) <= 4 * min(bw, bh) and \
+                if lo_px <= max(bw, bh) <= hi_px and max(bw, bh) <= 4 * min(bw, bh) and \
                         not any((x + bw / 2 - tu) ** 2 + (y + bh / 2 - tv) ** 2 < tr * tr for tu, tv, tr in taken):
                     blobs.append((x, y, bw, bh))
         return found, blobs

@@ -50,6 +50,7 @@ from indoorpose.geometry import (
 )
 from indoorpose.solvers.irls import IRLSOutcome, IRLSSettings, irls, median, sq_norms, tukey_weights
 from indoorpose.solvers.result import CovarianceResult
+from indoorpose.vocabulary import TUKEY_C
 
 __all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric", "covariance_sigma",
            "image_scale_covariance"]
@@ -120,7 +121,7 @@ class ResectionConfig:
     """
 
     weighting: Weighting = "tukey"
-    tukey_c: float = 8.0
+    tukey_c: float = TUKEY_C
     weight_per: WeightPer = "point"
     start: Start = "pnp"
     start_height: float = 3.0
@@ -142,7 +143,7 @@ class ResectionConfig:
     def seed(cls, start_height: float = 3.0) -> "ResectionConfig":
         """Seed 000's resection as printed: Tukey weights per image coordinate (c = 8), the eq. 9
         start (``start_height`` is its H, metres), no least-median-of-squares subsets."""
-        return cls(weighting="tukey", tukey_c=8.0, weight_per="coordinate", start="centroid",
+        return cls(weighting="tukey", tukey_c=TUKEY_C, weight_per="coordinate", start="centroid",
                    start_height=start_height, lmeds_max_points=0)
 
 

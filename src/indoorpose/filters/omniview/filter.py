@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,6 +38,7 @@ from indoorpose.filters.omniview.observation import GaussianModel, observation_e
 from indoorpose.filters.omniview.proposal import NodeProposal, ProposalConfig, sample_free
 from indoorpose.filters.omniview.recovery import AugmentedRecovery, RecoveryConfig
 from indoorpose.filters.particles import largest_cluster, sample_motion_odometry, systematic_resample
+from indoorpose.vocabulary import COMPARISON_ALIASES, COMPARISON_METHODS, ComparisonMethod, one_of
 
 __all__ = ["MCLConfig", "MCLStep", "OmniviewMCL", "RunResult", "run_tour"]
 
@@ -80,7 +80,7 @@ class MCLConfig:
 
     n_samples: int = 6000
     n_grounded: int = 200
-    method: Literal["soc", "coc", "coc-l2"] = "soc"
+    method: ComparisonMethod = "soc"
     soc_c: float = 0.01
     alphas: tuple = (0.05, 0.01, 0.05, 0.01)
     roughen_m: float = 0.05
@@ -106,8 +106,9 @@ class MCLConfig:
     def __post_init__(self) -> None:
         if self.n_samples < 1 or self.n_grounded < 0:
             raise ValueError(f"n_samples must be >= 1 and n_grounded >= 0, got {self.n_samples}, {self.n_grounded}")
-        if self.method not in ("soc", "coc", "coc-l1", "coc-l2"):
-            raise ValueError(f"method must be soc, coc or coc-l2, got {self.method!r}")
+        if self.method in COMPARISON_ALIASES:
+            object.__setattr__(self, "method", COMPARISON_ALIASES[self.method])
+        one_of(self.method, COMPARISON_METHODS, "method")
 
 
 @dataclass

@@ -27,6 +27,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from indoorpose.vocabulary import COMPARISON_ALIASES
+
 __all__ = ["coc_error", "soc_error", "observation_errors", "GaussianModel", "EmpiricalModel", "seed_error_scale"]
 
 
@@ -78,7 +80,7 @@ def observation_errors(expected: NDArray, observed: NDArray, method: str = "soc"
     if method == "soc":
         # per-sector error: mean absolute difference over the channels
         return soc_error(np.abs(diff).sum(axis=-1) * (1.0 / 3.0), c)
-    if method in ("coc", "coc-l1"):
+    if COMPARISON_ALIASES.get(method, method) == "coc":
         return coc_error(diff, "l1")
     if method == "coc-l2":
         return coc_error(diff, "l2")
