@@ -38,7 +38,7 @@ def _make(d: Path, n: int, rng) -> dict:
     from scipy.spatial.transform import Rotation
 
     from indoorpose._io.bags import BagWriter
-    from indoorpose.evaluation.trajectory import write_euroc, write_tum
+    from indoorpose.trajectories import write_euroc, write_tum
 
     t = 50.0 + np.arange(n) / 30.0
     P, R = _path(t), _rot(t)
@@ -113,7 +113,7 @@ def main() -> int:
     from rosbags.rosbag2 import Reader as Ros2Reader
 
     from indoorpose.evaluation.evaluate import EvaluationConfig, evaluate_poses
-    from indoorpose.evaluation.pose_files import read_poses
+    from indoorpose.trajectories import read_poses
 
     rng = np.random.default_rng(3)
     rows, out = [], {}
@@ -158,7 +158,7 @@ def main() -> int:
                 out[label] = {"ours": ours, "evo": theirs, "max_rel_diff": worst, "matched": ev.n_matched}
         # timing: a long pair, read + associate + APE (translation, rotation) + RPE 1 frame, each tool
         t = 10.0 + np.arange(args.long) / 30.0
-        from indoorpose.evaluation.trajectory import write_tum
+        from indoorpose.trajectories import write_tum
 
         write_tum(d / "long_truth.tum", t, _path(t), _rot(t).inv().as_matrix())
         te = t[::2] + rng.uniform(-0.003, 0.003, len(t[::2]))

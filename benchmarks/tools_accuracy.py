@@ -73,8 +73,7 @@ def evaluate_rows() -> list[list]:
     from scipy.spatial.transform import Rotation
 
     from indoorpose.evaluation.evaluate import EvaluationConfig, evaluate_poses
-    from indoorpose.evaluation.pose_files import read_poses
-    from indoorpose.evaluation.trajectory import write_tum
+    from indoorpose.trajectories import read_poses, write_tum
 
     rng = np.random.default_rng(3)
     rows = []

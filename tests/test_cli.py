@@ -271,7 +271,7 @@ def test_bad_arguments_exit_2(capsys, tmp_path):
 def test_tum_round_trip(tmp_path):
     from scipy.spatial.transform import Rotation
 
-    from indoorpose.evaluation.trajectory import read_tum, write_tum
+    from indoorpose.trajectories import read_tum, write_tum
 
     rng = np.random.default_rng(0)
     R = Rotation.random(5, random_state=1).as_matrix()
@@ -279,10 +279,10 @@ def test_tum_round_trip(tmp_path):
     p[2] = np.nan  # a failed frame is skipped
     n = write_tum(tmp_path / "t.tum", np.arange(5) * 0.1, p, R)
     tr = read_tum(tmp_path / "t.tum")
-    assert n == 4 and len(tr.timestamps) == 4
+    assert n == 4 and len(tr.stamps) == 4
     keep = [0, 1, 3, 4]
     np.testing.assert_allclose(tr.positions, p[keep], atol=1e-9)
-    np.testing.assert_allclose(tr.R_world_to_cam, R[keep], atol=1e-8)
+    np.testing.assert_allclose(tr.R_world_to_cam(), R[keep], atol=1e-8)
     (tmp_path / "bad.tum").write_text("0 1 2 3\n")
     from indoorpose._io import FileFormatError
 

@@ -13,8 +13,7 @@ from indoorpose._io import FileFormatError
 from indoorpose.cli.main import main
 from indoorpose.evaluation.association import associate, matching_time_indices
 from indoorpose.evaluation.evaluate import EvaluationConfig, evaluate_poses, umeyama
-from indoorpose.evaluation.pose_files import PoseTrack, read_poses
-from indoorpose.evaluation.trajectory import write_tum
+from indoorpose.trajectories import PoseTrack, read_poses, write_tum
 
 evo = pytest.importorskip("evo", reason="evo is a test dependency")
 

@@ -140,7 +140,7 @@ def test_pose_fix_wraps_the_heading_and_bad_input_is_named():
 
 def test_cli_fuse_streams_and_bad_rows(tmp_path, capsys, figures):
     from indoorpose.cli.main import main
-    from indoorpose.evaluation.trajectory import read_tum
+    from indoorpose.trajectories import read_tum
 
     rng = np.random.default_rng(5)
     meas, truth, _ = _circle_run(rng, T=20.0, outliers=0.05)
@@ -159,7 +159,7 @@ def test_cli_fuse_streams_and_bad_rows(tmp_path, capsys, figures):
     out = capsys.readouterr()
     assert "rejected" in out.out and "Mahalanobis" in out.err
     traj = read_tum(tmp_path / "fused.tum")
-    assert len(traj.timestamps) == len(truth)
+    assert len(traj.stamps) == len(truth)
     err = np.hypot(traj.positions[:, 0] - truth[:, 1], traj.positions[:, 1] - truth[:, 2])
     assert np.median(err[100:]) < 0.1
     assert (tmp_path / "fused.png").read_bytes()[:4] == b"\x89PNG"

@@ -94,7 +94,7 @@ def test_odometry_refuses_non_finite_stamps_instead_of_writing_them(tmp_path, ca
 
 
 def test_write_tum_refuses_a_non_finite_stamp(tmp_path):
-    from indoorpose.evaluation.trajectory import write_tum
+    from indoorpose.trajectories import write_tum
 
     with pytest.raises(ValueError, match="row 1 is nan"):
         write_tum(tmp_path / "t.tum", [0.0, np.nan], np.zeros((2, 3)), np.stack([np.eye(3)] * 2))

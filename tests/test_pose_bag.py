@@ -39,9 +39,9 @@ def test_track_writes_a_bag_that_rosbags_and_evo_read(walk_bag, tmp_path, name, 
     from rosbags.rosbag2 import Reader as Ros2Reader
 
     from indoorpose.camera import Camera
-    from indoorpose.evaluation.pose_files import read_poses
     from indoorpose.pose_bag import UNKNOWN_VARIANCE
     from indoorpose.sitemap import SiteMap
+    from indoorpose.trajectories import read_poses
 
     out = tmp_path / name
     common = [str(walk_bag / "bag"), "--topic", "/camera/image_raw", "--map", str(walk_bag / "site.yaml")]

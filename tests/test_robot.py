@@ -133,7 +133,7 @@ def test_planner_and_command_path_reach_the_waypoints():
 
 def test_cli_drive_and_odometry(tmp_path, capsys):
     from indoorpose.cli.main import main
-    from indoorpose.evaluation.trajectory import read_tum
+    from indoorpose.trajectories import read_tum
 
     (tmp_path / "command.txt").write_text("0 s\n1 r\n3 s\n4 f\n4.8 s\n5 b\n7.5 s\n")
     assert main(["drive", str(tmp_path / "command.txt"), "--sim", "--log", str(tmp_path / "out.txt"),
@@ -142,8 +142,8 @@ def test_cli_drive_and_odometry(tmp_path, capsys):
     assert out.out.startswith("s\n0\t0\nr\n") and "rotation slip" in out.err
     assert main(["odometry", str(tmp_path / "out.txt"), "--out", str(tmp_path / "odo.tum")]) == 0
     odo, truth = read_tum(tmp_path / "odo.tum"), read_tum(tmp_path / "truth.tum")
-    assert len(odo.timestamps) == len(truth.timestamps) == 7  # a pose per reading, the first the origin
-    assert np.allclose(odo.timestamps, truth.timestamps)
+    assert len(odo.stamps) == len(truth.stamps) == 7  # a pose per reading, the first the origin
+    assert np.allclose(odo.stamps, truth.stamps)
     (tmp_path / "bad.txt").write_text("0 s\n1 x\n")
     assert main(["drive", str(tmp_path / "bad.txt"), "--sim"]) == 2
     assert "bad.txt: line 2: unknown command 'x'" in capsys.readouterr().err
@@ -159,8 +159,8 @@ LISTING_1 = "s\n-10048\t-10837\nb\n-15031\t-4780\ns\n-15031\t-4780\nl\n-2003\t94
 def test_odometry_of_the_seeds_listing_1_starts_at_its_first_reading(tmp_path, capsys):
     """The first reading is the origin: no false first turn (taking the encoders to start at 0 gave -132 deg)."""
     from indoorpose.cli.main import main
-    from indoorpose.evaluation.trajectory import read_tum
     from indoorpose.robot.odometry import integrate_pulses
+    from indoorpose.trajectories import read_tum
 
     (tmp_path / "output.txt").write_text(LISTING_1)
     assert main(["odometry", str(tmp_path / "output.txt"), "--out", str(tmp_path / "odo.tum")]) == 0
@@ -177,7 +177,7 @@ def test_odometry_of_the_seeds_listing_1_starts_at_its_first_reading(tmp_path, c
     np.testing.assert_allclose(got[:, 2], np.degrees(expected[:, 2]), atol=0.05)
     assert abs(got[1, 2]) < 60  # the 'b' leg: well short of the false -132 deg the zero origin gave
     assert np.array_equal(got[1], got[2]) and np.array_equal(got[3], got[4])  # a stop does not move the robot
-    assert len(read_tum(tmp_path / "odo.tum").timestamps) == 7
+    assert len(read_tum(tmp_path / "odo.tum").stamps) == 7
 
 
 def test_cli_interactive_drive_logs_readings_between_commands(tmp_path, capsys, monkeypatch):

@@ -227,7 +227,7 @@ def test_track_bag_frames_follow_rep_105(walk, tmp_path):
 
 def test_play_node_subscriber_end_to_end(walk, tmp_path):
     from indoorpose.dds.bus import Bus
-    from indoorpose.evaluation.trajectory import read_tum
+    from indoorpose.trajectories import read_tum
 
     domain = "37"
     bus = Bus(domain, loopback=True)
@@ -273,8 +273,8 @@ def test_play_node_subscriber_end_to_end(walk, tmp_path):
         q = tracked[key]
         assert abs(p.x - q.x) + abs(p.y - q.y) + abs(p.z - q.z) < 1e-3
         # base_link from the truth's camera pose through the mounting: within 1 cm
-        k = int(np.argmin(abs(truth.timestamps - (key[0] + key[1] * 1e-9))))
-        cam = Pose(truth.positions[k], truth.R_world_to_cam[k].T)
+        k = int(np.argmin(abs(truth.stamps - (key[0] + key[1] * 1e-9))))
+        cam = Pose(truth.positions[k], truth.R_world_to_cam()[k].T)
         base = compose(cam, invert(MOUNT))
         assert np.linalg.norm(np.array([p.x, p.y, p.z]) - base.t) < 0.01
     # REP 105: one parent per frame; map -> base_link equals the published pose
@@ -339,8 +339,8 @@ def test_latched_site_map_reaches_a_late_subscriber(walk):
 
 
 def test_foxglove_recording_uses_the_bag_types_and_evaluate_reads_it(walk, tmp_path):
-    from indoorpose.evaluation.bag_poses import bag_topics, read_bag_poses
-    from indoorpose.evaluation.trajectory import read_tum
+    from indoorpose.trajectories import read_tum
+    from indoorpose.trajectories.bags import bag_topics, read_bag_poses
 
     rec = tmp_path / "fox.mcap"
     subprocess.run([sys.executable, "-m", "indoorpose", "track", str(walk / "frames"), "--map", str(walk / "site.yaml"),
@@ -351,8 +351,8 @@ def test_foxglove_recording_uses_the_bag_types_and_evaluate_reads_it(walk, tmp_p
     est = read_bag_poses(rec, "/indoorpose/pose")
     truth = read_tum(walk / "groundtruth.tum")
     for t, p in zip(est.stamps, est.positions):
-        k = int(np.argmin(abs(truth.timestamps - t)))
-        assert abs(truth.timestamps[k] - t) < 1e-6 and np.linalg.norm(p - truth.positions[k]) < 0.01
+        k = int(np.argmin(abs(truth.stamps - t)))
+        assert abs(truth.stamps[k] - t) < 1e-6 and np.linalg.norm(p - truth.positions[k]) < 0.01
     tf_track = read_bag_poses(rec, "/tf:map.camera_optical_frame")
     np.testing.assert_allclose(tf_track.positions, est.positions, atol=1e-9)
 

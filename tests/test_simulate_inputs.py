@@ -14,7 +14,7 @@ def _csv(path):
 
 
 def test_streams_fuse_to_the_truth_and_the_nlos_ranges_are_rejected(tmp_path, capsys):
-    from indoorpose.evaluation.pose_files import read_poses
+    from indoorpose.trajectories import read_poses
 
     assert main(["simulate", "streams", "--out", str(tmp_path), "--duration", "20", "--seed", "3"]) == 0
     msg = capsys.readouterr().out
@@ -72,7 +72,7 @@ def test_the_reference_set_has_one_pose_per_image_and_wrapped_headings(tmp_path)
 
 @pytest.mark.parametrize("kind", ["video", "bag"])
 def test_the_walk_as_a_video_and_a_bag_tracks_to_the_truth(tmp_path, capsys, kind):
-    from indoorpose.evaluation.pose_files import read_poses
+    from indoorpose.trajectories import read_poses
 
     assert main(["simulate", "walk", "--out", str(tmp_path), "--frames", "12", f"--{kind}"]) == 0
     source = tmp_path / ("walk.mp4" if kind == "video" else "bag")

@@ -33,7 +33,7 @@ def test_structure_tool_counts_an_upward_import(tmp_path, monkeypatch):
     assert "sim" in edges and "camera" in edges["sim"]
     assert "cli" not in set().union(*(targets for source, targets in edges.items() if source != "cli"))
     layers = structure._layers()
-    assert layers[0] == ["cli"] and layers[-1] == ["_io"]
+    assert layers[0] == ["cli"] and "_io" in layers[-1]
     placed = {name for names in layers for name in names}
     assert set(edges) - {"data"} <= placed, "every part of the package is in a layer"
 

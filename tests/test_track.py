@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from indoorpose.cli.main import main
-from indoorpose.evaluation.trajectory import read_tum
 from indoorpose.localize import Localizer
 from indoorpose.sim import Renderer, RenderOptions, bc129_site, look_at, seed002_camera
 from indoorpose.sources import decode_ros_image, open_source
+from indoorpose.trajectories import read_tum
 
 N = 5
 STAMPS = 1700000000.0 + 0.5 * np.arange(N)
@@ -89,7 +89,7 @@ def _track(d, source, out, *extra):
 
 def _check_tum(path, truth, direct, stamps):
     traj = read_tum(path)
-    np.testing.assert_allclose(traj.timestamps, stamps, atol=1e-6)
+    np.testing.assert_allclose(traj.stamps, stamps, atol=1e-6)
     # lossless sources give the pose of the image located directly; and that is within 2 cm of the truth
     np.testing.assert_allclose(traj.positions, direct, atol=1e-6)
     np.testing.assert_allclose(traj.positions, truth, atol=0.02)

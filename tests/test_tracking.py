@@ -268,7 +268,7 @@ def test_track_realtime_reports_drops(walk, tmp_path, capsys):
 
 
 def test_the_readme_walk_commands_run_as_written(tmp_path, monkeypatch, capsys):
-    from indoorpose.evaluation.trajectory import read_tum
+    from indoorpose.trajectories import read_tum
 
     monkeypatch.chdir(tmp_path)
     assert main("simulate walk --out walk".split()) == 0
@@ -280,7 +280,7 @@ def test_the_readme_walk_commands_run_as_written(tmp_path, monkeypatch, capsys):
     tracked = int(err.split("markers tracked in ")[1].split()[0])
     assert tracked >= 150
     est, truth = read_tum("walk/track.tum"), read_tum("walk/groundtruth.tum")
-    idx = np.abs(est.timestamps[:, None] - truth.timestamps[None]).argmin(axis=1)  # nearest stamps
+    idx = np.abs(est.stamps[:, None] - truth.stamps[None]).argmin(axis=1)  # nearest stamps
     assert np.median(np.linalg.norm(est.positions - truth.positions[idx], axis=1)) < 0.005
     assert main("track walk/frames --map walk/site.yaml --camera walk/camera.yaml --realtime "
                 "--out walk/live.tum".split()) in (0, 1)

@@ -586,7 +586,7 @@ def _bag(path, rows):
     ([("map", "b", [0, 0, 0, 0])], "has norm 0"),
 ])
 def test_tf_cycles_and_zero_quaternions_in_a_bag_are_named(tmp_path, rows, named):
-    from indoorpose.evaluation.bag_poses import read_bag_poses
+    from indoorpose.trajectories.bags import read_bag_poses
 
     _bag(tmp_path / "tf.mcap", rows)
     with pytest.raises(FileFormatError, match="tf.mcap") as err:

@@ -19,10 +19,11 @@ from scipy.spatial.transform import Rotation
 
 from indoorpose._io import OutputFile
 from indoorpose._io.output import write_error
-from indoorpose.evaluation.trajectory import TUM_HEADER, tum_line
 from indoorpose.localize import Localizer, LocateResult
 from indoorpose.sources import Frame, FrameSource
 from indoorpose.tracking import MarkerTracker, TrackerConfig
+from indoorpose.trajectories.csv_poses import TRACK_CSV_HEADER
+from indoorpose.trajectories.tum import TUM_HEADER, tum_line
 
 __all__ = ["TrackConfig", "TrackedFrame", "track_frames", "TrajectoryWriter", "TRACK_FORMATS", "format_for",
            "PoseSink", "JsonLinesOut", "TrackingRun"]
@@ -151,10 +152,6 @@ def format_for(path: str | os.PathLike, fmt: str | None = None) -> str:
     return table[suf]
 
 
-_CSV_HEADER = ["t", "frame", "name", "status", "reason", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw",
-               "std_x_m", "std_y_m", "std_z_m", "n_markers"]
-
-
 class TrajectoryWriter:
     """Stream poses to ``path`` through an :class:`~indoorpose._io.OutputFile`.
 
@@ -186,7 +183,7 @@ class TrajectoryWriter:
             self._f.write(TUM_HEADER + "\n")
         elif self.format == "csv":
             self._csv = csv.writer(self._f, lineterminator="\n")
-            self._csv.writerow(_CSV_HEADER)
+            self._csv.writerow(TRACK_CSV_HEADER)
 
     def write(self, tf: TrackedFrame) -> None:
         """Append one frame.

@@ -31,10 +31,10 @@ from indoorpose import (
     srls,
 )
 from indoorpose.evaluation.evaluate import Evaluation, EvaluationConfig, evaluate_poses
-from indoorpose.evaluation.pose_files import PoseTrack, read_poses
 from indoorpose.filters.omniview import LockCheckConfig, MCLConfig, OmniviewMCL, ProposalConfig, run_tour
 from indoorpose.rig import RigLocateConfig, RigLocateResult
 from indoorpose.solvers.result import Result
+from indoorpose.trajectories import PoseTrack, read_poses
 
 
 def uses(site: SiteMap, image: NDArray[np.uint8]) -> None:

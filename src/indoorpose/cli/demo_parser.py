@@ -138,7 +138,7 @@ def run(args) -> int:
                         notes=_marker_notes(res, MOVED_TAGS if cfg.moved_tags else {}))
     plot_error_cdf(out / "error_cdf.png", {m: err[m] for m in ("unit", "tukey")}, title="BC129 demo: error CDF")
 
-    from indoorpose.evaluation.trajectory import write_tum
+    from indoorpose.trajectories import write_tum
 
     stamps = np.arange(len(res.frames)) / 10.0  # frames at 10 Hz
     # every frame, named by its time stamp (track reads the stamps from the names); stations also by number

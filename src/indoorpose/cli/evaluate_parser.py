@@ -73,7 +73,7 @@ def run(args) -> int:
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import check_outputs, format_table
     from indoorpose.evaluation.evaluate import evaluate_poses
-    from indoorpose.evaluation.pose_files import read_poses
+    from indoorpose.trajectories import read_poses
 
     check_outputs({"--json": args.json}, inputs=[args.truth, *args.estimates, *args.compare])
 

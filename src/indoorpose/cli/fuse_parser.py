@@ -39,9 +39,9 @@ def run_fuse(args) -> int:
     from indoorpose import streams
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import check_outputs
-    from indoorpose.evaluation.trajectory import write_planar_tum
     from indoorpose.filters.fusion import FusionConfig, PlanarFusion
     from indoorpose.measurements import PoseFix, PositionFix
+    from indoorpose.trajectories import write_planar_tum
 
     check_outputs({"--out": args.out, "--csv": args.csv, "--plot": args.plot},
                   inputs=[args.odometry, args.imu, args.uwb, args.anchors, args.uwb_position, args.fixes])

@@ -50,9 +50,9 @@ def _drive(args):
 def run_odometry(args) -> int:
     """Print (and write) the trajectory of a pulse log."""
     from indoorpose.cli._common import check_outputs, format_table
-    from indoorpose.evaluation.trajectory import write_planar_tum
     from indoorpose.robot.logs import read_pulse_log
     from indoorpose.robot.odometry import integrate_pulses, phi_from_theta
+    from indoorpose.trajectories import write_planar_tum
 
     check_outputs({"--out": args.out}, inputs=[args.pulses])
 
@@ -78,10 +78,10 @@ def run_odometry(args) -> int:
 def run_drive(args) -> int:
     """Run commands on the simulated robot, print and log the readings."""
     from indoorpose.cli._common import check_outputs
-    from indoorpose.evaluation.trajectory import write_planar_tum
     from indoorpose.robot.driver import SimRobotConfig, SimulatedRobot, run_commands
     from indoorpose.robot.logs import COMMANDS, PulseRecord, read_command_file, write_pulse_log
     from indoorpose.robot.odometry import phi_from_theta
+    from indoorpose.trajectories import write_planar_tum
 
     check_outputs({"--log": args.log, "--truth": args.truth}, inputs=[args.commands])
 

@@ -227,8 +227,8 @@ def run_walk(args) -> int:
 
     from indoorpose._io import write_image
     from indoorpose.cli._progress import progress_bar
-    from indoorpose.evaluation.trajectory import write_euroc, write_tum
     from indoorpose.sim.sequences import bc129_walk
+    from indoorpose.trajectories import write_euroc, write_tum
 
     if args.frames < 2 or not args.fps > 0:
         raise ValueError(f"--frames must be at least 2 and --fps positive, got {args.frames}, {args.fps}")
@@ -351,8 +351,8 @@ def run_streams(args) -> int:
     from scipy.spatial.transform import Rotation
 
     from indoorpose._io import atomic_write_text, output_group
-    from indoorpose.evaluation.trajectory import write_tum
     from indoorpose.sim.streams import ANCHORS, circle_run
+    from indoorpose.trajectories import write_tum
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """Evaluate estimated trajectories against ground truth (``indoorpose evaluate``), with evo's definitions.
 
-Files: :mod:`indoorpose.evaluation.pose_files` (TUM, EuRoC, KITTI, our CSV and JSON lines) and
-:mod:`indoorpose.evaluation.bag_poses` (ROS 1 and 2 bags). Association by time stamp as evo's
+Files: :mod:`indoorpose.trajectories` (TUM, EuRoC, KITTI, our CSV and JSON lines) and
+:mod:`indoorpose.trajectories.bags` (ROS 1 and 2 bags). Association by time stamp as evo's
 (:mod:`indoorpose.evaluation.association`), optional alignment (Umeyama SE(3) or Sim(3) as ``evo_ape -a`` / ``-as``,
 or the first poses as ``--align_origin``), then:
 
@@ -33,7 +33,7 @@ from indoorpose.evaluation.pose_errors import (
     rotation_angles_deg,
     rpe_pairs,
 )
-from indoorpose.evaluation.pose_files import PoseTrack, read_poses
+from indoorpose.trajectories import PoseTrack, read_poses
 
 __all__ = ["umeyama", "EvaluationConfig", "Evaluation", "evaluate_poses", "evaluate_files", "CDF_THRESHOLDS_M",
            "ALIGN_MODES"]

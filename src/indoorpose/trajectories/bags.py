@@ -1,5 +1,5 @@
 """Pose topics of ROS 1 and ROS 2 bags (and of the ROS 2 channels of other MCAP files, such as ``track
---foxglove-mcap`` recordings) as :class:`~indoorpose.evaluation.pose_files.PoseTrack` (read with rosbags).
+--foxglove-mcap`` recordings) as :class:`~indoorpose.trajectories.PoseTrack` (read with rosbags).
 
 Message types, as evo reads them (the stamp is the message's ``header.stamp``):
 
@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
 from indoorpose._io import FileFormatError, excerpt
-from indoorpose.evaluation.pose_files import PoseTrack, stamp_notes
+from indoorpose.trajectories.pose_track import PoseTrack, stamp_notes
 
 __all__ = ["POSE_MSGTYPES", "TF_MSGTYPE", "read_bag_poses", "bag_topics", "split_tf_id"]
 
