@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from indoorpose._io import FileFormatError
@@ -84,24 +84,6 @@ class PoseTrack:
         """(N, 3, 3) world-to-body rotations (OpenCV's ``X_cam = R (X_world - C)``), the inverse of
         :meth:`rotations`."""
         return np.transpose(self.rotations(), (0, 2, 1))
-
-    @classmethod
-    def from_world_to_cam(cls, name: str, stamps: ArrayLike, positions: ArrayLike,
-                          R_world_to_cam: ArrayLike | None = None, source: str = "") -> "PoseTrack":
-        """A track from camera centres (N, 3) and world-to-camera rotations (N, 3, 3) (None: positions only);
-        non-finite rotations are frames without an orientation."""
-        t = np.asarray(stamps, float).ravel()
-        p = np.asarray(positions, float).reshape(-1, 3)
-        if R_world_to_cam is None:
-            return cls(name, t, p, None, source)
-        R = np.asarray(R_world_to_cam, float).reshape(-1, 3, 3)
-        if len(R) != len(p):
-            raise ValueError(f"{name}: {len(p)} positions but {len(R)} rotations")
-        q = np.full((len(R), 4), np.nan)
-        ok = np.all(np.isfinite(R.reshape(len(R), -1)), axis=1)
-        if np.any(ok):
-            q[ok] = Rotation.from_matrix(np.transpose(R[ok], (0, 2, 1))).as_quat()
-        return cls(name, t, p, q, source)
 
     def select(self, index: NDArray[np.int64]) -> "PoseTrack":
         """The poses at ``index`` (in that order)."""
