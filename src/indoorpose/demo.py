@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +25,8 @@ from indoorpose.sim.sites import BC129_EXTENT_M, bc129_mixed_site, bc129_room, b
 from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.solvers.resection import ResectionConfig
 
-__all__ = ["DemoConfig", "DemoFrame", "DemoResult", "run_demo", "demo_path", "MOVED_TAGS"]
+__all__ = ["DemoConfig", "DemoFrame", "DemoResult", "run_demo", "demo_path", "MOVED_TAGS", "frame_table",
+           "station_table", "summary_table", "marker_notes", "write_outputs"]
 
 # tag id -> displacement (m) between the survey and the day of the demo
 MOVED_TAGS: dict[int, tuple[float, float, float]] = {120: (0.0, 0.12, 0.0), 56: (0.0, 0.0, -0.10)}
@@ -189,3 +191,116 @@ def run_demo(config: DemoConfig | None = None, progress=None) -> DemoResult:
 def room_extent() -> tuple[float, float]:
     """BC129's size in x and y, metres."""
     return BC129_EXTENT_M
+
+
+def _fmt(v, nd=3):
+    return "-" if v is None else f"{v:.{nd}f}"
+
+
+def frame_table(res: DemoResult) -> tuple[list[str], list[list]]:
+    """Every frame's truth, markers used and errors of both weightings: ``(header, rows)``."""
+    err = {m: res.errors(m) for m in ("unit", "tukey")}
+    rows = []
+    for i, f in enumerate(res.frames):
+        u, t = f.results["unit"], f.results["tukey"]
+        rej = [str(mk.id) for mk in t.markers if mk.used and mk.weight == 0.0]
+        rows.append([f.index, f.station or "", f"{f.truth[0]:.2f}", f"{f.truth[1]:.2f}", f"{f.truth[2]:.2f}",
+                     sum(mk.used and mk.family != "coded24" for mk in t.markers),
+                     sum(mk.used and mk.family == "coded24" for mk in t.markers),
+                     _fmt(err["unit"][i] * 100 if u.ok else None, 1),
+                     _fmt(err["tukey"][i] * 100 if t.ok else None, 1),
+                     ",".join(rej) or "-"])
+    return (["frame", "station", "x_m", "y_m", "z_m", "tags", "coded", "unit_err_cm", "tukey_err_cm",
+             "tukey_rejected"], rows)
+
+
+def station_table(res: DemoResult) -> tuple[list[str], list[list]]:
+    """Seed 002 Table 7's stations: error and error ratio (error / distance to the room origin) of both
+    weightings: ``(header, rows)``."""
+    rows = []
+    for f in res.frames:
+        if f.station is None:
+            continue
+        d = float(np.linalg.norm(f.truth))
+        cells = [f.station, f"({f.truth[0]:.3f}, {f.truth[1]:.3f}, {f.truth[2]:.3f})"]
+        for m in ("unit", "tukey"):
+            r = f.results[m]
+            e = float(np.linalg.norm(r.camera_center - f.truth)) if r.ok else None
+            cells += [_fmt(e), "-" if e is None else f"{100 * e / d:.2f}%"]
+        rows.append(cells)
+    return ["station", "ground truth [m]", "unit err_m", "unit ratio", "tukey err_m", "tukey ratio"], rows
+
+
+def summary_table(res: DemoResult) -> tuple[list[str], list[list]]:
+    """Each weighting's RMSE, median, p90, max error (m), error ratio and counts: ``(header, rows)``."""
+    rows = [[m, _fmt(s.rmse_m, 4), _fmt(s.median_error_m, 4), _fmt(s.p90_error_m, 4), _fmt(s.max_error_m, 4),
+             f"{100 * s.mean_error_ratio:.2f}%", s.n_frames, s.n_failed] for m, s in res.summaries.items()]
+    return ["weighting", "rmse_m", "median_m", "p90_m", "max_m", "error_ratio", "frames", "failed"], rows
+
+
+def marker_notes(res: DemoResult, moved: dict) -> list:
+    """The top view's named markers: the tags moved after the survey, and every marker the Tukey weighting
+    rejected (weight 0) in some frame, with the number of frames."""
+    from collections import Counter
+
+    from indoorpose.evaluation.plots import MarkerNote
+
+    rejected = Counter((mk.family, mk.id) for f in res.frames for mk in f.results["tukey"].markers
+                       if mk.used and mk.weight == 0.0)
+    notes = []
+    for m in res.site:
+        key = (m.family, m.id)
+        name = f"{'coded' if m.family == 'coded24' else 'tag'} {m.id}"
+        times = f"rejected in {rejected[key]} frames" if rejected[key] else "never rejected"
+        if m.family == "apriltag_36h11" and m.id in moved:
+            shift = np.asarray(moved[m.id], float)
+            how = f"moved {np.linalg.norm(shift):.2f} m" + (" (down)" if shift[2] < 0 and not shift[:2].any() else
+                                                            " (up)" if shift[2] > 0 and not shift[:2].any() else "")
+            notes.append(MarkerNote(name, tuple(m.center[:2]), f"{how}; {times}", "moved",
+                                    tuple(m.center[:2] + shift[:2])))
+        elif rejected[key]:
+            notes.append(MarkerNote(name, tuple(m.center[:2]), times, "rejected"))
+    return notes
+
+
+def write_outputs(res: DemoResult, out: Path, moved_tags: bool) -> None:
+    """Write the demo's files into ``out``: report.json, the top view and error CDF, the map check (health.json,
+    map_health.png, bc129_site_checked.yaml), every frame (named by its stamp, 10 Hz) and the stations as PNG, the
+    TUM trajectories (truth, unit, Tukey), the site map and the camera."""
+    import json
+
+    from indoorpose._io import atomic_write_text, write_image
+    from indoorpose.evaluation.plots import plot_error_cdf, plot_trajectory_top
+    from indoorpose.trajectories import write_tum
+
+    out.mkdir(parents=True, exist_ok=True)
+    if res.health is not None:
+        from indoorpose.maphealth.report import plot_health, write_report, write_updated_map
+
+        write_report(res.health, out / "health.json")
+        write_updated_map(res.health, res.site, out / "bc129_site_checked.yaml")
+        plot_health(res.health, res.site, out / "map_health.png")
+    atomic_write_text(out / "report.json", json.dumps(res.report(), indent=1) + "\n")
+    truth = res.truths()
+    markers_xy = np.array([m.center[:2] for m in res.site])
+    plot_trajectory_top(out / "trajectory_top.png", truth, {m: res.estimates(m) for m in ("unit", "tukey")},
+                        markers_xy, room_extent(), res.stations, title="BC129 demo: true path and estimates",
+                        notes=marker_notes(res, MOVED_TAGS if moved_tags else {}))
+    plot_error_cdf(out / "error_cdf.png", {m: res.errors(m) for m in ("unit", "tukey")},
+                   title="BC129 demo: error CDF")
+    stamps = np.arange(len(res.frames)) / 10.0  # frames at 10 Hz
+    # every frame, named by its time stamp (track reads the stamps from the names); stations also by number
+    (out / "frames").mkdir(exist_ok=True)
+    (out / "stations").mkdir(exist_ok=True)
+    for f, t in zip(res.frames, stamps):
+        if f.image is not None:
+            write_image(out / "frames" / f"{t:08.3f}.png", f.image)
+            if f.station is not None:
+                write_image(out / "stations" / f"station{f.station}.png", f.image)
+    nan_R = np.full((3, 3), np.nan)
+    write_tum(out / "groundtruth.tum", stamps, truth, [f.truth_R for f in res.frames])
+    for m in ("unit", "tukey"):
+        rots = [f.results[m].resection.R_world_to_cam if f.results[m].ok else nan_R for f in res.frames]
+        write_tum(out / f"trajectory_{m}.tum", stamps, res.estimates(m), rots)
+    res.site.save(out / "bc129_site.yaml")
+    res.camera.save(out / "camera.yaml")

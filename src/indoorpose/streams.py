@@ -25,7 +25,7 @@ from indoorpose._io import FileFormatError, csv_header, csv_rows, excerpt
 from indoorpose._io.text_files import read_text
 from indoorpose.measurements import ImuYawRate, PoseFix, PositionFix, UwbRange, WheelOdometry
 
-__all__ = ["read_anchors", "read_odometry_stream", "read_imu_stream", "read_uwb_stream", "read_uwb_positions",
+__all__ = ["read_measurements", "read_anchors", "read_odometry_stream", "read_imu_stream", "read_uwb_stream", "read_uwb_positions",
            "read_visual_fixes"]
 
 
@@ -165,3 +165,27 @@ def read_visual_fixes(path) -> list:
         pose = tuple(_num(src, n, k, r[k]) for k in ("x", "y", "phi"))
         out.append(PoseFix(t, pose, ((sxy ** 2, 0, 0), (0, sxy ** 2, 0), (0, 0, sph ** 2)), "visual"))
     return out
+
+
+def read_measurements(*, odometry=None, imu=None, uwb=None, anchors: dict | None = None, uwb_position=None,
+                      fixes=None) -> list:
+    """Every stream given (paths or None), merged and sorted by time.
+
+    Raises
+    ------
+    ValueError
+        UWB ranges without anchors, or no measurement at all.
+    """
+    if uwb and not anchors:
+        raise ValueError("--uwb needs --anchors (id,x,y,z)")
+    meas: list = []
+    for path, read in ((odometry, read_odometry_stream), (imu, read_imu_stream), (uwb_position, read_uwb_positions),
+                       (fixes, read_visual_fixes)):
+        if path:
+            meas += read(path)
+    if uwb:
+        meas += read_uwb_stream(uwb, anchors)
+    if not meas:
+        raise ValueError("no measurements: give at least one of --odometry, --imu, --uwb, --uwb-position, --fixes")
+    meas.sort(key=lambda m: float(m.t))
+    return meas

@@ -63,16 +63,11 @@ def evaluation_config(args):
                             rpe_unit=args.rpe_unit, rpe_all_pairs=args.rpe_all_pairs)
 
 
-def _cell(stats: dict | None, key: str, scale: float = 1.0, fmt: str = "{:.3f}") -> str:
-    v = (stats or {}).get(key)
-    return "-" if v is None else fmt.format(v * scale)
-
-
 def run(args) -> int:
     """Evaluate; exit 0."""
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import check_outputs, format_table
-    from indoorpose.evaluation.evaluate import evaluate_poses
+    from indoorpose.evaluation.evaluate import evaluate_poses, position_table, rotation_table, rpe_table
     from indoorpose.trajectories import read_poses
 
     check_outputs({"--json": args.json}, inputs=[args.truth, *args.estimates, *args.compare])
@@ -97,29 +92,18 @@ def run(args) -> int:
                   f"{args.max_diff:g} s (estimate {te.min():.3f}-{te.max():.3f} s, truth "
                   f"{truth.stamps.min():.3f}-{truth.stamps.max():.3f} s)", file=sys.stderr)
         evs.append(ev)
-    th = config.cdf_thresholds_m
-    rows = [[ev.name, f"{ev.n_matched}/{ev.n_estimate}", ev.n_failed, _cell(ev.stats, "rmse_m"),
-             _cell(ev.stats, "mean_m"), _cell(ev.stats, "median_m"), _cell(ev.stats, "std_m"), _cell(ev.stats, "max_m"),
-             *[_cell(ev.stats, f"under_{t * 100:g}cm", 100, "{:.1f}") for t in th],
-             _cell(ev.stats, "loss_pct", 1, "{:.2f}"), _cell(ev.stats, "error_ratio", 100, "{:.2f}")] for ev in evs]
     what = ("horizontal " if args.horizontal else "") + "position error, m" + (
         f"; aligned ({args.align})" if args.align != "none" else "")
     print(f"evaluate: {what}; truth {args.truth} ({len(truth.stamps)} poses); matched within {args.max_diff:g} s")
-    print(format_table(["estimate", "matched", "failed", "rmse", "mean", "median", "std", "max",
-                        *[f"<{t * 100:g}cm %" for t in th], f"loss>{args.loss_threshold:g}m %", "ratio %"], rows))
-    stats = ("rmse", "mean", "median", "std", "max")
+    print(format_table(*position_table(evs, config)))
     if any(ev.rot_errors_deg is not None for ev in evs):
         print("rotation error, deg (the angle of R_estimate^T R_truth)")
-        print(format_table(["estimate", *stats], [[ev.name, *[_cell(ev.stats, f"rot_{k}_deg", 1, "{:.2f}")
-                                                               for k in stats]] for ev in evs]))
+        print(format_table(*rotation_table(evs)))
     if args.rpe is not None:
         pairs = "all pairs" if args.rpe_all_pairs else "consecutive pairs"
         print(f"relative pose error over {args.rpe:g} {args.rpe_unit} ({pairs} of the estimate's poses): "
               "translation m, rotation deg")
-        print(format_table(["estimate", "pairs", *[f"t {k}" for k in stats], *[f"r {k}" for k in stats]],
-                           [[ev.name, (ev.rpe or {}).get("n_pairs", "-"),
-                             *[_cell(ev.rpe, f"trans_{k}_m", 1, "{:.4f}") for k in stats],
-                             *[_cell(ev.rpe, f"rot_{k}_deg", 1, "{:.3f}") for k in stats]] for ev in evs]))
+        print(format_table(*rpe_table(evs)))
     from indoorpose._io import output_group
 
     written = []

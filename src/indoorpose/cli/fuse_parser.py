@@ -39,7 +39,7 @@ def run_fuse(args) -> int:
     from indoorpose import streams
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import check_outputs
-    from indoorpose.filters.fusion import FusionConfig, PlanarFusion
+    from indoorpose.filters.fusion import FusionConfig, PlanarFusion, initial_state
     from indoorpose.measurements import PoseFix, PositionFix
     from indoorpose.trajectories import write_planar_tum
 
@@ -47,36 +47,18 @@ def run_fuse(args) -> int:
                   inputs=[args.odometry, args.imu, args.uwb, args.anchors, args.uwb_position, args.fixes])
 
     anchors = streams.read_anchors(args.anchors) if args.anchors else {}
-    if args.uwb and not anchors:
-        raise ValueError("--uwb needs --anchors (id,x,y,z)")
-    meas = []
-    if args.odometry:
-        meas += streams.read_odometry_stream(args.odometry)
-    if args.imu:
-        meas += streams.read_imu_stream(args.imu)
-    if args.uwb:
-        meas += streams.read_uwb_stream(args.uwb, anchors)
-    if args.uwb_position:
-        meas += streams.read_uwb_positions(args.uwb_position)
-    if args.fixes:
-        meas += streams.read_visual_fixes(args.fixes)
-    if not meas:
-        raise ValueError("no measurements: give at least one of --odometry, --imu, --uwb, --uwb-position, --fixes")
-    meas.sort(key=lambda m: float(m.t))
+    meas = streams.read_measurements(odometry=args.odometry, imu=args.imu, uwb=args.uwb, anchors=anchors,
+                                     uwb_position=args.uwb_position, fixes=args.fixes)
+    pose = None
     if args.initial_pose:
         try:
-            x, y, phi = (float(v) for v in args.initial_pose.split(","))
+            pose = tuple(float(v) for v in args.initial_pose.split(","))
         except ValueError:
-            raise ValueError(f"--initial-pose: expected X,Y,PHI, got {args.initial_pose!r}") from None
-        P0 = np.diag([0.1, 0.1, 0.1, 0.5, 0.5]) ** 2
-    else:
-        first = next((m for m in meas if isinstance(m, (PositionFix, PoseFix))), None)
-        if first is None:
-            raise ValueError("no --initial-pose and no position or pose fix to start from")
-        x, y = (first.xy if isinstance(first, PositionFix) else first.pose[:2])
-        phi = first.pose[2] if isinstance(first, PoseFix) else 0.0
-        P0 = np.diag([0.5, 0.5, np.pi if isinstance(first, PositionFix) else 0.2, 0.5, 0.5]) ** 2
-    f = PlanarFusion(np.array([x, y, phi, 0.0, 0.0]), P0, float(meas[0].t), anchors,
+            pose = ()
+        if len(pose) != 3:
+            raise ValueError(f"--initial-pose: expected X,Y,PHI, got {args.initial_pose!r}")
+    x0, P0 = initial_state(meas, pose)
+    f = PlanarFusion(x0, P0, float(meas[0].t), anchors,
                      FusionConfig(gate_probability=args.gate, tag_height_m=args.tag_height))
     t, X, P = f.run(meas)
     keep = np.r_[np.diff(t) > 0, True]  # one row per time stamp (after all its measurements)

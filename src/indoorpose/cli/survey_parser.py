@@ -131,12 +131,7 @@ def _report(args, res, paths, skipped) -> int:
     from indoorpose.tables import format_table, wrap_text
 
     atomic_write_text(args.out, yaml.safe_dump(res.site_dict(), sort_keys=False, default_flow_style=None))
-    rows = []
-    for m in res.markers:
-        sd = m.std_m * 1000
-        rows.append([f"{m.key[0]}:{m.key[1]}", *(f"{v:.4f}" for v in m.center), "/".join(f"{v:.1f}" for v in sd),
-                     m.n_images, f"{m.rms_px:.2f}", "control" if m.control else ("" if m.reliable else "unreliable")])
-    print(format_table(["marker", "x_m", "y_m", "z_m", "std_xyz_mm", "images", "rms_px", "note"], rows))
+    print(format_table(*res.marker_table()))
     used = [r for r in res.images if r.status == "used"]
     worst = sorted(used, key=lambda r: -r.rms_px)[:3]
     print(f"\n{len(res.markers)} markers ({sum(m.control for m in res.markers)} control) from {len(used)} of "
@@ -168,14 +163,8 @@ def _report(args, res, paths, skipped) -> int:
         plot_survey(args.plot, res)
         written.append(args.plot)
     if args.report:
-        rep = {"sigma0": res.bundle.sigma0, "images": [vars(r) for r in res.images],
-               "skipped": [{"name": p, "reason": w} for p, w in skipped], "left_out": res.left_out, "notes": res.notes,
-               "markers": [{"family": m.key[0], "id": m.key[1], "center": m.center.tolist(), "std_m": m.std_m.tolist(),
-                            "images": m.n_images, "rms_px": m.rms_px, "control": m.control, "reliable": m.reliable,
-                            "chained_center": m.initial_center.tolist()} for m in res.markers]}
-        if args.refine_intrinsics:
-            rep["camera"] = res.bundle.camera.to_dict()
-        atomic_write_text(args.report, json.dumps(rep, indent=1, default=float))
+        atomic_write_text(args.report, json.dumps(res.report_dict(skipped, args.refine_intrinsics), indent=1,
+                                                  default=float))
         written.append(args.report)
     print("wrote " + ", ".join(written))
     # 1 when asked-for markers could not be placed; skipped or unused photos are reported, and count

@@ -280,43 +280,18 @@ def _run_many(args) -> int:
     import time
 
     from indoorpose.camera import Camera
-    from indoorpose.cli._common import check_outputs, execution_config, max_pixels
+    from indoorpose.cli._common import execution_config, max_pixels
     from indoorpose.cli._progress import progress_bar
     from indoorpose.cli.locate_parser import locate_config
-    from indoorpose.execution import Executor, TaskFailure
-    from indoorpose.fleet import output_names, track_sources
+    from indoorpose.execution import Executor
+    from indoorpose.fleet import track_sources
     from indoorpose.sitemap import SiteMap
-    from indoorpose.track import format_for
 
-    many = len(args.source) > 1 or args.out_dir
-    if len(args.source) > 1 and not args.out_dir:
-        raise ValueError(f"{len(args.source)} sources: give --out-dir DIR (one trajectory per source)")
-    single = [o for o, v in (("--foxglove", args.foxglove), ("--foxglove-mcap", args.foxglove_mcap),
-                             ("--viz", args.viz), ("--viz-save", args.viz_save), ("--realtime", args.realtime),
-                             ("--bag-images", args.bag_images), ("--out", many and args.out)) if v]
-    if single:
-        raise ValueError(f"{', '.join(single)} follow{'s' * (len(single) == 1)} one source frame by frame; with "
-                         + ("--out-dir each source gets its own trajectory" if many else
-                            "--window the frames are tracked in pieces"))
+    many = _check_many(args)
     site = SiteMap.load(args.map)
     camera = Camera.load(args.camera) if args.camera else None
     locate, track = locate_config(args), track_config(args)
-    inputs = [f for f in (args.map, args.camera, *args.source) if f and Path(f).is_file()]
-    if many:
-        fmt = args.out_format or "tum"
-        outs = output_names(args.source, args.out_dir, fmt)
-        Path(args.out_dir).mkdir(parents=True, exist_ok=True)
-        if fmt != "bag":
-            check_outputs({f"--out-dir ({o.name})": str(o) for o in outs}, inputs=inputs)
-    else:
-        fmt = format_for(args.out, args.out_format) if args.out else None
-        if args.out and fmt != "bag":
-            check_outputs({"--out": args.out}, inputs=inputs)
-        elif args.out:  # a bag target is checked before the windows are tracked, not when the first one is back
-            from indoorpose._io.bags import check_bag_target
-
-            check_outputs({}, inputs=[*inputs, *(s for s in args.source if Path(s).is_dir())])  # notes the folders
-            check_bag_target(args.out)
+    fmt, outs = _many_outputs(args, many)
     bar = progress_bar(None, "track", "task", quiet=args.quiet)
 
     def on_plan(n: int) -> None:
@@ -335,17 +310,70 @@ def _run_many(args) -> int:
                 counts = _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, bar)
     finally:
         bar.close()
-    elapsed = time.perf_counter() - t_start
-    if not many:
-        n, n_failed, n_tracked, n_windows, out_line = counts
-        rate = f"{n / elapsed:.1f} frames/s" if elapsed > 0 and n else "no frames"
-        print(f"track: {n} frames, {n - n_failed} located, {n_failed} failed{out_line}", file=sys.stderr)
-        print(f"track: {rate} over {elapsed:.2f} s in {n_windows} windows; markers tracked in {n_tracked} frames, "
-              f"searched in full in {n - n_tracked}", file=sys.stderr)
-        print(f"track: {executor.summary.line()}", file=sys.stderr)
-        if n == 0:
-            raise ValueError("no frames selected (check --start/--end/--every against the source's length)")
-        return 1 if (n_failed == n or (args.strict and n_failed)) else 0
+    if many:
+        return _report_sources(args, runs, executor)
+    return _report_windows(args, counts, time.perf_counter() - t_start, executor)
+
+
+def _check_many(args) -> bool:
+    """Whether the run writes one output per source (``--out-dir``); refuses what follows one source frame by
+    frame."""
+    many = bool(len(args.source) > 1 or args.out_dir)
+    if len(args.source) > 1 and not args.out_dir:
+        raise ValueError(f"{len(args.source)} sources: give --out-dir DIR (one trajectory per source)")
+    single = [o for o, v in (("--foxglove", args.foxglove), ("--foxglove-mcap", args.foxglove_mcap),
+                             ("--viz", args.viz), ("--viz-save", args.viz_save), ("--realtime", args.realtime),
+                             ("--bag-images", args.bag_images), ("--out", many and args.out)) if v]
+    if single:
+        raise ValueError(f"{', '.join(single)} follow{'s' * (len(single) == 1)} one source frame by frame; with "
+                         + ("--out-dir each source gets its own trajectory" if many else
+                            "--window the frames are tracked in pieces"))
+    return many
+
+
+def _many_outputs(args, many: bool):
+    """The output format and, with ``--out-dir``, each source's output path; every target checked before any work
+    (no output may land on an input; a bag target must be free)."""
+    from indoorpose.cli._common import check_outputs
+    from indoorpose.fleet import output_names
+    from indoorpose.track import format_for
+
+    inputs = [f for f in (args.map, args.camera, *args.source) if f and Path(f).is_file()]
+    if many:
+        fmt = args.out_format or "tum"
+        outs = output_names(args.source, args.out_dir, fmt)
+        Path(args.out_dir).mkdir(parents=True, exist_ok=True)
+        if fmt != "bag":
+            check_outputs({f"--out-dir ({o.name})": str(o) for o in outs}, inputs=inputs)
+        return fmt, outs
+    fmt = format_for(args.out, args.out_format) if args.out else None
+    if args.out and fmt != "bag":
+        check_outputs({"--out": args.out}, inputs=inputs)
+    elif args.out:  # a bag target is checked before the windows are tracked, not when the first one is back
+        from indoorpose._io.bags import check_bag_target
+
+        check_outputs({}, inputs=[*inputs, *(s for s in args.source if Path(s).is_dir())])  # notes the folders
+        check_bag_target(args.out)
+    return fmt, None
+
+
+def _report_windows(args, counts, elapsed: float, executor) -> int:
+    """The summary of one source tracked in windows, and the exit status."""
+    n, n_failed, n_tracked, n_windows, out_line = counts
+    rate = f"{n / elapsed:.1f} frames/s" if elapsed > 0 and n else "no frames"
+    print(f"track: {n} frames, {n - n_failed} located, {n_failed} failed{out_line}", file=sys.stderr)
+    print(f"track: {rate} over {elapsed:.2f} s in {n_windows} windows; markers tracked in {n_tracked} frames, "
+          f"searched in full in {n - n_tracked}", file=sys.stderr)
+    print(f"track: {executor.summary.line()}", file=sys.stderr)
+    if n == 0:
+        raise ValueError("no frames selected (check --start/--end/--every against the source's length)")
+    return 1 if (n_failed == n or (args.strict and n_failed)) else 0
+
+
+def _report_sources(args, runs, executor) -> int:
+    """A line per source tracked into ``--out-dir``, and the exit status."""
+    from indoorpose.execution import TaskFailure
+
     bad = 0
     for run in runs:
         if isinstance(run, TaskFailure):

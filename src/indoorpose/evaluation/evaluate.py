@@ -36,7 +36,7 @@ from indoorpose.evaluation.pose_errors import (
 from indoorpose.trajectories import PoseTrack, read_poses
 
 __all__ = ["umeyama", "EvaluationConfig", "Evaluation", "evaluate_poses", "evaluate_files", "CDF_THRESHOLDS_M",
-           "ALIGN_MODES"]
+           "ALIGN_MODES", "position_table", "rotation_table", "rpe_table"]
 
 #: seed 000 Fig. 17 reports the fractions of errors under these
 CDF_THRESHOLDS_M = (0.05, 0.10, 0.15)
@@ -278,3 +278,38 @@ def evaluate_files(estimates: Sequence[str | os.PathLike], truth: str | os.PathL
     if len(names) != len(estimates):
         raise ValueError(f"{len(names)} labels for {len(estimates)} estimates")
     return [evaluate_poses(read_poses(p, n, topic=topic), gt, config) for p, n in zip(estimates, names)]
+
+
+def _cell(stats: dict | None, key: str, scale: float = 1.0, fmt: str = "{:.3f}") -> str:
+    v = (stats or {}).get(key)
+    return "-" if v is None else fmt.format(v * scale)
+
+
+_STATS = ("rmse", "mean", "median", "std", "max")
+
+
+def position_table(evaluations: list["Evaluation"], config: EvaluationConfig) -> tuple[list[str], list[list]]:
+    """Each estimate's matched and failed frames, position error statistics (m), the shares under the CDF
+    thresholds, the loss rate and the error ratio (%): ``(header, rows)``."""
+    th = config.cdf_thresholds_m
+    rows = [[ev.name, f"{ev.n_matched}/{ev.n_estimate}", ev.n_failed,
+             *[_cell(ev.stats, f"{k}_m") for k in _STATS],
+             *[_cell(ev.stats, f"under_{t * 100:g}cm", 100, "{:.1f}") for t in th],
+             _cell(ev.stats, "loss_pct", 1, "{:.2f}"), _cell(ev.stats, "error_ratio", 100, "{:.2f}")]
+            for ev in evaluations]
+    header = ["estimate", "matched", "failed", *_STATS, *[f"<{t * 100:g}cm %" for t in th],
+              f"loss>{config.loss_m:g}m %", "ratio %"]
+    return header, rows
+
+
+def rotation_table(evaluations: list["Evaluation"]) -> tuple[list[str], list[list]]:
+    """Each estimate's rotation error statistics (deg): ``(header, rows)``."""
+    return ["estimate", *_STATS], [[ev.name, *[_cell(ev.stats, f"rot_{k}_deg", 1, "{:.2f}") for k in _STATS]]
+                                   for ev in evaluations]
+
+
+def rpe_table(evaluations: list["Evaluation"]) -> tuple[list[str], list[list]]:
+    """Each estimate's relative pose error: pairs, translation (m) and rotation (deg) statistics."""
+    return (["estimate", "pairs", *[f"t {k}" for k in _STATS], *[f"r {k}" for k in _STATS]],
+            [[ev.name, (ev.rpe or {}).get("n_pairs", "-"), *[_cell(ev.rpe, f"trans_{k}_m", 1, "{:.4f}") for k in _STATS],
+              *[_cell(ev.rpe, f"rot_{k}_deg", 1, "{:.3f}") for k in _STATS]] for ev in evaluations])

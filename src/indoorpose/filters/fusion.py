@@ -38,7 +38,7 @@ from indoorpose.filters.ekf import EKF, gate_threshold
 from indoorpose.measurements import ImuYawRate, PoseFix, PositionFix, UwbRange, WheelOdometry
 
 __all__ = ["FusionConfig", "WheelOdometry", "ImuYawRate", "UwbRange", "PositionFix", "PoseFix", "FusionEvent",
-           "PlanarFusion", "unicycle_step"]
+           "PlanarFusion", "unicycle_step", "initial_state"]
 
 
 @dataclass(frozen=True)
@@ -326,3 +326,26 @@ class PlanarFusion:
             xs.append(self.ekf.x.copy())
             Ps.append(self.ekf.P.copy())
         return np.array(ts), np.array(xs).reshape(-1, 5), np.array(Ps).reshape(-1, 5, 5)
+
+
+def initial_state(measurements: list, pose: tuple[float, float, float] | None = None
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The start ``(x (5,), P (5, 5))`` of :class:`PlanarFusion`: at ``pose`` (x, y m, phi rad; 0.1 m / 0.1 rad),
+    else at the first position or pose fix among ``measurements`` (0.5 m; the heading unknown, pi, after a position
+    fix, 0.2 rad after a pose fix); at rest (0.5 m/s, 0.5 rad/s).
+
+    Raises
+    ------
+    ValueError
+        No pose and no fix to start from.
+    """
+    if pose is not None:
+        x, y, phi = pose
+        return np.array([x, y, phi, 0.0, 0.0]), np.diag([0.1, 0.1, 0.1, 0.5, 0.5]) ** 2
+    first = next((m for m in measurements if isinstance(m, (PositionFix, PoseFix))), None)
+    if first is None:
+        raise ValueError("no --initial-pose and no position or pose fix to start from")
+    x, y = (first.xy if isinstance(first, PositionFix) else first.pose[:2])
+    phi = first.pose[2] if isinstance(first, PoseFix) else 0.0
+    P0 = np.diag([0.5, 0.5, np.pi if isinstance(first, PositionFix) else 0.2, 0.5, 0.5]) ** 2
+    return np.array([x, y, phi, 0.0, 0.0]), P0

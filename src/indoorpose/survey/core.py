@@ -161,6 +161,27 @@ class SurveyResult:
             rows.append(row)
         return {"markers": rows}
 
+    def marker_table(self) -> tuple[list[str], list[list]]:
+        """Each marker's centre (m), standard deviations (mm), images, RMS residual (px) and note:
+        ``(header, rows)``."""
+        rows = [[f"{m.key[0]}:{m.key[1]}", *(f"{v:.4f}" for v in m.center), "/".join(f"{v:.1f}" for v in m.std_m * 1000),
+                 m.n_images, f"{m.rms_px:.2f}", "control" if m.control else ("" if m.reliable else "unreliable")]
+                for m in self.markers]
+        return ["marker", "x_m", "y_m", "z_m", "std_xyz_mm", "images", "rms_px", "note"], rows
+
+    def report_dict(self, skipped: list[tuple[str, str]] = (), camera: bool = False) -> dict:
+        """The JSON report (``survey --report``): sigma0, every image's use, the photos ``skipped`` (name, why),
+        what was left out, the notes and every marker; the refined camera with ``camera``."""
+        rep = {"sigma0": self.bundle.sigma0, "images": [vars(r) for r in self.images],
+               "skipped": [{"name": p, "reason": w} for p, w in skipped], "left_out": self.left_out,
+               "notes": self.notes,
+               "markers": [{"family": m.key[0], "id": m.key[1], "center": m.center.tolist(), "std_m": m.std_m.tolist(),
+                            "images": m.n_images, "rms_px": m.rms_px, "control": m.control, "reliable": m.reliable,
+                            "chained_center": m.initial_center.tolist()} for m in self.markers]}
+        if camera:
+            rep["camera"] = self.bundle.camera.to_dict()
+        return rep
+
 
 def _rms_by(keys: list, residuals_px: NDArray[np.float64], point_keys: list = (),
             point_residuals_px: NDArray[np.float64] | None = None) -> dict:
