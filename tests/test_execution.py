@@ -114,7 +114,7 @@ def test_the_command_line_takes_scheduler_and_workers(capsys):
     assert "coded-weights runs in this process (it has no repeated runs" in capsys.readouterr().err
     assert main(["experiment", "corner-room", "--quick", "--scheduler", "serial", "--workers", "2"]) == 2
     assert "serial runs in this process" in capsys.readouterr().err
-    assert main(["experiment", "omniview-kidnap", "--quick", "--jobs", "2"]) == 0
+    assert main(["experiment", "corner-room-ranging", "--quick", "--jobs", "2"]) == 0
     captured = capsys.readouterr()
     assert "--jobs is deprecated here; use --workers" in captured.err
 

@@ -247,6 +247,17 @@ def run_files(changed_run, tmp_path_factory):
     (tmp / "frames").mkdir()
     for f in frames:
         cv2.imwrite(str(tmp / "frames" / f"{1000 + f.stamp_s:.6f}.png"), f.image)
+    # the tracked records every test of the module reads (written here, so that no test depends on another's run)
+    import contextlib
+    import io
+
+    common = ["--map", str(tmp / "site.yaml"), "--camera", str(tmp / "cam.yaml")]
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(["track", str(tmp / "frames"), *common, "--out", str(tmp / "run.jsonl"), "--map-health",
+                     str(tmp / "live.json"), "--quiet"])
+    assert code == 0
+    (tmp / "track.err").write_text(err.getvalue())
     return tmp
 
 
@@ -254,9 +265,7 @@ def test_track_map_health_and_map_check_of_its_records_agree(changed_run, run_fi
     site, cam, changes, _ = changed_run
     t = run_files
     common = ["--map", str(t / "site.yaml"), "--camera", str(t / "cam.yaml")]
-    assert main(["track", str(t / "frames"), *common, "--out", str(t / "run.jsonl"), "--map-health",
-                 str(t / "live.json"), "--quiet"]) == 0
-    assert "map check: 150 frames" in capsys.readouterr().err
+    assert "map check: 150 frames" in (t / "track.err").read_text()  # track --map-health, run by run_files
     live = json.loads((t / "live.json").read_text())
     assert main(["map", "check", str(t / "run.jsonl"), *common, "--report", str(t / "later.json"),
                  "--out", str(t / "updated.yaml"), "--plot", str(t / "plan.png"), "--quiet"]) == 0

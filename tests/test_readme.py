@@ -16,6 +16,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 from readme import README, environment, match_output, readme_blocks, run_block, tables, template  # noqa: E402
 
+# the blocks run in order in one folder (a later block reads what an earlier one wrote): one test process runs them
+pytestmark = pytest.mark.xdist_group("readme")
+
 
 def test_the_readme_blocks_parse_and_every_skip_gives_a_reason():
     blocks = readme_blocks(README.read_text())

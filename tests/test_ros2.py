@@ -183,6 +183,20 @@ def test_rectified_topic_uses_p_without_distortion():
 
 # --- end to end on loopback -------------------------------------------------------------------------------------
 
+def _wait_listening(node, timeout_s: float = 90.0) -> list[str]:
+    """The node's stderr lines up to the one saying it listens (it is then ready: warmed up, subscribed), however
+    long a loaded machine takes to get there; the lines read are returned to be joined with the rest."""
+    lines, deadline = [], time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = node.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        if "listening to" in line:
+            return lines
+    raise AssertionError("the node never said it listens: " + "".join(lines))
+
+
 def _cli(*args, **kw):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     env.pop("CYCLONEDDS_URI", None)
@@ -306,7 +320,8 @@ def test_node_sigint_exits_130_and_unknown_encoding_is_counted(walk):
     bus = Bus(domain, loopback=True)
     ts = bus.types.typestore.types
     pub = bus.publisher("/camera/image_raw", "sensor_msgs/msg/Image", SENSOR_DATA)
-    time.sleep(2.5)
+    head = _wait_listening(node)
+    time.sleep(1.0)  # discovery of the publisher by the node's subscription
     for k in range(5):
         pub.publish(ts["sensor_msgs/msg/Image"](
             header=ts["std_msgs/msg/Header"](stamp=ts["builtin_interfaces/msg/Time"](sec=k + 1, nanosec=0),
@@ -316,6 +331,7 @@ def test_node_sigint_exits_130_and_unknown_encoding_is_counted(walk):
     time.sleep(1.0)
     node.send_signal(signal.SIGINT)
     out, err = node.communicate(timeout=30)
+    err = "".join(head) + err
     assert node.returncode == 130, err
     assert "rejected" in err and " 0 rejected" not in err
 
