@@ -213,55 +213,74 @@ class FoxgloveView:
 
     def log(self, tracked, image: NDArray | None = None, frame_s: float = float("nan")) -> None:
         """Publish one :class:`~indoorpose.track.TrackedFrame`, its image and the time it took (``frame_s``)."""
-        fm = self.fm
         ns = tracked.stamp_ns if tracked.stamp_ns is not None else stamp_ns(tracked.stamp_s)
         ts = self._ts(tracked.stamp_s)
         res = tracked.result
         if self._map_due and (self.ch_map.has_sinks() or (self.ch_static and self.ch_static.has_sinks())):
-            self.ch_map.log(self.map_update(tracked.stamp_s), log_time=ns)
-            if self.ch_static is not None:
-                self.ch_static.log(self._cdr(tf_message(self._b, tracked.stamp_s, self._static),
-                                             "tf2_msgs/msg/TFMessage"), log_time=ns)
-            self._map_due = False
+            self._log_map(tracked.stamp_s, ns)
         R, C = res.R_world_to_cam, res.camera_center
-        located = res.ok and np.all(np.isfinite(R)) and np.all(np.isfinite(C))
+        located = bool(res.ok and np.all(np.isfinite(R)) and np.all(np.isfinite(C)))
         if located:
-            self._path.append(np.asarray(C, float))
-            del self._path[:-_PATH_POINTS]
-            if self.ch_tf.has_sinks() or self.ch_pose.has_sinks():
-                out = fix_output(Pose(np.asarray(C, float), np.asarray(R, float).T), res.pose_covariance(),
-                                 self.frames, self.camera_frame, self.tf_mode)
-                if out.transforms and self.ch_tf.has_sinks():
-                    msg = tf_message(self._b, tracked.stamp_s, out.transforms, exact_ns=tracked.stamp_ns)
-                    self.ch_tf.log(self._cdr(msg, "tf2_msgs/msg/TFMessage"), log_time=ns)
-                if self.ch_pose.has_sinks():
-                    msg = pose_message(self._b, out, tracked.stamp_s, self.map_frame, exact_ns=tracked.stamp_ns)
-                    self.ch_pose.log(self._cdr(msg, "geometry_msgs/msg/PoseWithCovarianceStamped"), log_time=ns)
-            if self.ch_camera.has_sinks():
-                self.ch_camera.log(self._camera_update(ts), log_time=ns)
+            self._log_pose(tracked, ns, ts)
         if image is not None and self.ch_image.has_sinks():
-            ok, buf = cv2.imencode(".jpg", np.asarray(image), [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-            self.ch_image.log(fm.CompressedImage(timestamp=ts, frame_id=self.camera_frame, data=buf.tobytes(), format="jpeg"),
-                              log_time=ns)
-            if self.ch_cal.has_sinks():
-                h, w = np.asarray(image).shape[:2]
-                self.ch_cal.log(self._calibration(ts, w, h), log_time=ns)
+            self._log_image(image, ns, ts)
         use = marker_use(res)
         if self.ch_det.has_sinks():
             self.ch_det.log(self._annotations(ts, res, use), log_time=ns)
         if self.ch_health.has_sinks():
-            std = res.position_std_m
-            s0 = res.resection.sigma0 if res.ok and res.resection is not None and res.ranging is None else None
-            rec = {"t": float(tracked.stamp_s), "frame": int(tracked.index), "located": bool(located),
-                   "detection": tracked.detection, "markers_used": sum(u == "used" for u in use.values()),
-                   "markers_rejected": sum(u in ("rejected", "down-weighted") for u in use.values()),
-                   "markers_not_in_map": sum(u == "not in map" for u in use.values()), "reason": res.reason}
-            for k, v in (("sigma0_px", s0), ("std_x_m", std[0]), ("std_y_m", std[1]), ("std_z_m", std[2]),
-                         ("frame_ms", 1000.0 * frame_s)):
-                if v is not None and np.isfinite(v):
-                    rec[k] = float(v)
-            self.ch_health.log(rec, log_time=ns)
+            self.ch_health.log(self._health(tracked, use, located, frame_s), log_time=ns)
         self.n_logged += 1
+
+    def _log_map(self, stamp_s: float, ns: int) -> None:
+        """The site map's scene, and the static transforms (once, when the first viewer is there)."""
+        self.ch_map.log(self.map_update(stamp_s), log_time=ns)
+        if self.ch_static is not None:
+            self.ch_static.log(self._cdr(tf_message(self._b, stamp_s, self._static), "tf2_msgs/msg/TFMessage"),
+                               log_time=ns)
+        self._map_due = False
+
+    def _log_pose(self, tracked, ns: int, ts) -> None:
+        """A located frame: the path, the transforms and the pose with its covariance (REP 105), the frustum."""
+        res = tracked.result
+        C = np.asarray(res.camera_center, float)
+        self._path.append(C)
+        del self._path[:-_PATH_POINTS]
+        if self.ch_tf.has_sinks() or self.ch_pose.has_sinks():
+            out = fix_output(Pose(C, np.asarray(res.R_world_to_cam, float).T), res.pose_covariance(), self.frames,
+                             self.camera_frame, self.tf_mode)
+            if out.transforms and self.ch_tf.has_sinks():
+                msg = tf_message(self._b, tracked.stamp_s, out.transforms, exact_ns=tracked.stamp_ns)
+                self.ch_tf.log(self._cdr(msg, "tf2_msgs/msg/TFMessage"), log_time=ns)
+            if self.ch_pose.has_sinks():
+                msg = pose_message(self._b, out, tracked.stamp_s, self.map_frame, exact_ns=tracked.stamp_ns)
+                self.ch_pose.log(self._cdr(msg, "geometry_msgs/msg/PoseWithCovarianceStamped"), log_time=ns)
+        if self.ch_camera.has_sinks():
+            self.ch_camera.log(self._camera_update(ts), log_time=ns)
+
+    def _log_image(self, image: NDArray, ns: int, ts) -> None:
+        """The frame as JPEG, and the camera's calibration at its size."""
+        ok, buf = cv2.imencode(".jpg", np.asarray(image), [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        self.ch_image.log(self.fm.CompressedImage(timestamp=ts, frame_id=self.camera_frame, data=buf.tobytes(),
+                                                  format="jpeg"), log_time=ns)
+        if self.ch_cal.has_sinks():
+            h, w = np.asarray(image).shape[:2]
+            self.ch_cal.log(self._calibration(ts, w, h), log_time=ns)
+
+    @staticmethod
+    def _health(tracked, use: dict, located: bool, frame_s: float) -> dict:
+        """The frame's health record: stamp, markers used / rejected / not in the map, sigma0, std, time."""
+        res = tracked.result
+        std = res.position_std_m
+        s0 = res.resection.sigma0 if res.ok and res.resection is not None and res.ranging is None else None
+        rec = {"t": float(tracked.stamp_s), "frame": int(tracked.index), "located": located,
+               "detection": tracked.detection, "markers_used": sum(u == "used" for u in use.values()),
+               "markers_rejected": sum(u in ("rejected", "down-weighted") for u in use.values()),
+               "markers_not_in_map": sum(u == "not in map" for u in use.values()), "reason": res.reason}
+        for k, v in (("sigma0_px", s0), ("std_x_m", std[0]), ("std_y_m", std[1]), ("std_z_m", std[2]),
+                     ("frame_ms", 1000.0 * frame_s)):
+            if v is not None and np.isfinite(v):
+                rec[k] = float(v)
+        return rec
 
     def _camera_update(self, ts):
         fm, cam = self.fm, self.camera

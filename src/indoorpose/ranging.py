@@ -30,7 +30,7 @@ from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.solvers.ranging import RangingFix, mds_locate, range_weights, srls
 from indoorpose.solvers.result import CovarianceResult
 from indoorpose.solvers.rigid import rigid_ls
-from indoorpose.vocabulary import RangingMethod
+from indoorpose.vocabulary import RANGING_METHODS, RangingMethod, one_of
 
 __all__ = [
     "TagPose", "RangeNoiseModel", "RangingLocate", "tag_poses_in_camera", "locate_from_tags",
@@ -320,6 +320,27 @@ def choose_candidate(fix: RangingFix, markers: list[Marker]) -> tuple[NDArray[np
     ]
 
 
+def _horizontal(world: NDArray[np.float64], r: NDArray[np.float64], height_m: float,
+                warnings: list[str]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The markers' (x, y) and the horizontal distances ``sqrt(r^2 - (z_marker - h)^2)`` for a sensor at the known
+    height ``h``; a distance shorter than its height difference is set to 0 (and said in ``warnings``)."""
+    if not math.isfinite(height_m):
+        raise ValueError(f"known_height_m must be finite, got {height_m}")
+    dz = world[:, 2] - height_m
+    short = r < np.abs(dz)
+    if np.any(short):
+        warnings.append(f"{int(short.sum())} distance(s) shorter than the height difference: set to 0 horizontally")
+    return world[:, :2], np.sqrt(np.clip(r**2 - dz**2, 0.0, None))
+
+
+def _model_weights(r, P, markers, noise: RangeNoiseModel, focal_px: float | None) -> NDArray[np.float64]:
+    """SRLS weights from the range-noise model: inverse variances of the distances (``weights="model"``)."""
+    if focal_px is None:
+        raise ValueError("focal_px is needed for weights='model'")
+    return range_weights(np.maximum(r, 1e-3), noise.sigma(np.linalg.norm(P, axis=1), focal_px,
+                                                          [m.size for m in markers]))
+
+
 def locate_from_tags(
     tags: list[TagPose],
     method: RangingMethod = "srls",
@@ -363,8 +384,7 @@ def locate_from_tags(
     -------
     RangingLocate
     """
-    if method not in ("ls", "srls", "mds", "mds-smacof"):
-        raise ValueError(f"method must be 'ls', 'srls', 'mds' or 'mds-smacof', got {method!r}")
+    one_of(method, RANGING_METHODS, "method")
     if weights not in ("none", "model"):
         raise ValueError(f"weights must be 'none' or 'model', got {weights!r}")
     n = len(tags)
@@ -386,22 +406,10 @@ def locate_from_tags(
     r = np.linalg.norm(P, axis=1) + range_offset_m
     anchors = world
     if known_height_m is not None:
-        if not math.isfinite(known_height_m):
-            raise ValueError(f"known_height_m must be finite, got {known_height_m}")
-        dz = world[:, 2] - known_height_m
-        short = r < np.abs(dz)
-        if np.any(short):
-            warnings.append(f"{int(short.sum())} distance(s) shorter than the height difference: set to 0 horizontally")
-        r = np.sqrt(np.clip(r**2 - dz**2, 0.0, None))
-        anchors = world[:, :2]
+        anchors, r = _horizontal(world, r, known_height_m, warnings)
     try:
         if method == "srls":
-            w = None
-            if weights == "model":
-                if focal_px is None:
-                    raise ValueError("focal_px is needed for weights='model'")
-                w = range_weights(np.maximum(r, 1e-3), noise.sigma(np.linalg.norm(P, axis=1), focal_px,
-                                                                   [m.size for m in markers]))
+            w = None if weights == "none" else _model_weights(r, P, markers, noise, focal_px)
             fix = srls(anchors, r, w)
         else:
             fix = mds_locate(anchors, r, stress=method == "mds-smacof")

@@ -267,6 +267,60 @@ class MarkerTracker:
         return [r for r in regions if r[2] > r[0] and r[3] > r[1]], predicted
 
     # ------------------------------------------------------------------ step
+    def _bad_size(self, image: NDArray) -> str:
+        """Why ``image`` cannot be tracked here (not the camera's size, or not the sequence's); "" when it can. The
+        first frame's size becomes the sequence's."""
+        bad = self.localizer.size_mismatch(image)
+        if not bad and self._size is not None and (image.shape[1], image.shape[0]) != self._size:
+            bad = (f"image is {image.shape[1]}x{image.shape[0]} but the sequence's first frame was "
+                   f"{self._size[0]}x{self._size[1]}")
+        if not bad and self._size is None:
+            self._set_size((image.shape[1], image.shape[0]))
+        return bad
+
+    def _why_full(self, k: int, keyframe: bool, pose, stamp_s: float) -> str:
+        """Why frame ``k`` is searched in full before any region is tried ("" when regions are tried)."""
+        cfg = self.config
+        if keyframe:
+            return "start" if k == 0 else f"every {cfg.full_every} frames"
+        if pose is None:
+            if self._history and stamp_s < self._history[-1][0]:
+                return "stamps went back"
+            if self._history:
+                return f"a gap of {(stamp_s - self._history[-1][0]) / float(np.median(self._intervals)):.1f} frame intervals"
+            return self._lost or "no pose to predict from"
+        if self._pause > 0:
+            self._pause -= 1
+            return f"tracking paused after {self._failures} failed prediction{'s' * (self._failures > 1)}"
+        return ""
+
+    def _search_regions(self, image: NDArray, pose):
+        """Detect in the regions around the predicted markers: ``(detections or None, forced, why, predicted,
+        regions)``; None (and a pause that doubles) when too few predicted markers were found."""
+        cfg = self.config
+        regions, predicted = self.regions(pose, 1.0 if len(self._history) > 1 else cfg.margin_without_velocity)
+        dets = self.localizer.detector.detect_regions(image, regions) if regions else []
+        found = {(d.family, d.id) for d in dets} & set(predicted)
+        need = min(max(math.ceil(cfg.min_found_fraction * len(predicted)), cfg.min_markers), len(predicted))
+        if not predicted or len(found) < max(need, 1):
+            self._failures += 1
+            self._pause = min(2 ** self._failures - 1, cfg.max_pause)
+            return None, True, f"{len(found)} of {len(predicted)} predicted markers found", len(predicted), len(regions)
+        self._failures = 0
+        return dets, False, "", len(predicted), len(regions)
+
+    def _remember(self, res: LocateResult, stamp_s: float) -> None:
+        """Keep a located frame's pose for the motion model (the last two); forget the motion after a failure."""
+        R = None
+        if res.ok and res.method == "resection" and res.resection is not None:
+            R = res.resection.R_world_to_cam
+        elif res.ok and res.ranging is not None and np.all(np.isfinite(res.ranging.R_world_to_cam)):
+            R = res.ranging.R_world_to_cam
+        if R is None:
+            self.reset("after a failed frame")
+        else:
+            self._history = [*self._history[-1:], (float(stamp_s), R, res.camera_center)]
+
     def step(self, image: NDArray | None, stamp_s: float, name: str = "frame", error: str = "",
              index: int | None = None) -> TrackStep:
         """Locate one frame.
@@ -301,45 +355,17 @@ class MarkerTracker:
         if image is None:
             self.reset("after a frame without an image")
             return TrackStep(LocateResult(image=name, status="failed", reason=error or "no image"), "none", "no image")
-        bad_size = loc.size_mismatch(image)
-        if not bad_size and self._size is not None and (image.shape[1], image.shape[0]) != self._size:
-            bad_size = (f"image is {image.shape[1]}x{image.shape[0]} but the sequence's first frame was "
-                        f"{self._size[0]}x{self._size[1]}")
+        bad_size = self._bad_size(image)
         if bad_size:
             self.reset("after a frame of another size")
             return TrackStep(LocateResult(image=name, status="failed", reason=bad_size), "none", "image size")
-        if self._size is None:
-            self._set_size((image.shape[1], image.shape[0]))
         pose = None if keyframe else self.predict(stamp_s)
-        why = ""
         n_pred = n_regions = 0
         dets: list[Detection] | None = None
         forced = False
-        if keyframe:
-            why = "start" if k == 0 else f"every {cfg.full_every} frames"
-        elif pose is None:
-            if self._history and stamp_s < self._history[-1][0]:
-                why = "stamps went back"
-            elif self._history:
-                why = f"a gap of {(stamp_s - self._history[-1][0]) / float(np.median(self._intervals)):.1f} frame intervals"
-            else:
-                why = self._lost
-        elif self._pause > 0:
-            self._pause -= 1
-            why = f"tracking paused after {self._failures} failed prediction{'s' * (self._failures > 1)}"
-        else:
-            regions, predicted = self.regions(pose, 1.0 if len(self._history) > 1 else cfg.margin_without_velocity)
-            n_pred, n_regions = len(predicted), len(regions)
-            dets = loc.detector.detect_regions(image, regions) if regions else []
-            found = {(d.family, d.id) for d in dets} & set(predicted)
-            need = min(max(math.ceil(cfg.min_found_fraction * len(predicted)), cfg.min_markers), len(predicted))
-            if not predicted or len(found) < max(need, 1):
-                why = f"{len(found)} of {len(predicted)} predicted markers found"
-                dets, forced = None, True
-                self._failures += 1
-                self._pause = min(2 ** self._failures - 1, cfg.max_pause)
-            else:
-                self._failures = 0
+        why = self._why_full(k, keyframe, pose, stamp_s)
+        if not why:
+            dets, forced, why, n_pred, n_regions = self._search_regions(image, pose)
         if dets is None:
             dets = loc.detector.detect(image)
             self.n_full += 1
@@ -348,10 +374,5 @@ class MarkerTracker:
         else:
             self.n_tracked += 1
         res = loc.locate_detections(dets, name, initial_pose=pose)
-        if res.ok and res.method == "resection" and res.resection is not None:
-            self._history = [*self._history[-1:], (float(stamp_s), res.resection.R_world_to_cam, res.camera_center)]
-        elif res.ok and res.ranging is not None and np.all(np.isfinite(res.ranging.R_world_to_cam)):
-            self._history = [*self._history[-1:], (float(stamp_s), res.ranging.R_world_to_cam, res.camera_center)]
-        else:
-            self.reset("after a failed frame")
+        self._remember(res, stamp_s)
         return TrackStep(res, "full" if why else "tracked", why, n_pred, n_regions)

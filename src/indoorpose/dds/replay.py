@@ -103,36 +103,47 @@ def play_bag(path: str | Path, bus: Bus, topics: list[str] | None = None, rate: 
             raise ValueError(f"{p}: no topic {', '.join(missing)}; it has "
                              + ", ".join(f"{t} ({m})" for t, m in sorted(have.items())))
         conns = [c for c in reader.connections if not topics or c.topic in topics]
-        pubs = {}
-        for c in conns:
-            if c.topic in pubs:
-                continue
-            if not bus.types.known(c.msgtype):
-                raise ValueError(f"{p}: {c.topic} is {c.msgtype}, a type without a ROS 2 Humble definition here; "
-                                 "leave it out with --topic")
-            pubs[c.topic] = bus.publisher(c.topic, c.msgtype, qos_for(c.topic, c.msgtype, _latched(c)))
-            stats.counts[c.topic] = 0
+        pubs = _publishers(p, bus, conns, stats)
         time.sleep(wait_s)
         while not stop.is_set():
-            t0_bag = t0_wall = None
-            for conn, bag_ns, raw in reader.messages(connections=conns):
-                if stop.is_set():
-                    break
-                if t0_bag is None:
-                    t0_bag, t0_wall = bag_ns, time.monotonic()
-                due = t0_wall + (bag_ns - t0_bag) * 1e-9 / rate
-                delay = due - time.monotonic()
-                if delay > 0 and stop.wait(delay):
-                    break
-                msg = reader.deserialize(raw, conn.msgtype)
-                pubs[conn.topic].publish(msg)
-                stats.counts[conn.topic] += 1
-                if on_message:
-                    on_message(conn.topic, bag_ns)
+            _play_once(reader, conns, pubs, rate, stop, stats, on_message)
             stats.loops += 1
             if not loop:
                 break
     return stats
+
+
+def _publishers(p: Path, bus: Bus, conns: list, stats: PlayStats) -> dict:
+    """A writer per topic of ``conns`` (its QoS as a ROS 2 tool's); a type without a definition is refused."""
+    pubs = {}
+    for c in conns:
+        if c.topic in pubs:
+            continue
+        if not bus.types.known(c.msgtype):
+            raise ValueError(f"{p}: {c.topic} is {c.msgtype}, a type without a ROS 2 Humble definition here; "
+                             "leave it out with --topic")
+        pubs[c.topic] = bus.publisher(c.topic, c.msgtype, qos_for(c.topic, c.msgtype, _latched(c)))
+        stats.counts[c.topic] = 0
+    return pubs
+
+
+def _play_once(reader, conns: list, pubs: dict, rate: float, stop: threading.Event, stats: PlayStats,
+               on_message: Callable[[str, int], None] | None) -> None:
+    """Publish the bag's messages once through, each at its recorded time from the first (divided by ``rate``)."""
+    t0_bag = t0_wall = None
+    for conn, bag_ns, raw in reader.messages(connections=conns):
+        if stop.is_set():
+            return
+        if t0_bag is None:
+            t0_bag, t0_wall = bag_ns, time.monotonic()
+        due = t0_wall + (bag_ns - t0_bag) * 1e-9 / rate
+        delay = due - time.monotonic()
+        if delay > 0 and stop.wait(delay):
+            return
+        pubs[conn.topic].publish(reader.deserialize(raw, conn.msgtype))
+        stats.counts[conn.topic] += 1
+        if on_message:
+            on_message(conn.topic, bag_ns)
 
 
 def echo_topic(bus: Bus, topic: str, msgtype: str | None = None, count: int | None = None,

@@ -285,17 +285,7 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
     """
     cfg = config or MapCheckConfig()
     frames = list(evidence)
-    if not frames:
-        raise ValueError("map check: no frames")
-    located = [e for e in frames if e.ok]
-    if not located:
-        raise ValueError(f"map check: none of the {len(frames)} frames has a pose against the map {site.name!r} "
-                         "(is it this site's map, and this camera?)")
-    foreign = sorted({k for e in located for k in e.keys if site.get(*k) is None})
-    if foreign:  # poses computed against another map: judged against this one, every marker would look missing
-        names = ", ".join(f"{f} {i}" for f, i in foreign[:8]) + (" ..." if len(foreign) > 8 else "")
-        raise ValueError(f"map check: the frames' poses were computed with {len(foreign)} marker(s) that the map "
-                         f"{site.name!r} does not hold ({names}); check against the map the run was localized with")
+    located = _located_frames(frames, site)
     markers = list(site)
     run = _Run(located, markers, camera, cfg)
     # a moved marker pulls the poses of the frames that see it, and so the verdicts on its neighbours: once found,
@@ -309,10 +299,8 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
         beside = np.any(first.pair_index[np.any(first.pair_index[:, moved] >= 0, axis=1)] >= 0, axis=0)
         verdicts = [run.verdict(m, mk) if beside[m] else verdicts[m] for m, mk in enumerate(markers)]
     seen = {m.key: 0 for m in markers}
-    for e in frames:
-        for key in e.detected:
-            if key in seen:
-                seen[key] += 1
+    for key in (k for e in frames for k in e.detected if k in seen):
+        seen[key] += 1
     in_view, seen_in_view = run.in_view()
     out = []
     for m, mk in enumerate(markers):
@@ -327,6 +315,23 @@ def check_map(evidence: Iterable[FrameEvidence], site: SiteMap, camera: Camera,
     # pulled them to (tens of centimetres with two markers in view), not a place to put it from
     out += run.new_markers(frames, site)
     return MapHealth(out, len(frames), len(located), run.sigma_px, cfg, run.C.copy())
+
+
+def _located_frames(frames: list[FrameEvidence], site: SiteMap) -> list[FrameEvidence]:
+    """The frames with a pose against ``site``; a ValueError when there are none, or when the poses used markers the
+    map does not hold (judged against this map, every marker would look missing)."""
+    if not frames:
+        raise ValueError("map check: no frames")
+    located = [e for e in frames if e.ok]
+    if not located:
+        raise ValueError(f"map check: none of the {len(frames)} frames has a pose against the map {site.name!r} "
+                         "(is it this site's map, and this camera?)")
+    foreign = sorted({k for e in located for k in e.keys if site.get(*k) is None})
+    if foreign:
+        names = ", ".join(f"{f} {i}" for f, i in foreign[:8]) + (" ..." if len(foreign) > 8 else "")
+        raise ValueError(f"map check: the frames' poses were computed with {len(foreign)} marker(s) that the map "
+                         f"{site.name!r} does not hold ({names}); check against the map the run was localized with")
+    return located
 
 
 def _sum_by(index: NDArray, values: NDArray, n: int) -> NDArray[np.float64]:

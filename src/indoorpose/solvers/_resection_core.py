@@ -165,6 +165,31 @@ def _solve_normal(J, r, w, N, step):
 
 
 @numba.njit(cache=True)
+def _point_weights(rn2, tukey_c, min_scale_px, w):
+    """Tukey weights per point into ``w`` from the squared residual lengths ``rn2`` (eqs. 25-27); returns how many
+    keep a non-zero weight."""
+    scale = max(tukey_c * math.sqrt(_median(rn2)), min_scale_px)
+    inv = 1.0 / (scale * scale)
+    n_in = 0
+    for i in range(rn2.shape[0]):
+        # eq. 25 with u^2 = |v|^2 / (c MAD)^2
+        t = 1.0 - min(rn2[i] * inv, 1.0)
+        w[i] = t * t
+        n_in += w[i] != 0.0
+    return n_in
+
+
+@numba.njit(cache=True)
+def _predicted_decrease(step, N):
+    """``X^T N X``: the cost decrease the Gauss-Newton step ``X`` predicts."""
+    pred = 0.0
+    for a in range(6):
+        for c in range(6):
+            pred += step[a] * N[a, c] * step[c]
+    return pred
+
+
+@numba.njit(cache=True)
 def irls(params0, P, obs, fx, fy, tukey, tukey_c, min_scale_px, tol_position_m, tol_angle_rad,
          max_iterations, max_reweightings):
     """Run ``resection._adjust`` (per-point weights); returns ``(params, weights, iterations, status, xy, J, Zb)``.
@@ -194,17 +219,8 @@ def irls(params0, P, obs, fx, fy, tukey, tukey_c, min_scale_px, tol_position_m, 
             r[i, 1] = obs[i, 1] - xy[i, 1]
             rn2[i] = r[i, 0] * r[i, 0] + r[i, 1] * r[i, 1]
         frozen = tukey and it > max_reweightings // 2
-        if tukey and not frozen:
-            scale = max(tukey_c * math.sqrt(_median(rn2)), min_scale_px)
-            inv = 1.0 / (scale * scale)
-            n_in = 0
-            for i in range(n):
-                # eq. 25 with u^2 = |v|^2 / (c MAD)^2
-                t = 1.0 - min(rn2[i] * inv, 1.0)
-                w[i] = t * t
-                n_in += w[i] != 0.0
-            if n_in < 4:
-                return params, w, it, TOO_FEW_INLIERS, xy, J, Zb
+        if tukey and not frozen and _point_weights(rn2, tukey_c, min_scale_px, w) < 4:
+            return params, w, it, TOO_FEW_INLIERS, xy, J, Zb
         _solve_normal(J, r, w, N, step)
         change = 0.0
         for i in range(n):
@@ -216,10 +232,7 @@ def irls(params0, P, obs, fx, fy, tukey, tukey_c, min_scale_px, tol_position_m, 
             cost += w[i] * rn2[i]
             n_pos += w[i] != 0.0
         dof = max(2 * n_pos - 6, 1)
-        pred = 0.0
-        for a in range(6):
-            for c in range(6):
-                pred += step[a] * N[a, c] * step[c]
+        pred = _predicted_decrease(step, N)
         small = (max(abs(step[0]), abs(step[1]), abs(step[2])) < tol_position_m
                  and max(abs(step[3]), abs(step[4]), abs(step[5])) < tol_angle_rad)
         if (small or pred <= 1e-6 * cost / dof) and settled:

@@ -18,11 +18,8 @@ _TIME_COLUMNS = ("t", "timestamp", "time", "stamp", "t_s")
 _XYZ_COLUMNS = (("x", "y", "z"), ("x_m", "y_m", "z_m"), ("tx", "ty", "tz"))
 
 
-def read_csv_rows(path, stamps_file=None) -> tuple[NDArray, NDArray, NDArray | None, None, tuple[str, ...]]:
-    """Stamps, positions, quaternions (None without qx qy qz qw), no line numbers, no notes, of a CSV file."""
-    f = read_text(path, "trajectory file").splitlines(keepends=True)
-    rows = csv_rows((line for line in f if not line.lstrip().startswith("#")), str(path))
-    names = csv_header(next(rows, (1, []))[1], str(path))
+def _columns(names: list[str], path) -> tuple[str, list[str], list[str] | None]:
+    """The time column, the position columns and the quaternion columns (None) of a CSV header."""
     tcol = next((c for c in _TIME_COLUMNS if c in names), None)
     xyz = next((list(c) for c in _XYZ_COLUMNS if all(k in names for k in c)), None)
     qcols = ["qx", "qy", "qz", "qw"] if all(k in names for k in ("qx", "qy", "qz", "qw")) else None
@@ -30,6 +27,32 @@ def read_csv_rows(path, stamps_file=None) -> tuple[NDArray, NDArray, NDArray | N
         raise FileFormatError(f"{path}: CSV needs a time column ({', '.join(_TIME_COLUMNS)}) and x, y, z (or "
                               f"x_m, y_m, z_m or tx, ty, tz); it has {', '.join(names) or 'no header'} (EuRoC files "
                               "start with '#timestamp [ns], p_RS_R_x [m], ...')")
+    return tcol, xyz, qcols
+
+
+def _pose(row: dict, path, n: int, xyz: list[str], qcols: list[str] | None) -> tuple[list[float], list[float]]:
+    """A row's position and quaternion (NaN for a failed frame's empty position, or a missing quaternion)."""
+    vals = [row.get(c) for c in xyz]
+    if all(v in ("", None) for v in vals):
+        return [np.nan] * 3, [np.nan] * 4  # a failed frame
+    try:
+        p = [float(v) for v in vals]
+    except (TypeError, ValueError):
+        raise FileFormatError(f"{path}: line {n}: position {vals} is not three numbers") from None
+    qv = [row.get(c) for c in qcols] if qcols else []
+    try:
+        q = [float(v) for v in qv] if qv and all(v not in ("", None) for v in qv) else [np.nan] * 4
+    except (TypeError, ValueError):
+        raise FileFormatError(f"{path}: line {n}: quaternion {qv} is not four numbers") from None
+    return p, q
+
+
+def read_csv_rows(path, stamps_file=None) -> tuple[NDArray, NDArray, NDArray | None, None, tuple[str, ...]]:
+    """Stamps, positions, quaternions (None without qx qy qz qw), no line numbers, no notes, of a CSV file."""
+    f = read_text(path, "trajectory file").splitlines(keepends=True)
+    rows = csv_rows((line for line in f if not line.lstrip().startswith("#")), str(path))
+    names = csv_header(next(rows, (1, []))[1], str(path))
+    tcol, xyz, qcols = _columns(names, path)
     t, p, q = [], [], []
     for n, values in rows:
         row = dict(zip(names, values))
@@ -37,19 +60,8 @@ def read_csv_rows(path, stamps_file=None) -> tuple[NDArray, NDArray, NDArray | N
             t.append(float(row[tcol]))
         except (TypeError, ValueError, KeyError):
             raise FileFormatError(f"{path}: line {n}: field {tcol}: not a number: {excerpt(row.get(tcol))}") from None
-        vals = [row.get(c) for c in xyz]
-        if all(v in ("", None) for v in vals):
-            p.append([np.nan] * 3)  # a failed frame
-            q.append([np.nan] * 4)
-            continue
-        try:
-            p.append([float(v) for v in vals])
-        except (TypeError, ValueError):
-            raise FileFormatError(f"{path}: line {n}: position {vals} is not three numbers") from None
-        qv = [row.get(c) for c in qcols] if qcols else []
-        try:
-            q.append([float(v) for v in qv] if qv and all(v not in ("", None) for v in qv) else [np.nan] * 4)
-        except (TypeError, ValueError):
-            raise FileFormatError(f"{path}: line {n}: quaternion {qv} is not four numbers") from None
+        pi, qi = _pose(row, path, n, xyz, qcols)
+        p.append(pi)
+        q.append(qi)
     quats = np.array(q, float).reshape(-1, 4) if qcols else None
     return np.array(t, float), np.array(p, float).reshape(-1, 3), quats, None, ()

@@ -254,16 +254,8 @@ class OmniviewMCL:
         -------
         MCLStep
         """
-        obs = np.asarray(observation, float)
-        if obs.shape != (self.graph.n_sectors, 3):
-            raise ValueError(f"observation must have shape ({self.graph.n_sectors}, 3), got {obs.shape}")
-        if not (np.all(np.isfinite(odo_prev)) and np.all(np.isfinite(odo_now))):
-            raise ValueError("odometry: non-finite pose")
-        if not np.all(np.isfinite(obs)):
-            raise ValueError("observation: non-finite features")
         cfg = self.config
-        obs = self.gain_tracker.correct(obs)  # today's illumination residual taken out
-        adaptive = self.scale.adaptive
+        obs = self.gain_tracker.correct(self._checked(odo_prev, odo_now, observation))  # illumination residual out
         drawn = None
         if self._fresh:
             # global localization, data-driven: the samples start where the first view fits
@@ -273,25 +265,9 @@ class OmniviewMCL:
             # drawn in proportion to p(o | x): the importance weights p(o | x) / q(x) are uniform
             # (weighting them by p(o | x) again would count this view twice)
             self.particles = allp = drawn
-            w = np.ones(len(drawn))
-            degenerate = False
+            w, degenerate = np.ones(len(drawn)), False
         else:
-            self.particles = sample_motion_odometry(self.particles, np.asarray(odo_prev, float),
-                                                    np.asarray(odo_now, float), cfg.alphas, self.rng)
-            if hints is not None and len(hints) and cfg.hints.share > 0:
-                m = int(round(cfg.hints.share * len(self.particles)))
-                if m:
-                    self.particles[self.rng.choice(len(self.particles), m, replace=False)] = self.draw_around(hints, m)
-            allp = np.vstack([self.particles, self.grounded]) if len(self.grounded) else self.particles
-            E = self.errors(allp, obs)
-            if adaptive and not self.scale.started:
-                self.scale.start(E)
-            w = self.likelihood_of_errors(E)
-            total = float(w.sum())
-            degenerate = not (np.isfinite(total) and total > 0)
-            if degenerate:
-                self.n_degenerate += 1
-                w = np.ones(len(allp))
+            allp, w, degenerate = self._move_and_weigh(odo_prev, odo_now, obs, hints)
         wr = w[:len(self.particles)]
         s_w, q_w = float(wr.sum()), float(wr @ wr)
         n_eff = s_w * s_w / q_w if q_w > 0 else 0.0
@@ -300,15 +276,7 @@ class OmniviewMCL:
         self._n_steps += 1
         self.lock.tick()
         check = drawn is None and self.lock.due(self._n_steps)
-        track = self.gain_tracker.active and not degenerate
-        # the expected view at the estimate, computed once for the scale, the lock check and the gain
-        exp_est = self.graph.expected(pose[None], exact=cfg.exact_rotation) if (adaptive or check or track) else None
-        e_est = (float(observation_errors(exp_est, obs, cfg.method, cfg.soc_c)[0]) if (adaptive or check)
-                 else math.nan)
-        if adaptive:
-            self.scale.update(e_est)
-        if track:
-            self.gain_tracker.update(exp_est[0].astype(float), obs, cfg.method, cfg.soc_c)
+        e_est = self._follow_estimate(pose, obs, check, degenerate)
         # resample from the regular and grounded samples together, then roughen the copies
         idx = systematic_resample(w, cfg.n_samples, self.rng)
         new = allp[idx].copy()
@@ -321,6 +289,55 @@ class OmniviewMCL:
                                                self.likelihood_of_errors, self.rng)
         self.particles = new
         return MCLStep(pose, spread, cw, n_eff, degenerate, self.gain.copy())
+
+    def _checked(self, odo_prev: NDArray, odo_now: NDArray, observation: NDArray) -> NDArray[np.float64]:
+        """The observation as floats (n_sectors, 3), after refusing a wrong shape or non-finite values."""
+        obs = np.asarray(observation, float)
+        if obs.shape != (self.graph.n_sectors, 3):
+            raise ValueError(f"observation must have shape ({self.graph.n_sectors}, 3), got {obs.shape}")
+        if not (np.all(np.isfinite(odo_prev)) and np.all(np.isfinite(odo_now))):
+            raise ValueError("odometry: non-finite pose")
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("observation: non-finite features")
+        return obs
+
+    def _move_and_weigh(self, odo_prev, odo_now, obs: NDArray[np.float64], hints: NDArray | None):
+        """The motion update (some samples re-drawn around ``hints``) and the weights of the regular and grounded
+        samples: ``(samples, weights, degenerate)``; uniform weights when every likelihood is zero."""
+        cfg = self.config
+        self.particles = sample_motion_odometry(self.particles, np.asarray(odo_prev, float),
+                                                np.asarray(odo_now, float), cfg.alphas, self.rng)
+        if hints is not None and len(hints) and cfg.hints.share > 0:
+            m = int(round(cfg.hints.share * len(self.particles)))
+            if m:
+                self.particles[self.rng.choice(len(self.particles), m, replace=False)] = self.draw_around(hints, m)
+        allp = np.vstack([self.particles, self.grounded]) if len(self.grounded) else self.particles
+        E = self.errors(allp, obs)
+        if self.scale.adaptive and not self.scale.started:
+            self.scale.start(E)
+        w = self.likelihood_of_errors(E)
+        total = float(w.sum())
+        degenerate = not (np.isfinite(total) and total > 0)
+        if degenerate:
+            self.n_degenerate += 1
+            w = np.ones(len(allp))
+        return allp, w, degenerate
+
+    def _follow_estimate(self, pose: NDArray[np.float64], obs: NDArray[np.float64], check: bool,
+                         degenerate: bool) -> float:
+        """The estimate's error (NaN when nothing needs it), given to the adaptive scale and the gain tracker; the
+        expected view at the estimate is computed once for the scale, the lock check and the gain."""
+        cfg = self.config
+        adaptive = self.scale.adaptive
+        track = self.gain_tracker.active and not degenerate
+        exp_est = self.graph.expected(pose[None], exact=cfg.exact_rotation) if (adaptive or check or track) else None
+        e_est = (float(observation_errors(exp_est, obs, cfg.method, cfg.soc_c)[0]) if (adaptive or check)
+                 else math.nan)
+        if adaptive:
+            self.scale.update(e_est)
+        if track:
+            self.gain_tracker.update(exp_est[0].astype(float), obs, cfg.method, cfg.soc_c)
+        return e_est
 
     def _recover(self, new: NDArray[np.float64], w_avg: float, obs: NDArray[np.float64]) -> None:
         """Augmented MCL: replace a share of the resampled set (in place) by draws where the view fits."""
