@@ -185,6 +185,44 @@ def _run(obj, img, image_size, config: CalibrationConfig):
     return rms, K, d.ravel(), rvecs, tvecs, std_in.ravel(), per_view.ravel()
 
 
+def _distinct_views(views: list[PatternView], data: list, config: CalibrationConfig):
+    """Which views are used, and why not: a view whose points lie where another view's are (the same photo twice, a
+    camera that did not move) adds no information but would shrink the reported uncertainties as if it did."""
+    used = np.ones(len(views), bool)
+    reasons = [""] * len(views)
+    for i in range(len(views)):
+        for j in range(i):
+            if used[j] and len(data[i][1]) == len(data[j][1]) and np.array_equal(data[i][0], data[j][0]):
+                rms_diff = float(np.sqrt(np.mean(np.sum((data[i][1] - data[j][1]) ** 2, axis=1))))
+                if rms_diff < config.duplicate_px:
+                    used[i] = False
+                    reasons[i] = (f"near-duplicate of {views[j].name} (points {rms_diff:.2f} px apart, under "
+                                  f"{config.duplicate_px:g} px): the same view adds no information")
+                    break
+    return used, reasons
+
+
+def _check_tilts(rvecs, config: CalibrationConfig) -> None:
+    """Refuse views that hardly differ in tilt: the focal length is determined by views of the pattern at
+    different tilts."""
+    normals = [cv2.Rodrigues(np.asarray(r, float))[0][:, 2] for r in rvecs]
+    spread = max((float(np.degrees(np.arccos(np.clip(abs(a @ b), -1, 1)))) for a in normals for b in normals),
+                 default=0.0)
+    if spread < config.min_tilt_deg:
+        raise ValueError(f"the {len(normals)} views differ in tilt by {spread:.1f} deg at most (under "
+                         f"{config.min_tilt_deg:g} deg): the focal length cannot be told from the distance - tilt "
+                         "the pattern by 20-45 deg in different directions between the photos")
+
+
+def _view_rms(obj, img, K, d) -> float:
+    """A view's RMS reprojection error (px) under the calibration ``K, d`` (NaN when its pose cannot be found)."""
+    ok, rv, tv = cv2.solvePnP(obj, img, K, d)
+    if not ok:
+        return float("nan")
+    proj, _ = cv2.projectPoints(obj, rv, tv, K, d)
+    return float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img) ** 2, axis=1))))
+
+
 def calibrate_views(views: Sequence[PatternView], image_size: tuple[int, int],
                     config: CalibrationConfig | None = None) -> CalibrationResult:
     """Calibrate a camera from pattern views, rejecting outlier views.
@@ -213,23 +251,7 @@ def calibrate_views(views: Sequence[PatternView], image_size: tuple[int, int],
         raise ValueError(f"{len(views)} usable image(s) with the pattern found; calibration needs at least "
                          f"{config.min_views} (seed 002 recommends 10 or more, from varied angles)")
     data = [_check_view(v) for v in views]
-    used = np.ones(len(views), bool)
-    reasons = [""] * len(views)
-    # a view whose points lie where another view's are (the same photo twice, a camera that did not move) adds no
-    # information but would shrink the reported uncertainties as if it did: it is not used
-    for i in range(len(views)):
-        for j in range(i):
-            if used[j] and len(data[i][1]) == len(data[j][1]) and np.array_equal(data[i][0], data[j][0]):
-                rms_diff = float(np.sqrt(np.mean(np.sum((data[i][1] - data[j][1]) ** 2, axis=1))))
-                if rms_diff < config.duplicate_px:
-                    used[i] = False
-                    reasons[i] = (f"near-duplicate of {views[j].name} (points {rms_diff:.2f} px apart, under "
-                                  f"{config.duplicate_px:g} px): the same view adds no information")
-                    break
-    if used.sum() < config.min_views:
-        raise ValueError(f"{int(used.sum())} distinct view(s) among {len(views)} images with the pattern found "
-                         f"({len(views) - int(used.sum())} near-duplicates); calibration needs at least "
-                         f"{config.min_views} from varied angles - move the pattern between the photos")
+    used, reasons = _distinct_views(views, data, config)
     rms_view = np.full(len(views), np.nan)
     distinct = used.copy()
     for _ in range(config.max_rounds + 1):
@@ -245,21 +267,12 @@ def calibrate_views(views: Sequence[PatternView], image_size: tuple[int, int],
             used[i] = False
             reasons[i] = (f"outlier: RMS {rms_view[i]:.2f} px > {limit:.2f} px "
                           f"({config.outlier_factor:g} x the median view)")
-    # pose diversity: the focal length is determined by views of the pattern at different tilts
-    normals = [cv2.Rodrigues(np.asarray(r, float))[0][:, 2] for r in rvecs]
-    spread = max((float(np.degrees(np.arccos(np.clip(abs(a @ b), -1, 1)))) for a in normals for b in normals),
-                 default=0.0)
-    if spread < config.min_tilt_deg:
-        raise ValueError(f"the {len(normals)} views differ in tilt by {spread:.1f} deg at most (under "
-                         f"{config.min_tilt_deg:g} deg): the focal length cannot be told from the distance - tilt "
-                         "the pattern by 20-45 deg in different directions between the photos")
+    _check_tilts(rvecs, config)
     # the rejected views' errors under the final calibration
     for i in np.flatnonzero(~used & distinct):
-        obj, img = data[i]
-        ok, rv, tv = cv2.solvePnP(obj, img, K, d)
-        if ok:
-            proj, _ = cv2.projectPoints(obj, rv, tv, K, d)
-            rms_view[i] = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img) ** 2, axis=1))))
+        again = _view_rms(*data[i], K, d)
+        if np.isfinite(again):  # else its RMS when it was last used stays
+            rms_view[i] = again
     names = MODEL_PARAMETERS[config.model]
     dist = tuple(float(x) for x in d[:len(names)])
     camera = Camera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist, image_size[0], image_size[1])

@@ -325,37 +325,51 @@ class CodedTargetDetector:
         """One pass: threshold, contours, candidates. Returns (detections, small dark blobs); appends the
         candidates that did not decode to ``rejected``."""
         cfg = self.config
-        block = block or self._block(gray)
-        # a light blur before thresholding keeps sensor noise from shattering the binary image
-        # into thousands of specks (the sub-pixel edges below use the unblurred image)
-        smooth = cv2.GaussianBlur(gray, (0, 0), cfg.pre_blur) if cfg.pre_blur > 0 else gray
-        offset = cfg.threshold_offset if offset is None else offset
-        if offset <= 0:
-            offset = _noise_offset(smooth)
-        # black: darker than the local mean by the offset AND by a fraction of it. The second
-        # rule removes the halo of a mid-grey wall next to white paper, which falls below the
-        # local mean and would shatter into thousands of noise contours; ink stays far below.
-        mean = cv2.boxFilter(smooth, cv2.CV_16U, (block, block), normalize=True)
-        g16 = smooth.astype(np.uint16)
-        rel = cfg.relative_darkness if relative_darkness is None else relative_darkness
-        black = (g16 + np.uint16(round(offset)) < mean) & (g16 * 100 < mean * np.uint16(round(100 * (1 - rel))))
-        binary = black.astype(np.uint8) * 255
+        binary = self._binary(gray, block, offset, relative_darkness)
         contours, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
         if hier is None:
             return [], []
         hier = hier[0]
         img = gray.astype(np.float32)
         lengths = np.array([len(c) for c in contours])
+        found, taken = self._holes(img, contours, hier, lengths, scale, rejected)
+        if scale > 1 and not found:
+            det = self._fragmented_hole(img, contours, hier, lengths, rejected)
+            if det is not None:
+                found.append(det)
+        blobs = self._small_blobs(contours, hier, lengths, taken) if scale == 1 and cfg.rescue_small else []
+        return found, blobs
+
+    def _binary(self, gray, block: int | None, offset: float | None, relative_darkness: float | None):
+        """The black pixels (255): darker than the local mean by the offset and by a fraction of it."""
+        cfg = self.config
+        block = block or self._block(gray)
+        # a light blur before thresholding keeps sensor noise from shattering the binary image
+        # into thousands of specks (the sub-pixel edges use the unblurred image)
+        smooth = cv2.GaussianBlur(gray, (0, 0), cfg.pre_blur) if cfg.pre_blur > 0 else gray
+        offset = cfg.threshold_offset if offset is None else offset
+        if offset <= 0:
+            offset = _noise_offset(smooth)
+        # the second rule removes the halo of a mid-grey wall next to white paper, which falls below the
+        # local mean and would shatter into thousands of noise contours; ink stays far below.
+        mean = cv2.boxFilter(smooth, cv2.CV_16U, (block, block), normalize=True)
+        g16 = smooth.astype(np.uint16)
+        rel = cfg.relative_darkness if relative_darkness is None else relative_darkness
+        black = (g16 + np.uint16(round(offset)) < mean) & (g16 * 100 < mean * np.uint16(round(100 * (1 - rel))))
+        return black.astype(np.uint8) * 255
+
+    def _holes(self, img, contours, hier, lengths, scale: int, rejected: list[RejectedTarget]):
+        """Targets decoded from the holes (the ring's inner edge) inside black components, largest first:
+        ``(detections, taken)`` with ``taken`` the (u, v, radius) each target covers."""
+        cfg = self.config
         min_len = 2 * math.pi * cfg.min_hole_radius_px * cfg.hole_length_slack * scale
-        # a hole (the ring's inner edge) inside a black component (two-level hierarchy: the
-        # 3/4 disc is not tied to it, and is often lost in small blurred targets anyway, so the
-        # template is verified on the grey values instead)
+        # a hole inside a black component (two-level hierarchy: the 3/4 disc is not tied to it, and is often lost in
+        # small blurred targets anyway, so the template is verified on the grey values instead)
         cand = np.flatnonzero((hier[:, 3] >= 0) & (lengths >= min_len))
         found: list[Detection] = []
-        taken: list[tuple[float, float, float]] = []  # (u, v, radius) of targets found so far
+        taken: list[tuple[float, float, float]] = []
         # largest holes first: once a target is decoded, the specks inside its coding ring are skipped
-        cand = cand[np.argsort(-lengths[cand], kind="stable")]
-        for i in cand:
+        for i in cand[np.argsort(-lengths[cand], kind="stable")]:
             u0, v0 = contours[i][0, 0]
             if any((u0 - tu) ** 2 + (v0 - tv) ** 2 < tr * tr for tu, tv, tr in taken):
                 continue
@@ -365,43 +379,43 @@ class CodedTargetDetector:
                     or 4 * math.pi * area < 0.5 * lengths[i] ** 2 * cfg.hole_length_slack):
                 continue
             det = self._candidate(img, contours[i], rejected)
-            if det is None:
-                continue
-            if any(np.linalg.norm(det.center - f.center) < cfg.duplicate_radius_px for f in found):
+            if det is None or any(np.linalg.norm(det.center - f.center) < cfg.duplicate_radius_px for f in found):
                 continue
             found.append(det)
             # the ellipse is the black ring's outer edge (BLACK_R): the target and its quiet zone reach further
             taken.append((float(det.center[0]), float(det.center[1]), _TARGET_REACH_R / BLACK_R * det.ellipse[2] / 2))
-        if scale > 1 and not found:
-            # rescue crop: the ring's hole may be broken into fragments (the disc merged with the
-            # ring in places); the convex hull of the hole fragments near the crop centre follows
-            # the hole's outer edge (0.5 R), so it stands in for the hole contour
-            h_, w_ = gray.shape
-            near = [i for i in np.flatnonzero(hier[:, 3] >= 0)
-                    if lengths[i] >= 4 and np.hypot(*(contours[i][:, 0, :].mean(axis=0) - [w_ / 2, h_ / 2]))
-                    < 0.25 * min(h_, w_)]
-            if len(near) >= 2:
-                parents = [hier[i, 3] for i in near]
-                main = max(set(parents), key=parents.count)
-                pts = np.vstack([contours[i].reshape(-1, 2) for i in near if hier[i, 3] == main])
-                hull = cv2.convexHull(pts.astype(np.int32))
-                if len(hull) >= 5:
-                    dense = _densify(hull.reshape(-1, 2).astype(np.float64))
-                    det = self._candidate(img, dense.reshape(-1, 1, 2).astype(np.int32), rejected)
-                    if det is not None:
-                        found.append(det)
+        return found, taken
+
+    def _fragmented_hole(self, img, contours, hier, lengths, rejected: list[RejectedTarget]) -> Detection | None:
+        """A rescue crop's target whose hole broke into fragments (the disc merged with the ring in places): the
+        convex hull of the hole fragments near the crop centre follows the hole's outer edge (0.5 R), so it stands
+        in for the hole contour."""
+        h_, w_ = img.shape
+        near = [i for i in np.flatnonzero(hier[:, 3] >= 0)
+                if lengths[i] >= 4 and np.hypot(*(contours[i][:, 0, :].mean(axis=0) - [w_ / 2, h_ / 2]))
+                < 0.25 * min(h_, w_)]
+        if len(near) < 2:
+            return None
+        parents = [hier[i, 3] for i in near]
+        main = max(set(parents), key=parents.count)
+        pts = np.vstack([contours[i].reshape(-1, 2) for i in near if hier[i, 3] == main])
+        hull = cv2.convexHull(pts.astype(np.int32))
+        if len(hull) < 5:
+            return None
+        dense = _densify(hull.reshape(-1, 2).astype(np.float64))
+        return self._candidate(img, dense.reshape(-1, 1, 2).astype(np.int32), rejected)
+
+    def _small_blobs(self, contours, hier, lengths, taken) -> list[tuple[int, int, int, int]]:
+        """Dark blobs the size of a small target (its black ring, disc and black sectors) with a hole inside
+        (fragments of the ring's hole; texture blotches rarely have one), away from the targets found."""
+        lo_px, hi_px = self.config.rescue_blob_px
         blobs = []
-        if scale == 1 and cfg.rescue_small:
-            # dark blobs the size of a small target (its black ring, disc and black sectors)
-            # with a hole inside (fragments of the ring's hole): texture blotches rarely have one
-            lo_px, hi_px = cfg.rescue_blob_px
-            outer = np.flatnonzero((hier[:, 3] < 0) & (hier[:, 2] >= 0) & (lengths >= 24))
-            for i in outer:
-                x, y, bw, bh = cv2.boundingRect(contours[i])
-                if lo_px <= max(bw, bh) <= hi_px and max(bw, bh) <= 4 * min(bw, bh) and \
-                        not any((x + bw / 2 - tu) ** 2 + (y + bh / 2 - tv) ** 2 < tr * tr for tu, tv, tr in taken):
-                    blobs.append((x, y, bw, bh))
-        return found, blobs
+        for i in np.flatnonzero((hier[:, 3] < 0) & (hier[:, 2] >= 0) & (lengths >= 24)):
+            x, y, bw, bh = cv2.boundingRect(contours[i])
+            if lo_px <= max(bw, bh) <= hi_px and max(bw, bh) <= 4 * min(bw, bh) and \
+                    not any((x + bw / 2 - tu) ** 2 + (y + bh / 2 - tv) ** 2 < tr * tr for tu, tv, tr in taken):
+                blobs.append((x, y, bw, bh))
+        return blobs
 
     def _candidate(self, img, hole, rejected: list[RejectedTarget]) -> Detection | None:
         cfg = self.config

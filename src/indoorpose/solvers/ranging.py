@@ -417,40 +417,15 @@ def _srls_general(X, r, w, warnings: list[str], weighted: bool) -> RangingFix:
     if k < d or sv[-1] < _NEAR_FLAT * sv[0]:
         Vt = evec[:, ::-1].T
     if k == d:
-        ys, multiplier = _secular_solve(Xs, rs, w, (ev, evec))
-        # the secular solution is exact; Newton polishing only where the pencil is ill-conditioned
-        # (nearly flat anchors) or a near hard case offers two candidates
-        cands = ys if len(ys) == 1 and sv[-1] >= _NEAR_FLAT * sv[0] else [
-            _polish(y, Xs, rs, w, iters=50) for y in ys]
-        if sv[-1] < _NEAR_FLAT * sv[0]:
-            # nearly coplanar/collinear: the pencil is ill-conditioned, so also start from the two
-            # mirror solutions of the flattened problem and keep whichever the true cost prefers
-            Bk, Nk = Vt[: d - 1].T, Vt[d - 1:].T
-            flat = Xs @ Bk @ Bk.T
-            for s0 in _srls_degenerate(flat, rs, w, Bk, Nk):
-                cands.append(_polish(s0, Xs, rs, w, iters=50))
-            thick = float(sv[-1] / np.sqrt(wsum) * scale)
-            warnings.append(
-                f"anchors nearly {'coplanar' if d == 3 else 'collinear'} (RMS {thick:.3g} m off their "
-                f"{'plane' if d == 3 else 'line'}): the offset from it is weakly determined"
-            )
+        cands, multiplier = _srls_full_rank(Xs, rs, w, (ev, evec), Vt if sv[-1] < _NEAR_FLAT * sv[0] else None,
+                                            warnings, float(sv[-1] / np.sqrt(wsum) * scale))
     elif k == d - 1 and k >= 1:
         cands = _srls_degenerate(Xs, rs, w, Vt[:k].T, Vt[k:].T)
     else:
         what = "coincide" if k == 0 else "are collinear in 3D (the position is free on a circle about their line)"
         return RangingFix(status="failed", reason=f"degenerate geometry: the anchors {what}", method="srls",
                           position=np.full(d, np.nan), candidates=np.zeros((0, d)), warnings=warnings)
-    keep = cands
-    if len(cands) > 1:
-        costs = np.array([srls_cost(s, Xs, rs, w) for s in cands])
-        order = np.argsort(costs)
-        cands = [cands[i] for i in order]
-        costs = costs[order]
-        # keep distinct candidates of (numerically) equal cost only
-        keep = [cands[0]]
-        for s, cst in zip(cands[1:], costs[1:]):
-            if cst <= costs[0] * (1 + 1e-9) + 1e-15 and np.linalg.norm(s - keep[0]) > 1e-9:
-                keep.append(s)
+    keep = _equal_cost_candidates(cands, Xs, rs, w)
     pos = keep[0] * scale + c0
     allc = pos[None] if len(keep) == 1 else np.array([s * scale + c0 for s in keep])
     ambiguous = len(keep) > 1
@@ -465,6 +440,45 @@ def _srls_general(X, r, w, warnings: list[str], weighted: bool) -> RangingFix:
     return RangingFix(status="ok", method="srls", position=pos, candidates=allc, ambiguous=ambiguous, cost=cost,
                       range_residuals_m=res, multiplier=multiplier / scale**2 if np.isfinite(multiplier) else multiplier,
                       warnings=warnings, _covariance_inputs=(pos, X, r, w, weighted))
+
+
+def _srls_full_rank(Xs, rs, w, eig, Vt, warnings: list[str], thickness_m: float):
+    """SRLS candidates for anchors spanning their space (normalized): the secular solution, polished by Newton where
+    the pencil is ill-conditioned or a near hard case offers two; with nearly flat anchors (``Vt`` given: the
+    scatter's axes, flattest last) also the two mirror solutions of the flattened problem, and a warning.
+    Returns ``(candidates, multiplier)``."""
+    d = Xs.shape[1]
+    ys, multiplier = _secular_solve(Xs, rs, w, eig)
+    # the secular solution is exact; Newton polishing only where the pencil is ill-conditioned
+    # (nearly flat anchors) or a near hard case offers two candidates
+    cands = ys if len(ys) == 1 and Vt is None else [_polish(y, Xs, rs, w, iters=50) for y in ys]
+    if Vt is not None:
+        # nearly coplanar/collinear: the pencil is ill-conditioned, so also start from the two
+        # mirror solutions of the flattened problem and keep whichever the true cost prefers
+        Bk, Nk = Vt[: d - 1].T, Vt[d - 1:].T
+        flat = Xs @ Bk @ Bk.T
+        for s0 in _srls_degenerate(flat, rs, w, Bk, Nk):
+            cands.append(_polish(s0, Xs, rs, w, iters=50))
+        warnings.append(
+            f"anchors nearly {'coplanar' if d == 3 else 'collinear'} (RMS {thickness_m:.3g} m off their "
+            f"{'plane' if d == 3 else 'line'}): the offset from it is weakly determined"
+        )
+    return cands, multiplier
+
+
+def _equal_cost_candidates(cands: list, Xs, rs, w) -> list:
+    """The candidates of (numerically) equal lowest cost, distinct ones only, best first."""
+    if len(cands) <= 1:
+        return cands
+    costs = np.array([srls_cost(s, Xs, rs, w) for s in cands])
+    order = np.argsort(costs)
+    cands = [cands[i] for i in order]
+    costs = costs[order]
+    keep = [cands[0]]
+    for s, cst in zip(cands[1:], costs[1:]):
+        if cst <= costs[0] * (1 + 1e-9) + 1e-15 and np.linalg.norm(s - keep[0]) > 1e-9:
+            keep.append(s)
+    return keep
 
 
 def _srls_degenerate(Xs, rs, w, B, N) -> list[NDArray[np.float64]]:
