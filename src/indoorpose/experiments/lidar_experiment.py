@@ -76,6 +76,42 @@ def _run(grid, cfg: LidarMCLConfig, rng_seed, start, truth, odo, scans) -> NDArr
     return np.array(errs)
 
 
+def _standing_still(grid, lidar, rng, cfg: LidarMCLConfig, seed: int, n_rep: int, tick) -> dict[str, list]:
+    """Each standing-still rule (update while the covariance is above / below 0.001, or wait for motion) on the
+    same start offsets and the same 20 scans (a paired comparison): per rule, ``(error m, updates)`` per run."""
+    rules = {"above": dict(update_when_still=True, still_rule="above"),
+             "below": dict(update_when_still=True, still_rule="below"), "off": dict(update_when_still=False)}
+    still: dict[str, list] = {k: [] for k in rules}
+    for r in tick.over(range(n_rep)):
+        truth, _ = corridor_run(grid, rng, 1.0)
+        pose = truth[0]
+        scans = [lidar.scan(grid, pose, rng) for _ in range(20)]
+        off = pose + np.array([0.8 * math.cos(r), 0.8 * math.sin(r), 0.1])
+        for key, kw in rules.items():
+            mcl = LidarMCL(grid, LidarMCLConfig(max_particles=cfg.max_particles, **kw),
+                           np.random.default_rng([seed, r, 3]))
+            mcl.init_pose(off, SEED_COV)
+            mcl.at_rest()  # ROS AMCL waits for motion before its first update
+            updates = 0
+            for ranges in scans:
+                mcl.predict(pose, pose)
+                updates += mcl.update(ranges)
+            est, _ = mcl.estimate()
+            still[key].append((float(np.hypot(*(est[:2] - pose[:2]))), updates))
+    return still
+
+
+def _lidar_cells(rows: list[dict], n_rep: int, found: list) -> list[list]:
+    """The table's cells of the experiment's rows (tracking, global, the three standing-still rules)."""
+    return [
+        [rows[0]["case"], n_rep, f"{rows[0]['mean_m']:.3f}", f"{rows[0]['p95_m']:.3f}", f"{rows[0]['max_m']:.3f}", "-"],
+        [rows[1]["case"], n_rep, f"{rows[1]['mean_m_after']:.3f}" if found else "-", "-", "-",
+         f"{len(found)}/{n_rep} localized, median {rows[1]['median_m_driven']:.1f} m, max "
+         f"{rows[1]['max_m_driven']:.1f} m driven" if found else f"0/{n_rep} localized"],
+    ] + [[r["case"], n_rep, "-", "-", f"{r['max_m']:.3f}",
+          f"median {r['median_m']:.3f} m after 20 scans ({r['updates_median']:.0f} updates)"] for r in rows[2:]]
+
+
 def run_lidar_mcl(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None,
                   execution: ExecutionConfig | None = None) -> ExperimentResult:
     """Tracking, global localization and the standing-still update on a simulated office.
@@ -98,26 +134,7 @@ def run_lidar_mcl(seed: int = 0, quick: bool = False, progress: ProgressFn | Non
     for e in runs[1::2]:
         ok = np.flatnonzero(np.convolve(e < 0.5, np.ones(10), "valid") == 10)
         glob.append((int(ok[0]) * 0.1 if len(ok) else None, e))
-    # standing still: each rule on the same start offsets and the same scans (a paired comparison)
-    rules = {"above": dict(update_when_still=True, still_rule="above"),
-             "below": dict(update_when_still=True, still_rule="below"), "off": dict(update_when_still=False)}
-    still: dict[str, list] = {k: [] for k in rules}
-    for r in tick.over(range(n_rep)):
-        truth, _ = corridor_run(grid, rng, 1.0)
-        pose = truth[0]
-        scans = [lidar.scan(grid, pose, rng) for _ in range(20)]
-        off = pose + np.array([0.8 * math.cos(r), 0.8 * math.sin(r), 0.1])
-        for key, kw in rules.items():
-            mcl = LidarMCL(grid, LidarMCLConfig(max_particles=cfg.max_particles, **kw),
-                           np.random.default_rng([seed, r, 3]))
-            mcl.init_pose(off, SEED_COV)
-            mcl.at_rest()  # ROS AMCL waits for motion before its first update
-            updates = 0
-            for ranges in scans:
-                mcl.predict(pose, pose)
-                updates += mcl.update(ranges)
-            est, _ = mcl.estimate()
-            still[key].append((float(np.hypot(*(est[:2] - pose[:2]))), updates))
+    still = _standing_still(grid, lidar, rng, cfg, seed, n_rep, tick)
     t_all = np.concatenate([x[20:] for x in track])
     found = [g for g, _ in glob if g is not None]
     after = np.concatenate([e[int(g / 0.1):] for g, e in glob if g is not None]) if found else np.array([np.nan])
@@ -134,13 +151,7 @@ def run_lidar_mcl(seed: int = 0, quick: bool = False, progress: ProgressFn | Non
         e = np.array([x[0] for x in still[key]])
         rows.append({"case": case, "runs": n_rep, "median_m": float(np.median(e)), "max_m": float(e.max()),
                      "updates_median": float(np.median([x[1] for x in still[key]]))})
-    cells = [
-        [rows[0]["case"], n_rep, f"{rows[0]['mean_m']:.3f}", f"{rows[0]['p95_m']:.3f}", f"{rows[0]['max_m']:.3f}", "-"],
-        [rows[1]["case"], n_rep, f"{rows[1]['mean_m_after']:.3f}" if found else "-", "-", "-",
-         f"{len(found)}/{n_rep} localized, median {rows[1]['median_m_driven']:.1f} m, max "
-         f"{rows[1]['max_m_driven']:.1f} m driven" if found else f"0/{n_rep} localized"],
-    ] + [[r["case"], n_rep, "-", "-", f"{r['max_m']:.3f}",
-           f"median {r['median_m']:.3f} m after 20 scans ({r['updates_median']:.0f} updates)"] for r in rows[2:]]
+    cells = _lidar_cells(rows, n_rep, found)
     text = "\n".join([
         f"lidar-mcl: AMCL with a simulated RPLIDAR A1 (360 beams, 12 m, 1 cm) on a {grid.shape[1] * grid.resolution:.0f} x "
         f"{grid.shape[0] * grid.resolution:.0f} m office (seed {seed}), {cfg.max_particles} particles max "

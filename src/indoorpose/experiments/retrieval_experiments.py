@@ -236,6 +236,24 @@ def _global_run(graph, samples: int, start: str, r: int, odometry, features, tru
     return run_tour(mcl, odometry, features, truth, hints).errors_m
 
 
+def _cell(value, fmt: str) -> str:
+    return "-" if value is None else format(value, fmt)
+
+
+def _global_row(name: str, runs: list) -> dict:
+    """One start variant's row: starts, fixes, steps and metres to the fix, mean error, loss rate (> 2.5 m)."""
+    fixed = [x for x in runs if x[0] is not None]
+    steps = [x[0] for x in fixed]
+    metres = [x[1] for x in fixed]
+    e = np.concatenate([x[2] for x in runs])
+    return {"variant": name, "starts": len(runs), "fixed": len(fixed),
+            "median_steps": float(np.median(steps)) if steps else None,
+            "mean_steps": float(np.mean(steps)) if steps else None,
+            "median_m": float(np.median(metres)) if metres else None,
+            "max_steps": int(max(steps)) if steps else None,
+            "mean_error_m": float(e.mean()), "loss_pct": float(100 * np.mean(e > 2.5))}
+
+
 def run_retrieval_global(seed: int = 0, quick: bool = False, repeats: int | None = None,
                          progress: ProgressFn | None = None,
                          execution: ExecutionConfig | None = None) -> ExperimentResult:
@@ -267,23 +285,10 @@ def run_retrieval_global(seed: int = 0, quick: bool = False, repeats: int | None
         f = first_fix(e)
         dist = dists[k // len(variants)]
         res[list(variants)[k % len(variants)]].append((f, None if f is None else float(dist[f]), e))
-    rows, cells = [], []
-    for k, name in variants.items():
-        lst = res[k]
-        fixed = [x for x in lst if x[0] is not None]
-        steps = [x[0] for x in fixed]
-        metres = [x[1] for x in fixed]
-        e = np.concatenate([x[2] for x in lst])
-        row = {"variant": name, "starts": len(lst), "fixed": len(fixed),
-               "median_steps": float(np.median(steps)) if steps else None,
-               "mean_steps": float(np.mean(steps)) if steps else None,
-               "median_m": float(np.median(metres)) if metres else None,
-               "max_steps": int(max(steps)) if steps else None,
-               "mean_error_m": float(e.mean()), "loss_pct": float(100 * np.mean(e > 2.5))}
-        rows.append(row)
-        cells.append([name, len(lst), len(fixed), "-" if not steps else f"{row['median_steps']:.1f}",
-                      "-" if not steps else f"{row['mean_steps']:.1f}", "-" if not metres else f"{row['median_m']:.2f}",
-                      "-" if not steps else row["max_steps"], f"{row['mean_error_m']:.2f}", f"{row['loss_pct']:.2f}"])
+    rows = [_global_row(name, res[k]) for k, name in variants.items()]
+    cells = [[r["variant"], r["starts"], r["fixed"], _cell(r["median_steps"], ".1f"), _cell(r["mean_steps"], ".1f"),
+              _cell(r["median_m"], ".2f"), _cell(r["max_steps"], "d"), f"{r['mean_error_m']:.2f}",
+              f"{r['loss_pct']:.2f}"] for r in rows]
     text = "\n".join([
         f"retrieval-global: omniview MCL global localization with GIRC pre-retrieval (store seed {seed}, {n_rep} "
         f"unknown tours from random starts, {samples} + 200 grounded samples, SOC, sigma 0.1); GIRC: top-5 places of "
