@@ -113,6 +113,7 @@ def test_fisheye_round_trip(tmp_path, fmt):
         FISHEYE.save(tmp_path / "o.yaml", format="opencv")
 
 
+@pytest.mark.slow
 def test_a_fisheye_view_locates_and_the_pinhole_reading_is_refused():
     from indoorpose.localize import Localizer
     from indoorpose.sim.render import Renderer, RenderOptions

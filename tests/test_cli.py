@@ -83,6 +83,7 @@ def test_detect_opencv_backend_table(scene, capsys):
     assert "opencv" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_demo_writes_report_and_plots(tmp_path, capsys, figures, monkeypatch):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--frames-between", "0", "--quiet"]) == 0
@@ -150,6 +151,7 @@ def test_demo_writes_report_and_plots(tmp_path, capsys, figures, monkeypatch):
                                   "omniview-kidnap", "omniview-ablation", "omniview-tours", "omniview-samples", "omniview-illumination", "retrieval", "retrieval-global", "lidar-mcl",
                                   "lidar-fusion",
                                   "startup", "calibration-convergence", "survey-bc129"])
+@pytest.mark.slow
 def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
     from indoorpose.cli._progress import LineProgress
 
@@ -232,6 +234,7 @@ def test_resection_outliers_quick_meets_targets():
     assert s["tukey_over_unit_median_0pct"] <= 1.05
 
 
+@pytest.mark.slow
 def test_tukey_beats_unit_weight_only_against_gross_errors_of_a_few_targets():
     from indoorpose.experiments.coded_studies import run_coded_blunders
 

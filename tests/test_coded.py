@@ -175,6 +175,7 @@ def test_concentric_conics_give_the_projected_centre():
     np.testing.assert_allclose(c, [500.0, 300.0], atol=1e-8)
 
 
+@pytest.mark.slow
 def test_occluded_rings_give_no_wrong_id():
     rng = np.random.default_rng(11)
     det = CodedTargetDetector()

@@ -228,6 +228,7 @@ def test_edge_refinement_is_accurate_and_unbiased_under_blur(bc129_view, blur):
     assert stats["subpix"][1] < -0.1
 
 
+@pytest.mark.slow
 def test_edge_refinement_leaves_tiny_and_border_markers_alone():
     from indoorpose.markers.corners import refine_corners_edges
 

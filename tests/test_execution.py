@@ -72,6 +72,7 @@ def test_a_scheduler_address_runs_the_tasks_there():
         ExecutionConfig("tcp://127.0.0.1:1", workers=2)
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_run_costs_only_its_tasks():
     """A LocalCluster worker process is terminated while tasks run: Dask runs its tasks again elsewhere, and the
     results are complete and identical to the serial run."""
@@ -107,6 +108,7 @@ def test_the_environment_sets_the_defaults(monkeypatch):
     assert ExecutionConfig.from_env().remote
 
 
+@pytest.mark.slow
 def test_the_command_line_takes_scheduler_and_workers(capsys):
     from indoorpose.cli.main import main
 
@@ -119,6 +121,7 @@ def test_the_command_line_takes_scheduler_and_workers(capsys):
     assert "--jobs is deprecated here; use --workers" in captured.err
 
 
+@pytest.mark.slow
 def test_locate_and_detect_over_a_folder_are_the_same_on_two_workers(walk40, capsys):
     """Chunks of 16 images as tasks: the same records, in input order, as in this process; a corrupt image in the
     middle is a failed record naming it, the others are located."""
@@ -145,6 +148,7 @@ def test_locate_and_detect_over_a_folder_are_the_same_on_two_workers(walk40, cap
         assert two[13]["status"] == "failed" and sum(r["status"] == "ok" for r in two) == 39
 
 
+@pytest.mark.slow
 def test_retrieval_index_is_the_same_on_two_workers(tmp_path, capsys):
     """The rough-set objects of 40 images, computed in chunks on two workers: the same database."""
     import cv2
@@ -186,6 +190,7 @@ def _common(w):
             "--quiet"]
 
 
+@pytest.mark.slow
 def test_track_many_sources_one_trajectory_each_as_one_source_runs(walk40, tmp_path, capsys):
     """``track A B C --out-dir``: each trajectory is the file ``track A --out`` writes; a corrupt bag fails alone,
     named, and the others finish."""
@@ -224,6 +229,7 @@ def test_track_many_sources_one_trajectory_each_as_one_source_runs(walk40, tmp_p
     ("bag", "csv", ["--every", "2", "--start", "0.1"]),  # a selection: keyframes are every 2 x 4 frames
     ("walk.mp4", "tum", ["--end", "1.0"]),
 ])
+@pytest.mark.slow
 def test_a_recording_in_windows_is_the_serial_trajectory_byte_for_byte(walk40, tmp_path, capsys, source, fmt,
                                                                         select):
     """``--window``: windows tracked on 2 workers and stitched give the file of the serial run exactly (the same
@@ -243,6 +249,7 @@ def test_a_recording_in_windows_is_the_serial_trajectory_byte_for_byte(walk40, t
         assert '"status": "failed"' in serial and '"detection": "tracked"' in serial
 
 
+@pytest.mark.slow
 def test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work(walk40, tmp_path, capsys, monkeypatch):
     """Workers whose working folder is elsewhere cannot open the relative paths they are given; with
     ``--ship-inputs`` the bytes travel with the tasks and the results are the same as here, naming our paths."""
@@ -283,6 +290,7 @@ def test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work(walk40, 
     assert "--ship-inputs sends the inputs to the workers of a scheduler at an address" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_run_and_leaves_no_partial_file(walk40, tmp_path):
     """Ctrl-C while sources are tracked on a LocalCluster: exit 130, the cluster closed; the trajectories finished
     before it are whole and right, the one being written and those not started are not there, nothing partial."""
@@ -310,6 +318,7 @@ def test_ctrl_c_stops_the_run_and_leaves_no_partial_file(walk40, tmp_path):
         assert (out / n).read_text() == (tmp_path / "serial.tum").read_text()
 
 
+@pytest.mark.slow
 def test_experiments_whose_runs_are_tasks_give_the_same_figures_on_two_workers():
     """Every experiment with repeated runs sends them to workers (coded-weights has one image and nothing to
     repeat); a sample of them, on one LocalCluster of two workers, gives the same result as in this process, each
@@ -340,6 +349,7 @@ def test_experiments_whose_runs_are_tasks_give_the_same_figures_on_two_workers()
         assert two[name].text == one[name].text, name
 
 
+@pytest.mark.slow
 def test_rig_frames_run_as_tasks_give_the_same_records_and_csv_is_csv(tmp_path, capsys):
     """``locate --rig`` on the execution layer: frames in chunks on two workers (the bytes shipped) give the same
     records as in this process, in order; a corrupt image is named in its frame's ``unreadable``. ``--format csv``

@@ -176,6 +176,7 @@ def _evidence(frames, site, cam, full_every=15):
     return [evidence_from_result(t.result, cam, t.index, t.detection != "tracked") for t in tracked]
 
 
+@pytest.mark.slow
 def test_a_rendered_run_finds_what_changed(changed_run):
     site, cam, changes, frames = changed_run
     health = check_map(_evidence(frames, site, cam), site, cam)
@@ -252,12 +253,13 @@ def run_files(changed_run, tmp_path_factory):
     import io
 
     common = ["--map", str(tmp / "site.yaml"), "--camera", str(tmp / "cam.yaml")]
+    argv = ["track", str(tmp / "frames"), *common, "--out", str(tmp / "run.jsonl"), "--map-health",
+            str(tmp / "live.json"), "--quiet"]
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
-        code = main(["track", str(tmp / "frames"), *common, "--out", str(tmp / "run.jsonl"), "--map-health",
-                     str(tmp / "live.json"), "--quiet"])
-    assert code == 0
+        assert main(argv) == 0
     (tmp / "track.err").write_text(err.getvalue())
+    (tmp / "track.argv").write_text("\n".join(argv))
     return tmp
 
 
@@ -265,7 +267,9 @@ def test_track_map_health_and_map_check_of_its_records_agree(changed_run, run_fi
     site, cam, changes, _ = changed_run
     t = run_files
     common = ["--map", str(t / "site.yaml"), "--camera", str(t / "cam.yaml")]
-    assert "map check: 150 frames" in (t / "track.err").read_text()  # track --map-health, run by run_files
+    # the records and live.json come from one `track --map-health` run (made by run_files for every test here)
+    assert "--map-health" in (t / "track.argv").read_text().split("\n")
+    assert "map check: 150 frames" in (t / "track.err").read_text()
     live = json.loads((t / "live.json").read_text())
     assert main(["map", "check", str(t / "run.jsonl"), *common, "--report", str(t / "later.json"),
                  "--out", str(t / "updated.yaml"), "--plot", str(t / "plan.png"), "--quiet"]) == 0
@@ -358,6 +362,7 @@ def test_records_posed_against_another_map_are_refused_not_called_missing(run_fi
     assert "poses were computed with" in err and "apriltag_36h11" in err and "missing" not in err
 
 
+@pytest.mark.slow
 def test_map_check_all_full_every_and_topic_change_what_they_should(changed_run, run_files, tmp_path, capsys):
     """``--all`` lists the ok markers too; ``--full-every 15`` tracks between keyframes (a marker the map does not
     hold is then found on keyframes only); ``--topic`` picks a bag's image topic (a bag's CameraInfo is the

@@ -228,6 +228,7 @@ def test_adaptive_error_scale_widens_under_occlusion(small_world):
         ProposalConfig(start="prior")
 
 
+@pytest.mark.slow
 def test_sensor_resetting_recovers_a_kidnapped_robot_faster(small_world):
     """Carried to another aisle mid-tour: augmented MCL's resetting recovers sooner than grounded samples alone."""
     plan, _, graph, _ = small_world
@@ -458,6 +459,7 @@ def test_cli_bad_tour_and_odometry(tmp_path, capsys):
     assert "argument --jobs: must be from 1 to 4096, got 0" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_illumination_control_keeps_features_stable():
     from indoorpose.experiments.illumination_experiment import run_illumination
     from indoorpose.imaging.illumination import rgb_to_yuv

@@ -110,6 +110,7 @@ def frames_dir(tmp_path_factory):
     return d, _frames(d, 12)
 
 
+@pytest.mark.slow
 def test_two_runs_writing_the_same_output_each_land_whole(frames_dir, tmp_path):
     d, folder = frames_dir
     out = tmp_path / "s.tum"
@@ -303,6 +304,7 @@ def test_a_full_disk_is_named_and_leaves_the_previous_file(frames_dir, tmp_path)
     assert out.read_text() == "previous complete run\n"
 
 
+@pytest.mark.slow
 def test_locate_prints_each_row_as_it_is_located(long_frames_dir, tmp_path):
     d, folder = long_frames_dir
     cmd = [sys.executable, "-m", "indoorpose.cli.main", "locate", str(folder), "--map", str(d / "site.yaml"),

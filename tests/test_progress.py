@@ -2,6 +2,8 @@
 
 import io
 
+import pytest
+
 from indoorpose.cli import _progress
 
 
@@ -68,6 +70,7 @@ def test_track_quiet_prints_no_progress_lines(tmp_path, capsys, monkeypatch):
     assert " % (" not in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_experiment_progress_and_quiet(tmp_path, capsys, monkeypatch):
     """Experiments report each repetition (done/total, time left), then their tasks; --quiet: nothing."""
     from indoorpose.cli.main import main

@@ -52,6 +52,7 @@ def test_top_level_export():
     noise=st.sampled_from([0.0, 0.01, 0.3, 2.0]),
     weighted=st.booleans(),
 )
+@pytest.mark.slow
 def test_srls_is_the_global_minimum(seed, d, extra, flat, noise, weighted):
     """No start of a local optimizer finds a lower SRLS cost, also for nearly flat anchor sets."""
     rng = np.random.default_rng(seed)

@@ -73,6 +73,7 @@ _STATE: dict[str, str] = {}
 
 
 @pytest.mark.parametrize("block", _BLOCKS, ids=[f"line{b.line}" for b in _BLOCKS])
+@pytest.mark.slow
 def test_readme_block_runs_as_written(block, workdir):
     if block.skip:
         pytest.skip(block.skip)

@@ -213,6 +213,7 @@ def walk(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow
 def test_track_bag_frames_follow_rep_105(walk, tmp_path):
     from rosbags.highlevel import AnyReader
 
@@ -239,6 +240,7 @@ def test_track_bag_frames_follow_rep_105(walk, tmp_path):
     assert "/tf" not in none and none["/tf_static"] == {("base_link", "camera_optical_frame")}
 
 
+@pytest.mark.slow
 def test_play_node_subscriber_end_to_end(walk, tmp_path):
     from indoorpose.dds.bus import Bus
     from indoorpose.trajectories import read_tum
@@ -400,6 +402,7 @@ def _final_counts(err: str) -> dict:
 
 
 @pytest.mark.parametrize("case", ["burst at 60 fps", "camera stops and restarts"])
+@pytest.mark.slow
 def test_node_faults_newest_first_and_restart(walk, case):
     from indoorpose.dds.bus import Bus
 

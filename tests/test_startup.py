@@ -78,6 +78,7 @@ def test_startup_rules():
     assert startup_pose(None, np.array([np.nan, 1.0]), 0.0).source == "global"
 
 
+@pytest.mark.slow
 def test_startup_schemes_see_the_same_scans(monkeypatch):
     """Paired comparison: the three schemes on the moved robot's path get the same scans, in the same order."""
     from indoorpose.experiments import startup_experiment as se

@@ -103,6 +103,7 @@ def test_ruff_finds_nothing():
     assert done.returncode == 0, done.stdout[-3000:]
 
 
+@pytest.mark.slow
 def test_the_public_api_type_checks_and_a_wrong_use_does_not(tmp_path):
     """mypy on tests/typing/public_api.py passes; the same uses with a wrong keyword and a wrong type fail."""
     pytest.importorskip("mypy")

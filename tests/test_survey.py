@@ -66,6 +66,7 @@ def test_noise_free_photos_give_the_map_exactly(room):
     assert res.bundle.sigma0 < 1e-3
 
 
+@pytest.mark.slow
 def test_noisy_photos_within_the_predicted_sigma(room):
     site, control = room
     dets = project_detections(site, CAM, _poses(), np.random.default_rng(2), noise_px=0.5)
@@ -102,6 +103,7 @@ def test_noisy_photos_within_the_predicted_sigma(room):
     assert {m.key for m in site_out} == seen
 
 
+@pytest.mark.slow
 def test_fixed_controls_stay_exact_and_weighted_ones_move_little(room):
     site, control = room
     dets = project_detections(site, CAM, _poses(), np.random.default_rng(3), noise_px=0.5)
@@ -119,6 +121,7 @@ def test_fixed_controls_stay_exact_and_weighted_ones_move_little(room):
             assert np.linalg.norm(m.center - control.get(*m.key).center) < 0.003
 
 
+@pytest.mark.slow
 def test_refine_intrinsics(room):
     site, control = room
     dets = project_detections(site, CAM, _poses(), np.random.default_rng(4), noise_px=0.3)
@@ -134,6 +137,7 @@ def test_refine_intrinsics(room):
     assert np.sqrt(np.mean(e_ref ** 2)) < 0.5 * np.sqrt(np.mean(e_plain ** 2))
 
 
+@pytest.mark.slow
 def test_disconnected_markers_are_left_out_and_named(room):
     from indoorpose.markers.apriltag import Detection
 
@@ -215,6 +219,7 @@ def _rendered_photos(site, folder: Path, noise_std: float, seed: int) -> tuple[P
     return folder, cam
 
 
+@pytest.mark.slow
 def test_cli_survey_rendered_photos(room, tmp_path, capsys, figures):
     site, control = room
     photos, cam = _rendered_photos(site, tmp_path / "photos", 1.5, 7)
@@ -276,6 +281,7 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys, figures):
     assert "apriltag_36h11:586" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_survey_template_and_intrinsics(room, tmp_path, capsys, monkeypatch):
     """``--markers``: the template's sizes and only its markers; ``--family`` adds a family to detect;
     ``--refine-intrinsics --camera-out``: the refined camera written; ``--quiet``: no progress or stage lines."""
@@ -316,6 +322,7 @@ def test_face_on_square_at_the_principal_point():
     assert min(np.linalg.norm(Rc - R) + np.linalg.norm(tc - t) for Rc, tc in cands) < 1e-5
 
 
+@pytest.mark.slow
 def test_corner_photos_tie_the_weakly_linked_wall_of_bc129():
     """Planned around the markers, every corner photo sees the nearest markers of both its walls, and the
     wall x = 7.355 (5 tags, 2.5 m from any other) is linked to the rest (nothing left out), within 5 mm."""
@@ -369,6 +376,7 @@ def _coded_detections(targets, poses, rng, noise_px):
     return out
 
 
+@pytest.mark.slow
 def test_coded_target_centres_are_surveyed_with_the_markers(room):
     """Coded targets (centres only) join the adjustment as points: within 3 predicted sigma of the truth,
     written to the site map as coded24; one seen in a single photo is left out with the reason."""

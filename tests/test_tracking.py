@@ -48,6 +48,7 @@ def _run(tracker, images, stamps):
     return [tracker.step(img, t, str(k)) for k, (img, t) in enumerate(zip(images, stamps))]
 
 
+@pytest.mark.slow
 def test_tracking_finds_what_full_frame_detection_finds(walk):
     site, cam, frames = walk
     loc = Localizer(site, cam)
@@ -267,6 +268,7 @@ def test_track_realtime_reports_drops(walk, tmp_path, capsys):
     assert n + dropped == 30 and n > 0
 
 
+@pytest.mark.slow
 def test_the_readme_walk_commands_run_as_written(tmp_path, monkeypatch, capsys):
     from indoorpose.trajectories import read_tum
 

@@ -125,7 +125,7 @@ def run(args) -> int:
     if used:
         raise ValueError(f"{', '.join(used)} spread windows or sources over workers: give --window S, or several "
                          "sources with --out-dir")
-    args.source = args.source[0]
+    (source_path,) = args.source
     site = SiteMap.load(args.map)
     frames = robot_frames(args)
     config = track_config(args)
@@ -134,7 +134,7 @@ def run(args) -> int:
     out_format = format_for(args.out, args.out_format) if args.out else None  # a bad suffix before the work
     if args.bag_images and out_format != "bag":
         raise ValueError("--bag-images needs a bag --out (.mcap, .db3, .bag, or --out-format bag)")
-    opened = open_source(args.source, args.topic, args.fps, max_pixels(args))
+    opened = open_source(source_path, args.topic, args.fps, max_pixels(args))
     camera = _camera(args, opened)
     localizer = Localizer(site, camera, locate_config(args))
     header_frame = getattr(opened, "frame_id", "")  # the images' own frame (a bag's header.frame_id)
@@ -175,7 +175,7 @@ def _map_health(args, site, camera):
         raise ValueError(f"--map-health with --method {args.method}: the map check needs the resection's poses and "
                          "their covariances (--method resection, the default)")
     check_outputs({"--map-health": args.map_health, "--out": args.out, "--foxglove-mcap": args.foxglove_mcap},
-                  inputs=[f for f in (args.map, args.camera, args.source) if f])
+                  inputs=[f for f in (args.map, args.camera, *args.source) if f])
     return MapHealthSink(site, camera, args.map_health, say=lambda h: print(health_table(h), file=sys.stderr))
 
 
@@ -206,7 +206,7 @@ def _views(args, site, camera, frames, opened, header_frame):
 
         if args.foxglove_mcap:
             check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out},
-                          inputs=[f for f in (args.map, args.camera, args.source) if f])
+                          inputs=[f for f in (args.map, args.camera, *args.source) if f])
         host = args.foxglove_host or "127.0.0.1"
         fox = FoxgloveView(site, camera, port=(FOXGLOVE_PORT if args.port is None else args.port) if args.foxglove else None,
                            host=host, mcap=args.foxglove_mcap, frames=frames, tf_mode=args.tf or "map-base",
@@ -227,8 +227,7 @@ def _writer(args, out_format, site, camera, frames, header_frame):
     from indoorpose.cli._common import check_outputs
     from indoorpose.track import JsonLinesOut, TrajectoryWriter
 
-    source_file = args.source if Path(args.source).is_file() else None
-    inputs = [f for f in (args.map, args.camera, source_file) if f]
+    inputs = [f for f in (args.map, args.camera, *(s for s in args.source if Path(s).is_file())) if f]
     if out_format == "bag":
         from indoorpose.pose_bag import PoseBagWriter
 

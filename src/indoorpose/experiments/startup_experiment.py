@@ -61,6 +61,26 @@ def _start_run(grid, cfg: LidarMCLConfig, rng_seed, decision: StartupDecision, p
             "metres_driven": None if f is None else max(0.0, (f - STAND) * 0.1)}
 
 
+def _decision(scheme: str, schemes: tuple[str, ...], doc: PoseRecordDoc, uwb) -> StartupDecision:
+    """The start a scheme takes: the seed's rule (document and UWB; also when the robot was not moved), AMCL's
+    plain (0, 0, 0), or a global start."""
+    if scheme in (schemes[0], schemes[3]):
+        return startup_pose(doc, uwb, now=60.0)
+    if scheme == schemes[1]:
+        return StartupDecision("plain", np.zeros(3), SEED_COV, "AMCL default")
+    return StartupDecision("global", None, None, "global")
+
+
+def _scheme_row(scheme: str, runs: list[dict]) -> dict:
+    """A scheme's row: runs, correct ones (and while standing), median error after standing, metres driven."""
+    ok = [x for x in runs if x["fix_scan"] is not None]
+    standing = [x for x in ok if x["fix_scan"] < STAND]
+    m = [x["metres_driven"] for x in ok]
+    return {"scheme": scheme, "runs": len(runs), "correct": len(ok), "correct_while_standing": len(standing),
+            "median_error_after_standing_m": float(np.median([x["error_after_standing_m"] for x in runs])),
+            "median_m_driven": float(np.median(m)) if m else None, "max_m_driven": float(max(m)) if m else None}
+
+
 def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None,
                 execution: ExecutionConfig | None = None) -> ExperimentResult:
     """Seed 004's start-up scheme vs AMCL's plain start vs global localization.
@@ -91,29 +111,18 @@ def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None 
                          [lidar.scan(grid, path[0], rng) for _ in range(STAND)],
                          [lidar.scan(grid, path[k], rng) for k in range(1, len(path))])
         for s in schemes:
-            path, opath = (truth, odo) if s != schemes[3] else (before, before_odo)
-            uwb, standing_scans, driving_scans = seen["moved" if s != schemes[3] else "not moved"]
-            if s == schemes[0] or s == schemes[3]:
-                decision = startup_pose(doc, uwb, now=60.0)
-            elif s == schemes[1]:
-                decision = StartupDecision("plain", np.zeros(3), SEED_COV, "AMCL default")
-            else:
-                decision = StartupDecision("global", None, None, "global")
-            tasks.append((grid, cfg, [seed, r, 5], decision, path, opath, standing_scans, driving_scans))
+            moved = s != schemes[3]
+            path, opath = (truth, odo) if moved else (before, before_odo)
+            uwb, standing_scans, driving_scans = seen["moved" if moved else "not moved"]
+            tasks.append((grid, cfg, [seed, r, 5], _decision(s, schemes, doc, uwb), path, opath, standing_scans,
+                          driving_scans))
     for k, run in enumerate(parallel_map(_start_run, tasks, execution, tick)):
         res[schemes[k % len(schemes)]].append(run)
-    rows, cells = [], []
-    for s in schemes:
-        lst = res[s]
-        ok = [x for x in lst if x["fix_scan"] is not None]
-        standing = [x for x in ok if x["fix_scan"] < STAND]
-        m = [x["metres_driven"] for x in ok]
-        row = {"scheme": s, "runs": len(lst), "correct": len(ok), "correct_while_standing": len(standing),
-               "median_error_after_standing_m": float(np.median([x["error_after_standing_m"] for x in lst])),
-               "median_m_driven": float(np.median(m)) if m else None, "max_m_driven": float(max(m)) if m else None}
-        rows.append(row)
-        cells.append([s, len(lst), len(ok), len(standing), f"{row['median_error_after_standing_m']:.2f}",
-                      "-" if not m else f"{row['median_m_driven']:.1f}", "-" if not m else f"{row['max_m_driven']:.1f}"])
+    rows = [_scheme_row(s, res[s]) for s in schemes]
+    cells = [[r["scheme"], r["runs"], r["correct"], r["correct_while_standing"],
+              f"{r['median_error_after_standing_m']:.2f}",
+              "-" if r["median_m_driven"] is None else f"{r['median_m_driven']:.1f}",
+              "-" if r["max_m_driven"] is None else f"{r['max_m_driven']:.1f}"] for r in rows]
     text = "\n".join([
         f"startup: robot pushed 5+ m while powered off, UWB fix (5 cm) at power-up, {STAND} scans standing, then a "
         f"corridor drive ({n_rep} runs, {cfg.max_particles} particles, office seed {seed}); correct = error under "

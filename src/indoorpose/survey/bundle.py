@@ -151,6 +151,22 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
     return _result(problem, sol, sqrt_w, sqrt_wp)
 
 
+def _intrinsics(camera: Camera) -> tuple[int, NDArray[np.float64]]:
+    """The number of distortion terms adjusted (the camera's, else 5) and the intrinsics vector
+    ``(fx, fy, cx, cy, k1, ...)`` they start from."""
+    n_dist = len(camera.dist) if camera.dist else 5
+    return n_dist, np.r_[camera.fx, camera.fy, camera.cx, camera.cy,
+                         list(camera.dist) + [0.0] * (n_dist - len(camera.dist))]
+
+
+def _control_priors(weighted: list, mi: dict, controls: dict, sizes: dict):
+    """The weighted controls' marker indices, surveyed rotations, centres (m) and half sizes (m)."""
+    return (np.array([mi[k] for k in weighted], int),
+            Rotation.from_matrix(np.array([controls[k][0] for k in weighted])) if weighted else None,
+            np.array([controls[k][1] for k in weighted]).reshape(-1, 3),
+            np.array([sizes[k] / 2 for k in weighted]))
+
+
 @dataclass
 class _Problem:
     """The adjustment's parameters and observations as index arrays, and its residual function.
@@ -195,25 +211,21 @@ class _Problem:
         mi = {k: i for i, k in enumerate(mk_ids)}
         fixed = np.array([cfg.control_sigma_m == 0 and k in controls for k in mk_ids])
         free_mk = np.flatnonzero(~fixed)
-        n_dist = len(camera.dist) if camera.dist else 5
-        intr0 = np.r_[camera.fx, camera.fy, camera.cx, camera.cy,
-                      list(camera.dist) + [0.0] * (n_dist - len(camera.dist))]
+        n_dist, intr0 = _intrinsics(camera)
         n_int = len(intr0) if cfg.refine_intrinsics else 0
         cam_p = np.array([np.r_[Rotation.from_matrix(cameras0[k][0]).as_rotvec(), -cameras0[k][0].T @ cameras0[k][1]]
                           for k in img_ids])
         mk_p = np.array([np.r_[Rotation.from_matrix(markers0[k][0]).as_rotvec(), markers0[k][1]] for k in mk_ids])
         x0 = np.r_[cam_p.ravel(), mk_p[free_mk].ravel(), pt0.ravel(), intr0 if n_int else []]
         weighted_ctrl = [k for k in mk_ids if k in controls and cfg.control_sigma_m > 0]
+        ctrl_idx, ctrl_rot, ctrl_c, ctrl_half = _control_priors(weighted_ctrl, mi, controls, sizes)
         return cls(
             camera=camera, cfg=cfg, img_ids=img_ids, mk_ids=mk_ids, pt_ids=pt_ids, free_mk=free_mk, mk_p=mk_p,
             intr0=intr0, n_dist=n_dist, n_int=n_int, x0=x0,
             obs_c=np.array([ci[o.image] for o in observations]), obs_m=np.array([mi[o.marker] for o in observations]),
             uv=np.array([o.corners for o in observations], float),  # (M, 4, 2)
             local=np.array([square_corners(sizes[o.marker]) for o in observations]),  # (M, 4, 3)
-            ctrl_idx=np.array([mi[k] for k in weighted_ctrl], int),
-            ctrl_rot=Rotation.from_matrix(np.array([controls[k][0] for k in weighted_ctrl])) if weighted_ctrl else None,
-            ctrl_c=np.array([controls[k][1] for k in weighted_ctrl]).reshape(-1, 3),
-            ctrl_half=np.array([sizes[k] / 2 for k in weighted_ctrl]),
+            ctrl_idx=ctrl_idx, ctrl_rot=ctrl_rot, ctrl_c=ctrl_c, ctrl_half=ctrl_half,
             pobs_c=np.array([ci[p.image] for p in points], int), pobs_p=np.array([pi[p.marker] for p in points], int),
             puv=np.array([p.uv for p in points], float).reshape(-1, 2),
         )

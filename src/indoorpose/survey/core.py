@@ -258,14 +258,7 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     """
     cfg = config or SurveyConfig()
     say = progress or (lambda line: None)
-    sizes = dict(sizes or {})
-    ctrl = {m.key: m for m in control}
-    for k, m in ctrl.items():
-        sizes[k] = m.size
-    coded_ctrl = sorted(k for k in ctrl if is_coded(k[0]))
-    if coded_ctrl:
-        raise ValueError("control marker(s) " + ", ".join(f"{f}:{i}" for f, i in coded_ctrl) + ": coded targets "
-                         "give a centre, no pose, and cannot place a camera; use square markers as controls")
+    ctrl, sizes = _controls(control, sizes)
     notes: list[str] = []
     images: dict[int, ImageReport] = {}
     obs, pts = _observations(detections, names, sizes, cfg, notes, images)
@@ -281,18 +274,7 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         + f"; chaining marker and camera poses from the {len(ctrl)} controls")
     chain_c, chain_m = initialize(obs, sizes, camera, known, sigma_px=cfg.bundle.sigma_px)  # chaining alone
     ba = _adjust_with_branches(obs, sizes, camera, known, names, cfg, say)
-    unlinked = sorted({p.marker for p in pts} - {p.marker for p in pts if p.image in keep_imgs})
-    for k in unlinked:
-        notes.append(f"{k[0]}:{k[1]}: seen only in images not linked to a control; left out")
-    pts = [p for p in pts if p.image in keep_imgs]
-    if pts:  # coded-target centres: triangulated from the adjusted cameras, then one adjustment with them
-        say(f"triangulating {len({p.marker for p in pts})} coded-target centres; adjusting again with them")
-        p0, failed = triangulate_points(pts, ba.cameras, camera)
-        for k, why in sorted(failed.items()):
-            notes.append(f"{k[0]}:{k[1]}: {why}; left out")
-        pts = [p for p in pts if p.marker in p0]
-        if pts:
-            ba = bundle_adjust(obs, sizes, camera, ba.cameras, ba.markers, known, cfg.bundle, pts, p0)
+    ba, pts = _with_coded_points(obs, pts, keep_imgs, ba, sizes, camera, known, cfg, notes, say)
     for j, (n, rms) in _rms_by([o.image for o in obs], ba.residuals_px,
                                [p.image for p in pts], ba.point_residuals_px).items():
         images[j] = ImageReport(names[j], n, rms, "used")
@@ -300,6 +282,40 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     order = sorted(images)
     cam_poses = {names[j]: ba.cameras[j] for j in sorted(ba.cameras)}
     return SurveyResult(markers, [images[j] for j in order], left_out, notes, ba, cam_poses)
+
+
+def _controls(control: SiteMap, sizes: dict | None) -> tuple[dict, dict]:
+    """The control markers by key, and the sizes with theirs; coded controls are refused (a centre places no
+    camera)."""
+    sizes = dict(sizes or {})
+    ctrl = {m.key: m for m in control}
+    for k, m in ctrl.items():
+        sizes[k] = m.size
+    coded_ctrl = sorted(k for k in ctrl if is_coded(k[0]))
+    if coded_ctrl:
+        raise ValueError("control marker(s) " + ", ".join(f"{f}:{i}" for f, i in coded_ctrl) + ": coded targets "
+                         "give a centre, no pose, and cannot place a camera; use square markers as controls")
+    return ctrl, sizes
+
+
+def _with_coded_points(obs, pts, keep_imgs, ba: BundleResult, sizes, camera, known, cfg: SurveyConfig,
+                       notes: list[str], say):
+    """The coded-target centres of the linked images, triangulated from the adjusted cameras, and one adjustment
+    with them: ``(adjustment, the points kept)``; the ones left out are named in ``notes``."""
+    unlinked = sorted({p.marker for p in pts} - {p.marker for p in pts if p.image in keep_imgs})
+    for k in unlinked:
+        notes.append(f"{k[0]}:{k[1]}: seen only in images not linked to a control; left out")
+    pts = [p for p in pts if p.image in keep_imgs]
+    if not pts:
+        return ba, pts
+    say(f"triangulating {len({p.marker for p in pts})} coded-target centres; adjusting again with them")
+    p0, failed = triangulate_points(pts, ba.cameras, camera)
+    for k, why in sorted(failed.items()):
+        notes.append(f"{k[0]}:{k[1]}: {why}; left out")
+    pts = [p for p in pts if p.marker in p0]
+    if pts:
+        ba = bundle_adjust(obs, sizes, camera, ba.cameras, ba.markers, known, cfg.bundle, pts, p0)
+    return ba, pts
 
 
 def _observations(detections, names, sizes, cfg: SurveyConfig, notes: list[str], images: dict):

@@ -155,50 +155,75 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
     markers : dict key -> (R, c)
         ``X_w = R X_m + c``; the controls included.
     """
-    by_image: dict[int, list[Observation]] = {}
-    by_marker: dict[MarkerKey, list[Observation]] = {}
-    for o in observations:
-        by_image.setdefault(o.image, []).append(o)
-        by_marker.setdefault(o.marker, []).append(o)
-    cand, decisive = {}, {}
-    for o in observations:
-        poses, errs = ippe_candidates(o.corners, sizes[o.marker], camera, with_errors=True)
-        cand[(o.image, o.marker)] = poses
-        # how much worse the other solution fits, against the noise: large = the two-fold ambiguity is settled
-        # by this view alone (two sub-noise fits settle nothing, whatever their ratio)
-        decisive[(o.image, o.marker)] = errs[1] / max(errs[0], sigma_px) if len(errs) > 1 else np.inf
-    local = {k: square_corners(s) for k, s in sizes.items()}
-    markers: dict[MarkerKey, Pose] = dict(known)
-    cameras: dict[int, Pose] = {}
-    next_adjust = 4
+    chain = _Chaining(observations, sizes, camera, known, decisive_ratio, sigma_px, flips)
+    cameras, markers = chain.run(adjust, adjust_growth)
+    if forced_out is not None:
+        forced_out.extend(chain.forced)
+    return cameras, markers
 
+
+class _Chaining:
+    """The state of :func:`initialize`: the observations by image and by marker, each view's IPPE candidates and how
+    decisive it is, and what is placed so far.
+
+    Greedy, most constrained first (as incremental structure from motion). A camera is placed with confidence when
+    it sees two placed markers, or one in a decisive view (its IPPE ambiguity settled by the view itself), or shares a
+    not yet placed marker with placed cameras; a marker once two placed cameras see it. Otherwise a marker from one
+    camera's decisive view; only when nothing else can move on, an ambiguous camera or view (the best guess).
+    """
+
+    def __init__(self, observations, sizes, camera: Camera, known, decisive_ratio: float, sigma_px: float,
+                 flips: frozenset[int]) -> None:
+        self.observations = observations
+        self.camera = camera
+        self.known = known
+        self.decisive_ratio = decisive_ratio
+        self.flips = flips
+        self.by_image: dict[int, list[Observation]] = {}
+        self.by_marker: dict[MarkerKey, list[Observation]] = {}
+        for o in observations:
+            self.by_image.setdefault(o.image, []).append(o)
+            self.by_marker.setdefault(o.marker, []).append(o)
+        self.cand, self.decisive = {}, {}
+        for o in observations:
+            poses, errs = ippe_candidates(o.corners, sizes[o.marker], camera, with_errors=True)
+            self.cand[(o.image, o.marker)] = poses
+            # how much worse the other solution fits, against the noise: large = the two-fold ambiguity is settled
+            # by this view alone (two sub-noise fits settle nothing, whatever their ratio)
+            self.decisive[(o.image, o.marker)] = errs[1] / max(errs[0], sigma_px) if len(errs) > 1 else np.inf
+        self.local = {k: square_corners(s) for k, s in sizes.items()}
+        self.markers: dict[MarkerKey, Pose] = dict(known)
+        self.cameras: dict[int, Pose] = {}
+        self.forced: list[int] = []  # cameras placed on an ambiguous view (the best guess), in order
+
+    @staticmethod
     def apparent(o: Observation) -> float:
         """Side of the marker in the image, pixels: the larger, the better its single-view pose."""
         return float(np.mean(np.linalg.norm(np.roll(o.corners, -1, axis=0) - o.corners, axis=1)))
 
-    def marker_candidates(key: MarkerKey, among: set[int] | None = None) -> list[Pose]:
+    def marker_candidates(self, key: MarkerKey, among: set[int] | None = None) -> list[Pose]:
         """The marker's pose from every IPPE candidate of every placed camera (in ``among``) that sees it."""
         out = []
-        for p in by_marker[key]:
-            if p.image in cameras and (among is None or p.image in among):
-                Rcp, tcp = cameras[p.image]
-                for Rmc, tmc in cand[(p.image, key)]:
+        for p in self.by_marker[key]:
+            if p.image in self.cameras and (among is None or p.image in among):
+                Rcp, tcp = self.cameras[p.image]
+                for Rmc, tmc in self.cand[(p.image, key)]:
                     # X_w = R_c^T (R_mc X_m + t_mc - t_c)
                     out.append((Rcp.T @ Rmc, Rcp.T @ (tmc - tcp)))
         return out
 
-    forced: list[int] = []  # cameras placed on an ambiguous view (the best guess), in order
-
-    def place_camera(img: int, sure: bool = True) -> None:
-        placed = [o for o in by_image[img] if o.marker in markers]
+    def _camera_candidates(self, img: int, placed: list[Observation]) -> list:
+        """Every candidate pose of camera ``img`` from its placed markers, scored by the reprojection error over
+        them and over the markers it shares with placed cameras (each by its best candidate): best first."""
+        camera, markers, local = self.camera, self.markers, self.local
         # markers this camera shares with placed cameras that are not placed yet: they judge the candidates
-        # too (each by its best candidate from those cameras), which settles a camera seen to one marker only
-        tentative = [(o, marker_candidates(o.marker)) for o in by_image[img]
-                     if o.marker not in markers and any(p.image in cameras for p in by_marker[o.marker])]
+        # too, which settles a camera seen to one marker only
+        tentative = [(o, self.marker_candidates(o.marker)) for o in self.by_image[img]
+                     if o.marker not in markers and any(p.image in self.cameras for p in self.by_marker[o.marker])]
         scored = []
         for o in placed:
             Rm, cm = markers[o.marker]
-            for Rmc, tmc in cand[(img, o.marker)]:
+            for Rmc, tmc in self.cand[(img, o.marker)]:
                 # X_c = R_mc R_m^T (X_w - c_m) + t_mc
                 Rc = Rmc @ Rm.T
                 tc = tmc - Rc @ cm
@@ -207,80 +232,88 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
                          for q, cs in tentative)
                 scored.append((e, len(scored), (Rc, tc)))
         scored.sort(key=lambda x: x[:2])
+        return scored
+
+    def place_camera(self, img: int, sure: bool = True) -> None:
+        placed = [o for o in self.by_image[img] if o.marker in self.markers]
+        scored = self._camera_candidates(img, placed)
         pick = 0
         if not sure:
-            forced.append(img)
-            if len(forced) - 1 in flips and len(scored) > 1:
+            self.forced.append(img)
+            if len(self.forced) - 1 in self.flips and len(scored) > 1:
                 # the other branch: the candidate whose rotation differs most from the best guess
                 R0 = scored[0][2][0]
                 pick = max(range(1, len(scored)), key=lambda k: np.linalg.norm(scored[k][2][0] - R0))
         Rc, tc = scored[pick][2]
         if len(placed) > 1:
-            Rc, tc = _refine_camera(camera, placed, markers, local, (Rc, tc),
-                                    max(4.0, 0.05 * np.median([apparent(p) for p in placed])))
-        cameras[img] = (Rc, tc)
+            Rc, tc = _refine_camera(self.camera, placed, self.markers, self.local, (Rc, tc),
+                                    max(4.0, 0.05 * np.median([self.apparent(p) for p in placed])))
+        self.cameras[img] = (Rc, tc)
 
-    def place_marker(key: MarkerKey) -> None:
-        # from every IPPE candidate of every placed camera that sees it, the most consistent over all of them,
-        # refined on all of them
-        seen = [p for p in by_marker[key] if p.image in cameras]
-        sure_seen = [p for p in seen if p.image not in forced]
+    def place_marker(self, key: MarkerKey) -> None:
+        """From every IPPE candidate of every placed camera that sees it, the most consistent over all of them,
+        refined on all of them."""
+        camera, cameras, local = self.camera, self.cameras, self.local
+        seen = [p for p in self.by_marker[key] if p.image in cameras]
+        sure_seen = [p for p in seen if p.image not in self.forced]
         if len(sure_seen) >= 2:  # a camera placed on a guess does not move a marker that sure ones fix
             seen = sure_seen
-        best, best_e = markers.get(key), np.inf
+        best, best_e = self.markers.get(key), np.inf
         if best is not None:
             best_e = sum(_reproj_sq(camera, *cameras[q.image], *best, local[key], q.corners) for q in seen)
-        for Rm, cm in marker_candidates(key, {p.image for p in seen}):
+        for Rm, cm in self.marker_candidates(key, {p.image for p in seen}):
             e = sum(_reproj_sq(camera, *cameras[q.image], Rm, cm, local[key], q.corners) for q in seen)
             if e < best_e:
                 best, best_e = (Rm, cm), e
-        markers[key] = _refine_marker(camera, cameras, seen, local[key], best) if len(seen) > 1 else best
+        self.markers[key] = _refine_marker(camera, cameras, seen, local[key], best) if len(seen) > 1 else best
 
-    # Greedy, most constrained first (as incremental structure from motion). A camera is placed with
-    # confidence when it sees two placed markers, or one in a decisive view (its IPPE ambiguity settled by
-    # the view itself), or shares a not yet placed marker with placed cameras; a marker once two placed
-    # cameras see it. Otherwise a marker from one camera's decisive view; only when nothing else can move on,
-    # an ambiguous camera or view (the best guess).
-    def shared(img: int) -> bool:
-        return any(o.marker not in markers and any(p.image in cameras for p in by_marker[o.marker])
-                   for o in by_image[img])
+    def shared(self, img: int) -> bool:
+        return any(o.marker not in self.markers and any(p.image in self.cameras for p in self.by_marker[o.marker])
+                   for o in self.by_image[img])
 
-    while True:
+    def _ready(self) -> list:
+        """The cameras that could be placed now: ``(sure, leads on, placed markers seen, decisiveness, image)``."""
         ready = []
-        for img, obs in by_image.items():
-            if img in cameras:
+        for img, obs in self.by_image.items():
+            if img in self.cameras:
                 continue
-            placed = [o for o in obs if o.marker in markers]
+            placed = [o for o in obs if o.marker in self.markers]
             if placed:
-                d = max(decisive[(img, o.marker)] for o in placed)
-                sure = len(placed) >= 2 or d >= decisive_ratio or shared(img)
+                d = max(self.decisive[(img, o.marker)] for o in placed)
+                sure = len(placed) >= 2 or d >= self.decisive_ratio or self.shared(img)
                 # a guess is only worth making where it leads on: a camera that sees no unplaced marker
                 # (a leaf) waits until everything else is placed
-                leads = any(o.marker not in markers for o in obs)
+                leads = any(o.marker not in self.markers for o in obs)
                 ready.append((sure, sure or leads, len(placed), d, img))
-        single = [o for o in observations if o.image in cameras and o.marker not in markers]
-        best_single = max(single, key=lambda o: (decisive[(o.image, o.marker)], apparent(o))) if single else None
-        if ready and (max(ready)[0] or best_single is None
-                      or decisive[(best_single.image, best_single.marker)] < decisive_ratio):
-            sure, _, _, _, img = max(ready)
-            place_camera(img, sure)
-            for o in by_image[img]:
-                if o.marker not in known and sum(p.image in cameras for p in by_marker[o.marker]) >= 2:
-                    place_marker(o.marker)
-            if adjust is not None and len(cameras) >= next_adjust:
-                # the cameras placed on a guess stay out (leaves: the final adjustment settles them)
-                sure_cams = {j: v for j, v in cameras.items() if j not in forced}
-                adj_c, markers = adjust(sure_cams, markers)
-                cameras = {**cameras, **adj_c}
-                next_adjust = int(np.ceil(len(cameras) * adjust_growth)) + 1
-            continue
-        if best_single is None:
-            break
-        place_marker(best_single.marker)
-    if forced_out is not None:
-        forced_out.extend(forced)
-    return cameras, markers
+        return ready
 
+    def run(self, adjust, adjust_growth: float):
+        """Place everything reachable; ``adjust`` (or None) runs as the placed cameras grow by ``adjust_growth``."""
+        next_adjust = 4
+        while True:
+            ready = self._ready()
+            single = [o for o in self.observations if o.image in self.cameras and o.marker not in self.markers]
+            best_single = max(single, key=lambda o: (self.decisive[(o.image, o.marker)], self.apparent(o))) \
+                if single else None
+            if ready and (max(ready)[0] or best_single is None
+                          or self.decisive[(best_single.image, best_single.marker)] < self.decisive_ratio):
+                sure, _, _, _, img = max(ready)
+                self.place_camera(img, sure)
+                for o in self.by_image[img]:
+                    if o.marker not in self.known and sum(p.image in self.cameras
+                                                          for p in self.by_marker[o.marker]) >= 2:
+                        self.place_marker(o.marker)
+                if adjust is not None and len(self.cameras) >= next_adjust:
+                    # the cameras placed on a guess stay out (leaves: the final adjustment settles them)
+                    sure_cams = {j: v for j, v in self.cameras.items() if j not in self.forced}
+                    adj_c, self.markers = adjust(sure_cams, self.markers)
+                    self.cameras = {**self.cameras, **adj_c}
+                    next_adjust = int(np.ceil(len(self.cameras) * adjust_growth)) + 1
+                continue
+            if best_single is None:
+                break
+            self.place_marker(best_single.marker)
+        return self.cameras, self.markers
 
 
 def triangulate_points(points: list[PointObservation], cameras: dict[int, Pose], camera: Camera,
