@@ -252,6 +252,10 @@ def calibrate_views(views: Sequence[PatternView], image_size: tuple[int, int],
                          f"{config.min_views} (seed 002 recommends 10 or more, from varied angles)")
     data = [_check_view(v) for v in views]
     used, reasons = _distinct_views(views, data, config)
+    if used.sum() < config.min_views:
+        raise ValueError(f"{int(used.sum())} distinct view(s) among {len(views)} images with the pattern found "
+                         f"({len(views) - int(used.sum())} near-duplicates); calibration needs at least "
+                         f"{config.min_views} from varied angles - move the pattern between the photos")
     rms_view = np.full(len(views), np.nan)
     distinct = used.copy()
     for _ in range(config.max_rounds + 1):
