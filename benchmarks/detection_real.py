@@ -111,8 +111,10 @@ def main() -> int:
     candidates = [
         ("apriltag3 library settings, decimate 1 (was the default)", build(_library())),
         ("apriltag3 library settings, decimate 2", build(_library(quad_decimate=2.0))),
-        ("apriltag3 decimate 2 + edge fit at full resolution", build(_library(quad_decimate=2.0, corner_refinement="edge"))),
-        ("apriltag3 decimate 2 + cornerSubPix at full resolution", build(_library(quad_decimate=2.0, corner_refinement="subpix"))),
+        ("apriltag3 decimate 2 + edge fit at full "
+         "resolution", build(_library(quad_decimate=2.0, corner_refinement="edge"))),
+        ("apriltag3 decimate 2 + cornerSubPix at full "
+         "resolution", build(_library(quad_decimate=2.0, corner_refinement="subpix"))),
         ("apriltag3 library settings, quad_sigma 0.8", build(_library(quad_sigma=0.8))),
         ("apriltag3 library settings, nthreads 2", build(_library(nthreads=2))),
         ("apriltag3 library settings, refine_edges on", build(_library(refine_edges=True))),

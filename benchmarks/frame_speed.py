@@ -54,7 +54,8 @@ def _single_frames(n_frames: int):
     rows, out = [], {}
     for name, det in [("apriltag3 library settings, decimate 1", _library_at3()),
                       ("apriltag3 library settings, decimate 2", _library_at3(quad_decimate=2.0)),
-                      ("opencv aruco, CORNER_REFINE_SUBPIX", DetectorConfig(backend="opencv", corner_refinement="subpix")),
+                      ("opencv aruco, "
+                       "CORNER_REFINE_SUBPIX", DetectorConfig(backend="opencv", corner_refinement="subpix")),
                       ("indoorpose default", DetectorConfig())]:
         loc = Localizer(site, cam, LocateConfig(detector=det))
         loc.locate(frames[0].image)  # compile before timing

@@ -68,7 +68,8 @@ def main() -> int:
     loop_ms = (time.perf_counter() - t0) / len(sub) * len(P) * 1000
     rows = [["likelihood field, 5000 x 360 (vectorized)", f"{like_ms:.1f}", ""],
             ["full update (likelihood + KLD resampling)", f"{upd_ms:.1f}", ""],
-            ["per-particle loop (likelihood only, scaled from 50)", f"{loop_ms:.0f}", f"{loop_ms / like_ms:.0f}x slower"]]
+            ["per-particle loop (likelihood only, scaled from "
+             "50)", f"{loop_ms:.0f}", f"{loop_ms / like_ms:.0f}x slower"]]
     print(f"LIDAR AMCL, {len(P)} particles x {lidar.n_beams} beams, {grid.shape[1]} x {grid.shape[0]} cells, "
           f"median of {args.updates}, one core")
     print(table(["what", "ms", "ratio"], rows))

@@ -1,6 +1,7 @@
 """Does the map check find what changed, and only that? Rendered 600-frame walks through BC129 and a second room
 (a 6 x 8.5 m lab it was never tuned on), each with 4 markers moved by 2, 4, 8 and 15 cm (the last also turned
-10 deg), 2 removed and 3 added, localized against a map with 2 mm of survey noise on each corner, tracked as ``track`` does.
+10 deg), 2 removed and 3 added, localized against a map with 2 mm of survey noise on each corner, tracked as ``track``
+does.
 
     python benchmarks/map_health.py [--seeds 20] [--lab-seeds 20] [--frames 600] [--second-walks 3] [--json OUT]
 

@@ -79,7 +79,8 @@ def main() -> int:
     feat_ms = float(np.median(tf)) * 1000
     base = results["vectorized (rotation table)"]
     rows = [[k, f"{v:.1f}", f"{6200 / v:.0f}", f"{v / base:.1f}x"] for k, v in results.items()]
-    print(f"One update, 6000 + 200 grounded samples, {N}-node graph, 16 sectors, median of the steps without a lock check ({args.steps} steps), one core")
+    print(f"One update, 6000 + 200 grounded samples, {N}-node graph, 16 sectors, median of the steps without a lock "
+          f"check ({args.steps} steps), one core")
     print(table(["method", "ms/update", "samples/ms", "vs table"], rows))
     print(f"target <= 10 ms: {'met' if base <= 10 else 'NOT met'} ({base:.1f} ms)")
     print(f"with the lock check every {MCLConfig().lock.every} steps (view vs every node at 16 headings, "

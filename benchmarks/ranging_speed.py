@@ -5,7 +5,8 @@
 local solver minimizes the same SRLS cost ``sum (|s - x|^2 - r^2)^2`` from the anchors' centroid
 (the straightforward thing to do); SRLS is the exact global solution, so its cost must never
 be higher. A second set has nearly flat anchors (tags at 1.6-1.9 m, the sensor below them) and the
-local solver starts anywhere in the room: it can end in the mirror minimum. Targets: ``srls`` <= 100 us per call (issue 18), ``classical_mds`` <= 100 us (issue 4).
+local solver starts anywhere in the room: it can end in the mirror minimum. Targets: ``srls`` <= 100 us per call (issue
+18), ``classical_mds`` <= 100 us (issue 4).
 
     python benchmarks/ranging_speed.py [--scenes 200] [--repeat 15] [--json OUT]
 """
@@ -93,9 +94,11 @@ def main() -> int:
     print()
     print(f"SRLS cost higher than the local solver's: {worse} of {len(scenes)} scenes "
           f"(local solver's excess cost: max {max(gain):.3g}, median {np.median(gain):.3g} m^4)")
-    print(f"nearly flat anchors, local solver started anywhere in the room ({n_flat} scenes): it ends in a worse minimum in {flat_worse_local}, "
+    print(f"nearly flat anchors, local solver started anywhere in the room ({n_flat} scenes): it ends in a worse "
+          f"minimum in {flat_worse_local}, "
           f"SRLS in {flat_worse_srls}")
-    print(f"position error: SRLS median {1000 * np.median(err_s):.1f} mm, local LS median {1000 * np.median(err_l):.1f} mm")
+    print(f"position error: SRLS median {1000 * np.median(err_s):.1f} mm, local LS median "
+          f"{1000 * np.median(err_l):.1f} mm")
     for m in ("srls", "classical_mds (EDM -> points)"):
         print(f"target {m} <= 100 us: {'met' if med[m] <= 100 else 'NOT met'} ({med[m]:.0f} us)")
     write_json(args.json, {"us_per_call": med, "srls_worse_than_local": int(worse), "scenes": len(scenes),

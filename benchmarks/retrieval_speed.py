@@ -93,7 +93,8 @@ def main() -> int:
         h_ms = _median_ms(lambda: hist.query(imgs[1]), 20)
         t_ms = _median_ms(lambda: tiny.query(imgs[1]), 20)
         rows += [[f"GIRC query over {n:,} (precomputed masks)", f"{girc:.2f}", ""],
-                 [f"  osr() per entry in a loop over {n:,} (scaled from 200)", f"{loop:.1f}", f"{loop / girc:.0f}x slower"],
+                 [f"  osr() per entry in a loop over {n:,} (scaled from "
+                  f"200)", f"{loop:.1f}", f"{loop / girc:.0f}x slower"],
                  [f"  grey histogram intersection over {n:,}", f"{h_ms:.2f}", f"{h_ms / girc:.2f}x"],
                  [f"  tiny image correlation over {n:,}", f"{t_ms:.2f}", f"{t_ms / girc:.2f}x"]]
         out["query_ms"][str(n)] = {"girc": girc, "osr_loop": loop, "histogram": h_ms, "tiny": t_ms}

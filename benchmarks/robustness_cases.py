@@ -422,7 +422,8 @@ def _(R, d):
     return refused(R.run(["locate", "frames/00000.png", "--map", "site.yaml", "--camera", "cam.yaml"], d))
 
 
-for label, data in (("skew", "1255, 3, 640, 0, 1255, 360, 0, 0, 1"), ("K[2,2] = 2", "1255, 0, 640, 0, 1255, 360, 0, 0, 2")):
+for label, data in (("skew", "1255, 3, 640, 0, 1255, 360, 0, 0, "
+                             "1"), ("K[2,2] = 2", "1255, 0, 640, 0, 1255, 360, 0, 0, 2")):
     @case(8, f"OpenCV camera matrix with {label}")
     def _(R, d, data=data):
         site, cam = _walk(d, 1)
@@ -579,7 +580,8 @@ for method in ("resection", "ls"):
         clean = all(ln.startswith("{") for ln in r.out.splitlines() if ln.strip())
         located = '"status": "ok"' in r.out
         what, ok = refused(r)
-        return (f"{what}; stdout {'JSON only' if clean else 'holds non-JSON'}" + ("; pose reported ok" if located else ""),
+        return (f"{what}; stdout "
+                f"{'JSON only' if clean else 'holds non-JSON'}" + ("; pose reported ok" if located else ""),
                 ok and clean and "big.yaml" in r.err)
 
 

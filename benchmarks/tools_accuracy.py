@@ -110,7 +110,8 @@ def main() -> int:
     args = p.parse_args()
     single_core()
     cal = calibration_rows(12 if args.quick else 30)
-    print("calibration on rendered photos (true camera fx 1256, fy 1252, cx 694, cy 373 px, k1 -0.08): estimate - truth")
+    print("calibration on rendered photos (true camera fx 1256, fy 1252, cx 694, cy 373 px, k1 -0.08): estimate - "
+          "truth")
     print(table(["pattern", "found", "rms px", "d fx", "d fy", "d cx", "d cy", "d k1", "sd fx"], cal))
     sh = sheet_rows()
     print("\nprinted sheets rasterized at 600 dpi: black-square side - requested, mm; scale bar length, mm")

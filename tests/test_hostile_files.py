@@ -49,7 +49,8 @@ def test_an_alias_bomb_map_is_refused_in_bounded_memory(tmp_path):
 def test_a_camera_file_with_a_key_twice_is_refused(tmp_path):
     path = tmp_path / "cam.yaml"
     path.write_text("fx: 1000\nfy: 1000\ncx: 320\ncy: 240\nfx: 900\n")
-    with pytest.raises(FileFormatError, match=r"cam.yaml: line 5 invalid YAML: key 'fx' appears twice \(first on line 1\)"):
+    with pytest.raises(FileFormatError, match=r"cam.yaml: line 5 invalid YAML: key 'fx' appears twice \(first on line "
+                                              r"1\)"):
         Camera.load(path)
 
 

@@ -30,9 +30,11 @@ def test_map_round_trip_and_validation(tmp_path):
     text = (tmp_path / "room.yaml").read_text()
     for bad, msg in [(text.replace("resolution: 0.05", "resolution: -1"), "field resolution: must be positive"),
                      (text.replace("free_thresh: 0.196", "free_thresh: 0.9"), "need 0 <= free < occupied"),
-                     (text.replace("image: room.pgm", "image: missing.pgm"), "field image: .*missing.pgm: no such file"),
+                     (text.replace("image: room.pgm", "image: missing.pgm"), "field image: .*missing.pgm: no such "
+                                                                             "file"),
                      (text.replace("origin: [0.0, 0.0, 0.0]", "origin: [0.0, 0.0, 0.5]"), "rotated map"),
-                     ("\n".join(ln for ln in text.splitlines() if not ln.startswith("origin")), "missing field origin")]:
+                     ("\n".join(ln for ln in text.splitlines() if not ln.startswith("origin")), "missing field "
+                                                                                                "origin")]:
         (tmp_path / "bad.yaml").write_text(bad)
         with pytest.raises(FileFormatError, match=msg):
             OccupancyGrid.load(tmp_path / "bad.yaml")

@@ -151,9 +151,11 @@ def test_rig_file_with_camera_path_and_angles(tmp_path):
         ("cameras:\n  - {name: a, camera: missing.yaml}\n", r"cameras\[0\] \(a\): field camera"),
         ("cameras:\n  - {name: a, camera: {fx: 1, fy: 1, cx: 0}}\n", "missing cy"),
         ("cameras:\n  - {name: a, camera: {fx: 1, fy: 1, cx: 0, cy: 0}, position: [0, 0]}\n", "field position"),
-        ("cameras:\n  - {name: a, camera: {fx: 1, fy: 1, cx: 0, cy: 0}, R_rig_to_cam: [[2, 0, 0], [0, 1, 0], [0, 0, 1]]}\n",
+        ("cameras:\n  - {name: a, camera: {fx: 1, fy: 1, cx: 0, cy: 0}, R_rig_to_cam: [[2, 0, 0], [0, 1, 0], [0, 0, "
+         "1]]}\n",
          "not a rotation"),
-        ("cameras:\n  - {name: a, camera: {fx: 1, fy: 1, cx: 0, cy: 0}}\n  - {name: a, camera: {fx: 1, fy: 1, cx: 0, cy: 0}}\n",
+        ("cameras:\n  - {name: a, camera: {fx: 1, fy: 1, cx: 0, cy: 0}}\n  - {name: a, camera: {fx: 1, fy: 1, cx: 0, "
+         "cy: 0}}\n",
          "repeated: a"),
         ("cameras:\n  - {name: a, camera: {fx: 1, fy: 1, cx: 0, cy: 0}, yaw_deg: east}\n", "must be numbers"),
     ],

@@ -66,7 +66,8 @@ def test_the_command_line_starts_without_the_heavy_libraries():
     probe = ("import sys\nfrom indoorpose.cli.main import build_parser\nbuild_parser()\n"
              "heavy = [m for m in ('cv2', 'scipy', 'numba', 'matplotlib', 'rosbags', 'pupil_apriltags', "
              "'indoorpose.sim', 'indoorpose.localize') if m in sys.modules]\n"
-             "heavy += [m for m in sys.modules if m.startswith('indoorpose.experiments.') and not m.endswith('._base')]\n"
+             "heavy += [m for m in sys.modules if m.startswith('indoorpose.experiments.') and not "
+             "m.endswith('._base')]\n"
              "print(','.join(sorted(heavy)))\n")
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == ""

@@ -5,7 +5,8 @@ stays flat whatever the folder's size.
 A chunk is read where it runs: the workers open the image files by their paths, so on a remote scheduler the
 paths must be on a filesystem the workers share, unless the execution config ships the inputs
 (``--ship-inputs``): then each chunk's files are read here as it is submitted (only the chunks in flight are in
-memory) and travel with the task as :class:`~indoorpose._io.shipped.ShippedFile` bytes. In this process (one worker, ``--scheduler serial``, or a folder
+memory) and travel with the task as :class:`~indoorpose._io.shipped.ShippedFile` bytes. In this process (one worker,
+``--scheduler serial``, or a folder
 of one chunk) the images are read ahead on a second thread, as before.
 """
 

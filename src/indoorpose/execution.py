@@ -307,7 +307,8 @@ class Executor:
         try:
             from distributed import Client, LocalCluster
         except ImportError:
-            raise ValueError("running on Dask needs distributed (an indoorpose dependency): pip install distributed") from None
+            raise ValueError("running on Dask needs distributed (an indoorpose dependency): pip install "
+                             "distributed") from None
         c = self.config
         if c.remote:
             probe_scheduler(c.scheduler)

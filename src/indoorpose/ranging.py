@@ -316,7 +316,8 @@ def choose_candidate(fix: RangingFix, markers: list[Marker]) -> tuple[NDArray[np
             f"{np.round(fix.candidates[1 - best], 3).tolist()} is behind {len(markers) - votes[1 - best]} of them)"
         ]
     return fix.position, [
-        "mirror ambiguity NOT resolved: candidates " + " and ".join(str(np.round(c, 3).tolist()) for c in fix.candidates)
+        "mirror ambiguity NOT resolved: candidates "
+        "" + " and ".join(str(np.round(c, 3).tolist()) for c in fix.candidates)
     ]
 
 

@@ -296,7 +296,8 @@ class SiteMap:
                     [_float(row[k], k) for k in ("ux", "uy", "uz")],
                 )
             except ValueError as exc:
-                raise SiteMapError(f"{source}: line {lineno} (id {excerpt(row.get('id'), 20, quote=False)}): {exc}") from exc
+                raise SiteMapError(f"{source}: line {lineno} (id {excerpt(row.get('id'), 20, quote=False)}): "
+                                   f"{exc}") from exc
             if marker.family not in known_families():
                 raise SiteMapError(f"{source}: line {lineno} (id {marker.id}): unknown family {excerpt(marker.family)}")
             if marker.family == CODED_FAMILY and marker.id >= 1 << 24:

@@ -38,7 +38,8 @@ def plot_convergence(path: str | os.PathLike, conv: ConvergenceResult, title: st
         v = getattr(conv, k)
         s = conv.std[:, j]
         ax.plot(n, v, "-o", ms=3, color="tab:blue", label="estimate")
-        # the band: estimate +- one standard deviation of the calibration's covariance (OpenCV's stdDeviationsIntrinsics)
+        # the band: estimate +- one standard deviation of the calibration's covariance (OpenCV's
+        # stdDeviationsIntrinsics)
         ax.fill_between(n, v - s, v + s, color="tab:blue", alpha=0.2, lw=0, label="± 1 sigma (calibration covariance)")
         if reference and k in reference:
             ax.axhline(reference[k], color="tab:red", ls="--", lw=1, label=reference_label)

@@ -3,7 +3,8 @@
 On a terminal: a tqdm bar on stderr. When stderr is a file or a pipe (CI, ``nohup``, ``2> log``),
 tqdm's carriage returns make an unreadable log and hiding the bar says nothing: :class:`LineProgress`
 prints one plain line each time another 10 % is done (from 2 s into the run on; a shorter run prints
-nothing), with the rate and the time left. ``quiet`` silences both. Written here because tqdm has no line mode for non-terminals.
+nothing), with the rate and the time left. ``quiet`` silences both. Written here because tqdm has no line mode for
+non-terminals.
 """
 
 from __future__ import annotations

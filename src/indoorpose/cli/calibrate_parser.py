@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
     add_deprecated_alias(p, "--size", "--grid", "grid", why="--size is a length in metres in other commands")
     p.add_argument("--square", type=float_in(0, 10, low_open=True), required=True, metavar="M",
                    help="square side or circle spacing, metres")
-    p.add_argument("--marker", type=float_in(0, 10, low_open=True), metavar="M", help="charuco: marker side, metres (default 0.75 x square)")
+    p.add_argument("--marker", type=float_in(0, 10, low_open=True), metavar="M", help="charuco: marker side, metres "
+                                                                                      "(default 0.75 x square)")
     p.add_argument("--dictionary", default="aruco_5x5_100", help="charuco: marker dictionary (default aruco_5x5_100)")
     p.add_argument("--model", choices=["plumb_bob", "k1k2", "rational"], default="plumb_bob",
                    help="distortion: k1 k2 p1 p2 k3 (default), k1 k2 p1 p2, or 8-coefficient rational")
@@ -113,7 +114,8 @@ def _calibrate(args, pattern, config, paths, cv_out) -> int:
     rows_out += [[Path(p).name, 0, "-", "skipped", why] for p, why in skipped]
     print(format_table(["image", "points", "rms_px", "status", "reason"], rows_out))
     cam, s = result.camera, result.std
-    print(f"\n{len(result.used)} of {len(paths)} images used ({len(result.rejected)} rejected, {len(skipped)} skipped); "
+    print(f"\n{len(result.used)} of {len(paths)} images used ({len(result.rejected)} rejected, {len(skipped)} "
+          f"skipped); "
           f"RMS reprojection error {result.rms_px:.3f} px")
     print(f"fx {cam.fx:.2f} +- {s['fx']:.2f}  fy {cam.fy:.2f} +- {s['fy']:.2f}  cx {cam.cx:.2f} +- {s['cx']:.2f}  "
           f"cy {cam.cy:.2f} +- {s['cy']:.2f} px  ({size[0]}x{size[1]})")

@@ -31,7 +31,8 @@ def add_parser(sub) -> None:
     p.add_argument("--stamps", metavar="FILE", help="stamps of KITTI estimate poses (one number a row, seconds)")
     p.add_argument("--truth-stamps", metavar="FILE", help="stamps of KITTI truth poses")
     p.add_argument("--max-diff", type=float_in(0, 1e6, low_open=True), default=0.01, metavar="S", help="association tolerance (default 0.01 s)")
-    p.add_argument("--offset", type=float_in(-1e12, 1e12), default=0.0, metavar="S", help="added to the estimates' stamps")
+    p.add_argument("--offset", type=float_in(-1e12, 1e12), default=0.0, metavar="S", help="added to the estimates' "
+                                                                                          "stamps")
     p.add_argument("--align", choices=["none", "se3", "sim3", "origin"], default="none",
                    help="align each estimate to the truth first: se3 / sim3 (evo -a / -as), origin (the first "
                         "poses, evo --align_origin); default none (site frame)")
@@ -47,7 +48,8 @@ def add_parser(sub) -> None:
     p.add_argument("--rpe-all-pairs", action="store_true",
                    help="an RPE pair from every pose (evo --all_pairs), not consecutive pairs")
     p.add_argument("--plot-dir", metavar="DIR", help="write trajectories.png, errors.png, cdf.png to DIR")
-    add_deprecated_alias(p, "--plot", "--plot-dir", "plot_dir", type=str, why="--plot names one PNG file in other commands")
+    add_deprecated_alias(p, "--plot", "--plot-dir", "plot_dir", type=str, why="--plot names one PNG file in other "
+                                                                              "commands")
     p.add_argument("--json", metavar="OUT", help="write the full report (per-frame errors) to OUT")
     p.set_defaults(run=run)
 

@@ -42,7 +42,8 @@ def run(args) -> int:
     exp = get_experiment(args.name)
     execution_config(args)  # a bad --scheduler / --workers / variable: said first
     if not exp.parallel and (args.scheduler or args.workers):
-        raise ValueError(f"{args.name} runs in this process (it has no repeated runs to send to workers); --scheduler and "
+        raise ValueError(f"{args.name} runs in this process (it has no repeated runs to send to workers); --scheduler "
+                         f"and "
                          f"--workers apply to {', '.join(n for n in sorted(CATALOGUE) if get_experiment(n).parallel)}")
     bar = None
 

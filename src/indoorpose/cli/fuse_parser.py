@@ -25,8 +25,10 @@ def add_parser(sub) -> None:
     p.add_argument("--initial-pose", metavar="X,Y,PHI", help="initial pose (default: the first position or fix)")
     add_deprecated_alias(p, "--start", "--initial-pose", "initial_pose", type=str,
                          why="--start is a time in seconds in track")
-    p.add_argument("--tag-height", type=float_in(-100, 100), default=0.0, metavar="M", help="height of the robot's UWB tag")
-    p.add_argument("--gate", type=float_in(0, 1, low_open=True), default=0.997, help="chi-square probability of the outlier gate "
+    p.add_argument("--tag-height", type=float_in(-100, 100), default=0.0, metavar="M", help="height of the robot's UWB "
+                                                                                            "tag")
+    p.add_argument("--gate", type=float_in(0, 1, low_open=True), default=0.997, help="chi-square probability of the "
+                                                                                     "outlier gate "
                                                              "(1 turns it off)")
     p.add_argument("--out", required=True, metavar="TRAJ.tum", help="fused trajectory (TUM)")
     p.add_argument("--csv", metavar="TRAJ.csv", help="also t,x,y,phi,v,omega,sx,sy,sphi")

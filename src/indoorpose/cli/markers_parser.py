@@ -13,7 +13,8 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub) -> None:
     """Register the subcommand."""
-    p = sub.add_parser("markers", help="printable markers: AprilTag/ArUco sheets, coded targets (seed 000) and their code book",
+    p = sub.add_parser("markers", help="printable markers: AprilTag/ArUco sheets, coded targets (seed 000) and their "
+                                       "code book",
                        description="Marker design and printing.")
     msub = p.add_subparsers(dest="marker_kind", metavar="KIND")
     msub.required = True
@@ -23,8 +24,10 @@ def add_parser(sub) -> None:
     c.add_argument("--list", action="store_true", help="print the recommended code book (its size and first codes)")
     c.add_argument("--all", action="store_true", help="with --list: every code, not the first 20")
     c.add_argument("--format", choices=["table", "json"], default="table", help="with --list")
-    c.add_argument("--diameter", type=float_in(0, 10, low_open=True), metavar="M", help="outer (coding ring) diameter, metres")
-    c.add_argument("--px-per-m", type=float_in(0, 1e6, low_open=True), metavar="N", help="PNG resolution, pixels per metre")
+    c.add_argument("--diameter", type=float_in(0, 10, low_open=True), metavar="M", help="outer (coding ring) diameter, "
+                                                                                        "metres")
+    c.add_argument("--px-per-m", type=float_in(0, 1e6, low_open=True), metavar="N", help="PNG resolution, pixels per "
+                                                                                         "metre")
     c.add_argument("--out", metavar="DIR", help="output folder")
     c.add_argument("--sheet", action="store_true", help="also write SVG files and a print-ready PDF sheet")
     c.add_argument("--map-template", metavar="SITE.yaml", help="also write a site-map template for these targets")

@@ -221,7 +221,8 @@ def run_localize(args) -> int:
            f"{'auto, final %.3g' % mcl.error_scale if scale is None else '%.4g' % scale}, {args.samples} + "
            f"{args.grounded} grounded samples)"]
     if config.gain.rate > 0:
-        msg.append("illumination residual (R, G, B gain vs the teaching tour): " + " / ".join(f"{g:.3f}" for g in mcl.gain))
+        msg.append("illumination residual (R, G, B gain vs the teaching tour): "
+                   "" + " / ".join(f"{g:.3f}" for g in mcl.gain))
     if mcl.n_degenerate:
         msg.append(f"warning: {mcl.n_degenerate} step(s) had all-zero likelihoods; uniform weights used")
     if tour.truth is not None:

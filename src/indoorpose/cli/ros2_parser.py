@@ -62,7 +62,8 @@ def add_parser(sub) -> None:
                         description="Print the messages on a ROS 2 topic as JSON lines (byte arrays over 64 bytes "
                                     "as their length).")
     e.add_argument("topic", metavar="TOPIC")
-    e.add_argument("--type", metavar="pkg/msg/Name", help="the message type (default: known for indoorpose's and the usual camera topics)")
+    e.add_argument("--type", metavar="pkg/msg/Name", help="the message type (default: known for indoorpose's and the "
+                                                          "usual camera topics)")
     e.add_argument("--count", type=int_in(1, 10**9), metavar="N", help="stop after N messages")
     e.add_argument("--timeout", type=float_in(0, 1e9, low_open=True), metavar="S", help="stop after S seconds")
     e.add_argument("--best-effort", action="store_true", help="subscribe best effort (camera topics)")

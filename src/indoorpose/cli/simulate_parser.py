@@ -73,7 +73,8 @@ def _add_walk(ssub) -> None:
                                     "(named by their time stamps), site.yaml, camera.yaml and groundtruth.tum, for "
                                     "trying 'indoorpose track' and 'indoorpose evaluate'.")
     w.add_argument("--out", required=True, metavar="DIR")
-    w.add_argument("--frames", type=int_in(2, 100_000), default=180, help="number of frames (default 180: 6 s at 30 fps)")
+    w.add_argument("--frames", type=int_in(2, 100_000), default=180, help="number of frames (default 180: 6 s at 30 "
+                                                                          "fps)")
     w.add_argument("--fps", type=float_in(0, 1000, low_open=True), default=30.0, help="frame rate (default 30)")
     w.add_argument("--noise", type=float_in(0, 100), nargs=2, default=[2.0, 4.0], metavar=("LOW", "HIGH"),
                    help="pixel noise of each frame, drawn from LOW-HIGH grey levels (default 2 4)")

@@ -24,7 +24,8 @@ def add_parser(sub) -> None:
     p.add_argument("--control", required=True, metavar="CONTROL.yaml",
                    help="site map of the control markers (their surveyed poses)")
     p.add_argument("--out", required=True, metavar="SITE.yaml", help="the surveyed site map (controls included)")
-    p.add_argument("--size", type=float_in(0, 10, low_open=True), metavar="M", help="black-square side of the other markers, metres")
+    p.add_argument("--size", type=float_in(0, 10, low_open=True), metavar="M", help="black-square side of the other "
+                                                                                    "markers, metres")
     p.add_argument("--coded-diameter", type=float_in(0, 10, low_open=True), metavar="M",
                    help="outer diameter of coded targets not in --markers, metres (with --family coded24: their "
                         "centres are surveyed as points)")
@@ -34,7 +35,8 @@ def add_parser(sub) -> None:
     p.add_argument("--family", action="append", default=[], help="marker family to detect (repeatable; default: "
                                                                   "the control file's and the template's)")
     p.add_argument("--loss", choices=["huber", "tukey", "cauchy", "soft_l1", "linear"], default="huber")
-    p.add_argument("--sigma-px", type=float_in(0, 1000, low_open=True), default=1.0, help="a-priori corner sigma, px (default 1)")
+    p.add_argument("--sigma-px", type=float_in(0, 1000, low_open=True), default=1.0, help="a-priori corner sigma, px "
+                                                                                          "(default 1)")
     p.add_argument("--control-sigma", type=float_in(0, 100), default=0.001, metavar="M",
                    help="sigma of the control poses, m (default 0.001; 0 holds them fixed)")
     p.add_argument("--refine-intrinsics", action="store_true", help="adjust fx, fy, cx, cy and distortion too")

@@ -47,9 +47,11 @@ def add_parser(sub) -> None:
                    help="our YAML, OpenCV or ROS camera_info; for a bag, default: its sensor_msgs/CameraInfo")
     p.add_argument("--topic", help="bag image topic (sensor_msgs/Image or CompressedImage)")
     p.add_argument("--every", type=int_in(1, 1_000_000), default=1, metavar="N", help="use every N-th frame")
-    p.add_argument("--start", type=float_in(0, 1e9), metavar="S", help="skip frames before S seconds from the first frame")
+    p.add_argument("--start", type=float_in(0, 1e9), metavar="S", help="skip frames before S seconds from the first "
+                                                                       "frame")
     p.add_argument("--end", type=float_in(0, 1e9), metavar="S", help="stop after S seconds from the first frame")
-    p.add_argument("--fps", type=float_in(0, 10_000, low_open=True), help="frame rate to stamp an image folder (default 30) or override a video's")
+    p.add_argument("--fps", type=float_in(0, 10_000, low_open=True), help="frame rate to stamp an image folder "
+                                                                          "(default 30) or override a video's")
     p.add_argument("--full-every", type=int_in(1, 1_000_000), default=15, metavar="K",
                    help="every K-th frame of the source is a keyframe, searched in full and solved from no prior "
                         "(default 15); in between, only where the map predicts markers from the last poses. "
@@ -79,7 +81,8 @@ def add_parser(sub) -> None:
     p.add_argument("--foxglove", action="store_true",
                    help="serve a live view to Foxglove (WebSocket, ws://HOST:PORT): the map, the camera and its path, "
                         "the image with the detections, per-frame health (pip install 'indoorpose[foxglove]')")
-    p.add_argument("--port", type=int_in(0, 65535), metavar="N", help=f"the --foxglove port (default {FOXGLOVE_PORT}; 0: any free)")
+    p.add_argument("--port", type=int_in(0, 65535), metavar="N", help=f"the --foxglove port (default {FOXGLOVE_PORT}; "
+                                                                      f"0: any free)")
     p.add_argument("--foxglove-host", metavar="HOST",
                    help="the address --foxglove binds (default 127.0.0.1, this machine; 0.0.0.0: the network)")
     p.add_argument("--foxglove-mcap", metavar="FILE.mcap", help="record the --foxglove channels to an MCAP file "

@@ -256,12 +256,14 @@ def _text(title, table, variants, s, n_stations: int) -> str:
              "convergence", format_table(*variants), ""]
     lines.append(
         f"mean improvement, plane / elevation: seed {s['seed_mean_plane_improvement_pct']:.1f}% / "
-        f"{s['seed_mean_elev_improvement_pct']:.1f}%; ours (seed's centres) {s['ours_mean_plane_improvement_pct']:.1f}% / "
+        f"{s['seed_mean_elev_improvement_pct']:.1f}%; ours (seed's centres) "
+        f"{s['ours_mean_plane_improvement_pct']:.1f}% / "
         f"{s['ours_mean_elev_improvement_pct']:.1f}%; ours (bias-corrected centres) "
         f"{s['ours_mean_plane_improvement_corrected_pct']:.1f}% / {s['ours_mean_elev_improvement_corrected_pct']:.1f}%")
     lines.append(
         f"the seed's resection as printed: solved {s['seed_resection_solved']} of {n_stations}; mean improvement "
-        f"{s['seed_resection_mean_plane_improvement_pct']:.1f}% / {s['seed_resection_mean_elev_improvement_pct']:.1f}%; "
+        f"{s['seed_resection_mean_plane_improvement_pct']:.1f}% / "
+        f"{s['seed_resection_mean_elev_improvement_pct']:.1f}%; "
         f"coordinate weights from the closed-form start {s['coordinate_weights_mean_plane_improvement_pct']:.1f}% / "
         f"{s['coordinate_weights_mean_elev_improvement_pct']:.1f}%")
     lines.append("RMS error plane / elevation [mm]: " + ", ".join(
@@ -410,8 +412,10 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
     seed_ref = {"plane_rmse_m": 0.14, "max_dx_m": 0.17, "max_dy_m": 0.22, "within_5cm": 0.22, "within_10cm": 0.67,
                 "within_15cm": 0.96}
     rows = []
-    for key, label, fmt in (("plane_rmse_m", "plane RMSE to the track [m]", ".4f"), ("max_dx_m", "max deviation X [m]", ".4f"),
-                            ("max_dy_m", "max deviation Y [m]", ".4f"), ("station_rmse_m", "plane RMSE to the true station [m]",
+    for key, label, fmt in (("plane_rmse_m", "plane RMSE to the track "
+                                             "[m]", ".4f"), ("max_dx_m", "max deviation X [m]", ".4f"),
+                            ("max_dy_m", "max deviation Y [m]", ".4f"), ("station_rmse_m", "plane RMSE to the true "
+                                                                                           "station [m]",
                                                                       ".4f")):
         seed_cell = f"{seed_ref[key]:.3f}" if key in seed_ref else "-"
         rows.append([label, seed_cell] + [f"{res[m][key]:{fmt}}" for m in est])
@@ -449,7 +453,8 @@ def _plot_coded_table(result: ExperimentResult, out: Path, name: str) -> list[st
     elev = {k: [abs(float(r[k]["err_mm"][2])) for r in rows] for k in keys}
     stem = name.replace("-", "_")
     return [bar_figure(out / f"{stem}_plane.png", groups, plane, "plane error |e_xy| [mm]",
-                       f"{name}: plane error per station (M1 unit, M2 Tukey; tukey-seed: the seed's)", xlabel="station"),
+                       f"{name}: plane error per station (M1 unit, M2 Tukey; tukey-seed: the "
+                       f"seed's)", xlabel="station"),
             bar_figure(out / f"{stem}_elevation.png", groups, elev, "elevation error |e_z| [mm]",
                        f"{name}: elevation error per station", xlabel="station")]
 

@@ -6,7 +6,8 @@ Table 3, looking at the tags' centroid, and localized from the detected tags. Th
 result, RMSE and error ratio (RMSE / distance to the room origin) are printed beside ours.
 
 Every method localizes the same detections: our resection (unit or Tukey weight; corners or centres) and the
-seed's 12-parameter LS of the tags' poses in the camera frame (``ls12``). Two scenarios: *ideal* (the map and the calibration are exact) and *survey+calib*, with the
+seed's 12-parameter LS of the tags' poses in the camera frame (``ls12``). Two scenarios: *ideal* (the map and the
+calibration are exact) and *survey+calib*, with the
 error sources the seed had and a perfect simulation lacks: tag centres surveyed with a laser
 meter (sigma 3 mm per coordinate; the three measurements of Table 2 spread by 1-4 mm), and a
 calibration off by sigma 0.5 % in focal length and 3 px in principal point (section 7.1 shows
@@ -165,7 +166,8 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
         f"mean error ratio: seed LS {100 * summary['seed_mean_error_ratio']:.2f}%, "
         + ", ".join(f"{m} {100 * summary[f'{m}_mean_error_ratio']:.2f}%" for m in (*locs, *real_names)),
         f"real-*: survey sigma {1000 * SURVEY_SIGMA_M:.0f} mm, focal sigma {100 * FOCAL_SIGMA_REL:.1f}%, "
-        f"principal point sigma {PRINCIPAL_SIGMA_PX:.0f} px; the seed's laser-meter ground truth error is not modelled; "
+        f"principal point sigma {PRINCIPAL_SIGMA_PX:.0f} px; the seed's laser-meter ground truth error is not "
+        f"modelled; "
         "ls12 = the seed's 12-parameter LS of the tags' camera-frame poses, on the same detections",
     ])
     return ExperimentResult(text, rows, summary)
@@ -179,7 +181,8 @@ def plot_corner_room(result: ExperimentResult, out: Path) -> list[str]:
                                                                         "real-ls12")
             if f"{m}_error_ratio" in rows[0]}
     return [bar_figure(out / "corner_room.png", groups, ours, "error ratio [%]",
-                       "corner-room: error ratio per position (hatched: seed 002 Table 3)", xlabel="position (seed 002 Table 3)",
+                       "corner-room: error ratio per position (hatched: seed 002 Table "
+                       "3)", xlabel="position (seed 002 Table 3)",
                        seed={"seed LS": [100 * r["seed_error_ratio"] for r in rows]})]
 
 CORNER_ROOM = Experiment("corner-room", run_corner_room, plot=plot_corner_room)

@@ -96,7 +96,8 @@ def run_illumination(seed: int = 0, quick: bool = False, frames: int | None = No
         cells2.append([name, *(f"{r[m]:.4f}" for m in _MODES)])
     text = "\n".join([
         "omniview-illumination: seed 003 III-A - sector-feature deviation from frame 0 (mean absolute, [0, 1])",
-        "luminance 1 -> 0.45 at frame 30; colour temperature 0 -> 0.25 over frames 60-110; luminance -> 1.6 over 110-140",
+        "luminance 1 -> 0.45 at frame 30; colour temperature 0 -> 0.25 over frames 60-110; luminance -> 1.6 over "
+        "110-140",
         format_table(["frame", "L / tau", "no control", "PID on ring", "image-based"], cells),
         "",
         "largest deviation per window",

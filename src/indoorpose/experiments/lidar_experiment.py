@@ -153,12 +153,14 @@ def run_lidar_mcl(seed: int = 0, quick: bool = False, progress: ProgressFn | Non
                      "updates_median": float(np.median([x[1] for x in still[key]]))})
     cells = _lidar_cells(rows, n_rep, found)
     text = "\n".join([
-        f"lidar-mcl: AMCL with a simulated RPLIDAR A1 (360 beams, 12 m, 1 cm) on a {grid.shape[1] * grid.resolution:.0f} x "
+        f"lidar-mcl: AMCL with a simulated RPLIDAR A1 (360 beams, 12 m, 1 cm) on a "
+        f"{grid.shape[1] * grid.resolution:.0f} x "
         f"{grid.shape[0] * grid.resolution:.0f} m office (seed {seed}), {cfg.max_particles} particles max "
         f"({cfg.global_particles} for a global start), KLD sampling, {length:.0f} m corridor drives",
         format_table(["case", "runs", "mean err m", "p95 m", "max m", "notes"], cells),
         "",
-        "seed 004 reports no accuracy figures for its AMCL; it describes the standing-still update (4.3), measured here: "
+        "seed 004 reports no accuracy figures for its AMCL; it describes the standing-still update (4.3), measured "
+        "here: "
         "as printed (update while the covariance is below 0.001) the filter never updates from a wrong start, whose "
         "covariance is far above it; ours updates until it has settled",
     ])

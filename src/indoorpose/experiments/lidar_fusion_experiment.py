@@ -3,7 +3,8 @@ the EKF alone, with wheel slip (seed 004 [Yan2024] section 4: the EKF fuses odom
 AMCL takes its pose as odometry).
 
 The office and the LIDAR are ``lidar-mcl``'s. The robot drives the corridor at 0.5 m/s and turns on the spot
-at its ends (pi/2 rad/s), accelerating at 0.5 m/s^2 and 1.5 rad/s^2. Sensors, all drawn once per run and given to every method:
+at its ends (pi/2 rad/s), accelerating at 0.5 m/s^2 and 1.5 rad/s^2. Sensors, all drawn once per run and given to every
+method:
 
 - wheel odometry at 20 Hz: speed with a 2 % scale error and 0.01 m/s noise, yaw rate with 0.02 rad/s noise;
   slip episodes (on average one every 8 s, 1 s long) in which one wheel spins: the encoders report 10-30 %

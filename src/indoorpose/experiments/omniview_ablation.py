@@ -95,7 +95,8 @@ def run_omniview_ablation(seed: int = 0, quick: bool = False, repeats: int | Non
         "sigma 0.1; every variant on the same tours with the same filter seed per tour",
         format_table(["variant", f"{names[0]}: mean m", "losses %", f"{names[1]}: mean m", "losses %"], cells),
         "",
-        f"seed 003 Table I (its filter, SOC, sigma 0.10, its store, 50 runs): {float(seed_row['soc_error']):.2f} m mean "
+        f"seed 003 Table I (its filter, SOC, sigma 0.10, its store, 50 runs): {float(seed_row['soc_error']):.2f} m "
+        f"mean "
         f"error, {float(seed_row['soc_loss_pct']):.2f} % losses",
     ])
     return ExperimentResult(text, rows, {"repeats": n_rep, "samples": samples, "conditions": names})

@@ -277,7 +277,8 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
         format_table(["occlusion %", "SOC error m", "sd", "loss%", "fixed err", "fixed loss%",
                       "COC error m", "sd", "loss%", "fixed err", "fixed loss%"], cells),
         "",
-        f"mean error under 1 m up to: SOC {max(soc_ok) if soc_ok else 'none'} %, COC {max(coc_ok) if coc_ok else 'none'} %",
+        f"mean error under 1 m up to: SOC {max(soc_ok) if soc_ok else 'none'} %, COC "
+        f"{max(coc_ok) if coc_ok else 'none'} %",
         "",
         "seed 003's plain filter on the same tours (uniform start, sigma 0.1 on the raw errors, no adaptive scale, "
         "gain tracking or lock check)",
@@ -373,7 +374,8 @@ def plot_omniview_sigma(result: ExperimentResult, out: Path) -> list[str]:
     rows = [r for r in result.rows if r["sigma"] != "empirical"]
     x = [r["sigma"] for r in rows]
     files = []
-    for key, label, stem in (("mean_error_m", "mean error [m]", "error"), ("loss_pct", "losses [% of steps]", "losses")):
+    for key, label, stem in (("mean_error_m", "mean error [m]", "error"), ("loss_pct", "losses [% of "
+                                                                                       "steps]", "losses")):
         files.append(line_figure(out / f"omniview_sigma_{stem}.png", x,
                                  {"SOC": [r["soc"][key] for r in rows], "COC": [r["coc"][key] for r in rows],
                                   "seed's filter, SOC": [r["seed_filter_soc"][key] for r in rows],
@@ -401,7 +403,8 @@ def plot_omniview_kidnap(result: ExperimentResult, out: Path) -> list[str]:
     rows = result.rows
     return [bar_figure(out / "omniview_kidnap.png", [r["grounded"] for r in rows],
                        {"median steps": [r["median_steps"] for r in rows], "max steps": [r["max_steps"] for r in rows]},
-                       "steps until the error stays under 1 m [filter steps]", "omniview-kidnap: recovery after kidnapping",
+                       "steps until the error stays under 1 m [filter "
+                       "steps]", "omniview-kidnap: recovery after kidnapping",
                        horizontal=True, xlabel="grounded samples")]
 
 OMNIVIEW_SIGMA = Experiment("omniview-sigma", run_omniview_sigma, plot=plot_omniview_sigma)

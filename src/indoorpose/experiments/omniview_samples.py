@@ -62,7 +62,8 @@ def run_omniview_samples(seed: int = 0, quick: bool = False, repeats: int | None
     best = min(rows, key=lambda r: r["mean_error_m"])
     text = "\n".join([
         f"omniview-samples: seed 003 III-C's sample-count study in the simulated store (store seed {seed}, "
-        f"{len(world.graph)} nodes; {n_rep} unknown tours of {length:.0f} m, global localization, SOC, sigma 0.1; every "
+        f"{len(world.graph)} nodes; {n_rep} unknown tours of {length:.0f} m, global localization, SOC, sigma 0.1; "
+        f"every "
         "cell on the same tours)",
         "seed: best with 4000-10000 regular and 200-500 grounded samples; about 100 ms per update for 6000 samples "
         "(1500 MHz Athlon)",

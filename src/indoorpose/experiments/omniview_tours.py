@@ -94,7 +94,8 @@ def run_omniview_tours(seed: int = 0, quick: bool = False, repeats: int | None =
         courses[name] = {"distance_m": d.tolist(), **{m: np.asarray(runs[i][m]).tolist() for m in CONFIGS}}
     text = "\n".join([
         f"omniview-tours: seed 003 Table II and Fig. 5 in the simulated store (store seed {seed}, {len(world.graph)} "
-        f"nodes; {n_rep} runs per tour{', lengths x 0.3 (quick)' if quick else ''}, global localization, {samples} + 200 "
+        f"nodes; {n_rep} runs per tour{', lengths x 0.3 (quick)' if quick else ''}, global localization, {samples} + "
+        f"200 "
         "samples, sigma 0.1; UT2 with 12 people and 25 % of each view occluded; reference point: "
         f"{n_ref} tours of {ref_len:.0f} m ending at the re-calibration point, the last estimate's error)",
         "cells: mean error m (sd) and losses (% of steps over 2.5 m); reference point: final error m (sd)",

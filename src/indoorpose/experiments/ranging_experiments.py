@@ -435,7 +435,8 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None,
     text = "\n".join([
         f"bc129: seed 002 Tables 6-9 in simulation ({n_rep} rendering(s) per position; rig of 3 cameras "
         f"fx=1256 fy=1252, 0.04 m from the centre, 120 deg apart; AprilTag 36h11 {BC129_SIZE_M} m; "
-        "tags kept as the seed's n_tags where more are detected; AprilTag 3 with refine_edges, corners fitted to the edges)",
+        "tags kept as the seed's n_tags where more are detected; AprilTag 3 with refine_edges, corners fitted to the "
+        "edges)",
         f"range noise fitted to {fit_info['n_tags']} simulated tag distances: sigma(d) = sqrt({noise.a_m:.4f}^2 + "
         f"({noise.c_px:.3f} d^2 / (f s))^2) m, bias {1000 * fit_info['bias_m']:+.1f} mm "
         f"(default detector: c = {noise_p.c_px:.3f} px)",
@@ -454,7 +455,8 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None,
         "one by one, averaged; rig joint = one resection of all cameras with the rig constraint",
         format_table(headers9, cells9),
         "",
-        "The same renderings with the package's default detector (corners fitted to the edges, no refine_edges): error ratio",
+        "The same renderings with the package's default detector (corners fitted to the edges, no refine_edges): error "
+        "ratio",
         format_table(["pos", "SRLS", "SRLS 2D+h", "average", "rig joint"], cells_p),
         "",
         "max error ratio: " + ", ".join(f"{BC129_METHODS[k][0]} {100 * summary[f'{k}_max_error_ratio']:.2f}%"

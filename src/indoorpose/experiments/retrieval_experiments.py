@@ -314,7 +314,8 @@ def plot_retrieval_global(result: ExperimentResult, out: Path) -> list[str]:
     return [bar_figure(out / "retrieval_global.png", [r["variant"] for r in rows],
                        {"median steps to fix": [r["median_steps"] for r in rows],
                         "max steps to fix": [r["max_steps"] for r in rows]},
-                       "steps to a fix [filter steps]", "retrieval-global: global localization with and without pre-retrieval",
+                       "steps to a fix [filter steps]", "retrieval-global: global localization with and without "
+                                                        "pre-retrieval",
                        horizontal=True, xlabel="variant")]
 
 RETRIEVAL = Experiment("retrieval", run_retrieval, plot=plot_retrieval)

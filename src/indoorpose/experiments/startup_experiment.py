@@ -2,7 +2,8 @@
 
 At shutdown the pose document holds the robot's pose in the corridor; while it is off, someone
 pushes it at least 5 m along the corridor, facing either way (so the documented heading is wrong
-half the time). At power-up the UWB module gives its position (5 cm noise). The robot stands for 20 LIDAR scans, then drives.
+half the time). At power-up the UWB module gives its position (5 cm noise). The robot stands for 20 LIDAR scans, then
+drives.
 
 - seed: the document and UWB disagree by more than 10 cm, so the particles start around the UWB
   position with the seed's covariance and the documented heading; LIDAR updates while standing

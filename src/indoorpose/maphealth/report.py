@@ -38,7 +38,8 @@ def health_table(health: MapHealth, all_markers: bool = False) -> str:
                      "" if m.center_now is None else " ".join(f"{v:.3f}" for v in m.center_now)])
     counts = ", ".join(f"{n} {s}" for s, n in health.counts().items() if n)
     head = (f"map check: {health.frames} frames, {health.frames_located} located; {counts} "
-            f"(false-alarm rate {health.config.alpha:g} per marker; survey sigma {1000 * health.config.map_sigma_m:g} mm)")
+            f"(false-alarm rate {health.config.alpha:g} per marker; survey sigma {1000 * health.config.map_sigma_m:g} "
+            f"mm)")
     if not rows:
         return head
     table = format_table(["family", "id", "status", "seen", "in view", "moved mm", "turn deg", "sigma mm", "p",

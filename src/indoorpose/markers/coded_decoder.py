@@ -2,7 +2,8 @@
 
 A ring read with some sectors *erased* (not readable) is matched against every code at turns of -1, 0, +1
 sector; it is accepted only with a safety margin, ``2 errors + erasures <= d - 1 - safety`` for the
-dictionary's minimum distance d (or, with no error, up to ``d - 2`` erasures), so that a partly hidden or misread ring yields a wrong id only when several
+dictionary's minimum distance d (or, with no error, up to ``d - 2`` erasures), so that a partly hidden or misread ring
+yields a wrong id only when several
 sectors are misread confidently. Written here because no library decodes this code family.
 """
 

@@ -218,7 +218,8 @@ def map_template_text(family: str, ids: Sequence[int], size_m: float) -> str:
              "# corners: [[x, y, z] x 4] (TL, TR, BR, BL seen from the front) instead of center/normal/up.",
              "markers:"]
     for i in ids:
-        lines += [f"  - id: {int(i)}", f"    family: {family}", "    center: [0.0, 0.0, 0.0]  # placeholder: the surveyed centre",
+        lines += [f"  - id: {int(i)}", f"    family: {family}", "    center: [0.0, 0.0, 0.0]  # placeholder: the "
+                                                                "surveyed centre",
                   f"    size: {size_m:g}", "    normal: [1.0, 0.0, 0.0]", "    up: [0.0, 0.0, 1.0]"]
     return "\n".join(lines) + "\n"
 

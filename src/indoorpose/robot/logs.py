@@ -101,7 +101,8 @@ def read_pulse_log(path: str | os.PathLike) -> list[PulseRecord]:
         m, nums = lines[i + 1]
         parts = nums.split()
         if len(parts) not in (2, 3):
-            raise FileFormatError(f"{src}: line {m}: expected 'LEFT RIGHT [TIME]' encoder readings, got {excerpt(nums)}")
+            raise FileFormatError(f"{src}: line {m}: expected 'LEFT RIGHT [TIME]' encoder readings, got "
+                                  f"{excerpt(nums)}")
         try:
             left, right = int(parts[0]), int(parts[1])
         except ValueError:
@@ -113,7 +114,8 @@ def read_pulse_log(path: str | os.PathLike) -> list[PulseRecord]:
             except ValueError:
                 raise FileFormatError(f"{src}: line {m}: time {excerpt(parts[2])} is not a number") from None
             if not math.isfinite(t):
-                raise FileFormatError(f"{src}: line {m}: time must be a finite number of seconds, got {excerpt(parts[2])}")
+                raise FileFormatError(f"{src}: line {m}: time must be a finite number of seconds, got "
+                                      f"{excerpt(parts[2])}")
             if out and out[-1].time_s is not None and t < out[-1].time_s:
                 raise FileFormatError(f"{src}: line {m}: time {t:g} s goes backwards")
         out.append(PulseRecord(cmd.lower(), left, right, t))

@@ -49,7 +49,8 @@ def change_site(site: SiteMap, rng: np.random.Generator, moves=DEFAULT_MOVES, n_
     """Move, remove and add markers of ``site``, chosen with ``rng``.
 
     A moved marker slides along its wall (a direction in its plane, clear of the other markers) by the move's length
-    and turns about its normal by the move's angle; an added marker (same family and size as its neighbour) hangs beside an existing one,
+    and turns about its normal by the move's angle; an added marker (same family and size as its neighbour) hangs beside
+    an existing one,
     clear of every other.
 
     Parameters

@@ -16,7 +16,8 @@ on both colour and distance. Illumination (luminance and colour temperature), pi
 colour noise covering a set share of the image, section III-D.4) act on the columns.
 
 :func:`render_panoramas` gives panoramas (H x n_rays x 3, float [0, 1]);
-:func:`indoorpose.imaging.omni.sector_features` their sector means; :func:`omni_image_from_panorama` warps a panorama into a 640 x 480
+:func:`indoorpose.imaging.omni.sector_features` their sector means; :func:`omni_image_from_panorama` warps a panorama
+into a 640 x 480
 omnidirectional image with the seed's white reference ring (Fig. 2).
 """
 
