@@ -91,9 +91,11 @@ def main() -> int:
         # the same run re-weighted as if diameters were uniform (not log-uniform) in 30-300 px:
         # weight proportional to the diameter (ratio of the two densities)
         wts = np.array([r["diameter_px"] for r in clean])
-        rate_uniform = float(np.sum(wts * np.array([r["decoded"] for r in clean])) / np.sum(wts)) if clean else float("nan")
+        decoded = np.array([r["decoded"] for r in clean])
+        rate_uniform = float(np.sum(wts * decoded) / np.sum(wts)) if clean else float("nan")
         rate_occ = np.mean([r["decoded"] for r in occl]) if occl else float("nan")
-        rows.append([name, f"{occ:.2f}", len(recs), len(clean), f"{100 * rate:.2f}%", f"{100 * rate_uniform:.2f}%", len(occl),
+        rows.append([name, f"{occ:.2f}", len(recs), len(clean), f"{100 * rate:.2f}%", f"{100 * rate_uniform:.2f}%",
+                     len(occl),
                      "-" if not occl else f"{100 * rate_occ:.1f}%", wrong, f"{np.sqrt(np.mean(err**2)):.3f}",
                      f"{np.sqrt(np.mean(err_u**2)):.3f}"])
         key = f"{name}/{occ:.2f}"
@@ -113,7 +115,8 @@ def main() -> int:
         out[key]["bins"] = bins
     print("Coded targets on rendered 1280x720 frames: 0-60 deg, 30-300 px, noise 5, blur 0-1 px, gradient 0.3")
     print("decode rate: diameters log-uniform in 30-300 px as drawn; 'if uniform': the same run re-weighted")
-    print(table(["detector", "occluder p", "targets", "visible", "decode rate", "if uniform", "occluded", "decoded (occl.)",
+    print(table(["detector", "occluder p", "targets", "visible", "decode rate", "if uniform", "occluded",
+                 "decoded (occl.)",
                  "wrong ids",
                  "centre_rms_px", "uncorrected_px"], rows))
     print("(seed: centre_rms_px is its moment centre, which carries the eccentricity bias; ours corrects it)")

@@ -51,7 +51,8 @@ def main() -> int:
             for name, rc in models.items():
                 loc = Localizer(site, cam, LocateConfig(resection=rc))
                 E, S, nees = [], [], []
-                for tf in track_frames(MemorySource([f.image for f in frames], [f.stamp_s for f in frames]), loc, TrackConfig(tracker=TrackerConfig(full_every=full_every))):
+                for tf in track_frames(MemorySource([f.image for f in frames], [f.stamp_s for f in frames]), loc,
+                                       TrackConfig(tracker=TrackerConfig(full_every=full_every))):
                     r = tf.result
                     if not r.ok:
                         continue

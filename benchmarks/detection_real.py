@@ -1,4 +1,5 @@
-"""The detector candidates, measured side by side: real photos (recall, false detections, corners) and noisy renders (time).
+"""The detector candidates, measured side by side: real photos (recall, false detections, corners) and noisy renders
+(time).
 
 Real photos: the AprilTag library's own outputs for three NASA Swarmathon photos (47 tags of
 tag36h11; shared/data/real/apriltag_test_data). A detection matches a reference tag when its
@@ -156,7 +157,8 @@ def main() -> int:
             e = np.concatenate([np.ravel(x) for x in errs]) if errs else np.array([np.nan])
             render[kind] = (1e3 * float(np.median(t_frames)), hit, vis, false, float(np.sqrt(np.mean(e**2))))
         ok_real = found >= 46 and extra <= 1 and np.nanmax(diffs) < 1.0
-        rows.append([name, f"{found}/47", extra, f"{np.nanmedian(diffs):.2f}", f"{np.nanmax(diffs):.2f}", f"{ms_real:.1f}",
+        rows.append([name, f"{found}/47", extra, f"{np.nanmedian(diffs):.2f}", f"{np.nanmax(diffs):.2f}",
+                     f"{ms_real:.1f}",
                      f"{render['wall'][0]:.1f}", f"{render['wall'][1]}/{render['wall'][2]}", f"{render['wall'][4]:.3f}",
                      f"{render['walk'][0]:.1f}", f"{render['walk'][1]}/{render['walk'][2]}",
                      render["wall"][3] + render["walk"][3], "yes" if ok_real else "no"])

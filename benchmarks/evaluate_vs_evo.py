@@ -82,7 +82,8 @@ def _evo_metrics(ref, est, rpe, associate=True) -> dict:
     if associate:
         ref, est = sync.associate_trajectories(ref, est, max_diff=0.01)
     out = {}
-    for key, rel in (("trans", metrics.PoseRelation.translation_part), ("rot", metrics.PoseRelation.rotation_angle_deg)):
+    for key, rel in (("trans", metrics.PoseRelation.translation_part), ("rot",
+                                                                        metrics.PoseRelation.rotation_angle_deg)):
         ape = metrics.APE(rel)
         ape.process_data((ref, est))
         out[f"ape_{key}"] = ape.get_all_statistics()
@@ -151,7 +152,8 @@ def main() -> int:
                 ours = _ours(ev)
                 worst = _worst(ours, theirs)
                 label = f"{name}; RPE {rpe[0]:g} {rpe[1]}"
-                rows.append([name, f"{rpe[0]:g} {rpe[1]}", f"{ours['ape_trans']['rmse']:.5f}", f"{theirs['ape_trans']['rmse']:.5f}",
+                rows.append([name, f"{rpe[0]:g} {rpe[1]}", f"{ours['ape_trans']['rmse']:.5f}",
+                             f"{theirs['ape_trans']['rmse']:.5f}",
                              f"{ours['ape_rot']['rmse']:.4f}", f"{theirs['ape_rot']['rmse']:.4f}",
                              f"{ours['rpe_trans']['rmse']:.5f}", f"{theirs['rpe_trans']['rmse']:.5f}",
                              f"{ours['rpe_rot']['rmse']:.4f}", f"{theirs['rpe_rot']['rmse']:.4f}", f"{worst:.1e}"])
@@ -166,7 +168,8 @@ def main() -> int:
         times = {"ours": [], "evo": []}
         for _ in range(3):
             t0 = time.perf_counter()
-            evaluate_poses(read_poses(d / "long_est.tum"), read_poses(d / "long_truth.tum"), EvaluationConfig(rpe_delta=1))
+            evaluate_poses(read_poses(d / "long_est.tum"), read_poses(d / "long_truth.tum"),
+                           EvaluationConfig(rpe_delta=1))
             times["ours"].append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             _evo_metrics(tum(str(d / "long_truth.tum")), tum(str(d / "long_est.tum")), (1, "frames"))

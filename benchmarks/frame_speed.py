@@ -189,7 +189,8 @@ def main() -> int:
         rows.append([name, f"{ms[name]:.1f}", f"{ms[name] / ms[base_name]:.2f}x", f"{100 * recall:.1f}%",
                      f"{1e3 * np.median(err):.2f}", f"{1e3 * np.percentile(err, 90):.2f}", len(err), lost])
         out[name] = {"ms_per_frame": ms[name], "ratio_to_opencv_loop": ms[name] / ms[base_name], "recall": recall,
-                     "median_error_mm": 1e3 * float(np.median(err)), "p90_error_mm": 1e3 * float(np.percentile(err, 90)),
+                     "median_error_mm": 1e3 * float(np.median(err)),
+                     "p90_error_mm": 1e3 * float(np.percentile(err, 90)),
                      "located": int(len(err)), "lost_with_3_in_view": int(lost)}
     print()
     print(f"Part 2: a walk around BC129, {len(frames)} frames of 1296x730 (k1 = -0.18, noise 2-4), PNG files; "

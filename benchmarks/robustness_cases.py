@@ -102,6 +102,11 @@ class Runner:
         return self.finish(self.start(args, cwd, limit_fsize), timeout)
 
 
+
+def _blurred_noise(rng) -> "np.ndarray":
+    """A 128 x 96 image of blurred uniform noise (a photo with no pattern in it)."""
+    return cv2.GaussianBlur(rng.integers(0, 255, (96, 128), np.uint8), (7, 7), 2)
+
 def describe(r: Run) -> str:
     """One short line: what the user saw."""
     if r.timed_out:
@@ -517,7 +522,7 @@ def _(R, d):
     rng = np.random.default_rng(0)
     (d / "imgs").mkdir()
     for k in range(4):
-        cv2.imwrite(str(d / "imgs" / f"{k}.png"), cv2.GaussianBlur(rng.integers(0, 255, (96, 128), np.uint8), (7, 7), 2))
+        cv2.imwrite(str(d / "imgs" / f"{k}.png"), _blurred_noise(rng))
     R.run(["retrieval", "index", "imgs", "--out", "db.npz"], d)
     meta = json.loads((d / "db.npz.json").read_text())
     meta["names"] = meta["names"][:2]
@@ -561,7 +566,7 @@ def _(R, d):
     (d / "imgs").mkdir()
     cv2.imwrite(str(d / "imgs" / "0_tiny.png"), np.zeros((1, 1), np.uint8))
     for k in range(1, 4):
-        cv2.imwrite(str(d / "imgs" / f"{k}.png"), cv2.GaussianBlur(rng.integers(0, 255, (96, 128), np.uint8), (7, 7), 2))
+        cv2.imwrite(str(d / "imgs" / f"{k}.png"), _blurred_noise(rng))
     r = R.run(["retrieval", "index", "imgs", "--out", "db.npz"], d)
     return describe(r), r.rc in (0, 1) and (d / "db.npz").exists() and "Traceback" not in r.err
 
@@ -767,7 +772,7 @@ def _(R, d):
     rng = np.random.default_rng(0)
     (d / "imgs").mkdir()
     for k in range(4):
-        cv2.imwrite(str(d / "imgs" / f"00{k}.png"), cv2.GaussianBlur(rng.integers(0, 255, (96, 128), np.uint8), (7, 7), 2))
+        cv2.imwrite(str(d / "imgs" / f"00{k}.png"), _blurred_noise(rng))
     before = _tree(d)
     r = R.run(["retrieval", "index", "imgs", "--out", "imgs/000.png"], d)
     lost, n = _keeps(before, _tree(d))

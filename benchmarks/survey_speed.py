@@ -68,7 +68,8 @@ def main() -> int:
     t0 = time.perf_counter()
     bundle_adjust(obs, {m.key: m.size for m in site}, cam, cams0, mks0, {m.key: marker_pose(m) for m in control})
     t_ba = time.perf_counter() - t0
-    rows = [["survey (chaining + adjustments)", len(obs), len(res.markers), f"{t_all:.2f}", f"{1000 * np.sqrt(np.mean(e ** 2)):.2f}"],
+    rows = [["survey (chaining + adjustments)", len(obs), len(res.markers), f"{t_all:.2f}",
+             f"{1000 * np.sqrt(np.mean(e ** 2)):.2f}"],
             ["final adjustment alone, from the truth", len(obs), len(site), f"{t_ba:.2f}", "-"]]
     print(f"survey speed: 80 images x {len(site)} markers ({len(obs)} observations), 12 MP camera, 1 px noise; "
           "target < 30 s on 2 cores")

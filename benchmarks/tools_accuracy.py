@@ -36,7 +36,8 @@ def calibration_rows(n: int) -> list[list]:
                 views.append(PatternView(str(k), det.image_points, det.object_points))
         res = calibrate_views(views, cam.image_size)
         c = res.camera
-        rows.append([pat.kind, f"{len(views)}/{n}", f"{res.rms_px:.3f}", f"{c.fx - cam.fx:+.2f}", f"{c.fy - cam.fy:+.2f}",
+        rows.append([pat.kind, f"{len(views)}/{n}", f"{res.rms_px:.3f}", f"{c.fx - cam.fx:+.2f}",
+                     f"{c.fy - cam.fy:+.2f}",
                      f"{c.cx - cam.cx:+.2f}", f"{c.cy - cam.cy:+.2f}", f"{c.dist[0] - cam.dist[0]:+.4f}",
                      f"{res.std['fx']:.2f}"])
     return rows
@@ -62,7 +63,8 @@ def sheet_rows(dpi: int = 600) -> list[list]:
         r = img.shape[0] - int(round(6.5 * px_mm))
         black = np.r_[0, (img[r] < 100).astype(int), 0]
         runs = np.flatnonzero(np.diff(black) == -1) - np.flatnonzero(np.diff(black) == 1)
-        rows.append([fam, f"{len(dets)}/{len(ids)}", f"{size * 1000:g}", f"{np.mean(err):+.3f}", f"{np.max(np.abs(err)):.3f}",
+        rows.append([fam, f"{len(dets)}/{len(ids)}", f"{size * 1000:g}", f"{np.mean(err):+.3f}",
+                     f"{np.max(np.abs(err)):.3f}",
                      f"{runs.max() / px_mm:.2f}"])
     return rows
 
@@ -99,7 +101,8 @@ def evaluate_rows() -> list[list]:
             ape.process_data((ref, est))
             theirs = ape.get_all_statistics()
             worst = max(abs(ours[f"{k}_m"] / theirs[k] - 1) for k in ("rmse", "mean", "median", "std", "max"))
-            rows.append([name, ref.num_poses, f"{ours['rmse_m']:.6f}", f"{theirs['rmse']:.6f}", f"{ours['median_m']:.6f}",
+            rows.append([name, ref.num_poses, f"{ours['rmse_m']:.6f}", f"{theirs['rmse']:.6f}",
+                         f"{ours['median_m']:.6f}",
                          f"{theirs['median']:.6f}", f"{worst:.1e}"])
     return rows
 

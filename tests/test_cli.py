@@ -148,7 +148,8 @@ def test_demo_writes_report_and_plots(tmp_path, capsys, figures, monkeypatch):
 @pytest.mark.parametrize("name", ["resection-outliers", "corner-room", "coded-exp1", "coded-exp2", "coded-track",
                                   "coded-weights", "coded-blunders",
                                   "corner-room-ranging", "bc129", "omniview-sigma", "omniview-occlusion",
-                                  "omniview-kidnap", "omniview-ablation", "omniview-tours", "omniview-samples", "omniview-illumination", "retrieval", "retrieval-global", "lidar-mcl",
+                                  "omniview-kidnap", "omniview-ablation", "omniview-tours", "omniview-samples",
+                                      "omniview-illumination", "retrieval", "retrieval-global", "lidar-mcl",
                                   "lidar-fusion",
                                   "startup", "calibration-convergence", "survey-bc129"])
 @pytest.mark.slow
@@ -197,7 +198,8 @@ def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
     if name == "omniview-ablation":  # every variant on the same tours, clean and occluded
         variants = [r["variant"] for r in data["rows"]]
         assert variants[0].startswith("ours") and variants[-1] == "seed 003's plain filter" and len(variants) == 7
-        assert all(r[c]["tours"] == data["summary"]["repeats"] for r in data["rows"] for c in data["summary"]["conditions"])
+        conditions = data["summary"]["conditions"]
+        assert all(r[c]["tours"] == data["summary"]["repeats"] for r in data["rows"] for c in conditions)
     if name == "omniview-tours":  # UT2's disturbances: COC far worse than SOC, as the seed's Table II
         m = {r["tour"]: r for r in data["rows"]}
         assert set(m) == {"UT1", "UT2", "UT4", "reference point"}
@@ -337,7 +339,8 @@ def rig_scene(tmp_path):
 def test_locate_rig_folders_json(rig_scene, capsys, locate_record):
     tmp, rig, centers = rig_scene
     folders = [str(tmp / c.name) for c in rig]
-    code = main(["locate", *folders, "--rig", str(tmp / "rig.yaml"), "--map", str(tmp / "site.yaml"), "--format", "json"])
+    code = main(["locate", *folders, "--rig", str(tmp / "rig.yaml"), "--map", str(tmp / "site.yaml"), "--format",
+                 "json"])
     recs = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
     for rec in recs:
         locate_record(rec)

@@ -184,7 +184,8 @@ def test_automatic_contrast_keeps_every_tag_on_noisy_and_dim_renders(bc129_view,
     img = np.clip(np.rint(clean * dim + 10 + rng.normal(0, noise, clean.shape)), 0, 255).astype(np.uint8)
     cfg = DetectorConfig(corner_refinement="none")
     auto = MarkerDetector(site.families, cfg).detect(img)
-    library = MarkerDetector(site.families, DetectorConfig(corner_refinement="none", min_white_black_diff=5)).detect(img)
+    library = MarkerDetector(site.families, DetectorConfig(corner_refinement="none",
+                                                           min_white_black_diff=5)).detect(img)
     visible = set(view.fully_visible(cam.width, cam.height))
     assert {(d.family, d.id) for d in auto} == {(d.family, d.id) for d in library} >= visible
 

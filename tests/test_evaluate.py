@@ -324,7 +324,8 @@ def _write_tf_bag(path, t_fast, t_slow):
     from indoorpose._io.bags import BagWriter
 
     def odom(t):
-        return np.column_stack([0.1 * t, 0.05 * t, np.zeros_like(t)]), Rotation.from_euler("z", 0.3 * np.ones_like(t)[:, None])
+        yaw = 0.3 * np.ones_like(t)[:, None]
+        return np.column_stack([0.1 * t, 0.05 * t, np.zeros_like(t)]), Rotation.from_euler("z", yaw)
 
     def base(t):
         return _path(t), _rot(t)

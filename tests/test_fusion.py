@@ -144,7 +144,8 @@ def test_cli_fuse_streams_and_bad_rows(tmp_path, capsys, figures):
 
     rng = np.random.default_rng(5)
     meas, truth, _ = _circle_run(rng, T=20.0, outliers=0.05)
-    (tmp_path / "anchors.csv").write_text("id,x,y,z\n" + "".join(f"{k},{x},{y},{z}\n" for k, (x, y, z) in ANCHORS.items()))
+    (tmp_path / "anchors.csv").write_text("id,x,y,z\n" +
+                                           "".join(f"{k},{x},{y},{z}\n" for k, (x, y, z) in ANCHORS.items()))
     (tmp_path / "odo.csv").write_text("t,v,omega\n" + "".join(f"{m.t},{m.v},{m.omega}\n" for m in meas
                                                              if isinstance(m, WheelOdometry)))
     (tmp_path / "imu.csv").write_text("t,omega,sigma\n" + "".join(f"{m.t},{m.omega},0.005\n" for m in meas

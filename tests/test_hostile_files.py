@@ -21,8 +21,10 @@ def _run_measured(args, cwd):
     """Run ``indoorpose ARGS`` in a subprocess; returns (exit code, stderr, peak memory of the child in MB)."""
     code = textwrap.dedent(f"""
         import resource, subprocess, sys
-        p = subprocess.run([sys.executable, "-m", "indoorpose.cli.main", *{list(args)!r}], capture_output=True, text=True)
-        sys.stdout.write(str(p.returncode) + "\\n" + str(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) + "\\n")
+        p = subprocess.run([sys.executable, "-m", "indoorpose.cli.main", *{list(args)!r}], capture_output=True,
+                           text=True)
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        sys.stdout.write(str(p.returncode) + "\\n" + str(peak) + "\\n")
         sys.stdout.write(p.stderr)
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=cwd, timeout=600).stdout
@@ -56,7 +58,8 @@ def test_a_camera_file_with_a_key_twice_is_refused(tmp_path):
 
 def test_huge_fields_are_named_errors_and_quoted_short(tmp_path):
     path = tmp_path / "site.csv"
-    path.write_text("id,family,x,y,z,size,nx,ny,nz,ux,uy,uz\n1,apriltag_36h11," + "9" * 200000 + "x,0,0,0.1,1,0,0,0,0,1\n")
+    path.write_text("id,family,x,y,z,size,nx,ny,nz,ux,uy,uz\n1,apriltag_36h11," + "9" * 200000
+                    + "x,0,0,0.1,1,0,0,0,0,1\n")
     with pytest.raises(ValueError) as info:
         SiteMap.load(path)
     assert "site.csv: line 2" in str(info.value) and "field larger than field limit" in str(info.value)

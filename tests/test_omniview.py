@@ -179,7 +179,8 @@ def test_filter_localizes_on_an_unknown_tour(small_world):
     tour = make_tour(plan, rng, 60.0)
     F = sector_features(render_panoramas(plan, tour.truth, Viewing(luminance=1.02, pixel_noise=0.03), rng), 16)
     for start in ("observation", "uniform"):
-        mcl = OmniviewMCL(graph, MCLConfig(n_samples=2000, proposal=ProposalConfig(start=start)), np.random.default_rng(0))
+        mcl = OmniviewMCL(graph, MCLConfig(n_samples=2000, proposal=ProposalConfig(start=start)),
+                          np.random.default_rng(0))
         r = run_tour(mcl, tour.odometry, F, tour.truth)
         # global localization from no prior, then tracking
         tail = r.errors_m[int(0.4 * len(r.errors_m)):]

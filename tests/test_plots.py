@@ -90,7 +90,8 @@ def test_fused_top_view_has_start_end_and_ellipses(tmp_path, figures):
 
     ell = [p for p in ax.patches if isinstance(p, Ellipse)]
     assert len(ell) == 4 and all(e.width == pytest.approx(0.8) and e.height == pytest.approx(0.4) for e in ell)
-    assert {"start", "end", "2-sigma position", "UWB anchors (2)"} <= {x.get_text() for x in ax.get_legend().get_texts()}
+    assert {"start", "end", "2-sigma position",
+            "UWB anchors (2)"} <= {x.get_text() for x in ax.get_legend().get_texts()}
 
 
 def test_experiment_figures_keep_coinciding_series_visible(tmp_path, figures):

@@ -66,14 +66,16 @@ def test_track_writes_a_bag_that_rosbags_and_evo_read(walk_bag, tmp_path, name, 
     assert len(poses) == len(recs) == 8
     for (ns, m), rec in zip(poses, recs):
         st = m.header.stamp
-        assert m.header.frame_id == "map" and abs(st.sec + st.nanosec * 1e-9 - rec["t"]) < 1e-6 and abs(ns * 1e-9 - rec["t"]) < 1e-6
+        assert m.header.frame_id == "map" and abs(st.sec + st.nanosec * 1e-9 - rec["t"]) < 1e-6
+        assert abs(ns * 1e-9 - rec["t"]) < 1e-6
         p = m.pose.pose.position
         np.testing.assert_allclose([p.x, p.y, p.z], rec["camera_center"], atol=1e-6)
         q = m.pose.pose.orientation
         R = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
         np.testing.assert_allclose(R.T, rec["R_world_to_cam"], atol=1e-6)
         C = np.asarray(m.pose.covariance).reshape(6, 6)
-        np.testing.assert_allclose(C[:3, :3], np.asarray(rec["covariance"])[:3, :3], rtol=1e-5, atol=1e-12)  # (JSON: 12 decimals)
+        np.testing.assert_allclose(C[:3, :3], np.asarray(rec["covariance"])[:3, :3], rtol=1e-5,
+                                   atol=1e-12)  # (JSON: 12 decimals)
         np.testing.assert_allclose(C, C.T, atol=1e-15)
         assert np.all(np.diag(C) > 0) and np.all(np.diag(C) < UNKNOWN_VARIANCE)
     # TF map -> camera is the same pose
@@ -88,7 +90,8 @@ def test_track_writes_a_bag_that_rosbags_and_evo_read(walk_bag, tmp_path, name, 
     (_, img), (_, info) = msgs["/indoorpose/image/compressed"][0], msgs["/indoorpose/camera_info"][0]
     im = cv2.imdecode(np.asarray(img.data, np.uint8), cv2.IMREAD_COLOR)
     cam = Camera.load(walk_bag / "camera.yaml")
-    assert img.format == "jpeg" and im.shape == (cam.height, cam.width, 3) and img.header.frame_id == "camera_optical_frame"
+    assert img.format == "jpeg" and im.shape == (cam.height, cam.width,
+                                                 3) and img.header.frame_id == "camera_optical_frame"
     K = info.k if hasattr(info, "k") else info.K
     np.testing.assert_allclose(np.asarray(K).reshape(3, 3), cam.K)
     # evo reads the pose topic

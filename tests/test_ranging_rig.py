@@ -89,7 +89,8 @@ def test_known_height_removes_vertical_dilution(bc129_view):
     r3 = locate_from_tags(tags, "srls")
     r2 = locate_from_tags(tags, "srls", known_height_m=float(view.camera_center[2]))
     assert r2.camera_center[2] == view.camera_center[2]
-    assert np.linalg.norm(r2.camera_center - view.camera_center) <= np.linalg.norm(r3.camera_center - view.camera_center)
+    C = view.camera_center
+    assert np.linalg.norm(r2.camera_center - C) <= np.linalg.norm(r3.camera_center - C)
 
 
 def test_too_few_markers_for_ranging_fail_cleanly(bc129_view):

@@ -88,7 +88,8 @@ def test_a_one_camera_rig_and_a_resection_agree_on_the_covariance_order():
     uv = cam.project(world, R, C) + rng.normal(0, 0.5, (30, 2))
     single = resect(world, uv, cam, weighting="unit")
     view = RigView(np.eye(3), np.zeros(3), cam.fx, cam.fy, world, cam.undistort_points(uv, normalized=True))
-    joint = resect_rig_normalized([view], single.R_world_to_cam, single.camera_center, ResectionConfig(weighting="unit"))
+    joint = resect_rig_normalized([view], single.R_world_to_cam, single.camera_center,
+                                  ResectionConfig(weighting="unit"))
     assert single.ok and joint.ok
     np.testing.assert_allclose(joint.rig_center, single.camera_center, atol=1e-6)
     np.testing.assert_allclose(joint.position_covariance, single.position_covariance, rtol=1e-3, atol=1e-12)
@@ -128,7 +129,8 @@ def test_every_method_writes_the_one_locate_record(method, locate_record):
     np.testing.assert_allclose(rec["camera_center"], S, atol=0.2)
     P = np.array(rec["pose_covariance"], dtype=float)
     np.testing.assert_allclose(np.array(rec["position_covariance"], dtype=float), P[:3, :3])
-    np.testing.assert_allclose(np.array(rec["camera_center_std_m"], dtype=float), np.sqrt(np.diag(P[:3, :3])), atol=1e-6)
+    np.testing.assert_allclose(np.array(rec["camera_center_std_m"], dtype=float), np.sqrt(np.diag(P[:3, :3])),
+                               atol=1e-6)
     if rec["R_world_to_cam"] is not None:
         q = rec["quaternion_xyzw"]
         assert q[3] >= 0

@@ -93,7 +93,8 @@ def test_information_system_worked_example():
 def _two_class_image(rng, lo=70, hi=170, s1=12.0, s2=18.0, shape=(240, 320)):
     img = np.clip(rng.normal(hi, s2, shape), 0, 255)
     h, w = shape
-    img[h // 4:3 * h // 4, w // 4:3 * w // 4] = np.clip(rng.normal(lo, s1, (h - 2 * (h // 4), w - 2 * (w // 4))), 0, 255)
+    inner = (h - 2 * (h // 4), w - 2 * (w // 4))
+    img[h // 4:3 * h // 4, w // 4:3 * w // 4] = np.clip(rng.normal(lo, s1, inner), 0, 255)
     return img.astype(np.uint8)
 
 
@@ -304,7 +305,8 @@ def test_mcl_pose_hints_inject_samples_around_them():
     rng = np.random.default_rng(0)
     poses = np.column_stack([np.linspace(0, 20, 60), np.zeros(60), np.zeros(60)])
     graph = ReferenceGraph(poses, rng.uniform(0, 1, (60, 16, 3)))
-    mcl = OmniviewMCL(graph, MCLConfig(n_samples=1000, hints=HintConfig(share=0.2), proposal=ProposalConfig(start="uniform")), np.random.default_rng(1))
+    mcl = OmniviewMCL(graph, MCLConfig(n_samples=1000, hints=HintConfig(share=0.2),
+                                       proposal=ProposalConfig(start="uniform")), np.random.default_rng(1))
     hint = np.array([[12.0, 0.0, np.nan]])
     drawn = mcl.draw_around(np.array([[12.0, 0.0, 1.0], [3.0, 0.0, np.nan]]), 400)
     assert np.allclose(drawn[::2, 2].mean(), 1.0, atol=0.05) and np.std(drawn[1::2, 2]) > 1.0

@@ -254,7 +254,8 @@ def test_play_node_subscriber_end_to_end(walk, tmp_path):
                             QosProfile("reliable", "transient_local", 1))
     diag = bus.subscription("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DEFAULT)
     node = _cli("ros2", "node", "--map", str(walk / "site.yaml"), "--robot", str(walk / "robot.yaml"),
-                "--camera", str(walk / "camera.yaml"), "--initialpose", "--frames", "40", "--duration", "60", "--loopback", "--domain", domain)
+                "--camera", str(walk / "camera.yaml"), "--initialpose", "--frames", "40", "--duration", "60",
+                    "--loopback", "--domain", domain)
     time.sleep(2.5)
     play = _cli("ros2", "play", str(walk / "bag"), "--topic", "/camera/image_raw", "--topic", "/camera/camera_info",
                 "--rate", "0.25", "--loopback", "--domain", domain)

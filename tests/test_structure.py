@@ -143,7 +143,8 @@ def test_every_requirement_is_pinned_by_the_constraints_file():
     wanted = list(config["dependencies"]) + [r for extra in config["optional-dependencies"].values() for r in extra]
     names = {re.split(r"[<>=\[ ;]", r, maxsplit=1)[0].lower().replace("_", "-") for r in wanted}
     names.discard("indoorpose")
-    pinned = {line.split("==")[0].lower().replace("_", "-") for line in (ROOT / "constraints.txt").read_text().splitlines()
+    pinned = {line.split("==")[0].lower().replace("_",
+                                                  "-") for line in (ROOT / "constraints.txt").read_text().splitlines()
               if "==" in line and not line.startswith("#")}
     assert names <= pinned, names - pinned
 

@@ -259,7 +259,8 @@ def test_track_realtime_reports_drops(walk, tmp_path, capsys):
     folder, files = _scene_files(walk, tmp_path, frames[:30], lambda f: f"frame{f.index:03d}.png")  # stamped by --fps
     # replayed at 300 fps: whether frames are dropped depends on how fast they are read and located
     # (the dropping itself is tested above with a timed consumer); every frame is accounted for
-    assert main(["track", str(folder), *files, "--out", str(tmp_path / "t.tum"), "--realtime", "--fps", "300"]) in (0, 1)
+    argv = ["track", str(folder), *files, "--out", str(tmp_path / "t.tum"), "--realtime", "--fps", "300"]
+    assert main(argv) in (0, 1)
     err = capsys.readouterr().err
     line = next(x for x in err.splitlines() if "realtime:" in x)
     dropped, delivered = (int(v) for v in line.split("realtime: ")[1].split(" frames dropped")[0].split(" of "))

@@ -358,7 +358,8 @@ def main(argv: list[str] | None = None) -> int:
             failed = True
             break
         shown = [(b.output_span, b.output, printed)] if b.output is not None else []
-        shown += [(span, excerpt, next(r.output for r in runs if cmd in r.command)) for cmd, span, excerpt in b.excerpts]
+        shown += [(span, excerpt, next(r.output for r in runs if cmd in r.command))
+                  for cmd, span, excerpt in b.excerpts]
         for span, excerpt, out in shown:
             updated, missing = match_output(excerpt, out)
             for line in missing:

@@ -25,7 +25,8 @@ from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
 from indoorpose.rig import CameraRig, RigLocalizer, RigLocateConfig, RigLocateResult
 from indoorpose.sitemap import SiteMap
 
-__all__ = ["locate_chunk", "locate_rig_chunk", "locate_rig_frames", "detect_chunk", "image_chunk", "locate_images", "detect_images", "map_images",
+__all__ = ["locate_chunk", "locate_rig_chunk", "locate_rig_frames", "detect_chunk", "image_chunk", "locate_images",
+           "detect_images", "map_images",
            "marker_detector", "pattern_detector", "image_describer", "CHUNK"]
 
 #: images per task
@@ -39,7 +40,8 @@ def locate_chunk(site: SiteMap, camera: Camera, config: LocateConfig | None, pat
     out = []
     for p in paths:
         img, err = read_image(p, max_pixels=max_pixels)
-        out.append(loc.locate(img, str(p)) if img is not None else LocateResult(image=str(p), status="failed", reason=err))
+        out.append(loc.locate(img, str(p)) if img is not None else LocateResult(image=str(p), status="failed",
+                                                                                reason=err))
     return out
 
 
@@ -162,7 +164,8 @@ def pattern_detector(pattern) -> Callable[[NDArray], object]:
 
 
 def image_describer(config) -> Callable[[NDArray], object]:
-    """The per-image work of ``retrieval index``: the image's rough-set object (:func:`~indoorpose.retrieval.girc.describe`)."""
+    """The per-image work of ``retrieval index``: the image's rough-set object
+    (:func:`~indoorpose.retrieval.girc.describe`)."""
     from indoorpose.retrieval.girc import describe
 
     return lambda img: describe(img, config)
@@ -185,7 +188,8 @@ def map_images(make_work: Callable[..., Callable[[NDArray], object]], work_args:
                executor: Executor | None = None, size: tuple[int, int] | None = None, max_pixels: int = MAX_PIXELS,
                skipped: list[tuple[str, str]] | None = None,
                chunk: int = CHUNK) -> Iterator[tuple[str, tuple[int, int], object]]:
-    """``(path, (width, height), work(image))`` of the readable images of one size, in input order, in chunks where ``executor``
+    """``(path, (width, height), work(image))`` of the readable images of one size, in input order, in chunks where
+    ``executor``
     runs them (None: this process).
 
     Parameters

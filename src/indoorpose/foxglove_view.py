@@ -286,7 +286,8 @@ class FoxgloveView:
         fm, cam = self.fm, self.camera
         w, h = cam.image_size or (int(2 * cam.cx + 1), int(2 * cam.cy + 1))
         d = 0.3  # metres: the frustum's depth
-        corners = [((u - cam.cx) / cam.fx * d, (v - cam.cy) / cam.fy * d, d) for u, v in ((0, 0), (w, 0), (w, h), (0, h))]
+        image_corners = ((0, 0), (w, 0), (w, h), (0, h))
+        corners = [((u - cam.cx) / cam.fx * d, (v - cam.cy) / cam.fy * d, d) for u, v in image_corners]
         pts = [fm.Point3(x=0.0, y=0.0, z=0.0)]
         pts += [fm.Point3(x=x, y=y, z=z) for x, y, z in corners]
         # LINE_LIST pairs: the apex to each corner, then the rim

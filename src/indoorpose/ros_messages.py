@@ -42,7 +42,8 @@ def pose_message(b, out: FixOutput, stamp_s: float, map_frame: str, seq: int = 0
     ``exact_ns``: the image's stamp in nanoseconds, carried unchanged."""
     return b.message("geometry_msgs/msg/PoseWithCovarianceStamped",
                      header=b.header(stamp_s, map_frame, seq=seq, exact_ns=exact_ns),
-                     pose=b.message("geometry_msgs/msg/PoseWithCovariance", pose=b.pose(out.pose.t, out.pose.quaternion),
+                     pose=b.message("geometry_msgs/msg/PoseWithCovariance",
+                                    pose=b.pose(out.pose.t, out.pose.quaternion),
                                     covariance=ros_covariance(out.covariance)))
 
 

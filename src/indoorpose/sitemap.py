@@ -274,7 +274,8 @@ class SiteMap:
     @classmethod
     def from_csv_text(cls, text: str, source: str = "site map") -> "SiteMap":
         """Parse the CSV form ``id,family,x,y,z,size,nx,ny,nz,ux,uy,uz`` (``#`` comments allowed)."""
-        lines = [(n + 1, ln) for n, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
+        lines = [(n + 1, ln) for n, ln in enumerate(text.splitlines())
+                 if ln.strip() and not ln.lstrip().startswith("#")]
         if not lines:
             raise SiteMapError(f"{source}: empty CSV")
         header = csv_header(next(csv_rows([lines[0][1]], source, lines[0][0]))[1], source, lines[0][0])

@@ -25,8 +25,10 @@ from indoorpose._io.inputs import note_input
 if TYPE_CHECKING:
     from indoorpose.camera import Camera
 
-__all__ = ["Frame", "FrameSource", "MemorySource", "FolderSource", "VideoSource", "BagSource", "open_source", "decode_ros_image",
-           "camera_from_info", "is_rectified_topic", "VIDEO_SUFFIXES", "BAG_SUFFIXES", "IMAGE_MSGTYPES", "CAMERA_INFO_MSGTYPE"]
+__all__ = ["Frame", "FrameSource", "MemorySource", "FolderSource", "VideoSource", "BagSource", "open_source",
+           "decode_ros_image",
+           "camera_from_info", "is_rectified_topic", "VIDEO_SUFFIXES", "BAG_SUFFIXES", "IMAGE_MSGTYPES",
+               "CAMERA_INFO_MSGTYPE"]
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
@@ -277,7 +279,8 @@ def decode_ros_image(msg, msgtype: str, max_pixels: int = MAX_PIXELS) -> tuple[N
     chans = {"mono8": 1, "8uc1": 1, "rgb8": 3, "bgr8": 3, "8uc3": 3, "rgba8": 4, "bgra8": 4, "mono16": 2,
              "16uc1": 2, "bayer_rggb8": 1, "bayer_bggr8": 1, "bayer_gbrg8": 1, "bayer_grbg8": 1}
     if enc not in chans:
-        return None, f"image encoding {msg.encoding!r} is not supported (mono8, mono16, rgb8, bgr8, rgba8, bgra8, bayer_*8)"
+        return None, (f"image encoding {msg.encoding!r} is not supported (mono8, mono16, rgb8, bgr8, rgba8, bgra8, "
+                      "bayer_*8)")
     bpp = chans[enc]
     if h * w > max_pixels:
         return None, f"image of {w}x{h} pixels is over the limit of {max_pixels}"

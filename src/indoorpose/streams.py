@@ -25,7 +25,8 @@ from indoorpose._io import FileFormatError, csv_header, csv_rows, excerpt
 from indoorpose._io.text_files import read_text
 from indoorpose.measurements import ImuYawRate, PoseFix, PositionFix, UwbRange, WheelOdometry
 
-__all__ = ["read_measurements", "read_anchors", "read_odometry_stream", "read_imu_stream", "read_uwb_stream", "read_uwb_positions",
+__all__ = ["read_measurements", "read_anchors", "read_odometry_stream", "read_imu_stream", "read_uwb_stream",
+           "read_uwb_positions",
            "read_visual_fixes"]
 
 

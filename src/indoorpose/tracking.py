@@ -287,7 +287,8 @@ class MarkerTracker:
             if self._history and stamp_s < self._history[-1][0]:
                 return "stamps went back"
             if self._history:
-                return f"a gap of {(stamp_s - self._history[-1][0]) / float(np.median(self._intervals)):.1f} frame intervals"
+                gap = (stamp_s - self._history[-1][0]) / float(np.median(self._intervals))
+                return f"a gap of {gap:.1f} frame intervals"
             return self._lost or "no pose to predict from"
         if self._pause > 0:
             self._pause -= 1

@@ -66,5 +66,6 @@ def uses(site: SiteMap, image: NDArray[np.uint8]) -> None:
     filter_config = MCLConfig(n_samples=100, lock=LockCheckConfig.off(), proposal=ProposalConfig(start="uniform"))
     mcl_type: type[OmniviewMCL] = OmniviewMCL
     runner = run_tour
-    del (version, centre, std, ros_cov, rot_rmse, detections, also, r_ok, r_cov, base, fix, fix_mds, embedded, fit, rig_config,
+    del (version, centre, std, ros_cov, rot_rmse, detections, also, r_ok, r_cov, base, fix, fix_mds, embedded, fit,
+         rig_config,
          rig_result, filter_config, mcl_type, runner)

@@ -320,7 +320,8 @@ class BagWriter(MessageBuilder):
         if topic in self._conns:
             raise ValueError(f"topic {topic} added twice")
         if self.ros1:
-            conn = self._writer.add_connection(topic, msgtype, typestore=self.typestore, latching=1 if latched else None)
+            conn = self._writer.add_connection(topic, msgtype, typestore=self.typestore,
+                                               latching=1 if latched else None)
         else:
             conn = self._writer.add_connection(topic, msgtype, typestore=self.typestore,
                                                offered_qos_profiles=[_ros2_qos(latched)])

@@ -19,7 +19,8 @@ from numpy.typing import NDArray
 from indoorpose._io.errors import FileFormatError
 from indoorpose._io.inputs import list_folder, read_input_bytes
 
-__all__ = ["read_image", "image_size", "ImageOrientationWarning", "to_8bit", "list_images", "MAX_PIXELS", "MIN_SIDE_PX", "IMAGE_SUFFIXES",
+__all__ = ["read_image", "image_size", "ImageOrientationWarning", "to_8bit", "list_images", "MAX_PIXELS", "MIN_SIDE_PX",
+           "IMAGE_SUFFIXES",
            "MAX_IMAGE_BYTES"]
 
 # the file suffixes taken as images when a folder is listed (lower case)
@@ -184,5 +185,6 @@ def read_image(path, *, color: bool = False,
         img = to_8bit(img)
     h, w = img.shape[:2]
     if size is None and (w * h > max_pixels or min(w, h) < MIN_SIDE_PX):  # a format Pillow does not know
-        return None, f"{p}: {w}x{h} pixels is outside the accepted sizes ({MIN_SIDE_PX} px a side to {max_pixels} pixels)"
+        return None, (f"{p}: {w}x{h} pixels is outside the accepted sizes ({MIN_SIDE_PX} px a side to {max_pixels} "
+                      "pixels)")
     return img, ""

@@ -33,7 +33,8 @@ from typing import IO, Callable, Iterable, Iterator
 from indoorpose._io.errors import FileFormatError
 from indoorpose._io.inputs import output_clash
 
-__all__ = ["OutputFile", "output_group", "land", "write_error", "resolve_output", "atomic_write_text", "atomic_write_bytes",
+__all__ = ["OutputFile", "output_group", "land", "write_error", "resolve_output", "atomic_write_text",
+           "atomic_write_bytes",
            "save_figure", "write_image"]
 
 

@@ -291,7 +291,8 @@ def calibrate_views(views: Sequence[PatternView], image_size: tuple[int, int],
     reports = [ViewReport(v.name, len(data[i][1]), float(rms_view[i]), bool(used[i]), reasons[i])
                for i, v in enumerate(views)]
     return CalibrationResult(camera, float(rms), reports, std,
-                             [np.asarray(r, float).ravel() for r in rvecs], [np.asarray(t, float).ravel() for t in tvecs])
+                             [np.asarray(r, float).ravel() for r in rvecs],
+                             [np.asarray(t, float).ravel() for t in tvecs])
 
 
 @dataclass(frozen=True)

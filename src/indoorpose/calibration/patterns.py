@@ -164,7 +164,8 @@ class Pattern:
         img = np.full((H, W), 255, np.uint8)
         for x, y, _ in self.object_points:
             # texture pixel index p has its centre at board x0 + (p + 0.5) / px_per_m
-            cv2.circle(img, (int(round(((x - x0) * px_per_m - 0.5) * 16)), int(round(((y - y0) * px_per_m - 0.5) * 16))),
+            cv2.circle(img, (int(round(((x - x0) * px_per_m - 0.5) * 16)),
+                             int(round(((y - y0) * px_per_m - 0.5) * 16))),
                        int(round(self.circle_radius_m * px_per_m * 16)), 0, -1, cv2.LINE_AA, shift=4)
         return img
 
@@ -185,7 +186,8 @@ class Pattern:
         if gray.ndim == 3:
             gray = cv2.cvtColor(gray, cv2.COLOR_BGR2GRAY)
         if self.kind == "chessboard":
-            found, corners = cv2.findChessboardCornersSB(gray, (self.cols, self.rows), flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
+            found, corners = cv2.findChessboardCornersSB(gray, (self.cols, self.rows),
+                                                         flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
             if not found:
                 return None
             return PatternDetection(corners.reshape(-1, 2).astype(float), self.object_points)

@@ -9,7 +9,8 @@ from typing import Iterable, Iterator, Sequence, TypeVar
 from indoorpose._io.images import IMAGE_SUFFIXES
 from indoorpose.tables import format_table
 
-__all__ = ["QUIET_HELP", "add_quiet", "add_strict", "expand_images", "read_images", "progress", "format_table", "add_detector_arguments", "detector_config",
+__all__ = ["QUIET_HELP", "add_quiet", "add_strict", "expand_images", "read_images", "progress", "format_table",
+           "add_detector_arguments", "detector_config",
            "add_image_arguments", "max_pixels", "check_outputs", "StreamTable", "int_in", "float_in"]
 
 T = TypeVar("T")

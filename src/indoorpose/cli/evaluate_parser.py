@@ -30,7 +30,8 @@ def add_parser(sub) -> None:
     p.add_argument("--truth-topic", metavar="TOPIC", help="the truth's bag topic or TF transform, as --topic")
     p.add_argument("--stamps", metavar="FILE", help="stamps of KITTI estimate poses (one number a row, seconds)")
     p.add_argument("--truth-stamps", metavar="FILE", help="stamps of KITTI truth poses")
-    p.add_argument("--max-diff", type=float_in(0, 1e6, low_open=True), default=0.01, metavar="S", help="association tolerance (default 0.01 s)")
+    p.add_argument("--max-diff", type=float_in(0, 1e6, low_open=True), default=0.01, metavar="S",
+                   help="association tolerance (default 0.01 s)")
     p.add_argument("--offset", type=float_in(-1e12, 1e12), default=0.0, metavar="S", help="added to the estimates' "
                                                                                           "stamps")
     p.add_argument("--align", choices=["none", "se3", "sim3", "origin"], default="none",

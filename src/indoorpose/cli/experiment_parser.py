@@ -69,5 +69,6 @@ def run(args) -> int:
     if result.figures:
         print(wrap_text("figures: " + ", ".join(result.figures)))
     if args.json:
-        atomic_write_text(Path(args.json), json.dumps({"rows": result.rows, "summary": result.summary, **result.extra}, indent=1) + "\n")
+        atomic_write_text(Path(args.json), json.dumps({"rows": result.rows, "summary": result.summary, **result.extra},
+                                                      indent=1) + "\n")
     return 0

@@ -247,7 +247,8 @@ def _rig_table_row(i: int, res) -> list:
     s = res.position_std_m * 100
     xyz = [f"{v:.3f}" for v in res.rig_center] if res.ok else ["-"] * 3
     return [i, res.status, *xyz, "/".join(f"{v:.2f}" for v in s) if res.ok and np.all(np.isfinite(s)) else "-",
-            "/".join(str(n) for n in res.n_markers), "; ".join([res.reason, *res.unreadable, *res.warnings]).strip("; ")]
+            "/".join(str(n) for n in res.n_markers), "; ".join([res.reason, *res.unreadable,
+                                                                *res.warnings]).strip("; ")]
 
 
 def _table_row(path, res):

@@ -38,7 +38,8 @@ def add_parser(sub) -> None:
                                         "check the printer; optionally the site-map template for the printed ids.")
         t.add_argument("--family", default=default, help=f"marker family as in site maps (default {default})")
         t.add_argument("--ids", required=True, help="ids: 0-29 or 1,4,7-9")
-        t.add_argument("--size", type=float_in(0, 10, low_open=True), required=True, metavar="M", help="side of the black square, metres")
+        t.add_argument("--size", type=float_in(0, 10, low_open=True), required=True, metavar="M",
+                       help="side of the black square, metres")
         t.add_argument("--paper", choices=["a4", "a3", "letter"], default="a4")
         t.add_argument("--out", required=True, metavar="SHEET.pdf")
         t.add_argument("--map-template", metavar="SITE.yaml", help="also write a site-map template for these ids")

@@ -107,7 +107,8 @@ def run_node_cmd(args) -> int:
     if args.tf == "map-odom" and frames.base_to_camera is None:
         print("ros2 node: --tf map-odom: the camera's mounting comes from /tf_static (no --robot with "
               "base_to_camera)", file=sys.stderr)
-    config = NodeConfig(image_topic=check_topic(args.image_topic), camera_info_topic=check_topic(args.camera_info_topic),
+    config = NodeConfig(image_topic=check_topic(args.image_topic),
+                        camera_info_topic=check_topic(args.camera_info_topic),
                         frames=frames, tf_mode=args.tf, initialpose=args.initialpose, max_frames=args.frames,
                         duration_s=args.duration)
     stop, code = _signals()

@@ -102,7 +102,8 @@ def _add_store(ssub) -> None:
     s.add_argument("--store", choices=("full", "small"), default="full",
                    help="full: 50 x 45 m, every aisle taught (~3.3 km); small: 30 x 24 m, 200 m teaching tour")
     s.add_argument("--tours", type=int_in(1, 100), default=1, help="unknown tours (default 1)")
-    s.add_argument("--length", type=float_in(0, 100_000, low_open=True), default=100.0, metavar="M", help="length of each unknown tour")
+    s.add_argument("--length", type=float_in(0, 100_000, low_open=True), default=100.0, metavar="M",
+                   help="length of each unknown tour")
     s.add_argument("--occlusion", type=float_in(0, 100), default=0.0, metavar="PCT",
                    help="artificial occlusion of the unknown views (seed III-D.4), 0-100 %%")
     s.add_argument("--images", type=int_in(0, 100_000), default=0, metavar="N",
@@ -397,7 +398,8 @@ def run_rig(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     site, rig = bc129_site(), seed002_rig()
-    renderer = Renderer(site, rig.cameras[0].camera, RenderOptions(noise_std=2.0, blur_sigma=0.5, gradient=0.2), room=bc129_room())
+    renderer = Renderer(site, rig.cameras[0].camera, RenderOptions(noise_std=2.0, blur_sigma=0.5, gradient=0.2),
+                        room=bc129_room())
     rng = np.random.default_rng(args.seed)
     poses = bc129_rig_poses()[:args.positions]
     for cam in rig:

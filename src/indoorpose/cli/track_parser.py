@@ -211,7 +211,8 @@ def _views(args, site, camera, frames, opened, header_frame):
             check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out},
                           inputs=[f for f in (args.map, args.camera, *args.source) if f])
         host = args.foxglove_host or "127.0.0.1"
-        fox = FoxgloveView(site, camera, port=(FOXGLOVE_PORT if args.port is None else args.port) if args.foxglove else None,
+        fox = FoxgloveView(site, camera,
+                           port=(FOXGLOVE_PORT if args.port is None else args.port) if args.foxglove else None,
                            host=host, mcap=args.foxglove_mcap, frames=frames, tf_mode=args.tf or "map-base",
                            header_frame=header_frame)
         if fox.port is not None:

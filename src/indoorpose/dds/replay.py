@@ -23,8 +23,10 @@ __all__ = ["play_bag", "echo_topic", "PlayStats", "qos_for", "LATCHED_TOPICS", "
 #: the types of indoorpose's topics and the usual camera topics (``ros2 echo`` without ``--type``)
 KNOWN_TOPIC_TYPES = {"/indoorpose/pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
                      "/initialpose": "geometry_msgs/msg/PoseWithCovarianceStamped", "/tf": "tf2_msgs/msg/TFMessage",
-                     "/tf_static": "tf2_msgs/msg/TFMessage", "/indoorpose/markers": "visualization_msgs/msg/MarkerArray",
-                     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/camera/image_raw": "sensor_msgs/msg/Image",
+                     "/tf_static": "tf2_msgs/msg/TFMessage",
+                         "/indoorpose/markers": "visualization_msgs/msg/MarkerArray",
+                     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+                         "/camera/image_raw": "sensor_msgs/msg/Image",
                      "/camera/image_raw/compressed": "sensor_msgs/msg/CompressedImage",
                      "/camera/camera_info": "sensor_msgs/msg/CameraInfo"}
 #: the topics published transient local (echo asks for their last message)

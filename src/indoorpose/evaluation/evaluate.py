@@ -311,5 +311,6 @@ def rotation_table(evaluations: list["Evaluation"]) -> tuple[list[str], list[lis
 def rpe_table(evaluations: list["Evaluation"]) -> tuple[list[str], list[list]]:
     """Each estimate's relative pose error: pairs, translation (m) and rotation (deg) statistics."""
     return (["estimate", "pairs", *[f"t {k}" for k in _STATS], *[f"r {k}" for k in _STATS]],
-            [[ev.name, (ev.rpe or {}).get("n_pairs", "-"), *[_cell(ev.rpe, f"trans_{k}_m", 1, "{:.4f}") for k in _STATS],
+            [[ev.name, (ev.rpe or {}).get("n_pairs", "-"), *[_cell(ev.rpe, f"trans_{k}_m", 1,
+                                                                   "{:.4f}") for k in _STATS],
               *[_cell(ev.rpe, f"rot_{k}_deg", 1, "{:.3f}") for k in _STATS]] for ev in evaluations])

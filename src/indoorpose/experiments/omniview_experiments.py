@@ -45,7 +45,8 @@ from indoorpose.sim.store import People, StoreConfig, StorePlan, Tour, Viewing, 
 from indoorpose.sim.store_world import N_SECTORS, QUICK_STORE, build_store_scene, unknown_tour_features
 from indoorpose.tables import format_table
 
-__all__ = ["OMNIVIEW_SIGMA", "OMNIVIEW_OCCLUSION", "OMNIVIEW_KIDNAP", "StoreWorld", "build_world", "tour_errors", "run_omniview_sigma", "run_omniview_occlusion", "run_omniview_kidnap"]
+__all__ = ["OMNIVIEW_SIGMA", "OMNIVIEW_OCCLUSION", "OMNIVIEW_KIDNAP", "StoreWorld", "build_world", "tour_errors",
+           "run_omniview_sigma", "run_omniview_occlusion", "run_omniview_kidnap"]
 
 LOSS_M = 2.5
 
@@ -182,7 +183,8 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
         soc, coc = tour_metrics(errs[("soc", s)]), tour_metrics(errs[("coc", s)])
         soc_p, coc_p = tour_metrics(errs[("soc", s, "seed")]), tour_metrics(errs[("coc", s, "seed")])
         seed_cells.append([f"{s:.2f}", sr["soc_error"], sr["soc_loss_pct"], f"{soc_p['mean_error_m']:.2f}",
-                           f"{soc_p['sd_error_m']:.2f}", f"{soc_p['loss_pct']:.2f}", sr["coc_error"], sr["coc_loss_pct"],
+                           f"{soc_p['sd_error_m']:.2f}", f"{soc_p['loss_pct']:.2f}", sr["coc_error"],
+                               sr["coc_loss_pct"],
                            f"{coc_p['mean_error_m']:.2f}", f"{coc_p['sd_error_m']:.2f}", f"{coc_p['loss_pct']:.2f}"])
         rows.append({"sigma": s, "soc": soc, "coc": coc, "seed_filter_soc": soc_p, "seed_filter_coc": coc_p,
                      "seed_soc": {"mean_error_m": float(sr["soc_error"]), "sd_error_m": float(sr["soc_sd"]),

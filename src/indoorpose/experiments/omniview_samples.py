@@ -81,7 +81,8 @@ def plot_omniview_samples(result: ExperimentResult, out: Path) -> list[str]:
     rows = result.rows
     x = sorted({r["samples"] for r in rows})
     files = []
-    for key, label, stem in (("mean_error_m", "mean error [m]", "error"), ("ms_per_step", "time per step [ms]", "time")):
+    for key, label, stem in (("mean_error_m", "mean error [m]", "error"), ("ms_per_step", "time per step [ms]",
+                                                                           "time")):
         series = {f"{g} grounded": [next(r[key] for r in rows if r["samples"] == n and r["grounded"] == g) for n in x]
                   for g in sorted({r["grounded"] for r in rows})}
         files.append(line_figure(out / f"omniview_samples_{stem}.png", x, series, "regular samples [count]", label,

@@ -141,7 +141,8 @@ def run_corner_room_ranging(seed: int = 0, quick: bool = False, repeats: int | N
     n_det = [n for n, _ in done]
     ests = {key: [c[key] for _, c in done] for key in done[0][1]}
     errs = {key: [_err(c, S) for c in v] for key, v in ests.items()}
-    label = {"mds": "MDS", "mds-smacof": "MDS + SMACOF", "srls": "SRLS", "ls": "LS (12-param)", "ls_rigid": "LS (rigid)"}
+    label = {"mds": "MDS", "mds-smacof": "MDS + SMACOF", "srls": "SRLS", "ls": "LS (12-param)",
+             "ls_rigid": "LS (rigid)"}
     rows, cells = [], []
     for sc in scen:
         for m in methods:

@@ -217,7 +217,8 @@ def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | Non
         format_table(["figure", "ours", "target", "seed 000 (real data)"], [
             ["Tukey / unit median, 10-20% outliers", f"{summary['tukey_over_unit_median_10_20pct']:.3f}", "<= 0.6",
              f"plane improvement {100 * seed_gain:.1f}% (Tables 2-3; text: 39.43%)"],
-            ["Tukey / RANSAC+LM median, 10-20%", f"{summary['tukey_over_ransac_lm_median_10_20pct']:.3f}", "<= 1.1", "-"],
+            ["Tukey / RANSAC+LM median, 10-20%", f"{summary['tukey_over_ransac_lm_median_10_20pct']:.3f}", "<= 1.1",
+             "-"],
             ["Tukey / unit median, 0% outliers", f"{summary['tukey_over_unit_median_0pct']:.3f}", "<= 1.05", "-"],
         ]),
         f"targets met: {'yes' if summary['targets_met'] else 'NO'}",

@@ -303,7 +303,8 @@ def plot_retrieval(result: ExperimentResult, out: Path) -> list[str]:
     """Recall at 1 and 5 per method."""
     rows = result.rows
     return [bar_figure(out / "retrieval.png", [r["method"] for r in rows],
-                       {"recall@1": [r["recall_at_1_pct"] for r in rows], "recall@5": [r["recall_at_5_pct"] for r in rows]},
+                       {"recall@1": [r["recall_at_1_pct"] for r in rows],
+                        "recall@5": [r["recall_at_5_pct"] for r in rows]},
                        "recall [% of queries within 2 m]", "retrieval: GIRC vs baselines", horizontal=True,
                        xlabel="method")]
 

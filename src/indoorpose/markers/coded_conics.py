@@ -34,7 +34,8 @@ def conic_from_ellipse(center: ArrayLike, axes: ArrayLike, angle_deg: float) -> 
     return C
 
 
-def centre_from_concentric_conics(C_inner: NDArray[np.float64], C_outer: NDArray[np.float64]) -> NDArray[np.float64] | None:
+def centre_from_concentric_conics(C_inner: NDArray[np.float64],
+                                  C_outer: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """Image of the common centre of two concentric circles from their image conics.
 
     ``inv(C1) C2 = H diag(1, 1, k) H^-1``; the eigenvector of the distinct eigenvalue k is

@@ -285,7 +285,8 @@ class CodedTargetDetector:
         h, w = gray.shape
         for x, y, bw, bh in blobs:
             cx, cy = x + bw / 2, y + bh / 2
-            if any(np.hypot(cx - d.center[0], cy - d.center[1]) < 0.6 * d.ellipse[2] / BLACK_R * 2 for d in found + out):
+            if any(np.hypot(cx - d.center[0],
+                            cy - d.center[1]) < 0.6 * d.ellipse[2] / BLACK_R * 2 for d in found + out):
                 continue
             half = int(max(bw, bh) * 1.6) + 6
             x0, y0 = max(int(cx) - half, 0), max(int(cy) - half, 0)
@@ -311,7 +312,8 @@ class CodedTargetDetector:
                                 ellipse=(float(ec[0]), float(ec[1]), e[2] / f, e[3] / f, e[4]),
                                 center_uncorrected=back(d.center_uncorrected), n_corrected=d.n_corrected,
                                 n_erased=d.n_erased)
-                if not any(np.linalg.norm(det.center - o.center) < self.config.duplicate_radius_px for o in found + out):
+                radius = self.config.duplicate_radius_px
+                if not any(np.linalg.norm(det.center - o.center) < radius for o in found + out):
                     out.append(det)
         return out
 

@@ -237,7 +237,8 @@ def refine_corners_edges(
 
 
 def refine_corners_subpix(gray: NDArray[np.uint8], quads: ArrayLike, cells_across: ArrayLike,
-                          *, window_fraction: float = 0.8, min_window_px: int = 2) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+                          *, window_fraction: float = 0.8, min_window_px: int = 2) -> tuple[NDArray[np.float64],
+                                                                                            NDArray[np.bool_]]:
     """``cv2.cornerSubPix`` with a window scaled to each marker's cell (the alternative measured in the benchmarks).
 
     The half-window is ``floor(window_fraction * cell)`` (at most 5 px), so it stays inside the

@@ -14,7 +14,8 @@ from numpy.typing import NDArray
 from indoorpose._io import OutputFile, atomic_write_text, excerpt
 from indoorpose.markers.families import is_coded, opencv_dictionary_id
 
-__all__ = ["PAPER_MM", "MAX_IDS", "parse_ids", "family_id_count", "tag_cells", "sheet_figures", "write_tag_sheet", "map_template_text",
+__all__ = ["PAPER_MM", "MAX_IDS", "parse_ids", "family_id_count", "tag_cells", "sheet_figures", "write_tag_sheet",
+           "map_template_text",
            "draw_cut_marks", "draw_scale_bar"]
 
 #: paper sizes (width, height), millimetres, portrait

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from indoorpose._io import FileFormatError, atomic_write_text, excerpt
 from indoorpose._io.text_files import read_text
 
-__all__ = ["COMMANDS", "MAX_COMMAND_TIME_S", "Command", "PulseRecord", "parse_commands", "read_command_file", "read_pulse_log",
+__all__ = ["COMMANDS", "MAX_COMMAND_TIME_S", "Command", "PulseRecord", "parse_commands", "read_command_file",
+           "read_pulse_log",
            "write_pulse_log"]
 
 COMMANDS = ("f", "b", "r", "l", "s", "end")

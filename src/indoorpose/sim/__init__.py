@@ -12,5 +12,6 @@ from indoorpose.sim.sites import (
     seed_table,
 )
 
-__all__ = ["Renderer", "RenderOptions", "RenderedView", "Room", "look_at", "bc129_room", "corner_room", "bc129_site", "corner_room_site",
+__all__ = ["Renderer", "RenderOptions", "RenderedView", "Room", "look_at", "bc129_room", "corner_room", "bc129_site",
+           "corner_room_site",
            "seed002_camera", "seed_table", "seed002_rig", "bc129_rig_poses"]

@@ -104,7 +104,8 @@ def write_ros2_bag(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]],
         if truth is not None:
             w.add_topic(TRUTH_TOPIC, "geometry_msgs/msg/PoseStamped")
             pos = np.asarray(truth[0], float).reshape(-1, 3)
-            quat = Rotation.from_matrix(np.transpose(np.asarray(truth[1], float).reshape(-1, 3, 3), (0, 2, 1))).as_quat()
+            R_world_to_cam = np.asarray(truth[1], float).reshape(-1, 3, 3)
+            quat = Rotation.from_matrix(np.transpose(R_world_to_cam, (0, 2, 1))).as_quat()
         for k, (img, t) in enumerate(zip(images, stamps_s)):
             header = w.header(t, "camera_optical_frame")
             ns = stamp_ns(t) + 1_000_000

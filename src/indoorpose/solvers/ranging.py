@@ -438,7 +438,8 @@ def _srls_general(X, r, w, warnings: list[str], weighted: bool) -> RangingFix:
         )
     res, cost = _residuals_cost(pos, X, r, w)
     return RangingFix(status="ok", method="srls", position=pos, candidates=allc, ambiguous=ambiguous, cost=cost,
-                      range_residuals_m=res, multiplier=multiplier / scale**2 if np.isfinite(multiplier) else multiplier,
+                      range_residuals_m=res,
+                          multiplier=multiplier / scale**2 if np.isfinite(multiplier) else multiplier,
                       warnings=warnings, _covariance_inputs=(pos, X, r, w, weighted))
 
 

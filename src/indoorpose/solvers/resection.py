@@ -52,7 +52,8 @@ from indoorpose.solvers.irls import IRLSOutcome, IRLSSettings, irls, median, sq_
 from indoorpose.solvers.result import CovarianceResult
 from indoorpose.vocabulary import TUKEY_C
 
-__all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric", "covariance_sigma",
+__all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "project_photogrammetric",
+           "covariance_sigma",
            "image_scale_covariance"]
 
 Weighting = Literal["unit", "tukey"]

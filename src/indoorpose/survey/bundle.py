@@ -392,7 +392,8 @@ def _result(problem: _Problem, sol, sqrt_w, sqrt_wp) -> BundleResult:
     for i, k in enumerate(problem.img_ids):
         R = Rotation.from_rotvec(cams[i, :3]).as_matrix()
         cam_out[k] = (R, -R @ cams[i, 3:])
-    mk_out = {k: (Rotation.from_rotvec(mks[i, :3]).as_matrix(), mks[i, 3:].copy()) for i, k in enumerate(problem.mk_ids)}
+    mk_out = {k: (Rotation.from_rotvec(mks[i, :3]).as_matrix(), mks[i, 3:].copy())
+              for i, k in enumerate(problem.mk_ids)}
     cam_adj = _camera(intr, problem.n_dist, problem.camera) if problem.n_int else problem.camera
     return BundleResult(cam_out, mk_out, cov, cam_adj, r_px, sigma0, float(sol.cost), int(sol.nfev),
                         int(sol.status), str(sol.message), {k: pts[i].copy() for i, k in enumerate(problem.pt_ids)},

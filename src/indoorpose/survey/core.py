@@ -164,7 +164,8 @@ class SurveyResult:
     def marker_table(self) -> tuple[list[str], list[list]]:
         """Each marker's centre (m), standard deviations (mm), images, RMS residual (px) and note:
         ``(header, rows)``."""
-        rows = [[f"{m.key[0]}:{m.key[1]}", *(f"{v:.4f}" for v in m.center), "/".join(f"{v:.1f}" for v in m.std_m * 1000),
+        rows = [[f"{m.key[0]}:{m.key[1]}", *(f"{v:.4f}" for v in m.center),
+                 "/".join(f"{v:.1f}" for v in m.std_m * 1000),
                  m.n_images, f"{m.rms_px:.2f}", "control" if m.control else ("" if m.reliable else "unreliable")]
                 for m in self.markers]
         return ["marker", "x_m", "y_m", "z_m", "std_xyz_mm", "images", "rms_px", "note"], rows

@@ -40,7 +40,8 @@ class HintConfig:
             raise ValueError(f"jitters must be >= 0, got {self.jitter_m}, {self.jitter_rad}")
 
 
-def draw_around(hints: NDArray[np.float64], n: int, config: HintConfig, rng: np.random.Generator) -> NDArray[np.float64]:
+def draw_around(hints: NDArray[np.float64], n: int, config: HintConfig,
+                rng: np.random.Generator) -> NDArray[np.float64]:
     """``n`` samples spread around pose hints, equally many per hint.
 
     Parameters
