@@ -7,7 +7,7 @@ its four corners (default) or its centre (the seeds' choice) as observations.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,7 +21,7 @@ from indoorpose.ranging import RangingLocate, locate_from_tags, tag_poses_in_cam
 from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import Resection, ResectionConfig, resect
 from indoorpose.solvers.result import Result, json_array, json_number, pose_record
-from indoorpose.vocabulary import LOCATE_METHODS, LocateMethod, one_of
+from indoorpose.vocabulary import LOCATE_METHODS, LocateMethod, RangingMethod, one_of
 
 __all__ = ["LocateConfig", "MarkerReport", "LocateResult", "Localizer", "read_image", "IMAGE_SUFFIXES"]
 
@@ -158,9 +158,11 @@ class LocateResult(Result):
     @property
     def R_world_to_cam(self) -> NDArray[np.float64]:
         """(3, 3) world-to-camera rotation, OpenCV camera frame (NaN when failed or unknown)."""
-        if not self.ok:
-            return np.full((3, 3), np.nan)
-        return (self.ranging.R_world_to_cam if self.ranging is not None else self.resection.R_world_to_cam)
+        if self.ok and self.ranging is not None:
+            return self.ranging.R_world_to_cam
+        if self.ok and self.resection is not None:
+            return self.resection.R_world_to_cam
+        return np.full((3, 3), np.nan)
 
     def pose_covariance(self) -> NDArray[np.float64]:
         """(6, 6) covariance of the camera's pose in the world, in ROS ``PoseWithCovariance`` order.
@@ -171,30 +173,31 @@ class LocateResult(Result):
         estimate no orientation covariance, so that block is NaN (as everything is when the frame failed).
         """
         out = np.full((6, 6), np.nan)
-        if not self.ok:
-            return out
-        if self.ranging is not None:
+        if self.ok and self.ranging is not None:
             out[:3, :3] = self.position_covariance
-            return out
-        return pose_covariance_ros_from_pok(self.resection.covariance, self.resection.angles_phi_omega_kappa)
+        elif self.ok and self.resection is not None:
+            out = pose_covariance_ros_from_pok(self.resection.covariance, self.resection.angles_phi_omega_kappa)
+        return out
 
     def to_dict(self) -> dict:
         """The locate record (``indoorpose locate --format json``): every key of
         :data:`~indoorpose.solvers.result.RECORD_KEYS`, null where the method estimates nothing of the kind."""
-        common = {"image": self.image, "status": self.status, "reason": self.reason, "method": self.method,
-                  "warnings": list(self.warnings), "n_points": self.n_points,
-                  "markers": [m.to_dict() for m in self.markers]}
-        if not self.ok:
-            return pose_record(**common)
-        pose = {"center": self.camera_center, "R_world_to_cam": self.R_world_to_cam,
-                "pose_covariance": self.pose_covariance()}
-        if self.ranging is not None:
-            return pose_record(**common, **pose, candidates=json_array(self.ranging.candidates, 6))
-        r = self.resection
+        common: dict[str, Any] = {"image": self.image, "status": self.status, "reason": self.reason,
+                                  "method": self.method, "warnings": list(self.warnings), "n_points": self.n_points,
+                                  "markers": [m.to_dict() for m in self.markers]}
+        r, g = self.resection, self.ranging
+        if not self.ok or (g is None and r is None):
+            return pose_record(common)
+        pose: dict[str, Any] = {"center": self.camera_center, "R_world_to_cam": self.R_world_to_cam,
+                                "pose_covariance": self.pose_covariance()}
+        if g is not None:
+            return pose_record(common, **pose, candidates=json_array(g.candidates, 6))
+        if r is None:
+            return pose_record(common)
         observations = [{"family": f, "id": int(i), "point": pt, "residual_px": json_array(res_uv, 4),
                          "weight": json_number(w, 4)}
                         for (f, i, pt), res_uv, w in zip(self.observation_labels, r.residuals, r.weights)]
-        return pose_record(**common, **pose, covariance=json_array(r.covariance, 12),
+        return pose_record(common, **pose, covariance=json_array(r.covariance, 12),
                            angles_phi_omega_kappa=json_array(r.angles_phi_omega_kappa, 9),
                            sigma0_px=json_number(r.sigma0, 4), iterations=r.iterations, weighting=r.weighting,
                            observations=observations)
@@ -403,7 +406,7 @@ class Localizer:
             return LocateResult(image=name, status="failed",
                                 reason=f"{len(detections)} marker(s) detected, none usable for ranging",
                                 detections=detections, markers=reports, method=cfg.method)
-        r = locate_from_tags(tags, cfg.method, ls_model=cfg.ls_model, weights=cfg.srls_weights,
+        r = locate_from_tags(tags, cast(RangingMethod, cfg.method), ls_model=cfg.ls_model, weights=cfg.srls_weights,
                              focal_px=self.camera.fx, known_height_m=cfg.known_height_m)
         return LocateResult(image=name, status=r.status, reason=r.reason, detections=detections, markers=reports,
                             n_points=len(tags), ranging=r, method=cfg.method)

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -152,10 +152,10 @@ class RigLocateResult(CovarianceResult):
         ``R_world_to_cam`` are the rig frame's origin and world-to-rig rotation, ``n_points`` the mapped markers
         over all cameras, and ``n_markers`` (per camera) and ``unreadable`` are added; ``image`` names the
         frame."""
-        common = {"image": image, "status": self.status, "reason": self.reason, "method": self.method,
+        common: dict[str, Any] = {"image": image, "status": self.status, "reason": self.reason, "method": self.method,
                   "warnings": list(self.warnings), "n_points": int(sum(self.n_markers)), "markers": []}
-        rec = pose_record(**common) if not self.ok else pose_record(
-            **common, center=self.rig_center, R_world_to_cam=self.R_world_to_rig,
+        rec = pose_record(common) if not self.ok else pose_record(
+            common, center=self.rig_center, R_world_to_cam=self.R_world_to_rig,
             pose_covariance=self.pose_covariance(),
             sigma0_px=None if self.joint is None else json_number(self.joint.sigma0, 4),
             iterations=None if self.joint is None else self.joint.iterations)
@@ -214,11 +214,12 @@ class RigLocalizer:
         """
         if len(images) != len(self.rig):
             raise ValueError(f"images: {len(images)} given for a rig of {len(self.rig)} cameras")
-        detections, unreadable = [], []
+        detections: list[list[Detection]] = []
+        unreadable: list[str] = []
         for path, cam in zip(images, self.rig):
             img, err = read_image(path, max_pixels=max_pixels)
             bad = err if img is None else cam.camera.size_mismatch(img, cam.name)
-            if bad:
+            if bad or img is None:
                 unreadable.append(bad if img is None else f"{getattr(path, 'path', path)}: {bad}")
                 detections.append([])
                 continue

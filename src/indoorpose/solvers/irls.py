@@ -163,9 +163,9 @@ def weighted_step(J: NDArray[np.float64], r: NDArray[np.float64],
     b = AtP @ r.reshape(-1)
     ok, x = cv2.solve(N, b.reshape(p, 1), flags=cv2.DECOMP_CHOLESKY)
     if ok:
-        return x.ravel(), N
+        return np.asarray(x, float).ravel(), N
     sw = np.sqrt(w.reshape(-1))
-    return np.linalg.lstsq(A * sw[:, None], r.reshape(-1) * sw, rcond=None)[0], N
+    return np.asarray(np.linalg.lstsq(A * sw[:, None], r.reshape(-1) * sw, rcond=None)[0], float), N
 
 
 def irls(model: Model, retract: Retract, params0: Any, settings: IRLSSettings) -> IRLSOutcome:

@@ -105,15 +105,15 @@ RECORD_KEYS = (
 )
 
 
-def pose_record(*, image: str, status: str, reason: str, method: str, warnings: list[str], n_points: int,
-                markers: list[dict], center: ArrayLike | None = None, R_world_to_cam: ArrayLike | None = None,
+def pose_record(head: dict[str, Any], *, center: ArrayLike | None = None, R_world_to_cam: ArrayLike | None = None,
                 pose_covariance: ArrayLike | None = None, **specific: Any) -> dict:
     """A locate record: every key of :data:`RECORD_KEYS`, None where the method estimates nothing of the kind.
 
     Parameters
     ----------
-    image, status, reason, method, warnings, n_points, markers
-        As the record shows them.
+    head : dict
+        ``image``, ``status``, ``reason``, ``method``, ``warnings`` (list of str), ``n_points`` (int) and
+        ``markers`` (list of dict), as the record shows them.
     center : array_like, shape (3,), optional
         The located body's origin in the map, metres: the camera centre (a rig's origin for a rig). None when
         failed.
@@ -133,12 +133,12 @@ def pose_record(*, image: str, status: str, reason: str, method: str, warnings: 
     """
     from indoorpose.geometry import quaternion_from_matrix
 
-    unknown = set(specific) - set(RECORD_KEYS)
+    unknown = (set(specific) | set(head)) - set(RECORD_KEYS)
     if unknown:
         raise ValueError(f"pose_record: not record keys: {sorted(unknown)}")
     rec: dict = dict.fromkeys(RECORD_KEYS)
-    rec.update(image=image, status=status, reason=reason, method=method, warnings=list(warnings),
-               n_points=int(n_points), markers=markers)
+    rec.update(head)
+    rec.update(warnings=list(head["warnings"]), n_points=int(head["n_points"]))
     if center is not None:
         rec["camera_center"] = json_array(center, 6)
         R = None if R_world_to_cam is None else np.asarray(R_world_to_cam, float)

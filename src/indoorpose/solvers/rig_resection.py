@@ -163,7 +163,8 @@ def resect_rig_normalized(
         w, Pw = out.weights, np.repeat(out.weights, 2)
     else:
         w, Pw = out.weights.mean(axis=1), out.weights.reshape(-1)
-    if np.count_nonzero(z[w > 0] > 0) < max(4, (np.count_nonzero(w > 0) + 1) // 2):
+    n_used = int(np.count_nonzero(w > 0))
+    if int(np.count_nonzero(z[w > 0] > 0)) < max(4, (n_used + 1) // 2):
         return RigResection(status="failed", reason="solution puts the points behind the cameras", iterations=it)
     A = J.reshape(-1, 6)
     N = A.T @ (A * Pw[:, None])

@@ -3,6 +3,8 @@ z_m``, ``tx ty tz``) and optionally ``qx qy qz qw``; empty positions are frames 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -32,14 +34,14 @@ def _columns(names: list[str], path) -> tuple[str, list[str], list[str] | None]:
 
 def _pose(row: dict, path, n: int, xyz: list[str], qcols: list[str] | None) -> tuple[list[float], list[float]]:
     """A row's position and quaternion (NaN for a failed frame's empty position, or a missing quaternion)."""
-    vals = [row.get(c) for c in xyz]
+    vals: list[Any] = [row.get(c) for c in xyz]
     if all(v in ("", None) for v in vals):
         return [np.nan] * 3, [np.nan] * 4  # a failed frame
     try:
         p = [float(v) for v in vals]
     except (TypeError, ValueError):
         raise FileFormatError(f"{path}: line {n}: position {vals} is not three numbers") from None
-    qv = [row.get(c) for c in qcols] if qcols else []
+    qv: list[Any] = [row.get(c) for c in qcols] if qcols else []
     try:
         q = [float(v) for v in qv] if qv and all(v not in ("", None) for v in qv) else [np.nan] * 4
     except (TypeError, ValueError):

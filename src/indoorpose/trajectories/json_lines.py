@@ -3,6 +3,8 @@ when the frame failed) and ``quaternion_xyzw`` (the locate record, ``data/locate
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -19,7 +21,7 @@ def read_jsonl_rows(path, stamps_file=None) -> tuple[NDArray, NDArray, NDArray |
     for n, line in enumerate(read_text(path, "trajectory file").splitlines(), 1):
         if not line.strip():
             continue
-        rec = json_line(line, str(path), n)
+        rec: Any = json_line(line, str(path), n)  # a record is a dict; anything else fails below, named
         try:
             t.append(float(rec["t"]))
         except (ValueError, KeyError, TypeError):

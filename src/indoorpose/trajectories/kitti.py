@@ -32,8 +32,9 @@ def read_kitti_rows(path, stamps_file=None) -> tuple[NDArray, NDArray, NDArray, 
     q = Rotation.from_matrix(R).as_quat() if len(R) else np.zeros((0, 4))
     if stamps_file is None:
         t = np.arange(len(a), dtype=float)
-        notes = (f"{path}: KITTI poses without a stamps file: the row numbers 0-{len(a) - 1} are the stamps "
-                 "(the poses pair row by row with another file's; give the stamps with --stamps / --truth-stamps)",)
+        notes: tuple[str, ...] = (
+            f"{path}: KITTI poses without a stamps file: the row numbers 0-{len(a) - 1} are the stamps (the poses "
+            "pair row by row with another file's; give the stamps with --stamps / --truth-stamps)",)
     else:
         vals, slines = [], []
         for n, s in data_lines(stamps_file, read_text(stamps_file, "stamps file")):
