@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Iterable, Iterator, Sequence, TypeVar
+from typing import Generic, Iterable, Iterator, Sequence, TypeVar
 
 from indoorpose._io.images import IMAGE_SUFFIXES
 from indoorpose.tables import format_table
@@ -126,7 +126,7 @@ def execution_config(args):
     return ExecutionConfig.from_env(args.scheduler, args.workers, getattr(args, "ship_inputs", False))
 
 
-class Sized:
+class Sized(Generic[T]):
     """An iterable given a length (for a progress bar over a stream of results)."""
 
     def __init__(self, items: Iterable[T], n: int) -> None:
@@ -139,7 +139,7 @@ class Sized:
         return iter(self.items)
 
 
-def progress(items: Sequence[T], desc: str, min_items: int = 4, quiet: bool = False) -> Iterator[T]:
+def progress(items: Sequence[T] | Sized[T], desc: str, min_items: int = 4, quiet: bool = False) -> Iterator[T]:
     """Progress on stderr for more than a few items: a bar on a terminal, a line per 10 % in a log
     (:mod:`indoorpose.cli._progress`); silent for fewer items or with ``quiet``."""
     if len(items) < min_items or quiet:
