@@ -31,19 +31,11 @@ def bc129_view():
     return site, cam, view
 
 
-from hypothesis import settings  # noqa: E402
-
-# CI runs are reproducible: the same examples every run (a failure prints its seed anyway)
-settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
-settings.register_profile("dev", deadline=None)
-settings.load_profile("ci" if __import__("os").environ.get("CI") else "dev")
-
-
 # property tests draw the same examples on every run (CI must not find a new edge case at random;
 # `--hypothesis-seed` or HYPOTHESIS_PROFILE=explore searches afresh)
 from hypothesis import settings as _hypothesis_settings  # noqa: E402
 
-_hypothesis_settings.register_profile("ci", derandomize=True, deadline=None)
+_hypothesis_settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
 _hypothesis_settings.register_profile("explore", deadline=None)
 _hypothesis_settings.load_profile(__import__("os").environ.get("HYPOTHESIS_PROFILE", "ci"))
 
