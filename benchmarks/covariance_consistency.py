@@ -32,12 +32,12 @@ def main() -> int:
     single_core()
     from scipy.spatial.transform import Rotation
 
-    from indoorpose.localize import Localizer, LocateConfig
+    from indoorpose.localization.localize import Localizer, LocateConfig
+    from indoorpose.pipeline.marker_tracker import TrackerConfig
+    from indoorpose.pipeline.track import TrackConfig, track_frames
+    from indoorpose.readers.sources import MemorySource
     from indoorpose.sim.sequences import bc129_walk
     from indoorpose.solvers.resection import ResectionConfig
-    from indoorpose.sources import MemorySource
-    from indoorpose.track import TrackConfig, track_frames
-    from indoorpose.tracking import TrackerConfig
 
     models = {"before: 0.3 px prior": ResectionConfig(sigma_prior_px=0.3, prior_dof=1e12, covariance_scale=1.0),
               "now: pooled x 0.9 + scale 5e-5": ResectionConfig()}

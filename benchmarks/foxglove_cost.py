@@ -78,12 +78,12 @@ def main() -> int:
     import cv2
     from tqdm import tqdm
 
-    from indoorpose.foxglove_view import FOXGLOVE_TOPICS, FoxgloveView
-    from indoorpose.frame_readers import ReadAhead
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
+    from indoorpose.outputs.foxglove_view import FOXGLOVE_TOPICS, FoxgloveView
+    from indoorpose.pipeline.track import TrackConfig, track_frames
+    from indoorpose.readers.frame_readers import ReadAhead
+    from indoorpose.readers.sources import FolderSource
     from indoorpose.sim.sequences import bc129_walk
-    from indoorpose.sources import FolderSource
-    from indoorpose.track import TrackConfig, track_frames
 
     bar = tqdm(total=args.frames, desc="rendering the walk", file=sys.stderr, leave=False, disable=None)
     site, cam, frames = bc129_walk(args.frames, np.random.default_rng(0), progress=lambda: bar.update(1))

@@ -34,7 +34,7 @@ from _util import parser, single_core, table, write_json
 
 def _single_frames(n_frames: int):
     from indoorpose.camera import Camera
-    from indoorpose.localize import Localizer, LocateConfig
+    from indoorpose.localization.localize import Localizer, LocateConfig
     from indoorpose.markers.apriltag import DetectorConfig
     from indoorpose.sim import Renderer, RenderOptions, look_at
     from indoorpose.sitemap import Marker, SiteMap
@@ -128,12 +128,12 @@ def main() -> int:
     import cv2
     from tqdm import tqdm
 
-    from indoorpose.frame_readers import ReadAhead
-    from indoorpose.localize import Localizer, LocateConfig
+    from indoorpose.localization.localize import Localizer, LocateConfig
+    from indoorpose.pipeline.marker_tracker import TrackerConfig
+    from indoorpose.pipeline.track import TrackConfig, track_frames
+    from indoorpose.readers.frame_readers import ReadAhead
+    from indoorpose.readers.sources import FolderSource
     from indoorpose.sim.sequences import bc129_walk
-    from indoorpose.sources import FolderSource
-    from indoorpose.track import TrackConfig, track_frames
-    from indoorpose.tracking import TrackerConfig
 
     single = _single_frames(args.single)
     bar = tqdm(total=args.frames, desc="rendering the walk", file=sys.stderr, leave=False, disable=None)

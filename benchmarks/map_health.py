@@ -39,9 +39,9 @@ def _room(name):
 
 
 def _track(frames, site, cam):
-    from indoorpose.localize import Localizer, LocateConfig
-    from indoorpose.sources import MemorySource
-    from indoorpose.track import TrackConfig, track_frames
+    from indoorpose.localization.localize import Localizer, LocateConfig
+    from indoorpose.pipeline.track import TrackConfig, track_frames
+    from indoorpose.readers.sources import MemorySource
 
     loc = Localizer(site, cam, LocateConfig())
     loc.warm_up()

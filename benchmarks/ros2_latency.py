@@ -7,7 +7,8 @@ Frames: ``simulate walk``'s room BC129 rendered at 1280x720, published as ``sens
 looping over the rendered walk with increasing stamps. The node runs as a separate process (``--loopback``, its own
 domain); this process publishes and subscribes. The latency of a frame is the wall time from its publication to the
 arrival of its pose (matched by stamp); frames the node drops (it takes the newest) have no pose and no latency and
-are counted. The baseline is :class:`~indoorpose.track.TrackingRun` (the pipeline of ``indoorpose track``) over the
+are counted. The baseline is :class:`~indoorpose.pipeline.track.TrackingRun` (the pipeline of ``indoorpose track``) over
+the
 same frames in memory in this process, no sink: the tracking alone; beside it, the same over a ROS 2 bag of the
 frames (reading and decoding included, as ``indoorpose track BAG`` runs). Target: median latency <= 1.2 x the
 baseline's median; memory flat.
@@ -47,10 +48,10 @@ def main() -> int:
     single_core()
     from indoorpose.dds.bus import Bus
     from indoorpose.dds.qos import SENSOR_DATA, QosProfile
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
+    from indoorpose.pipeline.track import TrackingRun
+    from indoorpose.readers.sources import Frame, FrameSource
     from indoorpose.sim.sequences import bc129_walk
-    from indoorpose.sources import Frame, FrameSource
-    from indoorpose.track import TrackingRun
 
     site, cam, frames = bc129_walk(args.frames, np.random.default_rng(0), scale=1280 / 1296, fps=args.fps)
     images = [f.image for f in frames]
@@ -78,9 +79,9 @@ def main() -> int:
     base = np.array(times) * 1e3
 
     # what `indoorpose track BAG` does on a recording of the same frames: read, decode, track (read ahead)
-    from indoorpose.frame_readers import ReadAhead
+    from indoorpose.readers.frame_readers import ReadAhead
+    from indoorpose.readers.sources import BagSource
     from indoorpose.sim.recordings import BAG_TOPIC, write_ros2_bag
-    from indoorpose.sources import BagSource
 
     work = Path(tempfile.mkdtemp(prefix="ros2_latency."))
     write_ros2_bag(work / "bag", images, [1_700_000_000 + i / args.fps for i in range(len(images))])

@@ -115,7 +115,7 @@ def test_fisheye_round_trip(tmp_path, fmt):
 
 @pytest.mark.slow
 def test_a_fisheye_view_locates_and_the_pinhole_reading_is_refused():
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
     from indoorpose.sim.render import Renderer, RenderOptions
     from indoorpose.sim.sequences import walk_poses
     from indoorpose.sim.sites import bc129_site

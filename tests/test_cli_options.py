@@ -258,7 +258,7 @@ def test_an_io_option_is_used_by_its_named_test(command, option):
 
 
 def test_changed_fields_sees_nested_and_array_changes():
-    from indoorpose.localize import LocateConfig
+    from indoorpose.localization.localize import LocateConfig
     from indoorpose.solvers.resection import ResectionConfig
 
     a = LocateConfig()
@@ -286,7 +286,7 @@ def _one_second_per_step(monkeypatch):
 
 def test_track_viz_opens_the_live_view(walk, monkeypatch, capsys):
     """``--viz`` opens the rerun view (no recording file) and logs every frame to it."""
-    import indoorpose.viz as viz
+    import indoorpose.outputs.viz as viz
     from indoorpose.cli.main import main
 
     opened = []

@@ -263,7 +263,7 @@ def test_render_target_matches_value_function():
 
 def test_locate_with_a_mixed_map_and_coded_detect_cli(tmp_path, capsys):
     from indoorpose.cli.main import main
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
     from indoorpose.sim import bc129_room, seed002_camera
     from indoorpose.sim.sites import bc129_mixed_site
 

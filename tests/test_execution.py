@@ -356,10 +356,10 @@ def test_rig_frames_run_as_tasks_give_the_same_records_and_csv_is_csv(tmp_path, 
     prints CSV (it once printed the table)."""
     import json
 
-    from indoorpose.batch import locate_rig_frames
     from indoorpose.cli.locate_parser import CSV_COLUMNS
     from indoorpose.cli.main import main
-    from indoorpose.rig import CameraRig, RigLocateConfig
+    from indoorpose.localization.rig import CameraRig, RigLocateConfig
+    from indoorpose.pipeline.batch import locate_rig_frames
     from indoorpose.sitemap import SiteMap
 
     assert main(["simulate", "rig", "--out", str(tmp_path / "rig")]) == 0

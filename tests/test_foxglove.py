@@ -17,9 +17,9 @@ websockets = pytest.importorskip("websockets", reason="a test dependency")
 pytest.importorskip("google.protobuf", reason="a test dependency")
 
 from indoorpose.cli.main import main  # noqa: E402
-from indoorpose.foxglove_view import FOXGLOVE_TOPICS, FoxgloveView  # noqa: E402
-from indoorpose.localize import Localizer  # noqa: E402
-from indoorpose.track import TrackedFrame  # noqa: E402
+from indoorpose.localization.localize import Localizer  # noqa: E402
+from indoorpose.outputs.foxglove_view import FOXGLOVE_TOPICS, FoxgloveView  # noqa: E402
+from indoorpose.pipeline.track import TrackedFrame  # noqa: E402
 
 
 def _decoder(channel: dict):
@@ -131,7 +131,7 @@ def test_a_client_receives_and_decodes_what_a_frame_produces(located, tmp_path):
 
 def test_nothing_is_built_for_channels_nobody_watches(located, monkeypatch):
     site, cam, view, tf = located
-    import indoorpose.foxglove_view as fv
+    import indoorpose.outputs.foxglove_view as fv
 
     def no_encoding(*a, **k):
         raise AssertionError("encoded an image nobody watches")

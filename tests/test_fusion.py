@@ -182,7 +182,7 @@ def test_cli_fuse_streams_and_bad_rows(tmp_path, capsys, figures):
 
 def test_locate_csv_with_time_stamps_feeds_position_fixes(tmp_path):
     from indoorpose.filters.fusion import PositionFix
-    from indoorpose.streams import read_visual_fixes
+    from indoorpose.readers.streams import read_visual_fixes
 
     (tmp_path / "fixes.csv").write_text(
         "t,image,status,reason,method,x_m,y_m,z_m,std_x_m,std_y_m,std_z_m\n"

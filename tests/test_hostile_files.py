@@ -107,7 +107,7 @@ def test_fuzzed_site_map_csv_gives_markers_or_a_named_error(rows):
     ("traj.csv", "t,x,y,z,t\n0,0,0,0,1\n", "trajectory"),
 ])
 def test_a_csv_column_named_twice_is_refused(tmp_path, name, text, read):
-    from indoorpose.tours import read_odometry_csv
+    from indoorpose.readers.tours import read_odometry_csv
     from indoorpose.trajectories import read_poses
 
     path = tmp_path / name

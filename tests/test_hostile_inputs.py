@@ -120,7 +120,7 @@ def test_a_16_bit_png_of_12_bit_data_finds_the_same_tags(tmp_path):
 
 
 def test_steps_without_truth_are_left_out_of_the_summary_not_nan(tmp_path, capsys):
-    from indoorpose.tours import TourData, save_tour
+    from indoorpose.readers.tours import TourData, save_tour
 
     rng = np.random.default_rng(3)
     T, n = 60, 16
@@ -275,7 +275,7 @@ def test_a_zero_quaternion_in_a_tum_file_names_the_line(tmp_path, capsys):
 
 
 def test_a_truncated_bag_names_the_file(tmp_path, capsys):
-    from indoorpose.sources import BagSource
+    from indoorpose.readers.sources import BagSource
 
     bag = tmp_path / "broken.bag"
     bag.write_bytes(b"#ROSBAG V2.0\n" + bytes(200))

@@ -11,7 +11,7 @@ import pytest
 
 from indoorpose.cli.main import main
 from indoorpose.geometry import rotation_exp
-from indoorpose.localize import Localizer, LocateConfig
+from indoorpose.localization.localize import Localizer, LocateConfig
 from indoorpose.maphealth import MapCheckConfig, check_map, evidence_from_result
 from indoorpose.maphealth.adjust import (
     adjust_marker,
@@ -166,9 +166,9 @@ def changed_run():
 
 
 def _evidence(frames, site, cam, full_every=15):
-    from indoorpose.sources import MemorySource
-    from indoorpose.track import TrackConfig, track_frames
-    from indoorpose.tracking import TrackerConfig
+    from indoorpose.pipeline.marker_tracker import TrackerConfig
+    from indoorpose.pipeline.track import TrackConfig, track_frames
+    from indoorpose.readers.sources import MemorySource
 
     walk = MemorySource([f.image for f in frames], [f.stamp_s for f in frames])
     tracked = track_frames(walk, Localizer(site, cam, LocateConfig()),

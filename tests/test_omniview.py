@@ -391,7 +391,7 @@ def test_cli_features_teach_localize(tmp_path, small_world, capsys):
     import cv2
 
     from indoorpose.cli.main import main
-    from indoorpose.tours import TourData, load_tour, save_tour
+    from indoorpose.readers.tours import TourData, load_tour, save_tour
 
     plan, teach, graph, rng = small_world
     OmniCamera().save(tmp_path / "omni.yaml")
@@ -592,7 +592,7 @@ def test_experiment_runs_are_the_same_over_workers(small_world):
 def test_cli_simulate_store_tours_round_trip(tmp_path, capsys):
     """``simulate store`` writes tours that ``omniview teach / localize / features`` read back."""
     from indoorpose.cli.main import main
-    from indoorpose.tours import load_tour
+    from indoorpose.readers.tours import load_tour
 
     out = tmp_path / "store"
     assert main(["simulate", "store", "--out", str(out), "--store", "small", "--length", "20", "--images", "6",

@@ -39,7 +39,7 @@ def test_track_writes_a_bag_that_rosbags_and_evo_read(walk_bag, tmp_path, name, 
     from rosbags.rosbag2 import Reader as Ros2Reader
 
     from indoorpose.camera import Camera
-    from indoorpose.pose_bag import UNKNOWN_VARIANCE
+    from indoorpose.outputs.pose_bag import UNKNOWN_VARIANCE
     from indoorpose.sitemap import SiteMap
     from indoorpose.trajectories import read_poses
 
@@ -104,7 +104,7 @@ def test_pose_covariance_in_ros_order_is_the_angles_carried_to_world_rotations(b
     """Monte Carlo: angles drawn from the resection's covariance turn the camera by world rotation vectors whose
     covariance is the ROS block."""
     from indoorpose.geometry import matrix_from_angles_pok, world_rotation_jacobian_pok
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
 
     site, cam, view = bc129_view
     res = Localizer(site, cam).locate(view.image)
@@ -124,7 +124,7 @@ def test_pose_covariance_in_ros_order_is_the_angles_carried_to_world_rotations(b
 
 
 def test_ros_covariance_marks_unknown_variances():
-    from indoorpose.pose_bag import UNKNOWN_VARIANCE, ros_covariance
+    from indoorpose.outputs.pose_bag import UNKNOWN_VARIANCE, ros_covariance
 
     c = np.full((6, 6), np.nan)
     c[:3, :3] = np.diag([0.01, 0.02, 0.03])

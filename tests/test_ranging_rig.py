@@ -10,10 +10,10 @@ import pytest
 from indoorpose._io import FileFormatError
 from indoorpose.experiments.ranging_experiments import render_rig
 from indoorpose.geometry import world_to_body_from_yaw
-from indoorpose.localize import Localizer, LocateConfig
+from indoorpose.localization.localize import Localizer, LocateConfig
+from indoorpose.localization.rig import CameraRig, R_rig_to_cam_from_angles, RigLocalizer, RigLocateConfig
+from indoorpose.localization.tag_ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
 from indoorpose.markers.apriltag import Detection, MarkerDetector
-from indoorpose.ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
-from indoorpose.rig import CameraRig, R_rig_to_cam_from_angles, RigLocalizer, RigLocateConfig
 from indoorpose.sim import Renderer, RenderOptions, bc129_rig_poses, bc129_room, bc129_site, seed002_rig
 
 
@@ -42,7 +42,7 @@ def test_ambiguous_marker_resolved_by_others(bc129_view):
     site, cam, view = bc129_view
     tags, _ = tag_poses_in_camera(_exact_detections(view), site, cam)
     # force marker 0 to the wrong IPPE solution and mark it ambiguous: consensus must flip it back
-    from indoorpose.ranging import _resolve_by_consensus
+    from indoorpose.localization.tag_ranging import _resolve_by_consensus
 
     tags[0].swap()
     tags[0].ambiguous = True
@@ -194,7 +194,7 @@ def test_rig_joint_resection_recovers_pose_and_beats_average(rig_frames):
         e_joint.append(np.linalg.norm(rj.rig_center - C))
         e_avg.append(np.linalg.norm(ra.rig_center - C))
         # rotation within 0.05 degrees
-        from indoorpose.ranging import rotation_angle_deg
+        from indoorpose.localization.tag_ranging import rotation_angle_deg
 
         assert rotation_angle_deg(rj.R_world_to_rig, Rw2r) < 0.05
         # the stated standard deviation is honest: error within 4 sigma per axis (plus 0.1 mm)

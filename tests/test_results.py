@@ -9,8 +9,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from indoorpose import Camera, resect
-from indoorpose.ranging import RangingLocate
-from indoorpose.rig import RigLocateResult
+from indoorpose.localization.rig import RigLocateResult
+from indoorpose.localization.tag_ranging import RangingLocate
 from indoorpose.solvers.ranging import RangingFix
 from indoorpose.solvers.resection import Resection, ResectionConfig
 from indoorpose.solvers.result import Result, json_array, json_number
@@ -115,7 +115,7 @@ def _projected_detections(site, cam, R, S, rng):
 def test_every_method_writes_the_one_locate_record(method, locate_record):
     """Each method's record holds every schema key (null where it estimates nothing), the pose keys agree with
     each other (quaternion = R_world_to_cam^T, position block of the ROS covariance), and a failure nulls them."""
-    from indoorpose.localize import Localizer, LocateConfig
+    from indoorpose.localization.localize import Localizer, LocateConfig
     from indoorpose.markers.apriltag import Detection
     from indoorpose.sim import bc129_site, look_at, seed002_camera
 
@@ -152,7 +152,7 @@ def test_rig_records_follow_the_same_schema(method, locate_record):
     """A rig frame's record is a locate record (the rig's origin and rotation in the pose keys), with the joint
     resection's ROS covariance turned from its left perturbation of R_world_to_rig into map-axis rotations."""
     from indoorpose.geometry import world_to_body_from_yaw
-    from indoorpose.rig import RigLocalizer, RigLocateConfig
+    from indoorpose.localization.rig import RigLocalizer, RigLocateConfig
     from indoorpose.sim import bc129_site, seed002_rig
 
     site, rig = bc129_site(), seed002_rig()

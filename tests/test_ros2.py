@@ -159,7 +159,7 @@ def test_robot_file_errors_name_the_field(tmp_path):
 
 
 def test_rectified_topic_uses_p_without_distortion():
-    from indoorpose.sources import camera_from_info, is_rectified_topic
+    from indoorpose.readers.sources import camera_from_info, is_rectified_topic
 
     types = MessageTypes()
     ts = types.typestore.types
@@ -481,7 +481,7 @@ def test_camera_info_p_is_the_rectified_projection():
     pin = Camera(1256.0, 1252.0, 694.0, 373.0, (), 1296, 730)
     np.testing.assert_allclose(pin.rectified_projection(), np.hstack([pin.K, np.zeros((3, 1))]))
     # the rectified topic then reads that P back as its camera, without distortion
-    from indoorpose.sources import camera_from_info
+    from indoorpose.readers.sources import camera_from_info
 
     rect, warn = camera_from_info(info, "/camera/image_rect", "test")
     assert rect.fx == P[0, 0] and not rect.has_distortion and warn

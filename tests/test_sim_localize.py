@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from indoorpose import Camera
-from indoorpose.localize import Localizer, LocateConfig, read_image
+from indoorpose.localization.localize import Localizer, LocateConfig, read_image
 from indoorpose.sim import Renderer, RenderOptions, bc129_site, corner_room_site, look_at, seed002_camera
 from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import ResectionConfig

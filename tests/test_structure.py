@@ -65,7 +65,7 @@ def test_the_command_line_starts_without_the_heavy_libraries():
     """Building the parser (what --help does) loads neither OpenCV, SciPy, Numba nor any experiment."""
     probe = ("import sys\nfrom indoorpose.cli.main import build_parser\nbuild_parser()\n"
              "heavy = [m for m in ('cv2', 'scipy', 'numba', 'matplotlib', 'rosbags', 'pupil_apriltags', "
-             "'indoorpose.sim', 'indoorpose.localize') if m in sys.modules]\n"
+             "'indoorpose.sim', 'indoorpose.localization.localize') if m in sys.modules]\n"
              "heavy += [m for m in sys.modules if m.startswith('indoorpose.experiments.') and not "
              "m.endswith('._base')]\n"
              "print(','.join(sorted(heavy)))\n")

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from indoorpose.cli.main import main
-from indoorpose.localize import Localizer
+from indoorpose.localization.localize import Localizer
+from indoorpose.readers.sources import decode_ros_image, open_source
 from indoorpose.sim import Renderer, RenderOptions, bc129_site, look_at, seed002_camera
-from indoorpose.sources import decode_ros_image, open_source
 from indoorpose.trajectories import read_tum
 
 N = 5
@@ -236,7 +236,7 @@ def test_missing_camera_index_is_a_clear_error():
 
 
 def test_memory_source_yields_its_frames_in_order_and_refuses_mismatched_lengths():
-    from indoorpose.sources import MemorySource
+    from indoorpose.readers.sources import MemorySource
 
     images = [np.full((4, 4), k, np.uint8) for k in range(3)]
     src = MemorySource(images, [0.0, 0.5, 1.0])

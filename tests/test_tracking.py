@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from indoorpose.cli.main import main
-from indoorpose.frame_readers import LatestFrame, ReadAhead
-from indoorpose.localize import Localizer, LocateConfig
+from indoorpose.localization.localize import Localizer, LocateConfig
 from indoorpose.markers.apriltag import DetectorConfig
+from indoorpose.pipeline.marker_tracker import MarkerTracker, TrackerConfig
+from indoorpose.readers.frame_readers import LatestFrame, ReadAhead
+from indoorpose.readers.sources import Frame, FrameSource
 from indoorpose.sim import bc129_room
 from indoorpose.sim.sequences import bc129_walk, render_sequence, walk_poses
-from indoorpose.sources import Frame, FrameSource
-from indoorpose.tracking import MarkerTracker, TrackerConfig
 
 FPS = 30.0
 

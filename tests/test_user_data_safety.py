@@ -226,7 +226,7 @@ def _moved(site, moves):
 
 
 def test_one_moved_marker_is_rejected_by_name_and_the_pose_stays_right(walk):
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
 
     _, site, cam, frames = walk
     res = Localizer(_moved(site, {118: [3.0, 0, 0]}), cam).locate(frames[0].image)
@@ -236,7 +236,7 @@ def test_one_moved_marker_is_rejected_by_name_and_the_pose_stays_right(walk):
 
 
 def test_markers_that_disagree_with_no_single_culprit_fail_by_name(walk):
-    from indoorpose.localize import Localizer, LocateConfig
+    from indoorpose.localization.localize import Localizer, LocateConfig
     from indoorpose.solvers.resection import ResectionConfig
 
     _, site, cam, frames = walk
@@ -379,7 +379,7 @@ def test_alignment_of_positions_that_do_not_move_is_refused():
 
 
 def test_a_zero_standard_deviation_in_a_stream_is_refused_with_its_line(tmp_path):
-    from indoorpose.streams import read_uwb_stream
+    from indoorpose.readers.streams import read_uwb_stream
 
     (tmp_path / "u.csv").write_text("t,anchor,range,sigma\n0,A,5,0.1\n0.1,A,5,0\n")
     with pytest.raises(FileFormatError, match="u.csv: line 3: field sigma: a standard deviation must be positive"):
@@ -403,7 +403,7 @@ def test_omni_camera_geometry_outside_the_image_is_refused(tmp_path, field, valu
 
 
 def test_folder_stamps_nanoseconds_non_finite_names_and_natural_order(tmp_path):
-    from indoorpose.sources import open_source
+    from indoorpose.readers.sources import open_source
 
     img = np.full((32, 32), 128, np.uint8)
     ns = tmp_path / "ns"
@@ -508,8 +508,8 @@ def test_an_input_read_is_bounded_by_the_bytes_read(tmp_path):
 
 
 def test_a_paced_replay_does_not_sleep_through_a_jump_in_the_stamps():
-    from indoorpose.frame_readers import LatestFrame
-    from indoorpose.sources import Frame, FrameSource
+    from indoorpose.readers.frame_readers import LatestFrame
+    from indoorpose.readers.sources import Frame, FrameSource
 
     class Jumpy(FrameSource):
         live = False

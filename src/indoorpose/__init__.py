@@ -17,9 +17,9 @@ from typing import TYPE_CHECKING
 # public name -> the module that defines it
 _HOMES = {
     "Camera": "indoorpose.camera",
-    "LocateConfig": "indoorpose.localize",
-    "LocateResult": "indoorpose.localize",
-    "Localizer": "indoorpose.localize",
+    "LocateConfig": "indoorpose.localization.localize",
+    "LocateResult": "indoorpose.localization.localize",
+    "Localizer": "indoorpose.localization.localize",
     "Detection": "indoorpose.markers.apriltag",
     "DetectorConfig": "indoorpose.markers.apriltag",
     "MarkerDetector": "indoorpose.markers.apriltag",
@@ -51,7 +51,7 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree th
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names come from __getattr__
     from indoorpose.camera import Camera
-    from indoorpose.localize import Localizer, LocateConfig, LocateResult
+    from indoorpose.localization.localize import Localizer, LocateConfig, LocateResult
     from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector, detect_markers
     from indoorpose.sitemap import Marker, SiteMap, SiteMapError
     from indoorpose.solvers.ranging import RangingFix, classical_mds, mds_locate, srls

@@ -1,7 +1,7 @@
 """A multi-camera rig: calibrated cameras with fixed extrinsics in a rig frame, and its YAML file.
 
 The rig frame is x forward, y left, z up, metres; its origin is the point to be localized (e.g. the rig centre).
-The file format is given in :mod:`indoorpose.rig`, which localizes a rig; the simulator
+The file format is given in :mod:`indoorpose.localization.rig`, which localizes a rig; the simulator
 (:mod:`indoorpose.sim.sites`) builds seed 002's three-camera rig [LCAV2017] from this module alone.
 """
 

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
 from indoorpose.evaluation.metrics import ErrorSummary, summarize_errors
-from indoorpose.localize import Localizer, LocateConfig, LocateResult
+from indoorpose.localization.localize import Localizer, LocateConfig, LocateResult
 from indoorpose.maphealth import MapHealth, check_map, evidence_from_result
 from indoorpose.sim.render import Renderer, RenderOptions, best_heading, look_at
 from indoorpose.sim.sites import BC129_EXTENT_M, bc129_mixed_site, bc129_room, bc129_site, seed002_camera, seed_table

@@ -2,7 +2,8 @@
 (``indoorpose track RUN1.bag RUN2.mp4 DIR3 ... --out-dir DIR``, one trajectory per source) and long ones cut into
 time windows (``--window S``) that are tracked in parallel and stitched in order.
 
-A window starts on a keyframe of the tracker (:mod:`indoorpose.tracking`: every ``full_every``-th selected frame
+A window starts on a keyframe of the tracker (:mod:`indoorpose.pipeline.marker_tracker`: every ``full_every``-th
+selected frame
 is searched in full and solved from no prior, and nothing from before it is carried past it), and its task reads
 the frames before its start for their stamps alone (the warm-up: the tracker's typical frame interval). So each
 window gives exactly the frames the serial run gives over the same indices, and the stitched trajectory is the
@@ -28,11 +29,11 @@ from typing import Callable, Iterator, Sequence
 from indoorpose._io.shipped import ShippedTree, ship_tree
 from indoorpose.camera import Camera
 from indoorpose.execution import Executor, TaskFailure
-from indoorpose.frame_readers import ReadAhead
-from indoorpose.localize import Localizer, LocateConfig
+from indoorpose.localization.localize import Localizer, LocateConfig
+from indoorpose.pipeline.track import TrackConfig, TrackedFrame, TrajectoryWriter, track_frames
+from indoorpose.readers.frame_readers import ReadAhead
+from indoorpose.readers.sources import BagSource, open_source
 from indoorpose.sitemap import SiteMap
-from indoorpose.sources import BagSource, open_source
-from indoorpose.track import TrackConfig, TrackedFrame, TrajectoryWriter, track_frames
 
 __all__ = ["SourceRun", "WindowResult", "plan_windows", "track_window", "stitched_windows", "track_sources",
            "output_names", "SUFFIXES"]
@@ -218,7 +219,7 @@ def track_sources(sources: Sequence[str], outs: Sequence[str | os.PathLike], fmt
 
     def open_writer(i: int, cam: Camera):
         if fmt == "bag":
-            from indoorpose.pose_bag import PoseBagWriter
+            from indoorpose.outputs.pose_bag import PoseBagWriter
 
             return PoseBagWriter(outs[i], site, cam, frames=frames, tf_mode=tf_mode)
         return TrajectoryWriter(outs[i], fmt, inputs=[s for s in sources if Path(s).is_file()])

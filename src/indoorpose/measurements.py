@@ -1,7 +1,8 @@
 """Time-stamped sensor measurements of a planar robot: what the sensor stream files hold and the fusion filter takes.
 
 Each record carries its time stamp ``t`` (seconds) and its noise (standard deviations or a covariance, SI units).
-They live apart from :mod:`indoorpose.filters.fusion` so that the readers of sensor logs (:mod:`indoorpose.streams`)
+They live apart from :mod:`indoorpose.filters.fusion` so that the readers of sensor logs
+(:mod:`indoorpose.readers.streams`)
 do not depend on the filter.
 """
 

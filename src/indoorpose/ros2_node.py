@@ -2,7 +2,8 @@
 
 It subscribes to the camera's ``sensor_msgs/Image`` or ``CompressedImage`` (sensor-data QoS) and ``CameraInfo``,
 optionally ``/tf`` for odometry and ``/tf_static`` for the camera's mounting, and runs the frames through the same
-tracking code as ``indoorpose track`` (:class:`~indoorpose.track.TrackingRun` over a :class:`DdsImageSource`, the
+tracking code as ``indoorpose track`` (:class:`~indoorpose.pipeline.track.TrackingRun` over a :class:`DdsImageSource`,
+the
 newest frame taken and the others counted as dropped, as ``track --realtime``, into a :class:`DdsPoseSink`). It
 publishes:
 
@@ -41,12 +42,12 @@ from indoorpose.camera import Camera
 from indoorpose.dds.bus import Bus
 from indoorpose.dds.qos import DEFAULT, LATCHED, SENSOR_DATA, TF, TF_STATIC, QosProfile
 from indoorpose.filters.startup import StartupConfig
-from indoorpose.localize import Localizer, LocateConfig
+from indoorpose.localization.localize import Localizer, LocateConfig
+from indoorpose.pipeline.track import TrackConfig, TrackingRun
+from indoorpose.readers.sources import Frame, FrameSource, camera_from_info, decode_ros_image
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
 from indoorpose.ros_messages import marker_array, pose_message, tf_message
 from indoorpose.sitemap import SiteMap
-from indoorpose.sources import Frame, FrameSource, camera_from_info, decode_ros_image
-from indoorpose.track import TrackConfig, TrackingRun
 
 __all__ = ["NodeConfig", "NodeStats", "DdsImageSource", "DdsPoseSink", "run_node", "diagnostics_message", "NODE_TOPICS"]
 
@@ -198,8 +199,8 @@ def _pose_of(transform) -> Pose:
 
 
 class DdsPoseSink:
-    """The node's outputs as a :class:`~indoorpose.track.PoseSink`: each located frame becomes the pose, ``/tf`` (by
-    the TF mode), once ``/tf_static`` and, with ``initialpose``, one ``/initialpose`` when settled.
+    """The node's outputs as a :class:`~indoorpose.pipeline.track.PoseSink`: each located frame becomes the pose,
+    ``/tf`` (by the TF mode), once ``/tf_static`` and, with ``initialpose``, one ``/initialpose`` when settled.
 
     Parameters
     ----------
@@ -245,7 +246,7 @@ class DdsPoseSink:
             self.pubs["tf_static"].publish(tf_message(self.b, stamp_s, static))
 
     def write(self, tf) -> None:
-        """Publish one :class:`~indoorpose.track.TrackedFrame`."""
+        """Publish one :class:`~indoorpose.pipeline.track.TrackedFrame`."""
         res, stats = tf.result, self.stats
         stats.markers_seen += len(res.detections)
         stats.markers_rejected += sum(not m.used for m in res.markers)
@@ -330,7 +331,7 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
              log: Callable[[str], None] = print, on_pose: Callable | None = None) -> NodeStats:
     """Run the node until ``stop`` is set, ``max_frames`` frames are tracked or ``duration_s`` has passed.
 
-    The frames go through :class:`~indoorpose.track.TrackingRun`, as in ``indoorpose track``: only the source
+    The frames go through :class:`~indoorpose.pipeline.track.TrackingRun`, as in ``indoorpose track``: only the source
     (:class:`DdsImageSource`) and the sink (:class:`DdsPoseSink`) differ.
 
     Parameters
@@ -348,7 +349,7 @@ def run_node(site: SiteMap, camera: Camera | None, config: NodeConfig, locate: L
     log : callable
         One line per event (no CameraInfo yet, an unusable one, the initial pose sent).
     on_pose : callable, optional
-        Called with each :class:`~indoorpose.track.TrackedFrame` (for tests and the benchmark).
+        Called with each :class:`~indoorpose.pipeline.track.TrackedFrame` (for tests and the benchmark).
 
     Returns
     -------

@@ -1,5 +1,5 @@
 """The ROS messages indoorpose publishes, built over a :class:`~indoorpose._io.bags.MessageBuilder`: one definition
-for the bags (:mod:`indoorpose.pose_bag`) and the live DDS node (:mod:`indoorpose.ros2_node`).
+for the bags (:mod:`indoorpose.outputs.pose_bag`) and the live DDS node (:mod:`indoorpose.ros2_node`).
 
 Covariances are in ROS order (x, y, z, then rotations about the fixed axes of the parent frame); a variance the
 solver does not give (the orientation of the ranging methods) is written as :data:`UNKNOWN_VARIANCE` (a value ROS

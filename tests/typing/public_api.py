@@ -32,7 +32,7 @@ from indoorpose import (
 )
 from indoorpose.evaluation.evaluate import Evaluation, EvaluationConfig, evaluate_poses
 from indoorpose.filters.omniview import LockCheckConfig, MCLConfig, OmniviewMCL, ProposalConfig, run_tour
-from indoorpose.rig import RigLocateConfig, RigLocateResult
+from indoorpose.localization.rig import RigLocateConfig, RigLocateResult
 from indoorpose.solvers.result import Result
 from indoorpose.trajectories import PoseTrack, read_poses
 

@@ -87,9 +87,9 @@ def run(args) -> int:
 
 def _calibrate(args, pattern, config, paths, cv_out) -> int:
     from indoorpose._io import atomic_write_text
-    from indoorpose.batch import map_images, pattern_detector
     from indoorpose.calibration import PatternView, calibrate_views, calibration_convergence
     from indoorpose.cli._common import Sized, executor_for, format_table, max_pixels, progress
+    from indoorpose.pipeline.batch import map_images, pattern_detector
 
     cols, rows = pattern.cols, pattern.rows
     views, skipped, size = [], [], None

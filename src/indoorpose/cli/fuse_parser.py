@@ -15,7 +15,7 @@ def add_parser(sub) -> None:
     """Register ``fuse``."""
     p = sub.add_parser("fuse", help="EKF fusion of recorded sensor streams (CSV) into a trajectory",
                        description="Fuse wheel odometry, IMU yaw rate, UWB ranges or positions and visual "
-                                   "fixes (CSV streams, see indoorpose.streams) into one trajectory.")
+                                   "fixes (CSV streams, see indoorpose.readers.streams) into one trajectory.")
     p.add_argument("--odometry", metavar="ODO.csv", help="t,v,omega[,sigma_v,sigma_omega]")
     p.add_argument("--imu", metavar="IMU.csv", help="t,omega[,sigma]")
     p.add_argument("--uwb", metavar="UWB.csv", help="t,anchor,range[,sigma] (needs --anchors)")
@@ -38,11 +38,11 @@ def add_parser(sub) -> None:
 
 def run_fuse(args) -> int:
     """Read the streams, merge by time, fuse, write the trajectory and the rejection report."""
-    from indoorpose import streams
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import check_outputs
     from indoorpose.filters.fusion import FusionConfig, PlanarFusion, initial_state
     from indoorpose.measurements import PoseFix, PositionFix
+    from indoorpose.readers import streams
     from indoorpose.trajectories import write_planar_tum
 
     check_outputs({"--out": args.out, "--csv": args.csv, "--plot": args.plot},

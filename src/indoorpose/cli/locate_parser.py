@@ -74,7 +74,7 @@ def add_solver_arguments(p) -> None:
 
 def locate_config(args):
     """A :class:`LocateConfig` from the parsed solver options (validated)."""
-    from indoorpose.localize import LocateConfig
+    from indoorpose.localization.localize import LocateConfig
 
     extra = {} if args.max_sigma0 is None else {"max_sigma0_px": args.max_sigma0}
     if extra and args.method != "resection":
@@ -86,7 +86,7 @@ def locate_config(args):
 
 def rig_locate_config(args):
     """A :class:`RigLocateConfig` from the parsed solver options (``--rig-average`` is the averaged resection)."""
-    from indoorpose.rig import RigLocateConfig
+    from indoorpose.localization.rig import RigLocateConfig
 
     if args.rig_average and args.method != "resection":
         raise ValueError("--rig-average goes with --method resection")
@@ -108,7 +108,7 @@ def resection_config(args):
 def run(args) -> int:
     """Localize every image (or rig frame); exit 1 if any failed."""
     from indoorpose.camera import Camera
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
     from indoorpose.sitemap import SiteMap
 
     site = SiteMap.load(args.map)
@@ -123,7 +123,7 @@ def run(args) -> int:
     if not paths:
         raise ValueError("no images found in the given folders")
     writer = _csv_writer() if args.format == "csv" else None
-    from indoorpose.batch import locate_images
+    from indoorpose.pipeline.batch import locate_images
 
     table = None
     if args.format == "table":
@@ -137,7 +137,7 @@ def run(args) -> int:
         for k, res in enumerate(progress(Sized(results, len(paths)), "locate", quiet=args.quiet)):
             path = paths[k]
             if hasattr(res, "error"):  # a chunk that broke (a task failure): each of its images failed
-                from indoorpose.localize import LocateResult
+                from indoorpose.localization.localize import LocateResult
 
                 res = LocateResult(image=path, status="failed", reason=res.error)
             n_failed += not res.ok
@@ -203,8 +203,8 @@ def _frames(images: list[str], n_cams: int) -> list[list[str]]:
 
 
 def _run_rig(args, site) -> int:
-    from indoorpose.batch import locate_rig_frames
-    from indoorpose.rig import CameraRig, RigLocalizer, RigLocateResult
+    from indoorpose.localization.rig import CameraRig, RigLocalizer, RigLocateResult
+    from indoorpose.pipeline.batch import locate_rig_frames
 
     rig = CameraRig.load(args.rig)
     config = rig_locate_config(args)

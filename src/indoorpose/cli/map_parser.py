@@ -109,11 +109,11 @@ def _evidence(args, source: str, site, camera):
     from indoorpose.cli._common import max_pixels
     from indoorpose.cli._progress import progress_bar
     from indoorpose.cli.locate_parser import locate_config
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
     from indoorpose.maphealth import evidence_from_result
-    from indoorpose.sources import BagSource, open_source
-    from indoorpose.track import TrackConfig, track_frames
-    from indoorpose.tracking import TrackerConfig
+    from indoorpose.pipeline.marker_tracker import TrackerConfig
+    from indoorpose.pipeline.track import TrackConfig, track_frames
+    from indoorpose.readers.sources import BagSource, open_source
 
     opened = open_source(source, args.topic, None, max_pixels(args))  # stamps play no part
     if camera is None:

@@ -86,7 +86,7 @@ def run_features(args) -> int:
     from indoorpose._io.images import read_image
     from indoorpose.cli._common import check_outputs
     from indoorpose.imaging.omni import OmniCamera, Unwrapper, sector_features
-    from indoorpose.tours import TourData, read_odometry_csv, save_tour
+    from indoorpose.readers.tours import TourData, read_odometry_csv, save_tour
 
     check_outputs({"--out": args.out}, inputs=[args.camera, args.odometry, *args.images])
 
@@ -142,7 +142,7 @@ def run_teach(args) -> int:
     """Build and save a reference graph from a teaching tour."""
     from indoorpose.cli._common import check_outputs
     from indoorpose.filters.appearance import ReferenceGraph, TeachConfig
-    from indoorpose.tours import load_tour
+    from indoorpose.readers.tours import load_tour
 
     check_outputs({"--out": args.out, "sidecar": args.out + ".json"}, inputs=[args.tour])
 
@@ -198,7 +198,7 @@ def run_localize(args) -> int:
     from indoorpose.cli._common import check_outputs
     from indoorpose.filters.appearance import ReferenceGraph
     from indoorpose.filters.omniview import OmniviewMCL
-    from indoorpose.tours import load_tour
+    from indoorpose.readers.tours import load_tour
 
     check_outputs({"--out": args.out}, inputs=[args.tour, args.graph, args.graph + ".json"])
 

@@ -61,10 +61,10 @@ def _read_grey(path: str):
 def run_index(args) -> int:
     """Describe every readable image of one size and write the database."""
     from indoorpose._io.images import MAX_PIXELS
-    from indoorpose.batch import image_describer, map_images
     from indoorpose.cli._common import Sized, check_outputs, executor_for
+    from indoorpose.pipeline.batch import image_describer, map_images
+    from indoorpose.readers.tours import read_odometry_csv
     from indoorpose.retrieval.girc import GircConfig, GircIndex
-    from indoorpose.tours import read_odometry_csv
 
     check_outputs({"--out": args.out, "sidecar": args.out + ".json"}, inputs=[args.poses, *args.images])
 

@@ -96,10 +96,10 @@ def run_node_cmd(args) -> int:
     from indoorpose.cli.track_parser import robot_frames
     from indoorpose.dds.bus import Bus
     from indoorpose.dds.names import check_topic
+    from indoorpose.pipeline.marker_tracker import TrackerConfig
+    from indoorpose.pipeline.track import TrackConfig
     from indoorpose.ros2_node import NodeConfig, run_node
     from indoorpose.sitemap import SiteMap
-    from indoorpose.track import TrackConfig
-    from indoorpose.tracking import TrackerConfig
 
     site = SiteMap.load(args.map)
     camera = Camera.load(args.camera) if args.camera else None

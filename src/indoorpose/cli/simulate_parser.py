@@ -310,9 +310,9 @@ def run_store(args) -> int:
 
     from indoorpose._io import atomic_write_text, write_image
     from indoorpose.imaging.omni import OmniCamera
+    from indoorpose.readers.tours import TourData, save_tour
     from indoorpose.sim.store import omni_image_from_panorama
     from indoorpose.sim.store_world import QUICK_STORE, build_store_scene, unknown_tour_features
-    from indoorpose.tours import TourData, save_tour
 
     if args.tours < 1 or not args.length > 0:
         raise ValueError(f"--tours must be at least 1 and --length positive, got {args.tours}, {args.length}")

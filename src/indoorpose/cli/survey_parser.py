@@ -65,7 +65,6 @@ def run(args) -> int:
     """Survey; exit 0 when the map is written (skipped photos listed), 1 when markers were left out (or, with
     ``--strict``, photos skipped), 2 for bad input."""
     from indoorpose._io import output_group
-    from indoorpose.batch import map_images, marker_detector
     from indoorpose.camera import Camera
     from indoorpose.cli._common import (
         Sized,
@@ -78,6 +77,7 @@ def run(args) -> int:
     )
     from indoorpose.markers.apriltag import MarkerDetector
     from indoorpose.markers.families import is_coded
+    from indoorpose.pipeline.batch import map_images, marker_detector
     from indoorpose.sitemap import SiteMap
     from indoorpose.survey import survey_detections
 

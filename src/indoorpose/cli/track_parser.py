@@ -98,8 +98,8 @@ def add_parser(sub) -> None:
 
 def track_config(args):
     """The :class:`TrackConfig` of ``--every``, ``--start``, ``--end`` and ``--full-every``."""
-    from indoorpose.track import TrackConfig
-    from indoorpose.tracking import TrackerConfig
+    from indoorpose.pipeline.marker_tracker import TrackerConfig
+    from indoorpose.pipeline.track import TrackConfig
 
     if args.full_every < 1:
         raise ValueError(f"--full-every must be at least 1, got {args.full_every}")
@@ -112,11 +112,11 @@ def run(args) -> int:
     from indoorpose.cli._common import max_pixels
     from indoorpose.cli._progress import progress_bar
     from indoorpose.cli.locate_parser import locate_config
-    from indoorpose.frame_readers import LatestFrame, ReadAhead
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
+    from indoorpose.pipeline.track import TrackingRun, format_for
+    from indoorpose.readers.frame_readers import LatestFrame, ReadAhead
+    from indoorpose.readers.sources import open_source
     from indoorpose.sitemap import SiteMap
-    from indoorpose.sources import open_source
-    from indoorpose.track import TrackingRun, format_for
 
     if len(args.source) > 1 or args.out_dir or args.window:
         if args.map_health:
@@ -185,7 +185,7 @@ def _map_health(args, site, camera):
 def _camera(args, opened):
     """``--camera``, else the bag's CameraInfo (said), else an error."""
     from indoorpose.camera import Camera
-    from indoorpose.sources import BagSource
+    from indoorpose.readers.sources import BagSource
 
     if args.camera:
         return Camera.load(args.camera)
@@ -205,7 +205,7 @@ def _views(args, site, camera, frames, opened, header_frame):
         raise ValueError("--port and --foxglove-host set the --foxglove server; add --foxglove")
     fox = view = None
     if args.foxglove or args.foxglove_mcap:
-        from indoorpose.foxglove_view import FoxgloveView
+        from indoorpose.outputs.foxglove_view import FoxgloveView
 
         if args.foxglove_mcap:
             check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out},
@@ -220,7 +220,7 @@ def _views(args, site, camera, frames, opened, header_frame):
                   + ("" if args.realtime or opened.live else "; --realtime replays at the source's rate"),
                   file=sys.stderr)
     if args.viz or args.viz_save:
-        from indoorpose.viz import RerunView
+        from indoorpose.outputs.viz import RerunView
 
         view = RerunView(site, camera, save=args.viz_save)
     return fox, view
@@ -229,11 +229,11 @@ def _views(args, site, camera, frames, opened, header_frame):
 def _writer(args, out_format, site, camera, frames, header_frame):
     """The ``--out`` writer (trajectory or bag), or JSON lines on stdout."""
     from indoorpose.cli._common import check_outputs
-    from indoorpose.track import JsonLinesOut, TrajectoryWriter
+    from indoorpose.pipeline.track import JsonLinesOut, TrajectoryWriter
 
     inputs = [f for f in (args.map, args.camera, *(s for s in args.source if Path(s).is_file())) if f]
     if out_format == "bag":
-        from indoorpose.pose_bag import PoseBagWriter
+        from indoorpose.outputs.pose_bag import PoseBagWriter
 
         if Path(args.out).suffix:  # a bag file (a ROS 2 bag folder is checked by the writer)
             check_outputs({"--out": args.out}, inputs=inputs)
@@ -339,7 +339,7 @@ def _many_outputs(args, many: bool):
     (no output may land on an input; a bag target must be free)."""
     from indoorpose.cli._common import check_outputs
     from indoorpose.fleet import output_names
-    from indoorpose.track import format_for
+    from indoorpose.pipeline.track import format_for
 
     inputs = [f for f in (args.map, args.camera, *args.source) if f and Path(f).is_file()]
     if many:
@@ -400,7 +400,7 @@ def _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, ba
     from indoorpose.cli._common import max_pixels
     from indoorpose.execution import TaskFailure
     from indoorpose.fleet import stitched_windows
-    from indoorpose.track import TrajectoryWriter
+    from indoorpose.pipeline.track import TrajectoryWriter
 
     writer = None
     n = n_failed = n_tracked = n_windows = 0
@@ -412,7 +412,7 @@ def _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, ba
             n_windows = n_of
             if k == 0 and args.out:
                 if fmt == "bag":
-                    from indoorpose.pose_bag import PoseBagWriter
+                    from indoorpose.outputs.pose_bag import PoseBagWriter
 
                     writer = PoseBagWriter(args.out, site, res.camera, frames=robot_frames(args),
                                            tf_mode=args.tf or "map-base")

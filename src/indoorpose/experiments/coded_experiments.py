@@ -35,7 +35,7 @@ from indoorpose.camera import Camera
 from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
-from indoorpose.localize import Localizer, LocateConfig
+from indoorpose.localization.localize import Localizer, LocateConfig
 from indoorpose.markers.apriltag import Detection
 from indoorpose.markers.coded_codes import codebook, id_from_code_string
 from indoorpose.sim.render import Renderer, RenderOptions, look_at

@@ -28,7 +28,7 @@ from indoorpose.camera import Camera
 from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
-from indoorpose.localize import Localizer, LocateConfig
+from indoorpose.localization.localize import Localizer, LocateConfig
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
 from indoorpose.sim.sites import (
     corner_room,

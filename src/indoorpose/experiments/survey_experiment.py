@@ -68,7 +68,7 @@ def _with_noise(dets, rng, noise_px):
 @lru_cache(maxsize=1)
 def _station_renderer():
     """BC129 as seed 002's webcam sees it, and a localizer with the true map (built once per process)."""
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
     from indoorpose.sim.render import Renderer, RenderOptions
 
     site, cam = bc129_site(), seed002_camera()
@@ -78,7 +78,7 @@ def _station_renderer():
 def _station(seed: int, k: int, S, site_surveyed: SiteMap) -> dict:
     """Seed 002 Table 7 station ``k`` (0-based, at ``S`` [m]), its webcam's image (noise from
     ``default_rng([seed, 92, k])``) located with the true and the surveyed map: camera-centre errors [m]."""
-    from indoorpose.localize import Localizer
+    from indoorpose.localization.localize import Localizer
     from indoorpose.sim.render import best_heading, look_at
 
     ren, loc_t = _station_renderer()

@@ -1,7 +1,8 @@
 """What one frame tells the map check: its camera pose and covariance, each mapped marker's observations with the
 weight the resection gave them, and the markers detected that the map does not hold.
 
-Built from a :class:`~indoorpose.localize.LocateResult` (``track``, ``locate``, the demo) or from a JSON-lines
+Built from a :class:`~indoorpose.localization.localize.LocateResult` (``track``, ``locate``, the demo) or from a
+JSON-lines
 record of an earlier ``track`` run (which carries the frame's detections).
 """
 
@@ -14,7 +15,7 @@ from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
 from indoorpose.geometry import pose_covariance_ros_from_pok
-from indoorpose.localize import LocateResult
+from indoorpose.localization.localize import LocateResult
 from indoorpose.markers.detection import Detection
 from indoorpose.markers.families import is_coded
 

@@ -1,5 +1,5 @@
-"""The map check during a run: a :class:`~indoorpose.track.PoseSink` that keeps each frame's evidence (a few dozen
-numbers, not the image) and checks the map when the run ends (``track --map-health``, the demo)."""
+"""The map check during a run: a :class:`~indoorpose.pipeline.track.PoseSink` that keeps each frame's evidence (a few
+dozen numbers, not the image) and checks the map when the run ends (``track --map-health``, the demo)."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ class MapHealthSink:
         self.health: MapHealth | None = None
 
     def write(self, tracked) -> None:
-        """Keep a tracked frame's evidence (a :class:`~indoorpose.track.TrackedFrame`)."""
+        """Keep a tracked frame's evidence (a :class:`~indoorpose.pipeline.track.TrackedFrame`)."""
         self.evidence.append(evidence_from_result(tracked.result, self.camera, tracked.index,
                                                   tracked.detection != "tracked"))
 

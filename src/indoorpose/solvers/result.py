@@ -2,7 +2,8 @@
 
 Every result (:class:`~indoorpose.solvers.resection.Resection`, :class:`~indoorpose.solvers.rig_resection.RigResection`,
 :class:`~indoorpose.solvers.rigid.RigidFit`, :class:`~indoorpose.solvers.ranging.RangingFix`,
-:class:`~indoorpose.ranging.RangingLocate`, :class:`~indoorpose.rig.RigLocateResult`) is built with keywords and
+:class:`~indoorpose.localization.tag_ranging.RangingLocate`, :class:`~indoorpose.localization.rig.RigLocateResult`) is
+built with keywords and
 carries ``status`` (``"ok"`` or ``"failed"``), a ``reason`` when it failed, and ``warnings`` (non-fatal doubts).
 
 Covariance order, in every result that has one: the position first (x, y, z in metres, world frame), then the

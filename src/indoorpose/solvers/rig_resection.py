@@ -132,7 +132,7 @@ def resect_rig_normalized(
         (on the rotation's), and the covariance model (``sigma_prior_px``, ``prior_dof``, ``covariance_scale``,
         ``scale_sigma_rel``; :func:`~indoorpose.solvers.resection.covariance_sigma`,
         :func:`~indoorpose.solvers.resection.image_scale_covariance`, each camera's scale error taken as one).
-        Its start settings are the single-camera resections' that give the start (``indoorpose.rig``).
+        Its start settings are the single-camera resections' that give the start (``indoorpose.localization.rig``).
 
     Returns
     -------

@@ -160,7 +160,8 @@ def rigid_ls(
     Parameters
     ----------
     points_cam : array_like, shape (N, 3)
-        Marker positions in the camera frame, metres (e.g. from :func:`indoorpose.ranging.tag_positions_in_camera`).
+        Marker positions in the camera frame, metres (e.g. from
+        :func:`indoorpose.localization.tag_ranging.tag_positions_in_camera`).
     points_world : array_like, shape (N, 3)
         The same markers' surveyed world positions, metres.
     model : {"rigid", "affine12"}

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
-from indoorpose.localize import LocateResult
+from indoorpose.localization.localize import LocateResult
 from indoorpose.sitemap import SiteMap
 
 __all__ = ["annotate_frame", "marker_use", "USE_COLORS_BGR"]

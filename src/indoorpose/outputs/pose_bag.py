@@ -15,14 +15,16 @@ topic                          type                                 what
 ``/indoorpose/markers``        visualization_msgs/MarkerArray       the site map: a plate and a label per marker,
                                                                     once, at the first frame (latched in ROS 1)
 ``/indoorpose/image/compressed``  sensor_msgs/CompressedImage       with ``images``: each frame (JPEG) with the
-                                                                    detections drawn (:mod:`indoorpose.annotate`)
+                                                                    detections drawn
+                                                                    (:mod:`indoorpose.outputs.annotate`)
 ``/indoorpose/camera_info``    sensor_msgs/CameraInfo               with ``images``: the camera, beside each image
 =============================  ===================================  ==============================================
 
 Frames (:mod:`indoorpose.robot_frames`, REP 105): ``map``, ``base_link`` and the camera's optical frame
 (``camera_optical_frame`` by default: x right, y down, z forward, REP 103's ``_optical`` convention); the pose
 is the body in the map (body to map), its covariance in ROS order (x, y, z, then rotations about the map's
-fixed x, y, z axes, :meth:`~indoorpose.localize.LocateResult.pose_covariance`). A variance the solver does not
+fixed x, y, z axes, :meth:`~indoorpose.localization.localize.LocateResult.pose_covariance`). A variance the solver does
+not
 give (the orientation of the ranging methods) is written as 1e6 (a value ROS filters read as "unknown").
 Frames that failed have no pose message (as in a TUM file); their images are written.
 """
@@ -37,8 +39,8 @@ from numpy.typing import NDArray
 
 from indoorpose._io.bags import BagWriter, stamp_ns
 from indoorpose._io.output import write_error
-from indoorpose.annotate import annotate_frame
 from indoorpose.camera import Camera
+from indoorpose.outputs.annotate import annotate_frame
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
 from indoorpose.ros_messages import (
     UNKNOWN_VARIANCE,
@@ -117,8 +119,8 @@ class PoseBagWriter:
         return dict(self._bag.counts)
 
     def write(self, tracked, image: NDArray | None = None) -> None:
-        """Append one :class:`~indoorpose.track.TrackedFrame` (and its image, drawn on, when ``images``: ``image``,
-        else the frame's own).
+        """Append one :class:`~indoorpose.pipeline.track.TrackedFrame` (and its image, drawn on, when ``images``:
+        ``image``, else the frame's own).
 
         Raises
         ------

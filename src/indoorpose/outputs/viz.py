@@ -43,7 +43,7 @@ class RerunView:
                                                       colors=[[230, 230, 230]] * len(strips)), static=True)
 
     def log(self, tracked) -> None:
-        """Log one :class:`~indoorpose.track.TrackedFrame` (the camera and path only when located)."""
+        """Log one :class:`~indoorpose.pipeline.track.TrackedFrame` (the camera and path only when located)."""
         rr, rec = self.rr, self.rec
         rec.set_time("frame", sequence=int(tracked.index))
         rec.set_time("time", duration=float(tracked.stamp_s))
@@ -63,7 +63,7 @@ class RerunView:
         rec.log("world/trajectory", rr.LineStrips3D([np.array(self.path)], colors=[[40, 160, 255]]))
 
     def write(self, tracked) -> None:
-        """The sink interface of :class:`~indoorpose.track.TrackingRun`: :meth:`log`."""
+        """The sink interface of :class:`~indoorpose.pipeline.track.TrackingRun`: :meth:`log`."""
         self.log(tracked)
 
     def close(self) -> None:

@@ -11,7 +11,7 @@ included). A full-frame detection runs instead:
   tracker carries past a keyframe comes from that frame alone (and the frame stamps before it). This
   finds markers that are not in the map and recovers from a map error, and it is what lets a long
   recording be cut at keyframes into windows that are tracked in parallel and stitched into exactly
-  the serial trajectory (:func:`indoorpose.track.track_frames` with ``first``);
+  the serial trajectory (:func:`indoorpose.pipeline.track.track_frames` with ``first``);
 - when there is no trustworthy prediction: after a failed or corrupt frame, a frame without
   markers, or a gap in the stamps over ``max_gap_frames`` typical frame intervals (the median of
   the last ones: a dropped frame, a pause), whatever unit the stamps are in;
@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from indoorpose.localize import Localizer, LocateResult
+from indoorpose.localization.localize import Localizer, LocateResult
 from indoorpose.markers.apriltag import Detection, Region
 
 __all__ = ["TrackerConfig", "TrackStep", "MarkerTracker"]

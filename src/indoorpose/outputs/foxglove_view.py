@@ -17,7 +17,7 @@ topic                             schema                             what
 ``/indoorpose/camera``            foxglove.SceneUpdate               the frustum (in camera) and the path (in map)
 ``/indoorpose/image``             foxglove.CompressedImage           the frame (JPEG)
 ``/indoorpose/detections``        foxglove.ImageAnnotations          each detection's outline and id, coloured by
-                                                                     its use (:mod:`indoorpose.annotate`)
+                                                                     its use (:mod:`indoorpose.outputs.annotate`)
 ``/indoorpose/calibration``       foxglove.CameraCalibration         the camera, for the image and 3D panels
 ``/indoorpose/health``            JSON                               per frame: located, markers used / rejected /
                                                                      not in the map, sigma0 (px), position std
@@ -25,7 +25,8 @@ topic                             schema                             what
 ================================  =================================  ===========================================
 
 ``/tf``, ``/tf_static`` and ``/indoorpose/pose`` are ROS 2 messages (schema encoding ``ros2msg``, message encoding
-``cdr``), the same types as in the bags (:mod:`indoorpose.pose_bag`) and on DDS (:mod:`indoorpose.ros2_node`): a topic
+``cdr``), the same types as in the bags (:mod:`indoorpose.outputs.pose_bag`) and on DDS (:mod:`indoorpose.ros2_node`): a
+topic
 name carries one type everywhere, and ``evaluate`` reads the pose topic of a ``--foxglove-mcap`` recording. Frames:
 :mod:`indoorpose.robot_frames` (REP 105).
 
@@ -45,8 +46,8 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from indoorpose._io.bags import MessageBuilder, stamp_ns
-from indoorpose.annotate import USE_COLORS_BGR, marker_use
 from indoorpose.camera import Camera
+from indoorpose.outputs.annotate import USE_COLORS_BGR, marker_use
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
 from indoorpose.ros_messages import pose_message, tf_message
 from indoorpose.sitemap import SiteMap
@@ -203,8 +204,8 @@ class FoxgloveView:
         return fm.SceneUpdate(entities=ents)
 
     def write(self, tracked) -> None:
-        """The sink interface of :class:`~indoorpose.track.TrackingRun`: :meth:`log` with the frame's image and the
-        time since the previous frame (the first: since the view was opened)."""
+        """The sink interface of :class:`~indoorpose.pipeline.track.TrackingRun`: :meth:`log` with the frame's image and
+        the time since the previous frame (the first: since the view was opened)."""
         import time
 
         now = time.perf_counter()
@@ -212,7 +213,8 @@ class FoxgloveView:
         self.log(tracked, tracked.image, now - last)
 
     def log(self, tracked, image: NDArray | None = None, frame_s: float = float("nan")) -> None:
-        """Publish one :class:`~indoorpose.track.TrackedFrame`, its image and the time it took (``frame_s``)."""
+        """Publish one :class:`~indoorpose.pipeline.track.TrackedFrame`, its image and the time it took
+        (``frame_s``)."""
         ns = tracked.stamp_ns if tracked.stamp_ns is not None else stamp_ns(tracked.stamp_s)
         ts = self._ts(tracked.stamp_s)
         res = tracked.result

@@ -18,7 +18,7 @@ import threading
 import time
 from typing import Iterator
 
-from indoorpose.sources import Frame, FrameSource
+from indoorpose.readers.sources import Frame, FrameSource
 
 __all__ = ["ReadAhead", "LatestFrame", "MAX_PACE_GAP_S"]
 
@@ -102,7 +102,7 @@ class ReadAhead(FrameSource):
         return self._ahead(self.source)
 
     def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
-        """The source's own :meth:`~indoorpose.sources.FrameSource.frames` (undecoded before ``decode_from``),
+        """The source's own :meth:`~indoorpose.readers.sources.FrameSource.frames` (undecoded before ``decode_from``),
         read ahead from ``decode_from`` on (the stamps before it are cheap: handing each to this thread through the
         queue cost about a millisecond on busy cores, more than reading it)."""
         frames = self.source.frames(decode_from, stop)

@@ -20,9 +20,9 @@ from indoorpose._io.images import MAX_PIXELS, read_image
 from indoorpose._io.shipped import ship_file
 from indoorpose.camera import Camera
 from indoorpose.execution import ExecutionConfig, Executor
-from indoorpose.localize import Localizer, LocateConfig, LocateResult
+from indoorpose.localization.localize import Localizer, LocateConfig, LocateResult
+from indoorpose.localization.rig import CameraRig, RigLocalizer, RigLocateConfig, RigLocateResult
 from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
-from indoorpose.rig import CameraRig, RigLocalizer, RigLocateConfig, RigLocateResult
 from indoorpose.sitemap import SiteMap
 
 __all__ = ["locate_chunk", "locate_rig_chunk", "locate_rig_frames", "detect_chunk", "image_chunk", "locate_images",
@@ -99,8 +99,8 @@ def locate_images(site: SiteMap, camera: Camera, config: LocateConfig | None, pa
     chunks = _chunks(paths, chunk)
     executor = executor or Executor(ExecutionConfig("serial"))
     if executor.runs_here(len(chunks)):
-        from indoorpose.frame_readers import ReadAhead
-        from indoorpose.sources import FolderSource
+        from indoorpose.readers.frame_readers import ReadAhead
+        from indoorpose.readers.sources import FolderSource
 
         loc = Localizer(site, camera, config)
         for frame in ReadAhead(FolderSource(list(paths), max_pixels=max_pixels)):

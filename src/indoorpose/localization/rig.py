@@ -36,15 +36,15 @@ from numpy.typing import NDArray
 
 from indoorpose._io.images import MAX_PIXELS, read_image
 from indoorpose.camera_rig import CameraRig, R_rig_to_cam_from_angles, RigCamera
-from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
-from indoorpose.markers.families import is_coded
-from indoorpose.ranging import (
+from indoorpose.localization.tag_ranging import (
     DEFAULT_RANGE_NOISE,
     RangeNoiseModel,
     RangingLocate,
     locate_from_tags,
     tag_poses_in_camera,
 )
+from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
+from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import ResectionConfig, resect
 from indoorpose.solvers.result import CovarianceResult, json_number, pose_record

@@ -1,5 +1,6 @@
 """Per-frame poses from a frame source (``indoorpose track``, ``indoorpose ros2 node``): selection by stride and
-time, marker tracking (:mod:`indoorpose.tracking`), the run into its sinks (:class:`TrackingRun`), and trajectory
+time, marker tracking (:mod:`indoorpose.pipeline.marker_tracker`), the run into its sinks (:class:`TrackingRun`), and
+trajectory
 writers (TUM, CSV, JSON lines) that write as
 frames come and publish the file atomically at the end, so an interrupted run keeps every frame
 done so far."""
@@ -19,9 +20,9 @@ from scipy.spatial.transform import Rotation
 
 from indoorpose._io import OutputFile
 from indoorpose._io.output import write_error
-from indoorpose.localize import Localizer, LocateResult
-from indoorpose.sources import Frame, FrameSource
-from indoorpose.tracking import MarkerTracker, TrackerConfig
+from indoorpose.localization.localize import Localizer, LocateResult
+from indoorpose.pipeline.marker_tracker import MarkerTracker, TrackerConfig
+from indoorpose.readers.sources import Frame, FrameSource
 from indoorpose.trajectories.csv_poses import TRACK_CSV_HEADER
 from indoorpose.trajectories.tum import TUM_HEADER, tum_line
 
@@ -96,7 +97,7 @@ def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig 
     """Localize the selected frames of a source, in order.
 
     Frames that could not be decoded give a failed result naming the frame and the reason (they are
-    not dropped silently). Markers are tracked (:class:`~indoorpose.tracking.MarkerTracker`).
+    not dropped silently). Markers are tracked (:class:`~indoorpose.pipeline.marker_tracker.MarkerTracker`).
 
     Parameters
     ----------
@@ -138,7 +139,7 @@ def track_frames(source: FrameSource, localizer: Localizer, config: TrackConfig 
 
 def format_for(path: str | os.PathLike, fmt: str | None = None) -> str:
     """The trajectory format of ``path``: ``fmt`` if given, else from the suffix (.tum/.txt, .csv, .jsonl; .mcap,
-    .db3, .bag for a bag, written by :class:`~indoorpose.pose_bag.PoseBagWriter`)."""
+    .db3, .bag for a bag, written by :class:`~indoorpose.outputs.pose_bag.PoseBagWriter`)."""
     if fmt:
         if fmt not in TRACK_FORMATS:
             raise ValueError(f"--out-format must be one of {', '.join(TRACK_FORMATS)}, got {fmt!r}")
@@ -173,7 +174,8 @@ class TrajectoryWriter:
         self.path = Path(path)
         self.format = format_for(path, fmt)
         if self.format == "bag":
-            raise ValueError(f"{path}: a bag is written by indoorpose.pose_bag.PoseBagWriter, not TrajectoryWriter")
+            raise ValueError(f"{path}: a bag is written by indoorpose.outputs.pose_bag.PoseBagWriter, not "
+                             f"TrajectoryWriter")
         self._out = OutputFile(path, inputs=inputs, keep_partial=True)
         self._f = self._out.file
         self._csv = None
