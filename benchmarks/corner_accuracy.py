@@ -21,7 +21,7 @@ def main() -> int:
     p.add_argument("--blur", type=float, nargs="+", default=[0.5, 1.0, 2.0], metavar="PX")
     args = p.parse_args()
     single_core()
-    from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
+    from indoorpose.markers.detector import DetectorConfig, MarkerDetector
     from indoorpose.sim import Renderer, RenderOptions, bc129_site, look_at, seed002_camera
 
     site, cam = bc129_site(), seed002_camera()

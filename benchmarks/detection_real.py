@@ -31,7 +31,7 @@ from _util import parser, single_core, table, write_json
 
 def _library(**kw):
     """AprilTag 3 as pupil_apriltags runs it (contrast threshold 5, sharpening int(0.25) = 0)."""
-    from indoorpose.markers.apriltag import DetectorConfig
+    from indoorpose.markers.detector import DetectorConfig
 
     base = dict(backend="apriltag3", min_white_black_diff=5, decode_sharpening=0.0, corner_refinement="none")
     return DetectorConfig(**{**base, **kw})
@@ -44,7 +44,7 @@ class _OpenCVThenAT3:
     def __init__(self, rejected_only: bool) -> None:
         import cv2
 
-        from indoorpose.markers.apriltag import MarkerDetector
+        from indoorpose.markers.detector import MarkerDetector
 
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
@@ -81,7 +81,7 @@ def main() -> int:
 
     from indoorpose.camera import Camera
     from indoorpose.evaluation.detection import match_to_reference, read_apriltag_reference
-    from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
+    from indoorpose.markers.detector import DetectorConfig, MarkerDetector
     from indoorpose.sim import Renderer, RenderOptions, look_at
     from indoorpose.sim.sequences import bc129_walk
     from indoorpose.sitemap import Marker, SiteMap

@@ -35,7 +35,7 @@ from _util import parser, single_core, table, write_json
 def _single_frames(n_frames: int):
     from indoorpose.camera import Camera
     from indoorpose.localization.localize import Localizer, LocateConfig
-    from indoorpose.markers.apriltag import DetectorConfig
+    from indoorpose.markers.detector import DetectorConfig
     from indoorpose.sim import Renderer, RenderOptions, look_at
     from indoorpose.sitemap import Marker, SiteMap
 
@@ -83,7 +83,7 @@ def _single_frames(n_frames: int):
 
 def _library_at3(**kw):
     """AprilTag 3 as pupil_apriltags runs it: contrast threshold 5, sharpening written as int(0.25) = 0."""
-    from indoorpose.markers.apriltag import DetectorConfig
+    from indoorpose.markers.detector import DetectorConfig
 
     return DetectorConfig(backend="apriltag3", min_white_black_diff=5, decode_sharpening=0.0,
                           corner_refinement="none", **kw)

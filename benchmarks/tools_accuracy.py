@@ -46,7 +46,7 @@ def calibration_rows(n: int) -> list[list]:
 def sheet_rows(dpi: int = 600) -> list[list]:
     import cv2
 
-    from indoorpose.markers.apriltag import detect_markers
+    from indoorpose.markers.detector import detect_markers
     from indoorpose.markers.sheets import sheet_figures
 
     rows = []

@@ -315,8 +315,8 @@ def _frontal_targets(n, diameter_m=0.45, seed=0):
 
 
 def test_the_seeds_detector_reads_frontal_targets_and_needs_four():
-    from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
     from indoorpose.markers.coded_seed_detector import SeedCodedDetector, circularity
+    from indoorpose.markers.detector import DetectorConfig, MarkerDetector
 
     assert circularity(np.pi * 4.0, 2 * np.pi * 2.0) == pytest.approx(1.0)
     ms, view = _frontal_targets(8)

@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from indoorpose.markers.apriltag import (
+from indoorpose.markers.detector import (
     DetectorConfig,
     MarkerDetector,
     apriltag3_to_opencv_corners,

@@ -156,7 +156,7 @@ def test_tiny_images_are_skipped_with_the_reason_not_a_crash(tmp_path, shape):
         rc, err, _ = _run_measured(["detect", "tiny.png", "--family", fam], tmp_path)
         assert rc == 1 and "too small to hold a marker (at least 16 px a side)" in err
     # the detector itself, given such an array (the AprilTag library crashed the process on it)
-    code = ("import numpy as np; from indoorpose.markers.apriltag import MarkerDetector; "
+    code = ("import numpy as np; from indoorpose.markers.detector import MarkerDetector; "
             f"img = np.full({shape}, 128, np.uint8); "
             "print(len(MarkerDetector(['apriltag_36h11', 'coded24', 'aruco_4x4_50']).detect(img)))")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)

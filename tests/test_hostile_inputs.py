@@ -103,7 +103,7 @@ def test_write_tum_refuses_a_non_finite_stamp(tmp_path):
 
 def test_a_16_bit_png_of_12_bit_data_finds_the_same_tags(tmp_path):
     from indoorpose._io.images import read_image
-    from indoorpose.markers.apriltag import MarkerDetector
+    from indoorpose.markers.detector import MarkerDetector
 
     d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
     img = np.full((400, 600), 230, np.uint8)

@@ -13,7 +13,7 @@ from indoorpose.geometry import world_to_body_from_yaw
 from indoorpose.localization.localize import Localizer, LocateConfig
 from indoorpose.localization.rig import CameraRig, R_rig_to_cam_from_angles, RigLocalizer, RigLocateConfig
 from indoorpose.localization.tag_ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
-from indoorpose.markers.apriltag import Detection, MarkerDetector
+from indoorpose.markers.detector import Detection, MarkerDetector
 from indoorpose.sim import Renderer, RenderOptions, bc129_rig_poses, bc129_room, bc129_site, seed002_rig
 
 

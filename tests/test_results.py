@@ -99,7 +99,7 @@ def test_a_one_camera_rig_and_a_resection_agree_on_the_covariance_order():
 
 def _projected_detections(site, cam, R, S, rng):
     """Detections of every marker whose corners project inside the image in front of the camera (0.3 px noise)."""
-    from indoorpose.markers.apriltag import Detection
+    from indoorpose.markers.detector import Detection
 
     dets = []
     for m in site:
@@ -116,7 +116,7 @@ def test_every_method_writes_the_one_locate_record(method, locate_record):
     """Each method's record holds every schema key (null where it estimates nothing), the pose keys agree with
     each other (quaternion = R_world_to_cam^T, position block of the ROS covariance), and a failure nulls them."""
     from indoorpose.localization.localize import Localizer, LocateConfig
-    from indoorpose.markers.apriltag import Detection
+    from indoorpose.markers.detector import Detection
     from indoorpose.sim import bc129_site, look_at, seed002_camera
 
     site, cam = bc129_site(), seed002_camera()

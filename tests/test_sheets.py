@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from indoorpose.cli.main import main
-from indoorpose.markers.apriltag import detect_markers
+from indoorpose.markers.detector import detect_markers
 from indoorpose.markers.sheets import parse_ids, sheet_figures, tag_cells
 from indoorpose.sitemap import SiteMap
 

@@ -139,7 +139,7 @@ def test_refine_intrinsics(room):
 
 @pytest.mark.slow
 def test_disconnected_markers_are_left_out_and_named(room):
-    from indoorpose.markers.apriltag import Detection
+    from indoorpose.markers.detector import Detection
 
     site, control = room
     dets = project_detections(site, CAM, _poses(), np.random.default_rng(5), noise_px=0.3)
@@ -356,7 +356,7 @@ def test_adjust_growth_must_exceed_one():
 
 def _coded_detections(targets, poses, rng, noise_px):
     """Projected coded-target centres (facing the camera, in the image) with Gaussian noise."""
-    from indoorpose.markers.apriltag import Detection
+    from indoorpose.markers.detector import Detection
 
     out = []
     for R, S in poses:

@@ -12,7 +12,7 @@ import pytest
 
 from indoorpose.cli.main import main
 from indoorpose.localization.localize import Localizer, LocateConfig
-from indoorpose.markers.apriltag import DetectorConfig
+from indoorpose.markers.detector import DetectorConfig
 from indoorpose.pipeline.marker_tracker import MarkerTracker, TrackerConfig
 from indoorpose.readers.frame_readers import LatestFrame, ReadAhead
 from indoorpose.readers.sources import Frame, FrameSource

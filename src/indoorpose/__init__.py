@@ -20,10 +20,10 @@ _HOMES = {
     "LocateConfig": "indoorpose.localization.localize",
     "LocateResult": "indoorpose.localization.localize",
     "Localizer": "indoorpose.localization.localize",
-    "Detection": "indoorpose.markers.apriltag",
-    "DetectorConfig": "indoorpose.markers.apriltag",
-    "MarkerDetector": "indoorpose.markers.apriltag",
-    "detect_markers": "indoorpose.markers.apriltag",
+    "Detection": "indoorpose.markers.detector",
+    "DetectorConfig": "indoorpose.markers.detector",
+    "MarkerDetector": "indoorpose.markers.detector",
+    "detect_markers": "indoorpose.markers.detector",
     "Marker": "indoorpose.sitemap",
     "SiteMap": "indoorpose.sitemap",
     "SiteMapError": "indoorpose.sitemap",
@@ -52,7 +52,7 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree th
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names come from __getattr__
     from indoorpose.camera import Camera
     from indoorpose.localization.localize import Localizer, LocateConfig, LocateResult
-    from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector, detect_markers
+    from indoorpose.markers.detector import Detection, DetectorConfig, MarkerDetector, detect_markers
     from indoorpose.sitemap import Marker, SiteMap, SiteMapError
     from indoorpose.solvers.ranging import RangingFix, classical_mds, mds_locate, srls
     from indoorpose.solvers.resection import Resection, ResectionConfig, resect

@@ -327,7 +327,7 @@ def add_detector_arguments(p) -> None:
 
 def detector_config(args):
     """Build a DetectorConfig from parsed arguments (validated there)."""
-    from indoorpose.markers.apriltag import DetectorConfig
+    from indoorpose.markers.detector import DetectorConfig
 
     return DetectorConfig(backend=args.detector, corner_refinement=args.corner_refinement,
                           quad_decimate=args.quad_decimate, min_white_black_diff=args.min_white_black_diff,

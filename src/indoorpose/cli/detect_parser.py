@@ -37,7 +37,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     """Detect and print; exit 1 if any image could not be read."""
     from indoorpose.cli._common import max_pixels
-    from indoorpose.markers.apriltag import MarkerDetector
+    from indoorpose.markers.detector import MarkerDetector
     from indoorpose.pipeline.batch import detect_images
 
     families = [f.lower() for f in (args.family or ["apriltag_36h11"])]

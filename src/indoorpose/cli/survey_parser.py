@@ -75,7 +75,7 @@ def run(args) -> int:
         max_pixels,
         progress,
     )
-    from indoorpose.markers.apriltag import MarkerDetector
+    from indoorpose.markers.detector import MarkerDetector
     from indoorpose.markers.families import is_coded
     from indoorpose.pipeline.batch import map_images, marker_detector
     from indoorpose.sitemap import SiteMap

@@ -36,8 +36,8 @@ from indoorpose.execution import ExecutionConfig
 from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressFn, Ticks, parallel_map
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.localization.localize import Localizer, LocateConfig
-from indoorpose.markers.apriltag import Detection
 from indoorpose.markers.coded_codes import codebook, id_from_code_string
+from indoorpose.markers.detector import Detection
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
 from indoorpose.sim.sites import seed_table
 from indoorpose.sitemap import Marker, SiteMap

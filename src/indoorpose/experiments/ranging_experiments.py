@@ -34,7 +34,7 @@ from indoorpose.experiments._figures import bar_figure
 from indoorpose.geometry import world_to_body_from_yaw
 from indoorpose.localization.rig import CameraRig, RigLocalizer, RigLocateConfig
 from indoorpose.localization.tag_ranging import RangeNoiseModel, locate_from_tags, tag_poses_in_camera
-from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
+from indoorpose.markers.detector import Detection, DetectorConfig, MarkerDetector
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
 from indoorpose.sim.sites import (
     BC129_EXTENT_M,

@@ -38,7 +38,7 @@ __all__ = ["SURVEY_BC129", "run_survey_bc129"]
 @lru_cache(maxsize=1)
 def _photo_renderer():
     """BC129 as the 12 MP survey camera sees it, and the detector (built once per process)."""
-    from indoorpose.markers.apriltag import MarkerDetector
+    from indoorpose.markers.detector import MarkerDetector
     from indoorpose.sim.render import Renderer, RenderOptions
 
     ren = Renderer(bc129_site(), survey_camera(), RenderOptions(noise_std=2.0, blur_sigma=0.6), room=bc129_room())

@@ -16,7 +16,7 @@ from indoorpose._io.images import IMAGE_SUFFIXES, read_image
 from indoorpose.camera import Camera
 from indoorpose.geometry import pose_covariance_ros_from_pok
 from indoorpose.localization.tag_ranging import RangingLocate, locate_from_tags, tag_poses_in_camera
-from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
+from indoorpose.markers.detector import Detection, DetectorConfig, MarkerDetector
 from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import Resection, ResectionConfig, resect

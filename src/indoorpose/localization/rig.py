@@ -43,7 +43,7 @@ from indoorpose.localization.tag_ranging import (
     locate_from_tags,
     tag_poses_in_camera,
 )
-from indoorpose.markers.apriltag import Detection, DetectorConfig, MarkerDetector
+from indoorpose.markers.detector import Detection, DetectorConfig, MarkerDetector
 from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import SiteMap
 from indoorpose.solvers.resection import ResectionConfig, resect

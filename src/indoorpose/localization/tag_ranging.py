@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from indoorpose.camera import Camera
-from indoorpose.markers.apriltag import Detection
+from indoorpose.markers.detector import Detection
 from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.solvers.ranging import RangingFix, mds_locate, range_weights, srls

@@ -22,7 +22,7 @@ from indoorpose.camera import Camera
 from indoorpose.execution import ExecutionConfig, Executor
 from indoorpose.localization.localize import Localizer, LocateConfig, LocateResult
 from indoorpose.localization.rig import CameraRig, RigLocalizer, RigLocateConfig, RigLocateResult
-from indoorpose.markers.apriltag import DetectorConfig, MarkerDetector
+from indoorpose.markers.detector import DetectorConfig, MarkerDetector
 from indoorpose.sitemap import SiteMap
 
 __all__ = ["locate_chunk", "locate_rig_chunk", "locate_rig_frames", "detect_chunk", "image_chunk", "locate_images",

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from indoorpose.localization.localize import Localizer, LocateResult
-from indoorpose.markers.apriltag import Detection, Region
+from indoorpose.markers.detector import Detection, Region
 
 __all__ = ["TrackerConfig", "TrackStep", "MarkerTracker"]
 

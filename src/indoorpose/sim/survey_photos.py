@@ -133,7 +133,7 @@ def project_detections(site: SiteMap, camera: Camera, poses, rng: np.random.Gene
     """Detections made by projecting each marker's corners (plus Gaussian noise): the markers facing the
     camera, inside the field of view (before distortion, which folds far points back into the image), at
     least ``min_side_px`` wide. Fast stand-in for rendering and detecting."""
-    from indoorpose.markers.apriltag import Detection
+    from indoorpose.markers.detector import Detection
 
     lim = np.array([(camera.width - camera.cx) / camera.fx, (camera.height - camera.cy) / camera.fy])
     out = []

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
-from indoorpose.markers.apriltag import Detection
+from indoorpose.markers.detector import Detection
 from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.survey.bundle import BundleConfig, BundleResult, bundle_adjust

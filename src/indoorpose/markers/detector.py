@@ -1,4 +1,5 @@
-"""Square fiducial detection: OpenCV ArUco (every predefined dictionary) and AprilTag 3.
+"""The marker detector (:class:`MarkerDetector`): square fiducials (OpenCV ArUco, every predefined dictionary, and
+AprilTag 3) and, through :mod:`indoorpose.markers.coded_detector`, the coded targets of seed 000.
 
 Every detection is returned in OpenCV's pixel convention (centre of the top-left pixel at
 (0, 0)) and OpenCV's corner order TL, TR, BR, BL as seen on the printed marker.
