@@ -19,7 +19,7 @@ print, in order: each of its lines must match a printed line once numbers are ma
 ``57`` both read ``#``) and runs of spaces are collapsed; a line that is only ``...`` stands for lines
 left out, and a line ending in ``...`` for the rest of a printed line. ``--update`` replaces each
 matched line with the printed one, so table widths and numbers come from the current code.
-``tests/test_readme.py`` runs the same blocks with the same rules.
+``tests/cli/test_readme.py`` runs the same blocks with the same rules.
 """
 
 from __future__ import annotations

@@ -5,7 +5,8 @@ poses is lost; the estimate when both have as many) and gives each of its stamps
 within ``max_diff``; a stamp of the longer one may serve several. When the longer one's stamps are sorted
 (repeats allowed) the nearest is found by binary search, ties going to the earlier stamp; when they are not
 sorted, by a linear search (the first of equal distances in file order). The pairs come in the shorter one's
-order. Written here, vectorized, because evo's is a Python loop per pose; ``tests/test_evaluate.py`` checks it
+order. Written here, vectorized, because evo's is a Python loop per pose; ``tests/evaluation/test_evaluate.py`` checks
+it
 against evo's on the same stamps.
 """
 

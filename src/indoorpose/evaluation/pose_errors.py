@@ -10,7 +10,8 @@ Poses are body to world: a rotation ``R`` (3, 3) and a position ``t`` (3,), ``T 
   time the path travelled reaches ``delta`` metres; with ``all_pairs``, every pose starts a pair (in metres,
   the one whose path length from it is nearest to ``delta``, within 10 %).
 
-Vectorized here (evo loops over 4 x 4 matrices in Python); ``tests/test_evaluate.py`` checks both against evo.
+Vectorized here (evo loops over 4 x 4 matrices in Python); ``tests/evaluation/test_evaluate.py`` checks both against
+evo.
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ Observation errors, all in the units of the features ([0, 1] per channel):
   is minimal at ``k = 1`` for nearly every view, which contradicts the seed ("to compensate a preferring of a
   small number of segments, a penalty function is introduced"). With the mean of the k smallest errors the
   penalty ``sqrt(n/k)`` balances the growing mean: clean views keep all sectors, occluded views drop the occluded
-  ones (``tests/test_omniview.py::test_soc_readings_on_clean_and_occluded_views`` shows both readings). With
+  ones (``tests/filters/test_omniview.py::test_soc_readings_on_clean_and_occluded_views`` shows both readings). With
   this normalization SOC's and COC's errors are on one scale (both equal the mean absolute error for a clean
   view), so the seed's sigma = 0.1 operating point applies to both.
 

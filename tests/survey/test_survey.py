@@ -27,7 +27,7 @@ from indoorpose.survey import (
     survey_detections,
 )
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 from survey_speed import scene  # noqa: E402  (the benchmark's room: 20 tags of 0.15 m)
 
 CAM = Camera(1500.0, 1500.0, 959.5, 719.5, (0.02, -0.05, 0.0, 0.0, 0.0), 1920, 1440)

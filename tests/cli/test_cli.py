@@ -406,7 +406,7 @@ def test_help_texts_name_no_internal_issue_and_explain_seed_numbers():
     assert not [t.splitlines()[0] for t in texts if re.search(r"\bissue \d+", t, re.I)]
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     assert readme.index("**What the seeds are.**") < readme.index("\n## ")  # before the first section
     assert "issue " not in readme.lower().replace("tissue", "")
 

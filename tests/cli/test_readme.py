@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 from readme import README, environment, match_output, readme_blocks, run_block, tables, template  # noqa: E402
 
 # the blocks run in order in one folder (a later block reads what an earlier one wrote): one test process runs them
