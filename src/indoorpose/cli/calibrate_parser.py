@@ -92,7 +92,9 @@ def _calibrate(args, pattern, config, paths, cv_out) -> int:
     from indoorpose.pipeline.batch import map_images, pattern_detector
 
     cols, rows = pattern.cols, pattern.rows
-    views, skipped, size = [], [], None
+    views: list = []
+    skipped: list[tuple[str, str]] = []
+    size = None
     executor = executor_for(args, "calibrate")
     with executor:  # the detection stage: chunks of photos on the workers, in input order
         found = map_images(pattern_detector, (pattern,), paths, executor, None, max_pixels(args), skipped)

@@ -98,7 +98,9 @@ def run(args) -> int:
         raise ValueError("no images found in the given folders")
     coded = [m.id for m in template if is_coded(m.family)] if template else []
     MarkerDetector(families, detector_config(args), coded_codes=coded or None)  # a bad setting before any work
-    dets, names, skipped = [], [], []
+    dets: list = []
+    names: list[str] = []
+    skipped: list[tuple[str, str]] = []
     wanted = None if template is None else set(sizes) | {m.key for m in control}
     executor = executor_for(args, "survey")
     with executor:  # the detection stage: chunks of photos on the workers, in input order

@@ -387,7 +387,7 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
     world = SiteMap([Marker.from_geometry(c, "coded24", p, 0.2, [0, -1, 0], [0, 0, 1]) for c, p in zip(codes, centres)])
     n_img = 51
     xs = np.linspace(0.0, 10.0, n_img)
-    est = {m: [] for m in ("unit", "tukey", "tukey-seed")}
+    est: dict[str, list] = {m: [] for m in ("unit", "tukey", "tukey-seed")}
     tasks = [(world, cam, seed, k, np.array([x, 0.0, 1.2]), [x + 0.3, 3.0, 1.2], 0.05) for k, x in enumerate(xs)]
     for st in parallel_map(_station_task, tasks, execution, Ticks(progress, n_img)):
         est["unit"].append(st.estimates["unit/seed-centre"])

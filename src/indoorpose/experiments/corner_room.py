@@ -125,7 +125,7 @@ def run_corner_room(seed: int = 0, quick: bool = False, repeats: int | None = No
     tasks = [(seed, i, j, S) for i, S in enumerate(gt) for j in range(n_rep)]
     done = parallel_map(_rendering, tasks, execution, Ticks(progress, len(tasks)))
     rows, cells = [], []
-    all_err = {m: [] for m in (*locs, *real_names)}
+    all_err: dict[str, list] = {m: [] for m in (*locs, *real_names)}
     for i in range(len(gt)):
         mine = done[i * n_rep:(i + 1) * n_rep]
         n_tags = [n for n, _ in mine]

@@ -336,7 +336,7 @@ def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool, executio
     tasks = [(seed, p, j, refine_edges, noise) for p in range(len(poses)) for j in range(n_rep)]
     done = parallel_map(_bc129_rendering, tasks, execution, tick)
     rows, cells6, cells9 = [], [], []
-    all_ratio = {k: [] for k in BC129_METHODS}
+    all_ratio: dict[str, list] = {k: [] for k in BC129_METHODS}
     for p, pose in enumerate(poses):
         C = pose["center"]
         dist0 = float(np.linalg.norm(C))

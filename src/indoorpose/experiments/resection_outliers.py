@@ -64,7 +64,7 @@ def random_scene(rng: np.random.Generator, camera: Camera, outlier_fraction: flo
         normal = np.array([np.sin(yaw), rng.uniform(-0.15, 0.15), -np.cos(yaw)])
         normal /= np.linalg.norm(normal)
         walls.append((normal, -rng.uniform(1.5, 7.0)))
-    pts = []
+    pts: list = []
     while len(pts) < n:
         uv = rng.uniform([0, 0], [camera.width - 1, camera.height - 1])
         ray = np.array([(uv[0] - camera.cx) / camera.fx, (uv[1] - camera.cy) / camera.fy, 1.0])
@@ -162,7 +162,7 @@ def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | Non
     tasks = [(seed, i, a, min(a + _BATCH, n_trials), camera) for i in range(len(LEVELS))
              for a in range(0, n_trials, _BATCH)]
     batches = parallel_map(_scene_errors, tasks, execution, Ticks(progress, len(tasks)))
-    errors = {lvl: {m: [] for m in METHODS} for lvl in LEVELS}
+    errors: dict[float, dict[str, list]] = {lvl: {m: [] for m in METHODS} for lvl in LEVELS}
     for (_, i, *_), batch in zip(tasks, batches):
         for scene in batch:
             for m in METHODS:

@@ -269,7 +269,7 @@ def run_retrieval_global(seed: int = 0, quick: bool = False, repeats: int | None
                                   config=cfg)
     variants = {("uniform", False): "uniform start (seed)", ("uniform", True): "uniform start + GIRC",
                 ("observation", False): "observation start", ("observation", True): "observation start + GIRC"}
-    res = {k: [] for k in variants}
+    res: dict[tuple, list] = {k: [] for k in variants}
     tick = Ticks(progress, n_rep * len(variants))
     tasks, dists = [], []
     for r in range(n_rep):

@@ -94,7 +94,7 @@ def run_startup(seed: int = 0, quick: bool = False, progress: ProgressFn | None 
     cfg = LidarMCLConfig(max_particles=2000, global_particles=8000) if quick else LidarMCLConfig()
     schemes = ("seed (document + UWB + update when still)", "AMCL plain start (0, 0, 0)", "global localization",
                "not moved (document trusted)")
-    res = {s: [] for s in schemes}
+    res: dict[str, list] = {s: [] for s in schemes}
     tick = Ticks(progress, n_rep * len(schemes))
     tasks = []
     for r in range(n_rep):

@@ -153,7 +153,7 @@ def _detector_class():
                 if destroy is not None:
                     destroy.restype = None
                     destroy(tf)
-            self.tag_families = {}
+            self.tag_families: dict = {}
 
     return _Detector
 

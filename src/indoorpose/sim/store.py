@@ -401,7 +401,7 @@ class Tour:
 def _route(plan: StorePlan, rng: np.random.Generator, length_m: float, cover: bool, start: int | None):
     """Junction sequence of a random walk on the corridor graph (no immediate U-turns)."""
     J = len(plan.junctions)
-    nbrs = [[] for _ in range(J)]
+    nbrs: list[list] = [[] for _ in range(J)]
     for a, b in plan.edges:
         nbrs[a].append(b)
         nbrs[b].append(a)

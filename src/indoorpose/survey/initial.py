@@ -220,7 +220,7 @@ class _Chaining:
         # too, which settles a camera seen to one marker only
         tentative = [(o, self.marker_candidates(o.marker)) for o in self.by_image[img]
                      if o.marker not in markers and any(p.image in self.cameras for p in self.by_marker[o.marker])]
-        scored = []
+        scored: list = []
         for o in placed:
             Rm, cm = markers[o.marker]
             for Rmc, tmc in self.cand[(img, o.marker)]:
