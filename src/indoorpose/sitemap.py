@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from indoorpose._io import FileFormatError, atomic_write_text, csv_header, csv_rows, excerpt, load_yaml_file
 from indoorpose._io.text_files import read_text
-from indoorpose.markers.families import CODED_FAMILY, family_size, known_families
+from indoorpose.markers.families import CODED_FAMILY, family_size, is_coded, known_families
 
 __all__ = ["Marker", "SiteMap", "SiteMapError", "MAX_COORDINATE_M", "MAX_MARKER_SIZE_M"]
 
@@ -210,6 +210,11 @@ class SiteMap:
 
     def __contains__(self, key: tuple[str, int]) -> bool:
         return key in self._markers
+
+    def coded_codes(self) -> list[int] | None:
+        """The ids of the map's coded targets (the code book a detector decodes against), None when it has none."""
+        codes = [m.id for m in self if is_coded(m.family)]
+        return codes or None
 
     def get(self, family: str, id: int) -> Marker | None:
         """The marker ``(family, id)`` or None."""

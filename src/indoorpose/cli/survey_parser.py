@@ -76,7 +76,6 @@ def run(args) -> int:
         progress,
     )
     from indoorpose.markers.detector import MarkerDetector
-    from indoorpose.markers.families import is_coded
     from indoorpose.pipeline.batch import map_images, marker_detector
     from indoorpose.sitemap import SiteMap
     from indoorpose.survey import survey_detections
@@ -96,8 +95,8 @@ def run(args) -> int:
     paths = expand_images(args.images)
     if not paths:
         raise ValueError("no images found in the given folders")
-    coded = [m.id for m in template if is_coded(m.family)] if template else []
-    MarkerDetector(families, detector_config(args), coded_codes=coded or None)  # a bad setting before any work
+    coded = template.coded_codes() if template else None
+    MarkerDetector(families, detector_config(args), coded_codes=coded)  # a bad setting before any work
     dets: list = []
     names: list[str] = []
     skipped: list[tuple[str, str]] = []

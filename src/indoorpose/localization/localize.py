@@ -220,8 +220,7 @@ class Localizer:
         if self.config.observations not in ("corners", "center"):
             raise ValueError(f"observations must be 'corners' or 'center', got {self.config.observations!r}")
         one_of(self.config.method, LOCATE_METHODS, "method")
-        coded = [m.id for m in site if is_coded(m.family)]
-        self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=coded or None)
+        self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=site.coded_codes())
 
     def warm_up(self) -> None:
         """Run the detector on a blank frame and the solver on the map's first marker seen from 1.5 m, so that the

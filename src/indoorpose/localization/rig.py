@@ -194,8 +194,7 @@ class RigLocalizer:
         one_of(self.config.method, RIG_METHODS, "method")
         if self.config.observations not in ("corners", "center"):
             raise ValueError(f"observations must be 'corners' or 'center', got {self.config.observations!r}")
-        coded = [m.id for m in site if is_coded(m.family)]
-        self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=coded or None)
+        self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=site.coded_codes())
 
     def locate_images(self, images: Sequence, max_pixels: int = MAX_PIXELS) -> RigLocateResult:
         """Localize from one synchronized set of images, one per rig camera (in rig order).

@@ -203,6 +203,11 @@ class TrajectoryWriter:
     def _write(self, tf: TrackedFrame) -> None:
         res = tf.result
         self.n_frames += 1
+        if self.format == "jsonl":  # the record carries the pose and its quaternion
+            self._f.write(json.dumps(tf.record()) + "\n")
+            self.n_written += res.ok
+            self._f.flush()
+            return
         pos = quat = std = None
         if res.ok:
             pos = res.camera_center
@@ -223,9 +228,6 @@ class TrajectoryWriter:
             self._csv.writerow([f"{tf.stamp_s:.9f}", tf.index, tf.name, res.status, res.reason,
                                 *cells(pos, 3, 6), *cells(quat, 4, 9), *cells(std, 3, 6),
                                 sum(m.used for m in res.markers)])
-            self.n_written += res.ok
-        else:
-            self._f.write(json.dumps(tf.record()) + "\n")
             self.n_written += res.ok
         self._f.flush()
 

@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 from indoorpose._io import atomic_write_text
 from indoorpose._io.text_files import read_text
 from indoorpose.trajectories._rows import check_quaternions, data_lines, numbers
+from indoorpose.trajectories.pose_track import poses_to_write
 
 __all__ = ["EUROC_HEADER", "read_euroc_rows", "write_euroc"]
 
@@ -39,11 +40,7 @@ def write_euroc(path: str | os.PathLike, timestamps: ArrayLike, positions: Array
     """
     from indoorpose._io.bags import stamp_ns
 
-    t = np.asarray(timestamps, float).ravel()
-    p = np.asarray(positions, float).reshape(-1, 3)
-    R = np.asarray(R_world_to_cam, float).reshape(-1, 3, 3)
-    if not (len(t) == len(p) == len(R)) or not np.all(np.isfinite(t)):
-        raise ValueError(f"{path}: {len(t)} stamps, {len(p)} positions, {len(R)} rotations; stamps must be finite")
+    t, p, R = poses_to_write(path, timestamps, positions, R_world_to_cam)
     q = Rotation.from_matrix(np.transpose(R, (0, 2, 1))).as_quat() if len(R) else np.zeros((0, 4))
     rows = [EUROC_HEADER] + [",".join([str(stamp_ns(ti)), *(f"{v:.9f}" for v in pi),
                                        *(f"{v:.9f}" for v in (qi[3], qi[0], qi[1], qi[2]))])

@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from indoorpose._io import FileFormatError
 
-__all__ = ["PoseTrack", "stamp_notes"]
+__all__ = ["PoseTrack", "stamp_notes", "poses_to_write"]
 
 
 @dataclass(frozen=True)
@@ -89,6 +89,28 @@ class PoseTrack:
         """The poses at ``index`` (in that order)."""
         q = None if self.quaternions_xyzw is None else self.quaternions_xyzw[index]
         return PoseTrack(self.name, self.stamps[index], self.positions[index], q, self.source, self.notes)
+
+
+def poses_to_write(path, timestamps: ArrayLike, positions: ArrayLike,
+                   R_world_to_cam: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The writers' inputs as arrays ``(t (N,), p (N, 3), R_world_to_cam (N, 3, 3))``.
+
+    Raises
+    ------
+    ValueError
+        The lengths differ, or a stamp is not finite (every reader would reject the file): naming ``path`` and the
+        first such row; nothing is written.
+    """
+    t = np.asarray(timestamps, float).ravel()
+    p = np.asarray(positions, float).reshape(-1, 3)
+    R = np.asarray(R_world_to_cam, float).reshape(-1, 3, 3)
+    if not (len(t) == len(p) == len(R)):
+        raise ValueError(f"{path}: {len(t)} timestamps, {len(p)} positions, {len(R)} rotations; nothing written")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise ValueError(f"{path}: timestamps must be finite, row {int(bad[0])} is {t[bad[0]]} "
+                         f"({bad.size} such row(s)); nothing written")
+    return t, p, R
 
 
 def stamp_notes(path, stamps: NDArray[np.float64], lines: NDArray[np.int64] | None = None) -> tuple[str, ...]:

@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from indoorpose._io import atomic_write_text
 from indoorpose._io.text_files import read_text
 from indoorpose.trajectories._rows import check_quaternions, data_lines, numbers
-from indoorpose.trajectories.pose_track import PoseTrack, stamp_notes
+from indoorpose.trajectories.pose_track import PoseTrack, poses_to_write, stamp_notes
 
 __all__ = ["TUM_HEADER", "tum_line", "read_tum", "read_tum_rows", "write_tum", "write_planar_tum"]
 
@@ -45,15 +45,7 @@ def write_tum(path: str | os.PathLike, timestamps: ArrayLike, positions: ArrayLi
     int
         Number of poses written.
     """
-    t = np.asarray(timestamps, float).ravel()
-    p = np.asarray(positions, float).reshape(-1, 3)
-    R = np.asarray(R_world_to_cam, float).reshape(-1, 3, 3)
-    if not (len(t) == len(p) == len(R)):
-        raise ValueError(f"write_tum: {len(t)} timestamps, {len(p)} positions, {len(R)} rotations")
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
-        raise ValueError(f"{path}: timestamps must be finite, row {int(bad[0])} is {t[bad[0]]} "
-                         f"({bad.size} such row(s)); nothing written")
+    t, p, R = poses_to_write(path, timestamps, positions, R_world_to_cam)
     ok = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(R.reshape(len(R), -1)), axis=1)
     lines = [TUM_HEADER]
     if np.any(ok):
