@@ -392,6 +392,7 @@ def test_rig_frames_run_as_tasks_give_the_same_records_and_csv_is_csv(tmp_path, 
                  str(tmp_path / "rig" / "site.yaml"), "--format", "csv", "--quiet"]) == 0
     rows = capsys.readouterr().out.strip().splitlines()
     assert rows[0].split(",") == CSV_COLUMNS and len(rows) == 4
+    assert "frame_001.png" in rows[2].split(",")[-1] and "frame_001.png" not in rows[1].split(",")[-1]
     cells = rows[1].split(",")
     np.testing.assert_allclose([float(v) for v in cells[4:7]], here[0]["camera_center"], atol=1e-6)
     assert json.dumps(here[0])  # the records are JSON

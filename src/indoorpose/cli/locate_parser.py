@@ -163,7 +163,8 @@ def _csv_writer():
 
 
 def _csv_row(record: dict, n_markers_used: int) -> list:
-    """One CSV row of a locate record (empty cells where the record has null)."""
+    """One CSV row of a locate record (empty cells where the record has null); a rig frame's unreadable images are
+    named with the warnings."""
     def cells(values, n):
         return [("" if v is None else v) for v in values] if values is not None else [""] * n
 
@@ -171,7 +172,7 @@ def _csv_row(record: dict, n_markers_used: int) -> list:
             *cells(record["camera_center"], 3), *cells(record["camera_center_std_m"], 3),
             *cells(record["quaternion_xyzw"], 4), *cells(record["angles_phi_omega_kappa"], 3),
             "" if record["sigma0_px"] is None else record["sigma0_px"], record["n_points"], n_markers_used,
-            "; ".join(record["warnings"])]
+            "; ".join([*record["warnings"], *record.get("unreadable", [])])]
 
 
 def _emit(args, res, path: str, writer, table) -> None:
