@@ -16,8 +16,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 from readme import README, environment, match_output, readme_blocks, run_block, tables, template  # noqa: E402
 
-# the blocks run in order in one folder (a later block reads what an earlier one wrote): one test process runs them
-pytestmark = pytest.mark.xdist_group("readme")
+# the blocks run in order in one folder (a later block reads what an earlier one wrote): one test process runs
+# them (--dist loadfile in pyproject.toml); a block whose selected predecessors ran elsewhere fails saying so
 
 
 def test_the_readme_blocks_parse_and_every_skip_gives_a_reason():
@@ -70,15 +70,24 @@ def workdir(tmp_path_factory):
 
 _BLOCKS = readme_blocks(README.read_text())
 _STATE: dict[str, str] = {}
+_RAN: set[int] = set()
 
 
 @pytest.mark.parametrize("block", _BLOCKS, ids=[f"line{b.line}" for b in _BLOCKS])
 @pytest.mark.slow
-def test_readme_block_runs_as_written(block, workdir):
+def test_readme_block_runs_as_written(block, workdir, request):
     if block.skip:
         pytest.skip(block.skip)
     if _STATE.get("failed"):
         pytest.skip(f"an earlier block failed ({_STATE['failed']}); later ones need its outputs")
+    selected = {item.callspec.id for item in request.session.items
+                if item.originalname == "test_readme_block_runs_as_written"}
+    missed = [b.line for b in _BLOCKS if b.line < block.line and not b.skip and f"line{b.line}" in selected
+              and b.line not in _RAN]
+    if missed:
+        pytest.fail(f"README line {block.line}: the blocks before it (lines {missed}) ran in another test process; "
+                    "they must run in one, in order (--dist loadfile or -n0)")
+    _RAN.add(block.line)
     runs, printed, failure = run_block(block, workdir, environment())
     for r in runs:
         print(f"   skip  {r.command}  ({r.skipped})" if r.skipped else f"{r.seconds:7.1f} s  {r.command}")
