@@ -183,6 +183,12 @@ class Camera:
             return None
         return (self.width, self.height)
 
+    def known_size(self) -> tuple[int, int]:
+        """``(width, height)`` in pixels; ValueError when the camera file gives none."""
+        if self.width is None or self.height is None:
+            raise ValueError("the camera has no image size (width and height): this needs one")
+        return (self.width, self.height)
+
     def size_mismatch(self, image: NDArray, name: str = "the camera") -> str:
         """Why ``image`` (H, W[, C]) does not fit this camera's calibrated size ("" when it does or the size is
         unknown); ``name`` is how the message calls the camera."""

@@ -220,6 +220,13 @@ class SiteMap:
         """The marker ``(family, id)`` or None."""
         return self._markers.get((family, int(id)))
 
+    def marker(self, family: str, id: int) -> Marker:
+        """The marker ``(family, id)``; KeyError naming it when the map has none."""
+        try:
+            return self._markers[(family, int(id))]
+        except KeyError:
+            raise KeyError(f"the site map has no marker {family} {id}") from None
+
     @property
     def families(self) -> list[str]:
         """Families present in the map, sorted."""

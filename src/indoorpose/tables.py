@@ -46,16 +46,16 @@ def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]], width
         Lines joined by newlines (no trailing newline); blocks and notes separated by a blank line.
     """
     headers = [str(h) for h in headers]
-    rows = [[str(c) for c in r] for r in rows]
+    cells = [[str(c) for c in r] for r in rows]
     notes: list[str] = []
     free = {j for j, h in enumerate(headers) if h.lower() in note_columns}
-    for r in rows:
+    for r in cells:
         for j, c in enumerate(r):
             if j in free and len(c) > max_cell:
                 notes.append(c)
                 r[j] = f"[{len(notes)}]"
     widths = [len(h) for h in headers]
-    for r in rows:
+    for r in cells:
         widths = [max(w, len(c)) for w, c in zip(widths, r)]
     keys = list(range(min(key_columns, len(headers))))
     blocks, cur = [], list(keys)
@@ -69,7 +69,7 @@ def format_table(headers: Sequence[str], rows: Iterable[Sequence[object]], width
     for cols in blocks:
         lines = ["  ".join(headers[k].rjust(widths[k]) for k in cols),
                  "  ".join("-" * widths[k] for k in cols)]
-        lines += ["  ".join(r[k].rjust(widths[k]) if k < len(r) else " " * widths[k] for k in cols) for r in rows]
+        lines += ["  ".join(r[k].rjust(widths[k]) if k < len(r) else " " * widths[k] for k in cols) for r in cells]
         parts.append("\n".join(lines))
     if notes:
         parts.append("\n".join(textwrap.fill(f"[{k}] {n}", width, subsequent_indent="    ")

@@ -32,7 +32,7 @@ class Ticks:
     """
 
     def __init__(self, progress: ProgressFn | None, total: int) -> None:
-        self.progress, self.total, self.done = progress, int(total), 0
+        self.progress, self.total, self.done = progress, int(total), 0.0
 
     def __call__(self, n: float = 1) -> None:
         """``n`` more units done."""
@@ -114,7 +114,7 @@ class Experiment:
         import inspect
 
         params = inspect.signature(self.function).parameters
-        kwargs = {"seed": seed, "quick": quick}
+        kwargs: dict[str, object] = {"seed": seed, "quick": quick}
         if out_dir is not None and "out_dir" in params:
             kwargs["out_dir"] = out_dir
         if progress is not None and "progress" in params:

@@ -8,7 +8,7 @@ smaller, so a line under another still shows.
 from __future__ import annotations
 
 import os
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -21,8 +21,8 @@ def _num(v) -> float:
     return float("nan") if v is None else float(v)
 
 
-def line_figure(path: str | os.PathLike, x: Sequence[float], series: dict[str, Sequence[float]], xlabel: str,
-                ylabel: str, title: str, seed: dict[str, Sequence[float]] | None = None,
+def line_figure(path: str | os.PathLike, x: Sequence[float], series: Mapping[str, Sequence[float | None]], xlabel: str,
+                ylabel: str, title: str, seed: Mapping[str, Sequence[float | None]] | None = None,
                 seed_x: Sequence[float] | None = None, logy: bool = False, hline: float | None = None,
                 hline_label: str | None = None) -> str:
     """Lines of y against x for each series; the seed's series dashed (same label order, same colours).
@@ -73,8 +73,8 @@ def line_figure(path: str | os.PathLike, x: Sequence[float], series: dict[str, S
     return str(path)
 
 
-def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: dict[str, Sequence[float]], ylabel: str,
-               title: str, seed: dict[str, Sequence[float]] | None = None, logy: bool = False,
+def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: Mapping[str, Sequence[float | None]], ylabel: str,
+               title: str, seed: Mapping[str, Sequence[float | None]] | None = None, logy: bool = False,
                horizontal: bool = False, xlabel: str = "") -> str:
     """Grouped bars: one group per entry of ``groups``, one bar per series; the seed's hatched.
 
@@ -112,7 +112,7 @@ def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: dict[str,
     pos = np.arange(n)
     for k, (name, vals) in enumerate(allser):
         is_seed = seed is not None and name in seed and k >= len(series)
-        col = colours[(list(seed).index(name) if is_seed else k) % len(colours)]
+        col = colours[(list(seed or {}).index(name) if is_seed else k) % len(colours)]
         v = [_num(x) for x in vals]
         off = pos - 0.4 + width * (k + 0.5)
         kw = dict(color="white" if is_seed else col, edgecolor=col, hatch="///" if is_seed else None, label=name)

@@ -61,11 +61,11 @@ def run_calibration_convergence(seed: int = 0, quick: bool = False, out_dir: str
     photos = parallel_map(_photo, [(pattern, camera, v, seed, k) for k, v in enumerate(poses)], execution, tick)
     views = [v for v in photos if v is not None]
     config = CalibrationConfig(min_views=6)
-    full = calibrate_views(views, camera.image_size, config)
+    full = calibrate_views(views, camera.known_size(), config)
     kept = [v for v, r in zip(views, full.views) if r.used]
     counts = list(range(5 if quick else 10, len(kept) + 1))
     tick.total = len(poses) + len(counts) + 1  # now that the views kept are known
-    conv = calibration_convergence(kept, camera.image_size, config, counts,
+    conv = calibration_convergence(kept, camera.known_size(), config, counts,
                                    map_tasks=lambda fn, tasks: parallel_map(fn, tasks, execution, tick))
     truth = {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy}
     rows, cells = [], []

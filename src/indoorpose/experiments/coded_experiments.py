@@ -120,7 +120,7 @@ def station_view(world: SiteMap, cam: Camera, S, target, rng, up=(0.0, 0.0, 1.0)
     """Render the targets from ``S`` (metres) looking at ``target`` and detect them, with the seed's error sources
     when ``realistic``: surveyed target coordinates, a perturbed calibration, observation blunders."""
     renderer = Renderer(world, cam, RenderOptions(noise_std=3.0, blur_sigma=0.6, gradient=0.2, texture=4.0,
-                                                  supersample=1 if cam.width > 3000 else 2))
+                                                  supersample=1 if (cam.width or 0) > 3000 else 2))
     view = renderer.render(look_at(S, target, world_up=up), S, rng)
     site = _surveyed(world, rng) if realistic else world
     calib = _perturbed_camera(cam, rng) if realistic else cam
@@ -158,7 +158,7 @@ def _station_task(world: SiteMap, cam: Camera, seed: int, k: int, S, look, aim_s
 def _resect_centres(site: SiteMap, cam: Camera, dets, config: ResectionConfig) -> NDArray[np.float64]:
     if len(dets) < 4:
         return np.full(3, np.nan)
-    P = np.array([site.get(d.family, d.id).center for d in dets])
+    P = np.array([site.marker(d.family, d.id).center for d in dets])
     uv = np.array([d.center for d in dets])
     r = resect(P, uv, cam, config=config)
     return r.camera_center if r.ok else np.full(3, np.nan)
@@ -395,8 +395,8 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
         est["tukey-seed"].append(st.estimates["tukey-seed/seed-centre"])
     truth = np.column_stack([xs, np.zeros(n_img), np.full(n_img, 1.2)])
     res = {}
-    for m, e in est.items():
-        e = np.array(e)
+    for m, found in est.items():
+        e = np.array(found)
         ok = np.all(np.isfinite(e), axis=1)
         # the seed's measure: the deviation from the nearest point of the track (the segment y = 0, x in [0, 10] m),
         # which leaves out the error along the track; the error to the true station is given beside it

@@ -83,7 +83,7 @@ def run_coded_weights(seed: int = 0, quick: bool = False, progress: ProgressFn |
     view = station_view(scene.world, cam, scene.truths[0], target, rng, up=tuple(scene.up))
     tick()
     dets = view.centres("seed-centre")
-    P = np.array([view.site.get(d.family, d.id).center for d in dets])
+    P = np.array([view.site.marker(d.family, d.id).center for d in dets])
     uv = np.array([d.center for d in dets])
     variants = {"seed (per coordinate)": ("coordinate", ResectionConfig.seed(start_height=scene.start_height)),
                 "ours (per point)": ("point", ResectionConfig())}
@@ -196,7 +196,8 @@ def _visible(cam: Camera, R, S, P, normals) -> np.ndarray:
     """Indices of the targets in the image and facing the camera."""
     uv = cam.project(P, R, S)
     facing = np.einsum("ij,ij->i", normals, S - P) > 0
-    inside = (uv[:, 0] > 20) & (uv[:, 0] < cam.width - 20) & (uv[:, 1] > 20) & (uv[:, 1] < cam.height - 20)
+    width, height = cam.known_size()
+    inside = (uv[:, 0] > 20) & (uv[:, 0] < width - 20) & (uv[:, 1] > 20) & (uv[:, 1] < height - 20)
     depth = (P - S) @ R[2]
     return np.flatnonzero(facing & inside & (depth > 0))
 

@@ -63,14 +63,17 @@ def _deviations(seed: int, n: int, mode: str) -> list[float]:
     base = 0.9 / 3.0  # iris that puts the ring at 0.9 under unit luminance
     ref = sector_features(un(render(np.full(3, 0.9))), 16)
     cam = SimulatedOmniCamera(render, illumination_schedule, iris=base, sensitivity=3.0)
-    ctrl = IlluminationController(un.ring_mask)
+    if un.ring_mask is None:
+        raise ValueError("the omni camera has no reference ring (ring_outer = 0): the experiment needs one")
+    ring = un.ring_mask
+    ctrl = IlluminationController(ring)
     dev = []
     for _ in range(n):
         img = cam.grab()
         if mode == "pid":
             ctrl.step(cam, img)
         if mode == "image":
-            img = normalize_to_reference(img, un.ring_mask)
+            img = normalize_to_reference(img, ring)
         dev.append(float(np.mean(np.abs(sector_features(un(img, check=False), 16) - ref))))
     return dev
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,14 +40,14 @@ def corridor_run(grid, rng, length_m: float, step_m: float = 0.1):
     x_lo, x_hi = 1.0, grid.shape[1] * grid.resolution - 1.0
     n = int(length_m / step_m)
     x, d = rng.uniform(x_lo, x_hi), rng.choice([-1.0, 1.0])
-    truth = []
+    poses = []
     for _ in range(n):
-        truth.append((x, y, 0.0 if d > 0 else math.pi))
+        poses.append((x, y, 0.0 if d > 0 else math.pi))
         if not x_lo <= x + d * step_m <= x_hi:
             d = -d  # turn round at the end
-            truth.append((x, y, 0.0 if d > 0 else math.pi))
+            poses.append((x, y, 0.0 if d > 0 else math.pi))
         x += d * step_m
-    truth = np.array(truth)
+    truth = np.array(poses)
     inc = np.diff(truth, axis=0)
     inc[:, 2] = np.angle(np.exp(1j * inc[:, 2]))
     scale = 1.0 + rng.normal(0, 0.02)
@@ -79,7 +80,7 @@ def _run(grid, cfg: LidarMCLConfig, rng_seed, start, truth, odo, scans) -> NDArr
 def _standing_still(grid, lidar, rng, cfg: LidarMCLConfig, seed: int, n_rep: int, tick) -> dict[str, list]:
     """Each standing-still rule (update while the covariance is above / below 0.001, or wait for motion) on the
     same start offsets and the same 20 scans (a paired comparison): per rule, ``(error m, updates)`` per run."""
-    rules = {"above": dict(update_when_still=True, still_rule="above"),
+    rules: dict[str, dict[str, Any]] = {"above": dict(update_when_still=True, still_rule="above"),
              "below": dict(update_when_still=True, still_rule="below"), "off": dict(update_when_still=False)}
     still: dict[str, list] = {k: [] for k in rules}
     for r in tick.over(range(n_rep)):

@@ -85,7 +85,7 @@ def slip_drive(grid, lidar: Lidar2D, rng: np.random.Generator, duration_s: float
     w_m, h_m = grid.shape[1] * grid.resolution, grid.shape[0] * grid.resolution
     x_lo, x_hi = 1.0, w_m - 1.0
     n = int(duration_s / DT_S)
-    t = np.arange(n) * DT_S
+    t = np.arange(n, dtype=np.float64) * DT_S
     pose = np.array([rng.uniform(x_lo + 1, x_hi - 1), y, 0.0 if rng.random() < 0.5 else math.pi])
     truth, v_true, w_true = np.zeros((n, 3)), np.zeros(n), np.zeros(n)
     v = w = 0.0

@@ -7,6 +7,8 @@ same filter seed per tour; the table gives the seed's figures (mean error, losse
 
 from __future__ import annotations
 
+from typing import Any
+
 from dataclasses import replace
 from pathlib import Path
 
@@ -55,7 +57,7 @@ def ablation_configs(samples: int) -> dict[str, MCLConfig]:
 def _runs(graph: ReferenceGraph, configs: dict, r: int, odometry: NDArray, features: NDArray,
           truth: NDArray) -> dict:
     """Errors of every variant on one tour (filter seed ``[r, 7]`` for each: the same whichever process runs it)."""
-    return {k: run_tour(OmniviewMCL(graph, cfg, np.random.default_rng([r, 7])), odometry, features, truth).errors_m
+    return {k: run_tour(OmniviewMCL(graph, cfg, np.random.default_rng([r, 7])), odometry, features, truth).errors()
             for k, cfg in configs.items()}
 
 
@@ -80,7 +82,7 @@ def run_omniview_ablation(seed: int = 0, quick: bool = False, repeats: int | Non
         results[cond] = {k: tour_metrics([run[k] for run in runs]) for k in configs}
     rows, cells = [], []
     for k in configs:
-        row = {"variant": k}
+        row: dict[str, Any] = {"variant": k}
         cell = [k]
         for cond in conditions:
             m = results[cond][k]

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -132,7 +133,7 @@ def tour_errors(graph: ReferenceGraph, configs: dict, r: int, odometry: NDArray,
             cfg = MCLConfig(n_samples=samples, method=method,
                             scale=ErrorScaleConfig() if gaussian else ErrorScaleConfig.off())
         mcl = OmniviewMCL(graph, cfg, np.random.default_rng([r, 7]), model)
-        out[k] = run_tour(mcl, odometry, features, truth).errors_m
+        out[k] = run_tour(mcl, odometry, features, truth).errors()
     return out
 
 
@@ -166,7 +167,7 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
     rng = np.random.default_rng([seed, 20])
     seed_rows = seed_table("mcl_observation_model").rows
     sigmas = [float(r["sigma"]) for r in seed_rows]
-    configs = {(m, s): (m, s) for s in sigmas for m in ("soc", "coc")}
+    configs: dict[tuple, tuple] = {(m, s): (m, s) for s in sigmas for m in ("soc", "coc")}
     # seed 003's plain filter at every sigma, on the same tours
     configs.update({(m, s, "seed"): (m, s, "seed") for s in sigmas for m in ("soc", "coc")})
     # the empirical model of seed Fig. 4, learned from snapshots at reference nodes; its Gaussian
@@ -178,7 +179,9 @@ def run_omniview_sigma(seed: int = 0, quick: bool = False, repeats: int | None =
         configs[(m, "empirical")] = (m, emp[m])
     errs = _repeat(world, rng, n_rep, length, configs, samples=samples, execution=execution,
                    tick=Ticks(progress, n_rep))
-    rows, cells, seed_cells = [], [], []
+    rows: list[dict[str, Any]] = []
+    cells: list[list] = []
+    seed_cells: list[list] = []
     for sr, s in zip(seed_rows, sigmas):
         soc, coc = tour_metrics(errs[("soc", s)]), tour_metrics(errs[("coc", s)])
         soc_p, coc_p = tour_metrics(errs[("soc", s, "seed")]), tour_metrics(errs[("coc", s, "seed")])
@@ -245,7 +248,9 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     occs = (0, 40, 80) if quick else OCCLUSIONS
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 30])
-    rows, cells, seed_cells = [], [], []
+    rows: list[dict[str, Any]] = []
+    cells: list[list] = []
+    seed_cells: list[list] = []
     tick = Ticks(progress, len(occs) * n_rep)
     for occ in occs:
         errs = _repeat(world, rng, n_rep, length, {"soc": ("soc", 0.1), "coc": ("coc", 0.1),
@@ -304,7 +309,7 @@ def _kidnap_runs(graph: ReferenceGraph, variants: dict, r: int, odo: NDArray, fe
     out = {}
     for g, cfg in variants.items():
         mcl = OmniviewMCL(graph, cfg, np.random.default_rng([r, 9]), GaussianModel(0.1))
-        e = run_tour(mcl, odo, feats, truth).errors_m
+        e = run_tour(mcl, odo, feats, truth).errors()
         pre_ok = bool(np.all(e[t_kid - 10:t_kid] < 1.0))
         steps, metres = _recovery(e, t_kid, dist)
         out[g] = (pre_ok, steps, metres)

@@ -33,7 +33,7 @@ def _cells_on_tour(graph, cells, r: int, odometry, features, truth) -> dict:
                           GaussianModel(0.1))
         t0 = time.perf_counter()
         res = run_tour(mcl, odometry, features, truth)
-        out[(n, g)] = (res.errors_m, 1000.0 * (time.perf_counter() - t0) / len(odometry))
+        out[(n, g)] = (res.errors(), 1000.0 * (time.perf_counter() - t0) / len(odometry))
     return out
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,6 +52,7 @@ from indoorpose.sim.sites import (
 )
 from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.tables import format_table
+from indoorpose.vocabulary import RangingMethod
 
 __all__ = ["CORNER_ROOM_RANGING", "BC129_RIG", "run_corner_room_ranging", "run_bc129", "fit_range_noise",
            "range_noise_samples", "render_rig"]
@@ -80,6 +82,10 @@ def _rms(errors: list[float]) -> float:
 
 
 _RANGING_METHODS = ("mds", "mds-smacof", "srls", "ls", "ls_rigid")
+# each of them as (method, LS model) for locate_from_tags
+_RANGING_CALLS: dict[str, tuple[RangingMethod, Literal["rigid", "affine12"]]] = {
+    "mds": ("mds", "rigid"), "mds-smacof": ("mds-smacof", "rigid"), "srls": ("srls", "rigid"),
+    "ls": ("ls", "affine12"), "ls_rigid": ("ls", "rigid")}
 
 
 def _ranging_scenarios() -> dict[str, float]:
@@ -108,8 +114,8 @@ def _ranging_rendering(seed: int, j: int, S: np.ndarray) -> tuple[int, dict[tupl
     for sc, k in _ranging_scenarios().items():
         tags, _ = tag_poses_in_camera(keep, _scaled_site(site, k), cam)
         for m in _RANGING_METHODS:
-            method, model = ("ls", "affine12") if m == "ls" else ("ls", "rigid") if m == "ls_rigid" else (m, "rigid")
-            out[(sc, m)] = np.asarray(locate_from_tags(tags, method, ls_model=model).camera_center, float)
+            method, model = _RANGING_CALLS[m]
+            out[(sc, m)] = np.asarray(locate_from_tags(tags, method, ls_model=model).camera_center, dtype=float)
     return len(dets), out
 
 
@@ -254,7 +260,7 @@ def _subset(dets: list[list[Detection]], n_keep: int, rng) -> list[list[Detectio
     return out
 
 
-BC129_METHODS = {
+BC129_METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     # key: (label, RigLocateConfig overrides)
     "ls": ("LS", {"method": "ls", "ls_model": "affine12"}),
     "mds": ("MDS", {"method": "mds"}),
@@ -424,7 +430,7 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None,
         if key in ("ls", "mds", "srls"):
             headers9 += [f"seed {label}", "ratio"]
         headers9 += [f"{label}", "ratio"]
-    summary = {f"{k}_max_error_ratio": float(np.nanmax(v)) for k, v in all_ratio.items()}
+    summary: dict[str, Any] = {f"{k}_max_error_ratio": float(np.nanmax(v)) for k, v in all_ratio.items()}
     summary.update({f"{k}_mean_error_ratio": float(np.nanmean(v)) for k, v in all_ratio.items()})
     summary.update({f"default_detector/{k}_max_error_ratio": float(np.nanmax(ratio_p[k])) for k in plain_keys})
     summary["srls_below_1pct_everywhere"] = bool(np.nanmax(all_ratio["srls"]) < 0.01)

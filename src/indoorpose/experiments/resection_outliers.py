@@ -11,6 +11,8 @@ can be solved in batches on workers (``execution``) with the same result as in t
 
 from __future__ import annotations
 
+from typing import Any
+
 from pathlib import Path
 
 import cv2
@@ -65,8 +67,9 @@ def random_scene(rng: np.random.Generator, camera: Camera, outlier_fraction: flo
         normal /= np.linalg.norm(normal)
         walls.append((normal, -rng.uniform(1.5, 7.0)))
     pts: list = []
+    width, height = camera.known_size()
     while len(pts) < n:
-        uv = rng.uniform([0, 0], [camera.width - 1, camera.height - 1])
+        uv = rng.uniform([0, 0], [width - 1, height - 1])
         ray = np.array([(uv[0] - camera.cx) / camera.fx, (uv[1] - camera.cy) / camera.fy, 1.0])
         best = None
         for normal, d in walls:
@@ -171,20 +174,20 @@ def run_resection_outliers(seed: int = 0, quick: bool = False, trials: int | Non
     rows = []
     table = []
     for lvl in LEVELS:
-        row = {"outlier_fraction": lvl, "trials": n_trials}
+        row: dict[str, Any] = {"outlier_fraction": lvl, "trials": n_trials}
         cells = [f"{100 * lvl:.0f}%"]
         for m in METHODS:
             e = np.array(errors[lvl][m])  # failures count as infinite error
-            med = float(np.percentile(e, 50, method="nearest"))
+            p50 = float(np.percentile(e, 50, method="nearest"))
             p90 = float(np.percentile(e, 90, method="nearest"))
-            row[m] = {"median_m": _finite(med), "p90_m": _finite(p90), "failed": failures[lvl][m]}
-            cells.append(f"{100 * med:.2f} / {100 * p90:.2f}")
+            row[m] = {"median_m": _finite(p50), "p90_m": _finite(p90), "failed": failures[lvl][m]}
+            cells.append(f"{100 * p50:.2f} / {100 * p90:.2f}")
         rows.append(row)
         table.append(cells)
     pooled = {m: np.concatenate([errors[lvl][m] for lvl in (0.1, 0.2)]) for m in METHODS}
     med = {m: float(np.percentile(pooled[m], 50, method="nearest")) for m in METHODS}
     zero = {m: float(np.percentile(errors[0.0][m], 50, method="nearest")) for m in METHODS}
-    summary = {
+    summary: dict[str, Any] = {
         "tukey_over_unit_median_10_20pct": med["tukey"] / med["unit"],
         "tukey_over_ransac_lm_median_10_20pct": med["tukey"] / med["ransac+lm"],
         "tukey_over_unit_median_0pct": zero["tukey"] / zero["unit"],

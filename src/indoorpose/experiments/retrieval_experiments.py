@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -76,6 +77,8 @@ def girc_hints(index: GircIndex, grey: NDArray[np.uint8], k: int = 5) -> NDArray
     s columns was taken at heading ``phi_node + s 2 pi / columns``.
     """
     r = index.query(grey, k, circular=True)
+    if r.poses is None:
+        raise ValueError("the GIRC index was built without poses: it gives no pose hints")
     poses = r.poses.copy()
     poses[:, 2] = np.angle(np.exp(1j * (poses[:, 2] + r.shift * (2 * math.pi / index.grid[1]))))
     return poses
@@ -156,13 +159,13 @@ def _retrieval(seed: int, quick: bool, ex, progress: ProgressFn | None) -> Exper
     db_grey = grey_panoramas(db_pan)
     poses = world.graph.poses
     n_tours, step = (2, 6) if quick else (10, 4)
-    q_pan, q_truth = [], []
+    pans, truths = [], []
     for _ in range(n_tours):  # under half a second each
         tour, pan = _unknown_views(world, rng, 30.0 if quick else 100.0)
-        q_pan.append(pan[::step])
-        q_truth.append(tour.truth[::step])
-    q_pan = np.concatenate(q_pan)
-    q_truth = np.concatenate(q_truth)
+        pans.append(pan[::step])
+        truths.append(tour.truth[::step])
+    q_pan = np.concatenate(pans)
+    q_truth = np.concatenate(truths)
     q_grey = grey_panoramas(q_pan)
     batches = [q_grey[a:a + _QUERIES_PER_TASK] for a in range(0, len(q_grey), _QUERIES_PER_TASK)]
     tick = Ticks(progress, (len(GIRC_VARIANTS) + 2) * len(batches) + 1)  # each method's batches, then SOC
@@ -229,11 +232,12 @@ def _retrieval(seed: int, quick: bool, ex, progress: ProgressFn | None) -> Exper
     return ExperimentResult(text, rows, summary)
 
 
-def _global_run(graph, samples: int, start: str, r: int, odometry, features, truth, hints) -> NDArray[np.float64]:
+def _global_run(graph, samples: int, start: Literal["observation", "uniform"], r: int, odometry, features, truth,
+                hints) -> NDArray[np.float64]:
     """One global localization on one tour (a task): the position error per step, m."""
     mcl = OmniviewMCL(graph, MCLConfig(n_samples=samples, proposal=ProposalConfig(start=start)),
                       np.random.default_rng([r, 11]), GaussianModel(0.1))
-    return run_tour(mcl, odometry, features, truth, hints).errors_m
+    return run_tour(mcl, odometry, features, truth, hints).errors()
 
 
 def _cell(value, fmt: str) -> str:

@@ -106,7 +106,7 @@ def _survey_draw(seed: int, r: int, base: list, cam, control: SiteMap, size_m: f
     free = [m for m in res.markers if not m.control]
     e = np.array([np.linalg.norm(m.center - truth[m.key[1]]) for m in free])
     ec = np.array([np.linalg.norm(m.initial_center - truth[m.key[1]]) for m in free])
-    sd = np.array([np.sqrt(np.trace(m.covariance)) for m in free])
+    sd = np.array([np.linalg.norm(m.std_m) for m in free])  # sqrt of the covariance trace
     row = {"draw": r, "markers": len(free), "rms_mm": 1000 * float(np.sqrt(np.mean(e ** 2))),
            "max_mm": 1000 * float(e.max()), "chain_rms_mm": 1000 * float(np.sqrt(np.mean(ec ** 2))),
            "chain_max_mm": 1000 * float(ec.max()), "predicted_rms_mm": 1000 * float(np.sqrt(np.mean(sd ** 2))),
@@ -136,7 +136,7 @@ def run_survey_bc129(seed: int = 0, quick: bool = False, execution: ExecutionCon
                             tick)
         source = "rendered 12 MP photos, AprilTag 3"
     t_detect = time.perf_counter() - t0
-    control = SiteMap([site.get(FAMILY, i) for i in CONTROL_IDS])
+    control = SiteMap([site.marker(FAMILY, i) for i in CONTROL_IDS])
     draws = parallel_map(_survey_draw, [(seed, r, base, cam, control, site.markers[0].size) for r in range(n_runs)],
                          execution, tick)
     runs = [d[0] for d in draws]

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 __all__ = [
@@ -299,7 +299,7 @@ def rvec_tvec_from_pose(
 
 
 def pose_from_rvec_tvec(
-    rvec: NDArray[np.float64], tvec: NDArray[np.float64]
+    rvec: ArrayLike, tvec: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Rotation world->camera and camera centre from OpenCV's ``(rvec, tvec)``.
 

@@ -361,6 +361,12 @@ class RunResult:
     n_degenerate: int = 0
     extra: dict = field(default_factory=dict)
 
+    def errors(self) -> NDArray[np.float64]:
+        """The position errors [m], shape (T,); ValueError when the run was given no truth."""
+        if self.errors_m is None:
+            raise ValueError("this run was given no ground truth: it has no errors")
+        return self.errors_m
+
     def summary(self, loss_m: float = 2.5) -> dict:
         """Mean error, its sigma, % losses (error > ``loss_m``), as the seed's tables."""
         if self.errors_m is None:
