@@ -9,6 +9,29 @@ import pytest
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 
+#: test files whose tests run in one process, in order (`-n auto --dist loadgroup`): the README's blocks read what
+#: the earlier ones wrote; the DDS participants of the ROS 2 tests would find each other's across processes
+ONE_PROCESS = ("tests/cli/test_readme.py", "tests/ros2/test_ros2.py")
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadgroup``: every test on its own, except the files of :data:`ONE_PROCESS`, each kept whole.
+
+    pytest-xdist's own ``xdist_group`` marks do not reach its 3.8 scheduler under pytest 9 (it renames node ids
+    that pytest 9 no longer reads), so the grouping is made here, from the test's file.
+    """
+    if config.getoption("dist") != "loadgroup":
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    class OneProcessFiles(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            path = nodeid.split("::", 1)[0]
+            return path if path in ONE_PROCESS else nodeid
+
+    return OneProcessFiles(config, log)
+
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:

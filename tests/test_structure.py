@@ -105,6 +105,14 @@ def test_ruff_finds_nothing():
 
 
 @pytest.mark.slow
+def test_the_whole_package_type_checks():
+    """``mypy src/indoorpose`` (every body, with check_untyped_defs and warn_unused_ignores) finds nothing."""
+    pytest.importorskip("mypy")
+    run = subprocess.run([sys.executable, "-m", "mypy", "src/indoorpose"], cwd=ROOT, capture_output=True, text=True)
+    assert run.returncode == 0 and "Success: no issues found" in run.stdout, run.stdout[-3000:]
+
+
+@pytest.mark.slow
 def test_the_public_api_type_checks_and_a_wrong_use_does_not(tmp_path):
     """mypy on tests/typing/public_api.py passes; the same uses with a wrong keyword and a wrong type fail."""
     pytest.importorskip("mypy")

@@ -312,7 +312,7 @@ class Camera:
         if self.has_distortion and self.model == "equidistant":
             xn = self._undistort_equidistant(uv)
         elif self.has_distortion:
-            xn = cv2.undistortPoints(
+            xn = np.asarray(cv2.undistortPoints(
                 uv.reshape(-1, 1, 2),
                 self.K,
                 self.dist_coeffs,
@@ -320,7 +320,7 @@ class Camera:
                 P=None,
                 # stop once the points reproject within 1e-10 px (at 1e-14 it ran all 100 iterations)
                 criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10),
-            ).reshape(-1, 2)
+            ), dtype=float).reshape(-1, 2)
         else:
             xn = np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
         if normalized:
@@ -353,7 +353,7 @@ class Camera:
         ``[K | 0]`` without distortion, else OpenCV's optimal new camera matrix with alpha 0 (only valid pixels;
         ``cv2.fisheye``'s with balance 0 for a fisheye) for the image size (default: the camera's)."""
         size = (int(width or self.width or 2 * self.cx + 1), int(height or self.height or 2 * self.cy + 1))
-        Kp = self.K
+        Kp: object = self.K
         if self.has_distortion and self.model == "equidistant":
             Kp = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(self.K, np.asarray(self.dist, float), size,
                                                                         np.eye(3), balance=0.0)

@@ -10,7 +10,7 @@ Tukey frames (:func:`~indoorpose.maphealth.check_map`): which tags moved, by how
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -129,7 +129,8 @@ def demo_path(frames_between: int) -> tuple[NDArray[np.float64], list[int | None
         Station number (1-7) of each frame, None between stations.
     """
     st = seed_table("bc129_positions").array("gt_x", "gt_y", "gt_z")
-    pos, lab = [], []
+    pos = []
+    lab: list[int | None] = []
     for i in range(len(st)):
         pos.append(st[i])
         lab.append(i + 1)
@@ -160,9 +161,9 @@ def run_demo(config: DemoConfig | None = None, progress=None) -> DemoResult:
     cam = seed002_camera()
     renderer = Renderer(world, cam, cfg.render, room=bc129_room())
     # the unit-weight baseline as printed: no consistency check (it would fail the frames the moved tags pull off)
-    localizers = {w: Localizer(site, cam, LocateConfig(resection=ResectionConfig(weighting=w),
-                                                       **({"max_sigma0_px": math.inf} if w == "unit" else {})))
-                  for w in ("unit", "tukey")}
+    tukey = LocateConfig(resection=ResectionConfig(weighting="tukey"))
+    unit = replace(tukey, resection=ResectionConfig(weighting="unit"), max_sigma0_px=math.inf)
+    localizers = {"unit": Localizer(site, cam, unit), "tukey": Localizer(site, cam, tukey)}
     positions, labels = demo_path(cfg.frames_between)
     frames: list[DemoFrame] = []
     prev = None
@@ -298,9 +299,9 @@ def write_outputs(res: DemoResult, out: Path, moved_tags: bool) -> None:
             if f.station is not None:
                 write_image(out / "stations" / f"station{f.station}.png", f.image)
     nan_R = np.full((3, 3), np.nan)
-    write_tum(out / "groundtruth.tum", stamps, truth, [f.truth_R for f in res.frames])
+    write_tum(out / "groundtruth.tum", stamps, truth, [nan_R if f.truth_R is None else f.truth_R for f in res.frames])
     for m in ("unit", "tukey"):
-        rots = [f.results[m].resection.R_world_to_cam if f.results[m].ok else nan_R for f in res.frames]
+        rots = [f.results[m].R_world_to_cam for f in res.frames]  # NaN where it failed
         write_tum(out / f"trajectory_{m}.tum", stamps, res.estimates(m), rots)
     res.site.save(out / "bc129_site.yaml")
     res.camera.save(out / "camera.yaml")

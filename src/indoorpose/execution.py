@@ -288,8 +288,8 @@ class Executor:
         self.progress = progress
         self.on_start = on_start
         self.summary = RunSummary()
-        self._client = None
-        self._cluster = None
+        self._client: Any = None  # a dask.distributed Client while open
+        self._cluster: Any = None  # the LocalCluster this executor started, if any
 
     # -- the cluster -------------------------------------------------------------------------------------------
     def _in_process(self, n_tasks: int) -> bool:

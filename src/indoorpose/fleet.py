@@ -24,7 +24,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from indoorpose._io.shipped import ShippedTree, ship_tree
 from indoorpose.camera import Camera
@@ -168,7 +168,7 @@ def stitched_windows(sources: Sequence[str], site: SiteMap, camera: Camera | Non
     if window_s is not None and camera is not None and camera.image_size is None:
         raise ValueError("--window needs the camera's image size (image_size in the camera file): each window "
                          "must check its frames against the size the whole recording has")
-    plans = []
+    plans: list[list[tuple[int, int | None]]] = []
     for s in sources:
         if window_s is None:
             plans.append([(0, None)])
@@ -214,8 +214,9 @@ def track_sources(sources: Sequence[str], outs: Sequence[str | os.PathLike], fmt
         failed window (its file is then left as it was).
     """
     runs: list[SourceRun | TaskFailure | None] = [None] * len(sources)
-    writer = None
-    counts = [0, 0, 0.0]
+    writer: Any = None  # a PoseBagWriter or a TrajectoryWriter, open while a source's windows arrive
+    n_frames = n_located = 0
+    seconds = 0.0
 
     def open_writer(i: int, cam: Camera):
         if fmt == "bag":
@@ -236,15 +237,16 @@ def track_sources(sources: Sequence[str], outs: Sequence[str | os.PathLike], fmt
                 runs[i] = res
                 continue
             if k == 0:
-                writer, counts = open_writer(i, res.camera), [0, 0, 0.0]
+                writer = open_writer(i, res.camera)
+                n_frames, n_located, seconds = 0, 0, 0.0
             for tf in res.frames:
                 writer.write(tf)
-            counts = [counts[0] + len(res.frames), counts[1] + sum(tf.result.ok for tf in res.frames),
-                      counts[2] + res.seconds]
+            n_frames += len(res.frames)
+            n_located += sum(tf.result.ok for tf in res.frames)
+            seconds += res.seconds
             if k == n - 1:
                 writer.close()
-                runs[i] = SourceRun(str(sources[i]), str(outs[i]), counts[0], counts[1], writer.n_written, n,
-                                    counts[2])
+                runs[i] = SourceRun(str(sources[i]), str(outs[i]), n_frames, n_located, writer.n_written, n, seconds)
                 writer = None
     except BaseException:
         if writer is not None:  # interrupted (Ctrl-C): the file being written stays as it was, nothing partial

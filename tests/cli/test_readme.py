@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
 from readme import README, environment, match_output, readme_blocks, run_block, tables, template  # noqa: E402
 
 # the blocks run in order in one folder (a later block reads what an earlier one wrote): one test process runs
-# them (--dist loadfile in pyproject.toml); a block whose selected predecessors ran elsewhere fails saying so
+# them (ONE_PROCESS in tests/conftest.py); a block whose selected predecessors ran elsewhere fails saying so
 
 
 def test_the_readme_blocks_parse_and_every_skip_gives_a_reason():
@@ -86,7 +86,7 @@ def test_readme_block_runs_as_written(block, workdir, request):
               and b.line not in _RAN]
     if missed:
         pytest.fail(f"README line {block.line}: the blocks before it (lines {missed}) ran in another test process; "
-                    "they must run in one, in order (--dist loadfile or -n0)")
+                    "they must run in one, in order (-n0, or the file in ONE_PROCESS of tests/conftest.py)")
     _RAN.add(block.line)
     runs, printed, failure = run_block(block, workdir, environment())
     for r in runs:

@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 pytest.importorskip("cyclonedds")
 
 # DDS participants find each other on the machine: these tests run one after another in one test process
-# (pytest runs a file's tests in one process: --dist loadfile in pyproject.toml)
+# (ONE_PROCESS in tests/conftest.py)
 
 from indoorpose.dds.messages import MessageTypes  # noqa: E402
 from indoorpose.dds.names import check_topic, dds_topic, dds_type, ros_type  # noqa: E402

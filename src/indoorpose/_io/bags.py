@@ -29,6 +29,7 @@ import signal
 import tempfile
 import threading
 from pathlib import Path
+from typing import Any
 
 from indoorpose._io.errors import FileFormatError
 from indoorpose._io.inputs import output_clash
@@ -286,6 +287,7 @@ class BagWriter(MessageBuilder):
         super().__init__(typestore, ros1, str(self.path))
         self._work = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=parent))
         self._tmp = self._work / ("bag.bag" if self.ros1 else "bag")
+        self._writer: Any  # rosbags' ROS 1 or ROS 2 writer: their calls differ, and are made by kind below
         if self.ros1:
             from rosbags.rosbag1 import Writer as Ros1Writer
 

@@ -139,6 +139,7 @@ def read_image(path, *, color: bool = False,
 
     from indoorpose._io.shipped import ShippedFile
 
+    p: str | Path
     if isinstance(path, ShippedFile):  # sent by --ship-inputs: the bytes, under the sender's path
         p = path.name
         if path.data is None:
@@ -175,14 +176,13 @@ def read_image(path, *, color: bool = False,
             return None, f"{p}: {w}x{h} pixels is too small to hold a marker (at least {MIN_SIDE_PX} px a side)"
     # the stored pixels, not turned by their EXIF orientation: intrinsics (cx, cy, distortion) are of the sensor's
     # pixel grid, and a turned image would be located with a mirrored principal point (a wrong pose)
-    img = cv2.imdecode(data, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_IGNORE_ORIENTATION
-                       | (cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE))
-    if img is None:
+    decoded = cv2.imdecode(data, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_IGNORE_ORIENTATION
+                           | (cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE))
+    if decoded is None:
         return None, f"{p}: not a readable image (corrupt or unsupported format)"
-    if img.dtype != np.uint8:
-        if img.dtype.kind != "u":  # 32-bit float TIFF/EXR: not camera data this reader knows how to scale
-            return None, f"{p}: {img.dtype} pixels are not supported (8-bit or 16-bit images)"
-        img = to_8bit(img)
+    if decoded.dtype.kind != "u":  # 32-bit float TIFF/EXR: not camera data this reader knows how to scale
+        return None, f"{p}: {decoded.dtype} pixels are not supported (8-bit or 16-bit images)"
+    img = np.asarray(decoded, dtype=np.uint8) if decoded.dtype == np.uint8 else to_8bit(np.asarray(decoded))
     h, w = img.shape[:2]
     if size is None and (w * h > max_pixels or min(w, h) < MIN_SIDE_PX):  # a format Pillow does not know
         return None, (f"{p}: {w}x{h} pixels is outside the accepted sizes ({MIN_SIDE_PX} px a side to {max_pixels} "

@@ -80,7 +80,8 @@ def load_npz(path: str | os.PathLike, kind: str, required: dict[str, int | None]
     for name, a in out.items():
         if a.dtype.kind not in "biuf":
             raise FileFormatError(f"{p}: array {excerpt(name)} holds {a.dtype} values, not numbers")
-    for name, ndim in (required or {}).items():
+    required = required or {}
+    for name, ndim in required.items():
         if name not in out:
             raise FileFormatError(f"{p}: array '{name}' is missing (a {kind} has "
                                   f"{', '.join(required)})")

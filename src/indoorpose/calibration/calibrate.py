@@ -180,7 +180,9 @@ def _run(obj, img, image_size, config: CalibrationConfig):
     # OpenCV's LAPACK (its own OpenBLAS) on one thread: with more, the standard deviations' sums run in another
     # order, and their last digits would depend on the machine's cores and on where the calibration runs
     with threadpool_limits(1, user_api="blas"):
-        out = cv2.calibrateCameraExtended(obj, img, image_size, K0, None, flags=flags, criteria=crit)
+        # OpenCV takes None for the outputs it is not given a guess of; its stubs want arrays
+        out = cv2.calibrateCameraExtended(obj, img, image_size, K0, None,  # type: ignore[call-overload]
+                                          flags=flags, criteria=crit)
     rms, K, d, rvecs, tvecs, std_in, _, per_view = out
     return rms, K, d.ravel(), rvecs, tvecs, std_in.ravel(), per_view.ravel()
 
@@ -361,10 +363,10 @@ def calibration_convergence(views: Sequence[PatternView], image_size: tuple[int,
     data = [_check_view(v) for v in views]
     if len(data) < config.min_views:
         raise ValueError(f"{len(data)} views; the convergence needs at least {config.min_views}")
-    counts = np.array(sorted(set(int(n) for n in (counts or range(config.min_views, len(data) + 1)))))
-    if counts.min() < 3 or counts.max() > len(data):
+    ns = np.array(sorted(set(int(n) for n in (counts or range(config.min_views, len(data) + 1)))))
+    if ns.min() < 3 or ns.max() > len(data):
         raise ValueError(f"counts must lie in [3, {len(data)}]")
-    tasks = [([o for o, _ in data[:n]], [i for _, i in data[:n]], image_size, config) for n in (*counts, len(data))]
+    tasks = [([o for o, _ in data[:n]], [i for _, i in data[:n]], image_size, config) for n in (*ns, len(data))]
     if map_tasks is None:
         done = []
         for t in tasks:
@@ -378,8 +380,8 @@ def calibration_convergence(views: Sequence[PatternView], image_size: tuple[int,
     fx_all, fy_all = done[-1][0][:2]
     ok = (np.abs(v[:, 0] / fx_all - 1) <= tolerance) & (np.abs(v[:, 1] / fy_all - 1) <= tolerance)
     stable = None
-    for k in range(len(counts)):
+    for k in range(len(ns)):
         if ok[k:].all():
-            stable = int(counts[k])
+            stable = int(ns[k])
             break
-    return ConvergenceResult(counts, v[:, 0], v[:, 1], v[:, 2], v[:, 3], np.array(stds), stable, tolerance)
+    return ConvergenceResult(ns, v[:, 0], v[:, 1], v[:, 2], v[:, 3], np.array(stds), stable, tolerance)

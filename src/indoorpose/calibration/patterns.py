@@ -108,7 +108,8 @@ class Pattern:
         if n_markers > d.bytesList.shape[0]:
             raise ValueError(f"a {self.cols} x {self.rows} ChArUco board needs {n_markers} markers; "
                              f"{self.dictionary} has {d.bytesList.shape[0]}")
-        return cv2.aruco.CharucoBoard((self.cols, self.rows), self.square_m, self.marker_m, d)
+        marker_m = self.marker_m if self.marker_m is not None else 0.75 * self.square_m  # (set in __post_init__)
+        return cv2.aruco.CharucoBoard((self.cols, self.rows), self.square_m, marker_m, d)
 
     @property
     def object_points(self) -> NDArray[np.float64]:
@@ -184,7 +185,7 @@ class Pattern:
             None when the pattern is not found (for ChArUco: fewer than 6 corners, or all on one line).
         """
         if gray.ndim == 3:
-            gray = cv2.cvtColor(gray, cv2.COLOR_BGR2GRAY)
+            gray = np.asarray(cv2.cvtColor(gray, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
         if self.kind == "chessboard":
             found, corners = cv2.findChessboardCornersSB(gray, (self.cols, self.rows),
                                                          flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
@@ -202,11 +203,11 @@ class Pattern:
                 return None  # all corners on (nearly) one line: no homography
             return PatternDetection(corners.reshape(-1, 2).astype(float), obj)
         flags = cv2.CALIB_CB_ASYMMETRIC_GRID if self.kind == "acircles" else cv2.CALIB_CB_SYMMETRIC_GRID
-        params = cv2.SimpleBlobDetector_Params()
+        params = cv2.SimpleBlobDetector.Params()
         params.minArea = 12.0
         params.maxArea = 0.02 * gray.shape[0] * gray.shape[1]  # OpenCV's default (5000 px) misses near boards
         params.minDistBetweenBlobs = 3.0
-        blobs = cv2.SimpleBlobDetector_create(params)
+        blobs = cv2.SimpleBlobDetector.create(params)
         for extra in (0, cv2.CALIB_CB_CLUSTERING):  # clustering orders strongly tilted grids
             found, centers = cv2.findCirclesGrid(gray, (self.cols, self.rows), flags=flags | extra,
                                                  blobDetector=blobs)

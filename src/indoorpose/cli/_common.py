@@ -219,9 +219,9 @@ class StreamTable:
         self._print("  ".join("-" * w for w in self.widths))
 
     def _line(self, cells: Sequence[object]) -> str:
-        cells = [str(c) for c in cells]
-        head = [c.rjust(w) for c, w in zip(cells[:-1], self.widths[:-1])]
-        return "  ".join([*head, cells[-1]]).rstrip()
+        text = [str(c) for c in cells]
+        head = [c.rjust(w) for c, w in zip(text[:-1], self.widths[:-1])]
+        return "  ".join([*head, text[-1]]).rstrip()
 
     def _print(self, line: str) -> None:
         from tqdm import tqdm
@@ -231,14 +231,14 @@ class StreamTable:
 
     def row(self, cells: Sequence[object]) -> None:
         """Print one row now; a last cell that would pass ``max_width`` is cut and given whole by :meth:`close`."""
-        cells = [str(c) for c in cells]
-        line = self._line(cells)
+        text = [str(c) for c in cells]
+        line = self._line(text)
         if len(line) > self.max_width:
-            self.notes.append(cells[-1])
+            self.notes.append(text[-1])
             mark = f" [{len(self.notes)}]"
-            room = max(self.max_width - (len(self._line([*cells[:-1], "x"])) - 1) - len(mark) - 3, 10)
-            cells[-1] = cells[-1][:room].rstrip() + "..." + mark
-            line = self._line(cells)
+            room = max(self.max_width - (len(self._line([*text[:-1], "x"])) - 1) - len(mark) - 3, 10)
+            text[-1] = text[-1][:room].rstrip() + "..." + mark
+            line = self._line(text)
         self._print(line)
 
     def close(self) -> None:
@@ -269,8 +269,8 @@ def check_outputs(outputs: dict[str, str | None], inputs: Iterable[str | None] =
     from indoorpose._io.inputs import note_folder, note_input
     from indoorpose._io.output import resolve_output
 
-    inputs = [i for i in inputs if i is not None]
-    for i in inputs:  # an input folder is a bag folder or an image folder: nothing may land on what it holds
+    given = [i for i in inputs if i is not None]
+    for i in given:  # an input folder is a bag folder or an image folder: nothing may land on what it holds
         if Path(i).is_dir():
             if (Path(i) / "metadata.yaml").is_file():
                 note_input(i)
@@ -280,7 +280,7 @@ def check_outputs(outputs: dict[str, str | None], inputs: Iterable[str | None] =
     for option, path in outputs.items():
         if path is None:
             continue
-        real = resolve_output(path, inputs=inputs)
+        real = resolve_output(path, inputs=given)
         if real in seen:
             from indoorpose._io.errors import FileFormatError
 

@@ -54,11 +54,12 @@ def run_fuse(args) -> int:
     pose = None
     if args.initial_pose:
         try:
-            pose = tuple(float(v) for v in args.initial_pose.split(","))
+            values = [float(v) for v in args.initial_pose.split(",")]
         except ValueError:
-            pose = ()
-        if len(pose) != 3:
+            values = []
+        if len(values) != 3:
             raise ValueError(f"--initial-pose: expected X,Y,PHI, got {args.initial_pose!r}")
+        pose = (values[0], values[1], values[2])
     x0, P0 = initial_state(meas, pose)
     f = PlanarFusion(x0, P0, float(meas[0].t), anchors,
                      FusionConfig(gate_probability=args.gate, tag_height_m=args.tag_height))

@@ -232,7 +232,7 @@ def _run_rig(args, site) -> int:
                 table.row(_rig_table_row(i, res))
                 continue
             record = {"frame": i, "images": frame, **res.to_dict(image="; ".join(frame))}
-            if args.format == "json":
+            if writer is None:  # --format json
                 print(json.dumps(record), flush=True)
             else:
                 writer.writerow(_csv_row(record, record["n_points"]))

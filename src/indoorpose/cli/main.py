@@ -150,7 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = show
     closed_stdout = sys.stdout is None
     if closed_stdout:
-        sys.stdout = _ClosedStdout()  # type: ignore[assignment]
+        sys.stdout = _ClosedStdout()
     try:
         with reading():  # every file and folder the command reads is noted: no output may land on one
             return int(args.run(args) or 0)
@@ -178,7 +178,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
         warnings.showwarning = old_show
         if closed_stdout:
-            sys.stdout = None  # type: ignore[assignment]
+            sys.stdout = None
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from typing import Any
 
 from indoorpose.cli._common import (
     add_deprecated_alias,
@@ -64,7 +65,7 @@ def run_index(args) -> int:
     from indoorpose.cli._common import Sized, check_outputs, executor_for
     from indoorpose.pipeline.batch import image_describer, map_images
     from indoorpose.readers.tours import read_odometry_csv
-    from indoorpose.retrieval.girc import GircConfig, GircIndex
+    from indoorpose.retrieval.girc import GircConfig, GircIndex, ObjectMasks
 
     check_outputs({"--out": args.out, "sidecar": args.out + ".json"}, inputs=[args.poses, *args.images])
 
@@ -76,15 +77,18 @@ def run_index(args) -> int:
         poses, _ = read_odometry_csv(args.poses)
         if len(poses) != len(paths):
             raise ValueError(f"{len(paths)} images but {len(poses)} pose rows in {args.poses}")
-    objects, names, keep, problems = [], [], [], []
-    shape = None
+    objects: list[ObjectMasks] = []
+    names: list[str] = []
+    keep: list[int] = []
+    problems: list[str] = []
+    shape: tuple[int, int] = (0, 0)
     index = {p: i for i, p in enumerate(paths)}
     skipped: list[tuple[str, str]] = []
     executor = executor_for(args, "indoorpose retrieval index")
     with executor:  # each image's rough-set object: chunks of images on the workers, in input order
         found = map_images(image_describer, (cfg,), paths, executor, None, MAX_PIXELS, skipped)
         for p, size, o in progress(Sized(found, len(paths)), "index", quiet=args.quiet):
-            shape = shape or (size[1], size[0])
+            shape = shape if objects else (size[1], size[0])
             if o.threshold is None:
                 problems.append(f"{p}: {o.reason}; indexed with an empty object (similar to nothing)")
             objects.append(o)
@@ -103,8 +107,8 @@ def run_index(args) -> int:
     print(f"{args.out}: {len(db)} images of {shape[1]} x {shape[0]} ({cfg.threshold}, {cfg.smoothing}, "
           f"{db.grid[0]} x {db.grid[1]} mask granules)" + (f"; {len(problems)} problem(s) above" if problems else ""))
     print(f"wrote {args.out} and {args.out}.json (settings and image names)")
-    skipped = any("skipped" in m for m in problems)
-    return 1 if (skipped and args.strict) else 0  # skipped images are listed; --strict makes them a failure
+    any_skipped = any("skipped" in m for m in problems)
+    return 1 if (any_skipped and args.strict) else 0  # skipped images are listed; --strict makes them a failure
 
 
 def run_query(args) -> int:
@@ -119,7 +123,7 @@ def run_query(args) -> int:
     r = db.query(img, args.k, circular=args.circular)
     answers = []
     for rank, (i, name, sim, sh) in enumerate(zip(r.index, r.names, r.similarity, r.shift), 1):
-        a = {"rank": rank, "id": int(i), "image": name, "similarity": round(float(sim), 6)}
+        a: dict[str, Any] = {"rank": rank, "id": int(i), "image": name, "similarity": round(float(sim), 6)}
         if args.circular:
             a["shift_columns"] = int(sh)
         if r.poses is not None:

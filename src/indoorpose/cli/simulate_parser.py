@@ -216,7 +216,7 @@ def run_survey_photos(args) -> int:
     for k, (R, S) in enumerate(progress(poses, "render", quiet=args.quiet)):
         write_image(out / "photos" / f"photo_{k + 1:03d}.png", ren.render(R, S, rng).image)
     cam.save(out / "camera.yaml")
-    SiteMap([site.get(FAMILY, i) for i in CONTROL_IDS]).save(out / "control.yaml")
+    SiteMap([site.marker(FAMILY, i) for i in CONTROL_IDS]).save(out / "control.yaml")
     site.save(out / "truth_site.yaml")
     print(f"wrote {len(poses)} photos ({cam.width}x{cam.height}), camera.yaml, control.yaml (tags "
           f"{', '.join(map(str, CONTROL_IDS))}) and truth_site.yaml to {out}")

@@ -100,7 +100,7 @@ def run(args) -> int:
     dets: list = []
     names: list[str] = []
     skipped: list[tuple[str, str]] = []
-    wanted = None if template is None else set(sizes) | {m.key for m in control}
+    wanted = None if sizes is None else set(sizes) | {m.key for m in control}
     executor = executor_for(args, "survey")
     with executor:  # the detection stage: chunks of photos on the workers, in input order
         found = map_images(marker_detector, (families, detector_config(args), coded), paths, executor,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 from indoorpose.cli._common import add_deprecated_alias, add_execution_arguments, add_quiet, float_in, int_in
 from indoorpose.vocabulary import FOXGLOVE_PORT
@@ -402,7 +403,7 @@ def _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, ba
     from indoorpose.fleet import stitched_windows
     from indoorpose.pipeline.track import TrajectoryWriter
 
-    writer = None
+    writer: Any = None  # a PoseBagWriter or a TrajectoryWriter once the first window arrives
     n = n_failed = n_tracked = n_windows = 0
     try:
         for _, k, n_of, res in stitched_windows(args.source, site, camera, locate, track, args.topic, args.fps,

@@ -63,7 +63,7 @@ class _Publisher:
         self.topic, self.msgtype, self.qos = topic, msgtype, qos
         self._types = bus.types
         t = bus._topic(topic, msgtype, Topic)
-        self._writer = DataWriter(bus.participant, t, qos=cyclone_qos(qos))
+        self._writer = DataWriter(bus.open_participant(), t, qos=cyclone_qos(qos))
         self.count = 0
 
     def publish(self, msg, source_ns: int | None = None) -> None:
@@ -94,9 +94,9 @@ class _Subscription:
         self.topic, self.msgtype = topic, msgtype
         self._types = bus.types
         t = bus._topic(topic, msgtype, Topic)
-        self._reader = DataReader(bus.participant, t, qos=cyclone_qos(qos))
+        self._reader = DataReader(bus.open_participant(), t, qos=cyclone_qos(qos))
         self._cond = ReadCondition(self._reader, SampleState.Any | ViewState.Any | InstanceState.Any)
-        self._waitset = WaitSet(bus.participant)
+        self._waitset = WaitSet(bus.open_participant())
         self._waitset.attach(self._cond)
         self.count = 0
 
@@ -149,9 +149,15 @@ class Bus:
             os.environ["CYCLONEDDS_URI"] = "file://" + loopback_config()
         from cyclonedds.domain import DomainParticipant
 
-        self.participant = DomainParticipant(self.domain)
+        self.participant: DomainParticipant | None = DomainParticipant(self.domain)
         self._topics: dict[str, tuple[object, str]] = {}
         self._publishers: list[_Publisher] = []
+
+    def open_participant(self):
+        """The domain participant; RuntimeError once :meth:`close` has left the domain."""
+        if self.participant is None:
+            raise RuntimeError(f"the DDS bus of domain {self.domain} is closed")
+        return self.participant
 
     def _topic(self, topic: str, msgtype: str, Topic):
         topic = check_topic(topic)
@@ -160,7 +166,7 @@ class Bus:
             if known != msgtype:
                 raise ValueError(f"{topic} carries {known}; it cannot also carry {msgtype}")
             return t
-        t = Topic(self.participant, dds_topic(topic), self.types.struct(msgtype))
+        t = Topic(self.open_participant(), dds_topic(topic), self.types.struct(msgtype))
         self._topics[topic] = (t, msgtype)
         return t
 

@@ -68,7 +68,7 @@ class MessageTypes:
         """Whether ``msgtype`` (``pkg/msg/Name``) has a definition."""
         return msgtype in self.typestore.fielddefs
 
-    def struct(self, msgtype: str) -> type:
+    def struct(self, msgtype: str) -> type[Any]:
         """The IDL struct class of ``msgtype``.
 
         Raises
@@ -89,7 +89,8 @@ class MessageTypes:
             fields[name] = self._idl_type(node, t)
         if not fields:  # an empty message: the member ROS 2's IDL adds
             fields["structure_needs_at_least_one_member"] = t.uint8
-        cls = make_idl_struct(msgtype.replace("/", "_"), dds_type(msgtype), fields)
+        # made at run time, its codec replaced below: typed as Any
+        cls: type[Any] = make_idl_struct(msgtype.replace("/", "_"), dds_type(msgtype), fields)
         store = self.typestore
 
         # the wire codec: a sample written is a _Raw carrying rosbags' bytes; a sample taken is decoded by rosbags
@@ -107,7 +108,7 @@ class MessageTypes:
 
     def wire_sample(self, msg, msgtype: str):
         """A sample of ``msgtype``'s struct that a Cyclone DDS writer puts on the wire as rosbags' CDR of ``msg``."""
-        cls = self.struct(msgtype)
+        cls: Any = self.struct(msgtype)
         sample = cls.__new__(cls)
         sample.raw = self.serialize(msg, msgtype)
         return sample

@@ -248,7 +248,7 @@ def evaluate_poses(estimate: PoseTrack, truth: PoseTrack, config: EvaluationConf
         for th in config.cdf_thresholds_m:
             stats[f"under_{th * 100:g}cm"] = float(np.mean(e < th))
     rot = None
-    if RP is not None:
+    if RP is not None and RQ is not None:
         # APE rotation: the angle of E = P^-1 Q, i.e. of R_P^T R_Q (evo's rotation_angle_deg)
         rot = rotation_angles_deg(RP, RQ)
         stats.update(error_statistics(rot, "deg", "rot_"))
@@ -256,7 +256,7 @@ def evaluate_poses(estimate: PoseTrack, truth: PoseTrack, config: EvaluationConf
     stats["loss_pct"] = float(100.0 * (np.count_nonzero(e > config.loss_m) + n_failed) / n_matched)
     stats["loss_threshold_m"] = config.loss_m
     rpe = None
-    if config.rpe_delta is not None and RP is not None:
+    if config.rpe_delta is not None and RP is not None and RQ is not None:
         pairs = rpe_pairs(P, config.rpe_delta, config.rpe_unit, config.rpe_all_pairs)
         if len(pairs) == 0:
             path_m = float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)))

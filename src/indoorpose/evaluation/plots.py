@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -52,7 +53,7 @@ def plot_trajectory_top(
     room_extent: tuple[float, float] | None = None,
     stations: ArrayLike | None = None,
     title: str = "Camera path, top view",
-    notes: list[MarkerNote] = (),
+    notes: Sequence[MarkerNote] = (),
 ):
     """Top view (x, y) of the true path and the estimated positions, to scale.
 
@@ -329,8 +330,8 @@ def plot_fused_top(path: str | os.PathLike, positions: ArrayLike, covariances: A
 
     fig, ax = subplots(figsize=(9, 6.5))
     X = np.asarray(positions, float).reshape(-1, 2)
-    if fixes_xy is not None and len(fixes_xy):
-        fx = np.asarray(fixes_xy, float).reshape(-1, 2)
+    fx = np.zeros((0, 2)) if fixes_xy is None else np.asarray(fixes_xy, float).reshape(-1, 2)
+    if len(fx):
         ax.plot(fx[:, 0], fx[:, 1], ".", ms=3, alpha=0.5, color="tab:gray", label=f"position fixes ({len(fx)})")
     ax.plot(X[:, 0], X[:, 1], "-", lw=1.5, color="tab:blue", label=f"fused ({len(X)} poses)")
     if len(X):

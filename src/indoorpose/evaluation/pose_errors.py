@@ -82,22 +82,22 @@ def rpe_pairs(positions: ArrayLike, delta: float, unit: str = "frames", all_pair
     if all_pairs:
         dist = np.r_[0.0, np.cumsum(step)]
         out = []
-        for i in range(n - 1):  # per start pose, one searchsorted would not reproduce evo's argmin ties
-            rest = dist[i + 1:] - dist[i]
+        for start in range(n - 1):  # per start pose, one searchsorted would not reproduce evo's argmin ties
+            rest = dist[start + 1:] - dist[start]
             k = int(np.argmin(np.abs(rest - delta)))
             if abs(rest[k] - delta) <= delta * rel_tol:
-                out.append((i, i + 1 + k))
+                out.append((start, start + 1 + k))
         return np.array(out, np.int64).reshape(-1, 2)
     # consecutive: a new pose each time the path since the last one reaches delta (evo accumulates the
     # steps one by one and restarts from 0, so this loop keeps its rounding)
-    ids = [0]
+    kept = [0]
     acc = 0.0
-    for i, s in enumerate(step, start=1):
+    for k, s in enumerate(step, start=1):
         acc += float(s)
         if acc >= delta:
-            ids.append(i)
+            kept.append(k)
             acc = 0.0
-    a = np.array(ids, np.int64)
+    a = np.array(kept, np.int64)
     return np.column_stack([a[:-1], a[1:]]).astype(np.int64)
 
 

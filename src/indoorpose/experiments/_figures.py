@@ -73,8 +73,8 @@ def line_figure(path: str | os.PathLike, x: Sequence[float], series: Mapping[str
     return str(path)
 
 
-def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: Mapping[str, Sequence[float | None]], ylabel: str,
-               title: str, seed: Mapping[str, Sequence[float | None]] | None = None, logy: bool = False,
+def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: Mapping[str, Sequence[float | None]],
+               ylabel: str, title: str, seed: Mapping[str, Sequence[float | None]] | None = None, logy: bool = False,
                horizontal: bool = False, xlabel: str = "") -> str:
     """Grouped bars: one group per entry of ``groups``, one bar per series; the seed's hatched.
 

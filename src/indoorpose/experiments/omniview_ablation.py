@@ -7,10 +7,9 @@ same filter seed per tour; the table gives the seed's figures (mean error, losse
 
 from __future__ import annotations
 
-from typing import Any
-
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray

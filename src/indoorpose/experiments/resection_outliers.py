@@ -11,9 +11,8 @@ can be solved in batches on workers (``execution``) with the same result as in t
 
 from __future__ import annotations
 
-from typing import Any
-
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np

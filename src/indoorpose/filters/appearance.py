@@ -92,7 +92,7 @@ class ReferenceGraph:
         """Sectors per view."""
         return self.features.shape[1]
 
-    def expected(self, particles: NDArray[np.float64], *, exact: bool = False) -> NDArray[np.float64]:
+    def expected(self, particles: NDArray[np.float64], *, exact: bool = False) -> NDArray[np.float32]:
         """Expected observations of poses.
 
         Each of the two nearest nodes' features is rotated to the pose's heading (linear

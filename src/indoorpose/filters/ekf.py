@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
 __all__ = ["EKF", "UpdateResult", "gate_threshold"]
@@ -79,7 +79,7 @@ class EKF:
         P = F @ self.P @ F.T + np.asarray(Q, float)
         self.P = 0.5 * (P + P.T)
 
-    def update(self, z: NDArray, hx: NDArray, H: NDArray, R: NDArray, *, gate: float | None = None,
+    def update(self, z: ArrayLike, hx: ArrayLike, H: ArrayLike, R: ArrayLike, *, gate: float | None = None,
                residual: Callable[[NDArray, NDArray], NDArray] | None = None) -> UpdateResult:
         """Measurement update.
 

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.filters.ekf import EKF, gate_threshold
-from indoorpose.measurements import ImuYawRate, PoseFix, PositionFix, UwbRange, WheelOdometry
+from indoorpose.measurements import ImuYawRate, Measurement, PoseFix, PositionFix, UwbRange, WheelOdometry
 
 __all__ = ["FusionConfig", "WheelOdometry", "ImuYawRate", "UwbRange", "PositionFix", "PoseFix", "FusionEvent",
            "PlanarFusion", "unicycle_step", "initial_state"]
@@ -125,7 +125,7 @@ class _Entry:
     t: float
     x: NDArray[np.float64]
     P: NDArray[np.float64]
-    meas: object = None
+    meas: Measurement | None = None  # None for the start state only
 
 
 @dataclass
@@ -294,7 +294,7 @@ class PlanarFusion:
         else:
             # roll back to the last state before t and replay the later measurements with this one
             k = max(i for i, e in enumerate(self._history) if e.t <= t)
-            later = [e.meas for e in self._history[k + 1:]]
+            later = [e.meas for e in self._history[k + 1:] if e.meas is not None]
             base = self._history[k]
             self.ekf.x, self.ekf.P, self.t = base.x.copy(), base.P.copy(), base.t
             self._history = self._history[:k + 1]

@@ -103,7 +103,8 @@ def _p3_field(grid: OccupancyGrid, cfg: LidarMCLConfig) -> tuple[NDArray[np.floa
 
 
 def beam_log_likelihood(grid: OccupancyGrid, particles: NDArray, ranges: NDArray, bearings: NDArray,
-                        cfg: LidarMCLConfig, field: NDArray | None = None) -> NDArray[np.float64]:
+                        cfg: LidarMCLConfig, field: tuple[NDArray[np.float32], int] | None = None
+                        ) -> NDArray[np.float64]:
     """AMCL's likelihood-field score ``log(1 + sum_beams p^3)`` for particles (P, 3) (shape (P,)).
 
     The per-cell ``p^3`` is tabled once (``field``, see :func:`_p3_field`); a beam end point is

@@ -193,7 +193,7 @@ class Lidar2D:
     @property
     def bearings(self) -> NDArray[np.float64]:
         """Beam bearings relative to the robot's heading (rad)."""
-        return np.arange(self.n_beams) * (2 * math.pi / self.n_beams)
+        return np.arange(self.n_beams, dtype=np.float64) * (2 * math.pi / self.n_beams)
 
     def scan(self, grid: OccupancyGrid, pose: NDArray, rng: np.random.Generator) -> NDArray[np.float64]:
         """One scan (n_beams,) from pose (x, y, phi)."""

@@ -104,7 +104,10 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
                        minlength=int(shape[0] * shape[1])).reshape(shape[0], shape[1])
     # 3 x 3 box sums
     g = np.pad(grid, 1)
-    box = sum(g[1 + a:1 + a + grid.shape[0], 1 + b:1 + b + grid.shape[1]] for a in (-1, 0, 1) for b in (-1, 0, 1))
+    box = np.zeros_like(grid)
+    for a in (-1, 0, 1):
+        for b in (-1, 0, 1):
+            box += g[1 + a:1 + a + grid.shape[0], 1 + b:1 + b + grid.shape[1]]
     bi, bj = np.unravel_index(int(np.argmax(box)), box.shape)
     center = lo + (np.array([bi, bj]) - 1 + 0.5) * cell_m
     # the heaviest 3 x 3 block itself (it carries the box's weight, which is the largest, so > 0)

@@ -20,6 +20,7 @@ import json
 import math
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -80,7 +81,7 @@ class PoseWriter:
         self.path = os.fspath(path)
         self.period_s = float(period_s)
         self._last_write = -math.inf
-        self._latest = None
+        self._latest: tuple[float, Any, Any] | None = None
         self.n_writes = 0
 
     def update(self, stamp: float, pose, cov) -> bool:
@@ -166,15 +167,16 @@ def startup_pose(document: PoseRecordDoc | None, uwb_xy: NDArray | None, now: fl
     uwb = None if uwb_xy is None else np.asarray(uwb_xy, float)
     if uwb is not None and not np.all(np.isfinite(uwb)):
         uwb = None
-    if doc_ok and uwb is not None:
-        d = float(np.hypot(*(uwb - np.asarray(document.pose[:2]))))
+    usable = document if doc_ok else None
+    if usable is not None and uwb is not None:
+        d = float(np.hypot(*(uwb - np.asarray(usable.pose[:2]))))
         if d > cfg.moved_threshold_m:
-            return StartupDecision("uwb", np.array([uwb[0], uwb[1], document.pose[2]]), SEED_STARTUP_COV.copy(),
+            return StartupDecision("uwb", np.array([uwb[0], uwb[1], usable.pose[2]]), SEED_STARTUP_COV.copy(),
                                    f"moved while off: UWB {d:.2f} m from the documented position")
-        return StartupDecision("document", np.array(document.pose, float), np.asarray(document.cov, float),
+        return StartupDecision("document", np.array(usable.pose, float), np.asarray(usable.cov, float),
                                f"UWB agrees with the document ({d:.2f} m)")
-    if doc_ok:
-        return StartupDecision("document", np.array(document.pose, float), np.asarray(document.cov, float),
+    if usable is not None:
+        return StartupDecision("document", np.array(usable.pose, float), np.asarray(usable.cov, float),
                                "no UWB fix; the documented pose is used")
     if uwb is not None:
         cov = SEED_STARTUP_COV.copy()

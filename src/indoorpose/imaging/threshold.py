@@ -37,9 +37,9 @@ def to_grey(image: NDArray) -> NDArray[np.uint8]:
     if img.ndim == 2:
         return img
     if img.ndim == 3 and img.shape[2] == 3:
-        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        return np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
     if img.ndim == 3 and img.shape[2] == 4:
-        return cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)
+        return np.asarray(cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY), dtype=np.uint8)
     raise ValueError(f"expected a grey or BGR image, got shape {img.shape}")
 
 

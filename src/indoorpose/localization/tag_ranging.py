@@ -223,8 +223,8 @@ def tag_poses_in_camera(
             continue
         sols = []
         for rv, tv, er in zip(rvecs, tvecs, np.asarray(errs).reshape(-1)):
-            R = cv2.Rodrigues(rv)[0]
-            sols.append((float(er), R, tv.reshape(3)))
+            R = np.asarray(cv2.Rodrigues(rv)[0], dtype=float)
+            sols.append((float(er), R, np.asarray(tv, dtype=float).reshape(3)))
         sols.sort(key=lambda t: t[0])
         if len(sols) == 1:
             sols.append(sols[0])

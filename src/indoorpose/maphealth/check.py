@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -375,7 +375,7 @@ class _Run:
     """The located frames as arrays, and the leave-one-out poses of every (frame, marker) pair."""
 
     def __init__(self, located: list[FrameEvidence], markers: list[Marker], camera: Camera, cfg: MapCheckConfig,
-                 exclude: list[int] = ()):
+                 exclude: Sequence[int] = ()):
         self.cfg, self.camera, self.markers = cfg, camera, markers
         self.located = located
         self.K4 = np.array([camera.fx, camera.fy, camera.cx, camera.cy], float)
@@ -502,15 +502,15 @@ class _Run:
         leaves, and one step from the pose with it is then not yet the pose without it."""
         order = np.argsort(self.fi, kind="stable")
         bounds = np.searchsorted(self.fi[order], np.arange(len(self.located) + 1))
-        ep, ek = [], []
+        pairs_p, pairs_k = [], []
         for p in np.flatnonzero(ok):
             k = order[bounds[pf[p]]:bounds[pf[p] + 1]]
             k = k[self.mi[k] != pm[p]]
-            ep.append(np.full(len(k), p))
-            ek.append(k)
-        if not ep:
+            pairs_p.append(np.full(len(k), p))
+            pairs_k.append(k)
+        if not pairs_p:
             return N_wo
-        ep, ek = np.concatenate(ep), np.concatenate(ek)
+        ep, ek = np.concatenate(pairs_p), np.concatenate(pairs_k)
         Xk, obs, w = X[ek], self.obs[ek], self.w[ek]
         for _ in range(iterations):
             N, g = _normal_equations(self.K4, R[ep], C[ep], Xk, obs, w, ep, len(N_wo))

@@ -87,12 +87,12 @@ def evidence_from_result(result: LocateResult, camera: Camera, index: int = 0, f
     full_search : bool
         False for a frame whose markers were searched only around their predicted places (tracking).
     """
-    res = result.resection
-    ok = bool(result.ok and res is not None and result.ranging is None)
-    cov = result.pose_covariance() if ok else None
-    return _evidence(index, result.image, ok, full_search, result.detections, camera,
-                     res.R_world_to_cam if ok else None, res.camera_center if ok else None, cov,
-                     result.observation_labels if ok else [], res.weights if ok else None)
+    res = result.resection if result.ok and result.ranging is None else None
+    if res is None:
+        return _evidence(index, result.image, False, full_search, result.detections, camera, None, None, None, [],
+                         None)
+    return _evidence(index, result.image, True, full_search, result.detections, camera, res.R_world_to_cam,
+                     res.camera_center, result.pose_covariance(), result.observation_labels, res.weights)
 
 
 def evidence_from_record(record: dict, camera: Camera, where: str = "record") -> FrameEvidence:

@@ -62,9 +62,9 @@ def write_updated_map(health: MapHealth, site: SiteMap, path: str | os.PathLike)
         if updated.get(*key) is None:
             lines.append(f"# {key[0]} {key[1]} {why}")
     for row, mk in zip(updated.to_dict()["markers"], updated):
-        why = changes.get(mk.key)
-        if why:
-            lines.append(f"  # {why}")
+        change = changes.get(mk.key)
+        if change:
+            lines.append(f"  # {change}")
         body = yaml.safe_dump([row], sort_keys=False, default_flow_style=None, width=200)
         lines.extend("  " + ln for ln in body.splitlines())
     atomic_write_text(path, "\n".join(lines) + "\n")
@@ -94,7 +94,7 @@ def plot_health(health: MapHealth, site: SiteMap, path: str | os.PathLike):
         ax.plot(where[:, 0], where[:, 1], marker, color=colour, ms=9 if status != "new" else 12, ls="none",
                 label=f"{status} ({len(hs)})")
         for h, xy in zip(hs, where):
-            if status in ("moved", "suspect") and h.center_now is not None:
+            if status in ("moved", "suspect") and h.center_now is not None and h.center_map is not None:
                 d = h.center_now - h.center_map
                 # arrows drawn 10x longer than the move, so that centimetres show on a room's plan
                 ax.annotate("", xy=(xy[0] + 10 * d[0], xy[1] + 10 * d[1]), xytext=(xy[0], xy[1]),

@@ -142,11 +142,12 @@ def _detector_class():
 
     class _Detector(pupil_apriltags.Detector):
         def __del__(self) -> None:
-            if sys.is_finalizing() or getattr(self, "tag_detector_ptr", None) is None:
+            ptr = getattr(self, "tag_detector_ptr", None)  # set by pupil_apriltags.Detector.__init__
+            if sys.is_finalizing() or ptr is None:
                 return
             libc = self.libc
             libc.apriltag_detector_destroy.restype = None
-            libc.apriltag_detector_destroy(self.tag_detector_ptr)
+            libc.apriltag_detector_destroy(ptr)
             self.tag_detector_ptr = None
             for family, tf in self.tag_families.items():
                 destroy = getattr(libc, f"{family}_destroy", None)

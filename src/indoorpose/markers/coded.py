@@ -291,7 +291,7 @@ def write_sheet_pdf(code_ids: list[int], diameter_m: float, path: str | os.PathL
     with OutputFile(path, binary=True) as fh, PdfPages(fh) as pdf:
         for page in pages:
             fig = plt.figure(figsize=(W / 25.4, H / 25.4))
-            ax = fig.add_axes([0, 0, 1, 1])
+            ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
             ax.set_xlim(0, W)
             ax.set_ylim(0, H)
             ax.set_aspect("equal")

@@ -20,8 +20,9 @@ __all__ = ["conic_from_ellipse", "centre_from_concentric_conics", "ellipse_from_
 
 def conic_from_ellipse(center: ArrayLike, axes: ArrayLike, angle_deg: float) -> NDArray[np.float64]:
     """3x3 conic matrix of an ellipse given as ``cv2.fitEllipse`` returns it (full axis lengths)."""
-    cx, cy = center
-    a, b = axes[0] / 2.0, axes[1] / 2.0
+    cx, cy = np.asarray(center, dtype=float)
+    half = np.asarray(axes, dtype=float) / 2.0
+    a, b = half[0], half[1]
     t = math.radians(angle_deg)
     c, s = math.cos(t), math.sin(t)
     Rm = np.array([[c, -s], [s, c]])

@@ -188,14 +188,15 @@ class CodedTargetDetector:
     def __init__(self, codes: ArrayLike | None = None, config: CodedDetectorConfig | None = None) -> None:
         self.config = config or CodedDetectorConfig()
         self.dictionary = CodeDictionary(codes)
-        self._circle = cv2.ellipse2Poly((500, 500), (400, 400), 0, 0, 360, 2).reshape(-1, 1, 2)
+        self._circle = np.asarray(cv2.ellipse2Poly((500, 500), (400, 400), 0, 0, 360, 2)).reshape(-1, 1, 2)
 
     # ------------------------------------------------------------------ sampling
     @staticmethod
     def _sample(img: NDArray[np.float32], u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float32]:
         mx = np.ascontiguousarray(u, dtype=np.float32)
         my = np.ascontiguousarray(v, dtype=np.float32)
-        return cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
+        return np.asarray(cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0),
+                          dtype=np.float32)
 
     def _edges(self, img, H):
         """Sub-pixel inner (``WHITE1_R``) and outer (``BLACK_R``) edges of the black ring along rays."""
@@ -385,7 +386,9 @@ class CodedTargetDetector:
                 continue
             found.append(det)
             # the ellipse is the black ring's outer edge (BLACK_R): the target and its quiet zone reach further
-            taken.append((float(det.center[0]), float(det.center[1]), _TARGET_REACH_R / BLACK_R * det.ellipse[2] / 2))
+            if det.ellipse is not None:  # (always set by this detector)
+                reach = _TARGET_REACH_R / BLACK_R * det.ellipse[2] / 2
+                taken.append((float(det.center[0]), float(det.center[1]), reach))
         return found, taken
 
     def _fragmented_hole(self, img, contours, hier, lengths, rejected: list[RejectedTarget]) -> Detection | None:
@@ -470,6 +473,8 @@ class CodedTargetDetector:
                 return None
             if not np.all(np.isfinite(H)):
                 return None
+        if e_out is None or centre is None:  # (the loop above runs at least once)
+            return None
         beta = self._baseline(img, H)
         if beta is None:
             return None

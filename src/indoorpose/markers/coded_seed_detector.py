@@ -76,7 +76,7 @@ def _template_contour() -> NDArray[np.int32]:
     img = np.zeros((240, 240), np.uint8)
     cv2.circle(img, (120, 120), 100, 255, -1)
     contours, _ = cv2.findContours(img, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    return contours[0]
+    return np.asarray(contours[0], dtype=np.int32)
 
 
 class SeedCodedDetector:
@@ -147,7 +147,8 @@ class SeedCodedDetector:
         """Detect and decode the coded targets of ``image`` (grey or BGR) by the seed's steps."""
         gray = to_gray(image)
         # step 1: Otsu; black (below the threshold) becomes the 255 foreground
-        _, binary = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
+        _, otsu = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
+        binary = np.asarray(otsu, dtype=np.uint8)
         cands = self._candidates(binary)
         if len(cands) < self.config.min_targets:
             return []  # step 5
@@ -162,7 +163,7 @@ class SeedCodedDetector:
             baseline = float((turns[0] + 1) % 360)
             # step 8: sector centres on the coding ring's middle circle
             mid = 0.5 * (TEMPLATE_R + CODE_R) * R_t
-            bits = self._ring(binary, centre, mid, baseline + 15.0 * np.arange(N_SECTORS) + 7.5)
+            bits = self._ring(binary, centre, mid, baseline + 15.0 * np.arange(N_SECTORS, dtype=np.float64) + 7.5)
             code = id_from_bits(bits)
             if code not in self.codes:
                 continue

@@ -15,7 +15,7 @@ measured before choosing are in ``benchmarks/detection_real.py`` and ``benchmark
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Iterable, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Literal, Sequence
 
 import cv2
 import numpy as np
@@ -25,6 +25,10 @@ from indoorpose.markers.apriltag3 import Apriltag3Detector, apriltag3_to_opencv_
 from indoorpose.markers.corners import refine_corners_edges, refine_corners_subpix
 from indoorpose.markers.detection import Detection, quad_center, to_gray
 from indoorpose.markers.families import apriltag3_family, bits_per_side, is_coded, opencv_dictionary_id
+
+if TYPE_CHECKING:
+    from indoorpose.markers.coded_detector import CodedTargetDetector
+    from indoorpose.markers.coded_seed_detector import SeedCodedDetector
 
 __all__ = [
     "Detection",
@@ -138,9 +142,9 @@ class MarkerDetector:
             raise ValueError("MarkerDetector: no marker family given")
         self.families = families
         cfg = self.config
-        self._opencv: list[tuple[str, object]] = []
+        self._opencv: list[tuple[str, Any]] = []  # (family, cv2.aruco.ArucoDetector)
         self._at3: list[tuple[str, Apriltag3Detector]] = []
-        self._coded = None
+        self._coded: SeedCodedDetector | CodedTargetDetector | None = None
         self._cells = {f: bits_per_side(f) for f in families if not is_coded(f)}
         for fam in families:
             if is_coded(fam):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Generator, Sequence
 
 import cv2
 import numpy as np
@@ -122,7 +122,7 @@ def draw_scale_bar(ax, x: float, y: float, note: str = "") -> None:
             va="bottom", fontsize=6)
 
 
-def sheet_figures(family: str, ids: Sequence[int], size_m: float, paper: str = "a4") -> Iterator:
+def sheet_figures(family: str, ids: Sequence[int], size_m: float, paper: str = "a4") -> Generator:
     """Matplotlib figures, one per page, 1 data unit = 1 mm on paper.
 
     Each marker is drawn as vector rectangles (exact edges at any printer resolution), in a white
@@ -149,7 +149,7 @@ def sheet_figures(family: str, ids: Sequence[int], size_m: float, paper: str = "
     x_off = (W - cols * cell_w) / 2
     for p in range(0, len(ids), per_page):
         fig = plt.figure(figsize=(W / 25.4, H / 25.4))
-        ax = fig.add_axes([0, 0, 1, 1])
+        ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
         ax.set_xlim(0, W)
         ax.set_ylim(0, H)
         ax.axis("off")

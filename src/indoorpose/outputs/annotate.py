@@ -57,7 +57,7 @@ def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None =
     ndarray, shape (H, W, 3), uint8 (BGR)
     """
     img = np.asarray(image)
-    out = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img[..., :3].copy()
+    out = np.asarray(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img[..., :3].copy(), dtype=np.uint8)
     h = out.shape[0]
     thick = max(1, int(round(h / 360)))
     font = 0.4 * thick + 0.1

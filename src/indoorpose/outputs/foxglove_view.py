@@ -328,16 +328,17 @@ class FoxgloveView:
         return fm.ImageAnnotations(points=points, texts=texts)
 
     def _abort_mcap(self) -> Path | None:
-        if self._mcap is None:
+        target = self.mcap_path  # set whenever an MCAP is open
+        if self._mcap is None or target is None:
             return None
         self._mcap.close()
         self._mcap = None
         if self.n_logged == 0:
             self._tmp.unlink(missing_ok=True)
             return None
-        partial = self.mcap_path.with_name(f"{self.mcap_path.stem}.partial{self.mcap_path.suffix}")
+        partial = target.with_name(f"{target.stem}.partial{target.suffix}")
         if os.path.isdir(partial):  # never over a folder
-            partial = self.mcap_path.with_name(f"{self.mcap_path.stem}.partial-{os.getpid()}{self.mcap_path.suffix}")
+            partial = target.with_name(f"{target.stem}.partial-{os.getpid()}{target.suffix}")
         os.replace(self._tmp, partial)
         return partial
 
@@ -346,13 +347,14 @@ class FoxgloveView:
         if self.server is not None:
             self.server.stop()
             self.server = None
-        if self._mcap is not None:
+        target = self.mcap_path  # set whenever an MCAP is open
+        if self._mcap is not None and target is not None:
             from indoorpose._io.output import land
 
             self._mcap.close()
             self._mcap = None
             tmp = self._tmp
-            land(lambda: os.replace(tmp, self.mcap_path), lambda: tmp.unlink(missing_ok=True))
+            land(lambda: os.replace(tmp, target), lambda: tmp.unlink(missing_ok=True))
 
     def abort(self) -> Path | None:
         """Stop serving; keep what was recorded as ``STEM.partial.mcap`` (None if nothing was)."""

@@ -12,8 +12,9 @@ of one chunk) the images are read ahead on a second thread, as before.
 
 from __future__ import annotations
 
-from typing import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Protocol, Sequence, TypeVar, cast
 
+import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose._io.images import MAX_PIXELS, read_image
@@ -24,6 +25,12 @@ from indoorpose.localization.localize import Localizer, LocateConfig, LocateResu
 from indoorpose.localization.rig import CameraRig, RigLocalizer, RigLocateConfig, RigLocateResult
 from indoorpose.markers.detector import DetectorConfig, MarkerDetector
 from indoorpose.sitemap import SiteMap
+
+if TYPE_CHECKING:
+    from indoorpose.retrieval.girc import ObjectMasks
+
+T = TypeVar("T")
+T_co = TypeVar("T_co", covariant=True)
 
 __all__ = ["locate_chunk", "locate_rig_chunk", "locate_rig_frames", "detect_chunk", "image_chunk", "locate_images",
            "detect_images", "map_images",
@@ -46,18 +53,18 @@ def locate_chunk(site: SiteMap, camera: Camera, config: LocateConfig | None, pat
 
 
 def detect_chunk(families: Sequence[str], config: DetectorConfig | None, paths: Sequence[str],
-                 max_pixels: int = MAX_PIXELS) -> list[dict]:
+                 max_pixels: int = MAX_PIXELS) -> list[dict[str, Any]]:
     """``detect``'s record of each image of ``paths``: ``image``, ``status``, ``reason``, ``detections`` (each
     detection's JSON with the ``backend`` that found it)."""
     det = MarkerDetector(list(families), config or DetectorConfig())
-    out = []
+    out: list[dict[str, Any]] = []
     for p in paths:
         img, err = read_image(p, max_pixels=max_pixels)
         if img is None:
             out.append({"image": str(p), "status": "failed", "reason": err, "detections": []})
         else:
-            out.append({"image": str(p), "status": "ok", "reason": "",
-                        "detections": [{**d.to_dict(), "backend": d.backend} for d in det.detect(img)]})
+            found: list[dict] = [{**d.to_dict(), "backend": d.backend} for d in det.detect(img)]
+            out.append({"image": str(p), "status": "ok", "reason": "", "detections": found})
     return out
 
 
@@ -158,12 +165,16 @@ def marker_detector(families: Sequence[str], config: DetectorConfig | None,
     return det.detect
 
 
-def pattern_detector(pattern) -> Callable[[NDArray], object]:
+class _Detects(Protocol[T_co]):
+    def detect(self, gray: NDArray[np.uint8]) -> T_co: ...
+
+
+def pattern_detector(pattern: _Detects[T_co]) -> Callable[[NDArray], T_co]:
     """The per-image work of ``calibrate``: ``pattern.detect`` (None where the pattern is not found)."""
     return pattern.detect
 
 
-def image_describer(config) -> Callable[[NDArray], object]:
+def image_describer(config) -> Callable[[NDArray], ObjectMasks]:
     """The per-image work of ``retrieval index``: the image's rough-set object
     (:func:`~indoorpose.retrieval.girc.describe`)."""
     from indoorpose.retrieval.girc import describe
@@ -171,23 +182,23 @@ def image_describer(config) -> Callable[[NDArray], object]:
     return lambda img: describe(img, config)
 
 
-def image_chunk(make_work: Callable[..., Callable[[NDArray], object]], work_args: tuple, paths: Sequence[str],
-                max_pixels: int = MAX_PIXELS) -> list[tuple[str, tuple[int, int] | None, object, str]]:
+def image_chunk(make_work: Callable[..., Callable[[NDArray], T]], work_args: tuple, paths: Sequence[str],
+                max_pixels: int = MAX_PIXELS) -> list[tuple[str, tuple[int, int] | None, T | None, str]]:
     """``(path, (width, height) or None, work(image), reason)`` of each image (a task): ``work =
     make_work(*work_args)`` is built once per chunk where the chunk runs (detectors hold OpenCV objects that do not
     travel between processes)."""
     work = make_work(*work_args)
-    out = []
+    out: list[tuple[str, tuple[int, int] | None, T | None, str]] = []
     for p in paths:
         img, err = read_image(p, max_pixels=max_pixels)
         out.append((str(p), None, None, err) if img is None else (str(p), (img.shape[1], img.shape[0]), work(img), ""))
     return out
 
 
-def map_images(make_work: Callable[..., Callable[[NDArray], object]], work_args: tuple, paths: Sequence[str],
+def map_images(make_work: Callable[..., Callable[[NDArray], T]], work_args: tuple, paths: Sequence[str],
                executor: Executor | None = None, size: tuple[int, int] | None = None, max_pixels: int = MAX_PIXELS,
                skipped: list[tuple[str, str]] | None = None,
-               chunk: int = CHUNK) -> Iterator[tuple[str, tuple[int, int], object]]:
+               chunk: int = CHUNK) -> Iterator[tuple[str, tuple[int, int], T]]:
     """``(path, (width, height), work(image))`` of the readable images of one size, in input order, in chunks where
     ``executor``
     runs them (None: this process).
@@ -219,4 +230,4 @@ def map_images(make_work: Callable[..., Callable[[NDArray], object]], work_args:
         elif this != size:
             skipped.append((path, f"image is {this[0]}x{this[1]}, {whose} {size[0]}x{size[1]}"))
             continue
-        yield path, this, value
+        yield path, this, cast(T, value)  # a readable image's value: work(image)

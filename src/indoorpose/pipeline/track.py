@@ -27,7 +27,7 @@ from indoorpose.trajectories.csv_poses import TRACK_CSV_HEADER
 from indoorpose.trajectories.tum import TUM_HEADER, tum_line
 
 __all__ = ["TrackConfig", "TrackedFrame", "track_frames", "TrajectoryWriter", "TRACK_FORMATS", "format_for",
-           "PoseSink", "JsonLinesOut", "TrackingRun"]
+           "PoseSink", "PrimarySink", "JsonLinesOut", "TrackingRun"]
 
 TRACK_FORMATS = ("tum", "csv", "jsonl", "bag")
 
@@ -219,7 +219,7 @@ class TrajectoryWriter:
             if pos is not None and quat is not None:
                 self._f.write(tum_line(tf.stamp_s, pos, quat) + "\n")
                 self.n_written += 1
-        elif self.format == "csv":
+        elif self._csv is not None:  # csv
             def cells(values, n, digits):
                 if values is None:
                     return [""] * n
@@ -270,6 +270,15 @@ class PoseSink(Protocol):
     def abort(self) -> Path | None: ...
 
 
+class PrimarySink(PoseSink, Protocol):
+    """A :class:`PoseSink` that can be the run's primary output: it counts the poses written and can be
+    discarded (the target left as it was) when there are none."""
+
+    n_written: int
+
+    def discard(self) -> None: ...
+
+
 class JsonLinesOut:
     """A sink printing each frame's JSON-lines record (``track`` without ``--out``)."""
 
@@ -301,7 +310,7 @@ class TrackingRun:
     config : TrackConfig, optional
     sinks : sequence of PoseSink
         Each gets every frame, in order.
-    primary : PoseSink, optional
+    primary : PrimarySink, optional
         The output that must hold at least one pose to be kept (closed only then; else discarded).
     with_images : bool
         Keep each frame's image in :attr:`TrackedFrame.image` for the sinks.
@@ -322,7 +331,7 @@ class TrackingRun:
     """
 
     def __init__(self, source: FrameSource, localizer: Localizer, config: TrackConfig | None = None,
-                 sinks: Sequence[PoseSink] = (), primary: PoseSink | None = None, with_images: bool = False,
+                 sinks: Sequence[PoseSink] = (), primary: PrimarySink | None = None, with_images: bool = False,
                  on_frame: Callable[[TrackedFrame], None] | None = None,
                  on_skip: Callable[[Frame], None] | None = None) -> None:
         self.source, self.localizer, self.config = source, localizer, config

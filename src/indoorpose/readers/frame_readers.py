@@ -38,13 +38,14 @@ class _Reader(threading.Thread):
 
     def run(self) -> None:
         try:
-            t_wall = t_stamp = t_prev = None
+            t_wall = t_stamp = 0.0
+            t_prev: float | None = None
             for frame in self.source:
                 if self.stop.is_set():
                     break
                 if self.pace and math.isfinite(frame.stamp_s):
                     gap = None if t_prev is None else frame.stamp_s - t_prev
-                    if t_wall is None or gap is None or not 0 <= gap <= MAX_PACE_GAP_S:
+                    if gap is None or not 0 <= gap <= MAX_PACE_GAP_S:
                         # first frame, or a jump in the stamps (a pause in the recording, a clock reset): the replay
                         # goes on from here instead of sleeping through the gap
                         if gap is not None:

@@ -12,7 +12,7 @@ import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Iterator, Literal, Sequence
 
 import cv2
 import numpy as np
@@ -251,7 +251,7 @@ class VideoSource(FrameSource):
                     ms = float(self.cap.get(cv2.CAP_PROP_POS_MSEC) or 0.0)
                     t = ms / 1000.0 if ms > 0 or i == 0 else i / self.fps
                 gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
-                yield Frame(i, t, gray, f"{self.target}#{i}")
+                yield Frame(i, t, np.asarray(gray, dtype=np.uint8), f"{self.target}#{i}")
                 i += 1
         finally:
             self.cap.release()
@@ -272,7 +272,7 @@ def decode_ros_image(msg, msgtype: str, max_pixels: int = MAX_PIXELS) -> tuple[N
         img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
         if img is None:
             return None, f"CompressedImage ({msg.format}) could not be decoded"
-        return img, ""
+        return np.asarray(img, dtype=np.uint8), ""
     enc = str(msg.encoding).lower()
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     data = np.frombuffer(bytes(msg.data), np.uint8)
@@ -288,18 +288,18 @@ def decode_ros_image(msg, msgtype: str, max_pixels: int = MAX_PIXELS) -> tuple[N
         return None, f"image data ({data.size} bytes) does not match {w}x{h}, step {step}, {enc}"
     rows = data[:h * step].reshape(h, step)[:, :w * bpp]
     if bpp == 2:
-        order = ">" if int(getattr(msg, "is_bigendian", 0)) else "<"
+        order: Literal[">", "<"] = ">" if int(getattr(msg, "is_bigendian", 0)) else "<"
         v = rows.copy().view(np.dtype(np.uint16).newbyteorder(order)).reshape(h, w)
         return to_8bit(v), ""
     img = rows.reshape(h, w, bpp) if bpp > 1 else rows.reshape(h, w)
     if enc.startswith("bayer_"):
         code = {"bayer_rggb8": cv2.COLOR_BayerRG2GRAY, "bayer_bggr8": cv2.COLOR_BayerBG2GRAY,
                 "bayer_gbrg8": cv2.COLOR_BayerGB2GRAY, "bayer_grbg8": cv2.COLOR_BayerGR2GRAY}[enc]
-        return cv2.cvtColor(np.ascontiguousarray(img), code), ""
+        return np.asarray(cv2.cvtColor(np.ascontiguousarray(img), code), dtype=np.uint8), ""
     conv = {"rgb8": cv2.COLOR_RGB2GRAY, "bgr8": cv2.COLOR_BGR2GRAY, "8uc3": cv2.COLOR_BGR2GRAY,
             "rgba8": cv2.COLOR_RGBA2GRAY, "bgra8": cv2.COLOR_BGRA2GRAY}
     if enc in conv:
-        return cv2.cvtColor(np.ascontiguousarray(img), conv[enc]), ""
+        return np.asarray(cv2.cvtColor(np.ascontiguousarray(img), conv[enc]), dtype=np.uint8), ""
     return np.ascontiguousarray(img), ""
 
 
@@ -435,7 +435,8 @@ class BagSource(FrameSource):
             with AnyReader([self.path], default_typestore=self._typestore) as reader:
                 conns = [c for c in reader.connections if c.topic == self.topic]
                 for conn, _, raw in reader.messages(connections=conns):
-                    return str(reader.deserialize(raw, conn.msgtype).header.frame_id)
+                    msg: Any = reader.deserialize(raw, conn.msgtype)
+                    return str(msg.header.frame_id)
         except Exception:  # a damaged bag is reported by frames(); the frame name falls back to the default
             return ""
         return ""

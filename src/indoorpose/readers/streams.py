@@ -159,13 +159,13 @@ def read_visual_fixes(path) -> list:
             out.append(PositionFix(t, (_num(src, n, "x_m", r["x_m"]), _num(src, n, "y_m", r["y_m"])),
                                    ((sx * sx, 0.0), (0.0, sy * sy)), "visual"))
         return out
-    out = []
+    poses: list[PoseFix] = []
     for src, n, t, r in _timed(path, ["x", "y", "phi"], ["sigma_xy", "sigma_phi"]):
         sxy = _sigma(src, n, "sigma_xy", r["sigma_xy"]) if "sigma_xy" in r else 0.02
         sph = _sigma(src, n, "sigma_phi", r["sigma_phi"]) if "sigma_phi" in r else 0.03
-        pose = tuple(_num(src, n, k, r[k]) for k in ("x", "y", "phi"))
-        out.append(PoseFix(t, pose, ((sxy ** 2, 0, 0), (0, sxy ** 2, 0), (0, 0, sph ** 2)), "visual"))
-    return out
+        pose = (_num(src, n, "x", r["x"]), _num(src, n, "y", r["y"]), _num(src, n, "phi", r["phi"]))
+        poses.append(PoseFix(t, pose, ((sxy ** 2, 0, 0), (0, sxy ** 2, 0), (0, 0, sph ** 2)), "visual"))
+    return poses
 
 
 def read_measurements(*, odometry=None, imu=None, uwb=None, anchors: dict | None = None, uwb_position=None,

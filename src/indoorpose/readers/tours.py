@@ -16,6 +16,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,7 +41,7 @@ class TourData:
 def save_tour(path: str | os.PathLike, tour: TourData) -> None:
     """Write a tour ``.npz`` atomically."""
     path = Path(path)
-    arrays = {"odometry": tour.odometry, "features": tour.features}
+    arrays: dict[str, Any] = {"odometry": tour.odometry, "features": tour.features}
     if tour.truth is not None:
         arrays["truth"] = tour.truth
     if tour.stamps is not None:

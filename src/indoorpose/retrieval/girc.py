@@ -29,7 +29,7 @@ import json
 import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -342,7 +342,7 @@ class GircIndex:
         from indoorpose._io import OutputFile, atomic_write_text, output_group
 
         path = os.fspath(path)
-        arrays = {"lower": self.lower, "upper": self.upper, "thresholds": self.thresholds,
+        arrays: dict[str, Any] = {"lower": self.lower, "upper": self.upper, "thresholds": self.thresholds,
                   "grid": np.array(self.grid), "image_shape": np.array(self.image_shape)}
         if self.poses is not None:
             arrays["poses"] = self.poses
@@ -391,8 +391,8 @@ class GircIndex:
                                   "files are from different runs)")
         if z["grid"].size != 2 or z["image_shape"].size != 2 or len(z["thresholds"]) != len(names):
             raise FileFormatError(f"{path}: arrays grid, image_shape and thresholds do not fit {len(names)} images")
-        self.grid = tuple(int(v) for v in z["grid"])
-        self.image_shape = tuple(int(v) for v in z["image_shape"])
+        self.grid = (int(z["grid"][0]), int(z["grid"][1]))
+        self.image_shape = (int(z["image_shape"][0]), int(z["image_shape"][1]))
         self.thresholds = z["thresholds"]
         self.poses = z.get("poses")
         if self.poses is not None and self.poses.shape != (len(names), 3):

@@ -31,7 +31,7 @@ class BoardView:
 
 @lru_cache(maxsize=4)
 def _rays(camera: Camera, supersample: int) -> NDArray[np.float64]:
-    W, H = camera.image_size
+    W, H = camera.known_size()
     k = supersample
     off = (np.arange(k) + 0.5) / k - 0.5
     u = (np.arange(W)[:, None] + off[None, :]).ravel()
@@ -128,7 +128,7 @@ def board_views(pattern: Pattern, camera: Camera, rng: np.random.Generator, n: i
     margin_px : float
         Every point at least this far inside the image.
     """
-    W, H = camera.image_size
+    W, H = camera.known_size()
     P = pattern.object_points
     x0, y0, x1, y1 = pattern.extent()
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])

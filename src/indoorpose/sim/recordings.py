@@ -53,7 +53,7 @@ def write_video(path: str | os.PathLike, images: Sequence[NDArray[np.uint8]], fp
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix or ".mp4", dir=path.parent)
     os.close(fd)
     try:
-        vw = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h), isColor=True)
+        vw = cv2.VideoWriter(tmp, cv2.VideoWriter.fourcc(*"mp4v"), float(fps), (w, h), isColor=True)
         if not vw.isOpened():
             raise OSError(f"{path}: OpenCV cannot write MPEG-4 video here")
         for img in images:

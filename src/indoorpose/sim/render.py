@@ -226,7 +226,7 @@ class Renderer:
 
     def _distortion_maps(self):
         if self._dist_maps is None:
-            w, h = self.camera.image_size
+            w, h = self.camera.known_size()
             u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
             ideal = self.camera.undistort_points(np.column_stack([u.ravel(), v.ravel()]))
             self._dist_maps = (ideal[:, 0].reshape(h, w).astype(np.float32),
@@ -261,11 +261,12 @@ class Renderer:
         S = np.asarray(camera_center, float)
         ss = max(1, int(opt.supersample))
         cam_ss = Camera(cam.fx, cam.fy, cam.cx, cam.cy, (), cam.width, cam.height).scaled(ss)
-        W, H = cam_ss.width, cam_ss.height
+        W, H = cam_ss.known_size()
+        width, height = cam.known_size()
         img = self._background(W, H, rng)
         if self.room is not None:
-            self._draw_room(img, cam_ss, R, S)
-        view = RenderedView(np.zeros((cam.height, cam.width), np.uint8), R, S)
+            self._draw_room(img, self.room, cam_ss, R, S)
+        view = RenderedView(np.zeros((height, width), np.uint8), R, S)
         # draw far markers first so that near ones cover them
         order = sorted(self.site, key=lambda m: -float(np.linalg.norm(m.center - S)))
         occluders = []
@@ -315,7 +316,7 @@ class Renderer:
         for pts, key in occluders:
             self._occlude(img, pts, rng)
             view.occluded.append(key)
-        small = cv2.resize(img, (cam.width, cam.height), interpolation=cv2.INTER_AREA) if ss > 1 else img
+        small = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA) if ss > 1 else img
         if cam.has_distortion:
             mx, my = self._distortion_maps()
             small = cv2.remap(small, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -332,10 +333,10 @@ class Renderer:
         view.image = np.clip(np.rint(small), 0, 255).astype(np.uint8)
         return view
 
-    def _draw_room(self, img: NDArray[np.float32], cam_ss: Camera, R, S) -> None:
+    def _draw_room(self, img: NDArray[np.float32], room: Room, cam_ss: Camera, R, S) -> None:
         texture = img - np.float32(self.options.background)  # keep the backdrop's texture as wall texture
         img[:] = 0.0
-        for corners, grey in self.room.faces():
+        for corners, grey in room.faces():
             poly = _clip_near((corners - S) @ R.T, 0.02)
             if len(poly) < 3:
                 continue
@@ -347,8 +348,8 @@ class Renderer:
 
     def _background(self, W: int, H: int, rng: np.random.Generator) -> NDArray[np.float32]:
         low = rng.normal(0.0, 1.0, (max(H // 64, 2), max(W // 64, 2))).astype(np.float32)
-        low = cv2.resize(low, (W, H), interpolation=cv2.INTER_CUBIC)
-        return np.float32(self.options.background) + np.float32(self.options.texture) * low
+        smooth = np.asarray(cv2.resize(low, (W, H), interpolation=cv2.INTER_CUBIC), dtype=np.float32)
+        return np.float32(self.options.background) + np.float32(self.options.texture) * smooth
 
     def _occlude(self, img: NDArray[np.float32], pts: NDArray[np.float64], rng: np.random.Generator) -> None:
         # a grey bar covering 30-60 % of the marker's extent along one side
@@ -395,6 +396,7 @@ def best_heading(site: SiteMap, cam: Camera, S: NDArray[np.float64], prev: float
         Heading in radians, in [0, 2 pi).
     """
     best, best_score = 0.0, -np.inf
+    width, height = cam.known_size()
     for yaw in np.deg2rad(np.arange(0, 360, 10)):
         R = look_at(S, S + [np.cos(yaw), np.sin(yaw), 0.0])
         count = 0
@@ -402,8 +404,8 @@ def best_heading(site: SiteMap, cam: Camera, S: NDArray[np.float64], prev: float
             if m.normal @ (S - m.center) <= 0:
                 continue
             uv = cam.project(m.corners, R, S)
-            if np.all(np.isfinite(uv)) and np.all(uv >= 5) and np.all(uv[:, 0] < cam.width - 5) \
-                    and np.all(uv[:, 1] < cam.height - 5) and np.ptp(uv[:, 0]) > 14:
+            if np.all(np.isfinite(uv)) and np.all(uv >= 5) and np.all(uv[:, 0] < width - 5) \
+                    and np.all(uv[:, 1] < height - 5) and np.ptp(uv[:, 0]) > 14:
                 count += 1
         score = count - (0.0 if prev is None else 0.02 * abs(np.angle(np.exp(1j * (yaw - prev)))))
         if score > best_score:

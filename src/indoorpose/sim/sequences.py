@@ -159,7 +159,7 @@ def render_sequence(
                 ren._textures, ren._dist_maps = first._textures, first._dist_maps
         view = ren.render(R, C, rng)
         frames.append(SequenceFrame(k, float(t), view.image, view.R_world_to_cam, view.camera_center,
-                                    view.fully_visible(camera.width, camera.height), dict(view.corners), noise))
+                                    view.fully_visible(*camera.known_size()), dict(view.corners), noise))
         if progress is not None:
             progress()
     return frames

@@ -519,15 +519,15 @@ def make_tour(
     odo = np.empty_like(truth)
     odo[0] = truth[0]
     since = 0.0
-    for t in range(1, len(truth)):
-        h = odo[t - 1, 2] + 0.5 * dphi_o[t - 1]
-        odo[t] = odo[t - 1] + [ds_o[t - 1] * np.cos(h), ds_o[t - 1] * np.sin(h), dphi_o[t - 1]]
-        since += ds[t - 1]
+    for k in range(1, len(truth)):
+        h = odo[k - 1, 2] + 0.5 * dphi_o[k - 1]
+        odo[k] = odo[k - 1] + [ds_o[k - 1] * np.cos(h), ds_o[k - 1] * np.sin(h), dphi_o[k - 1]]
+        since += ds[k - 1]
         if recalibrate_every_m is not None and since >= recalibrate_every_m:
-            odo[t] = truth[t]
+            odo[k] = truth[k]
             since = 0.0
     length = float(np.sum(ds))
-    return Tour(truth, odo, np.arange(len(truth)) * 0.5, length)
+    return Tour(truth, odo, np.arange(len(truth), dtype=np.float64) * 0.5, length)
 
 
 

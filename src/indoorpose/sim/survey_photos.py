@@ -102,7 +102,7 @@ def _link_photos(extent, site: SiteMap | None, camera: Camera, per_corner: int, 
                  height_m: float):
     """Corner photos aimed to take in the ``k`` markers nearest the corner on both walls (1.2 m without a site)."""
     W, H = extent
-    hfov = 2 * np.arctan(camera.width / 2 / camera.fx)
+    hfov = 2 * np.arctan(camera.known_size()[0] / 2 / camera.fx)
     out = []
     for cx, cy in ((0.0, 0.0), (W, 0.0), (W, H), (0.0, H)):
         c = np.array([cx, cy])
@@ -135,7 +135,8 @@ def project_detections(site: SiteMap, camera: Camera, poses, rng: np.random.Gene
     least ``min_side_px`` wide. Fast stand-in for rendering and detecting."""
     from indoorpose.markers.detector import Detection
 
-    lim = np.array([(camera.width - camera.cx) / camera.fx, (camera.height - camera.cy) / camera.fy])
+    width, height = camera.known_size()
+    lim = np.array([(width - camera.cx) / camera.fx, (height - camera.cy) / camera.fy])
     out = []
     for R, S in poses:
         ds = []
@@ -146,8 +147,8 @@ def project_detections(site: SiteMap, camera: Camera, poses, rng: np.random.Gene
             if np.any(Xc[:, 2] <= 0.1) or np.any(np.abs(Xc[:, :2] / Xc[:, 2:]) > lim):
                 continue
             uv = camera.project(m.corners, R, S)
-            if not np.all(np.isfinite(uv)) or np.any(uv < 5) or np.any(uv[:, 0] > camera.width - 5) \
-                    or np.any(uv[:, 1] > camera.height - 5) or np.ptp(uv[:, 0]) < min_side_px:
+            if not np.all(np.isfinite(uv)) or np.any(uv < 5) or np.any(uv[:, 0] > width - 5) \
+                    or np.any(uv[:, 1] > height - 5) or np.ptp(uv[:, 0]) < min_side_px:
                 continue
             uv = uv + rng.normal(0.0, noise_px, uv.shape)
             ds.append(Detection(m.family, m.id, uv, uv.mean(axis=0), "projected"))

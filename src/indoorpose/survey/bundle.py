@@ -287,7 +287,7 @@ class _Problem:
         if sqrt_w is not None:
             r = r * sqrt_w[:, :, None]
         r = r.ravel()
-        if len(self.ctrl_idx):
+        if len(self.ctrl_idx) and self.ctrl_rot is not None:
             dc = (mks[self.ctrl_idx, 3:] - self.ctrl_c) / cfg.control_sigma_m
             drot = (self.ctrl_rot.inv() * Rotation.from_rotvec(mks[self.ctrl_idx, :3])).as_rotvec()
             dr = drot * self.ctrl_half[:, None] / cfg.control_sigma_m

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -170,7 +170,7 @@ class SurveyResult:
                 for m in self.markers]
         return ["marker", "x_m", "y_m", "z_m", "std_xyz_mm", "images", "rms_px", "note"], rows
 
-    def report_dict(self, skipped: list[tuple[str, str]] = (), camera: bool = False) -> dict:
+    def report_dict(self, skipped: Sequence[tuple[str, str]] = (), camera: bool = False) -> dict:
         """The JSON report (``survey --report``): sigma0, every image's use, the photos ``skipped`` (name, why),
         what was left out, the notes and every marker; the refined camera with ``camera``."""
         rep = {"sigma0": self.bundle.sigma0, "images": [vars(r) for r in self.images],
@@ -184,7 +184,7 @@ class SurveyResult:
         return rep
 
 
-def _rms_by(keys: list, residuals_px: NDArray[np.float64], point_keys: list = (),
+def _rms_by(keys: list, residuals_px: NDArray[np.float64], point_keys: Sequence = (),
             point_residuals_px: NDArray[np.float64] | None = None) -> dict:
     """Per key (image or marker): the number of observations and the RMS residual length, px.
 

@@ -10,6 +10,8 @@ that uses every link already placed.
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -94,9 +96,10 @@ def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[Mark
         return sum(_reproj_sq(camera, *pose, *markers[p.marker], local[p.marker], p.corners) for p in placed)
 
     best, best_e = start, fit(start)
-    tries = [dict(rvec=cv2.Rodrigues(start[0])[0], tvec=start[1].reshape(3, 1).copy(), useExtrinsicGuess=True,
-                  flags=cv2.SOLVEPNP_ITERATIVE),
-             dict(flags=cv2.SOLVEPNP_SQPNP)]
+    tries: list[dict[str, Any]] = [
+        dict(rvec=cv2.Rodrigues(start[0])[0], tvec=start[1].reshape(3, 1).copy(), useExtrinsicGuess=True,
+             flags=cv2.SOLVEPNP_ITERATIVE),
+        dict(flags=cv2.SOLVEPNP_SQPNP)]
     for kw in tries:
         try:
             ok, rv, tv, inl = cv2.solvePnPRansac(W, U, K, dist, reprojectionError=ransac_px, iterationsCount=200,
@@ -108,7 +111,7 @@ def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[Mark
         ok, rv, tv = cv2.solvePnP(W[inl.ravel()], U[inl.ravel()], K, dist, rv, tv, useExtrinsicGuess=True,
                                   flags=cv2.SOLVEPNP_ITERATIVE)
         if ok and np.all(np.isfinite(rv)) and np.all(np.isfinite(tv)):
-            pose = (cv2.Rodrigues(rv)[0], tv.ravel())
+            pose = (np.asarray(cv2.Rodrigues(rv)[0], dtype=float), np.asarray(tv, dtype=float).ravel())
             e = fit(pose)
             if e < best_e:
                 best, best_e = pose, e
@@ -265,6 +268,8 @@ class _Chaining:
             e = sum(_reproj_sq(camera, *cameras[q.image], Rm, cm, local[key], q.corners) for q in seen)
             if e < best_e:
                 best, best_e = (Rm, cm), e
+        if best is None:  # no pose to start from: the marker stays unplaced
+            return
         self.markers[key] = _refine_marker(camera, cameras, seen, local[key], best) if len(seen) > 1 else best
 
     def shared(self, img: int) -> bool:

@@ -202,20 +202,22 @@ def read_bag_poses(path: str | os.PathLike, topic: str | None, name: str | None 
     if msgtype not in POSE_MSGTYPES:
         raise FileFormatError(f"{path}: topic {topic} is {msgtype}, which cannot be a pose; pose messages are "
                               f"{', '.join(POSE_MSGTYPES)} and {TF_MSGTYPE} (as /tf:PARENT.CHILD)")
-    t, p, q = [], [], []
+    ts: list[float] = []
+    ps: list = []
+    qs: list = []
     try:
         with _open(path) as reader:
             conns = [c for c in reader.connections if c.topic == topic]
             for conn, _, raw in reader.messages(connections=conns):
                 s, xyz, quat = _pose_of(reader.deserialize(raw, conn.msgtype), msgtype)
-                t.append(s)
-                p.append(xyz)
-                q.append(quat)
+                ts.append(s)
+                ps.append(xyz)
+                qs.append(quat)
     except Exception as exc:  # a truncated or damaged bag: name it and where it broke
-        raise FileFormatError(f"{path}: {topic} cannot be read past message {len(t)} ({type(exc).__name__}: "
+        raise FileFormatError(f"{path}: {topic} cannot be read past message {len(ts)} ({type(exc).__name__}: "
                               f"{exc})") from exc
     src = f"{path} {topic}"
-    t_a, p_a, q_a = np.array(t, float), np.array(p, float).reshape(-1, 3), np.array(q, float).reshape(-1, 4)
+    t_a, p_a, q_a = np.array(ts, float), np.array(ps, float).reshape(-1, 3), np.array(qs, float).reshape(-1, 4)
     _check_messages(src, p_a, q_a)
     return PoseTrack(label, t_a, p_a, q_a, src, stamp_notes(src, t_a))
 
@@ -278,15 +280,15 @@ def _tf_chain(path: Path, topic: str, static: str | None, parent: str, child: st
             chain.append(nxt)
         return chain
 
-    a, b = to_root(parent), to_root(child)
-    common = next((f for f in a if f in b), None)
+    up_parent, up_child = to_root(parent), to_root(child)
+    common = next((f for f in up_parent if f in up_child), None)
     if common is None:
         trees = sorted({to_root(f)[-1] for f in frames})
         raise FileFormatError(f"{path}: TF frames {parent} and {child} are not connected (trees rooted at "
                               f"{', '.join(trees)}); the bag's TF frames are {', '.join(frames)}")
     # T_parent_child = inv(T_common_parent) T_common_child; T_common_x is the product of the links down to x
-    down_parent = [(up[f], f) for f in a[:a.index(common)]][::-1]
-    down_child = [(up[f], f) for f in b[:b.index(common)]][::-1]
+    down_parent = [(up[f], f) for f in up_parent[:up_parent.index(common)]][::-1]
+    down_child = [(up[f], f) for f in up_child[:up_child.index(common)]][::-1]
     links = down_parent + down_child
     moving = [k for k in links if not all(m[3] for m in edges[k])]
     if not moving:

@@ -330,7 +330,9 @@ class OmniviewMCL:
         cfg = self.config
         adaptive = self.scale.adaptive
         track = self.gain_tracker.active and not degenerate
-        exp_est = self.graph.expected(pose[None], exact=cfg.exact_rotation) if (adaptive or check or track) else None
+        if not (adaptive or check or track):
+            return math.nan
+        exp_est = self.graph.expected(pose[None], exact=cfg.exact_rotation)
         e_est = (float(observation_errors(exp_est, obs, cfg.method, cfg.soc_c)[0]) if (adaptive or check)
                  else math.nan)
         if adaptive:
