@@ -105,21 +105,16 @@ def test_ruff_finds_nothing():
 
 
 @pytest.mark.slow
-def test_the_whole_package_type_checks():
-    """``mypy src/indoorpose`` (every body, with check_untyped_defs and warn_unused_ignores) finds nothing."""
+def test_the_package_and_its_public_api_type_check_and_a_wrong_use_does_not(tmp_path):
+    """``mypy src/indoorpose`` (every body: check_untyped_defs, warn_unused_ignores) and mypy on
+    tests/typing/public_api.py (the uses a user writes) find nothing; the same uses with a wrong keyword and a wrong
+    type fail. One cold run, whose cache the second reads."""
     pytest.importorskip("mypy")
-    run = subprocess.run([sys.executable, "-m", "mypy", "src/indoorpose"], cwd=ROOT, capture_output=True, text=True)
-    assert run.returncode == 0 and "Success: no issues found" in run.stdout, run.stdout[-3000:]
-
-
-@pytest.mark.slow
-def test_the_public_api_type_checks_and_a_wrong_use_does_not(tmp_path):
-    """mypy on tests/typing/public_api.py passes; the same uses with a wrong keyword and a wrong type fail."""
-    pytest.importorskip("mypy")
-    run = lambda path: subprocess.run([sys.executable, "-m", "mypy", "--no-incremental", str(path)],  # noqa: E731
-                                      cwd=ROOT, capture_output=True, text=True)
-    good = run(ROOT / "tests" / "typing" / "public_api.py")
-    assert good.returncode == 0, good.stdout[-3000:]
+    run = lambda *paths: subprocess.run(  # noqa: E731
+        [sys.executable, "-m", "mypy", "--cache-dir", str(tmp_path / "cache"), *map(str, paths)], cwd=ROOT,
+        capture_output=True, text=True)
+    good = run("src/indoorpose", ROOT / "tests" / "typing" / "public_api.py")
+    assert good.returncode == 0 and "Success: no issues found" in good.stdout, good.stdout[-3000:]
     text = (ROOT / "tests" / "typing" / "public_api.py").read_text()
     wrong = text.replace('config=ResectionConfig(weighting="tukey"))', 'configx=ResectionConfig(weighting="tukey"))')
     wrong = wrong.replace("fix: RangingFix = srls", "fix: Resection = srls")

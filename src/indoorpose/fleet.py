@@ -30,13 +30,14 @@ from indoorpose._io.shipped import ShippedTree, ship_tree
 from indoorpose.camera import Camera
 from indoorpose.execution import Executor, TaskFailure
 from indoorpose.localization.localize import Localizer, LocateConfig
-from indoorpose.pipeline.track import TrackConfig, TrackedFrame, TrajectoryWriter, track_frames
+from indoorpose.pipeline.track import JsonLinesOut, TrackConfig, TrackedFrame, track_frames
 from indoorpose.readers.frame_readers import ReadAhead
 from indoorpose.readers.sources import BagSource, open_source
 from indoorpose.sitemap import SiteMap
+from indoorpose.track_outputs import pose_writer
 
-__all__ = ["SourceRun", "WindowResult", "plan_windows", "track_window", "stitched_windows", "track_sources",
-           "output_names", "SUFFIXES"]
+__all__ = ["SourceRun", "WindowsRun", "WindowResult", "plan_windows", "track_window", "stitched_windows",
+           "track_sources", "track_windows", "output_names", "SUFFIXES"]
 
 SUFFIXES = {"tum": ".tum", "csv": ".csv", "jsonl": ".jsonl", "bag": ".mcap"}
 
@@ -218,12 +219,10 @@ def track_sources(sources: Sequence[str], outs: Sequence[str | os.PathLike], fmt
     n_frames = n_located = 0
     seconds = 0.0
 
-    def open_writer(i: int, cam: Camera):
-        if fmt == "bag":
-            from indoorpose.outputs.pose_bag import PoseBagWriter
+    inputs = [s for s in sources if Path(s).is_file()]
 
-            return PoseBagWriter(outs[i], site, cam, frames=frames, tf_mode=tf_mode)
-        return TrajectoryWriter(outs[i], fmt, inputs=[s for s in sources if Path(s).is_file()])
+    def open_writer(i: int, cam: Camera):
+        return pose_writer(outs[i], fmt, site, cam, frames=frames, tf_mode=tf_mode, inputs=inputs)
 
     try:
         for i, k, n, res in stitched_windows(sources, site, camera, locate, track, topic, fps, max_pixels,
@@ -253,3 +252,71 @@ def track_sources(sources: Sequence[str], outs: Sequence[str | os.PathLike], fmt
             writer.discard()
         raise
     return runs  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class WindowsRun:
+    """What tracking one source in windows into one output did.
+
+    Attributes
+    ----------
+    frames, located, tracked : int
+        Frames selected, located, and whose markers were tracked (not searched in full).
+    windows : int
+        Tasks the source was cut into.
+    poses : int
+        Poses written to ``out`` (0 when it was left as it was).
+    written : bool
+        Whether ``out`` was written: not when no frame was selected or located (an earlier file stays).
+    """
+
+    frames: int
+    located: int
+    tracked: int
+    windows: int
+    poses: int
+    written: bool
+
+
+def track_windows(source: str, out: str | os.PathLike | None, fmt: str | None, site: SiteMap,
+                  camera: Camera | None, locate: LocateConfig | None, track: TrackConfig | None,
+                  topic: str | None, fps: float | None, max_pixels: int, executor: Executor, window_s: float,
+                  on_plan: Callable[[int], None] | None = None, frames=None, tf_mode: str = "map-base",
+                  print_line: Callable[[str], None] = print,
+                  on_frame: Callable[[TrackedFrame], None] | None = None) -> WindowsRun:
+    """Track ``source`` in windows of about ``window_s`` seconds into ``out`` (``fmt``: tum, csv, jsonl or bag;
+    None: JSON lines to ``print_line``), stitched in order: the serial run's trajectory.
+
+    A window that fails stops the run with a ValueError naming it (the source cannot be read past it); a failed or
+    interrupted run, or one that located nothing, leaves ``out`` as it was. ``on_frame`` sees every frame as it is
+    written; ``frames`` and ``tf_mode`` are a bag's.
+    """
+    writer: Any = None  # the pose file or bag, opened when the first window comes back (with its camera)
+    lines = JsonLinesOut(print_line)
+    n = n_located = n_tracked = n_windows = 0
+    try:
+        for _, k, n_of, res in stitched_windows([source], site, camera, locate, track, topic, fps, max_pixels,
+                                                executor, window_s, on_plan):
+            if isinstance(res, TaskFailure):
+                raise ValueError(f"{res.name}: failed: {res.error}")
+            n_windows = n_of
+            if k == 0 and out:
+                writer = pose_writer(out, fmt, site, res.camera, frames=frames, tf_mode=tf_mode)
+            for tf in res.frames:
+                n += 1
+                n_located += tf.result.ok
+                n_tracked += tf.detection == "tracked"
+                if on_frame is not None:
+                    on_frame(tf)
+                (writer or lines).write(tf)
+    except BaseException:
+        if writer is not None:  # failed or interrupted: out stays as it was, nothing partial
+            writer.discard()
+        raise
+    if writer is None:
+        return WindowsRun(n, n_located, n_tracked, n_windows, 0, False)
+    if n_located == 0:  # nothing to show: the previous output is not replaced
+        writer.discard()
+        return WindowsRun(n, n_located, n_tracked, n_windows, 0, False)
+    writer.close()
+    return WindowsRun(n, n_located, n_tracked, n_windows, writer.n_written, True)

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Any
 
 from indoorpose.cli._common import add_deprecated_alias, add_execution_arguments, add_quiet, float_in, int_in
 from indoorpose.vocabulary import FOXGLOVE_PORT
 
-__all__ = ["add_parser", "run", "add_robot_arguments", "robot_frames"]
+__all__ = ["add_parser", "run", "add_robot_arguments", "robot_frames", "track_outputs"]
 
 
 def add_robot_arguments(p, live: bool) -> None:
@@ -114,10 +113,11 @@ def run(args) -> int:
     from indoorpose.cli._progress import progress_bar
     from indoorpose.cli.locate_parser import locate_config
     from indoorpose.localization.localize import Localizer
-    from indoorpose.pipeline.track import TrackingRun, format_for
+    from indoorpose.maphealth.report import health_table
     from indoorpose.readers.frame_readers import LatestFrame, ReadAhead
     from indoorpose.readers.sources import open_source
     from indoorpose.sitemap import SiteMap
+    from indoorpose.track_outputs import open_sinks
 
     if len(args.source) > 1 or args.out_dir or args.window:
         if args.map_health:
@@ -131,23 +131,24 @@ def run(args) -> int:
                          "sources with --out-dir")
     (source_path,) = args.source
     site = SiteMap.load(args.map)
-    frames = robot_frames(args)
     config = track_config(args)
     if args.fps is not None and not args.fps > 0:
         raise ValueError(f"--fps must be positive, got {args.fps}")
-    out_format = format_for(args.out, args.out_format) if args.out else None  # a bad suffix before the work
-    if args.bag_images and out_format != "bag":
-        raise ValueError("--bag-images needs a bag --out (.mcap, .db3, .bag, or --out-format bag)")
+    outputs = track_outputs(args)  # every output checked before the work
     opened = open_source(source_path, args.topic, args.fps, max_pixels(args))
     camera = _camera(args, opened)
     localizer = Localizer(site, camera, locate_config(args))
-    header_frame = getattr(opened, "frame_id", "")  # the images' own frame (a bag's header.frame_id)
     source = LatestFrame(opened, pace=not opened.live) if args.realtime else ReadAhead(opened)
-    fox, view = _views(args, site, camera, frames, opened, header_frame)
     print(f"track: {source.description}", file=sys.stderr)
     for warning in getattr(opened, "warnings", []):
         print(f"track: warning: {warning}", file=sys.stderr)
-    writer = _writer(args, out_format, site, camera, frames, header_frame)
+    sinks = open_sinks(outputs, site, camera, header_frame=getattr(opened, "frame_id", ""),
+                       print_line=lambda line: print(line, flush=True),
+                       say_health=lambda h: print(health_table(h), file=sys.stderr))
+    if sinks.foxglove is not None and sinks.foxglove.port is not None:
+        print(f"track: Foxglove: open ws://{outputs.foxglove_host}:{sinks.foxglove.port} in Foxglove (Open "
+              "connection > Foxglove WebSocket)" + ("" if args.realtime or opened.live else
+                                                   "; --realtime replays at the source's rate"), file=sys.stderr)
     bar = progress_bar(None if args.realtime else (len(opened) or None), "track", "frame", quiet=args.quiet)
 
     def on_frame(tf) -> None:
@@ -155,32 +156,42 @@ def run(args) -> int:
         if not tf.result.ok:
             bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
 
-    sinks = [s for s in (writer, view, fox, _map_health(args, site, camera)) if s is not None]
-    job = TrackingRun(source, localizer, config, sinks, primary=writer if args.out else None,
-                      with_images=args.bag_images or fox is not None, on_frame=on_frame,
-                      on_skip=lambda f: bar.update(1))
+    job = sinks.tracking_run(source, localizer, config, with_images=args.bag_images, on_frame=on_frame,
+                             on_skip=lambda f: bar.update(1))
     try:
         job.run()
     finally:
         bar.close()
-        _say_what_was_kept(args, job, writer, fox)
-    return _report(args, job, writer, source, out_format)
+        _say_what_was_kept(args, job, sinks.writer, sinks.foxglove)
+    return _report(args, job, sinks.writer, source, outputs.format)
 
 
-def _map_health(args, site, camera):
-    """The ``--map-health`` sink (None without the option)."""
-    if not args.map_health:
-        return None
+def track_outputs(args):
+    """The :class:`~indoorpose.track_outputs.TrackOutputs` of ``--out``, ``--foxglove*``, ``--viz*`` and
+    ``--map-health``, each checked: no output may land on an input or on another output."""
     from indoorpose.cli._common import check_outputs
-    from indoorpose.maphealth.report import health_table
-    from indoorpose.maphealth.sink import MapHealthSink
+    from indoorpose.track_outputs import TrackOutputs
 
-    if args.method != "resection":
+    if (args.port is not None or args.foxglove_host) and not args.foxglove:
+        raise ValueError("--port and --foxglove-host set the --foxglove server; add --foxglove")
+    if args.map_health and args.method != "resection":
         raise ValueError(f"--map-health with --method {args.method}: the map check needs the resection's poses and "
                          "their covariances (--method resection, the default)")
-    check_outputs({"--map-health": args.map_health, "--out": args.out, "--foxglove-mcap": args.foxglove_mcap},
-                  inputs=[f for f in (args.map, args.camera, *args.source) if f])
-    return MapHealthSink(site, camera, args.map_health, say=lambda h: print(health_table(h), file=sys.stderr))
+    outputs = TrackOutputs(
+        out=args.out, out_format=args.out_format, bag_images=args.bag_images,
+        foxglove_port=(FOXGLOVE_PORT if args.port is None else args.port) if args.foxglove else None,
+        foxglove_host=args.foxglove_host or "127.0.0.1", foxglove_mcap=args.foxglove_mcap, rerun=args.viz,
+        rerun_save=args.viz_save, map_health=args.map_health, frames=robot_frames(args), tf_mode=args.tf or "map-base",
+        inputs=tuple(f for f in (args.map, args.camera, *(s for s in args.source if Path(s).is_file())) if f))
+    read = [f for f in (args.map, args.camera, *args.source) if f]
+    if args.foxglove_mcap:
+        check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out}, inputs=read)
+    if outputs.format == "bag" and Path(args.out).suffix:  # a bag file (a ROS 2 bag folder is checked by the writer)
+        check_outputs({"--out": args.out}, inputs=outputs.inputs)
+    if args.map_health:
+        check_outputs({"--map-health": args.map_health, "--out": args.out, "--foxglove-mcap": args.foxglove_mcap},
+                      inputs=read)
+    return outputs
 
 
 def _camera(args, opened):
@@ -196,53 +207,6 @@ def _camera(args, opened):
               f"cy {camera.cy:.1f} px, {len(camera.dist)} distortion coefficients", file=sys.stderr)
         return camera
     raise ValueError("--camera CAMERA.yaml is needed (only a bag with a sensor_msgs/CameraInfo topic gives it)")
-
-
-def _views(args, site, camera, frames, opened, header_frame):
-    """The live views asked for: ``(FoxgloveView or None, RerunView or None)``."""
-    from indoorpose.cli._common import check_outputs
-
-    if (args.port is not None or args.foxglove_host) and not args.foxglove:
-        raise ValueError("--port and --foxglove-host set the --foxglove server; add --foxglove")
-    fox = view = None
-    if args.foxglove or args.foxglove_mcap:
-        from indoorpose.outputs.foxglove_view import FoxgloveView
-
-        if args.foxglove_mcap:
-            check_outputs({"--foxglove-mcap": args.foxglove_mcap, "--out": args.out},
-                          inputs=[f for f in (args.map, args.camera, *args.source) if f])
-        host = args.foxglove_host or "127.0.0.1"
-        fox = FoxgloveView(site, camera,
-                           port=(FOXGLOVE_PORT if args.port is None else args.port) if args.foxglove else None,
-                           host=host, mcap=args.foxglove_mcap, frames=frames, tf_mode=args.tf or "map-base",
-                           header_frame=header_frame)
-        if fox.port is not None:
-            print(f"track: Foxglove: open ws://{host}:{fox.port} in Foxglove (Open connection > Foxglove WebSocket)"
-                  + ("" if args.realtime or opened.live else "; --realtime replays at the source's rate"),
-                  file=sys.stderr)
-    if args.viz or args.viz_save:
-        from indoorpose.outputs.viz import RerunView
-
-        view = RerunView(site, camera, save=args.viz_save)
-    return fox, view
-
-
-def _writer(args, out_format, site, camera, frames, header_frame):
-    """The ``--out`` writer (trajectory or bag), or JSON lines on stdout."""
-    from indoorpose.cli._common import check_outputs
-    from indoorpose.pipeline.track import JsonLinesOut, TrajectoryWriter
-
-    inputs = [f for f in (args.map, args.camera, *(s for s in args.source if Path(s).is_file())) if f]
-    if out_format == "bag":
-        from indoorpose.outputs.pose_bag import PoseBagWriter
-
-        if Path(args.out).suffix:  # a bag file (a ROS 2 bag folder is checked by the writer)
-            check_outputs({"--out": args.out}, inputs=inputs)
-        return PoseBagWriter(args.out, site, camera, images=args.bag_images, frames=frames,
-                             tf_mode=args.tf or "map-base", header_frame=header_frame)
-    if args.out:
-        return TrajectoryWriter(args.out, args.out_format, inputs=inputs)
-    return JsonLinesOut(lambda line: print(line, flush=True))
 
 
 def _say_what_was_kept(args, job, writer, fox) -> None:
@@ -311,12 +275,32 @@ def _run_many(args) -> int:
                                      max_pixels(args), executor, args.window, on_plan, robot_frames(args),
                                      args.tf or "map-base")
             else:
-                counts = _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, bar)
+                windows = _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, bar)
     finally:
         bar.close()
     if many:
         return _report_sources(args, runs, executor)
-    return _report_windows(args, counts, time.perf_counter() - t_start, executor)
+    return _report_windows(args, windows, fmt, time.perf_counter() - t_start, executor)
+
+
+def _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, bar):
+    """:func:`~indoorpose.fleet.track_windows` of the one source, its failed frames written above the bar."""
+    from indoorpose.cli._common import max_pixels
+    from indoorpose.fleet import track_windows
+
+    def on_frame(tf) -> None:
+        if not tf.result.ok:
+            bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
+
+    try:
+        return track_windows(args.source[0], args.out, fmt, site, camera, locate, track, args.topic, args.fps,
+                             max_pixels(args), executor, args.window, on_plan, robot_frames(args),
+                             args.tf or "map-base", print_line=lambda line: print(line, flush=True),
+                             on_frame=on_frame)
+    except BaseException:
+        if args.out:
+            print(f"track: stopped; {args.out} left as it was", file=sys.stderr)
+        raise
 
 
 def _check_many(args) -> bool:
@@ -361,9 +345,13 @@ def _many_outputs(args, many: bool):
     return fmt, None
 
 
-def _report_windows(args, counts, elapsed: float, executor) -> int:
+def _report_windows(args, run, fmt, elapsed: float, executor) -> int:
     """The summary of one source tracked in windows, and the exit status."""
-    n, n_failed, n_tracked, n_windows, out_line = counts
+    n, n_failed, n_tracked, n_windows = run.frames, run.frames - run.located, run.tracked, run.windows
+    if args.out and not run.written:
+        print(f"track: no frame {'selected' if not n else 'located'}; {args.out} not written (left as it was)",
+              file=sys.stderr)
+    out_line = f" -> {args.out} ({fmt}, {run.poses} poses)" if run.written else ""
     rate = f"{n / elapsed:.1f} frames/s" if elapsed > 0 and n else "no frames"
     print(f"track: {n} frames, {n - n_failed} located, {n_failed} failed{out_line}", file=sys.stderr)
     print(f"track: {rate} over {elapsed:.2f} s in {n_windows} windows; markers tracked in {n_tracked} frames, "
@@ -390,56 +378,3 @@ def _report_sources(args, runs, executor) -> int:
                   f"{windows}, {run.seconds:.1f} s)", file=sys.stderr)
     print(f"track: {executor.summary.line()}", file=sys.stderr)
     return 1 if bad else 0
-
-
-def _track_windows(args, fmt, site, camera, locate, track, executor, on_plan, bar):
-    """One source in ``--window`` pieces into ``--out`` (or JSON lines on stdout), stitched in order; returns
-    ``(frames, failed, tracked, windows, where)``. A window that fails stops the run (the source cannot be read
-    past it) and leaves ``--out`` as it was."""
-    import json
-
-    from indoorpose.cli._common import max_pixels
-    from indoorpose.execution import TaskFailure
-    from indoorpose.fleet import stitched_windows
-    from indoorpose.pipeline.track import TrajectoryWriter
-
-    writer: Any = None  # a PoseBagWriter or a TrajectoryWriter once the first window arrives
-    n = n_failed = n_tracked = n_windows = 0
-    try:
-        for _, k, n_of, res in stitched_windows(args.source, site, camera, locate, track, args.topic, args.fps,
-                                                     max_pixels(args), executor, args.window, on_plan):
-            if isinstance(res, TaskFailure):
-                raise ValueError(f"{res.name}: failed: {res.error}")
-            n_windows = n_of
-            if k == 0 and args.out:
-                if fmt == "bag":
-                    from indoorpose.outputs.pose_bag import PoseBagWriter
-
-                    writer = PoseBagWriter(args.out, site, res.camera, frames=robot_frames(args),
-                                           tf_mode=args.tf or "map-base")
-                else:
-                    writer = TrajectoryWriter(args.out, fmt, inputs=[])
-            for tf in res.frames:
-                n += 1
-                n_failed += not tf.result.ok
-                n_tracked += tf.detection == "tracked"
-                if not tf.result.ok:
-                    bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
-                if writer is not None:
-                    writer.write(tf)
-                else:
-                    print(json.dumps(tf.record()), flush=True)
-    except BaseException:
-        if writer is not None:  # failed or interrupted: --out stays as it was, nothing partial
-            writer.discard()
-            print(f"track: stopped; {args.out} left as it was", file=sys.stderr)
-        raise
-    if writer is not None and (n == 0 or n_failed == n):  # nothing to show: the previous output is not replaced
-        writer.discard()
-        print(f"track: no frame {'selected' if not n else 'located'}; {args.out} not written (left as it was)",
-              file=sys.stderr)
-        writer = None
-    if writer is not None:
-        writer.close()
-    where = f" -> {args.out} ({fmt}, {writer.n_written} poses)" if writer is not None else ""
-    return n, n_failed, n_tracked, n_windows, where
