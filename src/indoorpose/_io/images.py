@@ -17,14 +17,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose._io.errors import FileFormatError
-from indoorpose._io.inputs import list_folder, read_input_bytes
+from indoorpose._io.inputs import IMAGE_SUFFIXES, list_folder, read_input_bytes
 
 __all__ = ["read_image", "image_size", "ImageOrientationWarning", "to_8bit", "list_images", "MAX_PIXELS", "MIN_SIDE_PX",
            "IMAGE_SUFFIXES",
            "MAX_IMAGE_BYTES"]
-
-# the file suffixes taken as images when a folder is listed (lower case)
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
 
 MAX_PIXELS = 100_000_000
 """Default limit, pixels per image (100 MP: a 12 MP survey photo is well within it)."""

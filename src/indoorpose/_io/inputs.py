@@ -27,7 +27,10 @@ from typing import IO, Iterable, Iterator
 from indoorpose._io.errors import FileFormatError
 
 __all__ = ["reading", "note_input", "note_folder", "output_clash", "check_regular", "open_input",
-           "read_input_bytes", "list_folder", "natural_key"]
+           "read_input_bytes", "list_folder", "natural_key", "IMAGE_SUFFIXES"]
+
+#: the file suffixes taken as images when a folder is listed or shipped (lower case)
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
 
 
 @dataclass

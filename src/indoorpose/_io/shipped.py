@@ -98,7 +98,7 @@ MAX_SHIP_BYTES = 2 * 1024**3
 
 def _ships(name: str, in_bag: bool) -> bool:
     """Whether a folder's file is part of the source: a bag's metadata and storage, or a folder's images."""
-    from indoorpose._io.images import IMAGE_SUFFIXES
+    from indoorpose._io.inputs import IMAGE_SUFFIXES
 
     low = name.lower()
     if in_bag:
