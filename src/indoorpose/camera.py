@@ -268,6 +268,67 @@ class Camera:
         uv[z <= 0] = np.nan
         return uv
 
+    def projection_jacobian(self, camera_points: ArrayLike) -> NDArray[np.float64]:
+        """Derivatives of :meth:`project_camera_points` with respect to the points, shape (N, 2, 3), px/m.
+
+        Analytic, distortion included (the rational radial-tangential model and the equidistant fisheye); NaN where
+        ``z <= 0``.
+        """
+        Xc = np.asarray(camera_points, dtype=float).reshape(-1, 3)
+        z = Xc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x, y, iz = Xc[:, 0] / z, Xc[:, 1] / z, 1.0 / z
+        # d(x, y)/dX for x = X/Z, y = Y/Z
+        dn = np.zeros((len(Xc), 2, 3))
+        dn[:, 0, 0], dn[:, 0, 2] = iz, -x * iz
+        dn[:, 1, 1], dn[:, 1, 2] = iz, -y * iz
+        D = self._distortion_jacobian(x, y)  # (N, 2, 2): d(xd, yd)/d(x, y)
+        out = np.array([self.fx, self.fy])[None, :, None] * np.einsum("nij,njk->nik", D, dn)
+        out[z <= 0] = np.nan
+        return out
+
+    def _distortion_jacobian(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """d(xd, yd)/d(x, y) of :meth:`_distort_normalized`, shape (N, 2, 2)."""
+        J = np.zeros((len(x), 2, 2))
+        if not self.has_distortion or (self.model != "equidistant" and not any(self.dist)):
+            J[:, 0, 0] = J[:, 1, 1] = 1.0
+            return J
+        if self.model == "equidistant":
+            k1, k2, k3, k4 = self.dist
+            r = np.hypot(x, y)
+            theta = np.arctan(r)
+            t2 = theta * theta
+            poly = 1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
+            theta_d = theta * poly
+            # d theta_d / d theta = 1 + 3 k1 t^2 + 5 k2 t^4 + 7 k3 t^6 + 9 k4 t^8; d theta / dr = 1 / (1 + r^2)
+            dtd = (1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))) / (1 + r * r)
+            safe = r > 1e-9
+            rs = np.where(safe, r, 1.0)
+            s = np.where(safe, theta_d / rs, 1.0)  # xd = s x, s = theta_d / r
+            ds_dr = np.where(safe, (dtd - s) / rs, 0.0)
+            ux, uy = np.where(safe, x / rs, 0.0), np.where(safe, y / rs, 0.0)  # dr/dx, dr/dy
+            J[:, 0, 0] = s + x * ds_dr * ux
+            J[:, 0, 1] = x * ds_dr * uy
+            J[:, 1, 0] = y * ds_dr * ux
+            J[:, 1, 1] = s + y * ds_dr * uy
+            return J
+        d = list(self.dist) + [0.0] * (8 - len(self.dist))
+        k1, k2, p1, p2, k3, k4, k5, k6 = d
+        r2 = x * x + y * y
+        num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+        radial = num / den
+        # d radial / d r2 = (num' den - num den') / den^2
+        dnum = k1 + r2 * (2 * k2 + r2 * 3 * k3)
+        dden = k4 + r2 * (2 * k5 + r2 * 3 * k6)
+        drad = (dnum * den - num * dden) / (den * den)
+        # xd = x radial + 2 p1 x y + p2 (r2 + 2 x^2); yd = y radial + p1 (r2 + 2 y^2) + 2 p2 x y; d r2 = 2x dx + 2y dy
+        J[:, 0, 0] = radial + x * drad * 2 * x + 2 * p1 * y + p2 * 6 * x
+        J[:, 0, 1] = x * drad * 2 * y + 2 * p1 * x + p2 * 2 * y
+        J[:, 1, 0] = y * drad * 2 * x + p1 * 2 * x + 2 * p2 * y
+        J[:, 1, 1] = radial + y * drad * 2 * y + p1 * 6 * y + 2 * p2 * x
+        return J
+
     def _distort_normalized(self, x: NDArray[np.float64], y: NDArray[np.float64]):
         if not self.has_distortion:
             return x, y

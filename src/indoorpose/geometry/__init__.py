@@ -15,6 +15,8 @@ from indoorpose.geometry._rotations import (
     rotation_exp,
     rvec_tvec_from_pose,
     skew,
+    so3_left_jacobian,
+    so3_left_jacobian_inverse,
     world_rotation_jacobian_pok,
     world_to_body_from_yaw,
 )
@@ -34,6 +36,8 @@ __all__ = [
     "matrix_from_quaternion",
     "pose_covariance_ros_from_pok",
     "skew",
+    "so3_left_jacobian",
+    "so3_left_jacobian_inverse",
     "rotation_exp",
     "world_to_body_from_yaw",
 ]

@@ -34,6 +34,8 @@ __all__ = [
     "world_rotation_jacobian_pok",
     "pose_covariance_ros_from_pok",
     "skew",
+    "so3_left_jacobian",
+    "so3_left_jacobian_inverse",
     "rotation_exp",
     "opencv_from_photogrammetric",
     "photogrammetric_from_opencv",
@@ -216,6 +218,34 @@ def skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
     out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
     out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
     return out
+
+
+def so3_left_jacobian(w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The left Jacobians of SO(3), shape (N, 3, 3), at rotation vectors ``w`` (N, 3), rad.
+
+    ``exp(w + d) = exp(J_l(w) d) exp(w)`` to first order, so ``d(exp(w) v)/dw = -[exp(w) v]x J_l(w)``.
+    """
+    w = np.asarray(w, float).reshape(-1, 3)
+    th = np.linalg.norm(w, axis=1)
+    small = th < 1e-6
+    t = np.where(small, 1.0, th)
+    # J_l = I + (1 - cos t)/t^2 [w]x + (t - sin t)/t^3 [w]x^2 (series 1/2 and 1/6 near 0)
+    a = np.where(small, 0.5 - th ** 2 / 24, (1 - np.cos(t)) / t ** 2)
+    b = np.where(small, 1 / 6 - th ** 2 / 120, (t - np.sin(t)) / t ** 3)
+    W = skew(w)
+    return np.eye(3) + a[:, None, None] * W + b[:, None, None] * (W @ W)
+
+
+def so3_left_jacobian_inverse(w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The inverses of :func:`so3_left_jacobian`, shape (N, 3, 3), at rotation vectors ``w`` (N, 3) under pi."""
+    w = np.asarray(w, float).reshape(-1, 3)
+    th = np.linalg.norm(w, axis=1)
+    small = th < 1e-6
+    t = np.where(small, 1.0, th)
+    # J_l^-1 = I - [w]x / 2 + (1/t^2 - (1 + cos t) / (2 t sin t)) [w]x^2 (series 1/12 near 0)
+    c = np.where(small, 1 / 12 + th ** 2 / 720, 1 / t ** 2 - (1 + np.cos(t)) / (2 * t * np.sin(t)))
+    W = skew(w)
+    return np.eye(3) - 0.5 * W + c[:, None, None] * (W @ W)
 
 
 def world_to_body_from_yaw(yaw_rad: float) -> NDArray[np.float64]:

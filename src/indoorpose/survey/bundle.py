@@ -5,8 +5,9 @@ Unknowns: each camera's pose (rotation vector and translation, world -> camera),
 distortion coefficients). Residuals, in units of their sigma: every corner's reprojection error over
 ``sigma_px``, and for weighted control markers their centre offset over ``control_sigma_m`` and their
 rotation (as the displacement of a corner, half the size times the rotation angle) over the same sigma.
-``scipy.optimize.least_squares`` (trf) with the Jacobian's sparsity pattern (``jac_sparsity``: each corner
-depends on its camera's 6, its marker's 6 and the intrinsics), and a robust loss.
+``scipy.optimize.least_squares`` (trf, LSMR on the sparse normal equations) with the analytic sparse Jacobian
+(:meth:`_Problem.jacobian`: each corner depends on its camera's 6, its marker's 6 and the intrinsics), and a robust
+loss by reweighting.
 """
 
 from __future__ import annotations
@@ -16,10 +17,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import csr_matrix, lil_matrix
 from scipy.spatial.transform import Rotation
 
 from indoorpose.camera import Camera
+from indoorpose.geometry import skew, so3_left_jacobian, so3_left_jacobian_inverse
 from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, square_corners
 
 __all__ = ["BundleConfig", "BundleResult", "bundle_adjust"]
@@ -300,6 +302,105 @@ class _Problem:
             r = np.r_[r, rp.ravel()]
         return r
 
+    def jacobian(self, x, sqrt_w=None, sqrt_wp=None) -> csr_matrix:
+        """The Jacobian of :meth:`residuals` at ``x``, analytic and sparse (the same rows and columns).
+
+        A corner ``X_c = R_c (R_m L + c_m - S)`` (rotations by rotation vectors) gives ``dX_c/dw_c = -[X_c]x J_l(w_c)``,
+        ``dX_c/dS = -R_c``, ``dX_c/dw_m = -R_c [R_m L]x J_l(w_m)``, ``dX_c/dc_m = R_c``, through the projection's
+        derivative (:meth:`~indoorpose.camera.Camera.projection_jacobian`, distortion included); a control's rotation
+        residual ``log(R_ctrl^T R_m)`` gives ``J_r^-1(phi) J_r(w_m)``. The intrinsics' columns: ``u = fx xd + cx``,
+        ``v = fy yd + cy`` exactly, the distortion coefficients by central differences of the projection.
+        """
+        cfg, M, P, n_c = self.cfg, self.M, self.P, self.n_c
+        cams, mks, pts, intr = self.unpack(x)
+        n_par = len(self.x0)
+        cam = _camera(intr, self.n_dist, self.camera) if self.n_int else self.camera
+        Rm = Rotation.from_rotvec(mks[:, :3]).as_matrix()
+        Rc = Rotation.from_rotvec(cams[:, :3]).as_matrix()
+        Jlc, Jlm = so3_left_jacobian(cams[:, :3]), so3_left_jacobian(mks[:, :3])
+        free_pos = self.free_position()
+        rows, cols, vals = [], [], []
+
+        def add(r, c, v):  # r (N, R), c (N, K), v (N, R, K): N blocks of R residuals by K parameters
+            rows.append(np.broadcast_to(r[:, :, None], v.shape).ravel())
+            cols.append(np.broadcast_to(c[:, None, :], v.shape).ravel())
+            vals.append(v.ravel())
+
+        def points_block(Xc, Rc_of, c_of, scale, r, point_cols, dXc_dpoint):
+            """Rows ``r`` (N, 2) of points ``Xc`` (N, 3) seen by cameras ``c_of`` (N,)."""
+            behind = Xc[:, 2] < 0.05  # a constant residual there (see _reprojection)
+            Pj = cam.projection_jacobian(np.where(behind[:, None], [0.0, 0.0, 1.0], Xc))
+            Pj = np.where(behind[:, None, None], 0.0, Pj) * scale[:, None, None] / cfg.sigma_px
+            dwc = -np.einsum("nij,njk->nik", skew(Xc), Jlc[c_of])
+            add(r, 6 * c_of[:, None] + np.arange(6), np.concatenate([Pj @ dwc, -Pj @ Rc_of], axis=2))
+            for c, d in zip(point_cols, dXc_dpoint):
+                add(r, c, Pj @ d)
+            return behind, Pj
+
+        if M:
+            oc, om = self.obs_c, self.obs_m
+            ML = np.einsum("mij,mkj->mki", Rm[om], self.local)  # (M, 4, 3) R_m L
+            Xw = ML + mks[om, None, 3:]
+            Xc = np.einsum("mij,mkj->mki", Rc[oc], Xw - cams[oc, None, 3:]).reshape(-1, 3)
+            c_of, m_of = np.repeat(oc, 4), np.repeat(om, 4)
+            Rc_of = Rc[c_of]
+            sw = np.ones(4 * M) if sqrt_w is None else np.asarray(sqrt_w, float).ravel()
+            r = np.arange(8 * M).reshape(-1, 2)
+            fp = free_pos[m_of]
+            free = fp >= 0
+            dwm = -np.einsum("nij,njk,nkl->nil", Rc_of, skew(ML.reshape(-1, 3)), Jlm[m_of])
+            mcols = 6 * n_c + 6 * fp[:, None] + np.arange(6)
+            behind, Pj = points_block(Xc, Rc_of, c_of, sw, r, [], [])
+            Pf = Pj[free]  # the free markers' blocks (a fixed control has no columns)
+            add(r[free], mcols[free], np.concatenate([Pf @ dwm[free], Pf @ Rc_of[free]], axis=2))
+            if self.n_int:
+                add(r, np.broadcast_to(np.arange(n_par - self.n_int, n_par), (4 * M, self.n_int)),
+                    self._intrinsic_block(cam, Xc, behind, sw))
+        n_ctrl = len(self.ctrl_idx)
+        if n_ctrl and self.ctrl_rot is not None:
+            base = 8 * M
+            m0 = 6 * n_c + 6 * free_pos[self.ctrl_idx]
+            # the centre: (c_m - c_ctrl) / sigma
+            add(base + 3 * np.arange(n_ctrl)[:, None] + np.arange(3), m0[:, None] + 3 + np.arange(3),
+                np.broadcast_to(np.eye(3) / cfg.control_sigma_m, (n_ctrl, 3, 3)))
+            phi = (self.ctrl_rot.inv() * Rotation.from_rotvec(mks[self.ctrl_idx, :3])).as_rotvec()
+            # d phi / d w_m = J_r^-1(phi) J_r(w_m), J_r(w) = J_l(w)^T
+            D = np.einsum("nji,nkj->nik", so3_left_jacobian_inverse(phi), so3_left_jacobian(mks[self.ctrl_idx, :3]))
+            D = D * (self.ctrl_half / cfg.control_sigma_m)[:, None, None]
+            add(base + 3 * n_ctrl + 3 * np.arange(n_ctrl)[:, None] + np.arange(3), m0[:, None] + np.arange(3), D)
+        if P:
+            pc, pp = self.pobs_c, self.pobs_p
+            Rc_of = Rc[pc]
+            Xc = np.einsum("pij,pj->pi", Rc_of, pts[pp] - cams[pc, 3:])
+            swp = np.ones(P) if sqrt_wp is None else np.asarray(sqrt_wp, float)
+            r = 8 * M + self.n_ctrl_res + np.arange(2 * P).reshape(-1, 2)
+            behind, _ = points_block(Xc, Rc_of, pc, swp, r, [self.p_off + 3 * pp[:, None] + np.arange(3)], [Rc_of])
+            if self.n_int:
+                add(r, np.broadcast_to(np.arange(n_par - self.n_int, n_par), (P, self.n_int)),
+                    self._intrinsic_block(cam, Xc, behind, swp))
+        n_res = 8 * M + self.n_ctrl_res + 2 * P
+        return csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_res, n_par))
+
+    def _intrinsic_block(self, cam: Camera, Xc, behind, scale) -> NDArray[np.float64]:
+        """d(residuals)/d(fx, fy, cx, cy, d1..dn) of points ``Xc`` (N, 3), shape (N, 2, 4 + n_dist)."""
+        cfg, n = self.cfg, len(Xc)
+        Xs = np.where(behind[:, None], [0.0, 0.0, 1.0], Xc)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xn, yn = Xs[:, 0] / Xs[:, 2], Xs[:, 1] / Xs[:, 2]
+        xd, yd = cam._distort_normalized(xn, yn) if cam.has_distortion and any(cam.dist) else (xn, yn)
+        out = np.zeros((n, 2, 4 + self.n_dist))
+        out[:, 0, 0], out[:, 1, 1], out[:, 0, 2], out[:, 1, 3] = xd, yd, 1.0, 1.0
+        intr = np.r_[cam.fx, cam.fy, cam.cx, cam.cy, list(cam.dist) + [0.0] * (self.n_dist - len(cam.dist))]
+        for k in range(self.n_dist):
+            h = 1e-7 * max(1.0, abs(intr[4 + k]))
+            hi, lo = intr.copy(), intr.copy()
+            hi[4 + k] += h
+            lo[4 + k] -= h
+            ch, cl = _camera(hi, self.n_dist, cam), _camera(lo, self.n_dist, cam)
+            out[:, :, 4 + k] = (ch.project_camera_points(Xs) - cl.project_camera_points(Xs)) / (2 * h)
+        out = np.where(behind[:, None, None], 0.0, out)
+        return out * scale[:, None, None] / cfg.sigma_px
+
     def sparsity(self) -> lil_matrix:
         """Which parameters each residual depends on (``least_squares``'s ``jac_sparsity``)."""
         M, P, n_c, n_int = self.M, self.P, self.n_c, self.n_int
@@ -344,9 +445,8 @@ def _irls(problem: _Problem):
     cfg, M, P = problem.cfg, problem.M, problem.P
     sqrt_w, sqrt_wp = np.ones((M, 4)), np.ones(P)
     x = problem.x0
-    A = problem.sparsity().tocsr()
     for _ in range(cfg.irls_rounds if cfg.loss != "linear" else 1):
-        sol = least_squares(problem.residuals, x, jac_sparsity=A, method="trf", x_scale="jac",
+        sol = least_squares(problem.residuals, x, jac=problem.jacobian, method="trf", x_scale="jac",
                             args=(sqrt_w, sqrt_wp), max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6)
         x = sol.x
         r0 = problem.residuals(x)

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
+from indoorpose.geometry import skew, so3_left_jacobian
 from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, square_corners
 
 __all__ = ["ippe_candidates", "initialize", "triangulate_points"]
@@ -58,6 +59,30 @@ def _reproj_sq(camera: Camera, Rc, tc, Rm, cm, local, uv, cap_px: float = 20.0) 
     return float(np.sum(np.minimum(np.sum((pix - uv) ** 2, axis=1), cap_px ** 2)))
 
 
+def _reproj_sq_pairs(camera: Camera, Rc, tc, Rm, cm, local, uv, cap_px: float = 20.0) -> NDArray[np.float64]:
+    """:func:`_reproj_sq` of N (camera, marker) pairs at once, shape (N,).
+
+    ``Rc`` (N, 3, 3), ``tc`` (N, 3): world -> camera; ``Rm`` (N, 3, 3), ``cm`` (N, 3): marker -> world; ``local``
+    (N, 4, 3) the marker's corners, metres; ``uv`` (N, 4, 2) the observed pixels. One projection of all 4N corners
+    instead of N calls: the placement scores every candidate against every view this way.
+    """
+    Xw = np.matmul(local, np.swapaxes(Rm, 1, 2)) + cm[:, None, :]
+    Xc = np.matmul(Xw, np.swapaxes(Rc, 1, 2)) + tc[:, None, :]
+    pix = camera.project_camera_points(Xc.reshape(-1, 3)).reshape(-1, 4, 2)
+    d = (pix - uv) ** 2
+    e = np.minimum(d[..., 0] + d[..., 1], cap_px ** 2)
+    out = ((e[:, 0] + e[:, 1]) + e[:, 2]) + e[:, 3]  # the corners in order, as np.sum over 4 adds them
+    return np.where(np.all(np.isfinite(pix), axis=(1, 2)), out, 4 * cap_px ** 2)
+
+
+def _summed(errors: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Row sums of (K, N) pair errors, the columns added in order (as ``sum`` over the views does)."""
+    total = np.zeros(errors.shape[0])
+    for j in range(errors.shape[1]):
+        total = total + errors[:, j]
+    return total
+
+
 def _refine_marker(camera: Camera, cameras: dict[int, Pose], seen: list[Observation], local, pose: Pose) -> Pose:
     """A marker's pose minimizing its corners' reprojection error in the given placed cameras."""
     from scipy.optimize import least_squares
@@ -67,15 +92,27 @@ def _refine_marker(camera: Camera, cameras: dict[int, Pose], seen: list[Observat
     tcs = np.array([cameras[p.image][1] for p in seen])
     uv = np.array([p.corners for p in seen])
 
+    def corners(x):
+        ML = local @ Rotation.from_rotvec(x[:3]).as_matrix().T  # (4, 3) R_m L
+        return ML, np.einsum("nij,kj->nki", Rcs, ML + x[3:]) + tcs[:, None, :]
+
     def f(x):
-        Xw = local @ Rotation.from_rotvec(x[:3]).as_matrix().T + x[3:]
-        Xc = np.einsum("nij,kj->nki", Rcs, Xw) + tcs[:, None, :]
+        _, Xc = corners(x)
         pix = camera.project_camera_points(Xc.reshape(-1, 3)).reshape(len(seen), 4, 2)
         r = (pix - uv).ravel()
         return np.where(np.isfinite(r), r, 1e3)
 
+    def jac(x):
+        # X_c = R_c (R_m L + c) + t_c: dX_c/dw = -R_c [R_m L]x J_l(w), dX_c/dc = R_c
+        ML, Xc = corners(x)
+        Pj = camera.projection_jacobian(Xc.reshape(-1, 3))  # (4n, 2, 3)
+        Pj = np.where(np.isfinite(Pj), Pj, 0.0)  # behind the camera: the residual is a constant there
+        Rn = np.repeat(Rcs, 4, axis=0)
+        dw = -np.einsum("nij,njk,kl->nil", Rn, np.tile(skew(ML), (len(seen), 1, 1)), so3_left_jacobian(x[:3])[0])
+        return np.concatenate([Pj @ dw, Pj @ Rn], axis=2).reshape(-1, 6)
+
     x0 = np.r_[Rotation.from_matrix(pose[0]).as_rotvec(), pose[1]]
-    sol = least_squares(f, x0, loss="huber", f_scale=3.0, max_nfev=50)
+    sol = least_squares(f, x0, jac=jac, loss="huber", f_scale=3.0, max_nfev=50)
     return Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:]
 
 
@@ -223,17 +260,33 @@ class _Chaining:
         # too, which settles a camera seen to one marker only
         tentative = [(o, self.marker_candidates(o.marker)) for o in self.by_image[img]
                      if o.marker not in markers and any(p.image in self.cameras for p in self.by_marker[o.marker])]
-        scored: list = []
+        poses = []
         for o in placed:
             Rm, cm = markers[o.marker]
             for Rmc, tmc in self.cand[(img, o.marker)]:
                 # X_c = R_mc R_m^T (X_w - c_m) + t_mc
                 Rc = Rmc @ Rm.T
-                tc = tmc - Rc @ cm
-                e = sum(_reproj_sq(camera, Rc, tc, *markers[p.marker], local[p.marker], p.corners) for p in placed)
-                e += sum(min(_reproj_sq(camera, Rc, tc, Rm2, cm2, local[q.marker], q.corners) for Rm2, cm2 in cs)
-                         for q, cs in tentative)
-                scored.append((e, len(scored), (Rc, tc)))
+                poses.append((Rc, tmc - Rc @ cm))
+        if not poses:
+            return []
+        Rcs, tcs = np.array([p[0] for p in poses]), np.array([p[1] for p in poses])
+
+        def errors(views: list[tuple[Pose, NDArray, NDArray]]) -> NDArray[np.float64]:
+            """(candidates, views) errors of every candidate camera against views ``(marker pose, local, uv)``."""
+            k, n = len(poses), len(views)
+            return _reproj_sq_pairs(
+                camera, np.repeat(Rcs, n, axis=0), np.repeat(tcs, n, axis=0),
+                np.tile(np.array([v[0][0] for v in views]), (k, 1, 1)),
+                np.tile(np.array([v[0][1] for v in views]), (k, 1)),
+                np.tile(np.array([v[1] for v in views]), (k, 1, 1)),
+                np.tile(np.array([v[2] for v in views], float), (k, 1, 1))).reshape(k, n)
+
+        e = _summed(errors([(markers[p.marker], local[p.marker], p.corners) for p in placed]))
+        extra = np.zeros(len(poses))
+        for q, cs in tentative:  # each shared marker by its best candidate
+            extra = extra + errors([(c, local[q.marker], q.corners) for c in cs]).min(axis=1)
+        e = e + extra
+        scored = [(float(e[i]), i, poses[i]) for i in range(len(poses))]
         scored.sort(key=lambda x: x[:2])
         return scored
 
@@ -258,16 +311,27 @@ class _Chaining:
         refined on all of them."""
         camera, cameras, local = self.camera, self.cameras, self.local
         seen = [p for p in self.by_marker[key] if p.image in cameras]
+        if not seen:
+            return
         sure_seen = [p for p in seen if p.image not in self.forced]
         if len(sure_seen) >= 2:  # a camera placed on a guess does not move a marker that sure ones fix
             seen = sure_seen
-        best, best_e = self.markers.get(key), np.inf
-        if best is not None:
-            best_e = sum(_reproj_sq(camera, *cameras[q.image], *best, local[key], q.corners) for q in seen)
-        for Rm, cm in self.marker_candidates(key, {p.image for p in seen}):
-            e = sum(_reproj_sq(camera, *cameras[q.image], Rm, cm, local[key], q.corners) for q in seen)
-            if e < best_e:
-                best, best_e = (Rm, cm), e
+        best = self.markers.get(key)
+        cands = ([best] if best is not None else []) + self.marker_candidates(key, {p.image for p in seen})
+        if cands:
+            # every candidate against every view at once: (candidates, views) capped squared errors
+            k, n = len(cands), len(seen)
+            Rm = np.repeat(np.array([c[0] for c in cands]), n, axis=0)
+            cm = np.repeat(np.array([c[1] for c in cands]), n, axis=0)
+            Rc = np.tile(np.array([cameras[q.image][0] for q in seen]), (k, 1, 1))
+            tc = np.tile(np.array([cameras[q.image][1] for q in seen]), (k, 1))
+            uv = np.tile(np.array([q.corners for q in seen], float), (k, 1, 1))
+            loc = np.broadcast_to(local[key], (k * n, 4, 3))
+            e = _summed(_reproj_sq_pairs(camera, Rc, tc, Rm, cm, loc, uv).reshape(k, n))
+            # the first candidate strictly better than the current pose (the pose placed before, when there is one)
+            i = int(np.argmin(e))
+            if best is None or (i > 0 and e[i] < e[0]):
+                best = cands[i]
         if best is None:  # no pose to start from: the marker stays unplaced
             return
         self.markers[key] = _refine_marker(camera, cameras, seen, local[key], best) if len(seen) > 1 else best

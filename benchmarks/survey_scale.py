@@ -1,0 +1,115 @@
+"""Issue 37: how the survey grows with a building (photos x markers), time and accuracy per size.
+
+A generated floor: a corridor 2.4 m wide with markers of 0.15 m on both walls every ``spacing`` metres (1.2-1.6 m
+high), walked along its centre line by a 1280 x 720 camera (f 900 px, mild distortion) that looks at one wall, then
+the other, obliquely forwards and backwards, so that each photo sees 3-6 markers and neighbouring photos share
+them. Projected corners with 0.5 px noise (:func:`indoorpose.sim.survey_photos.project_detections`); control
+markers at both ends and every 20 markers between. ``survey_detections`` is the code ``indoorpose survey`` runs
+after detection.
+
+    python benchmarks/survey_scale.py [--sizes 100x20,500x100] [--json OUT]
+
+Prints a row per size: observations, seconds, centre RMS against the truth (mm), the largest marker sigma (mm),
+markers placed, and the growth exponent of time against observations between consecutive sizes (1 = linear).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from _util import parser, table, write_json
+
+
+def corridor(n_markers: int, spacing_m: float = 1.0):
+    """The corridor's markers (half on each wall, staggered) as a SiteMap, and its length in metres."""
+    from indoorpose.sitemap import Marker, SiteMap
+
+    per_wall = (n_markers + 1) // 2
+    length = spacing_m * per_wall + 1.0
+    ms = []
+    for k in range(n_markers):
+        wall, i = k % 2, k // 2
+        x = 0.5 + spacing_m * i + (0.5 * spacing_m if wall else 0.0)
+        z = 1.2 + 0.2 * ((i * 7 + wall * 3) % 3)
+        y, normal = (0.0, [0, 1, 0]) if wall == 0 else (2.4, [0, -1, 0])
+        ms.append(Marker.from_geometry(k, "apriltag_36h11", [x, y, z], 0.15, normal, [0, 0, 1]))
+    return SiteMap(ms), length
+
+
+def walk(n_photos: int, length_m: float):
+    """Camera poses along the corridor's centre line, each looking at a wall, obliquely ahead or behind."""
+    from indoorpose.sim.render import look_at
+
+    poses = []
+    for k in range(n_photos):
+        x = 0.3 + (length_m - 0.6) * k / max(n_photos - 1, 1)
+        wall = k % 2
+        ahead = 1.0 if (k // 2) % 2 == 0 else -1.0
+        S = np.array([x, 1.2 + 0.15 * np.sin(k), 1.5])
+        target = np.array([x + 1.4 * ahead, 0.0 if wall == 0 else 2.4, 1.35])
+        poses.append((look_at(S, target), S))
+    return poses
+
+
+def camera():
+    from indoorpose.camera import Camera
+
+    return Camera(900.0, 900.0, 639.5, 359.5, (0.02, -0.03, 0.0, 0.0, 0.0), 1280, 720)
+
+
+def run(n_photos: int, n_markers: int, seed: int) -> dict:
+    from indoorpose.sim.survey_photos import project_detections
+    from indoorpose.sitemap import SiteMap
+    from indoorpose.survey import SurveyConfig, survey_detections
+
+    rng = np.random.default_rng([seed, n_photos, n_markers])
+    site, length = corridor(n_markers)
+    cam = camera()
+    dets = project_detections(site, cam, walk(n_photos, length), rng, 0.5)
+    ctrl_ids = sorted({0, 1, n_markers - 2, n_markers - 1} | set(range(0, n_markers, 20)))
+    control = SiteMap([site.markers[i] for i in ctrl_ids])
+    truth = {m.id: m.center for m in site}
+    n_obs = sum(len(d) for d in dets)
+    t0 = time.perf_counter()
+    res = survey_detections(dets, [str(k) for k in range(n_photos)], cam, control,
+                            config=SurveyConfig(default_size_m=0.15))
+    seconds = time.perf_counter() - t0
+    free = [m for m in res.markers if not m.control]
+    e = np.array([np.linalg.norm(m.center - truth[m.key[1]]) for m in free])
+    sd = np.array([np.linalg.norm(m.std_m) for m in free])
+    return {"photos": n_photos, "markers": n_markers, "observations": n_obs, "controls": len(ctrl_ids),
+            "seconds": seconds, "rms_mm": 1000 * float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan"),
+            "max_sigma_mm": 1000 * float(sd.max()) if len(sd) else float("nan"), "placed": len(res.markers)}
+
+
+def main() -> int:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--sizes", default="100x20,200x40",
+                   help="photos x markers, comma separated (default 100x20,200x40)")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
+    results = []
+    for n_photos, n_markers in sizes:
+        print(f"survey scale: {n_photos} photos x {n_markers} markers ...", file=sys.stderr, flush=True)
+        results.append(run(n_photos, n_markers, args.seed))
+    rows = []
+    for i, r in enumerate(results):
+        growth = "-"
+        if i:
+            q = results[i - 1]
+            growth = f"{np.log(r['seconds'] / q['seconds']) / np.log(r['observations'] / q['observations']):.2f}"
+        rows.append([f"{r['photos']} x {r['markers']}", r["observations"], r["controls"], f"{r['seconds']:.1f}",
+                     f"{r['rms_mm']:.2f}", f"{r['max_sigma_mm']:.2f}", f"{r['placed']}/{r['markers']}", growth])
+    print("survey scale: a corridor with markers on both walls, 1280x720 camera, 0.5 px corner noise "
+          "(issue 37 targets: 100 x 20 <= 3 s, 500 x 100 <= 15 s, 1000 x 200 <= 60 s, <= 5 mm RMS)")
+    print(table(["photos x markers", "observations", "controls", "seconds", "centre RMS mm", "max sigma mm",
+                 "placed", "growth"], rows))
+    write_json(args.json, {"rows": results})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""The survey's analytic derivatives against central differences: the projection (each distortion model), the
+SO(3) left Jacobian and its inverse, the bundle adjustment's sparse Jacobian (corners, control priors, coded-target
+points, intrinsics; robust weights applied) and the marker refinement's."""
+
+import numpy as np
+import pytest
+
+from indoorpose.camera import Camera
+from indoorpose.geometry import rotation_exp, skew, so3_left_jacobian, so3_left_jacobian_inverse
+
+CAMERAS = {
+    "pinhole": Camera(900.0, 910.0, 640.0, 360.0, (), 1280, 720),
+    "radtan": Camera(900.0, 910.0, 640.0, 360.0, (0.1, -0.2, 0.001, -0.002, 0.05), 1280, 720),
+    "rational": Camera(900.0, 910.0, 640.0, 360.0, (0.1, -0.2, 0.001, -0.002, 0.05, 0.01, 0.02, -0.01), 1280, 720),
+    "equidistant": Camera(500.0, 500.0, 640.0, 360.0, (0.1, -0.05, 0.01, -0.003), 1280, 720, "equidistant"),
+}
+
+
+def _central(f, x, h=1e-6):
+    x = np.asarray(x, float)
+    cols = []
+    for k in range(x.size):
+        e = np.zeros_like(x)
+        e.flat[k] = h
+        cols.append((f(x + e) - f(x - e)) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("name", sorted(CAMERAS))
+def test_the_projection_jacobian_is_the_derivative_of_the_projection(name):
+    cam = CAMERAS[name]
+    X = np.random.default_rng(0).uniform([-1.0, -0.6, 0.8], [1.0, 0.6, 4.0], (40, 3))
+    J = cam.projection_jacobian(X)
+    for i in range(len(X)):
+        Jn = _central(lambda p: cam.project_camera_points(p[None])[0], X[i])
+        np.testing.assert_allclose(J[i], Jn, rtol=1e-6, atol=1e-4)  # px/m, against differences of 1e-6 m
+    assert np.all(np.isnan(cam.projection_jacobian([[0.1, 0.2, -1.0]])))  # behind the camera: NaN, as the pixels
+
+
+def test_the_so3_left_jacobian_moves_rotated_vectors_and_its_inverse_inverts_it():
+    rng = np.random.default_rng(1)
+    w = np.vstack([rng.normal(0, 1, (20, 3)), [[1e-9, 0, 0], [0, 0, 0]]])
+    v = rng.normal(0, 1, 3)
+    Jl = so3_left_jacobian(w)
+    for i in range(len(w)):
+        Jn = _central(lambda x: rotation_exp(x) @ v, w[i])
+        np.testing.assert_allclose(-skew(rotation_exp(w[i]) @ v) @ Jl[i], Jn, atol=1e-8)
+    np.testing.assert_allclose(so3_left_jacobian_inverse(w) @ Jl, np.broadcast_to(np.eye(3), Jl.shape), atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def corridor_problem():
+    from indoorpose.sim.render import look_at
+    from indoorpose.sim.survey_photos import project_detections
+    from indoorpose.sitemap import Marker, SiteMap
+    from indoorpose.survey import Observation, marker_pose
+    from indoorpose.survey.graph import PointObservation
+
+    ms = [Marker.from_geometry(k, "apriltag_36h11", [0.5 + 0.5 * k, 0.0 if k % 2 == 0 else 2.4, 1.3],
+                               0.15, [0, 1, 0] if k % 2 == 0 else [0, -1, 0], [0, 0, 1]) for k in range(10)]
+    site = SiteMap(ms)
+    cam = CAMERAS["radtan"]
+    poses = []
+    for k in range(24):
+        S = np.array([0.3 + 0.2 * k, 1.2, 1.5])
+        poses.append((look_at(S, [S[0] + (1.2 if k % 4 < 2 else -1.2), 0.0 if k % 2 == 0 else 2.4, 1.3]), S))
+    dets = project_detections(site, cam, poses, np.random.default_rng(2), 0.5)
+    obs = [Observation(i, (d.family, d.id), d.corners) for i, ds in enumerate(dets) for d in ds]
+    assert len(obs) > 40
+    cams0 = {i: (poses[i][0], -poses[i][0] @ poses[i][1]) for i in {o.image for o in obs}}
+    mks0 = {m.key: marker_pose(m) for m in site}
+    pts = [PointObservation(o.image, ("coded24", o.marker[1]), o.corners.mean(axis=0)) for o in obs[::3]]
+    pts0 = {p.marker: site.get("apriltag_36h11", p.marker[1]).center for p in pts}
+    return obs, {m.key: m.size for m in site}, cam, cams0, mks0, pts, pts0
+
+
+@pytest.mark.parametrize("refine, control_sigma", [(False, 0.001), (False, 0.0), (True, 0.001)])
+def test_the_bundle_adjustment_jacobian_is_the_derivative_of_its_residuals(corridor_problem, refine, control_sigma):
+    from indoorpose.survey.bundle import BundleConfig, _Problem
+
+    obs, sizes, cam, cams0, mks0, pts, pts0 = corridor_problem
+    controls = {k: mks0[k] for k in sorted(mks0)[:2]}
+    pr = _Problem.build(obs, sizes, cam, cams0, mks0, controls,
+                        BundleConfig(refine_intrinsics=refine, control_sigma_m=control_sigma), pts, pts0)
+    rng = np.random.default_rng(3)
+    x = pr.x0 + rng.normal(0, 1e-3, len(pr.x0))
+    sw, swp = rng.uniform(0.5, 1.0, (pr.M, 4)), rng.uniform(0.5, 1.0, pr.P)
+    J = pr.jacobian(x, sw, swp).toarray()
+    Jn = _central(lambda p: pr.residuals(p, sw, swp), x)
+    assert np.abs(J - Jn).max() <= 1e-7 * np.abs(Jn).max()
+    assert not np.any(J[pr.sparsity().toarray() == 0])  # within the declared pattern
+
+
+def test_the_marker_refinement_jacobian_is_the_derivative_of_its_residuals(corridor_problem, monkeypatch):
+    import scipy.optimize
+
+    from indoorpose.survey.graph import square_corners
+    from indoorpose.survey.initial import _refine_marker
+
+    obs, sizes, cam, cams0, mks0, _, _ = corridor_problem
+    key = obs[4].marker
+    seen = [o for o in obs if o.marker == key]
+    got = {}
+    real = scipy.optimize.least_squares
+
+    def spy(f, x0, jac=None, **kw):
+        got.update(f=f, jac=jac, x0=x0)
+        return real(f, x0, jac=jac, **kw)
+
+    monkeypatch.setattr(scipy.optimize, "least_squares", spy)
+    R, c = mks0[key]
+    R_start = R @ rotation_exp(np.array([0.05, -0.03, 0.02]))
+    R_out, c_out = _refine_marker(cam, cams0, seen, square_corners(sizes[key]), (R_start, c + 0.01))
+    x = got["x0"]
+    np.testing.assert_allclose(got["jac"](x), _central(got["f"], x), rtol=1e-6, atol=1e-4)
+    assert np.linalg.norm(c_out - c) < 0.002  # refined back to the true centre within 2 mm (0.5 px noise)
