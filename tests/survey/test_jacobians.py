@@ -114,3 +114,18 @@ def test_the_marker_refinement_jacobian_is_the_derivative_of_its_residuals(corri
     x = got["x0"]
     np.testing.assert_allclose(got["jac"](x), _central(got["f"], x), rtol=1e-6, atol=1e-4)
     assert np.linalg.norm(c_out - c) < 0.002  # refined back to the true centre within 2 mm (0.5 px noise)
+
+
+def test_the_covariance_blocks_from_the_sparse_factorization_are_the_dense_inverse_s():
+    import scipy.sparse as sp
+
+    from indoorpose.survey.bundle import _diagonal_blocks
+
+    J = sp.random(300, 60, density=0.1, random_state=1, format="csr") + sp.eye(300, 60)
+    Q = np.linalg.inv((J.T @ J).toarray())
+    blocks = [(0, 6), (10, 6), (40, 3), (57, 3)]
+    for (s, n), B in zip(blocks, _diagonal_blocks(J, blocks, chunk=4)):  # chunks smaller than the blocks
+        np.testing.assert_allclose(B, Q[s:s + n, s:s + n], atol=1e-12)
+    singular = sp.csr_matrix(np.c_[np.eye(5), np.eye(5)[:, :1]])  # a column repeated: the pseudo-inverse
+    (B,) = _diagonal_blocks(singular, [(0, 6)])
+    np.testing.assert_allclose(B, np.linalg.pinv((singular.T @ singular).toarray()), atol=1e-12)

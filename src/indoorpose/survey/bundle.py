@@ -121,7 +121,7 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
                   cameras0: dict[int, tuple[NDArray, NDArray]], markers0: dict[MarkerKey, tuple[NDArray, NDArray]],
                   controls: dict[MarkerKey, tuple[NDArray, NDArray]], config: BundleConfig | None = None,
                   points: list[PointObservation] | None = None, points0: dict[MarkerKey, NDArray] | None = None,
-                  ) -> BundleResult:
+                  with_covariance: bool = True) -> BundleResult:
     """Adjust every camera and marker seen in ``observations`` (all must be initialized).
 
     Parameters
@@ -141,6 +141,8 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
         per observation (its projected centre), weighted and down-weighted as the corners.
     points0 : dict, optional
         Initial centres of the targets in ``points``, world, metres.
+    with_covariance : bool
+        Compute the markers' and targets' covariances (False: empty, for an intermediate adjustment).
 
     Returns
     -------
@@ -150,7 +152,7 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
     problem = _Problem.build(observations, sizes, camera, cameras0, markers0, controls, cfg,
                              [p for p in (points or []) if p.image in cameras0], points0)
     sol, sqrt_w, sqrt_wp = _irls(problem)
-    return _result(problem, sol, sqrt_w, sqrt_wp)
+    return _result(problem, sol, sqrt_w, sqrt_wp, with_covariance)
 
 
 def _intrinsics(camera: Camera) -> tuple[int, NDArray[np.float64]]:
@@ -461,7 +463,34 @@ def _irls(problem: _Problem):
     return sol, sqrt_w, sqrt_wp
 
 
-def _result(problem: _Problem, sol, sqrt_w, sqrt_wp) -> BundleResult:
+def _diagonal_blocks(J, blocks: list[tuple[int, int]], chunk: int = 600) -> list[NDArray[np.float64]]:
+    """The diagonal blocks ``(start, size)`` of ``(J^T J)^-1``, from a sparse LU factorization of ``J^T J`` (its
+    columns solved ``chunk`` at a time: memory stays bounded); a singular ``J^T J`` falls back to the dense
+    pseudo-inverse."""
+    from scipy.sparse import csc_matrix
+    from scipy.sparse.linalg import splu
+
+    N = csc_matrix(J.T @ J)
+    cols = np.concatenate([np.arange(s, s + n) for s, n in blocks]) if blocks else np.zeros(0, int)
+    try:
+        lu = splu(N)
+        solved = []
+        for a in range(0, len(cols), chunk):
+            E = np.zeros((N.shape[0], len(cols[a:a + chunk])))
+            E[cols[a:a + chunk], np.arange(E.shape[1])] = 1.0
+            solved.append(lu.solve(E))
+        X = np.concatenate(solved, axis=1) if solved else np.zeros((N.shape[0], 0))
+    except RuntimeError:  # singular: the pseudo-inverse, dense
+        X = np.linalg.pinv(N.toarray())[:, cols]
+    res, k = [], 0
+    for s, n in blocks:
+        B = X[s:s + n, k:k + n]
+        res.append(0.5 * (B + B.T))
+        k += n
+    return res
+
+
+def _result(problem: _Problem, sol, sqrt_w, sqrt_wp, with_covariance: bool = True) -> BundleResult:
     """Poses, residuals (px), sigma0 and the covariances ``sigma0^2 (J^T J)^-1`` of the solution."""
     cfg, M, P, n_c = problem.cfg, problem.M, problem.P, problem.n_c
     cams, mks, pts, intr = problem.unpack(sol.x)
@@ -471,23 +500,20 @@ def _result(problem: _Problem, sol, sqrt_w, sqrt_wp) -> BundleResult:
         else np.zeros((0, 2))
     redundancy = max(len(r_all) - len(problem.x0), 1)
     sigma0 = float(np.sqrt(np.sum(r_all ** 2) / redundancy))
-    # covariance of the parameters: sigma0^2 (J^T J)^-1 (J of the residuals in sigma units at the solution)
-    J = sol.jac
-    JTJ = (J.T @ J).toarray() if hasattr(J, "toarray") else J.T @ J
-    try:
-        Q = np.linalg.inv(JTJ)
-    except np.linalg.LinAlgError:
-        Q = np.linalg.pinv(JTJ)
-    s2 = sigma0 ** 2  # a-posteriori variance factor (the redundancy of a survey is large)
-    free_pos = problem.free_position()
-    cov = {}
-    position_first = [3, 4, 5, 0, 1, 2]  # the parameters are (rotation vector, centre)
-    for m in problem.free_mk:
-        o = 6 * n_c + 6 * free_pos[m]
-        cov[problem.mk_ids[m]] = (s2 * Q[o:o + 6, o:o + 6])[np.ix_(position_first, position_first)]
-    p_off = problem.p_off
-    pt_cov = {k: s2 * Q[p_off + 3 * i:p_off + 3 * i + 3, p_off + 3 * i:p_off + 3 * i + 3]
-              for i, k in enumerate(problem.pt_ids)}
+    cov, pt_cov = {}, {}
+    if with_covariance:
+        # covariance of the parameters: sigma0^2 (J^T J)^-1 (J of the residuals in sigma units at the solution); only
+        # the markers' and the targets' diagonal blocks are needed, solved from a sparse factorization of J^T J
+        free_pos = problem.free_position()
+        p_off = problem.p_off
+        starts = [6 * n_c + 6 * free_pos[m] for m in problem.free_mk]
+        blocks = [(s, 6) for s in starts] + [(p_off + 3 * i, 3) for i in range(problem.n_p)]
+        Q = _diagonal_blocks(sol.jac, blocks)
+        s2 = sigma0 ** 2  # a-posteriori variance factor (the redundancy of a survey is large)
+        position_first = [3, 4, 5, 0, 1, 2]  # the parameters are (rotation vector, centre)
+        for j, m in enumerate(problem.free_mk):
+            cov[problem.mk_ids[m]] = (s2 * Q[j])[np.ix_(position_first, position_first)]
+        pt_cov = {k: s2 * Q[len(starts) + i] for i, k in enumerate(problem.pt_ids)}
     cam_out = {}
     for i, k in enumerate(problem.img_ids):
         R = Rotation.from_rotvec(cams[i, :3]).as_matrix()

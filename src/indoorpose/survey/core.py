@@ -388,7 +388,7 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
         sub = [o for o in obs if o.image in cams and o.marker in mks]
         seen = {o.marker for o in sub} | set(known)  # a marker only guessed cameras see waits as it is
         r = bundle_adjust(sub, sizes, camera, cams, {k: v for k, v in mks.items() if k in seen}, known,
-                          replace(cfg.bundle, max_nfev=30))
+                          replace(cfg.bundle, max_nfev=30), with_covariance=False)
         return {**cams, **r.cameras}, {**mks, **r.markers}
 
     def attempt(flips: frozenset[int]):
