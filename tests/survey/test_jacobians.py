@@ -70,6 +70,8 @@ def corridor_problem():
     cams0 = {i: (poses[i][0], -poses[i][0] @ poses[i][1]) for i in {o.image for o in obs}}
     mks0 = {m.key: marker_pose(m) for m in site}
     pts = [PointObservation(o.image, ("coded24", o.marker[1]), o.corners.mean(axis=0)) for o in obs[::3]]
+    views = {k: sum(p.marker == k for p in pts) for k in {p.marker for p in pts}}
+    pts = [p for p in pts if views[p.marker] >= 2]  # a target is in the adjustment once two photos see it
     pts0 = {p.marker: site.get("apriltag_36h11", p.marker[1]).center for p in pts}
     return obs, {m.key: m.size for m in site}, cam, cams0, mks0, pts, pts0
 
@@ -129,3 +131,26 @@ def test_the_covariance_blocks_from_the_sparse_factorization_are_the_dense_inver
     singular = sp.csr_matrix(np.c_[np.eye(5), np.eye(5)[:, :1]])  # a column repeated: the pseudo-inverse
     (B,) = _diagonal_blocks(singular, [(0, 6)])
     np.testing.assert_allclose(B, np.linalg.pinv((singular.T @ singular).toarray()), atol=1e-12)
+
+
+def test_the_sparse_levenberg_marquardt_reaches_the_minimum_scipy_least_squares_reaches(corridor_problem):
+    """The bundle adjustment's own solver against SciPy's trf (exact steps, dense) on the same residuals and
+    Jacobian, from the same start 5 mm / 10 mrad off: the same cost and the same poses."""
+    from scipy.optimize import least_squares
+
+    from indoorpose.survey.bundle import BundleConfig, _Problem, levenberg_marquardt
+
+    obs, sizes, cam, cams0, mks0, pts, pts0 = corridor_problem
+    controls = {k: mks0[k] for k in sorted(mks0)[:2]}
+    pr = _Problem.build(obs, sizes, cam, cams0, mks0, controls, BundleConfig(), pts, pts0)
+    x0 = pr.x0 + np.random.default_rng(4).normal(0, [0.01, 0.01, 0.01, 0.005, 0.005, 0.005] * (len(pr.x0) // 6)
+                                                  + [0.005] * (len(pr.x0) % 6))
+    ours = levenberg_marquardt(pr.residuals, pr.jacobian, x0, max_nfev=100, xtol=1e-12, ftol=1e-12)
+    ref = least_squares(pr.residuals, x0, jac=lambda x: pr.jacobian(x).toarray(), method="trf", x_scale="jac",
+                        tr_solver="exact", xtol=1e-12, ftol=1e-12,
+                        gtol=1e-12, max_nfev=500)
+    assert ours.status in (2, 3) and ours.nfev < 100
+    # as low as SciPy's (trf with exact steps), within 1e-9 of it
+    assert ours.cost == pytest.approx(ref.cost, rel=1e-9)
+    assert 0.5 * np.sum(pr.residuals(x0) ** 2) > 100 * ours.cost  # it did move from a poor start
+    np.testing.assert_allclose(ours.x, ref.x, atol=1e-6)  # rad and m: a micrometre

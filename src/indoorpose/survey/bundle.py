@@ -5,9 +5,10 @@ Unknowns: each camera's pose (rotation vector and translation, world -> camera),
 distortion coefficients). Residuals, in units of their sigma: every corner's reprojection error over
 ``sigma_px``, and for weighted control markers their centre offset over ``control_sigma_m`` and their
 rotation (as the displacement of a corner, half the size times the rotation angle) over the same sigma.
-``scipy.optimize.least_squares`` (trf, LSMR on the sparse normal equations) with the analytic sparse Jacobian
-(:meth:`_Problem.jacobian`: each corner depends on its camera's 6, its marker's 6 and the intrinsics), and a robust
-loss by reweighting.
+Levenberg-Marquardt (:func:`levenberg_marquardt`, written here: SciPy's ``least_squares`` solves sparse steps by
+LSMR, which converges slowly on bundle adjustments; this one solves each damped step exactly by a sparse LU) with the
+analytic sparse Jacobian (:meth:`_Problem.jacobian`: each corner depends on its camera's 6, its marker's 6 and the
+intrinsics), and a robust loss by reweighting. The tests check it against ``least_squares`` on the same problem.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 from scipy.sparse import csr_matrix, lil_matrix
 from scipy.spatial.transform import Rotation
 
@@ -438,6 +438,71 @@ class _Problem:
         return A
 
 
+@dataclass
+class LMResult:
+    """What :func:`levenberg_marquardt` reached (the fields of ``scipy.optimize.least_squares``'s result it uses)."""
+
+    x: NDArray[np.float64]
+    cost: float
+    jac: csr_matrix
+    nfev: int
+    status: int
+    message: str
+
+
+def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max_nfev: int = 200,
+                        xtol: float = 1e-8, ftol: float = 1e-6) -> LMResult:
+    """Levenberg-Marquardt on a sparse Jacobian, each step solved exactly by a sparse LU of the damped normal
+    equations (as Ceres' sparse Schur or g2o solve bundle adjustments), not by an iterative LSMR.
+
+    Minimizes ``0.5 |fun(x)|^2``. Marquardt's scaling ``D = diag(J^T J)``; the damping falls with the gain ratio of
+    an accepted step (Nielsen's rule) and doubles, then quadruples, on a rejected one. Stops when the cost falls by
+    less than ``ftol`` of itself or the step is under ``xtol`` of ``|x|`` (status 2 or 3, as ``least_squares``), or
+    after ``max_nfev`` evaluations (status 0).
+    """
+    from scipy.sparse import diags
+    from scipy.sparse.linalg import splu
+
+    x = np.array(x0, dtype=float)
+    r = fun(x, *args)
+    cost = 0.5 * float(r @ r)
+    J = jac(x, *args)
+    nfev, nu, lam = 1, 2.0, 1e-3
+    status, message = 0, "the maximum number of function evaluations is exceeded"
+    while nfev < max_nfev:
+        A = (J.T @ J).tocsc()
+        g = J.T @ r
+        d = np.maximum(A.diagonal(), 1e-12)
+        try:
+            # (J^T J + lam D) dx = -J^T r
+            dx = splu((A + diags(lam * d)).tocsc()).solve(-g)
+        except RuntimeError:  # exactly singular: more damping
+            lam, nu = lam * nu, 2 * nu
+            continue
+        x_new = x + dx
+        r_new = fun(x_new, *args)
+        nfev += 1
+        cost_new = 0.5 * float(r_new @ r_new)
+        predicted = 0.5 * float(dx @ (lam * d * dx - g))  # the model's decrease
+        if np.isfinite(cost_new) and cost_new < cost:
+            rho = (cost - cost_new) / max(predicted, 1e-300)
+            lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            nu = 2.0
+            small_step = np.linalg.norm(dx) < xtol * (xtol + np.linalg.norm(x))
+            small_gain = cost - cost_new < ftol * cost
+            x, r, cost = x_new, r_new, cost_new
+            J = jac(x, *args)
+            if small_gain or small_step:
+                status, message = (2, "ftol: the cost falls no more") if small_gain else (3, "xtol: the step is tiny")
+                break
+        else:
+            lam, nu = lam * nu, 2 * nu
+            if lam > 1e16:
+                status, message = 3, "no step lowers the cost"
+                break
+    return LMResult(x, cost, J, nfev, status, message)
+
+
 def _irls(problem: _Problem):
     """``least_squares`` with robust weights by iteratively reweighted least squares on the corner residuals only
     (the control priors are not down-weighted): ``w = psi(u) / u`` of a corner's residual length u in sigmas.
@@ -448,8 +513,8 @@ def _irls(problem: _Problem):
     sqrt_w, sqrt_wp = np.ones((M, 4)), np.ones(P)
     x = problem.x0
     for _ in range(cfg.irls_rounds if cfg.loss != "linear" else 1):
-        sol = least_squares(problem.residuals, x, jac=problem.jacobian, method="trf", x_scale="jac",
-                            args=(sqrt_w, sqrt_wp), max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6)
+        sol = levenberg_marquardt(problem.residuals, problem.jacobian, x, args=(sqrt_w, sqrt_wp),
+                                  max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6)
         x = sol.x
         r0 = problem.residuals(x)
         u = np.linalg.norm(r0[:8 * M].reshape(M, 4, 2), axis=2) / cfg.loss_scale
