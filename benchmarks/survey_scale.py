@@ -1,10 +1,11 @@
 """Issue 37: how the survey grows with a building (photos x markers), time and accuracy per size.
 
 A generated floor: a corridor 2.4 m wide with markers of 0.15 m on both walls every ``spacing`` metres (1.2-1.6 m
-high), walked along its centre line by a 1280 x 720 camera (f 900 px, mild distortion) that looks at one wall, then
-the other, obliquely forwards and backwards, so that each photo sees 3-6 markers and neighbouring photos share
-them. Projected corners with 0.5 px noise (:func:`indoorpose.sim.survey_photos.project_detections`); control
-markers at both ends and every 20 markers between. ``survey_detections`` is the code ``indoorpose survey`` runs
+high), walked along its centre line by a 1280 x 720 camera (f 900 px, mild distortion) that looks at one wall, the other,
+then along the corridor (both walls at once, which ties them), obliquely forwards and backwards, so that
+neighbouring photos share markers. Projected corners with 0.5 px noise
+(:func:`indoorpose.sim.survey_photos.project_detections`); control markers at both ends and every 20 markers between,
+on alternate walls. ``survey_detections`` is the code ``indoorpose survey`` runs
 after detection.
 
     python benchmarks/survey_scale.py [--sizes 100x20,500x100] [--json OUT]
@@ -45,10 +46,12 @@ def walk(n_photos: int, length_m: float):
     poses = []
     for k in range(n_photos):
         x = 0.3 + (length_m - 0.6) * k / max(n_photos - 1, 1)
-        wall = k % 2
-        ahead = 1.0 if (k // 2) % 2 == 0 else -1.0
+        ahead = 1.0 if (k // 3) % 2 == 0 else -1.0
         S = np.array([x, 1.2 + 0.15 * np.sin(k), 1.5])
-        target = np.array([x + 1.4 * ahead, 0.0 if wall == 0 else 2.4, 1.35])
+        if k % 3 == 2:  # along the corridor: both walls in one photo, which ties them together
+            target = np.array([x + 4.0 * ahead, 1.2, 1.35])
+        else:  # one wall, obliquely ahead or behind
+            target = np.array([x + 1.4 * ahead, 0.0 if k % 3 == 0 else 2.4, 1.35])
         poses.append((look_at(S, target), S))
     return poses
 
@@ -68,7 +71,8 @@ def run(n_photos: int, n_markers: int, seed: int) -> dict:
     site, length = corridor(n_markers)
     cam = camera()
     dets = project_detections(site, cam, walk(n_photos, length), rng, 0.5)
-    ctrl_ids = sorted({0, 1, n_markers - 2, n_markers - 1} | set(range(0, n_markers, 20)))
+    # both ends, and every 20 markers between on alternate walls
+    ctrl_ids = sorted({0, 1, n_markers - 2, n_markers - 1} | {i + (i // 20) % 2 for i in range(0, n_markers - 2, 20)})
     control = SiteMap([site.markers[i] for i in ctrl_ids])
     truth = {m.id: m.center for m in site}
     n_obs = sum(len(d) for d in dets)

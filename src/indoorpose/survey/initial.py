@@ -238,6 +238,12 @@ class _Chaining:
         self.markers: dict[MarkerKey, Pose] = dict(known)
         self.cameras: dict[int, Pose] = {}
         self.forced: list[int] = []  # cameras placed on an ambiguous view (the best guess), in order
+        # kept as things are placed, so that a step looks only at what it can change (not at every image):
+        # the images not placed that see a placed marker, and the observations of placed images' unplaced markers
+        self.index = {id(o): i for i, o in enumerate(observations)}
+        self.frontier: set[int] = {o.image for o in observations if o.marker in self.markers}
+        self.single: dict[int, Observation] = {}
+        self.apparent_px = {id(o): self.apparent(o) for o in observations}
         self.views_at: dict[MarkerKey, int] = {}  # placed cameras that saw each marker when it was last placed
 
     @staticmethod
@@ -309,6 +315,10 @@ class _Chaining:
             Rc, tc = _refine_camera(self.camera, placed, self.markers, self.local, (Rc, tc),
                                     max(4.0, 0.05 * np.median([self.apparent(p) for p in placed])))
         self.cameras[img] = (Rc, tc)
+        self.frontier.discard(img)
+        for o in self.by_image[img]:
+            if o.marker not in self.markers:
+                self.single[self.index[id(o)]] = o
 
     def place_marker(self, key: MarkerKey) -> None:
         """From every IPPE candidate of every placed camera that sees it, the most consistent over all of them,
@@ -338,7 +348,13 @@ class _Chaining:
                 best = cands[i]
         if best is None:  # no pose to start from: the marker stays unplaced
             return
+        first = key not in self.markers
         self.markers[key] = _refine_marker(camera, cameras, seen, local[key], best) if len(seen) > 1 else best
+        if first:
+            for p in self.by_marker[key]:
+                self.single.pop(self.index[id(p)], None)
+                if p.image not in cameras:
+                    self.frontier.add(p.image)
 
     def shared(self, img: int) -> bool:
         return any(o.marker not in self.markers and any(p.image in self.cameras for p in self.by_marker[o.marker])
@@ -347,9 +363,8 @@ class _Chaining:
     def _ready(self) -> list:
         """The cameras that could be placed now: ``(sure, leads on, placed markers seen, decisiveness, image)``."""
         ready = []
-        for img, obs in self.by_image.items():
-            if img in self.cameras:
-                continue
+        for img in self.frontier:
+            obs = self.by_image[img]
             placed = [o for o in obs if o.marker in self.markers]
             if placed:
                 d = max(self.decisive[(img, o.marker)] for o in placed)
@@ -365,9 +380,10 @@ class _Chaining:
         next_adjust = 4
         while True:
             ready = self._ready()
-            single = [o for o in self.observations if o.image in self.cameras and o.marker not in self.markers]
-            best_single = max(single, key=lambda o: (self.decisive[(o.image, o.marker)], self.apparent(o))) \
-                if single else None
+            # the most decisive, largest single view of a marker not placed (the first such in input order)
+            best_single = max(self.single.items(), key=lambda io: (self.decisive[(io[1].image, io[1].marker)],
+                                                                  self.apparent_px[id(io[1])], -io[0]))[1] \
+                if self.single else None
             if ready and (max(ready)[0] or best_single is None
                           or self.decisive[(best_single.image, best_single.marker)] < self.decisive_ratio):
                 sure, _, _, _, img = max(ready)
