@@ -1,14 +1,14 @@
 """Issue 37: how the survey grows with a building (photos x markers), time and accuracy per size.
 
-A generated floor: a corridor 2.4 m wide with markers of 0.15 m on both walls every ``spacing`` metres (1.2-1.6 m
-high), walked along its centre line by a 1280 x 720 camera (f 900 px, mild distortion) that looks at one wall, the other,
-then along the corridor (both walls at once, which ties them), obliquely forwards and backwards, so that
-neighbouring photos share markers. Projected corners with 0.5 px noise
+A generated floor: a corridor 2.4 m wide with markers of 0.15 m on both walls every ``spacing`` metres (1.2-1.6
+m high), walked along its centre line by a 1280 x 720 camera (f 900 px, mild distortion) that looks at one wall,
+the other, then along the corridor (both walls at once, which ties them), obliquely forwards and backwards, so
+that neighbouring photos share markers. Projected corners with 0.5 px noise
 (:func:`indoorpose.sim.survey_photos.project_detections`); control markers at both ends and every 20 markers between,
 on alternate walls. ``survey_detections`` is the code ``indoorpose survey`` runs
 after detection.
 
-    python benchmarks/survey_scale.py [--sizes 100x20,500x100] [--json OUT]
+    python benchmarks/survey_scale.py [--sizes 100x20,500x100] [--json OUT] [--plot OUT.png]
 
 Prints a row per size: observations, seconds, centre RMS against the truth (mm), the largest marker sigma (mm),
 markers placed, and the growth exponent of time against observations between consecutive sizes (1 = linear).
@@ -93,6 +93,8 @@ def main() -> int:
     p.add_argument("--sizes", default="100x20,200x40",
                    help="photos x markers, comma separated (default 100x20,200x40)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--plot", metavar="OUT.png",
+                   help="the seconds against the observations, log-log, with the line of linear growth")
     args = p.parse_args()
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
     results = []
@@ -112,7 +114,28 @@ def main() -> int:
     print(table(["photos x markers", "observations", "controls", "seconds", "centre RMS mm", "max sigma mm",
                  "placed", "growth"], rows))
     write_json(args.json, {"rows": results})
+    if args.plot:
+        plot(results, args.plot)
+        print(f"wrote {args.plot}")
     return 0
+
+
+def plot(results: list[dict], path: str) -> None:
+    """Survey time against observations on log-log axes, beside the line of linear growth through the first size."""
+    from indoorpose.figures import finish, legend_outside, subplots
+
+    obs = np.array([r["observations"] for r in results], float)
+    sec = np.array([r["seconds"] for r in results], float)
+    fig, ax = subplots(figsize=(7.0, 4.2))
+    ax.loglog(obs, sec, "o-", label="survey (measured)")
+    for o, t, r in zip(obs, sec, results):
+        ax.annotate(f"{r['photos']} x {r['markers']}", (o, t), textcoords="offset points", xytext=(4, -10), fontsize=7)
+    ax.loglog(obs, sec[0] * obs / obs[0], "--", color="grey", label="linear growth")
+    ax.set_xlabel("corner observations [count]")
+    ax.set_ylabel("survey time [s]")
+    ax.set_title("Survey time against the size of the building")
+    legend_outside(ax)
+    finish(fig, path)
 
 
 if __name__ == "__main__":

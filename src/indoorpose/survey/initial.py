@@ -24,9 +24,6 @@ __all__ = ["ippe_candidates", "initialize", "triangulate_points"]
 
 Pose = tuple[NDArray[np.float64], NDArray[np.float64]]  # (R, t)
 
-#: a marker is placed again once the placed cameras that see it are this many times those of its last placement
-REPLACE_GROWTH = 1.5
-
 
 def ippe_candidates(corners: NDArray[np.float64], size_m: float, camera: Camera,
                     with_errors: bool = False):
@@ -244,7 +241,6 @@ class _Chaining:
         self.frontier: set[int] = {o.image for o in observations if o.marker in self.markers}
         self.single: dict[int, Observation] = {}
         self.apparent_px = {id(o): self.apparent(o) for o in observations}
-        self.views_at: dict[MarkerKey, int] = {}  # placed cameras that saw each marker when it was last placed
 
     @staticmethod
     def apparent(o: Observation) -> float:
@@ -389,13 +385,11 @@ class _Chaining:
                 sure, _, _, _, img = max(ready)
                 self.place_camera(img, sure)
                 for o in self.by_image[img]:
-                    n_seen = sum(p.image in self.cameras for p in self.by_marker[o.marker])
-                    # a marker is placed again as its views grow by half (2, 3, 4, 6, 9, ... views): each placement
-                    # scores every candidate against every view, and the adjustments refine it in between
-                    if o.marker not in self.known and n_seen >= 2 and (
-                            o.marker not in self.markers or n_seen >= REPLACE_GROWTH * self.views_at.get(o.marker, 0)):
+                    # each new view places its markers again from all their views (placing them only as their views
+                    # grew by half saved a third of the time and chose a wrong branch on a 1000-photo corridor)
+                    if o.marker not in self.known and sum(p.image in self.cameras
+                                                          for p in self.by_marker[o.marker]) >= 2:
                         self.place_marker(o.marker)
-                        self.views_at[o.marker] = n_seen
                 if adjust is not None and len(self.cameras) >= next_adjust:
                     # the cameras placed on a guess stay out (leaves: the final adjustment settles them)
                     sure_cams = {j: v for j, v in self.cameras.items() if j not in self.forced}
