@@ -81,7 +81,7 @@ def test_readme_block_runs_as_written(block, workdir, request):
     if _STATE.get("failed"):
         pytest.skip(f"an earlier block failed ({_STATE['failed']}); later ones need its outputs")
     selected = {item.callspec.id for item in request.session.items
-                if item.originalname == "test_readme_block_runs_as_written"}
+                if getattr(item, "originalname", None) == "test_readme_block_runs_as_written"}
     missed = [b.line for b in _BLOCKS if b.line < block.line and not b.skip and f"line{b.line}" in selected
               and b.line not in _RAN]
     if missed:
