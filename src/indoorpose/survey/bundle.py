@@ -24,7 +24,7 @@ from indoorpose.camera import Camera
 from indoorpose.geometry import skew, so3_left_jacobian, so3_left_jacobian_inverse
 from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, square_corners
 
-__all__ = ["BundleConfig", "BundleResult", "bundle_adjust"]
+__all__ = ["BundleConfig", "BundleResult", "bundle_adjust", "levenberg_marquardt", "LMResult"]
 
 
 @dataclass(frozen=True)
@@ -94,7 +94,7 @@ class BundleResult:
     sigma0 : float
         A-posteriori sigma of unit weight (1 = the corners are as good as ``sigma_px``).
     cost, nfev, status
-        From ``least_squares``.
+        From the solver (:func:`levenberg_marquardt`; status 2 or 3 converged, 0 stopped at ``max_nfev``).
     """
 
     cameras: dict[int, tuple[NDArray, NDArray]]
