@@ -666,3 +666,29 @@ def test_a_ros2_bag_this_program_did_not_write_is_not_replaced(tmp_path):
     with pytest.raises(FileFormatError, match="a ROS 2 bag that indoorpose did not write"):
         BagWriter(tmp_path / "rec")
     assert _tree(tmp_path / "rec") == before
+
+
+def test_an_earlier_bag_folder_is_put_back_when_the_new_one_cannot_take_its_place(tmp_path, monkeypatch):
+    """Without renameat2's exchange the old folder is moved aside first; if the new one then cannot be moved in, the
+    old one is back where it was, whole, and the work folder (with the new bag) is gone."""
+    import indoorpose._io.bags as bags
+    from indoorpose._io.bags import BagWriter
+
+    with BagWriter(tmp_path / "rec") as w:
+        w.add_topic("/x", "std_msgs/msg/String")
+    before = _tree(tmp_path / "rec")
+    monkeypatch.setattr(bags, "_exchange", lambda a, b: False)
+    real_rename = os.rename
+
+    def rename(src, dst):
+        if str(dst) == str(tmp_path / "rec") and "previous" not in str(src):
+            raise OSError(28, "No space left on device")
+        return real_rename(src, dst)
+
+    monkeypatch.setattr(os, "rename", rename)
+    w = BagWriter(tmp_path / "rec")
+    w.add_topic("/y", "std_msgs/msg/String")
+    with pytest.raises(OSError, match="No space"):
+        w.commit()
+    assert _tree(tmp_path / "rec") == before
+    assert [p.name for p in tmp_path.iterdir()] == ["rec"]  # no work folder left

@@ -380,7 +380,11 @@ class BagWriter(MessageBuilder):
             try:
                 aside = self._work / "previous"
                 os.rename(self.path, aside)
-                os.rename(done, self.path)
+                try:
+                    os.rename(done, self.path)
+                except BaseException:  # the earlier bag goes back before the work folder is removed
+                    os.rename(aside, self.path)
+                    raise
             finally:
                 if old_mask is not None:
                     signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
