@@ -469,10 +469,12 @@ def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max
     J = jac(x, *args)
     nfev, nu, lam = 1, 2.0, 1e-3
     status, message = 0, "the maximum number of function evaluations is exceeded"
+    normal = None  # (J^T J, J^T r, diag): formed once per Jacobian (a rejected step only changes the damping)
     while nfev < max_nfev:
-        A = (J.T @ J).tocsc()
-        g = J.T @ r
-        d = np.maximum(A.diagonal(), 1e-12)
+        if normal is None:
+            JTJ = (J.T @ J).tocsc()
+            normal = (JTJ, J.T @ r, np.maximum(JTJ.diagonal(), 1e-12))
+        A, g, d = normal
         try:
             # (J^T J + lam D) dx = -J^T r
             dx = splu((A + diags(lam * d)).tocsc()).solve(-g)
@@ -492,6 +494,7 @@ def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max
             small_gain = cost - cost_new < ftol * cost
             x, r, cost = x_new, r_new, cost_new
             J = jac(x, *args)
+            normal = None
             if small_gain or small_step:
                 status, message = (2, "ftol: the cost falls no more") if small_gain else (3, "xtol: the step is tiny")
                 break

@@ -50,21 +50,14 @@ def ippe_candidates(corners: NDArray[np.float64], size_m: float, camera: Camera,
     return (out, e) if with_errors else out
 
 
-def _reproj_sq(camera: Camera, Rc, tc, Rm, cm, local, uv, cap_px: float = 20.0) -> float:
-    """Capped squared reprojection error (px^2) of one marker in one camera."""
-    Xw = local @ Rm.T + cm
-    pix = camera.project_camera_points(Xw @ Rc.T + tc)
-    if not np.all(np.isfinite(pix)):
-        return 4 * cap_px ** 2
-    return float(np.sum(np.minimum(np.sum((pix - uv) ** 2, axis=1), cap_px ** 2)))
-
-
 def _reproj_sq_pairs(camera: Camera, Rc, tc, Rm, cm, local, uv, cap_px: float = 20.0) -> NDArray[np.float64]:
-    """:func:`_reproj_sq` of N (camera, marker) pairs at once, shape (N,).
+    """Capped squared reprojection errors (px^2) of N (camera, marker) pairs, shape (N,): per corner the squared
+    distance capped at ``cap_px^2``, summed over the 4 corners; a pair with a corner behind the camera costs
+    ``4 cap_px^2``.
 
     ``Rc`` (N, 3, 3), ``tc`` (N, 3): world -> camera; ``Rm`` (N, 3, 3), ``cm`` (N, 3): marker -> world; ``local``
     (N, 4, 3) the marker's corners, metres; ``uv`` (N, 4, 2) the observed pixels. One projection of all 4N corners
-    instead of N calls: the placement scores every candidate against every view this way.
+    for all pairs: the placement scores every candidate against every view this way.
     """
     Xw = np.matmul(local, np.swapaxes(Rm, 1, 2)) + cm[:, None, :]
     Xc = np.matmul(Xw, np.swapaxes(Rc, 1, 2)) + tc[:, None, :]
@@ -129,8 +122,17 @@ def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[Mark
     W = np.vstack([local[p.marker] @ markers[p.marker][0].T + markers[p.marker][1] for p in placed])
     U, K, dist = camera.opencv_inputs(np.vstack([p.corners for p in placed]))  # a fisheye: undistorted first
 
+    n = len(placed)
+    Rm_placed = np.array([markers[p.marker][0] for p in placed])
+    cm_placed = np.array([markers[p.marker][1] for p in placed])
+    local_placed = np.array([local[p.marker] for p in placed])
+    uv_placed = np.array([p.corners for p in placed], float)
+
     def fit(pose: Pose) -> float:
-        return sum(_reproj_sq(camera, *pose, *markers[p.marker], local[p.marker], p.corners) for p in placed)
+        """Summed capped squared reprojection error (px^2) of the placed markers in camera ``pose``."""
+        e = _reproj_sq_pairs(camera, np.broadcast_to(pose[0], (n, 3, 3)), np.broadcast_to(pose[1], (n, 3)),
+                             Rm_placed, cm_placed, local_placed, uv_placed)
+        return float(_summed(e[None])[0])
 
     best, best_e = start, fit(start)
     tries: list[dict[str, Any]] = [
