@@ -93,29 +93,43 @@ def test_the_bundle_adjustment_jacobian_is_the_derivative_of_its_residuals(corri
     assert not np.any(J[pr.sparsity().toarray() == 0])  # within the declared pattern
 
 
-def test_the_marker_refinement_jacobian_is_the_derivative_of_its_residuals(corridor_problem, monkeypatch):
-    import scipy.optimize
-
+def test_the_marker_refinement_jacobian_is_the_derivative_of_its_residuals(corridor_problem):
     from indoorpose.survey.graph import square_corners
-    from indoorpose.survey.initial import _refine_marker
+    from indoorpose.survey.initial import _MarkerFit
 
     obs, sizes, cam, cams0, mks0, _, _ = corridor_problem
     key = obs[4].marker
     seen = [o for o in obs if o.marker == key]
-    got = {}
-    real = scipy.optimize.least_squares
-
-    def spy(f, x0, jac=None, **kw):
-        got.update(f=f, jac=jac, x0=x0)
-        return real(f, x0, jac=jac, **kw)
-
-    monkeypatch.setattr(scipy.optimize, "least_squares", spy)
+    fit = _MarkerFit(cam, [cams0[o.image] for o in seen], [o.corners for o in seen], square_corners(sizes[key]))
     R, c = mks0[key]
-    R_start = R @ rotation_exp(np.array([0.05, -0.03, 0.02]))
-    R_out, c_out = _refine_marker(cam, cams0, seen, square_corners(sizes[key]), (R_start, c + 0.01))
-    x = got["x0"]
-    np.testing.assert_allclose(got["jac"](x), _central(got["f"], x), rtol=1e-6, atol=1e-4)
-    assert np.linalg.norm(c_out - c) < 0.002  # refined back to the true centre within 2 mm (0.5 px noise)
+    R = R @ rotation_exp(np.array([0.05, -0.03, 0.02]))
+    ML, Xc, _ = fit.residuals(R, c)
+    J = fit.jacobian(ML, Xc)
+    Jn = _central(lambda p: fit.residuals(rotation_exp(p[:3]) @ R, c + p[3:])[2], np.zeros(6))
+    np.testing.assert_allclose(J, Jn, rtol=1e-6, atol=1e-4)
+
+
+def test_the_marker_refinement_finds_scipys_huber_minimum(corridor_problem):
+    from scipy.optimize import least_squares
+
+    from indoorpose.survey.graph import square_corners
+    from indoorpose.survey.initial import _MarkerFit, _refine_marker
+
+    obs, sizes, cam, cams0, mks0, _, _ = corridor_problem
+    for key in sorted({o.marker for o in obs})[:6]:
+        seen = [o for o in obs if o.marker == key]
+        if len(seen) < 2:
+            continue
+        local = square_corners(sizes[key])
+        R, c = mks0[key]
+        R0, c0 = R @ rotation_exp(np.array([0.05, -0.03, 0.02])), c + 0.01
+        R_out, c_out = _refine_marker(cam, cams0, seen, local, (R0, c0))
+        assert np.linalg.norm(c_out - c) < 0.002  # back to the true centre within 2 mm (0.5 px noise)
+        fit = _MarkerFit(cam, [cams0[o.image] for o in seen], [o.corners for o in seen], local)
+        ref = least_squares(lambda p: fit.residuals(rotation_exp(p[:3]) @ R0, c0 + p[3:])[2], np.zeros(6),
+                            loss="huber", f_scale=3.0, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        np.testing.assert_allclose(c_out, c0 + ref.x[3:], atol=1e-7)
+        np.testing.assert_allclose(R_out, rotation_exp(ref.x[:3]) @ R0, atol=1e-7)
 
 
 def test_the_covariance_blocks_from_the_sparse_factorization_are_the_dense_inverse_s():

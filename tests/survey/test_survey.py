@@ -71,7 +71,8 @@ def test_noisy_photos_within_the_predicted_sigma(room):
     site, control = room
     dets = project_detections(site, CAM, _poses(), np.random.default_rng(2), noise_px=0.5)
     res = survey_detections(dets, [str(k) for k in range(40)], CAM, control,
-                            config=SurveyConfig(default_size_m=0.15, bundle=BundleConfig(sigma_px=0.5)))
+                            config=SurveyConfig(default_size_m=0.15, bundle=BundleConfig(sigma_px=0.5),
+                                                chaining_alone=True))
     free, e = _errors(res, site)
     sd = np.array([np.sqrt(np.trace(m.covariance)) for m in free])
     # this walk views the room from its middle only (a weak geometry: about 2 cm at 0.5 px); the covariance
@@ -96,7 +97,7 @@ def test_noisy_photos_within_the_predicted_sigma(room):
     assert all(m.reliable == (m.n_images >= 2 and np.sqrt(np.trace(m.covariance)) <= 0.02) for m in free)
     assert sum(m.reliable for m in free) >= len(free) // 2
     # the adjustment beats pairwise chaining alone
-    chain = np.array([np.linalg.norm(m.initial_center - site.get(*m.key).center) for m in free])
+    chain = np.array([np.linalg.norm(m.chained_center - site.get(*m.key).center) for m in free])
     assert np.sqrt(np.mean(e ** 2)) < 0.5 * np.sqrt(np.mean(chain ** 2))
     site_out = res.site
     seen = {(d.family, d.id) for ds in dets for d in ds}
@@ -234,7 +235,7 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys, figures):
     assert rc == 0 and "zz_blank.png: no markers detected" in text.err  # the blank photo is listed, not a failure
     # a line per stage, with the time since the detection ended
     stages = [x for x in text.err.splitlines() if x.startswith("survey: ") and not x.startswith("survey: detecting")]
-    assert stages[0].startswith("survey: 18 markers linked to the controls in 22 images; chaining")
+    assert stages[0].startswith("survey: 18 markers linked to the controls in 22 images; placing")
     assert stages[1].startswith("survey: placing 22 cameras and 18 markers")
     placed = [int(m.group(1)) for m in map(re.compile(r"survey: placed (\d+) of 22 cameras").match, stages) if m]
     assert placed and placed == sorted(placed)

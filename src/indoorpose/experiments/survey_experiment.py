@@ -101,11 +101,11 @@ def _survey_draw(seed: int, r: int, base: list, cam, control: SiteMap, size_m: f
     dets = _with_noise(base, np.random.default_rng([seed, 91, r]), 1.0)
     t1 = time.perf_counter()
     res = survey_detections(dets, [f"photo {k + 1}" for k in range(len(base))], cam, control,
-                            config=SurveyConfig(default_size_m=size_m))
+                            config=SurveyConfig(default_size_m=size_m, chaining_alone=True))
     dt = time.perf_counter() - t1
     free = [m for m in res.markers if not m.control]
     e = np.array([np.linalg.norm(m.center - truth[m.key[1]]) for m in free])
-    ec = np.array([np.linalg.norm(m.initial_center - truth[m.key[1]]) for m in free])
+    ec = np.array([np.linalg.norm(m.chained_center - truth[m.key[1]]) for m in free])
     sd = np.array([np.linalg.norm(m.std_m) for m in free])  # sqrt of the covariance trace
     row = {"draw": r, "markers": len(free), "rms_mm": 1000 * float(np.sqrt(np.mean(e ** 2))),
            "max_mm": 1000 * float(e.max()), "chain_rms_mm": 1000 * float(np.sqrt(np.mean(ec ** 2))),

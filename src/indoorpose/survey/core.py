@@ -46,6 +46,9 @@ class SurveyConfig:
     adjust_growth : float
         The initialization adjusts what it has placed whenever the placed cameras have grown by this
         factor (> 1; smaller is slower and safer for weakly linked walls).
+    chaining_alone : bool
+        Also place every marker by pairwise chaining alone (no adjustment at all) and report that centre
+        (:attr:`MarkerSurvey.chained_center`), to show what the adjustment gains. One more initialization.
     bundle : BundleConfig
     """
 
@@ -55,6 +58,7 @@ class SurveyConfig:
     max_std_m: float = 0.02
     max_branch_trials: int = 3
     adjust_growth: float = 1.1
+    chaining_alone: bool = False
     bundle: BundleConfig = field(default_factory=BundleConfig)
 
     def __post_init__(self) -> None:
@@ -85,8 +89,9 @@ class MarkerSurvey:
     control : bool
     reliable : bool
         Seen in at least ``min_images`` images, and its predicted centre sigma under ``max_std_m``.
-    initial_center : ndarray (3,)
-        The centre from pairwise chaining alone (before the adjustment).
+    chained_center : ndarray (3,) or None
+        The centre from pairwise chaining alone, without any adjustment (with ``SurveyConfig.chaining_alone``;
+        else None). NaN for a coded target the chaining could not triangulate.
     """
 
     key: MarkerKey
@@ -98,7 +103,7 @@ class MarkerSurvey:
     rms_px: float
     control: bool
     reliable: bool
-    initial_center: NDArray[np.float64]
+    chained_center: NDArray[np.float64] | None
 
     @property
     def std_m(self) -> NDArray[np.float64]:
@@ -178,7 +183,8 @@ class SurveyResult:
                "notes": self.notes,
                "markers": [{"family": m.key[0], "id": m.key[1], "center": m.center.tolist(), "std_m": m.std_m.tolist(),
                             "images": m.n_images, "rms_px": m.rms_px, "control": m.control, "reliable": m.reliable,
-                            "chained_center": m.initial_center.tolist()} for m in self.markers]}
+                            "chained_center": None if m.chained_center is None else m.chained_center.tolist()}
+                           for m in self.markers]}
         if camera:
             rep["camera"] = self.bundle.camera.to_dict()
         return rep
@@ -272,8 +278,12 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     n_img, n_mk = len({o.image for o in obs}), len({o.marker for o in obs})
     say(f"{n_mk} markers linked to the controls in {n_img} images" + (f", {len(left_out)} group(s) left out"
                                                                      if left_out else "")
-        + f"; chaining marker and camera poses from the {len(ctrl)} controls")
-    chain_c, chain_m = initialize(obs, sizes, camera, known, sigma_px=cfg.bundle.sigma_px)  # chaining alone
+        + f"; placing marker and camera poses out from the {len(ctrl)} controls")
+    chain_c: dict = {}
+    chain_m: dict = {}
+    if cfg.chaining_alone:
+        say("pairwise chaining alone, without adjustment (for comparison)")
+        chain_c, chain_m = initialize(obs, sizes, camera, known, sigma_px=cfg.bundle.sigma_px)
     ba = _adjust_with_branches(obs, sizes, camera, known, names, cfg, say)
     ba, pts = _with_coded_points(obs, pts, keep_imgs, ba, sizes, camera, known, cfg, notes, say)
     for j, (n, rms) in _rms_by([o.image for o in obs], ba.residuals_px,
@@ -432,9 +442,9 @@ def _marker_reports(obs, pts, ba: BundleResult, sizes, controls: set, chain_m, c
         weak = cov is not None and np.sqrt(max(np.trace(cov), 0.0)) > cfg.max_std_m
         markers.append(MarkerSurvey(key, R, c, sizes[key], cov, n,
                                     rms, key in controls, n >= cfg.min_images and not weak,
-                                    chain_m[key][1].copy()))
+                                    chain_m[key][1].copy() if chain_m else None))
     squares = list(markers)
-    chain_p, _ = triangulate_points(pts, chain_c, camera) if pts else ({}, {})
+    chain_p, _ = triangulate_points(pts, chain_c, camera) if pts and chain_c else ({}, {})
     for key, (n, rms) in sorted(_rms_by([], np.zeros((0, 4, 2)), [p.marker for p in pts],
                                         ba.point_residuals_px).items()):
         cov = ba.point_covariance[key]
@@ -443,5 +453,5 @@ def _marker_reports(obs, pts, ba: BundleResult, sizes, controls: set, chain_m, c
                                      if p.marker == key], squares)
         markers.append(MarkerSurvey(key, R, ba.points[key].copy(), sizes[key], cov, n, rms, False,
                                     n >= cfg.min_images and not weak,
-                                    chain_p.get(key, np.full(3, np.nan)).copy()))
+                                    chain_p.get(key, np.full(3, np.nan)).copy() if chain_c else None))
     return markers

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from indoorpose.camera import Camera
-from indoorpose.geometry import skew, so3_left_jacobian
+from indoorpose.geometry import rotation_exp, skew
 from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, square_corners
 
 __all__ = ["ippe_candidates", "initialize", "triangulate_points"]
@@ -76,37 +76,85 @@ def _summed(errors: NDArray[np.float64]) -> NDArray[np.float64]:
     return total
 
 
-def _refine_marker(camera: Camera, cameras: dict[int, Pose], seen: list[Observation], local, pose: Pose) -> Pose:
-    """A marker's pose minimizing its corners' reprojection error in the given placed cameras."""
-    from scipy.optimize import least_squares
-    from scipy.spatial.transform import Rotation
+class _MarkerFit:
+    """The reprojection residuals of one marker's corners in fixed cameras, and their derivatives.
 
-    Rcs = np.array([cameras[p.image][0] for p in seen])
-    tcs = np.array([cameras[p.image][1] for p in seen])
-    uv = np.array([p.corners for p in seen])
+    Parameters
+    ----------
+    camera : Camera
+    cameras : list of (R, t)
+        World -> camera of the n views, ``X_c = R X_w + t``.
+    uv : ndarray, shape (n, 4, 2)
+        The observed corners, px.
+    local : ndarray, shape (4, 3)
+        The marker's corners in its frame, metres.
+    """
 
-    def corners(x):
-        ML = local @ Rotation.from_rotvec(x[:3]).as_matrix().T  # (4, 3) R_m L
-        return ML, np.einsum("nij,kj->nki", Rcs, ML + x[3:]) + tcs[:, None, :]
+    def __init__(self, camera: Camera, cameras: list[Pose], uv, local) -> None:
+        self.camera, self.local = camera, local
+        self.Rcs = np.array([c[0] for c in cameras])  # (n, 3, 3)
+        self.tcs = np.array([c[1] for c in cameras])
+        self.uv = np.asarray(uv, float).reshape(-1, 2)
+        self.Rn = np.repeat(self.Rcs, 4, axis=0)  # (4n, 3, 3), one per corner
 
-    def f(x):
-        _, Xc = corners(x)
-        pix = camera.project_camera_points(Xc.reshape(-1, 3)).reshape(len(seen), 4, 2)
-        r = (pix - uv).ravel()
-        return np.where(np.isfinite(r), r, 1e3)
+    def residuals(self, R, c):
+        """``(R L (4, 3), camera points (4n, 3), residuals (8n,) px)`` of the marker pose ``X_w = R X_m + c``;
+        a corner behind a camera has residuals of 1000 px."""
+        ML = self.local @ R.T
+        Xc = (np.einsum("nij,kj->nki", self.Rcs, ML + c) + self.tcs[:, None, :]).reshape(-1, 3)
+        r = (self.camera.project_camera_points(Xc) - self.uv).ravel()
+        return ML, Xc, np.where(np.isfinite(r), r, 1e3)
 
-    def jac(x):
-        # X_c = R_c (R_m L + c) + t_c: dX_c/dw = -R_c [R_m L]x J_l(w), dX_c/dc = R_c
-        ML, Xc = corners(x)
-        Pj = camera.projection_jacobian(Xc.reshape(-1, 3))  # (4n, 2, 3)
-        Pj = np.where(np.isfinite(Pj), Pj, 0.0)  # behind the camera: the residual is a constant there
-        Rn = np.repeat(Rcs, 4, axis=0)
-        dw = -np.einsum("nij,njk,kl->nil", Rn, np.tile(skew(ML), (len(seen), 1, 1)), so3_left_jacobian(x[:3])[0])
-        return np.concatenate([Pj @ dw, Pj @ Rn], axis=2).reshape(-1, 6)
+    def jacobian(self, ML, Xc) -> NDArray[np.float64]:
+        """Derivatives (8n, 6) of the residuals with respect to ``(d, dc)`` of the pose ``(exp(d) R, c + dc)`` at 0."""
+        # X_c = R_c (exp(d) R L + c) + t_c: dX_c/dd = -R_c [R L]x, dX_c/dc = R_c
+        Pj = self.camera.projection_jacobian(Xc)  # (4n, 2, 3)
+        Pj = np.where(np.isfinite(Pj), Pj, 0.0)  # behind the camera the residual is a constant
+        PR = Pj @ self.Rn
+        n = len(self.Rcs)
+        return np.concatenate([-PR @ np.tile(skew(ML), (n, 1, 1)), PR], axis=2).reshape(-1, 6)
 
-    x0 = np.r_[Rotation.from_matrix(pose[0]).as_rotvec(), pose[1]]
-    sol = least_squares(f, x0, jac=jac, loss="huber", f_scale=3.0, max_nfev=50)
-    return Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:]
+
+def _huber(r: NDArray[np.float64], h: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The Huber loss of each residual and its IRLS weight: ``rho = r^2`` within ``h``, ``2 h |r| - h^2`` outside;
+    ``w = rho'(r) / (2 r) = min(1, h / |r|)``."""
+    a = np.abs(r)
+    return np.where(a <= h, r * r, 2 * h * a - h * h), np.minimum(1.0, h / np.maximum(a, 1e-300))
+
+
+def _refine_marker(camera: Camera, cameras: dict[int, Pose], seen: list[Observation], local, pose: Pose,
+                   huber_px: float = 3.0, max_iterations: int = 30) -> Pose:
+    """A marker's pose minimizing its corners' Huber reprojection error (per pixel coordinate) in placed cameras.
+
+    Levenberg-Marquardt on the 6 parameters of :class:`_MarkerFit`, the Huber weights recomputed at each
+    iteration (IRLS): the minimum SciPy's ``least_squares(loss="huber", f_scale=huber_px)`` finds (a test compares
+    them), without its set-up, which cost 5 ms a call here; this runs once per marker per new view.
+    """
+    fit = _MarkerFit(camera, [cameras[p.image] for p in seen], [p.corners for p in seen], local)
+    R, c = np.asarray(pose[0], float), np.asarray(pose[1], float)
+    ML, Xc, r = fit.residuals(R, c)
+    rho, w = _huber(r, huber_px)
+    cost, lam = float(rho.sum()), 1e-3
+    for _ in range(max_iterations):
+        J = fit.jacobian(ML, Xc)
+        Jw = J * w[:, None]
+        H, g = Jw.T @ J, Jw.T @ r
+        for _ in range(12):  # (J^T W J + lam diag(J^T W J)) delta = -J^T W r, lam raised until the cost drops
+            delta = np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), -g)
+            R_new, c_new = rotation_exp(delta[:3]) @ R, c + delta[3:]
+            ML_new, Xc_new, r_new = fit.residuals(R_new, c_new)
+            rho, w_new = _huber(r_new, huber_px)
+            if float(rho.sum()) <= cost:
+                break
+            lam *= 10.0
+        else:
+            break  # no step lowers the cost: a minimum
+        converged = cost - float(rho.sum()) <= 1e-10 * cost or np.linalg.norm(delta) <= 1e-10 * (1 + np.linalg.norm(c))
+        R, c, ML, Xc, r, w, cost = R_new, c_new, ML_new, Xc_new, r_new, w_new, float(rho.sum())
+        lam = max(lam / 10.0, 1e-9)
+        if converged:
+            break
+    return R, c
 
 
 def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[MarkerKey, Pose], local,
