@@ -76,14 +76,19 @@ def corridor_problem():
     return obs, {m.key: m.size for m in site}, cam, cams0, mks0, pts, pts0
 
 
-@pytest.mark.parametrize("refine, control_sigma", [(False, 0.001), (False, 0.0), (True, 0.001)])
-def test_the_bundle_adjustment_jacobian_is_the_derivative_of_its_residuals(corridor_problem, refine, control_sigma):
+@pytest.mark.parametrize("refine, control_sigma, held", [(False, 0.001, False), (False, 0.0, False),
+                                                         (True, 0.001, False), (False, 0.001, True)])
+def test_the_bundle_adjustment_jacobian_is_the_derivative_of_its_residuals(corridor_problem, refine, control_sigma,
+                                                                            held):
     from indoorpose.survey.bundle import BundleConfig, _Problem
 
     obs, sizes, cam, cams0, mks0, pts, pts0 = corridor_problem
     controls = {k: mks0[k] for k in sorted(mks0)[:2]}
+    fixed = frozenset(sorted(cams0)[::3]) if held else frozenset()  # a third of the cameras held
     pr = _Problem.build(obs, sizes, cam, cams0, mks0, controls,
-                        BundleConfig(refine_intrinsics=refine, control_sigma_m=control_sigma), pts, pts0)
+                        BundleConfig(refine_intrinsics=refine, control_sigma_m=control_sigma), pts, pts0, fixed)
+    assert len(pr.x0) == 6 * (len(cams0) - len(fixed) + len(mks0) - (control_sigma == 0) * len(controls)) \
+        + 3 * len(pts0) + (9 if refine else 0)
     rng = np.random.default_rng(3)
     x = pr.x0 + rng.normal(0, 1e-3, len(pr.x0))
     sw, swp = rng.uniform(0.5, 1.0, (pr.M, 4)), rng.uniform(0.5, 1.0, pr.P)
@@ -142,6 +147,15 @@ def test_the_covariance_blocks_from_the_sparse_factorization_are_the_dense_inver
     blocks = [(0, 6), (10, 6), (40, 3), (57, 3)]
     for (s, n), B in zip(blocks, _diagonal_blocks(J, blocks, chunk=4)):  # chunks smaller than the blocks
         np.testing.assert_allclose(B, Q[s:s + n, s:s + n], atol=1e-12)
+    # the cameras' columns eliminated first (Schur complement): the same blocks
+    rng = np.random.default_rng(4)
+    cams = sp.block_diag([sp.csr_matrix(rng.normal(0, 1, (12, 6))) for _ in range(5)])  # 5 cameras, 12 rows each
+    rest = sp.random(60, 20, density=0.3, random_state=2, format="csr")
+    Jc = sp.vstack([sp.hstack([cams, rest]), sp.hstack([sp.csr_matrix((20, 30)), sp.eye(20)])]).tocsr()
+    Qc = np.linalg.inv((Jc.T @ Jc).toarray())
+    wanted = [(30, 6), (36, 6), (48, 2)]
+    for (s, n), B in zip(wanted, _diagonal_blocks(Jc, wanted, chunk=5, eliminate=30)):
+        np.testing.assert_allclose(B, Qc[s:s + n, s:s + n], rtol=1e-9, atol=1e-12)
     singular = sp.csr_matrix(np.c_[np.eye(5), np.eye(5)[:, :1]])  # a column repeated: the pseudo-inverse
     (B,) = _diagonal_blocks(singular, [(0, 6)])
     np.testing.assert_allclose(B, np.linalg.pinv((singular.T @ singular).toarray()), atol=1e-12)
@@ -168,3 +182,27 @@ def test_the_sparse_levenberg_marquardt_reaches_the_minimum_scipy_least_squares_
     assert ours.cost == pytest.approx(ref.cost, rel=1e-9)
     assert 0.5 * np.sum(pr.residuals(x0) ** 2) > 100 * ours.cost  # it did move from a poor start
     np.testing.assert_allclose(ours.x, ref.x, atol=1e-6)  # rad and m: a micrometre
+
+
+def test_a_local_adjustment_holds_its_fixed_cameras_and_moves_the_others_to_the_full_optimum(corridor_problem):
+    from indoorpose.survey.bundle import BundleConfig, bundle_adjust
+
+    obs, sizes, cam, cams0, mks0, _, _ = corridor_problem
+    controls = {k: mks0[k] for k in sorted(mks0)[:2]}
+    full = bundle_adjust(obs, sizes, cam, cams0, mks0, controls, BundleConfig(sigma_px=0.5))
+    rng = np.random.default_rng(5)
+    held = frozenset(sorted(cams0)[:12])
+    # the held cameras at the full optimum, the others and the markers disturbed by 1 cm and 10 mrad
+    start_c = {j: full.cameras[j] if j in held else
+               (rotation_exp(rng.normal(0, 0.01, 3)) @ full.cameras[j][0], full.cameras[j][1] + rng.normal(0, 0.01, 3))
+               for j in cams0}
+    start_m = {k: v if k in controls else (rotation_exp(rng.normal(0, 0.01, 3)) @ v[0], v[1] + rng.normal(0, 0.01, 3))
+               for k, v in full.markers.items()}
+    local = bundle_adjust(obs, sizes, cam, start_c, start_m, controls, BundleConfig(sigma_px=0.5),
+                          with_covariance=False, fixed_cameras=held)
+    for j in held:
+        assert local.cameras[j] is start_c[j]
+    for j in set(cams0) - held:  # the free ones back to the full optimum (the held ones are at theirs)
+        np.testing.assert_allclose(local.cameras[j][1], full.cameras[j][1], atol=2e-5)
+    for k in mks0:
+        np.testing.assert_allclose(local.markers[k][1], full.markers[k][1], atol=2e-5)

@@ -129,11 +129,13 @@ def _link_photos(extent, site: SiteMap | None, camera: Camera, per_corner: int, 
 
 
 def project_detections(site: SiteMap, camera: Camera, poses, rng: np.random.Generator, noise_px: float = 1.0,
-                       min_side_px: float = 15.0):
+                       min_side_px: float = 15.0, walls: NDArray[np.float64] | None = None):
     """Detections made by projecting each marker's corners (plus Gaussian noise): the markers facing the
     camera, inside the field of view (before distortion, which folds far points back into the image), at
-    least ``min_side_px`` wide. Fast stand-in for rendering and detecting."""
+    least ``min_side_px`` wide, and with ``walls`` (floor-plan segments (W, 2, 2), metres) not hidden behind
+    one. Fast stand-in for rendering and detecting."""
     from indoorpose.markers.detector import Detection
+    from indoorpose.sim.building import visible_through_walls
 
     width, height = camera.known_size()
     lim = np.array([(width - camera.cx) / camera.fx, (height - camera.cy) / camera.fy])
@@ -149,6 +151,8 @@ def project_detections(site: SiteMap, camera: Camera, poses, rng: np.random.Gene
             uv = camera.project(m.corners, R, S)
             if not np.all(np.isfinite(uv)) or np.any(uv < 5) or np.any(uv[:, 0] > width - 5) \
                     or np.any(uv[:, 1] > height - 5) or np.ptp(uv[:, 0]) < min_side_px:
+                continue
+            if walls is not None and not np.all(visible_through_walls(walls, S, m.corners)):
                 continue
             uv = uv + rng.normal(0.0, noise_px, uv.shape)
             ds.append(Detection(m.family, m.id, uv, uv.mean(axis=0), "projected"))

@@ -121,7 +121,7 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
                   cameras0: dict[int, tuple[NDArray, NDArray]], markers0: dict[MarkerKey, tuple[NDArray, NDArray]],
                   controls: dict[MarkerKey, tuple[NDArray, NDArray]], config: BundleConfig | None = None,
                   points: list[PointObservation] | None = None, points0: dict[MarkerKey, NDArray] | None = None,
-                  with_covariance: bool = True) -> BundleResult:
+                  with_covariance: bool = True, fixed_cameras: frozenset[int] | set[int] = frozenset()) -> BundleResult:
     """Adjust every camera and marker seen in ``observations`` (all must be initialized).
 
     Parameters
@@ -143,6 +143,9 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
         Initial centres of the targets in ``points``, world, metres.
     with_covariance : bool
         Compute the markers' and targets' covariances (False: empty, for an intermediate adjustment).
+    fixed_cameras : set of int
+        Images whose poses are held (a local adjustment: their observations tie the free markers to what is
+        adjusted already). They are in the result as given.
 
     Returns
     -------
@@ -150,9 +153,11 @@ def bundle_adjust(observations: list[Observation], sizes: dict[MarkerKey, float]
     """
     cfg = config or BundleConfig()
     problem = _Problem.build(observations, sizes, camera, cameras0, markers0, controls, cfg,
-                             [p for p in (points or []) if p.image in cameras0], points0)
+                             [p for p in (points or []) if p.image in cameras0], points0, fixed_cameras)
     sol, sqrt_w, sqrt_wp = _irls(problem)
-    return _result(problem, sol, sqrt_w, sqrt_wp, with_covariance)
+    result = _result(problem, sol, sqrt_w, sqrt_wp, with_covariance)
+    result.cameras.update({j: cameras0[j] for j in fixed_cameras if j in result.cameras})  # as given, bit for bit
+    return result
 
 
 def _intrinsics(camera: Camera) -> tuple[int, NDArray[np.float64]]:
@@ -175,7 +180,7 @@ def _control_priors(weighted: list, mi: dict, controls: dict, sizes: dict):
 class _Problem:
     """The adjustment's parameters and observations as index arrays, and its residual function.
 
-    Parameters ``x``: per camera (rotation vector, centre S) (``X_c = R (X_w - S)`` decouples rotation and
+    Parameters ``x``: per free camera (rotation vector, centre S) (``X_c = R (X_w - S)`` decouples rotation and
     position), per free marker (rotation vector, centre), per coded target its centre, then the intrinsics when
     refined. Residuals (in sigmas): 8 per marker observation (4 corners), 6 per weighted control (centre and
     rotation, the rotation scaled by half the marker's side), 2 per coded-target observation.
@@ -184,6 +189,8 @@ class _Problem:
     camera: Camera
     cfg: BundleConfig
     img_ids: list
+    free_cam: NDArray[np.int64]
+    cam_p: NDArray[np.float64]
     mk_ids: list
     pt_ids: list
     free_mk: NDArray[np.int64]
@@ -205,7 +212,8 @@ class _Problem:
     puv: NDArray[np.float64]
 
     @classmethod
-    def build(cls, observations, sizes, camera, cameras0, markers0, controls, cfg, points, points0) -> "_Problem":
+    def build(cls, observations, sizes, camera, cameras0, markers0, controls, cfg, points, points0,
+              fixed_cameras=frozenset()) -> "_Problem":
         pt_ids = sorted({p.marker for p in points})
         pi = {k: i for i, k in enumerate(pt_ids)}
         pt0 = np.array([points0[k] for k in pt_ids], float).reshape(-1, 3)
@@ -220,11 +228,13 @@ class _Problem:
         cam_p = np.array([np.r_[Rotation.from_matrix(cameras0[k][0]).as_rotvec(), -cameras0[k][0].T @ cameras0[k][1]]
                           for k in img_ids])
         mk_p = np.array([np.r_[Rotation.from_matrix(markers0[k][0]).as_rotvec(), markers0[k][1]] for k in mk_ids])
-        x0 = np.r_[cam_p.ravel(), mk_p[free_mk].ravel(), pt0.ravel(), intr0 if n_int else []]
+        free_cam = np.array([i for i, k in enumerate(img_ids) if k not in fixed_cameras], int)
+        x0 = np.r_[cam_p[free_cam].ravel(), mk_p[free_mk].ravel(), pt0.ravel(), intr0 if n_int else []]
         weighted_ctrl = [k for k in mk_ids if k in controls and cfg.control_sigma_m > 0]
         ctrl_idx, ctrl_rot, ctrl_c, ctrl_half = _control_priors(weighted_ctrl, mi, controls, sizes)
         return cls(
-            camera=camera, cfg=cfg, img_ids=img_ids, mk_ids=mk_ids, pt_ids=pt_ids, free_mk=free_mk, mk_p=mk_p,
+            camera=camera, cfg=cfg, img_ids=img_ids, free_cam=free_cam, cam_p=cam_p.reshape(-1, 6), mk_ids=mk_ids,
+            pt_ids=pt_ids, free_mk=free_mk, mk_p=mk_p,
             intr0=intr0, n_dist=n_dist, n_int=n_int, x0=x0,
             obs_c=np.array([ci[o.image] for o in observations]), obs_m=np.array([mi[o.marker] for o in observations]),
             uv=np.array([o.corners for o in observations], float),  # (M, 4, 2)
@@ -236,7 +246,8 @@ class _Problem:
 
     @property
     def n_c(self) -> int:
-        return len(self.img_ids)
+        """Free cameras (their parameters come first)."""
+        return len(self.free_cam)
 
     @property
     def n_p(self) -> int:
@@ -261,6 +272,12 @@ class _Problem:
     def n_ctrl_res(self) -> int:
         return 6 * len(self.ctrl_idx)
 
+    def camera_position(self) -> NDArray[np.int64]:
+        """Per camera, its index among the free cameras (-1 when held)."""
+        pos = -np.ones(len(self.img_ids), int)
+        pos[self.free_cam] = np.arange(len(self.free_cam))
+        return pos
+
     def free_position(self) -> NDArray[np.int64]:
         """Per marker, its index among the free markers (-1 when fixed)."""
         free_pos = -np.ones(len(self.mk_ids), int)
@@ -270,7 +287,8 @@ class _Problem:
     def unpack(self, x):
         """(cameras (C, 6), markers (K, 6), targets (T, 3), intrinsics) of a parameter vector."""
         n_c = self.n_c
-        cams = x[:6 * n_c].reshape(n_c, 6)
+        cams = self.cam_p.copy()
+        cams[self.free_cam] = x[:6 * n_c].reshape(n_c, 6)
         mks = self.mk_p.copy()
         mks[self.free_mk] = x[6 * n_c:6 * n_c + 6 * len(self.free_mk)].reshape(-1, 6)
         pts = x[self.p_off:self.p_off + 3 * self.n_p].reshape(self.n_p, 3)
@@ -320,7 +338,7 @@ class _Problem:
         Rm = Rotation.from_rotvec(mks[:, :3]).as_matrix()
         Rc = Rotation.from_rotvec(cams[:, :3]).as_matrix()
         Jlc, Jlm = so3_left_jacobian(cams[:, :3]), so3_left_jacobian(mks[:, :3])
-        free_pos = self.free_position()
+        free_pos, cam_pos = self.free_position(), self.camera_position()
         rows, cols, vals = [], [], []
 
         def add(r, c, v):  # r (N, R), c (N, K), v (N, R, K): N blocks of R residuals by K parameters
@@ -333,8 +351,10 @@ class _Problem:
             behind = Xc[:, 2] < 0.05  # a constant residual there (see _reprojection)
             Pj = cam.projection_jacobian(np.where(behind[:, None], [0.0, 0.0, 1.0], Xc))
             Pj = np.where(behind[:, None, None], 0.0, Pj) * scale[:, None, None] / cfg.sigma_px
-            dwc = -np.einsum("nij,njk->nik", skew(Xc), Jlc[c_of])
-            add(r, 6 * c_of[:, None] + np.arange(6), np.concatenate([Pj @ dwc, -Pj @ Rc_of], axis=2))
+            cp = cam_pos[c_of]
+            fc = cp >= 0  # a held camera has no columns
+            dwc = -np.einsum("nij,njk->nik", skew(Xc[fc]), Jlc[c_of[fc]])
+            add(r[fc], 6 * cp[fc, None] + np.arange(6), np.concatenate([Pj[fc] @ dwc, -Pj[fc] @ Rc_of[fc]], axis=2))
             for c, d in zip(point_cols, dXc_dpoint):
                 add(r, c, Pj @ d)
             return behind, Pj
@@ -409,12 +429,13 @@ class _Problem:
         n_res = 8 * M + self.n_ctrl_res + 2 * P
         n_par = len(self.x0)
         A = lil_matrix((n_res, n_par), dtype=int)
-        free_pos = self.free_position()
+        free_pos, cam_pos = self.free_position(), self.camera_position()
         rows = np.arange(8 * M).reshape(M, 8)
         for k in range(M):
             r = rows[k]
-            c0 = 6 * self.obs_c[k]
-            A[r[:, None], np.arange(c0, c0 + 6)[None, :]] = 1
+            if cam_pos[self.obs_c[k]] >= 0:
+                c0 = 6 * cam_pos[self.obs_c[k]]
+                A[r[:, None], np.arange(c0, c0 + 6)[None, :]] = 1
             fp = free_pos[self.obs_m[k]]
             if fp >= 0:
                 m0 = 6 * n_c + 6 * fp
@@ -429,8 +450,9 @@ class _Problem:
             A[r[:, None], np.arange(m0, m0 + 6)[None, :]] = 1
         for k in range(P):
             r = 8 * M + self.n_ctrl_res + np.array([2 * k, 2 * k + 1])
-            c0 = 6 * self.pobs_c[k]
-            A[r[:, None], np.arange(c0, c0 + 6)[None, :]] = 1
+            if cam_pos[self.pobs_c[k]] >= 0:
+                c0 = 6 * cam_pos[self.pobs_c[k]]
+                A[r[:, None], np.arange(c0, c0 + 6)[None, :]] = 1
             q0 = self.p_off + 3 * self.pobs_p[k]
             A[r[:, None], np.arange(q0, q0 + 3)[None, :]] = 1
             if n_int:
@@ -531,28 +553,53 @@ def _irls(problem: _Problem):
     return sol, sqrt_w, sqrt_wp
 
 
-def _diagonal_blocks(J, blocks: list[tuple[int, int]], chunk: int = 600) -> list[NDArray[np.float64]]:
-    """The diagonal blocks ``(start, size)`` of ``(J^T J)^-1``, from a sparse LU factorization of ``J^T J`` (its
-    columns solved ``chunk`` at a time: memory stays bounded); a singular ``J^T J`` falls back to the dense
-    pseudo-inverse."""
-    from scipy.sparse import csc_matrix
+def _diagonal_blocks(J, blocks: list[tuple[int, int]], chunk: int = 600, eliminate: int = 0,
+                     ) -> list[NDArray[np.float64]]:
+    """The diagonal blocks ``(start, size)`` of ``(J^T J)^-1``.
+
+    With ``eliminate`` (a multiple of 6: the first columns, the cameras', whose 6 x 6 diagonal blocks of ``J^T J``
+    couple to nothing else of their kind) the blocks, all past those columns, come from the Schur complement
+    ``S = V - W^T U^-1 W`` of ``J^T J = [[U, W], [W^T, V]]``, whose inverse is that corner of ``(J^T J)^-1``: S is
+    as large as the markers' and targets' parameters, not the cameras'. A sparse LU of the matrix (S, or all of
+    ``J^T J``) is solved ``chunk`` columns at a time, so memory stays bounded; a singular one falls back to the
+    dense pseudo-inverse of ``J^T J``.
+    """
+    from scipy.sparse import coo_matrix, csc_matrix
     from scipy.sparse.linalg import splu
 
     N = csc_matrix(J.T @ J)
     cols = np.concatenate([np.arange(s, s + n) for s, n in blocks]) if blocks else np.zeros(0, int)
+    offset, A = 0, N
+    if eliminate and len(cols) and cols.min() >= eliminate:
+        U = coo_matrix(N[:eliminate, :eliminate])
+        if np.all(U.row // 6 == U.col // 6):  # block diagonal, as it is for cameras
+            Ub = np.zeros((eliminate // 6, 6, 6))
+            Ub[U.row // 6, U.row % 6, U.col % 6] = U.data
+            try:
+                Ui = np.linalg.inv(Ub)
+            except np.linalg.LinAlgError:
+                Ui = None
+            if Ui is not None and np.all(np.isfinite(Ui)):
+                k = np.arange(eliminate).reshape(-1, 6)
+                Uinv = csc_matrix((Ui.ravel(), (np.repeat(k, 6, axis=1).ravel(), np.tile(k, (1, 6)).ravel())),
+                                  shape=(eliminate, eliminate))
+                W = N[:eliminate, eliminate:]
+                # S = V - W^T U^-1 W
+                A, offset = csc_matrix(N[eliminate:, eliminate:] - W.T @ (Uinv @ W)), eliminate
+    want = cols - offset
     try:
-        lu = splu(N)
+        lu = splu(A)
         solved = []
-        for a in range(0, len(cols), chunk):
-            E = np.zeros((N.shape[0], len(cols[a:a + chunk])))
-            E[cols[a:a + chunk], np.arange(E.shape[1])] = 1.0
+        for a in range(0, len(want), chunk):
+            E = np.zeros((A.shape[0], len(want[a:a + chunk])))
+            E[want[a:a + chunk], np.arange(E.shape[1])] = 1.0
             solved.append(lu.solve(E))
-        X = np.concatenate(solved, axis=1) if solved else np.zeros((N.shape[0], 0))
-    except RuntimeError:  # singular: the pseudo-inverse, dense
-        X = np.linalg.pinv(N.toarray())[:, cols]
+        X = np.concatenate(solved, axis=1) if solved else np.zeros((A.shape[0], 0))
+    except RuntimeError:  # singular: the pseudo-inverse of all of J^T J, dense
+        X, offset = np.linalg.pinv(N.toarray())[:, cols], 0
     res, k = [], 0
     for s, n in blocks:
-        B = X[s:s + n, k:k + n]
+        B = X[s - offset:s - offset + n, k:k + n]
         res.append(0.5 * (B + B.T))
         k += n
     return res
@@ -576,7 +623,7 @@ def _result(problem: _Problem, sol, sqrt_w, sqrt_wp, with_covariance: bool = Tru
         p_off = problem.p_off
         starts = [6 * n_c + 6 * free_pos[m] for m in problem.free_mk]
         blocks = [(s, 6) for s in starts] + [(p_off + 3 * i, 3) for i in range(problem.n_p)]
-        Q = _diagonal_blocks(sol.jac, blocks)
+        Q = _diagonal_blocks(sol.jac, blocks, eliminate=6 * n_c)
         s2 = sigma0 ** 2  # a-posteriori variance factor (the redundancy of a survey is large)
         position_first = [3, 4, 5, 0, 1, 2]  # the parameters are (rotation vector, centre)
         for j, m in enumerate(problem.free_mk):

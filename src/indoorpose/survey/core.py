@@ -14,7 +14,7 @@ from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.survey.bundle import BundleConfig, BundleResult, bundle_adjust
 from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, components
-from indoorpose.survey.initial import initialize, triangulate_points
+from indoorpose.survey.initial import initialize, resect, triangulate_points
 
 __all__ = ["SurveyConfig", "MarkerSurvey", "ImageReport", "SurveyResult", "survey_detections", "marker_pose"]
 
@@ -45,7 +45,13 @@ class SurveyConfig:
         images that do not fit (each trial is one more initialization and adjustment).
     adjust_growth : float
         The initialization adjusts what it has placed whenever the placed cameras have grown by this
-        factor (> 1; smaller is slower and safer for weakly linked walls).
+        factor (> 1; smaller is slower and safer for weakly linked walls): the cameras placed since the last
+        adjustment and the markers they see, the other cameras held (a local adjustment, as incremental structure
+        from motion runs), or everything when the placed cameras have grown by ``global_adjust_growth``.
+    global_adjust_growth : float
+        Growth of the placed cameras between two adjustments of all of them (>= ``adjust_growth``). With
+        ``bundle.refine_intrinsics`` every adjustment takes all (``adjust_growth``): the intrinsics are common to all
+        the photos, and a window would fit its poses to them as they are.
     chaining_alone : bool
         Also place every marker by pairwise chaining alone (no adjustment at all) and report that centre
         (:attr:`MarkerSurvey.chained_center`), to show what the adjustment gains. One more initialization.
@@ -58,6 +64,7 @@ class SurveyConfig:
     max_std_m: float = 0.02
     max_branch_trials: int = 3
     adjust_growth: float = 1.1
+    global_adjust_growth: float = 1.5
     chaining_alone: bool = False
     bundle: BundleConfig = field(default_factory=BundleConfig)
 
@@ -67,6 +74,9 @@ class SurveyConfig:
                 raise ValueError(f"marker size must be a positive length in metres, got {v}")
         if not self.adjust_growth > 1.0:
             raise ValueError(f"adjust_growth must be greater than 1, got {self.adjust_growth}")
+        if not self.global_adjust_growth >= self.adjust_growth:
+            raise ValueError(f"global_adjust_growth must be at least adjust_growth ({self.adjust_growth}), got "
+                             f"{self.global_adjust_growth}")
 
 
 @dataclass(frozen=True)
@@ -386,47 +396,107 @@ def _linked_to_controls(obs: list[Observation], controls: set, names, images: di
 
 
 def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, say) -> BundleResult:
-    """Place every camera (incremental adjustments as it grows) and adjust all; when images do not fit, try the
-    other branch of each ambiguous placement in turn and keep what lowers the cost.
+    """Place every camera (local and global adjustments as it grows) and adjust all; then repair the images that
+    do not fit, locally: each placed again from the adjusted markers (:func:`resect`), and only if some still do not
+    fit, the other branch of the ambiguous placements they were chained from, one at a time (each trial one more
+    initialization), keeping what lowers the cost.
 
-    Cameras placed on an ambiguous view are best guesses; ``cfg.max_branch_trials`` bounds the retries.
+    Cameras placed on an ambiguous view are best guesses; ``cfg.max_branch_trials`` bounds the trials.
     """
     n_img, n_mk = len({o.image for o in obs}), len({o.marker for o in obs})
+    # when the next adjustment of all is due, and the intrinsics as the last one refined them (with refine_intrinsics)
+    schedule: dict = {"next_global": 4, "camera": camera}
 
-    def adjust(cams, mks):
-        say(f"placed {len(cams)} of {n_img} cameras; adjusting them")
-        sub = [o for o in obs if o.image in cams and o.marker in mks]
+    # the intrinsics are one unknown of all the photos: refining them, every adjustment takes all (a window would
+    # fit its poses to the intrinsics as they are)
+    global_growth = cfg.adjust_growth if cfg.bundle.refine_intrinsics else cfg.global_adjust_growth
+
+    def adjust(cams, mks, recent):
+        if len(cams) >= schedule["next_global"] or not recent:  # all of it
+            schedule["next_global"] = int(np.ceil(len(cams) * global_growth))
+            say(f"placed {len(cams)} of {n_img} cameras; adjusting them all")
+            sub = [o for o in obs if o.image in cams and o.marker in mks]
+            held: set[int] = set()
+        else:  # the recent cameras and the markers they see, tied to the held cameras that see those markers
+            free = {o.marker for o in obs if o.image in recent and o.marker in mks}
+            sub = [o for o in obs if o.image in cams and o.marker in free]
+            held = {o.image for o in sub} - recent
         seen = {o.marker for o in sub} | set(known)  # a marker only guessed cameras see waits as it is
-        r = bundle_adjust(sub, sizes, camera, cams, {k: v for k, v in mks.items() if k in seen}, known,
-                          replace(cfg.bundle, max_nfev=30), with_covariance=False)
+        r = bundle_adjust(sub, sizes, schedule["camera"], cams, {k: v for k, v in mks.items() if k in seen}, known,
+                          replace(cfg.bundle, max_nfev=30), with_covariance=False, fixed_cameras=held)
+        schedule["camera"] = r.camera
         return {**cams, **r.cameras}, {**mks, **r.markers}
 
     def attempt(flips: frozenset[int]):
         forced: list[int] = []
+        parents: dict = {}
+        schedule.update(next_global=4, camera=camera)
         cams0, mks0 = initialize(obs, sizes, camera, known, adjust, sigma_px=cfg.bundle.sigma_px, flips=flips,
-                                 forced_out=forced, adjust_growth=cfg.adjust_growth)
+                                 forced_out=forced, adjust_growth=cfg.adjust_growth, parents_out=parents)
         missing = {o.image for o in obs} - set(cams0)
         if missing:  # cannot happen for a connected component; kept as a guard with a clear message
             raise ValueError("could not place image(s) " + ", ".join(names[j] for j in sorted(missing)))
         say(f"bundle adjustment of all {len(cams0)} cameras and {len(mks0)} markers")
-        return bundle_adjust(obs, sizes, camera, cams0, mks0, known, cfg.bundle), forced
+        return bundle_adjust(obs, sizes, schedule["camera"], cams0, mks0, known, cfg.bundle), forced, parents
 
-    def inconsistent(r: BundleResult) -> bool:
-        rms = np.array([v[1] for v in _rms_by([o.image for o in obs], r.residuals_px).values()])
-        return bool(np.any(rms > max(3.0 * np.median(rms), 2.0 * cfg.bundle.sigma_px)))
+    def misfits(r: BundleResult) -> set[int]:
+        """The images whose RMS residual is far above the others' (3 x their median, and 2 sigma)."""
+        rms = _rms_by([o.image for o in obs], r.residuals_px)
+        limit = max(3.0 * np.median([v[1] for v in rms.values()]), 2.0 * cfg.bundle.sigma_px)
+        return {j for j, (_, v) in rms.items() if v > limit}
 
     say(f"placing {n_img} cameras and {n_mk} markers, adjusting every {100 * (cfg.adjust_growth - 1):.0f} % of "
         "new cameras")
-    ba, forced = attempt(frozenset())
+    ba, forced, parents = attempt(frozenset())
+    bad = misfits(ba)
+    if bad:
+        ba = _resected(obs, sizes, camera, known, cfg, ba, bad, names, say)
+        bad = misfits(ba)
+    # the ambiguous placements the misfits were chained from, nearest first
+    upstream = _ancestors(parents, bad)
+    order = [forced.index(j) for j in upstream if j in forced]
     flips: frozenset[int] = frozenset()
-    for k in range(min(len(forced), cfg.max_branch_trials)):
-        if not inconsistent(ba):
+    for n, k in enumerate(order[:cfg.max_branch_trials]):
+        if not bad:
             break
-        say(f"some images do not fit: trying the other pose of ambiguous view {k + 1} of {len(forced)}")
-        trial, _ = attempt(flips | {k})
+        say(f"{len(bad)} image(s) do not fit: trying the other pose of ambiguous view {names[forced[k]]} "
+            f"({n + 1} of {min(len(order), cfg.max_branch_trials)})")
+        trial, _, _ = attempt(flips | {k})
         if trial.cost < ba.cost:
             ba, flips = trial, flips | {k}
+            bad = misfits(ba)
     return ba
+
+
+def _resected(obs, sizes, camera, known, cfg: SurveyConfig, ba: BundleResult, bad: set[int], names,
+              say) -> BundleResult:
+    """The adjustment again with the images ``bad`` placed afresh from the adjusted markers (each kept only where it
+    fits its markers better), when that lowers the cost."""
+    say(f"{len(bad)} image(s) do not fit ({', '.join(names[j] for j in sorted(bad)[:5])}"
+        f"{', ...' if len(bad) > 5 else ''}): placing them again from the adjusted markers")
+    by_img: dict[int, list[Observation]] = {}
+    for o in obs:
+        by_img.setdefault(o.image, []).append(o)
+    cams = dict(ba.cameras)
+    for j in bad:
+        pose = resect(by_img[j], ba.markers, sizes, camera)
+        if pose is not None:
+            cams[j] = pose
+    trial = bundle_adjust(obs, sizes, camera, cams, ba.markers, known, cfg.bundle)
+    return trial if trial.cost < ba.cost else ba
+
+
+def _ancestors(parents: dict, images: set[int]) -> list[int]:
+    """``images`` and the images on the placement tree's paths from them up to the controls, nearest first (each
+    once)."""
+    out: dict[int, int] = {j: 0 for j in images}
+    for j in images:
+        node, depth = ("image", j), 0
+        while node in parents:
+            node, depth = parents[node], depth + 1
+            if node[0] == "image" and node[1] != -1:
+                out[node[1]] = min(out.get(node[1], depth), depth)
+    return sorted(out, key=lambda j: (out[j], j))
 
 
 def _marker_reports(obs, pts, ba: BundleResult, sizes, controls: set, chain_m, chain_c, camera,

@@ -20,7 +20,7 @@ from indoorpose.camera import Camera
 from indoorpose.geometry import rotation_exp, skew
 from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, square_corners
 
-__all__ = ["ippe_candidates", "initialize", "triangulate_points"]
+__all__ = ["ippe_candidates", "initialize", "resect", "triangulate_points"]
 
 Pose = tuple[NDArray[np.float64], NDArray[np.float64]]  # (R, t)
 
@@ -205,10 +205,59 @@ def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[Mark
     return best
 
 
+def resect(observations: list[Observation], markers: dict[MarkerKey, Pose], sizes: dict[MarkerKey, float],
+           camera: Camera) -> Pose | None:
+    """One camera's pose from the placed markers it sees, from nothing: every IPPE candidate of every marker scored
+    by the capped reprojection error over all of them, the best refined on all corners (RANSAC-PnP, as the chaining
+    places a camera).
+
+    Parameters
+    ----------
+    observations : list of Observation
+        The camera's (one image); markers not in ``markers`` are ignored.
+    markers : dict key -> (R, c)
+        Marker -> world.
+    sizes : dict
+        Black-square side per marker, metres.
+    camera : Camera
+
+    Returns
+    -------
+    (R, t) or None
+        World -> camera; None when it sees no placed marker.
+    """
+    placed = [o for o in observations if o.marker in markers]
+    if not placed:
+        return None
+    local = {o.marker: square_corners(sizes[o.marker]) for o in placed}
+    poses = []
+    for o in placed:
+        Rm, cm = markers[o.marker]
+        for Rmc, tmc in ippe_candidates(o.corners, sizes[o.marker], camera):
+            Rc = Rmc @ Rm.T  # X_c = R_mc R_m^T (X_w - c_m) + t_mc
+            poses.append((Rc, tmc - Rc @ cm))
+    if not poses:
+        return None
+    k, n = len(poses), len(placed)
+    e = _summed(_reproj_sq_pairs(
+        camera, np.repeat(np.array([p[0] for p in poses]), n, axis=0), np.repeat(np.array([p[1] for p in poses]), n,
+                                                                                 axis=0),
+        np.tile(np.array([markers[o.marker][0] for o in placed]), (k, 1, 1)),
+        np.tile(np.array([markers[o.marker][1] for o in placed]), (k, 1)),
+        np.tile(np.array([local[o.marker] for o in placed]), (k, 1, 1)),
+        np.tile(np.array([o.corners for o in placed], float), (k, 1, 1))).reshape(k, n))
+    best = poses[int(np.argmin(e))]
+    if n == 1:
+        return best
+    side = np.median([_Chaining.apparent(o) for o in placed])
+    return _refine_camera(camera, placed, markers, local, best, max(4.0, 0.05 * side))
+
+
 def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
                known: dict[MarkerKey, Pose], adjust=None, decisive_ratio: float = 2.0, sigma_px: float = 1.0,
                flips: frozenset[int] = frozenset(), forced_out: list[int] | None = None,
-               adjust_growth: float = 1.1) -> tuple[dict[int, Pose], dict[MarkerKey, Pose]]:
+               adjust_growth: float = 1.1, parents_out: dict | None = None,
+               ) -> tuple[dict[int, Pose], dict[MarkerKey, Pose]]:
     """Place cameras (world -> camera) and markers (marker -> world) reachable from ``known``.
 
     Parameters
@@ -220,9 +269,10 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
     known : dict
         The control markers' poses ``(R marker -> world, centre)``.
     adjust : callable, optional
-        ``adjust(cameras, markers) -> (cameras, markers)``: a bundle adjustment of what is placed so far,
+        ``adjust(cameras, markers, recent) -> (cameras, markers)``: a bundle adjustment of what is placed so far,
         run whenever the number of placed cameras has grown by ``adjust_growth`` (as incremental
-        structure from motion does), so that chaining errors do not pile up. None: chaining alone.
+        structure from motion does), so that chaining errors do not pile up; ``recent`` holds the cameras placed
+        since the last call (a local adjustment frees those and holds the rest). None: chaining alone.
     decisive_ratio : float
         A view settles a marker's two-fold IPPE ambiguity when the other solution's RMS reprojection
         error is this many times the larger of the best solution's and ``sigma_px``.
@@ -233,6 +283,10 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         branch is taken instead of the best guess (for a search over those decisions).
     forced_out : list, optional
         Receives the images placed on an ambiguous view, in order.
+    parents_out : dict, optional
+        Receives the placement tree: ``("image", j) -> ("marker", key)`` the marker whose candidate placed camera
+        ``j``, ``("marker", key) -> ("image", j)`` the camera whose candidate first placed the marker (the controls
+        have none).
     adjust_growth : float
         Factor by which the placed cameras grow between two runs of ``adjust``. 1.1 rather than
         structure from motion's usual 1.3: a weakly linked wall joins through a few cameras, and the
@@ -249,6 +303,8 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
     cameras, markers = chain.run(adjust, adjust_growth)
     if forced_out is not None:
         forced_out.extend(chain.forced)
+    if parents_out is not None:
+        parents_out.update(chain.parent)
     return cameras, markers
 
 
@@ -285,6 +341,8 @@ class _Chaining:
         self.markers: dict[MarkerKey, Pose] = dict(known)
         self.cameras: dict[int, Pose] = {}
         self.forced: list[int] = []  # cameras placed on an ambiguous view (the best guess), in order
+        # what each camera and marker was placed from: ("image", j) -> ("marker", key), ("marker", key) -> ("image", j)
+        self.parent: dict[tuple, tuple] = {}
         # kept as things are placed, so that a step looks only at what it can change (not at every image):
         # the images not placed that see a placed marker, and the observations of placed images' unplaced markers
         self.index = {id(o): i for i, o in enumerate(observations)}
@@ -297,32 +355,36 @@ class _Chaining:
         """Side of the marker in the image, pixels: the larger, the better its single-view pose."""
         return float(np.mean(np.linalg.norm(np.roll(o.corners, -1, axis=0) - o.corners, axis=1)))
 
-    def marker_candidates(self, key: MarkerKey, among: set[int] | None = None) -> list[Pose]:
-        """The marker's pose from every IPPE candidate of every placed camera (in ``among``) that sees it."""
-        out = []
+    def marker_candidates(self, key: MarkerKey, among: set[int] | None = None) -> tuple[list[Pose], list[int]]:
+        """The marker's pose from every IPPE candidate of every placed camera (in ``among``) that sees it, and the
+        camera each comes from."""
+        out, owners = [], []
         for p in self.by_marker[key]:
             if p.image in self.cameras and (among is None or p.image in among):
                 Rcp, tcp = self.cameras[p.image]
                 for Rmc, tmc in self.cand[(p.image, key)]:
                     # X_w = R_c^T (R_mc X_m + t_mc - t_c)
                     out.append((Rcp.T @ Rmc, Rcp.T @ (tmc - tcp)))
-        return out
+                    owners.append(p.image)
+        return out, owners
 
     def _camera_candidates(self, img: int, placed: list[Observation]) -> list:
         """Every candidate pose of camera ``img`` from its placed markers, scored by the reprojection error over
-        them and over the markers it shares with placed cameras (each by its best candidate): best first."""
+        them and over the markers it shares with placed cameras (each by its best candidate): best first, as
+        ``(error, index, pose, marker it comes from)``."""
         camera, markers, local = self.camera, self.markers, self.local
         # markers this camera shares with placed cameras that are not placed yet: they judge the candidates
         # too, which settles a camera seen to one marker only
-        tentative = [(o, self.marker_candidates(o.marker)) for o in self.by_image[img]
+        tentative = [(o, self.marker_candidates(o.marker)[0]) for o in self.by_image[img]
                      if o.marker not in markers and any(p.image in self.cameras for p in self.by_marker[o.marker])]
-        poses = []
+        poses, owners = [], []
         for o in placed:
             Rm, cm = markers[o.marker]
             for Rmc, tmc in self.cand[(img, o.marker)]:
                 # X_c = R_mc R_m^T (X_w - c_m) + t_mc
                 Rc = Rmc @ Rm.T
                 poses.append((Rc, tmc - Rc @ cm))
+                owners.append(o.marker)
         if not poses:
             return []
         Rcs, tcs = np.array([p[0] for p in poses]), np.array([p[1] for p in poses])
@@ -342,7 +404,7 @@ class _Chaining:
         for q, cs in tentative:  # each shared marker by its best candidate
             extra = extra + errors([(c, local[q.marker], q.corners) for c in cs]).min(axis=1)
         e = e + extra
-        scored = [(float(e[i]), i, poses[i]) for i in range(len(poses))]
+        scored = [(float(e[i]), i, poses[i], owners[i]) for i in range(len(poses))]
         scored.sort(key=lambda x: x[:2])
         return scored
 
@@ -357,6 +419,7 @@ class _Chaining:
                 R0 = scored[0][2][0]
                 pick = max(range(1, len(scored)), key=lambda k: np.linalg.norm(scored[k][2][0] - R0))
         Rc, tc = scored[pick][2]
+        self.parent[("image", img)] = ("marker", scored[pick][3])
         if len(placed) > 1:
             Rc, tc = _refine_camera(self.camera, placed, self.markers, self.local, (Rc, tc),
                                     max(4.0, 0.05 * np.median([self.apparent(p) for p in placed])))
@@ -377,7 +440,10 @@ class _Chaining:
         if len(sure_seen) >= 2:  # a camera placed on a guess does not move a marker that sure ones fix
             seen = sure_seen
         best = self.markers.get(key)
-        cands = ([best] if best is not None else []) + self.marker_candidates(key, {p.image for p in seen})
+        from_cams, owners = self.marker_candidates(key, {p.image for p in seen})
+        cands = ([best] if best is not None else []) + from_cams
+        owners = ([-1] if best is not None else []) + owners
+        owner = -1
         if cands:
             # every candidate against every view at once: (candidates, views) capped squared errors
             k, n = len(cands), len(seen)
@@ -391,10 +457,12 @@ class _Chaining:
             # the first candidate strictly better than the current pose (the pose placed before, when there is one)
             i = int(np.argmin(e))
             if best is None or (i > 0 and e[i] < e[0]):
-                best = cands[i]
+                best, owner = cands[i], owners[i]
         if best is None:  # no pose to start from: the marker stays unplaced
             return
         first = key not in self.markers
+        if first:
+            self.parent[("marker", key)] = ("image", owner)
         self.markers[key] = _refine_marker(camera, cameras, seen, local[key], best) if len(seen) > 1 else best
         if first:
             for p in self.by_marker[key]:
@@ -424,6 +492,7 @@ class _Chaining:
     def run(self, adjust, adjust_growth: float):
         """Place everything reachable; ``adjust`` (or None) runs as the placed cameras grow by ``adjust_growth``."""
         next_adjust = 4
+        recent: set[int] = set()
         while True:
             ready = self._ready()
             # the most decisive, largest single view of a marker not placed (the first such in input order)
@@ -434,6 +503,7 @@ class _Chaining:
                           or self.decisive[(best_single.image, best_single.marker)] < self.decisive_ratio):
                 sure, _, _, _, img = max(ready)
                 self.place_camera(img, sure)
+                recent.add(img)
                 for o in self.by_image[img]:
                     # each new view places its markers again from all their views (placing them only as their views
                     # grew by half saved a third of the time and chose a wrong branch on a 1000-photo corridor)
@@ -443,8 +513,9 @@ class _Chaining:
                 if adjust is not None and len(self.cameras) >= next_adjust:
                     # the cameras placed on a guess stay out (leaves: the final adjustment settles them)
                     sure_cams = {j: v for j, v in self.cameras.items() if j not in self.forced}
-                    adj_c, self.markers = adjust(sure_cams, self.markers)
+                    adj_c, self.markers = adjust(sure_cams, self.markers, recent & sure_cams.keys())
                     self.cameras = {**self.cameras, **adj_c}
+                    recent = set()
                     next_adjust = int(np.ceil(len(self.cameras) * adjust_growth)) + 1
                 continue
             if best_single is None:
