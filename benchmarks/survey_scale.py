@@ -1,19 +1,22 @@
-"""Issue 37: how the survey grows with a building (photos x markers), time and accuracy per size.
+"""Issue 37: how the survey grows with a building (photos x markers), time, memory and accuracy per size.
 
-A generated floor: a corridor 2.4 m wide with markers of 0.15 m on both walls every ``spacing`` metres (1.2-1.6
-m high), walked along its centre line by a 1280 x 720 camera (f 900 px, mild distortion) that looks at one wall,
-the other, then along the corridor (both walls at once, which ties them), obliquely forwards and backwards, so
-that neighbouring photos share markers. Projected corners with 0.5 px noise
-(:func:`indoorpose.sim.survey_photos.project_detections`); control markers at both ends and every 20 markers between,
-on alternate walls. ``survey_detections`` is the code ``indoorpose survey`` runs
-after detection.
+The default layout is :func:`indoorpose.sim.building.building`: a corridor with a room on each side every 5 m, 20
+markers of 0.15 m and 100 photos per bay (along the corridor, through each door, around each room; the walls hide
+what is behind them), photographed by a 12 MP survey camera (:func:`~indoorpose.sim.survey_photos.survey_camera`);
+control markers at both ends of the corridor and every other bay between. ``--layout corridor`` is the issue's first
+measurement instead: a corridor 2.4 m wide with markers on both walls every metre, walked by a 1280 x 720 camera
+that looks at one wall, the other, then along the corridor; controls at both ends and every 20 markers.
+Projected corners with 0.5 px noise (:func:`indoorpose.sim.survey_photos.project_detections`);
+``survey_detections`` is the code ``indoorpose survey`` runs after detection. Each size runs in a process of its
+own, so that its peak memory is its own.
 
-    python benchmarks/survey_scale.py [--sizes 100x20,500x100] [--json OUT] [--plot OUT.png]
+    python benchmarks/survey_scale.py [--sizes 100x20,500x100,1000x200] [--layout building|corridor]
+                                      [--json OUT] [--plot OUT.png]
 
-Prints a row per size: observations, seconds, centre RMS against the truth (mm), the largest marker sigma (mm),
-markers placed, and the growth exponent of time against observations between consecutive sizes (1 = linear).
+Prints a row per size: observations, seconds, peak memory, centre RMS against the truth (mm), the largest marker
+sigma (mm), markers placed, the largest gap between control points and the growth exponent of time against
+observations between consecutive sizes (1 = linear); then the seconds per stage of each size.
 """
-
 from __future__ import annotations
 
 import sys
@@ -62,19 +65,35 @@ def camera():
     return Camera(900.0, 900.0, 639.5, 359.5, (0.02, -0.03, 0.0, 0.0, 0.0), 1280, 720)
 
 
-def run(n_photos: int, n_markers: int, seed: int) -> dict:
-    from indoorpose.sim.survey_photos import project_detections
+def _layout(layout: str, n_photos: int, n_markers: int, rng):
+    """(detections, camera, control SiteMap, true centres by id) of one size."""
+    from indoorpose.sim.survey_photos import project_detections, survey_camera
     from indoorpose.sitemap import SiteMap
-    from indoorpose.survey import SurveyConfig, survey_detections
 
-    rng = np.random.default_rng([seed, n_photos, n_markers])
+    if layout == "building":
+        from indoorpose.sim.building import building
+
+        if n_photos != 5 * n_markers or n_markers % 20:
+            raise ValueError(f"a building has 100 photos and 20 markers per bay: {n_photos} x {n_markers} is not one")
+        b = building(n_markers // 20)
+        cam = survey_camera()
+        dets = project_detections(b.site, cam, b.poses, rng, 0.5, walls=b.walls)
+        return dets, cam, b.control_site, {m.id: m.center for m in b.site}
     site, length = corridor(n_markers)
     cam = camera()
     dets = project_detections(site, cam, walk(n_photos, length), rng, 0.5)
     # both ends, and every 20 markers between on alternate walls
     ctrl_ids = sorted({0, 1, n_markers - 2, n_markers - 1} | {i + (i // 20) % 2 for i in range(0, n_markers - 2, 20)})
-    control = SiteMap([site.markers[i] for i in ctrl_ids])
-    truth = {m.id: m.center for m in site}
+    return dets, cam, SiteMap([site.markers[i] for i in ctrl_ids]), {m.id: m.center for m in site}
+
+
+def run(n_photos: int, n_markers: int, seed: int, layout: str = "corridor") -> dict:
+    """Survey one size; its row (seconds, RMS, sigma, stages, peak memory of this process)."""
+    import resource
+
+    from indoorpose.survey import SurveyConfig, survey_detections
+
+    dets, cam, control, truth = _layout(layout, n_photos, n_markers, np.random.default_rng([seed, n_photos, n_markers]))
     n_obs = sum(len(d) for d in dets)
     t0 = time.perf_counter()
     res = survey_detections(dets, [str(k) for k in range(n_photos)], cam, control,
@@ -83,15 +102,29 @@ def run(n_photos: int, n_markers: int, seed: int) -> dict:
     free = [m for m in res.markers if not m.control]
     e = np.array([np.linalg.norm(m.center - truth[m.key[1]]) for m in free])
     sd = np.array([np.linalg.norm(m.std_m) for m in free])
-    return {"photos": n_photos, "markers": n_markers, "observations": n_obs, "controls": len(ctrl_ids),
-            "seconds": seconds, "rms_mm": 1000 * float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan"),
-            "max_sigma_mm": 1000 * float(sd.max()) if len(sd) else float("nan"), "placed": len(res.markers)}
+    return {"photos": n_photos, "markers": n_markers, "layout": layout, "observations": n_obs,
+            "controls": len(control.markers), "seconds": seconds,
+            "rms_mm": 1000 * float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan"),
+            "max_mm": 1000 * float(e.max()) if len(e) else float("nan"),
+            "max_sigma_mm": 1000 * float(sd.max()) if len(sd) else float("nan"), "placed": len(res.markers),
+            "largest_control_gap_m": res.reach.largest_gap_m, "stages_s": dict(res.stages),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def _in_own_process(n_photos: int, n_markers: int, seed: int, layout: str) -> dict:
+    """:func:`run` in a fresh process (its peak memory is then this size's alone)."""
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(1) as pool:
+        return pool.apply(run, (n_photos, n_markers, seed, layout))
 
 
 def main() -> int:
     p = parser(__doc__.splitlines()[0])
-    p.add_argument("--sizes", default="100x20,200x40",
-                   help="photos x markers, comma separated (default 100x20,200x40)")
+    p.add_argument("--sizes", default="100x20,500x100",
+                   help="photos x markers, comma separated (default 100x20,500x100; a building: 5 photos per marker, "
+                        "20 markers per bay)")
+    p.add_argument("--layout", choices=["building", "corridor"], default="building")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--plot", metavar="OUT.png",
                    help="the seconds against the observations, log-log, with the line of linear growth")
@@ -99,8 +132,9 @@ def main() -> int:
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
     results = []
     for n_photos, n_markers in sizes:
-        print(f"survey scale: {n_photos} photos x {n_markers} markers ...", file=sys.stderr, flush=True)
-        results.append(run(n_photos, n_markers, args.seed))
+        print(f"survey scale: {args.layout}, {n_photos} photos x {n_markers} markers ...", file=sys.stderr,
+              flush=True)
+        results.append(_in_own_process(n_photos, n_markers, args.seed, args.layout))
     rows = []
     for i, r in enumerate(results):
         growth = "-"
@@ -108,12 +142,20 @@ def main() -> int:
             q = results[i - 1]
             growth = f"{np.log(r['seconds'] / q['seconds']) / np.log(r['observations'] / q['observations']):.2f}"
         rows.append([f"{r['photos']} x {r['markers']}", r["observations"], r["controls"], f"{r['seconds']:.1f}",
-                     f"{r['rms_mm']:.2f}", f"{r['max_sigma_mm']:.2f}", f"{r['placed']}/{r['markers']}", growth])
-    print("survey scale: a corridor with markers on both walls, 1280x720 camera, 0.5 px corner noise "
-          "(issue 37 targets: 100 x 20 <= 3 s, 500 x 100 <= 15 s, 1000 x 200 <= 60 s, <= 5 mm RMS)")
-    print(table(["photos x markers", "observations", "controls", "seconds", "centre RMS mm", "max sigma mm",
-                 "placed", "growth"], rows))
-    write_json(args.json, {"rows": results})
+                     f"{r['peak_rss_mb']:.0f}", f"{r['rms_mm']:.2f}", f"{r['max_sigma_mm']:.2f}",
+                     f"{r['placed']}/{r['markers']}", f"{r['largest_control_gap_m']:.1f}", growth])
+    what = ("a building: a corridor with rooms, 12 MP camera" if args.layout == "building"
+            else "a corridor with markers on both walls, 1280x720 camera")
+    print(f"survey scale: {what}, 0.5 px corner noise (issue 37 targets: 100 x 20 <= 3 s, 500 x 100 <= 15 s, "
+          "1000 x 200 <= 60 s, <= 5 mm RMS)")
+    print(table(["photos x markers", "observations", "controls", "seconds", "peak MB", "centre RMS mm",
+                 "max sigma mm", "placed", "control gap m", "growth"], rows))
+    names = list(dict.fromkeys(k for r in results for k in r["stages_s"]))
+    print("\nseconds per stage")
+    print(table(["photos x markers", *names],
+                [[f"{r['photos']} x {r['markers']}", *(f"{r['stages_s'].get(k, 0.0):.1f}" for k in names)]
+                 for r in results]))
+    write_json(args.json, {"layout": args.layout, "rows": results})
     if args.plot:
         plot(results, args.plot)
         print(f"wrote {args.plot}")

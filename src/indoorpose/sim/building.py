@@ -56,7 +56,7 @@ class Building:
     @property
     def control_site(self) -> SiteMap:
         """The control markers with their true poses."""
-        return SiteMap([self.site.get(_FAMILY, i) for i in self.controls])
+        return SiteMap([self.site.marker(_FAMILY, i) for i in self.controls])
 
 
 def _walls(n_bays: int) -> NDArray[np.float64]:

@@ -580,8 +580,8 @@ def _diagonal_blocks(J, blocks: list[tuple[int, int]], chunk: int = 600, elimina
             except np.linalg.LinAlgError:
                 Ui = None
             if Ui is not None and np.all(np.isfinite(Ui)):
-                k = np.arange(eliminate).reshape(-1, 6)
-                Uinv = csc_matrix((Ui.ravel(), (np.repeat(k, 6, axis=1).ravel(), np.tile(k, (1, 6)).ravel())),
+                idx = np.arange(eliminate).reshape(-1, 6)
+                Uinv = csc_matrix((Ui.ravel(), (np.repeat(idx, 6, axis=1).ravel(), np.tile(idx, (1, 6)).ravel())),
                                   shape=(eliminate, eliminate))
                 W = N[:eliminate, eliminate:]
                 # S = V - W^T U^-1 W

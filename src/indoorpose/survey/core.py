@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
@@ -13,7 +14,7 @@ from indoorpose.markers.detector import Detection
 from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.survey.bundle import BundleConfig, BundleResult, bundle_adjust
-from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, components
+from indoorpose.survey.graph import ControlReach, MarkerKey, Observation, PointObservation, components, control_reach
 from indoorpose.survey.initial import initialize, resect, triangulate_points
 
 __all__ = ["SurveyConfig", "MarkerSurvey", "ImageReport", "SurveyResult", "survey_detections", "marker_pose"]
@@ -146,6 +147,10 @@ class SurveyResult:
         Detections not used (unknown size, duplicates, coded targets that could not be triangulated).
     bundle : BundleResult
     camera_poses : dict name -> (R world->camera, t)
+    reach : ControlReach
+        Each marker's links and distance to the nearest control, and the largest gap between control points.
+    stages : list of (str, float)
+        Seconds per stage, in order (linking, placing, final adjustment, ...).
     """
 
     markers: list[MarkerSurvey]
@@ -154,6 +159,22 @@ class SurveyResult:
     notes: list[str]
     bundle: BundleResult
     camera_poses: dict[str, tuple[NDArray, NDArray]]
+    reach: ControlReach
+    stages: list[tuple[str, float]] = field(default_factory=list)
+
+    def reach_line(self) -> str:
+        """One line: the largest gap between control points, and the marker farthest from any control with its
+        sigma."""
+        r = self.reach
+        out = f"largest gap between control points {r.largest_gap_m:.1f} m"
+        if r.gap_between:
+            out += " (" + " - ".join(f"{f}:{i}" for f, i in r.gap_between) + ")"
+        far = r.farthest()
+        if far is not None:
+            m = next(x for x in self.markers if x.key == far)
+            out += (f"; farthest marker {far[0]}:{far[1]}: {r.links[far]} photo link(s), {r.distance_m[far]:.1f} m "
+                    f"from a control, sigma {1000 * float(np.linalg.norm(m.std_m)):.1f} mm")
+        return out
 
     @property
     def site(self) -> SiteMap:
@@ -188,11 +209,14 @@ class SurveyResult:
     def report_dict(self, skipped: Sequence[tuple[str, str]] = (), camera: bool = False) -> dict:
         """The JSON report (``survey --report``): sigma0, every image's use, the photos ``skipped`` (name, why),
         what was left out, the notes and every marker; the refined camera with ``camera``."""
-        rep = {"sigma0": self.bundle.sigma0, "images": [vars(r) for r in self.images],
+        rep = {"sigma0": self.bundle.sigma0, "stages_s": dict(self.stages),
+               "largest_control_gap_m": self.reach.largest_gap_m, "images": [vars(r) for r in self.images],
                "skipped": [{"name": p, "reason": w} for p, w in skipped], "left_out": self.left_out,
                "notes": self.notes,
                "markers": [{"family": m.key[0], "id": m.key[1], "center": m.center.tolist(), "std_m": m.std_m.tolist(),
                             "images": m.n_images, "rms_px": m.rms_px, "control": m.control, "reliable": m.reliable,
+                            "control_links": self.reach.links.get(m.key),
+                            "control_distance_m": self.reach.distance_m.get(m.key),
                             "chained_center": None if m.chained_center is None else m.chained_center.tolist()}
                            for m in self.markers]}
         if camera:
@@ -261,7 +285,8 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     config : SurveyConfig, optional
     progress : callable, optional
         Called with a line naming each stage as it starts (linking, chaining, placing the cameras, the
-        branch trials, the final adjustment, the coded targets).
+        branch trials, the final adjustment, the coded targets), and during the placing with the cameras placed,
+        of how many, and the time left.
 
     Returns
     -------
@@ -275,6 +300,8 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     """
     cfg = config or SurveyConfig()
     say = progress or (lambda line: None)
+    clock = _Stages()
+    clock.start("linking")
     ctrl, sizes = _controls(control, sizes)
     notes: list[str] = []
     images: dict[int, ImageReport] = {}
@@ -292,17 +319,43 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     chain_c: dict = {}
     chain_m: dict = {}
     if cfg.chaining_alone:
+        clock.start("chaining alone")
         say("pairwise chaining alone, without adjustment (for comparison)")
         chain_c, chain_m = initialize(obs, sizes, camera, known, sigma_px=cfg.bundle.sigma_px)
-    ba = _adjust_with_branches(obs, sizes, camera, known, names, cfg, say)
+    ba = _adjust_with_branches(obs, sizes, camera, known, names, cfg, say, clock)
+    clock.start("coded targets")
     ba, pts = _with_coded_points(obs, pts, keep_imgs, ba, sizes, camera, known, cfg, notes, say)
+    clock.start("reports")
     for j, (n, rms) in _rms_by([o.image for o in obs], ba.residuals_px,
                                [p.image for p in pts], ba.point_residuals_px).items():
         images[j] = ImageReport(names[j], n, rms, "used")
     markers = _marker_reports(obs, pts, ba, sizes, set(ctrl), chain_m, chain_c, camera, cfg)
     order = sorted(images)
     cam_poses = {names[j]: ba.cameras[j] for j in sorted(ba.cameras)}
-    return SurveyResult(markers, [images[j] for j in order], left_out, notes, ba, cam_poses)
+    reach = control_reach([*obs, *pts], {m.key: m.center for m in markers}, set(ctrl))
+    return SurveyResult(markers, [images[j] for j in order], left_out, notes, ba, cam_poses, reach, clock.done())
+
+
+class _Stages:
+    """Seconds per named stage, in the order first started (a stage started again adds to its time)."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self.name: str | None = None
+        self.t0 = time.perf_counter()
+
+    def start(self, name: str) -> None:
+        """End the current stage and start ``name``."""
+        now = time.perf_counter()
+        if self.name is not None:
+            self.seconds[self.name] = self.seconds.get(self.name, 0.0) + now - self.t0
+        self.name, self.t0 = name, now
+
+    def done(self) -> list[tuple[str, float]]:
+        """End the current stage; every stage's seconds."""
+        self.start("")
+        self.seconds.pop("", None)
+        return list(self.seconds.items())
 
 
 def _controls(control: SiteMap, sizes: dict | None) -> tuple[dict, dict]:
@@ -395,7 +448,7 @@ def _linked_to_controls(obs: list[Observation], controls: set, names, images: di
     return obs, keep_imgs, left_out
 
 
-def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, say) -> BundleResult:
+def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, say, clock: _Stages) -> BundleResult:
     """Place every camera (local and global adjustments as it grows) and adjust all; then repair the images that
     do not fit, locally: each placed again from the adjusted markers (:func:`resect`), and only if some still do not
     fit, the other branch of the ambiguous placements they were chained from, one at a time (each trial one more
@@ -412,30 +465,38 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
     global_growth = cfg.adjust_growth if cfg.bundle.refine_intrinsics else cfg.global_adjust_growth
 
     def adjust(cams, mks, recent):
+        elapsed = time.perf_counter() - schedule["t0"]
+        left = f", about {elapsed / len(cams) * (n_img - len(cams)):.0f} s to go" if len(cams) >= 20 else ""
         if len(cams) >= schedule["next_global"] or not recent:  # all of it
             schedule["next_global"] = int(np.ceil(len(cams) * global_growth))
-            say(f"placed {len(cams)} of {n_img} cameras; adjusting them all")
+            say(f"placed {len(cams)} of {n_img} cameras ({100 * len(cams) / n_img:.0f} %{left}); adjusting them all")
             sub = [o for o in obs if o.image in cams and o.marker in mks]
             held: set[int] = set()
         else:  # the recent cameras and the markers they see, tied to the held cameras that see those markers
+            if schedule["said"] + 0.1 * n_img <= len(cams):  # a line per tenth
+                say(f"placed {len(cams)} of {n_img} cameras ({100 * len(cams) / n_img:.0f} %{left}); adjusting the "
+                    f"{len(recent)} placed since the last adjustment, and their markers")
+                schedule["said"] = len(cams)
             free = {o.marker for o in obs if o.image in recent and o.marker in mks}
             sub = [o for o in obs if o.image in cams and o.marker in free]
             held = {o.image for o in sub} - recent
         seen = {o.marker for o in sub} | set(known)  # a marker only guessed cameras see waits as it is
         r = bundle_adjust(sub, sizes, schedule["camera"], cams, {k: v for k, v in mks.items() if k in seen}, known,
-                          replace(cfg.bundle, max_nfev=30), with_covariance=False, fixed_cameras=held)
+                          replace(cfg.bundle, max_nfev=30, irls_rounds=min(cfg.bundle.irls_rounds, 3)), with_covariance=False, fixed_cameras=held)
         schedule["camera"] = r.camera
         return {**cams, **r.cameras}, {**mks, **r.markers}
 
-    def attempt(flips: frozenset[int]):
+    def attempt(flips: frozenset[int], stage: str, final_stage: str):
         forced: list[int] = []
         parents: dict = {}
-        schedule.update(next_global=4, camera=camera)
+        clock.start(stage)
+        schedule.update(next_global=4, camera=camera, t0=time.perf_counter(), said=0)
         cams0, mks0 = initialize(obs, sizes, camera, known, adjust, sigma_px=cfg.bundle.sigma_px, flips=flips,
                                  forced_out=forced, adjust_growth=cfg.adjust_growth, parents_out=parents)
         missing = {o.image for o in obs} - set(cams0)
         if missing:  # cannot happen for a connected component; kept as a guard with a clear message
             raise ValueError("could not place image(s) " + ", ".join(names[j] for j in sorted(missing)))
+        clock.start(final_stage)
         say(f"bundle adjustment of all {len(cams0)} cameras and {len(mks0)} markers")
         return bundle_adjust(obs, sizes, schedule["camera"], cams0, mks0, known, cfg.bundle), forced, parents
 
@@ -447,10 +508,11 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
 
     say(f"placing {n_img} cameras and {n_mk} markers, adjusting every {100 * (cfg.adjust_growth - 1):.0f} % of "
         "new cameras")
-    ba, forced, parents = attempt(frozenset())
+    ba, forced, parents = attempt(frozenset(), "placing", "final adjustment")
     bad = misfits(ba)
     if bad:
-        ba = _resected(obs, sizes, camera, known, cfg, ba, bad, names, say)
+        clock.start("re-placing misfits")
+        ba = _resected(obs, sizes, known, cfg, ba, bad, names, say)
         bad = misfits(ba)
     # the ambiguous placements the misfits were chained from, nearest first
     upstream = _ancestors(parents, bad)
@@ -461,17 +523,16 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
             break
         say(f"{len(bad)} image(s) do not fit: trying the other pose of ambiguous view {names[forced[k]]} "
             f"({n + 1} of {min(len(order), cfg.max_branch_trials)})")
-        trial, _, _ = attempt(flips | {k})
+        trial, _, _ = attempt(flips | {k}, "branch trials", "branch trials")
         if trial.cost < ba.cost:
             ba, flips = trial, flips | {k}
             bad = misfits(ba)
     return ba
 
 
-def _resected(obs, sizes, camera, known, cfg: SurveyConfig, ba: BundleResult, bad: set[int], names,
-              say) -> BundleResult:
-    """The adjustment again with the images ``bad`` placed afresh from the adjusted markers (each kept only where it
-    fits its markers better), when that lowers the cost."""
+def _resected(obs, sizes, known, cfg: SurveyConfig, ba: BundleResult, bad: set[int], names, say) -> BundleResult:
+    """The adjustment again from the images ``bad`` placed afresh from the adjusted markers (:func:`resect`), kept
+    when it lowers the cost."""
     say(f"{len(bad)} image(s) do not fit ({', '.join(names[j] for j in sorted(bad)[:5])}"
         f"{', ...' if len(bad) > 5 else ''}): placing them again from the adjusted markers")
     by_img: dict[int, list[Observation]] = {}
@@ -479,10 +540,10 @@ def _resected(obs, sizes, camera, known, cfg: SurveyConfig, ba: BundleResult, ba
         by_img.setdefault(o.image, []).append(o)
     cams = dict(ba.cameras)
     for j in bad:
-        pose = resect(by_img[j], ba.markers, sizes, camera)
+        pose = resect(by_img[j], ba.markers, sizes, ba.camera)
         if pose is not None:
             cams[j] = pose
-    trial = bundle_adjust(obs, sizes, camera, cams, ba.markers, known, cfg.bundle)
+    trial = bundle_adjust(obs, sizes, ba.camera, cams, ba.markers, known, cfg.bundle)
     return trial if trial.cost < ba.cost else ba
 
 

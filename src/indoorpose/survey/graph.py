@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MarkerKey", "Observation", "PointObservation", "square_corners", "components"]
+__all__ = ["MarkerKey", "Observation", "PointObservation", "square_corners", "components", "ControlReach",
+           "control_reach"]
 
 MarkerKey = tuple[str, int]
 
@@ -92,3 +94,77 @@ def components(observations: list[Observation]) -> list[tuple[set[int], set[Mark
         out.append((imgs, mks))
     out.sort(key=lambda c: (-len(c[1]), -len(c[0])))
     return out
+
+
+@dataclass(frozen=True)
+class ControlReach:
+    """How far the surveyed markers are from the control: where drift between control points can grow.
+
+    Attributes
+    ----------
+    links : dict key -> int
+        Per marker, the fewest photos that chain it to a control (0 for a control, 1 when a photo sees it with a
+        control, ...); a marker not linked is absent.
+    distance_m : dict key -> float
+        Per marker, the distance to the nearest control's centre, metres.
+    largest_gap_m : float
+        The longest edge of the shortest tree joining the control centres (the widest stretch between control
+        points), metres; 0 with one control.
+    gap_between : tuple of MarkerKey, or None
+        The two controls at its ends.
+    """
+
+    links: dict
+    distance_m: dict
+    largest_gap_m: float
+    gap_between: tuple | None
+
+    def farthest(self) -> MarkerKey | None:
+        """The marker the most links from a control (the farther in metres first among equals)."""
+        if not self.links:
+            return None
+        return max(self.links, key=lambda k: (self.links[k], self.distance_m.get(k, 0.0), k))
+
+
+def control_reach(observations: list[Observation], centres: dict, controls: set) -> ControlReach:
+    """The links (breadth first through the image-marker graph) and distances from each marker to the controls,
+    and the largest gap between control points (the longest edge of their minimum spanning tree).
+
+    Parameters
+    ----------
+    observations : list of Observation
+    centres : dict key -> ndarray (3,)
+        The surveyed markers' centres, metres (controls included).
+    controls : set of MarkerKey
+    """
+    from scipy.sparse.csgraph import minimum_spanning_tree
+
+    by_marker: dict = {}
+    by_image: dict = {}
+    for o in observations:
+        by_marker.setdefault(o.marker, set()).add(o.image)
+        by_image.setdefault(o.image, set()).add(o.marker)
+    links = {k: 0 for k in controls if k in centres}
+    queue = deque(links)
+    seen_images: set = set()
+    while queue:  # marker -> the images that see it -> their markers, one link further
+        k = queue.popleft()
+        for j in by_marker.get(k, ()):
+            if j in seen_images:
+                continue
+            seen_images.add(j)
+            for q in by_image[j]:
+                if q not in links:
+                    links[q] = links[k] + 1
+                    queue.append(q)
+    ctrl = sorted(k for k in controls if k in centres)
+    C = np.array([centres[k] for k in ctrl], float).reshape(-1, 3)
+    distance = {k: float(np.min(np.linalg.norm(C - np.asarray(centres[k]), axis=1))) for k in centres} if len(C) \
+        else {}
+    gap, between = 0.0, None
+    if len(ctrl) > 1:
+        D = np.linalg.norm(C[:, None] - C[None], axis=2)
+        T = minimum_spanning_tree(np.maximum(D, 1e-12)).tocoo()  # a zero weight would be no edge
+        e = int(np.argmax(T.data))
+        gap, between = float(T.data[e]), (ctrl[T.row[e]], ctrl[T.col[e]])
+    return ControlReach(links, distance, gap, between)
