@@ -156,9 +156,13 @@ def test_the_covariance_blocks_from_the_sparse_factorization_are_the_dense_inver
     wanted = [(30, 6), (36, 6), (48, 2)]
     for (s, n), B in zip(wanted, _diagonal_blocks(Jc, wanted, chunk=5, eliminate=30)):
         np.testing.assert_allclose(B, Qc[s:s + n, s:s + n], rtol=1e-9, atol=1e-12)
-    singular = sp.csr_matrix(np.c_[np.eye(5), np.eye(5)[:, :1]])  # a column repeated: the pseudo-inverse
+    # a column repeated: the direction e1 - e6 is fixed by nothing, and its variance is unbounded (not the 0 of a
+    # pseudo-inverse); the columns the data fix keep their variance
+    singular = sp.csr_matrix(np.c_[np.eye(5), np.eye(5)[:, :1]])
     (B,) = _diagonal_blocks(singular, [(0, 6)])
-    np.testing.assert_allclose(B, np.linalg.pinv((singular.T @ singular).toarray()), atol=1e-12)
+    np.testing.assert_allclose(np.diag(B)[1:5], 1.0, rtol=1e-6)
+    d = np.r_[1.0, 0, 0, 0, 0, -1.0] / np.sqrt(2)
+    assert d @ B @ d > 1e10
 
 
 def test_the_sparse_levenberg_marquardt_reaches_the_minimum_scipy_least_squares_reaches(corridor_problem):

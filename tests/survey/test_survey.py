@@ -20,7 +20,9 @@ from indoorpose.sim.survey_photos import project_detections
 from indoorpose.sitemap import SiteMap
 from indoorpose.survey import (
     BundleConfig,
+    Observation,
     SurveyConfig,
+    bundle_adjust,
     ippe_candidates,
     marker_pose,
     square_corners,
@@ -241,6 +243,14 @@ def test_cli_survey_rendered_photos(room, tmp_path, capsys, figures):
     assert placed and placed == sorted(placed)
     assert stages[-1].startswith("survey: bundle adjustment of all 22 cameras and 18 markers")
     assert all(re.search(r"\(\d+ s\)$", x) for x in stages)
+    # the reach of the control, and where the time went: a row per stage, detection first, then the total
+    assert re.search(r"largest gap between control points \d+\.\d m \(apriltag_36h11:\d+ - apriltag_36h11:\d+\); "
+                     r"farthest marker apriltag_36h11:\d+: \d+ photo link\(s\)", " ".join(text.out.split()))
+    table = text.err[text.err.index("stage "):].splitlines()
+    names = [row.split()[0] for row in table[2:]]
+    assert names[:3] == ["detection", "linking", "placing"] and names[-1] == "total" and "final" in names
+    secs = [float(row.split()[-1]) for row in table[2:]]
+    assert abs(sum(secs[:-1]) - secs[-1]) <= 0.05 * len(secs)
     surveyed = SiteMap.load(out)
     errs = [np.linalg.norm(surveyed.get(*m.key).center - m.center) for m in site if surveyed.get(*m.key)]
     assert len(errs) >= 18 and np.sqrt(np.mean(np.square(errs))) < 0.01  # 1 cm with a 1.3 MP camera
@@ -466,3 +476,152 @@ def test_camera_refinement_needs_no_good_start():
     # PnP precision on 0.5 px corners of 30-60 px markers 4-6 m away: a few centimetres
     assert np.linalg.norm(-Rc.T @ tc - S) < 0.05
     assert np.degrees(np.linalg.norm(Rotation.from_matrix(Rc @ R.T).as_rotvec())) < 0.5
+
+
+def test_the_stages_add_up_to_the_survey_and_the_placing_says_what_is_left(room):
+    """Seconds per stage in order, summing to the call's time; a progress line per tenth of the cameras placed
+    with the share and the time left once 20 are placed."""
+    import time
+
+    from indoorpose.sim.building import building
+    from indoorpose.sim.survey_photos import survey_camera
+
+    b = building(2)
+    cam = survey_camera()
+    dets = project_detections(b.site, cam, b.poses, np.random.default_rng(0), 0.5, walls=b.walls)
+    lines: list[str] = []
+    t0 = time.perf_counter()
+    res = survey_detections(dets, [str(k) for k in range(len(dets))], cam, b.control_site,
+                            config=SurveyConfig(default_size_m=0.15), progress=lines.append)
+    took = time.perf_counter() - t0
+    names = [k for k, _ in res.stages]
+    assert names[:3] == ["linking", "placing", "final adjustment"] and names[-1] == "reports"
+    assert abs(sum(v for _, v in res.stages) - took) < 0.05 * took
+    shares = [m for m in map(re.compile(r"placed (\d+) of (\d+) cameras \((\d+) %(, about \d+ s to go)?\)").match,
+                             lines) if m]
+    assert len(shares) >= 8 and all(int(m.group(2)) == len({j for j, d in enumerate(dets) if d}) for m in shares)
+    assert all(m.group(4) for m in shares if int(m.group(1)) >= 20) and any(m.group(4) for m in shares)
+    # the reach: both ends of the corridor are controls; every marker is linked, the controls at 0 links
+    assert set(res.reach.links) == {m.key for m in res.markers}
+    assert all(res.reach.links[m.key] == 0 for m in res.markers if m.control)
+    # the controls: a pair across the corridor at each end, 1.4 m and 8.6 m along it: their tree's longest edge 7.2 m
+    assert res.reach.largest_gap_m == pytest.approx(7.2, abs=0.01)
+    assert "control_links" in res.report_dict()["markers"][0]
+
+
+def test_control_reach_counts_photo_links_and_the_widest_gap_between_controls():
+    from indoorpose.survey.graph import control_reach
+
+    k = [("t", i) for i in range(5)]
+    # a chain: control 0 -(image 0)- 1 -(image 1)- 2 -(image 2)- 3; marker 4 with 3 in image 3; control 4 far away
+    obs = [Observation(0, k[0], None), Observation(0, k[1], None), Observation(1, k[1], None),
+           Observation(1, k[2], None), Observation(2, k[2], None), Observation(2, k[3], None),
+           Observation(3, k[3], None), Observation(3, k[4], None)]
+    centres = {k[i]: np.array([float(i), 0.0, 0.0]) for i in range(5)}
+    centres[k[4]] = np.array([10.0, 0.0, 0.0])
+    r = control_reach(obs, centres, {k[0], k[4]})
+    assert r.links == {k[0]: 0, k[4]: 0, k[1]: 1, k[2]: 2, k[3]: 1}
+    assert r.distance_m[k[2]] == 2.0 and r.largest_gap_m == 10.0 and set(r.gap_between) == {k[0], k[4]}
+    assert r.farthest() == k[2]
+    one = control_reach(obs, centres, {k[0]})
+    assert one.largest_gap_m == 0.0 and one.gap_between is None and one.links[k[4]] == 4
+
+
+def test_resect_places_a_camera_from_placed_markers_from_nothing(room):
+    from indoorpose.survey.initial import resect
+
+    site, _ = room
+    poses = _poses()
+    dets = project_detections(site, CAM, poses, np.random.default_rng(8), noise_px=0.3)
+    markers = {m.key: marker_pose(m) for m in site}
+    def sq_error(obs, R, t):
+        X = np.array([square_corners(0.15) @ markers[o.marker][0].T + markers[o.marker][1] for o in obs])
+        uv = CAM.project_camera_points(X.reshape(-1, 3) @ R.T + t)
+        return float(np.sum((uv - np.vstack([o.corners for o in obs])) ** 2))
+
+    for j in (0, 7, 21):
+        obs = [Observation(j, (d.family, d.id), d.corners) for d in dets[j]]
+        R, t = resect(obs, markers, {k: 0.15 for k in markers}, CAM)
+        R0, S0 = poses[j]
+        # the least-squares pose: no worse a fit than the true pose (image 0 sees 3 small markers on one wall, and
+        # its position is fixed to about 8 cm; 7 and 21 see 6 and 7 markers, 1 cm and 10 mrad)
+        assert sq_error(obs, R, t) <= sq_error(obs, R0, -R0 @ S0)
+        if len(obs) >= 6:
+            assert np.linalg.norm(-R.T @ t - S0) < 0.01 and np.linalg.norm(R - R0) < 0.01
+        one = resect(obs[:1], markers, {k: 0.15 for k in markers}, CAM)  # one marker: its better IPPE pose
+        (Rmc, tmc), = ippe_candidates(obs[0].corners, 0.15, CAM)[:1]
+        Rm, cm = markers[obs[0].marker]
+        np.testing.assert_allclose(one[0], Rmc @ Rm.T, atol=1e-12)
+        np.testing.assert_allclose(one[1], tmc - Rmc @ Rm.T @ cm, atol=1e-12)
+    assert resect(obs, {}, {}, CAM) is None
+
+
+def test_a_misplaced_image_is_placed_again_from_the_adjusted_markers(room):
+    """An image 20 degrees off after the adjustment (a wrong basin) is found by its residual and placed again:
+    the survey's cost drops and the image fits."""
+    from indoorpose.geometry import rotation_exp
+    from indoorpose.survey.core import _resected, _rms_by
+
+    site, control = room
+    poses = _poses()
+    dets = project_detections(site, CAM, poses, np.random.default_rng(9), noise_px=0.5)
+    obs = [Observation(i, (d.family, d.id), d.corners) for i, ds in enumerate(dets) for d in ds]
+    sizes = {m.key: 0.15 for m in site}
+    cams = {i: (poses[i][0], -poses[i][0] @ poses[i][1]) for i in {o.image for o in obs}}
+    known = {m.key: marker_pose(m) for m in control}
+    mks = {m.key: marker_pose(m) for m in site if m.key in sizes}
+    good = bundle_adjust(obs, sizes, CAM, cams, mks, known, BundleConfig(sigma_px=0.5))
+    j = max(cams, key=lambda i: sum(o.image == i for o in obs))
+    R, t = good.cameras[j]
+    bad_cams = {**good.cameras, j: (rotation_exp(np.array([0.0, 0.35, 0.0])) @ R, t)}
+    from dataclasses import replace as dc_replace
+
+    bad = dc_replace(good, cameras=bad_cams)
+    fixed = _resected(obs, sizes, known, SurveyConfig(bundle=BundleConfig(sigma_px=0.5)), bad, {j},
+                      [str(i) for i in range(40)], lambda line: None)
+    rms = _rms_by([o.image for o in obs], fixed.residuals_px)
+    assert rms[j][1] < 1.5 and fixed.cost <= good.cost * 1.001
+    np.testing.assert_allclose(fixed.cameras[j][1], good.cameras[j][1], atol=1e-3)
+
+
+def test_ancestors_walk_the_placement_tree_nearest_first():
+    from indoorpose.survey.core import _ancestors
+
+    parents = {("image", 5): ("marker", "b"), ("marker", "b"): ("image", 3), ("image", 3): ("marker", "a"),
+               ("image", 4): ("marker", "a")}  # marker a is a control: no parent
+    assert _ancestors(parents, {5}) == [5, 3]
+    assert _ancestors(parents, {5, 4}) == [4, 5, 3]
+
+
+def test_a_flipped_marker_is_placed_again_from_the_adjusted_cameras(room):
+    """A marker on its other IPPE branch (its normal 60 degrees off) after the adjustment: found by its residual,
+    placed again from the cameras (marker_from_views), the cost back to the good minimum."""
+    from dataclasses import replace as dc_replace
+
+    from indoorpose.geometry import rotation_exp
+    from indoorpose.survey.core import _replaced
+    from indoorpose.survey.initial import marker_from_views
+
+    site, control = room
+    poses = _poses()
+    dets = project_detections(site, CAM, poses, np.random.default_rng(12), noise_px=0.5)
+    obs = [Observation(i, (d.family, d.id), d.corners) for i, ds in enumerate(dets) for d in ds]
+    sizes = {m.key: 0.15 for m in site}
+    cams = {i: (poses[i][0], -poses[i][0] @ poses[i][1]) for i in {o.image for o in obs}}
+    known = {m.key: marker_pose(m) for m in control}
+    good = bundle_adjust(obs, sizes, CAM, cams, {m.key: marker_pose(m) for m in site}, known,
+                         BundleConfig(sigma_px=0.5))
+    k = next(m.key for m in site if m.key not in known)
+    R, c = good.markers[k]
+    # from the adjusted cameras alone: the marker where the adjustment has it
+    again = marker_from_views([o for o in obs if o.marker == k], good.cameras, 0.15, CAM)
+    assert np.linalg.norm(again[1] - c) < 1e-3 and np.linalg.norm(again[0] - R) < 0.01
+    R_flip = rotation_exp(np.array([1.05, 0.0, 0.0])) @ R
+    start = bundle_adjust(obs, sizes, CAM, good.cameras, {**good.markers, k: (R_flip, c)}, known,
+                          BundleConfig(sigma_px=0.5, max_nfev=1, irls_rounds=1), with_covariance=False)
+    assert start.cost > 2 * good.cost  # the cost of the flipped marker as it is
+    flipped = dc_replace(good, markers={**good.markers, k: (R_flip, c)}, cost=start.cost)
+    fixed = _replaced(obs, sizes, known, SurveyConfig(bundle=BundleConfig(sigma_px=0.5)), flipped, {k},
+                      lambda line: None)
+    assert fixed.cost <= good.cost * 1.001 and np.linalg.norm(fixed.markers[k][1] - c) < 1e-4
+    assert marker_from_views([o for o in obs if o.marker == k], {}, 0.15, CAM) is None

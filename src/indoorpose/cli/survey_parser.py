@@ -102,6 +102,7 @@ def run(args) -> int:
     skipped: list[tuple[str, str]] = []
     wanted = None if sizes is None else set(sizes) | {m.key for m in control}
     executor = executor_for(args, "survey")
+    t_detect = time.monotonic()
     with executor:  # the detection stage: chunks of photos on the workers, in input order
         found = map_images(marker_detector, (families, detector_config(args), coded), paths, executor,
                            camera.image_size, max_pixels(args), skipped)
@@ -117,6 +118,7 @@ def run(args) -> int:
     if not dets:
         raise ValueError(f"none of the {len(paths)} image(s) could be used (see the skipped lines above)")
     t0 = time.monotonic()
+    detection_s = time.monotonic() - t_detect
 
     def stage(line: str) -> None:  # one line per stage, on a terminal as in a log
         if not args.quiet:
@@ -124,10 +126,10 @@ def run(args) -> int:
 
     res = survey_detections(dets, names, camera, control, sizes, config, progress=stage)
     with output_group():  # the map, the camera, the plot and the report land together or not at all
-        return _report(args, res, paths, skipped)
+        return _report(args, res, paths, skipped, detection_s)
 
 
-def _report(args, res, paths, skipped) -> int:
+def _report(args, res, paths, skipped, detection_s: float) -> int:
     import yaml
 
     from indoorpose._io import atomic_write_text
@@ -140,6 +142,7 @@ def _report(args, res, paths, skipped) -> int:
     print(f"\n{len(res.markers)} markers ({sum(m.control for m in res.markers)} control) from {len(used)} of "
           f"{len(paths)} images; sigma0 {res.bundle.sigma0:.2f} (corner sigma {args.sigma_px:g} px)")
     print(wrap_text("worst images: " + ", ".join(f"{r.name} {r.rms_px:.2f} px" for r in worst)))
+    print(wrap_text(res.reach_line()))
     if res.bundle.sigma0 > 1.5:
         print(f"warning: sigma0 {res.bundle.sigma0:.2f} is well over 1: the corners are worse than --sigma-px "
               f"{args.sigma_px:g}, or part of the map converged to a wrong solution (look at the worst images "
@@ -170,6 +173,10 @@ def _report(args, res, paths, skipped) -> int:
                                                   default=float))
         written.append(args.report)
     print("wrote " + ", ".join(written))
+    if not args.quiet:  # where the time went: a row per stage
+        stages = [("detection", detection_s), *res.stages]
+        print(format_table(["stage", "seconds"], [[k, f"{v:.1f}"] for k, v in stages]
+                           + [["total", f"{sum(v for _, v in stages):.1f}"]]), file=sys.stderr)
     # 1 when asked-for markers could not be placed; skipped or unused photos are reported, and count
     # as a failure only with --strict
     unused = bool(skipped) or any(r.status != "used" for r in res.images)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from indoorpose.markers.families import family_size
 from indoorpose.sim.render import look_at
 from indoorpose.sitemap import Marker, SiteMap
 
@@ -28,7 +29,6 @@ CORRIDOR_M = 2.4
 #: depth of a room from the corridor wall to its back wall, metres
 ROOM_DEPTH_M = 4.0
 _DOOR = (2.0, 3.0)  # the door's span along the bay, metres from the bay's start
-_FAMILY = "apriltag_36h11"
 
 
 @dataclass(frozen=True)
@@ -46,17 +46,20 @@ class Building:
     controls : list of int
         Ids of the markers taken as control: the two at each end of the corridor, and one corridor marker
         every other bay between (alternate walls).
+    family : str
+        Of every marker: ``apriltag_36h11``, or ``apriltag_36h10`` past its 587 ids.
     """
 
     site: SiteMap
     walls: NDArray[np.float64]
     poses: list[tuple[NDArray[np.float64], NDArray[np.float64]]]
     controls: list[int]
+    family: str
 
     @property
     def control_site(self) -> SiteMap:
         """The control markers with their true poses."""
-        return SiteMap([self.site.marker(_FAMILY, i) for i in self.controls])
+        return SiteMap([self.site.marker(self.family, i) for i in self.controls])
 
 
 def _walls(n_bays: int) -> NDArray[np.float64]:
@@ -73,7 +76,7 @@ def _walls(n_bays: int) -> NDArray[np.float64]:
     return np.array(segs, float)
 
 
-def _markers(n_bays: int) -> list[Marker]:
+def _markers(n_bays: int, family: str) -> list[Marker]:
     """20 markers per bay: on the corridor's walls beside the doors, and 2 on each of a room's 4 walls."""
     C, D = CORRIDOR_M, ROOM_DEPTH_M
     out: list[Marker] = []
@@ -81,7 +84,7 @@ def _markers(n_bays: int) -> list[Marker]:
     def add(x: float, y: float, normal) -> None:
         k = len(out)
         z = 1.2 + 0.15 * ((k * 7) % 4)
-        out.append(Marker.from_geometry(k, _FAMILY, [x, y, z], 0.15, list(normal) + [0.0], [0, 0, 1]))
+        out.append(Marker.from_geometry(k, family, [x, y, z], 0.15, list(normal) + [0.0], [0, 0, 1]))
 
     for b in range(n_bays):
         x0 = BAY_M * b
@@ -176,13 +179,14 @@ def building(n_bays: int) -> Building:
     """
     if n_bays < 1:
         raise ValueError(f"a building needs at least 1 bay, got {n_bays}")
-    markers = _markers(n_bays)
+    family = "apriltag_36h11" if 20 * n_bays <= family_size("apriltag_36h11") else "apriltag_36h10"
+    markers = _markers(n_bays, family)
     site = SiteMap(markers, name=f"building of {n_bays} bays")
     poses = _corridor_photos(n_bays) + _door_photos(n_bays) + _room_photos(n_bays)
     # the corridor's markers are 4 per bay (ids 20 b .. 20 b + 3): both ends, and one every other bay between
     ends = [0, 1, 20 * (n_bays - 1) + 2, 20 * (n_bays - 1) + 3]
     between = [20 * b + (b // 2) % 2 for b in range(2, n_bays - 1, 2)]
-    return Building(site, _walls(n_bays), poses, sorted(set(ends + between)))
+    return Building(site, _walls(n_bays), poses, sorted(set(ends + between)), family)
 
 
 def visible_through_walls(walls: NDArray[np.float64], S: NDArray[np.float64], points: NDArray[np.float64],

@@ -139,15 +139,19 @@ def project_detections(site: SiteMap, camera: Camera, poses, rng: np.random.Gene
 
     width, height = camera.known_size()
     lim = np.array([(width - camera.cx) / camera.fx, (height - camera.cy) / camera.fy])
+    markers = list(site)
+    centres = np.array([m.center for m in markers], float).reshape(-1, 3)
+    normals = np.array([m.normal for m in markers], float).reshape(-1, 3)
+    corners = np.array([m.corners for m in markers], float).reshape(-1, 4, 3)
     out = []
-    for R, S in poses:
+    for R, S in poses:  # every marker at once, then the few in view one by one (in the map's order, as the noise)
+        Xc = (corners - S) @ np.asarray(R).T  # (M, 4, 3)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            in_view = (np.einsum("mi,mi->m", normals, S - centres) > 0) & np.all(Xc[..., 2] > 0.1, axis=1) \
+                & np.all(np.abs(Xc[..., :2] / Xc[..., 2:]) <= lim, axis=(1, 2))
         ds = []
-        for m in site:
-            if m.normal @ (S - m.center) <= 0:
-                continue
-            Xc = (m.corners - S) @ R.T
-            if np.any(Xc[:, 2] <= 0.1) or np.any(np.abs(Xc[:, :2] / Xc[:, 2:]) > lim):
-                continue
+        for k in np.flatnonzero(in_view):
+            m = markers[k]
             uv = camera.project(m.corners, R, S)
             if not np.all(np.isfinite(uv)) or np.any(uv < 5) or np.any(uv[:, 0] > width - 5) \
                     or np.any(uv[:, 1] > height - 5) or np.ptp(uv[:, 0]) < min_side_px:

@@ -561,8 +561,9 @@ def _diagonal_blocks(J, blocks: list[tuple[int, int]], chunk: int = 600, elimina
     couple to nothing else of their kind) the blocks, all past those columns, come from the Schur complement
     ``S = V - W^T U^-1 W`` of ``J^T J = [[U, W], [W^T, V]]``, whose inverse is that corner of ``(J^T J)^-1``: S is
     as large as the markers' and targets' parameters, not the cameras'. A sparse LU of the matrix (S, or all of
-    ``J^T J``) is solved ``chunk`` columns at a time, so memory stays bounded; a singular one falls back to the
-    dense pseudo-inverse of ``J^T J``.
+    ``J^T J``) is solved ``chunk`` columns at a time, so memory stays bounded. A singular one (a marker nothing fixes,
+    e.g. seen only from behind a camera) is factorized with ``1e-12`` of its largest diagonal added: the directions
+    nothing fixes get a variance of ``1e12 / max diag``, unbounded for any use, where a pseudo-inverse would say 0.
     """
     from scipy.sparse import coo_matrix, csc_matrix
     from scipy.sparse.linalg import splu
@@ -589,14 +590,16 @@ def _diagonal_blocks(J, blocks: list[tuple[int, int]], chunk: int = 600, elimina
     want = cols - offset
     try:
         lu = splu(A)
-        solved = []
-        for a in range(0, len(want), chunk):
-            E = np.zeros((A.shape[0], len(want[a:a + chunk])))
-            E[want[a:a + chunk], np.arange(E.shape[1])] = 1.0
-            solved.append(lu.solve(E))
-        X = np.concatenate(solved, axis=1) if solved else np.zeros((A.shape[0], 0))
-    except RuntimeError:  # singular: the pseudo-inverse of all of J^T J, dense
-        X, offset = np.linalg.pinv(N.toarray())[:, cols], 0
+    except RuntimeError:  # exactly singular: the directions nothing fixes get an unbounded variance
+        from scipy.sparse import identity
+
+        lu = splu(csc_matrix(A + 1e-12 * max(float(A.diagonal().max()), 1e-300) * identity(A.shape[0])))
+    solved = []
+    for a in range(0, len(want), chunk):
+        E = np.zeros((A.shape[0], len(want[a:a + chunk])))
+        E[want[a:a + chunk], np.arange(E.shape[1])] = 1.0
+        solved.append(lu.solve(E))
+    X = np.concatenate(solved, axis=1) if solved else np.zeros((A.shape[0], 0))
     res, k = [], 0
     for s, n in blocks:
         B = X[s - offset:s - offset + n, k:k + n]

@@ -15,7 +15,7 @@ from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.survey.bundle import BundleConfig, BundleResult, bundle_adjust
 from indoorpose.survey.graph import ControlReach, MarkerKey, Observation, PointObservation, components, control_reach
-from indoorpose.survey.initial import initialize, resect, triangulate_points
+from indoorpose.survey.initial import initialize, marker_from_views, resect, triangulate_points
 
 __all__ = ["SurveyConfig", "MarkerSurvey", "ImageReport", "SurveyResult", "survey_detections", "marker_pose"]
 
@@ -481,8 +481,10 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
             sub = [o for o in obs if o.image in cams and o.marker in free]
             held = {o.image for o in sub} - recent
         seen = {o.marker for o in sub} | set(known)  # a marker only guessed cameras see waits as it is
+        # an intermediate adjustment: 30 evaluations and 3 reweightings at most (the final one refines the weights)
+        inter = replace(cfg.bundle, max_nfev=30, irls_rounds=min(cfg.bundle.irls_rounds, 3))
         r = bundle_adjust(sub, sizes, schedule["camera"], cams, {k: v for k, v in mks.items() if k in seen}, known,
-                          replace(cfg.bundle, max_nfev=30, irls_rounds=min(cfg.bundle.irls_rounds, 3)), with_covariance=False, fixed_cameras=held)
+                          inter, with_covariance=False, fixed_cameras=held)
         schedule["camera"] = r.camera
         return {**cams, **r.cameras}, {**mks, **r.markers}
 
@@ -500,15 +502,20 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
         say(f"bundle adjustment of all {len(cams0)} cameras and {len(mks0)} markers")
         return bundle_adjust(obs, sizes, schedule["camera"], cams0, mks0, known, cfg.bundle), forced, parents
 
-    def misfits(r: BundleResult) -> set[int]:
-        """The images whose RMS residual is far above the others' (3 x their median, and 2 sigma)."""
-        rms = _rms_by([o.image for o in obs], r.residuals_px)
+    def misfits(r: BundleResult, of: str = "image") -> set:
+        """The images (or markers) whose RMS residual is far above the others' (3 x their median, and 2 sigma)."""
+        rms = _rms_by([getattr(o, of if of == "image" else "marker") for o in obs], r.residuals_px)
         limit = max(3.0 * np.median([v[1] for v in rms.values()]), 2.0 * cfg.bundle.sigma_px)
-        return {j for j, (_, v) in rms.items() if v > limit}
+        return {j for j, (_, v) in rms.items() if v > limit} - (set(known) if of == "marker" else set())
 
     say(f"placing {n_img} cameras and {n_mk} markers, adjusting every {100 * (cfg.adjust_growth - 1):.0f} % of "
         "new cameras")
     ba, forced, parents = attempt(frozenset(), "placing", "final adjustment")
+    # the markers that do not fit (a wrong IPPE branch pulls its cameras with it), then the images
+    bad_markers = misfits(ba, "marker")
+    if bad_markers:
+        clock.start("re-placing misfits")
+        ba = _replaced(obs, sizes, known, cfg, ba, bad_markers, say)
     bad = misfits(ba)
     if bad:
         clock.start("re-placing misfits")
@@ -544,6 +551,20 @@ def _resected(obs, sizes, known, cfg: SurveyConfig, ba: BundleResult, bad: set[i
         if pose is not None:
             cams[j] = pose
     trial = bundle_adjust(obs, sizes, ba.camera, cams, ba.markers, known, cfg.bundle)
+    return trial if trial.cost < ba.cost else ba
+
+
+def _replaced(obs, sizes, known, cfg: SurveyConfig, ba: BundleResult, bad: set, say) -> BundleResult:
+    """The adjustment again from the markers ``bad`` placed afresh from the adjusted cameras
+    (:func:`marker_from_views`), kept when it lowers the cost."""
+    say(f"{len(bad)} marker(s) do not fit ({', '.join(f'{f}:{i}' for f, i in sorted(bad)[:5])}"
+        f"{', ...' if len(bad) > 5 else ''}): placing them again from the adjusted cameras")
+    mks = dict(ba.markers)
+    for k in bad:
+        pose = marker_from_views([o for o in obs if o.marker == k], ba.cameras, sizes[k], ba.camera)
+        if pose is not None:
+            mks[k] = pose
+    trial = bundle_adjust(obs, sizes, ba.camera, ba.cameras, mks, known, cfg.bundle)
     return trial if trial.cost < ba.cost else ba
 
 

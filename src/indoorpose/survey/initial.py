@@ -20,7 +20,7 @@ from indoorpose.camera import Camera
 from indoorpose.geometry import rotation_exp, skew
 from indoorpose.survey.graph import MarkerKey, Observation, PointObservation, square_corners
 
-__all__ = ["ippe_candidates", "initialize", "resect", "triangulate_points"]
+__all__ = ["ippe_candidates", "initialize", "resect", "marker_from_views", "triangulate_points"]
 
 Pose = tuple[NDArray[np.float64], NDArray[np.float64]]  # (R, t)
 
@@ -161,11 +161,11 @@ def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[Mark
                    start: Pose, ransac_px: float) -> Pose:
     """A camera's pose from all its placed markers' corners, robust to a badly placed marker.
 
-    Two starts: ``start`` (the best single-marker IPPE candidate) refined by RANSAC-PnP, and a
-    global one, SQPnP on all corners with RANSAC (needs no start: single-marker poses of small, far
-    markers can all be degrees off, and a refinement from them then settles on one marker's corners).
-    Each is polished on its inliers; the pose that fits all placed markers best (capped reprojection
-    error) is kept, ``start`` included.
+    Three starts: ``start`` (the best single-marker IPPE candidate) refined by RANSAC-PnP, a global one,
+    SQPnP on all corners with RANSAC (needs no start: single-marker poses of small, far markers can all be
+    degrees off, and a refinement from them then settles on one marker's corners), each polished on its inliers,
+    and SQPnP on all the corners polished by Levenberg-Marquardt. The pose that fits all placed markers best
+    (capped reprojection error) is kept, ``start`` included.
     """
     W = np.vstack([local[p.marker] @ markers[p.marker][0].T + markers[p.marker][1] for p in placed])
     U, K, dist = camera.opencv_inputs(np.vstack([p.corners for p in placed]))  # a fisheye: undistorted first
@@ -202,6 +202,15 @@ def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[Mark
             e = fit(pose)
             if e < best_e:
                 best, best_e = pose, e
+    # and the least-squares pose on all the corners, no sample left out (RANSAC's minimal samples of a few small,
+    # coplanar markers can all be poor): SQPnP, then Levenberg-Marquardt
+    ok, rv, tv = cv2.solvePnP(W, U, K, dist, flags=cv2.SOLVEPNP_SQPNP)
+    if ok:
+        rv, tv = cv2.solvePnPRefineLM(W, U, K, dist, rv, tv)
+        if np.all(np.isfinite(rv)) and np.all(np.isfinite(tv)):
+            pose = (np.asarray(cv2.Rodrigues(rv)[0], dtype=float), np.asarray(tv, dtype=float).ravel())
+            if fit(pose) < best_e:
+                best = pose
     return best
 
 
@@ -251,6 +260,49 @@ def resect(observations: list[Observation], markers: dict[MarkerKey, Pose], size
         return best
     side = np.median([_Chaining.apparent(o) for o in placed])
     return _refine_camera(camera, placed, markers, local, best, max(4.0, 0.05 * side))
+
+
+def marker_from_views(observations: list[Observation], cameras: dict[int, Pose], size_m: float,
+                      camera: Camera) -> Pose | None:
+    """One marker's pose from the placed cameras that see it, from nothing: every IPPE candidate of every view scored
+    by the capped reprojection error over all the views, the best refined on all of them (as the chaining places a
+    marker).
+
+    Parameters
+    ----------
+    observations : list of Observation
+        The marker's (one marker); images not in ``cameras`` are ignored.
+    cameras : dict image -> (R, t)
+        World -> camera.
+    size_m : float
+        The marker's black-square side, metres.
+    camera : Camera
+
+    Returns
+    -------
+    (R, c) or None
+        Marker -> world; None when no placed camera sees it.
+    """
+    seen = [o for o in observations if o.image in cameras]
+    if not seen:
+        return None
+    local = square_corners(size_m)
+    cands = []
+    for o in seen:
+        Rc, tc = cameras[o.image]
+        for Rmc, tmc in ippe_candidates(o.corners, size_m, camera):
+            cands.append((Rc.T @ Rmc, Rc.T @ (tmc - tc)))  # X_w = R_c^T (R_mc X_m + t_mc - t_c)
+    if not cands:
+        return None
+    k, n = len(cands), len(seen)
+    e = _summed(_reproj_sq_pairs(
+        camera, np.tile(np.array([cameras[o.image][0] for o in seen]), (k, 1, 1)),
+        np.tile(np.array([cameras[o.image][1] for o in seen]), (k, 1)),
+        np.repeat(np.array([c[0] for c in cands]), n, axis=0), np.repeat(np.array([c[1] for c in cands]), n, axis=0),
+        np.broadcast_to(local, (k * n, 4, 3)), np.tile(np.array([o.corners for o in seen], float), (k, 1, 1)),
+    ).reshape(k, n))
+    best = cands[int(np.argmin(e))]
+    return _refine_marker(camera, cameras, seen, local, best) if n > 1 else best
 
 
 def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
@@ -348,6 +400,7 @@ class _Chaining:
         self.index = {id(o): i for i, o in enumerate(observations)}
         self.frontier: set[int] = {o.image for o in observations if o.marker in self.markers}
         self.single: dict[int, Observation] = {}
+        self.readiness: dict[int, tuple | None] = {}  # of frontier cameras, dropped when what it depends on changes
         self.apparent_px = {id(o): self.apparent(o) for o in observations}
 
     @staticmethod
@@ -428,6 +481,8 @@ class _Chaining:
         for o in self.by_image[img]:
             if o.marker not in self.markers:
                 self.single[self.index[id(o)]] = o
+                for p in self.by_marker[o.marker]:  # their "shares a marker with a placed camera" may change
+                    self.readiness.pop(p.image, None)
 
     def place_marker(self, key: MarkerKey) -> None:
         """From every IPPE candidate of every placed camera that sees it, the most consistent over all of them,
@@ -467,6 +522,7 @@ class _Chaining:
         if first:
             for p in self.by_marker[key]:
                 self.single.pop(self.index[id(p)], None)
+                self.readiness.pop(p.image, None)
                 if p.image not in cameras:
                     self.frontier.add(p.image)
 
@@ -474,19 +530,30 @@ class _Chaining:
         return any(o.marker not in self.markers and any(p.image in self.cameras for p in self.by_marker[o.marker])
                    for o in self.by_image[img])
 
+    def _readiness(self, img: int) -> tuple | None:
+        """``(sure, leads on, placed markers seen, decisiveness, image)`` of a frontier camera (None: nothing placed
+        that it sees)."""
+        obs = self.by_image[img]
+        placed = [o for o in obs if o.marker in self.markers]
+        if not placed:
+            return None
+        d = max(self.decisive[(img, o.marker)] for o in placed)
+        sure = len(placed) >= 2 or d >= self.decisive_ratio or self.shared(img)
+        # a guess is only worth making where it leads on: a camera that sees no unplaced marker
+        # (a leaf) waits until everything else is placed
+        leads = any(o.marker not in self.markers for o in obs)
+        return (sure, sure or leads, len(placed), d, img)
+
     def _ready(self) -> list:
-        """The cameras that could be placed now: ``(sure, leads on, placed markers seen, decisiveness, image)``."""
+        """The cameras that could be placed now, as :meth:`_readiness` says; each camera's is kept until a marker it
+        sees is placed or gains a placed camera (what it depends on), so a step costs what it changed."""
         ready = []
         for img in self.frontier:
-            obs = self.by_image[img]
-            placed = [o for o in obs if o.marker in self.markers]
-            if placed:
-                d = max(self.decisive[(img, o.marker)] for o in placed)
-                sure = len(placed) >= 2 or d >= self.decisive_ratio or self.shared(img)
-                # a guess is only worth making where it leads on: a camera that sees no unplaced marker
-                # (a leaf) waits until everything else is placed
-                leads = any(o.marker not in self.markers for o in obs)
-                ready.append((sure, sure or leads, len(placed), d, img))
+            if img not in self.readiness:
+                self.readiness[img] = self._readiness(img)
+            r = self.readiness[img]
+            if r is not None:
+                ready.append(r)
         return ready
 
     def run(self, adjust, adjust_growth: float):
