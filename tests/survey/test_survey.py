@@ -625,3 +625,27 @@ def test_a_flipped_marker_is_placed_again_from_the_adjusted_cameras(room):
                       lambda line: None)
     assert fixed.cost <= good.cost * 1.001 and np.linalg.norm(fixed.markers[k][1] - c) < 1e-4
     assert marker_from_views([o for o in obs if o.marker == k], {}, 0.15, CAM) is None
+
+
+def test_a_pose_that_puts_an_observed_marker_behind_the_camera_scores_worse_than_any_near_miss(room):
+    """The placement's score forgives a marker placed a little wrong (capped) but not a contradiction: a camera
+    fitting one marker exactly and the other behind it loses to one missing both by 30 px."""
+    from indoorpose.survey.initial import GROSS_PX2, _reproj_sq_pairs, _summed
+
+    site, _ = room
+    R, S = _poses()[7]
+    t = -R @ S
+    dets = project_detections(site, CAM, [(R, S)], np.random.default_rng(0), noise_px=0.0)[0][:2]
+    assert len(dets) == 2
+    mk = [marker_pose(site.get(d.family, d.id)) for d in dets]
+    loc = np.array([square_corners(0.15)] * 2)
+    uv = np.array([d.corners for d in dets])
+
+    def score(Rc, tc, markers):
+        return float(_summed(_reproj_sq_pairs(CAM, np.array([Rc] * 2), np.array([tc] * 2),
+                                              np.array([m[0] for m in markers]), np.array([m[1] for m in markers]),
+                                              loc, uv)[None])[0])
+
+    near = score(R, t + R @ np.array([0.03, 0.0, 0.0]), mk)  # 3 cm sideways: both markers tens of px off
+    behind = [mk[0], (mk[1][0], S - 2.0 * R[2])]  # the second marker put 2 m behind the camera
+    assert score(R, t, behind) >= GROSS_PX2 > near > 0

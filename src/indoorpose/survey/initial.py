@@ -50,10 +50,18 @@ def ippe_candidates(corners: NDArray[np.float64], size_m: float, camera: Camera,
     return (out, e) if with_errors else out
 
 
+#: what a (camera, marker) pair that contradicts its observation costs on top of its capped error, px^2: more than
+#: any sum of capped errors, so that the candidates compare by how many pairs they contradict first
+GROSS_PX2 = 1e9
+
+
 def _reproj_sq_pairs(camera: Camera, Rc, tc, Rm, cm, local, uv, cap_px: float = 20.0) -> NDArray[np.float64]:
     """Capped squared reprojection errors (px^2) of N (camera, marker) pairs, shape (N,): per corner the squared
-    distance capped at ``cap_px^2``, summed over the 4 corners; a pair with a corner behind the camera costs
-    ``4 cap_px^2``.
+    distance capped at ``cap_px^2``, summed over the 4 corners. A pair that contradicts its observation - a corner
+    behind the camera, or the marker's projected centre farther than a quarter of the image's diagonal from where it
+    was seen - costs ``4 cap_px^2 + GROSS_PX2``: the cap forgives a marker placed a little wrong, not a pose under
+    which an observed marker cannot be where it was seen (a candidate fitting one marker exactly and putting the
+    others behind the camera scored better than one fitting all of them to 30 px).
 
     ``Rc`` (N, 3, 3), ``tc`` (N, 3): world -> camera; ``Rm`` (N, 3, 3), ``cm`` (N, 3): marker -> world; ``local``
     (N, 4, 3) the marker's corners, metres; ``uv`` (N, 4, 2) the observed pixels. One projection of all 4N corners
@@ -65,7 +73,11 @@ def _reproj_sq_pairs(camera: Camera, Rc, tc, Rm, cm, local, uv, cap_px: float = 
     d = (pix - uv) ** 2
     e = np.minimum(d[..., 0] + d[..., 1], cap_px ** 2)
     out = ((e[:, 0] + e[:, 1]) + e[:, 2]) + e[:, 3]  # the corners in order, as np.sum over 4 adds them
-    return np.where(np.all(np.isfinite(pix), axis=(1, 2)), out, 4 * cap_px ** 2)
+    width, height = camera.known_size()
+    with np.errstate(invalid="ignore"):
+        far = np.linalg.norm(pix.mean(axis=1) - uv.mean(axis=1), axis=1) > 0.25 * np.hypot(width, height)
+    gross = ~np.all(np.isfinite(pix), axis=(1, 2)) | far
+    return np.where(gross, 4 * cap_px ** 2 + GROSS_PX2, out)
 
 
 def _summed(errors: NDArray[np.float64]) -> NDArray[np.float64]:
