@@ -173,6 +173,11 @@ def plot(results: list[dict], path: str) -> None:
     for o, t, r in zip(obs, sec, results):
         ax.annotate(f"{r['photos']} x {r['markers']}", (o, t), textcoords="offset points", xytext=(4, -10), fontsize=7)
     ax.loglog(obs, sec[0] * obs / obs[0], "--", color="grey", label="linear growth")
+    from matplotlib.ticker import NullFormatter
+
+    ax.xaxis.set_minor_formatter(NullFormatter())  # the decades only: the minor labels ran into each other
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    ax.margins(x=0.15)
     ax.set_xlabel("corner observations [count]")
     ax.set_ylabel("survey time [s]")
     ax.set_title("Survey time against the size of the building")
