@@ -83,3 +83,38 @@ def test_experiment_progress_and_quiet(tmp_path, capsys, monkeypatch):
     assert err[-1].startswith("experiment corner-room-ranging: 5 tasks, 0 failed, ")  # the renderings are tasks
     assert main(["experiment", "corner-room-ranging", "--quick", "--out", str(tmp_path), "--quiet"]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_a_swallowed_ctrl_c_is_raised_at_the_next_item():
+    """Python only prints a KeyboardInterrupt raised inside a garbage-collector callback; the SIGINT handler's flag
+    makes the next progress step raise it (a locate run went on to the end after one)."""
+    import gc
+    import signal
+
+    import pytest
+
+    from indoorpose.cli import main as cli_main
+    from indoorpose.cli._progress import INTERRUPTED, LineProgress, iterate
+
+    seen = []
+
+    def swallow(phase, info):  # the handler runs inside a gc callback: its exception is printed and dropped
+        if phase == "start" and not seen:
+            seen.append(phase)
+            cli_main._on_sigint(signal.SIGINT, None)
+
+    gc.callbacks.append(swallow)
+    try:
+        gc.collect()
+    finally:
+        gc.callbacks.remove(swallow)
+    assert seen and INTERRUPTED.is_set()  # the interrupt was swallowed, the flag stayed
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            list(iterate(range(5), 5, "x", quiet=True))
+        with pytest.raises(KeyboardInterrupt):
+            LineProgress(5, "x").update()
+    finally:
+        INTERRUPTED.clear()
+    assert list(iterate(range(3), 3, "x", quiet=True)) == [0, 1, 2]
+    assert cli_main.main(["--help"]) == 0 and not INTERRUPTED.is_set()

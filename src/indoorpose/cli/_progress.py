@@ -10,10 +10,21 @@ non-terminals.
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from typing import Iterable, Iterator, TypeVar
 
-__all__ = ["LineProgress", "progress_bar"]
+__all__ = ["LineProgress", "progress_bar", "INTERRUPTED", "raise_if_interrupted"]
+
+#: set by the command line's SIGINT handler (``cli.main``): a Ctrl-C that Python swallowed - raised inside a
+#: garbage-collector callback or a ``__del__``, where an exception is only printed - is raised again at the next item
+INTERRUPTED = threading.Event()
+
+
+def raise_if_interrupted() -> None:
+    """Raise KeyboardInterrupt when a Ctrl-C came and was swallowed on its way (see :data:`INTERRUPTED`)."""
+    if INTERRUPTED.is_set():
+        raise KeyboardInterrupt
 
 T = TypeVar("T")
 
@@ -59,6 +70,7 @@ class LineProgress:
 
     def update(self, n: int = 1) -> None:
         """Count ``n`` more items done; print a line when another step is reached."""
+        raise_if_interrupted()
         self.n += n
         now = time.monotonic()
         if self.total:
@@ -105,6 +117,7 @@ class LineProgress:
 
 class _Silent(LineProgress):
     def update(self, n: int = 1) -> None:
+        raise_if_interrupted()
         self.n += n
 
 
@@ -128,6 +141,7 @@ def iterate(items: Iterable[T], total: int | None, desc: str, unit: str = "it", 
     bar = progress_bar(total, desc, unit, quiet)
     try:
         for x in items:
+            raise_if_interrupted()
             yield x
             bar.update(1)
     finally:

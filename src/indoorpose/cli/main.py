@@ -67,6 +67,15 @@ def _on_sigterm(signum, frame) -> None:
     raise Terminated()
 
 
+def _on_sigint(signum, frame) -> None:
+    """Ctrl-C: KeyboardInterrupt here, and the flag the progress checks at every item (an interrupt raised inside a
+    garbage-collector callback is only printed by Python, and the command would run on)."""
+    from indoorpose.cli._progress import INTERRUPTED
+
+    INTERRUPTED.set()
+    raise KeyboardInterrupt
+
+
 def _interrupt_in_chain(exc: BaseException) -> KeyboardInterrupt | None:
     """The Ctrl-C or SIGTERM behind ``exc``, if any.
 
@@ -137,10 +146,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help (0), or an option out of range (2, argparse printed why)
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     from indoorpose._io.inputs import reading
+    from indoorpose.cli._progress import INTERRUPTED
 
-    previous = None
+    previous = previous_int = None
+    INTERRUPTED.clear()
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not where SIGINT is ignored (nohup, &)
+            previous_int = signal.signal(signal.SIGINT, _on_sigint)
     import warnings
 
     def show(message, category, filename, lineno, file=None, line=None):  # a user's warning, not a developer's
@@ -176,6 +189,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if previous_int is not None:
+            signal.signal(signal.SIGINT, previous_int)
+        INTERRUPTED.clear()
         warnings.showwarning = old_show
         if closed_stdout:
             sys.stdout = None

@@ -105,7 +105,8 @@ def _survey_draw(seed: int, r: int, base: list, cam, control: SiteMap, size_m: f
     dt = time.perf_counter() - t1
     free = [m for m in res.markers if not m.control]
     e = np.array([np.linalg.norm(m.center - truth[m.key[1]]) for m in free])
-    ec = np.array([np.linalg.norm(m.chained_center - truth[m.key[1]]) for m in free])
+    # chaining_alone: every marker has its chained centre
+    ec = np.array([np.linalg.norm(np.asarray(m.chained_center, float) - truth[m.key[1]]) for m in free])
     sd = np.array([np.linalg.norm(m.std_m) for m in free])  # sqrt of the covariance trace
     row = {"draw": r, "markers": len(free), "rms_mm": 1000 * float(np.sqrt(np.mean(e ** 2))),
            "max_mm": 1000 * float(e.max()), "chain_rms_mm": 1000 * float(np.sqrt(np.mean(ec ** 2))),
