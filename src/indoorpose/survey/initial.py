@@ -173,11 +173,12 @@ def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[Mark
                    start: Pose, ransac_px: float) -> Pose:
     """A camera's pose from all its placed markers' corners, robust to a badly placed marker.
 
-    Three starts: ``start`` (the best single-marker IPPE candidate) refined by RANSAC-PnP, a global one,
+    Two starts: ``start`` (the best single-marker IPPE candidate) refined by RANSAC-PnP, and a global one,
     SQPnP on all corners with RANSAC (needs no start: single-marker poses of small, far markers can all be
-    degrees off, and a refinement from them then settles on one marker's corners), each polished on its inliers,
-    and SQPnP on all the corners polished by Levenberg-Marquardt. The pose that fits all placed markers best
-    (capped reprojection error) is kept, ``start`` included.
+    degrees off, and a refinement from them then settles on one marker's corners), each polished on its inliers.
+    The pose that fits all placed markers best (capped reprojection error) is kept, ``start`` included. (SQPnP on
+    all the corners without RANSAC was tried as a third: it found mirrored poses on one wall's markers and broke
+    the 1,000-photo corridor.)
     """
     W = np.vstack([local[p.marker] @ markers[p.marker][0].T + markers[p.marker][1] for p in placed])
     U, K, dist = camera.opencv_inputs(np.vstack([p.corners for p in placed]))  # a fisheye: undistorted first
@@ -214,15 +215,6 @@ def _refine_camera(camera: Camera, placed: list[Observation], markers: dict[Mark
             e = fit(pose)
             if e < best_e:
                 best, best_e = pose, e
-    # and the least-squares pose on all the corners, no sample left out (RANSAC's minimal samples of a few small,
-    # coplanar markers can all be poor): SQPnP, then Levenberg-Marquardt
-    ok, rv, tv = cv2.solvePnP(W, U, K, dist, flags=cv2.SOLVEPNP_SQPNP)
-    if ok:
-        rv, tv = cv2.solvePnPRefineLM(W, U, K, dist, rv, tv)
-        if np.all(np.isfinite(rv)) and np.all(np.isfinite(tv)):
-            pose = (np.asarray(cv2.Rodrigues(rv)[0], dtype=float), np.asarray(tv, dtype=float).ravel())
-            if fit(pose) < best_e:
-                best = pose
     return best
 
 
