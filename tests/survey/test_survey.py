@@ -557,22 +557,29 @@ def test_resect_places_a_camera_from_placed_markers_from_nothing(room):
     assert resect(obs, {}, {}, CAM) is None
 
 
+def _adjusted_from_truth(room, seed: int):
+    """The room's photos with 0.5 px noise (``default_rng(seed)``) adjusted from the true poses: ``(observations,
+    sizes, controls, BundleResult)``."""
+    site, control = room
+    poses = _poses()
+    dets = project_detections(site, CAM, poses, np.random.default_rng(seed), noise_px=0.5)
+    obs = [Observation(i, (d.family, d.id), d.corners) for i, ds in enumerate(dets) for d in ds]
+    sizes = {m.key: 0.15 for m in site}
+    cams = {i: (poses[i][0], -poses[i][0] @ poses[i][1]) for i in {o.image for o in obs}}
+    known = {m.key: marker_pose(m) for m in control}
+    good = bundle_adjust(obs, sizes, CAM, cams, {m.key: marker_pose(m) for m in site}, known,
+                         BundleConfig(sigma_px=0.5))
+    return obs, sizes, known, good
+
+
 def test_a_misplaced_image_is_placed_again_from_the_adjusted_markers(room):
     """An image 20 degrees off after the adjustment (a wrong basin) is found by its residual and placed again:
     the survey's cost drops and the image fits."""
     from indoorpose.geometry import rotation_exp
     from indoorpose.survey.core import _resected, _rms_by
 
-    site, control = room
-    poses = _poses()
-    dets = project_detections(site, CAM, poses, np.random.default_rng(9), noise_px=0.5)
-    obs = [Observation(i, (d.family, d.id), d.corners) for i, ds in enumerate(dets) for d in ds]
-    sizes = {m.key: 0.15 for m in site}
-    cams = {i: (poses[i][0], -poses[i][0] @ poses[i][1]) for i in {o.image for o in obs}}
-    known = {m.key: marker_pose(m) for m in control}
-    mks = {m.key: marker_pose(m) for m in site if m.key in sizes}
-    good = bundle_adjust(obs, sizes, CAM, cams, mks, known, BundleConfig(sigma_px=0.5))
-    j = max(cams, key=lambda i: sum(o.image == i for o in obs))
+    obs, sizes, known, good = _adjusted_from_truth(room, 9)
+    j = max(good.cameras, key=lambda i: sum(o.image == i for o in obs))
     R, t = good.cameras[j]
     bad_cams = {**good.cameras, j: (rotation_exp(np.array([0.0, 0.35, 0.0])) @ R, t)}
     from dataclasses import replace as dc_replace
@@ -603,15 +610,8 @@ def test_a_flipped_marker_is_placed_again_from_the_adjusted_cameras(room):
     from indoorpose.survey.core import _replaced
     from indoorpose.survey.initial import marker_from_views
 
-    site, control = room
-    poses = _poses()
-    dets = project_detections(site, CAM, poses, np.random.default_rng(12), noise_px=0.5)
-    obs = [Observation(i, (d.family, d.id), d.corners) for i, ds in enumerate(dets) for d in ds]
-    sizes = {m.key: 0.15 for m in site}
-    cams = {i: (poses[i][0], -poses[i][0] @ poses[i][1]) for i in {o.image for o in obs}}
-    known = {m.key: marker_pose(m) for m in control}
-    good = bundle_adjust(obs, sizes, CAM, cams, {m.key: marker_pose(m) for m in site}, known,
-                         BundleConfig(sigma_px=0.5))
+    site, _ = room
+    obs, sizes, known, good = _adjusted_from_truth(room, 12)
     k = next(m.key for m in site if m.key not in known)
     R, c = good.markers[k]
     # from the adjusted cameras alone: the marker where the adjustment has it

@@ -80,6 +80,22 @@ def _reproj_sq_pairs(camera: Camera, Rc, tc, Rm, cm, local, uv, cap_px: float = 
     return np.where(gross, 4 * cap_px ** 2 + GROSS_PX2, out)
 
 
+def _grid_errors(camera: Camera, Rc, tc, Rm, cm, local, uv) -> NDArray[np.float64]:
+    """Every candidate against every view: the summed capped errors (K,) of :func:`_reproj_sq_pairs` over the N
+    views. Each argument is broadcast to (K, N, ...): e.g. candidate cameras ``Rc`` (K, 1, 3, 3) against markers
+    ``Rm`` (1, N, 3, 3), or candidate markers against cameras."""
+    Rc, tc, Rm, cm, local, uv = (np.asarray(a, float) for a in (Rc, tc, Rm, cm, local, uv))
+    K = max(a.shape[0] for a in (Rc, tc, Rm, cm, local, uv))
+    N = max(a.shape[1] for a in (Rc, tc, Rm, cm, local, uv))
+
+    def flat(a, tail):
+        return np.broadcast_to(a, (K, N, *tail)).reshape(K * N, *tail)
+
+    e = _reproj_sq_pairs(camera, flat(Rc, (3, 3)), flat(tc, (3,)), flat(Rm, (3, 3)), flat(cm, (3,)),
+                         flat(local, (4, 3)), flat(uv, (4, 2)))
+    return _summed(e.reshape(K, N))
+
+
 def _summed(errors: NDArray[np.float64]) -> NDArray[np.float64]:
     """Row sums of (K, N) pair errors, the columns added in order (as ``sum`` over the views does)."""
     total = np.zeros(errors.shape[0])
@@ -251,16 +267,12 @@ def resect(observations: list[Observation], markers: dict[MarkerKey, Pose], size
             poses.append((Rc, tmc - Rc @ cm))
     if not poses:
         return None
-    k, n = len(poses), len(placed)
-    e = _summed(_reproj_sq_pairs(
-        camera, np.repeat(np.array([p[0] for p in poses]), n, axis=0), np.repeat(np.array([p[1] for p in poses]), n,
-                                                                                 axis=0),
-        np.tile(np.array([markers[o.marker][0] for o in placed]), (k, 1, 1)),
-        np.tile(np.array([markers[o.marker][1] for o in placed]), (k, 1)),
-        np.tile(np.array([local[o.marker] for o in placed]), (k, 1, 1)),
-        np.tile(np.array([o.corners for o in placed], float), (k, 1, 1))).reshape(k, n))
+    e = _grid_errors(camera, np.array([p[0] for p in poses])[:, None], np.array([p[1] for p in poses])[:, None],
+                     np.array([markers[o.marker][0] for o in placed])[None],
+                     np.array([markers[o.marker][1] for o in placed])[None],
+                     np.array([local[o.marker] for o in placed])[None], np.array([o.corners for o in placed])[None])
     best = poses[int(np.argmin(e))]
-    if n == 1:
+    if len(placed) == 1:
         return best
     side = np.median([_Chaining.apparent(o) for o in placed])
     return _refine_camera(camera, placed, markers, local, best, max(4.0, 0.05 * side))
@@ -298,15 +310,17 @@ def marker_from_views(observations: list[Observation], cameras: dict[int, Pose],
             cands.append((Rc.T @ Rmc, Rc.T @ (tmc - tc)))  # X_w = R_c^T (R_mc X_m + t_mc - t_c)
     if not cands:
         return None
-    k, n = len(cands), len(seen)
-    e = _summed(_reproj_sq_pairs(
-        camera, np.tile(np.array([cameras[o.image][0] for o in seen]), (k, 1, 1)),
-        np.tile(np.array([cameras[o.image][1] for o in seen]), (k, 1)),
-        np.repeat(np.array([c[0] for c in cands]), n, axis=0), np.repeat(np.array([c[1] for c in cands]), n, axis=0),
-        np.broadcast_to(local, (k * n, 4, 3)), np.tile(np.array([o.corners for o in seen], float), (k, 1, 1)),
-    ).reshape(k, n))
+    e = _marker_grid(camera, cands, [cameras[o.image] for o in seen], local, [o.corners for o in seen])
     best = cands[int(np.argmin(e))]
-    return _refine_marker(camera, cameras, seen, local, best) if n > 1 else best
+    return _refine_marker(camera, cameras, seen, local, best) if len(seen) > 1 else best
+
+
+def _marker_grid(camera: Camera, cands: list[Pose], views: list[Pose], local, uv) -> NDArray[np.float64]:
+    """Summed capped errors (K,) of K candidate marker poses against the N cameras ``views`` that see it (corners
+    ``uv`` (N, 4, 2), ``local`` (4, 3))."""
+    return _grid_errors(camera, np.array([v[0] for v in views])[None], np.array([v[1] for v in views])[None],
+                        np.array([c[0] for c in cands])[:, None], np.array([c[1] for c in cands])[:, None],
+                        np.asarray(local)[None, None], np.array(uv, float)[None])
 
 
 def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
@@ -505,14 +519,7 @@ class _Chaining:
         owner = -1
         if cands:
             # every candidate against every view at once: (candidates, views) capped squared errors
-            k, n = len(cands), len(seen)
-            Rm = np.repeat(np.array([c[0] for c in cands]), n, axis=0)
-            cm = np.repeat(np.array([c[1] for c in cands]), n, axis=0)
-            Rc = np.tile(np.array([cameras[q.image][0] for q in seen]), (k, 1, 1))
-            tc = np.tile(np.array([cameras[q.image][1] for q in seen]), (k, 1))
-            uv = np.tile(np.array([q.corners for q in seen], float), (k, 1, 1))
-            loc = np.broadcast_to(local[key], (k * n, 4, 3))
-            e = _summed(_reproj_sq_pairs(camera, Rc, tc, Rm, cm, loc, uv).reshape(k, n))
+            e = _marker_grid(camera, cands, [cameras[q.image] for q in seen], local[key], [q.corners for q in seen])
             # the first candidate strictly better than the current pose (the pose placed before, when there is one)
             i = int(np.argmin(e))
             if best is None or (i > 0 and e[i] < e[0]):
