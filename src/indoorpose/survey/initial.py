@@ -502,9 +502,17 @@ class _Chaining:
                 for p in self.by_marker[o.marker]:  # their "shares a marker with a placed camera" may change
                     self.readiness.pop(p.image, None)
 
-    def place_marker(self, key: MarkerKey) -> None:
-        """From every IPPE candidate of every placed camera that sees it, the most consistent over all of them,
-        refined on all of them."""
+    def place_marker(self, key: MarkerKey, new: int | None = None) -> None:
+        """Place marker ``key`` from the placed cameras that see it, or check it against camera ``new``'s view.
+
+        Placed the first time from every IPPE candidate of every placed camera that sees it: the most consistent
+        over all of them, refined on all of them: placed once. After that a new view ``new`` only challenges the
+        pose: its two candidates are scored against every view beside the current pose, and only when one of them
+        fits better (the other IPPE branch) is the marker placed again from it, refined on all its views. Otherwise
+        the chaining's adjustments move it. (Refining every marker on all its views at each new one, as before,
+        gave the same maps, to the micrometre, on the building and corridor of ``benchmarks/survey_scale.py``, in
+        a fifth more time.)
+        """
         camera, cameras, local = self.camera, self.cameras, self.local
         seen = [p for p in self.by_marker[key] if p.image in cameras]
         if not seen:
@@ -513,23 +521,28 @@ class _Chaining:
         if len(sure_seen) >= 2:  # a camera placed on a guess does not move a marker that sure ones fix
             seen = sure_seen
         best = self.markers.get(key)
-        from_cams, owners = self.marker_candidates(key, {p.image for p in seen})
+        challenge = best is not None and new is not None
+        if challenge and new not in {p.image for p in seen}:
+            return  # a guessed camera does not move a marker sure ones fix
+        from_cams, owners = self.marker_candidates(key, {new} if challenge else {p.image for p in seen})
         cands = ([best] if best is not None else []) + from_cams
         owners = ([-1] if best is not None else []) + owners
-        owner = -1
+        owner, moved = -1, False
         if cands:
             # every candidate against every view at once: (candidates, views) capped squared errors
             e = _marker_grid(camera, cands, [cameras[q.image] for q in seen], local[key], [q.corners for q in seen])
             # the first candidate strictly better than the current pose (the pose placed before, when there is one)
             i = int(np.argmin(e))
             if best is None or (i > 0 and e[i] < e[0]):
-                best, owner = cands[i], owners[i]
+                best, owner, moved = cands[i], owners[i], True
         if best is None:  # no pose to start from: the marker stays unplaced
             return
         first = key not in self.markers
         if first:
             self.parent[("marker", key)] = ("image", owner)
-        self.markers[key] = _refine_marker(camera, cameras, seen, local[key], best) if len(seen) > 1 else best
+        if len(seen) > 1 and (not challenge or moved):
+            best = _refine_marker(camera, cameras, seen, local[key], best)
+        self.markers[key] = best
         if first:
             for p in self.by_marker[key]:
                 self.single.pop(self.index[id(p)], None)
@@ -583,11 +596,10 @@ class _Chaining:
                 self.place_camera(img, sure)
                 recent.add(img)
                 for o in self.by_image[img]:
-                    # each new view places its markers again from all their views (placing them only as their views
-                    # grew by half saved a third of the time and chose a wrong branch on a 1000-photo corridor)
+                    # each new view places its markers not yet placed, and challenges the others' poses
                     if o.marker not in self.known and sum(p.image in self.cameras
                                                           for p in self.by_marker[o.marker]) >= 2:
-                        self.place_marker(o.marker)
+                        self.place_marker(o.marker, new=img)
                 if adjust is not None and len(self.cameras) >= next_adjust:
                     # the cameras placed on a guess stay out (leaves: the final adjustment settles them)
                     sure_cams = {j: v for j, v in self.cameras.items() if j not in self.forced}
