@@ -168,6 +168,11 @@ def _intrinsics(camera: Camera) -> tuple[int, NDArray[np.float64]]:
                          list(camera.dist) + [0.0] * (n_dist - len(camera.dist))]
 
 
+def _rotvecs(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation vectors (N, 3), rad, of rotation matrices (N, 3, 3), in one call."""
+    return Rotation.from_matrix(R).as_rotvec() if len(R) else np.zeros((0, 3))
+
+
 def _control_priors(weighted: list, mi: dict, controls: dict, sizes: dict):
     """The weighted controls' marker indices, surveyed rotations, centres (m) and half sizes (m)."""
     return (np.array([mi[k] for k in weighted], int),
@@ -225,9 +230,12 @@ class _Problem:
         free_mk = np.flatnonzero(~fixed)
         n_dist, intr0 = _intrinsics(camera)
         n_int = len(intr0) if cfg.refine_intrinsics else 0
-        cam_p = np.array([np.r_[Rotation.from_matrix(cameras0[k][0]).as_rotvec(), -cameras0[k][0].T @ cameras0[k][1]]
-                          for k in img_ids])
-        mk_p = np.array([np.r_[Rotation.from_matrix(markers0[k][0]).as_rotvec(), markers0[k][1]] for k in mk_ids])
+        Rc0 = np.array([cameras0[k][0] for k in img_ids], float).reshape(-1, 3, 3)
+        tc0 = np.array([cameras0[k][1] for k in img_ids], float).reshape(-1, 3)
+        # (rotation vector, centre S = -R^T t) per camera, (rotation vector, centre) per marker
+        cam_p = np.c_[_rotvecs(Rc0), -np.einsum("nji,nj->ni", Rc0, tc0)]
+        mk_p = np.c_[_rotvecs(np.array([markers0[k][0] for k in mk_ids], float).reshape(-1, 3, 3)),
+                     np.array([markers0[k][1] for k in mk_ids], float).reshape(-1, 3)]
         free_cam = np.array([i for i, k in enumerate(img_ids) if k not in fixed_cameras], int)
         x0 = np.r_[cam_p[free_cam].ravel(), mk_p[free_mk].ravel(), pt0.ravel(), intr0 if n_int else []]
         weighted_ctrl = [k for k in mk_ids if k in controls and cfg.control_sigma_m > 0]
@@ -302,8 +310,8 @@ class _Problem:
         Rm = Rotation.from_rotvec(mks[:, :3]).as_matrix()
         Rc = Rotation.from_rotvec(cams[:, :3]).as_matrix()
         obs_c, obs_m = self.obs_c, self.obs_m
-        Xw = np.einsum("mij,mkj->mki", Rm[obs_m], self.local) + mks[obs_m, None, 3:]
-        Xc = np.einsum("mij,mkj->mki", Rc[obs_c], Xw - cams[obs_c, None, 3:])
+        Xw = self.local @ Rm[obs_m].transpose(0, 2, 1) + mks[obs_m, None, 3:]  # (M, 4, 3)
+        Xc = (Xw - cams[obs_c, None, 3:]) @ Rc[obs_c].transpose(0, 2, 1)
         cam = _camera(intr, self.n_dist, self.camera) if self.n_int else self.camera
         r = _reprojection(cam, Xc, self.uv, cfg.sigma_px)
         if sqrt_w is not None:
@@ -353,7 +361,7 @@ class _Problem:
             Pj = np.where(behind[:, None, None], 0.0, Pj) * scale[:, None, None] / cfg.sigma_px
             cp = cam_pos[c_of]
             fc = cp >= 0  # a held camera has no columns
-            dwc = -np.einsum("nij,njk->nik", skew(Xc[fc]), Jlc[c_of[fc]])
+            dwc = -(skew(Xc[fc]) @ Jlc[c_of[fc]])
             add(r[fc], 6 * cp[fc, None] + np.arange(6), np.concatenate([Pj[fc] @ dwc, -Pj[fc] @ Rc_of[fc]], axis=2))
             for c, d in zip(point_cols, dXc_dpoint):
                 add(r, c, Pj @ d)
@@ -361,16 +369,16 @@ class _Problem:
 
         if M:
             oc, om = self.obs_c, self.obs_m
-            ML = np.einsum("mij,mkj->mki", Rm[om], self.local)  # (M, 4, 3) R_m L
+            ML = self.local @ Rm[om].transpose(0, 2, 1)  # (M, 4, 3) R_m L
             Xw = ML + mks[om, None, 3:]
-            Xc = np.einsum("mij,mkj->mki", Rc[oc], Xw - cams[oc, None, 3:]).reshape(-1, 3)
+            Xc = ((Xw - cams[oc, None, 3:]) @ Rc[oc].transpose(0, 2, 1)).reshape(-1, 3)
             c_of, m_of = np.repeat(oc, 4), np.repeat(om, 4)
             Rc_of = Rc[c_of]
             sw = np.ones(4 * M) if sqrt_w is None else np.asarray(sqrt_w, float).ravel()
             r = np.arange(8 * M).reshape(-1, 2)
             fp = free_pos[m_of]
             free = fp >= 0
-            dwm = -np.einsum("nij,njk,nkl->nil", Rc_of, skew(ML.reshape(-1, 3)), Jlm[m_of])
+            dwm = -(Rc_of @ skew(ML.reshape(-1, 3)) @ Jlm[m_of])
             mcols = 6 * n_c + 6 * fp[:, None] + np.arange(6)
             behind, Pj = points_block(Xc, Rc_of, c_of, sw, r, [], [])
             Pf = Pj[free]  # the free markers' blocks (a fixed control has no columns)
@@ -473,7 +481,7 @@ class LMResult:
 
 
 def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max_nfev: int = 200,
-                        xtol: float = 1e-8, ftol: float = 1e-6) -> LMResult:
+                        xtol: float = 1e-8, ftol: float = 1e-6, eliminate: int = 0) -> LMResult:
     """Levenberg-Marquardt on a sparse Jacobian, each step solved exactly by a sparse LU of the damped normal
     equations (as Ceres' sparse Schur or g2o solve bundle adjustments), not by an iterative LSMR.
 
@@ -481,6 +489,10 @@ def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max
     an accepted step (Nielsen's rule) and doubles, then quadruples, on a rejected one. Stops when the cost falls by
     less than ``ftol`` of itself or the step is under ``xtol`` of ``|x|`` (status 2 or 3, as ``least_squares``), or
     after ``max_nfev`` evaluations (status 0).
+
+    ``eliminate`` (a multiple of 6): the first parameters form 6-blocks that no residual couples to each other (a
+    bundle adjustment's cameras); each step then eliminates them by the Schur complement (:class:`_SchurStep`) and
+    factorizes only the rest, as Ceres' ``SPARSE_SCHUR`` does. 0: the whole damped matrix is factorized.
     """
     from scipy.sparse import diags
     from scipy.sparse.linalg import splu
@@ -496,11 +508,12 @@ def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max
         if normal is None:
             JTJ = (J.T @ J).tocsc()
             normal = (JTJ, J.T @ r, np.maximum(JTJ.diagonal(), 1e-12))
+            schur = _SchurStep(JTJ, eliminate) if eliminate else None
         A, g, d = normal
         try:
             # (J^T J + lam D) dx = -J^T r
-            dx = splu((A + diags(lam * d)).tocsc()).solve(-g)
-        except RuntimeError:  # exactly singular: more damping
+            dx = schur.solve(g, lam * d) if schur is not None else splu((A + diags(lam * d)).tocsc()).solve(-g)
+        except (RuntimeError, np.linalg.LinAlgError):  # exactly singular: more damping
             lam, nu = lam * nu, 2 * nu
             continue
         x_new = x + dx
@@ -528,6 +541,51 @@ def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max
     return LMResult(x, cost, J, nfev, status, message)
 
 
+class _SchurStep:
+    """Damped normal equations ``(A + diag(damping)) dx = -g`` solved by eliminating the first ``e`` parameters.
+
+    With ``A = [[U, W], [W^T, V]]`` and ``U`` block diagonal in 6 x 6 blocks (cameras, which no residual couples to
+    each other), the rest solves the Schur complement and the first part follows by back-substitution::
+
+        S = V_d - W^T U_d^-1 W,   S dx_2 = -(g_2 - W^T U_d^-1 g_1),   dx_1 = U_d^-1 (-g_1 - W dx_2)
+
+    (``_d``: damped). ``S`` is as large as the markers' parameters (and the targets' and intrinsics'), a sixth of the
+    whole at five photos per marker, and its sparse LU is what a step costs.
+    """
+
+    def __init__(self, A, e: int) -> None:
+        from scipy.sparse import coo_matrix
+
+        self.e = e
+        U = coo_matrix(A[:e, :e])
+        if not np.all(U.row // 6 == U.col // 6):
+            raise ValueError("the eliminated parameters are coupled: not 6 x 6 block diagonal")
+        self.U = np.zeros((e // 6, 6, 6))
+        self.U[U.row // 6, U.row % 6, U.col % 6] = U.data
+        self.W = A[:e, e:].tocsr()
+        self.WT = self.W.T.tocsr()
+        self.V = A[e:, e:].tocsc()
+        idx = np.arange(e).reshape(-1, 6)
+        self.rows, self.cols = np.repeat(idx, 6, axis=1).ravel(), np.tile(idx, (1, 6)).ravel()
+
+    def solve(self, g: NDArray[np.float64], damping: NDArray[np.float64]) -> NDArray[np.float64]:
+        from scipy.sparse import diags
+        from scipy.sparse.linalg import splu
+
+        e = self.e
+        Ud = self.U + damping[:e].reshape(-1, 6)[:, :, None] * np.eye(6)
+        Ui = np.linalg.inv(Ud)  # (n, 6, 6)
+        Uinv = csr_matrix((Ui.ravel(), (self.rows, self.cols)), shape=(e, e))
+        g1, g2 = g[:e], g[e:]
+        UiW = Uinv @ self.W
+        # S = V_d - W^T U_d^-1 W
+        S = (self.V + diags(damping[e:]) - self.WT @ UiW).tocsc()
+        dx2 = splu(S).solve(-(g2 - self.WT @ (Uinv @ g1)))
+        # dx_1 = U_d^-1 (-g_1 - W dx_2)
+        dx1 = np.einsum("nij,nj->ni", Ui, (-g1 - self.W @ dx2).reshape(-1, 6)).ravel()
+        return np.r_[dx1, dx2]
+
+
 def _irls(problem: _Problem):
     """``least_squares`` with robust weights by iteratively reweighted least squares on the corner residuals only
     (the control priors are not down-weighted): ``w = psi(u) / u`` of a corner's residual length u in sigmas.
@@ -539,7 +597,7 @@ def _irls(problem: _Problem):
     x = problem.x0
     for _ in range(cfg.irls_rounds if cfg.loss != "linear" else 1):
         sol = levenberg_marquardt(problem.residuals, problem.jacobian, x, args=(sqrt_w, sqrt_wp),
-                                  max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6)
+                                  max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6, eliminate=6 * problem.n_c)
         x = sol.x
         r0 = problem.residuals(x)
         u = np.linalg.norm(r0[:8 * M].reshape(M, 4, 2), axis=2) / cfg.loss_scale
@@ -632,12 +690,11 @@ def _result(problem: _Problem, sol, sqrt_w, sqrt_wp, with_covariance: bool = Tru
         for j, m in enumerate(problem.free_mk):
             cov[problem.mk_ids[m]] = (s2 * Q[j])[np.ix_(position_first, position_first)]
         pt_cov = {k: s2 * Q[len(starts) + i] for i, k in enumerate(problem.pt_ids)}
-    cam_out = {}
-    for i, k in enumerate(problem.img_ids):
-        R = Rotation.from_rotvec(cams[i, :3]).as_matrix()
-        cam_out[k] = (R, -R @ cams[i, 3:])
-    mk_out = {k: (Rotation.from_rotvec(mks[i, :3]).as_matrix(), mks[i, 3:].copy())
-              for i, k in enumerate(problem.mk_ids)}
+    Rc = Rotation.from_rotvec(cams[:, :3]).as_matrix().reshape(-1, 3, 3)
+    tc = -np.einsum("nij,nj->ni", Rc, cams[:, 3:])  # t = -R S
+    cam_out = {k: (Rc[i], tc[i]) for i, k in enumerate(problem.img_ids)}
+    Rm = Rotation.from_rotvec(mks[:, :3]).as_matrix().reshape(-1, 3, 3)
+    mk_out = {k: (Rm[i], mks[i, 3:].copy()) for i, k in enumerate(problem.mk_ids)}
     cam_adj = _camera(intr, problem.n_dist, problem.camera) if problem.n_int else problem.camera
     return BundleResult(cam_out, mk_out, cov, cam_adj, r_px, sigma0, float(sol.cost), int(sol.nfev),
                         int(sol.status), str(sol.message), {k: pts[i].copy() for i, k in enumerate(problem.pt_ids)},
