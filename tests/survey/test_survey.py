@@ -576,7 +576,7 @@ def test_a_misplaced_image_is_placed_again_from_the_adjusted_markers(room):
     """An image 20 degrees off after the adjustment (a wrong basin) is found by its residual and placed again:
     the survey's cost drops and the image fits."""
     from indoorpose.geometry import rotation_exp
-    from indoorpose.survey.core import _resected, _rms_by
+    from indoorpose.survey.repair import resect_images, rms_by
 
     obs, sizes, known, good = _adjusted_from_truth(room, 9)
     j = max(good.cameras, key=lambda i: sum(o.image == i for o in obs))
@@ -585,20 +585,70 @@ def test_a_misplaced_image_is_placed_again_from_the_adjusted_markers(room):
     from dataclasses import replace as dc_replace
 
     bad = dc_replace(good, cameras=bad_cams)
-    fixed = _resected(obs, sizes, known, SurveyConfig(bundle=BundleConfig(sigma_px=0.5)), bad, {j},
+    fixed = resect_images(obs, sizes, known, BundleConfig(sigma_px=0.5), bad, {j},
                       [str(i) for i in range(40)], lambda line: None)
-    rms = _rms_by([o.image for o in obs], fixed.residuals_px)
+    rms = rms_by([o.image for o in obs], fixed.residuals_px)
     assert rms[j][1] < 1.5 and fixed.cost <= good.cost * 1.001
     np.testing.assert_allclose(fixed.cameras[j][1], good.cameras[j][1], atol=1e-3)
 
 
 def test_ancestors_walk_the_placement_tree_nearest_first():
-    from indoorpose.survey.core import _ancestors
+    from indoorpose.survey.repair import ancestors
 
     parents = {("image", 5): ("marker", "b"), ("marker", "b"): ("image", 3), ("image", 3): ("marker", "a"),
                ("image", 4): ("marker", "a")}  # marker a is a control: no parent
-    assert _ancestors(parents, {5}) == [5, 3]
-    assert _ancestors(parents, {5, 4}) == [4, 5, 3]
+    assert ancestors(parents, {5}) == [5, 3]
+    assert ancestors(parents, {5, 4}) == [4, 5, 3]
+
+
+def test_descendants_come_after_their_parents():
+    from indoorpose.survey.repair import descendants
+
+    parents = {("image", 5): ("marker", "b"), ("marker", "b"): ("image", 3), ("image", 3): ("marker", "a"),
+               ("image", 4): ("marker", "b"), ("marker", "c"): ("image", 4), ("image", 6): ("marker", "c")}
+    assert descendants(parents, 3) == [("image", 3), ("marker", "b"), ("image", 4), ("image", 5), ("marker", "c"),
+                                       ("image", 6)]
+    assert descendants(parents, 6) == [("image", 6)]
+
+
+def test_a_camera_on_the_wrong_branch_is_flipped_with_its_subtree_locally(room):
+    """A camera placed on the other IPPE pose of its parent marker, and a marker chained from it: the branch trial
+    puts both back with a local adjustment (the rest held) and the whole returns to the good minimum; the same trial
+    on the good survey is worse, so it is not taken."""
+    from dataclasses import replace as dc_replace
+
+    from indoorpose.survey.repair import _other_branch, flip_branch
+
+    site, _ = room
+    obs, sizes, known, good = _adjusted_from_truth(room, 5)
+    cfg = BundleConfig(sigma_px=0.5)
+    # the camera seeing the fewest markers (two or more, one of them free): the most weakly tied
+    j = min((i for i in good.cameras if sum(o.image == i for o in obs) >= 2
+             and any(o.image == i and o.marker not in known for o in obs)),
+            key=lambda i: (sum(o.image == i for o in obs), i))
+    mine = [o for o in obs if o.image == j]
+    a = mine[0]
+    b = next(o for o in mine[1:] if o.marker not in known)
+    parents = {("image", j): ("marker", a.marker), ("marker", b.marker): ("image", j)}
+    wrong = _other_branch(a, good.markers[a.marker], 0.15, CAM, good.cameras[j])
+    assert wrong is not None and np.linalg.norm(wrong[0] - good.cameras[j][0]) > 0.1
+    # marker b as the chaining would have placed it from the wrong camera: X_w = R_c^T (R_mc X_m + t_mc - t_c)
+    (Rmc, tmc), = ippe_candidates(b.corners, 0.15, CAM)[:1]
+    b_wrong = (wrong[0].T @ Rmc, wrong[0].T @ (tmc - wrong[1]))
+    start = bundle_adjust(obs, sizes, CAM, {**good.cameras, j: wrong}, {**good.markers, b.marker: b_wrong}, known,
+                          cfg, with_covariance=False)
+    assert start.cost > 1.2 * good.cost  # the whole adjustment from there stays in a wrong basin (699 against 515)
+    bad = dc_replace(start, cameras={**good.cameras, j: wrong}, markers={**good.markers, b.marker: b_wrong})
+
+    moved, trial = flip_branch(obs, sizes, known, cfg, bad, j, parents)
+    assert moved is not None and trial is not None and trial.better and trial.n_cameras == 1
+    fixed = bundle_adjust(obs, sizes, CAM, moved.cameras, moved.markers, known, cfg)
+    assert fixed.cost <= good.cost * 1.001
+    np.testing.assert_allclose(-fixed.cameras[j][0].T @ fixed.cameras[j][1], -good.cameras[j][0].T @ good.cameras[j][1],
+                               atol=1e-3)
+    assert np.linalg.norm(fixed.markers[b.marker][1] - good.markers[b.marker][1]) < 1e-3
+    _, again = flip_branch(obs, sizes, known, cfg, good, j, parents)  # the good survey: the other branch is worse
+    assert again is not None and not again.better
 
 
 def test_a_flipped_marker_is_placed_again_from_the_adjusted_cameras(room):
@@ -607,8 +657,8 @@ def test_a_flipped_marker_is_placed_again_from_the_adjusted_cameras(room):
     from dataclasses import replace as dc_replace
 
     from indoorpose.geometry import rotation_exp
-    from indoorpose.survey.core import _replaced
     from indoorpose.survey.initial import marker_from_views
+    from indoorpose.survey.repair import replace_markers
 
     site, _ = room
     obs, sizes, known, good = _adjusted_from_truth(room, 12)
@@ -622,7 +672,7 @@ def test_a_flipped_marker_is_placed_again_from_the_adjusted_cameras(room):
                           BundleConfig(sigma_px=0.5, max_nfev=1, irls_rounds=1), with_covariance=False)
     assert start.cost > 2 * good.cost  # the cost of the flipped marker as it is
     flipped = dc_replace(good, markers={**good.markers, k: (R_flip, c)}, cost=start.cost)
-    fixed = _replaced(obs, sizes, known, SurveyConfig(bundle=BundleConfig(sigma_px=0.5)), flipped, {k},
+    fixed = replace_markers(obs, sizes, known, BundleConfig(sigma_px=0.5), flipped, {k},
                       lambda line: None)
     assert fixed.cost <= good.cost * 1.001 and np.linalg.norm(fixed.markers[k][1] - c) < 1e-4
     assert marker_from_views([o for o in obs if o.marker == k], {}, 0.15, CAM) is None

@@ -330,6 +330,23 @@ class _Problem:
             r = np.r_[r, rp.ravel()]
         return r
 
+    def behind(self, x) -> int:
+        """How many observed corners and targets are behind (or within 5 cm of the plane of) the camera that sees
+        them, at ``x``."""
+        cams, mks, pts, _ = self.unpack(x)
+        Rc = Rotation.from_rotvec(cams[:, :3]).as_matrix()
+        n = 0
+        if self.M:
+            Rm = Rotation.from_rotvec(mks[:, :3]).as_matrix()
+            Xw = self.local @ Rm[self.obs_m].transpose(0, 2, 1) + mks[self.obs_m, None, 3:]
+            # the camera-frame depth: the third row of R_c times (X_w - S)
+            z = np.einsum("mj,mkj->mk", Rc[self.obs_c, 2], Xw - cams[self.obs_c, None, 3:])
+            n += int(np.sum(z < 0.05))
+        if self.P:
+            zp = np.einsum("pj,pj->p", Rc[self.pobs_c, 2], pts[self.pobs_p] - cams[self.pobs_c, 3:])
+            n += int(np.sum(zp < 0.05))
+        return n
+
     def jacobian(self, x, sqrt_w=None, sqrt_wp=None) -> csr_matrix:
         """The Jacobian of :meth:`residuals` at ``x``, analytic and sparse (the same rows and columns).
 
@@ -481,7 +498,8 @@ class LMResult:
 
 
 def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max_nfev: int = 200,
-                        xtol: float = 1e-8, ftol: float = 1e-6, eliminate: int = 0) -> LMResult:
+                        xtol: float = 1e-8, ftol: float = 1e-6, eliminate: int = 0,
+                        infeasible=None) -> LMResult:
     """Levenberg-Marquardt on a sparse Jacobian, each step solved exactly by a sparse LU of the damped normal
     equations (as Ceres' sparse Schur or g2o solve bundle adjustments), not by an iterative LSMR.
 
@@ -493,6 +511,10 @@ def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max
     ``eliminate`` (a multiple of 6): the first parameters form 6-blocks that no residual couples to each other (a
     bundle adjustment's cameras); each step then eliminates them by the Schur complement (:class:`_SchurStep`) and
     factorizes only the rest, as Ceres' ``SPARSE_SCHUR`` does. 0: the whole damped matrix is factorized.
+
+    ``infeasible(x) -> int`` (optional): a count that no accepted step may raise (a bundle adjustment's points behind
+    the cameras that see them, whose bounded residual would otherwise let a step trade a gross error in front of a
+    camera for a smaller constant one behind it, and leave the point where nothing pulls it back).
     """
     from scipy.sparse import diags
     from scipy.sparse.linalg import splu
@@ -501,6 +523,7 @@ def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max
     r = fun(x, *args)
     cost = 0.5 * float(r @ r)
     J = jac(x, *args)
+    bad = infeasible(x) if infeasible is not None else 0
     nfev, nu, lam = 1, 2.0, 1e-3
     status, message = 0, "the maximum number of function evaluations is exceeded"
     normal = None  # (J^T J, J^T r, diag): formed once per Jacobian (a rejected step only changes the damping)
@@ -521,7 +544,9 @@ def levenberg_marquardt(fun, jac, x0: NDArray[np.float64], args: tuple = (), max
         nfev += 1
         cost_new = 0.5 * float(r_new @ r_new)
         predicted = 0.5 * float(dx @ (lam * d * dx - g))  # the model's decrease
-        if np.isfinite(cost_new) and cost_new < cost:
+        bad_new = infeasible(x_new) if infeasible is not None and np.isfinite(cost_new) and cost_new < cost else bad
+        if np.isfinite(cost_new) and cost_new < cost and bad_new <= bad:
+            bad = bad_new
             rho = (cost - cost_new) / max(predicted, 1e-300)
             lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
@@ -597,7 +622,8 @@ def _irls(problem: _Problem):
     x = problem.x0
     for _ in range(cfg.irls_rounds if cfg.loss != "linear" else 1):
         sol = levenberg_marquardt(problem.residuals, problem.jacobian, x, args=(sqrt_w, sqrt_wp),
-                                  max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6, eliminate=6 * problem.n_c)
+                                  max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6, eliminate=6 * problem.n_c,
+                                  infeasible=problem.behind)
         x = sol.x
         r0 = problem.residuals(x)
         u = np.linalg.norm(r0[:8 * M].reshape(M, 4, 2), axis=2) / cfg.loss_scale

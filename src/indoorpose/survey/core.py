@@ -15,7 +15,8 @@ from indoorpose.markers.families import is_coded
 from indoorpose.sitemap import Marker, SiteMap
 from indoorpose.survey.bundle import BundleConfig, BundleResult, bundle_adjust
 from indoorpose.survey.graph import ControlReach, MarkerKey, Observation, PointObservation, components, control_reach
-from indoorpose.survey.initial import initialize, marker_from_views, resect, triangulate_points
+from indoorpose.survey.initial import initialize, triangulate_points
+from indoorpose.survey.repair import ancestors, flip_branch, misfits, replace_markers, resect_images, rms_by
 
 __all__ = ["SurveyConfig", "MarkerSurvey", "ImageReport", "SurveyResult", "survey_detections", "marker_pose"]
 
@@ -43,12 +44,16 @@ class SurveyConfig:
         unreliable too: a weakly linked part of the view graph.
     max_branch_trials : int
         Cameras placed on an ambiguous view whose other branch is tried when the adjusted survey leaves
-        images that do not fit (each trial is one more initialization and adjustment).
+        images that do not fit (each trial a local adjustment of the camera's subtree, see
+        :func:`indoorpose.survey.repair.flip_branch`).
     adjust_growth : float
         The initialization adjusts what it has placed whenever the placed cameras have grown by this
         factor (> 1; smaller is slower and safer for weakly linked walls): the cameras placed since the last
         adjustment and the markers they see, the other cameras held (a local adjustment, as incremental structure
         from motion runs), or everything when the placed cameras have grown by ``global_adjust_growth``.
+    adjust_window : int
+        At most this many cameras are placed between two adjustments, however many are placed already: in a
+        large building a tenth is hundreds of cameras chained on unadjusted ones, and chaining errors pile up.
     global_adjust_growth : float
         Growth of the placed cameras between two adjustments of all of them (>= ``adjust_growth``). With
         ``bundle.refine_intrinsics`` every adjustment takes all (``adjust_growth``): the intrinsics are common to all
@@ -65,6 +70,7 @@ class SurveyConfig:
     max_std_m: float = 0.02
     max_branch_trials: int = 3
     adjust_growth: float = 1.1
+    adjust_window: int = 100
     global_adjust_growth: float = 1.5
     chaining_alone: bool = False
     bundle: BundleConfig = field(default_factory=BundleConfig)
@@ -75,6 +81,8 @@ class SurveyConfig:
                 raise ValueError(f"marker size must be a positive length in metres, got {v}")
         if not self.adjust_growth > 1.0:
             raise ValueError(f"adjust_growth must be greater than 1, got {self.adjust_growth}")
+        if not self.adjust_window >= 1:
+            raise ValueError(f"adjust_window must be at least 1, got {self.adjust_window}")
         if not self.global_adjust_growth >= self.adjust_growth:
             raise ValueError(f"global_adjust_growth must be at least adjust_growth ({self.adjust_growth}), got "
                              f"{self.global_adjust_growth}")
@@ -224,28 +232,6 @@ class SurveyResult:
         return rep
 
 
-def _rms_by(keys: list, residuals_px: NDArray[np.float64], point_keys: Sequence = (),
-            point_residuals_px: NDArray[np.float64] | None = None) -> dict:
-    """Per key (image or marker): the number of observations and the RMS residual length, px.
-
-    ``keys[k]`` labels corner observation k (``residuals_px`` shape (M, 4, 2)); ``point_keys[k]``
-    labels point observation k (``point_residuals_px`` shape (P, 2)). Every corner and every point
-    counts once in the RMS.
-    """
-    sq: dict = {}
-    count: dict = {}
-    c_sq = np.sum(np.asarray(residuals_px) ** 2, axis=2)  # (M, 4) squared corner residual lengths
-    for k, key in enumerate(keys):
-        sq.setdefault(key, []).extend(c_sq[k])
-        count[key] = count.get(key, 0) + 1
-    if len(point_keys):
-        p_sq = np.sum(np.asarray(point_residuals_px) ** 2, axis=1)
-        for k, key in enumerate(point_keys):
-            sq.setdefault(key, []).append(p_sq[k])
-            count[key] = count.get(key, 0) + 1
-    return {key: (count[key], float(np.sqrt(np.mean(v)))) for key, v in sq.items()}
-
-
 def _facing(center: NDArray[np.float64], camera_centres: list, squares: list | None = None,
             plane_tol_m: float = 0.03, reach_m: float = 2.0) -> NDArray[np.float64]:
     """Orientation (columns right, up, normal) of a coded target, whose centre is all the survey measures.
@@ -326,7 +312,7 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
     clock.start("coded targets")
     ba, pts = _with_coded_points(obs, pts, keep_imgs, ba, sizes, camera, known, cfg, notes, say)
     clock.start("reports")
-    for j, (n, rms) in _rms_by([o.image for o in obs], ba.residuals_px,
+    for j, (n, rms) in rms_by([o.image for o in obs], ba.residuals_px,
                                [p.image for p in pts], ba.point_residuals_px).items():
         images[j] = ImageReport(names[j], n, rms, "used")
     markers = _marker_reports(obs, pts, ba, sizes, set(ctrl), chain_m, chain_c, camera, cfg)
@@ -449,16 +435,17 @@ def _linked_to_controls(obs: list[Observation], controls: set, names, images: di
 
 
 def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, say, clock: _Stages) -> BundleResult:
-    """Place every camera (local and global adjustments as it grows) and adjust all; then repair the images that
-    do not fit, locally: each placed again from the adjusted markers (:func:`resect`), and only if some still do not
-    fit, the other branch of the ambiguous placements they were chained from, one at a time (each trial one more
-    initialization), keeping what lowers the cost.
+    """Place every camera (local and global adjustments as it grows) and adjust all; then repair what does not fit,
+    locally (:mod:`indoorpose.survey.repair`): the misfit markers placed again from the adjusted cameras, the misfit
+    images from the adjusted markers, and only if some images still do not fit, the other branch of the ambiguous
+    placements they were chained from, nearest first, each with its subtree adjusted locally (the rest held); a
+    better trial is kept and the whole adjusted again.
 
     Cameras placed on an ambiguous view are best guesses; ``cfg.max_branch_trials`` bounds the trials.
     """
     n_img, n_mk = len({o.image for o in obs}), len({o.marker for o in obs})
     # when the next adjustment of all is due, and the intrinsics as the last one refined them (with refine_intrinsics)
-    schedule: dict = {"next_global": 4, "camera": camera}
+    schedule: dict = {"next_global": 4, "camera": camera, "t0": time.perf_counter(), "said": 0}
 
     # the intrinsics are one unknown of all the photos: refining them, every adjustment takes all (a window would
     # fit its poses to the intrinsics as they are)
@@ -488,104 +475,54 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
         schedule["camera"] = r.camera
         return {**cams, **r.cameras}, {**mks, **r.markers}
 
-    def attempt(flips: frozenset[int], stage: str, final_stage: str):
-        forced: list[int] = []
-        parents: dict = {}
-        clock.start(stage)
-        schedule.update(next_global=4, camera=camera, t0=time.perf_counter(), said=0)
-        cams0, mks0 = initialize(obs, sizes, camera, known, adjust, sigma_px=cfg.bundle.sigma_px, flips=flips,
-                                 forced_out=forced, adjust_growth=cfg.adjust_growth, parents_out=parents)
-        missing = {o.image for o in obs} - set(cams0)
-        if missing:  # cannot happen for a connected component; kept as a guard with a clear message
-            raise ValueError("could not place image(s) " + ", ".join(names[j] for j in sorted(missing)))
-        clock.start(final_stage)
-        say(f"bundle adjustment of all {len(cams0)} cameras and {len(mks0)} markers")
-        return bundle_adjust(obs, sizes, schedule["camera"], cams0, mks0, known, cfg.bundle), forced, parents
-
-    def misfits(r: BundleResult, of: str = "image") -> set:
-        """The images (or markers) whose RMS residual is far above the others' (3 x their median, and 2 sigma)."""
-        rms = _rms_by([getattr(o, of if of == "image" else "marker") for o in obs], r.residuals_px)
-        limit = max(3.0 * np.median([v[1] for v in rms.values()]), 2.0 * cfg.bundle.sigma_px)
-        return {j for j, (_, v) in rms.items() if v > limit} - (set(known) if of == "marker" else set())
-
     say(f"placing {n_img} cameras and {n_mk} markers, adjusting every {100 * (cfg.adjust_growth - 1):.0f} % of "
         "new cameras")
-    ba, forced, parents = attempt(frozenset(), "placing", "final adjustment")
+    forced: list[int] = []
+    parents: dict = {}
+    clock.start("placing")
+    cams0, mks0 = initialize(obs, sizes, camera, known, adjust, sigma_px=cfg.bundle.sigma_px, forced_out=forced,
+                             adjust_growth=cfg.adjust_growth, adjust_window=cfg.adjust_window, parents_out=parents)
+    missing = {o.image for o in obs} - set(cams0)
+    if missing:  # cannot happen for a connected component; kept as a guard with a clear message
+        raise ValueError("could not place image(s) " + ", ".join(names[j] for j in sorted(missing)))
+    clock.start("final adjustment")
+    say(f"bundle adjustment of all {len(cams0)} cameras and {len(mks0)} markers")
+    ba = bundle_adjust(obs, sizes, schedule["camera"], cams0, mks0, known, cfg.bundle)
+    sigma = cfg.bundle.sigma_px
     # the markers that do not fit (a wrong IPPE branch pulls its cameras with it), then the images
-    bad_markers = misfits(ba, "marker")
+    bad_markers = misfits(obs, ba, sigma, known, "marker")
     if bad_markers:
         clock.start("re-placing misfits")
-        ba = _replaced(obs, sizes, known, cfg, ba, bad_markers, say)
-    bad = misfits(ba)
+        ba = replace_markers(obs, sizes, known, cfg.bundle, ba, bad_markers, say)
+    bad = misfits(obs, ba, sigma, known)
     if bad:
         clock.start("re-placing misfits")
-        ba = _resected(obs, sizes, known, cfg, ba, bad, names, say)
-        bad = misfits(ba)
+        ba = resect_images(obs, sizes, known, cfg.bundle, ba, bad, names, say)
+        bad = misfits(obs, ba, sigma, known)
     # the ambiguous placements the misfits were chained from, nearest first
-    upstream = _ancestors(parents, bad)
-    order = [forced.index(j) for j in upstream if j in forced]
-    flips: frozenset[int] = frozenset()
-    for n, k in enumerate(order[:cfg.max_branch_trials]):
+    guesses = [j for j in ancestors(parents, bad) if j in forced][:cfg.max_branch_trials] if bad else []
+    for n, j in enumerate(guesses):
         if not bad:
             break
-        say(f"{len(bad)} image(s) do not fit: trying the other pose of ambiguous view {names[forced[k]]} "
-            f"({n + 1} of {min(len(order), cfg.max_branch_trials)})")
-        trial, _, _ = attempt(flips | {k}, "branch trials", "branch trials")
-        if trial.cost < ba.cost:
-            ba, flips = trial, flips | {k}
-            bad = misfits(ba)
+        clock.start("branch trials")
+        moved, trial = flip_branch(obs, sizes, known, cfg.bundle, ba, j, parents)
+        tried = (f"{trial.n_cameras} camera(s) and {trial.n_markers} marker(s) adjusted locally: cost "
+                 f"{trial.cost_before:.1f} -> {trial.cost_after:.1f}") if trial is not None else "it has one pose"
+        say(f"{len(bad)} image(s) do not fit: the other pose of ambiguous view {names[j]} ({n + 1} of "
+            f"{len(guesses)}): {tried}")
+        if moved is None or trial is None or not trial.better:
+            continue
+        full = bundle_adjust(obs, sizes, ba.camera, moved.cameras, moved.markers, known, cfg.bundle)
+        if full.cost < ba.cost:
+            ba, bad = full, misfits(obs, full, sigma, known)
     return ba
-
-
-def _resected(obs, sizes, known, cfg: SurveyConfig, ba: BundleResult, bad: set[int], names, say) -> BundleResult:
-    """The adjustment again from the images ``bad`` placed afresh from the adjusted markers (:func:`resect`), kept
-    when it lowers the cost."""
-    say(f"{len(bad)} image(s) do not fit ({', '.join(names[j] for j in sorted(bad)[:5])}"
-        f"{', ...' if len(bad) > 5 else ''}): placing them again from the adjusted markers")
-    by_img: dict[int, list[Observation]] = {}
-    for o in obs:
-        by_img.setdefault(o.image, []).append(o)
-    cams = dict(ba.cameras)
-    for j in bad:
-        pose = resect(by_img[j], ba.markers, sizes, ba.camera)
-        if pose is not None:
-            cams[j] = pose
-    trial = bundle_adjust(obs, sizes, ba.camera, cams, ba.markers, known, cfg.bundle)
-    return trial if trial.cost < ba.cost else ba
-
-
-def _replaced(obs, sizes, known, cfg: SurveyConfig, ba: BundleResult, bad: set, say) -> BundleResult:
-    """The adjustment again from the markers ``bad`` placed afresh from the adjusted cameras
-    (:func:`marker_from_views`), kept when it lowers the cost."""
-    say(f"{len(bad)} marker(s) do not fit ({', '.join(f'{f}:{i}' for f, i in sorted(bad)[:5])}"
-        f"{', ...' if len(bad) > 5 else ''}): placing them again from the adjusted cameras")
-    mks = dict(ba.markers)
-    for k in bad:
-        pose = marker_from_views([o for o in obs if o.marker == k], ba.cameras, sizes[k], ba.camera)
-        if pose is not None:
-            mks[k] = pose
-    trial = bundle_adjust(obs, sizes, ba.camera, ba.cameras, mks, known, cfg.bundle)
-    return trial if trial.cost < ba.cost else ba
-
-
-def _ancestors(parents: dict, images: set[int]) -> list[int]:
-    """``images`` and the images on the placement tree's paths from them up to the controls, nearest first (each
-    once)."""
-    out: dict[int, int] = {j: 0 for j in images}
-    for j in images:
-        node, depth = ("image", j), 0
-        while node in parents:
-            node, depth = parents[node], depth + 1
-            if node[0] == "image" and node[1] != -1:
-                out[node[1]] = min(out.get(node[1], depth), depth)
-    return sorted(out, key=lambda j: (out[j], j))
 
 
 def _marker_reports(obs, pts, ba: BundleResult, sizes, controls: set, chain_m, chain_c, camera,
                     cfg: SurveyConfig) -> list[MarkerSurvey]:
     """One :class:`MarkerSurvey` per square marker, then per coded target (its face turned to its cameras)."""
     markers = []
-    per_mk = _rms_by([o.marker for o in obs], ba.residuals_px)
+    per_mk = rms_by([o.marker for o in obs], ba.residuals_px)
     for key in sorted(per_mk, key=lambda k: (k[0], k[1])):
         R, c = ba.markers[key]
         cov6 = ba.marker_covariance.get(key)
@@ -597,7 +534,7 @@ def _marker_reports(obs, pts, ba: BundleResult, sizes, controls: set, chain_m, c
                                     chain_m[key][1].copy() if chain_m else None))
     squares = list(markers)
     chain_p, _ = triangulate_points(pts, chain_c, camera) if pts and chain_c else ({}, {})
-    for key, (n, rms) in sorted(_rms_by([], np.zeros((0, 4, 2)), [p.marker for p in pts],
+    for key, (n, rms) in sorted(rms_by([], np.zeros((0, 4, 2)), [p.marker for p in pts],
                                         ba.point_residuals_px).items()):
         cov = ba.point_covariance[key]
         weak = np.sqrt(max(np.trace(cov), 0.0)) > cfg.max_std_m

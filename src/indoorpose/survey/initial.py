@@ -53,15 +53,19 @@ def ippe_candidates(corners: NDArray[np.float64], size_m: float, camera: Camera,
 #: what a (camera, marker) pair that contradicts its observation costs on top of its capped error, px^2: more than
 #: any sum of capped errors, so that the candidates compare by how many pairs they contradict first
 GROSS_PX2 = 1e9
+#: a placed marker is refined on all its views again when they have grown by this factor since its last refinement
+#: (2, 3, 5, 8, 12, ... views); between those, a new view only challenges its pose (the other branch)
+REFINE_GROWTH = 1.5
 
 
 def _reproj_sq_pairs(camera: Camera, Rc, tc, Rm, cm, local, uv, cap_px: float = 20.0) -> NDArray[np.float64]:
     """Capped squared reprojection errors (px^2) of N (camera, marker) pairs, shape (N,): per corner the squared
     distance capped at ``cap_px^2``, summed over the 4 corners. A pair that contradicts its observation - a corner
-    behind the camera, or the marker's projected centre farther than a quarter of the image's diagonal from where it
-    was seen - costs ``4 cap_px^2 + GROSS_PX2``: the cap forgives a marker placed a little wrong, not a pose under
-    which an observed marker cannot be where it was seen (a candidate fitting one marker exactly and putting the
-    others behind the camera scored better than one fitting all of them to 30 px).
+    behind the camera, its projected centre farther than a quarter of the image's diagonal from where it was seen, or
+    its side projected at under half or over twice the side seen - costs ``4 cap_px^2 + GROSS_PX2``: the cap forgives
+    a marker placed a little wrong, not a pose under which an observed marker cannot be where it was seen (a
+    candidate fitting one marker exactly and putting the others behind the camera scored better than one fitting all
+    of them to 30 px; a camera 9 m off fitted two far markers' corners within the cap at a third of their size).
 
     ``Rc`` (N, 3, 3), ``tc`` (N, 3): world -> camera; ``Rm`` (N, 3, 3), ``cm`` (N, 3): marker -> world; ``local``
     (N, 4, 3) the marker's corners, metres; ``uv`` (N, 4, 2) the observed pixels. One projection of all 4N corners
@@ -74,16 +78,30 @@ def _reproj_sq_pairs(camera: Camera, Rc, tc, Rm, cm, local, uv, cap_px: float = 
     e = np.minimum(d[..., 0] + d[..., 1], cap_px ** 2)
     out = ((e[:, 0] + e[:, 1]) + e[:, 2]) + e[:, 3]  # the corners in order, as np.sum over 4 adds them
     width, height = camera.known_size()
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
         far = np.linalg.norm(pix.mean(axis=1) - uv.mean(axis=1), axis=1) > 0.25 * np.hypot(width, height)
-    gross = ~np.all(np.isfinite(pix), axis=(1, 2)) | far
+        # the marker's side in the image, projected over seen: a pose that puts it at twice or half the distance
+        scale = _side_px(pix) / _side_px(uv)
+        wrong_size = ~((scale > 0.5) & (scale < 2.0))
+    gross = ~np.all(np.isfinite(pix), axis=(1, 2)) | far | wrong_size
     return np.where(gross, 4 * cap_px ** 2 + GROSS_PX2, out)
+
+
+def _side_px(corners: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mean side length (N,), pixels, of N quadrilaterals ``corners`` (N, 4, 2)."""
+    return np.mean(np.linalg.norm(np.roll(corners, -1, axis=1) - corners, axis=2), axis=1)
 
 
 def _grid_errors(camera: Camera, Rc, tc, Rm, cm, local, uv) -> NDArray[np.float64]:
     """Every candidate against every view: the summed capped errors (K,) of :func:`_reproj_sq_pairs` over the N
-    views. Each argument is broadcast to (K, N, ...): e.g. candidate cameras ``Rc`` (K, 1, 3, 3) against markers
-    ``Rm`` (1, N, 3, 3), or candidate markers against cameras."""
+    views (:func:`_grid_pairs`)."""
+    return _summed(_grid_pairs(camera, Rc, tc, Rm, cm, local, uv))
+
+
+def _grid_pairs(camera: Camera, Rc, tc, Rm, cm, local, uv) -> NDArray[np.float64]:
+    """Every candidate against every view: the capped errors (K, N) of :func:`_reproj_sq_pairs`. Each argument is
+    broadcast to (K, N, ...): e.g. candidate cameras ``Rc`` (K, 1, 3, 3) against markers ``Rm`` (1, N, 3, 3), or
+    candidate markers against cameras."""
     Rc, tc, Rm, cm, local, uv = (np.asarray(a, float) for a in (Rc, tc, Rm, cm, local, uv))
     K = max(a.shape[0] for a in (Rc, tc, Rm, cm, local, uv))
     N = max(a.shape[1] for a in (Rc, tc, Rm, cm, local, uv))
@@ -93,7 +111,7 @@ def _grid_errors(camera: Camera, Rc, tc, Rm, cm, local, uv) -> NDArray[np.float6
 
     e = _reproj_sq_pairs(camera, flat(Rc, (3, 3)), flat(tc, (3,)), flat(Rm, (3, 3)), flat(cm, (3,)),
                          flat(local, (4, 3)), flat(uv, (4, 2)))
-    return _summed(e.reshape(K, N))
+    return e.reshape(K, N)
 
 
 def _summed(errors: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -325,8 +343,8 @@ def _marker_grid(camera: Camera, cands: list[Pose], views: list[Pose], local, uv
 
 def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], camera: Camera,
                known: dict[MarkerKey, Pose], adjust=None, decisive_ratio: float = 2.0, sigma_px: float = 1.0,
-               flips: frozenset[int] = frozenset(), forced_out: list[int] | None = None,
-               adjust_growth: float = 1.1, parents_out: dict | None = None,
+               forced_out: list[int] | None = None,
+               adjust_growth: float = 1.1, adjust_window: int | None = None, parents_out: dict | None = None,
                ) -> tuple[dict[int, Pose], dict[MarkerKey, Pose]]:
     """Place cameras (world -> camera) and markers (marker -> world) reachable from ``known``.
 
@@ -348,15 +366,15 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
         error is this many times the larger of the best solution's and ``sigma_px``.
     sigma_px : float
         Corner noise, pixels.
-    flips : set of int
-        Numbers (in placement order) of the cameras placed on an ambiguous view for which the other
-        branch is taken instead of the best guess (for a search over those decisions).
     forced_out : list, optional
-        Receives the images placed on an ambiguous view, in order.
+        Receives the images placed on an ambiguous view (the best guess), in order: the decisions
+        :func:`indoorpose.survey.repair.flip_branch` can try the other way.
     parents_out : dict, optional
         Receives the placement tree: ``("image", j) -> ("marker", key)`` the marker whose candidate placed camera
         ``j``, ``("marker", key) -> ("image", j)`` the camera whose candidate first placed the marker (the controls
         have none).
+    adjust_window : int, optional
+        At most this many cameras placed between two runs of ``adjust`` (None: no bound).
     adjust_growth : float
         Factor by which the placed cameras grow between two runs of ``adjust``. 1.1 rather than
         structure from motion's usual 1.3: a weakly linked wall joins through a few cameras, and the
@@ -369,8 +387,8 @@ def initialize(observations: list[Observation], sizes: dict[MarkerKey, float], c
     markers : dict key -> (R, c)
         ``X_w = R X_m + c``; the controls included.
     """
-    chain = _Chaining(observations, sizes, camera, known, decisive_ratio, sigma_px, flips)
-    cameras, markers = chain.run(adjust, adjust_growth)
+    chain = _Chaining(observations, sizes, camera, known, decisive_ratio, sigma_px)
+    cameras, markers = chain.run(adjust, adjust_growth, adjust_window)
     if forced_out is not None:
         forced_out.extend(chain.forced)
     if parents_out is not None:
@@ -388,13 +406,11 @@ class _Chaining:
     camera's decisive view; only when nothing else can move on, an ambiguous camera or view (the best guess).
     """
 
-    def __init__(self, observations, sizes, camera: Camera, known, decisive_ratio: float, sigma_px: float,
-                 flips: frozenset[int]) -> None:
+    def __init__(self, observations, sizes, camera: Camera, known, decisive_ratio: float, sigma_px: float) -> None:
         self.observations = observations
         self.camera = camera
         self.known = known
         self.decisive_ratio = decisive_ratio
-        self.flips = flips
         self.by_image: dict[int, list[Observation]] = {}
         self.by_marker: dict[MarkerKey, list[Observation]] = {}
         for o in observations:
@@ -418,6 +434,7 @@ class _Chaining:
         self.index = {id(o): i for i, o in enumerate(observations)}
         self.frontier: set[int] = {o.image for o in observations if o.marker in self.markers}
         self.single: dict[int, Observation] = {}
+        self.refined_views: dict[MarkerKey, int] = {}  # each marker's views at its last refinement
         self.readiness: dict[int, tuple | None] = {}  # of frontier cameras, dropped when what it depends on changes
         self.apparent_px = {id(o): self.apparent(o) for o in observations}
 
@@ -440,14 +457,9 @@ class _Chaining:
         return out, owners
 
     def _camera_candidates(self, img: int, placed: list[Observation]) -> list:
-        """Every candidate pose of camera ``img`` from its placed markers, scored by the reprojection error over
-        them and over the markers it shares with placed cameras (each by its best candidate): best first, as
-        ``(error, index, pose, marker it comes from)``."""
-        camera, markers, local = self.camera, self.markers, self.local
-        # markers this camera shares with placed cameras that are not placed yet: they judge the candidates
-        # too, which settles a camera seen to one marker only
-        tentative = [(o, self.marker_candidates(o.marker)[0]) for o in self.by_image[img]
-                     if o.marker not in markers and any(p.image in self.cameras for p in self.by_marker[o.marker])]
+        """Every candidate pose of camera ``img`` from its placed markers, scored by :meth:`_camera_scores`: best
+        first, as ``(error, index, pose, marker it comes from)``."""
+        markers = self.markers
         poses, owners = [], []
         for o in placed:
             Rm, cm = markers[o.marker]
@@ -458,42 +470,47 @@ class _Chaining:
                 owners.append(o.marker)
         if not poses:
             return []
-        Rcs, tcs = np.array([p[0] for p in poses]), np.array([p[1] for p in poses])
-
-        def errors(views: list[tuple[Pose, NDArray, NDArray]]) -> NDArray[np.float64]:
-            """(candidates, views) errors of every candidate camera against views ``(marker pose, local, uv)``."""
-            k, n = len(poses), len(views)
-            return _reproj_sq_pairs(
-                camera, np.repeat(Rcs, n, axis=0), np.repeat(tcs, n, axis=0),
-                np.tile(np.array([v[0][0] for v in views]), (k, 1, 1)),
-                np.tile(np.array([v[0][1] for v in views]), (k, 1)),
-                np.tile(np.array([v[1] for v in views]), (k, 1, 1)),
-                np.tile(np.array([v[2] for v in views], float), (k, 1, 1))).reshape(k, n)
-
-        e = _summed(errors([(markers[p.marker], local[p.marker], p.corners) for p in placed]))
-        extra = np.zeros(len(poses))
-        for q, cs in tentative:  # each shared marker by its best candidate
-            extra = extra + errors([(c, local[q.marker], q.corners) for c in cs]).min(axis=1)
-        e = e + extra
+        e = self._camera_scores(img, placed, poses)
         scored = [(float(e[i]), i, poses[i], owners[i]) for i in range(len(poses))]
         scored.sort(key=lambda x: x[:2])
         return scored
 
+    def _camera_scores(self, img: int, placed: list[Observation], poses: list[Pose]) -> NDArray[np.float64]:
+        """Summed capped squared reprojection errors (px^2), shape (len(poses),), of camera ``img`` at each of
+        ``poses`` over its placed markers and over the markers it shares with placed cameras that are not placed
+        yet (each by its best candidate from those cameras), which settle a camera seen to one marker only."""
+        camera, markers, local = self.camera, self.markers, self.local
+        tentative = [(o, self.marker_candidates(o.marker)[0]) for o in self.by_image[img]
+                     if o.marker not in markers and any(p.image in self.cameras for p in self.by_marker[o.marker])]
+        Rcs, tcs = np.array([p[0] for p in poses]), np.array([p[1] for p in poses])
+
+        def errors(views: list[tuple[Pose, NDArray, NDArray]]) -> NDArray[np.float64]:
+            """(poses, views) errors of every pose against views ``(marker pose, local, uv)``."""
+            return _grid_pairs(camera, Rcs[:, None], tcs[:, None], np.array([v[0][0] for v in views])[None],
+                               np.array([v[0][1] for v in views])[None], np.array([v[1] for v in views])[None],
+                               np.array([v[2] for v in views], float)[None])
+
+        e = _summed(errors([(markers[p.marker], local[p.marker], p.corners) for p in placed])) if placed \
+            else np.zeros(len(poses))
+        for q, cs in tentative:  # each shared marker by its best candidate
+            if cs:
+                e = e + errors([(c, local[q.marker], q.corners) for c in cs]).min(axis=1)
+        return e
+
     def place_camera(self, img: int, sure: bool = True) -> None:
         placed = [o for o in self.by_image[img] if o.marker in self.markers]
         scored = self._camera_candidates(img, placed)
-        pick = 0
         if not sure:
             self.forced.append(img)
-            if len(self.forced) - 1 in self.flips and len(scored) > 1:
-                # the other branch: the candidate whose rotation differs most from the best guess
-                R0 = scored[0][2][0]
-                pick = max(range(1, len(scored)), key=lambda k: np.linalg.norm(scored[k][2][0] - R0))
-        Rc, tc = scored[pick][2]
-        self.parent[("image", img)] = ("marker", scored[pick][3])
+        Rc, tc = scored[0][2]
+        self.parent[("image", img)] = ("marker", scored[0][3])
         if len(placed) > 1:
-            Rc, tc = _refine_camera(self.camera, placed, self.markers, self.local, (Rc, tc),
-                                    max(4.0, 0.05 * np.median([self.apparent(p) for p in placed])))
+            refined = _refine_camera(self.camera, placed, self.markers, self.local, (Rc, tc),
+                                     max(4.0, 0.05 * np.median([self.apparent(p) for p in placed])))
+            # kept only if it fits what scored the candidates as well: the placed markers alone (eight corners of
+            # two small, far markers) can fit a pose metres off better than the right one
+            if self._camera_scores(img, placed, [refined])[0] <= scored[0][0]:
+                Rc, tc = refined
         self.cameras[img] = (Rc, tc)
         self.frontier.discard(img)
         for o in self.by_image[img]:
@@ -507,11 +524,12 @@ class _Chaining:
 
         Placed the first time from every IPPE candidate of every placed camera that sees it: the most consistent
         over all of them, refined on all of them: placed once. After that a new view ``new`` only challenges the
-        pose: its two candidates are scored against every view beside the current pose, and only when one of them
-        fits better (the other IPPE branch) is the marker placed again from it, refined on all its views. Otherwise
-        the chaining's adjustments move it. (Refining every marker on all its views at each new one, as before,
-        gave the same maps, to the micrometre, on the building and corridor of ``benchmarks/survey_scale.py``, in
-        a fifth more time.)
+        pose: its two candidates are scored against every view beside the current pose, and when one of them fits
+        better (the other IPPE branch) the marker is placed again from it. It is refined on all its views when it
+        is placed again or its views have grown by ``REFINE_GROWTH`` since the last refinement; otherwise the
+        chaining's adjustments move it. (Refining at every new view, as before, costs a fifth more on the building
+        of ``benchmarks/survey_scale.py``; never refining after the first placement left gross errors behind at
+        5,000 photos that the adjustment then had to repair, 2x slower in all.)
         """
         camera, cameras, local = self.camera, self.cameras, self.local
         seen = [p for p in self.by_marker[key] if p.image in cameras]
@@ -521,10 +539,11 @@ class _Chaining:
         if len(sure_seen) >= 2:  # a camera placed on a guess does not move a marker that sure ones fix
             seen = sure_seen
         best = self.markers.get(key)
+        among = {p.image for p in seen}
         challenge = best is not None and new is not None
-        if challenge and new not in {p.image for p in seen}:
+        if challenge and new not in among:
             return  # a guessed camera does not move a marker sure ones fix
-        from_cams, owners = self.marker_candidates(key, {new} if challenge else {p.image for p in seen})
+        from_cams, owners = self.marker_candidates(key, among)
         cands = ([best] if best is not None else []) + from_cams
         owners = ([-1] if best is not None else []) + owners
         owner, moved = -1, False
@@ -540,8 +559,16 @@ class _Chaining:
         first = key not in self.markers
         if first:
             self.parent[("marker", key)] = ("image", owner)
-        if len(seen) > 1 and (not challenge or moved):
-            best = _refine_marker(camera, cameras, seen, local[key], best)
+        grown = len(seen) >= REFINE_GROWTH * self.refined_views.get(key, 0)
+        if len(seen) > 1 and (not challenge or moved or grown):
+            refined = _refine_marker(camera, cameras, seen, local[key], best)
+            self.refined_views[key] = len(seen)
+            # kept only if it fits the views as well by the capped score: two views that disagree (a camera placed
+            # a metre off) are fitted best by a marker far beyond both, where their rays meet
+            e = _marker_grid(camera, [best, refined], [cameras[q.image] for q in seen], local[key],
+                             [q.corners for q in seen])
+            if e[1] <= e[0]:
+                best = refined
         self.markers[key] = best
         if first:
             for p in self.by_marker[key]:
@@ -580,8 +607,9 @@ class _Chaining:
                 ready.append(r)
         return ready
 
-    def run(self, adjust, adjust_growth: float):
-        """Place everything reachable; ``adjust`` (or None) runs as the placed cameras grow by ``adjust_growth``."""
+    def run(self, adjust, adjust_growth: float, adjust_window: int | None = None):
+        """Place everything reachable; ``adjust`` (or None) runs as the placed cameras grow by ``adjust_growth``, or
+        by ``adjust_window`` cameras when that is fewer."""
         next_adjust = 4
         recent: set[int] = set()
         while True:
@@ -607,6 +635,8 @@ class _Chaining:
                     self.cameras = {**self.cameras, **adj_c}
                     recent = set()
                     next_adjust = int(np.ceil(len(self.cameras) * adjust_growth)) + 1
+                    if adjust_window is not None:
+                        next_adjust = min(next_adjust, len(self.cameras) + adjust_window)
                 continue
             if best_single is None:
                 break
