@@ -188,6 +188,63 @@ def test_the_sparse_levenberg_marquardt_reaches_the_minimum_scipy_least_squares_
     np.testing.assert_allclose(ours.x, ref.x, atol=1e-6)  # rad and m: a micrometre
 
 
+def test_the_schur_step_is_the_full_step_and_the_solver_reaches_the_same_minimum(corridor_problem):
+    """Eliminating the cameras (the Schur complement) solves the same damped system as the whole sparse LU, and the
+    solver reaches the same minimum either way."""
+    from scipy.sparse import diags
+    from scipy.sparse.linalg import spsolve
+
+    from indoorpose.survey.bundle import BundleConfig, _Problem, _SchurStep, levenberg_marquardt
+
+    obs, sizes, cam, cams0, mks0, pts, pts0 = corridor_problem
+    controls = {k: mks0[k] for k in sorted(mks0)[:2]}
+    pr = _Problem.build(obs, sizes, cam, cams0, mks0, controls, BundleConfig(), pts, pts0)
+    x0 = pr.x0 + np.random.default_rng(5).normal(0, 0.005, len(pr.x0))
+    J, r = pr.jacobian(x0), pr.residuals(x0)
+    A, g = (J.T @ J).tocsc(), J.T @ r
+    damping = 1e-3 * np.maximum(A.diagonal(), 1e-12)
+    full = spsolve((A + diags(damping)).tocsc(), -g)
+    np.testing.assert_allclose(_SchurStep(A, 6 * pr.n_c).solve(g, damping), full, rtol=1e-7, atol=1e-10)
+    a = levenberg_marquardt(pr.residuals, pr.jacobian, x0, max_nfev=100, xtol=1e-12, ftol=1e-12)
+    b = levenberg_marquardt(pr.residuals, pr.jacobian, x0, max_nfev=100, xtol=1e-12, ftol=1e-12, eliminate=6 * pr.n_c)
+    assert b.cost == pytest.approx(a.cost, rel=1e-9)
+    with pytest.raises(ValueError, match="coupled"):  # the markers' block is not block diagonal
+        _SchurStep(A, len(pr.x0) - 6)
+
+
+def test_no_accepted_step_raises_what_infeasible_counts():
+    """A step that lowers the cost but crosses the bound (a point pushed behind a camera) is refused: the solver
+    stops at the bound, where unconstrained it would go on to the minimum beyond it."""
+    from scipy.sparse import csr_matrix
+
+    from indoorpose.survey.bundle import levenberg_marquardt
+
+    def fun(x):  # (x + 1)^2: the minimum at -1, past the bound at 0
+        return np.array([x[0] + 1.0])
+
+    def jac(x):
+        return csr_matrix(np.array([[1.0]]))
+
+    free = levenberg_marquardt(fun, jac, np.array([2.0]), max_nfev=50)
+    bounded = levenberg_marquardt(fun, jac, np.array([2.0]), max_nfev=50, infeasible=lambda x: int(x[0] < 0))
+    assert free.x[0] == pytest.approx(-1.0, abs=1e-6)
+    assert 0.0 <= bounded.x[0] < 0.05 and bounded.cost > free.cost
+
+
+def test_the_problem_counts_corners_behind_the_cameras(corridor_problem):
+    from indoorpose.survey.bundle import BundleConfig, _Problem
+
+    obs, sizes, cam, cams0, mks0, pts, pts0 = corridor_problem
+    pr = _Problem.build(obs, sizes, cam, cams0, mks0, {}, BundleConfig(), pts, pts0)
+    assert pr.behind(pr.x0) == 0
+    x = pr.x0.copy()
+    m0 = 6 * pr.n_c + 6 * pr.free_position()[pr.obs_m[0]]
+    S = pr.cam_p[pr.obs_c[0], 3:]
+    x[m0 + 3:m0 + 6] = S + (S - x[m0 + 3:m0 + 6])  # the first observation's marker mirrored through its camera
+    n_obs = int(np.sum(pr.obs_m == pr.obs_m[0]))
+    assert 4 <= pr.behind(x) <= 4 * n_obs + 2 * pr.P
+
+
 def test_a_local_adjustment_holds_its_fixed_cameras_and_moves_the_others_to_the_full_optimum(corridor_problem):
     from indoorpose.survey.bundle import BundleConfig, bundle_adjust
 

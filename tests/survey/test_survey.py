@@ -700,3 +700,51 @@ def test_a_pose_that_puts_an_observed_marker_behind_the_camera_scores_worse_than
     near = score(R, t + R @ np.array([0.03, 0.0, 0.0]), mk)  # 3 cm sideways: both markers tens of px off
     behind = [mk[0], (mk[1][0], S - 2.0 * R[2])]  # the second marker put 2 m behind the camera
     assert score(R, t, behind) >= GROSS_PX2 > near > 0
+
+
+def test_a_pose_that_shows_an_observed_marker_at_the_wrong_size_is_gross(room):
+    """A marker moved along its ray to three times its distance projects where it was seen, at a third of its size:
+    a contradiction (GROSS_PX2), not a capped near miss."""
+    from indoorpose.survey.initial import GROSS_PX2, _reproj_sq_pairs
+
+    site, _ = room
+    R, S = _poses()[7]
+    t = -R @ S
+    d = project_detections(site, CAM, [(R, S)], np.random.default_rng(0), noise_px=0.0)[0][0]
+    Rm, cm = marker_pose(site.get(d.family, d.id))
+
+    def score(c):
+        return float(_reproj_sq_pairs(CAM, R[None], t[None], Rm[None], np.asarray(c)[None],
+                                      square_corners(0.15)[None], np.asarray(d.corners, float)[None])[0])
+
+    assert score(cm) < 1e-6
+    assert score(S + 3.0 * (cm - S)) >= GROSS_PX2  # a third of its side
+    assert score(S + 0.4 * (cm - S)) >= GROSS_PX2  # 2.5 times its side
+    assert score(S + 1.2 * (cm - S)) < GROSS_PX2  # 20 % farther: capped, not gross
+
+
+def test_the_chaining_adjusts_at_least_every_window_of_cameras(room):
+    """With ``adjust_window`` the chaining adjusts at most that many cameras after the last adjustment, whatever the
+    growth factor; without it, as the placed cameras double."""
+    from indoorpose.survey.initial import initialize
+
+    site, control = room
+    dets = project_detections(site, CAM, _poses(), np.random.default_rng(1), noise_px=0.5)
+    obs = [Observation(i, (d.family, d.id), d.corners) for i, ds in enumerate(dets) for d in ds]
+    sizes = {m.key: 0.15 for m in site}
+    known = {m.key: marker_pose(m) for m in control}
+
+    def counts(window):
+        seen: list[int] = []
+
+        def adjust(cams, mks, recent):
+            seen.append(len(cams))
+            return cams, mks
+
+        cams, _ = initialize(obs, sizes, CAM, known, adjust, adjust_growth=2.0, adjust_window=window)
+        return [len(cams) - seen[-1]] + list(np.diff([0] + seen)), len(cams)
+
+    gaps, n = counts(5)
+    assert n >= 30 and max(gaps) <= 5
+    gaps_free, _ = counts(None)
+    assert max(gaps_free) > 5
