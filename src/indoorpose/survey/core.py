@@ -270,9 +270,9 @@ def survey_detections(detections: list[list[Detection]], names: list[str], camer
         Black-square side per marker (e.g. from a printed site-map template).
     config : SurveyConfig, optional
     progress : callable, optional
-        Called with a line naming each stage as it starts (linking, chaining, placing the cameras, the
-        branch trials, the final adjustment, the coded targets), and during the placing with the cameras placed,
-        of how many, and the time left.
+        Called with a line naming each stage as it starts (linking, placing the cameras, the final adjustment,
+        the repairs of what does not fit, the branch trials, the coded targets), and during the placing with the
+        cameras placed, of how many, and the time left.
 
     Returns
     -------
