@@ -10,6 +10,7 @@ that uses every link already placed.
 
 from __future__ import annotations
 
+import heapq
 from typing import Any
 
 import cv2
@@ -436,6 +437,11 @@ class _Chaining:
         self.single: dict[int, Observation] = {}
         self.refined_views: dict[MarkerKey, int] = {}  # each marker's views at its last refinement
         self.readiness: dict[int, tuple | None] = {}  # of frontier cameras, dropped when what it depends on changes
+        # the frontier cameras whose readiness is to be computed again, and heaps of the frontier's readiness and of
+        # the single views (the best on top; an entry no longer current is dropped when it comes to the top)
+        self.stale: set[int] = set(self.frontier)
+        self.ready_heap: list[tuple[tuple, int]] = []
+        self.single_heap: list[tuple[float, float, int]] = []
         self.apparent_px = {id(o): self.apparent(o) for o in observations}
 
     @staticmethod
@@ -515,9 +521,12 @@ class _Chaining:
         self.frontier.discard(img)
         for o in self.by_image[img]:
             if o.marker not in self.markers:
-                self.single[self.index[id(o)]] = o
+                i = self.index[id(o)]
+                self.single[i] = o
+                # the most decisive, largest single view on top (the first such in input order)
+                heapq.heappush(self.single_heap, (-self.decisive[(o.image, o.marker)], -self.apparent_px[id(o)], i))
                 for p in self.by_marker[o.marker]:  # their "shares a marker with a placed camera" may change
-                    self.readiness.pop(p.image, None)
+                    self._forget(p.image)
 
     def place_marker(self, key: MarkerKey, new: int | None = None) -> None:
         """Place marker ``key`` from the placed cameras that see it, or check it against camera ``new``'s view.
@@ -573,7 +582,7 @@ class _Chaining:
         if first:
             for p in self.by_marker[key]:
                 self.single.pop(self.index[id(p)], None)
-                self.readiness.pop(p.image, None)
+                self._forget(p.image)
                 if p.image not in cameras:
                     self.frontier.add(p.image)
 
@@ -595,17 +604,33 @@ class _Chaining:
         leads = any(o.marker not in self.markers for o in obs)
         return (sure, sure or leads, len(placed), d, img)
 
-    def _ready(self) -> list:
-        """The cameras that could be placed now, as :meth:`_readiness` says; each camera's is kept until a marker it
-        sees is placed or gains a placed camera (what it depends on), so a step costs what it changed."""
-        ready = []
-        for img in self.frontier:
-            if img not in self.readiness:
-                self.readiness[img] = self._readiness(img)
-            r = self.readiness[img]
+    def _forget(self, img: int) -> None:
+        """Camera ``img``'s readiness is to be computed again (a marker it sees was placed or gained a camera)."""
+        self.readiness.pop(img, None)
+        self.stale.add(img)
+
+    def _best_ready(self) -> tuple | None:
+        """The frontier camera to place next: the largest :meth:`_readiness` (None: none can be placed). Each camera's
+        is kept until what it depends on changes, and the best comes from a heap, so a step costs what it changed,
+        not the size of the frontier."""
+        for img in self.stale & self.frontier:
+            r = self.readiness[img] = self._readiness(img)
             if r is not None:
-                ready.append(r)
-        return ready
+                heapq.heappush(self.ready_heap, (_negated(r), img))
+        self.stale.clear()
+        while self.ready_heap:
+            key, img = self.ready_heap[0]
+            r = self.readiness.get(img) if img in self.frontier else None
+            if r is not None and _negated(r) == key:
+                return r
+            heapq.heappop(self.ready_heap)  # placed, or its readiness changed since
+        return None
+
+    def _best_single(self) -> Observation | None:
+        """The most decisive, largest single view of a marker not placed (the first such in input order)."""
+        while self.single_heap and self.single_heap[0][2] not in self.single:
+            heapq.heappop(self.single_heap)
+        return self.single[self.single_heap[0][2]] if self.single_heap else None
 
     def run(self, adjust, adjust_growth: float, adjust_window: int | None = None):
         """Place everything reachable; ``adjust`` (or None) runs as the placed cameras grow by ``adjust_growth``, or
@@ -613,14 +638,11 @@ class _Chaining:
         next_adjust = 4
         recent: set[int] = set()
         while True:
-            ready = self._ready()
-            # the most decisive, largest single view of a marker not placed (the first such in input order)
-            best_single = max(self.single.items(), key=lambda io: (self.decisive[(io[1].image, io[1].marker)],
-                                                                  self.apparent_px[id(io[1])], -io[0]))[1] \
-                if self.single else None
-            if ready and (max(ready)[0] or best_single is None
-                          or self.decisive[(best_single.image, best_single.marker)] < self.decisive_ratio):
-                sure, _, _, _, img = max(ready)
+            ready = self._best_ready()
+            best_single = self._best_single()
+            if ready is not None and (ready[0] or best_single is None
+                                      or self.decisive[(best_single.image, best_single.marker)] < self.decisive_ratio):
+                sure, _, _, _, img = ready
                 self.place_camera(img, sure)
                 recent.add(img)
                 for o in self.by_image[img]:
@@ -642,6 +664,12 @@ class _Chaining:
                 break
             self.place_marker(best_single.marker)
         return self.cameras, self.markers
+
+
+def _negated(r: tuple) -> tuple:
+    """A readiness tuple ``(sure, leads on, placed seen, decisiveness, image)`` negated, so that a min-heap gives the
+    largest first (as ``max`` over the tuples would)."""
+    return tuple(-float(v) for v in r)
 
 
 def triangulate_points(points: list[PointObservation], cameras: dict[int, Pose], camera: Camera,
