@@ -593,18 +593,25 @@ class _SchurStep:
         idx = np.arange(e).reshape(-1, 6)
         self.rows, self.cols = np.repeat(idx, 6, axis=1).ravel(), np.tile(idx, (1, 6)).ravel()
 
-    def solve(self, g: NDArray[np.float64], damping: NDArray[np.float64]) -> NDArray[np.float64]:
+    def reduced(self, damping: NDArray[np.float64]):
+        """``(U_d^-1 blocks (n, 6, 6), U_d^-1 sparse, S)`` with ``damping`` (one per parameter) on the diagonal.
+        Raises ``LinAlgError`` when a damped block is singular."""
         from scipy.sparse import diags
-        from scipy.sparse.linalg import splu
 
         e = self.e
         Ud = self.U + damping[:e].reshape(-1, 6)[:, :, None] * np.eye(6)
         Ui = np.linalg.inv(Ud)  # (n, 6, 6)
         Uinv = csr_matrix((Ui.ravel(), (self.rows, self.cols)), shape=(e, e))
-        g1, g2 = g[:e], g[e:]
-        UiW = Uinv @ self.W
         # S = V_d - W^T U_d^-1 W
-        S = (self.V + diags(damping[e:]) - self.WT @ UiW).tocsc()
+        S = (self.V + diags(damping[e:]) - self.WT @ (Uinv @ self.W)).tocsc()
+        return Ui, Uinv, S
+
+    def solve(self, g: NDArray[np.float64], damping: NDArray[np.float64]) -> NDArray[np.float64]:
+        from scipy.sparse.linalg import splu
+
+        e = self.e
+        Ui, Uinv, S = self.reduced(damping)
+        g1, g2 = g[:e], g[e:]
         dx2 = splu(S).solve(-(g2 - self.WT @ (Uinv @ g1)))
         # dx_1 = U_d^-1 (-g_1 - W dx_2)
         dx1 = np.einsum("nij,nj->ni", Ui, (-g1 - self.W @ dx2).reshape(-1, 6)).ravel()
@@ -649,28 +656,19 @@ def _diagonal_blocks(J, blocks: list[tuple[int, int]], chunk: int = 600, elimina
     e.g. seen only from behind a camera) is factorized with ``1e-12`` of its largest diagonal added: the directions
     nothing fixes get a variance of ``1e12 / max diag``, unbounded for any use, where a pseudo-inverse would say 0.
     """
-    from scipy.sparse import coo_matrix, csc_matrix
+    from scipy.sparse import csc_matrix
     from scipy.sparse.linalg import splu
 
     N = csc_matrix(J.T @ J)
     cols = np.concatenate([np.arange(s, s + n) for s, n in blocks]) if blocks else np.zeros(0, int)
     offset, A = 0, N
     if eliminate and len(cols) and cols.min() >= eliminate:
-        U = coo_matrix(N[:eliminate, :eliminate])
-        if np.all(U.row // 6 == U.col // 6):  # block diagonal, as it is for cameras
-            Ub = np.zeros((eliminate // 6, 6, 6))
-            Ub[U.row // 6, U.row % 6, U.col % 6] = U.data
-            try:
-                Ui = np.linalg.inv(Ub)
-            except np.linalg.LinAlgError:
-                Ui = None
-            if Ui is not None and np.all(np.isfinite(Ui)):
-                idx = np.arange(eliminate).reshape(-1, 6)
-                Uinv = csc_matrix((Ui.ravel(), (np.repeat(idx, 6, axis=1).ravel(), np.tile(idx, (1, 6)).ravel())),
-                                  shape=(eliminate, eliminate))
-                W = N[:eliminate, eliminate:]
-                # S = V - W^T U^-1 W
-                A, offset = csc_matrix(N[eliminate:, eliminate:] - W.T @ (Uinv @ W)), eliminate
+        try:  # the cameras' blocks, block diagonal as they are (else the whole matrix)
+            Ui, _, S = _SchurStep(N, eliminate).reduced(np.zeros(N.shape[0]))
+            if np.all(np.isfinite(Ui)):
+                A, offset = S, eliminate
+        except (ValueError, np.linalg.LinAlgError):
+            pass
     want = cols - offset
     try:
         lu = splu(A)

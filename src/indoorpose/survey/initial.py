@@ -533,12 +533,13 @@ class _Chaining:
 
         Placed the first time from every IPPE candidate of every placed camera that sees it: the most consistent
         over all of them, refined on all of them: placed once. After that a new view ``new`` only challenges the
-        pose: its two candidates are scored against every view beside the current pose, and when one of them fits
-        better (the other IPPE branch) the marker is placed again from it. It is refined on all its views when it
-        is placed again or its views have grown by ``REFINE_GROWTH`` since the last refinement; otherwise the
-        chaining's adjustments move it. (Refining at every new view, as before, costs a fifth more on the building
-        of ``benchmarks/survey_scale.py``; never refining after the first placement left gross errors behind at
-        5,000 photos that the adjustment then had to repair, 2x slower in all.)
+        pose: every placed camera's candidates are scored against every view beside the current pose, and when one
+        of them fits better (the other IPPE branch) the marker is placed again from it. It is refined on all its
+        views when it is placed again or its views have grown by ``REFINE_GROWTH`` since the last refinement;
+        otherwise the chaining's adjustments move it. (Only the new view's candidates challenging took the room
+        test with refined intrinsics to a worse minimum, 10.6 mm against 6.6; refining at every new view costs a
+        fifth more on the building of ``benchmarks/survey_scale.py``; never refining after the first placement
+        left gross errors behind at 5,000 photos that the adjustment then had to repair, 2x slower in all.)
         """
         camera, cameras, local = self.camera, self.cameras, self.local
         seen = [p for p in self.by_marker[key] if p.image in cameras]
@@ -561,8 +562,9 @@ class _Chaining:
             e = _marker_grid(camera, cands, [cameras[q.image] for q in seen], local[key], [q.corners for q in seen])
             # the first candidate strictly better than the current pose (the pose placed before, when there is one)
             i = int(np.argmin(e))
+            best_e = float(e[0])
             if best is None or (i > 0 and e[i] < e[0]):
-                best, owner, moved = cands[i], owners[i], True
+                best, owner, moved, best_e = cands[i], owners[i], True, float(e[i])
         if best is None:  # no pose to start from: the marker stays unplaced
             return
         first = key not in self.markers
@@ -574,9 +576,8 @@ class _Chaining:
             self.refined_views[key] = len(seen)
             # kept only if it fits the views as well by the capped score: two views that disagree (a camera placed
             # a metre off) are fitted best by a marker far beyond both, where their rays meet
-            e = _marker_grid(camera, [best, refined], [cameras[q.image] for q in seen], local[key],
-                             [q.corners for q in seen])
-            if e[1] <= e[0]:
+            if _marker_grid(camera, [refined], [cameras[q.image] for q in seen], local[key],
+                            [q.corners for q in seen])[0] <= best_e:
                 best = refined
         self.markers[key] = best
         if first:
