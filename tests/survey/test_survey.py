@@ -748,3 +748,23 @@ def test_the_chaining_adjusts_at_least_every_window_of_cameras(room):
     assert n >= 30 and max(gaps) <= 5
     gaps_free, _ = counts(None)
     assert max(gaps_free) > 5
+
+
+def test_the_survey_passes_its_adjust_window_to_the_chaining_and_refuses_a_bad_one(room, monkeypatch):
+    import indoorpose.survey.core as core
+
+    site, control = room
+    dets = project_detections(site, CAM, _poses(), np.random.default_rng(1), noise_px=0.5)
+    seen: list = []
+    real = core.initialize
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("adjust_window"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(core, "initialize", spy)
+    survey_detections(dets, [str(k) for k in range(len(dets))], CAM, control,
+                      config=SurveyConfig(default_size_m=0.15, adjust_window=7, bundle=BundleConfig(sigma_px=0.5)))
+    assert seen == [7]
+    with pytest.raises(ValueError, match="adjust_window"):
+        SurveyConfig(adjust_window=0)
