@@ -5,8 +5,8 @@ observations.
 * The reference graph is taught from a tour of (odometry pose, features): a node is inserted when
   no node lies within ``position_threshold_m`` of the current pose, or when the current view
   differs from the expected view of the nearest nodes by more than ``feature_threshold``.
-* Expected observation of a pose: the two nearest nodes' features (KD-tree), each rotated to the
-  pose's heading with linear interpolation between adjacent sectors, blended linearly by distance.
+* Expected observation of a pose: the two nearest nodes' features (KD-tree, or its exact grid for many poses), each
+  rotated to the pose's heading with linear interpolation between adjacent sectors, blended linearly by distance.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from indoorpose._io import FileFormatError, OutputFile, atomic_write_text
+from indoorpose.filters.nearest_nodes import NearestTwo
 from indoorpose.imaging.omni import OmniCamera, Unwrapper, feature_distance, rotate_features, sector_features
 
 # the camera model and the features live in indoorpose.imaging.omni; named here too for the library's users
@@ -83,6 +84,7 @@ class ReferenceGraph:
         self._flat = doubled.reshape(-1, 3).astype(np.float32)
         self._arange = np.arange(n)
         self._table: NDArray[np.float32] | None = None
+        self._nearest: NearestTwo | None = None
 
     def __len__(self) -> int:
         return len(self.poses)
@@ -112,7 +114,7 @@ class ReferenceGraph:
         ndarray, shape (P, n_sectors, 3), float32
         """
         P = np.asarray(particles, float)
-        d, idx = self.tree.query(P[:, :2], k=2)
+        d, idx = self.nearest_two(P[:, :2])
         n = self.n_sectors
         # the particle's sector j sees the world bearing phi_p + (j + 1/2) 2pi/n, which is the
         # node's fractional sector (phi_p - phi_node) / (2pi/n) + j
@@ -131,6 +133,18 @@ class ReferenceGraph:
         return (g1 + w0 * (g0 - g1)).reshape(len(P), n, 3)
 
     ROTATION_STEPS = 64
+
+    #: from this many poses on, :meth:`nearest_two` answers from the grid of :class:`NearestTwo` (built on first use)
+    GRID_FROM = 64
+
+    def nearest_two(self, xy: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """Distances (m) and indices of the two nearest nodes of points (P, 2), nearest first (shapes (P, 2)): the
+        KD-tree's answer, from :class:`~indoorpose.filters.nearest_nodes.NearestTwo` for many points."""
+        if len(xy) < self.GRID_FROM:
+            return self.tree.query(xy, k=2)
+        if self._nearest is None:
+            self._nearest = NearestTwo(self.poses[:, :2], self.tree)
+        return self._nearest.query(xy)
 
     def _rotate_exact(self, idx: NDArray[np.int64], shift: NDArray[np.float64]) -> NDArray[np.float32]:
         n = self.n_sectors

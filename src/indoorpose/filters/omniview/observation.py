@@ -78,8 +78,11 @@ def observation_errors(expected: NDArray, observed: NDArray, method: str = "soc"
     """Errors between expected (P, n, 3) and one observed (n, 3) view: SOC, COC-L1 or COC-L2 (shape (P,))."""
     diff = expected - observed.astype(expected.dtype)[None]
     if method == "soc":
-        # per-sector error: mean absolute difference over the channels
-        return soc_error(np.abs(diff).sum(axis=-1) * (1.0 / 3.0), c)
+        # per-sector error: mean absolute difference over the channels, e_j = (|d_j0| + |d_j1| + |d_j2|) / 3
+        # (the three added as array slices: the same sums as .sum(axis=-1), which reduces an axis of 3 ten times
+        # slower)
+        a = np.abs(diff)
+        return soc_error((a[..., 0] + a[..., 1] + a[..., 2]) * (1.0 / 3.0), c)
     if COMPARISON_ALIASES.get(method, method) == "coc":
         return coc_error(diff, "l1")
     if method == "coc-l2":
