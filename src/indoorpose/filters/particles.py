@@ -97,10 +97,13 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
     total = float(weights.sum())
     w = weights / total if total > 0 and math.isfinite(total) else np.full(len(weights), 1.0 / len(weights))
     xy = particles[:, :2]
-    lo = xy.min(axis=0)
-    ij = np.floor((xy - lo) / cell_m).astype(int)
-    shape = ij.max(axis=0) + 3
-    grid = np.bincount((ij[:, 0] + 1) * shape[1] + ij[:, 1] + 1, weights=w,
+    # the coordinates as contiguous columns: a reduction or comparison along axis 0 of the (P, 2) view of a (P, 3)
+    # array is several times slower than on a column (the results are the same: min, max and comparisons are exact)
+    x, y = np.ascontiguousarray(particles[:, 0]), np.ascontiguousarray(particles[:, 1])
+    lo = np.array([x.min(), y.min()])
+    i, j = np.floor((x - lo[0]) / cell_m).astype(int), np.floor((y - lo[1]) / cell_m).astype(int)
+    shape = np.array([i.max(), j.max()]) + 3
+    grid = np.bincount((i + 1) * shape[1] + j + 1, weights=w,
                        minlength=int(shape[0] * shape[1])).reshape(shape[0], shape[1])
     # 3 x 3 box sums
     g = np.pad(grid, 1)
@@ -111,7 +114,7 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
     bi, bj = np.unravel_index(int(np.argmax(box)), box.shape)
     center = lo + (np.array([bi, bj]) - 1 + 0.5) * cell_m
     # the heaviest 3 x 3 block itself (it carries the box's weight, which is the largest, so > 0)
-    sel = np.all(np.abs(xy - center) <= 1.5 * cell_m, axis=1)
+    sel = (np.abs(x - center[0]) <= 1.5 * cell_m) & (np.abs(y - center[1]) <= 1.5 * cell_m)
     if not float(w[sel].sum()) > 0:  # pragma: no cover - only if every weight underflowed to 0
         sel = np.zeros(len(w), bool)
         sel[int(np.argmax(w))] = True
@@ -119,7 +122,7 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
     for _ in range(2):
         ws = w[sel]
         m = (xy[sel] * ws[:, None]).sum(axis=0) / ws.sum()
-        new = np.hypot(*(xy - m).T) <= 1.5 * cell_m
+        new = np.hypot(x - m[0], y - m[1]) <= 1.5 * cell_m
         if float(w[new].sum()) > 0:  # keep the previous selection if the refined one carries no weight
             sel = new
     ws = w[sel]
