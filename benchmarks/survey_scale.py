@@ -11,7 +11,11 @@ Projected corners with 0.5 px noise (:func:`indoorpose.sim.survey_photos.project
 own, so that its peak memory is its own.
 
     python benchmarks/survey_scale.py [--sizes 100x20,500x100,1000x200] [--layout building|corridor]
-                                      [--json OUT] [--plot OUT.png]
+                                      [--without behind-guard,window] [--json OUT] [--plot OUT.png]
+
+``--without`` measures a safeguard by its absence, every size once with all of them and once without each named:
+``behind-guard`` (``BundleConfig.reject_behind``: the adjustment's refusal of a step that puts corners behind their
+cameras) and ``window`` (``SurveyConfig.adjust_window``: at most 100 cameras chained between two adjustments).
 
 Prints a row per size: observations, seconds, peak memory, centre RMS against the truth (mm), the largest marker
 sigma (mm), markers placed, the largest gap between control points and the growth exponent of time against
@@ -87,22 +91,40 @@ def _layout(layout: str, n_photos: int, n_markers: int, rng):
     return dets, cam, SiteMap([site.markers[i] for i in ctrl_ids]), {m.id: m.center for m in site}
 
 
-def run(n_photos: int, n_markers: int, seed: int, layout: str = "corridor") -> dict:
-    """Survey one size; its row (seconds, RMS, sigma, stages, peak memory of this process)."""
+#: the safeguards ``--without`` can leave out, and the survey settings without each
+WITHOUT = {"behind-guard": {"bundle": {"reject_behind": False}}, "window": {"adjust_window": 10**9}}
+
+
+def _config(without: tuple[str, ...] = ()):
+    """The benchmark's SurveyConfig, with the safeguards named in ``without`` off."""
+    from dataclasses import replace
+
+    from indoorpose.survey import BundleConfig, SurveyConfig
+
+    survey, bundle = {}, {}
+    for name in without:
+        for key, value in WITHOUT[name].items():
+            (bundle.update(value) if key == "bundle" else survey.update({key: value}))
+    return replace(SurveyConfig(default_size_m=0.15), bundle=BundleConfig(**bundle), **survey)
+
+
+def run(n_photos: int, n_markers: int, seed: int, layout: str = "corridor", without: tuple[str, ...] = ()) -> dict:
+    """Survey one size (the safeguards in ``without`` off); its row (seconds, RMS, sigma, stages, peak memory of this
+    process)."""
     import resource
 
-    from indoorpose.survey import SurveyConfig, survey_detections
+    from indoorpose.survey import survey_detections
 
     dets, cam, control, truth = _layout(layout, n_photos, n_markers, np.random.default_rng([seed, n_photos, n_markers]))
     n_obs = sum(len(d) for d in dets)
     t0 = time.perf_counter()
-    res = survey_detections(dets, [str(k) for k in range(n_photos)], cam, control,
-                            config=SurveyConfig(default_size_m=0.15))
+    res = survey_detections(dets, [str(k) for k in range(n_photos)], cam, control, config=_config(without))
     seconds = time.perf_counter() - t0
     free = [m for m in res.markers if not m.control]
     e = np.array([np.linalg.norm(m.center - truth[m.key[1]]) for m in free])
     sd = np.array([np.linalg.norm(m.std_m) for m in free])
-    return {"photos": n_photos, "markers": n_markers, "layout": layout, "observations": n_obs,
+    return {"photos": n_photos, "markers": n_markers, "layout": layout, "without": list(without),
+            "observations": n_obs,
             "controls": len(control.markers), "seconds": seconds,
             "rms_mm": 1000 * float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan"),
             "max_mm": 1000 * float(e.max()) if len(e) else float("nan"),
@@ -111,12 +133,12 @@ def run(n_photos: int, n_markers: int, seed: int, layout: str = "corridor") -> d
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
-def _in_own_process(n_photos: int, n_markers: int, seed: int, layout: str) -> dict:
+def _in_own_process(n_photos: int, n_markers: int, seed: int, layout: str, without: tuple[str, ...] = ()) -> dict:
     """:func:`run` in a fresh process (its peak memory is then this size's alone)."""
     import multiprocessing as mp
 
     with mp.get_context("spawn").Pool(1) as pool:
-        return pool.apply(run, (n_photos, n_markers, seed, layout))
+        return pool.apply(run, (n_photos, n_markers, seed, layout, without))
 
 
 def main() -> int:
@@ -126,22 +148,31 @@ def main() -> int:
                         "20 markers per bay)")
     p.add_argument("--layout", choices=["building", "corridor"], default="building")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--without", default="", metavar="NAME[,NAME]",
+                   help=f"also run every size without each of these safeguards ({', '.join(WITHOUT)})")
     p.add_argument("--plot", metavar="OUT.png",
                    help="the seconds against the observations, log-log, with the line of linear growth")
     args = p.parse_args()
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
+    leave_out = [w for w in args.without.split(",") if w]
+    unknown = sorted(set(leave_out) - set(WITHOUT))
+    if unknown:
+        p.error(f"--without: unknown {', '.join(unknown)} (known: {', '.join(WITHOUT)})")
     results = []
     for n_photos, n_markers in sizes:
-        print(f"survey scale: {args.layout}, {n_photos} photos x {n_markers} markers ...", file=sys.stderr,
-              flush=True)
-        results.append(_in_own_process(n_photos, n_markers, args.seed, args.layout))
+        for without in [(), *((w,) for w in leave_out)]:
+            print(f"survey scale: {args.layout}, {n_photos} photos x {n_markers} markers"
+                  f"{', without ' + without[0] if without else ''} ...", file=sys.stderr, flush=True)
+            results.append(_in_own_process(n_photos, n_markers, args.seed, args.layout, without))
+    full = [r for r in results if not r["without"]]
     rows = []
-    for i, r in enumerate(results):
+    for r in results:
         growth = "-"
+        i = full.index(r) if not r["without"] else 0
         if i:
-            q = results[i - 1]
+            q = full[i - 1]
             growth = f"{np.log(r['seconds'] / q['seconds']) / np.log(r['observations'] / q['observations']):.2f}"
-        rows.append([f"{r['photos']} x {r['markers']}", r["observations"], r["controls"], f"{r['seconds']:.1f}",
+        rows.append([_label(r), r["observations"], r["controls"], f"{r['seconds']:.1f}",
                      f"{r['peak_rss_mb']:.0f}", f"{r['rms_mm']:.2f}", f"{r['max_sigma_mm']:.2f}",
                      f"{r['placed']}/{r['markers']}", f"{r['largest_control_gap_m']:.1f}", growth])
     what = ("a building: a corridor with rooms, 12 MP camera" if args.layout == "building"
@@ -153,13 +184,17 @@ def main() -> int:
     names = list(dict.fromkeys(k for r in results for k in r["stages_s"]))
     print("\nseconds per stage")
     print(table(["photos x markers", *names],
-                [[f"{r['photos']} x {r['markers']}", *(f"{r['stages_s'].get(k, 0.0):.1f}" for k in names)]
-                 for r in results]))
+                [[_label(r), *(f"{r['stages_s'].get(k, 0.0):.1f}" for k in names)] for r in results]))
     write_json(args.json, {"layout": args.layout, "rows": results})
     if args.plot:
-        plot(results, args.plot)
+        plot(full, args.plot)
         print(f"wrote {args.plot}")
     return 0
+
+
+def _label(r: dict) -> str:
+    """A row's size, and the safeguard it ran without."""
+    return f"{r['photos']} x {r['markers']}" + (f" without {r['without'][0]}" if r["without"] else "")
 
 
 def plot(results: list[dict], path: str) -> None:

@@ -768,3 +768,92 @@ def test_the_survey_passes_its_adjust_window_to_the_chaining_and_refuses_a_bad_o
     assert seen == [7]
     with pytest.raises(ValueError, match="adjust_window"):
         SurveyConfig(adjust_window=0)
+
+
+def test_a_wrong_guess_of_the_chaining_is_undone_by_a_branch_trial_in_the_survey(room, monkeypatch):
+    """End to end through ``survey_detections``: the chaining's guess for one ambiguous camera made wrong on purpose
+    (the other IPPE pose of the marker that placed it, and the free marker placed from it as the chaining would).
+    The final adjustment cannot leave that basin. The local repairs (a misfit marker placed again from the adjusted
+    cameras, a misfit image from the adjusted markers) mend this one in a room this well tied, so they are held off
+    here, as they fail on a weakly tied wall whose whole branch is wrong: the branch trial mends it, and the survey
+    ends where the survey without the wrong guess ends."""
+    import indoorpose.survey.core as core
+    from indoorpose.survey.repair import _other_branch, descendants, misfits
+
+    site, control = room
+    dets = project_detections(site, CAM, _poses(), np.random.default_rng(5), noise_px=0.5)
+    names = [f"p{k}.png" for k in range(len(dets))]
+    cfg = SurveyConfig(default_size_m=0.15, bundle=BundleConfig(sigma_px=0.5))
+    good = survey_detections(dets, names, CAM, control, config=cfg)
+    real = core.initialize
+    made: dict = {}
+
+    def wrong_guess(obs, sizes, camera, known, adjust=None, **kw):
+        cams, mks = real(obs, sizes, camera, known, adjust, **kw)
+        parents = kw["parents_out"]
+        free_child = {k: j for (kind, k), (pk, j) in parents.items() if kind == "marker" and pk == "image"}
+        # the cameras placed from a marker that placed a free marker, smallest subtree first: the first whose wrong
+        # guess the final adjustment cannot undo (some image still does not fit)
+        for j in sorted((i for i in cams if i in free_child.values() and parents[("image", i)][0] == "marker"),
+                        key=lambda i: (len(descendants(parents, i)), i)):
+            a = next(o for o in obs if o.image == j and o.marker == parents[("image", j)][1])
+            wrong = _other_branch(a, mks[a.marker], sizes[a.marker], camera, cams[j])
+            if wrong is None:
+                continue
+            c2, m2 = {**cams, j: wrong}, dict(mks)
+            for k in [k for k, i in free_child.items() if i == j]:
+                b = next(o for o in obs if o.image == j and o.marker == k)
+                (Rmc, tmc), = ippe_candidates(b.corners, sizes[k], camera)[:1]
+                m2[k] = (wrong[0].T @ Rmc, wrong[0].T @ (tmc - wrong[1]))  # X_w = R_c^T (R_mc X_m + t_mc - t_c)
+            if misfits(obs, bundle_adjust(obs, sizes, camera, c2, m2, known, cfg.bundle), 0.5, known):
+                kw["forced_out"].append(j)
+                made["image"] = j
+                return c2, m2
+        raise AssertionError("no wrong guess the adjustment keeps")
+
+    monkeypatch.setattr(core, "initialize", wrong_guess)
+    monkeypatch.setattr(core, "replace_markers", lambda obs, sizes, known, cfg, ba, bad, say: ba)
+    monkeypatch.setattr(core, "resect_images", lambda obs, sizes, known, cfg, ba, bad, names, say: ba)
+    lines: list[str] = []
+    res = survey_detections(dets, names, CAM, control, config=cfg, progress=lines.append)
+    j = made["image"]
+    trials = [x for x in lines if f"the other pose of ambiguous view {names[j]}" in x]
+    # from the adjusted poses the trial is worse (the final adjustment spread the guess into the cameras held
+    # around it); from the chained poses it is better, and kept
+    assert len(trials) == 2 and "from the chained poses" in trials[-1], "\n".join(lines)
+    assert dict(res.stages).get("branch trials", 0) > 0
+    truth = {m.key: m.center for m in site}
+    err = {m.key: np.linalg.norm(m.center - truth[m.key]) for m in res.markers}
+    err_good = {m.key: np.linalg.norm(m.center - truth[m.key]) for m in good.markers}
+    # the survey without the wrong guess: 17.6 mm at most (this room's weakest marker), cost 513.6
+    assert set(err) == set(err_good) and max(err.values()) < 0.02, "\n".join(lines)
+    np.testing.assert_allclose([err[k] for k in sorted(err)], [err_good[k] for k in sorted(err)], atol=1e-4)
+    assert res.bundle.cost <= good.bundle.cost * 1.001
+
+
+def test_the_behind_guard_can_be_turned_off_and_the_scale_benchmark_turns_off_what_it_names(room, monkeypatch):
+    """``BundleConfig.reject_behind`` reaches the solver (False: no infeasibility count, plain LM), and
+    ``benchmarks/survey_scale.py --without`` turns off the safeguard it names and nothing else."""
+    import indoorpose.survey.bundle as bundle
+    from survey_scale import _config
+
+    obs, sizes, known, good = _adjusted_from_truth(room, 3)
+    given: list = []
+    real = bundle.levenberg_marquardt
+
+    def spy(*args, **kwargs):
+        given.append(kwargs.get("infeasible"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(bundle, "levenberg_marquardt", spy)
+    for guard in (True, False):
+        given.clear()
+        r = bundle_adjust(obs, sizes, CAM, good.cameras, good.markers, known,
+                          BundleConfig(sigma_px=0.5, reject_behind=guard), with_covariance=False)
+        assert given and all((g is not None) == guard for g in given)
+        assert r.cost == pytest.approx(good.cost, rel=1e-6)  # from the minimum, either way: the same minimum
+    base, no_guard, no_window = _config(), _config(("behind-guard",)), _config(("window",))
+    assert base.bundle.reject_behind and base.adjust_window == 100
+    assert not no_guard.bundle.reject_behind and no_guard.adjust_window == 100
+    assert no_window.bundle.reject_behind and no_window.adjust_window > 10**6
+    assert no_guard.bundle.sigma_px == base.bundle.sigma_px and no_window.default_size_m == base.default_size_m

@@ -49,6 +49,10 @@ class BundleConfig:
         Function evaluations per least-squares solve at most.
     irls_rounds : int
         Reweighting rounds of the robust loss at most.
+    reject_behind : bool
+        Refuse a Levenberg-Marquardt step that puts more observed corners behind their cameras than before (a
+        pose flipped through the camera plane can fit as well as the true one). False: plain LM, to measure what
+        the guard does.
     """
 
     loss: str = "huber"
@@ -58,6 +62,7 @@ class BundleConfig:
     refine_intrinsics: bool = False
     max_nfev: int = 200
     irls_rounds: int = 6
+    reject_behind: bool = True
 
     def __post_init__(self) -> None:
         if self.loss not in ("huber", "tukey", "soft_l1", "cauchy", "linear"):
@@ -630,7 +635,7 @@ def _irls(problem: _Problem):
     for _ in range(cfg.irls_rounds if cfg.loss != "linear" else 1):
         sol = levenberg_marquardt(problem.residuals, problem.jacobian, x, args=(sqrt_w, sqrt_wp),
                                   max_nfev=cfg.max_nfev, xtol=1e-8, ftol=1e-6, eliminate=6 * problem.n_c,
-                                  infeasible=problem.behind)
+                                  infeasible=problem.behind if cfg.reject_behind else None)
         x = sol.x
         r0 = problem.residuals(x)
         u = np.linalg.norm(r0[:8 * M].reshape(M, 4, 2), axis=2) / cfg.loss_scale

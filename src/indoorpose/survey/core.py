@@ -438,8 +438,9 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
     """Place every camera (local and global adjustments as it grows) and adjust all; then repair what does not fit,
     locally (:mod:`indoorpose.survey.repair`): the misfit markers placed again from the adjusted cameras, the misfit
     images from the adjusted markers, and only if some images still do not fit, the other branch of the ambiguous
-    placements they were chained from, nearest first, each with its subtree adjusted locally (the rest held); a
-    better trial is kept and the whole adjusted again.
+    placements they (or the markers they see) were chained from, nearest first, each with its subtree adjusted
+    locally with the rest held: from the adjusted poses, then from the chained ones (before the final adjustment
+    spread the guess around it); a better trial is kept and the whole adjusted again.
 
     Cameras placed on an ambiguous view are best guesses; ``cfg.max_branch_trials`` bounds the trials.
     """
@@ -499,22 +500,29 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
         clock.start("re-placing misfits")
         ba = resect_images(obs, sizes, known, cfg.bundle, ba, bad, names, say)
         bad = misfits(obs, ba, sigma, known)
-    # the ambiguous placements the misfits were chained from, nearest first
-    guesses = [j for j in ancestors(parents, bad) if j in forced][:cfg.max_branch_trials] if bad else []
+    # the ambiguous placements the misfits, or the markers they see, were chained from, nearest first
+    seen = {o.marker for o in obs if o.image in bad}
+    guesses = [j for j in ancestors(parents, bad, seen) if j in forced][:cfg.max_branch_trials] if bad else []
+    # each trial from the adjusted poses, then (if that is not better) from the chained ones: the final adjustment
+    # may have spread a wrong guess into the cameras and markers around its branch, which a local trial holds
+    chained = replace(ba, cameras={**ba.cameras, **cams0}, markers={**ba.markers, **mks0})
     for n, j in enumerate(guesses):
         if not bad:
             break
         clock.start("branch trials")
-        moved, trial = flip_branch(obs, sizes, known, cfg.bundle, ba, j, parents)
-        tried = (f"{trial.n_cameras} camera(s) and {trial.n_markers} marker(s) adjusted locally: cost "
-                 f"{trial.cost_before:.1f} -> {trial.cost_after:.1f}") if trial is not None else "it has one pose"
-        say(f"{len(bad)} image(s) do not fit: the other pose of ambiguous view {names[j]} ({n + 1} of "
-            f"{len(guesses)}): {tried}")
-        if moved is None or trial is None or not trial.better:
-            continue
-        full = bundle_adjust(obs, sizes, ba.camera, moved.cameras, moved.markers, known, cfg.bundle)
-        if full.cost < ba.cost:
-            ba, bad = full, misfits(obs, full, sigma, known)
+        for base, where in ((ba, "adjusted"), (chained, "chained")):
+            moved, trial = flip_branch(obs, sizes, known, cfg.bundle, base, j, parents)
+            tried = (f"{trial.n_cameras} camera(s) and {trial.n_markers} marker(s) adjusted locally from the {where} "
+                     f"poses: cost {trial.cost_before:.1f} -> {trial.cost_after:.1f}") if trial is not None \
+                else "it has one pose"
+            say(f"{len(bad)} image(s) do not fit: the other pose of ambiguous view {names[j]} ({n + 1} of "
+                f"{len(guesses)}): {tried}")
+            if moved is None or trial is None or not trial.better:
+                continue
+            full = bundle_adjust(obs, sizes, ba.camera, moved.cameras, moved.markers, known, cfg.bundle)
+            if full.cost < ba.cost:
+                ba, bad = full, misfits(obs, full, sigma, known)
+                break
     return ba
 
 

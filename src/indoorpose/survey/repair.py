@@ -93,12 +93,16 @@ def resect_images(obs: list[Observation], sizes, known, config: BundleConfig, ba
     return trial if trial.cost < ba.cost else ba
 
 
-def ancestors(parents: dict, images: set[int]) -> list[int]:
-    """``images`` and the images on the placement tree's paths from them up to the controls, nearest first (each
-    once). ``parents`` as :func:`~indoorpose.survey.initial.initialize`'s ``parents_out``."""
+def ancestors(parents: dict, images: set[int], markers: set = frozenset()) -> list[int]:
+    """``images`` and the images on the placement tree's paths from them and from ``markers`` up to the controls,
+    nearest first (each once). ``parents`` as :func:`~indoorpose.survey.initial.initialize`'s ``parents_out``.
+
+    An image that does not fit may descend from the wrong placement, or only see a marker that does: the markers
+    it sees lead to that placement too.
+    """
     out: dict[int, int] = {j: 0 for j in images}
-    for j in images:
-        node, depth = ("image", j), 0
+    for start in [("image", j) for j in images] + [("marker", k) for k in markers]:
+        node, depth = start, 0
         while node in parents:
             node, depth = parents[node], depth + 1
             if node[0] == "image" and node[1] != -1:
