@@ -67,7 +67,7 @@ def run_omniview_ablation(seed: int = 0, quick: bool = False, repeats: int | Non
     each tour)."""
     n_rep = repeats or (2 if quick else 10)
     samples = 2000 if quick else 6000
-    length = 60.0 if quick else 100.0
+    length = 30.0 if quick else 100.0
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     configs = ablation_configs(samples)
     rng = np.random.default_rng([seed, 70])
