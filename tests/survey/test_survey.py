@@ -834,8 +834,9 @@ def test_a_wrong_guess_of_the_chaining_is_undone_by_a_branch_trial_in_the_survey
 def test_the_behind_guard_can_be_turned_off_and_the_scale_benchmark_turns_off_what_it_names(room, monkeypatch):
     """``BundleConfig.reject_behind`` reaches the solver (False: no infeasibility count, plain LM), and
     ``benchmarks/survey_scale.py --without`` turns off the safeguard it names and nothing else."""
-    import indoorpose.survey.bundle as bundle
     from survey_scale import _config
+
+    import indoorpose.survey.bundle as bundle
 
     obs, sizes, known, good = _adjusted_from_truth(room, 3)
     given: list = []

@@ -14,7 +14,7 @@ the result only when it lowers the cost:
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Callable, Sequence
+from typing import Callable, Collection, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -93,7 +93,7 @@ def resect_images(obs: list[Observation], sizes, known, config: BundleConfig, ba
     return trial if trial.cost < ba.cost else ba
 
 
-def ancestors(parents: dict, images: set[int], markers: set = frozenset()) -> list[int]:
+def ancestors(parents: dict, images: set[int], markers: Collection = ()) -> list[int]:
     """``images`` and the images on the placement tree's paths from them and from ``markers`` up to the controls,
     nearest first (each once). ``parents`` as :func:`~indoorpose.survey.initial.initialize`'s ``parents_out``.
 
