@@ -129,6 +129,25 @@ def run(args) -> int:
         return _report(args, res, paths, skipped, detection_s)
 
 
+def _print_doubts(res) -> None:
+    """The unreliable markers (standard output), the photos not used, what was left out and the notes (standard
+    error)."""
+    from indoorpose.tables import wrap_text
+
+    unreliable = [m for m in res.markers if not m.reliable]
+    if unreliable:
+        print(wrap_text("unreliable (seen in fewer than 2 images, or predicted sigma over 2 cm: a weak link in the "
+                        "view graph; take more photos linking them): "
+                        + ", ".join(f"{m.key[0]}:{m.key[1]}" for m in unreliable)))
+    for r in res.images:
+        if r.status != "used":
+            print(f"{r.status}: {r.name}: {r.reason}", file=sys.stderr)
+    for line in res.left_out:
+        print(f"left out: {line}", file=sys.stderr)
+    for line in res.notes:
+        print(f"note: {line}", file=sys.stderr)
+
+
 def _report(args, res, paths, skipped, detection_s: float) -> int:
     import yaml
 
@@ -147,18 +166,7 @@ def _report(args, res, paths, skipped, detection_s: float) -> int:
         print(f"warning: sigma0 {res.bundle.sigma0:.2f} is well over 1: the corners are worse than --sigma-px "
               f"{args.sigma_px:g}, or part of the map converged to a wrong solution (look at the worst images "
               "and the unreliable markers; more photos linking the weak part help)", file=sys.stderr)
-    unreliable = [m for m in res.markers if not m.reliable]
-    if unreliable:
-        print(wrap_text("unreliable (seen in fewer than 2 images, or predicted sigma over 2 cm: a weak link in the "
-                        "view graph; take more photos linking them): "
-                        + ", ".join(f"{m.key[0]}:{m.key[1]}" for m in unreliable)))
-    for r in res.images:
-        if r.status != "used":
-            print(f"{r.status}: {r.name}: {r.reason}", file=sys.stderr)
-    for line in res.left_out:
-        print(f"left out: {line}", file=sys.stderr)
-    for line in res.notes:
-        print(f"note: {line}", file=sys.stderr)
+    _print_doubts(res)
     written = [args.out]
     if args.refine_intrinsics and args.camera_out:
         res.bundle.camera.save(args.camera_out)

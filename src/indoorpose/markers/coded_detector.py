@@ -432,7 +432,39 @@ class CodedTargetDetector:
         A0 = affine_from_ellipse((cx, cy), (a, b), ang, WHITE1_R)
         if not self._template_ok(img, A0):
             return None
-        # seed tests in the frame rectified by the hole's ellipse: circularity and Hu-moment match
+        if not self._hole_shape_ok(hole, A0, a, b):
+            return None
+        frame = self._conic_frame(img, A0, a, b)
+        if frame is None:
+            return None
+        H, centre, e_out = frame
+        beta = self._baseline(img, H)
+        if beta is None:
+            return None
+        H = H @ rotation_h(beta)
+        ellipse_centre = np.array(e_out[0], float)
+        bits, known = self._read_code(img, H)
+        res = self.dictionary.decode(bits, known)
+        if res.code_id is None:
+            rejected.append(RejectedTarget(centre.copy(), res.reason))
+            return None
+        if res.shift:
+            H = H @ rotation_h(res.shift * 2 * math.pi / N_SECTORS)
+        sq = np.array([[-CODE_R, CODE_R], [CODE_R, CODE_R], [CODE_R, -CODE_R], [-CODE_R, -CODE_R]])
+        cu, cv_ = apply_h(H, sq[:, 0], sq[:, 1])
+        center = centre if cfg.correct_bias else ellipse_centre
+        return Detection(
+            CODED_FAMILY, res.code_id, np.column_stack([cu, cv_]), np.asarray(center, float), "coded",
+            float(N_SECTORS - res.errors - res.erasures),
+            ellipse=(float(e_out[0][0]), float(e_out[0][1]), float(max(e_out[1])), float(min(e_out[1])),
+                     float(e_out[2])),
+            center_uncorrected=ellipse_centre, n_corrected=res.errors, n_erased=res.erasures,
+        )
+
+    def _hole_shape_ok(self, hole, A0, a: float, b: float) -> bool:
+        """The seed's tests of the hole's contour in the frame rectified by its ellipse ``A0`` (axes ``a``, ``b``
+        px): circularity and Hu-moment match, wider for a small hole."""
+        cfg = self.config
         Ainv = np.linalg.inv(A0[:2, :2])
         q = (hole.reshape(-1, 2).astype(np.float64) - A0[:2, 2]) @ Ainv.T  # units of R; radius WHITE1_R ideally
         qs = ((np.roll(q, 1, axis=0) + q + np.roll(q, -1, axis=0)) / 3.0).astype(np.float32)  # damp the staircase
@@ -441,17 +473,20 @@ class CodedTargetDetector:
         e = 4 * math.pi * area / perim**2 if perim > 0 else 0.0
         # the seed's thresholds hold for contours of many pixels; a hole a few pixels across is a
         # coarse staircase even after rectification, so small ones get a wider tolerance (the
-        # grey-level template check above and the decoder guard against false positives)
+        # grey-level template check and the decoder guard against false positives)
         small = min(a, b) / 2 < cfg.small_hole_radius_px
         lo, hi = (0.75, 1.25) if small else cfg.circularity
         if not (lo <= e <= hi):
-            return None
+            return False
         qc = np.round(q * 800 + 1000).astype(np.int32).reshape(-1, 1, 2)
         hu_max = 3 * cfg.max_hu_distance if small else cfg.max_hu_distance
-        if cv2.matchShapes(qc, self._circle, cv2.CONTOURS_MATCH_I1, 0.0) > hu_max:
-            return None
-        # iteration 1: edges along rays of the affine frame; iteration 2 (oblique or large
-        # targets only): along rays of the homography, perspective-correct
+        return not cv2.matchShapes(qc, self._circle, cv2.CONTOURS_MATCH_I1, 0.0) > hu_max
+
+    def _conic_frame(self, img, A0, a: float, b: float):
+        """``(H, centre, outer ellipse)`` from the ring's edges, or None: iteration 1 finds the edges along rays of
+        the affine frame ``A0``; iteration 2 (oblique or large targets only) along rays of the homography,
+        perspective-correct. ``H`` maps the target's plane (units of R) to the image; the centre is the concentric
+        conics' (the outer ellipse's when they disagree)."""
         H = A0
         centre = None
         e_out = None
@@ -475,28 +510,7 @@ class CodedTargetDetector:
                 return None
         if e_out is None or centre is None:  # (the loop above runs at least once)
             return None
-        beta = self._baseline(img, H)
-        if beta is None:
-            return None
-        H = H @ rotation_h(beta)
-        ellipse_centre = np.array(e_out[0], float)
-        bits, known = self._read_code(img, H)
-        res = self.dictionary.decode(bits, known)
-        if res.code_id is None:
-            rejected.append(RejectedTarget(centre.copy(), res.reason))
-            return None
-        if res.shift:
-            H = H @ rotation_h(res.shift * 2 * math.pi / N_SECTORS)
-        sq = np.array([[-CODE_R, CODE_R], [CODE_R, CODE_R], [CODE_R, -CODE_R], [-CODE_R, -CODE_R]])
-        cu, cv_ = apply_h(H, sq[:, 0], sq[:, 1])
-        center = centre if cfg.correct_bias else ellipse_centre
-        return Detection(
-            CODED_FAMILY, res.code_id, np.column_stack([cu, cv_]), np.asarray(center, float), "coded",
-            float(N_SECTORS - res.errors - res.erasures),
-            ellipse=(float(e_out[0][0]), float(e_out[0][1]), float(max(e_out[1])), float(min(e_out[1])),
-                     float(e_out[2])),
-            center_uncorrected=ellipse_centre, n_corrected=res.errors, n_erased=res.erasures,
-        )
+        return H, centre, e_out
 
     def _template_ok(self, img, H) -> bool:
         """Grey-level check of the template: white ring, black ring, white ring, white quiet zone."""

@@ -186,6 +186,30 @@ def _control_priors(weighted: list, mi: dict, controls: dict, sizes: dict):
             np.array([sizes[k] / 2 for k in weighted]))
 
 
+def _pose_parameters(img_ids: list, mk_ids: list, cameras0: dict, markers0: dict
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(rotation vector, centre S = -R^T t)`` per camera (C, 6) and ``(rotation vector, centre)`` per marker (K, 6)
+    of the starting poses (cameras world -> camera, markers marker -> world)."""
+    Rc0 = np.array([cameras0[k][0] for k in img_ids], float).reshape(-1, 3, 3)
+    tc0 = np.array([cameras0[k][1] for k in img_ids], float).reshape(-1, 3)
+    cam_p = np.c_[_rotvecs(Rc0), -np.einsum("nji,nj->ni", Rc0, tc0)]
+    mk_p = np.c_[_rotvecs(np.array([markers0[k][0] for k in mk_ids], float).reshape(-1, 3, 3)),
+                 np.array([markers0[k][1] for k in mk_ids], float).reshape(-1, 3)]
+    return cam_p, mk_p
+
+
+def _observation_arrays(observations, points, sizes, ci: dict, mi: dict, pi: dict) -> dict[str, NDArray]:
+    """The observations as arrays: camera and marker index (M,), corners (M, 4, 2) px, the marker's corners in its
+    own frame (M, 4, 3) m; the coded-target observations' camera and target index (P,) and centres (P, 2) px."""
+    return {"obs_c": np.array([ci[o.image] for o in observations]),
+            "obs_m": np.array([mi[o.marker] for o in observations]),
+            "uv": np.array([o.corners for o in observations], float),
+            "local": np.array([square_corners(sizes[o.marker]) for o in observations]),
+            "pobs_c": np.array([ci[p.image] for p in points], int),
+            "pobs_p": np.array([pi[p.marker] for p in points], int),
+            "puv": np.array([p.uv for p in points], float).reshape(-1, 2)}
+
+
 @dataclass
 class _Problem:
     """The adjustment's parameters and observations as index arrays, and its residual function.
@@ -235,12 +259,7 @@ class _Problem:
         free_mk = np.flatnonzero(~fixed)
         n_dist, intr0 = _intrinsics(camera)
         n_int = len(intr0) if cfg.refine_intrinsics else 0
-        Rc0 = np.array([cameras0[k][0] for k in img_ids], float).reshape(-1, 3, 3)
-        tc0 = np.array([cameras0[k][1] for k in img_ids], float).reshape(-1, 3)
-        # (rotation vector, centre S = -R^T t) per camera, (rotation vector, centre) per marker
-        cam_p = np.c_[_rotvecs(Rc0), -np.einsum("nji,nj->ni", Rc0, tc0)]
-        mk_p = np.c_[_rotvecs(np.array([markers0[k][0] for k in mk_ids], float).reshape(-1, 3, 3)),
-                     np.array([markers0[k][1] for k in mk_ids], float).reshape(-1, 3)]
+        cam_p, mk_p = _pose_parameters(img_ids, mk_ids, cameras0, markers0)
         free_cam = np.array([i for i, k in enumerate(img_ids) if k not in fixed_cameras], int)
         x0 = np.r_[cam_p[free_cam].ravel(), mk_p[free_mk].ravel(), pt0.ravel(), intr0 if n_int else []]
         weighted_ctrl = [k for k in mk_ids if k in controls and cfg.control_sigma_m > 0]
@@ -249,12 +268,8 @@ class _Problem:
             camera=camera, cfg=cfg, img_ids=img_ids, free_cam=free_cam, cam_p=cam_p.reshape(-1, 6), mk_ids=mk_ids,
             pt_ids=pt_ids, free_mk=free_mk, mk_p=mk_p,
             intr0=intr0, n_dist=n_dist, n_int=n_int, x0=x0,
-            obs_c=np.array([ci[o.image] for o in observations]), obs_m=np.array([mi[o.marker] for o in observations]),
-            uv=np.array([o.corners for o in observations], float),  # (M, 4, 2)
-            local=np.array([square_corners(sizes[o.marker]) for o in observations]),  # (M, 4, 3)
             ctrl_idx=ctrl_idx, ctrl_rot=ctrl_rot, ctrl_c=ctrl_c, ctrl_half=ctrl_half,
-            pobs_c=np.array([ci[p.image] for p in points], int), pobs_p=np.array([pi[p.marker] for p in points], int),
-            puv=np.array([p.uv for p in points], float).reshape(-1, 2),
+            **_observation_arrays(observations, points, sizes, ci, mi, pi),
         )
 
     @property

@@ -11,6 +11,7 @@ that uses every link already placed.
 from __future__ import annotations
 
 import heapq
+import math
 from typing import Any
 
 import cv2
@@ -542,29 +543,11 @@ class _Chaining:
         left gross errors behind at 5,000 photos that the adjustment then had to repair, 2x slower in all.)
         """
         camera, cameras, local = self.camera, self.cameras, self.local
-        seen = [p for p in self.by_marker[key] if p.image in cameras]
+        seen = self._marker_views(key, new)
         if not seen:
             return
-        sure_seen = [p for p in seen if p.image not in self.forced]
-        if len(sure_seen) >= 2:  # a camera placed on a guess does not move a marker that sure ones fix
-            seen = sure_seen
-        best = self.markers.get(key)
-        among = {p.image for p in seen}
-        challenge = best is not None and new is not None
-        if challenge and new not in among:
-            return  # a guessed camera does not move a marker sure ones fix
-        from_cams, owners = self.marker_candidates(key, among)
-        cands = ([best] if best is not None else []) + from_cams
-        owners = ([-1] if best is not None else []) + owners
-        owner, moved = -1, False
-        if cands:
-            # every candidate against every view at once: (candidates, views) capped squared errors
-            e = _marker_grid(camera, cands, [cameras[q.image] for q in seen], local[key], [q.corners for q in seen])
-            # the first candidate strictly better than the current pose (the pose placed before, when there is one)
-            i = int(np.argmin(e))
-            best_e = float(e[0])
-            if best is None or (i > 0 and e[i] < e[0]):
-                best, owner, moved, best_e = cands[i], owners[i], True, float(e[i])
+        challenge = key in self.markers and new is not None
+        best, owner, moved, best_e = self._best_candidate(key, seen)
         if best is None:  # no pose to start from: the marker stays unplaced
             return
         first = key not in self.markers
@@ -581,11 +564,46 @@ class _Chaining:
                 best = refined
         self.markers[key] = best
         if first:
-            for p in self.by_marker[key]:
-                self.single.pop(self.index[id(p)], None)
-                self._forget(p.image)
-                if p.image not in cameras:
-                    self.frontier.add(p.image)
+            self._placed_marker(key)
+
+    def _marker_views(self, key: MarkerKey, new: int | None) -> list[Observation]:
+        """The views of ``key`` that place or challenge it (empty: nothing to do): the placed cameras' views, the
+        guessed cameras' left out when two sure ones see it; empty when the challenging camera ``new`` is not among
+        them (a guessed camera does not move a marker sure ones fix)."""
+        seen = [p for p in self.by_marker[key] if p.image in self.cameras]
+        sure_seen = [p for p in seen if p.image not in self.forced]
+        if len(sure_seen) >= 2:  # a camera placed on a guess does not move a marker that sure ones fix
+            seen = sure_seen
+        if key in self.markers and new is not None and new not in {p.image for p in seen}:
+            return []
+        return seen
+
+    def _best_candidate(self, key: MarkerKey, seen: list[Observation]) -> tuple[Pose | None, int, bool, float]:
+        """``(pose, camera it comes from (-1: the current pose), moved, its capped score)``: the current pose of
+        ``key`` (if placed) against every placed camera's candidates, each scored over every view in ``seen``; the
+        first candidate strictly better than the current pose wins."""
+        best = self.markers.get(key)
+        from_cams, owners = self.marker_candidates(key, {p.image for p in seen})
+        cands = ([best] if best is not None else []) + from_cams
+        owners = ([-1] if best is not None else []) + owners
+        if not cands:
+            return best, -1, False, math.inf
+        # every candidate against every view at once: (candidates, views) capped squared errors
+        e = _marker_grid(self.camera, cands, [self.cameras[q.image] for q in seen], self.local[key],
+                         [q.corners for q in seen])
+        i = int(np.argmin(e))
+        if best is None or (i > 0 and e[i] < e[0]):
+            return cands[i], owners[i], True, float(e[i])
+        return best, -1, False, float(e[0])
+
+    def _placed_marker(self, key: MarkerKey) -> None:
+        """Bookkeeping of a marker placed the first time: its single views are no longer needed, and the cameras
+        that see it join the frontier (their readiness to be computed again)."""
+        for p in self.by_marker[key]:
+            self.single.pop(self.index[id(p)], None)
+            self._forget(p.image)
+            if p.image not in self.cameras:
+                self.frontier.add(p.image)
 
     def shared(self, img: int) -> bool:
         return any(o.marker not in self.markers and any(p.image in self.cameras for p in self.by_marker[o.marker])

@@ -150,6 +150,48 @@ def _other_branch(o: Observation, marker: Pose, size_m: float, camera: Camera, c
     return max(poses, key=lambda p: float(np.linalg.norm(p[0] - current[0])))
 
 
+def _flipped_camera(obs: list[Observation], sizes, ba: BundleResult, image: int, parents: dict) -> Pose | None:
+    """Camera ``image`` on the other IPPE pose of its view of the marker that placed it (None: placed otherwise, or
+    the view has one pose)."""
+    parent = parents.get(("image", image))
+    if parent is None or parent[0] != "marker" or parent[1] not in ba.markers:
+        return None
+    key = parent[1]
+    view = next((o for o in obs if o.image == image and o.marker == key), None)
+    if view is None:
+        return None
+    return _other_branch(view, ba.markers[key], sizes[key], ba.camera, ba.cameras[image])
+
+
+def _replace_subtree(obs: list[Observation], sizes, ba: BundleResult, image: int, flipped: Pose, tree: list[tuple],
+                     tree_cams: set[int], tree_mks: set, by_img: dict[int, list[Observation]],
+                     ) -> tuple[dict, dict] | None:
+    """The cameras and markers of ``ba`` with camera ``image`` at ``flipped`` and its subtree ``tree`` placed again
+    down the tree, each from what is outside it or placed again already (None: some node cannot be placed)."""
+    cams, mks = dict(ba.cameras), dict(ba.markers)
+    cams[image] = flipped
+    done_cams, done_mks = {image}, set()
+    by_mk: dict[MarkerKey, list[Observation]] = {}
+    for o in obs:
+        by_mk.setdefault(o.marker, []).append(o)
+    for kind, node in tree[1:]:
+        if kind == "marker" and node in tree_mks:
+            views = [o for o in by_mk[node] if o.image not in tree_cams or o.image in done_cams]
+            pose = marker_from_views(views, cams, sizes[node], ba.camera)
+            if pose is None:
+                return None
+            mks[node] = pose
+            done_mks.add(node)
+        elif kind == "image":
+            seen = [o for o in by_img[node] if o.marker not in tree_mks or o.marker in done_mks]
+            cpose = resect(seen, mks, sizes, ba.camera)
+            if cpose is None:
+                return None
+            cams[node] = cpose
+            done_cams.add(node)
+    return cams, mks
+
+
 def flip_branch(obs: list[Observation], sizes, known, config: BundleConfig, ba: BundleResult, image: int,
                 parents: dict) -> tuple[BundleResult | None, FlipTrial | None]:
     """Camera ``image`` (placed on an ambiguous view of its parent marker) on the other IPPE branch, and its subtree
@@ -168,42 +210,19 @@ def flip_branch(obs: list[Observation], sizes, known, config: BundleConfig, ba: 
         view has one pose or the subtree cannot be placed again).
     trial : FlipTrial or None
     """
-    parent = parents.get(("image", image))
-    if parent is None or parent[0] != "marker" or parent[1] not in ba.markers:
-        return None, None
-    key = parent[1]
-    view = next((o for o in obs if o.image == image and o.marker == key), None)
-    if view is None:
-        return None, None
-    flipped = _other_branch(view, ba.markers[key], sizes[key], ba.camera, ba.cameras[image])
+    flipped = _flipped_camera(obs, sizes, ba, image, parents)
     if flipped is None:
         return None, None
     tree = descendants(parents, image)
     tree_cams = {n[1] for n in tree if n[0] == "image"}
     tree_mks = {n[1] for n in tree if n[0] == "marker"} - set(known)
-    cams, mks = dict(ba.cameras), dict(ba.markers)
-    cams[image] = flipped
-    done_cams, done_mks = {image}, set()
     by_img: dict[int, list[Observation]] = {}
-    by_mk: dict[MarkerKey, list[Observation]] = {}
     for o in obs:
         by_img.setdefault(o.image, []).append(o)
-        by_mk.setdefault(o.marker, []).append(o)
-    for kind, node in tree[1:]:  # down the tree: each from what is outside it or placed again already
-        if kind == "marker" and node in tree_mks:
-            views = [o for o in by_mk[node] if o.image not in tree_cams or o.image in done_cams]
-            pose = marker_from_views(views, cams, sizes[node], ba.camera)
-            if pose is None:
-                return None, None
-            mks[node] = pose
-            done_mks.add(node)
-        elif kind == "image":
-            seen = [o for o in by_img[node] if o.marker not in tree_mks or o.marker in done_mks]
-            cpose = resect(seen, mks, sizes, ba.camera)
-            if cpose is None:
-                return None, None
-            cams[node] = cpose
-            done_cams.add(node)
+    placed = _replace_subtree(obs, sizes, ba, image, flipped, tree, tree_cams, tree_mks, by_img)
+    if placed is None:
+        return None, None
+    cams, mks = placed
     free_mks = tree_mks | {o.marker for j in tree_cams for o in by_img[j]}
     sub = [o for o in obs if o.marker in free_mks]
     held = {o.image for o in sub} - tree_cams
