@@ -82,3 +82,17 @@ def test_bad_nodes_are_refused():
         NearestTwo(np.zeros((1, 2)))
     with pytest.raises(ValueError, match="shape"):
         NearestTwo(np.zeros((5, 3)))
+
+
+def test_a_pickled_graph_leaves_its_grid_behind_and_answers_the_same():
+    import pickle
+
+    rng = np.random.default_rng(3)
+    nodes = _path_nodes(rng, 200)
+    graph = ReferenceGraph(np.column_stack([nodes, np.zeros(len(nodes))]), rng.uniform(0, 1, (len(nodes), 16, 3)))
+    P = np.column_stack([nodes[rng.integers(0, len(nodes), 500)] + rng.normal(0, 0.5, (500, 2)), np.zeros(500)])
+    before = graph.expected(P)
+    assert graph._nearest is not None
+    again = pickle.loads(pickle.dumps(graph))
+    assert again._nearest is None and graph._nearest is not None
+    np.testing.assert_array_equal(again.expected(P), before)

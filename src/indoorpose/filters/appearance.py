@@ -89,6 +89,13 @@ class ReferenceGraph:
     def __len__(self) -> int:
         return len(self.poses)
 
+    def __getstate__(self) -> dict:
+        """Pickled without the nearest-node grid (a task's graph goes to a worker as it was before the grid; the
+        worker builds its own on first use, in milliseconds)."""
+        state = dict(self.__dict__)
+        state["_nearest"] = None
+        return state
+
     @property
     def n_sectors(self) -> int:
         """Sectors per view."""
