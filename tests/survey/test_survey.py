@@ -770,13 +770,14 @@ def test_the_survey_passes_its_adjust_window_to_the_chaining_and_refuses_a_bad_o
         SurveyConfig(adjust_window=0)
 
 
+@pytest.mark.slow
 def test_a_wrong_guess_of_the_chaining_is_undone_by_a_branch_trial_in_the_survey(room, monkeypatch):
     """End to end through ``survey_detections``: the chaining's guess for one ambiguous camera made wrong on purpose
     (the other IPPE pose of the marker that placed it, and the free marker placed from it as the chaining would).
     The final adjustment cannot leave that basin. The local repairs (a misfit marker placed again from the adjusted
     cameras, a misfit image from the adjusted markers) mend this one in a room this well tied, so they are held off
-    here, as they fail on a weakly tied wall whose whole branch is wrong: the branch trial mends it, and the survey
-    ends where the survey without the wrong guess ends."""
+    here to leave the branch trial the only way out: it mends it, and the survey ends where the survey without the
+    wrong guess ends."""
     import indoorpose.survey.core as core
     from indoorpose.survey.repair import _other_branch, descendants, misfits
 
