@@ -750,19 +750,24 @@ def test_the_chaining_adjusts_at_least_every_window_of_cameras(room):
     assert max(gaps_free) > 5
 
 
+def _keyword_spy(monkeypatch, module, name: str, keyword: str) -> list:
+    """``module.name`` replaced by itself recording each call's ``keyword`` argument: the list it records into."""
+    given: list = []
+    real = getattr(module, name)
+
+    def spy(*args, **kwargs):
+        given.append(kwargs.get(keyword))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, spy)
+    return given
+
 def test_the_survey_passes_its_adjust_window_to_the_chaining_and_refuses_a_bad_one(room, monkeypatch):
     import indoorpose.survey.core as core
 
     site, control = room
     dets = project_detections(site, CAM, _poses(), np.random.default_rng(1), noise_px=0.5)
-    seen: list = []
-    real = core.initialize
-
-    def spy(*args, **kwargs):
-        seen.append(kwargs.get("adjust_window"))
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(core, "initialize", spy)
+    seen = _keyword_spy(monkeypatch, core, "initialize", "adjust_window")
     survey_detections(dets, [str(k) for k in range(len(dets))], CAM, control,
                       config=SurveyConfig(default_size_m=0.15, adjust_window=7, bundle=BundleConfig(sigma_px=0.5)))
     assert seen == [7]
@@ -840,14 +845,7 @@ def test_the_behind_guard_can_be_turned_off_and_the_scale_benchmark_turns_off_wh
     import indoorpose.survey.bundle as bundle
 
     obs, sizes, known, good = _adjusted_from_truth(room, 3)
-    given: list = []
-    real = bundle.levenberg_marquardt
-
-    def spy(*args, **kwargs):
-        given.append(kwargs.get("infeasible"))
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(bundle, "levenberg_marquardt", spy)
+    given = _keyword_spy(monkeypatch, bundle, "levenberg_marquardt", "infeasible")
     for guard in (True, False):
         given.clear()
         r = bundle_adjust(obs, sizes, CAM, good.cameras, good.markers, known,
