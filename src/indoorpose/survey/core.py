@@ -510,7 +510,8 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
         if not bad:
             break
         clock.start("branch trials")
-        for base, where in ((ba, "adjusted"), (chained, "chained")):
+        # (once a trial is kept, its adjusted survey is the only start: the chained poses hold the guess it mended)
+        for base, where in ((ba, "adjusted"), (chained, "chained"))[:1 if chained is ba else 2]:
             moved, trial = flip_branch(obs, sizes, known, cfg.bundle, base, j, parents)
             tried = (f"{trial.n_cameras} camera(s) and {trial.n_markers} marker(s) adjusted locally from the {where} "
                      f"poses: cost {trial.cost_before:.1f} -> {trial.cost_after:.1f}") if trial is not None \
@@ -522,6 +523,7 @@ def _adjust_with_branches(obs, sizes, camera, known, names, cfg: SurveyConfig, s
             full = bundle_adjust(obs, sizes, ba.camera, moved.cameras, moved.markers, known, cfg.bundle)
             if full.cost < ba.cost:
                 ba, bad = full, misfits(obs, full, sigma, known)
+                chained = ba
                 break
     return ba
 
