@@ -4,6 +4,7 @@
 1.5 GHz Athlon), 16 sectors, one core. The straightforward baseline computes each particle's
 expected observation and SOC error in a Python loop (the reference the tests check the vectorized
 code against); it is timed on a subset and scaled. Target (issue 5): <= 10 ms median per update.
+Then the two nearest nodes of the samples: the filter's grid against ``cKDTree`` alone, in the same run.
 
     python benchmarks/mcl_update.py [--steps 50] [--json OUT]
 """
@@ -63,6 +64,20 @@ def main() -> int:
         soc_error(e)
     loop_ms = (time.perf_counter() - t0) / 300 * 6200 * 1000
     results["per-particle loop (observation part only, scaled from 300)"] = loop_ms
+    # the two nearest nodes of a step's 6,200 samples: the grid the filter uses against the KD-tree alone, the
+    # samples around the graph's nodes as a tracking filter has them
+    near = graph.poses[rng.integers(0, N, 6200), :2] + rng.normal(0, 1.0, (6200, 2))
+    graph.nearest_two(near)  # the grid built once, as on the filter's first step
+    nearest = {}
+    for label, fn in (("grid (NearestTwo)", lambda: graph.nearest_two(near)),
+                      ("cKDTree.query(k=2)", lambda: graph.tree.query(near, k=2))):
+        tn = []
+        for _ in range(100):
+            t0 = time.perf_counter()
+            fn()
+            tn.append(time.perf_counter() - t0)
+        nearest[label] = float(np.median(tn)) * 1000
+    same = all(np.array_equal(a, b) for a, b in zip(graph.nearest_two(near), graph.tree.query(near, k=2)))
     # feature extraction: unwrap a 640 x 480 omni image (with the ring check) + 16 sector means
     from indoorpose.imaging.omni import OmniCamera, Unwrapper, sector_features
     from indoorpose.sim.store import Viewing, make_store, omni_image_from_panorama, render_panoramas
@@ -88,7 +103,11 @@ def main() -> int:
           "mean over all steps")
     print(f"omni image 640x480 -> 16 sector features (unwrap + ring check): {feat_ms:.2f} ms "
           f"(target < 5 ms: {'met' if feat_ms < 5 else 'NOT met'}; the seed: 25 ms)")
-    write_json(args.json, {"ms_per_update": results, "feature_ms": feat_ms, "lock_check": lock})
+    grid_ms, tree_ms = nearest["grid (NearestTwo)"], nearest["cKDTree.query(k=2)"]
+    print(f"two nearest nodes of 6,200 samples: grid {grid_ms:.2f} ms, cKDTree {tree_ms:.2f} ms "
+          f"({tree_ms / grid_ms:.1f}x; {'the same answer' if same else 'ANSWERS DIFFER'})")
+    write_json(args.json, {"ms_per_update": results, "feature_ms": feat_ms, "lock_check": lock,
+                           "nearest_two_ms": nearest, "nearest_two_same": same})
     return 0
 
 
