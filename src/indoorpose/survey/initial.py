@@ -4,8 +4,10 @@ Each observation gives the marker's pose in the camera frame, two-fold ambiguous
 placed from the markers it sees that are already placed (the candidate - marker x IPPE solution - with the
 lowest reprojection error over all of them, then refined by PnP on all their corners), and a marker from
 the cameras that see it (the candidate with the lowest error over all of those cameras), which resolves the
-ambiguity by consistency across views. Breadth first from the controls: a spanning tree of the view graph
-that uses every link already placed.
+ambiguity by consistency across views. The order is a spanning tree of the camera-marker graph grown from the
+controls one edge at a time, the surest first (Prim's order; :meth:`_Chaining._readiness`): a planar view's one
+decision that can go wrong is its IPPE branch, so the edges rank by how surely they settle it. Ranking by the
+precision of the camera centre instead was measured and is worse (``docs/architecture.md``).
 """
 
 from __future__ import annotations
