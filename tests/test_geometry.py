@@ -81,3 +81,26 @@ def test_conventions_project_the_same_point():
     uv, _ = cv2.projectPoints(P, rvec, tvec, np.array([[f, 0, 0], [0, f, 0], [0, 0, 1.0]]), None)
     np.testing.assert_allclose(uv.reshape(-1, 2), np.column_stack([x, -y]), atol=1e-9)
     assert np.allclose(R_CV_FROM_PHOTO @ M.T @ M @ R_CV_FROM_PHOTO, np.eye(3))
+
+
+_VECTORS = st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).map(np.array)
+
+
+@settings(max_examples=200, deadline=None)
+@given(_VECTORS, st.sampled_from([0.0, 1e-9, 1e-5, 1e-3, 0.5, 2.0, np.pi - 1e-6, np.pi]))
+def test_rotation_exp_and_log_are_scipys_at_every_angle(axis, angle):
+    from scipy.spatial.transform import Rotation
+
+    from indoorpose.geometry import rotation_exp, rotation_log
+
+    n = np.linalg.norm(axis)
+    w = angle * axis / n if n > 1e-6 else np.zeros(3)
+    R = rotation_exp(w)
+    np.testing.assert_allclose(R, Rotation.from_rotvec(w).as_matrix(), atol=2e-15)
+    # the log inverts it (at pi the sign of the axis is either)
+    back = rotation_log(R)
+    assert np.allclose(back, w, atol=1e-12) or (angle >= np.pi - 1e-6 and np.allclose(-back, w, atol=2e-6))
+    np.testing.assert_allclose(rotation_exp(back), R, atol=1e-12)
+    # batches are the rows one by one
+    np.testing.assert_allclose(rotation_exp(np.stack([w, 0.5 * w, np.zeros(3)])),
+                               np.stack([R, rotation_exp(0.5 * w), np.eye(3)]), atol=1e-15)

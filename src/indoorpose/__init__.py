@@ -11,7 +11,6 @@ The names are imported on first use (PEP 562), so that ``import indoorpose`` and
 from __future__ import annotations
 
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING
 
 # public name -> the module that defines it
@@ -44,11 +43,6 @@ __all__ = [
     "srls", "mds_locate", "classical_mds", "RangingFix", "rigid_ls", "RigidFit", "__version__",
 ]
 
-try:  # the one version number: the installed distribution's metadata (pyproject.toml)
-    __version__ = version("indoorpose")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree that was never installed
-    __version__ = "0+unknown"
-
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names come from __getattr__
     from indoorpose.camera import Camera
     from indoorpose.localization.localize import Localizer, LocateConfig, LocateResult
@@ -59,7 +53,21 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names come from
     from indoorpose.solvers.rigid import RigidFit, rigid_ls
 
 
+def _version() -> str:
+    """The one version number: the installed distribution's metadata (pyproject.toml). Read when asked for
+    (``importlib.metadata`` costs a command 20 ms to import)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("indoorpose")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree that was never installed
+        return "0+unknown"
+
+
 def __getattr__(name: str):
+    if name == "__version__":
+        value = globals()["__version__"] = _version()
+        return value
     home = _HOMES.get(name)
     if home is None:
         raise AttributeError(f"module 'indoorpose' has no attribute {name!r}")
@@ -69,4 +77,4 @@ def __getattr__(name: str):
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_HOMES))
+    return sorted(set(globals()) | set(_HOMES) | {"__version__"})

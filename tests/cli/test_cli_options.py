@@ -413,6 +413,9 @@ def test_an_unexpected_error_exits_3_not_1_or_2(monkeypatch, capsys):
         raise KeyError("a bug")
 
     class Parser:
+        def __init__(self, command=None):
+            pass
+
         def parse_args(self, argv):
             return argparse.Namespace(command="track", run=boom)
 

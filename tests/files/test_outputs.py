@@ -195,7 +195,7 @@ def test_a_signal_wrapped_by_compiled_code_is_still_a_stop(monkeypatch, capsys, 
         return ns
 
     monkeypatch.setattr(parser, "parse_args", parse)
-    monkeypatch.setattr(cli_main, "build_parser", lambda: parser)
+    monkeypatch.setattr(cli_main, "build_parser", lambda command=None: parser)
     assert cli_main.main(["demo"]) == code
     err = capsys.readouterr().err
     assert "internal error" not in err and "Traceback" not in err

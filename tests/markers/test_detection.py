@@ -253,3 +253,42 @@ def test_detect_regions_finds_what_the_whole_image_gives(bc129_view):
     assert [(d.family, d.id) for d in part] == [(d.family, d.id) for d in full]
     np.testing.assert_allclose([d.corners for d in part], [d.corners for d in full], atol=0.05)
     assert det.detect_regions(view.image, [(0, 0, 5, 5)]) == []
+
+
+@pytest.mark.parametrize("blur", [0.5, 1.5])
+def test_edge_refinement_numpy_and_compiled_give_the_same_corners(bc129_view, blur, monkeypatch):
+    from indoorpose import kernels
+    from indoorpose.markers.corners import refine_corners_edges
+    from indoorpose.sim import Renderer, RenderOptions
+
+    site, cam, view = bc129_view
+    img = Renderer(site, cam, RenderOptions(noise_std=3.0, blur_sigma=blur)).render(
+        view.R_world_to_cam, view.camera_center, np.random.default_rng(5)).image
+    truth = np.array(list(view.corners.values()))
+    rng = np.random.default_rng(6)
+    # the true quads moved up to a pixel, some shrunk to cells under a pixel, some pushed over the image's edge
+    quads = np.concatenate([truth + rng.uniform(-1.0, 1.0, truth.shape), truth[:3] * 0.05,
+                            truth[:3] - truth[:3].min(axis=1, keepdims=True) - 2.0])
+    got = {}
+    for compiled in (False, True):
+        monkeypatch.setitem(kernels._CHOICE, "compiled", compiled)
+        got[compiled] = refine_corners_edges(img, quads, 8)
+    np.testing.assert_array_equal(got[False][1], got[True][1])
+    np.testing.assert_allclose(got[False][0], got[True][0], rtol=0, atol=1e-9)
+    assert got[False][1][:len(truth)].mean() > 0.5 and not got[False][1][len(truth):].any()
+
+
+def test_range_and_noise_numpy_and_compiled_agree_exactly(monkeypatch):
+    from indoorpose import kernels
+    from indoorpose.imaging.contrast import range_and_noise
+
+    rng = np.random.default_rng(7)
+    images = [rng.integers(0, 256, (730, 1296)).astype(np.uint8), np.full((60, 80), 128, np.uint8),
+              np.clip(rng.normal(120, 3, (101, 37)), 0, 255).astype(np.uint8), np.zeros((5, 2), np.uint8),
+              rng.integers(0, 256, (3, 3)).astype(np.uint8)]
+    for img in images:
+        got = []
+        for compiled in (False, True):
+            monkeypatch.setitem(kernels._CHOICE, "compiled", compiled)
+            got.append([range_and_noise(img, step, tail) for step in (1, 4) for tail in (0.0005, 0.01, 0.5)])
+        assert got[0] == got[1]

@@ -405,3 +405,29 @@ def test_a_common_image_scale_error_is_in_the_covariance():
     predicted = np.diag(resect(world, clean, CAM, weighting="unit", config=cfg).covariance)[:3]
     ratio = predicted / np.var(np.array(centres), axis=0)
     assert np.all((ratio > 0.75) & (ratio < 1.33)), ratio
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(6, 40), st.booleans(), st.sampled_from(["unit", "tukey"]))
+@settings(max_examples=30, deadline=None)
+def test_resect_gives_the_same_pose_with_numpy_or_compiled_kernels(seed, n, planar, weighting):
+    from indoorpose import kernels
+
+    rng = np.random.default_rng(seed)
+    world, pixels, _, _ = _scene(rng, n, planar=planar)
+    pixels = pixels + rng.normal(0, 0.5, pixels.shape)
+    bad = rng.random(n) < 0.15
+    pixels[bad] += rng.normal(0, 25, (int(bad.sum()), 2))
+    got = []
+    for compiled in (False, True):
+        kernels.use_compiled_kernels(compiled)
+        try:
+            got.append(resect(world, pixels, CAM, weighting=weighting))
+        finally:
+            kernels._CHOICE.clear()
+    a, b = got
+    assert (a.status, a.reason, a.iterations) == (b.status, b.reason, b.iterations)
+    if a.ok:
+        np.testing.assert_allclose(a.camera_center, b.camera_center, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.R_world_to_cam, b.R_world_to_cam, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.covariance, b.covariance, rtol=1e-6, atol=1e-15)
+        np.testing.assert_array_equal(a.weights > 0, b.weights > 0)

@@ -35,7 +35,12 @@ def _expanded_size(node, memo: dict, limit: int) -> int:
     return n
 
 
-class _Loader(yaml.SafeLoader):
+#: libyaml's parser where PyYAML was built with it (10x faster on a site map; the same nodes, marks and errors), else
+#: PyYAML's own; the construction is the safe loader's either way
+_SafeBase = yaml.CSafeLoader if getattr(yaml, "__with_libyaml__", False) else yaml.SafeLoader
+
+
+class _Loader(_SafeBase):  # type: ignore[misc, valid-type]
     """PyYAML's safe loader, refusing duplicate keys and accepting OpenCV's ``!!opencv-matrix``."""
 
     def construct_mapping(self, node, deep=False):
@@ -62,7 +67,7 @@ _Loader.add_constructor("tag:yaml.org,2002:opencv-matrix", _matrix)
 # YAML 1.2's floats: ``1e3`` and ``1E-6`` are numbers (PyYAML follows YAML 1.1, where an exponent needs a dot and
 # ``1e3`` is the string "1e3")
 _FLOAT_12 = re.compile(r"^[-+]?(?:[0-9][0-9_]*)?(?:\.[0-9_]*)?[eE][-+]?[0-9]+$")
-_Loader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_Loader.yaml_implicit_resolvers = {k: list(v) for k, v in _SafeBase.yaml_implicit_resolvers.items()}
 for _first in "-+0123456789.":
     _Loader.yaml_implicit_resolvers.setdefault(_first, []).insert(0, ("tag:yaml.org,2002:float", _FLOAT_12))
 

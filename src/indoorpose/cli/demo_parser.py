@@ -28,6 +28,10 @@ def run(args) -> int:
     """Run the demo, print the tables, write report.json and the plots."""
     import numpy as np
 
+    from indoorpose.kernels import use_compiled_kernels
+
+    use_compiled_kernels()  # hundreds of frames: Numba's start is repaid
+
     from indoorpose.demo import (
         MOVED_TAGS,
         DemoConfig,

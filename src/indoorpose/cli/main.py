@@ -4,28 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from importlib import import_module
 from typing import Sequence
-
-from indoorpose import __version__
-from indoorpose.cli import (
-    calibrate_parser,
-    demo_parser,
-    detect_parser,
-    evaluate_parser,
-    experiment_parser,
-    fuse_parser,
-    locate_parser,
-    map_parser,
-    markers_parser,
-    omniview_parser,
-    plot_parser,
-    retrieval_parser,
-    robot_parser,
-    ros2_parser,
-    simulate_parser,
-    survey_parser,
-    track_parser,
-)
 
 __all__ = ["build_parser", "main", "EXIT_STATUSES"]
 
@@ -40,22 +20,44 @@ EXIT_STATUSES = """exit statuses (every command):
 """
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The top-level parser with every subcommand."""
+class _Version(argparse.Action):
+    """``--version``: the package's version, read only when asked for."""
+
+    def __init__(self, option_strings, dest, **kwargs) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help="show the version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        import indoorpose
+
+        print(f"indoorpose {indoorpose.__version__}")
+        parser.exit()
+
+
+#: each command and the module that parses it, in the order ``--help`` lists them
+_COMMANDS = {
+    "locate": "locate_parser", "detect": "detect_parser", "markers": "markers_parser", "demo": "demo_parser",
+    "experiment": "experiment_parser", "omniview": "omniview_parser", "retrieval": "retrieval_parser",
+    "odometry": "robot_parser", "drive": "robot_parser", "fuse": "fuse_parser", "calibrate": "calibrate_parser",
+    "simulate": "simulate_parser", "track": "track_parser", "evaluate": "evaluate_parser", "plot": "plot_parser",
+    "survey": "survey_parser", "ros2": "ros2_parser", "map": "map_parser",
+}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The top-level parser with every subcommand, or with ``command``'s only (what running it needs: the other
+    sixteen cost a one-photo command 40 ms to build)."""
     parser = argparse.ArgumentParser(
         prog="indoorpose",
         description="Where is the camera in the room? Marker detection, robust space resection, experiments.",
         epilog=EXIT_STATUSES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--version", action="version", version=f"indoorpose {__version__}")
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in (locate_parser, detect_parser, markers_parser, demo_parser, experiment_parser, omniview_parser,
-                   retrieval_parser, robot_parser, fuse_parser, calibrate_parser,
-                   simulate_parser, track_parser, evaluate_parser, plot_parser,
-                   survey_parser, ros2_parser, map_parser):
-        module.add_parser(sub)
+    modules = [_COMMANDS[command]] if command in _COMMANDS else dict.fromkeys(_COMMANDS.values())
+    for name in modules:
+        import_module(f"indoorpose.cli.{name}").add_parser(sub)
     return parser
 
 
@@ -140,7 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import signal
     import threading
 
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(next((a for a in argv if not a.startswith("-")), None))
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0), or an option out of range (2, argparse printed why)

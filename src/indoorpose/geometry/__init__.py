@@ -13,6 +13,7 @@ from indoorpose.geometry._rotations import (
     pose_from_rvec_tvec,
     quaternion_from_matrix,
     rotation_exp,
+    rotation_log,
     rvec_tvec_from_pose,
     skew,
     so3_left_jacobian,
@@ -39,5 +40,6 @@ __all__ = [
     "so3_left_jacobian",
     "so3_left_jacobian_inverse",
     "rotation_exp",
+    "rotation_log",
     "world_to_body_from_yaw",
 ]

@@ -23,7 +23,6 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "R_CV_FROM_PHOTO",
@@ -37,6 +36,7 @@ __all__ = [
     "so3_left_jacobian",
     "so3_left_jacobian_inverse",
     "rotation_exp",
+    "rotation_log",
     "opencv_from_photogrammetric",
     "photogrammetric_from_opencv",
     "rvec_tvec_from_pose",
@@ -256,8 +256,35 @@ def world_to_body_from_yaw(yaw_rad: float) -> NDArray[np.float64]:
 
 
 def rotation_exp(w: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The rotation matrices ``exp([w]x)``, shape (3, 3) or (N, 3, 3), of rotation vectors (3,) or (N, 3) (rad)."""
-    return Rotation.from_rotvec(np.asarray(w, float)).as_matrix()
+    """The rotation matrices ``exp([w]x)``, shape (3, 3) or (N, 3, 3), of rotation vectors (3,) or (N, 3) (rad).
+
+    Rodrigues' formula in NumPy (SciPy's ``Rotation`` gives the same to 1e-15 and costs every command that turns a
+    vector 0.5 s of import).
+    """
+    w = np.asarray(w, float)
+    theta2 = np.einsum("...i,...i->...", w, w)[..., None, None]
+    theta = np.sqrt(theta2)
+    small = theta2 < 1e-8
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # exp([w]x) = I + (sin t / t) [w]x + ((1 - cos t) / t^2) [w]x^2, t = |w|; Taylor series near 0
+        a = np.where(small, 1.0 - theta2 / 6.0 + theta2 ** 2 / 120.0, np.sin(theta) / theta)
+        b = np.where(small, 0.5 - theta2 / 24.0 + theta2 ** 2 / 720.0, (1.0 - np.cos(theta)) / theta2)
+    K = skew(w)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def rotation_log(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The rotation vector (3,), rad, of a (3, 3) rotation: ``exp([w]x) = R`` with ``|w| <= pi``.
+
+    Through the quaternion (:func:`quaternion_from_matrix`), so that it is exact near a half turn as well as near
+    the identity (``cv2.Rodrigues`` loses about 1e-5 near pi).
+    """
+    q = quaternion_from_matrix(R)
+    n = math.hypot(q[0], q[1], q[2])
+    angle = 2.0 * math.atan2(n, q[3])
+    # w = angle / sin(angle / 2) * q_xyz; the series 2 + angle^2 / 12 + 7 angle^4 / 2880 near 0
+    scale = 2.0 + angle ** 2 / 12.0 + 7.0 * angle ** 4 / 2880.0 if angle < 1e-3 else angle / math.sin(angle / 2.0)
+    return scale * q[:3]
 
 
 def opencv_from_photogrammetric(
@@ -323,8 +350,7 @@ def rvec_tvec_from_pose(
     """
     R = np.asarray(R_world_to_cam, dtype=float)
     S = np.asarray(camera_center, dtype=float).reshape(3)
-    # SciPy rather than cv2.Rodrigues: OpenCV's conversion loses ~1e-5 near rotations of pi
-    rvec = Rotation.from_matrix(R).as_rotvec()
+    rvec = rotation_log(R)  # not cv2.Rodrigues: OpenCV's conversion loses ~1e-5 near rotations of pi
     return rvec, -R @ S
 
 
@@ -343,7 +369,7 @@ def pose_from_rvec_tvec(
     camera_center : ndarray, shape (3,)
         Metres, world frame: ``-R.T @ tvec``.
     """
-    R = Rotation.from_rotvec(np.asarray(rvec, dtype=float).reshape(3)).as_matrix()
+    R = rotation_exp(np.asarray(rvec, dtype=float).reshape(3))
     t = np.asarray(tvec, dtype=float).reshape(3)
     return R, -R.T @ t
 

@@ -4,15 +4,17 @@ The noise estimate is the robust form of Immerkaer's (1996) method along rows: t
 difference ``a[x-1] - 2 a[x] + a[x+1]`` of white noise of standard deviation sigma has standard
 deviation ``sqrt(6) sigma``, while smooth shading contributes almost nothing; the median of its
 magnitude (not the mean, so that edges do not count) gives sigma. Both statistics are read from
-every ``row_step``-th row, from histograms (no sort), in one pass compiled by Numba (as NumPy
-calls it cost 0.13 ms even on a 100 x 100 px crop, and tracking reads several crops a frame).
+every ``row_step``-th row, from histograms (no sort): in one pass compiled by Numba when the process runs compiled
+kernels (:mod:`indoorpose.kernels`; as NumPy calls it costs 0.13 ms even on a 100 x 100 px crop, and tracking reads
+several crops a frame), else by ``np.bincount`` (the same histograms, the same quantiles).
 """
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from indoorpose.kernels import compiled_kernels
 
 __all__ = ["range_and_noise"]
 
@@ -20,36 +22,32 @@ __all__ = ["range_and_noise"]
 _MAD_TO_SIGMA = 1.0 / (0.6744897501960817 * np.sqrt(6.0))
 
 
-@numba.njit(cache=True)
-def _histogram_quantile(hist, q):
-    """Quantile ``q`` of integer samples given by their histogram, interpolated inside the bin."""
-    total = 0.0
-    for v in hist:
-        total += v
-    target = q * total
-    below = 0.0
-    for k in range(hist.shape[0]):
-        if below + hist[k] >= target and hist[k] > 0:
-            # samples of value k spread uniformly over [k - 0.5, k + 0.5)
-            return k - 0.5 + (target - below) / hist[k]
-        below += hist[k]
-    return hist.shape[0] - 0.5
+def _histogram_quantile(hist: NDArray[np.float64], q: float) -> float:
+    """Quantile ``q`` of integer samples given by their histogram, interpolated inside the bin (samples of value k
+    spread uniformly over [k - 0.5, k + 0.5)). The counts are whole numbers, so the sums are exact."""
+    upto = np.cumsum(hist)
+    target = q * upto[-1]
+    hit = np.flatnonzero((upto >= target) & (hist > 0))
+    if not len(hit):
+        return len(hist) - 0.5
+    k = int(hit[0])
+    return k - 0.5 + (target - (upto[k] - hist[k])) / hist[k]
 
 
-@numba.njit(cache=True)
-def _stats(g, row_step, tail):
-    levels = np.zeros(256)
-    second = np.zeros(1021)
-    h, w = g.shape
-    for y in range(0, h, row_step):
-        for x in range(w):
-            levels[g[y, x]] += 1.0
-        for x in range(1, w - 1):
-            d = abs(int(g[y, x - 1]) + int(g[y, x + 1]) - 2 * int(g[y, x]))
-            second[min(d, 1020)] += 1.0
+def _stats(g: NDArray[np.uint8], row_step: int, tail: float) -> tuple[float, float]:
+    """``(range, median |second difference|)`` of every ``row_step``-th row of ``g``, from histograms."""
+    if compiled_kernels():
+        from indoorpose.imaging._contrast_compiled import stats
+
+        return stats(g, row_step, tail)
+    rows = g[::row_step]
+    levels = np.bincount(rows.ravel(), minlength=256).astype(float)
     rng = max(_histogram_quantile(levels, 1.0 - tail) - _histogram_quantile(levels, tail), 0.0)
-    if w < 3:
+    if g.shape[1] < 3:
         return rng, 0.0
+    r = rows.astype(np.int16)
+    d = np.abs(r[:, :-2] + r[:, 2:] - 2 * r[:, 1:-1])
+    second = np.bincount(np.minimum(d, 1020).ravel(), minlength=1021).astype(float)
     return rng, max(_histogram_quantile(second, 0.5), 0.0)
 
 

@@ -33,6 +33,7 @@ import math
 import sys
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -188,13 +189,22 @@ class Apriltag3Detector:
 
     def __init__(self, family: str, *, nthreads: int = 1, quad_decimate: float = 1.0, quad_sigma: float = 0.0,
                  refine_edges: bool = False, decode_sharpening: float = 0.25) -> None:
-        self._det = _detector_class()(families=family, nthreads=int(nthreads), quad_decimate=float(quad_decimate),
-                                      quad_sigma=float(quad_sigma), refine_edges=int(refine_edges),
-                                      decode_sharpening=decode_sharpening)
+        self._settings: dict[str, Any] = dict(
+            families=family, nthreads=int(nthreads), quad_decimate=float(quad_decimate), quad_sigma=float(quad_sigma),
+            refine_edges=int(refine_edges), decode_sharpening=float(decode_sharpening))
+        self._det: Any = None
+
+    def _library(self) -> Any:
+        """The library's detector, made at the first use (its tag36h11 tables take 35 ms to build, which a command
+        that checks its settings before any work should not pay twice)."""
+        if self._det is not None:
+            return self._det
+        s = self._settings
+        self._det = _detector_class()(**s)
         self._head = ctypes.cast(self._det.tag_detector_ptr, ctypes.POINTER(_DetectorHead)).contents
-        self.tunable = _layout_matches(self._head, int(nthreads), float(quad_decimate), float(quad_sigma))
-        if self.tunable:
-            self._head.decode_sharpening = float(decode_sharpening)
+        self._tunable = _layout_matches(self._head, s["nthreads"], s["quad_decimate"], s["quad_sigma"])
+        if self._tunable:
+            self._head.decode_sharpening = s["decode_sharpening"]
         elif not Apriltag3Detector._warned:
             Apriltag3Detector._warned = True
             import pupil_apriltags
@@ -202,17 +212,26 @@ class Apriltag3Detector:
             warnings.warn(
                 f"pupil_apriltags {getattr(pupil_apriltags, '__version__', '?')}: its detector is not laid out as "
                 "indoorpose expects; decode_sharpening and the automatic contrast threshold are not applied "
-                "(detections are unchanged, but slower on noisy images)", RuntimeWarning, stacklevel=2)
+                "(detections are unchanged, but slower on noisy images)", RuntimeWarning, stacklevel=3)
+        return self._det
+
+    @property
+    def tunable(self) -> bool:
+        """Whether the library's detector is laid out as this module reads it (its settings can be tuned)."""
+        self._library()
+        return self._tunable
 
     @property
     def decode_sharpening(self) -> float:
         """The sharpening the library uses (read back from the detector)."""
+        self._library()
         return float(self._head.decode_sharpening)
 
     @property
     def min_white_black_diff(self) -> int:
         """The contrast threshold of the last detection (read back from the detector)."""
-        return int(self._head.qtp.min_white_black_diff) if self.tunable else _LIBRARY_DIFF
+        self._library()
+        return int(self._head.qtp.min_white_black_diff) if self._tunable else _LIBRARY_DIFF
 
     def detect(self, gray: NDArray[np.uint8], min_white_black_diff: int | None = None) -> list[Apriltag3Hit]:
         """Detect tags.
@@ -227,8 +246,9 @@ class Apriltag3Detector:
         -------
         list of Apriltag3Hit
         """
-        if self.tunable:
+        det = self._library()
+        if self._tunable:
             diff = auto_min_white_black_diff(gray) if min_white_black_diff is None else int(min_white_black_diff)
             self._head.qtp.min_white_black_diff = max(diff, 0)
         return [Apriltag3Hit(int(d.tag_id), apriltag3_to_opencv_corners(d.corners), float(d.decision_margin),
-                             int(d.hamming)) for d in self._det.detect(gray)]
+                             int(d.hamming)) for d in det.detect(gray)]

@@ -6,8 +6,9 @@ pulled inwards, by 0.2 px at a blur of 0.5 px and by 0.9 px at 2 px on our rende
 threshold-boundary corners of AprilTag 3 scatter by 0.4 px. Fitting a line to each side's edge,
 away from the corners, and intersecting neighbouring lines is unbiased at any blur (0.08-0.12 px
 RMS on renders at blur up to 1 px; ``benchmarks/corner_accuracy.py``). Neither OpenCV nor the
-AprilTag library refines corners it did not find itself this way, so it is written here, as a
-loop compiled by Numba (as NumPy array code it spent 3 ms per frame in call overhead).
+AprilTag library refines corners it did not find itself this way, so it is written here: as NumPy array code over
+every side of every marker at once, and as loops compiled by Numba that a process running compiled kernels uses
+(:mod:`indoorpose.kernels`; the tests hold the two to the same corners).
 
 Along each side, ``samples`` points between the corners each read a grey profile of
 ``profile_points`` values along the outward normal, spanning at most 0.8 of a marker cell either
@@ -22,173 +23,113 @@ cell, a non-convex result).
 
 from __future__ import annotations
 
-import math
-
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from indoorpose.kernels import compiled_kernels
 
 __all__ = ["refine_corners_edges", "refine_corners_subpix"]
 
 
-@numba.njit(cache=True)
-def _sample(gray, x, y):
-    """Bilinear grey level at ``(x, y)`` (pixel centres at integers); NaN outside the image."""
+def _bilinear(gray: NDArray[np.uint8], x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Bilinear grey levels at ``(x, y)`` (pixel centres at integers), any shape; NaN outside the image."""
     h, w = gray.shape
-    if not (0.0 <= x <= w - 1 and 0.0 <= y <= h - 1):
-        return np.nan
-    x0 = min(int(x), w - 2)
-    y0 = min(int(y), h - 2)
-    fx, fy = x - x0, y - y0
-    a, b = float(gray[y0, x0]), float(gray[y0, x0 + 1])
-    c, d = float(gray[y0 + 1, x0]), float(gray[y0 + 1, x0 + 1])
+    inside = (x >= 0.0) & (x <= w - 1) & (y >= 0.0) & (y <= h - 1)
+    xs, ys = np.where(inside, x, 0.0), np.where(inside, y, 0.0)
+    x0 = np.minimum(xs.astype(np.int64), w - 2)
+    y0 = np.minimum(ys.astype(np.int64), h - 2)
+    fx, fy = xs - x0, ys - y0
+    a, b = gray[y0, x0].astype(float), gray[y0, x0 + 1].astype(float)
+    c, d = gray[y0 + 1, x0].astype(float), gray[y0 + 1, x0 + 1].astype(float)
     top = a + fx * (b - a)
-    return top + fy * (c + fx * (d - c) - top)
+    return np.where(inside, top + fy * (c + fx * (d - c) - top), np.nan)
 
 
-@numba.njit(cache=True)
-def _edge_offset(gray, px, py, nx, ny, half, passes, prof, g):
-    """The edge's offset along the outward normal (nx, ny) from (px, py): the gradient-weighted mean position of the
-    rising grey levels across a profile of ``len(prof)`` samples over +-``half`` px, re-centred ``passes`` times.
-    Returns ``(offset px, weight, valid)``; invalid when the profile leaves the image or has no rising edge."""
-    p = prof.shape[0]
-    off = 0.0
-    wsum = 0.0
+def _edge_points(gray, Q, L, half, centre, m: int, p: int, passes: int):
+    """The edge points ``(K, 4, m, 2)``, their weights ``(K, 4, m)`` (0: no edge found) of every side of every quad:
+    the gradient-weighted mean position of the rising grey levels across a profile of ``p`` samples over +-``half``
+    px along the outward normal, re-centred ``passes`` times."""
+    a, b = Q, np.roll(Q, -1, axis=1)  # side s runs from corner s to corner s + 1
+    d = (b - a) / L[..., None]
+    nrm = np.stack([d[..., 1], -d[..., 0]], axis=-1)
+    outward = np.einsum("ksi,ksi->ks", nrm, a - centre[:, None, :]) >= 0
+    nrm = np.where(outward[..., None], nrm, -nrm)
+    t0 = np.minimum(0.45, (half[:, None] + 1.5) / L)  # keep away from the rounded corners
+    t = t0[..., None] + (1.0 - 2.0 * t0[..., None]) * (np.arange(m) / (m - 1))  # (K, 4, m)
+    base = a[:, :, None, :] + t[..., None] * (b - a)[:, :, None, :]  # (K, 4, m, 2)
+    hh = half[:, None, None, None]
+    off = np.zeros(t.shape)
+    wsum = np.zeros(t.shape)
+    valid = np.ones(t.shape, bool)
+    steps = 2.0 * np.arange(p) / (p - 1)
+    mids = 2.0 * (np.arange(p - 1) + 0.5) / (p - 1)
     for _ in range(passes):
-        for i in range(p):
-            r = off - half + 2.0 * half * i / (p - 1)
-            v = _sample(gray, px + r * nx, py + r * ny)
-            if v != v:
-                return off, 0.0, False
-            prof[i] = v
-        # dark border inside, white quiet zone outside: the grey level rises outward
-        for i in range(p - 1):
-            g[i] = prof[i + 1] - prof[i]
-        base = np.median(g)
-        wsum = 0.0
-        acc = 0.0
-        for i in range(p - 1):
-            gi = g[i] - base
-            if gi > 0.0:
-                rm = off - half + 2.0 * half * (i + 0.5) / (p - 1)
-                wsum += gi
-                acc += gi * rm
-        if not wsum > 1e-6:
-            return off, 0.0, False
-        off = acc / wsum
-    return off, wsum, True
+        r = off[..., None] - hh + hh * steps  # (K, 4, m, p)
+        prof = _bilinear(gray, base[..., 0, None] + r * nrm[:, :, None, None, 0],
+                         base[..., 1, None] + r * nrm[:, :, None, None, 1])
+        valid &= ~np.any(np.isnan(prof), axis=-1)
+        # dark border inside, white quiet zone outside: the grey level rises outward; the median is the shading's slope
+        g = np.diff(prof, axis=-1)
+        gi = g - np.median(g, axis=-1, keepdims=True)
+        rising = np.where(gi > 0.0, gi, 0.0)
+        rm = off[..., None] - hh + hh * mids
+        ws = rising.sum(axis=-1)
+        found = valid & (ws > 1e-6)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            off = np.where(found, (rising * rm).sum(axis=-1) / ws, off)
+        wsum = np.where(found, ws, 0.0)
+        valid = found
+    pts = base + off[..., None] * nrm[:, :, None, :]
+    return pts, np.where(valid, wsum, 0.0)
 
 
-@numba.njit(cache=True)
-def _fit_line(pts, wts):
-    """Weighted total least squares of the edge points (m, 2): ``(nx, ny, c, scatter)`` with nx x + ny y = c and the
-    weighted RMS distance of the points from the line (the normal is the direction of least spread)."""
-    W = wts.sum()
-    mx, my = (wts * pts[:, 0]).sum() / W, (wts * pts[:, 1]).sum() / W
-    sxx = sxy = syy = 0.0
-    for j in range(pts.shape[0]):
-        ex, ey = pts[j, 0] - mx, pts[j, 1] - my
-        sxx += wts[j] * ex * ex
-        sxy += wts[j] * ex * ey
-        syy += wts[j] * ey * ey
-    ang = 0.5 * math.atan2(2.0 * sxy, sxx - syy)  # direction of largest spread
-    lx, ly = -math.sin(ang), math.cos(ang)
-    scatter = math.sqrt(max(sxx * lx * lx + 2.0 * sxy * lx * ly + syy * ly * ly, 0.0) / W)
-    return lx, ly, lx * mx + ly * my, scatter
+def _fit_lines(pts, wts):
+    """Weighted total least squares of each side's edge points ``(..., m, 2)``: ``(lines (..., 3), scatter (...))``
+    with ``nx x + ny y = c`` and the weighted RMS distance of the points from the line."""
+    W = wts.sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx, my = (wts * pts[..., 0]).sum(axis=-1) / W, (wts * pts[..., 1]).sum(axis=-1) / W
+        ex, ey = pts[..., 0] - mx[..., None], pts[..., 1] - my[..., None]
+        sxx, sxy, syy = (wts * ex * ex).sum(-1), (wts * ex * ey).sum(-1), (wts * ey * ey).sum(-1)
+        ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of largest spread
+        lx, ly = -np.sin(ang), np.cos(ang)
+        scatter = np.sqrt(np.maximum(sxx * lx * lx + 2.0 * sxy * lx * ly + syy * ly * ly, 0.0) / W)
+    return np.stack([lx, ly, lx * mx + ly * my], axis=-1), scatter
 
 
-@numba.njit(cache=True)
-def _corners_of(lines, Qk, new):
-    """The quad's corners (into ``new`` (4, 2)) where its sides' lines meet (corner i on sides i - 1 and i):
-    ``(ok, largest move from Qk (4, 2) in px)``; not ok for parallel sides."""
-    moved = 0.0
-    for i in range(4):
-        a1, b1, c1 = lines[(i + 3) % 4, 0], lines[(i + 3) % 4, 1], lines[(i + 3) % 4, 2]
-        a2, b2, c2 = lines[i, 0], lines[i, 1], lines[i, 2]
-        det = a1 * b2 - b1 * a2
-        if abs(det) < 1e-6:
-            return False, moved
-        new[i, 0] = (c1 * b2 - c2 * b1) / det
-        new[i, 1] = (a1 * c2 - a2 * c1) / det
-        moved = max(moved, math.hypot(new[i, 0] - Qk[i, 0], new[i, 1] - Qk[i, 1]))
-    return True, moved
-
-
-@numba.njit(cache=True)
-def _convex(quad):
-    """Whether the quad (4, 2) is convex and turns one way (no zero or reversed cross products)."""
-    sign = 0.0
-    for i in range(4):
-        e1x, e1y = quad[(i + 1) % 4, 0] - quad[i, 0], quad[(i + 1) % 4, 1] - quad[i, 1]
-        e2x, e2y = quad[(i + 2) % 4, 0] - quad[(i + 1) % 4, 0], quad[(i + 2) % 4, 1] - quad[(i + 1) % 4, 1]
-        cr = e1x * e2y - e1y * e2x
-        if cr == 0.0 or (sign != 0.0 and cr * sign < 0):
-            return False
-        sign = cr
-    return True
-
-
-@numba.njit(cache=True)
-def _side_line(gray, Qk, s, L, half, cx, cy, m, passes, prof, g, pts, wts, lines):
-    """Fit side ``s`` of the quad Qk (4, 2) to its edge into ``lines[s]``; False when fewer than half its
-    ``m`` profiles found the edge or the points scatter by 0.5 px or more."""
-    ax, ay = Qk[s, 0], Qk[s, 1]
-    bx, by = Qk[(s + 1) % 4, 0], Qk[(s + 1) % 4, 1]
-    dx, dy = (bx - ax) / L, (by - ay) / L
-    nx, ny = dy, -dx
-    if nx * (ax - cx) + ny * (ay - cy) < 0:  # outward
-        nx, ny = -nx, -ny
-    t0 = min(0.45, (half + 1.5) / L)  # keep away from the rounded corners
-    n_valid = 0
-    for j in range(m):
-        t = t0 + (1.0 - 2.0 * t0) * j / (m - 1)
-        px, py = ax + t * (bx - ax), ay + t * (by - ay)
-        off, wsum, valid = _edge_offset(gray, px, py, nx, ny, half, passes, prof, g)
-        pts[j, 0], pts[j, 1] = px + off * nx, py + off * ny
-        wts[j] = wsum if valid else 0.0
-        n_valid += valid
-    if n_valid < m // 2:
-        return False
-    lx, ly, c, scatter = _fit_line(pts, wts)
-    if not scatter < 0.5:
-        return False
-    lines[s, 0], lines[s, 1], lines[s, 2] = lx, ly, c
-    return True
-
-
-@numba.njit(cache=True)
 def _refine(gray, Q, cells, samples, profile_points, passes, min_cell_px):
-    K = Q.shape[0]
-    out = Q.copy()
-    ok = np.zeros(K, np.bool_)
-    m, p = samples, profile_points
-    prof = np.empty(p)
-    g = np.empty(p - 1)
-    pts = np.empty((m, 2))
-    wts = np.empty(m)
-    lines = np.empty((4, 3))  # (nx, ny, c): nx x + ny y = c
-    new = np.empty((4, 2))
-    for k in range(K):
-        L = np.empty(4)
-        for s in range(4):
-            L[s] = math.hypot(Q[k, (s + 1) % 4, 0] - Q[k, s, 0], Q[k, (s + 1) % 4, 1] - Q[k, s, 1])
-        cell = L.min() / cells[k]
-        if not cell >= min_cell_px:
-            continue
-        half = min(max(0.8 * cell, 1.5), 6.0)
-        cx = 0.25 * (Q[k, 0, 0] + Q[k, 1, 0] + Q[k, 2, 0] + Q[k, 3, 0])
-        cy = 0.25 * (Q[k, 0, 1] + Q[k, 1, 1] + Q[k, 2, 1] + Q[k, 3, 1])
-        good = True
-        for s in range(4):
-            if not _side_line(gray, Q[k], s, L[s], half, cx, cy, m, passes, prof, g, pts, wts, lines):
-                good = False
-                break
-        if not good:
-            continue
-        good, moved = _corners_of(lines, Q[k], new)
-        if good and moved < max(1.0, 0.5 * cell) and _convex(new):
-            out[k] = new
-            ok[k] = True
+    """:func:`refine_corners_edges` on checked arrays, as NumPy array code over every side of every quad at once
+    (the compiled loops of :mod:`indoorpose.markers._corners_compiled` when the process runs compiled kernels)."""
+    if compiled_kernels():
+        from indoorpose.markers._corners_compiled import refine
+
+        return refine(gray, Q, cells, samples, profile_points, passes, min_cell_px)
+    L = np.hypot(*np.moveaxis(np.roll(Q, -1, axis=1) - Q, -1, 0))  # (K, 4)
+    cell = L.min(axis=1) / cells
+    todo = np.flatnonzero(cell >= min_cell_px)
+    out, ok = Q.copy(), np.zeros(len(Q), bool)
+    if not len(todo):
+        return out, ok
+    Qk, Lk, ck = Q[todo], L[todo], cell[todo]
+    half = np.clip(0.8 * ck, 1.5, 6.0)
+    pts, wts = _edge_points(gray, Qk, Lk, half, Qk.mean(axis=1), samples, profile_points, passes)
+    lines, scatter = _fit_lines(pts, wts)
+    sides_ok = ((wts > 0).sum(axis=-1) >= samples // 2) & (scatter < 0.5)  # (K, 4)
+    # corner i where sides i - 1 and i meet
+    l1, l2 = np.roll(lines, 1, axis=1), lines
+    det = l1[..., 0] * l2[..., 1] - l1[..., 1] * l2[..., 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        new = np.stack([(l1[..., 2] * l2[..., 1] - l2[..., 2] * l1[..., 1]) / det,
+                        (l1[..., 0] * l2[..., 2] - l2[..., 0] * l1[..., 2]) / det], axis=-1)
+    moved = np.max(np.hypot(*np.moveaxis(new - Qk, -1, 0)), axis=1)
+    e1 = np.roll(new, -1, axis=1) - new
+    e2 = np.roll(new, -2, axis=1) - np.roll(new, -1, axis=1)
+    cross = e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0]
+    convex = np.all(cross > 0, axis=1) | np.all(cross < 0, axis=1)
+    good = np.all(sides_ok, axis=1) & np.all(np.abs(det) >= 1e-6, axis=1) & (moved < np.maximum(1.0, 0.5 * ck)) \
+        & convex
+    out[todo[good]] = new[good]
+    ok[todo[good]] = True
     return out, ok
 
 

@@ -152,7 +152,8 @@ class MarkerDetector:
                 from indoorpose.markers.coded_detector import CodedTargetDetector
 
                 codes = None
-                extra = np.setdiff1d(np.asarray(list(self.coded_codes or []), dtype=np.uint32), codebook())
+                given = np.asarray(list(self.coded_codes or []), dtype=np.uint32)
+                extra = np.setdiff1d(given, codebook()) if given.size else given
                 if extra.size:  # the map uses codes outside the book: decode against both
                     codes = np.union1d(codebook(), extra)
                 if cfg.coded_detector == "seed":

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
+from indoorpose.geometry import rotation_exp, rotation_log
 from indoorpose.localization.localize import Localizer, LocateResult
 from indoorpose.markers.detector import Detection, Region
 
@@ -217,8 +217,8 @@ class MarkerTracker:
             return R1, C1
         a = dt / span
         # camera-frame rotation from frame 0 to frame 1, applied a times again
-        step = Rotation.from_matrix(R1 @ R0.T).as_rotvec()
-        R = Rotation.from_rotvec(a * step).as_matrix() @ R1
+        step = rotation_log(R1 @ R0.T)
+        R = rotation_exp(a * step) @ R1
         return R, C1 + a * (C1 - C0)
 
     def regions(self, pose, widen: float = 1.0) -> tuple[list[Region], list[tuple[str, int]]]:

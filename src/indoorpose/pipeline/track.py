@@ -16,10 +16,10 @@ from typing import Callable, Iterator, Protocol, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from indoorpose._io import OutputFile
 from indoorpose._io.output import write_error
+from indoorpose.geometry import quaternion_from_matrix
 from indoorpose.localization.localize import Localizer, LocateResult
 from indoorpose.pipeline.marker_tracker import MarkerTracker, TrackerConfig
 from indoorpose.readers.sources import Frame, FrameSource
@@ -213,7 +213,7 @@ class TrajectoryWriter:
             pos = res.camera_center
             R = res.R_world_to_cam
             if np.all(np.isfinite(R)):
-                quat = Rotation.from_matrix(np.asarray(R).T).as_quat()
+                quat = quaternion_from_matrix(np.asarray(R).T)  # w >= 0, as the JSON record's
             std = res.position_std_m
         if self.format == "tum":
             if pos is not None and quat is not None:

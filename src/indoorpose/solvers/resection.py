@@ -48,6 +48,7 @@ from indoorpose.geometry import (
     matrix_from_angles_pok,
     rvec_tvec_from_pose,
 )
+from indoorpose.kernels import compiled_kernels
 from indoorpose.solvers.irls import IRLSOutcome, IRLSSettings, irls, median, sq_norms, tukey_weights
 from indoorpose.solvers.result import CovarianceResult
 from indoorpose.vocabulary import TUKEY_C
@@ -296,9 +297,12 @@ def _validate(world_points: ArrayLike, image_points: ArrayLike):
 
 def _spread(points: NDArray[np.float64]) -> NDArray[np.float64]:
     """Singular values of the centred points (N, 2) or (N, 3), descending."""
-    from indoorpose.solvers._resection_core import spread
+    if compiled_kernels():
+        from indoorpose.solvers._resection_core import spread
 
-    return spread(np.ascontiguousarray(points, dtype=float))
+        return spread(np.ascontiguousarray(points, dtype=float))
+    d = np.asarray(points, float) - np.mean(points, axis=0)
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(d.T @ d)[::-1], 0.0))
 
 
 def _degenerate_reason(P: NDArray[np.float64], xn: NDArray[np.float64], s: NDArray[np.float64] | None = None) -> str:
@@ -467,13 +471,15 @@ def _irls_collinearity(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool
 
 
 def _run_adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
-    """The adjustment the settings call for: compiled with per-point weights, :func:`_adjust` per coordinate.
+    """The adjustment the settings call for: compiled with per-point weights when the process runs compiled kernels
+    (:mod:`indoorpose.kernels`), else (and per coordinate) the NumPy loop of :func:`_adjust`.
 
     Returns ``(params, weights (n, 2), iterations, converged, reason, (xy, J, Zbar))``.
     """
-    if tukey and cfg.weight_per == "coordinate":
+    if (tukey and cfg.weight_per == "coordinate") or not compiled_kernels():
         out = _irls_collinearity(params, P, obs, fx, fy, cfg, tukey)
-        return out.params, out.weights, out.iterations, out.converged, out.reason, out.model
+        w = out.weights if out.weights.ndim == 2 else np.repeat(out.weights[:, None], 2, axis=1)
+        return out.params, w, out.iterations, out.converged, out.reason, out.model
     sol, w, its, converged, reason, model = _adjust_compiled(params, P, obs, fx, fy, cfg, tukey)
     return sol, np.repeat(w[:, None], 2, axis=1), its, converged, reason, model
 
@@ -760,13 +766,16 @@ def _precision(P, obs, best: _Solution, cfg: ResectionConfig):
     ``covariance = (k s)^2 (A^T P A)^-1 + sigma_scale^2 q q^T``, ``s^2 = (dof sigma0^2 + nu0 sigma_prior^2) /
     (dof + nu0)``.
     """
-    from indoorpose.solvers._resection_core import normal_matrix
-
     params, w = best.params, best.weights
     v = obs - best.model_xy
     Pw = w.reshape(-1)
     J = best.jacobian
-    N = normal_matrix(J, w[:, 0]) if np.array_equal(w[:, 0], w[:, 1]) else (J.reshape(-1, 6).T * Pw) @ J.reshape(-1, 6)
+    if compiled_kernels() and np.array_equal(w[:, 0], w[:, 1]):
+        from indoorpose.solvers._resection_core import normal_matrix
+
+        N = normal_matrix(J, w[:, 0])
+    else:
+        N = (J.reshape(-1, 6).T * Pw) @ J.reshape(-1, 6)
     ev = np.linalg.eigvalsh(N)
     if not (np.all(np.isfinite(ev)) and ev[0] > 1e-15 * ev[-1]):
         return "degenerate geometry: normal matrix is singular"

@@ -7,7 +7,6 @@ import os
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from indoorpose._io import atomic_write_text
 from indoorpose._io.text_files import read_text
@@ -41,6 +40,8 @@ def write_euroc(path: str | os.PathLike, timestamps: ArrayLike, positions: Array
     from indoorpose._io.bags import stamp_ns
 
     t, p, R = poses_to_write(path, timestamps, positions, R_world_to_cam)
+    from scipy.spatial.transform import Rotation
+
     q = Rotation.from_matrix(np.transpose(R, (0, 2, 1))).as_quat() if len(R) else np.zeros((0, 4))
     rows = [EUROC_HEADER] + [",".join([str(stamp_ns(ti)), *(f"{v:.9f}" for v in pi),
                                        *(f"{v:.9f}" for v in (qi[3], qi[0], qi[1], qi[2]))])

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from indoorpose._io import FileFormatError
 from indoorpose._io.text_files import read_text
@@ -29,6 +28,8 @@ def read_kitti_rows(path, stamps_file=None) -> tuple[NDArray, NDArray, NDArray, 
     if len(bad):
         raise FileFormatError(f"{path}: line {int(ln[bad[0]])}: the left 3 x 3 block is not a rotation "
                               f"(|R R^T - I| = {dev[bad[0]]:.3g}); KITTI rows are [R | t] row by row")
+    from scipy.spatial.transform import Rotation
+
     q = Rotation.from_matrix(R).as_quat() if len(R) else np.zeros((0, 4))
     if stamps_file is None:
         t = np.arange(len(a), dtype=float)

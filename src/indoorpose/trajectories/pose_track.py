@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from indoorpose._io import FileFormatError
 
@@ -77,6 +76,8 @@ class PoseTrack:
         out = np.full((len(q), 3, 3), np.nan)
         ok = np.all(np.isfinite(q), axis=1)
         if np.any(ok):
+            from scipy.spatial.transform import Rotation
+
             out[ok] = Rotation.from_quat(q[ok]).as_matrix()
         return out
 

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from indoorpose._io import atomic_write_text
 from indoorpose._io.text_files import read_text
@@ -49,6 +48,8 @@ def write_tum(path: str | os.PathLike, timestamps: ArrayLike, positions: ArrayLi
     ok = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(R.reshape(len(R), -1)), axis=1)
     lines = [TUM_HEADER]
     if np.any(ok):
+        from scipy.spatial.transform import Rotation
+
         q = Rotation.from_matrix(np.transpose(R[ok], (0, 2, 1))).as_quat()
         lines += [tum_line(ti, pi, qi) for ti, pi, qi in zip(t[ok], p[ok], q)]
     atomic_write_text(path, "\n".join(lines) + "\n")
@@ -74,6 +75,8 @@ def write_planar_tum(path: str | os.PathLike, timestamps: ArrayLike, xy: ArrayLi
         Number of poses written.
     """
     p = np.asarray(xy, float).reshape(-1, 2)
+    from scipy.spatial.transform import Rotation
+
     R_body_to_world = Rotation.from_euler("z", np.asarray(phi, float).reshape(-1, 1)).as_matrix()
     pos = np.column_stack([p, np.zeros(len(p))])
     return write_tum(path, timestamps, pos, np.transpose(R_body_to_world, (0, 2, 1)))

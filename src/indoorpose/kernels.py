@@ -1,0 +1,30 @@
+"""Which implementation of the per-frame numerical kernels a process runs: compiled by Numba, or NumPy array code.
+
+The kernels (image statistics, edge-fitted corners, the resection's IRLS loop) exist twice: scalar loops compiled by
+Numba, and NumPy array code that gives the same numbers (to rounding; the tests hold the two together). Numba costs a
+process about 0.3 s to import and 0.4 s more at its first call (LLVM's set-up), with its cache on disk or not: more
+than the whole of a one-photo ``locate``, where each kernel runs once and NumPy's call overhead is a millisecond. A
+stream of frames (``track``, a folder, an experiment) repays that start within a few frames.
+
+So a process runs the NumPy code until it asks for the compiled one (:func:`use_compiled_kernels`), or until Numba
+is loaded anyway (another part of it uses Numba: then the compiled kernels cost nothing more to start).
+"""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["compiled_kernels", "use_compiled_kernels"]
+
+_CHOICE: dict[str, bool] = {}
+
+
+def use_compiled_kernels(compiled: bool = True) -> None:
+    """Run the Numba-compiled kernels from now on in this process (``False``: the NumPy ones, even with Numba
+    loaded). Pipelines over many frames call it at their start."""
+    _CHOICE["compiled"] = bool(compiled)
+
+
+def compiled_kernels() -> bool:
+    """Whether the kernels run compiled: as :func:`use_compiled_kernels` said, else whether Numba is loaded."""
+    return _CHOICE.get("compiled", "numba" in sys.modules)
