@@ -16,7 +16,7 @@ With ``--importtime`` also the heaviest imports of the ``locate`` process (``pyt
 
 Target (issue 38): ``locate`` at most 1.5x the script's CPU time.
 
-    python benchmarks/locate_startup.py [--runs 5] [--station station4.png] [--importtime] [--json OUT]
+    python benchmarks/locate_startup.py [--runs 5] [--station station4.png] [--importtime] [--src DIR] [--json OUT]
 """
 
 from __future__ import annotations
@@ -127,17 +127,20 @@ def main() -> int:
     p.add_argument("--runs", type=int, default=5, help="runs of each (default 5)")
     p.add_argument("--station", default="station4.png", help="the demo's photo (default station4.png)")
     p.add_argument("--importtime", action="store_true", help="also the heaviest imports of the locate process")
+    p.add_argument("--src", metavar="DIR", help="run indoorpose from another checkout's src (before and after)")
     args = p.parse_args()
     rows, out, worst_apart = [], {}, 0.0
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / "bare_locate.py"
         script.write_text(BARE, encoding="utf-8")
         env = _environment(Path(tmp) / "pycache")
+        if args.src:
+            env["PYTHONPATH"] = str(Path(args.src).resolve())
         for label, flags in MAPS.items():
             demo = Path(tmp) / f"demo{len(out)}"
             print(f"locate start-up: the demo's stations, {label} ...", file=sys.stderr)
             subprocess.run([sys.executable, "-m", "indoorpose", "demo", "--out", str(demo), "--frames-between", "0",
-                            "--no-moved-tags", "--quiet", *flags], check=True, capture_output=True)
+                            "--no-moved-tags", "--quiet", *flags], check=True, capture_output=True, env=env)
             photo, site, cam = demo / "stations" / args.station, demo / "bc129_site.yaml", demo / "camera.yaml"
             ours = [*_locate_command(), "locate", str(photo), "--map", str(site), "--camera", str(cam),
                     "--format", "json"]

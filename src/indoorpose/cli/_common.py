@@ -16,6 +16,16 @@ __all__ = ["QUIET_HELP", "add_quiet", "add_strict", "expand_images", "read_image
 T = TypeVar("T")
 
 
+def single_image_threads(paths: Sequence[str]) -> None:
+    """One image: OpenCV runs on this thread alone. Its kernels on one photo take a millisecond or less, and waking
+    its pool for each cost the command 0.1-0.15 s of CPU for no gain in wall time (``benchmarks/locate_startup.py``).
+    More images keep OpenCV's threads (and the next image is read on a second thread)."""
+    if len(paths) == 1:
+        import cv2
+
+        cv2.setNumThreads(1)
+
+
 def expand_images(paths: Sequence[str]) -> list[str]:
     """Expand folders into their image files (natural order: ``2.png`` before ``10.png``); other paths are kept as
     given. The folders are noted as inputs (no output of the command may land on their images).

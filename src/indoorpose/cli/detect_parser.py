@@ -15,6 +15,7 @@ from indoorpose.cli._common import (
     expand_images,
     format_table,
     progress,
+    single_image_threads,
 )
 
 __all__ = ["add_parser", "run"]
@@ -43,6 +44,7 @@ def run(args) -> int:
     families = [f.lower() for f in (args.family or ["apriltag_36h11"])]
     MarkerDetector(families, detector_config(args))  # refuses an unknown family or setting before any work
     paths = expand_images(args.images)
+    single_image_threads(paths)
     if not paths:
         raise ValueError("no images found in the given folders")
     any_failed = False

@@ -21,6 +21,7 @@ from indoorpose.cli._common import (
     float_in,
     max_pixels,
     progress,
+    single_image_threads,
 )
 from indoorpose.vocabulary import LOCATE_METHODS, TUKEY_C
 
@@ -122,6 +123,7 @@ def run(args) -> int:
     paths = expand_images(args.images)
     if not paths:
         raise ValueError("no images found in the given folders")
+    single_image_threads(paths)
     writer = _csv_writer() if args.format == "csv" else None
     from indoorpose.pipeline.batch import locate_images
 
