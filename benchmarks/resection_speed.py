@@ -16,6 +16,17 @@ import numpy as np
 from _util import parser, single_core, table, write_json
 
 
+def _numpy_kernels(resect, w, px, cam):
+    """``resect`` with the NumPy kernels (what a process that has not asked for compiled ones runs)."""
+    from indoorpose.kernels import use_compiled_kernels
+
+    use_compiled_kernels(False)
+    try:
+        return resect(w, px, cam, weighting="tukey")
+    finally:
+        use_compiled_kernels(True)
+
+
 def main() -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--scenes", type=int, default=50)
@@ -26,7 +37,10 @@ def main() -> int:
 
     from indoorpose.camera import Camera
     from indoorpose.experiments.resection_outliers import random_scene
+    from indoorpose.kernels import use_compiled_kernels
     from indoorpose.solvers.resection import resect
+
+    use_compiled_kernels()  # a stream of solves (as track runs them); "NumPy kernels" is the one-photo locate's
 
     cam = Camera(1000.0, 1000.0, 639.5, 359.5, (-0.05, 0.01, 0.0, 0.0), 1280, 720)
     rng = np.random.default_rng(0)
@@ -45,6 +59,7 @@ def main() -> int:
         "resect tukey": lambda w, px: resect(w, px, cam, weighting="tukey"),
         "resect tukey, warm start": lambda w, px: resect(w, px, cam, weighting="tukey", initial_pose=starts[id(w)]),
         "resect unit": lambda w, px: resect(w, px, cam, weighting="unit"),
+        "resect tukey, NumPy kernels": lambda w, px: _numpy_kernels(resect, w, px, cam),
         "cv2.solvePnP ITERATIVE": lambda w, px: cv2.solvePnP(w, px, K, dist, flags=cv2.SOLVEPNP_ITERATIVE),
         "cv2.solvePnP SQPNP + RefineLM": lambda w, px: cv2.solvePnPRefineLM(
             w, px, K, dist, *cv2.solvePnP(w, px, K, dist, flags=cv2.SOLVEPNP_SQPNP)[1:]),
