@@ -20,10 +20,14 @@ from _util import parser, single_core, table, write_json
 def main() -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--updates", type=int, default=30)
+    p.add_argument("--numpy", action="store_true", help="the NumPy kernels (default: compiled, as a stream runs)")
     args = p.parse_args()
     single_core()
     from indoorpose.filters.lidar import LidarMCL, LidarMCLConfig, _p3_field, beam_log_likelihood
     from indoorpose.filters.occupancy import Lidar2D, office_map
+    from indoorpose.kernels import use_compiled_kernels
+
+    use_compiled_kernels(not args.numpy)
 
     rng = np.random.default_rng(0)
     grid = office_map(rng)

@@ -164,3 +164,21 @@ def test_the_structure_commands_the_readme_shows_run():
                            capture_output=True, text=True, check=True).stdout
     assert "largest modules (lines)" in sizes and "largest functions (lines)" in sizes
 
+
+
+def test_the_kernels_choice_comes_from_the_process_then_its_environment_then_numba(monkeypatch):
+    from indoorpose import kernels
+
+    monkeypatch.setattr(kernels, "_CHOICE", {})
+    monkeypatch.setenv(kernels.KERNELS_ENV, "numpy")
+    assert kernels.compiled_kernels() is False
+    monkeypatch.setenv(kernels.KERNELS_ENV, "Compiled")
+    assert kernels.compiled_kernels() is True
+    kernels.use_compiled_kernels(False)
+    assert kernels.compiled_kernels() is False
+    monkeypatch.setattr(kernels, "_CHOICE", {})
+    monkeypatch.setenv(kernels.KERNELS_ENV, "fast")
+    with pytest.raises(ValueError, match="INDOORPOSE_KERNELS='fast'"):
+        kernels.compiled_kernels()
+    monkeypatch.delenv(kernels.KERNELS_ENV)
+    assert kernels.compiled_kernels() == ("numba" in sys.modules)

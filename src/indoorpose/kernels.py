@@ -6,15 +6,21 @@ process about 0.3 s to import and 0.4 s more at its first call (LLVM's set-up), 
 than the whole of a one-photo ``locate``, where each kernel runs once and NumPy's call overhead is a millisecond. A
 stream of frames (``track``, a folder, an experiment) repays that start within a few frames.
 
-So a process runs the NumPy code until it asks for the compiled one (:func:`use_compiled_kernels`), or until Numba
-is loaded anyway (another part of it uses Numba: then the compiled kernels cost nothing more to start).
+So a process runs the NumPy code until it asks for the compiled one (:func:`use_compiled_kernels`), or its
+environment says which (:data:`KERNELS_ENV`: the Dask workers of a process that runs compiled kernels are started
+with it), or until Numba is loaded anyway (another part of it uses Numba: then the compiled kernels cost nothing
+more to start).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 
-__all__ = ["compiled_kernels", "use_compiled_kernels"]
+__all__ = ["KERNELS_ENV", "compiled_kernels", "use_compiled_kernels"]
+
+#: the environment variable that chooses for a process that has not chosen itself: ``compiled`` or ``numpy``
+KERNELS_ENV = "INDOORPOSE_KERNELS"
 
 _CHOICE: dict[str, bool] = {}
 
@@ -26,5 +32,13 @@ def use_compiled_kernels(compiled: bool = True) -> None:
 
 
 def compiled_kernels() -> bool:
-    """Whether the kernels run compiled: as :func:`use_compiled_kernels` said, else whether Numba is loaded."""
-    return _CHOICE.get("compiled", "numba" in sys.modules)
+    """Whether the kernels run compiled: as :func:`use_compiled_kernels` said, else as :data:`KERNELS_ENV` says,
+    else whether Numba is loaded."""
+    if "compiled" in _CHOICE:
+        return _CHOICE["compiled"]
+    said = os.environ.get(KERNELS_ENV, "").strip().lower()
+    if said in ("compiled", "numpy"):
+        return said == "compiled"
+    if said:
+        raise ValueError(f"{KERNELS_ENV}={said!r}: say 'compiled' or 'numpy' (or leave it unset)")
+    return "numba" in sys.modules

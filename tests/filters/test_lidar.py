@@ -198,3 +198,32 @@ def test_amcl_moves_by_the_odometry_sources_increments():
     amcl.scan(1.0, lidar.scan(g, moved, rng))
     after = amcl.estimate()[0]
     np.testing.assert_allclose(after[:2] - before[:2], moved[:2] - start[:2], atol=0.05)
+
+
+def test_the_compiled_likelihood_is_the_array_codes_and_a_tour_runs_the_same(monkeypatch):
+    from indoorpose import kernels
+    from indoorpose.experiments.lidar_experiment import SEED_COV, corridor_run
+
+    rng = np.random.default_rng(2)
+    g = office_map(rng)
+    lidar = Lidar2D()
+    truth, odo = corridor_run(g, rng, 6.0)
+    scans = [lidar.scan(g, p, rng) for p in truth]
+    cfg = LidarMCLConfig(max_particles=2000, global_particles=8000)
+    P = np.column_stack([rng.uniform(0, 30, 3000), rng.uniform(0, 20, 3000), rng.uniform(-4, 4, 3000)])
+    out = {}
+    for compiled in (False, True):
+        monkeypatch.setitem(kernels._CHOICE, "compiled", compiled)
+        score = beam_log_likelihood(g, P, scans[0], lidar.bearings, cfg)
+        mcl = LidarMCL(g, cfg, np.random.default_rng(3))
+        mcl.init_pose(truth[0], SEED_COV)
+        poses = []
+        for k in range(len(truth)):
+            if k:
+                mcl.predict(odo[k - 1], odo[k])
+            mcl.update(scans[k])
+            poses.append(mcl.estimate()[0])
+        out[compiled] = score, np.array(poses)
+    # the same cells: the scores differ only by the order of the sums; the tour by nothing
+    np.testing.assert_allclose(out[True][0], out[False][0], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(out[True][1], out[False][1], rtol=0, atol=1e-9)

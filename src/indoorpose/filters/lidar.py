@@ -31,6 +31,7 @@ from scipy.stats import norm
 
 from indoorpose.filters.occupancy import OccupancyGrid
 from indoorpose.filters.particles import largest_cluster, sample_motion_odometry, systematic_resample
+from indoorpose.kernels import compiled_kernels
 
 __all__ = ["LidarMCLConfig", "LidarMCL", "kld_sample_count", "beam_log_likelihood"]
 
@@ -109,7 +110,8 @@ def beam_log_likelihood(grid: OccupancyGrid, particles: NDArray, ranges: NDArray
 
     The per-cell ``p^3`` is tabled once (``field``, see :func:`_p3_field`); a beam end point is
     then two multiply-adds, a cell index and a table look-up: no trigonometry or exponential per
-    particle and beam (``cos(phi + b) = cos phi cos b - sin phi sin b``).
+    particle and beam (``cos(phi + b) = cos phi cos b - sin phi sin b``). One loop compiled by Numba when the
+    process runs compiled kernels (:mod:`indoorpose.kernels`; the same cells, the sums to rounding).
     """
     r = np.asarray(ranges, np.float64)[::cfg.beam_skip]
     b = np.asarray(bearings, np.float64)[::cfg.beam_skip]
@@ -129,6 +131,10 @@ def beam_log_likelihood(grid: OccupancyGrid, particles: NDArray, ranges: NDArray
     # every end point, and truncation equals floor because all cell coordinates are positive
     ox = (np.clip((P[:, 0] - grid.origin[0]) * inv, 0, W) + pad).astype(np.float32)[:, None]
     oy = (np.clip((P[:, 1] - grid.origin[1]) * inv, 0, H) + pad).astype(np.float32)[:, None]
+    if compiled_kernels():
+        from indoorpose.filters._lidar_compiled import scores
+
+        return scores(f.ravel(), f.shape[1], ox[:, 0], oy[:, 0], c, s, bx, by)
     # end point cells: x = ox + c bx - s by, y = oy + s bx + c by (in place, float32)
     t1 = np.multiply(c[:, None], bx)
     t1 -= np.multiply(s[:, None], by)
