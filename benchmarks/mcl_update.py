@@ -23,8 +23,12 @@ def main() -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--nodes", type=int, default=3500)
+    p.add_argument("--numpy", action="store_true", help="the NumPy kernels (default: compiled, as a stream runs)")
     args = p.parse_args()
     single_core()
+    from indoorpose.kernels import use_compiled_kernels
+
+    use_compiled_kernels(not args.numpy)
     from indoorpose.filters.appearance import ReferenceGraph, rotate_features
     from indoorpose.filters.omniview import MCLConfig, OmniviewMCL, soc_error
 

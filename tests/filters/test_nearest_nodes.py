@@ -19,8 +19,12 @@ def _path_nodes(rng, n=600):
     return np.vstack([*aisles, cross]) + rng.normal(0, 0.05, (n, 2))
 
 
+@pytest.mark.parametrize("compiled", [False, True], ids=["numpy", "compiled"])
 @pytest.mark.parametrize("layout", ["aisles", "uniform", "clustered"])
-def test_the_grid_gives_the_trees_distances_and_indices_exactly(layout):
+def test_the_grid_gives_the_trees_distances_and_indices_exactly(layout, compiled, monkeypatch):
+    from indoorpose import kernels
+
+    monkeypatch.setitem(kernels._CHOICE, "compiled", compiled)
     rng = np.random.default_rng(5)
     nodes = {"aisles": _path_nodes(rng),
              "uniform": rng.uniform([0, 0], [50, 45], (3500, 2)),
@@ -47,10 +51,22 @@ def test_the_grid_gives_the_trees_distances_and_indices_exactly(layout):
 def test_any_nodes_any_points(nodes, seed):
     """Any nodes, points around and beyond them: the tree's answer, but where two candidates are tied (the same
     squared distance: then either order is right)."""
+    from indoorpose import kernels
+
     xy = np.array(nodes, float)
     tree = cKDTree(xy)
     points = np.random.default_rng(seed).uniform(-30, 30, (300, 2))
-    d, idx = NearestTwo(xy, tree).query(points)
+    nn = NearestTwo(xy, tree)
+    answers = []
+    for compiled in (False, True):  # the two kernels give the same answer, ties included
+        kernels.use_compiled_kernels(compiled)
+        try:
+            answers.append(nn.query(points))
+        finally:
+            kernels._CHOICE.clear()
+    np.testing.assert_array_equal(answers[0][0], answers[1][0])
+    np.testing.assert_array_equal(answers[0][1], answers[1][1])
+    d, idx = answers[0]
     d_ref, idx_ref = tree.query(points, k=min(3, len(xy)))
     np.testing.assert_array_equal(d, d_ref[:, :2])
     tie_01 = d_ref[:, 0] == d_ref[:, 1]

@@ -609,3 +609,21 @@ def test_cli_simulate_store_tours_round_trip(tmp_path, capsys):
     assert np.mean(np.abs(f.features - ut.features[:6])) < 0.01
     assert main(["simulate", "store", "--out", str(out), "--tours", "0"]) == 2
     assert "argument --tours: must be from 1 to 100, got 0" in capsys.readouterr().err
+
+
+def test_a_tour_runs_the_same_with_numpy_or_compiled_kernels(small_world, monkeypatch):
+    """The compiled SOC (filter step and lock check) and nearest-node loops give the array code's errors to the bit:
+    a whole tour, lock checks and all, gives the same poses."""
+    from indoorpose import kernels
+
+    plan, _, graph, _ = small_world
+    rng = np.random.default_rng(11)
+    tour = make_tour(plan, rng, 30.0)
+    F = sector_features(render_panoramas(plan, tour.truth, Viewing(pixel_noise=0.03, occlusion_pct=20), rng), 16)
+    poses = {}
+    for compiled in (False, True):
+        monkeypatch.setitem(kernels._CHOICE, "compiled", compiled)
+        mcl = OmniviewMCL(graph, MCLConfig(n_samples=3000), np.random.default_rng(0))
+        poses[compiled] = run_tour(mcl, tour.odometry, F, tour.truth).poses
+        assert mcl.lock.n_track > 0
+    np.testing.assert_array_equal(poses[True], poses[False])

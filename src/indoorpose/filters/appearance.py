@@ -121,23 +121,43 @@ class ReferenceGraph:
         ndarray, shape (P, n_sectors, 3), float32
         """
         P = np.asarray(particles, float)
-        d, idx = self.nearest_two(P[:, :2])
         n = self.n_sectors
-        # the particle's sector j sees the world bearing phi_p + (j + 1/2) 2pi/n, which is the
-        # node's fractional sector (phi_p - phi_node) / (2pi/n) + j
-        shift = (P[:, None, 2] - self.poses[idx, 2]) * (n / (2 * math.pi))
-        dsum = d[:, 0] + d[:, 1]
-        w0 = np.where(dsum > 1e-12, d[:, 1] / np.maximum(dsum, 1e-12), 1.0).astype(np.float32)[:, None]
         if exact:
+            idx, shift, w0 = self._blend(P)
             R = self._rotate_exact(idx, shift)
-            return R[:, 1] + w0[..., None] * (R[:, 0] - R[:, 1])
+            return R[:, 1] + w0[:, None, None] * (R[:, 0] - R[:, 1])
+        rows, w0 = self.table_rows(P)
         table = self.rotation_table()
-        steps = self.ROTATION_STEPS
-        k = np.rint(shift * (steps / n)).astype(np.int64) % steps
-        rows = idx * steps + k  # (P, 2)
+        w0 = w0[:, None]
         g0 = np.take(table, rows[:, 0], axis=0)
         g1 = np.take(table, rows[:, 1], axis=0)
         return (g1 + w0 * (g0 - g1)).reshape(len(P), n, 3)
+
+    def _blend(self, P: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float32]]:
+        """The two nearest nodes (P, 2) of poses (P, 3), the heading of each pose in each node's sectors (P, 2) and
+        the nearer node's weight (P,) float32."""
+        d, idx = self.nearest_two(P[:, :2])
+        # the particle's sector j sees the world bearing phi_p + (j + 1/2) 2pi/n, which is the
+        # node's fractional sector (phi_p - phi_node) / (2pi/n) + j
+        shift = (P[:, None, 2] - self.poses[idx, 2]) * (self.n_sectors / (2 * math.pi))
+        dsum = d[:, 0] + d[:, 1]
+        w0 = np.where(dsum > 1e-12, d[:, 1] / np.maximum(dsum, 1e-12), 1.0).astype(np.float32)
+        return idx, shift, w0
+
+    def table_rows(self, particles: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """The rows of :meth:`rotation_table` that :meth:`expected` blends, and the weights it blends them by.
+
+        Returns
+        -------
+        rows : ndarray of int, shape (P, 2)
+            The nearest and the second nearest node's views at the pose's heading (the nearest tabled one).
+        w0 : ndarray of float32, shape (P,)
+            The nearest node's weight: ``expected = g1 + w0 (g0 - g1)``.
+        """
+        idx, shift, w0 = self._blend(np.asarray(particles, float))
+        steps = self.ROTATION_STEPS
+        k = np.rint(shift * (steps / self.n_sectors)).astype(np.int64) % steps
+        return idx * steps + k, w0
 
     ROTATION_STEPS = 64
 

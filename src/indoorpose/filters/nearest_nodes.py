@@ -20,6 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from indoorpose.kernels import compiled_kernels
+
 __all__ = ["NearestTwo"]
 
 
@@ -113,7 +115,13 @@ class NearestTwo:
         return d, idx
 
     def _from_grid(self, p: NDArray[np.float64], cell: NDArray[np.int64]) -> tuple[NDArray, NDArray]:
-        """:meth:`query` of points (G, 2) in usable cells (G,)."""
+        """:meth:`query` of points (G, 2) in usable cells (G,); one compiled loop when the process runs compiled
+        kernels (:mod:`indoorpose.kernels`; the same answer)."""
+        if compiled_kernels():
+            from indoorpose.filters._nearest_compiled import from_grid
+
+            return from_grid(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), cell, self.table,
+                             self.x, self.y)
         cand = self.table[cell]  # (G, K)
         dx = self.x[cand] - p[:, 0:1]
         dy = self.y[cand] - p[:, 1:2]

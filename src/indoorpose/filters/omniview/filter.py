@@ -34,10 +34,11 @@ from indoorpose.filters.omniview.error_scale import AdaptiveErrorScale, ErrorSca
 from indoorpose.filters.omniview.gain import GainConfig, GainTracker
 from indoorpose.filters.omniview.hints import HintConfig, draw_around
 from indoorpose.filters.omniview.lock_check import LockCheck, LockCheckConfig
-from indoorpose.filters.omniview.observation import GaussianModel, observation_errors
+from indoorpose.filters.omniview.observation import GaussianModel, observation_errors, table_soc_errors
 from indoorpose.filters.omniview.proposal import NodeProposal, ProposalConfig, sample_free
 from indoorpose.filters.omniview.recovery import AugmentedRecovery, RecoveryConfig
 from indoorpose.filters.particles import largest_cluster, sample_motion_odometry, systematic_resample
+from indoorpose.kernels import compiled_kernels
 from indoorpose.vocabulary import COMPARISON_ALIASES, COMPARISON_METHODS, ComparisonMethod, one_of
 
 __all__ = ["MCLConfig", "MCLStep", "OmniviewMCL", "RunResult", "run_tour"]
@@ -204,7 +205,12 @@ class OmniviewMCL:
         return sample_free(self.graph, n, self.config.free_radius_m, rng or self.rng)
 
     def errors(self, poses: NDArray[np.float64], observation: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Raw observation errors E (mean absolute units) of poses (P, 3) for one view (n, 3) (shape (P,))."""
+        """Raw observation errors E (mean absolute units) of poses (P, 3) for one view (n, 3) (shape (P,)); SOC from
+        the rotation table in one compiled loop when the process runs compiled kernels (the same errors)."""
+        cfg = self.config
+        if cfg.method == "soc" and not cfg.exact_rotation and compiled_kernels():
+            rows, w0 = self.graph.table_rows(poses)
+            return table_soc_errors(self.graph.rotation_table(), rows, w0, observation, cfg.soc_c)
         expected = self.graph.expected(poses, exact=self.config.exact_rotation)
         return observation_errors(expected, observation, self.config.method, self.config.soc_c)
 

@@ -27,9 +27,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from indoorpose.kernels import compiled_kernels
 from indoorpose.vocabulary import COMPARISON_ALIASES
 
-__all__ = ["coc_error", "soc_error", "observation_errors", "GaussianModel", "EmpiricalModel", "seed_error_scale"]
+__all__ = ["coc_error", "soc_error", "observation_errors", "table_soc_errors", "GaussianModel", "EmpiricalModel",
+           "seed_error_scale"]
 
 
 def coc_error(diff: NDArray[np.float64], norm: Literal["l1", "l2"] = "l1") -> NDArray[np.float64]:
@@ -75,7 +77,16 @@ def soc_error(
 
 
 def observation_errors(expected: NDArray, observed: NDArray, method: str = "soc", c: float = 0.01) -> NDArray:
-    """Errors between expected (P, n, 3) and one observed (n, 3) view: SOC, COC-L1 or COC-L2 (shape (P,))."""
+    """Errors between expected (P, n, 3) and one observed (n, 3) view: SOC, COC-L1 or COC-L2 (shape (P,)).
+
+    SOC of float32 views runs as one compiled loop when the process runs compiled kernels (:mod:`indoorpose.kernels`;
+    the same errors to the bit).
+    """
+    if method == "soc" and expected.dtype == np.float32 and expected.ndim == 3 and compiled_kernels():
+        from indoorpose.filters.omniview._soc_compiled import soc_errors, sorting_network
+
+        return soc_errors(np.ascontiguousarray(expected), np.ascontiguousarray(observed, dtype=np.float32), float(c),
+                          *sorting_network(expected.shape[1]))
     diff = expected - observed.astype(expected.dtype)[None]
     if method == "soc":
         # per-sector error: mean absolute difference over the channels, e_j = (|d_j0| + |d_j1| + |d_j2|) / 3
@@ -88,6 +99,20 @@ def observation_errors(expected: NDArray, observed: NDArray, method: str = "soc"
     if method == "coc-l2":
         return coc_error(diff, "l2")
     raise ValueError(f"method must be soc, coc (= coc-l1) or coc-l2, got {method!r}")
+
+
+def table_soc_errors(table: NDArray[np.float32], rows: NDArray[np.int64], w0: NDArray[np.float32],
+                     observed: NDArray, c: float = 0.01) -> NDArray[np.float64]:
+    """SOC errors (P,) of the expected views ``g1 + w0 (g0 - g1)`` blended from rows (P, 2) of a rotation table
+    (R, n * 3) float32 (:meth:`~indoorpose.filters.appearance.ReferenceGraph.table_rows`) against one observed view
+    (n, 3), as one compiled loop that never makes the views: the errors of :func:`observation_errors` of
+    :meth:`~indoorpose.filters.appearance.ReferenceGraph.expected`, to the bit. Runs compiled kernels
+    (:mod:`indoorpose.kernels`): callers ask :func:`~indoorpose.kernels.compiled_kernels` first."""
+    from indoorpose.filters.omniview._soc_compiled import blended_soc_errors, sorting_network
+
+    obs = np.ascontiguousarray(observed, dtype=np.float32)
+    return blended_soc_errors(np.ascontiguousarray(table), np.ascontiguousarray(rows), np.ascontiguousarray(w0),
+                              obs, float(c), *sorting_network(obs.shape[0]))
 
 
 @dataclass(frozen=True)
