@@ -128,6 +128,7 @@ def main() -> int:
     import cv2
     from tqdm import tqdm
 
+    from indoorpose.kernels import use_compiled_kernels
     from indoorpose.localization.localize import Localizer, LocateConfig
     from indoorpose.pipeline.marker_tracker import TrackerConfig
     from indoorpose.pipeline.track import TrackConfig, track_frames
@@ -135,6 +136,7 @@ def main() -> int:
     from indoorpose.readers.sources import FolderSource
     from indoorpose.sim.sequences import bc129_walk
 
+    use_compiled_kernels()  # as `indoorpose track` runs them
     single = _single_frames(args.single)
     bar = tqdm(total=args.frames, desc="rendering the walk", file=sys.stderr, leave=False, disable=None)
     site, cam, frames = bc129_walk(args.frames, np.random.default_rng(0), progress=lambda: bar.update(1))
