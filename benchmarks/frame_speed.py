@@ -18,7 +18,7 @@ Targets (issue 18): ``track``'s default at most 1.0x the OpenCV loop per frame (
 median camera-centre error at most 1.1x the loop's; no frame lost with three or more tags in
 view; recall at least 99 % of AprilTag 3's.
 
-    python benchmarks/frame_speed.py [--frames 180] [--rounds 3] [--single 30] [--json OUT]
+    python benchmarks/frame_speed.py [--frames 180] [--rounds 3] [--single 30] [--walk DIR] [--json OUT]
 """
 
 from __future__ import annotations
@@ -118,11 +118,36 @@ def _opencv_loop(paths, site, cam):
     return out
 
 
+def _walk_folder(folder: Path):
+    """A walk made by ``indoorpose simulate walk --out FOLDER``: its map, camera, frame paths, the true camera
+    centres (groundtruth.tum, camera to world) and how many mapped tags each frame shows whole."""
+    from indoorpose.camera import Camera
+    from indoorpose.geometry import matrix_from_quaternion
+    from indoorpose.sitemap import SiteMap
+
+    site, cam = SiteMap.load(folder / "site.yaml"), Camera.load(folder / "camera.yaml")
+    paths = sorted((folder / "frames").iterdir())
+    rows = np.loadtxt(folder / "groundtruth.tum", comments="#")
+    truth = rows[:, 1:4]
+    corners = np.array([m.corners for m in site])  # (M, 4, 3)
+    in_view = []
+    for row in rows:
+        R = matrix_from_quaternion(row[4:8]).T  # world -> camera
+        Xc = (corners.reshape(-1, 3) - row[1:4]) @ R.T
+        uv = cam.project_camera_points(Xc).reshape(-1, 4, 2)
+        inside = (Xc.reshape(-1, 4, 3)[..., 2] > 0) & (uv[..., 0] >= 0) & (uv[..., 0] < cam.width) \
+            & (uv[..., 1] >= 0) & (uv[..., 1] < cam.height)
+        in_view.append(int(np.all(inside, axis=1).sum()))
+    return site, cam, paths, truth, np.array(in_view)
+
+
 def main() -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=180, help="frames of the walk (at least 150)")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--single", type=int, default=30, help="frames of part 1")
+    p.add_argument("--walk", metavar="DIR", help="part 2 on a walk made by `indoorpose simulate walk --out DIR` "
+                                                 "(default: a walk rendered here)")
     args = p.parse_args()
     single_core()
     import cv2
@@ -138,16 +163,21 @@ def main() -> int:
 
     use_compiled_kernels()  # as `indoorpose track` runs them
     single = _single_frames(args.single)
-    bar = tqdm(total=args.frames, desc="rendering the walk", file=sys.stderr, leave=False, disable=None)
-    site, cam, frames = bc129_walk(args.frames, np.random.default_rng(0), progress=lambda: bar.update(1))
-    bar.close()
-    truth = np.array([f.camera_center for f in frames])
-    in_view = np.array([len(f.visible) for f in frames])
     with tempfile.TemporaryDirectory() as tmp:
-        paths = []
-        for f in frames:
-            paths.append(Path(tmp) / f"{f.index:05d}.png")
-            cv2.imwrite(str(paths[-1]), f.image)
+        if args.walk:
+            site, cam, paths, truth, in_view = _walk_folder(Path(args.walk))
+            what = f"{args.walk} ({len(paths)} frames of {cam.width}x{cam.height}, made by indoorpose simulate walk)"
+        else:
+            bar = tqdm(total=args.frames, desc="rendering the walk", file=sys.stderr, leave=False, disable=None)
+            site, cam, frames = bc129_walk(args.frames, np.random.default_rng(0), progress=lambda: bar.update(1))
+            bar.close()
+            truth = np.array([f.camera_center for f in frames])
+            in_view = np.array([len(f.visible) for f in frames])
+            paths = []
+            for f in frames:
+                paths.append(Path(tmp) / f"{f.index:05d}.png")
+                cv2.imwrite(str(paths[-1]), f.image)
+            what = f"a walk around BC129, {len(frames)} frames of 1296x730 (k1 = -0.18, noise 2-4)"
 
         def track(read_ahead: bool, full_every: int, detector=None):
             def run():
@@ -180,7 +210,7 @@ def main() -> int:
     ref_name = "apriltag3 library settings, decimate 1, every frame"
     base_name = "bare OpenCV loop (ArucoDetector subpix + SQPnP + RefineLM)"
     reference = [used for _, used in results[ref_name]]
-    ms = {m: 1e3 * float(np.median(t)) / len(frames) for m, t in times.items()}
+    ms = {m: 1e3 * float(np.median(t)) / len(paths) for m, t in times.items()}
     rows, out = [], {}
     for name in methods:
         res = results[name]
@@ -195,8 +225,8 @@ def main() -> int:
                      "p90_error_mm": 1e3 * float(np.percentile(err, 90)),
                      "located": int(len(err)), "lost_with_3_in_view": int(lost)}
     print()
-    print(f"Part 2: a walk around BC129, {len(frames)} frames of 1296x730 (k1 = -0.18, noise 2-4), PNG files; "
-          f"{int(np.sum(in_view >= 3))} frames with 3 or more tags in view; median of {args.rounds} rounds")
+    print(f"Part 2: {what}, PNG files; {int(np.sum(in_view >= 3))} frames with 3 or more tags in view; median of "
+          f"{args.rounds} rounds")
     print(table(["method", "ms/frame", "vs OpenCV loop", "recall vs AT3", "median_err_mm", "p90_err_mm", "located",
                  "lost (>=3 in view)"], rows))
     d, b = out["track default (tracking, read-ahead thread)"], out[base_name]
@@ -210,7 +240,7 @@ def main() -> int:
     ]
     for what, ok, value in checks:
         print(f"target: {what}: {'met' if ok else 'NOT met'} ({value})")
-    write_json(args.json, {"single_frames": single, "sequence": out, "frames": len(frames),
+    write_json(args.json, {"single_frames": single, "sequence": out, "frames": len(paths),
                            "frames_with_3_in_view": int(np.sum(in_view >= 3))})
     return 0
 

@@ -237,6 +237,36 @@ def test_read_ahead_keeps_every_frame_in_order_and_passes_errors_on():
     assert not any(t.name == "indoorpose-frame-reader" for t in threading.enumerate())
 
 
+def test_read_ahead_decodes_image_files_on_several_threads_and_keeps_them_in_order(tmp_path):
+    """Image files are decoded several at once: the same frames, images and errors as reading them one by one (a
+    corrupt file named in its place), in order; a consumer that stops early leaves no decoder behind."""
+    import cv2
+
+    from indoorpose.readers.sources import FolderSource
+
+    rng = np.random.default_rng(0)
+    paths = []
+    for k in range(40):
+        p = tmp_path / f"{k:03d}.png"
+        if k == 17:
+            p.write_bytes(b"not a png")
+        else:
+            cv2.imwrite(str(p), rng.integers(0, 256, (48 + k, 64), dtype=np.uint8))
+        paths.append(str(p))
+    serial = list(FolderSource(paths))
+    for decoders in (1, 2, 4):
+        got = list(ReadAhead(FolderSource(paths), depth=3, decoders=decoders))
+        assert [f.index for f in got] == list(range(40))
+        assert [f.error for f in got] == [f.error for f in serial] and "017.png" in got[17].error
+        assert got[17].image is None and got[17].error
+        assert all(np.array_equal(a.image, b.image) for a, b in zip(got, serial) if a.image is not None)
+    it = iter(ReadAhead(FolderSource(paths), decoders=2))
+    next(it)
+    it.close()
+    time.sleep(0.2)
+    assert not any(t.name.startswith("indoorpose-frame-decoder") for t in threading.enumerate())
+
+
 def test_latest_frame_drops_old_frames_and_never_lags():
     src = LatestFrame(_Numbers(60, fps=100.0), pace=True)  # a 100 fps camera, 0.6 s
     taken = []

@@ -16,6 +16,9 @@ import itertools
 import math
 import threading
 import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import replace
 from typing import Iterator
 
 from indoorpose.readers.sources import Frame, FrameSource
@@ -81,37 +84,70 @@ def _serve(source: FrameSource, put, take, stop: threading.Event, pace: bool) ->
 
 
 class ReadAhead(FrameSource):
-    """Every frame of ``source``, read up to ``depth`` frames ahead in a background thread.
+    """Every frame of ``source``, read up to ``depth`` frames ahead in background threads.
+
+    A source that can decode its frames out of order (image files: :meth:`FrameSource.decode_jobs`) is decoded by
+    ``decoders`` threads at once, the frames handed on in order: a 1296 x 730 PNG takes 6-8 ms to decode, more than
+    tracking a frame (about 4 ms), so one reader thread would set the pace. Other sources are read by one thread.
 
     Parameters
     ----------
     source : FrameSource
     depth : int
         Frames held ready.
+    decoders : int
+        Threads decoding image files at once.
     """
 
-    def __init__(self, source: FrameSource, depth: int = 4) -> None:
-        if depth < 1:
-            raise ValueError(f"depth must be at least 1, got {depth}")
-        self.source, self.depth = source, int(depth)
+    def __init__(self, source: FrameSource, depth: int = 4, decoders: int = 2) -> None:
+        if depth < 1 or decoders < 1:
+            raise ValueError(f"depth and decoders must be at least 1, got {depth} and {decoders}")
+        self.source, self.depth, self.decoders = source, int(depth), int(decoders)
         self.description = source.description
 
     def __len__(self) -> int:
         return len(self.source)
 
     def __iter__(self) -> Iterator[Frame]:
-        return self._ahead(self.source)
+        return self.frames()
 
     def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
         """The source's own :meth:`~indoorpose.readers.sources.FrameSource.frames` (undecoded before ``decode_from``),
         read ahead from ``decode_from`` on (the stamps before it are cheap: handing each to this thread through the
         queue cost about a millisecond on busy cores, more than reading it)."""
+        jobs = self.source.decode_jobs(decode_from, stop) if self.decoders > 1 else None
+        if jobs is not None:
+            yield from self._decoded(jobs)
+            return
         frames = self.source.frames(decode_from, stop)
         for f in frames:
             if f.index >= decode_from:
                 yield from self._ahead(itertools.chain([f], frames))
                 return
             yield f
+
+    def _decoded(self, jobs) -> Iterator[Frame]:
+        """The frames of ``jobs`` (:meth:`FrameSource.decode_jobs`) in order, up to ``depth`` of them decoding at once
+        on ``decoders`` threads."""
+        pool = ThreadPoolExecutor(self.decoders, thread_name_prefix="indoorpose-frame-decoder")
+        pending: deque = deque()
+        try:
+            for frame, job in jobs:
+                pending.append((frame, None if job is None else pool.submit(job)))
+                while len(pending) > self.depth:
+                    yield self._finished(*pending.popleft())
+            while pending:
+                yield self._finished(*pending.popleft())
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    @staticmethod
+    def _finished(frame: Frame, future: Future | None) -> Frame:
+        """``frame`` with the image its decoding job gave (as it was, when it had none)."""
+        if future is None:
+            return frame
+        image, error = future.result()
+        return replace(frame, image=image, error=error)
 
     def _ahead(self, frames) -> Iterator[Frame]:
         import queue

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterator, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Literal, Sequence
 
 import cv2
 import numpy as np
@@ -89,6 +90,14 @@ class FrameSource(ABC):
             if stop is not None and f.index >= stop:
                 return
             yield f if f.index >= decode_from else Frame(f.index, f.stamp_s, None, f.name, "not decoded", f.stamp_ns)
+
+    def decode_jobs(self, decode_from: int = 0, stop: int | None = None
+                    ) -> Iterator[tuple[Frame, Callable[[], tuple[NDArray[np.uint8] | None, str]] | None]] | None:
+        """The frames of :meth:`frames` without their images, each with the job that decodes it (``() -> (image,
+        error)``; None when there is nothing to decode), for readers that decode several frames at once
+        (:class:`~indoorpose.readers.frame_readers.ReadAhead`); None instead of an iterator when the source can
+        only decode in order (a video, a bag, a stream)."""
+        return None
 
     @property
     def rate_hz(self) -> float | None:
@@ -180,15 +189,21 @@ class FolderSource(FrameSource):
         return self.frames()
 
     def frames(self, decode_from: int = 0, stop: int | None = None) -> Iterator[Frame]:
+        for frame, job in self.decode_jobs(decode_from, stop):
+            if job is not None:
+                img, err = job()
+                frame = replace(frame, image=img, error=err)
+            yield frame
+
+    def decode_jobs(self, decode_from: int = 0, stop: int | None = None):
+        """Each image file's frame and the job that reads it (:meth:`FrameSource.decode_jobs`)."""
         for i, (p, t) in enumerate(zip(self.paths[:stop], self.stamps[:stop])):
             if not np.isfinite(t):
-                yield Frame(i, t, None, p, f"{p}: the file name is not a finite time stamp; frame skipped")
-                continue
-            if i < decode_from:
-                yield Frame(i, t, None, p, "not decoded")
-                continue
-            img, err = read_image(p, max_pixels=self.max_pixels)
-            yield Frame(i, t, img, p, err)
+                yield Frame(i, t, None, p, f"{p}: the file name is not a finite time stamp; frame skipped"), None
+            elif i < decode_from:
+                yield Frame(i, t, None, p, "not decoded"), None
+            else:
+                yield Frame(i, t, None, p), partial(read_image, p, max_pixels=self.max_pixels)
 
     @property
     def rate_hz(self) -> float | None:
