@@ -141,6 +141,7 @@ def run(args) -> int:
     opened = open_source(source_path, args.topic, args.fps, max_pixels(args))
     camera = _camera(args, opened)
     localizer = Localizer(site, camera, locate_config(args))
+    localizer.warm_up()  # before the first frame: a --realtime replay starts its clock with it
     source = LatestFrame(opened, pace=not opened.live) if args.realtime else ReadAhead(opened)
     print(f"track: {source.description}", file=sys.stderr)
     for warning in getattr(opened, "warnings", []):

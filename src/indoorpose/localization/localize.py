@@ -223,11 +223,12 @@ class Localizer:
         self.detector = MarkerDetector(site.families, self.config.detector, coded_codes=site.coded_codes())
 
     def warm_up(self) -> None:
-        """Run the detector on a blank frame and the solver on the map's first marker seen from 1.5 m, so that the
-        first real frame does not pay for first use (compiled kernels loaded, detector buffers made): a live
-        camera (``ros2 node``) would otherwise drop the frames that arrive meanwhile. The results are discarded."""
+        """Run the detector and the corner refinement on a blank frame and the solver on the map's first marker seen
+        from 1.5 m, so that the first real frame does not pay for first use (compiled kernels loaded, detector
+        tables built): a live camera or a ``--realtime`` replay would otherwise drop the frames that arrive
+        meanwhile (Numba's start alone is 20 frames at 30 fps). The results are discarded."""
         w, h = self.camera.image_size or (int(2 * self.camera.cx + 1), int(2 * self.camera.cy + 1))
-        self.detector.detect(np.zeros((h, w), np.uint8))
+        self.detector.warm_up(w, h)
         m = next(iter(self.site), None)
         if m is None:
             return

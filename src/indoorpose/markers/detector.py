@@ -219,6 +219,20 @@ class MarkerDetector:
                 out[i] = replace(dets[i], corners=new[j], center=quad_center(new[j]))
         return out
 
+    def warm_up(self, width: int, height: int) -> None:
+        """Detect in a blank ``width`` x ``height`` frame and refine a square's corners in it, so that the first real
+        frame does not pay for first use (the detectors' tables built, compiled kernels loaded)."""
+        gray = np.zeros((int(height), int(width)), np.uint8)
+        self.detect(gray)
+        if self._cells:
+            side = max(16.0, min(width, height) / 4.0)
+            x0, y0 = width / 2.0 - side / 2.0, height / 2.0 - side / 2.0
+            quad = np.array([[[x0, y0], [x0 + side, y0], [x0 + side, y0 + side], [x0, y0 + side]]])
+            cells = float(next(iter(self._cells.values())))
+            refine = refine_corners_edges if self.config.corner_refinement == "edge" else refine_corners_subpix
+            if self.config.corner_refinement != "none":
+                refine(gray, quad, cells)
+
     def detect(self, image: NDArray) -> list[Detection]:
         """Detect markers in a whole image.
 
