@@ -45,6 +45,17 @@ def _bilinear(gray: NDArray[np.uint8], x: NDArray[np.float64], y: NDArray[np.flo
     return np.where(inside, top + fy * (c + fx * (d - c) - top), np.nan)
 
 
+def _median_last(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.median(x, axis=-1, keepdims=True)`` (the mean of the two middle values of an even count), by
+    ``np.partition``: ``np.median`` imports ``numpy.ma`` on its first call, 20-50 ms of a one-photo command."""
+    n = x.shape[-1]
+    k = n // 2
+    if n % 2:
+        return np.partition(x, k, axis=-1)[..., k:k + 1]
+    part = np.partition(x, (k - 1, k), axis=-1)
+    return (part[..., k - 1:k] + part[..., k:k + 1]) / 2.0
+
+
 def _edge_points(gray, Q, L, half, centre, m: int, p: int, passes: int):
     """The edge points ``(K, 4, m, 2)``, their weights ``(K, 4, m)`` (0: no edge found) of every side of every quad:
     the gradient-weighted mean position of the rising grey levels across a profile of ``p`` samples over +-``half``
@@ -70,7 +81,7 @@ def _edge_points(gray, Q, L, half, centre, m: int, p: int, passes: int):
         valid &= ~np.any(np.isnan(prof), axis=-1)
         # dark border inside, white quiet zone outside: the grey level rises outward; the median is the shading's slope
         g = np.diff(prof, axis=-1)
-        gi = g - np.median(g, axis=-1, keepdims=True)
+        gi = g - _median_last(g)
         rising = np.where(gi > 0.0, gi, 0.0)
         rm = off[..., None] - hh + hh * mids
         ws = rising.sum(axis=-1)
