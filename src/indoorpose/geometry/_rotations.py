@@ -259,41 +259,18 @@ def rotation_exp(w: NDArray[np.float64]) -> NDArray[np.float64]:
     """The rotation matrices ``exp([w]x)``, shape (3, 3) or (N, 3, 3), of rotation vectors (3,) or (N, 3) (rad).
 
     Rodrigues' formula in NumPy (SciPy's ``Rotation`` gives the same to 1e-15 and costs every command that turns a
-    vector 0.5 s of import): ``exp([w]x) = (1 - b t^2) I + a [w]x + b w w^T`` with ``t = |w|``, ``a = sin t / t``,
-    ``b = (1 - cos t) / t^2`` (``[w]x^2 = w w^T - t^2 I``), their Taylor series near 0.
+    vector 0.5 s of import).
     """
     w = np.asarray(w, float)
-    if w.shape == (3,):  # one vector: scalar arithmetic, without the array calls' overhead
-        x, y, z = float(w[0]), float(w[1]), float(w[2])
-        t2 = x * x + y * y + z * z
-        if t2 < 1e-8:
-            a, b = 1.0 - t2 / 6.0 + t2 * t2 / 120.0, 0.5 - t2 / 24.0 + t2 * t2 / 720.0
-        else:
-            t = math.sqrt(t2)
-            a, b = math.sin(t) / t, (1.0 - math.cos(t)) / t2
-        c = 1.0 - b * t2
-        return np.array([[c + b * x * x, b * x * y - a * z, b * x * z + a * y],
-                         [b * x * y + a * z, c + b * y * y, b * y * z - a * x],
-                         [b * x * z - a * y, b * y * z + a * x, c + b * z * z]])
-    t2 = np.einsum("...i,...i->...", w, w)
-    small = t2 < 1e-8
-    t = np.sqrt(t2)
+    theta2 = np.einsum("...i,...i->...", w, w)[..., None, None]
+    theta = np.sqrt(theta2)
+    small = theta2 < 1e-8
     with np.errstate(invalid="ignore", divide="ignore"):
-        a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(t) / t)
-        b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - np.cos(t)) / t2)
-    R = b[..., None, None] * (w[..., :, None] * w[..., None, :])
-    c = 1.0 - b * t2
-    aw = a[..., None] * w
-    R[..., 0, 0] += c
-    R[..., 1, 1] += c
-    R[..., 2, 2] += c
-    R[..., 0, 1] -= aw[..., 2]
-    R[..., 1, 0] += aw[..., 2]
-    R[..., 0, 2] += aw[..., 1]
-    R[..., 2, 0] -= aw[..., 1]
-    R[..., 1, 2] -= aw[..., 0]
-    R[..., 2, 1] += aw[..., 0]
-    return R
+        # exp([w]x) = I + (sin t / t) [w]x + ((1 - cos t) / t^2) [w]x^2, t = |w|; Taylor series near 0
+        a = np.where(small, 1.0 - theta2 / 6.0 + theta2 ** 2 / 120.0, np.sin(theta) / theta)
+        b = np.where(small, 0.5 - theta2 / 24.0 + theta2 ** 2 / 720.0, (1.0 - np.cos(theta)) / theta2)
+    K = skew(w)
+    return np.eye(3) + a * K + b * (K @ K)
 
 
 def rotation_log(R: NDArray[np.float64]) -> NDArray[np.float64]:
