@@ -31,7 +31,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
-from indoorpose.kernels import KERNELS_ENV, compiled_kernels
+from indoorpose.kernels import KERNELS_ENV, compiled_kernels, use_compiled_kernels
 
 __all__ = ["ExecutionConfig", "Executor", "TaskFailure", "RunSummary", "available_cores", "max_local_workers",
            "probe_scheduler", "SCHEDULER_ENV",
@@ -262,8 +262,12 @@ class RunSummary:
                 f"speed-up over one worker {self.speedup:.2f}x")
 
 
-def _run_one(fn: Callable, args: tuple, name: str) -> tuple[bool, Any, float]:
-    """``(ok, result or (error, detail), seconds)``: a task that raises is reported, not propagated."""
+def _run_one(fn: Callable, args: tuple, name: str, compiled: bool | None = None) -> tuple[bool, Any, float]:
+    """``(ok, result or (error, detail), seconds)``: a task that raises is reported, not propagated. ``compiled``:
+    the kernels the submitting process runs (:mod:`indoorpose.kernels`), run by the worker too, so that a result
+    does not depend on where its task ran (the two give the same numbers only to rounding)."""
+    if compiled is not None:
+        use_compiled_kernels(compiled)
     t0 = time.perf_counter()
     try:
         return True, fn(*args), time.perf_counter() - t0
@@ -460,6 +464,7 @@ class Executor:
         client = self.client()
         t0 = time.perf_counter()  # (the cluster's start is not the tasks' time)
         run_id = uuid.uuid4().hex[:12]
+        compiled = compiled_kernels()  # the workers run the kernels this process runs
         limit = None if window is None else max(1, window * max(self.summary.workers, 1))
         pending: deque = deque()
         k = 0
@@ -473,7 +478,7 @@ class Executor:
                         exhausted = True
                         break
                     key = f"{getattr(fn, '__name__', 'task')}-{k}-{run_id}"
-                    pending.append((name, client.submit(_run_one, fn, args, name, key=key, pure=False)))
+                    pending.append((name, client.submit(_run_one, fn, args, name, compiled, key=key, pure=False)))
                     k += 1
                 if not pending:
                     return
