@@ -31,7 +31,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
-from indoorpose.kernels import KERNELS_ENV, compiled_kernels, use_compiled_kernels
+from indoorpose.kernels import compiled_kernels, use_compiled_kernels
 
 __all__ = ["ExecutionConfig", "Executor", "TaskFailure", "RunSummary", "available_cores", "max_local_workers",
            "probe_scheduler", "SCHEDULER_ENV",
@@ -344,8 +344,6 @@ class Executor:
             # 2 threads each tracked 5 % slower on this machine's 2 cores)
             env = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                                     "OPENCV_FOR_THREADS_NUM")}
-            # the workers run the kernels as this process does (compiled for a stream of tasks)
-            env[KERNELS_ENV] = "compiled" if compiled_kernels() else "numpy"
             # Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536, which turns off glibc's adaptive
             # mmap threshold: every large NumPy temporary is then mapped and unmapped again, and the filters'
             # tasks ran 1.4x slower than in a plain process (benchmarks/scale.py). The statistical profiler

@@ -7,9 +7,9 @@ than the whole of a one-photo ``locate``, where each kernel runs once and NumPy'
 stream of frames (``track``, a folder, an experiment) repays that start within a few frames.
 
 So a process runs the NumPy code until it asks for the compiled one (:func:`use_compiled_kernels`), or its
-environment says which (:data:`KERNELS_ENV`: the Dask workers of a process that runs compiled kernels are started
-with it), or until Numba is loaded anyway (another part of it uses Numba: then the compiled kernels cost nothing
-more to start).
+environment says which (:data:`KERNELS_ENV`), or until Numba is loaded anyway (another part of it uses Numba: then
+the compiled kernels cost nothing more to start). A task on a Dask worker runs the kernels of the process that
+submitted it (:mod:`indoorpose.execution`).
 """
 
 from __future__ import annotations

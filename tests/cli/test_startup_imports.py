@@ -1,6 +1,7 @@
 """What each per-photo command loads: the heavy libraries are pinned, so that a start-up cost comes back only on
 purpose (``benchmarks/locate_startup.py`` measures the time; this holds the imports)."""
 
+import os
 import subprocess
 import sys
 
@@ -59,3 +60,26 @@ def test_the_probe_sees_a_heavy_library_when_one_is_loaded(walk):
     done = subprocess.run([sys.executable, "-c", "import scipy.sparse\n" + PROBE, "detect", "--help"],
                           capture_output=True, text=True, check=True)
     assert done.stdout.strip().endswith("scipy")
+
+
+def test_the_warm_up_loads_every_kernel_a_frame_runs_and_a_bad_kernel_choice_is_refused_before_any_work(walk):
+    probe = """
+from indoorpose.camera import Camera
+from indoorpose.kernels import use_compiled_kernels
+from indoorpose.localization.localize import Localizer
+from indoorpose.sitemap import SiteMap
+use_compiled_kernels()
+Localizer(SiteMap.load(%r), Camera.load(%r)).warm_up()
+from indoorpose.imaging import _contrast_compiled
+from indoorpose.markers import _corners_compiled
+from indoorpose.solvers import _resection_core
+print(len(_contrast_compiled.stats.signatures), len(_corners_compiled.refine.signatures),
+      len(_resection_core.irls.signatures))
+""" % (str(walk / "site.yaml"), str(walk / "camera.yaml"))
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert [int(v) for v in done.stdout.split()] == [1, 1, 1]  # in a fresh process: loaded before any frame
+    frame = sorted((walk / "frames").iterdir())[0]
+    bad = subprocess.run([sys.executable, "-m", "indoorpose", "locate", str(frame), "--map", str(walk / "site.yaml"),
+                          "--camera", str(walk / "camera.yaml")], capture_output=True, text=True,
+                         env={**os.environ, "INDOORPOSE_KERNELS": "fast"})
+    assert bad.returncode == 2 and "INDOORPOSE_KERNELS='fast'" in bad.stderr and bad.stdout == ""

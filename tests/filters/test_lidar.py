@@ -102,6 +102,17 @@ def test_kld_resampling_adapts_the_particle_count():
     assert len(mcl.particles) == 100
 
 
+def _tour(mcl: LidarMCL, odo: np.ndarray, scans: list) -> np.ndarray:
+    """The filter's estimates (T, 3) over a tour: moved by the odometry (T, 3) between scans, updated by each."""
+    poses = []
+    for k, scan in enumerate(scans):
+        if k:
+            mcl.predict(odo[k - 1], odo[k])
+        mcl.update(scan)
+        poses.append(mcl.estimate()[0])
+    return np.array(poses)
+
+
 def test_tracking_global_start_and_standing_still():
     rng = np.random.default_rng(2)
     g = office_map(rng)
@@ -112,12 +123,8 @@ def test_tracking_global_start_and_standing_still():
     cfg = LidarMCLConfig(max_particles=2000, global_particles=8000)
     mcl = LidarMCL(g, cfg, np.random.default_rng(3))
     mcl.init_pose(truth[0], SEED_COV)
-    errs = []
-    for k in range(len(truth)):
-        if k:
-            mcl.predict(odo[k - 1], odo[k])
-        mcl.update(lidar.scan(g, truth[k], rng))
-        errs.append(np.hypot(*(mcl.estimate()[0][:2] - truth[k, :2])))
+    poses = _tour(mcl, odo, [lidar.scan(g, p, rng) for p in truth])
+    errs = list(np.hypot(*(poses[:, :2] - truth[:, :2]).T))
     assert np.median(errs[20:]) < 0.08
     # standing still, started 0.8 m off: only our update-when-still rule converges; the seed's condition as
     # printed (covariance below 0.001) never updates from a start this uncertain, as AMCL without the rule
@@ -217,13 +224,7 @@ def test_the_compiled_likelihood_is_the_array_codes_and_a_tour_runs_the_same(mon
         score = beam_log_likelihood(g, P, scans[0], lidar.bearings, cfg)
         mcl = LidarMCL(g, cfg, np.random.default_rng(3))
         mcl.init_pose(truth[0], SEED_COV)
-        poses = []
-        for k in range(len(truth)):
-            if k:
-                mcl.predict(odo[k - 1], odo[k])
-            mcl.update(scans[k])
-            poses.append(mcl.estimate()[0])
-        out[compiled] = score, np.array(poses)
+        out[compiled] = score, _tour(mcl, odo, scans)
     # the same cells: the scores differ only by the order of the sums; the tour by nothing
     np.testing.assert_allclose(out[True][0], out[False][0], rtol=1e-12, atol=0)
     np.testing.assert_allclose(out[True][1], out[False][1], rtol=0, atol=1e-9)

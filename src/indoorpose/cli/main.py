@@ -169,6 +169,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout = _ClosedStdout()
     try:
         with reading():  # every file and folder the command reads is noted: no output may land on one
+            from indoorpose.kernels import compiled_kernels
+
+            compiled_kernels()  # a bad INDOORPOSE_KERNELS is refused before any work, not at the first frame
             return int(args.run(args) or 0)
     except KeyboardInterrupt as exc:
         return _stopped(exc)

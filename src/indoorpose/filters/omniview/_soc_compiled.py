@@ -14,6 +14,7 @@ on views whose sectors come in no order.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numba
 import numpy as np
@@ -21,9 +22,11 @@ import numpy as np
 __all__ = ["soc_errors", "blended_soc_errors", "sorting_network"]
 
 
+@lru_cache(maxsize=8)
 def sorting_network(n: int) -> tuple[np.ndarray, np.ndarray, int]:
     """Batcher's odd-even merge sort for ``n`` values padded to ``size``, the next power of two: the compared
-    positions ``(first (C,), second (C,))``, smaller value to ``first``, and ``size``."""
+    positions ``(first (C,), second (C,))``, smaller value to ``first``, and ``size`` (made once per ``n``: every
+    filter step and lock check asks; the arrays are read, never written)."""
     size = 1 << max(n - 1, 0).bit_length()
     pairs = []
     p = 1
@@ -43,6 +46,16 @@ def sorting_network(n: int) -> tuple[np.ndarray, np.ndarray, int]:
 
 #: views handled together: each step of the network runs over a block's views at once (in SIMD lanes)
 BLOCK = 256
+
+
+@numba.njit(cache=True)
+def _buffers(size, n):
+    """A block's sector errors (size, BLOCK) float32 (sector x view: a step of the network is a loop over a row pair;
+    float32, which the sector errors are - the array code widens them to float64 before sorting: the same values in
+    the same order - the padding at infinity), its running sums and minima (BLOCK,), and ``sqrt(n / k)`` (n,)."""
+    e = np.full((size, BLOCK), np.inf, dtype=np.float32)
+    roots = np.array([math.sqrt(n / (k + 1)) for k in range(n)])
+    return e, np.empty(BLOCK), np.empty(BLOCK), roots
 
 
 @numba.njit(cache=True)
@@ -82,11 +95,7 @@ def soc_errors(expected, observed, c, first, second, size):
     m, n = expected.shape[0], expected.shape[1]
     third = np.float32(1.0 / 3.0)
     out = np.empty(m)
-    # sector x view: a step of the network is a loop over a row pair; float32, which the sector errors are (the
-    # array code widens them to float64 before sorting: the same values in the same order)
-    e = np.full((size, BLOCK), np.inf, dtype=np.float32)
-    cs, best = np.empty(BLOCK), np.empty(BLOCK)
-    roots = np.array([math.sqrt(n / (k + 1)) for k in range(n)])
+    e, cs, best, roots = _buffers(size, n)
     for start in range(0, m, BLOCK):
         nb = min(BLOCK, m - start)
         for v in range(nb):
@@ -109,9 +118,7 @@ def blended_soc_errors(table, rows, w0, observed, c, first, second, size):
     m, n = rows.shape[0], observed.shape[0]
     third = np.float32(1.0 / 3.0)
     out = np.empty(m)
-    e = np.full((size, BLOCK), np.inf, dtype=np.float32)
-    cs, best = np.empty(BLOCK), np.empty(BLOCK)
-    roots = np.array([math.sqrt(n / (k + 1)) for k in range(n)])
+    e, cs, best, roots = _buffers(size, n)
     for start in range(0, m, BLOCK):
         nb = min(BLOCK, m - start)
         for v in range(nb):
