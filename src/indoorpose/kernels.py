@@ -10,14 +10,19 @@ So a process runs the NumPy code until it asks for the compiled one (:func:`use_
 environment says which (:data:`KERNELS_ENV`), or until Numba is loaded anyway (another part of it uses Numba: then
 the compiled kernels cost nothing more to start). A task on a Dask worker runs the kernels of the process that
 submitted it (:mod:`indoorpose.execution`).
+
+A kernel that Numba's cache on disk does not hold yet (after an install, an upgrade of Numba, an edit of its module)
+is compiled at its first call, which takes seconds; :func:`on_first_compile` lets a command say so when it happens,
+and :mod:`indoorpose.precompile` (``indoorpose kernels``) compiles them all ahead of time.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+from typing import Callable
 
-__all__ = ["KERNELS_ENV", "compiled_kernels", "use_compiled_kernels"]
+__all__ = ["KERNELS_ENV", "compiled_kernels", "on_first_compile", "use_compiled_kernels"]
 
 #: the environment variable that chooses for a process that has not chosen itself: ``compiled`` or ``numpy``
 KERNELS_ENV = "INDOORPOSE_KERNELS"
@@ -42,3 +47,29 @@ def compiled_kernels() -> bool:
     if said:
         raise ValueError(f"{KERNELS_ENV}={said!r}: say 'compiled' or 'numpy' (or leave it unset)")
     return "numba" in sys.modules
+
+
+def on_first_compile(callback: Callable[[str], None]) -> None:
+    """Call ``callback(name)`` once, when this process first compiles a kernel rather than loading it from Numba's
+    cache on disk; ``name`` is the kernel's ``module.function``. Imports Numba.
+
+    Parameters
+    ----------
+    callback : callable
+        Called on the thread that compiles, before the compilation starts.
+    """
+    from numba.core import event
+
+    class _First(event.Listener):
+        told = False
+
+        def on_start(self, ev) -> None:
+            if not self.told:  # (not unregistered here: Numba is iterating over its listeners)
+                self.told = True
+                fn = ev.data["dispatcher"].py_func
+                callback(f"{fn.__module__}.{fn.__qualname__}")
+
+        def on_end(self, ev) -> None:
+            pass
+
+    event.register("numba:compile", _First())

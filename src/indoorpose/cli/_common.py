@@ -26,6 +26,22 @@ def single_image_threads(paths: Sequence[str]) -> None:
         cv2.setNumThreads(1)
 
 
+def compiled_stream(command: str) -> None:
+    """A command over a stream of frames or steps: run the compiled kernels (Numba's start is repaid within a few
+    frames), and say on stderr when a kernel is compiled because Numba's cache does not hold it yet (once after an
+    install: seconds before the first frame, with no other sign of life)."""
+    from indoorpose.kernels import on_first_compile, use_compiled_kernels
+
+    use_compiled_kernels()
+
+    def tell(name: str) -> None:
+        print(f"indoorpose {command}: compiling the Numba kernels for this machine (first use after an install or "
+              "an upgrade; about 10-30 s, once; `indoorpose kernels` does it ahead of time)", file=sys.stderr,
+              flush=True)
+
+    on_first_compile(tell)
+
+
 def expand_images(paths: Sequence[str]) -> list[str]:
     """Expand folders into their image files (natural order: ``2.png`` before ``10.png``); other paths are kept as
     given. The folders are noted as inputs (no output of the command may land on their images).

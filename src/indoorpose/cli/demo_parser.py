@@ -28,9 +28,9 @@ def run(args) -> int:
     """Run the demo, print the tables, write report.json and the plots."""
     import numpy as np
 
-    from indoorpose.kernels import use_compiled_kernels
+    from indoorpose.cli._common import compiled_stream
 
-    use_compiled_kernels()  # hundreds of frames: Numba's start is repaid
+    compiled_stream(args.command)
 
     from indoorpose.demo import (
         MOVED_TAGS,

@@ -32,9 +32,9 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """Run one experiment and print its table."""
-    from indoorpose.kernels import use_compiled_kernels
+    from indoorpose.cli._common import compiled_stream
 
-    use_compiled_kernels()  # a stream of frames or steps repays Numba's start
+    compiled_stream(args.command)
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import check_outputs, execution_config, executor_for
     from indoorpose.cli._progress import progress_bar

@@ -38,9 +38,9 @@ def add_parser(sub) -> None:
 
 def run_fuse(args) -> int:
     """Read the streams, merge by time, fuse, write the trajectory and the rejection report."""
-    from indoorpose.kernels import use_compiled_kernels
+    from indoorpose.cli._common import compiled_stream
 
-    use_compiled_kernels()  # a stream of frames or steps repays Numba's start
+    compiled_stream(args.command)
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import check_outputs
     from indoorpose.filters.fusion import FusionConfig, PlanarFusion, initial_state

@@ -39,7 +39,7 @@ _COMMANDS = {
     "experiment": "experiment_parser", "omniview": "omniview_parser", "retrieval": "retrieval_parser",
     "odometry": "robot_parser", "drive": "robot_parser", "fuse": "fuse_parser", "calibrate": "calibrate_parser",
     "simulate": "simulate_parser", "track": "track_parser", "evaluate": "evaluate_parser", "plot": "plot_parser",
-    "survey": "survey_parser", "ros2": "ros2_parser", "map": "map_parser",
+    "survey": "survey_parser", "ros2": "ros2_parser", "map": "map_parser", "kernels": "kernels_parser",
 }
 
 

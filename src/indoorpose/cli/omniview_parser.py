@@ -194,9 +194,9 @@ def observation_model(args):
 
 def run_localize(args) -> int:
     """Run the filter over a tour, write one row per step, print errors when the tour has truth."""
-    from indoorpose.kernels import use_compiled_kernels
+    from indoorpose.cli._common import compiled_stream
 
-    use_compiled_kernels()  # a stream of frames or steps repays Numba's start
+    compiled_stream(args.command)
     from indoorpose._io import atomic_write_text
     from indoorpose.cli._common import check_outputs
     from indoorpose.filters.appearance import ReferenceGraph

@@ -91,9 +91,9 @@ def _signals():
 def run_node_cmd(args) -> int:
     """Run the node; exit 0 when it stopped by --frames/--duration, 130/143 on SIGINT/SIGTERM, 1 when no frame
     was located, 2 on bad input."""
-    from indoorpose.kernels import use_compiled_kernels
+    from indoorpose.cli._common import compiled_stream
 
-    use_compiled_kernels()  # a stream of frames repays Numba's start within a few frames
+    compiled_stream(args.command)
     from indoorpose.camera import Camera
     from indoorpose.cli.locate_parser import locate_config
     from indoorpose.cli.track_parser import robot_frames

@@ -109,9 +109,9 @@ def track_config(args):
 def run(args) -> int:
     """Track; exit 0 when the trajectory was written (frames without a pose are listed), 1 when no frame was
     located (or, with ``--strict``, any frame failed), 2 on bad input."""
-    from indoorpose.kernels import use_compiled_kernels
+    from indoorpose.cli._common import compiled_stream
 
-    use_compiled_kernels()  # a stream of frames repays Numba's start within a few frames
+    compiled_stream(args.command)
     from indoorpose.cli._common import max_pixels
     from indoorpose.cli._progress import progress_bar
     from indoorpose.cli.locate_parser import locate_config

@@ -226,11 +226,16 @@ class Localizer:
         """Run the detector and the corner refinement on a blank frame and the solver on the map's first marker seen
         from 1.5 m, so that the first real frame does not pay for first use (compiled kernels loaded, detector
         tables built): a live camera or a ``--realtime`` replay would otherwise drop the frames that arrive
-        meanwhile (Numba's start alone is 20 frames at 30 fps). The results are discarded."""
+        meanwhile (Numba's start alone is 20 frames at 30 fps). The results are discarded.
+
+        The solver sees the map's first square marker (a coded target alone gives one point); a map of coded
+        targets only warms it on a synthetic view of 8 points."""
         w, h = self.camera.image_size or (int(2 * self.camera.cx + 1), int(2 * self.camera.cy + 1))
         self.detector.warm_up(w, h)
-        m = next(iter(self.site), None)
+        m = next((m for m in self.site if not is_coded(m.family)), None)
         if m is None:
+            if len(self.site):
+                self._warm_up_solver()
             return
         n = np.asarray(m.normal, float) / np.linalg.norm(m.normal)
         up = np.asarray(m.up, float)
@@ -245,6 +250,13 @@ class Localizer:
         if np.all(np.isfinite(px)):
             det = Detection(m.family, m.id, px, px.mean(axis=0), "warm-up")
             self.locate_detections([det], "warm-up")
+
+    def _warm_up_solver(self) -> None:
+        """Resect a synthetic view: the 8 corners of a 1 m cube 3 m ahead of a camera at the origin."""
+        cube = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (2.5, 3.5)])
+        px = self.camera.project(cube, np.eye(3), np.zeros(3))
+        if np.all(np.isfinite(px)):
+            resect(cube, px, self.camera, config=self.config.resection)
 
     def locate(self, image: NDArray, name: str = "image") -> LocateResult:
         """Localize one image.

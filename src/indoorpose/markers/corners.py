@@ -183,7 +183,8 @@ def refine_corners_edges(
         return Q.copy(), np.zeros(0, bool)
     if samples < 4 or profile_points < 5 or passes < 1:
         raise ValueError("samples >= 4, profile_points >= 5 and passes >= 1 are needed")
-    cells = np.ascontiguousarray(np.broadcast_to(np.asarray(cells_across, dtype=float), (len(Q),)))
+    # a writable copy always (one compiled signature: a view of one marker would be read-only)
+    cells = np.array(np.broadcast_to(np.asarray(cells_across, dtype=float), (len(Q),)))
     img = np.ascontiguousarray(gray, dtype=np.uint8)
     return _refine(img, Q, cells, int(samples), int(profile_points), int(passes), float(min_cell_px))
 

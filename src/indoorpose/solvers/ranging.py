@@ -392,6 +392,8 @@ def srls(
         warnings.append(f"only {n} anchors in {d}D: no redundancy, a range error cannot be detected")
     from indoorpose.solvers._ranging_core import srls_regular
 
+    # writable C-ordered arrays: one compiled signature whatever views the caller passed
+    X, r, w = (np.require(a, float, ("C", "W", "A")) for a in (X, r, w))
     ok, pos, multiplier, cost, res = srls_regular(X, r, w, _RANK_TOL, _NEAR_FLAT)
     if ok:  # the compiled regular case; everything else below
         return RangingFix(status="ok", method="srls", position=pos, candidates=pos[None], ambiguous=False, cost=cost,
