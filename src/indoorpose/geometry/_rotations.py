@@ -148,17 +148,19 @@ def angles_from_matrix_pok(M: NDArray[np.float64]) -> NDArray[np.float64]:
         ``(phi, omega, kappa)`` in radians, ``omega`` in [-pi/2, pi/2]. At ``omega = +-pi/2``
         (gimbal lock) ``kappa`` is set to 0.
     """
-    M = np.asarray(M, dtype=float)
+    (m00, m01, m02), (m10, m11, m12), (_, _, m22) = np.asarray(M, dtype=float).tolist()
+    # (scalar math: NumPy's functions on one number cost microseconds each, and give the same bits)
     # b3 = -sin(omega); a3 = -sin(phi) cos(omega); c3 = cos(phi) cos(omega)
     # b1 = cos(omega) sin(kappa); b2 = cos(omega) cos(kappa)
-    omega = float(np.arcsin(np.clip(-M[1, 2], -1.0, 1.0)))
-    if np.hypot(M[1, 0], M[1, 1]) < 1e-12:
+    omega = math.asin(min(max(-m12, -1.0), 1.0))
+    if math.hypot(m10, m11) < 1e-12:
         kappa = 0.0
         # with cos(omega) = 0, M[0,0] = cos(phi)cos(kappa) - sin(phi) sin(omega) sin(kappa)
-        phi = float(np.arctan2(-M[0, 1] * np.sign(-M[1, 2]), M[0, 0]))
+        sign = (-m12 > 0) - (-m12 < 0)
+        phi = math.atan2(-m01 * sign, m00)
     else:
-        phi = float(np.arctan2(-M[0, 2], M[2, 2]))
-        kappa = float(np.arctan2(M[1, 0], M[1, 1]))
+        phi = math.atan2(-m02, m22)
+        kappa = math.atan2(m10, m11)
     return np.array([phi, omega, kappa])
 
 

@@ -310,7 +310,7 @@ def _degenerate_reason(P: NDArray[np.float64], xn: NDArray[np.float64], s: NDArr
     n = P.shape[0]
     if n < 4:
         return f"too few points: {n} (need at least 4)"
-    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(xn))):
+    if not (np.isfinite(P).all() and np.isfinite(xn).all()):
         return "non-finite coordinates in the input"
     s = _spread(P) if s is None else s
     if s[0] < 1e-9:
@@ -333,17 +333,16 @@ def _start_pnp(P: NDArray[np.float64], xn: NDArray[np.float64]) -> NDArray[np.fl
     """
     obj = np.ascontiguousarray(P.reshape(-1, 1, 3))
     img = np.ascontiguousarray(xn.reshape(-1, 1, 2))
-    eye = np.eye(3)
     flags = [cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP]
     if len(P) == 4:
         flags.append(cv2.SOLVEPNP_AP3P)
     best, best_err = None, np.inf
     for flag in flags:
         try:
-            ok, rvec, tvec = cv2.solvePnP(obj, img, eye, None, flags=flag)
+            ok, rvec, tvec = cv2.solvePnP(obj, img, _EYE3, None, flags=flag)
         except cv2.error:
             continue
-        if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+        if not ok or not (np.isfinite(rvec).all() and np.isfinite(tvec).all()):
             continue
         R, _ = cv2.Rodrigues(rvec)
         Xc = P @ R.T + tvec.reshape(3)
@@ -515,13 +514,21 @@ def _params_from_pose(R_world_to_cam: ArrayLike, camera_center: ArrayLike) -> ND
     return np.concatenate([S, angles_from_matrix_pok((R_CV_FROM_PHOTO @ R).T)])
 
 
+#: photogrammetric image coordinates (y up) to OpenCV's (y down), and back
+_FLIP_Y = np.array([1.0, -1.0])
+_FLIP_Y.flags.writeable = False
+
+#: the camera matrix of normalized image coordinates (the closed-form starts)
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
+
 #: points farther than this from the world origin are solved in a frame centred on them, metres
 LOCAL_FRAME_BEYOND_M = 1e4
 
 
 def _local_origin(P: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """A whole-metre origin near the points when they are far from the world origin, else None."""
-    if P.size == 0 or not np.all(np.isfinite(P)) or np.max(np.abs(P)) <= LOCAL_FRAME_BEYOND_M:
+    if P.size == 0 or not np.abs(P).max() > LOCAL_FRAME_BEYOND_M or not np.isfinite(P).all():
         return None
     return np.round(np.median(P, axis=0))
 
@@ -579,7 +586,7 @@ def resect(
     fail = lambda reason: Resection.failed(reason, n, cfg.weighting)  # noqa: E731
     if n < 4:
         return fail(f"too few points: {n} (need at least 4)")
-    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(uv))):
+    if not (np.isfinite(P).all() and np.isfinite(uv).all()):
         return fail("non-finite coordinates in the input")
     warm = None
     if initial_pose is not None:
@@ -593,7 +600,7 @@ def resect(
         return fail(reason)
     fx, fy = camera.fx, camera.fy
     # photogrammetric observations: x = fx * X/Z, y = -fy * Y/Z (OpenCV camera frame)
-    obs = np.column_stack([fx * xn[:, 0], -fy * xn[:, 1]])
+    obs = xn * np.array([fx, -fy])
     solutions, iterations, why = _solutions(P, xn, obs, fx, fy, cfg, warm, spread)
     if not solutions:
         return fail(why or f"no convergence after {iterations} iterations")
@@ -609,7 +616,7 @@ def resect(
     return Resection(
         status="ok", camera_center=best.params[:3].copy(), R_world_to_cam=R,
         angles_phi_omega_kappa=best.params[3:].copy(), sigma0=sigma0,
-        residuals=np.column_stack([v[:, 0], -v[:, 1]]), weights=best.weights.mean(axis=1),
+        residuals=v * _FLIP_Y, weights=best.weights.mean(axis=1),
         coordinate_weights=best.weights, iterations=iterations,
         converged=True, covariance=covariance, weighting=cfg.weighting, warnings=warnings + weak,
     )
@@ -777,7 +784,7 @@ def _precision(P, obs, best: _Solution, cfg: ResectionConfig):
     else:
         N = (J.reshape(-1, 6).T * Pw) @ J.reshape(-1, 6)
     ev = np.linalg.eigvalsh(N)
-    if not (np.all(np.isfinite(ev)) and ev[0] > 1e-15 * ev[-1]):
+    if not (np.isfinite(ev).all() and ev[0] > 1e-15 * ev[-1]):
         return "degenerate geometry: normal matrix is singular"
     dof = int(np.count_nonzero(w > 0)) - 6
     sigma0 = float(np.sqrt(np.sum(Pw * v.reshape(-1) ** 2) / dof)) if dof > 0 else float("nan")
