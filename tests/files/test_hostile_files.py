@@ -187,3 +187,33 @@ def test_a_tiny_first_image_does_not_abort_calibrate(tmp_path, capsys):
                  "--out", str(tmp_path / "cam.yaml")]) == 0
     out = capsys.readouterr()
     assert "000_tiny.png" in out.out + out.err and "too small to hold a marker" in out.out + out.err
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 70000), st.integers(1, 70000), st.sampled_from([0, 2, 4, 6]))
+def test_a_png_header_read_here_gives_pillows_size(width, height, colour_type):
+    # the IHDR read without Pillow (a one-photo command's start) against Pillow's, on headers of any size with too
+    # little pixel data (neither reads it), as in a decompression bomb
+    import io
+    import struct
+    import zlib
+
+    import numpy as np
+    from PIL import Image
+
+    from indoorpose._io.images import _header
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, colour_type, 0, 0, 0)
+    idat = zlib.compress(b"\x00" * 64)
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+    limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None  # as the reader did: the size is all it asks for
+    try:
+        with Image.open(io.BytesIO(png)) as im:
+            pillow = im.size
+    finally:
+        Image.MAX_IMAGE_PIXELS = limit
+    assert _header(np.frombuffer(png, np.uint8)) == ((width, height), 1) and pillow == (width, height)

@@ -53,8 +53,19 @@ def image_size(data: bytes | NDArray[np.uint8]) -> tuple[int, int] | None:
     return None if head is None else head[0]
 
 
+#: a PNG file's first 8 bytes, then its IHDR chunk's length (13) and type
+_PNG_START = b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR"
+
+
 def _header(data: bytes | NDArray[np.uint8]) -> tuple[tuple[int, int], int] | None:
-    """``((width, height), EXIF orientation)`` of the stored pixels (orientation 1 when there is none)."""
+    """``((width, height), EXIF orientation)`` of the stored pixels (orientation 1 when there is none).
+
+    A PNG's size is read from its IHDR chunk here (what Pillow reads; its orientation is never used, see below):
+    loading Pillow costs a one-photo command 20-25 ms. Every other format goes through Pillow."""
+    head = bytes(data[:24])
+    if head[:16] == _PNG_START and len(head) == 24:
+        # IHDR: width and height, 4-byte big-endian unsigned, right after the chunk type
+        return (int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")), 1
     import io
 
     from PIL import Image

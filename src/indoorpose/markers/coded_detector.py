@@ -175,6 +175,16 @@ class CodedDetectorConfig:
     rescue_blob_px: tuple[int, int] = (10, 60)
 
 
+def _inside_any(points: NDArray[np.float64], quads: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Whether each point (n, 2) lies inside one of the convex quads (k, 4, 2), either winding."""
+    q = np.asarray(quads, float)
+    edge = np.roll(q, -1, axis=1) - q  # (k, 4, 2)
+    rel = points[:, None, None, :] - q[None]  # (n, k, 4, 2)
+    # cross(edge, p - corner): one sign on all four sides inside a convex quad
+    cross = edge[None, ..., 0] * rel[..., 1] - edge[None, ..., 1] * rel[..., 0]
+    return ((cross > 0).all(axis=2) | (cross < 0).all(axis=2)).any(axis=1)
+
+
 class CodedTargetDetector:
     """Finds and decodes coded targets in grayscale images.
 
@@ -226,12 +236,15 @@ class CodedTargetDetector:
         return np.column_stack([ui, vi]), np.column_stack([uo, vo])
 
     # ------------------------------------------------------------------ detection
-    def detect(self, image: NDArray) -> list[Detection]:
+    def detect(self, image: NDArray, known_quads: NDArray[np.float64] | None = None) -> list[Detection]:
         """Detect and decode coded targets.
 
         Parameters
         ----------
         image : ndarray, shape (H, W) or (H, W, 3), uint8
+        known_quads : ndarray, shape (K, 4, 2), optional
+            Square markers found in the image (pixels): their dark cells are not looked at again as small coded
+            targets (a coded target cannot lie inside a tag).
 
         Returns
         -------
@@ -240,14 +253,16 @@ class CodedTargetDetector:
             ``corners`` the images of the target's bounding square (+-2 R), ``ellipse`` the
             outer edge of the black ring as ``(cx, cy, major, minor, angle_deg)``.
         """
-        return self.detect_all(image).found
+        return self.detect_all(image, known_quads).found
 
-    def detect_all(self, image: NDArray) -> CodedDetections:
+    def detect_all(self, image: NDArray, known_quads: NDArray[np.float64] | None = None) -> CodedDetections:
         """Detect and decode coded targets, and name the candidates that did not decode.
 
         Parameters
         ----------
         image : ndarray, shape (H, W) or (H, W, 3), uint8
+        known_quads : ndarray, shape (K, 4, 2), optional
+            As :meth:`detect`.
 
         Returns
         -------
@@ -263,6 +278,9 @@ class CodedTargetDetector:
             offset = _noise_offset(gray)
         found, blobs = self._detect_core(gray, rejected, block=block, offset=offset)
         if self.config.rescue_small:
+            if known_quads is not None and len(known_quads) and blobs:
+                centres = np.array([(x + bw / 2, y + bh / 2) for x, y, bw, bh in blobs])
+                blobs = [b for b, inside in zip(blobs, _inside_any(centres, known_quads)) if not inside]
             found += self._rescue(gray, found, blobs, block, offset, rejected)
         found.sort(key=lambda d: (d.id, float(d.center[0])))
         # a target may be tried more than once (its hole, then the hull of its fragments): name it once, and

@@ -15,7 +15,7 @@ measured before choosing are in ``benchmarks/detection_real.py`` and ``benchmark
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any, Iterable, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Literal, Sequence, cast
 
 import cv2
 import numpy as np
@@ -152,10 +152,11 @@ class MarkerDetector:
                 from indoorpose.markers.coded_detector import CodedTargetDetector
 
                 codes = None
-                given = np.asarray(list(self.coded_codes or []), dtype=np.uint32)
-                extra = np.setdiff1d(given, codebook()) if given.size else given
-                if extra.size:  # the map uses codes outside the book: decode against both
-                    codes = np.union1d(codebook(), extra)
+                # (sets, not np.setdiff1d: NumPy's set functions load numpy.ma, 16 ms of a one-photo command)
+                book = set(codebook().tolist())
+                extra = {int(c) for c in self.coded_codes or []} - book
+                if extra:  # the map uses codes outside the book: decode against both, sorted
+                    codes = np.array(sorted(book | extra), dtype=np.uint32)
                 if cfg.coded_detector == "seed":
                     from indoorpose.markers.coded_seed_detector import SeedCodedDetector
 
@@ -200,7 +201,12 @@ class MarkerDetector:
                 c = np.asarray(corners, dtype=float).reshape(4, 2) + shift
                 out.append(Detection(fam, int(mid), c, quad_center(c), "opencv"))
         if coded and self._coded is not None:
-            out.extend(_shifted(d, dx, dy) for d in self._coded.detect(gray))
+            if self.config.coded_detector == "seed":  # the seed's pipeline as printed: on its own
+                coded_found = self._coded.detect(gray)
+            else:  # the tags' cells are not looked at again as small targets
+                quads = np.array([d.corners - shift for d in out]).reshape(-1, 4, 2)
+                coded_found = cast("CodedTargetDetector", self._coded).detect(gray, quads)
+            out.extend(_shifted(d, dx, dy) for d in coded_found)
         return out
 
     def _refine(self, gray: NDArray[np.uint8], dets: list[Detection]) -> list[Detection]:

@@ -22,11 +22,11 @@ from indoorpose._io.shipped import ship_file
 from indoorpose.camera import Camera
 from indoorpose.execution import ExecutionConfig, Executor
 from indoorpose.localization.localize import Localizer, LocateConfig, LocateResult
-from indoorpose.localization.rig import CameraRig, RigLocalizer, RigLocateConfig, RigLocateResult
 from indoorpose.markers.detector import DetectorConfig, MarkerDetector
 from indoorpose.sitemap import SiteMap
 
 if TYPE_CHECKING:
+    from indoorpose.localization.rig import CameraRig, RigLocateConfig, RigLocateResult
     from indoorpose.retrieval.girc import ObjectMasks
 
 T = TypeVar("T")
@@ -121,6 +121,8 @@ def locate_rig_chunk(site: SiteMap, rig: CameraRig, config: RigLocateConfig | No
                      max_pixels: int = MAX_PIXELS) -> list[RigLocateResult]:
     """Locate the rig in each frame of ``frames`` (a task: one rig localizer for the chunk); each frame is one image
     per rig camera, in rig order."""
+    from indoorpose.localization.rig import RigLocalizer  # (12 ms a one-camera command does not need)
+
     loc = RigLocalizer(site, rig, config)
     return [loc.locate_images(f, max_pixels) for f in frames]
 
@@ -139,6 +141,8 @@ def locate_rig_frames(site: SiteMap, rig: CameraRig, config: RigLocateConfig | N
     chunks = _chunks([list(f) for f in frames], chunk)
     executor = executor or Executor(ExecutionConfig("serial"))
     if executor.runs_here(len(chunks)):
+        from indoorpose.localization.rig import RigLocalizer
+
         loc = RigLocalizer(site, rig, config)
         for f in frames:
             yield loc.locate_images(f, max_pixels)
