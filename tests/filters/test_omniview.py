@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from indoorpose._io import FileFormatError
@@ -489,6 +489,52 @@ def test_largest_cluster_finite_for_sparse_weights(seed, k):
     assert np.all(np.isfinite(pose)) and np.isfinite(spread) and 0 < share <= 1 + 1e-12
     # the estimate sits on one of the weighted samples' cluster
     assert np.min(np.hypot(*(P[hot, :2] - pose[:2]).T)) < 2.2
+
+
+def _largest_cluster_reference(particles, weights, cell_m):
+    """largest_cluster written plainly, as the filter's results were fixed with it: (P, 2) products summed along
+    axis 0, the grid padded with np.pad."""
+    total = float(weights.sum())
+    w = weights / total if total > 0 and math.isfinite(total) else np.full(len(weights), 1.0 / len(weights))
+    xy, x, y = particles[:, :2], particles[:, 0], particles[:, 1]
+    lo = np.array([x.min(), y.min()])
+    i, j = np.floor((x - lo[0]) / cell_m).astype(int), np.floor((y - lo[1]) / cell_m).astype(int)
+    shape = np.array([i.max(), j.max()]) + 3
+    grid = np.bincount((i + 1) * shape[1] + j + 1, weights=w, minlength=int(shape[0] * shape[1])).reshape(shape)
+    g, box = np.pad(grid, 1), np.zeros_like(grid)
+    for a in (-1, 0, 1):
+        for b in (-1, 0, 1):
+            box += g[1 + a:1 + a + grid.shape[0], 1 + b:1 + b + grid.shape[1]]
+    bi, bj = np.unravel_index(int(np.argmax(box)), box.shape)
+    center = lo + (np.array([bi, bj]) - 1 + 0.5) * cell_m
+    sel = (np.abs(x - center[0]) <= 1.5 * cell_m) & (np.abs(y - center[1]) <= 1.5 * cell_m)
+    for _ in range(2):
+        ws = w[sel]
+        m = (xy[sel] * ws[:, None]).sum(axis=0) / ws.sum()
+        new = np.hypot(x - m[0], y - m[1]) <= 1.5 * cell_m
+        if float(w[new].sum()) > 0:
+            sel = new
+    ws = w[sel]
+    m = (xy[sel] * ws[:, None]).sum(axis=0) / ws.sum()
+    ph = math.atan2(float(ws @ np.sin(particles[sel, 2])), float(ws @ np.cos(particles[sel, 2])))
+    spread = math.sqrt(float(ws @ np.sum((xy[sel] - m) ** 2, axis=1)) / float(ws.sum()))
+    return np.array([m[0], m[1], ph]), spread, float(ws.sum())
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31), st.integers(1, 6000), st.integers(1, 4), st.sampled_from([0.5, 1.0, 2.0]))
+def test_largest_cluster_gives_the_plain_formulas_bits(seed, n, modes, cell):
+    # the filter's estimate to the last bit (the tours' results depend on it through the error scale)
+    from indoorpose.filters.particles import largest_cluster
+
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(0, 50, (modes, 2))
+    P = np.column_stack([centres[rng.integers(0, modes, n)] + rng.normal(0, rng.uniform(0.05, 3), (n, 2)),
+                         rng.uniform(-3.2, 3.2, n)])
+    w = rng.uniform(0, 1, n) ** rng.uniform(1, 20)
+    pose, spread, share = largest_cluster(P, w, cell)
+    ref_pose, ref_spread, ref_share = _largest_cluster_reference(P, w, cell)
+    assert np.array_equal(pose, ref_pose) and spread == ref_spread and share == ref_share
 
 
 def test_largest_cluster_ignores_a_lighter_second_mode():

@@ -96,7 +96,6 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
     """
     total = float(weights.sum())
     w = weights / total if total > 0 and math.isfinite(total) else np.full(len(weights), 1.0 / len(weights))
-    xy = particles[:, :2]
     # the coordinates as contiguous columns: a reduction or comparison along axis 0 of the (P, 2) view of a (P, 3)
     # array is several times slower than on a column (the results are the same: min, max and comparisons are exact)
     x, y = np.ascontiguousarray(particles[:, 0]), np.ascontiguousarray(particles[:, 1])
@@ -105,8 +104,9 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
     shape = np.array([i.max(), j.max()]) + 3
     grid = np.bincount((i + 1) * shape[1] + j + 1, weights=w,
                        minlength=int(shape[0] * shape[1])).reshape(shape[0], shape[1])
-    # 3 x 3 box sums
-    g = np.pad(grid, 1)
+    # 3 x 3 box sums, over the grid padded with a ring of zeros
+    g = np.zeros((grid.shape[0] + 2, grid.shape[1] + 2))
+    g[1:-1, 1:-1] = grid
     box = np.zeros_like(grid)
     for a in (-1, 0, 1):
         for b in (-1, 0, 1):
@@ -119,14 +119,22 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
         sel = np.zeros(len(w), bool)
         sel[int(np.argmax(w))] = True
         w = np.where(sel, 1.0, w)
+
+    def mean_xy(sel, ws):
+        # the weighted mean as the sum along axis 0 of the (n, 2) products gives it, column by column: that sum
+        # adds the rows in order, as a cumulative sum does (a column's .sum() would add pairwise: other bits), at a
+        # tenth of the time (NumPy's reduction over axis 0 calls its inner loop once per row of two)
+        return np.array([np.cumsum(x[sel] * ws)[-1], np.cumsum(y[sel] * ws)[-1]]) / ws.sum()
+
     for _ in range(2):
         ws = w[sel]
-        m = (xy[sel] * ws[:, None]).sum(axis=0) / ws.sum()
+        m = mean_xy(sel, ws)
         new = np.hypot(x - m[0], y - m[1]) <= 1.5 * cell_m
         if float(w[new].sum()) > 0:  # keep the previous selection if the refined one carries no weight
             sel = new
     ws = w[sel]
-    m = (xy[sel] * ws[:, None]).sum(axis=0) / ws.sum()
+    m = mean_xy(sel, ws)
     ph = math.atan2(float(ws @ np.sin(particles[sel, 2])), float(ws @ np.cos(particles[sel, 2])))
-    spread = math.sqrt(float(ws @ np.sum((xy[sel] - m) ** 2, axis=1)) / float(ws.sum()))
+    dx, dy = x[sel] - m[0], y[sel] - m[1]
+    spread = math.sqrt(float(ws @ (dx * dx + dy * dy)) / float(ws.sum()))
     return np.array([m[0], m[1], ph]), spread, float(ws.sum())
