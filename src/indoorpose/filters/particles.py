@@ -107,7 +107,7 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
     # 3 x 3 box sums, over the grid padded with a ring of zeros
     g = np.zeros((grid.shape[0] + 2, grid.shape[1] + 2))
     g[1:-1, 1:-1] = grid
-    box = np.zeros_like(grid)
+    box = np.zeros(grid.shape)
     for a in (-1, 0, 1):
         for b in (-1, 0, 1):
             box += g[1 + a:1 + a + grid.shape[0], 1 + b:1 + b + grid.shape[1]]
@@ -134,7 +134,8 @@ def largest_cluster(particles: NDArray[np.float64], weights: NDArray[np.float64]
             sel = new
     ws = w[sel]
     m = mean_xy(sel, ws)
-    ph = math.atan2(float(ws @ np.sin(particles[sel, 2])), float(ws @ np.cos(particles[sel, 2])))
+    h = particles[sel, 2]
+    ph = math.atan2(float(ws @ np.sin(h)), float(ws @ np.cos(h)))
     dx, dy = x[sel] - m[0], y[sel] - m[1]
     spread = math.sqrt(float(ws @ (dx * dx + dy * dy)) / float(ws.sum()))
     return np.array([m[0], m[1], ph]), spread, float(ws.sum())
