@@ -206,11 +206,17 @@ def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
         assert m["UT2"]["COC"]["mean_error_m"] > 2 * m["UT2"]["SOC"]["mean_error_m"]
         assert all(np.isfinite(m["reference point"][k]["final_error_m"]) for k in ("SOC", "COC"))
         assert set(data["courses"]) == {"UT1", "UT2", "UT4"}
-    if name == "omniview-samples":  # every cell on the same tours; more samples cost more time per step
-        cells = {(r["samples"], r["grounded"]): r for r in data["rows"]}
-        assert len(cells) == 4 and all(r["tours"] == data["summary"]["repeats"] for r in cells.values())
-        small, large = min(cells), max(cells)
-        assert cells[large]["ms_per_step"] > cells[small]["ms_per_step"]
+    if name == "omniview-samples":  # every cell on the same tours, both filters; more samples cost more time
+        cells = {(r["filter"], r["samples"], r["grounded"]): r for r in data["rows"]}
+        assert len(cells) == 8 and all(r["tours"] == data["summary"]["repeats"] for r in cells.values())
+        assert {f for f, _, _ in cells} == {"ours", "seed 003's filter"}
+        ours = sorted(k for k in cells if k[0] == "ours")
+        assert cells[ours[-1]]["ms_per_step"] > cells[ours[0]]["ms_per_step"]
+        # the seed's filter starts uniform: the same tours, other errors than ours in the same cell
+        assert all(cells[("seed 003's filter", *k[1:])]["mean_error_m"] != cells[k]["mean_error_m"] for k in ours)
+    if name == "omniview-kidnap":  # the seed's own filter is a row of its own, on the same tours
+        assert [r["grounded"] for r in data["rows"]][:2] == ["seed 003's filter (200 grounded)",
+                                                             "200 grounded, no lock check"]
     if name == "lidar-fusion":  # the EKF's fused odometry (wheel + IMU) keeps AMCL closer than the slipping wheels
         m = {r["method"]: r for r in data["rows"]}
         assert m["AMCL on EKF (wheel + IMU)"]["p95_m"] < 0.7 * m["AMCL on wheel odometry"]["p95_m"]

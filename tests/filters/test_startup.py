@@ -80,23 +80,27 @@ def test_startup_rules():
 
 @pytest.mark.slow
 def test_startup_schemes_see_the_same_scans(monkeypatch):
-    """Paired comparison: the three schemes on the moved robot's path get the same scans, in the same order."""
+    """Paired comparison: the four schemes on the moved robot's path get the same scans, in the same order, and the
+    seed's as printed runs its standing rule ("below"), the others ours."""
     from indoorpose.experiments import startup_experiment as se
     from indoorpose.filters.lidar import LidarMCL
 
     runs: list[list] = []
+    rules: list[str] = []
     real_update = LidarMCL.update
 
     def record(self, ranges):
         if "scans_seen" not in vars(self):
             self.scans_seen = []
             runs.append(self.scans_seen)
+            rules.append(self.config.still_rule)
         self.scans_seen.append(np.asarray(ranges).tobytes())
         return real_update(self, ranges)
 
     monkeypatch.setattr(LidarMCL, "update", record)
     monkeypatch.setattr(se, "STAND", 3)
     se.run_startup(seed=2, quick=True)
-    assert len(runs) == 8  # 2 repetitions x 4 schemes, the fourth on the path had the robot not been moved
-    for r in (0, 4):
-        assert runs[r] == runs[r + 1] == runs[r + 2] != runs[r + 3]
+    assert len(runs) == 10  # 2 repetitions x 5 schemes, the fifth on the path had the robot not been moved
+    for r in (0, 5):
+        assert runs[r] == runs[r + 1] == runs[r + 2] == runs[r + 3] != runs[r + 4]
+        assert rules[r:r + 5] == ["below", "above", "above", "above", "above"]

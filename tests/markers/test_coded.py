@@ -335,3 +335,40 @@ def test_the_seeds_detector_reads_frontal_targets_and_needs_four():
     assert CodedTargetDetector().detect(view3.image)  # ours finds them
     with pytest.raises(ValueError, match="coded_detector"):
         DetectorConfig(coded_detector="theirs")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("radius", [20, 35, 50, 75, 100])
+def test_the_seeds_circularity_of_a_digitized_disc_is_one_and_of_a_square_is_not(radius):
+    # eq. 2 measures the shape, not its pixel staircase: a disc within 0.98-1.0, inside the seed's 0.9-1.1 (the
+    # chain's own length gave 0.87-0.89 here), a square near pi / 4, an ellipse of axis ratio 0.5 below 0.9
+    from indoorpose.markers.coded_seed_detector import circularity, contour_length
+
+    def e_of(draw):
+        img = np.zeros((2 * radius + 40, 2 * radius + 40), np.uint8)
+        draw(img, radius + 20)
+        c = cv2.findContours(img, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0][0]
+        return circularity(cv2.contourArea(c), contour_length(c)), circularity(cv2.contourArea(c),
+                                                                                cv2.arcLength(c, True))
+
+    disc, disc_chain = e_of(lambda im, c: cv2.circle(im, (c, c), radius, 255, -1))
+    assert 0.975 <= disc <= 1.0 and disc_chain < 0.9
+    square, _ = e_of(lambda im, c: cv2.rectangle(im, (c - radius, c - radius), (c + radius, c + radius), 255, -1))
+    assert 0.78 <= square <= 0.84
+    flat, _ = e_of(lambda im, c: cv2.ellipse(im, (c, c), (radius, radius // 2), 30, 0, 360, 255, -1))
+    assert flat < 0.9
+
+
+@pytest.mark.parametrize("diameter_px", [100, 150, 200])
+def test_the_seeds_detector_reads_every_clean_frontal_target(diameter_px):
+    # issue 39's check of the seed's method on its easy case: 8 frontal targets, no noise, each read by its id
+    from indoorpose.markers.coded_seed_detector import SeedCodedDetector
+
+    cam = Camera(1000.0, 1000.0, 639.5, 359.5, (), 1280, 720)
+    rng = np.random.default_rng(diameter_px)
+    codes = rng.choice(codebook(), 8, replace=False)
+    d_m = diameter_px / 1000.0 * 3.0  # at 3 m, 1000 px focal length
+    ms = [Marker.from_geometry(int(c), "coded24", np.array([-1.2 + 0.8 * (k % 4), -0.4 + 0.8 * (k // 4), 3.0]),
+                               d_m, [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]) for k, c in enumerate(codes)]
+    view = Renderer(SiteMap(ms), cam, RenderOptions(noise_std=0.0, blur_sigma=0.5)).render(np.eye(3), np.zeros(3), rng)
+    found = SeedCodedDetector().detect(view.image)
+    assert sorted(d.id for d in found) == sorted(m.id for m in ms)

@@ -178,6 +178,26 @@ def test_odometry_of_the_seeds_listing_1_starts_at_its_first_reading(tmp_path, c
     assert abs(got[1, 2]) < 60  # the 'b' leg: well short of the false -132 deg the zero origin gave
     assert np.array_equal(got[1], got[2]) and np.array_equal(got[3], got[4])  # a stop does not move the robot
     assert len(read_tum(tmp_path / "odo.tum").stamps) == 7
+    # the seed's own inconsistency, said: its 'l' (a left turn) turns the robot 172 deg clockwise by its formulas
+    warned = [line for line in out.err.splitlines() if "against the command" in line]
+    assert len(warned) == 1 and "reading 4, 'l'" in warned[0] and "172.4 deg clockwise" in warned[0]
+
+
+def test_command_mismatches_name_each_contradicting_motion_and_nothing_else():
+    from indoorpose.robot.odometry import DiffDrive, command_mismatches, integrate_pulses
+
+    k = 1.0 / DiffDrive().metres_per_pulse  # pulses per metre of wheel travel
+    # forward 1 m, a right turn of 90 deg (each wheel 0.1 pi m), a "left" turn that turns right, backward 0.5 m
+    turn = int(round(0.1 * np.pi * k))
+    steps = [("s", 0, 0), ("f", k, -k), ("r", turn, turn), ("l", turn, turn), ("b", -0.5 * k, 0.5 * k)]
+    counts = np.cumsum([[dl, dr] for _, dl, dr in steps], axis=0)
+    poses = integrate_pulses(counts)
+    said = command_mismatches([c for c, _, _ in steps], poses)
+    assert len(said) == 1 and said[0].startswith("reading 4, 'l'") and "90.0 deg clockwise" in said[0]
+    relabelled = ["s", "b", "r", "r", "f"]  # forward called backward and backward called forward
+    said = command_mismatches(relabelled, poses)
+    assert [s.split(",")[0] for s in said] == ["reading 2", "reading 5"]
+    assert "1.000 m forward" in said[0] and "0.500 m backward" in said[1]
 
 
 def test_cli_interactive_drive_logs_readings_between_commands(tmp_path, capsys, monkeypatch):

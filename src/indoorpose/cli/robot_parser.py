@@ -51,7 +51,7 @@ def run_odometry(args) -> int:
     """Print (and write) the trajectory of a pulse log."""
     from indoorpose.cli._common import check_outputs, format_table
     from indoorpose.robot.logs import read_pulse_log
-    from indoorpose.robot.odometry import integrate_pulses, phi_from_theta
+    from indoorpose.robot.odometry import command_mismatches, integrate_pulses, phi_from_theta
     from indoorpose.trajectories import write_planar_tum
 
     check_outputs({"--out": args.out}, inputs=[args.pulses])
@@ -69,6 +69,9 @@ def run_odometry(args) -> int:
     print(f"origin: the first reading ({recs[0].command}: {recs[0].left} {recs[0].right}) is x = y = 0, "
           "theta = 0", file=sys.stderr)
     print(format_table(["command", "left", "right", "x m", "y m", "theta deg (cw from y)"], rows))
+    for line in command_mismatches([r.command for r in recs], poses):
+        # (seed 002's Listing 1 has one: its 'l' turns the robot 172 deg clockwise by its own formulas)
+        print(f"{args.pulses}: {line} (l = 2 pi R p / N, the right encoder counting backwards)", file=sys.stderr)
     if args.out:
         write_planar_tum(args.out, t, poses[:, :2], phi_from_theta(poses[:, 2]))
         print(f"{args.out}: {len(poses)} poses (TUM; heading as yaw counter-clockwise from x)")

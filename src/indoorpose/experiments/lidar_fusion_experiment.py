@@ -16,8 +16,9 @@ method:
 
 Methods: wheel odometry alone; the EKF alone (wheel + IMU + UWB, ``indoorpose fuse``'s filter); AMCL on the
 wheel odometry; AMCL on the EKF's odometry without UWB (wheel + IMU, as ROS's robot_pose_ekf gives it); AMCL on
-the EKF with UWB (the seed's system). AMCL starts from the seed's initial covariance around the true start,
-with the same particle seed for every method.
+the EKF with UWB (the seed's system, :data:`SEED_CHAIN`: it loses to AMCL on the wheel odometry alone, because the
+EKF's UWB corrections reach the particles as motion). AMCL starts from the seed's initial covariance around the true
+start, with the same particle seed for every method.
 """
 
 from __future__ import annotations
@@ -46,8 +47,10 @@ DT_S = 0.05
 ACCEL_MS2 = 0.5
 YAW_ACCEL_RS2 = 1.5
 SCAN_EVERY = 4  # a scan every 4 odometry periods: 5 Hz
+#: seed 004's system: odometry, IMU and UWB fused in one EKF, whose pose AMCL takes as its odometry
+SEED_CHAIN = "seed 004: AMCL on EKF (wheel + IMU + UWB)"
 METHODS = ("wheel odometry alone", "EKF alone (wheel + IMU + UWB)", "AMCL on wheel odometry",
-           "AMCL on EKF (wheel + IMU)", "AMCL on EKF (wheel + IMU + UWB)")
+           "AMCL on EKF (wheel + IMU)", SEED_CHAIN)
 
 
 @dataclass(frozen=True)
@@ -213,19 +216,22 @@ def run_lidar_fusion(seed: int = 0, quick: bool = False, progress: ProgressFn | 
         rows.append(rec)
         cells.append([m, f"{rec['mean_m']:.3f}", f"{rec['p95_m']:.3f}", f"{rec['max_m']:.2f}",
                       f"{rec['final_median_m']:.3f}", f"{rec['lost_pct']:.1f}"])
-    by = {r["method"]: r["mean_m"] for r in rows}
+    by: dict[str, float] = {str(r["method"]): float(r["mean_m"]) for r in rows}  # type: ignore[arg-type]
+    seed_chain, wheel = by[SEED_CHAIN], by["AMCL on wheel odometry"]
     text = "\n".join([
         f"lidar-fusion: AMCL on raw vs fused odometry vs the EKF alone (seed 004 section 4), lidar-mcl's office, "
         f"{n_rep} corridor drives of {duration:.0f} s with wheel slip ({100 * np.mean(slip_share):.0f} % of the time "
         f"slipping), every method on the same drives, readings and scans; {cfg.max_particles} particles max",
         format_table(["method", "mean err m", "p95 m", "max m", "final median m", "err > 0.5 m %"], cells),
         "",
-        f"AMCL's mean error: {by['AMCL on wheel odometry']:.3f} m on the wheel odometry, "
-        f"{by['AMCL on EKF (wheel + IMU)']:.3f} m on the EKF's odometry (wheel + IMU), "
-        f"{by['AMCL on EKF (wheel + IMU + UWB)']:.3f} m with UWB inside that EKF (its UWB corrections reach the "
-        "particles as motion; ROS keeps absolute sensors out of the odometry AMCL moves by)",
+        f"seed 004's chain (UWB inside the EKF that moves AMCL): {seed_chain:.3f} m mean, "
+        f"{'worse' if seed_chain > wheel else 'better'} than AMCL on the wheel odometry alone ({wheel:.3f} m): "
+        "the EKF's UWB corrections jump its pose, and AMCL takes each jump as motion of every particle",
+        "without UWB in it (wheel + IMU, as ROS's robot_pose_ekf feeds AMCL): "
+        f"{by['AMCL on EKF (wheel + IMU)']:.3f} m, "
+        "the gyro carrying the turns through the slips; ROS keeps absolute sensors out of the odometry AMCL moves by",
         "seed 004 reports no accuracy figures for this chain; it states that AMCL on the EKF's fused odometry is "
-        "more accurate than on the odometry alone, measured here",
+        "more accurate than on the odometry alone",
     ])
     return ExperimentResult(text, rows, {"rows": rows, "slip_share": float(np.mean(slip_share))})
 

@@ -276,7 +276,8 @@ def run_omniview_occlusion(seed: int = 0, quick: bool = False, repeats: int | No
     coc_ok = [r["occlusion_pct"] for r in rows if r["coc"]["mean_error_m"] < 1.0]
     text = "\n".join([
         f"omniview-occlusion: seed 003 Fig. 6 in the simulated store (store seed {seed}, {len(world.graph)} nodes; "
-        f"{n_rep} unknown tours of {length:.0f} m per level, global localization, {samples} samples; Gaussian "
+        f"{n_rep} unknown tours of {length:.0f} m per level (the seed: 50 repetitions), global localization, "
+        f"{samples} samples; Gaussian "
         "observation model sigma = 0.1, as the seed)",
         "seed (UT1): SOC and COC alike up to 30 % (about 0.7 m), COC rising steeply after; SOC low up to 60 %",
         "'fixed' columns: from each tour's first fix on (error under 1 m for 10 steps), i.e. without the "
@@ -326,7 +327,8 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 40])
     no_lock = LockCheckConfig.off()
-    variants = {"200 (seed), no lock check": MCLConfig(n_samples=samples, n_grounded=200, lock=no_lock),
+    variants = {"seed 003's filter (200 grounded)": MCLConfig.seed_filter(samples, 200),
+                "200 grounded, no lock check": MCLConfig(n_samples=samples, n_grounded=200, lock=no_lock),
                 "0, no lock check": MCLConfig(n_samples=samples, n_grounded=0, lock=no_lock),
                 "200 + lock check (default)": MCLConfig(n_samples=samples, n_grounded=200),
                 "0 + lock check": MCLConfig(n_samples=samples, n_grounded=0),
@@ -368,7 +370,8 @@ def run_omniview_kidnap(seed: int = 0, quick: bool = False, repeats: int | None 
     text = "\n".join([
         f"omniview-kidnap: the robot carried to another aisle a third into the tour ({n_rep} runs, {samples} "
         "regular samples, SOC, sigma 0.1); recovery = error under 1 m for 10 steps in a row",
-        format_table(["grounded", "runs", "localized before", "recovered", "median steps", "median m", "max steps"],
+        format_table(["filter, grounded samples", "runs", "localized before", "recovered", "median steps", "median m",
+                      "max steps"],
                      cells),
         "",
         "seed 003 III-C: grounded samples act as 'nuclei of crystallization' when a new localization is needed",

@@ -25,15 +25,24 @@ from indoorpose.tables import format_table
 __all__ = ["OMNIVIEW_SAMPLES", "run_omniview_samples"]
 
 
+#: the filters each cell runs: ours, and seed 003's plain filter (uniform start, raw error scale, no gain tracking,
+#: no lock check) with the same sample counts
+FILTERS = {"ours": lambda n, g: MCLConfig(n_samples=n, n_grounded=g, method="soc"),
+           "seed 003's filter": lambda n, g: MCLConfig.seed_filter(n, g, "soc")}
+
+
 def _cells_on_tour(graph, cells, r: int, odometry, features, truth) -> dict:
-    """Errors (m per step) and filter milliseconds per step of every (samples, grounded) cell on one tour."""
+    """Errors (m per step) and filter milliseconds per step of every (filter, samples, grounded) cell on one tour."""
+    # the graph's shared tables (the rotation table, the nearest-node grid) built before any cell is timed: the
+    # first cell would otherwise pay for them
+    graph.rotation_table()
+    graph.nearest_two(graph.poses[:, :2])
     out = {}
-    for n, g in cells:
-        mcl = OmniviewMCL(graph, MCLConfig(n_samples=n, n_grounded=g, method="soc"), np.random.default_rng([r, 7]),
-                          GaussianModel(0.1))
+    for f, n, g in cells:
+        mcl = OmniviewMCL(graph, FILTERS[f](n, g), np.random.default_rng([r, 7]), GaussianModel(0.1))
         t0 = time.perf_counter()
         res = run_tour(mcl, odometry, features, truth)
-        out[(n, g)] = (res.errors(), 1000.0 * (time.perf_counter() - t0) / len(odometry))
+        out[(f, n, g)] = (res.errors(), 1000.0 * (time.perf_counter() - t0) / len(odometry))
     return out
 
 
@@ -45,7 +54,7 @@ def run_omniview_samples(seed: int = 0, quick: bool = False, repeats: int | None
     length = 30.0 if quick else 100.0
     regular = (2000, 4000) if quick else (4000, 6000, 10000)
     grounded = (200, 500)
-    cells = [(n, g) for n in regular for g in grounded]
+    cells = [(f, n, g) for f in FILTERS for n in regular for g in grounded]
     world = build_world(seed, 200.0, QUICK_STORE) if quick else build_world(seed)
     rng = np.random.default_rng([seed, 50])
     tours = [unknown_tour_features(world, rng, length) for _ in range(n_rep)]
@@ -55,11 +64,12 @@ def run_omniview_samples(seed: int = 0, quick: bool = False, repeats: int | None
     for c in cells:
         met = tour_metrics([run[c][0] for run in runs])
         ms = float(np.median([run[c][1] for run in runs]))
-        rows.append({"samples": c[0], "grounded": c[1], "tours": n_rep, "ms_per_step": ms, **met})
-        table.append([c[0], c[1], f"{met['mean_error_m']:.2f}", f"{met['sd_error_m']:.2f}", f"{met['loss_pct']:.2f}",
+        rows.append({"filter": c[0], "samples": c[1], "grounded": c[2], "tours": n_rep, "ms_per_step": ms, **met})
+        table.append([c[0], c[1], c[2], f"{met['mean_error_m']:.2f}", f"{met['sd_error_m']:.2f}",
+                      f"{met['loss_pct']:.2f}",
                       f"{met['after_fix_mean_error_m']:.2f}",
                       "-" if met["median_steps_to_fix"] is None else f"{met['median_steps_to_fix']:.0f}", f"{ms:.1f}"])
-    best = min(rows, key=lambda r: r["mean_error_m"])
+    best = {f: min((r for r in rows if r["filter"] == f), key=lambda r: r["mean_error_m"]) for f in FILTERS}
     text = "\n".join([
         f"omniview-samples: seed 003 III-C's sample-count study in the simulated store (store seed {seed}, "
         f"{len(world.graph)} nodes; {n_rep} unknown tours of {length:.0f} m, global localization, SOC, sigma 0.1; "
@@ -67,24 +77,29 @@ def run_omniview_samples(seed: int = 0, quick: bool = False, repeats: int | None
         "cell on the same tours)",
         "seed: best with 4000-10000 regular and 200-500 grounded samples; about 100 ms per update for 6000 samples "
         "(1500 MHz Athlon)",
-        format_table(["samples", "grounded", "error m", "sd", "loss%", "fixed err", "steps to fix", "ms/step"], table),
+        format_table(["filter", "samples", "grounded", "error m", "sd", "loss%", "fixed err", "steps to fix",
+                      "ms/step"], table),
         "",
-        f"lowest mean error: {best['samples']} + {best['grounded']} samples ({best['mean_error_m']:.2f} m); "
-        "ms/step: the filter update on this machine (one core), median over the tours",
+        "lowest mean error: " + "; ".join(f"{f} {b['samples']} + {b['grounded']} samples ({b['mean_error_m']:.2f} m)"
+                                          for f, b in best.items()),
+        "ms/step: the filter update on this machine (one core), median over the tours; seed 003's filter: uniform "
+        "start, raw error scale, no gain tracking, no lock check (MCLConfig.seed_filter)",
     ])
-    return ExperimentResult(text, rows, {"repeats": n_rep, "best": {"samples": best["samples"],
-                                                                     "grounded": best["grounded"]}})
+    return ExperimentResult(text, rows, {"repeats": n_rep, "best": {f: {"samples": b["samples"], "grounded":
+                                                                         b["grounded"]} for f, b in best.items()}})
 
 
 def plot_omniview_samples(result: ExperimentResult, out: Path) -> list[str]:
-    """Mean error and time per step against the number of regular samples, one line per grounded count."""
+    """Mean error and time per step against the number of regular samples, one line per filter and grounded
+    count."""
     rows = result.rows
     x = sorted({r["samples"] for r in rows})
     files = []
     for key, label, stem in (("mean_error_m", "mean error [m]", "error"), ("ms_per_step", "time per step [ms]",
                                                                            "time")):
-        series = {f"{g} grounded": [next(r[key] for r in rows if r["samples"] == n and r["grounded"] == g) for n in x]
-                  for g in sorted({r["grounded"] for r in rows})}
+        series = {f"{f}, {g} grounded": [next(r[key] for r in rows if r["filter"] == f and r["samples"] == n
+                                              and r["grounded"] == g) for n in x]
+                  for f in FILTERS for g in sorted({r["grounded"] for r in rows})}
         files.append(line_figure(out / f"omniview_samples_{stem}.png", x, series, "regular samples [count]", label,
                                  f"omniview-samples: {label.split(' [')[0]} vs samples (seed 003 III-C)"))
     return files

@@ -10,9 +10,10 @@
   with few disturbances.
 
 Methods, each on the same tours and views: SOC and COC with our filter, and with seed 003's plain filter
-(:meth:`MCLConfig.seed_filter`). The seed prints no numbers for Table II in the text we have (its table body
-is missing); its text says SOC loses the position in under 0.5 % of the estimates, COC fails almost
-completely on UT2 (2-30 m), and at the reference point both are about equal.
+(:meth:`MCLConfig.seed_filter`). The seed's text keeps Table II's SOC column (mean error and sigma, m): UT1 0.71
+(0.25), UT2 0.93 (1.47), UT4 0.45 (0.20), and at the reference point after three tours 0.31 (0.04), 0.62 (0.08),
+0.60 (0.07); its COC column is lost. Its text says SOC loses the position in under 0.5 % of the estimates, COC
+fails almost completely on UT2 (2-30 m), and at the reference point both are about equal.
 """
 
 from __future__ import annotations
@@ -37,6 +38,9 @@ CONFIGS = {"SOC": ("soc", 0.1), "COC": ("coc", 0.1), "seed filter SOC": ("soc", 
            "seed filter COC": ("coc", 0.1, "seed")}
 SEED_TEXT = {"UT1": "SOC < 0.5 % losses", "UT2": "COC 2-30 m (fails)", "UT4": "SOC smaller throughout",
              "reference point": "SOC = COC roughly"}
+#: seed 003 Table II's SOC column as its text prints it: (mean error m, sigma m); three tours at the reference point
+SEED_SOC = {"UT1": ((0.71, 0.25),), "UT2": ((0.93, 1.47),), "UT4": ((0.45, 0.20),),
+            "reference point": ((0.31, 0.04), (0.62, 0.08), (0.60, 0.07))}
 
 
 def _views(world, rng, length_m: float, people: int, occlusion: float, end_at=None):
@@ -83,6 +87,9 @@ def run_omniview_tours(seed: int = 0, quick: bool = False, repeats: int | None =
                 met = tour_metrics([runs[i][m] for i in idx])
                 rec[m] = met
                 cell.append(f"{met['mean_error_m']:.2f} ({met['sd_error_m']:.2f}) {met['loss_pct']:.1f}%")
+        seed_soc = SEED_SOC[name]
+        rec["seed_soc"] = [{"mean_error_m": m, "sd_m": sd} for m, sd in seed_soc]
+        cell.append(", ".join(f"{m:.2f} ({sd:.2f})" for m, sd in seed_soc))
         cell.append(SEED_TEXT[name])
         rows.append(rec)
         cells.append(cell)
@@ -94,16 +101,32 @@ def run_omniview_tours(seed: int = 0, quick: bool = False, repeats: int | None =
         courses[name] = {"distance_m": d.tolist(), **{m: np.asarray(runs[i][m]).tolist() for m in CONFIGS}}
     text = "\n".join([
         f"omniview-tours: seed 003 Table II and Fig. 5 in the simulated store (store seed {seed}, {len(world.graph)} "
-        f"nodes; {n_rep} runs per tour{', lengths x 0.3 (quick)' if quick else ''}, global localization, {samples} + "
+        f"nodes; {n_rep} runs per tour (the seed: 50){', lengths x 0.3 (quick)' if quick else ''}, global "
+        f"localization, {samples} + "
         f"200 "
         "samples, sigma 0.1; UT2 with 12 people and 25 % of each view occluded; reference point: "
         f"{n_ref} tours of {ref_len:.0f} m ending at the re-calibration point, the last estimate's error)",
         "cells: mean error m (sd) and losses (% of steps over 2.5 m); reference point: final error m (sd)",
-        format_table(["tour", "m", *CONFIGS, "seed 003 (text)"], cells),
+        format_table(["tour", "m", *CONFIGS, "seed SOC m (sd)", "seed 003 (text)"], cells),
         "",
-        "the seed prints Table II's body nowhere in the text we have; its text is in the last column",
+        "the seed's SOC column is its Table II's (the reference point: three tours); its COC column is not in its text",
+        *_against_seed(rows),
     ])
     return ExperimentResult(text, rows, {"rows": rows, "repeats": n_rep}, {"courses": courses})
+
+
+def _against_seed(rows: list[dict]) -> list[str]:
+    """One line per tour: our SOC's mean error against the seed's, and which is smaller."""
+    out = []
+    for rec in rows:
+        ours = rec["SOC"].get("mean_error_m", rec["SOC"].get("final_error_m"))
+        seeds = [s["mean_error_m"] for s in rec["seed_soc"]]
+        seed_mean = float(np.mean(seeds))
+        verdict = "smaller than the seed's" if ours < min(seeds) else (
+            "larger than the seed's: worse" if ours > max(seeds) else "within the seed's range")
+        out.append(f"{rec['tour']}: our SOC {ours:.2f} m against the seed's {seed_mean:.2f} m"
+                   f"{' (mean of its three)' if len(seeds) > 1 else ''}: {verdict}")
+    return out
 
 
 def plot_omniview_tours(result: ExperimentResult, out: Path) -> list[str]:

@@ -264,6 +264,7 @@ BC129_METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     # key: (label, RigLocateConfig overrides)
     "ls": ("LS", {"method": "ls", "ls_model": "affine12"}),
     "mds": ("MDS", {"method": "mds"}),
+    "mds_seed": ("MDS seed", {"method": "mds", "range_model": "seed"}),
     "mds_smacof": ("MDS+SMACOF", {"method": "mds-smacof"}),
     "srls": ("SRLS", {"method": "srls", "srls_weights": "model"}),
     "srls_seed": ("SRLS seed", {"method": "srls", "range_model": "seed"}),
@@ -320,10 +321,20 @@ def _bc129_rendering(seed: int, p: int, j: int, refine_edges: bool, noise: Range
         _, Ck = rig.cameras[k].pose_world(Rw2r, C)
         tags, _ = tag_poses_in_camera(dets[k], site, rig.cameras[k].camera)
         rk = locate_from_tags(tags, "ls", ls_model="affine12")
-        ls[name] = (len(dets[k]), _err(rk.camera_center, Ck) if rk.ok else float("nan"),
-                    "ok" if rk.ok else "coplanar" if "plane" in rk.reason else
-                    "< 4 tags" if "few" in rk.reason else rk.reason)
+        ls[name] = (len(dets[k]), _err(rk.camera_center, Ck) if rk.ok else float("nan"), _ls_why(rk))
     return {"n_seen": n_seen, "n_used": sum(len(d) for d in dets), "errs": errs, "ls": ls}
+
+
+def _ls_why(result) -> str:
+    """Why one camera's 12-parameter LS failed, in a word ("ok" when it did not): too few tags seen, or their
+    centres in one plane (exactly, or too nearly for their noise)."""
+    if result.ok:
+        return "ok"
+    if "too few" in result.reason:  # (its text says "4 not in one plane": looked at first)
+        return "< 4 tags"
+    if "coplanar" in result.reason:
+        return "coplanar"
+    return result.reason
 
 
 def _n_noise_poses(quick: bool) -> int:
@@ -369,25 +380,36 @@ def _bc129_pass(seed: int, quick: bool, n_rep: int, refine_edges: bool, executio
             line9 += [f"{rms:.3f}", f"{100 * rms / dist0:.2f}%"]
         cam = pose["ls_camera"]
         d_cam = float(np.linalg.norm(pose["ls_gt"]))
-        per_camera = {}
+        per_camera: dict[str, dict[str, Any]] = {}
         for name in rig.names:
             e = _rms(ls_errs[name])
             failed = int(np.count_nonzero(~np.isfinite(ls_errs[name])))
-            per_camera[name] = {"rmse_m": e, "failed": failed, "tags": float(np.mean(ls_tags[name])),
-                                "why": max(set(ls_why[name]), key=ls_why[name].count)}
-        ours = per_camera[cam]["rmse_m"]
+            why = [w for w in ls_why[name] if w != "ok"]
+            per_camera[name] = {"rmse_m": e, "failed": failed, "renderings": len(ls_errs[name]),
+                                "tags": float(np.mean(ls_tags[name])),
+                                "why": max(set(why), key=why.count) if why else "ok",
+                                "failures": {w: why.count(w) for w in sorted(set(why))}}
+        ours = float(per_camera[cam]["rmse_m"])
         row["ls_table6"] = {"camera": cam, "rmse_m": ours, "error_ratio": ours / d_cam, "seed_rmse_m": seed_vals["ls"],
                             "seed_error_ratio": seed_vals["ls"] / d_cam, "failed": per_camera[cam]["failed"],
                             "per_camera": per_camera}
+        pc = per_camera[cam]
         ours6 = [f"{ours:.3f}", f"{100 * ours / d_cam:.2f}%"] if np.isfinite(ours) else ["failed", "-"]
+        ours6.append(f"{pc['renderings'] - pc['failed']}/{pc['renderings']}")
         cells6.append([pose["position"], cam.replace("cam", ""), "(%.3f, %.3f)" % tuple(pose["ls_gt"][:2]),
                        f"{seed_vals['ls']:.3f}", f"{100 * seed_vals['ls'] / d_cam:.2f}%", *ours6,
-                       " ".join(f"{n.replace('cam', '')}:" + (f"{per_camera[n]['rmse_m']:.3f}" if
-                                                              np.isfinite(per_camera[n]["rmse_m"]) else
-                                                              per_camera[n]["why"]) for n in rig.names)])
+                       "  ".join(_camera_cell(n.replace("cam", ""), per_camera[n]) for n in rig.names)])
         rows.append(row)
         cells9.append(line9)
     return rows, cells6, cells9, all_ratio, noise, fit_info
+
+
+def _camera_cell(name: str, c: dict) -> str:
+    """One camera's LS in Table 6: its RMSE over the renderings it solved, how many of how many, and why the
+    others failed (e.g. ``139 0.027 3/10, 7 < 4 tags``)."""
+    ok = c["renderings"] - c["failed"]
+    head = f"{name} {c['rmse_m']:.3f} {ok}/{c['renderings']}" if ok else f"{name} - 0/{c['renderings']}"
+    return head + "".join(f", {k} {w}" for w, k in c["failures"].items())
 
 
 def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None,
@@ -451,15 +473,16 @@ def run_bc129(seed: int = 0, quick: bool = False, repeats: int | None = None,
         "Table 6 format: LS (12-parameter) of one camera alone, against that camera's position; cam = the camera "
         "whose Table 7 position is Table 6's truth (x agrees; y differs by 0.24, 0.03, 0.03 m at positions 2, 3, 6)",
         format_table(["pos", "cam", "seed truth x, y", "seed RMSE", "seed ratio", "our RMSE", "our ratio",
-                      "LS RMSE of each camera [m]"], cells6),
-        "(coplanar: the camera's tags lie in one plane, where the 12-parameter model is not determined - the seed's "
-        "'nearly impossible' case; < 4 tags: too few seen)",
+                      "solved", "LS RMSE of each camera [m]"], cells6),
+        "(each camera: RMSE over the renderings it solved, solved/all, and why the others failed - coplanar: the "
+        "camera's tags lie in one plane, where the 12-parameter model is not determined, the seed's 'nearly "
+        "impossible' case; < 4 tags: too few seen)",
         "",
         "Tables 8-9 format: rig centre error [m] (RMS over renderings) and error ratio (/ distance to the origin)",
-        "SRLS = weighted by the fitted noise model, rig-frame distances; SRLS seed = unweighted, camera distance "
-        "+ 0.04 m (the seed's way); SRLS unw. = unweighted, rig-frame distances; SRLS 2D+h = weighted, in 2D with "
-        "the rig height known (1.67 m); average = the cameras resected "
-        "one by one, averaged; rig joint = one resection of all cameras with the rig constraint",
+        "MDS = rig-frame distances; MDS seed, SRLS seed = unweighted, each camera's distance + 0.04 m (the seed's "
+        "way, for both); SRLS = weighted by the fitted noise model, rig-frame distances; SRLS unw. = unweighted, "
+        "rig-frame distances; SRLS 2D+h = weighted, in 2D with the rig height known (1.67 m); average = the cameras "
+        "resected one by one, averaged; rig joint = one resection of all cameras with the rig constraint",
         format_table(headers9, cells9),
         "",
         "The same renderings with the package's default detector (corners fitted to the edges, no refine_edges): error "

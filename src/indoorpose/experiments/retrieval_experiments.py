@@ -271,7 +271,9 @@ def run_retrieval_global(seed: int = 0, quick: bool = False, repeats: int | None
     cfg = GIRC_VARIANTS["GIRC rough entropy + Gaussian (seed)"]
     index = GircIndex.from_images(list(grey_panoramas(_node_db_images(world, rng))), poses=world.graph.poses,
                                   config=cfg)
-    variants = {("uniform", False): "uniform start (seed)", ("uniform", True): "uniform start + GIRC",
+    # our filter throughout (adaptive error scale, gain tracking, lock check): the rows differ in the start and the
+    # hints only; "uniform" is seed 003's start, not its filter
+    variants = {("uniform", False): "uniform start", ("uniform", True): "uniform start + GIRC",
                 ("observation", False): "observation start", ("observation", True): "observation start + GIRC"}
     res: dict[tuple, list] = {k: [] for k in variants}
     tick = Ticks(progress, n_rep * len(variants))

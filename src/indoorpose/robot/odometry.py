@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DiffDrive", "wheel_travel", "integrate_pulses", "phi_from_theta", "theta_from_phi"]
+__all__ = ["DiffDrive", "wheel_travel", "integrate_pulses", "command_mismatches", "phi_from_theta", "theta_from_phi"]
 
 
 @dataclass(frozen=True)
@@ -115,6 +115,51 @@ def integrate_pulses(counts: NDArray, drive: DiffDrive | None = None,
         y += ds[i] * math.cos(mid)
         th += dth[i]
         out[i + 1] = (x, y, th)
+    return out
+
+
+#: what each motion command should do: (turn sign, travel sign), 0 where the command says nothing
+_EXPECTED = {"f": (0, 1), "b": (0, -1), "r": (1, 0), "l": (-1, 0)}
+
+
+def command_mismatches(commands, poses: NDArray, min_turn_rad: float = math.radians(10.0),
+                       min_travel_m: float = 0.05) -> list[str]:
+    """Motions whose pulses contradict their command: a left turn ``l`` that turns the robot clockwise, a
+    forward ``f`` that goes backwards, and so on (a stop ``s`` and ``end`` are not checked: a robot still coasts).
+
+    Parameters
+    ----------
+    commands : sequence of str
+        The command of each reading (the motion up to reading k is command k's).
+    poses : ndarray, shape (T, 3)
+        :func:`integrate_pulses` of the readings.
+    min_turn_rad, min_travel_m : float
+        Turns and travels below these are not taken as contradicting.
+
+    Returns
+    -------
+    list of str
+        One sentence per contradiction, naming the reading (1-based) and what the pulses did.
+    """
+    P = np.asarray(poses, float)
+    out = []
+    for k in range(1, len(P)):
+        want = _EXPECTED.get(str(commands[k]))
+        if want is None:
+            continue
+        dth = float(P[k, 2] - P[k - 1, 2])
+        mid = P[k - 1, 2] + 0.5 * dth
+        # travel along the heading: theta is clockwise from y, so the axis is (sin theta, cos theta)
+        along = float((P[k, 0] - P[k - 1, 0]) * math.sin(mid) + (P[k, 1] - P[k - 1, 1]) * math.cos(mid))
+        turn, travel = want
+        if turn and turn * dth < -min_turn_rad:
+            way = "clockwise (right)" if dth > 0 else "counter-clockwise (left)"
+            out.append(f"reading {k + 1}, {commands[k]!r}: the pulses turn the robot {abs(math.degrees(dth)):.1f} "
+                       f"deg {way}, against the command")
+        if travel and travel * along < -min_travel_m:
+            way = "forward" if along > 0 else "backward"
+            out.append(f"reading {k + 1}, {commands[k]!r}: the pulses move the robot {abs(along):.3f} m {way}, "
+                       "against the command")
     return out
 
 
