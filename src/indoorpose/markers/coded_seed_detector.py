@@ -133,9 +133,9 @@ class SeedCodedDetector:
         passed = []
         for i, c in enumerate(contours):
             S = float(cv2.contourArea(c))  # the polygon through the chain's pixel centres
-            C = contour_length(c)
             if S < cfg.min_area_px:
                 continue
+            C = contour_length(c)
             if not cfg.circularity[0] <= circularity(S, C) <= cfg.circularity[1]:
                 continue
             if cv2.matchShapes(c, self._template, cv2.CONTOURS_MATCH_I1, 0.0) > cfg.max_moment_distance:
