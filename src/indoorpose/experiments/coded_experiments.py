@@ -25,7 +25,7 @@ with the same result as in this process.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,7 @@ from indoorpose.experiments._base import Experiment, ExperimentResult, ProgressF
 from indoorpose.experiments._figures import bar_figure
 from indoorpose.localization.localize import Localizer, LocateConfig
 from indoorpose.markers.coded_codes import codebook, id_from_code_string
+from indoorpose.markers.coded_seed_detector import SeedCodedDetector
 from indoorpose.markers.detector import Detection
 from indoorpose.sim.render import Renderer, RenderOptions, look_at
 from indoorpose.sim.sites import seed_table
@@ -68,6 +69,8 @@ class _Station:
     truth: NDArray[np.float64]
     estimates: dict  # method -> (3,) or NaN
     n_targets: int
+    unit_residuals_px: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))  # (n, 2)
+    n_seed_targets: int = 0  # read by the seed's detector
 
 
 def _perturbed_camera(cam: Camera, rng: np.random.Generator) -> Camera:
@@ -82,15 +85,20 @@ def _surveyed(site: SiteMap, rng: np.random.Generator) -> SiteMap:
 
 
 METHODS = ("unit/seed-centre", "tukey/seed-centre", "tukey-coord/seed-centre", "tukey-seed/seed-centre",
-           "unit/corrected", "tukey/corrected")
+           "unit/corrected", "tukey/corrected", "unit-seed/seed-chain", "tukey-seed/seed-chain")
 """unit: unit weight; tukey: our Tukey (per point, least-median-of-squares start for few points); tukey-coord: the
 seed's per-coordinate weights from the closed-form start; tukey-seed: the seed's resection as printed (per-coordinate
-weights, eq. 9 start). seed-centre: the ellipse/contour centre; corrected: our bias-corrected centre."""
+weights, eq. 9 start); unit-seed: unit weight from the eq. 9 start. seed-centre: our detector's ellipse centre, before
+the bias correction; corrected: our bias-corrected centre; seed-chain: the seed's own detector
+(:class:`~indoorpose.markers.coded_seed_detector.SeedCodedDetector`: Otsu, contours, the moment centre of eq. 4) on
+the same image, with the same blunders on the same targets."""
 
 
 def _resection_config(weighting: str, start_height: float) -> ResectionConfig:
     if weighting == "tukey-seed":
         return ResectionConfig.seed(start_height=start_height)
+    if weighting == "unit-seed":
+        return replace(ResectionConfig.seed(start_height=start_height), weighting="unit")
     if weighting == "tukey-coord":
         return replace(ResectionConfig.seed(), start="pnp")
     return ResectionConfig(weighting=weighting)  # type: ignore[arg-type]
@@ -105,14 +113,15 @@ class StationView:
     camera: Camera
     detections: list
     blunders: dict
+    seed_detections: list = field(default_factory=list)
 
     def centres(self, centre: str) -> list:
-        """The detections with the seed's (``"seed-centre"``) or our bias-corrected (``"corrected"``) centres,
-        blunders added."""
+        """The detections with our detector's uncorrected (``"seed-centre"``) or bias-corrected (``"corrected"``)
+        centres, or the seed's detector's (``"seed-chain"``), blunders added (by target id: the same on either)."""
         moved = []
-        for i, d in enumerate(self.detections):
-            c = d.center if centre == "corrected" else d.center_uncorrected
-            moved.append(Detection(d.family, d.id, d.corners, np.asarray(c + self.blunders.get(i, 0.0)), d.backend))
+        for d in (self.seed_detections if centre == "seed-chain" else self.detections):
+            c = d.center if centre in ("corrected", "seed-chain") else d.center_uncorrected
+            moved.append(Detection(d.family, d.id, d.corners, np.asarray(c + self.blunders.get(d.id, 0.0)), d.backend))
         return moved
 
 
@@ -127,23 +136,28 @@ def station_view(world: SiteMap, cam: Camera, S, target, rng, up=(0.0, 0.0, 1.0)
     loc = Localizer(site, calib, LocateConfig())
     dets = [d for d in loc.detector.detect(view.image) if site.get(d.family, d.id) is not None]
     # observation blunders: each image centre displaced by 3-15 px with probability 5 %, drawn once per station
-    # so that every method sees the same blunders (a paired comparison)
+    # so that every method sees the same blunders (a paired comparison), on the same targets whichever detector
     bad = np.flatnonzero(rng.random(len(dets)) < BLUNDER_RATE).tolist() if realistic else []
     blunder = {}
     for i in bad:
         a = rng.uniform(0, 2 * np.pi)
-        blunder[i] = rng.uniform(3, 15) * np.array([math.cos(a), math.sin(a)])
-    return StationView(site, calib, dets, blunder)
+        blunder[dets[i].id] = rng.uniform(3, 15) * np.array([math.cos(a), math.sin(a)])
+    seed_dets = [d for d in SeedCodedDetector(site.coded_codes()).detect(view.image)
+                 if site.get(d.family, d.id) is not None]
+    return StationView(site, calib, dets, blunder, seed_dets)
 
 
 def _locate_station(world: SiteMap, cam: Camera, S, target, rng, up=(0.0, 0.0, 1.0),
                     realistic=True, start_height: float = 3.0) -> _Station:
     v = station_view(world, cam, S, target, rng, up, realistic)
-    est = {}
+    est, residuals = {}, np.zeros((0, 2))
     for method in METHODS:
         weighting, centre = method.split("/")
-        est[method] = _resect_centres(v.site, v.camera, v.centres(centre), _resection_config(weighting, start_height))
-    return _Station(np.asarray(S, float), est, len(v.detections))
+        est[method], res = _resect_centres(v.site, v.camera, v.centres(centre),
+                                           _resection_config(weighting, start_height))
+        if method == "unit/seed-centre":
+            residuals = res
+    return _Station(np.asarray(S, float), est, len(v.detections), residuals, len(v.seed_detections))
 
 
 def _station_task(world: SiteMap, cam: Camera, seed: int, k: int, S, look, aim_sigma_m: float,
@@ -155,13 +169,31 @@ def _station_task(world: SiteMap, cam: Camera, seed: int, k: int, S, look, aim_s
     return _locate_station(world, cam, S, target, rng, up=up, start_height=start_height)
 
 
-def _resect_centres(site: SiteMap, cam: Camera, dets, config: ResectionConfig) -> NDArray[np.float64]:
+def _resect_centres(site: SiteMap, cam: Camera, dets,
+                    config: ResectionConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The camera centre (3,) (NaN where the resection fails) and the image residuals (n, 2) px."""
     if len(dets) < 4:
-        return np.full(3, np.nan)
+        return np.full(3, np.nan), np.zeros((0, 2))
     P = np.array([site.marker(d.family, d.id).center for d in dets])
     uv = np.array([d.center for d in dets])
     r = resect(P, uv, cam, config=config)
-    return r.camera_center if r.ok else np.full(3, np.nan)
+    return (r.camera_center, r.residuals) if r.ok else (np.full(3, np.nan), np.zeros((0, 2)))
+
+
+#: seed 000 section 2.2: the unit-weight residuals of 192 image coordinates (experiments 1 and 2) within 1, 1-2, 2-3
+#: and over 3 times their RMSE, per cent
+SEED_RESIDUAL_SHARES = (77.60, 15.62, 4.17, 2.61)
+
+
+def residual_shares(residuals: NDArray[np.float64]) -> tuple[int, tuple[float, ...]]:
+    """The number of coordinates and the shares (per cent) of ``|v|`` within 1, 1-2, 2-3 and over 3 RMSE of all of
+    them (residuals (n, 2) px, pooled), as seed 000 section 2.2 counts them."""
+    v = np.abs(np.asarray(residuals, float).ravel())
+    if not len(v):
+        return 0, (float("nan"),) * 4
+    rmse = float(np.sqrt(np.mean(v * v)))
+    k = np.digitize(v / rmse, [1.0, 2.0, 3.0])
+    return len(v), tuple(float(100 * np.mean(k == b)) for b in range(4))
 
 
 def _wall_targets(codes, centres, normal, up) -> SiteMap:
@@ -193,6 +225,12 @@ def _station_rows(stations, seed_rows, label):
             ev = np.array(rec[f"{variant}/seed-centre"]["err_mm"])
             rec[f"plane_improvement_{variant}"] = _improvement(np.hypot(*eu[:2]), np.hypot(*ev[:2]))
             rec[f"elev_improvement_{variant}"] = _improvement(abs(eu[2]), abs(ev[2]))
+        # the seed's whole chain: its detector and moment centres, M1 and M2 both from the eq. 9 start
+        eu = np.array(rec["unit-seed/seed-chain"]["err_mm"])
+        ev = np.array(rec["tukey-seed/seed-chain"]["err_mm"])
+        rec["plane_improvement_seed-chain"] = _improvement(np.hypot(*eu[:2]), np.hypot(*ev[:2]))
+        rec["elev_improvement_seed-chain"] = _improvement(abs(eu[2]), abs(ev[2]))
+        rec["seed_chain_targets"] = st.n_seed_targets
         su = np.array([float(sr["unit_X"]), float(sr["unit_Y"]), float(sr["unit_Z"])]) - \
             np.array([float(sr["true_X"]), float(sr["true_Y"]), float(sr["true_Z"])])
         stt = np.array([float(sr["tukey_X"]), float(sr["tukey_Y"]), float(sr["tukey_Z"])]) - \
@@ -213,10 +251,14 @@ def _station_rows(stations, seed_rows, label):
         rows.append(cells)
         variants.append([i + 1] + [c for v in ("tukey-seed", "tukey-coord") for c in (
             fmt(np.array(rec[f"{v}/seed-centre"]["err_mm"])), pct(rec[f"plane_improvement_{v}"]),
-            pct(rec[f"elev_improvement_{v}"]))])
+            pct(rec[f"elev_improvement_{v}"]))] + [
+            st.n_seed_targets, fmt(np.array(rec["unit-seed/seed-chain"]["err_mm"])),
+            fmt(np.array(rec["tukey-seed/seed-chain"]["err_mm"])), pct(rec["plane_improvement_seed-chain"]),
+            pct(rec["elev_improvement_seed-chain"])])
     headers = [label, "targets", "true X/Y/Z mm", "seed M1 e_xyz", "seed M2 e_xyz", "seed plane", "seed elev",
                "ours M1 e_xyz", "ours M2 e_xyz", "ours plane", "ours elev", "ours M2+corr e_xyz"]
-    variant_headers = [label, "seed's M2 e_xyz", "plane", "elev", "M2 coord+closed form e_xyz", "plane", "elev"]
+    variant_headers = [label, "seed's M2 e_xyz", "plane", "elev", "M2 coord+closed form e_xyz", "plane", "elev",
+                       "chain targets", "chain M1 e_xyz", "chain M2 e_xyz", "chain plane", "chain elev"]
     return (headers, rows), (variant_headers, variants), out
 
 
@@ -235,6 +277,9 @@ def _summary(out) -> dict:
         "coordinate_weights_mean_plane_improvement_pct": mean("plane_improvement_tukey-coord"),
         "coordinate_weights_mean_elev_improvement_pct": mean("elev_improvement_tukey-coord"),
         "seed_resection_solved": int(sum(np.all(np.isfinite(r["tukey-seed/seed-centre"]["err_mm"])) for r in out)),
+        "seed_chain_mean_plane_improvement_pct": mean("plane_improvement_seed-chain"),
+        "seed_chain_mean_elev_improvement_pct": mean("elev_improvement_seed-chain"),
+        "seed_chain_solved": int(sum(np.all(np.isfinite(r["tukey-seed/seed-chain"]["err_mm"])) for r in out)),
         "seed_mean_plane_improvement_pct": mean("seed_plane_improvement"),
         "seed_mean_elev_improvement_pct": mean("seed_elev_improvement"),
         "ours_mean_plane_improvement_pct": mean("plane_improvement_seed-centre"),
@@ -248,12 +293,21 @@ def _summary(out) -> dict:
     return s
 
 
+def _residual_line(stations) -> str:
+    """The unit-weight residuals' distribution beside the seed's."""
+    n, shares = residual_shares(np.concatenate([st.unit_residuals_px for st in stations]))
+    return ("unit-weight residuals within 1 / 1-2 / 2-3 / over 3 RMSE: seed 000 (192 coordinates of experiments 1 "
+            "and 2) " + " / ".join(f"{x:.2f}" for x in SEED_RESIDUAL_SHARES) + f" %; ours ({n} coordinates) "
+            + " / ".join(f"{x:.2f}" for x in shares) + " %")
+
+
 def _text(title, table, variants, s, n_stations: int) -> str:
     lines = [title, "M1 = unit weight, M2 = Tukey weight (ours: per point); e = estimate - truth, mm; 'plane'/'elev' "
              "= accuracy improvement of M2 over M1 (seed: e_xy / e_z increase)", format_table(*table), "",
              "the seed's resection beside unit weight (seed's centres, the same images and blunders): M2 as printed "
-             "(Tukey per image coordinate, eq. 9 start) and the same weights from the closed-form start; '-' = no "
-             "convergence", format_table(*variants), ""]
+             "(Tukey per image coordinate, eq. 9 start) and the same weights from the closed-form start; the seed's "
+             "whole chain: its own detector and moment centres (the targets it read), M1 and M2 from the eq. 9 "
+             "start; '-' = no convergence or fewer than 4 targets", format_table(*variants), ""]
     lines.append(
         f"mean improvement, plane / elevation: seed {s['seed_mean_plane_improvement_pct']:.1f}% / "
         f"{s['seed_mean_elev_improvement_pct']:.1f}%; ours (seed's centres) "
@@ -266,6 +320,14 @@ def _text(title, table, variants, s, n_stations: int) -> str:
         f"{s['seed_resection_mean_elev_improvement_pct']:.1f}%; "
         f"coordinate weights from the closed-form start {s['coordinate_weights_mean_plane_improvement_pct']:.1f}% / "
         f"{s['coordinate_weights_mean_elev_improvement_pct']:.1f}%")
+    lines.append(f"the seed's whole chain: solved {s['seed_chain_solved']} of {n_stations}; mean improvement "
+                 f"{s['seed_chain_mean_plane_improvement_pct']:.1f}% / "
+                 f"{s['seed_chain_mean_elev_improvement_pct']:.1f}%")
+    lines.append("seed 000's abstract: Tukey improves the plane by 39.43 % and the elevation by 49.85 % on average "
+                 "over its two experiments; ours here (seed's centres) "
+                 f"{s['ours_mean_plane_improvement_pct']:+.1f} % / {s['ours_mean_elev_improvement_pct']:+.1f} %, "
+                 f"the seed's resection as printed {s['seed_resection_mean_plane_improvement_pct']:+.1f} % / "
+                 f"{s['seed_resection_mean_elev_improvement_pct']:+.1f} %")
     lines.append("RMS error plane / elevation [mm]: " + ", ".join(
         f"{m} {s[f'{m}_plane_rms_mm']:.1f} / {s[f'{m}_elev_rms_mm']:.1f}" for m in METHODS))
     return "\n".join(lines)
@@ -325,7 +387,8 @@ def run_coded_exp1(seed: int = 0, quick: bool = False, execution: ExecutionConfi
     title = (f"coded-exp1: seed 000 Table 2 in simulation ({'quick: 1/4 resolution' if quick else 'full resolution'}; "
              f"22 coded targets of {TARGET_D_M:.2f} m on the wall through Table 1's targets; Sony ILCE-QX1 24 mm, "
              f"{cam.width}x{cam.height})")
-    return ExperimentResult(_text(title, table, variants, s, len(stations)), out, s)
+    s["unit_residual_shares_pct"] = list(residual_shares(np.concatenate([st.unit_residuals_px for st in stations]))[1])
+    return ExperimentResult(_text(title, table, variants, s, len(stations)) + "\n" + _residual_line(stations), out, s)
 
 
 def exp2_scene(rng: np.random.Generator) -> tuple[list, NDArray[np.float64], SiteMap]:
@@ -367,7 +430,8 @@ def run_coded_exp2(seed: int = 0, quick: bool = False, execution: ExecutionConfi
     title = (f"coded-exp2: seed 000 Table 3 in simulation ({'quick: 1/4 resolution' if quick else 'full resolution'}; "
              f"39 coded targets on a U-shaped wall, {min(n)}-{max(n)} targets per image (seed: 5-8); "
              f"Sony ILCE-QX1 24 mm, {cam.width}x{cam.height})")
-    return ExperimentResult(_text(title, table, variants, s, len(stations)), out, s)
+    s["unit_residual_shares_pct"] = list(residual_shares(np.concatenate([st.unit_residuals_px for st in stations]))[1])
+    return ExperimentResult(_text(title, table, variants, s, len(stations)) + "\n" + _residual_line(stations), out, s)
 
 
 def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = None,
