@@ -451,17 +451,23 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
     world = SiteMap([Marker.from_geometry(c, "coded24", p, 0.2, [0, -1, 0], [0, 0, 1]) for c, p in zip(codes, centres)])
     n_img = 51
     xs = np.linspace(0.0, 10.0, n_img)
-    est: dict[str, list] = {m: [] for m in ("unit", "tukey", "tukey-seed")}
+    est: dict[str, list] = {m: [] for m in ("unit", "tukey", "tukey-seed", "seed-chain")}
     tasks = [(world, cam, seed, k, np.array([x, 0.0, 1.2]), [x + 0.3, 3.0, 1.2], 0.05) for k, x in enumerate(xs)]
     for st in parallel_map(_station_task, tasks, execution, Ticks(progress, n_img)):
         est["unit"].append(st.estimates["unit/seed-centre"])
         est["tukey"].append(st.estimates["tukey/seed-centre"])
         est["tukey-seed"].append(st.estimates["tukey-seed/seed-centre"])
+        est["seed-chain"].append(st.estimates["tukey-seed/seed-chain"])
     truth = np.column_stack([xs, np.zeros(n_img), np.full(n_img, 1.2)])
     res = {}
     for m, found in est.items():
         e = np.array(found)
         ok = np.all(np.isfinite(e), axis=1)
+        if not ok.any():
+            res[m] = {"plane_rmse_m": float("nan"), "max_dx_m": float("nan"), "max_dy_m": float("nan"), "n_ok": 0,
+                      "station_rmse_m": float("nan"), "within_5cm": 0.0, "within_10cm": 0.0, "within_15cm": 0.0,
+                      "errors": []}
+            continue
         # the seed's measure: the deviation from the nearest point of the track (the segment y = 0, x in [0, 10] m),
         # which leaves out the error along the track; the error to the true station is given beside it
         nearest = np.column_stack([np.clip(e[ok, 0], xs[0], xs[-1]), np.zeros(int(ok.sum()))])
@@ -490,8 +496,8 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
         f"coded-track: seed 000 experiment 3 style, {n_img} images along a 10 m straight track, 40 coded targets "
         f"of 0.20 m on a wall 3 m away, camera {cam.width}x{cam.height} fx={cam.fx:.0f}; seed's centres, with "
         "survey, calibration and blunder errors as in coded-exp1; seed's Tukey = weights per image coordinate, eq. 9 "
-        "start",
-        format_table(["figure", "seed 000", "ours unit", "ours Tukey", "seed's Tukey"], rows),
+        "start; seed's chain = the same on the seed's own detector and moment centres",
+        format_table(["figure", "seed 000", "ours unit", "ours Tukey", "seed's Tukey", "seed's chain"], rows),
     ])
     if out_dir:
         from pathlib import Path

@@ -144,7 +144,13 @@ class ResectionConfig:
     @classmethod
     def seed(cls, start_height: float = 3.0) -> "ResectionConfig":
         """Seed 000's resection as printed: Tukey weights per image coordinate (c = 8), the eq. 9
-        start (``start_height`` is its H, metres), no least-median-of-squares subsets."""
+        start (``start_height`` is its H, metres), no least-median-of-squares subsets.
+
+        The iterations are not the seed's in two respects it does not print (:mod:`indoorpose.solvers.irls`): a
+        step that raises the weighted cost is halved, and weights that still change after half the allowed
+        reweightings are frozen. The seed iterates "until convergence" and says nothing of either; without them its
+        loop can diverge or cycle where this one converges, so the "as printed" rows are, if anything, kinder to the
+        seed's method than a literal loop."""
         return cls(weighting="tukey", tukey_c=TUKEY_C, weight_per="coordinate", start="centroid",
                    start_height=start_height, lmeds_max_points=0)
 
