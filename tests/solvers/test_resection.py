@@ -169,6 +169,58 @@ def test_the_seeds_resection_starts_from_eq9_and_weights_each_coordinate():
     np.testing.assert_allclose(pnp.camera_center, seed.camera_center, atol=1e-7)
 
 
+def test_the_seeds_iterations_as_printed_take_every_full_step_and_reach_our_solution_on_an_easy_view():
+    # seed 000's loop: weights from the last residuals, the whole step, until the corrections are small; on a clean
+    # nadir view with one blunder it does what the seed says (the blunder's coordinate weight 0, the pose right)
+    from dataclasses import replace
+
+    from indoorpose.solvers import irls as irls_module
+    from indoorpose.solvers.resection import _irls_collinearity
+
+    cam = Camera(1000.0, 1000.0, 640.0, 360.0, (), 1280, 720)
+    rng = np.random.default_rng(5)
+    world = np.column_stack([rng.uniform(-2, 2, 16), rng.uniform(-1.5, 1.5, 16), rng.uniform(0, 0.5, 16)])
+    S = np.array([0.3, -0.2, 6.0])
+    R = np.diag([1.0, -1.0, -1.0])
+    pixels = cam.project(world, R, S) + rng.normal(0, 0.3, (16, 2))
+    pixels[3, 0] += 25.0
+    printed = resect(world, pixels, cam, config=ResectionConfig.seed(start_height=5.0))
+    ours_loop = resect(world, pixels, cam, config=replace(ResectionConfig.seed(start_height=5.0), iterations="ours"))
+    assert ResectionConfig.seed().iterations == "printed" and printed.ok and ours_loop.ok
+    assert printed.coordinate_weights[3, 0] == 0.0 and printed.coordinate_weights[3, 1] > 0.8
+    np.testing.assert_allclose(printed.camera_center, S, atol=0.02)
+    np.testing.assert_allclose(printed.camera_center, ours_loop.camera_center, atol=1e-6)
+    # every step whole: one model evaluation per iteration and the start's, none for halving
+    calls = []
+    real = irls_module.weighted_step
+
+    def counting(J, r, w):
+        calls.append(1)
+        return real(J, r, w)
+
+    xn = cam.undistort_points(pixels, normalized=True)
+    obs = xn * np.array([cam.fx, -cam.fy])
+    c = world.mean(axis=0)
+    start = np.array([c[0], c[1], c[2] + 5.0, 0.0, 0.0, 0.0])
+    evaluations = []
+    import indoorpose.solvers.resection as rs
+
+    real_jac = rs.collinearity_jacobian
+
+    def jac(*a):
+        evaluations.append(1)
+        return real_jac(*a)
+
+    try:
+        irls_module.weighted_step, rs.collinearity_jacobian = counting, jac
+        out = _irls_collinearity(start, world, obs, cam.fx, cam.fy, ResectionConfig.seed(), True)
+    finally:
+        irls_module.weighted_step, rs.collinearity_jacobian = real, real_jac
+    assert out.converged and len(calls) == out.iterations and len(evaluations) == out.iterations + 1
+    with pytest.raises(ValueError, match="iterations must be"):
+        resect(world, pixels, cam, config=replace(ResectionConfig(), iterations="literal"))  # type: ignore[arg-type]
+
+
 @given(st.integers(0, 2**32 - 1), st.integers(4, 30), st.floats(2.0, 12.0))
 @settings(max_examples=60, deadline=None)
 def test_tukey_weights_follow_eqs_25_to_27(seed, n, c):

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -459,7 +460,7 @@ def run_coded_track(seed: int = 0, quick: bool = False, out_dir: str | None = No
         est["tukey-seed"].append(st.estimates["tukey-seed/seed-centre"])
         est["seed-chain"].append(st.estimates["tukey-seed/seed-chain"])
     truth = np.column_stack([xs, np.zeros(n_img), np.full(n_img, 1.2)])
-    res = {}
+    res: dict[str, dict[str, Any]] = {}
     for m, found in est.items():
         e = np.array(found)
         ok = np.all(np.isfinite(e), axis=1)

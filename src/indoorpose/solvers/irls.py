@@ -64,6 +64,10 @@ class IRLSSettings:
         Gauss-Newton iterations with unit weights.
     max_reweightings : int
         IRLS iterations with Tukey weights.
+    printed : bool
+        Seed 000's iterations as printed instead of steps 1-4 of the module docstring: the weights recomputed at
+        every iteration (never frozen), every full step taken (no halving), converged when every correction is
+        below its tolerance; a step to where the model is undefined ends the loop unconverged.
     """
 
     tukey: bool
@@ -73,13 +77,15 @@ class IRLSSettings:
     tolerances: tuple[float, ...]
     max_iterations: int
     max_reweightings: int
+    printed: bool = False
 
     @classmethod
     def from_config(cls, config: Any, tukey: bool, tolerances: tuple[float, ...]) -> "IRLSSettings":
         """The settings of a :class:`~indoorpose.solvers.ResectionConfig` (``tolerances`` in parameter order)."""
         return cls(tukey=tukey, tukey_c=float(config.tukey_c), weight_per=config.weight_per,
                    min_scale_px=float(config.min_scale_px), tolerances=tuple(float(t) for t in tolerances),
-                   max_iterations=int(config.max_iterations), max_reweightings=int(config.max_reweightings))
+                   max_iterations=int(config.max_iterations), max_reweightings=int(config.max_reweightings),
+                   printed=getattr(config, "iterations", "ours") == "printed")
 
 
 @dataclass
@@ -201,6 +207,8 @@ def irls(model: Model, retract: Retract, params0: Any, settings: IRLSSettings) -
     def weighted_cost(res, weights):
         return float(np.sum(weights * res * res)) if per_coordinate else float(weights @ sq_norms(res))
 
+    if s.printed:
+        return _irls_printed(model, retract, params0, s, (r, J, extra))
     for it in range(1, limit + 1):
         frozen = tukey and it > s.max_reweightings // 2
         if tukey and not frozen:
@@ -235,4 +243,32 @@ def irls(model: Model, retract: Retract, params0: Any, settings: IRLSSettings) -
                 return IRLSOutcome(params, w, it, ok, "" if ok else "step halving failed", extra)
         params, r, J, extra = trial, r_t, J_t, extra_t
         w_prev = w
+    return IRLSOutcome(params, w, limit, False, f"no convergence after {limit} iterations", extra)
+
+
+def _irls_printed(model: Model, retract: Retract, params: Any, s: IRLSSettings, first) -> IRLSOutcome:
+    """Seed 000's iterations as printed (:class:`IRLSSettings`, ``printed``): weights (eq. 25) from the last
+    residuals, the full step (eq. 19), until every correction is below its tolerance."""
+    tol = np.asarray(s.tolerances, float)
+    r, J, extra = first
+    n = len(r)
+    per_coordinate = s.tukey and s.weight_per == "coordinate"
+    limit = s.max_reweightings if s.tukey else s.max_iterations
+    w = np.ones((n, 2)) if per_coordinate else np.ones(n)
+    for it in range(1, limit + 1):
+        if s.tukey:
+            w = tukey_weights(r, s.tukey_c, s.weight_per, s.min_scale_px)
+            n_in = int(np.count_nonzero(w.reshape(n, -1).max(axis=1)))
+            if n_in < 4 or (per_coordinate and np.count_nonzero(w) < 6):
+                return IRLSOutcome(params, w, it, False,
+                                   f"too few inliers: {n_in} points keep a non-zero Tukey weight", extra)
+        w2 = w if per_coordinate else np.repeat(w[:, None], 2, axis=1)
+        # X = (A^T P A)^-1 A^T P L (eq. 19), taken whole
+        step, _ = weighted_step(J, r, w2)
+        params = retract(params, step)
+        r, J, extra = model(params)
+        if not np.all(np.isfinite(r)):
+            return IRLSOutcome(params, w, it, False, "diverged: a full step left the model undefined", extra)
+        if bool(np.all(np.abs(step) < tol)):
+            return IRLSOutcome(params, w, it, True, "", extra)
     return IRLSOutcome(params, w, limit, False, f"no convergence after {limit} iterations", extra)

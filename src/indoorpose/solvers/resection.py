@@ -20,7 +20,8 @@ Two Tukey weightings:
 With the default ``start="pnp"`` and Tukey on at most ``lmeds_max_points`` points whose closed-form
 start shows a suspect point, the adjustment starts from a least-median-of-squares pose over
 subsets (ours, not the seed's: with few points one blunder can pull IRLS into a wrong minimum).
-``ResectionConfig.seed()`` is the seed's method: coordinate weights, the eq. 9 start, no subsets.
+``ResectionConfig.seed()`` is the seed's method: coordinate weights, the eq. 9 start, no subsets, its
+iterations as printed.
 The seed's printed partial derivatives (eq. 12) have typos; the Jacobian here is derived
 by the chain rule from ``q = M^T (P - S)``:
 
@@ -59,6 +60,7 @@ __all__ = ["Resection", "ResectionConfig", "resect", "collinearity_jacobian", "p
 
 Weighting = Literal["unit", "tukey"]
 Start = Literal["pnp", "centroid"]
+Iterations = Literal["ours", "printed"]
 WeightPer = Literal["point", "coordinate"]
 
 
@@ -120,6 +122,11 @@ class ResectionConfig:
     warm_start_accept_px : float
         With ``initial_pose``: a result from it whose median residual is at most this (pixels)
         is taken without trying the closed-form start.
+    iterations : {"ours", "printed"}
+        ``ours``: the loop of :mod:`indoorpose.solvers.irls` (a step that raises the weighted cost halved, weights
+        frozen after half the reweightings, a statistically negligible step taken as convergence). ``printed``: seed
+        000's iterations as it prints them, reweighting at every iteration and taking every full step until all
+        corrections are below the tolerances (eqs. 19-27; :meth:`seed`).
     """
 
     weighting: Weighting = "tukey"
@@ -140,19 +147,15 @@ class ResectionConfig:
     lmeds_max_points: int = 15
     weak_geometry_ratio: float = 0.02
     warm_start_accept_px: float = 1.0
+    iterations: Iterations = "ours"
 
     @classmethod
     def seed(cls, start_height: float = 3.0) -> "ResectionConfig":
         """Seed 000's resection as printed: Tukey weights per image coordinate (c = 8), the eq. 9
-        start (``start_height`` is its H, metres), no least-median-of-squares subsets.
-
-        The iterations are not the seed's in two respects it does not print (:mod:`indoorpose.solvers.irls`): a
-        step that raises the weighted cost is halved, and weights that still change after half the allowed
-        reweightings are frozen. The seed iterates "until convergence" and says nothing of either; without them its
-        loop can diverge or cycle where this one converges, so the "as printed" rows are, if anything, kinder to the
-        seed's method than a literal loop."""
+        start (``start_height`` is its H, metres), no least-median-of-squares subsets, the seed's iterations
+        (``iterations="printed"``: reweighted at every iteration, full steps, until the corrections are small)."""
         return cls(weighting="tukey", tukey_c=TUKEY_C, weight_per="coordinate", start="centroid",
-                   start_height=start_height, lmeds_max_points=0)
+                   start_height=start_height, lmeds_max_points=0, iterations="printed")
 
 
 _DEFAULT_CONFIG = ResectionConfig()
@@ -481,7 +484,7 @@ def _run_adjust(params, P, obs, fx, fy, cfg: ResectionConfig, tukey: bool):
 
     Returns ``(params, weights (n, 2), iterations, converged, reason, (xy, J, Zbar))``.
     """
-    if (tukey and cfg.weight_per == "coordinate") or not compiled_kernels():
+    if (tukey and cfg.weight_per == "coordinate") or cfg.iterations == "printed" or not compiled_kernels():
         out = _irls_collinearity(params, P, obs, fx, fy, cfg, tukey)
         w = out.weights if out.weights.ndim == 2 else np.repeat(out.weights[:, None], 2, axis=1)
         return out.params, w, out.iterations, out.converged, out.reason, out.model
@@ -643,6 +646,8 @@ def _settings(config: ResectionConfig | None, weighting: Weighting | None, tukey
         raise ValueError(f"weight_per must be 'point' or 'coordinate', got {cfg.weight_per!r}")
     if cfg.start not in ("pnp", "centroid"):
         raise ValueError(f"start must be 'pnp' or 'centroid', got {cfg.start!r}")
+    if cfg.iterations not in ("ours", "printed"):
+        raise ValueError(f"iterations must be 'ours' or 'printed', got {cfg.iterations!r}")
     return cfg
 
 
