@@ -252,10 +252,16 @@ def test_tukey_beats_unit_weight_only_against_gross_errors_of_a_few_targets():
             # noise and systematic (calibration, survey) errors: no gain either way
             for kind in ("noise only", "calibration + survey"):
                 assert abs(rows[layout, kind][m]["plane_gain_pct"]) < 10, (layout, kind, m)
-            # one gross error: Tukey removes most of it
+            # one gross error: Tukey removes most of it; the seed's iterations as printed (full steps, no halving)
+            # stop short of that on exp2's layout (+42-74 % in the quick run)
             for kind in ("mis-decoded target", "target surveyed 5 cm off", "occluded target"):
-                assert rows[layout, kind][m]["plane_gain_pct"] > 50, (layout, kind, m)
-            assert all(rows[layout, k][m]["failed"] == 0 for k in ("noise only", "occluded target"))
+                assert rows[layout, kind][m]["plane_gain_pct"] > (50 if m == "Tukey (ours)" else 35), (layout, kind, m)
+            assert rows[layout, "noise only"][m]["failed"] == 0
+        assert rows[layout, "occluded target"]["Tukey (ours)"]["failed"] == 0
+    # the seed's loop reweights at every iteration: where a target's weight flips at the threshold it cycles and
+    # never converges (some of exp2's draws with a gross error); ours freezes the weights and converges in all
+    seed, off = "Tukey (seed, per coordinate)", rows["exp2", "target surveyed 5 cm off"]
+    assert 0 < off[seed]["failed"] < 0.5 * off["trials"] and off["Tukey (ours)"]["failed"] == 0
 
 
 def test_the_seeds_fig11_needs_a_smaller_c_than_8():
@@ -437,8 +443,8 @@ def test_coded_experiments_give_every_method_the_same_blunders(monkeypatch):
 
     def record(site, cam, dets, config):
         key = (config.weighting, config.weight_per, config.start)
-        seen.setdefault(key, []).append([tuple(np.round(d.center, 9)) for d in dets])
-        return np.zeros(3)
+        seen.setdefault(key, []).append([(d.id, tuple(np.round(d.center, 9))) for d in dets])
+        return np.zeros(3), np.zeros((0, 2))
 
     monkeypatch.setattr(ce, "_resect_centres", record)
     monkeypatch.setattr(ce, "BLUNDER_RATE", 0.5)  # many blunders, so that unpaired draws could not agree
@@ -447,5 +453,8 @@ def test_coded_experiments_give_every_method_the_same_blunders(monkeypatch):
     # closed form and from eq. 9 on the seed's centres: all with the same blunders
     unit, tukey = seen[("unit", "point", "pnp")], seen[("tukey", "point", "pnp")]
     coord, seed = seen[("tukey", "coordinate", "pnp")], seen[("tukey", "coordinate", "centroid")]
-    assert len(seen) == 4 and unit and unit == tukey
-    assert coord == seed == unit[::2]
+    assert len(seen) == 5 and unit and unit == tukey
+    # the seed's weights run on our detector's centres, then on the seed's whole chain: its own detections, which
+    # its unit-weight row shares
+    assert coord == seed[::2] == unit[::2]
+    assert seed[1::2] == seen[("unit", "coordinate", "centroid")]

@@ -299,7 +299,8 @@ def run_coded_blunders(seed: int = 0, quick: bool = False, progress: ProgressFn 
                 rec[m]["plane_wins"] = float(np.nanmean(np.hypot(*e[:, :2].T) < np.hypot(*e_u[:, :2].T)))
         rows.append(rec)
         table.append([name, kind, f"{rec['unit']['plane_rms_mm']:.1f} / {rec['unit']['elev_rms_mm']:.1f}"] + [
-            f"{rec[m]['plane_gain_pct']:+.0f}% / {rec[m]['elev_gain_pct']:+.0f}%" for m in METHODS if m != "unit"])
+            f"{rec[m]['plane_gain_pct']:+.0f}% / {rec[m]['elev_gain_pct']:+.0f}%"
+            + (f" ({rec[m]['failed']} failed)" if rec[m]["failed"] else "") for m in METHODS if m != "unit"])
     text = "\n".join([
         f"coded-blunders: when Tukey beats unit weight (seed 000: +35.6 / +56.0 % in Table 2, +42.2 / +43.7 % in "
         f"Table 3). Targets projected (no rendering) at the seed's stations, Sony ILCE-QX1 full resolution, "
@@ -308,7 +309,9 @@ def run_coded_blunders(seed: int = 0, quick: bool = False, progress: ProgressFn 
         format_table(["layout", "error", "unit RMS [mm]", "Tukey ours gain", "Tukey seed gain"], table),
         "RMS and gains: plane / elevation; gain = 1 - RMS(Tukey) / RMS(unit), positive: Tukey is better; exp1 = "
         "Table 2's 4 stations and 22 targets, exp2 = Table 3's 12 stations and 39 targets; Tukey seed = weights per "
-        "image coordinate (from the closed-form start)",
+        "image coordinate (from the closed-form start), iterating as the seed prints it; (N failed): draws whose "
+        "adjustment did not converge (the seed's loop cycles where a weight flips at the threshold), left out of its "
+        "RMS",
     ])
     summary = {f"{r['layout']}: {r['kind']}": {m: r[m] for m in METHODS} for r in rows}
     return ExperimentResult(text, rows, summary)
