@@ -206,12 +206,12 @@ def test_experiments_quick_json(tmp_path, capsys, name, figures, monkeypatch):
         assert m["UT2"]["COC"]["mean_error_m"] > 2 * m["UT2"]["SOC"]["mean_error_m"]
         assert all(np.isfinite(m["reference point"][k]["final_error_m"]) for k in ("SOC", "COC"))
         assert set(data["courses"]) == {"UT1", "UT2", "UT4"}
-    if name == "omniview-samples":  # every cell on the same tours, both filters; more samples cost more time
+    if name == "omniview-samples":  # every cell on the same tours, both filters (times: benchmarks/mcl_update.py)
         cells = {(r["filter"], r["samples"], r["grounded"]): r for r in data["rows"]}
         assert len(cells) == 8 and all(r["tours"] == data["summary"]["repeats"] for r in cells.values())
         assert {f for f, _, _ in cells} == {"ours", "seed 003's filter"}
+        assert all(0 < r["ms_per_step"] < 1000 for r in cells.values())
         ours = sorted(k for k in cells if k[0] == "ours")
-        assert cells[ours[-1]]["ms_per_step"] > cells[ours[0]]["ms_per_step"]
         # the seed's filter starts uniform: the same tours, other errors than ours in the same cell
         assert all(cells[("seed 003's filter", *k[1:])]["mean_error_m"] != cells[k]["mean_error_m"] for k in ours)
     if name == "omniview-kidnap":  # the seed's own filter is a row of its own, on the same tours
