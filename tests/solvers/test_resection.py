@@ -144,7 +144,9 @@ def test_centroid_start_of_eq9_converges_for_a_nadir_view():
     np.testing.assert_allclose(res.camera_center, S, atol=1e-6)
 
 
-def test_the_seeds_resection_starts_from_eq9_and_weights_each_coordinate():
+def _nadir_view_with_a_blunder():
+    """16 points seen from 6 m straight above, 0.3 px noise, point 3 off by 25 px in x only: camera, world (16, 3),
+    pixels (16, 2), the true centre (3,)."""
     cam = Camera(1000.0, 1000.0, 640.0, 360.0, (), 1280, 720)
     rng = np.random.default_rng(5)
     world = np.column_stack([rng.uniform(-2, 2, 16), rng.uniform(-1.5, 1.5, 16), rng.uniform(0, 0.5, 16)])
@@ -152,6 +154,11 @@ def test_the_seeds_resection_starts_from_eq9_and_weights_each_coordinate():
     R = np.diag([1.0, -1.0, -1.0])
     pixels = cam.project(world, R, S) + rng.normal(0, 0.3, (16, 2))
     pixels[3, 0] += 25.0  # a blunder in x only
+    return cam, world, pixels, S
+
+
+def test_the_seeds_resection_starts_from_eq9_and_weights_each_coordinate():
+    cam, world, pixels, S = _nadir_view_with_a_blunder()
     seed = resect(world, pixels, cam, config=ResectionConfig.seed(start_height=5.0))
     ours = resect(world, pixels, cam)
     assert seed.ok and ours.ok, (seed.reason, ours.reason)
@@ -169,21 +176,15 @@ def test_the_seeds_resection_starts_from_eq9_and_weights_each_coordinate():
     np.testing.assert_allclose(pnp.camera_center, seed.camera_center, atol=1e-7)
 
 
-def test_the_seeds_iterations_as_printed_take_every_full_step_and_reach_our_solution_on_an_easy_view():
+def test_the_seeds_iterations_as_printed_take_every_full_step_and_reach_our_solution_on_an_easy_view(monkeypatch):
     # seed 000's loop: weights from the last residuals, the whole step, until the corrections are small; on a clean
     # nadir view with one blunder it does what the seed says (the blunder's coordinate weight 0, the pose right)
     from dataclasses import replace
 
+    import indoorpose.solvers.resection as rs
     from indoorpose.solvers import irls as irls_module
-    from indoorpose.solvers.resection import _irls_collinearity
 
-    cam = Camera(1000.0, 1000.0, 640.0, 360.0, (), 1280, 720)
-    rng = np.random.default_rng(5)
-    world = np.column_stack([rng.uniform(-2, 2, 16), rng.uniform(-1.5, 1.5, 16), rng.uniform(0, 0.5, 16)])
-    S = np.array([0.3, -0.2, 6.0])
-    R = np.diag([1.0, -1.0, -1.0])
-    pixels = cam.project(world, R, S) + rng.normal(0, 0.3, (16, 2))
-    pixels[3, 0] += 25.0
+    cam, world, pixels, S = _nadir_view_with_a_blunder()
     printed = resect(world, pixels, cam, config=ResectionConfig.seed(start_height=5.0))
     ours_loop = resect(world, pixels, cam, config=replace(ResectionConfig.seed(start_height=5.0), iterations="ours"))
     assert ResectionConfig.seed().iterations == "printed" and printed.ok and ours_loop.ok
@@ -191,32 +192,15 @@ def test_the_seeds_iterations_as_printed_take_every_full_step_and_reach_our_solu
     np.testing.assert_allclose(printed.camera_center, S, atol=0.02)
     np.testing.assert_allclose(printed.camera_center, ours_loop.camera_center, atol=1e-6)
     # every step whole: one model evaluation per iteration and the start's, none for halving
-    calls = []
-    real = irls_module.weighted_step
-
-    def counting(J, r, w):
-        calls.append(1)
-        return real(J, r, w)
-
-    xn = cam.undistort_points(pixels, normalized=True)
-    obs = xn * np.array([cam.fx, -cam.fy])
+    steps, evaluations = [], []
+    real_step, real_jac = irls_module.weighted_step, rs.collinearity_jacobian
+    monkeypatch.setattr(irls_module, "weighted_step", lambda *a: steps.append(1) or real_step(*a))
+    monkeypatch.setattr(rs, "collinearity_jacobian", lambda *a: evaluations.append(1) or real_jac(*a))
+    obs = cam.undistort_points(pixels, normalized=True) * np.array([cam.fx, -cam.fy])
     c = world.mean(axis=0)
     start = np.array([c[0], c[1], c[2] + 5.0, 0.0, 0.0, 0.0])
-    evaluations = []
-    import indoorpose.solvers.resection as rs
-
-    real_jac = rs.collinearity_jacobian
-
-    def jac(*a):
-        evaluations.append(1)
-        return real_jac(*a)
-
-    try:
-        irls_module.weighted_step, rs.collinearity_jacobian = counting, jac
-        out = _irls_collinearity(start, world, obs, cam.fx, cam.fy, ResectionConfig.seed(), True)
-    finally:
-        irls_module.weighted_step, rs.collinearity_jacobian = real, real_jac
-    assert out.converged and len(calls) == out.iterations and len(evaluations) == out.iterations + 1
+    out = rs._irls_collinearity(start, world, obs, cam.fx, cam.fy, ResectionConfig.seed(), True)
+    assert out.converged and len(steps) == out.iterations and len(evaluations) == out.iterations + 1
     with pytest.raises(ValueError, match="iterations must be"):
         resect(world, pixels, cam, config=replace(ResectionConfig(), iterations="literal"))  # type: ignore[arg-type]
 

@@ -174,6 +174,15 @@ def weighted_step(J: NDArray[np.float64], r: NDArray[np.float64],
     return np.asarray(np.linalg.lstsq(A * sw[:, None], r.reshape(-1) * sw, rcond=None)[0], float), N
 
 
+def _reweighted(r: NDArray[np.float64], s: IRLSSettings) -> tuple[NDArray[np.float64], str]:
+    """Tukey weights of the residuals (n, 2) (eq. 25), and why they leave too few inliers ("" when they do not)."""
+    w = tukey_weights(r, s.tukey_c, s.weight_per, s.min_scale_px)
+    n_in = int(np.count_nonzero(w.reshape(len(r), -1).max(axis=1)))
+    if n_in < 4 or (s.weight_per == "coordinate" and np.count_nonzero(w) < 6):
+        return w, f"too few inliers: {n_in} points keep a non-zero Tukey weight"
+    return w, ""
+
+
 def irls(model: Model, retract: Retract, params0: Any, settings: IRLSSettings) -> IRLSOutcome:
     """Gauss-Newton (unit weight) or Tukey IRLS with step halving, on any model (steps in the module docstring).
 
@@ -212,11 +221,9 @@ def irls(model: Model, retract: Retract, params0: Any, settings: IRLSSettings) -
     for it in range(1, limit + 1):
         frozen = tukey and it > s.max_reweightings // 2
         if tukey and not frozen:
-            w = tukey_weights(r, s.tukey_c, s.weight_per, s.min_scale_px)
-            n_in = int(np.count_nonzero(w.reshape(n, -1).max(axis=1)))
-            if n_in < 4 or (per_coordinate and np.count_nonzero(w) < 6):
-                return IRLSOutcome(params, w, it, False,
-                                   f"too few inliers: {n_in} points keep a non-zero Tukey weight", extra)
+            w, few = _reweighted(r, s)
+            if few:
+                return IRLSOutcome(params, w, it, False, few, extra)
         w2 = w if per_coordinate else np.repeat(w[:, None], 2, axis=1)
         step, N = weighted_step(J, r, w2)
         # weights that still flip after half the allowed iterations are frozen (then plain GN)
@@ -257,11 +264,9 @@ def _irls_printed(model: Model, retract: Retract, params: Any, s: IRLSSettings, 
     w = np.ones((n, 2)) if per_coordinate else np.ones(n)
     for it in range(1, limit + 1):
         if s.tukey:
-            w = tukey_weights(r, s.tukey_c, s.weight_per, s.min_scale_px)
-            n_in = int(np.count_nonzero(w.reshape(n, -1).max(axis=1)))
-            if n_in < 4 or (per_coordinate and np.count_nonzero(w) < 6):
-                return IRLSOutcome(params, w, it, False,
-                                   f"too few inliers: {n_in} points keep a non-zero Tukey weight", extra)
+            w, few = _reweighted(r, s)
+            if few:
+                return IRLSOutcome(params, w, it, False, few, extra)
         w2 = w if per_coordinate else np.repeat(w[:, None], 2, axis=1)
         # X = (A^T P A)^-1 A^T P L (eq. 19), taken whole
         step, _ = weighted_step(J, r, w2)
