@@ -36,6 +36,7 @@ KERNEL_MODULES = (
     "indoorpose.filters._lidar_compiled",
     "indoorpose.filters._nearest_compiled",
     "indoorpose.filters.omniview._soc_compiled",
+    "indoorpose.filters.omniview._soc16_compiled",
 )
 
 
@@ -165,19 +166,21 @@ def _lidar() -> None:
 
 
 def _omniview() -> None:
-    """Omniview MCL steps on a small graph, through a lock check (SOC, the nearest nodes)."""
+    """Omniview MCL steps on a small graph, through a lock check (SOC, the nearest nodes), with 16 sectors (their
+    own kernels) and with 8 (the kernels of any sector count)."""
     from indoorpose.filters.appearance import ReferenceGraph
     from indoorpose.filters.omniview import MCLConfig, OmniviewMCL
 
     rng = np.random.default_rng(0)
     n = 200
     poses = np.column_stack([rng.uniform(0, 10, n), rng.uniform(0, 8, n), rng.uniform(-math.pi, math.pi, n)])
-    graph = ReferenceGraph(poses, rng.uniform(0, 1, (n, 16, 3)))
     cfg = MCLConfig()
-    mcl = OmniviewMCL(graph, cfg, np.random.default_rng(1))
-    obs = rng.uniform(0, 1, (16, 3))
-    for _ in range(cfg.lock.every + 1):
-        mcl.step(np.zeros(3), np.array([0.25, 0.0, 0.01]), obs)
+    for sectors in (16, 8):
+        graph = ReferenceGraph(poses, rng.uniform(0, 1, (n, sectors, 3)))
+        mcl = OmniviewMCL(graph, cfg, np.random.default_rng(1))
+        obs = rng.uniform(0, 1, (sectors, 3))
+        for _ in range(cfg.lock.every + 1):
+            mcl.step(np.zeros(3), np.array([0.25, 0.0, 0.01]), obs)
 
 
 #: the paths run, in order, by name

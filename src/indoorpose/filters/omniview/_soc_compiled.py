@@ -8,7 +8,8 @@ takes a running sum: five passes over arrays of 6,200 views at each filter step 
 operations in the same order, so the errors are the array code's to the last bit (sorting the same values gives
 the same sorted values, whatever the algorithm). The sort is Batcher's odd-even merge network (63 compare-exchanges
 for 16 sectors, each a min and a max without a branch): an insertion sort's mispredicted branches made it 10x slower
-on views whose sectors come in no order.
+on views whose sectors come in no order. Views of 16 sectors (the default) run the kernels of
+:mod:`indoorpose.filters.omniview._soc16_compiled` instead, which keep a view's sectors in registers.
 """
 
 from __future__ import annotations
@@ -81,10 +82,15 @@ def _finish(e, nb, n, c, first, second, roots, cs, best, out, start):
             best[v] = t if t < best[v] else best[v]
     for v in range(nb):
         out[start + v] = best[v]
-    for j in range(n):  # a NaN sector: the array code's sort puts it last and its argmin takes it
+    # a NaN sector: the array code's sort puts it last and its argmin takes it (all rows: the network may have
+    # moved it among the padding)
+    for j in range(e.shape[0]):
         for v in range(nb):
             if e[j, v] != e[j, v]:
                 out[start + v] = np.nan
+    for j in range(n, e.shape[0]):  # the padding back at infinity for the next block (the sort moved values in)
+        for v in range(nb):
+            e[j, v] = np.inf
 
 
 @numba.njit(cache=True)

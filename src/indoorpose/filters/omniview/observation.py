@@ -83,10 +83,14 @@ def observation_errors(expected: NDArray, observed: NDArray, method: str = "soc"
     the same errors to the bit).
     """
     if method == "soc" and expected.dtype == np.float32 and expected.ndim == 3 and compiled_kernels():
+        obs = np.ascontiguousarray(observed, dtype=np.float32)
+        if expected.shape[1:] == (16, 3):
+            from indoorpose.filters.omniview._soc16_compiled import soc_errors16
+
+            return soc_errors16(np.ascontiguousarray(expected), obs, float(c))
         from indoorpose.filters.omniview._soc_compiled import soc_errors, sorting_network
 
-        return soc_errors(np.ascontiguousarray(expected), np.ascontiguousarray(observed, dtype=np.float32), float(c),
-                          *sorting_network(expected.shape[1]))
+        return soc_errors(np.ascontiguousarray(expected), obs, float(c), *sorting_network(expected.shape[1]))
     diff = expected - observed.astype(expected.dtype)[None]
     if method == "soc":
         # per-sector error: mean absolute difference over the channels, e_j = (|d_j0| + |d_j1| + |d_j2|) / 3
@@ -108,9 +112,14 @@ def table_soc_errors(table: NDArray[np.float32], rows: NDArray[np.int64], w0: ND
     (n, 3), as one compiled loop that never makes the views: the errors of :func:`observation_errors` of
     :meth:`~indoorpose.filters.appearance.ReferenceGraph.expected`, to the bit. Runs compiled kernels
     (:mod:`indoorpose.kernels`): callers ask :func:`~indoorpose.kernels.compiled_kernels` first."""
+    obs = np.ascontiguousarray(observed, dtype=np.float32)
+    if obs.shape == (16, 3):
+        from indoorpose.filters.omniview._soc16_compiled import blended_soc_errors16
+
+        return blended_soc_errors16(np.ascontiguousarray(table), np.ascontiguousarray(rows),
+                                    np.ascontiguousarray(w0), obs, float(c))
     from indoorpose.filters.omniview._soc_compiled import blended_soc_errors, sorting_network
 
-    obs = np.ascontiguousarray(observed, dtype=np.float32)
     return blended_soc_errors(np.ascontiguousarray(table), np.ascontiguousarray(rows), np.ascontiguousarray(w0),
                               obs, float(c), *sorting_network(obs.shape[0]))
 

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from indoorpose.filters.appearance import ReferenceGraph
 from indoorpose.filters.omniview.observation import observation_errors
 from indoorpose.filters.particles import systematic_resample
+from indoorpose.kernels import compiled_kernels
 
 __all__ = ["ProposalConfig", "NodeProposal", "sample_free"]
 
@@ -86,7 +87,7 @@ class NodeProposal:
         self.soc_c = soc_c
         self.free_radius_m = free_radius_m
         self.config = config
-        self._tables: dict[int, NDArray[np.float32]] = {}
+        self._tables: dict[tuple[int, bool], NDArray[np.float32]] = {}
         self._area: NDArray[np.float64] | None = None
 
     def steps(self, every: int) -> int:
@@ -108,10 +109,22 @@ class NodeProposal:
             Entry (i, k): the error at node i's position with heading ``phi_i + k every 2 pi / ROTATION_STEPS``.
         """
         g = self.graph
-        table = self._tables.get(every)
+        lanes = self.method == "soc" and g.n_sectors == 16 and compiled_kernels()
+        table = self._tables.get((every, lanes))
         if table is None:  # the strided copy is made once, not at every lock check
             table = g.rotation_table().reshape(len(g), g.ROTATION_STEPS, g.n_sectors, 3)[:, ::every]
-            table = self._tables[every] = np.ascontiguousarray(table.reshape(-1, g.n_sectors, 3))
+            table = np.ascontiguousarray(table.reshape(-1, g.n_sectors, 3))
+            if lanes:
+                from indoorpose.filters.omniview._soc16_compiled import lane_table
+
+                table = lane_table(table)
+            self._tables[(every, lanes)] = table
+        n_views = len(g) * self.steps(every)
+        if lanes:  # one compiled loop over the views in SIMD lanes (the same errors)
+            from indoorpose.filters.omniview._soc16_compiled import lane_soc_errors16
+
+            obs = np.ascontiguousarray(observation, dtype=np.float32)
+            return lane_soc_errors16(table, obs, float(self.soc_c), n_views).reshape(len(g), -1)
         E = np.empty(len(table))
         for a in range(0, len(table), 32768):  # bounded temporaries
             E[a:a + 32768] = observation_errors(table[a:a + 32768], observation, self.method, self.soc_c)
