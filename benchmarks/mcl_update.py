@@ -3,7 +3,8 @@
 6,000 regular + 200 grounded samples on a 3,500-node graph (the seed's figures: 100 ms on a
 1.5 GHz Athlon), 16 sectors, one core. The straightforward baseline computes each particle's
 expected observation and SOC error in a Python loop (the reference the tests check the vectorized
-code against); it is timed on a subset and scaled. Target (issue 5): <= 10 ms median per update.
+code against); it is timed on a subset and scaled. Targets: <= 10 ms median per update (issue 5), <= 5 ms mean with
+the lock checks (issue 38); the check's errors by the 16-sector kernel against the block kernel.
 Then the two nearest nodes of the samples: the filter's grid against ``cKDTree`` alone, in the same run.
 
     python benchmarks/mcl_update.py [--steps 50] [--json OUT]
@@ -53,6 +54,25 @@ def main() -> int:
         results[label] = float(np.median(ts[~checks]))  # a plain update
         if not exact:
             lock = {"check_step_ms": float(np.median(ts[checks])), "mean_step_ms": float(ts.mean())}
+    # the lock check's errors: the 16-sector kernel the filter runs against the block kernel of any sector count
+    kernel = {}
+    if not args.numpy:
+        from indoorpose.filters.omniview._soc16_compiled import lane_soc_errors16, lane_table
+        from indoorpose.filters.omniview._soc_compiled import soc_errors, sorting_network
+
+        views = np.ascontiguousarray(graph.rotation_table().reshape(N, 64, 16, 3)[:, ::4].reshape(-1, 16, 3))
+        lanes, net, o32 = lane_table(views), sorting_network(16), obs.astype(np.float32)
+        runs = {"registers": lambda: lane_soc_errors16(lanes, o32, 0.01, len(views)),
+                "block": lambda: soc_errors(views, o32, 0.01, *net)}
+        for name, fn in runs.items():
+            tk = []
+            for _ in range(30):
+                t0 = time.perf_counter()
+                fn()
+                tk.append(time.perf_counter() - t0)
+            kernel[f"{name}_ms"] = float(np.median(tk)) * 1000
+        kernel["views"] = len(views)
+        kernel["same"] = bool(np.array_equal(runs["registers"](), runs["block"](), equal_nan=True))
     # straightforward loop over particles for the observation part (expected + SOC), on 300 particles
     sub = np.column_stack([rng.uniform(0, 50, 300), rng.uniform(0, 45, 300), rng.uniform(-3, 3, 300)])
     obs = rng.uniform(0, 1, (16, 3))
@@ -104,13 +124,18 @@ def main() -> int:
     print(f"target <= 10 ms: {'met' if base <= 10 else 'NOT met'} ({base:.1f} ms)")
     print(f"with the lock check every {MCLConfig().lock.every} steps (view vs every node at 16 headings, "
           f"3-view candidates): {lock['check_step_ms']:.1f} ms per checking step, {lock['mean_step_ms']:.1f} ms "
-          "mean over all steps")
+          f"mean over all steps (target <= 5 ms: {'met' if lock['mean_step_ms'] <= 5 else 'NOT met'})")
+    if not args.numpy:
+        print(f"the check's {kernel['views']:,} SOC errors: sorted in registers {kernel['registers_ms']:.2f} ms, "
+              f"by the block kernel (any sector count) {kernel['block_ms']:.2f} ms "
+              f"({kernel['block_ms'] / kernel['registers_ms']:.1f}x; "
+              f"{'the same bits' if kernel['same'] else 'BITS DIFFER'})")
     print(f"omni image 640x480 -> 16 sector features (unwrap + ring check): {feat_ms:.2f} ms "
           f"(target < 5 ms: {'met' if feat_ms < 5 else 'NOT met'}; the seed: 25 ms)")
     grid_ms, tree_ms = nearest["grid (NearestTwo)"], nearest["cKDTree.query(k=2)"]
     print(f"two nearest nodes of 6,200 samples: grid {grid_ms:.2f} ms, cKDTree {tree_ms:.2f} ms "
           f"({tree_ms / grid_ms:.1f}x; {'the same answer' if same else 'ANSWERS DIFFER'})")
-    write_json(args.json, {"ms_per_update": results, "feature_ms": feat_ms, "lock_check": lock,
+    write_json(args.json, {"ms_per_update": results, "feature_ms": feat_ms, "lock_check": lock, "check_kernel": kernel,
                            "nearest_two_ms": nearest, "nearest_two_same": same})
     return 0
 

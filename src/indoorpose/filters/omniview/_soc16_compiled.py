@@ -213,13 +213,16 @@ def soc_errors16(expected, observed, c):
     e = np.zeros((16, W), np.float32)  # a last partial block sorts the previous block's leftovers too, unread
     res = np.empty(W)
     out = np.empty(m)
+    obs = observed.reshape(48)
+    a = np.empty(48, np.float32)
     for start in range(0, m, W):
         nb = min(W, m - start)
         for v in range(nb):
-            view = expected[start + v]
-            for j in range(16):
-                a = abs(view[j, 0] - observed[j, 0]) + abs(view[j, 1] - observed[j, 1])
-                e[j, v] = (a + abs(view[j, 2] - observed[j, 2])) * third
+            view = expected[start + v].reshape(48)
+            for q in range(48):  # the view's 48 channels at once (SIMD)
+                a[q] = abs(view[q] - obs[q])
+            for j in range(16):  # float32, as the array code: (|d0| + |d1|) + |d2|, times 1/3
+                e[j, v] = ((a[3 * j] + a[3 * j + 1]) + a[3 * j + 2]) * third
         _sorted_soc16(e, c, roots, res)
         out[start:start + nb] = res[:nb]
     return out
@@ -236,16 +239,17 @@ def blended_soc_errors16(table, rows, w0, observed, c):
     e = np.zeros((16, W), np.float32)
     res = np.empty(W)
     out = np.empty(m)
+    obs = observed.reshape(48)
+    a = np.empty(48, np.float32)
     for start in range(0, m, W):
         nb = min(W, m - start)
         for v in range(nb):
             i = start + v
             g0, g1, w = table[rows[i, 0]], table[rows[i, 1]], w0[i]
-            for j in range(16):
-                q = 3 * j
-                a = abs((g1[q] + w * (g0[q] - g1[q])) - observed[j, 0])
-                a = a + abs((g1[q + 1] + w * (g0[q + 1] - g1[q + 1])) - observed[j, 1])
-                e[j, v] = (a + abs((g1[q + 2] + w * (g0[q + 2] - g1[q + 2])) - observed[j, 2])) * third
+            for q in range(48):  # the view's 48 channels at once (SIMD)
+                a[q] = abs((g1[q] + w * (g0[q] - g1[q])) - obs[q])
+            for j in range(16):  # float32, as the array code: (|d0| + |d1|) + |d2|, times 1/3
+                e[j, v] = ((a[3 * j] + a[3 * j + 1]) + a[3 * j + 2]) * third
         _sorted_soc16(e, c, roots, res)
         out[start:start + nb] = res[:nb]
     return out
