@@ -104,3 +104,50 @@ def test_rotation_exp_and_log_are_scipys_at_every_angle(axis, angle):
     # batches are the rows one by one
     np.testing.assert_allclose(rotation_exp(np.stack([w, 0.5 * w, np.zeros(3)])),
                                np.stack([R, rotation_exp(0.5 * w), np.eye(3)]), atol=1e-15)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 80), step=st.floats(0.01, 0.5))
+def test_continuous_quaternions_follow_a_path_without_flips_and_keep_each_rotation(seed, n, step):
+    from indoorpose.geometry import continuous_quaternions, matrix_from_quaternion, quaternion_from_matrix, rotation_exp
+
+    rng = np.random.default_rng(seed)
+    # a path of small turns (each under 0.87 rad): neighbours' quaternions are within 25 degrees of each other
+    R = [rotation_exp(rng.normal(0, 1, 3))]
+    for _ in range(n - 1):
+        R.append(R[-1] @ rotation_exp(rng.normal(0, step, 3).clip(-0.5, 0.5)))
+    raw = np.array([quaternion_from_matrix(r) for r in R])
+    assert np.all(raw[:, 3] >= 0)
+    Q = continuous_quaternions(raw)
+    assert np.all(np.sum(Q[1:] * Q[:-1], axis=1) > 0)
+    np.testing.assert_allclose(np.abs(np.sum(Q * raw, axis=1)), 1.0, atol=1e-12)  # +-q: the same rotation
+    np.testing.assert_allclose(Q[0], raw[0])
+    for q, r in zip(Q, R):
+        np.testing.assert_allclose(matrix_from_quaternion(q), r, atol=1e-9)
+
+
+def test_a_hemisphere_skips_rows_without_an_orientation():
+    from indoorpose.geometry import Hemisphere, continuous_quaternions
+
+    q = np.array([0.0, 0.0, 0.7071, 0.7071])
+    Q = continuous_quaternions([q, [np.nan] * 4, -q, q])
+    np.testing.assert_allclose(Q[[0, 2, 3]], [q, q, q])
+    assert np.all(np.isnan(Q[1]))
+    h = Hemisphere()
+    np.testing.assert_allclose(h.follow(-q), -q)  # the first one as given
+    np.testing.assert_allclose(h.follow(q), -q)
+
+
+@given(yaw=st.floats(-3.1, 3.1), pitch=st.floats(-1.3, 1.3))
+def test_planar_heading_of_a_base_frame_and_of_a_camera(yaw, pitch):
+    from indoorpose.geometry import planar_heading, world_to_body_from_yaw
+
+    assert abs(planar_heading(world_to_body_from_yaw(yaw), axis=0) - yaw) < 1e-12
+    # a camera looking along (cos yaw cos pitch, sin yaw cos pitch, sin pitch), its image x axis level
+    z = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), np.sin(pitch)])
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    R_world_to_cam = np.vstack([x, np.cross(z, x), z])
+    assert abs(planar_heading(R_world_to_cam) - yaw) < 1e-9
+    nadir = np.diag([1.0, -1.0, -1.0])  # looking straight down: no heading
+    assert np.isnan(planar_heading(nadir)) and np.isnan(planar_heading(nadir @ world_to_body_from_yaw(yaw).T))

@@ -46,7 +46,7 @@ from indoorpose.localization.localize import Localizer, LocateConfig
 from indoorpose.pipeline.track import TrackConfig, TrackingRun
 from indoorpose.readers.sources import Frame, FrameSource, camera_from_info, decode_ros_image
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
-from indoorpose.ros_messages import marker_array, pose_message, tf_message
+from indoorpose.ros_messages import QuaternionStreams, marker_array, pose_message, tf_message
 from indoorpose.sitemap import SiteMap
 
 __all__ = ["NodeConfig", "NodeStats", "DdsImageSource", "DdsPoseSink", "run_node", "diagnostics_message", "NODE_TOPICS"]
@@ -234,6 +234,7 @@ class DdsPoseSink:
         self.pubs["markers"].publish(marker_array(self.b, site, time.time(), self.frames.map_frame))
         self._static_sent = False
         self._recent: deque = deque(maxlen=config.settle_frames)
+        self._signs = QuaternionStreams()  # each stream's quaternions in one hemisphere
 
     def _send_static(self, stamp_s: float, cam_frame: str) -> None:
         if self.frames.base_to_camera is None and self.odom.mount is not None:  # the mounting from /tf_static
@@ -267,11 +268,12 @@ class DdsPoseSink:
                                  else "--tf map-odom: no camera mounting (--robot or /tf_static)")
         out = fix_output(Pose(np.asarray(res.camera_center, float), np.asarray(res.R_world_to_cam, float).T),
                          res.pose_covariance(), self.frames, cam_frame, mode, base_in_odom)
-        msg = pose_message(self.b, out, tf.stamp_s, self.frames.map_frame, exact_ns=tf.stamp_ns)
+        msg = pose_message(self.b, out, tf.stamp_s, self.frames.map_frame, exact_ns=tf.stamp_ns, streams=self._signs)
         self.pubs["pose"].publish(msg)
         stats.poses += 1
         if out.transforms:
-            self.pubs["tf"].publish(tf_message(self.b, tf.stamp_s, out.transforms, exact_ns=tf.stamp_ns))
+            self.pubs["tf"].publish(tf_message(self.b, tf.stamp_s, out.transforms, exact_ns=tf.stamp_ns,
+                                               streams=self._signs))
         self._recent.append(out.pose.t)
         # seed 004's start-up threshold on the fixes: settle_frames consecutive fixes within settle_m of their mean
         settled = (len(self._recent) == self.config.settle_frames and np.max(np.linalg.norm(

@@ -13,10 +13,12 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from indoorpose.camera import Camera
+from indoorpose.geometry import Hemisphere
 from indoorpose.robot_frames import FixOutput
 from indoorpose.sitemap import SiteMap
 
-__all__ = ["UNKNOWN_VARIANCE", "ros_covariance", "pose_message", "tf_message", "marker_array", "camera_info"]
+__all__ = ["UNKNOWN_VARIANCE", "ros_covariance", "QuaternionStreams", "pose_message", "tf_message", "marker_array",
+           "camera_info"]
 
 #: written for a variance the solver does not give
 UNKNOWN_VARIANCE = 1e6
@@ -37,22 +39,43 @@ def ros_covariance(cov: NDArray[np.float64]) -> NDArray[np.float64]:
     return c.ravel()
 
 
-def pose_message(b, out: FixOutput, stamp_s: float, map_frame: str, seq: int = 0, exact_ns: int | None = None):
+class QuaternionStreams:
+    """The quaternions of a publisher's streams, each kept in one hemisphere (:class:`~indoorpose.geometry.Hemisphere`
+    per topic and frame pair): ``q`` and ``-q`` are the same rotation, and a plot of a pose topic's components or
+    a consumer that interpolates them needs no sign flips between messages."""
+
+    def __init__(self) -> None:
+        self._streams: dict[object, Hemisphere] = {}
+
+    def follow(self, key: object, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``q`` (4,) or ``-q``, in the hemisphere of the last quaternion of stream ``key``."""
+        return self._streams.setdefault(key, Hemisphere()).follow(q)
+
+
+def _quaternion(q: NDArray[np.float64], key: object, streams: QuaternionStreams | None) -> NDArray[np.float64]:
+    return q if streams is None else streams.follow(key, q)
+
+
+def pose_message(b, out: FixOutput, stamp_s: float, map_frame: str, seq: int = 0, exact_ns: int | None = None,
+                 streams: QuaternionStreams | None = None):
     """``geometry_msgs/PoseWithCovarianceStamped`` of a fix (:func:`~indoorpose.robot_frames.fix_output`);
-    ``exact_ns``: the image's stamp in nanoseconds, carried unchanged."""
+    ``exact_ns``: the image's stamp in nanoseconds, carried unchanged; ``streams``: the publisher's quaternion
+    signs (None: ``w >= 0``)."""
+    q = _quaternion(out.pose.quaternion, ("pose", map_frame), streams)
     return b.message("geometry_msgs/msg/PoseWithCovarianceStamped",
                      header=b.header(stamp_s, map_frame, seq=seq, exact_ns=exact_ns),
-                     pose=b.message("geometry_msgs/msg/PoseWithCovariance",
-                                    pose=b.pose(out.pose.t, out.pose.quaternion),
+                     pose=b.message("geometry_msgs/msg/PoseWithCovariance", pose=b.pose(out.pose.t, q),
                                     covariance=ros_covariance(out.covariance)))
 
 
-def tf_message(b, stamp_s: float, transforms, seq: int = 0, exact_ns: int | None = None):
-    """A ``tf2_msgs/TFMessage`` of ``(parent, child, Pose)`` transforms at ``stamp_s`` (``exact_ns``: as
-    :func:`pose_message`)."""
+def tf_message(b, stamp_s: float, transforms, seq: int = 0, exact_ns: int | None = None,
+               streams: QuaternionStreams | None = None):
+    """A ``tf2_msgs/TFMessage`` of ``(parent, child, Pose)`` transforms at ``stamp_s`` (``exact_ns``, ``streams``:
+    as :func:`pose_message`, one stream per frame pair)."""
     return b.message("tf2_msgs/msg/TFMessage", transforms=[
         b.message("geometry_msgs/msg/TransformStamped", header=b.header(stamp_s, parent, seq=seq, exact_ns=exact_ns),
-                  child_frame_id=child, transform=b.transform(p.t, p.quaternion)) for parent, child, p in transforms])
+                  child_frame_id=child, transform=b.transform(p.t, _quaternion(p.quaternion, (parent, child), streams)))
+        for parent, child, p in transforms])
 
 
 def marker_array(b, site: SiteMap, stamp_s: float, map_frame: str):

@@ -2,6 +2,7 @@
 and recovers by itself from a jump, frames without markers, a corrupt frame and an occluded marker;
 the frame readers (read-ahead, newest frame for live cameras)."""
 
+import importlib.util
 import json
 import threading
 import time
@@ -128,6 +129,66 @@ def test_a_corrupt_frame_in_the_middle_through_the_cli(walk, tmp_path, capsys):
     for r, f in zip(recs, frames):
         if r["status"] == "ok":
             assert np.linalg.norm(np.array(r["camera_center"]) - f.camera_center) < 0.05
+
+
+def test_quaternions_keep_one_hemisphere_along_the_walk_in_every_output(walk, tmp_path, capsys):
+    """Frames 40-49 turn through w = 0 (the w >= 0 convention flips the sign between 47 and 48): the TUM file, the
+    JSON lines, ``locate``'s JSON and CSV give each pose's quaternion in the hemisphere of the one before, each
+    the same rotation; ``planar_x_y_yaw`` and ``yaw_rad`` give the viewing direction's heading."""
+    from indoorpose.geometry import quaternion_from_matrix
+    from indoorpose.trajectories import read_poses
+
+    _, _, frames = walk
+    part = frames[40:50]
+    raw = np.array([quaternion_from_matrix(f.R_world_to_cam.T) for f in part])
+    assert np.sum(np.sum(raw[1:] * raw[:-1], axis=1) < 0) == 1  # what the outputs had before
+    folder, files = _scene_files(walk, tmp_path, part, lambda f: f"{1700000000 + f.stamp_s:.6f}.png")
+
+    def unflipped(Q, R_world_to_cam):
+        Q = np.asarray(Q, float)
+        assert np.all(np.sum(Q[1:] * Q[:-1], axis=1) > 0)
+        for q, R in zip(Q, R_world_to_cam):  # the same rotation as the record's matrix
+            np.testing.assert_allclose(np.abs(q @ quaternion_from_matrix(np.asarray(R).T)), 1.0, atol=1e-6)
+
+    assert main(["track", str(folder), *files, "--out", str(tmp_path / "t.tum"), "--quiet"]) == 0
+    assert main(["track", str(folder), *files, "--out", str(tmp_path / "t.jsonl"), "--quiet"]) == 0
+    recs = [json.loads(x) for x in (tmp_path / "t.jsonl").read_text().splitlines()]
+    assert len(recs) == 10 and all(r["status"] == "ok" for r in recs)
+    unflipped([r["quaternion_xyzw"] for r in recs], [r["R_world_to_cam"] for r in recs])
+    unflipped(read_poses(tmp_path / "t.tum").quaternions_xyzw, [r["R_world_to_cam"] for r in recs])
+    if importlib.util.find_spec("rosbags") is not None:  # the bag's pose topic and its map -> camera transform
+        assert main(["track", str(folder), *files, "--out", str(tmp_path / "t.mcap"), "--quiet"]) == 0
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        got: dict = {"pose": [], "tf": []}
+        with AnyReader([tmp_path / "t.mcap"], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+            for conn, _, raw in reader.messages():
+                m = reader.deserialize(raw, conn.msgtype)
+                if conn.topic == "/indoorpose/pose":
+                    got["pose"].append(m.pose.pose.orientation)
+                elif conn.topic == "/tf":
+                    got["tf"].append(m.transforms[0].transform.rotation)
+        for key in ("pose", "tf"):
+            assert len(got[key]) == 10
+            Q = [[q.x, q.y, q.z, q.w] for q in got[key]]
+            assert np.all(np.sum(np.multiply(Q[1:], Q[:-1]), axis=1) > 0), key
+    capsys.readouterr()
+    images = [str(p) for p in sorted(folder.iterdir())]
+    assert main(["locate", *images, *files, "--format", "json"]) == 0
+    located = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    unflipped([r["quaternion_xyzw"] for r in located], [r["R_world_to_cam"] for r in located])
+    for r, f in zip(located, part):
+        x, y, yaw = r["planar_x_y_yaw"]
+        assert (x, y) == tuple(r["camera_center"][:2])
+        axis = f.R_world_to_cam[2]  # the optical axis in the map
+        assert abs(np.angle(np.exp(1j * (yaw - np.arctan2(axis[1], axis[0]))))) < 0.01
+    assert main(["locate", *images, *files, "--format", "csv"]) == 0
+    rows = capsys.readouterr().out.splitlines()
+    head = rows[0].split(",")
+    cells = [dict(zip(head, row.split(","))) for row in rows[1:]]
+    unflipped([[float(c[k]) for k in ("qx", "qy", "qz", "qw")] for c in cells], [r["R_world_to_cam"] for r in located])
+    np.testing.assert_allclose([float(c["yaw_rad"]) for c in cells], [r["planar_x_y_yaw"][2] for r in located])
 
 
 def test_an_occluded_marker_comes_back(walk):

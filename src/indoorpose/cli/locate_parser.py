@@ -23,6 +23,7 @@ from indoorpose.cli._common import (
     progress,
     single_image_threads,
 )
+from indoorpose.geometry import Hemisphere
 from indoorpose.vocabulary import LOCATE_METHODS, TUKEY_C
 
 __all__ = ["add_parser", "run", "add_solver_arguments", "locate_config"]
@@ -132,6 +133,7 @@ def run(args) -> int:
         table = StreamTable(["image", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "sigma0_px", "markers",
                              "rejected", "reason"], [min(60, max(len(p) for p in paths)), 6, 6, 6, 6, 11, 9, 7, 8, 0])
     n_failed = 0
+    hemisphere = Hemisphere()
     executor = executor_for(args, "locate")
     # in chunks on the workers (in this process: the next images read on a second thread), in input order
     results = locate_images(site, camera, config, paths, executor, max_pixels(args))
@@ -143,7 +145,7 @@ def run(args) -> int:
 
                 res = LocateResult(image=path, status="failed", reason=res.error)
             n_failed += not res.ok
-            _emit(args, res, path, writer, table)
+            _emit(args, res, path, writer, table, hemisphere)
         if executor.summary.distributed and not args.quiet:
             print(f"locate: {executor.summary.line()}", file=sys.stderr)
     if table is not None:
@@ -154,7 +156,7 @@ def run(args) -> int:
 
 #: the columns of ``locate --format csv`` (one row per image or rig frame)
 CSV_COLUMNS = ["image", "status", "reason", "method", "x_m", "y_m", "z_m", "std_x_m", "std_y_m", "std_z_m",
-               "qx", "qy", "qz", "qw", "phi_rad", "omega_rad", "kappa_rad", "sigma0_px", "n_points",
+               "qx", "qy", "qz", "qw", "yaw_rad", "phi_rad", "omega_rad", "kappa_rad", "sigma0_px", "n_points",
                "n_markers_used", "warnings"]
 
 
@@ -172,20 +174,29 @@ def _csv_row(record: dict, n_markers_used: int) -> list:
 
     return [record["image"], record["status"], record["reason"], record["method"],
             *cells(record["camera_center"], 3), *cells(record["camera_center_std_m"], 3),
-            *cells(record["quaternion_xyzw"], 4), *cells(record["angles_phi_omega_kappa"], 3),
+            *cells(record["quaternion_xyzw"], 4), "" if record["planar_x_y_yaw"] is None else
+            cells(record["planar_x_y_yaw"], 3)[2], *cells(record["angles_phi_omega_kappa"], 3),
             "" if record["sigma0_px"] is None else record["sigma0_px"], record["n_points"], n_markers_used,
             "; ".join([*record["warnings"], *record.get("unreadable", [])])]
 
 
-def _emit(args, res, path: str, writer, table) -> None:
-    """Print one result in the chosen format."""
+def _emit(args, res, path: str, writer, table, hemisphere) -> None:
+    """Print one result in the chosen format (quaternions kept in the hemisphere of the previous image's)."""
     if args.format == "json":
-        print(json.dumps(res.to_dict()), flush=True)
+        print(json.dumps(_followed(res.to_dict(), hemisphere)), flush=True)
     elif args.format == "csv":
-        writer.writerow(_csv_row(res.to_dict(), sum(1 for m in res.markers if m.used)))
+        writer.writerow(_csv_row(_followed(res.to_dict(), hemisphere), sum(1 for m in res.markers if m.used)))
         sys.stdout.flush()
     else:
         table.row(_table_row(path, res))
+
+
+def _followed(record: dict, hemisphere) -> dict:
+    """The record with its quaternion in the hemisphere of the stream's last one (``q`` and ``-q`` are the same
+    rotation: a stream of photos along a path then has no sign flips in its components)."""
+    if record["quaternion_xyzw"] is not None:
+        record["quaternion_xyzw"] = [round(float(v), 9) for v in hemisphere.follow(record["quaternion_xyzw"])]
+    return record
 
 
 def _frames(images: list[str], n_cams: int) -> list[list[str]]:
@@ -221,6 +232,7 @@ def _run_rig(args, site) -> int:
         table = StreamTable(["frame", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "markers/cam", "notes"],
                             [len(str(len(frames))), 6, 8, 8, 8, 14, 3 * len(rig), 0])
     n_failed = 0
+    hemisphere = Hemisphere()
     executor = executor_for(args, "locate")
     results = locate_rig_frames(site, rig, config, frames, executor, max_pixels(args))
     with executor:
@@ -233,7 +245,7 @@ def _run_rig(args, site) -> int:
             if table is not None:
                 table.row(_rig_table_row(i, res))
                 continue
-            record = {"frame": i, "images": frame, **res.to_dict(image="; ".join(frame))}
+            record = _followed({"frame": i, "images": frame, **res.to_dict(image="; ".join(frame))}, hemisphere)
             if writer is None:  # --format json
                 print(json.dumps(record), flush=True)
             else:

@@ -2,13 +2,16 @@
 
 from indoorpose.geometry._rotations import (
     R_CV_FROM_PHOTO,
+    Hemisphere,
     angles_from_matrix_pok,
+    continuous_quaternions,
     matrix_and_derivatives_pok,
     matrix_derivatives_pok,
     matrix_from_angles_pok,
     matrix_from_quaternion,
     opencv_from_photogrammetric,
     photogrammetric_from_opencv,
+    planar_heading,
     pose_covariance_ros_from_pok,
     pose_from_rvec_tvec,
     quaternion_from_matrix,
@@ -42,4 +45,7 @@ __all__ = [
     "rotation_exp",
     "rotation_log",
     "world_to_body_from_yaw",
+    "continuous_quaternions",
+    "Hemisphere",
+    "planar_heading",
 ]

@@ -43,6 +43,9 @@ __all__ = [
     "pose_from_rvec_tvec",
     "quaternion_from_matrix",
     "matrix_from_quaternion",
+    "continuous_quaternions",
+    "Hemisphere",
+    "planar_heading",
 ]
 
 R_CV_FROM_PHOTO: NDArray[np.float64] = np.diag([1.0, -1.0, -1.0])
@@ -408,3 +411,46 @@ def matrix_from_quaternion(q) -> NDArray[np.float64]:
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def continuous_quaternions(q: ArrayLike) -> NDArray[np.float64]:
+    """Quaternions (N, 4) ``x, y, z, w`` of a trajectory with their signs chosen so that each is in the hemisphere
+    of the one before (``q_k . q_{k-1} >= 0``; the first as given): ``q`` and ``-q`` are the same rotation, but a
+    plot of the components, an interpolation or a filter that averages them needs one sign along the track. NaN
+    rows (no orientation) are kept and skipped: the next row follows the last finite one."""
+    Q = np.array(q, dtype=float).reshape(-1, 4)
+    keep = Hemisphere()
+    for k in range(len(Q)):
+        Q[k] = keep.follow(Q[k])
+    return Q
+
+
+class Hemisphere:
+    """Keeps a stream of quaternions in one hemisphere: each returned with the sign closer to the last one
+    (:func:`continuous_quaternions` for a stream whose rows come one at a time: a tracker's frames, a topic's
+    messages). One per stream (per topic and frame pair)."""
+
+    def __init__(self) -> None:
+        self._last: NDArray[np.float64] | None = None
+
+    def follow(self, q: ArrayLike) -> NDArray[np.float64]:
+        """``q`` (4,) or ``-q``, whichever has the larger dot product with the last finite quaternion followed."""
+        out = np.array(q, dtype=float).reshape(4)
+        if not np.all(np.isfinite(out)):
+            return out
+        # q and -q are the same rotation: keep the sign of the previous one (a flip is a 360 degree jump in 4D)
+        if self._last is not None and float(out @ self._last) < 0:
+            out = -out
+        self._last = out
+        return out
+
+
+def planar_heading(R_world_to_body: ArrayLike, axis: int = 2, min_horizontal: float = 0.17) -> float:
+    """The heading (rad, counter-clockwise from the map's +x, in (-pi, pi]) of a body axis projected on the map's
+    x-y plane: for a camera (OpenCV optical frame) ``axis=2``, the viewing direction; for a REP 103 base frame
+    ``axis=0``, forward. NaN when the axis is within ``asin(min_horizontal)`` (10 degrees) of vertical: a camera
+    looking straight down or up has no heading."""
+    d = np.asarray(R_world_to_body, dtype=float)[axis]  # row `axis` of R_world_to_body: that body axis in the map
+    if not (np.all(np.isfinite(d)) and math.hypot(d[0], d[1]) >= min_horizontal * float(np.linalg.norm(d))):
+        return math.nan
+    return math.atan2(d[1], d[0])

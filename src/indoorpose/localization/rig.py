@@ -156,7 +156,7 @@ class RigLocateResult(CovarianceResult):
                   "warnings": list(self.warnings), "n_points": int(sum(self.n_markers)), "markers": []}
         rec = pose_record(common) if not self.ok else pose_record(
             common, center=self.rig_center, R_world_to_cam=self.R_world_to_rig,
-            pose_covariance=self.pose_covariance(),
+            pose_covariance=self.pose_covariance(), heading_axis=0,
             sigma0_px=None if self.joint is None else json_number(self.joint.sigma0, 4),
             iterations=None if self.joint is None else self.joint.iterations)
         rec["n_markers"] = [int(n) for n in self.n_markers]

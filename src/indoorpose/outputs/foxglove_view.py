@@ -49,7 +49,7 @@ from indoorpose._io.bags import MessageBuilder, stamp_ns
 from indoorpose.camera import Camera
 from indoorpose.outputs.annotate import USE_COLORS_BGR, marker_use
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
-from indoorpose.ros_messages import pose_message, tf_message
+from indoorpose.ros_messages import QuaternionStreams, pose_message, tf_message
 from indoorpose.sitemap import SiteMap
 from indoorpose.vocabulary import FOXGLOVE_PORT
 
@@ -114,6 +114,7 @@ class FoxgloveView:
         self._static = static_transforms(self.frames, self.camera_frame)
         self._store = get_typestore(Stores.ROS2_HUMBLE)
         self._b = MessageBuilder(self._store, where="--foxglove")
+        self._signs = QuaternionStreams()  # each stream's quaternions in one hemisphere
         self.jpeg_quality = int(jpeg_quality)
         self.ctx = foxglove.Context()
         self.server = None
@@ -251,10 +252,12 @@ class FoxgloveView:
             out = fix_output(Pose(C, np.asarray(res.R_world_to_cam, float).T), res.pose_covariance(), self.frames,
                              self.camera_frame, self.tf_mode)
             if out.transforms and self.ch_tf.has_sinks():
-                msg = tf_message(self._b, tracked.stamp_s, out.transforms, exact_ns=tracked.stamp_ns)
+                msg = tf_message(self._b, tracked.stamp_s, out.transforms, exact_ns=tracked.stamp_ns,
+                                 streams=self._signs)
                 self.ch_tf.log(self._cdr(msg, "tf2_msgs/msg/TFMessage"), log_time=ns)
             if self.ch_pose.has_sinks():
-                msg = pose_message(self._b, out, tracked.stamp_s, self.map_frame, exact_ns=tracked.stamp_ns)
+                msg = pose_message(self._b, out, tracked.stamp_s, self.map_frame, exact_ns=tracked.stamp_ns,
+                                   streams=self._signs)
                 self.ch_pose.log(self._cdr(msg, "geometry_msgs/msg/PoseWithCovarianceStamped"), log_time=ns)
         if self.ch_camera.has_sinks():
             self.ch_camera.log(self._camera_update(ts), log_time=ns)

@@ -44,6 +44,7 @@ from indoorpose.outputs.annotate import annotate_frame
 from indoorpose.robot_frames import Pose, RobotFrames, fix_output, static_transforms
 from indoorpose.ros_messages import (
     UNKNOWN_VARIANCE,
+    QuaternionStreams,
     camera_info,
     marker_array,
     pose_message,
@@ -110,6 +111,7 @@ class PoseBagWriter:
             self._bag.add_topic(BAG_TOPICS["camera_info"], "sensor_msgs/msg/CameraInfo")
         self._seq = 0
         self._map_written = False
+        self._signs = QuaternionStreams()  # each stream's quaternions in one hemisphere
         self.n_written = 0
         self.n_frames = 0
 
@@ -147,9 +149,11 @@ class PoseBagWriter:
         if res.ok and np.all(np.isfinite(R)) and np.all(np.isfinite(res.camera_center)):
             out = fix_output(Pose(np.asarray(res.camera_center, float), np.asarray(R, float).T),
                              res.pose_covariance(), self.frames, self.camera_frame, self.tf_mode)
-            w.write(BAG_TOPICS["pose"], ns, pose_message(w, out, tracked.stamp_s, self.map_frame, self._seq, exact))
+            w.write(BAG_TOPICS["pose"], ns, pose_message(w, out, tracked.stamp_s, self.map_frame, self._seq, exact,
+                                                         self._signs))
             if out.transforms:
-                w.write(BAG_TOPICS["tf"], ns, tf_message(w, tracked.stamp_s, out.transforms, self._seq, exact))
+                w.write(BAG_TOPICS["tf"], ns, tf_message(w, tracked.stamp_s, out.transforms, self._seq, exact,
+                                                         self._signs))
             self.n_written += 1
         if self.images and image is not None:
             drawn = annotate_frame(image, res, self.camera, self.site)

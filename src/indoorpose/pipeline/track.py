@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from indoorpose._io import OutputFile
 from indoorpose._io.output import write_error
-from indoorpose.geometry import quaternion_from_matrix
+from indoorpose.geometry import Hemisphere, quaternion_from_matrix
 from indoorpose.localization.localize import Localizer, LocateResult
 from indoorpose.pipeline.marker_tracker import MarkerTracker, TrackerConfig
 from indoorpose.readers.sources import Frame, FrameSource
@@ -179,6 +179,7 @@ class TrajectoryWriter:
         self._out = OutputFile(path, inputs=inputs, keep_partial=True)
         self._f = self._out.file
         self._csv = None
+        self._hemisphere = Hemisphere()  # the file's quaternions in one hemisphere along the track
         self.n_written = 0
         self.n_frames = 0
         if self.format == "tum":
@@ -204,7 +205,10 @@ class TrajectoryWriter:
         res = tf.result
         self.n_frames += 1
         if self.format == "jsonl":  # the record carries the pose and its quaternion
-            self._f.write(json.dumps(tf.record()) + "\n")
+            rec = tf.record()
+            if rec["quaternion_xyzw"] is not None:
+                rec["quaternion_xyzw"] = [round(float(v), 9) for v in self._hemisphere.follow(rec["quaternion_xyzw"])]
+            self._f.write(json.dumps(rec) + "\n")
             self.n_written += res.ok
             self._f.flush()
             return
@@ -213,7 +217,8 @@ class TrajectoryWriter:
             pos = res.camera_center
             R = res.R_world_to_cam
             if np.all(np.isfinite(R)):
-                quat = quaternion_from_matrix(np.asarray(R).T)  # w >= 0, as the JSON record's
+                # in the hemisphere of the last frame's (q and -q are the same rotation: no sign flips in the file)
+                quat = self._hemisphere.follow(quaternion_from_matrix(np.asarray(R).T))
             std = res.position_std_m
         if self.format == "tum":
             if pos is not None and quat is not None:

@@ -101,13 +101,14 @@ def json_array(values: ArrayLike, digits: int) -> list:
 #: their own), in the order written; ``data/locate_record.schema.json`` is their JSON Schema
 RECORD_KEYS = (
     "image", "status", "reason", "method", "camera_center", "camera_center_std_m", "R_world_to_cam",
-    "quaternion_xyzw", "position_covariance", "pose_covariance", "covariance", "angles_phi_omega_kappa",
-    "sigma0_px", "iterations", "weighting", "candidates", "warnings", "n_points", "markers", "observations",
+    "quaternion_xyzw", "planar_x_y_yaw", "position_covariance", "pose_covariance", "covariance",
+    "angles_phi_omega_kappa", "sigma0_px", "iterations", "weighting", "candidates", "warnings", "n_points",
+    "markers", "observations",
 )
 
 
 def pose_record(head: dict[str, Any], *, center: ArrayLike | None = None, R_world_to_cam: ArrayLike | None = None,
-                pose_covariance: ArrayLike | None = None, **specific: Any) -> dict:
+                pose_covariance: ArrayLike | None = None, heading_axis: int = 2, **specific: Any) -> dict:
     """A locate record: every key of :data:`RECORD_KEYS`, None where the method estimates nothing of the kind.
 
     Parameters
@@ -120,7 +121,9 @@ def pose_record(head: dict[str, Any], *, center: ArrayLike | None = None, R_worl
         failed.
     R_world_to_cam : array_like, shape (3, 3), optional
         World-to-body rotation (OpenCV's ``X_cam = R (X_map - C)``); NaN or None when the method gives no
-        orientation. The record's ``quaternion_xyzw`` is its inverse, body-to-map, ``w >= 0``.
+        orientation. The record's ``quaternion_xyzw`` is its inverse, body-to-map, ``w >= 0``; its
+        ``planar_x_y_yaw`` the centre's x, y (m) and the heading (rad, counter-clockwise from the map's +x) of the
+        body axis ``heading_axis``, for ground robots (yaw None where that axis is within 10 degrees of vertical).
     pose_covariance : array_like, shape (6, 6), optional
         ROS ``PoseWithCovariance`` order: x, y, z (m), then rotations about the map's x, y, z axes (rad); NaN
         where unknown (the orientation block of the ranging methods). ``position_covariance`` is its (3, 3)
@@ -132,7 +135,7 @@ def pose_record(head: dict[str, Any], *, center: ArrayLike | None = None, R_worl
     -------
     dict
     """
-    from indoorpose.geometry import quaternion_from_matrix
+    from indoorpose.geometry import planar_heading, quaternion_from_matrix
 
     unknown = (set(specific) | set(head)) - set(RECORD_KEYS)
     if unknown:
@@ -143,9 +146,12 @@ def pose_record(head: dict[str, Any], *, center: ArrayLike | None = None, R_worl
     if center is not None:
         rec["camera_center"] = json_array(center, 6)
         R = None if R_world_to_cam is None else np.asarray(R_world_to_cam, float)
+        yaw = None
         if R is not None and np.all(np.isfinite(R)):
             rec["R_world_to_cam"] = json_array(R, 9)
             rec["quaternion_xyzw"] = json_array(quaternion_from_matrix(R.T), 9)
+            yaw = json_number(planar_heading(R, heading_axis), 9)
+        rec["planar_x_y_yaw"] = [*rec["camera_center"][:2], yaw]
         cov = np.full((6, 6), np.nan) if pose_covariance is None else np.asarray(pose_covariance, float)
         rec["pose_covariance"] = json_array(cov, 12)
         rec["position_covariance"] = json_array(cov[:3, :3], 12)
