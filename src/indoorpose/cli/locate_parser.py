@@ -6,6 +6,7 @@ import csv
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -45,6 +46,9 @@ def add_parser(sub) -> None:
                    "average of the cameras resected one by one instead of the joint resection")
     add_solver_arguments(p)
     p.add_argument("--format", choices=["table", "json", "csv"], default="table")
+    p.add_argument("--annotate", metavar="DIR", help="also write each photo drawn with what was found, as DIR/<photo "
+                   "name>.png: detections by their use (used green, down-weighted orange, rejected red, not in the "
+                   "map grey), the map's markers reprojected with the pose (cyan), the status; not with --rig")
     add_execution_arguments(p)
     add_quiet(p)
     p.set_defaults(run=run)
@@ -116,6 +120,8 @@ def run(args) -> int:
     site = SiteMap.load(args.map)
     config = locate_config(args)
     if args.rig:
+        if args.annotate:
+            raise ValueError("--annotate draws single-camera photos; with --rig it is not available")
         return _run_rig(args, site)
     if args.rig_average:
         raise ValueError("--rig-average needs --rig")
@@ -124,6 +130,21 @@ def run(args) -> int:
     paths = expand_images(args.images)
     if not paths:
         raise ValueError("no images found in the given folders")
+    annotated = None
+    if args.annotate:
+        from indoorpose._io.errors import FileFormatError
+        from indoorpose.cli._common import check_outputs
+        from indoorpose.outputs.annotate import AnnotatedPhotos
+
+        folder = Path(args.annotate)
+        if folder.exists() and not folder.is_dir():
+            raise FileFormatError(f"--annotate {folder}: a file, not a folder")
+        if folder.is_dir():  # not an input folder, writable (a new folder is neither an input nor taken)
+            check_outputs({"--annotate": str(folder / "x.png")}, [*args.images, args.map, args.camera])
+        try:
+            annotated = AnnotatedPhotos(folder, camera, site)
+        except OSError as exc:
+            raise FileFormatError(f"--annotate {folder}: cannot make the folder ({exc.strerror})") from exc
     single_image_threads(paths)
     writer = _csv_writer() if args.format == "csv" else None
     from indoorpose.pipeline.batch import locate_images
@@ -146,12 +167,15 @@ def run(args) -> int:
                 res = LocateResult(image=path, status="failed", reason=res.error)
             n_failed += not res.ok
             _emit(args, res, path, writer, table, hemisphere)
+            if annotated is not None:
+                annotated.write(path, res)
         if executor.summary.distributed and not args.quiet:
             print(f"locate: {executor.summary.line()}", file=sys.stderr)
     if table is not None:
         table.close()
+    if annotated is not None and not args.quiet:
+        print(f"locate: {len(annotated.written)} annotated photo(s) in {args.annotate}", file=sys.stderr)
     return 1 if n_failed else 0
-
 
 
 #: the columns of ``locate --format csv`` (one row per image or rig frame)

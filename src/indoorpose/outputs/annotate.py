@@ -16,7 +16,7 @@ from indoorpose.camera import Camera
 from indoorpose.localization.localize import LocateResult
 from indoorpose.sitemap import SiteMap
 
-__all__ = ["annotate_frame", "marker_use", "USE_COLORS_BGR"]
+__all__ = ["annotate_frame", "marker_use", "USE_COLORS_BGR", "AnnotatedPhotos"]
 
 #: BGR colour of each use of a detected marker
 USE_COLORS_BGR = {"used": (60, 200, 60), "down-weighted": (0, 160, 255), "rejected": (40, 40, 230),
@@ -42,7 +42,7 @@ def marker_use(result: LocateResult) -> dict[tuple[str, int], str]:
 
 
 def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None = None,
-                   site: SiteMap | None = None) -> NDArray[np.uint8]:
+                   site: SiteMap | None = None, legend: bool = False) -> NDArray[np.uint8]:
     """A colour copy of ``image`` with the detections, the reprojected map markers and the status drawn.
 
     Parameters
@@ -51,6 +51,9 @@ def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None =
     result : LocateResult
     camera, site : optional
         Both given and the frame located: the map's markers are reprojected with the pose found.
+    legend : bool
+        Also draw the colours' key in the bottom-left corner (a photo a user looks at; a video's frames go
+        without).
 
     Returns
     -------
@@ -86,4 +89,57 @@ def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None =
                 cv2.LINE_AA)
     cv2.putText(out, text[:90], (8, int(22 * thick)), cv2.FONT_HERSHEY_SIMPLEX, font * 1.2,
                 (255, 255, 255) if result.ok else (40, 40, 230), thick, cv2.LINE_AA)
+    if legend:
+        keys = [*((k if k != "in map" else "in map, no pose", c) for k, c in USE_COLORS_BGR.items()),
+                ("map marker reprojected", _REPROJECTED_BGR)]
+        step = int(18 * thick)
+        for k, (label, colour) in enumerate(keys):
+            y = h - 10 - (len(keys) - 1 - k) * step
+            cv2.rectangle(out, (8, y - step // 2 - 4), (8 + step // 2 + 4, y), colour, -1)
+            for c, t in (((0, 0, 0), thick + 2), ((255, 255, 255), thick)):
+                cv2.putText(out, label, (16 + step // 2, y), cv2.FONT_HERSHEY_SIMPLEX, font, c, t, cv2.LINE_AA)
     return out
+
+
+class AnnotatedPhotos:
+    """``locate --annotate DIR``: each photo drawn with :func:`annotate_frame` (and its legend) as
+    ``DIR/<photo's stem>.png``, written atomically; a second photo of the same stem (another folder) gets
+    ``-2``, ``-3``, ... The folder is made when missing.
+
+    Parameters
+    ----------
+    folder : path-like
+    camera : Camera
+    site : SiteMap
+    """
+
+    def __init__(self, folder, camera: Camera, site: SiteMap) -> None:
+        from pathlib import Path
+
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.camera, self.site = camera, site
+        self.written: list = []
+        self._names: set[str] = set()
+
+    def write(self, photo, result: LocateResult) -> str:
+        """Draw ``result`` on the photo file ``photo`` (re-read in colour); returns the file written, or "" when the
+        photo cannot be read (the result says why already)."""
+        from pathlib import Path
+
+        from indoorpose._io.images import read_image
+        from indoorpose._io.output import write_image
+
+        image, _ = read_image(photo, color=True)
+        if image is None:
+            return ""
+        stem = Path(str(photo)).stem
+        name, k = f"{stem}.png", 1
+        while name in self._names:
+            k += 1
+            name = f"{stem}-{k}.png"
+        self._names.add(name)
+        path = self.folder / name
+        write_image(path, annotate_frame(image, result, self.camera, self.site, legend=True))
+        self.written.append(path)
+        return str(path)
