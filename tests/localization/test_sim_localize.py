@@ -72,7 +72,7 @@ def test_image_size_mismatch_and_no_markers():
     res = loc.locate(np.zeros((100, 100), np.uint8))
     assert not res.ok and "calibrated for 1296x730" in res.reason
     res = loc.locate(np.full((730, 1296), 128, np.uint8))
-    assert not res.ok and res.reason == "no markers detected"
+    assert not res.ok and res.reason.startswith("no markers detected (searched: ")
 
 
 def test_read_image_errors(tmp_path):

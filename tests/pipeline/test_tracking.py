@@ -104,7 +104,7 @@ def test_frames_without_markers_then_markers_again(walk):
     stamps = [k / FPS for k in range(len(images))]
     steps = _run(MarkerTracker(Localizer(site, cam)), images, stamps)
     for s in steps[15:21]:
-        assert not s.result.ok and s.result.reason == "no markers detected"
+        assert not s.result.ok and s.result.reason.startswith("no markers detected (searched: ")
     back = steps[21]
     assert back.detection == "full" and back.why_full == "after a failed frame" and back.result.ok
     np.testing.assert_allclose(back.result.camera_center, frames[21].camera_center, atol=0.05)

@@ -153,7 +153,7 @@ def run(args) -> int:
     if args.format == "table":
         table = StreamTable(["image", "status", "x_m", "y_m", "z_m", "std_xyz_cm", "sigma0_px", "markers",
                              "rejected", "reason"], [min(60, max(len(p) for p in paths)), 6, 6, 6, 6, 11, 9, 7, 8, 0])
-    n_failed = 0
+    n_failed = n_hinted = 0
     hemisphere = Hemisphere()
     executor = executor_for(args, "locate")
     # in chunks on the workers (in this process: the next images read on a second thread), in input order
@@ -169,6 +169,8 @@ def run(args) -> int:
             _emit(args, res, path, writer, table, hemisphere)
             if annotated is not None:
                 annotated.write(path, res)
+            if not res.ok and n_hinted < MAX_HINTS:
+                n_hinted += _hint(path, res, site, camera, config, args)
         if executor.summary.distributed and not args.quiet:
             print(f"locate: {executor.summary.line()}", file=sys.stderr)
     if table is not None:
@@ -176,6 +178,28 @@ def run(args) -> int:
     if annotated is not None and not args.quiet:
         print(f"locate: {len(annotated.written)} annotated photo(s) in {args.annotate}", file=sys.stderr)
     return 1 if n_failed else 0
+
+
+#: failed photos per run that get a hint (each costs ``indoorpose check``'s search, 0.2-1.5 s)
+MAX_HINTS = 3
+
+
+def _hint(path: str, res, site, camera, config, args) -> int:
+    """For a photo that failed: ``indoorpose check``'s findings on stderr, each with its fix (1 when any was
+    printed)."""
+    from indoorpose._io.images import read_image
+    from indoorpose.localization.photo_check import check_photo
+
+    if res.reason.endswith("no such file") or "not a readable image" in res.reason:
+        return 0
+    image, _ = read_image(path)
+    if image is None:
+        return 0
+    found = [f for f in check_photo(image, site, camera, Path(path).name, config, camera_name=args.camera,
+                                    map_name=args.map).findings if f.problem and f.kind != "image-size"]
+    for f in found:
+        print(f"locate: hint ({Path(path).name}): {f.message}", file=sys.stderr)
+    return int(bool(found))
 
 
 #: the columns of ``locate --format csv`` (one row per image or rig frame)

@@ -35,11 +35,12 @@ class _Version(argparse.Action):
 
 #: each command and the module that parses it, in the order ``--help`` lists them
 _COMMANDS = {
-    "locate": "locate_parser", "detect": "detect_parser", "markers": "markers_parser", "demo": "demo_parser",
-    "experiment": "experiment_parser", "omniview": "omniview_parser", "retrieval": "retrieval_parser",
-    "odometry": "robot_parser", "drive": "robot_parser", "fuse": "fuse_parser", "calibrate": "calibrate_parser",
-    "simulate": "simulate_parser", "track": "track_parser", "evaluate": "evaluate_parser", "plot": "plot_parser",
-    "survey": "survey_parser", "ros2": "ros2_parser", "map": "map_parser", "kernels": "kernels_parser",
+    "locate": "locate_parser", "check": "check_parser", "detect": "detect_parser", "markers": "markers_parser",
+    "demo": "demo_parser", "experiment": "experiment_parser", "omniview": "omniview_parser",
+    "retrieval": "retrieval_parser", "odometry": "robot_parser", "drive": "robot_parser", "fuse": "fuse_parser",
+    "calibrate": "calibrate_parser", "simulate": "simulate_parser", "track": "track_parser",
+    "evaluate": "evaluate_parser", "plot": "plot_parser", "survey": "survey_parser", "ros2": "ros2_parser",
+    "map": "map_parser", "kernels": "kernels_parser",
 }
 
 

@@ -155,19 +155,66 @@ def run(args) -> int:
                                                    "; --realtime replays at the source's rate"), file=sys.stderr)
     bar = progress_bar(None if args.realtime else (len(opened) or None), "track", "frame", quiet=args.quiet)
 
+    failures = _FailureLines(lambda line: bar.write(line, file=sys.stderr))
+
     def on_frame(tf) -> None:
         bar.update(1)
-        if not tf.result.ok:
-            bar.write(f"frame {tf.index} ({tf.name}): failed: {tf.result.reason}", file=sys.stderr)
+        failures.frame(tf)
 
     job = sinks.tracking_run(source, localizer, config, with_images=args.bag_images, on_frame=on_frame,
                              on_skip=lambda f: bar.update(1))
     try:
         job.run()
     finally:
+        failures.close()
         bar.close()
         _say_what_was_kept(args, job, sinks.writer, sinks.foxglove)
+    if job.finished and job.frames and job.failed == job.frames and not opened.live:
+        _hint(args, source_path, site, camera, localizer.config)
     return _report(args, job, sinks.writer, source, outputs.format)
+
+
+class _FailureLines:
+    """One line per failed frame, but a run of frames failing for the same reason as one line (a map of the wrong
+    family fails every frame alike: 180 identical lines said nothing the first did not)."""
+
+    def __init__(self, write) -> None:
+        self.write = write
+        self._run: list = []  # consecutive failed frames with one reason: (index, name, reason)
+
+    def frame(self, tf) -> None:
+        if tf.result.ok:
+            self.close()
+            return
+        reason = tf.result.reason
+        if self._run and self._run[-1][2] != reason:
+            self.close()
+        if not self._run:
+            self.write(f"frame {tf.index} ({tf.name}): failed: {reason}")
+        self._run.append((tf.index, tf.name, reason))
+
+    def close(self) -> None:
+        """The end of a run of failures: how many more failed alike."""
+        if len(self._run) > 1:
+            (i, _, _), (j, name, _) = self._run[0], self._run[-1]
+            self.write(f"frames {i + 1}-{j} (to {name}): failed alike ({len(self._run) - 1} frames)")
+        self._run = []
+
+
+def _hint(args, source_path: str, site, camera, config) -> None:
+    """No frame located: ``indoorpose check``'s findings on the source's first readable frame, on stderr."""
+    from indoorpose.cli._common import max_pixels
+    from indoorpose.localization.photo_check import check_photo
+    from indoorpose.readers.sources import open_source
+
+    first = next((f for f in open_source(source_path, args.topic, args.fps, max_pixels(args))
+                  if f.image is not None), None)
+    if first is None or first.image is None:
+        return
+    for f in check_photo(first.image, site, camera, first.name, config, camera_name=args.camera or "the camera",
+                         map_name=args.map).findings:
+        if f.problem:
+            print(f"track: hint (frame {first.index}, {first.name}): {f.message}", file=sys.stderr)
 
 
 def track_outputs(args):

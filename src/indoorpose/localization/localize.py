@@ -324,8 +324,9 @@ class Localizer:
                 labels.append((det.family, det.id, "center"))
         n_used = len(seen)
         if not detections:
-            return LocateResult(image=name, status="failed", reason="no markers detected", detections=detections,
-                                markers=reports)
+            return LocateResult(image=name, status="failed",
+                                reason=f"no markers detected (searched: {', '.join(self.site.families)})",
+                                detections=detections, markers=reports)
         if n_used == 0:
             return LocateResult(image=name, status="failed",
                                 reason=f"{len(detections)} marker(s) detected, none in the site map",

@@ -22,6 +22,7 @@ __all__ = ["annotate_frame", "marker_use", "USE_COLORS_BGR", "AnnotatedPhotos"]
 USE_COLORS_BGR = {"used": (60, 200, 60), "down-weighted": (0, 160, 255), "rejected": (40, 40, 230),
                   "not in map": (160, 160, 160), "in map": (255, 255, 255)}
 _REPROJECTED_BGR = (230, 210, 40)
+_OTHER_BGR = (230, 60, 230)
 
 
 def marker_use(result: LocateResult) -> dict[tuple[str, int], str]:
@@ -42,7 +43,7 @@ def marker_use(result: LocateResult) -> dict[tuple[str, int], str]:
 
 
 def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None = None,
-                   site: SiteMap | None = None, legend: bool = False) -> NDArray[np.uint8]:
+                   site: SiteMap | None = None, legend: bool = False, others=()) -> NDArray[np.uint8]:
     """A colour copy of ``image`` with the detections, the reprojected map markers and the status drawn.
 
     Parameters
@@ -54,6 +55,8 @@ def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None =
     legend : bool
         Also draw the colours' key in the bottom-left corner (a photo a user looks at; a video's frames go
         without).
+    others : sequence of Detection
+        Markers of families the map does not have (``indoorpose check``), drawn in magenta with their family.
 
     Returns
     -------
@@ -78,6 +81,11 @@ def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None =
         x, y = np.round(d.corners.min(axis=0)).astype(int)
         cv2.putText(out, str(int(d.id)), (int(x), max(int(y) - 4, 10)), cv2.FONT_HERSHEY_SIMPLEX, font, colour,
                     thick, cv2.LINE_AA)
+    for d in others:
+        cv2.polylines(out, [np.round(d.corners).astype(np.int32)], True, _OTHER_BGR, thick + 1, cv2.LINE_AA)
+        x, y = np.round(d.corners.min(axis=0)).astype(int)
+        cv2.putText(out, f"{d.family} {int(d.id)}", (int(x), max(int(y) - 4, 10)), cv2.FONT_HERSHEY_SIMPLEX, font,
+                    _OTHER_BGR, thick, cv2.LINE_AA)
     if result.ok:
         n_used = sum(u == "used" for u in use.values())
         n_bad = sum(u in ("rejected", "down-weighted") for u in use.values())
@@ -91,7 +99,7 @@ def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None =
                 (255, 255, 255) if result.ok else (40, 40, 230), thick, cv2.LINE_AA)
     if legend:
         keys = [*((k if k != "in map" else "in map, no pose", c) for k, c in USE_COLORS_BGR.items()),
-                ("map marker reprojected", _REPROJECTED_BGR)]
+                ("map marker reprojected", _REPROJECTED_BGR), *([("another family", _OTHER_BGR)] if others else [])]
         step = int(18 * thick)
         for k, (label, colour) in enumerate(keys):
             y = h - 10 - (len(keys) - 1 - k) * step
@@ -121,6 +129,13 @@ class AnnotatedPhotos:
         self.camera, self.site = camera, site
         self.written: list = []
         self._names: set[str] = set()
+
+    @staticmethod
+    def write_one(path, image: NDArray, result: LocateResult, camera: Camera, site: SiteMap, others=()) -> None:
+        """One photo (already read, BGR or grey) drawn with its legend into ``path`` (atomically)."""
+        from indoorpose._io.output import write_image
+
+        write_image(path, annotate_frame(image, result, camera, site, legend=True, others=others))
 
     def write(self, photo, result: LocateResult) -> str:
         """Draw ``result`` on the photo file ``photo`` (re-read in colour); returns the file written, or "" when the
