@@ -79,8 +79,9 @@ def test_a_camera_file_of_another_size_is_named_with_the_factor(room, capsys):
 
 
 def test_check_json_and_annotate_draw_the_other_family(room, capsys, tmp_path):
-    out = tmp_path / "checked.png"
-    rc, cap = _check(room, capsys, "family", "camera.yaml", "--format", "json", "--annotate", str(out))
+    rc, cap = _check(room, capsys, "family", "camera.yaml", "--format", "json", "--annotate", str(tmp_path / "drawn"))
+    out = tmp_path / "drawn" / "photo.png"
+    assert f"check: drawn in {out}" in cap.err
     rec = json.loads(cap.out)
     assert rc == 1 and rec["ok"] is False and rec["found"] == {"apriltag_36h11": [64, 116, 118, 120, 122, 141]}
     assert [f["kind"] for f in rec["findings"]] == ["family"] and rec["locate"]["status"] == "failed"

@@ -115,6 +115,7 @@ COMMANDS = {
             "--workers": _EXECUTION + "test_locate_and_detect_over_a_folder_are_the_same_on_two_workers",
             "--ship-inputs": _EXECUTION + "test_ship_inputs_lets_workers_that_cannot_see_the_files_do_the_work",
             "--max-sigma0": "files/test_user_data_safety.py::test_max_sigma0_sets_the_check_and_inf_turns_it_off",
+            "--annotate": "outputs/test_annotate.py::test_locate_annotate_draws_each_photo_and_a_failed_one_says_why",
         },
     },
     "track": {

@@ -12,7 +12,7 @@ __all__ = ["add_parser", "run"]
 
 EXAMPLES = """examples:
   indoorpose check photo.jpg --map site.yaml --camera camera.yaml
-  indoorpose check photo.jpg --map site.yaml --camera camera.yaml --annotate checked.png
+  indoorpose check photo.jpg --map site.yaml --camera camera.yaml --annotate checked
   indoorpose check photo.jpg --map site.yaml --camera camera.yaml --format json
 
 exit status: 0 the photo locates and nothing looks wrong; 1 something to fix (each finding says what); 2 bad input
@@ -33,9 +33,11 @@ def add_parser(sub) -> None:
     p.add_argument("photo", metavar="PHOTO")
     p.add_argument("--map", required=True, metavar="SITE.yaml", help="site map (YAML or CSV)")
     p.add_argument("--camera", required=True, metavar="CAMERA.yaml", help="camera file (ours or OpenCV's)")
-    p.add_argument("--annotate", metavar="OUT.png", help="also draw the photo: the map's detections by use, the "
-                   "other families' (magenta), the map reprojected with the pose found (cyan)")
-    p.add_argument("--format", choices=["text", "json"], default="text")
+    p.add_argument("--annotate", metavar="DIR", help="also draw the photo, as DIR/<photo name>.png (as locate "
+                   "--annotate): the map's detections by use, the other families' (magenta), the map reprojected "
+                   "with the pose found (cyan)")
+    p.add_argument("--format", choices=["table", "json"], default="table",
+                   help="table (default): the report as lines; json: one record")
     add_detector_arguments(p)
     p.set_defaults(run=run)
 
@@ -52,25 +54,31 @@ def run(args) -> int:
 
     site = SiteMap.load(args.map)
     camera = Camera.load(args.camera)
+    drawn = None
     if args.annotate:
-        check_outputs({"--annotate": args.annotate}, [args.photo, args.map, args.camera])
+        drawn = Path(args.annotate) / f"{Path(args.photo).stem}.png"
+        if Path(args.annotate).exists() and not Path(args.annotate).is_dir():
+            raise FileFormatError(f"--annotate {args.annotate}: a file, not a folder")
+        if Path(args.annotate).is_dir():
+            check_outputs({"--annotate": str(drawn)}, [args.photo, args.map, args.camera])
     image, why = read_image(args.photo)
     if image is None:
         raise FileFormatError(why)
     report = check_photo(image, site, camera, Path(args.photo).name, LocateConfig(detector=detector_config(args)),
                          camera_name=args.camera, map_name=args.map)
-    if args.annotate:
+    if drawn is not None:
         from indoorpose.outputs.annotate import AnnotatedPhotos
 
         colour, _ = read_image(args.photo, color=True)
-        AnnotatedPhotos.write_one(args.annotate, image if colour is None else colour, report.result, camera, site,
+        drawn.parent.mkdir(parents=True, exist_ok=True)
+        AnnotatedPhotos.write_one(drawn, image if colour is None else colour, report.result, camera, site,
                                   report.other_detections)
     if args.format == "json":
         print(json.dumps(_record(report)))
     else:
         print("\n".join(_lines(report, args)))
-    if args.annotate:
-        print(f"check: drawn in {args.annotate}", file=sys.stderr)
+    if drawn is not None:
+        print(f"check: drawn in {drawn}", file=sys.stderr)
     return 0 if report.ok else 1
 
 

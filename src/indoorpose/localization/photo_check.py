@@ -30,9 +30,11 @@ from indoorpose.solvers.resection import ResectionConfig
 __all__ = ["SCAN_FAMILIES", "Finding", "PhotoCheck", "check_photo", "map_findings"]
 
 #: the families searched in every photo: one dictionary per bit size covers the smaller ones' ids (the ArUco
-#: dictionaries of 50, 100 and 250 are the first ids of the one of 1000)
-SCAN_FAMILIES = ("apriltag_36h11", "apriltag_25h9", "apriltag_16h5", "apriltag_36h10", "aruco_4x4_1000",
-                 "aruco_5x5_1000", "aruco_6x6_1000", "aruco_7x7_1000", "aruco_original", "aruco_mip_36h12")
+#: dictionaries of 50, 100 and 250 are the first ids of the one of 1000); not apriltag_16h5 (searched when the map
+#: has it), whose 30 codes 5 bits apart read noise and coded targets as tags
+
+SCAN_FAMILIES = ("apriltag_36h11", "apriltag_25h9", "apriltag_36h10", "aruco_4x4_1000", "aruco_5x5_1000",
+                 "aruco_6x6_1000", "aruco_7x7_1000", "aruco_original", "aruco_mip_36h12")
 
 #: a fit is good below this sigma0 (px) and a what-if is reported when it makes a bad fit this many times better
 GOOD_SIGMA0_PX = 1.0
@@ -42,8 +44,8 @@ BETTER_BY = 3.0
 @dataclass(frozen=True)
 class Finding:
     """One thing found: ``kind`` (``image-size``, ``family``, ``size``, ``placeholder``, ``duplicate``, ``normal``,
-    ``turned``, ``unmapped``, ``not-seen``, ``weak``, ``ok``), a sentence that says what and how to fix it, and the
-    markers it is about."""
+    ``turned``, ``moved``, ``unmapped``, ``not-seen``, ``weak``, ``ok``), a sentence that says what and how to fix
+    it, and the markers it is about."""
 
     kind: str
     message: str
@@ -132,12 +134,41 @@ def map_findings(site: SiteMap, source: str = "the map") -> list[Finding]:
     return out
 
 
-def _fit(site: SiteMap, camera: Camera, detections: list[Detection]) -> float:
-    """sigma0 (px) of an unweighted resection of ``detections`` against ``site`` (inf when it fails)."""
-    cfg = LocateConfig(resection=ResectionConfig(weighting="unit"), max_sigma0_px=math.inf,
-                       detector=DetectorConfig())
-    res = Localizer(site, camera, cfg).locate_detections(detections, "check")
-    return float(res.resection.sigma0) if res.ok and res.resection is not None else math.inf
+@dataclass(frozen=True)
+class _Fit:
+    """A Tukey resection of the photo's square markers against a (changed) map: its sigma0 (px, inf when it
+    failed) and each marker's mean weight."""
+
+    sigma0: float
+    weights: dict[tuple[str, int], float]
+
+    def accepts(self, key: tuple[str, int]) -> bool:
+        return self.weights.get(key, 0.0) >= 0.5
+
+
+def _fit(site: SiteMap, camera: Camera, detections: list[Detection]) -> _Fit:
+    """The Tukey resection of ``detections`` against ``site``, without the sigma0 check; when the markers disagree
+    (sigma0 over :data:`GOOD_SIGMA0_PX`), the best of the resections that leave one marker out, that marker at
+    weight 0 (as ``locate``'s consensus: one marker moved since the survey pulls a Tukey fit of a few markers
+    with it)."""
+    cfg = LocateConfig(resection=ResectionConfig(), max_sigma0_px=math.inf, detector=DetectorConfig())
+    localizer = Localizer(site, camera, cfg)
+
+    def one(dets: list[Detection]) -> _Fit:
+        res = localizer.locate_detections(dets, "check")
+        if not (res.ok and res.resection is not None):
+            return _Fit(math.inf, {})
+        return _Fit(float(res.resection.sigma0),
+                    {(m.family, int(m.id)): float(m.weight) for m in res.markers if m.used})
+
+    best = one(detections)
+    if best.sigma0 < GOOD_SIGMA0_PX or len(detections) < 3:
+        return best
+    for k in range(len(detections)):
+        fit = one(detections[:k] + detections[k + 1:])
+        if fit.sigma0 < best.sigma0:
+            best = _Fit(fit.sigma0, {**fit.weights, (detections[k].family, int(detections[k].id)): 0.0})
+    return best
 
 
 def _with(site: SiteMap, changed: dict[tuple[str, int], Marker]) -> SiteMap:
@@ -150,27 +181,31 @@ def _scaled(site: SiteMap, s: float) -> SiteMap:
         m, size=m.size * s, corners=m.center + s * (m.corners - m.center)) for m in site], site.name)
 
 
-def _best_scale(site: SiteMap, camera: Camera, dets: list[Detection]) -> tuple[float, float]:
-    """The common size factor (0.2-5) that fits best and its sigma0: a grid in log steps of 4 %, then golden
-    section around the best."""
-    grid = np.geomspace(0.2, 5.0, 83)
-    fits = np.array([_fit(_scaled(site, s), camera, dets) for s in grid])
+def _best_scale(site: SiteMap, camera: Camera, dets: list[Detection]) -> tuple[float, _Fit]:
+    """The common size factor (0.2-5) that fits best and its fit: a grid in log steps of 8 %, then golden section
+    around the best."""
+
+    def f(x: float) -> float:
+        return _fit(_scaled(site, math.exp(x)), camera, dets).sigma0
+
+    grid = np.log(np.geomspace(0.2, 5.0, 41))
+    fits = np.array([f(x) for x in grid])
     k = int(np.argmin(fits))
-    lo, hi = math.log(grid[max(k - 1, 0)]), math.log(grid[min(k + 1, len(grid) - 1)])
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
     g = (math.sqrt(5) - 1) / 2
     a, b = hi - g * (hi - lo), lo + g * (hi - lo)
-    fa, fb = (_fit(_scaled(site, math.exp(x)), camera, dets) for x in (a, b))
-    for _ in range(20):
+    fa, fb = f(a), f(b)
+    for _ in range(16):
         if fa < fb:
             hi, b, fb = b, a, fa
             a = hi - g * (hi - lo)
-            fa = _fit(_scaled(site, math.exp(a)), camera, dets)
+            fa = f(a)
         else:
             lo, a, fa = a, b, fb
             b = lo + g * (hi - lo)
-            fb = _fit(_scaled(site, math.exp(b)), camera, dets)
+            fb = f(b)
     x = a if fa < fb else b
-    return math.exp(x), min(fa, fb)
+    return math.exp(x), _fit(_scaled(site, math.exp(x)), camera, dets)
 
 
 def _flipped(m: Marker) -> Marker:
@@ -245,7 +280,7 @@ def check_photo(image: NDArray, site: SiteMap, camera: Camera, name: str = "phot
                 others.append(d)
     found = _ids([*((d.family, d.id) for d in result.detections), *((d.family, d.id) for d in others)])
     mapped_here = [d for d in result.detections if site.get(d.family, d.id) is not None]
-    if others and not mapped_here:
+    if others and not any(not is_coded(d.family) for d in mapped_here):
         fams = _ids((d.family, d.id) for d in others)
         what = "; ".join(f"{len(v)} {f} (ids {_id_list(v)})" for f, v in fams.items())
         best = max(fams, key=lambda f: len(fams[f]))
@@ -261,13 +296,13 @@ def check_photo(image: NDArray, site: SiteMap, camera: Camera, name: str = "phot
     placeholders = [d for d in seen if _placeholder(site.marker(d.family, d.id))]
     if placeholders and len(seen) > len(placeholders) and not result.ok:
         rest = [d for d in seen if not _placeholder(site.marker(d.family, d.id))]
-        if _fit(site, camera, rest) < GOOD_SIGMA0_PX:
+        if _fit(site, camera, rest).sigma0 < GOOD_SIGMA0_PX:
             keys = tuple((d.family, d.id) for d in placeholders)
             findings.append(Finding("placeholder", f"the photo locates without {_marker_names(keys)} at the "
                                     "placeholder: measure their centres", keys))
     if len(seen) >= 2 and not placeholders and not (findings and findings[0].kind == "image-size"):
         findings += _what_ifs(site, camera, seen, result, map_name)
-    if result.ok:
+    if result.ok and not any(f.kind == "family" for f in findings):
         findings += _not_seen(site, camera, result, w, h, map_name)
     if result.ok and not any(f.problem for f in findings):
         s0 = result.resection.sigma0 if result.resection is not None else math.nan
@@ -284,43 +319,56 @@ def _inside(p: NDArray, quad: NDArray) -> bool:
 
 def _what_ifs(site: SiteMap, camera: Camera, seen: list[Detection], result: LocateResult,
               map_name: str) -> list[Finding]:
-    """Fixes that turn a bad fit good: one size factor for all markers, one marker flipped or turned."""
+    """Fixes that make the markers agree: one size factor for all the square markers, or one marker that the
+    others reject flipped or turned (each what-if a Tukey resection, so that a marker moved since the survey does
+    not hide the fix of another); a marker no fix brings back is named as moved."""
     base = _fit(site, camera, seen)
-    if base < GOOD_SIGMA0_PX:
-        return []
-    out = []
-    s, fit = _best_scale(site, camera, seen)
-    if fit < GOOD_SIGMA0_PX and fit * BETTER_BY < base and abs(s - 1) > 0.03:
-        sizes = sorted({m.size for m in site if not is_coded(m.family)})
-        now = ", ".join(f"{v:g} m" for v in sizes)
-        new = ", ".join(f"{v * s:.3f} m" for v in sizes)
-        out.append(Finding("size", f"the tags in the photo are {s:.3f} times the size {map_name} gives ({now}): they "
-                           f"fit at {new} (sigma0 {fit:.2f} px instead of {base:.2f} px) — measure a printed tag's "
-                           f"black square and write that size in {map_name}, or print them at {now}",
-                           tuple((d.family, d.id) for d in seen)))
-        return out
+    keys = [(d.family, int(d.id)) for d in seen]
+    out: list[Finding] = []
+    if not (base.sigma0 < GOOD_SIGMA0_PX and sum(base.accepts(k) for k in keys) >= 0.75 * len(keys)):
+        s, fit = _best_scale(site, camera, seen)
+        if fit.sigma0 < GOOD_SIGMA0_PX and fit.sigma0 * BETTER_BY < base.sigma0 and abs(s - 1) > 0.03:
+            sizes = sorted({m.size for m in site if not is_coded(m.family)})
+            now = ", ".join(f"{v:g} m" for v in sizes)
+            new = ", ".join(f"{v * s:.3f} m" for v in sizes)
+            return [Finding("size", f"the tags in the photo are {s:.3f} times the size {map_name} gives ({now}): "
+                            f"they fit at {new} (sigma0 {fit.sigma0:.2f} px instead of {base.sigma0:.2f} px) — "
+                            f"measure a printed tag's black square and write that size in {map_name}, or print "
+                            f"them at {now}", tuple(keys))]
     if len(seen) < 3:
         return out
-    for d in seen:
-        m = site.marker(d.family, d.id)
+    # the markers the others reject (all of them when no consensus was found)
+    suspects = [k for k in keys if not base.accepts(k)] if math.isfinite(base.sigma0) else keys
+    moved = []
+    for key in suspects:
+        m = site.marker(*key)
         for label, changed in (("flipped", _flipped(m)), ("turned", _turned(m, 1)), ("turned", _turned(m, 2)),
                                ("turned", _turned(m, 3))):
             fit = _fit(_with(site, {m.key: changed}), camera, seen)
-            if fit < GOOD_SIGMA0_PX and fit * BETTER_BY < base:
+            if fit.sigma0 < GOOD_SIGMA0_PX and fit.accepts(key):
+                before = (f"as mapped the others reject it; {label} it fits them, sigma0 {fit.sigma0:.2f} px"
+                          if math.isfinite(base.sigma0) and base.sigma0 < GOOD_SIGMA0_PX else
+                          f"sigma0 {fit.sigma0:.2f} px {label}, {base.sigma0:.2f} px as mapped")
                 if label == "flipped":
                     text = (f"{m.family} {m.id}'s normal in {map_name} points into its wall: flip it to "
-                            f"{_vec(-m.normal)} (sigma0 {fit:.2f} px instead of {base:.2f} px)")
-                    kind = "normal"
+                            f"{_vec(-m.normal)} ({before})")
                 else:
                     text = (f"{m.family} {m.id} is turned on its wall against {map_name}: its up is "
-                            f"{_vec(changed.up)} in the photo, not {_vec(m.up)} (sigma0 {fit:.2f} px instead of "
-                            f"{base:.2f} px) — fix 'up' in the map, or turn the printed tag")
-                    kind = "turned"
-                out.append(Finding(kind, text, (m.key,)))
+                            f"{_vec(changed.up)} in the photo, not {_vec(m.up)} ({before}) — fix 'up' in the map, "
+                            "or turn the printed tag")
+                out.append(Finding("normal" if label == "flipped" else "turned", text, (m.key,)))
                 break
+        else:
+            if math.isfinite(base.sigma0) and base.sigma0 < GOOD_SIGMA0_PX:
+                moved.append(key)
+    if moved:
+        out.append(Finding("moved", f"{_marker_names(moved)} {'disagrees' if len(moved) == 1 else 'disagree'} with "
+                           f"the other markers (rejected; sigma0 {base.sigma0:.2f} px without): moved since the "
+                           f"survey, or measured wrong — re-measure, or let `indoorpose map check` find where it is "
+                           "now", tuple(moved)))
     if not out and not result.ok:
-        out.append(Finding("weak", f"the markers disagree (sigma0 {base:.2f} px with them all) and no single fix "
-                           "explains it: check the markers' centres against a tape measure, and the camera file"))
+        out.append(Finding("weak", f"the markers disagree (sigma0 {base.sigma0:.2f} px) and no single fix explains "
+                           "it: check the markers' centres against a tape measure, and the camera file"))
     return out
 
 
