@@ -10,26 +10,20 @@ from indoorpose.cli._common import add_detector_arguments
 
 __all__ = ["add_parser", "run"]
 
-EXAMPLES = """examples:
-  indoorpose check photo.jpg --map site.yaml --camera camera.yaml
-  indoorpose check photo.jpg --map site.yaml --camera camera.yaml --annotate checked
-  indoorpose check photo.jpg --map site.yaml --camera camera.yaml --format json
-
-exit status: 0 the photo locates and nothing looks wrong; 1 something to fix (each finding says what); 2 bad input
+EPILOG = """exit status: 0 the photo locates and nothing looks wrong; 1 something to fix (each finding
+says what); 2 bad input
 """
 
 
 def add_parser(sub) -> None:
     """Register the subcommand."""
-    import argparse
-
     p = sub.add_parser("check", help="why a photo does not locate: families, sizes, placeholders, normals, camera",
                        description="Check one photo against a site map and a camera file: which marker families "
                                    "and ids are in the photo and in the map, whether it locates, and the likely "
                                    "mistake with its fix (the map's family, the tags' printed size, markers left "
                                    "at a placeholder, a flipped normal, a marker turned on its wall, a camera "
                                    "file of another image size, mapped markers that should be seen).",
-                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       epilog=EPILOG)
     p.add_argument("photo", metavar="PHOTO")
     p.add_argument("--map", required=True, metavar="SITE.yaml", help="site map (YAML or CSV)")
     p.add_argument("--camera", required=True, metavar="CAMERA.yaml", help="camera file (ours or OpenCV's)")

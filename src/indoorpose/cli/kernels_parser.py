@@ -2,17 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
-
 from indoorpose.cli._common import add_quiet, format_table
 
 __all__ = ["add_parser", "run"]
-
-EXAMPLES = """examples:
-  pip install . && indoorpose kernels    # after an install: the first track or demo then starts at once
-  NUMBA_CACHE_DIR=/opt/cache indoorpose kernels   # a read-only install: the cache in a folder of your own
-"""
-
 
 def add_parser(sub) -> None:
     """Register the subcommand."""
@@ -22,7 +14,7 @@ def add_parser(sub) -> None:
                     "it from Numba's cache on disk where it is there already, by running each path once on a small "
                     "problem; then list each kernel, what was done with it and where its cache is. Without it, the "
                     "first run after an install (or an upgrade of Numba) compiles them before its first frame.",
-        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    )
     add_quiet(p)
     p.set_defaults(run=run)
 

@@ -59,7 +59,22 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     modules = [_COMMANDS[command]] if command in _COMMANDS else dict.fromkeys(_COMMANDS.values())
     for name in modules:
         import_module(f"indoorpose.cli.{name}").add_parser(sub)
+    from indoorpose.cli.examples import EXAMPLES, epilog
+
+    for command, p in sub.choices.items():  # each command's help ends with its examples
+        if command in EXAMPLES:
+            p.epilog = epilog(command, p.epilog or "")
+            p.formatter_class = LinesKept
     return parser
+
+
+class LinesKept(argparse.HelpFormatter):
+    """Help text filled to the terminal, except text written in lines (examples, exit statuses), kept as written."""
+
+    def _fill_text(self, text, width, indent):
+        if "\n" in text.strip("\n"):
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
 
 
 class Terminated(KeyboardInterrupt):

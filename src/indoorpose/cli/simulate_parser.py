@@ -13,7 +13,8 @@ __all__ = ["add_parser", "run_boards", "run_survey_photos", "run_walk", "run_sto
 
 def add_parser(sub) -> None:
     """Register the subcommand."""
-    p = sub.add_parser("simulate", help="write synthetic inputs (pattern photos for calibrate)",
+    p = sub.add_parser("simulate", help="synthetic inputs with known truth: calibration and survey photos, walks, "
+                       "store tours, sensor streams, a rig, command files",
                        description="Synthetic data with known truth, to try a pipeline end to end.")
     ssub = p.add_subparsers(dest="what", metavar="WHAT")
     ssub.required = True
