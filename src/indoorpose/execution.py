@@ -258,7 +258,7 @@ class RunSummary:
 
     def line(self) -> str:
         """One line for the end of a command."""
-        return (f"{self.tasks} tasks, {self.failures} failed, {self.wall_s:.1f} s on {self.where}; "
+        return (f"{self.tasks} tasks, {self.failures} with an error, {self.wall_s:.1f} s on {self.where}; "
                 f"speed-up over one worker {self.speedup:.2f}x")
 
 

@@ -80,7 +80,7 @@ def test_experiment_progress_and_quiet(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err.splitlines()
     done = [x for x in err if x.startswith("experiment corner-room-ranging: 100 % (5/5 runs)")]
     assert done and "left" in done[0]
-    assert err[-1].startswith("experiment corner-room-ranging: 5 tasks, 0 failed, ")  # the renderings are tasks
+    assert err[-1].startswith("experiment corner-room-ranging: 5 tasks, 0 with an error, ")  # the renderings are tasks
     assert main(["experiment", "corner-room-ranging", "--quick", "--out", str(tmp_path), "--quiet"]) == 0
     assert capsys.readouterr().err == ""
 

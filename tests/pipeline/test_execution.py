@@ -141,7 +141,7 @@ def test_locate_and_detect_over_a_folder_are_the_same_on_two_workers(walk40, cap
             runs[cmd, how[0]] = [json.loads(line) for line in captured.out.splitlines()]
             if how[0] == "--workers":
                 assert f"{cmd}: running on a LocalCluster of 2 workers" in captured.err
-                assert f"{cmd}: 3 tasks, 0 failed" in captured.err
+                assert f"{cmd}: 3 tasks, 0 with an error" in captured.err
         serial, two = runs[cmd, "--scheduler"], runs[cmd, "--workers"]
         assert serial == two and len(two) == 40
         assert [r["image"] for r in two] == [str(f) for f in frames]
@@ -204,7 +204,7 @@ def test_track_many_sources_one_trajectory_each_as_one_source_runs(walk40, tmp_p
                  "--workers", "2"])
     err = capsys.readouterr().err
     assert code == 1  # the broken bag
-    assert f"track: {tmp_path / 'broken.mcap'}: failed:" in err and "4 tasks, 1 failed" in err
+    assert f"track: {tmp_path / 'broken.mcap'}: failed:" in err and "4 tasks, 1 with an error" in err
     for src, name in ((w / "frames", "frames.tum"), (w / "bag", "bag.tum"), (w / "walk.mp4", "walk.tum")):
         assert main(["track", str(src), *common, "--out", str(tmp_path / f"one_{name}")]) == 0
         assert (tmp_path / "out" / name).read_text() == (tmp_path / f"one_{name}").read_text()

@@ -171,6 +171,8 @@ def run(args) -> int:
                 annotated.write(path, res)
             if not res.ok and n_hinted < MAX_HINTS:
                 n_hinted += _hint(path, res, site, camera, config, args)
+        if len(paths) > 1 and not args.quiet:
+            print(f"locate: {len(paths)} images, {len(paths) - n_failed} located, {n_failed} failed", file=sys.stderr)
         if executor.summary.distributed and not args.quiet:
             print(f"locate: {executor.summary.line()}", file=sys.stderr)
     if table is not None:
