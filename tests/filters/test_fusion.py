@@ -159,6 +159,7 @@ def test_cli_fuse_streams_and_bad_rows(tmp_path, capsys, figures):
     assert main(args) == 0
     out = capsys.readouterr()
     assert "rejected" in out.out and "Mahalanobis" in out.err
+    assert f"{tmp_path / 'fused.png'}: top view of the fused trajectory" in out.err
     traj = read_tum(tmp_path / "fused.tum")
     assert len(traj.stamps) == len(truth)
     err = np.hypot(traj.positions[:, 0] - truth[:, 1], traj.positions[:, 1] - truth[:, 2])

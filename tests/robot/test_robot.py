@@ -139,7 +139,10 @@ def test_cli_drive_and_odometry(tmp_path, capsys):
     assert main(["drive", str(tmp_path / "command.txt"), "--sim", "--log", str(tmp_path / "out.txt"),
                  "--truth", str(tmp_path / "truth.tum")]) == 0
     out = capsys.readouterr()
-    assert out.out.startswith("s\n0\t0\nr\n") and "rotation slip" in out.err
+    assert out.out == "" and "rotation slip" in out.err and "out.txt: 7 records" in out.err  # the log is in the file
+    assert (tmp_path / "out.txt").read_text().startswith("s\n0\t0\t1.000\nr\n")
+    assert main(["drive", str(tmp_path / "command.txt"), "--sim"]) == 0  # no --log: the log on stdout
+    assert capsys.readouterr().out.startswith("s\n0\t0\nr\n")
     assert main(["odometry", str(tmp_path / "out.txt"), "--out", str(tmp_path / "odo.tum")]) == 0
     odo, truth = read_tum(tmp_path / "odo.tum"), read_tum(tmp_path / "truth.tum")
     assert len(odo.stamps) == len(truth.stamps) == 7  # a pose per reading, the first the origin

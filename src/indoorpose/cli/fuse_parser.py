@@ -87,6 +87,7 @@ def run_fuse(args) -> int:
                           if isinstance(m, (PoseFix, PositionFix))]).reshape(-1, 2)
         plot_fused_top(args.plot, X[:, :2], P[:, :2, :2], fixes, anchors,
                        title=f"fused trajectory, top view ({len(rejected)} measurements rejected)")
+        print(f"{args.plot}: top view of the fused trajectory, its 2-sigma ellipses and the fixes", file=sys.stderr)
     print(f"{args.out}: {len(t)} poses from {len(meas)} measurements; {len(rejected)} rejected "
           f"(Mahalanobis gate or too late); final sd x {np.sqrt(P[-1, 0, 0]):.3f} m, y {np.sqrt(P[-1, 1, 1]):.3f} m")
     return 0

@@ -125,7 +125,7 @@ def run_drive(args) -> int:
                 poses[-1] = robot.pose.copy()
                 break
         truth = np.array(poses)
-    for r in records if args.commands else []:
+    for r in records if args.commands and not args.log else []:  # no --log: the log goes to stdout
         print(f"{r.command}\n{r.left}\t{r.right}")
     if args.log:
         write_pulse_log(args.log, records)
