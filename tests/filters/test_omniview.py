@@ -643,7 +643,11 @@ def test_cli_simulate_store_tours_round_trip(tmp_path, capsys):
     out = tmp_path / "store"
     assert main(["simulate", "store", "--out", str(out), "--store", "small", "--length", "20", "--images", "6",
                  "--seed", "2"]) == 0
-    assert "teach.npz" in capsys.readouterr().out
+    cap = capsys.readouterr()
+    assert "teach.npz" in cap.out
+    # what it is doing, before each long step
+    assert "simulate store: building the small store and driving its teaching tour ..." in cap.err
+    assert "simulate store: unknown tour 1 of 1 (20 m) ..." in cap.err
     teach, ut = load_tour(out / "teach.npz"), load_tour(out / "ut1.npz")
     assert teach.truth is not None and ut.truth is not None and ut.features.shape[1:] == (16, 3)
     assert np.all((ut.features >= 0) & (ut.features <= 1)) and len(ut.odometry) >= 80  # >= 20 m of 0.25 m steps

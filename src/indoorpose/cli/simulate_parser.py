@@ -3,6 +3,8 @@ photos, a walk with a camera for ``track``, a store for ``omniview``)."""
 
 from __future__ import annotations
 
+import sys
+import time
 from pathlib import Path
 
 from indoorpose.cli._common import add_deprecated_alias, add_quiet, float_in, int_in
@@ -322,7 +324,12 @@ def run_store(args) -> int:
     if args.images < 0:
         raise ValueError(f"--images must be >= 0, got {args.images}")
     small = args.store == "small"
+    print(f"simulate store: building the {args.store} store and driving its teaching tour ...", file=sys.stderr,
+          flush=True)
+    t0 = time.perf_counter()
     world = build_store_scene(args.seed, 200.0, QUICK_STORE) if small else build_store_scene(args.seed)
+    print(f"simulate store: {len(world.teach.truth)} teaching steps in {time.perf_counter() - t0:.0f} s",
+          file=sys.stderr)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t = world.teach
@@ -330,6 +337,8 @@ def run_store(args) -> int:
     rng = np.random.default_rng([args.seed, 60])
     written = []
     for k in range(args.tours):
+        print(f"simulate store: unknown tour {k + 1} of {args.tours} ({args.length:g} m) ...", file=sys.stderr,
+              flush=True)
         tour, F, pano = unknown_tour_features(world, rng, args.length, args.occlusion, panoramas=True)
         save_tour(out / f"ut{k + 1}.npz", TourData(tour.odometry, F, tour.truth, tour.stamps))
         written.append(f"ut{k + 1}.npz ({len(F)} steps, {tour.length_m:.0f} m)")
