@@ -151,6 +151,7 @@ COMMANDS = {
             "--port": "outputs/test_foxglove.py::test_track_records_the_foxglove_channels",
             "--foxglove-host": "outputs/test_foxglove.py::test_track_records_the_foxglove_channels",
             "--foxglove-mcap": "outputs/test_foxglove.py::test_track_records_the_foxglove_channels",
+            "--foxglove-wait": "outputs/test_foxglove.py::test_foxglove_wait_holds_a_replay_until_a_viewer_subscribes",
             "--quiet": "cli/test_progress.py::test_track_quiet_prints_no_progress_lines",
             "--strict": "pipeline/test_tracking.py::test_a_corrupt_frame_in_the_middle_through_the_cli",
             "--viz": "cli/test_cli_options.py::test_track_viz_opens_the_live_view",

@@ -54,6 +54,8 @@ async def _watch(port: int, on_subscribed, seconds: float = 1.5) -> dict:
                 msg = await asyncio.wait_for(ws.recv(), 0.2)
             except asyncio.TimeoutError:
                 continue
+            except websockets.ConnectionClosed:  # the run ended and closed its server
+                break
             if isinstance(msg, str):
                 d = json.loads(msg)
                 if d["op"] == "advertise":
@@ -187,3 +189,36 @@ def test_track_records_the_foxglove_channels(walk_frames, tmp_path, capsys):
     assert counts["/indoorpose/image"] == counts["/indoorpose/health"] == 6 and counts["/indoorpose/map"] == 1
     assert [h["frame"] for h in health] == list(range(6)) and all(h["frame_ms"] > 0 for h in health)
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_foxglove_wait_holds_a_replay_until_a_viewer_subscribes(walk_frames, tmp_path, capsys):
+    import threading
+    import time
+
+    w = walk_frames
+    with socket.socket() as s:  # a free port
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    args = ["track", str(w / "frames"), "--map", str(w / "site.yaml"), "--camera", str(w / "camera.yaml"),
+            "--foxglove", "--port", str(port), "--quiet", "--out", str(tmp_path / "t.tum")]
+    t0 = time.perf_counter()
+    assert main([*args, "--foxglove-wait", "0.5"]) == 0  # nobody comes: it starts after the wait
+    err = capsys.readouterr().err
+    assert "waiting up to 0.5 s for a Foxglove viewer" in err and "no viewer after 0.5 s; starting" in err
+    assert time.perf_counter() - t0 >= 0.5
+    got: dict = {}
+
+    def viewer():
+        time.sleep(1.0)  # the server is up by then
+        got.update(asyncio.run(_watch(port, lambda: None, seconds=3.0)))
+
+    thread = threading.Thread(target=viewer)
+    thread.start()
+    assert main([*args, "--foxglove-wait", "60"]) == 0
+    thread.join()
+    err = capsys.readouterr().err
+    assert "a viewer connected; starting" in err
+    # the viewer saw the whole replay: every frame's health message
+    assert len(got["/indoorpose/health"]) == 6
+    assert main([*args[:6], "--out", str(tmp_path / "u.tum"), "--foxglove-wait", "1"]) == 2
+    assert "--foxglove-wait waits for a Foxglove viewer: add --foxglove" in capsys.readouterr().err

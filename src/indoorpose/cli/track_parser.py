@@ -87,6 +87,9 @@ def add_parser(sub) -> None:
                    help="the address --foxglove binds (default 127.0.0.1, this machine; 0.0.0.0: the network)")
     p.add_argument("--foxglove-mcap", metavar="FILE.mcap", help="record the --foxglove channels to an MCAP file "
                                                                 "(with or without --foxglove)")
+    p.add_argument("--foxglove-wait", type=float_in(0, 3600), metavar="S",
+                   help="with --foxglove and a recorded source: wait up to S seconds for a viewer to connect before "
+                        "the first frame (a replay otherwise ends before Foxglove is open)")
     p.add_argument("--map-health", metavar="health.json",
                    help="check the map against this run when it ends (as `indoorpose map check`: markers moved, "
                         "missing, new) and write the verdict of every marker here")
@@ -153,6 +156,15 @@ def run(args) -> int:
         print(f"track: Foxglove: open ws://{outputs.foxglove_host}:{sinks.foxglove.port} in Foxglove (Open "
               "connection > Foxglove WebSocket)" + ("" if args.realtime or opened.live else
                                                    "; --realtime replays at the source's rate"), file=sys.stderr)
+    if args.foxglove_wait is not None:
+        if sinks.foxglove is None or sinks.foxglove.port is None:
+            raise ValueError("--foxglove-wait waits for a Foxglove viewer: add --foxglove")
+        if not opened.live:
+            print(f"track: waiting up to {args.foxglove_wait:g} s for a Foxglove viewer ...", file=sys.stderr,
+                  flush=True)
+            came = sinks.foxglove.wait_for_viewer(args.foxglove_wait)
+            print("track: a viewer connected; starting" if came else
+                  f"track: no viewer after {args.foxglove_wait:g} s; starting", file=sys.stderr)
     bar = progress_bar(None if args.realtime else (len(opened) or None), "track", "frame", quiet=args.quiet)
 
     failures = _FailureLines(lambda line: bar.write(line, file=sys.stderr))

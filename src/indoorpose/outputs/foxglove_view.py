@@ -38,6 +38,7 @@ into these messages; the server and the encoding are foxglove-sdk's.
 from __future__ import annotations
 
 import os
+import threading
 from pathlib import Path
 
 import cv2
@@ -142,11 +143,13 @@ class FoxgloveView:
                 raise ValueError(f"--foxglove-mcap {self.mcap_path}: the folder {parent} does not exist")
             self._tmp = parent / f".{self.mcap_path.name}.{os.getpid()}.tmp"
             self._mcap = foxglove.open_mcap(self._tmp, allow_overwrite=True, context=c)
+        self.viewer = threading.Event()  # set when a viewer first subscribes to a channel
         if port is not None:
             view = self
 
             class _Listener(ServerListener):
                 def on_subscribe(self, client, channel) -> None:  # a new viewer gets the map again
+                    view.viewer.set()
                     if channel.topic in ("/indoorpose/map", "/tf_static"):
                         view._map_due = True
 
@@ -159,6 +162,10 @@ class FoxgloveView:
                     raise ValueError(f"--port {port}: the address {host}:{port} is in use (another Foxglove server "
                                      "or program); choose another port with --port") from None
                 raise ValueError(f"--foxglove: cannot serve on {host}:{port}: {exc}") from None
+
+    def wait_for_viewer(self, timeout_s: float) -> bool:
+        """Block until a viewer subscribes to a channel or ``timeout_s`` passes; whether one did."""
+        return self.viewer.wait(timeout_s)
 
     def _ros_channel(self, topic: str, msgtype: str):
         import foxglove
