@@ -181,6 +181,7 @@ def _omniview() -> None:
         obs = rng.uniform(0, 1, (sectors, 3))
         for _ in range(cfg.lock.every + 1):
             mcl.step(np.zeros(3), np.array([0.25, 0.0, 0.01]), obs)
+    graph.nearest_two(poses[:, :2])  # the grid's own answer (exact rotations, the sample-size study)
 
 
 #: the paths run, in order, by name

@@ -110,7 +110,7 @@ def test_a_run_after_the_kernels_command_compiles_nothing_and_a_cold_run_says_it
     assert rows["filters._lidar_compiled.scores"] == ["1", "0"]
     assert rows["filters.omniview._soc_compiled.blended_soc_errors"] == ["1", "0"]
     assert rows["filters.omniview._soc16_compiled.lane_soc_errors16"] == ["1", "0"]
-    assert len(rows) == 13 and f"cache in {tmp_path / 'cache'}" in done.stdout
+    assert len(rows) == 14 and f"cache in {tmp_path / 'cache'}" in done.stdout
     probe = subprocess.run([sys.executable, "-c", PROBE, str(walk), str(tmp_path / "probe.tum")],
                            capture_output=True, text=True, env=env)
     assert probe.returncode == 0, probe.stderr

@@ -112,3 +112,27 @@ def test_a_pickled_graph_leaves_its_grid_behind_and_answers_the_same():
     again = pickle.loads(pickle.dumps(graph))
     assert again._nearest is None and graph._nearest is not None
     np.testing.assert_array_equal(again.expected(P), before)
+
+
+@pytest.mark.parametrize("spread", [0.0, 5.0, 40.0])
+def test_the_compiled_table_rows_are_the_array_codes_to_the_bit(spread, monkeypatch):
+    """One compiled loop (grid cell, two nearest nodes, table rows, weight) against the array code, for poses near
+    the nodes, at the nodes themselves and far outside the grid (where the tree answers)."""
+    pytest.importorskip("numba")
+    from indoorpose import kernels
+
+    rng = np.random.default_rng(int(spread))
+    n = 400
+    nodes = np.column_stack([rng.uniform(0, 20, n), rng.uniform(0, 15, n), rng.uniform(-np.pi, np.pi, n)])
+    graph = ReferenceGraph(nodes, rng.uniform(0, 1, (n, 16, 3)))
+    P = np.column_stack([rng.uniform(-spread, 20 + spread, 3000), rng.uniform(-spread, 15 + spread, 3000),
+                         rng.uniform(-8, 8, 3000)])
+    P[::5, :2] = nodes[rng.integers(0, n, len(P[::5])), :2]  # exactly at a node: weight 1
+    P[1::97, 2] = nodes[0, 2] + (np.arange(len(P[1::97])) + 0.5) * (2 * np.pi / 64)  # headings half a step off
+    rows, w = {}, {}
+    for compiled in (False, True):
+        monkeypatch.setitem(kernels._CHOICE, "compiled", compiled)
+        rows[compiled], w[compiled] = graph.table_rows(P)
+    np.testing.assert_array_equal(rows[True], rows[False])
+    np.testing.assert_array_equal(w[True], w[False])
+    assert w[True].dtype == np.float32 and np.any(w[True] == 1.0)

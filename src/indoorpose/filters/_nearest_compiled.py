@@ -12,7 +12,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["from_grid"]
+__all__ = ["from_grid", "grid_table_rows"]
 
 
 @numba.njit(cache=True)
@@ -39,3 +39,48 @@ def from_grid(px, py, cell, table, x, y):
         d[g, 0], d[g, 1] = math.sqrt(b0), math.sqrt(b1)
         idx[g, 0], idx[g, 1] = i0, i1
     return d, idx
+
+
+@numba.njit(cache=True)
+def grid_table_rows(px, py, phi, lo0, lo1, cell_m, shape0, shape1, usable, table, x, y, node_phi, sector_scale,
+                    step_scale, steps):
+    """:meth:`~indoorpose.filters.appearance.ReferenceGraph.table_rows` of poses ``(px, py, phi)`` (P,) from the
+    grid in one loop: each pose's cell, its two nearest nodes (as :func:`from_grid`), the rows of the rotation
+    table at the pose's heading and the nearer node's weight, in the array code's float64 operations and order
+    (the same rows and float32 weights). Returns ``(rows (P, 2), w0 (P,), ok)``; ``ok`` is False, and the outputs
+    unfinished, when a pose lies outside the grid or in a cell the grid leaves to the tree."""
+    m = px.shape[0]
+    rows = np.empty((m, 2), np.int64)
+    w0 = np.empty(m, np.float32)
+    k_count = table.shape[1]
+    for g in range(m):
+        i = np.int64(math.floor((px[g] - lo0) / cell_m))
+        j = np.int64(math.floor((py[g] - lo1) / cell_m))
+        if i < 0 or i >= shape0 or j < 0 or j >= shape1:
+            return rows, w0, False
+        cell = i * shape1 + j
+        if not usable[cell]:
+            return rows, w0, False
+        row = table[cell]
+        b0, b1 = math.inf, math.inf
+        i0, i1 = row[0], row[0]
+        for k in range(k_count):
+            c = row[k]
+            dx = x[c] - px[g]
+            dy = y[c] - py[g]
+            s = dx * dx + dy * dy
+            if s < b0:
+                b1, i1 = b0, i0
+                b0, i0 = s, c
+            elif s < b1:
+                b1, i1 = s, c
+        d0, d1 = math.sqrt(b0), math.sqrt(b1)
+        # the nearer node's weight: d1 / (d0 + d1), 1 when both are at the pose
+        dsum = d0 + d1
+        w0[g] = np.float32(d1 / dsum) if dsum > 1e-12 else np.float32(1.0)
+        # the pose's heading in each node's sectors, to the nearest tabled heading
+        for col, node in ((0, i0), (1, i1)):
+            shift = (phi[g] - node_phi[node]) * sector_scale
+            k = np.int64(np.rint(shift * step_scale)) % steps
+            rows[g, col] = node * steps + k
+    return rows, w0, True

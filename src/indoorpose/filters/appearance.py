@@ -24,6 +24,7 @@ from scipy.spatial import cKDTree
 from indoorpose._io import FileFormatError, OutputFile, atomic_write_text
 from indoorpose.filters.nearest_nodes import NearestTwo
 from indoorpose.imaging.omni import OmniCamera, Unwrapper, feature_distance, rotate_features, sector_features
+from indoorpose.kernels import compiled_kernels
 
 # the camera model and the features live in indoorpose.imaging.omni; named here too for the library's users
 __all__ = [
@@ -79,6 +80,7 @@ class ReferenceGraph:
         self.features = features
         self.metadata = dict(metadata or {})
         self.tree = cKDTree(poses[:, :2])
+        self._node_phi = np.ascontiguousarray(self.poses[:, 2], dtype=float)  # the nodes' headings (N,)
         n = features.shape[1]
         doubled = np.concatenate([features, features], axis=1)  # (N, 2n, 3)
         self._flat = doubled.reshape(-1, 3).astype(np.float32)
@@ -154,8 +156,21 @@ class ReferenceGraph:
         w0 : ndarray of float32, shape (P,)
             The nearest node's weight: ``expected = g1 + w0 (g0 - g1)``.
         """
-        idx, shift, w0 = self._blend(np.asarray(particles, float))
+        P = np.asarray(particles, float)
         steps = self.ROTATION_STEPS
+        if len(P) >= self.GRID_FROM and compiled_kernels():  # one compiled loop (the same rows and weights)
+            from indoorpose.filters._nearest_compiled import grid_table_rows
+
+            if self._nearest is None:
+                self._nearest = NearestTwo(self.poses[:, :2], self.tree)
+            g = self._nearest
+            rows, w, ok = grid_table_rows(
+                np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]), np.ascontiguousarray(P[:, 2]),
+                float(g.lo[0]), float(g.lo[1]), float(g.cell_m), g.shape[0], g.shape[1], g.usable, g.table, g.x,
+                g.y, self._node_phi, self.n_sectors / (2 * math.pi), steps / self.n_sectors, steps)
+            if ok:
+                return rows, w
+        idx, shift, w0 = self._blend(P)
         k = np.rint(shift * (steps / self.n_sectors)).astype(np.int64) % steps
         return idx * steps + k, w0
 
