@@ -103,4 +103,16 @@ def test_experiment_figures_keep_coinciding_series_visible(tmp_path, figures):
     lines = [ln for ln in figures.named("l.png").axes[0].get_lines()][:3]
     # equal values, and still three distinguishable lines: different markers and dash patterns
     assert len({ln.get_marker() for ln in lines}) == 3 and len({ln.get_linestyle() for ln in lines}) == 3
+    # dashed with hollow squares is the seed's printed values' style, and only theirs
+    seed_line = figures.named("l.png").axes[0].get_lines()[3]
+    assert seed_line.get_linestyle() == "--" and seed_line.get_marker() == "s"
+    assert all(ln.get_linestyle() != "--" and ln.get_marker() != "s" for ln in lines)
     assert figures.named("b.png").axes[0].get_xlabel() == "station"
+
+
+def test_a_bar_figure_says_where_a_value_is_missing(tmp_path, figures):
+    bar_figure(tmp_path / "m.png", ["0", "200"], {"median steps": [None, 12]}, "recovery [filter steps]", "recovery",
+               horizontal=True, xlabel="grounded samples", missing="not recovered")
+    figures.check()
+    texts = [t.get_text() for t in figures.named("m.png").axes[0].texts]
+    assert texts == ["not recovered"]

@@ -17,6 +17,10 @@ from indoorpose.figures import SERIES_STYLES, finish, legend_outside, pyplot, su
 __all__ = ["line_figure", "bar_figure"]
 
 
+#: (marker, line style) of the series run here: never dashed, which is the seed's printed values' style alone
+_OURS_STYLES = tuple((mk, "-" if ls == "--" else ls) for mk, ls in SERIES_STYLES if mk != "s")
+
+
 def _num(v) -> float:
     return float("nan") if v is None else float(v)
 
@@ -54,7 +58,7 @@ def line_figure(path: str | os.PathLike, x: Sequence[float], series: Mapping[str
     fig, ax = subplots(figsize=(8.5, 4.2))
     colours = pyplot().rcParams["axes.prop_cycle"].by_key()["color"]
     for k, (name, y) in enumerate(series.items()):
-        mk, ls = SERIES_STYLES[k % len(SERIES_STYLES)]
+        mk, ls = _OURS_STYLES[k % len(_OURS_STYLES)]
         ax.plot(x, [_num(v) for v in y], marker=mk, ls=ls, ms=max(3.0, 7.0 - k), mfc="none" if k % 2 else None,
                 color=colours[k % len(colours)], label=name, zorder=3 + k)
     for k, (name, y) in enumerate((seed or {}).items()):
@@ -75,7 +79,7 @@ def line_figure(path: str | os.PathLike, x: Sequence[float], series: Mapping[str
 
 def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: Mapping[str, Sequence[float | None]],
                ylabel: str, title: str, seed: Mapping[str, Sequence[float | None]] | None = None, logy: bool = False,
-               horizontal: bool = False, xlabel: str = "") -> str:
+               horizontal: bool = False, xlabel: str = "", missing: str = "none") -> str:
     """Grouped bars: one group per entry of ``groups``, one bar per series; the seed's hatched.
 
     Parameters
@@ -97,6 +101,8 @@ def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: Mapping[s
         Bars along x (long group names).
     xlabel : str
         What the groups are (e.g. ``"station"``); the category axis' label.
+    missing : str
+        Written where a value is None or NaN (no bar), so that it does not read as 0.
 
     Returns
     -------
@@ -120,6 +126,12 @@ def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: Mapping[s
             ax.barh(off, v, height=width, **kw)
         else:
             ax.bar(off, v, width=width, **kw)
+        for o, value in zip(off, v):  # no bar is not a bar of 0: say so where it would be
+            if not np.isfinite(value):
+                xy = (0, o) if horizontal else (o, 0)
+                ax.annotate(missing, xy, xytext=(3, 0) if horizontal else (0, 3), textcoords="offset points",
+                            ha="left" if horizontal else "center", va="center" if horizontal else "bottom",
+                            fontsize=7, color=col, rotation=0 if horizontal else 90)
     if horizontal:
         ax.set_yticks(pos, groups, fontsize=8)
         ax.invert_yaxis()

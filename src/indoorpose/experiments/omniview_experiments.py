@@ -404,8 +404,8 @@ def plot_omniview_occlusion(result: ExperimentResult, out: Path) -> list[str]:
                         {"SOC": e["soc_mean_error_m"], "COC": e["coc_mean_error_m"],
                          "seed's filter, SOC": e["seed_filter_soc_mean_error_m"],
                          "seed's filter, COC": e["seed_filter_coc_mean_error_m"]}, "occlusion [% of the view]",
-                        "mean error [m]", "omniview-occlusion: mean error vs occlusion (seed 003 Fig. 6)", hline=1.0,
-                        hline_label="1 m (lost)")]
+                        "mean error [m]", "omniview-occlusion: mean error vs occlusion (seed 003 Fig. 6)", hline=2.5,
+                        hline_label="2.5 m: a step beyond is lost")]
 
 
 def plot_omniview_kidnap(result: ExperimentResult, out: Path) -> list[str]:
@@ -415,7 +415,7 @@ def plot_omniview_kidnap(result: ExperimentResult, out: Path) -> list[str]:
                        {"median steps": [r["median_steps"] for r in rows], "max steps": [r["max_steps"] for r in rows]},
                        "steps until the error stays under 1 m [filter "
                        "steps]", "omniview-kidnap: recovery after kidnapping",
-                       horizontal=True, xlabel="grounded samples")]
+                       horizontal=True, xlabel="filter (grounded samples, lock check)", missing="not recovered")]
 
 OMNIVIEW_SIGMA = Experiment("omniview-sigma", run_omniview_sigma, plot=plot_omniview_sigma)
 OMNIVIEW_OCCLUSION = Experiment("omniview-occlusion", run_omniview_occlusion, plot=plot_omniview_occlusion)
