@@ -112,7 +112,7 @@ def test_experiment_figures_keep_coinciding_series_visible(tmp_path, figures):
 
 def test_a_bar_figure_says_where_a_value_is_missing(tmp_path, figures):
     bar_figure(tmp_path / "m.png", ["0", "200"], {"median steps": [None, 12]}, "recovery [filter steps]", "recovery",
-               horizontal=True, xlabel="grounded samples", missing="not recovered")
+               horizontal=True, xlabel="grounded samples", missing="not recovered", values=True)
     figures.check()
     texts = [t.get_text() for t in figures.named("m.png").axes[0].texts]
-    assert texts == ["not recovered"]
+    assert sorted(texts) == ["", "12", "not recovered"]  # the value at the bar's end, none for the missing one

@@ -79,7 +79,7 @@ def line_figure(path: str | os.PathLike, x: Sequence[float], series: Mapping[str
 
 def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: Mapping[str, Sequence[float | None]],
                ylabel: str, title: str, seed: Mapping[str, Sequence[float | None]] | None = None, logy: bool = False,
-               horizontal: bool = False, xlabel: str = "", missing: str = "none") -> str:
+               horizontal: bool = False, xlabel: str = "", missing: str = "none", values: bool = False) -> str:
     """Grouped bars: one group per entry of ``groups``, one bar per series; the seed's hatched.
 
     Parameters
@@ -103,6 +103,8 @@ def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: Mapping[s
         What the groups are (e.g. ``"station"``); the category axis' label.
     missing : str
         Written where a value is None or NaN (no bar), so that it does not read as 0.
+    values : bool
+        Write each bar's value at its end.
 
     Returns
     -------
@@ -122,10 +124,10 @@ def bar_figure(path: str | os.PathLike, groups: Sequence[str], series: Mapping[s
         v = [_num(x) for x in vals]
         off = pos - 0.4 + width * (k + 0.5)
         kw = dict(color="white" if is_seed else col, edgecolor=col, hatch="///" if is_seed else None, label=name)
-        if horizontal:
-            ax.barh(off, v, height=width, **kw)
-        else:
-            ax.bar(off, v, width=width, **kw)
+        bars = ax.barh(off, v, height=width, **kw) if horizontal else ax.bar(off, v, width=width, **kw)
+        if values:  # each bar's value at its end (a bar of 0 has no length to see)
+            ax.bar_label(bars, labels=[f"{x:g}" if np.isfinite(x) else "" for x in v], fontsize=7, padding=2,
+                         color=col)
         for o, value in zip(off, v):  # no bar is not a bar of 0: say so where it would be
             if not np.isfinite(value):
                 xy = (0, o) if horizontal else (o, 0)

@@ -415,7 +415,8 @@ def plot_omniview_kidnap(result: ExperimentResult, out: Path) -> list[str]:
                        {"median steps": [r["median_steps"] for r in rows], "max steps": [r["max_steps"] for r in rows]},
                        "steps until the error stays under 1 m [filter "
                        "steps]", "omniview-kidnap: recovery after kidnapping",
-                       horizontal=True, xlabel="filter (grounded samples, lock check)", missing="not recovered")]
+                       horizontal=True, xlabel="filter (grounded samples, lock check)", missing="not recovered",
+                       values=True)]
 
 OMNIVIEW_SIGMA = Experiment("omniview-sigma", run_omniview_sigma, plot=plot_omniview_sigma)
 OMNIVIEW_OCCLUSION = Experiment("omniview-occlusion", run_omniview_occlusion, plot=plot_omniview_occlusion)

@@ -323,7 +323,7 @@ def plot_retrieval_global(result: ExperimentResult, out: Path) -> list[str]:
                         "max steps to fix": [r["max_steps"] for r in rows]},
                        "steps to a fix [filter steps]", "retrieval-global: global localization with and without "
                                                         "pre-retrieval",
-                       horizontal=True, xlabel="variant")]
+                       horizontal=True, xlabel="variant", values=True)]
 
 RETRIEVAL = Experiment("retrieval", run_retrieval, plot=plot_retrieval)
 RETRIEVAL_GLOBAL = Experiment("retrieval-global", run_retrieval_global, plot=plot_retrieval_global)
