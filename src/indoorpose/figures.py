@@ -16,11 +16,28 @@ import os
 
 from indoorpose._io import save_figure
 
-__all__ = ["pyplot", "subplots", "legend_outside", "finish", "SERIES_STYLES"]
+__all__ = ["pyplot", "subplots", "legend_outside", "finish", "SERIES_STYLES", "series_colour"]
 
 #: (marker, line style) per series, in order: distinct shapes as well as colours, so that series that
 #: coincide stay visible (a line drawn over another still shows its markers).
 SERIES_STYLES = (("o", "-"), ("s", "--"), ("^", "-."), ("D", ":"), ("v", "-"), ("P", "--"), ("X", "-."))
+
+
+#: the default colour cycle (matplotlib's tab10), written out so that a colour never depends on what else an axes drew
+_CYCLE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray",
+          "tab:olive", "tab:cyan")
+
+
+def series_colour(name: str, k: int) -> str:
+    """The colour of series ``name``, the ``k``-th of its figure, the same in every figure of a run: a weighting
+    named in it keeps its colour everywhere (Tukey blue, unit weight orange, as the demo's and evaluate's figures
+    draw them), any other series the ``k``-th colour of the cycle."""
+    low = name.lower()
+    if "unit" in low:
+        return "tab:orange"
+    if "tukey" in low:
+        return "tab:blue"
+    return _CYCLE[k % len(_CYCLE)]
 
 
 def pyplot():

@@ -492,6 +492,17 @@ def test_cli_compare_plots_and_mismatched_times(tmp_path, capsys, figures):
     assert figures.named("trajectories.png").axes[0].get_aspect() == 1.0
     assert [ax.get_ylabel() for ax in figures.named("errors.png").axes[:2]] == ["position error [m]",
                                                                                 "rotation error [deg]"]
+    # each estimate has one colour in the three figures (the truth and the start marker take none of the cycle)
+    from matplotlib.colors import to_hex
+
+    def colours(name, lines):
+        return {ln.get_label().split(" (")[0]: to_hex(ln.get_color()) for ln in lines
+                if ln.get_label().split(" (")[0] in ("est", "better")}
+
+    top = colours("trajectories", figures.named("trajectories.png").axes[0].get_lines())
+    over_time = colours("errors", figures.named("errors.png").axes[0].get_lines())
+    cdf = colours("cdf", figures.named("cdf.png").axes[0].get_lines())
+    assert top == over_time == cdf and len(set(top.values())) == 2
     # an estimate stamped with another clock: no match, both ranges named
     write_tum(tmp_path / "late.tum", t_est + 5000.0, E, np.tile(np.eye(3), (len(t_est), 1, 1)))
     assert main(["evaluate", str(tmp_path / "late.tum"), "--truth", str(tmp_path / "truth.tum")]) == 2

@@ -53,6 +53,26 @@ def test_trajectory_top_view_names_moved_and_rejected_markers(tmp_path, figures)
     assert {"tag 7\nmoved 0.12 m", "tag 9\nrejected in 3 frames"} <= {x.get_text() for x in ax.texts}
 
 
+def test_a_marker_note_keeps_off_the_stations_and_inside_the_axes(tmp_path, figures):
+    """The note of a marker on the left wall, with a station just right of it: the note goes where it covers
+    neither the station nor its label, and is not cut by the axes."""
+    t = np.linspace(0, 1, 30)
+    truth = np.column_stack([0.6 + 3 * t, 2 + 0 * t, np.full_like(t, 1.5)])
+    stations = np.array([[0.7, 2.0, 1.5], [0.7, 2.3, 1.5], [3.5, 2.0, 1.5]])
+    notes = [MarkerNote("tag 120", (0.0, 2.1), "moved 0.12 m; rejected in 14 frames", "moved", (0.0, 2.22))]
+    fig = plot_trajectory_top(tmp_path / "top.png", truth, {"tukey": truth}, np.array([[0, 2.1], [4, 1]]),
+                              (4.0, 4.0), stations, notes=notes)
+    figures.check()
+    ax = fig.axes[0]
+    fig.canvas.draw()
+    note = next(x for x in ax.texts if x.get_text().startswith("tag 120"))
+    box = note.get_window_extent()
+    for p in ax.transData.transform(stations[:, :2]):
+        assert not box.contains(*p)
+    axes_box = ax.get_window_extent()
+    assert axes_box.x0 <= box.x0 and box.x1 <= axes_box.x1 and axes_box.y0 <= box.y0 and box.y1 <= axes_box.y1
+
+
 def test_residual_plot_names_points_and_marks_weight_zero(tmp_path, figures):
     rng = np.random.default_rng(2)
     labels = [f"{i}:{c}" for i in (3, 8, 120) for c in ("TL", "TR", "BR", "BL")]

@@ -12,10 +12,10 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from indoorpose.evaluation.metrics import error_cdf
-from indoorpose.figures import SERIES_STYLES, finish, legend_outside, subplots
+from indoorpose.figures import SERIES_STYLES, finish, legend_outside, series_colour, subplots
 
 __all__ = ["MarkerNote", "plot_trajectory_top", "plot_error_cdf", "plot_evaluation", "plot_residuals"]
 
@@ -89,12 +89,11 @@ def plot_trajectory_top(
         ax.scatter(m[:, 0], m[:, 1], marker="s", s=14, color="k", label=f"markers ({len(m)})")
     ax.plot(gt[:, 0], gt[:, 1], "-", color="tab:green", lw=1.5, label="true path")
     ax.plot(gt[:1, 0], gt[:1, 1], "o", ms=9, mfc="none", mec="tab:green", mew=2, label="start")
-    colours = ("tab:blue", "tab:red", "tab:purple", "tab:orange")
     for k, (name, est) in enumerate(estimates.items()):
         e = np.asarray(est, float)
         ok = np.all(np.isfinite(e), axis=1)
         mk = ("o", "x", "^", "+")[k % 4]
-        ax.scatter(e[ok, 0], e[ok, 1], marker=mk, s=22, color=colours[k % 4],
+        ax.scatter(e[ok, 0], e[ok, 1], marker=mk, s=22, color=series_colour(name, k),
                    facecolor="none" if mk in "o^" else None, label=f"{name} ({ok.sum()} of {len(e)} frames)")
     if stations is not None:
         s = np.asarray(stations, float)
@@ -102,6 +101,7 @@ def plot_trajectory_top(
                    label="seed 002 stations")
         for i, p in enumerate(s, 1):
             ax.annotate(str(i), p[:2], xytext=(5, 5), textcoords="offset points", fontsize=8, color="tab:green")
+    notes_placed: list = []
     for kind, style in (("moved", dict(marker="o", s=160, facecolor="none", edgecolor="tab:red", lw=1.8)),
                         ("rejected", dict(marker="x", s=90, color="tab:orange", lw=1.8))):
         sel = [n for n in notes if n.kind == kind]
@@ -109,13 +109,11 @@ def plot_trajectory_top(
             continue
         xy = np.array([n.xy for n in sel], float)
         ax.scatter(xy[:, 0], xy[:, 1], label=f"{kind}: " + ", ".join(n.name for n in sel), **style)
-        centre = np.nanmean(gt[:, :2], axis=0)
         for n in sel:
-            inward = 1 if n.xy[0] <= centre[0] else -1  # the note goes towards the middle of the path
-            ax.annotate(f"{n.name}\n{n.note}", n.xy, xytext=(10 * inward, -18 if kind == "moved" else 10),
-                        textcoords="offset points", fontsize=7, ha="left" if inward > 0 else "right",
-                        color=style.get("edgecolor", style.get("color")),
-                        bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.8))
+            note = ax.annotate(f"{n.name}\n{n.note}", n.xy, xytext=(12, 0), textcoords="offset points", fontsize=7,
+                               va="center", color=style.get("edgecolor", style.get("color")),
+                               bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.8))
+            notes_placed.append(note)
             if n.xy_true is not None and np.hypot(*np.subtract(n.xy_true, n.xy)) > 1e-3:
                 ax.annotate("", n.xy_true, n.xy, arrowprops=dict(arrowstyle="->", color="tab:red", lw=1.2))
     ax.set_xlabel("x [m]")
@@ -124,7 +122,44 @@ def plot_trajectory_top(
     ax.grid(alpha=0.3)
     ax.set_title(title)
     legend_outside(ax)
+    if notes_placed:  # each note where it covers least, measured on the laid-out figure
+        fig.canvas.draw()
+        avoid = np.zeros((0, 2))
+        if stations is not None:  # each station's star and its number (5 points up and right of it)
+            at = ax.transData.transform(np.asarray(stations, float)[:, :2])
+            avoid = np.vstack([at, at + 8 * fig.dpi / 72])
+        for note in notes_placed:
+            _place_note(ax, note, avoid)
     return finish(fig, path)
+
+
+#: where a marker's note may go, in points from the marker: right or left, level, above or below
+_NOTE_OFFSETS = ((12, 0, "left"), (-12, 0, "right"), (12, 20, "left"), (-12, 20, "right"), (12, -20, "left"),
+                 (-12, -20, "right"), (0, 32, "center"), (0, -32, "center"), (12, 40, "left"), (12, -40, "left"),
+                 (-12, 40, "right"), (-12, -40, "right"))
+
+
+def _place_note(ax, note, avoid: NDArray[np.float64]) -> None:
+    """Move annotation ``note`` to the offset of :data:`_NOTE_OFFSETS` where its text, measured as drawn, lies
+    inside the axes and farthest from the display points ``avoid`` (K, 2) (the stations, the notes placed)."""
+    renderer = ax.figure.canvas.get_renderer()
+    frame = ax.get_window_extent(renderer)
+    best, score = _NOTE_OFFSETS[0], -np.inf
+    for dx, dy, ha in _NOTE_OFFSETS:
+        note.set_position((dx, dy))
+        note.set_ha(ha)
+        box = note.get_window_extent(renderer)
+        inside = frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
+        if len(avoid):  # distance from each point to the box (0 inside it)
+            gx = np.maximum(np.maximum(box.x0 - avoid[:, 0], avoid[:, 0] - box.x1), 0)
+            gy = np.maximum(np.maximum(box.y0 - avoid[:, 1], avoid[:, 1] - box.y1), 0)
+            d = float(np.min(np.hypot(gx, gy))) - 8 * ax.figure.dpi / 72  # a star's radius
+        else:
+            d = 0.0
+        if d + (0 if inside else -1e6) > score:
+            best, score = (dx, dy, ha), d + (0 if inside else -1e6)
+    note.set_position(best[:2])
+    note.set_ha(best[2])
 
 
 def plot_error_cdf(path: str | os.PathLike, errors: dict[str, ArrayLike], title: str = "Position error CDF",
@@ -151,7 +186,7 @@ def plot_error_cdf(path: str | os.PathLike, errors: dict[str, ArrayLike], title:
         failed = int(np.sum(~np.isfinite(e)))
         label = name + (f" ({failed} failed)" if failed else "")
         ax.step(np.concatenate([[0], x * 100]), np.concatenate([[0], p]), where="post",
-                ls=SERIES_STYLES[k % len(SERIES_STYLES)][1], label=label)
+                ls=SERIES_STYLES[k % len(SERIES_STYLES)][1], color=series_colour(name, k), label=label)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("fraction of frames [0-1]")
     ax.set_ylim(0, 1.02)
@@ -188,10 +223,10 @@ def plot_evaluation(out_dir: str | os.PathLike, evaluations, truth_positions: Ar
     ok = np.all(np.isfinite(gt), axis=1)
     ax.plot(gt[ok, 0], gt[ok, 1], "-", color="0.25", lw=1.5, label="truth")
     if ok.any():
-        ax.plot(*gt[ok][0, :2], "o", ms=9, mfc="none", mec="0.25", mew=2, label="start")
+        ax.plot(*gt[ok][0, :2], "o", ms=9, color="0.25", mfc="none", mec="0.25", mew=2, label="start")
     for k, ev in enumerate(evaluations):
         mk, ls = SERIES_STYLES[k % len(SERIES_STYLES)]
-        ax.plot(ev.estimate[:, 0], ev.estimate[:, 1], marker=mk, ls=ls, ms=3, lw=0.6,
+        ax.plot(ev.estimate[:, 0], ev.estimate[:, 1], marker=mk, ls=ls, ms=3, lw=0.6, color=series_colour(ev.name, k),
                 label=f"{ev.name} (RMSE {ev.stats.get('rmse_m', float('nan')):.3f} m)")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -209,9 +244,11 @@ def plot_evaluation(out_dir: str | os.PathLike, evaluations, truth_positions: Ar
     for k, ev in enumerate(evaluations):
         order = np.argsort(ev.stamps, kind="stable")  # pairs come in evo's order; plot them in time
         ls = SERIES_STYLES[k % len(SERIES_STYLES)][1]
-        axes[0, 0].plot(ev.stamps[order] - t0, ev.errors_m[order], ls=ls, lw=0.9, label=ev.name)
+        colour = series_colour(ev.name, k)
+        axes[0, 0].plot(ev.stamps[order] - t0, ev.errors_m[order], ls=ls, lw=0.9, color=colour, label=ev.name)
         if rot and ev.rot_errors_deg is not None:
-            axes[1, 0].plot(ev.stamps[order] - t0, ev.rot_errors_deg[order], ls=ls, lw=0.9, label=ev.name)
+            axes[1, 0].plot(ev.stamps[order] - t0, ev.rot_errors_deg[order], ls=ls, lw=0.9, color=colour,
+                            label=ev.name)
     axes[-1, 0].set_xlabel("time since the first pose [s]")
     axes[0, 0].set_ylabel("position error [m]")
     if rot:
@@ -266,18 +303,19 @@ def plot_residuals(path: str | os.PathLike, results: dict[str, dict], title: str
         ratio = v / m0
         if many:  # thousands of bars and labels take minutes to draw and cannot be read: dots, no names
             ax.plot(k, np.minimum(ratio[:, 0], cap), ".", ms=2, color="tab:blue", label="|v_x| / m0")
-            ax.plot(k, np.minimum(ratio[:, 1], cap), ".", ms=2, color="tab:cyan", label="|v_y| / m0")
+            ax.plot(k, np.minimum(ratio[:, 1], cap), ".", ms=2, color="tab:orange", label="|v_y| / m0")
         else:
             ax.bar(k - 0.2, np.minimum(ratio[:, 0], cap), width=0.4, color="tab:blue", alpha=0.8, label="|v_x| / m0")
-            ax.bar(k + 0.2, np.minimum(ratio[:, 1], cap), width=0.4, color="tab:cyan", alpha=0.8, label="|v_y| / m0")
+            ax.bar(k + 0.2, np.minimum(ratio[:, 1], cap), width=0.4, color="tab:orange", alpha=0.8, label="|v_y| / m0")
             for (kk, rr) in zip(np.repeat(k, 2) + np.tile([-0.2, 0.2], len(k)), ratio.reshape(-1)):
-                if rr > cap:
-                    ax.text(kk, cap, f"{rr:.0f}", ha="center", va="bottom", fontsize=6, rotation=90)
+                if rr > cap:  # the clipped bar's value above it, level, on white
+                    ax.text(kk, cap * 1.02, f"{rr:.0f}", ha="center", va="bottom", fontsize=7,
+                            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="0.6", lw=0.5))
         ax.set_ylim(0, cap * 1.25 if ratio.max() > cap else max(ratio.max() * 1.1, 3.2))
         ax.axhline(1, color="0.5", lw=0.6, ls=":", label="1, 2, 3 m0")
         for level in (2, 3):
             ax.axhline(level, color="0.5", lw=0.6, ls=":")
-        ax.set_ylabel("|v| / m0 [-]")
+        ax.set_ylabel(f"|v| / m0 [-] (clipped at {cap:g})" if ratio.max() > cap else "|v| / m0 [-]")
         if many:
             ax.set_xlim(-0.7, len(k) - 0.3)
             ax.set_xlabel(f"image point, in the record's order ({len(k)} points: too many to name each)")
