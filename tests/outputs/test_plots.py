@@ -115,18 +115,20 @@ def test_fused_top_view_has_start_end_and_ellipses(tmp_path, figures):
 
 
 def test_experiment_figures_keep_coinciding_series_visible(tmp_path, figures):
-    line_figure(tmp_path / "l.png", [0, 10, 20], {"unit": [1, 2, 3], "tukey": [1, 2, 3], "opencv": [1, 2, 3]},
-                "outliers [%]", "error [cm]", "three equal series", seed={"seed unit": [1, 2, 2]})
+    line_figure(tmp_path / "l.png", [0, 10, 20], {"unit": [1, 2, 3], "tukey": [1, 2, 3], "opencv": [1, 2, 3],
+                                                  "ransac": [2, 3, 4], "ransac+lm": [2, 3, 4]},
+                "outliers [%]", "error [cm]", "equal series", seed={"seed unit": [1, 2, 2]})
     bar_figure(tmp_path / "b.png", ["1", "2"], {"ls": [1, 2]}, "RMSE [cm]", "bars", seed={"seed ls": [2, 3]},
                xlabel="station")
     figures.check()
-    lines = [ln for ln in figures.named("l.png").axes[0].get_lines()][:3]
-    # equal values, and still three distinguishable lines: different markers and dash patterns
-    assert len({ln.get_marker() for ln in lines}) == 3 and len({ln.get_linestyle() for ln in lines}) == 3
+    lines = [ln for ln in figures.named("l.png").axes[0].get_lines()][:5]
+    # equal values, and still distinguishable lines: different markers and dash patterns, two by two as well
+    patterns = [str(ln._dash_pattern) for ln in lines]  # (offset, on-off sequence) as drawn
+    assert len({ln.get_marker() for ln in lines}) == 5 and len(set(patterns)) == 5
     # dashed with hollow squares is the seed's printed values' style, and only theirs
-    seed_line = figures.named("l.png").axes[0].get_lines()[3]
-    assert seed_line.get_linestyle() == "--" and seed_line.get_marker() == "s"
-    assert all(ln.get_linestyle() != "--" and ln.get_marker() != "s" for ln in lines)
+    seed_line = figures.named("l.png").axes[0].get_lines()[5]
+    assert seed_line.get_marker() == "s" and str(seed_line._dash_pattern) not in patterns
+    assert all(ln.get_marker() != "s" for ln in lines)
     assert figures.named("b.png").axes[0].get_xlabel() == "station"
 
 

@@ -12,13 +12,15 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from indoorpose.figures import SERIES_STYLES, finish, legend_outside, pyplot, subplots
+from indoorpose.figures import finish, legend_outside, pyplot, subplots
 
 __all__ = ["line_figure", "bar_figure"]
 
 
-#: (marker, line style) of the series run here: never dashed, which is the seed's printed values' style alone
-_OURS_STYLES = tuple((mk, "-" if ls == "--" else ls) for mk, ls in SERIES_STYLES if mk != "s")
+#: (marker, line style) of the series run here, each pattern its own so that two series on the same values stay
+#: two lines: never plain dashed, which is the seed's printed values' style alone
+_OURS_STYLES = (("o", "-"), ("^", "-."), ("D", ":"), ("v", (0, (1, 1))), ("P", (0, (3, 1, 1, 1, 1, 1))),
+                ("X", (0, (8, 2, 1, 2))), ("*", (0, (6, 1))))
 
 
 def _num(v) -> float:
