@@ -213,7 +213,7 @@ def test_track_many_sources_one_trajectory_each_as_one_source_runs(walk40, tmp_p
     assert main(["track", *sources, *common, "--out-dir", str(tmp_path / "win"), "--window", "0.5",
                  "--full-every", "15", "--workers", "2"]) == 1
     err = capsys.readouterr().err
-    assert f"track: {tmp_path / 'broken.mcap'}: failed:" in err and "failed" in err.splitlines()[-1]
+    assert f"track: {tmp_path / 'broken.mcap'}: failed:" in err and "1 with an error" in err.splitlines()[-1]
     for name in ("frames.tum", "bag.tum", "walk.tum"):
         assert (tmp_path / "win" / name).read_text() == (tmp_path / f"one_{name}").read_text()
     assert main(["track", *sources[:2], *common]) == 2
