@@ -129,6 +129,9 @@ def test_experiment_figures_keep_coinciding_series_visible(tmp_path, figures):
     seed_line = figures.named("l.png").axes[0].get_lines()[5]
     assert seed_line.get_marker() == "s" and str(seed_line._dash_pattern) not in patterns
     assert all(ln.get_marker() != "s" for ln in lines)
+    # a series on another's values says so in the legend
+    assert [ln.get_label() for ln in lines] == ["unit", "tukey (on unit)", "opencv (on unit)", "ransac",
+                                                "ransac+lm (on ransac)"]
     assert figures.named("b.png").axes[0].get_xlabel() == "station"
 
 

@@ -59,10 +59,17 @@ def line_figure(path: str | os.PathLike, x: Sequence[float], series: Mapping[str
     """
     fig, ax = subplots(figsize=(8.5, 4.2))
     colours = pyplot().rcParams["axes.prop_cycle"].by_key()["color"]
+    drawn: list[tuple[str, np.ndarray]] = []
     for k, (name, y) in enumerate(series.items()):
         mk, ls = _OURS_STYLES[k % len(_OURS_STYLES)]
-        ax.plot(x, [_num(v) for v in y], marker=mk, ls=ls, ms=max(3.0, 7.0 - k), mfc="none" if k % 2 else None,
-                color=colours[k % len(colours)], label=name, zorder=3 + k)
+        vals = np.array([_num(v) for v in y])
+        # a series on another's values (within 2 %) is one line on the plot: the legend says which
+        same = next((n for n, v in drawn if np.array_equal(np.isnan(v), np.isnan(vals))
+                     and np.allclose(v[~np.isnan(v)], vals[~np.isnan(vals)], rtol=0.02, atol=0)), None)
+        drawn.append((name, vals))
+        ax.plot(x, vals, marker=mk, ls=ls, ms=max(3.0, 7.0 - k), mfc="none" if k % 2 else None,
+                color=colours[k % len(colours)], label=name if same is None else f"{name} (on {same})",
+                zorder=3 + k)
     for k, (name, y) in enumerate((seed or {}).items()):
         ax.plot(seed_x if seed_x is not None else x, [_num(v) for v in y], "--s", ms=3, mfc="none",
                 color=colours[k % len(colours)], label=name)
