@@ -51,3 +51,6 @@ def test_locate_annotate_draws_each_photo_and_a_failed_one_says_why(tmp_path, ca
     assert np.any(np.all(np.abs(failed[:40, :400].astype(int) - [40, 40, 230]) <= 30, axis=-1))
     assert main([*args[:-1], str(tmp_path / "p0.png")]) == 2  # an input photo is not an output folder
     assert "--annotate" in capsys.readouterr().err
+    # nor is the folder of the input photos: the photo drawn would be read as an input next time
+    assert main(["locate", str(tmp_path), *args[-8:-1], str(tmp_path)]) == 2
+    assert "is inside the input folder" in capsys.readouterr().err

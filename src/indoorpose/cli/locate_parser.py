@@ -140,7 +140,8 @@ def run(args) -> int:
         if folder.exists() and not folder.is_dir():
             raise FileFormatError(f"--annotate {folder}: a file, not a folder")
         if folder.is_dir():  # not an input folder, writable (a new folder is neither an input nor taken)
-            check_outputs({"--annotate": str(folder / "x.png")}, [*args.images, args.map, args.camera])
+            check_outputs({"--annotate": str(folder / f"{Path(paths[0]).stem}.png")},  # the first photo drawn
+                          [*args.images, args.map, args.camera])
         try:
             annotated = AnnotatedPhotos(folder, camera, site)
         except OSError as exc:
