@@ -1,0 +1,37 @@
+site_name: indoorpose
+site_description: Where is the camera in the room? Marker detection, robust space resection, filters and fusion for indoor robots.
+docs_dir: docs
+site_dir: site
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+nav:
+  - Home: index.md
+  - Reproducing the seeds: seeds.md
+  - Experiments and benchmarks: benchmarks.md
+  - Architecture: architecture.md
+  - API reference: api.md
+  - References: references.md
+markdown_extensions:
+  - tables
+  - admonition
+  - toc:
+      permalink: true
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: numpy
+            show_source: false
+            show_root_heading: true
+            members_order: source
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
