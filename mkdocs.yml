@@ -10,6 +10,8 @@ theme:
     - content.code.copy
 nav:
   - Home: index.md
+  - Files, conventions and outputs: formats.md
+  - Method notes: methods.md
   - Reproducing the seeds: seeds.md
   - Experiments and benchmarks: benchmarks.md
   - Architecture: architecture.md
