@@ -10,6 +10,12 @@ theme:
     - content.code.copy
 nav:
   - Home: index.md
+  - The seeds' systems:
+      - "Coded targets (seed 000)": coded.md
+      - "Ranging, LS and camera rigs (seed 002)": rigs.md
+      - "Omniview localization (seed 003)": omniview.md
+      - "Image pre-retrieval (seed 004)": retrieval.md
+      - "The robot: odometry, fusion, LIDAR AMCL (seeds 002, 004)": robot.md
   - Files, conventions and outputs: formats.md
   - Method notes: methods.md
   - Reproducing the seeds: seeds.md

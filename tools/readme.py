@@ -6,6 +6,8 @@
                                        # numbers (one command regenerates every figure the README shows)
     python tools/readme.py --update --all   # the long blocks the tests leave out too (the full experiments,
                                             # about 2 hours on 2 cores)
+    python tools/readme.py --readme docs/robot.md --update   # a page of the documentation site, in a folder
+                                                             # of its own (tests/test_docs.py runs each so)
 
 The README's shell blocks run in order in one folder. A command the tests cannot run says so at the end
 of its line, ``# (not run by the tests: REASON)``; a whole block, with ``<!-- not run by the tests:
