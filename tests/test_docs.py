@@ -5,6 +5,7 @@ folder, without the README's outputs."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +15,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
-from readme import environment, match_output, readme_blocks, run_block  # noqa: E402
+from readme import environment, match_output, readme_blocks, run_block, unignored  # noqa: E402
 
 
 def _nav_pages() -> list[Path]:
@@ -75,3 +76,6 @@ def test_a_pages_shell_blocks_run_as_written_and_print_what_it_shows(page, tmp_p
         for line, text, out in shown:
             _, missing = match_output(text, out)
             assert not missing, f"{page.name} line {line}: shown but not printed: {missing}"
+    # what the page's commands wrote is ignored by git, for a user who runs them in the repository's root
+    if shutil.which("git") is not None:
+        assert unignored(tmp_path) == []

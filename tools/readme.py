@@ -36,7 +36,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["README", "Block", "CommandRun", "readme_blocks", "tables", "template", "match_output",
+__all__ = ["README", "Block", "CommandRun", "readme_blocks", "tables", "template", "match_output", "unignored",
            "run_block", "update_readme"]
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -304,6 +304,15 @@ def run_block(block: Block, workdir: Path, env: dict[str, str] | None = None,
                                    f"{r.stdout[-4000:]}")
     runs += [CommandRun(cmd, None, None, reason) for cmd, reason in block.skipped]
     return runs, printed, None
+
+
+def unignored(folder: Path) -> list[str]:
+    """The names at the top of ``folder`` (a run's folder) that the repository's ``.gitignore`` does not ignore: what
+    a user who ran the commands in the repository's root would see as untracked (``git check-ignore``)."""
+    names = [p.name + ("/" if p.is_dir() else "") for p in sorted(Path(folder).iterdir())]
+    out = subprocess.run(["git", "check-ignore", "--no-index", "--stdin"], input="\n".join(names),
+                         cwd=README.parent, capture_output=True, text=True).stdout.split()
+    return [n for n in names if n not in out]
 
 
 def update_readme(text: str, replacements: dict[str, str]) -> tuple[str, list[str]]:

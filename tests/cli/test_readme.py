@@ -8,13 +8,14 @@ order, and every table shown has the columns and the number of rows printed.
 
 from __future__ import annotations
 
+import shutil
 import sys
 from pathlib import Path
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
-from readme import README, environment, match_output, readme_blocks, run_block, tables, template  # noqa: E402
+from readme import README, environment, match_output, readme_blocks, run_block, tables, template, unignored  # noqa: E402
 
 # the blocks run in order in one folder (a later block reads what an earlier one wrote): one test process runs
 # them (ONE_PROCESS in tests/conftest.py); a block whose selected predecessors ran elsewhere fails saying so
@@ -108,3 +109,12 @@ def test_readme_block_runs_as_written(block, workdir, request):
             assert rows is None or any(g[1] == rows for g in match), (
                 f"README line {line}: table {cols[:3]}... has {[g[1] for g in match]} rows, the README "
                 f"shows {rows}")
+
+
+@pytest.mark.slow
+def test_what_the_readme_writes_is_ignored_by_git(workdir):
+    if len(_RAN) < sum(1 for b in _BLOCKS if not b.skip) or _STATE.get("failed"):
+        pytest.skip("the README's blocks did not all run in this process")
+    if shutil.which("git") is None:
+        pytest.skip("no git on this machine")
+    assert unignored(workdir) == []
