@@ -16,26 +16,33 @@ __all__ = ["from_grid", "grid_table_rows"]
 
 
 @numba.njit(cache=True)
+def _two_nearest(row, x, y, px, py):
+    """The two smallest squared distances ``dx * dx + dy * dy`` from ``(px, py)`` among the candidate nodes ``row``
+    and their nodes, in the row's order (the first of equal distances kept): ``(s0, i0, s1, i1)``."""
+    b0, b1 = math.inf, math.inf
+    i0, i1 = row[0], row[0]
+    for k in range(row.shape[0]):
+        c = row[k]
+        dx = x[c] - px
+        dy = y[c] - py
+        s = dx * dx + dy * dy
+        if s < b0:
+            b1, i1 = b0, i0
+            b0, i0 = s, c
+        elif s < b1:
+            b1, i1 = s, c
+    return b0, i0, b1, i1
+
+
+@numba.njit(cache=True)
 def from_grid(px, py, cell, table, x, y):
     """Distances (G, 2) and indices (G, 2) of the two nearest of each point's candidates ``table[cell]``; ``x, y``
     the nodes' coordinates with a sentinel at infinity last."""
-    g_count, k_count = cell.shape[0], table.shape[1]
+    g_count = cell.shape[0]
     d = np.empty((g_count, 2))
     idx = np.empty((g_count, 2), np.int64)
     for g in range(g_count):
-        row = table[cell[g]]
-        b0, b1 = math.inf, math.inf
-        i0, i1 = row[0], row[0]
-        for k in range(k_count):
-            c = row[k]
-            dx = x[c] - px[g]
-            dy = y[c] - py[g]
-            s = dx * dx + dy * dy
-            if s < b0:
-                b1, i1 = b0, i0
-                b0, i0 = s, c
-            elif s < b1:
-                b1, i1 = s, c
+        b0, i0, b1, i1 = _two_nearest(table[cell[g]], x, y, px[g], py[g])
         d[g, 0], d[g, 1] = math.sqrt(b0), math.sqrt(b1)
         idx[g, 0], idx[g, 1] = i0, i1
     return d, idx
@@ -52,7 +59,6 @@ def grid_table_rows(px, py, phi, lo0, lo1, cell_m, shape0, shape1, usable, table
     m = px.shape[0]
     rows = np.empty((m, 2), np.int64)
     w0 = np.empty(m, np.float32)
-    k_count = table.shape[1]
     for g in range(m):
         i = np.int64(math.floor((px[g] - lo0) / cell_m))
         j = np.int64(math.floor((py[g] - lo1) / cell_m))
@@ -61,19 +67,7 @@ def grid_table_rows(px, py, phi, lo0, lo1, cell_m, shape0, shape1, usable, table
         cell = i * shape1 + j
         if not usable[cell]:
             return rows, w0, False
-        row = table[cell]
-        b0, b1 = math.inf, math.inf
-        i0, i1 = row[0], row[0]
-        for k in range(k_count):
-            c = row[k]
-            dx = x[c] - px[g]
-            dy = y[c] - py[g]
-            s = dx * dx + dy * dy
-            if s < b0:
-                b1, i1 = b0, i0
-                b0, i0 = s, c
-            elif s < b1:
-                b1, i1 = s, c
+        b0, i0, b1, i1 = _two_nearest(table[cell], x, y, px[g], py[g])
         d0, d1 = math.sqrt(b0), math.sqrt(b1)
         # the nearer node's weight: d1 / (d0 + d1), 1 when both are at the pose
         dsum = d0 + d1

@@ -159,17 +159,9 @@ class ReferenceGraph:
         P = np.asarray(particles, float)
         steps = self.ROTATION_STEPS
         if len(P) >= self.GRID_FROM and compiled_kernels():  # one compiled loop (the same rows and weights)
-            from indoorpose.filters._nearest_compiled import grid_table_rows
-
-            if self._nearest is None:
-                self._nearest = NearestTwo(self.poses[:, :2], self.tree)
-            g = self._nearest
-            rows, w, ok = grid_table_rows(
-                np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]), np.ascontiguousarray(P[:, 2]),
-                float(g.lo[0]), float(g.lo[1]), float(g.cell_m), g.shape[0], g.shape[1], g.usable, g.table, g.x,
-                g.y, self._node_phi, self.n_sectors / (2 * math.pi), steps / self.n_sectors, steps)
-            if ok:
-                return rows, w
+            found = self._grid().table_rows(P, self._node_phi, self.n_sectors, steps)
+            if found is not None:
+                return found
         idx, shift, w0 = self._blend(P)
         k = np.rint(shift * (steps / self.n_sectors)).astype(np.int64) % steps
         return idx * steps + k, w0
@@ -184,9 +176,13 @@ class ReferenceGraph:
         KD-tree's answer, from :class:`~indoorpose.filters.nearest_nodes.NearestTwo` for many points."""
         if len(xy) < self.GRID_FROM:
             return self.tree.query(xy, k=2)
+        return self._grid().query(xy)
+
+    def _grid(self) -> NearestTwo:
+        """The nearest-node grid, built on first use (milliseconds)."""
         if self._nearest is None:
             self._nearest = NearestTwo(self.poses[:, :2], self.tree)
-        return self._nearest.query(xy)
+        return self._nearest
 
     def _rotate_exact(self, idx: NDArray[np.int64], shift: NDArray[np.float64]) -> NDArray[np.float32]:
         n = self.n_sectors

@@ -114,6 +114,21 @@ class NearestTwo:
         d[rest], idx[rest] = self.tree.query(p[rest], k=2)
         return d, idx
 
+    def table_rows(self, poses: NDArray[np.float64], node_phi: NDArray[np.float64], n_sectors: int,
+                   steps: int) -> tuple[NDArray[np.int64], NDArray[np.float32]] | None:
+        """:meth:`~indoorpose.filters.appearance.ReferenceGraph.table_rows` of poses (P, 3) in one compiled loop
+        (the rows and float32 weights of its array code, to the bit), or None when a pose lies where the grid
+        leaves the answer to the tree. ``node_phi`` (N,): the nodes' headings. Runs compiled kernels: callers ask
+        :func:`~indoorpose.kernels.compiled_kernels` first."""
+        from indoorpose.filters._nearest_compiled import grid_table_rows
+
+        P = np.asarray(poses, dtype=float)
+        rows, w0, ok = grid_table_rows(
+            np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]), np.ascontiguousarray(P[:, 2]),
+            float(self.lo[0]), float(self.lo[1]), float(self.cell_m), self.shape[0], self.shape[1], self.usable,
+            self.table, self.x, self.y, node_phi, n_sectors / (2 * math.pi), steps / n_sectors, steps)
+        return (rows, w0) if ok else None
+
     def _from_grid(self, p: NDArray[np.float64], cell: NDArray[np.int64]) -> tuple[NDArray, NDArray]:
         """:meth:`query` of points (G, 2) in usable cells (G,); one compiled loop when the process runs compiled
         kernels (:mod:`indoorpose.kernels`; the same answer)."""

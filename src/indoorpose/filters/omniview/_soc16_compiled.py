@@ -180,6 +180,23 @@ def _roots():
 
 
 @numba.njit(cache=True)
+def _view_buffers(m):
+    """The buffers of a kernel over ``m`` views one at a time: ``sqrt(16 / k)`` (16,), a block's sector errors
+    (16, W) float32 (zeros: a last partial block sorts the previous block's leftovers too, unread), its SOC (W,),
+    the output (m,) and a view's 48 channel differences float32."""
+    return _roots(), np.zeros((16, W), np.float32), np.empty(W), np.empty(m), np.empty(48, np.float32)
+
+
+@numba.njit(cache=True)
+def _sector_errors(a, e, v):
+    """Column ``v`` of the block's sector errors ``e`` from a view's 48 channel differences ``a``: in float32, as
+    the array code, ``((|d0| + |d1|) + |d2|) * (1/3)``."""
+    third = np.float32(1.0 / 3.0)
+    for j in range(16):
+        e[j, v] = ((a[3 * j] + a[3 * j + 1]) + a[3 * j + 2]) * third
+
+
+@numba.njit(cache=True)
 def lane_soc_errors16(lanes, observed, c, m):
     """SOC errors (m,) of the first ``m`` views of a :func:`lane_table` ``lanes`` (B, 16, 3, W) float32 against
     ``observed`` (16, 3) float32 (``E = min_k (c + mean of the k smallest e_j) sqrt(16 / k) - c``, ``e_j`` the mean
@@ -208,21 +225,15 @@ def soc_errors16(expected, observed, c):
     """SOC errors (M,) of views ``expected`` (M, 16, 3) float32 against ``observed`` (16, 3) float32 (as
     :func:`lane_soc_errors16`)."""
     m = expected.shape[0]
-    third = np.float32(1.0 / 3.0)
-    roots = _roots()
-    e = np.zeros((16, W), np.float32)  # a last partial block sorts the previous block's leftovers too, unread
-    res = np.empty(W)
-    out = np.empty(m)
+    roots, e, res, out, a = _view_buffers(m)
     obs = observed.reshape(48)
-    a = np.empty(48, np.float32)
     for start in range(0, m, W):
         nb = min(W, m - start)
         for v in range(nb):
             view = expected[start + v].reshape(48)
             for q in range(48):  # the view's 48 channels at once (SIMD)
                 a[q] = abs(view[q] - obs[q])
-            for j in range(16):  # float32, as the array code: (|d0| + |d1|) + |d2|, times 1/3
-                e[j, v] = ((a[3 * j] + a[3 * j + 1]) + a[3 * j + 2]) * third
+            _sector_errors(a, e, v)
         _sorted_soc16(e, c, roots, res)
         out[start:start + nb] = res[:nb]
     return out
@@ -234,13 +245,8 @@ def blended_soc_errors16(table, rows, w0, observed, c):
     (g1) of ``table`` (R, 48) float32 with weights ``w0`` (P,) float32 against ``observed`` (16, 3) float32
     (:func:`~indoorpose.filters.omniview._soc_compiled.blended_soc_errors` for 16 sectors)."""
     m = rows.shape[0]
-    third = np.float32(1.0 / 3.0)
-    roots = _roots()
-    e = np.zeros((16, W), np.float32)
-    res = np.empty(W)
-    out = np.empty(m)
+    roots, e, res, out, a = _view_buffers(m)
     obs = observed.reshape(48)
-    a = np.empty(48, np.float32)
     for start in range(0, m, W):
         nb = min(W, m - start)
         for v in range(nb):
@@ -248,8 +254,7 @@ def blended_soc_errors16(table, rows, w0, observed, c):
             g0, g1, w = table[rows[i, 0]], table[rows[i, 1]], w0[i]
             for q in range(48):  # the view's 48 channels at once (SIMD)
                 a[q] = abs((g1[q] + w * (g0[q] - g1[q])) - obs[q])
-            for j in range(16):  # float32, as the array code: (|d0| + |d1|) + |d2|, times 1/3
-                e[j, v] = ((a[3 * j] + a[3 * j + 1]) + a[3 * j + 2]) * third
+            _sector_errors(a, e, v)
         _sorted_soc16(e, c, roots, res)
         out[start:start + nb] = res[:nb]
     return out
