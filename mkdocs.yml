@@ -10,6 +10,14 @@ theme:
     - content.code.copy
 nav:
   - Home: index.md
+  - Your own room: own-room.md
+  - "Track a video, a camera or a bag": tracking.md
+  - On a ROS 2 robot: ros2.md
+  - Evaluate against ground truth: evaluate.md
+  - Survey the markers from photos: survey.md
+  - "Keep the map true: moved, missing, new markers": map-health.md
+  - Many recordings on all cores or a cluster: batches.md
+  - Library: library.md
   - The seeds' systems:
       - "Coded targets (seed 000)": coded.md
       - "Ranging, LS and camera rigs (seed 002)": rigs.md

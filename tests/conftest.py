@@ -12,11 +12,16 @@ SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 #: test files whose tests run in one process, in order (`-n auto --dist loadgroup`): the README's blocks read what
 #: the earlier ones wrote; the DDS participants of the ROS 2 tests would find each other's across processes
 ONE_PROCESS = ("tests/cli/test_readme.py", "tests/ros2/test_ros2.py")
+# tests kept in the process of one of those files: the ROS 2 page's commands run DDS participants on the loopback
+# interface, which must not meet the ROS 2 tests' own running at the same time in another process
+WITH_ONE_PROCESS = {"tests/test_docs.py::test_a_pages_shell_blocks_run_as_written_and_print_what_it_shows[ros2.md]":
+                    "tests/ros2/test_ros2.py"}
 
 
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_make_scheduler(config, log):
-    """``--dist loadgroup``: every test on its own, except the files of :data:`ONE_PROCESS`, each kept whole.
+    """``--dist loadgroup``: every test on its own, except the files of :data:`ONE_PROCESS`, each kept whole (with
+    the tests :data:`WITH_ONE_PROCESS` joins to one of them).
 
     pytest-xdist's own ``xdist_group`` marks do not reach its 3.8 scheduler under pytest 9 (it renames node ids
     that pytest 9 no longer reads), so the grouping is made here, from the test's file.
@@ -27,6 +32,8 @@ def pytest_xdist_make_scheduler(config, log):
 
     class OneProcessFiles(LoadScopeScheduling):
         def _split_scope(self, nodeid: str) -> str:
+            if nodeid in WITH_ONE_PROCESS:
+                return WITH_ONE_PROCESS[nodeid]
             path = nodeid.split("::", 1)[0]
             return path if path in ONE_PROCESS else nodeid
 
@@ -124,6 +131,10 @@ class FigureLog:
             for i, ax in enumerate(axes):
                 if box.overlaps(ax.get_window_extent(renderer)):
                     out.append(f"{name}: legend over the data of axes {i}")
+                for a in (ax.xaxis, ax.yaxis):  # nor over the ticks and labels of an axis (a twin's on the right)
+                    ticks = a.get_tightbbox(renderer) if a.get_visible() else None
+                    if ticks is not None and ticks.width > 0 and box.overlaps(ticks):
+                        out.append(f"{name}: legend over the {a.axis_name} axis's ticks of axes {i}")
         return out
 
     def check(self) -> None:

@@ -15,7 +15,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
-from readme import environment, match_output, readme_blocks, run_block, unignored  # noqa: E402
+from readme import copy_inputs, environment, match_output, page_inputs, readme_blocks, run_block, unignored  # noqa: E402
 
 
 def _nav_pages() -> list[Path]:
@@ -45,6 +45,32 @@ def test_the_site_builds_strictly_with_every_page(tmp_path):
     assert sorted(p.name for p in (ROOT / "docs").glob("*.md")) == sorted(p.name for p in _nav_pages())
 
 
+def test_every_figure_a_page_shows_is_there_and_every_figure_there_is_shown():
+    import re
+
+    shown = {m for page in _nav_pages() for m in re.findall(r"!\[[^\]]*\]\((figures/[\w.-]+\.png)\)", page.read_text())}
+    there = {f"figures/{p.name}" for p in (ROOT / "docs" / "figures").glob("*.png")}
+    assert shown == there
+    # the seeds page names, beside each figure, the experiment that drew it; tools/seed_figures.py runs those
+    from seed_figures import SHOWN
+
+    text = (ROOT / "docs" / "seeds.md").read_text()
+    drawn = set(re.findall(r"\(`([a-z0-9-]+)`\)$", text, re.M))
+    assert drawn == set(SHOWN)
+
+
+@pytest.mark.slow
+def test_the_seed_figures_tool_runs_an_experiment_and_copies_its_figures(tmp_path, capsys):
+    from seed_figures import main
+
+    assert main(["coded-weights", "--work", str(tmp_path / "work"), "--figures", str(tmp_path / "figs")]) == 0
+    made = sorted(p.name for p in (tmp_path / "figs").iterdir())
+    assert made == ["coded_weights_fig10.png", "coded_weights_fig11.png"]
+    assert (tmp_path / "work" / "coded-weights.json").is_file()
+    assert "coded-weights" in capsys.readouterr().out
+    assert main(["no-such-experiment", "--work", str(tmp_path / "work"), "--figures", str(tmp_path / "figs")]) == 1
+
+
 def test_every_pages_blocks_parse_and_every_skip_gives_a_reason():
     seen = 0
     for page in _nav_pages():
@@ -57,18 +83,49 @@ def test_every_pages_blocks_parse_and_every_skip_gives_a_reason():
 
 PAGES_WITH_BLOCKS = [p for p in _nav_pages() if any(not b.skip for b in readme_blocks(p.read_text()))]
 
+# A block that only makes inputs (``indoorpose demo``, ``indoorpose simulate ...``), as several pages begin, runs once
+# per test process: its folder is copied for the next page that begins the same way (its printout, too)
+_MADE: dict[tuple[str, ...], tuple[Path, str]] = {}
+
+
+def _makes_inputs(block) -> bool:
+    return bool(block.commands) and not block.skipped and block.exit == 0 and all(
+        c.startswith(("indoorpose demo", "indoorpose simulate ")) for c in block.commands)
+
+
+def _run(block, folder: Path, env, cache: Path):
+    """``run_block``, or what the same input-making block did before in this process, copied into ``folder``."""
+    if not _makes_inputs(block):
+        return run_block(block, folder, env)
+    key = tuple(block.commands)
+    if key not in _MADE:
+        made = cache / f"made{len(_MADE)}"
+        made.mkdir()
+        runs, printed, failure = run_block(block, made, env)
+        if failure:
+            return runs, printed, failure
+        _MADE[key] = (made, printed)
+    made, printed = _MADE[key]
+    for item in made.iterdir():
+        (shutil.copytree if item.is_dir() else shutil.copyfile)(item, folder / item.name)
+    return [], printed, None
+
 
 @pytest.mark.slow
 @pytest.mark.parametrize("page", PAGES_WITH_BLOCKS, ids=[p.name for p in PAGES_WITH_BLOCKS])
-def test_a_pages_shell_blocks_run_as_written_and_print_what_it_shows(page, tmp_path):
+def test_a_pages_shell_blocks_run_as_written_and_print_what_it_shows(page, tmp_path, tmp_path_factory):
     """The page's blocks, in order, in a fresh folder of their own; each output block shown must match what the
     commands print (numbers masked), as the README's (``python tools/readme.py --readme docs/PAGE --update``
     regenerates them)."""
     env = environment()
+    missing = copy_inputs(page_inputs(page.read_text()), tmp_path)
+    if missing:
+        pytest.skip(f"{page.name} reads {', '.join(map(str, missing))} (a real photo, not part of the repository)")
+    cache = tmp_path_factory.getbasetemp()
     for block in readme_blocks(page.read_text()):
         if block.skip:
             continue
-        runs, printed, failure = run_block(block, tmp_path, env)
+        runs, printed, failure = _run(block, tmp_path, env, cache)
         assert not failure, f"{page.name} line {block.line}: {failure}"
         shown = [(block.line, block.output, printed)] if block.output else []
         shown += [(span[0], text, next(r.output for r in runs if cmd in r.command))
@@ -78,4 +135,4 @@ def test_a_pages_shell_blocks_run_as_written_and_print_what_it_shows(page, tmp_p
             assert not missing, f"{page.name} line {line}: shown but not printed: {missing}"
     # what the page's commands wrote is ignored by git, for a user who runs them in the repository's root
     if shutil.which("git") is not None:
-        assert unignored(tmp_path) == []
+        assert unignored(tmp_path) == []  # (the files a user downloads for a page too)

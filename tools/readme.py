@@ -22,6 +22,10 @@ print, in order: each of its lines must match a printed line once numbers are ma
 left out, and a line ending in ``...`` for the rest of a printed line. ``--update`` replaces each
 matched line with the printed one, so table widths and numbers come from the current code.
 ``tests/cli/test_readme.py`` runs the same blocks with the same rules.
+
+A command may carry a here-document (``cat > map.yaml <<'EOF'`` up to ``EOF``). A page whose blocks read a file
+the project cannot make (a real photo the user downloads) names it, relative to the repository's root, on a
+``<!-- test inputs: PATH ... -->`` line; the runs copy it into their folder first.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -36,7 +41,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["README", "Block", "CommandRun", "readme_blocks", "tables", "template", "match_output", "unignored",
+__all__ = ["README", "Block", "CommandRun", "readme_blocks", "page_inputs", "copy_inputs", "tables", "template",
+           "match_output", "unignored",
            "run_block", "update_readme"]
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -44,6 +50,8 @@ SKIP_LINE = re.compile(r"#\s*\(not run by the tests: ([^)]*)\)")
 SKIP_BLOCK = re.compile(r"<!--\s*not run by the tests:\s*(.*?)\s*-->")
 EXIT = re.compile(r"<!--\s*exit (\d+)\s*-->")
 OUTPUT_OF = re.compile(r"<!--\s*output of:\s*(.*?)\s*-->")
+HEREDOC = re.compile(r"<<-?\s*'?\"?(\w+)'?\"?\s*$")  # `cat > f <<'EOF'`: the lines up to EOF are one command
+INPUTS = re.compile(r"<!--\s*test inputs:\s*(.*?)\s*-->", re.S)
 NUMBER = re.compile(r"[-+]?\d+(?:[.,]\d+)*(?:e[-+]?\d+)?")
 # the plain progress lines a command prints when stderr is not a terminal (on a terminal: a bar that clears)
 PROGRESS = re.compile(r"^.+?: +\d+ % \(\d+/\d+ [^)]*\), .* left$|^[^:\n]+: \d+ \S+, [\d.]+ \S+, [\d.]+ \S+/s$")
@@ -130,7 +138,18 @@ def readme_blocks(text: str) -> list[Block]:
             b = Block(i + 1, [], python="\n".join(body), skip=m.group(1) if m else None)
         else:
             cmds, skipped, cur = [], [], ""
+            heredoc = None  # the terminator of a here-document being read: its lines join the command
             for raw in body:
+                if heredoc is not None:
+                    cur += raw + "\n"
+                    if raw.strip() == heredoc:
+                        cmds.append(cur.rstrip("\n"))
+                        cur, heredoc = "", None
+                    continue
+                h = HEREDOC.search(raw)
+                if h and not raw.lstrip().startswith("#"):
+                    cur, heredoc = cur + raw + "\n", h.group(1)
+                    continue
                 if raw.rstrip().endswith("\\"):
                     cur += raw.rstrip()[:-1] + " "
                     continue
@@ -155,6 +174,22 @@ def readme_blocks(text: str) -> list[Block]:
         blocks.append(b)
         i = j + 1
     return blocks
+
+
+def page_inputs(text: str) -> list[Path]:
+    """The files a page's blocks read that the project cannot make (a real photo a user downloads, where the tests
+    have no network), named on ``<!-- test inputs: PATH ... -->`` lines, relative to the repository's root; the
+    runs copy them into the work folder first."""
+    return [README.parent / name for m in INPUTS.finditer(text) for name in m.group(1).split()]
+
+
+def copy_inputs(files: list[Path], workdir: Path) -> list[Path]:
+    """Copy ``files`` into ``workdir``; returns those that do not exist (nothing is copied then)."""
+    missing = [f for f in files if not f.is_file()]
+    if not missing:
+        for f in files:
+            shutil.copyfile(f, Path(workdir) / f.name)
+    return missing
 
 
 def _message(line: str) -> bool:
@@ -348,6 +383,10 @@ def main(argv: list[str] | None = None) -> int:
     work = Path(args.workdir or tempfile.mkdtemp(prefix="readme_"))
     work.mkdir(parents=True, exist_ok=True)
     env = environment()
+    missing = copy_inputs(page_inputs(text), work)
+    if missing:
+        print(f"{path.name} reads {', '.join(map(str, missing))}, which is not here", file=sys.stderr)
+        return 1
     replacements: dict[str, str] = {}  # an output block's old text -> its new text
     failed = False
     total = 0.0

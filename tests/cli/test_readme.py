@@ -8,6 +8,7 @@ order, and every table shown has the columns and the number of rows printed.
 
 from __future__ import annotations
 
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -23,10 +24,37 @@ from readme import README, environment, match_output, readme_blocks, run_block, 
 
 def test_the_readme_blocks_parse_and_every_skip_gives_a_reason():
     blocks = readme_blocks(README.read_text())
-    assert len(blocks) >= 15 and any(b.python for b in blocks)
+    assert len(blocks) >= 1 and any("indoorpose demo" in c for b in blocks for c in b.commands)
     for b in blocks:
         assert b.skip is None or b.skip.strip()
         assert all(reason.strip() for _, reason in b.skipped)
+
+
+def _slug(heading: str) -> str:
+    """A heading's anchor as GitHub and MkDocs' toc both make it (lower case, punctuation dropped, spaces to -)."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_the_readme_is_short_and_every_link_reaches_its_page_and_heading():
+    text = README.read_text()
+    assert len(text.splitlines()) < 200  # what it is, the two commands, the path in ten steps, where to go next
+    links = re.findall(r"\]\(((?:docs/)?[\w.-]+\.md)(?:#([\w-]+))?\)", text)
+    assert len(links) >= 20
+    for page, anchor in links:
+        path = README.parent / page
+        assert path.is_file(), page
+        if anchor:
+            headings = {_slug(h) for h in re.findall(r"^#+ (.+)$", path.read_text(), re.M)}
+            assert anchor in headings, f"{page}#{anchor}: no such heading"
+    steps = re.findall(r"^(\d+)\. ", text.split("## From a camera", 1)[1].split("\n## ", 1)[0], re.M)
+    assert steps == [str(k) for k in range(1, 11)]
+
+
+def test_here_documents_are_one_command():
+    text = "```bash\ncat > m.yaml <<'EOF'\nmarkers:\n  - {id: 0}  # a comment kept\nEOF\nindoorpose x \\\n  --y\n```\n"
+    (block,) = readme_blocks(text)
+    heredoc = "cat > m.yaml <<'EOF'\nmarkers:\n  - {id: 0}  # a comment kept\nEOF"
+    assert block.commands == [heredoc, "indoorpose x    --y"]
 
 
 def test_a_table_is_found_with_its_columns_and_rows():

@@ -9,7 +9,7 @@ from typing import Sequence
 
 __all__ = ["build_parser", "main", "EXIT_STATUSES"]
 
-#: the exit statuses of every command (shown by ``indoorpose --help``; the README's list is this one)
+#: the exit statuses of every command (shown by ``indoorpose --help``)
 EXIT_STATUSES = """exit statuses (every command):
   0    done; inputs that could not be used (an unreadable image, a frame without a pose) are listed
   1    some asked-for results are missing (or, with --strict, some inputs were skipped)

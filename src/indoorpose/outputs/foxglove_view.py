@@ -1,7 +1,7 @@
 """Live view of a tracking run in Foxglove (``track SOURCE --foxglove``), served by foxglove-sdk's WebSocket server
 and optionally recorded to an MCAP file (``--foxglove-mcap``) with the same channels.
 
-Channels (Foxglove's own schemas unless noted; frames as in the README's "Conventions"):
+Channels (Foxglove's own schemas unless noted; frames as in docs/formats.md, "Conventions"):
 
 ================================  =================================  ===========================================
 topic                             schema                             what

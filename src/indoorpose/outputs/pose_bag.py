@@ -1,6 +1,6 @@
 """A tracking run as a ROS bag (``indoorpose track ... --out run.mcap``): the topics a ROS 2 system and Foxglove read.
 
-Topics (frames and conventions: the README's "Conventions" section):
+Topics (frames and conventions: docs/formats.md, "Conventions"):
 
 =============================  ===================================  ==============================================
 topic                          type                                 what
