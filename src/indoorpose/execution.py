@@ -276,6 +276,14 @@ def _run_one(fn: Callable, args: tuple, name: str, compiled: bool | None = None)
         return False, (f"{type(exc).__name__}: {exc}", "".join(tb[-3:])), time.perf_counter() - t0
 
 
+def _quiet_shutdown() -> None:
+    """In a worker or scheduler process of a closing LocalCluster: only critical messages from Dask from now on."""
+    import logging
+
+    for name in ("distributed", "tornado"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
 class Executor:
     """Run tasks where :class:`ExecutionConfig` says; a context manager that owns the cluster it starts.
 
@@ -382,7 +390,16 @@ class Executor:
         return self.client().scatter(value, broadcast=False, hash=False)
 
     def close(self) -> None:
-        """Close the client and any cluster this executor started."""
+        """Close the client and any cluster this executor started.
+
+        A LocalCluster of ours is told first to keep its shutdown quiet: its scheduler can go before a worker's last
+        heartbeat, which Dask logs as an error with a traceback at the end of a run that went well."""
+        if self._client is not None and self._cluster is not None:
+            try:
+                self._client.run(_quiet_shutdown)
+                self._client.run_on_scheduler(_quiet_shutdown)
+            except Exception:  # a worker gone already: nothing to quiet there
+                pass
         if self._client is not None:
             self._client.close()
             self._client = None

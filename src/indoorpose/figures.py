@@ -80,7 +80,14 @@ def legend_outside(ax, handles=None, labels=None, title: str | None = None, ncol
     matplotlib.legend.Legend
     """
     args = () if handles is None else ((handles,) if labels is None else (handles, labels))
-    return ax.legend(*args, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, title=title,
+    # an axis on the right (a twin's) has its ticks and label there: the legend goes beyond them
+    x = 1.02
+    if ax.yaxis.get_label_position() == "right" and ax.yaxis.get_visible():
+        right = ax.yaxis.get_tightbbox()  # (the figure's own renderer, whatever its canvas)
+        box = ax.get_window_extent()
+        if right is not None and box.width > 0:
+            x = (right.x1 - box.x0) / box.width + 0.02
+    return ax.legend(*args, loc="upper left", bbox_to_anchor=(x, 1.0), borderaxespad=0.0, title=title,
                      ncol=ncol, fontsize=fontsize, title_fontsize=fontsize)
 
 

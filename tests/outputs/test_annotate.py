@@ -49,6 +49,8 @@ def test_locate_annotate_draws_each_photo_and_a_failed_one_says_why(tmp_path, ca
     assert recs[-1]["status"] == "failed"
     # the status line in red at the top-left, on a grey photo
     assert np.any(np.all(np.abs(failed[:40, :400].astype(int) - [40, 40, 230]) <= 30, axis=-1))
+    # on a dark ground that reads on any photo: the grey 128 darkened to 38 around the letters
+    assert np.median(failed[:8, :300]) == 38 and np.median(failed[200:400, 600:800]) == 128
     assert main([*args[:-1], str(tmp_path / "p0.png")]) == 2  # an input photo is not an output folder
     assert "--annotate" in capsys.readouterr().err
     # nor is the folder of the input photos: the photo drawn would be read as an input next time

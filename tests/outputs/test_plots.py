@@ -35,6 +35,25 @@ def test_the_check_catches_an_unreadable_figure(tmp_path, figures):
     assert any("no legend" in f for f in figures.problems(figures.named("nolegend.png")))
 
 
+def test_a_twin_axis_legend_goes_beyond_the_right_axis_ticks(tmp_path, figures):
+    from indoorpose.figures import legend_outside
+
+    for name, place in (("old.png", lambda ax2, h, lab: ax2.legend(h, lab, loc="upper left", bbox_to_anchor=(1.02, 1))),
+                        ("new.png", lambda ax2, h, lab: legend_outside(ax2, h, lab))):
+        fig, ax = subplots(figsize=(6, 3))
+        ax.bar([0, 1, 2], [1.0, 2.0, 1.5], label="|v| / m0")
+        ax2 = ax.twinx()
+        ax2.plot([0, 1, 2], [0.9, 0.2, 1.0], "o", label="weight")
+        ax.set(xlabel="observation [index]", ylabel="|v| / m0 [1]", title="twin")
+        ax2.set_ylabel("weight P [1]")
+        h1, l1 = ax.get_legend_handles_labels()
+        h2, l2 = ax2.get_legend_handles_labels()
+        place(ax2, h1 + h2, l1 + l2)
+        finish(fig, tmp_path / name)
+    assert any("legend over the y axis's ticks" in f for f in figures.problems(figures.named("old.png")))
+    assert figures.problems(figures.named("new.png")) == []
+
+
 def test_trajectory_top_view_names_moved_and_rejected_markers(tmp_path, figures):
     t = np.linspace(0, 2 * np.pi, 50)
     truth = np.column_stack([3 + np.cos(t), 2 + np.sin(t), np.full_like(t, 1.5)])

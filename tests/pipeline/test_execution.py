@@ -57,6 +57,35 @@ def test_results_are_the_same_everywhere_and_a_failure_is_named():
         assert summary.dashboard.startswith("http://") and summary.dashboard.endswith("/status")
 
 
+def _dask_log_level() -> int:
+    import logging
+
+    return logging.getLogger("distributed").level
+
+
+def test_a_local_cluster_closes_quietly():
+    """Its scheduler may go before a worker's last heartbeat, which Dask logs as an error with a traceback: by the
+    time the cluster closes, its workers log only critical messages (before that, errors and more, as ever)."""
+    import logging
+
+    ex = Executor(ExecutionConfig("local", 2))
+    assert len(ex.map(draw, TASKS[:4])) == 4
+    assert max(ex.client().run(_dask_log_level).values()) < logging.CRITICAL
+    seen: dict = {}
+    client = ex._client
+    close = client.close
+
+    def close_after_looking(*args, **kwargs):
+        if not seen:  # (once: Dask closes again when the client is collected)
+            seen.update(client.run(_dask_log_level))
+        return close(*args, **kwargs)
+
+    client.close = close_after_looking
+    ex.close()
+    assert len(seen) == 2 and set(seen.values()) == {logging.CRITICAL}
+    assert ex._cluster is None and ex._client is None
+
+
 def test_a_scheduler_address_runs_the_tasks_there():
     from distributed import LocalCluster
 

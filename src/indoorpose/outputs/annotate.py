@@ -42,6 +42,13 @@ def marker_use(result: LocateResult) -> dict[tuple[str, int], str]:
     return out
 
 
+def _panel(out: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> None:
+    """Darken ``out[y0:y1, x0:x1]`` in place (to 30 %), the ground for text that must read on any photo."""
+    h, w = out.shape[:2]
+    y0, y1, x0, x1 = max(0, y0), min(h, y1), max(0, x0), min(w, x1)
+    out[y0:y1, x0:x1] = (out[y0:y1, x0:x1].astype(np.uint16) * 3 // 10).astype(np.uint8)
+
+
 def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None = None,
                    site: SiteMap | None = None, legend: bool = False, others=()) -> NDArray[np.uint8]:
     """A colour copy of ``image`` with the detections, the reprojected map markers and the status drawn.
@@ -67,6 +74,24 @@ def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None =
     h = out.shape[0]
     thick = max(1, int(round(h / 360)))
     font = 0.4 * thick + 0.1
+    use = marker_use(result)
+    if result.ok:
+        n_used = sum(u == "used" for u in use.values())
+        n_bad = sum(u in ("rejected", "down-weighted") for u in use.values())
+        s0 = result.resection.sigma0 if result.resection is not None and result.ranging is None else float("nan")
+        text = f"ok: {n_used} markers used, {n_bad} rejected" + (f", sigma0 {s0:.2f} px" if np.isfinite(s0) else "")
+    else:
+        text = f"failed: {result.reason}"
+    text = text[:90]
+    keys = [*((k if k != "in map" else "in map, no pose", c) for k, c in USE_COLORS_BGR.items()),
+            ("map marker reprojected", _REPROJECTED_BGR), *([("another family", _OTHER_BGR)] if others else [])]
+    step = int(18 * thick)
+    # the text's grounds first, so that what is drawn over them (a marker in a corner) keeps its colour
+    size, base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, font * 1.2, thick)
+    _panel(out, 0, 0, size[0] + 16, size[1] + base + 12)
+    if legend:
+        width = max(cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, font, thick)[0][0] for label, _ in keys)
+        _panel(out, 0, h - 10 - len(keys) * step - 2, 24 + step // 2 + width + 8, h)
     if result.ok and camera is not None and site is not None:
         R, C = result.R_world_to_cam, result.camera_center
         if np.all(np.isfinite(R)) and np.all(np.isfinite(C)):
@@ -74,7 +99,6 @@ def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None =
                 uv = camera.project(m.corners, R, C)
                 if np.all(np.isfinite(uv)) and np.all(np.abs(uv) < 1e5):  # (not behind or far off the image)
                     cv2.polylines(out, [np.round(uv).astype(np.int32)], True, _REPROJECTED_BGR, 1, cv2.LINE_AA)
-    use = marker_use(result)
     for d in result.detections:
         colour = USE_COLORS_BGR[use.get((d.family, int(d.id)), "not in map")]
         cv2.polylines(out, [np.round(d.corners).astype(np.int32)], True, colour, thick + 1, cv2.LINE_AA)
@@ -86,26 +110,14 @@ def annotate_frame(image: NDArray, result: LocateResult, camera: Camera | None =
         x, y = np.round(d.corners.min(axis=0)).astype(int)
         cv2.putText(out, f"{d.family} {int(d.id)}", (int(x), max(int(y) - 4, 10)), cv2.FONT_HERSHEY_SIMPLEX, font,
                     _OTHER_BGR, thick, cv2.LINE_AA)
-    if result.ok:
-        n_used = sum(u == "used" for u in use.values())
-        n_bad = sum(u in ("rejected", "down-weighted") for u in use.values())
-        s0 = result.resection.sigma0 if result.resection is not None and result.ranging is None else float("nan")
-        text = f"ok: {n_used} markers used, {n_bad} rejected" + (f", sigma0 {s0:.2f} px" if np.isfinite(s0) else "")
-    else:
-        text = f"failed: {result.reason}"
-    cv2.putText(out, text[:90], (8, int(22 * thick)), cv2.FONT_HERSHEY_SIMPLEX, font * 1.2, (0, 0, 0), thick + 2,
-                cv2.LINE_AA)
-    cv2.putText(out, text[:90], (8, int(22 * thick)), cv2.FONT_HERSHEY_SIMPLEX, font * 1.2,
+    cv2.putText(out, text, (8, 6 + size[1]), cv2.FONT_HERSHEY_SIMPLEX, font * 1.2,
                 (255, 255, 255) if result.ok else (40, 40, 230), thick, cv2.LINE_AA)
     if legend:
-        keys = [*((k if k != "in map" else "in map, no pose", c) for k, c in USE_COLORS_BGR.items()),
-                ("map marker reprojected", _REPROJECTED_BGR), *([("another family", _OTHER_BGR)] if others else [])]
-        step = int(18 * thick)
         for k, (label, colour) in enumerate(keys):
             y = h - 10 - (len(keys) - 1 - k) * step
             cv2.rectangle(out, (8, y - step // 2 - 4), (8 + step // 2 + 4, y), colour, -1)
-            for c, t in (((0, 0, 0), thick + 2), ((255, 255, 255), thick)):
-                cv2.putText(out, label, (16 + step // 2, y), cv2.FONT_HERSHEY_SIMPLEX, font, c, t, cv2.LINE_AA)
+            cv2.putText(out, label, (16 + step // 2, y), cv2.FONT_HERSHEY_SIMPLEX, font, (255, 255, 255), thick,
+                        cv2.LINE_AA)
     return out
 
 
