@@ -5,9 +5,12 @@ folder, without the README's outputs."""
 
 from __future__ import annotations
 
+import hashlib
+import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -83,9 +86,10 @@ def test_every_pages_blocks_parse_and_every_skip_gives_a_reason():
 
 PAGES_WITH_BLOCKS = [p for p in _nav_pages() if any(not b.skip for b in readme_blocks(p.read_text()))]
 
-# A block that only makes inputs (``indoorpose demo``, ``indoorpose simulate ...``), as several pages begin, runs once
-# per test process: its folder is copied for the next page that begins the same way (its printout, too)
-_MADE: dict[tuple[str, ...], tuple[Path, str]] = {}
+# A block that only makes inputs (``indoorpose demo --quiet``, ``indoorpose simulate walk ...``), as several pages
+# begin, runs once per test run: the first test process to reach it runs it in a folder shared by the run's processes
+# (pytest-xdist's workers), and every page that begins the same way gets a copy of that folder (and its printout)
+_MADE_WAIT_S = 900.0
 
 
 def _makes_inputs(block) -> bool:
@@ -93,19 +97,47 @@ def _makes_inputs(block) -> bool:
         c.startswith(("indoorpose demo", "indoorpose simulate ")) for c in block.commands)
 
 
-def _run(block, folder: Path, env, cache: Path):
-    """``run_block``, or what the same input-making block did before in this process, copied into ``folder``."""
-    if not _makes_inputs(block):
-        return run_block(block, folder, env)
-    key = tuple(block.commands)
-    if key not in _MADE:
-        made = cache / f"made{len(_MADE)}"
+def _shared_cache(tmp_path_factory) -> Path:
+    """A folder this run's test processes share: the parent of a pytest-xdist worker's base folder (each run has its
+    own), or the base folder itself in a run of one process."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+def _made_by_the_run(block, env, cache: Path):
+    """The folder and printout of ``block`` run once for this run's processes: ``(folder, printed, failure)``.
+
+    The process whose ``mkdir`` of ``<key>.claim`` succeeds runs it and then writes ``<key>.done`` (or ``<key>.failed``
+    with the reason); the others wait for either."""
+    key = hashlib.sha1("\n".join(block.commands).encode()).hexdigest()[:16]
+    made, done, failed = cache / f"made-{key}", cache / f"made-{key}.done", cache / f"made-{key}.failed"
+    try:
+        (cache / f"made-{key}.claim").mkdir()
+    except FileExistsError:
+        deadline = time.monotonic() + _MADE_WAIT_S
+        while not (done.exists() or failed.exists()):
+            if time.monotonic() > deadline:
+                return None, "", f"waited {_MADE_WAIT_S:.0f} s for another test process to run {block.commands}"
+            time.sleep(0.2)
+    else:
         made.mkdir()
         runs, printed, failure = run_block(block, made, env)
-        if failure:
-            return runs, printed, failure
-        _MADE[key] = (made, printed)
-    made, printed = _MADE[key]
+        target = failed if failure else done
+        target.with_suffix(".tmp").write_text(failure or printed)
+        target.with_suffix(".tmp").replace(target)
+    if failed.exists():
+        return None, "", failed.read_text()
+    return made, done.read_text(), None
+
+
+def _run(block, folder: Path, env, cache: Path):
+    """``run_block``, or what the same input-making block printed and wrote when this run ran it, copied into
+    ``folder``."""
+    if not _makes_inputs(block):
+        return run_block(block, folder, env)
+    made, printed, failure = _made_by_the_run(block, env, cache)
+    if failure:
+        return [], printed, failure
     for item in made.iterdir():
         (shutil.copytree if item.is_dir() else shutil.copyfile)(item, folder / item.name)
     return [], printed, None
@@ -121,7 +153,7 @@ def test_a_pages_shell_blocks_run_as_written_and_print_what_it_shows(page, tmp_p
     missing = copy_inputs(page_inputs(page.read_text()), tmp_path)
     if missing:
         pytest.skip(f"{page.name} reads {', '.join(map(str, missing))} (a real photo, not part of the repository)")
-    cache = tmp_path_factory.getbasetemp()
+    cache = _shared_cache(tmp_path_factory)
     for block in readme_blocks(page.read_text()):
         if block.skip:
             continue
