@@ -50,6 +50,44 @@ def test_raycast_known_distances():
     assert scan.shape == (360,) and scan[0] == pytest.approx(2.0, abs=0.03)
 
 
+def _raycast_step_by_step(grid: OccupancyGrid, origins, angles, max_range):
+    """The ray march one half-cell step at a time for every ray, stopping when all have hit (the reference)."""
+    step = 0.5 * grid.resolution
+    out = np.full(angles.shape, max_range)
+    hit = np.zeros(angles.shape, bool)
+    for k in range(1, int(math.ceil(max_range / step)) + 1):
+        d = k * step
+        r, c, ok = grid.cell_of(np.stack([origins[:, None, 0] + d * np.cos(angles),
+                                          origins[:, None, 1] + d * np.sin(angles)], axis=-1))
+        blocked = ~ok
+        blocked[ok] = grid.cells[r[ok], c[ok]] == OCCUPIED
+        out[blocked & ~hit] = d
+        hit |= blocked
+        if hit.all():
+            break
+    return np.minimum(out, max_range)
+
+
+@pytest.mark.parametrize("points", [None, 500])  # as built, and with the origins split into chunks of 2
+def test_raycast_in_blocks_gives_the_step_by_step_ranges_to_the_bit(points, monkeypatch):
+    import indoorpose.filters.occupancy as occupancy
+
+    if points is not None:
+        monkeypatch.setattr(occupancy, "_RAY_POINTS", points)
+    rng = np.random.default_rng(4)
+    grid = office_map(np.random.default_rng(0))
+    # origins in free cells, in walls and off the map; ranges that end inside and past the block size
+    origins = np.vstack([grid.free_points()[rng.integers(len(grid.free_points()), size=5)],
+                         [[-1.0, 3.0], [0.01, 0.01]]])
+    angles = rng.uniform(-math.pi, math.pi, (len(origins), 8))
+    for max_range in (0.3, 1.55, 12.0, 40.0):
+        got = grid.raycast(origins, angles, max_range)
+        assert got.shape == angles.shape
+        assert np.array_equal(got, _raycast_step_by_step(grid, origins, angles, max_range)), max_range
+    assert np.all(grid.raycast(origins[5:], angles[5:], 12.0) == 0.5 * grid.resolution)  # off the map: blocked
+    assert grid.raycast(np.zeros((0, 2)), np.zeros((0, 360)), 12.0).shape == (0, 360)
+
+
 def test_vectorized_likelihood_equals_a_per_particle_loop():
     g = _room()
     rng = np.random.default_rng(1)

@@ -138,36 +138,61 @@ class OccupancyGrid:
     def raycast(self, origins: NDArray, angles: NDArray, max_range: float) -> NDArray[np.float64]:
         """Distance along rays to the first occupied (or off-map) cell, capped at ``max_range``.
 
+        Each ray is sampled every half cell, at ``d_k = k * resolution / 2`` (k = 1, 2, ...); its range is the first
+        ``d_k`` whose cell is occupied or off the map, ``max_range`` when none is. The samples are taken a block of
+        :data:`_RAY_BLOCK` steps at a time for all rays at once (at most ``_RAY_POINTS`` points in memory), and the
+        march stops after the block in which the last ray hit.
+
         Parameters
         ----------
         origins : ndarray, shape (P, 2)
+            Ray origins in the map frame, metres.
         angles : ndarray, shape (P, B)
             World angles, radians counter-clockwise from x.
         max_range : float
+            Metres.
 
         Returns
         -------
         ndarray, shape (P, B)
+            Metres.
         """
         o = np.asarray(origins, float)
         a = np.asarray(angles, float)
         step = 0.5 * self.resolution
         n = int(math.ceil(max_range / step))
         out = np.full(a.shape, max_range)
-        hit = np.zeros(a.shape, bool)
-        dx, dy = np.cos(a), np.sin(a)
-        for k in range(1, n + 1):
-            d = k * step
-            pts = np.stack([o[:, None, 0] + d * dx, o[:, None, 1] + d * dy], axis=-1)
+        if a.size == 0:
+            return out
+        rows = max(1, _RAY_POINTS // (a.shape[1] * _RAY_BLOCK))  # origins per chunk
+        for p0 in range(0, a.shape[0], rows):
+            out[p0:p0 + rows] = self._march(o[p0:p0 + rows], a[p0:p0 + rows], step, n, max_range)
+        return np.minimum(out, max_range)
+
+    def _march(self, o: NDArray, a: NDArray, step: float, n: int, max_range: float) -> NDArray[np.float64]:
+        """:meth:`raycast` of origins (P, 2) and angles (P, B), steps 1..n, in blocks of steps."""
+        out = np.full(a.shape, max_range)
+        todo = np.ones(a.shape, bool)
+        dx, dy = np.cos(a)[..., None], np.sin(a)[..., None]
+        for k0 in range(1, n + 1, _RAY_BLOCK):
+            # d_k = k * step for the block's steps; the sample point o + d_k (cos a, sin a)
+            d = np.arange(k0, min(k0 + _RAY_BLOCK, n + 1), dtype=np.float64) * step
+            pts = np.stack([o[:, None, None, 0] + d * dx, o[:, None, None, 1] + d * dy], axis=-1)  # (P, B, K, 2)
             r, c, ok = self.cell_of(pts)
             blocked = ~ok
             blocked[ok] = self.cells[r[ok], c[ok]] == OCCUPIED
-            new = blocked & ~hit
-            out[new] = d
-            hit |= blocked
-            if hit.all():
+            hit = blocked.any(axis=-1) & todo
+            out[hit] = d[blocked.argmax(axis=-1)[hit]]
+            todo &= ~hit
+            if not todo.any():
                 break
-        return np.minimum(out, max_range)
+        return out
+
+
+#: steps per block of :meth:`OccupancyGrid.raycast` (a block's rays past their hit cost a little; blocks cost a loop)
+_RAY_BLOCK = 32
+#: sample points held at once by :meth:`OccupancyGrid.raycast` (with their row, column and mask: about 40 MB)
+_RAY_POINTS = 1 << 20
 
 
 @dataclass(frozen=True)
