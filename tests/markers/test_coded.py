@@ -372,3 +372,17 @@ def test_the_seeds_detector_reads_every_clean_frontal_target(diameter_px):
     view = Renderer(SiteMap(ms), cam, RenderOptions(noise_std=0.0, blur_sigma=0.5)).render(np.eye(3), np.zeros(3), rng)
     found = SeedCodedDetector().detect(view.image)
     assert sorted(d.id for d in found) == sorted(m.id for m in ms)
+
+
+def test_coded_blunders_draws_trials_per_position_and_kind_and_refuses_none():
+    from indoorpose.execution import ExecutionConfig
+    from indoorpose.experiments.coded_studies import KINDS, METHODS, run_coded_blunders
+
+    result = run_coded_blunders(seed=3, trials=1, execution=ExecutionConfig("serial"))
+    # one draw per camera position: seed 000's 4 positions of experiment 1 and 12 stations of experiment 2
+    assert [(r["layout"], r["kind"], r["trials"]) for r in result.rows] == (
+        [("exp1", k, 4) for k in KINDS] + [("exp2", k, 12) for k in KINDS])
+    assert all(r["Tukey (ours)"]["failed"] == 0 for r in result.rows)  # (the seed's per-coordinate rule fails some)
+    assert set(METHODS) <= set(result.rows[0])
+    with pytest.raises(ValueError, match="trials must be at least 1"):
+        run_coded_blunders(trials=0)

@@ -348,22 +348,30 @@ def test_ctrl_c_stops_the_run_and_leaves_no_partial_file(walk40, tmp_path):
 
 
 @pytest.mark.slow
-def test_experiments_whose_runs_are_tasks_give_the_same_figures_on_two_workers():
+def test_experiments_whose_runs_are_tasks_give_the_same_figures_on_two_workers(monkeypatch):
     """Every experiment with repeated runs sends them to workers (coded-weights has one image and nothing to
     repeat); a sample of them, on one LocalCluster of two workers, gives the same result as in this process, each
     of its runs drawing from its own seeded stream. calibration-convergence is among them: its standard
-    deviations came out of OpenBLAS's threads differently in the last digits until the calibration ran on one."""
+    deviations came out of OpenBLAS's threads differently in the last digits until the calibration ran on one.
+
+    The kernels are the compiled ones throughout: a process that has not chosen runs the NumPy ones until Numba is
+    loaded, which one of these experiments does, and the two agree to rounding only."""
     import json
+
+    from indoorpose.kernels import KERNELS_ENV
+
+    monkeypatch.setenv(KERNELS_ENV, "compiled")  # (a process that chose already keeps its choice: one for both)
 
     from indoorpose.execution import Executor
     from indoorpose.experiments import EXPERIMENTS, get_experiment
     from indoorpose.experiments.calibration_experiment import run_calibration_convergence
+    from indoorpose.experiments.coded_studies import run_coded_blunders
     from indoorpose.experiments.illumination_experiment import run_illumination
     from indoorpose.experiments.ranging_experiments import run_corner_room_ranging
     from indoorpose.experiments.resection_outliers import run_resection_outliers
 
     assert {name for name in EXPERIMENTS if not get_experiment(name).parallel} == {"coded-weights"}
-    runs = {"coded-blunders": lambda ex: get_experiment("coded-blunders").run(seed=1, quick=True, execution=ex),
+    runs = {"coded-blunders": lambda ex: run_coded_blunders(seed=1, trials=3, execution=ex),
             "resection-outliers": lambda ex: run_resection_outliers(seed=2, trials=30, execution=ex),
             "corner-room-ranging": lambda ex: run_corner_room_ranging(seed=2, repeats=3, execution=ex),
             "omniview-illumination": lambda ex: run_illumination(seed=2, frames=45, execution=ex),

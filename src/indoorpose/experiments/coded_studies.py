@@ -264,13 +264,26 @@ def _blunder_errors(draws: list) -> dict[str, list]:
 
 
 def run_coded_blunders(seed: int = 0, quick: bool = False, progress: ProgressFn | None = None,
-                       execution: ExecutionConfig | None = None) -> ExperimentResult:
+                       execution: ExecutionConfig | None = None, trials: int | None = None) -> ExperimentResult:
     """When Tukey weight beats unit weight: each kind of error of the seed's setting, paired draws.
 
-    The draws are made here, in order; each (layout, kind)'s resections are a task on ``execution``."""
+    The draws are made here, in order; each (layout, kind)'s resections are a task on ``execution``.
+
+    Parameters
+    ----------
+    seed : int
+    quick : bool
+        10 draws per camera position and kind of error instead of 100.
+    progress : callable, optional
+    execution : ExecutionConfig or Executor, optional
+    trials : int, optional
+        Draws per camera position and kind of error (overrides ``quick``).
+    """
+    if trials is not None and trials < 1:
+        raise ValueError(f"trials must be at least 1, got {trials}")
     rng = np.random.default_rng(seed)
     layouts = _layouts(rng)
-    n_trials = 10 if quick else 100
+    n_trials = trials if trials is not None else 10 if quick else 100
     tick = Ticks(progress, len(layouts) * len(KINDS))
     rows, table = [], []
     cases, tasks = [], []
