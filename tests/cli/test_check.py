@@ -112,3 +112,37 @@ def test_locate_and_track_give_the_same_hint_when_nothing_locates(room, capsys, 
     assert "frames 1-5 (to " in err and "failed alike (5 frames)" in err
     assert "track: hint (frame 0, " in err and "set 'family: apriltag_36h11'" in err
     assert not (tmp_path / "t.tum").exists()
+
+
+def test_track_hints_when_half_the_frames_fail_and_checks_the_failed_frame_that_saw_most(tmp_path, capsys):
+    """A map whose mistake touches only some markers: the frames that see them fail, the others locate. Two of
+    three failed: the hint comes from a failed frame (frame 0 here; frame 2, which located, is not the one
+    checked), and a second failure alike is one line."""
+    from indoorpose.sim import bc129_site
+    from indoorpose.sim.sequences import bc129_room, render_sequence, walk_camera, walk_poses
+
+    site, cam = bc129_site(), walk_camera(1.0)
+    stamps, Rs, Cs = walk_poses(180, 30.0, start_angle=np.pi)
+    a, b = render_sequence(site, cam, [stamps[0], stamps[60]], [Rs[0], Rs[60]], [Cs[0], Cs[60]],
+                           np.random.default_rng(21), noise_range=(2.0, 4.0), room=bc129_room())
+    seen_first = {key for key in a.visible}
+    assert seen_first.isdisjoint(b.visible)
+    SiteMap([replace(m, family="aruco_4x4_250") if m.key in seen_first else m for m in site]).save(tmp_path / "m.yaml")
+    cam.save(tmp_path / "camera.yaml")
+    (tmp_path / "frames").mkdir()
+    for k, f in enumerate([a, a, b]):
+        cv2.imwrite(str(tmp_path / "frames" / f"{k}.png"), f.image)
+    args = ["track", str(tmp_path / "frames"), "--map", str(tmp_path / "m.yaml"), "--camera",
+            str(tmp_path / "camera.yaml"), "--out", str(tmp_path / "t.tum"), "--quiet"]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "track: 3 frames, 1 located, 2 failed" in err
+    assert "frame 1 (" in err and "): failed alike\n" in err  # one frame more: no "frames 1-1"
+    hints = [line for line in err.splitlines() if line.startswith("track: hint")]
+    assert hints and all(line.startswith("track: hint (frame 0, ") for line in hints)
+    assert any("set 'family: apriltag_36h11'" in line for line in hints)
+    # one frame in three failing (markers out of view now and then) gets no hint
+    for k, f in enumerate([a, b, b]):
+        cv2.imwrite(str(tmp_path / "frames" / f"{k}.png"), f.image)
+    assert main(args) == 0
+    assert "track: hint" not in capsys.readouterr().err

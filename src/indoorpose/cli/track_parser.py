@@ -181,8 +181,11 @@ def run(args) -> int:
         failures.close()
         bar.close()
         _say_what_was_kept(args, job, sinks.writer, sinks.foxglove)
-    if job.finished and job.frames and job.failed == job.frames and not opened.live:
-        _hint(args, source_path, site, camera, localizer.config)
+    # half the frames or more failed: a mistake in the map or the camera file is likely (not frames that miss the
+    # markers now and then); check the failed frame that saw the most markers
+    if job.finished and job.frames and 2 * job.failed >= job.frames and not opened.live \
+            and failures.telling is not None:
+        _hint(args, source_path, site, camera, localizer.config, failures.telling)
     return _report(args, job, sinks.writer, source, outputs.format)
 
 
@@ -193,11 +196,16 @@ class _FailureLines:
     def __init__(self, write) -> None:
         self.write = write
         self._run: list = []  # consecutive failed frames with one reason: (index, name, reason)
+        #: the source index of the failed frame with the most detections (the one a hint checks), None before any
+        self.telling: int | None = None
+        self._most = -1
 
     def frame(self, tf) -> None:
         if tf.result.ok:
             self.close()
             return
+        if tf.detection != "none" and len(tf.result.detections) > self._most:
+            self.telling, self._most = tf.index, len(tf.result.detections)
         reason = tf.result.reason
         if self._run and self._run[-1][2] != reason:
             self.close()
@@ -207,20 +215,23 @@ class _FailureLines:
 
     def close(self) -> None:
         """The end of a run of failures: how many more failed alike."""
-        if len(self._run) > 1:
-            (i, _, _), (j, name, _) = self._run[0], self._run[-1]
-            self.write(f"frames {i + 1}-{j} (to {name}): failed alike ({len(self._run) - 1} frames)")
+        if len(self._run) == 2:
+            j, name, _ = self._run[-1]
+            self.write(f"frame {j} ({name}): failed alike")
+        elif len(self._run) > 2:
+            (i, _, _), (j, name, _) = self._run[1], self._run[-1]
+            self.write(f"frames {i}-{j} (to {name}): failed alike ({len(self._run) - 1} frames)")
         self._run = []
 
 
-def _hint(args, source_path: str, site, camera, config) -> None:
-    """No frame located: ``indoorpose check``'s findings on the source's first readable frame, on stderr."""
+def _hint(args, source_path: str, site, camera, config, index: int) -> None:
+    """``indoorpose check``'s findings on the source's frame ``index`` (a failed one), on stderr."""
     from indoorpose.cli._common import max_pixels
     from indoorpose.localization.photo_check import check_photo
     from indoorpose.readers.sources import open_source
 
     first = next((f for f in open_source(source_path, args.topic, args.fps, max_pixels(args))
-                  if f.image is not None), None)
+                  if f.index == index), None)
     if first is None or first.image is None:
         return
     for f in check_photo(first.image, site, camera, first.name, config, camera_name=args.camera or "the camera",

@@ -288,6 +288,21 @@ def check_photo(image: NDArray, site: SiteMap, camera: Camera, name: str = "phot
                                 f"only: the map's family is wrong — set 'family: {best}' for these markers (or print "
                                 f"{site.families[0]} tags)", tuple((d.family, d.id) for d in others)))
     unmapped = [(d.family, d.id) for d in result.detections if site.get(d.family, d.id) is None]
+    # markers in view under one of the map's families that the map lists, by their ids, under another one not in
+    # view: the family written for them is wrong
+    in_view = {(d.family, int(d.id)) for d in result.detections}
+    relabel: dict[tuple[str, str], list] = {}
+    for fam, i in unmapped:
+        there = [m.family for m in site if int(m.id) == int(i) and m.family != fam and not is_coded(m.family)
+                 and (m.family, int(m.id)) not in in_view]
+        if there:
+            relabel.setdefault((fam, there[0]), []).append((fam, i))
+    for (fam, written), group in relabel.items():
+        it, ids, are = ("it", "its id", "is") if len(group) == 1 else ("them", "these ids", "are")
+        findings.append(Finding("family", f"{_marker_names(group)} {are} in view, and {map_name} lists {ids} as "
+                                f"{written}: the family written for {it} is wrong — set 'family: {fam}' for {it} "
+                                f"(or print {written} tags)", tuple(group)))
+    unmapped = [k for k in unmapped if not any(k in group for group in relabel.values())]
     if unmapped and mapped_here:
         findings.append(Finding("unmapped", f"{_marker_names(unmapped)} {'is' if len(unmapped) == 1 else 'are'} in "
                                 f"view but not in {map_name}: add {'it' if len(unmapped) == 1 else 'them'} (indoorpose "
